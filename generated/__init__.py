@@ -1,0 +1,1 @@
+"""Generated model folders (output of `itogen generate`; never edit by hand)."""

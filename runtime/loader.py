@@ -1,0 +1,189 @@
+"""Load a generated model folder: verify its manifest, compile its C once, return its Functions.
+
+The C sources are compiled with the system compiler into a cache folder outside the source
+tree (``ITOGEN_CACHE_DIR``, default the user's cache dir), keyed by the sources' hash, and
+loaded with ``casadi.external``. Without a compiler the serialized ``.casadi`` files are used,
+with one warning; ``ITOGEN_REQUIRE_COMPILED=1`` makes that an error.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.resources
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from runtime.errors import ItogenError
+
+MANIFEST = "manifest.json"
+COMPILE_FLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
+_warned_fallback: set[str] = set()
+
+
+class LoadError(ItogenError):
+    """A generated folder is missing, corrupted, mismatched or cannot be compiled."""
+
+
+class FallbackWarning(UserWarning):
+    """No compiled library: the serialized CasADi Functions run in the virtual machine."""
+
+
+def generated_root() -> Path:
+    """The ``generated/`` folder shipped with the package."""
+    return Path(str(importlib.resources.files("generated")))
+
+
+def resolve_folder(name_or_dir: str | os.PathLike) -> Path:
+    """A folder path as given, else ``generated/<name>`` of the package."""
+    path = Path(name_or_dir)
+    if path.is_dir():
+        return path
+    candidate = generated_root() / str(name_or_dir)
+    if candidate.is_dir():
+        return candidate
+    known = sorted(p.name for p in generated_root().iterdir() if (p / MANIFEST).is_file())
+    raise LoadError(f"no generated model {str(name_or_dir)!r} (known: {', '.join(known)}; "
+                    "or give a folder written by `itogen generate`)")
+
+
+def read_manifest(folder: Path) -> dict:
+    """Read and verify ``manifest.json``: casadi version and the sha256 of every file."""
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise LoadError(f"{folder}: no {MANIFEST}; not a folder written by `itogen generate`")
+    try:
+        manifest = json.loads(path.read_text())
+        files, version = manifest["files"], manifest["casadi_version"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise LoadError(f"{path}: unreadable manifest ({exc}); run `itogen generate`") from exc
+    if version != ca.__version__:
+        raise LoadError(f"{folder}: generated with casadi {version} but casadi "
+                        f"{ca.__version__} is installed; run `itogen generate` or install "
+                        f"casadi=={version}")
+    for name, digest in sorted(files.items()):
+        file = folder / name
+        if not file.is_file():
+            raise LoadError(f"{folder}: {name} is missing; run `itogen generate`")
+        if hashlib.sha256(file.read_bytes()).hexdigest() != digest:
+            raise LoadError(f"{folder}: {name} does not match its sha256 in {MANIFEST} "
+                            "(corrupted or edited by hand); run `itogen generate`")
+    return manifest
+
+
+def cache_dir() -> Path:
+    """``ITOGEN_CACHE_DIR``, else ``$XDG_CACHE_HOME/itogen``, else ``~/.cache/itogen``."""
+    if os.environ.get("ITOGEN_CACHE_DIR"):
+        return Path(os.environ["ITOGEN_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "itogen"
+
+
+def compiler() -> str | None:
+    """The C compiler: ``$CC`` or ``cc``, if it can be found."""
+    return shutil.which(os.environ.get("CC", "cc"))
+
+
+def compile_library(folder: Path, manifest: dict) -> Path:
+    """Compile the folder's C sources once into the cache; return the shared library."""
+    cc = compiler()
+    if cc is None:
+        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    sources = sorted(name for name in manifest["files"] if name.endswith(".c"))
+    key = hashlib.sha256(json.dumps(
+        [[s, manifest["files"][s]] for s in sources] + [cc, *COMPILE_FLAGS]).encode()
+    ).hexdigest()[:20]
+    target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{manifest['model']}.so"
+    if target.is_file():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
+    os.close(fd)
+    cmd = [cc, *COMPILE_FLAGS, "-o", tmp, *(str(folder / s) for s in sources), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        os.unlink(tmp)
+        first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+        raise LoadError(f"compiling {folder} failed: {first}")
+    os.replace(tmp, target)  # atomic: a concurrent loader sees the old or the new file
+    return target
+
+
+class GeneratedModel:
+    """A generated model's Functions as attributes (each θ last) plus ``theta_nominal``."""
+
+    def __init__(self, folder: Path, manifest: dict, functions: dict, library: Path | None):
+        self.folder = folder
+        self.manifest = manifest
+        self.name = manifest["model"]
+        self.n = int(manifest["n"])
+        self.theta_names = tuple(manifest["theta_names"])
+        self.theta_nominal = np.array(manifest["theta_nominal"], dtype=float)
+        self.theta_halfwidth = np.array(manifest["theta_halfwidth"], dtype=float)
+        self.library = library
+        self._functions = functions
+
+    @property
+    def compiled(self) -> bool:
+        """True when the Functions run compiled C, False when they run the CasADi VM."""
+        return self.library is not None
+
+    @property
+    def function_names(self) -> list[str]:
+        return sorted(self._functions)
+
+    def __getattr__(self, name: str) -> ca.Function:
+        functions = self.__dict__.get("_functions", {})
+        if name in functions:
+            return functions[name]
+        raise AttributeError(f"generated model {self.__dict__.get('name')!r} has no "
+                             f"function {name!r}")
+
+    def __dir__(self):
+        return [*super().__dir__(), *self._functions]
+
+    def __repr__(self):
+        kind = "compiled" if self.compiled else "casadi VM"
+        return f"<GeneratedModel {self.name} ({kind}): {', '.join(self.function_names)}>"
+
+
+def _require_compiled() -> bool:
+    return os.environ.get("ITOGEN_REQUIRE_COMPILED", "") not in ("", "0")
+
+
+def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
+         ) -> GeneratedModel:
+    """Load a generated model by name (``generated/<name>``) or folder.
+
+    Parameters
+    ----------
+    name_or_dir : str or path
+        A built-in model name, or a folder written by ``itogen generate``.
+    require_compiled : bool, optional
+        Fail instead of falling back to the CasADi VM when the C cannot be compiled
+        (default: ``ITOGEN_REQUIRE_COMPILED``).
+    """
+    folder = resolve_folder(name_or_dir)
+    manifest = read_manifest(folder)
+    names = sorted(manifest["functions"])
+    require = _require_compiled() if require_compiled is None else require_compiled
+    try:
+        library = compile_library(folder, manifest)
+        functions = {name: ca.external(name, str(library)) for name in names}
+    except LoadError as exc:
+        if require:
+            raise LoadError(f"{exc} (ITOGEN_REQUIRE_COMPILED is set)") from exc
+        if str(exc) not in _warned_fallback:
+            _warned_fallback.add(str(exc))
+            warnings.warn(f"itogen: {exc}; using the serialized CasADi Functions (slower)",
+                          FallbackWarning, stacklevel=2)
+        library = None
+        functions = {name: ca.Function.load(str(folder / f"{name}.casadi")) for name in names}
+    return GeneratedModel(folder, manifest, functions, library)

@@ -1,0 +1,42 @@
+"""Math namespaces so that one model source builds both CasADi SX and sympy expressions.
+
+A model's kinetic and potential energy are written as plain Python functions of a namespace
+``m`` (``m.sin``, ``m.cos``, ``m.sqrt``, ``m.pi``) and lists of scalar symbols. Handing them
+:data:`CASADI` gives SX expressions for code generation; handing them :data:`SYMPY` gives
+sympy expressions that are differentiated independently for cross-checks and LaTeX.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import casadi as ca
+import sympy as sp
+
+
+@dataclass(frozen=True)
+class MathNamespace:
+    """Elementary functions of one algebra."""
+
+    name: str
+    sin: Callable[[Any], Any]
+    cos: Callable[[Any], Any]
+    tan: Callable[[Any], Any]
+    sqrt: Callable[[Any], Any]
+    exp: Callable[[Any], Any]
+    log: Callable[[Any], Any]
+    atan2: Callable[[Any, Any], Any]
+    pi: Any
+
+
+CASADI = MathNamespace(
+    name="casadi", sin=ca.sin, cos=ca.cos, tan=ca.tan, sqrt=ca.sqrt, exp=ca.exp,
+    log=ca.log, atan2=ca.atan2, pi=math.pi,
+)
+
+SYMPY = MathNamespace(
+    name="sympy", sin=sp.sin, cos=sp.cos, tan=sp.tan, sqrt=sp.sqrt, exp=sp.exp,
+    log=sp.log, atan2=sp.atan2, pi=sp.pi,
+)
