@@ -3,3 +3,5 @@
 
 class ItogenError(Exception):
     """A failure caused by user input or environment, reported without a traceback."""
+
+    user_error = True

@@ -9,8 +9,9 @@ sympy expressions that are differentiated independently for cross-checks and LaT
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import casadi as ca
 import sympy as sp

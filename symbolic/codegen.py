@@ -37,8 +37,8 @@ def function_groups(model: RobotModel) -> dict[str, list[ca.Function]]:
 
 # CasADi's generated C leaves work arguments unused (casadi issue #2014); mark them so the
 # sources compile with -Wall -Wextra -Werror without turning the warning off.
-_WORKER = re.compile(r"^(static int casadi_f\d+\(.*casadi_int\* iw, casadi_real\* w, int mem\) \{)$",
-                     re.MULTILINE)
+_WORKER = re.compile(
+    r"^(static int casadi_f\d+\(.*casadi_int\* iw, casadi_real\* w, int mem\) \{)$", re.MULTILINE)
 _RELEASE = re.compile(r"^(CASADI_SYMBOL_EXPORT void \w+_release\(int mem\) \{)$", re.MULTILINE)
 
 

@@ -32,6 +32,9 @@ N_SPD_SAMPLES = 64
 class ModelError(ValueError):
     """A robot model is malformed or physically invalid (e.g. M(q) not positive definite)."""
 
+    #: The CLI reports errors so marked in one line (exit 2) instead of a traceback.
+    user_error = True
+
 
 @dataclass(frozen=True)
 class SympyDerivation:

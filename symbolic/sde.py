@@ -40,7 +40,10 @@ def psi_jac_function(model) -> ca.Function:
 
 
 def G_function(model) -> ca.Function:
-    """``G(q, sigma_w, theta) -> G`` = σ_w M(q)⁻¹ [rad/(s^{3/2})] per unit Brownian motion (eq. 3.1)."""
+    """``G(q, sigma_w, theta) -> G`` = σ_w M(q)⁻¹, the noise map of q̈ (eq. 3.1).
+
+    σ_w [N·m·s^½] is the intensity of the white torque noise.
+    """
     n = model.n
     q = ca.SX.sym("q", n)
     sigma_w = ca.SX.sym("sigma_w")

@@ -1,0 +1,158 @@
+"""The ``itogen`` command: parse arguments, call library functions, print.
+
+Every failure caused by user input prints one line on stderr and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from runtime.errors import ItogenError
+
+DESCRIPTION = """\
+itogen — CasADi symbolic model-to-code toolchain for stochastic robot control and estimation.
+A robot is written once as kinetic and potential energy; itogen derives M(q) and N(q, qdot),
+generates C and serialized CasADi Functions, and checks them against the thesis."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error in one line (exit 2), not a usage dump."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+def _add_model_args(p, *, required: bool):
+    g = p.add_mutually_exclusive_group(required=required)
+    g.add_argument("--model", metavar="NAME",
+                   help="built-in model: phantom_omni, phantom_omni_printed, planar_arm_2, "
+                        "planar_arm_3")
+    g.add_argument("--model-file", metavar="PATH",
+                   help="a Python file defining build() -> symbolic.lagrangian.RobotModel")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="itogen", description=DESCRIPTION,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
+
+    p = sub.add_parser("derive", help="print the derived M(q) and N(q, qdot)",
+                       description="Print M(q) and N(q, qdot) from the sympy derivation.")
+    _add_model_args(p, required=True)
+    p.add_argument("--latex", action="store_true", help="print LaTeX instead of pretty text")
+
+    p = sub.add_parser(
+        "generate", help="write generated/<model>/ (C, .casadi, manifest.json)",
+        description="Generate C sources, serialized Functions and manifest.json for a model "
+                    "(default: every committed built-in model).")
+    _add_model_args(p, required=False)
+    p.add_argument("--out", metavar="DIR", default="generated",
+                   help="output root; the model goes to DIR/<model>/ (default: ./generated)")
+    p.add_argument("--check", action="store_true",
+                   help="regenerate into a temporary folder and exit 1 if DIR differs")
+
+    p = sub.add_parser("check", help="run the machine-checkable claims; exit 1 if any fails",
+                       description="Run every check (thesis equations, sympy, closed forms, "
+                                   "finite differences, generated-code equivalence).")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+
+    p = sub.add_parser("reproduce", help="run the experiments and write report.md",
+                       description="Run everything implemented and write OUT/report.md.")
+    p.add_argument("--out", metavar="DIR", default="results", help="(default: ./results)")
+    p.add_argument("--quick", action="store_true", help="shorter runs (under a minute)")
+    return parser
+
+
+def _model(args):
+    from symbolic.models import load_model, load_model_file
+
+    return load_model_file(args.model_file) if args.model_file else load_model(args.model)
+
+
+def cmd_derive(args) -> int:
+    import sympy as sp
+
+    model = _model(args)
+    d = model.sympy_simplified
+    print(f"# {model.name}: {model.description}")
+    for label, expr in (("M(q)", d.M), ("N(q, qdot)", d.N)):
+        print(f"{label} =")
+        print(d.latex(expr) if args.latex else sp.pretty(expr, use_unicode=True, wrap_line=False))
+        print()
+    return 0
+
+
+def cmd_generate(args) -> int:
+    from symbolic.codegen import check_model, generate_model
+    from symbolic.models import load_model
+    from symbolic.models.registry import COMMITTED_MODELS
+
+    models = ([_model(args)] if (args.model or args.model_file)
+              else [load_model(name) for name in COMMITTED_MODELS])
+    if not args.check:
+        for model in models:
+            print(f"wrote {generate_model(model, args.out)}")
+        return 0
+    results = [check_model(model, args.out) for model in models]
+    for r in results:
+        print(r.summary())
+    if all(r.ok for r in results):
+        return 0
+    fix = "itogen generate" + ("" if args.out == "generated" else f" --out {args.out}")
+    if args.model or args.model_file:
+        fix += f" --model {args.model}" if args.model else f" --model-file {args.model_file}"
+    print(f"generated code is out of date; run `{fix}` and commit the result", file=sys.stderr)
+    return 1
+
+
+def cmd_check(args) -> int:
+    from runtime.checks import run_checks
+
+    checks = run_checks(None if args.json else print)
+    if args.json:
+        print(json.dumps({"checks": [c.as_dict() for c in checks]}, indent=2, ensure_ascii=False))
+    else:
+        failed = [c.name for c in checks if not c.passed]
+        print(f"{len(checks) - len(failed)} of {len(checks)} checks pass"
+              + (f"; failed: {', '.join(failed)}" if failed else ""))
+    return 0 if all(c.passed for c in checks) else 1
+
+
+def cmd_reproduce(args) -> int:
+    from runtime.reproduce import reproduce
+
+    path = reproduce(Path(args.out), quick=args.quick)
+    print(f"wrote {path}")
+    return 0
+
+
+COMMANDS = {"derive": cmd_derive, "generate": cmd_generate, "check": cmd_check,
+            "reproduce": cmd_reproduce}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except BrokenPipeError:  # output piped into `head`: not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except Exception as exc:
+        # ItogenError, symbolic's ModelError (which marks itself, since symbolic must not
+        # import runtime) and file-system errors are the user's to fix: one line, exit 2.
+        if not (isinstance(exc, ItogenError | OSError) or getattr(exc, "user_error", False)):
+            raise
+        print(f"itogen: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("itogen: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
