@@ -31,8 +31,8 @@ class Check:
     def as_dict(self) -> dict:
         d = asdict(self)
         d["passed"] = bool(d["passed"])
-        d["value"] = float(d["value"])
-        d["tolerance"] = float(d["tolerance"])
+        for key in ("value", "tolerance"):  # JSON has no NaN
+            d[key] = float(d[key]) if math.isfinite(d[key]) else None
         return d
 
 
@@ -161,6 +161,7 @@ def check_casadi_vs_sympy(name: str) -> Callable[[], Check]:
         return Check(f"casadi_equals_sympy[{name}]", err <= 1e-12, err, 1e-12,
                      "CasADi vs independent sympy derivation of M, N, max relative error")
 
+    run.__name__ = f"casadi_equals_sympy[{name}]"
     return run
 
 
@@ -186,6 +187,7 @@ def check_psi_jac_fd(name: str) -> Callable[[], Check]:
         return Check(f"psi_jac_equals_central_differences[{name}]", worst <= 1e-6, worst, 1e-6,
                      f"exact psi_jac vs central differences (h = {h:g}), max relative error")
 
+    run.__name__ = f"psi_jac_equals_central_differences[{name}]"
     return run
 
 
@@ -193,20 +195,20 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
     """Compiled C, the .casadi files and the in-memory Functions agree to 1e-12."""
 
     def run() -> Check:
-        import casadi as ca
-
-        from runtime.loader import load
+        from runtime.loader import load, load_serialized
+        from symbolic.codegen import all_functions
         from symbolic.models import load_model
 
         model = load_model(name)
+        references = all_functions(model)
         generated = load(name, require_compiled=False)
         rng = np.random.default_rng(SEED + 2)
         worst_c = worst_file = 0.0
         for fname in generated.function_names:
-            vm = model.casadi_function(fname)
-            saved = ca.Function.load(str(generated.folder / f"{fname}.casadi"))
-            for _ in range(8):
-                args = _random_inputs(vm, model, rng)
+            vm = references[fname]
+            saved = load_serialized(generated.folder, fname, generated.manifest)
+            for _ in range(1 if vm.name().startswith("closed_loop") else 8):
+                args = _plausible_inputs(vm, model, rng)
                 ref = _outputs(vm, args)
                 worst_c = max(worst_c, *map(rel_error, _outputs(getattr(generated, fname),
                                                                 args), ref))
@@ -218,6 +220,7 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
                      f"{kind} vs in-memory Function: {worst_c:.1e}; .casadi files: "
                      f"{worst_file:.1e}; {len(generated.function_names)} functions")
 
+    run.__name__ = f"generated_equals_vm[{name}]"
     return run
 
 
@@ -226,16 +229,37 @@ def _outputs(fn, args) -> list[np.ndarray]:
     return [np.array(o) for o in fn.call(list(args))]
 
 
-def _random_inputs(fn, model, rng):
-    """Random inputs for a Function: q-like inputs in range, θ near nominal."""
+def _plausible_inputs(fn, model, rng):
+    """Inputs by name: q-like in range, θ near nominal, covariances SPD, the loop state and
+    scenario parameters of Test A with a random perturbation; anything else uniform in ±1."""
+    from runtime.loader import load
+    from runtime.scenario import load_scenario
+    from runtime.simulate import initial_state
+
+    n = model.n
+    scenario = load_scenario("test-a")
+    gen = load(model.name, require_compiled=False)
+    x_d0 = np.concatenate([rng.uniform(-0.3, 0.3, n), rng.uniform(-1, 1, n)])
+    B = rng.standard_normal((2 * n, 2 * n))
+    ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], n)
+    known = {
+        "theta": model.param_nominal * (1 + 0.05 * rng.uniform(-1, 1, model.param_nominal.size)),
+        "q": rng.uniform(model.q_lower, model.q_upper), "x": x_d0, "x_hat": x_d0,
+        "x_post": x_d0, "x_d": x_d0 + 0.01 * rng.standard_normal(2 * n),
+        "P": 1e-4 * (B @ B.T + np.eye(2 * n)), "ctrl": ctrl,
+        "s0": initial_state(gen, scenario, scenario.reference(np.zeros(1))[0][:, 0]),
+        "dt": 1e-3, "r_var": 1e-7, "sigma_w": 1e-3,
+    }
+    known["P_post"], known["s"] = known["P"], known["s0"]
     args = []
     for i in range(fn.n_in()):
         name, shape = fn.name_in(i), fn.sparsity_in(i).shape
-        if name == "theta":
-            args.append(model.param_nominal * (1 + 0.05 * rng.uniform(-1, 1, shape[0])))
-        elif name in ("q", "x"):
-            q = rng.uniform(model.q_lower, model.q_upper)
-            args.append(q if name == "q" else np.concatenate([q, rng.uniform(-2, 2, model.n)]))
+        value = known.get(name)
+        if value is not None and np.size(value) == shape[0] * shape[1]:
+            args.append(np.reshape(value, shape, order="F"))
+        elif name in ("x_d", "qddot_d"):           # a horizon of references
+            x_ref, qddot_ref = scenario.reference(np.arange(shape[1]) * 1e-3)
+            args.append(x_ref if name == "x_d" else qddot_ref)
         else:
             args.append(rng.uniform(-1, 1, shape))
     return args

@@ -154,6 +154,15 @@ class GeneratedModel:
         return f"<GeneratedModel {self.name} ({kind}): {', '.join(self.function_names)}>"
 
 
+def load_serialized(folder: Path, name: str, manifest: dict) -> ca.Function:
+    """A Function from its ``.casadi`` file; a ``mapaccum`` one is rebuilt from its step."""
+    fallback = manifest["functions"][name].get("fallback")
+    if fallback is None:
+        return ca.Function.load(str(folder / f"{name}.casadi"))
+    step = ca.Function.load(str(folder / f"{fallback['mapaccum']}.casadi"))
+    return step.mapaccum(name, int(fallback["n"]))
+
+
 def _require_compiled() -> bool:
     return os.environ.get("ITOGEN_REQUIRE_COMPILED", "") not in ("", "0")
 
@@ -185,5 +194,5 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
             warnings.warn(f"itogen: {exc}; using the serialized CasADi Functions (slower)",
                           FallbackWarning, stacklevel=2)
         library = None
-        functions = {name: ca.Function.load(str(folder / f"{name}.casadi")) for name in names}
+        functions = {name: load_serialized(folder, name, manifest) for name in names}
     return GeneratedModel(folder, manifest, functions, library)

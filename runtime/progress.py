@@ -17,10 +17,14 @@ class Progress:
         What is being done, shown before the bar.
     enabled : bool
         False silences it (``--json`` output stays clean either way: this writes to stderr).
+    min_seconds : float
+        Stay quiet until the job has run this long (short jobs print nothing).
     """
 
-    def __init__(self, total: int, label: str, *, enabled: bool = True, stream=None):
+    def __init__(self, total: int, label: str, *, enabled: bool = True,
+                 min_seconds: float = 0.0, stream=None):
         self.total, self.label, self.enabled = max(total, 1), label, enabled
+        self.min_seconds = min_seconds
         self.stream = stream or sys.stderr
         self.done = 0
         self.start = time.perf_counter()
@@ -29,9 +33,9 @@ class Progress:
     def step(self, message: str = "") -> None:
         """Mark one step done."""
         self.done += 1
-        if not self.enabled:
-            return
         elapsed = time.perf_counter() - self.start
+        if not self.enabled or elapsed < self.min_seconds:
+            return
         if self.tty:
             width = 24
             filled = int(width * self.done / self.total)

@@ -1,0 +1,181 @@
+"""Closed-loop scenarios (TOML): parsing, validation and packing into generated inputs.
+
+A scenario file has the keys of ``runtime/scenarios/test-a.toml``; anything it leaves out takes
+that file's value. Unknown keys, wrong shapes and negative variances are refused with one line
+naming the key.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from runtime.errors import ItogenError
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+BUILTIN = ("test-a", "test-b")
+OBSERVERS = ("cd-ekf", "kalman-bucy")
+
+#: key → (kind, rule); kind "n" is a list of n floats, "float", "str".
+SCHEMA = {
+    "name": ("str", None), "description": ("str", None), "model": ("str", None),
+    "observer": ("str", OBSERVERS),
+    "duration": ("float", "positive"), "dt": ("float", "positive"),
+    "sigma_w": ("float", "nonnegative"), "r_var": ("float", "positive"),
+    "tau_max": ("float", "positive"),
+    "reference": {"amplitude": ("n", None), "frequency": ("float", "nonnegative"),
+                  "phase": ("n", None), "offset": ("n", None)},
+    "gain": {"omega0": ("float", "positive"), "zeta0": ("float", "positive"),
+             "E": ("E", None), "eps_gain": ("float", "positive")},
+    "workbook": {"kp": ("n", None), "kd": ("n", None), "omega_c": ("float", "positive"),
+                 "zeta_c": ("float", "positive")},
+    "initial": {"p_position": ("float", "nonnegative"), "p_velocity": ("float", "nonnegative")},
+}
+
+
+class ScenarioError(ItogenError):
+    """A scenario file is unreadable or has a bad key."""
+
+
+@dataclass
+class Scenario:
+    """A validated scenario: the parsed tree plus derived quantities."""
+
+    data: dict
+    source: str
+
+    @property
+    def name(self) -> str:
+        return self.data["name"]
+
+    @property
+    def n_samples(self) -> int:
+        return int(round(self.data["duration"] / self.data["dt"]))
+
+    def energy(self, n: int) -> float:
+        """E: a number, or "matched" = the fixed law's ‖[Kp Kd]‖_F² = n(ω0⁴ + 4ζ0²ω0²)."""
+        g = self.data["gain"]
+        if g["E"] == "matched":
+            return n * (g["omega0"] ** 4 + 4 * g["zeta0"] ** 2 * g["omega0"] ** 2)
+        return float(g["E"])
+
+    def reference(self, t: np.ndarray):
+        """x_d (2n × K) and q̈_d (n × K) at times t, analytic."""
+        r = self.data["reference"]
+        a, ph, c = (np.asarray(r[k], float)[:, None] for k in ("amplitude", "phase", "offset"))
+        w = 2 * np.pi * r["frequency"]
+        arg = w * t[None, :] + ph
+        q = a * np.sin(arg) + c
+        qdot = a * w * np.cos(arg)
+        qddot = -a * w**2 * np.sin(arg)
+        return np.vstack([q, qdot]), qddot
+
+    def ctrl_vector(self, layout, n: int) -> np.ndarray:
+        """Pack the generated functions' ``ctrl`` input from the manifest's layout."""
+        d, g, wb = self.data, self.data["gain"], self.data["workbook"]
+        values = {"dt": d["dt"], "sigma_w": d["sigma_w"], "r_var": d["r_var"],
+                  "E": self.energy(n), "omega0": g["omega0"], "zeta0": g["zeta0"],
+                  "tau_max": d["tau_max"], "eps_gain": g["eps_gain"], "wb_kp": wb["kp"],
+                  "wb_kd": wb["kd"], "lp_omega_c": wb["omega_c"], "lp_zeta_c": wb["zeta_c"],
+                  "Q_t": np.eye(2 * n).ravel(order="F")}
+        parts = []
+        for name, size in layout:
+            v = np.atleast_1d(np.asarray(values[name], float)).ravel(order="F")
+            if v.size != size:
+                raise ScenarioError(f"{self.source}: {name} has {v.size} values, expected {size}")
+            parts.append(v)
+        return np.concatenate(parts)
+
+
+def _check_value(key, kind, rule, value, n, source):
+    where = f"{source}: key {key!r}"
+    if kind == "str":
+        if not isinstance(value, str):
+            raise ScenarioError(f"{where} must be a string")
+        if rule and value not in rule:
+            raise ScenarioError(f"{where} must be one of {', '.join(rule)}, got {value!r}")
+        return value
+    if kind == "E":
+        if value == "matched":
+            return value
+        kind, rule = "float", "positive"
+    if kind == "n":
+        if (not isinstance(value, list) or len(value) != n
+                or not all(isinstance(v, int | float) for v in value)):
+            raise ScenarioError(f"{where} must be a list of {n} numbers, got {value!r}")
+        value = [float(v) for v in value]
+        bad = [v for v in value if not math.isfinite(v)]
+    else:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ScenarioError(f"{where} must be a number, got {value!r}")
+        value = float(value)
+        bad = [value] if not math.isfinite(value) else []
+        if rule == "positive" and value <= 0:
+            raise ScenarioError(f"{where} must be > 0, got {value!r}")
+        if rule == "nonnegative" and value < 0:
+            raise ScenarioError(f"{where} must be ≥ 0 (a variance or intensity), got {value!r}")
+    if bad:
+        raise ScenarioError(f"{where} must be finite")
+    return value
+
+
+def _merge(schema, defaults, given, n, source, prefix=""):
+    out = {}
+    for key in given:
+        if key not in schema:
+            raise ScenarioError(f"{source}: unknown key {prefix + key!r} "
+                                f"(known: {', '.join(prefix + k for k in schema)})")
+    for key, rule in schema.items():
+        value = given.get(key, defaults.get(key))
+        if isinstance(rule, dict):
+            if not isinstance(value, dict):
+                raise ScenarioError(f"{source}: {prefix + key!r} must be a table [{key}]")
+            out[key] = _merge(rule, defaults.get(key, {}), value, n, source, f"{key}.")
+        else:
+            out[key] = _check_value(prefix + key, *rule, value, n, source)
+    return out
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file {str(path)!r} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML ({exc})") from exc
+
+
+def _model_dof(model: str, source: str) -> int:
+    from runtime.loader import LoadError, read_manifest, resolve_folder
+
+    try:
+        return int(read_manifest(resolve_folder(model))["n"])
+    except LoadError as exc:
+        raise ScenarioError(f"{source}: key 'model': {exc}") from exc
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A built-in scenario (``test-a``, ``test-b``) or a TOML file, validated for its model."""
+    defaults = _read_toml(SCENARIO_DIR / "test-a.toml")
+    defaults.setdefault("observer", "cd-ekf")
+    if name_or_path in BUILTIN:
+        path = SCENARIO_DIR / f"{name_or_path}.toml"
+    else:
+        path = Path(name_or_path)
+        if path.suffix != ".toml" and not path.exists():
+            raise ScenarioError(f"unknown scenario {name_or_path!r}; use {', '.join(BUILTIN)} "
+                                "or a .toml file")
+    given = _read_toml(path)
+    model = given.get("model", defaults["model"])
+    if not isinstance(model, str):
+        raise ScenarioError(f"{path}: key 'model' must be a string")
+    n = _model_dof(model, str(path))
+    data = _merge(SCHEMA, copy.deepcopy(defaults), given, n, str(path))
+    if data["duration"] < data["dt"]:
+        raise ScenarioError(f"{path}: key 'duration' must be at least one sample (dt)")
+    return Scenario(data=data, source=str(path))

@@ -1,0 +1,153 @@
+"""Closed-loop Monte Carlo through the generated ``closed_loop_sim_<law>`` (SPEC §5).
+
+A run is a few calls of the generated ``mapaccum`` (one per chunk of samples), never a Python
+call per sample. Noise is drawn by ``numpy.random.default_rng(seed)`` so a seed reproduces a
+run exactly; seed k of a campaign is ``base_seed + k``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from runtime.errors import ItogenError
+from runtime.loader import GeneratedModel, load
+from runtime.progress import Progress
+from runtime.scenario import Scenario
+
+LAWS = ("thesis", "lyapunov", "fixed", "workbook")
+#: |q| beyond this [rad] counts as diverged (SPEC §5).
+DIVERGED_Q = 10.0
+
+
+@dataclass
+class Run:
+    """One seed's time series: t (K), x, x_d, x_hat (2n × K), tau (n × K), Kp, Kd, status."""
+
+    t: np.ndarray
+    x: np.ndarray
+    x_d: np.ndarray
+    x_hat: np.ndarray
+    tau: np.ndarray
+    Kp: np.ndarray
+    Kd: np.ndarray
+    status: np.ndarray
+
+
+def _suffix(gen: GeneratedModel, law: str, observer: str) -> str:
+    for known_law, kind, suffix in gen.manifest["layouts"]["loops"]:
+        if known_law == law and (kind == observer or law == "workbook"):
+            return suffix
+    raise ItogenError(f"no generated loop for law {law!r} with observer {observer!r}")
+
+
+def initial_state(gen: GeneratedModel, scenario: Scenario, x_d0: np.ndarray) -> np.ndarray:
+    """Loop state at t = 0: x = x̂ = x_d(0), P(0), filter at rest, zero torque and gain."""
+    n, lay, ini = gen.n, gen.manifest["layouts"], scenario.data["initial"]
+    P0 = np.diag([ini["p_position"]] * n + [ini["p_velocity"]] * n)
+    wb = scenario.data["workbook"]
+    aux0 = np.array(gen.lowpass_init(x_d0[:n], scenario.data["dt"], wb["omega_c"],
+                                     wb["zeta_c"])).ravel()
+    parts = {"x": x_d0, "x_hat": x_d0, "P": P0.ravel(order="F"), "aux": aux0,
+             "tau_prev": np.zeros(n), "K_prev": np.zeros(2 * n * n)}
+    return np.concatenate([parts[name] for name, _ in lay["loop_state"]])
+
+
+def run_seed(gen: GeneratedModel, scenario: Scenario, law: str, seed: int, *,
+             observer: str | None = None, theta=None) -> Run:
+    """Simulate one seed over the scenario's horizon."""
+    n, lay = gen.n, gen.manifest["layouts"]
+    suffix = _suffix(gen, law, observer or scenario.data["observer"])
+    sim = getattr(gen, f"closed_loop_sim_{suffix}")
+    chunk, n_sub, K = lay["chunk"], lay["n_sub"], scenario.n_samples
+    n_chunks = -(-K // chunk)
+    t = np.arange(n_chunks * chunk) * scenario.data["dt"]
+    x_d, qddot_d = scenario.reference(t)
+    rng = np.random.default_rng(seed)
+    v = rng.standard_normal((n, t.size))
+    w = rng.standard_normal((n * n_sub, t.size))
+    ctrl = scenario.ctrl_vector(lay["ctrl"], n)
+    theta = gen.theta_nominal if theta is None else np.asarray(theta, float)
+    s = initial_state(gen, scenario, x_d[:, 0])
+    ys = []
+    for c in range(n_chunks):
+        cols = slice(c * chunk, (c + 1) * chunk)
+        s_all, y = sim(s, x_d[:, cols], qddot_d[:, cols], v[:, cols], w[:, cols], ctrl, theta)
+        s = np.array(s_all[:, -1]).ravel()
+        ys.append(np.array(y))
+    y = np.hstack(ys)[:, :K]
+    out, k = {}, 0
+    for name, size in lay["loop_output"]:
+        out[name] = y[k:k + size]
+        k += size
+    return Run(t=t[:K], x=out["x"], x_d=x_d[:, :K], x_hat=out["x_post"], tau=out["tau"],
+               Kp=out["Kp"], Kd=out["Kd"], status=out["status"][0])
+
+
+def _rms(a, mask=None):
+    a = a if mask is None else a[:, mask]
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.sqrt(np.mean(a**2, axis=1))
+
+
+def metrics(run: Run, n: int, saturated_bit: int) -> dict:
+    """Per-joint metrics of one run (SPEC §5)."""
+    e = run.x - run.x_d
+    obs = run.x_hat - run.x
+    after = run.t >= 1.0
+    finite = np.all(np.isfinite(run.x))
+    return {
+        "rms_position": _rms(e[:n]),
+        "rms_position_after_1s": _rms(e[:n], after),
+        "rms_velocity": _rms(e[n:]),
+        "rms_observer_position": _rms(obs[:n]),
+        "rms_observer_velocity": _rms(obs[n:]),
+        "max_abs_torque": np.max(np.abs(run.tau), axis=1),
+        "saturated_samples": int(np.count_nonzero(run.status.astype(np.int64) & saturated_bit)),
+        "diverged": bool(not finite or np.nanmax(np.abs(run.x[:n])) > DIVERGED_Q),
+    }
+
+
+def _finite_or_none(values):
+    return [float(v) if np.isfinite(v) else None for v in np.atleast_1d(values)]
+
+
+def simulate(scenario: Scenario, law: str, *, seeds: int = 5, base_seed: int = 0,
+             observer: str | None = None, model: str | None = None, progress: bool = True,
+             keep_runs: bool = False) -> dict:
+    """Run ``seeds`` seeds and summarise them (the ``itogen simulate --json`` schema)."""
+    if law not in LAWS:
+        raise ItogenError(f"unknown law {law!r}; use one of {', '.join(LAWS)}")
+    if seeds < 1:
+        raise ItogenError("--seeds must be at least 1")
+    gen = load(model or scenario.data["model"])
+    n = gen.n
+    bit = gen.manifest["layouts"]["status_bits"]["saturated"]
+    start = time.perf_counter()
+    bar = Progress(seeds, f"simulate {scenario.name} {law}", enabled=progress, min_seconds=1.0)
+    per_seed, runs = [], []
+    for k in range(seeds):
+        run = run_seed(gen, scenario, law, base_seed + k, observer=observer)
+        per_seed.append(metrics(run, n, bit))
+        if keep_runs:
+            runs.append(run)
+        bar.step(f"seed {base_seed + k}")
+    wall = time.perf_counter() - start
+    summary = {"scenario": scenario.name, "law": law, "seeds": seeds}
+    for key in ("rms_position", "rms_position_after_1s", "rms_velocity",
+                "rms_observer_position", "rms_observer_velocity"):
+        stack = np.array([m[key] for m in per_seed])
+        with np.errstate(invalid="ignore", over="ignore"):
+            summary[key] = {"mean": _finite_or_none(np.mean(stack, axis=0)),
+                            "std": _finite_or_none(np.std(stack, axis=0))}
+    summary["max_abs_torque"] = _finite_or_none(np.max([m["max_abs_torque"] for m in per_seed],
+                                                       axis=0))
+    summary["saturated_samples"] = int(sum(m["saturated_samples"] for m in per_seed))
+    summary["diverged"] = int(sum(m["diverged"] for m in per_seed))
+    summary["wall_time_s"] = wall
+    summary["samples_per_s"] = seeds * scenario.n_samples / wall
+    if keep_runs:
+        summary["_runs"] = runs
+    return summary

@@ -1,0 +1,179 @@
+"""State observers: continuous–discrete EKF, the thesis's Kalman–Bucy form, low-pass baseline.
+
+Every observer is split into ``correct`` (at the sample t_k, with the measurement z_k) and
+``propagate`` (from t_k to t_{k+1} with the torque τ_k held), so that the control step can use
+the corrected estimate at t_k. All Jacobians are exact (CasADi). A non-finite measurement is
+ignored (prediction only) and reported in the status flag (SPEC §3).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+#: Largest finite double; |z| below it is finite (NaN compares false), and CasADi does not
+#: simplify the comparison away as it would ``z - z == 0``.
+DBL_MAX = 1.7976931348623157e308
+
+
+def measurement_is_finite(z):
+    """1 when every entry of z is finite, else 0 (SX)."""
+    flag = 1
+    for k in range(z.shape[0]):
+        flag = ca.logic_and(flag, ca.fabs(z[k]) <= DBL_MAX)
+    return flag
+
+
+def rk4(f, y, h):
+    """One classical Runge–Kutta step of y' = f(y) over h."""
+    k1 = f(y)
+    k2 = f(y + h / 2 * k1)
+    k3 = f(y + h / 2 * k2)
+    k4 = f(y + h * k3)
+    return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def G_tilde(model, q, sigma_w, theta):
+    """G̃ = [0; σ_w M(q)⁻¹] (2n × n), the noise map of the state (eq. 3.3)."""
+    G = model.casadi_function("G")(q, sigma_w, theta)
+    return ca.vertcat(ca.SX.zeros(model.n, model.n), G)
+
+
+def measurement_matrix(n):
+    """H = [I_n 0]: the encoders measure positions only."""
+    return ca.horzcat(ca.SX.eye(n), ca.SX.zeros(n, n))
+
+
+def _riccati_rhs(model, x_hat, P, tau, sigma_w, theta):
+    """Ṗ = psi_jac P + P psi_jacᵀ + G̃ G̃ᵀ (eq. 3.6 without its measurement term)."""
+    A = model.casadi_function("psi_jac")(x_hat, tau, theta)
+    Gt = G_tilde(model, x_hat[: model.n], sigma_w, theta)
+    return A @ P + P @ A.T + Gt @ Gt.T
+
+
+def ekf_correct(model, z, x_hat, P, r_var):
+    """Discrete update with H = [I 0], Joseph form (SPEC §3); skipped for non-finite z.
+
+    .. math:: L = P H^T (H P H^T + R)^{-1},\\; P^+ = (I - LH) P (I - LH)^T + L R L^T
+
+    Returns ``(x_post, P_post, skipped)``.
+    """
+    n = model.n
+    H = measurement_matrix(n)
+    R = r_var * ca.SX.eye(n)
+    ok = measurement_is_finite(z)
+    z_safe = ca.if_else(ok, z, H @ x_hat)
+    S = H @ P @ H.T + R
+    L = ca.solve(S, H @ P).T                   # P Hᵀ S⁻¹ with S, P symmetric
+    I_LH = ca.SX.eye(2 * n) - L @ H
+    P_joseph = I_LH @ P @ I_LH.T + L @ R @ L.T
+    x_post = ca.if_else(ok, x_hat + L @ (z_safe - H @ x_hat), x_hat)
+    P_post = ca.if_else(ok, (P_joseph + P_joseph.T) / 2, P)
+    return x_post, P_post, 1 - ok
+
+
+def ekf_propagate(model, x_post, P_post, tau, dt, sigma_w, theta):
+    """Predict x̂ and P from t_k to t_{k+1} by one RK4 step, τ held (eqs. 3.4–3.6, 4.13)."""
+    n2 = 2 * model.n
+    psi = model.casadi_function("psi")
+
+    def rhs(y):
+        x, P = y[:n2], ca.reshape(y[n2:], n2, n2)
+        dP = _riccati_rhs(model, x, P, tau, sigma_w, theta)
+        return ca.vertcat(psi(x, tau, theta), ca.vec(dP))
+
+    y = rk4(rhs, ca.vertcat(x_post, ca.vec(P_post)), dt)
+    P = ca.reshape(y[n2:], n2, n2)
+    return y[:n2], (P + P.T) / 2
+
+
+def kalman_bucy_propagate(model, z, x_hat, P, tau, dt, sigma_w, r_var, theta):
+    """The thesis's continuous observer (eq. 4.14) over one sample by RK4, z held.
+
+    .. math:: \\dot{\\hat x} = \\psi + P H^T S_v^{-1}(z - H\\hat x),\\;
+              \\dot P = AP + PA^T + \\tilde G\\tilde G^T - P H^T S_v^{-1} H P,\\; S_v = R\\,dt
+
+    A non-finite z drops the measurement terms. Returns ``(x_next, P_next, skipped)``.
+    """
+    n, n2 = model.n, 2 * model.n
+    H = measurement_matrix(n)
+    ok = measurement_is_finite(z)
+    z_safe = ca.if_else(ok, z, H @ x_hat)
+    Sv_inv = ok / (r_var * dt) * ca.SX.eye(n)     # zero gain when the measurement is bad
+    psi = model.casadi_function("psi")
+
+    def rhs(y):
+        x, Pm = y[:n2], ca.reshape(y[n2:], n2, n2)
+        PHt = Pm @ H.T
+        dx = psi(x, tau, theta) + PHt @ Sv_inv @ (z_safe - H @ x)
+        dP = _riccati_rhs(model, x, Pm, tau, sigma_w, theta) - PHt @ Sv_inv @ PHt.T
+        return ca.vertcat(dx, ca.vec(dP))
+
+    y = rk4(rhs, ca.vertcat(x_hat, ca.vec(P)), dt)
+    P_next = ca.reshape(y[n2:], n2, n2)
+    return y[:n2], (P_next + P_next.T) / 2, 1 - ok
+
+
+def lowpass_coefficients(dt, omega_c, zeta_c):
+    """Tustin discretisation of ω_c² s / (s² + 2ζ_c ω_c s + ω_c²) (SPEC §3, workbook §4.4 (i)).
+
+    Returns normalised ``(b0, b1, b2, a1, a2)`` of y_k = b0 u_k + b1 u_{k−1} + b2 u_{k−2}
+    − a1 y_{k−1} − a2 y_{k−2}.
+    """
+    K = 2 / dt                                  # s = K (z − 1)/(z + 1)
+    w2 = omega_c**2
+    a0 = K**2 + 2 * zeta_c * omega_c * K + w2
+    return (w2 * K / a0, 0, -w2 * K / a0, (2 * w2 - 2 * K**2) / a0,
+            (K**2 - 2 * zeta_c * omega_c * K + w2) / a0)
+
+
+def lowpass_correct(model, z, x_prev, aux, dt, omega_c, zeta_c):
+    """Workbook estimate: raw position, low-pass-differentiated velocity (transposed DF-II).
+
+    ``aux = [s1; s2]`` (2n) is the filter state; a non-finite z repeats the last position.
+    Returns ``(x_post, aux_next, skipped)``.
+    """
+    n = model.n
+    ok = measurement_is_finite(z)
+    u = ca.if_else(ok, z, x_prev[:n])
+    b0, b1, b2, a1, a2 = lowpass_coefficients(dt, omega_c, zeta_c)
+    s1, s2 = aux[:n], aux[n:]
+    v = b0 * u + s1
+    s1_next = b1 * u - a1 * v + s2
+    s2_next = b2 * u - a2 * v
+    return ca.vertcat(u, v), ca.vertcat(s1_next, s2_next), 1 - ok
+
+
+def lowpass_initial_state(q0, dt, omega_c, zeta_c):
+    """Filter state at rest at position q0 (zero velocity output)."""
+    _, b1, b2, _, _ = lowpass_coefficients(dt, omega_c, zeta_c)
+    return ca.vertcat((b1 + b2) * q0, b2 * q0)
+
+
+def observer_functions(model) -> list[ca.Function]:
+    """The observer pieces as named Functions (θ last), for tests and users."""
+    n, n2 = model.n, 2 * model.n
+    z, x, P = ca.SX.sym("z", n), ca.SX.sym("x_hat", n2), ca.SX.sym("P", n2, n2)
+    tau, dt = ca.SX.sym("tau", n), ca.SX.sym("dt")
+    sigma_w, r_var = ca.SX.sym("sigma_w"), ca.SX.sym("r_var")
+    aux, omega_c, zeta_c = ca.SX.sym("aux", n2), ca.SX.sym("omega_c"), ca.SX.sym("zeta_c")
+    q0 = ca.SX.sym("q0", n)
+    theta = ca.SX.sym("theta", len(model.param_names))
+    correct = ekf_correct(model, z, x, P, r_var)
+    predict = ekf_propagate(model, x, P, tau, dt, sigma_w, theta)
+    bucy = kalman_bucy_propagate(model, z, x, P, tau, dt, sigma_w, r_var, theta)
+    low = lowpass_correct(model, z, x, aux, dt, omega_c, zeta_c)
+    return [
+        ca.Function("ekf_correct", [z, x, P, r_var], list(correct),
+                    ["z", "x_hat", "P", "r_var"], ["x_post", "P_post", "skipped"]),
+        ca.Function("ekf_propagate", [x, P, tau, dt, sigma_w, theta], list(predict),
+                    ["x_post", "P_post", "tau", "dt", "sigma_w", "theta"], ["x_next", "P_next"]),
+        ca.Function("kalman_bucy_propagate", [z, x, P, tau, dt, sigma_w, r_var, theta],
+                    list(bucy), ["z", "x_hat", "P", "tau", "dt", "sigma_w", "r_var", "theta"],
+                    ["x_next", "P_next", "skipped"]),
+        ca.Function("lowpass_correct", [z, x, aux, dt, omega_c, zeta_c], list(low),
+                    ["z", "x_prev", "aux", "dt", "omega_c", "zeta_c"],
+                    ["x_post", "aux_next", "skipped"]),
+        ca.Function("lowpass_init", [q0, dt, omega_c, zeta_c],
+                    [lowpass_initial_state(q0, dt, omega_c, zeta_c)],
+                    ["q0", "dt", "omega_c", "zeta_c"], ["aux"]),
+    ]
