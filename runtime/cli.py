@@ -61,6 +61,30 @@ def build_parser() -> argparse.ArgumentParser:
                                    "finite differences, generated-code equivalence).")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
 
+    p = sub.add_parser(
+        "simulate", help="closed-loop Monte Carlo through the generated control loop",
+        description="Simulate a scenario (plant, EKF, gain law, computed torque) over seeds "
+                    "0..N-1 and print per-joint RMS errors.")
+    p.add_argument("--scenario", required=True, metavar="test-a|test-b|FILE.toml")
+    p.add_argument("--law", default="lyapunov", choices=("thesis", "lyapunov", "fixed",
+                                                         "workbook"))
+    p.add_argument("--observer", choices=("cd-ekf", "kalman-bucy"),
+                   help="override the scenario's observer (workbook uses its low-pass filter)")
+    p.add_argument("--seeds", type=int, default=5, metavar="N", help="(default: 5)")
+    p.add_argument("--out", metavar="DIR", help="also write figures and summary.json to DIR")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+    p = sub.add_parser(
+        "c-example", help="write a self-contained C program running a generated control step",
+        description="Write DIR with the generated sources of one law, a hand-written C loop, "
+                    "a Makefile (-std=c99 -Wall -Wextra -Werror -O2), the inputs of a simulated "
+                    "run and the outputs Python computed for them.")
+    p.add_argument("--law", default="lyapunov", choices=("thesis", "lyapunov", "fixed",
+                                                         "workbook"))
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--scenario", default="test-a", metavar="test-a|test-b|FILE.toml")
+    p.add_argument("--samples", type=int, default=2000, metavar="N", help="(default: 2000)")
+
     p = sub.add_parser("reproduce", help="run the experiments and write report.md",
                        description="Run everything implemented and write OUT/report.md.")
     p.add_argument("--out", metavar="DIR", default="results", help="(default: ./results)")
@@ -123,6 +147,55 @@ def cmd_check(args) -> int:
     return 0 if all(c.passed for c in checks) else 1
 
 
+def cmd_simulate(args) -> int:
+    from runtime.scenario import load_scenario
+    from runtime.simulate import simulate
+
+    scenario = load_scenario(args.scenario)
+    summary = simulate(scenario, args.law, seeds=args.seeds, observer=args.observer,
+                       keep_runs=bool(args.out))
+    runs = summary.pop("_runs", None)
+    if args.out:
+        from runtime.plots import plot_run
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        for path in plot_run(runs[0], out, f"{scenario.name}_{args.law}"):
+            print(f"wrote {path}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_summary(summary))
+    return 0
+
+
+def format_summary(s: dict) -> str:
+    """A few lines of the simulation summary for a terminal."""
+    def pair(key):
+        mean, std = s[key]["mean"], s[key]["std"]
+        return ", ".join("diverged" if m is None else f"{m:.3e} ± {d:.1e}"
+                         for m, d in zip(mean, std))
+
+    return "\n".join([
+        f"{s['scenario']} / {s['law']}: {s['seeds']} seeds, {s['diverged']} diverged, "
+        f"{s['saturated_samples']} saturated samples",
+        f"  RMS position error [rad]:      {pair('rms_position')}",
+        f"  RMS position error, t ≥ 1 s:   {pair('rms_position_after_1s')}",
+        f"  RMS velocity error [rad/s]:    {pair('rms_velocity')}",
+        f"  RMS observer position [rad]:   {pair('rms_observer_position')}",
+        f"  {s['samples_per_s']:.3g} samples/s, {s['wall_time_s']:.2f} s",
+    ])
+
+
+def cmd_c_example(args) -> int:
+    from runtime.c_example import write_c_example
+
+    out = write_c_example(args.out, law=args.law, scenario=args.scenario, samples=args.samples)
+    print(f"wrote {out}; build and run with `make -C {out} run`")
+    return 0
+
+
 def cmd_reproduce(args) -> int:
     from runtime.reproduce import reproduce
 
@@ -132,7 +205,7 @@ def cmd_reproduce(args) -> int:
 
 
 COMMANDS = {"derive": cmd_derive, "generate": cmd_generate, "check": cmd_check,
-            "reproduce": cmd_reproduce}
+            "simulate": cmd_simulate, "c-example": cmd_c_example, "reproduce": cmd_reproduce}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,6 +13,7 @@ import numpy as np
 
 from runtime.progress import Progress
 from runtime.report import Report, check_table
+from runtime.report_control import section_control
 
 Step = Callable[[Report, dict], None]
 
@@ -75,6 +76,7 @@ def steps() -> list[tuple[str, Step]]:
         ("derive", section_equations),
         ("checks", section_checks),
         ("m11 finding", section_m11_finding),
+        ("chapter 4 control", section_control),
     ]
 
 

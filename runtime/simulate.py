@@ -24,7 +24,8 @@ DIVERGED_Q = 10.0
 
 @dataclass
 class Run:
-    """One seed's time series: t (K), x, x_d, x_hat (2n × K), tau (n × K), Kp, Kd, status."""
+    """One seed's time series: t (K), x, x_d, x_hat (2n × K), z, qddot_d, tau (n × K),
+    Kp, Kd (n² × K, column-major), status (K)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -34,6 +35,8 @@ class Run:
     Kp: np.ndarray
     Kd: np.ndarray
     status: np.ndarray
+    z: np.ndarray
+    qddot_d: np.ndarray
 
 
 def _suffix(gen: GeneratedModel, law: str, observer: str) -> str:
@@ -82,8 +85,11 @@ def run_seed(gen: GeneratedModel, scenario: Scenario, law: str, seed: int, *,
     for name, size in lay["loop_output"]:
         out[name] = y[k:k + size]
         k += size
+    # The measurements the loop saw, as the generated code forms them (z = q + σ_v v).
+    z = out["x"][:n] + np.sqrt(scenario.data["r_var"]) * v[:, :K]
     return Run(t=t[:K], x=out["x"], x_d=x_d[:, :K], x_hat=out["x_post"], tau=out["tau"],
-               Kp=out["Kp"], Kd=out["Kd"], status=out["status"][0])
+               Kp=out["Kp"], Kd=out["Kd"], status=out["status"][0], z=z,
+               qddot_d=qddot_d[:, :K])
 
 
 def _rms(a, mask=None):

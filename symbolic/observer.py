@@ -86,8 +86,14 @@ def ekf_propagate(model, x_post, P_post, tau, dt, sigma_w, theta):
     return y[:n2], (P + P.T) / 2
 
 
-def kalman_bucy_propagate(model, z, x_hat, P, tau, dt, sigma_w, r_var, theta):
-    """The thesis's continuous observer (eq. 4.14) over one sample by RK4, z held.
+#: RK4 substeps of the Kalman–Bucy observer per sample. Its correction rate P/S_v reaches
+#: P(0)/(R dt) = 1e4 /s under Test A, so one RK4 step of 1 ms (stable below 2.8/h) diverges.
+KB_SUBSTEPS = 10
+
+
+def kalman_bucy_propagate(model, z, x_hat, P, tau, dt, sigma_w, r_var, theta,
+                          n_steps=KB_SUBSTEPS):
+    """The thesis's continuous observer (eq. 4.14) over one sample by RK4 substeps, z held.
 
     .. math:: \\dot{\\hat x} = \\psi + P H^T S_v^{-1}(z - H\\hat x),\\;
               \\dot P = AP + PA^T + \\tilde G\\tilde G^T - P H^T S_v^{-1} H P,\\; S_v = R\\,dt
@@ -108,7 +114,9 @@ def kalman_bucy_propagate(model, z, x_hat, P, tau, dt, sigma_w, r_var, theta):
         dP = _riccati_rhs(model, x, Pm, tau, sigma_w, theta) - PHt @ Sv_inv @ PHt.T
         return ca.vertcat(dx, ca.vec(dP))
 
-    y = rk4(rhs, ca.vertcat(x_hat, ca.vec(P)), dt)
+    y = ca.vertcat(x_hat, ca.vec(P))
+    for _ in range(n_steps):
+        y = rk4(rhs, y, dt / n_steps)
     P_next = ca.reshape(y[n2:], n2, n2)
     return y[:n2], (P_next + P_next.T) / 2, 1 - ok
 

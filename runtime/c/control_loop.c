@@ -1,0 +1,158 @@
+/*
+ * itogen example: run a generated control_step_<law> in a real-time-style loop.
+ *
+ * Hand-written (not generated). law.h, written by `itogen c-example`, includes the generated
+ * header and names the function: CONTROL_STEP, CONTROL_STEP_work, N (joints).
+ *
+ * usage: control_loop params.txt inputs.txt outputs.txt [period_us]
+ *   params.txt   lines "key count v1 ... v_count" for ctrl, theta, x_hat, P, aux, tau_prev,
+ *                K_prev (the initial observer state, column-major)
+ *   inputs.txt   one sample per line: z (N), x_d (2N), qddot_d (N)
+ *   outputs.txt  one sample per line: x_hat at t_k (2N), tau (N), Kp (N*N), Kd (N*N), status
+ *   period_us    if given and > 0, wait for each period on CLOCK_MONOTONIC (a 1 kHz servo
+ *                loop is 1000); otherwise run as fast as possible.
+ * Statistics of the step time go to stderr. Nothing is allocated on the heap.
+ */
+#define _POSIX_C_SOURCE 200112L
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "law.h"
+
+#define N2 (2 * N)
+#define MAX_CTRL 256
+#define MAX_THETA 256
+#define MAX_IW 4096
+#define MAX_W 65536
+#define MAX_ARG 32
+
+static casadi_real ctrl[MAX_CTRL], theta[MAX_THETA];
+static casadi_real x_hat[N2], P[N2 * N2], aux[N2], tau_prev[N], K_prev[N * N2];
+static casadi_real z[N], x_d[N2], qddot_d[N];
+static casadi_real x_post[N2], x_next[N2], P_next[N2 * N2], aux_next[N2], tau[N];
+static casadi_real Kp[N * N], Kd[N * N], status;
+static casadi_int iw[MAX_IW];
+static casadi_real w[MAX_W];
+
+static int read_vector(FILE *f, const char *key, casadi_real *dst, long count, long capacity) {
+  char name[64];
+  long k, got;
+  rewind(f);
+  while (fscanf(f, "%63s %ld", name, &got) == 2) {
+    int match = strcmp(name, key) == 0;
+    if (match && (got != count || got > capacity)) {
+      fprintf(stderr, "control_loop: params: %s has %ld values, expected %ld\n", key, got, count);
+      return -1;
+    }
+    for (k = 0; k < got; ++k) {
+      double v;
+      if (fscanf(f, "%lf", &v) != 1) {
+        fprintf(stderr, "control_loop: params: short line for %s\n", name);
+        return -1;
+      }
+      if (match) dst[k] = v;
+    }
+    if (match) return 0;
+  }
+  fprintf(stderr, "control_loop: params: no line for %s\n", key);
+  return -1;
+}
+
+static double now_ns(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return 1e9 * (double)ts.tv_sec + (double)ts.tv_nsec;
+}
+
+static int read_sample(FILE *f) {
+  int k;
+  for (k = 0; k < N; ++k) if (fscanf(f, "%lf", &z[k]) != 1) return 0;
+  for (k = 0; k < N2; ++k) if (fscanf(f, "%lf", &x_d[k]) != 1) return 0;
+  for (k = 0; k < N; ++k) if (fscanf(f, "%lf", &qddot_d[k]) != 1) return 0;
+  return 1;
+}
+
+static void write_row(FILE *f) {
+  int k;
+  for (k = 0; k < N2; ++k) fprintf(f, "%.17g ", x_post[k]);
+  for (k = 0; k < N; ++k) fprintf(f, "%.17g ", tau[k]);
+  for (k = 0; k < N * N; ++k) fprintf(f, "%.17g ", Kp[k]);
+  for (k = 0; k < N * N; ++k) fprintf(f, "%.17g ", Kd[k]);
+  fprintf(f, "%.17g\n", status);
+}
+
+int main(int argc, char **argv) {
+  FILE *fp, *fin, *fout;
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  const casadi_real *arg[MAX_ARG];
+  casadi_real *res[MAX_ARG];
+  long period_us = argc > 4 ? atol(argv[4]) : 0, samples = 0;
+  double t_min = 1e300, t_max = 0, t_sum = 0, late = 0;
+  struct timespec next;
+
+  if (argc < 4) {
+    fprintf(stderr, "usage: %s params.txt inputs.txt outputs.txt [period_us]\n", argv[0]);
+    return 2;
+  }
+  CONTROL_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  if (sz_arg > MAX_ARG || sz_res > MAX_ARG || sz_iw > MAX_IW || sz_w > MAX_W) {
+    fprintf(stderr, "control_loop: work arrays larger than the static buffers\n");
+    return 2;
+  }
+  if (!(fp = fopen(argv[1], "r"))) { perror(argv[1]); return 2; }
+  if (read_vector(fp, "ctrl", ctrl, CONTROL_N_CTRL, MAX_CTRL) ||
+      read_vector(fp, "theta", theta, CONTROL_N_THETA, MAX_THETA) ||
+      read_vector(fp, "x_hat", x_hat, N2, N2) || read_vector(fp, "P", P, N2 * N2, N2 * N2) ||
+      read_vector(fp, "aux", aux, N2, N2) || read_vector(fp, "tau_prev", tau_prev, N, N) ||
+      read_vector(fp, "K_prev", K_prev, N * N2, N * N2)) {
+    fclose(fp);
+    return 2;
+  }
+  fclose(fp);
+  if (!(fin = fopen(argv[2], "r"))) { perror(argv[2]); return 2; }
+  if (!(fout = fopen(argv[3], "w"))) { perror(argv[3]); fclose(fin); return 2; }
+
+  /* Inputs and outputs in the order of the generated signature. */
+  arg[0] = z; arg[1] = x_hat; arg[2] = P; arg[3] = aux; arg[4] = x_d; arg[5] = qddot_d;
+  arg[6] = tau_prev; arg[7] = K_prev; arg[8] = ctrl; arg[9] = theta;
+  res[0] = x_post; res[1] = x_next; res[2] = P_next; res[3] = aux_next; res[4] = tau;
+  res[5] = Kp; res[6] = Kd; res[7] = &status;
+
+  clock_gettime(CLOCK_MONOTONIC, &next);
+  while (read_sample(fin)) {
+    double t0, dt_ns;
+    int k;
+    if (period_us > 0) {
+      next.tv_nsec += period_us * 1000L;
+      while (next.tv_nsec >= 1000000000L) { next.tv_nsec -= 1000000000L; next.tv_sec++; }
+      clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
+    }
+    t0 = now_ns();
+    if (CONTROL_STEP(arg, res, iw, w, 0)) {
+      fprintf(stderr, "control_loop: step %ld failed\n", samples);
+      fclose(fin); fclose(fout);
+      return 1;
+    }
+    dt_ns = now_ns() - t0;
+    t_sum += dt_ns;
+    if (dt_ns < t_min) t_min = dt_ns;
+    if (dt_ns > t_max) t_max = dt_ns;
+    if (period_us > 0 && dt_ns > 1e3 * (double)period_us) late += 1;
+    /* The observer state for t_{k+1}, the torque and the gain feed the next step. */
+    memcpy(x_hat, x_next, sizeof x_hat);
+    memcpy(P, P_next, sizeof P);
+    memcpy(aux, aux_next, sizeof aux);
+    memcpy(tau_prev, tau, sizeof tau_prev);
+    for (k = 0; k < N * N; ++k) { K_prev[k] = Kp[k]; K_prev[N * N + k] = Kd[k]; }
+    write_row(fout);
+    samples++;
+  }
+  fclose(fin);
+  fclose(fout);
+  if (samples > 0)
+    fprintf(stderr, "control_loop: %ld steps, step time min %.0f ns, mean %.0f ns, max %.0f ns"
+                    ", %.0f overruns\n", samples, t_min, t_sum / (double)samples, t_max, late);
+  return 0;
+}
