@@ -37,10 +37,17 @@ class Check:
 
 
 def rel_error(a, b) -> float:
-    """max |a − b| / max |b| over all entries (the scale of the reference)."""
+    """max |a − b| / max |b| over the finite entries; inf if a and b differ in which entries
+    are not finite (NaN or ±inf must match exactly)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
-    scale = max(float(np.abs(b).max()), np.finfo(float).tiny)
-    return float(np.abs(a - b).max() / scale)
+    finite = np.isfinite(b)
+    if a.shape != b.shape or not np.array_equal(np.isfinite(a), finite) or not np.array_equal(
+            a[~finite], b[~finite], equal_nan=True):
+        return math.inf
+    if not finite.any():
+        return 0.0
+    scale = max(float(np.abs(b[finite]).max()), np.finfo(float).tiny)
+    return float(np.abs(a[finite] - b[finite]).max() / scale)
 
 
 def _states(model, count=N_STATES, seed=SEED):
@@ -204,7 +211,9 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
         generated = load(name, require_compiled=False)
         rng = np.random.default_rng(SEED + 2)
         worst_c = worst_file = 0.0
-        for fname in generated.function_names:
+        compiled = [f for f in generated.function_names
+                    if generated.manifest["functions"][f].get("compiled", True)]
+        for fname in compiled:
             vm = references[fname]
             saved = load_serialized(generated.folder, fname, generated.manifest)
             for _ in range(1 if vm.name().startswith("closed_loop") else 8):
@@ -218,7 +227,7 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
         return Check(f"generated_equals_vm[{name}]", generated.compiled and worst <= 1e-12,
                      worst, 1e-12,
                      f"{kind} vs in-memory Function: {worst_c:.1e}; .casadi files: "
-                     f"{worst_file:.1e}; {len(generated.function_names)} functions")
+                     f"{worst_file:.1e}; {len(compiled)} functions")
 
     run.__name__ = f"generated_equals_vm[{name}]"
     return run

@@ -155,12 +155,16 @@ class GeneratedModel:
 
 
 def load_serialized(folder: Path, name: str, manifest: dict) -> ca.Function:
-    """A Function from its ``.casadi`` file; a ``mapaccum`` one is rebuilt from its step."""
+    """A Function from its ``.casadi`` file; a ``mapaccum`` or ``map`` of a per-sample Function
+    is rebuilt from that Function as the manifest says."""
     fallback = manifest["functions"][name].get("fallback")
     if fallback is None:
         return ca.Function.load(str(folder / f"{name}.casadi"))
-    step = ca.Function.load(str(folder / f"{fallback['mapaccum']}.casadi"))
-    return step.mapaccum(name, int(fallback["n"]))
+    base = ca.Function.load(str(folder / f"{fallback['base']}.casadi"))
+    if fallback["kind"] == "mapaccum":
+        return base.mapaccum(name, int(fallback["n"]))
+    return base.map(name, "serial", int(fallback["n"]), fallback["reduce_in"],
+                    fallback["reduce_out"])
 
 
 def _require_compiled() -> bool:
@@ -181,7 +185,9 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
     """
     folder = resolve_folder(name_or_dir)
     manifest = read_manifest(folder)
-    names = sorted(manifest["functions"])
+    names = sorted(k for k, v in manifest["functions"].items() if v.get("compiled", True))
+    solvers = {k: load_serialized(folder, k, manifest)
+               for k, v in manifest["functions"].items() if not v.get("compiled", True)}
     require = _require_compiled() if require_compiled is None else require_compiled
     try:
         library = compile_library(folder, manifest)
@@ -195,4 +201,4 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
                           FallbackWarning, stacklevel=2)
         library = None
         functions = {name: load_serialized(folder, name, manifest) for name in names}
-    return GeneratedModel(folder, manifest, functions, library)
+    return GeneratedModel(folder, manifest, {**functions, **solvers}, library)

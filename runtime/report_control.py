@@ -70,8 +70,9 @@ joints run away. The `lyapunov` variant (SPEC §4.2) replaces psi_jac by the Lya
 of the nominal error dynamics and is stable at the same gain energy; the `fixed` computed-torque
 gains with the same energy track best, because the rank-one Lyapunov gain acts mostly along the
 (noisier) velocity error and lets the position error wander. The Kalman–Bucy observer (4.14)
-is integrated with 10 RK4 substeps per sample: its correction rate P/(R·dt) starts at
-1e-6/(1e-7·1e-3) = 1e4 /s under Test A, beyond the stability of one 1 ms RK4 step.
+is integrated with 10 RK4 substeps per sample: its Riccati term contracts P at the rate
+2P/(R·dt) = 2·1e-6/(1e-7·1e-3) = 2e4 /s at the start of Test A, and RK4 is only stable for
+rate·h < 2.78 (with 5 substeps the observer diverges).
 
 {figure_lines}
 """)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import filecmp
 import hashlib
 import json
+import os
 import re
 import tempfile
 from dataclasses import dataclass
@@ -29,12 +30,24 @@ OWNED_SUFFIXES = (".c", ".h", ".casadi", ".json")
 
 @dataclass(frozen=True)
 class Entry:
-    """A generated Function; a ``mapaccum`` one is serialized as its step (10× smaller), and
-    the loader rebuilds it from that step when it falls back to the CasADi VM."""
+    """A generated Function. A ``mapaccum`` or ``map`` of a per-sample Function is serialized
+    as that Function only (10× smaller); ``fallback`` tells the loader how to rebuild it when it
+    runs the CasADi VM: ``{"kind": "mapaccum"|"map", "base", "n", "reduce_in", "reduce_out"}``."""
 
     fn: ca.Function
-    step: ca.Function | None = None
-    chunk: int | None = None
+    base: ca.Function | None = None
+    fallback: dict | None = None
+    #: False for solvers (IPOPT): serialized only, no C.
+    compiled: bool = True
+
+
+def mapaccum_entry(base: ca.Function, fn: ca.Function, n: int) -> Entry:
+    return Entry(fn, base, {"kind": "mapaccum", "base": base.name(), "n": n})
+
+
+def map_entry(base: ca.Function, fn: ca.Function, n: int, reduce_in, reduce_out) -> Entry:
+    return Entry(fn, base, {"kind": "map", "base": base.name(), "n": n,
+                            "reduce_in": list(reduce_in), "reduce_out": list(reduce_out)})
 
 
 def function_groups(model: RobotModel) -> dict[str, list[Entry]]:
@@ -54,9 +67,35 @@ def function_groups(model: RobotModel) -> dict[str, list[Entry]]:
         sim = closed_loop.closed_loop_sim_function(law, model, observer_kind=kind)
         groups[f"control_{control.function_suffix(law, kind)}"] = [
             Entry(control.control_step_function(law, model, observer_kind=kind)),
-            Entry(sim, step=step, chunk=closed_loop.CHUNK),
+            mapaccum_entry(step, sim, closed_loop.CHUNK),
         ]
+    groups["estimation"] = _estimation_entries(model)
+    groups["solvers"] = [Entry(fn, compiled=False) for fn in _solvers(model.n)]
     return groups
+
+
+def _solvers(n: int) -> list[ca.Function]:
+    """IPOPT problems the runtime solves: gain problem (3.26) and the slave's MLE (6.28)."""
+    from symbolic import gain_law, likelihood
+
+    return [gain_law.gain_nlp(n), gain_law.gain_nlp(n, convex=True),
+            likelihood.mle_nlp(n, estimate_sigma=False), likelihood.mle_nlp(n, estimate_sigma=True)]
+
+
+def _estimation_entries(model) -> list[Entry]:
+    from symbolic import master_slave as ms
+
+    step = ms.slave_step_function(model)
+    entries = [Entry(ms.master_torque_function(model)), Entry(ms.regression_function(model)),
+               Entry(ms.error_model_function(model)),
+               mapaccum_entry(step, ms.slave_sim_function(model), ms.CHUNK)]
+    for linearized in (False, True):
+        ne = ms.normal_equations_function(model, linearized=linearized)
+        entries += [Entry(ne), map_entry(ne, ms.accumulate(ne), ms.CHUNK, [7, 8], [0, 1, 2])]
+    res = ms.residual_function(model)
+    res_map = res.map("whitened_residual_map", "serial", ms.CHUNK, [7, 8, 9], [])
+    entries += [Entry(res), map_entry(res, res_map, ms.CHUNK, [7, 8, 9], [])]
+    return entries
 
 
 def all_functions(model: RobotModel) -> dict[str, ca.Function]:
@@ -94,15 +133,15 @@ def layouts(model: RobotModel) -> dict:
     }
 
 
-def _signature(fn: ca.Function) -> dict:
+def _signature(fn: ca.Function, compiled: bool) -> dict:
     def ports(count, name, sparsity):
         return [{"name": name(i), "shape": list(sparsity(i).shape)} for i in range(count)]
 
-    return {
-        "inputs": ports(fn.n_in(), fn.name_in, fn.sparsity_in),
-        "outputs": ports(fn.n_out(), fn.name_out, fn.sparsity_out),
-        "n_instructions": int(fn.n_instructions()),
-    }
+    sig = {"inputs": ports(fn.n_in(), fn.name_in, fn.sparsity_in),
+           "outputs": ports(fn.n_out(), fn.name_out, fn.sparsity_out)}
+    if compiled:
+        sig["n_instructions"] = int(fn.n_instructions())
+    return sig
 
 
 def _sha256(path: Path) -> str:
@@ -110,25 +149,40 @@ def _sha256(path: Path) -> str:
 
 
 def generate_model(model: RobotModel, out_root: str | Path) -> Path:
-    """Generate ``out_root/<model.name>/`` and return that folder."""
+    """Generate ``out_root/<model.name>/`` and return that folder.
+
+    Files are written to a temporary folder first, so a failure leaves the old ones intact.
+    """
     out = Path(out_root) / model.name
     out.mkdir(parents=True, exist_ok=True)
-    for old in out.iterdir():
-        if old.is_file() and old.suffix in OWNED_SUFFIXES:
-            old.unlink()
+    with tempfile.TemporaryDirectory(prefix=".itogen-", dir=out.parent) as tmp:
+        fresh = _write_folder(model, Path(tmp))
+        for old in out.iterdir():
+            if old.is_file() and old.suffix in OWNED_SUFFIXES:
+                old.unlink()
+        for new in fresh.iterdir():
+            os.replace(new, out / new.name)
+    return out
+
+
+def _write_folder(model: RobotModel, out: Path) -> Path:
     functions = {}
-    for group, entries in function_groups(model).items():
+    groups = function_groups(model)
+    for group, entries in groups.items():
         cg = ca.CodeGenerator(f"{group}.c", {"with_header": True})
         for entry in entries:
             fn = entry.fn
-            cg.add(fn)
-            info = {"group": group, **_signature(fn)}
-            if entry.step is None:
+            info = {"group": group, "compiled": entry.compiled, **_signature(fn, entry.compiled)}
+            if entry.compiled:
+                cg.add(fn)
+            if entry.base is None:
                 fn.save(str(out / f"{fn.name()}.casadi"))
             else:
-                entry.step.save(str(out / f"{entry.step.name()}.casadi"))
-                info["fallback"] = {"mapaccum": entry.step.name(), "n": entry.chunk}
+                entry.base.save(str(out / f"{entry.base.name()}.casadi"))
+                info["fallback"] = entry.fallback
             functions[fn.name()] = info
+        if not any(entry.compiled for entry in entries):
+            continue
         cg.generate(str(out) + "/")
         for suffix in (".c", ".h"):
             path = out / f"{group}{suffix}"
@@ -147,7 +201,7 @@ def generate_model(model: RobotModel, out_root: str | Path) -> Path:
         "theta_halfwidth": model.param_halfwidth.tolist(),
         "q_lower": model.q_lower.tolist(),
         "q_upper": model.q_upper.tolist(),
-        "groups": sorted(function_groups(model)),
+        "groups": sorted(groups),
         "layouts": layouts(model),
         "functions": functions,
         "files": files,

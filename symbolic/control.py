@@ -164,6 +164,7 @@ def ctc_function(model) -> ca.Function:
                        ["x_hat", "x_d", "qddot_d", "Kp", "Kd", "theta"], ["tau"])
 
 
-#: The (law, observer) pairs generated for every model.
+#: The (law, observer) pairs generated for every model. The Kalman–Bucy observer unrolls its
+#: RK4 substeps (5 MB of C per law for the planar arm), so only the lyapunov law gets it.
 GENERATED_LOOPS = (("thesis", "cd-ekf"), ("lyapunov", "cd-ekf"), ("fixed", "cd-ekf"),
-                   ("workbook", "cd-ekf"), ("thesis", "kalman-bucy"), ("lyapunov", "kalman-bucy"))
+                   ("workbook", "cd-ekf"), ("lyapunov", "kalman-bucy"))

@@ -86,8 +86,9 @@ def ekf_propagate(model, x_post, P_post, tau, dt, sigma_w, theta):
     return y[:n2], (P + P.T) / 2
 
 
-#: RK4 substeps of the Kalman–Bucy observer per sample. Its correction rate P/S_v reaches
-#: P(0)/(R dt) = 1e4 /s under Test A, so one RK4 step of 1 ms (stable below 2.8/h) diverges.
+#: RK4 substeps of the Kalman–Bucy observer per sample. The Riccati term −P Hᵀ S_v⁻¹ H P
+#: contracts P at rate 2P/S_v = 2·P(0)/(R dt) = 2e4 /s under Test A; RK4 is stable for
+#: rate·h < 2.78, so h = 0.1 ms (10 substeps; 5 diverge, checked) — one 1 ms step diverges.
 KB_SUBSTEPS = 10
 
 

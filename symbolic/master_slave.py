@@ -1,0 +1,216 @@
+"""Master–slave teleoperation with a random environment force (thesis Ch. 6, SPEC §7).
+
+The slave's exact discrete model (6.9), driven by the master's inverse-dynamics torque and a
+PD error torque, and the per-sample regression terms of its likelihood (6.26–6.27). The
+regression is generated in whitened form — Y⁻¹ξ and Y⁻¹X, which need no matrix inverse since
+Y ∝ M(q_s)⁻¹ — so the normal equations over N samples accumulate in compiled code.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+#: Samples per generated ``slave_sim`` call and per normal-equation accumulation.
+CHUNK = 10000
+
+
+def _symbols(model):
+    n = model.n
+    return {
+        "qs0": ca.SX.sym("qs0", n), "qs1": ca.SX.sym("qs1", n), "qs2": ca.SX.sym("qs2", n),
+        "qm0": ca.SX.sym("qm0", n), "qm1": ca.SX.sym("qm1", n), "qm2": ca.SX.sym("qm2", n),
+        "tau2": ca.SX.sym("tau_mo2", n), "W2": ca.SX.sym("W2", n),
+        "Kp": ca.SX.sym("Kp", n, n), "Kd": ca.SX.sym("Kd", n, n),
+        "dt": ca.SX.sym("dt"), "sigma_e": ca.SX.sym("sigma_e"),
+        "theta": ca.SX.sym("theta", len(model.param_names)),
+    }
+
+
+def master_torque(model, qm0, qm1, qm2, dt, theta):
+    """τ_mo[n+2] for which q_s ≡ q_m solves the noise-free slave model (6.9).
+
+    .. math:: \\tau_{mo}[n+2] = M(q_m[n]) \\frac{q_m[n+2] - 2q_m[n+1] + q_m[n]}{\\Delta^2}
+              + N(q_m[n], (q_m[n+1] - q_m[n])/\\Delta)
+
+    This is the master's inverse dynamics (6.1) discretised exactly as the slave's (6.9); the
+    thesis's (6.3) uses shifted indices, which would leave an O(Δ) forcing in δq.
+    """
+    M = model.casadi_function("M")(qm0, theta)
+    N = model.casadi_function("N")(qm0, (qm1 - qm0) / dt, theta)
+    return M @ (qm2 - 2 * qm1 + qm0) / dt**2 + N
+
+
+def slave_update(model, s):
+    """q_s[n+2] by eq. (6.9), with one linear solve by M_s(q_s[n]) and no inverse.
+
+    .. math:: q_s[n+2] = 2q_s[n+1] - q_s[n] + \\Delta^2\\psi_1 - \\Delta^2 L (K_p\\delta q[n]
+              + K_d(\\delta q[n+1]-\\delta q[n])/\\Delta)
+              + \\psi_2(\\sigma_E\\Delta^{3/2} W[n+2] + \\Delta^2\\tau_{mo}[n+2])
+    """
+    dt, theta = s["dt"], s["theta"]
+    dq0, dq1 = s["qs0"] - s["qm0"], s["qs1"] - s["qm1"]
+    Ms = model.casadi_function("M")(s["qs0"], theta)
+    Mm = model.casadi_function("M")(s["qm0"], theta)
+    Ns = model.casadi_function("N")(s["qs0"], (s["qs1"] - s["qs0"]) / dt, theta)
+    e = s["Kp"] @ dq0 + s["Kd"] @ (dq1 - dq0) / dt                 # −e of (6.4), δq = q_s − q_m
+    force = (-dt**2 * Ns - dt**2 * Mm @ e + s["sigma_e"] * dt**1.5 * s["W2"]
+             + dt**2 * s["tau2"])
+    return 2 * s["qs1"] - s["qs0"] + ca.solve(Ms, force)            # Eq. (6.9)
+
+
+def slave_step_function(model) -> ca.Function:
+    """``slave_step(q, qm0, qm1, tau_mo2, W2, Kp, Kd, dt, sigma_e, theta) -> q_next`` with the
+    state q = [q_s[n]; q_s[n+1]] and q_next = [q_s[n+1]; q_s[n+2]]."""
+    n = model.n
+    s = _symbols(model)
+    state = ca.vertcat(s["qs0"], s["qs1"])
+    qs2 = slave_update(model, s)
+    return ca.Function(
+        "slave_step",
+        [state, s["qm0"], s["qm1"], s["tau2"], s["W2"], s["Kp"], s["Kd"], s["dt"],
+         s["sigma_e"], s["theta"]],
+        [ca.vertcat(state[n:], qs2)],
+        ["q", "qm0", "qm1", "tau_mo2", "W2", "Kp", "Kd", "dt", "sigma_e", "theta"], ["q_next"])
+
+
+def slave_sim_function(model, chunk=CHUNK) -> ca.Function:
+    """``slave_sim``: ``chunk`` steps of :func:`slave_step_function` by ``mapaccum``.
+
+    Inputs q0 = [q_s[0]; q_s[1]], qm0, qm1, tau_mo2, W2 (n × chunk each), Kp, Kd, dt,
+    sigma_e, theta; output the state after each step (its last column continues the run).
+    """
+    step = slave_step_function(model)
+    acc = step.mapaccum("slave_sim_acc", chunk)
+    args = [ca.MX.sym(step.name_in(i), step.size1_in(i), chunk) if 1 <= i <= 4
+            else ca.MX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+    names = ["q0", *(step.name_in(i) for i in range(1, step.n_in()))]
+    return ca.Function("slave_sim", args, [acc(*args)], names, ["q"])
+
+
+def regression_expr(model, s):
+    """ξ[n+2], X[n], Y[n] of eq. (6.26) as printed (with the sign of X fixed, SPEC §7.2)."""
+    n, dt, theta = model.n, s["dt"], s["theta"]
+    Ms = model.casadi_function("M")(s["qs0"], theta)
+    Mm = model.casadi_function("M")(s["qm0"], theta)
+    v = (s["qs1"] - s["qs0"]) / dt
+    psi1 = -ca.solve(Ms, model.casadi_function("N")(s["qs0"], v, theta))
+    psi2 = ca.solve(Ms, ca.SX.eye(n))
+    L = ca.solve(Ms, Mm)
+    dq0, dq1 = s["qs0"] - s["qm0"], s["qs1"] - s["qm1"]
+    xi = (s["qs2"] - 2 * s["qs1"] + s["qs0"] - dt**2 * psi1 - dt**2 * psi2 @ s["tau2"])
+    Phi = ca.horzcat(ca.kron(dq0.T, ca.SX.eye(n)), ca.kron(((dq1 - dq0) / dt).T, ca.SX.eye(n)))
+    X = -dt**2 * L @ Phi
+    Y = s["sigma_e"] * dt**1.5 * psi2
+    return xi, X, Y
+
+
+def whitened_expr(model, s):
+    """Y₀⁻¹ξ and Y₀⁻¹X with Y₀ = Δ^{3/2} M_s⁻¹ (σ_E factored out), with no inverse:
+
+    .. math:: \\tilde\\xi = \\Delta^{-3/2}[M_s(q_s[n+2] - 2q_s[n+1] + q_s[n])
+              + \\Delta^2 (N_s - \\tau_{mo}[n+2])],\\quad \\tilde X = -\\Delta^{1/2} M_m \\Phi
+    """
+    n, dt, theta = model.n, s["dt"], s["theta"]
+    Ms = model.casadi_function("M")(s["qs0"], theta)
+    Mm = model.casadi_function("M")(s["qm0"], theta)
+    Ns = model.casadi_function("N")(s["qs0"], (s["qs1"] - s["qs0"]) / dt, theta)
+    dq0, dq1 = s["qs0"] - s["qm0"], s["qs1"] - s["qm1"]
+    xi_w = (Ms @ (s["qs2"] - 2 * s["qs1"] + s["qs0"]) + dt**2 * (Ns - s["tau2"])) / dt**1.5
+    Phi = ca.horzcat(ca.kron(dq0.T, ca.SX.eye(n)), ca.kron(((dq1 - dq0) / dt).T, ca.SX.eye(n)))
+    return xi_w, -ca.sqrt(dt) * Mm @ Phi
+
+
+def linearized_whitened_expr(model, s):
+    """The thesis's linearised AR(2) regression (6.13–6.24), whitened by C⁻¹ ∝ M(q_m[n]).
+
+    χ[n+2] = δq[n+2] − A[n] δq[n+1] − B[n] δq[n] = −α δq[n+1] − β δq[n] + C W, with A, B the
+    exact Jacobians of the K = 0 update at q_s = q_m and C = σ_E Δ^{3/2} M(q_m[n])⁻¹.
+    Unknowns [vec α; vec β], α = Δ K_d, β = Δ² K_p − Δ K_d.
+    """
+    n, dt, theta = model.n, s["dt"], s["theta"]
+    free = dict(s, Kp=ca.SX.zeros(n, n), Kd=ca.SX.zeros(n, n), W2=ca.SX.zeros(n))
+    g = slave_update(model, free)                 # the K = 0 update map of (q_s[n], q_s[n+1])
+    slave, master = ca.vertcat(s["qs0"], s["qs1"]), ca.vertcat(s["qm0"], s["qm1"])
+    A, B, g_m = ca.substitute([ca.jacobian(g, s["qs1"]), ca.jacobian(g, s["qs0"]), g],
+                              [slave], [master])
+    dq0, dq1, dq2 = s["qs0"] - s["qm0"], s["qs1"] - s["qm1"], s["qs2"] - s["qm2"]
+    chi = dq2 - (g_m - s["qm2"]) - A @ dq1 - B @ dq0      # Eq. (6.15) with K moved right
+    Mm = model.casadi_function("M")(s["qm0"], theta)
+    Phi = -ca.horzcat(ca.kron(dq1.T, ca.SX.eye(n)), ca.kron(dq0.T, ca.SX.eye(n)))
+    return Mm @ chi / dt**1.5, Mm @ Phi / dt**1.5
+
+
+def _regression_inputs(s):
+    keys = ["qs0", "qs1", "qs2", "qm0", "qm1", "qm2", "tau2", "dt", "theta"]
+    names = ["qs0", "qs1", "qs2", "qm0", "qm1", "qm2", "tau_mo2", "dt", "theta"]
+    return [s[k] for k in keys], names
+
+
+def normal_equations_function(model, *, linearized=False) -> ca.Function:
+    """Per-sample contributions to the σ_E-free normal equations of (6.29):
+
+    J₀ = Σ X̃ᵀX̃, b₀ = Σ X̃ᵀξ̃, c₀ = Σ ξ̃ᵀξ̃, so κ̂ = J₀⁻¹b₀, J = J₀/σ_E² and the residual
+    Σ‖ξ̃ − X̃κ̂‖² = c₀ − 2κ̂ᵀb₀ + κ̂ᵀJ₀κ̂ (whitened by Y₀ = Δ^{3/2} M_s⁻¹, SPEC §7.2).
+    ``linearized=True`` gives the same for the thesis's AR(2) regression (6.13–6.24).
+    """
+    s = _symbols(model)
+    r, Z = linearized_whitened_expr(model, s) if linearized else whitened_expr(model, s)
+    inputs, names = _regression_inputs(s)
+    name = "linearized_normal_equations" if linearized else "normal_equations"
+    return ca.Function(name, inputs, [Z.T @ Z, Z.T @ r, ca.dot(r, r)], names,
+                       ["J0", "b0", "c0"])
+
+
+def accumulate(fn: ca.Function, chunk=CHUNK) -> ca.Function:
+    """Sum a per-sample Function over ``chunk`` samples (dt and θ shared) in generated code."""
+    return fn.map(f"{fn.name()}_sum", "serial", chunk, [7, 8], list(range(fn.n_out())))
+
+
+def residual_function(model) -> ca.Function:
+    """``whitened_residual(…, kappa) -> r`` = ξ̃ − X̃κ = σ_E Ŵ[n+2] (eq. 6.31, whitened)."""
+    s = _symbols(model)
+    kappa = ca.SX.sym("kappa", 2 * model.n**2)
+    r, Z = whitened_expr(model, s)
+    inputs, names = _regression_inputs(s)
+    return ca.Function("whitened_residual", [*inputs[:7], kappa, *inputs[7:]], [r - Z @ kappa],
+                       [*names[:7], "kappa", *names[7:]], ["r"])
+
+
+def regression_function(model) -> ca.Function:
+    """``regression_terms(…, sigma_e) -> (xi, X, Y)``, eq. (6.26) as printed (sign fixed)."""
+    s = _symbols(model)
+    xi, X, Y = regression_expr(model, s)
+    inputs, names = _regression_inputs(s)
+    return ca.Function("regression_terms", [*inputs, s["sigma_e"]], [xi, X, Y],
+                       [*names, "sigma_e"], ["xi", "X", "Y"])
+
+
+def master_torque_function(model) -> ca.Function:
+    """``master_torque(qm0, qm1, qm2, dt, theta) -> tau_mo2`` (see :func:`master_torque`)."""
+    s = _symbols(model)
+    tau = master_torque(model, s["qm0"], s["qm1"], s["qm2"], s["dt"], s["theta"])
+    return ca.Function("master_torque", [s["qm0"], s["qm1"], s["qm2"], s["dt"], s["theta"]],
+                       [tau], ["qm0", "qm1", "qm2", "dt", "theta"], ["tau_mo2"])
+
+
+def error_model_function(model) -> ca.Function:
+    """``slave_error_model(qm, qm_dot, Kp, Kd, dt, sigma_e, theta) -> (A, G)`` of (6.43–6.44).
+
+    The linearised error state δ = [δq; δq̇] at a fixed master point:
+    δ[n+1] = A δ[n] + G W, A = [[I, ΔI], [Δ(Ψ₁₁ − K_p), I + Δ(Ψ₁₂ − K_d)]],
+    G = σ_E √Δ [0; ψ₂], with Ψ₁₁, Ψ₁₂ the exact Jacobians of ψ₁ = −M⁻¹N.
+    """
+    n = model.n
+    q, qdot = ca.SX.sym("qm", n), ca.SX.sym("qm_dot", n)
+    Kp, Kd = ca.SX.sym("Kp", n, n), ca.SX.sym("Kd", n, n)
+    dt, sigma_e = ca.SX.sym("dt"), ca.SX.sym("sigma_e")
+    theta = ca.SX.sym("theta", len(model.param_names))
+    M = model.casadi_function("M")(q, theta)
+    psi1 = -ca.solve(M, model.casadi_function("N")(q, qdot, theta))
+    I = ca.SX.eye(n)
+    A = ca.vertcat(ca.horzcat(I, dt * I),
+                   ca.horzcat(dt * (ca.jacobian(psi1, q) - Kp),
+                              I + dt * (ca.jacobian(psi1, qdot) - Kd)))     # Eq. (6.44)
+    G = sigma_e * ca.sqrt(dt) * ca.vertcat(ca.SX.zeros(n, n), ca.solve(M, I))
+    return ca.Function("slave_error_model", [q, qdot, Kp, Kd, dt, sigma_e, theta], [A, G],
+                       ["qm", "qm_dot", "Kp", "Kd", "dt", "sigma_e", "theta"], ["A", "G"])
