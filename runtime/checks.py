@@ -344,10 +344,18 @@ def foundation_checks() -> list[Callable[[], Check]]:
     ]
 
 
-def run_checks(progress: Callable[[str], None] | None = None) -> list[Check]:
+def all_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
+    """Every check in report order; ``quick`` leaves out the Monte Carlo ones."""
+    from runtime.checks_estimation import estimation_checks
+
+    return [*foundation_checks(), *estimation_checks(quick=quick)]
+
+
+def run_checks(progress: Callable[[str], None] | None = None, *, quick: bool = False
+               ) -> list[Check]:
     """Run every check; a check that raises is reported as failed, not propagated."""
     results = []
-    checks = foundation_checks()
+    checks = all_checks(quick=quick)
     for k, check in enumerate(checks, 1):
         label = getattr(check, "__name__", "check")
         try:

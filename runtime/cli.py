@@ -11,6 +11,8 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from runtime.errors import ItogenError
 
 DESCRIPTION = """\
@@ -60,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run every check (thesis equations, sympy, closed forms, "
                                    "finite differences, generated-code equivalence).")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--quick", action="store_true",
+                   help="leave out the Monte Carlo checks (about a minute of the run)")
 
     p = sub.add_parser(
         "simulate", help="closed-loop Monte Carlo through the generated control loop",
@@ -84,6 +88,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--scenario", default="test-a", metavar="test-a|test-b|FILE.toml")
     p.add_argument("--samples", type=int, default=2000, metavar="N", help="(default: 2000)")
+
+    p = sub.add_parser(
+        "estimate", help="estimate a slave robot's PD gains and the environment force (Ch. 6)",
+        description="Maximum-likelihood estimate of the slave's Kp, Kd (and σ_E) with "
+                    "Cramér–Rao bounds, from a simulated record (--scenario) or from your own "
+                    "recorded data (--data FILE.csv|.npz with columns t,qm_1..qm_n,qs_1..qs_n,"
+                    "tau_1..tau_n; tau = master torque).")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--scenario", metavar="ch6|FILE.toml")
+    src.add_argument("--data", metavar="FILE")
+    p.add_argument("--model", metavar="NAME", help="generated model (default: the scenario's, "
+                                                     "or phantom_omni for --data)")
+    p.add_argument("--samples", type=int, metavar="N", help="record length (scenario)")
+    p.add_argument("--method", default="ls", choices=("ls", "linearized", "nlp"))
+    p.add_argument("--sigma-e", type=float, metavar="S",
+                   help="known σ_E [N·m·s^½]; estimated jointly when omitted")
+    p.add_argument("--structure", default="full", choices=("full", "diagonal"),
+                   help="diagonal: off-diagonal gains fixed at 0 (with --method nlp)")
+    p.add_argument("--trials", type=int, default=0, metavar="M",
+                   help="Monte Carlo over M independent simulated records")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", metavar="DIR", help="write figures and force_estimate.csv")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("simulate-slave", help="write a simulated master–slave record (CSV/NPZ)",
+                       description="Simulate the master–slave system and write the record "
+                                   "that `itogen estimate --data` reads.")
+    p.add_argument("--scenario", default="ch6", metavar="ch6|FILE.toml")
+    p.add_argument("--samples", type=int, metavar="N")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, metavar="FILE.csv")
 
     p = sub.add_parser("reproduce", help="run the experiments and write report.md",
                        description="Run everything implemented and write OUT/report.md.")
@@ -137,7 +172,7 @@ def cmd_generate(args) -> int:
 def cmd_check(args) -> int:
     from runtime.checks import run_checks
 
-    checks = run_checks(None if args.json else print)
+    checks = run_checks(None if args.json else print, quick=args.quick)
     if args.json:
         print(json.dumps({"checks": [c.as_dict() for c in checks]}, indent=2, ensure_ascii=False))
     else:
@@ -196,6 +231,41 @@ def cmd_c_example(args) -> int:
     return 0
 
 
+def cmd_estimate(args) -> int:
+    from runtime.estimation_run import run_estimate
+
+    if args.data and args.trials:
+        raise ItogenError("--trials needs --scenario (Monte Carlo simulates new records)")
+    if args.trials == 1 or args.trials < 0:
+        raise ItogenError("--trials must be 0 or at least 2")
+    result = run_estimate(scenario=args.scenario, data=args.data, model=args.model,
+                          samples=args.samples, method=args.method, sigma_e=args.sigma_e,
+                          structure=args.structure, trials=args.trials, out=args.out,
+                          seed=args.seed)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"{result['method']} estimate from {result['samples']} samples (dt = {result['dt']:g} s)")
+    for key in ("Kp", "Kd"):
+        est, std = np.array(result[key]), np.array(result["crlb_std"][key])
+        rows = ["  [" + ", ".join(f"{v:.4g} ± {s:.2g}" for v, s in zip(r, sr)) + "]"
+                for r, sr in zip(est, std)]
+        print(f"{key} (± CRLB std) =\n" + "\n".join(rows))
+    print(f"sigma_e = {result['sigma_e']:.4g}"
+          + (" (estimated)" if result["sigma_e_estimated"] else " (given)"))
+    if result["force"]:
+        print(f"environment force: RMS(Ŵ − W) = {result['force']['rms_error']:.3g}, "
+              f"correlation {', '.join(f'{c:.5f}' for c in result['force']['correlation'])}")
+    return 0
+
+
+def cmd_simulate_slave(args) -> int:
+    from runtime.estimation_run import run_simulate_slave
+
+    print(f"wrote {run_simulate_slave(args.scenario, args.samples, args.out, args.seed)}")
+    return 0
+
+
 def cmd_reproduce(args) -> int:
     from runtime.reproduce import reproduce
 
@@ -205,7 +275,8 @@ def cmd_reproduce(args) -> int:
 
 
 COMMANDS = {"derive": cmd_derive, "generate": cmd_generate, "check": cmd_check,
-            "simulate": cmd_simulate, "c-example": cmd_c_example, "reproduce": cmd_reproduce}
+            "simulate": cmd_simulate, "c-example": cmd_c_example, "estimate": cmd_estimate,
+            "simulate-slave": cmd_simulate_slave, "reproduce": cmd_reproduce}
 
 
 def main(argv: list[str] | None = None) -> int:

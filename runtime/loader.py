@@ -129,11 +129,24 @@ class GeneratedModel:
         self.theta_halfwidth = np.array(manifest["theta_halfwidth"], dtype=float)
         self.library = library
         self._functions = functions
+        self._fast: dict = {}
 
     @property
     def compiled(self) -> bool:
         """True when the Functions run compiled C, False when they run the CasADi VM."""
         return self.library is not None
+
+    def fast(self, name: str):
+        """``name`` as a numpy-in, numpy-out callable: the compiled C through ctypes (no DM
+        conversion), or the CasADi VM without a compiler. Not thread-safe: one per thread."""
+        if name not in self._fast:
+            from runtime.fastcall import FastFunction, VMFunction
+
+            fn = getattr(self, name)
+            compiled = self.manifest["functions"][name].get("compiled", True)
+            self._fast[name] = (FastFunction(self.library, fn) if self.compiled and compiled
+                                else VMFunction(fn))
+        return self._fast[name]
 
     @property
     def function_names(self) -> list[str]:

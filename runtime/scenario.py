@@ -19,6 +19,7 @@ from runtime.errors import ItogenError
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 BUILTIN = ("test-a", "test-b")
+BUILTIN_CH6 = ("ch6", "ch6-thesis-noise", "ch6-long")
 OBSERVERS = ("cd-ekf", "kalman-bucy")
 
 #: key → (kind, rule); kind "n" is a list of n floats, "float", "str".
@@ -35,6 +36,16 @@ SCHEMA = {
     "workbook": {"kp": ("n", None), "kd": ("n", None), "omega_c": ("float", "positive"),
                  "zeta_c": ("float", "positive")},
     "initial": {"p_position": ("float", "nonnegative"), "p_velocity": ("float", "nonnegative")},
+}
+
+#: The master–slave scenarios of Chapter 6 (defaults: ``ch6.toml``).
+SCHEMA_CH6 = {
+    "name": ("str", None), "description": ("str", None), "model": ("str", None),
+    "samples": ("int", "positive"), "dt": ("float", "positive"),
+    "sigma_e": ("float", "positive"),
+    "gains": {"Kp": ("nxn", None), "Kd": ("nxn", None)},
+    "master": {"amplitude": ("n", None), "frequency": ("float", "nonnegative"),
+               "phase": ("n", None), "offset": ("n", None)},
 }
 
 
@@ -64,9 +75,10 @@ class Scenario:
             return n * (g["omega0"] ** 4 + 4 * g["zeta0"] ** 2 * g["omega0"] ** 2)
         return float(g["E"])
 
-    def reference(self, t: np.ndarray):
-        """x_d (2n × K) and q̈_d (n × K) at times t, analytic."""
-        r = self.data["reference"]
+    def reference(self, t: np.ndarray, table: str = "reference"):
+        """x_d (2n × K) and q̈_d (n × K) at times t, analytic (``table="master"`` for the
+        master trajectory of a Chapter 6 scenario)."""
+        r = self.data[table]
         a, ph, c = (np.asarray(r[k], float)[:, None] for k in ("amplitude", "phase", "offset"))
         w = 2 * np.pi * r["frequency"]
         arg = w * t[None, :] + ph
@@ -104,6 +116,17 @@ def _check_value(key, kind, rule, value, n, source):
         if value == "matched":
             return value
         kind, rule = "float", "positive"
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+            raise ScenarioError(f"{where} must be a positive integer, got {value!r}")
+        return value
+    if kind == "nxn":
+        if (not isinstance(value, list) or len(value) != n
+                or not all(isinstance(row, list) and len(row) == n
+                           and all(isinstance(v, int | float) and not isinstance(v, bool)
+                                   and math.isfinite(v) for v in row) for row in value)):
+            raise ScenarioError(f"{where} must be a {n} × {n} list of lists of numbers")
+        return [[float(v) for v in row] for row in value]
     if kind == "n":
         if (not isinstance(value, list) or len(value) != n
                 or not all(isinstance(v, int | float) for v in value)):
@@ -159,23 +182,31 @@ def _model_dof(model: str, source: str) -> int:
         raise ScenarioError(f"{source}: key 'model': {exc}") from exc
 
 
-def load_scenario(name_or_path: str) -> Scenario:
-    """A built-in scenario (``test-a``, ``test-b``) or a TOML file, validated for its model."""
-    defaults = _read_toml(SCENARIO_DIR / "test-a.toml")
-    defaults.setdefault("observer", "cd-ekf")
-    if name_or_path in BUILTIN:
+def load_scenario(name_or_path: str, *, kind: str = "control") -> Scenario:
+    """A built-in scenario or a TOML file, validated for its model.
+
+    ``kind="control"``: Chapter 4 (``test-a``, ``test-b``; defaults from test-a.toml);
+    ``kind="ch6"``: master–slave (``ch6``, ``ch6-thesis-noise``, ``ch6-long``; defaults
+    from ch6.toml).
+    """
+    schema, builtin, base = ((SCHEMA, BUILTIN, "test-a") if kind == "control"
+                             else (SCHEMA_CH6, BUILTIN_CH6, "ch6"))
+    defaults = _read_toml(SCENARIO_DIR / f"{base}.toml")
+    if kind == "control":
+        defaults.setdefault("observer", "cd-ekf")
+    if name_or_path in builtin:
         path = SCENARIO_DIR / f"{name_or_path}.toml"
     else:
         path = Path(name_or_path)
         if path.suffix != ".toml" and not path.exists():
-            raise ScenarioError(f"unknown scenario {name_or_path!r}; use {', '.join(BUILTIN)} "
+            raise ScenarioError(f"unknown scenario {name_or_path!r}; use {', '.join(builtin)} "
                                 "or a .toml file")
     given = _read_toml(path)
     model = given.get("model", defaults["model"])
     if not isinstance(model, str):
         raise ScenarioError(f"{path}: key 'model' must be a string")
     n = _model_dof(model, str(path))
-    data = _merge(SCHEMA, copy.deepcopy(defaults), given, n, str(path))
-    if data["duration"] < data["dt"]:
+    data = _merge(schema, copy.deepcopy(defaults), given, n, str(path))
+    if kind == "control" and data["duration"] < data["dt"]:
         raise ScenarioError(f"{path}: key 'duration' must be at least one sample (dt)")
     return Scenario(data=data, source=str(path))

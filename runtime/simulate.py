@@ -63,7 +63,7 @@ def run_seed(gen: GeneratedModel, scenario: Scenario, law: str, seed: int, *,
     """Simulate one seed over the scenario's horizon."""
     n, lay = gen.n, gen.manifest["layouts"]
     suffix = _suffix(gen, law, observer or scenario.data["observer"])
-    sim = getattr(gen, f"closed_loop_sim_{suffix}")
+    sim = gen.fast(f"closed_loop_sim_{suffix}")
     chunk, n_sub, K = lay["chunk"], lay["n_sub"], scenario.n_samples
     n_chunks = -(-K // chunk)
     t = np.arange(n_chunks * chunk) * scenario.data["dt"]
@@ -78,8 +78,8 @@ def run_seed(gen: GeneratedModel, scenario: Scenario, law: str, seed: int, *,
     for c in range(n_chunks):
         cols = slice(c * chunk, (c + 1) * chunk)
         s_all, y = sim(s, x_d[:, cols], qddot_d[:, cols], v[:, cols], w[:, cols], ctrl, theta)
-        s = np.array(s_all[:, -1]).ravel()
-        ys.append(np.array(y))
+        s = s_all[:, -1]
+        ys.append(y)
     y = np.hstack(ys)[:, :K]
     out, k = {}, 0
     for name, size in lay["loop_output"]:

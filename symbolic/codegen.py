@@ -86,7 +86,10 @@ def _estimation_entries(model) -> list[Entry]:
     from symbolic import master_slave as ms
 
     step = ms.slave_step_function(model)
-    entries = [Entry(ms.master_torque_function(model)), Entry(ms.regression_function(model)),
+    tau = ms.master_torque_function(model)
+    entries = [Entry(tau), map_entry(tau, tau.map("master_torque_map", "serial", ms.CHUNK,
+                                                   [3, 4], []), ms.CHUNK, [3, 4], []),
+               Entry(ms.regression_function(model)),
                Entry(ms.error_model_function(model)),
                mapaccum_entry(step, ms.slave_sim_function(model), ms.CHUNK)]
     for linearized in (False, True):

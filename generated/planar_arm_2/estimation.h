@@ -36,6 +36,24 @@ int master_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define master_torque_SZ_RES 1
 #define master_torque_SZ_IW 0
 #define master_torque_SZ_W 0
+int master_torque_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int master_torque_map_checkout(void);
+void master_torque_map_release(int mem);
+void master_torque_map_incref(void);
+void master_torque_map_decref(void);
+casadi_int master_torque_map_n_in(void);
+casadi_int master_torque_map_n_out(void);
+casadi_real master_torque_map_default_in(casadi_int i);
+const char* master_torque_map_name_in(casadi_int i);
+const char* master_torque_map_name_out(casadi_int i);
+const casadi_int* master_torque_map_sparsity_in(casadi_int i);
+const casadi_int* master_torque_map_sparsity_out(casadi_int i);
+int master_torque_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int master_torque_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define master_torque_map_SZ_ARG 15
+#define master_torque_map_SZ_RES 3
+#define master_torque_map_SZ_IW 0
+#define master_torque_map_SZ_W 80042
 int regression_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int regression_terms_checkout(void);
 void regression_terms_release(int mem);

@@ -1,0 +1,76 @@
+"""Accuracy of the slave-gain estimates (thesis §6.7, SPEC §7.3): the analytic asymptotic CRLB
+of (6.49–6.55) and Monte Carlo over independent records."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from runtime.estimate import estimate
+from runtime.loader import GeneratedModel
+from runtime.progress import Progress
+from runtime.records import simulate_record
+from runtime.scenario import Scenario
+
+
+def analytic_crlb(gen: GeneratedModel, scenario: Scenario, samples: int) -> dict:
+    """CRLB of κ from the linearised LTI error model at the master's mean position at rest,
+    as the thesis does (6.49–6.55).
+
+    δ[n+1] = A δ[n] + G W with A, G of (6.44); the stationary covariance C_q solves
+    C_q = A C_q Aᵀ + G Gᵀ (discrete Lyapunov). The whitened regressor of κ is −√Δ M_m (δᵀ ⊗ I),
+    so J ≈ N Δ (C_q ⊗ M_mᵀ M_m) / σ_E² and CRLB = J⁻¹ (independent of σ_E). The bound is
+    ``None`` when the spectral radius of A is ≥ 1: there is no stationary covariance and
+    (6.55) does not apply.
+    """
+    d = scenario.data
+    n, dt, sigma = gen.n, d["dt"], d["sigma_e"]
+    q0 = np.asarray(d["master"]["offset"], float)
+    Kp, Kd = (np.array(d["gains"][k]) for k in ("Kp", "Kd"))
+    A, G = (np.array(v) for v in gen.slave_error_model(q0, np.zeros(n), Kp, Kd, dt, sigma,
+                                                         gen.theta_nominal))
+    radius = float(np.abs(np.linalg.eigvals(A)).max())
+    if radius >= 1:
+        return {"crlb": None, "spectral_radius": radius}
+    C_q = scipy.linalg.solve_discrete_lyapunov(A, G @ G.T)
+    M = np.array(gen.M(q0, gen.theta_nominal))
+    J = samples * dt * np.kron(C_q, M.T @ M) / sigma**2
+    return {"crlb": np.linalg.inv(J), "spectral_radius": radius}
+
+
+def monte_carlo(gen: GeneratedModel, scenario: Scenario, *, trials: int, samples: int,
+                method: str = "ls", base_seed: int = 1000, sigma_e: float | None = None,
+                progress: bool = True) -> dict:
+    """Estimate from ``trials`` independent records; compare the spread with the CRLB.
+
+    Each record's error is measured in its own CRLB standard deviation (the observed
+    σ_E² J₀⁻¹ of that record): ``bias_over_crlb_std`` is the mean of these standardised errors
+    and ``var_over_crlb`` their variance (1 for an efficient estimator). Per record, not
+    against the mean CRLB, because the information of a lightly damped or slightly unstable
+    slave varies strongly from record to record (the mean of J₀⁻¹ is then not the variance);
+    ``var_over_mean_crlb`` gives the other ratio too.
+    """
+    d = scenario.data
+    truth = np.concatenate([np.array(d["gains"]["Kp"]).ravel(order="F"),
+                            np.array(d["gains"]["Kd"]).ravel(order="F")])
+    kappas, crlbs = [], []
+    bar = Progress(trials, f"monte carlo ({samples} samples)", enabled=progress,
+                   min_seconds=1.0)
+    for k in range(trials):
+        record = simulate_record(gen, scenario, samples=samples, seed=base_seed + k)
+        est = estimate(gen, record, method=method, sigma_e=sigma_e)
+        kappas.append(est.kappa)
+        crlbs.append(np.diag(est.crlb))
+        bar.step(f"record {k + 1}")
+    kappas, crlbs = np.array(kappas), np.array(crlbs)
+    z = (kappas - truth) / np.sqrt(crlbs)     # each record's error in its own CRLB std
+    crlb = crlbs.mean(axis=0)
+    return {
+        "trials": trials, "samples": samples, "kappa": kappas, "truth": truth,
+        "crlb_var": crlb,
+        "bias_over_crlb_std": z.mean(axis=0),
+        "var_over_crlb": z.var(axis=0, ddof=1),
+        "var_over_mean_crlb": kappas.var(axis=0, ddof=1) / crlb,
+        # Sampling spread of var/CRLB for Gaussian estimates: √(2/(M−1)).
+        "var_ratio_std": float(np.sqrt(2 / (trials - 1))),
+    }
