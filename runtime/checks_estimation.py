@@ -29,10 +29,11 @@ def check_regression_printed() -> Check:
     worst = 0.0
     for k in range(0, rec.samples - 2, 17):
         args = [rec.qs[:, k], rec.qs[:, k + 1], rec.qs[:, k + 2], rec.qm[:, k],
-                rec.qm[:, k + 1], rec.qm[:, k + 2], rec.tau[:, k + 2], rec.dt,
-                gen.theta_nominal]
-        xi, X, Y = (np.array(v) for v in gen.regression_terms(*args, 1.0))
-        J0, b0, c0 = (np.array(v) for v in gen.normal_equations(*args))
+                rec.qm[:, k + 1], rec.qm[:, k + 2], rec.tau[:, k + 2]]
+        xi, X, Y = (np.array(v) for v in gen.regression_terms(*args, 1.0, rec.dt,
+                                                               gen.theta_nominal))
+        J0, b0, c0 = (np.array(v) for v in gen.normal_equations(*args, rec.dt,
+                                                                gen.theta_nominal))
         Yi = np.linalg.inv(Y)
         worst = max(worst, rel_error(J0, (Yi @ X).T @ (Yi @ X)),
                     rel_error(b0.ravel(), ((Yi @ X).T @ (Yi @ xi)).ravel()))

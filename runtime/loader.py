@@ -42,13 +42,14 @@ def generated_root() -> Path:
 
 
 def resolve_folder(name_or_dir: str | os.PathLike) -> Path:
-    """A folder path as given, else ``generated/<name>`` of the package."""
+    """``generated/<name>`` of the package for a bare name, else the folder path as given."""
+    text = str(name_or_dir)
+    candidate = generated_root() / text
+    if os.sep not in text and "/" not in text and (candidate / MANIFEST).is_file():
+        return candidate
     path = Path(name_or_dir)
     if path.is_dir():
         return path
-    candidate = generated_root() / str(name_or_dir)
-    if candidate.is_dir():
-        return candidate
     known = sorted(p.name for p in generated_root().iterdir() if (p / MANIFEST).is_file())
     raise LoadError(f"no generated model {str(name_or_dir)!r} (known: {', '.join(known)}; "
                     "or give a folder written by `itogen generate`)")
@@ -104,16 +105,43 @@ def compile_library(folder: Path, manifest: dict) -> Path:
     if target.is_file():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
-    os.close(fd)
-    cmd = [cc, *COMPILE_FLAGS, "-o", tmp, *(str(folder / s) for s in sources), "-lm"]
+    with tempfile.TemporaryDirectory(dir=target.parent) as build:
+        objects = _compile_objects(cc, folder, sources, Path(build))
+        tmp = Path(build) / target.name
+        _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
+        os.replace(tmp, target)  # atomic: a concurrent loader sees no file or the whole one
+    return target
+
+
+def _run(cmd: list[str], what: str) -> None:
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        os.unlink(tmp)
         first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
-        raise LoadError(f"compiling {folder} failed: {first}")
-    os.replace(tmp, target)  # atomic: a concurrent loader sees the old or the new file
-    return target
+        raise LoadError(f"{what} failed: {first}")
+
+
+def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path) -> list[str]:
+    """Compile each source to an object file, as many at once as there are cores."""
+    flags = [f for f in COMPILE_FLAGS if f != "-shared"]
+    pending = list(sources)
+    running: list[tuple[subprocess.Popen, str]] = []
+    objects, failure = [], None
+    while pending or running:
+        while pending and len(running) < (os.cpu_count() or 1):
+            src = pending.pop(0)
+            obj = str(build / (Path(src).stem + ".o"))
+            cmd = [cc, *flags, "-c", "-o", obj, str(folder / src)]
+            running.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
+                                             stderr=subprocess.PIPE, text=True), src))
+            objects.append(obj)
+        proc, src = running.pop(0)
+        _, err = proc.communicate()
+        if proc.returncode != 0 and failure is None:
+            failure = f"compiling {folder / src} failed: " + (err.strip().splitlines()
+                                                                 or ["(no output)"])[0]
+    if failure:
+        raise LoadError(failure)
+    return objects
 
 
 class GeneratedModel:
@@ -174,10 +202,20 @@ def load_serialized(folder: Path, name: str, manifest: dict) -> ca.Function:
     if fallback is None:
         return ca.Function.load(str(folder / f"{name}.casadi"))
     base = ca.Function.load(str(folder / f"{fallback['base']}.casadi"))
+    n = int(fallback["n"])
     if fallback["kind"] == "mapaccum":
-        return base.mapaccum(name, int(fallback["n"]))
-    return base.map(name, "serial", int(fallback["n"]), fallback["reduce_in"],
-                    fallback["reduce_out"])
+        inner = base.mapaccum(f"{name}_acc", n)
+    else:
+        inner = base.map(f"{name}_map", "serial", n, fallback["reduce_in"],
+                         fallback["reduce_out"])
+    # Wrap so the fallback has the compiled Function's name, port names and shapes (broadcast
+    # inputs such as ctrl and θ are single columns there, repeated here).
+    sig = manifest["functions"][name]
+    args = [ca.MX.sym(p["name"], *p["shape"]) for p in sig["inputs"]]
+    call = [a if a.shape == inner.sparsity_in(i).shape else ca.repmat(a, 1, n)
+            for i, a in enumerate(args)]
+    return ca.Function(name, args, inner.call(call), [p["name"] for p in sig["inputs"]],
+                       [p["name"] for p in sig["outputs"]])
 
 
 def _require_compiled() -> bool:

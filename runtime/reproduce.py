@@ -14,6 +14,7 @@ import numpy as np
 from runtime.progress import Progress
 from runtime.report import Report, check_table
 from runtime.report_control import section_control
+from runtime.report_estimation import section_estimation
 
 Step = Callable[[Report, dict], None]
 
@@ -34,11 +35,12 @@ def section_equations(report: Report, ctx: dict) -> None:
 def section_checks(report: Report, ctx: dict) -> None:
     from runtime.checks import run_checks
 
-    checks = run_checks()
+    checks = run_checks(quick=ctx["quick"])
     ctx["checks"] = checks
     passed = sum(c.passed for c in checks)
+    skipped = " (quick run: the Monte Carlo checks were left out)" if ctx["quick"] else ""
     report.add("Checks (`itogen check`)",
-               f"{passed} of {len(checks)} checks pass.\n\n{check_table(checks)}")
+               f"{passed} of {len(checks)} checks pass{skipped}.\n\n{check_table(checks)}")
 
 
 def section_m11_finding(report: Report, ctx: dict) -> None:
@@ -77,6 +79,7 @@ def steps() -> list[tuple[str, Step]]:
         ("checks", section_checks),
         ("m11 finding", section_m11_finding),
         ("chapter 4 control", section_control),
+        ("chapter 6 estimation", section_estimation),
     ]
 
 

@@ -202,6 +202,8 @@ def load_scenario(name_or_path: str, *, kind: str = "control") -> Scenario:
             raise ScenarioError(f"unknown scenario {name_or_path!r}; use {', '.join(builtin)} "
                                 "or a .toml file")
     given = _read_toml(path)
+    if "name" not in given:  # a user's file is named after itself, not after the defaults
+        defaults["name"], defaults["description"] = path.stem, f"scenario file {path.name}"
     model = given.get("model", defaults["model"])
     if not isinstance(model, str):
         raise ScenarioError(f"{path}: key 'model' must be a string")

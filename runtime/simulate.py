@@ -94,6 +94,8 @@ def run_seed(gen: GeneratedModel, scenario: Scenario, law: str, seed: int, *,
 
 def _rms(a, mask=None):
     a = a if mask is None else a[:, mask]
+    if a.shape[1] == 0:   # e.g. "after 1 s" of a shorter run
+        return np.full(a.shape[0], np.nan)
     with np.errstate(over="ignore", invalid="ignore"):
         return np.sqrt(np.mean(a**2, axis=1))
 

@@ -62,7 +62,7 @@ def function_groups(model: RobotModel) -> dict[str, list[Entry]]:
                  control.ctc_function(model)],
     }
     groups = {g: [Entry(fn) for fn in fns] for g, fns in groups.items()}
-    for law, kind in control.GENERATED_LOOPS:
+    for law, kind in control.generated_loops(model):
         step = closed_loop.closed_loop_step_function(law, model, observer_kind=kind)
         sim = closed_loop.closed_loop_sim_function(law, model, observer_kind=kind)
         groups[f"control_{control.function_suffix(law, kind)}"] = [
@@ -130,9 +130,10 @@ def layouts(model: RobotModel) -> dict:
         "chunk": closed_loop.CHUNK,
         "status_bits": {"measurement_skipped": control.STATUS_MEASUREMENT_SKIPPED,
                         "gain_guard": control.STATUS_GAIN_GUARD,
-                        "saturated": control.STATUS_SATURATED},
+                        "saturated": control.STATUS_SATURATED,
+                        "nonfinite": control.STATUS_NONFINITE},
         "loops": [[law, kind, control.function_suffix(law, kind)]
-                  for law, kind in control.GENERATED_LOOPS],
+                  for law, kind in control.generated_loops(model)],
     }
 
 

@@ -19,6 +19,7 @@ OBSERVERS = ("cd-ekf", "kalman-bucy")
 STATUS_MEASUREMENT_SKIPPED = 1
 STATUS_GAIN_GUARD = 2
 STATUS_SATURATED = 4
+STATUS_NONFINITE = 8   # observer or torque not finite: torque set to zero
 
 
 def control_layout(n: int) -> list[tuple[str, int]]:
@@ -116,7 +117,10 @@ def control_step_expr(law, model, *, observer_kind="cd-ekf"):
         tau_raw = pd_gravity_torque(model, x_post, sym["x_d"], K, theta)
     else:
         tau_raw = ctc_torque(model, x_post, sym["x_d"], sym["qddot_d"], K, theta)
-    tau, saturated = saturate(tau_raw, p["tau_max"])
+    tau_ok = observer.all_finite(tau_raw)
+    # A non-finite torque (e.g. a diverged observer) is never sent: zero it and say so,
+    # rather than let fmin/fmax turn NaN into ±τ_max.
+    tau, saturated = saturate(ca.if_else(tau_ok, tau_raw, ca.SX.zeros(model.n)), p["tau_max"])
     if law == "workbook":
         x_next, P_next = x_post, P_post
     elif observer_kind == "cd-ekf":
@@ -125,8 +129,10 @@ def control_step_expr(law, model, *, observer_kind="cd-ekf"):
     else:
         x_next, P_next, _ = observer.kalman_bucy_propagate(
             model, z, x_post, P_post, tau, p["dt"], p["sigma_w"], p["r_var"], theta)
+    nonfinite = 1 - ca.logic_and(tau_ok, observer.all_finite(ca.vertcat(x_next,
+                                                                          ca.vec(P_next))))
     status = (STATUS_MEASUREMENT_SKIPPED * skipped + STATUS_GAIN_GUARD * guarded
-              + STATUS_SATURATED * saturated)
+              + STATUS_SATURATED * saturated + STATUS_NONFINITE * nonfinite)
     outputs = {"x_post": x_post, "x_next": x_next, "P_next": P_next, "aux_next": aux_next,
                "tau": tau, "Kp": K[:, :n], "Kd": K[:, n:], "status": status}
     return sym, outputs
@@ -164,7 +170,13 @@ def ctc_function(model) -> ca.Function:
                        ["x_hat", "x_d", "qddot_d", "Kp", "Kd", "theta"], ["tau"])
 
 
-#: The (law, observer) pairs generated for every model. The Kalman–Bucy observer unrolls its
-#: RK4 substeps (5 MB of C per law for the planar arm), so only the lyapunov law gets it.
+#: The (law, observer) pairs generated. The Kalman–Bucy observer unrolls its RK4 substeps
+#: (2.5 MB of C per law for the planar arm), so only the lyapunov law gets it, and only for
+#: models that ask for it (``RobotModel.observers``).
 GENERATED_LOOPS = (("thesis", "cd-ekf"), ("lyapunov", "cd-ekf"), ("fixed", "cd-ekf"),
                    ("workbook", "cd-ekf"), ("lyapunov", "kalman-bucy"))
+
+
+def generated_loops(model):
+    """The (law, observer) pairs generated for ``model``."""
+    return tuple((law, kind) for law, kind in GENERATED_LOOPS if kind in model.observers)

@@ -81,6 +81,9 @@ class RobotModel:
         One line shown by ``itogen derive`` and in the report.
     joint_labels : sequence of str, optional
         Joint subscripts for printing (default ``1…n``; the Phantom's are ``1, 3``).
+    observers : sequence of str
+        Observers generated into the control loops: ``"cd-ekf"`` always, ``"kalman-bucy"``
+        on request (its unrolled RK4 substeps are most of the generated C and compile time).
     """
 
     name: str
@@ -95,6 +98,7 @@ class RobotModel:
     q_upper: Any = None
     description: str = ""
     joint_labels: Sequence[str] | None = None
+    observers: Sequence[str] = ("cd-ekf",)
     _functions: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self):

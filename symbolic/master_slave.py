@@ -177,12 +177,13 @@ def residual_function(model) -> ca.Function:
 
 
 def regression_function(model) -> ca.Function:
-    """``regression_terms(…, sigma_e) -> (xi, X, Y)``, eq. (6.26) as printed (sign fixed)."""
+    """``regression_terms(…, sigma_e, dt, theta) -> (xi, X, Y)``, eq. (6.26) as printed (sign
+    of X fixed)."""
     s = _symbols(model)
     xi, X, Y = regression_expr(model, s)
     inputs, names = _regression_inputs(s)
-    return ca.Function("regression_terms", [*inputs, s["sigma_e"]], [xi, X, Y],
-                       [*names, "sigma_e"], ["xi", "X", "Y"])
+    return ca.Function("regression_terms", [*inputs[:7], s["sigma_e"], *inputs[7:]], [xi, X, Y],
+                       [*names[:7], "sigma_e", *names[7:]], ["xi", "X", "Y"])
 
 
 def master_torque_function(model) -> ca.Function:

@@ -457,7 +457,7 @@ CASADI_SYMBOL_EXPORT int master_torque_map_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
-/* regression_terms:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],dt,theta[8],sigma_e)->(xi[2],X[2x8],Y[2x2,2nz]) */
+/* regression_terms:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],sigma_e,dt,theta[8])->(xi[2],X[2x8],Y[2x2,2nz]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -468,11 +468,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=(a00-a02);
   a02=arg[0]? arg[0][0] : 0;
   a00=(a00+a02);
-  a03=arg[7]? arg[7][0] : 0;
+  a03=arg[8]? arg[8][0] : 0;
   a04=casadi_sq(a03);
   a05=(a01-a02);
   a05=(a05/a03);
-  a06=arg[8]? arg[8][2] : 0;
+  a06=arg[9]? arg[9][2] : 0;
   a07=arg[0]? arg[0][1] : 0;
   a08=(2.*a07);
   a09=cos(a08);
@@ -482,25 +482,25 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(2.*a11);
   a09=(a09*a12);
   a09=(a06*a09);
-  a12=arg[8]? arg[8][1] : 0;
+  a12=arg[9]? arg[9][1] : 0;
   a13=(2.*a07);
   a14=sin(a13);
   a15=(2.*a11);
   a14=(a14*a15);
   a14=(a12*a14);
   a09=(a09-a14);
-  a14=arg[8]? arg[8][3] : 0;
+  a14=arg[9]? arg[9][3] : 0;
   a15=cos(a07);
   a15=(a15*a11);
   a15=(a14*a15);
   a09=(a09+a15);
-  a15=arg[8]? arg[8][4] : 0;
+  a15=arg[9]? arg[9][4] : 0;
   a16=sin(a07);
   a16=(a16*a11);
   a16=(a15*a16);
   a09=(a09-a16);
   a09=(a05*a09);
-  a16=arg[8]? arg[8][0] : 0;
+  a16=arg[9]? arg[9][0] : 0;
   a11=(2.*a07);
   a11=cos(a11);
   a11=(a12*a11);
@@ -529,10 +529,10 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=(a00-a17);
   a00=(a00+a07);
   a17=sin(a07);
-  a18=arg[8]? arg[8][6] : 0;
+  a18=arg[9]? arg[9][6] : 0;
   a17=(a17*a18);
   a18=cos(a07);
-  a19=arg[8]? arg[8][7] : 0;
+  a19=arg[9]? arg[9][7] : 0;
   a18=(a18*a19);
   a17=(a17+a18);
   a18=cos(a07);
@@ -557,7 +557,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a13=(2.*a13);
   a18=(a18+a13);
   a17=(a17-a18);
-  a18=arg[8]? arg[8][5] : 0;
+  a18=arg[9]? arg[9][5] : 0;
   a17=(a17/a18);
   a04=(a04*a17);
   a00=(a00+a04);
@@ -628,7 +628,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=(a00*a10);
   a00=(-a00);
   if (res[1]!=0) res[1][15]=a00;
-  a00=arg[9]? arg[9][0] : 0;
+  a00=arg[7]? arg[7][0] : 0;
   a10=1.5000000000000000e+00;
   a03=pow(a03,a10);
   a00=(a00*a03);
@@ -676,9 +676,9 @@ CASADI_SYMBOL_EXPORT const char* regression_terms_name_in(casadi_int i) {
     case 4: return "qm1";
     case 5: return "qm2";
     case 6: return "tau_mo2";
-    case 7: return "dt";
-    case 8: return "theta";
-    case 9: return "sigma_e";
+    case 7: return "sigma_e";
+    case 8: return "dt";
+    case 9: return "theta";
     default: return 0;
   }
 }
@@ -702,8 +702,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* regression_terms_sparsity_in(casadi_int i
     case 5: return casadi_s0;
     case 6: return casadi_s0;
     case 7: return casadi_s1;
-    case 8: return casadi_s2;
-    case 9: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s2;
     default: return 0;
   }
 }

@@ -54,24 +54,6 @@ int ekf_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define ekf_propagate_SZ_RES 2
 #define ekf_propagate_SZ_IW 0
 #define ekf_propagate_SZ_W 0
-int kalman_bucy_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int kalman_bucy_propagate_checkout(void);
-void kalman_bucy_propagate_release(int mem);
-void kalman_bucy_propagate_incref(void);
-void kalman_bucy_propagate_decref(void);
-casadi_int kalman_bucy_propagate_n_in(void);
-casadi_int kalman_bucy_propagate_n_out(void);
-casadi_real kalman_bucy_propagate_default_in(casadi_int i);
-const char* kalman_bucy_propagate_name_in(casadi_int i);
-const char* kalman_bucy_propagate_name_out(casadi_int i);
-const casadi_int* kalman_bucy_propagate_sparsity_in(casadi_int i);
-const casadi_int* kalman_bucy_propagate_sparsity_out(casadi_int i);
-int kalman_bucy_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int kalman_bucy_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define kalman_bucy_propagate_SZ_ARG 8
-#define kalman_bucy_propagate_SZ_RES 3
-#define kalman_bucy_propagate_SZ_IW 0
-#define kalman_bucy_propagate_SZ_W 0
 int lowpass_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int lowpass_correct_checkout(void);
 void lowpass_correct_release(int mem);
@@ -108,6 +90,24 @@ int lowpass_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
 #define lowpass_init_SZ_RES 1
 #define lowpass_init_SZ_IW 0
 #define lowpass_init_SZ_W 0
+int kalman_bucy_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int kalman_bucy_propagate_checkout(void);
+void kalman_bucy_propagate_release(int mem);
+void kalman_bucy_propagate_incref(void);
+void kalman_bucy_propagate_decref(void);
+casadi_int kalman_bucy_propagate_n_in(void);
+casadi_int kalman_bucy_propagate_n_out(void);
+casadi_real kalman_bucy_propagate_default_in(casadi_int i);
+const char* kalman_bucy_propagate_name_in(casadi_int i);
+const char* kalman_bucy_propagate_name_out(casadi_int i);
+const casadi_int* kalman_bucy_propagate_sparsity_in(casadi_int i);
+const casadi_int* kalman_bucy_propagate_sparsity_out(casadi_int i);
+int kalman_bucy_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int kalman_bucy_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define kalman_bucy_propagate_SZ_ARG 8
+#define kalman_bucy_propagate_SZ_RES 3
+#define kalman_bucy_propagate_SZ_IW 0
+#define kalman_bucy_propagate_SZ_W 0
 void observer_casadi_version(int* major, int* minor, int* patch);
 int observer_casadi_int_size(void);
 int observer_casadi_real_size(void);

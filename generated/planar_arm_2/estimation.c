@@ -621,7 +621,7 @@ CASADI_SYMBOL_EXPORT int master_torque_map_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
-/* regression_terms:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],dt,theta[5],sigma_e)->(xi[2],X[2x8],Y[2x2]) */
+/* regression_terms:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],sigma_e,dt,theta[5])->(xi[2],X[2x8],Y[2x2]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -634,10 +634,10 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=(a00-a02);
   a02=arg[0]? arg[0][0] : 0;
   a00=(a00+a02);
-  a03=arg[7]? arg[7][0] : 0;
+  a03=arg[8]? arg[8][0] : 0;
   a04=casadi_sq(a03);
-  a05=arg[8]? arg[8][3] : 0;
-  a06=arg[8]? arg[8][1] : 0;
+  a05=arg[9]? arg[9][3] : 0;
+  a06=arg[9]? arg[9][1] : 0;
   a07=casadi_sq(a06);
   a07=(a05*a07);
   a08=12.;
@@ -660,7 +660,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(a15*a12);
   a18=(a10*a12);
   a17=(a17+a18);
-  a18=arg[8]? arg[8][0] : 0;
+  a18=arg[9]? arg[9][0] : 0;
   a19=cos(a02);
   a20=(a18*a19);
   a21=(a20+a13);
@@ -679,7 +679,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a22=(a22+a07);
   a15=(a21*a15);
   a22=(a22+a15);
-  a15=arg[8]? arg[8][2] : 0;
+  a15=arg[9]? arg[9][2] : 0;
   a07=casadi_sq(a18);
   a07=(a15*a07);
   a07=(a07/a08);
@@ -857,7 +857,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a25=(a02+a11);
   a25=cos(a25);
   a10=(a06/a09);
-  a34=arg[8]? arg[8][4] : 0;
+  a34=arg[9]? arg[9][4] : 0;
   a36=(a05*a34);
   a10=(a10*a36);
   a25=(a25*a10);
@@ -1056,7 +1056,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=(a00*a27);
   a00=(-a00);
   if (res[1]!=0) res[1][15]=a00;
-  a00=arg[9]? arg[9][0] : 0;
+  a00=arg[7]? arg[7][0] : 0;
   a27=1.5000000000000000e+00;
   a03=pow(a03,a27);
   a00=(a00*a03);
@@ -1110,9 +1110,9 @@ CASADI_SYMBOL_EXPORT const char* regression_terms_name_in(casadi_int i) {
     case 4: return "qm1";
     case 5: return "qm2";
     case 6: return "tau_mo2";
-    case 7: return "dt";
-    case 8: return "theta";
-    case 9: return "sigma_e";
+    case 7: return "sigma_e";
+    case 8: return "dt";
+    case 9: return "theta";
     default: return 0;
   }
 }
@@ -1136,8 +1136,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* regression_terms_sparsity_in(casadi_int i
     case 5: return casadi_s0;
     case 6: return casadi_s0;
     case 7: return casadi_s1;
-    case 8: return casadi_s2;
-    case 9: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s2;
     default: return 0;
   }
 }

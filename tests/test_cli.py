@@ -1,0 +1,161 @@
+"""The ``itogen`` command line, run as a user runs it (subprocesses, exit codes, streams)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SUBCOMMANDS = ("derive", "generate", "check", "simulate", "c-example", "reproduce")
+SUMMARY_KEYS = {"scenario", "law", "seeds", "rms_position", "rms_position_after_1s",
+                "rms_velocity", "rms_observer_position", "rms_observer_velocity",
+                "max_abs_torque", "saturated_samples", "diverged", "wall_time_s",
+                "samples_per_s"}
+
+
+def itogen(*args, cwd, timeout=600):
+    """Run ``python -m runtime.cli ARGS`` (the entry point's module) in ``cwd``."""
+    return subprocess.run([sys.executable, "-m", "runtime.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=timeout)
+
+
+def assert_user_error(proc, needle):
+    """Exit 2, exactly one line on stderr naming the problem, no traceback."""
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert needle in lines[0], lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+# -- help and usage ----------------------------------------------------------------------------
+
+
+@pytest.mark.skipif(shutil.which("itogen") is None, reason="itogen entry point not installed")
+def test_entry_point_help(tmp_path):
+    proc = subprocess.run(["itogen", "--help"], capture_output=True, text=True, cwd=tmp_path,
+                          timeout=120)
+    assert proc.returncode == 0 and "usage: itogen" in proc.stdout
+    for command in SUBCOMMANDS:
+        assert command in proc.stdout
+
+
+@pytest.mark.parametrize("command", SUBCOMMANDS)
+def test_subcommand_help(tmp_path, command):
+    proc = itogen(command, "--help", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith(f"usage: itogen {command}")
+
+
+@pytest.mark.parametrize("args", [[], ["nope"], ["simulate"], ["derive"],
+                                  ["simulate", "--scenario", "test-a", "--law", "pid"]],
+                         ids=["none", "unknown", "missing_scenario", "missing_model", "law"])
+def test_usage_errors_are_one_line(tmp_path, args):
+    assert_user_error(itogen(*args, cwd=tmp_path), "itogen")
+
+
+# -- derive ------------------------------------------------------------------------------------
+
+
+def test_derive_prints_M_and_N(tmp_path):
+    proc = itogen("derive", "--model", "phantom_omni", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "M(q) =" in out and "N(q, qdot) =" in out
+    assert out.index("M(q) =") < out.index("N(q, qdot) =")
+    # The corrected m11 (SPEC §1.1) carries α4 sin q3 + α5 cos q3; M22 = α6.
+    assert "α₄⋅sin(q₃)" in out and "α₅⋅cos(q₃)" in out and "α₆" in out
+
+
+def test_derive_latex(tmp_path):
+    proc = itogen("derive", "--model", "phantom_omni", "--latex", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "\\begin{matrix}" in proc.stdout and "\\alpha_{6}" in proc.stdout
+    assert "\\dot{q}_{1}" in proc.stdout and "⎡" not in proc.stdout
+
+
+def test_derive_unknown_model(tmp_path):
+    assert_user_error(itogen("derive", "--model", "nope", cwd=tmp_path), "'nope'")
+
+
+def test_derive_missing_model_file(tmp_path):
+    assert_user_error(itogen("derive", "--model-file", "missing.py", cwd=tmp_path),
+                      "missing.py")
+
+
+# -- generate ----------------------------------------------------------------------------------
+
+
+def test_generate_check_passes_on_committed_tree():
+    proc = itogen("generate", "--check", cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_generate_check_names_changed_file_and_fix(tmp_path):
+    out = tmp_path / "gen"
+    proc = itogen("generate", "--model", "phantom_omni", "--out", out, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    folder = out / "phantom_omni"
+    assert (folder / "manifest.json").is_file()
+    assert itogen("generate", "--model", "phantom_omni", "--out", out, "--check",
+                  cwd=tmp_path).returncode == 0
+    with (folder / "observer.c").open("a") as f:
+        f.write("/* edited by hand */\n")
+    proc = itogen("generate", "--model", "phantom_omni", "--out", out, "--check", cwd=tmp_path)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "observer.c" in proc.stdout + proc.stderr
+    assert f"itogen generate --out {out} --model phantom_omni" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+# -- check, simulate, reproduce ---------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_check_json_every_check_passes(tmp_path):
+    """~80 s: runs every machine-checkable claim (sympy, finite differences, IPOPT, ...)."""
+    proc = itogen("check", "--json", cwd=tmp_path, timeout=1200)
+    report = json.loads(proc.stdout)
+    assert set(report) == {"checks"} and report["checks"]
+    for check in report["checks"]:
+        assert set(check) == {"name", "passed", "value", "tolerance", "detail"}, check
+    failed = [c for c in report["checks"] if not c["passed"]]
+    assert not failed, failed
+    assert proc.returncode == 0
+
+
+def test_simulate_json_has_the_schema(tmp_path):
+    proc = itogen("simulate", "--scenario", "test-a", "--law", "fixed", "--seeds", 2, "--json",
+                  cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert set(summary) == SUMMARY_KEYS
+    assert (summary["scenario"], summary["law"], summary["seeds"]) == ("test-a", "fixed", 2)
+    assert summary["diverged"] == 0
+    for key in SUMMARY_KEYS - {"scenario", "law", "seeds", "max_abs_torque", "saturated_samples",
+                               "diverged", "wall_time_s", "samples_per_s"}:
+        assert set(summary[key]) == {"mean", "std"} and len(summary[key]["mean"]) == 2, key
+    assert len(summary["max_abs_torque"]) == 2
+
+
+def test_simulate_human_summary(tmp_path):
+    proc = itogen("simulate", "--scenario", "test-b", "--law", "lyapunov", "--seeds", 1,
+                  cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("test-b / lyapunov: 1 seeds, 0 diverged")
+    assert "RMS position error [rad]" in proc.stdout
+
+
+@pytest.mark.slow
+def test_reproduce_quick_writes_report(tmp_path):
+    """~160 s on 2 cores (it runs every check and both Chapter 4 scenarios)."""
+    out = tmp_path / "results"
+    proc = itogen("reproduce", "--quick", "--out", out, cwd=tmp_path, timeout=1800)
+    assert proc.returncode == 0, proc.stderr
+    report = (out / "report.md").read_text()
+    assert "Table 4.4" in report and "m11" in report
