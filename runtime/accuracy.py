@@ -3,12 +3,15 @@ of (6.49–6.55) and Monte Carlo over independent records."""
 
 from __future__ import annotations
 
+import json
+from functools import partial
+
 import numpy as np
 import scipy.linalg
 
+from runtime.campaign import model_reference, run_campaign, worker_model
 from runtime.estimate import estimate
 from runtime.loader import GeneratedModel
-from runtime.progress import Progress
 from runtime.records import simulate_record
 from runtime.scenario import Scenario
 
@@ -38,9 +41,22 @@ def analytic_crlb(gen: GeneratedModel, scenario: Scenario, samples: int) -> dict
     return {"crlb": np.linalg.inv(J), "spectral_radius": radius}
 
 
+def trial_result(seed: int, *, model: tuple[str, str], data: dict, source: str, samples: int,
+                 method: str, sigma_e: float | None) -> dict:
+    """One Monte Carlo record (plain-data arguments, so it runs on any worker): its estimate
+    κ̂ and the diagonal of its CRLB."""
+    gen = worker_model(model)
+    record = simulate_record(gen, Scenario(data=data, source=source), samples=samples,
+                             seed=seed)
+    est = estimate(gen, record, method=method, sigma_e=sigma_e)
+    return {"kappa": est.kappa, "crlb": np.diag(est.crlb).copy()}
+
+
 def monte_carlo(gen: GeneratedModel, scenario: Scenario, *, trials: int, samples: int,
                 method: str = "ls", base_seed: int = 1000, sigma_e: float | None = None,
-                progress: bool = True) -> dict:
+                progress: bool = True, executor: str = "auto",
+                chunk_size: int | None = None, scheduler: str | None = None,
+                workers: int | None = None, checkpoint=None, resume: bool = False) -> dict:
     """Estimate from ``trials`` independent records; compare the spread with the CRLB.
 
     Each record's error is measured in its own CRLB standard deviation (the observed
@@ -48,21 +64,25 @@ def monte_carlo(gen: GeneratedModel, scenario: Scenario, *, trials: int, samples
     and ``var_over_crlb`` their variance (1 for an efficient estimator). Per record, not
     against the mean CRLB, because the information of a lightly damped or slightly unstable
     slave varies strongly from record to record (the mean of J₀⁻¹ is then not the variance);
-    ``var_over_mean_crlb`` gives the other ratio too.
+    ``var_over_mean_crlb`` gives the other ratio too. Record k has seed ``base_seed + k``; the
+    records run as a campaign (:func:`runtime.campaign.run_campaign`, whose options the last
+    keywords are), bit-identical whatever its executor.
     """
     d = scenario.data
     truth = np.concatenate([np.array(d["gains"]["Kp"]).ravel(order="F"),
                             np.array(d["gains"]["Kd"]).ravel(order="F")])
-    kappas, crlbs = [], []
-    bar = Progress(trials, f"monte carlo ({samples} samples)", enabled=progress,
-                   min_seconds=1.0)
-    for k in range(trials):
-        record = simulate_record(gen, scenario, samples=samples, seed=base_seed + k)
-        est = estimate(gen, record, method=method, sigma_e=sigma_e)
-        kappas.append(est.kappa)
-        crlbs.append(np.diag(est.crlb))
-        bar.step(f"record {k + 1}")
-    kappas, crlbs = np.array(kappas), np.array(crlbs)
+    model = model_reference(gen)
+    samples = int(samples)
+    task = partial(trial_result, model=model, data=d, source=scenario.source, samples=samples,
+                   method=method, sigma_e=sigma_e)
+    key = json.dumps({"job": "monte_carlo", "scenario": d, "model": model, "samples": samples,
+                      "method": method, "sigma_e": sigma_e}, sort_keys=True)
+    per_trial = run_campaign(task, [int(base_seed) + k for k in range(trials)], task_key=key,
+                             chunk_size=chunk_size, executor=executor, scheduler=scheduler,
+                             workers=workers, checkpoint=checkpoint, resume=resume,
+                             progress=progress, label=f"monte carlo ({samples} samples)")
+    kappas = np.array([r["kappa"] for r in per_trial])
+    crlbs = np.array([r["crlb"] for r in per_trial])
     z = (kappas - truth) / np.sqrt(crlbs)     # each record's error in its own CRLB std
     crlb = crlbs.mean(axis=0)
     return {

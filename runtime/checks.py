@@ -260,6 +260,7 @@ def _plausible_inputs(fn, model, rng):
         "dt": 1e-3, "r_var": 1e-7, "sigma_w": 1e-3,
     }
     known["P_post"], known["s"] = known["P"], known["s0"]
+    known["theta_plant"] = known["theta"]
     args = []
     for i in range(fn.n_in()):
         name, shape = fn.name_in(i), fn.sparsity_in(i).shape
@@ -345,10 +346,13 @@ def foundation_checks() -> list[Callable[[], Check]]:
 
 
 def all_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
-    """Every check in report order; ``quick`` leaves out the Monte Carlo ones."""
+    """Every check in report order; ``quick`` leaves out the Monte Carlo and Chapter 5 ones
+    (the latter compile ~6 MB of C on first use)."""
     from runtime.checks_estimation import estimation_checks
+    from runtime.checks_sensitivity import sensitivity_checks
 
-    return [*foundation_checks(), *estimation_checks(quick=quick)]
+    return [*foundation_checks(), *estimation_checks(quick=quick),
+            *sensitivity_checks(quick=quick)]
 
 
 def run_checks(progress: Callable[[str], None] | None = None, *, quick: bool = False

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from runtime.campaign import add_campaign_args, campaign_given, campaign_options
 from runtime.errors import ItogenError
 
 DESCRIPTION = """\
@@ -77,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=5, metavar="N", help="(default: 5)")
     p.add_argument("--out", metavar="DIR", help="also write figures and summary.json to DIR")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_campaign_args(p)
 
     p = sub.add_parser(
         "c-example", help="write a self-contained C program running a generated control step",
@@ -111,6 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", metavar="DIR", help="write figures and force_estimate.csv")
     p.add_argument("--json", action="store_true")
+    add_campaign_args(p)
 
     p = sub.add_parser("simulate-slave", help="write a simulated master–slave record (CSV/NPZ)",
                        description="Simulate the master–slave system and write the record "
@@ -119,6 +122,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, metavar="N")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, metavar="FILE.csv")
+
+    p = sub.add_parser(
+        "sensitivity", help="mean-square error, its terms, bounds and worst case (Ch. 5)",
+        description="Predicted E‖ξ‖² of the closed loop from its exact linearisation (gains "
+                    "+10 %%, θ at the upper corner of Table 4.2's box), the split X1…X4 of "
+                    "(5.23), the bounds (5.24–5.28), an AD gradient check, Monte Carlo, the "
+                    "printed A_t (5.9) against the exact one, and the worst θ in the box.")
+    p.add_argument("--scenario", default="test-a", metavar="test-a|test-b|FILE.toml")
+    p.add_argument("--law", default="fixed", choices=("fixed", "lyapunov"))
+    p.add_argument("--trials", type=int, default=20, metavar="M",
+                   help="Monte Carlo runs (default: 20)")
+    p.add_argument("--out", metavar="DIR", help="write the figure and sensitivity.json")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser(
+        "bench", help="benchmark the generated code against its baselines",
+        description="Median of repeated runs for each figure, beside its baseline measured in "
+                    "the same run: the C control step, the closed loop, the MLE on a 10⁶-sample "
+                    "record, generation and compilation.")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--quick", action="store_true", help="fewer and shorter runs")
 
     p = sub.add_parser("reproduce", help="run the experiments and write report.md",
                        description="Run everything implemented and write OUT/report.md.")
@@ -188,7 +212,7 @@ def cmd_simulate(args) -> int:
 
     scenario = load_scenario(args.scenario)
     summary = simulate(scenario, args.law, seeds=args.seeds, observer=args.observer,
-                       keep_runs=bool(args.out))
+                       keep_runs=bool(args.out), **campaign_options(args))
     runs = summary.pop("_runs", None)
     if args.out:
         from runtime.plots import plot_run
@@ -238,10 +262,14 @@ def cmd_estimate(args) -> int:
         raise ItogenError("--trials needs --scenario (Monte Carlo simulates new records)")
     if args.trials == 1 or args.trials < 0:
         raise ItogenError("--trials must be 0 or at least 2")
+    campaign = campaign_options(args)
+    if not args.trials and campaign_given(args):
+        raise ItogenError("--executor, --scheduler, --workers, --checkpoint and --resume "
+                          "apply to --trials M")
     result = run_estimate(scenario=args.scenario, data=args.data, model=args.model,
                           samples=args.samples, method=args.method, sigma_e=args.sigma_e,
                           structure=args.structure, trials=args.trials, out=args.out,
-                          seed=args.seed)
+                          seed=args.seed, campaign=campaign)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -266,6 +294,51 @@ def cmd_simulate_slave(args) -> int:
     return 0
 
 
+def cmd_sensitivity(args) -> int:
+    from runtime.sensitivity_run import run_sensitivity
+
+    if args.trials < 2:
+        raise ItogenError("--trials must be at least 2")
+    result = run_sensitivity(args.scenario, law=args.law, trials=args.trials, out=args.out)
+    if args.out:
+        Path(args.out, "sensitivity.json").write_text(json.dumps(result, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    mc = result["mse_monte_carlo"]
+    wc = result["worst_case"]
+    print(f"{result['scenario']} / {result['law']}: E‖ξ‖² predicted {result['mse_predicted']:.4g}"
+          f", Monte Carlo {mc['mean']:.4g} ± {mc['std_of_mean']:.2g} ({mc['trials']} runs)")
+    print("  terms X1..X4: " + ", ".join(f"{v:.3g}" for v in result["terms"].values()))
+    print(f"  bounds: printed (5.28) {result['bound_printed']:.3g}, term-wise "
+          f"{result['bound_terms']:.3g}; hold: {result['bound_holds']}")
+    print(f"  gradient check (AD vs central differences): {result['grad_check_max_rel_error']}")
+    print(f"  printed A_t vs exact: {result['A_printed_vs_exact_rel']:.3g} relative; printed "
+          f"max Re λ {result['A_printed_max_real_eigenvalue']:.3g}")
+    if wc:
+        print(f"  worst case at rest: predicted {wc['mse_predicted']:.4g}, simulated "
+              f"{wc['mse_simulated']:.4g} (nominal {wc['mse_nominal_predicted']:.4g})")
+    else:
+        print("  worst case: generated for the fixed law only (the lyapunov gain vanishes at "
+              "rest)")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from runtime.bench import run_bench
+
+    result = run_bench(quick=args.quick)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    for key, value in result.items():
+        if key not in ("machine", "goals"):
+            print(f"{key:40s} {value:.4g}" if isinstance(value, float) else f"{key:40s} {value}")
+    for goal, met in result["goals"].items():
+        print(f"goal {goal:35s} {'met' if met else 'MISSED' if met is False else 'not measured'}")
+    return 0
+
+
 def cmd_reproduce(args) -> int:
     from runtime.reproduce import reproduce
 
@@ -276,7 +349,8 @@ def cmd_reproduce(args) -> int:
 
 COMMANDS = {"derive": cmd_derive, "generate": cmd_generate, "check": cmd_check,
             "simulate": cmd_simulate, "c-example": cmd_c_example, "estimate": cmd_estimate,
-            "simulate-slave": cmd_simulate_slave, "reproduce": cmd_reproduce}
+            "simulate-slave": cmd_simulate_slave, "sensitivity": cmd_sensitivity,
+            "bench": cmd_bench, "reproduce": cmd_reproduce}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -76,12 +76,14 @@ def _regression_columns(record: Record):
     return [qs[:, :-2], qs[:, 1:-1], qs[:, 2:], qm[:, :-2], qm[:, 1:-1], qm[:, 2:], tau[:, 2:]]
 
 
-def chunked_call(gen: GeneratedModel, name: str, columns, shared, reduce: bool):
+def chunked_call(gen: GeneratedModel, name: str, columns, shared, reduce: bool, *,
+                 neutral=None):
     """Evaluate ``<name>_sum`` (``reduce``: summed) or ``<name>_map`` (concatenated) over the
     columns in chunks of compiled code.
 
-    A short last chunk is padded with copies of its last column and cut back, except for sums,
-    where the remainder goes through the per-sample Function mapped by CasADi.
+    A short last chunk is padded and cut back: with copies of its last column, or for sums
+    with ``neutral`` columns that contribute nothing (else the remainder goes through the
+    per-sample Function mapped by CasADi, which converts every value to a DM — slow).
     """
     chunk_fn = gen.fast(f"{name}_sum" if reduce else f"{name}_map")
     chunk = int(chunk_fn.in_shapes[0][1])
@@ -89,27 +91,41 @@ def chunked_call(gen: GeneratedModel, name: str, columns, shared, reduce: bool):
     full = total // chunk * chunk
     pieces = [chunk_fn(*[c[:, start:start + chunk] for c in columns], *shared)
               for start in range(0, full, chunk)]
-    if total > full and reduce:
-        base, m = getattr(gen, name), total - full
-        outs = base.map(m).call([*(c[:, full:] for c in columns), *shared])
+    rest = total - full
+    if rest and reduce and neutral is None:
+        base = getattr(gen, name)
+        outs = base.map(rest).call([*(c[:, full:] for c in columns), *shared])
         # Output i is horizontally stacked: rows × (m · cols); sum its m blocks.
-        sums = [np.array(o).reshape(base.size1_out(i), m, base.size2_out(i)).sum(axis=1)
+        sums = [np.array(o).reshape(base.size1_out(i), rest, base.size2_out(i)).sum(axis=1)
                 for i, o in enumerate(outs)]
         pieces.append([a.ravel() if a.shape[1] == 1 else a for a in sums])
-    elif total > full:
-        pad = [np.pad(c[:, full:], ((0, 0), (0, chunk - (total - full))), mode="edge")
-               for c in columns]
-        pieces.append([p[..., : total - full] for p in chunk_fn(*pad, *shared)])
+    elif rest:
+        pad = [np.hstack([c[:, full:], np.repeat(c[:, -1:] if not reduce else
+                                                 np.asarray(v, float).reshape(-1, 1),
+                                                 chunk - rest, axis=1)])
+               for c, v in zip(columns, neutral if reduce else columns)]
+        out = chunk_fn(*pad, *shared)
+        pieces.append(out if reduce else [p[..., :rest] for p in out])
     if reduce:
         return [sum(p[k] for p in pieces) for k in range(len(pieces[0]))]
     return [np.hstack([p[k] for p in pieces]) for k in range(len(pieces[0]))]
+
+
+def _neutral_sample(gen: GeneratedModel, dt: float):
+    """A sample that adds exactly nothing to the normal equations: slave and master at rest at
+    q = 0 (δq = 0, so X̃ = 0) with τ = N(0, 0), so that ξ̃ = 0 too."""
+    n = gen.n
+    zero = np.zeros(n)
+    tau = np.ravel(gen.fast("N")(zero, zero, gen.theta_nominal)[0])
+    return [zero] * 6 + [tau]
 
 
 def sufficient_statistics(gen: GeneratedModel, record: Record, *, linearized: bool = False):
     """J₀ (2n² × 2n²), b₀ (2n²), c₀ of the whitened normal equations, in compiled code."""
     name = "linearized_normal_equations" if linearized else "normal_equations"
     J0, b0, c0 = chunked_call(gen, name, _regression_columns(record),
-                          [record.dt, gen.theta_nominal], reduce=True)
+                              [record.dt, gen.theta_nominal], reduce=True,
+                              neutral=None if linearized else _neutral_sample(gen, record.dt))
     return J0, np.ravel(b0), float(np.ravel(c0)[0])
 
 
@@ -202,6 +218,9 @@ def _solve_nlp(gen, J0, b0, c0, count, sigma_e, structure):
     sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx)
     status = solver.stats()["return_status"]
     x = np.array(sol["x"]).ravel()
+    # IPOPT holds fixed variables only to its tolerance (e.g. 1e-44): make them exact.
+    fixed = lbx == ubx
+    x[fixed] = lbx[fixed]
     if not solver.stats()["success"]:
         raise EstimationError(f"IPOPT did not converge ({status})")
     return x[:m], (x[m] if estimate_sigma else None), {"ipopt_status": status}

@@ -39,8 +39,12 @@ def summary(est: Estimate, record, force: dict | None, mc: dict | None) -> dict:
 def run_estimate(*, scenario: str | None = None, data: str | None = None,
                  model: str | None = None, samples: int | None = None, method: str = "ls",
                  sigma_e: float | None = None, structure: str = "full", trials: int = 0,
-                 out: str | None = None, seed: int = 0, progress: bool = True) -> dict:
-    """Simulate (``scenario``) or read (``data``) a record, estimate, summarise."""
+                 out: str | None = None, seed: int = 0, progress: bool = True,
+                 campaign: dict | None = None) -> dict:
+    """Simulate (``scenario``) or read (``data``) a record, estimate, summarise.
+
+    ``campaign``: :func:`runtime.campaign.run_campaign` options of the ``trials`` Monte Carlo
+    records (default: local processes)."""
     if data is not None:
         gen = load(model or "phantom_omni")
         record = read_record(data)
@@ -59,7 +63,7 @@ def run_estimate(*, scenario: str | None = None, data: str | None = None,
     mc = None
     if trials:
         mc = monte_carlo(gen, sc, trials=trials, samples=record.samples, method=method,
-                         sigma_e=sigma_e, progress=progress)
+                         sigma_e=sigma_e, progress=progress, **(campaign or {}))
     result = summary(est, record, force, mc)
     if out:
         from runtime.plots import plot_master_slave

@@ -92,16 +92,21 @@ def compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "cc"))
 
 
-def compile_library(folder: Path, manifest: dict) -> Path:
-    """Compile the folder's C sources once into the cache; return the shared library."""
+def compile_library(folder: Path, manifest: dict, groups: list[str] | None = None) -> Path:
+    """Compile the C sources of ``groups`` (default: all groups not compiled lazily) once into
+    the cache; return the shared library."""
     cc = compiler()
     if cc is None:
         raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
-    sources = sorted(name for name in manifest["files"] if name.endswith(".c"))
+    lazy = set(manifest.get("lazy_groups", []))
+    wanted = set(groups) if groups is not None else set(manifest["groups"]) - lazy
+    sources = sorted(name for name in manifest["files"]
+                     if name.endswith(".c") and name[:-2] in wanted)
     key = hashlib.sha256(json.dumps(
         [[s, manifest["files"][s]] for s in sources] + [cc, *COMPILE_FLAGS]).encode()
     ).hexdigest()[:20]
-    target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{manifest['model']}.so"
+    stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
+    target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
     if target.is_file():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -158,6 +163,9 @@ class GeneratedModel:
         self.library = library
         self._functions = functions
         self._fast: dict = {}
+        self._lazy: dict = {}             # function → group compiled on first use
+        self._libraries: dict = {}        # function → the library it was loaded from
+        self._require = False
 
     @property
     def compiled(self) -> bool:
@@ -172,18 +180,43 @@ class GeneratedModel:
 
             fn = getattr(self, name)
             compiled = self.manifest["functions"][name].get("compiled", True)
-            self._fast[name] = (FastFunction(self.library, fn) if self.compiled and compiled
-                                else VMFunction(fn))
+            library = self.library_for(name) if compiled else None
+            self._fast[name] = FastFunction(library, fn) if library else VMFunction(fn)
         return self._fast[name]
+
+    def _load_lazy(self, name: str) -> ca.Function:
+        """Compile the function's group now (once, cached on disk) and load it."""
+        group = self._lazy[name]
+        try:
+            if self.library is None:
+                raise LoadError("no compiled library")
+            library = compile_library(self.folder, self.manifest, [group])
+            fn = ca.external(name, str(library))
+            self._libraries[name] = library
+        except LoadError as exc:
+            if self.library is not None:
+                _fallback_warning(exc, self._require)
+            fn = load_serialized(self.folder, name, self.manifest)
+        self._functions[name] = fn
+        return fn
+
+    def library_for(self, name: str) -> Path | None:
+        """The shared library a function runs from (None when it runs in the CasADi VM)."""
+        fn = getattr(self, name)
+        if not fn.is_a("External"):
+            return None
+        return self._libraries.get(name, self.library)
 
     @property
     def function_names(self) -> list[str]:
-        return sorted(self._functions)
+        return sorted({*self._functions, *self.__dict__.get("_lazy", {})})
 
     def __getattr__(self, name: str) -> ca.Function:
         functions = self.__dict__.get("_functions", {})
         if name in functions:
             return functions[name]
+        if name in self.__dict__.get("_lazy", {}):
+            return self._load_lazy(name)
         raise AttributeError(f"generated model {self.__dict__.get('name')!r} has no "
                              f"function {name!r}")
 
@@ -201,6 +234,9 @@ def load_serialized(folder: Path, name: str, manifest: dict) -> ca.Function:
     fallback = manifest["functions"][name].get("fallback")
     if fallback is None:
         return ca.Function.load(str(folder / f"{name}.casadi"))
+    if fallback["kind"] == "none":
+        raise LoadError(f"{name} is only available compiled (its serialized form would be "
+                        "tens of MB): install a C compiler")
     base = ca.Function.load(str(folder / f"{fallback['base']}.casadi"))
     n = int(fallback["n"])
     if fallback["kind"] == "mapaccum":
@@ -214,7 +250,10 @@ def load_serialized(folder: Path, name: str, manifest: dict) -> ca.Function:
     args = [ca.MX.sym(p["name"], *p["shape"]) for p in sig["inputs"]]
     call = [a if a.shape == inner.sparsity_in(i).shape else ca.repmat(a, 1, n)
             for i, a in enumerate(args)]
-    return ca.Function(name, args, inner.call(call), [p["name"] for p in sig["inputs"]],
+    outs = inner.call(call)
+    if "outputs" in fallback:
+        outs = [outs[k] for k in fallback["outputs"]]
+    return ca.Function(name, args, outs, [p["name"] for p in sig["inputs"]],
                        [p["name"] for p in sig["outputs"]])
 
 
@@ -236,7 +275,10 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
     """
     folder = resolve_folder(name_or_dir)
     manifest = read_manifest(folder)
-    names = sorted(k for k, v in manifest["functions"].items() if v.get("compiled", True))
+    lazy_groups = set(manifest.get("lazy_groups", []))
+    compiled = {k: v for k, v in manifest["functions"].items() if v.get("compiled", True)}
+    names = sorted(k for k, v in compiled.items() if v["group"] not in lazy_groups)
+    lazy = {k: v["group"] for k, v in compiled.items() if v["group"] in lazy_groups}
     solvers = {k: load_serialized(folder, k, manifest)
                for k, v in manifest["functions"].items() if not v.get("compiled", True)}
     require = _require_compiled() if require_compiled is None else require_compiled
@@ -244,12 +286,20 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
         library = compile_library(folder, manifest)
         functions = {name: ca.external(name, str(library)) for name in names}
     except LoadError as exc:
-        if require:
-            raise LoadError(f"{exc} (ITOGEN_REQUIRE_COMPILED is set)") from exc
-        if str(exc) not in _warned_fallback:
-            _warned_fallback.add(str(exc))
-            warnings.warn(f"itogen: {exc}; using the serialized CasADi Functions (slower)",
-                          FallbackWarning, stacklevel=2)
+        _fallback_warning(exc, require)
         library = None
         functions = {name: load_serialized(folder, name, manifest) for name in names}
-    return GeneratedModel(folder, manifest, {**functions, **solvers}, library)
+    model = GeneratedModel(folder, manifest, {**functions, **solvers}, library)
+    model._lazy = lazy
+    model._require = require
+    return model
+
+
+def _fallback_warning(exc: LoadError, require: bool) -> None:
+    """Raise when compiled code is required; else warn once per reason."""
+    if require:
+        raise LoadError(f"{exc} (ITOGEN_REQUIRE_COMPILED is set)") from exc
+    if str(exc) not in _warned_fallback:
+        _warned_fallback.add(str(exc))
+        warnings.warn(f"itogen: {exc}; using the serialized CasADi Functions (slower)",
+                      FallbackWarning, stacklevel=3)

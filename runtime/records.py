@@ -70,15 +70,16 @@ def write_csv(record: Record, path: str | Path) -> Path:
 
 def _uniform_dt(t: np.ndarray, source: str) -> float:
     steps = np.diff(t)
+    # Rows are numbered as in the file: the header is row 1, sample k is row k + 2.
     if np.any(steps <= 0):
         k = int(np.flatnonzero(steps <= 0)[0])
-        raise DataError(f"{source}: time does not increase at row {k + 2} "
+        raise DataError(f"{source}: time does not increase at row {k + 3} "
                         f"(t = {t[k]!r} then {t[k + 1]!r})")
     dt = float(np.median(steps))
     bad = np.flatnonzero(np.abs(steps - dt) > 1e-6 * dt)
     if bad.size:
         k = int(bad[0])
-        raise DataError(f"{source}: sampling is not uniform: step {steps[k]!r} at row {k + 2} "
+        raise DataError(f"{source}: sampling is not uniform: step {steps[k]!r} into row {k + 3} "
                         f"differs from dt = {dt!r} (resample the record first)")
     return dt
 
@@ -98,13 +99,15 @@ def _from_columns(t, qm, qs, tau, source) -> Record:
 def read_csv(path: Path) -> Record:
     """Read a CSV record; every problem is a :class:`DataError` naming the column or row."""
     source = str(path)
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8-sig") as f:   # a BOM (Excel) is fine
         reader = csv.reader(f)
         try:
             header = [h.strip() for h in next(reader)]
         except StopIteration:
             raise DataError(f"{source}: empty file") from None
         rows = list(reader)
+    while rows and not any(field.strip() for field in rows[-1]):   # trailing blank lines
+        rows.pop()
     n = sum(1 for h in header if h.startswith("qm_"))
     expected = (["t"] + [f"qm_{j + 1}" for j in range(n)] + [f"qs_{j + 1}" for j in range(n)]
                 + [f"tau_{j + 1}" for j in range(n)])
@@ -139,16 +142,23 @@ def read_npz(path: Path) -> Record:
     """Read an NPZ record with arrays t (N), qm, qs, tau (N × n)."""
     source = str(path)
     try:
-        z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise DataError(f"{source}: not a readable .npz ({exc})") from exc
-    missing = [k for k in ("t", "qm", "qs", "tau") if k not in z.files]
-    if missing:
-        raise DataError(f"{source}: missing arrays {', '.join(missing)} (need t, qm, qs, tau)")
-    t = np.asarray(z["t"], float).ravel()
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files"):
+                raise DataError(f"{source}: a single array, not an .npz of t, qm, qs, tau")
+            missing = [k for k in ("t", "qm", "qs", "tau") if k not in z.files]
+            if missing:
+                raise DataError(f"{source}: missing arrays {', '.join(missing)} "
+                                "(need t, qm, qs, tau)")
+            data = {k: np.asarray(z[k], float) for k in ("t", "qm", "qs", "tau")}
+    except DataError:
+        raise
+    except Exception as exc:   # zipfile.BadZipFile, CRC errors, pickled data, …
+        raise DataError(f"{source}: not a readable .npz ({type(exc).__name__}: "
+                        f"{str(exc).splitlines()[0] if str(exc) else 'corrupt'})") from exc
+    t = data["t"].ravel()
     arrays = []
     for k in ("qm", "qs", "tau"):
-        a = np.asarray(z[k], float)
+        a = data[k]
         a = a[:, None] if a.ndim == 1 else a
         if a.ndim != 2 or a.shape[0] != t.size:
             raise DataError(f"{source}: array {k} has shape {a.shape}, expected "

@@ -15,6 +15,8 @@ from runtime.progress import Progress
 from runtime.report import Report, check_table
 from runtime.report_control import section_control
 from runtime.report_estimation import section_estimation
+from runtime.report_performance import section_performance
+from runtime.report_sensitivity import section_sensitivity
 
 Step = Callable[[Report, dict], None]
 
@@ -79,7 +81,9 @@ def steps() -> list[tuple[str, Step]]:
         ("checks", section_checks),
         ("m11 finding", section_m11_finding),
         ("chapter 4 control", section_control),
+        ("chapter 5 sensitivity", section_sensitivity),
         ("chapter 6 estimation", section_estimation),
+        ("performance", section_performance),
     ]
 
 

@@ -2,19 +2,22 @@
 
 A run is a few calls of the generated ``mapaccum`` (one per chunk of samples), never a Python
 call per sample. Noise is drawn by ``numpy.random.default_rng(seed)`` so a seed reproduces a
-run exactly; seed k of a campaign is ``base_seed + k``.
+run exactly; seed k of a campaign is ``base_seed + k``, and a seed's result depends on nothing
+else, so the seeds may run on any workers (:mod:`runtime.campaign`).
 """
 
 from __future__ import annotations
 
+import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from functools import partial
 
 import numpy as np
 
+from runtime.campaign import model_reference, run_campaign, worker_model
 from runtime.errors import ItogenError
 from runtime.loader import GeneratedModel, load
-from runtime.progress import Progress
 from runtime.scenario import Scenario
 
 LAWS = ("thesis", "lyapunov", "fixed", "workbook")
@@ -59,8 +62,9 @@ def initial_state(gen: GeneratedModel, scenario: Scenario, x_d0: np.ndarray) -> 
 
 
 def run_seed(gen: GeneratedModel, scenario: Scenario, law: str, seed: int, *,
-             observer: str | None = None, theta=None) -> Run:
-    """Simulate one seed over the scenario's horizon."""
+             observer: str | None = None, theta=None, theta_plant=None) -> Run:
+    """Simulate one seed over the scenario's horizon; ``theta`` is the controller's model,
+    ``theta_plant`` the simulated robot's (default: the same)."""
     n, lay = gen.n, gen.manifest["layouts"]
     suffix = _suffix(gen, law, observer or scenario.data["observer"])
     sim = gen.fast(f"closed_loop_sim_{suffix}")
@@ -73,11 +77,13 @@ def run_seed(gen: GeneratedModel, scenario: Scenario, law: str, seed: int, *,
     w = rng.standard_normal((n * n_sub, t.size))
     ctrl = scenario.ctrl_vector(lay["ctrl"], n)
     theta = gen.theta_nominal if theta is None else np.asarray(theta, float)
+    theta_plant = theta if theta_plant is None else np.asarray(theta_plant, float)
     s = initial_state(gen, scenario, x_d[:, 0])
     ys = []
     for c in range(n_chunks):
         cols = slice(c * chunk, (c + 1) * chunk)
-        s_all, y = sim(s, x_d[:, cols], qddot_d[:, cols], v[:, cols], w[:, cols], ctrl, theta)
+        s_all, y = sim(s, x_d[:, cols], qddot_d[:, cols], v[:, cols], w[:, cols], ctrl,
+                       theta_plant, theta)
         s = s_all[:, -1]
         ys.append(y)
     y = np.hstack(ys)[:, :K]
@@ -122,28 +128,66 @@ def _finite_or_none(values):
     return [float(v) if np.isfinite(v) else None for v in np.atleast_1d(values)]
 
 
+def seed_result(seed: int, *, data: dict, source: str, law: str, observer: str | None,
+                model: tuple[str, str], keep_run: bool) -> dict:
+    """One seed of a campaign (plain-data arguments, so it runs on any worker): its metrics,
+    and with ``keep_run`` the run's series as ``run.<field>``."""
+    gen = worker_model(model)
+    run = run_seed(gen, Scenario(data=data, source=source), law, seed, observer=observer)
+    out = metrics(run, gen.n, gen.manifest["layouts"]["status_bits"]["saturated"])
+    if keep_run:
+        out |= {f"run.{f.name}": getattr(run, f.name) for f in fields(Run)}
+    return out
+
+
+def seed_task(gen: GeneratedModel, scenario: Scenario, law: str, *, observer: str | None = None,
+              keep_run: bool = False) -> tuple[partial, str]:
+    """The campaign task of :func:`seed_result` and its identity (the checkpoint key)."""
+    _suffix(gen, law, observer or scenario.data["observer"])   # fail here, not in each worker
+    model = model_reference(gen)
+    task = partial(seed_result, data=scenario.data, source=scenario.source, law=law,
+                   observer=observer, model=model, keep_run=keep_run)
+    key = json.dumps({"job": "simulate", "scenario": scenario.data, "law": law,
+                      "observer": observer, "model": model, "keep_run": keep_run},
+                     sort_keys=True)
+    return task, key
+
+
 def simulate(scenario: Scenario, law: str, *, seeds: int = 5, base_seed: int = 0,
              observer: str | None = None, model: str | None = None, progress: bool = True,
-             keep_runs: bool = False) -> dict:
-    """Run ``seeds`` seeds and summarise them (the ``itogen simulate --json`` schema)."""
+             keep_runs: bool = False, executor: str = "auto", chunk_size: int | None = None,
+             scheduler: str | None = None, workers: int | None = None, checkpoint=None,
+             resume: bool = False) -> dict:
+    """Run ``seeds`` seeds and summarise them (the ``itogen simulate --json`` schema).
+
+    The seeds run as a campaign (:func:`runtime.campaign.run_campaign`, whose options the
+    last keywords are): on local processes when that pays, bit-identical to
+    ``executor="serial"`` whatever the executor.
+    """
     if law not in LAWS:
         raise ItogenError(f"unknown law {law!r}; use one of {', '.join(LAWS)}")
     if seeds < 1:
         raise ItogenError("--seeds must be at least 1")
     gen = load(model or scenario.data["model"])
-    n = gen.n
-    bit = gen.manifest["layouts"]["status_bits"]["saturated"]
+    task, key = seed_task(gen, scenario, law, observer=observer, keep_run=keep_runs)
     start = time.perf_counter()
-    bar = Progress(seeds, f"simulate {scenario.name} {law}", enabled=progress, min_seconds=1.0)
-    per_seed, runs = [], []
-    for k in range(seeds):
-        run = run_seed(gen, scenario, law, base_seed + k, observer=observer)
-        per_seed.append(metrics(run, n, bit))
-        if keep_runs:
-            runs.append(run)
-        bar.step(f"seed {base_seed + k}")
+    per_seed = run_campaign(task, [int(base_seed) + k for k in range(seeds)], task_key=key,
+                            chunk_size=chunk_size, executor=executor, scheduler=scheduler,
+                            workers=workers, checkpoint=checkpoint, resume=resume,
+                            progress=progress, label=f"simulate {scenario.name} {law}")
     wall = time.perf_counter() - start
-    summary = {"scenario": scenario.name, "law": law, "seeds": seeds}
+    summary = summarise(scenario, law, per_seed)
+    summary["wall_time_s"] = wall
+    summary["samples_per_s"] = seeds * scenario.n_samples / wall
+    if keep_runs:
+        summary["_runs"] = [Run(**{f.name: m[f"run.{f.name}"] for f in fields(Run)})
+                            for m in per_seed]
+    return summary
+
+
+def summarise(scenario: Scenario, law: str, per_seed: list[dict]) -> dict:
+    """Mean and std over seeds of each metric, worst torque, counts (JSON-ready)."""
+    summary = {"scenario": scenario.name, "law": law, "seeds": len(per_seed)}
     for key in ("rms_position", "rms_position_after_1s", "rms_velocity",
                 "rms_observer_position", "rms_observer_velocity"):
         stack = np.array([m[key] for m in per_seed])
@@ -154,8 +198,4 @@ def simulate(scenario: Scenario, law: str, *, seeds: int = 5, base_seed: int = 0
                                                        axis=0))
     summary["saturated_samples"] = int(sum(m["saturated_samples"] for m in per_seed))
     summary["diverged"] = int(sum(m["diverged"] for m in per_seed))
-    summary["wall_time_s"] = wall
-    summary["samples_per_s"] = seeds * scenario.n_samples / wall
-    if keep_runs:
-        summary["_runs"] = runs
     return summary

@@ -51,7 +51,11 @@ def plant_step(model, x, tau, w, dt, sigma_w, theta, n_sub=N_SUB):
 
 
 def closed_loop_step_function(law, model, *, observer_kind="cd-ekf", n_sub=N_SUB):
-    """``closed_loop_step_<law>(s, x_d, qddot_d, v, w, ctrl, theta) -> (s_next, y)``."""
+    """``closed_loop_step_<law>(s, x_d, qddot_d, v, w, ctrl, theta_plant, theta) -> (s_next, y)``.
+
+    ``theta_plant`` drives the simulated robot, ``theta`` the observer and controller (the
+    model the controller believes): equal for nominal runs, different for robustness (§6).
+    """
     n, n2 = model.n, 2 * model.n
     s = ca.SX.sym("s", sum(size for _, size in state_layout(n)))
     x_d, qddot_d = ca.SX.sym("x_d", n2), ca.SX.sym("qddot_d", n)
@@ -59,21 +63,23 @@ def closed_loop_step_function(law, model, *, observer_kind="cd-ekf", n_sub=N_SUB
     step = control.control_step_function(law, model, observer_kind=observer_kind)
     ctrl = ca.SX.sym("ctrl", step.sparsity_in("ctrl").shape[0])
     theta = ca.SX.sym("theta", len(model.param_names))
+    theta_plant = ca.SX.sym("theta_plant", len(model.param_names))
     p = control.unpack_ctrl(ctrl, n)
     st = _split(s, state_layout(n))
     z = st["x"][:n] + ca.sqrt(p["r_var"]) * v                    # z_k = q(t_k) + v_k
     out = step(z=z, x_hat=st["x_hat"], P=ca.reshape(st["P"], n2, n2), aux=st["aux"], x_d=x_d,
                qddot_d=qddot_d, tau_prev=st["tau_prev"],
                K_prev=ca.reshape(st["K_prev"], n, n2), ctrl=ctrl, theta=theta)
-    x_next = plant_step(model, st["x"], out["tau"], w, p["dt"], p["sigma_w"], theta, n_sub)
+    x_next = plant_step(model, st["x"], out["tau"], w, p["dt"], p["sigma_w"], theta_plant, n_sub)
     K = ca.horzcat(out["Kp"], out["Kd"])
     s_next = ca.vertcat(x_next, out["x_next"], ca.vec(out["P_next"]), out["aux_next"],
                         out["tau"], ca.vec(K))
     y = ca.vertcat(st["x"], out["x_post"], out["tau"], ca.vec(out["Kp"]), ca.vec(out["Kd"]),
                    out["status"])
     suffix = control.function_suffix(law, observer_kind)
-    return ca.Function(f"closed_loop_step_{suffix}", [s, x_d, qddot_d, v, ca.vec(w), ctrl, theta],
-                       [s_next, y], ["s", "x_d", "qddot_d", "v", "w", "ctrl", "theta"],
+    return ca.Function(f"closed_loop_step_{suffix}",
+                       [s, x_d, qddot_d, v, ca.vec(w), ctrl, theta_plant, theta], [s_next, y],
+                       ["s", "x_d", "qddot_d", "v", "w", "ctrl", "theta_plant", "theta"],
                        ["s_next", "y"])
 
 
@@ -81,16 +87,18 @@ def closed_loop_sim_function(law, model, *, observer_kind="cd-ekf", n_sub=N_SUB,
     """``closed_loop_sim_<law>``: ``chunk`` samples by one ``mapaccum`` of the closed-loop step.
 
     Inputs: s0, x_d (2n × chunk), qddot_d (n × chunk), v (n × chunk), w (n·n_sub × chunk),
-    ctrl, theta. Outputs: the state after each sample (its last column continues the run) and
-    the per-sample outputs y (:func:`output_layout`).
+    ctrl, theta_plant, theta. Outputs: the state after each sample (its last column continues
+    the run) and the per-sample outputs y (:func:`output_layout`).
     """
     step = closed_loop_step_function(law, model, observer_kind=observer_kind, n_sub=n_sub)
     sim = step.mapaccum("sim", chunk)
     s0 = ca.MX.sym("s0", step.sparsity_in(0))
     args = [ca.MX.sym(step.name_in(i), step.size1_in(i), chunk) for i in range(1, 5)]
     ctrl = ca.MX.sym("ctrl", step.sparsity_in(5))
-    theta = ca.MX.sym("theta", step.sparsity_in(6))
-    s_all, y = sim(s0, *args, ctrl, theta)  # ctrl, θ broadcast over the chunk
+    theta_plant = ca.MX.sym("theta_plant", step.sparsity_in(6))
+    theta = ca.MX.sym("theta", step.sparsity_in(7))
+    s_all, y = sim(s0, *args, ctrl, theta_plant, theta)  # ctrl, θ broadcast over the chunk
     suffix = control.function_suffix(law, observer_kind)
-    return ca.Function(f"closed_loop_sim_{suffix}", [s0, *args, ctrl, theta], [s_all, y],
-                       ["s0", "x_d", "qddot_d", "v", "w", "ctrl", "theta"], ["s", "y"])
+    return ca.Function(f"closed_loop_sim_{suffix}", [s0, *args, ctrl, theta_plant, theta],
+                       [s_all, y], ["s0", "x_d", "qddot_d", "v", "w", "ctrl", "theta_plant",
+                                    "theta"], ["s", "y"])

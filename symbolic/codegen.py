@@ -51,7 +51,15 @@ def map_entry(base: ca.Function, fn: ca.Function, n: int, reduce_in, reduce_out)
 
 
 def function_groups(model: RobotModel) -> dict[str, list[Entry]]:
-    """The Functions generated for a model, by group (one C file per group)."""
+    """The Functions generated for a model, by group (one C file per group); built once per
+    model object (the reverse-mode MSE gradient alone takes ~15 s)."""
+    cached = model.__dict__.get("_codegen_groups")
+    if cached is None:
+        cached = model.__dict__["_codegen_groups"] = _build_groups(model)
+    return cached
+
+
+def _build_groups(model: RobotModel) -> dict[str, list[Entry]]:
     from symbolic import closed_loop, control, gain_law, observer
 
     f = model.casadi_function
@@ -71,7 +79,32 @@ def function_groups(model: RobotModel) -> dict[str, list[Entry]]:
         ]
     groups["estimation"] = _estimation_entries(model)
     groups["solvers"] = [Entry(fn, compiled=False) for fn in _solvers(model.n)]
+    if model.sensitivity:
+        groups["sensitivity"] = _sensitivity_entries(model)
     return groups
+
+
+#: Groups the loader compiles only when one of their functions is first used (their C is
+#: large and most sessions never need it).
+LAZY_GROUPS = ("sensitivity",)
+
+
+def _sensitivity_entries(model) -> list[Entry]:
+    from symbolic import error_dynamics as ed
+
+    entries = [Entry(ed.printed_error_dynamics_function(model))]
+    for law in ed.LAWS:
+        step = ed.mse_step_function(law, model)
+        horizon = mapaccum_entry(step, ed.mse_horizon_function(law, model), ed.HORIZON)
+        horizon.fallback["outputs"] = [1, 2]      # mse_cov, mse_mean of the step
+        entries += [Entry(step), horizon]
+        if law == "fixed":
+            # The lyapunov law's gain vanishes with the error (f = 0 at rest), so its loop
+            # has no stable equilibrium to linearise about: the worst case is for fixed gains.
+            entries.append(Entry(ed.steady_state_function(law, model)))
+    # Serialized, the reverse-mode gradient over 10⁴ samples is ~50 MB: compiled only.
+    entries.append(Entry(ed.mse_gradient_function("fixed", model), fallback={"kind": "none"}))
+    return entries
 
 
 def _solvers(n: int) -> list[ca.Function]:
@@ -91,7 +124,7 @@ def _estimation_entries(model) -> list[Entry]:
                                                    [3, 4], []), ms.CHUNK, [3, 4], []),
                Entry(ms.regression_function(model)),
                Entry(ms.error_model_function(model)),
-               mapaccum_entry(step, ms.slave_sim_function(model), ms.CHUNK)]
+               Entry(step), mapaccum_entry(step, ms.slave_sim_function(model), ms.CHUNK)]
     for linearized in (False, True):
         ne = ms.normal_equations_function(model, linearized=linearized)
         entries += [Entry(ne), map_entry(ne, ms.accumulate(ne), ms.CHUNK, [7, 8], [0, 1, 2])]
@@ -179,10 +212,11 @@ def _write_folder(model: RobotModel, out: Path) -> Path:
             info = {"group": group, "compiled": entry.compiled, **_signature(fn, entry.compiled)}
             if entry.compiled:
                 cg.add(fn)
-            if entry.base is None:
-                fn.save(str(out / f"{fn.name()}.casadi"))
-            else:
+            if entry.base is not None:
                 entry.base.save(str(out / f"{entry.base.name()}.casadi"))
+            elif entry.fallback is None:
+                fn.save(str(out / f"{fn.name()}.casadi"))
+            if entry.fallback is not None:
                 info["fallback"] = entry.fallback
             functions[fn.name()] = info
         if not any(entry.compiled for entry in entries):
@@ -206,6 +240,7 @@ def _write_folder(model: RobotModel, out: Path) -> Path:
         "q_lower": model.q_lower.tolist(),
         "q_upper": model.q_upper.tolist(),
         "groups": sorted(groups),
+        "lazy_groups": [g for g in LAZY_GROUPS if g in groups],
         "layouts": layouts(model),
         "functions": functions,
         "files": files,

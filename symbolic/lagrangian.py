@@ -84,6 +84,8 @@ class RobotModel:
     observers : sequence of str
         Observers generated into the control loops: ``"cd-ekf"`` always, ``"kalman-bucy"``
         on request (its unrolled RK4 substeps are most of the generated C and compile time).
+    sensitivity : bool
+        Also generate the Chapter 5 error dynamics and mean-square-error functions.
     """
 
     name: str
@@ -99,6 +101,7 @@ class RobotModel:
     description: str = ""
     joint_labels: Sequence[str] | None = None
     observers: Sequence[str] = ("cd-ekf",)
+    sensitivity: bool = False
     _functions: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self):

@@ -181,9 +181,12 @@ def test_manifest_lists_files_version_and_signatures(committed_models, committed
         assert signature(fn) == {k: info[k] for k in ("inputs", "outputs")}, fn_name
         names_in = [port["name"] for port in info["inputs"]]
         assert "theta" not in names_in or names_in[-1] == "theta", f"{fn_name}: θ not last"
-        stem = info["fallback"]["base"] if "fallback" in info else fn_name
-        assert f"{stem}.casadi" in on_disk, f"{fn_name}: no serialized {stem}.casadi"
-        serialized.add(f"{stem}.casadi")
+        if info.get("fallback", {}).get("kind") == "none":   # compiled only, by design
+            assert not (folder / f"{fn_name}.casadi").exists()
+        else:
+            stem = info["fallback"]["base"] if "fallback" in info else fn_name
+            assert f"{stem}.casadi" in on_disk, f"{fn_name}: no serialized {stem}.casadi"
+            serialized.add(f"{stem}.casadi")
         if info.get("compiled", True):
             compiled_groups.add(info["group"])
             header = (folder / f"{info['group']}.h").read_text()

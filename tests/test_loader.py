@@ -217,7 +217,17 @@ def manifest_functions(name, *, compiled):
             if compiled is None or info.get("compiled", True) == compiled]
 
 
-COMPILED = [pair for name in COMMITTED_MODELS for pair in manifest_functions(name, compiled=True)]
+def _sensitivity(name, fn_name):
+    info = json.loads((GENERATED / name / "manifest.json").read_text())["functions"][fn_name]
+    return info["group"] == "sensitivity"
+
+
+# The Chapter 5 functions run 10⁴-sample horizons and need plausible inputs (a random θ makes
+# M(q) singular and the 64 × 64 solve fail): test_sensitivity_functions_agree covers them.
+COMPILED = [pair for name in COMMITTED_MODELS for pair in manifest_functions(name, compiled=True)
+            if not _sensitivity(*pair)]
+SENSITIVITY = [pair for name in COMMITTED_MODELS
+               for pair in manifest_functions(name, compiled=True) if _sensitivity(*pair)]
 NOT_COMPILED = [pair for name in COMMITTED_MODELS
                 for pair in manifest_functions(name, compiled=False)]
 EVERY_FUNCTION = [pair for name in COMMITTED_MODELS
@@ -253,10 +263,15 @@ def test_functions_marked_not_compiled_load_serialized(loaded, name, fn_name):
 
 @pytest.mark.parametrize(("name", "fn_name"), EVERY_FUNCTION, ids=ids(EVERY_FUNCTION))
 def test_fallback_functions_have_the_manifest_signature(name, fn_name):
-    """A fallback Function is a drop-in: same name, port names and shapes as the compiled one."""
+    """A fallback Function is a drop-in: same name, port names and shapes as the compiled one;
+    one the manifest marks compiled-only is refused with a LoadError that says why."""
     folder = GENERATED / name
     manifest = json.loads((folder / "manifest.json").read_text())
     expected = {kind: manifest["functions"][fn_name][kind] for kind in ("inputs", "outputs")}
+    if manifest["functions"][fn_name].get("fallback", {}).get("kind") == "none":
+        with pytest.raises(loader.LoadError, match="only available compiled"):
+            loader.load_serialized(folder, fn_name, manifest)
+        return
     fallback = loader.load_serialized(folder, fn_name, manifest)
     assert fallback.name() == fn_name
     assert signature(fallback) == expected
@@ -387,3 +402,42 @@ def test_library_is_cached_outside_the_tree_and_reused(loaded, isolated_cache):
     assert second.library == library
     assert library.stat().st_mtime_ns == stat.st_mtime_ns and library.stat().st_ino == stat.st_ino
     assert len(list(library.parent.iterdir())) == 1, "a temp file was left in the cache"
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_sensitivity_functions_agree(loaded):
+    """Compiled Chapter 5 functions equal their serialized forms at plausible inputs (Test A
+    reference, nominal θ, the observer's steady covariance)."""
+    from runtime import sensitivity
+    from runtime.scenario import load_scenario
+
+    names = {fn for _, fn in SENSITIVITY}
+    if not names:
+        pytest.skip("no model generates the sensitivity group")
+    generated = loaded["phantom_omni"]
+    sc = load_scenario("test-a")
+    ctrl = sc.ctrl_vector(generated.manifest["layouts"]["ctrl"], generated.n)
+    state0, x_d, qddot_d, weights, _ = sensitivity.horizon_inputs(generated, sc, "fixed")
+    th = generated.theta_nominal + 0.5 * generated.theta_halfwidth
+    horizon = [state0, x_d, qddot_d, ctrl, th, generated.theta_nominal]
+    x_rest = np.zeros(4)
+    P, z = sensitivity._steady_observer(generated, sc, "fixed", ctrl, x_rest)
+    steady = [np.concatenate([th, z]), np.concatenate([P, x_rest, ctrl, generated.theta_nominal])]
+    cases = {"mse_horizon_fixed": horizon, "mse_horizon_lyapunov": horizon,
+             "steady_state_fixed": steady,
+             "mse_step_fixed": [state0, x_d[:, 0], qddot_d[:, 0], ctrl, th,
+                                generated.theta_nominal],
+             "error_dynamics_printed": [x_d[:, 0], np.zeros(2), np.eye(4), np.ones((4, 2)),
+                                        1e-3, 1e-5, generated.theta_nominal]}
+    for fn_name, args in cases.items():
+        if fn_name not in names:
+            continue
+        compiled = getattr(generated, fn_name)
+        saved = serialized(generated.folder, generated.manifest, fn_name)
+        assert compiled.is_a("External")
+        assert_same_outputs(fn_name, outputs(saved, args), outputs(compiled, args), "compiled")
+    # The gradient has no serialized form: it must at least match its own value output.
+    if "mse_gradient_fixed" in names:
+        cov = generated.mse_gradient_fixed(*horizon[:5], weights, horizon[5])[0]
+        ref = float(weights @ np.ravel(np.array(generated.mse_horizon_fixed(*horizon)[0])))
+        assert abs(float(cov) - ref) <= 1e-12 * abs(ref)

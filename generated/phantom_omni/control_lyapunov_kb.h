@@ -50,10 +50,10 @@ const casadi_int* closed_loop_sim_lyapunov_kb_sparsity_in(casadi_int i);
 const casadi_int* closed_loop_sim_lyapunov_kb_sparsity_out(casadi_int i);
 int closed_loop_sim_lyapunov_kb_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int closed_loop_sim_lyapunov_kb_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define closed_loop_sim_lyapunov_kb_SZ_ARG 35
+#define closed_loop_sim_lyapunov_kb_SZ_ARG 40
 #define closed_loop_sim_lyapunov_kb_SZ_RES 10
 #define closed_loop_sim_lyapunov_kb_SZ_IW 0
-#define closed_loop_sim_lyapunov_kb_SZ_W 127917
+#define closed_loop_sim_lyapunov_kb_SZ_W 136805
 void control_lyapunov_kb_casadi_version(int* major, int* minor, int* patch);
 int control_lyapunov_kb_casadi_int_size(void);
 int control_lyapunov_kb_casadi_real_size(void);

@@ -50,10 +50,10 @@ const casadi_int* closed_loop_sim_fixed_sparsity_in(casadi_int i);
 const casadi_int* closed_loop_sim_fixed_sparsity_out(casadi_int i);
 int closed_loop_sim_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int closed_loop_sim_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define closed_loop_sim_fixed_SZ_ARG 35
+#define closed_loop_sim_fixed_SZ_ARG 40
 #define closed_loop_sim_fixed_SZ_RES 10
 #define closed_loop_sim_fixed_SZ_IW 0
-#define closed_loop_sim_fixed_SZ_W 112047
+#define closed_loop_sim_fixed_SZ_W 117602
 void control_fixed_casadi_version(int* major, int* minor, int* patch);
 int control_fixed_casadi_int_size(void);
 int control_fixed_casadi_real_size(void);

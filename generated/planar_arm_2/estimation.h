@@ -90,6 +90,24 @@ int slave_error_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define slave_error_model_SZ_RES 2
 #define slave_error_model_SZ_IW 0
 #define slave_error_model_SZ_W 0
+int slave_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int slave_step_checkout(void);
+void slave_step_release(int mem);
+void slave_step_incref(void);
+void slave_step_decref(void);
+casadi_int slave_step_n_in(void);
+casadi_int slave_step_n_out(void);
+casadi_real slave_step_default_in(casadi_int i);
+const char* slave_step_name_in(casadi_int i);
+const char* slave_step_name_out(casadi_int i);
+const casadi_int* slave_step_sparsity_in(casadi_int i);
+const casadi_int* slave_step_sparsity_out(casadi_int i);
+int slave_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int slave_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define slave_step_SZ_ARG 10
+#define slave_step_SZ_RES 1
+#define slave_step_SZ_IW 0
+#define slave_step_SZ_W 0
 int slave_sim(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int slave_sim_checkout(void);
 void slave_sim_release(int mem);

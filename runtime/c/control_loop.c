@@ -5,6 +5,8 @@
  * header and names the function: CONTROL_STEP, CONTROL_STEP_work, N (joints).
  *
  * usage: control_loop params.txt inputs.txt outputs.txt [period_us]
+ *        control_loop --bench STEPS params.txt inputs.txt   (time STEPS steps, cycling the
+ *        inputs held in memory; prints {"steps": ..., "ns_per_step": ...} on stdout)
  *   params.txt   lines "key count v1 ... v_count" for ctrl, theta, x_hat, P, aux, tau_prev,
  *                K_prev (the initial observer state, column-major)
  *   inputs.txt   one sample per line: z (N), x_d (2N), qddot_d (N)
@@ -66,6 +68,9 @@ static double now_ns(void) {
   return 1e9 * (double)ts.tv_sec + (double)ts.tv_nsec;
 }
 
+#define MAX_BENCH 4096
+static casadi_real bench_in[MAX_BENCH][4 * N];
+
 static int read_sample(FILE *f) {
   int k;
   for (k = 0; k < N; ++k) if (fscanf(f, "%lf", &z[k]) != 1) return 0;
@@ -83,8 +88,71 @@ static void write_row(FILE *f) {
   fprintf(f, "%.17g\n", status);
 }
 
+static void bind(const casadi_real **arg, casadi_real **res) {
+  /* Inputs and outputs in the order of the generated signature. */
+  arg[0] = z; arg[1] = x_hat; arg[2] = P; arg[3] = aux; arg[4] = x_d; arg[5] = qddot_d;
+  arg[6] = tau_prev; arg[7] = K_prev; arg[8] = ctrl; arg[9] = theta;
+  res[0] = x_post; res[1] = x_next; res[2] = P_next; res[3] = aux_next; res[4] = tau;
+  res[5] = Kp; res[6] = Kd; res[7] = &status;
+}
+
+static void feed_back(void) {
+  /* The observer state for t_{k+1}, the torque and the gain feed the next step. */
+  int k;
+  memcpy(x_hat, x_next, sizeof x_hat);
+  memcpy(P, P_next, sizeof P);
+  memcpy(aux, aux_next, sizeof aux);
+  memcpy(tau_prev, tau, sizeof tau_prev);
+  for (k = 0; k < N * N; ++k) { K_prev[k] = Kp[k]; K_prev[N * N + k] = Kd[k]; }
+}
+
+static int read_params(const char *path) {
+  FILE *fp = fopen(path, "r");
+  int bad;
+  if (!fp) { perror(path); return -1; }
+  bad = read_vector(fp, "ctrl", ctrl, CONTROL_N_CTRL, MAX_CTRL) ||
+        read_vector(fp, "theta", theta, CONTROL_N_THETA, MAX_THETA) ||
+        read_vector(fp, "x_hat", x_hat, N2, N2) || read_vector(fp, "P", P, N2 * N2, N2 * N2) ||
+        read_vector(fp, "aux", aux, N2, N2) || read_vector(fp, "tau_prev", tau_prev, N, N) ||
+        read_vector(fp, "K_prev", K_prev, N * N2, N * N2);
+  fclose(fp);
+  return bad ? -1 : 0;
+}
+
+static int bench(long steps, const char *params, const char *inputs) {
+  const casadi_real *arg[MAX_ARG];
+  casadi_real *res[MAX_ARG];
+  FILE *fin;
+  long count = 0, k;
+  double t0, t1;
+  if (read_params(params)) return 2;
+  if (!(fin = fopen(inputs, "r"))) { perror(inputs); return 2; }
+  while (count < MAX_BENCH && read_sample(fin)) {
+    memcpy(bench_in[count], z, sizeof z);
+    memcpy(bench_in[count] + N, x_d, sizeof x_d);
+    memcpy(bench_in[count] + 3 * N, qddot_d, sizeof qddot_d);
+    count++;
+  }
+  fclose(fin);
+  if (count == 0) { fprintf(stderr, "control_loop: no inputs\n"); return 2; }
+  bind(arg, res);
+  t0 = now_ns();
+  for (k = 0; k < steps; ++k) {
+    const casadi_real *row = bench_in[k % count];
+    memcpy(z, row, sizeof z);
+    memcpy(x_d, row + N, sizeof x_d);
+    memcpy(qddot_d, row + 3 * N, sizeof qddot_d);
+    if (CONTROL_STEP(arg, res, iw, w, 0)) return 1;
+    feed_back();
+    if (k % count == count - 1 && read_params(params)) return 2;  /* restart the replay */
+  }
+  t1 = now_ns();
+  printf("{\"steps\": %ld, \"ns_per_step\": %.3f}\n", steps, (t1 - t0) / (double)steps);
+  return 0;
+}
+
 int main(int argc, char **argv) {
-  FILE *fp, *fin, *fout;
+  FILE *fin, *fout;
   casadi_int sz_arg, sz_res, sz_iw, sz_w;
   const casadi_real *arg[MAX_ARG];
   casadi_real *res[MAX_ARG];
@@ -92,8 +160,10 @@ int main(int argc, char **argv) {
   double t_min = 1e300, t_max = 0, t_sum = 0, late = 0;
   struct timespec next;
 
+  if (argc == 5 && strcmp(argv[1], "--bench") == 0) return bench(atol(argv[2]), argv[3], argv[4]);
   if (argc < 4) {
-    fprintf(stderr, "usage: %s params.txt inputs.txt outputs.txt [period_us]\n", argv[0]);
+    fprintf(stderr, "usage: %s params.txt inputs.txt outputs.txt [period_us]\n"
+                    "       %s --bench STEPS params.txt inputs.txt\n", argv[0], argv[0]);
     return 2;
   }
   CONTROL_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
@@ -101,29 +171,14 @@ int main(int argc, char **argv) {
     fprintf(stderr, "control_loop: work arrays larger than the static buffers\n");
     return 2;
   }
-  if (!(fp = fopen(argv[1], "r"))) { perror(argv[1]); return 2; }
-  if (read_vector(fp, "ctrl", ctrl, CONTROL_N_CTRL, MAX_CTRL) ||
-      read_vector(fp, "theta", theta, CONTROL_N_THETA, MAX_THETA) ||
-      read_vector(fp, "x_hat", x_hat, N2, N2) || read_vector(fp, "P", P, N2 * N2, N2 * N2) ||
-      read_vector(fp, "aux", aux, N2, N2) || read_vector(fp, "tau_prev", tau_prev, N, N) ||
-      read_vector(fp, "K_prev", K_prev, N * N2, N * N2)) {
-    fclose(fp);
-    return 2;
-  }
-  fclose(fp);
+  if (read_params(argv[1])) return 2;
   if (!(fin = fopen(argv[2], "r"))) { perror(argv[2]); return 2; }
   if (!(fout = fopen(argv[3], "w"))) { perror(argv[3]); fclose(fin); return 2; }
 
-  /* Inputs and outputs in the order of the generated signature. */
-  arg[0] = z; arg[1] = x_hat; arg[2] = P; arg[3] = aux; arg[4] = x_d; arg[5] = qddot_d;
-  arg[6] = tau_prev; arg[7] = K_prev; arg[8] = ctrl; arg[9] = theta;
-  res[0] = x_post; res[1] = x_next; res[2] = P_next; res[3] = aux_next; res[4] = tau;
-  res[5] = Kp; res[6] = Kd; res[7] = &status;
-
+  bind(arg, res);
   clock_gettime(CLOCK_MONOTONIC, &next);
   while (read_sample(fin)) {
     double t0, dt_ns;
-    int k;
     if (period_us > 0) {
       next.tv_nsec += period_us * 1000L;
       while (next.tv_nsec >= 1000000000L) { next.tv_nsec -= 1000000000L; next.tv_sec++; }
@@ -140,12 +195,7 @@ int main(int argc, char **argv) {
     if (dt_ns < t_min) t_min = dt_ns;
     if (dt_ns > t_max) t_max = dt_ns;
     if (period_us > 0 && dt_ns > 1e3 * (double)period_us) late += 1;
-    /* The observer state for t_{k+1}, the torque and the gain feed the next step. */
-    memcpy(x_hat, x_next, sizeof x_hat);
-    memcpy(P, P_next, sizeof P);
-    memcpy(aux, aux_next, sizeof aux);
-    memcpy(tau_prev, tau, sizeof tau_prev);
-    for (k = 0; k < N * N; ++k) { K_prev[k] = Kp[k]; K_prev[N * N + k] = Kd[k]; }
+    feed_back();
     write_row(fout);
     samples++;
   }

@@ -70,5 +70,6 @@ def phantom_omni(variant: str = "consistent") -> RobotModel:
         q_upper=Q_UPPER,
         joint_labels=("1", "3"),
         observers=("cd-ekf", "kalman-bucy"),
+        sensitivity=True,
         description=f"Phantom Omni, joint 2 locked, q = [q1, q3], m11 {variant} (thesis §4.2)",
     )

@@ -1,0 +1,200 @@
+"""Error dynamics and mean-square error of the closed loop (thesis Ch. 5, SPEC §6).
+
+Two descriptions of ξ = [e; k] = [x − x̂; x − x_d]:
+
+* the thesis's drift matrix A_t (5.9), its noise map G̃_ξ and parameter input −[0; psi_θ]δθ,
+  as printed;
+* the exact linearisation of one closed-loop sample (plant, observer, controller) by CasADi,
+  propagated along the noise-free trajectory of the perturbed loop: the covariance
+  Σ_{k+1} = Φ_k Σ_k Φ_kᵀ + Γ_k Γ_kᵀ (the discrete Lyapunov recursion of Σ̇ = AΣ + ΣAᵀ + G̃G̃ᵀ)
+  and the mean error, whose square is the δθ term.
+
+The predicted E‖ξ‖² over a horizon is a generated Function of the gains (ω0, ζ0 in ``ctrl``)
+and of the robot's θ, so its gradients come from automatic differentiation.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from symbolic import closed_loop, control, observer
+
+#: Samples of the generated mean-square-error horizon (10 s at 1 kHz, the scenarios' length).
+HORIZON = 10000
+#: Laws whose error dynamics are generated (the literal thesis law diverges; workbook has
+#: no EKF).
+LAWS = ("fixed", "lyapunov")
+
+
+def printed_error_dynamics_function(model) -> ca.Function:
+    """``error_dynamics_printed(x_hat, tau, K_tilde, L, sigma_w, sigma_v, theta) -> (A, G_xi,
+    psi_theta)``, eq. (5.9) as printed.
+
+    .. math:: A_t = \\begin{bmatrix} \\psi' - L_t H & \\tilde K_t \\\\ 0 & -\\psi' - \\tilde K_t
+              \\end{bmatrix},\\quad \\tilde G_\\xi = \\begin{bmatrix} \\tilde G & -\\sigma_v L_t
+              \\\\ -\\tilde G & 0 \\end{bmatrix}
+
+    ``L`` is the continuous observer gain (2n × n); ``psi_theta`` = ∂psi/∂θ (2n × p).
+    """
+    n, n2 = model.n, 2 * model.n
+    x_hat, tau = ca.SX.sym("x_hat", n2), ca.SX.sym("tau", n)
+    K_tilde, L = ca.SX.sym("K_tilde", n2, n2), ca.SX.sym("L", n2, n)
+    sigma_w, sigma_v = ca.SX.sym("sigma_w"), ca.SX.sym("sigma_v")
+    theta = ca.SX.sym("theta", len(model.param_names))
+    psi = model.casadi_function("psi")(x_hat, tau, theta)
+    J = ca.jacobian(psi, x_hat)
+    H = observer.measurement_matrix(n)
+    A = ca.vertcat(ca.horzcat(J - L @ H, K_tilde),
+                   ca.horzcat(ca.SX.zeros(n2, n2), -J - K_tilde))             # Eq. (5.9)
+    Gt = observer.G_tilde(model, x_hat[:n], sigma_w, theta)
+    G_xi = ca.vertcat(ca.horzcat(Gt, -sigma_v * L), ca.horzcat(-Gt, ca.SX.zeros(n2, n)))
+    return ca.Function("error_dynamics_printed",
+                       [x_hat, tau, K_tilde, L, sigma_w, sigma_v, theta],
+                       [A, G_xi, ca.jacobian(psi, theta)],
+                       ["x_hat", "tau", "K_tilde", "L", "sigma_w", "sigma_v", "theta"],
+                       ["A", "G_xi", "psi_theta"])
+
+
+def _xi_transform(n2):
+    """T with ξ = T [x; x̂] − [0; x_d]: e = x − x̂, k = x − x_d."""
+    I, Z = ca.DM.eye(n2), ca.DM.zeros(n2, n2)
+    return ca.vertcat(ca.horzcat(I, -I), ca.horzcat(I, Z))
+
+
+def mse_step_function(law, model) -> ca.Function:
+    """``mse_step_<law>``: one sample of the noise-free loop and of the covariance of [x; x̂].
+
+    State ``[s; vec Σ]`` (Σ of z = [x; x̂_prior], 4n × 4n); per sample x_d, q̈_d; ``ctrl``,
+    ``theta_plant``, ``theta``. Outputs the next state, the sample's E‖ξ‖² split into the
+    covariance part Tr(TΣTᵀ) and the mean part ‖ξ̄‖², and the linearisation Φ (of z).
+    """
+    n, n2 = model.n, 2 * model.n
+    step = closed_loop.closed_loop_step_function(law, model)
+    ns = step.sparsity_in(0).shape[0]
+    s = ca.SX.sym("s", ns)
+    Sigma = ca.SX.sym("Sigma", 2 * n2, 2 * n2)
+    x_d, qddot_d = ca.SX.sym("x_d", n2), ca.SX.sym("qddot_d", n)
+    noise = ca.SX.sym("noise", step.sparsity_in(3).shape[0] + step.sparsity_in(4).shape[0])
+    ctrl = ca.SX.sym("ctrl", step.sparsity_in(5).shape[0])
+    theta_plant = ca.SX.sym("theta_plant", len(model.param_names))
+    theta = ca.SX.sym("theta", len(model.param_names))
+    v, w = noise[:n], noise[n:]
+    s_next, _ = step(s, x_d, qddot_d, v, w, ctrl, theta_plant, theta)
+    z, z_next = s[: 2 * n2], s_next[: 2 * n2]            # [x; x̂] lead the loop state
+    Phi = ca.substitute(ca.jacobian(z_next, z), noise, ca.DM.zeros(noise.shape))
+    Gamma = ca.substitute(ca.jacobian(z_next, noise), noise, ca.DM.zeros(noise.shape))
+    s_free = ca.substitute(s_next, noise, ca.DM.zeros(noise.shape))
+    T = _xi_transform(n2)
+    xi_mean = T @ z - ca.vertcat(ca.DM.zeros(n2, 1), x_d)
+    cov_part = ca.trace(T @ Sigma @ T.T)
+    Sigma_next = Phi @ Sigma @ Phi.T + Gamma @ Gamma.T
+    suffix = control.function_suffix(law, "cd-ekf")
+    return ca.Function(
+        f"mse_step_{suffix}",
+        [ca.vertcat(s, ca.vec(Sigma)), x_d, qddot_d, ctrl, theta_plant, theta],
+        [ca.vertcat(s_free, ca.vec((Sigma_next + Sigma_next.T) / 2)), cov_part,
+         ca.sumsqr(xi_mean), Phi],
+        ["state", "x_d", "qddot_d", "ctrl", "theta_plant", "theta"],
+        ["state_next", "mse_cov", "mse_mean", "Phi"])
+
+
+def mse_horizon_function(law, model, horizon=HORIZON) -> ca.Function:
+    """``mse_horizon_<law>``: E‖ξ‖² predicted at every sample of a horizon, by ``mapaccum``.
+
+    Inputs: the initial state [s0; vec Σ0], x_d (2n × K), q̈_d (n × K), ctrl, theta_plant,
+    theta. Outputs the covariance and mean parts per sample (1 × K each).
+    """
+    step = mse_step_function(law, model)
+    acc = step.mapaccum(f"{step.name()}_acc", horizon)
+    state0 = ca.MX.sym("state0", step.sparsity_in(0))
+    x_d = ca.MX.sym("x_d", step.size1_in(1), horizon)
+    qddot_d = ca.MX.sym("qddot_d", step.size1_in(2), horizon)
+    ctrl = ca.MX.sym("ctrl", step.sparsity_in(3))
+    theta_plant = ca.MX.sym("theta_plant", step.sparsity_in(4))
+    theta = ca.MX.sym("theta", step.sparsity_in(5))
+    _, cov, mean, _ = acc(state0, x_d, qddot_d, ctrl, theta_plant, theta)
+    suffix = control.function_suffix(law, "cd-ekf")
+    return ca.Function(f"mse_horizon_{suffix}", [state0, x_d, qddot_d, ctrl, theta_plant, theta],
+                       [cov, mean],
+                       ["state0", "x_d", "qddot_d", "ctrl", "theta_plant", "theta"],
+                       ["mse_cov", "mse_mean"])
+
+
+def mse_average_function(law, model, horizon=HORIZON) -> ca.Function:
+    """``mse_average_<law>``: the weighted average of the predicted E‖ξ‖² over the horizon.
+
+    ``weights`` (1 × K, before θ) selects and weights the samples (e.g. t ≥ 1 s, normalised
+    to sum 1).
+    Generated together with ``jac_mse_average_<law>`` so that a loaded library provides exact
+    gradients with respect to the gains (ω0, ζ0 in ``ctrl``) and the robot's θ.
+    """
+    H = mse_horizon_function(law, model, horizon)
+    args = [ca.MX.sym(H.name_in(i), H.sparsity_in(i)) for i in range(H.n_in())]
+    weights = ca.MX.sym("weights", 1, horizon)
+    cov, mean = H(*args)
+    c, m = ca.dot(weights, cov), ca.dot(weights, mean)
+    suffix = control.function_suffix(law, "cd-ekf")
+    names = [H.name_in(i) for i in range(H.n_in())]
+    return ca.Function(f"mse_average_{suffix}", [*args[:-1], weights, args[-1]], [c + m, c, m],
+                       [*names[:-1], "weights", names[-1]], ["mse", "mse_cov", "mse_mean"])
+
+
+def mse_gradient_function(law, model, horizon=HORIZON) -> ca.Function:
+    """``mse_gradient_<law>``: the averaged noise part Tr(TΣTᵀ) of E‖ξ‖² (X1 + X2 + X3 of
+    5.23) and its gradients with respect to ``ctrl`` (the gains ω0, ζ0 are entries of it)
+    and ``theta_plant``, by reverse-mode AD (one sweep)."""
+    f = mse_average_function(law, model, horizon)       # (…, theta_plant, weights, theta)
+    args = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    cov = f(*args)[1]
+    suffix = control.function_suffix(law, "cd-ekf")
+    return ca.Function(f"mse_gradient_{suffix}", args,
+                       [cov, ca.gradient(cov, args[3]), ca.gradient(cov, args[4])],
+                       [f.name_in(i) for i in range(f.n_in())],
+                       ["mse_cov", "grad_ctrl", "grad_theta_plant"])
+
+
+def steady_state_function(law, model) -> ca.Function:
+    """``steady_state_<law>(x, p) -> (mse, g)``: the steady-state E‖ξ‖² of the loop at rest
+    and the equilibrium residual, for the worst-case problem over the robot's θ.
+
+    At a reference at rest (x_d, q̈_d = 0) with the observer covariance P held at its steady
+    value, the loop has an equilibrium z* = F(z*) of z = [x; x̂]; linearised there,
+    Σ = ΦΣΦᵀ + ΓΓᵀ is solved in vectorised form, (I − Φ⊗Φ) vec Σ = vec ΓΓᵀ, and
+    E‖ξ‖² = Tr(TΣTᵀ) + ‖ξ(z*)‖². Variables ``x = [θ_plant; z*]``, ``g = z* − F(z*)``,
+    parameters ``p = [vec P; x_d; ctrl; theta]``. (Its exact Jacobian, through the
+    linearisation and the 64 × 64 solve, generates to ~30 MB of C; the worst-case problem
+    takes finite differences of the compiled function instead.)
+    """
+    n, n2 = model.n, 2 * model.n
+    step = closed_loop.closed_loop_step_function(law, model)
+    ns, p_count = step.sparsity_in(0).shape[0], len(model.param_names)
+    n_ctrl, n_noise = step.sparsity_in(5).shape[0], step.size1_in(3) + step.size1_in(4)
+    z = ca.SX.sym("z", 2 * n2)
+    P = ca.SX.sym("P", n2 * n2)
+    x_d = ca.SX.sym("x_d", n2)
+    ctrl, theta_plant = ca.SX.sym("ctrl", n_ctrl), ca.SX.sym("theta_plant", p_count)
+    theta = ca.SX.sym("theta", p_count)
+    noise = ca.SX.sym("noise", n_noise)
+    rest = ca.DM.zeros(ns - 2 * n2 - n2 * n2)          # aux, τ_prev, K_prev (unused at rest)
+    s = ca.vertcat(z, P, rest)
+    s_next, _ = step(s, x_d, ca.DM.zeros(n), noise[:n], noise[n:], ctrl, theta_plant, theta)
+    F = ca.substitute(s_next[: 2 * n2], noise, ca.DM.zeros(n_noise))
+    Phi = ca.substitute(ca.jacobian(s_next[: 2 * n2], z), noise, ca.DM.zeros(n_noise))
+    Gamma = ca.substitute(ca.jacobian(s_next[: 2 * n2], noise), noise, ca.DM.zeros(n_noise))
+    lin = ca.Function("steady_lin", [z, P, x_d, ctrl, theta_plant, theta], [F, Phi, Gamma])
+    # MX, so that the 64 × 64 solve is one linear-solver node ("qr" is code-generated).
+    x = ca.MX.sym("x", p_count + 2 * n2)
+    p = ca.MX.sym("p", n2 * n2 + n2 + n_ctrl + p_count)
+    thm, zm = x[:p_count], x[p_count:]
+    Pm, xdm = p[: n2 * n2], p[n2 * n2: n2 * n2 + n2]
+    cm, tm = p[n2 * n2 + n2: n2 * n2 + n2 + n_ctrl], p[n2 * n2 + n2 + n_ctrl:]
+    Fz, Phi_m, Gamma_m = lin(zm, Pm, xdm, cm, thm, tm)
+    m = (2 * n2) ** 2
+    vec_sigma = ca.solve(ca.MX.eye(m) - ca.kron(Phi_m, Phi_m), ca.vec(Gamma_m @ Gamma_m.T), "qr")
+    T = _xi_transform(n2)
+    Sigma = ca.reshape(vec_sigma, 2 * n2, 2 * n2)
+    xi = T @ zm - ca.vertcat(ca.DM.zeros(n2, 1), xdm)
+    mse = ca.trace(T @ Sigma @ T.T) + ca.sumsqr(xi)
+    suffix = control.function_suffix(law, "cd-ekf")
+    return ca.Function(f"steady_state_{suffix}", [x, p], [mse, zm - Fz], ["x", "p"],
+                       ["mse", "g"])
