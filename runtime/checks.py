@@ -211,8 +211,10 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
         generated = load(name, require_compiled=False)
         rng = np.random.default_rng(SEED + 2)
         worst_c = worst_file = 0.0
-        compiled = [f for f in generated.function_names
-                    if generated.manifest["functions"][f].get("compiled", True)]
+        info = generated.manifest["functions"]
+        # Chapter 5 functions (10⁴-sample horizons) are checked by the sensitivity checks.
+        compiled = [f for f in generated.function_names if info[f].get("compiled", True)
+                    and info[f]["group"] not in generated.manifest.get("lazy_groups", [])]
         for fname in compiled:
             vm = references[fname]
             saved = load_serialized(generated.folder, fname, generated.manifest)
