@@ -135,6 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Monte Carlo runs (default: 20)")
     p.add_argument("--out", metavar="DIR", help="write the figure and sensitivity.json")
     p.add_argument("--json", action="store_true")
+    add_campaign_args(p)
 
     p = sub.add_parser(
         "bench", help="benchmark the generated code against its baselines",
@@ -299,7 +300,12 @@ def cmd_sensitivity(args) -> int:
 
     if args.trials < 2:
         raise ItogenError("--trials must be at least 2")
-    result = run_sensitivity(args.scenario, law=args.law, trials=args.trials, out=args.out)
+    options = campaign_options(args)
+    if options.get("checkpoint"):
+        raise ItogenError("--checkpoint is for one campaign; sensitivity runs two (perturbed "
+                          "case and worst case)")
+    result = run_sensitivity(args.scenario, law=args.law, trials=args.trials, out=args.out,
+                             campaign=options)
     if args.out:
         Path(args.out, "sensitivity.json").write_text(json.dumps(result, indent=2) + "\n")
     if args.json:

@@ -187,30 +187,53 @@ def bounds(const: dict, *, dA: float, dtheta: float) -> dict:
     return {"terms": [t1, t2, t3, t4], "sum": t1 + t2 + t3 + t4, "printed": printed}
 
 
-def measured_mse(gen, scenario, law, theta_plant, seeds, *, base_seed=0) -> np.ndarray:
-    """Time-averaged ‖ξ‖² (t ≥ 1 s) of closed-loop runs, one per seed."""
+def seed_mse(seed: int, *, data: dict, source: str, law: str, model, theta_plant) -> dict:
+    """One Monte Carlo run (plain-data arguments, so any campaign worker can run it): the
+    time-averaged ‖ξ‖² over t ≥ 1 s."""
+    from runtime.campaign import worker_model
+
+    gen = worker_model(model)
+    scenario = Scenario(data=data, source=source)
     n, lay = gen.n, gen.manifest["layouts"]
     sim = gen.fast(f"closed_loop_sim_{law}")
     chunk, n_sub, K = lay["chunk"], lay["n_sub"], scenario.n_samples
     t = np.arange(K) * scenario.data["dt"]
     x_d, qddot_d = scenario.reference(t)
     ctrl = scenario.ctrl_vector(lay["ctrl"], n)
-    out = []
-    for seed in range(base_seed, base_seed + seeds):
-        rng = np.random.default_rng(seed)
-        v, w = rng.standard_normal((n, K)), rng.standard_normal((n * n_sub, K))
-        s = initial_state(gen, scenario, x_d[:, 0])
-        states = [s[:, None]]
-        for c in range(0, K, chunk):
-            cols = slice(c, c + chunk)
-            s_all, _ = sim(s, x_d[:, cols], qddot_d[:, cols], v[:, cols], w[:, cols], ctrl,
-                           theta_plant, gen.theta_nominal)
-            states.append(s_all)
-            s = s_all[:, -1]
-        z = np.hstack(states)[: 4 * n, :K]
-        xi = np.vstack([z[:2 * n] - z[2 * n:], z[:2 * n] - x_d])
-        out.append(float(np.mean(np.sum(xi[:, t >= AFTER] ** 2, axis=0))))
-    return np.array(out)
+    rng = np.random.default_rng(seed)
+    v, w = rng.standard_normal((n, K)), rng.standard_normal((n * n_sub, K))
+    s = initial_state(gen, scenario, x_d[:, 0])
+    states = [s[:, None]]
+    for c in range(0, K, chunk):
+        cols = slice(c, c + chunk)
+        s_all, _ = sim(s, x_d[:, cols], qddot_d[:, cols], v[:, cols], w[:, cols], ctrl,
+                       np.asarray(theta_plant, float), gen.theta_nominal)
+        states.append(s_all)
+        s = s_all[:, -1]
+    z = np.hstack(states)[: 4 * n, :K]
+    xi = np.vstack([z[:2 * n] - z[2 * n:], z[:2 * n] - x_d])
+    return {"mse": float(np.mean(np.sum(xi[:, t >= AFTER] ** 2, axis=0)))}
+
+
+def measured_mse(gen, scenario, law, theta_plant, seeds, *, base_seed=0,
+                 campaign: dict | None = None) -> np.ndarray:
+    """Time-averaged ‖ξ‖² (t ≥ 1 s) of closed-loop runs, one per seed, run as a campaign
+    (``campaign``: the options of :func:`runtime.campaign.run_campaign`)."""
+    import json
+    from functools import partial
+
+    from runtime.campaign import model_reference, run_campaign
+
+    model = model_reference(gen)
+    theta_plant = [float(v) for v in np.asarray(theta_plant, float)]
+    task = partial(seed_mse, data=scenario.data, source=scenario.source, law=law, model=model,
+                   theta_plant=theta_plant)
+    key = json.dumps({"job": "sensitivity", "scenario": scenario.data, "law": law,
+                      "model": model, "theta_plant": theta_plant}, sort_keys=True)
+    options = {"progress": False, **(campaign or {})}
+    results = run_campaign(task, list(range(base_seed, base_seed + seeds)), task_key=key,
+                           label=f"sensitivity {scenario.name}", **options)
+    return np.array([r["mse"] for r in results])
 
 
 def worst_case(gen, scenario, law) -> dict:

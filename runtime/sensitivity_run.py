@@ -14,7 +14,8 @@ from runtime.scenario import load_scenario
 
 
 def run_sensitivity(scenario: str = "test-a", *, law: str = "fixed", trials: int = 20,
-                    out: str | None = None, progress: bool = True) -> dict:
+                    out: str | None = None, progress: bool = True,
+                    campaign: dict | None = None) -> dict:
     """Predicted vs Monte Carlo E‖ξ‖² for the perturbed case, its terms, bounds, gradient
     check, the printed A_t against the exact one, and the worst case over the ± box."""
     sc = load_scenario(scenario)
@@ -34,7 +35,8 @@ def run_sensitivity(scenario: str = "test-a", *, law: str = "fixed", trials: int
     b = sens.bounds(const, dA=np.sqrt(2) * dK,
                  dtheta=float(np.linalg.norm(theta - gen.theta_nominal)))
     bar.step("bounds")
-    measured = sens.measured_mse(gen, sens.with_gain(sc, gain), law, theta, trials)
+    measured = sens.measured_mse(gen, sens.with_gain(sc, gain), law, theta, trials,
+                                 campaign=campaign)
     bar.step("monte carlo")
     worst = sens.worst_case(gen, sc, law)
     simulated = sens.measured_mse(gen, worst["scenario"], law, worst["theta"], trials,
