@@ -207,7 +207,7 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
         from symbolic.models import load_model
 
         model = load_model(name)
-        references = all_functions(model)
+        references = all_functions(model, lazy=False)   # Ch. 5 functions: their own checks
         generated = load(name, require_compiled=False)
         rng = np.random.default_rng(SEED + 2)
         worst_c = worst_file = 0.0
@@ -332,8 +332,9 @@ def check_gain_nlp(law: str) -> Callable[[], Check]:
     return run
 
 
-def foundation_checks() -> list[Callable[[], Check]]:
-    """The checks of the foundation, in report order."""
+def foundation_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
+    """The checks of the foundation, in report order (``quick``: the generated-code
+    equivalence on the Phantom only, which spares compiling the planar arm)."""
     return [
         check_phantom_thesis_N,
         check_phantom_printed_m11,
@@ -341,7 +342,8 @@ def foundation_checks() -> list[Callable[[], Check]]:
         *(check_casadi_vs_sympy(m) for m in ("phantom_omni", "phantom_omni_printed",
                                              "planar_arm_2", "planar_arm_3")),
         *(check_psi_jac_fd(m) for m in ("phantom_omni", "planar_arm_2")),
-        *(check_generated_equivalence(m) for m in ("phantom_omni", "planar_arm_2")),
+        *(check_generated_equivalence(m)
+          for m in (("phantom_omni",) if quick else ("phantom_omni", "planar_arm_2"))),
         check_gain_nlp("thesis"),
         check_gain_nlp("lyapunov"),
     ]
@@ -353,7 +355,7 @@ def all_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
     from runtime.checks_estimation import estimation_checks
     from runtime.checks_sensitivity import sensitivity_checks
 
-    return [*foundation_checks(), *estimation_checks(quick=quick),
+    return [*foundation_checks(quick=quick), *estimation_checks(quick=quick),
             *sensitivity_checks(quick=quick)]
 
 

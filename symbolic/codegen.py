@@ -50,16 +50,17 @@ def map_entry(base: ca.Function, fn: ca.Function, n: int, reduce_in, reduce_out)
                             "reduce_in": list(reduce_in), "reduce_out": list(reduce_out)})
 
 
-def function_groups(model: RobotModel) -> dict[str, list[Entry]]:
+def function_groups(model: RobotModel, *, lazy: bool = True) -> dict[str, list[Entry]]:
     """The Functions generated for a model, by group (one C file per group); built once per
-    model object (the reverse-mode MSE gradient alone takes ~15 s)."""
-    cached = model.__dict__.get("_codegen_groups")
-    if cached is None:
-        cached = model.__dict__["_codegen_groups"] = _build_groups(model)
-    return cached
+    model object (the reverse-mode MSE gradient alone takes ~15 s). ``lazy=False`` leaves
+    out the groups the loader compiles on demand (:data:`LAZY_GROUPS`)."""
+    cache = model.__dict__.setdefault("_codegen_groups", {})
+    if lazy not in cache:
+        cache[lazy] = _build_groups(model, lazy=lazy)
+    return cache[lazy]
 
 
-def _build_groups(model: RobotModel) -> dict[str, list[Entry]]:
+def _build_groups(model: RobotModel, *, lazy: bool) -> dict[str, list[Entry]]:
     from symbolic import closed_loop, control, gain_law, observer
 
     f = model.casadi_function
@@ -79,7 +80,7 @@ def _build_groups(model: RobotModel) -> dict[str, list[Entry]]:
         ]
     groups["estimation"] = _estimation_entries(model)
     groups["solvers"] = [Entry(fn, compiled=False) for fn in _solvers(model.n)]
-    if model.sensitivity:
+    if model.sensitivity and lazy:
         groups["sensitivity"] = _sensitivity_entries(model)
     return groups
 
@@ -134,9 +135,10 @@ def _estimation_entries(model) -> list[Entry]:
     return entries
 
 
-def all_functions(model: RobotModel) -> dict[str, ca.Function]:
+def all_functions(model: RobotModel, *, lazy: bool = True) -> dict[str, ca.Function]:
     """Every generated Function of a model by name (the in-memory references of the C)."""
-    return {e.fn.name(): e.fn for entries in function_groups(model).values() for e in entries}
+    return {e.fn.name(): e.fn for entries in function_groups(model, lazy=lazy).values()
+            for e in entries}
 
 
 # CasADi's generated C leaves work arguments unused (casadi issue #2014); mark them so the
