@@ -30,17 +30,11 @@ def _median(fn, repeats: int) -> float:
 
 def control_step_ns(steps: int, repeats: int) -> float:
     """ns per ``control_step_lyapunov`` in the hand-written C loop (strict flags, -O2)."""
+    from runtime.bench_scaling import c_loop_ns
+
     with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
-        folder = write_c_example(Path(tmp) / "c", law="lyapunov", samples=2000)
-        subprocess.run(["make", "-s", "-C", str(folder)], check=True, capture_output=True)
-
-        def once():
-            out = subprocess.run([str(folder / "control_loop"), "--bench", str(steps),
-                                  str(folder / "params.txt"), str(folder / "inputs.txt")],
-                                 check=True, capture_output=True, text=True).stdout
-            return json.loads(out)["ns_per_step"]
-
-        return _median(once, repeats)
+        return c_loop_ns(write_c_example(Path(tmp) / "c", law="lyapunov", samples=2000),
+                         steps, repeats)
 
 
 def _step_inputs(gen, scenario):
@@ -203,12 +197,23 @@ def machine() -> dict:
             "cache_dir": str(cache_dir()), "make": shutil.which("make") is not None}
 
 
-def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
+#: The machine where goals stated "here" are re-measured runs about this much slower.
+SLOWER_MACHINE_FACTOR = 3.0
+
+
+def committed_bytes(name: str) -> int:
+    """Bytes of a committed generated folder."""
+    from runtime.loader import resolve_folder
+
+    return sum(p.stat().st_size for p in resolve_folder(name).iterdir() if p.is_file())
+
+
+def run_bench(*, quick: bool = False, progress: bool = True, scaling: bool = True) -> dict:
     """Every figure of the benchmark as one JSON-ready dict."""
     gen = load("phantom_omni")
     scenario = load_scenario("test-a")
     repeats = 3 if quick else 5
-    bar = Progress(6, "bench", enabled=progress)
+    bar = Progress(7, "bench", enabled=progress)
     result: dict = {"quick": quick}
     steps = 200_000 if quick else 1_000_000
     result["control_step_ns"] = control_step_ns(steps, repeats)
@@ -235,6 +240,14 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
     else:
         result["generate_seconds"], result["compile_seconds"] = generate_and_compile_seconds()
     bar.step("generate + compile")
+    result["phantom_folder_bytes"] = committed_bytes("phantom_omni")
+    result["control_step_lyapunov_instructions"] = (
+        gen.manifest["functions"]["control_step_lyapunov"]["n_instructions"])
+    if scaling:
+        from runtime.bench_scaling import run_scaling
+
+        result["scaling"] = run_scaling(quick=quick)
+    bar.step("scaling")
     result["machine"] = machine()
     bar.step("machine")
     result["goals"] = _goals(result)
@@ -243,17 +256,39 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
 
 
 def _goals(r: dict) -> dict:
-    """Each goal of the performance issue: met or not, from this run's numbers."""
+    """Each goal of the performance issues: met or not, from this run's numbers. Goals in
+    seconds stated for the slower re-measuring machine are checked as this machine's figure
+    × SLOWER_MACHINE_FACTOR."""
     def met(value, ok):
         return None if value is None else bool(ok(value))
 
     gc = (None if r["generate_seconds"] is None
           else r["generate_seconds"] + r["compile_seconds"])
-    return {
+    goals = {
         "control_step_ns <= 200": met(r["control_step_ns"], lambda v: v <= 200),
         "closed_loop >= 1e6 samples/s": met(r["closed_loop_samples_per_s"], lambda v: v >= 1e6),
         "closed_loop >= 300x python loop": met(r.get("closed_loop_vs_python_loop"),
                                                lambda v: v >= 300),
         "mle >= 5e6 samples/s": met(r["mle_samples_per_s"], lambda v: v >= 5e6),
-        "generate + compile <= 30 s": met(gc, lambda v: v <= 30),
+        "phantom generate + cold compile <= 40 s there": met(
+            gc, lambda v: v * SLOWER_MACHINE_FACTOR <= 40),
+        "generated/phantom_omni <= 5 MB": met(r["phantom_folder_bytes"], lambda v: v <= 5e6),
+        "control_step_lyapunov <= 1200 SX instructions": met(
+            r["control_step_lyapunov_instructions"], lambda v: v <= 1200),
     }
+    sc = r.get("scaling")
+    if sc:
+        six = next((row for row in sc["rows"] if row["model"] == "planar_arm_6"), None)
+        goals["planar_arm_6 folder <= 10 MB"] = met(six and six["generated_bytes"],
+                                                    lambda v: v <= 10e6)
+        goals["planar_arm_6 generated in <= 40 s there"] = met(
+            six and six["generate_seconds"], lambda v: v * SLOWER_MACHINE_FACTOR <= 40)
+        for key in ("generated_bytes", "control_step_fixed_instructions"):
+            goals[f"{key} grows as n^2.3 or slower"] = met(sc["exponents"].get(key),
+                                                          lambda v: v <= 2.3)
+        b = sc["baseline"]
+        goals["control step not slower than the flat form"] = met(
+            b["control_step_ratio_structured_to_flat"], lambda v: v <= 1.0)
+        goals["closed loop not slower than the flat form"] = met(
+            b["closed_loop_ratio_structured_to_flat"], lambda v: v >= 1.0)
+    return goals

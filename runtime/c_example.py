@@ -7,6 +7,7 @@ observer state, the measurements of a simulated run, and the outputs Python comp
 
 from __future__ import annotations
 
+import copy
 import shutil
 from pathlib import Path
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from runtime.errors import ItogenError
 from runtime.loader import load
-from runtime.scenario import load_scenario
+from runtime.scenario import Scenario, load_scenario
 from runtime.simulate import _suffix, initial_state, run_seed
 
 PROGRAM = Path(__file__).parent / "c" / "control_loop.c"
@@ -46,10 +47,13 @@ def _rows(*blocks) -> str:
     return "\n".join(" ".join(f"{v:.17g}" for v in row) for row in data) + "\n"
 
 
-def write_c_example(out: str | Path, *, law: str = "lyapunov", scenario: str = "test-a",
-                    model: str | None = None, samples: int = 2000, seed: int = 0) -> Path:
-    """Write the example folder; return it."""
-    sc = load_scenario(scenario)
+def write_c_example(out: str | Path, *, law: str = "lyapunov",
+                    scenario: str | Scenario = "test-a", model: str | None = None,
+                    samples: int = 2000, seed: int = 0) -> Path:
+    """Write the example folder; return it. ``scenario``: a name, a TOML path or a
+    :class:`~runtime.scenario.Scenario` (a copy is taken)."""
+    sc = (copy.deepcopy(scenario) if isinstance(scenario, Scenario)
+          else load_scenario(scenario))
     gen = load(model or sc.data["model"])
     n, lay = gen.n, gen.manifest["layouts"]
     if samples < 1:

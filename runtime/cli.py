@@ -143,7 +143,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "the same run: the C control step, the closed loop, the MLE on a 10⁶-sample "
                     "record, generation and compilation.")
     p.add_argument("--json", action="store_true")
-    p.add_argument("--quick", action="store_true", help="fewer and shorter runs")
+    p.add_argument("--quick", action="store_true",
+                   help="fewer and shorter runs; scaling over planar arms n = 2…4 only")
+    p.add_argument("--no-scaling", action="store_true",
+                   help="leave out the scaling section (planar arms n = 2…7: generate, "
+                        "compile and time each; a few minutes)")
+    p.add_argument("--out", metavar="DIR",
+                   help="also write DIR/bench.json and DIR/scaling.png (the log–log plot)")
 
     p = sub.add_parser("reproduce", help="run the experiments and write report.md",
                        description="Run everything implemented and write OUT/report.md.")
@@ -333,16 +339,38 @@ def cmd_sensitivity(args) -> int:
 def cmd_bench(args) -> int:
     from runtime.bench import run_bench
 
-    result = run_bench(quick=args.quick)
+    result = run_bench(quick=args.quick, scaling=not args.no_scaling)
+    if args.out:
+        from runtime.bench_scaling import plot_scaling
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+        if "scaling" in result:
+            plot_scaling(result["scaling"], out / "scaling.png")
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
     for key, value in result.items():
-        if key not in ("machine", "goals"):
+        if key == "scaling":
+            _print_scaling(value)
+        elif key not in ("machine", "goals"):
             print(f"{key:40s} {value:.4g}" if isinstance(value, float) else f"{key:40s} {value}")
     for goal, met in result["goals"].items():
         print(f"goal {goal:35s} {'met' if met else 'MISSED' if met is False else 'not measured'}")
     return 0
+
+
+def _print_scaling(sc: dict) -> None:
+    cols = ("n", "psi_instructions", "psi_jac_instructions", "control_step_fixed_instructions",
+            "generated_bytes", "generate_seconds", "compile_seconds", "control_step_fixed_ns",
+            "closed_loop_samples_per_s")
+    print("scaling: " + " ".join(f"{c:>12.12s}" for c in ("model", *cols)))
+    for row in sc["rows"]:
+        print("         " + " ".join(f"{row[c]:>12.4g}" if isinstance(row[c], float)
+                                     else f"{row[c]!s:>12.12s}" for c in ("model", *cols)))
+    print("exponent " + " " * 26 + " ".join(f"{sc['exponents'].get(c, float('nan')):>12.2f}"
+                                            for c in cols[1:]))
 
 
 def cmd_reproduce(args) -> int:

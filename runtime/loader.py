@@ -2,8 +2,8 @@
 
 The C sources are compiled with the system compiler into a cache folder outside the source
 tree (``ITOGEN_CACHE_DIR``, default the user's cache dir), keyed by the sources' hash, and
-loaded with ``casadi.external``. Without a compiler the serialized ``.casadi`` files are used,
-with one warning; ``ITOGEN_REQUIRE_COMPILED=1`` makes that an error.
+loaded with ``casadi.external``. Without a compiler the serialized bundle
+``functions.casadi`` is used, with one warning; ``ITOGEN_REQUIRE_COMPILED=1`` makes that an error.
 """
 
 from __future__ import annotations
@@ -228,16 +228,34 @@ class GeneratedModel:
         return f"<GeneratedModel {self.name} ({kind}): {', '.join(self.function_names)}>"
 
 
+_bundles: dict[tuple[str, str], dict[str, ca.Function]] = {}
+
+
+def serialized_functions(folder: Path, manifest: dict) -> dict[str, ca.Function]:
+    """The Functions of the folder's serialized bundle by name (read once per content)."""
+    info = manifest.get("serialized")
+    if info is None:
+        raise LoadError(f"{folder}: manifest has no serialized bundle (written by an older "
+                        "itogen); run `itogen generate`")
+    key = (str(folder.resolve()), manifest["files"][info["file"]])
+    if key not in _bundles:
+        data = (folder / info["file"]).read_text()
+        fns = ca.StringDeserializer(data).unpack()
+        _bundles[key] = dict(zip(info["functions"], fns))
+    return _bundles[key]
+
+
 def load_serialized(folder: Path, name: str, manifest: dict) -> ca.Function:
-    """A Function from its ``.casadi`` file; a ``mapaccum`` or ``map`` of a per-sample Function
-    is rebuilt from that Function as the manifest says."""
+    """A Function from the serialized bundle; a ``mapaccum`` or ``map`` of a per-sample
+    Function is rebuilt from that Function as the manifest says."""
     fallback = manifest["functions"][name].get("fallback")
-    if fallback is None:
-        return ca.Function.load(str(folder / f"{name}.casadi"))
-    if fallback["kind"] == "none":
+    if fallback is not None and fallback["kind"] == "none":
         raise LoadError(f"{name} is only available compiled (its serialized form would be "
                         "tens of MB): install a C compiler")
-    base = ca.Function.load(str(folder / f"{fallback['base']}.casadi"))
+    bundle = serialized_functions(folder, manifest)
+    if fallback is None:
+        return bundle[name]
+    base = bundle[fallback["base"]]
     n = int(fallback["n"])
     if fallback["kind"] == "mapaccum":
         inner = base.mapaccum(f"{name}_acc", n)

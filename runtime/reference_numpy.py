@@ -160,16 +160,27 @@ def rk4_step(x, tau, dt, theta):
     return x_next, I + dt / 6 * (dks[0] + 2 * dks[1] + 2 * dks[2] + dks[3])
 
 
-def ekf_propagate(x_post, P_post, tau, dt, sigma_w, theta):
-    """Predict to t_{k+1} by RK4 (eqs. 3.4, 4.13), τ held, and P through the step's Φ.
+def transition_series(A, dt, order=2):
+    """Φ ≈ Σ_{k ≤ order} (AΔ)^k / k! (symbolic/observer.py's default form)."""
+    Phi = np.eye(A.shape[0])
+    for k in range(order, 0, -1):
+        Phi = np.eye(A.shape[0]) + (dt / k) * (A @ Phi)
+    return Phi
+
+
+def ekf_propagate(x_post, P_post, tau, dt, sigma_w, theta, phi="series"):
+    """Predict to t_{k+1} by RK4 (eqs. 3.4, 4.13), τ held, and P through a transition Φ:
+    the series from psi_jac at x̂⁺ (default) or the RK4 step's exact Jacobian (``"exact"``).
 
     Departs from SPEC §3 (RK4 of the Riccati ODE) as symbolic/observer.py does: this form is
-    positive semidefinite by construction and agrees with it to O(Δ³).
+    positive semidefinite by construction and agrees with it to O(Δ²).
 
     .. math:: P^- = \\Phi P \\Phi^T + \\tfrac{\\Delta}{2}(\\Phi \\tilde G_0 \\tilde G_0^T
               \\Phi^T + \\tilde G_1 \\tilde G_1^T)
     """
     x_next, Phi = rk4_step(x_post, tau, dt, theta)
+    if phi == "series":
+        Phi = transition_series(phantom_psi_jac(x_post, tau, theta), dt)
     PhiG0 = Phi @ _G_tilde(x_post[:N], sigma_w, theta)
     G1 = _G_tilde(x_next[:N], sigma_w, theta)
     P = Phi @ P_post @ Phi.T + dt / 2 * (PhiG0 @ PhiG0.T + G1 @ G1.T)

@@ -212,3 +212,31 @@ def load_scenario(name_or_path: str, *, kind: str = "control") -> Scenario:
     if kind == "control" and data["duration"] < data["dt"]:
         raise ScenarioError(f"{path}: key 'duration' must be at least one sample (dt)")
     return Scenario(data=data, source=str(path))
+
+
+#: The default scenario of a model with no scenario of its own: Test A's noise and gains,
+#: a reference at the middle of the joint range, 0.5 Hz, amplitude ≤ 0.3 rad (or ¼ of the
+#: half-range), joints ¼ period apart; τ_max = DEFAULT_TAU_MAX unless the model gives one.
+DEFAULT_AMPLITUDE = 0.3        # [rad]
+DEFAULT_TAU_MAX = 1e3          # [N·m]
+
+
+def default_scenario(manifest: dict, folder: str, *, duration: float | None = None
+                     ) -> Scenario:
+    """A control scenario for any generated model (``manifest`` and its ``folder``)."""
+    n = int(manifest["n"])
+    data = copy.deepcopy(_read_toml(SCENARIO_DIR / "test-a.toml"))
+    data.setdefault("observer", "cd-ekf")
+    lo, hi = (np.clip(np.asarray(manifest[k], float), -np.pi, np.pi)
+              for k in ("q_lower", "q_upper"))
+    data.update(name="default", model=str(folder),
+                description=f"default scenario for {manifest['model']} (n = {n})",
+                tau_max=float(manifest.get("tau_max_default", DEFAULT_TAU_MAX)))
+    if duration is not None:
+        data["duration"] = float(duration)
+    data["reference"].update(
+        amplitude=np.minimum(DEFAULT_AMPLITUDE, (hi - lo) / 8).tolist(),
+        phase=(np.arange(n) * np.pi / 2).tolist(), offset=((lo + hi) / 2).tolist())
+    g = data["gain"]
+    data["workbook"].update(kp=[g["omega0"] ** 2] * n, kd=[2 * g["zeta0"] * g["omega0"]] * n)
+    return Scenario(data=_merge(SCHEMA, data, {}, n, data["description"]), source="default")

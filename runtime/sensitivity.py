@@ -58,20 +58,29 @@ def predict(gen, scenario, law, theta_plant=None) -> dict:
     state0, x_d, qddot_d, weights, _ = horizon_inputs(gen, scenario, law)
     ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
     theta_plant = gen.theta_nominal if theta_plant is None else theta_plant
-    cov, mean = gen.fast(f"mse_horizon_{law}")(state0, x_d, qddot_d, ctrl, theta_plant,
-                                               gen.theta_nominal)
+    cov, mean, _ = gen.fast(f"mse_horizon_{law}")(state0, x_d, qddot_d, ctrl, theta_plant,
+                                                  gen.theta_nominal)
     c, m = float(weights @ np.ravel(cov)), float(weights @ np.ravel(mean))
     return {"mse": c + m, "cov": c, "mean": m}
 
 
 def gradient(gen, scenario, law, theta_plant) -> dict:
-    """d Tr(TΣTᵀ)/d(ω0, ζ0, θ) by the generated reverse-mode AD."""
+    """d Tr(TΣTᵀ)/d(ω0, ζ0, θ) by the adjoint: ``mse_horizon``'s forward sweep, then the
+    generated backward sweep ``mse_adjoint`` over the samples in reverse order."""
     state0, x_d, qddot_d, weights, _ = horizon_inputs(gen, scenario, law)
     ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
-    cov, g_ctrl, g_theta = gen.fast(f"mse_gradient_{law}")(
-        state0, x_d, qddot_d, ctrl, theta_plant, weights, gen.theta_nominal)
+    cov, _, states = gen.fast(f"mse_horizon_{law}")(state0, x_d, qddot_d, ctrl, theta_plant,
+                                                    gen.theta_nominal)
+    entering = np.column_stack([state0, states[:, :-1]])   # the state each sample starts in
+    back = slice(None, None, -1)
+    ns, n_ctrl = state0.size, ctrl.size
+    carry0 = np.zeros(ns + n_ctrl + theta_plant.size)
+    carry = gen.fast(f"mse_adjoint_{law}")(carry0, entering[:, back], x_d[:, back],
+                                           qddot_d[:, back], weights[back], ctrl, theta_plant,
+                                           gen.theta_nominal)[0]
+    g_ctrl, g_theta = carry[ns:ns + n_ctrl], carry[ns + n_ctrl:]
     k = _ctrl_index(gen)
-    return {"cov": float(np.ravel(cov)[0]), "omega0": float(g_ctrl[k["omega0"]]),
+    return {"cov": float(weights @ np.ravel(cov)), "omega0": float(g_ctrl[k["omega0"]]),
             "zeta0": float(g_ctrl[k["zeta0"]]), "theta": np.ravel(g_theta)}
 
 
@@ -85,7 +94,7 @@ def _ctrl_index(gen):
 
 def gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> float:
     """Max relative error of the AD gradient against central differences of the C."""
-    if f"mse_gradient_{law}" not in gen.function_names:
+    if f"mse_adjoint_{law}" not in gen.function_names:
         raise ItogenError(f"no generated gradient for law {law!r}")
     ad = gradient(gen, scenario, law, theta_plant)
     errors = []
@@ -137,7 +146,7 @@ def trajectory_constants(gen, scenario, law, theta_plant, *, every: int = 50) ->
     lay = {name: size for name, size in gen.manifest["layouts"]["loop_state"]}
     rel, alpha, cond, g0, psi0, eig_printed = [], [], [], 0.0, 0.0, []
     for k in range(t.size):
-        nxt, _, _, Phi = step(state, x_d[:, k], qddot_d[:, k], ctrl, theta_plant,
+        nxt, _, _, Phi, _ = step(state, x_d[:, k], qddot_d[:, k], ctrl, theta_plant,
                               gen.theta_nominal)
         if k % every == 0 and t[k] >= AFTER:
             A_exact = (T @ Phi @ T_inv - np.eye(2 * n2)) / dt

@@ -27,7 +27,7 @@ def run_sensitivity(scenario: str = "test-a", *, law: str = "fixed", trials: int
     terms = sens.terms(gen, sc, law, theta, gain)
     bar.step("terms")
     grad_err = (sens.gradient_check(gen, sc, law, theta)
-                if f"mse_gradient_{law}" in gen.function_names else None)
+                if f"mse_adjoint_{law}" in gen.function_names else None)
     bar.step("gradient check")
     const = sens.trajectory_constants(gen, sens.with_gain(sc, gain), law, theta)
     w0, z0 = sc.data["gain"]["omega0"], sc.data["gain"]["zeta0"]

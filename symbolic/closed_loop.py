@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import control, observer
+from symbolic import control, kernels, observer
 
 #: Euler–Maruyama substeps per control sample (SPEC §2).
 N_SUB = 10
@@ -42,14 +42,28 @@ def _split(vec, layout):
 
 def plant_step(model, x, tau, w, dt, sigma_w, theta, n_sub=N_SUB):
     """Euler–Maruyama over one sample, τ held: x ← x + h psi + G̃ √h ξ (eqs. 3.1, 3.3)."""
-    psi = model.casadi_function("psi")
+    substep = plant_substep_function(model)
     h = dt / n_sub
     for j in range(n_sub):
-        Gt = observer.G_tilde(model, x[: model.n], sigma_w, theta)
-        x = x + h * psi(x, tau, theta) + Gt @ (ca.sqrt(h) * w[:, j])
+        x = substep(x, tau, w[:, j], h, sigma_w, theta)
     return x
 
 
+@kernels.cached
+def plant_substep_function(model) -> ca.Function:
+    """``plant_substep(x, tau, w, h, sigma_w, theta) -> x_next``: one Euler–Maruyama substep
+    of length h [s] with standard-normal w (eq. 3.1)."""
+    n, n2 = model.n, 2 * model.n
+    x, tau, w = ca.SX.sym("x", n2), ca.SX.sym("tau", n), ca.SX.sym("w", n)
+    h, sigma_w = ca.SX.sym("h"), ca.SX.sym("sigma_w")
+    theta = ca.SX.sym("theta", len(model.param_names))
+    Gt = observer.G_tilde(model, x[:n], sigma_w, theta)
+    x_next = x + h * model.casadi_function("psi")(x, tau, theta) + Gt @ (ca.sqrt(h) * w)
+    return kernels.function("plant_substep", [x, tau, w, h, sigma_w, theta], [x_next],
+                            ["x", "tau", "w", "h", "sigma_w", "theta"], ["x_next"])
+
+
+@kernels.cached
 def closed_loop_step_function(law, model, *, observer_kind="cd-ekf", n_sub=N_SUB):
     """``closed_loop_step_<law>(s, x_d, qddot_d, v, w, ctrl, theta_plant, theta) -> (s_next, y)``.
 
@@ -77,10 +91,11 @@ def closed_loop_step_function(law, model, *, observer_kind="cd-ekf", n_sub=N_SUB
     y = ca.vertcat(st["x"], out["x_post"], out["tau"], ca.vec(out["Kp"]), ca.vec(out["Kd"]),
                    out["status"])
     suffix = control.function_suffix(law, observer_kind)
-    return ca.Function(f"closed_loop_step_{suffix}",
-                       [s, x_d, qddot_d, v, ca.vec(w), ctrl, theta_plant, theta], [s_next, y],
-                       ["s", "x_d", "qddot_d", "v", "w", "ctrl", "theta_plant", "theta"],
-                       ["s_next", "y"])
+    return kernels.function(f"closed_loop_step_{suffix}",
+                            [s, x_d, qddot_d, v, ca.vec(w), ctrl, theta_plant, theta],
+                            [s_next, y],
+                            ["s", "x_d", "qddot_d", "v", "w", "ctrl", "theta_plant", "theta"],
+                            ["s_next", "y"])
 
 
 def closed_loop_sim_function(law, model, *, observer_kind="cd-ekf", n_sub=N_SUB, chunk=CHUNK):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import gain_law, observer
+from symbolic import gain_law, kernels, observer, sde
 
 LAWS = ("thesis", "lyapunov", "fixed", "workbook")
 OBSERVERS = ("cd-ekf", "kalman-bucy")
@@ -78,14 +78,14 @@ def law_gain(law, model, x_post, x_d, tau_prev, K_prev, p, theta):
     if law == "workbook":
         return ca.horzcat(ca.diag(p["wb_kp"]), ca.diag(p["wb_kd"])), 0
     if law == "thesis":
-        W = model.casadi_function("psi_jac")(x_post, tau_prev, theta)   # at x̂ and τ_{k−1}
+        W = sde.drift_jacobian(model, x_post, tau_prev, theta)       # at x̂ and τ_{k−1}
     elif law == "lyapunov":
         W = gain_law.lyapunov_S(n, p["omega0"], p["zeta0"])
     else:
         raise ValueError(f"unknown law {law!r}; use one of {LAWS}")
     K_tilde_prev = ca.vertcat(ca.SX.zeros(n, 2 * n), K_prev)
-    K_tilde, guarded = gain_law.energy_gain(W, x_d - x_post, p["E"], p["Q_t"], K_tilde_prev,
-                                            p["eps_gain"])
+    K_tilde, guarded = gain_law.energy_gain_function(model)(
+        W, x_d - x_post, p["E"], p["Q_t"], K_tilde_prev, p["eps_gain"])
     return K_tilde[n:, :], guarded                                   # K_t = lower rows of K̃
 
 
@@ -102,11 +102,11 @@ def control_step_expr(law, model, *, observer_kind="cd-ekf"):
     p = unpack_ctrl(sym["ctrl"], n)
     z, x_hat, P, aux, theta = sym["z"], sym["x_hat"], sym["P"], sym["aux"], sym["theta"]
     if law == "workbook":
-        x_post, aux_next, skipped = observer.lowpass_correct(
-            model, z, x_hat, aux, p["dt"], p["lp_omega_c"], p["lp_zeta_c"])
+        x_post, aux_next, skipped = observer.lowpass_correct_function(model)(
+            z, x_hat, aux, p["dt"], p["lp_omega_c"], p["lp_zeta_c"])
         P_post = P
     elif observer_kind == "cd-ekf":
-        x_post, P_post, skipped = observer.ekf_correct(model, z, x_hat, P, p["r_var"])
+        x_post, P_post, skipped = observer.ekf_correct_function(model)(z, x_hat, P, p["r_var"])
         aux_next = aux
     else:  # Kalman–Bucy: the measurement enters over the coming sample
         x_post, P_post, aux_next = x_hat, P, aux
@@ -116,7 +116,8 @@ def control_step_expr(law, model, *, observer_kind="cd-ekf"):
     if law == "workbook":
         tau_raw = pd_gravity_torque(model, x_post, sym["x_d"], K, theta)
     else:
-        tau_raw = ctc_torque(model, x_post, sym["x_d"], sym["qddot_d"], K, theta)
+        tau_raw = ctc_function(model)(x_post, sym["x_d"], sym["qddot_d"], K[:, :n], K[:, n:],
+                                      theta)
     tau_ok = observer.all_finite(tau_raw)
     # A non-finite torque (e.g. a diverged observer) is never sent: zero it and say so,
     # rather than let fmin/fmax turn NaN into ±τ_max.
@@ -124,11 +125,11 @@ def control_step_expr(law, model, *, observer_kind="cd-ekf"):
     if law == "workbook":
         x_next, P_next = x_post, P_post
     elif observer_kind == "cd-ekf":
-        x_next, P_next = observer.ekf_propagate(model, x_post, P_post, tau, p["dt"],
-                                                p["sigma_w"], theta)
+        x_next, P_next = observer.ekf_propagate_function(model, model.ekf_phi)(
+            x_post, P_post, tau, p["dt"], p["sigma_w"], theta)
     else:
-        x_next, P_next, _ = observer.kalman_bucy_propagate(
-            model, z, x_post, P_post, tau, p["dt"], p["sigma_w"], p["r_var"], theta)
+        x_next, P_next, _ = observer.kalman_bucy_propagate_function(model)(
+            z, x_post, P_post, tau, p["dt"], p["sigma_w"], p["r_var"], theta)
     nonfinite = 1 - ca.logic_and(tau_ok, observer.all_finite(ca.vertcat(x_next,
                                                                           ca.vec(P_next))))
     status = (STATUS_MEASUREMENT_SKIPPED * skipped + STATUS_GAIN_GUARD * guarded
@@ -147,6 +148,7 @@ def function_suffix(law, observer_kind):
     return law + ("_kb" if observer_kind == "kalman-bucy" and law != "workbook" else "")
 
 
+@kernels.cached
 def control_step_function(law, model, *, observer_kind="cd-ekf") -> ca.Function:
     """``control_step_<law>``: measurement, observer state, reference, previous torque and
     gain, packed scenario parameters, θ → estimate at t_k, observer state for t_{k+1},
@@ -154,11 +156,12 @@ def control_step_function(law, model, *, observer_kind="cd-ekf") -> ca.Function:
     sym, out = control_step_expr(law, model, observer_kind=observer_kind)
     in_names = list(sym)
     out_names = list(out)
-    return ca.Function(f"control_step_{function_suffix(law, observer_kind)}",
-                       [sym[k] for k in in_names], [out[k] for k in out_names],
-                       in_names, out_names)
+    return kernels.function(f"control_step_{function_suffix(law, observer_kind)}",
+                            [sym[k] for k in in_names], [out[k] for k in out_names],
+                            in_names, out_names)
 
 
+@kernels.cached
 def ctc_function(model) -> ca.Function:
     """``ctc_torque(x_hat, x_d, qddot_d, Kp, Kd, theta) -> tau`` (eq. 3.32, unsaturated)."""
     n, n2 = model.n, 2 * model.n
@@ -166,8 +169,8 @@ def ctc_function(model) -> ca.Function:
     Kp, Kd = ca.SX.sym("Kp", n, n), ca.SX.sym("Kd", n, n)
     theta = ca.SX.sym("theta", len(model.param_names))
     tau = ctc_torque(model, x_hat, x_d, qddot_d, ca.horzcat(Kp, Kd), theta)
-    return ca.Function("ctc_torque", [x_hat, x_d, qddot_d, Kp, Kd, theta], [tau],
-                       ["x_hat", "x_d", "qddot_d", "Kp", "Kd", "theta"], ["tau"])
+    return kernels.function("ctc_torque", [x_hat, x_d, qddot_d, Kp, Kd, theta], [tau],
+                            ["x_hat", "x_d", "qddot_d", "Kp", "Kd", "theta"], ["tau"])
 
 
 #: The (law, observer) pairs generated. The Kalman–Bucy observer unrolls its RK4 substeps

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import closed_loop, control, observer
+from symbolic import closed_loop, control, kernels, observer
 
 #: Samples of the generated mean-square-error horizon (10 s at 1 kHz, the scenarios' length).
 HORIZON = 10000
@@ -61,12 +61,14 @@ def _xi_transform(n2):
     return ca.vertcat(ca.horzcat(I, -I), ca.horzcat(I, Z))
 
 
+@kernels.cached
 def mse_step_function(law, model) -> ca.Function:
     """``mse_step_<law>``: one sample of the noise-free loop and of the covariance of [x; x̂].
 
     State ``[s; vec Σ]`` (Σ of z = [x; x̂_prior], 4n × 4n); per sample x_d, q̈_d; ``ctrl``,
     ``theta_plant``, ``theta``. Outputs the next state, the sample's E‖ξ‖² split into the
-    covariance part Tr(TΣTᵀ) and the mean part ‖ξ̄‖², and the linearisation Φ (of z).
+    covariance part Tr(TΣTᵀ) and the mean part ‖ξ̄‖², and the linearisation Φ (of z) and Γ
+    (of the noise).
     """
     n, n2 = model.n, 2 * model.n
     step = closed_loop.closed_loop_step_function(law, model)
@@ -89,20 +91,21 @@ def mse_step_function(law, model) -> ca.Function:
     cov_part = ca.trace(T @ Sigma @ T.T)
     Sigma_next = Phi @ Sigma @ Phi.T + Gamma @ Gamma.T
     suffix = control.function_suffix(law, "cd-ekf")
-    return ca.Function(
+    return kernels.function(
         f"mse_step_{suffix}",
         [ca.vertcat(s, ca.vec(Sigma)), x_d, qddot_d, ctrl, theta_plant, theta],
         [ca.vertcat(s_free, ca.vec((Sigma_next + Sigma_next.T) / 2)), cov_part,
-         ca.sumsqr(xi_mean), Phi],
+         ca.sumsqr(xi_mean), Phi, Gamma],
         ["state", "x_d", "qddot_d", "ctrl", "theta_plant", "theta"],
-        ["state_next", "mse_cov", "mse_mean", "Phi"])
+        ["state_next", "mse_cov", "mse_mean", "Phi", "Gamma"])
 
 
 def mse_horizon_function(law, model, horizon=HORIZON) -> ca.Function:
     """``mse_horizon_<law>``: E‖ξ‖² predicted at every sample of a horizon, by ``mapaccum``.
 
     Inputs: the initial state [s0; vec Σ0], x_d (2n × K), q̈_d (n × K), ctrl, theta_plant,
-    theta. Outputs the covariance and mean parts per sample (1 × K each).
+    theta. Outputs the covariance and mean parts per sample (1 × K each) and the state after
+    each sample (the forward sweep of :func:`mse_adjoint_function`).
     """
     step = mse_step_function(law, model)
     acc = step.mapaccum(f"{step.name()}_acc", horizon)
@@ -112,45 +115,60 @@ def mse_horizon_function(law, model, horizon=HORIZON) -> ca.Function:
     ctrl = ca.MX.sym("ctrl", step.sparsity_in(3))
     theta_plant = ca.MX.sym("theta_plant", step.sparsity_in(4))
     theta = ca.MX.sym("theta", step.sparsity_in(5))
-    _, cov, mean, _ = acc(state0, x_d, qddot_d, ctrl, theta_plant, theta)
+    states, cov, mean, _, _ = acc(state0, x_d, qddot_d, ctrl, theta_plant, theta)
     suffix = control.function_suffix(law, "cd-ekf")
     return ca.Function(f"mse_horizon_{suffix}", [state0, x_d, qddot_d, ctrl, theta_plant, theta],
-                       [cov, mean],
+                       [cov, mean, states],
                        ["state0", "x_d", "qddot_d", "ctrl", "theta_plant", "theta"],
-                       ["mse_cov", "mse_mean"])
+                       ["mse_cov", "mse_mean", "state"])
 
 
-def mse_average_function(law, model, horizon=HORIZON) -> ca.Function:
-    """``mse_average_<law>``: the weighted average of the predicted E‖ξ‖² over the horizon.
+@kernels.cached
+def mse_vjp_function(law, model) -> ca.Function:
+    r"""``mse_vjp_<law>``: one backward sample of the adjoint of J = Σ_k w_k Tr(TΣ_kTᵀ).
 
-    ``weights`` (1 × K, before θ) selects and weights the samples (e.g. t ≥ 1 s, normalised
-    to sum 1).
-    Generated together with ``jac_mse_average_<law>`` so that a loaded library provides exact
-    gradients with respect to the gains (ω0, ζ0 in ``ctrl``) and the robot's θ.
+    With the carry c = [λ; g_ctrl; g_θ] and λ_{k+1} the adjoint of the state after sample k:
+
+    .. math:: \lambda_k = w_k \partial_s c_k + \lambda_{k+1}^T \partial_s F,\quad
+              g \mathrel{+}= w_k \partial_p c_k + \lambda_{k+1}^T \partial_p F
+
+    for p = ctrl and θ_plant; the gradient is the carry after the sweep from k = K−1 to 0.
     """
-    H = mse_horizon_function(law, model, horizon)
-    args = [ca.MX.sym(H.name_in(i), H.sparsity_in(i)) for i in range(H.n_in())]
-    weights = ca.MX.sym("weights", 1, horizon)
-    cov, mean = H(*args)
-    c, m = ca.dot(weights, cov), ca.dot(weights, mean)
+    step = mse_step_function(law, model)
+    ns, n_ctrl, p = step.size1_in(0), step.size1_in(3), step.size1_in(4)
+    carry = ca.SX.sym("carry", ns + n_ctrl + p)
+    state, x_d, qddot_d = ca.SX.sym("state", ns), ca.SX.sym("x_d", step.size1_in(1)), \
+        ca.SX.sym("qddot_d", step.size1_in(2))
+    weight, ctrl = ca.SX.sym("weight"), ca.SX.sym("ctrl", n_ctrl)
+    theta_plant, theta = ca.SX.sym("theta_plant", p), ca.SX.sym("theta", p)
+    nxt, cov, _, _, _ = step(state, x_d, qddot_d, ctrl, theta_plant, theta)
+    J = weight * cov + ca.dot(carry[:ns], nxt)
+    wrt = ca.vertcat(state, ctrl, theta_plant)
+    carry_next = ca.gradient(J, wrt) + ca.vertcat(ca.DM.zeros(ns), carry[ns:])
     suffix = control.function_suffix(law, "cd-ekf")
-    names = [H.name_in(i) for i in range(H.n_in())]
-    return ca.Function(f"mse_average_{suffix}", [*args[:-1], weights, args[-1]], [c + m, c, m],
-                       [*names[:-1], "weights", names[-1]], ["mse", "mse_cov", "mse_mean"])
+    return kernels.function(f"mse_vjp_{suffix}",
+                            [carry, state, x_d, qddot_d, weight, ctrl, theta_plant, theta],
+                            [carry_next], ["carry", "state", "x_d", "qddot_d", "weight", "ctrl",
+                                           "theta_plant", "theta"], ["carry_next"])
 
 
-def mse_gradient_function(law, model, horizon=HORIZON) -> ca.Function:
-    """``mse_gradient_<law>``: the averaged noise part Tr(TΣTᵀ) of E‖ξ‖² (X1 + X2 + X3 of
-    5.23) and its gradients with respect to ``ctrl`` (the gains ω0, ζ0 are entries of it)
-    and ``theta_plant``, by reverse-mode AD (one sweep)."""
-    f = mse_average_function(law, model, horizon)       # (…, theta_plant, weights, theta)
-    args = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
-    cov = f(*args)[1]
+def mse_adjoint_function(law, model, horizon=HORIZON) -> ca.Function:
+    """``mse_adjoint_<law>``: the backward sweep of :func:`mse_vjp_function` by ``mapaccum``.
+
+    Its columns run backwards in time: the caller gives the states entering samples
+    K−1 … 0 (from ``mse_horizon``'s forward sweep), their references and weights in that
+    order, and reads the gradient with respect to ``ctrl`` and ``theta_plant`` from the last
+    carry. One forward and one backward sweep replace reverse AD through the 10⁴-sample
+    ``mapaccum`` (issue 9: 5.3 MB of C before).
+    """
+    vjp = mse_vjp_function(law, model)
+    acc = vjp.mapaccum(f"{vjp.name()}_acc", horizon)
+    args = [ca.MX.sym(vjp.name_in(i), vjp.size1_in(i), horizon) if 1 <= i <= 4
+            else ca.MX.sym(vjp.name_in(i), vjp.sparsity_in(i)) for i in range(vjp.n_in())]
+    names = ["carry0", *(vjp.name_in(i) for i in range(1, vjp.n_in()))]
+    carry = acc(*args)
     suffix = control.function_suffix(law, "cd-ekf")
-    return ca.Function(f"mse_gradient_{suffix}", args,
-                       [cov, ca.gradient(cov, args[3]), ca.gradient(cov, args[4])],
-                       [f.name_in(i) for i in range(f.n_in())],
-                       ["mse_cov", "grad_ctrl", "grad_theta_plant"])
+    return ca.Function(f"mse_adjoint_{suffix}", args, [carry[:, -1]], names, ["carry"])
 
 
 def steady_state_function(law, model) -> ca.Function:
@@ -168,20 +186,19 @@ def steady_state_function(law, model) -> ca.Function:
     n, n2 = model.n, 2 * model.n
     step = closed_loop.closed_loop_step_function(law, model)
     ns, p_count = step.sparsity_in(0).shape[0], len(model.param_names)
-    n_ctrl, n_noise = step.sparsity_in(5).shape[0], step.size1_in(3) + step.size1_in(4)
+    n_ctrl = step.sparsity_in(5).shape[0]
     z = ca.SX.sym("z", 2 * n2)
     P = ca.SX.sym("P", n2 * n2)
     x_d = ca.SX.sym("x_d", n2)
     ctrl, theta_plant = ca.SX.sym("ctrl", n_ctrl), ca.SX.sym("theta_plant", p_count)
     theta = ca.SX.sym("theta", p_count)
-    noise = ca.SX.sym("noise", n_noise)
     rest = ca.DM.zeros(ns - 2 * n2 - n2 * n2)          # aux, τ_prev, K_prev (unused at rest)
-    s = ca.vertcat(z, P, rest)
-    s_next, _ = step(s, x_d, ca.DM.zeros(n), noise[:n], noise[n:], ctrl, theta_plant, theta)
-    F = ca.substitute(s_next[: 2 * n2], noise, ca.DM.zeros(n_noise))
-    Phi = ca.substitute(ca.jacobian(s_next[: 2 * n2], z), noise, ca.DM.zeros(n_noise))
-    Gamma = ca.substitute(ca.jacobian(s_next[: 2 * n2], noise), noise, ca.DM.zeros(n_noise))
-    lin = ca.Function("steady_lin", [z, P, x_d, ctrl, theta_plant, theta], [F, Phi, Gamma])
+    state = ca.vertcat(z, P, rest, ca.DM.zeros((2 * n2) ** 2))   # Σ = 0: only F, Φ, Γ used
+    # The linearisation is mse_step's (one set of derivative kernels for both).
+    s_next, _, _, Phi, Gamma = mse_step_function(law, model)(state, x_d, ca.DM.zeros(n), ctrl,
+                                                             theta_plant, theta)
+    lin = ca.Function("steady_lin", [z, P, x_d, ctrl, theta_plant, theta],
+                      [s_next[: 2 * n2], Phi, Gamma])
     # MX, so that the 64 × 64 solve is one linear-solver node ("qr" is code-generated).
     x = ca.MX.sym("x", p_count + 2 * n2)
     p = ca.MX.sym("p", n2 * n2 + n2 + n_ctrl + p_count)

@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import casadi as ca
 
+from symbolic import kernels
+from symbolic.sde import spd_solve
+
 #: Default guard on the two quadratic forms of (3.30) (SPEC §4.1).
 EPS_GAIN = 1e-18
 
@@ -31,7 +34,7 @@ def energy_gain(W, f, E, Q_t, K_prev, eps_gain):
     """
     n2 = f.shape[0]
     Pi = selector_Pi(n2 // 2)
-    Qinv_f = ca.solve(Q_t, f)                        # Q_t⁻¹ f, Q_t symmetric
+    Qinv_f = spd_solve(Q_t, f)                       # Q_t⁻¹ f, Q_t ≻ 0 (SPEC §4.1)
     a = ca.dot(f, Qinv_f)                            # fᵀ Q_t⁻¹ f
     PiWf = Pi @ W @ f
     b = ca.dot(PiWf, PiWf)                           # fᵀ Wᵀ Π W f (Π idempotent)
@@ -39,6 +42,19 @@ def energy_gain(W, f, E, Q_t, K_prev, eps_gain):
     scale = ca.sqrt(E) / ca.sqrt(ca.if_else(ok, a * b, 1))
     K_tilde = scale * PiWf @ Qinv_f.T                # Eq. (3.30)
     return ca.if_else(ok, K_tilde, K_prev), 1 - ok
+
+
+@kernels.cached
+def energy_gain_function(model) -> ca.Function:
+    """``energy_gain(W, f, E, Q_t, K_prev, eps_gain) -> (K_tilde, guarded)``: the kernel of
+    :func:`energy_gain` that the control steps call."""
+    n2 = 2 * model.n
+    W, f, E = ca.SX.sym("W", n2, n2), ca.SX.sym("f", n2), ca.SX.sym("E")
+    Q_t, K_prev, eps = ca.SX.sym("Q_t", n2, n2), ca.SX.sym("K_prev", n2, n2), ca.SX.sym("eps")
+    return kernels.function("energy_gain", [W, f, E, Q_t, K_prev, eps],
+                            list(energy_gain(W, f, E, Q_t, K_prev, eps)),
+                            ["W", "f", "E", "Q_t", "K_prev", "eps_gain"],
+                            ["K_tilde", "guarded"])
 
 
 def energy_multiplier(W, f, E, Q_t):

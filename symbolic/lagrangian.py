@@ -102,6 +102,9 @@ class RobotModel:
     joint_labels: Sequence[str] | None = None
     observers: Sequence[str] = ("cd-ekf",)
     sensitivity: bool = False
+    #: How the EKF propagates P: Φ by a series from psi_jac ("series") or the exact
+    #: Jacobian of the RK4 step ("exact"); see :func:`symbolic.observer.ekf_propagate`.
+    ekf_phi: str = "series"
     _functions: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self):
@@ -161,11 +164,14 @@ class RobotModel:
 
         ``M(q, theta)``, ``N(q, qdot, theta)``, ``energy(q, qdot, theta) -> (T, V)``,
         ``C(q, qdot, theta) -> (C, Mdot)`` (Christoffel Coriolis matrix), ``psi(x, tau, theta)``,
-        ``psi_jac(x, tau, theta)``, ``G(q, sigma_w, theta)``.
+        ``psi_jac(x, tau, theta)``, ``G(q, sigma_w, theta)``. M, N, psi, psi_jac and G are
+        kernels (:mod:`symbolic.kernels`): called on SX they make call nodes, except under
+        :func:`symbolic.kernels.flat`.
         """
-        from symbolic import sde  # sde builds on this module
+        from symbolic import kernels, sde  # sde builds on this module
 
-        if name not in self._functions:
+        key = (name, kernels.is_flat())
+        if key not in self._functions:
             builders = {
                 "M": self._function_M,
                 "N": self._function_N,
@@ -178,16 +184,20 @@ class RobotModel:
             if name not in builders:
                 raise KeyError(f"model {self.name!r} has no function {name!r}; "
                                f"known: {', '.join(builders)}")
-            self._functions[name] = builders[name]()
-        return self._functions[name]
+            self._functions[key] = builders[name]()
+        return self._functions[key]
 
     def _function_M(self):
+        from symbolic import kernels
+
         s = self._sx
-        return ca.Function("M", [s["q"], s["theta"]], [s["M"]], ["q", "theta"], ["M"])
+        return kernels.function("M", [s["q"], s["theta"]], [s["M"]], ["q", "theta"], ["M"])
 
     def _function_N(self):
+        from symbolic import kernels
+
         s = self._sx
-        return ca.Function("N", [s["q"], s["qdot"], s["theta"]], [s["N"]],
+        return kernels.function("N", [s["q"], s["qdot"], s["theta"]], [s["N"]],
                            ["q", "qdot", "theta"], ["N"])
 
     def _function_energy(self):

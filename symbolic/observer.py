@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import casadi as ca
 
+from symbolic import kernels, sde
+
 #: Largest finite double; |z| below it is finite (NaN compares false), and CasADi does not
 #: simplify the comparison away as it would ``z - z == 0``.
 DBL_MAX = 1.7976931348623157e308
@@ -24,6 +26,17 @@ def all_finite(v):
 
 
 measurement_is_finite = all_finite
+
+
+def symmetric_product(A, B):
+    """A Bᵀ for a product known to be symmetric (e.g. T = ΦP, B = Φ gives ΦPΦᵀ): only the
+    upper triangle is computed and mirrored, so the result is symmetric exactly."""
+    m = A.shape[0]
+    out = ca.SX(m, m)
+    for i in range(m):
+        for j in range(i, m):
+            out[i, j] = out[j, i] = ca.dot(A[i, :].T, B[j, :].T)
+    return out
 
 
 def rk4(f, y, h):
@@ -48,7 +61,7 @@ def measurement_matrix(n):
 
 def _riccati_rhs(model, x_hat, P, tau, sigma_w, theta):
     """Ṗ = psi_jac P + P psi_jacᵀ + G̃ G̃ᵀ (eq. 3.6 without its measurement term)."""
-    A = model.casadi_function("psi_jac")(x_hat, tau, theta)
+    A = sde.drift_jacobian(model, x_hat, tau, theta)
     Gt = G_tilde(model, x_hat[: model.n], sigma_w, theta)
     return A @ P + P @ A.T + Gt @ Gt.T
 
@@ -62,40 +75,79 @@ def ekf_correct(model, z, x_hat, P, r_var):
     """
     n = model.n
     H = measurement_matrix(n)
-    R = r_var * ca.SX.eye(n)
+    R = r_var * ca.SX.eye(n)                    # R = r I: L R Lᵀ = r L Lᵀ below
     ok = measurement_is_finite(z)
     z_safe = ca.if_else(ok, z, H @ x_hat)
     S = H @ P @ H.T + R
-    L = ca.solve(S, H @ P).T                   # P Hᵀ S⁻¹ with S, P symmetric
+    L = sde.spd_solve(S, H @ P).T              # P Hᵀ S⁻¹ with S ≻ 0, P symmetric
     I_LH = ca.SX.eye(2 * n) - L @ H
-    P_joseph = I_LH @ P @ I_LH.T + L @ R @ L.T
+    P_joseph = symmetric_product(I_LH @ P, I_LH) + r_var * symmetric_product(L, L)
     x_post = ca.if_else(ok, x_hat + L @ (z_safe - H @ x_hat), x_hat)
-    P_post = ca.if_else(ok, (P_joseph + P_joseph.T) / 2, P)
+    P_post = ca.if_else(ok, P_joseph, P)   # symmetric by construction: (P + Pᵀ)/2 is P
     return x_post, P_post, 1 - ok
 
 
-def ekf_propagate(model, x_post, P_post, tau, dt, sigma_w, theta):
-    r"""Predict x̂ from t_k to t_{k+1} by one RK4 step, τ held (eqs. 3.4, 4.13), and P with the
-    exact Jacobian Φ of that step.
+#: How ekf_propagate forms Φ: "series" (default) or "exact" (issue 9, item 3).
+PHI_FORMS = ("series", "exact")
+#: Terms of the series exp(AΔ) ≈ Σ_{k ≤ order} (AΔ)^k / k!; ‖AΔ‖ ≈ 0.01 at 1 kHz, so the
+#: truncation (≈ ‖AΔ‖³/6) is far below the O(Δ²) by which A varies along the step.
+PHI_SERIES_ORDER = 2
+
+
+def transition_series(A, dt, order=PHI_SERIES_ORDER):
+    """Φ ≈ exp(AΔ) by its truncated series, in Horner form: I + AΔ(I + AΔ/2(I + AΔ/3 …))."""
+    I = ca.SX.eye(A.shape[0])
+    Phi = I
+    for k in range(order, 0, -1):
+        Phi = I + (dt / k) * (A @ Phi)
+    return Phi
+
+
+def ekf_propagate(model, x_post, P_post, tau, dt, sigma_w, theta, *, phi="series"):
+    r"""Predict x̂ from t_k to t_{k+1} by one RK4 step, τ held (eqs. 3.4, 4.13), and P by the
+    congruence with a transition matrix Φ:
 
     .. math:: P^- = \Phi P \Phi^T + \tfrac{\Delta}{2}(\Phi \tilde G \tilde G^T \Phi^T
-              + \tilde G^+ \tilde G^{+T}), \quad \Phi = \partial x_{k+1}/\partial x_k
+              + \tilde G^+ \tilde G^{+T})
+
+    ``phi="series"``: Φ = Σ_{k≤2} (AΔ)^k/k! with A = psi_jac at (x̂⁺, τ) — one Jacobian per
+    step (issue 9). ``phi="exact"``: Φ = ∂x_{k+1}/∂x_k of the RK4 step, by AD through its four
+    psi evaluations.
 
     Departs from SPEC §3 (RK4 of Ṗ = AP + PAᵀ + G̃G̃ᵀ): that RK4 step is not a congruence and
     lets P go indefinite (−1.6e-5 relative seen without process noise); this form is PSD by
-    construction and agrees with it to O(Δ³).
+    construction for any Φ and agrees with it to O(Δ²).
     """
-    n, n2 = model.n, 2 * model.n
-    x = ca.SX.sym("x", n2)
-    tau_s, dt_s, theta_s = ca.SX.sym("tau", n), ca.SX.sym("dt"), ca.SX.sym("theta", theta.shape[0])
+    n = model.n
     psi = model.casadi_function("psi")
-    x_next = rk4(lambda y: psi(y, tau_s, theta_s), x, dt_s)
-    step = ca.Function("rk4_step", [x, tau_s, dt_s, theta_s], [x_next, ca.jacobian(x_next, x)])
-    x_next, Phi = step(x_post, tau, dt, theta)
-    G0 = G_tilde(model, x_post[:n], sigma_w, theta)
-    G1 = G_tilde(model, x_next[:n], sigma_w, theta)
-    P = Phi @ P_post @ Phi.T + dt / 2 * (Phi @ G0 @ G0.T @ Phi.T + G1 @ G1.T)
-    return x_next, (P + P.T) / 2
+    if phi == "series":
+        x_next = rk4(lambda y: psi(y, tau, theta), x_post, dt)
+        Phi = transition_series(sde.drift_jacobian(model, x_post, tau, theta), dt)
+    elif phi == "exact":
+        x_next, Phi = _rk4_step_exact(model)(x_post, tau, dt, theta)
+    else:
+        raise ValueError(f"unknown Φ form {phi!r}; use one of {PHI_FORMS}")
+    # Φ P Φᵀ + Δ/2 Φ G̃₀G̃₀ᵀ Φᵀ as one congruence of P + Δ/2 G̃₀G̃₀ᵀ (G̃ = [0; G]).
+    G0 = model.casadi_function("G")(x_post[:n], sigma_w, theta)
+    G1 = model.casadi_function("G")(x_next[:n], sigma_w, theta)
+    noise0 = ca.diagcat(ca.SX.zeros(n, n), symmetric_product(G0, G0))
+    noise1 = ca.diagcat(ca.SX.zeros(n, n), symmetric_product(G1, G1))
+    P = symmetric_product(Phi @ (P_post + dt / 2 * noise0), Phi) + dt / 2 * noise1
+    return x_next, P
+
+
+@kernels.cached
+def _rk4_step_exact(model):
+    """``rk4_step(x, tau, dt, theta) -> (x_next, Phi)`` with Φ the exact Jacobian by AD."""
+    n2 = 2 * model.n
+    x = ca.SX.sym("x", n2)
+    tau, dt = ca.SX.sym("tau", model.n), ca.SX.sym("dt")
+    theta = ca.SX.sym("theta", len(model.param_names))
+    with kernels.flat():
+        psi = model.casadi_function("psi")
+    x_next = rk4(lambda y: psi(y, tau, theta), x, dt)
+    return kernels.function("rk4_step", [x, tau, dt, theta], [x_next, ca.jacobian(x_next, x)],
+                            ["x", "tau", "dt", "theta"], ["x_next", "Phi"])
 
 
 #: RK4 substeps of the Kalman–Bucy observer per sample. The Riccati term −P Hᵀ S_v⁻¹ H P
@@ -117,21 +169,43 @@ def kalman_bucy_propagate(model, z, x_hat, P, tau, dt, sigma_w, r_var, theta,
     H = measurement_matrix(n)
     ok = measurement_is_finite(z)
     z_safe = ca.if_else(ok, z, H @ x_hat)
-    Sv_inv = ok / (r_var * dt) * ca.SX.eye(n)     # zero gain when the measurement is bad
-    psi = model.casadi_function("psi")
-
-    def rhs(y):
-        x, Pm = y[:n2], ca.reshape(y[n2:], n2, n2)
-        PHt = Pm @ H.T
-        dx = psi(x, tau, theta) + PHt @ Sv_inv @ (z_safe - H @ x)
-        dP = _riccati_rhs(model, x, Pm, tau, sigma_w, theta) - PHt @ Sv_inv @ PHt.T
-        return ca.vertcat(dx, ca.vec(dP))
-
+    gain = ok / (r_var * dt)                      # zero gain when the measurement is bad
+    substep = _kalman_bucy_substep(model)
     y = ca.vertcat(x_hat, ca.vec(P))
     for _ in range(n_steps):
-        y = rk4(rhs, y, dt / n_steps)
+        y = substep(y, z_safe, tau, gain, sigma_w, theta, dt / n_steps)
     P_next = ca.reshape(y[n2:], n2, n2)
     return y[:n2], (P_next + P_next.T) / 2, 1 - ok
+
+
+@kernels.cached
+def _kalman_bucy_substep(model):
+    """``kalman_bucy_substep(y, z, tau, gain, sigma_w, theta, h) -> y_next``: one RK4 substep
+    of (4.14) over h [s]."""
+    rhs = _kalman_bucy_rhs(model)
+    args = [ca.SX.sym(rhs.name_in(i), rhs.sparsity_in(i)) for i in range(rhs.n_in())]
+    h = ca.SX.sym("h")
+    y_next = rk4(lambda v: rhs(v, *args[1:]), args[0], h)
+    return kernels.function("kalman_bucy_substep", [*args, h], [y_next],
+                            [*(rhs.name_in(i) for i in range(rhs.n_in())), "h"], ["y_next"])
+
+
+@kernels.cached
+def _kalman_bucy_rhs(model):
+    """``kalman_bucy_rhs(y, z, tau, gain, sigma_w, theta)``: d/dt of y = [x̂; vec P] (4.14),
+    with S_v⁻¹ = gain·I."""
+    n, n2 = model.n, 2 * model.n
+    y, z, tau = ca.SX.sym("y", n2 + n2 * n2), ca.SX.sym("z", n), ca.SX.sym("tau", n)
+    gain, sigma_w = ca.SX.sym("gain"), ca.SX.sym("sigma_w")
+    theta = ca.SX.sym("theta", len(model.param_names))
+    H = measurement_matrix(n)
+    x, Pm = y[:n2], ca.reshape(y[n2:], n2, n2)
+    PHt = Pm @ H.T
+    dx = model.casadi_function("psi")(x, tau, theta) + gain * PHt @ (z - H @ x)
+    dP = _riccati_rhs(model, x, Pm, tau, sigma_w, theta) - gain * PHt @ PHt.T
+    return kernels.function("kalman_bucy_rhs", [y, z, tau, gain, sigma_w, theta],
+                            [ca.vertcat(dx, ca.vec(dP))],
+                            ["y", "z", "tau", "gain", "sigma_w", "theta"], ["ydot"])
 
 
 def lowpass_coefficients(dt, omega_c, zeta_c):
@@ -170,35 +244,70 @@ def lowpass_initial_state(q0, dt, omega_c, zeta_c):
     return ca.vertcat((b1 + b2) * q0, b2 * q0)
 
 
+@kernels.cached
+def ekf_correct_function(model) -> ca.Function:
+    """``ekf_correct(z, x_hat, P, r_var) -> (x_post, P_post, skipped)`` (kernel)."""
+    n, n2 = model.n, 2 * model.n
+    z, x, P, r_var = ca.SX.sym("z", n), ca.SX.sym("x_hat", n2), ca.SX.sym("P", n2, n2), \
+        ca.SX.sym("r_var")
+    return kernels.function("ekf_correct", [z, x, P, r_var], list(ekf_correct(model, z, x, P,
+                                                                               r_var)),
+                            ["z", "x_hat", "P", "r_var"], ["x_post", "P_post", "skipped"])
+
+
+def _propagate_symbols(model):
+    n, n2 = model.n, 2 * model.n
+    return (ca.SX.sym("x_post", n2), ca.SX.sym("P_post", n2, n2), ca.SX.sym("tau", n),
+            ca.SX.sym("dt"), ca.SX.sym("sigma_w"), ca.SX.sym("theta", len(model.param_names)))
+
+
+@kernels.cached
+def ekf_propagate_function(model, phi="series") -> ca.Function:
+    """``ekf_propagate[_exact](x_post, P_post, tau, dt, sigma_w, theta) -> (x_next, P_next)``
+    (kernel; ``phi`` as in :func:`ekf_propagate`)."""
+    args = _propagate_symbols(model)
+    name = "ekf_propagate" + ("" if phi == "series" else "_exact")
+    return kernels.function(name, list(args), list(ekf_propagate(model, *args, phi=phi)),
+                            ["x_post", "P_post", "tau", "dt", "sigma_w", "theta"],
+                            ["x_next", "P_next"])
+
+
+@kernels.cached
+def kalman_bucy_propagate_function(model) -> ca.Function:
+    """``kalman_bucy_propagate(z, x_hat, P, tau, dt, sigma_w, r_var, theta)`` (kernel)."""
+    n = model.n
+    x, P, tau, dt, sigma_w, theta = _propagate_symbols(model)
+    z, r_var = ca.SX.sym("z", n), ca.SX.sym("r_var")
+    out = kalman_bucy_propagate(model, z, x, P, tau, dt, sigma_w, r_var, theta)
+    return kernels.function("kalman_bucy_propagate", [z, x, P, tau, dt, sigma_w, r_var, theta],
+                            list(out), ["z", "x_hat", "P", "tau", "dt", "sigma_w", "r_var",
+                                        "theta"], ["x_next", "P_next", "skipped"])
+
+
+@kernels.cached
+def lowpass_correct_function(model) -> ca.Function:
+    """``lowpass_correct(z, x_prev, aux, dt, omega_c, zeta_c) -> (x_post, aux_next, skipped)``."""
+    n, n2 = model.n, 2 * model.n
+    z, x, aux = ca.SX.sym("z", n), ca.SX.sym("x_prev", n2), ca.SX.sym("aux", n2)
+    dt, omega_c, zeta_c = ca.SX.sym("dt"), ca.SX.sym("omega_c"), ca.SX.sym("zeta_c")
+    return kernels.function("lowpass_correct", [z, x, aux, dt, omega_c, zeta_c],
+                            list(lowpass_correct(model, z, x, aux, dt, omega_c, zeta_c)),
+                            ["z", "x_prev", "aux", "dt", "omega_c", "zeta_c"],
+                            ["x_post", "aux_next", "skipped"])
+
+
 def observer_functions(model) -> list[ca.Function]:
     """The observer pieces as named Functions (θ last), for tests and users."""
-    n, n2 = model.n, 2 * model.n
-    z, x, P = ca.SX.sym("z", n), ca.SX.sym("x_hat", n2), ca.SX.sym("P", n2, n2)
-    tau, dt = ca.SX.sym("tau", n), ca.SX.sym("dt")
-    sigma_w, r_var = ca.SX.sym("sigma_w"), ca.SX.sym("r_var")
-    aux, omega_c, zeta_c = ca.SX.sym("aux", n2), ca.SX.sym("omega_c"), ca.SX.sym("zeta_c")
-    q0 = ca.SX.sym("q0", n)
-    theta = ca.SX.sym("theta", len(model.param_names))
-    correct = ekf_correct(model, z, x, P, r_var)
-    predict = ekf_propagate(model, x, P, tau, dt, sigma_w, theta)
-    bucy = (kalman_bucy_propagate(model, z, x, P, tau, dt, sigma_w, r_var, theta)
-            if "kalman-bucy" in model.observers else None)
-    low = lowpass_correct(model, z, x, aux, dt, omega_c, zeta_c)
+    n = model.n
+    q0, dt = ca.SX.sym("q0", n), ca.SX.sym("dt")
+    omega_c, zeta_c = ca.SX.sym("omega_c"), ca.SX.sym("zeta_c")
     functions = [
-        ca.Function("ekf_correct", [z, x, P, r_var], list(correct),
-                    ["z", "x_hat", "P", "r_var"], ["x_post", "P_post", "skipped"]),
-        ca.Function("ekf_propagate", [x, P, tau, dt, sigma_w, theta], list(predict),
-                    ["x_post", "P_post", "tau", "dt", "sigma_w", "theta"], ["x_next", "P_next"]),
-        ca.Function("lowpass_correct", [z, x, aux, dt, omega_c, zeta_c], list(low),
-                    ["z", "x_prev", "aux", "dt", "omega_c", "zeta_c"],
-                    ["x_post", "aux_next", "skipped"]),
+        ekf_correct_function(model), ekf_propagate_function(model),
+        ekf_propagate_function(model, "exact"), lowpass_correct_function(model),
         ca.Function("lowpass_init", [q0, dt, omega_c, zeta_c],
                     [lowpass_initial_state(q0, dt, omega_c, zeta_c)],
                     ["q0", "dt", "omega_c", "zeta_c"], ["aux"]),
     ]
     if "kalman-bucy" in model.observers:
-        functions.append(ca.Function(
-            "kalman_bucy_propagate", [z, x, P, tau, dt, sigma_w, r_var, theta], list(bucy),
-            ["z", "x_hat", "P", "tau", "dt", "sigma_w", "r_var", "theta"],
-            ["x_next", "P_next", "skipped"]))
+        functions.append(kalman_bucy_propagate_function(model))
     return functions

@@ -1,18 +1,54 @@
 """Stochastic robot model: drift psi, its exact Jacobian psi_jac and noise map G (SPEC §2).
 
 .. math:: dq = \\dot q\\,dt, \\quad d\\dot q = M^{-1}(\\tau - N)\\,dt + \\sigma_w M^{-1} dB
+
+psi, psi_jac and G are kernels (:mod:`symbolic.kernels`): each is one flat SX expression in
+itself, and every composite that needs the dynamics calls them.
 """
 
 from __future__ import annotations
 
 import casadi as ca
 
+from symbolic import kernels
+
+
+def spd_solve(A, B):
+    """A⁻¹B for a symmetric positive definite A by an LDLᵀ factorisation written out in SX.
+
+    n³/6 multiplications for the factor and n² per right-hand side; no pivoting (A ≻ 0), no
+    square roots. Cheaper and shorter than CasADi's general symbolic QR behind ``ca.solve``.
+    """
+    n = A.shape[0]
+    L = [[None] * n for _ in range(n)]
+    D = [None] * n
+    for j in range(n):
+        D[j] = A[j, j] - sum((L[j][k] ** 2 * D[k] for k in range(j)), ca.SX(0))
+        for i in range(j + 1, n):
+            L[i][j] = (A[i, j] - sum((L[i][k] * L[j][k] * D[k] for k in range(j)),
+                                     ca.SX(0))) / D[j]
+    columns = []
+    for c in range(B.shape[1]):
+        y = []
+        for i in range(n):                     # L y = b
+            y.append(B[i, c] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0)))
+        x = [None] * n
+        for i in reversed(range(n)):           # D Lᵀ x = y
+            x[i] = y[i] / D[i] - sum((L[k][i] * x[k] for k in range(i + 1, n)), ca.SX(0))
+        columns.append(ca.vertcat(*x))
+    return ca.horzcat(*columns)
+
+
+def _flat(model, name):
+    with kernels.flat():
+        return model.casadi_function(name)
+
 
 def forward_dynamics(model, q, qdot, tau, theta):
-    """F = M⁻¹(τ − N) [rad/s²] as an SX expression (eq. 3.1), by a linear solve, not an inverse."""
-    M = model.casadi_function("M")(q, theta)
-    N = model.casadi_function("N")(q, qdot, theta)
-    return ca.solve(M, tau - N)
+    """F = M⁻¹(τ − N) [rad/s²] as a flat SX expression (eq. 3.1), by LDLᵀ, not an inverse."""
+    M = _flat(model, "M")(q, theta)
+    N = _flat(model, "N")(q, qdot, theta)
+    return spd_solve(M, tau - N)
 
 
 def psi_expression(model):
@@ -29,14 +65,22 @@ def psi_expression(model):
 def psi_function(model) -> ca.Function:
     """``psi(x, tau, theta) -> psi``: the drift of the state x = [q; qdot] (eq. 3.3)."""
     x, tau, theta, psi = psi_expression(model)
-    return ca.Function("psi", [x, tau, theta], [psi], ["x", "tau", "theta"], ["psi"])
+    return kernels.function("psi", [x, tau, theta], [psi], ["x", "tau", "theta"], ["psi"])
 
 
 def psi_jac_function(model) -> ca.Function:
     """``psi_jac(x, tau, theta) -> psi_jac`` = ∂psi/∂x, exact by CasADi (eq. 3.7)."""
     x, tau, theta, psi = psi_expression(model)
-    return ca.Function("psi_jac", [x, tau, theta], [ca.jacobian(psi, x)],
-                       ["x", "tau", "theta"], ["psi_jac"])
+    return kernels.function("psi_jac", [x, tau, theta], [ca.jacobian(psi, x)],
+                            ["x", "tau", "theta"], ["psi_jac"], dense=False)
+
+
+def drift_jacobian(model, x, tau, theta):
+    """psi_jac at (x, τ) as [[0, I], [∂F/∂q, ∂F/∂q̇]] with the constant upper blocks explicit,
+    so that products with it skip them although the lower rows come from a call node."""
+    n = model.n
+    lower = model.casadi_function("psi_jac")(x, tau, theta)[n:, :]
+    return ca.vertcat(ca.horzcat(ca.SX.zeros(n, n), ca.SX.eye(n)), lower)
 
 
 def G_function(model) -> ca.Function:
@@ -48,6 +92,6 @@ def G_function(model) -> ca.Function:
     q = ca.SX.sym("q", n)
     sigma_w = ca.SX.sym("sigma_w")
     theta = ca.SX.sym("theta", len(model.param_names))
-    M = model.casadi_function("M")(q, theta)
-    G = sigma_w * ca.solve(M, ca.SX.eye(n))
-    return ca.Function("G", [q, sigma_w, theta], [G], ["q", "sigma_w", "theta"], ["G"])
+    M = _flat(model, "M")(q, theta)
+    G = sigma_w * spd_solve(M, ca.SX.eye(n))
+    return kernels.function("G", [q, sigma_w, theta], [G], ["q", "sigma_w", "theta"], ["G"])

@@ -106,11 +106,11 @@ def test_check_model_detects_a_changed_file(committed_models, committed_copy):
 
 def test_check_model_detects_missing_and_extra_files(committed_models, committed_copy):
     folder = committed_copy / "phantom_omni"
-    (folder / "psi_jac.casadi").unlink()
+    (folder / "functions.casadi").unlink()
     (folder / "retired.c").write_text("/* a function that is no longer generated */\n")
     (folder / "NOTES.txt").write_text("not a generated file kind; ignored\n")
     result = codegen.check_model(committed_models["phantom_omni"], committed_copy)
-    assert result.missing == ["psi_jac.casadi"]
+    assert result.missing == ["functions.casadi"]
     assert result.extra == ["retired.c"]
     assert result.changed == []
 
@@ -175,24 +175,28 @@ def test_manifest_lists_files_version_and_signatures(committed_models, committed
     functions = manifest["functions"]
     assert set(functions) == set(committed_functions[name])
     assert {"M", "N", "psi", "psi_jac"} <= set(functions)
-    serialized, compiled_groups = set(), set()
+    compiled_groups = set()
+    bundle = manifest["serialized"]
+    assert bundle["file"] == "functions.casadi" and bundle["file"] in on_disk
+    assert len(set(bundle["functions"])) == len(bundle["functions"])
     for fn_name, info in functions.items():
         fn = committed_functions[name][fn_name]
         assert signature(fn) == {k: info[k] for k in ("inputs", "outputs")}, fn_name
         names_in = [port["name"] for port in info["inputs"]]
         assert "theta" not in names_in or names_in[-1] == "theta", f"{fn_name}: θ not last"
         if info.get("fallback", {}).get("kind") == "none":   # compiled only, by design
-            assert not (folder / f"{fn_name}.casadi").exists()
+            assert fn_name not in bundle["functions"]
         else:
             stem = info["fallback"]["base"] if "fallback" in info else fn_name
-            assert f"{stem}.casadi" in on_disk, f"{fn_name}: no serialized {stem}.casadi"
-            serialized.add(f"{stem}.casadi")
+            assert stem in bundle["functions"], f"{fn_name}: {stem} not serialized"
+        if info.get("compiled", True):   # flat and structured instruction counts recorded
+            assert info["n_instructions"] >= 1 and info["n_instructions_structured"] >= 1
         if info.get("compiled", True):
             compiled_groups.add(info["group"])
             header = (folder / f"{info['group']}.h").read_text()
             assert re.search(rf"\bint {re.escape(fn_name)}\(const casadi_real\*\* arg", header), \
                 f"{fn_name} is not a C symbol of {info['group']}.h"
-    assert serialized == {f for f in on_disk if f.endswith(".casadi")}
+    assert {f for f in on_disk if f.endswith(".casadi")} == {"functions.casadi"}
     assert {f"{g}.c" for g in compiled_groups} == {f for f in on_disk if f.endswith(".c")}
     assert {f"{g}.h" for g in compiled_groups} == {f for f in on_disk if f.endswith(".h")}
 

@@ -167,10 +167,8 @@ def draws(manifest, fn_name, seed):
 
 
 def serialized(folder: Path, manifest: dict, fn_name: str) -> ca.Function:
-    """``Function.load(<name>.casadi)``; a map/mapaccum the way the loader rebuilds it."""
-    if "fallback" in manifest["functions"][fn_name]:
-        return loader.load_serialized(folder, fn_name, manifest)
-    return ca.Function.load(str(folder / f"{fn_name}.casadi"))
+    """The Function from the serialized bundle; a map/mapaccum the way the loader rebuilds it."""
+    return loader.load_serialized(folder, fn_name, manifest)
 
 
 def signature(fn: ca.Function) -> dict:
@@ -302,7 +300,7 @@ def assert_one_line_load_error(target, match):
     return message
 
 
-@pytest.mark.parametrize("file", ["dynamics.c", "M.casadi", "observer.h"])
+@pytest.mark.parametrize("file", ["dynamics.c", "functions.casadi", "observer.h"])
 def test_corrupted_file_is_refused(folder_copy, file):
     path = folder_copy / file
     data = bytearray(path.read_bytes())
@@ -313,8 +311,8 @@ def test_corrupted_file_is_refused(folder_copy, file):
 
 
 def test_missing_listed_file_is_refused(folder_copy):
-    (folder_copy / "psi.casadi").unlink()
-    assert_one_line_load_error(folder_copy, "psi.casadi is missing")
+    (folder_copy / "functions.casadi").unlink()
+    assert_one_line_load_error(folder_copy, "functions.casadi is missing")
 
 
 def test_other_casadi_version_is_refused(folder_copy):
@@ -436,8 +434,5 @@ def test_sensitivity_functions_agree(loaded):
         saved = serialized(generated.folder, generated.manifest, fn_name)
         assert compiled.is_a("External")
         assert_same_outputs(fn_name, outputs(saved, args), outputs(compiled, args), "compiled")
-    # The gradient has no serialized form: it must at least match its own value output.
-    if "mse_gradient_fixed" in names:
-        cov = generated.mse_gradient_fixed(*horizon[:5], weights, horizon[5])[0]
-        ref = float(weights @ np.ravel(np.array(generated.mse_horizon_fixed(*horizon)[0])))
-        assert abs(float(cov) - ref) <= 1e-12 * abs(ref)
+    # The adjoint sweep has no serialized form; test_sensitivity checks it against central
+    # differences of the horizon.

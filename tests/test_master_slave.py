@@ -10,7 +10,6 @@ serialized per-sample ``slave_step`` (``generated/<model>/slave_step.casadi``: i
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 import pytest
 
@@ -35,7 +34,9 @@ def gen():
 @pytest.fixture(scope="module")
 def slave_step(gen):
     """The per-sample slave update (6.9), as serialized next to the generated C."""
-    return ca.Function.load(str(gen.folder / "slave_step.casadi"))
+    from runtime.loader import load_serialized
+
+    return load_serialized(gen.folder, "slave_step", gen.manifest)
 
 
 @pytest.fixture(scope="module")
