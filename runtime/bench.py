@@ -3,7 +3,6 @@ each beside its baseline measured in the same run (machines are shared: compare 
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import shutil

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import tempfile
@@ -62,6 +63,39 @@ def c_loop_ns(folder: Path, steps: int, repeats: int) -> float:
     return statistics.median(once() for _ in range(repeats))
 
 
+COUNTER = Path(__file__).parent / "c" / "call_count.c"
+
+
+def _callgrind_total(cmd: list[str], out: Path) -> int | None:
+    proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+                           *cmd], capture_output=True, text=True)
+    if proc.returncode != 0:
+        return None
+    for line in out.read_text().splitlines():
+        if line.startswith("summary:") or line.startswith("totals:"):
+            return int(line.split()[1])
+    return None
+
+
+def instructions_per_call(folder: Path, group: str, name: str) -> float | None:
+    """Machine instructions one call of a generated function executes (valgrind's count,
+    repeatable on any machine and load: the difference of 2 and 1 calls, -O2 -march
+    default). None without valgrind or a compiler."""
+    cc = os.environ.get("CC", "cc")
+    if shutil.which("valgrind") is None or shutil.which(cc) is None:
+        return None
+    with tempfile.TemporaryDirectory(prefix="itogen-count-") as tmp:
+        exe = Path(tmp) / "count"
+        build = subprocess.run([cc, "-O2", "-std=c99", f"-DFN={name}", "-include",
+                                str(folder / f"{group}.h"), "-o", str(exe), str(COUNTER),
+                                str(folder / f"{group}.c"), "-lm"], capture_output=True)
+        if build.returncode != 0:
+            return None
+        one = _callgrind_total([str(exe), "1"], Path(tmp) / "one.out")
+        three = _callgrind_total([str(exe), "3"], Path(tmp) / "three.out")
+    return None if one is None or three is None else (three - one) / 2
+
+
 def measure_folder(model, tmp: Path, *, steps: int, repeats: int, samples: int) -> dict:
     """Generate ``model`` into ``tmp``, compile it cold and time it; one row of the table."""
     from symbolic.codegen import generate_model
@@ -91,7 +125,7 @@ def measure_folder(model, tmp: Path, *, steps: int, repeats: int, samples: int) 
             fns["control_step_fixed"]["n_instructions_structured"],
         "generated_bytes": sum(p.stat().st_size for p in files),
         "c_bytes": sum(p.stat().st_size for p in files if p.suffix in (".c", ".h")),
-        "serialized_bytes": sum(p.stat().st_size for p in files if p.suffix == ".casadi"),
+        "serialized_bytes": sum(p.stat().st_size for p in files if ".casadi" in p.name),
         "generate_seconds": generate_s, "compile_seconds": compile_s,
         "control_step_fixed_ns": step_ns, "closed_loop_samples_per_s": rate,
         "diverged": bool(np.any(~np.isfinite(run.x))),
@@ -156,6 +190,14 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
             t = time.perf_counter()
             run_seed(g, sc, "lyapunov", 1)
             out[f"{key}_closed_loop_samples_per_s"] = samples / (time.perf_counter() - t)
+        out["flat_control_step_machine_instructions"] = instructions_per_call(
+            flat, "control_lyapunov", "control_step_lyapunov")
+        out["structured_control_step_machine_instructions"] = instructions_per_call(
+            structured, "control_lyapunov", "control_step_lyapunov")
+        for key, folder in (("flat", flat), ("structured", gen.folder)):
+            per_chunk = instructions_per_call(folder, "control_lyapunov", name)
+            out[f"{key}_closed_loop_machine_instructions_per_sample"] = (
+                None if per_chunk is None else per_chunk / gen.manifest["layouts"]["chunk"])
     out["control_step_ratio_structured_to_flat"] = (out["structured_control_step_ns"]
                                                     / out["flat_control_step_ns"])
     out["closed_loop_ratio_structured_to_flat"] = (out["structured_closed_loop_samples_per_s"]
@@ -206,6 +248,7 @@ def plot_scaling(result: dict, path: Path) -> Path:
     ax.legend(fontsize=7)
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path

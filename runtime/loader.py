@@ -3,7 +3,8 @@
 The C sources are compiled with the system compiler into a cache folder outside the source
 tree (``ITOGEN_CACHE_DIR``, default the user's cache dir), keyed by the sources' hash, and
 loaded with ``casadi.external``. Without a compiler the serialized bundle
-``functions.casadi`` is used, with one warning; ``ITOGEN_REQUIRE_COMPILED=1`` makes that an error.
+``functions.casadi.bz2`` is used, with one warning; ``ITOGEN_REQUIRE_COMPILED=1`` makes that
+an error.
 """
 
 from __future__ import annotations
@@ -231,6 +232,16 @@ class GeneratedModel:
 _bundles: dict[tuple[str, str], dict[str, ca.Function]] = {}
 
 
+def unpack_stream(data: bytes) -> str:
+    """The bundle's bytes (bzip2 of the serialized stream) → CasADi's text stream."""
+    import bz2
+
+    raw = np.frombuffer(bz2.decompress(data), dtype=np.uint8)
+    letters = np.empty(2 * raw.size, dtype=np.uint8)
+    letters[0::2], letters[1::2] = raw >> 4, raw & 15
+    return (letters + ord("a")).tobytes().decode("ascii")
+
+
 def serialized_functions(folder: Path, manifest: dict) -> dict[str, ca.Function]:
     """The Functions of the folder's serialized bundle by name (read once per content)."""
     info = manifest.get("serialized")
@@ -239,8 +250,7 @@ def serialized_functions(folder: Path, manifest: dict) -> dict[str, ca.Function]
                         "itogen); run `itogen generate`")
     key = (str(folder.resolve()), manifest["files"][info["file"]])
     if key not in _bundles:
-        data = (folder / info["file"]).read_text()
-        fns = ca.StringDeserializer(data).unpack()
+        fns = ca.StringDeserializer(unpack_stream((folder / info["file"]).read_bytes())).unpack()
         _bundles[key] = dict(zip(info["functions"], fns))
     return _bundles[key]
 
@@ -259,6 +269,12 @@ def load_serialized(folder: Path, name: str, manifest: dict) -> ca.Function:
     n = int(fallback["n"])
     if fallback["kind"] == "mapaccum":
         inner = base.mapaccum(f"{name}_acc", n)
+    elif "block" in fallback:   # a map of block-sample maps, as generated
+        block = int(fallback["block"])
+        inner = base.map(f"{name}_block", "serial", block, fallback["reduce_in"],
+                         fallback["reduce_out"]).map(f"{name}_map", "serial", n // block,
+                                                     fallback["reduce_in"],
+                                                     fallback["reduce_out"])
     else:
         inner = base.map(f"{name}_map", "serial", n, fallback["reduce_in"],
                          fallback["reduce_out"])

@@ -170,7 +170,8 @@ def transition_series(A, dt, order=2):
 
 def ekf_propagate(x_post, P_post, tau, dt, sigma_w, theta, phi="series"):
     """Predict to t_{k+1} by RK4 (eqs. 3.4, 4.13), τ held, and P through a transition Φ:
-    the series from psi_jac at x̂⁺ (default) or the RK4 step's exact Jacobian (``"exact"``).
+    the series from psi_jac at RK4's midpoint stage (default) or the RK4 step's exact
+    Jacobian (``"exact"``).
 
     Departs from SPEC §3 (RK4 of the Riccati ODE) as symbolic/observer.py does: this form is
     positive semidefinite by construction and agrees with it to O(Δ²).
@@ -179,8 +180,9 @@ def ekf_propagate(x_post, P_post, tau, dt, sigma_w, theta, phi="series"):
               \\Phi^T + \\tilde G_1 \\tilde G_1^T)
     """
     x_next, Phi = rk4_step(x_post, tau, dt, theta)
-    if phi == "series":
-        Phi = transition_series(phantom_psi_jac(x_post, tau, theta), dt)
+    if phi == "series":   # A at RK4's midpoint stage, as symbolic/observer.py
+        x_mid = x_post + dt / 2 * phantom_psi(x_post, tau, theta)
+        Phi = transition_series(phantom_psi_jac(x_mid, tau, theta), dt)
     PhiG0 = Phi @ _G_tilde(x_post[:N], sigma_w, theta)
     G1 = _G_tilde(x_next[:N], sigma_w, theta)
     P = Phi @ P_post @ Phi.T + dt / 2 * (PhiG0 @ PhiG0.T + G1 @ G1.T)

@@ -11,9 +11,12 @@ the same Function object.
 issue 9. It serves one purpose: the manifest's ``n_instructions`` (the scalar operations of
 the flat SX form, comparable across versions and models) and the bench's flat baseline.
 
-Rule for inlining (measured, see the README's "Regenerating" section): a kernel is inlined
-into its callers when its own flat form has at most :data:`INLINE_MAX` instructions; call
-overhead (≈ 10 ns a call) then costs more than the repeated code.
+Rule for inlining, measured (valgrind instruction counts of the compiled C, see the README's
+"Regenerating" section): a kernel is inlined into its callers when its own flat form has at
+most :data:`INLINE_MAX` SX instructions. A call copies the kernel's inputs and outputs
+through the work vector; below ~700 instructions that costs more than the repeated code
+(Phantom closed loop: 15.4 k machine instructions a sample with every kernel called,
+8.5 k with this rule, 10.2 k for the flat code generated before).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import functools
 import casadi as ca
 
 #: Kernels with at most this many flat SX instructions are inlined into their callers.
-INLINE_MAX = 0
+INLINE_MAX = 700
 
 _flat_depth = 0
 

@@ -24,13 +24,15 @@ def mle_nlp(n: int, *, estimate_sigma: bool) -> ca.Function:
 
     Parameters ``p = [vec J₀; b₀; c₀; n·N; log σ_E]`` (the last ignored when estimated).
     Structure such as diagonal gains is imposed by fixing entries with ``lbx = ubx = 0``.
-    The objective is divided by n·N so that IPOPT's tolerances are relative.
+    The objective is divided by n·N so that IPOPT's tolerances are relative. Written in MX:
+    J₀ is one (2n²)² matrix node, so the problem and its derivatives stay small for any n
+    (in SX the 7-joint problem serialized to 15 MB).
     """
     m = 2 * n * n
-    J0, b0 = ca.SX.sym("J0", m, m), ca.SX.sym("b0", m)
-    c0, count, log_sigma_p = ca.SX.sym("c0"), ca.SX.sym("count"), ca.SX.sym("log_sigma")
-    kappa = ca.SX.sym("kappa", m)
-    log_sigma = ca.SX.sym("log_sigma_e") if estimate_sigma else log_sigma_p
+    J0, b0 = ca.MX.sym("J0", m, m), ca.MX.sym("b0", m)
+    c0, count, log_sigma_p = ca.MX.sym("c0"), ca.MX.sym("count"), ca.MX.sym("log_sigma")
+    kappa = ca.MX.sym("kappa", m)
+    log_sigma = ca.MX.sym("log_sigma_e") if estimate_sigma else log_sigma_p
     x = ca.vertcat(kappa, log_sigma) if estimate_sigma else kappa
     f = negative_log_likelihood(J0, b0, c0, count, kappa, log_sigma) / count
     p = ca.vertcat(ca.vec(J0), b0, c0, count, log_sigma_p)

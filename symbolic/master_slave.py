@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import casadi as ca
 
+from symbolic import sde
+
 #: Samples per generated ``slave_sim`` call and per normal-equation accumulation.
 CHUNK = 10000
 
@@ -40,22 +42,28 @@ def master_torque(model, qm0, qm1, qm2, dt, theta):
     return M @ (qm2 - 2 * qm1 + qm0) / dt**2 + N
 
 
-def slave_update(model, s):
-    """q_s[n+2] by eq. (6.9), with one linear solve by M_s(q_s[n]) and no inverse.
+def _forward(model, q, qdot, tau, theta):
+    """M(q)⁻¹(τ − N(q, q̇)): the lower half of the psi kernel (one call, no solve here)."""
+    return model.casadi_function("psi")(ca.vertcat(q, qdot), tau, theta)[model.n:]
 
-    .. math:: q_s[n+2] = 2q_s[n+1] - q_s[n] + \\Delta^2\\psi_1 - \\Delta^2 L (K_p\\delta q[n]
-              + K_d(\\delta q[n+1]-\\delta q[n])/\\Delta)
-              + \\psi_2(\\sigma_E\\Delta^{3/2} W[n+2] + \\Delta^2\\tau_{mo}[n+2])
+
+def slave_update(model, s):
+    r"""q_s[n+2] by eq. (6.9), as one forward-dynamics call at (q_s[n], Δq_s[n+1]/Δ).
+
+    .. math:: q_s[n+2] = 2q_s[n+1] - q_s[n] + \Delta^2\psi_1 - \Delta^2 L (K_p\delta q[n]
+              + K_d(\delta q[n+1]-\delta q[n])/\Delta)
+              + \psi_2(\sigma_E\Delta^{3/2} W[n+2] + \Delta^2\tau_{mo}[n+2])
+
+    With ψ₁ = −M_s⁻¹N_s, ψ₂ = M_s⁻¹ and L = M_s⁻¹M_m this is
+    2q_s[n+1] − q_s[n] + Δ² M_s⁻¹(τ_eff − N_s), τ_eff = τ_mo − M_m e + σ_E Δ^{−½} W.
     """
     dt, theta = s["dt"], s["theta"]
     dq0, dq1 = s["qs0"] - s["qm0"], s["qs1"] - s["qm1"]
-    Ms = model.casadi_function("M")(s["qs0"], theta)
     Mm = model.casadi_function("M")(s["qm0"], theta)
-    Ns = model.casadi_function("N")(s["qs0"], (s["qs1"] - s["qs0"]) / dt, theta)
     e = s["Kp"] @ dq0 + s["Kd"] @ (dq1 - dq0) / dt                 # −e of (6.4), δq = q_s − q_m
-    force = (-dt**2 * Ns - dt**2 * Mm @ e + s["sigma_e"] * dt**1.5 * s["W2"]
-             + dt**2 * s["tau2"])
-    return 2 * s["qs1"] - s["qs0"] + ca.solve(Ms, force)            # Eq. (6.9)
+    tau_eff = s["tau2"] - Mm @ e + s["sigma_e"] * s["W2"] / ca.sqrt(dt)
+    F = _forward(model, s["qs0"], (s["qs1"] - s["qs0"]) / dt, tau_eff, theta)
+    return 2 * s["qs1"] - s["qs0"] + dt**2 * F                      # Eq. (6.9)
 
 
 def slave_step_function(model) -> ca.Function:
@@ -90,54 +98,57 @@ def slave_sim_function(model, chunk=CHUNK) -> ca.Function:
 def regression_expr(model, s):
     """ξ[n+2], X[n], Y[n] of eq. (6.26) as printed (with the sign of X fixed, SPEC §7.2)."""
     n, dt, theta = model.n, s["dt"], s["theta"]
-    Ms = model.casadi_function("M")(s["qs0"], theta)
     Mm = model.casadi_function("M")(s["qm0"], theta)
     v = (s["qs1"] - s["qs0"]) / dt
-    psi1 = -ca.solve(Ms, model.casadi_function("N")(s["qs0"], v, theta))
-    psi2 = ca.solve(Ms, ca.SX.eye(n))
-    L = ca.solve(Ms, Mm)
+    psi1 = _forward(model, s["qs0"], v, ca.SX.zeros(n), theta)      # −M_s⁻¹ N_s
+    psi2 = model.casadi_function("G")(s["qs0"], 1, theta)           # M_s⁻¹
+    L = psi2 @ Mm
     dq0, dq1 = s["qs0"] - s["qm0"], s["qs1"] - s["qm1"]
     xi = (s["qs2"] - 2 * s["qs1"] + s["qs0"] - dt**2 * psi1 - dt**2 * psi2 @ s["tau2"])
-    Phi = ca.horzcat(ca.kron(dq0.T, ca.SX.eye(n)), ca.kron(((dq1 - dq0) / dt).T, ca.SX.eye(n)))
+    Phi = ca.kron(ca.vertcat(dq0, (dq1 - dq0) / dt).T, ca.SX.eye(n))
     X = -dt**2 * L @ Phi
     Y = s["sigma_e"] * dt**1.5 * psi2
     return xi, X, Y
 
 
 def whitened_expr(model, s):
-    """Y₀⁻¹ξ and Y₀⁻¹X with Y₀ = Δ^{3/2} M_s⁻¹ (σ_E factored out), with no inverse:
+    r"""Y₀⁻¹ξ and the factors of Y₀⁻¹X = c M_m (vᵀ ⊗ I), Y₀ = Δ^{3/2} M_s⁻¹ (σ_E factored
+    out), with no inverse:
 
-    .. math:: \\tilde\\xi = \\Delta^{-3/2}[M_s(q_s[n+2] - 2q_s[n+1] + q_s[n])
-              + \\Delta^2 (N_s - \\tau_{mo}[n+2])],\\quad \\tilde X = -\\Delta^{1/2} M_m \\Phi
+    .. math:: \tilde\xi = \Delta^{-3/2}[M_s(q_s[n+2] - 2q_s[n+1] + q_s[n])
+              + \Delta^2 (N_s - \tau_{mo}[n+2])],\quad \tilde X = -\Delta^{1/2} M_m \Phi
+
+    Returns ``(xi_w, c, Mm, v)`` with Φ = vᵀ ⊗ I, v = [δq[n]; (δq[n+1] − δq[n])/Δ].
     """
-    n, dt, theta = model.n, s["dt"], s["theta"]
+    dt, theta = s["dt"], s["theta"]
     Ms = model.casadi_function("M")(s["qs0"], theta)
     Mm = model.casadi_function("M")(s["qm0"], theta)
     Ns = model.casadi_function("N")(s["qs0"], (s["qs1"] - s["qs0"]) / dt, theta)
     dq0, dq1 = s["qs0"] - s["qm0"], s["qs1"] - s["qm1"]
     xi_w = (Ms @ (s["qs2"] - 2 * s["qs1"] + s["qs0"]) + dt**2 * (Ns - s["tau2"])) / dt**1.5
-    Phi = ca.horzcat(ca.kron(dq0.T, ca.SX.eye(n)), ca.kron(((dq1 - dq0) / dt).T, ca.SX.eye(n)))
-    return xi_w, -ca.sqrt(dt) * Mm @ Phi
+    return xi_w, -ca.sqrt(dt), Mm, ca.vertcat(dq0, (dq1 - dq0) / dt)
 
 
 def linearized_whitened_expr(model, s):
     """The thesis's linearised AR(2) regression (6.13–6.24), whitened by C⁻¹ ∝ M(q_m[n]).
 
     χ[n+2] = δq[n+2] − A[n] δq[n+1] − B[n] δq[n] = −α δq[n+1] − β δq[n] + C W, with A, B the
-    exact Jacobians of the K = 0 update at q_s = q_m and C = σ_E Δ^{3/2} M(q_m[n])⁻¹.
-    Unknowns [vec α; vec β], α = Δ K_d, β = Δ² K_p − Δ K_d.
+    exact Jacobians of the K = 0 update g = 2q_s[n+1] − q_s[n] + Δ²F(q_s[n], v, τ) at
+    q_s = q_m, from psi_jac's [F_q F_v]: A = 2I + ΔF_v, B = −I + Δ²F_q − ΔF_v;
+    C = σ_E Δ^{3/2} M(q_m[n])⁻¹. Unknowns [vec α; vec β], α = Δ K_d, β = Δ² K_p − Δ K_d.
+    Returns ``(r, c, Mm, v)`` as :func:`whitened_expr` does.
     """
     n, dt, theta = model.n, s["dt"], s["theta"]
-    free = dict(s, Kp=ca.SX.zeros(n, n), Kd=ca.SX.zeros(n, n), W2=ca.SX.zeros(n))
-    g = slave_update(model, free)                 # the K = 0 update map of (q_s[n], q_s[n+1])
-    slave, master = ca.vertcat(s["qs0"], s["qs1"]), ca.vertcat(s["qm0"], s["qm1"])
-    A, B, g_m = ca.substitute([ca.jacobian(g, s["qs1"]), ca.jacobian(g, s["qs0"]), g],
-                              [slave], [master])
+    I = ca.SX.eye(n)
+    x_m = ca.vertcat(s["qm0"], (s["qm1"] - s["qm0"]) / dt)
+    J = sde.drift_jacobian(model, x_m, s["tau2"], theta)[n:, :]
+    A = 2 * I + dt * J[:, n:]
+    B = -I + dt**2 * J[:, :n] - dt * J[:, n:]
+    g_m = 2 * s["qm1"] - s["qm0"] + dt**2 * _forward(model, s["qm0"], x_m[n:], s["tau2"], theta)
     dq0, dq1, dq2 = s["qs0"] - s["qm0"], s["qs1"] - s["qm1"], s["qs2"] - s["qm2"]
     chi = dq2 - (g_m - s["qm2"]) - A @ dq1 - B @ dq0      # Eq. (6.15) with K moved right
     Mm = model.casadi_function("M")(s["qm0"], theta)
-    Phi = -ca.horzcat(ca.kron(dq1.T, ca.SX.eye(n)), ca.kron(dq0.T, ca.SX.eye(n)))
-    return Mm @ chi / dt**1.5, Mm @ Phi / dt**1.5
+    return Mm @ chi / dt**1.5, -dt**-1.5, Mm, ca.vertcat(dq1, dq0)
 
 
 def _regression_inputs(s):
@@ -154,25 +165,40 @@ def normal_equations_function(model, *, linearized=False) -> ca.Function:
     ``linearized=True`` gives the same for the thesis's AR(2) regression (6.13–6.24).
     """
     s = _symbols(model)
-    r, Z = linearized_whitened_expr(model, s) if linearized else whitened_expr(model, s)
+    r, c, Mm, v = (linearized_whitened_expr if linearized else whitened_expr)(model, s)
+    # X̃ = c M_m (vᵀ ⊗ I): X̃ᵀX̃ = c² (v vᵀ) ⊗ (M_mᵀM_m), X̃ᵀξ̃ = c v ⊗ (M_mᵀ ξ̃) — (2n²)²
+    # products, not the (2n²)² × n of a generic product.
+    w = c * v
+    J0 = ca.kron(w @ w.T, Mm.T @ Mm)
+    b0 = ca.kron(w, Mm.T @ r)
     inputs, names = _regression_inputs(s)
     name = "linearized_normal_equations" if linearized else "normal_equations"
-    return ca.Function(name, inputs, [Z.T @ Z, Z.T @ r, ca.dot(r, r)], names,
-                       ["J0", "b0", "c0"])
+    return ca.Function(name, inputs, [J0, b0, ca.dot(r, r)], names, ["J0", "b0", "c0"],
+                       {"cse": True})
 
 
-def accumulate(fn: ca.Function, chunk=CHUNK) -> ca.Function:
+#: Samples per inner block of :func:`accumulate`: CasADi builds a reducing serial map in a
+#: time that grows with the square of its length (77 s for 10⁴ samples of the 6-joint normal
+#: equations), so the sum runs as a map of ACCUMULATE_BLOCK-sample maps (0.09 s).
+ACCUMULATE_BLOCK = 100
+
+
+def accumulate(fn: ca.Function, chunk=CHUNK, block=ACCUMULATE_BLOCK) -> ca.Function:
     """Sum a per-sample Function over ``chunk`` samples (dt and θ shared) in generated code."""
-    return fn.map(f"{fn.name()}_sum", "serial", chunk, [7, 8], list(range(fn.n_out())))
+    outs = list(range(fn.n_out()))
+    inner = fn.map(f"{fn.name()}_block", "serial", block, [7, 8], outs)
+    return inner.map(f"{fn.name()}_sum", "serial", chunk // block, [7, 8], outs)
 
 
 def residual_function(model) -> ca.Function:
     """``whitened_residual(…, kappa) -> r`` = ξ̃ − X̃κ = σ_E Ŵ[n+2] (eq. 6.31, whitened)."""
     s = _symbols(model)
-    kappa = ca.SX.sym("kappa", 2 * model.n**2)
-    r, Z = whitened_expr(model, s)
+    n = model.n
+    kappa = ca.SX.sym("kappa", 2 * n**2)
+    r, c, Mm, v = whitened_expr(model, s)
+    fit = c * Mm @ (ca.reshape(kappa, n, 2 * n) @ v)             # X̃κ = c M_m [K_p K_d] v
     inputs, names = _regression_inputs(s)
-    return ca.Function("whitened_residual", [*inputs[:7], kappa, *inputs[7:]], [r - Z @ kappa],
+    return ca.Function("whitened_residual", [*inputs[:7], kappa, *inputs[7:]], [r - fit],
                        [*names[:7], "kappa", *names[7:]], ["r"])
 
 
@@ -199,19 +225,18 @@ def error_model_function(model) -> ca.Function:
 
     The linearised error state δ = [δq; δq̇] at a fixed master point:
     δ[n+1] = A δ[n] + G W, A = [[I, ΔI], [Δ(Ψ₁₁ − K_p), I + Δ(Ψ₁₂ − K_d)]],
-    G = σ_E √Δ [0; ψ₂], with Ψ₁₁, Ψ₁₂ the exact Jacobians of ψ₁ = −M⁻¹N.
+    G = σ_E √Δ [0; ψ₂], with Ψ₁₁, Ψ₁₂ the exact Jacobians of ψ₁ = −M⁻¹N (psi_jac at τ = 0).
     """
     n = model.n
     q, qdot = ca.SX.sym("qm", n), ca.SX.sym("qm_dot", n)
     Kp, Kd = ca.SX.sym("Kp", n, n), ca.SX.sym("Kd", n, n)
     dt, sigma_e = ca.SX.sym("dt"), ca.SX.sym("sigma_e")
     theta = ca.SX.sym("theta", len(model.param_names))
-    M = model.casadi_function("M")(q, theta)
-    psi1 = -ca.solve(M, model.casadi_function("N")(q, qdot, theta))
+    J = sde.drift_jacobian(model, ca.vertcat(q, qdot), ca.SX.zeros(n), theta)[n:, :]
     I = ca.SX.eye(n)
     A = ca.vertcat(ca.horzcat(I, dt * I),
-                   ca.horzcat(dt * (ca.jacobian(psi1, q) - Kp),
-                              I + dt * (ca.jacobian(psi1, qdot) - Kd)))     # Eq. (6.44)
-    G = sigma_e * ca.sqrt(dt) * ca.vertcat(ca.SX.zeros(n, n), ca.solve(M, I))
+                   ca.horzcat(dt * (J[:, :n] - Kp), I + dt * (J[:, n:] - Kd)))   # Eq. (6.44)
+    G = sigma_e * ca.sqrt(dt) * ca.vertcat(ca.SX.zeros(n, n),
+                                           model.casadi_function("G")(q, 1, theta))
     return ca.Function("slave_error_model", [q, qdot, Kp, Kd, dt, sigma_e, theta], [A, G],
                        ["qm", "qm_dot", "Kp", "Kd", "dt", "sigma_e", "theta"], ["A", "G"])

@@ -39,9 +39,9 @@ def symmetric_product(A, B):
     return out
 
 
-def rk4(f, y, h):
-    """One classical Runge–Kutta step of y' = f(y) over h."""
-    k1 = f(y)
+def rk4(f, y, h, *, k1=None):
+    """One classical Runge–Kutta step of y' = f(y) over h (``k1`` = f(y) if known)."""
+    k1 = f(y) if k1 is None else k1
     k2 = f(y + h / 2 * k1)
     k3 = f(y + h / 2 * k2)
     k4 = f(y + h * k3)
@@ -89,8 +89,13 @@ def ekf_correct(model, z, x_hat, P, r_var):
 
 #: How ekf_propagate forms Φ: "series" (default) or "exact" (issue 9, item 3).
 PHI_FORMS = ("series", "exact")
-#: Terms of the series exp(AΔ) ≈ Σ_{k ≤ order} (AΔ)^k / k!; ‖AΔ‖ ≈ 0.01 at 1 kHz, so the
-#: truncation (≈ ‖AΔ‖³/6) is far below the O(Δ²) by which A varies along the step.
+#: ``ekf_propagate_exact`` is generated beside the default for models up to this many joints
+#: (for comparison; its Φ costs four (2n)³ products); larger models generate it when they
+#: select it (``RobotModel.ekf_phi = "exact"``).
+EXACT_PHI_MAX_N = 3
+#: Terms of the series exp(AΔ) ≈ Σ_{k ≤ order} (AΔ)^k / k!: its truncation (≈ ‖AΔ‖³/6) is
+#: below the O(Δ²) by which A varies along the step (measured: order 2 and 3 and expm differ
+#: from the exact Φ by the same 9.0e-4 with A at x̂⁺).
 PHI_SERIES_ORDER = 2
 
 
@@ -110,9 +115,12 @@ def ekf_propagate(model, x_post, P_post, tau, dt, sigma_w, theta, *, phi="series
     .. math:: P^- = \Phi P \Phi^T + \tfrac{\Delta}{2}(\Phi \tilde G \tilde G^T \Phi^T
               + \tilde G^+ \tilde G^{+T})
 
-    ``phi="series"``: Φ = Σ_{k≤2} (AΔ)^k/k! with A = psi_jac at (x̂⁺, τ) — one Jacobian per
-    step (issue 9). ``phi="exact"``: Φ = ∂x_{k+1}/∂x_k of the RK4 step, by AD through its four
-    psi evaluations.
+    ``phi="series"``: Φ = Σ_{k≤2} (AΔ)^k/k! with A = psi_jac at RK4's midpoint stage
+    x̂⁺ + Δ/2 psi(x̂⁺) — one Jacobian per step (issue 9). A at the midpoint rather than at x̂⁺
+    makes Φ 60× closer to the exact one (max entry error 1.6e-5 against 9.0e-4 at random
+    Phantom states with ‖AΔ‖ ≤ 0.11); the series' own truncation is below both.
+    ``phi="exact"``: Φ = ∂x_{k+1}/∂x_k of the RK4 step, by the chain rule
+    through its four stages (four psi_jac calls; equal to AD through them).
 
     Departs from SPEC §3 (RK4 of Ṗ = AP + PAᵀ + G̃G̃ᵀ): that RK4 step is not a congruence and
     lets P go indefinite (−1.6e-5 relative seen without process noise); this form is PSD by
@@ -121,8 +129,10 @@ def ekf_propagate(model, x_post, P_post, tau, dt, sigma_w, theta, *, phi="series
     n = model.n
     psi = model.casadi_function("psi")
     if phi == "series":
-        x_next = rk4(lambda y: psi(y, tau, theta), x_post, dt)
-        Phi = transition_series(sde.drift_jacobian(model, x_post, tau, theta), dt)
+        k1 = psi(x_post, tau, theta)
+        x_mid = x_post + dt / 2 * k1                    # RK4's second stage point
+        x_next = rk4(lambda y: psi(y, tau, theta), x_post, dt, k1=k1)
+        Phi = transition_series(sde.drift_jacobian(model, x_mid, tau, theta), dt)
     elif phi == "exact":
         x_next, Phi = _rk4_step_exact(model)(x_post, tau, dt, theta)
     else:
@@ -138,15 +148,28 @@ def ekf_propagate(model, x_post, P_post, tau, dt, sigma_w, theta, *, phi="series
 
 @kernels.cached
 def _rk4_step_exact(model):
-    """``rk4_step(x, tau, dt, theta) -> (x_next, Phi)`` with Φ the exact Jacobian by AD."""
+    r"""``rk4_step(x, tau, dt, theta) -> (x_next, Phi)``: the RK4 step and its exact Jacobian
+    by the chain rule through the stages (what AD computes, from four psi_jac calls):
+
+    .. math:: \partial k_{i+1} = A(y_{i+1})(I + c_i h\,\partial k_i),\quad
+              \Phi = I + \tfrac h6(\partial k_1 + 2\partial k_2 + 2\partial k_3
+              + \partial k_4)
+    """
     n2 = 2 * model.n
     x = ca.SX.sym("x", n2)
     tau, dt = ca.SX.sym("tau", model.n), ca.SX.sym("dt")
     theta = ca.SX.sym("theta", len(model.param_names))
-    with kernels.flat():
-        psi = model.casadi_function("psi")
-    x_next = rk4(lambda y: psi(y, tau, theta), x, dt)
-    return kernels.function("rk4_step", [x, tau, dt, theta], [x_next, ca.jacobian(x_next, x)],
+    psi = model.casadi_function("psi")
+    I = ca.SX.eye(n2)
+    ks, dks, y, dy = [], [], x, I
+    for c in (0.5, 0.5, 1.0, None):
+        ks.append(psi(y, tau, theta))
+        dks.append(sde.drift_jacobian(model, y, tau, theta) @ dy)
+        if c is not None:
+            y, dy = x + c * dt * ks[-1], I + c * dt * dks[-1]
+    x_next = x + dt / 6 * (ks[0] + 2 * ks[1] + 2 * ks[2] + ks[3])
+    Phi = I + dt / 6 * (dks[0] + 2 * dks[1] + 2 * dks[2] + dks[3])
+    return kernels.function("rk4_step", [x, tau, dt, theta], [x_next, Phi],
                             ["x", "tau", "dt", "theta"], ["x_next", "Phi"])
 
 
@@ -303,11 +326,13 @@ def observer_functions(model) -> list[ca.Function]:
     omega_c, zeta_c = ca.SX.sym("omega_c"), ca.SX.sym("zeta_c")
     functions = [
         ekf_correct_function(model), ekf_propagate_function(model),
-        ekf_propagate_function(model, "exact"), lowpass_correct_function(model),
+        lowpass_correct_function(model),
         ca.Function("lowpass_init", [q0, dt, omega_c, zeta_c],
                     [lowpass_initial_state(q0, dt, omega_c, zeta_c)],
                     ["q0", "dt", "omega_c", "zeta_c"], ["aux"]),
     ]
     if "kalman-bucy" in model.observers:
         functions.append(kalman_bucy_propagate_function(model))
+    if model.n <= EXACT_PHI_MAX_N or model.ekf_phi == "exact":
+        functions.append(ekf_propagate_function(model, "exact"))
     return functions

@@ -106,11 +106,11 @@ def test_check_model_detects_a_changed_file(committed_models, committed_copy):
 
 def test_check_model_detects_missing_and_extra_files(committed_models, committed_copy):
     folder = committed_copy / "phantom_omni"
-    (folder / "functions.casadi").unlink()
+    (folder / "functions.casadi.bz2").unlink()
     (folder / "retired.c").write_text("/* a function that is no longer generated */\n")
     (folder / "NOTES.txt").write_text("not a generated file kind; ignored\n")
     result = codegen.check_model(committed_models["phantom_omni"], committed_copy)
-    assert result.missing == ["functions.casadi"]
+    assert result.missing == ["functions.casadi.bz2"]
     assert result.extra == ["retired.c"]
     assert result.changed == []
 
@@ -177,7 +177,7 @@ def test_manifest_lists_files_version_and_signatures(committed_models, committed
     assert {"M", "N", "psi", "psi_jac"} <= set(functions)
     compiled_groups = set()
     bundle = manifest["serialized"]
-    assert bundle["file"] == "functions.casadi" and bundle["file"] in on_disk
+    assert bundle["file"] == "functions.casadi.bz2" and bundle["file"] in on_disk
     assert len(set(bundle["functions"])) == len(bundle["functions"])
     for fn_name, info in functions.items():
         fn = committed_functions[name][fn_name]
@@ -196,7 +196,7 @@ def test_manifest_lists_files_version_and_signatures(committed_models, committed
             header = (folder / f"{info['group']}.h").read_text()
             assert re.search(rf"\bint {re.escape(fn_name)}\(const casadi_real\*\* arg", header), \
                 f"{fn_name} is not a C symbol of {info['group']}.h"
-    assert {f for f in on_disk if f.endswith(".casadi")} == {"functions.casadi"}
+    assert {f for f in on_disk if ".casadi" in f} == {"functions.casadi.bz2"}
     assert {f"{g}.c" for g in compiled_groups} == {f for f in on_disk if f.endswith(".c")}
     assert {f"{g}.h" for g in compiled_groups} == {f for f in on_disk if f.endswith(".h")}
 

@@ -300,7 +300,7 @@ def assert_one_line_load_error(target, match):
     return message
 
 
-@pytest.mark.parametrize("file", ["dynamics.c", "functions.casadi", "observer.h"])
+@pytest.mark.parametrize("file", ["dynamics.c", "functions.casadi.bz2", "observer.h"])
 def test_corrupted_file_is_refused(folder_copy, file):
     path = folder_copy / file
     data = bytearray(path.read_bytes())
@@ -311,8 +311,8 @@ def test_corrupted_file_is_refused(folder_copy, file):
 
 
 def test_missing_listed_file_is_refused(folder_copy):
-    (folder_copy / "functions.casadi").unlink()
-    assert_one_line_load_error(folder_copy, "functions.casadi is missing")
+    (folder_copy / "functions.casadi.bz2").unlink()
+    assert_one_line_load_error(folder_copy, "functions.casadi.bz2 is missing")
 
 
 def test_other_casadi_version_is_refused(folder_copy):

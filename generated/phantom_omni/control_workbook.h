@@ -32,10 +32,10 @@ const casadi_int* control_step_workbook_sparsity_in(casadi_int i);
 const casadi_int* control_step_workbook_sparsity_out(casadi_int i);
 int control_step_workbook_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int control_step_workbook_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define control_step_workbook_SZ_ARG 16
-#define control_step_workbook_SZ_RES 11
+#define control_step_workbook_SZ_ARG 10
+#define control_step_workbook_SZ_RES 8
 #define control_step_workbook_SZ_IW 0
-#define control_step_workbook_SZ_W 35
+#define control_step_workbook_SZ_W 0
 int closed_loop_sim_workbook(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int closed_loop_sim_workbook_checkout(void);
 void closed_loop_sim_workbook_release(int mem);
@@ -50,10 +50,10 @@ const casadi_int* closed_loop_sim_workbook_sparsity_in(casadi_int i);
 const casadi_int* closed_loop_sim_workbook_sparsity_out(casadi_int i);
 int closed_loop_sim_workbook_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int closed_loop_sim_workbook_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define closed_loop_sim_workbook_SZ_ARG 56
-#define closed_loop_sim_workbook_SZ_RES 21
+#define closed_loop_sim_workbook_SZ_ARG 40
+#define closed_loop_sim_workbook_SZ_RES 10
 #define closed_loop_sim_workbook_SZ_IW 0
-#define closed_loop_sim_workbook_SZ_W 136915
+#define closed_loop_sim_workbook_SZ_W 136689
 void control_workbook_casadi_version(int* major, int* minor, int* patch);
 int control_workbook_casadi_int_size(void);
 int control_workbook_casadi_real_size(void);

@@ -119,163 +119,114 @@ CASADI_SYMBOL_EXPORT int estimation_casadi_real_size(void) { return (int) sizeof
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {1, 1, 1};
 static const casadi_int casadi_s2[3] = {8, 1, 1};
-static const casadi_int casadi_s3[3] = {2, 10000, 1};
-static const casadi_int casadi_s4[3] = {2, 8, 1};
-static const casadi_int casadi_s5[3] = {2, 2, 1};
-static const casadi_int casadi_s6[19] = 
+static const casadi_int casadi_s3[3] = {2, 8, 1};
+static const casadi_int casadi_s4[3] = {2, 2, 1};
+static const casadi_int casadi_s5[19] = 
   {4, 4, 0, 3, 6, 9, 12, 0,
   2, 3, 1, 2, 3, 0, 2, 3,
   1, 2, 3};
-static const casadi_int casadi_s7[3] = {4, 2, 1};
-static const casadi_int casadi_s8[3] = {4, 1, 1};
-static const casadi_int casadi_s9[10000] = 
+static const casadi_int casadi_s6[3] = {4, 2, 1};
+static const casadi_int casadi_s7[3] = {4, 1, 1};
+static const casadi_int casadi_s8[3] = {8, 8, 1};
+static const casadi_int casadi_s9[3] = {2, 10000, 1};
+static const casadi_int casadi_s10[10000] = 
   {0};
-static const casadi_int casadi_s10[3] = {4, 10000, 1};
-static const casadi_int casadi_s11[3] = {8, 8, 1};
+static const casadi_int casadi_s11[3] = {4, 10000, 1};
 
 static const casadi_real casadi_zeros[20000] = 
   {0.};
 
-/* M:(q[2],theta[8])->(M[2x2]) */
-static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2, a3, a4;
-  a0=arg[1]? arg[1][0] : 0;
-  a1=arg[1]? arg[1][1] : 0;
-  a2=arg[0]? arg[0][1] : 0;
-  a3=(2.*a2);
-  a4=cos(a3);
-  a1=(a1*a4);
-  a0=(a0+a1);
-  a1=arg[1]? arg[1][2] : 0;
-  a3=sin(a3);
-  a1=(a1*a3);
-  a0=(a0+a1);
-  a1=arg[1]? arg[1][3] : 0;
-  a3=sin(a2);
-  a1=(a1*a3);
-  a0=(a0+a1);
-  a1=arg[1]? arg[1][4] : 0;
-  a2=cos(a2);
-  a1=(a1*a2);
-  a0=(a0+a1);
-  if (res[0]!=0) res[0][0]=a0;
-  a0=0.;
-  if (res[0]!=0) res[0][1]=a0;
-  if (res[0]!=0) res[0][2]=a0;
-  a0=arg[1]? arg[1][5] : 0;
-  if (res[0]!=0) res[0][3]=a0;
-  return 0;
-}
-
-/* N:(q[2],qdot[2],theta[8])->(N[2]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
-  a00=arg[1]? arg[1][0] : 0;
-  a01=arg[2]? arg[2][2] : 0;
-  a02=arg[0]? arg[0][1] : 0;
-  a03=(2.*a02);
-  a04=cos(a03);
-  a05=arg[1]? arg[1][1] : 0;
-  a06=(2.*a05);
-  a07=(a04*a06);
-  a07=(a01*a07);
-  a08=arg[2]? arg[2][1] : 0;
-  a03=sin(a03);
-  a06=(a03*a06);
-  a06=(a08*a06);
-  a07=(a07-a06);
-  a06=arg[2]? arg[2][3] : 0;
-  a09=cos(a02);
-  a10=(a09*a05);
-  a10=(a06*a10);
-  a07=(a07+a10);
-  a10=arg[2]? arg[2][4] : 0;
-  a02=sin(a02);
-  a05=(a02*a05);
-  a05=(a10*a05);
-  a07=(a07-a05);
-  a07=(a00*a07);
-  if (res[0]!=0) res[0][0]=a07;
-  a07=arg[2]? arg[2][6] : 0;
-  a07=(a02*a07);
-  a05=arg[2]? arg[2][7] : 0;
-  a05=(a09*a05);
-  a07=(a07+a05);
-  a05=5.0000000000000000e-01;
-  a00=casadi_sq(a00);
-  a05=(a05*a00);
-  a06=(a06*a05);
-  a09=(a09*a06);
-  a10=(a10*a05);
-  a02=(a02*a10);
-  a09=(a09-a02);
-  a01=(a01*a05);
-  a04=(a04*a01);
-  a04=(2.*a04);
-  a09=(a09+a04);
-  a08=(a08*a05);
-  a03=(a03*a08);
-  a03=(-a03);
-  a03=(2.*a03);
-  a09=(a09+a03);
-  a07=(a07-a09);
-  if (res[0]!=0) res[0][1]=a07;
-  return 0;
-}
-
 /* master_torque:(qm0[2],qm1[2],qm2[2],dt,theta[8])->(tau_mo2[2]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a10, a11, a12, a13, a14, a15, a16, a17, a18;
-  a00=arg[0]? arg[0][0] : 0;
-  a01=arg[0]? arg[0][1] : 0;
-  arg[5] = arg[0]? arg[0] + 0 : 0;
-  arg[6] = arg[4]? arg[4] + 0 : 0;
-  res[1]=w+10;
-  if (casadi_f1(arg+5, res+1, iw, w+14, 0)) return 1;
-  a10 = w[10];
-  a11 = w[11];
-  a12 = w[12];
-  a13 = w[13];
-  a14=arg[2]? arg[2][0] : 0;
-  a15=arg[1]? arg[1][0] : 0;
-  a16=(2.*a15);
-  a14=(a14-a16);
-  a14=(a14+a00);
-  a10=(a10*a14);
-  a16=arg[2]? arg[2][1] : 0;
-  a17=arg[1]? arg[1][1] : 0;
-  a18=(2.*a17);
-  a16=(a16-a18);
-  a16=(a16+a01);
-  a12=(a12*a16);
-  a10=(a10+a12);
-  a12=arg[3]? arg[3][0] : 0;
-  a18=casadi_sq(a12);
-  a10=(a10/a18);
-  a15=(a15-a00);
-  a15=(a15/a12);
-  a17=(a17-a01);
-  a17=(a17/a12);
-  arg[5] = arg[0]? arg[0] + 0 : 0;
-  arg[6]=w+2;
-  arg[7] = arg[4]? arg[4] + 0 : 0;
-  res[1]=w+12;
-  w[2] = a15;
-  w[3] = a17;
-  if (casadi_f2(arg+5, res+1, iw, w+14, 0)) return 1;
-  a15 = w[12];
-  a17 = w[13];
-  a10=(a10+a15);
-  if (res[0]!=0) res[0][0]=a10;
-  a11=(a11*a14);
-  a13=(a13*a16);
-  a11=(a11+a13);
-  a11=(a11/a18);
-  a11=(a11+a17);
-  if (res[0]!=0) res[0][1]=a11;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14;
+  a00=arg[4]? arg[4][0] : 0;
+  a01=arg[4]? arg[4][1] : 0;
+  a02=arg[0]? arg[0][1] : 0;
+  a03=(2.*a02);
+  a04=cos(a03);
+  a04=(a01*a04);
+  a00=(a00+a04);
+  a04=arg[4]? arg[4][2] : 0;
+  a03=sin(a03);
+  a03=(a04*a03);
+  a00=(a00+a03);
+  a03=arg[4]? arg[4][3] : 0;
+  a05=sin(a02);
+  a05=(a03*a05);
+  a00=(a00+a05);
+  a05=arg[4]? arg[4][4] : 0;
+  a06=cos(a02);
+  a06=(a05*a06);
+  a00=(a00+a06);
+  a06=arg[2]? arg[2][0] : 0;
+  a07=arg[1]? arg[1][0] : 0;
+  a08=(2.*a07);
+  a06=(a06-a08);
+  a08=arg[0]? arg[0][0] : 0;
+  a06=(a06+a08);
+  a00=(a00*a06);
+  a06=arg[3]? arg[3][0] : 0;
+  a09=casadi_sq(a06);
+  a00=(a00/a09);
+  a07=(a07-a08);
+  a07=(a07/a06);
+  a08=(2.*a02);
+  a10=cos(a08);
+  a11=arg[1]? arg[1][1] : 0;
+  a12=(a11-a02);
+  a12=(a12/a06);
+  a06=(2.*a12);
+  a13=(a10*a06);
+  a13=(a04*a13);
+  a08=sin(a08);
+  a06=(a08*a06);
+  a06=(a01*a06);
+  a13=(a13-a06);
+  a06=cos(a02);
+  a14=(a06*a12);
+  a14=(a03*a14);
+  a13=(a13+a14);
+  a14=sin(a02);
+  a12=(a14*a12);
+  a12=(a05*a12);
+  a13=(a13-a12);
+  a13=(a07*a13);
+  a00=(a00+a13);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[4]? arg[4][5] : 0;
+  a13=arg[2]? arg[2][1] : 0;
+  a11=(2.*a11);
+  a13=(a13-a11);
+  a13=(a13+a02);
+  a00=(a00*a13);
+  a00=(a00/a09);
+  a09=arg[4]? arg[4][6] : 0;
+  a09=(a14*a09);
+  a13=arg[4]? arg[4][7] : 0;
+  a13=(a06*a13);
+  a09=(a09+a13);
+  a13=5.0000000000000000e-01;
+  a07=casadi_sq(a07);
+  a13=(a13*a07);
+  a03=(a03*a13);
+  a06=(a06*a03);
+  a05=(a05*a13);
+  a14=(a14*a05);
+  a06=(a06-a14);
+  a04=(a04*a13);
+  a10=(a10*a04);
+  a10=(2.*a10);
+  a06=(a06+a10);
+  a01=(a01*a13);
+  a08=(a08*a01);
+  a08=(-a08);
+  a08=(2.*a08);
+  a06=(a06+a08);
+  a09=(a09-a06);
+  a00=(a00+a09);
+  if (res[0]!=0) res[0][1]=a00;
   return 0;
 }
 
@@ -344,353 +295,205 @@ CASADI_SYMBOL_EXPORT const casadi_int* master_torque_sparsity_out(casadi_int i) 
 }
 
 CASADI_SYMBOL_EXPORT int master_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 8;
-  if (sz_res) *sz_res = 2;
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 27;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int master_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 8*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 27*sizeof(casadi_real);
-  return 0;
-}
-
-/* map10000_master_torque:(qm0[2x10000],qm1[2x10000],qm2[2x10000],dt[1x10000],theta[8x10000])->(tau_mo2[2x10000]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+5;
-  for (i=0; i<5; ++i) arg1[i]=arg[i];
-  res1 = res+1;
-  for (i=0; i<1; ++i) res1[i]=res[i];
-  for (i=0; i<10000; ++i) {
-    if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=2;
-    if (arg1[1]) arg1[1]+=2;
-    if (arg1[2]) arg1[2]+=2;
-    if (arg1[3]) arg1[3]+=1;
-    if (arg1[4]) arg1[4]+=8;
-    if (res1[0]) res1[0]+=2;
-  }
-  return 0;
-}
-
-/* master_torque_map:(qm0[2x10000],qm1[2x10000],qm2[2x10000],dt,theta[8])->(tau_mo2[2x10000]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real **res1=res+1, w3, *w4=w+46, *w6=w+10046, *w7=w+90046;
-  const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr5;
-  /* #0: @0 = input[0][0] */
-  wr0 = arg[0] ? arg[0] : casadi_zeros;
-  /* #1: @1 = input[1][0] */
-  wr1 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr2 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  w3 = arg[3] ? arg[3][0] : 0;
-  /* #4: @4 = repmat(@3, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy((&w3), 1, w4+ i*1);
-  }
-  /* #5: @5 = input[4][0] */
-  wr5 = arg[4] ? arg[4] : casadi_zeros;
-  /* #6: @6 = repmat(@5, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(wr5, 8, w6+ i*8);
-  }
-  /* #7: @7 = map10000_master_torque(@0, @1, @2, @4, @6) */
-  arg1[0]=wr0;
-  arg1[1]=wr1;
-  arg1[2]=wr2;
-  arg1[3]=w4;
-  arg1[4]=w6;
-  res1[0]=w7;
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  /* #8: output[0][0] = @7 */
-  casadi_copy(w7, 20000, res[0]);
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int master_torque_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f3(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int master_torque_map_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void master_torque_map_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void master_torque_map_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void master_torque_map_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int master_torque_map_n_in(void) { return 5;}
-
-CASADI_SYMBOL_EXPORT casadi_int master_torque_map_n_out(void) { return 1;}
-
-CASADI_SYMBOL_EXPORT casadi_real master_torque_map_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* master_torque_map_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "qm0";
-    case 1: return "qm1";
-    case 2: return "qm2";
-    case 3: return "dt";
-    case 4: return "theta";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* master_torque_map_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "tau_mo2";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s3;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s1;
-    case 4: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s3;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int master_torque_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 18;
-  if (sz_res) *sz_res = 4;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 110046;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int master_torque_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 110046*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* regression_terms:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],sigma_e,dt,theta[8])->(xi[2],X[2x8],Y[2x2]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a16, a17, a18, a19, a20, a21, a22, a23, a24, a25;
-  casadi_real a26, a27, a28, a29, a30, a31;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=arg[2]? arg[2][0] : 0;
   a01=arg[1]? arg[1][0] : 0;
   a02=(2.*a01);
-  a03=(a00-a02);
-  a04=arg[0]? arg[0][0] : 0;
-  a03=(a03+a04);
-  a05=arg[8]? arg[8][0] : 0;
-  a06=casadi_sq(a05);
+  a00=(a00-a02);
+  a02=arg[0]? arg[0][0] : 0;
+  a00=(a00+a02);
+  a03=arg[8]? arg[8][0] : 0;
+  a04=casadi_sq(a03);
+  a05=(a01-a02);
+  a05=(a05/a03);
+  a06=arg[9]? arg[9][2] : 0;
   a07=arg[0]? arg[0][1] : 0;
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[3]=w+10;
-  if (casadi_f1(arg+10, res+3, iw, w+14, 0)) return 1;
-  a16 = w[10];
-  a17 = w[11];
-  a18 = w[12];
-  a19 = w[13];
-  a20=(a16*a19);
-  a21=(a18*a17);
-  a20=(a20-a21);
-  a21=(a19/a20);
-  a22=(a01-a04);
-  a22=(a22/a05);
-  a23=arg[1]? arg[1][1] : 0;
-  a24=(a23-a07);
-  a24=(a24/a05);
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11]=w+2;
-  arg[12] = arg[9]? arg[9] + 0 : 0;
-  res[3]=w+12;
-  w[2] = a22;
-  w[3] = a24;
-  if (casadi_f2(arg+10, res+3, iw, w+14, 0)) return 1;
-  a22 = w[12];
-  a24 = w[13];
-  a21=(a21*a22);
-  a25=(a18/a20);
-  a25=(a25*a24);
-  a21=(a21-a25);
-  a21=(a06*a21);
-  a03=(a03+a21);
-  a21=casadi_sq(a05);
-  a25=(a16*a19);
-  a26=(a18*a17);
-  a25=(a25-a26);
-  a26=(a19/a25);
-  a27=(a21*a26);
-  a28=arg[6]? arg[6][0] : 0;
-  a27=(a27*a28);
-  a29=(a18/a25);
-  a30=(a21*a29);
-  a31=arg[6]? arg[6][1] : 0;
-  a30=(a30*a31);
-  a27=(a27-a30);
-  a03=(a03-a27);
-  if (res[0]!=0) res[0][0]=a03;
-  a03=arg[2]? arg[2][1] : 0;
-  a27=(2.*a23);
-  a03=(a03-a27);
-  a03=(a03+a07);
-  a27=(a16/a20);
-  a27=(a27*a24);
-  a20=(a17/a20);
-  a20=(a20*a22);
-  a27=(a27-a20);
-  a06=(a06*a27);
-  a03=(a03+a06);
-  a06=(a16/a25);
-  a27=(a21*a06);
-  a27=(a27*a31);
-  a25=(a17/a25);
-  a21=(a21*a25);
-  a21=(a21*a28);
-  a27=(a27-a21);
-  a03=(a03-a27);
-  if (res[0]!=0) res[0][1]=a03;
-  a03=casadi_sq(a05);
-  a27=(a16*a19);
-  a21=(a18*a17);
-  a27=(a27-a21);
-  a19=(a19/a27);
-  a21=arg[3]? arg[3][0] : 0;
-  a28=arg[3]? arg[3][1] : 0;
-  arg[10] = arg[3]? arg[3] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[3]=w+10;
-  if (casadi_f1(arg+10, res+3, iw, w+14, 0)) return 1;
-  a08 = w[10];
-  a09 = w[11];
-  a10 = w[12];
-  a11 = w[13];
-  a12=(a19*a08);
-  a18=(a18/a27);
-  a13=(a18*a09);
-  a12=(a12-a13);
-  a12=(a03*a12);
-  a04=(a04-a21);
-  a21=(a12*a04);
-  a21=(-a21);
-  if (res[1]!=0) res[1][0]=a21;
-  a16=(a16/a27);
-  a09=(a16*a09);
-  a17=(a17/a27);
-  a08=(a17*a08);
-  a09=(a09-a08);
-  a09=(a03*a09);
-  a08=(a09*a04);
+  a08=(2.*a07);
+  a09=cos(a08);
+  a10=arg[1]? arg[1][1] : 0;
+  a11=(a10-a07);
+  a11=(a11/a03);
+  a12=(2.*a11);
+  a13=(a09*a12);
+  a13=(a06*a13);
+  a14=arg[9]? arg[9][1] : 0;
+  a08=sin(a08);
+  a12=(a08*a12);
+  a12=(a14*a12);
+  a13=(a13-a12);
+  a12=arg[9]? arg[9][3] : 0;
+  a15=cos(a07);
+  a16=(a15*a11);
+  a16=(a12*a16);
+  a13=(a13+a16);
+  a16=arg[9]? arg[9][4] : 0;
+  a17=sin(a07);
+  a11=(a17*a11);
+  a11=(a16*a11);
+  a13=(a13-a11);
+  a13=(a05*a13);
+  a11=arg[9]? arg[9][0] : 0;
+  a18=(a14*a09);
+  a18=(a11+a18);
+  a19=(a06*a08);
+  a18=(a18+a19);
+  a19=(a12*a17);
+  a18=(a18+a19);
+  a19=(a16*a15);
+  a18=(a18+a19);
+  a13=(a13/a18);
+  a13=(a04*a13);
+  a00=(a00+a13);
+  a13=casadi_sq(a03);
+  a18=(2.*a07);
+  a19=cos(a18);
+  a19=(a14*a19);
+  a19=(a11+a19);
+  a18=sin(a18);
+  a18=(a06*a18);
+  a19=(a19+a18);
+  a18=sin(a07);
+  a18=(a12*a18);
+  a19=(a19+a18);
+  a18=cos(a07);
+  a18=(a16*a18);
+  a19=(a19+a18);
+  a18=(a13/a19);
+  a20=arg[6]? arg[6][0] : 0;
+  a18=(a18*a20);
+  a00=(a00-a18);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[2]? arg[2][1] : 0;
+  a18=(2.*a10);
+  a00=(a00-a18);
+  a00=(a00+a07);
+  a18=arg[9]? arg[9][6] : 0;
+  a18=(a17*a18);
+  a20=arg[9]? arg[9][7] : 0;
+  a20=(a15*a20);
+  a18=(a18+a20);
+  a20=5.0000000000000000e-01;
+  a05=casadi_sq(a05);
+  a20=(a20*a05);
+  a05=(a12*a20);
+  a15=(a15*a05);
+  a05=(a16*a20);
+  a17=(a17*a05);
+  a15=(a15-a17);
+  a17=(a06*a20);
+  a09=(a09*a17);
+  a09=(2.*a09);
+  a15=(a15+a09);
+  a20=(a14*a20);
+  a08=(a08*a20);
   a08=(-a08);
-  if (res[1]!=0) res[1][1]=a08;
-  a19=(a19*a10);
-  a18=(a18*a11);
-  a19=(a19-a18);
-  a19=(a03*a19);
-  a18=(a19*a04);
-  a18=(-a18);
-  if (res[1]!=0) res[1][2]=a18;
-  a16=(a16*a11);
-  a17=(a17*a10);
-  a16=(a16-a17);
-  a03=(a03*a16);
-  a16=(a03*a04);
+  a08=(2.*a08);
+  a15=(a15+a08);
+  a18=(a18-a15);
+  a15=arg[9]? arg[9][5] : 0;
+  a18=(a18/a15);
+  a04=(a04*a18);
+  a00=(a00+a04);
+  a13=(a13/a15);
+  a04=arg[6]? arg[6][1] : 0;
+  a13=(a13*a04);
+  a00=(a00-a13);
+  if (res[0]!=0) res[0][1]=a00;
+  a00=casadi_sq(a03);
+  a13=arg[3]? arg[3][1] : 0;
+  a04=(2.*a13);
+  a18=cos(a04);
+  a14=(a14*a18);
+  a11=(a11+a14);
+  a04=sin(a04);
+  a06=(a06*a04);
+  a11=(a11+a06);
+  a06=sin(a13);
+  a12=(a12*a06);
+  a11=(a11+a12);
+  a12=cos(a13);
+  a16=(a16*a12);
+  a11=(a11+a16);
+  a11=(a11/a19);
+  a11=(a00*a11);
+  a16=arg[3]? arg[3][0] : 0;
+  a02=(a02-a16);
+  a16=(a11*a02);
   a16=(-a16);
-  if (res[1]!=0) res[1][3]=a16;
-  a07=(a07-a28);
-  a28=(a12*a07);
-  a28=(-a28);
-  if (res[1]!=0) res[1][4]=a28;
-  a28=(a09*a07);
-  a28=(-a28);
-  if (res[1]!=0) res[1][5]=a28;
-  a28=(a19*a07);
-  a28=(-a28);
-  if (res[1]!=0) res[1][6]=a28;
-  a28=(a03*a07);
-  a28=(-a28);
-  if (res[1]!=0) res[1][7]=a28;
-  a28=arg[4]? arg[4][0] : 0;
-  a28=(a01-a28);
-  a28=(a28-a04);
-  a28=(a28/a05);
-  a04=(a12*a28);
-  a04=(-a04);
-  if (res[1]!=0) res[1][8]=a04;
-  a04=(a09*a28);
-  a04=(-a04);
-  if (res[1]!=0) res[1][9]=a04;
-  a04=(a19*a28);
-  a04=(-a04);
-  if (res[1]!=0) res[1][10]=a04;
-  a28=(a03*a28);
-  a28=(-a28);
-  if (res[1]!=0) res[1][11]=a28;
-  a28=arg[4]? arg[4][1] : 0;
-  a23=(a23-a28);
-  a23=(a23-a07);
-  a23=(a23/a05);
-  a12=(a12*a23);
+  if (res[1]!=0) res[1][0]=a16;
+  a16=0.;
+  if (res[1]!=0) res[1][1]=a16;
+  if (res[1]!=0) res[1][2]=a16;
+  a12=(a00*a02);
   a12=(-a12);
-  if (res[1]!=0) res[1][12]=a12;
-  a09=(a09*a23);
-  a09=(-a09);
-  if (res[1]!=0) res[1][13]=a09;
-  a19=(a19*a23);
-  a19=(-a19);
-  if (res[1]!=0) res[1][14]=a19;
-  a03=(a03*a23);
-  a03=(-a03);
-  if (res[1]!=0) res[1][15]=a03;
-  a03=arg[7]? arg[7][0] : 0;
-  a23=1.5000000000000000e+00;
-  a05=pow(a05,a23);
-  a03=(a03*a05);
-  a26=(a03*a26);
-  if (res[2]!=0) res[2][0]=a26;
-  a25=(a03*a25);
-  a25=(-a25);
-  if (res[2]!=0) res[2][1]=a25;
-  a29=(a03*a29);
-  a29=(-a29);
-  if (res[2]!=0) res[2][2]=a29;
-  a03=(a03*a06);
-  if (res[2]!=0) res[2][3]=a03;
+  if (res[1]!=0) res[1][3]=a12;
+  a07=(a07-a13);
+  a13=(a11*a07);
+  a13=(-a13);
+  if (res[1]!=0) res[1][4]=a13;
+  if (res[1]!=0) res[1][5]=a16;
+  if (res[1]!=0) res[1][6]=a16;
+  a13=(a00*a07);
+  a13=(-a13);
+  if (res[1]!=0) res[1][7]=a13;
+  a13=arg[4]? arg[4][0] : 0;
+  a01=(a01-a13);
+  a01=(a01-a02);
+  a01=(a01/a03);
+  a02=(a11*a01);
+  a02=(-a02);
+  if (res[1]!=0) res[1][8]=a02;
+  if (res[1]!=0) res[1][9]=a16;
+  if (res[1]!=0) res[1][10]=a16;
+  a01=(a00*a01);
+  a01=(-a01);
+  if (res[1]!=0) res[1][11]=a01;
+  a01=arg[4]? arg[4][1] : 0;
+  a10=(a10-a01);
+  a10=(a10-a07);
+  a10=(a10/a03);
+  a11=(a11*a10);
+  a11=(-a11);
+  if (res[1]!=0) res[1][12]=a11;
+  if (res[1]!=0) res[1][13]=a16;
+  if (res[1]!=0) res[1][14]=a16;
+  a00=(a00*a10);
+  a00=(-a00);
+  if (res[1]!=0) res[1][15]=a00;
+  a00=arg[7]? arg[7][0] : 0;
+  a10=1.5000000000000000e+00;
+  a03=pow(a03,a10);
+  a00=(a00*a03);
+  a19=(a00/a19);
+  if (res[2]!=0) res[2][0]=a19;
+  if (res[2]!=0) res[2][1]=a16;
+  if (res[2]!=0) res[2][2]=a16;
+  a00=(a00/a15);
+  if (res[2]!=0) res[2][3]=a00;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int regression_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f1(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regression_terms_checkout(void) {
@@ -761,557 +564,216 @@ CASADI_SYMBOL_EXPORT const casadi_int* regression_terms_sparsity_in(casadi_int i
 CASADI_SYMBOL_EXPORT const casadi_int* regression_terms_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s4;
-    case 2: return casadi_s5;
+    case 1: return casadi_s3;
+    case 2: return casadi_s4;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int regression_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13;
-  if (sz_res) *sz_res = 4;
+  if (sz_arg) *sz_arg = 10;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 27;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int regression_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 27*sizeof(casadi_real);
-  return 0;
-}
-
-/* fwd1_M:(q[2],theta[8],out_M[2x2,0nz],fwd_q[2],fwd_theta[8])->(fwd_M[2x2]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
-  a0=arg[4]? arg[4][0] : 0;
-  a1=arg[0]? arg[0][1] : 0;
-  a2=(2.*a1);
-  a3=cos(a2);
-  a4=arg[4]? arg[4][1] : 0;
-  a3=(a3*a4);
-  a4=arg[1]? arg[1][1] : 0;
-  a5=sin(a2);
-  a6=arg[3]? arg[3][1] : 0;
-  a7=(2.*a6);
-  a5=(a5*a7);
-  a4=(a4*a5);
-  a3=(a3-a4);
-  a0=(a0+a3);
-  a3=sin(a2);
-  a4=arg[4]? arg[4][2] : 0;
-  a3=(a3*a4);
-  a4=arg[1]? arg[1][2] : 0;
-  a2=cos(a2);
-  a2=(a2*a7);
-  a4=(a4*a2);
-  a3=(a3+a4);
-  a0=(a0+a3);
-  a3=sin(a1);
-  a4=arg[4]? arg[4][3] : 0;
-  a3=(a3*a4);
-  a4=arg[1]? arg[1][3] : 0;
-  a2=cos(a1);
-  a2=(a2*a6);
-  a4=(a4*a2);
-  a3=(a3+a4);
-  a0=(a0+a3);
-  a3=cos(a1);
-  a4=arg[4]? arg[4][4] : 0;
-  a3=(a3*a4);
-  a4=arg[1]? arg[1][4] : 0;
-  a1=sin(a1);
-  a1=(a1*a6);
-  a4=(a4*a1);
-  a3=(a3-a4);
-  a0=(a0+a3);
-  if (res[0]!=0) res[0][0]=a0;
-  a0=0.;
-  if (res[0]!=0) res[0][1]=a0;
-  if (res[0]!=0) res[0][2]=a0;
-  a0=arg[4]? arg[4][5] : 0;
-  if (res[0]!=0) res[0][3]=a0;
-  return 0;
-}
-
-/* fwd1_N:(q[2],qdot[2],theta[8],out_N[2x1,0nz],fwd_q[2],fwd_qdot[2],fwd_theta[8])->(fwd_N[2]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26;
-  a00=arg[2]? arg[2][2] : 0;
-  a01=arg[0]? arg[0][1] : 0;
-  a02=(2.*a01);
-  a03=cos(a02);
-  a04=arg[1]? arg[1][1] : 0;
-  a05=(2.*a04);
-  a06=(a03*a05);
-  a07=(a00*a06);
-  a08=arg[2]? arg[2][1] : 0;
-  a09=sin(a02);
-  a10=(a09*a05);
-  a11=(a08*a10);
-  a07=(a07-a11);
-  a11=arg[2]? arg[2][3] : 0;
-  a12=cos(a01);
-  a13=(a12*a04);
-  a14=(a11*a13);
-  a07=(a07+a14);
-  a14=arg[2]? arg[2][4] : 0;
-  a15=sin(a01);
-  a16=(a15*a04);
-  a17=(a14*a16);
-  a07=(a07-a17);
-  a17=arg[5]? arg[5][0] : 0;
-  a07=(a07*a17);
-  a18=arg[1]? arg[1][0] : 0;
-  a19=arg[6]? arg[6][2] : 0;
-  a06=(a06*a19);
-  a20=arg[5]? arg[5][1] : 0;
-  a21=(2.*a20);
-  a22=(a03*a21);
-  a23=sin(a02);
-  a24=arg[4]? arg[4][1] : 0;
-  a25=(2.*a24);
-  a23=(a23*a25);
-  a26=(a05*a23);
-  a22=(a22-a26);
-  a22=(a00*a22);
-  a06=(a06+a22);
-  a22=arg[6]? arg[6][1] : 0;
-  a10=(a10*a22);
-  a02=cos(a02);
-  a02=(a02*a25);
-  a05=(a05*a02);
-  a21=(a09*a21);
-  a05=(a05+a21);
-  a05=(a08*a05);
-  a10=(a10+a05);
-  a06=(a06-a10);
-  a10=arg[6]? arg[6][3] : 0;
-  a13=(a13*a10);
-  a05=(a12*a20);
-  a21=sin(a01);
-  a21=(a21*a24);
-  a25=(a04*a21);
-  a05=(a05-a25);
-  a05=(a11*a05);
-  a13=(a13+a05);
-  a06=(a06+a13);
-  a13=arg[6]? arg[6][4] : 0;
-  a16=(a16*a13);
-  a01=cos(a01);
-  a01=(a01*a24);
-  a04=(a04*a01);
-  a20=(a15*a20);
-  a04=(a04+a20);
-  a04=(a14*a04);
-  a16=(a16+a04);
-  a06=(a06-a16);
-  a06=(a18*a06);
-  a07=(a07+a06);
-  if (res[0]!=0) res[0][0]=a07;
-  a07=arg[2]? arg[2][6] : 0;
-  a07=(a07*a01);
-  a06=arg[6]? arg[6][6] : 0;
-  a06=(a15*a06);
-  a07=(a07+a06);
-  a06=arg[6]? arg[6][7] : 0;
-  a06=(a12*a06);
-  a16=arg[2]? arg[2][7] : 0;
-  a16=(a16*a21);
-  a06=(a06-a16);
-  a07=(a07+a06);
-  a06=5.0000000000000000e-01;
-  a16=casadi_sq(a18);
-  a16=(a06*a16);
-  a10=(a16*a10);
-  a18=(2.*a18);
-  a18=(a18*a17);
-  a06=(a06*a18);
-  a18=(a11*a06);
-  a10=(a10+a18);
-  a12=(a12*a10);
-  a11=(a11*a16);
-  a11=(a11*a21);
-  a12=(a12-a11);
-  a11=(a14*a16);
-  a11=(a11*a01);
-  a13=(a16*a13);
-  a14=(a14*a06);
-  a13=(a13+a14);
-  a15=(a15*a13);
-  a11=(a11+a15);
-  a12=(a12-a11);
-  a19=(a16*a19);
-  a11=(a00*a06);
-  a19=(a19+a11);
-  a03=(a03*a19);
-  a00=(a00*a16);
-  a00=(a00*a23);
-  a03=(a03-a00);
-  a03=(2.*a03);
-  a12=(a12+a03);
-  a03=(a08*a16);
-  a03=(a03*a02);
-  a16=(a16*a22);
-  a08=(a08*a06);
-  a16=(a16+a08);
-  a09=(a09*a16);
-  a03=(a03+a09);
-  a03=(-a03);
-  a03=(2.*a03);
-  a12=(a12+a03);
-  a07=(a07-a12);
-  if (res[0]!=0) res[0][1]=a07;
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* slave_error_model:(qm[2],qm_dot[2],Kp[2x2],Kd[2x2],dt,sigma_e,theta[8])->(A[4x4,12nz],G[4x2]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a18, a19, a20, a21;
-  casadi_real a22, a23, a24, a25, a26, a27, a28, a29, a30, a31, a32, a33;
-  casadi_real a34, a35, a36, a37, a38, a39, a40;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   a00=1.;
   if (res[0]!=0) res[0][0]=a00;
   a01=arg[4]? arg[4][0] : 0;
   a02=arg[2]? arg[2][0] : 0;
-  a03=(a01*a02);
-  a04=(-a03);
-  if (res[0]!=0) res[0][1]=a04;
-  a05=arg[2]? arg[2][1] : 0;
-  a06=(a01*a05);
-  a06=(-a06);
-  if (res[0]!=0) res[0][2]=a06;
+  a02=(a01*a02);
+  a02=(-a02);
+  if (res[0]!=0) res[0][1]=a02;
+  a02=arg[2]? arg[2][1] : 0;
+  a02=(a01*a02);
+  a02=(-a02);
+  if (res[0]!=0) res[0][2]=a02;
   if (res[0]!=0) res[0][3]=a00;
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[1]? arg[1] + 0 : 0;
-  arg[9] = arg[6]? arg[6] + 0 : 0;
-  res[2]=w+12;
-  if (casadi_f2(arg+7, res+2, iw, w+14, 0)) return 1;
-  a18 = w[12];
-  a19 = w[13];
-  a20=0.;
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[6]? arg[6] + 0 : 0;
-  arg[9]=0;
-  arg[10]=w+10;
-  arg[11]=w+12;
-  res[2]=w+20;
-  w[10] = a00;
-  w[11] = a00;
-  w[12] = a20;
-  w[13] = a20;
-  w[14] = a20;
-  w[15] = a20;
-  w[16] = a20;
-  w[17] = a20;
-  w[18] = a20;
-  w[19] = a20;
-  if (casadi_f7(arg+7, res+2, iw, w+24, 0)) return 1;
-  a21 = w[20];
-  a22 = w[21];
-  a23 = w[22];
-  a24 = w[23];
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[6]? arg[6] + 0 : 0;
-  res[2]=w+10;
-  if (casadi_f1(arg+7, res+2, iw, w+14, 0)) return 1;
-  a25 = w[10];
-  a26 = w[11];
-  a27 = w[12];
-  a28 = w[13];
-  a29=(a25*a28);
-  a30=(a27*a26);
-  a29=(a29-a30);
-  a30=(a24/a29);
-  a31=(a28/a29);
-  a32=(a31/a29);
-  a33=(a28*a21);
-  a24=(a25*a24);
-  a33=(a33+a24);
-  a24=(a26*a23);
-  a34=(a27*a22);
-  a24=(a24+a34);
-  a33=(a33-a24);
-  a32=(a32*a33);
-  a30=(a30-a32);
-  a30=(a18*a30);
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[1]? arg[1] + 0 : 0;
-  arg[9] = arg[6]? arg[6] + 0 : 0;
-  arg[10]=0;
-  arg[11]=w+12;
-  arg[12]=w+14;
-  arg[13]=w+16;
-  res[2]=w+24;
-  w[12] = a00;
-  w[13] = a00;
-  w[14] = a20;
-  w[15] = a20;
-  w[16] = a20;
-  w[17] = a20;
-  w[18] = a20;
-  w[19] = a20;
-  w[20] = a20;
-  w[21] = a20;
-  w[22] = a20;
-  w[23] = a20;
-  if (casadi_f8(arg+7, res+2, iw, w+26, 0)) return 1;
-  a32 = w[24];
-  a24 = w[25];
-  a34=(a31*a32);
-  a30=(a30+a34);
-  a23=(a23/a29);
-  a34=(a27/a29);
-  a35=(a34/a29);
-  a35=(a35*a33);
-  a23=(a23-a35);
-  a23=(a19*a23);
-  a35=(a34*a24);
-  a23=(a23+a35);
-  a30=(a30-a23);
-  a23=arg[2]? arg[2][2] : 0;
-  a30=(a30+a23);
-  a30=(a01*a30);
-  a30=(-a30);
-  if (res[0]!=0) res[0][4]=a30;
-  a21=(a21/a29);
-  a30=(a25/a29);
-  a23=(a30/a29);
-  a23=(a23*a33);
-  a21=(a21-a23);
-  a21=(a19*a21);
-  a24=(a30*a24);
-  a21=(a21+a24);
-  a22=(a22/a29);
-  a24=(a26/a29);
-  a23=(a24/a29);
-  a23=(a23*a33);
-  a22=(a22-a23);
-  a22=(a18*a22);
-  a32=(a24*a32);
-  a22=(a22+a32);
-  a21=(a21-a22);
-  a22=arg[2]? arg[2][3] : 0;
-  a21=(a21+a22);
-  a21=(a01*a21);
-  a21=(-a21);
-  if (res[0]!=0) res[0][5]=a21;
+  a02=arg[1]? arg[1][0] : 0;
+  a03=arg[6]? arg[6][2] : 0;
+  a04=arg[1]? arg[1][1] : 0;
+  a05=(2.*a04);
+  a06=arg[0]? arg[0][1] : 0;
+  a07=(2.*a06);
+  a08=sin(a07);
+  a09=(-a08);
+  a09=(2.*a09);
+  a10=(a05*a09);
+  a10=(a03*a10);
+  a11=arg[6]? arg[6][1] : 0;
+  a07=cos(a07);
+  a12=(2.*a07);
+  a13=(a05*a12);
+  a13=(a11*a13);
+  a10=(a10-a13);
+  a13=arg[6]? arg[6][3] : 0;
+  a14=sin(a06);
+  a15=(a04*a14);
+  a15=(a13*a15);
+  a10=(a10-a15);
+  a15=arg[6]? arg[6][4] : 0;
+  a16=cos(a06);
+  a17=(a04*a16);
+  a17=(a15*a17);
+  a10=(a10-a17);
+  a10=(a02*a10);
+  a17=arg[6]? arg[6][0] : 0;
+  a18=(a11*a07);
+  a18=(a17+a18);
+  a19=(a03*a08);
+  a18=(a18+a19);
+  a19=(a13*a14);
+  a18=(a18+a19);
+  a19=(a15*a16);
+  a18=(a18+a19);
+  a10=(a10/a18);
+  a19=(a07*a05);
+  a19=(a03*a19);
+  a05=(a08*a05);
+  a05=(a11*a05);
+  a19=(a19-a05);
+  a05=(a16*a04);
+  a05=(a13*a05);
+  a19=(a19+a05);
+  a04=(a14*a04);
+  a04=(a15*a04);
+  a19=(a19-a04);
+  a04=(a02*a19);
+  a04=(a04/a18);
+  a04=(a04/a18);
+  a05=(a11*a09);
+  a20=(a03*a12);
+  a05=(a05+a20);
+  a21=(a13*a16);
+  a05=(a05+a21);
+  a22=(a15*a14);
+  a05=(a05-a22);
+  a04=(a04*a05);
+  a10=(a10-a04);
+  a04=arg[2]? arg[2][2] : 0;
+  a10=(a10+a04);
+  a10=(a01*a10);
+  a10=(-a10);
+  if (res[0]!=0) res[0][4]=a10;
+  a10=arg[6]? arg[6][6] : 0;
+  a10=(a10*a16);
+  a04=arg[6]? arg[6][7] : 0;
+  a04=(a04*a14);
+  a10=(a10-a04);
+  a04=5.0000000000000000e-01;
+  a05=casadi_sq(a02);
+  a04=(a04*a05);
+  a05=(a03*a04);
+  a05=(a05*a09);
+  a05=(2.*a05);
+  a09=(a13*a04);
+  a09=(a09*a14);
+  a23=(a15*a04);
+  a23=(a23*a16);
+  a09=(a09+a23);
+  a05=(a05-a09);
+  a04=(a11*a04);
+  a04=(a04*a12);
+  a04=(-a04);
+  a04=(2.*a04);
+  a05=(a05+a04);
+  a10=(a10-a05);
+  a05=arg[6]? arg[6][5] : 0;
+  a10=(a10/a05);
+  a04=arg[2]? arg[2][3] : 0;
+  a10=(a10+a04);
+  a10=(a01*a10);
+  a10=(-a10);
+  if (res[0]!=0) res[0][5]=a10;
   if (res[0]!=0) res[0][6]=a01;
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[6]? arg[6] + 0 : 0;
-  arg[9]=0;
-  arg[10]=w+10;
-  arg[11]=w+12;
-  res[2]=w+20;
-  w[10] = a20;
-  w[11] = a20;
-  w[12] = a20;
-  w[13] = a20;
-  w[14] = a20;
-  w[15] = a20;
-  w[16] = a20;
-  w[17] = a20;
-  w[18] = a20;
-  w[19] = a20;
-  if (casadi_f7(arg+7, res+2, iw, w+24, 0)) return 1;
-  a21 = w[20];
-  a22 = w[21];
-  a32 = w[22];
-  a23 = w[23];
-  a33=(a23/a29);
-  a35=(a31/a29);
-  a36=(a28*a21);
-  a23=(a25*a23);
-  a36=(a36+a23);
-  a23=(a26*a32);
-  a37=(a27*a22);
-  a23=(a23+a37);
-  a36=(a36-a23);
-  a23=(a35*a36);
-  a33=(a33-a23);
-  a33=(a18*a33);
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[1]? arg[1] + 0 : 0;
-  arg[9] = arg[6]? arg[6] + 0 : 0;
-  arg[10]=0;
-  arg[11]=w+12;
-  arg[12]=w+14;
-  arg[13]=w+16;
-  res[2]=w+24;
-  w[12] = a20;
-  w[13] = a20;
-  w[14] = a00;
-  w[15] = a20;
-  w[16] = a20;
-  w[17] = a20;
-  w[18] = a20;
-  w[19] = a20;
-  w[20] = a20;
-  w[21] = a20;
-  w[22] = a20;
-  w[23] = a20;
-  if (casadi_f8(arg+7, res+2, iw, w+26, 0)) return 1;
-  a23 = w[24];
-  a37 = w[25];
-  a38=(a31*a23);
-  a33=(a33+a38);
-  a32=(a32/a29);
-  a38=(a34/a29);
-  a39=(a38*a36);
-  a32=(a32-a39);
-  a32=(a19*a32);
-  a39=(a34*a37);
-  a32=(a32+a39);
-  a33=(a33-a32);
-  a32=arg[3]? arg[3][0] : 0;
-  a33=(a33+a32);
-  a33=(a01*a33);
-  a33=(a00-a33);
-  if (res[0]!=0) res[0][7]=a33;
-  a21=(a21/a29);
-  a33=(a30/a29);
-  a32=(a33*a36);
-  a21=(a21-a32);
-  a21=(a19*a21);
-  a37=(a30*a37);
-  a21=(a21+a37);
-  a22=(a22/a29);
-  a37=(a24/a29);
-  a36=(a37*a36);
-  a22=(a22-a36);
-  a22=(a18*a22);
-  a23=(a24*a23);
-  a22=(a22+a23);
-  a21=(a21-a22);
-  a22=arg[3]? arg[3][1] : 0;
-  a21=(a21+a22);
-  a21=(a01*a21);
-  a21=(-a21);
-  if (res[0]!=0) res[0][8]=a21;
-  if (res[0]!=0) res[0][9]=a01;
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[6]? arg[6] + 0 : 0;
-  arg[9]=0;
-  arg[10]=w+10;
-  arg[11]=w+12;
-  res[2]=w+20;
-  w[10] = a20;
-  w[11] = a20;
-  w[12] = a20;
-  w[13] = a20;
-  w[14] = a20;
-  w[15] = a20;
-  w[16] = a20;
-  w[17] = a20;
-  w[18] = a20;
-  w[19] = a20;
-  if (casadi_f7(arg+7, res+2, iw, w+24, 0)) return 1;
-  a21 = w[20];
-  a22 = w[21];
-  a23 = w[22];
-  a36 = w[23];
-  a32=(a36/a29);
-  a39=(a28*a21);
-  a36=(a25*a36);
-  a39=(a39+a36);
-  a36=(a26*a23);
-  a40=(a27*a22);
-  a36=(a36+a40);
-  a39=(a39-a36);
-  a35=(a35*a39);
-  a32=(a32-a35);
-  a32=(a18*a32);
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[1]? arg[1] + 0 : 0;
-  arg[9] = arg[6]? arg[6] + 0 : 0;
-  arg[10]=0;
-  arg[11]=w+12;
-  arg[12]=w+14;
-  arg[13]=w+16;
-  res[2]=w+24;
-  w[12] = a20;
-  w[13] = a20;
-  w[14] = a20;
-  w[15] = a00;
-  w[16] = a20;
-  w[17] = a20;
-  w[18] = a20;
-  w[19] = a20;
-  w[20] = a20;
-  w[21] = a20;
-  w[22] = a20;
-  w[23] = a20;
-  if (casadi_f8(arg+7, res+2, iw, w+26, 0)) return 1;
-  a06 = w[24];
-  a07 = w[25];
-  a31=(a31*a06);
-  a32=(a32+a31);
-  a23=(a23/a29);
-  a38=(a38*a39);
-  a23=(a23-a38);
-  a23=(a19*a23);
-  a34=(a34*a07);
-  a23=(a23+a34);
-  a32=(a32-a23);
-  a23=arg[3]? arg[3][2] : 0;
-  a32=(a32+a23);
-  a32=(a01*a32);
-  a32=(-a32);
-  if (res[0]!=0) res[0][10]=a32;
-  a21=(a21/a29);
-  a33=(a33*a39);
-  a21=(a21-a33);
-  a19=(a19*a21);
-  a30=(a30*a07);
-  a19=(a19+a30);
-  a22=(a22/a29);
-  a37=(a37*a39);
-  a22=(a22-a37);
-  a18=(a18*a22);
-  a24=(a24*a06);
-  a18=(a18+a24);
-  a19=(a19-a18);
-  a18=arg[3]? arg[3][3] : 0;
-  a19=(a19+a18);
+  a19=(a19/a18);
+  a10=arg[3]? arg[3][0] : 0;
+  a19=(a19+a10);
   a19=(a01*a19);
   a19=(a00-a19);
-  if (res[0]!=0) res[0][11]=a19;
-  if (res[1]!=0) res[1][0]=a20;
-  if (res[1]!=0) res[1][1]=a20;
-  a19=arg[5]? arg[5][0] : 0;
-  a18=sqrt(a01);
-  a19=(a19*a18);
-  a18=(a25*a28);
-  a24=(a27*a26);
-  a18=(a18-a24);
-  a28=(a28/a18);
-  a28=(a19*a28);
-  if (res[1]!=0) res[1][2]=a28;
-  a26=(a26/a18);
-  a26=(a19*a26);
-  a26=(-a26);
-  if (res[1]!=0) res[1][3]=a26;
-  if (res[1]!=0) res[1][4]=a20;
-  if (res[1]!=0) res[1][5]=a20;
-  a27=(a27/a18);
-  a27=(a19*a27);
-  a27=(-a27);
-  if (res[1]!=0) res[1][6]=a27;
-  a25=(a25/a18);
-  a19=(a19*a25);
-  if (res[1]!=0) res[1][7]=a19;
+  if (res[0]!=0) res[0][7]=a19;
+  a19=(a13*a02);
+  a16=(a16*a19);
+  a19=(a15*a02);
+  a14=(a14*a19);
+  a16=(a16-a14);
+  a14=(a03*a02);
+  a07=(a07*a14);
+  a07=(2.*a07);
+  a16=(a16+a07);
+  a07=(a11*a02);
+  a07=(a08*a07);
+  a07=(-a07);
+  a07=(2.*a07);
+  a16=(a16+a07);
+  a16=(a16/a05);
+  a07=arg[3]? arg[3][1] : 0;
+  a16=(a16-a07);
+  a16=(a01*a16);
+  if (res[0]!=0) res[0][8]=a16;
+  if (res[0]!=0) res[0][9]=a01;
+  a08=(2.*a08);
+  a08=(a11*a08);
+  a20=(a20-a08);
+  a20=(a20+a21);
+  a20=(a20-a22);
+  a02=(a02*a20);
+  a02=(a02/a18);
+  a18=arg[3]? arg[3][2] : 0;
+  a02=(a02+a18);
+  a02=(a01*a02);
+  a02=(-a02);
+  if (res[0]!=0) res[0][10]=a02;
+  a02=arg[3]? arg[3][3] : 0;
+  a02=(a01*a02);
+  a00=(a00-a02);
+  if (res[0]!=0) res[0][11]=a00;
+  a00=0.;
+  if (res[1]!=0) res[1][0]=a00;
+  if (res[1]!=0) res[1][1]=a00;
+  a02=arg[5]? arg[5][0] : 0;
+  a01=sqrt(a01);
+  a02=(a02*a01);
+  a01=(2.*a06);
+  a18=cos(a01);
+  a11=(a11*a18);
+  a17=(a17+a11);
+  a01=sin(a01);
+  a03=(a03*a01);
+  a17=(a17+a03);
+  a03=sin(a06);
+  a13=(a13*a03);
+  a17=(a17+a13);
+  a06=cos(a06);
+  a15=(a15*a06);
+  a17=(a17+a15);
+  a17=(a02/a17);
+  if (res[1]!=0) res[1][2]=a17;
+  if (res[1]!=0) res[1][3]=a00;
+  if (res[1]!=0) res[1][4]=a00;
+  if (res[1]!=0) res[1][5]=a00;
+  if (res[1]!=0) res[1][6]=a00;
+  a02=(a02/a05);
+  if (res[1]!=0) res[1][7]=a02;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int slave_error_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int slave_error_model_checkout(void) {
@@ -1363,8 +825,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* slave_error_model_sparsity_in(casadi_int 
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
-    case 2: return casadi_s5;
-    case 3: return casadi_s5;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
     case 4: return casadi_s1;
     case 5: return casadi_s1;
     case 6: return casadi_s2;
@@ -1374,34 +836,33 @@ CASADI_SYMBOL_EXPORT const casadi_int* slave_error_model_sparsity_in(casadi_int 
 
 CASADI_SYMBOL_EXPORT const casadi_int* slave_error_model_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s6;
-    case 1: return casadi_s7;
+    case 0: return casadi_s5;
+    case 1: return casadi_s6;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int slave_error_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 14;
-  if (sz_res) *sz_res = 3;
+  if (sz_arg) *sz_arg = 7;
+  if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 55;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int slave_error_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 14*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 55*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* slave_step:(q[4],qm0[2],qm1[2],tau_mo2[2],W2[2],Kp[2x2],Kd[2x2],dt,sigma_e,theta[8])->(q_next[4]) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26;
   a00=arg[0]? arg[0][2] : 0;
   if (res[0]!=0) res[0][0]=a00;
   a01=arg[0]? arg[0][3] : 0;
@@ -1409,128 +870,148 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(2.*a00);
   a03=arg[0]? arg[0][0] : 0;
   a02=(a02-a03);
-  a04=arg[0]? arg[0][1] : 0;
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+10;
-  if (casadi_f1(arg+10, res+1, iw, w+14, 0)) return 1;
-  a13 = w[10];
-  a14 = w[11];
-  a15 = w[12];
-  a16 = w[13];
-  a17=(a13*a16);
-  a18=(a15*a14);
-  a17=(a17-a18);
-  a16=(a16/a17);
-  a18=arg[8]? arg[8][0] : 0;
-  a19=arg[7]? arg[7][0] : 0;
-  a20=1.5000000000000000e+00;
-  a20=pow(a19,a20);
-  a18=(a18*a20);
-  a20=arg[4]? arg[4][0] : 0;
-  a20=(a18*a20);
-  a21=casadi_sq(a19);
-  a22=(a00-a03);
-  a22=(a22/a19);
-  a23=(a01-a04);
-  a23=(a23/a19);
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11]=w+2;
-  arg[12] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+12;
-  w[2] = a22;
-  w[3] = a23;
-  if (casadi_f2(arg+10, res+1, iw, w+14, 0)) return 1;
-  a22 = w[12];
-  a23 = w[13];
-  a22=(a21*a22);
-  a24=casadi_sq(a19);
-  a25=arg[1]? arg[1][0] : 0;
-  a26=arg[1]? arg[1][1] : 0;
-  arg[10] = arg[1]? arg[1] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+10;
-  if (casadi_f1(arg+10, res+1, iw, w+14, 0)) return 1;
-  a05 = w[10];
-  a06 = w[11];
-  a07 = w[12];
-  a08 = w[13];
-  a05=(a24*a05);
-  a09=arg[5]? arg[5][0] : 0;
-  a03=(a03-a25);
-  a09=(a09*a03);
-  a25=arg[5]? arg[5][2] : 0;
-  a26=(a04-a26);
-  a25=(a25*a26);
-  a09=(a09+a25);
-  a25=arg[6]? arg[6][0] : 0;
-  a10=arg[2]? arg[2][0] : 0;
-  a10=(a00-a10);
-  a10=(a10-a03);
-  a25=(a25*a10);
-  a11=arg[6]? arg[6][2] : 0;
-  a12=arg[2]? arg[2][1] : 0;
-  a12=(a01-a12);
-  a12=(a12-a26);
-  a11=(a11*a12);
-  a25=(a25+a11);
-  a25=(a25/a19);
-  a09=(a09+a25);
-  a05=(a05*a09);
-  a07=(a24*a07);
-  a25=arg[5]? arg[5][1] : 0;
-  a25=(a25*a03);
-  a03=arg[5]? arg[5][3] : 0;
-  a03=(a03*a26);
-  a25=(a25+a03);
-  a03=arg[6]? arg[6][1] : 0;
-  a03=(a03*a10);
-  a10=arg[6]? arg[6][3] : 0;
-  a10=(a10*a12);
-  a03=(a03+a10);
-  a03=(a03/a19);
-  a25=(a25+a03);
-  a07=(a07*a25);
-  a05=(a05+a07);
-  a22=(a22+a05);
-  a20=(a20-a22);
-  a19=casadi_sq(a19);
-  a22=arg[3]? arg[3][0] : 0;
-  a22=(a19*a22);
-  a20=(a20+a22);
-  a16=(a16*a20);
-  a15=(a15/a17);
-  a22=arg[4]? arg[4][1] : 0;
-  a18=(a18*a22);
-  a21=(a21*a23);
-  a06=(a24*a06);
-  a06=(a06*a09);
-  a24=(a24*a08);
-  a24=(a24*a25);
-  a06=(a06+a24);
-  a21=(a21+a06);
-  a18=(a18-a21);
-  a21=arg[3]? arg[3][1] : 0;
-  a19=(a19*a21);
-  a18=(a18+a19);
-  a15=(a15*a18);
-  a16=(a16-a15);
-  a02=(a02+a16);
+  a04=arg[7]? arg[7][0] : 0;
+  a05=casadi_sq(a04);
+  a06=arg[3]? arg[3][0] : 0;
+  a07=arg[9]? arg[9][0] : 0;
+  a08=arg[9]? arg[9][1] : 0;
+  a09=arg[1]? arg[1][1] : 0;
+  a10=(2.*a09);
+  a11=cos(a10);
+  a11=(a08*a11);
+  a11=(a07+a11);
+  a12=arg[9]? arg[9][2] : 0;
+  a10=sin(a10);
+  a10=(a12*a10);
+  a11=(a11+a10);
+  a10=arg[9]? arg[9][3] : 0;
+  a13=sin(a09);
+  a13=(a10*a13);
+  a11=(a11+a13);
+  a13=arg[9]? arg[9][4] : 0;
+  a14=cos(a09);
+  a14=(a13*a14);
+  a11=(a11+a14);
+  a14=arg[5]? arg[5][0] : 0;
+  a15=arg[1]? arg[1][0] : 0;
+  a15=(a03-a15);
+  a14=(a14*a15);
+  a16=arg[5]? arg[5][2] : 0;
+  a17=arg[0]? arg[0][1] : 0;
+  a09=(a17-a09);
+  a16=(a16*a09);
+  a14=(a14+a16);
+  a16=arg[6]? arg[6][0] : 0;
+  a18=arg[2]? arg[2][0] : 0;
+  a18=(a00-a18);
+  a18=(a18-a15);
+  a16=(a16*a18);
+  a19=arg[6]? arg[6][2] : 0;
+  a20=arg[2]? arg[2][1] : 0;
+  a20=(a01-a20);
+  a20=(a20-a09);
+  a19=(a19*a20);
+  a16=(a16+a19);
+  a16=(a16/a04);
+  a14=(a14+a16);
+  a11=(a11*a14);
+  a06=(a06-a11);
+  a11=arg[8]? arg[8][0] : 0;
+  a14=arg[4]? arg[4][0] : 0;
+  a14=(a11*a14);
+  a16=sqrt(a04);
+  a14=(a14/a16);
+  a06=(a06+a14);
+  a00=(a00-a03);
+  a00=(a00/a04);
+  a03=(2.*a17);
+  a14=cos(a03);
+  a19=(a01-a17);
+  a19=(a19/a04);
+  a21=(2.*a19);
+  a22=(a14*a21);
+  a22=(a12*a22);
+  a03=sin(a03);
+  a21=(a03*a21);
+  a21=(a08*a21);
+  a22=(a22-a21);
+  a21=cos(a17);
+  a23=(a21*a19);
+  a23=(a10*a23);
+  a22=(a22+a23);
+  a23=sin(a17);
+  a19=(a23*a19);
+  a19=(a13*a19);
+  a22=(a22-a19);
+  a22=(a00*a22);
+  a06=(a06-a22);
+  a22=(a08*a14);
+  a07=(a07+a22);
+  a22=(a12*a03);
+  a07=(a07+a22);
+  a22=(a10*a23);
+  a07=(a07+a22);
+  a22=(a13*a21);
+  a07=(a07+a22);
+  a06=(a06/a07);
+  a06=(a05*a06);
+  a02=(a02+a06);
   if (res[0]!=0) res[0][2]=a02;
-  a02=(2.*a01);
-  a02=(a02-a04);
-  a13=(a13/a17);
-  a13=(a13*a18);
-  a14=(a14/a17);
-  a14=(a14*a20);
-  a13=(a13-a14);
-  a02=(a02+a13);
-  if (res[0]!=0) res[0][3]=a02;
+  a01=(2.*a01);
+  a01=(a01-a17);
+  a17=arg[3]? arg[3][1] : 0;
+  a02=arg[9]? arg[9][5] : 0;
+  a06=arg[5]? arg[5][1] : 0;
+  a06=(a06*a15);
+  a15=arg[5]? arg[5][3] : 0;
+  a15=(a15*a09);
+  a06=(a06+a15);
+  a15=arg[6]? arg[6][1] : 0;
+  a15=(a15*a18);
+  a18=arg[6]? arg[6][3] : 0;
+  a18=(a18*a20);
+  a15=(a15+a18);
+  a15=(a15/a04);
+  a06=(a06+a15);
+  a06=(a02*a06);
+  a17=(a17-a06);
+  a06=arg[4]? arg[4][1] : 0;
+  a11=(a11*a06);
+  a11=(a11/a16);
+  a17=(a17+a11);
+  a11=arg[9]? arg[9][6] : 0;
+  a11=(a23*a11);
+  a16=arg[9]? arg[9][7] : 0;
+  a16=(a21*a16);
+  a11=(a11+a16);
+  a16=5.0000000000000000e-01;
+  a00=casadi_sq(a00);
+  a16=(a16*a00);
+  a10=(a10*a16);
+  a21=(a21*a10);
+  a13=(a13*a16);
+  a23=(a23*a13);
+  a21=(a21-a23);
+  a12=(a12*a16);
+  a14=(a14*a12);
+  a14=(2.*a14);
+  a21=(a21+a14);
+  a08=(a08*a16);
+  a03=(a03*a08);
+  a03=(-a03);
+  a03=(2.*a03);
+  a21=(a21+a03);
+  a11=(a11-a21);
+  a17=(a17-a11);
+  a17=(a17/a02);
+  a05=(a05*a17);
+  a01=(a01+a05);
+  if (res[0]!=0) res[0][3]=a01;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int slave_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int slave_step_checkout(void) {
@@ -1582,13 +1063,13 @@ CASADI_SYMBOL_EXPORT const char* slave_step_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* slave_step_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s7;
     case 1: return casadi_s0;
     case 2: return casadi_s0;
     case 3: return casadi_s0;
     case 4: return casadi_s0;
-    case 5: return casadi_s5;
-    case 6: return casadi_s5;
+    case 5: return casadi_s4;
+    case 6: return casadi_s4;
     case 7: return casadi_s1;
     case 8: return casadi_s1;
     case 9: return casadi_s2;
@@ -1598,3649 +1079,185 @@ CASADI_SYMBOL_EXPORT const casadi_int* slave_step_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* slave_step_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s7;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int slave_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13;
-  if (sz_res) *sz_res = 2;
+  if (sz_arg) *sz_arg = 10;
+  if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 27;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int slave_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 27*sizeof(casadi_real);
-  return 0;
-}
-
-/* slave_step:(q[4],qm0[2],qm1[2],tau_mo2[2],W2[2],Kp[2x2],Kd[2x2],dt,sigma_e,theta[8])->(q_next[4]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26;
-  a00=arg[0]? arg[0][2] : 0;
-  if (res[0]!=0) res[0][0]=a00;
-  a01=arg[0]? arg[0][3] : 0;
-  if (res[0]!=0) res[0][1]=a01;
-  a02=(2.*a00);
-  a03=arg[0]? arg[0][0] : 0;
-  a02=(a02-a03);
-  a04=arg[0]? arg[0][1] : 0;
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+10;
-  if (casadi_f1(arg+10, res+1, iw, w+14, 0)) return 1;
-  a13 = w[10];
-  a14 = w[11];
-  a15 = w[12];
-  a16 = w[13];
-  a17=(a13*a16);
-  a18=(a15*a14);
-  a17=(a17-a18);
-  a16=(a16/a17);
-  a18=arg[8]? arg[8][0] : 0;
-  a19=arg[7]? arg[7][0] : 0;
-  a20=1.5000000000000000e+00;
-  a20=pow(a19,a20);
-  a18=(a18*a20);
-  a20=arg[4]? arg[4][0] : 0;
-  a20=(a18*a20);
-  a21=casadi_sq(a19);
-  a22=(a00-a03);
-  a22=(a22/a19);
-  a23=(a01-a04);
-  a23=(a23/a19);
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11]=w+2;
-  arg[12] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+12;
-  w[2] = a22;
-  w[3] = a23;
-  if (casadi_f2(arg+10, res+1, iw, w+14, 0)) return 1;
-  a22 = w[12];
-  a23 = w[13];
-  a22=(a21*a22);
-  a24=casadi_sq(a19);
-  a25=arg[1]? arg[1][0] : 0;
-  a26=arg[1]? arg[1][1] : 0;
-  arg[10] = arg[1]? arg[1] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+10;
-  if (casadi_f1(arg+10, res+1, iw, w+14, 0)) return 1;
-  a05 = w[10];
-  a06 = w[11];
-  a07 = w[12];
-  a08 = w[13];
-  a05=(a24*a05);
-  a09=arg[5]? arg[5][0] : 0;
-  a03=(a03-a25);
-  a09=(a09*a03);
-  a25=arg[5]? arg[5][2] : 0;
-  a26=(a04-a26);
-  a25=(a25*a26);
-  a09=(a09+a25);
-  a25=arg[6]? arg[6][0] : 0;
-  a10=arg[2]? arg[2][0] : 0;
-  a10=(a00-a10);
-  a10=(a10-a03);
-  a25=(a25*a10);
-  a11=arg[6]? arg[6][2] : 0;
-  a12=arg[2]? arg[2][1] : 0;
-  a12=(a01-a12);
-  a12=(a12-a26);
-  a11=(a11*a12);
-  a25=(a25+a11);
-  a25=(a25/a19);
-  a09=(a09+a25);
-  a05=(a05*a09);
-  a07=(a24*a07);
-  a25=arg[5]? arg[5][1] : 0;
-  a25=(a25*a03);
-  a03=arg[5]? arg[5][3] : 0;
-  a03=(a03*a26);
-  a25=(a25+a03);
-  a03=arg[6]? arg[6][1] : 0;
-  a03=(a03*a10);
-  a10=arg[6]? arg[6][3] : 0;
-  a10=(a10*a12);
-  a03=(a03+a10);
-  a03=(a03/a19);
-  a25=(a25+a03);
-  a07=(a07*a25);
-  a05=(a05+a07);
-  a22=(a22+a05);
-  a20=(a20-a22);
-  a19=casadi_sq(a19);
-  a22=arg[3]? arg[3][0] : 0;
-  a22=(a19*a22);
-  a20=(a20+a22);
-  a16=(a16*a20);
-  a15=(a15/a17);
-  a22=arg[4]? arg[4][1] : 0;
-  a18=(a18*a22);
-  a21=(a21*a23);
-  a06=(a24*a06);
-  a06=(a06*a09);
-  a24=(a24*a08);
-  a24=(a24*a25);
-  a06=(a06+a24);
-  a21=(a21+a06);
-  a18=(a18-a21);
-  a21=arg[3]? arg[3][1] : 0;
-  a19=(a19*a21);
-  a18=(a18+a19);
-  a15=(a15*a18);
-  a16=(a16-a15);
-  a02=(a02+a16);
-  if (res[0]!=0) res[0][2]=a02;
-  a02=(2.*a01);
-  a02=(a02-a04);
-  a13=(a13/a17);
-  a13=(a13*a18);
-  a14=(a14/a17);
-  a14=(a14*a20);
-  a13=(a13-a14);
-  a02=(a02+a13);
-  if (res[0]!=0) res[0][3]=a02;
-  return 0;
-}
-
-/* slave_step_acc10:(q[4],qm0[2x10],qm1[2x10],tau_mo2[2x10],W2[2x10],Kp[2x20],Kd[2x20],dt[1x10],sigma_e[1x10],theta[8x10])->(q_next[4x10]) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+1, *w00=w+54, *w01=w+58, *w02=w+60, *w03=w+62, *w04=w+64, *w05=w+66, *w06=w+70, w07, w08, *w10=w+74;
-  const casadi_real **arg1=arg+10, *wr09;
-  /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 4, w00);
-  /* #1: @1 = input[1][0] */
-  casadi_copy(arg[1], 2, w01);
-  /* #2: @2 = input[2][0] */
-  casadi_copy(arg[2], 2, w02);
-  /* #3: @3 = input[3][0] */
-  casadi_copy(arg[3], 2, w03);
-  /* #4: @4 = input[4][0] */
-  casadi_copy(arg[4], 2, w04);
-  /* #5: @5 = input[5][0] */
-  casadi_copy(arg[5], 4, w05);
-  /* #6: @6 = input[6][0] */
-  casadi_copy(arg[6], 4, w06);
-  /* #7: @7 = input[7][0] */
-  w07 = arg[7] ? arg[7][0] : 0;
-  /* #8: @8 = input[8][0] */
-  w08 = arg[8] ? arg[8][0] : 0;
-  /* #9: @9 = input[9][0] */
-  wr09 = arg[9] ? arg[9] : casadi_zeros;
-  /* #10: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w05;
-  arg1[6]=w06;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #11: output[0][0] = @10 */
-  casadi_copy(w10, 4, res[0]);
-  /* #12: @1 = input[1][1] */
-  casadi_copy(arg[1] ? arg[1]+2 : 0, 2, w01);
-  /* #13: @2 = input[2][1] */
-  casadi_copy(arg[2] ? arg[2]+2 : 0, 2, w02);
-  /* #14: @3 = input[3][1] */
-  casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
-  /* #15: @4 = input[4][1] */
-  casadi_copy(arg[4] ? arg[4]+2 : 0, 2, w04);
-  /* #16: @0 = input[5][1] */
-  casadi_copy(arg[5] ? arg[5]+4 : 0, 4, w00);
-  /* #17: @5 = input[6][1] */
-  casadi_copy(arg[6] ? arg[6]+4 : 0, 4, w05);
-  /* #18: @7 = input[7][1] */
-  w07 = arg[7] ? arg[7][1] : 0;
-  /* #19: @8 = input[8][1] */
-  w08 = arg[8] ? arg[8][1] : 0;
-  /* #20: @9 = input[9][1] */
-  wr09 = arg[9] ? arg[9]+8 : casadi_zeros;
-  /* #21: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
-  arg1[0]=w10;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w00;
-  arg1[6]=w05;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #22: output[0][1] = @6 */
-  if (res[0]) casadi_copy(w06, 4, res[0]+4);
-  /* #23: @1 = input[1][2] */
-  casadi_copy(arg[1] ? arg[1]+4 : 0, 2, w01);
-  /* #24: @2 = input[2][2] */
-  casadi_copy(arg[2] ? arg[2]+4 : 0, 2, w02);
-  /* #25: @3 = input[3][2] */
-  casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
-  /* #26: @4 = input[4][2] */
-  casadi_copy(arg[4] ? arg[4]+4 : 0, 2, w04);
-  /* #27: @10 = input[5][2] */
-  casadi_copy(arg[5] ? arg[5]+8 : 0, 4, w10);
-  /* #28: @0 = input[6][2] */
-  casadi_copy(arg[6] ? arg[6]+8 : 0, 4, w00);
-  /* #29: @7 = input[7][2] */
-  w07 = arg[7] ? arg[7][2] : 0;
-  /* #30: @8 = input[8][2] */
-  w08 = arg[8] ? arg[8][2] : 0;
-  /* #31: @9 = input[9][2] */
-  wr09 = arg[9] ? arg[9]+16 : casadi_zeros;
-  /* #32: @5 = slave_step(@6, @1, @2, @3, @4, @10, @0, @7, @8, @9) */
-  arg1[0]=w06;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w10;
-  arg1[6]=w00;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #33: output[0][2] = @5 */
-  if (res[0]) casadi_copy(w05, 4, res[0]+8);
-  /* #34: @1 = input[1][3] */
-  casadi_copy(arg[1] ? arg[1]+6 : 0, 2, w01);
-  /* #35: @2 = input[2][3] */
-  casadi_copy(arg[2] ? arg[2]+6 : 0, 2, w02);
-  /* #36: @3 = input[3][3] */
-  casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
-  /* #37: @4 = input[4][3] */
-  casadi_copy(arg[4] ? arg[4]+6 : 0, 2, w04);
-  /* #38: @6 = input[5][3] */
-  casadi_copy(arg[5] ? arg[5]+12 : 0, 4, w06);
-  /* #39: @10 = input[6][3] */
-  casadi_copy(arg[6] ? arg[6]+12 : 0, 4, w10);
-  /* #40: @7 = input[7][3] */
-  w07 = arg[7] ? arg[7][3] : 0;
-  /* #41: @8 = input[8][3] */
-  w08 = arg[8] ? arg[8][3] : 0;
-  /* #42: @9 = input[9][3] */
-  wr09 = arg[9] ? arg[9]+24 : casadi_zeros;
-  /* #43: @0 = slave_step(@5, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w05;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w06;
-  arg1[6]=w10;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=wr09;
-  res1[0]=w00;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #44: output[0][3] = @0 */
-  if (res[0]) casadi_copy(w00, 4, res[0]+12);
-  /* #45: @1 = input[1][4] */
-  casadi_copy(arg[1] ? arg[1]+8 : 0, 2, w01);
-  /* #46: @2 = input[2][4] */
-  casadi_copy(arg[2] ? arg[2]+8 : 0, 2, w02);
-  /* #47: @3 = input[3][4] */
-  casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
-  /* #48: @4 = input[4][4] */
-  casadi_copy(arg[4] ? arg[4]+8 : 0, 2, w04);
-  /* #49: @5 = input[5][4] */
-  casadi_copy(arg[5] ? arg[5]+16 : 0, 4, w05);
-  /* #50: @6 = input[6][4] */
-  casadi_copy(arg[6] ? arg[6]+16 : 0, 4, w06);
-  /* #51: @7 = input[7][4] */
-  w07 = arg[7] ? arg[7][4] : 0;
-  /* #52: @8 = input[8][4] */
-  w08 = arg[8] ? arg[8][4] : 0;
-  /* #53: @9 = input[9][4] */
-  wr09 = arg[9] ? arg[9]+32 : casadi_zeros;
-  /* #54: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w05;
-  arg1[6]=w06;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #55: output[0][4] = @10 */
-  if (res[0]) casadi_copy(w10, 4, res[0]+16);
-  /* #56: @1 = input[1][5] */
-  casadi_copy(arg[1] ? arg[1]+10 : 0, 2, w01);
-  /* #57: @2 = input[2][5] */
-  casadi_copy(arg[2] ? arg[2]+10 : 0, 2, w02);
-  /* #58: @3 = input[3][5] */
-  casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
-  /* #59: @4 = input[4][5] */
-  casadi_copy(arg[4] ? arg[4]+10 : 0, 2, w04);
-  /* #60: @0 = input[5][5] */
-  casadi_copy(arg[5] ? arg[5]+20 : 0, 4, w00);
-  /* #61: @5 = input[6][5] */
-  casadi_copy(arg[6] ? arg[6]+20 : 0, 4, w05);
-  /* #62: @7 = input[7][5] */
-  w07 = arg[7] ? arg[7][5] : 0;
-  /* #63: @8 = input[8][5] */
-  w08 = arg[8] ? arg[8][5] : 0;
-  /* #64: @9 = input[9][5] */
-  wr09 = arg[9] ? arg[9]+40 : casadi_zeros;
-  /* #65: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
-  arg1[0]=w10;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w00;
-  arg1[6]=w05;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #66: output[0][5] = @6 */
-  if (res[0]) casadi_copy(w06, 4, res[0]+20);
-  /* #67: @1 = input[1][6] */
-  casadi_copy(arg[1] ? arg[1]+12 : 0, 2, w01);
-  /* #68: @2 = input[2][6] */
-  casadi_copy(arg[2] ? arg[2]+12 : 0, 2, w02);
-  /* #69: @3 = input[3][6] */
-  casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
-  /* #70: @4 = input[4][6] */
-  casadi_copy(arg[4] ? arg[4]+12 : 0, 2, w04);
-  /* #71: @10 = input[5][6] */
-  casadi_copy(arg[5] ? arg[5]+24 : 0, 4, w10);
-  /* #72: @0 = input[6][6] */
-  casadi_copy(arg[6] ? arg[6]+24 : 0, 4, w00);
-  /* #73: @7 = input[7][6] */
-  w07 = arg[7] ? arg[7][6] : 0;
-  /* #74: @8 = input[8][6] */
-  w08 = arg[8] ? arg[8][6] : 0;
-  /* #75: @9 = input[9][6] */
-  wr09 = arg[9] ? arg[9]+48 : casadi_zeros;
-  /* #76: @5 = slave_step(@6, @1, @2, @3, @4, @10, @0, @7, @8, @9) */
-  arg1[0]=w06;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w10;
-  arg1[6]=w00;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #77: output[0][6] = @5 */
-  if (res[0]) casadi_copy(w05, 4, res[0]+24);
-  /* #78: @1 = input[1][7] */
-  casadi_copy(arg[1] ? arg[1]+14 : 0, 2, w01);
-  /* #79: @2 = input[2][7] */
-  casadi_copy(arg[2] ? arg[2]+14 : 0, 2, w02);
-  /* #80: @3 = input[3][7] */
-  casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
-  /* #81: @4 = input[4][7] */
-  casadi_copy(arg[4] ? arg[4]+14 : 0, 2, w04);
-  /* #82: @6 = input[5][7] */
-  casadi_copy(arg[5] ? arg[5]+28 : 0, 4, w06);
-  /* #83: @10 = input[6][7] */
-  casadi_copy(arg[6] ? arg[6]+28 : 0, 4, w10);
-  /* #84: @7 = input[7][7] */
-  w07 = arg[7] ? arg[7][7] : 0;
-  /* #85: @8 = input[8][7] */
-  w08 = arg[8] ? arg[8][7] : 0;
-  /* #86: @9 = input[9][7] */
-  wr09 = arg[9] ? arg[9]+56 : casadi_zeros;
-  /* #87: @0 = slave_step(@5, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w05;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w06;
-  arg1[6]=w10;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=wr09;
-  res1[0]=w00;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #88: output[0][7] = @0 */
-  if (res[0]) casadi_copy(w00, 4, res[0]+28);
-  /* #89: @1 = input[1][8] */
-  casadi_copy(arg[1] ? arg[1]+16 : 0, 2, w01);
-  /* #90: @2 = input[2][8] */
-  casadi_copy(arg[2] ? arg[2]+16 : 0, 2, w02);
-  /* #91: @3 = input[3][8] */
-  casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
-  /* #92: @4 = input[4][8] */
-  casadi_copy(arg[4] ? arg[4]+16 : 0, 2, w04);
-  /* #93: @5 = input[5][8] */
-  casadi_copy(arg[5] ? arg[5]+32 : 0, 4, w05);
-  /* #94: @6 = input[6][8] */
-  casadi_copy(arg[6] ? arg[6]+32 : 0, 4, w06);
-  /* #95: @7 = input[7][8] */
-  w07 = arg[7] ? arg[7][8] : 0;
-  /* #96: @8 = input[8][8] */
-  w08 = arg[8] ? arg[8][8] : 0;
-  /* #97: @9 = input[9][8] */
-  wr09 = arg[9] ? arg[9]+64 : casadi_zeros;
-  /* #98: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w05;
-  arg1[6]=w06;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #99: output[0][8] = @10 */
-  if (res[0]) casadi_copy(w10, 4, res[0]+32);
-  /* #100: @1 = input[1][9] */
-  casadi_copy(arg[1] ? arg[1]+18 : 0, 2, w01);
-  /* #101: @2 = input[2][9] */
-  casadi_copy(arg[2] ? arg[2]+18 : 0, 2, w02);
-  /* #102: @3 = input[3][9] */
-  casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
-  /* #103: @4 = input[4][9] */
-  casadi_copy(arg[4] ? arg[4]+18 : 0, 2, w04);
-  /* #104: @0 = input[5][9] */
-  casadi_copy(arg[5] ? arg[5]+36 : 0, 4, w00);
-  /* #105: @5 = input[6][9] */
-  casadi_copy(arg[6] ? arg[6]+36 : 0, 4, w05);
-  /* #106: @7 = input[7][9] */
-  w07 = arg[7] ? arg[7][9] : 0;
-  /* #107: @8 = input[8][9] */
-  w08 = arg[8] ? arg[8][9] : 0;
-  /* #108: @9 = input[9][9] */
-  wr09 = arg[9] ? arg[9]+72 : casadi_zeros;
-  /* #109: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
-  arg1[0]=w10;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w00;
-  arg1[6]=w05;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #110: output[0][9] = @6 */
-  if (res[0]) casadi_copy(w06, 4, res[0]+36);
-  return 0;
-}
-
-/* slave_step_acc10_acc10:(q[4],qm0[2x100],qm1[2x100],tau_mo2[2x100],W2[2x100],Kp[2x200],Kd[2x200],dt[1x100],sigma_e[1x100],theta[8x100])->(q_next[4x100]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+1, *w00=w+88, *w05=w+92, *w06=w+132, *w10=w+172;
-  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
-  /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 4, w00);
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  wr05 = arg[5] ? arg[5] : casadi_zeros;
-  /* #6: @6 = input[6][0] */
-  wr06 = arg[6] ? arg[6] : casadi_zeros;
-  /* #7: @7 = input[7][0] */
-  wr07 = arg[7] ? arg[7] : casadi_zeros;
-  /* #8: @8 = input[8][0] */
-  wr08 = arg[8] ? arg[8] : casadi_zeros;
-  /* #9: @9 = input[9][0] */
-  wr09 = arg[9] ? arg[9] : casadi_zeros;
-  /* #10: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #11: output[0][0] = @10 */
-  casadi_copy(w10, 40, res[0]);
-  /* #12: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+36, 4, w00);
-  /* #13: @1 = input[1][1] */
-  wr01 = arg[1] ? arg[1]+20 : casadi_zeros;
-  /* #14: @2 = input[2][1] */
-  wr02 = arg[2] ? arg[2]+20 : casadi_zeros;
-  /* #15: @3 = input[3][1] */
-  wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
-  /* #16: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+20 : casadi_zeros;
-  /* #17: @10 = input[5][1] */
-  wr10 = arg[5] ? arg[5]+40 : casadi_zeros;
-  /* #18: @5 = input[6][1] */
-  wr05 = arg[6] ? arg[6]+40 : casadi_zeros;
-  /* #19: @7 = input[7][1] */
-  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
-  /* #20: @8 = input[8][1] */
-  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
-  /* #21: @9 = input[9][1] */
-  wr09 = arg[9] ? arg[9]+80 : casadi_zeros;
-  /* #22: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #23: output[0][1] = @6 */
-  if (res[0]) casadi_copy(w06, 40, res[0]+40);
-  /* #24: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+36, 4, w00);
-  /* #25: @1 = input[1][2] */
-  wr01 = arg[1] ? arg[1]+40 : casadi_zeros;
-  /* #26: @2 = input[2][2] */
-  wr02 = arg[2] ? arg[2]+40 : casadi_zeros;
-  /* #27: @3 = input[3][2] */
-  wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
-  /* #28: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+40 : casadi_zeros;
-  /* #29: @6 = input[5][2] */
-  wr06 = arg[5] ? arg[5]+80 : casadi_zeros;
-  /* #30: @10 = input[6][2] */
-  wr10 = arg[6] ? arg[6]+80 : casadi_zeros;
-  /* #31: @7 = input[7][2] */
-  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
-  /* #32: @8 = input[8][2] */
-  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
-  /* #33: @9 = input[9][2] */
-  wr09 = arg[9] ? arg[9]+160 : casadi_zeros;
-  /* #34: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #35: output[0][2] = @5 */
-  if (res[0]) casadi_copy(w05, 40, res[0]+80);
-  /* #36: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+36, 4, w00);
-  /* #37: @1 = input[1][3] */
-  wr01 = arg[1] ? arg[1]+60 : casadi_zeros;
-  /* #38: @2 = input[2][3] */
-  wr02 = arg[2] ? arg[2]+60 : casadi_zeros;
-  /* #39: @3 = input[3][3] */
-  wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
-  /* #40: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+60 : casadi_zeros;
-  /* #41: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
-  /* #42: @6 = input[6][3] */
-  wr06 = arg[6] ? arg[6]+120 : casadi_zeros;
-  /* #43: @7 = input[7][3] */
-  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
-  /* #44: @8 = input[8][3] */
-  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
-  /* #45: @9 = input[9][3] */
-  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
-  /* #46: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #47: output[0][3] = @10 */
-  if (res[0]) casadi_copy(w10, 40, res[0]+120);
-  /* #48: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+36, 4, w00);
-  /* #49: @1 = input[1][4] */
-  wr01 = arg[1] ? arg[1]+80 : casadi_zeros;
-  /* #50: @2 = input[2][4] */
-  wr02 = arg[2] ? arg[2]+80 : casadi_zeros;
-  /* #51: @3 = input[3][4] */
-  wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
-  /* #52: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+80 : casadi_zeros;
-  /* #53: @10 = input[5][4] */
-  wr10 = arg[5] ? arg[5]+160 : casadi_zeros;
-  /* #54: @5 = input[6][4] */
-  wr05 = arg[6] ? arg[6]+160 : casadi_zeros;
-  /* #55: @7 = input[7][4] */
-  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
-  /* #56: @8 = input[8][4] */
-  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
-  /* #57: @9 = input[9][4] */
-  wr09 = arg[9] ? arg[9]+320 : casadi_zeros;
-  /* #58: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #59: output[0][4] = @6 */
-  if (res[0]) casadi_copy(w06, 40, res[0]+160);
-  /* #60: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+36, 4, w00);
-  /* #61: @1 = input[1][5] */
-  wr01 = arg[1] ? arg[1]+100 : casadi_zeros;
-  /* #62: @2 = input[2][5] */
-  wr02 = arg[2] ? arg[2]+100 : casadi_zeros;
-  /* #63: @3 = input[3][5] */
-  wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
-  /* #64: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+100 : casadi_zeros;
-  /* #65: @6 = input[5][5] */
-  wr06 = arg[5] ? arg[5]+200 : casadi_zeros;
-  /* #66: @10 = input[6][5] */
-  wr10 = arg[6] ? arg[6]+200 : casadi_zeros;
-  /* #67: @7 = input[7][5] */
-  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
-  /* #68: @8 = input[8][5] */
-  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
-  /* #69: @9 = input[9][5] */
-  wr09 = arg[9] ? arg[9]+400 : casadi_zeros;
-  /* #70: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #71: output[0][5] = @5 */
-  if (res[0]) casadi_copy(w05, 40, res[0]+200);
-  /* #72: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+36, 4, w00);
-  /* #73: @1 = input[1][6] */
-  wr01 = arg[1] ? arg[1]+120 : casadi_zeros;
-  /* #74: @2 = input[2][6] */
-  wr02 = arg[2] ? arg[2]+120 : casadi_zeros;
-  /* #75: @3 = input[3][6] */
-  wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
-  /* #76: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+120 : casadi_zeros;
-  /* #77: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
-  /* #78: @6 = input[6][6] */
-  wr06 = arg[6] ? arg[6]+240 : casadi_zeros;
-  /* #79: @7 = input[7][6] */
-  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
-  /* #80: @8 = input[8][6] */
-  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
-  /* #81: @9 = input[9][6] */
-  wr09 = arg[9] ? arg[9]+480 : casadi_zeros;
-  /* #82: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #83: output[0][6] = @10 */
-  if (res[0]) casadi_copy(w10, 40, res[0]+240);
-  /* #84: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+36, 4, w00);
-  /* #85: @1 = input[1][7] */
-  wr01 = arg[1] ? arg[1]+140 : casadi_zeros;
-  /* #86: @2 = input[2][7] */
-  wr02 = arg[2] ? arg[2]+140 : casadi_zeros;
-  /* #87: @3 = input[3][7] */
-  wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
-  /* #88: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+140 : casadi_zeros;
-  /* #89: @10 = input[5][7] */
-  wr10 = arg[5] ? arg[5]+280 : casadi_zeros;
-  /* #90: @5 = input[6][7] */
-  wr05 = arg[6] ? arg[6]+280 : casadi_zeros;
-  /* #91: @7 = input[7][7] */
-  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
-  /* #92: @8 = input[8][7] */
-  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
-  /* #93: @9 = input[9][7] */
-  wr09 = arg[9] ? arg[9]+560 : casadi_zeros;
-  /* #94: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #95: output[0][7] = @6 */
-  if (res[0]) casadi_copy(w06, 40, res[0]+280);
-  /* #96: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+36, 4, w00);
-  /* #97: @1 = input[1][8] */
-  wr01 = arg[1] ? arg[1]+160 : casadi_zeros;
-  /* #98: @2 = input[2][8] */
-  wr02 = arg[2] ? arg[2]+160 : casadi_zeros;
-  /* #99: @3 = input[3][8] */
-  wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
-  /* #100: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+160 : casadi_zeros;
-  /* #101: @6 = input[5][8] */
-  wr06 = arg[5] ? arg[5]+320 : casadi_zeros;
-  /* #102: @10 = input[6][8] */
-  wr10 = arg[6] ? arg[6]+320 : casadi_zeros;
-  /* #103: @7 = input[7][8] */
-  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
-  /* #104: @8 = input[8][8] */
-  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
-  /* #105: @9 = input[9][8] */
-  wr09 = arg[9] ? arg[9]+640 : casadi_zeros;
-  /* #106: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #107: output[0][8] = @5 */
-  if (res[0]) casadi_copy(w05, 40, res[0]+320);
-  /* #108: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+36, 4, w00);
-  /* #109: @1 = input[1][9] */
-  wr01 = arg[1] ? arg[1]+180 : casadi_zeros;
-  /* #110: @2 = input[2][9] */
-  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
-  /* #111: @3 = input[3][9] */
-  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
-  /* #112: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
-  /* #113: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+360 : casadi_zeros;
-  /* #114: @6 = input[6][9] */
-  wr06 = arg[6] ? arg[6]+360 : casadi_zeros;
-  /* #115: @7 = input[7][9] */
-  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
-  /* #116: @8 = input[8][9] */
-  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
-  /* #117: @9 = input[9][9] */
-  wr09 = arg[9] ? arg[9]+720 : casadi_zeros;
-  /* #118: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #119: output[0][9] = @10 */
-  if (res[0]) casadi_copy(w10, 40, res[0]+360);
-  return 0;
-}
-
-/* slave_step_acc10_acc10_acc10:(q[4],qm0[2x1000],qm1[2x1000],tau_mo2[2x1000],W2[2x1000],Kp[2x2000],Kd[2x2000],dt[1x1000],sigma_e[1x1000],theta[8x1000])->(q_next[4x1000]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+1, *w00=w+392, *w05=w+396, *w06=w+796, *w10=w+1196;
-  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
-  /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 4, w00);
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  wr05 = arg[5] ? arg[5] : casadi_zeros;
-  /* #6: @6 = input[6][0] */
-  wr06 = arg[6] ? arg[6] : casadi_zeros;
-  /* #7: @7 = input[7][0] */
-  wr07 = arg[7] ? arg[7] : casadi_zeros;
-  /* #8: @8 = input[8][0] */
-  wr08 = arg[8] ? arg[8] : casadi_zeros;
-  /* #9: @9 = input[9][0] */
-  wr09 = arg[9] ? arg[9] : casadi_zeros;
-  /* #10: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #11: output[0][0] = @10 */
-  casadi_copy(w10, 400, res[0]);
-  /* #12: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+396, 4, w00);
-  /* #13: @1 = input[1][1] */
-  wr01 = arg[1] ? arg[1]+200 : casadi_zeros;
-  /* #14: @2 = input[2][1] */
-  wr02 = arg[2] ? arg[2]+200 : casadi_zeros;
-  /* #15: @3 = input[3][1] */
-  wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
-  /* #16: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+200 : casadi_zeros;
-  /* #17: @10 = input[5][1] */
-  wr10 = arg[5] ? arg[5]+400 : casadi_zeros;
-  /* #18: @5 = input[6][1] */
-  wr05 = arg[6] ? arg[6]+400 : casadi_zeros;
-  /* #19: @7 = input[7][1] */
-  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
-  /* #20: @8 = input[8][1] */
-  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
-  /* #21: @9 = input[9][1] */
-  wr09 = arg[9] ? arg[9]+800 : casadi_zeros;
-  /* #22: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #23: output[0][1] = @6 */
-  if (res[0]) casadi_copy(w06, 400, res[0]+400);
-  /* #24: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+396, 4, w00);
-  /* #25: @1 = input[1][2] */
-  wr01 = arg[1] ? arg[1]+400 : casadi_zeros;
-  /* #26: @2 = input[2][2] */
-  wr02 = arg[2] ? arg[2]+400 : casadi_zeros;
-  /* #27: @3 = input[3][2] */
-  wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
-  /* #28: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+400 : casadi_zeros;
-  /* #29: @6 = input[5][2] */
-  wr06 = arg[5] ? arg[5]+800 : casadi_zeros;
-  /* #30: @10 = input[6][2] */
-  wr10 = arg[6] ? arg[6]+800 : casadi_zeros;
-  /* #31: @7 = input[7][2] */
-  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
-  /* #32: @8 = input[8][2] */
-  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
-  /* #33: @9 = input[9][2] */
-  wr09 = arg[9] ? arg[9]+1600 : casadi_zeros;
-  /* #34: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #35: output[0][2] = @5 */
-  if (res[0]) casadi_copy(w05, 400, res[0]+800);
-  /* #36: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+396, 4, w00);
-  /* #37: @1 = input[1][3] */
-  wr01 = arg[1] ? arg[1]+600 : casadi_zeros;
-  /* #38: @2 = input[2][3] */
-  wr02 = arg[2] ? arg[2]+600 : casadi_zeros;
-  /* #39: @3 = input[3][3] */
-  wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
-  /* #40: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+600 : casadi_zeros;
-  /* #41: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
-  /* #42: @6 = input[6][3] */
-  wr06 = arg[6] ? arg[6]+1200 : casadi_zeros;
-  /* #43: @7 = input[7][3] */
-  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
-  /* #44: @8 = input[8][3] */
-  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
-  /* #45: @9 = input[9][3] */
-  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
-  /* #46: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #47: output[0][3] = @10 */
-  if (res[0]) casadi_copy(w10, 400, res[0]+1200);
-  /* #48: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+396, 4, w00);
-  /* #49: @1 = input[1][4] */
-  wr01 = arg[1] ? arg[1]+800 : casadi_zeros;
-  /* #50: @2 = input[2][4] */
-  wr02 = arg[2] ? arg[2]+800 : casadi_zeros;
-  /* #51: @3 = input[3][4] */
-  wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
-  /* #52: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+800 : casadi_zeros;
-  /* #53: @10 = input[5][4] */
-  wr10 = arg[5] ? arg[5]+1600 : casadi_zeros;
-  /* #54: @5 = input[6][4] */
-  wr05 = arg[6] ? arg[6]+1600 : casadi_zeros;
-  /* #55: @7 = input[7][4] */
-  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
-  /* #56: @8 = input[8][4] */
-  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
-  /* #57: @9 = input[9][4] */
-  wr09 = arg[9] ? arg[9]+3200 : casadi_zeros;
-  /* #58: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #59: output[0][4] = @6 */
-  if (res[0]) casadi_copy(w06, 400, res[0]+1600);
-  /* #60: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+396, 4, w00);
-  /* #61: @1 = input[1][5] */
-  wr01 = arg[1] ? arg[1]+1000 : casadi_zeros;
-  /* #62: @2 = input[2][5] */
-  wr02 = arg[2] ? arg[2]+1000 : casadi_zeros;
-  /* #63: @3 = input[3][5] */
-  wr03 = arg[3] ? arg[3]+1000 : casadi_zeros;
-  /* #64: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+1000 : casadi_zeros;
-  /* #65: @6 = input[5][5] */
-  wr06 = arg[5] ? arg[5]+2000 : casadi_zeros;
-  /* #66: @10 = input[6][5] */
-  wr10 = arg[6] ? arg[6]+2000 : casadi_zeros;
-  /* #67: @7 = input[7][5] */
-  wr07 = arg[7] ? arg[7]+500 : casadi_zeros;
-  /* #68: @8 = input[8][5] */
-  wr08 = arg[8] ? arg[8]+500 : casadi_zeros;
-  /* #69: @9 = input[9][5] */
-  wr09 = arg[9] ? arg[9]+4000 : casadi_zeros;
-  /* #70: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #71: output[0][5] = @5 */
-  if (res[0]) casadi_copy(w05, 400, res[0]+2000);
-  /* #72: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+396, 4, w00);
-  /* #73: @1 = input[1][6] */
-  wr01 = arg[1] ? arg[1]+1200 : casadi_zeros;
-  /* #74: @2 = input[2][6] */
-  wr02 = arg[2] ? arg[2]+1200 : casadi_zeros;
-  /* #75: @3 = input[3][6] */
-  wr03 = arg[3] ? arg[3]+1200 : casadi_zeros;
-  /* #76: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+1200 : casadi_zeros;
-  /* #77: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+2400 : casadi_zeros;
-  /* #78: @6 = input[6][6] */
-  wr06 = arg[6] ? arg[6]+2400 : casadi_zeros;
-  /* #79: @7 = input[7][6] */
-  wr07 = arg[7] ? arg[7]+600 : casadi_zeros;
-  /* #80: @8 = input[8][6] */
-  wr08 = arg[8] ? arg[8]+600 : casadi_zeros;
-  /* #81: @9 = input[9][6] */
-  wr09 = arg[9] ? arg[9]+4800 : casadi_zeros;
-  /* #82: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #83: output[0][6] = @10 */
-  if (res[0]) casadi_copy(w10, 400, res[0]+2400);
-  /* #84: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+396, 4, w00);
-  /* #85: @1 = input[1][7] */
-  wr01 = arg[1] ? arg[1]+1400 : casadi_zeros;
-  /* #86: @2 = input[2][7] */
-  wr02 = arg[2] ? arg[2]+1400 : casadi_zeros;
-  /* #87: @3 = input[3][7] */
-  wr03 = arg[3] ? arg[3]+1400 : casadi_zeros;
-  /* #88: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+1400 : casadi_zeros;
-  /* #89: @10 = input[5][7] */
-  wr10 = arg[5] ? arg[5]+2800 : casadi_zeros;
-  /* #90: @5 = input[6][7] */
-  wr05 = arg[6] ? arg[6]+2800 : casadi_zeros;
-  /* #91: @7 = input[7][7] */
-  wr07 = arg[7] ? arg[7]+700 : casadi_zeros;
-  /* #92: @8 = input[8][7] */
-  wr08 = arg[8] ? arg[8]+700 : casadi_zeros;
-  /* #93: @9 = input[9][7] */
-  wr09 = arg[9] ? arg[9]+5600 : casadi_zeros;
-  /* #94: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #95: output[0][7] = @6 */
-  if (res[0]) casadi_copy(w06, 400, res[0]+2800);
-  /* #96: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+396, 4, w00);
-  /* #97: @1 = input[1][8] */
-  wr01 = arg[1] ? arg[1]+1600 : casadi_zeros;
-  /* #98: @2 = input[2][8] */
-  wr02 = arg[2] ? arg[2]+1600 : casadi_zeros;
-  /* #99: @3 = input[3][8] */
-  wr03 = arg[3] ? arg[3]+1600 : casadi_zeros;
-  /* #100: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+1600 : casadi_zeros;
-  /* #101: @6 = input[5][8] */
-  wr06 = arg[5] ? arg[5]+3200 : casadi_zeros;
-  /* #102: @10 = input[6][8] */
-  wr10 = arg[6] ? arg[6]+3200 : casadi_zeros;
-  /* #103: @7 = input[7][8] */
-  wr07 = arg[7] ? arg[7]+800 : casadi_zeros;
-  /* #104: @8 = input[8][8] */
-  wr08 = arg[8] ? arg[8]+800 : casadi_zeros;
-  /* #105: @9 = input[9][8] */
-  wr09 = arg[9] ? arg[9]+6400 : casadi_zeros;
-  /* #106: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #107: output[0][8] = @5 */
-  if (res[0]) casadi_copy(w05, 400, res[0]+3200);
-  /* #108: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+396, 4, w00);
-  /* #109: @1 = input[1][9] */
-  wr01 = arg[1] ? arg[1]+1800 : casadi_zeros;
-  /* #110: @2 = input[2][9] */
-  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
-  /* #111: @3 = input[3][9] */
-  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
-  /* #112: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
-  /* #113: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+3600 : casadi_zeros;
-  /* #114: @6 = input[6][9] */
-  wr06 = arg[6] ? arg[6]+3600 : casadi_zeros;
-  /* #115: @7 = input[7][9] */
-  wr07 = arg[7] ? arg[7]+900 : casadi_zeros;
-  /* #116: @8 = input[8][9] */
-  wr08 = arg[8] ? arg[8]+900 : casadi_zeros;
-  /* #117: @9 = input[9][9] */
-  wr09 = arg[9] ? arg[9]+7200 : casadi_zeros;
-  /* #118: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #119: output[0][9] = @10 */
-  if (res[0]) casadi_copy(w10, 400, res[0]+3600);
-  return 0;
-}
-
-/* slave_step_acc10_acc10_acc10_acc10:(q[4],qm0[2x10000],qm1[2x10000],tau_mo2[2x10000],W2[2x10000],Kp[2x20000],Kd[2x20000],dt[1x10000],sigma_e[1x10000],theta[8x10000])->(q_next[4x10000]) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+1, *w00=w+3396, *w05=w+3400, *w06=w+7400, *w10=w+11400;
-  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
-  /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 4, w00);
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  wr05 = arg[5] ? arg[5] : casadi_zeros;
-  /* #6: @6 = input[6][0] */
-  wr06 = arg[6] ? arg[6] : casadi_zeros;
-  /* #7: @7 = input[7][0] */
-  wr07 = arg[7] ? arg[7] : casadi_zeros;
-  /* #8: @8 = input[8][0] */
-  wr08 = arg[8] ? arg[8] : casadi_zeros;
-  /* #9: @9 = input[9][0] */
-  wr09 = arg[9] ? arg[9] : casadi_zeros;
-  /* #10: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #11: output[0][0] = @10 */
-  casadi_copy(w10, 4000, res[0]);
-  /* #12: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+3996, 4, w00);
-  /* #13: @1 = input[1][1] */
-  wr01 = arg[1] ? arg[1]+2000 : casadi_zeros;
-  /* #14: @2 = input[2][1] */
-  wr02 = arg[2] ? arg[2]+2000 : casadi_zeros;
-  /* #15: @3 = input[3][1] */
-  wr03 = arg[3] ? arg[3]+2000 : casadi_zeros;
-  /* #16: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+2000 : casadi_zeros;
-  /* #17: @10 = input[5][1] */
-  wr10 = arg[5] ? arg[5]+4000 : casadi_zeros;
-  /* #18: @5 = input[6][1] */
-  wr05 = arg[6] ? arg[6]+4000 : casadi_zeros;
-  /* #19: @7 = input[7][1] */
-  wr07 = arg[7] ? arg[7]+1000 : casadi_zeros;
-  /* #20: @8 = input[8][1] */
-  wr08 = arg[8] ? arg[8]+1000 : casadi_zeros;
-  /* #21: @9 = input[9][1] */
-  wr09 = arg[9] ? arg[9]+8000 : casadi_zeros;
-  /* #22: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #23: output[0][1] = @6 */
-  if (res[0]) casadi_copy(w06, 4000, res[0]+4000);
-  /* #24: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+3996, 4, w00);
-  /* #25: @1 = input[1][2] */
-  wr01 = arg[1] ? arg[1]+4000 : casadi_zeros;
-  /* #26: @2 = input[2][2] */
-  wr02 = arg[2] ? arg[2]+4000 : casadi_zeros;
-  /* #27: @3 = input[3][2] */
-  wr03 = arg[3] ? arg[3]+4000 : casadi_zeros;
-  /* #28: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+4000 : casadi_zeros;
-  /* #29: @6 = input[5][2] */
-  wr06 = arg[5] ? arg[5]+8000 : casadi_zeros;
-  /* #30: @10 = input[6][2] */
-  wr10 = arg[6] ? arg[6]+8000 : casadi_zeros;
-  /* #31: @7 = input[7][2] */
-  wr07 = arg[7] ? arg[7]+2000 : casadi_zeros;
-  /* #32: @8 = input[8][2] */
-  wr08 = arg[8] ? arg[8]+2000 : casadi_zeros;
-  /* #33: @9 = input[9][2] */
-  wr09 = arg[9] ? arg[9]+16000 : casadi_zeros;
-  /* #34: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #35: output[0][2] = @5 */
-  if (res[0]) casadi_copy(w05, 4000, res[0]+8000);
-  /* #36: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+3996, 4, w00);
-  /* #37: @1 = input[1][3] */
-  wr01 = arg[1] ? arg[1]+6000 : casadi_zeros;
-  /* #38: @2 = input[2][3] */
-  wr02 = arg[2] ? arg[2]+6000 : casadi_zeros;
-  /* #39: @3 = input[3][3] */
-  wr03 = arg[3] ? arg[3]+6000 : casadi_zeros;
-  /* #40: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+6000 : casadi_zeros;
-  /* #41: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+12000 : casadi_zeros;
-  /* #42: @6 = input[6][3] */
-  wr06 = arg[6] ? arg[6]+12000 : casadi_zeros;
-  /* #43: @7 = input[7][3] */
-  wr07 = arg[7] ? arg[7]+3000 : casadi_zeros;
-  /* #44: @8 = input[8][3] */
-  wr08 = arg[8] ? arg[8]+3000 : casadi_zeros;
-  /* #45: @9 = input[9][3] */
-  wr09 = arg[9] ? arg[9]+24000 : casadi_zeros;
-  /* #46: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #47: output[0][3] = @10 */
-  if (res[0]) casadi_copy(w10, 4000, res[0]+12000);
-  /* #48: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+3996, 4, w00);
-  /* #49: @1 = input[1][4] */
-  wr01 = arg[1] ? arg[1]+8000 : casadi_zeros;
-  /* #50: @2 = input[2][4] */
-  wr02 = arg[2] ? arg[2]+8000 : casadi_zeros;
-  /* #51: @3 = input[3][4] */
-  wr03 = arg[3] ? arg[3]+8000 : casadi_zeros;
-  /* #52: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+8000 : casadi_zeros;
-  /* #53: @10 = input[5][4] */
-  wr10 = arg[5] ? arg[5]+16000 : casadi_zeros;
-  /* #54: @5 = input[6][4] */
-  wr05 = arg[6] ? arg[6]+16000 : casadi_zeros;
-  /* #55: @7 = input[7][4] */
-  wr07 = arg[7] ? arg[7]+4000 : casadi_zeros;
-  /* #56: @8 = input[8][4] */
-  wr08 = arg[8] ? arg[8]+4000 : casadi_zeros;
-  /* #57: @9 = input[9][4] */
-  wr09 = arg[9] ? arg[9]+32000 : casadi_zeros;
-  /* #58: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #59: output[0][4] = @6 */
-  if (res[0]) casadi_copy(w06, 4000, res[0]+16000);
-  /* #60: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+3996, 4, w00);
-  /* #61: @1 = input[1][5] */
-  wr01 = arg[1] ? arg[1]+10000 : casadi_zeros;
-  /* #62: @2 = input[2][5] */
-  wr02 = arg[2] ? arg[2]+10000 : casadi_zeros;
-  /* #63: @3 = input[3][5] */
-  wr03 = arg[3] ? arg[3]+10000 : casadi_zeros;
-  /* #64: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+10000 : casadi_zeros;
-  /* #65: @6 = input[5][5] */
-  wr06 = arg[5] ? arg[5]+20000 : casadi_zeros;
-  /* #66: @10 = input[6][5] */
-  wr10 = arg[6] ? arg[6]+20000 : casadi_zeros;
-  /* #67: @7 = input[7][5] */
-  wr07 = arg[7] ? arg[7]+5000 : casadi_zeros;
-  /* #68: @8 = input[8][5] */
-  wr08 = arg[8] ? arg[8]+5000 : casadi_zeros;
-  /* #69: @9 = input[9][5] */
-  wr09 = arg[9] ? arg[9]+40000 : casadi_zeros;
-  /* #70: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #71: output[0][5] = @5 */
-  if (res[0]) casadi_copy(w05, 4000, res[0]+20000);
-  /* #72: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+3996, 4, w00);
-  /* #73: @1 = input[1][6] */
-  wr01 = arg[1] ? arg[1]+12000 : casadi_zeros;
-  /* #74: @2 = input[2][6] */
-  wr02 = arg[2] ? arg[2]+12000 : casadi_zeros;
-  /* #75: @3 = input[3][6] */
-  wr03 = arg[3] ? arg[3]+12000 : casadi_zeros;
-  /* #76: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+12000 : casadi_zeros;
-  /* #77: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+24000 : casadi_zeros;
-  /* #78: @6 = input[6][6] */
-  wr06 = arg[6] ? arg[6]+24000 : casadi_zeros;
-  /* #79: @7 = input[7][6] */
-  wr07 = arg[7] ? arg[7]+6000 : casadi_zeros;
-  /* #80: @8 = input[8][6] */
-  wr08 = arg[8] ? arg[8]+6000 : casadi_zeros;
-  /* #81: @9 = input[9][6] */
-  wr09 = arg[9] ? arg[9]+48000 : casadi_zeros;
-  /* #82: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #83: output[0][6] = @10 */
-  if (res[0]) casadi_copy(w10, 4000, res[0]+24000);
-  /* #84: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+3996, 4, w00);
-  /* #85: @1 = input[1][7] */
-  wr01 = arg[1] ? arg[1]+14000 : casadi_zeros;
-  /* #86: @2 = input[2][7] */
-  wr02 = arg[2] ? arg[2]+14000 : casadi_zeros;
-  /* #87: @3 = input[3][7] */
-  wr03 = arg[3] ? arg[3]+14000 : casadi_zeros;
-  /* #88: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+14000 : casadi_zeros;
-  /* #89: @10 = input[5][7] */
-  wr10 = arg[5] ? arg[5]+28000 : casadi_zeros;
-  /* #90: @5 = input[6][7] */
-  wr05 = arg[6] ? arg[6]+28000 : casadi_zeros;
-  /* #91: @7 = input[7][7] */
-  wr07 = arg[7] ? arg[7]+7000 : casadi_zeros;
-  /* #92: @8 = input[8][7] */
-  wr08 = arg[8] ? arg[8]+7000 : casadi_zeros;
-  /* #93: @9 = input[9][7] */
-  wr09 = arg[9] ? arg[9]+56000 : casadi_zeros;
-  /* #94: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #95: output[0][7] = @6 */
-  if (res[0]) casadi_copy(w06, 4000, res[0]+28000);
-  /* #96: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+3996, 4, w00);
-  /* #97: @1 = input[1][8] */
-  wr01 = arg[1] ? arg[1]+16000 : casadi_zeros;
-  /* #98: @2 = input[2][8] */
-  wr02 = arg[2] ? arg[2]+16000 : casadi_zeros;
-  /* #99: @3 = input[3][8] */
-  wr03 = arg[3] ? arg[3]+16000 : casadi_zeros;
-  /* #100: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+16000 : casadi_zeros;
-  /* #101: @6 = input[5][8] */
-  wr06 = arg[5] ? arg[5]+32000 : casadi_zeros;
-  /* #102: @10 = input[6][8] */
-  wr10 = arg[6] ? arg[6]+32000 : casadi_zeros;
-  /* #103: @7 = input[7][8] */
-  wr07 = arg[7] ? arg[7]+8000 : casadi_zeros;
-  /* #104: @8 = input[8][8] */
-  wr08 = arg[8] ? arg[8]+8000 : casadi_zeros;
-  /* #105: @9 = input[9][8] */
-  wr09 = arg[9] ? arg[9]+64000 : casadi_zeros;
-  /* #106: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #107: output[0][8] = @5 */
-  if (res[0]) casadi_copy(w05, 4000, res[0]+32000);
-  /* #108: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+3996, 4, w00);
-  /* #109: @1 = input[1][9] */
-  wr01 = arg[1] ? arg[1]+18000 : casadi_zeros;
-  /* #110: @2 = input[2][9] */
-  wr02 = arg[2] ? arg[2]+18000 : casadi_zeros;
-  /* #111: @3 = input[3][9] */
-  wr03 = arg[3] ? arg[3]+18000 : casadi_zeros;
-  /* #112: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+18000 : casadi_zeros;
-  /* #113: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+36000 : casadi_zeros;
-  /* #114: @6 = input[6][9] */
-  wr06 = arg[6] ? arg[6]+36000 : casadi_zeros;
-  /* #115: @7 = input[7][9] */
-  wr07 = arg[7] ? arg[7]+9000 : casadi_zeros;
-  /* #116: @8 = input[8][9] */
-  wr08 = arg[8] ? arg[8]+9000 : casadi_zeros;
-  /* #117: @9 = input[9][9] */
-  wr09 = arg[9] ? arg[9]+72000 : casadi_zeros;
-  /* #118: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #119: output[0][9] = @10 */
-  if (res[0]) casadi_copy(w10, 4000, res[0]+36000);
-  return 0;
-}
-
-/* slave_sim:(q0[4],qm0[2x10000],qm1[2x10000],tau_mo2[2x10000],W2[2x10000],Kp[2x2],Kd[2x2],dt,sigma_e,theta[8])->(q[4x10000]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real **res1=res+1, *rr, *w00=w+33400, *w05=w+33404, *w06=w+33408, *w07=w+73408, w08, *w09=w+113408, *w10=w+123408, *w12=w+133408, *w13=w+213408;
-  const casadi_int *cii;
-  const casadi_real **arg1=arg+10, *cs, *wr01, *wr02, *wr03, *wr04, *wr11;
-  /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 4, w00);
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  casadi_copy(arg[5], 4, w05);
-  /* #6: @6 = repmat(@5, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(w05, 4, w06+ i*4);
-  }
-  /* #7: @5 = input[6][0] */
-  casadi_copy(arg[6], 4, w05);
-  /* #8: @7 = repmat(@5, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(w05, 4, w07+ i*4);
-  }
-  /* #9: @8 = input[7][0] */
-  w08 = arg[7] ? arg[7][0] : 0;
-  /* #10: @9 = @8[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
-  for (cii=casadi_s9, rr=w09, cs=(&w08); cii!=casadi_s9+10000; ++cii) *rr++ = cs[*cii];
-  /* #11: @8 = input[8][0] */
-  w08 = arg[8] ? arg[8][0] : 0;
-  /* #12: @10 = @8[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
-  for (cii=casadi_s9, rr=w10, cs=(&w08); cii!=casadi_s9+10000; ++cii) *rr++ = cs[*cii];
-  /* #13: @11 = input[9][0] */
-  wr11 = arg[9] ? arg[9] : casadi_zeros;
-  /* #14: @12 = repmat(@11, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(wr11, 8, w12+ i*8);
-  }
-  /* #15: @13 = slave_step_acc10_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @7, @9, @10, @12) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=w06;
-  arg1[6]=w07;
-  arg1[7]=w09;
-  arg1[8]=w10;
-  arg1[9]=w12;
-  res1[0]=w13;
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
-  /* #16: output[0][0] = @13 */
-  casadi_copy(w13, 40000, res[0]);
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int slave_sim(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f10(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int slave_sim_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void slave_sim_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void slave_sim_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void slave_sim_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int slave_sim_n_in(void) { return 10;}
-
-CASADI_SYMBOL_EXPORT casadi_int slave_sim_n_out(void) { return 1;}
-
-CASADI_SYMBOL_EXPORT casadi_real slave_sim_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* slave_sim_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "q0";
-    case 1: return "qm0";
-    case 2: return "qm1";
-    case 3: return "tau_mo2";
-    case 4: return "W2";
-    case 5: return "Kp";
-    case 6: return "Kd";
-    case 7: return "dt";
-    case 8: return "sigma_e";
-    case 9: return "theta";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* slave_sim_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "q";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s3;
-    case 4: return casadi_s3;
-    case 5: return casadi_s5;
-    case 6: return casadi_s5;
-    case 7: return casadi_s1;
-    case 8: return casadi_s1;
-    case 9: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s10;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int slave_sim_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 63;
-  if (sz_res) *sz_res = 7;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 253408;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int slave_sim_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 63*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 7*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 253408*sizeof(casadi_real);
-  return 0;
-}
-
-/* normal_equations:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],dt,theta[8])->(J0[8x8],b0[8],c0) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a12, a13, a14, a15, a16, a17, a18, a19;
-  casadi_real a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
-  casadi_real a32, a33, a34, a35, a36, a37;
-  a00=arg[7]? arg[7][0] : 0;
-  a01=sqrt(a00);
-  a02=arg[3]? arg[3][0] : 0;
-  a03=arg[3]? arg[3][1] : 0;
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+10;
-  if (casadi_f1(arg+9, res+3, iw, w+14, 0)) return 1;
-  a12 = w[10];
-  a13 = w[11];
-  a14 = w[12];
-  a15 = w[13];
-  a12=(a01*a12);
-  a16=arg[0]? arg[0][0] : 0;
-  a17=(a16-a02);
-  a18=(a12*a17);
-  a19=casadi_sq(a18);
-  a13=(a01*a13);
-  a20=(a13*a17);
-  a21=casadi_sq(a20);
-  a19=(a19+a21);
-  if (res[0]!=0) res[0][0]=a19;
-  a14=(a01*a14);
-  a19=(a14*a17);
-  a21=(a19*a18);
-  a15=(a01*a15);
-  a22=(a15*a17);
-  a23=(a22*a20);
-  a21=(a21+a23);
-  if (res[0]!=0) res[0][1]=a21;
-  a21=arg[0]? arg[0][1] : 0;
-  a03=(a21-a03);
-  a23=(a12*a03);
-  a24=(a23*a18);
-  a25=(a13*a03);
-  a26=(a25*a20);
-  a24=(a24+a26);
-  if (res[0]!=0) res[0][2]=a24;
-  a24=(a14*a03);
-  a26=(a24*a18);
-  a27=(a15*a03);
-  a28=(a27*a20);
-  a26=(a26+a28);
-  if (res[0]!=0) res[0][3]=a26;
-  a26=arg[1]? arg[1][0] : 0;
-  a28=arg[4]? arg[4][0] : 0;
-  a28=(a26-a28);
-  a28=(a28-a17);
-  a28=(a28/a00);
-  a17=(a12*a28);
-  a29=(a17*a18);
-  a30=(a13*a28);
-  a31=(a30*a20);
-  a29=(a29+a31);
-  if (res[0]!=0) res[0][4]=a29;
-  a29=(a14*a28);
-  a31=(a29*a18);
-  a28=(a15*a28);
-  a32=(a28*a20);
-  a31=(a31+a32);
-  if (res[0]!=0) res[0][5]=a31;
-  a31=arg[1]? arg[1][1] : 0;
-  a32=arg[4]? arg[4][1] : 0;
-  a32=(a31-a32);
-  a32=(a32-a03);
-  a32=(a32/a00);
-  a12=(a12*a32);
-  a03=(a12*a18);
-  a13=(a13*a32);
-  a33=(a13*a20);
-  a03=(a03+a33);
-  if (res[0]!=0) res[0][6]=a03;
-  a14=(a14*a32);
-  a03=(a14*a18);
-  a15=(a15*a32);
-  a32=(a15*a20);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][7]=a03;
-  a03=(a18*a19);
-  a32=(a20*a22);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][8]=a03;
-  a03=casadi_sq(a19);
-  a32=casadi_sq(a22);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][9]=a03;
-  a03=(a23*a19);
-  a32=(a25*a22);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][10]=a03;
-  a03=(a24*a19);
-  a32=(a27*a22);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][11]=a03;
-  a03=(a17*a19);
-  a32=(a30*a22);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][12]=a03;
-  a03=(a29*a19);
-  a32=(a28*a22);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][13]=a03;
-  a03=(a12*a19);
-  a32=(a13*a22);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][14]=a03;
-  a03=(a14*a19);
-  a32=(a15*a22);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][15]=a03;
-  a03=(a18*a23);
-  a32=(a20*a25);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][16]=a03;
-  a03=(a19*a23);
-  a32=(a22*a25);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][17]=a03;
-  a03=casadi_sq(a23);
-  a32=casadi_sq(a25);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][18]=a03;
-  a03=(a24*a23);
-  a32=(a27*a25);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][19]=a03;
-  a03=(a17*a23);
-  a32=(a30*a25);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][20]=a03;
-  a03=(a29*a23);
-  a32=(a28*a25);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][21]=a03;
-  a03=(a12*a23);
-  a32=(a13*a25);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][22]=a03;
-  a03=(a14*a23);
-  a32=(a15*a25);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][23]=a03;
-  a03=(a18*a24);
-  a32=(a20*a27);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][24]=a03;
-  a03=(a19*a24);
-  a32=(a22*a27);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][25]=a03;
-  a03=(a23*a24);
-  a32=(a25*a27);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][26]=a03;
-  a03=casadi_sq(a24);
-  a32=casadi_sq(a27);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][27]=a03;
-  a03=(a17*a24);
-  a32=(a30*a27);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][28]=a03;
-  a03=(a29*a24);
-  a32=(a28*a27);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][29]=a03;
-  a03=(a12*a24);
-  a32=(a13*a27);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][30]=a03;
-  a03=(a14*a24);
-  a32=(a15*a27);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][31]=a03;
-  a03=(a18*a17);
-  a32=(a20*a30);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][32]=a03;
-  a03=(a19*a17);
-  a32=(a22*a30);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][33]=a03;
-  a03=(a23*a17);
-  a32=(a25*a30);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][34]=a03;
-  a03=(a24*a17);
-  a32=(a27*a30);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][35]=a03;
-  a03=casadi_sq(a17);
-  a32=casadi_sq(a30);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][36]=a03;
-  a03=(a29*a17);
-  a32=(a28*a30);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][37]=a03;
-  a03=(a12*a17);
-  a32=(a13*a30);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][38]=a03;
-  a03=(a14*a17);
-  a32=(a15*a30);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][39]=a03;
-  a03=(a18*a29);
-  a32=(a20*a28);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][40]=a03;
-  a03=(a19*a29);
-  a32=(a22*a28);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][41]=a03;
-  a03=(a23*a29);
-  a32=(a25*a28);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][42]=a03;
-  a03=(a24*a29);
-  a32=(a27*a28);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][43]=a03;
-  a03=(a17*a29);
-  a32=(a30*a28);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][44]=a03;
-  a03=casadi_sq(a29);
-  a32=casadi_sq(a28);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][45]=a03;
-  a03=(a12*a29);
-  a32=(a13*a28);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][46]=a03;
-  a03=(a14*a29);
-  a32=(a15*a28);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][47]=a03;
-  a03=(a18*a12);
-  a32=(a20*a13);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][48]=a03;
-  a03=(a19*a12);
-  a32=(a22*a13);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][49]=a03;
-  a03=(a23*a12);
-  a32=(a25*a13);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][50]=a03;
-  a03=(a24*a12);
-  a32=(a27*a13);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][51]=a03;
-  a03=(a17*a12);
-  a32=(a30*a13);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][52]=a03;
-  a03=(a29*a12);
-  a32=(a28*a13);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][53]=a03;
-  a03=casadi_sq(a12);
-  a32=casadi_sq(a13);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][54]=a03;
-  a03=(a14*a12);
-  a32=(a15*a13);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][55]=a03;
-  a03=(a18*a14);
-  a32=(a20*a15);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][56]=a03;
-  a03=(a19*a14);
-  a32=(a22*a15);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][57]=a03;
-  a03=(a23*a14);
-  a32=(a25*a15);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][58]=a03;
-  a03=(a24*a14);
-  a32=(a27*a15);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][59]=a03;
-  a03=(a17*a14);
-  a32=(a30*a15);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][60]=a03;
-  a03=(a29*a14);
-  a32=(a28*a15);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][61]=a03;
-  a03=(a12*a14);
-  a32=(a13*a15);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][62]=a03;
-  a03=casadi_sq(a14);
-  a32=casadi_sq(a15);
-  a03=(a03+a32);
-  if (res[0]!=0) res[0][63]=a03;
-  arg[9] = arg[0]? arg[0] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+10;
-  if (casadi_f1(arg+9, res+3, iw, w+14, 0)) return 1;
-  a03 = w[10];
-  a32 = w[11];
-  a33 = w[12];
-  a34 = w[13];
-  a35=arg[2]? arg[2][0] : 0;
-  a36=(2.*a26);
-  a35=(a35-a36);
-  a35=(a35+a16);
-  a03=(a03*a35);
-  a36=arg[2]? arg[2][1] : 0;
-  a37=(2.*a31);
-  a36=(a36-a37);
-  a36=(a36+a21);
-  a33=(a33*a36);
-  a03=(a03+a33);
-  a33=casadi_sq(a00);
-  a26=(a26-a16);
-  a26=(a26/a00);
-  a31=(a31-a21);
-  a31=(a31/a00);
-  arg[9] = arg[0]? arg[0] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+12;
-  w[2] = a26;
-  w[3] = a31;
-  if (casadi_f2(arg+9, res+3, iw, w+14, 0)) return 1;
-  a16 = w[12];
-  a21 = w[13];
-  a26=arg[6]? arg[6][0] : 0;
-  a16=(a16-a26);
-  a16=(a33*a16);
-  a03=(a03+a16);
-  a16=1.5000000000000000e+00;
-  a16=pow(a00,a16);
-  a03=(a03/a16);
-  a18=(a18*a03);
-  a32=(a32*a35);
-  a34=(a34*a36);
-  a32=(a32+a34);
-  a34=arg[6]? arg[6][1] : 0;
-  a21=(a21-a34);
-  a33=(a33*a21);
-  a32=(a32+a33);
-  a32=(a32/a16);
-  a20=(a20*a32);
-  a18=(a18+a20);
-  a18=(-a18);
-  if (res[1]!=0) res[1][0]=a18;
-  a19=(a19*a03);
-  a22=(a22*a32);
-  a19=(a19+a22);
-  a19=(-a19);
-  if (res[1]!=0) res[1][1]=a19;
-  a23=(a23*a03);
-  a25=(a25*a32);
-  a23=(a23+a25);
-  a23=(-a23);
-  if (res[1]!=0) res[1][2]=a23;
-  a24=(a24*a03);
-  a27=(a27*a32);
-  a24=(a24+a27);
-  a24=(-a24);
-  if (res[1]!=0) res[1][3]=a24;
-  a17=(a17*a03);
-  a30=(a30*a32);
-  a17=(a17+a30);
-  a17=(-a17);
-  if (res[1]!=0) res[1][4]=a17;
-  a29=(a29*a03);
-  a28=(a28*a32);
-  a29=(a29+a28);
-  a29=(-a29);
-  if (res[1]!=0) res[1][5]=a29;
-  a12=(a12*a03);
-  a13=(a13*a32);
-  a12=(a12+a13);
-  a12=(-a12);
-  if (res[1]!=0) res[1][6]=a12;
-  a14=(a14*a03);
-  a15=(a15*a32);
-  a14=(a14+a15);
-  a14=(-a14);
-  if (res[1]!=0) res[1][7]=a14;
-  a03=casadi_sq(a03);
-  a32=casadi_sq(a32);
-  a03=(a03+a32);
-  if (res[2]!=0) res[2][0]=a03;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void normal_equations_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void normal_equations_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void normal_equations_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int normal_equations_n_in(void) { return 9;}
-
-CASADI_SYMBOL_EXPORT casadi_int normal_equations_n_out(void) { return 3;}
-
-CASADI_SYMBOL_EXPORT casadi_real normal_equations_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* normal_equations_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "qs0";
-    case 1: return "qs1";
-    case 2: return "qs2";
-    case 3: return "qm0";
-    case 4: return "qm1";
-    case 5: return "qm2";
-    case 6: return "tau_mo2";
-    case 7: return "dt";
-    case 8: return "theta";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* normal_equations_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "J0";
-    case 1: return "b0";
-    case 2: return "c0";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s0;
-    case 2: return casadi_s0;
-    case 3: return casadi_s0;
-    case 4: return casadi_s0;
-    case 5: return casadi_s0;
-    case 6: return casadi_s0;
-    case 7: return casadi_s1;
-    case 8: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s11;
-    case 1: return casadi_s2;
-    case 2: return casadi_s1;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 12;
-  if (sz_res) *sz_res = 4;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 27;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 27*sizeof(casadi_real);
-  return 0;
-}
-
-/* map10000_normal_equations:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt[1x10000],theta[8x10000])->(J0[8x80000],b0[8x10000],c0[1x10000]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+9;
-  for (i=0; i<9; ++i) arg1[i]=arg[i];
-  res1 = res+3;
-  for (i=0; i<3; ++i) res1[i]=res[i];
-  for (i=0; i<10000; ++i) {
-    if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=2;
-    if (arg1[1]) arg1[1]+=2;
-    if (arg1[2]) arg1[2]+=2;
-    if (arg1[3]) arg1[3]+=2;
-    if (arg1[4]) arg1[4]+=2;
-    if (arg1[5]) arg1[5]+=2;
-    if (arg1[6]) arg1[6]+=2;
-    if (arg1[7]) arg1[7]+=1;
-    if (arg1[8]) arg1[8]+=8;
-    if (res1[0]) res1[0]+=64;
-    if (res1[1]) res1[1]+=8;
-    if (res1[2]) res1[2]+=1;
-  }
-  return 0;
-}
-
-/* normal_equations_sum:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt,theta[8])->(J0[8x8],b0[8],c0) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i, j;
-  casadi_real **res1=res+3, w07, *w08=w+65, *w09=w+10065, *w10=w+10073, *w11=w+90073, *w12=w+730073, *w13=w+810073, *w14=w+820073;
-  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr09;
-  /* #0: @0 = input[0][0] */
-  wr00 = arg[0] ? arg[0] : casadi_zeros;
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  wr05 = arg[5] ? arg[5] : casadi_zeros;
-  /* #6: @6 = input[6][0] */
-  wr06 = arg[6] ? arg[6] : casadi_zeros;
-  /* #7: @7 = input[7][0] */
-  w07 = arg[7] ? arg[7][0] : 0;
-  /* #8: @8 = repmat(@7, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy((&w07), 1, w08+ i*1);
-  }
-  /* #9: @9 = input[8][0] */
-  wr09 = arg[8] ? arg[8] : casadi_zeros;
-  /* #10: @10 = repmat(@9, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(wr09, 8, w10+ i*8);
-  }
-  /* #11: {@11, @12, @13} = map10000_normal_equations(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
-  arg1[0]=wr00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=w08;
-  arg1[8]=w10;
-  res1[0]=w11;
-  res1[1]=w12;
-  res1[2]=w13;
-  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
-  /* #12: @14 = repsum(@11, 10000) */
-  casadi_clear(w14, 64);
-    for (i=0;i<10000;++i) {
-        for (j=0;j<64;++j) {
-            w14[j] += w11[j+i*64];
-          }
-      }
-  /* #13: output[0][0] = @14 */
-  casadi_copy(w14, 64, res[0]);
-  /* #14: @9 = repsum(@12, 10000) */
-  casadi_clear(w09, 8);
-    for (i=0;i<10000;++i) {
-        for (j=0;j<8;++j) {
-            w09[j] += w12[j+i*8];
-          }
-      }
-  /* #15: output[1][0] = @9 */
-  casadi_copy(w09, 8, res[1]);
-  /* #16: @7 = repsum(@13, 10000) */
-  casadi_clear((&w07), 1);
-    for (i=0;i<10000;++i) {
-        for (j=0;j<1;++j) {
-            (&w07)[j] += w13[j+i*1];
-          }
-      }
-  /* #17: output[2][0] = @7 */
-  if (res[2]) res[2][0] = w07;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_sum_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void normal_equations_sum_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void normal_equations_sum_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void normal_equations_sum_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int normal_equations_sum_n_in(void) { return 9;}
-
-CASADI_SYMBOL_EXPORT casadi_int normal_equations_sum_n_out(void) { return 3;}
-
-CASADI_SYMBOL_EXPORT casadi_real normal_equations_sum_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "qs0";
-    case 1: return "qs1";
-    case 2: return "qs2";
-    case 3: return "qm0";
-    case 4: return "qm1";
-    case 5: return "qm2";
-    case 6: return "tau_mo2";
-    case 7: return "dt";
-    case 8: return "theta";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "J0";
-    case 1: return "b0";
-    case 2: return "c0";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s3;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s3;
-    case 4: return casadi_s3;
-    case 5: return casadi_s3;
-    case 6: return casadi_s3;
-    case 7: return casadi_s1;
-    case 8: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s11;
-    case 1: return casadi_s2;
-    case 2: return casadi_s1;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 30;
-  if (sz_res) *sz_res = 10;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 820137;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 10*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 820137*sizeof(casadi_real);
-  return 0;
-}
-
-/* linearized_normal_equations:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],dt,theta[8])->(J0[8x8],b0[8],c0) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a10, a11, a12, a13, a14, a15, a16, a17, a18, a19;
-  casadi_real a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30, a31;
-  casadi_real a32, a33, a34, a35, a36, a37, a38, a39, a40, a41, a42, a43;
-  casadi_real a44, a45, a46, a47, a48, a49, a50, a51, a52, a53, a54, a55;
-  casadi_real a56, a57, a58, a59, a60, a61, a62, a63, a64, a65, a66, a67;
-  casadi_real a68, a69, a70, a71, a72, a73, a74, a75, a76;
-  a00=arg[3]? arg[3][0] : 0;
-  a01=arg[3]? arg[3][1] : 0;
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+10;
-  if (casadi_f1(arg+9, res+3, iw, w+14, 0)) return 1;
-  a10 = w[10];
-  a11 = w[11];
-  a12 = w[12];
-  a13 = w[13];
-  a14=arg[1]? arg[1][0] : 0;
-  a15=arg[4]? arg[4][0] : 0;
-  a14=(a14-a15);
-  a16=(a10*a14);
-  a17=arg[7]? arg[7][0] : 0;
-  a18=1.5000000000000000e+00;
-  a19=pow(a17,a18);
-  a16=(a16/a19);
-  a20=casadi_sq(a16);
-  a21=(a11*a14);
-  a21=(a21/a19);
-  a22=casadi_sq(a21);
-  a20=(a20+a22);
-  if (res[0]!=0) res[0][0]=a20;
-  a20=(a12*a14);
-  a20=(a20/a19);
-  a22=(a20*a16);
-  a23=(a13*a14);
-  a23=(a23/a19);
-  a24=(a23*a21);
-  a22=(a22+a24);
-  if (res[0]!=0) res[0][1]=a22;
-  a22=arg[1]? arg[1][1] : 0;
-  a24=arg[4]? arg[4][1] : 0;
-  a22=(a22-a24);
-  a25=(a10*a22);
-  a25=(a25/a19);
-  a26=(a25*a16);
-  a27=(a11*a22);
-  a27=(a27/a19);
-  a28=(a27*a21);
-  a26=(a26+a28);
-  if (res[0]!=0) res[0][2]=a26;
-  a26=(a12*a22);
-  a26=(a26/a19);
-  a28=(a26*a16);
-  a29=(a13*a22);
-  a29=(a29/a19);
-  a30=(a29*a21);
-  a28=(a28+a30);
-  if (res[0]!=0) res[0][3]=a28;
-  a28=arg[0]? arg[0][0] : 0;
-  a28=(a28-a00);
-  a30=(a10*a28);
-  a30=(a30/a19);
-  a31=(a30*a16);
-  a32=(a11*a28);
-  a32=(a32/a19);
-  a33=(a32*a21);
-  a31=(a31+a33);
-  if (res[0]!=0) res[0][4]=a31;
-  a31=(a12*a28);
-  a31=(a31/a19);
-  a33=(a31*a16);
-  a34=(a13*a28);
-  a34=(a34/a19);
-  a35=(a34*a21);
-  a33=(a33+a35);
-  if (res[0]!=0) res[0][5]=a33;
-  a33=arg[0]? arg[0][1] : 0;
-  a33=(a33-a01);
-  a35=(a10*a33);
-  a35=(a35/a19);
-  a36=(a35*a16);
-  a37=(a11*a33);
-  a37=(a37/a19);
-  a38=(a37*a21);
-  a36=(a36+a38);
-  if (res[0]!=0) res[0][6]=a36;
-  a36=(a12*a33);
-  a36=(a36/a19);
-  a38=(a36*a16);
-  a39=(a13*a33);
-  a39=(a39/a19);
-  a19=(a39*a21);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][7]=a38;
-  a38=(a16*a20);
-  a19=(a21*a23);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][8]=a38;
-  a38=casadi_sq(a20);
-  a19=casadi_sq(a23);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][9]=a38;
-  a38=(a25*a20);
-  a19=(a27*a23);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][10]=a38;
-  a38=(a26*a20);
-  a19=(a29*a23);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][11]=a38;
-  a38=(a30*a20);
-  a19=(a32*a23);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][12]=a38;
-  a38=(a31*a20);
-  a19=(a34*a23);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][13]=a38;
-  a38=(a35*a20);
-  a19=(a37*a23);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][14]=a38;
-  a38=(a36*a20);
-  a19=(a39*a23);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][15]=a38;
-  a38=(a16*a25);
-  a19=(a21*a27);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][16]=a38;
-  a38=(a20*a25);
-  a19=(a23*a27);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][17]=a38;
-  a38=casadi_sq(a25);
-  a19=casadi_sq(a27);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][18]=a38;
-  a38=(a26*a25);
-  a19=(a29*a27);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][19]=a38;
-  a38=(a30*a25);
-  a19=(a32*a27);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][20]=a38;
-  a38=(a31*a25);
-  a19=(a34*a27);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][21]=a38;
-  a38=(a35*a25);
-  a19=(a37*a27);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][22]=a38;
-  a38=(a36*a25);
-  a19=(a39*a27);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][23]=a38;
-  a38=(a16*a26);
-  a19=(a21*a29);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][24]=a38;
-  a38=(a20*a26);
-  a19=(a23*a29);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][25]=a38;
-  a38=(a25*a26);
-  a19=(a27*a29);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][26]=a38;
-  a38=casadi_sq(a26);
-  a19=casadi_sq(a29);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][27]=a38;
-  a38=(a30*a26);
-  a19=(a32*a29);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][28]=a38;
-  a38=(a31*a26);
-  a19=(a34*a29);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][29]=a38;
-  a38=(a35*a26);
-  a19=(a37*a29);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][30]=a38;
-  a38=(a36*a26);
-  a19=(a39*a29);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][31]=a38;
-  a38=(a16*a30);
-  a19=(a21*a32);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][32]=a38;
-  a38=(a20*a30);
-  a19=(a23*a32);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][33]=a38;
-  a38=(a25*a30);
-  a19=(a27*a32);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][34]=a38;
-  a38=(a26*a30);
-  a19=(a29*a32);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][35]=a38;
-  a38=casadi_sq(a30);
-  a19=casadi_sq(a32);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][36]=a38;
-  a38=(a31*a30);
-  a19=(a34*a32);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][37]=a38;
-  a38=(a35*a30);
-  a19=(a37*a32);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][38]=a38;
-  a38=(a36*a30);
-  a19=(a39*a32);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][39]=a38;
-  a38=(a16*a31);
-  a19=(a21*a34);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][40]=a38;
-  a38=(a20*a31);
-  a19=(a23*a34);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][41]=a38;
-  a38=(a25*a31);
-  a19=(a27*a34);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][42]=a38;
-  a38=(a26*a31);
-  a19=(a29*a34);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][43]=a38;
-  a38=(a30*a31);
-  a19=(a32*a34);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][44]=a38;
-  a38=casadi_sq(a31);
-  a19=casadi_sq(a34);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][45]=a38;
-  a38=(a35*a31);
-  a19=(a37*a34);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][46]=a38;
-  a38=(a36*a31);
-  a19=(a39*a34);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][47]=a38;
-  a38=(a16*a35);
-  a19=(a21*a37);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][48]=a38;
-  a38=(a20*a35);
-  a19=(a23*a37);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][49]=a38;
-  a38=(a25*a35);
-  a19=(a27*a37);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][50]=a38;
-  a38=(a26*a35);
-  a19=(a29*a37);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][51]=a38;
-  a38=(a30*a35);
-  a19=(a32*a37);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][52]=a38;
-  a38=(a31*a35);
-  a19=(a34*a37);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][53]=a38;
-  a38=casadi_sq(a35);
-  a19=casadi_sq(a37);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][54]=a38;
-  a38=(a36*a35);
-  a19=(a39*a37);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][55]=a38;
-  a38=(a16*a36);
-  a19=(a21*a39);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][56]=a38;
-  a38=(a20*a36);
-  a19=(a23*a39);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][57]=a38;
-  a38=(a25*a36);
-  a19=(a27*a39);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][58]=a38;
-  a38=(a26*a36);
-  a19=(a29*a39);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][59]=a38;
-  a38=(a30*a36);
-  a19=(a32*a39);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][60]=a38;
-  a38=(a31*a36);
-  a19=(a34*a39);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][61]=a38;
-  a38=(a35*a36);
-  a19=(a37*a39);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][62]=a38;
-  a38=casadi_sq(a36);
-  a19=casadi_sq(a39);
-  a38=(a38+a19);
-  if (res[0]!=0) res[0][63]=a38;
-  a38=arg[2]? arg[2][0] : 0;
-  a19=arg[5]? arg[5][0] : 0;
-  a38=(a38-a19);
-  a40=(2.*a15);
-  a40=(a40-a00);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+10;
-  if (casadi_f1(arg+9, res+3, iw, w+14, 0)) return 1;
-  a41 = w[10];
-  a42 = w[11];
-  a43 = w[12];
-  a44 = w[13];
-  a45=(a41*a44);
-  a46=(a43*a42);
-  a45=(a45-a46);
-  a46=(a44/a45);
-  a47=casadi_sq(a17);
-  a48=arg[6]? arg[6][0] : 0;
-  a48=(a47*a48);
-  a49=casadi_sq(a17);
-  a15=(a15-a00);
-  a15=(a15/a17);
-  a50=(a24-a01);
-  a50=(a50/a17);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+12;
-  w[2] = a15;
-  w[3] = a50;
-  if (casadi_f2(arg+9, res+3, iw, w+14, 0)) return 1;
-  a51 = w[12];
-  a52 = w[13];
-  a51=(a49*a51);
-  a48=(a48-a51);
-  a51=(a46*a48);
-  a53=(a43/a45);
-  a54=arg[6]? arg[6][1] : 0;
-  a47=(a47*a54);
-  a52=(a49*a52);
-  a47=(a47-a52);
-  a52=(a53*a47);
-  a51=(a51-a52);
-  a40=(a40+a51);
-  a40=(a40-a19);
-  a38=(a38-a40);
-  a40=2.;
-  a19=0.;
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  arg[11]=0;
-  arg[12]=w+10;
-  arg[13]=w+12;
-  res[3]=w+20;
-  w[10] = a19;
-  w[11] = a19;
-  w[12] = a19;
-  w[13] = a19;
-  w[14] = a19;
-  w[15] = a19;
-  w[16] = a19;
-  w[17] = a19;
-  w[18] = a19;
-  w[19] = a19;
-  if (casadi_f7(arg+9, res+3, iw, w+24, 0)) return 1;
-  a51 = w[20];
-  a52 = w[21];
-  a54 = w[22];
-  a55 = w[23];
-  a56=(a55/a45);
-  a57=(a46/a45);
-  a58=(a44*a51);
-  a55=(a41*a55);
-  a58=(a58+a55);
-  a55=(a42*a54);
-  a59=(a43*a52);
-  a55=(a55+a59);
-  a58=(a58-a55);
-  a55=(a57*a58);
-  a56=(a56-a55);
-  a56=(a48*a56);
-  a55=(1./a17);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  arg[12]=0;
-  arg[13]=w+12;
-  arg[14]=w+14;
-  arg[15]=w+16;
-  res[3]=w+24;
-  w[2] = a15;
-  w[3] = a50;
-  w[12] = a19;
-  w[13] = a19;
-  w[14] = a55;
-  w[15] = a19;
-  w[16] = a19;
-  w[17] = a19;
-  w[18] = a19;
-  w[19] = a19;
-  w[20] = a19;
-  w[21] = a19;
-  w[22] = a19;
-  w[23] = a19;
-  if (casadi_f8(arg+9, res+3, iw, w+26, 0)) return 1;
-  a55 = w[24];
-  a59 = w[25];
-  a55=(a49*a55);
-  a60=(a46*a55);
-  a56=(a56-a60);
-  a54=(a54/a45);
-  a60=(a53/a45);
-  a61=(a60*a58);
-  a54=(a54-a61);
-  a54=(a47*a54);
-  a59=(a49*a59);
-  a61=(a53*a59);
-  a54=(a54-a61);
-  a56=(a56-a54);
-  a56=(a40+a56);
-  a56=(a56*a14);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  arg[11]=0;
-  arg[12]=w+10;
-  arg[13]=w+12;
-  res[3]=w+20;
-  w[10] = a19;
-  w[11] = a19;
-  w[12] = a19;
-  w[13] = a19;
-  w[14] = a19;
-  w[15] = a19;
-  w[16] = a19;
-  w[17] = a19;
-  w[18] = a19;
-  w[19] = a19;
-  if (casadi_f7(arg+9, res+3, iw, w+24, 0)) return 1;
-  a54 = w[20];
-  a61 = w[21];
-  a62 = w[22];
-  a63 = w[23];
-  a64=(a63/a45);
-  a65=(a44*a54);
-  a63=(a41*a63);
-  a65=(a65+a63);
-  a63=(a42*a62);
-  a66=(a43*a61);
-  a63=(a63+a66);
-  a65=(a65-a63);
-  a57=(a57*a65);
-  a64=(a64-a57);
-  a64=(a48*a64);
-  a57=(1./a17);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  arg[12]=0;
-  arg[13]=w+12;
-  arg[14]=w+14;
-  arg[15]=w+16;
-  res[3]=w+24;
-  w[2] = a15;
-  w[3] = a50;
-  w[12] = a19;
-  w[13] = a19;
-  w[14] = a19;
-  w[15] = a57;
-  w[16] = a19;
-  w[17] = a19;
-  w[18] = a19;
-  w[19] = a19;
-  w[20] = a19;
-  w[21] = a19;
-  w[22] = a19;
-  w[23] = a19;
-  if (casadi_f8(arg+9, res+3, iw, w+26, 0)) return 1;
-  a57 = w[24];
-  a63 = w[25];
-  a57=(a49*a57);
-  a66=(a46*a57);
-  a64=(a64-a66);
-  a62=(a62/a45);
-  a60=(a60*a65);
-  a62=(a62-a60);
-  a62=(a47*a62);
-  a63=(a49*a63);
-  a60=(a53*a63);
-  a62=(a62-a60);
-  a64=(a64-a62);
-  a64=(a64*a22);
-  a56=(a56+a64);
-  a38=(a38-a56);
-  a56=-1.;
-  a64=1.;
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  arg[11]=0;
-  arg[12]=w+10;
-  arg[13]=w+12;
-  res[3]=w+20;
-  w[10] = a64;
-  w[11] = a19;
-  w[12] = a19;
-  w[13] = a19;
-  w[14] = a19;
-  w[15] = a19;
-  w[16] = a19;
-  w[17] = a19;
-  w[18] = a19;
-  w[19] = a19;
-  if (casadi_f7(arg+9, res+3, iw, w+24, 0)) return 1;
-  a62 = w[20];
-  a60 = w[21];
-  a66 = w[22];
-  a67 = w[23];
-  a68=(a67/a45);
-  a69=(a46/a45);
-  a70=(a44*a62);
-  a67=(a41*a67);
-  a70=(a70+a67);
-  a67=(a42*a66);
-  a71=(a43*a60);
-  a67=(a67+a71);
-  a70=(a70-a67);
-  a67=(a69*a70);
-  a68=(a68-a67);
-  a68=(a48*a68);
-  a67=(1./a17);
-  a67=(-a67);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  arg[12]=0;
-  arg[13]=w+12;
-  arg[14]=w+14;
-  arg[15]=w+16;
-  res[3]=w+24;
-  w[2] = a15;
-  w[3] = a50;
-  w[12] = a64;
-  w[13] = a19;
-  w[14] = a67;
-  w[15] = a19;
-  w[16] = a19;
-  w[17] = a19;
-  w[18] = a19;
-  w[19] = a19;
-  w[20] = a19;
-  w[21] = a19;
-  w[22] = a19;
-  w[23] = a19;
-  if (casadi_f8(arg+9, res+3, iw, w+26, 0)) return 1;
-  a67 = w[24];
-  a71 = w[25];
-  a67=(a49*a67);
-  a72=(a46*a67);
-  a68=(a68-a72);
-  a66=(a66/a45);
-  a72=(a53/a45);
-  a73=(a72*a70);
-  a66=(a66-a73);
-  a66=(a47*a66);
-  a71=(a49*a71);
-  a73=(a53*a71);
-  a66=(a66-a73);
-  a68=(a68-a66);
-  a68=(a56+a68);
-  a68=(a68*a28);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  arg[11]=0;
-  arg[12]=w+10;
-  arg[13]=w+12;
-  res[3]=w+20;
-  w[10] = a19;
-  w[11] = a64;
-  w[12] = a19;
-  w[13] = a19;
-  w[14] = a19;
-  w[15] = a19;
-  w[16] = a19;
-  w[17] = a19;
-  w[18] = a19;
-  w[19] = a19;
-  if (casadi_f7(arg+9, res+3, iw, w+24, 0)) return 1;
-  a66 = w[20];
-  a73 = w[21];
-  a74 = w[22];
-  a75 = w[23];
-  a76=(a75/a45);
-  a44=(a44*a66);
-  a75=(a41*a75);
-  a44=(a44+a75);
-  a75=(a42*a74);
-  a43=(a43*a73);
-  a75=(a75+a43);
-  a44=(a44-a75);
-  a69=(a69*a44);
-  a76=(a76-a69);
-  a76=(a48*a76);
-  a69=(1./a17);
-  a69=(-a69);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  arg[12]=0;
-  arg[13]=w+12;
-  arg[14]=w+14;
-  arg[15]=w+16;
-  res[3]=w+24;
-  w[2] = a15;
-  w[3] = a50;
-  w[12] = a19;
-  w[13] = a64;
-  w[14] = a19;
-  w[15] = a69;
-  w[16] = a19;
-  w[17] = a19;
-  w[18] = a19;
-  w[19] = a19;
-  w[20] = a19;
-  w[21] = a19;
-  w[22] = a19;
-  w[23] = a19;
-  if (casadi_f8(arg+9, res+3, iw, w+26, 0)) return 1;
-  a15 = w[24];
-  a50 = w[25];
-  a15=(a49*a15);
-  a46=(a46*a15);
-  a76=(a76-a46);
-  a74=(a74/a45);
-  a72=(a72*a44);
-  a74=(a74-a72);
-  a74=(a47*a74);
-  a49=(a49*a50);
-  a53=(a53*a49);
-  a74=(a74-a53);
-  a76=(a76-a74);
-  a76=(a76*a33);
-  a68=(a68+a76);
-  a38=(a38-a68);
-  a10=(a10*a38);
-  a68=arg[2]? arg[2][1] : 0;
-  a76=arg[5]? arg[5][1] : 0;
-  a68=(a68-a76);
-  a24=(2.*a24);
-  a24=(a24-a01);
-  a41=(a41/a45);
-  a74=(a41*a47);
-  a42=(a42/a45);
-  a53=(a42*a48);
-  a74=(a74-a53);
-  a24=(a24+a74);
-  a24=(a24-a76);
-  a68=(a68-a24);
-  a51=(a51/a45);
-  a24=(a41/a45);
-  a76=(a24*a58);
-  a51=(a51-a76);
-  a51=(a47*a51);
-  a59=(a41*a59);
-  a51=(a51-a59);
-  a52=(a52/a45);
-  a59=(a42/a45);
-  a58=(a59*a58);
-  a52=(a52-a58);
-  a52=(a48*a52);
-  a55=(a42*a55);
-  a52=(a52-a55);
-  a51=(a51-a52);
-  a51=(a51*a14);
-  a54=(a54/a45);
-  a24=(a24*a65);
-  a54=(a54-a24);
-  a54=(a47*a54);
-  a63=(a41*a63);
-  a54=(a54-a63);
-  a61=(a61/a45);
-  a59=(a59*a65);
-  a61=(a61-a59);
-  a61=(a48*a61);
-  a57=(a42*a57);
-  a61=(a61-a57);
-  a54=(a54-a61);
-  a40=(a40+a54);
-  a40=(a40*a22);
-  a51=(a51+a40);
-  a68=(a68-a51);
-  a62=(a62/a45);
-  a51=(a41/a45);
-  a40=(a51*a70);
-  a62=(a62-a40);
-  a62=(a47*a62);
-  a71=(a41*a71);
-  a62=(a62-a71);
-  a60=(a60/a45);
-  a71=(a42/a45);
-  a70=(a71*a70);
-  a60=(a60-a70);
-  a60=(a48*a60);
-  a67=(a42*a67);
-  a60=(a60-a67);
-  a62=(a62-a60);
-  a62=(a62*a28);
-  a66=(a66/a45);
-  a51=(a51*a44);
-  a66=(a66-a51);
-  a47=(a47*a66);
-  a41=(a41*a49);
-  a47=(a47-a41);
-  a73=(a73/a45);
-  a71=(a71*a44);
-  a73=(a73-a71);
-  a48=(a48*a73);
-  a42=(a42*a15);
-  a48=(a48-a42);
-  a47=(a47-a48);
-  a56=(a56+a47);
-  a56=(a56*a33);
-  a62=(a62+a56);
-  a68=(a68-a62);
-  a12=(a12*a68);
-  a10=(a10+a12);
-  a17=pow(a17,a18);
-  a10=(a10/a17);
-  a16=(a16*a10);
-  a11=(a11*a38);
-  a13=(a13*a68);
-  a11=(a11+a13);
-  a11=(a11/a17);
-  a21=(a21*a11);
-  a16=(a16+a21);
-  a16=(-a16);
-  if (res[1]!=0) res[1][0]=a16;
-  a20=(a20*a10);
-  a23=(a23*a11);
-  a20=(a20+a23);
-  a20=(-a20);
-  if (res[1]!=0) res[1][1]=a20;
-  a25=(a25*a10);
-  a27=(a27*a11);
-  a25=(a25+a27);
-  a25=(-a25);
-  if (res[1]!=0) res[1][2]=a25;
-  a26=(a26*a10);
-  a29=(a29*a11);
-  a26=(a26+a29);
-  a26=(-a26);
-  if (res[1]!=0) res[1][3]=a26;
-  a30=(a30*a10);
-  a32=(a32*a11);
-  a30=(a30+a32);
-  a30=(-a30);
-  if (res[1]!=0) res[1][4]=a30;
-  a31=(a31*a10);
-  a34=(a34*a11);
-  a31=(a31+a34);
-  a31=(-a31);
-  if (res[1]!=0) res[1][5]=a31;
-  a35=(a35*a10);
-  a37=(a37*a11);
-  a35=(a35+a37);
-  a35=(-a35);
-  if (res[1]!=0) res[1][6]=a35;
-  a36=(a36*a10);
-  a39=(a39*a11);
-  a36=(a36+a39);
-  a36=(-a36);
-  if (res[1]!=0) res[1][7]=a36;
-  a10=casadi_sq(a10);
-  a11=casadi_sq(a11);
-  a10=(a10+a11);
-  if (res[2]!=0) res[2][0]=a10;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int linearized_normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_n_in(void) { return 9;}
-
-CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_n_out(void) { return 3;}
-
-CASADI_SYMBOL_EXPORT casadi_real linearized_normal_equations_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "qs0";
-    case 1: return "qs1";
-    case 2: return "qs2";
-    case 3: return "qm0";
-    case 4: return "qm1";
-    case 5: return "qm2";
-    case 6: return "tau_mo2";
-    case 7: return "dt";
-    case 8: return "theta";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "J0";
-    case 1: return "b0";
-    case 2: return "c0";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s0;
-    case 2: return casadi_s0;
-    case 3: return casadi_s0;
-    case 4: return casadi_s0;
-    case 5: return casadi_s0;
-    case 6: return casadi_s0;
-    case 7: return casadi_s1;
-    case 8: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s11;
-    case 1: return casadi_s2;
-    case 2: return casadi_s1;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 16;
-  if (sz_res) *sz_res = 4;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 55;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 55*sizeof(casadi_real);
-  return 0;
-}
-
-/* map10000_linearized_normal_equations:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt[1x10000],theta[8x10000])->(J0[8x80000],b0[8x10000],c0[1x10000]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+9;
-  for (i=0; i<9; ++i) arg1[i]=arg[i];
-  res1 = res+3;
-  for (i=0; i<3; ++i) res1[i]=res[i];
-  for (i=0; i<10000; ++i) {
-    if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=2;
-    if (arg1[1]) arg1[1]+=2;
-    if (arg1[2]) arg1[2]+=2;
-    if (arg1[3]) arg1[3]+=2;
-    if (arg1[4]) arg1[4]+=2;
-    if (arg1[5]) arg1[5]+=2;
-    if (arg1[6]) arg1[6]+=2;
-    if (arg1[7]) arg1[7]+=1;
-    if (arg1[8]) arg1[8]+=8;
-    if (res1[0]) res1[0]+=64;
-    if (res1[1]) res1[1]+=8;
-    if (res1[2]) res1[2]+=1;
-  }
-  return 0;
-}
-
-/* linearized_normal_equations_sum:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt,theta[8])->(J0[8x8],b0[8],c0) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i, j;
-  casadi_real **res1=res+3, w07, *w08=w+132, *w09=w+10132, *w10=w+10140, *w11=w+90140, *w12=w+730140, *w13=w+810140, *w14=w+820140;
-  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr09;
-  /* #0: @0 = input[0][0] */
-  wr00 = arg[0] ? arg[0] : casadi_zeros;
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  wr05 = arg[5] ? arg[5] : casadi_zeros;
-  /* #6: @6 = input[6][0] */
-  wr06 = arg[6] ? arg[6] : casadi_zeros;
-  /* #7: @7 = input[7][0] */
-  w07 = arg[7] ? arg[7][0] : 0;
-  /* #8: @8 = repmat(@7, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy((&w07), 1, w08+ i*1);
-  }
-  /* #9: @9 = input[8][0] */
-  wr09 = arg[8] ? arg[8] : casadi_zeros;
-  /* #10: @10 = repmat(@9, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(wr09, 8, w10+ i*8);
-  }
-  /* #11: {@11, @12, @13} = map10000_linearized_normal_equations(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
-  arg1[0]=wr00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=w08;
-  arg1[8]=w10;
-  res1[0]=w11;
-  res1[1]=w12;
-  res1[2]=w13;
-  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
-  /* #12: @14 = repsum(@11, 10000) */
-  casadi_clear(w14, 64);
-    for (i=0;i<10000;++i) {
-        for (j=0;j<64;++j) {
-            w14[j] += w11[j+i*64];
-          }
-      }
-  /* #13: output[0][0] = @14 */
-  casadi_copy(w14, 64, res[0]);
-  /* #14: @9 = repsum(@12, 10000) */
-  casadi_clear(w09, 8);
-    for (i=0;i<10000;++i) {
-        for (j=0;j<8;++j) {
-            w09[j] += w12[j+i*8];
-          }
-      }
-  /* #15: output[1][0] = @9 */
-  casadi_copy(w09, 8, res[1]);
-  /* #16: @7 = repsum(@13, 10000) */
-  casadi_clear((&w07), 1);
-    for (i=0;i<10000;++i) {
-        for (j=0;j<1;++j) {
-            (&w07)[j] += w13[j+i*1];
-          }
-      }
-  /* #17: output[2][0] = @7 */
-  if (res[2]) res[2][0] = w07;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_sum_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_sum_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_sum_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_sum_n_in(void) { return 9;}
-
-CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_sum_n_out(void) { return 3;}
-
-CASADI_SYMBOL_EXPORT casadi_real linearized_normal_equations_sum_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_sum_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "qs0";
-    case 1: return "qs1";
-    case 2: return "qs2";
-    case 3: return "qm0";
-    case 4: return "qm1";
-    case 5: return "qm2";
-    case 6: return "tau_mo2";
-    case 7: return "dt";
-    case 8: return "theta";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_sum_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "J0";
-    case 1: return "b0";
-    case 2: return "c0";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s3;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s3;
-    case 4: return casadi_s3;
-    case 5: return casadi_s3;
-    case 6: return casadi_s3;
-    case 7: return casadi_s1;
-    case 8: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s11;
-    case 1: return casadi_s2;
-    case 2: return casadi_s1;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 34;
-  if (sz_res) *sz_res = 10;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 820204;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 34*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 10*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 820204*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* whitened_residual:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],kappa[8],dt,theta[8])->(r[2]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a03, a04, a05, a06, a07, a08, a09, a10, a11, a12;
-  casadi_real a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23, a24;
-  casadi_real a25, a26, a27, a28;
-  a00=arg[0]? arg[0][0] : 0;
-  a01=arg[0]? arg[0][1] : 0;
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+10;
-  if (casadi_f1(arg+10, res+1, iw, w+14, 0)) return 1;
-  a10 = w[10];
-  a11 = w[11];
-  a12 = w[12];
-  a13 = w[13];
-  a14=arg[2]? arg[2][0] : 0;
-  a15=arg[1]? arg[1][0] : 0;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22;
+  a00=arg[9]? arg[9][0] : 0;
+  a01=arg[9]? arg[9][1] : 0;
+  a02=arg[0]? arg[0][1] : 0;
+  a03=(2.*a02);
+  a04=cos(a03);
+  a04=(a01*a04);
+  a04=(a00+a04);
+  a05=arg[9]? arg[9][2] : 0;
+  a03=sin(a03);
+  a03=(a05*a03);
+  a04=(a04+a03);
+  a03=arg[9]? arg[9][3] : 0;
+  a06=sin(a02);
+  a06=(a03*a06);
+  a04=(a04+a06);
+  a06=arg[9]? arg[9][4] : 0;
+  a07=cos(a02);
+  a07=(a06*a07);
+  a04=(a04+a07);
+  a07=arg[2]? arg[2][0] : 0;
+  a08=arg[1]? arg[1][0] : 0;
+  a09=(2.*a08);
+  a07=(a07-a09);
+  a09=arg[0]? arg[0][0] : 0;
+  a07=(a07+a09);
+  a04=(a04*a07);
+  a07=arg[8]? arg[8][0] : 0;
+  a10=casadi_sq(a07);
+  a11=(a08-a09);
+  a11=(a11/a07);
+  a12=(2.*a02);
+  a13=cos(a12);
+  a14=arg[1]? arg[1][1] : 0;
+  a15=(a14-a02);
+  a15=(a15/a07);
   a16=(2.*a15);
-  a14=(a14-a16);
-  a14=(a14+a00);
-  a10=(a10*a14);
-  a16=arg[2]? arg[2][1] : 0;
-  a17=arg[1]? arg[1][1] : 0;
-  a18=(2.*a17);
+  a17=(a13*a16);
+  a17=(a05*a17);
+  a12=sin(a12);
+  a16=(a12*a16);
+  a16=(a01*a16);
+  a17=(a17-a16);
+  a16=cos(a02);
+  a18=(a16*a15);
+  a18=(a03*a18);
+  a17=(a17+a18);
+  a18=sin(a02);
+  a15=(a18*a15);
+  a15=(a06*a15);
+  a17=(a17-a15);
+  a17=(a11*a17);
+  a15=arg[6]? arg[6][0] : 0;
+  a17=(a17-a15);
+  a17=(a10*a17);
+  a04=(a04+a17);
+  a17=1.5000000000000000e+00;
+  a17=pow(a07,a17);
+  a04=(a04/a17);
+  a15=sqrt(a07);
+  a19=arg[3]? arg[3][1] : 0;
+  a20=(2.*a19);
+  a21=cos(a20);
+  a21=(a01*a21);
+  a00=(a00+a21);
+  a20=sin(a20);
+  a20=(a05*a20);
+  a00=(a00+a20);
+  a20=sin(a19);
+  a20=(a03*a20);
+  a00=(a00+a20);
+  a20=cos(a19);
+  a20=(a06*a20);
+  a00=(a00+a20);
+  a00=(a15*a00);
+  a20=arg[7]? arg[7][0] : 0;
+  a21=arg[3]? arg[3][0] : 0;
+  a09=(a09-a21);
+  a20=(a20*a09);
+  a21=arg[7]? arg[7][2] : 0;
+  a19=(a02-a19);
+  a21=(a21*a19);
+  a20=(a20+a21);
+  a21=arg[7]? arg[7][4] : 0;
+  a22=arg[4]? arg[4][0] : 0;
+  a08=(a08-a22);
+  a08=(a08-a09);
+  a08=(a08/a07);
+  a21=(a21*a08);
+  a20=(a20+a21);
+  a21=arg[7]? arg[7][6] : 0;
+  a22=arg[4]? arg[4][1] : 0;
+  a22=(a14-a22);
+  a22=(a22-a19);
+  a22=(a22/a07);
+  a21=(a21*a22);
+  a20=(a20+a21);
+  a00=(a00*a20);
+  a04=(a04+a00);
+  if (res[0]!=0) res[0][0]=a04;
+  a04=arg[9]? arg[9][5] : 0;
+  a00=arg[2]? arg[2][1] : 0;
+  a14=(2.*a14);
+  a00=(a00-a14);
+  a00=(a00+a02);
+  a00=(a04*a00);
+  a02=arg[9]? arg[9][6] : 0;
+  a02=(a18*a02);
+  a14=arg[9]? arg[9][7] : 0;
+  a14=(a16*a14);
+  a02=(a02+a14);
+  a14=5.0000000000000000e-01;
+  a11=casadi_sq(a11);
+  a14=(a14*a11);
+  a03=(a03*a14);
+  a16=(a16*a03);
+  a06=(a06*a14);
+  a18=(a18*a06);
   a16=(a16-a18);
-  a16=(a16+a01);
-  a12=(a12*a16);
-  a10=(a10+a12);
-  a12=arg[8]? arg[8][0] : 0;
-  a18=casadi_sq(a12);
-  a19=(a15-a00);
-  a19=(a19/a12);
-  a20=(a17-a01);
-  a20=(a20/a12);
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11]=w+2;
-  arg[12] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+12;
-  w[2] = a19;
-  w[3] = a20;
-  if (casadi_f2(arg+10, res+1, iw, w+14, 0)) return 1;
-  a19 = w[12];
-  a20 = w[13];
-  a21=arg[6]? arg[6][0] : 0;
-  a19=(a19-a21);
-  a19=(a18*a19);
-  a10=(a10+a19);
-  a19=1.5000000000000000e+00;
-  a19=pow(a12,a19);
-  a10=(a10/a19);
-  a21=sqrt(a12);
-  a22=arg[3]? arg[3][0] : 0;
-  a23=arg[3]? arg[3][1] : 0;
-  arg[10] = arg[3]? arg[3] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+10;
-  if (casadi_f1(arg+10, res+1, iw, w+14, 0)) return 1;
-  a03 = w[10];
-  a04 = w[11];
-  a05 = w[12];
-  a06 = w[13];
-  a03=(a21*a03);
-  a22=(a00-a22);
-  a07=(a03*a22);
-  a08=arg[7]? arg[7][0] : 0;
-  a07=(a07*a08);
-  a05=(a21*a05);
-  a09=(a05*a22);
-  a24=arg[7]? arg[7][1] : 0;
-  a09=(a09*a24);
-  a07=(a07+a09);
-  a23=(a01-a23);
-  a09=(a03*a23);
-  a25=arg[7]? arg[7][2] : 0;
-  a09=(a09*a25);
-  a07=(a07+a09);
-  a09=(a05*a23);
-  a26=arg[7]? arg[7][3] : 0;
-  a09=(a09*a26);
-  a07=(a07+a09);
-  a09=arg[4]? arg[4][0] : 0;
-  a15=(a15-a09);
-  a15=(a15-a22);
-  a15=(a15/a12);
-  a09=(a03*a15);
-  a27=arg[7]? arg[7][4] : 0;
-  a09=(a09*a27);
-  a07=(a07+a09);
-  a09=(a05*a15);
-  a28=arg[7]? arg[7][5] : 0;
-  a09=(a09*a28);
-  a07=(a07+a09);
-  a09=arg[4]? arg[4][1] : 0;
-  a17=(a17-a09);
-  a17=(a17-a23);
-  a17=(a17/a12);
-  a03=(a03*a17);
-  a12=arg[7]? arg[7][6] : 0;
-  a03=(a03*a12);
-  a07=(a07+a03);
-  a05=(a05*a17);
-  a03=arg[7]? arg[7][7] : 0;
-  a05=(a05*a03);
-  a07=(a07+a05);
-  a10=(a10+a07);
-  if (res[0]!=0) res[0][0]=a10;
-  a11=(a11*a14);
-  a13=(a13*a16);
-  a11=(a11+a13);
-  a13=arg[6]? arg[6][1] : 0;
-  a20=(a20-a13);
-  a18=(a18*a20);
-  a11=(a11+a18);
-  a11=(a11/a19);
-  a04=(a21*a04);
-  a19=(a04*a22);
-  a19=(a19*a08);
-  a21=(a21*a06);
-  a22=(a21*a22);
-  a22=(a22*a24);
-  a19=(a19+a22);
-  a22=(a04*a23);
-  a22=(a22*a25);
-  a19=(a19+a22);
-  a23=(a21*a23);
-  a23=(a23*a26);
-  a19=(a19+a23);
-  a23=(a04*a15);
-  a23=(a23*a27);
-  a19=(a19+a23);
-  a15=(a21*a15);
-  a15=(a15*a28);
-  a19=(a19+a15);
-  a04=(a04*a17);
-  a04=(a04*a12);
-  a19=(a19+a04);
-  a21=(a21*a17);
-  a21=(a21*a03);
-  a19=(a19+a21);
-  a11=(a11+a19);
-  if (res[0]!=0) res[0][1]=a11;
+  a05=(a05*a14);
+  a13=(a13*a05);
+  a13=(2.*a13);
+  a16=(a16+a13);
+  a01=(a01*a14);
+  a12=(a12*a01);
+  a12=(-a12);
+  a12=(2.*a12);
+  a16=(a16+a12);
+  a02=(a02-a16);
+  a16=arg[6]? arg[6][1] : 0;
+  a02=(a02-a16);
+  a10=(a10*a02);
+  a00=(a00+a10);
+  a00=(a00/a17);
+  a15=(a15*a04);
+  a04=arg[7]? arg[7][1] : 0;
+  a04=(a04*a09);
+  a09=arg[7]? arg[7][3] : 0;
+  a09=(a09*a19);
+  a04=(a04+a09);
+  a09=arg[7]? arg[7][5] : 0;
+  a09=(a09*a08);
+  a04=(a04+a09);
+  a09=arg[7]? arg[7][7] : 0;
+  a09=(a09*a22);
+  a04=(a04+a09);
+  a15=(a15*a04);
+  a00=(a00+a15);
+  if (res[0]!=0) res[0][1]=a00;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int whitened_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int whitened_residual_checkout(void) {
@@ -5314,23 +1331,2688 @@ CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_sparsity_out(casadi_int
 }
 
 CASADI_SYMBOL_EXPORT int whitened_residual_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13;
-  if (sz_res) *sz_res = 2;
+  if (sz_arg) *sz_arg = 10;
+  if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 27;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int whitened_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 27*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* normal_equations:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],dt,theta[8])->(J0[8x8],b0[8],c0) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  a00=arg[7]? arg[7][0] : 0;
+  a01=sqrt(a00);
+  a02=arg[0]? arg[0][0] : 0;
+  a03=arg[3]? arg[3][0] : 0;
+  a03=(a02-a03);
+  a04=(a01*a03);
+  a05=casadi_sq(a04);
+  a06=arg[8]? arg[8][0] : 0;
+  a07=arg[8]? arg[8][1] : 0;
+  a08=arg[3]? arg[3][1] : 0;
+  a09=(2.*a08);
+  a10=cos(a09);
+  a10=(a07*a10);
+  a10=(a06+a10);
+  a11=arg[8]? arg[8][2] : 0;
+  a09=sin(a09);
+  a09=(a11*a09);
+  a10=(a10+a09);
+  a09=arg[8]? arg[8][3] : 0;
+  a12=sin(a08);
+  a12=(a09*a12);
+  a10=(a10+a12);
+  a12=arg[8]? arg[8][4] : 0;
+  a13=cos(a08);
+  a13=(a12*a13);
+  a10=(a10+a13);
+  a13=casadi_sq(a10);
+  a14=(a05*a13);
+  if (res[0]!=0) res[0][0]=a14;
+  a14=0.;
+  if (res[0]!=0) res[0][1]=a14;
+  a15=arg[0]? arg[0][1] : 0;
+  a08=(a15-a08);
+  a16=(a01*a08);
+  a17=(a16*a04);
+  a18=(a17*a13);
+  if (res[0]!=0) res[0][2]=a18;
+  if (res[0]!=0) res[0][3]=a14;
+  a18=arg[1]? arg[1][0] : 0;
+  a19=arg[4]? arg[4][0] : 0;
+  a19=(a18-a19);
+  a19=(a19-a03);
+  a19=(a19/a00);
+  a19=(a01*a19);
+  a03=(a19*a04);
+  a20=(a03*a13);
+  if (res[0]!=0) res[0][4]=a20;
+  if (res[0]!=0) res[0][5]=a14;
+  a20=arg[1]? arg[1][1] : 0;
+  a21=arg[4]? arg[4][1] : 0;
+  a21=(a20-a21);
+  a21=(a21-a08);
+  a21=(a21/a00);
+  a01=(a01*a21);
+  a21=(a01*a04);
+  a08=(a21*a13);
+  if (res[0]!=0) res[0][6]=a08;
+  if (res[0]!=0) res[0][7]=a14;
+  if (res[0]!=0) res[0][8]=a14;
+  a08=arg[8]? arg[8][5] : 0;
+  a22=casadi_sq(a08);
+  a05=(a05*a22);
+  if (res[0]!=0) res[0][9]=a05;
+  if (res[0]!=0) res[0][10]=a14;
+  a17=(a17*a22);
+  if (res[0]!=0) res[0][11]=a17;
+  if (res[0]!=0) res[0][12]=a14;
+  a03=(a03*a22);
+  if (res[0]!=0) res[0][13]=a03;
+  if (res[0]!=0) res[0][14]=a14;
+  a21=(a21*a22);
+  if (res[0]!=0) res[0][15]=a21;
+  a21=(a04*a16);
+  a03=(a21*a13);
+  if (res[0]!=0) res[0][16]=a03;
+  if (res[0]!=0) res[0][17]=a14;
+  a03=casadi_sq(a16);
+  a17=(a03*a13);
+  if (res[0]!=0) res[0][18]=a17;
+  if (res[0]!=0) res[0][19]=a14;
+  a17=(a19*a16);
+  a05=(a17*a13);
+  if (res[0]!=0) res[0][20]=a05;
+  if (res[0]!=0) res[0][21]=a14;
+  a05=(a01*a16);
+  a23=(a05*a13);
+  if (res[0]!=0) res[0][22]=a23;
+  if (res[0]!=0) res[0][23]=a14;
+  if (res[0]!=0) res[0][24]=a14;
+  a21=(a21*a22);
+  if (res[0]!=0) res[0][25]=a21;
+  if (res[0]!=0) res[0][26]=a14;
+  a03=(a03*a22);
+  if (res[0]!=0) res[0][27]=a03;
+  if (res[0]!=0) res[0][28]=a14;
+  a17=(a17*a22);
+  if (res[0]!=0) res[0][29]=a17;
+  if (res[0]!=0) res[0][30]=a14;
+  a05=(a05*a22);
+  if (res[0]!=0) res[0][31]=a05;
+  a05=(a04*a19);
+  a17=(a05*a13);
+  if (res[0]!=0) res[0][32]=a17;
+  if (res[0]!=0) res[0][33]=a14;
+  a17=(a16*a19);
+  a03=(a17*a13);
+  if (res[0]!=0) res[0][34]=a03;
+  if (res[0]!=0) res[0][35]=a14;
+  a03=casadi_sq(a19);
+  a21=(a03*a13);
+  if (res[0]!=0) res[0][36]=a21;
+  if (res[0]!=0) res[0][37]=a14;
+  a21=(a01*a19);
+  a23=(a21*a13);
+  if (res[0]!=0) res[0][38]=a23;
+  if (res[0]!=0) res[0][39]=a14;
+  if (res[0]!=0) res[0][40]=a14;
+  a05=(a05*a22);
+  if (res[0]!=0) res[0][41]=a05;
+  if (res[0]!=0) res[0][42]=a14;
+  a17=(a17*a22);
+  if (res[0]!=0) res[0][43]=a17;
+  if (res[0]!=0) res[0][44]=a14;
+  a03=(a03*a22);
+  if (res[0]!=0) res[0][45]=a03;
+  if (res[0]!=0) res[0][46]=a14;
+  a21=(a21*a22);
+  if (res[0]!=0) res[0][47]=a21;
+  a21=(a04*a01);
+  a03=(a21*a13);
+  if (res[0]!=0) res[0][48]=a03;
+  if (res[0]!=0) res[0][49]=a14;
+  a03=(a16*a01);
+  a17=(a03*a13);
+  if (res[0]!=0) res[0][50]=a17;
+  if (res[0]!=0) res[0][51]=a14;
+  a17=(a19*a01);
+  a05=(a17*a13);
+  if (res[0]!=0) res[0][52]=a05;
+  if (res[0]!=0) res[0][53]=a14;
+  a05=casadi_sq(a01);
+  a13=(a05*a13);
+  if (res[0]!=0) res[0][54]=a13;
+  if (res[0]!=0) res[0][55]=a14;
+  if (res[0]!=0) res[0][56]=a14;
+  a21=(a21*a22);
+  if (res[0]!=0) res[0][57]=a21;
+  if (res[0]!=0) res[0][58]=a14;
+  a03=(a03*a22);
+  if (res[0]!=0) res[0][59]=a03;
+  if (res[0]!=0) res[0][60]=a14;
+  a17=(a17*a22);
+  if (res[0]!=0) res[0][61]=a17;
+  if (res[0]!=0) res[0][62]=a14;
+  a05=(a05*a22);
+  if (res[0]!=0) res[0][63]=a05;
+  a05=(2.*a15);
+  a22=cos(a05);
+  a14=(a07*a22);
+  a06=(a06+a14);
+  a05=sin(a05);
+  a14=(a11*a05);
+  a06=(a06+a14);
+  a14=sin(a15);
+  a17=(a09*a14);
+  a06=(a06+a17);
+  a17=cos(a15);
+  a03=(a12*a17);
+  a06=(a06+a03);
+  a03=arg[2]? arg[2][0] : 0;
+  a21=(2.*a18);
+  a03=(a03-a21);
+  a03=(a03+a02);
+  a06=(a06*a03);
+  a03=casadi_sq(a00);
+  a18=(a18-a02);
+  a18=(a18/a00);
+  a02=(a20-a15);
+  a02=(a02/a00);
+  a21=(2.*a02);
+  a13=(a22*a21);
+  a13=(a11*a13);
+  a21=(a05*a21);
+  a21=(a07*a21);
+  a13=(a13-a21);
+  a21=(a17*a02);
+  a21=(a09*a21);
+  a13=(a13+a21);
+  a02=(a14*a02);
+  a02=(a12*a02);
+  a13=(a13-a02);
+  a13=(a18*a13);
+  a02=arg[6]? arg[6][0] : 0;
+  a13=(a13-a02);
+  a13=(a03*a13);
+  a06=(a06+a13);
+  a13=1.5000000000000000e+00;
+  a00=pow(a00,a13);
+  a06=(a06/a00);
+  a10=(a10*a06);
+  a13=(a04*a10);
+  a13=(-a13);
+  if (res[1]!=0) res[1][0]=a13;
+  a13=arg[2]? arg[2][1] : 0;
+  a20=(2.*a20);
+  a13=(a13-a20);
+  a13=(a13+a15);
+  a13=(a08*a13);
+  a15=arg[8]? arg[8][6] : 0;
+  a15=(a14*a15);
+  a20=arg[8]? arg[8][7] : 0;
+  a20=(a17*a20);
+  a15=(a15+a20);
+  a20=5.0000000000000000e-01;
+  a18=casadi_sq(a18);
+  a20=(a20*a18);
+  a09=(a09*a20);
+  a17=(a17*a09);
+  a12=(a12*a20);
+  a14=(a14*a12);
+  a17=(a17-a14);
+  a11=(a11*a20);
+  a22=(a22*a11);
+  a22=(2.*a22);
+  a17=(a17+a22);
+  a07=(a07*a20);
+  a05=(a05*a07);
+  a05=(-a05);
+  a05=(2.*a05);
+  a17=(a17+a05);
+  a15=(a15-a17);
+  a17=arg[6]? arg[6][1] : 0;
+  a15=(a15-a17);
+  a03=(a03*a15);
+  a13=(a13+a03);
+  a13=(a13/a00);
+  a08=(a08*a13);
+  a04=(a04*a08);
+  a04=(-a04);
+  if (res[1]!=0) res[1][1]=a04;
+  a04=(a16*a10);
+  a04=(-a04);
+  if (res[1]!=0) res[1][2]=a04;
+  a16=(a16*a08);
+  a16=(-a16);
+  if (res[1]!=0) res[1][3]=a16;
+  a16=(a19*a10);
+  a16=(-a16);
+  if (res[1]!=0) res[1][4]=a16;
+  a19=(a19*a08);
+  a19=(-a19);
+  if (res[1]!=0) res[1][5]=a19;
+  a10=(a01*a10);
+  a10=(-a10);
+  if (res[1]!=0) res[1][6]=a10;
+  a01=(a01*a08);
+  a01=(-a01);
+  if (res[1]!=0) res[1][7]=a01;
+  a06=casadi_sq(a06);
+  a13=casadi_sq(a13);
+  a06=(a06+a13);
+  if (res[2]!=0) res[2][0]=a06;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void normal_equations_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void normal_equations_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void normal_equations_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int normal_equations_n_in(void) { return 9;}
+
+CASADI_SYMBOL_EXPORT casadi_int normal_equations_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real normal_equations_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* normal_equations_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "qs0";
+    case 1: return "qs1";
+    case 2: return "qs2";
+    case 3: return "qm0";
+    case 4: return "qm1";
+    case 5: return "qm2";
+    case 6: return "tau_mo2";
+    case 7: return "dt";
+    case 8: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* normal_equations_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "J0";
+    case 1: return "b0";
+    case 2: return "c0";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s0;
+    case 5: return casadi_s0;
+    case 6: return casadi_s0;
+    case 7: return casadi_s1;
+    case 8: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    case 1: return casadi_s2;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* linearized_normal_equations:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],dt,theta[8])->(J0[8x8],b0[8],c0) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38;
+  a00=arg[7]? arg[7][0] : 0;
+  a01=-1.5000000000000000e+00;
+  a01=pow(a00,a01);
+  a02=arg[1]? arg[1][0] : 0;
+  a03=arg[4]? arg[4][0] : 0;
+  a02=(a02-a03);
+  a04=(a01*a02);
+  a05=casadi_sq(a04);
+  a06=arg[8]? arg[8][0] : 0;
+  a07=arg[8]? arg[8][1] : 0;
+  a08=arg[3]? arg[3][1] : 0;
+  a09=(2.*a08);
+  a10=cos(a09);
+  a11=(a07*a10);
+  a06=(a06+a11);
+  a11=arg[8]? arg[8][2] : 0;
+  a09=sin(a09);
+  a12=(a11*a09);
+  a06=(a06+a12);
+  a12=arg[8]? arg[8][3] : 0;
+  a13=sin(a08);
+  a14=(a12*a13);
+  a06=(a06+a14);
+  a14=arg[8]? arg[8][4] : 0;
+  a15=cos(a08);
+  a16=(a14*a15);
+  a06=(a06+a16);
+  a16=casadi_sq(a06);
+  a17=(a05*a16);
+  if (res[0]!=0) res[0][0]=a17;
+  a17=0.;
+  if (res[0]!=0) res[0][1]=a17;
+  a18=arg[1]? arg[1][1] : 0;
+  a19=arg[4]? arg[4][1] : 0;
+  a18=(a18-a19);
+  a20=(a01*a18);
+  a21=(a20*a04);
+  a22=(a21*a16);
+  if (res[0]!=0) res[0][2]=a22;
+  if (res[0]!=0) res[0][3]=a17;
+  a22=arg[0]? arg[0][0] : 0;
+  a23=arg[3]? arg[3][0] : 0;
+  a22=(a22-a23);
+  a24=(a01*a22);
+  a25=(a24*a04);
+  a26=(a25*a16);
+  if (res[0]!=0) res[0][4]=a26;
+  if (res[0]!=0) res[0][5]=a17;
+  a26=arg[0]? arg[0][1] : 0;
+  a26=(a26-a08);
+  a01=(a01*a26);
+  a27=(a01*a04);
+  a28=(a27*a16);
+  if (res[0]!=0) res[0][6]=a28;
+  if (res[0]!=0) res[0][7]=a17;
+  if (res[0]!=0) res[0][8]=a17;
+  a28=arg[8]? arg[8][5] : 0;
+  a29=casadi_sq(a28);
+  a05=(a05*a29);
+  if (res[0]!=0) res[0][9]=a05;
+  if (res[0]!=0) res[0][10]=a17;
+  a21=(a21*a29);
+  if (res[0]!=0) res[0][11]=a21;
+  if (res[0]!=0) res[0][12]=a17;
+  a25=(a25*a29);
+  if (res[0]!=0) res[0][13]=a25;
+  if (res[0]!=0) res[0][14]=a17;
+  a27=(a27*a29);
+  if (res[0]!=0) res[0][15]=a27;
+  a27=(a04*a20);
+  a25=(a27*a16);
+  if (res[0]!=0) res[0][16]=a25;
+  if (res[0]!=0) res[0][17]=a17;
+  a25=casadi_sq(a20);
+  a21=(a25*a16);
+  if (res[0]!=0) res[0][18]=a21;
+  if (res[0]!=0) res[0][19]=a17;
+  a21=(a24*a20);
+  a05=(a21*a16);
+  if (res[0]!=0) res[0][20]=a05;
+  if (res[0]!=0) res[0][21]=a17;
+  a05=(a01*a20);
+  a30=(a05*a16);
+  if (res[0]!=0) res[0][22]=a30;
+  if (res[0]!=0) res[0][23]=a17;
+  if (res[0]!=0) res[0][24]=a17;
+  a27=(a27*a29);
+  if (res[0]!=0) res[0][25]=a27;
+  if (res[0]!=0) res[0][26]=a17;
+  a25=(a25*a29);
+  if (res[0]!=0) res[0][27]=a25;
+  if (res[0]!=0) res[0][28]=a17;
+  a21=(a21*a29);
+  if (res[0]!=0) res[0][29]=a21;
+  if (res[0]!=0) res[0][30]=a17;
+  a05=(a05*a29);
+  if (res[0]!=0) res[0][31]=a05;
+  a05=(a04*a24);
+  a21=(a05*a16);
+  if (res[0]!=0) res[0][32]=a21;
+  if (res[0]!=0) res[0][33]=a17;
+  a21=(a20*a24);
+  a25=(a21*a16);
+  if (res[0]!=0) res[0][34]=a25;
+  if (res[0]!=0) res[0][35]=a17;
+  a25=casadi_sq(a24);
+  a27=(a25*a16);
+  if (res[0]!=0) res[0][36]=a27;
+  if (res[0]!=0) res[0][37]=a17;
+  a27=(a01*a24);
+  a30=(a27*a16);
+  if (res[0]!=0) res[0][38]=a30;
+  if (res[0]!=0) res[0][39]=a17;
+  if (res[0]!=0) res[0][40]=a17;
+  a05=(a05*a29);
+  if (res[0]!=0) res[0][41]=a05;
+  if (res[0]!=0) res[0][42]=a17;
+  a21=(a21*a29);
+  if (res[0]!=0) res[0][43]=a21;
+  if (res[0]!=0) res[0][44]=a17;
+  a25=(a25*a29);
+  if (res[0]!=0) res[0][45]=a25;
+  if (res[0]!=0) res[0][46]=a17;
+  a27=(a27*a29);
+  if (res[0]!=0) res[0][47]=a27;
+  a27=(a04*a01);
+  a25=(a27*a16);
+  if (res[0]!=0) res[0][48]=a25;
+  if (res[0]!=0) res[0][49]=a17;
+  a25=(a20*a01);
+  a21=(a25*a16);
+  if (res[0]!=0) res[0][50]=a21;
+  if (res[0]!=0) res[0][51]=a17;
+  a21=(a24*a01);
+  a05=(a21*a16);
+  if (res[0]!=0) res[0][52]=a05;
+  if (res[0]!=0) res[0][53]=a17;
+  a05=casadi_sq(a01);
+  a16=(a05*a16);
+  if (res[0]!=0) res[0][54]=a16;
+  if (res[0]!=0) res[0][55]=a17;
+  if (res[0]!=0) res[0][56]=a17;
+  a27=(a27*a29);
+  if (res[0]!=0) res[0][57]=a27;
+  if (res[0]!=0) res[0][58]=a17;
+  a25=(a25*a29);
+  if (res[0]!=0) res[0][59]=a25;
+  if (res[0]!=0) res[0][60]=a17;
+  a21=(a21*a29);
+  if (res[0]!=0) res[0][61]=a21;
+  if (res[0]!=0) res[0][62]=a17;
+  a05=(a05*a29);
+  if (res[0]!=0) res[0][63]=a05;
+  a05=arg[2]? arg[2][0] : 0;
+  a29=arg[5]? arg[5][0] : 0;
+  a05=(a05-a29);
+  a17=(2.*a03);
+  a17=(a17-a23);
+  a21=casadi_sq(a00);
+  a25=arg[6]? arg[6][0] : 0;
+  a03=(a03-a23);
+  a03=(a03/a00);
+  a23=(a19-a08);
+  a23=(a23/a00);
+  a27=(2.*a23);
+  a16=(a10*a27);
+  a16=(a11*a16);
+  a30=(a09*a27);
+  a30=(a07*a30);
+  a16=(a16-a30);
+  a30=(a15*a23);
+  a30=(a12*a30);
+  a16=(a16+a30);
+  a30=(a13*a23);
+  a30=(a14*a30);
+  a16=(a16-a30);
+  a30=(a03*a16);
+  a25=(a25-a30);
+  a25=(a25/a06);
+  a30=(a21*a25);
+  a17=(a17+a30);
+  a17=(a17-a29);
+  a05=(a05-a17);
+  a17=2.;
+  a16=(a16/a06);
+  a16=(a00*a16);
+  a17=(a17-a16);
+  a17=(a17*a02);
+  a29=(2.*a10);
+  a30=(a11*a29);
+  a31=(2.*a09);
+  a31=(a07*a31);
+  a31=(a30-a31);
+  a32=(a12*a15);
+  a31=(a31+a32);
+  a33=(a14*a13);
+  a31=(a31-a33);
+  a31=(a03*a31);
+  a31=(a31/a06);
+  a31=(a00*a31);
+  a34=(a31*a18);
+  a17=(a17-a34);
+  a05=(a05-a17);
+  a17=-1.;
+  a16=(a17+a16);
+  a16=(a16*a22);
+  a34=(-a09);
+  a34=(2.*a34);
+  a35=(a27*a34);
+  a35=(a11*a35);
+  a27=(a27*a29);
+  a27=(a07*a27);
+  a35=(a35-a27);
+  a27=(a23*a13);
+  a27=(a12*a27);
+  a35=(a35-a27);
+  a23=(a23*a15);
+  a23=(a14*a23);
+  a35=(a35-a23);
+  a35=(a03*a35);
+  a35=(a35/a06);
+  a25=(a25/a06);
+  a23=(a07*a34);
+  a23=(a23+a30);
+  a23=(a23+a32);
+  a23=(a23-a33);
+  a25=(a25*a23);
+  a35=(a35+a25);
+  a35=(a21*a35);
+  a31=(a31-a35);
+  a31=(a31*a26);
+  a16=(a16+a31);
+  a05=(a05-a16);
+  a05=(a06*a05);
+  a16=1.5000000000000000e+00;
+  a16=pow(a00,a16);
+  a05=(a05/a16);
+  a06=(a06*a05);
+  a31=(a04*a06);
+  a31=(-a31);
+  if (res[1]!=0) res[1][0]=a31;
+  a31=arg[2]? arg[2][1] : 0;
+  a35=arg[5]? arg[5][1] : 0;
+  a31=(a31-a35);
+  a19=(2.*a19);
+  a19=(a19-a08);
+  a08=arg[6]? arg[6][1] : 0;
+  a25=arg[8]? arg[8][6] : 0;
+  a23=(a13*a25);
+  a33=arg[8]? arg[8][7] : 0;
+  a32=(a15*a33);
+  a23=(a23+a32);
+  a32=5.0000000000000000e-01;
+  a30=casadi_sq(a03);
+  a32=(a32*a30);
+  a30=(a12*a32);
+  a27=(a15*a30);
+  a36=(a14*a32);
+  a37=(a13*a36);
+  a27=(a27-a37);
+  a37=(a11*a32);
+  a38=(a10*a37);
+  a38=(2.*a38);
+  a27=(a27+a38);
+  a32=(a07*a32);
+  a38=(a09*a32);
+  a38=(-a38);
+  a38=(2.*a38);
+  a27=(a27+a38);
+  a23=(a23-a27);
+  a08=(a08-a23);
+  a08=(a08/a28);
+  a08=(a21*a08);
+  a19=(a19+a08);
+  a19=(a19-a35);
+  a31=(a31-a19);
+  a12=(a12*a03);
+  a12=(a15*a12);
+  a14=(a14*a03);
+  a14=(a13*a14);
+  a12=(a12-a14);
+  a11=(a11*a03);
+  a10=(a10*a11);
+  a10=(2.*a10);
+  a12=(a12+a10);
+  a07=(a07*a03);
+  a09=(a09*a07);
+  a09=(-a09);
+  a09=(2.*a09);
+  a12=(a12+a09);
+  a12=(a12/a28);
+  a00=(a00*a12);
+  a02=(a00*a02);
+  a18=(2.*a18);
+  a02=(a02+a18);
+  a31=(a31-a02);
+  a25=(a25*a15);
+  a33=(a33*a13);
+  a25=(a25-a33);
+  a37=(a37*a34);
+  a37=(2.*a37);
+  a30=(a30*a13);
+  a36=(a36*a15);
+  a30=(a30+a36);
+  a37=(a37-a30);
+  a32=(a32*a29);
+  a32=(-a32);
+  a32=(2.*a32);
+  a37=(a37+a32);
+  a25=(a25-a37);
+  a25=(a25/a28);
+  a21=(a21*a25);
+  a17=(a17-a21);
+  a17=(a17*a26);
+  a00=(a00*a22);
+  a17=(a17-a00);
+  a31=(a31-a17);
+  a31=(a28*a31);
+  a31=(a31/a16);
+  a28=(a28*a31);
+  a04=(a04*a28);
+  a04=(-a04);
+  if (res[1]!=0) res[1][1]=a04;
+  a04=(a20*a06);
+  a04=(-a04);
+  if (res[1]!=0) res[1][2]=a04;
+  a20=(a20*a28);
+  a20=(-a20);
+  if (res[1]!=0) res[1][3]=a20;
+  a20=(a24*a06);
+  a20=(-a20);
+  if (res[1]!=0) res[1][4]=a20;
+  a24=(a24*a28);
+  a24=(-a24);
+  if (res[1]!=0) res[1][5]=a24;
+  a06=(a01*a06);
+  a06=(-a06);
+  if (res[1]!=0) res[1][6]=a06;
+  a01=(a01*a28);
+  a01=(-a01);
+  if (res[1]!=0) res[1][7]=a01;
+  a05=casadi_sq(a05);
+  a31=casadi_sq(a31);
+  a05=(a05+a31);
+  if (res[2]!=0) res[2][0]=a05;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int linearized_normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f6(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int linearized_normal_equations_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void linearized_normal_equations_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void linearized_normal_equations_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void linearized_normal_equations_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_n_in(void) { return 9;}
+
+CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real linearized_normal_equations_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "qs0";
+    case 1: return "qs1";
+    case 2: return "qs2";
+    case 3: return "qm0";
+    case 4: return "qm1";
+    case 5: return "qm2";
+    case 6: return "tau_mo2";
+    case 7: return "dt";
+    case 8: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "J0";
+    case 1: return "b0";
+    case 2: return "c0";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s0;
+    case 5: return casadi_s0;
+    case 6: return casadi_s0;
+    case 7: return casadi_s1;
+    case 8: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    case 1: return casadi_s2;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int linearized_normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int linearized_normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* map10000_master_torque:(qm0[2x10000],qm1[2x10000],qm2[2x10000],dt[1x10000],theta[8x10000])->(tau_mo2[2x10000]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+5;
+  for (i=0; i<5; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<10000; ++i) {
+    if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=2;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=1;
+    if (arg1[4]) arg1[4]+=8;
+    if (res1[0]) res1[0]+=2;
+  }
+  return 0;
+}
+
+/* master_torque_map:(qm0[2x10000],qm1[2x10000],qm2[2x10000],dt,theta[8])->(tau_mo2[2x10000]) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real **res1=res+1, w3, *w4=w+15, *w6=w+10015, *w7=w+90015;
+  const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr5;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  w3 = arg[3] ? arg[3][0] : 0;
+  /* #4: @4 = repmat(@3, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy((&w3), 1, w4+ i*1);
+  }
+  /* #5: @5 = input[4][0] */
+  wr5 = arg[4] ? arg[4] : casadi_zeros;
+  /* #6: @6 = repmat(@5, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy(wr5, 8, w6+ i*8);
+  }
+  /* #7: @7 = map10000_master_torque(@0, @1, @2, @4, @6) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=w4;
+  arg1[4]=w6;
+  res1[0]=w7;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  /* #8: output[0][0] = @7 */
+  casadi_copy(w7, 20000, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int master_torque_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int master_torque_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void master_torque_map_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void master_torque_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void master_torque_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int master_torque_map_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int master_torque_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real master_torque_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* master_torque_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "qm0";
+    case 1: return "qm1";
+    case 2: return "qm2";
+    case 3: return "dt";
+    case 4: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* master_torque_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "tau_mo2";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
+    case 2: return casadi_s9;
+    case 3: return casadi_s1;
+    case 4: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int master_torque_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 15;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 110015;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int master_torque_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 110015*sizeof(casadi_real);
+  return 0;
+}
+
+/* slave_step:(q[4],qm0[2],qm1[2],tau_mo2[2],W2[2],Kp[2x2],Kd[2x2],dt,sigma_e,theta[8])->(q_next[4]) */
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  a00=arg[0]? arg[0][2] : 0;
+  if (res[0]!=0) res[0][0]=a00;
+  a01=arg[0]? arg[0][3] : 0;
+  if (res[0]!=0) res[0][1]=a01;
+  a02=(2.*a00);
+  a03=arg[0]? arg[0][0] : 0;
+  a02=(a02-a03);
+  a04=arg[7]? arg[7][0] : 0;
+  a05=casadi_sq(a04);
+  a06=arg[3]? arg[3][0] : 0;
+  a07=arg[9]? arg[9][0] : 0;
+  a08=arg[9]? arg[9][1] : 0;
+  a09=arg[1]? arg[1][1] : 0;
+  a10=(2.*a09);
+  a11=cos(a10);
+  a11=(a08*a11);
+  a11=(a07+a11);
+  a12=arg[9]? arg[9][2] : 0;
+  a10=sin(a10);
+  a10=(a12*a10);
+  a11=(a11+a10);
+  a10=arg[9]? arg[9][3] : 0;
+  a13=sin(a09);
+  a13=(a10*a13);
+  a11=(a11+a13);
+  a13=arg[9]? arg[9][4] : 0;
+  a14=cos(a09);
+  a14=(a13*a14);
+  a11=(a11+a14);
+  a14=arg[5]? arg[5][0] : 0;
+  a15=arg[1]? arg[1][0] : 0;
+  a15=(a03-a15);
+  a14=(a14*a15);
+  a16=arg[5]? arg[5][2] : 0;
+  a17=arg[0]? arg[0][1] : 0;
+  a09=(a17-a09);
+  a16=(a16*a09);
+  a14=(a14+a16);
+  a16=arg[6]? arg[6][0] : 0;
+  a18=arg[2]? arg[2][0] : 0;
+  a18=(a00-a18);
+  a18=(a18-a15);
+  a16=(a16*a18);
+  a19=arg[6]? arg[6][2] : 0;
+  a20=arg[2]? arg[2][1] : 0;
+  a20=(a01-a20);
+  a20=(a20-a09);
+  a19=(a19*a20);
+  a16=(a16+a19);
+  a16=(a16/a04);
+  a14=(a14+a16);
+  a11=(a11*a14);
+  a06=(a06-a11);
+  a11=arg[8]? arg[8][0] : 0;
+  a14=arg[4]? arg[4][0] : 0;
+  a14=(a11*a14);
+  a16=sqrt(a04);
+  a14=(a14/a16);
+  a06=(a06+a14);
+  a00=(a00-a03);
+  a00=(a00/a04);
+  a03=(2.*a17);
+  a14=cos(a03);
+  a19=(a01-a17);
+  a19=(a19/a04);
+  a21=(2.*a19);
+  a22=(a14*a21);
+  a22=(a12*a22);
+  a03=sin(a03);
+  a21=(a03*a21);
+  a21=(a08*a21);
+  a22=(a22-a21);
+  a21=cos(a17);
+  a23=(a21*a19);
+  a23=(a10*a23);
+  a22=(a22+a23);
+  a23=sin(a17);
+  a19=(a23*a19);
+  a19=(a13*a19);
+  a22=(a22-a19);
+  a22=(a00*a22);
+  a06=(a06-a22);
+  a22=(a08*a14);
+  a07=(a07+a22);
+  a22=(a12*a03);
+  a07=(a07+a22);
+  a22=(a10*a23);
+  a07=(a07+a22);
+  a22=(a13*a21);
+  a07=(a07+a22);
+  a06=(a06/a07);
+  a06=(a05*a06);
+  a02=(a02+a06);
+  if (res[0]!=0) res[0][2]=a02;
+  a01=(2.*a01);
+  a01=(a01-a17);
+  a17=arg[3]? arg[3][1] : 0;
+  a02=arg[9]? arg[9][5] : 0;
+  a06=arg[5]? arg[5][1] : 0;
+  a06=(a06*a15);
+  a15=arg[5]? arg[5][3] : 0;
+  a15=(a15*a09);
+  a06=(a06+a15);
+  a15=arg[6]? arg[6][1] : 0;
+  a15=(a15*a18);
+  a18=arg[6]? arg[6][3] : 0;
+  a18=(a18*a20);
+  a15=(a15+a18);
+  a15=(a15/a04);
+  a06=(a06+a15);
+  a06=(a02*a06);
+  a17=(a17-a06);
+  a06=arg[4]? arg[4][1] : 0;
+  a11=(a11*a06);
+  a11=(a11/a16);
+  a17=(a17+a11);
+  a11=arg[9]? arg[9][6] : 0;
+  a11=(a23*a11);
+  a16=arg[9]? arg[9][7] : 0;
+  a16=(a21*a16);
+  a11=(a11+a16);
+  a16=5.0000000000000000e-01;
+  a00=casadi_sq(a00);
+  a16=(a16*a00);
+  a10=(a10*a16);
+  a21=(a21*a10);
+  a13=(a13*a16);
+  a23=(a23*a13);
+  a21=(a21-a23);
+  a12=(a12*a16);
+  a14=(a14*a12);
+  a14=(2.*a14);
+  a21=(a21+a14);
+  a08=(a08*a16);
+  a03=(a03*a08);
+  a03=(-a03);
+  a03=(2.*a03);
+  a21=(a21+a03);
+  a11=(a11-a21);
+  a17=(a17-a11);
+  a17=(a17/a02);
+  a05=(a05*a17);
+  a01=(a01+a05);
+  if (res[0]!=0) res[0][3]=a01;
+  return 0;
+}
+
+/* slave_step_acc10:(q[4],qm0[2x10],qm1[2x10],tau_mo2[2x10],W2[2x10],Kp[2x20],Kd[2x20],dt[1x10],sigma_e[1x10],theta[8x10])->(q_next[4x10]) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w00=w+24, *w01=w+28, *w02=w+30, *w03=w+32, *w04=w+34, *w05=w+36, *w06=w+40, w07, w08, *w10=w+44;
+  const casadi_real **arg1=arg+10, *wr09;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 2, w01);
+  /* #2: @2 = input[2][0] */
+  casadi_copy(arg[2], 2, w02);
+  /* #3: @3 = input[3][0] */
+  casadi_copy(arg[3], 2, w03);
+  /* #4: @4 = input[4][0] */
+  casadi_copy(arg[4], 2, w04);
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 4, w05);
+  /* #6: @6 = input[6][0] */
+  casadi_copy(arg[6], 4, w06);
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w05;
+  arg1[6]=w06;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 4, res[0]);
+  /* #12: @1 = input[1][1] */
+  casadi_copy(arg[1] ? arg[1]+2 : 0, 2, w01);
+  /* #13: @2 = input[2][1] */
+  casadi_copy(arg[2] ? arg[2]+2 : 0, 2, w02);
+  /* #14: @3 = input[3][1] */
+  casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
+  /* #15: @4 = input[4][1] */
+  casadi_copy(arg[4] ? arg[4]+2 : 0, 2, w04);
+  /* #16: @0 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+4 : 0, 4, w00);
+  /* #17: @5 = input[6][1] */
+  casadi_copy(arg[6] ? arg[6]+4 : 0, 4, w05);
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  w08 = arg[8] ? arg[8][1] : 0;
+  /* #20: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+8 : casadi_zeros;
+  /* #21: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w00;
+  arg1[6]=w05;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #22: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 4, res[0]+4);
+  /* #23: @1 = input[1][2] */
+  casadi_copy(arg[1] ? arg[1]+4 : 0, 2, w01);
+  /* #24: @2 = input[2][2] */
+  casadi_copy(arg[2] ? arg[2]+4 : 0, 2, w02);
+  /* #25: @3 = input[3][2] */
+  casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
+  /* #26: @4 = input[4][2] */
+  casadi_copy(arg[4] ? arg[4]+4 : 0, 2, w04);
+  /* #27: @10 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+8 : 0, 4, w10);
+  /* #28: @0 = input[6][2] */
+  casadi_copy(arg[6] ? arg[6]+8 : 0, 4, w00);
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  w08 = arg[8] ? arg[8][2] : 0;
+  /* #31: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+16 : casadi_zeros;
+  /* #32: @5 = slave_step(@6, @1, @2, @3, @4, @10, @0, @7, @8, @9) */
+  arg1[0]=w06;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w10;
+  arg1[6]=w00;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #33: output[0][2] = @5 */
+  if (res[0]) casadi_copy(w05, 4, res[0]+8);
+  /* #34: @1 = input[1][3] */
+  casadi_copy(arg[1] ? arg[1]+6 : 0, 2, w01);
+  /* #35: @2 = input[2][3] */
+  casadi_copy(arg[2] ? arg[2]+6 : 0, 2, w02);
+  /* #36: @3 = input[3][3] */
+  casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
+  /* #37: @4 = input[4][3] */
+  casadi_copy(arg[4] ? arg[4]+6 : 0, 2, w04);
+  /* #38: @6 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 4, w06);
+  /* #39: @10 = input[6][3] */
+  casadi_copy(arg[6] ? arg[6]+12 : 0, 4, w10);
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  w08 = arg[8] ? arg[8][3] : 0;
+  /* #42: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+24 : casadi_zeros;
+  /* #43: @0 = slave_step(@5, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w06;
+  arg1[6]=w10;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  res1[0]=w00;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #44: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 4, res[0]+12);
+  /* #45: @1 = input[1][4] */
+  casadi_copy(arg[1] ? arg[1]+8 : 0, 2, w01);
+  /* #46: @2 = input[2][4] */
+  casadi_copy(arg[2] ? arg[2]+8 : 0, 2, w02);
+  /* #47: @3 = input[3][4] */
+  casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
+  /* #48: @4 = input[4][4] */
+  casadi_copy(arg[4] ? arg[4]+8 : 0, 2, w04);
+  /* #49: @5 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+16 : 0, 4, w05);
+  /* #50: @6 = input[6][4] */
+  casadi_copy(arg[6] ? arg[6]+16 : 0, 4, w06);
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  w08 = arg[8] ? arg[8][4] : 0;
+  /* #53: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+32 : casadi_zeros;
+  /* #54: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w05;
+  arg1[6]=w06;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #55: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 4, res[0]+16);
+  /* #56: @1 = input[1][5] */
+  casadi_copy(arg[1] ? arg[1]+10 : 0, 2, w01);
+  /* #57: @2 = input[2][5] */
+  casadi_copy(arg[2] ? arg[2]+10 : 0, 2, w02);
+  /* #58: @3 = input[3][5] */
+  casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
+  /* #59: @4 = input[4][5] */
+  casadi_copy(arg[4] ? arg[4]+10 : 0, 2, w04);
+  /* #60: @0 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+20 : 0, 4, w00);
+  /* #61: @5 = input[6][5] */
+  casadi_copy(arg[6] ? arg[6]+20 : 0, 4, w05);
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  w08 = arg[8] ? arg[8][5] : 0;
+  /* #64: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+40 : casadi_zeros;
+  /* #65: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w00;
+  arg1[6]=w05;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #66: output[0][5] = @6 */
+  if (res[0]) casadi_copy(w06, 4, res[0]+20);
+  /* #67: @1 = input[1][6] */
+  casadi_copy(arg[1] ? arg[1]+12 : 0, 2, w01);
+  /* #68: @2 = input[2][6] */
+  casadi_copy(arg[2] ? arg[2]+12 : 0, 2, w02);
+  /* #69: @3 = input[3][6] */
+  casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
+  /* #70: @4 = input[4][6] */
+  casadi_copy(arg[4] ? arg[4]+12 : 0, 2, w04);
+  /* #71: @10 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 4, w10);
+  /* #72: @0 = input[6][6] */
+  casadi_copy(arg[6] ? arg[6]+24 : 0, 4, w00);
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  w08 = arg[8] ? arg[8][6] : 0;
+  /* #75: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+48 : casadi_zeros;
+  /* #76: @5 = slave_step(@6, @1, @2, @3, @4, @10, @0, @7, @8, @9) */
+  arg1[0]=w06;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w10;
+  arg1[6]=w00;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][6] = @5 */
+  if (res[0]) casadi_copy(w05, 4, res[0]+24);
+  /* #78: @1 = input[1][7] */
+  casadi_copy(arg[1] ? arg[1]+14 : 0, 2, w01);
+  /* #79: @2 = input[2][7] */
+  casadi_copy(arg[2] ? arg[2]+14 : 0, 2, w02);
+  /* #80: @3 = input[3][7] */
+  casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
+  /* #81: @4 = input[4][7] */
+  casadi_copy(arg[4] ? arg[4]+14 : 0, 2, w04);
+  /* #82: @6 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+28 : 0, 4, w06);
+  /* #83: @10 = input[6][7] */
+  casadi_copy(arg[6] ? arg[6]+28 : 0, 4, w10);
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  w08 = arg[8] ? arg[8][7] : 0;
+  /* #86: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+56 : casadi_zeros;
+  /* #87: @0 = slave_step(@5, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w06;
+  arg1[6]=w10;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  res1[0]=w00;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #88: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 4, res[0]+28);
+  /* #89: @1 = input[1][8] */
+  casadi_copy(arg[1] ? arg[1]+16 : 0, 2, w01);
+  /* #90: @2 = input[2][8] */
+  casadi_copy(arg[2] ? arg[2]+16 : 0, 2, w02);
+  /* #91: @3 = input[3][8] */
+  casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
+  /* #92: @4 = input[4][8] */
+  casadi_copy(arg[4] ? arg[4]+16 : 0, 2, w04);
+  /* #93: @5 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+32 : 0, 4, w05);
+  /* #94: @6 = input[6][8] */
+  casadi_copy(arg[6] ? arg[6]+32 : 0, 4, w06);
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  w08 = arg[8] ? arg[8][8] : 0;
+  /* #97: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+64 : casadi_zeros;
+  /* #98: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w05;
+  arg1[6]=w06;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #99: output[0][8] = @10 */
+  if (res[0]) casadi_copy(w10, 4, res[0]+32);
+  /* #100: @1 = input[1][9] */
+  casadi_copy(arg[1] ? arg[1]+18 : 0, 2, w01);
+  /* #101: @2 = input[2][9] */
+  casadi_copy(arg[2] ? arg[2]+18 : 0, 2, w02);
+  /* #102: @3 = input[3][9] */
+  casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
+  /* #103: @4 = input[4][9] */
+  casadi_copy(arg[4] ? arg[4]+18 : 0, 2, w04);
+  /* #104: @0 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+36 : 0, 4, w00);
+  /* #105: @5 = input[6][9] */
+  casadi_copy(arg[6] ? arg[6]+36 : 0, 4, w05);
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  w08 = arg[8] ? arg[8][9] : 0;
+  /* #108: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+72 : casadi_zeros;
+  /* #109: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w00;
+  arg1[6]=w05;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #110: output[0][9] = @6 */
+  if (res[0]) casadi_copy(w06, 4, res[0]+36);
+  return 0;
+}
+
+/* slave_step_acc10_acc10:(q[4],qm0[2x100],qm1[2x100],tau_mo2[2x100],W2[2x100],Kp[2x200],Kd[2x200],dt[1x100],sigma_e[1x100],theta[8x100])->(q_next[4x100]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w00=w+58, *w05=w+62, *w06=w+102, *w10=w+142;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 40, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+36, 4, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+20 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+20 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+20 : casadi_zeros;
+  /* #17: @10 = input[5][1] */
+  wr10 = arg[5] ? arg[5]+40 : casadi_zeros;
+  /* #18: @5 = input[6][1] */
+  wr05 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+80 : casadi_zeros;
+  /* #22: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 40, res[0]+40);
+  /* #24: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+36, 4, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+40 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+40 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+40 : casadi_zeros;
+  /* #29: @6 = input[5][2] */
+  wr06 = arg[5] ? arg[5]+80 : casadi_zeros;
+  /* #30: @10 = input[6][2] */
+  wr10 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+160 : casadi_zeros;
+  /* #34: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @5 */
+  if (res[0]) casadi_copy(w05, 40, res[0]+80);
+  /* #36: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+36, 4, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+60 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+60 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+60 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+120 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
+  /* #46: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 40, res[0]+120);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+36, 4, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+80 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+80 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+80 : casadi_zeros;
+  /* #53: @10 = input[5][4] */
+  wr10 = arg[5] ? arg[5]+160 : casadi_zeros;
+  /* #54: @5 = input[6][4] */
+  wr05 = arg[6] ? arg[6]+160 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+320 : casadi_zeros;
+  /* #58: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 40, res[0]+160);
+  /* #60: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+36, 4, w00);
+  /* #61: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+100 : casadi_zeros;
+  /* #62: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+100 : casadi_zeros;
+  /* #63: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
+  /* #64: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+100 : casadi_zeros;
+  /* #65: @6 = input[5][5] */
+  wr06 = arg[5] ? arg[5]+200 : casadi_zeros;
+  /* #66: @10 = input[6][5] */
+  wr10 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #67: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #68: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
+  /* #69: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+400 : casadi_zeros;
+  /* #70: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][5] = @5 */
+  if (res[0]) casadi_copy(w05, 40, res[0]+200);
+  /* #72: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+36, 4, w00);
+  /* #73: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+120 : casadi_zeros;
+  /* #74: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+120 : casadi_zeros;
+  /* #75: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
+  /* #76: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+120 : casadi_zeros;
+  /* #77: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #78: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+240 : casadi_zeros;
+  /* #79: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #80: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #81: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+480 : casadi_zeros;
+  /* #82: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #83: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 40, res[0]+240);
+  /* #84: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+36, 4, w00);
+  /* #85: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+140 : casadi_zeros;
+  /* #86: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+140 : casadi_zeros;
+  /* #87: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
+  /* #88: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+140 : casadi_zeros;
+  /* #89: @10 = input[5][7] */
+  wr10 = arg[5] ? arg[5]+280 : casadi_zeros;
+  /* #90: @5 = input[6][7] */
+  wr05 = arg[6] ? arg[6]+280 : casadi_zeros;
+  /* #91: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #92: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
+  /* #93: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+560 : casadi_zeros;
+  /* #94: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #95: output[0][7] = @6 */
+  if (res[0]) casadi_copy(w06, 40, res[0]+280);
+  /* #96: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+36, 4, w00);
+  /* #97: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+160 : casadi_zeros;
+  /* #98: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+160 : casadi_zeros;
+  /* #99: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
+  /* #100: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+160 : casadi_zeros;
+  /* #101: @6 = input[5][8] */
+  wr06 = arg[5] ? arg[5]+320 : casadi_zeros;
+  /* #102: @10 = input[6][8] */
+  wr10 = arg[6] ? arg[6]+320 : casadi_zeros;
+  /* #103: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #104: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
+  /* #105: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+640 : casadi_zeros;
+  /* #106: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #107: output[0][8] = @5 */
+  if (res[0]) casadi_copy(w05, 40, res[0]+320);
+  /* #108: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+36, 4, w00);
+  /* #109: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+180 : casadi_zeros;
+  /* #110: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #111: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #112: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #113: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+360 : casadi_zeros;
+  /* #114: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+360 : casadi_zeros;
+  /* #115: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #116: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #117: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+720 : casadi_zeros;
+  /* #118: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #119: output[0][9] = @10 */
+  if (res[0]) casadi_copy(w10, 40, res[0]+360);
+  return 0;
+}
+
+/* slave_step_acc10_acc10_acc10:(q[4],qm0[2x1000],qm1[2x1000],tau_mo2[2x1000],W2[2x1000],Kp[2x2000],Kd[2x2000],dt[1x1000],sigma_e[1x1000],theta[8x1000])->(q_next[4x1000]) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w00=w+362, *w05=w+366, *w06=w+766, *w10=w+1166;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 400, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+396, 4, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+200 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+200 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+200 : casadi_zeros;
+  /* #17: @10 = input[5][1] */
+  wr10 = arg[5] ? arg[5]+400 : casadi_zeros;
+  /* #18: @5 = input[6][1] */
+  wr05 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+800 : casadi_zeros;
+  /* #22: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 400, res[0]+400);
+  /* #24: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+396, 4, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+400 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+400 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+400 : casadi_zeros;
+  /* #29: @6 = input[5][2] */
+  wr06 = arg[5] ? arg[5]+800 : casadi_zeros;
+  /* #30: @10 = input[6][2] */
+  wr10 = arg[6] ? arg[6]+800 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+1600 : casadi_zeros;
+  /* #34: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @5 */
+  if (res[0]) casadi_copy(w05, 400, res[0]+800);
+  /* #36: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+396, 4, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+600 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+600 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+600 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+1200 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
+  /* #46: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 400, res[0]+1200);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+396, 4, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+800 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+800 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+800 : casadi_zeros;
+  /* #53: @10 = input[5][4] */
+  wr10 = arg[5] ? arg[5]+1600 : casadi_zeros;
+  /* #54: @5 = input[6][4] */
+  wr05 = arg[6] ? arg[6]+1600 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+3200 : casadi_zeros;
+  /* #58: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 400, res[0]+1600);
+  /* #60: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+396, 4, w00);
+  /* #61: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+1000 : casadi_zeros;
+  /* #62: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+1000 : casadi_zeros;
+  /* #63: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+1000 : casadi_zeros;
+  /* #64: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+1000 : casadi_zeros;
+  /* #65: @6 = input[5][5] */
+  wr06 = arg[5] ? arg[5]+2000 : casadi_zeros;
+  /* #66: @10 = input[6][5] */
+  wr10 = arg[6] ? arg[6]+2000 : casadi_zeros;
+  /* #67: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+500 : casadi_zeros;
+  /* #68: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+500 : casadi_zeros;
+  /* #69: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+4000 : casadi_zeros;
+  /* #70: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][5] = @5 */
+  if (res[0]) casadi_copy(w05, 400, res[0]+2000);
+  /* #72: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+396, 4, w00);
+  /* #73: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+1200 : casadi_zeros;
+  /* #74: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+1200 : casadi_zeros;
+  /* #75: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+1200 : casadi_zeros;
+  /* #76: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+1200 : casadi_zeros;
+  /* #77: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+2400 : casadi_zeros;
+  /* #78: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+2400 : casadi_zeros;
+  /* #79: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+600 : casadi_zeros;
+  /* #80: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+600 : casadi_zeros;
+  /* #81: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+4800 : casadi_zeros;
+  /* #82: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #83: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 400, res[0]+2400);
+  /* #84: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+396, 4, w00);
+  /* #85: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+1400 : casadi_zeros;
+  /* #86: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+1400 : casadi_zeros;
+  /* #87: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+1400 : casadi_zeros;
+  /* #88: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+1400 : casadi_zeros;
+  /* #89: @10 = input[5][7] */
+  wr10 = arg[5] ? arg[5]+2800 : casadi_zeros;
+  /* #90: @5 = input[6][7] */
+  wr05 = arg[6] ? arg[6]+2800 : casadi_zeros;
+  /* #91: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+700 : casadi_zeros;
+  /* #92: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+700 : casadi_zeros;
+  /* #93: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+5600 : casadi_zeros;
+  /* #94: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #95: output[0][7] = @6 */
+  if (res[0]) casadi_copy(w06, 400, res[0]+2800);
+  /* #96: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+396, 4, w00);
+  /* #97: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+1600 : casadi_zeros;
+  /* #98: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+1600 : casadi_zeros;
+  /* #99: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+1600 : casadi_zeros;
+  /* #100: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+1600 : casadi_zeros;
+  /* #101: @6 = input[5][8] */
+  wr06 = arg[5] ? arg[5]+3200 : casadi_zeros;
+  /* #102: @10 = input[6][8] */
+  wr10 = arg[6] ? arg[6]+3200 : casadi_zeros;
+  /* #103: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+800 : casadi_zeros;
+  /* #104: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+800 : casadi_zeros;
+  /* #105: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+6400 : casadi_zeros;
+  /* #106: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #107: output[0][8] = @5 */
+  if (res[0]) casadi_copy(w05, 400, res[0]+3200);
+  /* #108: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+396, 4, w00);
+  /* #109: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+1800 : casadi_zeros;
+  /* #110: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #111: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #112: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #113: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+3600 : casadi_zeros;
+  /* #114: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+3600 : casadi_zeros;
+  /* #115: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+900 : casadi_zeros;
+  /* #116: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+900 : casadi_zeros;
+  /* #117: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+7200 : casadi_zeros;
+  /* #118: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #119: output[0][9] = @10 */
+  if (res[0]) casadi_copy(w10, 400, res[0]+3600);
+  return 0;
+}
+
+/* slave_step_acc10_acc10_acc10_acc10:(q[4],qm0[2x10000],qm1[2x10000],tau_mo2[2x10000],W2[2x10000],Kp[2x20000],Kd[2x20000],dt[1x10000],sigma_e[1x10000],theta[8x10000])->(q_next[4x10000]) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w00=w+3366, *w05=w+3370, *w06=w+7370, *w10=w+11370;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 4000, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+3996, 4, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+2000 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+2000 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+2000 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+2000 : casadi_zeros;
+  /* #17: @10 = input[5][1] */
+  wr10 = arg[5] ? arg[5]+4000 : casadi_zeros;
+  /* #18: @5 = input[6][1] */
+  wr05 = arg[6] ? arg[6]+4000 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+1000 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+1000 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+8000 : casadi_zeros;
+  /* #22: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 4000, res[0]+4000);
+  /* #24: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+3996, 4, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+4000 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+4000 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+4000 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+4000 : casadi_zeros;
+  /* #29: @6 = input[5][2] */
+  wr06 = arg[5] ? arg[5]+8000 : casadi_zeros;
+  /* #30: @10 = input[6][2] */
+  wr10 = arg[6] ? arg[6]+8000 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+2000 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+2000 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+16000 : casadi_zeros;
+  /* #34: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @5 */
+  if (res[0]) casadi_copy(w05, 4000, res[0]+8000);
+  /* #36: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+3996, 4, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+6000 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+6000 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+6000 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+6000 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+12000 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+12000 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+3000 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+3000 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+24000 : casadi_zeros;
+  /* #46: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 4000, res[0]+12000);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+3996, 4, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+8000 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+8000 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+8000 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+8000 : casadi_zeros;
+  /* #53: @10 = input[5][4] */
+  wr10 = arg[5] ? arg[5]+16000 : casadi_zeros;
+  /* #54: @5 = input[6][4] */
+  wr05 = arg[6] ? arg[6]+16000 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+4000 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+4000 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+32000 : casadi_zeros;
+  /* #58: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 4000, res[0]+16000);
+  /* #60: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+3996, 4, w00);
+  /* #61: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+10000 : casadi_zeros;
+  /* #62: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+10000 : casadi_zeros;
+  /* #63: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+10000 : casadi_zeros;
+  /* #64: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+10000 : casadi_zeros;
+  /* #65: @6 = input[5][5] */
+  wr06 = arg[5] ? arg[5]+20000 : casadi_zeros;
+  /* #66: @10 = input[6][5] */
+  wr10 = arg[6] ? arg[6]+20000 : casadi_zeros;
+  /* #67: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+5000 : casadi_zeros;
+  /* #68: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+5000 : casadi_zeros;
+  /* #69: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+40000 : casadi_zeros;
+  /* #70: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][5] = @5 */
+  if (res[0]) casadi_copy(w05, 4000, res[0]+20000);
+  /* #72: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+3996, 4, w00);
+  /* #73: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+12000 : casadi_zeros;
+  /* #74: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+12000 : casadi_zeros;
+  /* #75: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+12000 : casadi_zeros;
+  /* #76: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+12000 : casadi_zeros;
+  /* #77: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+24000 : casadi_zeros;
+  /* #78: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+24000 : casadi_zeros;
+  /* #79: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+6000 : casadi_zeros;
+  /* #80: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+6000 : casadi_zeros;
+  /* #81: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+48000 : casadi_zeros;
+  /* #82: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #83: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 4000, res[0]+24000);
+  /* #84: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+3996, 4, w00);
+  /* #85: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+14000 : casadi_zeros;
+  /* #86: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+14000 : casadi_zeros;
+  /* #87: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+14000 : casadi_zeros;
+  /* #88: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+14000 : casadi_zeros;
+  /* #89: @10 = input[5][7] */
+  wr10 = arg[5] ? arg[5]+28000 : casadi_zeros;
+  /* #90: @5 = input[6][7] */
+  wr05 = arg[6] ? arg[6]+28000 : casadi_zeros;
+  /* #91: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+7000 : casadi_zeros;
+  /* #92: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+7000 : casadi_zeros;
+  /* #93: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+56000 : casadi_zeros;
+  /* #94: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #95: output[0][7] = @6 */
+  if (res[0]) casadi_copy(w06, 4000, res[0]+28000);
+  /* #96: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+3996, 4, w00);
+  /* #97: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+16000 : casadi_zeros;
+  /* #98: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+16000 : casadi_zeros;
+  /* #99: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+16000 : casadi_zeros;
+  /* #100: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+16000 : casadi_zeros;
+  /* #101: @6 = input[5][8] */
+  wr06 = arg[5] ? arg[5]+32000 : casadi_zeros;
+  /* #102: @10 = input[6][8] */
+  wr10 = arg[6] ? arg[6]+32000 : casadi_zeros;
+  /* #103: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+8000 : casadi_zeros;
+  /* #104: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+8000 : casadi_zeros;
+  /* #105: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+64000 : casadi_zeros;
+  /* #106: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #107: output[0][8] = @5 */
+  if (res[0]) casadi_copy(w05, 4000, res[0]+32000);
+  /* #108: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+3996, 4, w00);
+  /* #109: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+18000 : casadi_zeros;
+  /* #110: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+18000 : casadi_zeros;
+  /* #111: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+18000 : casadi_zeros;
+  /* #112: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+18000 : casadi_zeros;
+  /* #113: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+36000 : casadi_zeros;
+  /* #114: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+36000 : casadi_zeros;
+  /* #115: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+9000 : casadi_zeros;
+  /* #116: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+9000 : casadi_zeros;
+  /* #117: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+72000 : casadi_zeros;
+  /* #118: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #119: output[0][9] = @10 */
+  if (res[0]) casadi_copy(w10, 4000, res[0]+36000);
+  return 0;
+}
+
+/* slave_sim:(q0[4],qm0[2x10000],qm1[2x10000],tau_mo2[2x10000],W2[2x10000],Kp[2x2],Kd[2x2],dt,sigma_e,theta[8])->(q[4x10000]) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real **res1=res+1, *rr, *w00=w+33370, *w05=w+33374, *w06=w+33378, *w07=w+73378, w08, *w09=w+113378, *w10=w+123378, *w12=w+133378, *w13=w+213378;
+  const casadi_int *cii;
+  const casadi_real **arg1=arg+10, *cs, *wr01, *wr02, *wr03, *wr04, *wr11;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 4, w05);
+  /* #6: @6 = repmat(@5, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy(w05, 4, w06+ i*4);
+  }
+  /* #7: @5 = input[6][0] */
+  casadi_copy(arg[6], 4, w05);
+  /* #8: @7 = repmat(@5, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy(w05, 4, w07+ i*4);
+  }
+  /* #9: @8 = input[7][0] */
+  w08 = arg[7] ? arg[7][0] : 0;
+  /* #10: @9 = @8[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
+  for (cii=casadi_s10, rr=w09, cs=(&w08); cii!=casadi_s10+10000; ++cii) *rr++ = cs[*cii];
+  /* #11: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #12: @10 = @8[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
+  for (cii=casadi_s10, rr=w10, cs=(&w08); cii!=casadi_s10+10000; ++cii) *rr++ = cs[*cii];
+  /* #13: @11 = input[9][0] */
+  wr11 = arg[9] ? arg[9] : casadi_zeros;
+  /* #14: @12 = repmat(@11, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy(wr11, 8, w12+ i*8);
+  }
+  /* #15: @13 = slave_step_acc10_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @7, @9, @10, @12) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w06;
+  arg1[6]=w07;
+  arg1[7]=w09;
+  arg1[8]=w10;
+  arg1[9]=w12;
+  res1[0]=w13;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  /* #16: output[0][0] = @13 */
+  casadi_copy(w13, 40000, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int slave_sim(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f9(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int slave_sim_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void slave_sim_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void slave_sim_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void slave_sim_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int slave_sim_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int slave_sim_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real slave_sim_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* slave_sim_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q0";
+    case 1: return "qm0";
+    case 2: return "qm1";
+    case 3: return "tau_mo2";
+    case 4: return "W2";
+    case 5: return "Kp";
+    case 6: return "Kd";
+    case 7: return "dt";
+    case 8: return "sigma_e";
+    case 9: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* slave_sim_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s7;
+    case 1: return casadi_s9;
+    case 2: return casadi_s9;
+    case 3: return casadi_s9;
+    case 4: return casadi_s9;
+    case 5: return casadi_s4;
+    case 6: return casadi_s4;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int slave_sim_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 60;
+  if (sz_res) *sz_res = 6;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 253378;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int slave_sim_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 60*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 253378*sizeof(casadi_real);
   return 0;
 }
 
 /* map10000_whitened_residual:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],kappa[8x10000],dt[1x10000],theta[8x10000])->(r[2x10000]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_int i;
   casadi_real* *res1;
@@ -5340,7 +4022,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<10000; ++i) {
-    if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=2;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=2;
@@ -5357,10 +4039,10 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* whitened_residual_map:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],kappa[8],dt,theta[8])->(r[2x10000]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_int i;
-  casadi_real **res1=res+1, *w08=w+56, w09, *w10=w+80056, *w11=w+90056, *w12=w+170056;
+  casadi_real **res1=res+1, *w08=w+23, w09, *w10=w+80023, *w11=w+90023, *w12=w+170023;
   const casadi_real **arg1=arg+10, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -5406,14 +4088,14 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[8]=w10;
   arg1[9]=w11;
   res1[0]=w12;
-  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
   /* #14: output[0][0] = @12 */
   casadi_copy(w12, 20000, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int whitened_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int whitened_residual_map_checkout(void) {
@@ -5465,13 +4147,13 @@ CASADI_SYMBOL_EXPORT const char* whitened_residual_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s3;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s3;
-    case 4: return casadi_s3;
-    case 5: return casadi_s3;
-    case 6: return casadi_s3;
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
+    case 2: return casadi_s9;
+    case 3: return casadi_s9;
+    case 4: return casadi_s9;
+    case 5: return casadi_s9;
+    case 6: return casadi_s9;
     case 7: return casadi_s2;
     case 8: return casadi_s1;
     case 9: return casadi_s2;
@@ -5481,24 +4163,624 @@ CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_map_sparsity_in(casadi_
 
 CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s3;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int whitened_residual_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 33;
-  if (sz_res) *sz_res = 4;
+  if (sz_arg) *sz_arg = 30;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 190056;
+  if (sz_w) *sz_w = 190023;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int whitened_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 33*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 190056*sizeof(casadi_real);
+  if (sz_w) *sz_w = 190023*sizeof(casadi_real);
+  return 0;
+}
+
+/* map100_normal_equations:(qs0[2x100],qs1[2x100],qs2[2x100],qm0[2x100],qm1[2x100],qm2[2x100],tau_mo2[2x100],dt[1x100],theta[8x100])->(J0[8x800],b0[8x100],c0[1x100]) */
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+9;
+  for (i=0; i<9; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<100; ++i) {
+    if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=2;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=2;
+    if (arg1[4]) arg1[4]+=2;
+    if (arg1[5]) arg1[5]+=2;
+    if (arg1[6]) arg1[6]+=2;
+    if (arg1[7]) arg1[7]+=1;
+    if (arg1[8]) arg1[8]+=8;
+    if (res1[0]) res1[0]+=64;
+    if (res1[1]) res1[1]+=8;
+    if (res1[2]) res1[2]+=1;
+  }
+  return 0;
+}
+
+/* normal_equations_block:(qs0[2x100],qs1[2x100],qs2[2x100],qm0[2x100],qm1[2x100],qm2[2x100],tau_mo2[2x100],dt,theta[8])->(J0[8x8],b0[8],c0) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i, j;
+  casadi_real **res1=res+3, w07, *w08=w+24, *w09=w+124, *w10=w+132, *w11=w+932, *w12=w+7332, *w13=w+8132, *w14=w+8232;
+  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr09;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = repmat(@7, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy((&w07), 1, w08+ i*1);
+  }
+  /* #9: @9 = input[8][0] */
+  wr09 = arg[8] ? arg[8] : casadi_zeros;
+  /* #10: @10 = repmat(@9, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy(wr09, 8, w10+ i*8);
+  }
+  /* #11: {@11, @12, @13} = map100_normal_equations(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=w08;
+  arg1[8]=w10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
+  /* #12: @14 = repsum(@11, 100) */
+  casadi_clear(w14, 64);
+    for (i=0;i<100;++i) {
+        for (j=0;j<64;++j) {
+            w14[j] += w11[j+i*64];
+          }
+      }
+  /* #13: output[0][0] = @14 */
+  casadi_copy(w14, 64, res[0]);
+  /* #14: @9 = repsum(@12, 100) */
+  casadi_clear(w09, 8);
+    for (i=0;i<100;++i) {
+        for (j=0;j<8;++j) {
+            w09[j] += w12[j+i*8];
+          }
+      }
+  /* #15: output[1][0] = @9 */
+  casadi_copy(w09, 8, res[1]);
+  /* #16: @7 = repsum(@13, 100) */
+  casadi_clear((&w07), 1);
+    for (i=0;i<100;++i) {
+        for (j=0;j<1;++j) {
+            (&w07)[j] += w13[j+i*1];
+          }
+      }
+  /* #17: output[2][0] = @7 */
+  if (res[2]) res[2][0] = w07;
+  return 0;
+}
+
+/* map100_normal_equations_block:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt[1x100],theta[8x100])->(J0[8x800],b0[8x100],c0[1x100]) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+9;
+  for (i=0; i<9; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<100; ++i) {
+    if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=200;
+    if (arg1[1]) arg1[1]+=200;
+    if (arg1[2]) arg1[2]+=200;
+    if (arg1[3]) arg1[3]+=200;
+    if (arg1[4]) arg1[4]+=200;
+    if (arg1[5]) arg1[5]+=200;
+    if (arg1[6]) arg1[6]+=200;
+    if (arg1[7]) arg1[7]+=1;
+    if (arg1[8]) arg1[8]+=8;
+    if (res1[0]) res1[0]+=64;
+    if (res1[1]) res1[1]+=8;
+    if (res1[2]) res1[2]+=1;
+  }
+  return 0;
+}
+
+/* normal_equations_sum:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt,theta[8])->(J0[8x8],b0[8],c0) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i, j;
+  casadi_real **res1=res+3, w07, *w08=w+9697, *w09=w+9797, *w10=w+9805, *w11=w+10605, *w12=w+17005, *w13=w+17805, *w14=w+17905;
+  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr09;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = repmat(@7, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy((&w07), 1, w08+ i*1);
+  }
+  /* #9: @9 = input[8][0] */
+  wr09 = arg[8] ? arg[8] : casadi_zeros;
+  /* #10: @10 = repmat(@9, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy(wr09, 8, w10+ i*8);
+  }
+  /* #11: {@11, @12, @13} = map100_normal_equations_block(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=w08;
+  arg1[8]=w10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #12: @14 = repsum(@11, 100) */
+  casadi_clear(w14, 64);
+    for (i=0;i<100;++i) {
+        for (j=0;j<64;++j) {
+            w14[j] += w11[j+i*64];
+          }
+      }
+  /* #13: output[0][0] = @14 */
+  casadi_copy(w14, 64, res[0]);
+  /* #14: @9 = repsum(@12, 100) */
+  casadi_clear(w09, 8);
+    for (i=0;i<100;++i) {
+        for (j=0;j<8;++j) {
+            w09[j] += w12[j+i*8];
+          }
+      }
+  /* #15: output[1][0] = @9 */
+  casadi_copy(w09, 8, res[1]);
+  /* #16: @7 = repsum(@13, 100) */
+  casadi_clear((&w07), 1);
+    for (i=0;i<100;++i) {
+        for (j=0;j<1;++j) {
+            (&w07)[j] += w13[j+i*1];
+          }
+      }
+  /* #17: output[2][0] = @7 */
+  if (res[2]) res[2][0] = w07;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f17(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_sum_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void normal_equations_sum_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void normal_equations_sum_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void normal_equations_sum_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int normal_equations_sum_n_in(void) { return 9;}
+
+CASADI_SYMBOL_EXPORT casadi_int normal_equations_sum_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real normal_equations_sum_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "qs0";
+    case 1: return "qs1";
+    case 2: return "qs2";
+    case 3: return "qm0";
+    case 4: return "qm1";
+    case 5: return "qm2";
+    case 6: return "tau_mo2";
+    case 7: return "dt";
+    case 8: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "J0";
+    case 1: return "b0";
+    case 2: return "c0";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
+    case 2: return casadi_s9;
+    case 3: return casadi_s9;
+    case 4: return casadi_s9;
+    case 5: return casadi_s9;
+    case 6: return casadi_s9;
+    case 7: return casadi_s1;
+    case 8: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    case 1: return casadi_s2;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 45;
+  if (sz_res) *sz_res = 15;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 17969;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 45*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 15*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 17969*sizeof(casadi_real);
+  return 0;
+}
+
+/* map100_linearized_normal_equations:(qs0[2x100],qs1[2x100],qs2[2x100],qm0[2x100],qm1[2x100],qm2[2x100],tau_mo2[2x100],dt[1x100],theta[8x100])->(J0[8x800],b0[8x100],c0[1x100]) */
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+9;
+  for (i=0; i<9; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<100; ++i) {
+    if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=2;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=2;
+    if (arg1[4]) arg1[4]+=2;
+    if (arg1[5]) arg1[5]+=2;
+    if (arg1[6]) arg1[6]+=2;
+    if (arg1[7]) arg1[7]+=1;
+    if (arg1[8]) arg1[8]+=8;
+    if (res1[0]) res1[0]+=64;
+    if (res1[1]) res1[1]+=8;
+    if (res1[2]) res1[2]+=1;
+  }
+  return 0;
+}
+
+/* linearized_normal_equations_block:(qs0[2x100],qs1[2x100],qs2[2x100],qm0[2x100],qm1[2x100],qm2[2x100],tau_mo2[2x100],dt,theta[8])->(J0[8x8],b0[8],c0) */
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i, j;
+  casadi_real **res1=res+3, w07, *w08=w+39, *w09=w+139, *w10=w+147, *w11=w+947, *w12=w+7347, *w13=w+8147, *w14=w+8247;
+  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr09;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = repmat(@7, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy((&w07), 1, w08+ i*1);
+  }
+  /* #9: @9 = input[8][0] */
+  wr09 = arg[8] ? arg[8] : casadi_zeros;
+  /* #10: @10 = repmat(@9, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy(wr09, 8, w10+ i*8);
+  }
+  /* #11: {@11, @12, @13} = map100_linearized_normal_equations(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=w08;
+  arg1[8]=w10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+  /* #12: @14 = repsum(@11, 100) */
+  casadi_clear(w14, 64);
+    for (i=0;i<100;++i) {
+        for (j=0;j<64;++j) {
+            w14[j] += w11[j+i*64];
+          }
+      }
+  /* #13: output[0][0] = @14 */
+  casadi_copy(w14, 64, res[0]);
+  /* #14: @9 = repsum(@12, 100) */
+  casadi_clear(w09, 8);
+    for (i=0;i<100;++i) {
+        for (j=0;j<8;++j) {
+            w09[j] += w12[j+i*8];
+          }
+      }
+  /* #15: output[1][0] = @9 */
+  casadi_copy(w09, 8, res[1]);
+  /* #16: @7 = repsum(@13, 100) */
+  casadi_clear((&w07), 1);
+    for (i=0;i<100;++i) {
+        for (j=0;j<1;++j) {
+            (&w07)[j] += w13[j+i*1];
+          }
+      }
+  /* #17: output[2][0] = @7 */
+  if (res[2]) res[2][0] = w07;
+  return 0;
+}
+
+/* map100_linearized_normal_equations_block:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt[1x100],theta[8x100])->(J0[8x800],b0[8x100],c0[1x100]) */
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+9;
+  for (i=0; i<9; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<100; ++i) {
+    if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=200;
+    if (arg1[1]) arg1[1]+=200;
+    if (arg1[2]) arg1[2]+=200;
+    if (arg1[3]) arg1[3]+=200;
+    if (arg1[4]) arg1[4]+=200;
+    if (arg1[5]) arg1[5]+=200;
+    if (arg1[6]) arg1[6]+=200;
+    if (arg1[7]) arg1[7]+=1;
+    if (arg1[8]) arg1[8]+=8;
+    if (res1[0]) res1[0]+=64;
+    if (res1[1]) res1[1]+=8;
+    if (res1[2]) res1[2]+=1;
+  }
+  return 0;
+}
+
+/* linearized_normal_equations_sum:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt,theta[8])->(J0[8x8],b0[8],c0) */
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i, j;
+  casadi_real **res1=res+3, w07, *w08=w+9712, *w09=w+9812, *w10=w+9820, *w11=w+10620, *w12=w+17020, *w13=w+17820, *w14=w+17920;
+  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr09;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = repmat(@7, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy((&w07), 1, w08+ i*1);
+  }
+  /* #9: @9 = input[8][0] */
+  wr09 = arg[8] ? arg[8] : casadi_zeros;
+  /* #10: @10 = repmat(@9, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy(wr09, 8, w10+ i*8);
+  }
+  /* #11: {@11, @12, @13} = map100_linearized_normal_equations_block(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=w08;
+  arg1[8]=w10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
+  /* #12: @14 = repsum(@11, 100) */
+  casadi_clear(w14, 64);
+    for (i=0;i<100;++i) {
+        for (j=0;j<64;++j) {
+            w14[j] += w11[j+i*64];
+          }
+      }
+  /* #13: output[0][0] = @14 */
+  casadi_copy(w14, 64, res[0]);
+  /* #14: @9 = repsum(@12, 100) */
+  casadi_clear(w09, 8);
+    for (i=0;i<100;++i) {
+        for (j=0;j<8;++j) {
+            w09[j] += w12[j+i*8];
+          }
+      }
+  /* #15: output[1][0] = @9 */
+  casadi_copy(w09, 8, res[1]);
+  /* #16: @7 = repsum(@13, 100) */
+  casadi_clear((&w07), 1);
+    for (i=0;i<100;++i) {
+        for (j=0;j<1;++j) {
+            (&w07)[j] += w13[j+i*1];
+          }
+      }
+  /* #17: output[2][0] = @7 */
+  if (res[2]) res[2][0] = w07;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f21(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void linearized_normal_equations_sum_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void linearized_normal_equations_sum_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void linearized_normal_equations_sum_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_sum_n_in(void) { return 9;}
+
+CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_sum_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real linearized_normal_equations_sum_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_sum_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "qs0";
+    case 1: return "qs1";
+    case 2: return "qs2";
+    case 3: return "qm0";
+    case 4: return "qm1";
+    case 5: return "qm2";
+    case 6: return "tau_mo2";
+    case 7: return "dt";
+    case 8: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_sum_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "J0";
+    case 1: return "b0";
+    case 2: return "c0";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
+    case 2: return casadi_s9;
+    case 3: return casadi_s9;
+    case 4: return casadi_s9;
+    case 5: return casadi_s9;
+    case 6: return casadi_s9;
+    case 7: return casadi_s1;
+    case 8: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    case 1: return casadi_s2;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 45;
+  if (sz_res) *sz_res = 15;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 17984;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 45*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 15*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 17984*sizeof(casadi_real);
   return 0;
 }
 

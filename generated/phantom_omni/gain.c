@@ -33,8 +33,6 @@ extern "C" {
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_f2 CASADI_PREFIX(f2)
-#define casadi_f3 CASADI_PREFIX(f3)
-#define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -1010,163 +1008,110 @@ CASADI_SYMBOL_EXPORT int gain_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* M:(q[2],theta[8])->(M[2x2]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2, a3, a4;
-  a0=arg[1]? arg[1][0] : 0;
-  a1=arg[1]? arg[1][1] : 0;
-  a2=arg[0]? arg[0][1] : 0;
-  a3=(2.*a2);
-  a4=cos(a3);
-  a1=(a1*a4);
-  a0=(a0+a1);
-  a1=arg[1]? arg[1][2] : 0;
-  a3=sin(a3);
-  a1=(a1*a3);
-  a0=(a0+a1);
-  a1=arg[1]? arg[1][3] : 0;
-  a3=sin(a2);
-  a1=(a1*a3);
-  a0=(a0+a1);
-  a1=arg[1]? arg[1][4] : 0;
-  a2=cos(a2);
-  a1=(a1*a2);
-  a0=(a0+a1);
-  if (res[0]!=0) res[0][0]=a0;
-  a0=0.;
-  if (res[0]!=0) res[0][1]=a0;
-  if (res[0]!=0) res[0][2]=a0;
-  a0=arg[1]? arg[1][5] : 0;
-  if (res[0]!=0) res[0][3]=a0;
-  return 0;
-}
-
-/* N:(q[2],qdot[2],theta[8])->(N[2]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
-  a00=arg[1]? arg[1][0] : 0;
-  a01=arg[2]? arg[2][2] : 0;
-  a02=arg[0]? arg[0][1] : 0;
-  a03=(2.*a02);
-  a04=cos(a03);
-  a05=arg[1]? arg[1][1] : 0;
-  a06=(2.*a05);
-  a07=(a04*a06);
-  a07=(a01*a07);
-  a08=arg[2]? arg[2][1] : 0;
-  a03=sin(a03);
-  a06=(a03*a06);
-  a06=(a08*a06);
-  a07=(a07-a06);
-  a06=arg[2]? arg[2][3] : 0;
-  a09=cos(a02);
-  a10=(a09*a05);
-  a10=(a06*a10);
-  a07=(a07+a10);
-  a10=arg[2]? arg[2][4] : 0;
-  a02=sin(a02);
-  a05=(a02*a05);
-  a05=(a10*a05);
-  a07=(a07-a05);
-  a07=(a00*a07);
-  if (res[0]!=0) res[0][0]=a07;
-  a07=arg[2]? arg[2][6] : 0;
-  a07=(a02*a07);
-  a05=arg[2]? arg[2][7] : 0;
-  a05=(a09*a05);
-  a07=(a07+a05);
-  a05=5.0000000000000000e-01;
-  a00=casadi_sq(a00);
-  a05=(a05*a00);
-  a06=(a06*a05);
-  a09=(a09*a06);
-  a10=(a10*a05);
-  a02=(a02*a10);
-  a09=(a09-a02);
-  a01=(a01*a05);
-  a04=(a04*a01);
-  a04=(2.*a04);
-  a09=(a09+a04);
-  a08=(a08*a05);
-  a03=(a03*a08);
-  a03=(-a03);
-  a03=(2.*a03);
-  a09=(a09+a03);
-  a07=(a07-a09);
-  if (res[0]!=0) res[0][1]=a07;
-  return 0;
-}
-
 /* ctc_torque:(x_hat[4],x_d[4],qddot_d[2],Kp[2x2],Kd[2x2],theta[8])->(tau[2]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a10, a11, a12, a13, a14, a15, a16, a17, a18, a19;
-  casadi_real a20, a21, a22;
-  a00=arg[0]? arg[0][0] : 0;
-  a01=arg[0]? arg[0][1] : 0;
-  arg[6] = arg[0]? arg[0] + 0 : 0;
-  arg[7] = arg[5]? arg[5] + 0 : 0;
-  res[1]=w+10;
-  if (casadi_f3(arg+6, res+1, iw, w+14, 0)) return 1;
-  a10 = w[10];
-  a11 = w[11];
-  a12 = w[12];
-  a13 = w[13];
-  a14=arg[2]? arg[2][0] : 0;
-  a15=arg[3]? arg[3][0] : 0;
-  a16=arg[1]? arg[1][0] : 0;
-  a16=(a16-a00);
-  a15=(a15*a16);
-  a17=arg[3]? arg[3][2] : 0;
-  a18=arg[1]? arg[1][1] : 0;
-  a18=(a18-a01);
-  a17=(a17*a18);
-  a15=(a15+a17);
-  a17=arg[4]? arg[4][0] : 0;
-  a19=arg[1]? arg[1][2] : 0;
-  a20=arg[0]? arg[0][2] : 0;
-  a19=(a19-a20);
-  a17=(a17*a19);
-  a15=(a15+a17);
-  a17=arg[4]? arg[4][2] : 0;
-  a21=arg[1]? arg[1][3] : 0;
-  a22=arg[0]? arg[0][3] : 0;
-  a21=(a21-a22);
-  a17=(a17*a21);
-  a15=(a15+a17);
-  a14=(a14+a15);
-  a10=(a10*a14);
-  a15=arg[2]? arg[2][1] : 0;
-  a17=arg[3]? arg[3][1] : 0;
-  a17=(a17*a16);
-  a16=arg[3]? arg[3][3] : 0;
-  a16=(a16*a18);
-  a17=(a17+a16);
-  a16=arg[4]? arg[4][1] : 0;
-  a16=(a16*a19);
-  a17=(a17+a16);
-  a16=arg[4]? arg[4][3] : 0;
-  a16=(a16*a21);
-  a17=(a17+a16);
-  a15=(a15+a17);
-  a12=(a12*a15);
-  a10=(a10+a12);
-  arg[6] = arg[0]? arg[0] + 0 : 0;
-  arg[7] = arg[0]? arg[0] + 2 : 0;
-  arg[8] = arg[5]? arg[5] + 0 : 0;
-  res[1]=w+12;
-  if (casadi_f4(arg+6, res+1, iw, w+14, 0)) return 1;
-  a20 = w[12];
-  a22 = w[13];
-  a10=(a10+a20);
-  if (res[0]!=0) res[0][0]=a10;
-  a11=(a11*a14);
-  a13=(a13*a15);
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17;
+  a00=arg[5]? arg[5][0] : 0;
+  a01=arg[5]? arg[5][1] : 0;
+  a02=arg[0]? arg[0][1] : 0;
+  a03=(2.*a02);
+  a04=cos(a03);
+  a05=(a01*a04);
+  a00=(a00+a05);
+  a05=arg[5]? arg[5][2] : 0;
+  a03=sin(a03);
+  a06=(a05*a03);
+  a00=(a00+a06);
+  a06=arg[5]? arg[5][3] : 0;
+  a07=sin(a02);
+  a08=(a06*a07);
+  a00=(a00+a08);
+  a08=arg[5]? arg[5][4] : 0;
+  a09=cos(a02);
+  a10=(a08*a09);
+  a00=(a00+a10);
+  a10=arg[2]? arg[2][0] : 0;
+  a11=arg[3]? arg[3][0] : 0;
+  a12=arg[1]? arg[1][0] : 0;
+  a13=arg[0]? arg[0][0] : 0;
+  a12=(a12-a13);
+  a11=(a11*a12);
+  a13=arg[3]? arg[3][2] : 0;
+  a14=arg[1]? arg[1][1] : 0;
+  a14=(a14-a02);
+  a13=(a13*a14);
   a11=(a11+a13);
-  a11=(a11+a22);
-  if (res[0]!=0) res[0][1]=a11;
+  a13=arg[4]? arg[4][0] : 0;
+  a02=arg[1]? arg[1][2] : 0;
+  a15=arg[0]? arg[0][2] : 0;
+  a02=(a02-a15);
+  a13=(a13*a02);
+  a11=(a11+a13);
+  a13=arg[4]? arg[4][2] : 0;
+  a16=arg[1]? arg[1][3] : 0;
+  a17=arg[0]? arg[0][3] : 0;
+  a16=(a16-a17);
+  a13=(a13*a16);
+  a11=(a11+a13);
+  a10=(a10+a11);
+  a00=(a00*a10);
+  a10=(2.*a17);
+  a11=(a04*a10);
+  a11=(a05*a11);
+  a10=(a03*a10);
+  a10=(a01*a10);
+  a11=(a11-a10);
+  a10=(a09*a17);
+  a10=(a06*a10);
+  a11=(a11+a10);
+  a17=(a07*a17);
+  a17=(a08*a17);
+  a11=(a11-a17);
+  a11=(a15*a11);
+  a00=(a00+a11);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[5]? arg[5][5] : 0;
+  a11=arg[2]? arg[2][1] : 0;
+  a17=arg[3]? arg[3][1] : 0;
+  a17=(a17*a12);
+  a12=arg[3]? arg[3][3] : 0;
+  a12=(a12*a14);
+  a17=(a17+a12);
+  a12=arg[4]? arg[4][1] : 0;
+  a12=(a12*a02);
+  a17=(a17+a12);
+  a12=arg[4]? arg[4][3] : 0;
+  a12=(a12*a16);
+  a17=(a17+a12);
+  a11=(a11+a17);
+  a00=(a00*a11);
+  a11=arg[5]? arg[5][6] : 0;
+  a11=(a07*a11);
+  a17=arg[5]? arg[5][7] : 0;
+  a17=(a09*a17);
+  a11=(a11+a17);
+  a17=5.0000000000000000e-01;
+  a15=casadi_sq(a15);
+  a17=(a17*a15);
+  a06=(a06*a17);
+  a09=(a09*a06);
+  a08=(a08*a17);
+  a07=(a07*a08);
+  a09=(a09-a07);
+  a05=(a05*a17);
+  a04=(a04*a05);
+  a04=(2.*a04);
+  a09=(a09+a04);
+  a01=(a01*a17);
+  a03=(a03*a01);
+  a03=(-a03);
+  a03=(2.*a03);
+  a09=(a09+a03);
+  a11=(a11-a09);
+  a00=(a00+a11);
+  if (res[0]!=0) res[0][1]=a00;
   return 0;
 }
 
@@ -1237,18 +1182,18 @@ CASADI_SYMBOL_EXPORT const casadi_int* ctc_torque_sparsity_out(casadi_int i) {
 }
 
 CASADI_SYMBOL_EXPORT int ctc_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 9;
-  if (sz_res) *sz_res = 2;
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 27;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int ctc_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 27*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 

@@ -32,10 +32,10 @@ const casadi_int* error_dynamics_printed_sparsity_in(casadi_int i);
 const casadi_int* error_dynamics_printed_sparsity_out(casadi_int i);
 int error_dynamics_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int error_dynamics_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define error_dynamics_printed_SZ_ARG 14
-#define error_dynamics_printed_SZ_RES 6
+#define error_dynamics_printed_SZ_ARG 7
+#define error_dynamics_printed_SZ_RES 3
 #define error_dynamics_printed_SZ_IW 0
-#define error_dynamics_printed_SZ_W 81
+#define error_dynamics_printed_SZ_W 0
 int mse_step_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int mse_step_fixed_checkout(void);
 void mse_step_fixed_release(int mem);
@@ -50,10 +50,10 @@ const casadi_int* mse_step_fixed_sparsity_in(casadi_int i);
 const casadi_int* mse_step_fixed_sparsity_out(casadi_int i);
 int mse_step_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int mse_step_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_step_fixed_SZ_ARG 73
-#define mse_step_fixed_SZ_RES 32
+#define mse_step_fixed_SZ_ARG 52
+#define mse_step_fixed_SZ_RES 23
 #define mse_step_fixed_SZ_IW 0
-#define mse_step_fixed_SZ_W 1274
+#define mse_step_fixed_SZ_W 1286
 int mse_horizon_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int mse_horizon_fixed_checkout(void);
 void mse_horizon_fixed_release(int mem);
@@ -68,10 +68,10 @@ const casadi_int* mse_horizon_fixed_sparsity_in(casadi_int i);
 const casadi_int* mse_horizon_fixed_sparsity_out(casadi_int i);
 int mse_horizon_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int mse_horizon_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_horizon_fixed_SZ_ARG 103
-#define mse_horizon_fixed_SZ_RES 55
+#define mse_horizon_fixed_SZ_ARG 82
+#define mse_horizon_fixed_SZ_RES 46
 #define mse_horizon_fixed_SZ_IW 0
-#define mse_horizon_fixed_SZ_W 4361755
+#define mse_horizon_fixed_SZ_W 4361763
 int steady_state_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int steady_state_fixed_checkout(void);
 void steady_state_fixed_release(int mem);
@@ -86,8 +86,8 @@ const casadi_int* steady_state_fixed_sparsity_in(casadi_int i);
 const casadi_int* steady_state_fixed_sparsity_out(casadi_int i);
 int steady_state_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int steady_state_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define steady_state_fixed_SZ_ARG 81
-#define steady_state_fixed_SZ_RES 37
+#define steady_state_fixed_SZ_ARG 60
+#define steady_state_fixed_SZ_RES 28
 #define steady_state_fixed_SZ_IW 0
 #define steady_state_fixed_SZ_W 13188
 int mse_vjp_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -104,10 +104,10 @@ const casadi_int* mse_vjp_fixed_sparsity_in(casadi_int i);
 const casadi_int* mse_vjp_fixed_sparsity_out(casadi_int i);
 int mse_vjp_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int mse_vjp_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_vjp_fixed_SZ_ARG 131
-#define mse_vjp_fixed_SZ_RES 74
+#define mse_vjp_fixed_SZ_ARG 98
+#define mse_vjp_fixed_SZ_RES 53
 #define mse_vjp_fixed_SZ_IW 0
-#define mse_vjp_fixed_SZ_W 4834
+#define mse_vjp_fixed_SZ_W 5008
 int mse_adjoint_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int mse_adjoint_fixed_checkout(void);
 void mse_adjoint_fixed_release(int mem);
@@ -122,10 +122,10 @@ const casadi_int* mse_adjoint_fixed_sparsity_in(casadi_int i);
 const casadi_int* mse_adjoint_fixed_sparsity_out(casadi_int i);
 int mse_adjoint_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int mse_adjoint_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_adjoint_fixed_SZ_ARG 171
-#define mse_adjoint_fixed_SZ_RES 79
+#define mse_adjoint_fixed_SZ_ARG 138
+#define mse_adjoint_fixed_SZ_RES 58
 #define mse_adjoint_fixed_SZ_IW 0
-#define mse_adjoint_fixed_SZ_W 2193537
+#define mse_adjoint_fixed_SZ_W 2193711
 int mse_step_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int mse_step_lyapunov_checkout(void);
 void mse_step_lyapunov_release(int mem);
@@ -140,10 +140,10 @@ const casadi_int* mse_step_lyapunov_sparsity_in(casadi_int i);
 const casadi_int* mse_step_lyapunov_sparsity_out(casadi_int i);
 int mse_step_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int mse_step_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_step_lyapunov_SZ_ARG 73
-#define mse_step_lyapunov_SZ_RES 32
+#define mse_step_lyapunov_SZ_ARG 52
+#define mse_step_lyapunov_SZ_RES 23
 #define mse_step_lyapunov_SZ_IW 0
-#define mse_step_lyapunov_SZ_W 1366
+#define mse_step_lyapunov_SZ_W 1358
 int mse_horizon_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int mse_horizon_lyapunov_checkout(void);
 void mse_horizon_lyapunov_release(int mem);
@@ -158,10 +158,10 @@ const casadi_int* mse_horizon_lyapunov_sparsity_in(casadi_int i);
 const casadi_int* mse_horizon_lyapunov_sparsity_out(casadi_int i);
 int mse_horizon_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int mse_horizon_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_horizon_lyapunov_SZ_ARG 103
-#define mse_horizon_lyapunov_SZ_RES 55
+#define mse_horizon_lyapunov_SZ_ARG 82
+#define mse_horizon_lyapunov_SZ_RES 46
 #define mse_horizon_lyapunov_SZ_IW 0
-#define mse_horizon_lyapunov_SZ_W 4361847
+#define mse_horizon_lyapunov_SZ_W 4361835
 void sensitivity_casadi_version(int* major, int* minor, int* patch);
 int sensitivity_casadi_int_size(void);
 int sensitivity_casadi_real_size(void);

@@ -120,325 +120,275 @@ CASADI_SYMBOL_EXPORT int estimation_casadi_real_size(void) { return (int) sizeof
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {1, 1, 1};
 static const casadi_int casadi_s2[3] = {5, 1, 1};
-static const casadi_int casadi_s3[3] = {2, 10000, 1};
-static const casadi_int casadi_s4[3] = {2, 8, 1};
-static const casadi_int casadi_s5[3] = {2, 2, 1};
-static const casadi_int casadi_s6[19] = 
+static const casadi_int casadi_s3[3] = {2, 8, 1};
+static const casadi_int casadi_s4[3] = {2, 2, 1};
+static const casadi_int casadi_s5[19] = 
   {4, 4, 0, 3, 6, 9, 12, 0,
   2, 3, 1, 2, 3, 0, 2, 3,
   1, 2, 3};
-static const casadi_int casadi_s7[3] = {4, 2, 1};
-static const casadi_int casadi_s8[3] = {4, 1, 1};
-static const casadi_int casadi_s9[10000] = 
+static const casadi_int casadi_s6[3] = {4, 2, 1};
+static const casadi_int casadi_s7[3] = {4, 1, 1};
+static const casadi_int casadi_s8[3] = {8, 1, 1};
+static const casadi_int casadi_s9[3] = {8, 8, 1};
+static const casadi_int casadi_s10[3] = {2, 10000, 1};
+static const casadi_int casadi_s11[10000] = 
   {0};
-static const casadi_int casadi_s10[3] = {4, 10000, 1};
-static const casadi_int casadi_s11[3] = {8, 8, 1};
-static const casadi_int casadi_s12[3] = {8, 1, 1};
+static const casadi_int casadi_s12[3] = {4, 10000, 1};
 
 static const casadi_real casadi_zeros[20000] = 
   {0.};
 
-/* M:(q[2],theta[5])->(M[2x2]) */
-static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* master_torque:(qm0[2],qm1[2],qm2[2],dt,theta[5])->(tau_mo2[2]) */
+static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15;
-  a00=arg[1]? arg[1][0] : 0;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  a00=arg[4]? arg[4][0] : 0;
   a01=arg[0]? arg[0][0] : 0;
   a02=cos(a01);
   a03=(a00*a02);
   a04=5.0000000000000000e-01;
-  a05=arg[1]? arg[1][3] : 0;
+  a05=arg[4]? arg[4][3] : 0;
   a06=(a04*a05);
-  a07=arg[1]? arg[1][1] : 0;
+  a07=arg[4]? arg[4][1] : 0;
   a08=2.;
   a09=(a07/a08);
   a10=arg[0]? arg[0][1] : 0;
-  a10=(a01+a10);
-  a11=cos(a10);
-  a11=(a09*a11);
-  a12=(a03+a11);
-  a12=(2.*a12);
-  a12=(a06*a12);
-  a13=(a03*a12);
-  a07=casadi_sq(a07);
-  a05=(a05*a07);
-  a07=12.;
-  a05=(a05/a07);
-  a12=(a11*a12);
-  a12=(a05+a12);
-  a10=sin(a10);
-  a09=(a09*a10);
-  a01=sin(a01);
-  a10=(a00*a01);
-  a14=(a10+a09);
-  a14=(2.*a14);
-  a14=(a06*a14);
-  a15=(a09*a14);
-  a12=(a12+a15);
-  a13=(a13+a12);
-  a14=(a10*a14);
-  a13=(a13+a14);
-  a14=arg[1]? arg[1][2] : 0;
-  a12=casadi_sq(a00);
-  a12=(a14*a12);
-  a12=(a12/a07);
-  a13=(a13+a12);
-  a00=(a00/a08);
-  a02=(a00*a02);
-  a04=(a04*a14);
-  a14=(2.*a02);
-  a14=(a04*a14);
-  a02=(a02*a14);
-  a13=(a13+a02);
-  a00=(a00*a01);
-  a01=(2.*a00);
-  a04=(a04*a01);
-  a00=(a00*a04);
-  a13=(a13+a00);
-  if (res[0]!=0) res[0][0]=a13;
-  a13=(2.*a11);
+  a11=(a01+a10);
+  a12=cos(a11);
+  a12=(a09*a12);
+  a13=(a03+a12);
+  a13=(2.*a13);
   a13=(a06*a13);
-  a03=(a03*a13);
-  a11=(a11*a13);
-  a05=(a05+a11);
-  a11=(2.*a09);
-  a06=(a06*a11);
-  a09=(a09*a06);
-  a05=(a05+a09);
-  a03=(a03+a05);
-  a10=(a10*a06);
-  a03=(a03+a10);
-  if (res[0]!=0) res[0][1]=a03;
-  if (res[0]!=0) res[0][2]=a03;
-  if (res[0]!=0) res[0][3]=a05;
-  return 0;
-}
-
-/* N:(q[2],qdot[2],theta[5])->(N[2]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28;
-  a00=arg[1]? arg[1][0] : 0;
-  a01=arg[2]? arg[2][0] : 0;
-  a02=arg[0]? arg[0][0] : 0;
-  a03=cos(a02);
-  a04=(a01*a03);
-  a05=5.0000000000000000e-01;
-  a06=arg[2]? arg[2][3] : 0;
-  a07=(a05*a06);
-  a08=sin(a02);
-  a09=(a08*a00);
-  a10=(a01*a09);
-  a11=arg[2]? arg[2][1] : 0;
-  a12=2.;
-  a11=(a11/a12);
-  a13=arg[0]? arg[0][1] : 0;
-  a02=(a02+a13);
-  a13=sin(a02);
-  a14=arg[1]? arg[1][1] : 0;
-  a15=(a00+a14);
-  a16=(a13*a15);
-  a16=(a11*a16);
-  a17=(a10+a16);
-  a17=(-a17);
-  a17=(2.*a17);
-  a17=(a07*a17);
-  a18=(a04*a17);
-  a02=cos(a02);
-  a19=(a11*a02);
-  a20=(a04+a19);
-  a20=(2.*a20);
-  a20=(a07*a20);
-  a21=(a20*a10);
-  a18=(a18-a21);
-  a17=(a19*a17);
-  a20=(a20*a16);
-  a17=(a17-a20);
-  a20=(a01*a08);
-  a21=(a11*a13);
-  a22=(a20+a21);
-  a22=(2.*a22);
-  a22=(a07*a22);
-  a23=(a02*a15);
-  a23=(a11*a23);
-  a24=(a22*a23);
-  a25=(a03*a00);
-  a26=(a01*a25);
-  a27=(a26+a23);
-  a27=(2.*a27);
-  a27=(a07*a27);
-  a28=(a21*a27);
-  a24=(a24+a28);
-  a17=(a17+a24);
-  a18=(a18+a17);
-  a22=(a22*a26);
-  a27=(a20*a27);
-  a22=(a22+a27);
-  a18=(a18+a22);
-  a12=(a01/a12);
-  a22=(a12*a03);
-  a27=arg[2]? arg[2][2] : 0;
-  a05=(a05*a27);
-  a09=(a12*a09);
-  a17=(-a09);
-  a17=(2.*a17);
-  a17=(a05*a17);
-  a17=(a22*a17);
-  a24=(2.*a22);
-  a24=(a05*a24);
-  a24=(a24*a09);
-  a17=(a17-a24);
-  a18=(a18+a17);
-  a17=(a12*a08);
-  a24=(2.*a17);
-  a24=(a05*a24);
-  a25=(a12*a25);
-  a24=(a24*a25);
-  a25=(2.*a25);
-  a25=(a05*a25);
-  a25=(a17*a25);
-  a24=(a24+a25);
-  a18=(a18+a24);
-  a18=(a00*a18);
-  a24=(-a16);
-  a24=(2.*a24);
-  a24=(a07*a24);
-  a25=(a04*a24);
-  a09=(2.*a19);
-  a09=(a07*a09);
-  a10=(a09*a10);
-  a25=(a25-a10);
-  a24=(a19*a24);
-  a09=(a09*a16);
-  a24=(a24-a09);
-  a09=(2.*a21);
-  a09=(a07*a09);
-  a16=(a09*a23);
-  a23=(2.*a23);
-  a23=(a07*a23);
-  a10=(a21*a23);
-  a16=(a16+a10);
-  a24=(a24+a16);
-  a25=(a25+a24);
-  a09=(a09*a26);
-  a23=(a20*a23);
-  a09=(a09+a23);
-  a25=(a25+a09);
-  a09=(a14*a25);
-  a18=(a18+a09);
-  a20=(a20*a00);
-  a21=(a21*a15);
-  a20=(a20+a21);
-  a20=(2.*a20);
-  a20=(a20*a07);
-  a21=(a15*a20);
-  a21=(a11*a21);
-  a21=(a02*a21);
-  a04=(a04*a00);
-  a19=(a19*a15);
-  a04=(a04+a19);
-  a04=(2.*a04);
-  a04=(a04*a07);
-  a15=(a15*a04);
-  a15=(a11*a15);
-  a13=(a13*a15);
-  a21=(a21-a13);
-  a04=(a00*a04);
-  a04=(a01*a04);
-  a22=(a22*a00);
-  a22=(2.*a22);
-  a22=(a22*a05);
-  a22=(a00*a22);
-  a22=(a12*a22);
-  a04=(a04+a22);
-  a08=(a08*a04);
-  a08=(a21-a08);
-  a20=(a00*a20);
-  a20=(a01*a20);
-  a17=(a17*a00);
-  a17=(2.*a17);
-  a17=(a17*a05);
-  a17=(a00*a17);
-  a17=(a12*a17);
-  a20=(a20+a17);
-  a20=(a03*a20);
-  a08=(a08+a20);
-  a18=(a18-a08);
-  a08=arg[2]? arg[2][4] : 0;
-  a06=(a06*a08);
-  a11=(a11*a06);
-  a02=(a02*a11);
-  a01=(a01*a06);
-  a27=(a27*a08);
-  a12=(a12*a27);
-  a01=(a01+a12);
-  a03=(a03*a01);
-  a03=(a02+a03);
-  a18=(a18+a03);
-  if (res[0]!=0) res[0][0]=a18;
-  a00=(a00*a25);
-  a14=(a14*a24);
-  a00=(a00+a14);
-  a00=(a00-a21);
-  a00=(a00+a02);
-  if (res[0]!=0) res[0][1]=a00;
-  return 0;
-}
-
-/* master_torque:(qm0[2],qm1[2],qm2[2],dt,theta[5])->(tau_mo2[2]) */
-static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a07, a08, a09, a10, a11, a12, a13, a14, a15;
-  a00=arg[0]? arg[0][0] : 0;
-  a01=arg[0]? arg[0][1] : 0;
-  arg[5] = arg[0]? arg[0] + 0 : 0;
-  arg[6] = arg[4]? arg[4] + 0 : 0;
-  res[1]=w+7;
-  if (casadi_f1(arg+5, res+1, iw, w+11, 0)) return 1;
-  a07 = w[7];
-  a08 = w[8];
-  a09 = w[9];
-  a10 = w[10];
-  a11=arg[2]? arg[2][0] : 0;
-  a12=arg[1]? arg[1][0] : 0;
-  a13=(2.*a12);
-  a11=(a11-a13);
-  a11=(a11+a00);
-  a07=(a07*a11);
-  a13=arg[2]? arg[2][1] : 0;
-  a14=arg[1]? arg[1][1] : 0;
-  a15=(2.*a14);
-  a13=(a13-a15);
+  a14=(a03*a13);
+  a15=casadi_sq(a07);
+  a15=(a05*a15);
+  a16=12.;
+  a15=(a15/a16);
+  a13=(a12*a13);
+  a13=(a15+a13);
+  a11=sin(a11);
+  a09=(a09*a11);
+  a11=sin(a01);
+  a17=(a00*a11);
+  a18=(a17+a09);
+  a18=(2.*a18);
+  a18=(a06*a18);
+  a19=(a09*a18);
+  a13=(a13+a19);
+  a14=(a14+a13);
+  a18=(a17*a18);
+  a14=(a14+a18);
+  a18=arg[4]? arg[4][2] : 0;
+  a13=casadi_sq(a00);
+  a13=(a18*a13);
+  a13=(a13/a16);
+  a14=(a14+a13);
+  a13=(a00/a08);
+  a02=(a13*a02);
+  a16=(a04*a18);
+  a19=(2.*a02);
+  a19=(a16*a19);
+  a02=(a02*a19);
+  a14=(a14+a02);
+  a13=(a13*a11);
+  a11=(2.*a13);
+  a16=(a16*a11);
+  a13=(a13*a16);
+  a14=(a14+a13);
+  a13=arg[2]? arg[2][0] : 0;
+  a16=arg[1]? arg[1][0] : 0;
+  a11=(2.*a16);
+  a13=(a13-a11);
   a13=(a13+a01);
-  a09=(a09*a13);
-  a07=(a07+a09);
+  a14=(a14*a13);
+  a11=(2.*a12);
+  a11=(a06*a11);
+  a03=(a03*a11);
+  a12=(a12*a11);
+  a15=(a15+a12);
+  a12=(2.*a09);
+  a06=(a06*a12);
+  a09=(a09*a06);
+  a15=(a15+a09);
+  a03=(a03+a15);
+  a17=(a17*a06);
+  a03=(a03+a17);
+  a17=arg[2]? arg[2][1] : 0;
+  a06=arg[1]? arg[1][1] : 0;
+  a09=(2.*a06);
+  a17=(a17-a09);
+  a17=(a17+a10);
+  a09=(a03*a17);
+  a14=(a14+a09);
   a09=arg[3]? arg[3][0] : 0;
-  a15=casadi_sq(a09);
-  a07=(a07/a15);
-  a12=(a12-a00);
-  a12=(a12/a09);
-  a14=(a14-a01);
-  a14=(a14/a09);
-  arg[5] = arg[0]? arg[0] + 0 : 0;
-  arg[6]=w+2;
-  arg[7] = arg[4]? arg[4] + 0 : 0;
-  res[1]=w+9;
-  w[2] = a12;
-  w[3] = a14;
-  if (casadi_f2(arg+5, res+1, iw, w+11, 0)) return 1;
-  a12 = w[9];
-  a14 = w[10];
-  a07=(a07+a12);
-  if (res[0]!=0) res[0][0]=a07;
-  a08=(a08*a11);
-  a10=(a10*a13);
-  a08=(a08+a10);
-  a08=(a08/a15);
-  a08=(a08+a14);
-  if (res[0]!=0) res[0][1]=a08;
+  a12=casadi_sq(a09);
+  a14=(a14/a12);
+  a16=(a16-a01);
+  a16=(a16/a09);
+  a11=cos(a01);
+  a02=(a00*a11);
+  a19=(a04*a05);
+  a20=sin(a01);
+  a21=(a20*a16);
+  a22=(a00*a21);
+  a07=(a07/a08);
+  a01=(a01+a10);
+  a23=sin(a01);
+  a06=(a06-a10);
+  a06=(a06/a09);
+  a09=(a16+a06);
+  a10=(a23*a09);
+  a10=(a07*a10);
+  a24=(a22+a10);
+  a24=(-a24);
+  a24=(2.*a24);
+  a24=(a19*a24);
+  a25=(a02*a24);
+  a01=cos(a01);
+  a26=(a07*a01);
+  a27=(a02+a26);
+  a27=(2.*a27);
+  a27=(a19*a27);
+  a28=(a27*a22);
+  a25=(a25-a28);
+  a24=(a26*a24);
+  a27=(a27*a10);
+  a24=(a24-a27);
+  a27=(a00*a20);
+  a28=(a07*a23);
+  a29=(a27+a28);
+  a29=(2.*a29);
+  a29=(a19*a29);
+  a30=(a01*a09);
+  a30=(a07*a30);
+  a31=(a29*a30);
+  a32=(a11*a16);
+  a33=(a00*a32);
+  a34=(a33+a30);
+  a34=(2.*a34);
+  a34=(a19*a34);
+  a35=(a28*a34);
+  a31=(a31+a35);
+  a24=(a24+a31);
+  a25=(a25+a24);
+  a29=(a29*a33);
+  a34=(a27*a34);
+  a29=(a29+a34);
+  a25=(a25+a29);
+  a08=(a00/a08);
+  a29=(a08*a11);
+  a04=(a04*a18);
+  a21=(a08*a21);
+  a34=(-a21);
+  a34=(2.*a34);
+  a34=(a04*a34);
+  a34=(a29*a34);
+  a24=(2.*a29);
+  a24=(a04*a24);
+  a24=(a24*a21);
+  a34=(a34-a24);
+  a25=(a25+a34);
+  a34=(a08*a20);
+  a24=(2.*a34);
+  a24=(a04*a24);
+  a32=(a08*a32);
+  a24=(a24*a32);
+  a32=(2.*a32);
+  a32=(a04*a32);
+  a32=(a34*a32);
+  a24=(a24+a32);
+  a25=(a25+a24);
+  a25=(a16*a25);
+  a24=(-a10);
+  a24=(2.*a24);
+  a24=(a19*a24);
+  a32=(a02*a24);
+  a21=(2.*a26);
+  a21=(a19*a21);
+  a22=(a21*a22);
+  a32=(a32-a22);
+  a24=(a26*a24);
+  a21=(a21*a10);
+  a24=(a24-a21);
+  a21=(2.*a28);
+  a21=(a19*a21);
+  a10=(a21*a30);
+  a30=(2.*a30);
+  a30=(a19*a30);
+  a22=(a28*a30);
+  a10=(a10+a22);
+  a24=(a24+a10);
+  a32=(a32+a24);
+  a21=(a21*a33);
+  a30=(a27*a30);
+  a21=(a21+a30);
+  a32=(a32+a21);
+  a21=(a06*a32);
+  a25=(a25+a21);
+  a27=(a27*a16);
+  a28=(a28*a09);
+  a27=(a27+a28);
+  a27=(2.*a27);
+  a27=(a27*a19);
+  a28=(a09*a27);
+  a28=(a07*a28);
+  a28=(a01*a28);
+  a02=(a02*a16);
+  a26=(a26*a09);
+  a02=(a02+a26);
+  a02=(2.*a02);
+  a02=(a02*a19);
+  a09=(a09*a02);
+  a09=(a07*a09);
+  a23=(a23*a09);
+  a28=(a28-a23);
+  a02=(a16*a02);
+  a02=(a00*a02);
+  a29=(a29*a16);
+  a29=(2.*a29);
+  a29=(a29*a04);
+  a29=(a16*a29);
+  a29=(a08*a29);
+  a02=(a02+a29);
+  a20=(a20*a02);
+  a20=(a28-a20);
+  a27=(a16*a27);
+  a27=(a00*a27);
+  a34=(a34*a16);
+  a34=(2.*a34);
+  a34=(a34*a04);
+  a34=(a16*a34);
+  a34=(a08*a34);
+  a27=(a27+a34);
+  a27=(a11*a27);
+  a20=(a20+a27);
+  a25=(a25-a20);
+  a20=arg[4]? arg[4][4] : 0;
+  a05=(a05*a20);
+  a07=(a07*a05);
+  a01=(a01*a07);
+  a00=(a00*a05);
+  a18=(a18*a20);
+  a08=(a08*a18);
+  a00=(a00+a08);
+  a11=(a11*a00);
+  a11=(a01+a11);
+  a25=(a25+a11);
+  a14=(a14+a25);
+  if (res[0]!=0) res[0][0]=a14;
+  a03=(a03*a13);
+  a15=(a15*a17);
+  a03=(a03+a15);
+  a03=(a03/a12);
+  a16=(a16*a32);
+  a06=(a06*a24);
+  a16=(a16+a06);
+  a16=(a16-a28);
+  a16=(a16+a01);
+  a03=(a03+a16);
+  if (res[0]!=0) res[0][1]=a03;
   return 0;
 }
 
@@ -507,353 +457,479 @@ CASADI_SYMBOL_EXPORT const casadi_int* master_torque_sparsity_out(casadi_int i) 
 }
 
 CASADI_SYMBOL_EXPORT int master_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 8;
-  if (sz_res) *sz_res = 2;
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 42;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int master_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 8*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 42*sizeof(casadi_real);
-  return 0;
-}
-
-/* map10000_master_torque:(qm0[2x10000],qm1[2x10000],qm2[2x10000],dt[1x10000],theta[5x10000])->(tau_mo2[2x10000]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+5;
-  for (i=0; i<5; ++i) arg1[i]=arg[i];
-  res1 = res+1;
-  for (i=0; i<1; ++i) res1[i]=res[i];
-  for (i=0; i<10000; ++i) {
-    if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=2;
-    if (arg1[1]) arg1[1]+=2;
-    if (arg1[2]) arg1[2]+=2;
-    if (arg1[3]) arg1[3]+=1;
-    if (arg1[4]) arg1[4]+=5;
-    if (res1[0]) res1[0]+=2;
-  }
-  return 0;
-}
-
-/* master_torque_map:(qm0[2x10000],qm1[2x10000],qm2[2x10000],dt,theta[5])->(tau_mo2[2x10000]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real **res1=res+1, w3, *w4=w+58, *w5=w+10058, *w6=w+10063, *w7=w+60063;
-  const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2;
-  /* #0: @0 = input[0][0] */
-  wr0 = arg[0] ? arg[0] : casadi_zeros;
-  /* #1: @1 = input[1][0] */
-  wr1 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr2 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  w3 = arg[3] ? arg[3][0] : 0;
-  /* #4: @4 = repmat(@3, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy((&w3), 1, w4+ i*1);
-  }
-  /* #5: @5 = input[4][0] */
-  casadi_copy(arg[4], 5, w5);
-  /* #6: @6 = repmat(@5, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(w5, 5, w6+ i*5);
-  }
-  /* #7: @7 = map10000_master_torque(@0, @1, @2, @4, @6) */
-  arg1[0]=wr0;
-  arg1[1]=wr1;
-  arg1[2]=wr2;
-  arg1[3]=w4;
-  arg1[4]=w6;
-  res1[0]=w7;
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  /* #8: output[0][0] = @7 */
-  casadi_copy(w7, 20000, res[0]);
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int master_torque_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f3(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int master_torque_map_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void master_torque_map_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void master_torque_map_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void master_torque_map_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int master_torque_map_n_in(void) { return 5;}
-
-CASADI_SYMBOL_EXPORT casadi_int master_torque_map_n_out(void) { return 1;}
-
-CASADI_SYMBOL_EXPORT casadi_real master_torque_map_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* master_torque_map_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "qm0";
-    case 1: return "qm1";
-    case 2: return "qm2";
-    case 3: return "dt";
-    case 4: return "theta";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* master_torque_map_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "tau_mo2";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s3;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s1;
-    case 4: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s3;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int master_torque_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 18;
-  if (sz_res) *sz_res = 4;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 80063;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int master_torque_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 80063*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* regression_terms:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],sigma_e,dt,theta[5])->(xi[2],X[2x8],Y[2x2]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42;
   a00=arg[2]? arg[2][0] : 0;
   a01=arg[1]? arg[1][0] : 0;
   a02=(2.*a01);
-  a03=(a00-a02);
-  a04=arg[0]? arg[0][0] : 0;
-  a03=(a03+a04);
-  a05=arg[8]? arg[8][0] : 0;
-  a06=casadi_sq(a05);
-  a07=arg[0]? arg[0][1] : 0;
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[3]=w+7;
-  if (casadi_f1(arg+10, res+3, iw, w+11, 0)) return 1;
-  a13 = w[7];
-  a14 = w[8];
-  a15 = w[9];
-  a16 = w[10];
-  a17=(a13*a16);
-  a18=(a15*a14);
-  a17=(a17-a18);
-  a18=(a16/a17);
-  a19=(a01-a04);
-  a19=(a19/a05);
-  a20=arg[1]? arg[1][1] : 0;
-  a21=(a20-a07);
-  a21=(a21/a05);
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11]=w+2;
-  arg[12] = arg[9]? arg[9] + 0 : 0;
-  res[3]=w+9;
-  w[2] = a19;
-  w[3] = a21;
-  if (casadi_f2(arg+10, res+3, iw, w+11, 0)) return 1;
-  a19 = w[9];
-  a21 = w[10];
-  a18=(a18*a19);
-  a22=(a15/a17);
-  a22=(a22*a21);
-  a18=(a18-a22);
-  a18=(a06*a18);
-  a03=(a03+a18);
-  a18=casadi_sq(a05);
-  a22=(a13*a16);
-  a23=(a15*a14);
-  a22=(a22-a23);
-  a23=(a16/a22);
-  a24=(a18*a23);
-  a25=arg[6]? arg[6][0] : 0;
-  a24=(a24*a25);
-  a26=(a15/a22);
-  a27=(a18*a26);
-  a28=arg[6]? arg[6][1] : 0;
-  a27=(a27*a28);
-  a24=(a24-a27);
-  a03=(a03-a24);
-  if (res[0]!=0) res[0][0]=a03;
-  a03=arg[2]? arg[2][1] : 0;
-  a24=(2.*a20);
-  a03=(a03-a24);
-  a03=(a03+a07);
-  a24=(a13/a17);
-  a24=(a24*a21);
-  a17=(a14/a17);
-  a17=(a17*a19);
-  a24=(a24-a17);
-  a06=(a06*a24);
-  a03=(a03+a06);
-  a06=(a13/a22);
-  a24=(a18*a06);
-  a24=(a24*a28);
-  a22=(a14/a22);
-  a18=(a18*a22);
-  a18=(a18*a25);
-  a24=(a24-a18);
-  a03=(a03-a24);
-  if (res[0]!=0) res[0][1]=a03;
-  a03=casadi_sq(a05);
-  a24=(a13*a16);
-  a18=(a15*a14);
-  a24=(a24-a18);
-  a16=(a16/a24);
-  a18=arg[3]? arg[3][0] : 0;
-  a25=arg[3]? arg[3][1] : 0;
-  arg[10] = arg[3]? arg[3] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[3]=w+7;
-  if (casadi_f1(arg+10, res+3, iw, w+11, 0)) return 1;
-  a08 = w[7];
-  a09 = w[8];
-  a10 = w[9];
-  a11 = w[10];
-  a12=(a16*a08);
-  a15=(a15/a24);
-  a28=(a15*a09);
-  a12=(a12-a28);
-  a12=(a03*a12);
-  a04=(a04-a18);
-  a18=(a12*a04);
-  a18=(-a18);
-  if (res[1]!=0) res[1][0]=a18;
-  a13=(a13/a24);
-  a09=(a13*a09);
-  a14=(a14/a24);
-  a08=(a14*a08);
-  a09=(a09-a08);
-  a09=(a03*a09);
-  a08=(a09*a04);
-  a08=(-a08);
-  if (res[1]!=0) res[1][1]=a08;
-  a16=(a16*a10);
-  a15=(a15*a11);
-  a16=(a16-a15);
-  a16=(a03*a16);
-  a15=(a16*a04);
+  a00=(a00-a02);
+  a02=arg[0]? arg[0][0] : 0;
+  a00=(a00+a02);
+  a03=arg[8]? arg[8][0] : 0;
+  a04=casadi_sq(a03);
+  a05=(a01-a02);
+  a05=(a05/a03);
+  a06=arg[9]? arg[9][0] : 0;
+  a07=cos(a02);
+  a08=(a06*a07);
+  a09=5.0000000000000000e-01;
+  a10=arg[9]? arg[9][3] : 0;
+  a11=(a09*a10);
+  a12=sin(a02);
+  a13=(a12*a05);
+  a14=(a06*a13);
+  a15=arg[9]? arg[9][1] : 0;
+  a16=2.;
+  a17=(a15/a16);
+  a18=arg[0]? arg[0][1] : 0;
+  a19=(a02+a18);
+  a20=sin(a19);
+  a21=arg[1]? arg[1][1] : 0;
+  a22=(a21-a18);
+  a22=(a22/a03);
+  a23=(a05+a22);
+  a24=(a20*a23);
+  a24=(a17*a24);
+  a25=(a14+a24);
+  a25=(-a25);
+  a25=(2.*a25);
+  a25=(a11*a25);
+  a26=(a08*a25);
+  a19=cos(a19);
+  a27=(a17*a19);
+  a28=(a08+a27);
+  a28=(2.*a28);
+  a28=(a11*a28);
+  a29=(a28*a14);
+  a26=(a26-a29);
+  a25=(a27*a25);
+  a29=(a28*a24);
+  a25=(a25-a29);
+  a29=(a06*a12);
+  a30=(a17*a20);
+  a31=(a29+a30);
+  a31=(2.*a31);
+  a31=(a11*a31);
+  a32=(a19*a23);
+  a32=(a17*a32);
+  a33=(a31*a32);
+  a34=(a07*a05);
+  a35=(a06*a34);
+  a36=(a35+a32);
+  a36=(2.*a36);
+  a36=(a11*a36);
+  a37=(a30*a36);
+  a33=(a33+a37);
+  a25=(a25+a33);
+  a26=(a26+a25);
+  a25=(a31*a35);
+  a36=(a29*a36);
+  a25=(a25+a36);
+  a26=(a26+a25);
+  a25=(a06/a16);
+  a36=(a25*a07);
+  a33=arg[9]? arg[9][2] : 0;
+  a37=(a09*a33);
+  a13=(a25*a13);
+  a38=(-a13);
+  a38=(2.*a38);
+  a38=(a37*a38);
+  a38=(a36*a38);
+  a39=(2.*a36);
+  a39=(a37*a39);
+  a13=(a39*a13);
+  a38=(a38-a13);
+  a26=(a26+a38);
+  a38=(a25*a12);
+  a13=(2.*a38);
+  a13=(a37*a13);
+  a34=(a25*a34);
+  a40=(a13*a34);
+  a34=(2.*a34);
+  a34=(a37*a34);
+  a34=(a38*a34);
+  a40=(a40+a34);
+  a26=(a26+a40);
+  a26=(a05*a26);
+  a40=(-a24);
+  a40=(2.*a40);
+  a40=(a11*a40);
+  a34=(a08*a40);
+  a41=(2.*a27);
+  a41=(a11*a41);
+  a14=(a41*a14);
+  a34=(a34-a14);
+  a40=(a27*a40);
+  a24=(a41*a24);
+  a40=(a40-a24);
+  a24=(2.*a30);
+  a24=(a11*a24);
+  a14=(a24*a32);
+  a32=(2.*a32);
+  a32=(a11*a32);
+  a42=(a30*a32);
+  a14=(a14+a42);
+  a40=(a40+a14);
+  a34=(a34+a40);
+  a35=(a24*a35);
+  a32=(a29*a32);
+  a35=(a35+a32);
+  a34=(a34+a35);
+  a35=(a22*a34);
+  a26=(a26+a35);
+  a35=(a29*a05);
+  a32=(a30*a23);
+  a35=(a35+a32);
+  a35=(2.*a35);
+  a35=(a35*a11);
+  a32=(a23*a35);
+  a32=(a17*a32);
+  a32=(a19*a32);
+  a14=(a08*a05);
+  a42=(a27*a23);
+  a14=(a14+a42);
+  a14=(2.*a14);
+  a14=(a14*a11);
+  a23=(a23*a14);
+  a23=(a17*a23);
+  a20=(a20*a23);
+  a32=(a32-a20);
+  a14=(a05*a14);
+  a14=(a06*a14);
+  a20=(a36*a05);
+  a20=(2.*a20);
+  a20=(a20*a37);
+  a20=(a05*a20);
+  a20=(a25*a20);
+  a14=(a14+a20);
+  a12=(a12*a14);
+  a12=(a32-a12);
+  a35=(a05*a35);
+  a35=(a06*a35);
+  a14=(a38*a05);
+  a14=(2.*a14);
+  a14=(a14*a37);
+  a14=(a05*a14);
+  a14=(a25*a14);
+  a35=(a35+a14);
+  a35=(a07*a35);
+  a12=(a12+a35);
+  a26=(a26-a12);
+  a12=arg[9]? arg[9][4] : 0;
+  a35=(a10*a12);
+  a17=(a17*a35);
+  a19=(a19*a17);
+  a35=(a06*a35);
+  a12=(a33*a12);
+  a25=(a25*a12);
+  a35=(a35+a25);
+  a07=(a07*a35);
+  a07=(a19+a07);
+  a26=(a26+a07);
+  a07=(a08*a28);
+  a35=casadi_sq(a15);
+  a35=(a10*a35);
+  a25=12.;
+  a35=(a35/a25);
+  a28=(a27*a28);
+  a28=(a35+a28);
+  a12=(a30*a31);
+  a28=(a28+a12);
+  a07=(a07+a28);
+  a31=(a29*a31);
+  a07=(a07+a31);
+  a31=casadi_sq(a06);
+  a31=(a33*a31);
+  a31=(a31/a25);
+  a07=(a07+a31);
+  a36=(a36*a39);
+  a07=(a07+a36);
+  a38=(a38*a13);
+  a07=(a07+a38);
+  a38=(a26/a07);
+  a08=(a08*a41);
+  a27=(a27*a41);
+  a35=(a35+a27);
+  a30=(a30*a24);
+  a35=(a35+a30);
+  a08=(a08+a35);
+  a29=(a29*a24);
+  a08=(a08+a29);
+  a08=(a08/a07);
+  a26=(a08*a26);
+  a05=(a05*a34);
+  a22=(a22*a40);
+  a05=(a05+a22);
+  a05=(a05-a32);
+  a05=(a05+a19);
+  a26=(a26-a05);
+  a05=casadi_sq(a08);
+  a05=(a05*a07);
+  a35=(a35-a05);
+  a26=(a26/a35);
+  a08=(a08*a26);
+  a38=(a38+a08);
+  a38=(a04*a38);
+  a00=(a00+a38);
+  a38=casadi_sq(a03);
+  a08=cos(a02);
+  a35=(a06*a08);
+  a05=(a09*a10);
+  a07=(a15/a16);
+  a19=(a02+a18);
+  a32=cos(a19);
+  a32=(a07*a32);
+  a22=(a35+a32);
+  a22=(2.*a22);
+  a22=(a05*a22);
+  a40=(a35*a22);
+  a34=casadi_sq(a15);
+  a34=(a10*a34);
+  a34=(a34/a25);
+  a22=(a32*a22);
+  a22=(a34+a22);
+  a19=sin(a19);
+  a07=(a07*a19);
+  a19=sin(a02);
+  a29=(a06*a19);
+  a24=(a29+a07);
+  a24=(2.*a24);
+  a24=(a05*a24);
+  a30=(a07*a24);
+  a22=(a22+a30);
+  a40=(a40+a22);
+  a24=(a29*a24);
+  a40=(a40+a24);
+  a24=casadi_sq(a06);
+  a24=(a33*a24);
+  a24=(a24/a25);
+  a40=(a40+a24);
+  a24=(a06/a16);
+  a08=(a24*a08);
+  a22=(a09*a33);
+  a30=(2.*a08);
+  a30=(a22*a30);
+  a08=(a08*a30);
+  a40=(a40+a08);
+  a24=(a24*a19);
+  a19=(2.*a24);
+  a22=(a22*a19);
+  a24=(a24*a22);
+  a40=(a40+a24);
+  a24=(1./a40);
+  a22=(2.*a32);
+  a22=(a05*a22);
+  a35=(a35*a22);
+  a32=(a32*a22);
+  a34=(a34+a32);
+  a32=(2.*a07);
+  a05=(a05*a32);
+  a07=(a07*a05);
+  a34=(a34+a07);
+  a35=(a35+a34);
+  a29=(a29*a05);
+  a35=(a35+a29);
+  a35=(a35/a40);
+  a29=casadi_sq(a35);
+  a29=(a29*a40);
+  a34=(a34-a29);
+  a29=(a35/a34);
+  a35=(a35*a29);
+  a24=(a24+a35);
+  a35=(a38*a24);
+  a40=arg[6]? arg[6][0] : 0;
+  a35=(a35*a40);
+  a05=(a38*a29);
+  a07=arg[6]? arg[6][1] : 0;
+  a05=(a05*a07);
+  a35=(a35-a05);
+  a00=(a00-a35);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[2]? arg[2][1] : 0;
+  a35=(2.*a21);
+  a00=(a00-a35);
+  a00=(a00+a18);
+  a04=(a04*a26);
+  a00=(a00-a04);
+  a04=(a38/a34);
+  a04=(a04*a07);
+  a38=(a38*a29);
+  a38=(a38*a40);
+  a04=(a04-a38);
+  a00=(a00-a04);
+  if (res[0]!=0) res[0][1]=a00;
+  a00=casadi_sq(a03);
+  a04=arg[3]? arg[3][0] : 0;
+  a38=cos(a04);
+  a40=(a06*a38);
+  a07=(a09*a10);
+  a26=(a15/a16);
+  a35=arg[3]? arg[3][1] : 0;
+  a05=(a04+a35);
+  a32=cos(a05);
+  a32=(a26*a32);
+  a22=(a40+a32);
+  a22=(2.*a22);
+  a22=(a07*a22);
+  a19=(a40*a22);
+  a15=casadi_sq(a15);
+  a10=(a10*a15);
+  a10=(a10/a25);
+  a22=(a32*a22);
+  a22=(a10+a22);
+  a05=sin(a05);
+  a26=(a26*a05);
+  a05=sin(a04);
+  a15=(a06*a05);
+  a08=(a15+a26);
+  a08=(2.*a08);
+  a08=(a07*a08);
+  a30=(a26*a08);
+  a22=(a22+a30);
+  a19=(a19+a22);
+  a08=(a15*a08);
+  a19=(a19+a08);
+  a08=casadi_sq(a06);
+  a08=(a33*a08);
+  a08=(a08/a25);
+  a19=(a19+a08);
+  a06=(a06/a16);
+  a38=(a06*a38);
+  a09=(a09*a33);
+  a33=(2.*a38);
+  a33=(a09*a33);
+  a38=(a38*a33);
+  a19=(a19+a38);
+  a06=(a06*a05);
+  a05=(2.*a06);
+  a09=(a09*a05);
+  a06=(a06*a09);
+  a19=(a19+a06);
+  a06=(a24*a19);
+  a09=(2.*a32);
+  a09=(a07*a09);
+  a40=(a40*a09);
+  a32=(a32*a09);
+  a10=(a10+a32);
+  a32=(2.*a26);
+  a07=(a07*a32);
+  a26=(a26*a07);
+  a10=(a10+a26);
+  a40=(a40+a10);
+  a15=(a15*a07);
+  a40=(a40+a15);
+  a15=(a29*a40);
+  a06=(a06-a15);
+  a06=(a00*a06);
+  a02=(a02-a04);
+  a04=(a06*a02);
+  a04=(-a04);
+  if (res[1]!=0) res[1][0]=a04;
+  a04=(a40/a34);
+  a19=(a29*a19);
+  a04=(a04-a19);
+  a04=(a00*a04);
+  a19=(a04*a02);
+  a19=(-a19);
+  if (res[1]!=0) res[1][1]=a19;
+  a19=(a24*a40);
+  a15=(a29*a10);
+  a19=(a19-a15);
+  a19=(a00*a19);
+  a15=(a19*a02);
   a15=(-a15);
   if (res[1]!=0) res[1][2]=a15;
-  a13=(a13*a11);
-  a14=(a14*a10);
-  a13=(a13-a14);
-  a03=(a03*a13);
-  a13=(a03*a04);
-  a13=(-a13);
-  if (res[1]!=0) res[1][3]=a13;
-  a07=(a07-a25);
-  a25=(a12*a07);
-  a25=(-a25);
-  if (res[1]!=0) res[1][4]=a25;
-  a25=(a09*a07);
-  a25=(-a25);
-  if (res[1]!=0) res[1][5]=a25;
-  a25=(a16*a07);
-  a25=(-a25);
-  if (res[1]!=0) res[1][6]=a25;
-  a25=(a03*a07);
-  a25=(-a25);
-  if (res[1]!=0) res[1][7]=a25;
-  a25=arg[4]? arg[4][0] : 0;
-  a25=(a01-a25);
-  a25=(a25-a04);
-  a25=(a25/a05);
-  a04=(a12*a25);
+  a10=(a10/a34);
+  a40=(a29*a40);
+  a10=(a10-a40);
+  a00=(a00*a10);
+  a10=(a00*a02);
+  a10=(-a10);
+  if (res[1]!=0) res[1][3]=a10;
+  a18=(a18-a35);
+  a35=(a06*a18);
+  a35=(-a35);
+  if (res[1]!=0) res[1][4]=a35;
+  a35=(a04*a18);
+  a35=(-a35);
+  if (res[1]!=0) res[1][5]=a35;
+  a35=(a19*a18);
+  a35=(-a35);
+  if (res[1]!=0) res[1][6]=a35;
+  a35=(a00*a18);
+  a35=(-a35);
+  if (res[1]!=0) res[1][7]=a35;
+  a35=arg[4]? arg[4][0] : 0;
+  a01=(a01-a35);
+  a01=(a01-a02);
+  a01=(a01/a03);
+  a02=(a06*a01);
+  a02=(-a02);
+  if (res[1]!=0) res[1][8]=a02;
+  a02=(a04*a01);
+  a02=(-a02);
+  if (res[1]!=0) res[1][9]=a02;
+  a02=(a19*a01);
+  a02=(-a02);
+  if (res[1]!=0) res[1][10]=a02;
+  a01=(a00*a01);
+  a01=(-a01);
+  if (res[1]!=0) res[1][11]=a01;
+  a01=arg[4]? arg[4][1] : 0;
+  a21=(a21-a01);
+  a21=(a21-a18);
+  a21=(a21/a03);
+  a06=(a06*a21);
+  a06=(-a06);
+  if (res[1]!=0) res[1][12]=a06;
+  a04=(a04*a21);
   a04=(-a04);
-  if (res[1]!=0) res[1][8]=a04;
-  a04=(a09*a25);
-  a04=(-a04);
-  if (res[1]!=0) res[1][9]=a04;
-  a04=(a16*a25);
-  a04=(-a04);
-  if (res[1]!=0) res[1][10]=a04;
-  a25=(a03*a25);
-  a25=(-a25);
-  if (res[1]!=0) res[1][11]=a25;
-  a25=arg[4]? arg[4][1] : 0;
-  a20=(a20-a25);
-  a20=(a20-a07);
-  a20=(a20/a05);
-  a12=(a12*a20);
-  a12=(-a12);
-  if (res[1]!=0) res[1][12]=a12;
-  a09=(a09*a20);
-  a09=(-a09);
-  if (res[1]!=0) res[1][13]=a09;
-  a16=(a16*a20);
-  a16=(-a16);
-  if (res[1]!=0) res[1][14]=a16;
-  a03=(a03*a20);
-  a03=(-a03);
-  if (res[1]!=0) res[1][15]=a03;
-  a03=arg[7]? arg[7][0] : 0;
-  a20=1.5000000000000000e+00;
-  a05=pow(a05,a20);
-  a03=(a03*a05);
-  a23=(a03*a23);
-  if (res[2]!=0) res[2][0]=a23;
-  a22=(a03*a22);
-  a22=(-a22);
-  if (res[2]!=0) res[2][1]=a22;
-  a26=(a03*a26);
-  a26=(-a26);
-  if (res[2]!=0) res[2][2]=a26;
-  a03=(a03*a06);
-  if (res[2]!=0) res[2][3]=a03;
+  if (res[1]!=0) res[1][13]=a04;
+  a19=(a19*a21);
+  a19=(-a19);
+  if (res[1]!=0) res[1][14]=a19;
+  a00=(a00*a21);
+  a00=(-a00);
+  if (res[1]!=0) res[1][15]=a00;
+  a00=arg[7]? arg[7][0] : 0;
+  a21=1.5000000000000000e+00;
+  a03=pow(a03,a21);
+  a00=(a00*a03);
+  a24=(a00*a24);
+  if (res[2]!=0) res[2][0]=a24;
+  a24=(a00*a29);
+  a24=(-a24);
+  if (res[2]!=0) res[2][1]=a24;
+  a29=(a00*a29);
+  a29=(-a29);
+  if (res[2]!=0) res[2][2]=a29;
+  a00=(a00/a34);
+  if (res[2]!=0) res[2][3]=a00;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int regression_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f1(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int regression_terms_checkout(void) {
@@ -924,1083 +1000,758 @@ CASADI_SYMBOL_EXPORT const casadi_int* regression_terms_sparsity_in(casadi_int i
 CASADI_SYMBOL_EXPORT const casadi_int* regression_terms_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s4;
-    case 2: return casadi_s5;
+    case 1: return casadi_s3;
+    case 2: return casadi_s4;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int regression_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13;
-  if (sz_res) *sz_res = 4;
+  if (sz_arg) *sz_arg = 10;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 42;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int regression_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 42*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* fwd1_M:(q[2],theta[5],out_M[2x2,0nz],fwd_q[2],fwd_theta[5])->(fwd_M[2x2]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27;
-  a00=5.0000000000000000e-01;
-  a01=arg[1]? arg[1][3] : 0;
-  a02=(a00*a01);
-  a03=arg[1]? arg[1][0] : 0;
-  a04=arg[0]? arg[0][0] : 0;
-  a05=cos(a04);
-  a06=(a03*a05);
-  a07=arg[1]? arg[1][1] : 0;
-  a08=2.;
-  a09=(a07/a08);
-  a10=arg[0]? arg[0][1] : 0;
-  a10=(a04+a10);
-  a11=cos(a10);
-  a12=(a09*a11);
-  a13=(a06+a12);
-  a13=(2.*a13);
-  a14=(a02*a13);
-  a15=arg[4]? arg[4][0] : 0;
-  a16=(a05*a15);
-  a17=sin(a04);
-  a18=arg[3]? arg[3][0] : 0;
-  a17=(a17*a18);
-  a19=(a03*a17);
-  a16=(a16-a19);
-  a19=(a14*a16);
-  a20=arg[4]? arg[4][3] : 0;
-  a21=(a00*a20);
-  a13=(a13*a21);
-  a22=arg[4]? arg[4][1] : 0;
-  a23=(a00*a22);
-  a11=(a11*a23);
-  a24=sin(a10);
-  a25=arg[3]? arg[3][1] : 0;
-  a25=(a18+a25);
-  a24=(a24*a25);
-  a24=(a09*a24);
-  a11=(a11-a24);
-  a24=(a16+a11);
-  a24=(2.*a24);
-  a24=(a02*a24);
-  a13=(a13+a24);
-  a24=(a06*a13);
-  a19=(a19+a24);
-  a24=8.3333333333333329e-02;
-  a26=casadi_sq(a07);
-  a26=(a26*a20);
-  a07=(2.*a07);
-  a07=(a07*a22);
-  a01=(a01*a07);
-  a26=(a26+a01);
-  a26=(a24*a26);
-  a14=(a14*a11);
-  a13=(a12*a13);
-  a14=(a14+a13);
-  a14=(a26+a14);
-  a13=sin(a04);
-  a01=(a03*a13);
-  a07=sin(a10);
-  a22=(a09*a07);
-  a20=(a01+a22);
-  a20=(2.*a20);
-  a27=(a02*a20);
-  a07=(a07*a23);
-  a10=cos(a10);
-  a10=(a10*a25);
-  a09=(a09*a10);
-  a07=(a07+a09);
-  a09=(a27*a07);
-  a20=(a20*a21);
-  a10=(a13*a15);
-  a04=cos(a04);
-  a04=(a04*a18);
-  a18=(a03*a04);
-  a10=(a10+a18);
-  a18=(a10+a07);
-  a18=(2.*a18);
-  a18=(a02*a18);
-  a20=(a20+a18);
-  a18=(a22*a20);
-  a09=(a09+a18);
-  a14=(a14+a09);
-  a19=(a19+a14);
-  a27=(a27*a10);
-  a20=(a01*a20);
-  a27=(a27+a20);
-  a19=(a19+a27);
-  a27=casadi_sq(a03);
-  a20=arg[4]? arg[4][2] : 0;
-  a27=(a27*a20);
-  a14=arg[1]? arg[1][2] : 0;
-  a09=(2.*a03);
-  a09=(a09*a15);
-  a09=(a14*a09);
-  a27=(a27+a09);
-  a24=(a24*a27);
-  a19=(a19+a24);
-  a14=(a00*a14);
-  a03=(a03/a08);
-  a08=(a03*a05);
-  a24=(2.*a08);
-  a27=(a14*a24);
-  a15=(a00*a15);
-  a05=(a05*a15);
-  a17=(a03*a17);
-  a05=(a05-a17);
-  a27=(a27*a05);
-  a00=(a00*a20);
-  a24=(a24*a00);
-  a05=(2.*a05);
-  a05=(a14*a05);
-  a24=(a24+a05);
-  a08=(a08*a24);
-  a27=(a27+a08);
-  a19=(a19+a27);
-  a27=(a03*a13);
-  a08=(2.*a27);
-  a24=(a14*a08);
-  a13=(a13*a15);
-  a03=(a03*a04);
-  a13=(a13+a03);
-  a24=(a24*a13);
-  a08=(a08*a00);
-  a13=(2.*a13);
-  a14=(a14*a13);
-  a08=(a08+a14);
-  a27=(a27*a08);
-  a24=(a24+a27);
-  a19=(a19+a24);
-  if (res[0]!=0) res[0][0]=a19;
-  a19=(2.*a12);
-  a24=(a02*a19);
-  a16=(a24*a16);
-  a19=(a19*a21);
-  a27=(2.*a11);
-  a27=(a02*a27);
-  a19=(a19+a27);
-  a06=(a06*a19);
-  a16=(a16+a06);
-  a24=(a24*a11);
-  a12=(a12*a19);
-  a24=(a24+a12);
-  a26=(a26+a24);
-  a24=(2.*a22);
-  a12=(a02*a24);
-  a19=(a12*a07);
-  a24=(a24*a21);
-  a07=(2.*a07);
-  a02=(a02*a07);
-  a24=(a24+a02);
-  a22=(a22*a24);
-  a19=(a19+a22);
-  a26=(a26+a19);
-  a16=(a16+a26);
-  a12=(a12*a10);
-  a01=(a01*a24);
-  a12=(a12+a01);
-  a16=(a16+a12);
-  if (res[0]!=0) res[0][1]=a16;
-  if (res[0]!=0) res[0][2]=a16;
-  if (res[0]!=0) res[0][3]=a26;
-  return 0;
-}
-
-/* fwd1_N:(q[2],qdot[2],theta[5],out_N[2x1,0nz],fwd_q[2],fwd_qdot[2],fwd_theta[5])->(fwd_N[2]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* slave_error_model:(qm[2],qm_dot[2],Kp[2x2],Kd[2x2],dt,sigma_e,theta[5])->(A[4x4,12nz],G[4x2]) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
   casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
-  casadi_real a60, a61, a62, a63, a64, a65, a66, a67;
-  a00=arg[2]? arg[2][0] : 0;
-  a01=arg[0]? arg[0][0] : 0;
-  a02=cos(a01);
-  a03=(a00*a02);
-  a04=5.0000000000000000e-01;
-  a05=arg[2]? arg[2][3] : 0;
-  a06=(a04*a05);
-  a07=sin(a01);
-  a08=arg[1]? arg[1][0] : 0;
-  a09=(a07*a08);
-  a10=(a00*a09);
-  a11=arg[2]? arg[2][1] : 0;
-  a12=2.;
-  a11=(a11/a12);
-  a13=arg[0]? arg[0][1] : 0;
-  a13=(a01+a13);
-  a14=sin(a13);
-  a15=arg[1]? arg[1][1] : 0;
-  a16=(a08+a15);
-  a17=(a14*a16);
-  a18=(a11*a17);
-  a19=(a10+a18);
-  a19=(-a19);
-  a19=(2.*a19);
-  a20=(a06*a19);
-  a21=(a03*a20);
-  a22=cos(a13);
-  a23=(a11*a22);
-  a24=(a03+a23);
-  a24=(2.*a24);
-  a25=(a06*a24);
-  a26=(a25*a10);
-  a21=(a21-a26);
-  a26=(a23*a20);
-  a27=(a25*a18);
-  a26=(a26-a27);
-  a27=(a00*a07);
-  a28=(a11*a14);
-  a29=(a27+a28);
-  a29=(2.*a29);
-  a30=(a06*a29);
-  a31=(a22*a16);
-  a32=(a11*a31);
-  a33=(a30*a32);
-  a34=(a02*a08);
-  a35=(a00*a34);
-  a36=(a35+a32);
-  a36=(2.*a36);
-  a37=(a06*a36);
-  a38=(a28*a37);
-  a33=(a33+a38);
-  a26=(a26+a33);
-  a21=(a21+a26);
-  a26=(a30*a35);
-  a33=(a27*a37);
-  a26=(a26+a33);
-  a21=(a21+a26);
-  a12=(a00/a12);
-  a26=(a12*a02);
-  a33=arg[2]? arg[2][2] : 0;
-  a38=(a04*a33);
-  a39=(a12*a09);
-  a40=(-a39);
-  a40=(2.*a40);
-  a41=(a38*a40);
-  a42=(a26*a41);
-  a43=(2.*a26);
-  a44=(a38*a43);
-  a45=(a44*a39);
-  a42=(a42-a45);
-  a21=(a21+a42);
-  a42=(a12*a07);
-  a45=(2.*a42);
-  a46=(a38*a45);
-  a47=(a12*a34);
-  a48=(a46*a47);
-  a49=(2.*a47);
-  a50=(a38*a49);
-  a51=(a42*a50);
-  a48=(a48+a51);
-  a21=(a21+a48);
-  a48=arg[5]? arg[5][0] : 0;
-  a21=(a21*a48);
-  a51=arg[6]? arg[6][0] : 0;
-  a52=(a02*a51);
-  a53=sin(a01);
-  a54=arg[4]? arg[4][0] : 0;
-  a53=(a53*a54);
-  a55=(a00*a53);
-  a52=(a52-a55);
-  a55=(a20*a52);
-  a56=arg[6]? arg[6][3] : 0;
-  a57=(a04*a56);
-  a19=(a19*a57);
-  a58=(a09*a51);
-  a01=cos(a01);
-  a01=(a01*a54);
-  a59=(a08*a01);
-  a60=(a07*a48);
-  a59=(a59+a60);
-  a60=(a00*a59);
-  a58=(a58+a60);
-  a60=arg[6]? arg[6][1] : 0;
-  a60=(a04*a60);
-  a17=(a17*a60);
-  a61=cos(a13);
-  a62=arg[4]? arg[4][1] : 0;
-  a54=(a54+a62);
-  a61=(a61*a54);
-  a62=(a16*a61);
-  a63=arg[5]? arg[5][1] : 0;
-  a64=(a48+a63);
-  a65=(a14*a64);
-  a62=(a62+a65);
-  a62=(a11*a62);
-  a17=(a17+a62);
-  a62=(a58+a17);
-  a62=(-a62);
-  a62=(2.*a62);
-  a62=(a06*a62);
-  a19=(a19+a62);
-  a62=(a03*a19);
-  a55=(a55+a62);
-  a24=(a24*a57);
-  a62=(a22*a60);
-  a13=sin(a13);
-  a13=(a13*a54);
-  a54=(a11*a13);
-  a62=(a62-a54);
-  a54=(a52+a62);
-  a54=(2.*a54);
-  a54=(a06*a54);
-  a24=(a24+a54);
-  a54=(a10*a24);
-  a65=(a25*a58);
-  a54=(a54+a65);
-  a55=(a55-a54);
-  a20=(a20*a62);
-  a19=(a23*a19);
-  a20=(a20+a19);
-  a24=(a18*a24);
-  a25=(a25*a17);
-  a24=(a24+a25);
-  a20=(a20-a24);
-  a29=(a29*a57);
-  a24=(a07*a51);
-  a25=(a00*a01);
-  a24=(a24+a25);
-  a25=(a14*a60);
-  a19=(a11*a61);
-  a25=(a25+a19);
-  a19=(a24+a25);
-  a19=(2.*a19);
-  a19=(a06*a19);
-  a29=(a29+a19);
-  a19=(a32*a29);
-  a31=(a31*a60);
-  a54=(a22*a64);
-  a65=(a16*a13);
-  a54=(a54-a65);
-  a54=(a11*a54);
-  a31=(a31+a54);
-  a54=(a30*a31);
-  a19=(a19+a54);
-  a54=(a37*a25);
-  a36=(a36*a57);
-  a65=(a34*a51);
-  a66=(a02*a48);
-  a67=(a08*a53);
-  a66=(a66-a67);
-  a67=(a00*a66);
-  a65=(a65+a67);
-  a67=(a65+a31);
-  a67=(2.*a67);
-  a67=(a06*a67);
-  a36=(a36+a67);
-  a67=(a28*a36);
-  a54=(a54+a67);
-  a19=(a19+a54);
-  a20=(a20+a19);
-  a55=(a55+a20);
-  a29=(a35*a29);
-  a30=(a30*a65);
-  a29=(a29+a30);
-  a37=(a37*a24);
-  a36=(a27*a36);
-  a37=(a37+a36);
-  a29=(a29+a37);
-  a55=(a55+a29);
-  a29=(a04*a51);
-  a37=(a02*a29);
-  a36=(a12*a53);
-  a37=(a37-a36);
-  a41=(a41*a37);
-  a36=arg[6]? arg[6][2] : 0;
-  a04=(a04*a36);
-  a40=(a40*a04);
-  a09=(a09*a29);
-  a59=(a12*a59);
-  a09=(a09+a59);
-  a59=(-a09);
-  a59=(2.*a59);
-  a59=(a38*a59);
-  a40=(a40+a59);
-  a40=(a26*a40);
-  a41=(a41+a40);
-  a43=(a43*a04);
-  a40=(2.*a37);
-  a40=(a38*a40);
-  a43=(a43+a40);
-  a39=(a39*a43);
-  a44=(a44*a09);
-  a39=(a39+a44);
-  a41=(a41-a39);
-  a55=(a55+a41);
-  a45=(a45*a04);
-  a41=(a07*a29);
-  a39=(a12*a01);
-  a41=(a41+a39);
-  a39=(2.*a41);
-  a39=(a38*a39);
-  a45=(a45+a39);
-  a47=(a47*a45);
-  a34=(a34*a29);
-  a66=(a12*a66);
-  a34=(a34+a66);
-  a46=(a46*a34);
-  a47=(a47+a46);
-  a50=(a50*a41);
-  a49=(a49*a04);
-  a34=(2.*a34);
-  a34=(a38*a34);
-  a49=(a49+a34);
-  a49=(a42*a49);
-  a50=(a50+a49);
-  a47=(a47+a50);
-  a55=(a55+a47);
-  a55=(a08*a55);
-  a21=(a21+a55);
-  a55=(-a18);
-  a55=(2.*a55);
-  a47=(a06*a55);
-  a50=(a03*a47);
-  a49=(2.*a23);
-  a34=(a06*a49);
-  a46=(a34*a10);
-  a50=(a50-a46);
-  a46=(a23*a47);
-  a66=(a34*a18);
-  a46=(a46-a66);
-  a66=(2.*a28);
-  a45=(a06*a66);
-  a39=(a45*a32);
-  a44=(2.*a32);
-  a09=(a06*a44);
-  a43=(a28*a09);
-  a39=(a39+a43);
-  a46=(a46+a39);
-  a50=(a50+a46);
-  a39=(a45*a35);
-  a43=(a27*a09);
-  a39=(a39+a43);
-  a50=(a50+a39);
-  a39=(a50*a63);
-  a43=(a47*a52);
-  a55=(a55*a57);
-  a40=(-a17);
-  a40=(2.*a40);
-  a40=(a06*a40);
-  a55=(a55+a40);
-  a40=(a03*a55);
-  a43=(a43+a40);
-  a49=(a49*a57);
-  a40=(2.*a62);
-  a40=(a06*a40);
-  a49=(a49+a40);
-  a10=(a10*a49);
-  a58=(a34*a58);
-  a10=(a10+a58);
-  a43=(a43-a10);
-  a47=(a47*a62);
-  a55=(a23*a55);
-  a47=(a47+a55);
-  a18=(a18*a49);
-  a34=(a34*a17);
-  a18=(a18+a34);
-  a47=(a47-a18);
-  a66=(a66*a57);
-  a18=(2.*a25);
-  a18=(a06*a18);
-  a66=(a66+a18);
-  a32=(a32*a66);
-  a18=(a45*a31);
-  a32=(a32+a18);
-  a18=(a09*a25);
-  a44=(a44*a57);
-  a31=(2.*a31);
-  a31=(a06*a31);
-  a44=(a44+a31);
-  a31=(a28*a44);
-  a18=(a18+a31);
-  a32=(a32+a18);
-  a47=(a47+a32);
-  a43=(a43+a47);
-  a35=(a35*a66);
-  a45=(a45*a65);
-  a35=(a35+a45);
-  a09=(a09*a24);
-  a44=(a27*a44);
-  a09=(a09+a44);
-  a35=(a35+a09);
-  a43=(a43+a35);
-  a35=(a15*a43);
-  a39=(a39+a35);
-  a21=(a21+a39);
-  a39=(a27*a08);
-  a35=(a28*a16);
-  a39=(a39+a35);
-  a39=(2.*a39);
-  a35=(a39*a06);
-  a09=(a16*a35);
-  a44=(a09*a60);
-  a45=(a35*a64);
-  a24=(a08*a24);
-  a27=(a27*a48);
-  a24=(a24+a27);
-  a25=(a16*a25);
-  a28=(a28*a64);
-  a25=(a25+a28);
-  a24=(a24+a25);
-  a24=(2.*a24);
-  a24=(a06*a24);
-  a39=(a39*a57);
-  a24=(a24+a39);
-  a39=(a16*a24);
-  a45=(a45+a39);
-  a45=(a11*a45);
-  a44=(a44+a45);
-  a44=(a22*a44);
-  a09=(a11*a09);
-  a09=(a09*a13);
-  a44=(a44-a09);
-  a09=(a03*a08);
-  a45=(a23*a16);
-  a09=(a09+a45);
-  a09=(2.*a09);
-  a45=(a09*a06);
-  a39=(a16*a45);
-  a25=(a11*a39);
-  a25=(a25*a61);
-  a39=(a39*a60);
-  a61=(a45*a64);
-  a52=(a08*a52);
-  a03=(a03*a48);
-  a52=(a52+a03);
-  a62=(a16*a62);
-  a23=(a23*a64);
-  a62=(a62+a23);
-  a52=(a52+a62);
-  a52=(2.*a52);
-  a06=(a06*a52);
-  a09=(a09*a57);
-  a06=(a06+a09);
-  a16=(a16*a06);
-  a61=(a61+a16);
-  a61=(a11*a61);
-  a39=(a39+a61);
-  a14=(a14*a39);
-  a25=(a25+a14);
-  a44=(a44-a25);
-  a25=(a08*a45);
-  a14=(a00*a25);
-  a39=(a26*a08);
-  a39=(2.*a39);
-  a61=(a39*a38);
-  a16=(a08*a61);
-  a09=(a12*a16);
-  a14=(a14+a09);
-  a14=(a14*a01);
-  a25=(a25*a51);
-  a45=(a45*a48);
-  a06=(a08*a06);
-  a45=(a45+a06);
-  a45=(a00*a45);
-  a25=(a25+a45);
-  a16=(a16*a29);
-  a61=(a61*a48);
-  a37=(a08*a37);
-  a26=(a26*a48);
-  a37=(a37+a26);
-  a37=(2.*a37);
-  a37=(a38*a37);
-  a39=(a39*a04);
-  a37=(a37+a39);
-  a37=(a08*a37);
-  a61=(a61+a37);
-  a61=(a12*a61);
-  a16=(a16+a61);
-  a25=(a25+a16);
-  a07=(a07*a25);
-  a14=(a14+a07);
-  a14=(a44-a14);
-  a07=(a08*a35);
-  a25=(a07*a51);
-  a35=(a35*a48);
-  a24=(a08*a24);
-  a35=(a35+a24);
-  a35=(a00*a35);
-  a25=(a25+a35);
-  a35=(a42*a08);
-  a35=(2.*a35);
-  a24=(a35*a38);
-  a16=(a08*a24);
-  a61=(a16*a29);
-  a24=(a24*a48);
-  a41=(a08*a41);
-  a42=(a42*a48);
-  a41=(a41+a42);
-  a41=(2.*a41);
-  a38=(a38*a41);
-  a35=(a35*a04);
-  a38=(a38+a35);
-  a38=(a08*a38);
-  a24=(a24+a38);
-  a24=(a12*a24);
-  a61=(a61+a24);
-  a25=(a25+a61);
-  a25=(a02*a25);
-  a07=(a00*a07);
-  a16=(a12*a16);
-  a07=(a07+a16);
-  a07=(a07*a53);
-  a25=(a25-a07);
-  a14=(a14+a25);
-  a21=(a21-a14);
-  a14=arg[2]? arg[2][4] : 0;
-  a25=(a05*a14);
-  a60=(a25*a60);
-  a56=(a14*a56);
-  a07=arg[6]? arg[6][4] : 0;
-  a05=(a05*a07);
-  a56=(a56+a05);
-  a05=(a11*a56);
-  a60=(a60+a05);
-  a22=(a22*a60);
-  a11=(a11*a25);
-  a11=(a11*a13);
-  a22=(a22-a11);
-  a51=(a25*a51);
-  a56=(a00*a56);
-  a51=(a51+a56);
-  a56=(a33*a14);
-  a29=(a56*a29);
-  a14=(a14*a36);
-  a33=(a33*a07);
-  a14=(a14+a33);
-  a14=(a12*a14);
-  a29=(a29+a14);
-  a51=(a51+a29);
-  a02=(a02*a51);
-  a00=(a00*a25);
-  a12=(a12*a56);
-  a00=(a00+a12);
-  a00=(a00*a53);
-  a02=(a02-a00);
-  a02=(a22+a02);
-  a21=(a21+a02);
-  if (res[0]!=0) res[0][0]=a21;
-  a50=(a50*a48);
-  a08=(a08*a43);
-  a50=(a50+a08);
-  a46=(a46*a63);
-  a15=(a15*a47);
-  a46=(a46+a15);
-  a50=(a50+a46);
-  a50=(a50-a44);
-  a50=(a50+a22);
-  if (res[0]!=0) res[0][1]=a50;
-  return 0;
-}
-
-/* slave_error_model:(qm[2],qm_dot[2],Kp[2x2],Kd[2x2],dt,sigma_e,theta[5])->(A[4x4,12nz],G[4x2]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a09, a10, a11, a12, a13, a14, a15, a16, a17, a18;
-  casadi_real a19, a20, a21, a22, a23, a24, a25, a26, a27, a28, a29, a30;
-  casadi_real a31, a32, a33;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
+  casadi_real a84;
   a00=1.;
   if (res[0]!=0) res[0][0]=a00;
   a01=arg[4]? arg[4][0] : 0;
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[1]? arg[1] + 0 : 0;
-  arg[9] = arg[6]? arg[6] + 0 : 0;
-  res[2]=w+9;
-  if (casadi_f2(arg+7, res+2, iw, w+11, 0)) return 1;
-  a11 = w[9];
-  a12 = w[10];
-  a13=0.;
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[6]? arg[6] + 0 : 0;
-  arg[9]=0;
-  arg[10]=w+7;
-  arg[11]=w+9;
-  res[2]=w+14;
-  w[7] = a00;
-  w[8] = a13;
-  w[9] = a13;
-  w[10] = a13;
-  w[11] = a13;
-  w[12] = a13;
-  w[13] = a13;
-  if (casadi_f7(arg+7, res+2, iw, w+18, 0)) return 1;
-  a14 = w[14];
-  a15 = w[15];
-  a16 = w[16];
-  a17 = w[17];
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[6]? arg[6] + 0 : 0;
-  res[2]=w+7;
-  if (casadi_f1(arg+7, res+2, iw, w+11, 0)) return 1;
-  a18 = w[7];
-  a19 = w[8];
-  a20 = w[9];
-  a21 = w[10];
-  a22=(a18*a21);
-  a23=(a20*a19);
-  a22=(a22-a23);
-  a23=(a17/a22);
-  a24=(a21/a22);
-  a25=(a24/a22);
-  a26=(a21*a14);
-  a17=(a18*a17);
-  a26=(a26+a17);
-  a17=(a19*a16);
-  a27=(a20*a15);
-  a17=(a17+a27);
-  a26=(a26-a17);
-  a17=(a25*a26);
-  a23=(a23-a17);
-  a23=(a11*a23);
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[1]? arg[1] + 0 : 0;
-  arg[9] = arg[6]? arg[6] + 0 : 0;
-  arg[10]=0;
-  arg[11]=w+9;
-  arg[12]=w+11;
-  arg[13]=w+13;
-  res[2]=w+18;
-  w[9] = a00;
-  w[10] = a13;
-  w[11] = a13;
-  w[12] = a13;
-  w[13] = a13;
-  w[14] = a13;
-  w[15] = a13;
-  w[16] = a13;
-  w[17] = a13;
-  if (casadi_f8(arg+7, res+2, iw, w+20, 0)) return 1;
-  a17 = w[18];
-  a27 = w[19];
-  a28=(a24*a17);
-  a23=(a23+a28);
-  a16=(a16/a22);
-  a28=(a20/a22);
-  a29=(a28/a22);
-  a30=(a29*a26);
-  a16=(a16-a30);
-  a16=(a12*a16);
-  a30=(a28*a27);
-  a16=(a16+a30);
-  a23=(a23-a16);
-  a16=arg[2]? arg[2][0] : 0;
-  a23=(a23+a16);
-  a23=(a01*a23);
-  a23=(-a23);
-  if (res[0]!=0) res[0][1]=a23;
-  a14=(a14/a22);
-  a23=(a18/a22);
-  a16=(a23/a22);
-  a30=(a16*a26);
-  a14=(a14-a30);
-  a14=(a12*a14);
-  a27=(a23*a27);
-  a14=(a14+a27);
-  a15=(a15/a22);
-  a27=(a19/a22);
-  a30=(a27/a22);
-  a26=(a30*a26);
-  a15=(a15-a26);
-  a15=(a11*a15);
-  a17=(a27*a17);
-  a15=(a15+a17);
-  a14=(a14-a15);
-  a15=arg[2]? arg[2][1] : 0;
-  a14=(a14+a15);
-  a14=(a01*a14);
-  a14=(-a14);
-  if (res[0]!=0) res[0][2]=a14;
-  if (res[0]!=0) res[0][3]=a00;
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[6]? arg[6] + 0 : 0;
-  arg[9]=0;
-  arg[10]=w+7;
-  arg[11]=w+9;
-  res[2]=w+14;
-  w[7] = a13;
-  w[8] = a00;
-  w[9] = a13;
-  w[10] = a13;
-  w[11] = a13;
-  w[12] = a13;
-  w[13] = a13;
-  if (casadi_f7(arg+7, res+2, iw, w+18, 0)) return 1;
-  a14 = w[14];
-  a15 = w[15];
-  a17 = w[16];
-  a26 = w[17];
-  a31=(a26/a22);
-  a32=(a21*a14);
-  a26=(a18*a26);
-  a32=(a32+a26);
-  a26=(a19*a17);
-  a33=(a20*a15);
-  a26=(a26+a33);
-  a32=(a32-a26);
-  a25=(a25*a32);
-  a31=(a31-a25);
-  a31=(a11*a31);
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[1]? arg[1] + 0 : 0;
-  arg[9] = arg[6]? arg[6] + 0 : 0;
-  arg[10]=0;
-  arg[11]=w+9;
-  arg[12]=w+11;
-  arg[13]=w+13;
-  res[2]=w+18;
-  w[9] = a13;
-  w[10] = a00;
-  w[11] = a13;
-  w[12] = a13;
-  w[13] = a13;
-  w[14] = a13;
-  w[15] = a13;
-  w[16] = a13;
-  w[17] = a13;
-  if (casadi_f8(arg+7, res+2, iw, w+20, 0)) return 1;
-  a25 = w[18];
-  a26 = w[19];
-  a33=(a24*a25);
+  a02=arg[1]? arg[1][0] : 0;
+  a03=arg[6]? arg[6][0] : 0;
+  a04=arg[0]? arg[0][0] : 0;
+  a05=cos(a04);
+  a06=(a03*a05);
+  a07=5.0000000000000000e-01;
+  a08=arg[6]? arg[6][3] : 0;
+  a09=(a07*a08);
+  a10=(a02*a05);
+  a11=(a03*a10);
+  a12=arg[6]? arg[6][1] : 0;
+  a13=2.;
+  a14=(a12/a13);
+  a15=arg[1]? arg[1][1] : 0;
+  a16=(a02+a15);
+  a17=arg[0]? arg[0][1] : 0;
+  a18=(a04+a17);
+  a19=cos(a18);
+  a20=(a16*a19);
+  a20=(a14*a20);
+  a21=(a11+a20);
+  a21=(-a21);
+  a21=(2.*a21);
+  a21=(a09*a21);
+  a22=(a06*a21);
+  a23=sin(a04);
+  a24=(a23*a02);
+  a25=(a03*a24);
+  a18=sin(a18);
+  a26=(a18*a16);
+  a26=(a14*a26);
+  a27=(a25+a26);
+  a27=(-a27);
+  a27=(2.*a27);
+  a27=(a09*a27);
+  a28=(a03*a23);
+  a29=(a27*a28);
+  a22=(a22-a29);
+  a29=(a14*a18);
+  a30=(a28+a29);
+  a31=(-a30);
+  a31=(2.*a31);
+  a31=(a09*a31);
+  a32=(a25*a31);
+  a33=(a14*a19);
+  a34=(a06+a33);
+  a34=(2.*a34);
+  a34=(a09*a34);
+  a35=(a34*a11);
+  a32=(a32+a35);
+  a22=(a22-a32);
+  a21=(a33*a21);
+  a32=(a27*a29);
+  a21=(a21-a32);
+  a35=(a26*a31);
+  a36=(a34*a20);
+  a35=(a35+a36);
+  a21=(a21-a35);
+  a35=(a19*a16);
+  a35=(a14*a35);
+  a37=(a35*a34);
+  a30=(2.*a30);
+  a30=(a09*a30);
+  a38=(a16*a18);
+  a38=(a14*a38);
+  a39=(a30*a38);
+  a37=(a37-a39);
+  a40=(a05*a02);
+  a41=(a03*a40);
+  a42=(a41+a35);
+  a42=(2.*a42);
+  a42=(a09*a42);
+  a43=(a42*a33);
+  a44=(a02*a23);
+  a45=(a03*a44);
+  a46=(a45+a38);
+  a46=(-a46);
+  a46=(2.*a46);
+  a46=(a09*a46);
+  a47=(a29*a46);
+  a47=(a43+a47);
+  a37=(a37+a47);
+  a21=(a21+a37);
+  a22=(a22+a21);
+  a21=(a41*a34);
+  a37=(a30*a45);
+  a21=(a21-a37);
+  a37=(a42*a06);
+  a46=(a28*a46);
+  a37=(a37+a46);
+  a21=(a21+a37);
+  a22=(a22+a21);
+  a21=(a03/a13);
+  a37=(a21*a05);
+  a46=arg[6]? arg[6][2] : 0;
+  a47=(a07*a46);
+  a10=(a21*a10);
+  a48=(-a10);
+  a48=(2.*a48);
+  a48=(a47*a48);
+  a48=(a37*a48);
+  a24=(a21*a24);
+  a49=(-a24);
+  a49=(2.*a49);
+  a49=(a47*a49);
+  a50=(a21*a23);
+  a51=(a49*a50);
+  a48=(a48-a51);
+  a51=(-a50);
+  a51=(2.*a51);
+  a51=(a47*a51);
+  a52=(a24*a51);
+  a53=(2.*a37);
+  a53=(a47*a53);
+  a10=(a53*a10);
+  a52=(a52+a10);
+  a48=(a48-a52);
+  a22=(a22+a48);
+  a40=(a21*a40);
+  a48=(a40*a53);
+  a52=(2.*a50);
+  a52=(a47*a52);
+  a44=(a21*a44);
+  a10=(a52*a44);
+  a48=(a48-a10);
+  a10=(2.*a40);
+  a10=(a47*a10);
+  a54=(a10*a37);
+  a44=(-a44);
+  a44=(2.*a44);
+  a44=(a47*a44);
+  a44=(a50*a44);
+  a54=(a54+a44);
+  a48=(a48+a54);
+  a22=(a22+a48);
+  a22=(a02*a22);
+  a48=(-a20);
+  a48=(2.*a48);
+  a48=(a09*a48);
+  a54=(a06*a48);
+  a44=(-a26);
+  a44=(2.*a44);
+  a44=(a09*a44);
+  a55=(a44*a28);
+  a55=(a54-a55);
+  a56=(-a29);
+  a56=(2.*a56);
+  a56=(a09*a56);
+  a57=(a25*a56);
+  a58=(2.*a33);
+  a58=(a09*a58);
+  a11=(a58*a11);
+  a11=(a57+a11);
+  a55=(a55-a11);
+  a48=(a33*a48);
+  a11=(a44*a29);
+  a11=(a48-a11);
+  a59=(a26*a56);
+  a20=(a58*a20);
+  a20=(a59+a20);
+  a11=(a11-a20);
+  a20=(a35*a58);
+  a60=(2.*a29);
+  a60=(a09*a60);
+  a61=(a60*a38);
+  a61=(a20-a61);
+  a62=(2.*a35);
+  a62=(a09*a62);
+  a63=(a62*a33);
+  a38=(-a38);
+  a38=(2.*a38);
+  a38=(a09*a38);
+  a64=(a29*a38);
+  a63=(a63+a64);
+  a61=(a61+a63);
+  a11=(a11+a61);
+  a55=(a55+a11);
+  a61=(a41*a58);
+  a45=(a60*a45);
+  a45=(a61-a45);
+  a63=(a62*a06);
+  a38=(a28*a38);
+  a63=(a63+a38);
+  a45=(a45+a63);
+  a55=(a55+a45);
+  a45=(a15*a55);
+  a22=(a22+a45);
+  a45=(a02*a06);
+  a63=(a16*a33);
+  a45=(a45+a63);
+  a45=(2.*a45);
+  a45=(a09*a45);
+  a65=(a16*a45);
+  a65=(a14*a65);
+  a65=(a19*a65);
+  a66=(a28*a02);
+  a67=(a29*a16);
+  a66=(a66+a67);
+  a66=(2.*a66);
+  a66=(a66*a09);
+  a67=(a16*a66);
+  a67=(a14*a67);
+  a68=(a67*a18);
+  a65=(a65-a68);
+  a69=(a06*a02);
+  a70=(a33*a16);
+  a69=(a69+a70);
+  a69=(2.*a69);
+  a69=(a69*a09);
+  a70=(a16*a69);
+  a70=(a14*a70);
+  a71=(a70*a19);
+  a72=(a02*a28);
+  a73=(a16*a29);
+  a72=(a72+a73);
+  a72=(-a72);
+  a72=(2.*a72);
+  a72=(a09*a72);
+  a74=(a16*a72);
+  a74=(a14*a74);
+  a74=(a18*a74);
+  a74=(a71+a74);
+  a65=(a65-a74);
+  a74=(a02*a69);
+  a74=(a03*a74);
+  a75=(a37*a02);
+  a75=(2.*a75);
+  a75=(a75*a47);
+  a76=(a02*a75);
+  a76=(a21*a76);
+  a74=(a74+a76);
+  a76=(a74*a05);
+  a72=(a02*a72);
+  a72=(a03*a72);
+  a77=(a02*a50);
+  a77=(-a77);
+  a77=(2.*a77);
+  a77=(a47*a77);
+  a77=(a02*a77);
+  a77=(a21*a77);
+  a72=(a72+a77);
+  a72=(a23*a72);
+  a76=(a76+a72);
+  a76=(a65-a76);
+  a45=(a02*a45);
+  a45=(a03*a45);
+  a72=(a02*a37);
+  a72=(2.*a72);
+  a72=(a47*a72);
+  a72=(a02*a72);
+  a72=(a21*a72);
+  a45=(a45+a72);
+  a45=(a05*a45);
+  a72=(a02*a66);
+  a72=(a03*a72);
+  a77=(a50*a02);
+  a77=(2.*a77);
+  a77=(a77*a47);
+  a47=(a02*a77);
+  a47=(a21*a47);
+  a72=(a72+a47);
+  a47=(a72*a23);
+  a45=(a45-a47);
+  a76=(a76+a45);
+  a22=(a22-a76);
+  a76=arg[6]? arg[6][4] : 0;
+  a45=(a08*a76);
+  a47=(a14*a45);
+  a78=(a47*a18);
+  a45=(a03*a45);
+  a76=(a46*a76);
+  a76=(a21*a76);
+  a45=(a45+a76);
+  a76=(a45*a23);
+  a76=(a78+a76);
+  a22=(a22-a76);
+  a76=(a06*a34);
+  a79=casadi_sq(a12);
+  a79=(a08*a79);
+  a80=12.;
+  a79=(a79/a80);
+  a81=(a33*a34);
+  a81=(a79+a81);
+  a82=(a29*a30);
+  a81=(a81+a82);
+  a76=(a76+a81);
+  a81=(a28*a30);
+  a76=(a76+a81);
+  a81=casadi_sq(a03);
+  a81=(a46*a81);
+  a81=(a81/a80);
+  a76=(a76+a81);
+  a81=(a37*a53);
+  a76=(a76+a81);
+  a81=(a50*a52);
+  a76=(a76+a81);
+  a81=(a22/a76);
+  a82=(a06*a27);
+  a83=(a34*a25);
+  a82=(a82-a83);
+  a27=(a33*a27);
+  a83=(a34*a26);
+  a27=(a27-a83);
+  a83=(a30*a35);
+  a84=(a29*a42);
+  a83=(a83+a84);
+  a27=(a27+a83);
+  a82=(a82+a27);
+  a27=(a30*a41);
+  a42=(a28*a42);
+  a27=(a27+a42);
+  a82=(a82+a27);
+  a49=(a37*a49);
+  a24=(a53*a24);
+  a49=(a49-a24);
+  a82=(a82+a49);
+  a40=(a52*a40);
+  a10=(a50*a10);
+  a40=(a40+a10);
+  a82=(a82+a40);
+  a40=(a02*a82);
+  a10=(a06*a44);
+  a25=(a58*a25);
+  a10=(a10-a25);
+  a44=(a33*a44);
+  a26=(a58*a26);
+  a44=(a44-a26);
+  a35=(a60*a35);
+  a26=(a29*a62);
+  a35=(a35+a26);
+  a44=(a44+a35);
+  a10=(a10+a44);
+  a41=(a60*a41);
+  a62=(a28*a62);
+  a41=(a41+a62);
+  a10=(a10+a41);
+  a41=(a15*a10);
+  a40=(a40+a41);
+  a67=(a19*a67);
+  a70=(a18*a70);
+  a67=(a67-a70);
+  a74=(a23*a74);
+  a74=(a67-a74);
+  a72=(a05*a72);
+  a74=(a74+a72);
+  a40=(a40-a74);
+  a47=(a19*a47);
+  a45=(a05*a45);
+  a45=(a47+a45);
+  a40=(a40+a45);
+  a45=(a40/a76);
+  a45=(a45/a76);
+  a74=(a06*a31);
+  a72=(a34*a28);
+  a74=(a74-a72);
+  a31=(a33*a31);
+  a72=(a34*a29);
+  a31=(a31-a72);
+  a70=(a30*a33);
+  a41=(a29*a34);
+  a41=(a70+a41);
+  a31=(a31+a41);
+  a74=(a74+a31);
+  a31=(a30*a06);
+  a41=(a28*a34);
+  a31=(a31+a41);
+  a74=(a74+a31);
+  a51=(a37*a51);
+  a31=(a53*a50);
+  a51=(a51-a31);
+  a74=(a74+a51);
+  a37=(a52*a37);
+  a50=(a50*a53);
+  a37=(a37+a50);
+  a74=(a74+a37);
+  a37=(a45*a74);
+  a81=(a81-a37);
+  a37=(a06*a58);
+  a50=(a33*a58);
+  a79=(a79+a50);
+  a50=(a29*a60);
+  a79=(a79+a50);
+  a37=(a37+a79);
+  a50=(a28*a60);
+  a37=(a37+a50);
+  a37=(a37/a76);
+  a50=(a37*a40);
+  a51=(a02*a10);
+  a31=(a15*a44);
+  a51=(a51+a31);
+  a51=(a51-a67);
+  a51=(a51+a47);
+  a50=(a50-a51);
+  a51=casadi_sq(a37);
+  a47=(a51*a76);
+  a79=(a79-a47);
+  a50=(a50/a79);
+  a47=(a06*a56);
+  a67=(a58*a28);
+  a67=(a47-a67);
+  a56=(a33*a56);
+  a31=(a58*a29);
+  a31=(a56-a31);
+  a33=(a60*a33);
+  a29=(a29*a58);
+  a33=(a33+a29);
   a31=(a31+a33);
-  a17=(a17/a22);
-  a29=(a29*a32);
-  a17=(a17-a29);
-  a17=(a12*a17);
-  a29=(a28*a26);
-  a17=(a17+a29);
-  a31=(a31-a17);
-  a17=arg[2]? arg[2][2] : 0;
-  a31=(a31+a17);
-  a31=(a01*a31);
-  a31=(-a31);
-  if (res[0]!=0) res[0][4]=a31;
-  a14=(a14/a22);
-  a16=(a16*a32);
-  a14=(a14-a16);
-  a14=(a12*a14);
-  a26=(a23*a26);
-  a14=(a14+a26);
-  a15=(a15/a22);
-  a30=(a30*a32);
-  a15=(a15-a30);
-  a15=(a11*a15);
-  a25=(a27*a25);
-  a15=(a15+a25);
-  a14=(a14-a15);
-  a15=arg[2]? arg[2][3] : 0;
-  a14=(a14+a15);
-  a14=(a01*a14);
-  a14=(-a14);
-  if (res[0]!=0) res[0][5]=a14;
+  a67=(a67+a31);
+  a06=(a60*a06);
+  a28=(a28*a58);
+  a06=(a06+a28);
+  a67=(a67+a06);
+  a06=(a67/a76);
+  a33=(a37/a76);
+  a41=(a33*a74);
+  a06=(a06-a41);
+  a41=(a50*a06);
+  a55=(a02*a55);
+  a62=(a15*a11);
+  a55=(a55+a62);
+  a55=(a55-a65);
+  a55=(a55-a78);
+  a65=(a40*a06);
+  a22=(a37*a22);
+  a65=(a65+a22);
+  a55=(a55-a65);
+  a55=(a55/a79);
+  a65=(a50/a79);
+  a22=(2.*a37);
+  a06=(a22*a06);
+  a06=(a76*a06);
+  a35=(a51*a74);
+  a06=(a06+a35);
+  a06=(a31-a06);
+  a06=(a65*a06);
+  a55=(a55+a06);
+  a06=(a37*a55);
+  a41=(a41-a06);
+  a81=(a81+a41);
+  a41=arg[2]? arg[2][0] : 0;
+  a81=(a81+a41);
+  a81=(a01*a81);
+  a81=(-a81);
+  if (res[0]!=0) res[0][1]=a81;
+  a81=arg[2]? arg[2][1] : 0;
+  a55=(a55+a81);
+  a55=(a01*a55);
+  a55=(-a55);
+  if (res[0]!=0) res[0][2]=a55;
+  if (res[0]!=0) res[0][3]=a00;
+  a54=(a54-a57);
+  a48=(a48-a32);
+  a59=(a59+a36);
+  a48=(a48-a59);
+  a20=(a20-a39);
+  a43=(a43+a64);
+  a20=(a20+a43);
+  a48=(a48+a20);
+  a48=(a54+a48);
+  a61=(a61+a38);
+  a48=(a48+a61);
+  a48=(a02*a48);
+  a54=(a54+a11);
+  a54=(a54+a61);
+  a61=(a15*a54);
+  a48=(a48+a61);
+  a63=(2.*a63);
+  a63=(a09*a63);
+  a61=(a16*a63);
+  a61=(a14*a61);
+  a61=(a19*a61);
+  a61=(a61-a68);
+  a73=(-a73);
+  a73=(2.*a73);
+  a09=(a09*a73);
+  a73=(a16*a09);
+  a73=(a14*a73);
+  a73=(a18*a73);
+  a71=(a71+a73);
+  a61=(a61-a71);
+  a09=(a02*a09);
+  a09=(a03*a09);
+  a09=(a23*a09);
+  a09=(a61-a09);
+  a63=(a02*a63);
+  a63=(a03*a63);
+  a63=(a05*a63);
+  a09=(a09+a63);
+  a48=(a48-a09);
+  a48=(a48-a78);
+  a09=(a48/a76);
+  a56=(a56-a72);
+  a70=(a70+a29);
+  a56=(a56+a70);
+  a56=(a47+a56);
+  a56=(a56+a28);
+  a45=(a45*a56);
+  a09=(a09-a45);
+  a47=(a47+a31);
+  a47=(a47+a28);
+  a28=(a47/a76);
+  a33=(a33*a56);
+  a28=(a28-a33);
+  a50=(a50*a28);
+  a54=(a02*a54);
+  a54=(a54+a62);
+  a54=(a54-a61);
+  a54=(a54-a78);
+  a40=(a40*a28);
+  a48=(a37*a48);
+  a40=(a40+a48);
+  a54=(a54-a40);
+  a54=(a54/a79);
+  a22=(a22*a28);
+  a22=(a76*a22);
+  a51=(a51*a56);
+  a22=(a22+a51);
+  a22=(a31-a22);
+  a65=(a65*a22);
+  a54=(a54+a65);
+  a65=(a37*a54);
+  a50=(a50-a65);
+  a09=(a09+a50);
+  a50=arg[2]? arg[2][2] : 0;
+  a09=(a09+a50);
+  a09=(a01*a09);
+  a09=(-a09);
+  if (res[0]!=0) res[0][4]=a09;
+  a09=arg[2]? arg[2][3] : 0;
+  a54=(a54+a09);
+  a54=(a01*a54);
+  a54=(-a54);
+  if (res[0]!=0) res[0][5]=a54;
   if (res[0]!=0) res[0][6]=a01;
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[6]? arg[6] + 0 : 0;
-  arg[9]=0;
-  arg[10]=w+7;
-  arg[11]=w+9;
-  res[2]=w+14;
-  w[7] = a13;
-  w[8] = a13;
-  w[9] = a13;
-  w[10] = a13;
-  w[11] = a13;
-  w[12] = a13;
-  w[13] = a13;
-  if (casadi_f7(arg+7, res+2, iw, w+18, 0)) return 1;
-  a14 = w[14];
-  a15 = w[15];
-  a25 = w[16];
-  a30 = w[17];
-  a32=(a30/a22);
-  a26=(a24/a22);
-  a16=(a21*a14);
-  a30=(a18*a30);
-  a16=(a16+a30);
-  a30=(a19*a25);
-  a31=(a20*a15);
-  a30=(a30+a31);
-  a16=(a16-a30);
-  a30=(a26*a16);
-  a32=(a32-a30);
-  a32=(a11*a32);
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[1]? arg[1] + 0 : 0;
-  arg[9] = arg[6]? arg[6] + 0 : 0;
-  arg[10]=0;
-  arg[11]=w+9;
-  arg[12]=w+11;
-  arg[13]=w+13;
-  res[2]=w+18;
-  w[9] = a13;
-  w[10] = a13;
-  w[11] = a00;
-  w[12] = a13;
-  w[13] = a13;
-  w[14] = a13;
-  w[15] = a13;
-  w[16] = a13;
-  w[17] = a13;
-  if (casadi_f8(arg+7, res+2, iw, w+20, 0)) return 1;
-  a30 = w[18];
-  a31 = w[19];
-  a17=(a24*a30);
-  a32=(a32+a17);
-  a25=(a25/a22);
-  a17=(a28/a22);
-  a29=(a17*a16);
-  a25=(a25-a29);
-  a25=(a12*a25);
-  a29=(a28*a31);
-  a25=(a25+a29);
-  a32=(a32-a25);
-  a25=arg[3]? arg[3][0] : 0;
-  a32=(a32+a25);
-  a32=(a01*a32);
-  a32=(a00-a32);
-  if (res[0]!=0) res[0][7]=a32;
-  a14=(a14/a22);
-  a32=(a23/a22);
-  a25=(a32*a16);
-  a14=(a14-a25);
-  a14=(a12*a14);
-  a31=(a23*a31);
-  a14=(a14+a31);
-  a15=(a15/a22);
-  a31=(a27/a22);
-  a16=(a31*a16);
-  a15=(a15-a16);
-  a15=(a11*a15);
-  a30=(a27*a30);
-  a15=(a15+a30);
-  a14=(a14-a15);
-  a15=arg[3]? arg[3][1] : 0;
-  a14=(a14+a15);
-  a14=(a01*a14);
-  a14=(-a14);
-  if (res[0]!=0) res[0][8]=a14;
+  a74=(a02*a74);
+  a82=(a82+a74);
+  a74=(a15*a67);
+  a82=(a82+a74);
+  a74=(a16*a30);
+  a74=(a66+a74);
+  a74=(a14*a74);
+  a74=(a19*a74);
+  a54=(a16*a34);
+  a54=(a69+a54);
+  a54=(a14*a54);
+  a54=(a18*a54);
+  a74=(a74-a54);
+  a34=(a02*a34);
+  a34=(a69+a34);
+  a34=(a03*a34);
+  a53=(a02*a53);
+  a75=(a75+a53);
+  a75=(a21*a75);
+  a34=(a34+a75);
+  a34=(a23*a34);
+  a34=(a74-a34);
+  a30=(a02*a30);
+  a30=(a66+a30);
+  a30=(a03*a30);
+  a52=(a02*a52);
+  a77=(a77+a52);
+  a21=(a21*a77);
+  a30=(a30+a21);
+  a30=(a05*a30);
+  a34=(a34+a30);
+  a82=(a82-a34);
+  a34=(a82/a76);
+  a82=(a37*a82);
+  a67=(a02*a67);
+  a67=(a10+a67);
+  a31=(a15*a31);
+  a67=(a67+a31);
+  a67=(a67-a74);
+  a82=(a82-a67);
+  a82=(a82/a79);
+  a67=(a37*a82);
+  a34=(a34+a67);
+  a67=arg[3]? arg[3][0] : 0;
+  a34=(a34+a67);
+  a34=(a01*a34);
+  a34=(a00-a34);
+  if (res[0]!=0) res[0][7]=a34;
+  a34=arg[3]? arg[3][1] : 0;
+  a82=(a82-a34);
+  a82=(a01*a82);
+  if (res[0]!=0) res[0][8]=a82;
   if (res[0]!=0) res[0][9]=a01;
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[6]? arg[6] + 0 : 0;
-  arg[9]=0;
-  arg[10]=w+7;
-  arg[11]=w+9;
-  res[2]=w+14;
-  w[7] = a13;
-  w[8] = a13;
-  w[9] = a13;
-  w[10] = a13;
-  w[11] = a13;
-  w[12] = a13;
-  w[13] = a13;
-  if (casadi_f7(arg+7, res+2, iw, w+18, 0)) return 1;
-  a14 = w[14];
-  a15 = w[15];
-  a30 = w[16];
-  a16 = w[17];
-  a25=(a16/a22);
-  a29=(a21*a14);
-  a16=(a18*a16);
-  a29=(a29+a16);
-  a16=(a19*a30);
-  a33=(a20*a15);
-  a16=(a16+a33);
-  a29=(a29-a16);
-  a26=(a26*a29);
-  a25=(a25-a26);
-  a25=(a11*a25);
-  arg[7] = arg[0]? arg[0] + 0 : 0;
-  arg[8] = arg[1]? arg[1] + 0 : 0;
-  arg[9] = arg[6]? arg[6] + 0 : 0;
-  arg[10]=0;
-  arg[11]=w+9;
-  arg[12]=w+11;
-  arg[13]=w+13;
-  res[2]=w+18;
-  w[9] = a13;
-  w[10] = a13;
-  w[11] = a13;
-  w[12] = a00;
-  w[13] = a13;
-  w[14] = a13;
-  w[15] = a13;
-  w[16] = a13;
-  w[17] = a13;
-  if (casadi_f8(arg+7, res+2, iw, w+20, 0)) return 1;
-  a09 = w[18];
-  a10 = w[19];
-  a24=(a24*a09);
-  a25=(a25+a24);
-  a30=(a30/a22);
-  a17=(a17*a29);
-  a30=(a30-a17);
-  a30=(a12*a30);
-  a28=(a28*a10);
-  a30=(a30+a28);
-  a25=(a25-a30);
-  a30=arg[3]? arg[3][2] : 0;
-  a25=(a25+a30);
-  a25=(a01*a25);
-  a25=(-a25);
-  if (res[0]!=0) res[0][10]=a25;
-  a14=(a14/a22);
-  a32=(a32*a29);
-  a14=(a14-a32);
-  a12=(a12*a14);
-  a23=(a23*a10);
-  a12=(a12+a23);
-  a15=(a15/a22);
-  a31=(a31*a29);
-  a15=(a15-a31);
-  a11=(a11*a15);
-  a27=(a27*a09);
-  a11=(a11+a27);
-  a12=(a12-a11);
-  a11=arg[3]? arg[3][3] : 0;
-  a12=(a12+a11);
-  a12=(a01*a12);
-  a12=(a00-a12);
-  if (res[0]!=0) res[0][11]=a12;
-  if (res[1]!=0) res[1][0]=a13;
-  if (res[1]!=0) res[1][1]=a13;
-  a12=arg[5]? arg[5][0] : 0;
-  a11=sqrt(a01);
-  a12=(a12*a11);
-  a11=(a18*a21);
-  a27=(a20*a19);
-  a11=(a11-a27);
-  a21=(a21/a11);
-  a21=(a12*a21);
-  if (res[1]!=0) res[1][2]=a21;
-  a19=(a19/a11);
-  a19=(a12*a19);
-  a19=(-a19);
-  if (res[1]!=0) res[1][3]=a19;
-  if (res[1]!=0) res[1][4]=a13;
-  if (res[1]!=0) res[1][5]=a13;
-  a20=(a20/a11);
-  a20=(a12*a20);
-  a20=(-a20);
-  if (res[1]!=0) res[1][6]=a20;
-  a18=(a18/a11);
-  a12=(a12*a18);
-  if (res[1]!=0) res[1][7]=a12;
+  a56=(a02*a56);
+  a15=(a15*a47);
+  a10=(a10+a15);
+  a56=(a56+a10);
+  a10=(a16*a60);
+  a66=(a66+a10);
+  a66=(a14*a66);
+  a19=(a19*a66);
+  a16=(a16*a58);
+  a69=(a69+a16);
+  a14=(a14*a69);
+  a18=(a18*a14);
+  a19=(a19-a18);
+  a58=(a02*a58);
+  a58=(a03*a58);
+  a23=(a23*a58);
+  a23=(a19-a23);
+  a60=(a02*a60);
+  a60=(a03*a60);
+  a05=(a05*a60);
+  a23=(a23+a05);
+  a56=(a56-a23);
+  a76=(a56/a76);
+  a56=(a37*a56);
+  a02=(a02*a47);
+  a44=(a44+a31);
+  a02=(a02+a44);
+  a02=(a02-a19);
+  a56=(a56-a02);
+  a56=(a56/a79);
+  a37=(a37*a56);
+  a76=(a76+a37);
+  a37=arg[3]? arg[3][2] : 0;
+  a76=(a76+a37);
+  a76=(a01*a76);
+  a76=(-a76);
+  if (res[0]!=0) res[0][10]=a76;
+  a76=arg[3]? arg[3][3] : 0;
+  a56=(a56-a76);
+  a56=(a01*a56);
+  a00=(a00+a56);
+  if (res[0]!=0) res[0][11]=a00;
+  a00=0.;
+  if (res[1]!=0) res[1][0]=a00;
+  if (res[1]!=0) res[1][1]=a00;
+  a56=arg[5]? arg[5][0] : 0;
+  a01=sqrt(a01);
+  a56=(a56*a01);
+  a01=cos(a04);
+  a76=(a03*a01);
+  a37=(a07*a08);
+  a79=(a12/a13);
+  a17=(a04+a17);
+  a02=cos(a17);
+  a02=(a79*a02);
+  a19=(a76+a02);
+  a19=(2.*a19);
+  a19=(a37*a19);
+  a44=(a76*a19);
+  a12=casadi_sq(a12);
+  a08=(a08*a12);
+  a08=(a08/a80);
+  a19=(a02*a19);
+  a19=(a08+a19);
+  a17=sin(a17);
+  a79=(a79*a17);
+  a04=sin(a04);
+  a17=(a03*a04);
+  a12=(a17+a79);
+  a12=(2.*a12);
+  a12=(a37*a12);
+  a31=(a79*a12);
+  a19=(a19+a31);
+  a44=(a44+a19);
+  a12=(a17*a12);
+  a44=(a44+a12);
+  a12=casadi_sq(a03);
+  a12=(a46*a12);
+  a12=(a12/a80);
+  a44=(a44+a12);
+  a03=(a03/a13);
+  a01=(a03*a01);
+  a07=(a07*a46);
+  a46=(2.*a01);
+  a46=(a07*a46);
+  a01=(a01*a46);
+  a44=(a44+a01);
+  a03=(a03*a04);
+  a04=(2.*a03);
+  a07=(a07*a04);
+  a03=(a03*a07);
+  a44=(a44+a03);
+  a03=(1./a44);
+  a07=(2.*a02);
+  a07=(a37*a07);
+  a76=(a76*a07);
+  a02=(a02*a07);
+  a08=(a08+a02);
+  a02=(2.*a79);
+  a37=(a37*a02);
+  a79=(a79*a37);
+  a08=(a08+a79);
+  a76=(a76+a08);
+  a17=(a17*a37);
+  a76=(a76+a17);
+  a76=(a76/a44);
+  a17=casadi_sq(a76);
+  a17=(a17*a44);
+  a08=(a08-a17);
+  a17=(a76/a08);
+  a76=(a76*a17);
+  a03=(a03+a76);
+  a03=(a56*a03);
+  if (res[1]!=0) res[1][2]=a03;
+  a03=(a56*a17);
+  a03=(-a03);
+  if (res[1]!=0) res[1][3]=a03;
+  if (res[1]!=0) res[1][4]=a00;
+  if (res[1]!=0) res[1][5]=a00;
+  a17=(a56*a17);
+  a17=(-a17);
+  if (res[1]!=0) res[1][6]=a17;
+  a56=(a56/a08);
+  if (res[1]!=0) res[1][7]=a56;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int slave_error_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int slave_error_model_checkout(void) {
@@ -2052,8 +1803,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* slave_error_model_sparsity_in(casadi_int 
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
-    case 2: return casadi_s5;
-    case 3: return casadi_s5;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
     case 4: return casadi_s1;
     case 5: return casadi_s1;
     case 6: return casadi_s2;
@@ -2063,34 +1814,35 @@ CASADI_SYMBOL_EXPORT const casadi_int* slave_error_model_sparsity_in(casadi_int 
 
 CASADI_SYMBOL_EXPORT const casadi_int* slave_error_model_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s6;
-    case 1: return casadi_s7;
+    case 0: return casadi_s5;
+    case 1: return casadi_s6;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int slave_error_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 14;
-  if (sz_res) *sz_res = 3;
+  if (sz_arg) *sz_arg = 7;
+  if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 90;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int slave_error_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 14*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 90*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* slave_step:(q[4],qm0[2],qm1[2],tau_mo2[2],W2[2],Kp[2x2],Kd[2x2],dt,sigma_e,theta[5])->(q_next[4]) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45;
   a00=arg[0]? arg[0][2] : 0;
   if (res[0]!=0) res[0][0]=a00;
   a01=arg[0]? arg[0][3] : 0;
@@ -2098,128 +1850,334 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(2.*a00);
   a03=arg[0]? arg[0][0] : 0;
   a02=(a02-a03);
-  a04=arg[0]? arg[0][1] : 0;
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+7;
-  if (casadi_f1(arg+10, res+1, iw, w+11, 0)) return 1;
-  a10 = w[7];
-  a11 = w[8];
-  a12 = w[9];
-  a13 = w[10];
-  a14=(a10*a13);
-  a15=(a12*a11);
-  a14=(a14-a15);
-  a13=(a13/a14);
-  a15=arg[8]? arg[8][0] : 0;
-  a16=arg[7]? arg[7][0] : 0;
-  a17=1.5000000000000000e+00;
-  a17=pow(a16,a17);
-  a15=(a15*a17);
-  a17=arg[4]? arg[4][0] : 0;
-  a17=(a15*a17);
-  a18=casadi_sq(a16);
-  a19=(a00-a03);
-  a19=(a19/a16);
-  a20=(a01-a04);
-  a20=(a20/a16);
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11]=w+2;
-  arg[12] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+9;
-  w[2] = a19;
-  w[3] = a20;
-  if (casadi_f2(arg+10, res+1, iw, w+11, 0)) return 1;
-  a19 = w[9];
-  a20 = w[10];
-  a19=(a18*a19);
-  a21=casadi_sq(a16);
-  a22=arg[1]? arg[1][0] : 0;
-  a23=arg[1]? arg[1][1] : 0;
-  arg[10] = arg[1]? arg[1] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+7;
-  if (casadi_f1(arg+10, res+1, iw, w+11, 0)) return 1;
-  a05 = w[7];
-  a06 = w[8];
-  a07 = w[9];
-  a08 = w[10];
-  a05=(a21*a05);
-  a09=arg[5]? arg[5][0] : 0;
-  a03=(a03-a22);
-  a09=(a09*a03);
-  a22=arg[5]? arg[5][2] : 0;
-  a23=(a04-a23);
-  a22=(a22*a23);
-  a09=(a09+a22);
-  a22=arg[6]? arg[6][0] : 0;
-  a24=arg[2]? arg[2][0] : 0;
-  a24=(a00-a24);
-  a24=(a24-a03);
-  a22=(a22*a24);
-  a25=arg[6]? arg[6][2] : 0;
-  a26=arg[2]? arg[2][1] : 0;
-  a26=(a01-a26);
-  a26=(a26-a23);
-  a25=(a25*a26);
-  a22=(a22+a25);
-  a22=(a22/a16);
-  a09=(a09+a22);
-  a05=(a05*a09);
-  a07=(a21*a07);
-  a22=arg[5]? arg[5][1] : 0;
-  a22=(a22*a03);
-  a03=arg[5]? arg[5][3] : 0;
-  a03=(a03*a23);
-  a22=(a22+a03);
-  a03=arg[6]? arg[6][1] : 0;
-  a03=(a03*a24);
-  a24=arg[6]? arg[6][3] : 0;
-  a24=(a24*a26);
-  a03=(a03+a24);
-  a03=(a03/a16);
-  a22=(a22+a03);
-  a07=(a07*a22);
-  a05=(a05+a07);
-  a19=(a19+a05);
-  a17=(a17-a19);
-  a16=casadi_sq(a16);
-  a19=arg[3]? arg[3][0] : 0;
+  a04=arg[7]? arg[7][0] : 0;
+  a05=casadi_sq(a04);
+  a06=arg[3]? arg[3][0] : 0;
+  a07=arg[9]? arg[9][0] : 0;
+  a08=arg[1]? arg[1][0] : 0;
+  a09=cos(a08);
+  a10=(a07*a09);
+  a11=5.0000000000000000e-01;
+  a12=arg[9]? arg[9][3] : 0;
+  a13=(a11*a12);
+  a14=arg[9]? arg[9][1] : 0;
+  a15=2.;
+  a16=(a14/a15);
+  a17=arg[1]? arg[1][1] : 0;
+  a18=(a08+a17);
+  a19=cos(a18);
   a19=(a16*a19);
-  a17=(a17+a19);
-  a13=(a13*a17);
-  a12=(a12/a14);
-  a19=arg[4]? arg[4][1] : 0;
-  a15=(a15*a19);
-  a18=(a18*a20);
-  a06=(a21*a06);
-  a06=(a06*a09);
-  a21=(a21*a08);
-  a21=(a21*a22);
-  a06=(a06+a21);
-  a18=(a18+a06);
-  a15=(a15-a18);
-  a18=arg[3]? arg[3][1] : 0;
+  a20=(a10+a19);
+  a20=(2.*a20);
+  a20=(a13*a20);
+  a21=(a10*a20);
+  a22=casadi_sq(a14);
+  a22=(a12*a22);
+  a23=12.;
+  a22=(a22/a23);
+  a20=(a19*a20);
+  a20=(a22+a20);
+  a18=sin(a18);
   a16=(a16*a18);
-  a15=(a15+a16);
-  a12=(a12*a15);
-  a13=(a13-a12);
-  a02=(a02+a13);
+  a18=sin(a08);
+  a24=(a07*a18);
+  a25=(a24+a16);
+  a25=(2.*a25);
+  a25=(a13*a25);
+  a26=(a16*a25);
+  a20=(a20+a26);
+  a21=(a21+a20);
+  a25=(a24*a25);
+  a21=(a21+a25);
+  a25=arg[9]? arg[9][2] : 0;
+  a20=casadi_sq(a07);
+  a20=(a25*a20);
+  a20=(a20/a23);
+  a21=(a21+a20);
+  a20=(a07/a15);
+  a09=(a20*a09);
+  a26=(a11*a25);
+  a27=(2.*a09);
+  a27=(a26*a27);
+  a09=(a09*a27);
+  a21=(a21+a09);
+  a20=(a20*a18);
+  a18=(2.*a20);
+  a26=(a26*a18);
+  a20=(a20*a26);
+  a21=(a21+a20);
+  a20=arg[5]? arg[5][0] : 0;
+  a08=(a03-a08);
+  a20=(a20*a08);
+  a26=arg[5]? arg[5][2] : 0;
+  a18=arg[0]? arg[0][1] : 0;
+  a17=(a18-a17);
+  a26=(a26*a17);
+  a20=(a20+a26);
+  a26=arg[6]? arg[6][0] : 0;
+  a09=arg[2]? arg[2][0] : 0;
+  a09=(a00-a09);
+  a09=(a09-a08);
+  a26=(a26*a09);
+  a27=arg[6]? arg[6][2] : 0;
+  a28=arg[2]? arg[2][1] : 0;
+  a28=(a01-a28);
+  a28=(a28-a17);
+  a27=(a27*a28);
+  a26=(a26+a27);
+  a26=(a26/a04);
+  a20=(a20+a26);
+  a21=(a21*a20);
+  a26=(2.*a19);
+  a26=(a13*a26);
+  a10=(a10*a26);
+  a19=(a19*a26);
+  a22=(a22+a19);
+  a19=(2.*a16);
+  a13=(a13*a19);
+  a16=(a16*a13);
+  a22=(a22+a16);
+  a10=(a10+a22);
+  a24=(a24*a13);
+  a10=(a10+a24);
+  a24=arg[5]? arg[5][1] : 0;
+  a24=(a24*a08);
+  a08=arg[5]? arg[5][3] : 0;
+  a08=(a08*a17);
+  a24=(a24+a08);
+  a08=arg[6]? arg[6][1] : 0;
+  a08=(a08*a09);
+  a09=arg[6]? arg[6][3] : 0;
+  a09=(a09*a28);
+  a08=(a08+a09);
+  a08=(a08/a04);
+  a24=(a24+a08);
+  a08=(a10*a24);
+  a21=(a21+a08);
+  a06=(a06-a21);
+  a21=arg[8]? arg[8][0] : 0;
+  a08=arg[4]? arg[4][0] : 0;
+  a08=(a21*a08);
+  a09=sqrt(a04);
+  a08=(a08/a09);
+  a06=(a06+a08);
+  a00=(a00-a03);
+  a00=(a00/a04);
+  a08=cos(a03);
+  a28=(a07*a08);
+  a17=(a11*a12);
+  a13=sin(a03);
+  a16=(a13*a00);
+  a19=(a07*a16);
+  a26=(a14/a15);
+  a03=(a03+a18);
+  a27=sin(a03);
+  a29=(a01-a18);
+  a29=(a29/a04);
+  a04=(a00+a29);
+  a30=(a27*a04);
+  a30=(a26*a30);
+  a31=(a19+a30);
+  a31=(-a31);
+  a31=(2.*a31);
+  a31=(a17*a31);
+  a32=(a28*a31);
+  a03=cos(a03);
+  a33=(a26*a03);
+  a34=(a28+a33);
+  a34=(2.*a34);
+  a34=(a17*a34);
+  a35=(a34*a19);
+  a32=(a32-a35);
+  a31=(a33*a31);
+  a35=(a34*a30);
+  a31=(a31-a35);
+  a35=(a07*a13);
+  a36=(a26*a27);
+  a37=(a35+a36);
+  a37=(2.*a37);
+  a37=(a17*a37);
+  a38=(a03*a04);
+  a38=(a26*a38);
+  a39=(a37*a38);
+  a40=(a08*a00);
+  a41=(a07*a40);
+  a42=(a41+a38);
+  a42=(2.*a42);
+  a42=(a17*a42);
+  a43=(a36*a42);
+  a39=(a39+a43);
+  a31=(a31+a39);
+  a32=(a32+a31);
+  a31=(a37*a41);
+  a42=(a35*a42);
+  a31=(a31+a42);
+  a32=(a32+a31);
+  a15=(a07/a15);
+  a31=(a15*a08);
+  a11=(a11*a25);
+  a16=(a15*a16);
+  a42=(-a16);
+  a42=(2.*a42);
+  a42=(a11*a42);
+  a42=(a31*a42);
+  a39=(2.*a31);
+  a39=(a11*a39);
+  a16=(a39*a16);
+  a42=(a42-a16);
+  a32=(a32+a42);
+  a42=(a15*a13);
+  a16=(2.*a42);
+  a16=(a11*a16);
+  a40=(a15*a40);
+  a43=(a16*a40);
+  a40=(2.*a40);
+  a40=(a11*a40);
+  a40=(a42*a40);
+  a43=(a43+a40);
+  a32=(a32+a43);
+  a32=(a00*a32);
+  a43=(-a30);
+  a43=(2.*a43);
+  a43=(a17*a43);
+  a40=(a28*a43);
+  a44=(2.*a33);
+  a44=(a17*a44);
+  a19=(a44*a19);
+  a40=(a40-a19);
+  a43=(a33*a43);
+  a30=(a44*a30);
+  a43=(a43-a30);
+  a30=(2.*a36);
+  a30=(a17*a30);
+  a19=(a30*a38);
+  a38=(2.*a38);
+  a38=(a17*a38);
+  a45=(a36*a38);
+  a19=(a19+a45);
+  a43=(a43+a19);
+  a40=(a40+a43);
+  a41=(a30*a41);
+  a38=(a35*a38);
+  a41=(a41+a38);
+  a40=(a40+a41);
+  a41=(a29*a40);
+  a32=(a32+a41);
+  a41=(a35*a00);
+  a38=(a36*a04);
+  a41=(a41+a38);
+  a41=(2.*a41);
+  a41=(a41*a17);
+  a38=(a04*a41);
+  a38=(a26*a38);
+  a38=(a03*a38);
+  a19=(a28*a00);
+  a45=(a33*a04);
+  a19=(a19+a45);
+  a19=(2.*a19);
+  a19=(a19*a17);
+  a04=(a04*a19);
+  a04=(a26*a04);
+  a27=(a27*a04);
+  a38=(a38-a27);
+  a19=(a00*a19);
+  a19=(a07*a19);
+  a27=(a31*a00);
+  a27=(2.*a27);
+  a27=(a27*a11);
+  a27=(a00*a27);
+  a27=(a15*a27);
+  a19=(a19+a27);
+  a13=(a13*a19);
+  a13=(a38-a13);
+  a41=(a00*a41);
+  a41=(a07*a41);
+  a19=(a42*a00);
+  a19=(2.*a19);
+  a19=(a19*a11);
+  a19=(a00*a19);
+  a19=(a15*a19);
+  a41=(a41+a19);
+  a41=(a08*a41);
+  a13=(a13+a41);
+  a32=(a32-a13);
+  a13=arg[9]? arg[9][4] : 0;
+  a41=(a12*a13);
+  a26=(a26*a41);
+  a03=(a03*a26);
+  a41=(a07*a41);
+  a13=(a25*a13);
+  a15=(a15*a13);
+  a41=(a41+a15);
+  a08=(a08*a41);
+  a08=(a03+a08);
+  a32=(a32+a08);
+  a06=(a06-a32);
+  a32=(a28*a34);
+  a14=casadi_sq(a14);
+  a12=(a12*a14);
+  a12=(a12/a23);
+  a34=(a33*a34);
+  a34=(a12+a34);
+  a14=(a36*a37);
+  a34=(a34+a14);
+  a32=(a32+a34);
+  a37=(a35*a37);
+  a32=(a32+a37);
+  a07=casadi_sq(a07);
+  a25=(a25*a07);
+  a25=(a25/a23);
+  a32=(a32+a25);
+  a31=(a31*a39);
+  a32=(a32+a31);
+  a42=(a42*a16);
+  a32=(a32+a42);
+  a42=(a06/a32);
+  a28=(a28*a44);
+  a33=(a33*a44);
+  a12=(a12+a33);
+  a36=(a36*a30);
+  a12=(a12+a36);
+  a28=(a28+a12);
+  a35=(a35*a30);
+  a28=(a28+a35);
+  a28=(a28/a32);
+  a35=arg[3]? arg[3][1] : 0;
+  a10=(a10*a20);
+  a22=(a22*a24);
+  a10=(a10+a22);
+  a35=(a35-a10);
+  a10=arg[4]? arg[4][1] : 0;
+  a21=(a21*a10);
+  a21=(a21/a09);
+  a35=(a35+a21);
+  a00=(a00*a40);
+  a29=(a29*a43);
+  a00=(a00+a29);
+  a00=(a00-a38);
+  a00=(a00+a03);
+  a35=(a35-a00);
+  a06=(a28*a06);
+  a35=(a35-a06);
+  a06=casadi_sq(a28);
+  a06=(a06*a32);
+  a12=(a12-a06);
+  a35=(a35/a12);
+  a28=(a28*a35);
+  a42=(a42-a28);
+  a42=(a05*a42);
+  a02=(a02+a42);
   if (res[0]!=0) res[0][2]=a02;
-  a02=(2.*a01);
-  a02=(a02-a04);
-  a10=(a10/a14);
-  a10=(a10*a15);
-  a11=(a11/a14);
-  a11=(a11*a17);
-  a10=(a10-a11);
-  a02=(a02+a10);
-  if (res[0]!=0) res[0][3]=a02;
+  a01=(2.*a01);
+  a01=(a01-a18);
+  a05=(a05*a35);
+  a01=(a01+a05);
+  if (res[0]!=0) res[0][3]=a01;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int slave_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int slave_step_checkout(void) {
@@ -2271,13 +2229,13 @@ CASADI_SYMBOL_EXPORT const char* slave_step_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* slave_step_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s7;
     case 1: return casadi_s0;
     case 2: return casadi_s0;
     case 3: return casadi_s0;
     case 4: return casadi_s0;
-    case 5: return casadi_s5;
-    case 6: return casadi_s5;
+    case 5: return casadi_s4;
+    case 6: return casadi_s4;
     case 7: return casadi_s1;
     case 8: return casadi_s1;
     case 9: return casadi_s2;
@@ -2287,2130 +2245,970 @@ CASADI_SYMBOL_EXPORT const casadi_int* slave_step_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* slave_step_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s7;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int slave_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13;
-  if (sz_res) *sz_res = 2;
+  if (sz_arg) *sz_arg = 10;
+  if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 42;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int slave_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 42*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* slave_step:(q[4],qm0[2],qm1[2],tau_mo2[2],W2[2],Kp[2x2],Kd[2x2],dt,sigma_e,theta[5])->(q_next[4]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* whitened_residual:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],kappa[8],dt,theta[5])->(r[2]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26;
-  a00=arg[0]? arg[0][2] : 0;
-  if (res[0]!=0) res[0][0]=a00;
-  a01=arg[0]? arg[0][3] : 0;
-  if (res[0]!=0) res[0][1]=a01;
-  a02=(2.*a00);
-  a03=arg[0]? arg[0][0] : 0;
-  a02=(a02-a03);
-  a04=arg[0]? arg[0][1] : 0;
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+7;
-  if (casadi_f1(arg+10, res+1, iw, w+11, 0)) return 1;
-  a10 = w[7];
-  a11 = w[8];
-  a12 = w[9];
-  a13 = w[10];
-  a14=(a10*a13);
-  a15=(a12*a11);
-  a14=(a14-a15);
-  a13=(a13/a14);
-  a15=arg[8]? arg[8][0] : 0;
-  a16=arg[7]? arg[7][0] : 0;
-  a17=1.5000000000000000e+00;
-  a17=pow(a16,a17);
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42;
+  a00=arg[9]? arg[9][0] : 0;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=cos(a01);
+  a03=(a00*a02);
+  a04=5.0000000000000000e-01;
+  a05=arg[9]? arg[9][3] : 0;
+  a06=(a04*a05);
+  a07=arg[9]? arg[9][1] : 0;
+  a08=2.;
+  a09=(a07/a08);
+  a10=arg[0]? arg[0][1] : 0;
+  a11=(a01+a10);
+  a12=cos(a11);
+  a12=(a09*a12);
+  a13=(a03+a12);
+  a13=(2.*a13);
+  a13=(a06*a13);
+  a14=(a03*a13);
+  a15=casadi_sq(a07);
+  a15=(a05*a15);
+  a16=12.;
+  a15=(a15/a16);
+  a13=(a12*a13);
+  a13=(a15+a13);
+  a11=sin(a11);
+  a09=(a09*a11);
+  a11=sin(a01);
+  a17=(a00*a11);
+  a18=(a17+a09);
+  a18=(2.*a18);
+  a18=(a06*a18);
+  a19=(a09*a18);
+  a13=(a13+a19);
+  a14=(a14+a13);
+  a18=(a17*a18);
+  a14=(a14+a18);
+  a18=arg[9]? arg[9][2] : 0;
+  a13=casadi_sq(a00);
+  a13=(a18*a13);
+  a13=(a13/a16);
+  a14=(a14+a13);
+  a13=(a00/a08);
+  a02=(a13*a02);
+  a19=(a04*a18);
+  a20=(2.*a02);
+  a20=(a19*a20);
+  a02=(a02*a20);
+  a14=(a14+a02);
+  a13=(a13*a11);
+  a11=(2.*a13);
+  a19=(a19*a11);
+  a13=(a13*a19);
+  a14=(a14+a13);
+  a13=arg[2]? arg[2][0] : 0;
+  a19=arg[1]? arg[1][0] : 0;
+  a11=(2.*a19);
+  a13=(a13-a11);
+  a13=(a13+a01);
+  a14=(a14*a13);
+  a11=(2.*a12);
+  a11=(a06*a11);
+  a03=(a03*a11);
+  a12=(a12*a11);
+  a15=(a15+a12);
+  a12=(2.*a09);
+  a06=(a06*a12);
+  a09=(a09*a06);
+  a15=(a15+a09);
+  a03=(a03+a15);
+  a17=(a17*a06);
+  a03=(a03+a17);
+  a17=arg[2]? arg[2][1] : 0;
+  a06=arg[1]? arg[1][1] : 0;
+  a09=(2.*a06);
+  a17=(a17-a09);
+  a17=(a17+a10);
+  a09=(a03*a17);
+  a14=(a14+a09);
+  a09=arg[8]? arg[8][0] : 0;
+  a12=casadi_sq(a09);
+  a11=(a19-a01);
+  a11=(a11/a09);
+  a02=cos(a01);
+  a20=(a00*a02);
+  a21=(a04*a05);
+  a22=sin(a01);
+  a23=(a22*a11);
+  a24=(a00*a23);
+  a25=(a07/a08);
+  a26=(a01+a10);
+  a27=sin(a26);
+  a28=(a06-a10);
+  a28=(a28/a09);
+  a29=(a11+a28);
+  a30=(a27*a29);
+  a30=(a25*a30);
+  a31=(a24+a30);
+  a31=(-a31);
+  a31=(2.*a31);
+  a31=(a21*a31);
+  a32=(a20*a31);
+  a26=cos(a26);
+  a33=(a25*a26);
+  a34=(a20+a33);
+  a34=(2.*a34);
+  a34=(a21*a34);
+  a35=(a34*a24);
+  a32=(a32-a35);
+  a31=(a33*a31);
+  a34=(a34*a30);
+  a31=(a31-a34);
+  a34=(a00*a22);
+  a35=(a25*a27);
+  a36=(a34+a35);
+  a36=(2.*a36);
+  a36=(a21*a36);
+  a37=(a26*a29);
+  a37=(a25*a37);
+  a38=(a36*a37);
+  a39=(a02*a11);
+  a40=(a00*a39);
+  a41=(a40+a37);
+  a41=(2.*a41);
+  a41=(a21*a41);
+  a42=(a35*a41);
+  a38=(a38+a42);
+  a31=(a31+a38);
+  a32=(a32+a31);
+  a36=(a36*a40);
+  a41=(a34*a41);
+  a36=(a36+a41);
+  a32=(a32+a36);
+  a36=(a00/a08);
+  a41=(a36*a02);
+  a31=(a04*a18);
+  a23=(a36*a23);
+  a38=(-a23);
+  a38=(2.*a38);
+  a38=(a31*a38);
+  a38=(a41*a38);
+  a42=(2.*a41);
+  a42=(a31*a42);
+  a42=(a42*a23);
+  a38=(a38-a42);
+  a32=(a32+a38);
+  a38=(a36*a22);
+  a42=(2.*a38);
+  a42=(a31*a42);
+  a39=(a36*a39);
+  a42=(a42*a39);
+  a39=(2.*a39);
+  a39=(a31*a39);
+  a39=(a38*a39);
+  a42=(a42+a39);
+  a32=(a32+a42);
+  a32=(a11*a32);
+  a42=(-a30);
+  a42=(2.*a42);
+  a42=(a21*a42);
+  a39=(a20*a42);
+  a23=(2.*a33);
+  a23=(a21*a23);
+  a24=(a23*a24);
+  a39=(a39-a24);
+  a42=(a33*a42);
+  a23=(a23*a30);
+  a42=(a42-a23);
+  a23=(2.*a35);
+  a23=(a21*a23);
+  a30=(a23*a37);
+  a37=(2.*a37);
+  a37=(a21*a37);
+  a24=(a35*a37);
+  a30=(a30+a24);
+  a42=(a42+a30);
+  a39=(a39+a42);
+  a23=(a23*a40);
+  a37=(a34*a37);
+  a23=(a23+a37);
+  a39=(a39+a23);
+  a23=(a28*a39);
+  a32=(a32+a23);
+  a34=(a34*a11);
+  a35=(a35*a29);
+  a34=(a34+a35);
+  a34=(2.*a34);
+  a34=(a34*a21);
+  a35=(a29*a34);
+  a35=(a25*a35);
+  a35=(a26*a35);
+  a20=(a20*a11);
+  a33=(a33*a29);
+  a20=(a20+a33);
+  a20=(2.*a20);
+  a20=(a20*a21);
+  a29=(a29*a20);
+  a29=(a25*a29);
+  a27=(a27*a29);
+  a35=(a35-a27);
+  a20=(a11*a20);
+  a20=(a00*a20);
+  a41=(a41*a11);
+  a41=(2.*a41);
+  a41=(a41*a31);
+  a41=(a11*a41);
+  a41=(a36*a41);
+  a20=(a20+a41);
+  a22=(a22*a20);
+  a22=(a35-a22);
+  a34=(a11*a34);
+  a34=(a00*a34);
+  a38=(a38*a11);
+  a38=(2.*a38);
+  a38=(a38*a31);
+  a38=(a11*a38);
+  a38=(a36*a38);
+  a34=(a34+a38);
+  a34=(a02*a34);
+  a22=(a22+a34);
+  a32=(a32-a22);
+  a22=arg[9]? arg[9][4] : 0;
+  a34=(a05*a22);
+  a25=(a25*a34);
+  a26=(a26*a25);
+  a34=(a00*a34);
+  a22=(a18*a22);
+  a36=(a36*a22);
+  a34=(a34+a36);
+  a02=(a02*a34);
+  a02=(a26+a02);
+  a32=(a32+a02);
+  a02=arg[6]? arg[6][0] : 0;
+  a32=(a32-a02);
+  a32=(a12*a32);
+  a14=(a14+a32);
+  a32=1.5000000000000000e+00;
+  a32=pow(a09,a32);
+  a14=(a14/a32);
+  a02=sqrt(a09);
+  a34=arg[3]? arg[3][0] : 0;
+  a36=cos(a34);
+  a22=(a00*a36);
+  a25=(a04*a05);
+  a38=(a07/a08);
+  a31=arg[3]? arg[3][1] : 0;
+  a20=(a34+a31);
+  a41=cos(a20);
+  a41=(a38*a41);
+  a27=(a22+a41);
+  a27=(2.*a27);
+  a27=(a25*a27);
+  a29=(a22*a27);
+  a07=casadi_sq(a07);
+  a05=(a05*a07);
+  a05=(a05/a16);
+  a27=(a41*a27);
+  a27=(a05+a27);
+  a20=sin(a20);
+  a38=(a38*a20);
+  a20=sin(a34);
+  a07=(a00*a20);
+  a21=(a07+a38);
+  a21=(2.*a21);
+  a21=(a25*a21);
+  a33=(a38*a21);
+  a27=(a27+a33);
+  a29=(a29+a27);
+  a21=(a07*a21);
+  a29=(a29+a21);
+  a21=casadi_sq(a00);
+  a21=(a18*a21);
+  a21=(a21/a16);
+  a29=(a29+a21);
+  a00=(a00/a08);
+  a36=(a00*a36);
+  a04=(a04*a18);
+  a18=(2.*a36);
+  a18=(a04*a18);
+  a36=(a36*a18);
+  a29=(a29+a36);
+  a00=(a00*a20);
+  a20=(2.*a00);
+  a04=(a04*a20);
+  a00=(a00*a04);
+  a29=(a29+a00);
+  a29=(a02*a29);
+  a00=arg[7]? arg[7][0] : 0;
+  a01=(a01-a34);
+  a00=(a00*a01);
+  a34=arg[7]? arg[7][2] : 0;
+  a10=(a10-a31);
+  a34=(a34*a10);
+  a00=(a00+a34);
+  a34=arg[7]? arg[7][4] : 0;
+  a31=arg[4]? arg[4][0] : 0;
+  a19=(a19-a31);
+  a19=(a19-a01);
+  a19=(a19/a09);
+  a34=(a34*a19);
+  a00=(a00+a34);
+  a34=arg[7]? arg[7][6] : 0;
+  a31=arg[4]? arg[4][1] : 0;
+  a06=(a06-a31);
+  a06=(a06-a10);
+  a06=(a06/a09);
+  a34=(a34*a06);
+  a00=(a00+a34);
+  a29=(a29*a00);
+  a34=(2.*a41);
+  a34=(a25*a34);
+  a22=(a22*a34);
+  a41=(a41*a34);
+  a05=(a05+a41);
+  a41=(2.*a38);
+  a25=(a25*a41);
+  a38=(a38*a25);
+  a05=(a05+a38);
+  a22=(a22+a05);
+  a07=(a07*a25);
+  a22=(a22+a07);
+  a07=(a02*a22);
+  a25=arg[7]? arg[7][1] : 0;
+  a25=(a25*a01);
+  a01=arg[7]? arg[7][3] : 0;
+  a01=(a01*a10);
+  a25=(a25+a01);
+  a01=arg[7]? arg[7][5] : 0;
+  a01=(a01*a19);
+  a25=(a25+a01);
+  a01=arg[7]? arg[7][7] : 0;
+  a01=(a01*a06);
+  a25=(a25+a01);
+  a07=(a07*a25);
+  a29=(a29+a07);
+  a14=(a14+a29);
+  if (res[0]!=0) res[0][0]=a14;
+  a03=(a03*a13);
   a15=(a15*a17);
-  a17=arg[4]? arg[4][0] : 0;
-  a17=(a15*a17);
-  a18=casadi_sq(a16);
-  a19=(a00-a03);
-  a19=(a19/a16);
-  a20=(a01-a04);
-  a20=(a20/a16);
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11]=w+2;
-  arg[12] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+9;
-  w[2] = a19;
-  w[3] = a20;
-  if (casadi_f2(arg+10, res+1, iw, w+11, 0)) return 1;
-  a19 = w[9];
-  a20 = w[10];
-  a19=(a18*a19);
-  a21=casadi_sq(a16);
-  a22=arg[1]? arg[1][0] : 0;
-  a23=arg[1]? arg[1][1] : 0;
-  arg[10] = arg[1]? arg[1] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+7;
-  if (casadi_f1(arg+10, res+1, iw, w+11, 0)) return 1;
-  a05 = w[7];
-  a06 = w[8];
-  a07 = w[9];
-  a08 = w[10];
-  a05=(a21*a05);
-  a09=arg[5]? arg[5][0] : 0;
-  a03=(a03-a22);
-  a09=(a09*a03);
-  a22=arg[5]? arg[5][2] : 0;
-  a23=(a04-a23);
-  a22=(a22*a23);
-  a09=(a09+a22);
-  a22=arg[6]? arg[6][0] : 0;
-  a24=arg[2]? arg[2][0] : 0;
-  a24=(a00-a24);
-  a24=(a24-a03);
-  a22=(a22*a24);
-  a25=arg[6]? arg[6][2] : 0;
-  a26=arg[2]? arg[2][1] : 0;
-  a26=(a01-a26);
-  a26=(a26-a23);
-  a25=(a25*a26);
-  a22=(a22+a25);
-  a22=(a22/a16);
-  a09=(a09+a22);
-  a05=(a05*a09);
-  a07=(a21*a07);
-  a22=arg[5]? arg[5][1] : 0;
-  a22=(a22*a03);
-  a03=arg[5]? arg[5][3] : 0;
-  a03=(a03*a23);
-  a22=(a22+a03);
-  a03=arg[6]? arg[6][1] : 0;
-  a03=(a03*a24);
-  a24=arg[6]? arg[6][3] : 0;
-  a24=(a24*a26);
-  a03=(a03+a24);
-  a03=(a03/a16);
-  a22=(a22+a03);
-  a07=(a07*a22);
-  a05=(a05+a07);
-  a19=(a19+a05);
-  a17=(a17-a19);
-  a16=casadi_sq(a16);
-  a19=arg[3]? arg[3][0] : 0;
-  a19=(a16*a19);
-  a17=(a17+a19);
-  a13=(a13*a17);
-  a12=(a12/a14);
-  a19=arg[4]? arg[4][1] : 0;
-  a15=(a15*a19);
-  a18=(a18*a20);
-  a06=(a21*a06);
-  a06=(a06*a09);
-  a21=(a21*a08);
-  a21=(a21*a22);
-  a06=(a06+a21);
-  a18=(a18+a06);
-  a15=(a15-a18);
-  a18=arg[3]? arg[3][1] : 0;
-  a16=(a16*a18);
-  a15=(a15+a16);
-  a12=(a12*a15);
-  a13=(a13-a12);
-  a02=(a02+a13);
-  if (res[0]!=0) res[0][2]=a02;
-  a02=(2.*a01);
-  a02=(a02-a04);
-  a10=(a10/a14);
-  a10=(a10*a15);
-  a11=(a11/a14);
-  a11=(a11*a17);
-  a10=(a10-a11);
-  a02=(a02+a10);
-  if (res[0]!=0) res[0][3]=a02;
+  a03=(a03+a15);
+  a11=(a11*a39);
+  a28=(a28*a42);
+  a11=(a11+a28);
+  a11=(a11-a35);
+  a11=(a11+a26);
+  a26=arg[6]? arg[6][1] : 0;
+  a11=(a11-a26);
+  a12=(a12*a11);
+  a03=(a03+a12);
+  a03=(a03/a32);
+  a22=(a02*a22);
+  a22=(a22*a00);
+  a02=(a02*a05);
+  a02=(a02*a25);
+  a22=(a22+a02);
+  a03=(a03+a22);
+  if (res[0]!=0) res[0][1]=a03;
   return 0;
 }
 
-/* slave_step_acc10:(q[4],qm0[2x10],qm1[2x10],tau_mo2[2x10],W2[2x10],Kp[2x20],Kd[2x20],dt[1x10],sigma_e[1x10],theta[5x10])->(q_next[4x10]) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+1, *w00=w+69, *w01=w+73, *w02=w+75, *w03=w+77, *w04=w+79, *w05=w+81, *w06=w+85, w07, w08, *w09=w+89, *w10=w+94;
-  const casadi_real **arg1=arg+10;
-  /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 4, w00);
-  /* #1: @1 = input[1][0] */
-  casadi_copy(arg[1], 2, w01);
-  /* #2: @2 = input[2][0] */
-  casadi_copy(arg[2], 2, w02);
-  /* #3: @3 = input[3][0] */
-  casadi_copy(arg[3], 2, w03);
-  /* #4: @4 = input[4][0] */
-  casadi_copy(arg[4], 2, w04);
-  /* #5: @5 = input[5][0] */
-  casadi_copy(arg[5], 4, w05);
-  /* #6: @6 = input[6][0] */
-  casadi_copy(arg[6], 4, w06);
-  /* #7: @7 = input[7][0] */
-  w07 = arg[7] ? arg[7][0] : 0;
-  /* #8: @8 = input[8][0] */
-  w08 = arg[8] ? arg[8][0] : 0;
-  /* #9: @9 = input[9][0] */
-  casadi_copy(arg[9], 5, w09);
-  /* #10: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w05;
-  arg1[6]=w06;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=w09;
-  res1[0]=w10;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #11: output[0][0] = @10 */
-  casadi_copy(w10, 4, res[0]);
-  /* #12: @1 = input[1][1] */
-  casadi_copy(arg[1] ? arg[1]+2 : 0, 2, w01);
-  /* #13: @2 = input[2][1] */
-  casadi_copy(arg[2] ? arg[2]+2 : 0, 2, w02);
-  /* #14: @3 = input[3][1] */
-  casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
-  /* #15: @4 = input[4][1] */
-  casadi_copy(arg[4] ? arg[4]+2 : 0, 2, w04);
-  /* #16: @0 = input[5][1] */
-  casadi_copy(arg[5] ? arg[5]+4 : 0, 4, w00);
-  /* #17: @5 = input[6][1] */
-  casadi_copy(arg[6] ? arg[6]+4 : 0, 4, w05);
-  /* #18: @7 = input[7][1] */
-  w07 = arg[7] ? arg[7][1] : 0;
-  /* #19: @8 = input[8][1] */
-  w08 = arg[8] ? arg[8][1] : 0;
-  /* #20: @9 = input[9][1] */
-  casadi_copy(arg[9] ? arg[9]+5 : 0, 5, w09);
-  /* #21: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
-  arg1[0]=w10;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w00;
-  arg1[6]=w05;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=w09;
-  res1[0]=w06;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #22: output[0][1] = @6 */
-  if (res[0]) casadi_copy(w06, 4, res[0]+4);
-  /* #23: @1 = input[1][2] */
-  casadi_copy(arg[1] ? arg[1]+4 : 0, 2, w01);
-  /* #24: @2 = input[2][2] */
-  casadi_copy(arg[2] ? arg[2]+4 : 0, 2, w02);
-  /* #25: @3 = input[3][2] */
-  casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
-  /* #26: @4 = input[4][2] */
-  casadi_copy(arg[4] ? arg[4]+4 : 0, 2, w04);
-  /* #27: @10 = input[5][2] */
-  casadi_copy(arg[5] ? arg[5]+8 : 0, 4, w10);
-  /* #28: @0 = input[6][2] */
-  casadi_copy(arg[6] ? arg[6]+8 : 0, 4, w00);
-  /* #29: @7 = input[7][2] */
-  w07 = arg[7] ? arg[7][2] : 0;
-  /* #30: @8 = input[8][2] */
-  w08 = arg[8] ? arg[8][2] : 0;
-  /* #31: @9 = input[9][2] */
-  casadi_copy(arg[9] ? arg[9]+10 : 0, 5, w09);
-  /* #32: @5 = slave_step(@6, @1, @2, @3, @4, @10, @0, @7, @8, @9) */
-  arg1[0]=w06;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w10;
-  arg1[6]=w00;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=w09;
-  res1[0]=w05;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #33: output[0][2] = @5 */
-  if (res[0]) casadi_copy(w05, 4, res[0]+8);
-  /* #34: @1 = input[1][3] */
-  casadi_copy(arg[1] ? arg[1]+6 : 0, 2, w01);
-  /* #35: @2 = input[2][3] */
-  casadi_copy(arg[2] ? arg[2]+6 : 0, 2, w02);
-  /* #36: @3 = input[3][3] */
-  casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
-  /* #37: @4 = input[4][3] */
-  casadi_copy(arg[4] ? arg[4]+6 : 0, 2, w04);
-  /* #38: @6 = input[5][3] */
-  casadi_copy(arg[5] ? arg[5]+12 : 0, 4, w06);
-  /* #39: @10 = input[6][3] */
-  casadi_copy(arg[6] ? arg[6]+12 : 0, 4, w10);
-  /* #40: @7 = input[7][3] */
-  w07 = arg[7] ? arg[7][3] : 0;
-  /* #41: @8 = input[8][3] */
-  w08 = arg[8] ? arg[8][3] : 0;
-  /* #42: @9 = input[9][3] */
-  casadi_copy(arg[9] ? arg[9]+15 : 0, 5, w09);
-  /* #43: @0 = slave_step(@5, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w05;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w06;
-  arg1[6]=w10;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=w09;
-  res1[0]=w00;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #44: output[0][3] = @0 */
-  if (res[0]) casadi_copy(w00, 4, res[0]+12);
-  /* #45: @1 = input[1][4] */
-  casadi_copy(arg[1] ? arg[1]+8 : 0, 2, w01);
-  /* #46: @2 = input[2][4] */
-  casadi_copy(arg[2] ? arg[2]+8 : 0, 2, w02);
-  /* #47: @3 = input[3][4] */
-  casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
-  /* #48: @4 = input[4][4] */
-  casadi_copy(arg[4] ? arg[4]+8 : 0, 2, w04);
-  /* #49: @5 = input[5][4] */
-  casadi_copy(arg[5] ? arg[5]+16 : 0, 4, w05);
-  /* #50: @6 = input[6][4] */
-  casadi_copy(arg[6] ? arg[6]+16 : 0, 4, w06);
-  /* #51: @7 = input[7][4] */
-  w07 = arg[7] ? arg[7][4] : 0;
-  /* #52: @8 = input[8][4] */
-  w08 = arg[8] ? arg[8][4] : 0;
-  /* #53: @9 = input[9][4] */
-  casadi_copy(arg[9] ? arg[9]+20 : 0, 5, w09);
-  /* #54: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w05;
-  arg1[6]=w06;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=w09;
-  res1[0]=w10;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #55: output[0][4] = @10 */
-  if (res[0]) casadi_copy(w10, 4, res[0]+16);
-  /* #56: @1 = input[1][5] */
-  casadi_copy(arg[1] ? arg[1]+10 : 0, 2, w01);
-  /* #57: @2 = input[2][5] */
-  casadi_copy(arg[2] ? arg[2]+10 : 0, 2, w02);
-  /* #58: @3 = input[3][5] */
-  casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
-  /* #59: @4 = input[4][5] */
-  casadi_copy(arg[4] ? arg[4]+10 : 0, 2, w04);
-  /* #60: @0 = input[5][5] */
-  casadi_copy(arg[5] ? arg[5]+20 : 0, 4, w00);
-  /* #61: @5 = input[6][5] */
-  casadi_copy(arg[6] ? arg[6]+20 : 0, 4, w05);
-  /* #62: @7 = input[7][5] */
-  w07 = arg[7] ? arg[7][5] : 0;
-  /* #63: @8 = input[8][5] */
-  w08 = arg[8] ? arg[8][5] : 0;
-  /* #64: @9 = input[9][5] */
-  casadi_copy(arg[9] ? arg[9]+25 : 0, 5, w09);
-  /* #65: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
-  arg1[0]=w10;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w00;
-  arg1[6]=w05;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=w09;
-  res1[0]=w06;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #66: output[0][5] = @6 */
-  if (res[0]) casadi_copy(w06, 4, res[0]+20);
-  /* #67: @1 = input[1][6] */
-  casadi_copy(arg[1] ? arg[1]+12 : 0, 2, w01);
-  /* #68: @2 = input[2][6] */
-  casadi_copy(arg[2] ? arg[2]+12 : 0, 2, w02);
-  /* #69: @3 = input[3][6] */
-  casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
-  /* #70: @4 = input[4][6] */
-  casadi_copy(arg[4] ? arg[4]+12 : 0, 2, w04);
-  /* #71: @10 = input[5][6] */
-  casadi_copy(arg[5] ? arg[5]+24 : 0, 4, w10);
-  /* #72: @0 = input[6][6] */
-  casadi_copy(arg[6] ? arg[6]+24 : 0, 4, w00);
-  /* #73: @7 = input[7][6] */
-  w07 = arg[7] ? arg[7][6] : 0;
-  /* #74: @8 = input[8][6] */
-  w08 = arg[8] ? arg[8][6] : 0;
-  /* #75: @9 = input[9][6] */
-  casadi_copy(arg[9] ? arg[9]+30 : 0, 5, w09);
-  /* #76: @5 = slave_step(@6, @1, @2, @3, @4, @10, @0, @7, @8, @9) */
-  arg1[0]=w06;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w10;
-  arg1[6]=w00;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=w09;
-  res1[0]=w05;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #77: output[0][6] = @5 */
-  if (res[0]) casadi_copy(w05, 4, res[0]+24);
-  /* #78: @1 = input[1][7] */
-  casadi_copy(arg[1] ? arg[1]+14 : 0, 2, w01);
-  /* #79: @2 = input[2][7] */
-  casadi_copy(arg[2] ? arg[2]+14 : 0, 2, w02);
-  /* #80: @3 = input[3][7] */
-  casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
-  /* #81: @4 = input[4][7] */
-  casadi_copy(arg[4] ? arg[4]+14 : 0, 2, w04);
-  /* #82: @6 = input[5][7] */
-  casadi_copy(arg[5] ? arg[5]+28 : 0, 4, w06);
-  /* #83: @10 = input[6][7] */
-  casadi_copy(arg[6] ? arg[6]+28 : 0, 4, w10);
-  /* #84: @7 = input[7][7] */
-  w07 = arg[7] ? arg[7][7] : 0;
-  /* #85: @8 = input[8][7] */
-  w08 = arg[8] ? arg[8][7] : 0;
-  /* #86: @9 = input[9][7] */
-  casadi_copy(arg[9] ? arg[9]+35 : 0, 5, w09);
-  /* #87: @0 = slave_step(@5, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w05;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w06;
-  arg1[6]=w10;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=w09;
-  res1[0]=w00;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #88: output[0][7] = @0 */
-  if (res[0]) casadi_copy(w00, 4, res[0]+28);
-  /* #89: @1 = input[1][8] */
-  casadi_copy(arg[1] ? arg[1]+16 : 0, 2, w01);
-  /* #90: @2 = input[2][8] */
-  casadi_copy(arg[2] ? arg[2]+16 : 0, 2, w02);
-  /* #91: @3 = input[3][8] */
-  casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
-  /* #92: @4 = input[4][8] */
-  casadi_copy(arg[4] ? arg[4]+16 : 0, 2, w04);
-  /* #93: @5 = input[5][8] */
-  casadi_copy(arg[5] ? arg[5]+32 : 0, 4, w05);
-  /* #94: @6 = input[6][8] */
-  casadi_copy(arg[6] ? arg[6]+32 : 0, 4, w06);
-  /* #95: @7 = input[7][8] */
-  w07 = arg[7] ? arg[7][8] : 0;
-  /* #96: @8 = input[8][8] */
-  w08 = arg[8] ? arg[8][8] : 0;
-  /* #97: @9 = input[9][8] */
-  casadi_copy(arg[9] ? arg[9]+40 : 0, 5, w09);
-  /* #98: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w05;
-  arg1[6]=w06;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=w09;
-  res1[0]=w10;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #99: output[0][8] = @10 */
-  if (res[0]) casadi_copy(w10, 4, res[0]+32);
-  /* #100: @1 = input[1][9] */
-  casadi_copy(arg[1] ? arg[1]+18 : 0, 2, w01);
-  /* #101: @2 = input[2][9] */
-  casadi_copy(arg[2] ? arg[2]+18 : 0, 2, w02);
-  /* #102: @3 = input[3][9] */
-  casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
-  /* #103: @4 = input[4][9] */
-  casadi_copy(arg[4] ? arg[4]+18 : 0, 2, w04);
-  /* #104: @0 = input[5][9] */
-  casadi_copy(arg[5] ? arg[5]+36 : 0, 4, w00);
-  /* #105: @5 = input[6][9] */
-  casadi_copy(arg[6] ? arg[6]+36 : 0, 4, w05);
-  /* #106: @7 = input[7][9] */
-  w07 = arg[7] ? arg[7][9] : 0;
-  /* #107: @8 = input[8][9] */
-  w08 = arg[8] ? arg[8][9] : 0;
-  /* #108: @9 = input[9][9] */
-  casadi_copy(arg[9] ? arg[9]+45 : 0, 5, w09);
-  /* #109: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
-  arg1[0]=w10;
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=w03;
-  arg1[4]=w04;
-  arg1[5]=w00;
-  arg1[6]=w05;
-  arg1[7]=(&w07);
-  arg1[8]=(&w08);
-  arg1[9]=w09;
-  res1[0]=w06;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  /* #110: output[0][9] = @6 */
-  if (res[0]) casadi_copy(w06, 4, res[0]+36);
+CASADI_SYMBOL_EXPORT int whitened_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f4(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int whitened_residual_checkout(void) {
   return 0;
 }
 
-/* slave_step_acc10_acc10:(q[4],qm0[2x100],qm1[2x100],tau_mo2[2x100],W2[2x100],Kp[2x200],Kd[2x200],dt[1x100],sigma_e[1x100],theta[5x100])->(q_next[4x100]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+1, *w00=w+100, *w05=w+104, *w06=w+144, *w10=w+184;
-  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
-  /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 4, w00);
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  wr05 = arg[5] ? arg[5] : casadi_zeros;
-  /* #6: @6 = input[6][0] */
-  wr06 = arg[6] ? arg[6] : casadi_zeros;
-  /* #7: @7 = input[7][0] */
-  wr07 = arg[7] ? arg[7] : casadi_zeros;
-  /* #8: @8 = input[8][0] */
-  wr08 = arg[8] ? arg[8] : casadi_zeros;
-  /* #9: @9 = input[9][0] */
-  wr09 = arg[9] ? arg[9] : casadi_zeros;
-  /* #10: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #11: output[0][0] = @10 */
-  casadi_copy(w10, 40, res[0]);
-  /* #12: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+36, 4, w00);
-  /* #13: @1 = input[1][1] */
-  wr01 = arg[1] ? arg[1]+20 : casadi_zeros;
-  /* #14: @2 = input[2][1] */
-  wr02 = arg[2] ? arg[2]+20 : casadi_zeros;
-  /* #15: @3 = input[3][1] */
-  wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
-  /* #16: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+20 : casadi_zeros;
-  /* #17: @10 = input[5][1] */
-  wr10 = arg[5] ? arg[5]+40 : casadi_zeros;
-  /* #18: @5 = input[6][1] */
-  wr05 = arg[6] ? arg[6]+40 : casadi_zeros;
-  /* #19: @7 = input[7][1] */
-  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
-  /* #20: @8 = input[8][1] */
-  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
-  /* #21: @9 = input[9][1] */
-  wr09 = arg[9] ? arg[9]+50 : casadi_zeros;
-  /* #22: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #23: output[0][1] = @6 */
-  if (res[0]) casadi_copy(w06, 40, res[0]+40);
-  /* #24: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+36, 4, w00);
-  /* #25: @1 = input[1][2] */
-  wr01 = arg[1] ? arg[1]+40 : casadi_zeros;
-  /* #26: @2 = input[2][2] */
-  wr02 = arg[2] ? arg[2]+40 : casadi_zeros;
-  /* #27: @3 = input[3][2] */
-  wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
-  /* #28: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+40 : casadi_zeros;
-  /* #29: @6 = input[5][2] */
-  wr06 = arg[5] ? arg[5]+80 : casadi_zeros;
-  /* #30: @10 = input[6][2] */
-  wr10 = arg[6] ? arg[6]+80 : casadi_zeros;
-  /* #31: @7 = input[7][2] */
-  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
-  /* #32: @8 = input[8][2] */
-  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
-  /* #33: @9 = input[9][2] */
-  wr09 = arg[9] ? arg[9]+100 : casadi_zeros;
-  /* #34: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #35: output[0][2] = @5 */
-  if (res[0]) casadi_copy(w05, 40, res[0]+80);
-  /* #36: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+36, 4, w00);
-  /* #37: @1 = input[1][3] */
-  wr01 = arg[1] ? arg[1]+60 : casadi_zeros;
-  /* #38: @2 = input[2][3] */
-  wr02 = arg[2] ? arg[2]+60 : casadi_zeros;
-  /* #39: @3 = input[3][3] */
-  wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
-  /* #40: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+60 : casadi_zeros;
-  /* #41: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
-  /* #42: @6 = input[6][3] */
-  wr06 = arg[6] ? arg[6]+120 : casadi_zeros;
-  /* #43: @7 = input[7][3] */
-  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
-  /* #44: @8 = input[8][3] */
-  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
-  /* #45: @9 = input[9][3] */
-  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
-  /* #46: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #47: output[0][3] = @10 */
-  if (res[0]) casadi_copy(w10, 40, res[0]+120);
-  /* #48: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+36, 4, w00);
-  /* #49: @1 = input[1][4] */
-  wr01 = arg[1] ? arg[1]+80 : casadi_zeros;
-  /* #50: @2 = input[2][4] */
-  wr02 = arg[2] ? arg[2]+80 : casadi_zeros;
-  /* #51: @3 = input[3][4] */
-  wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
-  /* #52: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+80 : casadi_zeros;
-  /* #53: @10 = input[5][4] */
-  wr10 = arg[5] ? arg[5]+160 : casadi_zeros;
-  /* #54: @5 = input[6][4] */
-  wr05 = arg[6] ? arg[6]+160 : casadi_zeros;
-  /* #55: @7 = input[7][4] */
-  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
-  /* #56: @8 = input[8][4] */
-  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
-  /* #57: @9 = input[9][4] */
-  wr09 = arg[9] ? arg[9]+200 : casadi_zeros;
-  /* #58: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #59: output[0][4] = @6 */
-  if (res[0]) casadi_copy(w06, 40, res[0]+160);
-  /* #60: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+36, 4, w00);
-  /* #61: @1 = input[1][5] */
-  wr01 = arg[1] ? arg[1]+100 : casadi_zeros;
-  /* #62: @2 = input[2][5] */
-  wr02 = arg[2] ? arg[2]+100 : casadi_zeros;
-  /* #63: @3 = input[3][5] */
-  wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
-  /* #64: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+100 : casadi_zeros;
-  /* #65: @6 = input[5][5] */
-  wr06 = arg[5] ? arg[5]+200 : casadi_zeros;
-  /* #66: @10 = input[6][5] */
-  wr10 = arg[6] ? arg[6]+200 : casadi_zeros;
-  /* #67: @7 = input[7][5] */
-  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
-  /* #68: @8 = input[8][5] */
-  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
-  /* #69: @9 = input[9][5] */
-  wr09 = arg[9] ? arg[9]+250 : casadi_zeros;
-  /* #70: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #71: output[0][5] = @5 */
-  if (res[0]) casadi_copy(w05, 40, res[0]+200);
-  /* #72: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+36, 4, w00);
-  /* #73: @1 = input[1][6] */
-  wr01 = arg[1] ? arg[1]+120 : casadi_zeros;
-  /* #74: @2 = input[2][6] */
-  wr02 = arg[2] ? arg[2]+120 : casadi_zeros;
-  /* #75: @3 = input[3][6] */
-  wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
-  /* #76: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+120 : casadi_zeros;
-  /* #77: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
-  /* #78: @6 = input[6][6] */
-  wr06 = arg[6] ? arg[6]+240 : casadi_zeros;
-  /* #79: @7 = input[7][6] */
-  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
-  /* #80: @8 = input[8][6] */
-  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
-  /* #81: @9 = input[9][6] */
-  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
-  /* #82: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #83: output[0][6] = @10 */
-  if (res[0]) casadi_copy(w10, 40, res[0]+240);
-  /* #84: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+36, 4, w00);
-  /* #85: @1 = input[1][7] */
-  wr01 = arg[1] ? arg[1]+140 : casadi_zeros;
-  /* #86: @2 = input[2][7] */
-  wr02 = arg[2] ? arg[2]+140 : casadi_zeros;
-  /* #87: @3 = input[3][7] */
-  wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
-  /* #88: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+140 : casadi_zeros;
-  /* #89: @10 = input[5][7] */
-  wr10 = arg[5] ? arg[5]+280 : casadi_zeros;
-  /* #90: @5 = input[6][7] */
-  wr05 = arg[6] ? arg[6]+280 : casadi_zeros;
-  /* #91: @7 = input[7][7] */
-  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
-  /* #92: @8 = input[8][7] */
-  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
-  /* #93: @9 = input[9][7] */
-  wr09 = arg[9] ? arg[9]+350 : casadi_zeros;
-  /* #94: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #95: output[0][7] = @6 */
-  if (res[0]) casadi_copy(w06, 40, res[0]+280);
-  /* #96: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+36, 4, w00);
-  /* #97: @1 = input[1][8] */
-  wr01 = arg[1] ? arg[1]+160 : casadi_zeros;
-  /* #98: @2 = input[2][8] */
-  wr02 = arg[2] ? arg[2]+160 : casadi_zeros;
-  /* #99: @3 = input[3][8] */
-  wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
-  /* #100: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+160 : casadi_zeros;
-  /* #101: @6 = input[5][8] */
-  wr06 = arg[5] ? arg[5]+320 : casadi_zeros;
-  /* #102: @10 = input[6][8] */
-  wr10 = arg[6] ? arg[6]+320 : casadi_zeros;
-  /* #103: @7 = input[7][8] */
-  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
-  /* #104: @8 = input[8][8] */
-  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
-  /* #105: @9 = input[9][8] */
-  wr09 = arg[9] ? arg[9]+400 : casadi_zeros;
-  /* #106: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #107: output[0][8] = @5 */
-  if (res[0]) casadi_copy(w05, 40, res[0]+320);
-  /* #108: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+36, 4, w00);
-  /* #109: @1 = input[1][9] */
-  wr01 = arg[1] ? arg[1]+180 : casadi_zeros;
-  /* #110: @2 = input[2][9] */
-  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
-  /* #111: @3 = input[3][9] */
-  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
-  /* #112: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
-  /* #113: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+360 : casadi_zeros;
-  /* #114: @6 = input[6][9] */
-  wr06 = arg[6] ? arg[6]+360 : casadi_zeros;
-  /* #115: @7 = input[7][9] */
-  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
-  /* #116: @8 = input[8][9] */
-  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
-  /* #117: @9 = input[9][9] */
-  wr09 = arg[9] ? arg[9]+450 : casadi_zeros;
-  /* #118: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #119: output[0][9] = @10 */
-  if (res[0]) casadi_copy(w10, 40, res[0]+360);
-  return 0;
-}
-
-/* slave_step_acc10_acc10_acc10:(q[4],qm0[2x1000],qm1[2x1000],tau_mo2[2x1000],W2[2x1000],Kp[2x2000],Kd[2x2000],dt[1x1000],sigma_e[1x1000],theta[5x1000])->(q_next[4x1000]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+1, *w00=w+374, *w05=w+378, *w06=w+778, *w10=w+1178;
-  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
-  /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 4, w00);
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  wr05 = arg[5] ? arg[5] : casadi_zeros;
-  /* #6: @6 = input[6][0] */
-  wr06 = arg[6] ? arg[6] : casadi_zeros;
-  /* #7: @7 = input[7][0] */
-  wr07 = arg[7] ? arg[7] : casadi_zeros;
-  /* #8: @8 = input[8][0] */
-  wr08 = arg[8] ? arg[8] : casadi_zeros;
-  /* #9: @9 = input[9][0] */
-  wr09 = arg[9] ? arg[9] : casadi_zeros;
-  /* #10: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #11: output[0][0] = @10 */
-  casadi_copy(w10, 400, res[0]);
-  /* #12: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+396, 4, w00);
-  /* #13: @1 = input[1][1] */
-  wr01 = arg[1] ? arg[1]+200 : casadi_zeros;
-  /* #14: @2 = input[2][1] */
-  wr02 = arg[2] ? arg[2]+200 : casadi_zeros;
-  /* #15: @3 = input[3][1] */
-  wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
-  /* #16: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+200 : casadi_zeros;
-  /* #17: @10 = input[5][1] */
-  wr10 = arg[5] ? arg[5]+400 : casadi_zeros;
-  /* #18: @5 = input[6][1] */
-  wr05 = arg[6] ? arg[6]+400 : casadi_zeros;
-  /* #19: @7 = input[7][1] */
-  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
-  /* #20: @8 = input[8][1] */
-  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
-  /* #21: @9 = input[9][1] */
-  wr09 = arg[9] ? arg[9]+500 : casadi_zeros;
-  /* #22: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #23: output[0][1] = @6 */
-  if (res[0]) casadi_copy(w06, 400, res[0]+400);
-  /* #24: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+396, 4, w00);
-  /* #25: @1 = input[1][2] */
-  wr01 = arg[1] ? arg[1]+400 : casadi_zeros;
-  /* #26: @2 = input[2][2] */
-  wr02 = arg[2] ? arg[2]+400 : casadi_zeros;
-  /* #27: @3 = input[3][2] */
-  wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
-  /* #28: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+400 : casadi_zeros;
-  /* #29: @6 = input[5][2] */
-  wr06 = arg[5] ? arg[5]+800 : casadi_zeros;
-  /* #30: @10 = input[6][2] */
-  wr10 = arg[6] ? arg[6]+800 : casadi_zeros;
-  /* #31: @7 = input[7][2] */
-  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
-  /* #32: @8 = input[8][2] */
-  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
-  /* #33: @9 = input[9][2] */
-  wr09 = arg[9] ? arg[9]+1000 : casadi_zeros;
-  /* #34: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #35: output[0][2] = @5 */
-  if (res[0]) casadi_copy(w05, 400, res[0]+800);
-  /* #36: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+396, 4, w00);
-  /* #37: @1 = input[1][3] */
-  wr01 = arg[1] ? arg[1]+600 : casadi_zeros;
-  /* #38: @2 = input[2][3] */
-  wr02 = arg[2] ? arg[2]+600 : casadi_zeros;
-  /* #39: @3 = input[3][3] */
-  wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
-  /* #40: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+600 : casadi_zeros;
-  /* #41: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
-  /* #42: @6 = input[6][3] */
-  wr06 = arg[6] ? arg[6]+1200 : casadi_zeros;
-  /* #43: @7 = input[7][3] */
-  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
-  /* #44: @8 = input[8][3] */
-  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
-  /* #45: @9 = input[9][3] */
-  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
-  /* #46: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #47: output[0][3] = @10 */
-  if (res[0]) casadi_copy(w10, 400, res[0]+1200);
-  /* #48: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+396, 4, w00);
-  /* #49: @1 = input[1][4] */
-  wr01 = arg[1] ? arg[1]+800 : casadi_zeros;
-  /* #50: @2 = input[2][4] */
-  wr02 = arg[2] ? arg[2]+800 : casadi_zeros;
-  /* #51: @3 = input[3][4] */
-  wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
-  /* #52: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+800 : casadi_zeros;
-  /* #53: @10 = input[5][4] */
-  wr10 = arg[5] ? arg[5]+1600 : casadi_zeros;
-  /* #54: @5 = input[6][4] */
-  wr05 = arg[6] ? arg[6]+1600 : casadi_zeros;
-  /* #55: @7 = input[7][4] */
-  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
-  /* #56: @8 = input[8][4] */
-  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
-  /* #57: @9 = input[9][4] */
-  wr09 = arg[9] ? arg[9]+2000 : casadi_zeros;
-  /* #58: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #59: output[0][4] = @6 */
-  if (res[0]) casadi_copy(w06, 400, res[0]+1600);
-  /* #60: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+396, 4, w00);
-  /* #61: @1 = input[1][5] */
-  wr01 = arg[1] ? arg[1]+1000 : casadi_zeros;
-  /* #62: @2 = input[2][5] */
-  wr02 = arg[2] ? arg[2]+1000 : casadi_zeros;
-  /* #63: @3 = input[3][5] */
-  wr03 = arg[3] ? arg[3]+1000 : casadi_zeros;
-  /* #64: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+1000 : casadi_zeros;
-  /* #65: @6 = input[5][5] */
-  wr06 = arg[5] ? arg[5]+2000 : casadi_zeros;
-  /* #66: @10 = input[6][5] */
-  wr10 = arg[6] ? arg[6]+2000 : casadi_zeros;
-  /* #67: @7 = input[7][5] */
-  wr07 = arg[7] ? arg[7]+500 : casadi_zeros;
-  /* #68: @8 = input[8][5] */
-  wr08 = arg[8] ? arg[8]+500 : casadi_zeros;
-  /* #69: @9 = input[9][5] */
-  wr09 = arg[9] ? arg[9]+2500 : casadi_zeros;
-  /* #70: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #71: output[0][5] = @5 */
-  if (res[0]) casadi_copy(w05, 400, res[0]+2000);
-  /* #72: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+396, 4, w00);
-  /* #73: @1 = input[1][6] */
-  wr01 = arg[1] ? arg[1]+1200 : casadi_zeros;
-  /* #74: @2 = input[2][6] */
-  wr02 = arg[2] ? arg[2]+1200 : casadi_zeros;
-  /* #75: @3 = input[3][6] */
-  wr03 = arg[3] ? arg[3]+1200 : casadi_zeros;
-  /* #76: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+1200 : casadi_zeros;
-  /* #77: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+2400 : casadi_zeros;
-  /* #78: @6 = input[6][6] */
-  wr06 = arg[6] ? arg[6]+2400 : casadi_zeros;
-  /* #79: @7 = input[7][6] */
-  wr07 = arg[7] ? arg[7]+600 : casadi_zeros;
-  /* #80: @8 = input[8][6] */
-  wr08 = arg[8] ? arg[8]+600 : casadi_zeros;
-  /* #81: @9 = input[9][6] */
-  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
-  /* #82: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #83: output[0][6] = @10 */
-  if (res[0]) casadi_copy(w10, 400, res[0]+2400);
-  /* #84: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+396, 4, w00);
-  /* #85: @1 = input[1][7] */
-  wr01 = arg[1] ? arg[1]+1400 : casadi_zeros;
-  /* #86: @2 = input[2][7] */
-  wr02 = arg[2] ? arg[2]+1400 : casadi_zeros;
-  /* #87: @3 = input[3][7] */
-  wr03 = arg[3] ? arg[3]+1400 : casadi_zeros;
-  /* #88: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+1400 : casadi_zeros;
-  /* #89: @10 = input[5][7] */
-  wr10 = arg[5] ? arg[5]+2800 : casadi_zeros;
-  /* #90: @5 = input[6][7] */
-  wr05 = arg[6] ? arg[6]+2800 : casadi_zeros;
-  /* #91: @7 = input[7][7] */
-  wr07 = arg[7] ? arg[7]+700 : casadi_zeros;
-  /* #92: @8 = input[8][7] */
-  wr08 = arg[8] ? arg[8]+700 : casadi_zeros;
-  /* #93: @9 = input[9][7] */
-  wr09 = arg[9] ? arg[9]+3500 : casadi_zeros;
-  /* #94: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #95: output[0][7] = @6 */
-  if (res[0]) casadi_copy(w06, 400, res[0]+2800);
-  /* #96: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+396, 4, w00);
-  /* #97: @1 = input[1][8] */
-  wr01 = arg[1] ? arg[1]+1600 : casadi_zeros;
-  /* #98: @2 = input[2][8] */
-  wr02 = arg[2] ? arg[2]+1600 : casadi_zeros;
-  /* #99: @3 = input[3][8] */
-  wr03 = arg[3] ? arg[3]+1600 : casadi_zeros;
-  /* #100: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+1600 : casadi_zeros;
-  /* #101: @6 = input[5][8] */
-  wr06 = arg[5] ? arg[5]+3200 : casadi_zeros;
-  /* #102: @10 = input[6][8] */
-  wr10 = arg[6] ? arg[6]+3200 : casadi_zeros;
-  /* #103: @7 = input[7][8] */
-  wr07 = arg[7] ? arg[7]+800 : casadi_zeros;
-  /* #104: @8 = input[8][8] */
-  wr08 = arg[8] ? arg[8]+800 : casadi_zeros;
-  /* #105: @9 = input[9][8] */
-  wr09 = arg[9] ? arg[9]+4000 : casadi_zeros;
-  /* #106: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #107: output[0][8] = @5 */
-  if (res[0]) casadi_copy(w05, 400, res[0]+3200);
-  /* #108: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+396, 4, w00);
-  /* #109: @1 = input[1][9] */
-  wr01 = arg[1] ? arg[1]+1800 : casadi_zeros;
-  /* #110: @2 = input[2][9] */
-  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
-  /* #111: @3 = input[3][9] */
-  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
-  /* #112: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
-  /* #113: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+3600 : casadi_zeros;
-  /* #114: @6 = input[6][9] */
-  wr06 = arg[6] ? arg[6]+3600 : casadi_zeros;
-  /* #115: @7 = input[7][9] */
-  wr07 = arg[7] ? arg[7]+900 : casadi_zeros;
-  /* #116: @8 = input[8][9] */
-  wr08 = arg[8] ? arg[8]+900 : casadi_zeros;
-  /* #117: @9 = input[9][9] */
-  wr09 = arg[9] ? arg[9]+4500 : casadi_zeros;
-  /* #118: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  /* #119: output[0][9] = @10 */
-  if (res[0]) casadi_copy(w10, 400, res[0]+3600);
-  return 0;
-}
-
-/* slave_step_acc10_acc10_acc10_acc10:(q[4],qm0[2x10000],qm1[2x10000],tau_mo2[2x10000],W2[2x10000],Kp[2x20000],Kd[2x20000],dt[1x10000],sigma_e[1x10000],theta[5x10000])->(q_next[4x10000]) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+1, *w00=w+3078, *w05=w+3082, *w06=w+7082, *w10=w+11082;
-  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
-  /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 4, w00);
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  wr05 = arg[5] ? arg[5] : casadi_zeros;
-  /* #6: @6 = input[6][0] */
-  wr06 = arg[6] ? arg[6] : casadi_zeros;
-  /* #7: @7 = input[7][0] */
-  wr07 = arg[7] ? arg[7] : casadi_zeros;
-  /* #8: @8 = input[8][0] */
-  wr08 = arg[8] ? arg[8] : casadi_zeros;
-  /* #9: @9 = input[9][0] */
-  wr09 = arg[9] ? arg[9] : casadi_zeros;
-  /* #10: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #11: output[0][0] = @10 */
-  casadi_copy(w10, 4000, res[0]);
-  /* #12: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+3996, 4, w00);
-  /* #13: @1 = input[1][1] */
-  wr01 = arg[1] ? arg[1]+2000 : casadi_zeros;
-  /* #14: @2 = input[2][1] */
-  wr02 = arg[2] ? arg[2]+2000 : casadi_zeros;
-  /* #15: @3 = input[3][1] */
-  wr03 = arg[3] ? arg[3]+2000 : casadi_zeros;
-  /* #16: @4 = input[4][1] */
-  wr04 = arg[4] ? arg[4]+2000 : casadi_zeros;
-  /* #17: @10 = input[5][1] */
-  wr10 = arg[5] ? arg[5]+4000 : casadi_zeros;
-  /* #18: @5 = input[6][1] */
-  wr05 = arg[6] ? arg[6]+4000 : casadi_zeros;
-  /* #19: @7 = input[7][1] */
-  wr07 = arg[7] ? arg[7]+1000 : casadi_zeros;
-  /* #20: @8 = input[8][1] */
-  wr08 = arg[8] ? arg[8]+1000 : casadi_zeros;
-  /* #21: @9 = input[9][1] */
-  wr09 = arg[9] ? arg[9]+5000 : casadi_zeros;
-  /* #22: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #23: output[0][1] = @6 */
-  if (res[0]) casadi_copy(w06, 4000, res[0]+4000);
-  /* #24: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+3996, 4, w00);
-  /* #25: @1 = input[1][2] */
-  wr01 = arg[1] ? arg[1]+4000 : casadi_zeros;
-  /* #26: @2 = input[2][2] */
-  wr02 = arg[2] ? arg[2]+4000 : casadi_zeros;
-  /* #27: @3 = input[3][2] */
-  wr03 = arg[3] ? arg[3]+4000 : casadi_zeros;
-  /* #28: @4 = input[4][2] */
-  wr04 = arg[4] ? arg[4]+4000 : casadi_zeros;
-  /* #29: @6 = input[5][2] */
-  wr06 = arg[5] ? arg[5]+8000 : casadi_zeros;
-  /* #30: @10 = input[6][2] */
-  wr10 = arg[6] ? arg[6]+8000 : casadi_zeros;
-  /* #31: @7 = input[7][2] */
-  wr07 = arg[7] ? arg[7]+2000 : casadi_zeros;
-  /* #32: @8 = input[8][2] */
-  wr08 = arg[8] ? arg[8]+2000 : casadi_zeros;
-  /* #33: @9 = input[9][2] */
-  wr09 = arg[9] ? arg[9]+10000 : casadi_zeros;
-  /* #34: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #35: output[0][2] = @5 */
-  if (res[0]) casadi_copy(w05, 4000, res[0]+8000);
-  /* #36: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+3996, 4, w00);
-  /* #37: @1 = input[1][3] */
-  wr01 = arg[1] ? arg[1]+6000 : casadi_zeros;
-  /* #38: @2 = input[2][3] */
-  wr02 = arg[2] ? arg[2]+6000 : casadi_zeros;
-  /* #39: @3 = input[3][3] */
-  wr03 = arg[3] ? arg[3]+6000 : casadi_zeros;
-  /* #40: @4 = input[4][3] */
-  wr04 = arg[4] ? arg[4]+6000 : casadi_zeros;
-  /* #41: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+12000 : casadi_zeros;
-  /* #42: @6 = input[6][3] */
-  wr06 = arg[6] ? arg[6]+12000 : casadi_zeros;
-  /* #43: @7 = input[7][3] */
-  wr07 = arg[7] ? arg[7]+3000 : casadi_zeros;
-  /* #44: @8 = input[8][3] */
-  wr08 = arg[8] ? arg[8]+3000 : casadi_zeros;
-  /* #45: @9 = input[9][3] */
-  wr09 = arg[9] ? arg[9]+15000 : casadi_zeros;
-  /* #46: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #47: output[0][3] = @10 */
-  if (res[0]) casadi_copy(w10, 4000, res[0]+12000);
-  /* #48: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+3996, 4, w00);
-  /* #49: @1 = input[1][4] */
-  wr01 = arg[1] ? arg[1]+8000 : casadi_zeros;
-  /* #50: @2 = input[2][4] */
-  wr02 = arg[2] ? arg[2]+8000 : casadi_zeros;
-  /* #51: @3 = input[3][4] */
-  wr03 = arg[3] ? arg[3]+8000 : casadi_zeros;
-  /* #52: @4 = input[4][4] */
-  wr04 = arg[4] ? arg[4]+8000 : casadi_zeros;
-  /* #53: @10 = input[5][4] */
-  wr10 = arg[5] ? arg[5]+16000 : casadi_zeros;
-  /* #54: @5 = input[6][4] */
-  wr05 = arg[6] ? arg[6]+16000 : casadi_zeros;
-  /* #55: @7 = input[7][4] */
-  wr07 = arg[7] ? arg[7]+4000 : casadi_zeros;
-  /* #56: @8 = input[8][4] */
-  wr08 = arg[8] ? arg[8]+4000 : casadi_zeros;
-  /* #57: @9 = input[9][4] */
-  wr09 = arg[9] ? arg[9]+20000 : casadi_zeros;
-  /* #58: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #59: output[0][4] = @6 */
-  if (res[0]) casadi_copy(w06, 4000, res[0]+16000);
-  /* #60: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+3996, 4, w00);
-  /* #61: @1 = input[1][5] */
-  wr01 = arg[1] ? arg[1]+10000 : casadi_zeros;
-  /* #62: @2 = input[2][5] */
-  wr02 = arg[2] ? arg[2]+10000 : casadi_zeros;
-  /* #63: @3 = input[3][5] */
-  wr03 = arg[3] ? arg[3]+10000 : casadi_zeros;
-  /* #64: @4 = input[4][5] */
-  wr04 = arg[4] ? arg[4]+10000 : casadi_zeros;
-  /* #65: @6 = input[5][5] */
-  wr06 = arg[5] ? arg[5]+20000 : casadi_zeros;
-  /* #66: @10 = input[6][5] */
-  wr10 = arg[6] ? arg[6]+20000 : casadi_zeros;
-  /* #67: @7 = input[7][5] */
-  wr07 = arg[7] ? arg[7]+5000 : casadi_zeros;
-  /* #68: @8 = input[8][5] */
-  wr08 = arg[8] ? arg[8]+5000 : casadi_zeros;
-  /* #69: @9 = input[9][5] */
-  wr09 = arg[9] ? arg[9]+25000 : casadi_zeros;
-  /* #70: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #71: output[0][5] = @5 */
-  if (res[0]) casadi_copy(w05, 4000, res[0]+20000);
-  /* #72: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+3996, 4, w00);
-  /* #73: @1 = input[1][6] */
-  wr01 = arg[1] ? arg[1]+12000 : casadi_zeros;
-  /* #74: @2 = input[2][6] */
-  wr02 = arg[2] ? arg[2]+12000 : casadi_zeros;
-  /* #75: @3 = input[3][6] */
-  wr03 = arg[3] ? arg[3]+12000 : casadi_zeros;
-  /* #76: @4 = input[4][6] */
-  wr04 = arg[4] ? arg[4]+12000 : casadi_zeros;
-  /* #77: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+24000 : casadi_zeros;
-  /* #78: @6 = input[6][6] */
-  wr06 = arg[6] ? arg[6]+24000 : casadi_zeros;
-  /* #79: @7 = input[7][6] */
-  wr07 = arg[7] ? arg[7]+6000 : casadi_zeros;
-  /* #80: @8 = input[8][6] */
-  wr08 = arg[8] ? arg[8]+6000 : casadi_zeros;
-  /* #81: @9 = input[9][6] */
-  wr09 = arg[9] ? arg[9]+30000 : casadi_zeros;
-  /* #82: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #83: output[0][6] = @10 */
-  if (res[0]) casadi_copy(w10, 4000, res[0]+24000);
-  /* #84: {NULL, @0} = horzsplit(@10) */
-  casadi_copy(w10+3996, 4, w00);
-  /* #85: @1 = input[1][7] */
-  wr01 = arg[1] ? arg[1]+14000 : casadi_zeros;
-  /* #86: @2 = input[2][7] */
-  wr02 = arg[2] ? arg[2]+14000 : casadi_zeros;
-  /* #87: @3 = input[3][7] */
-  wr03 = arg[3] ? arg[3]+14000 : casadi_zeros;
-  /* #88: @4 = input[4][7] */
-  wr04 = arg[4] ? arg[4]+14000 : casadi_zeros;
-  /* #89: @10 = input[5][7] */
-  wr10 = arg[5] ? arg[5]+28000 : casadi_zeros;
-  /* #90: @5 = input[6][7] */
-  wr05 = arg[6] ? arg[6]+28000 : casadi_zeros;
-  /* #91: @7 = input[7][7] */
-  wr07 = arg[7] ? arg[7]+7000 : casadi_zeros;
-  /* #92: @8 = input[8][7] */
-  wr08 = arg[8] ? arg[8]+7000 : casadi_zeros;
-  /* #93: @9 = input[9][7] */
-  wr09 = arg[9] ? arg[9]+35000 : casadi_zeros;
-  /* #94: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr10;
-  arg1[6]=wr05;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w06;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #95: output[0][7] = @6 */
-  if (res[0]) casadi_copy(w06, 4000, res[0]+28000);
-  /* #96: {NULL, @0} = horzsplit(@6) */
-  casadi_copy(w06+3996, 4, w00);
-  /* #97: @1 = input[1][8] */
-  wr01 = arg[1] ? arg[1]+16000 : casadi_zeros;
-  /* #98: @2 = input[2][8] */
-  wr02 = arg[2] ? arg[2]+16000 : casadi_zeros;
-  /* #99: @3 = input[3][8] */
-  wr03 = arg[3] ? arg[3]+16000 : casadi_zeros;
-  /* #100: @4 = input[4][8] */
-  wr04 = arg[4] ? arg[4]+16000 : casadi_zeros;
-  /* #101: @6 = input[5][8] */
-  wr06 = arg[5] ? arg[5]+32000 : casadi_zeros;
-  /* #102: @10 = input[6][8] */
-  wr10 = arg[6] ? arg[6]+32000 : casadi_zeros;
-  /* #103: @7 = input[7][8] */
-  wr07 = arg[7] ? arg[7]+8000 : casadi_zeros;
-  /* #104: @8 = input[8][8] */
-  wr08 = arg[8] ? arg[8]+8000 : casadi_zeros;
-  /* #105: @9 = input[9][8] */
-  wr09 = arg[9] ? arg[9]+40000 : casadi_zeros;
-  /* #106: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr06;
-  arg1[6]=wr10;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w05;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #107: output[0][8] = @5 */
-  if (res[0]) casadi_copy(w05, 4000, res[0]+32000);
-  /* #108: {NULL, @0} = horzsplit(@5) */
-  casadi_copy(w05+3996, 4, w00);
-  /* #109: @1 = input[1][9] */
-  wr01 = arg[1] ? arg[1]+18000 : casadi_zeros;
-  /* #110: @2 = input[2][9] */
-  wr02 = arg[2] ? arg[2]+18000 : casadi_zeros;
-  /* #111: @3 = input[3][9] */
-  wr03 = arg[3] ? arg[3]+18000 : casadi_zeros;
-  /* #112: @4 = input[4][9] */
-  wr04 = arg[4] ? arg[4]+18000 : casadi_zeros;
-  /* #113: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+36000 : casadi_zeros;
-  /* #114: @6 = input[6][9] */
-  wr06 = arg[6] ? arg[6]+36000 : casadi_zeros;
-  /* #115: @7 = input[7][9] */
-  wr07 = arg[7] ? arg[7]+9000 : casadi_zeros;
-  /* #116: @8 = input[8][9] */
-  wr08 = arg[8] ? arg[8]+9000 : casadi_zeros;
-  /* #117: @9 = input[9][9] */
-  wr09 = arg[9] ? arg[9]+45000 : casadi_zeros;
-  /* #118: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=wr07;
-  arg1[8]=wr08;
-  arg1[9]=wr09;
-  res1[0]=w10;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #119: output[0][9] = @10 */
-  if (res[0]) casadi_copy(w10, 4000, res[0]+36000);
-  return 0;
-}
-
-/* slave_sim:(q0[4],qm0[2x10000],qm1[2x10000],tau_mo2[2x10000],W2[2x10000],Kp[2x2],Kd[2x2],dt,sigma_e,theta[5])->(q[4x10000]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real **res1=res+1, *rr, *w00=w+30082, *w05=w+30086, *w06=w+30090, *w07=w+70090, w08, *w09=w+110090, *w10=w+120090, *w11=w+130090, *w12=w+130095, *w13=w+180095;
-  const casadi_int *cii;
-  const casadi_real **arg1=arg+10, *cs, *wr01, *wr02, *wr03, *wr04;
-  /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 4, w00);
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  casadi_copy(arg[5], 4, w05);
-  /* #6: @6 = repmat(@5, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(w05, 4, w06+ i*4);
-  }
-  /* #7: @5 = input[6][0] */
-  casadi_copy(arg[6], 4, w05);
-  /* #8: @7 = repmat(@5, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(w05, 4, w07+ i*4);
-  }
-  /* #9: @8 = input[7][0] */
-  w08 = arg[7] ? arg[7][0] : 0;
-  /* #10: @9 = @8[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
-  for (cii=casadi_s9, rr=w09, cs=(&w08); cii!=casadi_s9+10000; ++cii) *rr++ = cs[*cii];
-  /* #11: @8 = input[8][0] */
-  w08 = arg[8] ? arg[8][0] : 0;
-  /* #12: @10 = @8[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
-  for (cii=casadi_s9, rr=w10, cs=(&w08); cii!=casadi_s9+10000; ++cii) *rr++ = cs[*cii];
-  /* #13: @11 = input[9][0] */
-  casadi_copy(arg[9], 5, w11);
-  /* #14: @12 = repmat(@11, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(w11, 5, w12+ i*5);
-  }
-  /* #15: @13 = slave_step_acc10_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @7, @9, @10, @12) */
-  arg1[0]=w00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=w06;
-  arg1[6]=w07;
-  arg1[7]=w09;
-  arg1[8]=w10;
-  arg1[9]=w12;
-  res1[0]=w13;
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
-  /* #16: output[0][0] = @13 */
-  casadi_copy(w13, 40000, res[0]);
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int slave_sim(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f10(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int slave_sim_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void slave_sim_release(int mem) {
+CASADI_SYMBOL_EXPORT void whitened_residual_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void slave_sim_incref(void) {
+CASADI_SYMBOL_EXPORT void whitened_residual_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void slave_sim_decref(void) {
+CASADI_SYMBOL_EXPORT void whitened_residual_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int slave_sim_n_in(void) { return 10;}
+CASADI_SYMBOL_EXPORT casadi_int whitened_residual_n_in(void) { return 10;}
 
-CASADI_SYMBOL_EXPORT casadi_int slave_sim_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int whitened_residual_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real slave_sim_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real whitened_residual_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* slave_sim_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* whitened_residual_name_in(casadi_int i) {
   switch (i) {
-    case 0: return "q0";
-    case 1: return "qm0";
-    case 2: return "qm1";
-    case 3: return "tau_mo2";
-    case 4: return "W2";
-    case 5: return "Kp";
-    case 6: return "Kd";
-    case 7: return "dt";
-    case 8: return "sigma_e";
+    case 0: return "qs0";
+    case 1: return "qs1";
+    case 2: return "qs2";
+    case 3: return "qm0";
+    case 4: return "qm1";
+    case 5: return "qm2";
+    case 6: return "tau_mo2";
+    case 7: return "kappa";
+    case 8: return "dt";
     case 9: return "theta";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* slave_sim_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* whitened_residual_name_out(casadi_int i) {
   switch (i) {
-    case 0: return "q";
+    case 0: return "r";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s3;
-    case 4: return casadi_s3;
-    case 5: return casadi_s5;
-    case 6: return casadi_s5;
-    case 7: return casadi_s1;
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s0;
+    case 5: return casadi_s0;
+    case 6: return casadi_s0;
+    case 7: return casadi_s8;
     case 8: return casadi_s1;
     case 9: return casadi_s2;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int slave_sim_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 63;
-  if (sz_res) *sz_res = 7;
+CASADI_SYMBOL_EXPORT int whitened_residual_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 10;
+  if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 220095;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int slave_sim_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 63*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 7*sizeof(casadi_real*);
+CASADI_SYMBOL_EXPORT int whitened_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 220095*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* normal_equations:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],dt,theta[5])->(J0[8x8],b0[8],c0) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a09, a10, a11, a12, a13, a14, a15, a16;
-  casadi_real a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28;
-  casadi_real a29, a30, a31, a32, a33, a34;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49;
   a00=arg[7]? arg[7][0] : 0;
   a01=sqrt(a00);
-  a02=arg[3]? arg[3][0] : 0;
-  a03=arg[3]? arg[3][1] : 0;
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+7;
-  if (casadi_f1(arg+9, res+3, iw, w+11, 0)) return 1;
-  a09 = w[7];
-  a10 = w[8];
-  a11 = w[9];
-  a12 = w[10];
-  a09=(a01*a09);
-  a13=arg[0]? arg[0][0] : 0;
-  a14=(a13-a02);
-  a15=(a09*a14);
-  a16=casadi_sq(a15);
-  a10=(a01*a10);
-  a17=(a10*a14);
-  a18=casadi_sq(a17);
-  a16=(a16+a18);
-  if (res[0]!=0) res[0][0]=a16;
-  a11=(a01*a11);
-  a16=(a11*a14);
-  a18=(a16*a15);
-  a12=(a01*a12);
-  a19=(a12*a14);
-  a20=(a19*a17);
-  a18=(a18+a20);
-  if (res[0]!=0) res[0][1]=a18;
-  a18=arg[0]? arg[0][1] : 0;
-  a03=(a18-a03);
-  a20=(a09*a03);
-  a21=(a20*a15);
-  a22=(a10*a03);
-  a23=(a22*a17);
-  a21=(a21+a23);
-  if (res[0]!=0) res[0][2]=a21;
-  a21=(a11*a03);
-  a23=(a21*a15);
-  a24=(a12*a03);
-  a25=(a24*a17);
-  a23=(a23+a25);
-  if (res[0]!=0) res[0][3]=a23;
-  a23=arg[1]? arg[1][0] : 0;
-  a25=arg[4]? arg[4][0] : 0;
-  a25=(a23-a25);
-  a25=(a25-a14);
-  a25=(a25/a00);
-  a14=(a09*a25);
-  a26=(a14*a15);
-  a27=(a10*a25);
-  a28=(a27*a17);
-  a26=(a26+a28);
-  if (res[0]!=0) res[0][4]=a26;
-  a26=(a11*a25);
-  a28=(a26*a15);
-  a25=(a12*a25);
-  a29=(a25*a17);
-  a28=(a28+a29);
-  if (res[0]!=0) res[0][5]=a28;
-  a28=arg[1]? arg[1][1] : 0;
-  a29=arg[4]? arg[4][1] : 0;
-  a29=(a28-a29);
-  a29=(a29-a03);
-  a29=(a29/a00);
-  a09=(a09*a29);
-  a03=(a09*a15);
-  a10=(a10*a29);
-  a30=(a10*a17);
-  a03=(a03+a30);
-  if (res[0]!=0) res[0][6]=a03;
-  a11=(a11*a29);
-  a03=(a11*a15);
-  a12=(a12*a29);
-  a29=(a12*a17);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][7]=a03;
-  a03=(a15*a16);
-  a29=(a17*a19);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][8]=a03;
-  a03=casadi_sq(a16);
-  a29=casadi_sq(a19);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][9]=a03;
-  a03=(a20*a16);
-  a29=(a22*a19);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][10]=a03;
-  a03=(a21*a16);
-  a29=(a24*a19);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][11]=a03;
-  a03=(a14*a16);
-  a29=(a27*a19);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][12]=a03;
-  a03=(a26*a16);
-  a29=(a25*a19);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][13]=a03;
-  a03=(a09*a16);
-  a29=(a10*a19);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][14]=a03;
-  a03=(a11*a16);
-  a29=(a12*a19);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][15]=a03;
-  a03=(a15*a20);
-  a29=(a17*a22);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][16]=a03;
-  a03=(a16*a20);
-  a29=(a19*a22);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][17]=a03;
+  a02=arg[0]? arg[0][0] : 0;
+  a03=arg[3]? arg[3][0] : 0;
+  a04=(a02-a03);
+  a05=(a01*a04);
+  a06=casadi_sq(a05);
+  a07=arg[8]? arg[8][0] : 0;
+  a08=cos(a03);
+  a09=(a07*a08);
+  a10=5.0000000000000000e-01;
+  a11=arg[8]? arg[8][3] : 0;
+  a12=(a10*a11);
+  a13=arg[8]? arg[8][1] : 0;
+  a14=2.;
+  a15=(a13/a14);
+  a16=arg[3]? arg[3][1] : 0;
+  a17=(a03+a16);
+  a18=cos(a17);
+  a18=(a15*a18);
+  a19=(a09+a18);
+  a19=(2.*a19);
+  a19=(a12*a19);
+  a20=(a09*a19);
+  a13=casadi_sq(a13);
+  a13=(a11*a13);
+  a21=12.;
+  a13=(a13/a21);
+  a19=(a18*a19);
+  a19=(a13+a19);
+  a17=sin(a17);
+  a17=(a15*a17);
+  a03=sin(a03);
+  a22=(a07*a03);
+  a23=(a22+a17);
+  a23=(2.*a23);
+  a23=(a12*a23);
+  a24=(a17*a23);
+  a19=(a19+a24);
+  a20=(a20+a19);
+  a23=(a22*a23);
+  a20=(a20+a23);
+  a23=arg[8]? arg[8][2] : 0;
+  a19=casadi_sq(a07);
+  a19=(a23*a19);
+  a19=(a19/a21);
+  a20=(a20+a19);
+  a14=(a07/a14);
+  a08=(a14*a08);
+  a10=(a10*a23);
+  a21=(2.*a08);
+  a21=(a10*a21);
+  a08=(a08*a21);
+  a20=(a20+a08);
+  a03=(a14*a03);
+  a08=(2.*a03);
+  a08=(a10*a08);
+  a03=(a03*a08);
+  a20=(a20+a03);
   a03=casadi_sq(a20);
-  a29=casadi_sq(a22);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][18]=a03;
-  a03=(a21*a20);
-  a29=(a24*a22);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][19]=a03;
-  a03=(a14*a20);
-  a29=(a27*a22);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][20]=a03;
-  a03=(a26*a20);
-  a29=(a25*a22);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][21]=a03;
-  a03=(a09*a20);
-  a29=(a10*a22);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][22]=a03;
-  a03=(a11*a20);
-  a29=(a12*a22);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][23]=a03;
-  a03=(a15*a21);
-  a29=(a17*a24);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][24]=a03;
-  a03=(a16*a21);
-  a29=(a19*a24);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][25]=a03;
-  a03=(a20*a21);
-  a29=(a22*a24);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][26]=a03;
-  a03=casadi_sq(a21);
-  a29=casadi_sq(a24);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][27]=a03;
-  a03=(a14*a21);
-  a29=(a27*a24);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][28]=a03;
-  a03=(a26*a21);
-  a29=(a25*a24);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][29]=a03;
-  a03=(a09*a21);
-  a29=(a10*a24);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][30]=a03;
-  a03=(a11*a21);
-  a29=(a12*a24);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][31]=a03;
-  a03=(a15*a14);
-  a29=(a17*a27);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][32]=a03;
-  a03=(a16*a14);
-  a29=(a19*a27);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][33]=a03;
-  a03=(a20*a14);
-  a29=(a22*a27);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][34]=a03;
-  a03=(a21*a14);
-  a29=(a24*a27);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][35]=a03;
-  a03=casadi_sq(a14);
-  a29=casadi_sq(a27);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][36]=a03;
-  a03=(a26*a14);
-  a29=(a25*a27);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][37]=a03;
-  a03=(a09*a14);
-  a29=(a10*a27);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][38]=a03;
-  a03=(a11*a14);
-  a29=(a12*a27);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][39]=a03;
-  a03=(a15*a26);
-  a29=(a17*a25);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][40]=a03;
-  a03=(a16*a26);
-  a29=(a19*a25);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][41]=a03;
-  a03=(a20*a26);
-  a29=(a22*a25);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][42]=a03;
-  a03=(a21*a26);
-  a29=(a24*a25);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][43]=a03;
-  a03=(a14*a26);
-  a29=(a27*a25);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][44]=a03;
-  a03=casadi_sq(a26);
-  a29=casadi_sq(a25);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][45]=a03;
-  a03=(a09*a26);
-  a29=(a10*a25);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][46]=a03;
-  a03=(a11*a26);
-  a29=(a12*a25);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][47]=a03;
-  a03=(a15*a09);
-  a29=(a17*a10);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][48]=a03;
-  a03=(a16*a09);
-  a29=(a19*a10);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][49]=a03;
-  a03=(a20*a09);
-  a29=(a22*a10);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][50]=a03;
-  a03=(a21*a09);
-  a29=(a24*a10);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][51]=a03;
-  a03=(a14*a09);
-  a29=(a27*a10);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][52]=a03;
-  a03=(a26*a09);
-  a29=(a25*a10);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][53]=a03;
-  a03=casadi_sq(a09);
-  a29=casadi_sq(a10);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][54]=a03;
-  a03=(a11*a09);
-  a29=(a12*a10);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][55]=a03;
-  a03=(a15*a11);
-  a29=(a17*a12);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][56]=a03;
-  a03=(a16*a11);
-  a29=(a19*a12);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][57]=a03;
-  a03=(a20*a11);
-  a29=(a22*a12);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][58]=a03;
-  a03=(a21*a11);
-  a29=(a24*a12);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][59]=a03;
-  a03=(a14*a11);
-  a29=(a27*a12);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][60]=a03;
-  a03=(a26*a11);
-  a29=(a25*a12);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][61]=a03;
-  a03=(a09*a11);
-  a29=(a10*a12);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][62]=a03;
-  a03=casadi_sq(a11);
-  a29=casadi_sq(a12);
-  a03=(a03+a29);
-  if (res[0]!=0) res[0][63]=a03;
-  arg[9] = arg[0]? arg[0] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+7;
-  if (casadi_f1(arg+9, res+3, iw, w+11, 0)) return 1;
-  a03 = w[7];
-  a29 = w[8];
-  a30 = w[9];
-  a31 = w[10];
-  a32=arg[2]? arg[2][0] : 0;
-  a33=(2.*a23);
-  a32=(a32-a33);
-  a32=(a32+a13);
-  a03=(a03*a32);
-  a33=arg[2]? arg[2][1] : 0;
-  a34=(2.*a28);
-  a33=(a33-a34);
-  a33=(a33+a18);
-  a30=(a30*a33);
-  a03=(a03+a30);
-  a30=casadi_sq(a00);
-  a23=(a23-a13);
-  a23=(a23/a00);
-  a28=(a28-a18);
+  a08=(2.*a18);
+  a08=(a12*a08);
+  a09=(a09*a08);
+  a18=(a18*a08);
+  a18=(a13+a18);
+  a08=(2.*a17);
+  a08=(a12*a08);
+  a17=(a17*a08);
+  a18=(a18+a17);
+  a09=(a09+a18);
+  a22=(a22*a08);
+  a09=(a09+a22);
+  a22=casadi_sq(a09);
+  a03=(a03+a22);
+  a08=(a06*a03);
+  if (res[0]!=0) res[0][0]=a08;
+  a08=(a09*a20);
+  a17=(a18*a09);
+  a08=(a08+a17);
+  a17=(a06*a08);
+  if (res[0]!=0) res[0][1]=a17;
+  a17=arg[0]? arg[0][1] : 0;
+  a16=(a17-a16);
+  a21=(a01*a16);
+  a24=(a21*a05);
+  a25=(a24*a03);
+  if (res[0]!=0) res[0][2]=a25;
+  a25=(a24*a08);
+  if (res[0]!=0) res[0][3]=a25;
+  a25=arg[1]? arg[1][0] : 0;
+  a26=arg[4]? arg[4][0] : 0;
+  a26=(a25-a26);
+  a26=(a26-a04);
+  a26=(a26/a00);
+  a26=(a01*a26);
+  a04=(a26*a05);
+  a27=(a04*a03);
+  if (res[0]!=0) res[0][4]=a27;
+  a27=(a04*a08);
+  if (res[0]!=0) res[0][5]=a27;
+  a27=arg[1]? arg[1][1] : 0;
+  a28=arg[4]? arg[4][1] : 0;
+  a28=(a27-a28);
+  a28=(a28-a16);
   a28=(a28/a00);
-  arg[9] = arg[0]? arg[0] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+9;
-  w[2] = a23;
-  w[3] = a28;
-  if (casadi_f2(arg+9, res+3, iw, w+11, 0)) return 1;
-  a13 = w[9];
-  a18 = w[10];
-  a23=arg[6]? arg[6][0] : 0;
-  a13=(a13-a23);
-  a13=(a30*a13);
-  a03=(a03+a13);
-  a13=1.5000000000000000e+00;
-  a13=pow(a00,a13);
-  a03=(a03/a13);
-  a15=(a15*a03);
-  a29=(a29*a32);
-  a31=(a31*a33);
-  a29=(a29+a31);
-  a31=arg[6]? arg[6][1] : 0;
-  a18=(a18-a31);
-  a30=(a30*a18);
-  a29=(a29+a30);
-  a29=(a29/a13);
-  a17=(a17*a29);
-  a15=(a15+a17);
-  a15=(-a15);
-  if (res[1]!=0) res[1][0]=a15;
-  a16=(a16*a03);
-  a19=(a19*a29);
-  a16=(a16+a19);
-  a16=(-a16);
-  if (res[1]!=0) res[1][1]=a16;
-  a20=(a20*a03);
-  a22=(a22*a29);
-  a20=(a20+a22);
-  a20=(-a20);
-  if (res[1]!=0) res[1][2]=a20;
-  a21=(a21*a03);
-  a24=(a24*a29);
-  a21=(a21+a24);
+  a01=(a01*a28);
+  a28=(a01*a05);
+  a16=(a28*a03);
+  if (res[0]!=0) res[0][6]=a16;
+  a16=(a28*a08);
+  if (res[0]!=0) res[0][7]=a16;
+  a16=(a20*a09);
+  a29=(a09*a18);
+  a16=(a16+a29);
+  a29=(a06*a16);
+  if (res[0]!=0) res[0][8]=a29;
+  a29=casadi_sq(a18);
+  a22=(a22+a29);
+  a06=(a06*a22);
+  if (res[0]!=0) res[0][9]=a06;
+  a06=(a24*a16);
+  if (res[0]!=0) res[0][10]=a06;
+  a24=(a24*a22);
+  if (res[0]!=0) res[0][11]=a24;
+  a24=(a04*a16);
+  if (res[0]!=0) res[0][12]=a24;
+  a04=(a04*a22);
+  if (res[0]!=0) res[0][13]=a04;
+  a04=(a28*a16);
+  if (res[0]!=0) res[0][14]=a04;
+  a28=(a28*a22);
+  if (res[0]!=0) res[0][15]=a28;
+  a28=(a05*a21);
+  a04=(a28*a03);
+  if (res[0]!=0) res[0][16]=a04;
+  a04=(a28*a08);
+  if (res[0]!=0) res[0][17]=a04;
+  a04=casadi_sq(a21);
+  a24=(a04*a03);
+  if (res[0]!=0) res[0][18]=a24;
+  a24=(a04*a08);
+  if (res[0]!=0) res[0][19]=a24;
+  a24=(a26*a21);
+  a06=(a24*a03);
+  if (res[0]!=0) res[0][20]=a06;
+  a06=(a24*a08);
+  if (res[0]!=0) res[0][21]=a06;
+  a06=(a01*a21);
+  a29=(a06*a03);
+  if (res[0]!=0) res[0][22]=a29;
+  a29=(a06*a08);
+  if (res[0]!=0) res[0][23]=a29;
+  a29=(a28*a16);
+  if (res[0]!=0) res[0][24]=a29;
+  a28=(a28*a22);
+  if (res[0]!=0) res[0][25]=a28;
+  a28=(a04*a16);
+  if (res[0]!=0) res[0][26]=a28;
+  a04=(a04*a22);
+  if (res[0]!=0) res[0][27]=a04;
+  a04=(a24*a16);
+  if (res[0]!=0) res[0][28]=a04;
+  a24=(a24*a22);
+  if (res[0]!=0) res[0][29]=a24;
+  a24=(a06*a16);
+  if (res[0]!=0) res[0][30]=a24;
+  a06=(a06*a22);
+  if (res[0]!=0) res[0][31]=a06;
+  a06=(a05*a26);
+  a24=(a06*a03);
+  if (res[0]!=0) res[0][32]=a24;
+  a24=(a06*a08);
+  if (res[0]!=0) res[0][33]=a24;
+  a24=(a21*a26);
+  a04=(a24*a03);
+  if (res[0]!=0) res[0][34]=a04;
+  a04=(a24*a08);
+  if (res[0]!=0) res[0][35]=a04;
+  a04=casadi_sq(a26);
+  a28=(a04*a03);
+  if (res[0]!=0) res[0][36]=a28;
+  a28=(a04*a08);
+  if (res[0]!=0) res[0][37]=a28;
+  a28=(a01*a26);
+  a29=(a28*a03);
+  if (res[0]!=0) res[0][38]=a29;
+  a29=(a28*a08);
+  if (res[0]!=0) res[0][39]=a29;
+  a29=(a06*a16);
+  if (res[0]!=0) res[0][40]=a29;
+  a06=(a06*a22);
+  if (res[0]!=0) res[0][41]=a06;
+  a06=(a24*a16);
+  if (res[0]!=0) res[0][42]=a06;
+  a24=(a24*a22);
+  if (res[0]!=0) res[0][43]=a24;
+  a24=(a04*a16);
+  if (res[0]!=0) res[0][44]=a24;
+  a04=(a04*a22);
+  if (res[0]!=0) res[0][45]=a04;
+  a04=(a28*a16);
+  if (res[0]!=0) res[0][46]=a04;
+  a28=(a28*a22);
+  if (res[0]!=0) res[0][47]=a28;
+  a28=(a05*a01);
+  a04=(a28*a03);
+  if (res[0]!=0) res[0][48]=a04;
+  a04=(a28*a08);
+  if (res[0]!=0) res[0][49]=a04;
+  a04=(a21*a01);
+  a24=(a04*a03);
+  if (res[0]!=0) res[0][50]=a24;
+  a24=(a04*a08);
+  if (res[0]!=0) res[0][51]=a24;
+  a24=(a26*a01);
+  a06=(a24*a03);
+  if (res[0]!=0) res[0][52]=a06;
+  a06=(a24*a08);
+  if (res[0]!=0) res[0][53]=a06;
+  a06=casadi_sq(a01);
+  a03=(a06*a03);
+  if (res[0]!=0) res[0][54]=a03;
+  a08=(a06*a08);
+  if (res[0]!=0) res[0][55]=a08;
+  a08=(a28*a16);
+  if (res[0]!=0) res[0][56]=a08;
+  a28=(a28*a22);
+  if (res[0]!=0) res[0][57]=a28;
+  a28=(a04*a16);
+  if (res[0]!=0) res[0][58]=a28;
+  a04=(a04*a22);
+  if (res[0]!=0) res[0][59]=a04;
+  a04=(a24*a16);
+  if (res[0]!=0) res[0][60]=a04;
+  a24=(a24*a22);
+  if (res[0]!=0) res[0][61]=a24;
+  a16=(a06*a16);
+  if (res[0]!=0) res[0][62]=a16;
+  a06=(a06*a22);
+  if (res[0]!=0) res[0][63]=a06;
+  a06=cos(a02);
+  a22=(a07*a06);
+  a16=(a02+a17);
+  a24=cos(a16);
+  a04=(a15*a24);
+  a28=(a22+a04);
+  a28=(2.*a28);
+  a28=(a12*a28);
+  a08=(a22*a28);
+  a03=(a04*a28);
+  a03=(a13+a03);
+  a16=sin(a16);
+  a29=(a15*a16);
+  a30=sin(a02);
+  a31=(a07*a30);
+  a32=(a31+a29);
+  a32=(2.*a32);
+  a32=(a12*a32);
+  a33=(a29*a32);
+  a03=(a03+a33);
+  a08=(a08+a03);
+  a03=(a31*a32);
+  a08=(a08+a03);
+  a08=(a08+a19);
+  a19=(a14*a06);
+  a03=(2.*a19);
+  a03=(a10*a03);
+  a33=(a19*a03);
+  a08=(a08+a33);
+  a33=(a14*a30);
+  a34=(2.*a33);
+  a34=(a10*a34);
+  a35=(a33*a34);
+  a08=(a08+a35);
+  a35=arg[2]? arg[2][0] : 0;
+  a36=(2.*a25);
+  a35=(a35-a36);
+  a35=(a35+a02);
+  a08=(a08*a35);
+  a36=(2.*a04);
+  a36=(a12*a36);
+  a37=(a22*a36);
+  a38=(a04*a36);
+  a13=(a13+a38);
+  a38=(2.*a29);
+  a38=(a12*a38);
+  a39=(a29*a38);
+  a13=(a13+a39);
+  a37=(a37+a13);
+  a39=(a31*a38);
+  a37=(a37+a39);
+  a39=arg[2]? arg[2][1] : 0;
+  a40=(2.*a27);
+  a39=(a39-a40);
+  a39=(a39+a17);
+  a40=(a37*a39);
+  a08=(a08+a40);
+  a40=casadi_sq(a00);
+  a25=(a25-a02);
+  a25=(a25/a00);
+  a02=(a30*a25);
+  a41=(a07*a02);
+  a27=(a27-a17);
+  a27=(a27/a00);
+  a17=(a25+a27);
+  a42=(a16*a17);
+  a42=(a15*a42);
+  a43=(a41+a42);
+  a43=(-a43);
+  a43=(2.*a43);
+  a43=(a12*a43);
+  a44=(a22*a43);
+  a45=(a28*a41);
+  a44=(a44-a45);
+  a43=(a04*a43);
+  a28=(a28*a42);
+  a43=(a43-a28);
+  a28=(a24*a17);
+  a28=(a15*a28);
+  a45=(a32*a28);
+  a46=(a06*a25);
+  a47=(a07*a46);
+  a48=(a47+a28);
+  a48=(2.*a48);
+  a48=(a12*a48);
+  a49=(a29*a48);
+  a45=(a45+a49);
+  a43=(a43+a45);
+  a44=(a44+a43);
+  a32=(a32*a47);
+  a48=(a31*a48);
+  a32=(a32+a48);
+  a44=(a44+a32);
+  a02=(a14*a02);
+  a32=(-a02);
+  a32=(2.*a32);
+  a32=(a10*a32);
+  a32=(a19*a32);
+  a03=(a03*a02);
+  a32=(a32-a03);
+  a44=(a44+a32);
+  a46=(a14*a46);
+  a34=(a34*a46);
+  a46=(2.*a46);
+  a46=(a10*a46);
+  a46=(a33*a46);
+  a34=(a34+a46);
+  a44=(a44+a34);
+  a44=(a25*a44);
+  a34=(-a42);
+  a34=(2.*a34);
+  a34=(a12*a34);
+  a46=(a22*a34);
+  a41=(a36*a41);
+  a46=(a46-a41);
+  a34=(a04*a34);
+  a36=(a36*a42);
+  a34=(a34-a36);
+  a36=(a38*a28);
+  a28=(2.*a28);
+  a28=(a12*a28);
+  a42=(a29*a28);
+  a36=(a36+a42);
+  a34=(a34+a36);
+  a46=(a46+a34);
+  a38=(a38*a47);
+  a28=(a31*a28);
+  a38=(a38+a28);
+  a46=(a46+a38);
+  a38=(a27*a46);
+  a44=(a44+a38);
+  a31=(a31*a25);
+  a29=(a29*a17);
+  a31=(a31+a29);
+  a31=(2.*a31);
+  a31=(a31*a12);
+  a29=(a17*a31);
+  a29=(a15*a29);
+  a29=(a24*a29);
+  a22=(a22*a25);
+  a04=(a04*a17);
+  a22=(a22+a04);
+  a22=(2.*a22);
+  a22=(a22*a12);
+  a17=(a17*a22);
+  a17=(a15*a17);
+  a16=(a16*a17);
+  a29=(a29-a16);
+  a22=(a25*a22);
+  a22=(a07*a22);
+  a19=(a19*a25);
+  a19=(2.*a19);
+  a19=(a19*a10);
+  a19=(a25*a19);
+  a19=(a14*a19);
+  a22=(a22+a19);
+  a30=(a30*a22);
+  a30=(a29-a30);
+  a31=(a25*a31);
+  a31=(a07*a31);
+  a33=(a33*a25);
+  a33=(2.*a33);
+  a33=(a33*a10);
+  a33=(a25*a33);
+  a33=(a14*a33);
+  a31=(a31+a33);
+  a31=(a06*a31);
+  a30=(a30+a31);
+  a44=(a44-a30);
+  a30=arg[8]? arg[8][4] : 0;
+  a11=(a11*a30);
+  a15=(a15*a11);
+  a24=(a24*a15);
+  a07=(a07*a11);
+  a23=(a23*a30);
+  a14=(a14*a23);
+  a07=(a07+a14);
+  a06=(a06*a07);
+  a06=(a24+a06);
+  a44=(a44+a06);
+  a06=arg[6]? arg[6][0] : 0;
+  a44=(a44-a06);
+  a44=(a40*a44);
+  a08=(a08+a44);
+  a44=1.5000000000000000e+00;
+  a00=pow(a00,a44);
+  a08=(a08/a00);
+  a20=(a20*a08);
+  a37=(a37*a35);
+  a13=(a13*a39);
+  a37=(a37+a13);
+  a25=(a25*a46);
+  a27=(a27*a34);
+  a25=(a25+a27);
+  a25=(a25-a29);
+  a25=(a25+a24);
+  a24=arg[6]? arg[6][1] : 0;
+  a25=(a25-a24);
+  a40=(a40*a25);
+  a37=(a37+a40);
+  a37=(a37/a00);
+  a00=(a09*a37);
+  a20=(a20+a00);
+  a00=(a05*a20);
+  a00=(-a00);
+  if (res[1]!=0) res[1][0]=a00;
+  a09=(a09*a08);
+  a18=(a18*a37);
+  a09=(a09+a18);
+  a05=(a05*a09);
+  a05=(-a05);
+  if (res[1]!=0) res[1][1]=a05;
+  a05=(a21*a20);
+  a05=(-a05);
+  if (res[1]!=0) res[1][2]=a05;
+  a21=(a21*a09);
   a21=(-a21);
   if (res[1]!=0) res[1][3]=a21;
-  a14=(a14*a03);
-  a27=(a27*a29);
-  a14=(a14+a27);
-  a14=(-a14);
-  if (res[1]!=0) res[1][4]=a14;
-  a26=(a26*a03);
-  a25=(a25*a29);
-  a26=(a26+a25);
+  a21=(a26*a20);
+  a21=(-a21);
+  if (res[1]!=0) res[1][4]=a21;
+  a26=(a26*a09);
   a26=(-a26);
   if (res[1]!=0) res[1][5]=a26;
-  a09=(a09*a03);
-  a10=(a10*a29);
-  a09=(a09+a10);
-  a09=(-a09);
-  if (res[1]!=0) res[1][6]=a09;
-  a11=(a11*a03);
-  a12=(a12*a29);
-  a11=(a11+a12);
-  a11=(-a11);
-  if (res[1]!=0) res[1][7]=a11;
-  a03=casadi_sq(a03);
-  a29=casadi_sq(a29);
-  a03=(a03+a29);
-  if (res[2]!=0) res[2][0]=a03;
+  a20=(a01*a20);
+  a20=(-a20);
+  if (res[1]!=0) res[1][6]=a20;
+  a01=(a01*a09);
+  a01=(-a01);
+  if (res[1]!=0) res[1][7]=a01;
+  a08=casadi_sq(a08);
+  a37=casadi_sq(a37);
+  a08=(a08+a37);
+  if (res[2]!=0) res[2][0]=a08;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int normal_equations_checkout(void) {
@@ -4478,1001 +3276,908 @@ CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sparsity_in(casadi_int i
 
 CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s11;
-    case 1: return casadi_s12;
+    case 0: return casadi_s9;
+    case 1: return casadi_s8;
     case 2: return casadi_s1;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 12;
-  if (sz_res) *sz_res = 4;
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 42;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 42*sizeof(casadi_real);
-  return 0;
-}
-
-/* map10000_normal_equations:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt[1x10000],theta[5x10000])->(J0[8x80000],b0[8x10000],c0[1x10000]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+9;
-  for (i=0; i<9; ++i) arg1[i]=arg[i];
-  res1 = res+3;
-  for (i=0; i<3; ++i) res1[i]=res[i];
-  for (i=0; i<10000; ++i) {
-    if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=2;
-    if (arg1[1]) arg1[1]+=2;
-    if (arg1[2]) arg1[2]+=2;
-    if (arg1[3]) arg1[3]+=2;
-    if (arg1[4]) arg1[4]+=2;
-    if (arg1[5]) arg1[5]+=2;
-    if (arg1[6]) arg1[6]+=2;
-    if (arg1[7]) arg1[7]+=1;
-    if (arg1[8]) arg1[8]+=5;
-    if (res1[0]) res1[0]+=64;
-    if (res1[1]) res1[1]+=8;
-    if (res1[2]) res1[2]+=1;
-  }
-  return 0;
-}
-
-/* normal_equations_sum:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt,theta[5])->(J0[8x8],b0[8],c0) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i, j;
-  casadi_real **res1=res+3, w07, *w08=w+77, *w09=w+10077, *w10=w+10082, *w11=w+60082, *w12=w+700082, *w13=w+780082, *w14=w+790082, *w15=w+790146;
-  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
-  /* #0: @0 = input[0][0] */
-  wr00 = arg[0] ? arg[0] : casadi_zeros;
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  wr05 = arg[5] ? arg[5] : casadi_zeros;
-  /* #6: @6 = input[6][0] */
-  wr06 = arg[6] ? arg[6] : casadi_zeros;
-  /* #7: @7 = input[7][0] */
-  w07 = arg[7] ? arg[7][0] : 0;
-  /* #8: @8 = repmat(@7, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy((&w07), 1, w08+ i*1);
-  }
-  /* #9: @9 = input[8][0] */
-  casadi_copy(arg[8], 5, w09);
-  /* #10: @10 = repmat(@9, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(w09, 5, w10+ i*5);
-  }
-  /* #11: {@11, @12, @13} = map10000_normal_equations(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
-  arg1[0]=wr00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=w08;
-  arg1[8]=w10;
-  res1[0]=w11;
-  res1[1]=w12;
-  res1[2]=w13;
-  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
-  /* #12: @14 = repsum(@11, 10000) */
-  casadi_clear(w14, 64);
-    for (i=0;i<10000;++i) {
-        for (j=0;j<64;++j) {
-            w14[j] += w11[j+i*64];
-          }
-      }
-  /* #13: output[0][0] = @14 */
-  casadi_copy(w14, 64, res[0]);
-  /* #14: @15 = repsum(@12, 10000) */
-  casadi_clear(w15, 8);
-    for (i=0;i<10000;++i) {
-        for (j=0;j<8;++j) {
-            w15[j] += w12[j+i*8];
-          }
-      }
-  /* #15: output[1][0] = @15 */
-  casadi_copy(w15, 8, res[1]);
-  /* #16: @7 = repsum(@13, 10000) */
-  casadi_clear((&w07), 1);
-    for (i=0;i<10000;++i) {
-        for (j=0;j<1;++j) {
-            (&w07)[j] += w13[j+i*1];
-          }
-      }
-  /* #17: output[2][0] = @7 */
-  if (res[2]) res[2][0] = w07;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_sum_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void normal_equations_sum_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void normal_equations_sum_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void normal_equations_sum_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int normal_equations_sum_n_in(void) { return 9;}
-
-CASADI_SYMBOL_EXPORT casadi_int normal_equations_sum_n_out(void) { return 3;}
-
-CASADI_SYMBOL_EXPORT casadi_real normal_equations_sum_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "qs0";
-    case 1: return "qs1";
-    case 2: return "qs2";
-    case 3: return "qm0";
-    case 4: return "qm1";
-    case 5: return "qm2";
-    case 6: return "tau_mo2";
-    case 7: return "dt";
-    case 8: return "theta";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "J0";
-    case 1: return "b0";
-    case 2: return "c0";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s3;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s3;
-    case 4: return casadi_s3;
-    case 5: return casadi_s3;
-    case 6: return casadi_s3;
-    case 7: return casadi_s1;
-    case 8: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s11;
-    case 1: return casadi_s12;
-    case 2: return casadi_s1;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 30;
-  if (sz_res) *sz_res = 10;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 790154;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 10*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 790154*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* linearized_normal_equations:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],dt,theta[5])->(J0[8x8],b0[8],c0) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a07, a08, a09, a10, a11, a12, a13, a14, a15, a16;
-  casadi_real a17, a18, a19, a20, a21, a22, a23, a24, a25, a26, a27, a28;
-  casadi_real a29, a30, a31, a32, a33, a34, a35, a36, a37, a38, a39, a40;
-  casadi_real a41, a42, a43, a44, a45, a46, a47, a48, a49, a50, a51, a52;
-  casadi_real a53, a54, a55, a56, a57, a58, a59, a60, a61, a62, a63, a64;
-  casadi_real a65, a66, a67, a68, a69, a70, a71, a72, a73, a74, a75;
-  a00=arg[3]? arg[3][0] : 0;
-  a01=arg[3]? arg[3][1] : 0;
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+7;
-  if (casadi_f1(arg+9, res+3, iw, w+11, 0)) return 1;
-  a07 = w[7];
-  a08 = w[8];
-  a09 = w[9];
-  a10 = w[10];
-  a11=arg[1]? arg[1][0] : 0;
-  a12=arg[4]? arg[4][0] : 0;
-  a13=(a11-a12);
-  a14=(a07*a13);
-  a15=arg[7]? arg[7][0] : 0;
-  a16=1.5000000000000000e+00;
-  a17=pow(a15,a16);
-  a14=(a14/a17);
-  a18=casadi_sq(a14);
-  a19=(a08*a13);
-  a19=(a19/a17);
-  a20=casadi_sq(a19);
-  a18=(a18+a20);
-  if (res[0]!=0) res[0][0]=a18;
-  a18=(a09*a13);
-  a18=(a18/a17);
-  a20=(a18*a14);
-  a21=(a10*a13);
-  a21=(a21/a17);
-  a22=(a21*a19);
-  a20=(a20+a22);
-  if (res[0]!=0) res[0][1]=a20;
-  a20=arg[1]? arg[1][1] : 0;
-  a22=arg[4]? arg[4][1] : 0;
-  a20=(a20-a22);
-  a23=(a07*a20);
-  a23=(a23/a17);
-  a24=(a23*a14);
-  a25=(a08*a20);
-  a25=(a25/a17);
-  a26=(a25*a19);
-  a24=(a24+a26);
-  if (res[0]!=0) res[0][2]=a24;
-  a24=(a09*a20);
-  a24=(a24/a17);
-  a26=(a24*a14);
-  a27=(a10*a20);
-  a27=(a27/a17);
-  a28=(a27*a19);
-  a26=(a26+a28);
-  if (res[0]!=0) res[0][3]=a26;
-  a26=arg[0]? arg[0][0] : 0;
-  a26=(a26-a00);
-  a28=(a07*a26);
-  a28=(a28/a17);
-  a29=(a28*a14);
-  a30=(a08*a26);
-  a30=(a30/a17);
-  a31=(a30*a19);
-  a29=(a29+a31);
-  if (res[0]!=0) res[0][4]=a29;
-  a29=(a09*a26);
-  a29=(a29/a17);
-  a31=(a29*a14);
-  a32=(a10*a26);
-  a32=(a32/a17);
-  a33=(a32*a19);
-  a31=(a31+a33);
-  if (res[0]!=0) res[0][5]=a31;
-  a31=arg[0]? arg[0][1] : 0;
-  a31=(a31-a01);
-  a33=(a07*a31);
-  a33=(a33/a17);
-  a34=(a33*a14);
-  a35=(a08*a31);
-  a35=(a35/a17);
-  a36=(a35*a19);
-  a34=(a34+a36);
-  if (res[0]!=0) res[0][6]=a34;
-  a34=(a09*a31);
-  a34=(a34/a17);
-  a36=(a34*a14);
-  a37=(a10*a31);
-  a37=(a37/a17);
-  a17=(a37*a19);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][7]=a36;
-  a36=(a14*a18);
-  a17=(a19*a21);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][8]=a36;
-  a36=casadi_sq(a18);
-  a17=casadi_sq(a21);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][9]=a36;
-  a36=(a23*a18);
-  a17=(a25*a21);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][10]=a36;
-  a36=(a24*a18);
-  a17=(a27*a21);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][11]=a36;
-  a36=(a28*a18);
-  a17=(a30*a21);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][12]=a36;
-  a36=(a29*a18);
-  a17=(a32*a21);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][13]=a36;
-  a36=(a33*a18);
-  a17=(a35*a21);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][14]=a36;
-  a36=(a34*a18);
-  a17=(a37*a21);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][15]=a36;
-  a36=(a14*a23);
-  a17=(a19*a25);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][16]=a36;
-  a36=(a18*a23);
-  a17=(a21*a25);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][17]=a36;
-  a36=casadi_sq(a23);
-  a17=casadi_sq(a25);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][18]=a36;
-  a36=(a24*a23);
-  a17=(a27*a25);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][19]=a36;
-  a36=(a28*a23);
-  a17=(a30*a25);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][20]=a36;
-  a36=(a29*a23);
-  a17=(a32*a25);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][21]=a36;
-  a36=(a33*a23);
-  a17=(a35*a25);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][22]=a36;
-  a36=(a34*a23);
-  a17=(a37*a25);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][23]=a36;
-  a36=(a14*a24);
-  a17=(a19*a27);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][24]=a36;
-  a36=(a18*a24);
-  a17=(a21*a27);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][25]=a36;
-  a36=(a23*a24);
-  a17=(a25*a27);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][26]=a36;
-  a36=casadi_sq(a24);
-  a17=casadi_sq(a27);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][27]=a36;
-  a36=(a28*a24);
-  a17=(a30*a27);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][28]=a36;
-  a36=(a29*a24);
-  a17=(a32*a27);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][29]=a36;
-  a36=(a33*a24);
-  a17=(a35*a27);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][30]=a36;
-  a36=(a34*a24);
-  a17=(a37*a27);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][31]=a36;
-  a36=(a14*a28);
-  a17=(a19*a30);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][32]=a36;
-  a36=(a18*a28);
-  a17=(a21*a30);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][33]=a36;
-  a36=(a23*a28);
-  a17=(a25*a30);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][34]=a36;
-  a36=(a24*a28);
-  a17=(a27*a30);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][35]=a36;
-  a36=casadi_sq(a28);
-  a17=casadi_sq(a30);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][36]=a36;
-  a36=(a29*a28);
-  a17=(a32*a30);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][37]=a36;
-  a36=(a33*a28);
-  a17=(a35*a30);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][38]=a36;
-  a36=(a34*a28);
-  a17=(a37*a30);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][39]=a36;
-  a36=(a14*a29);
-  a17=(a19*a32);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][40]=a36;
-  a36=(a18*a29);
-  a17=(a21*a32);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][41]=a36;
-  a36=(a23*a29);
-  a17=(a25*a32);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][42]=a36;
-  a36=(a24*a29);
-  a17=(a27*a32);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][43]=a36;
-  a36=(a28*a29);
-  a17=(a30*a32);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][44]=a36;
-  a36=casadi_sq(a29);
-  a17=casadi_sq(a32);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][45]=a36;
-  a36=(a33*a29);
-  a17=(a35*a32);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][46]=a36;
-  a36=(a34*a29);
-  a17=(a37*a32);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][47]=a36;
-  a36=(a14*a33);
-  a17=(a19*a35);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][48]=a36;
-  a36=(a18*a33);
-  a17=(a21*a35);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][49]=a36;
-  a36=(a23*a33);
-  a17=(a25*a35);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][50]=a36;
-  a36=(a24*a33);
-  a17=(a27*a35);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][51]=a36;
-  a36=(a28*a33);
-  a17=(a30*a35);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][52]=a36;
-  a36=(a29*a33);
-  a17=(a32*a35);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][53]=a36;
-  a36=casadi_sq(a33);
-  a17=casadi_sq(a35);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][54]=a36;
-  a36=(a34*a33);
-  a17=(a37*a35);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][55]=a36;
-  a36=(a14*a34);
-  a17=(a19*a37);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][56]=a36;
-  a36=(a18*a34);
-  a17=(a21*a37);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][57]=a36;
-  a36=(a23*a34);
-  a17=(a25*a37);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][58]=a36;
-  a36=(a24*a34);
-  a17=(a27*a37);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][59]=a36;
-  a36=(a28*a34);
-  a17=(a30*a37);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][60]=a36;
-  a36=(a29*a34);
-  a17=(a32*a37);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][61]=a36;
-  a36=(a33*a34);
-  a17=(a35*a37);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][62]=a36;
-  a36=casadi_sq(a34);
-  a17=casadi_sq(a37);
-  a36=(a36+a17);
-  if (res[0]!=0) res[0][63]=a36;
-  a36=arg[2]? arg[2][0] : 0;
-  a17=arg[5]? arg[5][0] : 0;
-  a36=(a36-a17);
-  a38=(2.*a12);
-  a38=(a38-a00);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+7;
-  if (casadi_f1(arg+9, res+3, iw, w+11, 0)) return 1;
-  a39 = w[7];
-  a40 = w[8];
-  a41 = w[9];
-  a42 = w[10];
-  a43=(a39*a42);
-  a44=(a41*a40);
-  a43=(a43-a44);
-  a44=(a42/a43);
-  a45=casadi_sq(a15);
-  a46=arg[6]? arg[6][0] : 0;
-  a46=(a45*a46);
-  a47=casadi_sq(a15);
-  a48=(a12-a00);
-  a48=(a48/a15);
-  a49=(a22-a01);
-  a49=(a49/a15);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  res[3]=w+9;
-  w[2] = a48;
-  w[3] = a49;
-  if (casadi_f2(arg+9, res+3, iw, w+11, 0)) return 1;
-  a50 = w[9];
-  a51 = w[10];
-  a50=(a47*a50);
-  a46=(a46-a50);
-  a50=(a44*a46);
-  a52=(a41/a43);
-  a53=arg[6]? arg[6][1] : 0;
-  a45=(a45*a53);
-  a51=(a47*a51);
-  a45=(a45-a51);
-  a51=(a52*a45);
-  a50=(a50-a51);
-  a38=(a38+a50);
-  a38=(a38-a17);
-  a36=(a36-a38);
-  a38=2.;
-  a17=0.;
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  arg[11]=0;
-  arg[12]=w+7;
-  arg[13]=w+9;
-  res[3]=w+14;
-  w[7] = a17;
-  w[8] = a17;
-  w[9] = a17;
-  w[10] = a17;
-  w[11] = a17;
-  w[12] = a17;
-  w[13] = a17;
-  if (casadi_f7(arg+9, res+3, iw, w+18, 0)) return 1;
-  a50 = w[14];
-  a51 = w[15];
-  a53 = w[16];
-  a54 = w[17];
-  a55=(a54/a43);
-  a56=(a44/a43);
-  a57=(a42*a50);
-  a54=(a39*a54);
-  a57=(a57+a54);
-  a54=(a40*a53);
-  a58=(a41*a51);
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
+  casadi_real a84, a85, a86, a87, a88, a89, a90;
+  a00=arg[7]? arg[7][0] : 0;
+  a01=-1.5000000000000000e+00;
+  a01=pow(a00,a01);
+  a02=arg[1]? arg[1][0] : 0;
+  a03=arg[4]? arg[4][0] : 0;
+  a02=(a02-a03);
+  a04=(a01*a02);
+  a05=casadi_sq(a04);
+  a06=arg[8]? arg[8][0] : 0;
+  a07=arg[3]? arg[3][0] : 0;
+  a08=cos(a07);
+  a09=(a06*a08);
+  a10=5.0000000000000000e-01;
+  a11=arg[8]? arg[8][3] : 0;
+  a12=(a10*a11);
+  a13=arg[8]? arg[8][1] : 0;
+  a14=2.;
+  a15=(a13/a14);
+  a16=arg[3]? arg[3][1] : 0;
+  a17=(a07+a16);
+  a18=cos(a17);
+  a19=(a15*a18);
+  a20=(a09+a19);
+  a20=(2.*a20);
+  a20=(a12*a20);
+  a21=(a09*a20);
+  a13=casadi_sq(a13);
+  a13=(a11*a13);
+  a22=12.;
+  a13=(a13/a22);
+  a23=(a19*a20);
+  a23=(a13+a23);
+  a17=sin(a17);
+  a24=(a15*a17);
+  a25=sin(a07);
+  a26=(a06*a25);
+  a27=(a26+a24);
+  a28=(2.*a27);
+  a28=(a12*a28);
+  a29=(a24*a28);
+  a23=(a23+a29);
+  a21=(a21+a23);
+  a23=(a26*a28);
+  a21=(a21+a23);
+  a23=arg[8]? arg[8][2] : 0;
+  a29=casadi_sq(a06);
+  a29=(a23*a29);
+  a29=(a29/a22);
+  a21=(a21+a29);
+  a29=(a06/a14);
+  a22=(a29*a08);
+  a10=(a10*a23);
+  a30=(2.*a22);
+  a30=(a10*a30);
+  a31=(a22*a30);
+  a21=(a21+a31);
+  a31=(a29*a25);
+  a32=(2.*a31);
+  a32=(a10*a32);
+  a33=(a31*a32);
+  a21=(a21+a33);
+  a33=casadi_sq(a21);
+  a34=(2.*a19);
+  a34=(a12*a34);
+  a35=(a09*a34);
+  a36=(a19*a34);
+  a13=(a13+a36);
+  a36=(2.*a24);
+  a36=(a12*a36);
+  a37=(a24*a36);
+  a13=(a13+a37);
+  a35=(a35+a13);
+  a37=(a26*a36);
+  a35=(a35+a37);
+  a37=casadi_sq(a35);
+  a33=(a33+a37);
+  a38=(a05*a33);
+  if (res[0]!=0) res[0][0]=a38;
+  a38=(a35*a21);
+  a39=(a13*a35);
+  a38=(a38+a39);
+  a39=(a05*a38);
+  if (res[0]!=0) res[0][1]=a39;
+  a39=arg[1]? arg[1][1] : 0;
+  a40=arg[4]? arg[4][1] : 0;
+  a39=(a39-a40);
+  a41=(a01*a39);
+  a42=(a41*a04);
+  a43=(a42*a33);
+  if (res[0]!=0) res[0][2]=a43;
+  a43=(a42*a38);
+  if (res[0]!=0) res[0][3]=a43;
+  a43=arg[0]? arg[0][0] : 0;
+  a43=(a43-a07);
+  a44=(a01*a43);
+  a45=(a44*a04);
+  a46=(a45*a33);
+  if (res[0]!=0) res[0][4]=a46;
+  a46=(a45*a38);
+  if (res[0]!=0) res[0][5]=a46;
+  a46=arg[0]? arg[0][1] : 0;
+  a46=(a46-a16);
+  a01=(a01*a46);
+  a47=(a01*a04);
+  a48=(a47*a33);
+  if (res[0]!=0) res[0][6]=a48;
+  a48=(a47*a38);
+  if (res[0]!=0) res[0][7]=a48;
+  a48=(a21*a35);
+  a49=(a35*a13);
+  a48=(a48+a49);
+  a49=(a05*a48);
+  if (res[0]!=0) res[0][8]=a49;
+  a49=casadi_sq(a13);
+  a37=(a37+a49);
+  a05=(a05*a37);
+  if (res[0]!=0) res[0][9]=a05;
+  a05=(a42*a48);
+  if (res[0]!=0) res[0][10]=a05;
+  a42=(a42*a37);
+  if (res[0]!=0) res[0][11]=a42;
+  a42=(a45*a48);
+  if (res[0]!=0) res[0][12]=a42;
+  a45=(a45*a37);
+  if (res[0]!=0) res[0][13]=a45;
+  a45=(a47*a48);
+  if (res[0]!=0) res[0][14]=a45;
+  a47=(a47*a37);
+  if (res[0]!=0) res[0][15]=a47;
+  a47=(a04*a41);
+  a45=(a47*a33);
+  if (res[0]!=0) res[0][16]=a45;
+  a45=(a47*a38);
+  if (res[0]!=0) res[0][17]=a45;
+  a45=casadi_sq(a41);
+  a42=(a45*a33);
+  if (res[0]!=0) res[0][18]=a42;
+  a42=(a45*a38);
+  if (res[0]!=0) res[0][19]=a42;
+  a42=(a44*a41);
+  a05=(a42*a33);
+  if (res[0]!=0) res[0][20]=a05;
+  a05=(a42*a38);
+  if (res[0]!=0) res[0][21]=a05;
+  a05=(a01*a41);
+  a49=(a05*a33);
+  if (res[0]!=0) res[0][22]=a49;
+  a49=(a05*a38);
+  if (res[0]!=0) res[0][23]=a49;
+  a49=(a47*a48);
+  if (res[0]!=0) res[0][24]=a49;
+  a47=(a47*a37);
+  if (res[0]!=0) res[0][25]=a47;
+  a47=(a45*a48);
+  if (res[0]!=0) res[0][26]=a47;
+  a45=(a45*a37);
+  if (res[0]!=0) res[0][27]=a45;
+  a45=(a42*a48);
+  if (res[0]!=0) res[0][28]=a45;
+  a42=(a42*a37);
+  if (res[0]!=0) res[0][29]=a42;
+  a42=(a05*a48);
+  if (res[0]!=0) res[0][30]=a42;
+  a05=(a05*a37);
+  if (res[0]!=0) res[0][31]=a05;
+  a05=(a04*a44);
+  a42=(a05*a33);
+  if (res[0]!=0) res[0][32]=a42;
+  a42=(a05*a38);
+  if (res[0]!=0) res[0][33]=a42;
+  a42=(a41*a44);
+  a45=(a42*a33);
+  if (res[0]!=0) res[0][34]=a45;
+  a45=(a42*a38);
+  if (res[0]!=0) res[0][35]=a45;
+  a45=casadi_sq(a44);
+  a47=(a45*a33);
+  if (res[0]!=0) res[0][36]=a47;
+  a47=(a45*a38);
+  if (res[0]!=0) res[0][37]=a47;
+  a47=(a01*a44);
+  a49=(a47*a33);
+  if (res[0]!=0) res[0][38]=a49;
+  a49=(a47*a38);
+  if (res[0]!=0) res[0][39]=a49;
+  a49=(a05*a48);
+  if (res[0]!=0) res[0][40]=a49;
+  a05=(a05*a37);
+  if (res[0]!=0) res[0][41]=a05;
+  a05=(a42*a48);
+  if (res[0]!=0) res[0][42]=a05;
+  a42=(a42*a37);
+  if (res[0]!=0) res[0][43]=a42;
+  a42=(a45*a48);
+  if (res[0]!=0) res[0][44]=a42;
+  a45=(a45*a37);
+  if (res[0]!=0) res[0][45]=a45;
+  a45=(a47*a48);
+  if (res[0]!=0) res[0][46]=a45;
+  a47=(a47*a37);
+  if (res[0]!=0) res[0][47]=a47;
+  a47=(a04*a01);
+  a45=(a47*a33);
+  if (res[0]!=0) res[0][48]=a45;
+  a45=(a47*a38);
+  if (res[0]!=0) res[0][49]=a45;
+  a45=(a41*a01);
+  a42=(a45*a33);
+  if (res[0]!=0) res[0][50]=a42;
+  a42=(a45*a38);
+  if (res[0]!=0) res[0][51]=a42;
+  a42=(a44*a01);
+  a05=(a42*a33);
+  if (res[0]!=0) res[0][52]=a05;
+  a05=(a42*a38);
+  if (res[0]!=0) res[0][53]=a05;
+  a05=casadi_sq(a01);
+  a33=(a05*a33);
+  if (res[0]!=0) res[0][54]=a33;
+  a38=(a05*a38);
+  if (res[0]!=0) res[0][55]=a38;
+  a38=(a47*a48);
+  if (res[0]!=0) res[0][56]=a38;
+  a47=(a47*a37);
+  if (res[0]!=0) res[0][57]=a47;
+  a47=(a45*a48);
+  if (res[0]!=0) res[0][58]=a47;
+  a45=(a45*a37);
+  if (res[0]!=0) res[0][59]=a45;
+  a45=(a42*a48);
+  if (res[0]!=0) res[0][60]=a45;
+  a42=(a42*a37);
+  if (res[0]!=0) res[0][61]=a42;
+  a48=(a05*a48);
+  if (res[0]!=0) res[0][62]=a48;
+  a05=(a05*a37);
+  if (res[0]!=0) res[0][63]=a05;
+  a05=arg[2]? arg[2][0] : 0;
+  a37=arg[5]? arg[5][0] : 0;
+  a05=(a05-a37);
+  a48=(2.*a03);
+  a48=(a48-a07);
+  a42=casadi_sq(a00);
+  a45=arg[6]? arg[6][0] : 0;
+  a03=(a03-a07);
+  a03=(a03/a00);
+  a07=(a25*a03);
+  a47=(a06*a07);
+  a38=(a40-a16);
+  a38=(a38/a00);
+  a33=(a03+a38);
+  a49=(a17*a33);
+  a49=(a15*a49);
+  a50=(a47+a49);
+  a50=(-a50);
+  a50=(2.*a50);
+  a50=(a12*a50);
+  a51=(a09*a50);
+  a52=(a20*a47);
+  a51=(a51-a52);
+  a52=(a19*a50);
+  a53=(a20*a49);
+  a52=(a52-a53);
+  a53=(a18*a33);
+  a53=(a15*a53);
+  a54=(a28*a53);
+  a55=(a08*a03);
+  a56=(a06*a55);
+  a57=(a56+a53);
+  a57=(2.*a57);
+  a57=(a12*a57);
+  a58=(a24*a57);
   a54=(a54+a58);
-  a57=(a57-a54);
-  a54=(a56*a57);
-  a55=(a55-a54);
-  a55=(a46*a55);
-  a54=(1./a15);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  arg[12]=0;
-  arg[13]=w+9;
-  arg[14]=w+11;
-  arg[15]=w+13;
-  res[3]=w+18;
-  w[2] = a48;
-  w[3] = a49;
-  w[9] = a17;
-  w[10] = a17;
-  w[11] = a54;
-  w[12] = a17;
-  w[13] = a17;
-  w[14] = a17;
-  w[15] = a17;
-  w[16] = a17;
-  w[17] = a17;
-  if (casadi_f8(arg+9, res+3, iw, w+20, 0)) return 1;
-  a54 = w[18];
-  a58 = w[19];
-  a54=(a47*a54);
-  a59=(a44*a54);
-  a55=(a55-a59);
-  a53=(a53/a43);
-  a59=(a52/a43);
-  a60=(a59*a57);
-  a53=(a53-a60);
-  a53=(a45*a53);
-  a58=(a47*a58);
-  a60=(a52*a58);
-  a53=(a53-a60);
-  a55=(a55-a53);
-  a55=(a38+a55);
-  a55=(a55*a13);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  arg[11]=0;
-  arg[12]=w+7;
-  arg[13]=w+9;
-  res[3]=w+14;
-  w[7] = a17;
-  w[8] = a17;
-  w[9] = a17;
-  w[10] = a17;
-  w[11] = a17;
-  w[12] = a17;
-  w[13] = a17;
-  if (casadi_f7(arg+9, res+3, iw, w+18, 0)) return 1;
-  a53 = w[14];
-  a60 = w[15];
-  a61 = w[16];
-  a62 = w[17];
-  a63=(a62/a43);
-  a64=(a42*a53);
-  a62=(a39*a62);
-  a64=(a64+a62);
-  a62=(a40*a61);
-  a65=(a41*a60);
-  a62=(a62+a65);
-  a64=(a64-a62);
-  a56=(a56*a64);
-  a63=(a63-a56);
-  a63=(a46*a63);
-  a56=(1./a15);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  arg[12]=0;
-  arg[13]=w+9;
-  arg[14]=w+11;
-  arg[15]=w+13;
-  res[3]=w+18;
-  w[2] = a48;
-  w[3] = a49;
-  w[9] = a17;
-  w[10] = a17;
-  w[11] = a17;
-  w[12] = a56;
-  w[13] = a17;
-  w[14] = a17;
-  w[15] = a17;
-  w[16] = a17;
-  w[17] = a17;
-  if (casadi_f8(arg+9, res+3, iw, w+20, 0)) return 1;
-  a56 = w[18];
-  a62 = w[19];
-  a56=(a47*a56);
-  a65=(a44*a56);
-  a63=(a63-a65);
-  a61=(a61/a43);
-  a59=(a59*a64);
-  a61=(a61-a59);
-  a61=(a45*a61);
-  a62=(a47*a62);
-  a59=(a52*a62);
-  a61=(a61-a59);
-  a63=(a63-a61);
-  a63=(a63*a20);
-  a55=(a55+a63);
-  a36=(a36-a55);
-  a55=-1.;
-  a63=1.;
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  arg[11]=0;
-  arg[12]=w+7;
-  arg[13]=w+9;
-  res[3]=w+14;
-  w[7] = a63;
-  w[8] = a17;
-  w[9] = a17;
-  w[10] = a17;
-  w[11] = a17;
-  w[12] = a17;
-  w[13] = a17;
-  if (casadi_f7(arg+9, res+3, iw, w+18, 0)) return 1;
-  a61 = w[14];
-  a59 = w[15];
-  a65 = w[16];
-  a66 = w[17];
-  a67=(a66/a43);
-  a68=(a44/a43);
-  a69=(a42*a61);
-  a66=(a39*a66);
-  a69=(a69+a66);
-  a66=(a40*a65);
-  a70=(a41*a59);
-  a66=(a66+a70);
-  a69=(a69-a66);
-  a66=(a68*a69);
-  a67=(a67-a66);
-  a67=(a46*a67);
-  a66=(1./a15);
-  a66=(-a66);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  arg[12]=0;
-  arg[13]=w+9;
-  arg[14]=w+11;
-  arg[15]=w+13;
-  res[3]=w+18;
-  w[2] = a48;
-  w[3] = a49;
-  w[9] = a63;
-  w[10] = a17;
-  w[11] = a66;
-  w[12] = a17;
-  w[13] = a17;
-  w[14] = a17;
-  w[15] = a17;
-  w[16] = a17;
-  w[17] = a17;
-  if (casadi_f8(arg+9, res+3, iw, w+20, 0)) return 1;
-  a66 = w[18];
-  a70 = w[19];
-  a66=(a47*a66);
-  a71=(a44*a66);
-  a67=(a67-a71);
-  a65=(a65/a43);
-  a71=(a52/a43);
-  a72=(a71*a69);
-  a65=(a65-a72);
-  a65=(a45*a65);
-  a70=(a47*a70);
-  a72=(a52*a70);
-  a65=(a65-a72);
-  a67=(a67-a65);
-  a67=(a55+a67);
-  a67=(a67*a26);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10] = arg[8]? arg[8] + 0 : 0;
-  arg[11]=0;
-  arg[12]=w+7;
-  arg[13]=w+9;
-  res[3]=w+14;
-  w[7] = a17;
-  w[8] = a63;
-  w[9] = a17;
-  w[10] = a17;
-  w[11] = a17;
-  w[12] = a17;
-  w[13] = a17;
-  if (casadi_f7(arg+9, res+3, iw, w+18, 0)) return 1;
-  a65 = w[14];
-  a72 = w[15];
-  a73 = w[16];
-  a74 = w[17];
-  a75=(a74/a43);
-  a42=(a42*a65);
-  a74=(a39*a74);
-  a42=(a42+a74);
-  a74=(a40*a73);
-  a41=(a41*a72);
-  a74=(a74+a41);
-  a42=(a42-a74);
-  a68=(a68*a42);
-  a75=(a75-a68);
-  a75=(a46*a75);
-  a68=(1./a15);
-  a68=(-a68);
-  arg[9] = arg[3]? arg[3] + 0 : 0;
-  arg[10]=w+2;
-  arg[11] = arg[8]? arg[8] + 0 : 0;
-  arg[12]=0;
-  arg[13]=w+9;
-  arg[14]=w+11;
-  arg[15]=w+13;
-  res[3]=w+18;
-  w[2] = a48;
-  w[3] = a49;
-  w[9] = a17;
-  w[10] = a63;
-  w[11] = a17;
-  w[12] = a68;
-  w[13] = a17;
-  w[14] = a17;
-  w[15] = a17;
-  w[16] = a17;
-  w[17] = a17;
-  if (casadi_f8(arg+9, res+3, iw, w+20, 0)) return 1;
-  a48 = w[18];
-  a49 = w[19];
-  a48=(a47*a48);
-  a44=(a44*a48);
-  a75=(a75-a44);
-  a73=(a73/a43);
-  a71=(a71*a42);
-  a73=(a73-a71);
-  a73=(a45*a73);
-  a47=(a47*a49);
-  a52=(a52*a47);
-  a73=(a73-a52);
-  a75=(a75-a73);
-  a75=(a75*a31);
-  a67=(a67+a75);
-  a36=(a36-a67);
-  a67=(a07*a36);
-  a75=arg[2]? arg[2][1] : 0;
-  a73=arg[5]? arg[5][1] : 0;
-  a75=(a75-a73);
+  a52=(a52+a54);
+  a51=(a51+a52);
+  a52=(a28*a56);
+  a54=(a26*a57);
+  a52=(a52+a54);
+  a51=(a51+a52);
+  a07=(a29*a07);
+  a52=(-a07);
+  a52=(2.*a52);
+  a52=(a10*a52);
+  a54=(a22*a52);
+  a58=(a30*a07);
+  a54=(a54-a58);
+  a51=(a51+a54);
+  a55=(a29*a55);
+  a54=(a32*a55);
+  a58=(2.*a55);
+  a58=(a10*a58);
+  a59=(a31*a58);
+  a54=(a54+a59);
+  a51=(a51+a54);
+  a54=(a03*a51);
+  a59=(-a49);
+  a59=(2.*a59);
+  a59=(a12*a59);
+  a60=(a09*a59);
+  a61=(a34*a47);
+  a60=(a60-a61);
+  a61=(a19*a59);
+  a62=(a34*a49);
+  a61=(a61-a62);
+  a62=(a36*a53);
+  a63=(2.*a53);
+  a63=(a12*a63);
+  a64=(a24*a63);
+  a62=(a62+a64);
+  a61=(a61+a62);
+  a60=(a60+a61);
+  a62=(a36*a56);
+  a64=(a26*a63);
+  a62=(a62+a64);
+  a60=(a60+a62);
+  a62=(a38*a60);
+  a54=(a54+a62);
+  a62=(a26*a03);
+  a64=(a24*a33);
+  a62=(a62+a64);
+  a62=(2.*a62);
+  a62=(a62*a12);
+  a64=(a33*a62);
+  a64=(a15*a64);
+  a65=(a18*a64);
+  a66=(a09*a03);
+  a67=(a19*a33);
+  a66=(a66+a67);
+  a66=(2.*a66);
+  a66=(a66*a12);
+  a67=(a33*a66);
+  a67=(a15*a67);
+  a68=(a17*a67);
+  a65=(a65-a68);
+  a68=(a03*a66);
+  a68=(a06*a68);
+  a69=(a22*a03);
+  a69=(2.*a69);
+  a69=(a69*a10);
+  a70=(a03*a69);
+  a70=(a29*a70);
+  a68=(a68+a70);
+  a70=(a25*a68);
+  a70=(a65-a70);
+  a71=(a03*a62);
+  a71=(a06*a71);
+  a72=(a31*a03);
+  a72=(2.*a72);
+  a72=(a72*a10);
+  a73=(a03*a72);
+  a73=(a29*a73);
+  a71=(a71+a73);
+  a73=(a08*a71);
+  a70=(a70+a73);
+  a54=(a54-a70);
+  a70=arg[8]? arg[8][4] : 0;
+  a11=(a11*a70);
+  a73=(a15*a11);
+  a74=(a18*a73);
+  a11=(a06*a11);
+  a23=(a23*a70);
+  a23=(a29*a23);
+  a11=(a11+a23);
+  a23=(a08*a11);
+  a23=(a74+a23);
+  a54=(a54+a23);
+  a45=(a45-a54);
+  a54=(a45/a21);
+  a23=(a35/a21);
+  a70=arg[6]? arg[6][1] : 0;
+  a75=(a03*a60);
+  a76=(a38*a61);
+  a75=(a75+a76);
+  a75=(a75-a65);
+  a75=(a75+a74);
+  a70=(a70-a75);
+  a75=(a23*a45);
+  a70=(a70-a75);
+  a75=casadi_sq(a23);
+  a74=(a75*a21);
+  a74=(a13-a74);
+  a70=(a70/a74);
+  a65=(a23*a70);
+  a65=(a54-a65);
+  a65=(a42*a65);
+  a48=(a48+a65);
+  a48=(a48-a37);
+  a05=(a05-a48);
+  a27=(-a27);
+  a27=(2.*a27);
+  a27=(a12*a27);
+  a48=(a09*a27);
+  a37=(a20*a26);
+  a48=(a48-a37);
+  a37=(a19*a27);
+  a65=(a20*a24);
+  a37=(a37-a65);
+  a76=(a28*a19);
+  a77=(a24*a20);
+  a77=(a76+a77);
+  a37=(a37+a77);
+  a48=(a48+a37);
+  a37=(a28*a09);
+  a77=(a26*a20);
+  a37=(a37+a77);
+  a48=(a48+a37);
+  a37=(-a31);
+  a37=(2.*a37);
+  a37=(a10*a37);
+  a77=(a22*a37);
+  a78=(a30*a31);
+  a77=(a77-a78);
+  a48=(a48+a77);
+  a77=(a32*a22);
+  a78=(a31*a30);
+  a77=(a77+a78);
+  a48=(a48+a77);
+  a77=(a03*a48);
+  a51=(a51+a77);
+  a77=(-a24);
+  a77=(2.*a77);
+  a77=(a12*a77);
+  a78=(a09*a77);
+  a79=(a34*a26);
+  a79=(a78-a79);
+  a80=(a19*a77);
+  a81=(a34*a24);
+  a81=(a80-a81);
+  a82=(a36*a19);
+  a83=(a24*a34);
+  a82=(a82+a83);
+  a81=(a81+a82);
+  a79=(a79+a81);
+  a82=(a36*a09);
+  a84=(a26*a34);
+  a82=(a82+a84);
+  a79=(a79+a82);
+  a82=(a38*a79);
+  a51=(a51+a82);
+  a82=(a33*a28);
+  a82=(a62+a82);
+  a82=(a15*a82);
+  a82=(a18*a82);
+  a85=(a33*a20);
+  a85=(a66+a85);
+  a85=(a15*a85);
+  a85=(a17*a85);
+  a82=(a82-a85);
+  a85=(a03*a20);
+  a85=(a66+a85);
+  a85=(a06*a85);
+  a86=(a03*a30);
+  a69=(a69+a86);
+  a69=(a29*a69);
+  a85=(a85+a69);
+  a85=(a25*a85);
+  a85=(a82-a85);
+  a69=(a03*a28);
+  a69=(a62+a69);
+  a69=(a06*a69);
+  a86=(a03*a32);
+  a72=(a72+a86);
+  a72=(a29*a72);
+  a69=(a69+a72);
+  a69=(a08*a69);
+  a85=(a85+a69);
+  a51=(a51-a85);
+  a85=(a51/a21);
+  a51=(a23*a51);
+  a69=(a03*a79);
+  a69=(a60+a69);
+  a72=(a38*a81);
+  a69=(a69+a72);
+  a69=(a69-a82);
+  a51=(a51-a69);
+  a51=(a51/a74);
+  a69=(a23*a51);
+  a85=(a85+a69);
+  a85=(a00*a85);
+  a69=(a14-a85);
+  a69=(a69*a02);
+  a80=(a80-a65);
+  a76=(a76+a83);
+  a80=(a80+a76);
+  a80=(a78+a80);
+  a80=(a80+a84);
+  a76=(a03*a80);
+  a78=(a78+a81);
+  a78=(a78+a84);
+  a84=(a38*a78);
+  a60=(a60+a84);
+  a76=(a76+a60);
+  a60=(a33*a36);
+  a62=(a62+a60);
+  a62=(a15*a62);
+  a62=(a18*a62);
+  a60=(a33*a34);
+  a66=(a66+a60);
+  a66=(a15*a66);
+  a66=(a17*a66);
+  a62=(a62-a66);
+  a66=(a03*a34);
+  a66=(a06*a66);
+  a66=(a25*a66);
+  a66=(a62-a66);
+  a60=(a03*a36);
+  a60=(a06*a60);
+  a60=(a08*a60);
+  a66=(a66+a60);
+  a76=(a76-a66);
+  a66=(a76/a21);
+  a76=(a23*a76);
+  a60=(a03*a78);
+  a61=(a61+a72);
+  a60=(a60+a61);
+  a60=(a60-a62);
+  a76=(a76-a60);
+  a76=(a76/a74);
+  a60=(a23*a76);
+  a66=(a66+a60);
+  a66=(a00*a66);
+  a60=(a66*a39);
+  a69=(a69-a60);
+  a05=(a05-a69);
+  a69=-1.;
+  a60=(a03*a08);
+  a62=(a06*a60);
+  a61=(a33*a18);
+  a61=(a15*a61);
+  a72=(a62+a61);
+  a72=(-a72);
+  a72=(2.*a72);
+  a72=(a12*a72);
+  a84=(a09*a72);
+  a83=(a50*a26);
+  a84=(a84-a83);
+  a83=(a47*a27);
+  a65=(a20*a62);
+  a83=(a83+a65);
+  a84=(a84-a83);
+  a72=(a19*a72);
+  a50=(a50*a24);
+  a72=(a72-a50);
+  a27=(a49*a27);
+  a83=(a20*a61);
+  a27=(a27+a83);
+  a72=(a72-a27);
+  a27=(a53*a20);
+  a65=(a33*a17);
+  a65=(a15*a65);
+  a82=(a28*a65);
+  a27=(a27-a82);
+  a86=(a57*a19);
+  a87=(a03*a25);
+  a88=(a06*a87);
+  a89=(a88+a65);
+  a89=(-a89);
+  a89=(2.*a89);
+  a89=(a12*a89);
+  a90=(a24*a89);
+  a90=(a86+a90);
+  a27=(a27+a90);
+  a72=(a72+a27);
+  a84=(a84+a72);
+  a20=(a56*a20);
+  a28=(a28*a88);
+  a20=(a20-a28);
+  a57=(a57*a09);
+  a89=(a26*a89);
+  a57=(a57+a89);
+  a20=(a20+a57);
+  a84=(a84+a20);
+  a60=(a29*a60);
+  a20=(-a60);
+  a20=(2.*a20);
+  a20=(a10*a20);
+  a20=(a22*a20);
+  a52=(a52*a31);
+  a20=(a20-a52);
+  a07=(a07*a37);
+  a60=(a30*a60);
+  a07=(a07+a60);
+  a20=(a20-a07);
+  a84=(a84+a20);
+  a55=(a55*a30);
+  a87=(a29*a87);
+  a32=(a32*a87);
+  a55=(a55-a32);
+  a58=(a58*a22);
+  a87=(-a87);
+  a87=(2.*a87);
+  a87=(a10*a87);
+  a87=(a31*a87);
+  a58=(a58+a87);
+  a55=(a55+a58);
+  a84=(a84+a55);
+  a84=(a03*a84);
+  a55=(-a61);
+  a55=(2.*a55);
+  a55=(a12*a55);
+  a58=(a09*a55);
+  a87=(a59*a26);
+  a87=(a58-a87);
+  a47=(a47*a77);
+  a62=(a34*a62);
+  a62=(a47+a62);
+  a87=(a87-a62);
+  a55=(a19*a55);
+  a59=(a59*a24);
+  a59=(a55-a59);
+  a49=(a49*a77);
+  a61=(a34*a61);
+  a61=(a49+a61);
+  a59=(a59-a61);
+  a53=(a53*a34);
+  a61=(a36*a65);
+  a61=(a53-a61);
+  a77=(a63*a19);
+  a65=(-a65);
+  a65=(2.*a65);
+  a65=(a12*a65);
+  a62=(a24*a65);
+  a77=(a77+a62);
+  a61=(a61+a77);
+  a59=(a59+a61);
+  a87=(a87+a59);
+  a56=(a56*a34);
+  a36=(a36*a88);
+  a36=(a56-a36);
+  a63=(a63*a09);
+  a65=(a26*a65);
+  a63=(a63+a65);
+  a36=(a36+a63);
+  a87=(a87+a36);
+  a36=(a38*a87);
+  a84=(a84+a36);
+  a09=(a03*a09);
+  a19=(a33*a19);
+  a09=(a09+a19);
+  a09=(2.*a09);
+  a09=(a12*a09);
+  a36=(a33*a09);
+  a36=(a15*a36);
+  a36=(a18*a36);
+  a64=(a64*a17);
+  a36=(a36-a64);
+  a67=(a67*a18);
+  a26=(a03*a26);
+  a24=(a33*a24);
+  a26=(a26+a24);
+  a26=(-a26);
+  a26=(2.*a26);
+  a26=(a12*a26);
+  a63=(a33*a26);
+  a63=(a15*a63);
+  a63=(a17*a63);
+  a63=(a67+a63);
+  a36=(a36-a63);
+  a68=(a68*a08);
+  a26=(a03*a26);
+  a26=(a06*a26);
+  a31=(a03*a31);
+  a31=(-a31);
+  a31=(2.*a31);
+  a31=(a10*a31);
+  a31=(a03*a31);
+  a31=(a29*a31);
+  a26=(a26+a31);
+  a26=(a25*a26);
+  a68=(a68+a26);
+  a68=(a36-a68);
+  a09=(a03*a09);
+  a09=(a06*a09);
+  a22=(a03*a22);
   a22=(2.*a22);
-  a22=(a22-a01);
-  a39=(a39/a43);
-  a52=(a39*a45);
-  a40=(a40/a43);
-  a49=(a40*a46);
-  a52=(a52-a49);
-  a22=(a22+a52);
-  a22=(a22-a73);
-  a75=(a75-a22);
-  a50=(a50/a43);
-  a22=(a39/a43);
-  a73=(a22*a57);
-  a50=(a50-a73);
-  a50=(a45*a50);
-  a58=(a39*a58);
-  a50=(a50-a58);
-  a51=(a51/a43);
-  a58=(a40/a43);
-  a57=(a58*a57);
-  a51=(a51-a57);
-  a51=(a46*a51);
-  a54=(a40*a54);
-  a51=(a51-a54);
-  a50=(a50-a51);
-  a50=(a50*a13);
-  a53=(a53/a43);
-  a22=(a22*a64);
-  a53=(a53-a22);
-  a53=(a45*a53);
-  a62=(a39*a62);
-  a53=(a53-a62);
-  a60=(a60/a43);
-  a58=(a58*a64);
-  a60=(a60-a58);
-  a60=(a46*a60);
-  a56=(a40*a56);
-  a60=(a60-a56);
-  a53=(a53-a60);
-  a38=(a38+a53);
-  a38=(a38*a20);
-  a50=(a50+a38);
-  a75=(a75-a50);
-  a61=(a61/a43);
-  a50=(a39/a43);
-  a38=(a50*a69);
-  a61=(a61-a38);
-  a61=(a45*a61);
-  a70=(a39*a70);
-  a61=(a61-a70);
-  a59=(a59/a43);
-  a70=(a40/a43);
-  a69=(a70*a69);
-  a59=(a59-a69);
-  a59=(a46*a59);
-  a66=(a40*a66);
-  a59=(a59-a66);
-  a61=(a61-a59);
-  a61=(a61*a26);
-  a65=(a65/a43);
-  a50=(a50*a42);
-  a65=(a65-a50);
-  a45=(a45*a65);
-  a39=(a39*a47);
-  a45=(a45-a39);
-  a72=(a72/a43);
-  a70=(a70*a42);
-  a72=(a72-a70);
-  a46=(a46*a72);
-  a40=(a40*a48);
-  a46=(a46-a40);
-  a45=(a45-a46);
-  a55=(a55+a45);
-  a55=(a55*a31);
-  a61=(a61+a55);
-  a75=(a75-a61);
-  a09=(a09*a75);
-  a67=(a67+a09);
-  a15=pow(a15,a16);
-  a67=(a67/a15);
-  a14=(a14*a67);
-  a08=(a08*a36);
-  a10=(a10*a75);
-  a08=(a08+a10);
-  a08=(a08/a15);
-  a19=(a19*a08);
-  a14=(a14+a19);
-  a14=(-a14);
-  if (res[1]!=0) res[1][0]=a14;
-  a18=(a18*a67);
-  a21=(a21*a08);
-  a18=(a18+a21);
-  a18=(-a18);
-  if (res[1]!=0) res[1][1]=a18;
-  a23=(a23*a67);
-  a25=(a25*a08);
-  a23=(a23+a25);
-  a23=(-a23);
-  if (res[1]!=0) res[1][2]=a23;
-  a24=(a24*a67);
-  a27=(a27*a08);
-  a24=(a24+a27);
+  a10=(a10*a22);
+  a10=(a03*a10);
+  a29=(a29*a10);
+  a09=(a09+a29);
+  a09=(a08*a09);
+  a71=(a71*a25);
+  a09=(a09-a71);
+  a68=(a68+a09);
+  a84=(a84-a68);
+  a73=(a73*a17);
+  a11=(a11*a25);
+  a11=(a73+a11);
+  a84=(a84-a11);
+  a11=(a84/a21);
+  a54=(a54/a21);
+  a68=(a54*a48);
+  a11=(a11+a68);
+  a79=(a79/a21);
+  a68=(a23/a21);
+  a09=(a68*a48);
+  a79=(a79-a09);
+  a09=(a70*a79);
+  a87=(a03*a87);
+  a71=(a38*a59);
+  a87=(a87+a71);
+  a87=(a87-a36);
+  a87=(a87-a73);
+  a36=(a45*a79);
+  a84=(a23*a84);
+  a36=(a36-a84);
+  a87=(a87+a36);
+  a87=(a87/a74);
+  a36=(a70/a74);
+  a84=(2.*a23);
+  a79=(a84*a79);
+  a79=(a21*a79);
+  a48=(a75*a48);
+  a79=(a79+a48);
+  a79=(a81-a79);
+  a79=(a36*a79);
+  a87=(a87+a79);
+  a79=(a23*a87);
+  a09=(a09-a79);
+  a11=(a11+a09);
+  a11=(a42*a11);
+  a11=(a69-a11);
+  a11=(a11+a85);
+  a11=(a11*a43);
+  a58=(a58-a47);
+  a55=(a55-a50);
+  a49=(a49+a83);
+  a55=(a55-a49);
+  a53=(a53-a82);
+  a86=(a86+a62);
+  a53=(a53+a86);
+  a55=(a55+a53);
+  a55=(a58+a55);
+  a56=(a56+a65);
+  a55=(a55+a56);
+  a55=(a03*a55);
+  a58=(a58+a59);
+  a58=(a58+a56);
+  a38=(a38*a58);
+  a55=(a55+a38);
+  a19=(2.*a19);
+  a19=(a12*a19);
+  a38=(a33*a19);
+  a38=(a15*a38);
+  a18=(a18*a38);
+  a18=(a18-a64);
   a24=(-a24);
-  if (res[1]!=0) res[1][3]=a24;
-  a28=(a28*a67);
-  a30=(a30*a08);
-  a28=(a28+a30);
-  a28=(-a28);
-  if (res[1]!=0) res[1][4]=a28;
-  a29=(a29*a67);
-  a32=(a32*a08);
-  a29=(a29+a32);
-  a29=(-a29);
-  if (res[1]!=0) res[1][5]=a29;
-  a33=(a33*a67);
-  a35=(a35*a08);
-  a33=(a33+a35);
-  a33=(-a33);
-  if (res[1]!=0) res[1][6]=a33;
-  a34=(a34*a67);
-  a37=(a37*a08);
-  a34=(a34+a37);
-  a34=(-a34);
-  if (res[1]!=0) res[1][7]=a34;
-  a67=casadi_sq(a67);
-  a08=casadi_sq(a08);
-  a67=(a67+a08);
-  if (res[2]!=0) res[2][0]=a67;
+  a24=(2.*a24);
+  a12=(a12*a24);
+  a33=(a33*a12);
+  a15=(a15*a33);
+  a17=(a17*a15);
+  a67=(a67+a17);
+  a18=(a18-a67);
+  a12=(a03*a12);
+  a12=(a06*a12);
+  a25=(a25*a12);
+  a25=(a18-a25);
+  a19=(a03*a19);
+  a06=(a06*a19);
+  a08=(a08*a06);
+  a25=(a25+a08);
+  a55=(a55-a25);
+  a55=(a55-a73);
+  a25=(a55/a21);
+  a54=(a54*a80);
+  a25=(a25+a54);
+  a78=(a78/a21);
+  a68=(a68*a80);
+  a78=(a78-a68);
+  a68=(a70*a78);
+  a03=(a03*a58);
+  a03=(a03+a71);
+  a03=(a03-a18);
+  a03=(a03-a73);
+  a45=(a45*a78);
+  a55=(a23*a55);
+  a45=(a45-a55);
+  a03=(a03+a45);
+  a03=(a03/a74);
+  a84=(a84*a78);
+  a84=(a21*a84);
+  a75=(a75*a80);
+  a84=(a84+a75);
+  a81=(a81-a84);
+  a36=(a36*a81);
+  a03=(a03+a36);
+  a23=(a23*a03);
+  a68=(a68-a23);
+  a25=(a25+a68);
+  a25=(a42*a25);
+  a66=(a66-a25);
+  a66=(a66*a46);
+  a11=(a11+a66);
+  a05=(a05-a11);
+  a11=(a21*a05);
+  a66=arg[2]? arg[2][1] : 0;
+  a25=arg[5]? arg[5][1] : 0;
+  a66=(a66-a25);
+  a40=(2.*a40);
+  a40=(a40-a16);
+  a70=(a42*a70);
+  a40=(a40+a70);
+  a40=(a40-a25);
+  a66=(a66-a40);
+  a51=(a00*a51);
+  a02=(a51*a02);
+  a76=(a00*a76);
+  a14=(a14+a76);
+  a14=(a14*a39);
+  a02=(a02+a14);
+  a66=(a66-a02);
+  a03=(a42*a03);
+  a69=(a69-a03);
+  a69=(a69-a76);
+  a69=(a69*a46);
+  a42=(a42*a87);
+  a42=(a42+a51);
+  a42=(a42*a43);
+  a69=(a69-a42);
+  a66=(a66-a69);
+  a69=(a35*a66);
+  a11=(a11+a69);
+  a69=1.5000000000000000e+00;
+  a00=pow(a00,a69);
+  a11=(a11/a00);
+  a21=(a21*a11);
+  a05=(a35*a05);
+  a66=(a13*a66);
+  a05=(a05+a66);
+  a05=(a05/a00);
+  a00=(a35*a05);
+  a21=(a21+a00);
+  a00=(a04*a21);
+  a00=(-a00);
+  if (res[1]!=0) res[1][0]=a00;
+  a35=(a35*a11);
+  a13=(a13*a05);
+  a35=(a35+a13);
+  a04=(a04*a35);
+  a04=(-a04);
+  if (res[1]!=0) res[1][1]=a04;
+  a04=(a41*a21);
+  a04=(-a04);
+  if (res[1]!=0) res[1][2]=a04;
+  a41=(a41*a35);
+  a41=(-a41);
+  if (res[1]!=0) res[1][3]=a41;
+  a41=(a44*a21);
+  a41=(-a41);
+  if (res[1]!=0) res[1][4]=a41;
+  a44=(a44*a35);
+  a44=(-a44);
+  if (res[1]!=0) res[1][5]=a44;
+  a21=(a01*a21);
+  a21=(-a21);
+  if (res[1]!=0) res[1][6]=a21;
+  a01=(a01*a35);
+  a01=(-a01);
+  if (res[1]!=0) res[1][7]=a01;
+  a11=casadi_sq(a11);
+  a05=casadi_sq(a05);
+  a11=(a11+a05);
+  if (res[2]!=0) res[2][0]=a11;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int linearized_normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int linearized_normal_equations_checkout(void) {
@@ -5540,31 +4245,2248 @@ CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sparsity_in(c
 
 CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s11;
-    case 1: return casadi_s12;
+    case 0: return casadi_s9;
+    case 1: return casadi_s8;
     case 2: return casadi_s1;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int linearized_normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 16;
-  if (sz_res) *sz_res = 4;
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 90;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int linearized_normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 90*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* map10000_linearized_normal_equations:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt[1x10000],theta[5x10000])->(J0[8x80000],b0[8x10000],c0[1x10000]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* map10000_master_torque:(qm0[2x10000],qm1[2x10000],qm2[2x10000],dt[1x10000],theta[5x10000])->(tau_mo2[2x10000]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+5;
+  for (i=0; i<5; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<10000; ++i) {
+    if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=2;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=1;
+    if (arg1[4]) arg1[4]+=5;
+    if (res1[0]) res1[0]+=2;
+  }
+  return 0;
+}
+
+/* master_torque_map:(qm0[2x10000],qm1[2x10000],qm2[2x10000],dt,theta[5])->(tau_mo2[2x10000]) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real **res1=res+1, w3, *w4=w+36, *w5=w+10036, *w6=w+10041, *w7=w+60041;
+  const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  w3 = arg[3] ? arg[3][0] : 0;
+  /* #4: @4 = repmat(@3, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy((&w3), 1, w4+ i*1);
+  }
+  /* #5: @5 = input[4][0] */
+  casadi_copy(arg[4], 5, w5);
+  /* #6: @6 = repmat(@5, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy(w5, 5, w6+ i*5);
+  }
+  /* #7: @7 = map10000_master_torque(@0, @1, @2, @4, @6) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=w4;
+  arg1[4]=w6;
+  res1[0]=w7;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  /* #8: output[0][0] = @7 */
+  casadi_copy(w7, 20000, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int master_torque_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int master_torque_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void master_torque_map_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void master_torque_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void master_torque_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int master_torque_map_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int master_torque_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real master_torque_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* master_torque_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "qm0";
+    case 1: return "qm1";
+    case 2: return "qm2";
+    case 3: return "dt";
+    case 4: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* master_torque_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "tau_mo2";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s1;
+    case 4: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int master_torque_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 15;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 80041;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int master_torque_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 80041*sizeof(casadi_real);
+  return 0;
+}
+
+/* slave_step:(q[4],qm0[2],qm1[2],tau_mo2[2],W2[2],Kp[2x2],Kd[2x2],dt,sigma_e,theta[5])->(q_next[4]) */
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45;
+  a00=arg[0]? arg[0][2] : 0;
+  if (res[0]!=0) res[0][0]=a00;
+  a01=arg[0]? arg[0][3] : 0;
+  if (res[0]!=0) res[0][1]=a01;
+  a02=(2.*a00);
+  a03=arg[0]? arg[0][0] : 0;
+  a02=(a02-a03);
+  a04=arg[7]? arg[7][0] : 0;
+  a05=casadi_sq(a04);
+  a06=arg[3]? arg[3][0] : 0;
+  a07=arg[9]? arg[9][0] : 0;
+  a08=arg[1]? arg[1][0] : 0;
+  a09=cos(a08);
+  a10=(a07*a09);
+  a11=5.0000000000000000e-01;
+  a12=arg[9]? arg[9][3] : 0;
+  a13=(a11*a12);
+  a14=arg[9]? arg[9][1] : 0;
+  a15=2.;
+  a16=(a14/a15);
+  a17=arg[1]? arg[1][1] : 0;
+  a18=(a08+a17);
+  a19=cos(a18);
+  a19=(a16*a19);
+  a20=(a10+a19);
+  a20=(2.*a20);
+  a20=(a13*a20);
+  a21=(a10*a20);
+  a22=casadi_sq(a14);
+  a22=(a12*a22);
+  a23=12.;
+  a22=(a22/a23);
+  a20=(a19*a20);
+  a20=(a22+a20);
+  a18=sin(a18);
+  a16=(a16*a18);
+  a18=sin(a08);
+  a24=(a07*a18);
+  a25=(a24+a16);
+  a25=(2.*a25);
+  a25=(a13*a25);
+  a26=(a16*a25);
+  a20=(a20+a26);
+  a21=(a21+a20);
+  a25=(a24*a25);
+  a21=(a21+a25);
+  a25=arg[9]? arg[9][2] : 0;
+  a20=casadi_sq(a07);
+  a20=(a25*a20);
+  a20=(a20/a23);
+  a21=(a21+a20);
+  a20=(a07/a15);
+  a09=(a20*a09);
+  a26=(a11*a25);
+  a27=(2.*a09);
+  a27=(a26*a27);
+  a09=(a09*a27);
+  a21=(a21+a09);
+  a20=(a20*a18);
+  a18=(2.*a20);
+  a26=(a26*a18);
+  a20=(a20*a26);
+  a21=(a21+a20);
+  a20=arg[5]? arg[5][0] : 0;
+  a08=(a03-a08);
+  a20=(a20*a08);
+  a26=arg[5]? arg[5][2] : 0;
+  a18=arg[0]? arg[0][1] : 0;
+  a17=(a18-a17);
+  a26=(a26*a17);
+  a20=(a20+a26);
+  a26=arg[6]? arg[6][0] : 0;
+  a09=arg[2]? arg[2][0] : 0;
+  a09=(a00-a09);
+  a09=(a09-a08);
+  a26=(a26*a09);
+  a27=arg[6]? arg[6][2] : 0;
+  a28=arg[2]? arg[2][1] : 0;
+  a28=(a01-a28);
+  a28=(a28-a17);
+  a27=(a27*a28);
+  a26=(a26+a27);
+  a26=(a26/a04);
+  a20=(a20+a26);
+  a21=(a21*a20);
+  a26=(2.*a19);
+  a26=(a13*a26);
+  a10=(a10*a26);
+  a19=(a19*a26);
+  a22=(a22+a19);
+  a19=(2.*a16);
+  a13=(a13*a19);
+  a16=(a16*a13);
+  a22=(a22+a16);
+  a10=(a10+a22);
+  a24=(a24*a13);
+  a10=(a10+a24);
+  a24=arg[5]? arg[5][1] : 0;
+  a24=(a24*a08);
+  a08=arg[5]? arg[5][3] : 0;
+  a08=(a08*a17);
+  a24=(a24+a08);
+  a08=arg[6]? arg[6][1] : 0;
+  a08=(a08*a09);
+  a09=arg[6]? arg[6][3] : 0;
+  a09=(a09*a28);
+  a08=(a08+a09);
+  a08=(a08/a04);
+  a24=(a24+a08);
+  a08=(a10*a24);
+  a21=(a21+a08);
+  a06=(a06-a21);
+  a21=arg[8]? arg[8][0] : 0;
+  a08=arg[4]? arg[4][0] : 0;
+  a08=(a21*a08);
+  a09=sqrt(a04);
+  a08=(a08/a09);
+  a06=(a06+a08);
+  a00=(a00-a03);
+  a00=(a00/a04);
+  a08=cos(a03);
+  a28=(a07*a08);
+  a17=(a11*a12);
+  a13=sin(a03);
+  a16=(a13*a00);
+  a19=(a07*a16);
+  a26=(a14/a15);
+  a03=(a03+a18);
+  a27=sin(a03);
+  a29=(a01-a18);
+  a29=(a29/a04);
+  a04=(a00+a29);
+  a30=(a27*a04);
+  a30=(a26*a30);
+  a31=(a19+a30);
+  a31=(-a31);
+  a31=(2.*a31);
+  a31=(a17*a31);
+  a32=(a28*a31);
+  a03=cos(a03);
+  a33=(a26*a03);
+  a34=(a28+a33);
+  a34=(2.*a34);
+  a34=(a17*a34);
+  a35=(a34*a19);
+  a32=(a32-a35);
+  a31=(a33*a31);
+  a35=(a34*a30);
+  a31=(a31-a35);
+  a35=(a07*a13);
+  a36=(a26*a27);
+  a37=(a35+a36);
+  a37=(2.*a37);
+  a37=(a17*a37);
+  a38=(a03*a04);
+  a38=(a26*a38);
+  a39=(a37*a38);
+  a40=(a08*a00);
+  a41=(a07*a40);
+  a42=(a41+a38);
+  a42=(2.*a42);
+  a42=(a17*a42);
+  a43=(a36*a42);
+  a39=(a39+a43);
+  a31=(a31+a39);
+  a32=(a32+a31);
+  a31=(a37*a41);
+  a42=(a35*a42);
+  a31=(a31+a42);
+  a32=(a32+a31);
+  a15=(a07/a15);
+  a31=(a15*a08);
+  a11=(a11*a25);
+  a16=(a15*a16);
+  a42=(-a16);
+  a42=(2.*a42);
+  a42=(a11*a42);
+  a42=(a31*a42);
+  a39=(2.*a31);
+  a39=(a11*a39);
+  a16=(a39*a16);
+  a42=(a42-a16);
+  a32=(a32+a42);
+  a42=(a15*a13);
+  a16=(2.*a42);
+  a16=(a11*a16);
+  a40=(a15*a40);
+  a43=(a16*a40);
+  a40=(2.*a40);
+  a40=(a11*a40);
+  a40=(a42*a40);
+  a43=(a43+a40);
+  a32=(a32+a43);
+  a32=(a00*a32);
+  a43=(-a30);
+  a43=(2.*a43);
+  a43=(a17*a43);
+  a40=(a28*a43);
+  a44=(2.*a33);
+  a44=(a17*a44);
+  a19=(a44*a19);
+  a40=(a40-a19);
+  a43=(a33*a43);
+  a30=(a44*a30);
+  a43=(a43-a30);
+  a30=(2.*a36);
+  a30=(a17*a30);
+  a19=(a30*a38);
+  a38=(2.*a38);
+  a38=(a17*a38);
+  a45=(a36*a38);
+  a19=(a19+a45);
+  a43=(a43+a19);
+  a40=(a40+a43);
+  a41=(a30*a41);
+  a38=(a35*a38);
+  a41=(a41+a38);
+  a40=(a40+a41);
+  a41=(a29*a40);
+  a32=(a32+a41);
+  a41=(a35*a00);
+  a38=(a36*a04);
+  a41=(a41+a38);
+  a41=(2.*a41);
+  a41=(a41*a17);
+  a38=(a04*a41);
+  a38=(a26*a38);
+  a38=(a03*a38);
+  a19=(a28*a00);
+  a45=(a33*a04);
+  a19=(a19+a45);
+  a19=(2.*a19);
+  a19=(a19*a17);
+  a04=(a04*a19);
+  a04=(a26*a04);
+  a27=(a27*a04);
+  a38=(a38-a27);
+  a19=(a00*a19);
+  a19=(a07*a19);
+  a27=(a31*a00);
+  a27=(2.*a27);
+  a27=(a27*a11);
+  a27=(a00*a27);
+  a27=(a15*a27);
+  a19=(a19+a27);
+  a13=(a13*a19);
+  a13=(a38-a13);
+  a41=(a00*a41);
+  a41=(a07*a41);
+  a19=(a42*a00);
+  a19=(2.*a19);
+  a19=(a19*a11);
+  a19=(a00*a19);
+  a19=(a15*a19);
+  a41=(a41+a19);
+  a41=(a08*a41);
+  a13=(a13+a41);
+  a32=(a32-a13);
+  a13=arg[9]? arg[9][4] : 0;
+  a41=(a12*a13);
+  a26=(a26*a41);
+  a03=(a03*a26);
+  a41=(a07*a41);
+  a13=(a25*a13);
+  a15=(a15*a13);
+  a41=(a41+a15);
+  a08=(a08*a41);
+  a08=(a03+a08);
+  a32=(a32+a08);
+  a06=(a06-a32);
+  a32=(a28*a34);
+  a14=casadi_sq(a14);
+  a12=(a12*a14);
+  a12=(a12/a23);
+  a34=(a33*a34);
+  a34=(a12+a34);
+  a14=(a36*a37);
+  a34=(a34+a14);
+  a32=(a32+a34);
+  a37=(a35*a37);
+  a32=(a32+a37);
+  a07=casadi_sq(a07);
+  a25=(a25*a07);
+  a25=(a25/a23);
+  a32=(a32+a25);
+  a31=(a31*a39);
+  a32=(a32+a31);
+  a42=(a42*a16);
+  a32=(a32+a42);
+  a42=(a06/a32);
+  a28=(a28*a44);
+  a33=(a33*a44);
+  a12=(a12+a33);
+  a36=(a36*a30);
+  a12=(a12+a36);
+  a28=(a28+a12);
+  a35=(a35*a30);
+  a28=(a28+a35);
+  a28=(a28/a32);
+  a35=arg[3]? arg[3][1] : 0;
+  a10=(a10*a20);
+  a22=(a22*a24);
+  a10=(a10+a22);
+  a35=(a35-a10);
+  a10=arg[4]? arg[4][1] : 0;
+  a21=(a21*a10);
+  a21=(a21/a09);
+  a35=(a35+a21);
+  a00=(a00*a40);
+  a29=(a29*a43);
+  a00=(a00+a29);
+  a00=(a00-a38);
+  a00=(a00+a03);
+  a35=(a35-a00);
+  a06=(a28*a06);
+  a35=(a35-a06);
+  a06=casadi_sq(a28);
+  a06=(a06*a32);
+  a12=(a12-a06);
+  a35=(a35/a12);
+  a28=(a28*a35);
+  a42=(a42-a28);
+  a42=(a05*a42);
+  a02=(a02+a42);
+  if (res[0]!=0) res[0][2]=a02;
+  a01=(2.*a01);
+  a01=(a01-a18);
+  a05=(a05*a35);
+  a01=(a01+a05);
+  if (res[0]!=0) res[0][3]=a01;
+  return 0;
+}
+
+/* slave_step_acc10:(q[4],qm0[2x10],qm1[2x10],tau_mo2[2x10],W2[2x10],Kp[2x20],Kd[2x20],dt[1x10],sigma_e[1x10],theta[5x10])->(q_next[4x10]) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w00=w+46, *w01=w+50, *w02=w+52, *w03=w+54, *w04=w+56, *w05=w+58, *w06=w+62, w07, w08, *w09=w+66, *w10=w+71;
+  const casadi_real **arg1=arg+10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 2, w01);
+  /* #2: @2 = input[2][0] */
+  casadi_copy(arg[2], 2, w02);
+  /* #3: @3 = input[3][0] */
+  casadi_copy(arg[3], 2, w03);
+  /* #4: @4 = input[4][0] */
+  casadi_copy(arg[4], 2, w04);
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 4, w05);
+  /* #6: @6 = input[6][0] */
+  casadi_copy(arg[6], 4, w06);
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #9: @9 = input[9][0] */
+  casadi_copy(arg[9], 5, w09);
+  /* #10: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w05;
+  arg1[6]=w06;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  res1[0]=w10;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 4, res[0]);
+  /* #12: @1 = input[1][1] */
+  casadi_copy(arg[1] ? arg[1]+2 : 0, 2, w01);
+  /* #13: @2 = input[2][1] */
+  casadi_copy(arg[2] ? arg[2]+2 : 0, 2, w02);
+  /* #14: @3 = input[3][1] */
+  casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
+  /* #15: @4 = input[4][1] */
+  casadi_copy(arg[4] ? arg[4]+2 : 0, 2, w04);
+  /* #16: @0 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+4 : 0, 4, w00);
+  /* #17: @5 = input[6][1] */
+  casadi_copy(arg[6] ? arg[6]+4 : 0, 4, w05);
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  w08 = arg[8] ? arg[8][1] : 0;
+  /* #20: @9 = input[9][1] */
+  casadi_copy(arg[9] ? arg[9]+5 : 0, 5, w09);
+  /* #21: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w00;
+  arg1[6]=w05;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  res1[0]=w06;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #22: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 4, res[0]+4);
+  /* #23: @1 = input[1][2] */
+  casadi_copy(arg[1] ? arg[1]+4 : 0, 2, w01);
+  /* #24: @2 = input[2][2] */
+  casadi_copy(arg[2] ? arg[2]+4 : 0, 2, w02);
+  /* #25: @3 = input[3][2] */
+  casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
+  /* #26: @4 = input[4][2] */
+  casadi_copy(arg[4] ? arg[4]+4 : 0, 2, w04);
+  /* #27: @10 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+8 : 0, 4, w10);
+  /* #28: @0 = input[6][2] */
+  casadi_copy(arg[6] ? arg[6]+8 : 0, 4, w00);
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  w08 = arg[8] ? arg[8][2] : 0;
+  /* #31: @9 = input[9][2] */
+  casadi_copy(arg[9] ? arg[9]+10 : 0, 5, w09);
+  /* #32: @5 = slave_step(@6, @1, @2, @3, @4, @10, @0, @7, @8, @9) */
+  arg1[0]=w06;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w10;
+  arg1[6]=w00;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  res1[0]=w05;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #33: output[0][2] = @5 */
+  if (res[0]) casadi_copy(w05, 4, res[0]+8);
+  /* #34: @1 = input[1][3] */
+  casadi_copy(arg[1] ? arg[1]+6 : 0, 2, w01);
+  /* #35: @2 = input[2][3] */
+  casadi_copy(arg[2] ? arg[2]+6 : 0, 2, w02);
+  /* #36: @3 = input[3][3] */
+  casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
+  /* #37: @4 = input[4][3] */
+  casadi_copy(arg[4] ? arg[4]+6 : 0, 2, w04);
+  /* #38: @6 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 4, w06);
+  /* #39: @10 = input[6][3] */
+  casadi_copy(arg[6] ? arg[6]+12 : 0, 4, w10);
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  w08 = arg[8] ? arg[8][3] : 0;
+  /* #42: @9 = input[9][3] */
+  casadi_copy(arg[9] ? arg[9]+15 : 0, 5, w09);
+  /* #43: @0 = slave_step(@5, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w06;
+  arg1[6]=w10;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  res1[0]=w00;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #44: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 4, res[0]+12);
+  /* #45: @1 = input[1][4] */
+  casadi_copy(arg[1] ? arg[1]+8 : 0, 2, w01);
+  /* #46: @2 = input[2][4] */
+  casadi_copy(arg[2] ? arg[2]+8 : 0, 2, w02);
+  /* #47: @3 = input[3][4] */
+  casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
+  /* #48: @4 = input[4][4] */
+  casadi_copy(arg[4] ? arg[4]+8 : 0, 2, w04);
+  /* #49: @5 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+16 : 0, 4, w05);
+  /* #50: @6 = input[6][4] */
+  casadi_copy(arg[6] ? arg[6]+16 : 0, 4, w06);
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  w08 = arg[8] ? arg[8][4] : 0;
+  /* #53: @9 = input[9][4] */
+  casadi_copy(arg[9] ? arg[9]+20 : 0, 5, w09);
+  /* #54: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w05;
+  arg1[6]=w06;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  res1[0]=w10;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #55: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 4, res[0]+16);
+  /* #56: @1 = input[1][5] */
+  casadi_copy(arg[1] ? arg[1]+10 : 0, 2, w01);
+  /* #57: @2 = input[2][5] */
+  casadi_copy(arg[2] ? arg[2]+10 : 0, 2, w02);
+  /* #58: @3 = input[3][5] */
+  casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
+  /* #59: @4 = input[4][5] */
+  casadi_copy(arg[4] ? arg[4]+10 : 0, 2, w04);
+  /* #60: @0 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+20 : 0, 4, w00);
+  /* #61: @5 = input[6][5] */
+  casadi_copy(arg[6] ? arg[6]+20 : 0, 4, w05);
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  w08 = arg[8] ? arg[8][5] : 0;
+  /* #64: @9 = input[9][5] */
+  casadi_copy(arg[9] ? arg[9]+25 : 0, 5, w09);
+  /* #65: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w00;
+  arg1[6]=w05;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  res1[0]=w06;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #66: output[0][5] = @6 */
+  if (res[0]) casadi_copy(w06, 4, res[0]+20);
+  /* #67: @1 = input[1][6] */
+  casadi_copy(arg[1] ? arg[1]+12 : 0, 2, w01);
+  /* #68: @2 = input[2][6] */
+  casadi_copy(arg[2] ? arg[2]+12 : 0, 2, w02);
+  /* #69: @3 = input[3][6] */
+  casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
+  /* #70: @4 = input[4][6] */
+  casadi_copy(arg[4] ? arg[4]+12 : 0, 2, w04);
+  /* #71: @10 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 4, w10);
+  /* #72: @0 = input[6][6] */
+  casadi_copy(arg[6] ? arg[6]+24 : 0, 4, w00);
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  w08 = arg[8] ? arg[8][6] : 0;
+  /* #75: @9 = input[9][6] */
+  casadi_copy(arg[9] ? arg[9]+30 : 0, 5, w09);
+  /* #76: @5 = slave_step(@6, @1, @2, @3, @4, @10, @0, @7, @8, @9) */
+  arg1[0]=w06;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w10;
+  arg1[6]=w00;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  res1[0]=w05;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][6] = @5 */
+  if (res[0]) casadi_copy(w05, 4, res[0]+24);
+  /* #78: @1 = input[1][7] */
+  casadi_copy(arg[1] ? arg[1]+14 : 0, 2, w01);
+  /* #79: @2 = input[2][7] */
+  casadi_copy(arg[2] ? arg[2]+14 : 0, 2, w02);
+  /* #80: @3 = input[3][7] */
+  casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
+  /* #81: @4 = input[4][7] */
+  casadi_copy(arg[4] ? arg[4]+14 : 0, 2, w04);
+  /* #82: @6 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+28 : 0, 4, w06);
+  /* #83: @10 = input[6][7] */
+  casadi_copy(arg[6] ? arg[6]+28 : 0, 4, w10);
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  w08 = arg[8] ? arg[8][7] : 0;
+  /* #86: @9 = input[9][7] */
+  casadi_copy(arg[9] ? arg[9]+35 : 0, 5, w09);
+  /* #87: @0 = slave_step(@5, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w05;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w06;
+  arg1[6]=w10;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  res1[0]=w00;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #88: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 4, res[0]+28);
+  /* #89: @1 = input[1][8] */
+  casadi_copy(arg[1] ? arg[1]+16 : 0, 2, w01);
+  /* #90: @2 = input[2][8] */
+  casadi_copy(arg[2] ? arg[2]+16 : 0, 2, w02);
+  /* #91: @3 = input[3][8] */
+  casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
+  /* #92: @4 = input[4][8] */
+  casadi_copy(arg[4] ? arg[4]+16 : 0, 2, w04);
+  /* #93: @5 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+32 : 0, 4, w05);
+  /* #94: @6 = input[6][8] */
+  casadi_copy(arg[6] ? arg[6]+32 : 0, 4, w06);
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  w08 = arg[8] ? arg[8][8] : 0;
+  /* #97: @9 = input[9][8] */
+  casadi_copy(arg[9] ? arg[9]+40 : 0, 5, w09);
+  /* #98: @10 = slave_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w05;
+  arg1[6]=w06;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  res1[0]=w10;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #99: output[0][8] = @10 */
+  if (res[0]) casadi_copy(w10, 4, res[0]+32);
+  /* #100: @1 = input[1][9] */
+  casadi_copy(arg[1] ? arg[1]+18 : 0, 2, w01);
+  /* #101: @2 = input[2][9] */
+  casadi_copy(arg[2] ? arg[2]+18 : 0, 2, w02);
+  /* #102: @3 = input[3][9] */
+  casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
+  /* #103: @4 = input[4][9] */
+  casadi_copy(arg[4] ? arg[4]+18 : 0, 2, w04);
+  /* #104: @0 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+36 : 0, 4, w00);
+  /* #105: @5 = input[6][9] */
+  casadi_copy(arg[6] ? arg[6]+36 : 0, 4, w05);
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  w08 = arg[8] ? arg[8][9] : 0;
+  /* #108: @9 = input[9][9] */
+  casadi_copy(arg[9] ? arg[9]+45 : 0, 5, w09);
+  /* #109: @6 = slave_step(@10, @1, @2, @3, @4, @0, @5, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=w04;
+  arg1[5]=w00;
+  arg1[6]=w05;
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  res1[0]=w06;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #110: output[0][9] = @6 */
+  if (res[0]) casadi_copy(w06, 4, res[0]+36);
+  return 0;
+}
+
+/* slave_step_acc10_acc10:(q[4],qm0[2x100],qm1[2x100],tau_mo2[2x100],W2[2x100],Kp[2x200],Kd[2x200],dt[1x100],sigma_e[1x100],theta[5x100])->(q_next[4x100]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w00=w+77, *w05=w+81, *w06=w+121, *w10=w+161;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 40, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+36, 4, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+20 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+20 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+20 : casadi_zeros;
+  /* #17: @10 = input[5][1] */
+  wr10 = arg[5] ? arg[5]+40 : casadi_zeros;
+  /* #18: @5 = input[6][1] */
+  wr05 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+50 : casadi_zeros;
+  /* #22: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 40, res[0]+40);
+  /* #24: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+36, 4, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+40 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+40 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+40 : casadi_zeros;
+  /* #29: @6 = input[5][2] */
+  wr06 = arg[5] ? arg[5]+80 : casadi_zeros;
+  /* #30: @10 = input[6][2] */
+  wr10 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+100 : casadi_zeros;
+  /* #34: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @5 */
+  if (res[0]) casadi_copy(w05, 40, res[0]+80);
+  /* #36: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+36, 4, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+60 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+60 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+60 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+120 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
+  /* #46: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 40, res[0]+120);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+36, 4, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+80 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+80 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+80 : casadi_zeros;
+  /* #53: @10 = input[5][4] */
+  wr10 = arg[5] ? arg[5]+160 : casadi_zeros;
+  /* #54: @5 = input[6][4] */
+  wr05 = arg[6] ? arg[6]+160 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+200 : casadi_zeros;
+  /* #58: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 40, res[0]+160);
+  /* #60: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+36, 4, w00);
+  /* #61: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+100 : casadi_zeros;
+  /* #62: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+100 : casadi_zeros;
+  /* #63: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
+  /* #64: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+100 : casadi_zeros;
+  /* #65: @6 = input[5][5] */
+  wr06 = arg[5] ? arg[5]+200 : casadi_zeros;
+  /* #66: @10 = input[6][5] */
+  wr10 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #67: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #68: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
+  /* #69: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+250 : casadi_zeros;
+  /* #70: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][5] = @5 */
+  if (res[0]) casadi_copy(w05, 40, res[0]+200);
+  /* #72: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+36, 4, w00);
+  /* #73: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+120 : casadi_zeros;
+  /* #74: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+120 : casadi_zeros;
+  /* #75: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
+  /* #76: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+120 : casadi_zeros;
+  /* #77: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #78: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+240 : casadi_zeros;
+  /* #79: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #80: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #81: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
+  /* #82: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #83: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 40, res[0]+240);
+  /* #84: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+36, 4, w00);
+  /* #85: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+140 : casadi_zeros;
+  /* #86: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+140 : casadi_zeros;
+  /* #87: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
+  /* #88: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+140 : casadi_zeros;
+  /* #89: @10 = input[5][7] */
+  wr10 = arg[5] ? arg[5]+280 : casadi_zeros;
+  /* #90: @5 = input[6][7] */
+  wr05 = arg[6] ? arg[6]+280 : casadi_zeros;
+  /* #91: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #92: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
+  /* #93: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+350 : casadi_zeros;
+  /* #94: @6 = slave_step_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #95: output[0][7] = @6 */
+  if (res[0]) casadi_copy(w06, 40, res[0]+280);
+  /* #96: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+36, 4, w00);
+  /* #97: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+160 : casadi_zeros;
+  /* #98: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+160 : casadi_zeros;
+  /* #99: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
+  /* #100: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+160 : casadi_zeros;
+  /* #101: @6 = input[5][8] */
+  wr06 = arg[5] ? arg[5]+320 : casadi_zeros;
+  /* #102: @10 = input[6][8] */
+  wr10 = arg[6] ? arg[6]+320 : casadi_zeros;
+  /* #103: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #104: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
+  /* #105: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+400 : casadi_zeros;
+  /* #106: @5 = slave_step_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #107: output[0][8] = @5 */
+  if (res[0]) casadi_copy(w05, 40, res[0]+320);
+  /* #108: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+36, 4, w00);
+  /* #109: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+180 : casadi_zeros;
+  /* #110: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #111: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #112: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #113: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+360 : casadi_zeros;
+  /* #114: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+360 : casadi_zeros;
+  /* #115: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #116: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #117: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+450 : casadi_zeros;
+  /* #118: @10 = slave_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #119: output[0][9] = @10 */
+  if (res[0]) casadi_copy(w10, 40, res[0]+360);
+  return 0;
+}
+
+/* slave_step_acc10_acc10_acc10:(q[4],qm0[2x1000],qm1[2x1000],tau_mo2[2x1000],W2[2x1000],Kp[2x2000],Kd[2x2000],dt[1x1000],sigma_e[1x1000],theta[5x1000])->(q_next[4x1000]) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w00=w+351, *w05=w+355, *w06=w+755, *w10=w+1155;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 400, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+396, 4, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+200 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+200 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+200 : casadi_zeros;
+  /* #17: @10 = input[5][1] */
+  wr10 = arg[5] ? arg[5]+400 : casadi_zeros;
+  /* #18: @5 = input[6][1] */
+  wr05 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+500 : casadi_zeros;
+  /* #22: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 400, res[0]+400);
+  /* #24: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+396, 4, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+400 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+400 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+400 : casadi_zeros;
+  /* #29: @6 = input[5][2] */
+  wr06 = arg[5] ? arg[5]+800 : casadi_zeros;
+  /* #30: @10 = input[6][2] */
+  wr10 = arg[6] ? arg[6]+800 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+1000 : casadi_zeros;
+  /* #34: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @5 */
+  if (res[0]) casadi_copy(w05, 400, res[0]+800);
+  /* #36: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+396, 4, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+600 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+600 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+600 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+1200 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
+  /* #46: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 400, res[0]+1200);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+396, 4, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+800 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+800 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+800 : casadi_zeros;
+  /* #53: @10 = input[5][4] */
+  wr10 = arg[5] ? arg[5]+1600 : casadi_zeros;
+  /* #54: @5 = input[6][4] */
+  wr05 = arg[6] ? arg[6]+1600 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+2000 : casadi_zeros;
+  /* #58: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 400, res[0]+1600);
+  /* #60: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+396, 4, w00);
+  /* #61: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+1000 : casadi_zeros;
+  /* #62: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+1000 : casadi_zeros;
+  /* #63: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+1000 : casadi_zeros;
+  /* #64: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+1000 : casadi_zeros;
+  /* #65: @6 = input[5][5] */
+  wr06 = arg[5] ? arg[5]+2000 : casadi_zeros;
+  /* #66: @10 = input[6][5] */
+  wr10 = arg[6] ? arg[6]+2000 : casadi_zeros;
+  /* #67: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+500 : casadi_zeros;
+  /* #68: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+500 : casadi_zeros;
+  /* #69: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+2500 : casadi_zeros;
+  /* #70: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][5] = @5 */
+  if (res[0]) casadi_copy(w05, 400, res[0]+2000);
+  /* #72: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+396, 4, w00);
+  /* #73: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+1200 : casadi_zeros;
+  /* #74: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+1200 : casadi_zeros;
+  /* #75: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+1200 : casadi_zeros;
+  /* #76: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+1200 : casadi_zeros;
+  /* #77: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+2400 : casadi_zeros;
+  /* #78: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+2400 : casadi_zeros;
+  /* #79: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+600 : casadi_zeros;
+  /* #80: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+600 : casadi_zeros;
+  /* #81: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
+  /* #82: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #83: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 400, res[0]+2400);
+  /* #84: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+396, 4, w00);
+  /* #85: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+1400 : casadi_zeros;
+  /* #86: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+1400 : casadi_zeros;
+  /* #87: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+1400 : casadi_zeros;
+  /* #88: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+1400 : casadi_zeros;
+  /* #89: @10 = input[5][7] */
+  wr10 = arg[5] ? arg[5]+2800 : casadi_zeros;
+  /* #90: @5 = input[6][7] */
+  wr05 = arg[6] ? arg[6]+2800 : casadi_zeros;
+  /* #91: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+700 : casadi_zeros;
+  /* #92: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+700 : casadi_zeros;
+  /* #93: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+3500 : casadi_zeros;
+  /* #94: @6 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #95: output[0][7] = @6 */
+  if (res[0]) casadi_copy(w06, 400, res[0]+2800);
+  /* #96: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+396, 4, w00);
+  /* #97: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+1600 : casadi_zeros;
+  /* #98: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+1600 : casadi_zeros;
+  /* #99: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+1600 : casadi_zeros;
+  /* #100: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+1600 : casadi_zeros;
+  /* #101: @6 = input[5][8] */
+  wr06 = arg[5] ? arg[5]+3200 : casadi_zeros;
+  /* #102: @10 = input[6][8] */
+  wr10 = arg[6] ? arg[6]+3200 : casadi_zeros;
+  /* #103: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+800 : casadi_zeros;
+  /* #104: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+800 : casadi_zeros;
+  /* #105: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+4000 : casadi_zeros;
+  /* #106: @5 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #107: output[0][8] = @5 */
+  if (res[0]) casadi_copy(w05, 400, res[0]+3200);
+  /* #108: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+396, 4, w00);
+  /* #109: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+1800 : casadi_zeros;
+  /* #110: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #111: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #112: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #113: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+3600 : casadi_zeros;
+  /* #114: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+3600 : casadi_zeros;
+  /* #115: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+900 : casadi_zeros;
+  /* #116: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+900 : casadi_zeros;
+  /* #117: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+4500 : casadi_zeros;
+  /* #118: @10 = slave_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  /* #119: output[0][9] = @10 */
+  if (res[0]) casadi_copy(w10, 400, res[0]+3600);
+  return 0;
+}
+
+/* slave_step_acc10_acc10_acc10_acc10:(q[4],qm0[2x10000],qm1[2x10000],tau_mo2[2x10000],W2[2x10000],Kp[2x20000],Kd[2x20000],dt[1x10000],sigma_e[1x10000],theta[5x10000])->(q_next[4x10000]) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+1, *w00=w+3055, *w05=w+3059, *w06=w+7059, *w10=w+11059;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 4000, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+3996, 4, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+2000 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+2000 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+2000 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+2000 : casadi_zeros;
+  /* #17: @10 = input[5][1] */
+  wr10 = arg[5] ? arg[5]+4000 : casadi_zeros;
+  /* #18: @5 = input[6][1] */
+  wr05 = arg[6] ? arg[6]+4000 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+1000 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+1000 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+5000 : casadi_zeros;
+  /* #22: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @6 */
+  if (res[0]) casadi_copy(w06, 4000, res[0]+4000);
+  /* #24: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+3996, 4, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+4000 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+4000 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+4000 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+4000 : casadi_zeros;
+  /* #29: @6 = input[5][2] */
+  wr06 = arg[5] ? arg[5]+8000 : casadi_zeros;
+  /* #30: @10 = input[6][2] */
+  wr10 = arg[6] ? arg[6]+8000 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+2000 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+2000 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+10000 : casadi_zeros;
+  /* #34: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @5 */
+  if (res[0]) casadi_copy(w05, 4000, res[0]+8000);
+  /* #36: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+3996, 4, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+6000 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+6000 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+6000 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+6000 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+12000 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+12000 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+3000 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+3000 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+15000 : casadi_zeros;
+  /* #46: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 4000, res[0]+12000);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+3996, 4, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+8000 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+8000 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+8000 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+8000 : casadi_zeros;
+  /* #53: @10 = input[5][4] */
+  wr10 = arg[5] ? arg[5]+16000 : casadi_zeros;
+  /* #54: @5 = input[6][4] */
+  wr05 = arg[6] ? arg[6]+16000 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+4000 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+4000 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+20000 : casadi_zeros;
+  /* #58: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @6 */
+  if (res[0]) casadi_copy(w06, 4000, res[0]+16000);
+  /* #60: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+3996, 4, w00);
+  /* #61: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+10000 : casadi_zeros;
+  /* #62: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+10000 : casadi_zeros;
+  /* #63: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+10000 : casadi_zeros;
+  /* #64: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+10000 : casadi_zeros;
+  /* #65: @6 = input[5][5] */
+  wr06 = arg[5] ? arg[5]+20000 : casadi_zeros;
+  /* #66: @10 = input[6][5] */
+  wr10 = arg[6] ? arg[6]+20000 : casadi_zeros;
+  /* #67: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+5000 : casadi_zeros;
+  /* #68: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+5000 : casadi_zeros;
+  /* #69: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+25000 : casadi_zeros;
+  /* #70: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][5] = @5 */
+  if (res[0]) casadi_copy(w05, 4000, res[0]+20000);
+  /* #72: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+3996, 4, w00);
+  /* #73: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+12000 : casadi_zeros;
+  /* #74: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+12000 : casadi_zeros;
+  /* #75: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+12000 : casadi_zeros;
+  /* #76: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+12000 : casadi_zeros;
+  /* #77: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+24000 : casadi_zeros;
+  /* #78: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+24000 : casadi_zeros;
+  /* #79: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+6000 : casadi_zeros;
+  /* #80: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+6000 : casadi_zeros;
+  /* #81: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+30000 : casadi_zeros;
+  /* #82: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #83: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 4000, res[0]+24000);
+  /* #84: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+3996, 4, w00);
+  /* #85: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+14000 : casadi_zeros;
+  /* #86: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+14000 : casadi_zeros;
+  /* #87: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+14000 : casadi_zeros;
+  /* #88: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+14000 : casadi_zeros;
+  /* #89: @10 = input[5][7] */
+  wr10 = arg[5] ? arg[5]+28000 : casadi_zeros;
+  /* #90: @5 = input[6][7] */
+  wr05 = arg[6] ? arg[6]+28000 : casadi_zeros;
+  /* #91: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+7000 : casadi_zeros;
+  /* #92: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+7000 : casadi_zeros;
+  /* #93: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+35000 : casadi_zeros;
+  /* #94: @6 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @10, @5, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr10;
+  arg1[6]=wr05;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w06;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #95: output[0][7] = @6 */
+  if (res[0]) casadi_copy(w06, 4000, res[0]+28000);
+  /* #96: {NULL, @0} = horzsplit(@6) */
+  casadi_copy(w06+3996, 4, w00);
+  /* #97: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+16000 : casadi_zeros;
+  /* #98: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+16000 : casadi_zeros;
+  /* #99: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+16000 : casadi_zeros;
+  /* #100: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+16000 : casadi_zeros;
+  /* #101: @6 = input[5][8] */
+  wr06 = arg[5] ? arg[5]+32000 : casadi_zeros;
+  /* #102: @10 = input[6][8] */
+  wr10 = arg[6] ? arg[6]+32000 : casadi_zeros;
+  /* #103: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+8000 : casadi_zeros;
+  /* #104: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+8000 : casadi_zeros;
+  /* #105: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+40000 : casadi_zeros;
+  /* #106: @5 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @10, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr06;
+  arg1[6]=wr10;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w05;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #107: output[0][8] = @5 */
+  if (res[0]) casadi_copy(w05, 4000, res[0]+32000);
+  /* #108: {NULL, @0} = horzsplit(@5) */
+  casadi_copy(w05+3996, 4, w00);
+  /* #109: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+18000 : casadi_zeros;
+  /* #110: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+18000 : casadi_zeros;
+  /* #111: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+18000 : casadi_zeros;
+  /* #112: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+18000 : casadi_zeros;
+  /* #113: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+36000 : casadi_zeros;
+  /* #114: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+36000 : casadi_zeros;
+  /* #115: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+9000 : casadi_zeros;
+  /* #116: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+9000 : casadi_zeros;
+  /* #117: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+45000 : casadi_zeros;
+  /* #118: @10 = slave_step_acc10_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  /* #119: output[0][9] = @10 */
+  if (res[0]) casadi_copy(w10, 4000, res[0]+36000);
+  return 0;
+}
+
+/* slave_sim:(q0[4],qm0[2x10000],qm1[2x10000],tau_mo2[2x10000],W2[2x10000],Kp[2x2],Kd[2x2],dt,sigma_e,theta[5])->(q[4x10000]) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real **res1=res+1, *rr, *w00=w+30059, *w05=w+30063, *w06=w+30067, *w07=w+70067, w08, *w09=w+110067, *w10=w+120067, *w11=w+130067, *w12=w+130072, *w13=w+180072;
+  const casadi_int *cii;
+  const casadi_real **arg1=arg+10, *cs, *wr01, *wr02, *wr03, *wr04;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 4, w05);
+  /* #6: @6 = repmat(@5, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy(w05, 4, w06+ i*4);
+  }
+  /* #7: @5 = input[6][0] */
+  casadi_copy(arg[6], 4, w05);
+  /* #8: @7 = repmat(@5, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy(w05, 4, w07+ i*4);
+  }
+  /* #9: @8 = input[7][0] */
+  w08 = arg[7] ? arg[7][0] : 0;
+  /* #10: @9 = @8[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
+  for (cii=casadi_s11, rr=w09, cs=(&w08); cii!=casadi_s11+10000; ++cii) *rr++ = cs[*cii];
+  /* #11: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #12: @10 = @8[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
+  for (cii=casadi_s11, rr=w10, cs=(&w08); cii!=casadi_s11+10000; ++cii) *rr++ = cs[*cii];
+  /* #13: @11 = input[9][0] */
+  casadi_copy(arg[9], 5, w11);
+  /* #14: @12 = repmat(@11, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy(w11, 5, w12+ i*5);
+  }
+  /* #15: @13 = slave_step_acc10_acc10_acc10_acc10(@0, @1, @2, @3, @4, @6, @7, @9, @10, @12) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w06;
+  arg1[6]=w07;
+  arg1[7]=w09;
+  arg1[8]=w10;
+  arg1[9]=w12;
+  res1[0]=w13;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  /* #16: output[0][0] = @13 */
+  casadi_copy(w13, 40000, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int slave_sim(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f9(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int slave_sim_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void slave_sim_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void slave_sim_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void slave_sim_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int slave_sim_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int slave_sim_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real slave_sim_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* slave_sim_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q0";
+    case 1: return "qm0";
+    case 2: return "qm1";
+    case 3: return "tau_mo2";
+    case 4: return "W2";
+    case 5: return "Kp";
+    case 6: return "Kd";
+    case 7: return "dt";
+    case 8: return "sigma_e";
+    case 9: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* slave_sim_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s7;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s10;
+    case 4: return casadi_s10;
+    case 5: return casadi_s4;
+    case 6: return casadi_s4;
+    case 7: return casadi_s1;
+    case 8: return casadi_s1;
+    case 9: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int slave_sim_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 60;
+  if (sz_res) *sz_res = 6;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 220072;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int slave_sim_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 60*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 220072*sizeof(casadi_real);
+  return 0;
+}
+
+/* map10000_whitened_residual:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],kappa[8x10000],dt[1x10000],theta[5x10000])->(r[2x10000]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+10;
+  for (i=0; i<10; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<10000; ++i) {
+    if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=2;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=2;
+    if (arg1[4]) arg1[4]+=2;
+    if (arg1[5]) arg1[5]+=2;
+    if (arg1[6]) arg1[6]+=2;
+    if (arg1[7]) arg1[7]+=8;
+    if (arg1[8]) arg1[8]+=1;
+    if (arg1[9]) arg1[9]+=5;
+    if (res1[0]) res1[0]+=2;
+  }
+  return 0;
+}
+
+/* whitened_residual_map:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],kappa[8],dt,theta[5])->(r[2x10000]) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real **res1=res+1, *w08=w+43, w09, *w10=w+80043, *w11=w+90043, *w12=w+90048, *w13=w+140048;
+  const casadi_real **arg1=arg+10, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = repmat(@7, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy(wr07, 8, w08+ i*8);
+  }
+  /* #9: @9 = input[8][0] */
+  w09 = arg[8] ? arg[8][0] : 0;
+  /* #10: @10 = repmat(@9, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy((&w09), 1, w10+ i*1);
+  }
+  /* #11: @11 = input[9][0] */
+  casadi_copy(arg[9], 5, w11);
+  /* #12: @12 = repmat(@11, 10000) */
+  for (i=0;i<10000;++i) {
+    casadi_copy(w11, 5, w12+ i*5);
+  }
+  /* #13: @13 = map10000_whitened_residual(@0, @1, @2, @3, @4, @5, @6, @8, @10, @12) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=w08;
+  arg1[8]=w10;
+  arg1[9]=w12;
+  res1[0]=w13;
+  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  /* #14: output[0][0] = @13 */
+  casadi_copy(w13, 20000, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int whitened_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f15(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int whitened_residual_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void whitened_residual_map_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void whitened_residual_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void whitened_residual_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int whitened_residual_map_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int whitened_residual_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real whitened_residual_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* whitened_residual_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "qs0";
+    case 1: return "qs1";
+    case 2: return "qs2";
+    case 3: return "qm0";
+    case 4: return "qm1";
+    case 5: return "qm2";
+    case 6: return "tau_mo2";
+    case 7: return "kappa";
+    case 8: return "dt";
+    case 9: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* whitened_residual_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "r";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s10;
+    case 4: return casadi_s10;
+    case 5: return casadi_s10;
+    case 6: return casadi_s10;
+    case 7: return casadi_s8;
+    case 8: return casadi_s1;
+    case 9: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int whitened_residual_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 30;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 160048;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int whitened_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 160048*sizeof(casadi_real);
+  return 0;
+}
+
+/* map100_normal_equations:(qs0[2x100],qs1[2x100],qs2[2x100],qm0[2x100],qm1[2x100],qm2[2x100],tau_mo2[2x100],dt[1x100],theta[5x100])->(J0[8x800],b0[8x100],c0[1x100]) */
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_int i;
   casadi_real* *res1;
@@ -5573,8 +6495,8 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (i=0; i<9; ++i) arg1[i]=arg[i];
   res1 = res+3;
   for (i=0; i<3; ++i) res1[i]=res[i];
-  for (i=0; i<10000; ++i) {
-    if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  for (i=0; i<100; ++i) {
+    if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=2;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=2;
@@ -5591,11 +6513,11 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* linearized_normal_equations_sum:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt,theta[5])->(J0[8x8],b0[8],c0) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* normal_equations_block:(qs0[2x100],qs1[2x100],qs2[2x100],qm0[2x100],qm1[2x100],qm2[2x100],tau_mo2[2x100],dt,theta[5])->(J0[8x8],b0[8],c0) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_int i, j;
-  casadi_real **res1=res+3, w07, *w08=w+166, *w09=w+10166, *w10=w+10171, *w11=w+60171, *w12=w+700171, *w13=w+780171, *w14=w+790171, *w15=w+790235;
+  casadi_real **res1=res+3, w07, *w08=w+50, *w09=w+150, *w10=w+155, *w11=w+655, *w12=w+7055, *w13=w+7855, *w14=w+7955, *w15=w+8019;
   const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -5613,17 +6535,17 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr06 = arg[6] ? arg[6] : casadi_zeros;
   /* #7: @7 = input[7][0] */
   w07 = arg[7] ? arg[7][0] : 0;
-  /* #8: @8 = repmat(@7, 10000) */
-  for (i=0;i<10000;++i) {
+  /* #8: @8 = repmat(@7, 100) */
+  for (i=0;i<100;++i) {
     casadi_copy((&w07), 1, w08+ i*1);
   }
   /* #9: @9 = input[8][0] */
   casadi_copy(arg[8], 5, w09);
-  /* #10: @10 = repmat(@9, 10000) */
-  for (i=0;i<10000;++i) {
+  /* #10: @10 = repmat(@9, 100) */
+  for (i=0;i<100;++i) {
     casadi_copy(w09, 5, w10+ i*5);
   }
-  /* #11: {@11, @12, @13} = map10000_linearized_normal_equations(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
+  /* #11: {@11, @12, @13} = map100_normal_equations(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
   arg1[0]=wr00;
   arg1[1]=wr01;
   arg1[2]=wr02;
@@ -5636,28 +6558,432 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
-  /* #12: @14 = repsum(@11, 10000) */
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
+  /* #12: @14 = repsum(@11, 100) */
   casadi_clear(w14, 64);
-    for (i=0;i<10000;++i) {
+    for (i=0;i<100;++i) {
         for (j=0;j<64;++j) {
             w14[j] += w11[j+i*64];
           }
       }
   /* #13: output[0][0] = @14 */
   casadi_copy(w14, 64, res[0]);
-  /* #14: @15 = repsum(@12, 10000) */
+  /* #14: @15 = repsum(@12, 100) */
   casadi_clear(w15, 8);
-    for (i=0;i<10000;++i) {
+    for (i=0;i<100;++i) {
         for (j=0;j<8;++j) {
             w15[j] += w12[j+i*8];
           }
       }
   /* #15: output[1][0] = @15 */
   casadi_copy(w15, 8, res[1]);
-  /* #16: @7 = repsum(@13, 10000) */
+  /* #16: @7 = repsum(@13, 100) */
   casadi_clear((&w07), 1);
-    for (i=0;i<10000;++i) {
+    for (i=0;i<100;++i) {
+        for (j=0;j<1;++j) {
+            (&w07)[j] += w13[j+i*1];
+          }
+      }
+  /* #17: output[2][0] = @7 */
+  if (res[2]) res[2][0] = w07;
+  return 0;
+}
+
+/* map100_normal_equations_block:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt[1x100],theta[5x100])->(J0[8x800],b0[8x100],c0[1x100]) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+9;
+  for (i=0; i<9; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<100; ++i) {
+    if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=200;
+    if (arg1[1]) arg1[1]+=200;
+    if (arg1[2]) arg1[2]+=200;
+    if (arg1[3]) arg1[3]+=200;
+    if (arg1[4]) arg1[4]+=200;
+    if (arg1[5]) arg1[5]+=200;
+    if (arg1[6]) arg1[6]+=200;
+    if (arg1[7]) arg1[7]+=1;
+    if (arg1[8]) arg1[8]+=5;
+    if (res1[0]) res1[0]+=64;
+    if (res1[1]) res1[1]+=8;
+    if (res1[2]) res1[2]+=1;
+  }
+  return 0;
+}
+
+/* normal_equations_sum:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt,theta[5])->(J0[8x8],b0[8],c0) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i, j;
+  casadi_real **res1=res+3, w07, *w08=w+9428, *w09=w+9528, *w10=w+9533, *w11=w+10033, *w12=w+16433, *w13=w+17233, *w14=w+17333, *w15=w+17397;
+  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = repmat(@7, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy((&w07), 1, w08+ i*1);
+  }
+  /* #9: @9 = input[8][0] */
+  casadi_copy(arg[8], 5, w09);
+  /* #10: @10 = repmat(@9, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy(w09, 5, w10+ i*5);
+  }
+  /* #11: {@11, @12, @13} = map100_normal_equations_block(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=w08;
+  arg1[8]=w10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  /* #12: @14 = repsum(@11, 100) */
+  casadi_clear(w14, 64);
+    for (i=0;i<100;++i) {
+        for (j=0;j<64;++j) {
+            w14[j] += w11[j+i*64];
+          }
+      }
+  /* #13: output[0][0] = @14 */
+  casadi_copy(w14, 64, res[0]);
+  /* #14: @15 = repsum(@12, 100) */
+  casadi_clear(w15, 8);
+    for (i=0;i<100;++i) {
+        for (j=0;j<8;++j) {
+            w15[j] += w12[j+i*8];
+          }
+      }
+  /* #15: output[1][0] = @15 */
+  casadi_copy(w15, 8, res[1]);
+  /* #16: @7 = repsum(@13, 100) */
+  casadi_clear((&w07), 1);
+    for (i=0;i<100;++i) {
+        for (j=0;j<1;++j) {
+            (&w07)[j] += w13[j+i*1];
+          }
+      }
+  /* #17: output[2][0] = @7 */
+  if (res[2]) res[2][0] = w07;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f17(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_sum_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void normal_equations_sum_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void normal_equations_sum_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void normal_equations_sum_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int normal_equations_sum_n_in(void) { return 9;}
+
+CASADI_SYMBOL_EXPORT casadi_int normal_equations_sum_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real normal_equations_sum_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "qs0";
+    case 1: return "qs1";
+    case 2: return "qs2";
+    case 3: return "qm0";
+    case 4: return "qm1";
+    case 5: return "qm2";
+    case 6: return "tau_mo2";
+    case 7: return "dt";
+    case 8: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "J0";
+    case 1: return "b0";
+    case 2: return "c0";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s10;
+    case 4: return casadi_s10;
+    case 5: return casadi_s10;
+    case 6: return casadi_s10;
+    case 7: return casadi_s1;
+    case 8: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s8;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 45;
+  if (sz_res) *sz_res = 15;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 17405;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 45*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 15*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 17405*sizeof(casadi_real);
+  return 0;
+}
+
+/* map100_linearized_normal_equations:(qs0[2x100],qs1[2x100],qs2[2x100],qm0[2x100],qm1[2x100],qm2[2x100],tau_mo2[2x100],dt[1x100],theta[5x100])->(J0[8x800],b0[8x100],c0[1x100]) */
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+9;
+  for (i=0; i<9; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<100; ++i) {
+    if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=2;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=2;
+    if (arg1[4]) arg1[4]+=2;
+    if (arg1[5]) arg1[5]+=2;
+    if (arg1[6]) arg1[6]+=2;
+    if (arg1[7]) arg1[7]+=1;
+    if (arg1[8]) arg1[8]+=5;
+    if (res1[0]) res1[0]+=64;
+    if (res1[1]) res1[1]+=8;
+    if (res1[2]) res1[2]+=1;
+  }
+  return 0;
+}
+
+/* linearized_normal_equations_block:(qs0[2x100],qs1[2x100],qs2[2x100],qm0[2x100],qm1[2x100],qm2[2x100],tau_mo2[2x100],dt,theta[5])->(J0[8x8],b0[8],c0) */
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i, j;
+  casadi_real **res1=res+3, w07, *w08=w+91, *w09=w+191, *w10=w+196, *w11=w+696, *w12=w+7096, *w13=w+7896, *w14=w+7996, *w15=w+8060;
+  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = repmat(@7, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy((&w07), 1, w08+ i*1);
+  }
+  /* #9: @9 = input[8][0] */
+  casadi_copy(arg[8], 5, w09);
+  /* #10: @10 = repmat(@9, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy(w09, 5, w10+ i*5);
+  }
+  /* #11: {@11, @12, @13} = map100_linearized_normal_equations(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=w08;
+  arg1[8]=w10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+  /* #12: @14 = repsum(@11, 100) */
+  casadi_clear(w14, 64);
+    for (i=0;i<100;++i) {
+        for (j=0;j<64;++j) {
+            w14[j] += w11[j+i*64];
+          }
+      }
+  /* #13: output[0][0] = @14 */
+  casadi_copy(w14, 64, res[0]);
+  /* #14: @15 = repsum(@12, 100) */
+  casadi_clear(w15, 8);
+    for (i=0;i<100;++i) {
+        for (j=0;j<8;++j) {
+            w15[j] += w12[j+i*8];
+          }
+      }
+  /* #15: output[1][0] = @15 */
+  casadi_copy(w15, 8, res[1]);
+  /* #16: @7 = repsum(@13, 100) */
+  casadi_clear((&w07), 1);
+    for (i=0;i<100;++i) {
+        for (j=0;j<1;++j) {
+            (&w07)[j] += w13[j+i*1];
+          }
+      }
+  /* #17: output[2][0] = @7 */
+  if (res[2]) res[2][0] = w07;
+  return 0;
+}
+
+/* map100_linearized_normal_equations_block:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt[1x100],theta[5x100])->(J0[8x800],b0[8x100],c0[1x100]) */
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+9;
+  for (i=0; i<9; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<100; ++i) {
+    if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=200;
+    if (arg1[1]) arg1[1]+=200;
+    if (arg1[2]) arg1[2]+=200;
+    if (arg1[3]) arg1[3]+=200;
+    if (arg1[4]) arg1[4]+=200;
+    if (arg1[5]) arg1[5]+=200;
+    if (arg1[6]) arg1[6]+=200;
+    if (arg1[7]) arg1[7]+=1;
+    if (arg1[8]) arg1[8]+=5;
+    if (res1[0]) res1[0]+=64;
+    if (res1[1]) res1[1]+=8;
+    if (res1[2]) res1[2]+=1;
+  }
+  return 0;
+}
+
+/* linearized_normal_equations_sum:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],dt,theta[5])->(J0[8x8],b0[8],c0) */
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)iw; (void)w; (void)mem;
+  casadi_int i, j;
+  casadi_real **res1=res+3, w07, *w08=w+9469, *w09=w+9569, *w10=w+9574, *w11=w+10074, *w12=w+16474, *w13=w+17274, *w14=w+17374, *w15=w+17438;
+  const casadi_real **arg1=arg+9, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
+  /* #0: @0 = input[0][0] */
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = repmat(@7, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy((&w07), 1, w08+ i*1);
+  }
+  /* #9: @9 = input[8][0] */
+  casadi_copy(arg[8], 5, w09);
+  /* #10: @10 = repmat(@9, 100) */
+  for (i=0;i<100;++i) {
+    casadi_copy(w09, 5, w10+ i*5);
+  }
+  /* #11: {@11, @12, @13} = map100_linearized_normal_equations_block(@0, @1, @2, @3, @4, @5, @6, @8, @10) */
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=w08;
+  arg1[8]=w10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
+  /* #12: @14 = repsum(@11, 100) */
+  casadi_clear(w14, 64);
+    for (i=0;i<100;++i) {
+        for (j=0;j<64;++j) {
+            w14[j] += w11[j+i*64];
+          }
+      }
+  /* #13: output[0][0] = @14 */
+  casadi_copy(w14, 64, res[0]);
+  /* #14: @15 = repsum(@12, 100) */
+  casadi_clear(w15, 8);
+    for (i=0;i<100;++i) {
+        for (j=0;j<8;++j) {
+            w15[j] += w12[j+i*8];
+          }
+      }
+  /* #15: output[1][0] = @15 */
+  casadi_copy(w15, 8, res[1]);
+  /* #16: @7 = repsum(@13, 100) */
+  casadi_clear((&w07), 1);
+    for (i=0;i<100;++i) {
         for (j=0;j<1;++j) {
             (&w07)[j] += w13[j+i*1];
           }
@@ -5668,7 +6994,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_checkout(void) {
@@ -5721,13 +7047,13 @@ CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_sum_name_out(casadi
 
 CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s3;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s3;
-    case 4: return casadi_s3;
-    case 5: return casadi_s3;
-    case 6: return casadi_s3;
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s10;
+    case 4: return casadi_s10;
+    case 5: return casadi_s10;
+    case 6: return casadi_s10;
     case 7: return casadi_s1;
     case 8: return casadi_s2;
     default: return 0;
@@ -5736,434 +7062,26 @@ CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_
 
 CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s11;
-    case 1: return casadi_s12;
+    case 0: return casadi_s9;
+    case 1: return casadi_s8;
     case 2: return casadi_s1;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 34;
-  if (sz_res) *sz_res = 10;
+  if (sz_arg) *sz_arg = 45;
+  if (sz_res) *sz_res = 15;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 790243;
+  if (sz_w) *sz_w = 17446;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 34*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 10*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 45*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 15*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 790243*sizeof(casadi_real);
-  return 0;
-}
-
-/* whitened_residual:(qs0[2],qs1[2],qs2[2],qm0[2],qm1[2],qm2[2],tau_mo2[2],kappa[8],dt,theta[5])->(r[2]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a03, a04, a05, a06, a07, a08, a09, a10, a11, a12;
-  casadi_real a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23, a24;
-  casadi_real a25, a26, a27, a28;
-  a00=arg[0]? arg[0][0] : 0;
-  a01=arg[0]? arg[0][1] : 0;
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+7;
-  if (casadi_f1(arg+10, res+1, iw, w+11, 0)) return 1;
-  a07 = w[7];
-  a08 = w[8];
-  a09 = w[9];
-  a10 = w[10];
-  a11=arg[2]? arg[2][0] : 0;
-  a12=arg[1]? arg[1][0] : 0;
-  a13=(2.*a12);
-  a11=(a11-a13);
-  a11=(a11+a00);
-  a07=(a07*a11);
-  a13=arg[2]? arg[2][1] : 0;
-  a14=arg[1]? arg[1][1] : 0;
-  a15=(2.*a14);
-  a13=(a13-a15);
-  a13=(a13+a01);
-  a09=(a09*a13);
-  a07=(a07+a09);
-  a09=arg[8]? arg[8][0] : 0;
-  a15=casadi_sq(a09);
-  a16=(a12-a00);
-  a16=(a16/a09);
-  a17=(a14-a01);
-  a17=(a17/a09);
-  arg[10] = arg[0]? arg[0] + 0 : 0;
-  arg[11]=w+2;
-  arg[12] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+9;
-  w[2] = a16;
-  w[3] = a17;
-  if (casadi_f2(arg+10, res+1, iw, w+11, 0)) return 1;
-  a16 = w[9];
-  a17 = w[10];
-  a18=arg[6]? arg[6][0] : 0;
-  a16=(a16-a18);
-  a16=(a15*a16);
-  a07=(a07+a16);
-  a16=1.5000000000000000e+00;
-  a16=pow(a09,a16);
-  a07=(a07/a16);
-  a18=sqrt(a09);
-  a19=arg[3]? arg[3][0] : 0;
-  a20=arg[3]? arg[3][1] : 0;
-  arg[10] = arg[3]? arg[3] + 0 : 0;
-  arg[11] = arg[9]? arg[9] + 0 : 0;
-  res[1]=w+7;
-  if (casadi_f1(arg+10, res+1, iw, w+11, 0)) return 1;
-  a03 = w[7];
-  a04 = w[8];
-  a05 = w[9];
-  a06 = w[10];
-  a03=(a18*a03);
-  a19=(a00-a19);
-  a21=(a03*a19);
-  a22=arg[7]? arg[7][0] : 0;
-  a21=(a21*a22);
-  a05=(a18*a05);
-  a23=(a05*a19);
-  a24=arg[7]? arg[7][1] : 0;
-  a23=(a23*a24);
-  a21=(a21+a23);
-  a20=(a01-a20);
-  a23=(a03*a20);
-  a25=arg[7]? arg[7][2] : 0;
-  a23=(a23*a25);
-  a21=(a21+a23);
-  a23=(a05*a20);
-  a26=arg[7]? arg[7][3] : 0;
-  a23=(a23*a26);
-  a21=(a21+a23);
-  a23=arg[4]? arg[4][0] : 0;
-  a12=(a12-a23);
-  a12=(a12-a19);
-  a12=(a12/a09);
-  a23=(a03*a12);
-  a27=arg[7]? arg[7][4] : 0;
-  a23=(a23*a27);
-  a21=(a21+a23);
-  a23=(a05*a12);
-  a28=arg[7]? arg[7][5] : 0;
-  a23=(a23*a28);
-  a21=(a21+a23);
-  a23=arg[4]? arg[4][1] : 0;
-  a14=(a14-a23);
-  a14=(a14-a20);
-  a14=(a14/a09);
-  a03=(a03*a14);
-  a09=arg[7]? arg[7][6] : 0;
-  a03=(a03*a09);
-  a21=(a21+a03);
-  a05=(a05*a14);
-  a03=arg[7]? arg[7][7] : 0;
-  a05=(a05*a03);
-  a21=(a21+a05);
-  a07=(a07+a21);
-  if (res[0]!=0) res[0][0]=a07;
-  a08=(a08*a11);
-  a10=(a10*a13);
-  a08=(a08+a10);
-  a10=arg[6]? arg[6][1] : 0;
-  a17=(a17-a10);
-  a15=(a15*a17);
-  a08=(a08+a15);
-  a08=(a08/a16);
-  a04=(a18*a04);
-  a16=(a04*a19);
-  a16=(a16*a22);
-  a18=(a18*a06);
-  a19=(a18*a19);
-  a19=(a19*a24);
-  a16=(a16+a19);
-  a19=(a04*a20);
-  a19=(a19*a25);
-  a16=(a16+a19);
-  a20=(a18*a20);
-  a20=(a20*a26);
-  a16=(a16+a20);
-  a20=(a04*a12);
-  a20=(a20*a27);
-  a16=(a16+a20);
-  a12=(a18*a12);
-  a12=(a12*a28);
-  a16=(a16+a12);
-  a04=(a04*a14);
-  a04=(a04*a09);
-  a16=(a16+a04);
-  a18=(a18*a14);
-  a18=(a18*a03);
-  a16=(a16+a18);
-  a08=(a08+a16);
-  if (res[0]!=0) res[0][1]=a08;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int whitened_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int whitened_residual_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void whitened_residual_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void whitened_residual_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void whitened_residual_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int whitened_residual_n_in(void) { return 10;}
-
-CASADI_SYMBOL_EXPORT casadi_int whitened_residual_n_out(void) { return 1;}
-
-CASADI_SYMBOL_EXPORT casadi_real whitened_residual_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* whitened_residual_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "qs0";
-    case 1: return "qs1";
-    case 2: return "qs2";
-    case 3: return "qm0";
-    case 4: return "qm1";
-    case 5: return "qm2";
-    case 6: return "tau_mo2";
-    case 7: return "kappa";
-    case 8: return "dt";
-    case 9: return "theta";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* whitened_residual_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "r";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s0;
-    case 2: return casadi_s0;
-    case 3: return casadi_s0;
-    case 4: return casadi_s0;
-    case 5: return casadi_s0;
-    case 6: return casadi_s0;
-    case 7: return casadi_s12;
-    case 8: return casadi_s1;
-    case 9: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s0;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int whitened_residual_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13;
-  if (sz_res) *sz_res = 2;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 42;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int whitened_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 42*sizeof(casadi_real);
-  return 0;
-}
-
-/* map10000_whitened_residual:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],kappa[8x10000],dt[1x10000],theta[5x10000])->(r[2x10000]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+10;
-  for (i=0; i<10; ++i) arg1[i]=arg[i];
-  res1 = res+1;
-  for (i=0; i<1; ++i) res1[i]=res[i];
-  for (i=0; i<10000; ++i) {
-    if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=2;
-    if (arg1[1]) arg1[1]+=2;
-    if (arg1[2]) arg1[2]+=2;
-    if (arg1[3]) arg1[3]+=2;
-    if (arg1[4]) arg1[4]+=2;
-    if (arg1[5]) arg1[5]+=2;
-    if (arg1[6]) arg1[6]+=2;
-    if (arg1[7]) arg1[7]+=8;
-    if (arg1[8]) arg1[8]+=1;
-    if (arg1[9]) arg1[9]+=5;
-    if (res1[0]) res1[0]+=2;
-  }
-  return 0;
-}
-
-/* whitened_residual_map:(qs0[2x10000],qs1[2x10000],qs2[2x10000],qm0[2x10000],qm1[2x10000],qm2[2x10000],tau_mo2[2x10000],kappa[8],dt,theta[5])->(r[2x10000]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)iw; (void)w; (void)mem;
-  casadi_int i;
-  casadi_real **res1=res+1, *w08=w+71, w09, *w10=w+80071, *w11=w+90071, *w12=w+90076, *w13=w+140076;
-  const casadi_real **arg1=arg+10, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
-  /* #0: @0 = input[0][0] */
-  wr00 = arg[0] ? arg[0] : casadi_zeros;
-  /* #1: @1 = input[1][0] */
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  /* #2: @2 = input[2][0] */
-  wr02 = arg[2] ? arg[2] : casadi_zeros;
-  /* #3: @3 = input[3][0] */
-  wr03 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: @4 = input[4][0] */
-  wr04 = arg[4] ? arg[4] : casadi_zeros;
-  /* #5: @5 = input[5][0] */
-  wr05 = arg[5] ? arg[5] : casadi_zeros;
-  /* #6: @6 = input[6][0] */
-  wr06 = arg[6] ? arg[6] : casadi_zeros;
-  /* #7: @7 = input[7][0] */
-  wr07 = arg[7] ? arg[7] : casadi_zeros;
-  /* #8: @8 = repmat(@7, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(wr07, 8, w08+ i*8);
-  }
-  /* #9: @9 = input[8][0] */
-  w09 = arg[8] ? arg[8][0] : 0;
-  /* #10: @10 = repmat(@9, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy((&w09), 1, w10+ i*1);
-  }
-  /* #11: @11 = input[9][0] */
-  casadi_copy(arg[9], 5, w11);
-  /* #12: @12 = repmat(@11, 10000) */
-  for (i=0;i<10000;++i) {
-    casadi_copy(w11, 5, w12+ i*5);
-  }
-  /* #13: @13 = map10000_whitened_residual(@0, @1, @2, @3, @4, @5, @6, @8, @10, @12) */
-  arg1[0]=wr00;
-  arg1[1]=wr01;
-  arg1[2]=wr02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=w08;
-  arg1[8]=w10;
-  arg1[9]=w12;
-  res1[0]=w13;
-  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
-  /* #14: output[0][0] = @13 */
-  casadi_copy(w13, 20000, res[0]);
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int whitened_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int whitened_residual_map_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void whitened_residual_map_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void whitened_residual_map_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void whitened_residual_map_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int whitened_residual_map_n_in(void) { return 10;}
-
-CASADI_SYMBOL_EXPORT casadi_int whitened_residual_map_n_out(void) { return 1;}
-
-CASADI_SYMBOL_EXPORT casadi_real whitened_residual_map_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* whitened_residual_map_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "qs0";
-    case 1: return "qs1";
-    case 2: return "qs2";
-    case 3: return "qm0";
-    case 4: return "qm1";
-    case 5: return "qm2";
-    case 6: return "tau_mo2";
-    case 7: return "kappa";
-    case 8: return "dt";
-    case 9: return "theta";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* whitened_residual_map_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "r";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_map_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s3;
-    case 1: return casadi_s3;
-    case 2: return casadi_s3;
-    case 3: return casadi_s3;
-    case 4: return casadi_s3;
-    case 5: return casadi_s3;
-    case 6: return casadi_s3;
-    case 7: return casadi_s12;
-    case 8: return casadi_s1;
-    case 9: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_map_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s3;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int whitened_residual_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 33;
-  if (sz_res) *sz_res = 4;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 160076;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int whitened_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 33*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 160076*sizeof(casadi_real);
+  if (sz_w) *sz_w = 17446*sizeof(casadi_real);
   return 0;
 }
 
