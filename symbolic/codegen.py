@@ -312,6 +312,7 @@ def _write_folder(model: RobotModel, out: Path) -> Path:
         "groups": sorted(groups),
         "lazy_groups": [g for g in LAZY_GROUPS if g in groups],
         "layouts": layouts(model),
+        **model.manifest_extra,
         "functions": functions,
         "serialized": {"file": BUNDLE, "functions": list(serialized)},
         "files": files,

@@ -105,6 +105,12 @@ class RobotModel:
     #: How the EKF propagates P: Φ by a series from psi_jac ("series") or the exact
     #: Jacobian of the RK4 step ("exact"); see :func:`symbolic.observer.ekf_propagate`.
     ekf_phi: str = "series"
+    #: ``dynamics(q, qdot, theta) -> (M, bias)`` in SX by other means than Euler–Lagrange
+    #: (the URDF path's CRBA and RNEA); N = bias + friction. T and V still give the energy
+    #: function and the independent sympy twin.
+    dynamics: Callable | None = None
+    #: Extra manifest entries (a URDF's joint names, file hash, effort limits).
+    manifest_extra: dict = field(default_factory=dict)
     _functions: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self):
@@ -146,6 +152,11 @@ class RobotModel:
             raise ModelError(f"model {self.name!r}: building T, V failed: {exc}") from exc
         if T.shape != (1, 1) or V.shape != (1, 1) or D.shape != (n, 1):
             raise ModelError(f"model {self.name!r}: T and V must be scalars, friction {n} values")
+        if self.dynamics is not None:
+            M, bias = self.dynamics(q, qdot, theta)
+            self._sx = dict(q=q, qdot=qdot, theta=theta, T=T, V=V, D=D,
+                            M=ca.densify(M), N=bias + D)
+            return
         M = ca.densify(ca.hessian(T, qdot)[0])
         if ca.depends_on(M, qdot):
             raise ModelError(f"model {self.name!r}: T is not of the form ½ qdotᵀ M(q) qdot")
