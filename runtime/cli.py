@@ -36,6 +36,9 @@ def _add_model_args(p, *, required: bool):
                         "planar_arm_3")
     g.add_argument("--model-file", metavar="PATH",
                    help="a Python file defining build() -> symbolic.lagrangian.RobotModel")
+    g.add_argument("--urdf", metavar="PATH",
+                   help="a fixed-base robot's URDF (revolute, continuous, prismatic and fixed "
+                        "joints; meshes are not read)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,7 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
         "simulate", help="closed-loop Monte Carlo through the generated control loop",
         description="Simulate a scenario (plant, EKF, gain law, computed torque) over seeds "
                     "0..N-1 and print per-joint RMS errors.")
-    p.add_argument("--scenario", required=True, metavar="test-a|test-b|FILE.toml")
+    p.add_argument("--scenario", metavar="test-a|test-b|FILE.toml",
+                   help="required unless --urdf is given (then: the documented default — a "
+                        "0.5 Hz reference around the middle of the joint limits, Test A's noise "
+                        "and gains, τ_max from the URDF's effort limits)")
+    p.add_argument("--urdf", metavar="PATH",
+                   help="a robot's URDF; its code is generated on first use into the cache")
     p.add_argument("--law", default="lyapunov", choices=("thesis", "lyapunov", "fixed",
                                                          "workbook"))
     p.add_argument("--observer", choices=("cd-ekf", "kalman-bucy"),
@@ -88,7 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--law", default="lyapunov", choices=("thesis", "lyapunov", "fixed",
                                                          "workbook"))
     p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--scenario", default="test-a", metavar="test-a|test-b|FILE.toml")
+    p.add_argument("--scenario", metavar="test-a|test-b|FILE.toml",
+                   help="(default: test-a, or the URDF's default scenario with --urdf)")
+    p.add_argument("--urdf", metavar="PATH",
+                   help="a robot's URDF; its code is generated on first use into the cache")
     p.add_argument("--samples", type=int, default=2000, metavar="N", help="(default: 2000)")
 
     p = sub.add_parser(
@@ -159,8 +170,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _model(args):
-    from symbolic.models import load_model, load_model_file
+    from symbolic.models import from_urdf, load_model, load_model_file
 
+    if getattr(args, "urdf", None):
+        model = from_urdf(args.urdf)
+        for note in model.manifest_extra.get("notes", []):
+            print(f"itogen: note: {note}", file=sys.stderr)
+        return model
     return load_model_file(args.model_file) if args.model_file else load_model(args.model)
 
 
@@ -182,8 +198,8 @@ def cmd_generate(args) -> int:
     from symbolic.models import load_model
     from symbolic.models.registry import COMMITTED_MODELS
 
-    models = ([_model(args)] if (args.model or args.model_file)
-              else [load_model(name) for name in COMMITTED_MODELS])
+    given = args.model or args.model_file or args.urdf
+    models = [_model(args)] if given else [load_model(name) for name in COMMITTED_MODELS]
     if not args.check:
         for model in models:
             print(f"wrote {generate_model(model, args.out)}")
@@ -194,8 +210,9 @@ def cmd_generate(args) -> int:
     if all(r.ok for r in results):
         return 0
     fix = "itogen generate" + ("" if args.out == "generated" else f" --out {args.out}")
-    if args.model or args.model_file:
-        fix += f" --model {args.model}" if args.model else f" --model-file {args.model_file}"
+    if given:
+        fix += (f" --model {args.model}" if args.model else f" --model-file {args.model_file}"
+                if args.model_file else f" --urdf {args.urdf}")
     print(f"generated code is out of date; run `{fix}` and commit the result", file=sys.stderr)
     return 1
 
@@ -213,13 +230,28 @@ def cmd_check(args) -> int:
     return 0 if all(c.passed for c in checks) else 1
 
 
+def _urdf_scenario(args):
+    """The scenario of ``--scenario``/``--urdf``: a file for the URDF's model, or its default."""
+    from runtime.loader import read_manifest
+    from runtime.scenario import default_scenario, load_scenario
+    from runtime.urdf_models import generated_for_urdf
+
+    if args.urdf is None:
+        if args.scenario is None:
+            raise ItogenError("give --scenario (test-a, test-b or a .toml file) or --urdf PATH")
+        return load_scenario(args.scenario), None
+    folder = generated_for_urdf(args.urdf)
+    if args.scenario is not None:
+        return load_scenario(args.scenario, model=str(folder)), str(folder)
+    return default_scenario(read_manifest(folder), str(folder)), str(folder)
+
+
 def cmd_simulate(args) -> int:
-    from runtime.scenario import load_scenario
     from runtime.simulate import simulate
 
-    scenario = load_scenario(args.scenario)
+    scenario, model = _urdf_scenario(args)
     summary = simulate(scenario, args.law, seeds=args.seeds, observer=args.observer,
-                       keep_runs=bool(args.out), **campaign_options(args))
+                       model=model, keep_runs=bool(args.out), **campaign_options(args))
     runs = summary.pop("_runs", None)
     if args.out:
         from runtime.plots import plot_run
@@ -257,7 +289,11 @@ def format_summary(s: dict) -> str:
 def cmd_c_example(args) -> int:
     from runtime.c_example import write_c_example
 
-    out = write_c_example(args.out, law=args.law, scenario=args.scenario, samples=args.samples)
+    if args.urdf is None and args.scenario is None:
+        args.scenario = "test-a"
+    scenario, model = _urdf_scenario(args)
+    out = write_c_example(args.out, law=args.law, scenario=scenario, model=model,
+                          samples=args.samples)
     print(f"wrote {out}; build and run with `make -C {out} run`")
     return 0
 

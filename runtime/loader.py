@@ -26,6 +26,17 @@ from runtime.errors import ItogenError
 
 MANIFEST = "manifest.json"
 COMPILE_FLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
+#: Optimisation per group where -O3 does not pay, measured on the Phantom (gcc 12): the
+#: sensitivity group's 1.6 MB of C compiles in 17.0 s at -O3, 11.7 s at -O1, 3.3 s at -O0,
+#: and one 10⁴-sample horizon runs in 0.22, 0.23 and 0.69 s — a `sensitivity` run evaluates
+#: ~25 horizons, so -O1 is the least total. Every other file compiles in under 1.5 s at -O3.
+GROUP_OPT = {"sensitivity": "-O1"}
+
+
+def _source_flags(source: str) -> list[str]:
+    """The compile flags of one generated source (COMPILE_FLAGS, GROUP_OPT's level)."""
+    opt = GROUP_OPT.get(source[:-2])
+    return [opt if (opt and f.startswith("-O")) else f for f in COMPILE_FLAGS if f != "-shared"]
 _warned_fallback: set[str] = set()
 
 
@@ -104,8 +115,8 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
     sources = sorted(name for name in manifest["files"]
                      if name.endswith(".c") and name[:-2] in wanted)
     key = hashlib.sha256(json.dumps(
-        [[s, manifest["files"][s]] for s in sources] + [cc, *COMPILE_FLAGS]).encode()
-    ).hexdigest()[:20]
+        [[s, manifest["files"][s], _source_flags(s)] for s in sources] + [cc, *COMPILE_FLAGS]
+    ).encode()).hexdigest()[:20]
     stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
     target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
     if target.is_file():
@@ -128,7 +139,6 @@ def _run(cmd: list[str], what: str) -> None:
 
 def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path) -> list[str]:
     """Compile each source to an object file, as many at once as there are cores."""
-    flags = [f for f in COMPILE_FLAGS if f != "-shared"]
     pending = list(sources)
     running: list[tuple[subprocess.Popen, str]] = []
     objects, failure = [], None
@@ -136,7 +146,7 @@ def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path) -> 
         while pending and len(running) < (os.cpu_count() or 1):
             src = pending.pop(0)
             obj = str(build / (Path(src).stem + ".o"))
-            cmd = [cc, *flags, "-c", "-o", obj, str(folder / src)]
+            cmd = [cc, *_source_flags(src), "-c", "-o", obj, str(folder / src)]
             running.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
                                              stderr=subprocess.PIPE, text=True), src))
             objects.append(obj)

@@ -14,7 +14,7 @@ import numpy as np
 
 #: Names and sizes of the packed ``ctrl`` input (the manifest's ``layouts.ctrl`` for n = 2).
 CTRL_LAYOUT = (("dt", 1), ("sigma_w", 1), ("r_var", 1), ("E", 1), ("omega0", 1), ("zeta0", 1),
-               ("tau_max", 1), ("eps_gain", 1), ("wb_kp", 2), ("wb_kd", 2), ("lp_omega_c", 1),
+               ("tau_max", 2), ("eps_gain", 1), ("wb_kp", 2), ("wb_kd", 2), ("lp_omega_c", 1),
                ("lp_zeta_c", 1), ("Q_t", 16))
 #: Status bits of a control step (the manifest's ``layouts.status_bits``).
 SKIPPED, GUARDED, SATURATED, NONFINITE = 1, 2, 4, 8

@@ -28,7 +28,7 @@ SCHEMA = {
     "observer": ("str", OBSERVERS),
     "duration": ("float", "positive"), "dt": ("float", "positive"),
     "sigma_w": ("float", "nonnegative"), "r_var": ("float", "positive"),
-    "tau_max": ("float", "positive"),
+    "tau_max": ("float_or_n", "positive"),
     "reference": {"amplitude": ("n", None), "frequency": ("float", "nonnegative"),
                   "phase": ("n", None), "offset": ("n", None)},
     "gain": {"omega0": ("float", "positive"), "zeta0": ("float", "positive"),
@@ -92,7 +92,8 @@ class Scenario:
         d, g, wb = self.data, self.data["gain"], self.data["workbook"]
         values = {"dt": d["dt"], "sigma_w": d["sigma_w"], "r_var": d["r_var"],
                   "E": self.energy(n), "omega0": g["omega0"], "zeta0": g["zeta0"],
-                  "tau_max": d["tau_max"], "eps_gain": g["eps_gain"], "wb_kp": wb["kp"],
+                  "tau_max": np.broadcast_to(np.asarray(d["tau_max"], float), (n,)),
+                  "eps_gain": g["eps_gain"], "wb_kp": wb["kp"],
                   "wb_kd": wb["kd"], "lp_omega_c": wb["omega_c"], "lp_zeta_c": wb["zeta_c"],
                   "Q_t": np.eye(2 * n).ravel(order="F")}
         parts = []
@@ -116,6 +117,13 @@ def _check_value(key, kind, rule, value, n, source):
         if value == "matched":
             return value
         kind, rule = "float", "positive"
+    if kind == "float_or_n":     # one bound for every joint, or one per joint
+        if isinstance(value, list):
+            values = _check_value(key, "n", None, value, n, source)
+            if rule == "positive" and min(values) <= 0:
+                raise ScenarioError(f"{where} must be > 0 for every joint, got {value!r}")
+            return values
+        kind = "float"
     if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
             raise ScenarioError(f"{where} must be a positive integer, got {value!r}")
@@ -182,7 +190,8 @@ def _model_dof(model: str, source: str) -> int:
         raise ScenarioError(f"{source}: key 'model': {exc}") from exc
 
 
-def load_scenario(name_or_path: str, *, kind: str = "control") -> Scenario:
+def load_scenario(name_or_path: str, *, kind: str = "control", model: str | None = None
+                  ) -> Scenario:
     """A built-in scenario or a TOML file, validated for its model.
 
     ``kind="control"``: Chapter 4 (``test-a``, ``test-b``; defaults from test-a.toml);
@@ -204,9 +213,15 @@ def load_scenario(name_or_path: str, *, kind: str = "control") -> Scenario:
     given = _read_toml(path)
     if "name" not in given:  # a user's file is named after itself, not after the defaults
         defaults["name"], defaults["description"] = path.stem, f"scenario file {path.name}"
-    model = given.get("model", defaults["model"])
+    model = model or given.get("model", defaults["model"])
     if not isinstance(model, str):
         raise ScenarioError(f"{path}: key 'model' must be a string")
+    if model.endswith(".urdf"):      # a URDF named by the scenario: its generated folder
+        from runtime.urdf_models import generated_for_urdf
+
+        model = str(generated_for_urdf(path.parent / model if not Path(model).is_absolute()
+                                       else model))
+    given = {**given, "model": model}
     n = _model_dof(model, str(path))
     data = _merge(schema, copy.deepcopy(defaults), given, n, str(path))
     if kind == "control" and data["duration"] < data["dt"]:
@@ -216,9 +231,16 @@ def load_scenario(name_or_path: str, *, kind: str = "control") -> Scenario:
 
 #: The default scenario of a model with no scenario of its own: Test A's noise and gains,
 #: a reference at the middle of the joint range, 0.5 Hz, amplitude ≤ 0.3 rad (or ¼ of the
-#: half-range), joints ¼ period apart; τ_max = DEFAULT_TAU_MAX unless the model gives one.
+#: half-range), joints ¼ period apart; τ_max per joint from the URDF's effort limits, else
+#: DEFAULT_TAU_MAX.
 DEFAULT_AMPLITUDE = 0.3        # [rad]
 DEFAULT_TAU_MAX = 1e3          # [N·m]
+
+
+def _effort_bounds(manifest: dict) -> list[float]:
+    """τ_max per joint: the URDF's effort limits where it gives them, else DEFAULT_TAU_MAX."""
+    efforts = manifest.get("effort_limits") or [None] * int(manifest["n"])
+    return [float(e) if e else DEFAULT_TAU_MAX for e in efforts]
 
 
 def default_scenario(manifest: dict, folder: str, *, duration: float | None = None
@@ -231,7 +253,7 @@ def default_scenario(manifest: dict, folder: str, *, duration: float | None = No
               for k in ("q_lower", "q_upper"))
     data.update(name="default", model=str(folder),
                 description=f"default scenario for {manifest['model']} (n = {n})",
-                tau_max=float(manifest.get("tau_max_default", DEFAULT_TAU_MAX)))
+                tau_max=_effort_bounds(manifest))
     if duration is not None:
         data["duration"] = float(duration)
     data["reference"].update(

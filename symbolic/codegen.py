@@ -130,7 +130,8 @@ def _sensitivity_entries(model, *, counting: bool = False) -> list[Entry]:
             Entry(ed.mse_vjp_function("fixed", model))]
     for law in ed.LAWS:
         step = ed.mse_step_function(law, model)
-        horizon = mapaccum_entry(step, ed.mse_horizon_function(law, model), ed.HORIZON)
+        horizon = mapaccum_entry(ed.mse_step_core_function(law, model),
+                                 ed.mse_horizon_function(law, model), ed.HORIZON)
         horizon.fallback["outputs"] = [1, 2, 0]   # mse_cov, mse_mean, state of the step
         entries += [Entry(step), horizon]
         if law == "fixed":

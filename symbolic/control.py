@@ -26,7 +26,7 @@ def control_layout(n: int) -> list[tuple[str, int]]:
     """Names and sizes of the entries of the packed ``ctrl`` input, in order."""
     n2 = 2 * n
     return [("dt", 1), ("sigma_w", 1), ("r_var", 1), ("E", 1), ("omega0", 1), ("zeta0", 1),
-            ("tau_max", 1), ("eps_gain", 1), ("wb_kp", n), ("wb_kd", n), ("lp_omega_c", 1),
+            ("tau_max", n), ("eps_gain", 1), ("wb_kp", n), ("wb_kd", n), ("lp_omega_c", 1),
             ("lp_zeta_c", 1), ("Q_t", n2 * n2)]
 
 
@@ -61,11 +61,12 @@ def pd_gravity_torque(model, x_hat, x_d, K, theta):
 
 
 def saturate(tau, tau_max):
-    """Clip element-wise at ±τ_max; also return 1 if any entry was clipped."""
+    """Clip element-wise at ±τ_max (one bound per joint); also return 1 if any entry was
+    clipped."""
     clipped = ca.fmin(ca.fmax(tau, -tau_max), tau_max)
     hit = 0
     for k in range(tau.shape[0]):
-        hit = ca.logic_or(hit, ca.fabs(tau[k]) > tau_max)
+        hit = ca.logic_or(hit, ca.fabs(tau[k]) > tau_max[k])
     return clipped, hit
 
 

@@ -100,6 +100,18 @@ def mse_step_function(law, model) -> ca.Function:
         ["state_next", "mse_cov", "mse_mean", "Phi", "Gamma"])
 
 
+@kernels.cached
+def mse_step_core_function(law, model) -> ca.Function:
+    """``mse_step_<law>_core``: mse_step without its Φ and Γ outputs, the horizon's base
+    (a mapaccum builds every output of its base for every sample: 3.0 s for 10⁴ samples with
+    them, 1.25 s without)."""
+    step = mse_step_function(law, model)
+    args = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+    return ca.Function(f"{step.name()}_core", args, step.call(args)[:3],
+                       [step.name_in(i) for i in range(step.n_in())],
+                       [step.name_out(i) for i in range(3)])
+
+
 def mse_horizon_function(law, model, horizon=HORIZON) -> ca.Function:
     """``mse_horizon_<law>``: E‖ξ‖² predicted at every sample of a horizon, by ``mapaccum``.
 
@@ -107,7 +119,7 @@ def mse_horizon_function(law, model, horizon=HORIZON) -> ca.Function:
     theta. Outputs the covariance and mean parts per sample (1 × K each) and the state after
     each sample (the forward sweep of :func:`mse_adjoint_function`).
     """
-    step = mse_step_function(law, model)
+    step = mse_step_core_function(law, model)
     acc = step.mapaccum(f"{step.name()}_acc", horizon)
     state0 = ca.MX.sym("state0", step.sparsity_in(0))
     x_d = ca.MX.sym("x_d", step.size1_in(1), horizon)
@@ -115,7 +127,7 @@ def mse_horizon_function(law, model, horizon=HORIZON) -> ca.Function:
     ctrl = ca.MX.sym("ctrl", step.sparsity_in(3))
     theta_plant = ca.MX.sym("theta_plant", step.sparsity_in(4))
     theta = ca.MX.sym("theta", step.sparsity_in(5))
-    states, cov, mean, _, _ = acc(state0, x_d, qddot_d, ctrl, theta_plant, theta)
+    states, cov, mean = acc(state0, x_d, qddot_d, ctrl, theta_plant, theta)
     suffix = control.function_suffix(law, "cd-ekf")
     return ca.Function(f"mse_horizon_{suffix}", [state0, x_d, qddot_d, ctrl, theta_plant, theta],
                        [cov, mean, states],

@@ -125,7 +125,7 @@ static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
 static const casadi_int casadi_s2[3] = {4, 4, 1};
 static const casadi_int casadi_s3[3] = {2, 4, 1};
-static const casadi_int casadi_s4[3] = {30, 1, 1};
+static const casadi_int casadi_s4[3] = {31, 1, 1};
 static const casadi_int casadi_s5[3] = {8, 1, 1};
 static const casadi_int casadi_s6[3] = {2, 2, 1};
 static const casadi_int casadi_s7[3] = {1, 1, 1};
@@ -139,7 +139,7 @@ static const casadi_int casadi_s13[3] = {19, 1000, 1};
 static const casadi_real casadi_zeros[20000] = 
   {0.};
 
-/* control_step_fixed:(z[2],x_hat[4],P[4x4],aux[4],x_d[4],qddot_d[2],tau_prev[2],K_prev[2x4],ctrl[30],theta[8])->(x_post[4],x_next[4],P_next[4x4],aux_next[4],tau[2],Kp[2x2],Kd[2x2],status) */
+/* control_step_fixed:(z[2],x_hat[4],P[4x4],aux[4],x_d[4],qddot_d[2],tau_prev[2],K_prev[2x4],ctrl[31],theta[8])->(x_post[4],x_next[4],P_next[4x4],aux_next[4],tau[2],Kp[2x2],Kd[2x2],status) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -148,7 +148,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
   casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
   casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
-  casadi_real a72, a73, a74, a75;
+  casadi_real a72, a73, a74, a75, a76;
   a00=1.;
   a01=arg[0]? arg[0][0] : 0;
   a02=casadi_fabs(a01);
@@ -337,310 +337,312 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a38=(a41?a38:0);
   a37=arg[8]? arg[8][6] : 0;
   a30=(-a37);
-  a49=casadi_fmax(a38,a30);
-  a49=casadi_fmin(a49,a37);
-  a39=(a49-a39);
-  a39=(a39/a32);
-  a31=(a11*a39);
-  a31=(a25+a31);
-  a35=(2.*a31);
-  a35=(a25+a35);
-  a50=(a11*a01);
-  a50=(a18+a50);
-  a51=(2.*a50);
-  a52=cos(a51);
-  a44=(a41?a44:0);
-  a30=casadi_fmax(a44,a30);
+  a30=casadi_fmax(a38,a30);
   a30=casadi_fmin(a30,a37);
-  a46=(a30-a46);
-  a46=(a46/a43);
-  a53=(a11*a46);
-  a53=(a01+a53);
-  a54=(2.*a53);
-  a55=(a52*a54);
-  a55=(a33*a55);
-  a51=sin(a51);
-  a56=(a51*a54);
-  a56=(a29*a56);
-  a55=(a55-a56);
-  a56=cos(a50);
-  a57=(a56*a53);
-  a57=(a34*a57);
-  a55=(a55+a57);
-  a50=sin(a50);
-  a57=(a50*a53);
-  a57=(a36*a57);
-  a55=(a55-a57);
-  a57=(a31*a55);
-  a57=(a49-a57);
-  a58=(a29*a52);
-  a58=(a14+a58);
-  a59=(a33*a51);
-  a58=(a58+a59);
-  a59=(a34*a50);
-  a58=(a58+a59);
-  a59=(a36*a56);
-  a58=(a58+a59);
-  a57=(a57/a58);
-  a59=(a11*a57);
-  a59=(a25+a59);
-  a60=(2.*a59);
-  a35=(a35+a60);
-  a60=(a11*a53);
-  a60=(a18+a60);
-  a61=(2.*a60);
-  a62=cos(a61);
-  a63=(a50*a45);
-  a64=(a56*a47);
-  a63=(a63+a64);
-  a64=casadi_sq(a31);
-  a64=(a48*a64);
-  a65=(a34*a64);
-  a66=(a56*a65);
-  a67=(a36*a64);
-  a68=(a50*a67);
-  a66=(a66-a68);
-  a68=(a33*a64);
-  a69=(a52*a68);
-  a69=(2.*a69);
-  a66=(a66+a69);
-  a64=(a29*a64);
-  a69=(a51*a64);
-  a69=(-a69);
-  a69=(2.*a69);
-  a66=(a66+a69);
-  a63=(a63-a66);
-  a63=(a30-a63);
-  a63=(a63/a43);
-  a66=(a11*a63);
-  a66=(a01+a66);
-  a69=(2.*a66);
-  a70=(a62*a69);
-  a70=(a33*a70);
-  a61=sin(a61);
-  a71=(a61*a69);
-  a71=(a29*a71);
-  a70=(a70-a71);
-  a71=cos(a60);
-  a72=(a71*a66);
-  a72=(a34*a72);
-  a70=(a70+a72);
-  a60=sin(a60);
-  a72=(a60*a66);
-  a72=(a36*a72);
-  a70=(a70-a72);
-  a70=(a59*a70);
-  a70=(a49-a70);
-  a72=(a29*a62);
-  a72=(a14+a72);
-  a73=(a33*a61);
-  a72=(a72+a73);
-  a73=(a34*a60);
-  a72=(a72+a73);
-  a73=(a36*a71);
-  a72=(a72+a73);
-  a70=(a70/a72);
-  a72=(a19*a70);
-  a72=(a25+a72);
-  a35=(a35+a72);
-  a35=(a04*a35);
-  a05=(a05+a35);
-  if (res[1]!=0) res[1][0]=a05;
-  a35=(a01+a54);
-  a35=(a35+a69);
-  a69=(a60*a45);
-  a73=(a71*a47);
-  a69=(a69+a73);
-  a59=casadi_sq(a59);
-  a59=(a48*a59);
-  a73=(a34*a59);
-  a71=(a71*a73);
-  a73=(a36*a59);
-  a60=(a60*a73);
-  a71=(a71-a60);
-  a60=(a33*a59);
-  a62=(a62*a60);
-  a62=(2.*a62);
-  a71=(a71+a62);
-  a59=(a29*a59);
-  a61=(a61*a59);
-  a61=(-a61);
-  a61=(2.*a61);
-  a71=(a71+a61);
-  a69=(a69-a71);
-  a69=(a30-a69);
-  a69=(a69/a43);
-  a71=(a19*a69);
-  a71=(a01+a71);
-  a35=(a35+a71);
-  a35=(a04*a35);
+  a39=(a30-a39);
+  a39=(a39/a32);
+  a49=(a11*a39);
+  a49=(a25+a49);
+  a31=(2.*a49);
+  a31=(a25+a31);
+  a35=(a11*a01);
   a35=(a18+a35);
-  if (res[1]!=0) res[1][1]=a35;
-  a61=(2.*a57);
-  a39=(a39+a61);
+  a50=(2.*a35);
+  a51=cos(a50);
+  a44=(a41?a44:0);
+  a52=arg[8]? arg[8][7] : 0;
+  a53=(-a52);
+  a53=casadi_fmax(a44,a53);
+  a53=casadi_fmin(a53,a52);
+  a46=(a53-a46);
+  a46=(a46/a43);
+  a54=(a11*a46);
+  a54=(a01+a54);
+  a55=(2.*a54);
+  a56=(a51*a55);
+  a56=(a33*a56);
+  a50=sin(a50);
+  a57=(a50*a55);
+  a57=(a29*a57);
+  a56=(a56-a57);
+  a57=cos(a35);
+  a58=(a57*a54);
+  a58=(a34*a58);
+  a56=(a56+a58);
+  a35=sin(a35);
+  a58=(a35*a54);
+  a58=(a36*a58);
+  a56=(a56-a58);
+  a58=(a49*a56);
+  a58=(a30-a58);
+  a59=(a29*a51);
+  a59=(a14+a59);
+  a60=(a33*a50);
+  a59=(a59+a60);
+  a60=(a34*a35);
+  a59=(a59+a60);
+  a60=(a36*a57);
+  a59=(a59+a60);
+  a58=(a58/a59);
+  a60=(a11*a58);
+  a60=(a25+a60);
+  a61=(2.*a60);
+  a31=(a31+a61);
+  a61=(a11*a54);
+  a61=(a18+a61);
+  a62=(2.*a61);
+  a63=cos(a62);
+  a64=(a35*a45);
+  a65=(a57*a47);
+  a64=(a64+a65);
+  a65=casadi_sq(a49);
+  a65=(a48*a65);
+  a66=(a34*a65);
+  a67=(a57*a66);
+  a68=(a36*a65);
+  a69=(a35*a68);
+  a67=(a67-a69);
+  a69=(a33*a65);
+  a70=(a51*a69);
   a70=(2.*a70);
-  a39=(a39+a70);
-  a66=(a19*a66);
-  a18=(a18+a66);
-  a66=(2.*a18);
-  a70=cos(a66);
-  a61=(2.*a71);
-  a59=(a70*a61);
-  a59=(a33*a59);
-  a66=sin(a66);
-  a61=(a66*a61);
-  a61=(a29*a61);
-  a59=(a59-a61);
-  a61=cos(a18);
-  a62=(a61*a71);
-  a62=(a34*a62);
-  a59=(a59+a62);
+  a67=(a67+a70);
+  a65=(a29*a65);
+  a70=(a50*a65);
+  a70=(-a70);
+  a70=(2.*a70);
+  a67=(a67+a70);
+  a64=(a64-a67);
+  a64=(a53-a64);
+  a64=(a64/a43);
+  a67=(a11*a64);
+  a67=(a01+a67);
+  a70=(2.*a67);
+  a71=(a63*a70);
+  a71=(a33*a71);
+  a62=sin(a62);
+  a72=(a62*a70);
+  a72=(a29*a72);
+  a71=(a71-a72);
+  a72=cos(a61);
+  a73=(a72*a67);
+  a73=(a34*a73);
+  a71=(a71+a73);
+  a61=sin(a61);
+  a73=(a61*a67);
+  a73=(a36*a73);
+  a71=(a71-a73);
+  a71=(a60*a71);
+  a71=(a30-a71);
+  a73=(a29*a63);
+  a73=(a14+a73);
+  a74=(a33*a62);
+  a73=(a73+a74);
+  a74=(a34*a61);
+  a73=(a73+a74);
+  a74=(a36*a72);
+  a73=(a73+a74);
+  a71=(a71/a73);
+  a73=(a19*a71);
+  a73=(a25+a73);
+  a31=(a31+a73);
+  a31=(a04*a31);
+  a05=(a05+a31);
+  if (res[1]!=0) res[1][0]=a05;
+  a31=(a01+a55);
+  a31=(a31+a70);
+  a70=(a61*a45);
+  a74=(a72*a47);
+  a70=(a70+a74);
+  a60=casadi_sq(a60);
+  a60=(a48*a60);
+  a74=(a34*a60);
+  a72=(a72*a74);
+  a74=(a36*a60);
+  a61=(a61*a74);
+  a72=(a72-a61);
+  a61=(a33*a60);
+  a63=(a63*a61);
+  a63=(2.*a63);
+  a72=(a72+a63);
+  a60=(a29*a60);
+  a62=(a62*a60);
+  a62=(-a62);
+  a62=(2.*a62);
+  a72=(a72+a62);
+  a70=(a70-a72);
+  a70=(a53-a70);
+  a70=(a70/a43);
+  a72=(a19*a70);
+  a72=(a01+a72);
+  a31=(a31+a72);
+  a31=(a04*a31);
+  a31=(a18+a31);
+  if (res[1]!=0) res[1][1]=a31;
+  a62=(2.*a58);
+  a39=(a39+a62);
+  a71=(2.*a71);
+  a39=(a39+a71);
+  a67=(a19*a67);
+  a18=(a18+a67);
+  a67=(2.*a18);
+  a71=cos(a67);
+  a62=(2.*a72);
+  a60=(a71*a62);
+  a60=(a33*a60);
+  a67=sin(a67);
+  a62=(a67*a62);
+  a62=(a29*a62);
+  a60=(a60-a62);
+  a62=cos(a18);
+  a63=(a62*a72);
+  a63=(a34*a63);
+  a60=(a60+a63);
   a18=sin(a18);
-  a71=(a18*a71);
-  a71=(a36*a71);
-  a59=(a59-a71);
-  a59=(a72*a59);
-  a59=(a49-a59);
-  a71=(a29*a70);
-  a71=(a14+a71);
-  a62=(a33*a66);
-  a71=(a71+a62);
-  a62=(a34*a18);
-  a71=(a71+a62);
-  a62=(a36*a61);
-  a71=(a71+a62);
-  a59=(a59/a71);
-  a39=(a39+a59);
+  a72=(a18*a72);
+  a72=(a36*a72);
+  a60=(a60-a72);
+  a60=(a73*a60);
+  a60=(a30-a60);
+  a72=(a29*a71);
+  a72=(a14+a72);
+  a63=(a33*a67);
+  a72=(a72+a63);
+  a63=(a34*a18);
+  a72=(a72+a63);
+  a63=(a36*a62);
+  a72=(a72+a63);
+  a60=(a60/a72);
+  a39=(a39+a60);
   a39=(a04*a39);
   a25=(a25+a39);
   if (res[1]!=0) res[1][2]=a25;
-  a63=(2.*a63);
-  a46=(a46+a63);
-  a69=(2.*a69);
-  a46=(a46+a69);
-  a69=(a18*a45);
-  a63=(a61*a47);
-  a69=(a69+a63);
-  a72=casadi_sq(a72);
-  a48=(a48*a72);
-  a72=(a34*a48);
-  a61=(a61*a72);
-  a72=(a36*a48);
-  a18=(a18*a72);
-  a61=(a61-a18);
-  a18=(a33*a48);
-  a70=(a70*a18);
+  a64=(2.*a64);
+  a46=(a46+a64);
   a70=(2.*a70);
-  a61=(a61+a70);
+  a46=(a46+a70);
+  a70=(a18*a45);
+  a64=(a62*a47);
+  a70=(a70+a64);
+  a73=casadi_sq(a73);
+  a48=(a48*a73);
+  a73=(a34*a48);
+  a62=(a62*a73);
+  a73=(a36*a48);
+  a18=(a18*a73);
+  a62=(a62-a18);
+  a18=(a33*a48);
+  a71=(a71*a18);
+  a71=(2.*a71);
+  a62=(a62+a71);
   a48=(a29*a48);
-  a66=(a66*a48);
-  a66=(-a66);
-  a66=(2.*a66);
-  a61=(a61+a66);
-  a69=(a69-a61);
-  a69=(a30-a69);
-  a69=(a69/a43);
-  a46=(a46+a69);
+  a67=(a67*a48);
+  a67=(-a67);
+  a67=(2.*a67);
+  a62=(a62+a67);
+  a70=(a70-a62);
+  a70=(a53-a70);
+  a70=(a70/a43);
+  a46=(a46+a70);
   a04=(a04*a46);
   a01=(a01+a04);
   if (res[1]!=0) res[1][3]=a01;
   a04=(a00-a09);
   a46=(a04*a06);
-  a69=(a12*a10);
-  a46=(a46-a69);
-  a69=(a46*a04);
-  a61=(a04*a16);
-  a66=(a12*a13);
-  a61=(a61-a66);
-  a66=(a61*a12);
-  a69=(a69-a66);
-  a66=casadi_sq(a09);
+  a70=(a12*a10);
+  a46=(a46-a70);
+  a70=(a46*a04);
+  a62=(a04*a16);
+  a67=(a12*a13);
+  a62=(a62-a67);
+  a67=(a62*a12);
+  a70=(a70-a67);
+  a67=casadi_sq(a09);
   a48=casadi_sq(a12);
-  a66=(a66+a48);
-  a66=(a07*a66);
-  a69=(a69+a66);
-  a69=(a02?a69:0);
-  a66=(a15?a06:0);
-  a69=(a69+a66);
-  a66=(-a51);
-  a66=(2.*a66);
-  a48=(a54*a66);
+  a67=(a67+a48);
+  a67=(a07*a67);
+  a70=(a70+a67);
+  a70=(a02?a70:0);
+  a67=(a15?a06:0);
+  a70=(a70+a67);
+  a67=(-a50);
+  a67=(2.*a67);
+  a48=(a55*a67);
   a48=(a33*a48);
-  a70=(2.*a52);
-  a54=(a54*a70);
-  a54=(a29*a54);
+  a71=(2.*a51);
+  a55=(a55*a71);
+  a55=(a29*a55);
+  a48=(a48-a55);
+  a55=(a54*a35);
+  a55=(a34*a55);
+  a48=(a48-a55);
+  a54=(a54*a57);
+  a54=(a36*a54);
   a48=(a48-a54);
-  a54=(a53*a50);
-  a54=(a34*a54);
-  a48=(a48-a54);
-  a53=(a53*a56);
-  a53=(a36*a53);
-  a48=(a48-a53);
-  a48=(a31*a48);
-  a48=(a48/a58);
-  a57=(a57/a58);
-  a53=(a29*a66);
-  a54=(a33*a70);
-  a53=(a53+a54);
-  a18=(a34*a56);
-  a53=(a53+a18);
-  a72=(a36*a50);
-  a53=(a53-a72);
-  a57=(a57*a53);
-  a48=(a48+a57);
-  a57=(a11*a48);
-  a53=(a19*a57);
-  a63=(a00-a20);
-  a39=(a61*a63);
-  a59=(a46*a17);
-  a39=(a39-a59);
-  a59=(a09*a17);
-  a71=(a12*a20);
-  a59=(a59+a71);
-  a59=(a07*a59);
-  a39=(a39+a59);
-  a39=(a02?a39:0);
-  a59=(a15?a10:0);
-  a59=(a39+a59);
-  a59=(a53*a59);
-  a69=(a69-a59);
-  a55=(a55/a58);
-  a59=(a11*a55);
-  a59=(a00-a59);
-  a71=(a19*a59);
-  a62=(a04*a21);
-  a60=(a12*a23);
-  a62=(a62-a60);
-  a60=(a46*a22);
-  a73=(a61*a24);
-  a60=(a60+a73);
-  a62=(a62-a60);
-  a60=(a09*a22);
-  a73=(a12*a24);
-  a60=(a60+a73);
-  a60=(a07*a60);
-  a62=(a62+a60);
-  a62=(a02?a62:0);
-  a60=arg[2]? arg[2][2] : 0;
-  a73=(a15?a60:0);
-  a73=(a62+a73);
-  a73=(a71*a73);
-  a69=(a69+a73);
-  a73=(2.*a51);
-  a73=(a29*a73);
-  a54=(a54-a73);
+  a48=(a49*a48);
+  a48=(a48/a59);
+  a58=(a58/a59);
+  a54=(a29*a67);
+  a55=(a33*a71);
+  a54=(a54+a55);
+  a18=(a34*a57);
   a54=(a54+a18);
-  a54=(a54-a72);
-  a54=(a31*a54);
-  a54=(a54/a58);
-  a58=(a11*a54);
-  a72=(a19*a58);
+  a73=(a36*a35);
+  a54=(a54-a73);
+  a58=(a58*a54);
+  a48=(a48+a58);
+  a58=(a11*a48);
+  a54=(a19*a58);
+  a64=(a00-a20);
+  a39=(a62*a64);
+  a60=(a46*a17);
+  a39=(a39-a60);
+  a60=(a09*a17);
+  a72=(a12*a20);
+  a60=(a60+a72);
+  a60=(a07*a60);
+  a39=(a39+a60);
+  a39=(a02?a39:0);
+  a60=(a15?a10:0);
+  a60=(a39+a60);
+  a60=(a54*a60);
+  a70=(a70-a60);
+  a56=(a56/a59);
+  a60=(a11*a56);
+  a60=(a00-a60);
+  a72=(a19*a60);
+  a63=(a04*a21);
+  a61=(a12*a23);
+  a63=(a63-a61);
+  a61=(a46*a22);
+  a74=(a62*a24);
+  a61=(a61+a74);
+  a63=(a63-a61);
+  a61=(a09*a22);
+  a74=(a12*a24);
+  a61=(a61+a74);
+  a61=(a07*a61);
+  a63=(a63+a61);
+  a63=(a02?a63:0);
+  a61=arg[2]? arg[2][2] : 0;
+  a74=(a15?a61:0);
+  a74=(a63+a74);
+  a74=(a72*a74);
+  a70=(a70+a74);
+  a74=(2.*a50);
+  a74=(a29*a74);
+  a55=(a55-a74);
+  a55=(a55+a18);
+  a55=(a55-a73);
+  a55=(a49*a55);
+  a55=(a55/a59);
+  a59=(a11*a55);
+  a73=(a19*a59);
   a04=(a04*a26);
   a18=(a12*a27);
   a04=(a04-a18);
   a46=(a46*a08);
-  a61=(a61*a28);
-  a46=(a46+a61);
+  a62=(a62*a28);
+  a46=(a46+a62);
   a04=(a04-a46);
   a09=(a09*a08);
   a12=(a12*a28);
@@ -651,88 +653,88 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a09=arg[2]? arg[2][3] : 0;
   a12=(a15?a09:0);
   a12=(a04+a12);
-  a12=(a72*a12);
-  a69=(a69-a12);
+  a12=(a73*a12);
+  a70=(a70-a12);
   a12=(a15?a16:0);
   a39=(a39+a12);
-  a12=(a63*a13);
+  a12=(a64*a13);
   a46=(a17*a16);
   a12=(a12-a46);
-  a46=(a12*a63);
-  a61=(a63*a10);
+  a46=(a12*a64);
+  a62=(a64*a10);
   a18=(a17*a06);
-  a61=(a61-a18);
-  a18=(a61*a17);
+  a62=(a62-a18);
+  a18=(a62*a17);
   a46=(a46-a18);
   a18=casadi_sq(a17);
-  a73=casadi_sq(a20);
-  a18=(a18+a73);
+  a74=casadi_sq(a20);
+  a18=(a18+a74);
   a18=(a07*a18);
   a46=(a46+a18);
   a46=(a02?a46:0);
   a18=(a15?a13:0);
   a46=(a46+a18);
-  a18=(a53*a46);
+  a18=(a54*a46);
   a39=(a39-a18);
-  a18=(a63*a23);
-  a73=(a17*a21);
-  a18=(a18-a73);
-  a73=(a61*a22);
-  a74=(a12*a24);
-  a73=(a73+a74);
-  a18=(a18-a73);
-  a73=(a17*a22);
-  a74=(a20*a24);
-  a73=(a73+a74);
-  a73=(a07*a73);
-  a18=(a18+a73);
+  a18=(a64*a23);
+  a74=(a17*a21);
+  a18=(a18-a74);
+  a74=(a62*a22);
+  a75=(a12*a24);
+  a74=(a74+a75);
+  a18=(a18-a74);
+  a74=(a17*a22);
+  a75=(a20*a24);
+  a74=(a74+a75);
+  a74=(a07*a74);
+  a18=(a18+a74);
   a18=(a02?a18:0);
-  a73=arg[2]? arg[2][6] : 0;
-  a74=(a15?a73:0);
-  a74=(a18+a74);
-  a75=(a71*a74);
-  a39=(a39+a75);
-  a63=(a63*a27);
-  a75=(a17*a26);
-  a63=(a63-a75);
-  a61=(a61*a08);
+  a74=arg[2]? arg[2][6] : 0;
+  a75=(a15?a74:0);
+  a75=(a18+a75);
+  a76=(a72*a75);
+  a39=(a39+a76);
+  a64=(a64*a27);
+  a76=(a17*a26);
+  a64=(a64-a76);
+  a62=(a62*a08);
   a12=(a12*a28);
-  a61=(a61+a12);
-  a63=(a63-a61);
+  a62=(a62+a12);
+  a64=(a64-a62);
   a17=(a17*a08);
   a20=(a20*a28);
   a17=(a17+a20);
   a17=(a07*a17);
-  a63=(a63+a17);
-  a63=(a02?a63:0);
+  a64=(a64+a17);
+  a64=(a02?a64:0);
   a17=arg[2]? arg[2][7] : 0;
   a20=(a15?a17:0);
-  a20=(a63+a20);
-  a61=(a72*a20);
-  a39=(a39-a61);
-  a61=(a39*a53);
-  a69=(a69-a61);
-  a61=(a15?a21:0);
-  a62=(a62+a61);
-  a61=(a15?a23:0);
-  a18=(a18+a61);
-  a61=(a53*a18);
-  a62=(a62-a61);
-  a61=arg[2]? arg[2][10] : 0;
+  a20=(a64+a20);
+  a62=(a73*a20);
+  a39=(a39-a62);
+  a62=(a39*a54);
+  a70=(a70-a62);
+  a62=(a15?a21:0);
+  a63=(a63+a62);
+  a62=(a15?a23:0);
+  a18=(a18+a62);
+  a62=(a54*a18);
+  a63=(a63-a62);
+  a62=arg[2]? arg[2][10] : 0;
   a21=(a22*a21);
   a23=(a24*a23);
   a21=(a21+a23);
-  a21=(a61-a21);
+  a21=(a62-a21);
   a23=(a22*a06);
   a12=(a24*a10);
   a23=(a23+a12);
-  a60=(a60-a23);
-  a23=(a60*a22);
+  a61=(a61-a23);
+  a23=(a61*a22);
   a12=(a22*a16);
-  a75=(a24*a13);
-  a12=(a12+a75);
-  a73=(a73-a12);
-  a12=(a73*a24);
+  a76=(a24*a13);
+  a12=(a12+a76);
+  a74=(a74-a12);
+  a12=(a74*a24);
   a23=(a23+a12);
   a21=(a21-a23);
   a23=casadi_sq(a22);
@@ -741,24 +743,24 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a23=(a07*a23);
   a21=(a21+a23);
   a21=(a02?a21:0);
-  a61=(a15?a61:0);
-  a21=(a21+a61);
-  a61=arg[8]? arg[8][1] : 0;
-  a32=(a61/a32);
+  a62=(a15?a62:0);
+  a21=(a21+a62);
+  a62=arg[8]? arg[8][1] : 0;
+  a32=(a62/a32);
   a32=casadi_sq(a32);
   a32=(a11*a32);
   a21=(a21+a32);
-  a32=(a71*a21);
-  a62=(a62+a32);
+  a32=(a72*a21);
+  a63=(a63+a32);
   a32=arg[2]? arg[2][14] : 0;
   a23=(a22*a26);
   a12=(a24*a27);
   a23=(a23+a12);
   a23=(a32-a23);
-  a60=(a60*a08);
-  a73=(a73*a28);
-  a60=(a60+a73);
-  a23=(a23-a60);
+  a61=(a61*a08);
+  a74=(a74*a28);
+  a61=(a61+a74);
+  a23=(a23-a61);
   a22=(a22*a08);
   a24=(a24*a28);
   a22=(a22+a24);
@@ -768,25 +770,25 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a22=arg[2]? arg[2][11] : 0;
   a22=(a15?a22:0);
   a22=(a23+a22);
-  a24=(a72*a22);
-  a62=(a62-a24);
-  a24=(a62*a71);
-  a69=(a69+a24);
+  a24=(a73*a22);
+  a63=(a63-a24);
+  a24=(a63*a72);
+  a70=(a70+a24);
   a24=(a15?a26:0);
   a04=(a04+a24);
   a24=(a15?a27:0);
-  a63=(a63+a24);
-  a53=(a53*a63);
-  a04=(a04-a53);
+  a64=(a64+a24);
+  a54=(a54*a64);
+  a04=(a04-a54);
   a32=(a15?a32:0);
   a23=(a23+a32);
-  a71=(a71*a23);
-  a04=(a04+a71);
-  a71=arg[2]? arg[2][15] : 0;
+  a72=(a72*a23);
+  a04=(a04+a72);
+  a72=arg[2]? arg[2][15] : 0;
   a26=(a08*a26);
   a27=(a28*a27);
   a26=(a26+a27);
-  a26=(a71-a26);
+  a26=(a72-a26);
   a06=(a08*a06);
   a10=(a28*a10);
   a06=(a06+a10);
@@ -805,198 +807,198 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a07=(a07*a08);
   a26=(a26+a07);
   a26=(a02?a26:0);
-  a15=(a15?a71:0);
+  a15=(a15?a72:0);
   a26=(a26+a15);
-  a15=(a61/a43);
+  a15=(a62/a43);
   a15=casadi_sq(a15);
   a15=(a11*a15);
   a26=(a26+a15);
-  a71=(a72*a26);
-  a04=(a04-a71);
-  a72=(a04*a72);
-  a69=(a69-a72);
-  if (res[2]!=0) res[2][0]=a69;
-  a45=(a45*a56);
-  a47=(a47*a50);
+  a72=(a73*a26);
+  a04=(a04-a72);
+  a73=(a04*a73);
+  a70=(a70-a73);
+  if (res[2]!=0) res[2][0]=a70;
+  a45=(a45*a57);
+  a47=(a47*a35);
   a45=(a45-a47);
-  a68=(a68*a66);
-  a68=(2.*a68);
-  a65=(a65*a50);
-  a67=(a67*a56);
-  a65=(a65+a67);
-  a68=(a68-a65);
-  a64=(a64*a70);
-  a64=(-a64);
-  a64=(2.*a64);
-  a68=(a68+a64);
-  a45=(a45-a68);
+  a69=(a69*a67);
+  a69=(2.*a69);
+  a66=(a66*a35);
+  a68=(a68*a57);
+  a66=(a66+a68);
+  a69=(a69-a66);
+  a65=(a65*a71);
+  a65=(-a65);
+  a65=(2.*a65);
+  a69=(a69+a65);
+  a45=(a45-a69);
   a45=(a45/a43);
-  a68=(a11*a45);
-  a64=(a19*a68);
-  a64=(a00-a64);
-  a70=(a39*a64);
-  a65=(a34*a31);
-  a56=(a56*a65);
-  a65=(a36*a31);
-  a50=(a50*a65);
-  a56=(a56-a50);
-  a50=(a33*a31);
-  a52=(a52*a50);
-  a52=(2.*a52);
-  a56=(a56+a52);
-  a31=(a29*a31);
-  a51=(a51*a31);
-  a51=(-a51);
+  a69=(a11*a45);
+  a65=(a19*a69);
+  a65=(a00-a65);
+  a71=(a39*a65);
+  a66=(a34*a49);
+  a57=(a57*a66);
+  a66=(a36*a49);
+  a35=(a35*a66);
+  a57=(a57-a35);
+  a35=(a33*a49);
+  a51=(a51*a35);
   a51=(2.*a51);
-  a56=(a56+a51);
-  a56=(a56/a43);
-  a43=(a11*a56);
-  a51=(a19*a43);
-  a31=(a62*a51);
-  a70=(a70+a31);
-  a31=(a04*a19);
-  a70=(a70+a31);
-  if (res[2]!=0) res[2][1]=a70;
-  a31=(a55*a57);
-  a31=(a31-a48);
-  a68=(a54*a68);
-  a31=(a31+a68);
-  a31=(a19*a31);
-  a68=(a39*a31);
-  a52=(a55*a59);
-  a43=(a54*a43);
-  a52=(a52+a43);
-  a52=(a19*a52);
-  a52=(a00-a52);
-  a43=(a62*a52);
-  a68=(a68+a43);
-  a55=(a55*a58);
+  a57=(a57+a51);
+  a49=(a29*a49);
+  a50=(a50*a49);
+  a50=(-a50);
+  a50=(2.*a50);
+  a57=(a57+a50);
+  a57=(a57/a43);
+  a43=(a11*a57);
+  a50=(a19*a43);
+  a49=(a63*a50);
+  a71=(a71+a49);
+  a49=(a04*a19);
+  a71=(a71+a49);
+  if (res[2]!=0) res[2][1]=a71;
+  a49=(a56*a58);
+  a49=(a49-a48);
+  a69=(a55*a69);
+  a49=(a49+a69);
+  a49=(a19*a49);
+  a69=(a39*a49);
+  a51=(a56*a60);
+  a43=(a55*a43);
+  a51=(a51+a43);
+  a51=(a19*a51);
+  a51=(a00-a51);
+  a43=(a63*a51);
+  a69=(a69+a43);
+  a56=(a56*a59);
   a48=(a48*a11);
-  a55=(a55-a48);
-  a55=(a55-a54);
-  a55=(a19*a55);
-  a54=(a04*a55);
-  a68=(a68+a54);
-  if (res[2]!=0) res[2][2]=a68;
-  a59=(a56*a59);
-  a59=(a19*a59);
-  a62=(a62*a59);
-  a57=(a56*a57);
-  a57=(a45+a57);
-  a57=(a19*a57);
-  a39=(a39*a57);
-  a62=(a62-a39);
+  a56=(a56-a48);
+  a56=(a56-a55);
+  a56=(a19*a56);
+  a55=(a04*a56);
+  a69=(a69+a55);
+  if (res[2]!=0) res[2][2]=a69;
+  a60=(a57*a60);
+  a60=(a19*a60);
+  a63=(a63*a60);
+  a58=(a57*a58);
+  a58=(a45+a58);
+  a58=(a19*a58);
+  a39=(a39*a58);
+  a63=(a63-a39);
   a45=(a45*a11);
-  a56=(a56*a58);
-  a45=(a45+a56);
+  a57=(a57*a59);
+  a45=(a45+a57);
   a45=(a19*a45);
   a45=(a00-a45);
   a04=(a04*a45);
-  a62=(a62+a04);
-  if (res[2]!=0) res[2][3]=a62;
-  if (res[2]!=0) res[2][4]=a70;
-  a04=(a64*a46);
-  a56=(a51*a74);
-  a04=(a04+a56);
-  a56=(a19*a20);
-  a04=(a04+a56);
-  a56=(a04*a64);
-  a58=(a64*a18);
-  a39=(a51*a21);
-  a58=(a58+a39);
+  a63=(a63+a04);
+  if (res[2]!=0) res[2][3]=a63;
+  if (res[2]!=0) res[2][4]=a71;
+  a04=(a65*a46);
+  a57=(a50*a75);
+  a04=(a04+a57);
+  a57=(a19*a20);
+  a04=(a04+a57);
+  a57=(a04*a65);
+  a59=(a65*a18);
+  a39=(a50*a21);
+  a59=(a59+a39);
   a39=(a19*a22);
-  a58=(a58+a39);
-  a39=(a58*a51);
-  a56=(a56+a39);
-  a64=(a64*a63);
-  a51=(a51*a23);
-  a64=(a64+a51);
-  a51=(a19*a26);
-  a64=(a64+a51);
-  a19=(a64*a19);
-  a56=(a56+a19);
-  if (res[2]!=0) res[2][5]=a56;
-  a19=(a04*a31);
-  a51=(a58*a52);
-  a19=(a19+a51);
-  a51=(a64*a55);
-  a19=(a19+a51);
+  a59=(a59+a39);
+  a39=(a59*a50);
+  a57=(a57+a39);
+  a65=(a65*a64);
+  a50=(a50*a23);
+  a65=(a65+a50);
+  a50=(a19*a26);
+  a65=(a65+a50);
+  a19=(a65*a19);
+  a57=(a57+a19);
+  if (res[2]!=0) res[2][5]=a57;
+  a19=(a04*a49);
+  a50=(a59*a51);
+  a19=(a19+a50);
+  a50=(a65*a56);
+  a19=(a19+a50);
   if (res[2]!=0) res[2][6]=a19;
-  a58=(a58*a59);
-  a04=(a04*a57);
-  a58=(a58-a04);
-  a64=(a64*a45);
-  a58=(a58+a64);
-  if (res[2]!=0) res[2][7]=a58;
-  if (res[2]!=0) res[2][8]=a68;
+  a59=(a59*a60);
+  a04=(a04*a58);
+  a59=(a59-a04);
+  a65=(a65*a45);
+  a59=(a59+a65);
+  if (res[2]!=0) res[2][7]=a59;
+  if (res[2]!=0) res[2][8]=a69;
   if (res[2]!=0) res[2][9]=a19;
-  a64=(a31*a46);
-  a04=(a52*a74);
-  a64=(a64+a04);
-  a04=(a55*a20);
-  a64=(a64+a04);
-  a04=(a64*a31);
-  a51=(a31*a18);
-  a39=(a52*a21);
-  a51=(a51+a39);
-  a39=(a55*a22);
-  a51=(a51+a39);
-  a39=(a51*a52);
+  a65=(a49*a46);
+  a04=(a51*a75);
+  a65=(a65+a04);
+  a04=(a56*a20);
+  a65=(a65+a04);
+  a04=(a65*a49);
+  a50=(a49*a18);
+  a39=(a51*a21);
+  a50=(a50+a39);
+  a39=(a56*a22);
+  a50=(a50+a39);
+  a39=(a50*a51);
   a04=(a04+a39);
-  a31=(a31*a63);
-  a52=(a52*a23);
-  a31=(a31+a52);
-  a52=(a55*a26);
-  a31=(a31+a52);
-  a55=(a31*a55);
-  a04=(a04+a55);
-  a55=(2.*a35);
-  a52=cos(a55);
-  a29=(a29*a52);
+  a49=(a49*a64);
+  a51=(a51*a23);
+  a49=(a49+a51);
+  a51=(a56*a26);
+  a49=(a49+a51);
+  a56=(a49*a56);
+  a04=(a04+a56);
+  a56=(2.*a31);
+  a51=cos(a56);
+  a29=(a29*a51);
   a14=(a14+a29);
-  a55=sin(a55);
-  a33=(a33*a55);
+  a56=sin(a56);
+  a33=(a33*a56);
   a14=(a14+a33);
-  a33=sin(a35);
+  a33=sin(a31);
   a34=(a34*a33);
   a14=(a14+a34);
-  a34=cos(a35);
+  a34=cos(a31);
   a36=(a36*a34);
   a14=(a14+a36);
-  a61=(a61/a14);
-  a61=casadi_sq(a61);
-  a11=(a11*a61);
+  a62=(a62/a14);
+  a62=casadi_sq(a62);
+  a11=(a11*a62);
   a04=(a04+a11);
   if (res[2]!=0) res[2][10]=a04;
-  a51=(a51*a59);
-  a64=(a64*a57);
-  a51=(a51-a64);
-  a31=(a31*a45);
-  a51=(a51+a31);
-  if (res[2]!=0) res[2][11]=a51;
-  if (res[2]!=0) res[2][12]=a62;
-  if (res[2]!=0) res[2][13]=a58;
-  if (res[2]!=0) res[2][14]=a51;
-  a21=(a59*a21);
-  a18=(a57*a18);
+  a50=(a50*a60);
+  a65=(a65*a58);
+  a50=(a50-a65);
+  a49=(a49*a45);
+  a50=(a50+a49);
+  if (res[2]!=0) res[2][11]=a50;
+  if (res[2]!=0) res[2][12]=a63;
+  if (res[2]!=0) res[2][13]=a59;
+  if (res[2]!=0) res[2][14]=a50;
+  a21=(a60*a21);
+  a18=(a58*a18);
   a21=(a21-a18);
   a22=(a45*a22);
   a21=(a21+a22);
-  a21=(a21*a59);
-  a74=(a59*a74);
-  a46=(a57*a46);
-  a74=(a74-a46);
+  a21=(a21*a60);
+  a75=(a60*a75);
+  a46=(a58*a46);
+  a75=(a75-a46);
   a20=(a45*a20);
-  a74=(a74+a20);
-  a74=(a74*a57);
-  a21=(a21-a74);
-  a59=(a59*a23);
-  a57=(a57*a63);
-  a59=(a59-a57);
+  a75=(a75+a20);
+  a75=(a75*a58);
+  a21=(a21-a75);
+  a60=(a60*a23);
+  a58=(a58*a64);
+  a60=(a60-a58);
   a26=(a45*a26);
-  a59=(a59+a26);
-  a59=(a59*a45);
-  a21=(a21+a59);
+  a60=(a60+a26);
+  a60=(a60*a45);
+  a21=(a21+a60);
   a21=(a21+a15);
   if (res[2]!=0) res[2][15]=a21;
   a15=arg[3]? arg[3][0] : 0;
@@ -1007,73 +1009,73 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[3]!=0) res[3][2]=a15;
   a15=arg[3]? arg[3][3] : 0;
   if (res[3]!=0) res[3][3]=a15;
-  if (res[4]!=0) res[4][0]=a49;
-  if (res[4]!=0) res[4][1]=a30;
+  if (res[4]!=0) res[4][0]=a30;
+  if (res[4]!=0) res[4][1]=a53;
   if (res[5]!=0) res[5][0]=a40;
-  a30=0.;
-  if (res[5]!=0) res[5][1]=a30;
-  if (res[5]!=0) res[5][2]=a30;
+  a53=0.;
+  if (res[5]!=0) res[5][1]=a53;
+  if (res[5]!=0) res[5][2]=a53;
   if (res[5]!=0) res[5][3]=a40;
   if (res[6]!=0) res[6][0]=a42;
-  if (res[6]!=0) res[6][1]=a30;
-  if (res[6]!=0) res[6][2]=a30;
+  if (res[6]!=0) res[6][1]=a53;
+  if (res[6]!=0) res[6][2]=a53;
   if (res[6]!=0) res[6][3]=a42;
   a02=(a00-a02);
   a42=4.;
   a38=casadi_fabs(a38);
-  a38=(a37<a38);
-  a30=(a30||a38);
+  a37=(a37<a38);
+  a53=(a53||a37);
   a44=casadi_fabs(a44);
-  a37=(a37<a44);
-  a30=(a30||a37);
-  a42=(a42*a30);
+  a52=(a52<a44);
+  a53=(a53||a52);
+  a42=(a42*a53);
   a02=(a02+a42);
   a42=8.;
   a05=casadi_fabs(a05);
   a05=(a05<=a03);
   a05=(a00&&a05);
-  a35=casadi_fabs(a35);
-  a35=(a35<=a03);
-  a05=(a05&&a35);
+  a31=casadi_fabs(a31);
+  a31=(a31<=a03);
+  a05=(a05&&a31);
   a25=casadi_fabs(a25);
   a25=(a25<=a03);
   a05=(a05&&a25);
   a01=casadi_fabs(a01);
   a01=(a01<=a03);
   a05=(a05&&a01);
-  a69=casadi_fabs(a69);
-  a69=(a69<=a03);
-  a05=(a05&&a69);
   a70=casadi_fabs(a70);
   a70=(a70<=a03);
   a05=(a05&&a70);
-  a68=casadi_fabs(a68);
-  a68=(a68<=a03);
-  a05=(a05&&a68);
-  a62=casadi_fabs(a62);
-  a62=(a62<=a03);
-  a05=(a05&&a62);
-  a05=(a05&&a70);
-  a56=casadi_fabs(a56);
-  a56=(a56<=a03);
-  a05=(a05&&a56);
+  a71=casadi_fabs(a71);
+  a71=(a71<=a03);
+  a05=(a05&&a71);
+  a69=casadi_fabs(a69);
+  a69=(a69<=a03);
+  a05=(a05&&a69);
+  a63=casadi_fabs(a63);
+  a63=(a63<=a03);
+  a05=(a05&&a63);
+  a05=(a05&&a71);
+  a57=casadi_fabs(a57);
+  a57=(a57<=a03);
+  a05=(a05&&a57);
   a19=casadi_fabs(a19);
   a19=(a19<=a03);
   a05=(a05&&a19);
-  a58=casadi_fabs(a58);
-  a58=(a58<=a03);
-  a05=(a05&&a58);
-  a05=(a05&&a68);
+  a59=casadi_fabs(a59);
+  a59=(a59<=a03);
+  a05=(a05&&a59);
+  a05=(a05&&a69);
   a05=(a05&&a19);
   a04=casadi_fabs(a04);
   a04=(a04<=a03);
   a05=(a05&&a04);
-  a51=casadi_fabs(a51);
-  a51=(a51<=a03);
-  a05=(a05&&a51);
-  a05=(a05&&a62);
-  a05=(a05&&a58);
-  a05=(a05&&a51);
+  a50=casadi_fabs(a50);
+  a50=(a50<=a03);
+  a05=(a05&&a50);
+  a05=(a05&&a63);
+  a05=(a05&&a59);
+  a05=(a05&&a50);
   a21=casadi_fabs(a21);
   a21=(a21<=a03);
   a05=(a05&&a21);
@@ -1189,7 +1191,7 @@ CASADI_SYMBOL_EXPORT int control_step_fixed_work_bytes(casadi_int *sz_arg, casad
   return 0;
 }
 
-/* closed_loop_step_fixed:(s[38],x_d[4],qddot_d[2],v[2],w[20],ctrl[30],theta_plant[8],theta[8])->(s_next[38],y[19]) */
+/* closed_loop_step_fixed:(s[38],x_d[4],qddot_d[2],v[2],w[20],ctrl[31],theta_plant[8],theta[8])->(s_next[38],y[19]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1225,56 +1227,56 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg[15] = arg[0]? arg[0] + 30 : 0;
   arg[16] = arg[5]? arg[5] + 0 : 0;
   arg[17] = arg[7]? arg[7] + 0 : 0;
-  res[2]=w+80;
-  res[3]=w+84;
-  res[4]=w+88;
-  res[5]=w+104;
-  res[6]=w+108;
-  res[7]=w+110;
-  res[8]=w+114;
-  res[9]=w+118;
+  res[2]=w+81;
+  res[3]=w+85;
+  res[4]=w+89;
+  res[5]=w+105;
+  res[6]=w+109;
+  res[7]=w+111;
+  res[8]=w+115;
+  res[9]=w+119;
   w[0] = a07;
   w[1] = a06;
-  if (casadi_f0(arg+8, res+2, iw, w+119, 0)) return 1;
-  a07 = w[80];
-  a06 = w[81];
-  a09 = w[82];
-  a10 = w[83];
-  a11 = w[84];
-  a12 = w[85];
-  a13 = w[86];
-  a14 = w[87];
-  a15 = w[88];
-  a16 = w[89];
-  a17 = w[90];
-  a18 = w[91];
-  a19 = w[92];
-  a20 = w[93];
-  a21 = w[94];
-  a22 = w[95];
-  a23 = w[96];
-  a24 = w[97];
-  a25 = w[98];
-  a26 = w[99];
-  a27 = w[100];
-  a28 = w[101];
-  a29 = w[102];
-  a30 = w[103];
-  a31 = w[104];
-  a32 = w[105];
-  a33 = w[106];
-  a34 = w[107];
-  a35 = w[108];
-  a36 = w[109];
-  a37 = w[110];
-  a38 = w[111];
-  a39 = w[112];
-  a40 = w[113];
-  a41 = w[114];
-  a42 = w[115];
-  a43 = w[116];
-  a44 = w[117];
-  a45 = w[118];
+  if (casadi_f0(arg+8, res+2, iw, w+120, 0)) return 1;
+  a07 = w[81];
+  a06 = w[82];
+  a09 = w[83];
+  a10 = w[84];
+  a11 = w[85];
+  a12 = w[86];
+  a13 = w[87];
+  a14 = w[88];
+  a15 = w[89];
+  a16 = w[90];
+  a17 = w[91];
+  a18 = w[92];
+  a19 = w[93];
+  a20 = w[94];
+  a21 = w[95];
+  a22 = w[96];
+  a23 = w[97];
+  a24 = w[98];
+  a25 = w[99];
+  a26 = w[100];
+  a27 = w[101];
+  a28 = w[102];
+  a29 = w[103];
+  a30 = w[104];
+  a31 = w[105];
+  a32 = w[106];
+  a33 = w[107];
+  a34 = w[108];
+  a35 = w[109];
+  a36 = w[110];
+  a37 = w[111];
+  a38 = w[112];
+  a39 = w[113];
+  a40 = w[114];
+  a41 = w[115];
+  a42 = w[116];
+  a43 = w[117];
+  a44 = w[118];
+  a45 = w[119];
   a46=arg[6]? arg[6][2] : 0;
   a47=(2.*a08);
   a48=cos(a47);
@@ -2015,11 +2017,11 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_fixed_acc10:(s[38],x_d[4x10],qddot_d[2x10],v[2x10],w[20x10],ctrl[30x10],theta_plant[8x10],theta[8x10])->(s_next[38x10],y[19x10]) */
+/* closed_loop_step_fixed_acc10:(s[38],x_d[4x10],qddot_d[2x10],v[2x10],w[20x10],ctrl[31x10],theta_plant[8x10],theta[8x10])->(s_next[38x10],y[19x10]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+280, *w01=w+318, *w02=w+322, *w03=w+324, *w08=w+326, *w09=w+364, *w10=w+383, *w11=w+402, *w12=w+421, *w13=w+440, *w14=w+459;
-  casadi_real *w15=w+478, *w16=w+497, *w17=w+516, *w18=w+535;
+  casadi_real **res1=res+2, *w00=w+283, *w01=w+321, *w02=w+325, *w03=w+327, *w08=w+329, *w09=w+367, *w10=w+386, *w11=w+405, *w12=w+424, *w13=w+443, *w14=w+462;
+  casadi_real *w15=w+481, *w16=w+500, *w17=w+519, *w18=w+538;
   const casadi_real **arg1=arg+8, *wr00, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -2060,7 +2062,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #13: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+20 : casadi_zeros;
   /* #14: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+31 : casadi_zeros;
   /* #15: @6 = input[6][1] */
   wr06 = arg[6] ? arg[6]+8 : casadi_zeros;
   /* #16: @7 = input[7][1] */
@@ -2088,7 +2090,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #22: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+40 : casadi_zeros;
   /* #23: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+62 : casadi_zeros;
   /* #24: @6 = input[6][2] */
   wr06 = arg[6] ? arg[6]+16 : casadi_zeros;
   /* #25: @7 = input[7][2] */
@@ -2116,7 +2118,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #31: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+60 : casadi_zeros;
   /* #32: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+93 : casadi_zeros;
   /* #33: @6 = input[6][3] */
   wr06 = arg[6] ? arg[6]+24 : casadi_zeros;
   /* #34: @7 = input[7][3] */
@@ -2144,7 +2146,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #40: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+80 : casadi_zeros;
   /* #41: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+124 : casadi_zeros;
   /* #42: @6 = input[6][4] */
   wr06 = arg[6] ? arg[6]+32 : casadi_zeros;
   /* #43: @7 = input[7][4] */
@@ -2172,7 +2174,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #49: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+100 : casadi_zeros;
   /* #50: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+155 : casadi_zeros;
   /* #51: @6 = input[6][5] */
   wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
   /* #52: @7 = input[7][5] */
@@ -2200,7 +2202,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #58: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+120 : casadi_zeros;
   /* #59: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+186 : casadi_zeros;
   /* #60: @6 = input[6][6] */
   wr06 = arg[6] ? arg[6]+48 : casadi_zeros;
   /* #61: @7 = input[7][6] */
@@ -2228,7 +2230,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #67: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+140 : casadi_zeros;
   /* #68: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+217 : casadi_zeros;
   /* #69: @6 = input[6][7] */
   wr06 = arg[6] ? arg[6]+56 : casadi_zeros;
   /* #70: @7 = input[7][7] */
@@ -2256,7 +2258,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #76: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+160 : casadi_zeros;
   /* #77: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+248 : casadi_zeros;
   /* #78: @6 = input[6][8] */
   wr06 = arg[6] ? arg[6]+64 : casadi_zeros;
   /* #79: @7 = input[7][8] */
@@ -2284,7 +2286,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #85: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
   /* #86: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+279 : casadi_zeros;
   /* #87: @6 = input[6][9] */
   wr06 = arg[6] ? arg[6]+72 : casadi_zeros;
   /* #88: @7 = input[7][9] */
@@ -2326,11 +2328,11 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_fixed_acc10_acc10:(s[38],x_d[4x100],qddot_d[2x100],v[2x100],w[20x100],ctrl[30x100],theta_plant[8x100],theta[8x100])->(s_next[38x100],y[19x100]) */
+/* closed_loop_step_fixed_acc10_acc10:(s[38],x_d[4x100],qddot_d[2x100],v[2x100],w[20x100],ctrl[31x100],theta_plant[8x100],theta[8x100])->(s_next[38x100],y[19x100]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+620, *w08=w+658, *w09=w+1038, *w10=w+1228, *w11=w+1418, *w12=w+1608, *w13=w+1798, *w14=w+1988, *w15=w+2178, *w16=w+2368, *w17=w+2558;
-  casadi_real *w18=w+2748;
+  casadi_real **res1=res+2, *w00=w+624, *w08=w+662, *w09=w+1042, *w10=w+1232, *w11=w+1422, *w12=w+1612, *w13=w+1802, *w14=w+1992, *w15=w+2182, *w16=w+2372, *w17=w+2562;
+  casadi_real *w18=w+2752;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -2373,7 +2375,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #14: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+200 : casadi_zeros;
   /* #15: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+310 : casadi_zeros;
   /* #16: @6 = input[6][1] */
   wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
   /* #17: @7 = input[7][1] */
@@ -2403,7 +2405,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #24: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+400 : casadi_zeros;
   /* #25: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+620 : casadi_zeros;
   /* #26: @6 = input[6][2] */
   wr06 = arg[6] ? arg[6]+160 : casadi_zeros;
   /* #27: @7 = input[7][2] */
@@ -2433,7 +2435,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #34: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+600 : casadi_zeros;
   /* #35: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+930 : casadi_zeros;
   /* #36: @6 = input[6][3] */
   wr06 = arg[6] ? arg[6]+240 : casadi_zeros;
   /* #37: @7 = input[7][3] */
@@ -2463,7 +2465,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #44: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+800 : casadi_zeros;
   /* #45: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1240 : casadi_zeros;
   /* #46: @6 = input[6][4] */
   wr06 = arg[6] ? arg[6]+320 : casadi_zeros;
   /* #47: @7 = input[7][4] */
@@ -2493,7 +2495,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #54: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+1000 : casadi_zeros;
   /* #55: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+1500 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1550 : casadi_zeros;
   /* #56: @6 = input[6][5] */
   wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
   /* #57: @7 = input[7][5] */
@@ -2523,7 +2525,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #64: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+1200 : casadi_zeros;
   /* #65: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+1800 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1860 : casadi_zeros;
   /* #66: @6 = input[6][6] */
   wr06 = arg[6] ? arg[6]+480 : casadi_zeros;
   /* #67: @7 = input[7][6] */
@@ -2553,7 +2555,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #74: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+1400 : casadi_zeros;
   /* #75: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+2100 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2170 : casadi_zeros;
   /* #76: @6 = input[6][7] */
   wr06 = arg[6] ? arg[6]+560 : casadi_zeros;
   /* #77: @7 = input[7][7] */
@@ -2583,7 +2585,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #84: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+1600 : casadi_zeros;
   /* #85: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+2400 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2480 : casadi_zeros;
   /* #86: @6 = input[6][8] */
   wr06 = arg[6] ? arg[6]+640 : casadi_zeros;
   /* #87: @7 = input[7][8] */
@@ -2613,7 +2615,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #94: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
   /* #95: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+2700 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2790 : casadi_zeros;
   /* #96: @6 = input[6][9] */
   wr06 = arg[6] ? arg[6]+720 : casadi_zeros;
   /* #97: @7 = input[7][9] */
@@ -2655,11 +2657,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_fixed_acc10_acc10_acc10:(s[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[30x1000],theta_plant[8x1000],theta[8x1000])->(s_next[38x1000],y[19x1000]) */
+/* closed_loop_step_fixed_acc10_acc10_acc10:(s[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[31x1000],theta_plant[8x1000],theta[8x1000])->(s_next[38x1000],y[19x1000]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+3678, *w08=w+3716, *w09=w+7516, *w10=w+9416, *w11=w+11316, *w12=w+13216, *w13=w+15116, *w14=w+17016, *w15=w+18916, *w16=w+20816, *w17=w+22716;
-  casadi_real *w18=w+24616;
+  casadi_real **res1=res+2, *w00=w+3692, *w08=w+3730, *w09=w+7530, *w10=w+9430, *w11=w+11330, *w12=w+13230, *w13=w+15130, *w14=w+17030, *w15=w+18930, *w16=w+20830, *w17=w+22730;
+  casadi_real *w18=w+24630;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -2702,7 +2704,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #14: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+2000 : casadi_zeros;
   /* #15: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+3000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+3100 : casadi_zeros;
   /* #16: @6 = input[6][1] */
   wr06 = arg[6] ? arg[6]+800 : casadi_zeros;
   /* #17: @7 = input[7][1] */
@@ -2732,7 +2734,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #24: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+4000 : casadi_zeros;
   /* #25: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+6000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+6200 : casadi_zeros;
   /* #26: @6 = input[6][2] */
   wr06 = arg[6] ? arg[6]+1600 : casadi_zeros;
   /* #27: @7 = input[7][2] */
@@ -2762,7 +2764,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #34: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+6000 : casadi_zeros;
   /* #35: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+9000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+9300 : casadi_zeros;
   /* #36: @6 = input[6][3] */
   wr06 = arg[6] ? arg[6]+2400 : casadi_zeros;
   /* #37: @7 = input[7][3] */
@@ -2792,7 +2794,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #44: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+8000 : casadi_zeros;
   /* #45: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+12000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+12400 : casadi_zeros;
   /* #46: @6 = input[6][4] */
   wr06 = arg[6] ? arg[6]+3200 : casadi_zeros;
   /* #47: @7 = input[7][4] */
@@ -2822,7 +2824,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #54: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+10000 : casadi_zeros;
   /* #55: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+15000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+15500 : casadi_zeros;
   /* #56: @6 = input[6][5] */
   wr06 = arg[6] ? arg[6]+4000 : casadi_zeros;
   /* #57: @7 = input[7][5] */
@@ -2852,7 +2854,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #64: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+12000 : casadi_zeros;
   /* #65: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+18000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+18600 : casadi_zeros;
   /* #66: @6 = input[6][6] */
   wr06 = arg[6] ? arg[6]+4800 : casadi_zeros;
   /* #67: @7 = input[7][6] */
@@ -2882,7 +2884,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #74: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+14000 : casadi_zeros;
   /* #75: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+21000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+21700 : casadi_zeros;
   /* #76: @6 = input[6][7] */
   wr06 = arg[6] ? arg[6]+5600 : casadi_zeros;
   /* #77: @7 = input[7][7] */
@@ -2912,7 +2914,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #84: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+16000 : casadi_zeros;
   /* #85: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+24000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+24800 : casadi_zeros;
   /* #86: @6 = input[6][8] */
   wr06 = arg[6] ? arg[6]+6400 : casadi_zeros;
   /* #87: @7 = input[7][8] */
@@ -2942,7 +2944,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #94: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+18000 : casadi_zeros;
   /* #95: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+27000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+27900 : casadi_zeros;
   /* #96: @6 = input[6][9] */
   wr06 = arg[6] ? arg[6]+7200 : casadi_zeros;
   /* #97: @7 = input[7][9] */
@@ -2984,11 +2986,11 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_sim_fixed:(s0[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[30],theta_plant[8],theta[8])->(s[38x1000],y[19x1000]) */
+/* closed_loop_sim_fixed:(s0[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[31],theta_plant[8],theta[8])->(s[38x1000],y[19x1000]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_int i;
-  casadi_real **res1=res+2, *w06=w+33916, *w08=w+63916, *w09=w+71916, *w10=w+79916, *w11=w+117916;
+  casadi_real **res1=res+2, *w06=w+34030, *w08=w+65030, *w09=w+73030, *w10=w+81030, *w11=w+119030;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -3004,7 +3006,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr05 = arg[5] ? arg[5] : casadi_zeros;
   /* #6: @6 = repmat(@5, 1000) */
   for (i=0;i<1000;++i) {
-    casadi_copy(wr05, 30, w06+ i*30);
+    casadi_copy(wr05, 31, w06+ i*31);
   }
   /* #7: @7 = input[6][0] */
   wr07 = arg[6] ? arg[6] : casadi_zeros;
@@ -3113,7 +3115,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_fixed_work(casadi_int *sz_arg, casadi_i
   if (sz_arg) *sz_arg = 50;
   if (sz_res) *sz_res = 18;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 136916;
+  if (sz_w) *sz_w = 138030;
   return 0;
 }
 
@@ -3121,7 +3123,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_fixed_work_bytes(casadi_int *sz_arg, ca
   if (sz_arg) *sz_arg = 50*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 18*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 136916*sizeof(casadi_real);
+  if (sz_w) *sz_w = 138030*sizeof(casadi_real);
   return 0;
 }
 

@@ -125,7 +125,7 @@ static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
 static const casadi_int casadi_s2[3] = {4, 4, 1};
 static const casadi_int casadi_s3[3] = {2, 4, 1};
-static const casadi_int casadi_s4[3] = {30, 1, 1};
+static const casadi_int casadi_s4[3] = {31, 1, 1};
 static const casadi_int casadi_s5[3] = {8, 1, 1};
 static const casadi_int casadi_s6[3] = {2, 2, 1};
 static const casadi_int casadi_s7[3] = {1, 1, 1};
@@ -139,7 +139,7 @@ static const casadi_int casadi_s13[3] = {19, 1000, 1};
 static const casadi_real casadi_zeros[20000] = 
   {0.};
 
-/* control_step_lyapunov:(z[2],x_hat[4],P[4x4],aux[4],x_d[4],qddot_d[2],tau_prev[2],K_prev[2x4],ctrl[30],theta[8])->(x_post[4],x_next[4],P_next[4x4],aux_next[4],tau[2],Kp[2x2],Kd[2x2],status) */
+/* control_step_lyapunov:(z[2],x_hat[4],P[4x4],aux[4],x_d[4],qddot_d[2],tau_prev[2],K_prev[2x4],ctrl[31],theta[8])->(x_post[4],x_next[4],P_next[4x4],aux_next[4],tau[2],Kp[2x2],Kd[2x2],status) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -148,7 +148,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
   casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
   casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
-  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
   a00=1.;
   a01=arg[0]? arg[0][0] : 0;
   a02=casadi_fabs(a01);
@@ -265,24 +265,24 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a38=(a36*a37);
   a32=(a32+a38);
   a38=arg[5]? arg[5][0] : 0;
-  a39=arg[8]? arg[8][7] : 0;
+  a39=arg[8]? arg[8][8] : 0;
   a40=arg[4]? arg[4][0] : 0;
   a40=(a40-a05);
-  a41=arg[8]? arg[8][14] : 0;
+  a41=arg[8]? arg[8][15] : 0;
   a42=(a40/a41);
-  a43=arg[8]? arg[8][15] : 0;
+  a43=arg[8]? arg[8][16] : 0;
   a43=(a43/a41);
   a44=arg[4]? arg[4][1] : 0;
   a44=(a44-a18);
   a45=(a43*a40);
   a45=(a44-a45);
-  a46=arg[8]? arg[8][19] : 0;
+  a46=arg[8]? arg[8][20] : 0;
   a47=casadi_sq(a43);
   a47=(a47*a41);
   a46=(a46-a47);
   a47=(a45/a46);
-  a48=arg[8]? arg[8][20] : 0;
-  a49=arg[8]? arg[8][16] : 0;
+  a48=arg[8]? arg[8][21] : 0;
+  a49=arg[8]? arg[8][17] : 0;
   a49=(a49/a41);
   a50=(a49*a43);
   a50=(a50*a41);
@@ -294,7 +294,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a52=(a48*a45);
   a51=(a51+a52);
   a51=(a50-a51);
-  a52=arg[8]? arg[8][24] : 0;
+  a52=arg[8]? arg[8][25] : 0;
   a53=casadi_sq(a49);
   a53=(a53*a41);
   a54=casadi_sq(a48);
@@ -302,12 +302,12 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a53=(a53+a54);
   a52=(a52-a53);
   a53=(a51/a52);
-  a54=arg[8]? arg[8][25] : 0;
-  a55=arg[8]? arg[8][17] : 0;
+  a54=arg[8]? arg[8][26] : 0;
+  a55=arg[8]? arg[8][18] : 0;
   a55=(a55/a41);
   a56=(a55*a49);
   a56=(a56*a41);
-  a57=arg[8]? arg[8][21] : 0;
+  a57=arg[8]? arg[8][22] : 0;
   a58=(a55*a43);
   a58=(a58*a41);
   a57=(a57-a58);
@@ -325,7 +325,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a51=(a54*a51);
   a58=(a58+a51);
   a58=(a56-a58);
-  a51=arg[8]? arg[8][29] : 0;
+  a51=arg[8]? arg[8][30] : 0;
   a45=casadi_sq(a55);
   a45=(a45*a41);
   a41=casadi_sq(a57);
@@ -495,310 +495,312 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a38=(a48?a38:0);
   a37=arg[8]? arg[8][6] : 0;
   a30=(-a37);
-  a50=casadi_fmax(a38,a30);
-  a50=casadi_fmin(a50,a37);
-  a41=(a50-a41);
-  a41=(a41/a32);
-  a31=(a11*a41);
-  a31=(a25+a31);
-  a35=(2.*a31);
-  a35=(a25+a35);
-  a44=(a11*a01);
-  a44=(a18+a44);
-  a57=(2.*a44);
-  a59=cos(a57);
-  a46=(a48?a46:0);
-  a30=casadi_fmax(a46,a30);
+  a30=casadi_fmax(a38,a30);
   a30=casadi_fmin(a30,a37);
-  a56=(a30-a56);
-  a56=(a56/a52);
-  a60=(a11*a56);
-  a60=(a01+a60);
-  a61=(2.*a60);
-  a62=(a59*a61);
-  a62=(a33*a62);
-  a57=sin(a57);
-  a63=(a57*a61);
-  a63=(a29*a63);
-  a62=(a62-a63);
-  a63=cos(a44);
-  a64=(a63*a60);
-  a64=(a34*a64);
-  a62=(a62+a64);
-  a44=sin(a44);
-  a64=(a44*a60);
-  a64=(a36*a64);
-  a62=(a62-a64);
-  a64=(a31*a62);
-  a64=(a50-a64);
-  a65=(a29*a59);
-  a65=(a14+a65);
-  a66=(a33*a57);
-  a65=(a65+a66);
-  a66=(a34*a44);
-  a65=(a65+a66);
-  a66=(a36*a63);
-  a65=(a65+a66);
-  a64=(a64/a65);
-  a66=(a11*a64);
-  a66=(a25+a66);
-  a67=(2.*a66);
-  a35=(a35+a67);
-  a67=(a11*a60);
-  a67=(a18+a67);
-  a68=(2.*a67);
-  a69=cos(a68);
-  a70=(a44*a40);
-  a71=(a63*a51);
-  a70=(a70+a71);
-  a71=casadi_sq(a31);
-  a71=(a58*a71);
-  a72=(a34*a71);
-  a73=(a63*a72);
-  a74=(a36*a71);
-  a75=(a44*a74);
-  a73=(a73-a75);
-  a75=(a33*a71);
-  a76=(a59*a75);
-  a76=(2.*a76);
-  a73=(a73+a76);
-  a71=(a29*a71);
-  a76=(a57*a71);
-  a76=(-a76);
-  a76=(2.*a76);
-  a73=(a73+a76);
-  a70=(a70-a73);
-  a70=(a30-a70);
-  a70=(a70/a52);
-  a73=(a11*a70);
-  a73=(a01+a73);
-  a76=(2.*a73);
-  a77=(a69*a76);
-  a77=(a33*a77);
-  a68=sin(a68);
-  a78=(a68*a76);
-  a78=(a29*a78);
-  a77=(a77-a78);
-  a78=cos(a67);
-  a79=(a78*a73);
-  a79=(a34*a79);
-  a77=(a77+a79);
-  a67=sin(a67);
-  a79=(a67*a73);
-  a79=(a36*a79);
-  a77=(a77-a79);
-  a77=(a66*a77);
-  a77=(a50-a77);
-  a79=(a29*a69);
-  a79=(a14+a79);
-  a80=(a33*a68);
-  a79=(a79+a80);
-  a80=(a34*a67);
-  a79=(a79+a80);
-  a80=(a36*a78);
-  a79=(a79+a80);
-  a77=(a77/a79);
-  a79=(a19*a77);
-  a79=(a25+a79);
-  a35=(a35+a79);
-  a35=(a04*a35);
-  a05=(a05+a35);
-  if (res[1]!=0) res[1][0]=a05;
-  a35=(a01+a61);
-  a35=(a35+a76);
-  a76=(a67*a40);
-  a80=(a78*a51);
-  a76=(a76+a80);
-  a66=casadi_sq(a66);
-  a66=(a58*a66);
-  a80=(a34*a66);
-  a78=(a78*a80);
-  a80=(a36*a66);
-  a67=(a67*a80);
-  a78=(a78-a67);
-  a67=(a33*a66);
-  a69=(a69*a67);
-  a69=(2.*a69);
-  a78=(a78+a69);
-  a66=(a29*a66);
-  a68=(a68*a66);
-  a68=(-a68);
-  a68=(2.*a68);
-  a78=(a78+a68);
-  a76=(a76-a78);
-  a76=(a30-a76);
-  a76=(a76/a52);
-  a78=(a19*a76);
-  a78=(a01+a78);
-  a35=(a35+a78);
-  a35=(a04*a35);
+  a41=(a30-a41);
+  a41=(a41/a32);
+  a50=(a11*a41);
+  a50=(a25+a50);
+  a31=(2.*a50);
+  a31=(a25+a31);
+  a35=(a11*a01);
   a35=(a18+a35);
-  if (res[1]!=0) res[1][1]=a35;
-  a68=(2.*a64);
-  a41=(a41+a68);
+  a44=(2.*a35);
+  a57=cos(a44);
+  a46=(a48?a46:0);
+  a59=arg[8]? arg[8][7] : 0;
+  a60=(-a59);
+  a60=casadi_fmax(a46,a60);
+  a60=casadi_fmin(a60,a59);
+  a56=(a60-a56);
+  a56=(a56/a52);
+  a61=(a11*a56);
+  a61=(a01+a61);
+  a62=(2.*a61);
+  a63=(a57*a62);
+  a63=(a33*a63);
+  a44=sin(a44);
+  a64=(a44*a62);
+  a64=(a29*a64);
+  a63=(a63-a64);
+  a64=cos(a35);
+  a65=(a64*a61);
+  a65=(a34*a65);
+  a63=(a63+a65);
+  a35=sin(a35);
+  a65=(a35*a61);
+  a65=(a36*a65);
+  a63=(a63-a65);
+  a65=(a50*a63);
+  a65=(a30-a65);
+  a66=(a29*a57);
+  a66=(a14+a66);
+  a67=(a33*a44);
+  a66=(a66+a67);
+  a67=(a34*a35);
+  a66=(a66+a67);
+  a67=(a36*a64);
+  a66=(a66+a67);
+  a65=(a65/a66);
+  a67=(a11*a65);
+  a67=(a25+a67);
+  a68=(2.*a67);
+  a31=(a31+a68);
+  a68=(a11*a61);
+  a68=(a18+a68);
+  a69=(2.*a68);
+  a70=cos(a69);
+  a71=(a35*a40);
+  a72=(a64*a51);
+  a71=(a71+a72);
+  a72=casadi_sq(a50);
+  a72=(a58*a72);
+  a73=(a34*a72);
+  a74=(a64*a73);
+  a75=(a36*a72);
+  a76=(a35*a75);
+  a74=(a74-a76);
+  a76=(a33*a72);
+  a77=(a57*a76);
   a77=(2.*a77);
-  a41=(a41+a77);
-  a73=(a19*a73);
-  a18=(a18+a73);
-  a73=(2.*a18);
-  a77=cos(a73);
-  a68=(2.*a78);
-  a66=(a77*a68);
-  a66=(a33*a66);
-  a73=sin(a73);
-  a68=(a73*a68);
-  a68=(a29*a68);
-  a66=(a66-a68);
-  a68=cos(a18);
-  a69=(a68*a78);
-  a69=(a34*a69);
-  a66=(a66+a69);
+  a74=(a74+a77);
+  a72=(a29*a72);
+  a77=(a44*a72);
+  a77=(-a77);
+  a77=(2.*a77);
+  a74=(a74+a77);
+  a71=(a71-a74);
+  a71=(a60-a71);
+  a71=(a71/a52);
+  a74=(a11*a71);
+  a74=(a01+a74);
+  a77=(2.*a74);
+  a78=(a70*a77);
+  a78=(a33*a78);
+  a69=sin(a69);
+  a79=(a69*a77);
+  a79=(a29*a79);
+  a78=(a78-a79);
+  a79=cos(a68);
+  a80=(a79*a74);
+  a80=(a34*a80);
+  a78=(a78+a80);
+  a68=sin(a68);
+  a80=(a68*a74);
+  a80=(a36*a80);
+  a78=(a78-a80);
+  a78=(a67*a78);
+  a78=(a30-a78);
+  a80=(a29*a70);
+  a80=(a14+a80);
+  a81=(a33*a69);
+  a80=(a80+a81);
+  a81=(a34*a68);
+  a80=(a80+a81);
+  a81=(a36*a79);
+  a80=(a80+a81);
+  a78=(a78/a80);
+  a80=(a19*a78);
+  a80=(a25+a80);
+  a31=(a31+a80);
+  a31=(a04*a31);
+  a05=(a05+a31);
+  if (res[1]!=0) res[1][0]=a05;
+  a31=(a01+a62);
+  a31=(a31+a77);
+  a77=(a68*a40);
+  a81=(a79*a51);
+  a77=(a77+a81);
+  a67=casadi_sq(a67);
+  a67=(a58*a67);
+  a81=(a34*a67);
+  a79=(a79*a81);
+  a81=(a36*a67);
+  a68=(a68*a81);
+  a79=(a79-a68);
+  a68=(a33*a67);
+  a70=(a70*a68);
+  a70=(2.*a70);
+  a79=(a79+a70);
+  a67=(a29*a67);
+  a69=(a69*a67);
+  a69=(-a69);
+  a69=(2.*a69);
+  a79=(a79+a69);
+  a77=(a77-a79);
+  a77=(a60-a77);
+  a77=(a77/a52);
+  a79=(a19*a77);
+  a79=(a01+a79);
+  a31=(a31+a79);
+  a31=(a04*a31);
+  a31=(a18+a31);
+  if (res[1]!=0) res[1][1]=a31;
+  a69=(2.*a65);
+  a41=(a41+a69);
+  a78=(2.*a78);
+  a41=(a41+a78);
+  a74=(a19*a74);
+  a18=(a18+a74);
+  a74=(2.*a18);
+  a78=cos(a74);
+  a69=(2.*a79);
+  a67=(a78*a69);
+  a67=(a33*a67);
+  a74=sin(a74);
+  a69=(a74*a69);
+  a69=(a29*a69);
+  a67=(a67-a69);
+  a69=cos(a18);
+  a70=(a69*a79);
+  a70=(a34*a70);
+  a67=(a67+a70);
   a18=sin(a18);
-  a78=(a18*a78);
-  a78=(a36*a78);
-  a66=(a66-a78);
-  a66=(a79*a66);
-  a66=(a50-a66);
-  a78=(a29*a77);
-  a78=(a14+a78);
-  a69=(a33*a73);
-  a78=(a78+a69);
-  a69=(a34*a18);
-  a78=(a78+a69);
-  a69=(a36*a68);
-  a78=(a78+a69);
-  a66=(a66/a78);
-  a41=(a41+a66);
+  a79=(a18*a79);
+  a79=(a36*a79);
+  a67=(a67-a79);
+  a67=(a80*a67);
+  a67=(a30-a67);
+  a79=(a29*a78);
+  a79=(a14+a79);
+  a70=(a33*a74);
+  a79=(a79+a70);
+  a70=(a34*a18);
+  a79=(a79+a70);
+  a70=(a36*a69);
+  a79=(a79+a70);
+  a67=(a67/a79);
+  a41=(a41+a67);
   a41=(a04*a41);
   a25=(a25+a41);
   if (res[1]!=0) res[1][2]=a25;
-  a70=(2.*a70);
-  a56=(a56+a70);
-  a76=(2.*a76);
-  a56=(a56+a76);
-  a76=(a18*a40);
-  a70=(a68*a51);
-  a76=(a76+a70);
-  a79=casadi_sq(a79);
-  a58=(a58*a79);
-  a79=(a34*a58);
-  a68=(a68*a79);
-  a79=(a36*a58);
-  a18=(a18*a79);
-  a68=(a68-a18);
-  a18=(a33*a58);
-  a77=(a77*a18);
+  a71=(2.*a71);
+  a56=(a56+a71);
   a77=(2.*a77);
-  a68=(a68+a77);
+  a56=(a56+a77);
+  a77=(a18*a40);
+  a71=(a69*a51);
+  a77=(a77+a71);
+  a80=casadi_sq(a80);
+  a58=(a58*a80);
+  a80=(a34*a58);
+  a69=(a69*a80);
+  a80=(a36*a58);
+  a18=(a18*a80);
+  a69=(a69-a18);
+  a18=(a33*a58);
+  a78=(a78*a18);
+  a78=(2.*a78);
+  a69=(a69+a78);
   a58=(a29*a58);
-  a73=(a73*a58);
-  a73=(-a73);
-  a73=(2.*a73);
-  a68=(a68+a73);
-  a76=(a76-a68);
-  a76=(a30-a76);
-  a76=(a76/a52);
-  a56=(a56+a76);
+  a74=(a74*a58);
+  a74=(-a74);
+  a74=(2.*a74);
+  a69=(a69+a74);
+  a77=(a77-a69);
+  a77=(a60-a77);
+  a77=(a77/a52);
+  a56=(a56+a77);
   a04=(a04*a56);
   a01=(a01+a04);
   if (res[1]!=0) res[1][3]=a01;
   a04=(a00-a09);
   a56=(a04*a06);
-  a76=(a12*a10);
-  a56=(a56-a76);
-  a76=(a56*a04);
-  a68=(a04*a16);
-  a73=(a12*a13);
-  a68=(a68-a73);
-  a73=(a68*a12);
-  a76=(a76-a73);
-  a73=casadi_sq(a09);
+  a77=(a12*a10);
+  a56=(a56-a77);
+  a77=(a56*a04);
+  a69=(a04*a16);
+  a74=(a12*a13);
+  a69=(a69-a74);
+  a74=(a69*a12);
+  a77=(a77-a74);
+  a74=casadi_sq(a09);
   a58=casadi_sq(a12);
-  a73=(a73+a58);
-  a73=(a07*a73);
-  a76=(a76+a73);
-  a76=(a02?a76:0);
-  a73=(a15?a06:0);
-  a76=(a76+a73);
-  a73=(-a57);
-  a73=(2.*a73);
-  a58=(a61*a73);
+  a74=(a74+a58);
+  a74=(a07*a74);
+  a77=(a77+a74);
+  a77=(a02?a77:0);
+  a74=(a15?a06:0);
+  a77=(a77+a74);
+  a74=(-a44);
+  a74=(2.*a74);
+  a58=(a62*a74);
   a58=(a33*a58);
-  a77=(2.*a59);
-  a61=(a61*a77);
-  a61=(a29*a61);
+  a78=(2.*a57);
+  a62=(a62*a78);
+  a62=(a29*a62);
+  a58=(a58-a62);
+  a62=(a61*a35);
+  a62=(a34*a62);
+  a58=(a58-a62);
+  a61=(a61*a64);
+  a61=(a36*a61);
   a58=(a58-a61);
-  a61=(a60*a44);
-  a61=(a34*a61);
-  a58=(a58-a61);
-  a60=(a60*a63);
-  a60=(a36*a60);
-  a58=(a58-a60);
-  a58=(a31*a58);
-  a58=(a58/a65);
-  a64=(a64/a65);
-  a60=(a29*a73);
-  a61=(a33*a77);
-  a60=(a60+a61);
-  a18=(a34*a63);
-  a60=(a60+a18);
-  a79=(a36*a44);
-  a60=(a60-a79);
-  a64=(a64*a60);
-  a58=(a58+a64);
-  a64=(a11*a58);
-  a60=(a19*a64);
-  a70=(a00-a20);
-  a41=(a68*a70);
-  a66=(a56*a17);
-  a41=(a41-a66);
-  a66=(a09*a17);
-  a78=(a12*a20);
-  a66=(a66+a78);
-  a66=(a07*a66);
-  a41=(a41+a66);
-  a41=(a02?a41:0);
-  a66=(a15?a10:0);
-  a66=(a41+a66);
-  a66=(a60*a66);
-  a76=(a76-a66);
-  a62=(a62/a65);
-  a66=(a11*a62);
-  a66=(a00-a66);
-  a78=(a19*a66);
-  a69=(a04*a21);
-  a67=(a12*a23);
-  a69=(a69-a67);
-  a67=(a56*a22);
-  a80=(a68*a24);
-  a67=(a67+a80);
-  a69=(a69-a67);
-  a67=(a09*a22);
-  a80=(a12*a24);
-  a67=(a67+a80);
-  a67=(a07*a67);
-  a69=(a69+a67);
-  a69=(a02?a69:0);
-  a67=arg[2]? arg[2][2] : 0;
-  a80=(a15?a67:0);
-  a80=(a69+a80);
-  a80=(a78*a80);
-  a76=(a76+a80);
-  a80=(2.*a57);
-  a80=(a29*a80);
-  a61=(a61-a80);
+  a58=(a50*a58);
+  a58=(a58/a66);
+  a65=(a65/a66);
+  a61=(a29*a74);
+  a62=(a33*a78);
+  a61=(a61+a62);
+  a18=(a34*a64);
   a61=(a61+a18);
-  a61=(a61-a79);
-  a61=(a31*a61);
-  a61=(a61/a65);
-  a65=(a11*a61);
-  a79=(a19*a65);
+  a80=(a36*a35);
+  a61=(a61-a80);
+  a65=(a65*a61);
+  a58=(a58+a65);
+  a65=(a11*a58);
+  a61=(a19*a65);
+  a71=(a00-a20);
+  a41=(a69*a71);
+  a67=(a56*a17);
+  a41=(a41-a67);
+  a67=(a09*a17);
+  a79=(a12*a20);
+  a67=(a67+a79);
+  a67=(a07*a67);
+  a41=(a41+a67);
+  a41=(a02?a41:0);
+  a67=(a15?a10:0);
+  a67=(a41+a67);
+  a67=(a61*a67);
+  a77=(a77-a67);
+  a63=(a63/a66);
+  a67=(a11*a63);
+  a67=(a00-a67);
+  a79=(a19*a67);
+  a70=(a04*a21);
+  a68=(a12*a23);
+  a70=(a70-a68);
+  a68=(a56*a22);
+  a81=(a69*a24);
+  a68=(a68+a81);
+  a70=(a70-a68);
+  a68=(a09*a22);
+  a81=(a12*a24);
+  a68=(a68+a81);
+  a68=(a07*a68);
+  a70=(a70+a68);
+  a70=(a02?a70:0);
+  a68=arg[2]? arg[2][2] : 0;
+  a81=(a15?a68:0);
+  a81=(a70+a81);
+  a81=(a79*a81);
+  a77=(a77+a81);
+  a81=(2.*a44);
+  a81=(a29*a81);
+  a62=(a62-a81);
+  a62=(a62+a18);
+  a62=(a62-a80);
+  a62=(a50*a62);
+  a62=(a62/a66);
+  a66=(a11*a62);
+  a80=(a19*a66);
   a04=(a04*a26);
   a18=(a12*a27);
   a04=(a04-a18);
   a56=(a56*a08);
-  a68=(a68*a28);
-  a56=(a56+a68);
+  a69=(a69*a28);
+  a56=(a56+a69);
   a04=(a04-a56);
   a09=(a09*a08);
   a12=(a12*a28);
@@ -809,88 +811,88 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a09=arg[2]? arg[2][3] : 0;
   a12=(a15?a09:0);
   a12=(a04+a12);
-  a12=(a79*a12);
-  a76=(a76-a12);
+  a12=(a80*a12);
+  a77=(a77-a12);
   a12=(a15?a16:0);
   a41=(a41+a12);
-  a12=(a70*a13);
+  a12=(a71*a13);
   a56=(a17*a16);
   a12=(a12-a56);
-  a56=(a12*a70);
-  a68=(a70*a10);
+  a56=(a12*a71);
+  a69=(a71*a10);
   a18=(a17*a06);
-  a68=(a68-a18);
-  a18=(a68*a17);
+  a69=(a69-a18);
+  a18=(a69*a17);
   a56=(a56-a18);
   a18=casadi_sq(a17);
-  a80=casadi_sq(a20);
-  a18=(a18+a80);
+  a81=casadi_sq(a20);
+  a18=(a18+a81);
   a18=(a07*a18);
   a56=(a56+a18);
   a56=(a02?a56:0);
   a18=(a15?a13:0);
   a56=(a56+a18);
-  a18=(a60*a56);
+  a18=(a61*a56);
   a41=(a41-a18);
-  a18=(a70*a23);
-  a80=(a17*a21);
-  a18=(a18-a80);
-  a80=(a68*a22);
-  a81=(a12*a24);
-  a80=(a80+a81);
-  a18=(a18-a80);
-  a80=(a17*a22);
-  a81=(a20*a24);
-  a80=(a80+a81);
-  a80=(a07*a80);
-  a18=(a18+a80);
+  a18=(a71*a23);
+  a81=(a17*a21);
+  a18=(a18-a81);
+  a81=(a69*a22);
+  a82=(a12*a24);
+  a81=(a81+a82);
+  a18=(a18-a81);
+  a81=(a17*a22);
+  a82=(a20*a24);
+  a81=(a81+a82);
+  a81=(a07*a81);
+  a18=(a18+a81);
   a18=(a02?a18:0);
-  a80=arg[2]? arg[2][6] : 0;
-  a81=(a15?a80:0);
-  a81=(a18+a81);
-  a82=(a78*a81);
-  a41=(a41+a82);
-  a70=(a70*a27);
-  a82=(a17*a26);
-  a70=(a70-a82);
-  a68=(a68*a08);
+  a81=arg[2]? arg[2][6] : 0;
+  a82=(a15?a81:0);
+  a82=(a18+a82);
+  a83=(a79*a82);
+  a41=(a41+a83);
+  a71=(a71*a27);
+  a83=(a17*a26);
+  a71=(a71-a83);
+  a69=(a69*a08);
   a12=(a12*a28);
-  a68=(a68+a12);
-  a70=(a70-a68);
+  a69=(a69+a12);
+  a71=(a71-a69);
   a17=(a17*a08);
   a20=(a20*a28);
   a17=(a17+a20);
   a17=(a07*a17);
-  a70=(a70+a17);
-  a70=(a02?a70:0);
+  a71=(a71+a17);
+  a71=(a02?a71:0);
   a17=arg[2]? arg[2][7] : 0;
   a20=(a15?a17:0);
-  a20=(a70+a20);
-  a68=(a79*a20);
-  a41=(a41-a68);
-  a68=(a41*a60);
-  a76=(a76-a68);
-  a68=(a15?a21:0);
-  a69=(a69+a68);
-  a68=(a15?a23:0);
-  a18=(a18+a68);
-  a68=(a60*a18);
-  a69=(a69-a68);
-  a68=arg[2]? arg[2][10] : 0;
+  a20=(a71+a20);
+  a69=(a80*a20);
+  a41=(a41-a69);
+  a69=(a41*a61);
+  a77=(a77-a69);
+  a69=(a15?a21:0);
+  a70=(a70+a69);
+  a69=(a15?a23:0);
+  a18=(a18+a69);
+  a69=(a61*a18);
+  a70=(a70-a69);
+  a69=arg[2]? arg[2][10] : 0;
   a21=(a22*a21);
   a23=(a24*a23);
   a21=(a21+a23);
-  a21=(a68-a21);
+  a21=(a69-a21);
   a23=(a22*a06);
   a12=(a24*a10);
   a23=(a23+a12);
-  a67=(a67-a23);
-  a23=(a67*a22);
+  a68=(a68-a23);
+  a23=(a68*a22);
   a12=(a22*a16);
-  a82=(a24*a13);
-  a12=(a12+a82);
-  a80=(a80-a12);
-  a12=(a80*a24);
+  a83=(a24*a13);
+  a12=(a12+a83);
+  a81=(a81-a12);
+  a12=(a81*a24);
   a23=(a23+a12);
   a21=(a21-a23);
   a23=casadi_sq(a22);
@@ -899,24 +901,24 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a23=(a07*a23);
   a21=(a21+a23);
   a21=(a02?a21:0);
-  a68=(a15?a68:0);
-  a21=(a21+a68);
-  a68=arg[8]? arg[8][1] : 0;
-  a32=(a68/a32);
+  a69=(a15?a69:0);
+  a21=(a21+a69);
+  a69=arg[8]? arg[8][1] : 0;
+  a32=(a69/a32);
   a32=casadi_sq(a32);
   a32=(a11*a32);
   a21=(a21+a32);
-  a32=(a78*a21);
-  a69=(a69+a32);
+  a32=(a79*a21);
+  a70=(a70+a32);
   a32=arg[2]? arg[2][14] : 0;
   a23=(a22*a26);
   a12=(a24*a27);
   a23=(a23+a12);
   a23=(a32-a23);
-  a67=(a67*a08);
-  a80=(a80*a28);
-  a67=(a67+a80);
-  a23=(a23-a67);
+  a68=(a68*a08);
+  a81=(a81*a28);
+  a68=(a68+a81);
+  a23=(a23-a68);
   a22=(a22*a08);
   a24=(a24*a28);
   a22=(a22+a24);
@@ -926,25 +928,25 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a22=arg[2]? arg[2][11] : 0;
   a22=(a15?a22:0);
   a22=(a23+a22);
-  a24=(a79*a22);
-  a69=(a69-a24);
-  a24=(a69*a78);
-  a76=(a76+a24);
+  a24=(a80*a22);
+  a70=(a70-a24);
+  a24=(a70*a79);
+  a77=(a77+a24);
   a24=(a15?a26:0);
   a04=(a04+a24);
   a24=(a15?a27:0);
-  a70=(a70+a24);
-  a60=(a60*a70);
-  a04=(a04-a60);
+  a71=(a71+a24);
+  a61=(a61*a71);
+  a04=(a04-a61);
   a32=(a15?a32:0);
   a23=(a23+a32);
-  a78=(a78*a23);
-  a04=(a04+a78);
-  a78=arg[2]? arg[2][15] : 0;
+  a79=(a79*a23);
+  a04=(a04+a79);
+  a79=arg[2]? arg[2][15] : 0;
   a26=(a08*a26);
   a27=(a28*a27);
   a26=(a26+a27);
-  a26=(a78-a26);
+  a26=(a79-a26);
   a06=(a08*a06);
   a10=(a28*a10);
   a06=(a06+a10);
@@ -963,198 +965,198 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a07=(a07*a08);
   a26=(a26+a07);
   a26=(a02?a26:0);
-  a15=(a15?a78:0);
+  a15=(a15?a79:0);
   a26=(a26+a15);
-  a15=(a68/a52);
+  a15=(a69/a52);
   a15=casadi_sq(a15);
   a15=(a11*a15);
   a26=(a26+a15);
-  a78=(a79*a26);
-  a04=(a04-a78);
-  a79=(a04*a79);
-  a76=(a76-a79);
-  if (res[2]!=0) res[2][0]=a76;
-  a40=(a40*a63);
-  a51=(a51*a44);
+  a79=(a80*a26);
+  a04=(a04-a79);
+  a80=(a04*a80);
+  a77=(a77-a80);
+  if (res[2]!=0) res[2][0]=a77;
+  a40=(a40*a64);
+  a51=(a51*a35);
   a40=(a40-a51);
-  a75=(a75*a73);
-  a75=(2.*a75);
-  a72=(a72*a44);
-  a74=(a74*a63);
-  a72=(a72+a74);
-  a75=(a75-a72);
-  a71=(a71*a77);
-  a71=(-a71);
-  a71=(2.*a71);
-  a75=(a75+a71);
-  a40=(a40-a75);
+  a76=(a76*a74);
+  a76=(2.*a76);
+  a73=(a73*a35);
+  a75=(a75*a64);
+  a73=(a73+a75);
+  a76=(a76-a73);
+  a72=(a72*a78);
+  a72=(-a72);
+  a72=(2.*a72);
+  a76=(a76+a72);
+  a40=(a40-a76);
   a40=(a40/a52);
-  a75=(a11*a40);
-  a71=(a19*a75);
-  a71=(a00-a71);
-  a77=(a41*a71);
-  a72=(a34*a31);
-  a63=(a63*a72);
-  a72=(a36*a31);
-  a44=(a44*a72);
-  a63=(a63-a44);
-  a44=(a33*a31);
-  a59=(a59*a44);
-  a59=(2.*a59);
-  a63=(a63+a59);
-  a31=(a29*a31);
-  a57=(a57*a31);
-  a57=(-a57);
+  a76=(a11*a40);
+  a72=(a19*a76);
+  a72=(a00-a72);
+  a78=(a41*a72);
+  a73=(a34*a50);
+  a64=(a64*a73);
+  a73=(a36*a50);
+  a35=(a35*a73);
+  a64=(a64-a35);
+  a35=(a33*a50);
+  a57=(a57*a35);
   a57=(2.*a57);
-  a63=(a63+a57);
-  a63=(a63/a52);
-  a52=(a11*a63);
-  a57=(a19*a52);
-  a31=(a69*a57);
-  a77=(a77+a31);
-  a31=(a04*a19);
-  a77=(a77+a31);
-  if (res[2]!=0) res[2][1]=a77;
-  a31=(a62*a64);
-  a31=(a31-a58);
-  a75=(a61*a75);
-  a31=(a31+a75);
-  a31=(a19*a31);
-  a75=(a41*a31);
-  a59=(a62*a66);
-  a52=(a61*a52);
-  a59=(a59+a52);
-  a59=(a19*a59);
-  a59=(a00-a59);
-  a52=(a69*a59);
-  a75=(a75+a52);
-  a62=(a62*a65);
+  a64=(a64+a57);
+  a50=(a29*a50);
+  a44=(a44*a50);
+  a44=(-a44);
+  a44=(2.*a44);
+  a64=(a64+a44);
+  a64=(a64/a52);
+  a52=(a11*a64);
+  a44=(a19*a52);
+  a50=(a70*a44);
+  a78=(a78+a50);
+  a50=(a04*a19);
+  a78=(a78+a50);
+  if (res[2]!=0) res[2][1]=a78;
+  a50=(a63*a65);
+  a50=(a50-a58);
+  a76=(a62*a76);
+  a50=(a50+a76);
+  a50=(a19*a50);
+  a76=(a41*a50);
+  a57=(a63*a67);
+  a52=(a62*a52);
+  a57=(a57+a52);
+  a57=(a19*a57);
+  a57=(a00-a57);
+  a52=(a70*a57);
+  a76=(a76+a52);
+  a63=(a63*a66);
   a58=(a58*a11);
-  a62=(a62-a58);
-  a62=(a62-a61);
-  a62=(a19*a62);
-  a61=(a04*a62);
-  a75=(a75+a61);
-  if (res[2]!=0) res[2][2]=a75;
-  a66=(a63*a66);
-  a66=(a19*a66);
-  a69=(a69*a66);
-  a64=(a63*a64);
-  a64=(a40+a64);
-  a64=(a19*a64);
-  a41=(a41*a64);
-  a69=(a69-a41);
+  a63=(a63-a58);
+  a63=(a63-a62);
+  a63=(a19*a63);
+  a62=(a04*a63);
+  a76=(a76+a62);
+  if (res[2]!=0) res[2][2]=a76;
+  a67=(a64*a67);
+  a67=(a19*a67);
+  a70=(a70*a67);
+  a65=(a64*a65);
+  a65=(a40+a65);
+  a65=(a19*a65);
+  a41=(a41*a65);
+  a70=(a70-a41);
   a40=(a40*a11);
-  a63=(a63*a65);
-  a40=(a40+a63);
+  a64=(a64*a66);
+  a40=(a40+a64);
   a40=(a19*a40);
   a40=(a00-a40);
   a04=(a04*a40);
-  a69=(a69+a04);
-  if (res[2]!=0) res[2][3]=a69;
-  if (res[2]!=0) res[2][4]=a77;
-  a04=(a71*a56);
-  a63=(a57*a81);
-  a04=(a04+a63);
-  a63=(a19*a20);
-  a04=(a04+a63);
-  a63=(a04*a71);
-  a65=(a71*a18);
-  a41=(a57*a21);
-  a65=(a65+a41);
+  a70=(a70+a04);
+  if (res[2]!=0) res[2][3]=a70;
+  if (res[2]!=0) res[2][4]=a78;
+  a04=(a72*a56);
+  a64=(a44*a82);
+  a04=(a04+a64);
+  a64=(a19*a20);
+  a04=(a04+a64);
+  a64=(a04*a72);
+  a66=(a72*a18);
+  a41=(a44*a21);
+  a66=(a66+a41);
   a41=(a19*a22);
-  a65=(a65+a41);
-  a41=(a65*a57);
-  a63=(a63+a41);
-  a71=(a71*a70);
-  a57=(a57*a23);
-  a71=(a71+a57);
-  a57=(a19*a26);
-  a71=(a71+a57);
-  a19=(a71*a19);
-  a63=(a63+a19);
-  if (res[2]!=0) res[2][5]=a63;
-  a19=(a04*a31);
-  a57=(a65*a59);
-  a19=(a19+a57);
-  a57=(a71*a62);
-  a19=(a19+a57);
+  a66=(a66+a41);
+  a41=(a66*a44);
+  a64=(a64+a41);
+  a72=(a72*a71);
+  a44=(a44*a23);
+  a72=(a72+a44);
+  a44=(a19*a26);
+  a72=(a72+a44);
+  a19=(a72*a19);
+  a64=(a64+a19);
+  if (res[2]!=0) res[2][5]=a64;
+  a19=(a04*a50);
+  a44=(a66*a57);
+  a19=(a19+a44);
+  a44=(a72*a63);
+  a19=(a19+a44);
   if (res[2]!=0) res[2][6]=a19;
-  a65=(a65*a66);
-  a04=(a04*a64);
-  a65=(a65-a04);
-  a71=(a71*a40);
-  a65=(a65+a71);
-  if (res[2]!=0) res[2][7]=a65;
-  if (res[2]!=0) res[2][8]=a75;
+  a66=(a66*a67);
+  a04=(a04*a65);
+  a66=(a66-a04);
+  a72=(a72*a40);
+  a66=(a66+a72);
+  if (res[2]!=0) res[2][7]=a66;
+  if (res[2]!=0) res[2][8]=a76;
   if (res[2]!=0) res[2][9]=a19;
-  a71=(a31*a56);
-  a04=(a59*a81);
-  a71=(a71+a04);
-  a04=(a62*a20);
-  a71=(a71+a04);
-  a04=(a71*a31);
-  a57=(a31*a18);
-  a41=(a59*a21);
-  a57=(a57+a41);
-  a41=(a62*a22);
-  a57=(a57+a41);
-  a41=(a57*a59);
+  a72=(a50*a56);
+  a04=(a57*a82);
+  a72=(a72+a04);
+  a04=(a63*a20);
+  a72=(a72+a04);
+  a04=(a72*a50);
+  a44=(a50*a18);
+  a41=(a57*a21);
+  a44=(a44+a41);
+  a41=(a63*a22);
+  a44=(a44+a41);
+  a41=(a44*a57);
   a04=(a04+a41);
-  a31=(a31*a70);
-  a59=(a59*a23);
-  a31=(a31+a59);
-  a59=(a62*a26);
-  a31=(a31+a59);
-  a62=(a31*a62);
-  a04=(a04+a62);
-  a62=(2.*a35);
-  a59=cos(a62);
-  a29=(a29*a59);
+  a50=(a50*a71);
+  a57=(a57*a23);
+  a50=(a50+a57);
+  a57=(a63*a26);
+  a50=(a50+a57);
+  a63=(a50*a63);
+  a04=(a04+a63);
+  a63=(2.*a31);
+  a57=cos(a63);
+  a29=(a29*a57);
   a14=(a14+a29);
-  a62=sin(a62);
-  a33=(a33*a62);
+  a63=sin(a63);
+  a33=(a33*a63);
   a14=(a14+a33);
-  a33=sin(a35);
+  a33=sin(a31);
   a34=(a34*a33);
   a14=(a14+a34);
-  a34=cos(a35);
+  a34=cos(a31);
   a36=(a36*a34);
   a14=(a14+a36);
-  a68=(a68/a14);
-  a68=casadi_sq(a68);
-  a11=(a11*a68);
+  a69=(a69/a14);
+  a69=casadi_sq(a69);
+  a11=(a11*a69);
   a04=(a04+a11);
   if (res[2]!=0) res[2][10]=a04;
-  a57=(a57*a66);
-  a71=(a71*a64);
-  a57=(a57-a71);
-  a31=(a31*a40);
-  a57=(a57+a31);
-  if (res[2]!=0) res[2][11]=a57;
-  if (res[2]!=0) res[2][12]=a69;
-  if (res[2]!=0) res[2][13]=a65;
-  if (res[2]!=0) res[2][14]=a57;
-  a21=(a66*a21);
-  a18=(a64*a18);
+  a44=(a44*a67);
+  a72=(a72*a65);
+  a44=(a44-a72);
+  a50=(a50*a40);
+  a44=(a44+a50);
+  if (res[2]!=0) res[2][11]=a44;
+  if (res[2]!=0) res[2][12]=a70;
+  if (res[2]!=0) res[2][13]=a66;
+  if (res[2]!=0) res[2][14]=a44;
+  a21=(a67*a21);
+  a18=(a65*a18);
   a21=(a21-a18);
   a22=(a40*a22);
   a21=(a21+a22);
-  a21=(a21*a66);
-  a81=(a66*a81);
-  a56=(a64*a56);
-  a81=(a81-a56);
+  a21=(a21*a67);
+  a82=(a67*a82);
+  a56=(a65*a56);
+  a82=(a82-a56);
   a20=(a40*a20);
-  a81=(a81+a20);
-  a81=(a81*a64);
-  a21=(a21-a81);
-  a66=(a66*a23);
-  a64=(a64*a70);
-  a66=(a66-a64);
+  a82=(a82+a20);
+  a82=(a82*a65);
+  a21=(a21-a82);
+  a67=(a67*a23);
+  a65=(a65*a71);
+  a67=(a67-a65);
   a26=(a40*a26);
-  a66=(a66+a26);
-  a66=(a66*a40);
-  a21=(a21+a66);
+  a67=(a67+a26);
+  a67=(a67*a40);
+  a21=(a21+a67);
   a21=(a21+a15);
   if (res[2]!=0) res[2][15]=a21;
   a15=arg[3]? arg[3][0] : 0;
@@ -1165,8 +1167,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[3]!=0) res[3][2]=a15;
   a15=arg[3]? arg[3][3] : 0;
   if (res[3]!=0) res[3][3]=a15;
-  if (res[4]!=0) res[4][0]=a50;
-  if (res[4]!=0) res[4][1]=a30;
+  if (res[4]!=0) res[4][0]=a30;
+  if (res[4]!=0) res[4][1]=a60;
   if (res[5]!=0) res[5][0]=a43;
   if (res[5]!=0) res[5][1]=a42;
   if (res[5]!=0) res[5][2]=a49;
@@ -1182,59 +1184,59 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a55=4.;
   a39=0.;
   a38=casadi_fabs(a38);
-  a38=(a37<a38);
-  a39=(a39||a38);
-  a46=casadi_fabs(a46);
-  a37=(a37<a46);
+  a37=(a37<a38);
   a39=(a39||a37);
+  a46=casadi_fabs(a46);
+  a59=(a59<a46);
+  a39=(a39||a59);
   a55=(a55*a39);
   a02=(a02+a55);
   a55=8.;
   a05=casadi_fabs(a05);
   a05=(a05<=a03);
   a05=(a00&&a05);
-  a35=casadi_fabs(a35);
-  a35=(a35<=a03);
-  a05=(a05&&a35);
+  a31=casadi_fabs(a31);
+  a31=(a31<=a03);
+  a05=(a05&&a31);
   a25=casadi_fabs(a25);
   a25=(a25<=a03);
   a05=(a05&&a25);
   a01=casadi_fabs(a01);
   a01=(a01<=a03);
   a05=(a05&&a01);
-  a76=casadi_fabs(a76);
-  a76=(a76<=a03);
-  a05=(a05&&a76);
   a77=casadi_fabs(a77);
   a77=(a77<=a03);
   a05=(a05&&a77);
-  a75=casadi_fabs(a75);
-  a75=(a75<=a03);
-  a05=(a05&&a75);
-  a69=casadi_fabs(a69);
-  a69=(a69<=a03);
-  a05=(a05&&a69);
-  a05=(a05&&a77);
-  a63=casadi_fabs(a63);
-  a63=(a63<=a03);
-  a05=(a05&&a63);
+  a78=casadi_fabs(a78);
+  a78=(a78<=a03);
+  a05=(a05&&a78);
+  a76=casadi_fabs(a76);
+  a76=(a76<=a03);
+  a05=(a05&&a76);
+  a70=casadi_fabs(a70);
+  a70=(a70<=a03);
+  a05=(a05&&a70);
+  a05=(a05&&a78);
+  a64=casadi_fabs(a64);
+  a64=(a64<=a03);
+  a05=(a05&&a64);
   a19=casadi_fabs(a19);
   a19=(a19<=a03);
   a05=(a05&&a19);
-  a65=casadi_fabs(a65);
-  a65=(a65<=a03);
-  a05=(a05&&a65);
-  a05=(a05&&a75);
+  a66=casadi_fabs(a66);
+  a66=(a66<=a03);
+  a05=(a05&&a66);
+  a05=(a05&&a76);
   a05=(a05&&a19);
   a04=casadi_fabs(a04);
   a04=(a04<=a03);
   a05=(a05&&a04);
-  a57=casadi_fabs(a57);
-  a57=(a57<=a03);
-  a05=(a05&&a57);
-  a05=(a05&&a69);
-  a05=(a05&&a65);
-  a05=(a05&&a57);
+  a44=casadi_fabs(a44);
+  a44=(a44<=a03);
+  a05=(a05&&a44);
+  a05=(a05&&a70);
+  a05=(a05&&a66);
+  a05=(a05&&a44);
   a21=casadi_fabs(a21);
   a21=(a21<=a03);
   a05=(a05&&a21);
@@ -1350,7 +1352,7 @@ CASADI_SYMBOL_EXPORT int control_step_lyapunov_work_bytes(casadi_int *sz_arg, ca
   return 0;
 }
 
-/* closed_loop_step_lyapunov:(s[38],x_d[4],qddot_d[2],v[2],w[20],ctrl[30],theta_plant[8],theta[8])->(s_next[38],y[19]) */
+/* closed_loop_step_lyapunov:(s[38],x_d[4],qddot_d[2],v[2],w[20],ctrl[31],theta_plant[8],theta[8])->(s_next[38],y[19]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1386,56 +1388,56 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg[15] = arg[0]? arg[0] + 30 : 0;
   arg[16] = arg[5]? arg[5] + 0 : 0;
   arg[17] = arg[7]? arg[7] + 0 : 0;
-  res[2]=w+80;
-  res[3]=w+84;
-  res[4]=w+88;
-  res[5]=w+104;
-  res[6]=w+108;
-  res[7]=w+110;
-  res[8]=w+114;
-  res[9]=w+118;
+  res[2]=w+81;
+  res[3]=w+85;
+  res[4]=w+89;
+  res[5]=w+105;
+  res[6]=w+109;
+  res[7]=w+111;
+  res[8]=w+115;
+  res[9]=w+119;
   w[0] = a07;
   w[1] = a06;
-  if (casadi_f0(arg+8, res+2, iw, w+119, 0)) return 1;
-  a07 = w[80];
-  a06 = w[81];
-  a09 = w[82];
-  a10 = w[83];
-  a11 = w[84];
-  a12 = w[85];
-  a13 = w[86];
-  a14 = w[87];
-  a15 = w[88];
-  a16 = w[89];
-  a17 = w[90];
-  a18 = w[91];
-  a19 = w[92];
-  a20 = w[93];
-  a21 = w[94];
-  a22 = w[95];
-  a23 = w[96];
-  a24 = w[97];
-  a25 = w[98];
-  a26 = w[99];
-  a27 = w[100];
-  a28 = w[101];
-  a29 = w[102];
-  a30 = w[103];
-  a31 = w[104];
-  a32 = w[105];
-  a33 = w[106];
-  a34 = w[107];
-  a35 = w[108];
-  a36 = w[109];
-  a37 = w[110];
-  a38 = w[111];
-  a39 = w[112];
-  a40 = w[113];
-  a41 = w[114];
-  a42 = w[115];
-  a43 = w[116];
-  a44 = w[117];
-  a45 = w[118];
+  if (casadi_f0(arg+8, res+2, iw, w+120, 0)) return 1;
+  a07 = w[81];
+  a06 = w[82];
+  a09 = w[83];
+  a10 = w[84];
+  a11 = w[85];
+  a12 = w[86];
+  a13 = w[87];
+  a14 = w[88];
+  a15 = w[89];
+  a16 = w[90];
+  a17 = w[91];
+  a18 = w[92];
+  a19 = w[93];
+  a20 = w[94];
+  a21 = w[95];
+  a22 = w[96];
+  a23 = w[97];
+  a24 = w[98];
+  a25 = w[99];
+  a26 = w[100];
+  a27 = w[101];
+  a28 = w[102];
+  a29 = w[103];
+  a30 = w[104];
+  a31 = w[105];
+  a32 = w[106];
+  a33 = w[107];
+  a34 = w[108];
+  a35 = w[109];
+  a36 = w[110];
+  a37 = w[111];
+  a38 = w[112];
+  a39 = w[113];
+  a40 = w[114];
+  a41 = w[115];
+  a42 = w[116];
+  a43 = w[117];
+  a44 = w[118];
+  a45 = w[119];
   a46=arg[6]? arg[6][2] : 0;
   a47=(2.*a08);
   a48=cos(a47);
@@ -2176,11 +2178,11 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_lyapunov_acc10:(s[38],x_d[4x10],qddot_d[2x10],v[2x10],w[20x10],ctrl[30x10],theta_plant[8x10],theta[8x10])->(s_next[38x10],y[19x10]) */
+/* closed_loop_step_lyapunov_acc10:(s[38],x_d[4x10],qddot_d[2x10],v[2x10],w[20x10],ctrl[31x10],theta_plant[8x10],theta[8x10])->(s_next[38x10],y[19x10]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+287, *w01=w+325, *w02=w+329, *w03=w+331, *w08=w+333, *w09=w+371, *w10=w+390, *w11=w+409, *w12=w+428, *w13=w+447, *w14=w+466;
-  casadi_real *w15=w+485, *w16=w+504, *w17=w+523, *w18=w+542;
+  casadi_real **res1=res+2, *w00=w+290, *w01=w+328, *w02=w+332, *w03=w+334, *w08=w+336, *w09=w+374, *w10=w+393, *w11=w+412, *w12=w+431, *w13=w+450, *w14=w+469;
+  casadi_real *w15=w+488, *w16=w+507, *w17=w+526, *w18=w+545;
   const casadi_real **arg1=arg+8, *wr00, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -2221,7 +2223,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #13: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+20 : casadi_zeros;
   /* #14: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+31 : casadi_zeros;
   /* #15: @6 = input[6][1] */
   wr06 = arg[6] ? arg[6]+8 : casadi_zeros;
   /* #16: @7 = input[7][1] */
@@ -2249,7 +2251,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #22: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+40 : casadi_zeros;
   /* #23: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+62 : casadi_zeros;
   /* #24: @6 = input[6][2] */
   wr06 = arg[6] ? arg[6]+16 : casadi_zeros;
   /* #25: @7 = input[7][2] */
@@ -2277,7 +2279,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #31: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+60 : casadi_zeros;
   /* #32: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+93 : casadi_zeros;
   /* #33: @6 = input[6][3] */
   wr06 = arg[6] ? arg[6]+24 : casadi_zeros;
   /* #34: @7 = input[7][3] */
@@ -2305,7 +2307,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #40: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+80 : casadi_zeros;
   /* #41: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+124 : casadi_zeros;
   /* #42: @6 = input[6][4] */
   wr06 = arg[6] ? arg[6]+32 : casadi_zeros;
   /* #43: @7 = input[7][4] */
@@ -2333,7 +2335,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #49: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+100 : casadi_zeros;
   /* #50: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+155 : casadi_zeros;
   /* #51: @6 = input[6][5] */
   wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
   /* #52: @7 = input[7][5] */
@@ -2361,7 +2363,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #58: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+120 : casadi_zeros;
   /* #59: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+186 : casadi_zeros;
   /* #60: @6 = input[6][6] */
   wr06 = arg[6] ? arg[6]+48 : casadi_zeros;
   /* #61: @7 = input[7][6] */
@@ -2389,7 +2391,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #67: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+140 : casadi_zeros;
   /* #68: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+217 : casadi_zeros;
   /* #69: @6 = input[6][7] */
   wr06 = arg[6] ? arg[6]+56 : casadi_zeros;
   /* #70: @7 = input[7][7] */
@@ -2417,7 +2419,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #76: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+160 : casadi_zeros;
   /* #77: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+248 : casadi_zeros;
   /* #78: @6 = input[6][8] */
   wr06 = arg[6] ? arg[6]+64 : casadi_zeros;
   /* #79: @7 = input[7][8] */
@@ -2445,7 +2447,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #85: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
   /* #86: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+279 : casadi_zeros;
   /* #87: @6 = input[6][9] */
   wr06 = arg[6] ? arg[6]+72 : casadi_zeros;
   /* #88: @7 = input[7][9] */
@@ -2487,11 +2489,11 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_lyapunov_acc10_acc10:(s[38],x_d[4x100],qddot_d[2x100],v[2x100],w[20x100],ctrl[30x100],theta_plant[8x100],theta[8x100])->(s_next[38x100],y[19x100]) */
+/* closed_loop_step_lyapunov_acc10_acc10:(s[38],x_d[4x100],qddot_d[2x100],v[2x100],w[20x100],ctrl[31x100],theta_plant[8x100],theta[8x100])->(s_next[38x100],y[19x100]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+627, *w08=w+665, *w09=w+1045, *w10=w+1235, *w11=w+1425, *w12=w+1615, *w13=w+1805, *w14=w+1995, *w15=w+2185, *w16=w+2375, *w17=w+2565;
-  casadi_real *w18=w+2755;
+  casadi_real **res1=res+2, *w00=w+631, *w08=w+669, *w09=w+1049, *w10=w+1239, *w11=w+1429, *w12=w+1619, *w13=w+1809, *w14=w+1999, *w15=w+2189, *w16=w+2379, *w17=w+2569;
+  casadi_real *w18=w+2759;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -2534,7 +2536,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #14: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+200 : casadi_zeros;
   /* #15: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+310 : casadi_zeros;
   /* #16: @6 = input[6][1] */
   wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
   /* #17: @7 = input[7][1] */
@@ -2564,7 +2566,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #24: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+400 : casadi_zeros;
   /* #25: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+620 : casadi_zeros;
   /* #26: @6 = input[6][2] */
   wr06 = arg[6] ? arg[6]+160 : casadi_zeros;
   /* #27: @7 = input[7][2] */
@@ -2594,7 +2596,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #34: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+600 : casadi_zeros;
   /* #35: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+930 : casadi_zeros;
   /* #36: @6 = input[6][3] */
   wr06 = arg[6] ? arg[6]+240 : casadi_zeros;
   /* #37: @7 = input[7][3] */
@@ -2624,7 +2626,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #44: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+800 : casadi_zeros;
   /* #45: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1240 : casadi_zeros;
   /* #46: @6 = input[6][4] */
   wr06 = arg[6] ? arg[6]+320 : casadi_zeros;
   /* #47: @7 = input[7][4] */
@@ -2654,7 +2656,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #54: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+1000 : casadi_zeros;
   /* #55: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+1500 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1550 : casadi_zeros;
   /* #56: @6 = input[6][5] */
   wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
   /* #57: @7 = input[7][5] */
@@ -2684,7 +2686,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #64: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+1200 : casadi_zeros;
   /* #65: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+1800 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1860 : casadi_zeros;
   /* #66: @6 = input[6][6] */
   wr06 = arg[6] ? arg[6]+480 : casadi_zeros;
   /* #67: @7 = input[7][6] */
@@ -2714,7 +2716,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #74: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+1400 : casadi_zeros;
   /* #75: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+2100 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2170 : casadi_zeros;
   /* #76: @6 = input[6][7] */
   wr06 = arg[6] ? arg[6]+560 : casadi_zeros;
   /* #77: @7 = input[7][7] */
@@ -2744,7 +2746,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #84: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+1600 : casadi_zeros;
   /* #85: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+2400 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2480 : casadi_zeros;
   /* #86: @6 = input[6][8] */
   wr06 = arg[6] ? arg[6]+640 : casadi_zeros;
   /* #87: @7 = input[7][8] */
@@ -2774,7 +2776,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #94: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
   /* #95: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+2700 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2790 : casadi_zeros;
   /* #96: @6 = input[6][9] */
   wr06 = arg[6] ? arg[6]+720 : casadi_zeros;
   /* #97: @7 = input[7][9] */
@@ -2816,11 +2818,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_lyapunov_acc10_acc10_acc10:(s[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[30x1000],theta_plant[8x1000],theta[8x1000])->(s_next[38x1000],y[19x1000]) */
+/* closed_loop_step_lyapunov_acc10_acc10_acc10:(s[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[31x1000],theta_plant[8x1000],theta[8x1000])->(s_next[38x1000],y[19x1000]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+3685, *w08=w+3723, *w09=w+7523, *w10=w+9423, *w11=w+11323, *w12=w+13223, *w13=w+15123, *w14=w+17023, *w15=w+18923, *w16=w+20823, *w17=w+22723;
-  casadi_real *w18=w+24623;
+  casadi_real **res1=res+2, *w00=w+3699, *w08=w+3737, *w09=w+7537, *w10=w+9437, *w11=w+11337, *w12=w+13237, *w13=w+15137, *w14=w+17037, *w15=w+18937, *w16=w+20837, *w17=w+22737;
+  casadi_real *w18=w+24637;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -2863,7 +2865,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #14: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+2000 : casadi_zeros;
   /* #15: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+3000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+3100 : casadi_zeros;
   /* #16: @6 = input[6][1] */
   wr06 = arg[6] ? arg[6]+800 : casadi_zeros;
   /* #17: @7 = input[7][1] */
@@ -2893,7 +2895,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #24: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+4000 : casadi_zeros;
   /* #25: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+6000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+6200 : casadi_zeros;
   /* #26: @6 = input[6][2] */
   wr06 = arg[6] ? arg[6]+1600 : casadi_zeros;
   /* #27: @7 = input[7][2] */
@@ -2923,7 +2925,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #34: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+6000 : casadi_zeros;
   /* #35: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+9000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+9300 : casadi_zeros;
   /* #36: @6 = input[6][3] */
   wr06 = arg[6] ? arg[6]+2400 : casadi_zeros;
   /* #37: @7 = input[7][3] */
@@ -2953,7 +2955,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #44: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+8000 : casadi_zeros;
   /* #45: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+12000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+12400 : casadi_zeros;
   /* #46: @6 = input[6][4] */
   wr06 = arg[6] ? arg[6]+3200 : casadi_zeros;
   /* #47: @7 = input[7][4] */
@@ -2983,7 +2985,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #54: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+10000 : casadi_zeros;
   /* #55: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+15000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+15500 : casadi_zeros;
   /* #56: @6 = input[6][5] */
   wr06 = arg[6] ? arg[6]+4000 : casadi_zeros;
   /* #57: @7 = input[7][5] */
@@ -3013,7 +3015,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #64: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+12000 : casadi_zeros;
   /* #65: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+18000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+18600 : casadi_zeros;
   /* #66: @6 = input[6][6] */
   wr06 = arg[6] ? arg[6]+4800 : casadi_zeros;
   /* #67: @7 = input[7][6] */
@@ -3043,7 +3045,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #74: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+14000 : casadi_zeros;
   /* #75: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+21000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+21700 : casadi_zeros;
   /* #76: @6 = input[6][7] */
   wr06 = arg[6] ? arg[6]+5600 : casadi_zeros;
   /* #77: @7 = input[7][7] */
@@ -3073,7 +3075,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #84: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+16000 : casadi_zeros;
   /* #85: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+24000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+24800 : casadi_zeros;
   /* #86: @6 = input[6][8] */
   wr06 = arg[6] ? arg[6]+6400 : casadi_zeros;
   /* #87: @7 = input[7][8] */
@@ -3103,7 +3105,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #94: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+18000 : casadi_zeros;
   /* #95: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+27000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+27900 : casadi_zeros;
   /* #96: @6 = input[6][9] */
   wr06 = arg[6] ? arg[6]+7200 : casadi_zeros;
   /* #97: @7 = input[7][9] */
@@ -3145,11 +3147,11 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_sim_lyapunov:(s0[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[30],theta_plant[8],theta[8])->(s[38x1000],y[19x1000]) */
+/* closed_loop_sim_lyapunov:(s0[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[31],theta_plant[8],theta[8])->(s[38x1000],y[19x1000]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_int i;
-  casadi_real **res1=res+2, *w06=w+33923, *w08=w+63923, *w09=w+71923, *w10=w+79923, *w11=w+117923;
+  casadi_real **res1=res+2, *w06=w+34037, *w08=w+65037, *w09=w+73037, *w10=w+81037, *w11=w+119037;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -3165,7 +3167,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr05 = arg[5] ? arg[5] : casadi_zeros;
   /* #6: @6 = repmat(@5, 1000) */
   for (i=0;i<1000;++i) {
-    casadi_copy(wr05, 30, w06+ i*30);
+    casadi_copy(wr05, 31, w06+ i*31);
   }
   /* #7: @7 = input[6][0] */
   wr07 = arg[6] ? arg[6] : casadi_zeros;
@@ -3274,7 +3276,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_work(casadi_int *sz_arg, casad
   if (sz_arg) *sz_arg = 50;
   if (sz_res) *sz_res = 18;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 136923;
+  if (sz_w) *sz_w = 138037;
   return 0;
 }
 
@@ -3282,7 +3284,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_work_bytes(casadi_int *sz_arg,
   if (sz_arg) *sz_arg = 50*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 18*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 136923*sizeof(casadi_real);
+  if (sz_w) *sz_w = 138037*sizeof(casadi_real);
   return 0;
 }
 

@@ -53,7 +53,7 @@ int mse_step_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
 #define mse_step_fixed_SZ_ARG 52
 #define mse_step_fixed_SZ_RES 23
 #define mse_step_fixed_SZ_IW 0
-#define mse_step_fixed_SZ_W 1286
+#define mse_step_fixed_SZ_W 1293
 int mse_horizon_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int mse_horizon_fixed_checkout(void);
 void mse_horizon_fixed_release(int mem);
@@ -68,10 +68,10 @@ const casadi_int* mse_horizon_fixed_sparsity_in(casadi_int i);
 const casadi_int* mse_horizon_fixed_sparsity_out(casadi_int i);
 int mse_horizon_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int mse_horizon_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_horizon_fixed_SZ_ARG 82
-#define mse_horizon_fixed_SZ_RES 46
+#define mse_horizon_fixed_SZ_ARG 88
+#define mse_horizon_fixed_SZ_RES 41
 #define mse_horizon_fixed_SZ_IW 0
-#define mse_horizon_fixed_SZ_W 4361763
+#define mse_horizon_fixed_SZ_W 1707136
 int steady_state_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int steady_state_fixed_checkout(void);
 void steady_state_fixed_release(int mem);
@@ -107,7 +107,7 @@ int mse_vjp_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define mse_vjp_fixed_SZ_ARG 98
 #define mse_vjp_fixed_SZ_RES 53
 #define mse_vjp_fixed_SZ_IW 0
-#define mse_vjp_fixed_SZ_W 5008
+#define mse_vjp_fixed_SZ_W 5038
 int mse_adjoint_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int mse_adjoint_fixed_checkout(void);
 void mse_adjoint_fixed_release(int mem);
@@ -125,7 +125,7 @@ int mse_adjoint_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define mse_adjoint_fixed_SZ_ARG 138
 #define mse_adjoint_fixed_SZ_RES 58
 #define mse_adjoint_fixed_SZ_IW 0
-#define mse_adjoint_fixed_SZ_W 2193711
+#define mse_adjoint_fixed_SZ_W 2215969
 int mse_step_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int mse_step_lyapunov_checkout(void);
 void mse_step_lyapunov_release(int mem);
@@ -143,7 +143,7 @@ int mse_step_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define mse_step_lyapunov_SZ_ARG 52
 #define mse_step_lyapunov_SZ_RES 23
 #define mse_step_lyapunov_SZ_IW 0
-#define mse_step_lyapunov_SZ_W 1358
+#define mse_step_lyapunov_SZ_W 1364
 int mse_horizon_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int mse_horizon_lyapunov_checkout(void);
 void mse_horizon_lyapunov_release(int mem);
@@ -158,10 +158,10 @@ const casadi_int* mse_horizon_lyapunov_sparsity_in(casadi_int i);
 const casadi_int* mse_horizon_lyapunov_sparsity_out(casadi_int i);
 int mse_horizon_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int mse_horizon_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_horizon_lyapunov_SZ_ARG 82
-#define mse_horizon_lyapunov_SZ_RES 46
+#define mse_horizon_lyapunov_SZ_ARG 88
+#define mse_horizon_lyapunov_SZ_RES 41
 #define mse_horizon_lyapunov_SZ_IW 0
-#define mse_horizon_lyapunov_SZ_W 4361835
+#define mse_horizon_lyapunov_SZ_W 1707207
 void sensitivity_casadi_version(int* major, int* minor, int* patch);
 int sensitivity_casadi_int_size(void);
 int sensitivity_casadi_real_size(void);

@@ -126,7 +126,7 @@ static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
 static const casadi_int casadi_s2[3] = {4, 4, 1};
 static const casadi_int casadi_s3[3] = {2, 4, 1};
-static const casadi_int casadi_s4[3] = {30, 1, 1};
+static const casadi_int casadi_s4[3] = {31, 1, 1};
 static const casadi_int casadi_s5[3] = {5, 1, 1};
 static const casadi_int casadi_s6[3] = {2, 2, 1};
 static const casadi_int casadi_s7[3] = {1, 1, 1};
@@ -1705,7 +1705,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* control_step_lyapunov:(z[2],x_hat[4],P[4x4],aux[4],x_d[4],qddot_d[2],tau_prev[2],K_prev[2x4],ctrl[30],theta[5])->(x_post[4],x_next[4],P_next[4x4],aux_next[4],tau[2],Kp[2x2],Kd[2x2],status) */
+/* control_step_lyapunov:(z[2],x_hat[4],P[4x4],aux[4],x_d[4],qddot_d[2],tau_prev[2],K_prev[2x4],ctrl[31],theta[5])->(x_post[4],x_next[4],P_next[4x4],aux_next[4],tau[2],Kp[2x2],Kd[2x2],status) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2049,24 +2049,24 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a47=(a45*a46);
   a33=(a33+a47);
   a47=arg[5]? arg[5][0] : 0;
-  a48=arg[8]? arg[8][7] : 0;
+  a48=arg[8]? arg[8][8] : 0;
   a49=arg[4]? arg[4][0] : 0;
   a49=(a49-a05);
-  a50=arg[8]? arg[8][14] : 0;
+  a50=arg[8]? arg[8][15] : 0;
   a51=(a49/a50);
-  a52=arg[8]? arg[8][15] : 0;
+  a52=arg[8]? arg[8][16] : 0;
   a52=(a52/a50);
   a53=arg[4]? arg[4][1] : 0;
   a53=(a53-a18);
   a54=(a52*a49);
   a54=(a53-a54);
-  a55=arg[8]? arg[8][19] : 0;
+  a55=arg[8]? arg[8][20] : 0;
   a56=casadi_sq(a52);
   a56=(a56*a50);
   a55=(a55-a56);
   a56=(a54/a55);
-  a57=arg[8]? arg[8][20] : 0;
-  a58=arg[8]? arg[8][16] : 0;
+  a57=arg[8]? arg[8][21] : 0;
+  a58=arg[8]? arg[8][17] : 0;
   a58=(a58/a50);
   a59=(a58*a52);
   a59=(a59*a50);
@@ -2078,7 +2078,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a61=(a57*a54);
   a60=(a60+a61);
   a60=(a59-a60);
-  a61=arg[8]? arg[8][24] : 0;
+  a61=arg[8]? arg[8][25] : 0;
   a62=casadi_sq(a58);
   a62=(a62*a50);
   a63=casadi_sq(a57);
@@ -2086,12 +2086,12 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a62=(a62+a63);
   a61=(a61-a62);
   a62=(a60/a61);
-  a63=arg[8]? arg[8][25] : 0;
-  a64=arg[8]? arg[8][17] : 0;
+  a63=arg[8]? arg[8][26] : 0;
+  a64=arg[8]? arg[8][18] : 0;
   a64=(a64/a50);
   a65=(a64*a58);
   a65=(a65*a50);
-  a66=arg[8]? arg[8][21] : 0;
+  a66=arg[8]? arg[8][22] : 0;
   a67=(a64*a52);
   a67=(a67*a50);
   a66=(a66-a67);
@@ -2109,7 +2109,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a60=(a63*a60);
   a67=(a67+a60);
   a67=(a65-a67);
-  a60=arg[8]? arg[8][29] : 0;
+  a60=arg[8]? arg[8][30] : 0;
   a54=casadi_sq(a64);
   a54=(a54*a50);
   a50=casadi_sq(a66);
@@ -2381,11 +2381,13 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a33=(a53?a33:0);
   a68=arg[8]? arg[8][6] : 0;
   a10=(-a68);
-  a40=casadi_fmax(a33,a10);
-  a40=casadi_fmin(a40,a68);
-  a50=(a53?a50:0);
-  a10=casadi_fmax(a50,a10);
+  a10=casadi_fmax(a33,a10);
   a10=casadi_fmin(a10,a68);
+  a50=(a53?a50:0);
+  a40=arg[8]? arg[8][7] : 0;
+  a46=(-a40);
+  a46=casadi_fmax(a50,a46);
+  a46=casadi_fmin(a46,a40);
   arg[10]=w+0;
   arg[11]=w+4;
   arg[12]=w+20;
@@ -2414,8 +2416,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[17] = a29;
   w[18] = a23;
   w[19] = a26;
-  w[20] = a40;
-  w[21] = a10;
+  w[20] = a10;
+  w[21] = a46;
   if (casadi_f1(arg+10, res+8, iw, w+49, 0)) return 1;
   a05 = w[29];
   a18 = w[30];
@@ -2457,16 +2459,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[2]!=0) res[2][13]=a29;
   if (res[2]!=0) res[2][14]=a23;
   if (res[2]!=0) res[2][15]=a26;
-  a46=arg[3]? arg[3][0] : 0;
-  if (res[3]!=0) res[3][0]=a46;
-  a46=arg[3]? arg[3][1] : 0;
-  if (res[3]!=0) res[3][1]=a46;
-  a46=arg[3]? arg[3][2] : 0;
-  if (res[3]!=0) res[3][2]=a46;
-  a46=arg[3]? arg[3][3] : 0;
-  if (res[3]!=0) res[3][3]=a46;
-  if (res[4]!=0) res[4][0]=a40;
-  if (res[4]!=0) res[4][1]=a10;
+  a37=arg[3]? arg[3][0] : 0;
+  if (res[3]!=0) res[3][0]=a37;
+  a37=arg[3]? arg[3][1] : 0;
+  if (res[3]!=0) res[3][1]=a37;
+  a37=arg[3]? arg[3][2] : 0;
+  if (res[3]!=0) res[3][2]=a37;
+  a37=arg[3]? arg[3][3] : 0;
+  if (res[3]!=0) res[3][3]=a37;
+  if (res[4]!=0) res[4][0]=a10;
+  if (res[4]!=0) res[4][1]=a46;
   if (res[5]!=0) res[5][0]=a52;
   if (res[5]!=0) res[5][1]=a51;
   if (res[5]!=0) res[5][2]=a58;
@@ -2482,11 +2484,11 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a64=4.;
   a48=0.;
   a33=casadi_fabs(a33);
-  a33=(a68<a33);
-  a48=(a48||a33);
-  a50=casadi_fabs(a50);
-  a68=(a68<a50);
+  a68=(a68<a33);
   a48=(a48||a68);
+  a50=casadi_fabs(a50);
+  a40=(a40<a50);
+  a48=(a48||a40);
   a64=(a64*a48);
   a02=(a02+a64);
   a64=8.;
@@ -2662,7 +2664,7 @@ CASADI_SYMBOL_EXPORT int control_step_lyapunov_work_bytes(casadi_int *sz_arg, ca
   return 0;
 }
 
-/* closed_loop_step_lyapunov:(s[38],x_d[4],qddot_d[2],v[2],w[20],ctrl[30],theta_plant[5],theta[5])->(s_next[38],y[19]) */
+/* closed_loop_step_lyapunov:(s[38],x_d[4],qddot_d[2],v[2],w[20],ctrl[31],theta_plant[5],theta[5])->(s_next[38],y[19]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2699,56 +2701,56 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg[15] = arg[0]? arg[0] + 30 : 0;
   arg[16] = arg[5]? arg[5] + 0 : 0;
   arg[17] = arg[7]? arg[7] + 0 : 0;
-  res[2]=w+77;
-  res[3]=w+81;
-  res[4]=w+85;
-  res[5]=w+101;
-  res[6]=w+105;
-  res[7]=w+107;
-  res[8]=w+111;
-  res[9]=w+115;
+  res[2]=w+78;
+  res[3]=w+82;
+  res[4]=w+86;
+  res[5]=w+102;
+  res[6]=w+106;
+  res[7]=w+108;
+  res[8]=w+112;
+  res[9]=w+116;
   w[0] = a07;
   w[1] = a06;
-  if (casadi_f0(arg+8, res+2, iw, w+116, 0)) return 1;
-  a07 = w[77];
-  a06 = w[78];
-  a09 = w[79];
-  a10 = w[80];
-  a11 = w[81];
-  a12 = w[82];
-  a13 = w[83];
-  a14 = w[84];
-  a15 = w[85];
-  a16 = w[86];
-  a17 = w[87];
-  a18 = w[88];
-  a19 = w[89];
-  a20 = w[90];
-  a21 = w[91];
-  a22 = w[92];
-  a23 = w[93];
-  a24 = w[94];
-  a25 = w[95];
-  a26 = w[96];
-  a27 = w[97];
-  a28 = w[98];
-  a29 = w[99];
-  a30 = w[100];
-  a31 = w[101];
-  a32 = w[102];
-  a33 = w[103];
-  a34 = w[104];
-  a35 = w[105];
-  a36 = w[106];
-  a37 = w[107];
-  a38 = w[108];
-  a39 = w[109];
-  a40 = w[110];
-  a41 = w[111];
-  a42 = w[112];
-  a43 = w[113];
-  a44 = w[114];
-  a45 = w[115];
+  if (casadi_f0(arg+8, res+2, iw, w+117, 0)) return 1;
+  a07 = w[78];
+  a06 = w[79];
+  a09 = w[80];
+  a10 = w[81];
+  a11 = w[82];
+  a12 = w[83];
+  a13 = w[84];
+  a14 = w[85];
+  a15 = w[86];
+  a16 = w[87];
+  a17 = w[88];
+  a18 = w[89];
+  a19 = w[90];
+  a20 = w[91];
+  a21 = w[92];
+  a22 = w[93];
+  a23 = w[94];
+  a24 = w[95];
+  a25 = w[96];
+  a26 = w[97];
+  a27 = w[98];
+  a28 = w[99];
+  a29 = w[100];
+  a30 = w[101];
+  a31 = w[102];
+  a32 = w[103];
+  a33 = w[104];
+  a34 = w[105];
+  a35 = w[106];
+  a36 = w[107];
+  a37 = w[108];
+  a38 = w[109];
+  a39 = w[110];
+  a40 = w[111];
+  a41 = w[112];
+  a42 = w[113];
+  a43 = w[114];
+  a44 = w[115];
+  a45 = w[116];
   a46=arg[6]? arg[6][0] : 0;
   a47=cos(a00);
   a48=(a46*a47);
@@ -4843,11 +4845,11 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_lyapunov_acc10:(s[38],x_d[4x10],qddot_d[2x10],v[2x10],w[20x10],ctrl[30x10],theta_plant[5x10],theta[5x10])->(s_next[38x10],y[19x10]) */
+/* closed_loop_step_lyapunov_acc10:(s[38],x_d[4x10],qddot_d[2x10],v[2x10],w[20x10],ctrl[31x10],theta_plant[5x10],theta[5x10])->(s_next[38x10],y[19x10]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+421, *w01=w+459, *w02=w+463, *w03=w+465, *w06=w+467, *w07=w+472, *w08=w+477, *w09=w+515, *w10=w+534, *w11=w+553, *w12=w+572;
-  casadi_real *w13=w+591, *w14=w+610, *w15=w+629, *w16=w+648, *w17=w+667, *w18=w+686;
+  casadi_real **res1=res+2, *w00=w+422, *w01=w+460, *w02=w+464, *w03=w+466, *w06=w+468, *w07=w+473, *w08=w+478, *w09=w+516, *w10=w+535, *w11=w+554, *w12=w+573;
+  casadi_real *w13=w+592, *w14=w+611, *w15=w+630, *w16=w+649, *w17=w+668, *w18=w+687;
   const casadi_real **arg1=arg+8, *wr00, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -4888,7 +4890,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #13: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+20 : casadi_zeros;
   /* #14: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+31 : casadi_zeros;
   /* #15: @6 = input[6][1] */
   casadi_copy(arg[6] ? arg[6]+5 : 0, 5, w06);
   /* #16: @7 = input[7][1] */
@@ -4916,7 +4918,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #22: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+40 : casadi_zeros;
   /* #23: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+62 : casadi_zeros;
   /* #24: @6 = input[6][2] */
   casadi_copy(arg[6] ? arg[6]+10 : 0, 5, w06);
   /* #25: @7 = input[7][2] */
@@ -4944,7 +4946,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #31: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+60 : casadi_zeros;
   /* #32: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+93 : casadi_zeros;
   /* #33: @6 = input[6][3] */
   casadi_copy(arg[6] ? arg[6]+15 : 0, 5, w06);
   /* #34: @7 = input[7][3] */
@@ -4972,7 +4974,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #40: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+80 : casadi_zeros;
   /* #41: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+124 : casadi_zeros;
   /* #42: @6 = input[6][4] */
   casadi_copy(arg[6] ? arg[6]+20 : 0, 5, w06);
   /* #43: @7 = input[7][4] */
@@ -5000,7 +5002,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #49: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+100 : casadi_zeros;
   /* #50: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+155 : casadi_zeros;
   /* #51: @6 = input[6][5] */
   casadi_copy(arg[6] ? arg[6]+25 : 0, 5, w06);
   /* #52: @7 = input[7][5] */
@@ -5028,7 +5030,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #58: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+120 : casadi_zeros;
   /* #59: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+186 : casadi_zeros;
   /* #60: @6 = input[6][6] */
   casadi_copy(arg[6] ? arg[6]+30 : 0, 5, w06);
   /* #61: @7 = input[7][6] */
@@ -5056,7 +5058,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #67: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+140 : casadi_zeros;
   /* #68: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+217 : casadi_zeros;
   /* #69: @6 = input[6][7] */
   casadi_copy(arg[6] ? arg[6]+35 : 0, 5, w06);
   /* #70: @7 = input[7][7] */
@@ -5084,7 +5086,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #76: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+160 : casadi_zeros;
   /* #77: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+248 : casadi_zeros;
   /* #78: @6 = input[6][8] */
   casadi_copy(arg[6] ? arg[6]+40 : 0, 5, w06);
   /* #79: @7 = input[7][8] */
@@ -5112,7 +5114,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #85: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
   /* #86: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+279 : casadi_zeros;
   /* #87: @6 = input[6][9] */
   casadi_copy(arg[6] ? arg[6]+45 : 0, 5, w06);
   /* #88: @7 = input[7][9] */
@@ -5154,11 +5156,11 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_lyapunov_acc10_acc10:(s[38],x_d[4x100],qddot_d[2x100],v[2x100],w[20x100],ctrl[30x100],theta_plant[5x100],theta[5x100])->(s_next[38x100],y[19x100]) */
+/* closed_loop_step_lyapunov_acc10_acc10:(s[38],x_d[4x100],qddot_d[2x100],v[2x100],w[20x100],ctrl[31x100],theta_plant[5x100],theta[5x100])->(s_next[38x100],y[19x100]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+755, *w08=w+793, *w09=w+1173, *w10=w+1363, *w11=w+1553, *w12=w+1743, *w13=w+1933, *w14=w+2123, *w15=w+2313, *w16=w+2503, *w17=w+2693;
-  casadi_real *w18=w+2883;
+  casadi_real **res1=res+2, *w00=w+757, *w08=w+795, *w09=w+1175, *w10=w+1365, *w11=w+1555, *w12=w+1745, *w13=w+1935, *w14=w+2125, *w15=w+2315, *w16=w+2505, *w17=w+2695;
+  casadi_real *w18=w+2885;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -5201,7 +5203,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #14: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+200 : casadi_zeros;
   /* #15: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+310 : casadi_zeros;
   /* #16: @6 = input[6][1] */
   wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
   /* #17: @7 = input[7][1] */
@@ -5231,7 +5233,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #24: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+400 : casadi_zeros;
   /* #25: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+620 : casadi_zeros;
   /* #26: @6 = input[6][2] */
   wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
   /* #27: @7 = input[7][2] */
@@ -5261,7 +5263,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #34: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+600 : casadi_zeros;
   /* #35: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+930 : casadi_zeros;
   /* #36: @6 = input[6][3] */
   wr06 = arg[6] ? arg[6]+150 : casadi_zeros;
   /* #37: @7 = input[7][3] */
@@ -5291,7 +5293,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #44: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+800 : casadi_zeros;
   /* #45: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1240 : casadi_zeros;
   /* #46: @6 = input[6][4] */
   wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
   /* #47: @7 = input[7][4] */
@@ -5321,7 +5323,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #54: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+1000 : casadi_zeros;
   /* #55: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+1500 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1550 : casadi_zeros;
   /* #56: @6 = input[6][5] */
   wr06 = arg[6] ? arg[6]+250 : casadi_zeros;
   /* #57: @7 = input[7][5] */
@@ -5351,7 +5353,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #64: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+1200 : casadi_zeros;
   /* #65: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+1800 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1860 : casadi_zeros;
   /* #66: @6 = input[6][6] */
   wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
   /* #67: @7 = input[7][6] */
@@ -5381,7 +5383,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #74: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+1400 : casadi_zeros;
   /* #75: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+2100 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2170 : casadi_zeros;
   /* #76: @6 = input[6][7] */
   wr06 = arg[6] ? arg[6]+350 : casadi_zeros;
   /* #77: @7 = input[7][7] */
@@ -5411,7 +5413,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #84: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+1600 : casadi_zeros;
   /* #85: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+2400 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2480 : casadi_zeros;
   /* #86: @6 = input[6][8] */
   wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
   /* #87: @7 = input[7][8] */
@@ -5441,7 +5443,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #94: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
   /* #95: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+2700 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2790 : casadi_zeros;
   /* #96: @6 = input[6][9] */
   wr06 = arg[6] ? arg[6]+450 : casadi_zeros;
   /* #97: @7 = input[7][9] */
@@ -5483,11 +5485,11 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_lyapunov_acc10_acc10_acc10:(s[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[30x1000],theta_plant[5x1000],theta[5x1000])->(s_next[38x1000],y[19x1000]) */
+/* closed_loop_step_lyapunov_acc10_acc10_acc10:(s[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[31x1000],theta_plant[5x1000],theta[5x1000])->(s_next[38x1000],y[19x1000]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+3753, *w08=w+3791, *w09=w+7591, *w10=w+9491, *w11=w+11391, *w12=w+13291, *w13=w+15191, *w14=w+17091, *w15=w+18991, *w16=w+20891, *w17=w+22791;
-  casadi_real *w18=w+24691;
+  casadi_real **res1=res+2, *w00=w+3765, *w08=w+3803, *w09=w+7603, *w10=w+9503, *w11=w+11403, *w12=w+13303, *w13=w+15203, *w14=w+17103, *w15=w+19003, *w16=w+20903, *w17=w+22803;
+  casadi_real *w18=w+24703;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -5530,7 +5532,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #14: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+2000 : casadi_zeros;
   /* #15: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+3000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+3100 : casadi_zeros;
   /* #16: @6 = input[6][1] */
   wr06 = arg[6] ? arg[6]+500 : casadi_zeros;
   /* #17: @7 = input[7][1] */
@@ -5560,7 +5562,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #24: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+4000 : casadi_zeros;
   /* #25: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+6000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+6200 : casadi_zeros;
   /* #26: @6 = input[6][2] */
   wr06 = arg[6] ? arg[6]+1000 : casadi_zeros;
   /* #27: @7 = input[7][2] */
@@ -5590,7 +5592,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #34: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+6000 : casadi_zeros;
   /* #35: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+9000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+9300 : casadi_zeros;
   /* #36: @6 = input[6][3] */
   wr06 = arg[6] ? arg[6]+1500 : casadi_zeros;
   /* #37: @7 = input[7][3] */
@@ -5620,7 +5622,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #44: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+8000 : casadi_zeros;
   /* #45: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+12000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+12400 : casadi_zeros;
   /* #46: @6 = input[6][4] */
   wr06 = arg[6] ? arg[6]+2000 : casadi_zeros;
   /* #47: @7 = input[7][4] */
@@ -5650,7 +5652,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #54: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+10000 : casadi_zeros;
   /* #55: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+15000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+15500 : casadi_zeros;
   /* #56: @6 = input[6][5] */
   wr06 = arg[6] ? arg[6]+2500 : casadi_zeros;
   /* #57: @7 = input[7][5] */
@@ -5680,7 +5682,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #64: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+12000 : casadi_zeros;
   /* #65: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+18000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+18600 : casadi_zeros;
   /* #66: @6 = input[6][6] */
   wr06 = arg[6] ? arg[6]+3000 : casadi_zeros;
   /* #67: @7 = input[7][6] */
@@ -5710,7 +5712,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #74: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+14000 : casadi_zeros;
   /* #75: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+21000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+21700 : casadi_zeros;
   /* #76: @6 = input[6][7] */
   wr06 = arg[6] ? arg[6]+3500 : casadi_zeros;
   /* #77: @7 = input[7][7] */
@@ -5740,7 +5742,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #84: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+16000 : casadi_zeros;
   /* #85: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+24000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+24800 : casadi_zeros;
   /* #86: @6 = input[6][8] */
   wr06 = arg[6] ? arg[6]+4000 : casadi_zeros;
   /* #87: @7 = input[7][8] */
@@ -5770,7 +5772,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #94: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+18000 : casadi_zeros;
   /* #95: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+27000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+27900 : casadi_zeros;
   /* #96: @6 = input[6][9] */
   wr06 = arg[6] ? arg[6]+4500 : casadi_zeros;
   /* #97: @7 = input[7][9] */
@@ -5812,11 +5814,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_sim_lyapunov:(s0[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[30],theta_plant[5],theta[5])->(s[38x1000],y[19x1000]) */
+/* closed_loop_sim_lyapunov:(s0[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[31],theta_plant[5],theta[5])->(s[38x1000],y[19x1000]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_int i;
-  casadi_real **res1=res+2, *w06=w+33391, *w07=w+63391, *w08=w+63396, *w09=w+68396, *w10=w+73396, *w11=w+111396;
+  casadi_real **res1=res+2, *w06=w+33503, *w07=w+64503, *w08=w+64508, *w09=w+69508, *w10=w+74508, *w11=w+112508;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -5832,7 +5834,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr05 = arg[5] ? arg[5] : casadi_zeros;
   /* #6: @6 = repmat(@5, 1000) */
   for (i=0;i<1000;++i) {
-    casadi_copy(wr05, 30, w06+ i*30);
+    casadi_copy(wr05, 31, w06+ i*31);
   }
   /* #7: @7 = input[6][0] */
   casadi_copy(arg[6], 5, w07);
@@ -5941,7 +5943,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_work(casadi_int *sz_arg, casad
   if (sz_arg) *sz_arg = 56;
   if (sz_res) *sz_res = 20;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 130396;
+  if (sz_w) *sz_w = 131508;
   return 0;
 }
 
@@ -5949,7 +5951,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_work_bytes(casadi_int *sz_arg,
   if (sz_arg) *sz_arg = 56*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 20*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 130396*sizeof(casadi_real);
+  if (sz_w) *sz_w = 131508*sizeof(casadi_real);
   return 0;
 }
 

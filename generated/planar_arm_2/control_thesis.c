@@ -126,7 +126,7 @@ static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
 static const casadi_int casadi_s2[3] = {4, 4, 1};
 static const casadi_int casadi_s3[3] = {2, 4, 1};
-static const casadi_int casadi_s4[3] = {30, 1, 1};
+static const casadi_int casadi_s4[3] = {31, 1, 1};
 static const casadi_int casadi_s5[3] = {5, 1, 1};
 static const casadi_int casadi_s6[3] = {2, 2, 1};
 static const casadi_int casadi_s7[3] = {1, 1, 1};
@@ -1705,7 +1705,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* control_step_thesis:(z[2],x_hat[4],P[4x4],aux[4],x_d[4],qddot_d[2],tau_prev[2],K_prev[2x4],ctrl[30],theta[5])->(x_post[4],x_next[4],P_next[4x4],aux_next[4],tau[2],Kp[2x2],Kd[2x2],status) */
+/* control_step_thesis:(z[2],x_hat[4],P[4x4],aux[4],x_d[4],qddot_d[2],tau_prev[2],K_prev[2x4],ctrl[31],theta[5])->(x_post[4],x_next[4],P_next[4x4],aux_next[4],tau[2],Kp[2x2],Kd[2x2],status) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
@@ -2053,24 +2053,24 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a048=(a046*a047);
   a033=(a033+a048);
   a048=arg[5]? arg[5][0] : 0;
-  a049=arg[8]? arg[8][7] : 0;
+  a049=arg[8]? arg[8][8] : 0;
   a050=arg[4]? arg[4][0] : 0;
   a050=(a050-a005);
-  a051=arg[8]? arg[8][14] : 0;
+  a051=arg[8]? arg[8][15] : 0;
   a052=(a050/a051);
-  a053=arg[8]? arg[8][15] : 0;
+  a053=arg[8]? arg[8][16] : 0;
   a053=(a053/a051);
   a054=arg[4]? arg[4][1] : 0;
   a054=(a054-a018);
   a055=(a053*a050);
   a055=(a054-a055);
-  a056=arg[8]? arg[8][19] : 0;
+  a056=arg[8]? arg[8][20] : 0;
   a057=casadi_sq(a053);
   a057=(a057*a051);
   a056=(a056-a057);
   a057=(a055/a056);
-  a058=arg[8]? arg[8][20] : 0;
-  a059=arg[8]? arg[8][16] : 0;
+  a058=arg[8]? arg[8][21] : 0;
+  a059=arg[8]? arg[8][17] : 0;
   a059=(a059/a051);
   a060=(a059*a053);
   a060=(a060*a051);
@@ -2082,7 +2082,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a062=(a058*a055);
   a061=(a061+a062);
   a061=(a060-a061);
-  a062=arg[8]? arg[8][24] : 0;
+  a062=arg[8]? arg[8][25] : 0;
   a063=casadi_sq(a059);
   a063=(a063*a051);
   a064=casadi_sq(a058);
@@ -2090,12 +2090,12 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a063=(a063+a064);
   a062=(a062-a063);
   a063=(a061/a062);
-  a064=arg[8]? arg[8][25] : 0;
-  a065=arg[8]? arg[8][17] : 0;
+  a064=arg[8]? arg[8][26] : 0;
+  a065=arg[8]? arg[8][18] : 0;
   a065=(a065/a051);
   a066=(a065*a059);
   a066=(a066*a051);
-  a067=arg[8]? arg[8][21] : 0;
+  a067=arg[8]? arg[8][22] : 0;
   a068=(a065*a053);
   a068=(a068*a051);
   a067=(a067-a068);
@@ -2113,7 +2113,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a061=(a064*a061);
   a068=(a068+a061);
   a068=(a066-a068);
-  a061=arg[8]? arg[8][29] : 0;
+  a061=arg[8]? arg[8][30] : 0;
   a055=casadi_sq(a065);
   a055=(a055*a051);
   a051=casadi_sq(a067);
@@ -2788,11 +2788,13 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a033=(a076?a033:0);
   a046=arg[8]? arg[8][6] : 0;
   a037=(-a046);
-  a085=casadi_fmax(a033,a037);
-  a085=casadi_fmin(a085,a046);
-  a008=(a076?a008:0);
-  a037=casadi_fmax(a008,a037);
+  a037=casadi_fmax(a033,a037);
   a037=casadi_fmin(a037,a046);
+  a008=(a076?a008:0);
+  a085=arg[8]? arg[8][7] : 0;
+  a048=(-a085);
+  a048=casadi_fmax(a008,a048);
+  a048=casadi_fmin(a048,a085);
   arg[10]=w+0;
   arg[11]=w+4;
   arg[12]=w+20;
@@ -2821,8 +2823,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[17] = a029;
   w[18] = a023;
   w[19] = a026;
-  w[20] = a085;
-  w[21] = a037;
+  w[20] = a037;
+  w[21] = a048;
   if (casadi_f1(arg+10, res+8, iw, w+49, 0)) return 1;
   a005 = w[29];
   a018 = w[30];
@@ -2864,16 +2866,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[2]!=0) res[2][13]=a029;
   if (res[2]!=0) res[2][14]=a023;
   if (res[2]!=0) res[2][15]=a026;
-  a048=arg[3]? arg[3][0] : 0;
-  if (res[3]!=0) res[3][0]=a048;
-  a048=arg[3]? arg[3][1] : 0;
-  if (res[3]!=0) res[3][1]=a048;
-  a048=arg[3]? arg[3][2] : 0;
-  if (res[3]!=0) res[3][2]=a048;
-  a048=arg[3]? arg[3][3] : 0;
-  if (res[3]!=0) res[3][3]=a048;
-  if (res[4]!=0) res[4][0]=a085;
-  if (res[4]!=0) res[4][1]=a037;
+  a050=arg[3]? arg[3][0] : 0;
+  if (res[3]!=0) res[3][0]=a050;
+  a050=arg[3]? arg[3][1] : 0;
+  if (res[3]!=0) res[3][1]=a050;
+  a050=arg[3]? arg[3][2] : 0;
+  if (res[3]!=0) res[3][2]=a050;
+  a050=arg[3]? arg[3][3] : 0;
+  if (res[3]!=0) res[3][3]=a050;
+  if (res[4]!=0) res[4][0]=a037;
+  if (res[4]!=0) res[4][1]=a048;
   if (res[5]!=0) res[5][0]=a053;
   if (res[5]!=0) res[5][1]=a052;
   if (res[5]!=0) res[5][2]=a084;
@@ -2889,11 +2891,11 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a065=4.;
   a049=0.;
   a033=casadi_fabs(a033);
-  a033=(a046<a033);
-  a049=(a049||a033);
-  a008=casadi_fabs(a008);
-  a046=(a046<a008);
+  a046=(a046<a033);
   a049=(a049||a046);
+  a008=casadi_fabs(a008);
+  a085=(a085<a008);
+  a049=(a049||a085);
   a065=(a065*a049);
   a002=(a002+a065);
   a065=8.;
@@ -3069,7 +3071,7 @@ CASADI_SYMBOL_EXPORT int control_step_thesis_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* closed_loop_step_thesis:(s[38],x_d[4],qddot_d[2],v[2],w[20],ctrl[30],theta_plant[5],theta[5])->(s_next[38],y[19]) */
+/* closed_loop_step_thesis:(s[38],x_d[4],qddot_d[2],v[2],w[20],ctrl[31],theta_plant[5],theta[5])->(s_next[38],y[19]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -3106,56 +3108,56 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg[15] = arg[0]? arg[0] + 30 : 0;
   arg[16] = arg[5]? arg[5] + 0 : 0;
   arg[17] = arg[7]? arg[7] + 0 : 0;
-  res[2]=w+77;
-  res[3]=w+81;
-  res[4]=w+85;
-  res[5]=w+101;
-  res[6]=w+105;
-  res[7]=w+107;
-  res[8]=w+111;
-  res[9]=w+115;
+  res[2]=w+78;
+  res[3]=w+82;
+  res[4]=w+86;
+  res[5]=w+102;
+  res[6]=w+106;
+  res[7]=w+108;
+  res[8]=w+112;
+  res[9]=w+116;
   w[0] = a07;
   w[1] = a06;
-  if (casadi_f0(arg+8, res+2, iw, w+116, 0)) return 1;
-  a07 = w[77];
-  a06 = w[78];
-  a09 = w[79];
-  a10 = w[80];
-  a11 = w[81];
-  a12 = w[82];
-  a13 = w[83];
-  a14 = w[84];
-  a15 = w[85];
-  a16 = w[86];
-  a17 = w[87];
-  a18 = w[88];
-  a19 = w[89];
-  a20 = w[90];
-  a21 = w[91];
-  a22 = w[92];
-  a23 = w[93];
-  a24 = w[94];
-  a25 = w[95];
-  a26 = w[96];
-  a27 = w[97];
-  a28 = w[98];
-  a29 = w[99];
-  a30 = w[100];
-  a31 = w[101];
-  a32 = w[102];
-  a33 = w[103];
-  a34 = w[104];
-  a35 = w[105];
-  a36 = w[106];
-  a37 = w[107];
-  a38 = w[108];
-  a39 = w[109];
-  a40 = w[110];
-  a41 = w[111];
-  a42 = w[112];
-  a43 = w[113];
-  a44 = w[114];
-  a45 = w[115];
+  if (casadi_f0(arg+8, res+2, iw, w+117, 0)) return 1;
+  a07 = w[78];
+  a06 = w[79];
+  a09 = w[80];
+  a10 = w[81];
+  a11 = w[82];
+  a12 = w[83];
+  a13 = w[84];
+  a14 = w[85];
+  a15 = w[86];
+  a16 = w[87];
+  a17 = w[88];
+  a18 = w[89];
+  a19 = w[90];
+  a20 = w[91];
+  a21 = w[92];
+  a22 = w[93];
+  a23 = w[94];
+  a24 = w[95];
+  a25 = w[96];
+  a26 = w[97];
+  a27 = w[98];
+  a28 = w[99];
+  a29 = w[100];
+  a30 = w[101];
+  a31 = w[102];
+  a32 = w[103];
+  a33 = w[104];
+  a34 = w[105];
+  a35 = w[106];
+  a36 = w[107];
+  a37 = w[108];
+  a38 = w[109];
+  a39 = w[110];
+  a40 = w[111];
+  a41 = w[112];
+  a42 = w[113];
+  a43 = w[114];
+  a44 = w[115];
+  a45 = w[116];
   a46=arg[6]? arg[6][0] : 0;
   a47=cos(a00);
   a48=(a46*a47);
@@ -5250,11 +5252,11 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_thesis_acc10:(s[38],x_d[4x10],qddot_d[2x10],v[2x10],w[20x10],ctrl[30x10],theta_plant[5x10],theta[5x10])->(s_next[38x10],y[19x10]) */
+/* closed_loop_step_thesis_acc10:(s[38],x_d[4x10],qddot_d[2x10],v[2x10],w[20x10],ctrl[31x10],theta_plant[5x10],theta[5x10])->(s_next[38x10],y[19x10]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+462, *w01=w+500, *w02=w+504, *w03=w+506, *w06=w+508, *w07=w+513, *w08=w+518, *w09=w+556, *w10=w+575, *w11=w+594, *w12=w+613;
-  casadi_real *w13=w+632, *w14=w+651, *w15=w+670, *w16=w+689, *w17=w+708, *w18=w+727;
+  casadi_real **res1=res+2, *w00=w+463, *w01=w+501, *w02=w+505, *w03=w+507, *w06=w+509, *w07=w+514, *w08=w+519, *w09=w+557, *w10=w+576, *w11=w+595, *w12=w+614;
+  casadi_real *w13=w+633, *w14=w+652, *w15=w+671, *w16=w+690, *w17=w+709, *w18=w+728;
   const casadi_real **arg1=arg+8, *wr00, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -5295,7 +5297,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #13: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+20 : casadi_zeros;
   /* #14: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+31 : casadi_zeros;
   /* #15: @6 = input[6][1] */
   casadi_copy(arg[6] ? arg[6]+5 : 0, 5, w06);
   /* #16: @7 = input[7][1] */
@@ -5323,7 +5325,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #22: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+40 : casadi_zeros;
   /* #23: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+62 : casadi_zeros;
   /* #24: @6 = input[6][2] */
   casadi_copy(arg[6] ? arg[6]+10 : 0, 5, w06);
   /* #25: @7 = input[7][2] */
@@ -5351,7 +5353,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #31: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+60 : casadi_zeros;
   /* #32: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+93 : casadi_zeros;
   /* #33: @6 = input[6][3] */
   casadi_copy(arg[6] ? arg[6]+15 : 0, 5, w06);
   /* #34: @7 = input[7][3] */
@@ -5379,7 +5381,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #40: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+80 : casadi_zeros;
   /* #41: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+124 : casadi_zeros;
   /* #42: @6 = input[6][4] */
   casadi_copy(arg[6] ? arg[6]+20 : 0, 5, w06);
   /* #43: @7 = input[7][4] */
@@ -5407,7 +5409,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #49: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+100 : casadi_zeros;
   /* #50: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+155 : casadi_zeros;
   /* #51: @6 = input[6][5] */
   casadi_copy(arg[6] ? arg[6]+25 : 0, 5, w06);
   /* #52: @7 = input[7][5] */
@@ -5435,7 +5437,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #58: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+120 : casadi_zeros;
   /* #59: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+186 : casadi_zeros;
   /* #60: @6 = input[6][6] */
   casadi_copy(arg[6] ? arg[6]+30 : 0, 5, w06);
   /* #61: @7 = input[7][6] */
@@ -5463,7 +5465,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #67: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+140 : casadi_zeros;
   /* #68: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+217 : casadi_zeros;
   /* #69: @6 = input[6][7] */
   casadi_copy(arg[6] ? arg[6]+35 : 0, 5, w06);
   /* #70: @7 = input[7][7] */
@@ -5491,7 +5493,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #76: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+160 : casadi_zeros;
   /* #77: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+248 : casadi_zeros;
   /* #78: @6 = input[6][8] */
   casadi_copy(arg[6] ? arg[6]+40 : 0, 5, w06);
   /* #79: @7 = input[7][8] */
@@ -5519,7 +5521,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #85: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
   /* #86: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+279 : casadi_zeros;
   /* #87: @6 = input[6][9] */
   casadi_copy(arg[6] ? arg[6]+45 : 0, 5, w06);
   /* #88: @7 = input[7][9] */
@@ -5561,11 +5563,11 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_thesis_acc10_acc10:(s[38],x_d[4x100],qddot_d[2x100],v[2x100],w[20x100],ctrl[30x100],theta_plant[5x100],theta[5x100])->(s_next[38x100],y[19x100]) */
+/* closed_loop_step_thesis_acc10_acc10:(s[38],x_d[4x100],qddot_d[2x100],v[2x100],w[20x100],ctrl[31x100],theta_plant[5x100],theta[5x100])->(s_next[38x100],y[19x100]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+796, *w08=w+834, *w09=w+1214, *w10=w+1404, *w11=w+1594, *w12=w+1784, *w13=w+1974, *w14=w+2164, *w15=w+2354, *w16=w+2544, *w17=w+2734;
-  casadi_real *w18=w+2924;
+  casadi_real **res1=res+2, *w00=w+798, *w08=w+836, *w09=w+1216, *w10=w+1406, *w11=w+1596, *w12=w+1786, *w13=w+1976, *w14=w+2166, *w15=w+2356, *w16=w+2546, *w17=w+2736;
+  casadi_real *w18=w+2926;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -5608,7 +5610,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #14: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+200 : casadi_zeros;
   /* #15: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+310 : casadi_zeros;
   /* #16: @6 = input[6][1] */
   wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
   /* #17: @7 = input[7][1] */
@@ -5638,7 +5640,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #24: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+400 : casadi_zeros;
   /* #25: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+620 : casadi_zeros;
   /* #26: @6 = input[6][2] */
   wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
   /* #27: @7 = input[7][2] */
@@ -5668,7 +5670,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #34: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+600 : casadi_zeros;
   /* #35: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+930 : casadi_zeros;
   /* #36: @6 = input[6][3] */
   wr06 = arg[6] ? arg[6]+150 : casadi_zeros;
   /* #37: @7 = input[7][3] */
@@ -5698,7 +5700,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #44: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+800 : casadi_zeros;
   /* #45: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1240 : casadi_zeros;
   /* #46: @6 = input[6][4] */
   wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
   /* #47: @7 = input[7][4] */
@@ -5728,7 +5730,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #54: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+1000 : casadi_zeros;
   /* #55: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+1500 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1550 : casadi_zeros;
   /* #56: @6 = input[6][5] */
   wr06 = arg[6] ? arg[6]+250 : casadi_zeros;
   /* #57: @7 = input[7][5] */
@@ -5758,7 +5760,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #64: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+1200 : casadi_zeros;
   /* #65: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+1800 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+1860 : casadi_zeros;
   /* #66: @6 = input[6][6] */
   wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
   /* #67: @7 = input[7][6] */
@@ -5788,7 +5790,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #74: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+1400 : casadi_zeros;
   /* #75: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+2100 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2170 : casadi_zeros;
   /* #76: @6 = input[6][7] */
   wr06 = arg[6] ? arg[6]+350 : casadi_zeros;
   /* #77: @7 = input[7][7] */
@@ -5818,7 +5820,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #84: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+1600 : casadi_zeros;
   /* #85: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+2400 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2480 : casadi_zeros;
   /* #86: @6 = input[6][8] */
   wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
   /* #87: @7 = input[7][8] */
@@ -5848,7 +5850,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #94: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
   /* #95: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+2700 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+2790 : casadi_zeros;
   /* #96: @6 = input[6][9] */
   wr06 = arg[6] ? arg[6]+450 : casadi_zeros;
   /* #97: @7 = input[7][9] */
@@ -5890,11 +5892,11 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_step_thesis_acc10_acc10_acc10:(s[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[30x1000],theta_plant[5x1000],theta[5x1000])->(s_next[38x1000],y[19x1000]) */
+/* closed_loop_step_thesis_acc10_acc10_acc10:(s[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[31x1000],theta_plant[5x1000],theta[5x1000])->(s_next[38x1000],y[19x1000]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
-  casadi_real **res1=res+2, *w00=w+3794, *w08=w+3832, *w09=w+7632, *w10=w+9532, *w11=w+11432, *w12=w+13332, *w13=w+15232, *w14=w+17132, *w15=w+19032, *w16=w+20932, *w17=w+22832;
-  casadi_real *w18=w+24732;
+  casadi_real **res1=res+2, *w00=w+3806, *w08=w+3844, *w09=w+7644, *w10=w+9544, *w11=w+11444, *w12=w+13344, *w13=w+15244, *w14=w+17144, *w15=w+19044, *w16=w+20944, *w17=w+22844;
+  casadi_real *w18=w+24744;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -5937,7 +5939,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #14: @4 = input[4][1] */
   wr04 = arg[4] ? arg[4]+2000 : casadi_zeros;
   /* #15: @5 = input[5][1] */
-  wr05 = arg[5] ? arg[5]+3000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+3100 : casadi_zeros;
   /* #16: @6 = input[6][1] */
   wr06 = arg[6] ? arg[6]+500 : casadi_zeros;
   /* #17: @7 = input[7][1] */
@@ -5967,7 +5969,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #24: @4 = input[4][2] */
   wr04 = arg[4] ? arg[4]+4000 : casadi_zeros;
   /* #25: @5 = input[5][2] */
-  wr05 = arg[5] ? arg[5]+6000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+6200 : casadi_zeros;
   /* #26: @6 = input[6][2] */
   wr06 = arg[6] ? arg[6]+1000 : casadi_zeros;
   /* #27: @7 = input[7][2] */
@@ -5997,7 +5999,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #34: @4 = input[4][3] */
   wr04 = arg[4] ? arg[4]+6000 : casadi_zeros;
   /* #35: @5 = input[5][3] */
-  wr05 = arg[5] ? arg[5]+9000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+9300 : casadi_zeros;
   /* #36: @6 = input[6][3] */
   wr06 = arg[6] ? arg[6]+1500 : casadi_zeros;
   /* #37: @7 = input[7][3] */
@@ -6027,7 +6029,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #44: @4 = input[4][4] */
   wr04 = arg[4] ? arg[4]+8000 : casadi_zeros;
   /* #45: @5 = input[5][4] */
-  wr05 = arg[5] ? arg[5]+12000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+12400 : casadi_zeros;
   /* #46: @6 = input[6][4] */
   wr06 = arg[6] ? arg[6]+2000 : casadi_zeros;
   /* #47: @7 = input[7][4] */
@@ -6057,7 +6059,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #54: @4 = input[4][5] */
   wr04 = arg[4] ? arg[4]+10000 : casadi_zeros;
   /* #55: @5 = input[5][5] */
-  wr05 = arg[5] ? arg[5]+15000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+15500 : casadi_zeros;
   /* #56: @6 = input[6][5] */
   wr06 = arg[6] ? arg[6]+2500 : casadi_zeros;
   /* #57: @7 = input[7][5] */
@@ -6087,7 +6089,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #64: @4 = input[4][6] */
   wr04 = arg[4] ? arg[4]+12000 : casadi_zeros;
   /* #65: @5 = input[5][6] */
-  wr05 = arg[5] ? arg[5]+18000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+18600 : casadi_zeros;
   /* #66: @6 = input[6][6] */
   wr06 = arg[6] ? arg[6]+3000 : casadi_zeros;
   /* #67: @7 = input[7][6] */
@@ -6117,7 +6119,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #74: @4 = input[4][7] */
   wr04 = arg[4] ? arg[4]+14000 : casadi_zeros;
   /* #75: @5 = input[5][7] */
-  wr05 = arg[5] ? arg[5]+21000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+21700 : casadi_zeros;
   /* #76: @6 = input[6][7] */
   wr06 = arg[6] ? arg[6]+3500 : casadi_zeros;
   /* #77: @7 = input[7][7] */
@@ -6147,7 +6149,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #84: @4 = input[4][8] */
   wr04 = arg[4] ? arg[4]+16000 : casadi_zeros;
   /* #85: @5 = input[5][8] */
-  wr05 = arg[5] ? arg[5]+24000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+24800 : casadi_zeros;
   /* #86: @6 = input[6][8] */
   wr06 = arg[6] ? arg[6]+4000 : casadi_zeros;
   /* #87: @7 = input[7][8] */
@@ -6177,7 +6179,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   /* #94: @4 = input[4][9] */
   wr04 = arg[4] ? arg[4]+18000 : casadi_zeros;
   /* #95: @5 = input[5][9] */
-  wr05 = arg[5] ? arg[5]+27000 : casadi_zeros;
+  wr05 = arg[5] ? arg[5]+27900 : casadi_zeros;
   /* #96: @6 = input[6][9] */
   wr06 = arg[6] ? arg[6]+4500 : casadi_zeros;
   /* #97: @7 = input[7][9] */
@@ -6219,11 +6221,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* closed_loop_sim_thesis:(s0[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[30],theta_plant[5],theta[5])->(s[38x1000],y[19x1000]) */
+/* closed_loop_sim_thesis:(s0[38],x_d[4x1000],qddot_d[2x1000],v[2x1000],w[20x1000],ctrl[31],theta_plant[5],theta[5])->(s[38x1000],y[19x1000]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)iw; (void)w; (void)mem;
   casadi_int i;
-  casadi_real **res1=res+2, *w06=w+33432, *w07=w+63432, *w08=w+63437, *w09=w+68437, *w10=w+73437, *w11=w+111437;
+  casadi_real **res1=res+2, *w06=w+33544, *w07=w+64544, *w08=w+64549, *w09=w+69549, *w10=w+74549, *w11=w+112549;
   const casadi_real **arg1=arg+8, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
   wr00 = arg[0] ? arg[0] : casadi_zeros;
@@ -6239,7 +6241,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr05 = arg[5] ? arg[5] : casadi_zeros;
   /* #6: @6 = repmat(@5, 1000) */
   for (i=0;i<1000;++i) {
-    casadi_copy(wr05, 30, w06+ i*30);
+    casadi_copy(wr05, 31, w06+ i*31);
   }
   /* #7: @7 = input[6][0] */
   casadi_copy(arg[6], 5, w07);
@@ -6348,7 +6350,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_thesis_work(casadi_int *sz_arg, casadi_
   if (sz_arg) *sz_arg = 56;
   if (sz_res) *sz_res = 20;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 130437;
+  if (sz_w) *sz_w = 131549;
   return 0;
 }
 
@@ -6356,7 +6358,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_thesis_work_bytes(casadi_int *sz_arg, c
   if (sz_arg) *sz_arg = 56*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 20*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 130437*sizeof(casadi_real);
+  if (sz_w) *sz_w = 131549*sizeof(casadi_real);
   return 0;
 }
 
