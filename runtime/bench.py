@@ -290,6 +290,17 @@ def _goals(r: dict) -> dict:
         for key in ("generated_bytes", "control_step_fixed_instructions"):
             goals[f"{key} grows as n^2.3 or slower"] = met(sc["exponents"].get(key),
                                                           lambda v: v <= 2.3)
+        panda = next((row for row in sc["rows"] if row["model"] == "panda"), None)
+        if panda is not None:
+            f = SLOWER_MACHINE_FACTOR
+            goals["panda generate <= 120 s there"] = met(panda["generate_seconds"],
+                                                          lambda v: v * f <= 120)
+            goals["panda folder <= 20 MB"] = met(panda["generated_bytes"], lambda v: v <= 20e6)
+            goals["panda control_step_fixed <= 60 us there"] = met(
+                panda["control_step_fixed_ns"], lambda v: v * f <= 60e3)
+            goals["panda closed loop >= 1e4 samples/s per core there"] = met(
+                panda["closed_loop_samples_per_s"], lambda v: v / f >= 1e4)
+            goals["panda did not diverge (fixed law)"] = not panda["diverged"]
         b = sc["baseline"]
         goals["control step not slower than the flat form"] = met(
             b["control_step_ratio_structured_to_flat"], lambda v: v <= 1.0)

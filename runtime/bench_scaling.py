@@ -77,23 +77,40 @@ def _callgrind_total(cmd: list[str], out: Path) -> int | None:
     return None
 
 
+def _counter(folder: Path, group: str, name: str, exe: Path) -> bool:
+    cc = os.environ.get("CC", "cc")
+    if shutil.which(cc) is None:
+        return False
+    build = subprocess.run([cc, "-O2", "-std=c99", f"-DFN={name}", "-include",
+                            str(folder / f"{group}.h"), "-o", str(exe), str(COUNTER),
+                            str(folder / f"{group}.c"), "-lm"], capture_output=True)
+    return build.returncode == 0
+
+
 def instructions_per_call(folder: Path, group: str, name: str) -> float | None:
     """Machine instructions one call of a generated function executes (valgrind's count,
-    repeatable on any machine and load: the difference of 2 and 1 calls, -O2 -march
-    default). None without valgrind or a compiler."""
-    cc = os.environ.get("CC", "cc")
-    if shutil.which("valgrind") is None or shutil.which(cc) is None:
+    repeatable on any machine and load: half the difference of 3 and 1 calls, -O2). None
+    without valgrind or a compiler."""
+    if shutil.which("valgrind") is None:
         return None
     with tempfile.TemporaryDirectory(prefix="itogen-count-") as tmp:
         exe = Path(tmp) / "count"
-        build = subprocess.run([cc, "-O2", "-std=c99", f"-DFN={name}", "-include",
-                                str(folder / f"{group}.h"), "-o", str(exe), str(COUNTER),
-                                str(folder / f"{group}.c"), "-lm"], capture_output=True)
-        if build.returncode != 0:
+        if not _counter(folder, group, name, exe):
             return None
         one = _callgrind_total([str(exe), "1"], Path(tmp) / "one.out")
         three = _callgrind_total([str(exe), "3"], Path(tmp) / "three.out")
     return None if one is None or three is None else (three - one) / 2
+
+
+def ns_per_call(folder: Path, group: str, name: str, calls: int, repeats: int) -> float | None:
+    """Median ns per call of a generated function called in a C loop (-O2)."""
+    with tempfile.TemporaryDirectory(prefix="itogen-time-") as tmp:
+        exe = Path(tmp) / "count"
+        if not _counter(folder, group, name, exe):
+            return None
+        return statistics.median(float(subprocess.run(
+            [str(exe), str(calls), "time"], capture_output=True, text=True, check=True).stdout)
+            for _ in range(repeats))
 
 
 def measure_folder(model, tmp: Path, *, steps: int, repeats: int, samples: int) -> dict:
@@ -130,6 +147,50 @@ def measure_folder(model, tmp: Path, *, steps: int, repeats: int, samples: int) 
         "control_step_fixed_ns": step_ns, "closed_loop_samples_per_s": rate,
         "diverged": bool(np.any(~np.isfinite(run.x))),
     }
+
+
+#: URDF robots of the scaling section, from the test fixtures (a source checkout has them).
+URDF_FIXTURES = Path(__file__).resolve().parent.parent / "tests" / "fixtures" / "urdf"
+URDF_ROBOTS = ("ur5_robot", "panda_arm")
+
+
+def aba_comparison(folder: Path, urdf: Path, *, calls: int, repeats: int) -> dict:
+    """psi (forward dynamics) of the generated C beside Pinocchio's aba on the same robot.
+
+    Both are timed called from Python on numpy arrays (the same kind of call overhead), and
+    psi also in a C loop. None where Pinocchio is not installed."""
+    out = {"psi_c_ns": ns_per_call(folder, "dynamics", "psi", calls * 10, repeats),
+           "psi_machine_instructions": instructions_per_call(folder, "dynamics", "psi")}
+    try:
+        import pinocchio as pin
+    except ImportError:
+        return {**out, "aba_python_us": None, "psi_python_us": None,
+                "psi_to_aba_python": None}
+    gen = load(folder)
+    pm = pin.buildModelFromUrdf(str(urdf))
+    data = pm.createData()
+    rng = np.random.default_rng(0)
+    q = rng.uniform(np.maximum(gen.manifest["q_lower"], -np.pi),
+                    np.minimum(gen.manifest["q_upper"], np.pi), size=(calls, gen.n))
+    v, tau = rng.uniform(-1, 1, (calls, gen.n)), rng.uniform(-1, 1, (calls, gen.n))
+    psi, theta = gen.fast("psi"), gen.theta_nominal
+
+    def time_psi():
+        t = time.perf_counter()
+        for k in range(calls):
+            psi(np.r_[q[k], v[k]], tau[k], theta)
+        return (time.perf_counter() - t) / calls * 1e6
+
+    def time_aba():
+        t = time.perf_counter()
+        for k in range(calls):
+            pin.aba(pm, data, q[k], v[k], tau[k] - pm.damping * v[k])
+        return (time.perf_counter() - t) / calls * 1e6
+
+    out["psi_python_us"] = statistics.median(time_psi() for _ in range(repeats))
+    out["aba_python_us"] = statistics.median(time_aba() for _ in range(repeats))
+    out["psi_to_aba_python"] = out["psi_python_us"] / out["aba_python_us"]
+    return out
 
 
 def exponents(rows: list[dict]) -> dict:
@@ -208,16 +269,25 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
 def run_scaling(*, quick: bool = False, extra_models=(), progress=None) -> dict:
     """The scaling rows for planar arms (n = 2…7; 2…4 when ``quick``) and ``extra_models``
     (RobotModel objects), their exponents over the planar arms, and the flat baseline."""
-    from symbolic.models import planar_arm
+    from symbolic.models import from_urdf, planar_arm
 
     steps, repeats, samples = (20_000, 3, 2000) if quick else (100_000, 5, 5000)
     ns = PLANAR_N[:3] if quick else PLANAR_N
-    models = [planar_arm(n, lengths=[0.3] * n, masses=[1.0] * n) for n in ns]
+    models = [(planar_arm(n, lengths=[0.3] * n, masses=[1.0] * n), None) for n in ns]
+    urdfs = [] if quick else [URDF_FIXTURES / f"{name}.urdf" for name in URDF_ROBOTS
+                              if (URDF_FIXTURES / f"{name}.urdf").is_file()]
+    models += [(from_urdf(path), path) for path in urdfs]
+    models += [(m, None) for m in extra_models]
     rows = []
-    for model in [*models, *extra_models]:
+    for model, urdf in models:
         with tempfile.TemporaryDirectory(prefix="itogen-scaling-") as tmp:
-            rows.append(measure_folder(model, Path(tmp), steps=steps, repeats=repeats,
-                                       samples=samples))
+            row = measure_folder(model, Path(tmp), steps=steps, repeats=repeats,
+                                 samples=samples)
+            if urdf is not None:
+                with _cache(Path(tmp) / "cache"):
+                    row.update(aba_comparison(Path(tmp) / "gen" / model.name, urdf,
+                                              calls=2000, repeats=repeats))
+            rows.append(row)
         if progress is not None:
             progress(f"scaling {model.name}")
     planar = [r for r in rows if r["model"].startswith("planar_arm")]
@@ -234,14 +304,18 @@ def plot_scaling(result: dict, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     rows = [r for r in result["rows"] if r["model"].startswith("planar_arm")]
+    others = [r for r in result["rows"] if not r["model"].startswith("planar_arm")]
     n = np.array([r["n"] for r in rows])
     fig, ax = plt.subplots(figsize=(7.5, 5))
-    for key in FIGURES:
+    for k, key in enumerate(FIGURES):
         y = np.array([r[key] for r in rows], float)
         slope = result["exponents"].get(key)
-        ax.loglog(n, y / y[0], "o-", label=f"{key} (∝ n^{slope:.2f})")
+        line, = ax.loglog(n, y / y[0], "o-", label=f"{key} (∝ n^{slope:.2f})")
+        for j, r in enumerate(others):      # URDF robots: the same figure, open markers
+            ax.loglog(r["n"], r[key] / y[0], "s^vD"[j % 4], mfc="none", color=line.get_color(),
+                      label=r["model"] if k == 0 else None)
     ax.loglog(n, (n / n[0]) ** 2, "k--", lw=0.8, label="n² (reference)")
-    ax.set_xlabel("joints n (planar arm, 0.3 m / 1 kg links)")
+    ax.set_xlabel("joints n (lines: planar arm, 0.3 m / 1 kg links; open markers: URDF robots)")
     ax.set_ylabel("figure / its value at n = 2 (dimensionless)")
     ax.set_xticks(n, [str(k) for k in n])
     ax.set_title("Generated code against the number of joints (log–log)")

@@ -152,11 +152,16 @@ def check_planar2_closed_form() -> Check:
                  "planar 2-link M, N vs the textbook closed form, max relative error")
 
 
+def _model(source: str):
+    """A built-in model by name, or a URDF's model for a path ending in .urdf."""
+    from symbolic.models import from_urdf, load_model
+
+    return from_urdf(source) if str(source).endswith(".urdf") else load_model(source)
+
+
 def check_casadi_vs_sympy(name: str) -> Callable[[], Check]:
     def run() -> Check:
-        from symbolic.models import load_model
-
-        model = load_model(name)
+        model = _model(name)
         M_sym, N_sym = model.sympy_functions()
         q, qdot = _states(model, count=16)
         theta = model.param_nominal
@@ -174,9 +179,7 @@ def check_casadi_vs_sympy(name: str) -> Callable[[], Check]:
 
 def check_psi_jac_fd(name: str) -> Callable[[], Check]:
     def run() -> Check:
-        from symbolic.models import load_model
-
-        model = load_model(name)
+        model = _model(name)
         psi, jac = model.casadi_function("psi"), model.casadi_function("psi_jac")
         q, qdot = _states(model, count=8)
         rng = np.random.default_rng(SEED + 1)
@@ -359,11 +362,14 @@ def all_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
             *sensitivity_checks(quick=quick)]
 
 
-def run_checks(progress: Callable[[str], None] | None = None, *, quick: bool = False
-               ) -> list[Check]:
-    """Run every check; a check that raises is reported as failed, not propagated."""
+def run_checks(progress: Callable[[str], None] | None = None, *, quick: bool = False,
+               urdf: str | None = None) -> list[Check]:
+    """Run every check (those of a URDF's model when ``urdf`` is given); a check that raises
+    is reported as failed, not propagated."""
+    from runtime.checks_urdf import urdf_checks
+
     results = []
-    checks = all_checks(quick=quick)
+    checks = urdf_checks(urdf) if urdf else all_checks(quick=quick)
     for k, check in enumerate(checks, 1):
         label = getattr(check, "__name__", "check")
         try:

@@ -68,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--quick", action="store_true",
                    help="leave out the Monte Carlo checks (about a minute of the run)")
+    p.add_argument("--urdf", metavar="PATH",
+                   help="check a URDF robot's model instead: against Pinocchio (if installed), "
+                        "psi_jac by central differences, the sympy twin (n ≤ 3)")
 
     p = sub.add_parser(
         "simulate", help="closed-loop Monte Carlo through the generated control loop",
@@ -220,7 +223,7 @@ def cmd_generate(args) -> int:
 def cmd_check(args) -> int:
     from runtime.checks import run_checks
 
-    checks = run_checks(None if args.json else print, quick=args.quick)
+    checks = run_checks(None if args.json else print, quick=args.quick, urdf=args.urdf)
     if args.json:
         print(json.dumps({"checks": [c.as_dict() for c in checks]}, indent=2, ensure_ascii=False))
     else:

@@ -80,7 +80,7 @@ def drop_last_value(line):
 
 
 @pytest.mark.parametrize(("key", "transform", "needle"), [
-    ("ctrl", drop_last_value, "ctrl has 29 values, expected 30"),
+    ("ctrl", drop_last_value, "ctrl has 30 values, expected 31"),
     ("theta", drop_last_value, "theta has 7 values, expected 8"),
     ("P", drop_last_value, "P has 15 values, expected 16"),
     ("K_prev", lambda line: "", "no line for K_prev"),
