@@ -111,9 +111,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "Cramér–Rao bounds, from a simulated record (--scenario) or from your own "
                     "recorded data (--data FILE.csv|.npz with columns t,qm_1..qm_n,qs_1..qs_n,"
                     "tau_1..tau_n; tau = master torque).")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--scenario", metavar="ch6|FILE.toml")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--scenario", metavar="ch6|FILE.toml",
+                     help="simulate a record (default with --urdf: a default master–slave "
+                          "scenario for that robot, Kp = 100 I, Kd = 14 I in acceleration units)")
     src.add_argument("--data", metavar="FILE")
+    p.add_argument("--urdf", metavar="PATH",
+                   help="a robot's URDF as the model (its code generated once into the cache)")
     p.add_argument("--model", metavar="NAME", help="generated model (default: the scenario's, "
                                                      "or phantom_omni for --data)")
     p.add_argument("--samples", type=int, metavar="N", help="record length (scenario)")
@@ -312,7 +316,20 @@ def cmd_estimate(args) -> int:
     if not args.trials and campaign_given(args):
         raise ItogenError("--executor, --scheduler, --workers, --checkpoint and --resume "
                           "apply to --trials M")
-    result = run_estimate(scenario=args.scenario, data=args.data, model=args.model,
+    scenario, model = args.scenario, args.model
+    if args.urdf:
+        from runtime.loader import read_manifest
+        from runtime.scenario import default_ch6_scenario, load_scenario
+        from runtime.urdf_models import generated_for_urdf
+
+        model = str(generated_for_urdf(args.urdf))
+        if scenario is not None:
+            scenario = load_scenario(scenario, kind="ch6", model=model)
+        elif args.data is None:
+            scenario = default_ch6_scenario(read_manifest(Path(model)), model)
+    elif args.scenario is None and args.data is None:
+        raise ItogenError("give --scenario (ch6 or a .toml file), --data FILE or --urdf PATH")
+    result = run_estimate(scenario=scenario, data=args.data, model=model,
                           samples=args.samples, method=args.method, sigma_e=args.sigma_e,
                           structure=args.structure, trials=args.trials, out=args.out,
                           seed=args.seed, campaign=campaign)

@@ -10,7 +10,7 @@ from runtime.accuracy import monte_carlo
 from runtime.estimate import Estimate, estimate, force_accuracy, force_estimate
 from runtime.loader import load
 from runtime.records import read_record, simulate_record, write_csv
-from runtime.scenario import load_scenario
+from runtime.scenario import Scenario, load_scenario
 
 
 def _matrix(a) -> list:
@@ -53,7 +53,8 @@ def run_estimate(*, scenario: str | None = None, data: str | None = None,
 
             raise DataError(f"{data}: {record.n} joints but model {gen.name} has {gen.n}")
     else:
-        sc = load_scenario(scenario or "ch6", kind="ch6")
+        sc = (scenario if isinstance(scenario, Scenario)
+              else load_scenario(scenario or "ch6", kind="ch6"))
         gen = load(model or sc.data["model"])
         record = simulate_record(gen, sc, samples=samples, seed=seed)
     est = estimate(gen, record, method=method, sigma_e=sigma_e, structure=structure)

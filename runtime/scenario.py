@@ -243,6 +243,26 @@ def _effort_bounds(manifest: dict) -> list[float]:
     return [float(e) if e else DEFAULT_TAU_MAX for e in efforts]
 
 
+#: The default master–slave scenario of a model with none of its own: PD gains of the
+#: error dynamics ω = 10 rad/s, ζ = 0.7 (acceleration units, as ch6.toml's), σ_E and the
+#: record length of ch6.toml, the master on the default control reference.
+DEFAULT_CH6_OMEGA, DEFAULT_CH6_ZETA = 10.0, 0.7
+
+
+def default_ch6_scenario(manifest: dict, folder: str) -> Scenario:
+    """A master–slave (Chapter 6) scenario for any generated model."""
+    n = int(manifest["n"])
+    data = copy.deepcopy(_read_toml(SCENARIO_DIR / "ch6.toml"))
+    control = default_scenario(manifest, folder)
+    w, z = DEFAULT_CH6_OMEGA, DEFAULT_CH6_ZETA
+    data.update(name="default-ch6", model=str(folder),
+                description=f"default master–slave scenario for {manifest['model']} (n = {n})")
+    data["gains"] = {"Kp": (w ** 2 * np.eye(n)).tolist(), "Kd": (2 * z * w * np.eye(n)).tolist()}
+    data["master"] = {k: control.data["reference"][k]
+                      for k in ("amplitude", "frequency", "phase", "offset")}
+    return Scenario(data=_merge(SCHEMA_CH6, data, {}, n, data["description"]), source="default")
+
+
 def default_scenario(manifest: dict, folder: str, *, duration: float | None = None
                      ) -> Scenario:
     """A control scenario for any generated model (``manifest`` and its ``folder``)."""

@@ -128,3 +128,18 @@ def test_cli_reports_a_bad_scenario_in_one_line(tmp_path, case):
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith("itogen: error: ") and needle in lines[0]
     assert "Traceback" not in proc.stderr and proc.stdout == ""
+
+
+def test_tau_max_is_one_bound_or_one_per_joint(tmp_path):
+    per_joint = tmp_path / "per_joint.toml"
+    per_joint.write_text("tau_max = [0.4, 0.2]\n")
+    sc = load_scenario(str(per_joint))
+    layout = [("tau_max", 2)]
+    assert list(sc.ctrl_vector(layout, 2)) == [0.4, 0.2]
+    assert list(load_scenario("test-a").ctrl_vector(layout, 2)) == [0.45, 0.45]
+    for text, needle in (("tau_max = [0.4]\n", "list of 2 numbers"),
+                         ("tau_max = [0.4, -1.0]\n", "> 0 for every joint")):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(ScenarioError, match=needle):
+            load_scenario(str(bad))

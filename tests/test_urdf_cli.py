@@ -91,3 +91,15 @@ def test_check_urdf_runs_the_urdf_checks(tmp_path):
     names = [c["name"] for c in json.loads(proc.stdout)["checks"]]
     assert any(n.startswith("urdf_equals_pinocchio") for n in names)
     assert any(n.startswith("casadi_equals_sympy") for n in names)
+
+
+def test_estimate_urdf_recovers_the_default_gains(tmp_path, cache):
+    """The default master–slave scenario's Kp = 100 I, Kd = 14 I, within 4 CRLB std."""
+    proc = itogen("estimate", "--urdf", PENDULUM, "--samples", "20000", "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(proc.stdout)
+    import numpy as np
+
+    for key, true in (("Kp", 100.0), ("Kd", 14.0)):
+        est, std = np.array(r[key]), np.array(r["crlb_std"][key])
+        assert np.all(np.abs(est - true * np.eye(2)) <= 4 * std), (key, est, std)
