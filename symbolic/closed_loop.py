@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import control, kernels, observer
+from symbolic import control, kernels
 
 #: Euler–Maruyama substeps per control sample (SPEC §2).
 N_SUB = 10
@@ -51,14 +51,20 @@ def plant_step(model, x, tau, w, dt, sigma_w, theta, n_sub=N_SUB):
 
 @kernels.cached
 def plant_substep_function(model) -> ca.Function:
-    """``plant_substep(x, tau, w, h, sigma_w, theta) -> x_next``: one Euler–Maruyama substep
-    of length h [s] with standard-normal w (eq. 3.1)."""
+    r"""``plant_substep(x, tau, w, h, sigma_w, theta) -> x_next``: one Euler–Maruyama substep
+    of length h [s] with standard-normal w (eq. 3.1):
+
+    .. math:: x + h\,\psi(x, \tau) + \tilde G(q)\sqrt h\,w
+              = x + h\,\psi(x, \tau + \sigma_w w / \sqrt h)
+
+    since G̃ = [0; σ_w M⁻¹] is psi's own M⁻¹ on the torque: one forward-dynamics call, no
+    separate M⁻¹ (half the plant's cost for a 7-joint arm).
+    """
     n, n2 = model.n, 2 * model.n
     x, tau, w = ca.SX.sym("x", n2), ca.SX.sym("tau", n), ca.SX.sym("w", n)
     h, sigma_w = ca.SX.sym("h"), ca.SX.sym("sigma_w")
     theta = ca.SX.sym("theta", len(model.param_names))
-    Gt = observer.G_tilde(model, x[:n], sigma_w, theta)
-    x_next = x + h * model.casadi_function("psi")(x, tau, theta) + Gt @ (ca.sqrt(h) * w)
+    x_next = x + h * model.casadi_function("psi")(x, tau + sigma_w * w / ca.sqrt(h), theta)
     return kernels.function("plant_substep", [x, tau, w, h, sigma_w, theta], [x_next],
                             ["x", "tau", "w", "h", "sigma_w", "theta"], ["x_next"])
 

@@ -109,6 +109,10 @@ class RobotModel:
     #: (the URDF path's CRBA and RNEA); N = bias + friction. T and V still give the energy
     #: function and the independent sympy twin.
     dynamics: Callable | None = None
+    #: ``inverse_dynamics(q, qdot, qddot, theta) -> tau`` in SX (the URDF path's RNEA plus
+    #: damping), when cheaper to differentiate than M q̈ + N: psi_jac then comes from
+    #: ∂F/∂x = −M⁻¹ ∂ID(q, q̇, q̈ = F)/∂x (see :func:`symbolic.sde.psi_jac_function`).
+    inverse_dynamics: Callable | None = None
     #: Extra manifest entries (a URDF's joint names, file hash, effort limits).
     manifest_extra: dict = field(default_factory=dict)
     _functions: dict = field(default_factory=dict, init=False, repr=False)

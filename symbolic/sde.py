@@ -69,10 +69,28 @@ def psi_function(model) -> ca.Function:
 
 
 def psi_jac_function(model) -> ca.Function:
-    """``psi_jac(x, tau, theta) -> psi_jac`` = ∂psi/∂x, exact by CasADi (eq. 3.7)."""
+    r"""``psi_jac(x, tau, theta) -> psi_jac`` = ∂psi/∂x, exact by CasADi (eq. 3.7).
+
+    With the model's inverse dynamics ID(q, q̇, q̈) (URDF models: RNEA), the lower rows come
+    from differentiating ID instead of M⁻¹(τ − N) — no derivative of CRBA or of the solve:
+
+    .. math:: \frac{\partial F}{\partial x} = -M^{-1}
+              \frac{\partial\, ID(q, \dot q, \ddot q)}{\partial x}\Big|_{\ddot q = F}
+
+    (Panda: 17.3 k instead of 26.5 k SX instructions, equal to 1.4e-15.)
+    """
     x, tau, theta, psi = psi_expression(model)
-    return kernels.function("psi_jac", [x, tau, theta], [ca.jacobian(psi, x)],
-                            ["x", "tau", "theta"], ["psi_jac"], dense=False)
+    if model.inverse_dynamics is None:
+        jac = ca.jacobian(psi, x)
+    else:
+        n = model.n
+        a = ca.SX.sym("qddot", n)
+        ID = model.inverse_dynamics(x[:n], x[n:], a, theta)
+        J = ca.Function("id_jac", [x, a, theta], [ca.jacobian(ID, x)])(x, psi[n:], theta)
+        M = _flat(model, "M")(x[:n], theta)
+        jac = ca.vertcat(ca.horzcat(ca.SX.zeros(n, n), ca.SX.eye(n)), -spd_solve(M, J))
+    return kernels.function("psi_jac", [x, tau, theta], [jac], ["x", "tau", "theta"],
+                            ["psi_jac"], dense=False)
 
 
 def drift_jacobian(model, x, tau, theta):

@@ -178,3 +178,17 @@ def test_bad_urdf_is_refused_in_one_line(tmp_path, case):
 def test_missing_urdf_is_refused(tmp_path):
     with pytest.raises(UrdfError, match="does not exist"):
         from_urdf(tmp_path / "nope.urdf")
+
+
+def test_psi_jac_by_inverse_dynamics_equals_central_differences(robot):
+    """psi_jac from ∂RNEA (−M⁻¹ ∂ID/∂x at q̈ = F) against central differences of psi."""
+    _, model, _ = robot
+    psi, jac = model.casadi_function("psi"), model.casadi_function("psi_jac")
+    theta, h = model.param_nominal, 1e-6
+    for q, v, tau in list(_states(model, np.random.default_rng(4)))[:5]:
+        x = np.r_[q, v]
+        J = np.array(jac(x, tau, theta))
+        J_fd = np.column_stack([
+            (np.array(psi(x + e, tau, theta)) - np.array(psi(x - e, tau, theta))).ravel() / (2 * h)
+            for e in np.eye(x.size) * h])
+        assert _rel(J, J_fd) <= 1e-6

@@ -103,3 +103,13 @@ def test_estimate_urdf_recovers_the_default_gains(tmp_path, cache):
     for key, true in (("Kp", 100.0), ("Kd", 14.0)):
         est, std = np.array(r[key]), np.array(r["crlb_std"][key])
         assert np.all(np.abs(est - true * np.eye(2)) <= 4 * std), (key, est, std)
+
+
+def test_scenario_file_may_name_a_urdf(tmp_path, cache):
+    scenario = tmp_path / "pendulum.toml"
+    scenario.write_text(f'model = "{PENDULUM}"\nduration = 0.5\ntau_max = [50.0, 20.0]\n'
+                        "[workbook]\nkp = [1.0, 1.0]\nkd = [0.1, 0.1]\n")
+    proc = itogen("simulate", "--scenario", scenario, "--law", "fixed", "--seeds", "1",
+                  "--json", "--executor", "serial", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["diverged"] == 0

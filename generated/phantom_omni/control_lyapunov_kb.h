@@ -53,7 +53,7 @@ int closed_loop_sim_lyapunov_kb_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
 #define closed_loop_sim_lyapunov_kb_SZ_ARG 47
 #define closed_loop_sim_lyapunov_kb_SZ_RES 11
 #define closed_loop_sim_lyapunov_kb_SZ_IW 0
-#define closed_loop_sim_lyapunov_kb_SZ_W 138019
+#define closed_loop_sim_lyapunov_kb_SZ_W 138020
 void control_lyapunov_kb_casadi_version(int* major, int* minor, int* patch);
 int control_lyapunov_kb_casadi_int_size(void);
 int control_lyapunov_kb_casadi_real_size(void);

@@ -53,7 +53,7 @@ int closed_loop_sim_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 #define closed_loop_sim_lyapunov_SZ_ARG 56
 #define closed_loop_sim_lyapunov_SZ_RES 20
 #define closed_loop_sim_lyapunov_SZ_IW 0
-#define closed_loop_sim_lyapunov_SZ_W 131508
+#define closed_loop_sim_lyapunov_SZ_W 131509
 void control_lyapunov_casadi_version(int* major, int* minor, int* patch);
 int control_lyapunov_casadi_int_size(void);
 int control_lyapunov_casadi_real_size(void);

@@ -421,12 +421,19 @@ def from_urdf(path, *, gravity=GRAVITY, name: str | None = None,
                             gravity)                                   # Featherstone 5.1
         return M, bias
 
+    def inverse_dynamics(q, qdot, qddot, theta):
+        th = dict(zip(names, ca.vertsplit(theta)))
+        damping = ca.vertcat(*(th[f"{j.name}.damping"] for j in robot.joints))
+        return (spatial.rnea(robot.joints, body_inertias(robot, th), q, qdot, qddot, gravity)
+                + damping * qdot)
+
     limits = [(j.lower, j.upper) for j in robot.urdf_joints]
     efforts = [j.effort for j in robot.urdf_joints]
     return RobotModel(
         name=name or robot.name, n=len(robot.joints), param_names=names,
         param_nominal=nominal, kinetic=kinetic, potential=potential, friction=friction,
-        dynamics=dynamics, param_halfwidth=box_fraction * np.abs(nominal),
+        dynamics=dynamics, inverse_dynamics=inverse_dynamics,
+        param_halfwidth=box_fraction * np.abs(nominal),
         q_lower=[-np.pi if lo is None else lo for lo, _ in limits],
         q_upper=[np.pi if hi is None else hi for _, hi in limits],
         description=f"URDF robot {robot.name!r} ({Path(path).name}, {len(robot.joints)} "
