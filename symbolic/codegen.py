@@ -117,8 +117,9 @@ def _build_groups(model: RobotModel, *, lazy: bool, counting: bool = False
 
 
 #: Groups the loader compiles only when one of their functions is first used (their C is
-#: large and most sessions never need it).
-LAZY_GROUPS = ("sensitivity",)
+#: large and a session that simulates never needs them: Panda's estimation.c alone takes
+#: 47 s of its 88 s cold compile).
+LAZY_GROUPS = ("sensitivity", "estimation")
 
 
 def _sensitivity_entries(model, *, counting: bool = False) -> list[Entry]:

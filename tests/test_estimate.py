@@ -282,7 +282,8 @@ def test_fast_function_equals_casadi(gen, ref, long_record, name):
         args = [_random_input(rng, fn.sparsity_in(i).shape, fn.name_in(i), gen)
                 for i in range(fn.n_in())]
     expected = [np.array(v) for v in fn.call([np.asarray(a, float) for a in args])]
-    fast = FastFunction(gen.library, getattr(gen, name))
+    fn_c = getattr(gen, name)             # compiles a lazily compiled group on first use
+    fast = FastFunction(gen.library_for(name), fn_c)
     assert isinstance(gen.fast(name), FastFunction)
     for impl in (fast, VMFunction(fn)):
         got = impl(*args)
