@@ -307,13 +307,15 @@ def plot_scaling(result: dict, path: Path) -> Path:
     others = [r for r in result["rows"] if not r["model"].startswith("planar_arm")]
     n = np.array([r["n"] for r in rows])
     fig, ax = plt.subplots(figsize=(7.5, 5))
-    for k, key in enumerate(FIGURES):
+    for key in FIGURES:
         y = np.array([r[key] for r in rows], float)
         slope = result["exponents"].get(key)
         line, = ax.loglog(n, y / y[0], "o-", label=f"{key} (∝ n^{slope:.2f})")
         for j, r in enumerate(others):      # URDF robots: the same figure, open markers
-            ax.loglog(r["n"], r[key] / y[0], "s^vD"[j % 4], mfc="none", color=line.get_color(),
-                      label=r["model"] if k == 0 else None)
+            ax.loglog(r["n"], r[key] / y[0], "s^vD"[j % 4], mfc="none", color=line.get_color())
+    for j, r in enumerate(others):          # one legend entry per robot, in neutral grey
+        ax.loglog([], [], "s^vD"[j % 4], mfc="none", color="0.4",
+                  label=f"{r['model']} (URDF, n = {r['n']}), each figure in its colour")
     ax.loglog(n, (n / n[0]) ** 2, "k--", lw=0.8, label="n² (reference)")
     ax.set_xlabel("joints n (lines: planar arm, 0.3 m / 1 kg links; open markers: URDF robots)")
     ax.set_ylabel("figure / its value at n = 2 (dimensionless)")
