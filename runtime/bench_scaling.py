@@ -328,3 +328,17 @@ def plot_scaling(result: dict, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def format_scaling(sc: dict) -> str:
+    """The scaling rows and exponents as terminal lines."""
+    cols = ("n", "psi_instructions", "psi_jac_instructions", "control_step_fixed_instructions",
+            "generated_bytes", "generate_seconds", "compile_seconds", "control_step_fixed_ns",
+            "closed_loop_samples_per_s")
+    lines = ["scaling: " + " ".join(f"{c:>12.12s}" for c in ("model", *cols))]
+    for row in sc["rows"]:
+        lines.append("         " + " ".join(f"{row[c]:>12.4g}" if isinstance(row[c], float)
+                                     else f"{row[c]!s:>12.12s}" for c in ("model", *cols)))
+    lines.append("exponent " + " " * 26 + " ".join(f"{sc['exponents'].get(c, float('nan')):>12.2f}"
+                                                   for c in cols[1:]))
+    return "\n".join(lines)

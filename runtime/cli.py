@@ -237,26 +237,11 @@ def cmd_check(args) -> int:
     return 0 if all(c.passed for c in checks) else 1
 
 
-def _urdf_scenario(args):
-    """The scenario of ``--scenario``/``--urdf``: a file for the URDF's model, or its default."""
-    from runtime.loader import read_manifest
-    from runtime.scenario import default_scenario, load_scenario
-    from runtime.urdf_models import generated_for_urdf
-
-    if args.urdf is None:
-        if args.scenario is None:
-            raise ItogenError("give --scenario (test-a, test-b or a .toml file) or --urdf PATH")
-        return load_scenario(args.scenario), None
-    folder = generated_for_urdf(args.urdf)
-    if args.scenario is not None:
-        return load_scenario(args.scenario, model=str(folder)), str(folder)
-    return default_scenario(read_manifest(folder), str(folder)), str(folder)
-
-
 def cmd_simulate(args) -> int:
     from runtime.simulate import simulate
+    from runtime.urdf_models import scenario_and_model
 
-    scenario, model = _urdf_scenario(args)
+    scenario, model = scenario_and_model(args.scenario, args.urdf)
     summary = simulate(scenario, args.law, seeds=args.seeds, observer=args.observer,
                        model=model, keep_runs=bool(args.out), **campaign_options(args))
     runs = summary.pop("_runs", None)
@@ -271,26 +256,10 @@ def cmd_simulate(args) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
+        from runtime.simulate import format_summary
+
         print(format_summary(summary))
     return 0
-
-
-def format_summary(s: dict) -> str:
-    """A few lines of the simulation summary for a terminal."""
-    def pair(key):
-        mean, std = s[key]["mean"], s[key]["std"]
-        return ", ".join("diverged" if m is None else f"{m:.3e} ± {d:.1e}"
-                         for m, d in zip(mean, std))
-
-    return "\n".join([
-        f"{s['scenario']} / {s['law']}: {s['seeds']} seeds, {s['diverged']} diverged, "
-        f"{s['saturated_samples']} saturated samples",
-        f"  RMS position error [rad]:      {pair('rms_position')}",
-        f"  RMS position error, t ≥ 1 s:   {pair('rms_position_after_1s')}",
-        f"  RMS velocity error [rad/s]:    {pair('rms_velocity')}",
-        f"  RMS observer position [rad]:   {pair('rms_observer_position')}",
-        f"  {s['samples_per_s']:.3g} samples/s, {s['wall_time_s']:.2f} s",
-    ])
 
 
 def cmd_c_example(args) -> int:
@@ -298,7 +267,9 @@ def cmd_c_example(args) -> int:
 
     if args.urdf is None and args.scenario is None:
         args.scenario = "test-a"
-    scenario, model = _urdf_scenario(args)
+    from runtime.urdf_models import scenario_and_model
+
+    scenario, model = scenario_and_model(args.scenario, args.urdf)
     out = write_c_example(args.out, law=args.law, scenario=scenario, model=model,
                           samples=args.samples)
     print(f"wrote {out}; build and run with `make -C {out} run`")
@@ -409,24 +380,14 @@ def cmd_bench(args) -> int:
         return 0
     for key, value in result.items():
         if key == "scaling":
-            _print_scaling(value)
+            from runtime.bench_scaling import format_scaling
+
+            print(format_scaling(value))
         elif key not in ("machine", "goals"):
             print(f"{key:40s} {value:.4g}" if isinstance(value, float) else f"{key:40s} {value}")
     for goal, met in result["goals"].items():
         print(f"goal {goal:35s} {'met' if met else 'MISSED' if met is False else 'not measured'}")
     return 0
-
-
-def _print_scaling(sc: dict) -> None:
-    cols = ("n", "psi_instructions", "psi_jac_instructions", "control_step_fixed_instructions",
-            "generated_bytes", "generate_seconds", "compile_seconds", "control_step_fixed_ns",
-            "closed_loop_samples_per_s")
-    print("scaling: " + " ".join(f"{c:>12.12s}" for c in ("model", *cols)))
-    for row in sc["rows"]:
-        print("         " + " ".join(f"{row[c]:>12.4g}" if isinstance(row[c], float)
-                                     else f"{row[c]!s:>12.12s}" for c in ("model", *cols)))
-    print("exponent " + " " * 26 + " ".join(f"{sc['exponents'].get(c, float('nan')):>12.2f}"
-                                            for c in cols[1:]))
 
 
 def cmd_reproduce(args) -> int:

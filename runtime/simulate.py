@@ -199,3 +199,21 @@ def summarise(scenario: Scenario, law: str, per_seed: list[dict]) -> dict:
     summary["saturated_samples"] = int(sum(m["saturated_samples"] for m in per_seed))
     summary["diverged"] = int(sum(m["diverged"] for m in per_seed))
     return summary
+
+
+def format_summary(s: dict) -> str:
+    """A few lines of the simulation summary for a terminal."""
+    def pair(key):
+        mean, std = s[key]["mean"], s[key]["std"]
+        return ", ".join("diverged" if m is None else f"{m:.3e} ± {d:.1e}"
+                         for m, d in zip(mean, std))
+
+    return "\n".join([
+        f"{s['scenario']} / {s['law']}: {s['seeds']} seeds, {s['diverged']} diverged, "
+        f"{s['saturated_samples']} saturated samples",
+        f"  RMS position error [rad]:      {pair('rms_position')}",
+        f"  RMS position error, t ≥ 1 s:   {pair('rms_position_after_1s')}",
+        f"  RMS velocity error [rad/s]:    {pair('rms_velocity')}",
+        f"  RMS observer position [rad]:   {pair('rms_observer_position')}",
+        f"  {s['samples_per_s']:.3g} samples/s, {s['wall_time_s']:.2f} s",
+    ])

@@ -36,3 +36,19 @@ def generated_for_urdf(path, *, quiet: bool = False) -> Path:
         for note in model.manifest_extra.get("notes", []):
             print(f"itogen: note: {note}", file=sys.stderr)
     return generate_model(model, root)
+
+
+def scenario_and_model(scenario: str | None, urdf: str | None):
+    """The control scenario and model folder of ``--scenario``/``--urdf``: a scenario file for
+    the URDF's model, the URDF's default scenario, or a scenario with its own model."""
+    from runtime.loader import read_manifest
+    from runtime.scenario import default_scenario, load_scenario
+
+    if urdf is None:
+        if scenario is None:
+            raise ItogenError("give --scenario (test-a, test-b or a .toml file) or --urdf PATH")
+        return load_scenario(scenario), None
+    folder = generated_for_urdf(urdf)
+    if scenario is not None:
+        return load_scenario(scenario, model=str(folder)), str(folder)
+    return default_scenario(read_manifest(folder), str(folder)), str(folder)

@@ -1,0 +1,109 @@
+"""The energies of a URDF robot over a math namespace (:mod:`symbolic.algebra`).
+
+T and V written once, by forward kinematics on lists of scalars, so that CasADi evaluates them
+for the energy function and sympy differentiates them independently (Euler–Lagrange): the
+twin that checks CRBA/RNEA of :mod:`symbolic.models.urdf` for small robots.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from symbolic.models.urdf import INERTIA_KEYS
+
+
+def _mm(A, B):
+    return [[sum(A[i][k] * B[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+
+
+def _mv(A, v):
+    return [sum(A[i][k] * v[k] for k in range(3)) for i in range(3)]
+
+
+def _add(a, b):
+    return [x + y for x, y in zip(a, b)]
+
+
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _rodrigues(m, axis, angle):
+    c, s = m.cos(angle), m.sin(angle)
+    x, y, z = (float(v) for v in axis)
+    return [[c + x * x * (1 - c), x * y * (1 - c) - z * s, x * z * (1 - c) + y * s],
+            [y * x * (1 - c) + z * s, c + y * y * (1 - c), y * z * (1 - c) - x * s],
+            [z * x * (1 - c) - y * s, z * y * (1 - c) + x * s, c + z * z * (1 - c)]]
+
+
+def _const(A):
+    return [[float(v) for v in row] for row in np.asarray(A)]
+
+
+def _link_frames(m, robot, q, qdot):
+    """World orientation, origin, angular and linear velocity of every moving body."""
+    frames = []
+    eye, zero = _const(np.eye(3)), [0.0, 0.0, 0.0]
+    for i, j in enumerate(robot.joints):
+        R_p, p_p, w_p, v_p = frames[j.parent] if j.parent >= 0 else (eye, zero, zero, zero)
+        R_joint = _mm(R_p, _const(j.rotation))             # joint frame in the world
+        axis_w = _mv(R_joint, [float(a) for a in j.axis])
+        p = _add(p_p, _mv(R_p, [float(t) for t in j.translation]))
+        if j.kind == "prismatic":
+            p = _add(p, [a * q[i] for a in axis_w])
+            R, w = R_joint, w_p
+            v = _add(_add(v_p, _cross(w_p, _add(p, [-x for x in p_p]))),
+                     [a * qdot[i] for a in axis_w])
+        else:
+            R = _mm(R_joint, _rodrigues(m, j.axis, q[i]))
+            w = _add(w_p, [a * qdot[i] for a in axis_w])
+            v = _add(v_p, _cross(w_p, _add(p, [-x for x in p_p])))
+        frames.append((R, p, w, v))
+    return frames
+
+
+def _link_terms(robot, th, index):
+    """Per massive link: (body, mass, com in the body frame, I_c in body axes) from θ."""
+    for b, body in enumerate(robot.bodies):
+        for link, R, p in body:
+            key = f"{link.name}.mass"
+            if key not in index:
+                continue
+            m_ = th[index[key]]
+            c = [th[index[f"{link.name}.com_{a}"]] for a in "xyz"]
+            xx, xy, xz, yy, yz, zz = (th[index[f"{link.name}.{k}"]] for k in INERTIA_KEYS)
+            Rc = _const(R @ link.com_rotation)
+            RcT = [[Rc[k][i] for k in range(3)] for i in range(3)]
+            I = _mm(_mm(Rc, [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]), RcT)
+            yield b, m_, _add(_mv(_const(R), c), [float(t) for t in p]), I
+
+
+def energies(robot, names, gravity):
+    """``kinetic, potential, friction`` of the robot as RobotModel takes them (θ by name)."""
+    index = {name: k for k, name in enumerate(names)}
+
+    def kinetic(m, q, qdot, th):
+        frames = _link_frames(m, robot, q, qdot)
+        T = 0
+        for b, mass, c, I in _link_terms(robot, th, index):
+            R, _, w, v = frames[b]
+            rc = _mv(R, c)
+            vc = _add(v, _cross(w, rc))
+            wb = [sum(R[k][i] * w[k] for k in range(3)) for i in range(3)]    # Rᵀ ω
+            T = T + 0.5 * mass * sum(x * x for x in vc) + 0.5 * sum(
+                wb[i] * I[i][j] * wb[j] for i in range(3) for j in range(3))
+        return T
+
+    def potential(m, q, th):
+        frames = _link_frames(m, robot, q, [0] * len(q))
+        V = 0
+        for b, mass, c, _ in _link_terms(robot, th, index):
+            R, p, _, _ = frames[b]
+            cw = _add(p, _mv(R, c))
+            V = V - mass * sum(g * x for g, x in zip(gravity, cw))
+        return V
+
+    def friction(m, q, qdot, th):
+        return [th[index[f"{j.name}.damping"]] * qdot[i] for i, j in enumerate(robot.joints)]
+
+    return kinetic, potential, friction
