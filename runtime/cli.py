@@ -159,7 +159,12 @@ def build_parser() -> argparse.ArgumentParser:
         "bench", help="benchmark the generated code against its baselines",
         description="Median of repeated runs for each figure, beside its baseline measured in "
                     "the same run: the C control step, the closed loop, the MLE on a 10⁶-sample "
-                    "record, generation and compilation.")
+                    "record, generation and compilation; then the scaling section — planar arms "
+                    "n = 2…7 and the UR5 and Panda URDFs of a source checkout, each generated, "
+                    "compiled cold and timed, exponents in n, Panda's psi beside Pinocchio's "
+                    "aba, and the flat (all-inlined) form of the Phantom's loop as baseline. "
+                    "Instruction counts (SX and valgrind) are machine-independent; times are "
+                    "this machine's.")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quick", action="store_true",
                    help="fewer and shorter runs; scaling over planar arms n = 2…4 only")
