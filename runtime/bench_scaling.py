@@ -317,7 +317,8 @@ def plot_scaling(result: dict, path: Path) -> Path:
         ax.loglog([], [], "s^vD"[j % 4], mfc="none", color="0.4",
                   label=f"{r['model']} (URDF, n = {r['n']}), each figure in its colour")
     ax.loglog(n, (n / n[0]) ** 2, "k--", lw=0.8, label="n² (reference)")
-    ax.set_xlabel("joints n (lines: planar arm, 0.3 m / 1 kg links; open markers: URDF robots)")
+    ax.set_xlabel("joints n (lines: planar arm, 0.3 m / 1 kg links"
+                  + ("; open markers: URDF robots)" if others else ")"))
     ax.set_ylabel("figure / its value at n = 2 (dimensionless)")
     ax.set_xticks(n, [str(k) for k in n])
     ax.set_title("Generated code against the number of joints (log–log)")
