@@ -153,7 +153,8 @@ def mle_rates(gen, samples: int, repeats: int) -> tuple[float, float]:
 
 def generate_and_compile_seconds() -> tuple[float, float, float]:
     """Generate every function of the Phantom model, compile it cold on first load, then
-    compile the lazily compiled groups (the sensitivity group) too."""
+    compile the lazily compiled groups (sensitivity, estimation) too."""
+    from runtime.bench_scaling import _cache
     from symbolic.codegen import generate_model
     from symbolic.models import load_model
 
@@ -161,9 +162,7 @@ def generate_and_compile_seconds() -> tuple[float, float, float]:
         t = time.perf_counter()
         folder = generate_model(load_model("phantom_omni"), tmp)
         generate = time.perf_counter() - t
-        old = os.environ.get("ITOGEN_CACHE_DIR")
-        os.environ["ITOGEN_CACHE_DIR"] = str(Path(tmp) / "cache")
-        try:
+        with _cache(Path(tmp) / "cache"):
             t = time.perf_counter()
             gen = load(folder)
             first_load = time.perf_counter() - t
@@ -173,11 +172,6 @@ def generate_and_compile_seconds() -> tuple[float, float, float]:
                              if v["group"] == name)
                 getattr(gen, first)
             compile_s = time.perf_counter() - t
-        finally:
-            if old is None:
-                del os.environ["ITOGEN_CACHE_DIR"]
-            else:
-                os.environ["ITOGEN_CACHE_DIR"] = old
     return generate, first_load, compile_s
 
 

@@ -179,10 +179,15 @@ def ekf_propagate(x_post, P_post, tau, dt, sigma_w, theta, phi="series"):
     .. math:: P^- = \\Phi P \\Phi^T + \\tfrac{\\Delta}{2}(\\Phi \\tilde G_0 \\tilde G_0^T
               \\Phi^T + \\tilde G_1 \\tilde G_1^T)
     """
-    x_next, Phi = rk4_step(x_post, tau, dt, theta)
     if phi == "series":   # A at RK4's midpoint stage, as symbolic/observer.py
-        x_mid = x_post + dt / 2 * phantom_psi(x_post, tau, theta)
-        Phi = transition_series(phantom_psi_jac(x_mid, tau, theta), dt)
+        k1 = phantom_psi(x_post, tau, theta)
+        k2 = phantom_psi(x_post + dt / 2 * k1, tau, theta)
+        k3 = phantom_psi(x_post + dt / 2 * k2, tau, theta)
+        k4 = phantom_psi(x_post + dt * k3, tau, theta)
+        x_next = x_post + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        Phi = transition_series(phantom_psi_jac(x_post + dt / 2 * k1, tau, theta), dt)
+    else:
+        x_next, Phi = rk4_step(x_post, tau, dt, theta)
     PhiG0 = Phi @ _G_tilde(x_post[:N], sigma_w, theta)
     G1 = _G_tilde(x_next[:N], sigma_w, theta)
     P = Phi @ P_post @ Phi.T + dt / 2 * (PhiG0 @ PhiG0.T + G1 @ G1.T)

@@ -56,11 +56,14 @@ def function(name, inputs, outputs, in_names, out_names, *, dense=True) -> ca.Fu
     # Dense outputs: a mapaccum over a sparse output writes its whole pattern into the C
     # (35,003 integers for a 1000-sample closed loop), a dense one three.
     outputs = [ca.densify(o) for o in outputs] if dense else outputs
-    fn = ca.Function(name, inputs, outputs, in_names, out_names, {"cse": True})
-    if is_flat() or fn.n_instructions() <= INLINE_MAX:
+    if is_flat():
+        return ca.Function(name, inputs, outputs, in_names, out_names, {"cse": True})
+    fn = ca.Function(name, inputs, outputs, in_names, out_names,
+                     {"cse": True, "never_inline": True})
+    if fn.n_instructions() > INLINE_MAX:
         return fn
-    return ca.Function(name, inputs, outputs, in_names, out_names,
-                       {"cse": True, "never_inline": True})
+    # Small: rebuilt inlinable (cheap at this size; large kernels are built once).
+    return ca.Function(name, inputs, outputs, in_names, out_names, {"cse": True})
 
 
 def cached(builder):
@@ -82,15 +85,3 @@ def cached(builder):
 
     return wrapper
 
-
-def flat_instructions(fn: ca.Function, rebuild) -> int:
-    """Scalar operations of ``fn``'s flat SX form: ``rebuild()`` under :func:`flat`.
-
-    MX Functions (maps, mapaccums, solvers' wrappers) are counted as they are, as before.
-    """
-    if not fn.is_a("SXFunction"):
-        return int(fn.n_instructions())
-    if not fn.find_functions():
-        return int(fn.n_instructions())
-    with flat():
-        return int(rebuild().n_instructions())

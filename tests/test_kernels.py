@@ -28,10 +28,6 @@ def arm6():
     return planar_arm(6, lengths=[0.3] * 6, masses=[1.0] * 6)
 
 
-def _random_args(fn, rng):
-    return [rng.uniform(-0.5, 0.5, fn.sparsity_in(i).shape) for i in range(fn.n_in())]
-
-
 def _step_inputs(fn, model, rng):
     """Plausible control-step inputs: a P near test-a's P(0), nominal θ, Test A's ctrl."""
     from runtime.scenario import load_scenario
