@@ -251,12 +251,13 @@ def cmd_simulate(args) -> int:
                        model=model, keep_runs=bool(args.out), **campaign_options(args))
     runs = summary.pop("_runs", None)
     if args.out:
-        from runtime.plots import plot_run
+        from runtime.plots_control import plot_run
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        for path in plot_run(runs[0], out, f"{scenario.name}_{args.law}"):
+        for path in plot_run(runs[0], out, f"{scenario.name}_{args.law}",
+                             " (simulation, seed 0)", law=args.law):
             print(f"wrote {path}", file=sys.stderr)
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -23,6 +23,13 @@ from runtime.scenario import Scenario
 LAWS = ("thesis", "lyapunov", "fixed", "workbook")
 #: |q| beyond this [rad] counts as diverged (SPEC §5).
 DIVERGED_Q = 10.0
+#: The transient the thesis's zoomed panels (a) show, Figs. 4.6–4.13 [s]; the rest is "steady".
+TRANSIENT_S = 0.5
+#: Summary keys that hold one value per joint (mean and std over seeds).
+PER_JOINT = ("rms_position", "rms_position_after_1s", "rms_position_transient",
+             "rms_position_steady", "rms_velocity", "rms_velocity_transient",
+             "rms_velocity_steady", "rms_observer_position", "rms_observer_velocity",
+             "chatter_torque")
 
 
 @dataclass
@@ -106,16 +113,32 @@ def _rms(a, mask=None):
         return np.sqrt(np.mean(a**2, axis=1))
 
 
+def chatter(series: np.ndarray) -> np.ndarray:
+    """RMS over time of the sample-to-sample change of each row of ``series`` (rows × K)."""
+    return _rms(np.diff(series, axis=1))
+
+
 def metrics(run: Run, n: int, saturated_bit: int) -> dict:
-    """Per-joint metrics of one run (SPEC §5)."""
+    """Per-joint metrics of one run (SPEC §5), the transient (t < ``TRANSIENT_S``) apart from
+    the steady part, and the chatter: RMS sample-to-sample change of the torque per joint and
+    of the gain matrix ``‖Δ[Kp Kd]‖_F``."""
     e = run.x - run.x_d
     obs = run.x_hat - run.x
     after = run.t >= 1.0
+    transient = run.t < TRANSIENT_S
     finite = np.all(np.isfinite(run.x))
+    with np.errstate(over="ignore", invalid="ignore"):
+        gain_change = np.linalg.norm(np.diff(np.vstack([run.Kp, run.Kd]), axis=1), axis=0)
     return {
         "rms_position": _rms(e[:n]),
         "rms_position_after_1s": _rms(e[:n], after),
+        "rms_position_transient": _rms(e[:n], transient),
+        "rms_position_steady": _rms(e[:n], ~transient),
         "rms_velocity": _rms(e[n:]),
+        "rms_velocity_transient": _rms(e[n:], transient),
+        "rms_velocity_steady": _rms(e[n:], ~transient),
+        "chatter_torque": chatter(run.tau),
+        "chatter_gain": float(_rms(gain_change[None])[0]),
         "rms_observer_position": _rms(obs[:n]),
         "rms_observer_velocity": _rms(obs[n:]),
         "max_abs_torque": np.max(np.abs(run.tau), axis=1),
@@ -188,12 +211,13 @@ def simulate(scenario: Scenario, law: str, *, seeds: int = 5, base_seed: int = 0
 def summarise(scenario: Scenario, law: str, per_seed: list[dict]) -> dict:
     """Mean and std over seeds of each metric, worst torque, counts (JSON-ready)."""
     summary = {"scenario": scenario.name, "law": law, "seeds": len(per_seed)}
-    for key in ("rms_position", "rms_position_after_1s", "rms_velocity",
-                "rms_observer_position", "rms_observer_velocity"):
+    for key in PER_JOINT + ("chatter_gain",):
         stack = np.array([m[key] for m in per_seed])
         with np.errstate(invalid="ignore", over="ignore"):
-            summary[key] = {"mean": _finite_or_none(np.mean(stack, axis=0)),
-                            "std": _finite_or_none(np.std(stack, axis=0))}
+            mean, std = _finite_or_none(np.mean(stack, axis=0)), \
+                _finite_or_none(np.std(stack, axis=0))
+        summary[key] = ({"mean": mean, "std": std} if key in PER_JOINT
+                        else {"mean": mean[0], "std": std[0]})
     summary["max_abs_torque"] = _finite_or_none(np.max([m["max_abs_torque"] for m in per_seed],
                                                        axis=0))
     summary["saturated_samples"] = int(sum(m["saturated_samples"] for m in per_seed))
@@ -208,6 +232,10 @@ def format_summary(s: dict) -> str:
         return ", ".join("diverged" if m is None else f"{m:.3e} ± {d:.1e}"
                          for m, d in zip(mean, std))
 
+    def scalar(key):
+        m, d = s[key]["mean"], s[key]["std"]
+        return "diverged" if m is None else f"{m:.3e} ± {d:.1e}"
+
     return "\n".join([
         f"{s['scenario']} / {s['law']}: {s['seeds']} seeds, {s['diverged']} diverged, "
         f"{s['saturated_samples']} saturated samples",
@@ -215,5 +243,7 @@ def format_summary(s: dict) -> str:
         f"  RMS position error, t ≥ 1 s:   {pair('rms_position_after_1s')}",
         f"  RMS velocity error [rad/s]:    {pair('rms_velocity')}",
         f"  RMS observer position [rad]:   {pair('rms_observer_position')}",
+        f"  torque chatter [N·m/sample]:   {pair('chatter_torque')}",
+        f"  gain chatter ‖Δ[Kp Kd]‖_F:     {scalar('chatter_gain')}",
         f"  {s['samples_per_s']:.3g} samples/s, {s['wall_time_s']:.2f} s",
     ])

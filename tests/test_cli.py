@@ -13,9 +13,10 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 SUBCOMMANDS = ("derive", "generate", "check", "simulate", "c-example", "reproduce")
 SUMMARY_KEYS = {"scenario", "law", "seeds", "rms_position", "rms_position_after_1s",
-                "rms_velocity", "rms_observer_position", "rms_observer_velocity",
-                "max_abs_torque", "saturated_samples", "diverged", "wall_time_s",
-                "samples_per_s"}
+                "rms_position_transient", "rms_position_steady", "rms_velocity",
+                "rms_velocity_transient", "rms_velocity_steady", "rms_observer_position",
+                "rms_observer_velocity", "chatter_torque", "chatter_gain", "max_abs_torque",
+                "saturated_samples", "diverged", "wall_time_s", "samples_per_s"}
 
 
 def itogen(*args, cwd, timeout=600):
@@ -138,7 +139,7 @@ def test_simulate_json_has_the_schema(tmp_path):
     assert (summary["scenario"], summary["law"], summary["seeds"]) == ("test-a", "fixed", 2)
     assert summary["diverged"] == 0
     for key in SUMMARY_KEYS - {"scenario", "law", "seeds", "max_abs_torque", "saturated_samples",
-                               "diverged", "wall_time_s", "samples_per_s"}:
+                               "diverged", "wall_time_s", "samples_per_s", "chatter_gain"}:
         assert set(summary[key]) == {"mean", "std"} and len(summary[key]["mean"]) == 2, key
     assert len(summary["max_abs_torque"]) == 2
 

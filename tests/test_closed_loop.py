@@ -22,7 +22,7 @@ import pytest
 import runtime
 from runtime import loader
 from runtime.scenario import load_scenario
-from runtime.simulate import initial_state, metrics, run_seed, simulate
+from runtime.simulate import PER_JOINT, initial_state, metrics, run_seed, simulate
 
 GOLDEN = Path(__file__).parent / "golden" / "closed_loop_fixed_test_a.json"
 #: Short runs keep this file fast; 2 s covers the transient and one reference period.
@@ -31,11 +31,11 @@ SEEDS = 3
 #: Thesis Table 4.4, hardware RMS position error [rad]: joint 1, joint 3 (SPEC §5).
 TABLE_4_4 = {"test-a": (6.09e-3, 13.09e-3), "test-b": (8.34e-3, 15.76e-3)}
 SUMMARY_KEYS = {"scenario", "law", "seeds", "rms_position", "rms_position_after_1s",
-                "rms_velocity", "rms_observer_position", "rms_observer_velocity",
-                "max_abs_torque", "saturated_samples", "diverged", "wall_time_s",
-                "samples_per_s"}
-RMS_KEYS = ("rms_position", "rms_position_after_1s", "rms_velocity", "rms_observer_position",
-            "rms_observer_velocity")
+                "rms_position_transient", "rms_position_steady", "rms_velocity",
+                "rms_velocity_transient", "rms_velocity_steady", "rms_observer_position",
+                "rms_observer_velocity", "chatter_torque", "chatter_gain", "max_abs_torque",
+                "saturated_samples", "diverged", "wall_time_s", "samples_per_s"}
+RMS_KEYS = PER_JOINT   # one value per joint: RMS errors and the torque chatter
 RUN_FIELDS = ("t", "x", "x_d", "x_hat", "tau", "Kp", "Kd", "status", "z", "qddot_d")
 
 
@@ -98,6 +98,8 @@ def test_summary_is_the_seeds_metrics(gen):
         assert s[key]["mean"] == stack.mean(axis=0).tolist(), key
         assert s[key]["std"] == stack.std(axis=0).tolist(), key
     assert s["max_abs_torque"] == np.max([m["max_abs_torque"] for m in per_seed], axis=0).tolist()
+    gain = np.array([m["chatter_gain"] for m in per_seed])
+    assert (s["chatter_gain"]["mean"], s["chatter_gain"]["std"]) == (gain.mean(), gain.std())
     again = simulate(sc, "lyapunov", seeds=2, base_seed=5, progress=False)
     for key in SUMMARY_KEYS - {"wall_time_s", "samples_per_s"}:
         assert again[key] == s[key], key
