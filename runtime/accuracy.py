@@ -16,6 +16,73 @@ from runtime.records import simulate_record
 from runtime.scenario import Scenario
 
 
+def error_model(gen: GeneratedModel, scenario: Scenario, q0=None):
+    """A, G of the linearised LTI error model (6.44) with the master at rest at ``q0``
+    (default: the master's offset, the thesis's limiting position q_m*)."""
+    d = scenario.data
+    n = gen.n
+    q0 = np.asarray(d["master"]["offset"] if q0 is None else q0, float)
+    Kp, Kd = (np.array(d["gains"][k]) for k in ("Kp", "Kd"))
+    A, G = gen.slave_error_model(q0, np.zeros(n), Kp, Kd, d["dt"], d["sigma_e"],
+                                 gen.theta_nominal)
+    return np.array(A), np.array(G)
+
+
+def spectral_radius(A: np.ndarray) -> float:
+    """max |λ(A)|: the error model δ[n+1] = A δ[n] + G W (6.45) is stable iff it is < 1."""
+    return float(np.abs(np.linalg.eigvals(A)).max())
+
+
+def stationary_covariance(A: np.ndarray, G: np.ndarray):
+    """lim C_q[n] of (6.54): C = A C Aᵀ + G Gᵀ (discrete Lyapunov); ``None`` when the spectral
+    radius is ≥ 1 (no limit exists: C_q[n] grows without bound)."""
+    if spectral_radius(A) >= 1:
+        return None
+    return scipy.linalg.solve_discrete_lyapunov(A, G @ G.T)
+
+
+def transient_covariance(A: np.ndarray, G: np.ndarray, steps: int) -> np.ndarray:
+    """C_q[steps] = Σ_{k<steps} A^k G Gᵀ (A^k)ᵀ of (6.54) from δq[0] = 0, by doubling
+    (S(2m) = S(m) + A^m S(m) (A^m)ᵀ, S(m+1) = G Gᵀ + A S(m) Aᵀ): exists whatever A's radius."""
+    GG = G @ G.T
+    S, P = np.zeros_like(GG), np.eye(A.shape[0])      # S(m), A^m for m = 0
+    for bit in bin(int(steps))[2:]:
+        S, P = S + P @ S @ P.T, P @ P                 # m → 2m
+        if bit == "1":
+            S, P = GG + A @ S @ A.T, A @ P            # m → m + 1
+    return S
+
+
+def noise_to_signal(C_q, signal: float) -> float | None:
+    """The limiting noise-to-signal ratio of §6.7.2, E‖δq_s(∞)‖² / ‖q_m(∞)‖².
+
+    ``C_q``: the limiting covariance of δ = [δq_s; δq̇_s] (2n × 2n; None when it does not
+    exist), whose position block's trace is E‖δq_s(∞)‖² [rad²]; ``signal``: ‖q_m(∞)‖² [rad²].
+    ``None`` when C_q is None or the signal is 0 (the ratio is then not finite)."""
+    if C_q is None or signal == 0:
+        return None
+    n = np.shape(C_q)[0] // 2
+    return float(np.trace(np.asarray(C_q)[:n, :n])) / float(signal)
+
+
+def loglog_slope(lengths, values) -> np.ndarray:
+    """Least-squares slope of log10(values) against log10(lengths), per column of ``values``
+    (rows: lengths): −½ for a standard deviation ∝ 1/√N."""
+    x = np.log10(np.asarray(lengths, float))
+    y = np.log10(np.asarray(values, float).reshape(len(x), -1))
+    return np.polyfit(x, y, 1)[0]
+
+
+def off_diagonal(kappa, crlb, n: int) -> dict:
+    """The off-diagonal gains of κ = [vec Kp; vec Kd] (column-major), their CRLB standard
+    deviations and how many of those they lie from zero."""
+    diag = np.eye(n, dtype=bool).ravel(order="F")
+    index = np.flatnonzero(~np.concatenate([diag, diag]))
+    value = np.asarray(kappa)[index]
+    std = np.sqrt(np.diag(crlb))[index]
+    return {"index": index, "value": value, "crlb_std": std, "over_crlb_std": value / std}
+
+
 def analytic_crlb(gen: GeneratedModel, scenario: Scenario, samples: int) -> dict:
     """CRLB of κ from the linearised LTI error model at the master's mean position at rest,
     as the thesis does (6.49–6.55).
@@ -27,15 +94,13 @@ def analytic_crlb(gen: GeneratedModel, scenario: Scenario, samples: int) -> dict
     (6.55) does not apply.
     """
     d = scenario.data
-    n, dt, sigma = gen.n, d["dt"], d["sigma_e"]
-    q0 = np.asarray(d["master"]["offset"], float)
-    Kp, Kd = (np.array(d["gains"][k]) for k in ("Kp", "Kd"))
-    A, G = (np.array(v) for v in gen.slave_error_model(q0, np.zeros(n), Kp, Kd, dt, sigma,
-                                                         gen.theta_nominal))
-    radius = float(np.abs(np.linalg.eigvals(A)).max())
-    if radius >= 1:
+    dt, sigma = d["dt"], d["sigma_e"]
+    A, G = error_model(gen, scenario)
+    radius = spectral_radius(A)
+    C_q = stationary_covariance(A, G)
+    if C_q is None:
         return {"crlb": None, "spectral_radius": radius}
-    C_q = scipy.linalg.solve_discrete_lyapunov(A, G @ G.T)
+    q0 = np.asarray(d["master"]["offset"], float)
     M = np.array(gen.M(q0, gen.theta_nominal))
     J = samples * dt * np.kron(C_q, M.T @ M) / sigma**2
     return {"crlb": np.linalg.inv(J), "spectral_radius": radius}

@@ -67,7 +67,7 @@ def run_estimate(*, scenario: str | None = None, data: str | None = None,
                          sigma_e=sigma_e, progress=progress, **(campaign or {}))
     result = summary(est, record, force, mc)
     if out:
-        from runtime.plots import plot_master_slave
+        from runtime.plots_estimation import plot_master_slave
 
         folder = Path(out)
         folder.mkdir(parents=True, exist_ok=True)

@@ -86,61 +86,6 @@ def plot_run(run, out: Path, stem: str) -> list[Path]:
         ]
 
 
-def plot_master_slave(record, out: Path, stem: str, W_hat=None, samples: int = 4000) -> list[Path]:
-    """Figs. 6.6–6.8 for our records: master and slave joints; estimated vs true environment
-    force (normalised W) and its error. The first ``samples`` samples are shown."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    n, k = record.n, min(samples, record.samples)
-    t = (record.t if record.t is not None else np.arange(record.samples) * record.dt)[:k]
-    labels = _labels(n)
-    fig, axes = plt.subplots(2, n, figsize=(5.5 * n, 5), sharex=True, squeeze=False)
-    for j in range(n):
-        axes[0, j].plot(t, record.qm[j, :k], "k--", lw=1.0, label="master")
-        axes[0, j].plot(t, record.qs[j, :k], lw=0.9, label="slave")
-        axes[0, j].set_ylabel(f"{labels[j]} [rad]")
-        axes[1, j].plot(t, 1e3 * (record.qs[j, :k] - record.qm[j, :k]), lw=0.8)
-        axes[1, j].set_ylabel(f"{labels[j]} δq [mrad]")
-        axes[1, j].set_xlabel("t [s]")
-        for ax in axes[:, j]:
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"{stem}: master and slave trajectories (simulation)")
-    paths = [_save(fig, out / f"{stem}_trajectories.png")]
-    if W_hat is None or record.truth is None:
-        return paths
-    W = record.truth["W"][:, 2:]
-    m = min(k, W.shape[1], 400)
-    fig, axes = plt.subplots(2, n, figsize=(5.5 * n, 5), sharex=True, squeeze=False)
-    for j in range(n):
-        axes[0, j].plot(t[:m], W[j, :m], "k", lw=1.0, label="true W")
-        axes[0, j].plot(t[:m], W_hat[j, :m], "--", lw=0.9, label="estimated Ŵ")
-        axes[0, j].set_ylabel(f"{labels[j]} W")
-        axes[1, j].plot(t[:k - 2], (W_hat[j] - W[j])[: k - 2], lw=0.7)
-        axes[1, j].set_ylabel(f"{labels[j]} Ŵ − W")
-        axes[1, j].set_xlabel("t [s]")
-        for ax in axes[:, j]:
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"{stem}: environment force estimate and its error (simulation)")
-    paths.append(_save(fig, out / f"{stem}_force.png"))
-    return paths
-
-
-def plot_crlb_scaling(lengths, crlb_std, mc_std, out: Path, stem: str, labels) -> Path:
-    """CRLB and Monte Carlo standard deviation of each κ entry against N, log–log."""
-    fig, ax = plt.subplots(figsize=(7, 5))
-    for k, label in enumerate(labels):
-        line, = ax.loglog(lengths, crlb_std[:, k], lw=1.2, label=f"{label} CRLB")
-        ax.loglog(lengths, mc_std[:, k], "o", color=line.get_color(), ms=4)
-    ax.set_xlabel("record length N [samples]")
-    ax.set_ylabel("standard deviation of the estimate")
-    ax.set_title("CRLB (lines) and Monte Carlo spread (dots); slope −½ = variance ∝ 1/N")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, ncol=2)
-    return _save(fig, Path(out) / f"{stem}.png")
-
-
 def plot_sensitivity(scales, gain_curve, gain_mc, gain_bound, positions, theta_curve,
                      theta_mc, theta_bound, path: Path) -> Path:
     """E‖ξ‖² against the gain scale and the parameters' position in their ± box."""

@@ -10,7 +10,16 @@ import numpy as np
 import pytest
 
 import runtime
-from runtime.accuracy import monte_carlo
+from runtime.accuracy import (
+    error_model,
+    loglog_slope,
+    monte_carlo,
+    noise_to_signal,
+    off_diagonal,
+    spectral_radius,
+    stationary_covariance,
+    transient_covariance,
+)
 from runtime.errors import ItogenError
 from runtime.estimate import (
     _regression_columns,
@@ -178,6 +187,97 @@ def test_crlb_scales_as_one_over_samples(gen, tmp_path):
                    for N, seed0 in ((50_002, 0), (200_002, 50)))
     std_ratio = np.sqrt(short / long)
     assert np.all((std_ratio >= 1.6) & (std_ratio <= 2.4)), std_ratio
+
+
+# -- the numbers of the report's Chapter 6 (§6.5, §6.7) ------------------------------------------
+
+
+def test_off_diagonal_over_crlb_std():
+    """κ = [vec Kp; vec Kd] column-major: for n = 2 the off-diagonals are κ[1, 2, 5, 6]; each is
+    divided by the square root of its own CRLB diagonal entry (off-diagonal covariances and the
+    diagonal gains play no part)."""
+    kappa = np.array([1.7, 0.3, -0.2, 0.6, 0.31, 0.05, -0.004, 0.009])
+    std = np.array([0.1, 0.15, 0.4, 0.2, 0.05, 0.025, 0.002, 0.01])
+    crlb = np.diag(std**2) + 1e-5 * (1 - np.eye(8))
+    off = off_diagonal(kappa, crlb, 2)
+    assert off["index"].tolist() == [1, 2, 5, 6]
+    np.testing.assert_allclose(off["value"], [0.3, -0.2, 0.05, -0.004])
+    np.testing.assert_allclose(off["crlb_std"], [0.15, 0.4, 0.025, 0.002])
+    np.testing.assert_allclose(off["over_crlb_std"], [2.0, -0.5, 2.0, -2.0])
+
+
+def test_off_diagonal_of_an_estimate(gen, record):
+    """On a record, the off-diagonal entries are those of K̂p, K̂d and ratio = value / std."""
+    est = estimate(gen, record, method="ls")
+    off = off_diagonal(est.kappa, est.crlb, gen.n)
+    sp, sd = est.crlb_std()
+    np.testing.assert_array_equal(off["value"], [est.Kp[1, 0], est.Kp[0, 1], est.Kd[1, 0],
+                                                 est.Kd[0, 1]])
+    np.testing.assert_allclose(off["crlb_std"], [sp[1, 0], sp[0, 1], sd[1, 0], sd[0, 1]])
+    np.testing.assert_allclose(off["over_crlb_std"], off["value"] / off["crlb_std"])
+
+
+def test_spectral_radius_thesis_gains_above_one_ch6_long_below():
+    """The error model (6.44) with the thesis's Kd[3,3] = 0.01 is unstable; with ch6-long's
+    0.2 it is stable, and then (and only then) a stationary covariance exists."""
+    gen = runtime.load("phantom_omni")
+    A, G = error_model(gen, load_scenario("ch6", kind="ch6"))
+    assert spectral_radius(A) > 1
+    assert stationary_covariance(A, G) is None
+    A, G = error_model(gen, load_scenario("ch6-long", kind="ch6"))
+    assert spectral_radius(A) < 1
+    C = stationary_covariance(A, G)
+    np.testing.assert_allclose(C, A @ C @ A.T + G @ G.T, rtol=1e-9, atol=0)
+
+
+def test_spectral_radius_of_a_known_matrix():
+    """A rotation scaled by r has eigenvalues r·e^{±iφ}: radius r."""
+    phi, r = 0.3, 1.02
+    A = r * np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+    assert spectral_radius(A) == pytest.approx(r, rel=1e-12)
+
+
+@pytest.mark.parametrize("steps", [1, 2, 7, 64, 1000])
+def test_transient_covariance_equals_the_recursion(steps):
+    """C_q[n] of (6.54) by doubling equals the recursion C[n+1] = A C[n] Aᵀ + G Gᵀ from 0."""
+    rng = np.random.default_rng(steps)
+    A = rng.standard_normal((4, 4))
+    A *= 1.001 / spectral_radius(A)               # slightly unstable: grows, still finite
+    G = rng.standard_normal((4, 2))
+    C = np.zeros((4, 4))
+    for _ in range(steps):
+        C = A @ C @ A.T + G @ G.T
+    np.testing.assert_allclose(transient_covariance(A, G, steps), C, rtol=1e-10,
+                               atol=1e-12 * np.abs(C).max())
+
+
+def test_transient_covariance_tends_to_the_stationary():
+    A = np.array([[0.9, 0.1], [0.0, 0.5]])
+    G = np.array([[0.2], [1.0]])
+    np.testing.assert_allclose(transient_covariance(A, G, 2000), stationary_covariance(A, G),
+                               rtol=1e-12)
+
+
+def test_noise_to_signal_by_hand():
+    """n = 1, A = diag(a, b), G = [g1; g2]: the stationary position variance is g1²/(1 − a²),
+    so E‖δq_s(∞)‖² / ‖q_m(∞)‖² = g1² / ((1 − a²) q²)."""
+    a, b, g1, g2, q = 0.8, 0.5, 0.3, 2.0, 0.4
+    C = stationary_covariance(np.diag([a, b]), np.array([[g1], [g2]]))
+    assert noise_to_signal(C, q**2) == pytest.approx(g1**2 / ((1 - a**2) * q**2), rel=1e-12)
+    assert noise_to_signal(None, q**2) is None          # unstable: no limit
+    assert noise_to_signal(C, 0.0) is None               # master at 0: not finite
+
+
+def test_loglog_slope_recovers_known_slopes():
+    """std = c N^s per column (s = −½, −1, −1.4) is fitted exactly; with 5 % log-normal noise
+    on 6 lengths over two decades the fit is within 0.05."""
+    N = np.array([1e4, 3e4, 1e5, 3e5, 1e6, 2e6])
+    slopes = np.array([-0.5, -1.0, -1.4])
+    values = np.array([2.0, 0.5, 7.0]) * N[:, None] ** slopes
+    np.testing.assert_allclose(loglog_slope(N, values), slopes, atol=1e-12)
+    noisy = values * np.exp(0.05 * np.random.default_rng(3).standard_normal(values.shape))
+    assert np.all(np.abs(loglog_slope(N, noisy) - slopes) <= 0.05)
+    assert loglog_slope(N, values[:, 0]) == pytest.approx([-0.5])
 
 
 # -- Monte Carlo efficiency (SPEC §7.3) ---------------------------------------------------------
