@@ -36,13 +36,16 @@ def check_monte_carlo() -> Check:
 
 def check_bounds() -> Check:
     r = _result()
-    ratio = r["bound_terms"] / r["mse_predicted"]
-    holds = r["bound_holds"]["terms"] and r["bound_holds"]["printed"]
+    printed, corrected = r["bounds_printed_d"], r["bounds_corrected_d"]
+    ratio = corrected["ratio_terms"]
+    holds = all(b[k] for b in (printed, corrected) for k in ("holds_terms", "holds_5_28"))
     return Check("sensitivity_bounds_5.24_5.28_hold", holds, ratio, 1.0,
-                 f"term-wise bound {r['bound_terms']:.3g} and printed (5.28) "
-                 f"{r['bound_printed']:.3g} ≥ predicted {r['mse_predicted']:.3g}: they hold, "
-                 f"but {ratio:.1e}× the value (d = {r['bound_constants']['d']:.0f}, "
-                 f"α0 = {r['bound_constants']['alpha0']:.3g}); value = bound / MSE")
+                 f"term-wise bound and (5.28) as printed ≥ predicted {r['mse_predicted']:.3g}, "
+                 f"with d = matrix size {printed['d']:.0f} (as printed: {printed['sum']:.3g}, "
+                 f"{printed['printed_5_28']:.3g}) and d = κ(V) = {corrected['d']:.0f} "
+                 f"(corrected: {corrected['sum']:.3g}, {corrected['printed_5_28']:.3g}); they "
+                 f"hold, but {ratio:.1e}× the value with d = κ(V) "
+                 f"(α0 = {r['bound_constants']['alpha0']:.3g}); value = corrected bound / MSE")
 
 
 def check_worst_case() -> Check:

@@ -85,24 +85,3 @@ def plot_run(run, out: Path, stem: str) -> list[Path]:
             plot_gains(run, out / f"{stem}_gains.png", f"{stem}: feedback gains (simulation)"),
         ]
 
-
-def plot_sensitivity(scales, gain_curve, gain_mc, gain_bound, positions, theta_curve,
-                     theta_mc, theta_bound, path: Path) -> Path:
-    """E‖ξ‖² against the gain scale and the parameters' position in their ± box."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, x, curve, mc, bound, label in (
-            (axes[0], scales, gain_curve, gain_mc, gain_bound, "ω0 / nominal ω0"),
-            (axes[1], positions, theta_curve, theta_mc, theta_bound,
-             "θ = θ₀ + s · half-width, s")):
-        ax.semilogy(x, curve, lw=1.4, label="predicted (exact linearisation)")
-        for xm, values in mc:
-            sem = values.std(ddof=1) / np.sqrt(values.size)
-            ax.errorbar(xm, values.mean(), yerr=sem, fmt="o", color="k", ms=4,
-                        label="Monte Carlo" if xm == mc[0][0] else None)
-        ax.semilogy(x, bound, "--", lw=1.0, label="bound (5.24–5.27)")
-        ax.set_xlabel(label)
-        ax.set_ylabel("E‖ξ‖² (t ≥ 1 s)")
-        ax.grid(alpha=0.3, which="both")
-    axes[0].legend(fontsize=8)
-    fig.suptitle("Mean-square error of ξ = [x − x̂; x − x_d] (simulation)")
-    return _save(fig, path)

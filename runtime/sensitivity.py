@@ -119,81 +119,46 @@ def gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> float:
 
 
 def terms(gen, scenario, law, theta_plant, gain_scale) -> dict:
-    """X1…X4 of (5.23) for the perturbed case (first-order X2 by AD)."""
-    nominal_gain = predict(gen, scenario, law, theta_plant)
-    perturbed = with_gain(scenario, gain_scale)
-    total = predict(gen, perturbed, law, theta_plant)
-    g = gradient(gen, scenario, law, theta_plant)
+    """X1…X4 of (5.23) for the perturbed case. X2 is the first-order term in the gain change,
+    d Tr(TΣTᵀ)/dω0 · δω0: by the generated adjoint where there is one, else by central
+    differences of the compiled prediction (``X2_method`` says which)."""
+    X1 = predict(gen, scenario, law, theta_plant)["cov"]
+    total = predict(gen, with_gain(scenario, gain_scale), law, theta_plant)
     d_omega = (gain_scale - 1) * scenario.data["gain"]["omega0"]
-    X1 = nominal_gain["cov"]
-    X2 = g["omega0"] * d_omega
+    slope, method = cov_slope_omega0(gen, scenario, law, theta_plant)
+    X2 = slope * d_omega
     return {"X1": X1, "X2": X2, "X3": total["cov"] - X1 - X2, "X4": total["mean"],
-            "total": total["mse"]}
+            "total": total["mse"], "X2_method": method}
 
 
-def trajectory_constants(gen, scenario, law, theta_plant, *, every: int = 50) -> dict:
-    """Along the noise-free perturbed trajectory: the exact A (continuous equivalent of the
-    linearised sample, (Φ_ξ − I)/Δ) against the printed A_t (5.9), and the constants of the
-    bounds: α0, d (eigenvector condition), g0 = sup‖G̃_ξ‖, ψ0 = sup‖psi_θ‖."""
-    state, x_d, qddot_d, _, t = horizon_inputs(gen, scenario, law)
-    ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
-    step = gen.fast(f"mse_step_{law}")
-    printed = gen.fast("error_dynamics_printed")
-    n, n2, dt, r_var = gen.n, 2 * gen.n, scenario.data["dt"], scenario.data["r_var"]
-    T = np.block([[np.eye(n2), -np.eye(n2)], [np.eye(n2), np.zeros((n2, n2))]])
-    T_inv = np.linalg.inv(T)
-    H = np.hstack([np.eye(n), np.zeros((n, n))])
-    lay = {name: size for name, size in gen.manifest["layouts"]["loop_state"]}
-    rel, alpha, cond, g0, psi0, eig_printed = [], [], [], 0.0, 0.0, []
-    for k in range(t.size):
-        nxt, _, _, Phi, _ = step(state, x_d[:, k], qddot_d[:, k], ctrl, theta_plant,
-                              gen.theta_nominal)
-        if k % every == 0 and t[k] >= AFTER:
-            A_exact = (T @ Phi @ T_inv - np.eye(2 * n2)) / dt
-            ev, V = np.linalg.eig(A_exact)
-            alpha.append(-float(np.max(ev.real)))
-            cond.append(float(np.linalg.cond(V)))
-            x_hat = state[n2:2 * n2]
-            P = state[2 * n2:2 * n2 + lay["P"]].reshape(n2, n2, order="F")
-            tau = state[2 * n2 + lay["P"] + lay["aux"]:][:n]
-            K = _law_gain(gen, scenario, law, state, lay)
-            L = P @ H.T @ np.linalg.inv(H @ P @ H.T + r_var * np.eye(n)) / dt
-            A_p, G_xi, psi_theta = printed(x_hat, tau, K, L, scenario.data["sigma_w"],
-                                           np.sqrt(r_var * dt), gen.theta_nominal)
-            rel.append(float(np.linalg.norm(A_p - A_exact) / np.linalg.norm(A_exact)))
-            eig_printed.append(float(np.max(np.linalg.eigvals(A_p).real)))
-            g0 = max(g0, float(np.linalg.norm(G_xi, 2)))
-            psi0 = max(psi0, float(np.linalg.norm(psi_theta, 2)))
-        state = nxt
-    return {"A_printed_vs_exact_rel": float(np.median(rel)),
-            "A_printed_vs_exact_rel_max": float(np.max(rel)),
-            "printed_max_real_eig": float(np.max(eig_printed)),
-            "alpha0": float(np.min(alpha)), "d": float(np.max(cond)), "g0": g0, "psi0": psi0}
+def cov_slope_omega0(gen, scenario, law, theta_plant, *, rel_step=1e-4):
+    """d Tr(TΣTᵀ)/dω0 and how it was computed (adjoint AD, or central differences)."""
+    if f"mse_adjoint_{law}" in gen.function_names:
+        return gradient(gen, scenario, law, theta_plant)["omega0"], "AD (generated adjoint)"
+    h = rel_step
+    up = predict(gen, with_gain(scenario, 1 + h), law, theta_plant)["cov"]
+    down = predict(gen, with_gain(scenario, 1 - h), law, theta_plant)["cov"]
+    return (up - down) / (2 * h * scenario.data["gain"]["omega0"]), "central differences"
 
 
-def _law_gain(gen, scenario, law, state, lay):
-    """K̃ = [0; Kp Kd] the law applies (fixed: from ω0, ζ0; lyapunov: the loop's K_prev)."""
+def rest_linearisation(gen, scenario, law, *, samples: int = 2000) -> dict:
+    """The noise-free loop held at a reference at rest for ``samples`` samples, then linearised
+    (mse_step's Φ of z = [x; x̂]): a steady-state covariance exists only if ρ(Φ) < 1."""
     n = gen.n
-    if law == "fixed":
-        w, z = scenario.data["gain"]["omega0"], scenario.data["gain"]["zeta0"]
-        K = np.hstack([w**2 * np.eye(n), 2 * z * w * np.eye(n)])
-    else:
-        K = state[-lay["K_prev"]:].reshape(n, 2 * n, order="F")
-    return np.vstack([np.zeros((n, 2 * n)), K])
-
-
-def bounds(const: dict, *, dA: float, dtheta: float) -> dict:
-    """The term-wise bounds (5.24–5.27), their sum, and the printed (5.28)."""
-    a, d, g, psi = const["alpha0"], const["d"], const["g0"], const["psi0"]
-    if a <= 0:
-        return {"terms": [np.inf] * 4, "sum": np.inf, "printed": np.inf}
-    t1 = d**2 * g**2 / (2 * a)                              # Eq. (5.24)
-    t2 = dA**2 * d**3 * g**2 / a**2                         # Eq. (5.25)
-    t3 = dA**2 * g**2 / a**3                                # Eq. (5.26)
-    t4 = dtheta**2 * psi**2 * d**2 / a**2                   # Eq. (5.27)
-    printed = (d**2 * g / (2 * a) + d**3 * g**2 * dA**2 / a**2 + dA**2 * g**3 / a**2
-               + dtheta**2 * psi**2 * d**2 / a**2)          # Eq. (5.28) as printed
-    return {"terms": [t1, t2, t3, t4], "sum": t1 + t2 + t3 + t4, "printed": printed}
+    rest = copy.deepcopy(scenario)
+    rest.data["reference"]["amplitude"] = [0.0] * n
+    ctrl = rest.ctrl_vector(gen.manifest["layouts"]["ctrl"], n)
+    x_d = np.concatenate([np.asarray(rest.data["reference"]["offset"]), np.zeros(n)])
+    s = initial_state(gen, rest, x_d)
+    state = np.concatenate([s, np.zeros((4 * n) ** 2)])
+    step = gen.fast(f"mse_step_{law}")
+    for _ in range(samples):
+        nxt, _, _, Phi, _ = step(state, x_d, np.zeros(n), ctrl, gen.theta_nominal,
+                                 gen.theta_nominal)
+        state = np.ravel(nxt)
+    k_prev = state[s.size - n * 2 * n:s.size]
+    return {"spectral_radius": float(np.max(np.abs(np.linalg.eigvals(np.asarray(Phi))))),
+            "gain_norm": float(np.linalg.norm(k_prev)), "seconds": samples * rest.data["dt"]}
 
 
 def seed_mse(seed: int, *, data: dict, source: str, law: str, model, theta_plant) -> dict:
