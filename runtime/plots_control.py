@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.plots import _labels, _save, plt
+from runtime.plots import joint_labels, plt, save
 from runtime.simulate import DIVERGED_Q, TRANSIENT_S
 from runtime.velocity import SIGNALS
 
@@ -60,7 +60,7 @@ def plot_tracking(run, path: Path, title: str) -> Path:
     x, x_d, x_hat = run.x[:, shown], run.x_d[:, shown], run.x_hat[:, shown]
     fig, axes = plt.subplots(2 * n, len(cols), figsize=(4.6 * len(cols), 2.3 * 2 * n),
                              squeeze=False)
-    for j, label in enumerate(_labels(n)):
+    for j, label in enumerate(joint_labels(n)):
         for r, (off, unit) in enumerate(((0, "[rad]"), (n, "[rad/s]"))):
             row = 2 * j + r
             for c, (_, m) in enumerate(cols):
@@ -76,7 +76,7 @@ def plot_tracking(run, path: Path, title: str) -> Path:
         axes[-1, c].set_xlabel("t [s]")
     axes[0, 0].legend(loc="best", fontsize=7)
     fig.suptitle(title + suffix)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_errors(run, path: Path, title: str) -> Path:
@@ -90,7 +90,7 @@ def plot_errors(run, path: Path, title: str) -> Path:
     scale, unit = (1.0, "rad") if big else (1e3, "mrad")
     fig, axes = plt.subplots(2 * n, len(cols), figsize=(4.6 * len(cols), 2.2 * 2 * n),
                              squeeze=False)
-    for j, label in enumerate(_labels(n)):
+    for j, label in enumerate(joint_labels(n)):
         for c, (_, m) in enumerate(cols):
             axes[2 * j, c].plot(t[m], scale * e[j, m], lw=0.7)
             axes[2 * j + 1, c].plot(t[m], e[n + j, m], lw=0.7, color="tab:green")
@@ -102,7 +102,7 @@ def plot_errors(run, path: Path, title: str) -> Path:
         axes[0, c].set_title(label, fontsize=9)
         axes[-1, c].set_xlabel("t [s]")
     fig.suptitle(title + suffix)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_gains(run, path: Path, title: str, *, torque_units: bool = False) -> Path:
@@ -134,7 +134,7 @@ def plot_gains(run, path: Path, title: str, *, torque_units: bool = False) -> Pa
             ax.grid(alpha=0.3)
         axes[0, c].legend(fontsize=7, loc="best")
     fig.suptitle(title + suffix)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_velocity_signals(run, signals: dict, path: Path, title: str) -> Path:
@@ -155,12 +155,12 @@ def plot_velocity_signals(run, signals: dict, path: Path, title: str) -> Path:
                     transform=ax.transAxes, fontsize=7, va="top")
             ax.grid(alpha=0.3)
             if r == 0:
-                ax.set_title(f"{_labels(n)[j]}, {wlabel}", fontsize=8)
+                ax.set_title(f"{joint_labels(n)[j]}, {wlabel}", fontsize=8)
         axes[r, 0].set_ylabel(f"{short}\nerror [rad/s]", fontsize=8)
     for c in range(len(cols)):
         axes[-1, c].set_xlabel("t [s]")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_run(run, out: Path, stem: str, note: str = "", *, law: str = "") -> list[Path]:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.plots import _labels, _save, plt
+from runtime.plots import joint_labels, plt, save
 
 #: Samples of W drawn sample by sample in the force figure (0.1 s at Δ = 1 ms).
 FORCE_WINDOW = 100
@@ -21,7 +21,7 @@ def plot_master_slave(record, out: Path, stem: str, W_hat=None,
     out.mkdir(parents=True, exist_ok=True)
     n, k = record.n, min(samples, record.samples)
     t = (record.t if record.t is not None else np.arange(record.samples) * record.dt)[:k]
-    labels = _labels(n)
+    labels = joint_labels(n)
     dq = 1e3 * (record.qs[:, :k] - record.qm[:, :k])
     fig, axes = plt.subplots(2, n, figsize=(5.5 * n, 5.2), sharex=True, squeeze=False)
     for j in range(n):
@@ -41,7 +41,7 @@ def plot_master_slave(record, out: Path, stem: str, W_hat=None,
         _headroom(ax)
         ax.legend(fontsize=8, loc="upper center", ncol=2)
     fig.suptitle(f"{stem}: master and slave trajectories (simulation)")
-    paths = [_save(fig, out / f"{stem}_trajectories.png")]
+    paths = [save(fig, out / f"{stem}_trajectories.png")]
     if W_hat is not None and record.truth is not None:
         paths.append(_plot_force(record, out / f"{stem}_force.png", stem, W_hat, k))
     return paths
@@ -55,7 +55,7 @@ def _plot_force(record, path: Path, stem: str, W_hat, k: int) -> Path:
     t = (2 + np.arange(W.shape[1])) * dt
     m, k = min(FORCE_WINDOW, W.shape[1]), min(k - 2, W.shape[1])
     scale = record.truth["sigma_e"] / np.sqrt(dt)   # τ_E [N·m] per unit of W
-    labels = _labels(n)
+    labels = joint_labels(n)
     fig, axes = plt.subplots(2, n, figsize=(5.5 * n, 5.4), squeeze=False)
     for j in range(n):
         ax = axes[0, j]
@@ -81,7 +81,7 @@ def _plot_force(record, path: Path, stem: str, W_hat, k: int) -> Path:
         for a in axes[:, j]:
             a.grid(alpha=0.3)
     fig.suptitle(f"{stem}: environment force W and its estimate Ŵ (6.31) (simulation)")
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def _headroom(ax, share: float = 0.3) -> None:
@@ -113,4 +113,4 @@ def plot_crlb_scaling(panels, out: Path, stem: str, labels, title: str) -> Path:
         ax.legend(fontsize=7, ncol=3, title="entry: slope CRLB / Monte Carlo", title_fontsize=7,
                   loc="upper center", bbox_to_anchor=(0.5, -0.13))
     fig.suptitle(title)
-    return _save(fig, Path(out) / f"{stem}.png")
+    return save(fig, Path(out) / f"{stem}.png")

@@ -4,13 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (after choosing the headless backend)
-import numpy as np  # noqa: E402
-
-from runtime.plots import _save  # noqa: E402
+from runtime.plots import plt, save
 
 MSE_UNITS = "E‖ξ‖², t ≥ 1 s [rad² + (rad/s)²: SI units of ξ, squared]"
 #: (reading of d, which bound, style): the hidden line is drawn on top, thinner and dashed.
@@ -67,4 +63,4 @@ def plot_sensitivity(data: dict, path: Path) -> Path:
                       title_fontsize=7)
     fig.suptitle(f"Mean-square error of ξ = [x − x̂; x − x_d] and the Chapter 5 bounds "
                  f"(simulation, {data['label']}); bound constants at the perturbed case")
-    return _save(fig, path)
+    return save(fig, path)

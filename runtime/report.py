@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,8 +14,13 @@ class Report:
     title: str
     sections: list[tuple[str, str]] = field(default_factory=list)
 
-    def add(self, heading: str, body: str) -> None:
-        self.sections.append((heading, body.strip() + "\n"))
+    def add(self, heading: str, body: str, *, at: int | None = None) -> None:
+        """Append a section, or insert it at index ``at``."""
+        section = (heading, body.strip() + "\n")
+        if at is None:
+            self.sections.append(section)
+        else:
+            self.sections.insert(at, section)
 
     def markdown(self) -> str:
         parts = [f"# {self.title}\n"]
@@ -27,6 +33,12 @@ class Report:
         path = out / "report.md"
         path.write_text(self.markdown())
         return path
+
+
+def anchor(heading: str) -> str:
+    """The GitHub-style link target of a Markdown heading: ``#chapter-4-observer-based…``."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return "#" + text.replace(" ", "-")
 
 
 def check_table(checks) -> str:

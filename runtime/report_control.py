@@ -51,7 +51,7 @@ def section_control(report, ctx: dict) -> None:
     """Run every law under Test A and Test B and write the Table 4.4 equivalent."""
     seeds = 3 if ctx["quick"] else 20
     out = ctx["out"] / "figures"
-    results, figures = {}, []
+    results, figures, run_stats = {}, [], {}
     table = ["| law (observer) | test | joint 1 sim. | joint 3 sim. | thesis hardware j1 / j3 "
              "| diverged | saturated samples |", "|---|---|---|---|---|---|---|"]
     detail = ["| law (observer) | test | position, t < 0.5 s [mrad] j1 / j3 "
@@ -80,6 +80,7 @@ def section_control(report, ctx: dict) -> None:
                 f"{_plain(s, 'chatter_torque', 0)} / {_plain(s, 'chatter_torque', 1)} | "
                 f"{_plain(s, 'chatter_gain')} |")
             if runs:
+                run_stats[(scenario_name, law)] = _run_stats(runs[0])
                 note = f" (simulation, seed {base})"
                 figures += plot_run(runs[0], out, f"{scenario_name}_{law}", note, law=law)
     velocity, velocity_table, velocity_figures = _velocity(out, base_seed=BASE_SEED)
@@ -87,6 +88,8 @@ def section_control(report, ctx: dict) -> None:
     best = _best_law(results)
     table_4_3, table_4_3_text = _table_4_3()
     ctx["control"] = {"results": results, "best": best, "sweep": sweep, "seeds": seeds,
+                      "run_stats": run_stats,
+                      "r_var": {name: load_scenario(name).data["r_var"] for name in BASE_SEED},
                       "velocity": velocity, "table_4_3": table_4_3}
     figure_lines = "\n".join(f"![{p.stem}](figures/{p.name})"
                              for p in velocity_figures + figures)
@@ -149,6 +152,26 @@ estimate is the wide light line under the actual one. Runs that diverge are draw
 
 {figure_lines}
 """)
+
+
+def _run_stats(run) -> dict:
+    """Numbers of one kept run the inventory needs: the largest |q̇|, the peak |q − q_d| in
+    the transient and after it, and how far the gains are from constant late in the run
+    (std / |mean| of each Kp entry over t ≥ 5 s; 0 for constant gains)."""
+    n = run.x.shape[0] // 2
+    late, transient = run.t >= 5.0, run.t < TRANSIENT_S
+    e = np.abs(run.x[:n] - run.x_d[:n])
+    with np.errstate(all="ignore"):
+        Kp = run.Kp[:, late]
+        mean = np.abs(Kp.mean(axis=1))
+        cv = np.where(Kp.std(axis=1) == 0, 0.0, Kp.std(axis=1) / np.where(mean > 0, mean,
+                                                                            np.inf))
+        return {"max_abs_velocity": float(np.nanmax(np.abs(run.x[n:]))),
+                "peak_error_transient": np.nanmax(e[:, transient], axis=1).tolist(),
+                "peak_error_steady": np.nanmax(e[:, ~transient], axis=1).tolist(),
+                "gain_cv_late": cv.tolist(),
+                "gain_norm_late": float(np.median(np.linalg.norm(
+                    np.vstack([run.Kp[:, late], run.Kd[:, late]]), axis=0)))}
 
 
 def _velocity(out, base_seed):

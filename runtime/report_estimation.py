@@ -99,7 +99,8 @@ def section_estimation(report, ctx: dict) -> None:
     ctx["estimation"] = {
         "entries": [_entry_name(k) for k in range(2 * gen.n**2)], "records": records,
         "force_20s": force, "linearized_shift_max_crlb_std": lin_shift,
-        **stable, "scaling": slopes, "one_percent_samples": one_percent}
+        **stable, "scaling": slopes, "one_percent_samples": one_percent,
+        "thesis_noise": noisy, "n": gen.n}
     report.add("Chapter 6: master–slave estimation of the PD gains and the environment force",
                _text(records, force, lin_shift, stable, slopes, needed, noisy, mc_check, figures))
 

@@ -11,12 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
+from runtime.errors import ItogenError
 from runtime.progress import Progress
 from runtime.report import Report, check_table
 from runtime.report_control import section_control
 from runtime.report_estimation import section_estimation
 from runtime.report_performance import section_performance
 from runtime.report_sensitivity import section_sensitivity
+from runtime.report_summary import section_inventory, section_summary
 
 Step = Callable[[Report, dict], None]
 
@@ -57,6 +59,8 @@ def section_m11_finding(report: Report, ctx: dict) -> None:
     printed = next(c for c in ctx["checks"] if c.name == "phantom_printed_m11_inconsistent")
     span = (f"m11(q3) ≤ 0 for q3 ∈ [{negative.min():.3f}, {negative.max():.3f}] rad "
             f"(minimum {m11.min():.3g} kg·m²)" if negative.size else "m11 > 0 everywhere")
+    ctx["m11"] = {"negative": [float(negative.min()), float(negative.max())] if negative.size
+                  else None, "min": float(m11.min())}
     heading = "Finding: the thesis's m11 (eq. 4.4) does not produce its N1, N3 (eqs. 4.6–4.7)"
     report.add(heading, f"""
 The printed m11 = α1 + α2 cos 2q3 + α3 sin 2q3 + **α4 cos q3 + α5 sin q3** does not give the
@@ -84,6 +88,8 @@ def steps() -> list[tuple[str, Step]]:
         ("chapter 5 sensitivity", section_sensitivity),
         ("chapter 6 estimation", section_estimation),
         ("performance", section_performance),
+        ("inventory", section_inventory),
+        ("summary", section_summary),
     ]
 
 
@@ -99,4 +105,8 @@ def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True
         bar.step(label)
     report.add("Run", f"{'quick' if quick else 'full'} run, "
                       f"{time.perf_counter() - start:.1f} s.")
-    return report.write(out_dir)
+    path = report.write(out_dir)
+    if ctx.get("inventory_missing"):
+        raise ItogenError(f"{path}: {len(ctx['inventory_missing'])} thesis results have no "
+                          f"status: {', '.join(ctx['inventory_missing'])}")
+    return path
