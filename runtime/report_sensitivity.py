@@ -139,9 +139,8 @@ has spectral radius {r['rest_linearisation']['spectral_radius']:.4f} < 1): θ at
 {wc['mse_nominal_predicted']:.5g}; confirmed by simulation at that θ:
 {wc['mse_simulated']:.5g} ± {wc['mse_simulated_std_of_mean']:.2g}.
 
-The figure's panels both pass through the perturbed case (★): its bounds are the table's.
-(Before, the gain panel had θ nominal and δθ = 0 and the θ panel nominal gains and δA = 0, so
-neither showed the table's {r['bound_terms']:.3g}.)
+The figure's panels both pass through the perturbed case (★), so the bound it marks there is
+the table's {r['bound_terms']:.3g}.
 
 ![sensitivity](figures/sensitivity_{r['scenario']}_fixed.png)
 """
