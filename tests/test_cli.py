@@ -160,3 +160,5 @@ def test_reproduce_quick_writes_report(tmp_path):
     assert proc.returncode == 0, proc.stderr
     report = (out / "report.md").read_text()
     assert "Table 4.4" in report and "m11" in report
+    assert report.index("## Summary") < report.index("## Derived equations")
+    assert "## Thesis results, one by one" in report and "**missing**" not in report
