@@ -4,6 +4,6 @@
 is available). The hot paths here never import ``symbolic``.
 """
 
-from runtime.loader import GeneratedModel, LoadError, load
+from runtime.core.loader import GeneratedModel, LoadError, load
 
 __all__ = ["GeneratedModel", "LoadError", "load"]

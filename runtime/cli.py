@@ -11,10 +11,8 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from runtime.campaign import add_campaign_args, campaign_given, campaign_options
-from runtime.errors import ItogenError
+from runtime.core.campaign_args import add_campaign_args, campaign_given, campaign_options
+from runtime.core.errors import ItogenError
 
 DESCRIPTION = """\
 itogen — CasADi symbolic model-to-code toolchain for stochastic robot control and estimation.
@@ -243,15 +241,15 @@ def cmd_check(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from runtime.simulate import simulate
-    from runtime.urdf_models import scenario_and_model
+    from runtime.control.simulate import simulate
+    from runtime.core.urdf import scenario_and_model
 
     scenario, model = scenario_and_model(args.scenario, args.urdf)
     summary = simulate(scenario, args.law, seeds=args.seeds, observer=args.observer,
                        model=model, keep_runs=bool(args.out), **campaign_options(args))
     runs = summary.pop("_runs", None)
     if args.out:
-        from runtime.plots_control import plot_run
+        from runtime.control.plots import plot_run
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -262,18 +260,18 @@ def cmd_simulate(args) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        from runtime.simulate import format_summary
+        from runtime.control.simulate import format_summary
 
         print(format_summary(summary))
     return 0
 
 
 def cmd_c_example(args) -> int:
-    from runtime.c_example import write_c_example
+    from runtime.control.c_example import write_c_example
 
     if args.urdf is None and args.scenario is None:
         args.scenario = "test-a"
-    from runtime.urdf_models import scenario_and_model
+    from runtime.core.urdf import scenario_and_model
 
     scenario, model = scenario_and_model(args.scenario, args.urdf)
     out = write_c_example(args.out, law=args.law, scenario=scenario, model=model,
@@ -283,7 +281,7 @@ def cmd_c_example(args) -> int:
 
 
 def cmd_estimate(args) -> int:
-    from runtime.estimation_run import run_estimate
+    from runtime.estimation.run import format_estimate, run_estimate
 
     if args.data and args.trials:
         raise ItogenError("--trials needs --scenario (Monte Carlo simulates new records)")
@@ -295,9 +293,9 @@ def cmd_estimate(args) -> int:
                           "apply to --trials M")
     scenario, model = args.scenario, args.model
     if args.urdf:
-        from runtime.loader import read_manifest
-        from runtime.scenario import default_ch6_scenario, load_scenario
-        from runtime.urdf_models import generated_for_urdf
+        from runtime.core.loader import read_manifest
+        from runtime.core.scenario import default_ch6_scenario, load_scenario
+        from runtime.core.urdf import generated_for_urdf
 
         model = str(generated_for_urdf(args.urdf))
         if scenario is not None:
@@ -313,29 +311,19 @@ def cmd_estimate(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"{result['method']} estimate from {result['samples']} samples (dt = {result['dt']:g} s)")
-    for key in ("Kp", "Kd"):
-        est, std = np.array(result[key]), np.array(result["crlb_std"][key])
-        rows = ["  [" + ", ".join(f"{v:.4g} ± {s:.2g}" for v, s in zip(r, sr)) + "]"
-                for r, sr in zip(est, std)]
-        print(f"{key} (± CRLB std) =\n" + "\n".join(rows))
-    print(f"sigma_e = {result['sigma_e']:.4g}"
-          + (" (estimated)" if result["sigma_e_estimated"] else " (given)"))
-    if result["force"]:
-        print(f"environment force: RMS(Ŵ − W) = {result['force']['rms_error']:.3g}, "
-              f"correlation {', '.join(f'{c:.5f}' for c in result['force']['correlation'])}")
+    print(format_estimate(result))
     return 0
 
 
 def cmd_simulate_slave(args) -> int:
-    from runtime.estimation_run import run_simulate_slave
+    from runtime.estimation.run import run_simulate_slave
 
     print(f"wrote {run_simulate_slave(args.scenario, args.samples, args.out, args.seed)}")
     return 0
 
 
 def cmd_sensitivity(args) -> int:
-    from runtime.sensitivity_run import run_sensitivity
+    from runtime.sensitivity.run import format_sensitivity, run_sensitivity
 
     if args.trials < 2:
         raise ItogenError("--trials must be at least 2")
@@ -350,31 +338,16 @@ def cmd_sensitivity(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    mc = result["mse_monte_carlo"]
-    wc = result["worst_case"]
-    print(f"{result['scenario']} / {result['law']}: E‖ξ‖² predicted {result['mse_predicted']:.4g}"
-          f", Monte Carlo {mc['mean']:.4g} ± {mc['std_of_mean']:.2g} ({mc['trials']} runs)")
-    print("  terms X1..X4: " + ", ".join(f"{v:.3g}" for v in result["terms"].values()))
-    print(f"  bounds: printed (5.28) {result['bound_printed']:.3g}, term-wise "
-          f"{result['bound_terms']:.3g}; hold: {result['bound_holds']}")
-    print(f"  gradient check (AD vs central differences): {result['grad_check_max_rel_error']}")
-    print(f"  printed A_t vs exact: {result['A_printed_vs_exact_rel']:.3g} relative; printed "
-          f"max Re λ {result['A_printed_max_real_eigenvalue']:.3g}")
-    if wc:
-        print(f"  worst case at rest: predicted {wc['mse_predicted']:.4g}, simulated "
-              f"{wc['mse_simulated']:.4g} (nominal {wc['mse_nominal_predicted']:.4g})")
-    else:
-        print("  worst case: generated for the fixed law only (the lyapunov gain vanishes at "
-              "rest)")
+    print(format_sensitivity(result))
     return 0
 
 
 def cmd_bench(args) -> int:
-    from runtime.bench import run_bench
+    from runtime.bench.run import format_bench, run_bench
 
     result = run_bench(quick=args.quick, scaling=not args.no_scaling)
     if args.out:
-        from runtime.bench_scaling import plot_scaling
+        from runtime.bench.scaling import plot_scaling
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -384,20 +357,12 @@ def cmd_bench(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    for key, value in result.items():
-        if key == "scaling":
-            from runtime.bench_scaling import format_scaling
-
-            print(format_scaling(value))
-        elif key not in ("machine", "goals"):
-            print(f"{key:40s} {value:.4g}" if isinstance(value, float) else f"{key:40s} {value}")
-    for goal, met in result["goals"].items():
-        print(f"goal {goal:35s} {'met' if met else 'MISSED' if met is False else 'not measured'}")
+    print(format_bench(result))
     return 0
 
 
 def cmd_reproduce(args) -> int:
-    from runtime.reproduce import reproduce
+    from runtime.report.reproduce import reproduce
 
     path = reproduce(Path(args.out), quick=args.quick)
     print(f"wrote {path}")

@@ -1,0 +1,2 @@
+"""`itogen bench`: speed, memory and scaling measurements and the report's performance section.
+"""

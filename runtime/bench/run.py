@@ -1,0 +1,320 @@
+"""``itogen bench``: how fast the generated code runs, each figure the median of repeats and
+each beside its baseline measured in the same run (machines are shared: compare ratios)."""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from runtime.control.c_example import CFLAGS, write_c_example
+from runtime.control.simulate import run_seed
+from runtime.core.loader import COMPILE_FLAGS, cache_dir, compiler, load
+from runtime.core.progress import Progress
+from runtime.core.scenario import load_scenario
+
+
+def _median(fn, repeats: int) -> float:
+    return statistics.median(fn() for _ in range(repeats))
+
+
+def control_step_ns(steps: int, repeats: int) -> float:
+    """ns per ``control_step_lyapunov`` in the hand-written C loop (strict flags, -O2)."""
+    from runtime.bench.scaling import c_loop_ns
+
+    with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
+        return c_loop_ns(write_c_example(Path(tmp) / "c", law="lyapunov", samples=2000),
+                         steps, repeats)
+
+
+def _step_inputs(gen, scenario):
+    run = run_seed(gen, scenario, "lyapunov", 0)
+    from runtime.control.simulate import initial_state
+
+    s0 = initial_state(gen, scenario, run.x_d[:, 0])
+    parts, k = {}, 0
+    for name, size in gen.manifest["layouts"]["loop_state"]:
+        parts[name] = s0[k:k + size]
+        k += size
+    n = gen.n
+    ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], n)
+    return [run.z[:, 0], parts["x_hat"], parts["P"].reshape(2 * n, 2 * n, order="F"),
+            parts["aux"], run.x_d[:, 0], run.qddot_d[:, 0], parts["tau_prev"],
+            parts["K_prev"].reshape(n, 2 * n, order="F"), ctrl, gen.theta_nominal]
+
+
+def python_vm_call_us(gen, scenario, calls: int, repeats: int) -> float:
+    """µs per call of the same step as a CasADi Function from Python (DM conversion included)."""
+    fn, args = gen.control_step_lyapunov, _step_inputs(gen, scenario)
+
+    def once():
+        t = time.perf_counter()
+        for _ in range(calls):
+            fn(*args)
+        return (time.perf_counter() - t) / calls * 1e6
+
+    return _median(once, repeats)
+
+
+def numpy_step_us(gen, scenario, calls: int, repeats: int) -> float | None:
+    """µs per call of the plain-numpy reference step (runtime.control.reference_numpy)."""
+    try:
+        from runtime.control import reference_numpy
+    except ImportError:
+        return None
+    args = _step_inputs(gen, scenario)
+
+    def once():
+        t = time.perf_counter()
+        for _ in range(calls):
+            reference_numpy.control_step_lyapunov(*args)
+        return (time.perf_counter() - t) / calls * 1e6
+
+    return _median(once, repeats)
+
+
+def closed_loop_rates(gen, scenario, seeds: int, repeats: int) -> tuple[float, float]:
+    """Samples per second of the generated closed loop: one core, and all cores (threads,
+    one ctypes caller each; the C runs without the GIL)."""
+    samples = scenario.n_samples
+
+    def serial():
+        t = time.perf_counter()
+        for k in range(seeds):
+            run_seed(gen, scenario, "lyapunov", k)
+        return seeds * samples / (time.perf_counter() - t)
+
+    def parallel():
+        cores = os.cpu_count() or 1
+        per = max(1, seeds // cores) * 2
+        gens = [load(gen.name) for _ in range(cores)]   # separate ctypes work buffers
+        threads = [threading.Thread(target=lambda g=g: [run_seed(g, scenario, "lyapunov", k)
+                                                        for k in range(per)])
+                   for g in gens]
+        t = time.perf_counter()
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        return cores * per * samples / (time.perf_counter() - t)
+
+    return _median(serial, repeats), _median(parallel, repeats)
+
+
+def python_loop_rate(gen, scenario, samples: int) -> float | None:
+    """Samples per second of a Python loop: compiled control step + numpy plant per sample."""
+    try:
+        from runtime.control import reference_numpy
+    except ImportError:
+        return None
+    sc = _short(scenario, samples)
+    t = time.perf_counter()
+    reference_numpy.python_loop_run(gen, sc, seed=0)
+    return samples / (time.perf_counter() - t)
+
+
+def _short(scenario, samples):
+    import copy
+
+    sc = copy.deepcopy(scenario)
+    sc.data["duration"] = samples * sc.data["dt"]
+    return sc
+
+
+def mle_rates(gen, samples: int, repeats: int) -> tuple[float, float]:
+    """``ls`` samples per second on an in-memory record, and IPOPT seconds on the same."""
+    from runtime.core.records import simulate_record
+    from runtime.estimation.estimate import estimate
+
+    record = simulate_record(gen, load_scenario("ch6-long", kind="ch6"), samples=samples,
+                             seed=0)
+
+    def ls():
+        t = time.perf_counter()
+        estimate(gen, record, method="ls")
+        return samples / (time.perf_counter() - t)
+
+    def nlp():
+        t = time.perf_counter()
+        estimate(gen, record, method="nlp")
+        return time.perf_counter() - t
+
+    return _median(ls, repeats), _median(nlp, repeats)
+
+
+def generate_and_compile_seconds() -> tuple[float, float, float]:
+    """Generate every function of the Phantom model, compile it cold on first load, then
+    compile the lazily compiled groups (sensitivity, estimation) too."""
+    from runtime.bench.scaling import _cache
+    from symbolic.codegen import generate_model
+    from symbolic.models import load_model
+
+    with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
+        t = time.perf_counter()
+        folder = generate_model(load_model("phantom_omni"), tmp)
+        generate = time.perf_counter() - t
+        with _cache(Path(tmp) / "cache"):
+            t = time.perf_counter()
+            gen = load(folder)
+            first_load = time.perf_counter() - t
+            t = time.perf_counter()
+            for name in gen.manifest.get("lazy_groups", []):
+                first = next(f for f, v in gen.manifest["functions"].items()
+                             if v["group"] == name)
+                getattr(gen, first)
+            compile_s = time.perf_counter() - t
+    return generate, first_load, compile_s
+
+
+def machine() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    cc = compiler()
+    version = (subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
+               .splitlines()[0] if cc else None)
+    return {"cpu": cpu, "cores": os.cpu_count(), "compiler": version,
+            "loader_flags": " ".join(COMPILE_FLAGS), "c_example_flags": CFLAGS,
+            "casadi": ca.__version__, "numpy": np.__version__, "python": platform.python_version(),
+            "cache_dir": str(cache_dir()), "make": shutil.which("make") is not None}
+
+
+#: The machine where goals stated "here" are re-measured runs about this much slower.
+SLOWER_MACHINE_FACTOR = 3.0
+
+
+def committed_bytes(name: str) -> int:
+    """Bytes of a committed generated folder."""
+    from runtime.core.loader import resolve_folder
+
+    return sum(p.stat().st_size for p in resolve_folder(name).iterdir() if p.is_file())
+
+
+def run_bench(*, quick: bool = False, progress: bool = True, scaling: bool = True) -> dict:
+    """Every figure of the benchmark as one JSON-ready dict."""
+    gen = load("phantom_omni")
+    scenario = load_scenario("test-a")
+    repeats = 3 if quick else 5
+    bar = Progress(7, "bench", enabled=progress)
+    result: dict = {"quick": quick}
+    steps = 200_000 if quick else 1_000_000
+    result["control_step_ns"] = control_step_ns(steps, repeats)
+    result["control_step_steps"] = steps
+    result["python_vm_call_us"] = python_vm_call_us(gen, scenario, 500 if quick else 2000,
+                                                    repeats)
+    result["numpy_step_us"] = numpy_step_us(gen, scenario, 200 if quick else 1000, repeats)
+    bar.step("control step")
+    one, many = closed_loop_rates(gen, scenario, 2 if quick else 4, repeats)
+    result["closed_loop_samples_per_s"] = one
+    result["closed_loop_samples_per_s_parallel"] = many
+    result["python_loop_samples_per_s"] = python_loop_rate(gen, scenario,
+                                                           1000 if quick else 3000)
+    if result["python_loop_samples_per_s"]:
+        result["closed_loop_vs_python_loop"] = one / result["python_loop_samples_per_s"]
+    bar.step("closed loop")
+    mle_n = 200_000 if quick else 1_000_000
+    result["mle_samples"] = mle_n
+    result["mle_samples_per_s"], result["nlp_seconds"] = mle_rates(gen, mle_n,
+                                                                   2 if quick else 3)
+    bar.step("estimation")
+    if quick:
+        result["generate_seconds"] = result["compile_seconds"] = None
+        result["lazy_compile_seconds"] = None
+    else:
+        (result["generate_seconds"], result["compile_seconds"],
+         result["lazy_compile_seconds"]) = generate_and_compile_seconds()
+    bar.step("generate + compile")
+    result["phantom_folder_bytes"] = committed_bytes("phantom_omni")
+    result["control_step_lyapunov_instructions"] = (
+        gen.manifest["functions"]["control_step_lyapunov"]["n_instructions"])
+    if scaling:
+        from runtime.bench.scaling import run_scaling
+
+        result["scaling"] = run_scaling(quick=quick)
+    bar.step("scaling")
+    result["machine"] = machine()
+    bar.step("machine")
+    result["goals"] = _goals(result)
+    bar.step("done")
+    return result
+
+
+def _goals(r: dict) -> dict:
+    """Each goal of the performance issues: met or not, from this run's numbers. Goals in
+    seconds stated for the slower re-measuring machine are checked as this machine's figure
+    × SLOWER_MACHINE_FACTOR."""
+    def met(value, ok):
+        return None if value is None else bool(ok(value))
+
+    gc = (None if r["generate_seconds"] is None
+          else r["generate_seconds"] + r["compile_seconds"])
+    goals = {
+        "control_step_ns <= 200": met(r["control_step_ns"], lambda v: v <= 200),
+        "closed_loop >= 1e6 samples/s": met(r["closed_loop_samples_per_s"], lambda v: v >= 1e6),
+        "closed_loop >= 300x python loop": met(r.get("closed_loop_vs_python_loop"),
+                                               lambda v: v >= 300),
+        "mle >= 5e6 samples/s": met(r["mle_samples_per_s"], lambda v: v >= 5e6),
+        "phantom generate + cold compile on first load <= 40 s there": met(
+            gc, lambda v: v * SLOWER_MACHINE_FACTOR <= 40),
+        "generated/phantom_omni <= 5 MB": met(r["phantom_folder_bytes"], lambda v: v <= 5e6),
+        "control_step_lyapunov <= 1200 SX instructions": met(
+            r["control_step_lyapunov_instructions"], lambda v: v <= 1200),
+    }
+    sc = r.get("scaling")
+    if sc:
+        six = next((row for row in sc["rows"] if row["model"] == "planar_arm_6"), None)
+        goals["planar_arm_6 folder <= 10 MB"] = met(six and six["generated_bytes"],
+                                                    lambda v: v <= 10e6)
+        goals["planar_arm_6 generated in <= 40 s there"] = met(
+            six and six["generate_seconds"], lambda v: v * SLOWER_MACHINE_FACTOR <= 40)
+        for key in ("generated_bytes", "control_step_fixed_instructions"):
+            goals[f"{key} grows as n^2.3 or slower"] = met(sc["exponents"].get(key),
+                                                          lambda v: v <= 2.3)
+        panda = next((row for row in sc["rows"] if row["model"] == "panda"), None)
+        if panda is not None:
+            f = SLOWER_MACHINE_FACTOR
+            goals["panda generate <= 120 s there"] = met(panda["generate_seconds"],
+                                                          lambda v: v * f <= 120)
+            goals["panda folder <= 20 MB"] = met(panda["generated_bytes"], lambda v: v <= 20e6)
+            goals["panda control_step_fixed <= 60 us there"] = met(
+                panda["control_step_fixed_ns"], lambda v: v * f <= 60e3)
+            goals["panda closed loop >= 1e4 samples/s per core there"] = met(
+                panda["closed_loop_samples_per_s"], lambda v: v / f >= 1e4)
+            goals["panda did not diverge (fixed law)"] = not panda["diverged"]
+        b = sc["baseline"]
+        goals["control step not slower than the flat form"] = met(
+            b["control_step_ratio_structured_to_flat"], lambda v: v <= 1.0)
+        goals["closed loop not slower than the flat form"] = met(
+            b["closed_loop_ratio_structured_to_flat"], lambda v: v >= 1.0)
+    return goals
+
+
+def format_bench(result: dict) -> str:
+    """The terminal text of ``itogen bench``."""
+    lines = []
+    for key, value in result.items():
+        if key == "scaling":
+            from runtime.bench.scaling import format_scaling
+
+            lines.append(format_scaling(value))
+        elif key not in ("machine", "goals"):
+            lines.append(f"{key:40s} {value:.4g}" if isinstance(value, float)
+                         else f"{key:40s} {value}")
+    for goal, met in result["goals"].items():
+        state = "met" if met else "MISSED" if met is False else "not measured"
+        lines.append(f"goal {goal:35s} {state}")
+    return "\n".join(lines)

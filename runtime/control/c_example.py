@@ -1,0 +1,96 @@
+"""``itogen c-example``: a self-contained folder that builds and runs a generated control step in C.
+
+The folder holds the generated sources of one law, the hand-written loop program
+(``runtime/c/control_loop.c``), a Makefile with the strict flags, the parameters and initial
+observer state, the measurements of a simulated run, and the outputs Python computed for them.
+"""
+
+from __future__ import annotations
+
+import copy
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from runtime.control.simulate import _suffix, initial_state, run_seed
+from runtime.core.errors import ItogenError
+from runtime.core.loader import load
+from runtime.core.scenario import Scenario, load_scenario
+
+PROGRAM = Path(__file__).resolve().parents[1] / "c" / "control_loop.c"
+CFLAGS = "-std=c99 -Wall -Wextra -Werror -O2"
+
+MAKEFILE = f"""\
+# Written by `itogen c-example`. `make` builds control_loop; `make run` replays inputs.txt.
+CC ?= cc
+CFLAGS ?= {CFLAGS}
+
+control_loop: control_loop.c law.h {{source}}
+\t$(CC) $(CFLAGS) -o $@ control_loop.c {{source}} -lm
+
+run: control_loop
+\t./control_loop params.txt inputs.txt outputs.txt
+
+realtime: control_loop
+\t./control_loop params.txt inputs.txt outputs.txt 1000
+
+clean:
+\trm -f control_loop outputs.txt
+
+.PHONY: run realtime clean
+"""
+
+
+def _rows(*blocks) -> str:
+    data = np.vstack(blocks).T
+    return "\n".join(" ".join(f"{v:.17g}" for v in row) for row in data) + "\n"
+
+
+def write_c_example(out: str | Path, *, law: str = "lyapunov",
+                    scenario: str | Scenario = "test-a", model: str | None = None,
+                    samples: int = 2000, seed: int = 0) -> Path:
+    """Write the example folder; return it. ``scenario``: a name, a TOML path or a
+    :class:`~runtime.core.scenario.Scenario` (a copy is taken)."""
+    sc = (copy.deepcopy(scenario) if isinstance(scenario, Scenario)
+          else load_scenario(scenario))
+    gen = load(model or sc.data["model"])
+    n, lay = gen.n, gen.manifest["layouts"]
+    if samples < 1:
+        raise ItogenError("--samples must be at least 1")
+    sc.data["duration"] = samples * sc.data["dt"]
+    suffix = _suffix(gen, law, sc.data["observer"])
+    run = run_seed(gen, sc, law, seed)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    source = f"control_{suffix}.c"
+    for name in (source, f"control_{suffix}.h"):
+        shutil.copyfile(gen.folder / name, out / name)
+    shutil.copyfile(PROGRAM, out / PROGRAM.name)
+    ctrl = sc.ctrl_vector(lay["ctrl"], n)
+    (out / "law.h").write_text(
+        "/* Written by `itogen c-example`: the generated step control_loop.c runs. */\n"
+        f'#include "control_{suffix}.h"\n#define N {n}\n#define CONTROL_N_CTRL {ctrl.size}\n'
+        f"#define CONTROL_N_THETA {gen.theta_nominal.size}\n"
+        f"#define CONTROL_STEP control_step_{suffix}\n"
+        f"#define CONTROL_STEP_work control_step_{suffix}_work\n")
+    (out / "Makefile").write_text(MAKEFILE.format(source=source))
+    s0 = initial_state(gen, sc, run.x_d[:, 0])
+    parts, k = {}, 0
+    for name, size in lay["loop_state"]:
+        parts[name] = s0[k:k + size]
+        k += size
+    params = {"ctrl": ctrl, "theta": gen.theta_nominal, "x_hat": parts["x_hat"],
+              "P": parts["P"], "aux": parts["aux"], "tau_prev": parts["tau_prev"],
+              "K_prev": parts["K_prev"]}
+    (out / "params.txt").write_text("".join(
+        f"{key} {v.size} " + " ".join(f"{x:.17g}" for x in v) + "\n" for key, v in params.items()))
+    (out / "inputs.txt").write_text(_rows(run.z, run.x_d, run.qddot_d))
+    (out / "expected.txt").write_text(_rows(run.x_hat, run.tau, run.Kp, run.Kd, run.status))
+    (out / "README.md").write_text(
+        f"# itogen C example: control_step_{suffix} ({gen.name})\n\n"
+        f"`make` builds `control_loop` with `{CFLAGS}`; `make run` replays the {samples} "
+        f"measurements of `inputs.txt` (scenario {sc.name}, seed {seed}) and writes "
+        "`outputs.txt`, which equals `expected.txt` (computed by itogen in Python) to 1e-12. "
+        "`make realtime` waits for a 1 kHz period between steps.\n")
+    return out

@@ -1,0 +1,139 @@
+"""Call compiled generated functions on numpy arrays without copying through CasADi's DM.
+
+CasADi's Python layer converts every numpy input to a DM element by element (≈ 50 ns a
+double), which dominates a chunk of 10⁴ samples. The generated C has a plain calling
+convention — ``int f(const double** arg, double** res, long long* iw, double* w, int mem)`` —
+so ctypes can hand it numpy buffers directly. Each :class:`FastFunction` owns its work arrays:
+use one per thread.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from functools import cache
+from typing import TYPE_CHECKING
+
+import casadi as ca
+import numpy as np
+
+if TYPE_CHECKING:   # the loader imports this module
+    from runtime.core.loader import GeneratedModel
+
+_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
+_INT = ctypes.c_longlong  # casadi_int of the generated code ("long long int")
+
+
+@cache
+def _library(path: str) -> ctypes.CDLL:
+    return ctypes.CDLL(path)
+
+
+class FastFunction:
+    """A compiled generated function called on numpy arrays; returns dense float arrays.
+
+    Inputs must have the Function's dense shape (a vector may be given 1-D, a scalar as a
+    float). Outputs come back dense, in the Function's shapes, with vectors flattened to 1-D.
+    """
+
+    def __init__(self, library: str, fn: ca.Function):
+        self.name = fn.name()
+        lib = _library(str(library))
+        self._f = getattr(lib, self.name)
+        self._f.argtypes = [ctypes.POINTER(_DOUBLE_P), ctypes.POINTER(_DOUBLE_P),
+                            ctypes.POINTER(_INT), _DOUBLE_P, ctypes.c_int]
+        self._f.restype = ctypes.c_int
+        sizes = [_INT() for _ in range(4)]
+        getattr(lib, f"{self.name}_work")(*[ctypes.byref(s) for s in sizes])
+        n_arg, n_res, n_iw, n_w = (s.value for s in sizes)
+        self._arg = (_DOUBLE_P * max(n_arg, 1))()
+        self._res = (_DOUBLE_P * max(n_res, 1))()
+        self._iw = np.zeros(max(n_iw, 1), dtype=np.int64)
+        self._w = np.zeros(max(n_w, 1))
+        self.in_shapes = [fn.sparsity_in(i).shape for i in range(fn.n_in())]
+        for i, sp in enumerate(fn.sparsity_in(i) for i in range(fn.n_in())):
+            if sp.nnz() != sp.numel():
+                raise ValueError(f"{self.name}: input {fn.name_in(i)} is sparse; "
+                                 "call the CasADi Function instead")
+        self._out = []
+        for i in range(fn.n_out()):
+            sp = fn.sparsity_out(i)
+            rows, cols = sp.get_triplet()
+            self._out.append((sp.shape, sp.nnz(), np.array(rows), np.array(cols)))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        if len(args) != len(self.in_shapes):
+            raise TypeError(f"{self.name} takes {len(self.in_shapes)} inputs, got {len(args)}")
+        keep = []
+        for i, (a, shape) in enumerate(zip(args, self.in_shapes)):
+            a = np.asarray(a, dtype=float)
+            if a.size != shape[0] * shape[1]:
+                raise ValueError(f"{self.name}: input {i} has {a.size} values, expected "
+                                 f"{shape[0]} × {shape[1]}")
+            a = np.asfortranarray(a if a.shape == shape else a.reshape(shape, order="F"))
+            keep.append(a)
+            self._arg[i] = a.ctypes.data_as(_DOUBLE_P)
+        buffers = [np.empty(nnz) for _, nnz, _, _ in self._out]
+        for i, b in enumerate(buffers):
+            self._res[i] = b.ctypes.data_as(_DOUBLE_P)
+        status = self._f(self._arg, self._res, self._iw.ctypes.data_as(ctypes.POINTER(_INT)),
+                         self._w.ctypes.data_as(_DOUBLE_P), 0)
+        if status != 0:
+            raise RuntimeError(f"{self.name} returned {status}")
+        return [self._dense(b, *spec) for b, spec in zip(buffers, self._out)]
+
+    @staticmethod
+    def _dense(values, shape, nnz, rows, cols):
+        if nnz == shape[0] * shape[1]:
+            out = values.reshape(shape, order="F")
+        else:
+            out = np.zeros(shape)
+            out[rows, cols] = values
+        return out.ravel() if shape[1] == 1 else out
+
+
+class VMFunction:
+    """The same interface over a CasADi Function (the fallback without a compiler)."""
+
+    def __init__(self, fn: ca.Function):
+        self.name = fn.name()
+        self._fn = fn
+        self.in_shapes = [fn.sparsity_in(i).shape for i in range(fn.n_in())]
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        outs = self._fn.call([np.asarray(a, dtype=float) for a in args])
+        return [np.array(o).ravel() if o.shape[1] == 1 else np.array(o) for o in outs]
+
+
+def chunked_call(gen: GeneratedModel, name: str, columns, shared, reduce: bool, *,
+                 neutral=None):
+    """Evaluate ``<name>_sum`` (``reduce``: summed) or ``<name>_map`` (concatenated) over the
+    columns in chunks of compiled code.
+
+    A short last chunk is padded and cut back: with copies of its last column, or for sums
+    with ``neutral`` columns that contribute nothing (else the remainder goes through the
+    per-sample Function mapped by CasADi, which converts every value to a DM — slow).
+    """
+    chunk_fn = gen.fast(f"{name}_sum" if reduce else f"{name}_map")
+    chunk = int(chunk_fn.in_shapes[0][1])
+    total = columns[0].shape[1]
+    full = total // chunk * chunk
+    pieces = [chunk_fn(*[c[:, start:start + chunk] for c in columns], *shared)
+              for start in range(0, full, chunk)]
+    rest = total - full
+    if rest and reduce and neutral is None:
+        base = getattr(gen, name)
+        outs = base.map(rest).call([*(c[:, full:] for c in columns), *shared])
+        # Output i is horizontally stacked: rows × (m · cols); sum its m blocks.
+        sums = [np.array(o).reshape(base.size1_out(i), rest, base.size2_out(i)).sum(axis=1)
+                for i, o in enumerate(outs)]
+        pieces.append([a.ravel() if a.shape[1] == 1 else a for a in sums])
+    elif rest:
+        pad = [np.hstack([c[:, full:], np.repeat(c[:, -1:] if not reduce else
+                                                 np.asarray(v, float).reshape(-1, 1),
+                                                 chunk - rest, axis=1)])
+               for c, v in zip(columns, neutral if reduce else columns)]
+        out = chunk_fn(*pad, *shared)
+        pieces.append(out if reduce else [p[..., :rest] for p in out])
+    if reduce:
+        return [sum(p[k] for p in pieces) for k in range(len(pieces[0]))]
+    return [np.hstack([p[k] for p in pieces]) for k in range(len(pieces[0]))]

@@ -1,0 +1,349 @@
+"""Load a generated model folder: verify its manifest, compile its C once, return its Functions.
+
+The C sources are compiled with the system compiler into a cache folder outside the source
+tree (``ITOGEN_CACHE_DIR``, default the user's cache dir), keyed by the sources' hash, and
+loaded with ``casadi.external``. Without a compiler the serialized bundle
+``functions.casadi.bz2`` is used, with one warning; ``ITOGEN_REQUIRE_COMPILED=1`` makes that
+an error.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.resources
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from runtime.core.errors import ItogenError
+
+MANIFEST = "manifest.json"
+COMPILE_FLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
+#: Optimisation per group where -O3 does not pay, measured on the Phantom (gcc 12): the
+#: sensitivity group's 1.6 MB of C compiles in 17.0 s at -O3, 11.7 s at -O1, 3.3 s at -O0,
+#: and one 10⁴-sample horizon runs in 0.22, 0.23 and 0.69 s — a `sensitivity` run evaluates
+#: ~25 horizons, so -O1 is the least total. Every other file compiles in under 1.5 s at -O3.
+GROUP_OPT = {"sensitivity": "-O1"}
+
+
+def _source_flags(source: str) -> list[str]:
+    """The compile flags of one generated source (COMPILE_FLAGS, GROUP_OPT's level)."""
+    opt = GROUP_OPT.get(source[:-2])
+    return [opt if (opt and f.startswith("-O")) else f for f in COMPILE_FLAGS if f != "-shared"]
+_warned_fallback: set[str] = set()
+
+
+class LoadError(ItogenError):
+    """A generated folder is missing, corrupted, mismatched or cannot be compiled."""
+
+
+class FallbackWarning(UserWarning):
+    """No compiled library: the serialized CasADi Functions run in the virtual machine."""
+
+
+def generated_root() -> Path:
+    """The ``generated/`` folder shipped with the package."""
+    return Path(str(importlib.resources.files("generated")))
+
+
+def resolve_folder(name_or_dir: str | os.PathLike) -> Path:
+    """``generated/<name>`` of the package for a bare name, else the folder path as given."""
+    text = str(name_or_dir)
+    candidate = generated_root() / text
+    if os.sep not in text and "/" not in text and (candidate / MANIFEST).is_file():
+        return candidate
+    path = Path(name_or_dir)
+    if path.is_dir():
+        return path
+    known = sorted(p.name for p in generated_root().iterdir() if (p / MANIFEST).is_file())
+    raise LoadError(f"no generated model {str(name_or_dir)!r} (known: {', '.join(known)}; "
+                    "or give a folder written by `itogen generate`)")
+
+
+def read_manifest(folder: Path) -> dict:
+    """Read and verify ``manifest.json``: casadi version and the sha256 of every file."""
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise LoadError(f"{folder}: no {MANIFEST}; not a folder written by `itogen generate`")
+    try:
+        manifest = json.loads(path.read_text())
+        files, version = manifest["files"], manifest["casadi_version"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise LoadError(f"{path}: unreadable manifest ({exc}); run `itogen generate`") from exc
+    if version != ca.__version__:
+        raise LoadError(f"{folder}: generated with casadi {version} but casadi "
+                        f"{ca.__version__} is installed; run `itogen generate` or install "
+                        f"casadi=={version}")
+    for name, digest in sorted(files.items()):
+        file = folder / name
+        if not file.is_file():
+            raise LoadError(f"{folder}: {name} is missing; run `itogen generate`")
+        if hashlib.sha256(file.read_bytes()).hexdigest() != digest:
+            raise LoadError(f"{folder}: {name} does not match its sha256 in {MANIFEST} "
+                            "(corrupted or edited by hand); run `itogen generate`")
+    return manifest
+
+
+def cache_dir() -> Path:
+    """``ITOGEN_CACHE_DIR``, else ``$XDG_CACHE_HOME/itogen``, else ``~/.cache/itogen``."""
+    if os.environ.get("ITOGEN_CACHE_DIR"):
+        return Path(os.environ["ITOGEN_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "itogen"
+
+
+def compiler() -> str | None:
+    """The C compiler: ``$CC`` or ``cc``, if it can be found."""
+    return shutil.which(os.environ.get("CC", "cc"))
+
+
+def compile_library(folder: Path, manifest: dict, groups: list[str] | None = None) -> Path:
+    """Compile the C sources of ``groups`` (default: all groups not compiled lazily) once into
+    the cache; return the shared library."""
+    cc = compiler()
+    if cc is None:
+        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    lazy = set(manifest.get("lazy_groups", []))
+    wanted = set(groups) if groups is not None else set(manifest["groups"]) - lazy
+    sources = sorted(name for name in manifest["files"]
+                     if name.endswith(".c") and name[:-2] in wanted)
+    key = hashlib.sha256(json.dumps(
+        [[s, manifest["files"][s], _source_flags(s)] for s in sources] + [cc, *COMPILE_FLAGS]
+    ).encode()).hexdigest()[:20]
+    stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
+    target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
+    if target.is_file():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target.parent) as build:
+        objects = _compile_objects(cc, folder, sources, Path(build))
+        tmp = Path(build) / target.name
+        _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
+        os.replace(tmp, target)  # atomic: a concurrent loader sees no file or the whole one
+    return target
+
+
+def _run(cmd: list[str], what: str) -> None:
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+        raise LoadError(f"{what} failed: {first}")
+
+
+def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path) -> list[str]:
+    """Compile each source to an object file, as many at once as there are cores."""
+    pending = list(sources)
+    running: list[tuple[subprocess.Popen, str]] = []
+    objects, failure = [], None
+    while pending or running:
+        while pending and len(running) < (os.cpu_count() or 1):
+            src = pending.pop(0)
+            obj = str(build / (Path(src).stem + ".o"))
+            cmd = [cc, *_source_flags(src), "-c", "-o", obj, str(folder / src)]
+            running.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
+                                             stderr=subprocess.PIPE, text=True), src))
+            objects.append(obj)
+        proc, src = running.pop(0)
+        _, err = proc.communicate()
+        if proc.returncode != 0 and failure is None:
+            failure = f"compiling {folder / src} failed: " + (err.strip().splitlines()
+                                                                 or ["(no output)"])[0]
+    if failure:
+        raise LoadError(failure)
+    return objects
+
+
+class GeneratedModel:
+    """A generated model's Functions as attributes (each θ last) plus ``theta_nominal``."""
+
+    def __init__(self, folder: Path, manifest: dict, functions: dict, library: Path | None):
+        self.folder = folder
+        self.manifest = manifest
+        self.name = manifest["model"]
+        self.n = int(manifest["n"])
+        self.theta_names = tuple(manifest["theta_names"])
+        self.theta_nominal = np.array(manifest["theta_nominal"], dtype=float)
+        self.theta_halfwidth = np.array(manifest["theta_halfwidth"], dtype=float)
+        self.library = library
+        self._functions = functions
+        self._fast: dict = {}
+        self._lazy: dict = {}             # function → group compiled on first use
+        self._libraries: dict = {}        # function → the library it was loaded from
+        self._require = False
+
+    @property
+    def compiled(self) -> bool:
+        """True when the Functions run compiled C, False when they run the CasADi VM."""
+        return self.library is not None
+
+    def fast(self, name: str):
+        """``name`` as a numpy-in, numpy-out callable: the compiled C through ctypes (no DM
+        conversion), or the CasADi VM without a compiler. Not thread-safe: one per thread."""
+        if name not in self._fast:
+            from runtime.core.fastcall import FastFunction, VMFunction
+
+            fn = getattr(self, name)
+            compiled = self.manifest["functions"][name].get("compiled", True)
+            library = self.library_for(name) if compiled else None
+            self._fast[name] = FastFunction(library, fn) if library else VMFunction(fn)
+        return self._fast[name]
+
+    def _load_lazy(self, name: str) -> ca.Function:
+        """Compile the function's group now (once, cached on disk) and load it."""
+        group = self._lazy[name]
+        try:
+            if self.library is None:
+                raise LoadError("no compiled library")
+            library = compile_library(self.folder, self.manifest, [group])
+            fn = ca.external(name, str(library))
+            self._libraries[name] = library
+        except LoadError as exc:
+            if self.library is not None:
+                _fallback_warning(exc, self._require)
+            fn = load_serialized(self.folder, name, self.manifest)
+        self._functions[name] = fn
+        return fn
+
+    def library_for(self, name: str) -> Path | None:
+        """The shared library a function runs from (None when it runs in the CasADi VM)."""
+        fn = getattr(self, name)
+        if not fn.is_a("External"):
+            return None
+        return self._libraries.get(name, self.library)
+
+    @property
+    def function_names(self) -> list[str]:
+        return sorted({*self._functions, *self.__dict__.get("_lazy", {})})
+
+    def __getattr__(self, name: str) -> ca.Function:
+        functions = self.__dict__.get("_functions", {})
+        if name in functions:
+            return functions[name]
+        if name in self.__dict__.get("_lazy", {}):
+            return self._load_lazy(name)
+        raise AttributeError(f"generated model {self.__dict__.get('name')!r} has no "
+                             f"function {name!r}")
+
+    def __dir__(self):
+        return [*super().__dir__(), *self._functions]
+
+    def __repr__(self):
+        kind = "compiled" if self.compiled else "casadi VM"
+        return f"<GeneratedModel {self.name} ({kind}): {', '.join(self.function_names)}>"
+
+
+_bundles: dict[tuple[str, str], dict[str, ca.Function]] = {}
+
+
+def unpack_stream(data: bytes) -> str:
+    """The bundle's bytes (bzip2 of the serialized stream) → CasADi's text stream."""
+    import bz2
+
+    raw = np.frombuffer(bz2.decompress(data), dtype=np.uint8)
+    letters = np.empty(2 * raw.size, dtype=np.uint8)
+    letters[0::2], letters[1::2] = raw >> 4, raw & 15
+    return (letters + ord("a")).tobytes().decode("ascii")
+
+
+def serialized_functions(folder: Path, manifest: dict) -> dict[str, ca.Function]:
+    """The Functions of the folder's serialized bundle by name (read once per content)."""
+    info = manifest.get("serialized")
+    if info is None:
+        raise LoadError(f"{folder}: manifest has no serialized bundle (written by an older "
+                        "itogen); run `itogen generate`")
+    key = (str(folder.resolve()), manifest["files"][info["file"]])
+    if key not in _bundles:
+        fns = ca.StringDeserializer(unpack_stream((folder / info["file"]).read_bytes())).unpack()
+        _bundles[key] = dict(zip(info["functions"], fns))
+    return _bundles[key]
+
+
+def load_serialized(folder: Path, name: str, manifest: dict) -> ca.Function:
+    """A Function from the serialized bundle; a ``mapaccum`` or ``map`` of a per-sample
+    Function is rebuilt from that Function as the manifest says."""
+    fallback = manifest["functions"][name].get("fallback")
+    if fallback is not None and fallback["kind"] == "none":
+        raise LoadError(f"{name} is only available compiled (its serialized form would be "
+                        "tens of MB): install a C compiler")
+    bundle = serialized_functions(folder, manifest)
+    if fallback is None:
+        return bundle[name]
+    base = bundle[fallback["base"]]
+    n = int(fallback["n"])
+    if fallback["kind"] == "mapaccum":
+        inner = base.mapaccum(f"{name}_acc", n)
+    elif "block" in fallback:   # a map of block-sample maps, as generated
+        block = int(fallback["block"])
+        inner = base.map(f"{name}_block", "serial", block, fallback["reduce_in"],
+                         fallback["reduce_out"]).map(f"{name}_map", "serial", n // block,
+                                                     fallback["reduce_in"],
+                                                     fallback["reduce_out"])
+    else:
+        inner = base.map(f"{name}_map", "serial", n, fallback["reduce_in"],
+                         fallback["reduce_out"])
+    # Wrap so the fallback has the compiled Function's name, port names and shapes (broadcast
+    # inputs such as ctrl and θ are single columns there, repeated here).
+    sig = manifest["functions"][name]
+    args = [ca.MX.sym(p["name"], *p["shape"]) for p in sig["inputs"]]
+    call = [a if a.shape == inner.sparsity_in(i).shape else ca.repmat(a, 1, n)
+            for i, a in enumerate(args)]
+    outs = inner.call(call)
+    if "outputs" in fallback:
+        outs = [outs[k] for k in fallback["outputs"]]
+    return ca.Function(name, args, outs, [p["name"] for p in sig["inputs"]],
+                       [p["name"] for p in sig["outputs"]])
+
+
+def _require_compiled() -> bool:
+    return os.environ.get("ITOGEN_REQUIRE_COMPILED", "") not in ("", "0")
+
+
+def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
+         ) -> GeneratedModel:
+    """Load a generated model by name (``generated/<name>``) or folder.
+
+    Parameters
+    ----------
+    name_or_dir : str or path
+        A built-in model name, or a folder written by ``itogen generate``.
+    require_compiled : bool, optional
+        Fail instead of falling back to the CasADi VM when the C cannot be compiled
+        (default: ``ITOGEN_REQUIRE_COMPILED``).
+    """
+    folder = resolve_folder(name_or_dir)
+    manifest = read_manifest(folder)
+    lazy_groups = set(manifest.get("lazy_groups", []))
+    compiled = {k: v for k, v in manifest["functions"].items() if v.get("compiled", True)}
+    names = sorted(k for k, v in compiled.items() if v["group"] not in lazy_groups)
+    lazy = {k: v["group"] for k, v in compiled.items() if v["group"] in lazy_groups}
+    solvers = {k: load_serialized(folder, k, manifest)
+               for k, v in manifest["functions"].items() if not v.get("compiled", True)}
+    require = _require_compiled() if require_compiled is None else require_compiled
+    try:
+        library = compile_library(folder, manifest)
+        functions = {name: ca.external(name, str(library)) for name in names}
+    except LoadError as exc:
+        _fallback_warning(exc, require)
+        library = None
+        functions = {name: load_serialized(folder, name, manifest) for name in names}
+    model = GeneratedModel(folder, manifest, {**functions, **solvers}, library)
+    model._lazy = lazy
+    model._require = require
+    return model
+
+
+def _fallback_warning(exc: LoadError, require: bool) -> None:
+    """Raise when compiled code is required; else warn once per reason."""
+    if require:
+        raise LoadError(f"{exc} (ITOGEN_REQUIRE_COMPILED is set)") from exc
+    if str(exc) not in _warned_fallback:
+        _warned_fallback.add(str(exc))
+        warnings.warn(f"itogen: {exc}; using the serialized CasADi Functions (slower)",
+                      FallbackWarning, stacklevel=3)

@@ -1,0 +1,202 @@
+"""Master–slave records: simulate them with the generated slave model (6.9), read and write
+them as CSV or NPZ (SPEC §7.4), refusing bad data with one line that says what is wrong."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from runtime.core.errors import ItogenError
+from runtime.core.fastcall import chunked_call
+from runtime.core.loader import GeneratedModel
+from runtime.core.scenario import Scenario
+
+
+@dataclass
+class Record:
+    """A master–slave record, columns = samples: qm, qs, tau (n × N) at spacing dt.
+
+    ``tau`` is the master torque τ_mo. ``truth`` (optional) holds the simulation's Kp, Kd,
+    sigma_e and the environment noise W (n × N, W[:, k] drives q_s[k]).
+    """
+
+    dt: float
+    qm: np.ndarray
+    qs: np.ndarray
+    tau: np.ndarray
+    truth: dict | None = None
+    t: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        return self.qm.shape[0]
+
+    @property
+    def samples(self) -> int:
+        return self.qm.shape[1]
+
+
+class DataError(ItogenError):
+    """A recorded file cannot be used."""
+
+
+def simulate_record(gen: GeneratedModel, scenario: Scenario, *, samples: int | None = None,
+                    seed: int = 0, theta=None) -> Record:
+    """A master–slave record: prescribed master, slave by (6.9) with W ~ N(0, I) from ``seed``."""
+    d = scenario.data
+    N = int(samples or d["samples"])
+    if N < 3:
+        raise ItogenError("a record needs at least 3 samples")
+    n, dt = gen.n, d["dt"]
+    theta = gen.theta_nominal if theta is None else np.asarray(theta, float)
+    t = np.arange(N) * dt
+    qm = scenario.reference(t, "master")[0][:n]
+    tau = np.empty((n, N))
+    (tau[:, 2:],) = chunked_call(gen, "master_torque", [qm[:, :-2], qm[:, 1:-1], qm[:, 2:]],
+                                 [dt, theta], reduce=False)
+    tau[:, :2] = tau[:, 2:3]            # τ_mo[0], τ_mo[1] drive nothing in (6.9)
+    rng = np.random.default_rng(seed)
+    W = np.zeros((n, N))
+    W[:, 2:] = rng.standard_normal((n, N - 2))
+    Kp, Kd = (np.array(d["gains"][k]) for k in ("Kp", "Kd"))
+    qs = np.empty((n, N))
+    qs[:, :2] = qm[:, :2]
+    sim = gen.fast("slave_sim")
+    chunk = int(sim.in_shapes[1][1])
+    state = np.concatenate([qs[:, 0], qs[:, 1]])
+    for start in range(0, N - 2, chunk):
+        stop = min(start + chunk, N - 2)
+        cols = [a[:, start:stop] for a in (qm[:, :-2], qm[:, 1:-1], tau[:, 2:], W[:, 2:])]
+        if stop - start < chunk:   # pad the last chunk; the padded steps are discarded
+            cols = [np.pad(c, ((0, 0), (0, chunk - c.shape[1])), mode="edge") for c in cols]
+        (out,) = sim(state, *cols, Kp, Kd, dt, d["sigma_e"], theta)
+        out = out[:, : stop - start]
+        qs[:, start + 2:stop + 2] = out[n:]
+        state = out[:, -1]
+    return Record(dt=dt, qm=qm, qs=qs, tau=tau, t=t,
+                  truth={"Kp": Kp, "Kd": Kd, "sigma_e": d["sigma_e"], "W": W})
+
+
+def write_csv(record: Record, path: str | Path) -> Path:
+    """``t,qm_1..qm_n,qs_1..qs_n,tau_1..tau_n`` with 17 significant digits."""
+    n = record.n
+    header = (["t"] + [f"qm_{j + 1}" for j in range(n)] + [f"qs_{j + 1}" for j in range(n)]
+              + [f"tau_{j + 1}" for j in range(n)])
+    t = record.t if record.t is not None else np.arange(record.samples) * record.dt
+    data = np.vstack([t, record.qm, record.qs, record.tau]).T
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+    return path
+
+
+def _uniform_dt(t: np.ndarray, source: str) -> float:
+    steps = np.diff(t)
+    # Rows are numbered as in the file: the header is row 1, sample k is row k + 2.
+    if np.any(steps <= 0):
+        k = int(np.flatnonzero(steps <= 0)[0])
+        raise DataError(f"{source}: time does not increase at row {k + 3} "
+                        f"(t = {t[k]!r} then {t[k + 1]!r})")
+    dt = float(np.median(steps))
+    bad = np.flatnonzero(np.abs(steps - dt) > 1e-6 * dt)
+    if bad.size:
+        k = int(bad[0])
+        raise DataError(f"{source}: sampling is not uniform: step {steps[k]!r} into row {k + 3} "
+                        f"differs from dt = {dt!r} (resample the record first)")
+    return dt
+
+
+def _from_columns(t, qm, qs, tau, source) -> Record:
+    for name, arr in (("t", t), ("qm", qm), ("qs", qs), ("tau", tau)):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            row = int(np.flatnonzero(bad.reshape(bad.shape[0], -1).any(axis=1))[0])
+            raise DataError(f"{source}: non-finite value in {name} at row {row + 2}")
+    if t.size < 3:
+        raise DataError(f"{source}: {t.size} samples; a record needs at least 3")
+    return Record(dt=_uniform_dt(t, source), qm=qm.T.copy(), qs=qs.T.copy(), tau=tau.T.copy(),
+                  t=t)
+
+
+def read_csv(path: Path) -> Record:
+    """Read a CSV record; every problem is a :class:`DataError` naming the column or row."""
+    source = str(path)
+    with open(path, newline="", encoding="utf-8-sig") as f:   # a BOM (Excel) is fine
+        reader = csv.reader(f)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise DataError(f"{source}: empty file") from None
+        rows = list(reader)
+    while rows and not any(field.strip() for field in rows[-1]):   # trailing blank lines
+        rows.pop()
+    n = sum(1 for h in header if h.startswith("qm_"))
+    expected = (["t"] + [f"qm_{j + 1}" for j in range(n)] + [f"qs_{j + 1}" for j in range(n)]
+                + [f"tau_{j + 1}" for j in range(n)])
+    if n == 0 or header != expected:
+        wanted = ",".join(expected) if n else "t,qm_1..qm_n,qs_1..qs_n,tau_1..tau_n"
+        missing = [h for h in expected if h not in header] or ["qm_1"]
+        raise DataError(f"{source}: header must be {wanted}; got {','.join(header)} "
+                        f"(missing or misnamed: {', '.join(missing)})")
+    data = np.empty((len(rows), len(header)))
+    for k, row in enumerate(rows):
+        if len(row) != len(header):
+            raise DataError(f"{source}: row {k + 2} has {len(row)} fields, expected "
+                            f"{len(header)}")
+        try:
+            data[k] = [float(v) for v in row]
+        except ValueError:
+            bad = next(v for v in row if not _is_number(v))
+            raise DataError(f"{source}: non-numeric value {bad!r} at row {k + 2}") from None
+    return _from_columns(data[:, 0], data[:, 1:1 + n], data[:, 1 + n:1 + 2 * n],
+                         data[:, 1 + 2 * n:], source)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def read_npz(path: Path) -> Record:
+    """Read an NPZ record with arrays t (N), qm, qs, tau (N × n)."""
+    source = str(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files"):
+                raise DataError(f"{source}: a single array, not an .npz of t, qm, qs, tau")
+            missing = [k for k in ("t", "qm", "qs", "tau") if k not in z.files]
+            if missing:
+                raise DataError(f"{source}: missing arrays {', '.join(missing)} "
+                                "(need t, qm, qs, tau)")
+            data = {k: np.asarray(z[k], float) for k in ("t", "qm", "qs", "tau")}
+    except DataError:
+        raise
+    except Exception as exc:   # zipfile.BadZipFile, CRC errors, pickled data, …
+        raise DataError(f"{source}: not a readable .npz ({type(exc).__name__}: "
+                        f"{str(exc).splitlines()[0] if str(exc) else 'corrupt'})") from exc
+    t = data["t"].ravel()
+    arrays = []
+    for k in ("qm", "qs", "tau"):
+        a = data[k]
+        a = a[:, None] if a.ndim == 1 else a
+        if a.ndim != 2 or a.shape[0] != t.size:
+            raise DataError(f"{source}: array {k} has shape {a.shape}, expected "
+                            f"({t.size}, n)")
+        arrays.append(a)
+    if len({a.shape[1] for a in arrays}) != 1:
+        raise DataError(f"{source}: qm, qs and tau must have the same number of joints")
+    return _from_columns(t, *arrays, source)
+
+
+def read_record(path: str | Path) -> Record:
+    """A CSV or NPZ record by extension."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"data file {str(path)!r} does not exist")
+    return read_npz(path) if path.suffix == ".npz" else read_csv(path)

@@ -1,0 +1,54 @@
+"""Generated code for a URDF, made on first use and kept in the cache (``--urdf PATH``).
+
+``itogen simulate --urdf panda.urdf`` needs the robot's generated functions; they are
+generated once into ``<cache>/urdf/<robot>-<sha256[:16]>/`` (the same cache as the compiled
+libraries, :func:`runtime.core.loader.cache_dir`) and reused while the file's content is the same.
+``itogen generate --urdf PATH --out DIR`` writes them where you choose instead.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+from pathlib import Path
+
+from runtime.core.errors import ItogenError
+from runtime.core.loader import MANIFEST, cache_dir
+
+
+def generated_for_urdf(path, *, quiet: bool = False) -> Path:
+    """The generated folder of a URDF's model, generated now if the cache has none."""
+    path = Path(path)
+    if not path.is_file():
+        raise ItogenError(f"URDF file {str(path)!r} does not exist")
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    root = cache_dir() / "urdf" / digest[:16]
+    existing = [p for p in root.glob(f"*/{MANIFEST}")] if root.is_dir() else []
+    if existing:
+        return existing[0].parent
+    from symbolic.codegen import generate_model  # the one symbolic import: generating
+    from symbolic.models import from_urdf
+
+    model = from_urdf(path)
+    if not quiet:
+        print(f"itogen: generating code for {model.name} ({model.n} joints) from {path.name}, "
+              f"once, into {root}", file=sys.stderr)
+        for note in model.manifest_extra.get("notes", []):
+            print(f"itogen: note: {note}", file=sys.stderr)
+    return generate_model(model, root)
+
+
+def scenario_and_model(scenario: str | None, urdf: str | None):
+    """The control scenario and model folder of ``--scenario``/``--urdf``: a scenario file for
+    the URDF's model, the URDF's default scenario, or a scenario with its own model."""
+    from runtime.core.loader import read_manifest
+    from runtime.core.scenario import default_scenario, load_scenario
+
+    if urdf is None:
+        if scenario is None:
+            raise ItogenError("give --scenario (test-a, test-b or a .toml file) or --urdf PATH")
+        return load_scenario(scenario), None
+    folder = generated_for_urdf(urdf)
+    if scenario is not None:
+        return load_scenario(scenario, model=str(folder)), str(folder)
+    return default_scenario(read_manifest(folder), str(folder)), str(folder)

@@ -1,0 +1,3 @@
+"""Chapter 6: master–slave estimation of the PD gains and the environment force: estimator,
+accuracy, runner, figures, report section, checks, finders.
+"""

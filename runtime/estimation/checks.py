@@ -1,0 +1,123 @@
+"""Chapter 6 checks: the estimators against each other, the printed regression, the CRLB."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from runtime.core.checks import Check, rel_error
+
+#: Monte Carlo of the efficiency check: thesis gains, records of 100 s (SPEC §7.3).
+MC_TRIALS = 400
+MC_SAMPLES = 100_002
+
+
+def _setup(name="ch6", samples=None, seed=0):
+    from runtime.core.loader import load
+    from runtime.core.records import simulate_record
+    from runtime.core.scenario import load_scenario
+
+    gen = load("phantom_omni", require_compiled=False)
+    scenario = load_scenario(name, kind="ch6")
+    return gen, scenario, simulate_record(gen, scenario, samples=samples, seed=seed)
+
+
+def check_regression_printed() -> Check:
+    """The generated whitened regression equals (6.26) as printed, whitened by Y⁻¹."""
+    gen, _, rec = _setup(samples=200)
+    worst = 0.0
+    for k in range(0, rec.samples - 2, 17):
+        args = [rec.qs[:, k], rec.qs[:, k + 1], rec.qs[:, k + 2], rec.qm[:, k],
+                rec.qm[:, k + 1], rec.qm[:, k + 2], rec.tau[:, k + 2]]
+        xi, X, Y = (np.array(v) for v in gen.regression_terms(*args, 1.0, rec.dt,
+                                                               gen.theta_nominal))
+        J0, b0, c0 = (np.array(v) for v in gen.normal_equations(*args, rec.dt,
+                                                                gen.theta_nominal))
+        Yi = np.linalg.inv(Y)
+        worst = max(worst, rel_error(J0, (Yi @ X).T @ (Yi @ X)),
+                    rel_error(b0.ravel(), ((Yi @ X).T @ (Yi @ xi)).ravel()))
+    return Check("regression_equals_printed_6.26", worst <= 1e-12, worst, 1e-12,
+                 "whitened normal-equation terms vs ξ, X, Y of (6.26) (sign of X fixed) "
+                 "inverted numerically, max relative error")
+
+
+def check_nlp_equals_ls() -> Check:
+    from runtime.estimation.estimate import estimate
+
+    gen, _, rec = _setup()
+    ls = estimate(gen, rec, method="ls")
+    worst, statuses = 0.0, []
+    for sigma in (None, rec.truth["sigma_e"]):
+        nlp = estimate(gen, rec, method="nlp", sigma_e=sigma)
+        statuses.append(nlp.extra["ipopt_status"])
+        worst = max(worst, float(np.linalg.norm(nlp.kappa - ls.kappa) / np.linalg.norm(ls.kappa)))
+        if sigma is None:
+            worst = max(worst, abs(nlp.sigma_e - ls.sigma_e) / ls.sigma_e)
+    return Check("mle_nlp_equals_ls", worst <= 1e-6, worst, 1e-6,
+                 f"IPOPT on −log p vs the closed-form MLE (6.29), σ_E joint and given, "
+                 f"{rec.samples} samples; IPOPT: {', '.join(statuses)}")
+
+
+def check_within_crlb() -> Check:
+    """On the thesis's gains (ch6, 20 s) every entry within 4 CRLB std; Ŵ tracks W."""
+    from runtime.estimation.estimate import estimate, force_accuracy, force_estimate
+
+    gen, sc, rec = _setup()
+    est = estimate(gen, rec, method="ls")
+    truth = np.concatenate([rec.truth["Kp"].ravel(order="F"), rec.truth["Kd"].ravel(order="F")])
+    z = float(np.max(np.abs(est.kappa - truth) / np.sqrt(np.diag(est.crlb))))
+    corr = min(force_accuracy(force_estimate(gen, rec, est)["W_hat"],
+                              rec.truth["W"][:, 2:])["correlation"])
+    return Check("mle_within_4_crlb_std_and_force_correlation", z <= 4 and corr >= 0.999, z, 4.0,
+                 f"max |K̂ − K| / CRLB std = {z:.2f} (≤ 4) over the {truth.size} gains; "
+                 f"min correlation of Ŵ with W = {corr:.6f} (≥ 0.999); ch6, seed 0")
+
+
+def check_thesis_gains_unstable() -> Check:
+    """Finding: with Kd[3,3] = 0.01 the slave's discrete model (6.9) is unstable."""
+    from runtime.estimation.accuracy import analytic_crlb
+
+    gen, sc, _ = _setup(samples=10)
+    radius = analytic_crlb(gen, sc, 1)["spectral_radius"]
+    rate = math.log(radius) / sc.data["dt"]
+    return Check("ch6_thesis_gains_discrete_slave_unstable", radius > 1, radius, 1.0,
+                 f"spectral radius of A (6.44) at the master's rest point = {radius:.7f} > 1: "
+                 f"δq grows e-fold every {1 / rate:.0f} s, so (6.55) has no stationary "
+                 "covariance; passes when detected")
+
+
+def check_crlb_analytic() -> Check:
+    """Observed CRLB (J₀⁻¹ of a record) vs the analytic (6.55) at a fixed master point."""
+    from runtime.estimation.accuracy import analytic_crlb
+    from runtime.estimation.estimate import estimate
+
+    gen, sc, rec = _setup("ch6-long", samples=200_002, seed=1)
+    observed = np.diag(estimate(gen, rec, method="ls").crlb)
+    analytic = np.diag(analytic_crlb(gen, sc, rec.samples)["crlb"])
+    ratio = analytic / observed
+    worst = float(np.max(np.abs(np.log2(ratio))))
+    return Check("crlb_analytic_vs_observed", worst <= 1.0, float(2**worst), 2.0,
+                 "analytic CRLB (6.55, LTI model at the master's rest point) / observed "
+                 f"σ_E² J₀⁻¹ per entry: {np.array2string(ratio, precision=2)} "
+                 "(ch6-long, 200 s); within a factor 2 — the master moves, the model does not")
+
+
+def check_monte_carlo() -> Check:
+    from runtime.estimation.accuracy import monte_carlo
+
+    gen, sc, _ = _setup(samples=10)
+    mc = monte_carlo(gen, sc, trials=MC_TRIALS, samples=MC_SAMPLES, progress=False)
+    var, bias = mc["var_over_crlb"], mc["bias_over_crlb_std"]
+    ok = bool(np.all((var >= 0.8) & (var <= 1.25)) and np.all(np.abs(bias) < 0.2))
+    return Check("mle_monte_carlo_efficiency", ok, float(np.max(np.abs(var - 1))), 0.25,
+                 f"{MC_TRIALS} records of {MC_SAMPLES} samples, thesis gains: variance / CRLB "
+                 f"per entry {np.array2string(var, precision=2)} (in [0.8, 1.25], sampling "
+                 f"sd {mc['var_ratio_std']:.2f}); bias / CRLB std "
+                 f"{np.array2string(bias, precision=2)} (|·| < 0.2)")
+
+
+def estimation_checks(*, quick: bool = False):
+    checks = [check_regression_printed, check_nlp_equals_ls, check_within_crlb,
+              check_thesis_gains_unstable, check_crlb_analytic]
+    return checks if quick else [*checks, check_monte_carlo]

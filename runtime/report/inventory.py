@@ -1,0 +1,142 @@
+"""The report's inventory: every thesis result of chapters 3–6 (``runtime.report.thesis_results``)
+beside what this run found, with a status.
+
+A *finder* turns the run's data (the ``ctx`` the report sections fill) into a
+:class:`Finding`; its status is computed from that data wherever the thesis makes a claim that
+a number can confirm or refute. Only block diagrams, photographs and the thesis's own inputs
+are *not applicable*, each with its reason. A row whose finder is missing or fails has no
+status, and :func:`missing_status` names it (``itogen reproduce`` fails on it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from runtime.report.thesis_results import THESIS_RESULTS, ThesisResult
+
+REPRODUCED, QUALITATIVE, CONTRADICTED, NOT_APPLICABLE = (
+    "reproduced", "qualitative", "contradicted", "not applicable")
+STATUSES = (REPRODUCED, QUALITATIVE, CONTRADICTED, NOT_APPLICABLE)
+#: A section that a quick reproduce leaves out: its rows say so instead of a status.
+NOT_RUN = "not run"
+
+
+@dataclass(frozen=True)
+class Finding:
+    finds: str
+    status: str
+    reason: str = ""
+
+
+class MissingDataError(LookupError):
+    """The data a finder needs was not produced (a quick run skips that section)."""
+
+
+Finder = Callable[[dict], Finding]
+FINDERS: dict[str, Finder] = {}
+
+
+def finds(*keys: str):
+    """Register a finder for the thesis results ``keys``."""
+    def register(f: Finder) -> Finder:
+        for key in keys:
+            FINDERS[key] = f
+        return f
+    return register
+
+
+def not_applicable(reason: str, *keys: str) -> None:
+    for key in keys:
+        FINDERS[key] = lambda ctx, reason=reason: Finding("—", NOT_APPLICABLE, reason)
+
+
+# -- data access ------------------------------------------------------------------------------
+
+
+def _get(ctx: dict, *path):
+    value = ctx
+    for key in path:
+        try:
+            value = value[key]
+        except (KeyError, IndexError, TypeError):
+            raise MissingDataError("/".join(map(str, path))) from None
+    return value
+
+
+def _check(ctx: dict, name: str):
+    for c in ctx.get("checks", ()):
+        if c.name == name:
+            return c
+    raise MissingDataError(f"check {name}")
+
+
+def _verdict(ok: bool) -> str:
+    return REPRODUCED if ok else CONTRADICTED
+
+
+# -- the inventory ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Row:
+    result: ThesisResult
+    finding: Finding | None
+    error: str = ""
+
+
+def register() -> None:
+    """Import the finder modules, which fill :data:`FINDERS`."""
+    import runtime.control.findings  # noqa: F401
+    import runtime.estimation.findings  # noqa: F401
+    import runtime.sensitivity.findings  # noqa: F401
+
+
+def inventory(ctx: dict) -> list[Row]:
+    """Every thesis result with its finding; a finder that needs data this run did not produce
+    gives status ``NOT_RUN`` in a quick run and no status otherwise."""
+    register()
+    rows = []
+    for result in THESIS_RESULTS:
+        finder = FINDERS.get(result.key)
+        if finder is None:
+            rows.append(Row(result, None, "no finder"))
+            continue
+        try:
+            finding = finder(ctx)
+        except MissingDataError as exc:
+            if ctx.get("quick"):
+                finding = Finding("—", NOT_RUN, f"quick run: {exc} not computed")
+            else:
+                rows.append(Row(result, None, f"missing data: {exc}"))
+                continue
+        except Exception as exc:  # a finder's bug must show in the report, not end the run
+            rows.append(Row(result, None, f"{type(exc).__name__}: {exc}"))
+            continue
+        rows.append(Row(result, finding))
+    return rows
+
+
+def missing_status(rows: list[Row]) -> list[str]:
+    """Keys of the rows without a valid status."""
+    return [r.result.key for r in rows
+            if r.finding is None or r.finding.status not in STATUSES + (NOT_RUN,)]
+
+
+def table(rows: list[Row]) -> str:
+    lines = ["| location | the thesis states | itogen finds | status |", "|---|---|---|---|"]
+    for r in rows:
+        if r.finding is None:
+            finds_, status = f"**no status** ({r.error})", "**missing**"
+        else:
+            finds_ = r.finding.finds
+            status = r.finding.status + (f": {r.finding.reason}" if r.finding.reason else "")
+        lines.append(f"| {r.result.location} | {r.result.states} | {finds_} | {status} |")
+    return "\n".join(lines)
+
+
+def counts(rows: list[Row]) -> dict:
+    out = {s: 0 for s in STATUSES + (NOT_RUN, "missing")}
+    for r in rows:
+        out[r.finding.status if r.finding else "missing"] += 1
+    return out

@@ -1,0 +1,112 @@
+"""``itogen reproduce``: run every implemented experiment and write ``report.md``.
+
+Each step adds one section; later issues add theirs to :func:`steps`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from runtime.bench.report import section_performance
+from runtime.control.report import section_control
+from runtime.core.errors import ItogenError
+from runtime.core.progress import Progress
+from runtime.estimation.report import section_estimation
+from runtime.report.document import Report, check_table
+from runtime.report.summary import section_inventory, section_summary
+from runtime.sensitivity.report import section_sensitivity
+
+Step = Callable[[Report, dict], None]
+
+
+def section_equations(report: Report, ctx: dict) -> None:
+    """Derived M and N in LaTeX (sympy, independent of the generated code)."""
+    from symbolic.models import load_model
+
+    body = []
+    for name in ("phantom_omni", "phantom_omni_printed", "planar_arm_2"):
+        model = load_model(name)
+        d = model.sympy_simplified
+        body.append(f"**{name}** — {model.description}\n\n"
+                    f"$$M(q) = {d.latex(d.M)}$$\n\n$$N(q, \\dot q) = {d.latex(d.N)}$$\n")
+    report.add("Derived equations (Euler–Lagrange, eq. 4.1)", "\n".join(body))
+
+
+def section_checks(report: Report, ctx: dict) -> None:
+    from runtime.checks import run_checks
+
+    checks = run_checks(quick=ctx["quick"])
+    ctx["checks"] = checks
+    passed = sum(c.passed for c in checks)
+    skipped = " (quick run: the Monte Carlo checks were left out)" if ctx["quick"] else ""
+    report.add("Checks (`itogen check`)",
+               f"{passed} of {len(checks)} checks pass{skipped}.\n\n{check_table(checks)}")
+
+
+def section_m11_finding(report: Report, ctx: dict) -> None:
+    """The printed m11 (4.4) against N1, N3 (4.6–4.7), and where M(q) is indefinite."""
+    from runtime.core.loader import load
+
+    gen = load("phantom_omni")
+    q3 = np.linspace(-np.pi, np.pi, 20001)
+    m11 = np.array(gen.M.map(q3.size)(np.vstack([np.zeros_like(q3), q3]),
+                                      gen.theta_nominal))[0, 0::2]
+    negative = q3[m11 <= 0]
+    printed = next(c for c in ctx["checks"] if c.name == "phantom_printed_m11_inconsistent")
+    span = (f"m11(q3) ≤ 0 for q3 ∈ [{negative.min():.3f}, {negative.max():.3f}] rad "
+            f"(minimum {m11.min():.3g} kg·m²)" if negative.size else "m11 > 0 everywhere")
+    ctx["m11"] = {"negative": [float(negative.min()), float(negative.max())] if negative.size
+                  else None, "min": float(m11.min())}
+    heading = "Finding: the thesis's m11 (eq. 4.4) does not produce its N1, N3 (eqs. 4.6–4.7)"
+    report.add(heading, f"""
+The printed m11 = α1 + α2 cos 2q3 + α3 sin 2q3 + **α4 cos q3 + α5 sin q3** does not give the
+printed N: the Euler–Lagrange terms of that m11 differ from (4.6–4.7) by up to
+{printed.value:.3g} of their magnitude at random states. The thesis's N1, N3 are exactly the
+terms of m11 with **α4 sin q3 + α5 cos q3** (check `phantom_N_equals_thesis_4.6_4.7`), so that is
+the default model (`phantom_omni`); `phantom_omni_printed` keeps the printed form. The gap is
+
+- ΔN1 = √2 (α5 − α4) q̇1 q̇3 sin(q3 + π/4)
+- ΔN3 = −(√2/2) (α5 − α4) q̇1² sin(q3 + π/4)  (SPEC §1.1 mentions only the N1 part)
+
+{printed.detail}.
+
+With Table 4.2's nominal values, {span}: the model is only valid on part of the circle, so
+itogen checks M(q) on q3 ∈ [−π/2, π/2] (q1 does not enter M).
+""")
+
+
+def steps() -> list[tuple[str, Step]]:
+    return [
+        ("derive", section_equations),
+        ("checks", section_checks),
+        ("m11 finding", section_m11_finding),
+        ("chapter 4 control", section_control),
+        ("chapter 5 sensitivity", section_sensitivity),
+        ("chapter 6 estimation", section_estimation),
+        ("performance", section_performance),
+        ("inventory", section_inventory),
+        ("summary", section_summary),
+    ]
+
+
+def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True) -> Path:
+    """Run every step and write ``out_dir/report.md``; return its path."""
+    report = Report("itogen — reproduction of the thesis's results (simulation)")
+    ctx: dict = {"quick": quick, "out": Path(out_dir)}
+    todo = steps()
+    bar = Progress(len(todo), "reproduce", enabled=progress)
+    start = time.perf_counter()
+    for label, step in todo:
+        step(report, ctx)
+        bar.step(label)
+    report.add("Run", f"{'quick' if quick else 'full'} run, "
+                      f"{time.perf_counter() - start:.1f} s.")
+    path = report.write(out_dir)
+    if ctx.get("inventory_missing"):
+        raise ItogenError(f"{path}: {len(ctx['inventory_missing'])} thesis results have no "
+                          f"status: {', '.join(ctx['inventory_missing'])}")
+    return path

@@ -1,0 +1,261 @@
+"""Sensitivity and robustness of the closed loop (thesis Ch. 5, SPEC §6).
+
+Predicted mean-square error E‖ξ‖² of ξ = [x − x̂; x − x_d] from the generated exact
+linearisation, its split X1…X4 (5.23) and gradients, the bounds (5.24–5.28), the printed drift
+matrix A_t (5.9) against the exact one, Monte Carlo validation and the worst case over the
+Table 4.2 box. The perturbed case is: gains ω0 → (1 + δ_gain) ω0 and the robot's θ = θ₀ + s·hw
+(the controller keeps θ₀).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import casadi as ca
+import numpy as np
+
+from runtime.control.simulate import initial_state
+from runtime.core.errors import ItogenError
+from runtime.core.loader import GeneratedModel
+from runtime.core.scenario import Scenario
+
+LAWS = ("fixed", "lyapunov")
+#: The perturbed case: relative change of ω0 and position in the ± box (1 = upper corner).
+GAIN_PERTURBATION = 0.1
+THETA_PERTURBATION = 1.0
+AFTER = 1.0   # [s] averages are over t ≥ 1 s (the transient excluded)
+
+
+def _check_law(gen, law):
+    if law not in LAWS or f"mse_horizon_{law}" not in gen.function_names:
+        raise ItogenError(f"sensitivity is generated for the laws {', '.join(LAWS)} of "
+                          f"models with sensitivity=True; not {law!r} on {gen.name}")
+
+
+def with_gain(scenario: Scenario, scale: float) -> Scenario:
+    """The scenario with ω0 multiplied by ``scale`` (the fixed gains scale with it)."""
+    sc = copy.deepcopy(scenario)
+    sc.data["gain"]["omega0"] *= scale
+    return sc
+
+
+def horizon_inputs(gen: GeneratedModel, scenario: Scenario, law: str):
+    """Reference, initial state (Σ0 = 0: x(0) = x̂(0) = x_d(0) exactly) and weights."""
+    K = gen.manifest["functions"][f"mse_horizon_{law}"]["inputs"][1]["shape"][1]
+    if scenario.n_samples != K:
+        raise ItogenError(f"sensitivity needs a {K}-sample scenario (duration "
+                          f"{K * scenario.data['dt']:g} s); this one has {scenario.n_samples}")
+    t = np.arange(K) * scenario.data["dt"]
+    x_d, qddot_d = scenario.reference(t)
+    s0 = initial_state(gen, scenario, x_d[:, 0])
+    n_sigma = (4 * gen.n) ** 2
+    weights = (t >= AFTER).astype(float)
+    return np.concatenate([s0, np.zeros(n_sigma)]), x_d, qddot_d, weights / weights.sum(), t
+
+
+def predict(gen, scenario, law, theta_plant=None) -> dict:
+    """Predicted time-averaged E‖ξ‖² (t ≥ 1 s): noise (covariance) and mean parts."""
+    state0, x_d, qddot_d, weights, _ = horizon_inputs(gen, scenario, law)
+    ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
+    theta_plant = gen.theta_nominal if theta_plant is None else theta_plant
+    cov, mean, _ = gen.fast(f"mse_horizon_{law}")(state0, x_d, qddot_d, ctrl, theta_plant,
+                                                  gen.theta_nominal)
+    c, m = float(weights @ np.ravel(cov)), float(weights @ np.ravel(mean))
+    return {"mse": c + m, "cov": c, "mean": m}
+
+
+def gradient(gen, scenario, law, theta_plant) -> dict:
+    """d Tr(TΣTᵀ)/d(ω0, ζ0, θ) by the adjoint: ``mse_horizon``'s forward sweep, then the
+    generated backward sweep ``mse_adjoint`` over the samples in reverse order."""
+    state0, x_d, qddot_d, weights, _ = horizon_inputs(gen, scenario, law)
+    ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
+    cov, _, states = gen.fast(f"mse_horizon_{law}")(state0, x_d, qddot_d, ctrl, theta_plant,
+                                                    gen.theta_nominal)
+    entering = np.column_stack([state0, states[:, :-1]])   # the state each sample starts in
+    back = slice(None, None, -1)
+    ns, n_ctrl = state0.size, ctrl.size
+    carry0 = np.zeros(ns + n_ctrl + theta_plant.size)
+    carry = gen.fast(f"mse_adjoint_{law}")(carry0, entering[:, back], x_d[:, back],
+                                           qddot_d[:, back], weights[back], ctrl, theta_plant,
+                                           gen.theta_nominal)[0]
+    g_ctrl, g_theta = carry[ns:ns + n_ctrl], carry[ns + n_ctrl:]
+    k = _ctrl_index(gen)
+    return {"cov": float(weights @ np.ravel(cov)), "omega0": float(g_ctrl[k["omega0"]]),
+            "zeta0": float(g_ctrl[k["zeta0"]]), "theta": np.ravel(g_theta)}
+
+
+def _ctrl_index(gen):
+    index, k = {}, 0
+    for name, size in gen.manifest["layouts"]["ctrl"]:
+        index[name] = k
+        k += size
+    return index
+
+
+def gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> float:
+    """Max relative error of the AD gradient against central differences of the C."""
+    if f"mse_adjoint_{law}" not in gen.function_names:
+        raise ItogenError(f"no generated gradient for law {law!r}")
+    ad = gradient(gen, scenario, law, theta_plant)
+    errors = []
+    for key, scale in (("omega0", scenario.data["gain"]["omega0"]),
+                       ("zeta0", scenario.data["gain"]["zeta0"])):
+        h = rel_step * scale
+        up, down = copy.deepcopy(scenario), copy.deepcopy(scenario)
+        up.data["gain"][key] += h
+        down.data["gain"][key] -= h
+        fd = (predict(gen, up, law, theta_plant)["cov"]
+              - predict(gen, down, law, theta_plant)["cov"]) / (2 * h)
+        errors.append(abs(ad[key] - fd) / max(abs(fd), 1e-300))
+    g_fd = np.empty_like(ad["theta"])
+    for j in range(g_fd.size):
+        h = rel_step * max(abs(theta_plant[j]), 1e-3)
+        e = np.zeros_like(theta_plant)
+        e[j] = h
+        g_fd[j] = (predict(gen, scenario, law, theta_plant + e)["cov"]
+                   - predict(gen, scenario, law, theta_plant - e)["cov"]) / (2 * h)
+    errors.append(float(np.max(np.abs(ad["theta"] - g_fd)) / np.max(np.abs(g_fd))))
+    return float(max(errors))
+
+
+def terms(gen, scenario, law, theta_plant, gain_scale) -> dict:
+    """X1…X4 of (5.23) for the perturbed case. X2 is the first-order term in the gain change,
+    d Tr(TΣTᵀ)/dω0 · δω0: by the generated adjoint where there is one, else by central
+    differences of the compiled prediction (``X2_method`` says which)."""
+    X1 = predict(gen, scenario, law, theta_plant)["cov"]
+    total = predict(gen, with_gain(scenario, gain_scale), law, theta_plant)
+    d_omega = (gain_scale - 1) * scenario.data["gain"]["omega0"]
+    slope, method = cov_slope_omega0(gen, scenario, law, theta_plant)
+    X2 = slope * d_omega
+    return {"X1": X1, "X2": X2, "X3": total["cov"] - X1 - X2, "X4": total["mean"],
+            "total": total["mse"], "X2_method": method}
+
+
+def cov_slope_omega0(gen, scenario, law, theta_plant, *, rel_step=1e-4):
+    """d Tr(TΣTᵀ)/dω0 and how it was computed (adjoint AD, or central differences)."""
+    if f"mse_adjoint_{law}" in gen.function_names:
+        return gradient(gen, scenario, law, theta_plant)["omega0"], "AD (generated adjoint)"
+    h = rel_step
+    up = predict(gen, with_gain(scenario, 1 + h), law, theta_plant)["cov"]
+    down = predict(gen, with_gain(scenario, 1 - h), law, theta_plant)["cov"]
+    return (up - down) / (2 * h * scenario.data["gain"]["omega0"]), "central differences"
+
+
+def rest_linearisation(gen, scenario, law, *, samples: int = 2000) -> dict:
+    """The noise-free loop held at a reference at rest for ``samples`` samples, then linearised
+    (mse_step's Φ of z = [x; x̂]): a steady-state covariance exists only if ρ(Φ) < 1."""
+    n = gen.n
+    rest = copy.deepcopy(scenario)
+    rest.data["reference"]["amplitude"] = [0.0] * n
+    ctrl = rest.ctrl_vector(gen.manifest["layouts"]["ctrl"], n)
+    x_d = np.concatenate([np.asarray(rest.data["reference"]["offset"]), np.zeros(n)])
+    s = initial_state(gen, rest, x_d)
+    state = np.concatenate([s, np.zeros((4 * n) ** 2)])
+    step = gen.fast(f"mse_step_{law}")
+    for _ in range(samples):
+        nxt, _, _, Phi, _ = step(state, x_d, np.zeros(n), ctrl, gen.theta_nominal,
+                                 gen.theta_nominal)
+        state = np.ravel(nxt)
+    k_prev = state[s.size - n * 2 * n:s.size]
+    return {"spectral_radius": float(np.max(np.abs(np.linalg.eigvals(np.asarray(Phi))))),
+            "gain_norm": float(np.linalg.norm(k_prev)), "seconds": samples * rest.data["dt"]}
+
+
+def seed_mse(seed: int, *, data: dict, source: str, law: str, model, theta_plant) -> dict:
+    """One Monte Carlo run (plain-data arguments, so any campaign worker can run it): the
+    time-averaged ‖ξ‖² over t ≥ 1 s."""
+    from runtime.core.campaign import worker_model
+
+    gen = worker_model(model)
+    scenario = Scenario(data=data, source=source)
+    n, lay = gen.n, gen.manifest["layouts"]
+    sim = gen.fast(f"closed_loop_sim_{law}")
+    chunk, n_sub, K = lay["chunk"], lay["n_sub"], scenario.n_samples
+    t = np.arange(K) * scenario.data["dt"]
+    x_d, qddot_d = scenario.reference(t)
+    ctrl = scenario.ctrl_vector(lay["ctrl"], n)
+    rng = np.random.default_rng(seed)
+    v, w = rng.standard_normal((n, K)), rng.standard_normal((n * n_sub, K))
+    s = initial_state(gen, scenario, x_d[:, 0])
+    states = [s[:, None]]
+    for c in range(0, K, chunk):
+        cols = slice(c, c + chunk)
+        s_all, _ = sim(s, x_d[:, cols], qddot_d[:, cols], v[:, cols], w[:, cols], ctrl,
+                       np.asarray(theta_plant, float), gen.theta_nominal)
+        states.append(s_all)
+        s = s_all[:, -1]
+    z = np.hstack(states)[: 4 * n, :K]
+    xi = np.vstack([z[:2 * n] - z[2 * n:], z[:2 * n] - x_d])
+    return {"mse": float(np.mean(np.sum(xi[:, t >= AFTER] ** 2, axis=0)))}
+
+
+def measured_mse(gen, scenario, law, theta_plant, seeds, *, base_seed=0,
+                 campaign: dict | None = None) -> np.ndarray:
+    """Time-averaged ‖ξ‖² (t ≥ 1 s) of closed-loop runs, one per seed, run as a campaign
+    (``campaign``: the options of :func:`runtime.core.campaign.run_campaign`)."""
+    import json
+    from functools import partial
+
+    from runtime.core.campaign import model_reference, run_campaign
+
+    model = model_reference(gen)
+    theta_plant = [float(v) for v in np.asarray(theta_plant, float)]
+    task = partial(seed_mse, data=scenario.data, source=scenario.source, law=law, model=model,
+                   theta_plant=theta_plant)
+    key = json.dumps({"job": "sensitivity", "scenario": scenario.data, "law": law,
+                      "model": model, "theta_plant": theta_plant}, sort_keys=True)
+    options = {"progress": False, **(campaign or {})}
+    results = run_campaign(task, list(range(base_seed, base_seed + seeds)), task_key=key,
+                           label=f"sensitivity {scenario.name}", **options)
+    return np.array([r["mse"] for r in results])
+
+
+def worst_case(gen, scenario, law) -> dict:
+    """IPOPT: the θ in the ± box maximising the steady-state E‖ξ‖² at rest (the compiled
+    ``steady_state_<law>``, derivatives by finite differences of the C)."""
+    n, n2 = gen.n, 2 * gen.n
+    rest = copy.deepcopy(scenario)
+    rest.data["reference"]["amplitude"] = [0.0] * n
+    ctrl = rest.ctrl_vector(gen.manifest["layouts"]["ctrl"], n)
+    x_d = np.concatenate([np.asarray(rest.data["reference"]["offset"]), np.zeros(n)])
+    P_ss, z0 = _steady_observer(gen, rest, law, ctrl, x_d)
+    library = gen.library_for(f"steady_state_{law}")
+    if library is None:
+        raise ItogenError("the worst case needs the compiled steady_state function")
+    f = ca.external(f"steady_state_{law}", str(library),
+                    {"enable_fd": True, "fd_method": "central"})
+    x = ca.MX.sym("x", gen.theta_nominal.size + 2 * n2)
+    p = ca.MX.sym("p", P_ss.size + x_d.size + ctrl.size + gen.theta_nominal.size)
+    mse, g = f(x, p)
+    solver = ca.nlpsol("worst_case", "ipopt", {"x": x, "p": p, "f": -mse, "g": g},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                        "ipopt.hessian_approximation": "limited-memory", "ipopt.tol": 1e-9,
+                        "ipopt.bound_relax_factor": 0.0})
+    hw, th0 = gen.theta_halfwidth, gen.theta_nominal
+    free = np.full(2 * n2, np.inf)
+    params = np.concatenate([P_ss, x_d, ctrl, th0])
+    sol = solver(x0=np.concatenate([th0, z0]), p=params,
+                 lbx=np.concatenate([th0 - hw, -free]), ubx=np.concatenate([th0 + hw, free]),
+                 lbg=0, ubg=0)
+    nominal = -float(solver(x0=np.concatenate([th0, z0]), p=params,
+                            lbx=np.concatenate([th0, -free]), ubx=np.concatenate([th0, free]),
+                            lbg=0, ubg=0)["f"])
+    theta = np.array(sol["x"]).ravel()[: th0.size]
+    return {"theta": theta, "mse_predicted": -float(sol["f"]), "mse_nominal": nominal,
+            "status": solver.stats()["return_status"], "scenario": rest,
+            "box_position": (theta - th0) / np.where(hw > 0, hw, 1)}
+
+
+def _steady_observer(gen, scenario, law, ctrl, x_d):
+    """Run the noise-free loop at rest for 2 s: the observer covariance P and state settle."""
+    lay = gen.manifest["layouts"]
+    sim = gen.fast(f"closed_loop_sim_{law}")
+    chunk, n = lay["chunk"], gen.n
+    s = initial_state(gen, scenario, x_d)
+    zeros = [np.zeros((size, chunk)) for size in (2 * n, n, n, n * lay["n_sub"])]
+    for _ in range(2):
+        s_all, _ = sim(s, np.tile(x_d[:, None], chunk), *zeros[1:], ctrl, gen.theta_nominal,
+                       gen.theta_nominal)
+        s = s_all[:, -1]
+    n2 = 2 * n
+    return s[2 * n2:2 * n2 + n2 * n2], s[:2 * n2]

@@ -1,0 +1,164 @@
+"""The Chapter 5 section of ``report.md``: sensitivity, bounds and worst case, for the fixed
+gains and the lyapunov law; ``ctx["sensitivity"] = {law: run_sensitivity result}``."""
+
+from __future__ import annotations
+
+from runtime.sensitivity.checks import TRIALS
+
+LAWS = ("fixed", "lyapunov")
+
+
+def section_sensitivity(report, ctx: dict) -> None:
+    title = "Chapter 5: sensitivity and robustness of the mean-square error"
+    if ctx["quick"]:
+        report.add(title, "Not run in a quick reproduce (it compiles ~6 MB of generated C on "
+                          "first use); `itogen reproduce` or `itogen sensitivity` runs it.")
+        return
+    from runtime.sensitivity.run import run_sensitivity
+
+    results = {law: run_sensitivity("test-a", law=law, trials=TRIALS,
+                                    out=str(ctx["out"] / "figures"), progress=False)
+               for law in LAWS}
+    ctx["sensitivity"] = results
+    parts = [_intro(), _table(results)]
+    parts += [_fixed_text(results["fixed"]), _lyapunov_text(results["lyapunov"])]
+    report.add(title, "\n".join(parts))
+
+
+def _intro() -> str:
+    return """
+Simulation, Test A, CD-EKF. The *perturbed case* has ω0 + 10 % and the robot's θ at the upper
+corner of Table 4.2's box (the controller keeps the nominal θ). ξ = [x − x̂; x − x_d];
+E‖ξ‖² [rad² + (rad/s)²] is averaged over t ≥ 1 s. Predicted from the exact linearisation of
+one closed-loop sample by CasADi (Σ_(k+1) = Φ Σ Φᵀ + Γ Γᵀ along the noise-free perturbed
+trajectory, plus the squared mean error). Two readings of d in the bounds (5.24–5.28): *as
+printed*, d = the size of A_t (8 for the Phantom's ξ) under the assumption
+‖Φ(t,τ)‖ ≤ e^(−α0(t−τ)); *corrected*, d = κ(V), the eigenvector condition number of the exact A
+(max along the trajectory), since for a non-normal A only ‖e^(As)‖ ≤ κ(V) e^(−α0 s) holds.
+"""
+
+
+def _g(value, fmt=".4g"):
+    return "not defined" if value is None else format(value, fmt)
+
+
+def _table(results) -> str:
+    f, ly = results["fixed"], results["lyapunov"]
+
+    def row(label, get, fmt=".4g"):
+        cells = []
+        for r in (f, ly):
+            try:
+                cells.append(_g(get(r), fmt))
+            except (TypeError, KeyError):
+                cells.append("not defined")
+        return f"| {label} | {cells[0]} | {cells[1]} |"
+
+    def valid(get):
+        return lambda r: get(r) if r["prediction_valid"] else None
+
+    def bound(key, field):
+        return lambda r: None if r[key] is None else r[key][field]
+
+    mc = "mse_monte_carlo"
+    rows = [
+        "| quantity | fixed gains | lyapunov law |", "|---|---|---|",
+        row("predicted E‖ξ‖²", valid(lambda r: r["mse_predicted"]), ".5g"),
+        row("X1 (noise, nominal gains)", valid(lambda r: r["terms"]["X1"])),
+        row("X2 (first order in the gain change)", valid(lambda r: r["terms"]["X2"])),
+        row("X3 (higher order)", valid(lambda r: r["terms"]["X3"])),
+        row("X4 (mean error: δθ and tracking bias)", valid(lambda r: r["terms"]["X4"])),
+        f"| Monte Carlo ({f[mc]['trials']} runs) | {f[mc]['mean']:.5g} ± "
+        f"{f[mc]['std_of_mean']:.2g} | {ly[mc]['mean']:.5g} ± {ly[mc]['std_of_mean']:.2g} |",
+        row("linearised prediction / Monte Carlo", lambda r: r["prediction_over_monte_carlo"],
+            ".3g"),
+        row("AD gradient vs central differences (max rel. error)",
+            lambda r: r["grad_check_max_rel_error"], ".2g"),
+        row("α0 [s⁻¹] (−max Re eig of the exact A; < 0: unstable)",
+            lambda r: r["A_exact_alpha0"], ".3g"),
+        row("sup ‖Φ(t,τ)‖ e^(α0(t−τ)) (printed assumption: ≤ 1)",
+            lambda r: r["phi_norm_exceeds_exp"], ".3g"),
+        row("term-wise bound, **d = matrix size (as printed)**",
+            bound("bounds_printed_d", "sum"), ".3g"),
+        row("(5.28) as printed, d = matrix size", bound("bounds_printed_d", "printed_5_28"),
+            ".3g"),
+        row("term-wise bound, **d = κ(V) (corrected)**", bound("bounds_corrected_d", "sum"),
+            ".3g"),
+        row("(5.28) as printed, d = κ(V)", bound("bounds_corrected_d", "printed_5_28"), ".3g"),
+        row("bound / predicted, d = matrix size", bound("bounds_printed_d", "ratio_terms"),
+            ".2g"),
+        row("bound / predicted, d = κ(V)", bound("bounds_corrected_d", "ratio_terms"), ".2g"),
+    ]
+    return "\n".join(rows) + "\n"
+
+
+def _fixed_text(r) -> str:
+    c, wc, x2 = r["bound_constants"], r["worst_case"], r["X2_linearity"]
+    phi, p, k = r["phi_norm_check"], r["bounds_printed_d"], r["bounds_corrected_d"]
+    corner = ", ".join(f"{v:+.2f}" for v in wc["box_position"])
+    fails = x2["bound_5_25_below_X2_for_dA_below"]
+    return f"""
+**Fixed gains.** The prediction matches the Monte Carlo. Constants from the exact A along the
+trajectory: α0 = {c['alpha0']:.3g} s⁻¹, κ(V) = {c['d']:.0f}, matrix size {c['m']},
+g0 = {c['g0']:.3g}, ψ0 = {c['psi0']:.3g}; ‖δA‖ = {r['delta_A_norm']:.4g} (5.11, 5.29),
+‖δθ‖ = {r['delta_theta_norm']:.3g}.
+
+* *The assumption ‖Φ(t,τ)‖ ≤ e^(−α0(t−τ)) under (5.24) is false here*: along the trajectory
+  ‖Φ(t,τ)‖ e^(α0(t−τ)) reaches {phi['worst_ratio']:.3g} (at t − τ = {phi['at_lag_s'] * 1e3:.0f}
+  ms), because A is far from normal; it {'stays below' if phi['holds_with_kappa'] else
+  'exceeds even'} κ(V) = {c['d']:.0f}, the factor the corrected reading uses.
+  Even so the corrected reading is not a proof: Tr of the {c['m']} × {c['m']} integrand
+  adds a factor up to the matrix size that (5.24) omits, and κ(V) of the frozen A does not
+  bound a time-varying Φ in general (here it {'does' if phi['holds_with_kappa'] else
+  'does not'}, measured).
+* *Both readings bound the value, and both say little*: with d as printed the term-wise sum is
+  {p['ratio_terms']:.1e}× the predicted E‖ξ‖² ((5.28) as printed {p['ratio_5_28']:.1e}×),
+  with d = κ(V) {k['ratio_terms']:.1e}× ({k['ratio_5_28']:.1e}×). Each term bounds its own X
+  (|X1|…|X4|): {_yes(p['each_term_holds'])} with d as printed, {_yes(k['each_term_holds'])}
+  with d = κ(V). The gain term ‖δA‖² d³ g0²/α0² dominates. The printed
+  (5.28) mixes powers (g0 vs g0², g0³ vs g0², α0² vs α0³) relative to its own (5.24–5.27).
+* *X2 is linear in δA, the thesis bounds it by a term in ‖δA‖² (5.25).* From ω0 × 1.1 to
+  ω0 × 1.01, ‖δA‖ shrinks {x2['ratio_dA']:.3g}× (its square {x2['ratio_dA_squared']:.3g}×);
+  the first-order X2 shrinks {x2['ratio_X2']:.3g}× and the measured change of the noise part
+  (X2 + X3) {x2['ratio_cov_change']:.3g}×, i.e. like ‖δA‖, not its square. So (5.25) falls
+  below |X2| for small gain changes: for ‖δA‖ < {fails['printed_d']:.2g} (printed d) or
+  < {fails['corrected_d']:.2g} (d = κ(V)). It holds at every gain change a reader would try
+  only because its constant is huge.
+
+**The printed drift matrix A_t (5.9) is not the linearised closed loop.** Its Frobenius
+distance to the exact one is only {r['A_printed_vs_exact_rel']:.2%} (both are dominated by the
+same large entries), but its eigenvalues have real parts up to
++{r['A_printed_max_real_eigenvalue']:.3g} s⁻¹ — unstable — while the exact closed loop has all
+real parts ≤ −{r['A_exact_alpha0']:.3g} s⁻¹. The unstable part is the block −psi_jac − K̃
+acting on k: computed torque cancels the robot's dynamics, so the exact k-block is close to
+[[0, I], [−Kp, −Kd]].
+
+Worst case over the ± box (IPOPT on the steady-state E‖ξ‖² at rest; the rest linearisation
+has spectral radius {r['rest_linearisation']['spectral_radius']:.4f} < 1): θ at box positions
+{corner} (−1 = lower bound); predicted {wc['mse_predicted']:.5g} vs nominal
+{wc['mse_nominal_predicted']:.5g}; confirmed by simulation at that θ:
+{wc['mse_simulated']:.5g} ± {wc['mse_simulated_std_of_mean']:.2g}.
+
+The figure's panels both pass through the perturbed case (★), so the bound it marks there is
+the table's {r['bound_terms']:.3g}.
+
+![sensitivity](figures/sensitivity_{r['scenario']}_fixed.png)
+"""
+
+
+def _yes(flags: dict) -> str:
+    failing = [name for name, ok in flags.items() if not ok]
+    return "all hold" if not failing else f"fails for {', '.join(failing)}"
+
+
+def _lyapunov_text(r) -> str:
+    nd = r["not_defined"]
+    return f"""
+**Lyapunov law: most of Chapter 5 is not defined for it, measured.** The simulated loop is
+stable (Monte Carlo E‖ξ‖² {r['mse_monte_carlo']['mean']:.4g}), but
+
+* the prediction and the bounds: {nd['bound_terms']}. Table entries marked "not defined" are
+  for this reason; the linearisation's X1…X4 are kept in `itogen sensitivity`'s JSON only.
+* the gradient check: {nd['grad_check_max_rel_error']}.
+* the worst case at rest: {nd['worst_case']}.
+"""

@@ -1,0 +1,44 @@
+"""The bench's scaling section: exponents, valgrind instruction counts, the log–log plot."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from runtime.bench import scaling as bench_scaling
+
+GENERATED = Path(__file__).resolve().parents[2] / "generated"
+
+
+def test_exponents_recover_known_powers():
+    rows = [{"n": n, **{key: 3.0 * n ** 2.5 for key in bench_scaling.FIGURES}}
+            for n in (2, 3, 4, 5)]
+    rows[0]["closed_loop_samples_per_s"] = 0.0          # not positive: left out
+    got = bench_scaling.exponents(rows)
+    assert "closed_loop_samples_per_s" not in got
+    assert all(abs(v - 2.5) < 1e-12 for v in got.values())
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="no valgrind")
+def test_instruction_count_is_repeatable_and_grows_with_the_work():
+    """Counts are machine instructions of one call: the same twice, and the closed loop's
+    1000-sample chunk costs more than a thousand control steps of the same law."""
+    folder = GENERATED / "phantom_omni"
+    step = bench_scaling.instructions_per_call(folder, "control_fixed", "control_step_fixed")
+    again = bench_scaling.instructions_per_call(folder, "control_fixed", "control_step_fixed")
+    chunk = bench_scaling.instructions_per_call(folder, "control_fixed", "closed_loop_sim_fixed")
+    assert step is not None and step == again and step > 100
+    assert chunk > 1000 * step
+
+
+def test_plot_has_every_figure(tmp_path):
+    rows = [{"model": f"planar_arm_{n}", "n": n,
+             **{key: float(n ** 2 + k) for k, key in enumerate(bench_scaling.FIGURES)}}
+            for n in (2, 3, 4)]
+    result = {"rows": rows, "exponents": bench_scaling.exponents(rows)}
+    path = bench_scaling.plot_scaling(result, tmp_path / "figs" / "scaling.png")
+    assert path.is_file() and path.stat().st_size > 10_000
+    assert np.isfinite(list(result["exponents"].values())).all()

@@ -1,0 +1,115 @@
+"""``--urdf`` on the command line: generate, simulate with the default scenario, refusals."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from tests.test_cli import assert_user_error, itogen
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
+PENDULUM = FIXTURES / "double_pendulum.urdf"
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """A cache of the module's own, so that the URDF's code is generated here once."""
+    path = tmp_path_factory.mktemp("urdf-cache")
+    old = os.environ.get("ITOGEN_CACHE_DIR")
+    os.environ["ITOGEN_CACHE_DIR"] = str(path)
+    yield path
+    if old is None:
+        del os.environ["ITOGEN_CACHE_DIR"]
+    else:
+        os.environ["ITOGEN_CACHE_DIR"] = old
+
+
+def test_generate_writes_joint_names_and_the_urdf_hash(tmp_path):
+    import hashlib
+
+    proc = itogen("generate", "--urdf", FIXTURES / "chain_prismatic.urdf", "--out", tmp_path,
+                  cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    manifest = json.loads((tmp_path / "itogen_test_chain" / "manifest.json").read_text())
+    assert manifest["joint_names"] == ["j1", "j2", "j3"]
+    assert manifest["urdf"]["sha256"] == hashlib.sha256(
+        (FIXTURES / "chain_prismatic.urdf").read_bytes()).hexdigest()
+    assert manifest["effort_limits"] == [20.0, 50.0, 10.0]
+    assert manifest["q_lower"][1] == pytest.approx(-0.2)
+    check = itogen("generate", "--urdf", FIXTURES / "chain_prismatic.urdf", "--out", tmp_path,
+                   "--check", cwd=tmp_path)
+    assert check.returncode == 0, check.stdout + check.stderr
+
+
+def test_simulate_urdf_default_scenario_fixed_law(tmp_path, cache):
+    proc = itogen("simulate", "--urdf", PENDULUM, "--law", "fixed", "--seeds", "2", "--json",
+                  "--executor", "serial", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["diverged"] == 0 and summary["scenario"] == "default"
+    # Tracks its 0.3 rad sinusoid to a tenth of it (the light pendulum feels Test A's torque
+    # noise strongly: 11 mrad measured).
+    assert max(summary["rms_position"]["mean"]) < 0.03
+    again = itogen("simulate", "--urdf", PENDULUM, "--law", "fixed", "--seeds", "1", "--json",
+                   "--executor", "serial", cwd=tmp_path)
+    assert "generating code" not in again.stderr            # generated once, then cached
+
+
+def test_c_example_from_urdf(tmp_path, cache):
+    proc = itogen("c-example", "--urdf", PENDULUM, "--law", "fixed", "--out", tmp_path / "c",
+                  "--samples", "50", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "#define N 2" in (tmp_path / "c" / "law.h").read_text()
+
+
+@pytest.mark.parametrize(("text", "needle"), [
+    ("", "is empty"),
+    ("<robot", "not XML"),
+    ('<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="floating">'
+     '<parent link="a"/><child link="b"/></joint></robot>', "joint 'j': floating"),
+])
+def test_bad_urdf_exits_2_in_one_line_and_writes_nothing(tmp_path, text, needle):
+    bad = tmp_path / "bad.urdf"
+    bad.write_text(text)
+    out = tmp_path / "out"
+    proc = itogen("generate", "--urdf", bad, "--out", out, cwd=tmp_path)
+    assert_user_error(proc, needle)
+    assert not out.exists()
+
+
+def test_missing_urdf_is_one_line(tmp_path):
+    assert_user_error(itogen("simulate", "--urdf", tmp_path / "none.urdf", cwd=tmp_path),
+                      "does not exist")
+
+
+def test_check_urdf_runs_the_urdf_checks(tmp_path):
+    proc = itogen("check", "--urdf", FIXTURES / "chain_prismatic.urdf", "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    names = [c["name"] for c in json.loads(proc.stdout)["checks"]]
+    assert any(n.startswith("urdf_equals_pinocchio") for n in names)
+    assert any(n.startswith("casadi_equals_sympy") for n in names)
+
+
+def test_estimate_urdf_recovers_the_default_gains(tmp_path, cache):
+    """The default master–slave scenario's Kp = 100 I, Kd = 14 I, within 4 CRLB std."""
+    proc = itogen("estimate", "--urdf", PENDULUM, "--samples", "20000", "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(proc.stdout)
+    import numpy as np
+
+    for key, true in (("Kp", 100.0), ("Kd", 14.0)):
+        est, std = np.array(r[key]), np.array(r["crlb_std"][key])
+        assert np.all(np.abs(est - true * np.eye(2)) <= 4 * std), (key, est, std)
+
+
+def test_scenario_file_may_name_a_urdf(tmp_path, cache):
+    scenario = tmp_path / "pendulum.toml"
+    scenario.write_text(f'model = "{PENDULUM}"\nduration = 0.5\ntau_max = [50.0, 20.0]\n'
+                        "[workbook]\nkp = [1.0, 1.0]\nkd = [0.1, 0.1]\n")
+    proc = itogen("simulate", "--scenario", scenario, "--law", "fixed", "--seeds", "1",
+                  "--json", "--executor", "serial", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["diverged"] == 0

@@ -1,0 +1,177 @@
+"""Chapter 5: predicted mean-square error, its gradients and terms, bounds, worst case."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import runtime
+from runtime.core.scenario import load_scenario
+from runtime.sensitivity import analysis as sensitivity
+from runtime.sensitivity import bounds as sb
+
+KEYS = {"mse_predicted", "terms", "bound_printed", "bound_terms", "bound_holds",
+        "mse_monte_carlo", "grad_check_max_rel_error", "worst_case", "A_printed_vs_exact_rel",
+        "bounds_printed_d", "bounds_corrected_d", "phi_norm_exceeds_exp", "X2_linearity",
+        "not_defined"}
+
+
+@pytest.fixture(scope="module")
+def result():
+    from runtime.sensitivity.run import run_sensitivity
+
+    return run_sensitivity("test-a", law="fixed", trials=8, progress=False,
+                           campaign={"executor": "serial"})
+
+
+def test_json_has_the_issue_schema(result):
+    assert KEYS <= set(result)
+    assert set(result["terms"]) == {"X1", "X2", "X3", "X4"}
+    assert set(result["bound_holds"]) == {"printed", "terms"}
+    assert {"mean", "std", "trials"} <= set(result["mse_monte_carlo"])
+    assert {"theta", "mse_predicted", "mse_simulated"} <= set(result["worst_case"])
+    json.dumps(result)   # plain data
+
+
+def test_terms_add_up_and_gradient_matches_differences(result):
+    t = result["terms"]
+    assert abs(sum(t.values()) - result["mse_predicted"]) <= 1e-12 * result["mse_predicted"]
+    assert result["grad_check_max_rel_error"] <= 1e-5
+
+
+def test_prediction_within_monte_carlo_error(result):
+    mc = result["mse_monte_carlo"]
+    assert abs(result["mse_predicted"] - mc["mean"]) <= 4 * mc["std_of_mean"]
+
+
+def test_worst_case_is_in_the_box_and_worse_than_nominal(result):
+    gen = runtime.load("phantom_omni")
+    theta = np.array(result["worst_case"]["theta"])
+    lo, hi = gen.theta_nominal - gen.theta_halfwidth, gen.theta_nominal + gen.theta_halfwidth
+    assert np.all(theta >= lo) and np.all(theta <= hi)
+    wc = result["worst_case"]
+    assert wc["mse_predicted"] > wc["mse_nominal_predicted"]
+    assert abs(wc["mse_predicted"] - wc["mse_simulated"]) <= 4 * wc["mse_simulated_std_of_mean"]
+
+
+def test_monte_carlo_is_the_same_on_processes_and_serially():
+    gen = runtime.load("phantom_omni")
+    sc = load_scenario("test-a")
+    theta = gen.theta_nominal + 0.5 * gen.theta_halfwidth
+    serial = sensitivity.measured_mse(gen, sc, "fixed", theta, 4,
+                                      campaign={"executor": "serial"})
+    procs = sensitivity.measured_mse(gen, sc, "fixed", theta, 4,
+                                     campaign={"executor": "processes"})
+    assert np.array_equal(serial, procs)
+
+
+def test_cli_refuses_a_law_without_generated_error_dynamics():
+    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "sensitivity", "--law",
+                           "thesis"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.fixture(scope="module")
+def lyapunov_result():
+    from runtime.sensitivity.run import run_sensitivity
+
+    return run_sensitivity("test-a", law="lyapunov", trials=8, progress=False,
+                           campaign={"executor": "serial"})
+
+
+def test_printed_d_is_the_matrix_size_and_corrected_d_the_condition_number(result):
+    gen = runtime.load("phantom_omni")
+    const = result["bound_constants"]
+    printed, corrected = result["bounds_printed_d"], result["bounds_corrected_d"]
+    assert printed["d"] == 4 * gen.n == const["m"]          # ξ = [e; k] has 4n entries
+    assert corrected["d"] == const["d"] > printed["d"]
+    for b in (printed, corrected):
+        again = sb.bounds(const, dA=result["delta_A_norm"], dtheta=result["delta_theta_norm"],
+                          d=b["d"])
+        assert again["sum"] == b["sum"] and again["printed"] == b["printed_5_28"]
+        assert b["holds_terms"] == (b["sum"] >= result["mse_predicted"])
+    # (5.24) scales as d², so the two readings' X1 bounds differ by (κ/m)²
+    ratio = corrected["terms_5_24_to_5_27"][0] / printed["terms_5_24_to_5_27"][0]
+    assert ratio == pytest.approx((corrected["d"] / printed["d"]) ** 2, rel=1e-12)
+    assert result["bound_terms"] == corrected["sum"]          # the first version's keys
+
+
+def test_phi_norm_ratio_on_a_non_normal_2x2():
+    # Φ(s) = e^{−s} [[1, a s], [0, 1]] for A = [[−1, a], [0, −1]]; α0 = 1, so the ratio at
+    # lag s is σ_max([[1, a s], [0, 1]]) = a s/2 + √(1 + (a s/2)²), largest at the window.
+    from scipy.linalg import expm
+
+    a, dt, window = 30.0, 1e-3, 0.5
+    steps = np.repeat(expm(np.array([[-1.0, a], [0.0, -1.0]]) * dt)[None], 800, axis=0)
+    got = sb.phi_norm_ratio(steps, dt, 1.0, start_every=400, window=window)
+    h = a * window / 2
+    assert got["worst_ratio"] == pytest.approx(h + np.sqrt(1 + h * h), rel=1e-9)
+    assert got["at_lag_s"] == pytest.approx(window)
+    normal = np.repeat(expm(np.diag([-1.0, -2.0]) * dt)[None], 800, axis=0)
+    assert sb.phi_norm_ratio(normal, dt, 1.0, window=window)["worst_ratio"] <= 1 + 1e-12
+
+
+def test_phi_norm_flags_match_the_worst_ratio(result):
+    phi = result["phi_norm_check"]
+    assert result["phi_norm_exceeds_exp"] == phi["worst_ratio"]
+    assert phi["holds_printed"] == (phi["worst_ratio"] <= 1.0)
+    assert phi["holds_with_kappa"] == (phi["worst_ratio"] <= result["bound_constants"]["d"])
+
+
+def test_X2_is_first_order_in_delta_A(result):
+    x2 = result["X2_linearity"]
+    assert x2["X2_first_order"][0] == pytest.approx(result["terms"]["X2"], rel=1e-12)
+    # the measured change of the noise part scales as ‖δA‖^p: p near 1 (first order), not 2
+    p = np.log(abs(x2["ratio_cov_change"])) / np.log(x2["ratio_dA"])
+    assert 0.75 < p < 1.25
+    assert x2["ratio_dA_squared"] == pytest.approx(x2["ratio_dA"] ** 2)
+
+
+def test_figure_bound_at_the_perturbed_point_is_the_tables(result, tmp_path):
+    from runtime.sensitivity.plots import plot_sensitivity
+    from runtime.sensitivity.run import figure_data
+
+    gen, sc = runtime.load("phantom_omni"), load_scenario("test-a")
+    gain = 1 + sensitivity.GAIN_PERTURBATION
+    theta = gen.theta_nominal + sensitivity.THETA_PERTURBATION * gen.theta_halfwidth
+    const = sb.trajectory_constants(gen, sensitivity.with_gain(sc, gain), "fixed", theta)
+    const.pop("phi_xi")
+    data = figure_data(gen, sc, "fixed", const, trials=2, scales=[1.0, gain],
+                       positions=[0.0, sensitivity.THETA_PERTURBATION])
+    point = data["perturbed"]
+    assert point["bounds"]["corrected_d"]["sum"] == result["bound_terms"]
+    assert point["bounds"]["corrected_d"]["printed"] == result["bound_printed"]
+    assert point["bounds"]["printed_d"]["sum"] == result["bounds_printed_d"]["sum"]
+    assert point["mse"] == result["mse_predicted"]
+    for panel in (data["gain"], data["theta"]):      # both curves pass through the point
+        assert panel["bounds"]["corrected_d"]["sum"][1] == result["bound_terms"]
+        assert panel["predicted"][1] == result["mse_predicted"]
+    assert plot_sensitivity(data, tmp_path / "s.png").stat().st_size > 0
+
+
+def test_lyapunov_law_says_what_is_not_defined_and_why(result, lyapunov_result):
+    ly = lyapunov_result
+    assert ly["prediction_valid"] == (ly["A_exact_alpha0"] > 0)
+    if not ly["prediction_valid"]:
+        assert ly["bound_terms"] is None and ly["bounds_printed_d"] is None
+        assert f"{-ly['A_exact_alpha0']:+.3g}" in ly["not_defined"]["bound_terms"]
+    rest = ly["rest_linearisation"]
+    assert (ly["worst_case"] is None) == (rest["spectral_radius"] >= 1.0
+                                          or "worst_case" in ly["not_defined"])
+    if ly["worst_case"] is None:
+        assert f"{rest['spectral_radius']:.6f}" in ly["not_defined"]["worst_case"]
+    assert result["rest_linearisation"]["spectral_radius"] < 1.0   # fixed gains: it exists
+    json.dumps(ly)
+
+
+def test_quick_reproduce_skips_chapter_5():
+    from runtime.sensitivity.report import section_sensitivity
+
+    added, ctx = [], {"quick": True}
+    section_sensitivity(type("R", (), {"add": lambda self, t, b: added.append(b)})(), ctx)
+    assert "sensitivity" not in ctx and "Not run" in added[0]

@@ -1,0 +1,210 @@
+"""Generated code: golden regeneration, determinism, manifest and C hygiene (SPEC §8)."""
+
+from __future__ import annotations
+
+import difflib
+import filecmp
+import hashlib
+import json
+import os
+import re
+import shutil
+import subprocess
+import tomllib
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import casadi as ca
+import pytest
+
+from symbolic import codegen
+from symbolic.models import load_model
+from symbolic.models.registry import COMMITTED_MODELS
+
+ROOT = Path(__file__).resolve().parents[2]
+GENERATED = ROOT / "generated"
+FIX = "run `itogen generate` and commit generated/"
+CC = shutil.which("cc")
+#: The only external symbols generated C may need: libm (SPEC §8 "needs only libm").
+LIBM = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp",
+        "log", "log10", "sqrt", "pow", "fabs", "floor", "ceil", "fmod", "fmin", "fmax",
+        "erf", "copysign", "expm1", "log1p", "hypot", "cbrt"}
+ALLOCATION = re.compile(r"\b(malloc|calloc|realloc|free)\s*\(")
+
+
+@pytest.fixture(scope="module")
+def regenerated(committed_models, tmp_path_factory) -> dict:
+    """Each committed model generated once into a temp folder (generation takes ~1 s)."""
+    root = tmp_path_factory.mktemp("regenerated")
+    return {name: codegen.generate_model(model, root) for name, model in committed_models.items()}
+
+
+def tree_diff(fresh: Path, committed: Path) -> str:
+    """Which files differ between two folders, with the start of a unified diff of each."""
+    fresh_names = {p.name for p in fresh.iterdir() if p.is_file()}
+    committed_names = {p.name for p in committed.iterdir() if p.is_file()}
+    both = sorted(fresh_names & committed_names)
+    _, changed, errors = filecmp.cmpfiles(fresh, committed, both, shallow=False)
+    lines = []
+    for label, names in (("changed", changed + errors),
+                         ("missing from generated/", sorted(fresh_names - committed_names)),
+                         ("no longer generated", sorted(committed_names - fresh_names))):
+        if names:
+            lines.append(f"{label}: {', '.join(names)}")
+    for name in changed:
+        if name.endswith((".c", ".h", ".json")):
+            old, new = (committed / name).read_text(), (fresh / name).read_text()
+            diff = difflib.unified_diff(old.splitlines(), new.splitlines(),
+                                        f"generated/{committed.name}/{name}",
+                                        f"regenerated/{name}", lineterm="", n=1)
+            lines.extend(list(diff)[:30])
+    return "\n".join(lines)
+
+
+@pytest.mark.parametrize("name", COMMITTED_MODELS)
+def test_committed_generated_code_is_up_to_date(regenerated, name):
+    committed = GENERATED / name
+    assert committed.is_dir(), f"generated/{name} is missing; {FIX}"
+    assert regenerated[name].name == name
+    diff = tree_diff(regenerated[name], committed)
+    assert not diff, f"generated/{name} is out of date; {FIX}\n{diff}"
+
+
+@pytest.mark.parametrize("name", COMMITTED_MODELS)
+def test_generation_is_deterministic(regenerated, tmp_path, name):
+    """A fresh model object, generating over an existing folder with a stale file in it,
+    gives the same bytes as the first generation."""
+    stale = tmp_path / name / "stale.casadi"
+    stale.parent.mkdir()
+    stale.write_text("left over from a function that is not generated any more")
+    second = codegen.generate_model(load_model(name), tmp_path)
+    assert not stale.exists()
+    diff = tree_diff(second, regenerated[name])
+    assert not diff, f"two generations of {name} differ:\n{diff}"
+
+
+@pytest.fixture
+def committed_copy(tmp_path) -> Path:
+    """A copy of generated/phantom_omni under tmp_path/root."""
+    shutil.copytree(GENERATED / "phantom_omni", tmp_path / "root" / "phantom_omni")
+    return tmp_path / "root"
+
+
+def test_check_model_detects_a_changed_file(committed_models, committed_copy):
+    model = committed_models["phantom_omni"]
+    result = codegen.check_model(model, committed_copy)
+    assert result.ok and "up to date" in result.summary(), result.summary()
+    path = committed_copy / "phantom_omni" / "dynamics.c"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    result = codegen.check_model(model, committed_copy)
+    assert not result.ok
+    assert result.changed == ["dynamics.c"] and not result.missing and not result.extra
+    assert "dynamics.c" in result.summary()
+
+
+def test_check_model_detects_missing_and_extra_files(committed_models, committed_copy):
+    folder = committed_copy / "phantom_omni"
+    (folder / "functions.casadi.bz2").unlink()
+    (folder / "retired.c").write_text("/* a function that is no longer generated */\n")
+    (folder / "NOTES.txt").write_text("not a generated file kind; ignored\n")
+    result = codegen.check_model(committed_models["phantom_omni"], committed_copy)
+    assert result.missing == ["functions.casadi.bz2"]
+    assert result.extra == ["retired.c"]
+    assert result.changed == []
+
+
+def test_check_model_on_absent_folder_reports_everything_missing(committed_models, tmp_path):
+    result = codegen.check_model(committed_models["phantom_omni"], tmp_path)
+    assert not result.ok and "manifest.json" in result.missing and "dynamics.c" in result.missing
+
+
+def c_sources(folder: Path) -> list[Path]:
+    return sorted(folder.glob("*.c"))
+
+
+def compile_strict(sources: list[Path], out: Path) -> dict[Path, subprocess.CompletedProcess]:
+    """``cc -std=c99 -Wall -Wextra -Werror -c`` each source, as many at once as there are CPUs."""
+    def run(source):
+        return subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-c", str(source),
+                               "-o", str(out / f"{source.stem}.o")], capture_output=True, text=True)
+
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        return dict(zip(sources, pool.map(run, sources), strict=True))
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler")
+@pytest.mark.parametrize("name", COMMITTED_MODELS)
+def test_generated_c_compiles_strictly_and_needs_only_libm(tmp_path, name):
+    sources = c_sources(GENERATED / name)
+    assert sources, f"no C sources in generated/{name}"
+    for source, proc in compile_strict(sources, tmp_path).items():
+        assert proc.returncode == 0, f"{source.name} does not compile:\n{proc.stderr}"
+        obj = tmp_path / f"{source.stem}.o"
+        if shutil.which("nm"):
+            nm = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True)
+            undefined = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip()}
+            assert undefined <= LIBM, f"{source.name} needs more than libm: {undefined - LIBM}"
+
+
+@pytest.mark.parametrize("name", COMMITTED_MODELS)
+def test_generated_c_allocates_nothing_and_says_generated(name):
+    for path in [*c_sources(GENERATED / name), *sorted((GENERATED / name).glob("*.h"))]:
+        text = path.read_text()
+        calls = ALLOCATION.findall(text)
+        assert not calls, f"{path.name} calls {sorted(set(calls))}"
+        assert text.startswith(codegen.NOTICE) and "do not edit" in codegen.NOTICE
+
+
+@pytest.mark.parametrize("name", COMMITTED_MODELS)
+def test_manifest_lists_files_version_and_signatures(committed_models, committed_functions, name):
+    folder = GENERATED / name
+    manifest = json.loads((folder / "manifest.json").read_text())
+    model = committed_models[name]
+    on_disk = {p.name for p in folder.iterdir() if p.is_file() and p.name != "manifest.json"}
+    assert set(manifest["files"]) == on_disk
+    for file, digest in manifest["files"].items():
+        assert hashlib.sha256((folder / file).read_bytes()).hexdigest() == digest, file
+    assert manifest["casadi_version"] == ca.__version__
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert f"casadi=={manifest['casadi_version']}" in pyproject["project"]["dependencies"]
+    assert manifest["model"] == name and manifest["model_hash"] == model.model_hash
+    assert manifest["n"] == model.n and manifest["theta_names"] == list(model.param_names)
+    assert manifest["theta_nominal"] == model.param_nominal.tolist()
+    functions = manifest["functions"]
+    assert set(functions) == set(committed_functions[name])
+    assert {"M", "N", "psi", "psi_jac"} <= set(functions)
+    compiled_groups = set()
+    bundle = manifest["serialized"]
+    assert bundle["file"] == "functions.casadi.bz2" and bundle["file"] in on_disk
+    assert len(set(bundle["functions"])) == len(bundle["functions"])
+    for fn_name, info in functions.items():
+        fn = committed_functions[name][fn_name]
+        assert signature(fn) == {k: info[k] for k in ("inputs", "outputs")}, fn_name
+        names_in = [port["name"] for port in info["inputs"]]
+        assert "theta" not in names_in or names_in[-1] == "theta", f"{fn_name}: θ not last"
+        if info.get("fallback", {}).get("kind") == "none":   # compiled only, by design
+            assert fn_name not in bundle["functions"]
+        else:
+            stem = info["fallback"]["base"] if "fallback" in info else fn_name
+            assert stem in bundle["functions"], f"{fn_name}: {stem} not serialized"
+        if info.get("compiled", True):   # flat and structured instruction counts recorded
+            assert info["n_instructions"] >= 1 and info["n_instructions_structured"] >= 1
+        if info.get("compiled", True):
+            compiled_groups.add(info["group"])
+            header = (folder / f"{info['group']}.h").read_text()
+            assert re.search(rf"\bint {re.escape(fn_name)}\(const casadi_real\*\* arg", header), \
+                f"{fn_name} is not a C symbol of {info['group']}.h"
+    assert {f for f in on_disk if ".casadi" in f} == {"functions.casadi.bz2"}
+    assert {f"{g}.c" for g in compiled_groups} == {f for f in on_disk if f.endswith(".c")}
+    assert {f"{g}.h" for g in compiled_groups} == {f for f in on_disk if f.endswith(".h")}
+
+
+def signature(fn: ca.Function) -> dict:
+    """Names and shapes of a Function's ports, as the manifest records them."""
+    def ports(count, name, sparsity):
+        return [{"name": name(i), "shape": list(sparsity(i).shape)} for i in range(count)]
+
+    return {"inputs": ports(fn.n_in(), fn.name_in, fn.sparsity_in),
+            "outputs": ports(fn.n_out(), fn.name_out, fn.sparsity_out)}
