@@ -1,13 +1,15 @@
 """``itogen c-example``: a self-contained folder that builds and runs a generated control step in C.
 
 The folder holds the generated sources of one law, the hand-written loop program
-(``runtime/c/control_loop.c``), a Makefile with the strict flags, the parameters and initial
+(``runtime/c/control_loop.c``), a Makefile with the strict flags, a CMakeLists.txt (the step as
+a static library, the loop program linked to it, the same warnings), the parameters and initial
 observer state, the measurements of a simulated run, and the outputs Python computed for them.
 """
 
 from __future__ import annotations
 
 import copy
+import re
 import shutil
 from pathlib import Path
 
@@ -40,6 +42,73 @@ clean:
 
 .PHONY: run realtime clean
 """
+
+
+# {lib}: the library target, {source}/{header}: the generated step; doubled braces are
+# CMake's own. The loop program, `run` and the CTest test exist only when the folder is the
+# top-level project (or ITOGEN_EXAMPLE_LOOP=ON), so add_subdirectory() of two folders is fine.
+CMAKELISTS = """\
+# Written by `itogen c-example`.
+#   cmake -S . -B build && cmake --build build
+# builds the static library {lib} (the generated step) and control_loop linked to it;
+#   cmake --build build --target run      (or: cd build && ctest)
+# replays inputs.txt into build/outputs.txt. From another project:
+#   add_subdirectory(this_folder)
+#   target_link_libraries(your_target PRIVATE {lib})
+cmake_minimum_required(VERSION 3.13)
+project({lib} LANGUAGES C)
+
+if(CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
+  set(_itogen_top ON)
+  if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+    set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+  endif()
+else()
+  set(_itogen_top OFF)
+endif()
+option(ITOGEN_EXAMPLE_LOOP "build control_loop and its run target" ${{_itogen_top}})
+
+# The Makefile's -std=c99 -Wall -Wextra -Werror, for GCC and Clang (PRIVATE: a consumer's
+# own flags are left alone).
+set(_itogen_warnings "")
+if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
+  set(_itogen_warnings -Wall -Wextra -Werror)
+endif()
+set(_itogen_libm "")
+if(UNIX)
+  set(_itogen_libm m)
+endif()
+
+add_library({lib} STATIC {source} {header})
+target_include_directories({lib} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})
+target_link_libraries({lib} PUBLIC ${{_itogen_libm}})
+target_compile_options({lib} PRIVATE ${{_itogen_warnings}})
+set_target_properties({lib} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF
+                      POSITION_INDEPENDENT_CODE ON)
+
+if(ITOGEN_EXAMPLE_LOOP)
+  add_executable(control_loop control_loop.c law.h)
+  target_link_libraries(control_loop PRIVATE {lib} ${{_itogen_libm}})
+  target_compile_options(control_loop PRIVATE ${{_itogen_warnings}})
+  set_target_properties(control_loop PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON
+                        C_EXTENSIONS OFF)
+  set(_itogen_args ${{CMAKE_CURRENT_SOURCE_DIR}}/params.txt ${{CMAKE_CURRENT_SOURCE_DIR}}/inputs.txt
+      ${{CMAKE_CURRENT_BINARY_DIR}}/outputs.txt)
+  add_custom_target(run COMMAND control_loop ${{_itogen_args}} DEPENDS control_loop
+                    COMMENT "replaying inputs.txt into outputs.txt" VERBATIM)
+  add_custom_target(realtime COMMAND control_loop ${{_itogen_args}} 1000 DEPENDS control_loop
+                    COMMENT "replaying inputs.txt at 1 kHz" VERBATIM)
+  if(_itogen_top)
+    enable_testing()
+    add_test(NAME replay COMMAND control_loop ${{_itogen_args}})
+  endif()
+endif()
+"""
+
+
+def _target(model: str, suffix: str) -> str:
+    """The library's CMake target: ``itogen_<model>_<step suffix>`` in the letters CMake allows."""
+    return re.sub(r"[^A-Za-z0-9_]", "_", f"itogen_{model}_{suffix}")
 
 
 def _rows(*blocks) -> str:
@@ -75,6 +144,9 @@ def write_c_example(out: str | Path, *, law: str = "lyapunov",
         f"#define CONTROL_STEP control_step_{suffix}\n"
         f"#define CONTROL_STEP_work control_step_{suffix}_work\n")
     (out / "Makefile").write_text(MAKEFILE.format(source=source))
+    lib = _target(gen.name, suffix)
+    (out / "CMakeLists.txt").write_text(CMAKELISTS.format(lib=lib, source=source,
+                                                          header=f"control_{suffix}.h"))
     s0 = initial_state(gen, sc, run.x_d[:, 0])
     parts, k = {}, 0
     for name, size in lay["loop_state"]:
@@ -92,5 +164,11 @@ def write_c_example(out: str | Path, *, law: str = "lyapunov",
         f"`make` builds `control_loop` with `{CFLAGS}`; `make run` replays the {samples} "
         f"measurements of `inputs.txt` (scenario {sc.name}, seed {seed}) and writes "
         "`outputs.txt`, which equals `expected.txt` (computed by itogen in Python) to 1e-12. "
-        "`make realtime` waits for a 1 kHz period between steps.\n")
+        "`make realtime` waits for a 1 kHz period between steps.\n\n"
+        f"With CMake (3.13 or newer): `cmake -S . -B build && cmake --build build` builds the "
+        f"static library `{lib}` (the generated step, this folder as its include directory) "
+        "and `control_loop` linked to it, with the same C99 and warning flags; "
+        "`cmake --build build --target run` (or `ctest` in `build/`) writes "
+        "`build/outputs.txt`. From your own project: `add_subdirectory(<this folder>)` and "
+        f"`target_link_libraries(your_target PRIVATE {lib})`.\n")
     return out

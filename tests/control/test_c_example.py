@@ -1,10 +1,13 @@
-"""``itogen c-example``: the hand-written C loop builds strictly and replays Python's outputs."""
+"""``itogen c-example``: the hand-written C loop builds strictly (make and CMake) and replays
+Python's outputs."""
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,13 +19,36 @@ pytestmark = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make
 
 STRICT = "-std=c99 -Wall -Wextra -Werror -O2"
 SAMPLES = 300
+CMAKE = shutil.which("cmake")      # the `test` extra installs it (pip's cmake) into CI's venv
+needs_cmake = pytest.mark.skipif(CMAKE is None, reason="needs cmake on PATH "
+                                 "(pip install cmake, or the system's)")
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
+
+
+def clean_env():
+    """The environment without CC, CFLAGS, MAKEFLAGS: the folder's own flags apply."""
+    return {k: v for k, v in os.environ.items() if k not in ("CFLAGS", "CC", "MAKEFLAGS")}
 
 
 def make(folder, *targets):
-    """``make`` with the Makefile's own flags (CC, CFLAGS from the environment removed)."""
-    env = {k: v for k, v in os.environ.items() if k not in ("CFLAGS", "CC", "MAKEFLAGS")}
+    """``make`` with the Makefile's own flags."""
     return subprocess.run(["make", "-C", str(folder), *targets], capture_output=True, text=True,
-                          env=env, timeout=300)
+                          env=clean_env(), timeout=300)
+
+
+def cmake(*args, cwd=None):
+    return subprocess.run([CMAKE, *map(str, args)], capture_output=True, text=True,
+                          env=clean_env(), timeout=600, cwd=cwd)
+
+
+def cmake_build(source, build):
+    """Configure (Release) and build ``source`` into ``build``; the build's verbose output."""
+    conf = cmake("-S", source, "-B", build, "-DCMAKE_BUILD_TYPE=Release")
+    assert conf.returncode == 0, conf.stdout + conf.stderr
+    assert "warning" not in conf.stderr.lower(), conf.stderr
+    done = cmake("--build", build, "--verbose")
+    assert done.returncode == 0, done.stdout + done.stderr
+    return done.stdout + done.stderr
 
 
 @pytest.fixture(scope="module", params=["lyapunov", "thesis"])
@@ -54,16 +80,23 @@ def test_outputs_equal_expected(example):
     run = make(folder, "run")
     assert run.returncode == 0, run.stdout + run.stderr
     assert f"{SAMPLES} steps" in run.stderr
-    got, expected = read_rows(folder / "outputs.txt"), read_rows(folder / "expected.txt")
-    n = 2
-    assert expected.shape == (SAMPLES, 2 * n + n + 2 * n * n + 1)
+    assert_outputs_equal_expected(law, folder / "outputs.txt", folder / "expected.txt")
+
+
+def assert_outputs_equal_expected(law, outputs, expected_file, samples=SAMPLES, n=2):
+    got, expected = read_rows(outputs), read_rows(expected_file)
+    assert expected.shape == (samples, 2 * n + n + 2 * n * n + 1)
     assert got.shape == expected.shape
     # Per column (x̂, τ, Kp, Kd entries, status), relative to the column's size.
     scale = np.maximum(np.abs(expected).max(axis=0), np.finfo(float).tiny)
     err = np.abs(got - expected).max(axis=0) / scale
     assert np.all(err <= 1e-12), f"{law}: worst relative error per column {err}"
     assert np.array_equal(got[:, -1], expected[:, -1]), "status flags differ"
-    assert np.ptp(expected[:, 3 * n:-1], axis=0).max() > 0, "the gains of both laws vary"
+    spread = np.ptp(expected[:, 3 * n:-1], axis=0).max()
+    if law == "fixed":
+        assert spread == 0, "the fixed law's gains are constant"
+    else:
+        assert spread > 0, f"the gains of the {law} law vary"
 
 
 def edit_params(folder, key, transform):
@@ -101,3 +134,120 @@ def test_refuses_missing_arguments(example):
     proc = subprocess.run([str(folder / "control_loop"), "params.txt"], capture_output=True,
                           text=True, cwd=folder, timeout=60)
     assert proc.returncode == 2 and "usage:" in proc.stderr
+
+
+def library_of(folder):
+    """The library target the folder's CMakeLists.txt declares STATIC."""
+    text = (folder / "CMakeLists.txt").read_text()
+    (line,) = [x for x in text.splitlines() if x.startswith("add_library(")]
+    name, kind, *sources = line[len("add_library("):-1].split()
+    assert kind == "STATIC", line
+    return name, sources
+
+
+def assert_static_and_linked(folder, build, log):
+    """A ``lib<target>.a`` archive in the build tree, and control_loop's link line uses it."""
+    lib, sources = library_of(folder)
+    archive = build / f"lib{lib}.a"
+    assert archive.is_file(), sorted(p.name for p in build.iterdir())
+    assert archive.read_bytes()[:8] == b"!<arch>\n"
+    assert not list(build.glob(f"lib{lib}.so*")), "a shared library was built"
+    link = [x for x in log.splitlines() if "-o control_loop" in x]
+    assert link and f"lib{lib}.a" in link[-1], link
+    compiles = [x for x in log.splitlines() if " -c " in x]
+    assert len(compiles) == 2, compiles                    # the generated step and the loop
+    for line in compiles:                                  # the Makefile's strict flags
+        assert all(flag in line.split() for flag in ("-std=c99", "-Wall", "-Wextra",
+                                                     "-Werror")), line
+    assert "warning" not in log.lower()
+    return lib, sources
+
+
+@needs_cmake
+def test_cmake_builds_a_static_library_and_replays(example, tmp_path):
+    law, folder, _ = example
+    build = tmp_path / "build"
+    log = cmake_build(folder, build)
+    lib, sources = assert_static_and_linked(folder, build, log)
+    assert lib == f"itogen_phantom_omni_{law}"
+    assert sources == [f"control_{law}.c", f"control_{law}.h"]
+    run = cmake("--build", build, "--target", "run")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert f"{SAMPLES} steps" in run.stdout + run.stderr
+    assert not (folder / "build").exists()                 # out of source: the folder is untouched
+    assert_outputs_equal_expected(law, build / "outputs.txt", folder / "expected.txt")
+    (build / "outputs.txt").unlink()
+    ctest = subprocess.run([str(Path(CMAKE).parent / "ctest"), "--output-on-failure"],
+                           cwd=build, capture_output=True, text=True, timeout=300)
+    assert ctest.returncode == 0 and re.search(r"replay \.+ +Passed", ctest.stdout), ctest.stdout
+    assert_outputs_equal_expected(law, build / "outputs.txt", folder / "expected.txt")
+
+
+@pytest.fixture(scope="module")
+def urdf_example(tmp_path_factory):
+    """A folder for the double pendulum URDF's fixed law and the model's generated folder
+    (generated in a private cache)."""
+    from runtime.core.urdf import scenario_and_model
+
+    old = os.environ.get("ITOGEN_CACHE_DIR")
+    os.environ["ITOGEN_CACHE_DIR"] = str(tmp_path_factory.mktemp("urdf-cache"))
+    try:
+        scenario, model = scenario_and_model(None, str(FIXTURES / "double_pendulum.urdf"))
+        yield write_c_example(tmp_path_factory.mktemp("c-urdf") / "example", law="fixed",
+                              scenario=scenario, model=model, samples=100), model
+    finally:
+        if old is None:
+            del os.environ["ITOGEN_CACHE_DIR"]
+        else:
+            os.environ["ITOGEN_CACHE_DIR"] = old
+
+
+@needs_cmake
+def test_cmake_builds_a_urdf_model(urdf_example, tmp_path):
+    urdf_example, _ = urdf_example
+    build = tmp_path / "build"
+    lib, sources = assert_static_and_linked(urdf_example, build,
+                                            cmake_build(urdf_example, build))
+    assert lib == "itogen_2dof_planar_fixed"
+    assert sources[0] in (urdf_example / "Makefile").read_text()   # the Makefile's {source}
+    run = cmake("--build", build, "--target", "run")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert_outputs_equal_expected("fixed", build / "outputs.txt", urdf_example / "expected.txt",
+                                  samples=100)
+
+
+@needs_cmake
+def test_two_folders_by_add_subdirectory(urdf_example, tmp_path):
+    """A project of its own takes two folders (two models, two laws) by add_subdirectory and
+    calls both steps through their libraries; include directories come with the targets."""
+    from runtime.core.loader import load
+
+    urdf_example, urdf_model = urdf_example
+
+    phantom = write_c_example(tmp_path / "phantom", law="lyapunov", samples=5)
+    project = tmp_path / "project"
+    project.mkdir()
+    (project / "CMakeLists.txt").write_text(
+        "cmake_minimum_required(VERSION 3.13)\nproject(consumer LANGUAGES C)\n"
+        f'add_subdirectory("{phantom.as_posix()}" phantom)\n'
+        f'add_subdirectory("{urdf_example.as_posix()}" urdf)\n'
+        "add_executable(consumer main.c)\n"
+        "target_link_libraries(consumer PRIVATE itogen_phantom_omni_lyapunov "
+        "itogen_2dof_planar_fixed)\n")
+    (project / "main.c").write_text(
+        '#include <stdio.h>\n#include "control_lyapunov.h"\n#include "control_fixed.h"\n'
+        "int main(void) {\n"
+        '  printf("%lld %lld %lld %lld\\n", (long long)control_step_lyapunov_n_in(),\n'
+        "         (long long)control_step_lyapunov_sparsity_in(0)[0],\n"
+        "         (long long)control_step_fixed_n_in(),\n"
+        "         (long long)control_step_fixed_sparsity_in(0)[0]);\n  return 0;\n}\n")
+    build = tmp_path / "build"
+    log = cmake_build(project, build)
+    assert "libitogen_phantom_omni_lyapunov.a" in log and "libitogen_2dof_planar_fixed.a" in log
+    assert not list(build.rglob("control_loop")), "the example loop is built at top level only"
+    out = subprocess.run([str(build / "consumer")], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    lyap = load("phantom_omni").control_step_lyapunov
+    fixed = load(urdf_model).control_step_fixed
+    assert [int(v) for v in out.stdout.split()] == [
+        lyap.n_in(), lyap.size1_in(0), fixed.n_in(), fixed.size1_in(0)]
