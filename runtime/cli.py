@@ -195,7 +195,7 @@ def cmd_derive(args) -> int:
 
     model = _model(args)
     d = model.sympy_simplified
-    print(f"# {model.name}: {model.description}")
+    print(f"# {model.name}" + (f": {model.description}" if model.description.strip() else ""))
     for label, expr in (("M(q)", d.M), ("N(q, qdot)", d.N)):
         print(f"{label} =")
         print(d.latex(expr) if args.latex else sp.pretty(expr, use_unicode=True, wrap_line=False))
@@ -205,8 +205,7 @@ def cmd_derive(args) -> int:
 
 def cmd_generate(args) -> int:
     from symbolic.codegen import check_model, generate_model
-    from symbolic.models import load_model
-    from symbolic.models.registry import COMMITTED_MODELS
+    from symbolic.models.registry import COMMITTED_MODELS, load_model
 
     given = args.model or args.model_file or args.urdf
     models = [_model(args)] if given else [load_model(name) for name in COMMITTED_MODELS]
@@ -268,11 +267,10 @@ def cmd_simulate(args) -> int:
 
 def cmd_c_example(args) -> int:
     from runtime.control.c_example import write_c_example
+    from runtime.core.urdf import scenario_and_model
 
     if args.urdf is None and args.scenario is None:
         args.scenario = "test-a"
-    from runtime.core.urdf import scenario_and_model
-
     scenario, model = scenario_and_model(args.scenario, args.urdf)
     out = write_c_example(args.out, law=args.law, scenario=scenario, model=model,
                           samples=args.samples)
@@ -308,10 +306,7 @@ def cmd_estimate(args) -> int:
                           samples=args.samples, method=args.method, sigma_e=args.sigma_e,
                           structure=args.structure, trials=args.trials, out=args.out,
                           seed=args.seed, campaign=campaign)
-    if args.json:
-        print(json.dumps(result, indent=2))
-        return 0
-    print(format_estimate(result))
+    print(json.dumps(result, indent=2) if args.json else format_estimate(result))
     return 0
 
 
@@ -335,10 +330,7 @@ def cmd_sensitivity(args) -> int:
                              campaign=options)
     if args.out:
         Path(args.out, "sensitivity.json").write_text(json.dumps(result, indent=2) + "\n")
-    if args.json:
-        print(json.dumps(result, indent=2))
-        return 0
-    print(format_sensitivity(result))
+    print(json.dumps(result, indent=2) if args.json else format_sensitivity(result))
     return 0
 
 
@@ -354,10 +346,7 @@ def cmd_bench(args) -> int:
         (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
         if "scaling" in result:
             plot_scaling(result["scaling"], out / "scaling.png")
-    if args.json:
-        print(json.dumps(result, indent=2))
-        return 0
-    print(format_bench(result))
+    print(json.dumps(result, indent=2) if args.json else format_bench(result))
     return 0
 
 
@@ -375,6 +364,15 @@ COMMANDS = {"derive": cmd_derive, "generate": cmd_generate, "check": cmd_check,
             "bench": cmd_bench, "reproduce": cmd_reproduce}
 
 
+def _message(exc: Exception) -> str:
+    """The error's line; an OS error as 'PATH: what is wrong' instead of '[Errno N] ...'."""
+    if not (isinstance(exc, OSError) and exc.filename and exc.strerror):
+        return str(exc)
+    if isinstance(exc, NotADirectoryError | FileExistsError) and not Path(exc.filename).is_dir():
+        return f"{exc.filename}: a file is in the way of this folder (it or a parent is a file)"
+    return f"{exc.filename}: {exc.strerror.lower()}"
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -387,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
         # import runtime) and file-system errors are the user's to fix: one line, exit 2.
         if not (isinstance(exc, ItogenError | OSError) or getattr(exc, "user_error", False)):
             raise
-        print(f"itogen: error: {exc}", file=sys.stderr)
+        print(f"itogen: error: {_message(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("itogen: interrupted", file=sys.stderr)

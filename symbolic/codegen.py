@@ -340,6 +340,9 @@ class CheckResult:
     def summary(self) -> str:
         if self.ok:
             return f"{self.folder}: up to date"
+        if not self.folder.is_dir():
+            return (f"{self.folder}: no such folder (not generated here; "
+                    f"{len(self.missing)} files to write)")
         parts = [f"{label} {', '.join(names)}" for label, names in
                  (("changed:", self.changed), ("missing:", self.missing),
                   ("not generated any more:", self.extra)) if names]
@@ -347,8 +350,23 @@ class CheckResult:
 
 
 def check_model(model: RobotModel, out_root: str | Path) -> CheckResult:
-    """Regenerate into a temporary folder and compare byte for byte with ``out_root``."""
-    committed = Path(out_root) / model.name
+    """Regenerate into a temporary folder and compare byte for byte with ``out_root``.
+
+    An ``out_root`` that is not a folder is refused (FileNotFoundError, NotADirectoryError:
+    one line for the CLI) before anything is generated.
+    """
+    root = Path(out_root)
+    if root.exists() and not root.is_dir():
+        raise NotADirectoryError(f"--out {root} is a file, not the folder that holds the "
+                                 "generated models")
+    if not root.exists() and root == Path("generated"):
+        raise FileNotFoundError(f"there is no generated/ folder in {Path.cwd()}: run `itogen "
+                                "generate --check` in the repository's root, or pass --out DIR, "
+                                "the folder that holds the generated models")
+    if not root.exists():
+        raise FileNotFoundError(f"--out {root}: no such folder; pass the folder that holds "
+                                f"{model.name}/ (or drop --check to generate into it)")
+    committed = root / model.name
     with tempfile.TemporaryDirectory(prefix="itogen-check-") as tmp:
         fresh = generate_model(model, tmp)
         new = {p.name for p in fresh.iterdir()}

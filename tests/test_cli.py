@@ -89,7 +89,100 @@ def test_derive_missing_model_file(tmp_path):
                       "missing.py")
 
 
+PENDULUM = """\
+from symbolic.lagrangian import RobotModel
+
+def build():
+    return RobotModel(name="pendulum", n=1, param_names=["l", "m"], param_nominal=[0.3, 0.5],
+                      kinetic=lambda m, q, qd, th: 0.5 * th[1] * (th[0] * qd[0]) ** 2,
+                      potential=lambda m, q, th: -th[1] * 9.81 * th[0] * m.cos(q[0]))
+"""
+
+
+def test_derive_header_of_a_model_without_description(tmp_path):
+    (tmp_path / "pendulum.py").write_text(PENDULUM)
+    proc = itogen("derive", "--model-file", "pendulum.py", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[0] == "# pendulum", proc.stdout.splitlines()[0]
+
+
+#: Files that are not Python model files: (file name, content or None for a folder, words
+#: the one-line refusal must hold).
+NOT_MODEL_FILES = {
+    "passwd": ("passwd", "root:x:0:0:root:/root:/bin/bash\n", ["not a Python file", ".py"]),
+    "urdf": ("arm.urdf", "<robot name='a'/>\n", ["not a Python file", "--urdf"]),
+    "folder": ("models", None, ["is a folder", ".py"]),
+    "syntax_error": ("broken.py", "def build(:\n", ["not valid Python", "line 1"]),
+    "binary": ("blob.py", b"\x7fELF\x00\x01\x02", ["not valid Python"]),
+    "no_build": ("helpers.py", "X = 1\n", ["defines no build()", "RobotModel"]),
+    "import_fails": ("deps.py", "\nimport no_such_module_xyz\n",
+                     ["failed to import at line 2", "no_such_module_xyz"]),
+}
+
+
+@pytest.mark.parametrize("command", ["derive", "generate"])
+@pytest.mark.parametrize("case", NOT_MODEL_FILES)
+def test_not_a_model_file_is_one_line(tmp_path, command, case):
+    name, content, needles = NOT_MODEL_FILES[case]
+    path = tmp_path / name
+    if content is None:
+        path.mkdir()
+    elif isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    proc = itogen(command, "--model-file", name, "--out", tmp_path / "gen", cwd=tmp_path) \
+        if command == "generate" else itogen(command, "--model-file", name, cwd=tmp_path)
+    for needle in [name, *needles]:
+        assert_user_error(proc, needle)
+    assert not (tmp_path / "gen").exists()
+
+
+@pytest.mark.skipif(not Path("/dev/null").exists(), reason="no /dev/null")
+def test_device_as_model_file(tmp_path):
+    assert_user_error(itogen("derive", "--model-file", "/dev/null", cwd=tmp_path),
+                      "not a regular file")
+
+
 # -- generate ----------------------------------------------------------------------------------
+
+
+def test_generate_check_outside_a_project_root(tmp_path):
+    """Not a list of ~60 'missing' files: one line saying there is no generated/ and the fix."""
+    proc = itogen("generate", "--check", cwd=tmp_path)
+    assert_user_error(proc, "no generated/ folder")
+    assert str(tmp_path) in proc.stderr and "--out" in proc.stderr
+    assert "missing" not in proc.stdout + proc.stderr
+
+
+def test_generate_check_out_missing_or_a_file(tmp_path):
+    proc = itogen("generate", "--check", "--out", "nowhere", cwd=tmp_path)
+    assert_user_error(proc, "--out nowhere: no such folder")
+    assert "phantom_omni/" in proc.stderr
+    (tmp_path / "afile").write_text("")
+    assert_user_error(itogen("generate", "--check", "--out", "afile", cwd=tmp_path),
+                      "is a file")
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_generate_check_of_a_model_never_generated_there(tmp_path):
+    """The root exists but holds no pendulum/: one line for it, not a list of its files."""
+    (tmp_path / "pendulum.py").write_text(PENDULUM)
+    (tmp_path / "gen").mkdir()
+    proc = itogen("generate", "--check", "--model-file", "pendulum.py", "--out", "gen",
+                  cwd=tmp_path)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "gen/pendulum: no such folder" in proc.stdout, proc.stdout
+    assert "manifest.json" not in proc.stdout
+    assert "itogen generate --out gen --model-file pendulum.py" in proc.stderr
+
+
+def test_os_errors_name_the_path_not_the_errno(tmp_path):
+    (tmp_path / "afile").write_text("")
+    proc = itogen("generate", "--model", "planar_arm_2", "--out", "afile", cwd=tmp_path)
+    assert_user_error(proc, "afile/planar_arm_2: a file is in the way")
+    assert "Errno" not in proc.stderr
+
 
 
 def test_generate_check_passes_on_committed_tree():
@@ -124,7 +217,7 @@ def test_check_json_every_check_passes(tmp_path):
     report = json.loads(proc.stdout)
     assert set(report) == {"checks"} and report["checks"]
     for check in report["checks"]:
-        assert set(check) == {"name", "passed", "value", "tolerance", "detail"}, check
+        assert set(check) == {"name", "passed", "value", "tolerance", "detail", "seconds"}, check
     failed = [c for c in report["checks"] if not c["passed"]]
     assert not failed, failed
     assert proc.returncode == 0

@@ -121,18 +121,38 @@ def _from_columns(t, qm, qs, tau, source) -> Record:
                   t=t)
 
 
+#: What a CSV record looks like, for the messages that refuse one.
+CSV_FORMAT = "a CSV with header t,qm_1..qm_n,qs_1..qs_n,tau_1..tau_n and one row per sample"
+
+
 def read_csv(path: Path) -> Record:
     """Read a CSV record; every problem is a :class:`DataError` naming the column or row."""
     source = str(path)
-    with open(path, newline="", encoding="utf-8-sig") as f:   # a BOM (Excel) is fine
-        reader = csv.reader(f)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise DataError(f"{source}: empty file") from None
-        rows = list(reader)
+    with open(path, "rb") as f:
+        if b"\x00" in f.read(1 << 16):
+            raise DataError(f"{source}: not a text file (it holds NUL bytes); expected "
+                            f"{CSV_FORMAT}, or an .npz")
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:   # a BOM (Excel) is fine
+            reader = csv.reader(f)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                raise DataError(f"{source}: empty file; expected {CSV_FORMAT}") from None
+            rows = list(reader)
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{source}: not a text file (byte {exc.object[exc.start]:#04x} at "
+                        f"offset {exc.start} is not UTF-8); expected {CSV_FORMAT}, "
+                        "or an .npz") from None
+    except csv.Error as exc:   # e.g. a field over csv.field_size_limit()
+        raise DataError(f"{source}: not a CSV ({exc}); expected {CSV_FORMAT}") from None
     while rows and not any(field.strip() for field in rows[-1]):   # trailing blank lines
         rows.pop()
+    if not any(header):
+        raise DataError(f"{source}: line 1 is blank; expected {CSV_FORMAT}")
+    if len(header) == 1 and (sep := next((c for c in ";\t| " if c in header[0]), None)):
+        raise DataError(f"{source}: fields are separated by {sep!r}; a record's fields are "
+                        "separated by commas (t,qm_1,...)")
     n = sum(1 for h in header if h.startswith("qm_"))
     expected = (["t"] + [f"qm_{j + 1}" for j in range(n)] + [f"qs_{j + 1}" for j in range(n)]
                 + [f"tau_{j + 1}" for j in range(n)])
@@ -141,6 +161,9 @@ def read_csv(path: Path) -> Record:
         missing = [h for h in expected if h not in header] or ["qm_1"]
         raise DataError(f"{source}: header must be {wanted}; got {','.join(header)} "
                         f"(missing or misnamed: {', '.join(missing)})")
+    if not rows:
+        raise DataError(f"{source}: a header and no data rows; a record needs at least 3 "
+                        "samples, one row each")
     data = np.empty((len(rows), len(header)))
     for k, row in enumerate(rows):
         if len(row) != len(header):
@@ -195,8 +218,16 @@ def read_npz(path: Path) -> Record:
 
 
 def read_record(path: str | Path) -> Record:
-    """A CSV or NPZ record by extension."""
+    """A CSV or NPZ record: an .npz by its extension or its zip signature, else a CSV."""
     path = Path(path)
+    what = "pass a .csv or .npz record"
+    if not path.exists():
+        raise DataError(f"data file {str(path)!r} does not exist ({what})")
+    if path.is_dir():
+        raise DataError(f"data file {str(path)!r} is a folder; {what}")
     if not path.is_file():
-        raise DataError(f"data file {str(path)!r} does not exist")
-    return read_npz(path) if path.suffix == ".npz" else read_csv(path)
+        raise DataError(f"data file {str(path)!r} is not a regular file (a device or pipe); "
+                        f"{what}")
+    with open(path, "rb") as f:
+        zipped = f.read(4) == b"PK\x03\x04"
+    return read_npz(path) if path.suffix == ".npz" or zipped else read_csv(path)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 
@@ -36,28 +37,54 @@ def load_model(name: str) -> RobotModel:
 
 
 def load_model_file(path: str | Path) -> RobotModel:
-    """Import a user's model file and call its ``build() -> RobotModel``."""
+    """Import a user's model file and call its ``build() -> RobotModel``.
+
+    Whatever is wrong — no such file, a folder, not a ``.py`` file, invalid Python, an import
+    that fails, no ``build()``, a ``build()`` that fails or returns something else — raises a
+    :class:`ModelError` whose one line names the file, the problem and what to pass instead.
+    """
     path = Path(path)
+    name = str(path)
+    usage = "--model-file takes a .py file defining build() -> RobotModel"
+    if not path.exists():
+        raise ModelError(f"model file {name!r} does not exist ({usage})")
+    if path.is_dir():
+        raise ModelError(f"model file {name!r} is a folder; {usage}")
     if not path.is_file():
-        raise ModelError(f"model file {str(path)!r} does not exist")
+        raise ModelError(f"model file {name!r} is not a regular file (a device or pipe); {usage}")
+    if path.suffix != ".py":
+        hint = " (for a URDF use --urdf)" if path.suffix.lower() in (".urdf", ".xml") else ""
+        raise ModelError(f"model file {name!r} is not a Python file (.py); {usage}{hint}")
     spec = importlib.util.spec_from_file_location(f"itogen_user_model_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:
-        raise ModelError(f"model file {str(path)!r} failed to import: "
+    except SyntaxError as exc:   # also null bytes and bad encodings
+        where = f" at line {exc.lineno}" if exc.lineno else ""
+        raise ModelError(f"model file {name!r} is not valid Python: {exc.msg}{where} "
+                         f"(`python {name}` shows where)") from exc
+    except (Exception, SystemExit) as exc:
+        raise ModelError(f"model file {name!r} failed to import{_line_in(exc, path)}: "
                          f"{type(exc).__name__}: {exc}") from exc
     build = getattr(module, "build", None)
     if not callable(build):
-        raise ModelError(f"model file {str(path)!r} defines no build() -> RobotModel")
+        raise ModelError(f"model file {name!r} defines no build() -> RobotModel (add a function "
+                         "build() that returns a symbolic.lagrangian.RobotModel)")
     try:
         model = build()
     except ModelError:
         raise
     except Exception as exc:
-        raise ModelError(f"model file {str(path)!r}: build() failed: "
+        raise ModelError(f"model file {name!r}: build() failed{_line_in(exc, path)}: "
                          f"{type(exc).__name__}: {exc}") from exc
     if not isinstance(model, RobotModel):
-        raise ModelError(f"model file {str(path)!r}: build() returned "
+        raise ModelError(f"model file {name!r}: build() returned "
                          f"{type(model).__name__}, not a RobotModel")
     return model
+
+
+def _line_in(exc: BaseException, path: Path) -> str:
+    """`` at line K``: the last line of ``path`` in the exception's traceback, if any."""
+    lines = [tb.lineno for tb in traceback.extract_tb(exc.__traceback__)
+             if Path(tb.filename).resolve() == path.resolve()]
+    return f" at line {lines[-1]}" if lines else ""

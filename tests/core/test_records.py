@@ -9,12 +9,13 @@ import csv
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import runtime
-from runtime.core.records import simulate_record
+from runtime.core.records import read_record, simulate_record
 from runtime.core.scenario import load_scenario
 from runtime.estimation.estimate import estimate
 
@@ -238,7 +239,47 @@ def test_refuses_wrong_joint_count(small, tmp_path):
 
 
 def test_refuses_empty_file(tmp_path):
-    assert_refused(estimate_file(tmp_path, "r.csv", ""), "empty")
+    assert_refused(estimate_file(tmp_path, "r.csv", ""), "empty", "t,qm_1..qm_n")
+
+
+def test_refuses_header_without_rows(tmp_path):
+    proc = estimate_file(tmp_path, "r.csv", ",".join(header(2)) + "\n")
+    assert_refused(proc, "r.csv", "no data rows", "at least 3")
+
+
+@pytest.mark.skipif(not Path("/dev/null").exists(), reason="no /dev/null")
+def test_refuses_a_device(tmp_path):
+    """It exists: say it is not a regular file, not that it does not exist."""
+    proc = itogen("estimate", "--data", "/dev/null", cwd=tmp_path)
+    assert_refused(proc, "/dev/null", "not a regular file", ".csv or .npz")
+    assert "does not exist" not in proc.stderr
+
+
+def test_refuses_a_folder(tmp_path):
+    (tmp_path / "records").mkdir()
+    assert_refused(itogen("estimate", "--data", "records", cwd=tmp_path), "is a folder")
+
+
+@pytest.mark.parametrize(("content", "needles"), [
+    (b"\x7fELF\x02\x01\x01\x00" + bytes(range(256)), ["not a text file", "NUL"]),
+    ("t,qm_1,qs_1,tau_1\n0,1,2,\xe9\n".encode("latin-1"), ["not a text file", "0xe9"]),
+    (b"\n\nt,qm_1,qs_1,tau_1\n", ["line 1 is blank", "t,qm_1..qm_n"]),
+    (b"t;qm_1;qs_1;tau_1\n0;1;2;3\n", ["separated by ';'", "commas"]),
+], ids=["binary", "latin1", "blank_first_line", "semicolons"])
+def test_refuses_a_file_that_is_not_a_csv(tmp_path, content, needles):
+    path = tmp_path / "r.csv"
+    path.write_bytes(content)
+    assert_refused(itogen("estimate", "--data", path, cwd=tmp_path), "r.csv", *needles)
+
+
+def test_npz_named_csv_is_read_as_npz(small, tmp_path):
+    """An .npz is recognised by its zip signature whatever its name."""
+    path = tmp_path / "record.npz"
+    np.savez(path, t=np.arange(small.samples) * small.dt, qm=small.qm.T, qs=small.qs.T,
+             tau=small.tau.T)
+    record = read_record(path.rename(tmp_path / "record.csv"))
+    np.testing.assert_array_equal(record.qm, small.qm)
+    np.testing.assert_array_equal(record.tau, small.tau)
 
 
 def test_refuses_missing_file(tmp_path):
