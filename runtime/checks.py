@@ -21,9 +21,9 @@ def all_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
 
 
 def run_checks(progress: Callable[[str], None] | None = None, *, quick: bool = False,
-               urdf: str | None = None) -> list[Check]:
+               urdf: str | None = None, bar: bool = False) -> list[Check]:
     """Run every check (those of a URDF's model when ``urdf`` is given); a check that raises
     is reported as failed, not propagated."""
     from runtime.model.checks_urdf import urdf_checks
 
-    return run(urdf_checks(urdf) if urdf else all_checks(quick=quick), progress)
+    return run(urdf_checks(urdf) if urdf else all_checks(quick=quick), progress, bar=bar)

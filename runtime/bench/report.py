@@ -34,10 +34,11 @@ def section_performance(report, ctx: dict) -> None:
     if saved.is_file():
         r, source = json.loads(saved.read_text()), f"`{saved.name}` (a full `itogen bench`)"
     else:
-        r = run_bench(quick=True, progress=False)
-        source = ("`itogen bench --quick` (planar arms n = 2…4 only; `itogen bench --out "
-                  f"{ctx['out']}` before `itogen reproduce` puts the full run, n = 2…7 with UR5 "
-                  "and Panda, here)")
+        # The scaling rows generate and compile arms cold (~45 s here): `itogen bench` has them.
+        r = run_bench(quick=True, progress=ctx.get("progress", False), scaling=False)
+        source = ("`itogen bench --quick` without the scaling rows (`itogen bench --out "
+                  f"{ctx['out']}` before `itogen reproduce` puts the full run, planar arms "
+                  "n = 2…7, UR5 and Panda, here)")
     rows = ["| figure | value | baseline (same run) |", "|---|---|---|"]
     rows += [
         f"| control_step_lyapunov, C loop | {_fmt(r['control_step_ns'], ' ns')} | "

@@ -64,7 +64,7 @@ def section_control(report, ctx: dict) -> None:
         for law, observer in ROWS:
             keep = law in FIGURE_LAWS and observer is None
             s = simulate(scenario, law, seeds=seeds, base_seed=base, observer=observer,
-                         progress=False, keep_runs=keep)
+                         progress=ctx.get("progress", False), keep_runs=keep)
             runs = s.pop("_runs", None)
             label = f"{law} ({observer or scenario.data['observer']})"
             results[(scenario_name, label)] = s
@@ -84,7 +84,8 @@ def section_control(report, ctx: dict) -> None:
                 note = f" (simulation, seed {base})"
                 figures += plot_run(runs[0], out, f"{scenario_name}_{law}", note, law=law)
     velocity, velocity_table, velocity_figures = _velocity(out, base_seed=BASE_SEED)
-    sweep = _thesis_energy_sweep(seeds=2 if ctx["quick"] else 5)
+    progress = ctx.get("progress", False)
+    sweep = _thesis_energy_sweep(seeds=2 if ctx["quick"] else 5, progress=progress)
     best = _best_law(results)
     table_4_3, table_4_3_text = _table_4_3()
     ctx["control"] = {"results": results, "best": best, "sweep": sweep, "seeds": seeds,
@@ -261,13 +262,13 @@ def _best_law(results) -> dict:
                     f"(worst ratio {scores[label]:.2f})"}
 
 
-def _thesis_energy_sweep(seeds: int) -> list[tuple[float, int, int]]:
+def _thesis_energy_sweep(seeds: int, progress: bool = False) -> list[tuple[float, int, int]]:
     """Run the literal thesis law over E = 1e2…1e6 under Test A: (E, diverged, seeds)."""
     base = load_scenario("test-a")
     result = []
     for E in E_SWEEP:
         scenario = copy.deepcopy(base)
         scenario.data["gain"]["E"] = E
-        s = simulate(scenario, "thesis", seeds=seeds, progress=False)
+        s = simulate(scenario, "thesis", seeds=seeds, progress=progress)
         result.append((E, s["diverged"], seeds))
     return result

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
@@ -19,11 +20,12 @@ class Check:
     value: float
     tolerance: float
     detail: str
+    seconds: float = math.nan      # how long the check took (set by :func:`run`)
 
     def as_dict(self) -> dict:
         d = asdict(self)
         d["passed"] = bool(d["passed"])
-        for key in ("value", "tolerance"):  # JSON has no NaN
+        for key in ("value", "tolerance", "seconds"):  # JSON has no NaN
             d[key] = float(d[key]) if math.isfinite(d[key]) else None
         return d
 
@@ -42,17 +44,26 @@ def rel_error(a, b) -> float:
     return float(np.abs(a[finite] - b[finite]).max() / scale)
 
 
-def run(checks: list[Callable[[], Check]], progress: Callable[[str], None] | None = None
-        ) -> list[Check]:
-    """Run ``checks`` in order; a check that raises is reported as failed, not propagated."""
+def run(checks: list[Callable[[], Check]], progress: Callable[[str], None] | None = None, *,
+        bar: bool = False) -> list[Check]:
+    """Run ``checks`` in order; a check that raises is reported as failed, not propagated.
+    ``progress`` gets a line per finished check; ``bar`` shows a bar naming the running one."""
+    from runtime.core.progress import Progress
+
     results = []
+    display = Progress(len(checks), "checks", enabled=bar, min_seconds=1.0)
     for k, check in enumerate(checks, 1):
         label = getattr(check, "__name__", "check")
+        display.running(label)
+        start = time.perf_counter()
         try:
             result = check()
         except Exception as exc:  # report, don't crash: `check` must print its table
             result = Check(label, False, math.nan, math.nan, f"raised {type(exc).__name__}: {exc}")
+        result.seconds = time.perf_counter() - start
         if progress:
             progress(f"[{k}/{len(checks)}] {result.name}: {'ok' if result.passed else 'FAILED'}")
         results.append(result)
+        display.step()
+    display.close()
     return results

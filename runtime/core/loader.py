@@ -139,9 +139,12 @@ def _run(cmd: list[str], what: str) -> None:
 
 def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path) -> list[str]:
     """Compile each source to an object file, as many at once as there are cores."""
+    from runtime.core.progress import Progress
+
     pending = list(sources)
     running: list[tuple[subprocess.Popen, str]] = []
     objects, failure = [], None
+    bar = Progress(len(sources), f"compiling {folder.name}", min_seconds=1.0)
     while pending or running:
         while pending and len(running) < (os.cpu_count() or 1):
             src = pending.pop(0)
@@ -151,10 +154,13 @@ def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path) -> 
                                              stderr=subprocess.PIPE, text=True), src))
             objects.append(obj)
         proc, src = running.pop(0)
+        bar.running(src)
         _, err = proc.communicate()
+        bar.step()
         if proc.returncode != 0 and failure is None:
             failure = f"compiling {folder / src} failed: " + (err.strip().splitlines()
                                                                  or ["(no output)"])[0]
+    bar.close()
     if failure:
         raise LoadError(failure)
     return objects

@@ -1,13 +1,22 @@
-"""A small progress display on stderr: a bar on a terminal, one line per step otherwise."""
+"""Progress on stderr, drawn by tqdm: a bar on a terminal, periodic lines in a log.
+
+A :class:`Progress` created while another one is open is drawn under it and removed when it
+finishes, so a long job shows which step runs (the outer bar) and what inside it (the inner
+bar: which check, which Monte Carlo chunk, which file compiles). ``--json`` output stays clean
+either way: everything goes to stderr.
+"""
 
 from __future__ import annotations
 
 import sys
-import time
+
+from tqdm import tqdm
+
+_open: list[Progress] = []
 
 
 class Progress:
-    """Count steps of a long job and show them on stderr.
+    """Count the steps of a long job and show them.
 
     Parameters
     ----------
@@ -16,34 +25,52 @@ class Progress:
     label : str
         What is being done, shown before the bar.
     enabled : bool
-        False silences it (``--json`` output stays clean either way: this writes to stderr).
+        False silences it.
     min_seconds : float
         Stay quiet until the job has run this long (short jobs print nothing).
     """
 
     def __init__(self, total: int, label: str, *, enabled: bool = True,
                  min_seconds: float = 0.0, stream=None):
-        self.total, self.label, self.enabled = max(total, 1), label, enabled
-        self.min_seconds = min_seconds
-        self.stream = stream or sys.stderr
-        self.done = 0
-        self.start = time.perf_counter()
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.total, self.label = max(total, 1), label
+        self._done = 0                       # counted here: a disabled tqdm does not count
+        self.nested = bool(_open)
+        self.bar = tqdm(total=self.total, desc=label, disable=not enabled, delay=min_seconds,
+                        file=stream or sys.stderr, leave=not self.nested, dynamic_ncols=True,
+                        mininterval=0.2, bar_format="{desc}: {percentage:3.0f}%|{bar}| "
+                        "{n_fmt}/{total_fmt} [{elapsed}<{remaining}]{postfix}")
+        _open.append(self)
+
+    @property
+    def done(self) -> int:
+        return self._done
+
+    @done.setter
+    def done(self, value: int) -> None:      # steps already done (e.g. resumed from a checkpoint)
+        self._done = value
+        self.bar.n = value
+        self.bar.refresh()
+
+    def running(self, message: str) -> None:
+        """Name what is running now (shown after the bar until the next call)."""
+        self.bar.set_postfix_str(message[:60], refresh=True)
 
     def step(self, message: str = "") -> None:
-        """Mark one step done."""
-        self.done += 1
-        elapsed = time.perf_counter() - self.start
-        if not self.enabled or elapsed < self.min_seconds:
-            return
-        if self.tty:
-            width = 24
-            filled = int(width * self.done / self.total)
-            bar = "#" * filled + "-" * (width - filled)
-            end = "\n" if self.done >= self.total else ""
-            self.stream.write(f"\r{self.label} [{bar}] {self.done}/{self.total} "
-                              f"{elapsed:5.1f}s {message[:40]:<40}{end}")
-        else:
-            self.stream.write(f"{self.label} [{self.done}/{self.total}] {elapsed:.1f}s "
-                              f"{message}\n")
-        self.stream.flush()
+        """Mark one step done; ``message`` names the next one (or what just finished)."""
+        self._done += 1
+        if message:
+            self.bar.set_postfix_str(message[:60], refresh=False)
+        self.bar.update(1)
+        if self._done >= self.total:
+            self.close()
+
+    def close(self) -> None:
+        if self in _open:
+            _open.remove(self)
+            self.bar.close()
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -107,7 +107,7 @@ def check_monte_carlo() -> Check:
     from runtime.estimation.accuracy import monte_carlo
 
     gen, sc, _ = _setup(samples=10)
-    mc = monte_carlo(gen, sc, trials=MC_TRIALS, samples=MC_SAMPLES, progress=False)
+    mc = monte_carlo(gen, sc, trials=MC_TRIALS, samples=MC_SAMPLES, reuse=True)
     var, bias = mc["var_over_crlb"], mc["bias_over_crlb_std"]
     ok = bool(np.all((var >= 0.8) & (var <= 1.25)) and np.all(np.abs(bias) < 0.2))
     return Check("mle_monte_carlo_efficiency", ok, float(np.max(np.abs(var - 1))), 0.25,

@@ -88,7 +88,7 @@ def section_estimation(report, ctx: dict) -> None:
     long_record = simulate_record(gen, load_scenario("ch6-long", kind="ch6"), samples=200_002,
                                   seed=11)
     stable = _stability(gen, long_record)
-    slopes, panels = _scaling(gen, ctx["quick"], stable)
+    slopes, panels = _scaling(gen, ctx["quick"], stable, ctx.get("progress", False))
     figures.append(plot_crlb_scaling(panels, out, "ch6_crlb_vs_N",
                                      [_entry_name(k) for k in range(2 * gen.n**2)],
                                      _scaling_title(slopes)))
@@ -157,7 +157,7 @@ mean ‖δq_s‖² / mean ‖q_m‖² = {measured:.3g}.
 
 **Spread against record length (§6.7.2's O(1/√N)).** Log–log slopes of the standard deviation
 against N (figure, legends): `ch6`, N = 10⁴–10⁵: CRLB {_range(s6['crlb'])}, Monte Carlo
-{_range(s6['monte_carlo'])} ({slopes['ch6']['trials']} records per N) — {_decades(s6)} decades
+{_range(s6['monte_carlo'])} ({_records(slopes['ch6']['trials'])} per N) — {_decades(s6)} decades
 per decade, not ½. The information
 J = Σ Xᵀ R⁻¹ X (6.50) is a sum of δq[n] δq[n]ᵀ; §6.7.2's remark gets 1/√N by taking
 E δq δqᵀ bounded, but from δq[0] = 0 it grows over the record (for an undamped oscillator
@@ -231,19 +231,41 @@ def _stability(gen, rec) -> dict:
             "noise_to_signal_measured": {"ch6": None, "ch6-long": measured}}
 
 
-def _scaling(gen, quick: bool, stable: dict):
+#: Samples simulated per Monte Carlo point at most (beyond 100 records of 10⁵ samples, fewer
+#: records: 66 of 3·10⁵, 20 of 10⁶ — the relative sampling error of a std from M records is
+#: 1/√(2(M − 1)), 16 % at 20).
+MC_POINT_SAMPLES = 20_000_000
+
+
+def _trials(name: str, samples: int, quick: bool) -> int:
+    """Records at one point. The thesis-gain point at the check's length takes the check's
+    400 records (``mle_monte_carlo_efficiency``: the same campaign, computed once per run)."""
+    from runtime.estimation.checks import MC_SAMPLES, MC_TRIALS
+
+    if quick:
+        return 30
+    if name == "ch6" and samples == MC_SAMPLES:
+        return MC_TRIALS
+    return max(20, min(100, MC_POINT_SAMPLES // samples))
+
+
+def _records(trials: list[int]) -> str:
+    lo, hi = min(trials), max(trials)
+    return f"{lo} records" if lo == hi else f"{lo}–{hi} records"
+
+
+def _scaling(gen, quick: bool, stable: dict, progress: bool = False):
     """CRLB std and Monte Carlo std of every entry for several record lengths, their log–log
     slopes, and the figure's panels: thesis gains (N ≤ 10⁵) and ``ch6-long`` (N ≤ 10⁶)."""
-    trials = 30 if quick else 100
     runs = {"ch6": np.array([10_002, 30_002, 100_002]),
             "ch6-long": np.array([10_002, 30_002, 100_002, 300_002, 1_000_002])}
     slopes, panels = {}, []
     for name, lengths in runs.items():
         sc = load_scenario(name, kind="ch6")
         crlb_std, mc_std = [], []
-        for N in lengths:
-            mc = monte_carlo(gen, sc, trials=trials, samples=int(N), base_seed=5000,
-                             progress=False)
+        trials = [_trials(name, int(N), quick) for N in lengths]
+        for N, M in zip(lengths, trials):
+            mc = monte_carlo(gen, sc, trials=M, samples=int(N), progress=progress, reuse=True)
             crlb_std.append(np.sqrt(mc["crlb_var"]))
             mc_std.append(mc["kappa"].std(axis=0, ddof=1))
         crlb_std, mc_std = np.array(crlb_std), np.array(mc_std)
@@ -263,7 +285,7 @@ def _scaling(gen, quick: bool, stable: dict):
         rho = stable["spectral_radius"][name]
         panels.append({"lengths": lengths, "crlb_std": crlb_std, "mc_std": mc_std,
                        "crlb_slope": s["crlb"], "mc_slope": s["monte_carlo"],
-                       "title": f"{name} (ρ(A) = {rho:.6f}, {trials} records per N): "
+                       "title": f"{name} (ρ(A) = {rho:.6f}, {_records(trials)} per N): "
                                 f"slopes fitted over N = {lengths[fit][0]:.0e}–"
                                 f"{lengths[fit][-1]:.0e}"})
     return slopes, panels

@@ -39,7 +39,7 @@ def section_equations(report: Report, ctx: dict) -> None:
 def section_checks(report: Report, ctx: dict) -> None:
     from runtime.checks import run_checks
 
-    checks = run_checks(quick=ctx["quick"])
+    checks = run_checks(quick=ctx["quick"], bar=ctx.get("progress", False))
     ctx["checks"] = checks
     passed = sum(c.passed for c in checks)
     skipped = " (quick run: the Monte Carlo checks were left out)" if ctx["quick"] else ""
@@ -96,15 +96,23 @@ def steps() -> list[tuple[str, Step]]:
 def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True) -> Path:
     """Run every step and write ``out_dir/report.md``; return its path."""
     report = Report("itogen — reproduction of the thesis's results (simulation)")
-    ctx: dict = {"quick": quick, "out": Path(out_dir)}
+    ctx: dict = {"quick": quick, "out": Path(out_dir), "progress": progress}
     todo = steps()
     bar = Progress(len(todo), "reproduce", enabled=progress)
     start = time.perf_counter()
+    seconds = {}
     for label, step in todo:
+        bar.running(label)
+        begin = time.perf_counter()
         step(report, ctx)
-        bar.step(label)
-    report.add("Run", f"{'quick' if quick else 'full'} run, "
-                      f"{time.perf_counter() - start:.1f} s.")
+        seconds[label] = time.perf_counter() - begin
+        bar.step()
+    slowest = sorted(ctx.get("checks", []), key=lambda c: -c.seconds)[:5]
+    report.add("Run", f"{'quick' if quick else 'full'} run, {time.perf_counter() - start:.1f} s "
+               f"on this machine: " + ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items())
+               + ". Slowest checks: " + ", ".join(f"`{c.name}` {c.seconds:.1f} s"
+                                                  for c in slowest) + ".")
+    ctx["seconds"] = seconds
     path = report.write(out_dir)
     if ctx.get("inventory_missing"):
         raise ItogenError(f"{path}: {len(ctx['inventory_missing'])} thesis results have no "

@@ -13,7 +13,7 @@ TRIALS = 40
 def _result() -> dict:
     from runtime.sensitivity.run import run_sensitivity
 
-    return run_sensitivity("test-a", law="fixed", trials=TRIALS, progress=False)
+    return run_sensitivity("test-a", law="fixed", trials=TRIALS, reuse=True)
 
 
 def check_gradient() -> Check:

@@ -17,7 +17,8 @@ def section_sensitivity(report, ctx: dict) -> None:
     from runtime.sensitivity.run import run_sensitivity
 
     results = {law: run_sensitivity("test-a", law=law, trials=TRIALS,
-                                    out=str(ctx["out"] / "figures"), progress=False)
+                                    out=str(ctx["out"] / "figures"),
+                                    progress=ctx.get("progress", False), reuse=True)
                for law in LAWS}
     ctx["sensitivity"] = results
     parts = [_intro(), _table(results)]

@@ -18,13 +18,39 @@ D_MEANING = {"printed_d": "matrix size of A_t (as printed under 5.24)",
                             "trajectory (substituted: ‖e^{As}‖ ≤ κ(V) e^{−α0 s})"}
 
 
+#: Results of this process by (scenario, law, trials), for ``reuse`` (the report section takes
+#: the numbers the Chapter 5 checks computed; only its figure is new).
+_MEMO: dict = {}
+
+
 def run_sensitivity(scenario: str = "test-a", *, law: str = "fixed", trials: int = 20,
                     out: str | None = None, progress: bool = True,
-                    campaign: dict | None = None) -> dict:
+                    campaign: dict | None = None, reuse: bool = False) -> dict:
     """Predicted vs Monte Carlo E‖ξ‖² for the perturbed case, its terms, the bounds with d as
     printed and corrected, the assumption ‖Φ(t,τ)‖ ≤ e^{−α0(t−τ)} measured, X2's order in δA,
     gradient check, the printed A_t against the exact one, and the worst case over the ± box.
-    Where a quantity is not defined for the law, its key is None and ``not_defined`` says why."""
+    Where a quantity is not defined for the law, its key is None and ``not_defined`` says why.
+    ``reuse``: take the numbers of an earlier ``reuse`` call with the same scenario, law and
+    trials in this process (runs on the default campaign only)."""
+    key = (scenario, law, trials)
+    if reuse and not campaign and key in _MEMO:
+        result, gen, sc, const = _MEMO[key]
+        result = {**result, "not_defined": dict(result["not_defined"])}
+    else:
+        result, gen, sc, const = _compute(scenario, law, trials, progress, campaign)
+        if reuse and not campaign:
+            _MEMO[key] = (result, gen, sc, const)
+            result = {**result, "not_defined": dict(result["not_defined"])}
+    if out and result["bound_terms"] is not None:
+        result["figure"] = str(sensitivity_figure(gen, sc, law, Path(out), const, trials=4))
+    elif out:
+        result["not_defined"]["figure"] = "no figure: the bounds and the linearised " \
+                                          "prediction are not defined for this law (above)"
+    return result
+
+
+def _compute(scenario, law, trials, progress, campaign):
+    """The numbers of :func:`run_sensitivity` and what its figure needs."""
     sc = load_scenario(scenario)
     gen = load(sc.data["model"])
     sens._check_law(gen, law)
@@ -68,13 +94,8 @@ def run_sensitivity(scenario: str = "test-a", *, law: str = "fixed", trials: int
     bar.step("bounds")
     _worst_case(result, gen, sc, law, trials)
     bar.step("worst case")
-    if out and result["bound_terms"] is not None:
-        result["figure"] = str(sensitivity_figure(gen, sc, law, Path(out), const, trials=4))
-    elif out:
-        result["not_defined"]["figure"] = "no figure: the bounds and the linearised " \
-                                          "prediction are not defined for this law (above)"
-    bar.step("done")
-    return result
+    bar.close()
+    return result, gen, sc, const
 
 
 def _bounds_and_assumptions(result, gen, sc, law, theta, gain, const, phi_xi, terms):
