@@ -14,6 +14,7 @@ from runtime.control.plots import plot_run, plot_velocity_signals
 from runtime.control.simulate import DIVERGED_Q, TRANSIENT_S, run_seed, simulate
 from runtime.control.velocity import SIGNALS, velocity_errors, velocity_signals
 from runtime.core.loader import load
+from runtime.core.plots import Background
 from runtime.core.scenario import load_scenario
 
 #: Thesis Table 4.4 (hardware), RMS position error ×1e-3 rad: joint 1, joint 3.
@@ -51,7 +52,8 @@ def section_control(report, ctx: dict) -> None:
     """Run every law under Test A and Test B and write the Table 4.4 equivalent."""
     seeds = 3 if ctx["quick"] else 20
     out = ctx["out"] / "figures"
-    results, figures, run_stats = {}, [], {}
+    results, run_stats = {}, {}
+    drawing = Background()          # the figures render in another process meanwhile
     table = ["| law (observer) | test | joint 1 sim. | joint 3 sim. | thesis hardware j1 / j3 "
              "| diverged | saturated samples |", "|---|---|---|---|---|---|---|"]
     detail = ["| law (observer) | test | position, t < 0.5 s [mrad] j1 / j3 "
@@ -82,8 +84,8 @@ def section_control(report, ctx: dict) -> None:
             if runs:
                 run_stats[(scenario_name, law)] = _run_stats(runs[0])
                 note = f" (simulation, seed {base})"
-                figures += plot_run(runs[0], out, f"{scenario_name}_{law}", note, law=law)
-    velocity, velocity_table, velocity_figures = _velocity(out, base_seed=BASE_SEED)
+                drawing.submit(plot_run, runs[0], out, f"{scenario_name}_{law}", note, law=law)
+    velocity, velocity_table = _velocity(out, BASE_SEED, drawing)
     progress = ctx.get("progress", False)
     sweep = _thesis_energy_sweep(seeds=2 if ctx["quick"] else 5, progress=progress)
     best = _best_law(results)
@@ -92,8 +94,11 @@ def section_control(report, ctx: dict) -> None:
                       "run_stats": run_stats,
                       "r_var": {name: load_scenario(name).data["r_var"] for name in BASE_SEED},
                       "velocity": velocity, "table_4_3": table_4_3}
-    figure_lines = "\n".join(f"![{p.stem}](figures/{p.name})"
-                             for p in velocity_figures + figures)
+    done = drawing.results()        # velocity figures first, then each run's three
+    figures = [p for paths in done for p in (paths if isinstance(paths, list) else [paths])]
+    figures = [p for p in figures if "velocity_signals" in p.name] + \
+        [p for p in figures if "velocity_signals" not in p.name]
+    figure_lines = "\n".join(f"![{p.stem}](figures/{p.name})" for p in figures)
     sweep_text = "; ".join(f"E = {E:.0e}: {d}/{n} diverged" for E, d, n in sweep)
     report.add("Chapter 4: observer-based stochastic control (Table 4.4 in simulation)", f"""
 Simulation of the Phantom Omni model (not hardware): {seeds} seeds per row, 10 s at 1 kHz,
@@ -175,13 +180,14 @@ def _run_stats(run) -> dict:
                     np.vstack([run.Kp[:, late], run.Kd[:, late]]), axis=0)))}
 
 
-def _velocity(out, base_seed):
-    """Velocity errors of every signal for the `fixed` loop under Test A and Test B."""
+def _velocity(out, base_seed, drawing):
+    """Velocity errors of every signal for the `fixed` loop under Test A and Test B; their
+    figures go to ``drawing`` (a :class:`runtime.core.plots.Background`)."""
     gen = load("phantom_omni")
     rows = ["| test | signal | RMS, t < 0.5 s [rad/s] j1 / j3 | RMS, t ≥ 0.5 s j1 / j3 "
             "| peak, t < 0.5 s j1 / j3 | peak, t ≥ 0.5 s j1 / j3 | spike factor j1 / j3 |",
             "|---|---|---|---|---|---|---|"]
-    result, figures = {}, []
+    result = {}
     for name in ("test-a", "test-b"):
         sc = load_scenario(name)
         wb, dt = sc.data["workbook"], sc.data["dt"]
@@ -195,15 +201,15 @@ def _velocity(out, base_seed):
                 " / ".join(f"{v:.3g}" for v in e[key])
                 for key in ("rms_transient", "rms_steady", "peak_transient", "peak_steady",
                             "spike_factor")) + " |")
-        figures.append(plot_velocity_signals(
+        drawing.submit(plot_velocity_signals,
             run, velocity_signals(run, dt, wb["omega_c"], wb["zeta_c"]),
             out / f"{name}_velocity_signals.png",
             f"{name}: velocity error of each velocity signal, fixed law "
-            f"(simulation, seed {base_seed[name]})"))
+            f"(simulation, seed {base_seed[name]})")
     # The median of max |Z_i| / σ over `steady` independent Gaussian samples.
     result |= {"steady_samples": steady,
                "gaussian_peak": float(norm.ppf((1 + 0.5 ** (1 / steady)) / 2))}
-    return result, "\n".join(rows), figures
+    return result, "\n".join(rows)
 
 
 def _table_4_3():

@@ -374,16 +374,16 @@ def run_campaign(task, items, *, task_key: str | None = None, chunk_size: int | 
         todo = {i: c for i, c in enumerate(chunks) if i not in done}
         if todo and runner is None:
             runner = _executor(executor, scheduler, workers)
-        bar = Progress(len(chunks), label, enabled=progress,
-                       min_seconds=PROGRESS_AFTER_SECONDS)
-        bar.done = len(done)
-        if todo:
-            with closing(runner.run(task, todo)) as finished:
-                for index, results in finished:
-                    if store is not None:
-                        store.write(index, chunks[index], results)
-                    done[index] = results
-                    bar.step(f"chunk {index + 1}")
+        with Progress(len(chunks), label, enabled=progress,
+                      min_seconds=PROGRESS_AFTER_SECONDS) as bar:
+            bar.done = len(done)
+            if todo:
+                with closing(runner.run(task, todo)) as finished:
+                    for index, results in finished:
+                        if store is not None:
+                            store.write(index, chunks[index], results)
+                        done[index] = results
+                        bar.step(f"chunk {index + 1}")
     finally:
         if isinstance(runner, _Dask):
             runner.close()

@@ -9,39 +9,31 @@ an error.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import importlib.resources
 import json
 import os
-import shutil
-import subprocess
-import tempfile
 import warnings
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from runtime.core.errors import ItogenError
+from runtime.core.compile import (  # noqa: F401  (re-exported: the loader's public names)
+    COMPILE_FLAGS,
+    GROUP_OPT,
+    LoadError,
+    _source_flags,
+    cache_dir,
+    compile_library,
+    compiler,
+    prefetch,
+)
+from runtime.core.errors import ItogenError  # noqa: F401
 
 MANIFEST = "manifest.json"
-COMPILE_FLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
-#: Optimisation per group where -O3 does not pay, measured on the Phantom (gcc 12): the
-#: sensitivity group's 1.6 MB of C compiles in 17.0 s at -O3, 11.7 s at -O1, 3.3 s at -O0,
-#: and one 10⁴-sample horizon runs in 0.22, 0.23 and 0.69 s — a `sensitivity` run evaluates
-#: ~25 horizons, so -O1 is the least total. Every other file compiles in under 1.5 s at -O3.
-GROUP_OPT = {"sensitivity": "-O1"}
-
-
-def _source_flags(source: str) -> list[str]:
-    """The compile flags of one generated source (COMPILE_FLAGS, GROUP_OPT's level)."""
-    opt = GROUP_OPT.get(source[:-2])
-    return [opt if (opt and f.startswith("-O")) else f for f in COMPILE_FLAGS if f != "-shared"]
 _warned_fallback: set[str] = set()
-
-
-class LoadError(ItogenError):
-    """A generated folder is missing, corrupted, mismatched or cannot be compiled."""
 
 
 class FallbackWarning(UserWarning):
@@ -67,9 +59,29 @@ def resolve_folder(name_or_dir: str | os.PathLike) -> Path:
                     "or give a folder written by `itogen generate`)")
 
 
+#: Verified manifests by folder, with the (size, mtime) of every file they were verified at.
+_verified: dict[Path, tuple[tuple, dict]] = {}
+
+
+def _signature(folder: Path, names) -> tuple:
+    out = []
+    for name in sorted(names):
+        try:
+            st = (folder / name).stat()
+        except OSError:
+            return ()
+        out.append((name, st.st_size, st.st_mtime_ns))
+    return tuple(out)
+
+
 def read_manifest(folder: Path) -> dict:
-    """Read and verify ``manifest.json``: casadi version and the sha256 of every file."""
+    """Read and verify ``manifest.json``: casadi version and the sha256 of every file. A folder
+    whose files have not changed (size, mtime) since they were verified is not hashed again."""
     path = folder / MANIFEST
+    known = _verified.get(folder)
+    if known is not None and known[0] and known[0] == _signature(
+            folder, [MANIFEST, *known[1]["files"]]):
+        return copy.deepcopy(known[1])
     if not path.is_file():
         raise LoadError(f"{folder}: no {MANIFEST}; not a folder written by `itogen generate`")
     try:
@@ -88,82 +100,8 @@ def read_manifest(folder: Path) -> dict:
         if hashlib.sha256(file.read_bytes()).hexdigest() != digest:
             raise LoadError(f"{folder}: {name} does not match its sha256 in {MANIFEST} "
                             "(corrupted or edited by hand); run `itogen generate`")
+    _verified[folder] = (_signature(folder, [MANIFEST, *files]), copy.deepcopy(manifest))
     return manifest
-
-
-def cache_dir() -> Path:
-    """``ITOGEN_CACHE_DIR``, else ``$XDG_CACHE_HOME/itogen``, else ``~/.cache/itogen``."""
-    if os.environ.get("ITOGEN_CACHE_DIR"):
-        return Path(os.environ["ITOGEN_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "itogen"
-
-
-def compiler() -> str | None:
-    """The C compiler: ``$CC`` or ``cc``, if it can be found."""
-    return shutil.which(os.environ.get("CC", "cc"))
-
-
-def compile_library(folder: Path, manifest: dict, groups: list[str] | None = None) -> Path:
-    """Compile the C sources of ``groups`` (default: all groups not compiled lazily) once into
-    the cache; return the shared library."""
-    cc = compiler()
-    if cc is None:
-        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
-    lazy = set(manifest.get("lazy_groups", []))
-    wanted = set(groups) if groups is not None else set(manifest["groups"]) - lazy
-    sources = sorted(name for name in manifest["files"]
-                     if name.endswith(".c") and name[:-2] in wanted)
-    key = hashlib.sha256(json.dumps(
-        [[s, manifest["files"][s], _source_flags(s)] for s in sources] + [cc, *COMPILE_FLAGS]
-    ).encode()).hexdigest()[:20]
-    stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
-    target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
-    if target.is_file():
-        return target
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent) as build:
-        objects = _compile_objects(cc, folder, sources, Path(build))
-        tmp = Path(build) / target.name
-        _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
-        os.replace(tmp, target)  # atomic: a concurrent loader sees no file or the whole one
-    return target
-
-
-def _run(cmd: list[str], what: str) -> None:
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
-        raise LoadError(f"{what} failed: {first}")
-
-
-def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path) -> list[str]:
-    """Compile each source to an object file, as many at once as there are cores."""
-    from runtime.core.progress import Progress
-
-    pending = list(sources)
-    running: list[tuple[subprocess.Popen, str]] = []
-    objects, failure = [], None
-    bar = Progress(len(sources), f"compiling {folder.name}", min_seconds=1.0)
-    while pending or running:
-        while pending and len(running) < (os.cpu_count() or 1):
-            src = pending.pop(0)
-            obj = str(build / (Path(src).stem + ".o"))
-            cmd = [cc, *_source_flags(src), "-c", "-o", obj, str(folder / src)]
-            running.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
-                                             stderr=subprocess.PIPE, text=True), src))
-            objects.append(obj)
-        proc, src = running.pop(0)
-        bar.running(src)
-        _, err = proc.communicate()
-        bar.step()
-        if proc.returncode != 0 and failure is None:
-            failure = f"compiling {folder / src} failed: " + (err.strip().splitlines()
-                                                                 or ["(no output)"])[0]
-    bar.close()
-    if failure:
-        raise LoadError(failure)
-    return objects
 
 
 class GeneratedModel:

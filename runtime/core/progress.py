@@ -34,7 +34,7 @@ class Progress:
                  min_seconds: float = 0.0, stream=None):
         self.total, self.label = max(total, 1), label
         self._done = 0                       # counted here: a disabled tqdm does not count
-        self.nested = bool(_open)
+        self.nested = any(not other.bar.disable for other in _open)   # drawn ones only
         self.bar = tqdm(total=self.total, desc=label, disable=not enabled, delay=min_seconds,
                         file=stream or sys.stderr, leave=not self.nested, dynamic_ncols=True,
                         mininterval=0.2, bar_format="{desc}: {percentage:3.0f}%|{bar}| "

@@ -7,6 +7,7 @@ the in-memory Functions. They import ``symbolic`` because they cross-check it.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -191,7 +192,7 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
             vm = references[fname]
             saved = load_serialized(generated.folder, fname, generated.manifest)
             for _ in range(1 if vm.name().startswith("closed_loop") else 8):
-                args = _plausible_inputs(vm, model, rng)
+                args = _plausible_inputs(vm, model, rng, generated)
                 ref = _outputs(vm, args)
                 worst_c = max(worst_c, *map(rel_error, _outputs(getattr(generated, fname),
                                                                 args), ref))
@@ -212,16 +213,20 @@ def _outputs(fn, args) -> list[np.ndarray]:
     return [np.array(o) for o in fn.call(list(args))]
 
 
-def _plausible_inputs(fn, model, rng):
+@functools.cache
+def _test_a():
+    from runtime.core.scenario import load_scenario
+
+    return load_scenario("test-a")
+
+
+def _plausible_inputs(fn, model, rng, gen):
     """Inputs by name: q-like in range, θ near nominal, covariances SPD, the loop state and
     scenario parameters of Test A with a random perturbation; anything else uniform in ±1."""
     from runtime.control.simulate import initial_state
-    from runtime.core.loader import load
-    from runtime.core.scenario import load_scenario
 
     n = model.n
-    scenario = load_scenario("test-a")
-    gen = load(model.name, require_compiled=False)
+    scenario = _test_a()
     x_d0 = np.concatenate([rng.uniform(-0.3, 0.3, n), rng.uniform(-1, 1, n)])
     B = rng.standard_normal((2 * n, 2 * n))
     ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], n)

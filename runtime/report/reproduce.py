@@ -100,6 +100,13 @@ def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True
     todo = steps()
     bar = Progress(len(todo), "reproduce", enabled=progress)
     start = time.perf_counter()
+    # Compile what the checks and Chapter 5 will need while the first steps run (the compiler
+    # is single-threaded per file; the Chapter 5 file alone takes ~10 s).
+    from runtime.core.loader import prefetch
+
+    prefetch("phantom_omni", ("sensitivity",))
+    if not quick:
+        prefetch("planar_arm_2")
     seconds = {}
     for label, step in todo:
         bar.running(label)

@@ -93,7 +93,8 @@ def _ctrl_index(gen):
 
 
 def gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> float:
-    """Max relative error of the AD gradient against central differences of the C."""
+    """Max relative error of the AD gradient against central differences of the C: in ω0 and
+    ζ0 each, and in θ along two random directions."""
     if f"mse_adjoint_{law}" not in gen.function_names:
         raise ItogenError(f"no generated gradient for law {law!r}")
     ad = gradient(gen, scenario, law, theta_plant)
@@ -107,14 +108,16 @@ def gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> float:
         fd = (predict(gen, up, law, theta_plant)["cov"]
               - predict(gen, down, law, theta_plant)["cov"]) / (2 * h)
         errors.append(abs(ad[key] - fd) / max(abs(fd), 1e-300))
-    g_fd = np.empty_like(ad["theta"])
-    for j in range(g_fd.size):
-        h = rel_step * max(abs(theta_plant[j]), 1e-3)
-        e = np.zeros_like(theta_plant)
-        e[j] = h
-        g_fd[j] = (predict(gen, scenario, law, theta_plant + e)["cov"]
-                   - predict(gen, scenario, law, theta_plant - e)["cov"]) / (2 * h)
-    errors.append(float(np.max(np.abs(ad["theta"] - g_fd)) / np.max(np.abs(g_fd))))
+    # θ (8 entries) along two random directions (scaled per entry): each is 2 predictions of
+    # the 10⁴-sample horizon instead of 2 per entry; a wrong entry changes g·v almost surely.
+    rng = np.random.default_rng(7)
+    scale = np.maximum(np.abs(theta_plant), 1e-3)
+    for _ in range(2):
+        v = rng.standard_normal(theta_plant.size) * scale
+        h = rel_step
+        fd = (predict(gen, scenario, law, theta_plant + h * v)["cov"]
+              - predict(gen, scenario, law, theta_plant - h * v)["cov"]) / (2 * h)
+        errors.append(abs(float(ad["theta"] @ v) - fd) / max(abs(fd), 1e-300))
     return float(max(errors))
 
 

@@ -1,0 +1,141 @@
+"""Compiling a generated folder's C sources into the cache, once per content: the flags, the
+cache location, one compile at a time per library, and a background prefetch."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+from pathlib import Path
+
+from runtime.core.errors import ItogenError
+
+
+class LoadError(ItogenError):
+    """A generated folder is missing, corrupted, mismatched or cannot be compiled."""
+
+
+COMPILE_FLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
+#: Optimisation per group where -O3 does not pay, measured on the Phantom (gcc 12): the
+#: sensitivity group's 1.6 MB of C compiles in 17.0 s at -O3, 11.7 s at -O1, 3.3 s at -O0,
+#: and one 10⁴-sample horizon runs in 0.22, 0.23 and 0.69 s — a `sensitivity` run evaluates
+#: ~25 horizons, so -O1 is the least total. Every other file compiles in under 1.5 s at -O3.
+GROUP_OPT = {"sensitivity": "-O1"}
+
+
+def _source_flags(source: str) -> list[str]:
+    """The compile flags of one generated source (COMPILE_FLAGS, GROUP_OPT's level)."""
+    opt = GROUP_OPT.get(source[:-2])
+    return [opt if (opt and f.startswith("-O")) else f for f in COMPILE_FLAGS if f != "-shared"]
+def cache_dir() -> Path:
+    """``ITOGEN_CACHE_DIR``, else ``$XDG_CACHE_HOME/itogen``, else ``~/.cache/itogen``."""
+    if os.environ.get("ITOGEN_CACHE_DIR"):
+        return Path(os.environ["ITOGEN_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "itogen"
+
+
+def compiler() -> str | None:
+    """The C compiler: ``$CC`` or ``cc``, if it can be found."""
+    return shutil.which(os.environ.get("CC", "cc"))
+
+
+#: One lock per library being compiled in this process: a second caller (e.g. a background
+#: prefetch and the job that needs the library) waits for the first instead of compiling too.
+_compile_locks: dict[Path, threading.Lock] = {}
+_locks_lock = threading.Lock()
+
+
+def compile_library(folder: Path, manifest: dict, groups: list[str] | None = None, *,
+                    show: bool = True) -> Path:
+    """Compile the C sources of ``groups`` (default: all groups not compiled lazily) once into
+    the cache; return the shared library. ``show``: a progress bar while compiling."""
+    cc = compiler()
+    if cc is None:
+        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    lazy = set(manifest.get("lazy_groups", []))
+    wanted = set(groups) if groups is not None else set(manifest["groups"]) - lazy
+    sources = sorted(name for name in manifest["files"]
+                     if name.endswith(".c") and name[:-2] in wanted)
+    key = hashlib.sha256(json.dumps(
+        [[s, manifest["files"][s], _source_flags(s)] for s in sources] + [cc, *COMPILE_FLAGS]
+    ).encode()).hexdigest()[:20]
+    stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
+    target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
+    with _locks_lock:
+        lock = _compile_locks.setdefault(target, threading.Lock())
+    with lock:
+        if target.is_file():
+            return target
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=target.parent) as build:
+            objects = _compile_objects(cc, folder, sources, Path(build), show=show)
+            tmp = Path(build) / target.name
+            _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
+            os.replace(tmp, target)  # atomic: a concurrent loader sees no file or the whole one
+    return target
+
+
+def _run(cmd: list[str], what: str) -> None:
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+        raise LoadError(f"{what} failed: {first}")
+
+
+def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path, *,
+                     show: bool = True) -> list[str]:
+    """Compile each source to an object file, as many at once as there are cores."""
+    from runtime.core.progress import Progress
+
+    pending = list(sources)
+    running: list[tuple[subprocess.Popen, str]] = []
+    objects, failure = [], None
+    bar = Progress(len(sources), f"compiling {folder.name}", enabled=show, min_seconds=1.0)
+    while pending or running:
+        while pending and len(running) < (os.cpu_count() or 1):
+            src = pending.pop(0)
+            obj = str(build / (Path(src).stem + ".o"))
+            cmd = [cc, *_source_flags(src), "-c", "-o", obj, str(folder / src)]
+            running.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
+                                             stderr=subprocess.PIPE, text=True), src))
+            objects.append(obj)
+        proc, src = running.pop(0)
+        bar.running(src)
+        _, err = proc.communicate()
+        bar.step()
+        if proc.returncode != 0 and failure is None:
+            failure = f"compiling {folder / src} failed: " + (err.strip().splitlines()
+                                                                 or ["(no output)"])[0]
+    bar.close()
+    if failure:
+        raise LoadError(failure)
+    return objects
+
+
+def prefetch(name_or_dir: str | os.PathLike, groups: tuple[str, ...] = ()) -> threading.Thread:
+    """Compile a model's library (and its lazy ``groups``) into the cache in a background
+    thread — the compiler runs in its own process — so that a later :func:`load` or lazy call
+    finds it ready (or waits for it). Failures are left for that later call to report."""
+    def work():
+        try:
+            from runtime.core.loader import read_manifest, resolve_folder
+
+            folder = resolve_folder(name_or_dir)
+            manifest = read_manifest(folder)
+            if compiler() is None:
+                return
+            compile_library(folder, manifest, show=False)
+            for group in groups:
+                compile_library(folder, manifest, [group], show=False)
+        except Exception:  # noqa: BLE001  (the foreground load reports it)
+            pass
+
+    thread = threading.Thread(target=work, name=f"prefetch {name_or_dir}", daemon=True)
+    thread.start()
+    return thread
+
