@@ -8,16 +8,23 @@ from collections.abc import Callable
 from runtime.core.checks import Check, run
 
 
-def all_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
-    """Every check in report order; ``quick`` leaves out the Monte Carlo and Chapter 5 ones
-    (the latter compile ~6 MB of C on first use)."""
+def check_groups(*, quick: bool = False) -> dict[str, list[Callable[[], Check]]]:
+    """The checks by capability, in report order; ``quick`` leaves out the Monte Carlo and
+    Chapter 5 ones (the latter compile ~6 MB of C on first use)."""
     from runtime.control.checks import check_gain_nlp
     from runtime.estimation.checks import estimation_checks
     from runtime.model.checks import foundation_checks
     from runtime.sensitivity.checks import sensitivity_checks
 
-    return [*foundation_checks(quick=quick), check_gain_nlp("thesis"), check_gain_nlp("lyapunov"),
-            *estimation_checks(quick=quick), *sensitivity_checks(quick=quick)]
+    return {"model": foundation_checks(quick=quick),
+            "control": [check_gain_nlp("thesis"), check_gain_nlp("lyapunov")],
+            "estimation": estimation_checks(quick=quick),
+            "sensitivity": sensitivity_checks(quick=quick)}
+
+
+def all_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
+    """Every check in report order."""
+    return [c for group in check_groups(quick=quick).values() for c in group]
 
 
 def run_checks(progress: Callable[[str], None] | None = None, *, quick: bool = False,

@@ -275,12 +275,13 @@ def _figure_finder(key):
 
     def finder(ctx):
         folder = _get(ctx, "out") / "figures"
-        stems = [f"{test}_{law}_{kind}.png" for law in ("lyapunov", "fixed", "thesis")]
+        laws = ("lyapunov", "fixed", "thesis") if test == "test-a" else ("lyapunov", "fixed")
+        stems = [f"{test}_{law}_{kind}.png" for law in laws]
         missing = [s for s in stems if not (folder / s).exists()]
         if missing:
             raise MissingDataError(", ".join(missing))
-        return Finding(f"{panel} of `figures/{stems[0]}` (and fixed, thesis), with the zoomed "
-                       "windows (a), (b)", QUALITATIVE, "a simulation, not the hardware run")
+        return Finding(f"{panel} of `figures/{stems[0]}` (and {', '.join(laws[1:])}), with the "
+                       "zoomed windows (a), (b)", QUALITATIVE, "a simulation, not the hardware run")
     return finder
 
 

@@ -164,14 +164,19 @@ def plot_velocity_signals(run, signals: dict, path: Path, title: str) -> Path:
 
 
 def plot_run(run, out: Path, stem: str, note: str = "", *, law: str = "") -> list[Path]:
-    """The tracking, error and gain figures of one run into ``out``; returns their paths.
-    ``note`` is added to every title (e.g. which noise realisation)."""
+    """The tracking and error figures of one run into ``out``, and its gains unless they are
+    constant (``fixed``, ``workbook``: a figure of flat lines); returns their paths. ``note``
+    is added to every title (e.g. which noise realisation)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    constant = bool(np.all(run.Kp == run.Kp[:, :1]) and np.all(run.Kd == run.Kd[:, :1]))
     with np.errstate(all="ignore"):
-        return [
+        paths = [
             plot_tracking(run, out / f"{stem}_tracking.png", f"{stem}: tracking{note}"),
             plot_errors(run, out / f"{stem}_errors.png", f"{stem}: tracking errors{note}"),
-            plot_gains(run, out / f"{stem}_gains.png", f"{stem}: feedback gains{note}",
-                       torque_units=law == "workbook"),
         ]
+        if not constant:
+            paths.append(plot_gains(run, out / f"{stem}_gains.png",
+                                    f"{stem}: feedback gains{note}",
+                                    torque_units=law == "workbook"))
+    return paths

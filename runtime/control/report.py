@@ -64,7 +64,9 @@ def section_control(report, ctx: dict) -> None:
         scenario = load_scenario(scenario_name)
         base = BASE_SEED[scenario_name]
         for law, observer in ROWS:
-            keep = law in FIGURE_LAWS and observer is None
+            # The printed law diverges the same way in both tests: its figures for Test A only.
+            keep = law in FIGURE_LAWS and observer is None and not (
+                law == "thesis" and scenario_name == "test-b")
             s = simulate(scenario, law, seeds=seeds, base_seed=base, observer=observer,
                          progress=ctx.get("progress", False), keep_runs=keep)
             runs = s.pop("_runs", None)

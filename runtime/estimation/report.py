@@ -232,9 +232,10 @@ def _stability(gen, rec) -> dict:
 
 
 #: Samples simulated per Monte Carlo point at most (beyond 100 records of 10⁵ samples, fewer
-#: records: 66 of 3·10⁵, 20 of 10⁶ — the relative sampling error of a std from M records is
-#: 1/√(2(M − 1)), 16 % at 20).
-MC_POINT_SAMPLES = 20_000_000
+#: records: 33 of 3·10⁵, 16 of 10⁶ — the relative sampling error of a std from M records is
+#: 1/√(2(M − 1)), 18 % at 16; the CRLB lines do not depend on M).
+MC_POINT_SAMPLES = 10_000_000
+MC_MIN_RECORDS = 16
 
 
 def _trials(name: str, samples: int, quick: bool) -> int:
@@ -246,7 +247,7 @@ def _trials(name: str, samples: int, quick: bool) -> int:
         return 30
     if name == "ch6" and samples == MC_SAMPLES:
         return MC_TRIALS
-    return max(20, min(100, MC_POINT_SAMPLES // samples))
+    return max(MC_MIN_RECORDS, min(100, MC_POINT_SAMPLES // samples))
 
 
 def _records(trials: list[int]) -> str:

@@ -36,15 +36,54 @@ def section_equations(report: Report, ctx: dict) -> None:
     report.add("Derived equations (Euler–Lagrange, eq. 4.1)", "\n".join(body))
 
 
-def section_checks(report: Report, ctx: dict) -> None:
-    from runtime.checks import run_checks
+CHECKS_HEADING = "Checks (`itogen check`)"
 
-    checks = run_checks(quick=ctx["quick"], bar=ctx.get("progress", False))
+
+def section_checks(report: Report, ctx: dict) -> None:
+    """Every check but the estimation ones, which run beside Chapter 6 in the other process
+    (:func:`section_estimation_joined` adds them and writes this section's table)."""
+    from runtime.checks import check_groups
+    from runtime.core.checks import run
+
+    groups = check_groups(quick=ctx["quick"])
+    ctx["check_groups"] = {name: run(checks, bar=ctx.get("progress", False))
+                           for name, checks in groups.items() if name != "estimation"}
+    ctx["checks"] = [c for group in ctx["check_groups"].values() for c in group]
+    ctx["checks_at"] = len(report.sections)
+
+
+def _checks_table(report: Report, ctx: dict) -> None:
+    groups = ctx["check_groups"]
+    checks = [*groups["model"], *groups["control"], *groups["estimation"],
+              *groups["sensitivity"]]
     ctx["checks"] = checks
     passed = sum(c.passed for c in checks)
     skipped = " (quick run: the Monte Carlo checks were left out)" if ctx["quick"] else ""
-    report.add("Checks (`itogen check`)",
-               f"{passed} of {len(checks)} checks pass{skipped}.\n\n{check_table(checks)}")
+    report.add(CHECKS_HEADING, f"{passed} of {len(checks)} checks pass{skipped}.\n\n"
+               f"{check_table(checks)}", at=ctx["checks_at"])
+
+
+def chapter6_job(out: str, quick: bool):
+    """The estimation checks and the Chapter 6 section, in another process: (checks, the
+    section's (heading, body) pairs, ``ctx["estimation"]``)."""
+    from runtime.core.checks import run
+    from runtime.estimation.checks import estimation_checks
+
+    checks = run(estimation_checks(quick=quick))
+    part = Report("chapter 6")
+    ctx = {"quick": quick, "out": Path(out), "checks": checks, "progress": False}
+    section_estimation(part, ctx)
+    return checks, part.sections, ctx["estimation"]
+
+
+def section_estimation_joined(report: Report, ctx: dict) -> None:
+    """Wait for :func:`chapter6_job` and add its checks and section."""
+    checks, sections, estimation = ctx.pop("chapter6").results()[0]
+    ctx["check_groups"]["estimation"] = checks
+    _checks_table(report, ctx)
+    for heading, body in sections:
+        report.add(heading, body)
+    ctx["estimation"] = estimation
 
 
 def section_m11_finding(report: Report, ctx: dict) -> None:
@@ -86,7 +125,7 @@ def steps() -> list[tuple[str, Step]]:
         ("m11 finding", section_m11_finding),
         ("chapter 4 control", section_control),
         ("chapter 5 sensitivity", section_sensitivity),
-        ("chapter 6 estimation", section_estimation),
+        ("chapter 6 estimation", section_estimation_joined),
         ("performance", section_performance),
         ("inventory", section_inventory),
         ("summary", section_summary),
@@ -95,15 +134,22 @@ def steps() -> list[tuple[str, Step]]:
 
 def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True) -> Path:
     """Run every step and write ``out_dir/report.md``; return its path."""
+    from runtime.core.loader import load, prefetch
+    from runtime.core.plots import Background
+
     report = Report("itogen — reproduction of the thesis's results (simulation)")
     ctx: dict = {"quick": quick, "out": Path(out_dir), "progress": progress}
     todo = steps()
-    bar = Progress(len(todo), "reproduce", enabled=progress)
     start = time.perf_counter()
+    # Chapter 6 and its checks need nothing of the other steps: they run in a second process
+    # (forked before any thread starts, with the core library compiled) while the rest runs
+    # here; the two cores share the work.
+    load("phantom_omni")
+    ctx["chapter6"] = Background()
+    ctx["chapter6"].submit(chapter6_job, str(out_dir), quick)
+    bar = Progress(len(todo), "reproduce", enabled=progress)
     # Compile what the checks and Chapter 5 will need while the first steps run (the compiler
     # is single-threaded per file; the Chapter 5 file alone takes ~10 s).
-    from runtime.core.loader import prefetch
-
     prefetch("phantom_omni", ("sensitivity",))
     if not quick:
         prefetch("planar_arm_2")

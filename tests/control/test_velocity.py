@@ -105,12 +105,15 @@ def test_fixed_gains_do_not_chatter_and_lyapunov_gains_do():
     assert np.all(lyap["chatter_torque"] > 5 * fixed["chatter_torque"])
 
 
-def test_diverged_run_is_drawn_until_it_diverges(tmp_path):
+def test_diverged_run_is_drawn_until_it_diverges_and_constant_gains_are_not_drawn(tmp_path):
     run = synthetic_run(K=3000)
     assert divergence_time(run) is None
     run.x = run.x.copy()
     run.x[0, 2000:] = 2 * DIVERGED_Q
     assert divergence_time(run) == pytest.approx(2.0)
+    constant = plot_run(run, tmp_path, "constant", law="fixed")
+    assert [p.name for p in constant] == ["constant_tracking.png", "constant_errors.png"]
+    run.Kp = np.random.default_rng(0).standard_normal(run.Kp.shape)   # gains that change
     paths = plot_run(run, tmp_path, "diverged", law="thesis")
     assert [p.name for p in paths] == ["diverged_tracking.png", "diverged_errors.png",
                                        "diverged_gains.png"]
