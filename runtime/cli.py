@@ -274,7 +274,8 @@ def cmd_c_example(args) -> int:
     scenario, model = scenario_and_model(args.scenario, args.urdf)
     out = write_c_example(args.out, law=args.law, scenario=scenario, model=model,
                           samples=args.samples)
-    print(f"wrote {out}; build and run with `make -C {out} run`")
+    print(f"wrote {out}; build and run with `make -C {out} run` or "
+          f"`cmake -S {out} -B {out}/build && cmake --build {out}/build --target run`")
     return 0
 
 

@@ -210,7 +210,14 @@ def load_scenario(name_or_path: str, *, kind: str = "control", model: str | None
         if path.suffix != ".toml" and not path.exists():
             raise ScenarioError(f"unknown scenario {name_or_path!r}; use {', '.join(builtin)} "
                                 "or a .toml file")
+        if path.exists() and not path.is_file():
+            what = "a folder" if path.is_dir() else "not a regular file"
+            raise ScenarioError(f"{path}: not a scenario file ({what}); use "
+                                f"{', '.join(builtin)} or a .toml file")
     given = _read_toml(path)
+    if not given and name_or_path not in builtin:
+        raise ScenarioError(f"{path}: empty scenario file; give at least the keys that differ "
+                            f"from {base}.toml (`itogen simulate --help` lists the built-ins)")
     if "name" not in given:  # a user's file is named after itself, not after the defaults
         defaults["name"], defaults["description"] = path.stem, f"scenario file {path.name}"
     model = model or given.get("model", defaults["model"])

@@ -16,11 +16,21 @@ from runtime.core.errors import ItogenError
 from runtime.core.loader import MANIFEST, cache_dir
 
 
+def check_urdf_path(path: Path) -> None:
+    """One line that says what is wrong with ``--urdf PATH``, if anything."""
+    if not path.exists():
+        raise ItogenError(f"URDF file {str(path)!r} does not exist")
+    if not path.is_file():
+        what = "a folder" if path.is_dir() else "not a regular file (a device or pipe)"
+        raise ItogenError(f"{path}: {what}; --urdf takes a robot's .urdf file")
+    if path.suffix.lower() != ".urdf":
+        raise ItogenError(f"{path}: not a .urdf file; --urdf takes a robot's URDF (XML)")
+
+
 def generated_for_urdf(path, *, quiet: bool = False) -> Path:
     """The generated folder of a URDF's model, generated now if the cache has none."""
     path = Path(path)
-    if not path.is_file():
-        raise ItogenError(f"URDF file {str(path)!r} does not exist")
+    check_urdf_path(path)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     root = cache_dir() / "urdf" / digest[:16]
     existing = [p for p in root.glob(f"*/{MANIFEST}")] if root.is_dir() else []

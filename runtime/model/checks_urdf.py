@@ -49,7 +49,12 @@ def check_pinocchio(path: str) -> Callable[[], Check]:
 
 def urdf_checks(path: str) -> list[Callable[[], Check]]:
     """Pinocchio (when installed), the sympy twin (n ≤ 3) and psi_jac by differences."""
+    from pathlib import Path
+
+    from runtime.core.urdf import check_urdf_path
     from runtime.model.checks import _model
+
+    check_urdf_path(Path(path))
 
     checks = [check_psi_jac_fd(str(path))]
     try:

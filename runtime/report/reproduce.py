@@ -28,11 +28,16 @@ def section_equations(report: Report, ctx: dict) -> None:
     from symbolic.models import load_model
 
     body = []
-    for name in ("phantom_omni", "phantom_omni_printed", "planar_arm_2"):
+    names = ("phantom_omni", "phantom_omni_printed", "planar_arm_2")
+    bar = Progress(len(names), "derive (sympy)", enabled=ctx.get("progress", False),
+                   min_seconds=1.0)
+    for name in names:
+        bar.running(name)
         model = load_model(name)
         d = model.sympy_simplified
         body.append(f"**{name}** — {model.description}\n\n"
                     f"$$M(q) = {d.latex(d.M)}$$\n\n$$N(q, \\dot q) = {d.latex(d.N)}$$\n")
+        bar.step()
     report.add("Derived equations (Euler–Lagrange, eq. 4.1)", "\n".join(body))
 
 

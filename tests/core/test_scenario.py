@@ -143,3 +143,14 @@ def test_tau_max_is_one_bound_or_one_per_joint(tmp_path):
         bad.write_text(text)
         with pytest.raises(ScenarioError, match=needle):
             load_scenario(str(bad))
+
+
+@pytest.mark.parametrize("path", ["/dev/null", "FOLDER", "EMPTY"])
+def test_a_file_that_is_not_a_scenario_is_one_clear_error(tmp_path, path):
+    if path == "FOLDER":
+        path = str(tmp_path)
+    elif path == "EMPTY":
+        (tmp_path / "empty.toml").write_text("")
+        path = str(tmp_path / "empty.toml")
+    with pytest.raises(ScenarioError, match="not a scenario file|empty scenario file"):
+        load_scenario(path)

@@ -113,3 +113,17 @@ def test_scenario_file_may_name_a_urdf(tmp_path, cache):
                   "--json", "--executor", "serial", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["diverged"] == 0
+
+
+@pytest.mark.parametrize(("command", "path", "message"), [
+    ("simulate", "/dev/null", "not a regular file"),
+    ("check", "TEXT", "not a .urdf file"),
+    ("check", "FOLDER", "a folder"),
+])
+def test_urdf_that_is_not_a_urdf_file_is_one_line(tmp_path, command, path, message):
+    if path == "TEXT":
+        (tmp_path / "robot.txt").write_text("<robot/>")
+        path = str(tmp_path / "robot.txt")
+    path = str(tmp_path) if path == "FOLDER" else path
+    proc = itogen(command, "--urdf", path, cwd=tmp_path)
+    assert_user_error(proc, message)
