@@ -4,6 +4,7 @@ them as CSV or NPZ (SPEC §7.4), refusing bad data with one line that says what 
 from __future__ import annotations
 
 import csv
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +44,30 @@ class DataError(ItogenError):
     """A recorded file cannot be used."""
 
 
+#: The last few masters (t, q_m, τ_mo): the records of a Monte Carlo share them, only W differs.
+_masters: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+MASTERS_KEPT = 4
+
+
+def _master(gen: GeneratedModel, scenario: Scenario, N: int, theta: np.ndarray):
+    """The prescribed master over N samples and its torque τ_mo (inverse dynamics, 6.6)."""
+    d = scenario.data
+    key = json.dumps([str(gen.folder), d["master"], d["dt"], N, theta.tolist()])
+    if key not in _masters:
+        n, dt = gen.n, d["dt"]
+        t = np.arange(N) * dt
+        qm = scenario.reference(t, "master")[0][:n]
+        tau = np.empty((n, N))
+        (tau[:, 2:],) = chunked_call(gen, "master_torque",
+                                     [qm[:, :-2], qm[:, 1:-1], qm[:, 2:]], [dt, theta],
+                                     reduce=False)
+        tau[:, :2] = tau[:, 2:3]            # τ_mo[0], τ_mo[1] drive nothing in (6.9)
+        if len(_masters) >= MASTERS_KEPT:
+            _masters.pop(next(iter(_masters)))
+        _masters[key] = (t, qm, tau)
+    return _masters[key]
+
+
 def simulate_record(gen: GeneratedModel, scenario: Scenario, *, samples: int | None = None,
                     seed: int = 0, theta=None) -> Record:
     """A master–slave record: prescribed master, slave by (6.9) with W ~ N(0, I) from ``seed``."""
@@ -52,12 +77,7 @@ def simulate_record(gen: GeneratedModel, scenario: Scenario, *, samples: int | N
         raise ItogenError("a record needs at least 3 samples")
     n, dt = gen.n, d["dt"]
     theta = gen.theta_nominal if theta is None else np.asarray(theta, float)
-    t = np.arange(N) * dt
-    qm = scenario.reference(t, "master")[0][:n]
-    tau = np.empty((n, N))
-    (tau[:, 2:],) = chunked_call(gen, "master_torque", [qm[:, :-2], qm[:, 1:-1], qm[:, 2:]],
-                                 [dt, theta], reduce=False)
-    tau[:, :2] = tau[:, 2:3]            # τ_mo[0], τ_mo[1] drive nothing in (6.9)
+    t, qm, tau = (a.copy() for a in _master(gen, scenario, N, theta))
     rng = np.random.default_rng(seed)
     W = np.zeros((n, N))
     W[:, 2:] = rng.standard_normal((n, N - 2))

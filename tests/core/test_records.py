@@ -352,3 +352,20 @@ def test_json_monte_carlo(tmp_path):
     for key in ("bias_over_crlb_std", "var_over_crlb"):
         assert len(mc[key]) == 8 and all(isinstance(v, float) for v in mc[key])
     assert all(v > 0 for v in mc["var_over_crlb"])
+
+
+def test_records_of_one_scenario_share_the_master_but_not_its_arrays():
+    """The master (q_m, τ_mo) is computed once per scenario and length; each record gets its
+    own copy, so changing one record cannot change the next."""
+    from runtime.core import records
+
+    gen = runtime.load("phantom_omni")
+    sc = load_scenario("ch6", kind="ch6")
+    a = records.simulate_record(gen, sc, samples=500, seed=1)
+    b = records.simulate_record(gen, sc, samples=500, seed=2)
+    assert np.array_equal(a.qm, b.qm) and np.array_equal(a.tau, b.tau)
+    assert not np.array_equal(a.qs, b.qs)
+    a.qm[:] = 0.0
+    c = records.simulate_record(gen, sc, samples=500, seed=1)
+    assert np.array_equal(c.qm, b.qm) and np.array_equal(c.qs, records.simulate_record(
+        gen, sc, samples=500, seed=1).qs)
