@@ -10,6 +10,7 @@ Table 4.2 box. The perturbed case is: gains ω0 → (1 + δ_gain) ω0 and the ro
 from __future__ import annotations
 
 import copy
+import json
 
 import casadi as ca
 import numpy as np
@@ -53,11 +54,26 @@ def horizon_inputs(gen: GeneratedModel, scenario: Scenario, law: str):
     return np.concatenate([s0, np.zeros(n_sigma)]), x_d, qddot_d, weights / weights.sum(), t
 
 
+#: Predictions of this process (a horizon of 10⁴ samples, 0.25 s each): the terms, the bounds'
+#: linearity test and the figure ask for some of the same cases.
+_predicted: dict[tuple, dict] = {}
+
+
 def predict(gen, scenario, law, theta_plant=None) -> dict:
     """Predicted time-averaged E‖ξ‖² (t ≥ 1 s): noise (covariance) and mean parts."""
+    theta_plant = gen.theta_nominal if theta_plant is None else np.asarray(theta_plant, float)
+    key = (str(gen.folder), gen.compiled, json.dumps(scenario.data, sort_keys=True), law,
+           theta_plant.tobytes())
+    if key not in _predicted:
+        if len(_predicted) > 1000:
+            _predicted.clear()
+        _predicted[key] = _predict(gen, scenario, law, theta_plant)
+    return dict(_predicted[key])
+
+
+def _predict(gen, scenario, law, theta_plant) -> dict:
     state0, x_d, qddot_d, weights, _ = horizon_inputs(gen, scenario, law)
     ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
-    theta_plant = gen.theta_nominal if theta_plant is None else theta_plant
     cov, mean, _ = gen.fast(f"mse_horizon_{law}")(state0, x_d, qddot_d, ctrl, theta_plant,
                                                   gen.theta_nominal)
     c, m = float(weights @ np.ravel(cov)), float(weights @ np.ravel(mean))
