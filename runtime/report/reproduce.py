@@ -44,23 +44,35 @@ def section_equations(report: Report, ctx: dict) -> None:
 CHECKS_HEADING = "Checks (`itogen check`)"
 
 
+#: Checks that run in the second process beside Chapter 6 (by name prefix): the estimation
+#: checks, which share Chapter 6's Monte Carlo, and the generated-code equivalence, which
+#: compiles and evaluates on its own. The rest run here.
+ELSEWHERE = ("generated_equals_vm",)
+
+
 def section_checks(report: Report, ctx: dict) -> None:
-    """Every check but the estimation ones, which run beside Chapter 6 in the other process
-    (:func:`section_estimation_joined` adds them and writes this section's table)."""
-    from runtime.checks import check_groups
+    """The checks that run here; :func:`section_chapter6_joined` adds the others and writes
+    this section's table, in ``itogen check``'s order."""
+    from runtime.checks import all_checks
     from runtime.core.checks import run
 
-    groups = check_groups(quick=ctx["quick"])
-    ctx["check_groups"] = {name: run(checks, bar=ctx.get("progress", False))
-                           for name, checks in groups.items() if name != "estimation"}
-    ctx["checks"] = [c for group in ctx["check_groups"].values() for c in group]
+    checks = all_checks(quick=ctx["quick"])
+    here = [k for k, c in enumerate(checks) if not _elsewhere(c)]
+    results = run([checks[k] for k in here], bar=ctx.get("progress", False))
+    ctx["check_slots"] = dict(zip(here, results))
+    ctx["checks"] = results
     ctx["checks_at"] = len(report.sections)
 
 
-def _checks_table(report: Report, ctx: dict) -> None:
-    groups = ctx["check_groups"]
-    checks = [*groups["model"], *groups["control"], *groups["estimation"],
-              *groups["sensitivity"]]
+def _elsewhere(check) -> bool:
+    """Runs in the second process: an estimation check or one of :data:`ELSEWHERE`."""
+    return (check.__module__ == "runtime.estimation.checks"
+            or getattr(check, "__name__", "").startswith(ELSEWHERE))
+
+
+def _checks_table(report: Report, ctx: dict, elsewhere: dict) -> None:
+    slots = {**ctx.pop("check_slots"), **elsewhere}
+    checks = [slots[k] for k in sorted(slots)]
     ctx["checks"] = checks
     passed = sum(c.passed for c in checks)
     skipped = " (quick run: the Monte Carlo checks were left out)" if ctx["quick"] else ""
@@ -69,23 +81,26 @@ def _checks_table(report: Report, ctx: dict) -> None:
 
 
 def chapter6_job(out: str, quick: bool):
-    """The estimation checks and the Chapter 6 section, in another process: (checks, the
-    section's (heading, body) pairs, ``ctx["estimation"]``)."""
+    """In another process: the checks that :func:`_elsewhere` picks, then the Chapter 6
+    section. Returns ({index in itogen check's list: Check}, the section's (heading, body)
+    pairs, ``ctx["estimation"]``)."""
+    from runtime.checks import all_checks
     from runtime.core.checks import run
-    from runtime.estimation.checks import estimation_checks
 
-    checks = run(estimation_checks(quick=quick))
+    checks = all_checks(quick=quick)
+    away = [k for k, c in enumerate(checks) if _elsewhere(c)]
+    results = dict(zip(away, run([checks[k] for k in away])))
     part = Report("chapter 6")
-    ctx = {"quick": quick, "out": Path(out), "checks": checks, "progress": False}
+    ctx = {"quick": quick, "out": Path(out), "checks": list(results.values()),
+           "progress": False}
     section_estimation(part, ctx)
-    return checks, part.sections, ctx["estimation"]
+    return results, part.sections, ctx["estimation"]
 
 
-def section_estimation_joined(report: Report, ctx: dict) -> None:
+def section_chapter6_joined(report: Report, ctx: dict) -> None:
     """Wait for :func:`chapter6_job` and add its checks and section."""
     checks, sections, estimation = ctx.pop("chapter6").results()[0]
-    ctx["check_groups"]["estimation"] = checks
-    _checks_table(report, ctx)
+    _checks_table(report, ctx, checks)
     for heading, body in sections:
         report.add(heading, body)
     ctx["estimation"] = estimation
@@ -130,7 +145,7 @@ def steps() -> list[tuple[str, Step]]:
         ("m11 finding", section_m11_finding),
         ("chapter 4 control", section_control),
         ("chapter 5 sensitivity", section_sensitivity),
-        ("chapter 6 estimation", section_estimation_joined),
+        ("chapter 6 estimation", section_chapter6_joined),
         ("performance", section_performance),
         ("inventory", section_inventory),
         ("summary", section_summary),
@@ -156,8 +171,6 @@ def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True
     # Compile what the checks and Chapter 5 will need while the first steps run (the compiler
     # is single-threaded per file; the Chapter 5 file alone takes ~10 s).
     prefetch("phantom_omni", ("sensitivity",))
-    if not quick:
-        prefetch("planar_arm_2")
     seconds = {}
     for label, step in todo:
         bar.running(label)
