@@ -18,7 +18,8 @@ import numpy as np
 
 from runtime.control.c_example import CFLAGS, write_c_example
 from runtime.control.simulate import run_seed
-from runtime.core.loader import COMPILE_FLAGS, cache_dir, compiler, load
+from runtime.core.compile import COMPILE_FLAGS, cache_dir, compiler
+from runtime.core.loader import load
 from runtime.core.progress import Progress
 from runtime.core.scenario import load_scenario
 

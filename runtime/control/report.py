@@ -54,6 +54,7 @@ def section_control(report, ctx: dict) -> None:
     out = ctx["out"] / "figures"
     results, run_stats = {}, {}
     drawing = Background()          # the figures render in another process meanwhile
+    velocity, velocity_table = _velocity(out, BASE_SEED, drawing)   # its figures come first
     table = ["| law (observer) | test | joint 1 sim. | joint 3 sim. | thesis hardware j1 / j3 "
              "| diverged | saturated samples |", "|---|---|---|---|---|---|---|"]
     detail = ["| law (observer) | test | position, t < 0.5 s [mrad] j1 / j3 "
@@ -87,7 +88,6 @@ def section_control(report, ctx: dict) -> None:
                 run_stats[(scenario_name, law)] = _run_stats(runs[0])
                 note = f" (simulation, seed {base})"
                 drawing.submit(plot_run, runs[0], out, f"{scenario_name}_{law}", note, law=law)
-    velocity, velocity_table = _velocity(out, BASE_SEED, drawing)
     progress = ctx.get("progress", False)
     sweep = _thesis_energy_sweep(seeds=2 if ctx["quick"] else 5, progress=progress)
     best = _best_law(results)
@@ -96,10 +96,8 @@ def section_control(report, ctx: dict) -> None:
                       "run_stats": run_stats,
                       "r_var": {name: load_scenario(name).data["r_var"] for name in BASE_SEED},
                       "velocity": velocity, "table_4_3": table_4_3}
-    done = drawing.results()        # velocity figures first, then each run's three
-    figures = [p for paths in done for p in (paths if isinstance(paths, list) else [paths])]
-    figures = [p for p in figures if "velocity_signals" in p.name] + \
-        [p for p in figures if "velocity_signals" not in p.name]
+    figures = [p for paths in drawing.results()
+               for p in (paths if isinstance(paths, list) else [paths])]
     figure_lines = "\n".join(f"![{p.stem}](figures/{p.name})" for p in figures)
     sweep_text = "; ".join(f"E = {E:.0e}: {d}/{n} diverged" for E, d, n in sweep)
     report.add("Chapter 4: observer-based stochastic control (Table 4.4 in simulation)", f"""

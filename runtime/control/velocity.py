@@ -39,10 +39,8 @@ def lowpass_velocity(z: np.ndarray, dt: float, omega_c: float, zeta_c: float) ->
     """The workbook's low-pass differentiator applied to each row of z, at rest at z[:, 0]."""
     b0, b1, b2, a1, a2 = lowpass_coefficients(dt, omega_c, zeta_c)   # as the generated code
     b, a = np.array([b0, b1, b2], float), np.array([1.0, a1, a2], float)
-    out = np.empty_like(z)
-    for j in range(z.shape[0]):
-        zi = np.array([(b[1] + b[2]) * z[j, 0], b[2] * z[j, 0]])   # DF-II transposed, at rest
-        out[j], _ = lfilter(b, a, z[j], zi=zi)
+    zi = np.outer(z[:, 0], [b[1] + b[2], b[2]])                # DF-II transposed, at rest
+    out, _ = lfilter(b, a, z, axis=1, zi=zi)
     return out
 
 

@@ -20,17 +20,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from runtime.core.compile import (  # noqa: F401  (re-exported: the loader's public names)
-    COMPILE_FLAGS,
-    GROUP_OPT,
-    LoadError,
-    _source_flags,
-    cache_dir,
-    compile_library,
-    compiler,
-    prefetch,
-)
-from runtime.core.errors import ItogenError  # noqa: F401
+from runtime.core.compile import LoadError, compile_library
 
 MANIFEST = "manifest.json"
 _warned_fallback: set[str] = set()

@@ -2,7 +2,7 @@
 
 ``itogen simulate --urdf panda.urdf`` needs the robot's generated functions; they are
 generated once into ``<cache>/urdf/<robot>-<sha256[:16]>/`` (the same cache as the compiled
-libraries, :func:`runtime.core.loader.cache_dir`) and reused while the file's content is the same.
+libraries, :func:`runtime.core.compile.cache_dir`) and reused while the file's content is the same.
 ``itogen generate --urdf PATH --out DIR`` writes them where you choose instead.
 """
 
@@ -12,8 +12,9 @@ import hashlib
 import sys
 from pathlib import Path
 
+from runtime.core.compile import cache_dir
 from runtime.core.errors import ItogenError
-from runtime.core.loader import MANIFEST, cache_dir
+from runtime.core.loader import MANIFEST
 
 
 def check_urdf_path(path: Path) -> None:

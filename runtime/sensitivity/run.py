@@ -32,15 +32,14 @@ def run_sensitivity(scenario: str = "test-a", *, law: str = "fixed", trials: int
     Where a quantity is not defined for the law, its key is None and ``not_defined`` says why.
     ``reuse``: take the numbers of an earlier ``reuse`` call with the same scenario, law and
     trials in this process (runs on the default campaign only)."""
-    key = (scenario, law, trials)
-    if reuse and not campaign and key in _MEMO:
+    key, memo = (scenario, law, trials), reuse and not campaign
+    if memo and key in _MEMO:
         result, gen, sc, const = _MEMO[key]
-        result = {**result, "not_defined": dict(result["not_defined"])}
     else:
         result, gen, sc, const = _compute(scenario, law, trials, progress, campaign)
-        if reuse and not campaign:
+        if memo:
             _MEMO[key] = (result, gen, sc, const)
-            result = {**result, "not_defined": dict(result["not_defined"])}
+    result = {**result, "not_defined": dict(result["not_defined"])}   # the figure adds to it
     if out and result["bound_terms"] is not None:
         result["figure"] = str(sensitivity_figure(gen, sc, law, Path(out), const, trials=4))
     elif out:

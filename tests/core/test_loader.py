@@ -20,12 +20,13 @@ import pytest
 
 import runtime
 from runtime.core import loader
+from runtime.core.compile import compiler
 from runtime.core.errors import ItogenError
 from symbolic.models.registry import COMMITTED_MODELS
 
 ROOT = Path(__file__).resolve().parents[2]
 GENERATED = ROOT / "generated"
-HAVE_CC = loader.compiler() is not None
+HAVE_CC = compiler() is not None
 RTOL = 1e-12
 N_DRAWS = 5
 

@@ -221,8 +221,9 @@ def test_lowpass_correct_skips_non_finite_measurement(fns, z):
 def generated():
     """The compiled generated Phantom model (session cache); skipped without a C compiler."""
     import runtime
-    from runtime.core import loader
-    if loader.compiler() is None:
+    from runtime.core.compile import compiler
+
+    if compiler() is None:
         pytest.skip("no C compiler")
     return runtime.load("phantom_omni")
 
