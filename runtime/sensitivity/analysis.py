@@ -54,21 +54,27 @@ def horizon_inputs(gen: GeneratedModel, scenario: Scenario, law: str):
     return np.concatenate([s0, np.zeros(n_sigma)]), x_d, qddot_d, weights / weights.sum(), t
 
 
-#: Predictions of this process (a horizon of 10⁴ samples, 0.25 s each): the terms, the bounds'
-#: linearity test and the figure ask for some of the same cases.
-_predicted: dict[tuple, dict] = {}
+#: Predictions and gradients of this process (a horizon of 10⁴ samples, 0.25 s; an adjoint
+#: sweep, ~3 s): the terms, the gradient check, the bounds' linearity test and the figure ask
+#: for some of the same cases.
+_computed: dict[tuple, dict] = {}
+
+
+def _memo(compute, gen, scenario, law, theta_plant) -> dict:
+    """``compute(gen, scenario, law, theta_plant)``, once per case in this process."""
+    key = (compute.__name__, str(gen.folder), gen.compiled,
+           json.dumps(scenario.data, sort_keys=True), law, theta_plant.tobytes())
+    if key not in _computed:
+        if len(_computed) > 1000:
+            _computed.clear()
+        _computed[key] = compute(gen, scenario, law, theta_plant)
+    return dict(_computed[key])
 
 
 def predict(gen, scenario, law, theta_plant=None) -> dict:
     """Predicted time-averaged E‖ξ‖² (t ≥ 1 s): noise (covariance) and mean parts."""
     theta_plant = gen.theta_nominal if theta_plant is None else np.asarray(theta_plant, float)
-    key = (str(gen.folder), gen.compiled, json.dumps(scenario.data, sort_keys=True), law,
-           theta_plant.tobytes())
-    if key not in _predicted:
-        if len(_predicted) > 1000:
-            _predicted.clear()
-        _predicted[key] = _predict(gen, scenario, law, theta_plant)
-    return dict(_predicted[key])
+    return _memo(_predict, gen, scenario, law, theta_plant)
 
 
 def _predict(gen, scenario, law, theta_plant) -> dict:
@@ -83,6 +89,11 @@ def _predict(gen, scenario, law, theta_plant) -> dict:
 def gradient(gen, scenario, law, theta_plant) -> dict:
     """d Tr(TΣTᵀ)/d(ω0, ζ0, θ) by the adjoint: ``mse_horizon``'s forward sweep, then the
     generated backward sweep ``mse_adjoint`` over the samples in reverse order."""
+    result = _memo(_gradient, gen, scenario, law, np.asarray(theta_plant, float))
+    return {**result, "theta": result["theta"].copy()}
+
+
+def _gradient(gen, scenario, law, theta_plant) -> dict:
     state0, x_d, qddot_d, weights, _ = horizon_inputs(gen, scenario, law)
     ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
     cov, _, states = gen.fast(f"mse_horizon_{law}")(state0, x_d, qddot_d, ctrl, theta_plant,

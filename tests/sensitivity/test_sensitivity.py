@@ -175,3 +175,26 @@ def test_quick_reproduce_skips_chapter_5():
     added, ctx = [], {"quick": True}
     section_sensitivity(type("R", (), {"add": lambda self, t, b: added.append(b)})(), ctx)
     assert "sensitivity" not in ctx and "Not run" in added[0]
+
+
+def test_a_case_is_predicted_and_differentiated_once_per_process(monkeypatch):
+    """The terms and the gradient check ask for the same adjoint sweep (~3 s): the second ask is
+    answered from memory, and a caller that changes its answer does not change the memory."""
+    from types import SimpleNamespace
+
+    calls = []
+
+    def _gradient(gen, scenario, law, theta_plant):
+        calls.append(theta_plant.copy())
+        return {"cov": 1.0, "omega0": 2.0, "zeta0": 3.0, "theta": np.zeros(theta_plant.size)}
+
+    monkeypatch.setattr(sensitivity, "_gradient", _gradient)
+    monkeypatch.setattr(sensitivity, "_computed", {})
+    gen = SimpleNamespace(folder="model", compiled=True)
+    scenario = SimpleNamespace(data={"gain": {"omega0": 40.0}})
+    first = sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.0])
+    first["theta"][0] = 9.0
+    again = sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.0])
+    other = sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.5])
+    assert len(calls) == 2 and again["theta"][0] == 0.0
+    assert other["omega0"] == 2.0 and calls[1][1] == 2.5
