@@ -40,6 +40,8 @@ printed*, d = the size of A_t (8 for the Phantom's ξ) under the assumption
 
 
 def _g(value, fmt=".4g"):
+    if isinstance(value, str):
+        return value
     return "not defined" if value is None else format(value, fmt)
 
 
@@ -58,6 +60,10 @@ def _table(results) -> str:
     def valid(get):
         return lambda r: get(r) if r["prediction_valid"] else None
 
+    def over_monte_carlo(r):
+        text = format(r["prediction_over_monte_carlo"], ".3g")
+        return text if r["prediction_valid"] else f"{text} (the linearisation is unstable)"
+
     def bound(key, field):
         return lambda r: None if r[key] is None else r[key][field]
 
@@ -71,8 +77,7 @@ def _table(results) -> str:
         row("X4 (mean error: δθ and tracking bias)", valid(lambda r: r["terms"]["X4"])),
         f"| Monte Carlo ({f[mc]['trials']} runs) | {f[mc]['mean']:.5g} ± "
         f"{f[mc]['std_of_mean']:.2g} | {ly[mc]['mean']:.5g} ± {ly[mc]['std_of_mean']:.2g} |",
-        row("linearised prediction / Monte Carlo", lambda r: r["prediction_over_monte_carlo"],
-            ".3g"),
+        row("linearised prediction / Monte Carlo", over_monte_carlo),
         row("AD gradient vs central differences (max rel. error)",
             lambda r: r["grad_check_max_rel_error"], ".2g"),
         row("α0 [s⁻¹] (−max Re eig of the exact A; < 0: unstable)",

@@ -198,3 +198,14 @@ def test_a_case_is_predicted_and_differentiated_once_per_process(monkeypatch):
     other = sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.5])
     assert len(calls) == 2 and again["theta"][0] == 0.0
     assert other["omega0"] == 2.0 and calls[1][1] == 2.5
+
+
+def test_table_says_when_a_prediction_comes_from_an_unstable_linearisation(result):
+    from runtime.sensitivity.report import _table
+
+    unstable = {**result, "prediction_valid": False}
+    line = next(row for row in _table({"fixed": result, "lyapunov": unstable}).splitlines()
+                if row.startswith("| linearised prediction / Monte Carlo"))
+    stable_cell, unstable_cell = (c.strip() for c in line.strip("|").split("|")[1:])
+    assert float(stable_cell) == pytest.approx(result["prediction_over_monte_carlo"], rel=5e-3)
+    assert unstable_cell.startswith(stable_cell) and "unstable" in unstable_cell
