@@ -163,20 +163,23 @@ def plot_velocity_signals(run, signals: dict, path: Path, title: str) -> Path:
     return save(fig, path)
 
 
-def plot_run(run, out: Path, stem: str, note: str = "", *, law: str = "") -> list[Path]:
-    """The tracking and error figures of one run into ``out``, and its gains unless they are
-    constant (``fixed``, ``workbook``: a figure of flat lines); returns their paths. ``note``
-    is added to every title (e.g. which noise realisation)."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+def run_figure_paths(run, out: Path, stem: str) -> list[Path]:
+    """The files :func:`plot_run` writes for ``run``: its tracking and error figures, and its
+    gains unless they are constant (``fixed``, ``workbook``: a figure of flat lines)."""
     constant = bool(np.all(run.Kp == run.Kp[:, :1]) and np.all(run.Kd == run.Kd[:, :1]))
+    kinds = ("tracking", "errors") if constant else ("tracking", "errors", "gains")
+    return [Path(out) / f"{stem}_{kind}.png" for kind in kinds]
+
+
+def plot_run(run, out: Path, stem: str, note: str = "", *, law: str = "") -> list[Path]:
+    """The figures of :func:`run_figure_paths` into ``out``; returns their paths. ``note`` is
+    added to every title (e.g. which noise realisation)."""
+    paths = run_figure_paths(run, out, stem)
+    paths[0].parent.mkdir(parents=True, exist_ok=True)
     with np.errstate(all="ignore"):
-        paths = [
-            plot_tracking(run, out / f"{stem}_tracking.png", f"{stem}: tracking{note}"),
-            plot_errors(run, out / f"{stem}_errors.png", f"{stem}: tracking errors{note}"),
-        ]
-        if not constant:
-            paths.append(plot_gains(run, out / f"{stem}_gains.png",
-                                    f"{stem}: feedback gains{note}",
-                                    torque_units=law == "workbook"))
+        plot_tracking(run, paths[0], f"{stem}: tracking{note}")
+        plot_errors(run, paths[1], f"{stem}: tracking errors{note}")
+        if len(paths) == 3:
+            plot_gains(run, paths[2], f"{stem}: feedback gains{note}",
+                       torque_units=law == "workbook")
     return paths

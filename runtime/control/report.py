@@ -6,11 +6,12 @@ Every number is measured here and kept in ``ctx["control"]`` for the inventory a
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import numpy as np
 from scipy.stats import norm
 
-from runtime.control.plots import plot_run, plot_velocity_signals
+from runtime.control.plots import plot_run, plot_velocity_signals, run_figure_paths
 from runtime.control.simulate import DIVERGED_Q, TRANSIENT_S, run_seed, simulate
 from runtime.control.velocity import SIGNALS, velocity_errors, velocity_signals
 from runtime.core.loader import load
@@ -53,8 +54,12 @@ def section_control(report, ctx: dict) -> None:
     seeds = 3 if ctx["quick"] else 20
     out = ctx["out"] / "figures"
     results, run_stats = {}, {}
-    drawing = Background()          # the figures render in another process meanwhile
-    velocity, velocity_table = _velocity(out, BASE_SEED, drawing)   # its figures come first
+    # The figures render in another process while this section and the next ones compute;
+    # the caller waits for ctx["background"] (see runtime.report.reproduce) before it writes.
+    drawing = Background()
+    ctx.setdefault("background", []).append(drawing)
+    figures: list[Path] = []
+    velocity, velocity_table = _velocity(out, BASE_SEED, drawing, figures)   # figures first
     table = ["| law (observer) | test | joint 1 sim. | joint 3 sim. | thesis hardware j1 / j3 "
              "| diverged | saturated samples |", "|---|---|---|---|---|---|---|"]
     detail = ["| law (observer) | test | position, t < 0.5 s [mrad] j1 / j3 "
@@ -87,7 +92,9 @@ def section_control(report, ctx: dict) -> None:
             if runs:
                 run_stats[(scenario_name, law)] = _run_stats(runs[0])
                 note = f" (simulation, seed {base})"
-                drawing.submit(plot_run, runs[0], out, f"{scenario_name}_{law}", note, law=law)
+                stem = f"{scenario_name}_{law}"
+                drawing.submit(plot_run, runs[0], out, stem, note, law=law)
+                figures += run_figure_paths(runs[0], out, stem)
     progress = ctx.get("progress", False)
     sweep = _thesis_energy_sweep(seeds=2 if ctx["quick"] else 5, progress=progress)
     best = _best_law(results)
@@ -96,8 +103,6 @@ def section_control(report, ctx: dict) -> None:
                       "run_stats": run_stats,
                       "r_var": {name: load_scenario(name).data["r_var"] for name in BASE_SEED},
                       "velocity": velocity, "table_4_3": table_4_3}
-    figures = [p for paths in drawing.results()
-               for p in (paths if isinstance(paths, list) else [paths])]
     figure_lines = "\n".join(f"![{p.stem}](figures/{p.name})" for p in figures)
     sweep_text = "; ".join(f"E = {E:.0e}: {d}/{n} diverged" for E, d, n in sweep)
     report.add("Chapter 4: observer-based stochastic control (Table 4.4 in simulation)", f"""
@@ -180,10 +185,12 @@ def _run_stats(run) -> dict:
                     np.vstack([run.Kp[:, late], run.Kd[:, late]]), axis=0)))}
 
 
-def _velocity(out, base_seed, drawing):
+def _velocity(out, base_seed, drawing, figures):
     """Velocity errors of every signal for the `fixed` loop under Test A and Test B; their
-    figures go to ``drawing`` (a :class:`runtime.core.plots.Background`)."""
+    figures go to ``drawing`` (a :class:`runtime.core.plots.Background`), their paths to
+    ``figures``."""
     gen = load("phantom_omni")
+    out.mkdir(parents=True, exist_ok=True)
     rows = ["| test | signal | RMS, t < 0.5 s [rad/s] j1 / j3 | RMS, t ≥ 0.5 s j1 / j3 "
             "| peak, t < 0.5 s j1 / j3 | peak, t ≥ 0.5 s j1 / j3 | spike factor j1 / j3 |",
             "|---|---|---|---|---|---|---|"]
@@ -201,9 +208,9 @@ def _velocity(out, base_seed, drawing):
                 " / ".join(f"{v:.3g}" for v in e[key])
                 for key in ("rms_transient", "rms_steady", "peak_transient", "peak_steady",
                             "spike_factor")) + " |")
+        figures.append(out / f"{name}_velocity_signals.png")
         drawing.submit(plot_velocity_signals,
-            run, velocity_signals(run, dt, wb["omega_c"], wb["zeta_c"]),
-            out / f"{name}_velocity_signals.png",
+            run, velocity_signals(run, dt, wb["omega_c"], wb["zeta_c"]), figures[-1],
             f"{name}: velocity error of each velocity signal, fixed law "
             f"(simulation, seed {base_seed[name]})")
     # The median of max |Z_i| / σ over `steady` independent Gaussian samples.

@@ -106,6 +106,13 @@ def section_chapter6_joined(report: Report, ctx: dict) -> None:
     ctx["estimation"] = estimation
 
 
+def figures_joined(report: Report, ctx: dict) -> None:
+    """Wait for the figures that earlier steps left rendering in ``ctx["background"]``
+    (Chapter 4's: they render while Chapters 5 and 6 compute); the inventory looks for them."""
+    for drawing in ctx.pop("background", []):
+        drawing.results()
+
+
 def section_m11_finding(report: Report, ctx: dict) -> None:
     """The printed m11 (4.4) against N1, N3 (4.6–4.7), and where M(q) is indefinite."""
     from runtime.core.loader import load
@@ -147,6 +154,7 @@ def steps() -> list[tuple[str, Step]]:
         ("chapter 5 sensitivity", section_sensitivity),
         ("chapter 6 estimation", section_chapter6_joined),
         ("performance", section_performance),
+        ("figures", figures_joined),
         ("inventory", section_inventory),
         ("summary", section_summary),
     ]

@@ -8,7 +8,12 @@ import pytest
 from scipy.signal import lfilter
 
 import runtime
-from runtime.control.plots import divergence_time, plot_run, plot_velocity_signals
+from runtime.control.plots import (
+    divergence_time,
+    plot_run,
+    plot_velocity_signals,
+    run_figure_paths,
+)
 from runtime.control.report import _crossings, _table_4_3
 from runtime.control.simulate import DIVERGED_Q, TRANSIENT_S, Run, chatter, metrics, run_seed
 from runtime.control.velocity import (
@@ -118,6 +123,9 @@ def test_diverged_run_is_drawn_until_it_diverges_and_constant_gains_are_not_draw
     assert [p.name for p in paths] == ["diverged_tracking.png", "diverged_errors.png",
                                        "diverged_gains.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)
+    # The report names the files before they are drawn: the names are the files drawn.
+    assert run_figure_paths(run, tmp_path, "diverged") == paths
+    assert sorted(tmp_path.iterdir()) == sorted(constant + paths)
     sig = velocity_signals(synthetic_run(K=6000), DT, WC, ZC)
     assert plot_velocity_signals(synthetic_run(K=6000), sig, tmp_path / "v.png", "v").exists()
 
