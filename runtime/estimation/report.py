@@ -109,6 +109,7 @@ def _text(records, force, lin_shift, stable, slopes, needed, noisy, mc_check, fi
     off = records[-1]["off_diagonal"]
     worst = max(off, key=lambda k: abs(off[k]["over_crlb_std"]))
     rho, efold = stable["spectral_radius"], stable["e_fold_time_s"]
+    anti = stable["anti_damping_joint_3"]
     grow = stable["mean_square_dq_linearised"]["ch6"]
     nsr = stable["noise_to_signal"]["ch6-long"]
     measured = stable["noise_to_signal_measured"]["ch6-long"]
@@ -141,8 +142,10 @@ up to {lin_shift:.2f} CRLB standard deviations (its O(δq) bias).
 **Finding: with the thesis's Kd[3,3] = 0.01 the slave's own discrete model (6.9) is unstable**
 (check `ch6_thesis_gains_discrete_slave_unstable`): the spectral radius of its linearisation
 A (6.44) at the master's rest point is {rho['ch6']:.7f} (`ch6-long`, Kd[3,3] = 0.2:
-{rho['ch6-long']:.7f}). The discretisation adds a negative damping ≈ ω²Δ ≈ 0.083 s⁻¹ on joint 3,
-larger than Kd = 0.01, so δq grows e-fold every {efold:.0f} s: E‖δq_s[n]‖² of (6.54) from
+{rho['ch6-long']:.7f}). The explicit step adds a negative damping ω²Δ =
+{anti['omega2_dt']:.3f} s⁻¹ on joint 3 (ω² = {anti['omega2']:.1f} s⁻², Kp plus gravity's
+stiffness; the spectral radius implies {anti['from_radius']:.3f}), larger than
+Kd = {anti['Kd']:g}, so δq grows e-fold every {efold:.0f} s: E‖δq_s[n]‖² of (6.54) from
 δq[0] = 0 is {grow[0]:.3g} / {grow[1]:.3g} / {grow[2]:.3g} rad² after 20 / 100 / 1000 s, and the
 stationary covariance behind the asymptotic CRLB (6.55) does not exist. `ch6` records here are at
 most 100 s; `ch6-long` is stable and used for long records.
@@ -221,6 +224,8 @@ def _stability(gen, rec) -> dict:
                        + np.sum(np.asarray(master["offset"]) ** 2))
         # §6.7.2 with the master's mean square as the signal (its limit position q_m* is 0).
         nsr[name] = noise_to_signal(C_q, signal)
+        if name == "ch6":
+            anti = _anti_damping(A, sc, n, dt, radius[name])
     measured = float(np.mean(np.sum((rec.qs - rec.qm) ** 2, axis=0))
                      / np.mean(np.sum(rec.qm**2, axis=0)))
     return {"spectral_radius": radius,
@@ -228,7 +233,19 @@ def _stability(gen, rec) -> dict:
             "mean_square_dq_stationary": stationary, "mean_square_dq_linearised": growth,
             "mean_square_dq_linearised_at_s": [20.0, 100.0, 1000.0],
             "master_mean_square": signal, "noise_to_signal": nsr,
-            "noise_to_signal_measured": {"ch6": None, "ch6-long": measured}}
+            "noise_to_signal_measured": {"ch6": None, "ch6-long": measured},
+            "anti_damping_joint_3": anti}
+
+
+def _anti_damping(A, sc, n, dt, radius) -> dict:
+    """Joint 3's numerical negative damping in the discrete slave (6.9) with the thesis's
+    gains: an explicit step of δq̈ = −ω² δq − Kd δq̇ has |λ|² ≈ 1 + (ω²Δ − Kd) Δ, so it acts
+    as a damping −ω²Δ; ω² = Kp + gravity stiffness, read from A (6.44). ``from_radius``: the
+    same from the measured spectral radius, Kd + 2 ln ρ / Δ."""
+    j = n - 1
+    omega2 = float(-A[n + j, j] / dt)
+    return {"omega2": omega2, "omega2_dt": omega2 * dt, "Kd": float(sc.data["gains"]["Kd"][j][j]),
+            "from_radius": float(sc.data["gains"]["Kd"][j][j] + 2 * np.log(radius) / dt)}
 
 
 #: Samples simulated per Monte Carlo point at most (beyond 100 records of 10⁵ samples, fewer

@@ -412,3 +412,18 @@ def test_fast_function_checks_its_inputs(gen):
         fast(np.zeros(2))
     with pytest.raises(ValueError, match="has 3 values"):
         fast(np.zeros(3), gen.theta_nominal)
+
+
+@pytest.mark.parametrize("name", ["ch6", "ch6-long"])
+def test_joint_3_anti_damping_explains_the_spectral_radius(gen, name):
+    """The report's reason for ρ(A) > 1 with the thesis's gains: the explicit step of (6.9)
+    acts on joint 3 as a damping −ω²Δ. Read from A's stiffness entry, that number predicts
+    ρ(A) (as Kd + 2 ln ρ / Δ) to 1e-3 relative; it exceeds the thesis's Kd, not ch6-long's."""
+    from runtime.estimation.report import _anti_damping
+
+    sc = load_scenario(name, kind="ch6")
+    A, _ = error_model(gen, sc)
+    anti = _anti_damping(A, sc, gen.n, sc.data["dt"], spectral_radius(A))
+    assert anti["from_radius"] == pytest.approx(anti["omega2_dt"], rel=1e-3)
+    assert (anti["omega2_dt"] > anti["Kd"]) == (name == "ch6")
+    assert (spectral_radius(A) > 1) == (name == "ch6")
