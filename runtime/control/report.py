@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import norm
 
-from runtime.control.plots import plot_run, plot_velocity_signals, run_figure_paths
+from runtime.control.plots import WINDOWS, plot_run, plot_velocity_signals, run_figure_paths
 from runtime.control.simulate import DIVERGED_Q, TRANSIENT_S, run_seed, simulate
 from runtime.control.velocity import SIGNALS, velocity_errors, velocity_signals
 from runtime.core.loader import load
@@ -105,12 +105,17 @@ def section_control(report, ctx: dict) -> None:
                       "velocity": velocity, "table_4_3": table_4_3}
     figure_lines = "\n".join(f"![{p.stem}](figures/{p.name})" for p in figures)
     sweep_text = "; ".join(f"E = {E:.0e}: {d}/{n} diverged" for E, d, n in sweep)
+    a, kb = load_scenario("test-a").data, _kalman_bucy_rate()
+    n_sub = load("phantom_omni").manifest["layouts"]["n_sub"]
+    lo, hi = WINDOWS[1][1:]
+    qdot0 = " / ".join(f"{v:.2g}" for v in velocity["qdot_d0"])
     report.add("Chapter 4: observer-based stochastic control (Table 4.4 in simulation)", f"""
-Simulation of the Phantom Omni model (not hardware): {seeds} seeds per row, 10 s at 1 kHz,
-σ_w = 1e-3 N·m·s^½, Euler–Maruyama with 10 substeps, CD-EKF unless stated, torque bound
-0.45 N·m. Test A uses seeds {BASE_SEED['test-a']}…, Test B seeds {BASE_SEED['test-b']}…: the two
-tests see independent noise realisations. Cells are mean ± std over seeds of the RMS of
-q − q_d, **×1e-3 rad**; the thesis's column is its *hardware* result (Table 4.4).
+Simulation of the Phantom Omni model (not hardware): {seeds} seeds per row, {a['duration']:g} s at
+{1 / a['dt']:g} Hz, σ_w = {a['sigma_w']:g} N·m·s^½, Euler–Maruyama with {n_sub} substeps, CD-EKF
+unless stated, torque bound {a['tau_max']} N·m. Test A uses seeds {BASE_SEED['test-a']}…,
+Test B seeds {BASE_SEED['test-b']}…: the two tests see independent noise realisations. Cells
+are mean ± std over seeds of the RMS of q − q_d, **×1e-3 rad**; the thesis's column is its
+*hardware* result (Table 4.4).
 "diverged": every seed's |q| exceeded {DIVERGED_Q:g} rad. Earlier works quoted by the thesis
 (hardware, noise not considered): [117] 11.9 / 76.9, [100] 9.98 / 33.1.
 
@@ -139,7 +144,7 @@ The spike factor is peak/RMS of the steady part: about 4 for every signal; the m
 that ratio for {velocity['steady_samples']:,} independent Gaussian samples is \
 {velocity['gaussian_peak']:.2f} — differentiating does not make *spikes*, it makes the whole signal
 noisier, by the factors in the RMS columns. The low-pass differentiator's transient peak is
-its start from rest while the joints already move (q̇_d(0) ≈ 0.94 rad/s).
+its start from rest while the joints already move (q̇_d(0) = {qdot0} rad/s, joints 1 / 3).
 
 **Table 4.3 (the workbook's M and N at three poses) against the model.** {table_4_3_text}
 
@@ -152,13 +157,15 @@ hundreds of s⁻² from one sample to the next (the gain chatter above; see its 
 K̃ is proportional to f fᵀ/‖f‖, so the direction of the noisy observed error f sets the gain.
 The `fixed` computed-torque gains with the same energy track best, because the rank-one
 Lyapunov gain acts mostly along the (noisier) velocity error and lets the position error
-wander. The Kalman–Bucy observer (4.14) is integrated with 10 RK4 substeps per sample: its
-Riccati term contracts P at the rate 2P/(R·dt) = 2·1e-6/(1e-7·1e-3) = 2e4 /s at the start of
-Test A, and RK4 is only stable for rate·h < 2.78 (with 5 substeps the observer diverges).
+wander. The Kalman–Bucy observer (4.14) is integrated with {kb['substeps']} RK4 substeps per
+sample: its Riccati term contracts P at the rate 2P/(R·dt) =
+2·{kb['p']:g}/({kb['R']:g}·{kb['dt']:g}) = {kb['rate']:.3g} /s at the start of Test A, so
+rate·h = {kb['rate_h']:.3g} per substep, inside RK4's stability limit 2.785 (with half as many
+substeps it would be {2 * kb['rate_h']:.3g}).
 
 Figures: each run's tracking and errors over the whole run beside the thesis's zoomed
-windows (a) {TRANSIENT_S:g} s of transient and (b) 0.5 s from t = 5 s; in the tracking figures the
-estimate is the wide light line under the actual one. Runs that diverge are drawn until
+windows (a) {TRANSIENT_S:g} s of transient and (b) {hi - lo:g} s from t = {lo:g} s; in the tracking
+figures the estimate is the wide light line under the actual one. Runs that diverge are drawn until
 |q| > {DIVERGED_Q:g} rad, in rad.
 
 {figure_lines}
@@ -213,10 +220,24 @@ def _velocity(out, base_seed, drawing, figures):
             run, velocity_signals(run, dt, wb["omega_c"], wb["zeta_c"]), figures[-1],
             f"{name}: velocity error of each velocity signal, fixed law "
             f"(simulation, seed {base_seed[name]})")
+    n = gen.n
+    result["qdot_d0"] = run.x_d[n:, 0].tolist()       # the reference's velocity at t = 0
     # The median of max |Z_i| / σ over `steady` independent Gaussian samples.
     result |= {"steady_samples": steady,
                "gaussian_peak": float(norm.ppf((1 + 0.5 ** (1 / steady)) / 2))}
     return result, "\n".join(rows)
+
+
+def _kalman_bucy_rate() -> dict:
+    """The Kalman–Bucy Riccati term's contraction rate 2P/(R·dt) at the start of Test A and
+    its product with one RK4 substep h (RK4 is stable on the real axis for rate·h < 2.785)."""
+    from symbolic.observer import KB_SUBSTEPS
+
+    a = load_scenario("test-a").data
+    p, R, dt = a["initial"]["p_position"], a["r_var"], a["dt"]
+    rate = 2 * p / (R * dt)
+    return {"p": p, "R": R, "dt": dt, "rate": rate, "substeps": KB_SUBSTEPS,
+            "rate_h": rate * dt / KB_SUBSTEPS}
 
 
 def _table_4_3():

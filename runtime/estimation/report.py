@@ -115,10 +115,13 @@ def _text(records, force, lin_shift, stable, slopes, needed, noisy, mc_check, fi
     measured = stable["noise_to_signal_measured"]["ch6-long"]
     s6, sl = slopes["ch6"], slopes["ch6-long"]
     figure_lines = "\n".join(f"![{p.stem}](figures/{p.name})" for p in figures)
+    ch6, long = (load_scenario(name, kind="ch6").data for name in ("ch6", "ch6-long"))
+    kd33, kd33_long = ch6["gains"]["Kd"][-1][-1], long["gains"]["Kd"][-1][-1]
     return f"""
 Simulation (not hardware) of identical master and slave Phantom Omni models, the slave's exact
-discrete model (6.9), thesis gains Kp = diag(1.69, 0.6), Kd = diag(0.3, 0.01) (acceleration
-units: Kp [s⁻²], Kd [s⁻¹]), σ_E = 1e-4 N·m·s^½ (scenario `ch6`; the thesis's "covariance 0.01"
+discrete model (6.9), thesis gains Kp = diag({_diagonal(ch6['gains']['Kp'])}), Kd =
+diag({_diagonal(ch6['gains']['Kd'])}) (acceleration units: Kp [s⁻²], Kd [s⁻¹]), σ_E =
+{ch6['sigma_e']:g} N·m·s^½ (scenario `ch6`; the thesis's "covariance 0.01"
 read as σ_E² gives {noisy}). Our estimates are the exact conditional MLE (6.29) with the jointly
 estimated σ_E, all 2n² = 8 entries free; the thesis does not state its record length. Index 2 of
 a gain matrix is joint 3.
@@ -139,9 +142,9 @@ correlation of Ŵ with W = {', '.join(f'{c:.6f}' for c in force['correlation'])}
 The thesis's linearised estimator (6.13–6.24) on the same record differs from the exact MLE by
 up to {lin_shift:.2f} CRLB standard deviations (its O(δq) bias).
 
-**Finding: with the thesis's Kd[3,3] = 0.01 the slave's own discrete model (6.9) is unstable**
+**Finding: with the thesis's Kd[3,3] = {kd33:g} the slave's own discrete model (6.9) is unstable**
 (check `ch6_thesis_gains_discrete_slave_unstable`): the spectral radius of its linearisation
-A (6.44) at the master's rest point is {rho['ch6']:.7f} (`ch6-long`, Kd[3,3] = 0.2:
+A (6.44) at the master's rest point is {rho['ch6']:.7f} (`ch6-long`, Kd[3,3] = {kd33_long:g}:
 {rho['ch6-long']:.7f}). The explicit step adds a negative damping ω²Δ =
 {anti['omega2_dt']:.3f} s⁻¹ on joint 3 (ω² = {anti['omega2']:.1f} s⁻², Kp plus gravity's
 stiffness; the spectral radius implies {anti['from_radius']:.3f}), larger than
@@ -188,6 +191,10 @@ def _scaling_title(slopes) -> str:
     return (f"Spread of K̂ against N: thesis gains fall {_decades(s6)} decades per decade, "
             f"ch6-long {_decades(sl)} for N ≥ 1e5 (1/√N: 0.5)\n"
             "CRLB (lines), Monte Carlo std (dots), −½ reference (dotted)")
+
+
+def _diagonal(matrix) -> str:
+    return ", ".join(f"{matrix[i][i]:g}" for i in range(len(matrix)))
 
 
 def _decades(s) -> str:
