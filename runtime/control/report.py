@@ -105,10 +105,12 @@ def section_control(report, ctx: dict) -> None:
                       "velocity": velocity, "table_4_3": table_4_3}
     figure_lines = "\n".join(f"![{p.stem}](figures/{p.name})" for p in figures)
     sweep_text = "; ".join(f"E = {E:.0e}: {d}/{n} diverged" for E, d, n in sweep)
-    a, kb = load_scenario("test-a").data, _kalman_bucy_rate()
+    test_a = load_scenario("test-a")
+    a, kb = test_a.data, _kalman_bucy_rate(test_a.data)
     n_sub = load("phantom_omni").manifest["layouts"]["n_sub"]
     lo, hi = WINDOWS[1][1:]
-    qdot0 = " / ".join(f"{v:.2g}" for v in velocity["qdot_d0"])
+    x_d0, _ = test_a.reference(np.zeros(1))           # the same reference in Test B
+    qdot0 = " / ".join(f"{v:.2g}" for v in x_d0[x_d0.shape[0] // 2:, 0])
     report.add("Chapter 4: observer-based stochastic control (Table 4.4 in simulation)", f"""
 Simulation of the Phantom Omni model (not hardware): {seeds} seeds per row, {a['duration']:g} s at
 {1 / a['dt']:g} Hz, σ_w = {a['sigma_w']:g} N·m·s^½, Euler–Maruyama with {n_sub} substeps, CD-EKF
@@ -220,20 +222,18 @@ def _velocity(out, base_seed, drawing, figures):
             run, velocity_signals(run, dt, wb["omega_c"], wb["zeta_c"]), figures[-1],
             f"{name}: velocity error of each velocity signal, fixed law "
             f"(simulation, seed {base_seed[name]})")
-    n = gen.n
-    result["qdot_d0"] = run.x_d[n:, 0].tolist()       # the reference's velocity at t = 0
     # The median of max |Z_i| / σ over `steady` independent Gaussian samples.
     result |= {"steady_samples": steady,
                "gaussian_peak": float(norm.ppf((1 + 0.5 ** (1 / steady)) / 2))}
     return result, "\n".join(rows)
 
 
-def _kalman_bucy_rate() -> dict:
-    """The Kalman–Bucy Riccati term's contraction rate 2P/(R·dt) at the start of Test A and
-    its product with one RK4 substep h (RK4 is stable on the real axis for rate·h < 2.785)."""
+def _kalman_bucy_rate(a: dict) -> dict:
+    """The Kalman–Bucy Riccati term's contraction rate 2P/(R·dt) at the start of the scenario
+    with data ``a`` and its product with one RK4 substep h (RK4 is stable on the real axis for
+    rate·h < 2.785)."""
     from symbolic.observer import KB_SUBSTEPS
 
-    a = load_scenario("test-a").data
     p, R, dt = a["initial"]["p_position"], a["r_var"], a["dt"]
     rate = 2 * p / (R * dt)
     return {"p": p, "R": R, "dt": dt, "rate": rate, "substeps": KB_SUBSTEPS,

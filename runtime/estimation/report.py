@@ -250,9 +250,9 @@ def _anti_damping(A, sc, n, dt, radius) -> dict:
     as a damping −ω²Δ; ω² = Kp + gravity stiffness, read from A (6.44). ``from_radius``: the
     same from the measured spectral radius, Kd + 2 ln ρ / Δ."""
     j = n - 1
-    omega2 = float(-A[n + j, j] / dt)
-    return {"omega2": omega2, "omega2_dt": omega2 * dt, "Kd": float(sc.data["gains"]["Kd"][j][j]),
-            "from_radius": float(sc.data["gains"]["Kd"][j][j] + 2 * np.log(radius) / dt)}
+    omega2, kd = float(-A[n + j, j] / dt), float(sc.data["gains"]["Kd"][j][j])
+    return {"omega2": omega2, "omega2_dt": omega2 * dt, "Kd": kd,
+            "from_radius": kd + float(2 * np.log(radius) / dt)}
 
 
 #: Samples simulated per Monte Carlo point at most (beyond 100 records of 10⁵ samples, fewer
