@@ -148,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Maximum-likelihood estimate of the slave's Kp, Kd (and σ_E) with "
                     "Cramér–Rao bounds, from a simulated record (--scenario) or from your own "
                     "recorded data (--data FILE.csv|.npz with columns t,qm_1..qm_n,qs_1..qs_n,"
-                    "tau_1..tau_n; tau = master torque).")
+                    "tau_1..tau_n, in any order; tau = master torque).")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--scenario", metavar="ch6|FILE.toml",
                      help="simulate a record (default with --urdf: a default master–slave "
@@ -159,10 +159,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_urdf_options(p)
     p.add_argument("--model", metavar="NAME", help="generated model (default: the scenario's, "
                                                      "or phantom_omni for --data)")
-    p.add_argument("--samples", type=int, metavar="N", help="record length (scenario)")
+    p.add_argument("--samples", type=int, metavar="N",
+                   help="record length, at least 3 (default: the scenario's)")
     p.add_argument("--method", default="ls", choices=METHODS)
     p.add_argument("--sigma-e", type=float, metavar="S",
-                   help="known σ_E [N·m·s^½]; estimated jointly when omitted")
+                   help="known σ_E > 0 [N·m·s^½]; estimated jointly when omitted")
     p.add_argument("--structure", default="full", choices=("full", "diagonal"),
                    help="diagonal: off-diagonal gains fixed at 0 (with --method nlp)")
     p.add_argument("--trials", type=int, default=0, metavar="M",

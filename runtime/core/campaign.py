@@ -130,9 +130,6 @@ class Checkpoint:
             raise ItogenError(f"checkpoint {self.folder} is not a folder")
         names = ([p.name for p in self.folder.iterdir() if not p.name.startswith(_TEMP_PREFIX)]
                  if self.folder.is_dir() else [])
-        if MANIFEST in names and not resume:
-            raise ItogenError.naming(f"checkpoint {self.folder} already holds a campaign; pass "
-                                     "{resume} to continue it, or use an empty folder")
         if names and MANIFEST not in names:
             raise ItogenError(f"checkpoint {self.folder} is not empty and holds no campaign; "
                               "use an empty folder")
@@ -152,6 +149,10 @@ class Checkpoint:
                     f"checkpoint {self.folder} holds a different campaign ({m.get('label')!r}, "
                     f"{m.get('items')} items, chunk size {m.get('chunk_size')}); use an empty "
                     "folder, or delete it to start again")
+            if not self.resume:     # checked after the fingerprint: --resume would not help
+                raise ItogenError.naming(f"checkpoint {self.folder} already holds this "
+                                         "campaign; pass {resume} to continue it, or use an "
+                                         "empty folder")
             for stale in self.folder.glob(_TEMP_PREFIX + "*"):   # writes cut off by a kill
                 stale.unlink(missing_ok=True)
             return

@@ -49,11 +49,22 @@ class Progress:
     def done(self, value: int) -> None:      # steps already done (e.g. resumed from a checkpoint)
         self._done = value
         self.bar.n = value
-        self.bar.refresh()
+        self._refresh()
 
     def running(self, message: str) -> None:
         """Name what is running now (shown after the bar until the next call)."""
-        self.bar.set_postfix_str(message[:60], refresh=True)
+        self.bar.set_postfix_str(message[:60], refresh=False)
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """Redraw now, unless the job is younger than ``min_seconds``. tqdm's own refresh
+        ignores that delay and does not record that it drew, so its close would not draw the
+        final count: a log kept "0/2" of a job that finished."""
+        bar = self.bar
+        if bar.disable or bar._time() - bar.start_t < bar.delay:
+            return
+        bar.refresh()
+        bar.last_print_t, bar.last_print_n = bar._time(), bar.n
 
     def step(self, message: str = "") -> None:
         """Mark one step done; ``message`` names the next one (or what just finished)."""

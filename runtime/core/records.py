@@ -72,9 +72,10 @@ def simulate_record(gen: GeneratedModel, scenario: Scenario, *, samples: int | N
                     seed: int = 0, theta=None) -> Record:
     """A master–slave record: prescribed master, slave by (6.9) with W ~ N(0, I) from ``seed``."""
     d = scenario.data
-    N = int(samples or d["samples"])
+    N = int(d["samples"] if samples is None else samples)
     if N < 3:
-        raise ItogenError("a record needs at least 3 samples")
+        given = "{samples}" if samples is not None else f"scenario {scenario.name}'s samples"
+        raise ItogenError.naming(f"{given} must be at least 3 (a record's length), not {N}")
     n, dt = gen.n, d["dt"]
     theta = gen.theta_nominal if theta is None else np.asarray(theta, float)
     t, qm, tau = (a.copy() for a in _master(gen, scenario, N, theta))
@@ -201,14 +202,22 @@ def read_csv(path: Path) -> Record:
     if len(header) == 1 and (sep := next((c for c in ";\t| " if c in header[0]), None)):
         raise DataError(f"{source}: fields are separated by {sep!r}; a record's fields are "
                         "separated by commas (t,qm_1,...)")
-    n = sum(1 for h in header if h.startswith("qm_"))
+    n = len({h for h in header if h.startswith("qm_")})
     expected = (["t"] + [f"qm_{j + 1}" for j in range(n)] + [f"qs_{j + 1}" for j in range(n)]
                 + [f"tau_{j + 1}" for j in range(n)])
-    if n == 0 or header != expected:
+    if n == 0 or sorted(header) != sorted(expected):   # columns are found by name, any order
         wanted = ",".join(expected) if n else "t,qm_1..qm_n,qs_1..qs_n,tau_1..tau_n"
-        missing = [h for h in expected if h not in header] or ["qm_1"]
-        raise DataError(f"{source}: header must be {wanted}; got {','.join(header)} "
-                        f"(missing or misnamed: {', '.join(missing)})")
+        twice = sorted({h for h in header if header.count(h) > 1})
+        missing = [h for h in expected if h not in header] or (["qm_1"] if not n else [])
+        extra = [h for h in header if h not in expected]
+        what = "; ".join(part for part in (
+            f"twice: {', '.join(twice)}" if twice else "",
+            f"missing or misnamed: {', '.join(missing)}" if missing else "",
+            f"not a record's column: {', '.join(extra)}" if extra else "")
+            if part)
+        raise DataError(f"{source}: header must be {wanted}, in any order; got "
+                        f"{','.join(header)} ({what})")
+    order = [header.index(h) for h in expected]
     if not rows:
         raise DataError(f"{source}: a header and no data rows; a record needs at least 3 "
                         "samples, one row each")
@@ -222,6 +231,7 @@ def read_csv(path: Path) -> Record:
         except ValueError:
             bad = next(v for v in row if not _is_number(v))
             raise DataError(f"{source}: non-numeric value {bad!r} at row {k + 2}") from None
+    data = data[:, order]
     return _from_columns(data[:, 0], data[:, 1:1 + n], data[:, 1 + n:1 + 2 * n],
                          data[:, 1 + 2 * n:], source)
 

@@ -37,14 +37,18 @@ class Estimate:
     crlb: np.ndarray                # covariance bound of κ (2n² × 2n²) = σ_E² J₀⁻¹
     condition: float
     extra: dict = field(default_factory=dict)
+    fixed: np.ndarray | None = None  # κ entries held at 0 (structure "diagonal"), not estimated
 
     @property
     def kappa(self) -> np.ndarray:
         return np.concatenate([self.Kp.ravel(order="F"), self.Kd.ravel(order="F")])
 
     def crlb_std(self) -> tuple[np.ndarray, np.ndarray]:
+        """The CRLB std of Kp and Kd; NaN where an entry was fixed, not estimated."""
         n = self.Kp.shape[0]
         std = np.sqrt(np.diag(self.crlb))
+        if self.fixed is not None:
+            std = np.where(self.fixed, np.nan, std)
         return std[: n * n].reshape(n, n, order="F"), std[n * n:].reshape(n, n, order="F")
 
 
@@ -121,6 +125,7 @@ def estimate(gen: GeneratedModel, record: Record, *, method: str = "ls",
         raise ItogenError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
     if structure != "full" and method != "nlp":
         raise ItogenError.naming("{structure} diagonal needs {method} nlp")
+    check_sigma_e(sigma_e)
     n = record.n
     if record.samples - 2 < 2 * n:
         raise EstimationError(f"{record.samples} samples are too few for the {2 * n * n} gains "
@@ -153,8 +158,34 @@ def estimate(gen: GeneratedModel, record: Record, *, method: str = "ls",
     else:
         sig = float(sigma_e)
     Kp, Kd = _split(kappa, n)
+    fixed = None if structure == "full" else _off_diagonal_mask(n)
     return Estimate(method=method, Kp=Kp, Kd=Kd, sigma_e=sig, sigma_e_estimated=sigma_e is None,
-                    crlb=sig**2 * np.linalg.inv(J0), condition=cond, extra=extra)
+                    crlb=sig**2 * _inverse_information(J0, fixed), condition=cond, extra=extra,
+                    fixed=fixed)
+
+
+def check_sigma_e(sigma_e: float | None) -> None:
+    """A known σ_E must be a positive finite intensity: 0 makes the likelihood singular (CRLB
+    0, RMS inf) and a negative one flips the whitened residual's sign."""
+    if sigma_e is not None and not (np.isfinite(sigma_e) and sigma_e > 0):
+        raise ItogenError.naming(f"{{sigma_e}} must be a positive number [N·m·s^½], not "
+                                 f"{sigma_e:g}")
+
+
+def _off_diagonal_mask(n: int) -> np.ndarray:
+    """The κ = [vec Kp; vec Kd] entries that are off-diagonal gains."""
+    return ~np.concatenate([np.eye(n, dtype=bool).ravel(order="F")] * 2)
+
+
+def _inverse_information(J0: np.ndarray, fixed: np.ndarray | None) -> np.ndarray:
+    """J₀⁻¹, or with entries held fixed the inverse of the free entries' information (the
+    constrained CRLB), zero in the fixed rows and columns."""
+    if fixed is None:
+        return np.linalg.inv(J0)
+    free = ~fixed
+    out = np.zeros_like(J0)
+    out[np.ix_(free, free)] = np.linalg.inv(J0[np.ix_(free, free)])
+    return out
 
 
 def _solve_nlp(gen, J0, b0, c0, count, sigma_e, structure):
@@ -170,7 +201,7 @@ def _solve_nlp(gen, J0, b0, c0, count, sigma_e, structure):
                                                   np.log(sigma_e)]])
     lbx, ubx = np.full(m, -np.inf), np.full(m, np.inf)
     if structure == "diagonal":
-        off = ~np.concatenate([np.eye(n, dtype=bool).ravel(order="F")] * 2)
+        off = _off_diagonal_mask(n)
         lbx[off] = ubx[off] = 0.0
     x0 = np.zeros(m)
     if estimate_sigma:

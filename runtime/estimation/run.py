@@ -6,15 +6,24 @@ from pathlib import Path
 
 import numpy as np
 
+from runtime.core.errors import ItogenError
 from runtime.core.loader import load
 from runtime.core.records import read_record, refuse_non_finite, simulate_record, write_csv
 from runtime.core.scenario import Scenario, load_scenario
 from runtime.estimation.accuracy import monte_carlo
-from runtime.estimation.estimate import Estimate, estimate, force_accuracy, force_estimate
+from runtime.estimation.estimate import (
+    Estimate,
+    check_sigma_e,
+    estimate,
+    force_accuracy,
+    force_estimate,
+)
 
 
 def _matrix(a) -> list:
-    return np.asarray(a).tolist()
+    """A JSON matrix; NaN (an entry fixed, not estimated) as null."""
+    a = np.asarray(a, dtype=float)
+    return np.where(np.isnan(a), None, a).tolist()
 
 
 def summary(est: Estimate, record, force: dict | None, mc: dict | None) -> dict:
@@ -30,9 +39,10 @@ def summary(est: Estimate, record, force: dict | None, mc: dict | None) -> dict:
         "truth": None if truth is None else {"Kp": _matrix(truth["Kp"]),
                                              "Kd": _matrix(truth["Kd"])},
         "monte_carlo": None if mc is None else {
-            "trials": mc["trials"],
+            "trials": mc["trials"], "samples": mc["samples"],
             "bias_over_crlb_std": mc["bias_over_crlb_std"].tolist(),
-            "var_over_crlb": mc["var_over_crlb"].tolist()},
+            "var_over_crlb": mc["var_over_crlb"].tolist(),
+            "var_ratio_std": mc["var_ratio_std"]},
     }
 
 
@@ -45,6 +55,10 @@ def run_estimate(*, scenario: str | None = None, data: str | None = None,
 
     ``campaign``: :func:`runtime.core.campaign.run_campaign` options of the ``trials`` Monte Carlo
     records (default: local processes)."""
+    check_sigma_e(sigma_e)                  # before a record is simulated or read
+    if samples is not None and samples < 3:
+        raise ItogenError.naming(f"{{samples}} must be at least 3 (a record's length), not "
+                                 f"{samples}")
     if data is not None:
         gen = load(model or "phantom_omni")
         record = read_record(data)
@@ -102,9 +116,9 @@ def format_estimate(result: dict) -> str:
     lines = [f"{result['method']} estimate from {result['samples']} samples "
              f"(dt = {result['dt']:g} s)"]
     for key in ("Kp", "Kd"):
-        est, std = np.array(result[key]), np.array(result["crlb_std"][key])
-        rows = ["  [" + ", ".join(f"{v:.4g} ± {s:.2g}" for v, s in zip(r, sr)) + "]"
-                for r, sr in zip(est, std)]
+        est, std = result[key], result["crlb_std"][key]
+        rows = ["  [" + ", ".join("0 (fixed)" if s is None else f"{v:.4g} ± {s:.2g}"
+                                  for v, s in zip(r, sr)) + "]" for r, sr in zip(est, std)]
         lines.append(f"{key} (± CRLB std) =\n" + "\n".join(rows))
     lines.append(f"sigma_e = {result['sigma_e']:.4g}"
                  + (" (estimated)" if result["sigma_e_estimated"] else " (given)"))
@@ -112,4 +126,22 @@ def format_estimate(result: dict) -> str:
         lines.append(f"environment force: RMS(Ŵ − W) = {result['force']['rms_error']:.3g}, "
                      "correlation "
                      + ", ".join(f"{c:.5f}" for c in result["force"]["correlation"]))
+    if result["monte_carlo"]:
+        lines += _monte_carlo_lines(result["monte_carlo"], len(result["Kp"]))
     return "\n".join(lines)
+
+
+def _monte_carlo_lines(mc: dict, n: int) -> list[str]:
+    """Each gain's Monte Carlo bias and variance in CRLB units, with what efficiency means."""
+    m = n * n
+    bias, var = np.array(mc["bias_over_crlb_std"]), np.array(mc["var_over_crlb"])
+    lines = [f"Monte Carlo over {mc['trials']} records of {mc['samples']} samples, each "
+             "error in its record's CRLB std (efficient: bias 0 ± "
+             f"{1 / np.sqrt(mc['trials']):.2g}, var/CRLB 1 ± {mc['var_ratio_std']:.2g}):"]
+    for k, key in enumerate(("Kp", "Kd")):
+        b = bias[k * m:(k + 1) * m].reshape(n, n, order="F")
+        v = var[k * m:(k + 1) * m].reshape(n, n, order="F")
+        lines.append(f"{key} bias/std, var/CRLB =\n" + "\n".join(
+            "  [" + ", ".join(f"{x:+.2f}, {y:.2f}" for x, y in zip(rb, rv)) + "]"
+            for rb, rv in zip(b, v)))
+    return lines

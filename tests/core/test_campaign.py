@@ -338,6 +338,9 @@ def test_foreign_or_reused_checkpoint_is_refused(tmp_path):
     with pytest.raises(ItogenError, match="pass resume to continue it"):   # the parameter
         run_campaign(task, ITEMS[:4], task_key="a", chunk_size=2, executor="serial",
                      checkpoint=tmp_path / "a", progress=False)
+    with pytest.raises(ItogenError, match="different campaign"):   # said first, not "resume"
+        run_campaign(task, ITEMS[:4], task_key="b", chunk_size=2, executor="serial",
+                     checkpoint=tmp_path / "a", progress=False)
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("mine")
     with pytest.raises(ItogenError, match="not empty"):

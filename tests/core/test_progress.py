@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import time
 
 from runtime.core.checks import Check, run
 from runtime.core.progress import Progress
@@ -45,6 +46,28 @@ def test_done_can_start_part_way():
         assert bar.done == 3
         bar.step()
     assert "4/4" in stream.getvalue()
+
+
+def test_a_delayed_bar_that_drew_ends_at_its_total_in_a_log():
+    """A job that drew its bar ("0/2") and then finished its steps quickly: a log, where lines
+    are not redrawn, ends at "2/2", and a job shorter than the delay draws nothing."""
+    stream = io.StringIO()
+    with Progress(2, "campaign", min_seconds=0.05, stream=stream) as bar:
+        bar.done = 0                     # as run_campaign does before the first chunk
+        assert stream.getvalue() == ""   # younger than the delay: nothing yet
+        time.sleep(0.1)
+        bar.running("chunk 1")
+        assert "0/2" in stream.getvalue()
+        bar.step()
+        bar.step()
+    assert "2/2" in stream.getvalue().rstrip().rsplit("\r", 1)[-1]   # the last drawn state
+    quiet = io.StringIO()
+    with Progress(2, "short", min_seconds=5.0, stream=quiet) as bar:
+        bar.done = 0
+        bar.running("chunk 1")
+        bar.step()
+        bar.step()
+    assert quiet.getvalue() == ""
 
 
 def test_checks_are_timed_and_a_raising_check_fails():

@@ -177,6 +177,27 @@ def test_refuses_misnamed_column(small, tmp_path):
     assert_refused(proc, "qm1", "qm_1")
 
 
+def test_columns_are_found_by_name_in_any_order(small, tmp_path):
+    """A file whose columns are all there in another order is read by name: the same record
+    as the documented order (it used to say "missing or misnamed: qm_1" with qm_1 there)."""
+    names = header(2)
+    order = [0, 5, 1, 3, 6, 2, 4]                       # t, tau_1, qm_1, qs_1, tau_2, …
+    rows = [[row[i] for i in order] for row in rows_of(small)]
+    (tmp_path / "shuffled.csv").write_text(csv_text(small, [names[i] for i in order], rows))
+    (tmp_path / "ordered.csv").write_text(csv_text(small))
+    shuffled, ordered = (read_record(tmp_path / f"{name}.csv") for name in ("shuffled",
+                                                                             "ordered"))
+    for key in ("qm", "qs", "tau", "t"):
+        np.testing.assert_array_equal(getattr(shuffled, key), getattr(ordered, key))
+
+
+def test_refuses_a_column_given_twice(small, tmp_path):
+    names = header(2)
+    names[5] = "qm_1"                                   # tau_1 missing, qm_1 twice
+    proc = estimate_file(tmp_path, "r.csv", csv_text(small, names))
+    assert_refused(proc, "twice: qm_1", "missing or misnamed: tau_1")
+
+
 @pytest.mark.parametrize("value", ["abc", "1.2.3", ""], ids=["word", "two_points", "blank"])
 def test_refuses_non_numeric_value(small, tmp_path, value):
     rows = rows_of(small)
@@ -347,8 +368,8 @@ def test_json_monte_carlo(tmp_path):
                       cwd=tmp_path)
     assert set(result) == JSON_KEYS
     mc = result["monte_carlo"]
-    assert set(mc) == {"trials", "bias_over_crlb_std", "var_over_crlb"}
-    assert mc["trials"] == 3
+    assert set(mc) == {"trials", "samples", "bias_over_crlb_std", "var_over_crlb", "var_ratio_std"}
+    assert mc["trials"] == 3 and mc["samples"] == 5000
     for key in ("bias_over_crlb_std", "var_over_crlb"):
         assert len(mc[key]) == 8 and all(isinstance(v, float) for v in mc[key])
     assert all(v > 0 for v in mc["var_over_crlb"])
