@@ -184,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "sensitivity", help="mean-square error, its terms, bounds and worst case (Ch. 5)",
         description="Predicted E‖ξ‖² of the closed loop from its exact linearisation (gains "
-                    "+10 %%, θ at the upper corner of Table 4.2's box), the split X1…X4 of "
+                    "+10 %, θ at the upper corner of Table 4.2's box), the split X1…X4 of "
                     "(5.23), the bounds (5.24–5.28), an AD gradient check, Monte Carlo, the "
                     "printed A_t (5.9) against the exact one, and the worst θ in the box.")
     p.add_argument("--scenario", default="test-a", metavar="test-a|test-b|FILE.toml")
@@ -193,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Monte Carlo runs (default: 20)")
     p.add_argument("--out", metavar="DIR", help="write the figure and sensitivity.json")
     p.add_argument("--json", action="store_true")
-    add_campaign_args(p)
+    add_campaign_args(p, checkpoint=False)    # two campaigns: perturbed case and worst case
 
     p = sub.add_parser(
         "bench", help="benchmark the generated code against its baselines",

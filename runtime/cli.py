@@ -181,9 +181,6 @@ def cmd_sensitivity(args) -> int:
     if args.trials < 2:
         raise ItogenError("--trials must be at least 2")
     options = campaign_options(args)
-    if options.get("checkpoint"):
-        raise ItogenError("--checkpoint is for one campaign; sensitivity runs two (perturbed "
-                          "case and worst case)")
     result = run_sensitivity(args.scenario, law=args.law, trials=args.trials, out=args.out,
                              campaign=options)
     if args.out:

@@ -284,3 +284,28 @@ def test_reproduce_quick_writes_report(tmp_path):
     assert "Table 4.4" in report and "m11" in report
     assert report.index("## Summary") < report.index("## Derived equations")
     assert "## Thesis results, one by one" in report and "**missing**" not in report
+
+
+# -- what a new user trips on ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("args", "needles"), [
+    (["simulate", "--scenario", "ch6"], ["'ch6' is a master–slave scenario", "itogen estimate",
+                                         "simulate-slave", "test-a, test-b"]),
+    (["estimate", "--scenario", "test-b"], ["'test-b' is a closed-loop scenario",
+                                            "itogen simulate", "ch6, ch6-thesis-noise"]),
+], ids=["ch6_to_simulate", "test_b_to_estimate"])
+def test_a_scenario_of_the_other_kind_says_which_command_takes_it(tmp_path, args, needles):
+    proc = itogen(*args, cwd=tmp_path)
+    assert_user_error(proc, needles[0])
+    for needle in needles[1:]:
+        assert needle in proc.stderr, proc.stderr
+    assert "unknown scenario" not in proc.stderr
+
+
+def test_sensitivity_help_lists_only_what_it_accepts(tmp_path):
+    """It runs two campaigns, so it has no --checkpoint or --resume; its text shows '+10 %'."""
+    text = itogen("sensitivity", "--help", cwd=tmp_path).stdout
+    assert "--checkpoint" not in text and "--resume" not in text, text
+    assert "%%" not in text and "+10 %" in " ".join(text.split()), text
+    assert "--executor" in text                     # the campaign's other options stay

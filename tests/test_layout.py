@@ -6,6 +6,7 @@ repository, library errors that name parameters (not flags), and the README's pu
 from __future__ import annotations
 
 import ast
+import json
 import re
 from pathlib import Path
 
@@ -107,12 +108,14 @@ def test_module_is_not_over_400_lines(name):
 
 
 #: A citation of a file or tracker outside the repository (the specification, an issue).
-OUTSIDE = re.compile(r"SPEC\s*§|SPEC\.md|\bissue \d|\(issue \d|issue's")
+#: "SPEC" alone, as in "SPEC §1.2" or "SPEC rule" (not an attribute or a name such as
+#: ``cd_ekf.SPEC`` or ``SPEC = ObserverSpec(…)``).
+OUTSIDE = re.compile(r"(?<![.\w])SPEC\b(?!\s*=|\.\w|,|\)|_)|SPEC\.md|\bissue \d|\(issue \d"
+                     r"|issue's")
 
 
 #: Lines that keep such a citation, and why.
-KEPT = {"symbolic/models/planar_arm.py": "description=",     # in the committed manifests' bytes
-        "tests/test_readme.py": '"issue 9"'}                 # the README check's list of them
+KEPT = {"tests/test_readme.py": '"issue 9"'}                 # the README check's list of them
 
 
 @pytest.mark.parametrize("package", [*PACKAGES, "tests"])
@@ -128,6 +131,14 @@ def test_comments_cite_what_is_in_the_repository(package):
             if OUTSIDE.search(line) and KEPT.get(name, "\0") not in line:
                 bad.append(f"{name}:{k}: {line.strip()}")
     assert not bad, "\n".join(bad)
+
+
+def test_generated_descriptions_cite_what_is_in_the_repository():
+    """What ``derive`` prints as its header and the report quotes: each committed model's
+    description (planar_arm's said "(SPEC §1.2)")."""
+    for manifest in sorted((ROOT / "generated").glob("*/manifest.json")):
+        description = json.loads(manifest.read_text())["description"]
+        assert not OUTSIDE.search(description), (manifest, description)
 
 
 #: A command-line flag written into a string.

@@ -11,11 +11,9 @@ def _fmt(v, unit=""):
 
 
 def _scaling_table(sc: dict) -> str:
-    cols = [("n", "n"), ("psi_instructions", "psi"), ("psi_jac_instructions", "psi_jac"),
-            ("control_step_fixed_instructions", "control_step_fixed"),
-            ("generated_bytes", "bytes"), ("generate_seconds", "generate [s]"),
-            ("compile_seconds", "compile [s]"), ("control_step_fixed_ns", "step [ns]"),
-            ("closed_loop_samples_per_s", "loop [samples/s]")]
+    from runtime.bench.scaling import SCALING_COLUMNS
+
+    cols = SCALING_COLUMNS
     rows = ["| model | " + " | ".join(label for _, label in cols) + " |",
             "|---" * (len(cols) + 1) + "|"]
     for r in sc["rows"]:

@@ -331,15 +331,29 @@ def plot_scaling(result: dict, path: Path) -> Path:
     return path
 
 
+#: The scaling table's columns and how they are headed, in the terminal and in report.md.
+SCALING_COLUMNS = (("n", "n"), ("psi_instructions", "psi"), ("psi_jac_instructions", "psi_jac"),
+                   ("control_step_fixed_instructions", "control_step_fixed"),
+                   ("generated_bytes", "bytes"), ("generate_seconds", "generate [s]"),
+                   ("compile_seconds", "compile [s]"), ("control_step_fixed_ns", "step [ns]"),
+                   ("closed_loop_samples_per_s", "loop [samples/s]"))
+
+
 def format_scaling(sc: dict) -> str:
-    """The scaling rows and exponents as terminal lines."""
-    cols = ("n", "psi_instructions", "psi_jac_instructions", "control_step_fixed_instructions",
-            "generated_bytes", "generate_seconds", "compile_seconds", "control_step_fixed_ns",
-            "closed_loop_samples_per_s")
-    lines = ["scaling: " + " ".join(f"{c:>12.12s}" for c in ("model", *cols))]
-    for row in sc["rows"]:
-        lines.append("         " + " ".join(f"{row[c]:>12.4g}" if isinstance(row[c], float)
-                                     else f"{row[c]!s:>12.12s}" for c in ("model", *cols)))
-    lines.append("exponent " + " " * 26 + " ".join(f"{sc['exponents'].get(c, float('nan')):>12.2f}"
-                                                   for c in cols[1:]))
-    return "\n".join(lines)
+    """The scaling rows and exponents as terminal lines, each column as wide as its header
+    (quantities as instructions; times this machine's)."""
+    def cell(v):
+        return "—" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    heads = [("model", "model")] + list(SCALING_COLUMNS)
+    table = [[cell(row[k]) for k, _ in heads] for row in sc["rows"]]
+    exponents = ["exponent", ""] + [f"{sc['exponents'].get(k, float('nan')):.2f}"
+                                     for k, _ in SCALING_COLUMNS[1:]]
+    widths = [max(len(c) for c in column) for column in
+              zip([label for _, label in heads], *table, exponents)]
+
+    def line(cells):
+        return "  ".join(c.rjust(w) for c, w in zip(cells, widths))
+
+    return "\n".join(["scaling:", line([label for _, label in heads]), *map(line, table),
+                      line(exponents)])

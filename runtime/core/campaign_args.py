@@ -15,8 +15,9 @@ def _positive_int(text: str) -> int:
     return int(text)
 
 
-def add_campaign_args(parser: argparse.ArgumentParser) -> None:
-    """The options of a multi-run command (``--seeds``, ``--trials``)."""
+def add_campaign_args(parser: argparse.ArgumentParser, *, checkpoint: bool = True) -> None:
+    """The options of a multi-run command (``--seeds``, ``--trials``); ``checkpoint=False``
+    leaves out ``--checkpoint`` and ``--resume`` (a command that runs several campaigns)."""
     g = parser.add_argument_group("campaign (where and how the runs are computed)")
     g.add_argument("--executor", choices=("auto", "processes", "serial"),
                    help="local processes, one per core; in this process; or auto (default): "
@@ -26,6 +27,9 @@ def add_campaign_args(parser: argparse.ArgumentParser) -> None:
                         "(needs itogen[distributed])")
     g.add_argument("--workers", type=_positive_int, metavar="N",
                    help="run on a local Dask cluster of N worker processes (loopback only)")
+    if not checkpoint:
+        parser.set_defaults(checkpoint=None, resume=False)
+        return
     g.add_argument("--checkpoint", metavar="DIR", help="write each finished chunk to DIR")
     g.add_argument("--resume", action="store_true",
                    help="continue the campaign in --checkpoint DIR, computing only what is "

@@ -140,6 +140,15 @@ def _model_dof(model: str, source: str) -> int:
         raise ScenarioError(f"{source}: key 'model': {exc}") from exc
 
 
+#: A built-in scenario of the other kind, named where this kind is needed.
+_OTHER_KIND = {
+    "control": "{name!r} is a master–slave scenario (Chapter 6), for `itogen estimate` and "
+               "`itogen simulate-slave`; a closed-loop scenario is {use} or a .toml file",
+    "ch6": "{name!r} is a closed-loop scenario (Chapter 4), for `itogen simulate`, "
+           "`c-example` and `sensitivity`; a master–slave scenario is {use} or a .toml file",
+}
+
+
 def load_scenario(name_or_path: str, *, kind: str = "control", model: str | None = None
                   ) -> Scenario:
     """A built-in scenario or a TOML file, validated for its model.
@@ -161,6 +170,10 @@ def load_scenario(name_or_path: str, *, kind: str = "control", model: str | None
     else:
         path = Path(name_or_path)
         if path.suffix != ".toml" and not path.exists():
+            other = BUILTIN_CH6 if kind == "control" else BUILTIN
+            if name_or_path in other:
+                raise ScenarioError(_OTHER_KIND[kind].format(name=name_or_path,
+                                                            use=", ".join(builtin)))
             raise ScenarioError(f"unknown scenario {name_or_path!r}; use {', '.join(builtin)} "
                                 "or a .toml file")
         if path.exists() and not path.is_file():

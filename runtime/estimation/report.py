@@ -330,9 +330,9 @@ def _record_for_one_percent(gen, rec) -> tuple[str, dict]:
         rule = 2 * Kp * Kd / (0.01 * Kp) ** 2 / dt
         stiffness = -A[n + j, j] / dt                        # Kp − Ψ₁₁ of (6.44)
         general = 2 * stiffness * Kd / (0.01 * Kp) ** 2 / dt
-        numbers[f"Kp {joint}"] = {"observed": float(N), "spec_rule": float(rule),
+        numbers[f"Kp {joint}"] = {"observed": float(N), "rule_of_thumb": float(rule),
                                   "generalised_rule": float(general)}
-        parts.append(f"Kp {joint}: N ≈ {N:.2g} samples ({N * dt:.3g} s); SPEC rule "
+        parts.append(f"Kp {joint}: N ≈ {N:.2g} samples ({N * dt:.3g} s); rule of thumb "
                      f"{rule:.2g}, generalised rule {general:.2g}")
     return "; ".join(parts), numbers
 

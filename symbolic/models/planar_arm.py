@@ -96,5 +96,5 @@ def planar_arm(
         kinetic=kinetic,
         potential=potential,
         friction=None if d is None else viscous,
-        description=f"planar {n}-link arm in a vertical plane (SPEC §1.2)",
+        description=f"planar {n}-link arm in a vertical plane",
     )

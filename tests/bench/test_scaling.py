@@ -42,3 +42,22 @@ def test_plot_has_every_figure(tmp_path):
     path = bench_scaling.plot_scaling(result, tmp_path / "figs" / "scaling.png")
     assert path.is_file() and path.stat().st_size > 10_000
     assert np.isfinite(list(result["exponents"].values())).all()
+
+
+def test_terminal_table_shows_every_header_whole():
+    """The headers were cut at 12 characters ("compile_seco", "closed_loop_"); each is now as
+    in report.md, whole, and every row and the exponents line up under them."""
+    rows = [{"model": name, "n": n, **{key: float(10 ** k * n) for k, key in
+                                       enumerate(bench_scaling.FIGURES)}}
+            for name, n in (("planar_arm_2", 2), ("a_long_urdf_robot_name", 7))]
+    sc = {"rows": rows, "exponents": bench_scaling.exponents(rows)}
+    lines = bench_scaling.format_scaling(sc).splitlines()
+    head = lines[1]
+    for _, label in bench_scaling.SCALING_COLUMNS:
+        assert label in head, (label, head)
+    assert "a_long_urdf_robot_name" in lines[3]
+    assert len({len(line) for line in lines[1:]}) == 1, lines    # aligned columns
+    ends = [head.index(f" {label}") + 1 + len(label) for _, label in
+            bench_scaling.SCALING_COLUMNS]
+    for line in lines[2:4]:
+        assert all(line[e - 1] != " " for e in ends), (line, head)   # right-aligned under each
