@@ -274,12 +274,36 @@ def test_simulate_reports_each_diverged_seed_in_one_line(tmp_path):
     assert "diverged: seeds 0, 1, 2, first at t = 0 s" in human.stdout
 
 
+@pytest.mark.parametrize(("quick", "groups"), [(True, ()), (False, ("sensitivity",))])
+def test_only_a_full_reproduce_compiles_chapter_5_ahead(tmp_path, monkeypatch, quick, groups):
+    """A quick run skips Chapter 5 (its report says so, to save that compile): it must not
+    compile Chapter 5's library in the background either. The full run does, ahead of use."""
+    import runtime.core.compile
+    import runtime.core.plots
+    import runtime.report.reproduce as reproduce
+
+    asked = []
+    monkeypatch.setattr(reproduce, "steps", list)       # no step runs: only what is set up
+    monkeypatch.setattr(runtime.core.compile, "prefetch",
+                        lambda model, extra=(): asked.append((model, tuple(extra))))
+    monkeypatch.setattr(runtime.core.plots, "Background",
+                        type("Idle", (), {"submit": lambda self, *a: None}))
+    reproduce.reproduce(tmp_path, quick=quick, progress=False)
+    assert asked == [("phantom_omni", groups)]
+
+
 @pytest.mark.slow
-def test_reproduce_quick_writes_report(tmp_path):
-    """~160 s on 2 cores (it runs every check and both Chapter 4 scenarios)."""
+def test_reproduce_quick_writes_report(tmp_path, monkeypatch):
+    """~160 s on 2 cores (it runs every check and both Chapter 4 scenarios). From a cold cache
+    of its own: a quick run skips Chapter 5, so it compiles none of Chapter 5's library."""
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("ITOGEN_CACHE_DIR", str(cache))
     out = tmp_path / "results"
     proc = itogen("reproduce", "--quick", "--out", out, cwd=tmp_path, timeout=1800)
     assert proc.returncode == 0, proc.stderr
+    compiled = sorted(p.name for p in cache.rglob("*.so"))
+    assert "libphantom_omni.so" in compiled, compiled
+    assert not [name for name in compiled if "sensitivity" in name], compiled
     report = (out / "report.md").read_text()
     assert "Table 4.4" in report and "m11" in report
     assert report.index("## Summary") < report.index("## Derived equations")

@@ -21,24 +21,30 @@ from runtime.core.loader import load
 from runtime.core.scenario import Scenario, load_scenario
 
 PROGRAM = Path(__file__).resolve().parents[1] / "c" / "control_loop.c"
+COMPARE = PROGRAM.with_name("compare_outputs.c")     # make run and ctest: outputs = expected?
 CFLAGS = "-std=c99 -Wall -Wextra -Werror -O2"
 
 MAKEFILE = f"""\
-# Written by `itogen c-example`. `make` builds control_loop; `make run` replays inputs.txt.
+# Written by `itogen c-example`. `make` builds control_loop; `make run` replays inputs.txt
+# and fails unless outputs.txt equals expected.txt to 1e-12.
 CC ?= cc
 CFLAGS ?= {CFLAGS}
 
 control_loop: control_loop.c law.h {{source}}
 \t$(CC) $(CFLAGS) -o $@ control_loop.c {{source}} -lm
 
-run: control_loop
+compare_outputs: compare_outputs.c
+\t$(CC) $(CFLAGS) -o $@ compare_outputs.c -lm
+
+run: control_loop compare_outputs
 \t./control_loop params.txt inputs.txt outputs.txt
+\t./compare_outputs outputs.txt expected.txt 1e-12
 
 realtime: control_loop
 \t./control_loop params.txt inputs.txt outputs.txt 1000
 
 clean:
-\trm -f control_loop outputs.txt
+\trm -f control_loop compare_outputs outputs.txt
 
 .PHONY: run realtime clean
 """
@@ -52,7 +58,8 @@ CMAKELISTS = """\
 #   cmake -S . -B build && cmake --build build
 # builds the static library {lib} (the generated step) and control_loop linked to it;
 #   cmake --build build --target run      (or: cd build && ctest)
-# replays inputs.txt into build/outputs.txt. From another project:
+# replays inputs.txt into build/outputs.txt and fails unless it equals expected.txt to
+# 1e-12. From another project:
 #   add_subdirectory(this_folder)
 #   target_link_libraries(your_target PRIVATE {lib})
 cmake_minimum_required(VERSION 3.13)
@@ -94,13 +101,25 @@ if(ITOGEN_EXAMPLE_LOOP)
                         C_EXTENSIONS OFF)
   set(_itogen_args ${{CMAKE_CURRENT_SOURCE_DIR}}/params.txt ${{CMAKE_CURRENT_SOURCE_DIR}}/inputs.txt
       ${{CMAKE_CURRENT_BINARY_DIR}}/outputs.txt)
-  add_custom_target(run COMMAND control_loop ${{_itogen_args}} DEPENDS control_loop
+  add_executable(compare_outputs compare_outputs.c)
+  target_link_libraries(compare_outputs PRIVATE ${{_itogen_libm}})
+  target_compile_options(compare_outputs PRIVATE ${{_itogen_warnings}})
+  set_target_properties(compare_outputs PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON
+                        C_EXTENSIONS OFF)
+  set(_itogen_compare ${{CMAKE_CURRENT_BINARY_DIR}}/outputs.txt
+      ${{CMAKE_CURRENT_SOURCE_DIR}}/expected.txt 1e-12)
+  add_custom_target(run COMMAND control_loop ${{_itogen_args}}
+                    COMMAND compare_outputs ${{_itogen_compare}}
+                    DEPENDS control_loop compare_outputs
                     COMMENT "replaying inputs.txt into outputs.txt" VERBATIM)
   add_custom_target(realtime COMMAND control_loop ${{_itogen_args}} 1000 DEPENDS control_loop
                     COMMENT "replaying inputs.txt at 1 kHz" VERBATIM)
   if(_itogen_top)
     enable_testing()
     add_test(NAME replay COMMAND control_loop ${{_itogen_args}})
+    add_test(NAME compare COMMAND compare_outputs ${{_itogen_compare}})
+    set_tests_properties(replay PROPERTIES FIXTURES_SETUP outputs)
+    set_tests_properties(compare PROPERTIES FIXTURES_REQUIRED outputs)
   endif()
 endif()
 """
@@ -135,7 +154,8 @@ def write_c_example(out: str | Path, *, law: str = "lyapunov",
     source = f"control_{suffix}.c"
     for name in (source, f"control_{suffix}.h"):
         shutil.copyfile(gen.folder / name, out / name)
-    shutil.copyfile(PROGRAM, out / PROGRAM.name)
+    for program in (PROGRAM, COMPARE):
+        shutil.copyfile(program, out / program.name)
     ctrl = sc.ctrl_vector(lay["ctrl"], n)
     step = getattr(gen, f"control_step_{suffix}")
     (out / "law.h").write_text(
@@ -166,12 +186,14 @@ def write_c_example(out: str | Path, *, law: str = "lyapunov",
         f"# itogen C example: control_step_{suffix} ({gen.name})\n\n"
         f"`make` builds `control_loop` with `{CFLAGS}`; `make run` replays the {samples} "
         f"measurements of `inputs.txt` (scenario {sc.name}, seed {seed}) and writes "
-        "`outputs.txt`, which equals `expected.txt` (computed by itogen in Python) to 1e-12. "
+        "`outputs.txt`, then `compare_outputs` fails the target unless it equals `expected.txt` "
+        "(computed by itogen in Python) to 1e-12 of each column's largest value. "
         "`make realtime` waits for a 1 kHz period between steps.\n\n"
         f"With CMake (3.13 or newer): `cmake -S . -B build && cmake --build build` builds the "
         f"static library `{lib}` (the generated step, this folder as its include directory) "
         "and `control_loop` linked to it, with the same C99 and warning flags; "
         "`cmake --build build --target run` (or `ctest` in `build/`) writes "
-        "`build/outputs.txt`. From your own project: `add_subdirectory(<this folder>)` and "
+        "`build/outputs.txt` and compares it the same way. From your own project: "
+        "`add_subdirectory(<this folder>)` and "
         f"`target_link_libraries(your_target PRIVATE {lib})`.\n")
     return out

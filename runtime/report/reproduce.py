@@ -178,8 +178,9 @@ def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True
     ctx["chapter6"].submit(chapter6_job, str(out_dir), quick)
     bar = Progress(len(todo), "reproduce", enabled=progress)
     # Compile what the checks and Chapter 5 will need while the first steps run (the compiler
-    # is single-threaded per file; the Chapter 5 file alone takes ~10 s).
-    prefetch("phantom_omni", ("sensitivity",))
+    # is single-threaded per file; the Chapter 5 file alone takes ~10 s). A quick run skips
+    # Chapter 5 and its checks: it needs none of that library.
+    prefetch("phantom_omni", () if quick else ("sensitivity",))
     seconds = {}
     for label, step in todo:
         bar.running(label)

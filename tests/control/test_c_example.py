@@ -82,7 +82,41 @@ def test_outputs_equal_expected(example):
     run = make(folder, "run")
     assert run.returncode == 0, run.stdout + run.stderr
     assert f"{SAMPLES} steps" in run.stderr
+    assert "outputs.txt equals expected.txt" in run.stdout, run.stdout     # make run compared
     assert_outputs_equal_expected(law, folder / "outputs.txt", folder / "expected.txt")
+
+
+def nudged(expected_file, out, relative, row=7, column=1, status=False):
+    """A copy of expected.txt with one value changed by ``relative`` of its column's largest
+    value (or, with ``status``, that row's status flag flipped)."""
+    rows = read_rows(expected_file)
+    if status:
+        rows[row, -1] = 1.0 - rows[row, -1] if rows[row, -1] in (0.0, 1.0) else 0.0
+    else:
+        rows[row, column] += relative * np.abs(rows[:, column]).max()
+    np.savetxt(out, rows, fmt="%.17g")
+    return out
+
+
+@pytest.mark.parametrize(("relative", "status", "fails"), [
+    (5e-13, False, False), (1e-9, False, True), (0.0, True, True)],
+    ids=["within_1e-12", "off_by_1e-9", "status_flag"])
+def test_make_run_fails_unless_outputs_equal_expected(example, relative, status, fails):
+    """make run used to pass whatever the loop wrote. The loop's own output is compared with
+    an expected.txt nudged in one value: within the stated 1e-12 it passes, beyond it (or a
+    status flag changed) make run exits non-zero, naming the column or row."""
+    law, folder, build = example
+    assert build.returncode == 0, build.stderr
+    original = (folder / "expected.txt").read_text()
+    try:
+        nudged(folder / "expected.txt", folder / "expected.txt", relative, status=status)
+        run = make(folder, "run")
+    finally:
+        (folder / "expected.txt").write_text(original)
+    assert (run.returncode != 0) is fails, run.stdout + run.stderr
+    if fails:
+        assert "differs from expected.txt" in run.stdout, run.stdout
+        assert ("status flags" if status else "column 2 is off by") in run.stdout, run.stdout
 
 
 def assert_outputs_equal_expected(law, outputs, expected_file, samples=SAMPLES, n=2):
@@ -158,7 +192,7 @@ def assert_static_and_linked(folder, build, log):
     link = [x for x in log.splitlines() if "-o control_loop" in x]
     assert link and f"lib{lib}.a" in link[-1], link
     compiles = [x for x in log.splitlines() if " -c " in x]
-    assert len(compiles) == 2, compiles                    # the generated step and the loop
+    assert len(compiles) == 3, compiles            # the generated step, the loop, the compare
     for line in compiles:                                  # the Makefile's strict flags
         assert all(flag in line.split() for flag in ("-std=c99", "-Wall", "-Wextra",
                                                      "-Werror")), line
@@ -183,7 +217,20 @@ def test_cmake_builds_a_static_library_and_replays(example, tmp_path):
     ctest = subprocess.run([str(Path(CMAKE).parent / "ctest"), "--output-on-failure"],
                            cwd=build, capture_output=True, text=True, timeout=300)
     assert ctest.returncode == 0 and re.search(r"replay \.+ +Passed", ctest.stdout), ctest.stdout
+    assert re.search(r"compare \.+ +Passed", ctest.stdout), ctest.stdout
     assert_outputs_equal_expected(law, build / "outputs.txt", folder / "expected.txt")
+    original = (folder / "expected.txt").read_text()
+    try:                 # ctest fails when the outputs differ from expected.txt beyond 1e-12
+        nudged(folder / "expected.txt", folder / "expected.txt", 1e-9)
+        failing = subprocess.run([str(Path(CMAKE).parent / "ctest"), "--output-on-failure"],
+                                 cwd=build, capture_output=True, text=True, timeout=300)
+        target = cmake("--build", build, "--target", "run")
+    finally:
+        (folder / "expected.txt").write_text(original)
+    assert failing.returncode != 0, failing.stdout
+    assert re.search(r"compare \.+\*+Failed", failing.stdout), failing.stdout
+    assert "column 2 is off by" in failing.stdout
+    assert target.returncode != 0, target.stdout
 
 
 @pytest.fixture(scope="module")
