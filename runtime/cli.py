@@ -50,17 +50,24 @@ def cmd_derive(args) -> int:
 
 
 def cmd_generate(args) -> int:
+    from runtime.core.progress import Progress
     from symbolic.codegen import check_model, generate_model
     from symbolic.models.registry import COMMITTED_MODELS, load_workspace
 
     urdf_options(args)                                  # --lock without --urdf: refused
     given = args.model or args.model_file or args.urdf
     spaces = [_workspace(args)] if given else [load_workspace(name) for name in COMMITTED_MODELS]
-    if not args.check:
+
+    def each(make, verb):
         for ws in spaces:
-            print(f"wrote {generate_model(ws, args.out)}")
+            with Progress(1, f"{verb} {ws.model.name}", min_seconds=1.0) as bar:
+                yield make(ws, args.out, steps=bar)
+
+    if not args.check:
+        for folder in each(generate_model, "generating"):
+            print(f"wrote {folder}")
         return 0
-    results = [check_model(ws, args.out) for ws in spaces]
+    results = list(each(check_model, "checking"))
     for r in results:
         print(r.summary())
     if all(r.ok for r in results):

@@ -51,6 +51,12 @@ class Progress:
         self.bar.n = value
         self._refresh()
 
+    def remaining(self, count: int) -> None:
+        """``count`` more steps follow those done (the total is known only as the job goes)."""
+        self.total = self._done + max(count, 1)
+        self.bar.total = self.total
+        self._refresh()
+
     def running(self, message: str) -> None:
         """Name what is running now (shown after the bar until the next call)."""
         self.bar.set_postfix_str(message[:60], refresh=False)

@@ -20,6 +20,7 @@ from pathlib import Path
 from runtime.core.compile import cache_dir
 from runtime.core.errors import ItogenError
 from runtime.core.loader import MANIFEST, MANIFEST_FORMAT
+from runtime.core.progress import Progress
 
 
 def check_urdf_path(path: Path) -> None:
@@ -78,7 +79,8 @@ def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
               f"once, into {root}", file=sys.stderr)
         for note in model.manifest_extra.get("notes", []):
             print(f"itogen: note: {note}", file=sys.stderr)
-    return generate_model(Workspace(model), root)
+    with Progress(1, f"generating {model.name}", enabled=not quiet, min_seconds=1.0) as bar:
+        return generate_model(Workspace(model), root, steps=bar)
 
 
 def scenario_and_model(scenario: str | None, urdf: str | None, *,

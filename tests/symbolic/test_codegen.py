@@ -215,3 +215,48 @@ def signature(fn: ca.Function) -> dict:
 
     return {"inputs": ports(fn.n_in(), fn.name_in, fn.sparsity_in),
             "outputs": ports(fn.n_out(), fn.name_out, fn.sparsity_out)}
+
+
+def test_generation_reports_every_stage_and_ends_at_its_total(tmp_path):
+    """`generate` ran 10–20 s with no output. Each stage is now one step of a bar: building
+    and counting each capability, writing each group's C, the bundle; the bar ends at its
+    total, and the bytes are those of a silent run."""
+    import io
+
+    from runtime.core.progress import Progress
+    from symbolic.workspace import Workspace
+
+    class Recorder:
+        def __init__(self):
+            self.plans, self.names, self.done = [], [], 0
+
+        def remaining(self, count):
+            self.plans.append(self.done + count)
+
+        def running(self, message):
+            self.names.append(message)
+
+        def step(self, message=""):
+            self.done += 1
+
+    ws = load_workspace("planar_arm_2")
+    record = Recorder()
+    folder = codegen.generate_model(ws, tmp_path / "a", steps=record)
+    generators = [g.__module__.rsplit(".", 1)[-1] for g in ws.registry.generators]
+    groups = json.loads((folder / "manifest.json").read_text())["groups"]
+    assert record.plans[-1] == record.done == 2 * len(generators) + len(groups) + 1
+    for name in generators:
+        assert f"building {name}" in record.names and (
+            f"counting instructions of {name}" in record.names)
+    for group in groups:
+        assert f"writing {group}.c" in record.names
+    assert record.names[-1].startswith("serializing")
+    stream = io.StringIO()
+    with Progress(1, "generating planar_arm_2", stream=stream) as bar:
+        drawn = codegen.generate_model(Workspace(ws.model, ws.options), tmp_path / "b",
+                                       steps=bar)
+    last = stream.getvalue().rstrip().rsplit("\r", 1)[-1]
+    assert f"{record.done}/{record.done}" in last, last
+    _, mismatch, errors = filecmp.cmpfiles(folder, drawn, [p.name for p in folder.iterdir()],
+                                           shallow=False)
+    assert not mismatch and not errors
