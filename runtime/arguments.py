@@ -83,9 +83,15 @@ def build_parser() -> argparse.ArgumentParser:
                                 parser_class=_Parser)
 
     p = sub.add_parser("derive", help="print the derived M(q) and N(q, qdot)",
-                       description="Print M(q) and N(q, qdot) from the sympy derivation.")
+                       description="Print M(q) and N(q, qdot) from the sympy derivation: "
+                                   "exactly, in the parameters θ, for a built-in model or a "
+                                   "model file; at the URDF's inertial values, to 6 digits, "
+                                   "for --urdf.")
     _add_model_args(p, required=True)
     p.add_argument("--latex", action="store_true", help="print LaTeX instead of pretty text")
+    p.add_argument("--symbolic", action="store_true",
+                   help="with --urdf of more than 3 joints: derive M and N symbolically anyway "
+                        "(minutes; without it, their values at one state are printed)")
 
     p = sub.add_parser(
         "generate", help="write generated/<model>/ (C, .casadi, manifest.json)",

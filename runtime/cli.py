@@ -36,17 +36,62 @@ def _workspace(args):
     return Workspace(_model(args), options) if options else Workspace(_model(args))
 
 
+#: Joints up to which ``derive --urdf`` prints M and N symbolically without being asked: a
+#: 3-joint URDF takes 20–40 s (chain_prismatic, finger_edu), a 6-joint one minutes.
+DERIVE_JOINTS = 3
+
+
 def cmd_derive(args) -> int:
     import sympy as sp
 
+    from runtime.core.progress import Progress
+    from symbolic.derive_print import DIGITS, DROP, estimated_seconds, printable
+
     model = _model(args)
-    d = model.sympy_simplified
+    numeric = bool(args.urdf)          # a URDF's θ are its inertial values: print at them
+    if numeric and model.n > DERIVE_JOINTS and not args.symbolic:
+        print(_numeric_summary(model))
+        print(f"itogen: note: {model.n} joints: the symbolic M and N would take about "
+              f"{_duration(estimated_seconds(model.n))} (derive prints them for up to "
+              f"{DERIVE_JOINTS} joints); this is M and N at one state. Pass --symbolic to "
+              "wait for them", file=sys.stderr)
+        return 0
+    with Progress(1, f"deriving {model.name} (sympy)", min_seconds=1.0) as bar:
+        d = printable(model, numeric=numeric, steps=bar)
     print(f"# {model.name}" + (f": {model.description}" if model.description.strip() else ""))
+    if numeric:
+        print(f"# at the URDF's inertial values; coefficients to {DIGITS} significant digits, "
+              f"an entry's terms below {DROP:g} of its largest left out")
     for label, expr in (("M(q)", d.M), ("N(q, qdot)", d.N)):
         print(f"{label} =")
         print(d.latex(expr) if args.latex else sp.pretty(expr, use_unicode=True, wrap_line=False))
         print()
     return 0
+
+
+def _duration(seconds: float) -> str:
+    return (f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
+            if seconds < 7200 else f"{seconds / 3600:.0f} h")
+
+
+def _numeric_summary(model) -> str:
+    """M(q₀) and N(q₀, 0) at the middle of the joint limits, from the CasADi Functions."""
+    import numpy as np
+
+    from symbolic.workspace import Workspace
+
+    ws = Workspace(model)
+    q0 = np.where(np.isfinite(model.q_lower + model.q_upper),
+                  (model.q_lower + model.q_upper) / 2, 0.0)
+    M = np.array(ws.function("M")(q0, model.param_nominal))
+    N = np.array(ws.function("N")(q0, np.zeros(model.n), model.param_nominal)).ravel()
+    names = model.joint_labels or [str(j + 1) for j in range(model.n)]
+    with np.printoptions(precision=6, suppress=False, linewidth=200):
+        return "\n".join([
+            f"# {model.name}: M and N at one state, numerically (the URDF's inertial values)",
+            "q0 (the middle of each joint's limits) = "
+            + ", ".join(f"{j} {v:.6g}" for j, v in zip(names, q0)),
+            f"M(q0) =\n{M}", f"N(q0, qdot = 0) (gravity) =\n{N}"])
 
 
 def cmd_generate(args) -> int:

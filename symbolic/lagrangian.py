@@ -317,17 +317,6 @@ class RobotModel:
         ])
         return SympyDerivation(q=q, qdot=qdot, theta=theta, T=T, V=V, M=M, N=N)
 
-    @cached_property
-    def sympy_simplified(self) -> SympyDerivation:
-        """:attr:`sympy` with M and N simplified, for printing (slow for n ≥ 3)."""
-        import sympy as sp
-
-        d = self.sympy
-        simplify = (sp.simplify if self.n <= 2
-                    else lambda e: sp.collect(sp.trigsimp(sp.expand(e)), d.qdot))
-        return SympyDerivation(q=d.q, qdot=d.qdot, theta=d.theta, T=d.T, V=d.V,
-                               M=d.M.applyfunc(simplify), N=d.N.applyfunc(simplify))
-
     def sympy_functions(self):
         """``(M(q, theta), N(q, qdot, theta))`` as numpy callables from the sympy derivation."""
         import sympy as sp

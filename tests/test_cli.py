@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -333,3 +334,42 @@ def test_sensitivity_help_lists_only_what_it_accepts(tmp_path):
     assert "--checkpoint" not in text and "--resume" not in text, text
     assert "%%" not in text and "+10 %" in " ".join(text.split()), text
     assert "--executor" in text                     # the campaign's other options stay
+
+
+# -- derive of a URDF --------------------------------------------------------------------------
+
+URDFS = ROOT / "tests" / "fixtures" / "urdf"
+
+
+def test_derive_urdf_prints_floats_at_six_digits(tmp_path):
+    """It printed 60-digit fractions; a URDF's M and N now print at its inertial values with
+    6 significant digits, and say so."""
+    proc = itogen("derive", "--urdf", URDFS / "double_pendulum.urdf", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "6 significant digits" in out.splitlines()[1], out
+    assert not re.search(r"[1-9]\d{7,}", out), re.search(r"[1-9]\d{7,}", out)  # ≤ 7 digits
+    assert "sin(q_joint2)" in out or "cos(q_joint2)" in out, out
+    assert len(out) < 5000, len(out)
+
+
+def test_derive_urdf_beyond_three_joints_prints_one_state_and_the_wait(tmp_path):
+    """UR5 ran over 300 s with no output. Beyond 3 joints derive prints M and N at the middle
+    of the joint limits (the model's own numbers) and says how long the symbolic form would
+    take and how to ask for it."""
+    import numpy as np
+
+    from symbolic.models import from_urdf
+    from symbolic.workspace import Workspace
+
+    proc = itogen("derive", "--urdf", URDFS / "ur5_robot.urdf", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    note = [line for line in proc.stderr.splitlines() if line.startswith("itogen: note:")]
+    assert len(note) == 1 and "--symbolic" in note[0] and "would take about" in note[0], note
+    block = proc.stdout.split("M(q0) =\n", 1)[1].split("N(q0", 1)[0]
+    printed = np.array([float(x) for x in re.findall(r"-?\d+\.?\d*(?:e[-+]?\d+)?", block)])
+    model = from_urdf(URDFS / "ur5_robot.urdf")
+    q0 = np.where(np.isfinite(model.q_lower + model.q_upper),
+                  (model.q_lower + model.q_upper) / 2, 0.0)
+    M = np.array(Workspace(model).function("M")(q0, model.param_nominal))
+    np.testing.assert_allclose(printed.reshape(6, 6), M, rtol=1e-5, atol=1e-6 * abs(M).max())

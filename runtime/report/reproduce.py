@@ -25,6 +25,7 @@ Step = Callable[[Report, dict], None]
 
 def section_equations(report: Report, ctx: dict) -> None:
     """Derived M and N in LaTeX (sympy, independent of the generated code)."""
+    from symbolic.derive_print import printable
     from symbolic.models import load_model
 
     body = []
@@ -34,7 +35,7 @@ def section_equations(report: Report, ctx: dict) -> None:
     for name in names:
         bar.running(name)
         model = load_model(name)
-        d = model.sympy_simplified
+        d = printable(model, numeric=False)
         body.append(f"**{name}** — {model.description}\n\n"
                     f"$$M(q) = {d.latex(d.M)}$$\n\n$$N(q, \\dot q) = {d.latex(d.N)}$$\n")
         bar.step()
