@@ -9,9 +9,8 @@ coefficients rounded to :data:`DIGITS` significant digits, the same robot prints
 
 from __future__ import annotations
 
-from typing import Protocol
-
 from symbolic.lagrangian import RobotModel, SympyDerivation
+from symbolic.steps import Silent, Steps
 
 #: Significant digits of a numeric coefficient.
 DIGITS = 6
@@ -20,14 +19,6 @@ DIGITS = 6
 #: beside 0.0067·cos q₂ in the double pendulum's m₁₁, 2e-9 of it, left by an rpy of π/2 in
 #: floating point).
 DROP = 1e-7
-
-
-class Steps(Protocol):
-    """Where the derivation reports its stages (``runtime.core.progress.Progress`` is one)."""
-
-    def remaining(self, count: int) -> None: ...
-    def running(self, message: str) -> None: ...
-    def step(self, message: str = "") -> None: ...
 
 
 def printable(model: RobotModel, *, numeric: bool, steps: Steps | None = None
@@ -40,15 +31,13 @@ def printable(model: RobotModel, *, numeric: bool, steps: Steps | None = None
     """
     import sympy as sp
 
-    n = model.n
+    n, steps = model.n, steps or Silent()
     upper = [("M", i, j) for i in range(n) for j in range(n) if j >= i or not numeric]
     entries = upper + [("N", i, 0) for i in range(n)]
-    if steps is not None:
-        steps.remaining(1 + len(entries))
-        steps.running("differentiating T and V (sympy)")
+    steps.remaining(1 + len(entries))
+    steps.running("differentiating T and V (sympy)")
     d = model.sympy
-    if steps is not None:
-        steps.step()
+    steps.step()
     values = {s: sp.Float(float(v), 17) for s, v in zip(d.theta, model.param_nominal)}
     if numeric:
         def simplify(e):
@@ -60,17 +49,15 @@ def printable(model: RobotModel, *, numeric: bool, steps: Steps | None = None
             return sp.collect(sp.trigsimp(sp.expand(e)), d.qdot)
     M, N = sp.zeros(n, n), sp.zeros(n, 1)
     for name, i, j in entries:
-        if steps is not None:
-            steps.running(f"simplifying {name}[{i + 1},{j + 1}]" if name == "M"
-                          else f"simplifying N[{i + 1}]")
+        steps.running(f"simplifying {name}[{i + 1},{j + 1}]" if name == "M"
+                      else f"simplifying N[{i + 1}]")
         if name == "M":
             M[i, j] = simplify(d.M[i, j])
             if numeric:
                 M[j, i] = M[i, j]
         else:
             N[i] = simplify(d.N[i])
-        if steps is not None:
-            steps.step()
+        steps.step()
     return SympyDerivation(q=d.q, qdot=d.qdot, theta=[] if numeric else d.theta, T=d.T,
                            V=d.V, M=M, N=N)
 

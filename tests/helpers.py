@@ -64,3 +64,20 @@ def stderr_lines(stderr: str) -> list[str]:
     before its delay leaves no newline, so the next message would continue its line."""
     text = PROGRESS_BAR.sub("", stderr.replace("\x1b[A", ""))
     return [line for line in re.split(r"[\r\n]", text) if line.strip()]
+
+
+class Recorder:
+    """A ``symbolic.steps.Steps`` that records what a job reports: the totals it planned,
+    the stages it named, the steps it finished."""
+
+    def __init__(self):
+        self.plans, self.names, self.done = [], [], 0
+
+    def remaining(self, count):
+        self.plans.append(self.done + count)
+
+    def running(self, message):
+        self.names.append(message)
+
+    def step(self, message=""):
+        self.done += 1

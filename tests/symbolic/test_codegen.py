@@ -225,19 +225,7 @@ def test_generation_reports_every_stage_and_ends_at_its_total(tmp_path):
 
     from runtime.core.progress import Progress
     from symbolic.workspace import Workspace
-
-    class Recorder:
-        def __init__(self):
-            self.plans, self.names, self.done = [], [], 0
-
-        def remaining(self, count):
-            self.plans.append(self.done + count)
-
-        def running(self, message):
-            self.names.append(message)
-
-        def step(self, message=""):
-            self.done += 1
+    from tests.helpers import Recorder
 
     ws = load_workspace("planar_arm_2")
     record = Recorder()

@@ -11,22 +11,9 @@ import sympy as sp
 from symbolic.derive_print import DIGITS, DROP, estimated_seconds, printable
 from symbolic.models import from_urdf, load_model
 from symbolic.workspace import Workspace
+from tests.helpers import Recorder
 
 URDFS = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
-
-
-class Recorder:
-    def __init__(self):
-        self.plans, self.names, self.done = [], [], 0
-
-    def remaining(self, count):
-        self.plans.append(self.done + count)
-
-    def running(self, message):
-        self.names.append(message)
-
-    def step(self, message=""):
-        self.done += 1
 
 
 def test_numeric_form_equals_the_model_to_its_printed_digits():
