@@ -51,10 +51,11 @@ def cmd_derive(args) -> int:
     numeric = bool(args.urdf)          # a URDF's θ are its inertial values: print at them
     if numeric and model.n > DERIVE_JOINTS and not args.symbolic:
         print(_numeric_summary(model))
-        print(f"itogen: note: {model.n} joints: the symbolic M and N would take about "
-              f"{_duration(estimated_seconds(model.n))} (derive prints them for up to "
-              f"{DERIVE_JOINTS} joints); this is M and N at one state. Pass --symbolic to "
-              "wait for them", file=sys.stderr)
+        print(f"itogen: note: {model.n} joints: the symbolic M and N would take roughly "
+              f"{_duration(estimated_seconds(model.n))} (extrapolated from 3 s at 2 joints and "
+              f"30 s at 3 on a 2-core machine; derive prints them for up to {DERIVE_JOINTS} "
+              "joints); this is M and N at one state. Pass --symbolic to wait for them",
+              file=sys.stderr)
         return 0
     with Progress(1, f"deriving {model.name} (sympy)", min_seconds=1.0) as bar:
         d = printable(model, numeric=numeric, steps=bar)

@@ -75,13 +75,16 @@ def _rounded(expr):
 
 
 #: Measured wall time of a numeric ``printable`` [s] by joints (AMD EPYC, 2 vCPU, one core
-#: busy): the double pendulum, chain_prismatic and finger_edu, UR5.
+#: busy): the double pendulum 3 s; chain_prismatic 20 s and finger_edu 38 s. UR5 (6 joints)
+#: differentiated in 78 s, simplified M[1,1…4] in 30 + 8 + 8 + 8 s, and was stopped after
+#: 8 min, 6 of them inside M[1,5], the 5th of its 27 entries (its N's are the larger ones).
 MEASURED_SECONDS = {2: 3.0, 3: 30.0}
 
 
 def estimated_seconds(n: int) -> float:
     """About how long a numeric ``printable`` of n joints takes here: the measured time, or
-    beyond it growing geometrically at the measured rate per joint."""
+    beyond it growing geometrically at the measured rate per joint (×10: 8 h for 6 joints,
+    which UR5's 8 min for 4 of 27 entries does not contradict)."""
     known = sorted(MEASURED_SECONDS)
     if n in MEASURED_SECONDS:
         return MEASURED_SECONDS[n]
