@@ -114,6 +114,10 @@ class RobotModel:
     inverse_dynamics: Callable | None = None
     #: Extra manifest entries (a URDF's joint names, file hash, effort limits).
     manifest_extra: dict = field(default_factory=dict)
+    #: ``link_pose(link, q) -> (R, p)`` in SX: a named link frame's world orientation and
+    #: origin (a URDF's forward kinematics); ``link_names`` are the links it knows.
+    link_pose: Callable | None = None
+    link_names: Sequence[str] = ()
 
     def __post_init__(self):
         normalise = functools.partial(object.__setattr__, self)   # frozen: set once, here

@@ -24,7 +24,7 @@ import numpy as np
 
 from symbolic import spatial
 from symbolic.lagrangian import RobotModel
-from symbolic.models import lock_mimic
+from symbolic.models import link_kinematics, lock_mimic
 from symbolic.models.inertia import InertiaRepair, physical_inertias
 from symbolic.models.robot_description import (
     INERTIA_KEYS,
@@ -93,6 +93,8 @@ class KinematicTree:
     notes: tuple[str, ...]
     locked: Mapping[str, float]
     repairs: tuple[InertiaRepair, ...] = ()
+    #: The links fixed to the root (the root first), with their pose in the root's frame.
+    root_links: tuple[BodyLink, ...] = ()
 
     @property
     def n(self) -> int:
@@ -143,7 +145,7 @@ def build_tree(robot: RobotDescription, *, lock: Mapping[str, float | None] | No
     robot, locked = lock_mimic.lock_joints(robot, lock or {})
     links = {link.name: link for link in robot.links}
     root, children = _root_and_children(robot, links)
-    joints, movable, bodies = _walk(root, children, links)
+    joints, movable, bodies, root_links = _walk(root, children, links)
     if not joints:
         raise RobotDescriptionError(f"{robot.source.path}: no movable joint (revolute, "
                                     "continuous or prismatic)")
@@ -154,7 +156,8 @@ def build_tree(robot: RobotDescription, *, lock: Mapping[str, float | None] | No
                          coordinates=lock_mimic.coordinates(movable),
                          layout=theta_layout(bodies, movable),
                          notes=tuple(r.note() for r in repairs) + mimic_notes + notes,
-                         locked=MappingProxyType(locked), repairs=repairs)
+                         locked=MappingProxyType(locked), repairs=repairs,
+                         root_links=root_links)
 
 
 def _root_and_children(robot: RobotDescription, links: Mapping[str, Link]):
@@ -209,8 +212,10 @@ def _refuse_loops(parent_of: Mapping[str, Joint], roots: Sequence[str]) -> None:
 
 def _walk(root: str, children: Mapping[str, list[Joint]], links: Mapping[str, Link]):
     """Depth-first from the root: the movable joints (q order) with their descriptions, and
-    per movable joint the links its body carries; a fixed child joins the body above it."""
+    per movable joint the links its body carries; a fixed child joins the body above it (or
+    the root's links)."""
     joints, movable, bodies = [], [], []
+    root_links = [BodyLink(links[root], np.eye(3), np.zeros(3))]
     stack = [(j, -1, np.eye(3), np.zeros(3)) for j in reversed(children[root])]
     while stack:
         j, body, R_b, p_b = stack.pop()
@@ -222,11 +227,12 @@ def _walk(root: str, children: Mapping[str, list[Joint]], links: Mapping[str, Li
             bodies.append([BodyLink(links[j.child], np.eye(3), np.zeros(3))])
             next_body, R_next, p_next = len(joints) - 1, np.eye(3), np.zeros(3)
         else:
-            if body >= 0:
-                bodies[body].append(BodyLink(links[j.child], R_j, p_j))
+            (bodies[body] if body >= 0 else root_links).append(BodyLink(links[j.child], R_j,
+                                                                        p_j))
             next_body, R_next, p_next = body, R_j, p_j
         stack += [(c, next_body, R_next, p_next) for c in reversed(children[j.child])]
-    return tuple(joints), tuple(movable), tuple(tuple(body) for body in bodies)
+    return (tuple(joints), tuple(movable), tuple(tuple(body) for body in bodies),
+            tuple(root_links))
 
 
 def _check_subtree_mass(joints: Sequence[spatial.Joint], bodies, movable) -> None:
@@ -344,7 +350,8 @@ def build_robot_model(robot: RobotDescription, *, gravity=GRAVITY, name: str | N
         q_lower=[-np.pi if lo is None else lo for lo, _ in limits],
         q_upper=[np.pi if hi is None else hi for _, hi in limits],
         description=f"{source.format} robot {robot.name!r} ({file}, {tree.n} movable joints)",
-        joint_labels=[j.name for j in tree.q_joints], manifest_extra=_manifest_extra(tree))
+        joint_labels=[j.name for j in tree.q_joints], manifest_extra=_manifest_extra(tree),
+        link_pose=link_kinematics.link_pose(tree), link_names=link_kinematics.link_names(tree))
 
 
 def _manifest_extra(tree: KinematicTree) -> dict:

@@ -47,7 +47,7 @@ def _const(A):
     return [[float(v) for v in row] for row in np.asarray(A)]
 
 
-def _link_frames(m, tree: KinematicTree, q, qdot):
+def body_frames(m, tree: KinematicTree, q, qdot):
     """World orientation, origin, angular and linear velocity of every moving body."""
     frames = []
     eye, zero = _const(np.eye(3)), [0.0, 0.0, 0.0]
@@ -94,7 +94,7 @@ def energies(tree: KinematicTree, gravity):
     coords = tree.coordinates
 
     def kinetic(m, q, qdot, th):
-        frames = _link_frames(m, tree, coords.full(q), coords.full(qdot, offset=False))
+        frames = body_frames(m, tree, coords.full(q), coords.full(qdot, offset=False))
         T = 0
         for b, mass, c, I in _link_terms(tree, th):
             R, _, w, v = frames[b]
@@ -106,7 +106,7 @@ def energies(tree: KinematicTree, gravity):
         return T
 
     def potential(m, q, th):
-        frames = _link_frames(m, tree, coords.full(q), [0] * len(tree.joints))
+        frames = body_frames(m, tree, coords.full(q), [0] * len(tree.joints))
         V = 0
         for b, mass, c, _ in _link_terms(tree, th):
             R, p, _, _ = frames[b]

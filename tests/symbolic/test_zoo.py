@@ -126,3 +126,48 @@ def test_fixture_names_its_source_and_a_licence_kept_beside_it(path):
         licences = re.findall(r"LICENSE-[\w.-]+\.txt", head)
         assert licences and all((FIXTURES / name).is_file() for name in licences), licences
     assert not re.search(r"<mesh|package://|<visual|<collision|<gazebo|<transmission", body)
+
+
+#: Forward kinematics and frame Jacobians against Pinocchio's, absolute [m, rad, or 1].
+KINEMATICS_TOL = 1e-12
+
+
+def test_every_link_placement_and_jacobian_equal_pinocchio(robot):
+    """Each link's world placement and its frame Jacobian (LOCAL_WORLD_ALIGNED, [v; ω]), at 5
+    random states, from the URDF in SX (symbolic/models/link_kinematics.py) against
+    Pinocchio's framesForwardKinematics and getFrameJacobian — mimic joints followed, locked
+    joints held, the links fixed to the root constant."""
+    from symbolic.kinematics import link_functions
+
+    model, pm, _ = robot
+    data = pm.createData()
+    rng = np.random.default_rng(4)
+    lo, hi = np.maximum(model.q_lower, -np.pi), np.minimum(model.q_upper, np.pi)
+    qs = [rng.uniform(lo, hi) for _ in range(5)]
+    names = {pm.frames[i].name for i in range(pm.nframes)}
+    assert set(model.link_names) <= names, set(model.link_names) - names
+    worst = {"placement": 0.0, "jacobian": 0.0}
+    for link in model.link_names:
+        pose, jac = link_functions(model, link)
+        fid = pm.getFrameId(link, pin.BODY)
+        for q in qs:
+            q_pin = _pin_q(pm, q)
+            pin.computeJointJacobians(pm, data, q_pin)
+            pin.framesForwardKinematics(pm, data, q_pin)
+            ref = data.oMf[fid]
+            R, p = (np.array(x) for x in pose(q))
+            J_ref = pin.getFrameJacobian(pm, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            worst["placement"] = max(worst["placement"], np.abs(R - ref.rotation).max(),
+                                     np.abs(p.ravel() - ref.translation).max())
+            worst["jacobian"] = max(worst["jacobian"],
+                                    np.abs(np.array(jac(q)) - J_ref).max())
+    assert max(worst.values()) <= KINEMATICS_TOL, worst
+
+
+def test_an_unknown_link_is_refused_naming_the_links():
+    from symbolic.kinematics import link_functions
+    from symbolic.lagrangian import ModelError
+
+    model = from_urdf(FIXTURES / "double_pendulum.urdf")
+    with pytest.raises(ModelError, match=r"no link 'hand' in '2dof_planar'; its links: .*link2"):
+        link_functions(model, "hand")
