@@ -105,6 +105,8 @@ JOINT_MATRIX = Port(_accepts_options(lambda ws: (ws.n, ws.n)))         # n × n
 STATE_MATRIX = Port(_accepts_options(lambda ws: (2 * ws.n, 2 * ws.n)))  # 2n × 2n
 GAIN = Port(_accepts_options(lambda ws: (ws.n, 2 * ws.n)))             # [Kp Kd], n × 2n
 THETA = Port(_accepts_options(lambda ws: (ws.n_theta, 1)))             # θ
+FORCE_STATE = Port(_accepts_options(lambda ws: (3 * ws.n, 1)))         # [q; q̇; τ_ext], 3n
+FORCE_MATRIX = Port(_accepts_options(lambda ws: (3 * ws.n, 3 * ws.n)))  # 3n × 3n
 
 
 def kernel(*outputs: str, name: str | Callable[..., str] | None = None, dense: bool = True,

@@ -365,7 +365,7 @@ def test_derive_urdf_beyond_three_joints_prints_one_state_and_the_wait(tmp_path)
     proc = itogen("derive", "--urdf", URDFS / "ur5_robot.urdf", cwd=tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr
     note = [line for line in proc.stderr.splitlines() if line.startswith("itogen: note:")]
-    assert len(note) == 1 and "--symbolic" in note[0] and "would take about" in note[0], note
+    assert len(note) == 1 and "--symbolic" in note[0] and "would take roughly" in note[0], note
     block = proc.stdout.split("M(q0) =\n", 1)[1].split("N(q0", 1)[0]
     printed = np.array([float(x) for x in re.findall(r"-?\d+\.?\d*(?:e[-+]?\d+)?", block)])
     model = from_urdf(URDFS / "ur5_robot.urdf")

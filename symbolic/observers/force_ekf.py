@@ -1,0 +1,98 @@
+"""The external torque as a stochastic state: an EKF over [q; q̇; τ_ext] from encoders and the
+commanded torque.
+
+τ_ext is a mean-reverting (Ornstein–Uhlenbeck) torque, dτ_ext = −τ_ext/T_c dt + σ_f dW_f, a
+random walk for 1/T_c = 0; it enters the arm as the commanded τ does:
+
+.. math:: d\\dot q = M^{-1}(\\tau + \\tau_{ext} - N)\\,dt + (M^{-1}\\Sigma_w + \\sigma_a I)\\,dB
+
+The prediction is the control loop's L-stable ROS2 step (:func:`~symbolic.observers.cd_ekf.
+rosenbrock_step`) extended by the τ_ext rows: W = I − γΔJ keeps its block structure, so the
+same n × n factorization serves, and the step stays stable for any damping a URDF gives.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from symbolic import sde
+from symbolic.kernels import (
+    FORCE_MATRIX,
+    FORCE_STATE,
+    JOINT_MATRIX,
+    JOINTS,
+    SCALAR,
+    THETA,
+    kernel,
+)
+from symbolic.observers.cd_ekf import ROS2_GAMMA, joseph_update
+from symbolic.observers.common import symmetric_product as sym_product
+
+
+def force_drift(ws, x, tau, rate, theta):
+    """[q̇; M⁻¹(τ + τ_ext − N); −τ_ext/T_c] of the augmented state x = [q; q̇; τ_ext]."""
+    n = ws.n
+    psi = ws.function("psi")(x[:2 * n], tau + x[2 * n:], theta)
+    return ca.vertcat(psi, -rate * x[2 * n:])
+
+
+def force_rosenbrock_step(ws, x, tau, dt, rate, theta):
+    r"""One ROS2 step of the augmented drift and its transition matrix Φ, with
+
+    .. math:: J = \begin{bmatrix} 0 & I & 0 \\ F_q & F_v & M^{-1} \\ 0 & 0 & -c \end{bmatrix},
+              \quad c = 1/T_c
+
+    W y = b is solved by rows: y_f = b_f/(1 + γΔc), then the velocity rows through the n × n
+    Schur complement M − γΔ M F_v − γ²Δ² M F_q with right side M(b_v + γΔ F_q b_q) + γΔ y_f
+    (M M⁻¹ y_f needs no inverse), then y_q = b_q + γΔ y_v.
+    """
+    n, g = ws.n, ROS2_GAMMA * dt
+    xs, f = x[:2 * n], x[2 * n:]
+    A = sde.drift_jacobian(ws, xs, tau + f, theta)
+    Fq, Fv = A[n:, :n], A[n:, n:]
+    M = ws.function("M")(xs[:n], theta)
+    factors = sde.lu_factor(M - g * (M @ Fv) - g ** 2 * (M @ Fq))
+    damp = 1 / (1 + g * rate)                              # per joint (rate: n-vector)
+
+    def solve_W(b):
+        y_f = ca.diag(damp) @ b[2 * n:, :]
+        y_v = sde.lu_solve(factors, M @ (b[n:2 * n, :] + g * (Fq @ b[:n, :])) + g * y_f)
+        return ca.vertcat(b[:n, :] + g * y_v, y_v, y_f)
+
+    k1 = solve_W(force_drift(ws, x, tau, rate, theta))
+    k2 = solve_W(force_drift(ws, x + dt * k1, tau, rate, theta) - 2 * k1)
+    x_next = x + 1.5 * dt * k1 + 0.5 * dt * k2
+    M_inv = sde.spd_solve(M, ca.SX.eye(n))
+    J = ca.vertcat(ca.horzcat(A, ca.vertcat(ca.SX.zeros(n, n), M_inv)),
+                   ca.horzcat(ca.SX.zeros(n, 2 * n), -ca.diag(rate)))
+    Phi = solve_W(solve_W(ca.SX.eye(3 * n) + (1 - 2 * ROS2_GAMMA) * dt * J))
+    return x_next, Phi
+
+
+def _noise(ws, q, sigma_w, sigma_a, sigma_f, theta):
+    """G̃G̃ᵀ of the augmented state: the arm's velocity noise and σ_f² on τ_ext."""
+    n = ws.n
+    G = sde.noise_map(ws, q, sigma_w, sigma_a, theta)
+    return ca.diagcat(ca.SX.zeros(n, n), sym_product(G, G), ca.diag(sigma_f ** 2))
+
+
+@kernel("x_post", "P_post", "x_next", "P_next", "skipped")
+def force_observer_step(ws, z: JOINTS, tau: JOINTS, x_hat: FORCE_STATE, P: FORCE_MATRIX,
+                        dt: SCALAR, r_var: SCALAR, sigma_w: JOINT_MATRIX, sigma_a: SCALAR,
+                        sigma_f: JOINTS, rate: JOINTS, theta: THETA):
+    """Sample k: the update with the encoders z_k (H = [I 0 0], R = r I; skipped for a
+    non-finite z), then the prediction to t_{k+1} with the commanded τ_k held, P by the
+    congruence of the control loop's EKF (PSD by construction):
+    P⁻ = Φ(P + Δ/2 Q₀)Φᵀ + Δ/2 Q₁.
+
+    ``x_post`` (3n) holds τ̂_ext(t_k) in its last n entries and ``P_post`` its covariance;
+    ``sigma_f`` [N·m·s^-½] the per-joint intensity of τ_ext's noise, ``rate`` = 1/T_c [1/s]
+    (0: a random walk). The other ports are the control loop's EKF's."""
+    n = ws.n
+    H = ca.horzcat(ca.SX.eye(n), ca.SX.zeros(n, 2 * n))
+    x_post, P_post, skipped = joseph_update(z, x_hat, P, H, r_var)
+    x_next, Phi = force_rosenbrock_step(ws, x_post, tau, dt, rate, theta)
+    Q0 = _noise(ws, x_post[:n], sigma_w, sigma_a, sigma_f, theta)
+    Q1 = _noise(ws, x_next[:n], sigma_w, sigma_a, sigma_f, theta)
+    P_next = sym_product(Phi @ (P_post + dt / 2 * Q0), Phi) + dt / 2 * Q1
+    return x_post, P_post, x_next, P_next, skipped

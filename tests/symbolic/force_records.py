@@ -1,0 +1,80 @@
+"""A record whose external torque is known, for the force observers' tests: the double pendulum
+URDF (damping included) integrated by scipy's DOP853 at 1e-11 under a commanded torque and a
+τ_ext that steps — an integration this repository's code does not do."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from symbolic.models import from_urdf
+from symbolic.workspace import Workspace
+
+URDFS = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
+DT = 1e-3
+
+
+def tau_ext(t):
+    """0 for 0.5 s, then a step, then a slow sine on joint 1 [N·m]."""
+    on = t >= 0.5
+    return np.array([0.3 * on + 0.1 * on * np.sin(2 * t), -0.2 * on])
+
+
+def tau_cmd(t):
+    return np.array([0.4 * np.sin(3 * t), 0.1 * np.cos(2 * t)])
+
+
+def stepped_record():
+    """(t, q, q̇, τ, τ_ext) of the double pendulum (damping included) over 2 s at 1 kHz, by
+    scipy's DOP853 at 1e-11 — an integration this repository's code does not do."""
+    ws = Workspace(from_urdf(URDFS / "double_pendulum.urdf"))
+    psi, theta, n = ws.function("psi"), ws.model.param_nominal, ws.n
+    t = np.arange(0, 2.0 + DT / 2, DT)
+
+    def f(s, x):
+        return np.array(psi(x, tau_cmd(s) + tau_ext(s), theta)).ravel()
+
+    sol = solve_ivp(f, (0, t[-1]), np.array([0.3, -0.2, 0.0, 0.0]), method="DOP853",
+                    t_eval=t, rtol=1e-11, atol=1e-12)
+    x = sol.y.T
+    return ws, t, x[:, :n], x[:, n:], np.array([tau_cmd(s) for s in t]), \
+        np.array([tau_ext(s) for s in t])
+
+
+def run_momentum_observer(ws, q, qdot, tau, K_O):
+    """The momentum observer's r over a record (rows: samples), its first sample's p as p0."""
+    from symbolic.momentum import momentum, momentum_observer_step
+
+    n, theta = ws.n, ws.model.param_nominal
+    step = momentum_observer_step(ws)
+    p0 = np.array(momentum(ws)(q[0], qdot[0], theta)).ravel()
+    state = {"integral": np.zeros(n), "u_prev": np.zeros(n), "r_prev": np.zeros(n)}
+    r = np.empty_like(tau)
+    for k in range(len(tau)):
+        out = step(q=q[k], qdot=qdot[k], tau=tau[k], p0=p0, K_O=np.full(n, K_O),
+                   dt=0.0 if k == 0 else DT, theta=theta, **state)
+        r[k] = np.array(out["r"]).ravel()
+        state = {"integral": np.array(out["integral_next"]).ravel(),
+                 "u_prev": np.array(out["u"]).ravel(), "r_prev": r[k]}
+    return r
+
+
+def run_force_ekf(ws, z, tau, *, sigma_q, sigma_f, sigma_w=1e-4):
+    """τ̂_ext and its std at each sample (after that sample's update) over a record of encoder
+    positions ``z``, τ_ext a random walk of intensity ``sigma_f``."""
+    from symbolic.observers.force_ekf import force_observer_step
+
+    n, theta = ws.n, ws.model.param_nominal
+    step = force_observer_step(ws)
+    x, P = np.r_[z[0], np.zeros(2 * n)], np.diag([sigma_q ** 2] * n + [1.0] * (2 * n))
+    est, std = np.empty_like(tau), np.empty_like(tau)
+    for k in range(len(tau)):
+        out = step(z=z[k], tau=tau[k], x_hat=x, P=P, dt=DT, r_var=sigma_q ** 2,
+                   sigma_w=sigma_w * np.eye(n), sigma_a=0.0, sigma_f=np.full(n, sigma_f),
+                   rate=np.zeros(n), theta=theta)
+        est[k] = np.array(out["x_post"]).ravel()[2 * n:]
+        std[k] = np.sqrt(np.diag(np.array(out["P_post"]))[2 * n:])
+        x, P = np.array(out["x_next"]).ravel(), np.array(out["P_next"])
+    return est, std
