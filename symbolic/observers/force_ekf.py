@@ -76,7 +76,7 @@ def _noise(ws, q, sigma_w, sigma_a, sigma_f, theta):
     return ca.diagcat(ca.SX.zeros(n, n), sym_product(G, G), ca.diag(sigma_f ** 2))
 
 
-@kernel("x_post", "P_post", "x_next", "P_next", "skipped")
+@kernel("x_post", "P_post", "x_next", "P_next", "Phi", "skipped")
 def force_observer_step(ws, z: JOINTS, tau: JOINTS, x_hat: FORCE_STATE, P: FORCE_MATRIX,
                         dt: SCALAR, r_var: SCALAR, sigma_w: JOINT_MATRIX, sigma_a: SCALAR,
                         sigma_f: JOINTS, rate: JOINTS, theta: THETA):
@@ -87,7 +87,8 @@ def force_observer_step(ws, z: JOINTS, tau: JOINTS, x_hat: FORCE_STATE, P: FORCE
 
     ``x_post`` (3n) holds τ̂_ext(t_k) in its last n entries and ``P_post`` its covariance;
     ``sigma_f`` [N·m·s^-½] the per-joint intensity of τ_ext's noise, ``rate`` = 1/T_c [1/s]
-    (0: a random walk). The other ports are the control loop's EKF's."""
+    (0: a random walk). The other ports are the control loop's EKF's. ``Phi`` is the step's
+    transition matrix, which a fixed-interval smoother needs (x_{k+1} − x̂⁻ ≈ Φ(x_k − x̂⁺))."""
     n = ws.n
     H = ca.horzcat(ca.SX.eye(n), ca.SX.zeros(n, 2 * n))
     x_post, P_post, skipped = joseph_update(z, x_hat, P, H, r_var)
@@ -95,4 +96,4 @@ def force_observer_step(ws, z: JOINTS, tau: JOINTS, x_hat: FORCE_STATE, P: FORCE
     Q0 = _noise(ws, x_post[:n], sigma_w, sigma_a, sigma_f, theta)
     Q1 = _noise(ws, x_next[:n], sigma_w, sigma_a, sigma_f, theta)
     P_next = sym_product(Phi @ (P_post + dt / 2 * Q0), Phi) + dt / 2 * Q1
-    return x_post, P_post, x_next, P_next, skipped
+    return x_post, P_post, x_next, P_next, Phi, skipped

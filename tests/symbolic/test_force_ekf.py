@@ -118,3 +118,36 @@ def test_beats_the_best_tuned_momentum_observer_on_differenced_encoders(record):
     est, _ = run_force_ekf(ws, z, tau, sigma_q=SIGMA_Q, sigma_f=SIGMA_F)
     assert rms(est, contact, ext) <= 0.9 * best[0], (rms(est, contact, ext), best)
     assert rms(est, free, 0 * ext) <= 0.9 * best[1], (rms(est, free, 0 * ext), best)
+
+
+def test_the_smoother_halves_the_filters_error_and_covers_the_truth(record):
+    """The RTS smoother over the force EKF's record (runtime/estimation/smoother.py) uses the
+    samples after each one too: its τ̂_ext error is well below the filter's in free motion and
+    in contact, and its own 2σ band still covers the truth. Measured (joint max, N·m): free
+    0.0014 against the filter's 0.0046, contact 0.0021 against 0.0053 (and 0.0162 for the best
+    tuned momentum observer on differences)."""
+    from runtime.estimation.smoother import rts
+
+    ws, t, q, qd, tau, ext = record
+    n = ws.n
+    z = q + SIGMA_Q * np.random.default_rng(7).standard_normal(q.shape)
+    est, std, kept = run_force_ekf(ws, z, tau, sigma_q=SIGMA_Q, sigma_f=SIGMA_F, keep=True)
+    x_s, P_s = rts(kept["x_post"], kept["P_post"], kept["x_next"], kept["P_next"],
+                   kept["Phi"])
+    smooth = x_s[:, 2 * n:]
+    s_std = np.sqrt(np.diagonal(P_s, axis1=1, axis2=2)[:, 2 * n:])
+    assert np.all(np.linalg.eigvalsh(P_s[::100]) > -1e-12)
+    # The smoother sees the step coming (it is acausal) as the filter lags behind it: both
+    # windows keep 0.05 s and more from the step at 0.5 s.
+    free, contact = (t > 0.2) & (t < 0.45), t > 0.7
+
+    def rms(e, mask, truth):
+        return np.sqrt(np.mean((e[mask] - truth[mask]) ** 2, axis=0)).max()
+
+    errors = {"filter": (rms(est, free, 0 * ext), rms(est, contact, ext)),
+              "smoother": (rms(smooth, free, 0 * ext), rms(smooth, contact, ext))}
+    assert errors["smoother"][0] <= 0.6 * errors["filter"][0], errors
+    assert errors["smoother"][1] <= 0.6 * errors["filter"][1], errors
+    covered = np.mean(np.abs(smooth[contact] - ext[contact]) <= 2 * s_std[contact])
+    assert covered >= 0.9, covered
+    assert np.all(s_std[contact] <= std[contact] + 1e-12)     # it knows more than the filter
