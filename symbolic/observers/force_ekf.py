@@ -76,7 +76,7 @@ def _noise(ws, q, sigma_w, sigma_a, sigma_f, theta):
     return ca.diagcat(ca.SX.zeros(n, n), sym_product(G, G), ca.diag(sigma_f ** 2))
 
 
-@kernel("x_post", "P_post", "x_next", "P_next", "Phi", "skipped")
+@kernel("x_post", "P_post", "x_next", "P_next", "Phi", "nu", "S", "skipped")
 def force_observer_step(ws, z: JOINTS, tau: JOINTS, x_hat: FORCE_STATE, P: FORCE_MATRIX,
                         dt: SCALAR, r_var: SCALAR, sigma_w: JOINT_MATRIX, sigma_a: SCALAR,
                         sigma_f: JOINTS, rate: JOINTS, theta: THETA):
@@ -88,12 +88,16 @@ def force_observer_step(ws, z: JOINTS, tau: JOINTS, x_hat: FORCE_STATE, P: FORCE
     ``x_post`` (3n) holds τ̂_ext(t_k) in its last n entries and ``P_post`` its covariance;
     ``sigma_f`` [N·m·s^-½] the per-joint intensity of τ_ext's noise, ``rate`` = 1/T_c [1/s]
     (0: a random walk). The other ports are the control loop's EKF's. ``Phi`` is the step's
-    transition matrix, which a fixed-interval smoother needs (x_{k+1} − x̂⁻ ≈ Φ(x_k − x̂⁺))."""
+    transition matrix, which a fixed-interval smoother needs (x_{k+1} − x̂⁻ ≈ Φ(x_k − x̂⁺));
+    ``nu`` = z − q̂⁻ and ``S`` = H P⁻ Hᵀ + R the innovation and its covariance, whose Gaussian
+    likelihood over a record (Schweppe's prediction-error form) is the noise levels' MLE, as
+    Chapter 6 estimates its gains."""
     n = ws.n
     H = ca.horzcat(ca.SX.eye(n), ca.SX.zeros(n, 2 * n))
     x_post, P_post, skipped = joseph_update(z, x_hat, P, H, r_var)
+    nu, S = z - x_hat[:n], P[:n, :n] + r_var * ca.SX.eye(n)
     x_next, Phi = force_rosenbrock_step(ws, x_post, tau, dt, rate, theta)
     Q0 = _noise(ws, x_post[:n], sigma_w, sigma_a, sigma_f, theta)
     Q1 = _noise(ws, x_next[:n], sigma_w, sigma_a, sigma_f, theta)
     P_next = sym_product(Phi @ (P_post + dt / 2 * Q0), Phi) + dt / 2 * Q1
-    return x_post, P_post, x_next, P_next, Phi, skipped
+    return x_post, P_post, x_next, P_next, Phi, nu, S, skipped

@@ -63,23 +63,14 @@ def run_momentum_observer(ws, q, qdot, tau, K_O):
 
 def run_force_ekf(ws, z, tau, *, sigma_q, sigma_f, sigma_w=1e-4, keep=False):
     """τ̂_ext and its std at each sample (after that sample's update) over a record of encoder
-    positions ``z``, τ_ext a random walk of intensity ``sigma_f``; ``keep``: also the whole
-    record of posteriors, predictions and transition matrices (what a smoother takes)."""
+    positions ``z``, τ_ext a random walk of intensity ``sigma_f``, by the runtime's
+    :func:`~runtime.estimation.force.run_filter` on the in-memory step; ``keep``: also the
+    record a smoother takes."""
+    from runtime.estimation.force import NoiseLevels, run_filter
     from symbolic.observers.force_ekf import force_observer_step
 
-    n, theta = ws.n, ws.model.param_nominal
-    step = force_observer_step(ws)
-    x, P = np.r_[z[0], np.zeros(2 * n)], np.diag([sigma_q ** 2] * n + [1.0] * (2 * n))
-    kept = {key: [] for key in ("x_post", "P_post", "x_next", "P_next", "Phi")}
-    for k in range(len(tau)):
-        out = step(z=z[k], tau=tau[k], x_hat=x, P=P, dt=DT, r_var=sigma_q ** 2,
-                   sigma_w=sigma_w * np.eye(n), sigma_a=0.0, sigma_f=np.full(n, sigma_f),
-                   rate=np.zeros(n), theta=theta)
-        for key, values in kept.items():
-            values.append(np.array(out[key]).reshape(np.array(out[key]).shape[0], -1)
-                          .squeeze(axis=1) if key.startswith("x") else np.array(out[key]))
-        x, P = kept["x_next"][-1], kept["P_next"][-1]
-    kept = {key: np.array(values) for key, values in kept.items()}
-    est = kept["x_post"][:, 2 * n:]
-    std = np.sqrt(np.diagonal(kept["P_post"], axis1=1, axis2=2)[:, 2 * n:])
-    return (est, std, kept) if keep else (est, std)
+    run = run_filter(force_observer_step(ws), z, tau, dt=DT, theta=ws.model.param_nominal,
+                     levels=NoiseLevels(sigma_q=sigma_q, sigma_w=sigma_w, sigma_f=sigma_f),
+                     keep=keep)
+    return (run["tau_ext"], run["sigma"], run["kept"]) if keep else (run["tau_ext"],
+                                                                      run["sigma"])

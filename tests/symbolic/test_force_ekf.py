@@ -151,3 +151,50 @@ def test_the_smoother_halves_the_filters_error_and_covers_the_truth(record):
     covered = np.mean(np.abs(smooth[contact] - ext[contact]) <= 2 * s_std[contact])
     assert covered >= 0.9, covered
     assert np.all(s_std[contact] <= std[contact] + 1e-12)     # it knows more than the filter
+
+
+def test_encoder_noise_by_maximum_likelihood(record):
+    """σ_q alone fitted to the first second's innovations: the encoders' true 1e-4 rad within
+    3 of its CRLB std (the in-memory step runs at ~0.2 ms a sample: the full fit is slow)."""
+    from runtime.estimation.force import NoiseLevels, estimate_noise
+    from symbolic.observers.force_ekf import force_observer_step
+
+    ws, t, q, qd, tau, ext = record
+    z = q + SIGMA_Q * np.random.default_rng(7).standard_normal(q.shape)
+    first = t < 1.0
+    fit = estimate_noise(force_observer_step(ws), z[first], tau[first], dt=DT,
+                         theta=ws.model.param_nominal,
+                         start=NoiseLevels(sigma_q=3e-4, sigma_w=1e-4, sigma_f=0.24),
+                         fit=("sigma_q",))
+    log_std = fit["log_std"]["sigma_q"]
+    assert 0 < log_std < 0.05, fit
+    assert abs(np.log(fit["levels"].sigma_q / SIGMA_Q)) <= 3 * log_std, fit
+
+
+@pytest.mark.slow
+def test_noise_levels_by_maximum_likelihood(record):
+    """σ_q and σ_f fitted to the record's innovations (runtime/estimation/force.py): σ̂_q is
+    the encoders' true 1e-4 rad within 3 of its CRLB std (1.2 % measured on this record), σ̂_f
+    lands where the stepped τ_ext needs it, and the filter run at the estimate follows the
+    truth with its band covering it (115 s: the in-memory step is the SX virtual machine)."""
+    from runtime.estimation.force import NoiseLevels, estimate_noise, run_filter, smooth
+    from symbolic.observers.force_ekf import force_observer_step
+
+    ws, t, q, qd, tau, ext = record
+    n, theta = ws.n, ws.model.param_nominal
+    z = q + SIGMA_Q * np.random.default_rng(7).standard_normal(q.shape)
+    step = force_observer_step(ws)
+    fit = estimate_noise(step, z, tau, dt=DT, theta=theta,
+                         start=NoiseLevels(sigma_q=3e-4, sigma_w=1e-4, sigma_f=1.0),
+                         fit=("sigma_q", "sigma_f"))
+    levels, log_std = fit["levels"], fit["log_std"]
+    assert abs(np.log(levels.sigma_q / SIGMA_Q)) <= 3 * log_std["sigma_q"], fit
+    assert 0 < log_std["sigma_q"] < 0.05 and 0 < log_std["sigma_f"] < 0.2, fit
+    assert 0.02 < levels.sigma_f < 2.0, fit
+    run = run_filter(step, z, tau, dt=DT, theta=theta, levels=levels, keep=True)
+    smooth_est, smooth_std = smooth(run, n)
+    contact = t > 0.7
+    for est, std in ((run["tau_ext"], run["sigma"]), (smooth_est, smooth_std)):
+        err = np.abs(est[contact] - ext[contact])
+        assert np.sqrt(np.mean(err ** 2, axis=0)).max() < 0.05 * np.abs(ext).max()
+        assert np.mean(err <= 2 * std[contact]) >= 0.9
