@@ -79,8 +79,8 @@ def _build_groups(ws: Workspace, *, sx_only: bool, steps: Steps | None = None,
 
 #: Groups the loader compiles only when one of their functions is first used (their C is
 #: large and a session that simulates never needs them: Panda's estimation.c alone takes
-#: 47 s of its 88 s cold compile).
-LAZY_GROUPS = ("sensitivity", "estimation")
+#: 47 s of its 88 s cold compile; ``force`` serves only the force estimates).
+LAZY_GROUPS = ("sensitivity", "estimation", "force")
 
 
 def all_functions(ws: Workspace) -> dict[str, ca.Function]:

@@ -12,6 +12,7 @@ from symbolic import (
     closed_loop,
     control,
     error_dynamics,
+    force,
     gain_law,
     laws,
     likelihood,
@@ -26,7 +27,7 @@ REGISTRY = Registry(
     loop_keys=control.LOOP_KEYS, ctrl_order=control.CTRL_ORDER,
     generators=(sde.generated, observers.generated, laws.generated, closed_loop.generated,
                 master_slave.generated, gain_law.generated, likelihood.generated,
-                error_dynamics.generated),
+                error_dynamics.generated, force.generated),
     layouts=closed_loop.layouts, default_observer=cd_ekf.SPEC.name)
 for _spec in (cd_ekf.SPEC, lowpass.SPEC, kalman_bucy.SPEC,
               laws.THESIS, laws.LYAPUNOV, laws.FIXED, laws.WORKBOOK):

@@ -139,7 +139,12 @@ class Draw:
         if name == "qddot_d":
             return self.reference(columns)[1]
         if name in ("P", "P_post") and rows == columns:
-            return self.P
+            if self.P.shape == shape:
+                return self.P
+            A = rng.normal(scale=0.03, size=shape)           # another state's: SPD, P-sized
+            return A @ A.T + 1e-3 * np.eye(rows)
+        if name == "x_hat" and rows == 3 * n:                # [q; q̇; τ_ext]
+            return np.vstack([self.state(columns), rng.normal(scale=0.05, size=(n, columns))])
         if name in ("S", "Q_t") and rows == columns:
             return np.eye(rows) + 0.1 * np.diag(rng.uniform(size=rows))
         if name in ("K_prev", "K") and shape == (n, 2 * n):
