@@ -3,13 +3,20 @@ them as CSV or NPZ (README "Commands"), refusing bad data with one line that say
 
 from __future__ import annotations
 
-import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from runtime.core.csv_table import (
+    DataError,
+    check_data_path,
+    header_problems,
+    numbers,
+    read_table,
+    uniform_dt,
+)
 from runtime.core.errors import ItogenError
 from runtime.core.fastcall import chunked_call
 from runtime.core.loader import GeneratedModel
@@ -38,10 +45,6 @@ class Record:
     @property
     def samples(self) -> int:
         return self.qm.shape[1]
-
-
-class DataError(ItogenError):
-    """A recorded file cannot be used."""
 
 
 #: The last few masters (t, q_m, τ_mo): the records of a Monte Carlo share them, only W differs.
@@ -142,22 +145,6 @@ def write_csv(record: Record, path: str | Path) -> Path:
     return path
 
 
-def _uniform_dt(t: np.ndarray, source: str) -> float:
-    steps = np.diff(t)
-    # Rows are numbered as in the file: the header is row 1, sample k is row k + 2.
-    if np.any(steps <= 0):
-        k = int(np.flatnonzero(steps <= 0)[0])
-        raise DataError(f"{source}: time does not increase at row {k + 3} "
-                        f"(t = {t[k]!r} then {t[k + 1]!r})")
-    dt = float(np.median(steps))
-    bad = np.flatnonzero(np.abs(steps - dt) > 1e-6 * dt)
-    if bad.size:
-        k = int(bad[0])
-        raise DataError(f"{source}: sampling is not uniform: step {steps[k]!r} into row {k + 3} "
-                        f"differs from dt = {dt!r} (resample the record first)")
-    return dt
-
-
 def _from_columns(t, qm, qs, tau, source) -> Record:
     found = first_non_finite({"t": t[None], "qm": qm.T, "qs": qs.T, "tau": tau.T})
     if found is not None:
@@ -166,7 +153,7 @@ def _from_columns(t, qm, qs, tau, source) -> Record:
         raise DataError(f"{source}: non-finite value in {column} at row {k + 2} (sample {k})")
     if t.size < 3:
         raise DataError(f"{source}: {t.size} samples; a record needs at least 3")
-    return Record(dt=_uniform_dt(t, source), qm=qm.T.copy(), qs=qs.T.copy(), tau=tau.T.copy(),
+    return Record(dt=uniform_dt(t, source), qm=qm.T.copy(), qs=qs.T.copy(), tau=tau.T.copy(),
                   t=t)
 
 
@@ -177,71 +164,18 @@ CSV_FORMAT = "a CSV with header t,qm_1..qm_n,qs_1..qs_n,tau_1..tau_n and one row
 def read_csv(path: Path) -> Record:
     """Read a CSV record; every problem is a :class:`DataError` naming the column or row."""
     source = str(path)
-    with open(path, "rb") as f:
-        if b"\x00" in f.read(1 << 16):
-            raise DataError(f"{source}: not a text file (it holds NUL bytes); expected "
-                            f"{CSV_FORMAT}, or an .npz")
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as f:   # a BOM (Excel) is fine
-            reader = csv.reader(f)
-            try:
-                header = [h.strip() for h in next(reader)]
-            except StopIteration:
-                raise DataError(f"{source}: empty file; expected {CSV_FORMAT}") from None
-            rows = list(reader)
-    except UnicodeDecodeError as exc:
-        raise DataError(f"{source}: not a text file (byte {exc.object[exc.start]:#04x} at "
-                        f"offset {exc.start} is not UTF-8); expected {CSV_FORMAT}, "
-                        "or an .npz") from None
-    except csv.Error as exc:   # e.g. a field over csv.field_size_limit()
-        raise DataError(f"{source}: not a CSV ({exc}); expected {CSV_FORMAT}") from None
-    while rows and not any(field.strip() for field in rows[-1]):   # trailing blank lines
-        rows.pop()
-    if not any(header):
-        raise DataError(f"{source}: line 1 is blank; expected {CSV_FORMAT}")
-    if len(header) == 1 and (sep := next((c for c in ";\t| " if c in header[0]), None)):
-        raise DataError(f"{source}: fields are separated by {sep!r}; a record's fields are "
-                        "separated by commas (t,qm_1,...)")
+    header, rows = read_table(path, f"{CSV_FORMAT}, or an .npz", example="t,qm_1,...")
     n = len({h for h in header if h.startswith("qm_")})
     expected = (["t"] + [f"qm_{j + 1}" for j in range(n)] + [f"qs_{j + 1}" for j in range(n)]
                 + [f"tau_{j + 1}" for j in range(n)])
     if n == 0 or sorted(header) != sorted(expected):   # columns are found by name, any order
         wanted = ",".join(expected) if n else "t,qm_1..qm_n,qs_1..qs_n,tau_1..tau_n"
-        twice = sorted({h for h in header if header.count(h) > 1})
-        missing = [h for h in expected if h not in header] or (["qm_1"] if not n else [])
-        extra = [h for h in header if h not in expected]
-        what = "; ".join(part for part in (
-            f"twice: {', '.join(twice)}" if twice else "",
-            f"missing or misnamed: {', '.join(missing)}" if missing else "",
-            f"not a record's column: {', '.join(extra)}" if extra else "")
-            if part)
+        what = header_problems(header, expected if n else ["qm_1"])
         raise DataError(f"{source}: header must be {wanted}, in any order; got "
                         f"{','.join(header)} ({what})")
-    order = [header.index(h) for h in expected]
-    if not rows:
-        raise DataError(f"{source}: a header and no data rows; a record needs at least 3 "
-                        "samples, one row each")
-    data = np.empty((len(rows), len(header)))
-    for k, row in enumerate(rows):
-        if len(row) != len(header):
-            raise DataError(f"{source}: row {k + 2} has {len(row)} fields, expected "
-                            f"{len(header)}")
-        try:
-            data[k] = [float(v) for v in row]
-        except ValueError:
-            bad = next(v for v in row if not _is_number(v))
-            raise DataError(f"{source}: non-numeric value {bad!r} at row {k + 2}") from None
-    data = data[:, order]
+    data = numbers(rows, len(header), source)[:, [header.index(h) for h in expected]]
     return _from_columns(data[:, 0], data[:, 1:1 + n], data[:, 1 + n:1 + 2 * n],
                          data[:, 1 + 2 * n:], source)
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def read_npz(path: Path) -> Record:
@@ -277,15 +211,7 @@ def read_npz(path: Path) -> Record:
 
 def read_record(path: str | Path) -> Record:
     """A CSV or NPZ record: an .npz by its extension or its zip signature, else a CSV."""
-    path = Path(path)
-    what = "pass a .csv or .npz record"
-    if not path.exists():
-        raise DataError(f"data file {str(path)!r} does not exist ({what})")
-    if path.is_dir():
-        raise DataError(f"data file {str(path)!r} is a folder; {what}")
-    if not path.is_file():
-        raise DataError(f"data file {str(path)!r} is not a regular file (a device or pipe); "
-                        f"{what}")
+    path = check_data_path(path, "pass a .csv or .npz record")
     with open(path, "rb") as f:
         zipped = f.read(4) == b"PK\x03\x04"
     return read_npz(path) if path.suffix == ".npz" or zipped else read_csv(path)
