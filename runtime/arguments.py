@@ -188,6 +188,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE.csv")
 
     p = sub.add_parser(
+        "force", help="the external joint torque from encoders and commanded torques",
+        description="Estimate τ_ext(t) of one arm from a record of encoder positions and "
+                    "commanded torques: the EKF over [q; q̇; τ_ext] (online), the RTS smoother "
+                    "over it (offline), each with its σ, and the momentum observer on the EKF's "
+                    "velocity and on low-passed encoder differences. The noise levels are "
+                    "estimated from the record by maximum likelihood (σ_q too unless given); "
+                    "contact is a χ² test of τ̂_ext against its covariance. The record is a CSV "
+                    "t,q_1..q_n,tau_1..tau_n (manifest order; or q_<joint>, tau_<joint>), "
+                    "optionally with the truth tau_ext_1..n.")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--urdf", metavar="PATH",
+                   help="the arm's URDF (its code generated once into the cache)")
+    g.add_argument("--model", metavar="NAME", help="a generated model")
+    _add_urdf_options(p)
+    p.add_argument("--data", required=True, metavar="FILE.csv")
+    p.add_argument("--sigma-q", type=float, metavar="S",
+                   help="the encoders' noise [rad] (default: estimated from the record)")
+    p.add_argument("--k-o", type=float, default=25.0, metavar="K",
+                   help="the momentum observers' gain K_O [1/s] (default: 25)")
+    p.add_argument("--cutoff", type=float, default=20.0, metavar="HZ",
+                   help="the low-pass of the differenced encoders [Hz] (default: 20)")
+    p.add_argument("--alpha", type=float, default=1e-3,
+                   help="the χ² contact test's false-alarm probability per sample "
+                        "(default: 1e-3)")
+    p.add_argument("--out", metavar="DIR", help="write DIR/force.csv and DIR/force.png")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+    p = sub.add_parser(
         "sensitivity", help="mean-square error, its terms, bounds and worst case (Ch. 5)",
         description="Predicted E‖ξ‖² of the closed loop from its exact linearisation (gains "
                     "+10 %, θ at the upper corner of Table 4.2's box), the split X1…X4 of "

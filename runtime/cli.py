@@ -228,6 +228,45 @@ def cmd_simulate_slave(args) -> int:
     return 0
 
 
+def cmd_force(args) -> int:
+    from runtime.force.run import public, run_force, write_outputs
+
+    model = args.model
+    if args.urdf:
+        from runtime.core.urdf import generated_for_urdf
+
+        model = str(generated_for_urdf(args.urdf, **urdf_options(args)))
+    else:
+        urdf_options(args)                              # --lock without --urdf: refused
+    summary = run_force(model, args.data, sigma_q=args.sigma_q, K_O=args.k_o,
+                        cutoff=args.cutoff, alpha=args.alpha)
+    if args.out:
+        for path in write_outputs(summary, args.out):
+            print(f"wrote {path}", file=sys.stderr)
+    print(json.dumps(public(summary), indent=2, allow_nan=False) if args.json
+          else _force_text(summary))
+    return 0
+
+
+def _force_text(summary: dict) -> str:
+    lv = summary["levels"]
+    lines = [f"{summary['model']}: τ_ext from {summary['samples']} samples "
+             f"(dt = {summary['dt']:g} s)",
+             f"noise levels (estimated: {', '.join(lv['estimated'])}): σ_q = {lv['sigma_q']:.3g} "
+             f"rad, σ_w = {lv['sigma_w']:.3g} N·m·s^½, σ_f = {lv['sigma_f']:.3g} N·m·s^-½",
+             f"contact (χ², α = {summary['contact']['alpha']:g}): EKF "
+             f"{len(summary['contact']['ekf'])} intervals, smoother "
+             f"{len(summary['contact']['smoother'])}"]
+    errors = summary.get("errors")
+    if errors:
+        lines.append(f"against the record's truth, from t = {errors['from_t']:g} s:")
+    for name, entry in (errors or {}).items():
+        if isinstance(entry, dict):
+            parts = [f"{k} {v:.3g}" for k, v in entry.items() if isinstance(v, float)]
+            lines.append(f"  {name}: " + ", ".join(parts))
+    return "\n".join(lines)
+
+
 def cmd_sensitivity(args) -> int:
     from runtime.sensitivity.run import format_sensitivity, run_sensitivity
 
@@ -268,7 +307,8 @@ def cmd_reproduce(args) -> int:
 
 COMMANDS = {"derive": cmd_derive, "generate": cmd_generate, "check": cmd_check,
             "simulate": cmd_simulate, "c-example": cmd_c_example, "estimate": cmd_estimate,
-            "simulate-slave": cmd_simulate_slave, "sensitivity": cmd_sensitivity,
+            "simulate-slave": cmd_simulate_slave, "force": cmd_force,
+            "sensitivity": cmd_sensitivity,
             "bench": cmd_bench, "reproduce": cmd_reproduce}
 
 

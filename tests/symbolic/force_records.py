@@ -26,12 +26,12 @@ def tau_cmd(t):
     return np.array([0.4 * np.sin(3 * t), 0.1 * np.cos(2 * t)])
 
 
-def stepped_record():
-    """(t, q, q̇, τ, τ_ext) of the double pendulum (damping included) over 2 s at 1 kHz, by
+def stepped_record(duration: float = 2.0):
+    """(t, q, q̇, τ, τ_ext) of the double pendulum (damping included) over ``duration`` at 1 kHz, by
     scipy's DOP853 at 1e-11 — an integration this repository's code does not do."""
     ws = Workspace(from_urdf(URDFS / "double_pendulum.urdf"))
     psi, theta, n = ws.function("psi"), ws.model.param_nominal, ws.n
-    t = np.arange(0, 2.0 + DT / 2, DT)
+    t = np.arange(0, duration + DT / 2, DT)
 
     def f(s, x):
         return np.array(psi(x, tau_cmd(s) + tau_ext(s), theta)).ravel()
@@ -44,29 +44,21 @@ def stepped_record():
 
 
 def run_momentum_observer(ws, q, qdot, tau, K_O):
-    """The momentum observer's r over a record (rows: samples), its first sample's p as p0."""
+    """The momentum observer's r over a record (rows: samples), by the runtime's loop on the
+    in-memory step."""
+    from runtime.force.momentum import run_momentum_observer as run
     from symbolic.momentum import momentum, momentum_observer_step
 
-    n, theta = ws.n, ws.model.param_nominal
-    step = momentum_observer_step(ws)
-    p0 = np.array(momentum(ws)(q[0], qdot[0], theta)).ravel()
-    state = {"integral": np.zeros(n), "u_prev": np.zeros(n), "r_prev": np.zeros(n)}
-    r = np.empty_like(tau)
-    for k in range(len(tau)):
-        out = step(q=q[k], qdot=qdot[k], tau=tau[k], p0=p0, K_O=np.full(n, K_O),
-                   dt=0.0 if k == 0 else DT, theta=theta, **state)
-        r[k] = np.array(out["r"]).ravel()
-        state = {"integral": np.array(out["integral_next"]).ravel(),
-                 "u_prev": np.array(out["u"]).ravel(), "r_prev": r[k]}
-    return r
+    return run(momentum_observer_step(ws), momentum(ws), q, qdot, tau, K_O=K_O, dt=DT,
+               theta=ws.model.param_nominal)
 
 
 def run_force_ekf(ws, z, tau, *, sigma_q, sigma_f, sigma_w=1e-4, keep=False):
     """τ̂_ext and its std at each sample (after that sample's update) over a record of encoder
     positions ``z``, τ_ext a random walk of intensity ``sigma_f``, by the runtime's
-    :func:`~runtime.estimation.force.run_filter` on the in-memory step; ``keep``: also the
+    :func:`~runtime.force.ekf.run_filter` on the in-memory step; ``keep``: also the
     record a smoother takes."""
-    from runtime.estimation.force import NoiseLevels, run_filter
+    from runtime.force.ekf import NoiseLevels, run_filter
     from symbolic.observers.force_ekf import force_observer_step
 
     run = run_filter(force_observer_step(ws), z, tau, dt=DT, theta=ws.model.param_nominal,

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from runtime.force.momentum import lowpass_difference
 from symbolic.observers.force_ekf import force_drift, force_observer_step
 from tests.symbolic.force_records import DT, run_force_ekf, run_momentum_observer, stepped_record
 
@@ -86,16 +87,6 @@ def test_external_torque_from_noisy_encoders(record):
     assert covered >= 0.9, covered
 
 
-def lowpass_difference(z, cutoff):
-    """The usual velocity for a momentum observer: backward differences of the encoders through
-    a first-order low-pass of ``cutoff`` [Hz]."""
-    raw = np.vstack([np.zeros((1, z.shape[1])), np.diff(z, axis=0) / DT])
-    a, v = 1 - np.exp(-2 * np.pi * cutoff * DT), np.zeros_like(z)
-    for k in range(1, len(z)):
-        v[k] = v[k - 1] + a * (raw[k] - v[k - 1])
-    return v
-
-
 def test_beats_the_best_tuned_momentum_observer_on_differenced_encoders(record):
     """The field's practice on the same noisy encoders: the momentum observer on low-passed
     differences, K_O and the cutoff tuned on the truth over a grid (5 × 4). The EKF, with its
@@ -110,7 +101,7 @@ def test_beats_the_best_tuned_momentum_observer_on_differenced_encoders(record):
 
     best = None
     for cutoff in (10, 20, 50, 100):
-        v = lowpass_difference(z, cutoff)
+        v = lowpass_difference(z, DT, cutoff)
         for K_O in (5, 10, 25, 50, 100):
             r = run_momentum_observer(ws, z, v, tau, K_O)
             score = (rms(r, contact, ext), rms(r, free, 0 * ext))
@@ -121,12 +112,12 @@ def test_beats_the_best_tuned_momentum_observer_on_differenced_encoders(record):
 
 
 def test_the_smoother_halves_the_filters_error_and_covers_the_truth(record):
-    """The RTS smoother over the force EKF's record (runtime/estimation/smoother.py) uses the
+    """The RTS smoother over the force EKF's record (runtime.force.smoother.py) uses the
     samples after each one too: its τ̂_ext error is well below the filter's in free motion and
     in contact, and its own 2σ band still covers the truth. Measured (joint max, N·m): free
     0.0014 against the filter's 0.0046, contact 0.0021 against 0.0053 (and 0.0162 for the best
     tuned momentum observer on differences)."""
-    from runtime.estimation.smoother import rts
+    from runtime.force.smoother import rts
 
     ws, t, q, qd, tau, ext = record
     n = ws.n
@@ -156,7 +147,7 @@ def test_the_smoother_halves_the_filters_error_and_covers_the_truth(record):
 def test_encoder_noise_by_maximum_likelihood(record):
     """σ_q alone fitted to the first second's innovations: the encoders' true 1e-4 rad within
     3 of its CRLB std (the in-memory step runs at ~0.2 ms a sample: the full fit is slow)."""
-    from runtime.estimation.force import NoiseLevels, estimate_noise
+    from runtime.force.ekf import NoiseLevels, estimate_noise
     from symbolic.observers.force_ekf import force_observer_step
 
     ws, t, q, qd, tau, ext = record
@@ -173,11 +164,11 @@ def test_encoder_noise_by_maximum_likelihood(record):
 
 @pytest.mark.slow
 def test_noise_levels_by_maximum_likelihood(record):
-    """σ_q and σ_f fitted to the record's innovations (runtime/estimation/force.py): σ̂_q is
+    """σ_q and σ_f fitted to the record's innovations (runtime.force.ekf.py): σ̂_q is
     the encoders' true 1e-4 rad within 3 of its CRLB std (1.2 % measured on this record), σ̂_f
     lands where the stepped τ_ext needs it, and the filter run at the estimate follows the
     truth with its band covering it (115 s: the in-memory step is the SX virtual machine)."""
-    from runtime.estimation.force import NoiseLevels, estimate_noise, run_filter, smooth
+    from runtime.force.ekf import NoiseLevels, estimate_noise, run_filter, smooth
     from symbolic.observers.force_ekf import force_observer_step
 
     ws, t, q, qd, tau, ext = record

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from runtime.estimation.smoother import rts
+from runtime.force.smoother import rts
 
 #: The record of a filter run that a smoother takes.
 KEPT = ("x_post", "P_post", "x_next", "P_next", "Phi")
@@ -34,9 +34,9 @@ class NoiseLevels:
 def run_filter(step, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None,
                keep: bool = False) -> dict:
     """The force observer over a record (rows: samples; z the encoder positions, τ the
-    commanded torques). Returns ``tau_ext`` and ``sigma`` (after each sample's update), the
-    innovations' negative log-likelihood ``nll`` and, with ``keep``, the arrays of
-    :data:`KEPT`."""
+    commanded torques). Returns, after each sample's update, ``tau_ext``, its covariance
+    ``cov`` (N × n × n) and ``sigma``, the estimates ``q`` and ``qdot``; the innovations'
+    negative log-likelihood ``nll``; and, with ``keep``, the arrays of :data:`KEPT`."""
     z, tau = np.asarray(z, float), np.asarray(tau, float)
     samples, n = z.shape
     rate = np.zeros(n) if rate is None else np.asarray(rate, float)
@@ -47,11 +47,11 @@ def run_filter(step, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None
              "theta": theta}
     kept = {key: np.empty((samples, 3 * n) if key.startswith("x") else (samples, 3 * n, 3 * n))
             for key in KEPT} if keep else None
-    est, std, nll = np.empty((samples, n)), np.empty((samples, n)), 0.0
+    state, cov, nll = np.empty((samples, 3 * n)), np.empty((samples, n, n)), 0.0
     for k in range(samples):
         out = step(z=z[k], tau=tau[k], x_hat=x, P=P, **fixed)
         post, P_post = np.asarray(out["x_post"]).ravel(), np.asarray(out["P_post"])
-        est[k], std[k] = post[2 * n:], np.sqrt(np.diag(P_post)[2 * n:])
+        state[k], cov[k] = post, P_post[2 * n:, 2 * n:]
         if k:                                    # the first sample has no prediction
             nu, S = np.asarray(out["nu"]).ravel(), np.asarray(out["S"])
             c = np.linalg.cholesky(S)
@@ -61,7 +61,9 @@ def run_filter(step, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None
         if keep:
             for key in KEPT:
                 kept[key][k] = np.asarray(out[key]).reshape(kept[key].shape[1:])
-    result = {"tau_ext": est, "sigma": std, "nll": float(nll)}
+    result = {"tau_ext": state[:, 2 * n:], "cov": cov,
+              "sigma": np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), "q": state[:, :n],
+              "qdot": state[:, n:2 * n], "nll": float(nll)}
     if keep:
         result["kept"] = kept
     return result
@@ -69,9 +71,16 @@ def run_filter(step, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None
 
 def smooth(run: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
     """τ̂_ext and its σ from the RTS smoother over a :func:`run_filter` run made with ``keep``."""
+    tau_ext, sigma, _ = smooth_with_covariance(run, n)
+    return tau_ext, sigma
+
+
+def smooth_with_covariance(run: dict, n: int):
+    """``(τ̂_ext, σ, cov)`` from the RTS smoother over a run made with ``keep``."""
     kept = run["kept"]
     x_s, P_s = rts(kept["x_post"], kept["P_post"], kept["x_next"], kept["P_next"], kept["Phi"])
-    return x_s[:, 2 * n:], np.sqrt(np.diagonal(P_s, axis1=1, axis2=2)[:, 2 * n:])
+    cov = P_s[:, 2 * n:, 2 * n:]
+    return x_s[:, 2 * n:], np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), cov
 
 
 #: The noise levels :func:`estimate_noise` can fit, by their NoiseLevels field.
@@ -113,6 +122,12 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
             else:
                 H[i, j] = H[j, i] = (nll(best.x + ei + ej) - nll(best.x + ei - ej)
                                      - nll(best.x - ei + ej) + nll(best.x - ei - ej)) / (4 * h * h)
-    cov = np.linalg.inv(H) if np.all(np.linalg.eigvalsh(H) > 0) else np.full((m, m), np.nan)
-    return {"levels": levels(best.x), "log_std": dict(zip(fit, np.sqrt(np.diag(cov)))),
+    # A level the record does not inform (its likelihood flat, e.g. σ_w of a record without
+    # process noise, driven towards 0) has no CRLB: None, as for an indefinite curvature.
+    if np.all(np.linalg.eigvalsh(H) > 0):
+        stds = [float(v) for v in np.sqrt(np.diag(np.linalg.inv(H)))]
+    else:
+        stds = [float(np.sqrt(1 / H[i, i])) if H[i, i] > 0 and abs(best.x[i] - x0[i]) < 20
+                else None for i in range(m)]
+    return {"levels": levels(best.x), "log_std": dict(zip(fit, stds)),
             "nll": float(best.fun), "evaluations": int(best.nfev)}

@@ -1,0 +1,30 @@
+"""The figure of ``itogen force``: per joint, τ̂_ext of each estimator, the smoother's 2σ band,
+and the truth when the record has it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from runtime.core.plots import plt, save
+
+
+def plot_force(summary: dict, path: Path) -> Path:
+    series, joints = summary["_series"], summary["joints"]
+    t = series["t"]
+    fig, axes = plt.subplots(len(joints), 1, figsize=(9, 2.2 * len(joints) + 0.6), sharex=True,
+                             squeeze=False)
+    smooth, sigma = series["smoother"]
+    for j, ax in enumerate(axes[:, 0]):
+        ax.fill_between(t, smooth[:, j] - 2 * sigma[:, j], smooth[:, j] + 2 * sigma[:, j],
+                        color="C1", alpha=0.25, lw=0, label="smoother ±2σ")
+        for name, colour in (("mo_diff", "C2"), ("mo_ekf", "C4"), ("ekf", "C0"),
+                             ("smoother", "C1")):
+            ax.plot(t, series[name][0][:, j], color=colour, lw=0.8, label=name)
+        if series["truth"] is not None:
+            ax.plot(t, series["truth"][:, j], "k--", lw=0.8, label="truth")
+        ax.set_ylabel(f"τ_ext {joints[j]} [N·m]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, ncol=6, loc="upper left")
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(f"{summary['model']}: external joint torque")
+    return save(fig, path)

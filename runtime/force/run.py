@@ -1,0 +1,169 @@
+"""The ``itogen force`` job: τ_ext of one arm from a record of encoder positions and commanded
+torques — the force EKF (online), the RTS smoother over it (offline), and the momentum observer
+on the EKF's velocity and on low-passed encoder differences — each with its σ where it has one,
+the noise levels given or estimated from the record, and contact found by a χ² test."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.stats
+
+from runtime.core.errors import ItogenError
+from runtime.core.loader import load
+from runtime.force.ekf import NoiseLevels, estimate_noise, run_filter, smooth_with_covariance
+from runtime.force.momentum import lowpass_difference, run_momentum_observer
+from runtime.force.plots import plot_force
+from runtime.force.record import read_force_record
+
+#: The estimators of force.csv, in column order.
+ESTIMATORS = ("ekf", "smoother", "mo_ekf", "mo_diff")
+#: Where the noise fit starts, and how many samples it reads (the whole record beyond that
+#: costs time and adds little: each evaluation runs the filter over them).
+START = NoiseLevels(sigma_q=1e-4, sigma_w=1e-3, sigma_f=1.0)
+FIT_SAMPLES = 4000
+#: Errors against a record's truth are taken from this long after its start: the filters begin
+#: knowing nothing of q̇ and τ_ext (measured on the double pendulum: the EKF's false force is
+#: 0.037 N·m RMS over its first 0.5 s, 0.011 from 0.05 s on).
+SETTLE_S = 0.1
+
+
+def chi2_contact(tau_ext, cov, *, alpha: float):
+    """Per sample: d = τ̂ᵀ Σ⁻¹ τ̂ above the χ²_n quantile 1 − α (contact), and d."""
+    n = tau_ext.shape[1]
+    d = np.einsum("ki,ki->k", tau_ext, np.linalg.solve(cov, tau_ext[..., None])[..., 0])
+    return d > scipy.stats.chi2.ppf(1 - alpha, n), d
+
+
+def intervals(flags, t) -> list[list[float]]:
+    """[start, end] times of each run of True."""
+    edges = np.flatnonzero(np.diff(np.r_[0, flags.astype(int), 0]))
+    return [[float(t[a]), float(t[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
+
+
+def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float = 25.0,
+              cutoff: float = 20.0, alpha: float = 1e-3) -> dict:
+    """Estimate τ_ext from the record ``data`` with the generated model folder ``model``.
+
+    Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
+    ``timings``) and, under ``"_series"``, the arrays force.csv is written from."""
+    if sigma_q is not None and not (np.isfinite(sigma_q) and sigma_q > 0):
+        raise ItogenError.naming(f"{{sigma_q}} must be a positive number [rad], not "
+                                 f"{sigma_q:g}")
+    gen = load(model)
+    joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
+    rec = read_force_record(data, joints)
+    theta, n, clock = gen.theta_nominal, gen.n, {}
+    step = gen.fast("force_observer_step")
+    begin = time.perf_counter()
+    fit = ("sigma_w", "sigma_f") if sigma_q is not None else ("sigma_q", "sigma_w", "sigma_f")
+    start = NoiseLevels(sigma_q=sigma_q or START.sigma_q, sigma_w=START.sigma_w,
+                        sigma_f=START.sigma_f)
+    m = min(len(rec.t), FIT_SAMPLES)
+    found = estimate_noise(step, rec.q[:m], rec.tau[:m], dt=rec.dt, theta=theta, start=start,
+                           fit=fit)
+    levels, clock["noise_fit_s"] = found["levels"], time.perf_counter() - begin
+    begin = time.perf_counter()
+    run = run_filter(step, rec.q, rec.tau, dt=rec.dt, theta=theta, levels=levels, keep=True)
+    clock["ekf_s"] = time.perf_counter() - begin
+    begin = time.perf_counter()
+    s_tau, s_sigma, s_cov = smooth_with_covariance(run, n)
+    clock["smoother_s"] = time.perf_counter() - begin
+    mo_step, p_of = gen.fast("momentum_observer_step"), gen.fast("momentum")
+    begin = time.perf_counter()
+    mo_ekf = run_momentum_observer(mo_step, p_of, run["q"], run["qdot"], rec.tau, K_O=K_O,
+                                   dt=rec.dt, theta=theta)
+    mo_diff = run_momentum_observer(mo_step, p_of, rec.q, lowpass_difference(rec.q, rec.dt,
+                                                                           cutoff),
+                                    rec.tau, K_O=K_O, dt=rec.dt, theta=theta)
+    clock["momentum_observers_s"] = time.perf_counter() - begin
+    series = {"t": rec.t, "ekf": (run["tau_ext"], run["sigma"]), "smoother": (s_tau, s_sigma),
+              "mo_ekf": (mo_ekf, None), "mo_diff": (mo_diff, None), "truth": rec.tau_ext}
+    online, _ = chi2_contact(run["tau_ext"], run["cov"], alpha=alpha)
+    offline, _ = chi2_contact(s_tau, s_cov, alpha=alpha)
+    summary = {
+        "model": gen.name, "joints": joints, "samples": int(len(rec.t)), "dt": rec.dt,
+        "levels": {"sigma_q": levels.sigma_q, "sigma_w": levels.sigma_w,
+                   "sigma_f": levels.sigma_f, "estimated": list(fit),
+                   "crlb_relative_std": found["log_std"],
+                   "fit_samples": m, "fit_evaluations": found["evaluations"]},
+        "momentum_observer": {"K_O": K_O, "cutoff_hz": cutoff},
+        "contact": {"alpha": alpha, "ekf": intervals(online, rec.t),
+                    "smoother": intervals(offline, rec.t)},
+        "timings_s": clock,
+    }
+    if rec.tau_ext is not None:
+        settled = rec.t >= rec.t[0] + SETTLE_S
+        summary["errors"] = {"from_t": float(rec.t[0] + SETTLE_S),
+                             **_errors(_samples(series, settled), rec.tau_ext[settled],
+                                       online[settled], offline[settled])}
+    summary["_series"] = series
+    return summary
+
+
+def _samples(series: dict, mask) -> dict:
+    """The time and the estimators' series at the samples of ``mask``."""
+    out = {"t": series["t"][mask]}
+    for name in ESTIMATORS:
+        est, sigma = series[name]
+        out[name] = (est[mask], None if sigma is None else sigma[mask])
+    return out
+
+
+def _errors(series, truth, online, offline) -> dict:
+    """Against the record's truth: RMS error in contact (relative to the truth's RMS there) and
+    the RMS false force in free motion, per estimator; the smoother's 2σ coverage; the χ²
+    detector's false alarms in free motion and detection delay."""
+    t = series["t"]
+    contact = np.linalg.norm(truth, axis=1) > 1e-9
+    out = {}
+    for name in ESTIMATORS:
+        est, sigma = series[name]
+        err = est - truth
+        entry = {"rms_false_force_free": (float(np.sqrt(np.mean(err[~contact] ** 2)))
+                                          if (~contact).any() else None)}
+        if contact.any():
+            entry["relative_rms_contact"] = float(np.sqrt(np.mean(err[contact] ** 2))
+                                                  / np.sqrt(np.mean(truth[contact] ** 2)))
+        if sigma is not None:
+            entry["coverage_2sigma"] = float(np.mean(np.abs(err) <= 2 * sigma))
+        out[name] = entry
+    for name, flags in (("ekf", online), ("smoother", offline)):
+        entry = out[name]
+        entry["false_alarm_rate_free"] = (float(np.mean(flags[~contact])) if (~contact).any()
+                                          else None)
+        starts = np.flatnonzero(np.diff(np.r_[0, contact.astype(int)]) == 1)
+        delays = []
+        for a in starts:
+            hit = np.flatnonzero(flags[a:])
+            delays.append(float(t[a + hit[0]] - t[a]) if hit.size else None)
+        entry["detection_delay_s"] = delays
+    return out
+
+
+def write_outputs(summary: dict, out: str | Path) -> list[Path]:
+    """DIR/force.csv (t, then per estimator and joint ``e_tau_i`` and ``e_sigma_i`` where it
+    has a σ) and DIR/force.png."""
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    series, n = summary["_series"], len(summary["joints"])
+    names, blocks = ["t"], [series["t"][:, None]]
+    for name in ESTIMATORS:
+        est, sigma = series[name]
+        for j in range(n):
+            names.append(f"{name}_tau_{j + 1}")
+            blocks.append(est[:, [j]])
+            if sigma is not None:
+                names.append(f"{name}_sigma_{j + 1}")
+                blocks.append(sigma[:, [j]])
+    csv = folder / "force.csv"
+    np.savetxt(csv, np.hstack(blocks), delimiter=",", header=",".join(names), comments="",
+               fmt="%.10g")
+    return [csv, plot_force(summary, folder / "force.png")]
+
+
+def public(summary: dict) -> dict:
+    """The summary without its arrays (what ``--json`` prints)."""
+    return {k: v for k, v in summary.items() if not k.startswith("_")}

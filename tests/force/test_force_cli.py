@@ -1,0 +1,123 @@
+"""``itogen force`` as a user runs it: a record written as the README says (from a DOP853
+simulation of the double pendulum URDF with a stepped τ_ext and noisy encoders), force.csv's
+columns, the summary's errors against the truth, and bad records refused in one line."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from runtime.force.record import ForceRecord, write_force_record
+from tests.core.test_records import assert_refused, itogen
+from tests.symbolic.force_records import URDFS, stepped_record
+
+PENDULUM = URDFS / "double_pendulum.urdf"
+SIGMA_Q = 1e-4
+
+
+@pytest.fixture(scope="module")
+def record_file(tmp_path_factory):
+    ws, t, q, qd, tau, ext = stepped_record(duration=1.2)
+    z = q + SIGMA_Q * np.random.default_rng(3).standard_normal(q.shape)
+    path = tmp_path_factory.mktemp("force") / "rec.csv"
+    write_force_record(path, ForceRecord(t=t, q=z, tau=tau, dt=1e-3, tau_ext=ext),
+                       ["joint1", "joint2"])
+    return path
+
+
+@pytest.fixture(scope="module")
+def result(record_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("force-out")
+    proc = itogen("force", "--urdf", PENDULUM, "--data", record_file, "--sigma-q", SIGMA_Q,
+                  "--out", out, "--json", cwd=out, timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout), out
+
+
+def test_force_csv_has_every_estimator_and_its_sigma(result):
+    summary, out = result
+    with open(out / "force.csv") as f:
+        header = next(csv.reader(f))
+    expected = ["t"]
+    for name in ("ekf", "smoother", "mo_ekf", "mo_diff"):
+        for j in (1, 2):
+            expected.append(f"{name}_tau_{j}")
+            if name in ("ekf", "smoother"):
+                expected.append(f"{name}_sigma_{j}")
+    assert header == expected
+    data = np.loadtxt(out / "force.csv", delimiter=",", skiprows=1)
+    assert data.shape == (summary["samples"], len(expected)) and np.all(np.isfinite(data))
+    assert (out / "force.png").stat().st_size > 10_000
+
+
+def test_the_stochastic_estimates_beat_the_momentum_observers(result):
+    """Against the record's truth, from 0.1 s on: in contact the smoother beats the EKF, which
+    beats both momentum observers (at their default K_O = 25 /s and 20 Hz); in free motion
+    both beat the field's practice, the observer on differenced encoders. (The observer on
+    the EKF's own velocity is quieter still in free motion at K_O = 25 — 0.0029 against the
+    EKF's 0.011 N·m measured — and pays for it with its lag in contact.) The smoother's band
+    covers the truth; the χ² detector finds the contact at once and stays quiet before it."""
+    summary, _ = result
+    errors = {k: v for k, v in summary["errors"].items() if k != "from_t"}
+    assert summary["errors"]["from_t"] == pytest.approx(0.1)
+    contact = {name: errors[name]["relative_rms_contact"] for name in errors}
+    free = {name: errors[name]["rms_false_force_free"] for name in errors}
+    assert contact["smoother"] < contact["ekf"] < min(contact["mo_ekf"], contact["mo_diff"])
+    assert max(free["smoother"], free["ekf"]) < free["mo_diff"], free
+    assert errors["smoother"]["coverage_2sigma"] >= 0.9, errors["smoother"]
+    assert summary["levels"]["estimated"] == ["sigma_w", "sigma_f"]
+    assert summary["levels"]["sigma_q"] == SIGMA_Q
+    delay = errors["ekf"]["detection_delay_s"]
+    assert len(delay) == 1 and delay[0] is not None and delay[0] < 0.05, delay
+    assert errors["ekf"]["false_alarm_rate_free"] <= 0.01, errors["ekf"]
+
+
+def _write(path, header, rows):
+    path.write_text(",".join(header) + "\n" + "\n".join(",".join(map(str, r)) for r in rows)
+                    + "\n")
+    return path
+
+
+@pytest.mark.parametrize(("header", "rows", "needles"), [
+    (["t", "q_1", "tau_1", "tau_2"], [[0, 0, 0, 0]] * 5, ["header must hold", "q_2"]),
+    (["t", "q_joint1", "q_elbow", "tau_joint1", "tau_elbow"], [[0, 0, 0, 0, 0]] * 5,
+     ["elbow not among the robot's joints", "joint1, joint2"]),
+    (["t", "q_1", "q_2", "tau_1", "tau_2"], [[0.0, 0, 0, 0, 0], [0.002, 0, 0, 0, 0],
+                                              [0.001, 0, 0, 0, 0]], ["time does not increase"]),
+    (["t", "q_1", "q_2", "tau_1", "tau_2"], [[k * 1e-3, 0, "nan", 0, 0] for k in range(5)],
+     ["non-finite value in q_2", "row 2"]),
+    (["t", "q_1", "q_2", "tau_1", "tau_2"], [[0, 0, 0, 0]] * 5, ["row 2 has 4 fields"]),
+], ids=["missing_column", "unknown_joint", "time_back", "nan", "ragged"])
+def test_a_bad_record_is_refused_in_one_line(tmp_path, header, rows, needles):
+    path = _write(tmp_path / "bad.csv", header, rows)
+    proc = itogen("force", "--urdf", PENDULUM, "--data", path, cwd=tmp_path, timeout=600)
+    assert_refused(proc, "bad.csv", *needles)
+
+
+def test_columns_by_joint_name_in_any_order_read_as_by_index(record_file, tmp_path):
+    from runtime.force.record import read_force_record
+
+    data = np.loadtxt(record_file, delimiter=",", skiprows=1)
+    names = ["t", "q_joint1", "q_joint2", "tau_joint1", "tau_joint2", "tau_ext_joint1",
+             "tau_ext_joint2"]
+    order = [0, 3, 1, 4, 2, 6, 5]
+    np.savetxt(tmp_path / "named.csv", data[:, order], delimiter=",",
+               header=",".join(names[i] for i in order), comments="", fmt="%.17g")
+    a = read_force_record(record_file, ["joint1", "joint2"])
+    b = read_force_record(tmp_path / "named.csv", ["joint1", "joint2"])
+    for key in ("t", "q", "tau", "tau_ext"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+
+
+def test_text_summary_names_levels_contact_and_errors(result):
+    from runtime.cli import _force_text
+
+    text = _force_text(result[0])
+    assert "noise levels (estimated: sigma_w, sigma_f)" in text
+    assert "contact (χ², α = 0.001): EKF 1 intervals" in text
+    assert "against the record's truth, from t = 0.1 s:" in text
+    assert all(f"  {name}: rms_false_force_free" in text
+               for name in ("ekf", "smoother", "mo_ekf", "mo_diff"))
