@@ -83,6 +83,10 @@ def smooth_with_covariance(run: dict, n: int):
     return x_s[:, 2 * n:], np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), cov
 
 
+#: Nelder–Mead's tolerance in log σ: 0.5 %, below the CRLB of the best-informed level (σ_q:
+#: 1.2 % on 2000 samples of the double pendulum); the likelihood's tolerance is 0.01 (a
+#: hundredth of the unit in which it differs between noise levels worth telling apart).
+XATOL = 5e-3
 #: The noise levels :func:`estimate_noise` can fit, by their NoiseLevels field.
 FITTABLE = ("sigma_q", "sigma_w", "sigma_f")
 
@@ -110,7 +114,7 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
 
     x0 = np.log([base[name] for name in fit])
     best = scipy.optimize.minimize(nll, x0, method="Nelder-Mead",
-                                   options={"xatol": 1e-3, "fatol": 1e-3})
+                                   options={"xatol": XATOL, "fatol": 1e-2})
     h, m = 0.05, len(fit)
     H = np.empty((m, m))
     f0 = best.fun
