@@ -203,6 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--model", metavar="NAME", help="a generated model")
     _add_urdf_options(p)
     p.add_argument("--data", required=True, metavar="FILE.csv")
+    p.add_argument("--link", metavar="NAME",
+                   help="with --urdf: also the force [N] at this link's origin that explains "
+                        "τ̂_ext, f = (J_vᵀ)⁺ τ̂_ext, with its σ (columns e_force_x…z)")
     p.add_argument("--sigma-q", type=float, metavar="S",
                    help="the encoders' noise [rad] (default: estimated from the record)")
     p.add_argument("--k-o", type=float, default=25.0, metavar="K",

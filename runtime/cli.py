@@ -231,15 +231,20 @@ def cmd_simulate_slave(args) -> int:
 def cmd_force(args) -> int:
     from runtime.force.run import public, run_force, write_outputs
 
-    model = args.model
+    model, link = args.model, None
     if args.urdf:
-        from runtime.core.urdf import generated_for_urdf
+        from runtime.core.urdf import generated_for_urdf, link_kinematics_for
 
         model = str(generated_for_urdf(args.urdf, **urdf_options(args)))
+        if args.link:
+            link = (args.link, str(link_kinematics_for(args.urdf, args.link,
+                                                       **urdf_options(args))))
     else:
         urdf_options(args)                              # --lock without --urdf: refused
+        if args.link:
+            raise ItogenError("--link needs --urdf PATH (the links are the URDF's)")
     summary = run_force(model, args.data, sigma_q=args.sigma_q, K_O=args.k_o,
-                        cutoff=args.cutoff, alpha=args.alpha)
+                        cutoff=args.cutoff, alpha=args.alpha, link=link)
     if args.out:
         for path in write_outputs(summary, args.out):
             print(f"wrote {path}", file=sys.stderr)

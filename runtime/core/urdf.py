@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import os
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -81,6 +82,25 @@ def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
             print(f"itogen: note: {note}", file=sys.stderr)
     with Progress(1, f"generating {model.name}", enabled=not quiet, min_seconds=1.0) as bar:
         return generate_model(Workspace(model), root, steps=bar)
+
+
+def link_kinematics_for(path, link: str, *, lock: Mapping[str, float | None] | None = None,
+                        fix_inertia: bool = False) -> Path:
+    """The serialized ``link_kinematics(q) -> (R, p, J)`` of one link of a URDF's model, in
+    that model's cache folder, made now if it is not there (a link not in the robot is
+    refused naming its links)."""
+    folder = generated_for_urdf(path, lock=lock, fix_inertia=fix_inertia)
+    digest = hashlib.sha256(link.encode()).hexdigest()[:12]
+    target = folder / f"link_{digest}.casadi"
+    if not target.is_file():
+        from symbolic.kinematics import link_kinematics_function  # generating, as above
+        from symbolic.models import from_urdf
+
+        fn = link_kinematics_function(from_urdf(path, lock=lock, fix_inertia=fix_inertia), link)
+        tmp = target.with_suffix(f".{os.getpid()}.tmp")
+        fn.save(str(tmp))
+        os.replace(tmp, target)
+    return target
 
 
 def scenario_and_model(scenario: str | None, urdf: str | None, *,

@@ -43,10 +43,32 @@ def intervals(flags, t) -> list[list[float]]:
     return [[float(t[a]), float(t[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
 
 
+def link_forces(kinematics, q, estimates: dict) -> dict:
+    """The force at a link's origin [N] (world axes) that explains each τ̂_ext, f = (J_vᵀ)⁺ τ̂,
+    with its σ from the estimator's covariance, Cov f = A Σ Aᵀ, A = (J_vᵀ)⁺ — the least-norm
+    force where J_v has rank below 3 (an arm of fewer joints, or at a singularity).
+
+    ``kinematics``: the link's ``link_kinematics(q) -> (R, p, J)``; ``q`` (N × n) the
+    configurations; ``estimates``: name → (τ̂ (N × n), covariance (N × n × n) or None)."""
+    samples, n = q.shape
+    J = np.asarray(kinematics.map(samples)(q.T)[2])               # 6 × (n·N), blocks per sample
+    Jv = J[:3].reshape(3, samples, n).transpose(1, 0, 2)          # N × 3 × n
+    A = np.linalg.pinv(np.transpose(Jv, (0, 2, 1)))               # N × 3 × n
+    out = {}
+    for name, (tau, cov) in estimates.items():
+        force = np.einsum("kij,kj->ki", A, tau)
+        sigma = (None if cov is None else
+                 np.sqrt(np.einsum("kij,kjl,kil->ki", A, cov, A).clip(min=0)))
+        out[name] = (force, sigma)
+    return out
+
+
 def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float = 25.0,
-              cutoff: float = 20.0, alpha: float = 1e-3) -> dict:
+              cutoff: float = 20.0, alpha: float = 1e-3, link: tuple[str, str] | None = None
+              ) -> dict:
     """Estimate τ_ext from the record ``data`` with the generated model folder ``model``.
 
+    ``link``: ``(name, path of its serialized link_kinematics)`` adds the force at that link.
     Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
     ``timings``) and, under ``"_series"``, the arrays force.csv is written from."""
     if sigma_q is not None and not (np.isfinite(sigma_q) and sigma_q > 0):
@@ -81,6 +103,14 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
     clock["momentum_observers_s"] = time.perf_counter() - begin
     series = {"t": rec.t, "ekf": (run["tau_ext"], run["sigma"]), "smoother": (s_tau, s_sigma),
               "mo_ekf": (mo_ekf, None), "mo_diff": (mo_diff, None), "truth": rec.tau_ext}
+    if link is not None:
+        import casadi as ca
+
+        series["link"] = link[0]
+        series["forces"] = link_forces(ca.Function.load(link[1]), run["q"],
+                                       {"ekf": (run["tau_ext"], run["cov"]),
+                                        "smoother": (s_tau, s_cov), "mo_ekf": (mo_ekf, None),
+                                        "mo_diff": (mo_diff, None)})
     online, _ = chi2_contact(run["tau_ext"], run["cov"], alpha=alpha)
     offline, _ = chi2_contact(s_tau, s_cov, alpha=alpha)
     summary = {
@@ -90,6 +120,7 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
                    "crlb_relative_std": found["log_std"],
                    "fit_samples": m, "fit_evaluations": found["evaluations"]},
         "momentum_observer": {"K_O": K_O, "cutoff_hz": cutoff},
+        "link": None if link is None else link[0],
         "contact": {"alpha": alpha, "ekf": intervals(online, rec.t),
                     "smoother": intervals(offline, rec.t)},
         "timings_s": clock,
@@ -158,6 +189,13 @@ def write_outputs(summary: dict, out: str | Path) -> list[Path]:
             if sigma is not None:
                 names.append(f"{name}_sigma_{j + 1}")
                 blocks.append(sigma[:, [j]])
+    for name, (force, sigma) in series.get("forces", {}).items():
+        for axis, column in zip("xyz", force.T):
+            names.append(f"{name}_force_{axis}")
+            blocks.append(column[:, None])
+        for axis, column in zip("xyz", [] if sigma is None else sigma.T):
+            names.append(f"{name}_force_sigma_{axis}")
+            blocks.append(column[:, None])
     csv = folder / "force.csv"
     np.savetxt(csv, np.hstack(blocks), delimiter=",", header=",".join(names), comments="",
                fmt="%.10g")

@@ -121,3 +121,40 @@ def test_text_summary_names_levels_contact_and_errors(result):
     assert "against the record's truth, from t = 0.1 s:" in text
     assert all(f"  {name}: rms_false_force_free" in text
                for name in ("ekf", "smoother", "mo_ekf", "mo_diff"))
+
+
+def test_force_at_a_link_from_its_jacobian(tmp_path):
+    """asr_twodof's Tip pushed by a constant world force from 0.4 s: ``--link Tip`` gives the
+    force at the link's origin (least-norm: the part of f its two joints can feel,
+    (J_vᵀ)⁺J_vᵀ f) with its σ. The arm swings through 4 rad, near singular poses where
+    (J_vᵀ)⁺ magnifies τ̂'s error: at 5 N the smoother's force is 6.7 % off (its τ̂ 4.5 %), at
+    0.5 N 79 % (τ̂ 5.6 %)."""
+    from tests.symbolic.force_records import pushed_record
+
+    urdf = URDFS / "asr_twodof.urdf"
+    f_true = np.array([4.0, 0.0, -3.0])
+    ws, t, q, qd, tau, ext, Jv = pushed_record(urdf, "Tip", f_true, duration=1.0)
+    z = q + SIGMA_Q * np.random.default_rng(5).standard_normal(q.shape)
+    rec = tmp_path / "pushed.csv"
+    write_force_record(rec, ForceRecord(t=t, q=z, tau=tau, dt=1e-3, tau_ext=ext),
+                       list(ws.model.joint_labels))
+    proc = itogen("force", "--urdf", urdf, "--data", rec, "--sigma-q", SIGMA_Q, "--link",
+                  "Tip", "--out", tmp_path / "out", "--json", cwd=tmp_path, timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["link"] == "Tip"
+    with open(tmp_path / "out" / "force.csv") as f:
+        header = next(csv.reader(f))
+    for axis in "xyz":
+        assert f"smoother_force_{axis}" in header and f"smoother_force_sigma_{axis}" in header
+        assert f"mo_diff_force_{axis}" in header and f"mo_diff_force_sigma_{axis}" not in header
+    data = np.loadtxt(tmp_path / "out" / "force.csv", delimiter=",", skiprows=1)
+    got = data[:, [header.index(f"smoother_force_{a}") for a in "xyz"]]
+    sigma = data[:, [header.index(f"smoother_force_sigma_{a}") for a in "xyz"]]
+    felt = np.array([np.linalg.pinv(J.T) @ (J.T @ f_true) for J in Jv])
+    contact = t > 0.5
+    err = np.sqrt(np.mean((got[contact] - felt[contact]) ** 2))
+    assert err < 0.1 * np.sqrt(np.mean(felt[contact] ** 2)), err
+    assert np.all(np.isfinite(sigma)) and np.mean(
+        np.abs(got[contact] - felt[contact]) <= 2 * sigma[contact] + 1e-9) >= 0.9
+    unknown = itogen("force", "--urdf", urdf, "--data", rec, "--link", "Hand", cwd=tmp_path)
+    assert_refused(unknown, "no link 'Hand'", "Tip")

@@ -66,3 +66,32 @@ def run_force_ekf(ws, z, tau, *, sigma_q, sigma_f, sigma_w=1e-4, keep=False):
                      keep=keep)
     return (run["tau_ext"], run["sigma"], run["kept"]) if keep else (run["tau_ext"],
                                                                       run["sigma"])
+
+
+def pushed_record(urdf: Path, link: str, force, *, duration: float, start: float = 0.4):
+    """(ws, t, q, q̇, τ, τ_ext, J_v) of an arm whose ``link`` origin is pushed by the constant
+    world ``force`` [N] from ``start`` on (τ_ext = J_vᵀ f), under small sinusoidal commanded
+    torques, integrated by DOP853; J_v (N × 3 × n) along the true motion."""
+    from symbolic.kinematics import link_functions
+
+    ws = Workspace(from_urdf(urdf))
+    psi, theta, n = ws.function("psi"), ws.model.param_nominal, ws.n
+    _, jac = link_functions(ws.model, link)
+    t = np.arange(0, duration + DT / 2, DT)
+    force = np.asarray(force, float)
+
+    def cmd(s):
+        return 0.05 * np.sin(3 * s + np.arange(n))
+
+    def ext(s, q):
+        return (np.array(jac(q))[:3].T @ force) * (s >= start)
+
+    def f(s, x):
+        return np.array(psi(x, cmd(s) + ext(s, x[:n]), theta)).ravel()
+
+    sol = solve_ivp(f, (0, t[-1]), np.zeros(2 * n), method="DOP853", t_eval=t, rtol=1e-10,
+                    atol=1e-12)
+    x = sol.y.T
+    Jv = np.array([np.array(jac(xk[:n]))[:3] for xk in x])
+    return (ws, t, x[:, :n], x[:, n:], np.array([cmd(s) for s in t]),
+            np.array([ext(s, xk[:n]) for s, xk in zip(t, x)]), Jv)
