@@ -14,7 +14,7 @@ import pytest
 from tests.helpers import stderr_lines
 
 ROOT = Path(__file__).resolve().parent.parent
-SUBCOMMANDS = ("derive", "generate", "check", "simulate", "c-example", "reproduce")
+SUBCOMMANDS = ("derive", "generate", "check", "simulate", "c-example", "force", "reproduce")
 SUMMARY_KEYS = {"scenario", "law", "seeds", "rms_position", "rms_position_after_1s",
                 "rms_position_transient", "rms_position_steady", "rms_velocity",
                 "rms_velocity_transient", "rms_velocity_steady", "rms_observer_position",
