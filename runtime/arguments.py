@@ -212,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the momentum observers' gain K_O [1/s] (default: 25)")
     p.add_argument("--cutoff", type=float, default=20.0, metavar="HZ",
                    help="the low-pass of the differenced encoders [Hz] (default: 20)")
+    p.add_argument("--tune", action="store_true",
+                   help="with a record that has its truth: the momentum observers at their "
+                        "best K_O and cutoff on it (a 5 × 5 grid), the yardstick of the others")
     p.add_argument("--alpha", type=float, default=1e-3,
                    help="the χ² contact test's false-alarm probability per sample "
                         "(default: 1e-3)")

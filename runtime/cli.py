@@ -244,7 +244,7 @@ def cmd_force(args) -> int:
         if args.link:
             raise ItogenError("--link needs --urdf PATH (the links are the URDF's)")
     summary = run_force(model, args.data, sigma_q=args.sigma_q, K_O=args.k_o,
-                        cutoff=args.cutoff, alpha=args.alpha, link=link)
+                        cutoff=args.cutoff, alpha=args.alpha, link=link, tune=args.tune)
     if args.out:
         for path in write_outputs(summary, args.out):
             print(f"wrote {path}", file=sys.stderr)
@@ -266,9 +266,11 @@ def _force_text(summary: dict) -> str:
     if errors:
         lines.append(f"against the record's truth, from t = {errors['from_t']:g} s:")
     for name, entry in (errors or {}).items():
-        if isinstance(entry, dict):
+        if isinstance(entry, dict) and name != "against_mo_diff":
             parts = [f"{k} {v:.3g}" for k, v in entry.items() if isinstance(v, float)]
             lines.append(f"  {name}: " + ", ".join(parts))
+    for name, entry in (errors or {}).get("against_mo_diff", {}).items():
+        lines.append(f"  {name} / mo_diff: " + ", ".join(f"{k} {v:.2f}" for k, v in entry.items()))
     return "\n".join(lines)
 
 

@@ -63,12 +63,45 @@ def link_forces(kinematics, q, estimates: dict) -> dict:
     return out
 
 
+#: The grid over which ``tune`` picks the momentum observers' K_O [1/s] and cutoff [Hz].
+TUNE_K_O = (5.0, 10.0, 25.0, 50.0, 100.0)
+TUNE_CUTOFF = (5.0, 10.0, 20.0, 50.0, 100.0)
+
+
+def tune_momentum_observers(mo_step, p_of, rec, run, settled, *, theta) -> dict:
+    """The momentum observers at their best on this record's truth: K_O (and, on differenced
+    encoders, the cutoff) over :data:`TUNE_K_O` × :data:`TUNE_CUTOFF`, scored by the RMS error
+    in contact, from the settled samples. What the field would reach by hand-tuning, given
+    the truth — the yardstick the stochastic estimates are measured against."""
+    truth = rec.tau_ext[settled]
+    contact = np.linalg.norm(truth, axis=1) > 1e-9
+
+    def score(r):
+        err = r[settled] - truth
+        return float(np.sqrt(np.mean(err[contact] ** 2))) if contact.any() else float(
+            np.sqrt(np.mean(err ** 2)))
+
+    best = {}
+    for cutoff in (None, *TUNE_CUTOFF):
+        q, v = ((run["q"], run["qdot"]) if cutoff is None
+                else (rec.q, lowpass_difference(rec.q, rec.dt, cutoff)))
+        name = "mo_ekf" if cutoff is None else "mo_diff"
+        for K_O in TUNE_K_O:
+            r = run_momentum_observer(mo_step, p_of, q, v, rec.tau, K_O=K_O, dt=rec.dt,
+                                      theta=theta)
+            if name not in best or score(r) < best[name]["score"]:
+                best[name] = {"score": score(r), "K_O": K_O, "cutoff_hz": cutoff, "r": r}
+    return best
+
+
 def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float = 25.0,
-              cutoff: float = 20.0, alpha: float = 1e-3, link: tuple[str, str] | None = None
-              ) -> dict:
+              cutoff: float = 20.0, alpha: float = 1e-3, link: tuple[str, str] | None = None,
+              tune: bool = False) -> dict:
     """Estimate τ_ext from the record ``data`` with the generated model folder ``model``.
 
     ``link``: ``(name, path of its serialized link_kinematics)`` adds the force at that link.
+    ``tune`` (a record with its truth): the momentum observers at their best K_O and cutoff on
+    that truth (:func:`tune_momentum_observers`) instead of ``K_O`` and ``cutoff``.
     Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
     ``timings``) and, under ``"_series"``, the arrays force.csv is written from."""
     if sigma_q is not None and not (np.isfinite(sigma_q) and sigma_q > 0):
@@ -77,6 +110,9 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
     gen = load(model)
     joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
     rec = read_force_record(data, joints)
+    if tune and rec.tau_ext is None:
+        raise ItogenError.naming(f"{{tune}} needs a record with its truth (columns "
+                                 f"tau_ext_…); {data} has none")
     theta, n, clock = gen.theta_nominal, gen.n, {}
     step = gen.fast("force_observer_step")
     begin = time.perf_counter()
@@ -100,6 +136,11 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
     mo_diff = run_momentum_observer(mo_step, p_of, rec.q, lowpass_difference(rec.q, rec.dt,
                                                                            cutoff),
                                     rec.tau, K_O=K_O, dt=rec.dt, theta=theta)
+    settled = rec.t >= rec.t[0] + SETTLE_S
+    tuned = None
+    if tune:
+        tuned = tune_momentum_observers(mo_step, p_of, rec, run, settled, theta=theta)
+        mo_ekf, mo_diff = tuned["mo_ekf"]["r"], tuned["mo_diff"]["r"]
     clock["momentum_observers_s"] = time.perf_counter() - begin
     series = {"t": rec.t, "ekf": (run["tau_ext"], run["sigma"]), "smoother": (s_tau, s_sigma),
               "mo_ekf": (mo_ekf, None), "mo_diff": (mo_diff, None), "truth": rec.tau_ext}
@@ -119,19 +160,37 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
                    "sigma_f": levels.sigma_f, "estimated": list(fit),
                    "crlb_relative_std": found["log_std"],
                    "fit_samples": m, "fit_evaluations": found["evaluations"]},
-        "momentum_observer": {"K_O": K_O, "cutoff_hz": cutoff},
+        "momentum_observer": ({"K_O": K_O, "cutoff_hz": cutoff} if tuned is None else
+                              {"tuned_on_truth": True, "grid_K_O": list(TUNE_K_O),
+                               "grid_cutoff_hz": list(TUNE_CUTOFF),
+                               **{name: {"K_O": best["K_O"], "cutoff_hz": best["cutoff_hz"]}
+                                  for name, best in tuned.items()}}),
         "link": None if link is None else link[0],
         "contact": {"alpha": alpha, "ekf": intervals(online, rec.t),
                     "smoother": intervals(offline, rec.t)},
         "timings_s": clock,
     }
     if rec.tau_ext is not None:
-        settled = rec.t >= rec.t[0] + SETTLE_S
-        summary["errors"] = {"from_t": float(rec.t[0] + SETTLE_S),
-                             **_errors(_samples(series, settled), rec.tau_ext[settled],
-                                       online[settled], offline[settled])}
+        errors = _errors(_samples(series, settled), rec.tau_ext[settled], online[settled],
+                         offline[settled])
+        summary["errors"] = {"from_t": float(rec.t[0] + SETTLE_S), **errors,
+                             "against_mo_diff": _ratios(errors)}
     summary["_series"] = series
     return summary
+
+
+def _ratios(errors: dict) -> dict:
+    """Each stochastic estimate's contact error and free-motion false force over the momentum
+    observer's on differenced encoders (the field's practice): below 1 is better."""
+    base = errors["mo_diff"]
+    out = {}
+    for name in ("ekf", "smoother"):
+        entry = {}
+        for key in ("relative_rms_contact", "rms_false_force_free"):
+            if errors[name].get(key) is not None and base.get(key):
+                entry[key] = errors[name][key] / base[key]
+        out[name] = entry
+    return out
 
 
 def _samples(series: dict, mask) -> dict:

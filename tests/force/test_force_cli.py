@@ -32,7 +32,7 @@ def record_file(tmp_path_factory):
 def result(record_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("force-out")
     proc = itogen("force", "--urdf", PENDULUM, "--data", record_file, "--sigma-q", SIGMA_Q,
-                  "--out", out, "--json", cwd=out, timeout=900)
+                  "--tune", "--out", out, "--json", cwd=out, timeout=900)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout), out
 
@@ -55,13 +55,14 @@ def test_force_csv_has_every_estimator_and_its_sigma(result):
 
 def test_the_stochastic_estimates_beat_the_momentum_observers(result):
     """Against the record's truth, from 0.1 s on: in contact the smoother beats the EKF, which
-    beats both momentum observers (at their default K_O = 25 /s and 20 Hz); in free motion
-    both beat the field's practice, the observer on differenced encoders. (The observer on
-    the EKF's own velocity is quieter still in free motion at K_O = 25 — 0.0029 against the
-    EKF's 0.011 N·m measured — and pays for it with its lag in contact.) The smoother's band
-    covers the truth; the χ² detector finds the contact at once and stays quiet before it."""
+    beats both momentum observers, each at its best K_O (and cutoff) on this truth; in free
+    motion both beat the field's practice, the observer on differenced encoders. (At the
+    default K_O = 25 the observer on the EKF's own velocity is quieter in free motion — 0.0029
+    against the EKF's 0.011 N·m measured — and pays for it with its lag in contact; tuned for
+    contact it picks K_O = 100 and is as noisy as the EKF.) The smoother's band covers the
+    truth; the χ² detector finds the contact at once and stays quiet before it."""
     summary, _ = result
-    errors = {k: v for k, v in summary["errors"].items() if k != "from_t"}
+    errors = {k: summary["errors"][k] for k in ("ekf", "smoother", "mo_ekf", "mo_diff")}
     assert summary["errors"]["from_t"] == pytest.approx(0.1)
     contact = {name: errors[name]["relative_rms_contact"] for name in errors}
     free = {name: errors[name]["rms_false_force_free"] for name in errors}
@@ -73,6 +74,27 @@ def test_the_stochastic_estimates_beat_the_momentum_observers(result):
     delay = errors["ekf"]["detection_delay_s"]
     assert len(delay) == 1 and delay[0] is not None and delay[0] < 0.05, delay
     assert errors["ekf"]["false_alarm_rate_free"] <= 0.01, errors["ekf"]
+
+
+def test_against_the_best_tuned_momentum_observer(result):
+    """The issue's yardstick on this record: the momentum observer on differenced encoders at
+    its best K_O and cutoff on the truth (measured: K_O 50, 50 Hz). Measured ratios: EKF 0.63
+    in contact; smoother 0.22 in contact and 0.44 of its free-motion false force."""
+    summary, _ = result
+    assert summary["momentum_observer"]["tuned_on_truth"]
+    assert summary["momentum_observer"]["mo_diff"]["K_O"] in (5.0, 10.0, 25.0, 50.0, 100.0)
+    ratios = summary["errors"]["against_mo_diff"]
+    assert ratios["ekf"]["relative_rms_contact"] <= 0.9, ratios
+    assert ratios["smoother"]["relative_rms_contact"] <= 0.7, ratios
+    assert ratios["smoother"]["rms_false_force_free"] <= 0.5, ratios
+    assert 0.90 <= summary["errors"]["smoother"]["coverage_2sigma"] <= 0.99
+
+
+def test_tune_needs_the_truth(tmp_path):
+    rows = [[k * 1e-3, 0, 0, 0, 0] for k in range(5)]
+    path = _write(tmp_path / "plain.csv", ["t", "q_1", "q_2", "tau_1", "tau_2"], rows)
+    proc = itogen("force", "--urdf", PENDULUM, "--data", path, "--tune", cwd=tmp_path)
+    assert_refused(proc, "--tune needs a record with its truth")
 
 
 def _write(path, header, rows):
