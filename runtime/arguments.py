@@ -202,7 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the arm's URDF (its code generated once into the cache)")
     g.add_argument("--model", metavar="NAME", help="a generated model")
     _add_urdf_options(p)
-    p.add_argument("--data", required=True, metavar="FILE.csv")
+    p.add_argument("--data", required=True, metavar="FILE.csv|BAG",
+                   help="a CSV record, or a ROS 2 bag (folder, .db3 or .mcap) of "
+                        "sensor_msgs/JointState (position, effort; joints matched by name)")
     p.add_argument("--link", metavar="NAME",
                    help="with --urdf: also the force [N] at this link's origin that explains "
                         "τ̂_ext, f = (J_vᵀ)⁺ τ̂_ext, with its σ (columns e_force_x…z)")

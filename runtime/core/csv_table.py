@@ -85,15 +85,21 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def uniform_dt(t: np.ndarray, source: str) -> float:
-    """The sample spacing of a time column that increases uniformly (to 1e-6 of a step)."""
+def increasing_steps(t: np.ndarray, source: str, where) -> tuple[np.ndarray, float]:
+    """The steps of a time column and their median; time that does not increase is refused,
+    ``where(k)`` naming the sample k + 1 that does not (e.g. "row 5", "message 4")."""
     steps = np.diff(t)
-    # Rows are numbered as in the file: the header is row 1, sample k is row k + 2.
     if np.any(steps <= 0):
         k = int(np.flatnonzero(steps <= 0)[0])
-        raise DataError(f"{source}: time does not increase at row {k + 3} "
-                        f"(t = {t[k]!r} then {t[k + 1]!r})")
-    dt = float(np.median(steps))
+        raise DataError(f"{source}: time does not increase at {where(k)} (t = {t[k]!r} then "
+                        f"{t[k + 1]!r})")
+    return steps, float(np.median(steps))
+
+
+def uniform_dt(t: np.ndarray, source: str) -> float:
+    """The sample spacing of a time column that increases uniformly (to 1e-6 of a step)."""
+    # Rows are numbered as in the file: the header is row 1, sample k is row k + 2.
+    steps, dt = increasing_steps(t, source, lambda k: f"row {k + 3}")
     bad = np.flatnonzero(np.abs(steps - dt) > 1e-6 * dt)
     if bad.size:
         k = int(bad[0])

@@ -13,6 +13,7 @@ import scipy.stats
 
 from runtime.core.errors import ItogenError
 from runtime.core.loader import load
+from runtime.force.bag import is_bag, read_joint_state_bag
 from runtime.force.ekf import NoiseLevels, estimate_noise, run_filter, smooth_with_covariance
 from runtime.force.momentum import lowpass_difference, run_momentum_observer
 from runtime.force.plots import plot_force
@@ -109,7 +110,11 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
                                  f"{sigma_q:g}")
     gen = load(model)
     joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
-    rec = read_force_record(data, joints)
+    bag = None
+    if Path(data).exists() and is_bag(Path(data)):
+        rec, bag = read_joint_state_bag(data, joints)
+    else:
+        rec = read_force_record(data, joints)
     if tune and rec.tau_ext is None:
         raise ItogenError.naming(f"{{tune}} needs a record with its truth (columns "
                                  f"tau_ext_…); {data} has none")
@@ -156,6 +161,7 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
     offline, _ = chi2_contact(s_tau, s_cov, alpha=alpha)
     summary = {
         "model": gen.name, "joints": joints, "samples": int(len(rec.t)), "dt": rec.dt,
+        "bag": bag,
         "levels": {"sigma_q": levels.sigma_q, "sigma_w": levels.sigma_w,
                    "sigma_f": levels.sigma_f, "estimated": list(fit),
                    "crlb_relative_std": found["log_std"],

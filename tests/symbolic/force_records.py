@@ -95,3 +95,44 @@ def pushed_record(urdf: Path, link: str, force, *, duration: float, start: float
     Jv = np.array([np.array(jac(xk[:n]))[:3] for xk in x])
     return (ws, t, x[:, :n], x[:, n:], np.array([cmd(s) for s in t]),
             np.array([ext(s, xk[:n]) for s, xk in zip(t, x)]), Jv)
+
+
+def controlled_pushed_record(urdf: Path, link: str, force, *, duration: float = 2.0,
+                             contact=(0.8, 1.5), seed: int = 1, sigma_q: float = 1e-4):
+    """A record as an arm under control gives it: computed-torque tracking of small sines
+    around the middle of the limits, commanded at 1 kHz and held (ZOH), the plant integrated
+    by DOP853 within each sample, ``link`` pushed by the world ``force`` [N] during
+    ``contact``; encoders with N(0, σ_q²) noise. Returns (ws, t, z, τ, τ_ext)."""
+    from symbolic.kinematics import link_functions
+
+    ws = Workspace(from_urdf(urdf))
+    model = ws.model
+    psi, N, M = ws.function("psi"), ws.function("N"), ws.function("M")
+    theta, n = model.param_nominal, model.n
+    _, jac = link_functions(model, link)
+    finite = np.isfinite(model.q_lower + model.q_upper)
+    q0 = np.where(finite, (model.q_lower + model.q_upper) / 2, 0.0) + 0.2
+    t = np.arange(0, duration + DT / 2, DT)
+    force = np.asarray(force, float)
+
+    def command(s, x):
+        q, v = x[:n], x[n:]
+        target = q0 + 0.1 * np.sin(2 * s + np.arange(n))
+        return (np.array(N(q, v, theta)).ravel()
+                + np.array(M(q, theta)) @ (100 * (target - q) - 20 * v))
+
+    def ext(s, q):
+        return (np.array(jac(q))[:3].T @ force) * (contact[0] <= s < contact[1])
+
+    x, states, commands = np.r_[q0, np.zeros(n)], [], []
+    for k in range(t.size):
+        states.append(x)
+        u = command(t[k], x)
+        commands.append(u)
+        if k + 1 < t.size:
+            x = solve_ivp(lambda s, y, u=u: np.array(psi(y, u + ext(s, y[:n]), theta)).ravel(),
+                          (t[k], t[k + 1]), x, method="DOP853", rtol=1e-9,
+                          atol=1e-11).y[:, -1]
+    X = np.array(states)
+    z = X[:, :n] + sigma_q * np.random.default_rng(seed).standard_normal((t.size, n))
+    return ws, t, z, np.array(commands), np.array([ext(s, xk[:n]) for s, xk in zip(t, X)])
