@@ -255,10 +255,16 @@ def _plausible_inputs(fn, model, rng, gen):
     }
     known["P_post"], known["s"] = known["P"], known["s0"]
     known["theta_plant"] = known["theta"]
+    C = rng.standard_normal((3 * n, 3 * n))
+    force_state = {                          # the force observer's [q; q̇; τ_ext] and its P
+        "x_hat": np.r_[x_d0, 0.1 * rng.standard_normal(n)],
+        "P": 1e-4 * (C @ C.T + np.eye(3 * n))}
     args = []
     for i in range(fn.n_in()):
         name, shape = fn.name_in(i), fn.sparsity_in(i).shape
         value = known.get(name)
+        if value is not None and np.size(value) != shape[0] * shape[1]:
+            value = force_state.get(name)
         if value is not None and np.size(value) == shape[0] * shape[1]:
             args.append(np.reshape(value, shape, order="F"))
         elif name in ("x_d", "qddot_d"):           # a horizon of references
