@@ -89,7 +89,7 @@ def test_the_stochastic_estimates_beat_the_momentum_observers(result):
 
 
 def test_against_the_best_tuned_momentum_observer(result):
-    """The issue's yardstick on this record: the momentum observer on differenced encoders at
+    """The yardstick on this record: the momentum observer on differenced encoders at
     its best K_O and cutoff on the truth (measured: K_O 50, 50 Hz). Measured ratios: EKF 0.63
     in contact; smoother 0.22 in contact and 0.44 of its free-motion false force."""
     summary, _ = result
@@ -200,7 +200,7 @@ def test_a_six_joint_arm_under_control(tmp_path):
     noise fit runs the 6-joint filter ~100 times). Measured: relative contact error EKF 0.188,
     smoother 0.078, momentum observer on differences tuned on the truth 0.189; free-motion
     false force 1.02 / 0.40 / 1.26 N·m; smoother 2σ coverage 0.971. The online EKF is only
-    level with the tuned observer here (0.99 of it, the issue asks 0.9): one σ_f for joints
+    level with the tuned observer here (0.99 of it; the goal is 0.9): one σ_f for joints
     whose τ_ext differ 17-fold."""
     from tests.symbolic.force_records import controlled_pushed_record
 
