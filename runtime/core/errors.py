@@ -11,3 +11,11 @@ class ItogenError(NamesParameters, Exception):
     """
 
     user_error = True
+
+
+def require_positive(value: float | None, parameter: str, unit: str) -> None:
+    """A given noise level (or any intensity) must be a positive finite number: refused in one
+    line naming ``parameter`` (None: not given, nothing to check)."""
+    if value is not None and not (value > 0 and value != float("inf")):
+        raise ItogenError.naming(f"{{{parameter}}} must be a positive number [{unit}], not "
+                                 f"{value:g}")

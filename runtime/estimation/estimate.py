@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from runtime.core.errors import ItogenError
+from runtime.core.errors import ItogenError, require_positive
 from runtime.core.fastcall import chunked_call
 from runtime.core.loader import GeneratedModel
 from runtime.core.records import Record, refuse_non_finite
@@ -167,9 +167,7 @@ def estimate(gen: GeneratedModel, record: Record, *, method: str = "ls",
 def check_sigma_e(sigma_e: float | None) -> None:
     """A known σ_E must be a positive finite intensity: 0 makes the likelihood singular (CRLB
     0, RMS inf) and a negative one flips the whitened residual's sign."""
-    if sigma_e is not None and not (np.isfinite(sigma_e) and sigma_e > 0):
-        raise ItogenError.naming(f"{{sigma_e}} must be a positive number [N·m·s^½], not "
-                                 f"{sigma_e:g}")
+    require_positive(sigma_e, "sigma_e", "N·m·s^½")
 
 
 def _off_diagonal_mask(n: int) -> np.ndarray:

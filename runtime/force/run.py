@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import scipy.stats
 
-from runtime.core.errors import ItogenError
+from runtime.core.errors import ItogenError, require_positive
 from runtime.core.loader import load
 from runtime.force.bag import is_bag, read_joint_state_bag
 from runtime.force.ekf import NoiseLevels, estimate_noise, run_filter, smooth_with_covariance
@@ -105,9 +105,7 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
     that truth (:func:`tune_momentum_observers`) instead of ``K_O`` and ``cutoff``.
     Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
     ``timings``) and, under ``"_series"``, the arrays force.csv is written from."""
-    if sigma_q is not None and not (np.isfinite(sigma_q) and sigma_q > 0):
-        raise ItogenError.naming(f"{{sigma_q}} must be a positive number [rad], not "
-                                 f"{sigma_q:g}")
+    require_positive(sigma_q, "sigma_q", "rad")
     gen = load(model)
     joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
     bag = None
@@ -136,16 +134,17 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
     clock["smoother_s"] = time.perf_counter() - begin
     mo_step, p_of = gen.fast("momentum_observer_step"), gen.fast("momentum")
     begin = time.perf_counter()
-    mo_ekf = run_momentum_observer(mo_step, p_of, run["q"], run["qdot"], rec.tau, K_O=K_O,
-                                   dt=rec.dt, theta=theta)
-    mo_diff = run_momentum_observer(mo_step, p_of, rec.q, lowpass_difference(rec.q, rec.dt,
-                                                                           cutoff),
-                                    rec.tau, K_O=K_O, dt=rec.dt, theta=theta)
     settled = rec.t >= rec.t[0] + SETTLE_S
     tuned = None
-    if tune:
+    if tune:                  # the grid's best replaces the given K_O and cutoff: not run twice
         tuned = tune_momentum_observers(mo_step, p_of, rec, run, settled, theta=theta)
         mo_ekf, mo_diff = tuned["mo_ekf"]["r"], tuned["mo_diff"]["r"]
+    else:
+        mo_ekf = run_momentum_observer(mo_step, p_of, run["q"], run["qdot"], rec.tau,
+                                       K_O=K_O, dt=rec.dt, theta=theta)
+        mo_diff = run_momentum_observer(mo_step, p_of, rec.q,
+                                        lowpass_difference(rec.q, rec.dt, cutoff), rec.tau,
+                                        K_O=K_O, dt=rec.dt, theta=theta)
     clock["momentum_observers_s"] = time.perf_counter() - begin
     series = {"t": rec.t, "ekf": (run["tau_ext"], run["sigma"]), "smoother": (s_tau, s_sigma),
               "mo_ekf": (mo_ekf, None), "mo_diff": (mo_diff, None), "truth": rec.tau_ext}
