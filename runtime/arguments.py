@@ -130,6 +130,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--law", default="lyapunov", choices=REGISTRY.law_names())
     p.add_argument("--observer", choices=REGISTRY.observer_names(),
                    help="override the scenario's observer (workbook uses its low-pass filter)")
+    p.add_argument("--link", metavar="NAME",
+                   help="the link that touches the surface, with --scenario contact (the "
+                        "robot's default scenario, 4 s, the link pressing a compliant plane "
+                        "across its path twice; a FILE.toml with a [contact] table sets "
+                        "stiffness, damping, friction, where the plane lies) and --urdf; "
+                        "--out DIR then writes DIR/contact.csv, a record `itogen force --data` "
+                        "reads, with the true τ_ext")
     p.add_argument("--seeds", type=int, default=5, metavar="N", help="(default: 5)")
     p.add_argument("--out", metavar="DIR", help="also write figures and summary.json to DIR")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -216,7 +223,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the low-pass of the differenced encoders [Hz] (default: 20)")
     p.add_argument("--tune", action="store_true",
                    help="with a record that has its truth: the momentum observers at their "
-                        "best K_O and cutoff on it (a 5 × 5 grid), the yardstick of the others")
+                        "best K_O and cutoff on it (a 7 × 6 grid), the yardstick of the others")
+    p.add_argument("--no-friction", action="store_true",
+                   help="leave the URDF's Coulomb friction (<dynamics friction>) in τ_ext "
+                        "instead of taking f_c tanh(q̇/v_ε) off the commanded torque")
     p.add_argument("--alpha", type=float, default=1e-3,
                    help="the χ² contact test's false-alarm probability per sample "
                         "(default: 1e-3)")

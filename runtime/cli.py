@@ -152,6 +152,12 @@ def cmd_simulate(args) -> int:
     from runtime.core.urdf import scenario_and_model
 
     scenario, model = scenario_and_model(args.scenario, args.urdf, **urdf_options(args))
+    if "contact" in scenario.data:
+        return _simulate_contact(args, scenario, model)
+    if args.link is not None:
+        raise ItogenError.naming("{link} names the link of the contact scenario: give it with "
+                                 "{scenario} contact (or a scenario file with a [contact] "
+                                 "table)")
     summary = simulate(scenario, args.law, seeds=args.seeds, observer=args.observer,
                        model=model, keep_runs=bool(args.out), **campaign_options(args))
     runs = summary.pop("_runs", None)
@@ -172,6 +178,23 @@ def cmd_simulate(args) -> int:
         from runtime.control.simulate import format_summary
 
         print(format_summary(summary))
+    return 0
+
+
+def _simulate_contact(args, scenario, model) -> int:
+    from runtime.control.contact import format_contact, run_contact, write_contact
+    from runtime.core.loader import read_manifest
+
+    if args.urdf is None:
+        raise ItogenError.naming("the contact scenario needs {urdf} PATH: the link's "
+                                 "kinematics come from the robot's URDF")
+    summary, result = run_contact(scenario, model, args.urdf, args.link, args.law,
+                                  observer=args.observer, urdf_options=urdf_options(args))
+    if args.out:
+        joints = read_manifest(Path(model))["joint_names"]
+        for path in write_contact(summary, result, args.out, joints):
+            print(f"wrote {path}", file=sys.stderr)
+    print(json.dumps(summary, indent=2) if args.json else format_contact(summary))
     return 0
 
 
@@ -244,7 +267,8 @@ def cmd_force(args) -> int:
         if args.link:
             raise ItogenError("--link needs --urdf PATH (the links are the URDF's)")
     summary = run_force(model, args.data, sigma_q=args.sigma_q, K_O=args.k_o,
-                        cutoff=args.cutoff, alpha=args.alpha, link=link, tune=args.tune)
+                        cutoff=args.cutoff, alpha=args.alpha, link=link, tune=args.tune,
+                        friction=not args.no_friction)
     if args.out:
         for path in write_outputs(summary, args.out):
             print(f"wrote {path}", file=sys.stderr)
@@ -253,12 +277,29 @@ def cmd_force(args) -> int:
     return 0
 
 
+def _friction_text(friction: dict) -> str:
+    if not friction["declared"]:
+        return "friction: the robot declares no Coulomb friction"
+    values = ", ".join(f"{v:g}" for v in friction["declared"])
+    if not friction["modelled"]:
+        return f"friction: declared [{values}] N·m, left in τ_ext (--no-friction)"
+    return (f"friction: declared [{values}] N·m, taken off as f_c tanh(q̇/v_ε), v_ε = "
+            f"{friction['v_eps']:.3g} rad/s")
+
+
 def _force_text(summary: dict) -> str:
     lv = summary["levels"]
+    f = lv["sigma_f"]
+    f = (f"{f:.3g}" if isinstance(f, float) else
+         "[" + ", ".join(f"{v:.3g}" for v in f) + "] (per joint)")
     lines = [f"{summary['model']}: τ_ext from {summary['samples']} samples "
              f"(dt = {summary['dt']:g} s)",
              f"noise levels (estimated: {', '.join(lv['estimated'])}): σ_q = {lv['sigma_q']:.3g} "
-             f"rad, σ_w = {lv['sigma_w']:.3g} N·m·s^½, σ_f = {lv['sigma_f']:.3g} N·m·s^-½",
+             f"rad, σ_w = {lv['sigma_w']:.3g} N·m·s^½, σ_f = {f} N·m·s^-½",
+             _friction_text(summary["friction"]),
+             "model error floor in free motion (in each σ band) [N·m]: " + "; ".join(
+                 f"{name} [" + ", ".join(f"{v:.2g}" for v in floor) + "]"
+                 for name, floor in summary["model_error_floor"].items()),
              f"contact (χ², α = {summary['contact']['alpha']:g}): EKF "
              f"{len(summary['contact']['ekf'])} intervals, smoother "
              f"{len(summary['contact']['smoother'])}"]

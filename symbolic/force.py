@@ -6,8 +6,20 @@ model and compiled on first use — the EKF over [q; q̇; τ_ext]
 from __future__ import annotations
 
 from symbolic.momentum import momentum, momentum_observer_step
-from symbolic.observers.force_ekf import force_observer_step
+from symbolic.observers.force_ekf import (
+    NLL_CHUNK,
+    force_filter_nll_function,
+    force_nll_step,
+    force_observer_step,
+)
+from symbolic.specs import mapaccum_entry
 
 
 def generated(ws, *, sx_only: bool = False) -> dict[str, list]:
-    return {"force": [force_observer_step(ws), momentum_observer_step(ws), momentum(ws)]}
+    """The force EKF's step, its likelihood over a chunk of samples (what the noise fit
+    calls; left out when ``sx_only``), and the momentum observer."""
+    entries = [force_observer_step(ws), momentum_observer_step(ws), momentum(ws)]
+    if not sx_only:
+        entries.append(mapaccum_entry(force_nll_step(ws), force_filter_nll_function(ws),
+                                      NLL_CHUNK, accumulated=2))
+    return {"force": entries}

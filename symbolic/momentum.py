@@ -12,6 +12,7 @@ from __future__ import annotations
 import casadi as ca
 
 from symbolic.kernels import JOINTS, SCALAR, THETA, kernel
+from symbolic.observers.force_ekf import coulomb_torque
 
 
 def momentum_terms(ws, q, qdot, theta):
@@ -25,20 +26,21 @@ def momentum_terms(ws, q, qdot, theta):
 @kernel("r", "integral_next", "u")
 def momentum_observer_step(ws, q: JOINTS, qdot: JOINTS, tau: JOINTS, integral: JOINTS,
                            u_prev: JOINTS, r_prev: JOINTS, p0: JOINTS, K_O: JOINTS,
-                           dt: SCALAR, theta: THETA):
+                           dt: SCALAR, coulomb: JOINTS, v_eps: SCALAR, theta: THETA):
     """Sample k of the discrete observer, the integral by the trapezoid rule:
 
-    .. math:: u_k = \tau_k - \beta_k,\\quad
-              I_k = I_{k-1} + \\Delta\big(\tfrac12(u_{k-1} + u_k) + r_{k-1}\big),\\quad
+    .. math:: u_k = \\tau_k - \\beta_k - f_c \\tanh(\\dot q_k/v_\\varepsilon),\\quad
+              I_k = I_{k-1} + \\Delta\\big(\\tfrac12(u_{k-1} + u_k) + r_{k-1}\\big),\\quad
               r_k = K_O (p_k - p_0 - I_k)
 
     The survey's forward Euler leaves a bias ½Δ·d(τ − β)/dt in free motion (measured on the
     double pendulum at 1 kHz: 4e-3 N·m, 1 % of its step); the trapezoid's is O(Δ²). ``integral``,
     ``u_prev``, ``r_prev``: the previous sample's outputs (the first sample: ``dt`` = 0 and
     zeros, which gives I₀ = 0 and r₀ = 0 with ``p0`` its p). ``K_O``: diagonal gains [1/s];
-    r converges to a constant τ_ext by (1 − K_O Δ) a sample, stable for K_O Δ < 2."""
+    r converges to a constant τ_ext by (1 − K_O Δ) a sample, stable for K_O Δ < 2. ``coulomb``
+    [N·m], ``v_eps`` [rad/s]: the joints' dry friction, as the force EKF takes it."""
     p, beta = momentum_terms(ws, q, qdot, theta)
-    u = tau - beta
+    u = tau - beta - coulomb_torque(qdot, coulomb, v_eps)[0]
     integral = integral + dt * (0.5 * (u_prev + u) + r_prev)
     return K_O * (p - p0 - integral), integral, u
 

@@ -20,6 +20,21 @@ def spd_solve(A, B):
     n³/6 multiplications for the factor and n² per right-hand side; no pivoting (A ≻ 0), no
     square roots. Cheaper and shorter than CasADi's general symbolic QR behind ``ca.solve``.
     """
+    L, D = ldl_factor(A)
+    n = len(D)
+
+    def back(y):                               # D Lᵀ x = y
+        x = [None] * n
+        for i in reversed(range(n)):
+            x[i] = y[i] / D[i] - sum((L[k][i] * x[k] for k in range(i + 1, n)), ca.SX(0))
+        return x
+
+    return _solve_columns(L, back, B)
+
+
+def ldl_factor(A):
+    """A = L D Lᵀ of a symmetric positive definite A in SX: L (unit lower, rows of lists) and
+    D (a list); log det A = Σ log D_i."""
     n = A.shape[0]
     L = [[None] * n for _ in range(n)]
     D = [None] * n
@@ -28,13 +43,17 @@ def spd_solve(A, B):
         for i in range(j + 1, n):
             L[i][j] = (A[i, j] - sum((L[i][k] * L[j][k] * D[k] for k in range(j)),
                                      ca.SX(0))) / D[j]
-    def back(y):                               # D Lᵀ x = y
-        x = [None] * n
-        for i in reversed(range(n)):
-            x[i] = y[i] / D[i] - sum((L[k][i] * x[k] for k in range(i + 1, n)), ca.SX(0))
-        return x
+    return L, D
 
-    return _solve_columns(L, back, B)
+
+def gaussian_nll(nu, S):
+    """−log N(ν; 0, S) = ½ log det S + ½ νᵀS⁻¹ν + (n/2) log 2π, by S = L D Lᵀ."""
+    L, D = ldl_factor(S)
+    n, y = len(D), []
+    for i in range(n):                         # L y = ν: νᵀS⁻¹ν = Σ y_i²/D_i
+        y.append(nu[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0)))
+    return sum((0.5 * ca.log(D[i]) + 0.5 * y[i] ** 2 / D[i] for i in range(n)),
+               ca.SX(0)) + 0.5 * n * ca.log(2 * ca.pi)
 
 
 def _solve_columns(L, back, B):

@@ -98,7 +98,8 @@ class Fallback:
     ``kind``: "mapaccum", "map" or "none" (compiled only). ``reduce_in``/``reduce_out``: the
     map's inputs shared by every sample and its outputs summed, by port name; ``outputs``:
     the entry's outputs as the base's output names, where the order differs; ``block``: the
-    map is a map of ``block``-sample maps.
+    map is a map of ``block``-sample maps; ``accumulated``: how many of a mapaccum's first
+    inputs and outputs are carried from sample to sample.
     """
 
     kind: str
@@ -107,6 +108,7 @@ class Fallback:
     reduce_out: tuple[str, ...] = ()
     outputs: tuple[str, ...] | None = None
     block: int | None = None
+    accumulated: int = 1
 
     def manifest(self, entry: Entry) -> dict:
         """The manifest's ``fallback`` record (port indices, as the loader reads them)."""
@@ -121,13 +123,16 @@ class Fallback:
             record["block"] = self.block
         if self.outputs is not None:
             record["outputs"] = [base.index_out(name) for name in self.outputs]
+        if self.accumulated != 1:
+            record["accumulated"] = self.accumulated
         return record
 
 
 def mapaccum_entry(base: ca.Function, fn: ca.Function, n: int, *,
-                   outputs: tuple[str, ...] | None = None) -> Entry:
-    """``fn``, a ``mapaccum`` of ``base`` over ``n`` samples (``outputs`` as in Fallback)."""
-    return Entry(fn, base, Fallback("mapaccum", n, outputs=outputs))
+                   outputs: tuple[str, ...] | None = None, accumulated: int = 1) -> Entry:
+    """``fn``, a ``mapaccum`` of ``base`` over ``n`` samples (``outputs``, ``accumulated`` as
+    in Fallback)."""
+    return Entry(fn, base, Fallback("mapaccum", n, outputs=outputs, accumulated=accumulated))
 
 
 def map_entry(base: ca.Function, fn: ca.Function, n: int, reduce_in=(), reduce_out=(),

@@ -30,17 +30,29 @@ extern "C" {
 #endif
 
 /* Add prefix to internal symbols */
+#define casadi_copy CASADI_PREFIX(copy)
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_f2 CASADI_PREFIX(f2)
+#define casadi_f3 CASADI_PREFIX(f3)
+#define casadi_f4 CASADI_PREFIX(f4)
+#define casadi_f5 CASADI_PREFIX(f5)
+#define casadi_f6 CASADI_PREFIX(f6)
+#define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
+#define casadi_s10 CASADI_PREFIX(s10)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
+#define casadi_s6 CASADI_PREFIX(s6)
+#define casadi_s7 CASADI_PREFIX(s7)
+#define casadi_s8 CASADI_PREFIX(s8)
+#define casadi_s9 CASADI_PREFIX(s9)
 #define casadi_sq CASADI_PREFIX(sq)
+#define casadi_zeros CASADI_PREFIX(zeros)
 
 /* Symbol visibility in DLLs */
 #ifndef CASADI_SYMBOL_EXPORT
@@ -68,6 +80,17 @@ casadi_real casadi_fabs(casadi_real x) {
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
+void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
+  casadi_int i;
+  if (y) {
+    if (x) {
+      for (i=0; i<n; ++i) *y++ = *x++;
+    } else {
+      for (i=0; i<n; ++i) *y++ = 0.;
+    }
+  }
+}
+
 /* Configuration this file was compiled with */
 CASADI_SYMBOL_EXPORT void force_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
@@ -83,8 +106,17 @@ static const casadi_int casadi_s2[3] = {6, 6, 1};
 static const casadi_int casadi_s3[3] = {1, 1, 1};
 static const casadi_int casadi_s4[3] = {2, 2, 1};
 static const casadi_int casadi_s5[3] = {8, 1, 1};
+static const casadi_int casadi_s6[500] = 
+  {0};
+static const casadi_int casadi_s7[3] = {2, 500, 1};
+static const casadi_int casadi_s8[3] = {1, 500, 1};
+static const casadi_int casadi_s9[3] = {6, 500, 1};
+static const casadi_int casadi_s10[3] = {6, 3000, 1};
 
-/* force_observer_step:(z[2],tau[2],x_hat[6],P[6x6],dt,r_var,sigma_w[2x2],sigma_a,sigma_f[2],rate[2],theta[8])->(x_post[6],P_post[6x6],x_next[6],P_next[6x6],Phi[6x6],nu[2],S[2x2],skipped) */
+static const casadi_real casadi_zeros[1000] = 
+  {0.};
+
+/* force_observer_step:(z[2],tau[2],x_hat[6],P[6x6],dt,r_var,sigma_w[2x2],sigma_a,sigma_f[2],rate[2],coulomb[2],v_eps,theta[8])->(x_post[6],P_post[6x6],x_next[6],P_next[6x6],Phi[6x6],nu[2],S[2x2],skipped) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -95,6 +127,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
   casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
   casadi_real a84, a85, a86, a87, a88, a89, a90, a91, a92, a93, a94, a95;
+  casadi_real a96, a97, a98, a99;
   a00=1.;
   a01=arg[0]? arg[0][0] : 0;
   a02=casadi_fabs(a01);
@@ -675,147 +708,158 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a16=(a16*a56);
   a06=1.7071067811865475e+00;
   a06=(a06*a56);
-  a41=arg[10]? arg[10][0] : 0;
-  a43=arg[10]? arg[10][1] : 0;
+  a41=arg[12]? arg[12][0] : 0;
+  a43=arg[12]? arg[12][1] : 0;
   a08=(2.*a24);
   a22=cos(a08);
   a03=(a43*a22);
   a03=(a41+a03);
-  a12=arg[10]? arg[10][2] : 0;
+  a12=arg[12]? arg[12][2] : 0;
   a08=sin(a08);
   a42=(a12*a08);
   a03=(a03+a42);
-  a42=arg[10]? arg[10][3] : 0;
+  a42=arg[12]? arg[12][3] : 0;
   a48=sin(a24);
   a69=(a42*a48);
   a03=(a03+a69);
-  a69=arg[10]? arg[10][4] : 0;
+  a69=arg[12]? arg[12][4] : 0;
   a38=cos(a24);
   a54=(a69*a38);
   a03=(a03+a54);
   a54=arg[1]? arg[1][0] : 0;
   a64=(a54+a39);
-  a66=(2.*a34);
-  a33=(a22*a66);
-  a33=(a12*a33);
-  a51=(a08*a66);
-  a51=(a43*a51);
-  a33=(a33-a51);
-  a51=(a38*a34);
-  a51=(a42*a51);
-  a33=(a33+a51);
-  a51=(a48*a34);
-  a51=(a69*a51);
-  a33=(a33-a51);
-  a51=(a29*a33);
-  a64=(a64-a51);
-  a64=(a64/a03);
-  a51=(-a08);
-  a51=(2.*a51);
+  a66=arg[10]? arg[10][0] : 0;
+  a33=arg[11]? arg[11][0] : 0;
+  a51=(a29/a33);
+  a51=tanh(a51);
   a61=(a66*a51);
-  a61=(a12*a61);
-  a71=(2.*a22);
-  a66=(a66*a71);
-  a66=(a43*a66);
-  a61=(a61-a66);
-  a66=(a34*a48);
-  a66=(a42*a66);
-  a61=(a61-a66);
-  a66=(a34*a38);
-  a66=(a69*a66);
-  a61=(a61-a66);
-  a61=(a29*a61);
-  a61=(a61/a03);
-  a66=(a64/a03);
-  a72=(a43*a51);
-  a73=(a12*a71);
-  a72=(a72+a73);
-  a74=(a42*a38);
-  a72=(a72+a74);
-  a75=(a69*a48);
-  a72=(a72-a75);
-  a66=(a66*a72);
-  a61=(a61+a66);
-  a66=(a61*a34);
-  a66=(a06*a66);
-  a64=(a64-a66);
-  a64=(a03*a64);
-  a66=arg[9]? arg[9][0] : 0;
-  a72=(a66*a39);
-  a76=(a06*a66);
-  a76=(a00+a76);
-  a72=(a72/a76);
-  a77=(a06*a72);
-  a64=(a64-a77);
-  a77=(2.*a08);
-  a77=(a43*a77);
-  a73=(a73-a77);
-  a73=(a73+a74);
-  a73=(a73-a75);
+  a64=(a64-a61);
+  a61=(2.*a34);
+  a71=(a22*a61);
+  a71=(a12*a71);
+  a72=(a08*a61);
+  a72=(a43*a72);
+  a71=(a71-a72);
+  a72=(a38*a34);
+  a72=(a42*a72);
+  a71=(a71+a72);
+  a72=(a48*a34);
+  a72=(a69*a72);
+  a71=(a71-a72);
+  a72=(a29*a71);
+  a64=(a64-a72);
+  a64=(a64/a03);
+  a72=(-a08);
+  a72=(2.*a72);
+  a73=(a61*a72);
+  a73=(a12*a73);
+  a74=(2.*a22);
+  a61=(a61*a74);
+  a61=(a43*a61);
+  a73=(a73-a61);
+  a61=(a34*a48);
+  a61=(a42*a61);
+  a73=(a73-a61);
+  a61=(a34*a38);
+  a61=(a69*a61);
+  a73=(a73-a61);
   a73=(a29*a73);
-  a75=(a06*a73);
-  a74=casadi_sq(a06);
-  a77=(a03*a61);
-  a77=(a74*a77);
+  a73=(a73/a03);
+  a61=(a64/a03);
+  a75=(a43*a72);
+  a76=(a12*a74);
+  a75=(a75+a76);
+  a77=(a42*a38);
   a75=(a75+a77);
-  a77=arg[10]? arg[10][5] : 0;
-  a78=arg[1]? arg[1][1] : 0;
-  a79=(a78+a15);
-  a80=arg[10]? arg[10][6] : 0;
-  a81=(a48*a80);
-  a82=arg[10]? arg[10][7] : 0;
-  a83=(a38*a82);
-  a81=(a81+a83);
-  a83=5.0000000000000000e-01;
-  a84=casadi_sq(a29);
-  a84=(a83*a84);
-  a85=(a42*a84);
-  a86=(a38*a85);
-  a87=(a69*a84);
-  a88=(a48*a87);
-  a86=(a86-a88);
-  a88=(a12*a84);
-  a89=(a22*a88);
-  a89=(2.*a89);
-  a86=(a86+a89);
-  a84=(a43*a84);
-  a89=(a08*a84);
+  a78=(a69*a48);
+  a75=(a75-a78);
+  a61=(a61*a75);
+  a73=(a73+a61);
+  a61=(a73*a34);
+  a61=(a06*a61);
+  a64=(a64-a61);
+  a64=(a03*a64);
+  a61=arg[9]? arg[9][0] : 0;
+  a75=(a61*a39);
+  a79=(a06*a61);
+  a79=(a00+a79);
+  a75=(a75/a79);
+  a80=(a06*a75);
+  a64=(a64-a80);
+  a80=(2.*a08);
+  a80=(a43*a80);
+  a76=(a76-a80);
+  a76=(a76+a77);
+  a76=(a76-a78);
+  a76=(a29*a76);
+  a78=(a06*a76);
+  a77=casadi_sq(a06);
+  a80=(a03*a73);
+  a80=(a77*a80);
+  a78=(a78+a80);
+  a80=arg[12]? arg[12][5] : 0;
+  a81=arg[1]? arg[1][1] : 0;
+  a82=(a81+a15);
+  a83=arg[10]? arg[10][1] : 0;
+  a84=(a34/a33);
+  a84=tanh(a84);
+  a85=(a83*a84);
+  a82=(a82-a85);
+  a85=arg[12]? arg[12][6] : 0;
+  a86=(a48*a85);
+  a87=arg[12]? arg[12][7] : 0;
+  a88=(a38*a87);
+  a86=(a86+a88);
+  a88=5.0000000000000000e-01;
+  a89=casadi_sq(a29);
+  a89=(a88*a89);
+  a90=(a42*a89);
+  a91=(a38*a90);
+  a92=(a69*a89);
+  a93=(a48*a92);
+  a91=(a91-a93);
+  a93=(a12*a89);
+  a94=(a22*a93);
+  a94=(2.*a94);
+  a91=(a91+a94);
+  a89=(a43*a89);
+  a94=(a08*a89);
+  a94=(-a94);
+  a94=(2.*a94);
+  a91=(a91+a94);
+  a86=(a86-a91);
+  a82=(a82-a86);
+  a82=(a82/a80);
+  a86=(a85*a38);
+  a91=(a87*a48);
+  a86=(a86-a91);
+  a93=(a93*a72);
+  a93=(2.*a93);
+  a90=(a90*a48);
+  a92=(a92*a38);
+  a90=(a90+a92);
+  a93=(a93-a90);
+  a89=(a89*a74);
   a89=(-a89);
   a89=(2.*a89);
-  a86=(a86+a89);
-  a81=(a81-a86);
-  a79=(a79-a81);
-  a79=(a79/a77);
-  a81=(a80*a38);
-  a86=(a82*a48);
-  a81=(a81-a86);
-  a88=(a88*a51);
-  a88=(2.*a88);
-  a85=(a85*a48);
-  a87=(a87*a38);
-  a85=(a85+a87);
-  a88=(a88-a85);
-  a84=(a84*a71);
-  a84=(-a84);
-  a84=(2.*a84);
-  a88=(a88+a84);
-  a81=(a81-a88);
-  a88=(a81/a77);
-  a84=(a88*a34);
-  a84=(a06*a84);
-  a79=(a79-a84);
-  a79=(a77*a79);
-  a84=arg[9]? arg[9][1] : 0;
-  a71=(a84*a15);
-  a85=(a06*a84);
-  a85=(a00+a85);
-  a71=(a71/a85);
-  a87=(a06*a71);
-  a79=(a79-a87);
-  a87=(a42*a29);
-  a38=(a38*a87);
-  a87=(a69*a29);
-  a48=(a48*a87);
+  a93=(a93+a89);
+  a86=(a86-a93);
+  a93=(a86/a80);
+  a89=(a93*a34);
+  a89=(a06*a89);
+  a82=(a82-a89);
+  a82=(a80*a82);
+  a89=arg[9]? arg[9][1] : 0;
+  a74=(a89*a15);
+  a90=(a06*a89);
+  a90=(a00+a90);
+  a74=(a74/a90);
+  a92=(a06*a74);
+  a82=(a82-a92);
+  a92=(a42*a29);
+  a38=(a38*a92);
+  a92=(a69*a29);
+  a48=(a48*a92);
   a38=(a38-a48);
   a48=(a12*a29);
   a22=(a22*a48);
@@ -827,612 +871,636 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a08=(2.*a08);
   a38=(a38+a08);
   a08=(a06*a38);
-  a22=(a06*a33);
+  a51=casadi_sq(a51);
+  a51=(a00-a51);
+  a51=(a66*a51);
+  a51=(a51/a33);
+  a22=(a71+a51);
+  a22=(a06*a22);
   a22=(a03+a22);
   a08=(a08/a22);
   a48=(a08*a64);
-  a79=(a79+a48);
-  a74=(a74*a81);
-  a74=(a77+a74);
-  a81=(a08*a75);
-  a74=(a74+a81);
-  a79=(a79/a74);
-  a81=(a75*a79);
-  a64=(a64-a81);
+  a82=(a82+a48);
+  a84=casadi_sq(a84);
+  a84=(a00-a84);
+  a84=(a83*a84);
+  a84=(a84/a33);
+  a48=(a06*a84);
+  a48=(a80+a48);
+  a77=(a77*a86);
+  a48=(a48+a77);
+  a77=(a08*a78);
+  a48=(a48+a77);
+  a82=(a82/a48);
+  a77=(a78*a82);
+  a64=(a64-a77);
   a64=(a64/a22);
-  a81=(a06*a64);
-  a81=(a29+a81);
-  a48=(a16*a81);
-  a18=(a18+a48);
-  a48=(a83*a56);
-  a87=(a56*a64);
-  a87=(a29+a87);
-  a81=(2.*a81);
-  a81=(a87-a81);
-  a51=(a56*a72);
-  a51=(a39-a51);
-  a54=(a54+a51);
-  a86=(a06*a79);
-  a86=(a34+a86);
-  a89=(a56*a86);
-  a89=(a24+a89);
-  a90=(2.*a89);
-  a91=cos(a90);
-  a92=(a56*a79);
-  a92=(a34+a92);
-  a93=(2.*a92);
-  a94=(a91*a93);
-  a94=(a12*a94);
-  a90=sin(a90);
-  a93=(a90*a93);
-  a93=(a43*a93);
-  a94=(a94-a93);
-  a93=cos(a89);
-  a95=(a93*a92);
-  a95=(a42*a95);
-  a94=(a94+a95);
-  a89=sin(a89);
-  a95=(a89*a92);
-  a95=(a69*a95);
-  a94=(a94-a95);
-  a94=(a87*a94);
-  a54=(a54-a94);
-  a94=(a43*a91);
-  a94=(a41+a94);
-  a95=(a12*a90);
-  a94=(a94+a95);
-  a95=(a42*a89);
-  a94=(a94+a95);
-  a95=(a69*a93);
-  a94=(a94+a95);
-  a54=(a54/a94);
-  a94=(2.*a64);
-  a54=(a54-a94);
-  a94=(2.*a86);
-  a92=(a92-a94);
-  a94=(a61*a92);
-  a94=(a06*a94);
-  a54=(a54-a94);
+  a77=(a06*a64);
+  a77=(a29+a77);
+  a86=(a16*a77);
+  a18=(a18+a86);
+  a86=(a88*a56);
+  a92=(a56*a64);
+  a92=(a29+a92);
+  a77=(2.*a77);
+  a77=(a92-a77);
+  a72=(a56*a75);
+  a72=(a39-a72);
+  a54=(a54+a72);
+  a91=(a92/a33);
+  a91=tanh(a91);
+  a66=(a66*a91);
+  a54=(a54-a66);
+  a66=(a06*a82);
+  a66=(a34+a66);
+  a91=(a56*a66);
+  a91=(a24+a91);
+  a94=(2.*a91);
+  a95=cos(a94);
+  a96=(a56*a82);
+  a96=(a34+a96);
+  a97=(2.*a96);
+  a98=(a95*a97);
+  a98=(a12*a98);
+  a94=sin(a94);
+  a97=(a94*a97);
+  a97=(a43*a97);
+  a98=(a98-a97);
+  a97=cos(a91);
+  a99=(a97*a96);
+  a99=(a42*a99);
+  a98=(a98+a99);
+  a91=sin(a91);
+  a99=(a91*a96);
+  a99=(a69*a99);
+  a98=(a98-a99);
+  a98=(a92*a98);
+  a54=(a54-a98);
+  a98=(a43*a95);
+  a98=(a41+a98);
+  a99=(a12*a94);
+  a98=(a98+a99);
+  a99=(a42*a91);
+  a98=(a98+a99);
+  a99=(a69*a97);
+  a98=(a98+a99);
+  a54=(a54/a98);
+  a98=(2.*a64);
+  a54=(a54-a98);
+  a98=(2.*a66);
+  a98=(a96-a98);
+  a99=(a73*a98);
+  a99=(a06*a99);
+  a54=(a54-a99);
   a54=(a03*a54);
-  a51=(a66*a51);
-  a94=(-a72);
+  a72=(a61*a72);
+  a99=(-a75);
+  a99=(2.*a99);
+  a72=(a72+a99);
+  a72=(a72/a79);
+  a99=(a06*a72);
+  a54=(a54-a99);
+  a99=(a56*a74);
+  a99=(a15-a99);
+  a81=(a81+a99);
+  a96=(a96/a33);
+  a96=tanh(a96);
+  a83=(a83*a96);
+  a81=(a81-a83);
+  a85=(a91*a85);
+  a87=(a97*a87);
+  a85=(a85+a87);
+  a92=casadi_sq(a92);
+  a88=(a88*a92);
+  a92=(a42*a88);
+  a97=(a97*a92);
+  a92=(a69*a88);
+  a91=(a91*a92);
+  a97=(a97-a91);
+  a91=(a12*a88);
+  a95=(a95*a91);
+  a95=(2.*a95);
+  a97=(a97+a95);
+  a88=(a43*a88);
+  a94=(a94*a88);
+  a94=(-a94);
   a94=(2.*a94);
-  a51=(a51+a94);
-  a51=(a51/a76);
-  a94=(a06*a51);
-  a54=(a54-a94);
-  a94=(a56*a71);
-  a94=(a15-a94);
-  a78=(a78+a94);
-  a80=(a89*a80);
-  a82=(a93*a82);
-  a80=(a80+a82);
-  a87=casadi_sq(a87);
-  a83=(a83*a87);
-  a87=(a42*a83);
-  a93=(a93*a87);
-  a87=(a69*a83);
-  a89=(a89*a87);
-  a93=(a93-a89);
-  a89=(a12*a83);
-  a91=(a91*a89);
-  a91=(2.*a91);
-  a93=(a93+a91);
-  a83=(a43*a83);
-  a90=(a90*a83);
-  a90=(-a90);
-  a90=(2.*a90);
-  a93=(a93+a90);
-  a80=(a80-a93);
-  a78=(a78-a80);
-  a78=(a78/a77);
-  a80=(2.*a79);
-  a78=(a78-a80);
-  a80=(a88*a92);
-  a80=(a06*a80);
-  a78=(a78-a80);
-  a78=(a77*a78);
-  a94=(a84*a94);
-  a80=(-a71);
-  a80=(2.*a80);
-  a94=(a94+a80);
-  a94=(a94/a85);
-  a80=(a06*a94);
-  a78=(a78-a80);
-  a80=(a08*a54);
-  a78=(a78+a80);
-  a78=(a78/a74);
-  a80=(a75*a78);
-  a54=(a54-a80);
+  a97=(a97+a94);
+  a85=(a85-a97);
+  a81=(a81-a85);
+  a81=(a81/a80);
+  a85=(2.*a82);
+  a81=(a81-a85);
+  a85=(a93*a98);
+  a85=(a06*a85);
+  a81=(a81-a85);
+  a81=(a80*a81);
+  a99=(a89*a99);
+  a85=(-a74);
+  a85=(2.*a85);
+  a99=(a99+a85);
+  a99=(a99/a90);
+  a85=(a06*a99);
+  a81=(a81-a85);
+  a85=(a08*a54);
+  a81=(a81+a85);
+  a81=(a81/a48);
+  a85=(a78*a81);
+  a54=(a54-a85);
   a54=(a54/a22);
-  a80=(a06*a54);
-  a81=(a81+a80);
-  a81=(a48*a81);
-  a18=(a18+a81);
+  a85=(a06*a54);
+  a77=(a77+a85);
+  a77=(a86*a77);
+  a18=(a18+a77);
   if (res[2]!=0) res[2][0]=a18;
-  a86=(a16*a86);
-  a24=(a24+a86);
-  a86=(a06*a78);
-  a92=(a92+a86);
-  a92=(a48*a92);
-  a24=(a24+a92);
+  a66=(a16*a66);
+  a24=(a24+a66);
+  a66=(a06*a81);
+  a98=(a98+a66);
+  a98=(a86*a98);
+  a24=(a24+a98);
   if (res[2]!=0) res[2][1]=a24;
   a64=(a16*a64);
   a29=(a29+a64);
-  a54=(a48*a54);
+  a54=(a86*a54);
   a29=(a29+a54);
   if (res[2]!=0) res[2][2]=a29;
-  a79=(a16*a79);
-  a34=(a34+a79);
-  a78=(a48*a78);
-  a34=(a34+a78);
+  a82=(a16*a82);
+  a34=(a34+a82);
+  a81=(a86*a81);
+  a34=(a34+a81);
   if (res[2]!=0) res[2][3]=a34;
-  a72=(a16*a72);
+  a75=(a16*a75);
+  a39=(a39-a75);
+  a72=(a86*a72);
   a39=(a39-a72);
-  a51=(a48*a51);
-  a39=(a39-a51);
   if (res[2]!=0) res[2][4]=a39;
-  a16=(a16*a71);
+  a16=(a16*a74);
   a15=(a15-a16);
-  a48=(a48*a94);
-  a15=(a15-a48);
+  a86=(a86*a99);
+  a15=(a15-a86);
   if (res[2]!=0) res[2][5]=a15;
   a15=-2.4142135623730949e+00;
   a15=(a15*a56);
-  a48=(a15*a88);
-  a94=(a06*a88);
-  a48=(a48+a94);
-  a48=(a77*a48);
-  a94=(a15*a61);
-  a16=(a06*a61);
-  a94=(a94+a16);
-  a94=(a03*a94);
-  a16=(a08*a94);
-  a48=(a48+a16);
-  a48=(a48/a74);
-  a16=(a75*a48);
-  a16=(a16-a94);
+  a86=(a15*a93);
+  a99=(a06*a93);
+  a86=(a86+a99);
+  a86=(a80*a86);
+  a99=(a15*a73);
+  a16=(a06*a73);
+  a99=(a99+a16);
+  a99=(a03*a99);
+  a16=(a08*a99);
+  a86=(a86+a16);
+  a86=(a86/a48);
+  a16=(a78*a86);
+  a16=(a16-a99);
   a16=(a16/a22);
-  a94=(a06*a16);
-  a71=(a06*a48);
-  a71=(a00-a71);
-  a39=(a61*a71);
+  a99=(a06*a16);
+  a74=(a06*a86);
+  a74=(a00-a74);
+  a39=(a73*a74);
   a39=(a06*a39);
   a16=(a16-a39);
   a16=(a03*a16);
   a39=(a08*a16);
-  a51=(a88*a71);
-  a51=(a06*a51);
-  a48=(a48+a51);
-  a48=(a77*a48);
-  a39=(a39-a48);
-  a39=(a39/a74);
-  a48=(a75*a39);
-  a16=(a16-a48);
+  a72=(a93*a74);
+  a72=(a06*a72);
+  a86=(a86+a72);
+  a86=(a80*a86);
+  a39=(a39-a86);
+  a39=(a39/a48);
+  a86=(a78*a39);
+  a16=(a16-a86);
   a16=(a16/a22);
-  a48=(a06*a16);
-  a94=(a94+a48);
-  a46=(a94*a46);
+  a86=(a06*a16);
+  a99=(a99+a86);
+  a46=(a99*a46);
   a10=(a10+a46);
-  a33=(a33/a03);
-  a33=(a15*a33);
-  a33=(a00-a33);
-  a33=(a03*a33);
-  a38=(a38/a77);
+  a71=(a71/a03);
+  a51=(a51/a03);
+  a71=(a71+a51);
+  a71=(a15*a71);
+  a71=(a00-a71);
+  a71=(a03*a71);
+  a38=(a38/a80);
   a38=(a15*a38);
-  a38=(a77*a38);
-  a46=(a08*a33);
-  a38=(a38+a46);
-  a38=(a38/a74);
-  a46=(a75*a38);
-  a33=(a33-a46);
-  a33=(a33/a22);
-  a46=(a06*a33);
-  a46=(a15+a46);
-  a48=(a06*a38);
-  a51=(a61*a48);
-  a51=(a06*a51);
-  a33=(a33-a51);
-  a33=(a03*a33);
-  a51=(a88*a48);
-  a51=(a06*a51);
-  a38=(a38-a51);
-  a38=(a77*a38);
-  a51=(a08*a33);
+  a38=(a80*a38);
+  a51=(a08*a71);
   a38=(a38+a51);
-  a38=(a38/a74);
-  a51=(a75*a38);
-  a33=(a33-a51);
-  a33=(a33/a22);
-  a51=(a06*a33);
-  a46=(a46+a51);
-  a49=(a46*a49);
+  a38=(a38/a48);
+  a51=(a78*a38);
+  a71=(a71-a51);
+  a71=(a71/a22);
+  a51=(a06*a71);
+  a51=(a15+a51);
+  a46=(a06*a38);
+  a86=(a73*a46);
+  a86=(a06*a86);
+  a71=(a71-a86);
+  a71=(a03*a71);
+  a86=(a93*a46);
+  a86=(a06*a86);
+  a38=(a38-a86);
+  a38=(a80*a38);
+  a86=(a08*a71);
+  a38=(a38+a86);
+  a38=(a38/a48);
+  a86=(a78*a38);
+  a71=(a71-a86);
+  a71=(a71/a22);
+  a86=(a06*a71);
+  a51=(a51+a86);
+  a49=(a51*a49);
   a10=(a10+a49);
-  a73=(a73/a03);
-  a73=(a15*a73);
-  a49=(a61*a15);
+  a76=(a76/a03);
+  a76=(a15*a76);
+  a49=(a73*a15);
   a49=(a06*a49);
-  a73=(a73+a49);
-  a73=(a03*a73);
-  a49=(a88*a15);
-  a49=(a06*a49);
-  a49=(a00-a49);
-  a49=(a77*a49);
-  a51=(a08*a73);
-  a49=(a49-a51);
-  a49=(a49/a74);
-  a51=(a75*a49);
-  a73=(a73+a51);
-  a73=(a73/a22);
-  a51=(a06*a73);
-  a72=(a06*a49);
-  a72=(a15+a72);
-  a34=(a61*a72);
-  a34=(a06*a34);
-  a73=(a73+a34);
-  a73=(a03*a73);
-  a34=(a88*a72);
-  a34=(a06*a34);
-  a49=(a49-a34);
-  a49=(a77*a49);
-  a34=(a08*a73);
-  a49=(a49-a34);
-  a49=(a49/a74);
-  a34=(a75*a49);
-  a73=(a73+a34);
-  a73=(a73/a22);
-  a34=(a06*a73);
-  a51=(a51+a34);
-  a52=(a51*a52);
-  a10=(a10-a52);
-  a66=(a15*a66);
-  a66=(a00-a66);
-  a66=(a66/a76);
-  a52=(a06*a66);
-  a52=(a15+a52);
-  a34=(a08*a52);
-  a34=(a34/a74);
-  a78=(a75*a34);
-  a52=(a52-a78);
-  a52=(a52/a22);
-  a78=(a06*a52);
-  a79=(a06*a34);
-  a29=(a61*a79);
-  a29=(a06*a29);
-  a52=(a52-a29);
-  a52=(a03*a52);
-  a66=(a66/a76);
-  a76=(a06*a66);
-  a52=(a52+a76);
-  a76=(a88*a79);
-  a76=(a06*a76);
-  a34=(a34-a76);
-  a34=(a77*a34);
-  a76=(a08*a52);
-  a34=(a34+a76);
-  a34=(a34/a74);
-  a76=(a75*a34);
-  a52=(a52-a76);
-  a52=(a52/a22);
-  a76=(a06*a52);
-  a78=(a78+a76);
-  a55=(a78*a55);
-  a10=(a10+a55);
+  a76=(a76+a49);
+  a76=(a03*a76);
+  a84=(a84/a80);
   a84=(a15*a84);
   a84=(a00-a84);
-  a84=(a84/a85);
-  a55=(a06*a84);
+  a49=(a93*a15);
+  a49=(a06*a49);
+  a84=(a84-a49);
+  a84=(a80*a84);
+  a49=(a08*a76);
+  a84=(a84-a49);
+  a84=(a84/a48);
+  a49=(a78*a84);
+  a76=(a76+a49);
+  a76=(a76/a22);
+  a49=(a06*a76);
+  a86=(a06*a84);
+  a86=(a15+a86);
+  a72=(a73*a86);
+  a72=(a06*a72);
+  a76=(a76+a72);
+  a76=(a03*a76);
+  a72=(a93*a86);
+  a72=(a06*a72);
+  a84=(a84-a72);
+  a84=(a80*a84);
+  a72=(a08*a76);
+  a84=(a84-a72);
+  a84=(a84/a48);
+  a72=(a78*a84);
+  a76=(a76+a72);
+  a76=(a76/a22);
+  a72=(a06*a76);
+  a49=(a49+a72);
+  a52=(a49*a52);
+  a10=(a10-a52);
+  a61=(a15*a61);
+  a61=(a00-a61);
+  a61=(a61/a79);
+  a52=(a06*a61);
+  a52=(a15+a52);
+  a72=(a08*a52);
+  a72=(a72/a48);
+  a75=(a78*a72);
+  a52=(a52-a75);
+  a52=(a52/a22);
+  a75=(a06*a52);
+  a34=(a06*a72);
+  a81=(a73*a34);
+  a81=(a06*a81);
+  a52=(a52-a81);
+  a52=(a03*a52);
+  a61=(a61/a79);
+  a79=(a06*a61);
+  a52=(a52+a79);
+  a79=(a93*a34);
+  a79=(a06*a79);
+  a72=(a72-a79);
+  a72=(a80*a72);
+  a79=(a08*a52);
+  a72=(a72+a79);
+  a72=(a72/a48);
+  a79=(a78*a72);
+  a52=(a52-a79);
+  a52=(a52/a22);
+  a79=(a06*a52);
+  a75=(a75+a79);
+  a55=(a75*a55);
+  a10=(a10+a55);
+  a89=(a15*a89);
+  a89=(a00-a89);
+  a89=(a89/a90);
+  a55=(a06*a89);
   a15=(a15+a55);
-  a15=(a15/a74);
-  a55=(a75*a15);
+  a15=(a15/a48);
+  a55=(a78*a15);
   a55=(a55/a22);
-  a76=(a06*a55);
-  a29=(a06*a15);
-  a61=(a61*a29);
-  a61=(a06*a61);
-  a55=(a55+a61);
+  a79=(a06*a55);
+  a81=(a06*a15);
+  a73=(a73*a81);
+  a73=(a06*a73);
+  a55=(a55+a73);
   a55=(a03*a55);
-  a88=(a88*a29);
-  a88=(a06*a88);
-  a15=(a15-a88);
-  a15=(a77*a15);
-  a84=(a84/a85);
-  a85=(a06*a84);
-  a15=(a15+a85);
+  a93=(a93*a81);
+  a93=(a06*a93);
+  a15=(a15-a93);
+  a15=(a80*a15);
+  a89=(a89/a90);
+  a90=(a06*a89);
+  a15=(a15+a90);
   a08=(a08*a55);
   a15=(a15-a08);
-  a15=(a15/a74);
-  a75=(a75*a15);
-  a55=(a55+a75);
+  a15=(a15/a48);
+  a78=(a78*a15);
+  a55=(a55+a78);
   a55=(a55/a22);
   a22=(a06*a55);
-  a76=(a76+a22);
-  a11=(a76*a11);
+  a79=(a79+a22);
+  a11=(a79*a11);
   a10=(a10-a11);
-  a11=(a94*a14);
+  a11=(a99*a14);
   a45=(a45+a11);
-  a11=(a46*a59);
+  a11=(a51*a59);
   a45=(a45+a11);
-  a11=(a51*a62);
+  a11=(a49*a62);
   a45=(a45-a11);
-  a11=(a78*a65);
+  a11=(a75*a65);
   a45=(a45+a11);
-  a11=(a76*a23);
+  a11=(a79*a23);
   a45=(a45-a11);
-  a11=(a45*a94);
+  a11=(a45*a99);
   a10=(a10+a11);
-  a11=(a94*a57);
+  a11=(a99*a57);
   a47=(a47+a11);
   a11=2.;
   a56=(a56/a11);
   a11=arg[6]? arg[6][0] : 0;
   a22=(a11/a03);
-  a75=arg[7]? arg[7][0] : 0;
-  a22=(a22+a75);
-  a74=casadi_sq(a22);
+  a78=arg[7]? arg[7][0] : 0;
+  a22=(a22+a78);
+  a48=casadi_sq(a22);
   a08=arg[6]? arg[6][2] : 0;
   a03=(a08/a03);
-  a85=casadi_sq(a03);
-  a74=(a74+a85);
-  a74=(a56*a74);
-  a25=(a25+a74);
-  a74=(a46*a25);
-  a47=(a47+a74);
-  a74=arg[6]? arg[6][1] : 0;
-  a74=(a74/a77);
-  a22=(a22*a74);
-  a85=arg[6]? arg[6][3] : 0;
-  a85=(a85/a77);
-  a85=(a85+a75);
-  a03=(a03*a85);
+  a90=casadi_sq(a03);
+  a48=(a48+a90);
+  a48=(a56*a48);
+  a25=(a25+a48);
+  a48=(a51*a25);
+  a47=(a47+a48);
+  a48=arg[6]? arg[6][1] : 0;
+  a48=(a48/a80);
+  a22=(a22*a48);
+  a90=arg[6]? arg[6][3] : 0;
+  a90=(a90/a80);
+  a90=(a90+a78);
+  a03=(a03*a90);
   a22=(a22+a03);
   a22=(a56*a22);
   a19=(a19+a22);
-  a03=(a51*a19);
+  a03=(a49*a19);
   a47=(a47-a03);
-  a03=(a78*a68);
+  a03=(a75*a68);
   a47=(a47+a03);
-  a03=(a76*a26);
+  a03=(a79*a26);
   a47=(a47-a03);
-  a03=(a47*a46);
+  a03=(a47*a51);
   a10=(a10+a03);
-  a03=(a94*a60);
+  a03=(a99*a60);
   a50=(a50+a03);
   a27=(a27+a22);
-  a22=(a46*a27);
+  a22=(a51*a27);
   a50=(a50+a22);
-  a22=casadi_sq(a74);
-  a03=casadi_sq(a85);
+  a22=casadi_sq(a48);
+  a03=casadi_sq(a90);
   a22=(a22+a03);
   a22=(a56*a22);
   a30=(a30+a22);
-  a03=(a51*a30);
+  a03=(a49*a30);
   a50=(a50-a03);
-  a03=(a78*a28);
+  a03=(a75*a28);
   a50=(a50+a03);
-  a03=(a76*a31);
+  a03=(a79*a31);
   a50=(a50-a03);
-  a03=(a50*a51);
+  a03=(a50*a49);
   a10=(a10-a03);
-  a03=(a94*a63);
+  a03=(a99*a63);
   a53=(a53+a03);
-  a03=(a46*a67);
+  a03=(a51*a67);
   a53=(a53+a03);
-  a03=(a51*a32);
+  a03=(a49*a32);
   a53=(a53-a03);
   a03=arg[8]? arg[8][0] : 0;
   a03=casadi_sq(a03);
   a03=(a56*a03);
   a35=(a35+a03);
-  a77=(a78*a35);
-  a53=(a53+a77);
-  a77=(a76*a36);
-  a53=(a53-a77);
-  a77=(a53*a78);
-  a10=(a10+a77);
-  a77=(a94*a44);
-  a21=(a21+a77);
-  a77=(a46*a70);
-  a21=(a21+a77);
-  a77=(a51*a58);
-  a21=(a21-a77);
-  a77=(a78*a37);
-  a21=(a21+a77);
-  a77=arg[8]? arg[8][1] : 0;
-  a77=casadi_sq(a77);
-  a77=(a56*a77);
-  a40=(a40+a77);
-  a88=(a76*a40);
-  a21=(a21-a88);
-  a88=(a21*a76);
-  a10=(a10-a88);
+  a80=(a75*a35);
+  a53=(a53+a80);
+  a80=(a79*a36);
+  a53=(a53-a80);
+  a80=(a53*a75);
+  a10=(a10+a80);
+  a80=(a99*a44);
+  a21=(a21+a80);
+  a80=(a51*a70);
+  a21=(a21+a80);
+  a80=(a49*a58);
+  a21=(a21-a80);
+  a80=(a75*a37);
+  a21=(a21+a80);
+  a80=arg[8]? arg[8][1] : 0;
+  a80=casadi_sq(a80);
+  a80=(a56*a80);
+  a40=(a40+a80);
+  a93=(a79*a40);
+  a21=(a21-a93);
+  a93=(a21*a79);
+  a10=(a10-a93);
   if (res[3]!=0) res[3][0]=a10;
   a10=(a06*a39);
-  a71=(a71+a10);
-  a10=(a45*a71);
-  a88=(a06*a38);
-  a48=(a48+a88);
-  a88=(a47*a48);
-  a10=(a10+a88);
-  a88=(a06*a49);
-  a72=(a72+a88);
-  a88=(a50*a72);
-  a10=(a10+a88);
-  a88=(a06*a34);
-  a79=(a79+a88);
-  a88=(a53*a79);
-  a10=(a10+a88);
+  a74=(a74+a10);
+  a10=(a45*a74);
+  a93=(a06*a38);
+  a46=(a46+a93);
+  a93=(a47*a46);
+  a10=(a10+a93);
+  a93=(a06*a84);
+  a86=(a86+a93);
+  a93=(a50*a86);
+  a10=(a10+a93);
+  a93=(a06*a72);
+  a34=(a34+a93);
+  a93=(a53*a34);
+  a10=(a10+a93);
   a06=(a06*a15);
-  a29=(a29+a06);
-  a06=(a21*a29);
+  a81=(a81+a06);
+  a06=(a21*a81);
   a10=(a10+a06);
   if (res[3]!=0) res[3][1]=a10;
   a06=(a45*a16);
-  a88=(a47*a33);
-  a06=(a06+a88);
-  a88=(a50*a73);
-  a06=(a06-a88);
-  a88=(a53*a52);
-  a06=(a06+a88);
-  a88=(a21*a55);
-  a06=(a06-a88);
+  a93=(a47*a71);
+  a06=(a06+a93);
+  a93=(a50*a76);
+  a06=(a06-a93);
+  a93=(a53*a52);
+  a06=(a06+a93);
+  a93=(a21*a55);
+  a06=(a06-a93);
   if (res[3]!=0) res[3][2]=a06;
   a45=(a45*a39);
   a47=(a47*a38);
   a45=(a45+a47);
-  a50=(a50*a49);
+  a50=(a50*a84);
   a45=(a45+a50);
-  a50=(a53*a34);
+  a50=(a53*a72);
   a45=(a45+a50);
   a50=(a21*a15);
   a45=(a45+a50);
   if (res[3]!=0) res[3][3]=a45;
-  a53=(a53*a66);
+  a53=(a53*a61);
   if (res[3]!=0) res[3][4]=a53;
-  a21=(a21*a84);
+  a21=(a21*a89);
   if (res[3]!=0) res[3][5]=a21;
   if (res[3]!=0) res[3][6]=a10;
-  a10=(a71*a14);
-  a50=(a48*a59);
+  a10=(a74*a14);
+  a50=(a46*a59);
   a10=(a10+a50);
-  a50=(a72*a62);
+  a50=(a86*a62);
   a10=(a10+a50);
-  a50=(a79*a65);
+  a50=(a34*a65);
   a10=(a10+a50);
-  a50=(a29*a23);
+  a50=(a81*a23);
   a10=(a10+a50);
-  a50=(a10*a71);
-  a47=(a71*a57);
-  a88=(a48*a25);
-  a47=(a47+a88);
-  a88=(a72*a19);
-  a47=(a47+a88);
-  a88=(a79*a68);
-  a47=(a47+a88);
-  a88=(a29*a26);
-  a47=(a47+a88);
-  a88=(a47*a48);
-  a50=(a50+a88);
-  a88=(a71*a60);
-  a61=(a48*a27);
-  a88=(a88+a61);
-  a61=(a72*a30);
-  a88=(a88+a61);
-  a61=(a79*a28);
-  a88=(a88+a61);
-  a61=(a29*a31);
-  a88=(a88+a61);
-  a61=(a88*a72);
-  a50=(a50+a61);
-  a61=(a71*a63);
-  a54=(a48*a67);
-  a61=(a61+a54);
-  a54=(a72*a32);
-  a61=(a61+a54);
-  a54=(a79*a35);
-  a61=(a61+a54);
-  a54=(a29*a36);
-  a61=(a61+a54);
-  a54=(a61*a79);
-  a50=(a50+a54);
-  a54=(a71*a44);
-  a64=(a48*a70);
-  a54=(a54+a64);
-  a64=(a72*a58);
-  a54=(a54+a64);
-  a64=(a79*a37);
-  a54=(a54+a64);
-  a64=(a29*a40);
-  a54=(a54+a64);
-  a64=(a54*a29);
-  a50=(a50+a64);
+  a50=(a10*a74);
+  a47=(a74*a57);
+  a93=(a46*a25);
+  a47=(a47+a93);
+  a93=(a86*a19);
+  a47=(a47+a93);
+  a93=(a34*a68);
+  a47=(a47+a93);
+  a93=(a81*a26);
+  a47=(a47+a93);
+  a93=(a47*a46);
+  a50=(a50+a93);
+  a93=(a74*a60);
+  a73=(a46*a27);
+  a93=(a93+a73);
+  a73=(a86*a30);
+  a93=(a93+a73);
+  a73=(a34*a28);
+  a93=(a93+a73);
+  a73=(a81*a31);
+  a93=(a93+a73);
+  a73=(a93*a86);
+  a50=(a50+a73);
+  a73=(a74*a63);
+  a82=(a46*a67);
+  a73=(a73+a82);
+  a82=(a86*a32);
+  a73=(a73+a82);
+  a82=(a34*a35);
+  a73=(a73+a82);
+  a82=(a81*a36);
+  a73=(a73+a82);
+  a82=(a73*a34);
+  a50=(a50+a82);
+  a82=(a74*a44);
+  a29=(a46*a70);
+  a82=(a82+a29);
+  a29=(a86*a58);
+  a82=(a82+a29);
+  a29=(a34*a37);
+  a82=(a82+a29);
+  a29=(a81*a40);
+  a82=(a82+a29);
+  a29=(a82*a81);
+  a50=(a50+a29);
   if (res[3]!=0) res[3][7]=a50;
   a50=(a10*a16);
-  a64=(a47*a33);
-  a50=(a50+a64);
-  a64=(a88*a73);
-  a50=(a50-a64);
-  a64=(a61*a52);
-  a50=(a50+a64);
-  a64=(a54*a55);
-  a50=(a50-a64);
+  a29=(a47*a71);
+  a50=(a50+a29);
+  a29=(a93*a76);
+  a50=(a50-a29);
+  a29=(a73*a52);
+  a50=(a50+a29);
+  a29=(a82*a55);
+  a50=(a50-a29);
   if (res[3]!=0) res[3][8]=a50;
   a10=(a10*a39);
   a47=(a47*a38);
   a10=(a10+a47);
-  a88=(a88*a49);
-  a10=(a10+a88);
-  a88=(a61*a34);
-  a10=(a10+a88);
-  a88=(a54*a15);
-  a10=(a10+a88);
+  a93=(a93*a84);
+  a10=(a10+a93);
+  a93=(a73*a72);
+  a10=(a10+a93);
+  a93=(a82*a15);
+  a10=(a10+a93);
   if (res[3]!=0) res[3][9]=a10;
-  a61=(a61*a66);
-  if (res[3]!=0) res[3][10]=a61;
-  a54=(a54*a84);
-  if (res[3]!=0) res[3][11]=a54;
+  a73=(a73*a61);
+  if (res[3]!=0) res[3][10]=a73;
+  a82=(a82*a89);
+  if (res[3]!=0) res[3][11]=a82;
   if (res[3]!=0) res[3][12]=a06;
   if (res[3]!=0) res[3][13]=a50;
   a50=(a16*a14);
-  a06=(a33*a59);
+  a06=(a71*a59);
   a50=(a50+a06);
-  a06=(a73*a62);
+  a06=(a76*a62);
   a50=(a50-a06);
   a06=(a52*a65);
   a50=(a50+a06);
   a06=(a55*a23);
   a50=(a50-a06);
   a06=(a50*a16);
-  a88=(a16*a57);
-  a47=(a33*a25);
-  a88=(a88+a47);
-  a47=(a73*a19);
-  a88=(a88-a47);
+  a93=(a16*a57);
+  a47=(a71*a25);
+  a93=(a93+a47);
+  a47=(a76*a19);
+  a93=(a93-a47);
   a47=(a52*a68);
-  a88=(a88+a47);
+  a93=(a93+a47);
   a47=(a55*a26);
-  a88=(a88-a47);
-  a47=(a88*a33);
+  a93=(a93-a47);
+  a47=(a93*a71);
   a06=(a06+a47);
   a47=(a16*a60);
-  a64=(a33*a27);
-  a47=(a47+a64);
-  a64=(a73*a30);
-  a47=(a47-a64);
-  a64=(a52*a28);
-  a47=(a47+a64);
-  a64=(a55*a31);
-  a47=(a47-a64);
-  a64=(a47*a73);
+  a29=(a71*a27);
+  a47=(a47+a29);
+  a29=(a76*a30);
+  a47=(a47-a29);
+  a29=(a52*a28);
+  a47=(a47+a29);
+  a29=(a55*a31);
+  a47=(a47-a29);
+  a29=(a47*a76);
+  a06=(a06-a29);
+  a29=(a16*a63);
+  a54=(a71*a67);
+  a29=(a29+a54);
+  a54=(a76*a32);
+  a29=(a29-a54);
+  a54=(a52*a35);
+  a29=(a29+a54);
+  a54=(a55*a36);
+  a29=(a29-a54);
+  a54=(a29*a52);
+  a06=(a06+a54);
+  a54=(a16*a44);
+  a64=(a71*a70);
+  a54=(a54+a64);
+  a64=(a76*a58);
+  a54=(a54-a64);
+  a64=(a52*a37);
+  a54=(a54+a64);
+  a64=(a55*a40);
+  a54=(a54-a64);
+  a64=(a54*a55);
   a06=(a06-a64);
-  a64=(a16*a63);
-  a92=(a33*a67);
-  a64=(a64+a92);
-  a92=(a73*a32);
-  a64=(a64-a92);
-  a92=(a52*a35);
-  a64=(a64+a92);
-  a92=(a55*a36);
-  a64=(a64-a92);
-  a92=(a64*a52);
-  a06=(a06+a92);
-  a92=(a16*a44);
-  a86=(a33*a70);
-  a92=(a92+a86);
-  a86=(a73*a58);
-  a92=(a92-a86);
-  a86=(a52*a37);
-  a92=(a92+a86);
-  a86=(a55*a40);
-  a92=(a92-a86);
-  a86=(a92*a55);
-  a06=(a06-a86);
-  a86=(2.*a24);
-  a18=cos(a86);
-  a43=(a43*a18);
+  a64=(2.*a24);
+  a98=cos(a64);
+  a43=(a43*a98);
   a41=(a41+a43);
-  a86=sin(a86);
-  a12=(a12*a86);
+  a64=sin(a64);
+  a12=(a12*a64);
   a41=(a41+a12);
   a12=sin(a24);
   a42=(a42*a12);
@@ -1441,42 +1509,42 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a69=(a69*a24);
   a41=(a41+a69);
   a11=(a11/a41);
-  a11=(a11+a75);
-  a75=casadi_sq(a11);
+  a11=(a11+a78);
+  a78=casadi_sq(a11);
   a08=(a08/a41);
   a41=casadi_sq(a08);
-  a75=(a75+a41);
-  a75=(a56*a75);
-  a06=(a06+a75);
+  a78=(a78+a41);
+  a78=(a56*a78);
+  a06=(a06+a78);
   if (res[3]!=0) res[3][14]=a06;
   a50=(a50*a39);
-  a88=(a88*a38);
-  a50=(a50+a88);
-  a47=(a47*a49);
+  a93=(a93*a38);
+  a50=(a50+a93);
+  a47=(a47*a84);
   a50=(a50+a47);
-  a47=(a64*a34);
+  a47=(a29*a72);
   a50=(a50+a47);
-  a47=(a92*a15);
+  a47=(a54*a15);
   a50=(a50+a47);
-  a11=(a11*a74);
-  a08=(a08*a85);
+  a11=(a11*a48);
+  a08=(a08*a90);
   a11=(a11+a08);
   a56=(a56*a11);
   a50=(a50+a56);
   if (res[3]!=0) res[3][15]=a50;
-  a64=(a64*a66);
-  if (res[3]!=0) res[3][16]=a64;
-  a92=(a92*a84);
-  if (res[3]!=0) res[3][17]=a92;
+  a29=(a29*a61);
+  if (res[3]!=0) res[3][16]=a29;
+  a54=(a54*a89);
+  if (res[3]!=0) res[3][17]=a54;
   if (res[3]!=0) res[3][18]=a45;
   if (res[3]!=0) res[3][19]=a10;
   if (res[3]!=0) res[3][20]=a50;
   a14=(a39*a14);
   a59=(a38*a59);
   a14=(a14+a59);
-  a62=(a49*a62);
+  a62=(a84*a62);
   a14=(a14+a62);
-  a65=(a34*a65);
+  a65=(a72*a65);
   a14=(a14+a65);
   a23=(a15*a23);
   a14=(a14+a23);
@@ -1484,9 +1552,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a57=(a39*a57);
   a25=(a38*a25);
   a57=(a57+a25);
-  a19=(a49*a19);
+  a19=(a84*a19);
   a57=(a57+a19);
-  a68=(a34*a68);
+  a68=(a72*a68);
   a57=(a57+a68);
   a26=(a15*a26);
   a57=(a57+a26);
@@ -1495,31 +1563,31 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a60=(a39*a60);
   a27=(a38*a27);
   a60=(a60+a27);
-  a30=(a49*a30);
+  a30=(a84*a30);
   a60=(a60+a30);
-  a28=(a34*a28);
+  a28=(a72*a28);
   a60=(a60+a28);
   a31=(a15*a31);
   a60=(a60+a31);
-  a60=(a60*a49);
+  a60=(a60*a84);
   a14=(a14+a60);
   a63=(a39*a63);
   a67=(a38*a67);
   a63=(a63+a67);
-  a32=(a49*a32);
+  a32=(a84*a32);
   a63=(a63+a32);
-  a32=(a34*a35);
+  a32=(a72*a35);
   a63=(a63+a32);
   a36=(a15*a36);
   a63=(a63+a36);
-  a36=(a63*a34);
+  a36=(a63*a72);
   a14=(a14+a36);
   a44=(a39*a44);
   a70=(a38*a70);
   a44=(a44+a70);
-  a58=(a49*a58);
+  a58=(a84*a58);
   a44=(a44+a58);
-  a58=(a34*a37);
+  a58=(a72*a37);
   a44=(a44+a58);
   a58=(a15*a40);
   a44=(a44+a58);
@@ -1527,29 +1595,29 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a14=(a14+a58);
   a14=(a14+a22);
   if (res[3]!=0) res[3][21]=a14;
-  a63=(a63*a66);
+  a63=(a63*a61);
   if (res[3]!=0) res[3][22]=a63;
-  a44=(a44*a84);
+  a44=(a44*a89);
   if (res[3]!=0) res[3][23]=a44;
   if (res[3]!=0) res[3][24]=a53;
-  if (res[3]!=0) res[3][25]=a61;
-  if (res[3]!=0) res[3][26]=a64;
+  if (res[3]!=0) res[3][25]=a73;
+  if (res[3]!=0) res[3][26]=a29;
   if (res[3]!=0) res[3][27]=a63;
-  a35=(a66*a35);
-  a35=(a35*a66);
+  a35=(a61*a35);
+  a35=(a35*a61);
   a35=(a35+a03);
   if (res[3]!=0) res[3][28]=a35;
-  a37=(a66*a37);
-  a37=(a37*a84);
+  a37=(a61*a37);
+  a37=(a37*a89);
   if (res[3]!=0) res[3][29]=a37;
   if (res[3]!=0) res[3][30]=a21;
-  if (res[3]!=0) res[3][31]=a54;
-  if (res[3]!=0) res[3][32]=a92;
+  if (res[3]!=0) res[3][31]=a82;
+  if (res[3]!=0) res[3][32]=a54;
   if (res[3]!=0) res[3][33]=a44;
   if (res[3]!=0) res[3][34]=a37;
-  a40=(a84*a40);
-  a40=(a40*a84);
-  a40=(a40+a77);
+  a40=(a89*a40);
+  a40=(a40*a89);
+  a40=(a40+a80);
   if (res[3]!=0) res[3][35]=a40;
   if (res[4]!=0) res[4][0]=a00;
   a40=0.;
@@ -1558,40 +1626,40 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[4]!=0) res[4][3]=a40;
   if (res[4]!=0) res[4][4]=a40;
   if (res[4]!=0) res[4][5]=a40;
-  if (res[4]!=0) res[4][6]=a94;
-  if (res[4]!=0) res[4][7]=a71;
+  if (res[4]!=0) res[4][6]=a99;
+  if (res[4]!=0) res[4][7]=a74;
   if (res[4]!=0) res[4][8]=a16;
   if (res[4]!=0) res[4][9]=a39;
   if (res[4]!=0) res[4][10]=a40;
   if (res[4]!=0) res[4][11]=a40;
-  if (res[4]!=0) res[4][12]=a46;
-  if (res[4]!=0) res[4][13]=a48;
-  if (res[4]!=0) res[4][14]=a33;
+  if (res[4]!=0) res[4][12]=a51;
+  if (res[4]!=0) res[4][13]=a46;
+  if (res[4]!=0) res[4][14]=a71;
   if (res[4]!=0) res[4][15]=a38;
   if (res[4]!=0) res[4][16]=a40;
   if (res[4]!=0) res[4][17]=a40;
-  a51=(-a51);
-  if (res[4]!=0) res[4][18]=a51;
-  if (res[4]!=0) res[4][19]=a72;
-  a73=(-a73);
-  if (res[4]!=0) res[4][20]=a73;
-  if (res[4]!=0) res[4][21]=a49;
+  a49=(-a49);
+  if (res[4]!=0) res[4][18]=a49;
+  if (res[4]!=0) res[4][19]=a86;
+  a76=(-a76);
+  if (res[4]!=0) res[4][20]=a76;
+  if (res[4]!=0) res[4][21]=a84;
   if (res[4]!=0) res[4][22]=a40;
   if (res[4]!=0) res[4][23]=a40;
-  if (res[4]!=0) res[4][24]=a78;
-  if (res[4]!=0) res[4][25]=a79;
+  if (res[4]!=0) res[4][24]=a75;
+  if (res[4]!=0) res[4][25]=a34;
   if (res[4]!=0) res[4][26]=a52;
-  if (res[4]!=0) res[4][27]=a34;
-  if (res[4]!=0) res[4][28]=a66;
+  if (res[4]!=0) res[4][27]=a72;
+  if (res[4]!=0) res[4][28]=a61;
   if (res[4]!=0) res[4][29]=a40;
-  a76=(-a76);
-  if (res[4]!=0) res[4][30]=a76;
-  if (res[4]!=0) res[4][31]=a29;
+  a79=(-a79);
+  if (res[4]!=0) res[4][30]=a79;
+  if (res[4]!=0) res[4][31]=a81;
   a55=(-a55);
   if (res[4]!=0) res[4][32]=a55;
   if (res[4]!=0) res[4][33]=a15;
   if (res[4]!=0) res[4][34]=a40;
-  if (res[4]!=0) res[4][35]=a84;
+  if (res[4]!=0) res[4][35]=a89;
   a01=(a01-a05);
   if (res[5]!=0) res[5][0]=a01;
   a04=(a04-a20);
@@ -1623,7 +1691,7 @@ CASADI_SYMBOL_EXPORT void force_observer_step_incref(void) {
 CASADI_SYMBOL_EXPORT void force_observer_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int force_observer_step_n_in(void) { return 11;}
+CASADI_SYMBOL_EXPORT casadi_int force_observer_step_n_in(void) { return 13;}
 
 CASADI_SYMBOL_EXPORT casadi_int force_observer_step_n_out(void) { return 8;}
 
@@ -1645,7 +1713,9 @@ CASADI_SYMBOL_EXPORT const char* force_observer_step_name_in(casadi_int i) {
     case 7: return "sigma_a";
     case 8: return "sigma_f";
     case 9: return "rate";
-    case 10: return "theta";
+    case 10: return "coulomb";
+    case 11: return "v_eps";
+    case 12: return "theta";
     default: return 0;
   }
 }
@@ -1676,7 +1746,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* force_observer_step_sparsity_in(casadi_in
     case 7: return casadi_s3;
     case 8: return casadi_s0;
     case 9: return casadi_s0;
-    case 10: return casadi_s5;
+    case 10: return casadi_s0;
+    case 11: return casadi_s3;
+    case 12: return casadi_s5;
     default: return 0;
   }
 }
@@ -1696,7 +1768,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* force_observer_step_sparsity_out(casadi_i
 }
 
 CASADI_SYMBOL_EXPORT int force_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 11;
+  if (sz_arg) *sz_arg = 13;
   if (sz_res) *sz_res = 8;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1704,35 +1776,35 @@ CASADI_SYMBOL_EXPORT int force_observer_step_work(casadi_int *sz_arg, casadi_int
 }
 
 CASADI_SYMBOL_EXPORT int force_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 8*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* momentum_observer_step:(q[2],qdot[2],tau[2],integral[2],u_prev[2],r_prev[2],p0[2],K_O[2],dt,theta[8])->(r[2],integral_next[2],u[2]) */
+/* momentum_observer_step:(q[2],qdot[2],tau[2],integral[2],u_prev[2],r_prev[2],p0[2],K_O[2],dt,coulomb[2],v_eps,theta[8])->(r[2],integral_next[2],u[2]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
   a00=arg[7]? arg[7][0] : 0;
-  a01=arg[9]? arg[9][0] : 0;
-  a02=arg[9]? arg[9][1] : 0;
+  a01=arg[11]? arg[11][0] : 0;
+  a02=arg[11]? arg[11][1] : 0;
   a03=arg[0]? arg[0][1] : 0;
   a04=(2.*a03);
   a05=cos(a04);
   a06=(a02*a05);
   a01=(a01+a06);
-  a06=arg[9]? arg[9][2] : 0;
+  a06=arg[11]? arg[11][2] : 0;
   a04=sin(a04);
   a07=(a06*a04);
   a01=(a01+a07);
-  a07=arg[9]? arg[9][3] : 0;
+  a07=arg[11]? arg[11][3] : 0;
   a08=sin(a03);
   a09=(a07*a08);
   a01=(a01+a09);
-  a09=arg[9]? arg[9][4] : 0;
+  a09=arg[11]? arg[11][4] : 0;
   a03=cos(a03);
   a10=(a09*a03);
   a01=(a01+a10);
@@ -1745,6 +1817,12 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a13=5.0000000000000000e-01;
   a14=arg[4]? arg[4][0] : 0;
   a15=arg[2]? arg[2][0] : 0;
+  a16=arg[9]? arg[9][0] : 0;
+  a17=arg[10]? arg[10][0] : 0;
+  a18=(a10/a17);
+  a18=tanh(a18);
+  a16=(a16*a18);
+  a15=(a15-a16);
   a14=(a14+a15);
   a14=(a13*a14);
   a16=arg[5]? arg[5][0] : 0;
@@ -1755,19 +1833,19 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=(a00*a01);
   if (res[0]!=0) res[0][0]=a00;
   a00=arg[7]? arg[7][1] : 0;
-  a01=arg[9]? arg[9][5] : 0;
+  a01=arg[11]? arg[11][5] : 0;
   a14=arg[1]? arg[1][1] : 0;
   a01=(a01*a14);
-  a14=arg[6]? arg[6][1] : 0;
-  a01=(a01-a14);
-  a14=arg[3]? arg[3][1] : 0;
-  a16=arg[4]? arg[4][1] : 0;
-  a17=arg[2]? arg[2][1] : 0;
-  a18=arg[9]? arg[9][6] : 0;
-  a18=(a08*a18);
-  a19=arg[9]? arg[9][7] : 0;
-  a19=(a03*a19);
-  a18=(a18+a19);
+  a16=arg[6]? arg[6][1] : 0;
+  a01=(a01-a16);
+  a16=arg[3]? arg[3][1] : 0;
+  a18=arg[4]? arg[4][1] : 0;
+  a19=arg[2]? arg[2][1] : 0;
+  a20=arg[11]? arg[11][6] : 0;
+  a20=(a08*a20);
+  a21=arg[11]? arg[11][7] : 0;
+  a21=(a03*a21);
+  a20=(a20+a21);
   a10=casadi_sq(a10);
   a10=(a13*a10);
   a07=(a07*a10);
@@ -1784,21 +1862,26 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a04=(-a04);
   a04=(2.*a04);
   a03=(a03+a04);
-  a18=(a18-a03);
-  a17=(a17-a18);
-  a16=(a16+a17);
-  a13=(a13*a16);
-  a16=arg[5]? arg[5][1] : 0;
-  a13=(a13+a16);
+  a20=(a20-a03);
+  a19=(a19-a20);
+  a20=arg[9]? arg[9][1] : 0;
+  a14=(a14/a17);
+  a14=tanh(a14);
+  a20=(a20*a14);
+  a19=(a19-a20);
+  a18=(a18+a19);
+  a13=(a13*a18);
+  a18=arg[5]? arg[5][1] : 0;
+  a13=(a13+a18);
   a12=(a12*a13);
-  a14=(a14+a12);
-  a01=(a01-a14);
+  a16=(a16+a12);
+  a01=(a01-a16);
   a00=(a00*a01);
   if (res[0]!=0) res[0][1]=a00;
   if (res[1]!=0) res[1][0]=a11;
-  if (res[1]!=0) res[1][1]=a14;
+  if (res[1]!=0) res[1][1]=a16;
   if (res[2]!=0) res[2][0]=a15;
-  if (res[2]!=0) res[2][1]=a17;
+  if (res[2]!=0) res[2][1]=a19;
   return 0;
 }
 
@@ -1820,7 +1903,7 @@ CASADI_SYMBOL_EXPORT void momentum_observer_step_incref(void) {
 CASADI_SYMBOL_EXPORT void momentum_observer_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int momentum_observer_step_n_in(void) { return 10;}
+CASADI_SYMBOL_EXPORT casadi_int momentum_observer_step_n_in(void) { return 12;}
 
 CASADI_SYMBOL_EXPORT casadi_int momentum_observer_step_n_out(void) { return 3;}
 
@@ -1841,7 +1924,9 @@ CASADI_SYMBOL_EXPORT const char* momentum_observer_step_name_in(casadi_int i) {
     case 6: return "p0";
     case 7: return "K_O";
     case 8: return "dt";
-    case 9: return "theta";
+    case 9: return "coulomb";
+    case 10: return "v_eps";
+    case 11: return "theta";
     default: return 0;
   }
 }
@@ -1866,7 +1951,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* momentum_observer_step_sparsity_in(casadi
     case 6: return casadi_s0;
     case 7: return casadi_s0;
     case 8: return casadi_s3;
-    case 9: return casadi_s5;
+    case 9: return casadi_s0;
+    case 10: return casadi_s3;
+    case 11: return casadi_s5;
     default: return 0;
   }
 }
@@ -1881,7 +1968,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* momentum_observer_step_sparsity_out(casad
 }
 
 CASADI_SYMBOL_EXPORT int momentum_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 10;
+  if (sz_arg) *sz_arg = 12;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1889,7 +1976,7 @@ CASADI_SYMBOL_EXPORT int momentum_observer_step_work(casadi_int *sz_arg, casadi_
 }
 
 CASADI_SYMBOL_EXPORT int momentum_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
@@ -2002,6 +2089,1668 @@ CASADI_SYMBOL_EXPORT int momentum_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* force_nll_step:(x_hat[6],P[6x6],z[2],tau[2],weight,dt,r_var,sigma_w[2x2],sigma_a,sigma_f[2],rate[2],coulomb[2],v_eps,theta[8])->(x_next[6],P_next[6x6],nll) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11, a12;
+  casadi_real a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23, a24;
+  casadi_real a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35, a36;
+  casadi_real a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  arg[14] = arg[2]? arg[2] + 0 : 0;
+  arg[15] = arg[3]? arg[3] + 0 : 0;
+  arg[16] = arg[0]? arg[0] + 0 : 0;
+  arg[17] = arg[1]? arg[1] + 0 : 0;
+  arg[18] = arg[5]? arg[5] + 0 : 0;
+  arg[19] = arg[6]? arg[6] + 0 : 0;
+  arg[20] = arg[7]? arg[7] + 0 : 0;
+  arg[21] = arg[8]? arg[8] + 0 : 0;
+  arg[22] = arg[9]? arg[9] + 0 : 0;
+  arg[23] = arg[10]? arg[10] + 0 : 0;
+  arg[24] = arg[11]? arg[11] + 0 : 0;
+  arg[25] = arg[12]? arg[12] + 0 : 0;
+  arg[26] = arg[13]? arg[13] + 0 : 0;
+  res[3]=w+68;
+  res[4]=w+74;
+  res[5]=w+110;
+  res[6]=w+116;
+  res[7]=w+152;
+  res[8]=w+188;
+  res[9]=w+190;
+  res[10]=w+194;
+  if (casadi_f0(arg+14, res+3, iw, w+195, 0)) return 1;
+  a01 = w[110];
+  a02 = w[111];
+  a03 = w[112];
+  a04 = w[113];
+  a05 = w[114];
+  a06 = w[115];
+  a07 = w[116];
+  a08 = w[117];
+  a09 = w[118];
+  a10 = w[119];
+  a11 = w[120];
+  a12 = w[121];
+  a13 = w[122];
+  a14 = w[123];
+  a15 = w[124];
+  a16 = w[125];
+  a17 = w[126];
+  a18 = w[127];
+  a19 = w[128];
+  a20 = w[129];
+  a21 = w[130];
+  a22 = w[131];
+  a23 = w[132];
+  a24 = w[133];
+  a25 = w[134];
+  a26 = w[135];
+  a27 = w[136];
+  a28 = w[137];
+  a29 = w[138];
+  a30 = w[139];
+  a31 = w[140];
+  a32 = w[141];
+  a33 = w[142];
+  a34 = w[143];
+  a35 = w[144];
+  a36 = w[145];
+  a37 = w[146];
+  a38 = w[147];
+  a39 = w[148];
+  a40 = w[149];
+  a41 = w[150];
+  a42 = w[151];
+  a43 = w[188];
+  a44 = w[189];
+  a45 = w[190];
+  a46 = w[191];
+  a47 = w[193];
+  if (res[0]!=0) res[0][0]=a01;
+  if (res[0]!=0) res[0][1]=a02;
+  if (res[0]!=0) res[0][2]=a03;
+  if (res[0]!=0) res[0][3]=a04;
+  if (res[0]!=0) res[0][4]=a05;
+  if (res[0]!=0) res[0][5]=a06;
+  if (res[1]!=0) res[1][0]=a07;
+  if (res[1]!=0) res[1][1]=a08;
+  if (res[1]!=0) res[1][2]=a09;
+  if (res[1]!=0) res[1][3]=a10;
+  if (res[1]!=0) res[1][4]=a11;
+  if (res[1]!=0) res[1][5]=a12;
+  if (res[1]!=0) res[1][6]=a13;
+  if (res[1]!=0) res[1][7]=a14;
+  if (res[1]!=0) res[1][8]=a15;
+  if (res[1]!=0) res[1][9]=a16;
+  if (res[1]!=0) res[1][10]=a17;
+  if (res[1]!=0) res[1][11]=a18;
+  if (res[1]!=0) res[1][12]=a19;
+  if (res[1]!=0) res[1][13]=a20;
+  if (res[1]!=0) res[1][14]=a21;
+  if (res[1]!=0) res[1][15]=a22;
+  if (res[1]!=0) res[1][16]=a23;
+  if (res[1]!=0) res[1][17]=a24;
+  if (res[1]!=0) res[1][18]=a25;
+  if (res[1]!=0) res[1][19]=a26;
+  if (res[1]!=0) res[1][20]=a27;
+  if (res[1]!=0) res[1][21]=a28;
+  if (res[1]!=0) res[1][22]=a29;
+  if (res[1]!=0) res[1][23]=a30;
+  if (res[1]!=0) res[1][24]=a31;
+  if (res[1]!=0) res[1][25]=a32;
+  if (res[1]!=0) res[1][26]=a33;
+  if (res[1]!=0) res[1][27]=a34;
+  if (res[1]!=0) res[1][28]=a35;
+  if (res[1]!=0) res[1][29]=a36;
+  if (res[1]!=0) res[1][30]=a37;
+  if (res[1]!=0) res[1][31]=a38;
+  if (res[1]!=0) res[1][32]=a39;
+  if (res[1]!=0) res[1][33]=a40;
+  if (res[1]!=0) res[1][34]=a41;
+  if (res[1]!=0) res[1][35]=a42;
+  a42=0.;
+  a41=arg[4]? arg[4][0] : 0;
+  a42=(a42<a41);
+  a40=5.0000000000000000e-01;
+  a39=log(a45);
+  a39=(a40*a39);
+  a38=casadi_sq(a43);
+  a38=(a40*a38);
+  a38=(a38/a45);
+  a39=(a39+a38);
+  a46=(a46/a45);
+  a38=casadi_sq(a46);
+  a38=(a38*a45);
+  a47=(a47-a38);
+  a38=log(a47);
+  a38=(a40*a38);
+  a46=(a46*a43);
+  a44=(a44-a46);
+  a44=casadi_sq(a44);
+  a40=(a40*a44);
+  a40=(a40/a47);
+  a38=(a38+a40);
+  a39=(a39+a38);
+  a38=1.8378770664093453e+00;
+  a39=(a39+a38);
+  a41=(a41*a39);
+  a42=(a42?a41:0);
+  if (res[2]!=0) res[2][0]=a42;
+  return 0;
+}
+
+/* force_nll_step_acc10:(x_hat[6],P[6x6],z[2x10],tau[2x10],weight[1x10],dt[1x10],r_var[1x10],sigma_w[2x20],sigma_a[1x10],sigma_f[2x10],rate[2x10],coulomb[2x10],v_eps[1x10],theta[8x10])->(x_next[6x10],P_next[6x60],nll[1x10]) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+3, *w00=w+363, *w01=w+369, *w02=w+405, *w03=w+407, w04, w05, w06, *w07=w+409, w08, *w09=w+413, *w10=w+415;
+  casadi_real *w11=w+417, w12, *w14=w+419, *w15=w+425, w16, w17, *w18=w+461, w19, *w20=w+497, w21, *w22=w+533, w23;
+  casadi_real *w24=w+569, w25, *w26=w+605, w27, *w28=w+641, w29, *w30=w+677, w31, *w32=w+713, w33;
+  const casadi_real **arg1=arg+14, *wr01, *wr13;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  casadi_copy(arg[2], 2, w02);
+  /* #3: @3 = input[3][0] */
+  casadi_copy(arg[3], 2, w03);
+  /* #4: @4 = input[4][0] */
+  w04 = arg[4] ? arg[4][0] : 0;
+  /* #5: @5 = input[5][0] */
+  w05 = arg[5] ? arg[5][0] : 0;
+  /* #6: @6 = input[6][0] */
+  w06 = arg[6] ? arg[6][0] : 0;
+  /* #7: @7 = input[7][0] */
+  casadi_copy(arg[7], 4, w07);
+  /* #8: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #9: @9 = input[9][0] */
+  casadi_copy(arg[9], 2, w09);
+  /* #10: @10 = input[10][0] */
+  casadi_copy(arg[10], 2, w10);
+  /* #11: @11 = input[11][0] */
+  casadi_copy(arg[11], 2, w11);
+  /* #12: @12 = input[12][0] */
+  w12 = arg[12] ? arg[12][0] : 0;
+  /* #13: @13 = input[13][0] */
+  wr13 = arg[13] ? arg[13] : casadi_zeros;
+  /* #14: {@14, @15, @16} = force_nll_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=(&w04);
+  arg1[5]=(&w05);
+  arg1[6]=(&w06);
+  arg1[7]=w07;
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  arg1[10]=w10;
+  arg1[11]=w11;
+  arg1[12]=(&w12);
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w15;
+  res1[2]=(&w16);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #15: output[0][0] = @14 */
+  casadi_copy(w14, 6, res[0]);
+  /* #16: @2 = input[2][1] */
+  casadi_copy(arg[2] ? arg[2]+2 : 0, 2, w02);
+  /* #17: @3 = input[3][1] */
+  casadi_copy(arg[3] ? arg[3]+2 : 0, 2, w03);
+  /* #18: @4 = input[4][1] */
+  w04 = arg[4] ? arg[4][1] : 0;
+  /* #19: @5 = input[5][1] */
+  w05 = arg[5] ? arg[5][1] : 0;
+  /* #20: @6 = input[6][1] */
+  w06 = arg[6] ? arg[6][1] : 0;
+  /* #21: @7 = input[7][1] */
+  casadi_copy(arg[7] ? arg[7]+4 : 0, 4, w07);
+  /* #22: @8 = input[8][1] */
+  w08 = arg[8] ? arg[8][1] : 0;
+  /* #23: @9 = input[9][1] */
+  casadi_copy(arg[9] ? arg[9]+2 : 0, 2, w09);
+  /* #24: @10 = input[10][1] */
+  casadi_copy(arg[10] ? arg[10]+2 : 0, 2, w10);
+  /* #25: @11 = input[11][1] */
+  casadi_copy(arg[11] ? arg[11]+2 : 0, 2, w11);
+  /* #26: @12 = input[12][1] */
+  w12 = arg[12] ? arg[12][1] : 0;
+  /* #27: @13 = input[13][1] */
+  wr13 = arg[13] ? arg[13]+8 : casadi_zeros;
+  /* #28: {@0, @1, @17} = force_nll_step(@14, @15, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w14;
+  arg1[1]=w15;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=(&w04);
+  arg1[5]=(&w05);
+  arg1[6]=(&w06);
+  arg1[7]=w07;
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  arg1[10]=w10;
+  arg1[11]=w11;
+  arg1[12]=(&w12);
+  arg1[13]=wr13;
+  res1[0]=w00;
+  res1[1]=w01;
+  res1[2]=(&w17);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #29: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+6);
+  /* #30: @2 = input[2][2] */
+  casadi_copy(arg[2] ? arg[2]+4 : 0, 2, w02);
+  /* #31: @3 = input[3][2] */
+  casadi_copy(arg[3] ? arg[3]+4 : 0, 2, w03);
+  /* #32: @4 = input[4][2] */
+  w04 = arg[4] ? arg[4][2] : 0;
+  /* #33: @5 = input[5][2] */
+  w05 = arg[5] ? arg[5][2] : 0;
+  /* #34: @6 = input[6][2] */
+  w06 = arg[6] ? arg[6][2] : 0;
+  /* #35: @7 = input[7][2] */
+  casadi_copy(arg[7] ? arg[7]+8 : 0, 4, w07);
+  /* #36: @8 = input[8][2] */
+  w08 = arg[8] ? arg[8][2] : 0;
+  /* #37: @9 = input[9][2] */
+  casadi_copy(arg[9] ? arg[9]+4 : 0, 2, w09);
+  /* #38: @10 = input[10][2] */
+  casadi_copy(arg[10] ? arg[10]+4 : 0, 2, w10);
+  /* #39: @11 = input[11][2] */
+  casadi_copy(arg[11] ? arg[11]+4 : 0, 2, w11);
+  /* #40: @12 = input[12][2] */
+  w12 = arg[12] ? arg[12][2] : 0;
+  /* #41: @13 = input[13][2] */
+  wr13 = arg[13] ? arg[13]+16 : casadi_zeros;
+  /* #42: {@14, @18, @19} = force_nll_step(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=(&w04);
+  arg1[5]=(&w05);
+  arg1[6]=(&w06);
+  arg1[7]=w07;
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  arg1[10]=w10;
+  arg1[11]=w11;
+  arg1[12]=(&w12);
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w18;
+  res1[2]=(&w19);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #43: output[0][2] = @14 */
+  if (res[0]) casadi_copy(w14, 6, res[0]+12);
+  /* #44: @2 = input[2][3] */
+  casadi_copy(arg[2] ? arg[2]+6 : 0, 2, w02);
+  /* #45: @3 = input[3][3] */
+  casadi_copy(arg[3] ? arg[3]+6 : 0, 2, w03);
+  /* #46: @4 = input[4][3] */
+  w04 = arg[4] ? arg[4][3] : 0;
+  /* #47: @5 = input[5][3] */
+  w05 = arg[5] ? arg[5][3] : 0;
+  /* #48: @6 = input[6][3] */
+  w06 = arg[6] ? arg[6][3] : 0;
+  /* #49: @7 = input[7][3] */
+  casadi_copy(arg[7] ? arg[7]+12 : 0, 4, w07);
+  /* #50: @8 = input[8][3] */
+  w08 = arg[8] ? arg[8][3] : 0;
+  /* #51: @9 = input[9][3] */
+  casadi_copy(arg[9] ? arg[9]+6 : 0, 2, w09);
+  /* #52: @10 = input[10][3] */
+  casadi_copy(arg[10] ? arg[10]+6 : 0, 2, w10);
+  /* #53: @11 = input[11][3] */
+  casadi_copy(arg[11] ? arg[11]+6 : 0, 2, w11);
+  /* #54: @12 = input[12][3] */
+  w12 = arg[12] ? arg[12][3] : 0;
+  /* #55: @13 = input[13][3] */
+  wr13 = arg[13] ? arg[13]+24 : casadi_zeros;
+  /* #56: {@0, @20, @21} = force_nll_step(@14, @18, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w14;
+  arg1[1]=w18;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=(&w04);
+  arg1[5]=(&w05);
+  arg1[6]=(&w06);
+  arg1[7]=w07;
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  arg1[10]=w10;
+  arg1[11]=w11;
+  arg1[12]=(&w12);
+  arg1[13]=wr13;
+  res1[0]=w00;
+  res1[1]=w20;
+  res1[2]=(&w21);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #57: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+18);
+  /* #58: @2 = input[2][4] */
+  casadi_copy(arg[2] ? arg[2]+8 : 0, 2, w02);
+  /* #59: @3 = input[3][4] */
+  casadi_copy(arg[3] ? arg[3]+8 : 0, 2, w03);
+  /* #60: @4 = input[4][4] */
+  w04 = arg[4] ? arg[4][4] : 0;
+  /* #61: @5 = input[5][4] */
+  w05 = arg[5] ? arg[5][4] : 0;
+  /* #62: @6 = input[6][4] */
+  w06 = arg[6] ? arg[6][4] : 0;
+  /* #63: @7 = input[7][4] */
+  casadi_copy(arg[7] ? arg[7]+16 : 0, 4, w07);
+  /* #64: @8 = input[8][4] */
+  w08 = arg[8] ? arg[8][4] : 0;
+  /* #65: @9 = input[9][4] */
+  casadi_copy(arg[9] ? arg[9]+8 : 0, 2, w09);
+  /* #66: @10 = input[10][4] */
+  casadi_copy(arg[10] ? arg[10]+8 : 0, 2, w10);
+  /* #67: @11 = input[11][4] */
+  casadi_copy(arg[11] ? arg[11]+8 : 0, 2, w11);
+  /* #68: @12 = input[12][4] */
+  w12 = arg[12] ? arg[12][4] : 0;
+  /* #69: @13 = input[13][4] */
+  wr13 = arg[13] ? arg[13]+32 : casadi_zeros;
+  /* #70: {@14, @22, @23} = force_nll_step(@0, @20, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w20;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=(&w04);
+  arg1[5]=(&w05);
+  arg1[6]=(&w06);
+  arg1[7]=w07;
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  arg1[10]=w10;
+  arg1[11]=w11;
+  arg1[12]=(&w12);
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w22;
+  res1[2]=(&w23);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][4] = @14 */
+  if (res[0]) casadi_copy(w14, 6, res[0]+24);
+  /* #72: @2 = input[2][5] */
+  casadi_copy(arg[2] ? arg[2]+10 : 0, 2, w02);
+  /* #73: @3 = input[3][5] */
+  casadi_copy(arg[3] ? arg[3]+10 : 0, 2, w03);
+  /* #74: @4 = input[4][5] */
+  w04 = arg[4] ? arg[4][5] : 0;
+  /* #75: @5 = input[5][5] */
+  w05 = arg[5] ? arg[5][5] : 0;
+  /* #76: @6 = input[6][5] */
+  w06 = arg[6] ? arg[6][5] : 0;
+  /* #77: @7 = input[7][5] */
+  casadi_copy(arg[7] ? arg[7]+20 : 0, 4, w07);
+  /* #78: @8 = input[8][5] */
+  w08 = arg[8] ? arg[8][5] : 0;
+  /* #79: @9 = input[9][5] */
+  casadi_copy(arg[9] ? arg[9]+10 : 0, 2, w09);
+  /* #80: @10 = input[10][5] */
+  casadi_copy(arg[10] ? arg[10]+10 : 0, 2, w10);
+  /* #81: @11 = input[11][5] */
+  casadi_copy(arg[11] ? arg[11]+10 : 0, 2, w11);
+  /* #82: @12 = input[12][5] */
+  w12 = arg[12] ? arg[12][5] : 0;
+  /* #83: @13 = input[13][5] */
+  wr13 = arg[13] ? arg[13]+40 : casadi_zeros;
+  /* #84: {@0, @24, @25} = force_nll_step(@14, @22, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w14;
+  arg1[1]=w22;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=(&w04);
+  arg1[5]=(&w05);
+  arg1[6]=(&w06);
+  arg1[7]=w07;
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  arg1[10]=w10;
+  arg1[11]=w11;
+  arg1[12]=(&w12);
+  arg1[13]=wr13;
+  res1[0]=w00;
+  res1[1]=w24;
+  res1[2]=(&w25);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #85: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+30);
+  /* #86: @2 = input[2][6] */
+  casadi_copy(arg[2] ? arg[2]+12 : 0, 2, w02);
+  /* #87: @3 = input[3][6] */
+  casadi_copy(arg[3] ? arg[3]+12 : 0, 2, w03);
+  /* #88: @4 = input[4][6] */
+  w04 = arg[4] ? arg[4][6] : 0;
+  /* #89: @5 = input[5][6] */
+  w05 = arg[5] ? arg[5][6] : 0;
+  /* #90: @6 = input[6][6] */
+  w06 = arg[6] ? arg[6][6] : 0;
+  /* #91: @7 = input[7][6] */
+  casadi_copy(arg[7] ? arg[7]+24 : 0, 4, w07);
+  /* #92: @8 = input[8][6] */
+  w08 = arg[8] ? arg[8][6] : 0;
+  /* #93: @9 = input[9][6] */
+  casadi_copy(arg[9] ? arg[9]+12 : 0, 2, w09);
+  /* #94: @10 = input[10][6] */
+  casadi_copy(arg[10] ? arg[10]+12 : 0, 2, w10);
+  /* #95: @11 = input[11][6] */
+  casadi_copy(arg[11] ? arg[11]+12 : 0, 2, w11);
+  /* #96: @12 = input[12][6] */
+  w12 = arg[12] ? arg[12][6] : 0;
+  /* #97: @13 = input[13][6] */
+  wr13 = arg[13] ? arg[13]+48 : casadi_zeros;
+  /* #98: {@14, @26, @27} = force_nll_step(@0, @24, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w24;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=(&w04);
+  arg1[5]=(&w05);
+  arg1[6]=(&w06);
+  arg1[7]=w07;
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  arg1[10]=w10;
+  arg1[11]=w11;
+  arg1[12]=(&w12);
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w26;
+  res1[2]=(&w27);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #99: output[0][6] = @14 */
+  if (res[0]) casadi_copy(w14, 6, res[0]+36);
+  /* #100: @2 = input[2][7] */
+  casadi_copy(arg[2] ? arg[2]+14 : 0, 2, w02);
+  /* #101: @3 = input[3][7] */
+  casadi_copy(arg[3] ? arg[3]+14 : 0, 2, w03);
+  /* #102: @4 = input[4][7] */
+  w04 = arg[4] ? arg[4][7] : 0;
+  /* #103: @5 = input[5][7] */
+  w05 = arg[5] ? arg[5][7] : 0;
+  /* #104: @6 = input[6][7] */
+  w06 = arg[6] ? arg[6][7] : 0;
+  /* #105: @7 = input[7][7] */
+  casadi_copy(arg[7] ? arg[7]+28 : 0, 4, w07);
+  /* #106: @8 = input[8][7] */
+  w08 = arg[8] ? arg[8][7] : 0;
+  /* #107: @9 = input[9][7] */
+  casadi_copy(arg[9] ? arg[9]+14 : 0, 2, w09);
+  /* #108: @10 = input[10][7] */
+  casadi_copy(arg[10] ? arg[10]+14 : 0, 2, w10);
+  /* #109: @11 = input[11][7] */
+  casadi_copy(arg[11] ? arg[11]+14 : 0, 2, w11);
+  /* #110: @12 = input[12][7] */
+  w12 = arg[12] ? arg[12][7] : 0;
+  /* #111: @13 = input[13][7] */
+  wr13 = arg[13] ? arg[13]+56 : casadi_zeros;
+  /* #112: {@0, @28, @29} = force_nll_step(@14, @26, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w14;
+  arg1[1]=w26;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=(&w04);
+  arg1[5]=(&w05);
+  arg1[6]=(&w06);
+  arg1[7]=w07;
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  arg1[10]=w10;
+  arg1[11]=w11;
+  arg1[12]=(&w12);
+  arg1[13]=wr13;
+  res1[0]=w00;
+  res1[1]=w28;
+  res1[2]=(&w29);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #113: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+42);
+  /* #114: @2 = input[2][8] */
+  casadi_copy(arg[2] ? arg[2]+16 : 0, 2, w02);
+  /* #115: @3 = input[3][8] */
+  casadi_copy(arg[3] ? arg[3]+16 : 0, 2, w03);
+  /* #116: @4 = input[4][8] */
+  w04 = arg[4] ? arg[4][8] : 0;
+  /* #117: @5 = input[5][8] */
+  w05 = arg[5] ? arg[5][8] : 0;
+  /* #118: @6 = input[6][8] */
+  w06 = arg[6] ? arg[6][8] : 0;
+  /* #119: @7 = input[7][8] */
+  casadi_copy(arg[7] ? arg[7]+32 : 0, 4, w07);
+  /* #120: @8 = input[8][8] */
+  w08 = arg[8] ? arg[8][8] : 0;
+  /* #121: @9 = input[9][8] */
+  casadi_copy(arg[9] ? arg[9]+16 : 0, 2, w09);
+  /* #122: @10 = input[10][8] */
+  casadi_copy(arg[10] ? arg[10]+16 : 0, 2, w10);
+  /* #123: @11 = input[11][8] */
+  casadi_copy(arg[11] ? arg[11]+16 : 0, 2, w11);
+  /* #124: @12 = input[12][8] */
+  w12 = arg[12] ? arg[12][8] : 0;
+  /* #125: @13 = input[13][8] */
+  wr13 = arg[13] ? arg[13]+64 : casadi_zeros;
+  /* #126: {@14, @30, @31} = force_nll_step(@0, @28, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w28;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=(&w04);
+  arg1[5]=(&w05);
+  arg1[6]=(&w06);
+  arg1[7]=w07;
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  arg1[10]=w10;
+  arg1[11]=w11;
+  arg1[12]=(&w12);
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w30;
+  res1[2]=(&w31);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #127: output[0][8] = @14 */
+  if (res[0]) casadi_copy(w14, 6, res[0]+48);
+  /* #128: @2 = input[2][9] */
+  casadi_copy(arg[2] ? arg[2]+18 : 0, 2, w02);
+  /* #129: @3 = input[3][9] */
+  casadi_copy(arg[3] ? arg[3]+18 : 0, 2, w03);
+  /* #130: @4 = input[4][9] */
+  w04 = arg[4] ? arg[4][9] : 0;
+  /* #131: @5 = input[5][9] */
+  w05 = arg[5] ? arg[5][9] : 0;
+  /* #132: @6 = input[6][9] */
+  w06 = arg[6] ? arg[6][9] : 0;
+  /* #133: @7 = input[7][9] */
+  casadi_copy(arg[7] ? arg[7]+36 : 0, 4, w07);
+  /* #134: @8 = input[8][9] */
+  w08 = arg[8] ? arg[8][9] : 0;
+  /* #135: @9 = input[9][9] */
+  casadi_copy(arg[9] ? arg[9]+18 : 0, 2, w09);
+  /* #136: @10 = input[10][9] */
+  casadi_copy(arg[10] ? arg[10]+18 : 0, 2, w10);
+  /* #137: @11 = input[11][9] */
+  casadi_copy(arg[11] ? arg[11]+18 : 0, 2, w11);
+  /* #138: @12 = input[12][9] */
+  w12 = arg[12] ? arg[12][9] : 0;
+  /* #139: @13 = input[13][9] */
+  wr13 = arg[13] ? arg[13]+72 : casadi_zeros;
+  /* #140: {@0, @32, @33} = force_nll_step(@14, @30, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w14;
+  arg1[1]=w30;
+  arg1[2]=w02;
+  arg1[3]=w03;
+  arg1[4]=(&w04);
+  arg1[5]=(&w05);
+  arg1[6]=(&w06);
+  arg1[7]=w07;
+  arg1[8]=(&w08);
+  arg1[9]=w09;
+  arg1[10]=w10;
+  arg1[11]=w11;
+  arg1[12]=(&w12);
+  arg1[13]=wr13;
+  res1[0]=w00;
+  res1[1]=w32;
+  res1[2]=(&w33);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #141: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+54);
+  /* #142: output[1][0] = @15 */
+  casadi_copy(w15, 36, res[1]);
+  /* #143: output[1][1] = @1 */
+  if (res[1]) casadi_copy(w01, 36, res[1]+36);
+  /* #144: output[1][2] = @18 */
+  if (res[1]) casadi_copy(w18, 36, res[1]+72);
+  /* #145: output[1][3] = @20 */
+  if (res[1]) casadi_copy(w20, 36, res[1]+108);
+  /* #146: output[1][4] = @22 */
+  if (res[1]) casadi_copy(w22, 36, res[1]+144);
+  /* #147: output[1][5] = @24 */
+  if (res[1]) casadi_copy(w24, 36, res[1]+180);
+  /* #148: output[1][6] = @26 */
+  if (res[1]) casadi_copy(w26, 36, res[1]+216);
+  /* #149: output[1][7] = @28 */
+  if (res[1]) casadi_copy(w28, 36, res[1]+252);
+  /* #150: output[1][8] = @30 */
+  if (res[1]) casadi_copy(w30, 36, res[1]+288);
+  /* #151: output[1][9] = @32 */
+  if (res[1]) casadi_copy(w32, 36, res[1]+324);
+  /* #152: output[2][0] = @16 */
+  if (res[2]) res[2][0] = w16;
+  /* #153: output[2][1] = @17 */
+  if (res[2]) res[2][1] = w17;
+  /* #154: output[2][2] = @19 */
+  if (res[2]) res[2][2] = w19;
+  /* #155: output[2][3] = @21 */
+  if (res[2]) res[2][3] = w21;
+  /* #156: output[2][4] = @23 */
+  if (res[2]) res[2][4] = w23;
+  /* #157: output[2][5] = @25 */
+  if (res[2]) res[2][5] = w25;
+  /* #158: output[2][6] = @27 */
+  if (res[2]) res[2][6] = w27;
+  /* #159: output[2][7] = @29 */
+  if (res[2]) res[2][7] = w29;
+  /* #160: output[2][8] = @31 */
+  if (res[2]) res[2][8] = w31;
+  /* #161: output[2][9] = @33 */
+  if (res[2]) res[2][9] = w33;
+  return 0;
+}
+
+/* force_nll_step_acc10_acc10:(x_hat[6],P[6x6],z[2x100],tau[2x100],weight[1x100],dt[1x100],r_var[1x100],sigma_w[2x200],sigma_a[1x100],sigma_f[2x100],rate[2x100],coulomb[2x100],v_eps[1x100],theta[8x100])->(x_next[6x100],P_next[6x600],nll[1x100]) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+3, *w00=w+772, *w01=w+778, *w14=w+814, *w15=w+874, *w16=w+1234, *w17=w+1244, *w18=w+1604, *w19=w+1614, *w20=w+1974, *w21=w+1984, *w22=w+2344;
+  casadi_real *w23=w+2354, *w24=w+2714, *w25=w+2724, *w26=w+3084, *w27=w+3094, *w28=w+3454, *w29=w+3464, *w30=w+3824, *w31=w+3834, *w32=w+4194, *w33=w+4204, *w34=w+4564;
+  const casadi_real **arg1=arg+14, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10, *wr11;
+  const casadi_real *wr12, *wr13;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: @11 = input[11][0] */
+  wr11 = arg[11] ? arg[11] : casadi_zeros;
+  /* #12: @12 = input[12][0] */
+  wr12 = arg[12] ? arg[12] : casadi_zeros;
+  /* #13: @13 = input[13][0] */
+  wr13 = arg[13] ? arg[13] : casadi_zeros;
+  /* #14: {@14, @15, @16} = force_nll_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  /* #15: output[0][0] = @14 */
+  casadi_copy(w14, 60, res[0]);
+  /* #16: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+54, 6, w00);
+  /* #17: {NULL, @1} = horzsplit(@15) */
+  casadi_copy(w15+324, 36, w01);
+  /* #18: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+20 : casadi_zeros;
+  /* #19: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+20 : casadi_zeros;
+  /* #20: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+10 : casadi_zeros;
+  /* #21: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+10 : casadi_zeros;
+  /* #22: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+10 : casadi_zeros;
+  /* #23: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #24: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
+  /* #25: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+20 : casadi_zeros;
+  /* #26: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+20 : casadi_zeros;
+  /* #27: @11 = input[11][1] */
+  wr11 = arg[11] ? arg[11]+20 : casadi_zeros;
+  /* #28: @12 = input[12][1] */
+  wr12 = arg[12] ? arg[12]+10 : casadi_zeros;
+  /* #29: @13 = input[13][1] */
+  wr13 = arg[13] ? arg[13]+80 : casadi_zeros;
+  /* #30: {@14, @17, @18} = force_nll_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  /* #31: output[0][1] = @14 */
+  if (res[0]) casadi_copy(w14, 60, res[0]+60);
+  /* #32: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+54, 6, w00);
+  /* #33: {NULL, @1} = horzsplit(@17) */
+  casadi_copy(w17+324, 36, w01);
+  /* #34: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+40 : casadi_zeros;
+  /* #35: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+40 : casadi_zeros;
+  /* #36: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+20 : casadi_zeros;
+  /* #37: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+20 : casadi_zeros;
+  /* #38: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+20 : casadi_zeros;
+  /* #39: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #40: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
+  /* #41: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+40 : casadi_zeros;
+  /* #42: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+40 : casadi_zeros;
+  /* #43: @11 = input[11][2] */
+  wr11 = arg[11] ? arg[11]+40 : casadi_zeros;
+  /* #44: @12 = input[12][2] */
+  wr12 = arg[12] ? arg[12]+20 : casadi_zeros;
+  /* #45: @13 = input[13][2] */
+  wr13 = arg[13] ? arg[13]+160 : casadi_zeros;
+  /* #46: {@14, @19, @20} = force_nll_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][2] = @14 */
+  if (res[0]) casadi_copy(w14, 60, res[0]+120);
+  /* #48: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+54, 6, w00);
+  /* #49: {NULL, @1} = horzsplit(@19) */
+  casadi_copy(w19+324, 36, w01);
+  /* #50: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+60 : casadi_zeros;
+  /* #51: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+60 : casadi_zeros;
+  /* #52: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+30 : casadi_zeros;
+  /* #53: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #54: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+30 : casadi_zeros;
+  /* #55: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+120 : casadi_zeros;
+  /* #56: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #57: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+60 : casadi_zeros;
+  /* #58: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+60 : casadi_zeros;
+  /* #59: @11 = input[11][3] */
+  wr11 = arg[11] ? arg[11]+60 : casadi_zeros;
+  /* #60: @12 = input[12][3] */
+  wr12 = arg[12] ? arg[12]+30 : casadi_zeros;
+  /* #61: @13 = input[13][3] */
+  wr13 = arg[13] ? arg[13]+240 : casadi_zeros;
+  /* #62: {@14, @21, @22} = force_nll_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  /* #63: output[0][3] = @14 */
+  if (res[0]) casadi_copy(w14, 60, res[0]+180);
+  /* #64: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+54, 6, w00);
+  /* #65: {NULL, @1} = horzsplit(@21) */
+  casadi_copy(w21+324, 36, w01);
+  /* #66: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+80 : casadi_zeros;
+  /* #67: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+80 : casadi_zeros;
+  /* #68: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+40 : casadi_zeros;
+  /* #69: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+40 : casadi_zeros;
+  /* #70: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #71: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+160 : casadi_zeros;
+  /* #72: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
+  /* #73: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+80 : casadi_zeros;
+  /* #74: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+80 : casadi_zeros;
+  /* #75: @11 = input[11][4] */
+  wr11 = arg[11] ? arg[11]+80 : casadi_zeros;
+  /* #76: @12 = input[12][4] */
+  wr12 = arg[12] ? arg[12]+40 : casadi_zeros;
+  /* #77: @13 = input[13][4] */
+  wr13 = arg[13] ? arg[13]+320 : casadi_zeros;
+  /* #78: {@14, @23, @24} = force_nll_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  /* #79: output[0][4] = @14 */
+  if (res[0]) casadi_copy(w14, 60, res[0]+240);
+  /* #80: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+54, 6, w00);
+  /* #81: {NULL, @1} = horzsplit(@23) */
+  casadi_copy(w23+324, 36, w01);
+  /* #82: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+100 : casadi_zeros;
+  /* #83: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+100 : casadi_zeros;
+  /* #84: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+50 : casadi_zeros;
+  /* #85: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+50 : casadi_zeros;
+  /* #86: @6 = input[6][5] */
+  wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
+  /* #87: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #88: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
+  /* #89: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+100 : casadi_zeros;
+  /* #90: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+100 : casadi_zeros;
+  /* #91: @11 = input[11][5] */
+  wr11 = arg[11] ? arg[11]+100 : casadi_zeros;
+  /* #92: @12 = input[12][5] */
+  wr12 = arg[12] ? arg[12]+50 : casadi_zeros;
+  /* #93: @13 = input[13][5] */
+  wr13 = arg[13] ? arg[13]+400 : casadi_zeros;
+  /* #94: {@14, @25, @26} = force_nll_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  /* #95: output[0][5] = @14 */
+  if (res[0]) casadi_copy(w14, 60, res[0]+300);
+  /* #96: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+54, 6, w00);
+  /* #97: {NULL, @1} = horzsplit(@25) */
+  casadi_copy(w25+324, 36, w01);
+  /* #98: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+120 : casadi_zeros;
+  /* #99: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+120 : casadi_zeros;
+  /* #100: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+60 : casadi_zeros;
+  /* #101: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #102: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+60 : casadi_zeros;
+  /* #103: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+240 : casadi_zeros;
+  /* #104: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #105: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+120 : casadi_zeros;
+  /* #106: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+120 : casadi_zeros;
+  /* #107: @11 = input[11][6] */
+  wr11 = arg[11] ? arg[11]+120 : casadi_zeros;
+  /* #108: @12 = input[12][6] */
+  wr12 = arg[12] ? arg[12]+60 : casadi_zeros;
+  /* #109: @13 = input[13][6] */
+  wr13 = arg[13] ? arg[13]+480 : casadi_zeros;
+  /* #110: {@14, @27, @28} = force_nll_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w27;
+  res1[2]=w28;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  /* #111: output[0][6] = @14 */
+  if (res[0]) casadi_copy(w14, 60, res[0]+360);
+  /* #112: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+54, 6, w00);
+  /* #113: {NULL, @1} = horzsplit(@27) */
+  casadi_copy(w27+324, 36, w01);
+  /* #114: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+140 : casadi_zeros;
+  /* #115: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+140 : casadi_zeros;
+  /* #116: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+70 : casadi_zeros;
+  /* #117: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+70 : casadi_zeros;
+  /* #118: @6 = input[6][7] */
+  wr06 = arg[6] ? arg[6]+70 : casadi_zeros;
+  /* #119: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+280 : casadi_zeros;
+  /* #120: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
+  /* #121: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+140 : casadi_zeros;
+  /* #122: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+140 : casadi_zeros;
+  /* #123: @11 = input[11][7] */
+  wr11 = arg[11] ? arg[11]+140 : casadi_zeros;
+  /* #124: @12 = input[12][7] */
+  wr12 = arg[12] ? arg[12]+70 : casadi_zeros;
+  /* #125: @13 = input[13][7] */
+  wr13 = arg[13] ? arg[13]+560 : casadi_zeros;
+  /* #126: {@14, @29, @30} = force_nll_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w29;
+  res1[2]=w30;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  /* #127: output[0][7] = @14 */
+  if (res[0]) casadi_copy(w14, 60, res[0]+420);
+  /* #128: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+54, 6, w00);
+  /* #129: {NULL, @1} = horzsplit(@29) */
+  casadi_copy(w29+324, 36, w01);
+  /* #130: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+160 : casadi_zeros;
+  /* #131: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+160 : casadi_zeros;
+  /* #132: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+80 : casadi_zeros;
+  /* #133: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+80 : casadi_zeros;
+  /* #134: @6 = input[6][8] */
+  wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #135: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+320 : casadi_zeros;
+  /* #136: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
+  /* #137: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+160 : casadi_zeros;
+  /* #138: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+160 : casadi_zeros;
+  /* #139: @11 = input[11][8] */
+  wr11 = arg[11] ? arg[11]+160 : casadi_zeros;
+  /* #140: @12 = input[12][8] */
+  wr12 = arg[12] ? arg[12]+80 : casadi_zeros;
+  /* #141: @13 = input[13][8] */
+  wr13 = arg[13] ? arg[13]+640 : casadi_zeros;
+  /* #142: {@14, @31, @32} = force_nll_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w31;
+  res1[2]=w32;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  /* #143: output[0][8] = @14 */
+  if (res[0]) casadi_copy(w14, 60, res[0]+480);
+  /* #144: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+54, 6, w00);
+  /* #145: {NULL, @1} = horzsplit(@31) */
+  casadi_copy(w31+324, 36, w01);
+  /* #146: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #147: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #148: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+90 : casadi_zeros;
+  /* #149: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #150: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+90 : casadi_zeros;
+  /* #151: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+360 : casadi_zeros;
+  /* #152: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #153: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+180 : casadi_zeros;
+  /* #154: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+180 : casadi_zeros;
+  /* #155: @11 = input[11][9] */
+  wr11 = arg[11] ? arg[11]+180 : casadi_zeros;
+  /* #156: @12 = input[12][9] */
+  wr12 = arg[12] ? arg[12]+90 : casadi_zeros;
+  /* #157: @13 = input[13][9] */
+  wr13 = arg[13] ? arg[13]+720 : casadi_zeros;
+  /* #158: {@14, @33, @34} = force_nll_step_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w33;
+  res1[2]=w34;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  /* #159: output[0][9] = @14 */
+  if (res[0]) casadi_copy(w14, 60, res[0]+540);
+  /* #160: output[1][0] = @15 */
+  casadi_copy(w15, 360, res[1]);
+  /* #161: output[1][1] = @17 */
+  if (res[1]) casadi_copy(w17, 360, res[1]+360);
+  /* #162: output[1][2] = @19 */
+  if (res[1]) casadi_copy(w19, 360, res[1]+720);
+  /* #163: output[1][3] = @21 */
+  if (res[1]) casadi_copy(w21, 360, res[1]+1080);
+  /* #164: output[1][4] = @23 */
+  if (res[1]) casadi_copy(w23, 360, res[1]+1440);
+  /* #165: output[1][5] = @25 */
+  if (res[1]) casadi_copy(w25, 360, res[1]+1800);
+  /* #166: output[1][6] = @27 */
+  if (res[1]) casadi_copy(w27, 360, res[1]+2160);
+  /* #167: output[1][7] = @29 */
+  if (res[1]) casadi_copy(w29, 360, res[1]+2520);
+  /* #168: output[1][8] = @31 */
+  if (res[1]) casadi_copy(w31, 360, res[1]+2880);
+  /* #169: output[1][9] = @33 */
+  if (res[1]) casadi_copy(w33, 360, res[1]+3240);
+  /* #170: output[2][0] = @16 */
+  casadi_copy(w16, 10, res[2]);
+  /* #171: output[2][1] = @18 */
+  if (res[2]) casadi_copy(w18, 10, res[2]+10);
+  /* #172: output[2][2] = @20 */
+  if (res[2]) casadi_copy(w20, 10, res[2]+20);
+  /* #173: output[2][3] = @22 */
+  if (res[2]) casadi_copy(w22, 10, res[2]+30);
+  /* #174: output[2][4] = @24 */
+  if (res[2]) casadi_copy(w24, 10, res[2]+40);
+  /* #175: output[2][5] = @26 */
+  if (res[2]) casadi_copy(w26, 10, res[2]+50);
+  /* #176: output[2][6] = @28 */
+  if (res[2]) casadi_copy(w28, 10, res[2]+60);
+  /* #177: output[2][7] = @30 */
+  if (res[2]) casadi_copy(w30, 10, res[2]+70);
+  /* #178: output[2][8] = @32 */
+  if (res[2]) casadi_copy(w32, 10, res[2]+80);
+  /* #179: output[2][9] = @34 */
+  if (res[2]) casadi_copy(w34, 10, res[2]+90);
+  return 0;
+}
+
+/* accum:(x_hat[6],P[6x6],z[2x500],tau[2x500],weight[1x500],dt[1x500],r_var[1x500],sigma_w[2x1000],sigma_a[1x500],sigma_f[2x500],rate[2x500],coulomb[2x500],v_eps[1x500],theta[8x500])->(x_next[6x500],P_next[6x3000],nll[1x500]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real **res1=res+3, *w00=w+4844, *w01=w+4850, *w14=w+4886, *w15=w+5486, *w16=w+9086, *w17=w+9186, *w18=w+12786, *w19=w+12886, *w20=w+16486, *w21=w+16586, *w22=w+20186;
+  casadi_real *w23=w+20286, *w24=w+23886;
+  const casadi_real **arg1=arg+14, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10, *wr11;
+  const casadi_real *wr12, *wr13;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: @11 = input[11][0] */
+  wr11 = arg[11] ? arg[11] : casadi_zeros;
+  /* #12: @12 = input[12][0] */
+  wr12 = arg[12] ? arg[12] : casadi_zeros;
+  /* #13: @13 = input[13][0] */
+  wr13 = arg[13] ? arg[13] : casadi_zeros;
+  /* #14: {@14, @15, @16} = force_nll_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  /* #15: output[0][0] = @14 */
+  casadi_copy(w14, 600, res[0]);
+  /* #16: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+594, 6, w00);
+  /* #17: {NULL, @1} = horzsplit(@15) */
+  casadi_copy(w15+3564, 36, w01);
+  /* #18: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+200 : casadi_zeros;
+  /* #19: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+200 : casadi_zeros;
+  /* #20: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+100 : casadi_zeros;
+  /* #21: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+100 : casadi_zeros;
+  /* #22: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
+  /* #23: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #24: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
+  /* #25: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+200 : casadi_zeros;
+  /* #26: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+200 : casadi_zeros;
+  /* #27: @11 = input[11][1] */
+  wr11 = arg[11] ? arg[11]+200 : casadi_zeros;
+  /* #28: @12 = input[12][1] */
+  wr12 = arg[12] ? arg[12]+100 : casadi_zeros;
+  /* #29: @13 = input[13][1] */
+  wr13 = arg[13] ? arg[13]+800 : casadi_zeros;
+  /* #30: {@14, @17, @18} = force_nll_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  /* #31: output[0][1] = @14 */
+  if (res[0]) casadi_copy(w14, 600, res[0]+600);
+  /* #32: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+594, 6, w00);
+  /* #33: {NULL, @1} = horzsplit(@17) */
+  casadi_copy(w17+3564, 36, w01);
+  /* #34: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+400 : casadi_zeros;
+  /* #35: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+400 : casadi_zeros;
+  /* #36: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+200 : casadi_zeros;
+  /* #37: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+200 : casadi_zeros;
+  /* #38: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #39: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+800 : casadi_zeros;
+  /* #40: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
+  /* #41: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+400 : casadi_zeros;
+  /* #42: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+400 : casadi_zeros;
+  /* #43: @11 = input[11][2] */
+  wr11 = arg[11] ? arg[11]+400 : casadi_zeros;
+  /* #44: @12 = input[12][2] */
+  wr12 = arg[12] ? arg[12]+200 : casadi_zeros;
+  /* #45: @13 = input[13][2] */
+  wr13 = arg[13] ? arg[13]+1600 : casadi_zeros;
+  /* #46: {@14, @19, @20} = force_nll_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][2] = @14 */
+  if (res[0]) casadi_copy(w14, 600, res[0]+1200);
+  /* #48: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+594, 6, w00);
+  /* #49: {NULL, @1} = horzsplit(@19) */
+  casadi_copy(w19+3564, 36, w01);
+  /* #50: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+600 : casadi_zeros;
+  /* #51: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+600 : casadi_zeros;
+  /* #52: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+300 : casadi_zeros;
+  /* #53: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #54: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
+  /* #55: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+1200 : casadi_zeros;
+  /* #56: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #57: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+600 : casadi_zeros;
+  /* #58: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+600 : casadi_zeros;
+  /* #59: @11 = input[11][3] */
+  wr11 = arg[11] ? arg[11]+600 : casadi_zeros;
+  /* #60: @12 = input[12][3] */
+  wr12 = arg[12] ? arg[12]+300 : casadi_zeros;
+  /* #61: @13 = input[13][3] */
+  wr13 = arg[13] ? arg[13]+2400 : casadi_zeros;
+  /* #62: {@14, @21, @22} = force_nll_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  /* #63: output[0][3] = @14 */
+  if (res[0]) casadi_copy(w14, 600, res[0]+1800);
+  /* #64: {NULL, @0} = horzsplit(@14) */
+  casadi_copy(w14+594, 6, w00);
+  /* #65: {NULL, @1} = horzsplit(@21) */
+  casadi_copy(w21+3564, 36, w01);
+  /* #66: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+800 : casadi_zeros;
+  /* #67: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+800 : casadi_zeros;
+  /* #68: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+400 : casadi_zeros;
+  /* #69: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+400 : casadi_zeros;
+  /* #70: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #71: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+1600 : casadi_zeros;
+  /* #72: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
+  /* #73: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+800 : casadi_zeros;
+  /* #74: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+800 : casadi_zeros;
+  /* #75: @11 = input[11][4] */
+  wr11 = arg[11] ? arg[11]+800 : casadi_zeros;
+  /* #76: @12 = input[12][4] */
+  wr12 = arg[12] ? arg[12]+400 : casadi_zeros;
+  /* #77: @13 = input[13][4] */
+  wr13 = arg[13] ? arg[13]+3200 : casadi_zeros;
+  /* #78: {@14, @23, @24} = force_nll_step_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10, @11, @12, @13) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  arg1[11]=wr11;
+  arg1[12]=wr12;
+  arg1[13]=wr13;
+  res1[0]=w14;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  /* #79: output[0][4] = @14 */
+  if (res[0]) casadi_copy(w14, 600, res[0]+2400);
+  /* #80: output[1][0] = @15 */
+  casadi_copy(w15, 3600, res[1]);
+  /* #81: output[1][1] = @17 */
+  if (res[1]) casadi_copy(w17, 3600, res[1]+3600);
+  /* #82: output[1][2] = @19 */
+  if (res[1]) casadi_copy(w19, 3600, res[1]+7200);
+  /* #83: output[1][3] = @21 */
+  if (res[1]) casadi_copy(w21, 3600, res[1]+10800);
+  /* #84: output[1][4] = @23 */
+  if (res[1]) casadi_copy(w23, 3600, res[1]+14400);
+  /* #85: output[2][0] = @16 */
+  casadi_copy(w16, 100, res[2]);
+  /* #86: output[2][1] = @18 */
+  if (res[2]) casadi_copy(w18, 100, res[2]+100);
+  /* #87: output[2][2] = @20 */
+  if (res[2]) casadi_copy(w20, 100, res[2]+200);
+  /* #88: output[2][3] = @22 */
+  if (res[2]) casadi_copy(w22, 100, res[2]+300);
+  /* #89: output[2][4] = @24 */
+  if (res[2]) casadi_copy(w24, 100, res[2]+400);
+  return 0;
+}
+
+/* force_filter_nll:(x_hat[6],P[6x6],z[2x500],tau[2x500],weight[1x500],dt,r_var,sigma_w[2x2],sigma_a,sigma_f[2],rate[2],coulomb[2],v_eps,theta[8])->(x_all[6x500],P_all[6x3000],nll[1x500]) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_int i;
+  casadi_real **res1=res+3, *rr, *w00=w+26686, w05, *w06=w+26692, *w07=w+27192, *w08=w+27692, *w09=w+27696, *w10=w+29696, *w11=w+30196, *w12=w+30198, *w13=w+31198;
+  casadi_real *w14=w+32198, *w15=w+33198, *w17=w+33698, *w18=w+37698, *w19=w+40698, *w20=w+58698;
+  const casadi_int *cii;
+  const casadi_real **arg1=arg+14, *cs, *wr01, *wr02, *wr03, *wr04, *wr16;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  w05 = arg[5] ? arg[5][0] : 0;
+  /* #6: @6 = @5[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
+  for (cii=casadi_s6, rr=w06, cs=(&w05); cii!=casadi_s6+500; ++cii) *rr++ = cs[*cii];
+  /* #7: @5 = input[6][0] */
+  w05 = arg[6] ? arg[6][0] : 0;
+  /* #8: @7 = @5[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
+  for (cii=casadi_s6, rr=w07, cs=(&w05); cii!=casadi_s6+500; ++cii) *rr++ = cs[*cii];
+  /* #9: @8 = input[7][0] */
+  casadi_copy(arg[7], 4, w08);
+  /* #10: @9 = repmat(@8, 500) */
+  for (i=0;i<500;++i) {
+    casadi_copy(w08, 4, w09+ i*4);
+  }
+  /* #11: @5 = input[8][0] */
+  w05 = arg[8] ? arg[8][0] : 0;
+  /* #12: @10 = @5[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
+  for (cii=casadi_s6, rr=w10, cs=(&w05); cii!=casadi_s6+500; ++cii) *rr++ = cs[*cii];
+  /* #13: @11 = input[9][0] */
+  casadi_copy(arg[9], 2, w11);
+  /* #14: @12 = repmat(@11, 500) */
+  for (i=0;i<500;++i) {
+    casadi_copy(w11, 2, w12+ i*2);
+  }
+  /* #15: @11 = input[10][0] */
+  casadi_copy(arg[10], 2, w11);
+  /* #16: @13 = repmat(@11, 500) */
+  for (i=0;i<500;++i) {
+    casadi_copy(w11, 2, w13+ i*2);
+  }
+  /* #17: @11 = input[11][0] */
+  casadi_copy(arg[11], 2, w11);
+  /* #18: @14 = repmat(@11, 500) */
+  for (i=0;i<500;++i) {
+    casadi_copy(w11, 2, w14+ i*2);
+  }
+  /* #19: @5 = input[12][0] */
+  w05 = arg[12] ? arg[12][0] : 0;
+  /* #20: @15 = @5[0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0] */
+  for (cii=casadi_s6, rr=w15, cs=(&w05); cii!=casadi_s6+500; ++cii) *rr++ = cs[*cii];
+  /* #21: @16 = input[13][0] */
+  wr16 = arg[13] ? arg[13] : casadi_zeros;
+  /* #22: @17 = repmat(@16, 500) */
+  for (i=0;i<500;++i) {
+    casadi_copy(wr16, 8, w17+ i*8);
+  }
+  /* #23: {@18, @19, @20} = accum(@0, @1, @2, @3, @4, @6, @7, @9, @10, @12, @13, @14, @15, @17) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w06;
+  arg1[6]=w07;
+  arg1[7]=w09;
+  arg1[8]=w10;
+  arg1[9]=w12;
+  arg1[10]=w13;
+  arg1[11]=w14;
+  arg1[12]=w15;
+  arg1[13]=w17;
+  res1[0]=w18;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  /* #24: output[0][0] = @18 */
+  casadi_copy(w18, 3000, res[0]);
+  /* #25: output[1][0] = @19 */
+  casadi_copy(w19, 18000, res[1]);
+  /* #26: output[2][0] = @20 */
+  casadi_copy(w20, 500, res[2]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int force_filter_nll(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f3(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int force_filter_nll_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void force_filter_nll_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void force_filter_nll_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void force_filter_nll_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int force_filter_nll_n_in(void) { return 14;}
+
+CASADI_SYMBOL_EXPORT casadi_int force_filter_nll_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real force_filter_nll_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* force_filter_nll_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x_hat";
+    case 1: return "P";
+    case 2: return "z";
+    case 3: return "tau";
+    case 4: return "weight";
+    case 5: return "dt";
+    case 6: return "r_var";
+    case 7: return "sigma_w";
+    case 8: return "sigma_a";
+    case 9: return "sigma_f";
+    case 10: return "rate";
+    case 11: return "coulomb";
+    case 12: return "v_eps";
+    case 13: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* force_filter_nll_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_all";
+    case 1: return "P_all";
+    case 2: return "nll";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* force_filter_nll_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s2;
+    case 2: return casadi_s7;
+    case 3: return casadi_s7;
+    case 4: return casadi_s8;
+    case 5: return casadi_s3;
+    case 6: return casadi_s3;
+    case 7: return casadi_s4;
+    case 8: return casadi_s3;
+    case 9: return casadi_s0;
+    case 10: return casadi_s0;
+    case 11: return casadi_s0;
+    case 12: return casadi_s3;
+    case 13: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* force_filter_nll_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s10;
+    case 2: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int force_filter_nll_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 83;
+  if (sz_res) *sz_res = 23;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 59198;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int force_filter_nll_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 83*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 23*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 59198*sizeof(casadi_real);
   return 0;
 }
 

@@ -32,7 +32,7 @@ const casadi_int* force_observer_step_sparsity_in(casadi_int i);
 const casadi_int* force_observer_step_sparsity_out(casadi_int i);
 int force_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int force_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define force_observer_step_SZ_ARG 11
+#define force_observer_step_SZ_ARG 13
 #define force_observer_step_SZ_RES 8
 #define force_observer_step_SZ_IW 0
 #define force_observer_step_SZ_W 0
@@ -50,7 +50,7 @@ const casadi_int* momentum_observer_step_sparsity_in(casadi_int i);
 const casadi_int* momentum_observer_step_sparsity_out(casadi_int i);
 int momentum_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int momentum_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define momentum_observer_step_SZ_ARG 10
+#define momentum_observer_step_SZ_ARG 12
 #define momentum_observer_step_SZ_RES 3
 #define momentum_observer_step_SZ_IW 0
 #define momentum_observer_step_SZ_W 0
@@ -72,6 +72,24 @@ int momentum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define momentum_SZ_RES 1
 #define momentum_SZ_IW 0
 #define momentum_SZ_W 0
+int force_filter_nll(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int force_filter_nll_checkout(void);
+void force_filter_nll_release(int mem);
+void force_filter_nll_incref(void);
+void force_filter_nll_decref(void);
+casadi_int force_filter_nll_n_in(void);
+casadi_int force_filter_nll_n_out(void);
+casadi_real force_filter_nll_default_in(casadi_int i);
+const char* force_filter_nll_name_in(casadi_int i);
+const char* force_filter_nll_name_out(casadi_int i);
+const casadi_int* force_filter_nll_sparsity_in(casadi_int i);
+const casadi_int* force_filter_nll_sparsity_out(casadi_int i);
+int force_filter_nll_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int force_filter_nll_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define force_filter_nll_SZ_ARG 83
+#define force_filter_nll_SZ_RES 23
+#define force_filter_nll_SZ_IW 0
+#define force_filter_nll_SZ_W 57402
 void force_casadi_version(int* major, int* minor, int* patch);
 int force_casadi_int_size(void);
 int force_casadi_real_size(void);

@@ -32,6 +32,7 @@ from runtime.core.scenario import default_scenario, load_scenario
 
 PLANAR_N = (2, 3, 4, 5, 6, 7)
 FIGURES = ("psi_instructions", "psi_jac_instructions", "control_step_fixed_instructions",
+           "force_observer_step_instructions",
            "generated_bytes", "generate_seconds", "compile_seconds", "control_step_fixed_ns",
            "closed_loop_samples_per_s")
 
@@ -141,6 +142,7 @@ def measure_folder(model, tmp: Path, *, steps: int, repeats: int, samples: int) 
         "control_step_fixed_instructions": fns["control_step_fixed"]["n_instructions"],
         "control_step_fixed_instructions_structured":
             fns["control_step_fixed"]["n_instructions_structured"],
+        "force_observer_step_instructions": fns["force_observer_step"]["n_instructions"],
         "generated_bytes": sum(p.stat().st_size for p in files),
         "c_bytes": sum(p.stat().st_size for p in files if p.suffix in (".c", ".h")),
         "serialized_bytes": sum(p.stat().st_size for p in files if ".casadi" in p.name),
@@ -287,6 +289,10 @@ def run_scaling(*, quick: bool = False, extra_models=(), progress=None) -> dict:
                 with _cache(Path(tmp) / "cache"):
                     row.update(aba_comparison(Path(tmp) / "gen" / model.name, urdf,
                                               calls=2000, repeats=repeats))
+                # the force EKF's step in a C loop (-O2), for the arms people have
+                row["force_observer_step_ns"] = ns_per_call(
+                    Path(tmp) / "gen" / model.name, "force", "force_observer_step",
+                    calls=2000, repeats=repeats)
             rows.append(row)
         if progress is not None:
             progress(f"scaling {model.name}")
@@ -334,6 +340,7 @@ def plot_scaling(result: dict, path: Path) -> Path:
 #: The scaling table's columns and how they are headed, in the terminal and in report.md.
 SCALING_COLUMNS = (("n", "n"), ("psi_instructions", "psi"), ("psi_jac_instructions", "psi_jac"),
                    ("control_step_fixed_instructions", "control_step_fixed"),
+                   ("force_observer_step_instructions", "force_observer_step"),
                    ("generated_bytes", "bytes"), ("generate_seconds", "generate [s]"),
                    ("compile_seconds", "compile [s]"), ("control_step_fixed_ns", "step [ns]"),
                    ("closed_loop_samples_per_s", "loop [samples/s]"))

@@ -188,3 +188,23 @@ def plot_run(run, out: Path, stem: str, note: str = "", *, law: str = "") -> lis
             plot_gains(run, paths[2], f"{stem}: feedback gains{note}",
                        torque_units=law == "workbook")
     return paths
+
+
+def plot_contact(summary: dict, series: dict, path: Path, joints: list[str]) -> Path:
+    """The contact run: the link's penetration and the normal force, and τ_ext per joint."""
+    t = series["t"]
+    normal = np.asarray(summary["surface"]["normal"]) @ series["force"]
+    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    a.plot(t, 1e3 * series["depth"][0], color="C0", label="penetration δ [mm]")
+    a.set_ylabel("δ [mm]")
+    a.axhline(0, color="k", lw=0.5)
+    a2 = a.twinx()
+    a2.plot(t, normal, color="C3", label="normal force [N]")
+    a2.set_ylabel("f_n [N]")
+    a.set_title(f"{summary['link']} on the surface ({summary['law']}, seed {summary['seed']})")
+    for j, name in enumerate(joints):
+        b.plot(t, series["tau_ext"][j], label=name)
+    b.set_ylabel("τ_ext [N·m]")
+    b.set_xlabel("t [s]")
+    b.legend(fontsize=7, ncol=4)
+    return save(fig, path)

@@ -218,7 +218,7 @@ def load_serialized(folder: Path, name: str, manifest: dict) -> ca.Function:
     base = bundle[fallback["base"]]
     n = int(fallback["n"])
     if fallback["kind"] == "mapaccum":
-        inner = base.mapaccum(f"{name}_acc", n)
+        inner = base.mapaccum(f"{name}_acc", n, int(fallback.get("accumulated", 1)))
     elif "block" in fallback:   # a map of block-sample maps, as generated
         block = int(fallback["block"])
         inner = base.map(f"{name}_block", "serial", block, fallback["reduce_in"],

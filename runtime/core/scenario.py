@@ -19,6 +19,7 @@ import numpy as np
 from runtime.core.scenario_schema import (
     SCHEMA_CH6,
     ScenarioError,
+    _check_value,
     control_schema,
     joint_matrix,
     merge,
@@ -181,7 +182,8 @@ def load_scenario(name_or_path: str, *, kind: str = "control", model: str | None
             raise ScenarioError(f"{path}: not a scenario file ({what}); use "
                                 f"{', '.join(builtin)} or a .toml file")
     given = _read_toml(path)
-    if not given and name_or_path not in builtin:
+    contact = given.pop("contact", None) if kind == "control" else None
+    if not given and contact is None and name_or_path not in builtin:
         raise ScenarioError(f"{path}: empty scenario file; give at least the keys that differ "
                             f"from {base}.toml (`itogen simulate --help` lists the built-ins)")
     if "name" not in given:  # a user's file is named after itself, not after the defaults
@@ -201,7 +203,42 @@ def load_scenario(name_or_path: str, *, kind: str = "control", model: str | None
     data = merge(schema, copy.deepcopy(defaults), given, n, str(path))
     if kind == "control" and data["duration"] < data["dt"]:
         raise ScenarioError(f"{path}: key 'duration' must be at least one sample (dt)")
+    if contact is not None:
+        data["contact"] = _contact_table(contact, str(path))
     return Scenario(data=data, source=str(path))
+
+
+#: The keys of a scenario's [contact] table (the contact scenario; defaults: contact.toml).
+CONTACT_SCHEMA = {"axis": ("str", ("auto", "x", "y", "z", "-x", "-y", "-z")),
+                  "press": ("float", "nonnegative"), "stiffness": ("float", "positive"),
+                  "damping": ("float", "nonnegative"), "friction": ("float", "nonnegative"),
+                  "v_eps": ("float", "positive")}
+
+
+def _contact_table(given, source: str) -> dict:
+    """A [contact] table validated, with contact.toml's values for what it leaves out."""
+    if not isinstance(given, dict):
+        raise ScenarioError(f"{source}: 'contact' must be a table [contact]")
+    defaults = _read_toml(SCENARIO_DIR / "contact.toml")["contact"]
+    table = merge(CONTACT_SCHEMA, defaults, given, 0, source, "contact.")
+    if table["press"] >= 1:
+        raise ScenarioError(f"{source}: key 'contact.press' must be below 1 (a share of the "
+                            f"link's range), got {table['press']!r}")
+    return table
+
+
+def contact_scenario(manifest: dict, folder: str) -> Scenario:
+    """The built-in contact scenario of a model: its default scenario, as long as
+    contact.toml says, with contact.toml's [contact] table."""
+    base = _read_toml(SCENARIO_DIR / "contact.toml")
+    scenario = default_scenario(manifest, folder, duration=base["duration"])
+    n = int(manifest["n"])
+    scenario.data.update(name=base["name"], contact=_contact_table({}, "contact.toml"),
+                         **{key: _check_value(key, *control_schema()[key], base[key], n,
+                                              "contact.toml")
+                            for key in ("sigma_w", "sigma_a", "r_var")})
+    scenario.data["description"] += "; a link touching a compliant plane"
+    return scenario
 
 
 #: The default scenario of a model with no scenario of its own (:func:`default_scenario`):

@@ -89,14 +89,33 @@ def link_kinematics_for(path, link: str, *, lock: Mapping[str, float | None] | N
     """The serialized ``link_kinematics(q) -> (R, p, J)`` of one link of a URDF's model, in
     that model's cache folder, made now if it is not there (a link not in the robot is
     refused naming its links)."""
+    from symbolic.kinematics import link_kinematics_function  # generating, as above
+
+    return _link_function(path, link, "link", link_kinematics_function, lock=lock,
+                          fix_inertia=fix_inertia)
+
+
+def contact_plant_for(path, link: str, *, lock: Mapping[str, float | None] | None = None,
+                      fix_inertia: bool = False) -> Path:
+    """The serialized ``contact_plant_step`` of a URDF's model with ``link`` touching a
+    surface (:func:`symbolic.contact.contact_plant_function`), cached as
+    :func:`link_kinematics_for` is."""
+    from symbolic.contact import contact_plant_function  # generating, as above
+
+    return _link_function(path, link, "contact", contact_plant_function, lock=lock,
+                          fix_inertia=fix_inertia)
+
+
+def _link_function(path, link: str, kind: str, build, *, lock, fix_inertia) -> Path:
+    """``<model folder>/<kind>_<sha256(link)[:12]>.casadi``: ``build(model, link)`` saved
+    there once (written aside and renamed, so that a reader never sees half a file)."""
     folder = generated_for_urdf(path, lock=lock, fix_inertia=fix_inertia)
     digest = hashlib.sha256(link.encode()).hexdigest()[:12]
-    target = folder / f"link_{digest}.casadi"
+    target = folder / f"{kind}_{digest}.casadi"
     if not target.is_file():
-        from symbolic.kinematics import link_kinematics_function  # generating, as above
         from symbolic.models import from_urdf
 
-        fn = link_kinematics_function(from_urdf(path, lock=lock, fix_inertia=fix_inertia), link)
+        fn = build(from_urdf(path, lock=lock, fix_inertia=fix_inertia), link)
         tmp = target.with_suffix(f".{os.getpid()}.tmp")
         fn.save(str(tmp))
         os.replace(tmp, target)
@@ -110,7 +129,7 @@ def scenario_and_model(scenario: str | None, urdf: str | None, *,
     the URDF's model, the URDF's default scenario, or a scenario with its own model
     (``lock``, ``fix_inertia``: how the URDF's model is made)."""
     from runtime.core.loader import read_manifest
-    from runtime.core.scenario import default_scenario, load_scenario
+    from runtime.core.scenario import contact_scenario, default_scenario, load_scenario
 
     if urdf is None:
         if scenario is None:
@@ -118,6 +137,8 @@ def scenario_and_model(scenario: str | None, urdf: str | None, *,
                                      "{urdf} PATH")
         return load_scenario(scenario), None
     folder = generated_for_urdf(urdf, lock=lock, fix_inertia=fix_inertia)
+    if scenario == "contact":
+        return contact_scenario(read_manifest(folder), str(folder)), str(folder)
     if scenario is not None:
         return load_scenario(scenario, model=str(folder)), str(folder)
     default = default_scenario(read_manifest(folder), str(folder))

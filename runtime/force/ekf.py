@@ -20,31 +20,83 @@ from runtime.force.smoother import rts
 KEPT = ("x_post", "P_post", "x_next", "P_next", "Phi")
 
 
+#: The smoothing velocity v_ε [rad/s] of the joints' dry friction f_c tanh(q̇/v_ε) where it
+#: is not fitted: below a hundredth of the joint speeds of a tracking task, and not so small
+#: that a noisy velocity estimate flips the friction's sign sample to sample. (On MuJoCo's
+#: xArm7 record, whose frictionloss is a soft constraint, the likelihood prefers 0.05.)
+V_EPS = 1e-2
+
+
 @dataclass(frozen=True)
 class NoiseLevels:
     """σ_q [rad] (encoders), σ_w [N·m·s^½] (torque noise, the same on every joint), σ_f
-    [N·m·s^-½] (τ_ext's random walk, the same on every joint), σ_a [rad·s^-1.5]."""
+    [N·m·s^-½] (τ_ext's random walk: one number for every joint, or one per joint), σ_a
+    [rad·s^-1.5]; and v_ε [rad/s], the smoothing velocity of the joints' dry friction (the
+    model's, fitted with the noise where the robot declares a friction)."""
 
     sigma_q: float
     sigma_w: float
-    sigma_f: float
+    sigma_f: float | tuple[float, ...]
     sigma_a: float = 0.0
+    v_eps: float = V_EPS
+
+    def as_dict(self) -> dict:
+        f = self.sigma_f
+        return {"sigma_q": self.sigma_q, "sigma_w": self.sigma_w,
+                "sigma_f": list(f) if isinstance(f, tuple) else f, "sigma_a": self.sigma_a,
+                "v_eps": self.v_eps}
+
+
+def friction_inputs(coulomb, n: int, v_eps: float = V_EPS) -> dict:
+    """The generated steps' ``coulomb`` (f_c per joint [N·m]; None: no dry friction) and
+    ``v_eps`` inputs."""
+    return {"coulomb": np.zeros(n) if coulomb is None else np.asarray(coulomb, float),
+            "v_eps": v_eps}
+
+
+def _start(z, levels: NoiseLevels, n: int):
+    """x̂ and P at the first sample: q from the encoders, q̇ and τ_ext unknown (variance 1)."""
+    return np.r_[z[0], np.zeros(2 * n)], np.diag([levels.sigma_q ** 2] * n + [1.0] * (2 * n))
+
+
+def _shared(levels: NoiseLevels, n: int, dt: float, theta, rate, coulomb) -> dict:
+    """The step's inputs that every sample shares."""
+    return {**friction_inputs(coulomb, n, levels.v_eps), "dt": dt,
+            "r_var": levels.sigma_q ** 2, "sigma_w": levels.sigma_w * np.eye(n),
+            "sigma_a": levels.sigma_a, "sigma_f": np.full(n, levels.sigma_f),
+            "rate": np.zeros(n) if rate is None else np.asarray(rate, float), "theta": theta}
+
+
+def filter_nll(chunked, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None,
+               coulomb=None) -> float:
+    """The innovations' negative log-likelihood of a record, as :func:`run_filter` sums it, by
+    the generated ``force_filter_nll`` (``chunked``: a chunk of samples per call; the last
+    chunk padded with the last sample at weight 0)."""
+    z, tau = np.asarray(z, float), np.asarray(tau, float)
+    samples, n = z.shape
+    chunk = int(dict(zip(chunked.in_names, chunked.in_shapes))["weight"][1])
+    x, P = _start(z, levels, n)
+    shared, total = _shared(levels, n, dt, theta, rate, coulomb), 0.0
+    for begin in range(0, samples, chunk):
+        k = np.arange(begin, begin + chunk)
+        weight = ((k > 0) & (k < samples)).astype(float)   # the first has no prediction
+        k = np.minimum(k, samples - 1)
+        out = chunked(x_hat=x, P=P, z=z[k].T, tau=tau[k].T, weight=weight, **shared)
+        total += float(np.sum(out["nll"]))
+        x, P = out["x_all"][:, -1], out["P_all"][:, -3 * n:]
+    return total
 
 
 def run_filter(step, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None,
-               keep: bool = False) -> dict:
+               coulomb=None, keep: bool = False) -> dict:
     """The force observer over a record (rows: samples; z the encoder positions, τ the
     commanded torques). Returns, after each sample's update, ``tau_ext``, its covariance
     ``cov`` (N × n × n) and ``sigma``, the estimates ``q`` and ``qdot``; the innovations'
     negative log-likelihood ``nll``; and, with ``keep``, the arrays of :data:`KEPT`."""
     z, tau = np.asarray(z, float), np.asarray(tau, float)
     samples, n = z.shape
-    rate = np.zeros(n) if rate is None else np.asarray(rate, float)
-    x = np.r_[z[0], np.zeros(2 * n)]
-    P = np.diag([levels.sigma_q ** 2] * n + [1.0] * (2 * n))   # q̇ and τ_ext unknown at first
-    fixed = {"dt": dt, "r_var": levels.sigma_q ** 2, "sigma_w": levels.sigma_w * np.eye(n),
-             "sigma_a": levels.sigma_a, "sigma_f": np.full(n, levels.sigma_f), "rate": rate,
-             "theta": theta}
+    x, P = _start(z, levels, n)
+    fixed = _shared(levels, n, dt, theta, rate, coulomb)
     kept = {key: np.empty((samples, 3 * n) if key.startswith("x") else (samples, 3 * n, 3 * n))
             for key in KEPT} if keep else None
     state, cov, nll = np.empty((samples, 3 * n)), np.empty((samples, n, n)), 0.0
@@ -83,55 +135,97 @@ def smooth_with_covariance(run: dict, n: int):
     return x_s[:, 2 * n:], np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), cov
 
 
-#: Nelder–Mead's tolerance in log σ: 0.5 %, below the CRLB of the best-informed level (σ_q:
-#: 1.2 % on 2000 samples of the double pendulum); the likelihood's tolerance is 0.01 (a
-#: hundredth of the unit in which it differs between noise levels worth telling apart).
-XATOL = 5e-3
 #: The noise levels :func:`estimate_noise` can fit, by their NoiseLevels field.
-FITTABLE = ("sigma_q", "sigma_w", "sigma_f")
+FITTABLE = ("sigma_q", "sigma_w", "sigma_f", "v_eps")
+#: How far (in log σ) the fit may move a level from its start: e^±18 ≈ 10^±8, beyond which a
+#: level is taken as not informed by the record (driven to 0 or ∞) and gets no CRLB.
+LOG_RANGE = 18.0
+#: The central-difference step in log σ of the CRLB's Hessian.
+HESSIAN_STEP = 0.05
+#: The likelihood's stand-in where the filter gives no finite value.
+NOT_FINITE = 1e300
 
 
 def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
-                   fit=("sigma_w", "sigma_f"), rate=None) -> dict:
+                   fit=("sigma_w", "sigma_f"), rate=None, coulomb=None, chunked=None) -> dict:
     """The maximum-likelihood noise levels of a record: the innovations' negative
-    log-likelihood minimised over log σ of the ``fit`` levels (Nelder–Mead from ``start``),
-    and their CRLB from its curvature there (a central-difference Hessian in log σ).
+    log-likelihood minimised over log σ of the ``fit`` levels (L-BFGS-B from ``start``, the
+    gradient by differences), and their CRLB from its curvature there (a central-difference
+    Hessian in log σ). σ_f is fitted per joint: a contact loads the joints by its lever arms,
+    a shoulder by tens of N·m where a wrist sees a fraction of one. ``chunked``: the generated
+    ``force_filter_nll``, which sums the likelihood in C a chunk of samples per call (else
+    ``step`` is called sample by sample from Python).
 
     Returns ``levels`` (a NoiseLevels), ``log_std`` (the CRLB std of each fitted log σ, i.e.
-    its relative std), ``nll`` and ``evaluations``."""
+    its relative std; a list for σ_f), ``nll`` and ``evaluations``."""
     unknown = [name for name in fit if name not in FITTABLE]
     if unknown:
         raise ValueError(f"cannot fit {unknown}; fit some of {FITTABLE}")
+    n = np.asarray(z).shape[1]
     base = {name: getattr(start, name) for name in ("sigma_q", "sigma_w", "sigma_f",
-                                                     "sigma_a")}
+                                                     "sigma_a", "v_eps")}
+    sizes = {name: n if name == "sigma_f" else 1 for name in fit}
+    x0 = np.log(np.concatenate([np.broadcast_to(base[name], (sizes[name],)) for name in fit]))
 
     def levels(logs):
-        return NoiseLevels(**(base | dict(zip(fit, np.exp(logs)))))
+        values, k = {}, 0
+        for name in fit:
+            part = np.exp(logs[k:k + sizes[name]])
+            values[name] = tuple(float(v) for v in part) if name == "sigma_f" else float(part[0])
+            k += sizes[name]
+        return NoiseLevels(**(base | values))
+
+    evaluations = 0
 
     def nll(logs):
-        return run_filter(step, z, tau, dt=dt, theta=theta, levels=levels(logs),
-                          rate=rate)["nll"]
+        nonlocal evaluations
+        evaluations += 1
+        if chunked is not None:
+            value = filter_nll(chunked, z, tau, dt=dt, theta=theta, levels=levels(logs),
+                               rate=rate, coulomb=coulomb)
+        else:
+            value = run_filter(step, z, tau, dt=dt, theta=theta, levels=levels(logs),
+                               rate=rate, coulomb=coulomb)["nll"]
+        # Levels so far off that the filter breaks down (an innovation covariance that is no
+        # longer positive in floating point, e.g. σ_q → 0): as unlikely as can be, so that
+        # the line search steps back.
+        return value if np.isfinite(value) else NOT_FINITE
 
-    x0 = np.log([base[name] for name in fit])
-    best = scipy.optimize.minimize(nll, x0, method="Nelder-Mead",
-                                   options={"xatol": XATOL, "fatol": 1e-2})
-    h, m = 0.05, len(fit)
-    H = np.empty((m, m))
-    f0 = best.fun
-    for i in range(m):
-        for j in range(i, m):
+    bounds = [(v - LOG_RANGE, v + LOG_RANGE) for v in x0]
+    samples = len(z)
+    # per sample, the likelihood's first step is of a size L-BFGS-B's line search starts from
+    best = scipy.optimize.minimize(lambda logs: nll(logs) / samples, x0, method="L-BFGS-B",
+                                   bounds=bounds, options={"eps": 1e-5, "ftol": 1e-12,
+                                                           "gtol": 1e-7})
+    best.fun *= samples
+    stds = _crlb(nll, best.x, best.fun, bounds)
+    log_std, k = {}, 0
+    for name in fit:
+        part = stds[k:k + sizes[name]]
+        log_std[name] = part if name == "sigma_f" else part[0]
+        k += sizes[name]
+    return {"levels": levels(best.x), "log_std": log_std, "nll": float(best.fun),
+            "evaluations": evaluations}
+
+
+def _crlb(nll, x, f0, bounds) -> list:
+    """The CRLB std of each log σ at the optimum x: √diag of the inverse of the likelihood's
+    central-difference Hessian. A level the record does not inform — its likelihood flat, e.g.
+    σ_w of a record without process noise, driven to its bound — has none (None), as has every
+    level where the Hessian of the others is not positive definite."""
+    h, m = HESSIAN_STEP, len(x)
+    free = [i for i in range(m) if bounds[i][0] + h < x[i] < bounds[i][1] - h]
+    H = np.empty((len(free), len(free)))
+    for a, i in enumerate(free):
+        for b, j in enumerate(free[a:], a):
             ei, ej = np.eye(m)[i] * h, np.eye(m)[j] * h
             if i == j:
-                H[i, i] = (nll(best.x + ei) - 2 * f0 + nll(best.x - ei)) / h ** 2
+                H[a, a] = (nll(x + ei) - 2 * f0 + nll(x - ei)) / h ** 2
             else:
-                H[i, j] = H[j, i] = (nll(best.x + ei + ej) - nll(best.x + ei - ej)
-                                     - nll(best.x - ei + ej) + nll(best.x - ei - ej)) / (4 * h * h)
-    # A level the record does not inform (its likelihood flat, e.g. σ_w of a record without
-    # process noise, driven towards 0) has no CRLB: None, as for an indefinite curvature.
-    if np.all(np.linalg.eigvalsh(H) > 0):
-        stds = [float(v) for v in np.sqrt(np.diag(np.linalg.inv(H)))]
-    else:
-        stds = [float(np.sqrt(1 / H[i, i])) if H[i, i] > 0 and abs(best.x[i] - x0[i]) < 20
-                else None for i in range(m)]
-    return {"levels": levels(best.x), "log_std": dict(zip(fit, stds)),
-            "nll": float(best.fun), "evaluations": int(best.nfev)}
+                H[a, b] = H[b, a] = (nll(x + ei + ej) - nll(x + ei - ej) - nll(x - ei + ej)
+                                     + nll(x - ei - ej)) / (4 * h * h)
+    stds: list = [None] * m
+    if free and np.all(np.abs(H) < NOT_FINITE / 10) and np.all(np.linalg.eigvalsh(H) > 0):
+        for a, v in zip(free, np.sqrt(np.diag(np.linalg.inv(H)))):
+            stds[a] = float(v)
+    return stds

@@ -14,8 +14,19 @@ import scipy.stats
 from runtime.core.errors import ItogenError, require_positive
 from runtime.core.loader import load
 from runtime.force.bag import is_bag, read_joint_state_bag
-from runtime.force.ekf import NoiseLevels, estimate_noise, run_filter, smooth_with_covariance
-from runtime.force.momentum import lowpass_difference, run_momentum_observer
+from runtime.force.ekf import (
+    V_EPS,
+    NoiseLevels,
+    estimate_noise,
+    run_filter,
+    smooth_with_covariance,
+)
+from runtime.force.momentum import (
+    lowpass_difference,
+    momentum_inputs,
+    momentum_residual,
+    run_momentum_observer,
+)
 from runtime.force.plots import plot_force
 from runtime.force.record import read_force_record
 
@@ -36,6 +47,22 @@ def chi2_contact(tau_ext, cov, *, alpha: float):
     n = tau_ext.shape[1]
     d = np.einsum("ki,ki->k", tau_ext, np.linalg.solve(cov, tau_ext[..., None])[..., 0])
     return d > scipy.stats.chi2.ppf(1 - alpha, n), d
+
+
+def model_error_floor(tau_ext, cov) -> np.ndarray:
+    """σ_m per joint [N·m]: the torque the model does not explain in free motion — dry friction
+    that holds a joint at a reversal where the smooth tanh lets go, an integrator's or an
+    inertia's error — which the filter follows as τ_ext and its covariance does not know of.
+
+    In free motion τ̂_i = ε + m, the filter's error ε ~ N(0, Σ_ii) and the model's m: σ_m² is
+    the robust variance of τ̂_i over the record, (1.4826 · median |τ̂_i − median τ̂_i|)², less
+    the median Σ_ii (0 where that is larger). The median ignores the contact as long as the
+    arm is free for most of the record; the record calibrates the band as one would calibrate
+    a detector's threshold on a free-motion run before using it online."""
+    centred = tau_ext - np.median(tau_ext, axis=0)
+    spread = (1.4826 * np.median(np.abs(centred), axis=0)) ** 2
+    variance = np.median(np.diagonal(cov, axis1=1, axis2=2), axis=0)
+    return np.sqrt(np.clip(spread - variance, 0, None))
 
 
 def intervals(flags, t) -> list[list[float]]:
@@ -64,18 +91,21 @@ def link_forces(kinematics, q, estimates: dict) -> dict:
     return out
 
 
-#: The grid over which ``tune`` picks the momentum observers' K_O [1/s] and cutoff [Hz].
-TUNE_K_O = (5.0, 10.0, 25.0, 50.0, 100.0)
-TUNE_CUTOFF = (5.0, 10.0, 20.0, 50.0, 100.0)
+#: The grid over which ``tune`` picks the momentum observers' K_O [1/s] and cutoff [Hz]: up to
+#: K_O Δ = 0.5 and a cutoff of a fifth of the sampling rate at 1 kHz.
+TUNE_K_O = (5.0, 10.0, 25.0, 50.0, 100.0, 200.0, 500.0)
+TUNE_CUTOFF = (5.0, 10.0, 20.0, 50.0, 100.0, 200.0)
 
 
-def tune_momentum_observers(mo_step, p_of, rec, run, settled, *, theta) -> dict:
+def tune_momentum_observers(mo_step, p_of, rec, run, settled, *, theta, coulomb=None,
+                            v_eps: float = V_EPS) -> dict:
     """The momentum observers at their best on this record's truth: K_O (and, on differenced
     encoders, the cutoff) over :data:`TUNE_K_O` × :data:`TUNE_CUTOFF`, scored by the RMS error
     in contact, from the settled samples. What the field would reach by hand-tuning, given
     the truth — the yardstick the stochastic estimates are measured against."""
     truth = rec.tau_ext[settled]
     contact = np.linalg.norm(truth, axis=1) > 1e-9
+    gains = np.array(TUNE_K_O)[:, None]
 
     def score(r):
         err = r[settled] - truth
@@ -87,9 +117,9 @@ def tune_momentum_observers(mo_step, p_of, rec, run, settled, *, theta) -> dict:
         q, v = ((run["q"], run["qdot"]) if cutoff is None
                 else (rec.q, lowpass_difference(rec.q, rec.dt, cutoff)))
         name = "mo_ekf" if cutoff is None else "mo_diff"
-        for K_O in TUNE_K_O:
-            r = run_momentum_observer(mo_step, p_of, q, v, rec.tau, K_O=K_O, dt=rec.dt,
-                                      theta=theta)
+        inputs = momentum_inputs(mo_step, p_of, q, v, rec.tau, theta=theta, coulomb=coulomb,
+                                 v_eps=v_eps)
+        for K_O, r in zip(TUNE_K_O, momentum_residual(*inputs, gains, dt=rec.dt)):
             if name not in best or score(r) < best[name]["score"]:
                 best[name] = {"score": score(r), "K_O": K_O, "cutoff_hz": cutoff, "r": r}
     return best
@@ -97,12 +127,15 @@ def tune_momentum_observers(mo_step, p_of, rec, run, settled, *, theta) -> dict:
 
 def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float = 25.0,
               cutoff: float = 20.0, alpha: float = 1e-3, link: tuple[str, str] | None = None,
-              tune: bool = False) -> dict:
+              tune: bool = False, friction: bool = True) -> dict:
     """Estimate τ_ext from the record ``data`` with the generated model folder ``model``.
 
     ``link``: ``(name, path of its serialized link_kinematics)`` adds the force at that link.
     ``tune`` (a record with its truth): the momentum observers at their best K_O and cutoff on
     that truth (:func:`tune_momentum_observers`) instead of ``K_O`` and ``cutoff``.
+    ``friction``: take the joints' dry friction that the URDF declares (the manifest's
+    ``coulomb_friction``) off the commanded torque in every estimate (False: leave it in, as
+    part of τ_ext).
     Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
     ``timings``) and, under ``"_series"``, the arrays force.csv is written from."""
     require_positive(sigma_q, "sigma_q", "rad")
@@ -117,52 +150,65 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
         raise ItogenError.naming(f"{{tune}} needs a record with its truth (columns "
                                  f"tau_ext_…); {data} has none")
     theta, n, clock = gen.theta_nominal, gen.n, {}
+    declared = gen.manifest.get("coulomb_friction")
+    coulomb = np.asarray(declared, float) if friction and declared else None
     step = gen.fast("force_observer_step")
     begin = time.perf_counter()
-    fit = ("sigma_w", "sigma_f") if sigma_q is not None else ("sigma_q", "sigma_w", "sigma_f")
+    fit = (("sigma_w", "sigma_f") if sigma_q is not None else ("sigma_q", "sigma_w", "sigma_f")
+           ) + (("v_eps",) if coulomb is not None else ())
     start = NoiseLevels(sigma_q=sigma_q or START.sigma_q, sigma_w=START.sigma_w,
                         sigma_f=START.sigma_f)
     m = min(len(rec.t), FIT_SAMPLES)
     found = estimate_noise(step, rec.q[:m], rec.tau[:m], dt=rec.dt, theta=theta, start=start,
-                           fit=fit)
+                           fit=fit, coulomb=coulomb, chunked=gen.fast("force_filter_nll"))
     levels, clock["noise_fit_s"] = found["levels"], time.perf_counter() - begin
     begin = time.perf_counter()
-    run = run_filter(step, rec.q, rec.tau, dt=rec.dt, theta=theta, levels=levels, keep=True)
+    run = run_filter(step, rec.q, rec.tau, dt=rec.dt, theta=theta, levels=levels,
+                     coulomb=coulomb, keep=True)
     clock["ekf_s"] = time.perf_counter() - begin
     begin = time.perf_counter()
     s_tau, s_sigma, s_cov = smooth_with_covariance(run, n)
+    # the model's error in free motion, added to each band (the filter's own covariance
+    # knows only the noise): what the χ² test, the σ columns and the link's force use
+    floors = {"ekf": model_error_floor(run["tau_ext"], run["cov"]),
+              "smoother": model_error_floor(s_tau, s_cov)}
+    e_cov = run["cov"] + np.diag(floors["ekf"] ** 2)
+    s_cov = s_cov + np.diag(floors["smoother"] ** 2)
+    e_sigma, s_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2)) for c in (e_cov, s_cov))
     clock["smoother_s"] = time.perf_counter() - begin
     mo_step, p_of = gen.fast("momentum_observer_step"), gen.fast("momentum")
     begin = time.perf_counter()
     settled = rec.t >= rec.t[0] + SETTLE_S
     tuned = None
     if tune:                  # the grid's best replaces the given K_O and cutoff: not run twice
-        tuned = tune_momentum_observers(mo_step, p_of, rec, run, settled, theta=theta)
+        tuned = tune_momentum_observers(mo_step, p_of, rec, run, settled, theta=theta,
+                                        coulomb=coulomb, v_eps=levels.v_eps)
         mo_ekf, mo_diff = tuned["mo_ekf"]["r"], tuned["mo_diff"]["r"]
     else:
         mo_ekf = run_momentum_observer(mo_step, p_of, run["q"], run["qdot"], rec.tau,
-                                       K_O=K_O, dt=rec.dt, theta=theta)
+                                       K_O=K_O, dt=rec.dt, theta=theta, coulomb=coulomb,
+                                       v_eps=levels.v_eps)
         mo_diff = run_momentum_observer(mo_step, p_of, rec.q,
                                         lowpass_difference(rec.q, rec.dt, cutoff), rec.tau,
-                                        K_O=K_O, dt=rec.dt, theta=theta)
+                                        K_O=K_O, dt=rec.dt, theta=theta, coulomb=coulomb,
+                                       v_eps=levels.v_eps)
     clock["momentum_observers_s"] = time.perf_counter() - begin
-    series = {"t": rec.t, "ekf": (run["tau_ext"], run["sigma"]), "smoother": (s_tau, s_sigma),
+    series = {"t": rec.t, "ekf": (run["tau_ext"], e_sigma), "smoother": (s_tau, s_sigma),
               "mo_ekf": (mo_ekf, None), "mo_diff": (mo_diff, None), "truth": rec.tau_ext}
     if link is not None:
         import casadi as ca
 
         series["link"] = link[0]
         series["forces"] = link_forces(ca.Function.load(link[1]), run["q"],
-                                       {"ekf": (run["tau_ext"], run["cov"]),
+                                       {"ekf": (run["tau_ext"], e_cov),
                                         "smoother": (s_tau, s_cov), "mo_ekf": (mo_ekf, None),
                                         "mo_diff": (mo_diff, None)})
-    online, _ = chi2_contact(run["tau_ext"], run["cov"], alpha=alpha)
+    online, _ = chi2_contact(run["tau_ext"], e_cov, alpha=alpha)
     offline, _ = chi2_contact(s_tau, s_cov, alpha=alpha)
     summary = {
         "model": gen.name, "joints": joints, "samples": int(len(rec.t)), "dt": rec.dt,
         "bag": bag,
-        "levels": {"sigma_q": levels.sigma_q, "sigma_w": levels.sigma_w,
-                   "sigma_f": levels.sigma_f, "estimated": list(fit),
+        "levels": {**levels.as_dict(), "estimated": list(fit),
                    "crlb_relative_std": found["log_std"],
                    "fit_samples": m, "fit_evaluations": found["evaluations"]},
         "momentum_observer": ({"K_O": K_O, "cutoff_hz": cutoff} if tuned is None else
@@ -171,6 +217,9 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
                                **{name: {"K_O": best["K_O"], "cutoff_hz": best["cutoff_hz"]}
                                   for name, best in tuned.items()}}),
         "link": None if link is None else link[0],
+        "model_error_floor": {name: floor.tolist() for name, floor in floors.items()},
+        "friction": {"declared": declared, "modelled": coulomb is not None,
+                     "v_eps": levels.v_eps if coulomb is not None else None},
         "contact": {"alpha": alpha, "ekf": intervals(online, rec.t),
                     "smoother": intervals(offline, rec.t)},
         "timings_s": clock,

@@ -252,6 +252,7 @@ def _plausible_inputs(fn, model, rng, gen):
         "P": 1e-4 * (B @ B.T + np.eye(2 * n)), "ctrl": ctrl,
         "s0": initial_state(gen, scenario, scenario.reference(np.zeros(1))[0][:, 0]),
         "dt": 1e-3, "r_var": 1e-7, "sigma_w": 1e-3 * np.eye(n), "sigma_a": 1e-2,
+        "coulomb": rng.uniform(0, 0.5, n), "v_eps": 1e-2,     # a dry friction, as a URDF's
     }
     known["P_post"], known["s"] = known["P"], known["s0"]
     known["theta_plant"] = known["theta"]

@@ -16,6 +16,7 @@ from runtime.control.report import section_control
 from runtime.core.errors import ItogenError
 from runtime.core.progress import Progress
 from runtime.estimation.report import section_estimation
+from runtime.force.report import section_force
 from runtime.report.document import Report, check_table
 from runtime.report.summary import section_inventory, section_summary
 from runtime.sensitivity.report import section_sensitivity
@@ -154,6 +155,7 @@ def steps() -> list[tuple[str, Step]]:
         ("chapter 4 control", section_control),
         ("chapter 5 sensitivity", section_sensitivity),
         ("chapter 6 estimation", section_chapter6_joined),
+        ("force at a link", section_force),
         ("performance", section_performance),
         ("figures", figures_joined),
         ("inventory", section_inventory),

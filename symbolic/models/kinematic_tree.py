@@ -150,8 +150,9 @@ def build_tree(robot: RobotDescription, *, lock: Mapping[str, float | None] | No
         raise RobotDescriptionError(f"{robot.source.path}: no movable joint (revolute, "
                                     "continuous or prismatic)")
     _check_subtree_mass(joints, bodies, movable)
-    notes = tuple(f"joint {j.name!r}: Coulomb friction {j.friction:g} is ignored (only "
-                  "<dynamics damping> is modelled)" for j in movable if j.friction)
+    notes = tuple(f"joint {j.name!r}: Coulomb friction {j.friction:g} N·m is modelled by "
+                  "`itogen force` (f_c tanh(q̇/v_ε)), not by the simulated plant or the "
+                  "control laws" for j in movable if j.friction)
     return KinematicTree(description=robot, joints=joints, movable=movable, bodies=bodies,
                          coordinates=lock_mimic.coordinates(movable),
                          layout=theta_layout(bodies, movable),
@@ -356,15 +357,18 @@ def build_robot_model(robot: RobotDescription, *, gravity=GRAVITY, name: str | N
 
 def _manifest_extra(tree: KinematicTree) -> dict:
     """The manifest's record of the robot: q's joint names, the file and its hash, effort
-    limits, notes, and (only when there are some) the mimic joints, the joints locked and
-    the inertias repaired."""
+    limits, notes, and (only when there are some) the dry friction of q's joints (a mimic
+    joint's own is not carried over), the mimic joints, the joints locked and the inertias
+    repaired."""
     source = tree.description.source
     extra = {"joint_names": [j.name for j in tree.q_joints],
              source.format.lower(): {"file": Path(source.path).name, "sha256": source.sha256},
              "effort_limits": [None if j.effort is None or j.effort <= 0 else j.effort
                                for j in tree.q_joints],
              "notes": list(tree.notes)}
-    optional = {"mimic_joints": lock_mimic.mimic_record(tree.movable),
+    optional = {"coulomb_friction": ([float(j.friction or 0.0) for j in tree.q_joints]
+                                     if any(j.friction for j in tree.q_joints) else None),
+                "mimic_joints": lock_mimic.mimic_record(tree.movable),
                 "locked_joints": dict(tree.locked),
                 "inertia_repairs": {r.link: r.record() for r in tree.repairs}}
     return extra | {key: value for key, value in optional.items() if value}

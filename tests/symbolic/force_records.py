@@ -136,3 +136,15 @@ def controlled_pushed_record(urdf: Path, link: str, force, *, duration: float = 
     X = np.array(states)
     z = X[:, :n] + sigma_q * np.random.default_rng(seed).standard_normal((t.size, n))
     return ws, t, z, np.array(commands), np.array([ext(s, xk[:n]) for s, xk in zip(t, X)])
+
+
+def assert_beats_the_tuned_observer(errors: dict, *, ekf_contact: float) -> None:
+    """``itogen force --tune``'s errors against the goals: the smoother ≤ 0.7 of the tuned
+    momentum observer's contact error and ≤ 0.5 of its free-motion false force, its 2σ band
+    never overconfident (coverage ≥ 0.90), and the EKF's contact error ≤ ``ekf_contact`` of
+    the observer's."""
+    ratios = errors["against_mo_diff"]
+    assert ratios["ekf"]["relative_rms_contact"] <= ekf_contact, ratios
+    assert ratios["smoother"]["relative_rms_contact"] <= 0.7, ratios
+    assert ratios["smoother"]["rms_false_force_free"] <= 0.5, ratios
+    assert errors["smoother"]["coverage_2sigma"] >= 0.90, errors["smoother"]

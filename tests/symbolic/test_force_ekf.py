@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from runtime.force.ekf import V_EPS
 from runtime.force.momentum import lowpass_difference
 from symbolic.observers.force_ekf import force_drift, force_observer_step
 from tests.symbolic.force_records import DT, run_force_ekf, run_momentum_observer, stepped_record
@@ -40,11 +41,11 @@ def test_prediction_is_the_arms_rosenbrock_step_extended(record):
     x, u, h = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n), ca.SX.sym("h")
     arm = ca.Function("arm", [x, u, h], [rosenbrock_step(ws, x, u, h, ca.DM(theta))[0]])
 
-    def predict(rate, dt):
+    def predict(rate, dt, coulomb=(0.0, 0.0)):
         out = force_observer_step(ws)(
             z=np.full(n, np.nan), tau=tau[700], x_hat=np.r_[x0, f0], P=1e-6 * np.eye(3 * n),
             dt=dt, r_var=1e-8, sigma_w=np.zeros((n, n)), sigma_a=0.0, sigma_f=np.zeros(n),
-            rate=rate, theta=theta)
+            rate=rate, coulomb=np.asarray(coulomb), v_eps=V_EPS, theta=theta)
         assert float(out["skipped"]) == 1.0                      # NaN encoders: no update
         return np.array(out["x_next"]).ravel()
 
@@ -57,14 +58,17 @@ def test_prediction_is_the_arms_rosenbrock_step_extended(record):
     np.testing.assert_allclose(predict(rate, DT)[2 * n:],
                                f0 * (1 + (1 - 2 * g) * z) / (1 - g * z) ** 2, rtol=1e-13)
     xs, us = ca.SX.sym("xa", 3 * n), ca.SX.sym("ua", n)
+    coulomb = np.array([0.3, 0.1])              # and with a dry friction in the drift
     drift = ca.Function("drift", [xs, us],
-                        [force_drift(ws, xs, us, ca.DM(rate), ca.DM(theta))])
+                        [force_drift(ws, xs, us, ca.DM(rate), ca.DM(coulomb), V_EPS,
+                                     ca.DM(theta))])
     errors = []
     for dt in (DT, DT / 10):
         fine = solve_ivp(lambda s, y: np.array(drift(y, tau[700])).ravel(), (0, dt),
                          np.r_[x0, f0], method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1]
-        errors.append(np.abs(predict(rate, dt) - fine).max())
+        errors.append(np.abs(predict(rate, dt, coulomb) - fine).max())
     assert errors[0] / errors[1] > 500, errors                   # local error O(Δ³)
+    assert np.abs(predict(rate, DT, coulomb) - predict(rate, DT)).max() > 1e-5
 
 
 def test_external_torque_from_noisy_encoders(record):

@@ -1,0 +1,104 @@
+"""The report's section on the environment force at a real arm's link: for UR5 and Panda, the
+contact scenario (``simulate --scenario contact``) and ``itogen force --tune`` on its record,
+the four estimators side by side — (a) the EKF online, (b) the smoother, (c) the momentum
+observer on the EKF's velocity, (d) the momentum observer on low-passed differences with K_O and
+the cutoff tuned on the truth over a grid."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+#: The arms of the section, from the test fixtures (a source checkout has them), and the link
+#: that touches the surface.
+ARMS = (("ur5_robot", "wrist_3_link"), ("panda_arm", "panda_link7"))
+FIXTURES = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "urdf"
+#: The estimators' labels in the table.
+LABELS = {"ekf": "(a) EKF online", "smoother": "(b) RTS smoother",
+          "mo_ekf": "(c) momentum observer on the EKF's q̇",
+          "mo_diff": "(d) momentum observer on low-passed differences"}
+
+
+def force_on_arm(urdf: Path, link: str, *, law: str = "fixed") -> dict:
+    """The contact scenario's record of ``urdf`` with ``link`` pressing, and ``itogen force
+    --tune --link`` on it: ``{"contact": simulate's summary, "force": force's summary}``."""
+    from runtime.control.contact import run_contact, write_contact
+    from runtime.core.loader import read_manifest
+    from runtime.core.urdf import link_kinematics_for, scenario_and_model
+    from runtime.force.run import public, run_force
+
+    scenario, model = scenario_and_model("contact", str(urdf))
+    contact, result = run_contact(scenario, model, str(urdf), link, law)
+    with tempfile.TemporaryDirectory(prefix="itogen-force-") as tmp:
+        write_contact(contact, result, tmp, read_manifest(Path(model))["joint_names"])
+        force = run_force(model, str(Path(tmp) / "contact.csv"), tune=True,
+                          link=(link, str(link_kinematics_for(str(urdf), link))))
+    return {"contact": contact, "force": public(force)}
+
+
+def _fmt(v, digits: str = ".3g") -> str:
+    return "—" if v is None else format(v, digits)
+
+
+def _over(a, b):
+    return None if a is None or not b else a / b
+
+
+def force_table(runs: dict) -> str:
+    """One row per arm and estimator: contact error, free-motion false force, their ratios to
+    (d), detection delay, false alarms, 2σ coverage."""
+    rows = ["| arm | estimator | rel. RMS error in contact | RMS false force, free [N·m] | "
+            "÷ (d) contact / free | detection delay [ms] | false alarms, free | "
+            "2σ coverage |", "|---" * 8 + "|"]
+    for arm, run in runs.items():
+        errors = run["force"]["errors"]
+        base = errors["mo_diff"]
+        for name, label in LABELS.items():
+            e = errors[name]
+            ratio = " / ".join(_fmt(_over(e.get(k), base.get(k)), ".2f")
+                               for k in ("relative_rms_contact", "rms_false_force_free"))
+            delays = e.get("detection_delay_s")
+            rows.append(
+                f"| {arm} | {label} | {_fmt(e.get('relative_rms_contact'))} | "
+                f"{_fmt(e.get('rms_false_force_free'))} | {ratio}"
+                + " | " + ("—" if delays is None else ", ".join(
+                    "missed" if d is None else f"{1e3 * d:.0f}" for d in delays))
+                + f" | {_fmt(e.get('false_alarm_rate_free'), '.2%')} | "
+                f"{_fmt(e.get('coverage_2sigma'))} |")
+    return "\n".join(rows)
+
+
+def section_force(report, ctx: dict) -> None:
+    """UR5 and Panda in the contact scenario (a full run; a quick run and an installed copy
+    without the fixtures say why the section is empty)."""
+    heading = "Environment force at a link: UR5 and Panda (contact scenario)"
+    arms = [(FIXTURES / f"{name}.urdf", link) for name, link in ARMS
+            if (FIXTURES / f"{name}.urdf").is_file()]
+    if ctx["quick"] or not arms:
+        report.add(heading, "Not run: " + ("a quick run leaves it out (a full run compiles "
+                                          "both arms, ≈ 5 min)." if ctx["quick"] else
+                                          "the URDF fixtures are in a source checkout."))
+        return
+    runs = {urdf.stem: force_on_arm(urdf, link) for urdf, link in arms}
+    ctx["force"] = runs
+    lines = []
+    for arm, run in runs.items():
+        c, f = run["contact"], run["force"]
+        mo = f["momentum_observer"]
+        lines.append(
+            f"- **{arm}**: `{c['link']}` on the plane n = {c['surface']['normal']} "
+            f"(k {c['surface']['stiffness']:g} N/m, b {c['surface']['damping']:g} N·s/m, "
+            f"μ {c['surface']['friction']:g}), in contact {c['contact_share']:.0%} of "
+            f"{c['samples']} samples, normal force up to {c['normal_force_N']['max']:.3g} N; "
+            f"noise levels estimated: σ_q = {f['levels']['sigma_q']:.3g} rad, σ_w = "
+            f"{f['levels']['sigma_w']:.3g} N·m·s^½; (c) at K_O = {mo['mo_ekf']['K_O']:g}/s, "
+            f"(d) at K_O = {mo['mo_diff']['K_O']:g}/s and {mo['mo_diff']['cutoff_hz']:g} Hz; "
+            f"noise fit {f['timings_s']['noise_fit_s']:.0f} s.")
+    report.add(heading, (
+        "The simulator's contact record of each arm (`itogen simulate --urdf ARM --scenario "
+        "contact --link L`: the default scenario, the link pressing a compliant plane twice; "
+        "σ_v = 1e-5 rad, Σ_w = 0.01 I) and `itogen force --tune --link L` on it, every noise "
+        "level estimated from the record. The goals: (a) ≤ 0.9 of (d) in contact, (b) ≤ 0.7 "
+        "in contact and ≤ 0.5 in free motion, 2σ coverage 0.90–0.99, detection ≤ 20 ms, "
+        "false alarms ≤ 1 %. Errors from t = 0.1 s.\n\n" + "\n".join(lines) + "\n\n"
+        + force_table(runs)))
