@@ -147,21 +147,24 @@ NOT_FINITE = 1e300
 
 
 def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
-                   fit=("sigma_w", "sigma_f"), rate=None, coulomb=None, chunked=None) -> dict:
+                   fit=("sigma_w", "sigma_f"), rate=None, coulomb=None, chunked=None,
+                   windows=None) -> dict:
     """The maximum-likelihood noise levels of a record: the innovations' negative
     log-likelihood minimised over log σ of the ``fit`` levels (L-BFGS-B from ``start``, the
     gradient by differences), and their CRLB from its curvature there (a central-difference
     Hessian in log σ). σ_f is fitted per joint: a contact loads the joints by its lever arms,
     a shoulder by tens of N·m where a wrist sees a fraction of one. ``chunked``: the generated
     ``force_filter_nll``, which sums the likelihood in C a chunk of samples per call (else
-    ``step`` is called sample by sample from Python).
+    ``step`` is called sample by sample from Python). ``windows``: slices of the record whose
+    likelihoods (each filter started afresh) are summed, in place of the whole record.
 
     Returns ``levels`` (a NoiseLevels), ``log_std`` (the CRLB std of each fitted log σ, i.e.
     its relative std; a list for σ_f), ``nll`` and ``evaluations``."""
     unknown = [name for name in fit if name not in FITTABLE]
     if unknown:
         raise ValueError(f"cannot fit {unknown}; fit some of {FITTABLE}")
-    n = np.asarray(z).shape[1]
+    z, tau = np.asarray(z, float), np.asarray(tau, float)
+    n = z.shape[1]
     base = {name: getattr(start, name) for name in ("sigma_q", "sigma_w", "sigma_f",
                                                      "sigma_a", "v_eps")}
     sizes = {name: n if name == "sigma_f" else 1 for name in fit}
@@ -176,23 +179,27 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
         return NoiseLevels(**(base | values))
 
     evaluations = 0
+    parts = [slice(None)] if windows is None else list(windows)
+
+    def one(window, lv):
+        if chunked is not None:
+            return filter_nll(chunked, z[window], tau[window], dt=dt, theta=theta, levels=lv,
+                              rate=rate, coulomb=coulomb)
+        return run_filter(step, z[window], tau[window], dt=dt, theta=theta, levels=lv,
+                          rate=rate, coulomb=coulomb)["nll"]
 
     def nll(logs):
         nonlocal evaluations
         evaluations += 1
-        if chunked is not None:
-            value = filter_nll(chunked, z, tau, dt=dt, theta=theta, levels=levels(logs),
-                               rate=rate, coulomb=coulomb)
-        else:
-            value = run_filter(step, z, tau, dt=dt, theta=theta, levels=levels(logs),
-                               rate=rate, coulomb=coulomb)["nll"]
+        lv = levels(logs)
+        value = sum(one(window, lv) for window in parts)
         # Levels so far off that the filter breaks down (an innovation covariance that is no
         # longer positive in floating point, e.g. σ_q → 0): as unlikely as can be, so that
         # the line search steps back.
         return value if np.isfinite(value) else NOT_FINITE
 
     bounds = [(v - LOG_RANGE, v + LOG_RANGE) for v in x0]
-    samples = len(z)
+    samples = sum(len(np.arange(len(z))[window]) for window in parts)
     # per sample, the likelihood's first step is of a size L-BFGS-B's line search starts from
     best = scipy.optimize.minimize(lambda logs: nll(logs) / samples, x0, method="L-BFGS-B",
                                    bounds=bounds, options={"eps": 1e-5, "ftol": 1e-12,

@@ -36,6 +36,19 @@ ESTIMATORS = ("ekf", "smoother", "mo_ekf", "mo_diff")
 #: costs time and adds little: each evaluation runs the filter over them).
 START = NoiseLevels(sigma_q=1e-4, sigma_w=1e-3, sigma_f=1.0)
 FIT_SAMPLES = 4000
+#: A longer record is fitted on this many windows of FIT_SAMPLES / FIT_WINDOWS samples, spread
+#: evenly over it: a contact late in a long record still informs σ_f.
+FIT_WINDOWS = 4
+
+
+def fit_windows(samples: int) -> list[slice]:
+    """The slices of a record of ``samples`` that the noise fit reads: all of it up to
+    FIT_SAMPLES, else FIT_WINDOWS windows spread evenly from its start to its end."""
+    if samples <= FIT_SAMPLES:
+        return [slice(0, samples)]
+    length = FIT_SAMPLES // FIT_WINDOWS
+    starts = np.linspace(0, samples - length, FIT_WINDOWS).round().astype(int)
+    return [slice(int(a), int(a) + length) for a in starts]
 #: Errors against a record's truth are taken from this long after its start: the filters begin
 #: knowing nothing of q̇ and τ_ext (measured on the double pendulum: the EKF's false force is
 #: 0.037 N·m RMS over its first 0.5 s, 0.011 from 0.05 s on).
@@ -158,9 +171,11 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
            ) + (("v_eps",) if coulomb is not None else ())
     start = NoiseLevels(sigma_q=sigma_q or START.sigma_q, sigma_w=START.sigma_w,
                         sigma_f=START.sigma_f)
-    m = min(len(rec.t), FIT_SAMPLES)
-    found = estimate_noise(step, rec.q[:m], rec.tau[:m], dt=rec.dt, theta=theta, start=start,
-                           fit=fit, coulomb=coulomb, chunked=gen.fast("force_filter_nll"))
+    windows = fit_windows(len(rec.t))
+    m = sum(w.stop - w.start for w in windows)
+    found = estimate_noise(step, rec.q, rec.tau, dt=rec.dt, theta=theta, start=start, fit=fit,
+                           coulomb=coulomb, chunked=gen.fast("force_filter_nll"),
+                           windows=windows)
     levels, clock["noise_fit_s"] = found["levels"], time.perf_counter() - begin
     begin = time.perf_counter()
     run = run_filter(step, rec.q, rec.tau, dt=rec.dt, theta=theta, levels=levels,
@@ -210,7 +225,10 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
         "bag": bag,
         "levels": {**levels.as_dict(), "estimated": list(fit),
                    "crlb_relative_std": found["log_std"],
-                   "fit_samples": m, "fit_evaluations": found["evaluations"]},
+                   "fit_samples": m, "fit_windows_s": [[float(rec.t[w.start]),
+                                                          float(rec.t[w.stop - 1])]
+                                                         for w in windows],
+                   "fit_evaluations": found["evaluations"]},
         "momentum_observer": ({"K_O": K_O, "cutoff_hz": cutoff} if tuned is None else
                               {"tuned_on_truth": True, "grid_K_O": list(TUNE_K_O),
                                "grid_cutoff_hz": list(TUNE_CUTOFF),

@@ -325,3 +325,15 @@ def test_the_reports_force_table_puts_each_estimator_over_the_tuned_observer():
     assert table[2] == ("| arm | (a) EKF online | 0.2 | 0.3 | 0.50 / 0.30 | 4, missed | 0.10% "
                         "| 0.95 |")
     assert "| 0.62 / 0.50 | — | — | — |" in table[4] and "| 1.00 / 1.00 |" in table[5]
+
+
+def test_a_long_record_is_fitted_on_windows_spread_over_it():
+    """Up to 4000 samples the noise fit reads the whole record; beyond, four windows of 1000
+    from its start to its end, so that a contact late in a long record informs σ_f."""
+    from runtime.force.run import fit_windows
+
+    assert fit_windows(3000) == [slice(0, 3000)]
+    windows = fit_windows(20_001)
+    assert [w.stop - w.start for w in windows] == [1000] * 4
+    assert windows[0].start == 0 and windows[-1].stop == 20_001
+    assert all(a.stop <= b.start for a, b in zip(windows, windows[1:]))
