@@ -1,8 +1,10 @@
 """Compiling a generated folder's C sources into the cache, once per content: the flags, the
-cache location, one compile at a time per library, and a background prefetch."""
+cache location, one compile at a time per library (across threads and processes), and a
+background prefetch."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -46,8 +48,35 @@ def compiler() -> str | None:
 
 #: One lock per library being compiled in this process: a second caller (e.g. a background
 #: prefetch and the job that needs the library) waits for the first instead of compiling too.
+#: Across processes, a file lock in the cache's ``locks`` folder does the same
+#: (:func:`_file_lock`).
 _compile_locks: dict[Path, threading.Lock] = {}
 _locks_lock = threading.Lock()
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path):
+    """An exclusive lock on ``path`` (created if need be) held for the block, across
+    processes: ``flock``, which the system releases when its holder dies, so a process killed
+    while compiling blocks no one. Where there is no ``fcntl`` (Windows) the block runs
+    unlocked, as before."""
+    try:
+        import fcntl
+    except ImportError:                                   # pragma: no cover - not POSIX
+        yield
+        return
+    with open(path, "a+") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _build_prefix(target: Path) -> str:
+    """The prefix of the temporary build folders of ``target``: only a holder of its lock
+    makes one, so one that is there when the lock is taken was left by a killed process."""
+    return f".{target.name}.build-"
 
 
 def compile_library(folder: Path, manifest: dict, groups: list[str] | None = None, *,
@@ -68,11 +97,18 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
     target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
     with _locks_lock:
         lock = _compile_locks.setdefault(target, threading.Lock())
-    with lock:
-        if target.is_file():
+    if target.is_file():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    locks = cache_dir() / "locks"            # kept apart: a library's folder holds only it
+    locks.mkdir(parents=True, exist_ok=True)
+    with lock, _file_lock(locks / f"{target.parent.name}-{target.name}.lock"):
+        if target.is_file():                  # another thread or process compiled it
             return target
-        target.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=target.parent) as build:
+        for stale in target.parent.glob(_build_prefix(target) + "*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        with tempfile.TemporaryDirectory(dir=target.parent,
+                                         prefix=_build_prefix(target)) as build:
             objects = _compile_objects(cc, folder, sources, Path(build), show=show)
             tmp = Path(build) / target.name
             _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
