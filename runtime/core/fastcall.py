@@ -87,28 +87,39 @@ class FastFunction(_Ports):
             sp = fn.sparsity_out(i)
             rows, cols = sp.get_triplet()
             self._out.append((sp.shape, sp.nnz(), np.array(rows), np.array(cols)))
+        # Bound once: a buffer per input and output, and the pointer arrays that point at them
+        # and at the work arrays (numpy's ctypes pointers cost ~3 µs each to make: made per
+        # call they were most of a small function's call).
+        self._inputs = [np.zeros(shape, order="F") for shape in self.in_shapes]
+        self._flat = [buffer.reshape(-1, order="F") for buffer in self._inputs]   # views
+        self._outputs = [np.empty(max(nnz, 1)) for _, nnz, _, _ in self._out]
+        for i, buffer in enumerate(self._inputs):
+            self._arg[i] = buffer.ctypes.data_as(_DOUBLE_P)
+        for i, buffer in enumerate(self._outputs):
+            self._res[i] = buffer.ctypes.data_as(_DOUBLE_P)
+        self._iw_p = self._iw.ctypes.data_as(ctypes.POINTER(_INT))
+        self._w_p = self._w.ctypes.data_as(_DOUBLE_P)
 
     def call(self, args) -> list[np.ndarray]:
-        """The outputs for the inputs ``args`` in port order."""
+        """The outputs for the inputs ``args`` in port order (copied into the bound input
+        buffers; the outputs are new arrays)."""
         if len(args) != len(self.in_shapes):
             raise TypeError(f"{self.name} takes {len(self.in_shapes)} inputs, got {len(args)}")
-        keep = []
-        for i, (a, shape) in enumerate(zip(args, self.in_shapes)):
+        for i, (a, buffer, flat) in enumerate(zip(args, self._inputs, self._flat)):
+            if type(a) is np.ndarray and a.ndim == 1 and a.size == flat.size:
+                flat[:] = a                                  # a vector: the common case
+                continue
             a = np.asarray(a, dtype=float)
-            if a.size != shape[0] * shape[1]:
+            if a.size != buffer.size:
+                shape = buffer.shape
                 raise ValueError(f"{self.name}: input {i} has {a.size} values, expected "
                                  f"{shape[0]} × {shape[1]}")
-            a = np.asfortranarray(a if a.shape == shape else a.reshape(shape, order="F"))
-            keep.append(a)
-            self._arg[i] = a.ctypes.data_as(_DOUBLE_P)
-        buffers = [np.empty(nnz) for _, nnz, _, _ in self._out]
-        for i, b in enumerate(buffers):
-            self._res[i] = b.ctypes.data_as(_DOUBLE_P)
-        status = self._f(self._arg, self._res, self._iw.ctypes.data_as(ctypes.POINTER(_INT)),
-                         self._w.ctypes.data_as(_DOUBLE_P), 0)
+            buffer[...] = a if a.shape == buffer.shape else a.reshape(buffer.shape, order="F")
+        status = self._f(self._arg, self._res, self._iw_p, self._w_p, 0)
         if status != 0:
             raise RuntimeError(f"{self.name} returned {status}")
-        return [self._dense(b, *spec) for b, spec in zip(buffers, self._out)]
+        return [self._dense(b[:spec[1]].copy(), *spec) for b, spec in zip(self._outputs,
+                                                                           self._out)]
 
     @staticmethod
     def _dense(values, shape, nnz, rows, cols):
