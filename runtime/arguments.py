@@ -118,8 +118,9 @@ def build_parser() -> argparse.ArgumentParser:
         "simulate", help="closed-loop Monte Carlo through the generated control loop",
         description="Simulate a scenario (plant, EKF, gain law, computed torque) over seeds "
                     "0..N-1 and print per-joint RMS errors.")
-    p.add_argument("--scenario", metavar="test-a|test-b|FILE.toml",
-                   help="required unless --urdf is given (then: the robot's default — a "
+    p.add_argument("--scenario", metavar="test-a|test-b|contact|FILE.toml",
+                   help="required unless --urdf is given (contact: with --urdf and --link, "
+                        "see --link; otherwise the robot's default — a "
                         "reference around the middle of the joint limits that the effort limits "
                         "can drive, acceleration noise σ_a on every joint, Test A's gains "
                         "scaled by each joint's apparent inertia; README \"Your robot from a "

@@ -132,6 +132,9 @@ def scenario_and_model(scenario: str | None, urdf: str | None, *,
     from runtime.core.scenario import contact_scenario, default_scenario, load_scenario
 
     if urdf is None:
+        if scenario == "contact":
+            raise ItogenError.naming("{scenario} contact needs {urdf} PATH: the link that "
+                                     "touches the surface, and its kinematics, are the URDF's")
         if scenario is None:
             raise ItogenError.naming("give {scenario} (test-a, test-b or a .toml file) or "
                                      "{urdf} PATH")

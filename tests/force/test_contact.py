@@ -17,6 +17,7 @@ from symbolic.kinematics import link_kinematics_function
 from symbolic.models import from_urdf
 from symbolic.workspace import Workspace
 from tests.core.test_records import assert_refused, itogen
+from tests.force.test_force_cli import pendulum_generated  # noqa: F401 (autouse: generated first)
 from tests.symbolic.force_records import (
     DT,
     URDFS,
@@ -25,6 +26,8 @@ from tests.symbolic.force_records import (
 )
 
 PENDULUM = URDFS / "double_pendulum.urdf"
+
+
 
 
 def _surface(normal=(0, 0, 1), offset=0.0, k=5000.0, b=50.0, mu=0.3, v_eps=0.01):
@@ -213,6 +216,7 @@ def test_a_contact_table_in_a_scenario_file(tmp_path):
 ], ids=["no_link", "unknown_link", "link_without_contact", "negative_stiffness", "press",
         "unknown_key"])
 def test_contact_refusals_are_one_line(tmp_path, args, toml, needles):
+    """(Each with --urdf; the contact scenario without it is refused in its own test.)"""
     if toml is not None:
         (tmp_path / "c.toml").write_text(toml)
         args = [*args, "--scenario", tmp_path / "c.toml"]
@@ -337,3 +341,8 @@ def test_a_long_record_is_fitted_on_windows_spread_over_it():
     assert [w.stop - w.start for w in windows] == [1000] * 4
     assert windows[0].start == 0 and windows[-1].stop == 20_001
     assert all(a.stop <= b.start for a, b in zip(windows, windows[1:]))
+
+
+def test_the_contact_scenario_without_a_urdf_is_refused(tmp_path):
+    proc = itogen("simulate", "--scenario", "contact", "--link", "link2", cwd=tmp_path)
+    assert_refused(proc, "--scenario contact needs --urdf PATH")
