@@ -24,18 +24,19 @@ from pathlib import Path
 from runtime.core.compile import compile_library
 from runtime.core.loader import read_manifest
 folder = Path(sys.argv[1])
-print(compile_library(folder, read_manifest(folder), show=False))
+groups = sys.argv[2:] or None
+print(compile_library(folder, read_manifest(folder), groups, show=False))
 """
 
 
 @pytest.fixture
 def logging_cc(tmp_path):
-    """A C compiler that logs each call and takes a second over each object, so that two
-    processes started together are compiling at the same time."""
+    """A C compiler that logs each call and takes half a second more over each object, so
+    that two processes started together are compiling at the same time."""
     log, cc = tmp_path / "cc.log", tmp_path / "cc"
     real = shutil.which(os.environ.get("CC", "cc"))
     cc.write_text(f'#!/bin/sh\necho "$@" >> "{log}"\n'
-                  f'case " $* " in *" -c "*) sleep 1;; esac\nexec "{real}" "$@"\n')
+                  f'case " $* " in *" -c "*) sleep 0.5;; esac\nexec "{real}" "$@"\n')
     cc.chmod(0o755)
     return cc, log
 
@@ -64,19 +65,17 @@ def test_two_processes_on_a_cold_cache_compile_once(tmp_path, logging_cc):
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
-def test_a_killed_compiles_build_folder_is_removed_by_the_next(tmp_path, logging_cc):
-    cc, _ = logging_cc
-    env = _env(tmp_path, cc)
-    run = subprocess.run([sys.executable, "-c", COMPILE, str(FOLDER)], capture_output=True,
-                         text=True, env=env, timeout=600)
+def test_a_killed_compiles_build_folder_is_removed_by_the_next(tmp_path):
+    env = _env(tmp_path, shutil.which(os.environ.get("CC", "cc")))
+    one = [sys.executable, "-c", COMPILE, str(FOLDER), "dynamics"]     # one file: quick
+    run = subprocess.run(one, capture_output=True, text=True, env=env, timeout=600)
     assert run.returncode == 0, run.stderr
     library = Path(run.stdout.strip())
     stale = library.parent / f".{library.name}.build-killed"
     stale.mkdir()
     (stale / "half.o").write_bytes(b"\0" * 10)
     library.unlink()                              # as if the killed process never finished
-    again = subprocess.run([sys.executable, "-c", COMPILE, str(FOLDER)], capture_output=True,
-                           text=True, env=env, timeout=600)
+    again = subprocess.run(one, capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0, again.stderr
     assert library.is_file() and not stale.exists()
     assert not list(library.parent.glob(f".{library.name}.build-*"))
