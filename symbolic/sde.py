@@ -49,9 +49,8 @@ def ldl_factor(A):
 def gaussian_nll(nu, S):
     """−log N(ν; 0, S) = ½ log det S + ½ νᵀS⁻¹ν + (n/2) log 2π, by S = L D Lᵀ."""
     L, D = ldl_factor(S)
-    n, y = len(D), []
-    for i in range(n):                         # L y = ν: νᵀS⁻¹ν = Σ y_i²/D_i
-        y.append(nu[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0)))
+    n = len(D)
+    y = _solve_columns(L, lambda y: y, nu)     # L y = ν: νᵀS⁻¹ν = Σ y_i²/D_i
     return sum((0.5 * ca.log(D[i]) + 0.5 * y[i] ** 2 / D[i] for i in range(n)),
                ca.SX(0)) + 0.5 * n * ca.log(2 * ca.pi)
 

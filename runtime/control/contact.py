@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from runtime.control.simulate import _rows as rows
 from runtime.control.simulate import initial_state, loop_suffix
 from runtime.core.errors import ItogenError
 from runtime.core.loader import GeneratedModel
@@ -66,10 +67,7 @@ def simulate_contact(gen: GeneratedModel, scenario: Scenario, law: str, plant, k
     v, w = rng.standard_normal((n, K)), rng.standard_normal((n * n_sub, K))
     ctrl, theta = scenario.ctrl_vector(lay["ctrl"], n), gen.theta_nominal
     sigma_w, sigma_a = joint_matrix(data["sigma_w"], n), float(data["sigma_a"])
-    parts, k = {}, 0
-    s = initial_state(gen, scenario, x_d[:, 0])
-    for name, size in lay["loop_state"]:
-        parts[name], k = s[k:k + size], k + size
+    parts = rows(initial_state(gen, scenario, x_d[:, 0]), lay["loop_state"])
     x, x_hat, P = parts["x"], parts["x_hat"], parts["P"].reshape(2 * n, 2 * n, order="F")
     aux, tau_prev, K_prev = parts["aux"], parts["tau_prev"], parts["K_prev"].reshape(
         n, 2 * n, order="F")

@@ -199,7 +199,7 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
         return value if np.isfinite(value) else NOT_FINITE
 
     bounds = [(v - LOG_RANGE, v + LOG_RANGE) for v in x0]
-    samples = sum(len(np.arange(len(z))[window]) for window in parts)
+    samples = sum(len(range(len(z))[window]) for window in parts)
     # per sample, the likelihood's first step is of a size L-BFGS-B's line search starts from
     best = scipy.optimize.minimize(lambda logs: nll(logs) / samples, x0, method="L-BFGS-B",
                                    bounds=bounds, options={"eps": 1e-5, "ftol": 1e-12,

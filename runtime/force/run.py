@@ -182,7 +182,7 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
                      coulomb=coulomb, keep=True)
     clock["ekf_s"] = time.perf_counter() - begin
     begin = time.perf_counter()
-    s_tau, s_sigma, s_cov = smooth_with_covariance(run, n)
+    s_tau, _, s_cov = smooth_with_covariance(run, n)   # σ: from s_cov with its floor
     # the model's error in free motion, added to each band (the filter's own covariance
     # knows only the noise): what the χ² test, the σ columns and the link's force use
     floors = {"ekf": model_error_floor(run["tau_ext"], run["cov"]),
