@@ -25,11 +25,12 @@ def modules(packages=PACKAGES) -> dict[str, Path]:
             for package in packages for p in (ROOT / package).rglob("*.py")}
 
 
-def imports(path: Path, *, module_level: bool) -> set[str]:
+def imports(path: Path, *, module_level: bool, type_hints: bool = True) -> set[str]:
     """The ``symbolic.*`` and ``runtime.*`` modules ``path`` imports (only at module level, or
-    anywhere)."""
+    anywhere; ``type_hints=False`` leaves out what an ``if TYPE_CHECKING:`` block imports, which
+    is read by type checkers and never imported at run time)."""
     tree = ast.parse(path.read_text())
-    nodes = tree.body if module_level else list(ast.walk(tree))
+    nodes = tree.body if module_level else list(_walk(tree, type_hints))
     found = set()
     for node in nodes:
         if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith(PACKAGES):
@@ -41,23 +42,93 @@ def imports(path: Path, *, module_level: bool) -> set[str]:
     return {m for m in found if m in known}
 
 
+def _walk(node: ast.AST, type_hints: bool):
+    """``ast.walk``, skipping the body of ``if TYPE_CHECKING:`` unless ``type_hints``."""
+    yield node
+    for child in ast.iter_child_nodes(node):
+        if not type_hints and isinstance(child, ast.If) and _is_type_checking(child.test):
+            for n in child.orelse:
+                yield from _walk(n, type_hints)
+        else:
+            yield from _walk(child, type_hints)
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING"
+            or isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def cycles(graph: dict[str, set[str]]) -> list[str]:
+    """Every strongly connected component of ``graph`` with more than one module, each as one
+    of its cycles (``a → b → … → a``) and, when there are more, the component's other modules.
+    A module importing a package it is in is no edge: Python imports the package first."""
+    edges = {m: sorted(d for d in deps if d != m and not m.startswith(d + "."))
+             for m, deps in graph.items()}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    components = []
+
+    def connect(m):                                     # Tarjan's algorithm
+        index[m] = low[m] = len(index)
+        stack.append(m)
+        for d in edges.get(m, ()):
+            if d not in index:
+                connect(d)
+                low[m] = min(low[m], low[d])
+            elif d in stack:
+                low[m] = min(low[m], index[d])
+        if low[m] == index[m]:
+            component = []
+            while True:
+                component.append(stack.pop())
+                if component[-1] == m:
+                    break
+            components.append(set(component))
+
+    for m in sorted(edges):
+        if m not in index:
+            connect(m)
+    found = []
+    for c in sorted((c for c in components if len(c) > 1), key=min):
+        cycle = _cycle_in(min(c), c, edges)
+        others = sorted(c - set(cycle))
+        found.append(" → ".join(cycle) + (f" (and {', '.join(others)}, in one circle with them)"
+                                          if others else ""))
+    return found
+
+
+def _cycle_in(start: str, component: set[str], edges: dict[str, list[str]]) -> list[str]:
+    """The shortest cycle from ``start`` back to it inside ``component`` (breadth first)."""
+    came = {start: None}
+    queue = [start]
+    for m in queue:
+        for d in edges[m]:
+            if d == start:
+                path = [m]
+                while came[path[-1]] is not None:
+                    path.append(came[path[-1]])
+                return [*reversed(path), start]
+            if d in component and d not in came:
+                came[d] = m
+                queue.append(d)
+    raise AssertionError(f"no cycle through {start}")
+
+
 def test_module_level_imports_have_no_cycle():
     graph = {m: imports(p, module_level=True) for m, p in modules().items()}
-    state: dict[str, int] = {}
+    found = cycles(graph)
+    assert not found, "import cycles:\n" + "\n".join(found)
 
-    def visit(m, path):
-        if state.get(m) == 1:
-            raise AssertionError("import cycle: " + " → ".join(path + [m]))
-        if state.get(m) == 2:
-            return
-        state[m] = 1
-        for dep in graph.get(m, ()):
-            if dep != m and not m.startswith(dep + "."):   # a package importing its own module
-                visit(dep, path + [m])
-        state[m] = 2
 
-    for m in graph:
-        visit(m, [])
+def test_imports_have_no_cycle_even_inside_functions():
+    """No cycle through any import, at module level or inside a function: a cycle closed by
+    an import deferred into a function still ties the modules into one (code in the wrong
+    place). What ``if TYPE_CHECKING:`` imports is for type hints, never imported at run time,
+    and is left out."""
+    graph = {m: imports(p, module_level=False, type_hints=False) for m, p in modules().items()}
+    found = cycles(graph)
+    assert not found, "import cycles:\n" + "\n".join(found)
 
 
 def test_symbolic_never_imports_runtime():
