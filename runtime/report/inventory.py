@@ -1,79 +1,30 @@
 """The report's inventory: every thesis result of chapters 3–6 (``runtime.report.thesis_results``)
 beside what this run found, with a status.
 
-A *finder* turns the run's data (the ``ctx`` the report sections fill) into a
-:class:`Finding`; its status is computed from that data wherever the thesis makes a claim that
-a number can confirm or refute. Only block diagrams, photographs and the thesis's own inputs
-are *not applicable*, each with its reason. A row whose finder is missing or fails has no
-status, and :func:`missing_status` names it (``itogen reproduce`` fails on it).
+A *finder* (:mod:`runtime.report.finders`) turns the run's data (the ``ctx`` the report
+sections fill) into a :class:`~runtime.report.finders.Finding`; its status is computed from
+that data wherever the thesis makes a claim that a number can confirm or refute. Only block
+diagrams, photographs and the thesis's own inputs are *not applicable*, each with its reason. A
+row whose finder is missing or fails has no status, and :func:`missing_status` names it
+(``itogen reproduce`` fails on it).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
+# The chapters' finders register themselves in FINDERS as they are imported.
+import runtime.control.findings  # noqa: F401
+import runtime.estimation.findings  # noqa: F401
+import runtime.sensitivity.findings  # noqa: F401
+from runtime.report.finders import (
+    FINDERS,
+    NOT_RUN,
+    STATUSES,
+    Finding,
+    MissingDataError,
+)
 from runtime.report.thesis_results import THESIS_RESULTS, ThesisResult
-
-REPRODUCED, QUALITATIVE, CONTRADICTED, NOT_APPLICABLE = (
-    "reproduced", "qualitative", "contradicted", "not applicable")
-STATUSES = (REPRODUCED, QUALITATIVE, CONTRADICTED, NOT_APPLICABLE)
-#: A section that a quick reproduce leaves out: its rows say so instead of a status.
-NOT_RUN = "not run"
-
-
-@dataclass(frozen=True)
-class Finding:
-    finds: str
-    status: str
-    reason: str = ""
-
-
-class MissingDataError(LookupError):
-    """The data a finder needs was not produced (a quick run skips that section)."""
-
-
-Finder = Callable[[dict], Finding]
-FINDERS: dict[str, Finder] = {}
-
-
-def finds(*keys: str):
-    """Register a finder for the thesis results ``keys``."""
-    def register(f: Finder) -> Finder:
-        for key in keys:
-            FINDERS[key] = f
-        return f
-    return register
-
-
-def not_applicable(reason: str, *keys: str) -> None:
-    for key in keys:
-        FINDERS[key] = lambda ctx, reason=reason: Finding("—", NOT_APPLICABLE, reason)
-
-
-# -- data access ------------------------------------------------------------------------------
-
-
-def _get(ctx: dict, *path):
-    value = ctx
-    for key in path:
-        try:
-            value = value[key]
-        except (KeyError, IndexError, TypeError):
-            raise MissingDataError("/".join(map(str, path))) from None
-    return value
-
-
-def _check(ctx: dict, name: str):
-    for c in ctx.get("checks", ()):
-        if c.name == name:
-            return c
-    raise MissingDataError(f"check {name}")
-
-
-def _verdict(ok: bool) -> str:
-    return REPRODUCED if ok else CONTRADICTED
-
 
 # -- the inventory ----------------------------------------------------------------------------
 
@@ -85,17 +36,9 @@ class Row:
     error: str = ""
 
 
-def register() -> None:
-    """Import the finder modules, which fill :data:`FINDERS`."""
-    import runtime.control.findings  # noqa: F401
-    import runtime.estimation.findings  # noqa: F401
-    import runtime.sensitivity.findings  # noqa: F401
-
-
 def inventory(ctx: dict) -> list[Row]:
     """Every thesis result with its finding; a finder that needs data this run did not produce
     gives status ``NOT_RUN`` in a quick run and no status otherwise."""
-    register()
     rows = []
     for result in THESIS_RESULTS:
         finder = FINDERS.get(result.key)

@@ -8,7 +8,8 @@ rows, each with its number.
 from __future__ import annotations
 
 from runtime.report.document import anchor
-from runtime.report.inventory import CONTRADICTED, NOT_RUN, counts, inventory, missing_status, table
+from runtime.report.finders import CONTRADICTED, NOT_RUN
+from runtime.report.inventory import counts, inventory, missing_status, table
 
 INVENTORY_HEADING = "Thesis results, one by one"
 

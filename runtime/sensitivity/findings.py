@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.report.inventory import (
+from runtime.report.finders import (
     CONTRADICTED,
     QUALITATIVE,
     REPRODUCED,

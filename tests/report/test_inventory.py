@@ -8,22 +8,17 @@ from pathlib import Path
 import pytest
 
 from runtime.report.document import Report, anchor
-from runtime.report.inventory import (
+from runtime.report.finders import (
     CONTRADICTED,
     FINDERS,
     NOT_APPLICABLE,
     NOT_RUN,
     REPRODUCED,
     STATUSES,
-    inventory,
-    missing_status,
-    register,
-    table,
 )
+from runtime.report.inventory import inventory, missing_status, table
 from runtime.report.summary import section_inventory
 from runtime.report.thesis_results import THESIS_RESULTS
-
-register()
 
 
 def test_every_thesis_result_has_a_finder():

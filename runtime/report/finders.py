@@ -1,0 +1,68 @@
+"""The inventory's finders and what they find: a *finder* turns the run's data (the ``ctx`` the
+report sections fill) into a :class:`Finding` with a status, and registers itself for its thesis
+results with :func:`finds` (the chapters' ``findings`` modules; :mod:`runtime.report.inventory`
+lists them)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+REPRODUCED, QUALITATIVE, CONTRADICTED, NOT_APPLICABLE = (
+    "reproduced", "qualitative", "contradicted", "not applicable")
+STATUSES = (REPRODUCED, QUALITATIVE, CONTRADICTED, NOT_APPLICABLE)
+#: A section that a quick reproduce leaves out: its rows say so instead of a status.
+NOT_RUN = "not run"
+
+
+@dataclass(frozen=True)
+class Finding:
+    finds: str
+    status: str
+    reason: str = ""
+
+
+class MissingDataError(LookupError):
+    """The data a finder needs was not produced (a quick run skips that section)."""
+
+
+Finder = Callable[[dict], Finding]
+FINDERS: dict[str, Finder] = {}
+
+
+def finds(*keys: str):
+    """Register a finder for the thesis results ``keys``."""
+    def register(f: Finder) -> Finder:
+        for key in keys:
+            FINDERS[key] = f
+        return f
+    return register
+
+
+def not_applicable(reason: str, *keys: str) -> None:
+    for key in keys:
+        FINDERS[key] = lambda ctx, reason=reason: Finding("—", NOT_APPLICABLE, reason)
+
+
+# -- data access ------------------------------------------------------------------------------
+
+
+def _get(ctx: dict, *path):
+    value = ctx
+    for key in path:
+        try:
+            value = value[key]
+        except (KeyError, IndexError, TypeError):
+            raise MissingDataError("/".join(map(str, path))) from None
+    return value
+
+
+def _check(ctx: dict, name: str):
+    for c in ctx.get("checks", ()):
+        if c.name == name:
+            return c
+    raise MissingDataError(f"check {name}")
+
+
+def _verdict(ok: bool) -> str:
+    return REPRODUCED if ok else CONTRADICTED
