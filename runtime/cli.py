@@ -149,7 +149,7 @@ def cmd_check(args) -> int:
 
 def cmd_simulate(args) -> int:
     from runtime.control.simulate import divergence_lines, simulate
-    from runtime.core.urdf import scenario_and_model
+    from runtime.core.scenario import scenario_and_model
 
     scenario, model = scenario_and_model(args.scenario, args.urdf, **urdf_options(args))
     if "contact" in scenario.data:
@@ -200,7 +200,7 @@ def _simulate_contact(args, scenario, model) -> int:
 
 def cmd_c_example(args) -> int:
     from runtime.control.c_example import write_c_example
-    from runtime.core.urdf import scenario_and_model
+    from runtime.core.scenario import scenario_and_model
 
     if args.urdf is None and args.scenario is None:
         args.scenario = "test-a"

@@ -10,12 +10,15 @@ derives nothing.
 from __future__ import annotations
 
 import copy
+import sys
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from runtime.core.errors import ItogenError
 from runtime.core.scenario_schema import (
     SCHEMA_CH6,
     ScenarioError,
@@ -206,6 +209,34 @@ def load_scenario(name_or_path: str, *, kind: str = "control", model: str | None
     if contact is not None:
         data["contact"] = _contact_table(contact, str(path))
     return Scenario(data=data, source=str(path))
+
+
+def scenario_and_model(scenario: str | None, urdf: str | None, *,
+                       lock: Mapping[str, float | None] | None = None,
+                       fix_inertia: bool = False):
+    """The control scenario and model folder of ``--scenario``/``--urdf``: a scenario file for
+    the URDF's model, the URDF's default scenario, or a scenario with its own model
+    (``lock``, ``fix_inertia``: how the URDF's model is made)."""
+    from runtime.core.loader import read_manifest
+    from runtime.core.urdf import generated_for_urdf
+
+    if urdf is None:
+        if scenario == "contact":
+            raise ItogenError.naming("{scenario} contact needs {urdf} PATH: the link that "
+                                     "touches the surface, and its kinematics, are the URDF's")
+        if scenario is None:
+            raise ItogenError.naming("give {scenario} (test-a, test-b or a .toml file) or "
+                                     "{urdf} PATH")
+        return load_scenario(scenario), None
+    folder = generated_for_urdf(urdf, lock=lock, fix_inertia=fix_inertia)
+    if scenario == "contact":
+        return contact_scenario(read_manifest(folder), str(folder)), str(folder)
+    if scenario is not None:
+        return load_scenario(scenario, model=str(folder)), str(folder)
+    default = default_scenario(read_manifest(folder), str(folder))
+    for note in default.notes:
+        print(f"itogen: note: default scenario: {note}", file=sys.stderr)
+    return default, str(folder)
 
 
 #: The keys of a scenario's [contact] table (the contact scenario; defaults: contact.toml).

@@ -120,31 +120,3 @@ def _link_function(path, link: str, kind: str, build, *, lock, fix_inertia) -> P
         fn.save(str(tmp))
         os.replace(tmp, target)
     return target
-
-
-def scenario_and_model(scenario: str | None, urdf: str | None, *,
-                       lock: Mapping[str, float | None] | None = None,
-                       fix_inertia: bool = False):
-    """The control scenario and model folder of ``--scenario``/``--urdf``: a scenario file for
-    the URDF's model, the URDF's default scenario, or a scenario with its own model
-    (``lock``, ``fix_inertia``: how the URDF's model is made)."""
-    from runtime.core.loader import read_manifest
-    from runtime.core.scenario import contact_scenario, default_scenario, load_scenario
-
-    if urdf is None:
-        if scenario == "contact":
-            raise ItogenError.naming("{scenario} contact needs {urdf} PATH: the link that "
-                                     "touches the surface, and its kinematics, are the URDF's")
-        if scenario is None:
-            raise ItogenError.naming("give {scenario} (test-a, test-b or a .toml file) or "
-                                     "{urdf} PATH")
-        return load_scenario(scenario), None
-    folder = generated_for_urdf(urdf, lock=lock, fix_inertia=fix_inertia)
-    if scenario == "contact":
-        return contact_scenario(read_manifest(folder), str(folder)), str(folder)
-    if scenario is not None:
-        return load_scenario(scenario, model=str(folder)), str(folder)
-    default = default_scenario(read_manifest(folder), str(folder))
-    for note in default.notes:
-        print(f"itogen: note: default scenario: {note}", file=sys.stderr)
-    return default, str(folder)

@@ -24,7 +24,8 @@ def force_on_arm(urdf: Path, link: str, *, law: str = "fixed") -> dict:
     --tune --link`` on it: ``{"contact": simulate's summary, "force": force's summary}``."""
     from runtime.control.contact import run_contact, write_contact
     from runtime.core.loader import read_manifest
-    from runtime.core.urdf import link_kinematics_for, scenario_and_model
+    from runtime.core.scenario import scenario_and_model
+    from runtime.core.urdf import link_kinematics_for
     from runtime.force.run import public, run_force
 
     scenario, model = scenario_and_model("contact", str(urdf))

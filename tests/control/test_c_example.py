@@ -237,7 +237,7 @@ def test_cmake_builds_a_static_library_and_replays(example, tmp_path):
 def urdf_example(tmp_path_factory):
     """A folder for the double pendulum URDF's fixed law and the model's generated folder
     (generated in a private cache)."""
-    from runtime.core.urdf import scenario_and_model
+    from runtime.core.scenario import scenario_and_model
 
     old = os.environ.get("ITOGEN_CACHE_DIR")
     os.environ["ITOGEN_CACHE_DIR"] = str(tmp_path_factory.mktemp("urdf-cache"))
@@ -326,7 +326,7 @@ def test_refuses_work_larger_than_law_h(urdf_example, tmp_path):
 def test_seven_joints_replay(tmp_path):
     """A 7-joint arm (the xArm7): its ctrl vector (an n×n σ_w among others) is longer than any
     fixed buffer the loop once had (256 values), and the loop still replays Python's outputs."""
-    from runtime.core.urdf import scenario_and_model
+    from runtime.core.scenario import scenario_and_model
 
     old = os.environ.get("ITOGEN_CACHE_DIR")
     os.environ["ITOGEN_CACHE_DIR"] = str(tmp_path / "cache")

@@ -73,7 +73,7 @@ def test_default_centre_moves_where_the_middle_needs_most_of_the_bound(tmp_path,
 
     from runtime.core import robot_defaults as fit
     from runtime.core.loader import load
-    from runtime.core.urdf import scenario_and_model
+    from runtime.core.scenario import scenario_and_model
 
     path = tmp_path / "heavy_arm.urdf"
     path.write_text(HEAVY_ARM)
