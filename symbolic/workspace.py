@@ -14,14 +14,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
+from symbolic.observers.cd_ekf import EKF_SCHEMES
+
 if TYPE_CHECKING:
     import casadi as ca
 
     from symbolic.lagrangian import RobotModel
     from symbolic.specs import Registry
-
-#: How the EKF may predict (:func:`symbolic.observers.cd_ekf.ekf_propagate`).
-EKF_SCHEMES = ("rosenbrock", "rk4", "rk4-exact")
 
 
 @dataclass(frozen=True)

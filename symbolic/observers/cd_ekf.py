@@ -12,7 +12,9 @@ from symbolic.kernels import JOINT_MATRIX, JOINTS, SCALAR, STATE, STATE_MATRIX, 
 from symbolic.observers.common import measurement_is_finite, measurement_matrix, rk4
 from symbolic.observers.common import symmetric_product as sym_product
 from symbolic.specs import Correction, ObserverSpec
-from symbolic.workspace import EKF_SCHEMES
+
+#: How the EKF may predict (:func:`ekf_propagate`'s ``scheme``; ``GenerateOptions.ekf_scheme``).
+EKF_SCHEMES = ("rosenbrock", "rk4", "rk4-exact")
 
 #: ``ekf_propagate_rk4`` (the thesis's RK4 prediction) is generated beside the default for
 #: models up to this many joints, for comparison.
