@@ -279,13 +279,13 @@ def test_simulate_reports_each_diverged_seed_in_one_line(tmp_path):
 def test_only_a_full_reproduce_compiles_chapter_5_ahead(tmp_path, monkeypatch, quick, groups):
     """A quick run skips Chapter 5 (its report says so, to save that compile): it must not
     compile Chapter 5's library in the background either. The full run does, ahead of use."""
-    import runtime.core.compile
+    import runtime.core.loader
     import runtime.core.plots
     import runtime.report.reproduce as reproduce
 
     asked = []
     monkeypatch.setattr(reproduce, "steps", list)       # no step runs: only what is set up
-    monkeypatch.setattr(runtime.core.compile, "prefetch",
+    monkeypatch.setattr(runtime.core.loader, "prefetch",
                         lambda model, extra=(): asked.append((model, tuple(extra))))
     monkeypatch.setattr(runtime.core.plots, "Background",
                         type("Idle", (), {"submit": lambda self, *a: None}))

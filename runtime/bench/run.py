@@ -296,6 +296,16 @@ def _goals(r: dict) -> dict:
             goals["panda closed loop >= 1e4 samples/s per core there"] = met(
                 panda["closed_loop_samples_per_s"], lambda v: v / f >= 1e4)
             goals["panda did not diverge (fixed law)"] = not panda["diverged"]
+        for row in sc["rows"]:
+            if row.get("psi_to_aba_python") is None:
+                continue
+            for figure in ("psi_to_aba_python", "M_to_crba_python",
+                           "psi_jac_to_aba_derivatives_python"):
+                goals[f"{row['model']} {figure} <= 1.0"] = met(row[figure], lambda v: v <= 1.0)
+            goals[f"{row['model']} psi batch >= 1e6 states/s"] = met(
+                row["psi_batch_states_per_s"], lambda v: v >= 1e6)
+            goals[f"{row['model']} psi batch >= 10x a python loop over aba"] = met(
+                row["psi_batch_to_aba_python_loop"], lambda v: v >= 10)
         b = sc["baseline"]
         goals["control step not slower than the flat form"] = met(
             b["control_step_ratio_structured_to_flat"], lambda v: v <= 1.0)

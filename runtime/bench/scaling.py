@@ -158,42 +158,13 @@ URDF_ROBOTS = ("ur5_robot", "panda_arm")
 
 
 def aba_comparison(folder: Path, urdf: Path, *, calls: int, repeats: int) -> dict:
-    """psi (forward dynamics) of the generated C beside Pinocchio's aba on the same robot.
+    """psi (forward dynamics) of the generated C in a C loop, and the generated functions
+    called from Python beside Pinocchio (:func:`runtime.bench.python_calls.python_calls`)."""
+    from runtime.bench.python_calls import python_calls
 
-    Both are timed called from Python on numpy arrays (the same kind of call overhead), and
-    psi also in a C loop. None where Pinocchio is not installed."""
-    out = {"psi_c_ns": ns_per_call(folder, "dynamics", "psi", calls * 10, repeats),
-           "psi_machine_instructions": instructions_per_call(folder, "dynamics", "psi")}
-    try:
-        import pinocchio as pin
-    except ImportError:
-        return {**out, "aba_python_us": None, "psi_python_us": None,
-                "psi_to_aba_python": None}
-    gen = load(folder)
-    pm = pin.buildModelFromUrdf(str(urdf))
-    data = pm.createData()
-    rng = np.random.default_rng(0)
-    q = rng.uniform(np.maximum(gen.manifest["q_lower"], -np.pi),
-                    np.minimum(gen.manifest["q_upper"], np.pi), size=(calls, gen.n))
-    v, tau = rng.uniform(-1, 1, (calls, gen.n)), rng.uniform(-1, 1, (calls, gen.n))
-    psi, theta = gen.fast("psi"), gen.theta_nominal
-
-    def time_psi():
-        t = time.perf_counter()
-        for k in range(calls):
-            psi(np.r_[q[k], v[k]], tau[k], theta)
-        return (time.perf_counter() - t) / calls * 1e6
-
-    def time_aba():
-        t = time.perf_counter()
-        for k in range(calls):
-            pin.aba(pm, data, q[k], v[k], tau[k] - pm.damping * v[k])
-        return (time.perf_counter() - t) / calls * 1e6
-
-    out["psi_python_us"] = statistics.median(time_psi() for _ in range(repeats))
-    out["aba_python_us"] = statistics.median(time_aba() for _ in range(repeats))
-    out["psi_to_aba_python"] = out["psi_python_us"] / out["aba_python_us"]
-    return out
+    return {"psi_c_ns": ns_per_call(folder, "dynamics", "psi", calls * 10, repeats),
+            "psi_machine_instructions": instructions_per_call(folder, "dynamics", "psi"),
+            **python_calls(folder, urdf, calls=calls, repeats=repeats)}
 
 
 def exponents(rows: list[dict]) -> dict:

@@ -1,6 +1,6 @@
 """Compiling a generated folder's C sources into the cache, once per content: the flags, the
-cache location, one compile at a time per library (across threads and processes), and a
-background prefetch."""
+cache location, one compile at a time per library (across threads and processes), and the
+call extension (runtime/c/pycall.c)."""
 
 from __future__ import annotations
 
@@ -95,6 +95,17 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
     ).encode()).hexdigest()[:20]
     stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
     target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
+
+    def build(folder_: Path, tmp: Path) -> None:
+        objects = _compile_objects(cc, folder, sources, folder_, show=show)
+        _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
+
+    return _build_once(target, build)
+
+
+def _build_once(target: Path, build) -> Path:
+    """``target``, built by ``build(folder, tmp)`` (which writes ``tmp`` in the temporary
+    ``folder``) unless it is in the cache already; once across threads and processes."""
     with _locks_lock:
         lock = _compile_locks.setdefault(target, threading.Lock())
     if target.is_file():
@@ -108,12 +119,43 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
         for stale in target.parent.glob(_build_prefix(target) + "*"):
             shutil.rmtree(stale, ignore_errors=True)
         with tempfile.TemporaryDirectory(dir=target.parent,
-                                         prefix=_build_prefix(target)) as build:
-            objects = _compile_objects(cc, folder, sources, Path(build), show=show)
-            tmp = Path(build) / target.name
-            _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
+                                         prefix=_build_prefix(target)) as build_dir:
+            tmp = Path(build_dir) / target.name
+            build(Path(build_dir), tmp)
             os.replace(tmp, target)  # atomic: a concurrent loader sees no file or the whole one
     return target
+
+
+#: The Python extension that calls generated C on numpy buffers (runtime/c/pycall.c).
+EXTENSION = "_itogen_call"
+
+
+def compile_extension() -> Path:
+    """Build :data:`EXTENSION` against this Python's and numpy's headers into the cache (once
+    per source, compiler, Python and numpy); return the module file. LoadError where it
+    cannot be built (no compiler, no ``Python.h``): the caller falls back to ctypes."""
+    import importlib.resources
+    import sysconfig
+
+    cc = compiler()
+    if cc is None:
+        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    include = sysconfig.get_paths()["include"]
+    if not (Path(include) / "Python.h").is_file():
+        raise LoadError(f"no Python.h in {include} (install Python's development headers)")
+    import numpy
+
+    source = Path(str(importlib.resources.files("runtime") / "c" / "pycall.c"))
+    flags = ["-O2", "-fPIC", "-shared", "-std=c99", f"-I{include}", f"-I{numpy.get_include()}"]
+    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    key = hashlib.sha256(json.dumps([source.read_text(), cc, flags, suffix, numpy.__version__]
+                                    ).encode()).hexdigest()[:20]
+    target = cache_dir() / f"{EXTENSION}-{key}" / f"{EXTENSION}{suffix}"
+
+    def build(_folder: Path, tmp: Path) -> None:
+        _run([cc, *flags, "-o", str(tmp), str(source)], f"compiling {source.name}")
+
+    return _build_once(target, build)
 
 
 def _run(cmd: list[str], what: str) -> None:
@@ -151,27 +193,3 @@ def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path, *,
     if failure:
         raise LoadError(failure)
     return objects
-
-
-def prefetch(name_or_dir: str | os.PathLike, groups: tuple[str, ...] = ()) -> threading.Thread:
-    """Compile a model's library (and its lazy ``groups``) into the cache in a background
-    thread — the compiler runs in its own process — so that a later :func:`load` or lazy call
-    finds it ready (or waits for it). Failures are left for that later call to report."""
-    def work():
-        try:
-            from runtime.core.loader import read_manifest, resolve_folder
-
-            folder = resolve_folder(name_or_dir)
-            manifest = read_manifest(folder)
-            if compiler() is None:
-                return
-            compile_library(folder, manifest, show=False)
-            for group in groups:
-                compile_library(folder, manifest, [group], show=False)
-        except Exception:  # noqa: BLE001  (the foreground load reports it)
-            pass
-
-    thread = threading.Thread(target=work, name=f"prefetch {name_or_dir}", daemon=True)
-    thread.start()
-    return thread
-

@@ -14,13 +14,15 @@ import hashlib
 import importlib.resources
 import json
 import os
+import threading
 import warnings
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from runtime.core.compile import LoadError, compile_library
+from runtime.core.compile import LoadError, compile_library, compiler
+from runtime.core.fastcall import FastFunction, VMFunction
 
 MANIFEST = "manifest.json"
 #: The manifest format this runtime reads (symbolic.codegen.MANIFEST_FORMAT writes it).
@@ -127,8 +129,6 @@ class GeneratedModel:
         """``name`` as a numpy-in, numpy-out callable: the compiled C through ctypes (no DM
         conversion), or the CasADi VM without a compiler. Not thread-safe: one per thread."""
         if name not in self._fast:
-            from runtime.core.fastcall import FastFunction, VMFunction
-
             fn = getattr(self, name)
             compiled = self.manifest["functions"][name].get("compiled", True)
             library = self.library_for(name) if compiled else None
@@ -287,3 +287,25 @@ def _fallback_warning(exc: LoadError, require: bool) -> None:
         _warned_fallback.add(str(exc))
         warnings.warn(f"itogen: {exc}; using the serialized CasADi Functions (slower)",
                       FallbackWarning, stacklevel=3)
+
+
+def prefetch(name_or_dir: str | os.PathLike, groups: tuple[str, ...] = ()) -> threading.Thread:
+    """Compile a model's library (and its lazy ``groups``) into the cache in a background
+    thread — the compiler runs in its own process — so that a later :func:`load` or lazy call
+    finds it ready (or waits for it). Failures are left for that later call to report."""
+    def work():
+        try:
+            folder = resolve_folder(name_or_dir)
+            manifest = read_manifest(folder)
+            if compiler() is None:
+                return
+            compile_library(folder, manifest, show=False)
+            for group in groups:
+                compile_library(folder, manifest, [group], show=False)
+        except Exception:  # noqa: BLE001  (the foreground load reports it)
+            pass
+
+    thread = threading.Thread(target=work, name=f"prefetch {name_or_dir}", daemon=True)
+    thread.start()
+    return thread
+

@@ -165,8 +165,7 @@ def steps() -> list[tuple[str, Step]]:
 
 def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True) -> Path:
     """Run every step and write ``out_dir/report.md``; return its path."""
-    from runtime.core.compile import prefetch
-    from runtime.core.loader import load
+    from runtime.core.loader import load, prefetch
     from runtime.core.plots import Background
 
     report = Report("itogen — reproduction of the thesis's results (simulation)")

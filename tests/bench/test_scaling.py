@@ -61,3 +61,27 @@ def test_terminal_table_shows_every_header_whole():
             bench_scaling.SCALING_COLUMNS]
     for line in lines[2:4]:
         assert all(line[e - 1] != " " for e in ends), (line, head)   # right-aligned under each
+
+
+def test_python_call_goals_are_read_from_each_urdf_row():
+    """Each URDF row's calls beside Pinocchio become goals (≤ 1.0× per call, the batch's
+    states per second and its ratio to a Python loop over aba); a row Pinocchio did not time
+    gives none."""
+    from runtime.bench.run import _goals
+
+    row = {"model": "ur5", "psi_to_aba_python": 0.6, "M_to_crba_python": 1.1,
+           "psi_jac_to_aba_derivatives_python": 0.9, "psi_batch_states_per_s": 1.2e6,
+           "psi_batch_to_aba_python_loop": 4.0}
+    untimed = {"model": "planar_arm_2", "psi_to_aba_python": None}
+    r = dict.fromkeys(["generate_seconds", "compile_seconds", "control_step_ns",
+                       "closed_loop_samples_per_s", "mle_samples_per_s", "phantom_folder_bytes",
+                       "control_step_lyapunov_instructions"])
+    r["scaling"] = {"rows": [untimed, row], "exponents": {},
+                    "baseline": {"control_step_ratio_structured_to_flat": None,
+                                 "closed_loop_ratio_structured_to_flat": None}}
+    goals = _goals(r)
+    assert goals["ur5 psi_to_aba_python <= 1.0"] is True
+    assert goals["ur5 M_to_crba_python <= 1.0"] is False
+    assert goals["ur5 psi batch >= 1e6 states/s"] is True
+    assert goals["ur5 psi batch >= 10x a python loop over aba"] is False
+    assert not any(k.startswith("planar_arm_2 psi") for k in goals)

@@ -1,0 +1,89 @@
+"""Generated functions called from Python beside Pinocchio on the same URDF, in one run.
+
+Single calls: ``psi`` against ``aba``, ``M`` against ``crba``, ``psi_jac`` against
+``computeABADerivatives``, each from a Python loop over the same random states, as a user
+would call them. Pinocchio is given its best case: the joint damping our ``psi`` includes is
+taken off τ before its timed loop, its CRBA fills only M's upper triangle, and its
+derivatives leave the damping out. The batch: ``psi.batch`` over N states against the rate of
+that Python loop over ``aba``. ``psi`` through the ctypes fallback is timed too.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from runtime.core.fastcall import FastFunction
+from runtime.core.loader import load
+
+#: The single-call pairs: (our function, Pinocchio's, the figure's name).
+PAIRS = (("psi", "aba", "psi_to_aba_python"), ("M", "crba", "M_to_crba_python"),
+         ("psi_jac", "computeABADerivatives", "psi_jac_to_aba_derivatives_python"))
+
+
+def _per_call_us(loop, calls: int, repeats: int) -> float:
+    """The median over ``repeats`` of ``loop()``'s time per call [µs]."""
+    def once():
+        t = time.perf_counter()
+        loop()
+        return (time.perf_counter() - t) / calls * 1e6
+
+    return statistics.median(once() for _ in range(repeats))
+
+
+def python_calls(folder: Path, urdf: Path, *, calls: int, repeats: int,
+                 batch: int = 100_000) -> dict:
+    """The figures above for the generated ``folder`` of ``urdf`` (None where Pinocchio is not
+    installed: only ours are timed)."""
+    gen = load(folder, require_compiled=True)
+    rng = np.random.default_rng(0)
+    q = rng.uniform(np.maximum(gen.manifest["q_lower"], -np.pi),
+                    np.minimum(gen.manifest["q_upper"], np.pi), size=(calls, gen.n))
+    v, tau = rng.uniform(-1, 1, (calls, gen.n)), rng.uniform(-1, 1, (calls, gen.n))
+    x, theta = np.hstack([q, v]), gen.theta_nominal
+    ours = {name: gen.fast(name) for name, _, _ in PAIRS}
+    loops = {"psi": lambda: [ours["psi"](x[k], tau[k], theta) for k in range(calls)],
+             "M": lambda: [ours["M"](q[k], theta) for k in range(calls)],
+             "psi_jac": lambda: [ours["psi_jac"](x[k], tau[k], theta) for k in range(calls)]}
+    ctypes_psi = FastFunction(gen.library_for("psi"), gen.psi, use_extension=False)
+    out = {"python_call_backend": ours["psi"].backend,
+           "psi_ctypes_python_us": _per_call_us(
+               lambda: [ctypes_psi(x[k], tau[k], theta) for k in range(calls)],
+               calls, repeats)}
+    try:
+        import pinocchio as pin
+    except ImportError:
+        pin = None
+    if pin is not None:
+        pm = pin.buildModelFromUrdf(str(urdf))
+        data = pm.createData()
+        undamped = tau - pm.damping * v         # our psi's damping, off Pinocchio's clock
+        loops |= {
+            "aba": lambda: [pin.aba(pm, data, q[k], v[k], undamped[k]) for k in range(calls)],
+            "crba": lambda: [pin.crba(pm, data, q[k]) for k in range(calls)],
+            "computeABADerivatives": lambda: [
+                pin.computeABADerivatives(pm, data, q[k], v[k], undamped[k])
+                for k in range(calls)]}
+    for name, loop in loops.items():
+        out[f"{name}_python_us"] = _per_call_us(loop, calls, repeats)
+    for mine, theirs, figure in PAIRS:
+        out[figure] = (out[f"{mine}_python_us"] / out[f"{theirs}_python_us"]
+                       if f"{theirs}_python_us" in out else None)
+    X, T = np.tile(x, (batch // calls + 1, 1))[:batch], np.tile(tau, (batch // calls + 1, 1))[
+        :batch]
+    psi = ours["psi"]
+    psi.batch(X[:calls], T[:calls], theta)                       # warm
+    seconds = statistics.median(_timed(lambda: psi.batch(X, T, theta)) for _ in range(repeats))
+    out["psi_batch_states_per_s"] = batch / seconds
+    out["psi_batch_to_aba_python_loop"] = (
+        out["psi_batch_states_per_s"] * out["aba_python_us"] * 1e-6 if pin is not None else None)
+    return out
+
+
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
