@@ -148,10 +148,12 @@ def cmd_check(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from runtime.control.simulate import divergence_lines, simulate
+    from runtime.control.simulate import divergence_lines, loop_groups, simulate
     from runtime.core.scenario import scenario_and_model
 
-    scenario, model = scenario_and_model(args.scenario, args.urdf, **urdf_options(args))
+    scenario, model = scenario_and_model(
+        args.scenario, args.urdf, **urdf_options(args),
+        groups=lambda manifest: loop_groups(manifest, args.law, args.observer))
     if "contact" in scenario.data:
         return _simulate_contact(args, scenario, model)
     if args.link is not None:

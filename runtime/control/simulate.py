@@ -19,7 +19,7 @@ import numpy as np
 
 from runtime.core.campaign import model_reference, run_campaign, worker_model
 from runtime.core.errors import ItogenError
-from runtime.core.loader import GeneratedModel, load
+from runtime.core.loader import GeneratedModel, load, read_manifest, resolve_folder
 from runtime.core.scenario import Scenario
 from symbolic.registry import REGISTRY
 
@@ -143,12 +143,24 @@ def loop_suffix(gen: GeneratedModel, law: str, observer: str | None) -> str:
     """``lyapunov_kb`` …: the name of the generated loop that runs ``law`` with ``observer``
     (a law that fixes its own observer, as the workbook does, ignores it), after
     ``closed_loop_sim_``."""
-    law_spec = REGISTRY.law(law)
-    obs = REGISTRY.observers.get(law_spec.observer or observer or REGISTRY.default_observer)
-    suffix = obs and REGISTRY.pairs(law_spec, obs) and REGISTRY.loop_suffix(law_spec, obs)
+    suffix = _suffix(law, observer)
     if not suffix or f"closed_loop_sim_{suffix}" not in gen.manifest["functions"]:
         raise ItogenError(f"no generated loop for law {law!r} with observer {observer!r}")
     return suffix
+
+
+def _suffix(law: str, observer: str | None) -> str | None:
+    law_spec = REGISTRY.law(law)
+    obs = REGISTRY.observers.get(law_spec.observer or observer or REGISTRY.default_observer)
+    return (obs and REGISTRY.pairs(law_spec, obs) and REGISTRY.loop_suffix(law_spec, obs)
+            ) or None
+
+
+def loop_groups(manifest: dict, law: str, observer: str | None) -> tuple[str, ...]:
+    """The function groups a run of ``law`` with ``observer`` compiles: its loop's (the
+    initial filter state is computed in the VM), of a robot's many."""
+    name = f"closed_loop_sim_{_suffix(law, observer)}"
+    return (manifest["functions"][name]["group"],) if name in manifest["functions"] else ()
 
 
 def initial_state(gen: GeneratedModel, scenario: Scenario, x_d0: np.ndarray) -> np.ndarray:
@@ -156,8 +168,11 @@ def initial_state(gen: GeneratedModel, scenario: Scenario, x_d0: np.ndarray) -> 
     n, lay, ini = gen.n, gen.manifest["layouts"], scenario.data["initial"]
     P0 = np.diag([ini["p_position"]] * n + [ini["p_velocity"]] * n)
     wb = scenario.data["workbook"]
-    aux0 = np.array(gen.lowpass_init(q0=x_d0[:n], dt=scenario.data["dt"], omega_c=wb["omega_c"],
-                                     zeta_c=wb["zeta_c"])["aux"]).ravel()
+    # Called once a run: in CasADi's VM, so that a run compiles its loop's group only (the
+    # observer group is a robot's 1 MB of EKF C, 12 s to compile for this one call).
+    init = gen.serialized("lowpass_init")
+    aux0 = np.array(init(q0=x_d0[:n], dt=scenario.data["dt"], omega_c=wb["omega_c"],
+                         zeta_c=wb["zeta_c"])["aux"]).ravel()
     parts = {"x": x_d0, "x_hat": x_d0, "P": P0.ravel(order="F"), "aux": aux0,
              "tau_prev": np.zeros(n), "K_prev": np.zeros(2 * n * n)}
     return np.concatenate([parts[name] for name, _ in lay["loop_state"]])
@@ -304,7 +319,9 @@ def simulate(scenario: Scenario, law: str, *, seeds: int = 5, base_seed: int = 0
         raise ItogenError(f"unknown law {law!r}; use one of {', '.join(LAWS)}")
     if seeds < 1:
         raise ItogenError.naming("{seeds} must be at least 1")
-    gen = load(model or scenario.data["model"])
+    source = model or scenario.data["model"]
+    gen = load(source, groups=loop_groups(read_manifest(resolve_folder(source)), law,
+                                          observer or scenario.data["observer"]))
     task, key = seed_task(gen, scenario, law, observer=observer, keep_run=keep_runs)
     items = [int(base_seed) + k for k in range(seeds)]
     start = time.perf_counter()

@@ -60,7 +60,7 @@ def worker_model(reference: tuple[str, str]) -> GeneratedModel:
     client's (its numbers would too)."""
     models = _worker.__dict__.setdefault("models", {})
     if tuple(reference) not in models:
-        gen = load(reference[0])
+        gen = load(reference[0], groups=())   # each group compiled (or found) as it is used
         if model_reference(gen)[1] != reference[1]:
             raise ItogenError(f"worker's generated model {reference[0]!r} differs from the "
                               "client's; install the same itogen on every worker")

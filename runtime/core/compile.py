@@ -5,9 +5,11 @@ call extension (runtime/c/pycall.c)."""
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -21,18 +23,57 @@ class LoadError(ItogenError):
     """A generated folder is missing, corrupted, mismatched or cannot be compiled."""
 
 
-COMPILE_FLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
-#: Optimisation per group where -O3 does not pay, measured on the Phantom (gcc 12): the
-#: sensitivity group's 1.6 MB of C compiles in 17.0 s at -O3, 11.7 s at -O1, 3.3 s at -O0,
-#: and one 10⁴-sample horizon runs in 0.22, 0.23 and 0.69 s — a `sensitivity` run evaluates
-#: ~25 horizons, so -O1 is the least total. Every other file compiles in under 1.5 s at -O3.
-GROUP_OPT = {"sensitivity": "-O1"}
+COMPILE_FLAGS = ("-O1", "-fPIC", "-shared", "-std=c99")
+#: Optimisation per group where -O1 loses speed, measured on Panda (gcc 12, this machine's
+#: AMD EPYC, each file alone on a core). Compile seconds at -O1 / -O3 and what they run:
+#:
+#: - control_fixed 11.7 / 27.0, control_lyapunov 10.1 / 21.7, control_thesis 12.8 / 22.7,
+#:   observer 12.3 / 17.7: the closed loop (21.2 k samples/s at both), ekf_propagate (33.8 /
+#:   33.6 µs) and ekf_correct (13.2 / 13.3 µs) run as fast at -O1;
+#: - dynamics 7.7 / 17.7 (with -march=native: psi 0.99 / 0.98 µs, M 0.54 / 0.56 µs,
+#:   psi_jac 4.5 / 3.7 µs);
+#: - force 13.6 / 31.8, but force_observer_step 79 / 67 µs and force_filter_nll 21.8 /
+#:   19.4 ms: -O3 (its fit calls the likelihood ~10³ times);
+#: - gain 3.2 / 2.7 and estimation: -O3 (nothing to gain / not measured);
+#: - sensitivity (the Phantom's): 11.7 / 17.0 s, a horizon 0.23 / 0.22 s: -O1.
+GROUP_OPT = {"force": "-O3", "gain": "-O3", "estimation": "-O3"}
+#: Added where the compiler takes it: the library is built on the machine that runs it, for
+#: its CPU (AVX and so on; the results are bitwise the same: -std=c99 keeps a*b+c unfused).
+#: Panda's psi 1.29 → 0.90 µs, M 0.69 → 0.50 µs at -O3. The cache key carries the CPU.
+NATIVE = "-march=native"
 
 
 def _source_flags(source: str) -> list[str]:
-    """The compile flags of one generated source (COMPILE_FLAGS, GROUP_OPT's level)."""
+    """The compile flags of one generated source (COMPILE_FLAGS, GROUP_OPT's level, NATIVE
+    where the compiler takes it)."""
     opt = GROUP_OPT.get(source[:-2])
-    return [opt if (opt and f.startswith("-O")) else f for f in COMPILE_FLAGS if f != "-shared"]
+    flags = [opt if (opt and f.startswith("-O")) else f for f in COMPILE_FLAGS if f != "-shared"]
+    return flags + ([NATIVE] if _takes_native(compiler()) else [])
+
+
+@functools.cache
+def _takes_native(cc: str | None) -> bool:
+    """Whether ``cc`` compiles with :data:`NATIVE` (GCC and Clang do)."""
+    if cc is None:
+        return False
+    probe = subprocess.run([cc, NATIVE, "-x", "c", "-c", "-o", os.devnull, "-"],
+                           input="int main(void) { return 0; }\n", capture_output=True,
+                           text=True)
+    return probe.returncode == 0
+
+
+@functools.cache
+def _cpu() -> str:
+    """What a library built with :data:`NATIVE` was built for: the machine and the CPU's
+    model and feature flags (Linux), so that a cache shared by two machines keeps both."""
+    text = ""
+    with contextlib.suppress(OSError):
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        text = "\n".join(sorted({line for line in lines
+                                  if line.startswith(("model name", "flags"))}))
+    return hashlib.sha256(f"{platform.machine()}\n{text}".encode()).hexdigest()[:16]
+
+
 def cache_dir() -> Path:
     """``ITOGEN_CACHE_DIR``, else ``$XDG_CACHE_HOME/itogen``, else ``~/.cache/itogen``."""
     if os.environ.get("ITOGEN_CACHE_DIR"):
@@ -92,7 +133,7 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
                      if name.endswith(".c") and name[:-2] in wanted)
     key = hashlib.sha256(json.dumps(
         [[s, manifest["files"][s], _source_flags(s)] for s in sources] + [cc, *COMPILE_FLAGS]
-    ).encode()).hexdigest()[:20]
+        + ([_cpu()] if _takes_native(cc) else [])).encode()).hexdigest()[:20]
     stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
     target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
 
@@ -101,6 +142,33 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
         _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
 
     return _build_once(target, build)
+
+
+def compile_groups(folder: Path, manifest: dict, groups, *, show: bool = True
+                   ) -> dict[str, Path]:
+    """Each of ``groups`` compiled into a library of its own (:func:`compile_library`), as many
+    at once as there are cores; their paths by group. A library is the unit the cache
+    shares: a command that needs two groups and one that needs one of them compile it once."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from runtime.core.progress import Progress
+
+    groups = list(dict.fromkeys(groups))       # in the order given: the first needed first
+    if compiler() is None:
+        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    bar = Progress(len(groups), f"compiling {folder.name}", enabled=show, min_seconds=1.0)
+    out = {}
+    with ThreadPoolExecutor(max_workers=max(1, min(len(groups), os.cpu_count() or 1))) as pool:
+        futures = {g: pool.submit(compile_library, folder, manifest, [g], show=False)
+                   for g in groups}
+        try:
+            for group, future in futures.items():
+                bar.running(f"{group}.c")
+                out[group] = future.result()
+                bar.step()
+        finally:
+            bar.close()
+    return out
 
 
 def _build_once(target: Path, build) -> Path:

@@ -21,7 +21,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from runtime.core.compile import LoadError, compile_library, compiler
+from runtime.core.compile import LoadError, compile_groups, compile_library, compiler
 from runtime.core.fastcall import FastFunction, VMFunction
 
 MANIFEST = "manifest.json"
@@ -105,7 +105,8 @@ def read_manifest(folder: Path) -> dict:
 class GeneratedModel:
     """A generated model's Functions as attributes (each θ last) plus ``theta_nominal``."""
 
-    def __init__(self, folder: Path, manifest: dict, functions: dict, library: Path | None):
+    def __init__(self, folder: Path, manifest: dict, functions: dict, library: Path | None,
+                 *, compiled: bool | None = None):
         self.folder = folder
         self.manifest = manifest
         self.name = manifest["model"]
@@ -113,7 +114,8 @@ class GeneratedModel:
         self.theta_names = tuple(manifest["theta_names"])
         self.theta_nominal = np.array(manifest["theta_nominal"], dtype=float)
         self.theta_halfwidth = np.array(manifest["theta_halfwidth"], dtype=float)
-        self.library = library
+        self.library = library            # one of its compiled libraries (None: the VM)
+        self._compiled = library is not None if compiled is None else compiled
         self._functions = functions
         self._fast: dict = {}
         self._lazy: dict = {}             # function → group compiled on first use
@@ -123,7 +125,7 @@ class GeneratedModel:
     @property
     def compiled(self) -> bool:
         """True when the Functions run compiled C, False when they run the CasADi VM."""
-        return self.library is not None
+        return self._compiled
 
     def fast(self, name: str):
         """``name`` as a numpy-in, numpy-out callable: the compiled C through ctypes (no DM
@@ -139,17 +141,22 @@ class GeneratedModel:
         """Compile the function's group now (once, cached on disk) and load it."""
         group = self._lazy[name]
         try:
-            if self.library is None:
+            if not self._compiled:
                 raise LoadError("no compiled library")
             library = compile_library(self.folder, self.manifest, [group])
             fn = ca.external(name, str(library))
             self._libraries[name] = library
         except LoadError as exc:
-            if self.library is not None:
+            if self._compiled:
                 _fallback_warning(exc, self._require)
             fn = load_serialized(self.folder, name, self.manifest)
         self._functions[name] = fn
         return fn
+
+    def serialized(self, name: str) -> ca.Function:
+        """``name`` from the serialized bundle, run in CasADi's VM: for a function called once,
+        where compiling its group would cost more than the call saves."""
+        return load_serialized(self.folder, name, self.manifest)
 
     def library_for(self, name: str) -> Path | None:
         """The shared library a function runs from (None when it runs in the CasADi VM)."""
@@ -245,8 +252,8 @@ def _require_compiled() -> bool:
     return os.environ.get("ITOGEN_REQUIRE_COMPILED", "") not in ("", "0")
 
 
-def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
-         ) -> GeneratedModel:
+def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None,
+         groups=None) -> GeneratedModel:
     """Load a generated model by name (``generated/<name>``) or folder.
 
     Parameters
@@ -256,25 +263,42 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
     require_compiled : bool, optional
         Fail instead of falling back to the CasADi VM when the C cannot be compiled
         (default: ``ITOGEN_REQUIRE_COMPILED``).
+    groups : iterable of str, optional
+        The function groups compiled now, each into a library of its own, as many at once as
+        there are cores (default: every group the manifest does not mark lazy). A function of
+        any other group compiles its group on first use.
     """
     folder = resolve_folder(name_or_dir)
     manifest = read_manifest(folder)
     lazy_groups = set(manifest.get("lazy_groups", []))
-    compiled = {k: v for k, v in manifest["functions"].items() if v.get("compiled", True)}
-    names = sorted(k for k, v in compiled.items() if v["group"] not in lazy_groups)
-    lazy = {k: v["group"] for k, v in compiled.items() if v["group"] in lazy_groups}
+    eager = set(manifest["groups"]) - lazy_groups if groups is None else set(groups)
+    unknown = sorted(eager - set(manifest["groups"]))
+    if unknown:
+        raise LoadError(f"{folder}: no function group {', '.join(map(repr, unknown))} (it has "
+                        f"{', '.join(manifest['groups'])})")
+    by_group: dict[str, list[str]] = {}
+    for name, info in manifest["functions"].items():
+        if info.get("compiled", True):
+            by_group.setdefault(info["group"], []).append(name)
+    now = sorted(g for g in eager if g in by_group)
     solvers = {k: load_serialized(folder, k, manifest)
                for k, v in manifest["functions"].items() if not v.get("compiled", True)}
     require = _require_compiled() if require_compiled is None else require_compiled
     try:
-        library = compile_library(folder, manifest)
-        functions = {name: ca.external(name, str(library)) for name in names}
+        libraries = compile_groups(folder, manifest, now)
+        functions = {name: ca.external(name, str(libraries[g])) for g in now
+                     for name in by_group[g]}
+        compiled = True
     except LoadError as exc:
         _fallback_warning(exc, require)
-        library = None
-        functions = {name: load_serialized(folder, name, manifest) for name in names}
-    model = GeneratedModel(folder, manifest, {**functions, **solvers}, library)
-    model._lazy = lazy
+        libraries, compiled = {}, False
+        functions = {name: load_serialized(folder, name, manifest) for g in now
+                     for name in by_group[g]}
+    library = next(iter(libraries.values()), None)
+    model = GeneratedModel(folder, manifest, {**functions, **solvers}, library,
+                           compiled=compiled)
+    model._libraries = {name: libraries[g] for g in libraries for name in by_group[g]}
+    model._lazy = {name: g for g, names in by_group.items() if g not in now for name in names}
     model._require = require
     return model
 
@@ -289,23 +313,27 @@ def _fallback_warning(exc: LoadError, require: bool) -> None:
                       FallbackWarning, stacklevel=3)
 
 
-def prefetch(name_or_dir: str | os.PathLike, groups: tuple[str, ...] = ()) -> threading.Thread:
-    """Compile a model's library (and its lazy ``groups``) into the cache in a background
-    thread — the compiler runs in its own process — so that a later :func:`load` or lazy call
-    finds it ready (or waits for it). Failures are left for that later call to report."""
+def prefetch(name_or_dir: str | os.PathLike, groups=(), *, eager: bool = True
+             ) -> threading.Thread:
+    """Compile a model's groups into the cache in a background thread — the compilers run in
+    their own processes, as many at once as there are cores — so that a later :func:`load` or
+    lazy call finds them ready (or waits for them). ``groups``: the lazy groups to compile too,
+    beside the eager ones (``eager=False``: only ``groups``). Failures are left for that later
+    call to report."""
     def work():
         try:
             folder = resolve_folder(name_or_dir)
             manifest = read_manifest(folder)
+            lazy = set(manifest.get("lazy_groups", []))
+            wanted = set(groups) | (set(manifest["groups"]) - lazy if eager else set())
+            compiled = {v["group"] for v in manifest["functions"].values()
+                        if v.get("compiled", True)}
             if compiler() is None:
                 return
-            compile_library(folder, manifest, show=False)
-            for group in groups:
-                compile_library(folder, manifest, [group], show=False)
+            compile_groups(folder, manifest, wanted & compiled, show=False)
         except Exception:  # noqa: BLE001  (the foreground load reports it)
             pass
 
     thread = threading.Thread(target=work, name=f"prefetch {name_or_dir}", daemon=True)
     thread.start()
     return thread
-

@@ -213,11 +213,13 @@ def load_scenario(name_or_path: str, *, kind: str = "control", model: str | None
 
 def scenario_and_model(scenario: str | None, urdf: str | None, *,
                        lock: Mapping[str, float | None] | None = None,
-                       fix_inertia: bool = False):
+                       fix_inertia: bool = False, groups=None):
     """The control scenario and model folder of ``--scenario``/``--urdf``: a scenario file for
     the URDF's model, the URDF's default scenario, or a scenario with its own model
-    (``lock``, ``fix_inertia``: how the URDF's model is made)."""
-    from runtime.core.loader import read_manifest
+    (``lock``, ``fix_inertia``: how the URDF's model is made). ``groups(manifest)``: the
+    function groups the command will call, compiled in the background from the moment the
+    URDF's code is generated (with ``dynamics``, which its default scenario calls)."""
+    from runtime.core.loader import prefetch, read_manifest
     from runtime.core.urdf import generated_for_urdf
 
     if urdf is None:
@@ -229,6 +231,8 @@ def scenario_and_model(scenario: str | None, urdf: str | None, *,
                                      "{urdf} PATH")
         return load_scenario(scenario), None
     folder = generated_for_urdf(urdf, lock=lock, fix_inertia=fix_inertia)
+    if groups is not None:
+        prefetch(folder, ("dynamics", *groups(read_manifest(folder))), eager=False)
     if scenario == "contact":
         return contact_scenario(read_manifest(folder), str(folder)), str(folder)
     if scenario is not None:
@@ -336,7 +340,7 @@ def default_scenario(manifest: dict, folder: str, *, duration: float | None = No
     data["reference"].update(
         amplitude=np.minimum(DEFAULT_AMPLITUDE, (hi - lo) / 8).tolist(),
         phase=(np.arange(n) * np.pi / 2).tolist(), offset=centre.tolist())
-    gen = load(folder)
+    gen = load(folder, groups=("dynamics",))           # the amplitudes' fit calls M and N
     amplitude = data["reference"]["amplitude"]
     data["reference"]["amplitude"], notes = fit.fit_amplitudes(gen, data["reference"],
                                                                data["tau_max"])

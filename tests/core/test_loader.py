@@ -455,3 +455,23 @@ def test_reads_the_format_the_generator_writes():
     for name in COMMITTED_MODELS:
         manifest = loader.resolve_folder(name) / loader.MANIFEST
         assert json.loads(manifest.read_text())["format"] == codegen.MANIFEST_FORMAT
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_groups_compiles_only_what_is_named(tmp_path, monkeypatch):
+    """``load(…, groups=…)`` compiles those groups (a library each) and nothing else; a
+    function of another group compiles its group on first call, into a library of its own
+    that a default load then reuses; an unknown group is refused naming the real ones."""
+    monkeypatch.setenv("ITOGEN_CACHE_DIR", str(tmp_path))
+    gen = runtime.load("planar_arm_2", groups=("dynamics",))
+    libraries = sorted(p.name for p in tmp_path.glob("planar_arm_2-*/*.so"))
+    assert libraries == ["libplanar_arm_2_dynamics.so"]
+    assert gen.compiled and gen.library_for("psi").name == "libplanar_arm_2_dynamics.so"
+    assert gen.library_for("control_step_fixed").name == "libplanar_arm_2_control_fixed.so"
+    assert len(list(tmp_path.glob("planar_arm_2-*/*.so"))) == 2
+    full = runtime.load("planar_arm_2")
+    eager = set(full.manifest["groups"]) - set(full.manifest["lazy_groups"])
+    compiled = {v["group"] for v in full.manifest["functions"].values() if v.get("compiled", 1)}
+    assert len(list(tmp_path.glob("planar_arm_2-*/*.so"))) == len(eager & compiled)
+    with pytest.raises(runtime.LoadError, match="no function group 'dynamic' .*dynamics"):
+        runtime.load("planar_arm_2", groups=("dynamic",))
