@@ -16,7 +16,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) control_lyapunov_kb_ ## ID
+  #define CASADI_PREFIX(ID) itogen_phantom_omni_control_lyapunov_kb_ ## ID
 #endif
 
 #include <math.h>
@@ -114,13 +114,13 @@ void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void control_lyapunov_kb_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_control_lyapunov_kb_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int control_lyapunov_kb_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int control_lyapunov_kb_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_lyapunov_kb_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_lyapunov_kb_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
@@ -8067,35 +8067,35 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int control_step_lyapunov_kb(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_step_lyapunov_kb(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int control_step_lyapunov_kb_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_step_lyapunov_kb_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void control_step_lyapunov_kb_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_control_step_lyapunov_kb_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void control_step_lyapunov_kb_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_control_step_lyapunov_kb_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void control_step_lyapunov_kb_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_control_step_lyapunov_kb_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int control_step_lyapunov_kb_n_in(void) { return 10;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_control_step_lyapunov_kb_n_in(void) { return 10;}
 
-CASADI_SYMBOL_EXPORT casadi_int control_step_lyapunov_kb_n_out(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_control_step_lyapunov_kb_n_out(void) { return 8;}
 
-CASADI_SYMBOL_EXPORT casadi_real control_step_lyapunov_kb_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_control_step_lyapunov_kb_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* control_step_lyapunov_kb_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_control_step_lyapunov_kb_name_in(casadi_int i) {
   switch (i) {
     case 0: return "z";
     case 1: return "x_hat";
@@ -8111,7 +8111,7 @@ CASADI_SYMBOL_EXPORT const char* control_step_lyapunov_kb_name_in(casadi_int i) 
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* control_step_lyapunov_kb_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_control_step_lyapunov_kb_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_post";
     case 1: return "x_next";
@@ -8125,7 +8125,7 @@ CASADI_SYMBOL_EXPORT const char* control_step_lyapunov_kb_name_out(casadi_int i)
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* control_step_lyapunov_kb_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_control_step_lyapunov_kb_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -8141,7 +8141,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* control_step_lyapunov_kb_sparsity_in(casa
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* control_step_lyapunov_kb_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_control_step_lyapunov_kb_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s1;
@@ -8155,7 +8155,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* control_step_lyapunov_kb_sparsity_out(cas
   }
 }
 
-CASADI_SYMBOL_EXPORT int control_step_lyapunov_kb_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_step_lyapunov_kb_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 19;
   if (sz_res) *sz_res = 11;
   if (sz_iw) *sz_iw = 0;
@@ -8163,7 +8163,7 @@ CASADI_SYMBOL_EXPORT int control_step_lyapunov_kb_work(casadi_int *sz_arg, casad
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int control_step_lyapunov_kb_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_step_lyapunov_kb_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 19*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 11*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -10439,35 +10439,35 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_kb(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_closed_loop_sim_lyapunov_kb(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_kb_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_closed_loop_sim_lyapunov_kb_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void closed_loop_sim_lyapunov_kb_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_closed_loop_sim_lyapunov_kb_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void closed_loop_sim_lyapunov_kb_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_closed_loop_sim_lyapunov_kb_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void closed_loop_sim_lyapunov_kb_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_closed_loop_sim_lyapunov_kb_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int closed_loop_sim_lyapunov_kb_n_in(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_closed_loop_sim_lyapunov_kb_n_in(void) { return 8;}
 
-CASADI_SYMBOL_EXPORT casadi_int closed_loop_sim_lyapunov_kb_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_closed_loop_sim_lyapunov_kb_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real closed_loop_sim_lyapunov_kb_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_closed_loop_sim_lyapunov_kb_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* closed_loop_sim_lyapunov_kb_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_closed_loop_sim_lyapunov_kb_name_in(casadi_int i) {
   switch (i) {
     case 0: return "s0";
     case 1: return "x_d";
@@ -10481,7 +10481,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_sim_lyapunov_kb_name_in(casadi_int 
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* closed_loop_sim_lyapunov_kb_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_closed_loop_sim_lyapunov_kb_name_out(casadi_int i) {
   switch (i) {
     case 0: return "s";
     case 1: return "y";
@@ -10489,7 +10489,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_sim_lyapunov_kb_name_out(casadi_int
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_lyapunov_kb_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_closed_loop_sim_lyapunov_kb_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     case 1: return casadi_s9;
@@ -10503,7 +10503,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_lyapunov_kb_sparsity_in(c
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_lyapunov_kb_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_closed_loop_sim_lyapunov_kb_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s12;
     case 1: return casadi_s13;
@@ -10511,7 +10511,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_lyapunov_kb_sparsity_out(
   }
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_kb_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_closed_loop_sim_lyapunov_kb_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 49;
   if (sz_res) *sz_res = 13;
   if (sz_iw) *sz_iw = 0;
@@ -10519,7 +10519,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_kb_work(casadi_int *sz_arg, ca
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_kb_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_closed_loop_sim_lyapunov_kb_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 49*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 13*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -18,45 +18,45 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
-int control_step_lyapunov_kb(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int control_step_lyapunov_kb_checkout(void);
-void control_step_lyapunov_kb_release(int mem);
-void control_step_lyapunov_kb_incref(void);
-void control_step_lyapunov_kb_decref(void);
-casadi_int control_step_lyapunov_kb_n_in(void);
-casadi_int control_step_lyapunov_kb_n_out(void);
-casadi_real control_step_lyapunov_kb_default_in(casadi_int i);
-const char* control_step_lyapunov_kb_name_in(casadi_int i);
-const char* control_step_lyapunov_kb_name_out(casadi_int i);
-const casadi_int* control_step_lyapunov_kb_sparsity_in(casadi_int i);
-const casadi_int* control_step_lyapunov_kb_sparsity_out(casadi_int i);
-int control_step_lyapunov_kb_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int control_step_lyapunov_kb_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define control_step_lyapunov_kb_SZ_ARG 19
-#define control_step_lyapunov_kb_SZ_RES 11
-#define control_step_lyapunov_kb_SZ_IW 0
-#define control_step_lyapunov_kb_SZ_W 157
-int closed_loop_sim_lyapunov_kb(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int closed_loop_sim_lyapunov_kb_checkout(void);
-void closed_loop_sim_lyapunov_kb_release(int mem);
-void closed_loop_sim_lyapunov_kb_incref(void);
-void closed_loop_sim_lyapunov_kb_decref(void);
-casadi_int closed_loop_sim_lyapunov_kb_n_in(void);
-casadi_int closed_loop_sim_lyapunov_kb_n_out(void);
-casadi_real closed_loop_sim_lyapunov_kb_default_in(casadi_int i);
-const char* closed_loop_sim_lyapunov_kb_name_in(casadi_int i);
-const char* closed_loop_sim_lyapunov_kb_name_out(casadi_int i);
-const casadi_int* closed_loop_sim_lyapunov_kb_sparsity_in(casadi_int i);
-const casadi_int* closed_loop_sim_lyapunov_kb_sparsity_out(casadi_int i);
-int closed_loop_sim_lyapunov_kb_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int closed_loop_sim_lyapunov_kb_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define closed_loop_sim_lyapunov_kb_SZ_ARG 49
-#define closed_loop_sim_lyapunov_kb_SZ_RES 13
-#define closed_loop_sim_lyapunov_kb_SZ_IW 0
-#define closed_loop_sim_lyapunov_kb_SZ_W 142419
-void control_lyapunov_kb_casadi_version(int* major, int* minor, int* patch);
-int control_lyapunov_kb_casadi_int_size(void);
-int control_lyapunov_kb_casadi_real_size(void);
+int itogen_phantom_omni_control_step_lyapunov_kb(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_control_step_lyapunov_kb_checkout(void);
+void itogen_phantom_omni_control_step_lyapunov_kb_release(int mem);
+void itogen_phantom_omni_control_step_lyapunov_kb_incref(void);
+void itogen_phantom_omni_control_step_lyapunov_kb_decref(void);
+casadi_int itogen_phantom_omni_control_step_lyapunov_kb_n_in(void);
+casadi_int itogen_phantom_omni_control_step_lyapunov_kb_n_out(void);
+casadi_real itogen_phantom_omni_control_step_lyapunov_kb_default_in(casadi_int i);
+const char* itogen_phantom_omni_control_step_lyapunov_kb_name_in(casadi_int i);
+const char* itogen_phantom_omni_control_step_lyapunov_kb_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_control_step_lyapunov_kb_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_control_step_lyapunov_kb_sparsity_out(casadi_int i);
+int itogen_phantom_omni_control_step_lyapunov_kb_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_control_step_lyapunov_kb_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_control_step_lyapunov_kb_SZ_ARG 19
+#define itogen_phantom_omni_control_step_lyapunov_kb_SZ_RES 11
+#define itogen_phantom_omni_control_step_lyapunov_kb_SZ_IW 0
+#define itogen_phantom_omni_control_step_lyapunov_kb_SZ_W 157
+int itogen_phantom_omni_closed_loop_sim_lyapunov_kb(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_closed_loop_sim_lyapunov_kb_checkout(void);
+void itogen_phantom_omni_closed_loop_sim_lyapunov_kb_release(int mem);
+void itogen_phantom_omni_closed_loop_sim_lyapunov_kb_incref(void);
+void itogen_phantom_omni_closed_loop_sim_lyapunov_kb_decref(void);
+casadi_int itogen_phantom_omni_closed_loop_sim_lyapunov_kb_n_in(void);
+casadi_int itogen_phantom_omni_closed_loop_sim_lyapunov_kb_n_out(void);
+casadi_real itogen_phantom_omni_closed_loop_sim_lyapunov_kb_default_in(casadi_int i);
+const char* itogen_phantom_omni_closed_loop_sim_lyapunov_kb_name_in(casadi_int i);
+const char* itogen_phantom_omni_closed_loop_sim_lyapunov_kb_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_closed_loop_sim_lyapunov_kb_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_closed_loop_sim_lyapunov_kb_sparsity_out(casadi_int i);
+int itogen_phantom_omni_closed_loop_sim_lyapunov_kb_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_closed_loop_sim_lyapunov_kb_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_closed_loop_sim_lyapunov_kb_SZ_ARG 49
+#define itogen_phantom_omni_closed_loop_sim_lyapunov_kb_SZ_RES 13
+#define itogen_phantom_omni_closed_loop_sim_lyapunov_kb_SZ_IW 0
+#define itogen_phantom_omni_closed_loop_sim_lyapunov_kb_SZ_W 142419
+void itogen_phantom_omni_control_lyapunov_kb_casadi_version(int* major, int* minor, int* patch);
+int itogen_phantom_omni_control_lyapunov_kb_casadi_int_size(void);
+int itogen_phantom_omni_control_lyapunov_kb_casadi_real_size(void);
 #ifdef __cplusplus
 } /* extern "C" */
 #endif

@@ -16,7 +16,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) control_thesis_ ## ID
+  #define CASADI_PREFIX(ID) itogen_phantom_omni_control_thesis_ ## ID
 #endif
 
 #include <math.h>
@@ -113,13 +113,13 @@ void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void control_thesis_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_control_thesis_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int control_thesis_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int control_thesis_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_thesis_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_thesis_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
@@ -1283,35 +1283,35 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int control_step_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_step_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int control_step_thesis_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_step_thesis_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void control_step_thesis_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_control_step_thesis_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void control_step_thesis_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_control_step_thesis_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void control_step_thesis_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_control_step_thesis_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int control_step_thesis_n_in(void) { return 10;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_control_step_thesis_n_in(void) { return 10;}
 
-CASADI_SYMBOL_EXPORT casadi_int control_step_thesis_n_out(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_control_step_thesis_n_out(void) { return 8;}
 
-CASADI_SYMBOL_EXPORT casadi_real control_step_thesis_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_control_step_thesis_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* control_step_thesis_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_control_step_thesis_name_in(casadi_int i) {
   switch (i) {
     case 0: return "z";
     case 1: return "x_hat";
@@ -1327,7 +1327,7 @@ CASADI_SYMBOL_EXPORT const char* control_step_thesis_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* control_step_thesis_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_control_step_thesis_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_post";
     case 1: return "x_next";
@@ -1341,7 +1341,7 @@ CASADI_SYMBOL_EXPORT const char* control_step_thesis_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* control_step_thesis_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_control_step_thesis_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -1357,7 +1357,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* control_step_thesis_sparsity_in(casadi_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* control_step_thesis_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_control_step_thesis_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s1;
@@ -1371,7 +1371,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* control_step_thesis_sparsity_out(casadi_i
   }
 }
 
-CASADI_SYMBOL_EXPORT int control_step_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_step_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 8;
   if (sz_iw) *sz_iw = 0;
@@ -1379,7 +1379,7 @@ CASADI_SYMBOL_EXPORT int control_step_thesis_work(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int control_step_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_control_step_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 8*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -3329,35 +3329,35 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_closed_loop_sim_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_thesis_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_closed_loop_sim_thesis_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void closed_loop_sim_thesis_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_closed_loop_sim_thesis_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void closed_loop_sim_thesis_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_closed_loop_sim_thesis_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void closed_loop_sim_thesis_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_closed_loop_sim_thesis_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int closed_loop_sim_thesis_n_in(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_closed_loop_sim_thesis_n_in(void) { return 8;}
 
-CASADI_SYMBOL_EXPORT casadi_int closed_loop_sim_thesis_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_closed_loop_sim_thesis_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real closed_loop_sim_thesis_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_closed_loop_sim_thesis_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* closed_loop_sim_thesis_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_closed_loop_sim_thesis_name_in(casadi_int i) {
   switch (i) {
     case 0: return "s0";
     case 1: return "x_d";
@@ -3371,7 +3371,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_sim_thesis_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* closed_loop_sim_thesis_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_closed_loop_sim_thesis_name_out(casadi_int i) {
   switch (i) {
     case 0: return "s";
     case 1: return "y";
@@ -3379,7 +3379,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_sim_thesis_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_thesis_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_closed_loop_sim_thesis_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     case 1: return casadi_s9;
@@ -3393,7 +3393,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_thesis_sparsity_in(casadi
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_thesis_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_closed_loop_sim_thesis_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s12;
     case 1: return casadi_s13;
@@ -3401,7 +3401,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_thesis_sparsity_out(casad
   }
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_closed_loop_sim_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 50;
   if (sz_res) *sz_res = 18;
   if (sz_iw) *sz_iw = 0;
@@ -3409,7 +3409,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_thesis_work(casadi_int *sz_arg, casadi_
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_closed_loop_sim_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 50*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 18*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

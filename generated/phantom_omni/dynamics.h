@@ -18,171 +18,171 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
-int M(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int M_checkout(void);
-void M_release(int mem);
-void M_incref(void);
-void M_decref(void);
-casadi_int M_n_in(void);
-casadi_int M_n_out(void);
-casadi_real M_default_in(casadi_int i);
-const char* M_name_in(casadi_int i);
-const char* M_name_out(casadi_int i);
-const casadi_int* M_sparsity_in(casadi_int i);
-const casadi_int* M_sparsity_out(casadi_int i);
-int M_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int M_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define M_SZ_ARG 2
-#define M_SZ_RES 1
-#define M_SZ_IW 0
-#define M_SZ_W 0
-int N(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int N_checkout(void);
-void N_release(int mem);
-void N_incref(void);
-void N_decref(void);
-casadi_int N_n_in(void);
-casadi_int N_n_out(void);
-casadi_real N_default_in(casadi_int i);
-const char* N_name_in(casadi_int i);
-const char* N_name_out(casadi_int i);
-const casadi_int* N_sparsity_in(casadi_int i);
-const casadi_int* N_sparsity_out(casadi_int i);
-int N_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int N_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define N_SZ_ARG 3
-#define N_SZ_RES 1
-#define N_SZ_IW 0
-#define N_SZ_W 0
-int energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int energy_checkout(void);
-void energy_release(int mem);
-void energy_incref(void);
-void energy_decref(void);
-casadi_int energy_n_in(void);
-casadi_int energy_n_out(void);
-casadi_real energy_default_in(casadi_int i);
-const char* energy_name_in(casadi_int i);
-const char* energy_name_out(casadi_int i);
-const casadi_int* energy_sparsity_in(casadi_int i);
-const casadi_int* energy_sparsity_out(casadi_int i);
-int energy_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define energy_SZ_ARG 3
-#define energy_SZ_RES 2
-#define energy_SZ_IW 0
-#define energy_SZ_W 0
-int C(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int C_checkout(void);
-void C_release(int mem);
-void C_incref(void);
-void C_decref(void);
-casadi_int C_n_in(void);
-casadi_int C_n_out(void);
-casadi_real C_default_in(casadi_int i);
-const char* C_name_in(casadi_int i);
-const char* C_name_out(casadi_int i);
-const casadi_int* C_sparsity_in(casadi_int i);
-const casadi_int* C_sparsity_out(casadi_int i);
-int C_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int C_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define C_SZ_ARG 3
-#define C_SZ_RES 2
-#define C_SZ_IW 0
-#define C_SZ_W 0
-int psi(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int psi_checkout(void);
-void psi_release(int mem);
-void psi_incref(void);
-void psi_decref(void);
-casadi_int psi_n_in(void);
-casadi_int psi_n_out(void);
-casadi_real psi_default_in(casadi_int i);
-const char* psi_name_in(casadi_int i);
-const char* psi_name_out(casadi_int i);
-const casadi_int* psi_sparsity_in(casadi_int i);
-const casadi_int* psi_sparsity_out(casadi_int i);
-int psi_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int psi_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define psi_SZ_ARG 3
-#define psi_SZ_RES 1
-#define psi_SZ_IW 0
-#define psi_SZ_W 0
-int psi_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int psi_jac_checkout(void);
-void psi_jac_release(int mem);
-void psi_jac_incref(void);
-void psi_jac_decref(void);
-casadi_int psi_jac_n_in(void);
-casadi_int psi_jac_n_out(void);
-casadi_real psi_jac_default_in(casadi_int i);
-const char* psi_jac_name_in(casadi_int i);
-const char* psi_jac_name_out(casadi_int i);
-const casadi_int* psi_jac_sparsity_in(casadi_int i);
-const casadi_int* psi_jac_sparsity_out(casadi_int i);
-int psi_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int psi_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define psi_jac_SZ_ARG 3
-#define psi_jac_SZ_RES 1
-#define psi_jac_SZ_IW 0
-#define psi_jac_SZ_W 0
-int G(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int G_checkout(void);
-void G_release(int mem);
-void G_incref(void);
-void G_decref(void);
-casadi_int G_n_in(void);
-casadi_int G_n_out(void);
-casadi_real G_default_in(casadi_int i);
-const char* G_name_in(casadi_int i);
-const char* G_name_out(casadi_int i);
-const casadi_int* G_sparsity_in(casadi_int i);
-const casadi_int* G_sparsity_out(casadi_int i);
-int G_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int G_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define G_SZ_ARG 3
-#define G_SZ_RES 1
-#define G_SZ_IW 0
-#define G_SZ_W 0
-int friction_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int friction_jac_checkout(void);
-void friction_jac_release(int mem);
-void friction_jac_incref(void);
-void friction_jac_decref(void);
-casadi_int friction_jac_n_in(void);
-casadi_int friction_jac_n_out(void);
-casadi_real friction_jac_default_in(casadi_int i);
-const char* friction_jac_name_in(casadi_int i);
-const char* friction_jac_name_out(casadi_int i);
-const casadi_int* friction_jac_sparsity_in(casadi_int i);
-const casadi_int* friction_jac_sparsity_out(casadi_int i);
-int friction_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int friction_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define friction_jac_SZ_ARG 3
-#define friction_jac_SZ_RES 1
-#define friction_jac_SZ_IW 0
-#define friction_jac_SZ_W 0
-int psi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int psi_implicit_checkout(void);
-void psi_implicit_release(int mem);
-void psi_implicit_incref(void);
-void psi_implicit_decref(void);
-casadi_int psi_implicit_n_in(void);
-casadi_int psi_implicit_n_out(void);
-casadi_real psi_implicit_default_in(casadi_int i);
-const char* psi_implicit_name_in(casadi_int i);
-const char* psi_implicit_name_out(casadi_int i);
-const casadi_int* psi_implicit_sparsity_in(casadi_int i);
-const casadi_int* psi_implicit_sparsity_out(casadi_int i);
-int psi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int psi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define psi_implicit_SZ_ARG 4
-#define psi_implicit_SZ_RES 1
-#define psi_implicit_SZ_IW 0
-#define psi_implicit_SZ_W 0
-void dynamics_casadi_version(int* major, int* minor, int* patch);
-int dynamics_casadi_int_size(void);
-int dynamics_casadi_real_size(void);
+int itogen_phantom_omni_M(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_M_checkout(void);
+void itogen_phantom_omni_M_release(int mem);
+void itogen_phantom_omni_M_incref(void);
+void itogen_phantom_omni_M_decref(void);
+casadi_int itogen_phantom_omni_M_n_in(void);
+casadi_int itogen_phantom_omni_M_n_out(void);
+casadi_real itogen_phantom_omni_M_default_in(casadi_int i);
+const char* itogen_phantom_omni_M_name_in(casadi_int i);
+const char* itogen_phantom_omni_M_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_M_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_M_sparsity_out(casadi_int i);
+int itogen_phantom_omni_M_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_M_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_M_SZ_ARG 2
+#define itogen_phantom_omni_M_SZ_RES 1
+#define itogen_phantom_omni_M_SZ_IW 0
+#define itogen_phantom_omni_M_SZ_W 0
+int itogen_phantom_omni_N(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_N_checkout(void);
+void itogen_phantom_omni_N_release(int mem);
+void itogen_phantom_omni_N_incref(void);
+void itogen_phantom_omni_N_decref(void);
+casadi_int itogen_phantom_omni_N_n_in(void);
+casadi_int itogen_phantom_omni_N_n_out(void);
+casadi_real itogen_phantom_omni_N_default_in(casadi_int i);
+const char* itogen_phantom_omni_N_name_in(casadi_int i);
+const char* itogen_phantom_omni_N_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_N_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_N_sparsity_out(casadi_int i);
+int itogen_phantom_omni_N_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_N_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_N_SZ_ARG 3
+#define itogen_phantom_omni_N_SZ_RES 1
+#define itogen_phantom_omni_N_SZ_IW 0
+#define itogen_phantom_omni_N_SZ_W 0
+int itogen_phantom_omni_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_energy_checkout(void);
+void itogen_phantom_omni_energy_release(int mem);
+void itogen_phantom_omni_energy_incref(void);
+void itogen_phantom_omni_energy_decref(void);
+casadi_int itogen_phantom_omni_energy_n_in(void);
+casadi_int itogen_phantom_omni_energy_n_out(void);
+casadi_real itogen_phantom_omni_energy_default_in(casadi_int i);
+const char* itogen_phantom_omni_energy_name_in(casadi_int i);
+const char* itogen_phantom_omni_energy_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_energy_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_energy_sparsity_out(casadi_int i);
+int itogen_phantom_omni_energy_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_energy_SZ_ARG 3
+#define itogen_phantom_omni_energy_SZ_RES 2
+#define itogen_phantom_omni_energy_SZ_IW 0
+#define itogen_phantom_omni_energy_SZ_W 0
+int itogen_phantom_omni_C(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_C_checkout(void);
+void itogen_phantom_omni_C_release(int mem);
+void itogen_phantom_omni_C_incref(void);
+void itogen_phantom_omni_C_decref(void);
+casadi_int itogen_phantom_omni_C_n_in(void);
+casadi_int itogen_phantom_omni_C_n_out(void);
+casadi_real itogen_phantom_omni_C_default_in(casadi_int i);
+const char* itogen_phantom_omni_C_name_in(casadi_int i);
+const char* itogen_phantom_omni_C_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_C_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_C_sparsity_out(casadi_int i);
+int itogen_phantom_omni_C_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_C_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_C_SZ_ARG 3
+#define itogen_phantom_omni_C_SZ_RES 2
+#define itogen_phantom_omni_C_SZ_IW 0
+#define itogen_phantom_omni_C_SZ_W 0
+int itogen_phantom_omni_psi(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_psi_checkout(void);
+void itogen_phantom_omni_psi_release(int mem);
+void itogen_phantom_omni_psi_incref(void);
+void itogen_phantom_omni_psi_decref(void);
+casadi_int itogen_phantom_omni_psi_n_in(void);
+casadi_int itogen_phantom_omni_psi_n_out(void);
+casadi_real itogen_phantom_omni_psi_default_in(casadi_int i);
+const char* itogen_phantom_omni_psi_name_in(casadi_int i);
+const char* itogen_phantom_omni_psi_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_psi_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_psi_sparsity_out(casadi_int i);
+int itogen_phantom_omni_psi_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_psi_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_psi_SZ_ARG 3
+#define itogen_phantom_omni_psi_SZ_RES 1
+#define itogen_phantom_omni_psi_SZ_IW 0
+#define itogen_phantom_omni_psi_SZ_W 0
+int itogen_phantom_omni_psi_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_psi_jac_checkout(void);
+void itogen_phantom_omni_psi_jac_release(int mem);
+void itogen_phantom_omni_psi_jac_incref(void);
+void itogen_phantom_omni_psi_jac_decref(void);
+casadi_int itogen_phantom_omni_psi_jac_n_in(void);
+casadi_int itogen_phantom_omni_psi_jac_n_out(void);
+casadi_real itogen_phantom_omni_psi_jac_default_in(casadi_int i);
+const char* itogen_phantom_omni_psi_jac_name_in(casadi_int i);
+const char* itogen_phantom_omni_psi_jac_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_psi_jac_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_psi_jac_sparsity_out(casadi_int i);
+int itogen_phantom_omni_psi_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_psi_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_psi_jac_SZ_ARG 3
+#define itogen_phantom_omni_psi_jac_SZ_RES 1
+#define itogen_phantom_omni_psi_jac_SZ_IW 0
+#define itogen_phantom_omni_psi_jac_SZ_W 0
+int itogen_phantom_omni_G(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_G_checkout(void);
+void itogen_phantom_omni_G_release(int mem);
+void itogen_phantom_omni_G_incref(void);
+void itogen_phantom_omni_G_decref(void);
+casadi_int itogen_phantom_omni_G_n_in(void);
+casadi_int itogen_phantom_omni_G_n_out(void);
+casadi_real itogen_phantom_omni_G_default_in(casadi_int i);
+const char* itogen_phantom_omni_G_name_in(casadi_int i);
+const char* itogen_phantom_omni_G_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_G_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_G_sparsity_out(casadi_int i);
+int itogen_phantom_omni_G_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_G_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_G_SZ_ARG 3
+#define itogen_phantom_omni_G_SZ_RES 1
+#define itogen_phantom_omni_G_SZ_IW 0
+#define itogen_phantom_omni_G_SZ_W 0
+int itogen_phantom_omni_friction_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_friction_jac_checkout(void);
+void itogen_phantom_omni_friction_jac_release(int mem);
+void itogen_phantom_omni_friction_jac_incref(void);
+void itogen_phantom_omni_friction_jac_decref(void);
+casadi_int itogen_phantom_omni_friction_jac_n_in(void);
+casadi_int itogen_phantom_omni_friction_jac_n_out(void);
+casadi_real itogen_phantom_omni_friction_jac_default_in(casadi_int i);
+const char* itogen_phantom_omni_friction_jac_name_in(casadi_int i);
+const char* itogen_phantom_omni_friction_jac_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_friction_jac_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_friction_jac_sparsity_out(casadi_int i);
+int itogen_phantom_omni_friction_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_friction_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_friction_jac_SZ_ARG 3
+#define itogen_phantom_omni_friction_jac_SZ_RES 1
+#define itogen_phantom_omni_friction_jac_SZ_IW 0
+#define itogen_phantom_omni_friction_jac_SZ_W 0
+int itogen_phantom_omni_psi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_psi_implicit_checkout(void);
+void itogen_phantom_omni_psi_implicit_release(int mem);
+void itogen_phantom_omni_psi_implicit_incref(void);
+void itogen_phantom_omni_psi_implicit_decref(void);
+casadi_int itogen_phantom_omni_psi_implicit_n_in(void);
+casadi_int itogen_phantom_omni_psi_implicit_n_out(void);
+casadi_real itogen_phantom_omni_psi_implicit_default_in(casadi_int i);
+const char* itogen_phantom_omni_psi_implicit_name_in(casadi_int i);
+const char* itogen_phantom_omni_psi_implicit_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_psi_implicit_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_psi_implicit_sparsity_out(casadi_int i);
+int itogen_phantom_omni_psi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_psi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_psi_implicit_SZ_ARG 4
+#define itogen_phantom_omni_psi_implicit_SZ_RES 1
+#define itogen_phantom_omni_psi_implicit_SZ_IW 0
+#define itogen_phantom_omni_psi_implicit_SZ_W 0
+void itogen_phantom_omni_dynamics_casadi_version(int* major, int* minor, int* patch);
+int itogen_phantom_omni_dynamics_casadi_int_size(void);
+int itogen_phantom_omni_dynamics_casadi_real_size(void);
 #ifdef __cplusplus
 } /* extern "C" */
 #endif

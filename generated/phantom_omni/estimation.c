@@ -16,7 +16,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) estimation_ ## ID
+  #define CASADI_PREFIX(ID) itogen_phantom_omni_estimation_ ## ID
 #endif
 
 #include <math.h>
@@ -108,13 +108,13 @@ void casadi_clear(casadi_real* x, casadi_int n) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void estimation_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_estimation_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int estimation_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int estimation_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_estimation_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_estimation_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {1, 1, 1};
@@ -230,35 +230,35 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int master_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_master_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int master_torque_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_master_torque_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void master_torque_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_master_torque_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void master_torque_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_master_torque_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void master_torque_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_master_torque_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int master_torque_n_in(void) { return 5;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_master_torque_n_in(void) { return 5;}
 
-CASADI_SYMBOL_EXPORT casadi_int master_torque_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_master_torque_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real master_torque_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_master_torque_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* master_torque_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_master_torque_name_in(casadi_int i) {
   switch (i) {
     case 0: return "qm0";
     case 1: return "qm1";
@@ -269,14 +269,14 @@ CASADI_SYMBOL_EXPORT const char* master_torque_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* master_torque_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_master_torque_name_out(casadi_int i) {
   switch (i) {
     case 0: return "tau_mo2";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* master_torque_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_master_torque_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -287,14 +287,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* master_torque_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* master_torque_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_master_torque_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int master_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_master_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -302,7 +302,7 @@ CASADI_SYMBOL_EXPORT int master_torque_work(casadi_int *sz_arg, casadi_int* sz_r
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int master_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_master_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -492,35 +492,35 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int regression_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_regression_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int regression_terms_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_regression_terms_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void regression_terms_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_regression_terms_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void regression_terms_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_regression_terms_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void regression_terms_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_regression_terms_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int regression_terms_n_in(void) { return 10;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_regression_terms_n_in(void) { return 10;}
 
-CASADI_SYMBOL_EXPORT casadi_int regression_terms_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_regression_terms_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real regression_terms_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_regression_terms_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* regression_terms_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_regression_terms_name_in(casadi_int i) {
   switch (i) {
     case 0: return "qs0";
     case 1: return "qs1";
@@ -536,7 +536,7 @@ CASADI_SYMBOL_EXPORT const char* regression_terms_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* regression_terms_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_regression_terms_name_out(casadi_int i) {
   switch (i) {
     case 0: return "xi";
     case 1: return "X";
@@ -545,7 +545,7 @@ CASADI_SYMBOL_EXPORT const char* regression_terms_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* regression_terms_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_regression_terms_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -561,7 +561,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* regression_terms_sparsity_in(casadi_int i
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* regression_terms_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_regression_terms_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s3;
@@ -570,7 +570,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* regression_terms_sparsity_out(casadi_int 
   }
 }
 
-CASADI_SYMBOL_EXPORT int regression_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_regression_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -578,7 +578,7 @@ CASADI_SYMBOL_EXPORT int regression_terms_work(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int regression_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_regression_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -799,35 +799,35 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int slave_error_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_error_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int slave_error_model_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_error_model_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void slave_error_model_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_slave_error_model_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void slave_error_model_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_slave_error_model_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void slave_error_model_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_slave_error_model_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int slave_error_model_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_slave_error_model_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int slave_error_model_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_slave_error_model_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real slave_error_model_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_slave_error_model_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* slave_error_model_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_slave_error_model_name_in(casadi_int i) {
   switch (i) {
     case 0: return "qm";
     case 1: return "qm_dot";
@@ -840,7 +840,7 @@ CASADI_SYMBOL_EXPORT const char* slave_error_model_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* slave_error_model_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_slave_error_model_name_out(casadi_int i) {
   switch (i) {
     case 0: return "A";
     case 1: return "G";
@@ -848,7 +848,7 @@ CASADI_SYMBOL_EXPORT const char* slave_error_model_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* slave_error_model_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_slave_error_model_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -861,7 +861,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* slave_error_model_sparsity_in(casadi_int 
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* slave_error_model_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_slave_error_model_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     case 1: return casadi_s6;
@@ -869,7 +869,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* slave_error_model_sparsity_out(casadi_int
   }
 }
 
-CASADI_SYMBOL_EXPORT int slave_error_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_error_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
@@ -877,7 +877,7 @@ CASADI_SYMBOL_EXPORT int slave_error_model_work(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int slave_error_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_error_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1037,35 +1037,35 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int slave_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f3(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int slave_step_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_step_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void slave_step_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_slave_step_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void slave_step_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_slave_step_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void slave_step_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_slave_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int slave_step_n_in(void) { return 10;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_slave_step_n_in(void) { return 10;}
 
-CASADI_SYMBOL_EXPORT casadi_int slave_step_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_slave_step_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real slave_step_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_slave_step_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* slave_step_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_slave_step_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qm0";
@@ -1081,14 +1081,14 @@ CASADI_SYMBOL_EXPORT const char* slave_step_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* slave_step_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_slave_step_name_out(casadi_int i) {
   switch (i) {
     case 0: return "q_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* slave_step_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_slave_step_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s7;
     case 1: return casadi_s0;
@@ -1104,14 +1104,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* slave_step_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* slave_step_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_slave_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s7;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int slave_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -1119,7 +1119,7 @@ CASADI_SYMBOL_EXPORT int slave_step_work(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int slave_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1283,35 +1283,35 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int whitened_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_whitened_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f4(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int whitened_residual_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_whitened_residual_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void whitened_residual_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_whitened_residual_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void whitened_residual_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_whitened_residual_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void whitened_residual_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_whitened_residual_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int whitened_residual_n_in(void) { return 10;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_whitened_residual_n_in(void) { return 10;}
 
-CASADI_SYMBOL_EXPORT casadi_int whitened_residual_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_whitened_residual_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real whitened_residual_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_whitened_residual_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* whitened_residual_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_whitened_residual_name_in(casadi_int i) {
   switch (i) {
     case 0: return "qs0";
     case 1: return "qs1";
@@ -1327,14 +1327,14 @@ CASADI_SYMBOL_EXPORT const char* whitened_residual_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* whitened_residual_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_whitened_residual_name_out(casadi_int i) {
   switch (i) {
     case 0: return "r";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_whitened_residual_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -1350,14 +1350,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_sparsity_in(casadi_int 
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_whitened_residual_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int whitened_residual_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_whitened_residual_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -1365,7 +1365,7 @@ CASADI_SYMBOL_EXPORT int whitened_residual_work(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int whitened_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_whitened_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1643,35 +1643,35 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f5(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int normal_equations_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_normal_equations_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void normal_equations_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_normal_equations_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void normal_equations_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_normal_equations_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void normal_equations_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_normal_equations_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int normal_equations_n_in(void) { return 9;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_normal_equations_n_in(void) { return 9;}
 
-CASADI_SYMBOL_EXPORT casadi_int normal_equations_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_normal_equations_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real normal_equations_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_normal_equations_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* normal_equations_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_normal_equations_name_in(casadi_int i) {
   switch (i) {
     case 0: return "qs0";
     case 1: return "qs1";
@@ -1686,7 +1686,7 @@ CASADI_SYMBOL_EXPORT const char* normal_equations_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* normal_equations_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_normal_equations_name_out(casadi_int i) {
   switch (i) {
     case 0: return "J0";
     case 1: return "b0";
@@ -1695,7 +1695,7 @@ CASADI_SYMBOL_EXPORT const char* normal_equations_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_normal_equations_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -1710,7 +1710,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sparsity_in(casadi_int i
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_normal_equations_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     case 1: return casadi_s2;
@@ -1719,7 +1719,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sparsity_out(casadi_int 
   }
 }
 
-CASADI_SYMBOL_EXPORT int normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 9;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -1727,7 +1727,7 @@ CASADI_SYMBOL_EXPORT int normal_equations_work(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2090,35 +2090,35 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int linearized_normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_linearized_normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f6(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_linearized_normal_equations_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_linearized_normal_equations_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_linearized_normal_equations_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_linearized_normal_equations_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_n_in(void) { return 9;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_linearized_normal_equations_n_in(void) { return 9;}
 
-CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_linearized_normal_equations_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real linearized_normal_equations_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_linearized_normal_equations_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_linearized_normal_equations_name_in(casadi_int i) {
   switch (i) {
     case 0: return "qs0";
     case 1: return "qs1";
@@ -2133,7 +2133,7 @@ CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_name_in(casadi_int 
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_linearized_normal_equations_name_out(casadi_int i) {
   switch (i) {
     case 0: return "J0";
     case 1: return "b0";
@@ -2142,7 +2142,7 @@ CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_name_out(casadi_int
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_linearized_normal_equations_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -2157,7 +2157,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sparsity_in(c
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_linearized_normal_equations_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     case 1: return casadi_s2;
@@ -2166,7 +2166,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sparsity_out(
   }
 }
 
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_linearized_normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 9;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -2174,7 +2174,7 @@ CASADI_SYMBOL_EXPORT int linearized_normal_equations_work(casadi_int *sz_arg, ca
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_linearized_normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2241,35 +2241,35 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int master_torque_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_master_torque_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f7(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int master_torque_map_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_master_torque_map_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void master_torque_map_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_master_torque_map_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void master_torque_map_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_master_torque_map_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void master_torque_map_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_master_torque_map_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int master_torque_map_n_in(void) { return 5;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_master_torque_map_n_in(void) { return 5;}
 
-CASADI_SYMBOL_EXPORT casadi_int master_torque_map_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_master_torque_map_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real master_torque_map_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_master_torque_map_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* master_torque_map_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_master_torque_map_name_in(casadi_int i) {
   switch (i) {
     case 0: return "qm0";
     case 1: return "qm1";
@@ -2280,14 +2280,14 @@ CASADI_SYMBOL_EXPORT const char* master_torque_map_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* master_torque_map_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_master_torque_map_name_out(casadi_int i) {
   switch (i) {
     case 0: return "tau_mo2";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_master_torque_map_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s9;
@@ -2298,14 +2298,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_in(casadi_int 
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* master_torque_map_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_master_torque_map_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int master_torque_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_master_torque_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 15;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -2313,7 +2313,7 @@ CASADI_SYMBOL_EXPORT int master_torque_map_work(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int master_torque_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_master_torque_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -3948,35 +3948,35 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int slave_sim(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_sim(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f9(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int slave_sim_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_sim_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void slave_sim_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_slave_sim_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void slave_sim_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_slave_sim_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void slave_sim_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_slave_sim_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int slave_sim_n_in(void) { return 10;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_slave_sim_n_in(void) { return 10;}
 
-CASADI_SYMBOL_EXPORT casadi_int slave_sim_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_slave_sim_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real slave_sim_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_slave_sim_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* slave_sim_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_slave_sim_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q0";
     case 1: return "qm0";
@@ -3992,14 +3992,14 @@ CASADI_SYMBOL_EXPORT const char* slave_sim_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* slave_sim_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_slave_sim_name_out(casadi_int i) {
   switch (i) {
     case 0: return "q";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_slave_sim_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s7;
     case 1: return casadi_s9;
@@ -4015,14 +4015,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* slave_sim_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_slave_sim_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s11;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int slave_sim_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_sim_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 60;
   if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
@@ -4030,7 +4030,7 @@ CASADI_SYMBOL_EXPORT int slave_sim_work(casadi_int *sz_arg, casadi_int* sz_res, 
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int slave_sim_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_slave_sim_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 60*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -4121,35 +4121,35 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int whitened_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_whitened_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f15(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int whitened_residual_map_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_whitened_residual_map_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void whitened_residual_map_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_whitened_residual_map_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void whitened_residual_map_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_whitened_residual_map_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void whitened_residual_map_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_whitened_residual_map_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int whitened_residual_map_n_in(void) { return 10;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_whitened_residual_map_n_in(void) { return 10;}
 
-CASADI_SYMBOL_EXPORT casadi_int whitened_residual_map_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_whitened_residual_map_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real whitened_residual_map_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_whitened_residual_map_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* whitened_residual_map_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_whitened_residual_map_name_in(casadi_int i) {
   switch (i) {
     case 0: return "qs0";
     case 1: return "qs1";
@@ -4165,14 +4165,14 @@ CASADI_SYMBOL_EXPORT const char* whitened_residual_map_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* whitened_residual_map_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_whitened_residual_map_name_out(casadi_int i) {
   switch (i) {
     case 0: return "r";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_map_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_whitened_residual_map_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s9;
@@ -4188,14 +4188,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_map_sparsity_in(casadi_
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* whitened_residual_map_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_whitened_residual_map_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int whitened_residual_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_whitened_residual_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 30;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -4203,7 +4203,7 @@ CASADI_SYMBOL_EXPORT int whitened_residual_map_work(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int whitened_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_whitened_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 30*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -4419,35 +4419,35 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f17(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int normal_equations_sum_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_normal_equations_sum_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void normal_equations_sum_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_normal_equations_sum_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void normal_equations_sum_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_normal_equations_sum_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void normal_equations_sum_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_normal_equations_sum_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int normal_equations_sum_n_in(void) { return 9;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_normal_equations_sum_n_in(void) { return 9;}
 
-CASADI_SYMBOL_EXPORT casadi_int normal_equations_sum_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_normal_equations_sum_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real normal_equations_sum_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_normal_equations_sum_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_normal_equations_sum_name_in(casadi_int i) {
   switch (i) {
     case 0: return "qs0";
     case 1: return "qs1";
@@ -4462,7 +4462,7 @@ CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_normal_equations_sum_name_out(casadi_int i) {
   switch (i) {
     case 0: return "J0";
     case 1: return "b0";
@@ -4471,7 +4471,7 @@ CASADI_SYMBOL_EXPORT const char* normal_equations_sum_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_normal_equations_sum_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s9;
@@ -4486,7 +4486,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_in(casadi_i
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_normal_equations_sum_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     case 1: return casadi_s2;
@@ -4495,7 +4495,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* normal_equations_sum_sparsity_out(casadi_
   }
 }
 
-CASADI_SYMBOL_EXPORT int normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 45;
   if (sz_res) *sz_res = 15;
   if (sz_iw) *sz_iw = 0;
@@ -4503,7 +4503,7 @@ CASADI_SYMBOL_EXPORT int normal_equations_sum_work(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 45*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 15*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -4719,35 +4719,35 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_linearized_normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f21(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_linearized_normal_equations_sum_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_sum_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_linearized_normal_equations_sum_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_sum_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_linearized_normal_equations_sum_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void linearized_normal_equations_sum_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_linearized_normal_equations_sum_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_sum_n_in(void) { return 9;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_linearized_normal_equations_sum_n_in(void) { return 9;}
 
-CASADI_SYMBOL_EXPORT casadi_int linearized_normal_equations_sum_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_linearized_normal_equations_sum_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real linearized_normal_equations_sum_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_linearized_normal_equations_sum_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_sum_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_linearized_normal_equations_sum_name_in(casadi_int i) {
   switch (i) {
     case 0: return "qs0";
     case 1: return "qs1";
@@ -4762,7 +4762,7 @@ CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_sum_name_in(casadi_
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_sum_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_linearized_normal_equations_sum_name_out(casadi_int i) {
   switch (i) {
     case 0: return "J0";
     case 1: return "b0";
@@ -4771,7 +4771,7 @@ CASADI_SYMBOL_EXPORT const char* linearized_normal_equations_sum_name_out(casadi
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_linearized_normal_equations_sum_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s9;
@@ -4786,7 +4786,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_linearized_normal_equations_sum_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     case 1: return casadi_s2;
@@ -4795,7 +4795,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* linearized_normal_equations_sum_sparsity_
   }
 }
 
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_linearized_normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 45;
   if (sz_res) *sz_res = 15;
   if (sz_iw) *sz_iw = 0;
@@ -4803,7 +4803,7 @@ CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_work(casadi_int *sz_arg
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int linearized_normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_linearized_normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 45*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 15*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -16,7 +16,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) force_ ## ID
+  #define CASADI_PREFIX(ID) itogen_phantom_omni_force_ ## ID
 #endif
 
 #include <math.h>
@@ -92,13 +92,13 @@ void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void force_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int force_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int force_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {6, 1, 1};
@@ -1673,35 +1673,35 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int force_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int force_observer_step_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_step_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void force_observer_step_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_observer_step_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void force_observer_step_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_observer_step_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void force_observer_step_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_observer_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int force_observer_step_n_in(void) { return 13;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_force_observer_step_n_in(void) { return 13;}
 
-CASADI_SYMBOL_EXPORT casadi_int force_observer_step_n_out(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_force_observer_step_n_out(void) { return 8;}
 
-CASADI_SYMBOL_EXPORT casadi_real force_observer_step_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_force_observer_step_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* force_observer_step_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_force_observer_step_name_in(casadi_int i) {
   switch (i) {
     case 0: return "z";
     case 1: return "tau";
@@ -1720,7 +1720,7 @@ CASADI_SYMBOL_EXPORT const char* force_observer_step_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* force_observer_step_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_force_observer_step_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_post";
     case 1: return "P_post";
@@ -1734,7 +1734,7 @@ CASADI_SYMBOL_EXPORT const char* force_observer_step_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* force_observer_step_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_force_observer_step_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -1753,7 +1753,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* force_observer_step_sparsity_in(casadi_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* force_observer_step_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_force_observer_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -1767,7 +1767,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* force_observer_step_sparsity_out(casadi_i
   }
 }
 
-CASADI_SYMBOL_EXPORT int force_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 13;
   if (sz_res) *sz_res = 8;
   if (sz_iw) *sz_iw = 0;
@@ -1775,7 +1775,7 @@ CASADI_SYMBOL_EXPORT int force_observer_step_work(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int force_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 8*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1885,35 +1885,35 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int momentum_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int momentum_observer_step_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_observer_step_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void momentum_observer_step_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_momentum_observer_step_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void momentum_observer_step_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_momentum_observer_step_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void momentum_observer_step_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_momentum_observer_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int momentum_observer_step_n_in(void) { return 12;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_momentum_observer_step_n_in(void) { return 12;}
 
-CASADI_SYMBOL_EXPORT casadi_int momentum_observer_step_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_momentum_observer_step_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real momentum_observer_step_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_momentum_observer_step_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* momentum_observer_step_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_momentum_observer_step_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
@@ -1931,7 +1931,7 @@ CASADI_SYMBOL_EXPORT const char* momentum_observer_step_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* momentum_observer_step_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_momentum_observer_step_name_out(casadi_int i) {
   switch (i) {
     case 0: return "r";
     case 1: return "integral_next";
@@ -1940,7 +1940,7 @@ CASADI_SYMBOL_EXPORT const char* momentum_observer_step_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* momentum_observer_step_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_momentum_observer_step_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -1958,7 +1958,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* momentum_observer_step_sparsity_in(casadi
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* momentum_observer_step_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_momentum_observer_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -1967,7 +1967,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* momentum_observer_step_sparsity_out(casad
   }
 }
 
-CASADI_SYMBOL_EXPORT int momentum_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 12;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -1975,7 +1975,7 @@ CASADI_SYMBOL_EXPORT int momentum_observer_step_work(casadi_int *sz_arg, casadi_
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int momentum_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2016,35 +2016,35 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int momentum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int momentum_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void momentum_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_momentum_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void momentum_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_momentum_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void momentum_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_momentum_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int momentum_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_momentum_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int momentum_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_momentum_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real momentum_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_momentum_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* momentum_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_momentum_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
@@ -2053,14 +2053,14 @@ CASADI_SYMBOL_EXPORT const char* momentum_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* momentum_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_momentum_name_out(casadi_int i) {
   switch (i) {
     case 0: return "p";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* momentum_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_momentum_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -2069,14 +2069,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* momentum_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* momentum_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_momentum_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int momentum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -2084,7 +2084,7 @@ CASADI_SYMBOL_EXPORT int momentum_work(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int momentum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -3652,35 +3652,35 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int force_filter_nll(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_filter_nll(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f3(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int force_filter_nll_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_filter_nll_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void force_filter_nll_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_filter_nll_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void force_filter_nll_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_filter_nll_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void force_filter_nll_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_filter_nll_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int force_filter_nll_n_in(void) { return 14;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_force_filter_nll_n_in(void) { return 14;}
 
-CASADI_SYMBOL_EXPORT casadi_int force_filter_nll_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_force_filter_nll_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real force_filter_nll_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_force_filter_nll_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* force_filter_nll_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_force_filter_nll_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x_hat";
     case 1: return "P";
@@ -3700,7 +3700,7 @@ CASADI_SYMBOL_EXPORT const char* force_filter_nll_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* force_filter_nll_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_force_filter_nll_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_all";
     case 1: return "P_all";
@@ -3709,7 +3709,7 @@ CASADI_SYMBOL_EXPORT const char* force_filter_nll_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* force_filter_nll_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_force_filter_nll_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -3729,7 +3729,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* force_filter_nll_sparsity_in(casadi_int i
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* force_filter_nll_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_force_filter_nll_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s10;
@@ -3738,7 +3738,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* force_filter_nll_sparsity_out(casadi_int 
   }
 }
 
-CASADI_SYMBOL_EXPORT int force_filter_nll_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_filter_nll_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 83;
   if (sz_res) *sz_res = 23;
   if (sz_iw) *sz_iw = 0;
@@ -3746,7 +3746,7 @@ CASADI_SYMBOL_EXPORT int force_filter_nll_work(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int force_filter_nll_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_filter_nll_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 83*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 23*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -16,7 +16,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) observer_ ## ID
+  #define CASADI_PREFIX(ID) itogen_phantom_omni_observer_ ## ID
 #endif
 
 #include <math.h>
@@ -72,13 +72,13 @@ casadi_real casadi_fabs(casadi_real x) {
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void observer_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_observer_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int observer_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int observer_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_observer_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_observer_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
@@ -397,35 +397,35 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ekf_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ekf_correct_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_correct_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ekf_correct_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_ekf_correct_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void ekf_correct_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_ekf_correct_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ekf_correct_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_ekf_correct_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ekf_correct_n_in(void) { return 4;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_ekf_correct_n_in(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_int ekf_correct_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_ekf_correct_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real ekf_correct_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_ekf_correct_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ekf_correct_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_ekf_correct_name_in(casadi_int i) {
   switch (i) {
     case 0: return "z";
     case 1: return "x_hat";
@@ -435,7 +435,7 @@ CASADI_SYMBOL_EXPORT const char* ekf_correct_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ekf_correct_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_ekf_correct_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_post";
     case 1: return "P_post";
@@ -444,7 +444,7 @@ CASADI_SYMBOL_EXPORT const char* ekf_correct_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ekf_correct_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_ekf_correct_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -454,7 +454,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ekf_correct_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ekf_correct_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_ekf_correct_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -463,7 +463,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ekf_correct_sparsity_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT int ekf_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -471,7 +471,7 @@ CASADI_SYMBOL_EXPORT int ekf_correct_work(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ekf_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1071,35 +1071,35 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ekf_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ekf_propagate_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_propagate_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ekf_propagate_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_ekf_propagate_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void ekf_propagate_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_ekf_propagate_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ekf_propagate_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_ekf_propagate_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ekf_propagate_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_ekf_propagate_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int ekf_propagate_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_ekf_propagate_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real ekf_propagate_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_ekf_propagate_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ekf_propagate_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_ekf_propagate_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x_post";
     case 1: return "P_post";
@@ -1112,7 +1112,7 @@ CASADI_SYMBOL_EXPORT const char* ekf_propagate_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ekf_propagate_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_ekf_propagate_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_next";
     case 1: return "P_next";
@@ -1120,7 +1120,7 @@ CASADI_SYMBOL_EXPORT const char* ekf_propagate_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ekf_propagate_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_ekf_propagate_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -1133,7 +1133,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ekf_propagate_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ekf_propagate_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_ekf_propagate_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -1141,7 +1141,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ekf_propagate_sparsity_out(casadi_int i) 
   }
 }
 
-CASADI_SYMBOL_EXPORT int ekf_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
@@ -1149,7 +1149,7 @@ CASADI_SYMBOL_EXPORT int ekf_propagate_work(casadi_int *sz_arg, casadi_int* sz_r
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ekf_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1233,35 +1233,35 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int lowpass_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_lowpass_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int lowpass_correct_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_lowpass_correct_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void lowpass_correct_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_lowpass_correct_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void lowpass_correct_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_lowpass_correct_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void lowpass_correct_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_lowpass_correct_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int lowpass_correct_n_in(void) { return 6;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_lowpass_correct_n_in(void) { return 6;}
 
-CASADI_SYMBOL_EXPORT casadi_int lowpass_correct_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_lowpass_correct_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real lowpass_correct_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_lowpass_correct_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* lowpass_correct_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_lowpass_correct_name_in(casadi_int i) {
   switch (i) {
     case 0: return "z";
     case 1: return "x_prev";
@@ -1273,7 +1273,7 @@ CASADI_SYMBOL_EXPORT const char* lowpass_correct_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* lowpass_correct_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_lowpass_correct_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_post";
     case 1: return "aux_next";
@@ -1282,7 +1282,7 @@ CASADI_SYMBOL_EXPORT const char* lowpass_correct_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* lowpass_correct_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_lowpass_correct_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -1294,7 +1294,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* lowpass_correct_sparsity_in(casadi_int i)
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* lowpass_correct_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_lowpass_correct_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s1;
@@ -1303,7 +1303,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* lowpass_correct_sparsity_out(casadi_int i
   }
 }
 
-CASADI_SYMBOL_EXPORT int lowpass_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_lowpass_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 6;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -1311,7 +1311,7 @@ CASADI_SYMBOL_EXPORT int lowpass_correct_work(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int lowpass_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_lowpass_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1354,35 +1354,35 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int lowpass_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_lowpass_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f3(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int lowpass_init_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_lowpass_init_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void lowpass_init_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_lowpass_init_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void lowpass_init_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_lowpass_init_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void lowpass_init_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_lowpass_init_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int lowpass_init_n_in(void) { return 4;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_lowpass_init_n_in(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_int lowpass_init_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_lowpass_init_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real lowpass_init_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_lowpass_init_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* lowpass_init_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_lowpass_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q0";
     case 1: return "dt";
@@ -1392,14 +1392,14 @@ CASADI_SYMBOL_EXPORT const char* lowpass_init_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* lowpass_init_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_lowpass_init_name_out(casadi_int i) {
   switch (i) {
     case 0: return "aux";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* lowpass_init_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_lowpass_init_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s3;
@@ -1409,14 +1409,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* lowpass_init_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* lowpass_init_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_lowpass_init_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int lowpass_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_lowpass_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -1424,7 +1424,7 @@ CASADI_SYMBOL_EXPORT int lowpass_init_work(casadi_int *sz_arg, casadi_int* sz_re
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int lowpass_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_lowpass_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -8921,35 +8921,35 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int kalman_bucy_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_kalman_bucy_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f4(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int kalman_bucy_propagate_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_kalman_bucy_propagate_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void kalman_bucy_propagate_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_kalman_bucy_propagate_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void kalman_bucy_propagate_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_kalman_bucy_propagate_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void kalman_bucy_propagate_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_kalman_bucy_propagate_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int kalman_bucy_propagate_n_in(void) { return 9;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_kalman_bucy_propagate_n_in(void) { return 9;}
 
-CASADI_SYMBOL_EXPORT casadi_int kalman_bucy_propagate_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_kalman_bucy_propagate_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real kalman_bucy_propagate_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_kalman_bucy_propagate_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* kalman_bucy_propagate_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_kalman_bucy_propagate_name_in(casadi_int i) {
   switch (i) {
     case 0: return "z";
     case 1: return "x_hat";
@@ -8964,7 +8964,7 @@ CASADI_SYMBOL_EXPORT const char* kalman_bucy_propagate_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* kalman_bucy_propagate_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_kalman_bucy_propagate_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_next";
     case 1: return "P_next";
@@ -8973,7 +8973,7 @@ CASADI_SYMBOL_EXPORT const char* kalman_bucy_propagate_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* kalman_bucy_propagate_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_kalman_bucy_propagate_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -8988,7 +8988,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* kalman_bucy_propagate_sparsity_in(casadi_
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* kalman_bucy_propagate_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_kalman_bucy_propagate_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -8997,7 +8997,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* kalman_bucy_propagate_sparsity_out(casadi
   }
 }
 
-CASADI_SYMBOL_EXPORT int kalman_bucy_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_kalman_bucy_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 9;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -9005,7 +9005,7 @@ CASADI_SYMBOL_EXPORT int kalman_bucy_propagate_work(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int kalman_bucy_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_kalman_bucy_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -9600,35 +9600,35 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ekf_propagate_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_propagate_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f5(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ekf_propagate_rk4_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_propagate_rk4_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ekf_propagate_rk4_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_ekf_propagate_rk4_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void ekf_propagate_rk4_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_ekf_propagate_rk4_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ekf_propagate_rk4_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_ekf_propagate_rk4_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ekf_propagate_rk4_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_ekf_propagate_rk4_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int ekf_propagate_rk4_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_ekf_propagate_rk4_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real ekf_propagate_rk4_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_ekf_propagate_rk4_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ekf_propagate_rk4_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_ekf_propagate_rk4_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x_post";
     case 1: return "P_post";
@@ -9641,7 +9641,7 @@ CASADI_SYMBOL_EXPORT const char* ekf_propagate_rk4_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ekf_propagate_rk4_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_ekf_propagate_rk4_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_next";
     case 1: return "P_next";
@@ -9649,7 +9649,7 @@ CASADI_SYMBOL_EXPORT const char* ekf_propagate_rk4_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ekf_propagate_rk4_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_ekf_propagate_rk4_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -9662,7 +9662,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ekf_propagate_rk4_sparsity_in(casadi_int 
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ekf_propagate_rk4_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_ekf_propagate_rk4_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -9670,7 +9670,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ekf_propagate_rk4_sparsity_out(casadi_int
   }
 }
 
-CASADI_SYMBOL_EXPORT int ekf_propagate_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_propagate_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
@@ -9678,7 +9678,7 @@ CASADI_SYMBOL_EXPORT int ekf_propagate_rk4_work(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ekf_propagate_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_ekf_propagate_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -18,153 +18,153 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
-int error_dynamics_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int error_dynamics_printed_checkout(void);
-void error_dynamics_printed_release(int mem);
-void error_dynamics_printed_incref(void);
-void error_dynamics_printed_decref(void);
-casadi_int error_dynamics_printed_n_in(void);
-casadi_int error_dynamics_printed_n_out(void);
-casadi_real error_dynamics_printed_default_in(casadi_int i);
-const char* error_dynamics_printed_name_in(casadi_int i);
-const char* error_dynamics_printed_name_out(casadi_int i);
-const casadi_int* error_dynamics_printed_sparsity_in(casadi_int i);
-const casadi_int* error_dynamics_printed_sparsity_out(casadi_int i);
-int error_dynamics_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int error_dynamics_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define error_dynamics_printed_SZ_ARG 8
-#define error_dynamics_printed_SZ_RES 3
-#define error_dynamics_printed_SZ_IW 0
-#define error_dynamics_printed_SZ_W 0
-int mse_step_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int mse_step_fixed_checkout(void);
-void mse_step_fixed_release(int mem);
-void mse_step_fixed_incref(void);
-void mse_step_fixed_decref(void);
-casadi_int mse_step_fixed_n_in(void);
-casadi_int mse_step_fixed_n_out(void);
-casadi_real mse_step_fixed_default_in(casadi_int i);
-const char* mse_step_fixed_name_in(casadi_int i);
-const char* mse_step_fixed_name_out(casadi_int i);
-const casadi_int* mse_step_fixed_sparsity_in(casadi_int i);
-const casadi_int* mse_step_fixed_sparsity_out(casadi_int i);
-int mse_step_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int mse_step_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_step_fixed_SZ_ARG 52
-#define mse_step_fixed_SZ_RES 23
-#define mse_step_fixed_SZ_IW 0
-#define mse_step_fixed_SZ_W 1392
-int mse_horizon_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int mse_horizon_fixed_checkout(void);
-void mse_horizon_fixed_release(int mem);
-void mse_horizon_fixed_incref(void);
-void mse_horizon_fixed_decref(void);
-casadi_int mse_horizon_fixed_n_in(void);
-casadi_int mse_horizon_fixed_n_out(void);
-casadi_real mse_horizon_fixed_default_in(casadi_int i);
-const char* mse_horizon_fixed_name_in(casadi_int i);
-const char* mse_horizon_fixed_name_out(casadi_int i);
-const casadi_int* mse_horizon_fixed_sparsity_in(casadi_int i);
-const casadi_int* mse_horizon_fixed_sparsity_out(casadi_int i);
-int mse_horizon_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int mse_horizon_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_horizon_fixed_SZ_ARG 88
-#define mse_horizon_fixed_SZ_RES 41
-#define mse_horizon_fixed_SZ_IW 0
-#define mse_horizon_fixed_SZ_W 1751695
-int steady_state_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int steady_state_fixed_checkout(void);
-void steady_state_fixed_release(int mem);
-void steady_state_fixed_incref(void);
-void steady_state_fixed_decref(void);
-casadi_int steady_state_fixed_n_in(void);
-casadi_int steady_state_fixed_n_out(void);
-casadi_real steady_state_fixed_default_in(casadi_int i);
-const char* steady_state_fixed_name_in(casadi_int i);
-const char* steady_state_fixed_name_out(casadi_int i);
-const casadi_int* steady_state_fixed_sparsity_in(casadi_int i);
-const casadi_int* steady_state_fixed_sparsity_out(casadi_int i);
-int steady_state_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int steady_state_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define steady_state_fixed_SZ_ARG 60
-#define steady_state_fixed_SZ_RES 28
-#define steady_state_fixed_SZ_IW 0
-#define steady_state_fixed_SZ_W 13188
-int mse_vjp_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int mse_vjp_fixed_checkout(void);
-void mse_vjp_fixed_release(int mem);
-void mse_vjp_fixed_incref(void);
-void mse_vjp_fixed_decref(void);
-casadi_int mse_vjp_fixed_n_in(void);
-casadi_int mse_vjp_fixed_n_out(void);
-casadi_real mse_vjp_fixed_default_in(casadi_int i);
-const char* mse_vjp_fixed_name_in(casadi_int i);
-const char* mse_vjp_fixed_name_out(casadi_int i);
-const casadi_int* mse_vjp_fixed_sparsity_in(casadi_int i);
-const casadi_int* mse_vjp_fixed_sparsity_out(casadi_int i);
-int mse_vjp_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int mse_vjp_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_vjp_fixed_SZ_ARG 98
-#define mse_vjp_fixed_SZ_RES 53
-#define mse_vjp_fixed_SZ_IW 0
-#define mse_vjp_fixed_SZ_W 5265
-int mse_adjoint_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int mse_adjoint_fixed_checkout(void);
-void mse_adjoint_fixed_release(int mem);
-void mse_adjoint_fixed_incref(void);
-void mse_adjoint_fixed_decref(void);
-casadi_int mse_adjoint_fixed_n_in(void);
-casadi_int mse_adjoint_fixed_n_out(void);
-casadi_real mse_adjoint_fixed_default_in(casadi_int i);
-const char* mse_adjoint_fixed_name_in(casadi_int i);
-const char* mse_adjoint_fixed_name_out(casadi_int i);
-const casadi_int* mse_adjoint_fixed_sparsity_in(casadi_int i);
-const casadi_int* mse_adjoint_fixed_sparsity_out(casadi_int i);
-int mse_adjoint_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int mse_adjoint_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_adjoint_fixed_SZ_ARG 138
-#define mse_adjoint_fixed_SZ_RES 58
-#define mse_adjoint_fixed_SZ_IW 0
-#define mse_adjoint_fixed_SZ_W 2305108
-int mse_step_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int mse_step_lyapunov_checkout(void);
-void mse_step_lyapunov_release(int mem);
-void mse_step_lyapunov_incref(void);
-void mse_step_lyapunov_decref(void);
-casadi_int mse_step_lyapunov_n_in(void);
-casadi_int mse_step_lyapunov_n_out(void);
-casadi_real mse_step_lyapunov_default_in(casadi_int i);
-const char* mse_step_lyapunov_name_in(casadi_int i);
-const char* mse_step_lyapunov_name_out(casadi_int i);
-const casadi_int* mse_step_lyapunov_sparsity_in(casadi_int i);
-const casadi_int* mse_step_lyapunov_sparsity_out(casadi_int i);
-int mse_step_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int mse_step_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_step_lyapunov_SZ_ARG 52
-#define mse_step_lyapunov_SZ_RES 23
-#define mse_step_lyapunov_SZ_IW 0
-#define mse_step_lyapunov_SZ_W 1459
-int mse_horizon_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int mse_horizon_lyapunov_checkout(void);
-void mse_horizon_lyapunov_release(int mem);
-void mse_horizon_lyapunov_incref(void);
-void mse_horizon_lyapunov_decref(void);
-casadi_int mse_horizon_lyapunov_n_in(void);
-casadi_int mse_horizon_lyapunov_n_out(void);
-casadi_real mse_horizon_lyapunov_default_in(casadi_int i);
-const char* mse_horizon_lyapunov_name_in(casadi_int i);
-const char* mse_horizon_lyapunov_name_out(casadi_int i);
-const casadi_int* mse_horizon_lyapunov_sparsity_in(casadi_int i);
-const casadi_int* mse_horizon_lyapunov_sparsity_out(casadi_int i);
-int mse_horizon_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int mse_horizon_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define mse_horizon_lyapunov_SZ_ARG 88
-#define mse_horizon_lyapunov_SZ_RES 41
-#define mse_horizon_lyapunov_SZ_IW 0
-#define mse_horizon_lyapunov_SZ_W 1751762
-void sensitivity_casadi_version(int* major, int* minor, int* patch);
-int sensitivity_casadi_int_size(void);
-int sensitivity_casadi_real_size(void);
+int itogen_phantom_omni_error_dynamics_printed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_error_dynamics_printed_checkout(void);
+void itogen_phantom_omni_error_dynamics_printed_release(int mem);
+void itogen_phantom_omni_error_dynamics_printed_incref(void);
+void itogen_phantom_omni_error_dynamics_printed_decref(void);
+casadi_int itogen_phantom_omni_error_dynamics_printed_n_in(void);
+casadi_int itogen_phantom_omni_error_dynamics_printed_n_out(void);
+casadi_real itogen_phantom_omni_error_dynamics_printed_default_in(casadi_int i);
+const char* itogen_phantom_omni_error_dynamics_printed_name_in(casadi_int i);
+const char* itogen_phantom_omni_error_dynamics_printed_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_error_dynamics_printed_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_error_dynamics_printed_sparsity_out(casadi_int i);
+int itogen_phantom_omni_error_dynamics_printed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_error_dynamics_printed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_error_dynamics_printed_SZ_ARG 8
+#define itogen_phantom_omni_error_dynamics_printed_SZ_RES 3
+#define itogen_phantom_omni_error_dynamics_printed_SZ_IW 0
+#define itogen_phantom_omni_error_dynamics_printed_SZ_W 0
+int itogen_phantom_omni_mse_step_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_mse_step_fixed_checkout(void);
+void itogen_phantom_omni_mse_step_fixed_release(int mem);
+void itogen_phantom_omni_mse_step_fixed_incref(void);
+void itogen_phantom_omni_mse_step_fixed_decref(void);
+casadi_int itogen_phantom_omni_mse_step_fixed_n_in(void);
+casadi_int itogen_phantom_omni_mse_step_fixed_n_out(void);
+casadi_real itogen_phantom_omni_mse_step_fixed_default_in(casadi_int i);
+const char* itogen_phantom_omni_mse_step_fixed_name_in(casadi_int i);
+const char* itogen_phantom_omni_mse_step_fixed_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_step_fixed_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_step_fixed_sparsity_out(casadi_int i);
+int itogen_phantom_omni_mse_step_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_mse_step_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_mse_step_fixed_SZ_ARG 52
+#define itogen_phantom_omni_mse_step_fixed_SZ_RES 23
+#define itogen_phantom_omni_mse_step_fixed_SZ_IW 0
+#define itogen_phantom_omni_mse_step_fixed_SZ_W 1392
+int itogen_phantom_omni_mse_horizon_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_mse_horizon_fixed_checkout(void);
+void itogen_phantom_omni_mse_horizon_fixed_release(int mem);
+void itogen_phantom_omni_mse_horizon_fixed_incref(void);
+void itogen_phantom_omni_mse_horizon_fixed_decref(void);
+casadi_int itogen_phantom_omni_mse_horizon_fixed_n_in(void);
+casadi_int itogen_phantom_omni_mse_horizon_fixed_n_out(void);
+casadi_real itogen_phantom_omni_mse_horizon_fixed_default_in(casadi_int i);
+const char* itogen_phantom_omni_mse_horizon_fixed_name_in(casadi_int i);
+const char* itogen_phantom_omni_mse_horizon_fixed_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_horizon_fixed_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_horizon_fixed_sparsity_out(casadi_int i);
+int itogen_phantom_omni_mse_horizon_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_mse_horizon_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_mse_horizon_fixed_SZ_ARG 88
+#define itogen_phantom_omni_mse_horizon_fixed_SZ_RES 41
+#define itogen_phantom_omni_mse_horizon_fixed_SZ_IW 0
+#define itogen_phantom_omni_mse_horizon_fixed_SZ_W 1751695
+int itogen_phantom_omni_steady_state_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_steady_state_fixed_checkout(void);
+void itogen_phantom_omni_steady_state_fixed_release(int mem);
+void itogen_phantom_omni_steady_state_fixed_incref(void);
+void itogen_phantom_omni_steady_state_fixed_decref(void);
+casadi_int itogen_phantom_omni_steady_state_fixed_n_in(void);
+casadi_int itogen_phantom_omni_steady_state_fixed_n_out(void);
+casadi_real itogen_phantom_omni_steady_state_fixed_default_in(casadi_int i);
+const char* itogen_phantom_omni_steady_state_fixed_name_in(casadi_int i);
+const char* itogen_phantom_omni_steady_state_fixed_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_steady_state_fixed_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_steady_state_fixed_sparsity_out(casadi_int i);
+int itogen_phantom_omni_steady_state_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_steady_state_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_steady_state_fixed_SZ_ARG 60
+#define itogen_phantom_omni_steady_state_fixed_SZ_RES 28
+#define itogen_phantom_omni_steady_state_fixed_SZ_IW 0
+#define itogen_phantom_omni_steady_state_fixed_SZ_W 13188
+int itogen_phantom_omni_mse_vjp_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_mse_vjp_fixed_checkout(void);
+void itogen_phantom_omni_mse_vjp_fixed_release(int mem);
+void itogen_phantom_omni_mse_vjp_fixed_incref(void);
+void itogen_phantom_omni_mse_vjp_fixed_decref(void);
+casadi_int itogen_phantom_omni_mse_vjp_fixed_n_in(void);
+casadi_int itogen_phantom_omni_mse_vjp_fixed_n_out(void);
+casadi_real itogen_phantom_omni_mse_vjp_fixed_default_in(casadi_int i);
+const char* itogen_phantom_omni_mse_vjp_fixed_name_in(casadi_int i);
+const char* itogen_phantom_omni_mse_vjp_fixed_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_vjp_fixed_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_vjp_fixed_sparsity_out(casadi_int i);
+int itogen_phantom_omni_mse_vjp_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_mse_vjp_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_mse_vjp_fixed_SZ_ARG 98
+#define itogen_phantom_omni_mse_vjp_fixed_SZ_RES 53
+#define itogen_phantom_omni_mse_vjp_fixed_SZ_IW 0
+#define itogen_phantom_omni_mse_vjp_fixed_SZ_W 5265
+int itogen_phantom_omni_mse_adjoint_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_mse_adjoint_fixed_checkout(void);
+void itogen_phantom_omni_mse_adjoint_fixed_release(int mem);
+void itogen_phantom_omni_mse_adjoint_fixed_incref(void);
+void itogen_phantom_omni_mse_adjoint_fixed_decref(void);
+casadi_int itogen_phantom_omni_mse_adjoint_fixed_n_in(void);
+casadi_int itogen_phantom_omni_mse_adjoint_fixed_n_out(void);
+casadi_real itogen_phantom_omni_mse_adjoint_fixed_default_in(casadi_int i);
+const char* itogen_phantom_omni_mse_adjoint_fixed_name_in(casadi_int i);
+const char* itogen_phantom_omni_mse_adjoint_fixed_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_adjoint_fixed_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_adjoint_fixed_sparsity_out(casadi_int i);
+int itogen_phantom_omni_mse_adjoint_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_mse_adjoint_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_mse_adjoint_fixed_SZ_ARG 138
+#define itogen_phantom_omni_mse_adjoint_fixed_SZ_RES 58
+#define itogen_phantom_omni_mse_adjoint_fixed_SZ_IW 0
+#define itogen_phantom_omni_mse_adjoint_fixed_SZ_W 2305108
+int itogen_phantom_omni_mse_step_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_mse_step_lyapunov_checkout(void);
+void itogen_phantom_omni_mse_step_lyapunov_release(int mem);
+void itogen_phantom_omni_mse_step_lyapunov_incref(void);
+void itogen_phantom_omni_mse_step_lyapunov_decref(void);
+casadi_int itogen_phantom_omni_mse_step_lyapunov_n_in(void);
+casadi_int itogen_phantom_omni_mse_step_lyapunov_n_out(void);
+casadi_real itogen_phantom_omni_mse_step_lyapunov_default_in(casadi_int i);
+const char* itogen_phantom_omni_mse_step_lyapunov_name_in(casadi_int i);
+const char* itogen_phantom_omni_mse_step_lyapunov_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_step_lyapunov_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_step_lyapunov_sparsity_out(casadi_int i);
+int itogen_phantom_omni_mse_step_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_mse_step_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_mse_step_lyapunov_SZ_ARG 52
+#define itogen_phantom_omni_mse_step_lyapunov_SZ_RES 23
+#define itogen_phantom_omni_mse_step_lyapunov_SZ_IW 0
+#define itogen_phantom_omni_mse_step_lyapunov_SZ_W 1459
+int itogen_phantom_omni_mse_horizon_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_mse_horizon_lyapunov_checkout(void);
+void itogen_phantom_omni_mse_horizon_lyapunov_release(int mem);
+void itogen_phantom_omni_mse_horizon_lyapunov_incref(void);
+void itogen_phantom_omni_mse_horizon_lyapunov_decref(void);
+casadi_int itogen_phantom_omni_mse_horizon_lyapunov_n_in(void);
+casadi_int itogen_phantom_omni_mse_horizon_lyapunov_n_out(void);
+casadi_real itogen_phantom_omni_mse_horizon_lyapunov_default_in(casadi_int i);
+const char* itogen_phantom_omni_mse_horizon_lyapunov_name_in(casadi_int i);
+const char* itogen_phantom_omni_mse_horizon_lyapunov_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_horizon_lyapunov_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_mse_horizon_lyapunov_sparsity_out(casadi_int i);
+int itogen_phantom_omni_mse_horizon_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_mse_horizon_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_mse_horizon_lyapunov_SZ_ARG 88
+#define itogen_phantom_omni_mse_horizon_lyapunov_SZ_RES 41
+#define itogen_phantom_omni_mse_horizon_lyapunov_SZ_IW 0
+#define itogen_phantom_omni_mse_horizon_lyapunov_SZ_W 1751762
+void itogen_phantom_omni_sensitivity_casadi_version(int* major, int* minor, int* patch);
+int itogen_phantom_omni_sensitivity_casadi_int_size(void);
+int itogen_phantom_omni_sensitivity_casadi_real_size(void);
 #ifdef __cplusplus
 } /* extern "C" */
 #endif

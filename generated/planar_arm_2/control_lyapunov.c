@@ -16,7 +16,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) control_lyapunov_ ## ID
+  #define CASADI_PREFIX(ID) itogen_planar_arm_2_control_lyapunov_ ## ID
 #endif
 
 #include <math.h>
@@ -28,6 +28,8 @@ extern "C" {
 #ifndef casadi_int
 #define casadi_int long long int
 #endif
+
+#include "kernels.h"
 
 /* Add prefix to internal symbols */
 #define casadi_copy CASADI_PREFIX(copy)
@@ -114,13 +116,13 @@ void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void control_lyapunov_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_control_lyapunov_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int control_lyapunov_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int control_lyapunov_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_control_lyapunov_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_control_lyapunov_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
@@ -143,1446 +145,7 @@ static const casadi_real casadi_zeros[20000] =
 /* ekf_propagate:(x_post[4],P_post[4x4],tau[2],dt,sigma_w[2x2],sigma_a,theta[5])->(x_next[4],P_next[4x4]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
-  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
-  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
-  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
-  casadi_real a84;
-  a00=arg[0]? arg[0][0] : 0;
-  a01=1.5000000000000000e+00;
-  a02=arg[3]? arg[3][0] : 0;
-  a01=(a01*a02);
-  a03=arg[0]? arg[0][2] : 0;
-  a04=1.7071067811865475e+00;
-  a04=(a04*a02);
-  a05=arg[6]? arg[6][0] : 0;
-  a06=cos(a00);
-  a07=(a05*a06);
-  a08=5.0000000000000000e-01;
-  a09=arg[6]? arg[6][3] : 0;
-  a10=(a08*a09);
-  a11=arg[6]? arg[6][1] : 0;
-  a12=2.;
-  a13=(a11/a12);
-  a14=arg[0]? arg[0][1] : 0;
-  a15=(a00+a14);
-  a16=cos(a15);
-  a17=(a13*a16);
-  a18=(a07+a17);
-  a18=(2.*a18);
-  a18=(a10*a18);
-  a19=(a07*a18);
-  a11=casadi_sq(a11);
-  a11=(a09*a11);
-  a20=12.;
-  a11=(a11/a20);
-  a21=(a17*a18);
-  a21=(a11+a21);
-  a15=sin(a15);
-  a22=(a13*a15);
-  a23=sin(a00);
-  a24=(a05*a23);
-  a25=(a24+a22);
-  a26=(2.*a25);
-  a26=(a10*a26);
-  a27=(a22*a26);
-  a21=(a21+a27);
-  a19=(a19+a21);
-  a21=(a24*a26);
-  a19=(a19+a21);
-  a21=arg[6]? arg[6][2] : 0;
-  a27=casadi_sq(a05);
-  a27=(a21*a27);
-  a27=(a27/a20);
-  a19=(a19+a27);
-  a20=(a05/a12);
-  a28=(a20*a06);
-  a29=(a08*a21);
-  a30=(2.*a28);
-  a30=(a29*a30);
-  a31=(a28*a30);
-  a19=(a19+a31);
-  a31=(a20*a23);
-  a32=(2.*a31);
-  a32=(a29*a32);
-  a33=(a31*a32);
-  a19=(a19+a33);
-  a33=arg[2]? arg[2][0] : 0;
-  a34=(a23*a03);
-  a35=(a05*a34);
-  a36=arg[0]? arg[0][3] : 0;
-  a37=(a03+a36);
-  a38=(a15*a37);
-  a38=(a13*a38);
-  a39=(a35+a38);
-  a39=(-a39);
-  a39=(2.*a39);
-  a39=(a10*a39);
-  a40=(a07*a39);
-  a41=(a18*a35);
-  a40=(a40-a41);
-  a41=(a17*a39);
-  a42=(a18*a38);
-  a41=(a41-a42);
-  a42=(a16*a37);
-  a42=(a13*a42);
-  a43=(a26*a42);
-  a44=(a06*a03);
-  a45=(a05*a44);
-  a46=(a45+a42);
-  a46=(2.*a46);
-  a46=(a10*a46);
-  a47=(a22*a46);
-  a43=(a43+a47);
-  a41=(a41+a43);
-  a40=(a40+a41);
-  a41=(a26*a45);
-  a43=(a24*a46);
-  a41=(a41+a43);
-  a40=(a40+a41);
-  a34=(a20*a34);
-  a41=(-a34);
-  a41=(2.*a41);
-  a41=(a29*a41);
-  a43=(a28*a41);
-  a47=(a30*a34);
-  a43=(a43-a47);
-  a40=(a40+a43);
-  a44=(a20*a44);
-  a43=(a32*a44);
-  a47=(2.*a44);
-  a47=(a29*a47);
-  a48=(a31*a47);
-  a43=(a43+a48);
-  a40=(a40+a43);
-  a43=(a03*a40);
-  a48=(-a38);
-  a48=(2.*a48);
-  a48=(a10*a48);
-  a49=(a07*a48);
-  a50=(2.*a17);
-  a50=(a10*a50);
-  a51=(a50*a35);
-  a49=(a49-a51);
-  a51=(a17*a48);
-  a52=(a50*a38);
-  a51=(a51-a52);
-  a52=(2.*a22);
-  a52=(a10*a52);
-  a53=(a52*a42);
-  a54=(2.*a42);
-  a54=(a10*a54);
-  a55=(a22*a54);
-  a53=(a53+a55);
-  a51=(a51+a53);
-  a49=(a49+a51);
-  a53=(a52*a45);
-  a55=(a24*a54);
-  a53=(a53+a55);
-  a49=(a49+a53);
-  a53=(a36*a49);
-  a43=(a43+a53);
-  a53=(a24*a03);
-  a55=(a22*a37);
-  a53=(a53+a55);
-  a53=(2.*a53);
-  a53=(a53*a10);
-  a55=(a37*a53);
-  a55=(a13*a55);
-  a56=(a16*a55);
-  a57=(a07*a03);
-  a58=(a17*a37);
-  a57=(a57+a58);
-  a57=(2.*a57);
-  a57=(a57*a10);
-  a58=(a37*a57);
-  a58=(a13*a58);
-  a59=(a15*a58);
-  a56=(a56-a59);
-  a59=(a03*a57);
-  a59=(a05*a59);
-  a60=(a28*a03);
-  a60=(2.*a60);
-  a60=(a60*a29);
-  a61=(a03*a60);
-  a61=(a20*a61);
-  a59=(a59+a61);
-  a61=(a23*a59);
-  a61=(a56-a61);
-  a62=(a03*a53);
-  a62=(a05*a62);
-  a63=(a31*a03);
-  a63=(2.*a63);
-  a63=(a63*a29);
-  a64=(a03*a63);
-  a64=(a20*a64);
-  a62=(a62+a64);
-  a64=(a06*a62);
-  a61=(a61+a64);
-  a43=(a43-a61);
-  a61=arg[6]? arg[6][4] : 0;
-  a09=(a09*a61);
-  a64=(a13*a09);
-  a65=(a16*a64);
-  a09=(a05*a09);
-  a21=(a21*a61);
-  a21=(a20*a21);
-  a09=(a09+a21);
-  a21=(a06*a09);
-  a21=(a65+a21);
-  a43=(a43+a21);
-  a43=(a33-a43);
-  a21=(a43/a19);
-  a61=(a07*a50);
-  a66=(a17*a50);
-  a66=(a11+a66);
-  a67=(a22*a52);
-  a66=(a66+a67);
-  a61=(a61+a66);
-  a67=(a24*a52);
-  a61=(a61+a67);
-  a67=(a61/a19);
-  a68=arg[2]? arg[2][1] : 0;
-  a69=(a03*a49);
-  a70=(a36*a51);
-  a69=(a69+a70);
-  a69=(a69-a56);
-  a69=(a69+a65);
-  a69=(a68-a69);
-  a65=(a67*a43);
-  a69=(a69-a65);
-  a65=casadi_sq(a67);
-  a56=(a65*a19);
-  a56=(a66-a56);
-  a69=(a69/a56);
-  a70=(a67*a69);
-  a70=(a21-a70);
-  a71=(a03*a06);
-  a72=(a05*a71);
-  a73=(a37*a16);
-  a73=(a13*a73);
-  a74=(a72+a73);
-  a74=(-a74);
-  a74=(2.*a74);
-  a74=(a10*a74);
-  a75=(a07*a74);
-  a76=(a39*a24);
-  a75=(a75-a76);
-  a25=(-a25);
-  a25=(2.*a25);
-  a25=(a10*a25);
-  a76=(a35*a25);
-  a77=(a18*a72);
-  a76=(a76+a77);
-  a75=(a75-a76);
-  a74=(a17*a74);
-  a39=(a39*a22);
-  a74=(a74-a39);
-  a76=(a38*a25);
-  a77=(a18*a73);
-  a76=(a76+a77);
-  a74=(a74-a76);
-  a76=(a42*a18);
-  a78=(a37*a15);
-  a78=(a13*a78);
-  a79=(a26*a78);
-  a76=(a76-a79);
-  a80=(a46*a17);
-  a81=(a03*a23);
-  a82=(a05*a81);
-  a83=(a82+a78);
-  a83=(-a83);
-  a83=(2.*a83);
-  a83=(a10*a83);
-  a84=(a22*a83);
-  a84=(a80+a84);
-  a76=(a76+a84);
-  a74=(a74+a76);
-  a75=(a75+a74);
-  a74=(a45*a18);
-  a76=(a26*a82);
-  a74=(a74-a76);
-  a46=(a46*a07);
-  a83=(a24*a83);
-  a46=(a46+a83);
-  a74=(a74+a46);
-  a75=(a75+a74);
-  a71=(a20*a71);
-  a74=(-a71);
-  a74=(2.*a74);
-  a74=(a29*a74);
-  a74=(a28*a74);
-  a41=(a41*a31);
-  a74=(a74-a41);
-  a41=(-a31);
-  a41=(2.*a41);
-  a41=(a29*a41);
-  a34=(a34*a41);
-  a71=(a30*a71);
-  a34=(a34+a71);
-  a74=(a74-a34);
-  a75=(a75+a74);
-  a44=(a44*a30);
-  a81=(a20*a81);
-  a74=(a32*a81);
-  a44=(a44-a74);
-  a47=(a47*a28);
-  a81=(-a81);
-  a81=(2.*a81);
-  a81=(a29*a81);
-  a81=(a31*a81);
-  a47=(a47+a81);
-  a44=(a44+a47);
-  a75=(a75+a44);
-  a75=(a03*a75);
-  a44=(-a73);
-  a44=(2.*a44);
-  a44=(a10*a44);
-  a47=(a07*a44);
-  a81=(a48*a24);
-  a81=(a47-a81);
-  a74=(-a22);
-  a74=(2.*a74);
-  a74=(a10*a74);
-  a35=(a35*a74);
-  a72=(a50*a72);
-  a72=(a35+a72);
-  a81=(a81-a72);
-  a44=(a17*a44);
-  a48=(a48*a22);
-  a48=(a44-a48);
-  a38=(a38*a74);
-  a73=(a50*a73);
-  a73=(a38+a73);
-  a48=(a48-a73);
-  a42=(a42*a50);
-  a73=(a52*a78);
-  a73=(a42-a73);
-  a72=(a54*a17);
-  a78=(-a78);
-  a78=(2.*a78);
-  a78=(a10*a78);
-  a34=(a22*a78);
-  a72=(a72+a34);
-  a73=(a73+a72);
-  a48=(a48+a73);
-  a81=(a81+a48);
-  a45=(a45*a50);
-  a82=(a52*a82);
-  a82=(a45-a82);
-  a54=(a54*a07);
-  a78=(a24*a78);
-  a54=(a54+a78);
-  a82=(a82+a54);
-  a81=(a81+a82);
-  a82=(a36*a81);
-  a75=(a75+a82);
-  a82=(a03*a07);
-  a54=(a37*a17);
-  a82=(a82+a54);
-  a82=(2.*a82);
-  a82=(a10*a82);
-  a73=(a37*a82);
-  a73=(a13*a73);
-  a73=(a16*a73);
-  a55=(a55*a15);
-  a73=(a73-a55);
-  a58=(a58*a16);
-  a72=(a03*a24);
-  a71=(a37*a22);
-  a72=(a72+a71);
-  a72=(-a72);
-  a72=(2.*a72);
-  a72=(a10*a72);
-  a46=(a37*a72);
-  a46=(a13*a46);
-  a46=(a15*a46);
-  a46=(a58+a46);
-  a73=(a73-a46);
-  a59=(a59*a06);
-  a72=(a03*a72);
-  a72=(a05*a72);
-  a46=(a03*a31);
-  a46=(-a46);
-  a46=(2.*a46);
-  a46=(a29*a46);
-  a46=(a03*a46);
-  a46=(a20*a46);
-  a72=(a72+a46);
-  a72=(a23*a72);
-  a59=(a59+a72);
-  a59=(a73-a59);
-  a82=(a03*a82);
-  a82=(a05*a82);
-  a72=(a03*a28);
-  a72=(2.*a72);
-  a72=(a29*a72);
-  a72=(a03*a72);
-  a72=(a20*a72);
-  a82=(a82+a72);
-  a82=(a06*a82);
-  a62=(a62*a23);
-  a82=(a82-a62);
-  a59=(a59+a82);
-  a75=(a75-a59);
-  a59=(a64*a15);
-  a82=(a09*a23);
-  a82=(a59+a82);
-  a75=(a75-a82);
-  a82=(a75/a19);
-  a21=(a21/a19);
-  a62=(a07*a25);
-  a72=(a18*a24);
-  a62=(a62-a72);
-  a25=(a17*a25);
-  a72=(a18*a22);
-  a25=(a25-a72);
-  a46=(a26*a17);
-  a83=(a22*a18);
-  a83=(a46+a83);
-  a25=(a25+a83);
-  a62=(a62+a25);
-  a25=(a26*a07);
-  a83=(a24*a18);
-  a25=(a25+a83);
-  a62=(a62+a25);
-  a41=(a28*a41);
-  a25=(a30*a31);
-  a41=(a41-a25);
-  a62=(a62+a41);
-  a28=(a32*a28);
-  a31=(a31*a30);
-  a28=(a28+a31);
-  a62=(a62+a28);
-  a28=(a21*a62);
-  a82=(a82+a28);
-  a28=(a07*a74);
-  a31=(a50*a24);
-  a31=(a28-a31);
-  a74=(a17*a74);
-  a41=(a50*a22);
-  a41=(a74-a41);
-  a17=(a52*a17);
-  a22=(a22*a50);
-  a17=(a17+a22);
-  a41=(a41+a17);
-  a31=(a31+a41);
-  a07=(a52*a07);
-  a24=(a24*a50);
-  a07=(a07+a24);
-  a31=(a31+a07);
-  a07=(a31/a19);
-  a17=(a67/a19);
-  a25=(a17*a62);
-  a07=(a07-a25);
-  a25=(a69*a07);
-  a81=(a03*a81);
-  a83=(a36*a48);
-  a81=(a81+a83);
-  a81=(a81-a73);
-  a81=(a81-a59);
-  a73=(a43*a07);
-  a75=(a67*a75);
-  a73=(a73-a75);
-  a81=(a81+a73);
-  a81=(a81/a56);
-  a73=(a69/a56);
-  a75=(2.*a67);
-  a07=(a75*a07);
-  a07=(a19*a07);
-  a76=(a65*a62);
-  a07=(a07+a76);
-  a07=(a41-a07);
-  a07=(a73*a07);
-  a81=(a81+a07);
-  a07=(a67*a81);
-  a25=(a25-a07);
-  a82=(a82+a25);
-  a25=(a82*a03);
-  a47=(a47-a35);
-  a44=(a44-a39);
-  a38=(a38+a77);
-  a44=(a44-a38);
-  a42=(a42-a79);
-  a80=(a80+a34);
-  a42=(a42+a80);
-  a44=(a44+a42);
-  a44=(a47+a44);
-  a45=(a45+a78);
-  a44=(a44+a45);
-  a44=(a03*a44);
-  a47=(a47+a48);
-  a47=(a47+a45);
-  a45=(a36*a47);
-  a44=(a44+a45);
-  a54=(2.*a54);
-  a54=(a10*a54);
-  a45=(a37*a54);
-  a45=(a13*a45);
-  a45=(a16*a45);
-  a45=(a45-a55);
-  a71=(-a71);
-  a71=(2.*a71);
-  a71=(a10*a71);
-  a55=(a37*a71);
-  a55=(a13*a55);
-  a55=(a15*a55);
-  a58=(a58+a55);
-  a45=(a45-a58);
-  a71=(a03*a71);
-  a71=(a05*a71);
-  a71=(a23*a71);
-  a71=(a45-a71);
-  a54=(a03*a54);
-  a54=(a05*a54);
-  a54=(a06*a54);
-  a71=(a71+a54);
-  a44=(a44-a71);
-  a44=(a44-a59);
-  a71=(a44/a19);
-  a74=(a74-a72);
-  a46=(a46+a22);
-  a74=(a74+a46);
-  a74=(a28+a74);
-  a74=(a74+a24);
-  a21=(a21*a74);
-  a71=(a71+a21);
-  a28=(a28+a41);
-  a28=(a28+a24);
-  a24=(a28/a19);
-  a17=(a17*a74);
-  a24=(a24-a17);
-  a17=(a69*a24);
-  a47=(a03*a47);
-  a47=(a47+a83);
-  a47=(a47-a45);
-  a47=(a47-a59);
-  a43=(a43*a24);
-  a44=(a67*a44);
-  a43=(a43-a44);
-  a47=(a47+a43);
-  a47=(a47/a56);
-  a75=(a75*a24);
-  a75=(a19*a75);
-  a65=(a65*a74);
-  a75=(a75+a65);
-  a75=(a41-a75);
-  a73=(a73*a75);
-  a47=(a47+a73);
-  a73=(a67*a47);
-  a17=(a17-a73);
-  a71=(a71+a17);
-  a17=(a71*a36);
-  a25=(a25+a17);
-  a25=(a04*a25);
-  a70=(a70-a25);
-  a25=(a19*a70);
-  a17=(a81*a03);
-  a73=(a47*a36);
-  a17=(a17+a73);
-  a17=(a04*a17);
-  a69=(a69-a17);
-  a17=(a61*a69);
-  a25=(a25+a17);
-  a74=(a03*a74);
-  a17=(a36*a28);
-  a17=(a49+a17);
-  a74=(a74+a17);
-  a17=(a37*a52);
-  a17=(a53+a17);
-  a17=(a13*a17);
-  a17=(a16*a17);
-  a73=(a37*a50);
-  a73=(a57+a73);
-  a73=(a13*a73);
-  a73=(a15*a73);
-  a17=(a17-a73);
-  a50=(a03*a50);
-  a50=(a05*a50);
-  a50=(a23*a50);
-  a50=(a17-a50);
-  a52=(a03*a52);
-  a52=(a05*a52);
-  a52=(a06*a52);
-  a50=(a50+a52);
-  a74=(a74-a50);
-  a50=(a67*a74);
-  a28=(a03*a28);
-  a41=(a36*a41);
-  a51=(a51+a41);
-  a28=(a28+a51);
-  a28=(a28-a17);
-  a50=(a50-a28);
-  a50=(a50/a56);
-  a28=(a61*a50);
-  a74=(a74/a19);
-  a17=(a67*a50);
-  a74=(a74+a17);
-  a17=(a19*a74);
-  a28=(a28-a17);
-  a28=(a04*a28);
-  a28=(a61-a28);
-  a17=casadi_sq(a04);
-  a51=(a19*a71);
-  a52=(a61*a47);
-  a51=(a51+a52);
-  a51=(a17*a51);
-  a28=(a28+a51);
-  a70=(a61*a70);
-  a69=(a66*a69);
-  a70=(a70+a69);
-  a62=(a03*a62);
-  a40=(a40+a62);
-  a62=(a36*a31);
-  a40=(a40+a62);
-  a62=(a37*a26);
-  a62=(a53+a62);
-  a62=(a13*a62);
-  a16=(a16*a62);
-  a37=(a37*a18);
-  a37=(a57+a37);
-  a37=(a13*a37);
-  a15=(a15*a37);
-  a16=(a16-a15);
-  a18=(a03*a18);
-  a57=(a57+a18);
-  a57=(a05*a57);
-  a30=(a03*a30);
-  a60=(a60+a30);
-  a60=(a20*a60);
-  a57=(a57+a60);
-  a23=(a23*a57);
-  a23=(a16-a23);
-  a26=(a03*a26);
-  a53=(a53+a26);
-  a53=(a05*a53);
-  a32=(a03*a32);
-  a63=(a63+a32);
-  a63=(a20*a63);
-  a53=(a53+a63);
-  a06=(a06*a53);
-  a23=(a23+a06);
-  a40=(a40-a23);
-  a23=(a67*a40);
-  a31=(a03*a31);
-  a49=(a49+a31);
-  a49=(a49+a41);
-  a49=(a49-a16);
-  a23=(a23-a49);
-  a23=(a23/a56);
-  a49=(a66*a23);
-  a40=(a40/a19);
-  a16=(a67*a23);
-  a40=(a40+a16);
-  a16=(a61*a40);
-  a49=(a49-a16);
-  a49=(a04*a49);
-  a49=(a61-a49);
-  a16=(a61*a82);
-  a41=(a66*a81);
-  a16=(a16+a41);
-  a16=(a17*a16);
-  a49=(a49+a16);
-  a16=(a61*a23);
-  a41=(a19*a40);
-  a16=(a16-a41);
-  a16=(a04*a16);
-  a16=(a19-a16);
-  a41=(a19*a82);
-  a31=(a61*a81);
-  a41=(a41+a31);
-  a41=(a17*a41);
-  a16=(a16+a41);
-  a49=(a49/a16);
-  a41=(a49*a25);
-  a70=(a70-a41);
-  a41=(a66*a50);
-  a31=(a61*a74);
-  a41=(a41-a31);
-  a41=(a04*a41);
-  a41=(a66-a41);
-  a31=(a61*a71);
-  a06=(a66*a47);
-  a31=(a31+a06);
-  a17=(a17*a31);
-  a41=(a41+a17);
-  a17=(a49*a28);
-  a41=(a41-a17);
-  a70=(a70/a41);
-  a17=(a28*a70);
-  a25=(a25-a17);
-  a25=(a25/a16);
-  a17=(a04*a25);
-  a17=(a03+a17);
-  a31=(a01*a17);
-  a31=(a00+a31);
-  a08=(a08*a02);
-  a06=(a02*a25);
-  a06=(a03+a06);
-  a53=(2.*a17);
-  a53=(a06-a53);
-  a17=(a02*a17);
-  a00=(a00+a17);
-  a17=cos(a00);
-  a63=(a05*a17);
-  a32=sin(a00);
-  a26=(a32*a06);
-  a57=(a05*a26);
-  a60=(a04*a70);
-  a60=(a36+a60);
-  a30=(a02*a60);
-  a30=(a14+a30);
-  a00=(a00+a30);
-  a30=sin(a00);
-  a18=(a02*a70);
-  a18=(a36+a18);
-  a15=(a06+a18);
-  a37=(a30*a15);
-  a37=(a13*a37);
-  a62=(a57+a37);
-  a62=(-a62);
-  a62=(2.*a62);
-  a62=(a10*a62);
-  a69=(a63*a62);
-  a00=cos(a00);
-  a51=(a13*a00);
-  a52=(a63+a51);
-  a52=(2.*a52);
-  a52=(a10*a52);
-  a73=(a52*a57);
-  a69=(a69-a73);
-  a62=(a51*a62);
-  a73=(a52*a37);
-  a62=(a62-a73);
-  a73=(a05*a32);
-  a75=(a13*a30);
-  a65=(a73+a75);
-  a65=(2.*a65);
-  a65=(a10*a65);
-  a24=(a00*a15);
-  a24=(a13*a24);
-  a43=(a65*a24);
-  a44=(a17*a06);
-  a59=(a05*a44);
-  a45=(a59+a24);
-  a45=(2.*a45);
-  a45=(a10*a45);
-  a83=(a75*a45);
-  a43=(a43+a83);
-  a62=(a62+a43);
-  a69=(a69+a62);
-  a62=(a65*a59);
-  a45=(a73*a45);
-  a62=(a62+a45);
-  a69=(a69+a62);
-  a62=(a20*a17);
-  a26=(a20*a26);
-  a45=(-a26);
-  a45=(2.*a45);
-  a45=(a29*a45);
-  a45=(a62*a45);
-  a43=(2.*a62);
-  a43=(a29*a43);
-  a26=(a43*a26);
-  a45=(a45-a26);
-  a69=(a69+a45);
-  a45=(a20*a32);
-  a26=(2.*a45);
-  a26=(a29*a26);
-  a44=(a20*a44);
-  a83=(a26*a44);
-  a44=(2.*a44);
-  a44=(a29*a44);
-  a44=(a45*a44);
-  a83=(a83+a44);
-  a69=(a69+a83);
-  a69=(a06*a69);
-  a83=(-a37);
-  a83=(2.*a83);
-  a83=(a10*a83);
-  a44=(a63*a83);
-  a21=(2.*a51);
-  a21=(a10*a21);
-  a57=(a21*a57);
-  a44=(a44-a57);
-  a83=(a51*a83);
-  a37=(a21*a37);
-  a83=(a83-a37);
-  a37=(2.*a75);
-  a37=(a10*a37);
-  a57=(a37*a24);
-  a24=(2.*a24);
-  a24=(a10*a24);
-  a46=(a75*a24);
-  a57=(a57+a46);
-  a83=(a83+a57);
-  a44=(a44+a83);
-  a59=(a37*a59);
-  a24=(a73*a24);
-  a59=(a59+a24);
-  a44=(a44+a59);
-  a59=(a18*a44);
-  a69=(a69+a59);
-  a59=(a73*a06);
-  a24=(a75*a15);
-  a59=(a59+a24);
-  a59=(2.*a59);
-  a59=(a59*a10);
-  a24=(a15*a59);
-  a24=(a13*a24);
-  a24=(a00*a24);
-  a57=(a63*a06);
-  a46=(a51*a15);
-  a57=(a57+a46);
-  a57=(2.*a57);
-  a57=(a57*a10);
-  a15=(a15*a57);
-  a15=(a13*a15);
-  a30=(a30*a15);
-  a24=(a24-a30);
-  a57=(a06*a57);
-  a57=(a05*a57);
-  a30=(a62*a06);
-  a30=(2.*a30);
-  a30=(a30*a29);
-  a30=(a06*a30);
-  a30=(a20*a30);
-  a57=(a57+a30);
-  a32=(a32*a57);
-  a32=(a24-a32);
-  a59=(a06*a59);
-  a59=(a05*a59);
-  a57=(a45*a06);
-  a57=(2.*a57);
-  a57=(a57*a29);
-  a57=(a06*a57);
-  a57=(a20*a57);
-  a59=(a59+a57);
-  a59=(a17*a59);
-  a32=(a32+a59);
-  a69=(a69-a32);
-  a00=(a00*a64);
-  a17=(a17*a09);
-  a17=(a00+a17);
-  a69=(a69+a17);
-  a33=(a33-a69);
-  a69=(a63*a52);
-  a52=(a51*a52);
-  a52=(a11+a52);
-  a17=(a75*a65);
-  a52=(a52+a17);
-  a69=(a69+a52);
-  a65=(a73*a65);
-  a69=(a69+a65);
-  a69=(a69+a27);
-  a62=(a62*a43);
-  a69=(a69+a62);
-  a45=(a45*a26);
-  a69=(a69+a45);
-  a45=(a33/a69);
-  a63=(a63*a21);
-  a51=(a51*a21);
-  a51=(a11+a51);
-  a75=(a75*a37);
-  a51=(a51+a75);
-  a63=(a63+a51);
-  a73=(a73*a37);
-  a63=(a63+a73);
-  a63=(a63/a69);
-  a06=(a06*a44);
-  a83=(a18*a83);
-  a06=(a06+a83);
-  a06=(a06-a24);
-  a06=(a06+a00);
-  a68=(a68-a06);
-  a33=(a63*a33);
-  a68=(a68-a33);
-  a33=casadi_sq(a63);
-  a33=(a33*a69);
-  a51=(a51-a33);
-  a68=(a68/a51);
-  a63=(a63*a68);
-  a45=(a45-a63);
-  a63=(2.*a25);
-  a45=(a45-a63);
-  a63=(a82*a53);
-  a51=(2.*a60);
-  a18=(a18-a51);
-  a51=(a71*a18);
-  a63=(a63+a51);
-  a63=(a04*a63);
-  a45=(a45-a63);
-  a63=(a19*a45);
-  a51=(2.*a70);
-  a68=(a68-a51);
-  a51=(a81*a53);
-  a33=(a47*a18);
-  a51=(a51+a33);
-  a51=(a04*a51);
-  a68=(a68-a51);
-  a51=(a61*a68);
-  a63=(a63+a51);
-  a45=(a61*a45);
-  a68=(a66*a68);
-  a45=(a45+a68);
-  a68=(a49*a63);
-  a45=(a45-a68);
-  a45=(a45/a41);
-  a68=(a28*a45);
-  a63=(a63-a68);
-  a63=(a63/a16);
-  a68=(a04*a63);
-  a53=(a53+a68);
-  a53=(a08*a53);
-  a31=(a31+a53);
-  if (res[0]!=0) res[0][0]=a31;
-  a60=(a01*a60);
-  a14=(a14+a60);
-  a60=(a04*a45);
-  a18=(a18+a60);
-  a18=(a08*a18);
-  a14=(a14+a18);
-  if (res[0]!=0) res[0][1]=a14;
-  a25=(a01*a25);
-  a03=(a03+a25);
-  a63=(a08*a63);
-  a03=(a03+a63);
-  if (res[0]!=0) res[0][2]=a03;
-  a01=(a01*a70);
-  a36=(a36+a01);
-  a08=(a08*a45);
-  a36=(a36+a08);
-  if (res[0]!=0) res[0][3]=a36;
-  a36=1.;
-  a08=-2.4142135623730949e+00;
-  a08=(a08*a02);
-  a45=(a08*a82);
-  a01=(a04*a82);
-  a45=(a45+a01);
-  a01=(a19*a45);
-  a70=(a08*a81);
-  a03=(a04*a81);
-  a70=(a70+a03);
-  a03=(a61*a70);
-  a01=(a01+a03);
-  a03=(a49*a01);
-  a45=(a61*a45);
-  a70=(a66*a70);
-  a45=(a45+a70);
-  a03=(a03-a45);
-  a03=(a03/a41);
-  a45=(a28*a03);
-  a01=(a01+a45);
-  a01=(a01/a16);
-  a45=(a04*a01);
-  a45=(a36-a45);
-  a70=(a81*a45);
-  a63=(a04*a03);
-  a25=(a47*a63);
-  a70=(a70+a25);
-  a70=(a04*a70);
-  a03=(a03-a70);
-  a70=(a61*a03);
-  a25=(a82*a45);
-  a18=(a71*a63);
-  a25=(a25+a18);
-  a25=(a04*a25);
-  a01=(a01+a25);
-  a25=(a19*a01);
-  a70=(a70-a25);
-  a03=(a66*a03);
-  a01=(a61*a01);
-  a03=(a03-a01);
-  a01=(a49*a70);
-  a03=(a03-a01);
-  a03=(a03/a41);
-  a01=(a28*a03);
-  a70=(a70-a01);
-  a70=(a70/a16);
-  a01=(a04*a70);
-  a45=(a45+a01);
-  a01=arg[1]? arg[1][0] : 0;
-  a25=(a45*a01);
-  a18=(a08*a71);
-  a60=(a04*a71);
-  a18=(a18+a60);
-  a60=(a19*a18);
-  a53=(a08*a47);
-  a68=(a04*a47);
-  a53=(a53+a68);
-  a68=(a61*a53);
-  a60=(a60+a68);
-  a68=(a49*a60);
-  a18=(a61*a18);
-  a53=(a66*a53);
-  a18=(a18+a53);
-  a68=(a68-a18);
-  a68=(a68/a41);
-  a18=(a28*a68);
-  a60=(a60+a18);
-  a60=(a60/a16);
-  a18=(a04*a60);
-  a53=(a82*a18);
-  a51=(a04*a68);
-  a51=(a36+a51);
-  a33=(a71*a51);
-  a53=(a53-a33);
-  a53=(a04*a53);
-  a53=(a53-a60);
-  a60=(a19*a53);
-  a33=(a81*a18);
-  a69=(a47*a51);
-  a33=(a33-a69);
-  a33=(a04*a33);
-  a68=(a68+a33);
-  a33=(a61*a68);
-  a60=(a60+a33);
-  a53=(a61*a53);
-  a68=(a66*a68);
-  a53=(a53+a68);
-  a68=(a49*a60);
-  a53=(a53-a68);
-  a53=(a53/a41);
-  a68=(a28*a53);
-  a60=(a60-a68);
-  a60=(a60/a16);
-  a68=(a04*a60);
-  a68=(a68-a18);
-  a18=arg[1]? arg[1][1] : 0;
-  a33=(a68*a18);
-  a25=(a25+a33);
-  a40=(a08*a40);
-  a40=(a36-a40);
-  a33=(a82*a08);
-  a33=(a04*a33);
-  a40=(a40-a33);
-  a33=(a19*a40);
-  a23=(a08*a23);
-  a69=(a81*a08);
-  a69=(a04*a69);
-  a23=(a23-a69);
-  a69=(a61*a23);
-  a33=(a33+a69);
-  a40=(a61*a40);
-  a23=(a66*a23);
-  a40=(a40+a23);
-  a23=(a49*a33);
-  a40=(a40-a23);
-  a40=(a40/a41);
-  a23=(a28*a40);
-  a33=(a33-a23);
-  a33=(a33/a16);
-  a23=(a04*a33);
-  a23=(a08+a23);
-  a69=(a82*a23);
-  a06=(a04*a40);
-  a00=(a71*a06);
-  a69=(a69+a00);
-  a69=(a04*a69);
-  a33=(a33-a69);
-  a69=(a19*a33);
-  a00=(a81*a23);
-  a24=(a47*a06);
-  a00=(a00+a24);
-  a00=(a04*a00);
-  a40=(a40-a00);
-  a00=(a61*a40);
-  a69=(a69+a00);
-  a33=(a61*a33);
-  a40=(a66*a40);
-  a33=(a33+a40);
-  a40=(a49*a69);
-  a33=(a33-a40);
-  a33=(a33/a41);
-  a40=(a28*a33);
-  a69=(a69-a40);
-  a69=(a69/a16);
-  a40=(a04*a69);
-  a23=(a23+a40);
-  a40=arg[1]? arg[1][2] : 0;
-  a00=(a23*a40);
-  a25=(a25+a00);
-  a50=(a08*a50);
-  a36=(a36+a50);
-  a50=(a47*a08);
-  a50=(a04*a50);
-  a36=(a36-a50);
-  a50=(a61*a36);
-  a74=(a08*a74);
-  a00=(a71*a08);
-  a00=(a04*a00);
-  a74=(a74+a00);
-  a00=(a19*a74);
-  a50=(a50-a00);
-  a36=(a66*a36);
-  a74=(a61*a74);
-  a36=(a36-a74);
-  a74=(a49*a50);
-  a36=(a36-a74);
-  a36=(a36/a41);
-  a74=(a28*a36);
-  a50=(a50-a74);
-  a50=(a50/a16);
-  a74=(a04*a50);
-  a82=(a82*a74);
-  a00=(a04*a36);
-  a08=(a08+a00);
-  a71=(a71*a08);
-  a82=(a82+a71);
-  a82=(a04*a82);
-  a50=(a50-a82);
-  a82=(a19*a50);
-  a81=(a81*a74);
-  a47=(a47*a08);
-  a81=(a81+a47);
-  a81=(a04*a81);
-  a36=(a36-a81);
-  a81=(a61*a36);
-  a82=(a82+a81);
-  a61=(a61*a50);
-  a66=(a66*a36);
-  a61=(a61+a66);
-  a49=(a49*a82);
-  a61=(a61-a49);
-  a61=(a61/a41);
-  a28=(a28*a61);
-  a82=(a82-a28);
-  a82=(a82/a16);
-  a16=(a04*a82);
-  a74=(a74+a16);
-  a16=arg[1]? arg[1][3] : 0;
-  a28=(a74*a16);
-  a25=(a25+a28);
-  a28=(a25*a45);
-  a41=arg[1]? arg[1][4] : 0;
-  a49=(a45*a41);
-  a66=arg[1]? arg[1][5] : 0;
-  a36=(a68*a66);
-  a49=(a49+a36);
-  a36=arg[1]? arg[1][6] : 0;
-  a50=(a23*a36);
-  a49=(a49+a50);
-  a50=arg[1]? arg[1][7] : 0;
-  a81=(a74*a50);
-  a49=(a49+a81);
-  a81=(a49*a68);
-  a28=(a28+a81);
-  a81=arg[1]? arg[1][8] : 0;
-  a47=(a45*a81);
-  a71=arg[1]? arg[1][9] : 0;
-  a00=(a68*a71);
-  a47=(a47+a00);
-  a00=arg[1]? arg[1][10] : 0;
-  a02=(a02/a12);
-  a12=arg[4]? arg[4][0] : 0;
-  a24=(a12/a19);
-  a83=arg[4]? arg[4][1] : 0;
-  a44=(a67*a12);
-  a44=(a83-a44);
-  a44=(a44/a56);
-  a73=(a67*a44);
-  a24=(a24-a73);
-  a73=arg[5]? arg[5][0] : 0;
-  a24=(a24+a73);
-  a37=casadi_sq(a24);
-  a75=arg[4]? arg[4][2] : 0;
-  a19=(a75/a19);
-  a21=arg[4]? arg[4][3] : 0;
-  a26=(a67*a75);
-  a26=(a21-a26);
-  a26=(a26/a56);
-  a67=(a67*a26);
-  a19=(a19-a67);
-  a67=casadi_sq(a19);
-  a37=(a37+a67);
-  a37=(a02*a37);
-  a00=(a00+a37);
-  a37=(a23*a00);
-  a47=(a47+a37);
-  a37=arg[1]? arg[1][11] : 0;
-  a24=(a24*a44);
-  a26=(a26+a73);
-  a19=(a19*a26);
-  a24=(a24+a19);
-  a24=(a02*a24);
-  a37=(a37+a24);
-  a19=(a74*a37);
-  a47=(a47+a19);
-  a19=(a47*a23);
-  a28=(a28+a19);
-  a19=arg[1]? arg[1][12] : 0;
-  a45=(a45*a19);
-  a67=arg[1]? arg[1][13] : 0;
-  a68=(a68*a67);
-  a45=(a45+a68);
-  a68=arg[1]? arg[1][14] : 0;
-  a68=(a68+a24);
-  a23=(a23*a68);
-  a45=(a45+a23);
-  a23=arg[1]? arg[1][15] : 0;
-  a44=casadi_sq(a44);
-  a26=casadi_sq(a26);
-  a44=(a44+a26);
-  a44=(a02*a44);
-  a23=(a23+a44);
-  a44=(a74*a23);
-  a45=(a45+a44);
-  a74=(a45*a74);
-  a28=(a28+a74);
-  if (res[1]!=0) res[1][0]=a28;
-  a28=(a04*a03);
-  a63=(a63+a28);
-  a28=(a25*a63);
-  a74=(a04*a53);
-  a51=(a51+a74);
-  a74=(a49*a51);
-  a28=(a28+a74);
-  a74=(a04*a33);
-  a06=(a06+a74);
-  a74=(a47*a06);
-  a28=(a28+a74);
-  a04=(a04*a61);
-  a08=(a08+a04);
-  a04=(a45*a08);
-  a28=(a28+a04);
-  if (res[1]!=0) res[1][1]=a28;
-  a04=(a25*a70);
-  a74=(a49*a60);
-  a04=(a04+a74);
-  a74=(a47*a69);
-  a04=(a04+a74);
-  a74=(a45*a82);
-  a04=(a04+a74);
-  if (res[1]!=0) res[1][2]=a04;
-  a25=(a25*a03);
-  a49=(a49*a53);
-  a25=(a25+a49);
-  a47=(a47*a33);
-  a25=(a25+a47);
-  a45=(a45*a61);
-  a25=(a25+a45);
-  if (res[1]!=0) res[1][3]=a25;
-  if (res[1]!=0) res[1][4]=a28;
-  a28=(a63*a01);
-  a45=(a51*a18);
-  a28=(a28+a45);
-  a45=(a06*a40);
-  a28=(a28+a45);
-  a45=(a08*a16);
-  a28=(a28+a45);
-  a45=(a28*a63);
-  a47=(a63*a41);
-  a49=(a51*a66);
-  a47=(a47+a49);
-  a49=(a06*a36);
-  a47=(a47+a49);
-  a49=(a08*a50);
-  a47=(a47+a49);
-  a49=(a47*a51);
-  a45=(a45+a49);
-  a49=(a63*a81);
-  a74=(a51*a71);
-  a49=(a49+a74);
-  a74=(a06*a00);
-  a49=(a49+a74);
-  a74=(a08*a37);
-  a49=(a49+a74);
-  a74=(a49*a06);
-  a45=(a45+a74);
-  a63=(a63*a19);
-  a51=(a51*a67);
-  a63=(a63+a51);
-  a06=(a06*a68);
-  a63=(a63+a06);
-  a06=(a08*a23);
-  a63=(a63+a06);
-  a08=(a63*a08);
-  a45=(a45+a08);
-  if (res[1]!=0) res[1][5]=a45;
-  a45=(a28*a70);
-  a08=(a47*a60);
-  a45=(a45+a08);
-  a08=(a49*a69);
-  a45=(a45+a08);
-  a08=(a63*a82);
-  a45=(a45+a08);
-  if (res[1]!=0) res[1][6]=a45;
-  a28=(a28*a03);
-  a47=(a47*a53);
-  a28=(a28+a47);
-  a49=(a49*a33);
-  a28=(a28+a49);
-  a63=(a63*a61);
-  a28=(a28+a63);
-  if (res[1]!=0) res[1][7]=a28;
-  if (res[1]!=0) res[1][8]=a04;
-  if (res[1]!=0) res[1][9]=a45;
-  a45=(a70*a01);
-  a04=(a60*a18);
-  a45=(a45+a04);
-  a04=(a69*a40);
-  a45=(a45+a04);
-  a04=(a82*a16);
-  a45=(a45+a04);
-  a04=(a45*a70);
-  a63=(a70*a41);
-  a49=(a60*a66);
-  a63=(a63+a49);
-  a49=(a69*a36);
-  a63=(a63+a49);
-  a49=(a82*a50);
-  a63=(a63+a49);
-  a49=(a63*a60);
-  a04=(a04+a49);
-  a49=(a70*a81);
-  a47=(a60*a71);
-  a49=(a49+a47);
-  a47=(a69*a00);
-  a49=(a49+a47);
-  a47=(a82*a37);
-  a49=(a49+a47);
-  a47=(a49*a69);
-  a04=(a04+a47);
-  a70=(a70*a19);
-  a60=(a60*a67);
-  a70=(a70+a60);
-  a69=(a69*a68);
-  a70=(a70+a69);
-  a69=(a82*a23);
-  a70=(a70+a69);
-  a82=(a70*a82);
-  a04=(a04+a82);
-  a82=cos(a31);
-  a69=(a05*a82);
-  a14=(a31+a14);
-  a60=cos(a14);
-  a60=(a13*a60);
-  a47=(a69+a60);
-  a47=(2.*a47);
-  a47=(a10*a47);
-  a08=(a69*a47);
-  a47=(a60*a47);
-  a47=(a11+a47);
-  a14=sin(a14);
-  a13=(a13*a14);
-  a31=sin(a31);
-  a05=(a05*a31);
-  a14=(a05+a13);
-  a14=(2.*a14);
-  a14=(a10*a14);
-  a06=(a13*a14);
-  a47=(a47+a06);
-  a08=(a08+a47);
-  a14=(a05*a14);
-  a08=(a08+a14);
-  a08=(a08+a27);
-  a82=(a20*a82);
-  a27=(2.*a82);
-  a27=(a29*a27);
-  a82=(a82*a27);
-  a08=(a08+a82);
-  a20=(a20*a31);
-  a31=(2.*a20);
-  a29=(a29*a31);
-  a20=(a20*a29);
-  a08=(a08+a20);
-  a20=(a12/a08);
-  a29=(2.*a60);
-  a29=(a10*a29);
-  a69=(a69*a29);
-  a60=(a60*a29);
-  a11=(a11+a60);
-  a60=(2.*a13);
-  a10=(a10*a60);
-  a13=(a13*a10);
-  a11=(a11+a13);
-  a69=(a69+a11);
-  a05=(a05*a10);
-  a69=(a69+a05);
-  a69=(a69/a08);
-  a12=(a69*a12);
-  a83=(a83-a12);
-  a12=casadi_sq(a69);
-  a12=(a12*a08);
-  a11=(a11-a12);
-  a83=(a83/a11);
-  a12=(a69*a83);
-  a20=(a20-a12);
-  a20=(a20+a73);
-  a12=casadi_sq(a20);
-  a08=(a75/a08);
-  a75=(a69*a75);
-  a21=(a21-a75);
-  a21=(a21/a11);
-  a69=(a69*a21);
-  a08=(a08-a69);
-  a69=casadi_sq(a08);
-  a12=(a12+a69);
-  a12=(a02*a12);
-  a04=(a04+a12);
-  if (res[1]!=0) res[1][10]=a04;
-  a45=(a45*a03);
-  a63=(a63*a53);
-  a45=(a45+a63);
-  a49=(a49*a33);
-  a45=(a45+a49);
-  a70=(a70*a61);
-  a45=(a45+a70);
-  a20=(a20*a83);
-  a21=(a21+a73);
-  a08=(a08*a21);
-  a20=(a20+a08);
-  a20=(a02*a20);
-  a45=(a45+a20);
-  if (res[1]!=0) res[1][11]=a45;
-  if (res[1]!=0) res[1][12]=a25;
-  if (res[1]!=0) res[1][13]=a28;
-  if (res[1]!=0) res[1][14]=a45;
-  a01=(a03*a01);
-  a18=(a53*a18);
-  a01=(a01+a18);
-  a40=(a33*a40);
-  a01=(a01+a40);
-  a16=(a61*a16);
-  a01=(a01+a16);
-  a01=(a01*a03);
-  a41=(a03*a41);
-  a66=(a53*a66);
-  a41=(a41+a66);
-  a36=(a33*a36);
-  a41=(a41+a36);
-  a50=(a61*a50);
-  a41=(a41+a50);
-  a41=(a41*a53);
-  a01=(a01+a41);
-  a81=(a03*a81);
-  a71=(a53*a71);
-  a81=(a81+a71);
-  a00=(a33*a00);
-  a81=(a81+a00);
-  a37=(a61*a37);
-  a81=(a81+a37);
-  a81=(a81*a33);
-  a01=(a01+a81);
-  a03=(a03*a19);
-  a53=(a53*a67);
-  a03=(a03+a53);
-  a33=(a33*a68);
-  a03=(a03+a33);
-  a23=(a61*a23);
-  a03=(a03+a23);
-  a03=(a03*a61);
-  a01=(a01+a03);
-  a83=casadi_sq(a83);
-  a21=casadi_sq(a21);
-  a83=(a83+a21);
-  a02=(a02*a83);
-  a01=(a01+a02);
-  if (res[1]!=0) res[1][15]=a01;
-  return 0;
+  return itogen_planar_arm_2_k_ekf_propagate(arg, res, iw, w, mem);
 }
 
 /* control_step_lyapunov:(z[2],x_hat[4],P[4x4],aux[4],x_d[4],qddot_d[2],tau_prev[2],K_prev[2x4],ctrl[35],theta[5])->(x_post[4],x_next[4],P_next[4x4],aux_next[4],tau[2],Kp[2x2],Kd[2x2],status) */
@@ -2441,35 +1004,35 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int control_step_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_control_step_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int control_step_lyapunov_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_control_step_lyapunov_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void control_step_lyapunov_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_control_step_lyapunov_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void control_step_lyapunov_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_control_step_lyapunov_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void control_step_lyapunov_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_control_step_lyapunov_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int control_step_lyapunov_n_in(void) { return 10;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_control_step_lyapunov_n_in(void) { return 10;}
 
-CASADI_SYMBOL_EXPORT casadi_int control_step_lyapunov_n_out(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_control_step_lyapunov_n_out(void) { return 8;}
 
-CASADI_SYMBOL_EXPORT casadi_real control_step_lyapunov_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_control_step_lyapunov_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* control_step_lyapunov_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_control_step_lyapunov_name_in(casadi_int i) {
   switch (i) {
     case 0: return "z";
     case 1: return "x_hat";
@@ -2485,7 +1048,7 @@ CASADI_SYMBOL_EXPORT const char* control_step_lyapunov_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* control_step_lyapunov_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_control_step_lyapunov_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_post";
     case 1: return "x_next";
@@ -2499,7 +1062,7 @@ CASADI_SYMBOL_EXPORT const char* control_step_lyapunov_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* control_step_lyapunov_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_control_step_lyapunov_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -2515,7 +1078,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* control_step_lyapunov_sparsity_in(casadi_
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* control_step_lyapunov_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_control_step_lyapunov_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s1;
@@ -2529,7 +1092,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* control_step_lyapunov_sparsity_out(casadi
   }
 }
 
-CASADI_SYMBOL_EXPORT int control_step_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_control_step_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 17;
   if (sz_res) *sz_res = 10;
   if (sz_iw) *sz_iw = 0;
@@ -2537,7 +1100,7 @@ CASADI_SYMBOL_EXPORT int control_step_lyapunov_work(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int control_step_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_control_step_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 10*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -5783,35 +4346,35 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_closed_loop_sim_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_closed_loop_sim_lyapunov_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void closed_loop_sim_lyapunov_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_closed_loop_sim_lyapunov_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void closed_loop_sim_lyapunov_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_closed_loop_sim_lyapunov_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void closed_loop_sim_lyapunov_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_closed_loop_sim_lyapunov_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int closed_loop_sim_lyapunov_n_in(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_closed_loop_sim_lyapunov_n_in(void) { return 8;}
 
-CASADI_SYMBOL_EXPORT casadi_int closed_loop_sim_lyapunov_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_closed_loop_sim_lyapunov_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real closed_loop_sim_lyapunov_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_closed_loop_sim_lyapunov_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* closed_loop_sim_lyapunov_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_closed_loop_sim_lyapunov_name_in(casadi_int i) {
   switch (i) {
     case 0: return "s0";
     case 1: return "x_d";
@@ -5825,7 +4388,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_sim_lyapunov_name_in(casadi_int i) 
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* closed_loop_sim_lyapunov_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_closed_loop_sim_lyapunov_name_out(casadi_int i) {
   switch (i) {
     case 0: return "s";
     case 1: return "y";
@@ -5833,7 +4396,7 @@ CASADI_SYMBOL_EXPORT const char* closed_loop_sim_lyapunov_name_out(casadi_int i)
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_lyapunov_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_closed_loop_sim_lyapunov_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     case 1: return casadi_s9;
@@ -5847,7 +4410,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_lyapunov_sparsity_in(casa
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_lyapunov_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_closed_loop_sim_lyapunov_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s12;
     case 1: return casadi_s13;
@@ -5855,7 +4418,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* closed_loop_sim_lyapunov_sparsity_out(cas
   }
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_closed_loop_sim_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 57;
   if (sz_res) *sz_res = 20;
   if (sz_iw) *sz_iw = 0;
@@ -5863,7 +4426,7 @@ CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_work(casadi_int *sz_arg, casad
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int closed_loop_sim_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_closed_loop_sim_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 57*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 20*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -18,45 +18,45 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
-int control_step_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int control_step_thesis_checkout(void);
-void control_step_thesis_release(int mem);
-void control_step_thesis_incref(void);
-void control_step_thesis_decref(void);
-casadi_int control_step_thesis_n_in(void);
-casadi_int control_step_thesis_n_out(void);
-casadi_real control_step_thesis_default_in(casadi_int i);
-const char* control_step_thesis_name_in(casadi_int i);
-const char* control_step_thesis_name_out(casadi_int i);
-const casadi_int* control_step_thesis_sparsity_in(casadi_int i);
-const casadi_int* control_step_thesis_sparsity_out(casadi_int i);
-int control_step_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int control_step_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define control_step_thesis_SZ_ARG 17
-#define control_step_thesis_SZ_RES 10
-#define control_step_thesis_SZ_IW 0
-#define control_step_thesis_SZ_W 138
-int closed_loop_sim_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int closed_loop_sim_thesis_checkout(void);
-void closed_loop_sim_thesis_release(int mem);
-void closed_loop_sim_thesis_incref(void);
-void closed_loop_sim_thesis_decref(void);
-casadi_int closed_loop_sim_thesis_n_in(void);
-casadi_int closed_loop_sim_thesis_n_out(void);
-casadi_real closed_loop_sim_thesis_default_in(casadi_int i);
-const char* closed_loop_sim_thesis_name_in(casadi_int i);
-const char* closed_loop_sim_thesis_name_out(casadi_int i);
-const casadi_int* closed_loop_sim_thesis_sparsity_in(casadi_int i);
-const casadi_int* closed_loop_sim_thesis_sparsity_out(casadi_int i);
-int closed_loop_sim_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int closed_loop_sim_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define closed_loop_sim_thesis_SZ_ARG 57
-#define closed_loop_sim_thesis_SZ_RES 20
-#define closed_loop_sim_thesis_SZ_IW 0
-#define closed_loop_sim_thesis_SZ_W 135998
-void control_thesis_casadi_version(int* major, int* minor, int* patch);
-int control_thesis_casadi_int_size(void);
-int control_thesis_casadi_real_size(void);
+int itogen_planar_arm_2_control_step_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_control_step_thesis_checkout(void);
+void itogen_planar_arm_2_control_step_thesis_release(int mem);
+void itogen_planar_arm_2_control_step_thesis_incref(void);
+void itogen_planar_arm_2_control_step_thesis_decref(void);
+casadi_int itogen_planar_arm_2_control_step_thesis_n_in(void);
+casadi_int itogen_planar_arm_2_control_step_thesis_n_out(void);
+casadi_real itogen_planar_arm_2_control_step_thesis_default_in(casadi_int i);
+const char* itogen_planar_arm_2_control_step_thesis_name_in(casadi_int i);
+const char* itogen_planar_arm_2_control_step_thesis_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_control_step_thesis_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_control_step_thesis_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_control_step_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_control_step_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_control_step_thesis_SZ_ARG 17
+#define itogen_planar_arm_2_control_step_thesis_SZ_RES 10
+#define itogen_planar_arm_2_control_step_thesis_SZ_IW 0
+#define itogen_planar_arm_2_control_step_thesis_SZ_W 138
+int itogen_planar_arm_2_closed_loop_sim_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_closed_loop_sim_thesis_checkout(void);
+void itogen_planar_arm_2_closed_loop_sim_thesis_release(int mem);
+void itogen_planar_arm_2_closed_loop_sim_thesis_incref(void);
+void itogen_planar_arm_2_closed_loop_sim_thesis_decref(void);
+casadi_int itogen_planar_arm_2_closed_loop_sim_thesis_n_in(void);
+casadi_int itogen_planar_arm_2_closed_loop_sim_thesis_n_out(void);
+casadi_real itogen_planar_arm_2_closed_loop_sim_thesis_default_in(casadi_int i);
+const char* itogen_planar_arm_2_closed_loop_sim_thesis_name_in(casadi_int i);
+const char* itogen_planar_arm_2_closed_loop_sim_thesis_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_closed_loop_sim_thesis_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_closed_loop_sim_thesis_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_closed_loop_sim_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_closed_loop_sim_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_closed_loop_sim_thesis_SZ_ARG 57
+#define itogen_planar_arm_2_closed_loop_sim_thesis_SZ_RES 20
+#define itogen_planar_arm_2_closed_loop_sim_thesis_SZ_IW 0
+#define itogen_planar_arm_2_closed_loop_sim_thesis_SZ_W 135998
+void itogen_planar_arm_2_control_thesis_casadi_version(int* major, int* minor, int* patch);
+int itogen_planar_arm_2_control_thesis_casadi_int_size(void);
+int itogen_planar_arm_2_control_thesis_casadi_real_size(void);
 #ifdef __cplusplus
 } /* extern "C" */
 #endif

@@ -16,7 +16,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) dynamics_ ## ID
+  #define CASADI_PREFIX(ID) itogen_planar_arm_2_dynamics_ ## ID
 #endif
 
 #include <math.h>
@@ -66,13 +66,13 @@ extern "C" {
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void dynamics_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_dynamics_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int dynamics_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int dynamics_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_dynamics_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_dynamics_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {5, 1, 1};
@@ -162,35 +162,35 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int M(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_M(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int M_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_M_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void M_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_M_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void M_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_M_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void M_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_M_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int M_n_in(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_M_n_in(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_int M_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_M_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real M_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_M_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* M_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_M_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "theta";
@@ -198,14 +198,14 @@ CASADI_SYMBOL_EXPORT const char* M_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* M_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_M_name_out(casadi_int i) {
   switch (i) {
     case 0: return "M";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* M_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_M_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -213,14 +213,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* M_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* M_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_M_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s2;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int M_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_M_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 2;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -228,7 +228,7 @@ CASADI_SYMBOL_EXPORT int M_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int M_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_M_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -409,35 +409,35 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int N(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_N(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int N_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_N_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void N_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_N_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void N_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_N_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void N_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_N_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int N_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_N_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int N_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_N_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real N_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_N_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* N_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_N_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
@@ -446,14 +446,14 @@ CASADI_SYMBOL_EXPORT const char* N_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* N_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_N_name_out(casadi_int i) {
   switch (i) {
     case 0: return "N";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* N_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_N_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -462,14 +462,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* N_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* N_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_N_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int N_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_N_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -477,7 +477,7 @@ CASADI_SYMBOL_EXPORT int N_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int N_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_N_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -568,35 +568,35 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int energy_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_energy_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void energy_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_energy_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void energy_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_energy_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void energy_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_energy_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int energy_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_energy_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int energy_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_energy_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real energy_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_energy_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* energy_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_energy_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
@@ -605,7 +605,7 @@ CASADI_SYMBOL_EXPORT const char* energy_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* energy_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_energy_name_out(casadi_int i) {
   switch (i) {
     case 0: return "T";
     case 1: return "V";
@@ -613,7 +613,7 @@ CASADI_SYMBOL_EXPORT const char* energy_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* energy_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_energy_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -622,7 +622,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* energy_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* energy_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_energy_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
     case 1: return casadi_s3;
@@ -630,7 +630,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* energy_sparsity_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT int energy_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_energy_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
@@ -638,7 +638,7 @@ CASADI_SYMBOL_EXPORT int energy_work(casadi_int *sz_arg, casadi_int* sz_res, cas
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -945,35 +945,35 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int C(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_C(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f3(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int C_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_C_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void C_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_C_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void C_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_C_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void C_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_C_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int C_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_C_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int C_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_C_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real C_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_C_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* C_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_C_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
@@ -982,7 +982,7 @@ CASADI_SYMBOL_EXPORT const char* C_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* C_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_C_name_out(casadi_int i) {
   switch (i) {
     case 0: return "C";
     case 1: return "Mdot";
@@ -990,7 +990,7 @@ CASADI_SYMBOL_EXPORT const char* C_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* C_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_C_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -999,7 +999,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* C_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* C_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_C_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s2;
     case 1: return casadi_s2;
@@ -1007,7 +1007,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* C_sparsity_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT int C_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_C_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
@@ -1015,7 +1015,7 @@ CASADI_SYMBOL_EXPORT int C_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int C_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_C_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1240,35 +1240,35 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int psi(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f4(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int psi_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void psi_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_psi_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void psi_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_psi_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void psi_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_psi_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int psi_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_psi_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int psi_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_psi_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real psi_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_psi_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* psi_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_psi_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x";
     case 1: return "tau";
@@ -1277,14 +1277,14 @@ CASADI_SYMBOL_EXPORT const char* psi_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* psi_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_psi_name_out(casadi_int i) {
   switch (i) {
     case 0: return "psi";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* psi_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_psi_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s4;
     case 1: return casadi_s0;
@@ -1293,14 +1293,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* psi_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* psi_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_psi_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s4;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int psi_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -1308,7 +1308,7 @@ CASADI_SYMBOL_EXPORT int psi_work(casadi_int *sz_arg, casadi_int* sz_res, casadi
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int psi_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1937,35 +1937,35 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int psi_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f5(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int psi_jac_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_jac_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void psi_jac_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_psi_jac_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void psi_jac_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_psi_jac_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void psi_jac_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_psi_jac_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int psi_jac_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_psi_jac_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int psi_jac_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_psi_jac_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real psi_jac_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_psi_jac_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* psi_jac_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_psi_jac_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x";
     case 1: return "tau";
@@ -1974,14 +1974,14 @@ CASADI_SYMBOL_EXPORT const char* psi_jac_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* psi_jac_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_psi_jac_name_out(casadi_int i) {
   switch (i) {
     case 0: return "psi_jac";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* psi_jac_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_psi_jac_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s4;
     case 1: return casadi_s0;
@@ -1990,14 +1990,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* psi_jac_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* psi_jac_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_psi_jac_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int psi_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -2005,7 +2005,7 @@ CASADI_SYMBOL_EXPORT int psi_jac_work(casadi_int *sz_arg, casadi_int* sz_res, ca
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int psi_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2110,35 +2110,35 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int G(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_G(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f6(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int G_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_G_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void G_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_G_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void G_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_G_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void G_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_G_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int G_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_G_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int G_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_G_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real G_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_G_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* G_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_G_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "sigma_w";
@@ -2147,14 +2147,14 @@ CASADI_SYMBOL_EXPORT const char* G_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* G_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_G_name_out(casadi_int i) {
   switch (i) {
     case 0: return "G";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* G_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_G_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s2;
@@ -2163,14 +2163,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* G_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* G_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_G_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s2;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int G_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_G_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -2178,7 +2178,7 @@ CASADI_SYMBOL_EXPORT int G_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int G_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_G_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2192,35 +2192,35 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int friction_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_friction_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f7(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int friction_jac_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_friction_jac_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void friction_jac_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_friction_jac_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void friction_jac_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_friction_jac_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void friction_jac_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_friction_jac_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int friction_jac_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_friction_jac_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int friction_jac_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_friction_jac_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real friction_jac_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_friction_jac_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* friction_jac_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_friction_jac_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
@@ -2229,14 +2229,14 @@ CASADI_SYMBOL_EXPORT const char* friction_jac_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* friction_jac_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_friction_jac_name_out(casadi_int i) {
   switch (i) {
     case 0: return "D_qdot";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* friction_jac_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_friction_jac_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -2245,14 +2245,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* friction_jac_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* friction_jac_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_friction_jac_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s6;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int friction_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_friction_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -2260,7 +2260,7 @@ CASADI_SYMBOL_EXPORT int friction_jac_work(casadi_int *sz_arg, casadi_int* sz_re
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int friction_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_friction_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2485,35 +2485,35 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int psi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f8(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int psi_implicit_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_implicit_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void psi_implicit_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_psi_implicit_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void psi_implicit_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_psi_implicit_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void psi_implicit_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_psi_implicit_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int psi_implicit_n_in(void) { return 4;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_psi_implicit_n_in(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_int psi_implicit_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_psi_implicit_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real psi_implicit_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_psi_implicit_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* psi_implicit_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_psi_implicit_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x";
     case 1: return "tau";
@@ -2523,14 +2523,14 @@ CASADI_SYMBOL_EXPORT const char* psi_implicit_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* psi_implicit_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_psi_implicit_name_out(casadi_int i) {
   switch (i) {
     case 0: return "psi_h";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* psi_implicit_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_psi_implicit_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s4;
     case 1: return casadi_s0;
@@ -2540,14 +2540,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* psi_implicit_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* psi_implicit_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_psi_implicit_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s4;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int psi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -2555,7 +2555,7 @@ CASADI_SYMBOL_EXPORT int psi_implicit_work(casadi_int *sz_arg, casadi_int* sz_re
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int psi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_psi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -18,225 +18,225 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
-int master_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int master_torque_checkout(void);
-void master_torque_release(int mem);
-void master_torque_incref(void);
-void master_torque_decref(void);
-casadi_int master_torque_n_in(void);
-casadi_int master_torque_n_out(void);
-casadi_real master_torque_default_in(casadi_int i);
-const char* master_torque_name_in(casadi_int i);
-const char* master_torque_name_out(casadi_int i);
-const casadi_int* master_torque_sparsity_in(casadi_int i);
-const casadi_int* master_torque_sparsity_out(casadi_int i);
-int master_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int master_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define master_torque_SZ_ARG 5
-#define master_torque_SZ_RES 1
-#define master_torque_SZ_IW 0
-#define master_torque_SZ_W 0
-int regression_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int regression_terms_checkout(void);
-void regression_terms_release(int mem);
-void regression_terms_incref(void);
-void regression_terms_decref(void);
-casadi_int regression_terms_n_in(void);
-casadi_int regression_terms_n_out(void);
-casadi_real regression_terms_default_in(casadi_int i);
-const char* regression_terms_name_in(casadi_int i);
-const char* regression_terms_name_out(casadi_int i);
-const casadi_int* regression_terms_sparsity_in(casadi_int i);
-const casadi_int* regression_terms_sparsity_out(casadi_int i);
-int regression_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int regression_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define regression_terms_SZ_ARG 10
-#define regression_terms_SZ_RES 3
-#define regression_terms_SZ_IW 0
-#define regression_terms_SZ_W 0
-int slave_error_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int slave_error_model_checkout(void);
-void slave_error_model_release(int mem);
-void slave_error_model_incref(void);
-void slave_error_model_decref(void);
-casadi_int slave_error_model_n_in(void);
-casadi_int slave_error_model_n_out(void);
-casadi_real slave_error_model_default_in(casadi_int i);
-const char* slave_error_model_name_in(casadi_int i);
-const char* slave_error_model_name_out(casadi_int i);
-const casadi_int* slave_error_model_sparsity_in(casadi_int i);
-const casadi_int* slave_error_model_sparsity_out(casadi_int i);
-int slave_error_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int slave_error_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define slave_error_model_SZ_ARG 7
-#define slave_error_model_SZ_RES 2
-#define slave_error_model_SZ_IW 0
-#define slave_error_model_SZ_W 0
-int slave_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int slave_step_checkout(void);
-void slave_step_release(int mem);
-void slave_step_incref(void);
-void slave_step_decref(void);
-casadi_int slave_step_n_in(void);
-casadi_int slave_step_n_out(void);
-casadi_real slave_step_default_in(casadi_int i);
-const char* slave_step_name_in(casadi_int i);
-const char* slave_step_name_out(casadi_int i);
-const casadi_int* slave_step_sparsity_in(casadi_int i);
-const casadi_int* slave_step_sparsity_out(casadi_int i);
-int slave_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int slave_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define slave_step_SZ_ARG 10
-#define slave_step_SZ_RES 1
-#define slave_step_SZ_IW 0
-#define slave_step_SZ_W 0
-int whitened_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int whitened_residual_checkout(void);
-void whitened_residual_release(int mem);
-void whitened_residual_incref(void);
-void whitened_residual_decref(void);
-casadi_int whitened_residual_n_in(void);
-casadi_int whitened_residual_n_out(void);
-casadi_real whitened_residual_default_in(casadi_int i);
-const char* whitened_residual_name_in(casadi_int i);
-const char* whitened_residual_name_out(casadi_int i);
-const casadi_int* whitened_residual_sparsity_in(casadi_int i);
-const casadi_int* whitened_residual_sparsity_out(casadi_int i);
-int whitened_residual_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int whitened_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define whitened_residual_SZ_ARG 10
-#define whitened_residual_SZ_RES 1
-#define whitened_residual_SZ_IW 0
-#define whitened_residual_SZ_W 0
-int normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int normal_equations_checkout(void);
-void normal_equations_release(int mem);
-void normal_equations_incref(void);
-void normal_equations_decref(void);
-casadi_int normal_equations_n_in(void);
-casadi_int normal_equations_n_out(void);
-casadi_real normal_equations_default_in(casadi_int i);
-const char* normal_equations_name_in(casadi_int i);
-const char* normal_equations_name_out(casadi_int i);
-const casadi_int* normal_equations_sparsity_in(casadi_int i);
-const casadi_int* normal_equations_sparsity_out(casadi_int i);
-int normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define normal_equations_SZ_ARG 9
-#define normal_equations_SZ_RES 3
-#define normal_equations_SZ_IW 0
-#define normal_equations_SZ_W 0
-int linearized_normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int linearized_normal_equations_checkout(void);
-void linearized_normal_equations_release(int mem);
-void linearized_normal_equations_incref(void);
-void linearized_normal_equations_decref(void);
-casadi_int linearized_normal_equations_n_in(void);
-casadi_int linearized_normal_equations_n_out(void);
-casadi_real linearized_normal_equations_default_in(casadi_int i);
-const char* linearized_normal_equations_name_in(casadi_int i);
-const char* linearized_normal_equations_name_out(casadi_int i);
-const casadi_int* linearized_normal_equations_sparsity_in(casadi_int i);
-const casadi_int* linearized_normal_equations_sparsity_out(casadi_int i);
-int linearized_normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int linearized_normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define linearized_normal_equations_SZ_ARG 9
-#define linearized_normal_equations_SZ_RES 3
-#define linearized_normal_equations_SZ_IW 0
-#define linearized_normal_equations_SZ_W 0
-int master_torque_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int master_torque_map_checkout(void);
-void master_torque_map_release(int mem);
-void master_torque_map_incref(void);
-void master_torque_map_decref(void);
-casadi_int master_torque_map_n_in(void);
-casadi_int master_torque_map_n_out(void);
-casadi_real master_torque_map_default_in(casadi_int i);
-const char* master_torque_map_name_in(casadi_int i);
-const char* master_torque_map_name_out(casadi_int i);
-const casadi_int* master_torque_map_sparsity_in(casadi_int i);
-const casadi_int* master_torque_map_sparsity_out(casadi_int i);
-int master_torque_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int master_torque_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define master_torque_map_SZ_ARG 15
-#define master_torque_map_SZ_RES 3
-#define master_torque_map_SZ_IW 0
-#define master_torque_map_SZ_W 80041
-int slave_sim(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int slave_sim_checkout(void);
-void slave_sim_release(int mem);
-void slave_sim_incref(void);
-void slave_sim_decref(void);
-casadi_int slave_sim_n_in(void);
-casadi_int slave_sim_n_out(void);
-casadi_real slave_sim_default_in(casadi_int i);
-const char* slave_sim_name_in(casadi_int i);
-const char* slave_sim_name_out(casadi_int i);
-const casadi_int* slave_sim_sparsity_in(casadi_int i);
-const casadi_int* slave_sim_sparsity_out(casadi_int i);
-int slave_sim_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int slave_sim_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define slave_sim_SZ_ARG 60
-#define slave_sim_SZ_RES 6
-#define slave_sim_SZ_IW 0
-#define slave_sim_SZ_W 220072
-int whitened_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int whitened_residual_map_checkout(void);
-void whitened_residual_map_release(int mem);
-void whitened_residual_map_incref(void);
-void whitened_residual_map_decref(void);
-casadi_int whitened_residual_map_n_in(void);
-casadi_int whitened_residual_map_n_out(void);
-casadi_real whitened_residual_map_default_in(casadi_int i);
-const char* whitened_residual_map_name_in(casadi_int i);
-const char* whitened_residual_map_name_out(casadi_int i);
-const casadi_int* whitened_residual_map_sparsity_in(casadi_int i);
-const casadi_int* whitened_residual_map_sparsity_out(casadi_int i);
-int whitened_residual_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int whitened_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define whitened_residual_map_SZ_ARG 30
-#define whitened_residual_map_SZ_RES 3
-#define whitened_residual_map_SZ_IW 0
-#define whitened_residual_map_SZ_W 160048
-int normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int normal_equations_sum_checkout(void);
-void normal_equations_sum_release(int mem);
-void normal_equations_sum_incref(void);
-void normal_equations_sum_decref(void);
-casadi_int normal_equations_sum_n_in(void);
-casadi_int normal_equations_sum_n_out(void);
-casadi_real normal_equations_sum_default_in(casadi_int i);
-const char* normal_equations_sum_name_in(casadi_int i);
-const char* normal_equations_sum_name_out(casadi_int i);
-const casadi_int* normal_equations_sum_sparsity_in(casadi_int i);
-const casadi_int* normal_equations_sum_sparsity_out(casadi_int i);
-int normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define normal_equations_sum_SZ_ARG 45
-#define normal_equations_sum_SZ_RES 15
-#define normal_equations_sum_SZ_IW 0
-#define normal_equations_sum_SZ_W 17405
-int linearized_normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int linearized_normal_equations_sum_checkout(void);
-void linearized_normal_equations_sum_release(int mem);
-void linearized_normal_equations_sum_incref(void);
-void linearized_normal_equations_sum_decref(void);
-casadi_int linearized_normal_equations_sum_n_in(void);
-casadi_int linearized_normal_equations_sum_n_out(void);
-casadi_real linearized_normal_equations_sum_default_in(casadi_int i);
-const char* linearized_normal_equations_sum_name_in(casadi_int i);
-const char* linearized_normal_equations_sum_name_out(casadi_int i);
-const casadi_int* linearized_normal_equations_sum_sparsity_in(casadi_int i);
-const casadi_int* linearized_normal_equations_sum_sparsity_out(casadi_int i);
-int linearized_normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int linearized_normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define linearized_normal_equations_sum_SZ_ARG 45
-#define linearized_normal_equations_sum_SZ_RES 15
-#define linearized_normal_equations_sum_SZ_IW 0
-#define linearized_normal_equations_sum_SZ_W 17446
-void estimation_casadi_version(int* major, int* minor, int* patch);
-int estimation_casadi_int_size(void);
-int estimation_casadi_real_size(void);
+int itogen_planar_arm_2_master_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_master_torque_checkout(void);
+void itogen_planar_arm_2_master_torque_release(int mem);
+void itogen_planar_arm_2_master_torque_incref(void);
+void itogen_planar_arm_2_master_torque_decref(void);
+casadi_int itogen_planar_arm_2_master_torque_n_in(void);
+casadi_int itogen_planar_arm_2_master_torque_n_out(void);
+casadi_real itogen_planar_arm_2_master_torque_default_in(casadi_int i);
+const char* itogen_planar_arm_2_master_torque_name_in(casadi_int i);
+const char* itogen_planar_arm_2_master_torque_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_master_torque_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_master_torque_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_master_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_master_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_master_torque_SZ_ARG 5
+#define itogen_planar_arm_2_master_torque_SZ_RES 1
+#define itogen_planar_arm_2_master_torque_SZ_IW 0
+#define itogen_planar_arm_2_master_torque_SZ_W 0
+int itogen_planar_arm_2_regression_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_regression_terms_checkout(void);
+void itogen_planar_arm_2_regression_terms_release(int mem);
+void itogen_planar_arm_2_regression_terms_incref(void);
+void itogen_planar_arm_2_regression_terms_decref(void);
+casadi_int itogen_planar_arm_2_regression_terms_n_in(void);
+casadi_int itogen_planar_arm_2_regression_terms_n_out(void);
+casadi_real itogen_planar_arm_2_regression_terms_default_in(casadi_int i);
+const char* itogen_planar_arm_2_regression_terms_name_in(casadi_int i);
+const char* itogen_planar_arm_2_regression_terms_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_regression_terms_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_regression_terms_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_regression_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_regression_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_regression_terms_SZ_ARG 10
+#define itogen_planar_arm_2_regression_terms_SZ_RES 3
+#define itogen_planar_arm_2_regression_terms_SZ_IW 0
+#define itogen_planar_arm_2_regression_terms_SZ_W 0
+int itogen_planar_arm_2_slave_error_model(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_slave_error_model_checkout(void);
+void itogen_planar_arm_2_slave_error_model_release(int mem);
+void itogen_planar_arm_2_slave_error_model_incref(void);
+void itogen_planar_arm_2_slave_error_model_decref(void);
+casadi_int itogen_planar_arm_2_slave_error_model_n_in(void);
+casadi_int itogen_planar_arm_2_slave_error_model_n_out(void);
+casadi_real itogen_planar_arm_2_slave_error_model_default_in(casadi_int i);
+const char* itogen_planar_arm_2_slave_error_model_name_in(casadi_int i);
+const char* itogen_planar_arm_2_slave_error_model_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_slave_error_model_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_slave_error_model_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_slave_error_model_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_slave_error_model_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_slave_error_model_SZ_ARG 7
+#define itogen_planar_arm_2_slave_error_model_SZ_RES 2
+#define itogen_planar_arm_2_slave_error_model_SZ_IW 0
+#define itogen_planar_arm_2_slave_error_model_SZ_W 0
+int itogen_planar_arm_2_slave_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_slave_step_checkout(void);
+void itogen_planar_arm_2_slave_step_release(int mem);
+void itogen_planar_arm_2_slave_step_incref(void);
+void itogen_planar_arm_2_slave_step_decref(void);
+casadi_int itogen_planar_arm_2_slave_step_n_in(void);
+casadi_int itogen_planar_arm_2_slave_step_n_out(void);
+casadi_real itogen_planar_arm_2_slave_step_default_in(casadi_int i);
+const char* itogen_planar_arm_2_slave_step_name_in(casadi_int i);
+const char* itogen_planar_arm_2_slave_step_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_slave_step_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_slave_step_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_slave_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_slave_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_slave_step_SZ_ARG 10
+#define itogen_planar_arm_2_slave_step_SZ_RES 1
+#define itogen_planar_arm_2_slave_step_SZ_IW 0
+#define itogen_planar_arm_2_slave_step_SZ_W 0
+int itogen_planar_arm_2_whitened_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_whitened_residual_checkout(void);
+void itogen_planar_arm_2_whitened_residual_release(int mem);
+void itogen_planar_arm_2_whitened_residual_incref(void);
+void itogen_planar_arm_2_whitened_residual_decref(void);
+casadi_int itogen_planar_arm_2_whitened_residual_n_in(void);
+casadi_int itogen_planar_arm_2_whitened_residual_n_out(void);
+casadi_real itogen_planar_arm_2_whitened_residual_default_in(casadi_int i);
+const char* itogen_planar_arm_2_whitened_residual_name_in(casadi_int i);
+const char* itogen_planar_arm_2_whitened_residual_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_whitened_residual_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_whitened_residual_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_whitened_residual_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_whitened_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_whitened_residual_SZ_ARG 10
+#define itogen_planar_arm_2_whitened_residual_SZ_RES 1
+#define itogen_planar_arm_2_whitened_residual_SZ_IW 0
+#define itogen_planar_arm_2_whitened_residual_SZ_W 0
+int itogen_planar_arm_2_normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_normal_equations_checkout(void);
+void itogen_planar_arm_2_normal_equations_release(int mem);
+void itogen_planar_arm_2_normal_equations_incref(void);
+void itogen_planar_arm_2_normal_equations_decref(void);
+casadi_int itogen_planar_arm_2_normal_equations_n_in(void);
+casadi_int itogen_planar_arm_2_normal_equations_n_out(void);
+casadi_real itogen_planar_arm_2_normal_equations_default_in(casadi_int i);
+const char* itogen_planar_arm_2_normal_equations_name_in(casadi_int i);
+const char* itogen_planar_arm_2_normal_equations_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_normal_equations_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_normal_equations_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_normal_equations_SZ_ARG 9
+#define itogen_planar_arm_2_normal_equations_SZ_RES 3
+#define itogen_planar_arm_2_normal_equations_SZ_IW 0
+#define itogen_planar_arm_2_normal_equations_SZ_W 0
+int itogen_planar_arm_2_linearized_normal_equations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_linearized_normal_equations_checkout(void);
+void itogen_planar_arm_2_linearized_normal_equations_release(int mem);
+void itogen_planar_arm_2_linearized_normal_equations_incref(void);
+void itogen_planar_arm_2_linearized_normal_equations_decref(void);
+casadi_int itogen_planar_arm_2_linearized_normal_equations_n_in(void);
+casadi_int itogen_planar_arm_2_linearized_normal_equations_n_out(void);
+casadi_real itogen_planar_arm_2_linearized_normal_equations_default_in(casadi_int i);
+const char* itogen_planar_arm_2_linearized_normal_equations_name_in(casadi_int i);
+const char* itogen_planar_arm_2_linearized_normal_equations_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_linearized_normal_equations_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_linearized_normal_equations_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_linearized_normal_equations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_linearized_normal_equations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_linearized_normal_equations_SZ_ARG 9
+#define itogen_planar_arm_2_linearized_normal_equations_SZ_RES 3
+#define itogen_planar_arm_2_linearized_normal_equations_SZ_IW 0
+#define itogen_planar_arm_2_linearized_normal_equations_SZ_W 0
+int itogen_planar_arm_2_master_torque_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_master_torque_map_checkout(void);
+void itogen_planar_arm_2_master_torque_map_release(int mem);
+void itogen_planar_arm_2_master_torque_map_incref(void);
+void itogen_planar_arm_2_master_torque_map_decref(void);
+casadi_int itogen_planar_arm_2_master_torque_map_n_in(void);
+casadi_int itogen_planar_arm_2_master_torque_map_n_out(void);
+casadi_real itogen_planar_arm_2_master_torque_map_default_in(casadi_int i);
+const char* itogen_planar_arm_2_master_torque_map_name_in(casadi_int i);
+const char* itogen_planar_arm_2_master_torque_map_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_master_torque_map_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_master_torque_map_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_master_torque_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_master_torque_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_master_torque_map_SZ_ARG 15
+#define itogen_planar_arm_2_master_torque_map_SZ_RES 3
+#define itogen_planar_arm_2_master_torque_map_SZ_IW 0
+#define itogen_planar_arm_2_master_torque_map_SZ_W 80041
+int itogen_planar_arm_2_slave_sim(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_slave_sim_checkout(void);
+void itogen_planar_arm_2_slave_sim_release(int mem);
+void itogen_planar_arm_2_slave_sim_incref(void);
+void itogen_planar_arm_2_slave_sim_decref(void);
+casadi_int itogen_planar_arm_2_slave_sim_n_in(void);
+casadi_int itogen_planar_arm_2_slave_sim_n_out(void);
+casadi_real itogen_planar_arm_2_slave_sim_default_in(casadi_int i);
+const char* itogen_planar_arm_2_slave_sim_name_in(casadi_int i);
+const char* itogen_planar_arm_2_slave_sim_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_slave_sim_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_slave_sim_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_slave_sim_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_slave_sim_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_slave_sim_SZ_ARG 60
+#define itogen_planar_arm_2_slave_sim_SZ_RES 6
+#define itogen_planar_arm_2_slave_sim_SZ_IW 0
+#define itogen_planar_arm_2_slave_sim_SZ_W 220072
+int itogen_planar_arm_2_whitened_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_whitened_residual_map_checkout(void);
+void itogen_planar_arm_2_whitened_residual_map_release(int mem);
+void itogen_planar_arm_2_whitened_residual_map_incref(void);
+void itogen_planar_arm_2_whitened_residual_map_decref(void);
+casadi_int itogen_planar_arm_2_whitened_residual_map_n_in(void);
+casadi_int itogen_planar_arm_2_whitened_residual_map_n_out(void);
+casadi_real itogen_planar_arm_2_whitened_residual_map_default_in(casadi_int i);
+const char* itogen_planar_arm_2_whitened_residual_map_name_in(casadi_int i);
+const char* itogen_planar_arm_2_whitened_residual_map_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_whitened_residual_map_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_whitened_residual_map_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_whitened_residual_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_whitened_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_whitened_residual_map_SZ_ARG 30
+#define itogen_planar_arm_2_whitened_residual_map_SZ_RES 3
+#define itogen_planar_arm_2_whitened_residual_map_SZ_IW 0
+#define itogen_planar_arm_2_whitened_residual_map_SZ_W 160048
+int itogen_planar_arm_2_normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_normal_equations_sum_checkout(void);
+void itogen_planar_arm_2_normal_equations_sum_release(int mem);
+void itogen_planar_arm_2_normal_equations_sum_incref(void);
+void itogen_planar_arm_2_normal_equations_sum_decref(void);
+casadi_int itogen_planar_arm_2_normal_equations_sum_n_in(void);
+casadi_int itogen_planar_arm_2_normal_equations_sum_n_out(void);
+casadi_real itogen_planar_arm_2_normal_equations_sum_default_in(casadi_int i);
+const char* itogen_planar_arm_2_normal_equations_sum_name_in(casadi_int i);
+const char* itogen_planar_arm_2_normal_equations_sum_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_normal_equations_sum_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_normal_equations_sum_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_normal_equations_sum_SZ_ARG 45
+#define itogen_planar_arm_2_normal_equations_sum_SZ_RES 15
+#define itogen_planar_arm_2_normal_equations_sum_SZ_IW 0
+#define itogen_planar_arm_2_normal_equations_sum_SZ_W 17405
+int itogen_planar_arm_2_linearized_normal_equations_sum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_linearized_normal_equations_sum_checkout(void);
+void itogen_planar_arm_2_linearized_normal_equations_sum_release(int mem);
+void itogen_planar_arm_2_linearized_normal_equations_sum_incref(void);
+void itogen_planar_arm_2_linearized_normal_equations_sum_decref(void);
+casadi_int itogen_planar_arm_2_linearized_normal_equations_sum_n_in(void);
+casadi_int itogen_planar_arm_2_linearized_normal_equations_sum_n_out(void);
+casadi_real itogen_planar_arm_2_linearized_normal_equations_sum_default_in(casadi_int i);
+const char* itogen_planar_arm_2_linearized_normal_equations_sum_name_in(casadi_int i);
+const char* itogen_planar_arm_2_linearized_normal_equations_sum_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_linearized_normal_equations_sum_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_linearized_normal_equations_sum_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_linearized_normal_equations_sum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_linearized_normal_equations_sum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_linearized_normal_equations_sum_SZ_ARG 45
+#define itogen_planar_arm_2_linearized_normal_equations_sum_SZ_RES 15
+#define itogen_planar_arm_2_linearized_normal_equations_sum_SZ_IW 0
+#define itogen_planar_arm_2_linearized_normal_equations_sum_SZ_W 17446
+void itogen_planar_arm_2_estimation_casadi_version(int* major, int* minor, int* patch);
+int itogen_planar_arm_2_estimation_casadi_int_size(void);
+int itogen_planar_arm_2_estimation_casadi_real_size(void);
 #ifdef __cplusplus
 } /* extern "C" */
 #endif

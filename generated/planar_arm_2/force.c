@@ -16,7 +16,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) force_ ## ID
+  #define CASADI_PREFIX(ID) itogen_planar_arm_2_force_ ## ID
 #endif
 
 #include <math.h>
@@ -92,13 +92,13 @@ void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void force_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_force_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int force_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int force_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {2, 1, 1};
 static const casadi_int casadi_s1[3] = {6, 1, 1};
@@ -2587,35 +2587,35 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int force_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int force_observer_step_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_observer_step_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void force_observer_step_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_force_observer_step_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void force_observer_step_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_force_observer_step_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void force_observer_step_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_force_observer_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int force_observer_step_n_in(void) { return 13;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_force_observer_step_n_in(void) { return 13;}
 
-CASADI_SYMBOL_EXPORT casadi_int force_observer_step_n_out(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_force_observer_step_n_out(void) { return 8;}
 
-CASADI_SYMBOL_EXPORT casadi_real force_observer_step_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_force_observer_step_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* force_observer_step_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_force_observer_step_name_in(casadi_int i) {
   switch (i) {
     case 0: return "z";
     case 1: return "tau";
@@ -2634,7 +2634,7 @@ CASADI_SYMBOL_EXPORT const char* force_observer_step_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* force_observer_step_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_force_observer_step_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_post";
     case 1: return "P_post";
@@ -2648,7 +2648,7 @@ CASADI_SYMBOL_EXPORT const char* force_observer_step_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* force_observer_step_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_force_observer_step_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -2667,7 +2667,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* force_observer_step_sparsity_in(casadi_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* force_observer_step_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_force_observer_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -2681,7 +2681,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* force_observer_step_sparsity_out(casadi_i
   }
 }
 
-CASADI_SYMBOL_EXPORT int force_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 13;
   if (sz_res) *sz_res = 8;
   if (sz_iw) *sz_iw = 0;
@@ -2689,7 +2689,7 @@ CASADI_SYMBOL_EXPORT int force_observer_step_work(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int force_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 13*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 8*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2953,35 +2953,35 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int momentum_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int momentum_observer_step_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_observer_step_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void momentum_observer_step_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_momentum_observer_step_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void momentum_observer_step_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_momentum_observer_step_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void momentum_observer_step_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_momentum_observer_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int momentum_observer_step_n_in(void) { return 12;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_momentum_observer_step_n_in(void) { return 12;}
 
-CASADI_SYMBOL_EXPORT casadi_int momentum_observer_step_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_momentum_observer_step_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real momentum_observer_step_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_momentum_observer_step_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* momentum_observer_step_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_momentum_observer_step_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
@@ -2999,7 +2999,7 @@ CASADI_SYMBOL_EXPORT const char* momentum_observer_step_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* momentum_observer_step_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_momentum_observer_step_name_out(casadi_int i) {
   switch (i) {
     case 0: return "r";
     case 1: return "integral_next";
@@ -3008,7 +3008,7 @@ CASADI_SYMBOL_EXPORT const char* momentum_observer_step_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* momentum_observer_step_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_momentum_observer_step_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -3026,7 +3026,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* momentum_observer_step_sparsity_in(casadi
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* momentum_observer_step_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_momentum_observer_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -3035,7 +3035,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* momentum_observer_step_sparsity_out(casad
   }
 }
 
-CASADI_SYMBOL_EXPORT int momentum_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 12;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -3043,7 +3043,7 @@ CASADI_SYMBOL_EXPORT int momentum_observer_step_work(casadi_int *sz_arg, casadi_
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int momentum_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -3134,35 +3134,35 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int momentum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int momentum_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void momentum_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_momentum_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void momentum_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_momentum_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void momentum_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_momentum_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int momentum_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_momentum_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int momentum_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_momentum_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real momentum_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_momentum_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* momentum_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_momentum_name_in(casadi_int i) {
   switch (i) {
     case 0: return "q";
     case 1: return "qdot";
@@ -3171,14 +3171,14 @@ CASADI_SYMBOL_EXPORT const char* momentum_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* momentum_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_momentum_name_out(casadi_int i) {
   switch (i) {
     case 0: return "p";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* momentum_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_momentum_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -3187,14 +3187,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* momentum_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* momentum_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_momentum_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int momentum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -3202,7 +3202,7 @@ CASADI_SYMBOL_EXPORT int momentum_work(casadi_int *sz_arg, casadi_int* sz_res, c
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int momentum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -4770,35 +4770,35 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int force_filter_nll(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_filter_nll(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f3(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int force_filter_nll_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_filter_nll_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void force_filter_nll_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_force_filter_nll_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void force_filter_nll_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_force_filter_nll_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void force_filter_nll_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_force_filter_nll_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int force_filter_nll_n_in(void) { return 14;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_force_filter_nll_n_in(void) { return 14;}
 
-CASADI_SYMBOL_EXPORT casadi_int force_filter_nll_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_force_filter_nll_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real force_filter_nll_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_force_filter_nll_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* force_filter_nll_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_force_filter_nll_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x_hat";
     case 1: return "P";
@@ -4818,7 +4818,7 @@ CASADI_SYMBOL_EXPORT const char* force_filter_nll_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* force_filter_nll_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_force_filter_nll_name_out(casadi_int i) {
   switch (i) {
     case 0: return "x_all";
     case 1: return "P_all";
@@ -4827,7 +4827,7 @@ CASADI_SYMBOL_EXPORT const char* force_filter_nll_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* force_filter_nll_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_force_filter_nll_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -4847,7 +4847,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* force_filter_nll_sparsity_in(casadi_int i
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* force_filter_nll_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_force_filter_nll_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s10;
@@ -4856,7 +4856,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* force_filter_nll_sparsity_out(casadi_int 
   }
 }
 
-CASADI_SYMBOL_EXPORT int force_filter_nll_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_filter_nll_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 83;
   if (sz_res) *sz_res = 23;
   if (sz_iw) *sz_iw = 0;
@@ -4864,7 +4864,7 @@ CASADI_SYMBOL_EXPORT int force_filter_nll_work(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int force_filter_nll_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_filter_nll_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 83*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 23*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -18,81 +18,81 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
-int force_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int force_observer_step_checkout(void);
-void force_observer_step_release(int mem);
-void force_observer_step_incref(void);
-void force_observer_step_decref(void);
-casadi_int force_observer_step_n_in(void);
-casadi_int force_observer_step_n_out(void);
-casadi_real force_observer_step_default_in(casadi_int i);
-const char* force_observer_step_name_in(casadi_int i);
-const char* force_observer_step_name_out(casadi_int i);
-const casadi_int* force_observer_step_sparsity_in(casadi_int i);
-const casadi_int* force_observer_step_sparsity_out(casadi_int i);
-int force_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int force_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define force_observer_step_SZ_ARG 13
-#define force_observer_step_SZ_RES 8
-#define force_observer_step_SZ_IW 0
-#define force_observer_step_SZ_W 0
-int momentum_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int momentum_observer_step_checkout(void);
-void momentum_observer_step_release(int mem);
-void momentum_observer_step_incref(void);
-void momentum_observer_step_decref(void);
-casadi_int momentum_observer_step_n_in(void);
-casadi_int momentum_observer_step_n_out(void);
-casadi_real momentum_observer_step_default_in(casadi_int i);
-const char* momentum_observer_step_name_in(casadi_int i);
-const char* momentum_observer_step_name_out(casadi_int i);
-const casadi_int* momentum_observer_step_sparsity_in(casadi_int i);
-const casadi_int* momentum_observer_step_sparsity_out(casadi_int i);
-int momentum_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int momentum_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define momentum_observer_step_SZ_ARG 12
-#define momentum_observer_step_SZ_RES 3
-#define momentum_observer_step_SZ_IW 0
-#define momentum_observer_step_SZ_W 0
-int momentum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int momentum_checkout(void);
-void momentum_release(int mem);
-void momentum_incref(void);
-void momentum_decref(void);
-casadi_int momentum_n_in(void);
-casadi_int momentum_n_out(void);
-casadi_real momentum_default_in(casadi_int i);
-const char* momentum_name_in(casadi_int i);
-const char* momentum_name_out(casadi_int i);
-const casadi_int* momentum_sparsity_in(casadi_int i);
-const casadi_int* momentum_sparsity_out(casadi_int i);
-int momentum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int momentum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define momentum_SZ_ARG 3
-#define momentum_SZ_RES 1
-#define momentum_SZ_IW 0
-#define momentum_SZ_W 0
-int force_filter_nll(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int force_filter_nll_checkout(void);
-void force_filter_nll_release(int mem);
-void force_filter_nll_incref(void);
-void force_filter_nll_decref(void);
-casadi_int force_filter_nll_n_in(void);
-casadi_int force_filter_nll_n_out(void);
-casadi_real force_filter_nll_default_in(casadi_int i);
-const char* force_filter_nll_name_in(casadi_int i);
-const char* force_filter_nll_name_out(casadi_int i);
-const casadi_int* force_filter_nll_sparsity_in(casadi_int i);
-const casadi_int* force_filter_nll_sparsity_out(casadi_int i);
-int force_filter_nll_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int force_filter_nll_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define force_filter_nll_SZ_ARG 83
-#define force_filter_nll_SZ_RES 23
-#define force_filter_nll_SZ_IW 0
-#define force_filter_nll_SZ_W 57402
-void force_casadi_version(int* major, int* minor, int* patch);
-int force_casadi_int_size(void);
-int force_casadi_real_size(void);
+int itogen_planar_arm_2_force_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_force_observer_step_checkout(void);
+void itogen_planar_arm_2_force_observer_step_release(int mem);
+void itogen_planar_arm_2_force_observer_step_incref(void);
+void itogen_planar_arm_2_force_observer_step_decref(void);
+casadi_int itogen_planar_arm_2_force_observer_step_n_in(void);
+casadi_int itogen_planar_arm_2_force_observer_step_n_out(void);
+casadi_real itogen_planar_arm_2_force_observer_step_default_in(casadi_int i);
+const char* itogen_planar_arm_2_force_observer_step_name_in(casadi_int i);
+const char* itogen_planar_arm_2_force_observer_step_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_force_observer_step_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_force_observer_step_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_force_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_force_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_force_observer_step_SZ_ARG 13
+#define itogen_planar_arm_2_force_observer_step_SZ_RES 8
+#define itogen_planar_arm_2_force_observer_step_SZ_IW 0
+#define itogen_planar_arm_2_force_observer_step_SZ_W 0
+int itogen_planar_arm_2_momentum_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_momentum_observer_step_checkout(void);
+void itogen_planar_arm_2_momentum_observer_step_release(int mem);
+void itogen_planar_arm_2_momentum_observer_step_incref(void);
+void itogen_planar_arm_2_momentum_observer_step_decref(void);
+casadi_int itogen_planar_arm_2_momentum_observer_step_n_in(void);
+casadi_int itogen_planar_arm_2_momentum_observer_step_n_out(void);
+casadi_real itogen_planar_arm_2_momentum_observer_step_default_in(casadi_int i);
+const char* itogen_planar_arm_2_momentum_observer_step_name_in(casadi_int i);
+const char* itogen_planar_arm_2_momentum_observer_step_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_momentum_observer_step_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_momentum_observer_step_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_momentum_observer_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_momentum_observer_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_momentum_observer_step_SZ_ARG 12
+#define itogen_planar_arm_2_momentum_observer_step_SZ_RES 3
+#define itogen_planar_arm_2_momentum_observer_step_SZ_IW 0
+#define itogen_planar_arm_2_momentum_observer_step_SZ_W 0
+int itogen_planar_arm_2_momentum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_momentum_checkout(void);
+void itogen_planar_arm_2_momentum_release(int mem);
+void itogen_planar_arm_2_momentum_incref(void);
+void itogen_planar_arm_2_momentum_decref(void);
+casadi_int itogen_planar_arm_2_momentum_n_in(void);
+casadi_int itogen_planar_arm_2_momentum_n_out(void);
+casadi_real itogen_planar_arm_2_momentum_default_in(casadi_int i);
+const char* itogen_planar_arm_2_momentum_name_in(casadi_int i);
+const char* itogen_planar_arm_2_momentum_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_momentum_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_momentum_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_momentum_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_momentum_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_momentum_SZ_ARG 3
+#define itogen_planar_arm_2_momentum_SZ_RES 1
+#define itogen_planar_arm_2_momentum_SZ_IW 0
+#define itogen_planar_arm_2_momentum_SZ_W 0
+int itogen_planar_arm_2_force_filter_nll(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_force_filter_nll_checkout(void);
+void itogen_planar_arm_2_force_filter_nll_release(int mem);
+void itogen_planar_arm_2_force_filter_nll_incref(void);
+void itogen_planar_arm_2_force_filter_nll_decref(void);
+casadi_int itogen_planar_arm_2_force_filter_nll_n_in(void);
+casadi_int itogen_planar_arm_2_force_filter_nll_n_out(void);
+casadi_real itogen_planar_arm_2_force_filter_nll_default_in(casadi_int i);
+const char* itogen_planar_arm_2_force_filter_nll_name_in(casadi_int i);
+const char* itogen_planar_arm_2_force_filter_nll_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_force_filter_nll_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_force_filter_nll_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_force_filter_nll_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_force_filter_nll_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_force_filter_nll_SZ_ARG 83
+#define itogen_planar_arm_2_force_filter_nll_SZ_RES 23
+#define itogen_planar_arm_2_force_filter_nll_SZ_IW 0
+#define itogen_planar_arm_2_force_filter_nll_SZ_W 57402
+void itogen_planar_arm_2_force_casadi_version(int* major, int* minor, int* patch);
+int itogen_planar_arm_2_force_casadi_int_size(void);
+int itogen_planar_arm_2_force_casadi_real_size(void);
 #ifdef __cplusplus
 } /* extern "C" */
 #endif

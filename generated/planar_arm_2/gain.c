@@ -16,7 +16,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) gain_ ## ID
+  #define CASADI_PREFIX(ID) itogen_planar_arm_2_gain_ ## ID
 #endif
 
 #include <math.h>
@@ -59,13 +59,13 @@ extern "C" {
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void gain_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_gain_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int gain_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int gain_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_gain_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_gain_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {4, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 4, 1};
@@ -461,35 +461,35 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int gain_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_gain_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int gain_thesis_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_gain_thesis_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void gain_thesis_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_gain_thesis_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void gain_thesis_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_gain_thesis_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void gain_thesis_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_gain_thesis_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int gain_thesis_n_in(void) { return 4;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_gain_thesis_n_in(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_int gain_thesis_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_gain_thesis_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real gain_thesis_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_gain_thesis_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* gain_thesis_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_gain_thesis_name_in(casadi_int i) {
   switch (i) {
     case 0: return "f";
     case 1: return "psi_jac";
@@ -499,7 +499,7 @@ CASADI_SYMBOL_EXPORT const char* gain_thesis_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* gain_thesis_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_gain_thesis_name_out(casadi_int i) {
   switch (i) {
     case 0: return "K_tilde";
     case 1: return "lambda";
@@ -507,7 +507,7 @@ CASADI_SYMBOL_EXPORT const char* gain_thesis_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* gain_thesis_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_gain_thesis_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -517,7 +517,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* gain_thesis_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* gain_thesis_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_gain_thesis_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -525,7 +525,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* gain_thesis_sparsity_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT int gain_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_gain_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
@@ -533,7 +533,7 @@ CASADI_SYMBOL_EXPORT int gain_thesis_work(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int gain_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_gain_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -928,35 +928,35 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int gain_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_gain_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int gain_lyapunov_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_gain_lyapunov_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void gain_lyapunov_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_gain_lyapunov_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void gain_lyapunov_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_gain_lyapunov_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void gain_lyapunov_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_gain_lyapunov_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int gain_lyapunov_n_in(void) { return 4;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_gain_lyapunov_n_in(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_int gain_lyapunov_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_gain_lyapunov_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real gain_lyapunov_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_gain_lyapunov_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* gain_lyapunov_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_gain_lyapunov_name_in(casadi_int i) {
   switch (i) {
     case 0: return "f";
     case 1: return "S";
@@ -966,7 +966,7 @@ CASADI_SYMBOL_EXPORT const char* gain_lyapunov_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* gain_lyapunov_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_gain_lyapunov_name_out(casadi_int i) {
   switch (i) {
     case 0: return "K_tilde";
     case 1: return "lambda";
@@ -974,7 +974,7 @@ CASADI_SYMBOL_EXPORT const char* gain_lyapunov_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* gain_lyapunov_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_gain_lyapunov_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -984,7 +984,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* gain_lyapunov_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* gain_lyapunov_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_gain_lyapunov_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s2;
@@ -992,7 +992,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* gain_lyapunov_sparsity_out(casadi_int i) 
   }
 }
 
-CASADI_SYMBOL_EXPORT int gain_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_gain_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
@@ -1000,7 +1000,7 @@ CASADI_SYMBOL_EXPORT int gain_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_r
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int gain_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_gain_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1252,35 +1252,35 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ctc_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_ctc_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ctc_torque_checkout(void) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_ctc_torque_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ctc_torque_release(int mem) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_ctc_torque_release(int mem) {
   (void)mem;
 }
 
-CASADI_SYMBOL_EXPORT void ctc_torque_incref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_ctc_torque_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ctc_torque_decref(void) {
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_ctc_torque_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ctc_torque_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_ctc_torque_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int ctc_torque_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_ctc_torque_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real ctc_torque_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_ctc_torque_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ctc_torque_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_ctc_torque_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x_hat";
     case 1: return "x_d";
@@ -1293,14 +1293,14 @@ CASADI_SYMBOL_EXPORT const char* ctc_torque_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ctc_torque_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_ctc_torque_name_out(casadi_int i) {
   switch (i) {
     case 0: return "tau";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ctc_torque_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_ctc_torque_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
@@ -1313,14 +1313,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* ctc_torque_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ctc_torque_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_ctc_torque_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int ctc_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_ctc_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -1328,7 +1328,7 @@ CASADI_SYMBOL_EXPORT int ctc_torque_work(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ctc_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_ctc_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -18,63 +18,63 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
-int gain_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int gain_thesis_checkout(void);
-void gain_thesis_release(int mem);
-void gain_thesis_incref(void);
-void gain_thesis_decref(void);
-casadi_int gain_thesis_n_in(void);
-casadi_int gain_thesis_n_out(void);
-casadi_real gain_thesis_default_in(casadi_int i);
-const char* gain_thesis_name_in(casadi_int i);
-const char* gain_thesis_name_out(casadi_int i);
-const casadi_int* gain_thesis_sparsity_in(casadi_int i);
-const casadi_int* gain_thesis_sparsity_out(casadi_int i);
-int gain_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int gain_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define gain_thesis_SZ_ARG 4
-#define gain_thesis_SZ_RES 2
-#define gain_thesis_SZ_IW 0
-#define gain_thesis_SZ_W 0
-int gain_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int gain_lyapunov_checkout(void);
-void gain_lyapunov_release(int mem);
-void gain_lyapunov_incref(void);
-void gain_lyapunov_decref(void);
-casadi_int gain_lyapunov_n_in(void);
-casadi_int gain_lyapunov_n_out(void);
-casadi_real gain_lyapunov_default_in(casadi_int i);
-const char* gain_lyapunov_name_in(casadi_int i);
-const char* gain_lyapunov_name_out(casadi_int i);
-const casadi_int* gain_lyapunov_sparsity_in(casadi_int i);
-const casadi_int* gain_lyapunov_sparsity_out(casadi_int i);
-int gain_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int gain_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define gain_lyapunov_SZ_ARG 4
-#define gain_lyapunov_SZ_RES 2
-#define gain_lyapunov_SZ_IW 0
-#define gain_lyapunov_SZ_W 0
-int ctc_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int ctc_torque_checkout(void);
-void ctc_torque_release(int mem);
-void ctc_torque_incref(void);
-void ctc_torque_decref(void);
-casadi_int ctc_torque_n_in(void);
-casadi_int ctc_torque_n_out(void);
-casadi_real ctc_torque_default_in(casadi_int i);
-const char* ctc_torque_name_in(casadi_int i);
-const char* ctc_torque_name_out(casadi_int i);
-const casadi_int* ctc_torque_sparsity_in(casadi_int i);
-const casadi_int* ctc_torque_sparsity_out(casadi_int i);
-int ctc_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int ctc_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ctc_torque_SZ_ARG 7
-#define ctc_torque_SZ_RES 1
-#define ctc_torque_SZ_IW 0
-#define ctc_torque_SZ_W 0
-void gain_casadi_version(int* major, int* minor, int* patch);
-int gain_casadi_int_size(void);
-int gain_casadi_real_size(void);
+int itogen_planar_arm_2_gain_thesis(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_gain_thesis_checkout(void);
+void itogen_planar_arm_2_gain_thesis_release(int mem);
+void itogen_planar_arm_2_gain_thesis_incref(void);
+void itogen_planar_arm_2_gain_thesis_decref(void);
+casadi_int itogen_planar_arm_2_gain_thesis_n_in(void);
+casadi_int itogen_planar_arm_2_gain_thesis_n_out(void);
+casadi_real itogen_planar_arm_2_gain_thesis_default_in(casadi_int i);
+const char* itogen_planar_arm_2_gain_thesis_name_in(casadi_int i);
+const char* itogen_planar_arm_2_gain_thesis_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_gain_thesis_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_gain_thesis_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_gain_thesis_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_gain_thesis_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_gain_thesis_SZ_ARG 4
+#define itogen_planar_arm_2_gain_thesis_SZ_RES 2
+#define itogen_planar_arm_2_gain_thesis_SZ_IW 0
+#define itogen_planar_arm_2_gain_thesis_SZ_W 0
+int itogen_planar_arm_2_gain_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_gain_lyapunov_checkout(void);
+void itogen_planar_arm_2_gain_lyapunov_release(int mem);
+void itogen_planar_arm_2_gain_lyapunov_incref(void);
+void itogen_planar_arm_2_gain_lyapunov_decref(void);
+casadi_int itogen_planar_arm_2_gain_lyapunov_n_in(void);
+casadi_int itogen_planar_arm_2_gain_lyapunov_n_out(void);
+casadi_real itogen_planar_arm_2_gain_lyapunov_default_in(casadi_int i);
+const char* itogen_planar_arm_2_gain_lyapunov_name_in(casadi_int i);
+const char* itogen_planar_arm_2_gain_lyapunov_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_gain_lyapunov_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_gain_lyapunov_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_gain_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_gain_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_gain_lyapunov_SZ_ARG 4
+#define itogen_planar_arm_2_gain_lyapunov_SZ_RES 2
+#define itogen_planar_arm_2_gain_lyapunov_SZ_IW 0
+#define itogen_planar_arm_2_gain_lyapunov_SZ_W 0
+int itogen_planar_arm_2_ctc_torque(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_ctc_torque_checkout(void);
+void itogen_planar_arm_2_ctc_torque_release(int mem);
+void itogen_planar_arm_2_ctc_torque_incref(void);
+void itogen_planar_arm_2_ctc_torque_decref(void);
+casadi_int itogen_planar_arm_2_ctc_torque_n_in(void);
+casadi_int itogen_planar_arm_2_ctc_torque_n_out(void);
+casadi_real itogen_planar_arm_2_ctc_torque_default_in(casadi_int i);
+const char* itogen_planar_arm_2_ctc_torque_name_in(casadi_int i);
+const char* itogen_planar_arm_2_ctc_torque_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_ctc_torque_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_ctc_torque_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_ctc_torque_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_ctc_torque_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_ctc_torque_SZ_ARG 7
+#define itogen_planar_arm_2_ctc_torque_SZ_RES 1
+#define itogen_planar_arm_2_ctc_torque_SZ_IW 0
+#define itogen_planar_arm_2_ctc_torque_SZ_W 0
+void itogen_planar_arm_2_gain_casadi_version(int* major, int* minor, int* patch);
+int itogen_planar_arm_2_gain_casadi_int_size(void);
+int itogen_planar_arm_2_gain_casadi_real_size(void);
 #ifdef __cplusplus
 } /* extern "C" */
 #endif

@@ -18,99 +18,99 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
-int ekf_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int ekf_correct_checkout(void);
-void ekf_correct_release(int mem);
-void ekf_correct_incref(void);
-void ekf_correct_decref(void);
-casadi_int ekf_correct_n_in(void);
-casadi_int ekf_correct_n_out(void);
-casadi_real ekf_correct_default_in(casadi_int i);
-const char* ekf_correct_name_in(casadi_int i);
-const char* ekf_correct_name_out(casadi_int i);
-const casadi_int* ekf_correct_sparsity_in(casadi_int i);
-const casadi_int* ekf_correct_sparsity_out(casadi_int i);
-int ekf_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int ekf_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ekf_correct_SZ_ARG 4
-#define ekf_correct_SZ_RES 3
-#define ekf_correct_SZ_IW 0
-#define ekf_correct_SZ_W 0
-int ekf_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int ekf_propagate_checkout(void);
-void ekf_propagate_release(int mem);
-void ekf_propagate_incref(void);
-void ekf_propagate_decref(void);
-casadi_int ekf_propagate_n_in(void);
-casadi_int ekf_propagate_n_out(void);
-casadi_real ekf_propagate_default_in(casadi_int i);
-const char* ekf_propagate_name_in(casadi_int i);
-const char* ekf_propagate_name_out(casadi_int i);
-const casadi_int* ekf_propagate_sparsity_in(casadi_int i);
-const casadi_int* ekf_propagate_sparsity_out(casadi_int i);
-int ekf_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int ekf_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ekf_propagate_SZ_ARG 7
-#define ekf_propagate_SZ_RES 2
-#define ekf_propagate_SZ_IW 0
-#define ekf_propagate_SZ_W 0
-int lowpass_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int lowpass_correct_checkout(void);
-void lowpass_correct_release(int mem);
-void lowpass_correct_incref(void);
-void lowpass_correct_decref(void);
-casadi_int lowpass_correct_n_in(void);
-casadi_int lowpass_correct_n_out(void);
-casadi_real lowpass_correct_default_in(casadi_int i);
-const char* lowpass_correct_name_in(casadi_int i);
-const char* lowpass_correct_name_out(casadi_int i);
-const casadi_int* lowpass_correct_sparsity_in(casadi_int i);
-const casadi_int* lowpass_correct_sparsity_out(casadi_int i);
-int lowpass_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int lowpass_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define lowpass_correct_SZ_ARG 6
-#define lowpass_correct_SZ_RES 3
-#define lowpass_correct_SZ_IW 0
-#define lowpass_correct_SZ_W 0
-int lowpass_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int lowpass_init_checkout(void);
-void lowpass_init_release(int mem);
-void lowpass_init_incref(void);
-void lowpass_init_decref(void);
-casadi_int lowpass_init_n_in(void);
-casadi_int lowpass_init_n_out(void);
-casadi_real lowpass_init_default_in(casadi_int i);
-const char* lowpass_init_name_in(casadi_int i);
-const char* lowpass_init_name_out(casadi_int i);
-const casadi_int* lowpass_init_sparsity_in(casadi_int i);
-const casadi_int* lowpass_init_sparsity_out(casadi_int i);
-int lowpass_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int lowpass_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define lowpass_init_SZ_ARG 4
-#define lowpass_init_SZ_RES 1
-#define lowpass_init_SZ_IW 0
-#define lowpass_init_SZ_W 0
-int ekf_propagate_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int ekf_propagate_rk4_checkout(void);
-void ekf_propagate_rk4_release(int mem);
-void ekf_propagate_rk4_incref(void);
-void ekf_propagate_rk4_decref(void);
-casadi_int ekf_propagate_rk4_n_in(void);
-casadi_int ekf_propagate_rk4_n_out(void);
-casadi_real ekf_propagate_rk4_default_in(casadi_int i);
-const char* ekf_propagate_rk4_name_in(casadi_int i);
-const char* ekf_propagate_rk4_name_out(casadi_int i);
-const casadi_int* ekf_propagate_rk4_sparsity_in(casadi_int i);
-const casadi_int* ekf_propagate_rk4_sparsity_out(casadi_int i);
-int ekf_propagate_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int ekf_propagate_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ekf_propagate_rk4_SZ_ARG 7
-#define ekf_propagate_rk4_SZ_RES 2
-#define ekf_propagate_rk4_SZ_IW 0
-#define ekf_propagate_rk4_SZ_W 0
-void observer_casadi_version(int* major, int* minor, int* patch);
-int observer_casadi_int_size(void);
-int observer_casadi_real_size(void);
+int itogen_planar_arm_2_ekf_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_ekf_correct_checkout(void);
+void itogen_planar_arm_2_ekf_correct_release(int mem);
+void itogen_planar_arm_2_ekf_correct_incref(void);
+void itogen_planar_arm_2_ekf_correct_decref(void);
+casadi_int itogen_planar_arm_2_ekf_correct_n_in(void);
+casadi_int itogen_planar_arm_2_ekf_correct_n_out(void);
+casadi_real itogen_planar_arm_2_ekf_correct_default_in(casadi_int i);
+const char* itogen_planar_arm_2_ekf_correct_name_in(casadi_int i);
+const char* itogen_planar_arm_2_ekf_correct_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_ekf_correct_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_ekf_correct_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_ekf_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_ekf_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_ekf_correct_SZ_ARG 4
+#define itogen_planar_arm_2_ekf_correct_SZ_RES 3
+#define itogen_planar_arm_2_ekf_correct_SZ_IW 0
+#define itogen_planar_arm_2_ekf_correct_SZ_W 0
+int itogen_planar_arm_2_ekf_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_ekf_propagate_checkout(void);
+void itogen_planar_arm_2_ekf_propagate_release(int mem);
+void itogen_planar_arm_2_ekf_propagate_incref(void);
+void itogen_planar_arm_2_ekf_propagate_decref(void);
+casadi_int itogen_planar_arm_2_ekf_propagate_n_in(void);
+casadi_int itogen_planar_arm_2_ekf_propagate_n_out(void);
+casadi_real itogen_planar_arm_2_ekf_propagate_default_in(casadi_int i);
+const char* itogen_planar_arm_2_ekf_propagate_name_in(casadi_int i);
+const char* itogen_planar_arm_2_ekf_propagate_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_ekf_propagate_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_ekf_propagate_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_ekf_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_ekf_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_ekf_propagate_SZ_ARG 7
+#define itogen_planar_arm_2_ekf_propagate_SZ_RES 2
+#define itogen_planar_arm_2_ekf_propagate_SZ_IW 0
+#define itogen_planar_arm_2_ekf_propagate_SZ_W 0
+int itogen_planar_arm_2_lowpass_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_lowpass_correct_checkout(void);
+void itogen_planar_arm_2_lowpass_correct_release(int mem);
+void itogen_planar_arm_2_lowpass_correct_incref(void);
+void itogen_planar_arm_2_lowpass_correct_decref(void);
+casadi_int itogen_planar_arm_2_lowpass_correct_n_in(void);
+casadi_int itogen_planar_arm_2_lowpass_correct_n_out(void);
+casadi_real itogen_planar_arm_2_lowpass_correct_default_in(casadi_int i);
+const char* itogen_planar_arm_2_lowpass_correct_name_in(casadi_int i);
+const char* itogen_planar_arm_2_lowpass_correct_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_lowpass_correct_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_lowpass_correct_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_lowpass_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_lowpass_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_lowpass_correct_SZ_ARG 6
+#define itogen_planar_arm_2_lowpass_correct_SZ_RES 3
+#define itogen_planar_arm_2_lowpass_correct_SZ_IW 0
+#define itogen_planar_arm_2_lowpass_correct_SZ_W 0
+int itogen_planar_arm_2_lowpass_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_lowpass_init_checkout(void);
+void itogen_planar_arm_2_lowpass_init_release(int mem);
+void itogen_planar_arm_2_lowpass_init_incref(void);
+void itogen_planar_arm_2_lowpass_init_decref(void);
+casadi_int itogen_planar_arm_2_lowpass_init_n_in(void);
+casadi_int itogen_planar_arm_2_lowpass_init_n_out(void);
+casadi_real itogen_planar_arm_2_lowpass_init_default_in(casadi_int i);
+const char* itogen_planar_arm_2_lowpass_init_name_in(casadi_int i);
+const char* itogen_planar_arm_2_lowpass_init_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_lowpass_init_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_lowpass_init_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_lowpass_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_lowpass_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_lowpass_init_SZ_ARG 4
+#define itogen_planar_arm_2_lowpass_init_SZ_RES 1
+#define itogen_planar_arm_2_lowpass_init_SZ_IW 0
+#define itogen_planar_arm_2_lowpass_init_SZ_W 0
+int itogen_planar_arm_2_ekf_propagate_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_ekf_propagate_rk4_checkout(void);
+void itogen_planar_arm_2_ekf_propagate_rk4_release(int mem);
+void itogen_planar_arm_2_ekf_propagate_rk4_incref(void);
+void itogen_planar_arm_2_ekf_propagate_rk4_decref(void);
+casadi_int itogen_planar_arm_2_ekf_propagate_rk4_n_in(void);
+casadi_int itogen_planar_arm_2_ekf_propagate_rk4_n_out(void);
+casadi_real itogen_planar_arm_2_ekf_propagate_rk4_default_in(casadi_int i);
+const char* itogen_planar_arm_2_ekf_propagate_rk4_name_in(casadi_int i);
+const char* itogen_planar_arm_2_ekf_propagate_rk4_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_ekf_propagate_rk4_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_ekf_propagate_rk4_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_ekf_propagate_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_ekf_propagate_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_ekf_propagate_rk4_SZ_ARG 7
+#define itogen_planar_arm_2_ekf_propagate_rk4_SZ_RES 2
+#define itogen_planar_arm_2_ekf_propagate_rk4_SZ_IW 0
+#define itogen_planar_arm_2_ekf_propagate_rk4_SZ_W 0
+void itogen_planar_arm_2_observer_casadi_version(int* major, int* minor, int* patch);
+int itogen_planar_arm_2_observer_casadi_int_size(void);
+int itogen_planar_arm_2_observer_casadi_real_size(void);
 #ifdef __cplusplus
 } /* extern "C" */
 #endif

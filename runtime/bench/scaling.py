@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 import statistics
 import subprocess
@@ -78,13 +79,24 @@ def _callgrind_total(cmd: list[str], out: Path) -> int | None:
     return None
 
 
+def _symbol(folder: Path, group: str, name: str) -> str:
+    """The C symbol of function ``name`` as ``<group>.h`` declares it (``itogen_<model>_`` and
+    the name; a folder of generated code or a C example's)."""
+    header = (folder / f"{group}.h").read_text()
+    found = re.findall(r"^int (\w+)\(const casadi_real\*\* arg", header, flags=re.M)
+    symbols = [s for s in found if s == name or s.endswith("_" + name)]
+    return min(symbols, key=len) if symbols else name
+
+
 def _counter(folder: Path, group: str, name: str, exe: Path) -> bool:
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None:
         return False
-    build = subprocess.run([cc, "-O2", "-std=c99", f"-DFN={name}", "-include",
+    kernels = [str(folder / "kernels.c")] if (folder / "kernels.c").is_file() else []
+    build = subprocess.run([cc, "-O2", "-std=c99", f"-DFN={_symbol(folder, group, name)}",
+                            "-include",
                             str(folder / f"{group}.h"), "-o", str(exe), str(COUNTER),
-                            str(folder / f"{group}.c"), "-lm"], capture_output=True)
+                            str(folder / f"{group}.c"), *kernels, "-lm"], capture_output=True)
     return build.returncode == 0
 
 
@@ -184,7 +196,7 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
     import casadi as ca
 
     from symbolic import closed_loop, control
-    from symbolic.codegen import NOTICE, _mark_unused
+    from symbolic.codegen import NOTICE, _mark_unused, _prefix_symbols
     from symbolic.models import load_model
     from symbolic.workspace import GenerateOptions, Workspace
 
@@ -201,13 +213,16 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
         tmp = Path(tmp)
         structured = write_c_example(tmp / "structured", law="lyapunov", samples=200)
         flat = write_c_example(tmp / "flat", law="lyapunov", samples=200)
-        cg = ca.CodeGenerator("control_lyapunov.c", {"with_header": True})
+        prefix = gen.manifest["symbol_prefix"]      # the structured code's, so law.h holds
+        cg = ca.CodeGenerator("control_lyapunov.c", {"with_header": True,
+                                                     "prefix": prefix + "control_lyapunov"})
         cg.add(step)
         cg.add(sim)
         cg.generate(str(flat) + "/")
         for suffix in (".c", ".h"):
             path = flat / f"control_lyapunov{suffix}"
-            path.write_text(NOTICE + _mark_unused(path.read_text()))
+            path.write_text(NOTICE + _mark_unused(_prefix_symbols(
+                path.read_text(), [step.name(), sim.name()], prefix)))
         out["flat_c_bytes"] = (flat / "control_lyapunov.c").stat().st_size
         out["structured_c_bytes"] = (structured / "control_lyapunov.c").stat().st_size
         out["flat_control_step_ns"] = c_loop_ns(flat, steps, repeats)
@@ -217,7 +232,7 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
                         str(flat / "control_lyapunov.c"), "-lm"], check=True)
         name = "closed_loop_sim_lyapunov"
         flat_gen = load("phantom_omni")
-        flat_gen._functions[name] = ca.external(name, str(lib))
+        flat_gen._functions[name] = ca.external(prefix + name, str(lib))
         flat_gen._libraries[name] = lib
         for key, g in (("flat", flat_gen), ("structured", gen)):
             run_seed(g, sc, "lyapunov", 0)

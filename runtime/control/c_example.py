@@ -152,8 +152,11 @@ def write_c_example(out: str | Path, *, law: str = "lyapunov",
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     source = f"control_{suffix}.c"
-    for name in (source, f"control_{suffix}.h"):
-        shutil.copyfile(gen.folder / name, out / name)
+    kernels = gen.manifest.get("kernels")          # what several of the model's files call
+    sources = [source] + ([kernels["file"]] if kernels else [])
+    for name in sources:
+        for file in (name, name[:-2] + ".h"):
+            shutil.copyfile(gen.folder / file, out / file)
     for program in (PROGRAM, COMPARE):
         shutil.copyfile(program, out / program.name)
     ctrl = sc.ctrl_vector(lay["ctrl"], n)
@@ -162,14 +165,14 @@ def write_c_example(out: str | Path, *, law: str = "lyapunov",
         "/* Written by `itogen c-example`: the generated step control_loop.c runs. */\n"
         f'#include "control_{suffix}.h"\n#define N {n}\n#define CONTROL_N_CTRL {ctrl.size}\n'
         f"#define CONTROL_N_THETA {gen.theta_nominal.size}\n"
-        f"#define CONTROL_STEP control_step_{suffix}\n"
-        f"#define CONTROL_STEP_work control_step_{suffix}_work\n"
+        f"#define CONTROL_STEP {gen.symbol(f'control_step_{suffix}')}\n"
+        f"#define CONTROL_STEP_work {gen.symbol(f'control_step_{suffix}')}_work\n"
         f"#define CONTROL_SZ_ARG {step.sz_arg()}\n#define CONTROL_SZ_RES {step.sz_res()}\n"
         f"#define CONTROL_SZ_IW {step.sz_iw()}\n#define CONTROL_SZ_W {step.sz_w()}\n")
-    (out / "Makefile").write_text(MAKEFILE.format(source=source))
+    (out / "Makefile").write_text(MAKEFILE.format(source=" ".join(sources)))
     lib = _target(gen.name, suffix)
-    (out / "CMakeLists.txt").write_text(CMAKELISTS.format(lib=lib, source=source,
-                                                          header=f"control_{suffix}.h"))
+    (out / "CMakeLists.txt").write_text(CMAKELISTS.format(
+        lib=lib, source=" ".join(sources), header=" ".join(s[:-2] + ".h" for s in sources)))
     s0 = initial_state(gen, sc, run.x_d[:, 0])
     parts, k = {}, 0
     for name, size in lay["loop_state"]:

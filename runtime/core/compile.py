@@ -131,15 +131,40 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
     wanted = set(groups) if groups is not None else set(manifest["groups"]) - lazy
     sources = sorted(name for name in manifest["files"]
                      if name.endswith(".c") and name[:-2] in wanted)
+    kernels = manifest.get("kernels")                 # every library links them (kernels.c)
+    linked = sources + ([kernels["file"]] if kernels else [])
     key = hashlib.sha256(json.dumps(
-        [[s, manifest["files"][s], _source_flags(s)] for s in sources] + [cc, *COMPILE_FLAGS]
+        [[s, manifest["files"][s], _source_flags(s)] for s in linked] + [cc, *COMPILE_FLAGS]
         + ([_cpu()] if _takes_native(cc) else [])).encode()).hexdigest()[:20]
     stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
     target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
 
     def build(folder_: Path, tmp: Path) -> None:
         objects = _compile_objects(cc, folder, sources, folder_, show=show)
+        if kernels:
+            objects.append(str(kernels_object(folder, manifest)))
         _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
+
+    return _build_once(target, build)
+
+
+def kernels_object(folder: Path, manifest: dict) -> Path | None:
+    """The model's ``kernels.c`` compiled once into the cache (an object file every group's
+    library links); None when the model has no shared kernels."""
+    kernels = manifest.get("kernels")
+    if not kernels:
+        return None
+    cc = compiler()
+    if cc is None:
+        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    source, flags = kernels["file"], _source_flags(kernels["file"])
+    key = hashlib.sha256(json.dumps([source, manifest["files"][source], flags, cc]
+                                    + ([_cpu()] if _takes_native(cc) else [])).encode()
+                         ).hexdigest()[:20]
+    target = cache_dir() / f"{manifest['model']}-{key}" / "kernels.o"
+
+    def build(_folder: Path, tmp: Path) -> None:
+        _run([cc, *flags, "-c", "-o", str(tmp), str(folder / source)], f"compiling {source}")
 
     return _build_once(target, build)
 
@@ -159,6 +184,8 @@ def compile_groups(folder: Path, manifest: dict, groups, *, show: bool = True
     bar = Progress(len(groups), f"compiling {folder.name}", enabled=show, min_seconds=1.0)
     out = {}
     with ThreadPoolExecutor(max_workers=max(1, min(len(groups), os.cpu_count() or 1))) as pool:
+        if groups and manifest.get("kernels"):      # first: every library links it
+            pool.submit(kernels_object, folder, manifest)
         futures = {g: pool.submit(compile_library, folder, manifest, [g], show=False)
                    for g in groups}
         try:

@@ -116,26 +116,29 @@ class FastFunction(_Ports):
     float), by position or by port name (:class:`_Ports`). Outputs come back dense, in the
     Function's shapes, with vectors flattened to 1-D; ``out=`` writes them into the arrays
     given instead (matrices Fortran-ordered). :meth:`batch` evaluates N states in one call.
+    ``fn`` is the compiled Function (``casadi.external``: its name is the C symbol); ``name``
+    the function's name in messages (default: the symbol).
 
     Where the call extension builds, an instance is also its ``Kernel``, whose C ``__call__``
     takes the common call (inputs by position, new outputs) without running Python; the rest
     comes back to :meth:`_slow_call`. ``use_extension=False``: ctypes (for comparison).
     """
 
-    def __new__(cls, library, fn, *, use_extension: bool = True):
+    def __new__(cls, library, fn, *, name: str | None = None, use_extension: bool = True):
         ext = extension() if use_extension else None
         if ext is None or cls is not FastFunction:
             return super().__new__(cls)
         kind = _extension_class(ext)
         return ext.Kernel.__new__(kind)
 
-    def __init__(self, library: str, fn: ca.Function, *, use_extension: bool = True):
-        self.name = fn.name()
+    def __init__(self, library: str, fn: ca.Function, *, name: str | None = None,
+                 use_extension: bool = True):
+        self.name = name or fn.name()           # the function's; fn.name() is its C symbol
         self.in_names, self.out_names = _port_names(fn)
         lib = _library(str(library))
-        symbol = getattr(lib, self.name)
+        symbol = getattr(lib, fn.name())
         sizes = [_INT() for _ in range(4)]
-        getattr(lib, f"{self.name}_work")(*[ctypes.byref(s) for s in sizes])
+        getattr(lib, f"{fn.name()}_work")(*[ctypes.byref(s) for s in sizes])
         self.in_shapes = [fn.sparsity_in(i).shape for i in range(fn.n_in())]
         for i, sp in enumerate(fn.sparsity_in(i) for i in range(fn.n_in())):
             if sp.nnz() != sp.numel():

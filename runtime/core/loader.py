@@ -26,7 +26,7 @@ from runtime.core.fastcall import FastFunction, VMFunction
 
 MANIFEST = "manifest.json"
 #: The manifest format this runtime reads (symbolic.codegen.MANIFEST_FORMAT writes it).
-MANIFEST_FORMAT = 3
+MANIFEST_FORMAT = 4
 _warned_fallback: set[str] = set()
 
 
@@ -134,7 +134,8 @@ class GeneratedModel:
             fn = getattr(self, name)
             compiled = self.manifest["functions"][name].get("compiled", True)
             library = self.library_for(name) if compiled else None
-            self._fast[name] = FastFunction(library, fn) if library else VMFunction(fn)
+            self._fast[name] = (FastFunction(library, fn, name=name) if library
+                                else VMFunction(fn))
         return self._fast[name]
 
     def _load_lazy(self, name: str) -> ca.Function:
@@ -144,7 +145,7 @@ class GeneratedModel:
             if not self._compiled:
                 raise LoadError("no compiled library")
             library = compile_library(self.folder, self.manifest, [group])
-            fn = ca.external(name, str(library))
+            fn = ca.external(self.symbol(name), str(library))
             self._libraries[name] = library
         except LoadError as exc:
             if self._compiled:
@@ -152,6 +153,10 @@ class GeneratedModel:
             fn = load_serialized(self.folder, name, self.manifest)
         self._functions[name] = fn
         return fn
+
+    def symbol(self, name: str) -> str:
+        """The C symbol of function ``name`` (``itogen_<model>_<name>``)."""
+        return symbol(self.manifest, name)
 
     def serialized(self, name: str) -> ca.Function:
         """``name`` from the serialized bundle, run in CasADi's VM: for a function called once,
@@ -184,6 +189,11 @@ class GeneratedModel:
     def __repr__(self):
         kind = "compiled" if self.compiled else "casadi VM"
         return f"<GeneratedModel {self.name} ({kind}): {', '.join(self.function_names)}>"
+
+
+def symbol(manifest: dict, name: str) -> str:
+    """The C symbol of a generated function: the manifest's ``symbol_prefix`` and its name."""
+    return manifest["symbol_prefix"] + name
 
 
 _bundles: dict[tuple[str, str], dict[str, ca.Function]] = {}
@@ -286,8 +296,8 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
     require = _require_compiled() if require_compiled is None else require_compiled
     try:
         libraries = compile_groups(folder, manifest, now)
-        functions = {name: ca.external(name, str(libraries[g])) for g in now
-                     for name in by_group[g]}
+        functions = {name: ca.external(symbol(manifest, name), str(libraries[g]))
+                     for g in now for name in by_group[g]}
         compiled = True
     except LoadError as exc:
         _fallback_warning(exc, require)

@@ -275,7 +275,7 @@ def worst_case(gen, scenario, law) -> dict:
     library = gen.library_for(f"steady_state_{law}")
     if library is None:
         raise ItogenError("the worst case needs the compiled steady_state function")
-    f = ca.external(f"steady_state_{law}", str(library),
+    f = ca.external(gen.symbol(f"steady_state_{law}"), str(library),
                     {"enable_fd": True, "fd_method": "central"})
     x = ca.MX.sym("x", gen.theta_nominal.size + 2 * n2)
     p = ca.MX.sym("p", P_ss.size + x_d.size + ctrl.size + gen.theta_nominal.size)

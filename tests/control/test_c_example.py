@@ -192,7 +192,8 @@ def assert_static_and_linked(folder, build, log):
     link = [x for x in log.splitlines() if "-o control_loop" in x]
     assert link and f"lib{lib}.a" in link[-1], link
     compiles = [x for x in log.splitlines() if " -c " in x]
-    assert len(compiles) == 3, compiles            # the generated step, the loop, the compare
+    generated = [s for s in sources if s.endswith(".c")]   # the step (and kernels.c, if any)
+    assert len(compiles) == len(generated) + 2, compiles   # + the loop, the compare
     for line in compiles:                                  # the Makefile's strict flags
         assert all(flag in line.split() for flag in ("-std=c99", "-Wall", "-Wextra",
                                                      "-Werror")), line
@@ -207,7 +208,8 @@ def test_cmake_builds_a_static_library_and_replays(example, tmp_path):
     log = cmake_build(folder, build)
     lib, sources = assert_static_and_linked(folder, build, log)
     assert lib == f"itogen_phantom_omni_{law}"
-    assert sources == [f"control_{law}.c", f"control_{law}.h"]
+    # the step's file, and the kernels it shares with the model's other files
+    assert sources == [f"control_{law}.c", "kernels.c", f"control_{law}.h", "kernels.h"]
     run = cmake("--build", build, "--target", "run")
     assert run.returncode == 0, run.stdout + run.stderr
     assert f"{SAMPLES} steps" in run.stdout + run.stderr
@@ -266,41 +268,81 @@ def test_cmake_builds_a_urdf_model(urdf_example, tmp_path):
                                   samples=100)
 
 
+def _step_inputs(fn, seed):
+    """Inputs of a control step a filter can take: small values, covariances (square
+    inputs) 10⁻⁴ I; every port dense, column-major."""
+    rng = np.random.default_rng(seed)
+    args = []
+    for i in range(fn.n_in()):
+        r, c = fn.size1_in(i), fn.size2_in(i)
+        args.append(1e-4 * np.eye(r) if r == c > 1 else rng.uniform(0.01, 0.1, (r, c)))
+    return args
+
+
 @needs_cmake
-def test_two_folders_by_add_subdirectory(urdf_example, tmp_path):
-    """A project of its own takes two folders (two models, two laws) by add_subdirectory and
-    calls both steps through their libraries; include directories come with the targets."""
-    from runtime.core.loader import load
+def test_two_robots_and_two_laws_in_one_program(urdf_example, tmp_path):
+    """One program links four example folders by add_subdirectory — two robots (the Phantom,
+    the double pendulum URDF), each with two laws whose files have the same names — and calls
+    every step through its itogen_<model>_ symbol: each equals the step in Python to 1e-12.
+    Before the prefix, two robots' control_step_fixed could not link into one program."""
+    from runtime.core.loader import load, read_manifest
+    from runtime.core.scenario import default_scenario
 
     urdf_example, urdf_model = urdf_example
-
-    phantom = write_c_example(tmp_path / "phantom", law="lyapunov", samples=5)
+    folders = {("phantom_omni", law): write_c_example(tmp_path / f"phantom_{law}", law=law,
+                                                      samples=5)
+               for law in ("fixed", "lyapunov")}
+    folders[("pendulum", "fixed")] = urdf_example
+    scenario = default_scenario(read_manifest(Path(urdf_model)), urdf_model)
+    folders[("pendulum", "lyapunov")] = write_c_example(tmp_path / "pendulum_lyapunov",
+                                                        law="lyapunov", scenario=scenario,
+                                                        model=urdf_model, samples=5)
+    models = {"phantom_omni": load("phantom_omni"), "pendulum": load(urdf_model)}
     project = tmp_path / "project"
     project.mkdir()
+    lines, calls, targets, expected = [], [], [], []
+    for k, ((robot, law), folder) in enumerate(folders.items()):
+        gen = models[robot]
+        fn = getattr(gen, f"control_step_{law}")
+        symbol = gen.symbol(f"control_step_{law}")
+        targets.append(f"itogen_{gen.name}_{law}")
+        lines.append(f'add_subdirectory("{folder.as_posix()}" f{k})')
+        args = _step_inputs(fn, k)
+        expected.append([np.asarray(o).ravel(order="F") for o in fn.call(args)])
+        values = [", ".join(f"{v:.17g}" for v in a.ravel(order="F")) for a in args]
+        calls.append(f'#include "{folder.as_posix()}/control_{law}.h"\n'
+                     + "".join(f"static const casadi_real in{k}_{i}[] = {{{v}}};\n"
+                               for i, v in enumerate(values))
+                     + f"static int run{k}(void) {{\n"
+                     + f"  const casadi_real* arg[{symbol}_SZ_ARG] = {{"
+                     + ", ".join(f"in{k}_{i}" for i in range(len(args))) + "};\n"
+                     + f"  static casadi_real out[{fn.n_out()}][4096];\n"
+                     + f"  casadi_real* res[{symbol}_SZ_RES];\n"
+                     + f"  static casadi_int iw[{symbol}_SZ_IW + 1];\n"
+                     + f"  static casadi_real w[{symbol}_SZ_W + 1];\n"
+                     + f"  for (int j = 0; j < {fn.n_out()}; ++j) res[j] = out[j];\n"
+                     + f"  if ({symbol}(arg, res, iw, w, 0)) return 1;\n"
+                     + "".join(f'  for (int m = 0; m < {fn.nnz_out(j)}; ++m) '
+                               f'printf("%.17g\\n", out[{j}][m]);\n'
+                               for j in range(fn.n_out()))
+                     + "  return 0;\n}\n")
     (project / "CMakeLists.txt").write_text(
         "cmake_minimum_required(VERSION 3.13)\nproject(consumer LANGUAGES C)\n"
-        f'add_subdirectory("{phantom.as_posix()}" phantom)\n'
-        f'add_subdirectory("{urdf_example.as_posix()}" urdf)\n'
-        "add_executable(consumer main.c)\n"
-        "target_link_libraries(consumer PRIVATE itogen_phantom_omni_lyapunov "
-        "itogen_2dof_planar_fixed)\n")
+        + "\n".join(lines) + "\nadd_executable(consumer main.c)\n"
+        f"target_link_libraries(consumer PRIVATE {' '.join(targets)})\n")
     (project / "main.c").write_text(
-        '#include <stdio.h>\n#include "control_lyapunov.h"\n#include "control_fixed.h"\n'
-        "int main(void) {\n"
-        '  printf("%lld %lld %lld %lld\\n", (long long)control_step_lyapunov_n_in(),\n'
-        "         (long long)control_step_lyapunov_sparsity_in(0)[0],\n"
-        "         (long long)control_step_fixed_n_in(),\n"
-        "         (long long)control_step_fixed_sparsity_in(0)[0]);\n  return 0;\n}\n")
+        "#include <stdio.h>\n" + "".join(calls) + "int main(void) {\n  return "
+        + " || ".join(f"run{k}()" for k in range(len(calls))) + ";\n}\n")
     build = tmp_path / "build"
     log = cmake_build(project, build)
-    assert "libitogen_phantom_omni_lyapunov.a" in log and "libitogen_2dof_planar_fixed.a" in log
+    assert all(f"lib{t}.a" in log for t in targets), targets
     assert not list(build.rglob("control_loop")), "the example loop is built at top level only"
     out = subprocess.run([str(build / "consumer")], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    lyap = load("phantom_omni").control_step_lyapunov
-    fixed = load(urdf_model).control_step_fixed
-    assert [int(v) for v in out.stdout.split()] == [
-        lyap.n_in(), lyap.size1_in(0), fixed.n_in(), fixed.size1_in(0)]
+    got = np.array([float(v) for v in out.stdout.split()])
+    want = np.concatenate([o for outs in expected for o in outs])
+    assert got.shape == want.shape and np.all(np.isfinite(want))
+    assert np.max(np.abs(got - want) / np.maximum(np.abs(want), 1e-300)) <= 1e-12
 
 
 def test_refuses_work_larger_than_law_h(urdf_example, tmp_path):

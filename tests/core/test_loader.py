@@ -248,7 +248,8 @@ def test_compiled_serialized_and_symbolic_agree(loaded, committed_functions, nam
     generated = loaded[name]
     assert generated.compiled
     compiled = getattr(generated, fn_name)
-    assert compiled.is_a("External") and compiled.name() == fn_name
+    # its name is its C symbol: the model's prefix and the function's name
+    assert compiled.is_a("External") and compiled.name() == f"itogen_{name}_{fn_name}"
     symbolic_fn = committed_functions[name][fn_name]
     saved = serialized(generated.folder, generated.manifest, fn_name)
     assert signature(compiled) == signature(symbolic_fn)

@@ -140,16 +140,33 @@ def compile_strict(sources: list[Path], out: Path) -> dict[Path, subprocess.Comp
 
 @pytest.mark.skipif(CC is None, reason="no C compiler")
 @pytest.mark.parametrize("name", COMMITTED_MODELS)
-def test_generated_c_compiles_strictly_and_needs_only_libm(tmp_path, name):
+def test_generated_c_compiles_strictly_needs_only_libm_and_exports_prefixed(tmp_path, name):
+    """Every source compiles with -Wall -Wextra -Werror, calls nothing but libm and the
+    model's kernels.c, and exports only itogen_<model>_ symbols."""
     sources = c_sources(GENERATED / name)
     assert sources, f"no C sources in generated/{name}"
-    for source, proc in compile_strict(sources, tmp_path).items():
+    built = compile_strict(sources, tmp_path)
+    kernels = tmp_path / "kernels.o"               # what several groups' files call
+    shared = set()
+    if kernels.is_file() and shutil.which("nm"):
+        nm = subprocess.run(["nm", "-g", "--defined-only", str(kernels)], capture_output=True,
+                            text=True, check=True)
+        shared = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip()}
+    for source, proc in built.items():
         assert proc.returncode == 0, f"{source.name} does not compile:\n{proc.stderr}"
         obj = tmp_path / f"{source.stem}.o"
         if shutil.which("nm"):
             nm = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True)
             undefined = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip()}
-            assert undefined <= LIBM, f"{source.name} needs more than libm: {undefined - LIBM}"
+            assert undefined <= LIBM | shared, \
+                f"{source.name} needs more than libm and kernels.c: {undefined - LIBM - shared}"
+            # everything it defines for a linker starts with itogen_<model>_: two robots'
+            # code links into one program
+            nm = subprocess.run(["nm", "-g", "--defined-only", str(obj)], capture_output=True,
+                                text=True, check=True)
+            exported = {line.split()[-1] for line in nm.stdout.splitlines() if line.strip()}
+            assert exported and all(e.startswith(f"itogen_{name}_") for e in exported), \
+                sorted(e for e in exported if not e.startswith(f"itogen_{name}_"))
 
 
 @pytest.mark.parametrize("name", COMMITTED_MODELS)
@@ -201,11 +218,19 @@ def test_manifest_lists_files_version_and_signatures(committed_models, committed
         if info.get("compiled", True):
             compiled_groups.add(info["group"])
             header = (folder / f"{info['group']}.h").read_text()
-            assert re.search(rf"\bint {re.escape(fn_name)}\(const casadi_real\*\* arg", header), \
-                f"{fn_name} is not a C symbol of {info['group']}.h"
+            symbol = manifest["symbol_prefix"] + fn_name       # itogen_<model>_<function>
+            assert re.search(rf"\bint {re.escape(symbol)}\(const casadi_real\*\* arg", header), \
+                f"{symbol} is not a C symbol of {info['group']}.h"
     assert {f for f in on_disk if ".casadi" in f} == {"functions.casadi.bz2"}
-    assert {f"{g}.c" for g in compiled_groups} == {f for f in on_disk if f.endswith(".c")}
-    assert {f"{g}.h" for g in compiled_groups} == {f for f in on_disk if f.endswith(".h")}
+    kernels = manifest["kernels"]        # one file of what several groups call, if any
+    assert {f"{g}.c" for g in compiled_groups} | ({kernels["file"]} if kernels else set()) == {
+        f for f in on_disk if f.endswith(".c")}
+    if kernels:
+        header = (folder / "kernels.h").read_text()
+        assert all(re.search(rf"\bint {manifest['symbol_prefix']}k_{k}\(const casadi_real", header)
+                   for k in kernels["functions"])
+    assert {f"{g}.h" for g in compiled_groups} | ({"kernels.h"} if kernels else set()) == {
+        f for f in on_disk if f.endswith(".h")}
 
 
 def signature(fn: ca.Function) -> dict:
