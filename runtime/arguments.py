@@ -254,8 +254,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "the same run: the C control step, the closed loop, the MLE on a 10⁶-sample "
                     "record, generation and compilation; then the scaling section — planar arms "
                     "n = 2…7 and the UR5 and Panda URDFs of a source checkout, each generated, "
-                    "compiled cold and timed, exponents in n, Panda's psi beside Pinocchio's "
-                    "aba, and the flat (all-inlined) form of the Phantom's loop as baseline. "
+                    "compiled cold and timed, exponents in n; for UR5 and Panda psi, M and "
+                    "psi_jac called from Python beside Pinocchio's aba, crba and "
+                    "computeABADerivatives, and psi's batch in states/s; and the flat "
+                    "(all-inlined) form of the Phantom's loop as baseline. "
                     "Instruction counts (SX and valgrind) are machine-independent; times are "
                     "this machine's.")
     p.add_argument("--json", action="store_true")
