@@ -67,8 +67,12 @@ def python_calls(folder: Path, urdf: Path, *, calls: int, repeats: int,
             "computeABADerivatives": lambda: [
                 pin.computeABADerivatives(pm, data, q[k], v[k], undamped[k])
                 for k in range(calls)]}
-    for name, loop in loops.items():
-        out[f"{name}_python_us"] = _per_call_us(loop, calls, repeats)
+    # Interleaved: each round times every loop once, so a load that comes and goes on a shared
+    # machine weighs on ours and Pinocchio's alike; the median round of each.
+    rounds = [{name: _per_call_us(loop, calls, 1) for name, loop in loops.items()}
+              for _ in range(repeats)]
+    for name in loops:
+        out[f"{name}_python_us"] = statistics.median(r[name] for r in rounds)
     for mine, theirs, figure in PAIRS:
         out[figure] = (out[f"{mine}_python_us"] / out[f"{theirs}_python_us"]
                        if f"{theirs}_python_us" in out else None)

@@ -23,9 +23,16 @@ class LoadError(ItogenError):
     """A generated folder is missing, corrupted, mismatched or cannot be compiled."""
 
 
-COMPILE_FLAGS = ("-O1", "-fPIC", "-shared", "-std=c99")
-#: Optimisation per group where -O1 loses speed, measured on Panda (gcc 12, this machine's
-#: AMD EPYC, each file alone on a core). Compile seconds at -O1 / -O3 and what they run:
+COMPILE_FLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
+#: A source larger than this is compiled at -O1 (unless GROUP_OPT says otherwise): its -O3
+#: takes twice the time and buys nothing measurable, while a small file's -O3 is cheap and can
+#: pay (the Phantom's 46 kB closed loop: 580 k samples/s at -O3, 551 k at -O1, with
+#: -march=native 605 k and 551 k).
+LARGE = 512_000
+LARGE_OPT = "-O1"
+#: Optimisation per group where -O1 would lose speed, measured on Panda (gcc 12, this
+#: machine's AMD EPYC, each file alone on a core, before kernels.c took the kernels out of the
+#: group files). Compile seconds at -O1 / -O3 and what they run:
 #:
 #: - control_fixed 11.7 / 27.0, control_lyapunov 10.1 / 21.7, control_thesis 12.8 / 22.7,
 #:   observer 12.3 / 17.7: the closed loop (21.2 k samples/s at both), ekf_propagate (33.8 /
@@ -43,10 +50,11 @@ GROUP_OPT = {"force": "-O3", "gain": "-O3", "estimation": "-O3"}
 NATIVE = "-march=native"
 
 
-def _source_flags(source: str) -> list[str]:
-    """The compile flags of one generated source (COMPILE_FLAGS, GROUP_OPT's level, NATIVE
-    where the compiler takes it)."""
-    opt = GROUP_OPT.get(source[:-2])
+def _source_flags(folder: Path, source: str) -> list[str]:
+    """The compile flags of one generated source (COMPILE_FLAGS; GROUP_OPT's level, else
+    LARGE_OPT above LARGE bytes; NATIVE where the compiler takes it)."""
+    opt = GROUP_OPT.get(source[:-2]) or (
+        LARGE_OPT if (folder / source).stat().st_size > LARGE else None)
     flags = [opt if (opt and f.startswith("-O")) else f for f in COMPILE_FLAGS if f != "-shared"]
     return flags + ([NATIVE] if _takes_native(compiler()) else [])
 
@@ -134,7 +142,8 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
     kernels = manifest.get("kernels")                 # every library links them (kernels.c)
     linked = sources + ([kernels["file"]] if kernels else [])
     key = hashlib.sha256(json.dumps(
-        [[s, manifest["files"][s], _source_flags(s)] for s in linked] + [cc, *COMPILE_FLAGS]
+        [[s, manifest["files"][s], _source_flags(folder, s)] for s in linked]
+        + [cc, *COMPILE_FLAGS]
         + ([_cpu()] if _takes_native(cc) else [])).encode()).hexdigest()[:20]
     stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
     target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
@@ -157,7 +166,7 @@ def kernels_object(folder: Path, manifest: dict) -> Path | None:
     cc = compiler()
     if cc is None:
         raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
-    source, flags = kernels["file"], _source_flags(kernels["file"])
+    source, flags = kernels["file"], _source_flags(folder, kernels["file"])
     key = hashlib.sha256(json.dumps([source, manifest["files"][source], flags, cc]
                                     + ([_cpu()] if _takes_native(cc) else [])).encode()
                          ).hexdigest()[:20]
@@ -273,7 +282,7 @@ def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path, *,
         while pending and len(running) < (os.cpu_count() or 1):
             src = pending.pop(0)
             obj = str(build / (Path(src).stem + ".o"))
-            cmd = [cc, *_source_flags(src), "-c", "-o", obj, str(folder / src)]
+            cmd = [cc, *_source_flags(folder, src), "-c", "-o", obj, str(folder / src)]
             running.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
                                              stderr=subprocess.PIPE, text=True), src))
             objects.append(obj)
