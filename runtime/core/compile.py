@@ -70,6 +70,20 @@ def _takes_native(cc: str | None) -> bool:
     return probe.returncode == 0
 
 
+def _required_compiler() -> str:
+    """:func:`compiler`, or a LoadError naming what was looked for."""
+    cc = compiler()
+    if cc is None:
+        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    return cc
+
+
+def _key(parts: list, cc: str) -> str:
+    """A cache key of what a build depends on, and of the CPU when it is built for it."""
+    return hashlib.sha256(json.dumps(parts + ([_cpu()] if _takes_native(cc) else []))
+                          .encode()).hexdigest()[:20]
+
+
 @functools.cache
 def _cpu() -> str:
     """What a library built with :data:`NATIVE` was built for: the machine and the CPU's
@@ -132,19 +146,15 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
                     show: bool = True) -> Path:
     """Compile the C sources of ``groups`` (default: all groups not compiled lazily) once into
     the cache; return the shared library. ``show``: a progress bar while compiling."""
-    cc = compiler()
-    if cc is None:
-        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    cc = _required_compiler()
     lazy = set(manifest.get("lazy_groups", []))
     wanted = set(groups) if groups is not None else set(manifest["groups"]) - lazy
     sources = sorted(name for name in manifest["files"]
                      if name.endswith(".c") and name[:-2] in wanted)
     kernels = manifest.get("kernels")                 # every library links them (kernels.c)
     linked = sources + ([kernels["file"]] if kernels else [])
-    key = hashlib.sha256(json.dumps(
-        [[s, manifest["files"][s], _source_flags(folder, s)] for s in linked]
-        + [cc, *COMPILE_FLAGS]
-        + ([_cpu()] if _takes_native(cc) else [])).encode()).hexdigest()[:20]
+    key = _key([[s, manifest["files"][s], _source_flags(folder, s)] for s in linked]
+               + [cc, *COMPILE_FLAGS], cc)
     stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
     target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
 
@@ -163,13 +173,9 @@ def kernels_object(folder: Path, manifest: dict) -> Path | None:
     kernels = manifest.get("kernels")
     if not kernels:
         return None
-    cc = compiler()
-    if cc is None:
-        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    cc = _required_compiler()
     source, flags = kernels["file"], _source_flags(folder, kernels["file"])
-    key = hashlib.sha256(json.dumps([source, manifest["files"][source], flags, cc]
-                                    + ([_cpu()] if _takes_native(cc) else [])).encode()
-                         ).hexdigest()[:20]
+    key = _key([source, manifest["files"][source], flags, cc], cc)
     target = cache_dir() / f"{manifest['model']}-{key}" / "kernels.o"
 
     def build(_folder: Path, tmp: Path) -> None:
@@ -188,8 +194,7 @@ def compile_groups(folder: Path, manifest: dict, groups, *, show: bool = True
     from runtime.core.progress import Progress
 
     groups = list(dict.fromkeys(groups))       # in the order given: the first needed first
-    if compiler() is None:
-        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    _required_compiler()
     bar = Progress(len(groups), f"compiling {folder.name}", enabled=show, min_seconds=1.0)
     out = {}
     with ThreadPoolExecutor(max_workers=max(1, min(len(groups), os.cpu_count() or 1))) as pool:
@@ -241,9 +246,7 @@ def compile_extension() -> Path:
     import importlib.resources
     import sysconfig
 
-    cc = compiler()
-    if cc is None:
-        raise LoadError(f"no C compiler found (CC={os.environ.get('CC', 'cc')!r})")
+    cc = _required_compiler()
     include = sysconfig.get_paths()["include"]
     if not (Path(include) / "Python.h").is_file():
         raise LoadError(f"no Python.h in {include} (install Python's development headers)")
