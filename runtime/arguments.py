@@ -239,8 +239,16 @@ def build_parser() -> argparse.ArgumentParser:
         description="Predicted E‖ξ‖² of the closed loop from its exact linearisation (gains "
                     "+10 %, θ at the upper corner of Table 4.2's box), the split X1…X4 of "
                     "(5.23), the bounds (5.24–5.28), an AD gradient check, Monte Carlo, the "
-                    "printed A_t (5.9) against the exact one, and the worst θ in the box.")
-    p.add_argument("--scenario", default="test-a", metavar="test-a|test-b|FILE.toml")
+                    "printed A_t (5.9) against the exact one, the worst θ in the box, and "
+                    "the parameters ranked by their gradient. With --urdf, for that robot (its "
+                    "Chapter 5 functions are generated on first use, a few minutes for a "
+                    "7-joint arm, and cached).")
+    p.add_argument("--scenario", metavar="test-a|test-b|FILE.toml",
+                   help="default: test-a, or with --urdf the robot's default scenario")
+    p.add_argument("--urdf", metavar="PATH",
+                   help="a robot's URDF instead of the Phantom: θ is each link's mass, centre "
+                        "of mass and inertia and each joint's damping")
+    _add_urdf_options(p)
     p.add_argument("--law", default="fixed", choices=SENSITIVITY_LAWS)
     p.add_argument("--trials", type=int, default=20, metavar="M",
                    help="Monte Carlo runs (default: 20)")

@@ -324,7 +324,7 @@ def cmd_sensitivity(args) -> int:
         raise ItogenError("--trials must be at least 2")
     options = campaign_options(args)
     result = run_sensitivity(args.scenario, law=args.law, trials=args.trials, out=args.out,
-                             campaign=options)
+                             campaign=options, urdf=args.urdf, urdf_options=urdf_options(args))
     if args.out:
         Path(args.out, "sensitivity.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2) if args.json else format_sensitivity(result))

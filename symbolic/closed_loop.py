@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import control
+from symbolic import control, sde
 from symbolic.kernels import JOINT_MATRIX, JOINTS, SCALAR, STATE, THETA, Port, kernel
 from symbolic.specs import mapaccum_entry
 
@@ -68,6 +68,34 @@ def plant_substep(ws, x: STATE, tau: JOINTS, w: JOINTS, h: SCALAR, sigma_w: JOIN
     """
     noise = (sigma_w @ w + sigma_a * (ws.function("M")(x[:ws.n], theta) @ w)) / ca.sqrt(h)
     return x + h * ws.function("psi_implicit")(x, tau + noise, h, theta)
+
+
+@kernel("x_next", "a_x", "a_tau", "a_w")
+def plant_substep_lin(ws, x: STATE, tau: JOINTS, h: SCALAR, sigma_w: JOINT_MATRIX,
+                      sigma_a: SCALAR, theta: THETA):
+    r"""The noise-free substep of :func:`plant_substep` and its Jacobians at w = 0, by the
+    substep's acceleration a (x⁺ = x + h[q̇; a]): ``a_x`` = ∂a/∂x, ``a_tau`` = ∂a/∂τ and
+    ``a_w`` = ∂a/∂w = ∂a/∂τ (Σ_w + σ_a M(q))/√h (the substep's noise enters as a torque), so
+    that ∂x⁺/∂x = I + h[[0, I], a_x], ∂x⁺/∂τ = h[0; a_tau], ∂x⁺/∂w = h[0; a_w].
+
+    a solves (M + hD) a = τ − N, so
+
+    .. math:: \partial a/\partial x = (M + hD)^{-1}\big(M\,\partial_x\psi(x, Ma + N)
+              - h\,\partial_x(Da)\big),\quad \partial a/\partial\tau = (M + hD)^{-1}
+
+    (:func:`~symbolic.sde.inverse_dynamics_jacobian`): psi_jac, M, N and friction_jac calls
+    and two n × n solves, not a Jacobian of psi_implicit's own expression.
+    """
+    n = ws.n
+    x_next = x + h * ws.function("psi_implicit")(x, tau, h, theta)
+    a = (x_next[n:] - x[n:]) / h
+    ID_x, M = sde.inverse_dynamics_jacobian(ws, x, a, theta)
+    D = ws.function("friction_jac")(x[:n], x[n:], theta)
+    M_h = M if D.nnz() == 0 else M + h * D
+    rhs = ca.horzcat(-ID_x - h * sde.friction_rate(ws, x, a, theta), ca.SX.eye(n))
+    da = sde.spd_solve(M_h, rhs)                         # [∂a/∂x, ∂a/∂τ]
+    a_tau = da[:, 2 * n:]
+    return x_next, da[:, :2 * n], a_tau, a_tau @ (sigma_w + sigma_a * M) / ca.sqrt(h)
 
 
 LOOP_STATE = Port(lambda ws, **options: (sum(size for _, size in state_layout(ws.n)), 1))

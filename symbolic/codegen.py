@@ -82,7 +82,7 @@ def _build_groups(ws: Workspace, *, sx_only: bool, steps: Steps | None = None,
 #: Groups the loader compiles only when one of their functions is first used (their C is
 #: large and a session that simulates never needs them: Panda's estimation.c alone takes
 #: 47 s of its 88 s cold compile; ``force`` serves only the force estimates).
-LAZY_GROUPS = ("sensitivity", "estimation", "force")
+LAZY_GROUPS = ("sensitivity", "sensitivity_adjoint", "estimation", "force")
 
 
 def all_functions(ws: Workspace) -> dict[str, ca.Function]:
@@ -120,7 +120,28 @@ def _prefix_symbols(source: str, names, prefix: str) -> str:
     return pattern.sub(lambda m: m[0] if m[0][0] in '"/' else prefix + m[0], source)
 
 
-def _mark_unused(source: str) -> str:
+#: CasADi's dense product z += x y loops i, j, k: each z entry a dot product over strided x,
+#: a reduction no compiler vectorizes without reassociating. The same loops in the order
+#: i, k, j add the same terms to each z entry in the same order (bitwise the same result),
+#: with an inner loop over contiguous, independent entries that vectorizes.
+_DENSE_LOOP = """    for (i=0; i<ncol_y; ++i) {
+      for (j=0; j<nrow_x; ++j) {
+        for (k=0; k<ncol_x; ++k) {
+          z[j + i*nrow_x] += x[j + k*nrow_x] * y[k + i*ncol_x];
+        }
+      }
+    }"""
+_DENSE_LOOP_IKJ = """    for (i=0; i<ncol_y; ++i) {
+      for (k=0; k<ncol_x; ++k) {
+        for (j=0; j<nrow_x; ++j) {
+          z[j + i*nrow_x] += x[j + k*nrow_x] * y[k + i*ncol_x];
+        }
+      }
+    }"""
+
+
+def _finish_source(source: str) -> str:
+    source = source.replace(_DENSE_LOOP, _DENSE_LOOP_IKJ)
     source = _WORKER.sub(r"\1\n  (void)arg; (void)res; (void)iw; (void)w; (void)mem;", source)
     return _RELEASE.sub(r"\1\n  (void)mem;", source)
 
@@ -195,7 +216,7 @@ def _write_folder(ws: Workspace, out: Path, steps: Steps) -> Path:
     kernels = shared_kernels(groups)
     if kernels:
         steps.running(f"writing {KERNELS}.c")
-        write_kernels(kernels, out, prefix + "k_", lambda text, names, p: NOTICE + _mark_unused(
+        write_kernels(kernels, out, prefix + "k_", lambda text, names, p: NOTICE + _finish_source(
             _prefix_symbols(text, names, p)))
     for group, entries in groups.items():
         steps.running(f"writing {group}.c")
@@ -221,7 +242,7 @@ def _write_folder(ws: Workspace, out: Path, steps: Steps) -> Path:
                 text = _prefix_symbols(path.read_text(), exported, prefix)
                 if suffix == ".c":
                     text = call_shared(text, kernels, prefix + "k_")
-                path.write_text(NOTICE + _mark_unused(text))
+                path.write_text(NOTICE + _finish_source(text))
         steps.step()
     steps.running(f"serializing {len(serialized)} Functions")
     stream = ca.StringSerializer()

@@ -18,9 +18,12 @@ from __future__ import annotations
 import casadi as ca
 
 from symbolic import closed_loop, kernels
+from symbolic.linearisation import chained_mse_step_function, xi_transform
 from symbolic.observers.common import G_tilde, measurement_matrix
 from symbolic.specs import Entry, Fallback, mapaccum_entry
 
+#: The group of the adjoint sweep (the gradient), beside ``sensitivity``.
+ADJOINT_GROUP = "sensitivity_adjoint"
 #: Samples of the generated mean-square-error horizon (10 s at 1 kHz, the scenarios' length).
 HORIZON = 10000
 #: Laws whose error dynamics are generated (the literal thesis law diverges; workbook has
@@ -64,21 +67,23 @@ def printed_error_dynamics_function(ws) -> ca.Function:
                        ["A", "G_xi", "psi_theta"])
 
 
-def _xi_transform(n2):
-    """T with ξ = T [x; x̂] − [0; x_d]: e = x − x̂, k = x − x_d."""
-    I, Z = ca.DM.eye(n2), ca.DM.zeros(n2, n2)
-    return ca.vertcat(ca.horzcat(I, -I), ca.horzcat(I, Z))
-
-
-@kernels.cached
 def mse_step_function(ws, law) -> ca.Function:
     """``mse_step_<law>``: one sample of the noise-free loop and of the covariance of [x; x̂].
 
     State ``[s; vec Σ]`` (Σ of z = [x; x̂_prior], 4n × 4n); per sample x_d, q̈_d; ``ctrl``,
     ``theta_plant``, ``theta``. Outputs the next state, the sample's E‖ξ‖² split into the
     covariance part Tr(TΣTᵀ) and the mean part ‖ξ̄‖², and the linearisation Φ (of z) and Γ
-    (of the noise).
+    (of the noise): by CasADi's Jacobian of the whole sample, or chained through the blocks'
+    Jacobians (``GenerateOptions.linearisation``).
     """
+    if ws.options.linearisation == "chained":
+        return chained_mse_step_function(ws, law)
+    return exact_mse_step_function(ws, law)
+
+
+@kernels.cached
+def exact_mse_step_function(ws, law) -> ca.Function:
+    """:func:`mse_step_function` by CasADi's Jacobian of the closed-loop step (SX)."""
     n, n2 = ws.n, 2 * ws.n
     step = closed_loop.closed_loop_step_function(ws, law)
     ns = step.size1_in("s")
@@ -95,7 +100,7 @@ def mse_step_function(ws, law) -> ca.Function:
     Phi = ca.substitute(ca.jacobian(z_next, z), noise, ca.DM.zeros(noise.shape))
     Gamma = ca.substitute(ca.jacobian(z_next, noise), noise, ca.DM.zeros(noise.shape))
     s_free = ca.substitute(s_next, noise, ca.DM.zeros(noise.shape))
-    T = _xi_transform(n2)
+    T = xi_transform(n2)
     xi_mean = T @ z - ca.vertcat(ca.DM.zeros(n2, 1), x_d)
     cov_part = ca.trace(T @ Sigma @ T.T)
     Sigma_next = Phi @ Sigma @ Phi.T + Gamma @ Gamma.T
@@ -108,13 +113,18 @@ def mse_step_function(ws, law) -> ca.Function:
         ["state_next", "mse_cov", "mse_mean", "Phi", "Gamma"])
 
 
+def _symbols(fn):
+    """The symbol type a Function's own expressions are in (SX or MX)."""
+    return ca.MX if fn.is_a("MXFunction") else ca.SX
+
+
 @kernels.cached
 def mse_step_core_function(ws, law) -> ca.Function:
     """``mse_step_<law>_core``: mse_step without its Φ and Γ outputs, the horizon's base
     (a mapaccum builds every output of its base for every sample: 3.0 s for 10⁴ samples with
     them, 1.25 s without)."""
     step = mse_step_function(ws, law)
-    args = [ca.SX.sym(name, step.sparsity_in(name)) for name in step.name_in()]
+    args = [_symbols(step).sym(name, step.sparsity_in(name)) for name in step.name_in()]
     core = CORE_OUTPUTS
     outs = step.call(dict(zip(step.name_in(), args)))
     return ca.Function(f"{step.name()}_core", args, [outs[name] for name in core],
@@ -129,12 +139,38 @@ def mse_horizon_function(ws, law, horizon=HORIZON) -> ca.Function:
     each sample (the forward sweep of :func:`mse_adjoint_function`).
     """
     step = mse_step_core_function(ws, law)
-    acc = step.mapaccum(f"{step.name()}_acc", horizon)
     args = _per_sample_inputs(step, ("x_d", "qddot_d"), horizon, first="state0")
-    out = acc.call(dict(zip(step.name_in(), args.values())))
+    out = _chained_mapaccum(step, args, ("x_d", "qddot_d"), horizon)
     return ca.Function(f"mse_horizon_{law}", list(args.values()),
                        [out[k] for k in CORE_OUTPUTS_OF_HORIZON], list(args),
                        list(HORIZON_OUTPUTS))
+
+
+#: Samples per mapaccum block of the horizons: CasADi builds a mapaccum in time growing faster
+#: than its length (Panda's mse step: 1.1 s for 10³ samples, 16.7 s for 10⁴), so a horizon
+#: chains blocks of this many.
+BLOCK = 1000
+
+
+def _chained_mapaccum(fn, args, per_sample, horizon) -> dict:
+    """``fn`` accumulated over ``horizon`` samples (its first input and output the carry) as
+    a chain of ``BLOCK``-sample mapaccums, the same sequence of steps: its outputs by name,
+    one column per sample."""
+    block = min(BLOCK, horizon)
+    if horizon % block:
+        raise ValueError(f"a horizon of {horizon} samples is not a multiple of {block}")
+    acc = fn.mapaccum(f"{fn.name()}_acc", block)
+    names = fn.name_in()
+    carry, outs = args[next(iter(args))], []
+    for b in range(horizon // block):
+        cols = slice(b * block, (b + 1) * block)
+        call = {names[0]: carry}
+        for name, arg in zip(names[1:], list(args.values())[1:], strict=True):
+            call[name] = arg[:, cols] if name in per_sample else arg
+        out = acc.call(call)
+        carry = out[fn.name_out(0)][:, -1]
+        outs.append(out)
+    return {name: ca.horzcat(*[o[name] for o in outs]) for name in fn.name_out()}
 
 
 @kernels.cached
@@ -150,20 +186,23 @@ def mse_vjp_function(ws, law) -> ca.Function:
     """
     step = mse_step_function(ws, law)
     ns, n_ctrl, p = step.size1_in("state"), step.size1_in("ctrl"), step.size1_in("theta_plant")
-    carry = ca.SX.sym("carry", ns + n_ctrl + p)
-    state, x_d, qddot_d = ca.SX.sym("state", ns), ca.SX.sym("x_d", step.size1_in("x_d")), \
-        ca.SX.sym("qddot_d", step.size1_in("qddot_d"))
-    weight, ctrl = ca.SX.sym("weight"), ca.SX.sym("ctrl", n_ctrl)
-    theta_plant, theta = ca.SX.sym("theta_plant", p), ca.SX.sym("theta", p)
+    X = _symbols(step)
+    carry = X.sym("carry", ns + n_ctrl + p)
+    state, x_d, qddot_d = X.sym("state", ns), X.sym("x_d", step.size1_in("x_d")), \
+        X.sym("qddot_d", step.size1_in("qddot_d"))
+    weight, ctrl = X.sym("weight"), X.sym("ctrl", n_ctrl)
+    theta_plant, theta = X.sym("theta_plant", p), X.sym("theta", p)
     out = step(state=state, x_d=x_d, qddot_d=qddot_d, ctrl=ctrl, theta_plant=theta_plant,
                theta=theta)
     J = weight * out["mse_cov"] + ca.dot(carry[:ns], out["state_next"])
     wrt = ca.vertcat(state, ctrl, theta_plant)
     carry_next = ca.gradient(J, wrt) + ca.vertcat(ca.DM.zeros(ns), carry[ns:])
-    return kernels.function(ws, f"mse_vjp_{law}",
-                            [carry, state, x_d, qddot_d, weight, ctrl, theta_plant, theta],
-                            [carry_next], ["carry", "state", "x_d", "qddot_d", "weight", "ctrl",
-                                           "theta_plant", "theta"], ["carry_next"])
+    ports = ([carry, state, x_d, qddot_d, weight, ctrl, theta_plant, theta], [carry_next],
+             ["carry", "state", "x_d", "qddot_d", "weight", "ctrl", "theta_plant", "theta"],
+             ["carry_next"])
+    if X is ca.MX:
+        return ca.Function(f"mse_vjp_{law}", *ports)
+    return kernels.function(ws, f"mse_vjp_{law}", *ports)
 
 
 def mse_adjoint_function(ws, law, horizon=HORIZON) -> ca.Function:
@@ -176,12 +215,46 @@ def mse_adjoint_function(ws, law, horizon=HORIZON) -> ca.Function:
     ``mapaccum`` (5.3 MB of C; README "Regenerating").
     """
     vjp = mse_vjp_function(ws, law)
-    acc = vjp.mapaccum(f"{vjp.name()}_acc", horizon)
-    args = _per_sample_inputs(vjp, ("state", "x_d", "qddot_d", "weight"), horizon,
-                              first="carry0")
-    carry = acc(*args.values())
-    return ca.Function(f"mse_adjoint_{law}", list(args.values()), [carry[:, -1]], list(args),
-                       ["carry"])
+    return _adjoint_sweep(vjp, f"mse_adjoint_{law}", horizon)
+
+
+def _adjoint_sweep(vjp, name, horizon) -> ca.Function:
+    """The backward sweep of ``vjp`` over ``horizon`` samples: its carry after the last."""
+    per_sample = ("state", "x_d", "qddot_d", "weight")
+    args = _per_sample_inputs(vjp, per_sample, horizon, first="carry0")
+    carry = _chained_mapaccum(vjp, args, per_sample, horizon)["carry_next"]
+    return ca.Function(name, list(args.values()), [carry[:, -1]], list(args), ["carry"])
+
+
+@kernels.cached
+def mean_vjp_function(ws, law) -> ca.Function:
+    r"""``mse_mean_vjp_<law>``: one backward sample of the adjoint of the mean part,
+    J̄ = Σ_k w_k ‖ξ̄_k‖², which depends on the noise-free loop state s only: through the
+    closed-loop step, not Φ and Σ (so a fraction of mse_vjp's work). The same carry
+    [λ_s; g_ctrl; g_θ] as :func:`mse_vjp_function`; ``state`` is the loop state s."""
+    n2 = 2 * ws.n
+    step = closed_loop.closed_loop_step_function(ws, law)
+    ns, n_ctrl, p = step.size1_in("s"), step.size1_in("ctrl"), ws.n_theta
+    carry, s = ca.SX.sym("carry", ns + n_ctrl + p), ca.SX.sym("state", ns)
+    x_d, qddot_d, weight = ca.SX.sym("x_d", n2), ca.SX.sym("qddot_d", ws.n), ca.SX.sym("weight")
+    ctrl, theta_plant = ca.SX.sym("ctrl", n_ctrl), ca.SX.sym("theta_plant", p)
+    theta = ca.SX.sym("theta", p)
+    s_next, _ = step(s, x_d, qddot_d, ca.DM.zeros(step.size1_in("v")),
+                     ca.DM.zeros(step.size1_in("w")), ctrl, theta_plant, theta)
+    xi = xi_transform(n2) @ s[: 2 * n2] - ca.vertcat(ca.DM.zeros(n2, 1), x_d)
+    J = weight * ca.sumsqr(xi) + ca.dot(carry[:ns], s_next)
+    carry_next = (ca.gradient(J, ca.vertcat(s, ctrl, theta_plant))
+                  + ca.vertcat(ca.DM.zeros(ns), carry[ns:]))
+    return kernels.function(ws, f"mse_mean_vjp_{law}",
+                            [carry, s, x_d, qddot_d, weight, ctrl, theta_plant, theta],
+                            [carry_next], ["carry", "state", "x_d", "qddot_d", "weight", "ctrl",
+                                           "theta_plant", "theta"], ["carry_next"])
+
+
+def mean_adjoint_function(ws, law, horizon=HORIZON) -> ca.Function:
+    """``mse_mean_adjoint_<law>``: the backward sweep of :func:`mean_vjp_function` (the
+    gradient of the mean part; with ``mse_adjoint``'s, of the whole E‖ξ‖²)."""
+    return _adjoint_sweep(mean_vjp_function(ws, law), f"mse_mean_adjoint_{law}", horizon)
 
 
 def _per_sample_inputs(fn, per_sample, horizon, *, first):
@@ -231,7 +304,7 @@ def steady_state_function(ws, law) -> ca.Function:
     Fz, Phi_m, Gamma_m = lin(zm, Pm, xdm, cm, thm, tm)
     m = (2 * n2) ** 2
     vec_sigma = ca.solve(ca.MX.eye(m) - ca.kron(Phi_m, Phi_m), ca.vec(Gamma_m @ Gamma_m.T), "qr")
-    T = _xi_transform(n2)
+    T = xi_transform(n2)
     Sigma = ca.reshape(vec_sigma, 2 * n2, 2 * n2)
     xi = T @ zm - ca.vertcat(ca.DM.zeros(n2, 1), xdm)
     mse = ca.trace(T @ Sigma @ T.T) + ca.sumsqr(xi)
@@ -245,10 +318,14 @@ def generated(ws, *, sx_only: bool = False) -> dict[str, list]:
     gains — the steady state and the adjoint sweep (``sx_only``: the SX Functions only)."""
     if not ws.options.sensitivity:
         return {}
-    entries = [Entry(printed_error_dynamics_function(ws))]
+    entries, adjoint = [Entry(printed_error_dynamics_function(ws))], []
+    chained = ws.options.linearisation == "chained"
+    if sx_only and chained:    # its steps, horizons and adjoint sweep are MX
+        return {"sensitivity": entries, ADJOINT_GROUP: [Entry(mean_vjp_function(ws, "fixed"))]}
     if sx_only:   # the horizons, the adjoint sweep and the steady state are MX
-        return {"sensitivity": entries + [Entry(mse_step_function(ws, law)) for law in LAWS]
-                + [Entry(mse_vjp_function(ws, "fixed"))]}
+        return {"sensitivity": entries + [Entry(mse_step_function(ws, law)) for law in LAWS],
+                ADJOINT_GROUP: [Entry(mse_vjp_function(ws, "fixed")),
+                                Entry(mean_vjp_function(ws, "fixed"))]}
     for law in LAWS:
         entries += [Entry(mse_step_function(ws, law)),
                     mapaccum_entry(mse_step_core_function(ws, law),
@@ -257,9 +334,16 @@ def generated(ws, *, sx_only: bool = False) -> dict[str, list]:
         if law == "fixed":
             # The lyapunov law's gain vanishes with the error (f = 0 at rest), so its loop
             # has no stable equilibrium to linearise about: the worst case is for fixed gains.
-            entries.append(Entry(steady_state_function(ws, law)))
+            # Chained (an arm's): not generated, its (4n)² × (4n)² solve is 784 × 784 for a
+            # 7-joint arm; runtime solves the Lyapunov equation of mse_step's Φ, Γ instead.
+            if not chained:
+                entries.append(Entry(steady_state_function(ws, law)))
             # Compiled only, as the reverse-mode gradient was: the backward step holds second
-            # derivatives of the loop (49 k flat instructions, 3.7 MB serialized).
-            entries += [Entry(mse_vjp_function(ws, law), fallback=Fallback("none")),
-                        Entry(mse_adjoint_function(ws, law), fallback=Fallback("none"))]
-    return {"sensitivity": entries}
+            # derivatives of the loop (49 k flat instructions, 3.7 MB serialized). A group of
+            # its own: most of the C (Panda's: 6 of 7.5 MB), compiled while the predictions
+            # run, and the kernels it shares with the steps go to kernels.c.
+            adjoint += [Entry(mse_vjp_function(ws, law), fallback=Fallback("none")),
+                        Entry(mse_adjoint_function(ws, law), fallback=Fallback("none")),
+                        Entry(mean_vjp_function(ws, law), fallback=Fallback("none")),
+                        Entry(mean_adjoint_function(ws, law), fallback=Fallback("none"))]
+    return {"sensitivity": entries, ADJOINT_GROUP: adjoint}

@@ -178,6 +178,27 @@ m friction}/\partial\dot q
                             ["x", "tau", "h", "theta"], ["psi_h"])
 
 
+def inverse_dynamics_jacobian(ws, x, a, theta):
+    """∂(M(q)a + N(q, q̇))/∂x at fixed a, and M(q). psi(x, ID(x, a)) = a for every x, so
+    ∂ID/∂x = −M ∂psi/∂x at τ = ID(x, a): one psi_jac call, no derivative code of its own
+    (a Jacobian of the expression is 3 × psi_jac's C, and its adjoint 3 × more)."""
+    n = ws.n
+    M = ws.function("M")(x[:n], theta)
+    tau = M @ a + ws.function("N")(x[:n], x[n:], theta)
+    return -M @ ws.function("psi_jac")(x, tau, theta)[n:, :], M
+
+
+def friction_rate(ws, x, a, theta):
+    """∂(D(q, q̇) a)/∂x at fixed a, D = friction_jac: structurally zero for a linear damping
+    (D constant). ``x`` is a symbol."""
+    n = ws.n
+    D = _flat(ws, "friction_jac")(x[:n], x[n:], theta)
+    if D.nnz() == 0:
+        return ca.SX(n, 2 * n)
+    a_held = ca.SX.sym("a_held", n)
+    return ca.substitute(ca.jacobian(D @ a_held, x), a_held, a)
+
+
 def noise_map(ws, q, sigma_w, sigma_a, theta):
     """M(q)⁻¹Σ_w + σ_a I (n × n): q̈'s noise map, from the torque noise Σ_w dB and the
     acceleration noise σ_a dB [rad·s^-1.5] (every joint's, whatever its inertia)."""

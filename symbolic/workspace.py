@@ -34,6 +34,11 @@ class GenerateOptions:
         ``("kalman-bucy",)``: its unrolled RK4 substeps are most of the generated C.
     sensitivity : bool
         Also generate the Chapter 5 error dynamics and mean-square-error functions.
+    linearisation : {"exact", "chained"}
+        How the Chapter 5 functions linearise the loop: CasADi's Jacobian of the whole sample
+        (``"exact"``, the Phantom's), or the chain rule through each block's own Jacobian kernel
+        (``"chained"``, for a URDF arm: 40 MB of C and 5 ms a sample for UR5 the exact way;
+        ``symbolic.linearisation``).
     ekf_scheme : {"rosenbrock", "rk4", "rk4-exact"}
         How the EKF predicts: an L-stable Rosenbrock step (default), or the thesis's RK4 step
         with Φ by a series or exactly (README, "Where itogen departs from its specification").
@@ -41,12 +46,16 @@ class GenerateOptions:
 
     observers: tuple[str, ...] = ()
     sensitivity: bool = False
+    linearisation: str = "exact"
     ekf_scheme: str = "rosenbrock"
 
     def __post_init__(self):
         from symbolic.lagrangian import ModelError
 
         object.__setattr__(self, "observers", tuple(self.observers))
+        if self.linearisation not in ("exact", "chained"):
+            raise ModelError(f"unknown linearisation={self.linearisation!r}; use 'exact' or "
+                             "'chained'")
         if self.ekf_scheme not in EKF_SCHEMES:
             raise ModelError(f"unknown EKF scheme ekf_scheme={self.ekf_scheme!r}; use one of "
                              f"{', '.join(EKF_SCHEMES)}")

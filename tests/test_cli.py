@@ -275,7 +275,8 @@ def test_simulate_reports_each_diverged_seed_in_one_line(tmp_path):
     assert "diverged: seeds 0, 1, 2, first at t = 0 s" in human.stdout
 
 
-@pytest.mark.parametrize(("quick", "groups"), [(True, ()), (False, ("sensitivity",))])
+@pytest.mark.parametrize(("quick", "groups"), [(True, ()),
+                                               (False, ("sensitivity", "sensitivity_adjoint"))])
 def test_only_a_full_reproduce_compiles_chapter_5_ahead(tmp_path, monkeypatch, quick, groups):
     """A quick run skips Chapter 5 (its report says so, to save that compile): it must not
     compile Chapter 5's library in the background either. The full run does, ahead of use."""

@@ -18,6 +18,42 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
+int itogen_phantom_omni_k_adj1_closed_loop_step_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_k_adj1_closed_loop_step_fixed_checkout(void);
+void itogen_phantom_omni_k_adj1_closed_loop_step_fixed_release(int mem);
+void itogen_phantom_omni_k_adj1_closed_loop_step_fixed_incref(void);
+void itogen_phantom_omni_k_adj1_closed_loop_step_fixed_decref(void);
+casadi_int itogen_phantom_omni_k_adj1_closed_loop_step_fixed_n_in(void);
+casadi_int itogen_phantom_omni_k_adj1_closed_loop_step_fixed_n_out(void);
+casadi_real itogen_phantom_omni_k_adj1_closed_loop_step_fixed_default_in(casadi_int i);
+const char* itogen_phantom_omni_k_adj1_closed_loop_step_fixed_name_in(casadi_int i);
+const char* itogen_phantom_omni_k_adj1_closed_loop_step_fixed_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_k_adj1_closed_loop_step_fixed_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_k_adj1_closed_loop_step_fixed_sparsity_out(casadi_int i);
+int itogen_phantom_omni_k_adj1_closed_loop_step_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_k_adj1_closed_loop_step_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_k_adj1_closed_loop_step_fixed_SZ_ARG 38
+#define itogen_phantom_omni_k_adj1_closed_loop_step_fixed_SZ_RES 18
+#define itogen_phantom_omni_k_adj1_closed_loop_step_fixed_SZ_IW 0
+#define itogen_phantom_omni_k_adj1_closed_loop_step_fixed_SZ_W 548
+int itogen_phantom_omni_k_adj1_control_step_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_k_adj1_control_step_fixed_checkout(void);
+void itogen_phantom_omni_k_adj1_control_step_fixed_release(int mem);
+void itogen_phantom_omni_k_adj1_control_step_fixed_incref(void);
+void itogen_phantom_omni_k_adj1_control_step_fixed_decref(void);
+casadi_int itogen_phantom_omni_k_adj1_control_step_fixed_n_in(void);
+casadi_int itogen_phantom_omni_k_adj1_control_step_fixed_n_out(void);
+casadi_real itogen_phantom_omni_k_adj1_control_step_fixed_default_in(casadi_int i);
+const char* itogen_phantom_omni_k_adj1_control_step_fixed_name_in(casadi_int i);
+const char* itogen_phantom_omni_k_adj1_control_step_fixed_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_k_adj1_control_step_fixed_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_k_adj1_control_step_fixed_sparsity_out(casadi_int i);
+int itogen_phantom_omni_k_adj1_control_step_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_k_adj1_control_step_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_k_adj1_control_step_fixed_SZ_ARG 26
+#define itogen_phantom_omni_k_adj1_control_step_fixed_SZ_RES 10
+#define itogen_phantom_omni_k_adj1_control_step_fixed_SZ_IW 0
+#define itogen_phantom_omni_k_adj1_control_step_fixed_SZ_W 0
 int itogen_phantom_omni_k_closed_loop_step_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int itogen_phantom_omni_k_closed_loop_step_fixed_checkout(void);
 void itogen_phantom_omni_k_closed_loop_step_fixed_release(int mem);
@@ -90,6 +126,42 @@ int itogen_phantom_omni_k_control_step_lyapunov_work_bytes(casadi_int *sz_arg, c
 #define itogen_phantom_omni_k_control_step_lyapunov_SZ_RES 8
 #define itogen_phantom_omni_k_control_step_lyapunov_SZ_IW 0
 #define itogen_phantom_omni_k_control_step_lyapunov_SZ_W 0
+int itogen_phantom_omni_k_fwd1_closed_loop_step_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_checkout(void);
+void itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_release(int mem);
+void itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_incref(void);
+void itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_decref(void);
+casadi_int itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_n_in(void);
+casadi_int itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_n_out(void);
+casadi_real itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_default_in(casadi_int i);
+const char* itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_name_in(casadi_int i);
+const char* itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_sparsity_out(casadi_int i);
+int itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_SZ_ARG 46
+#define itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_SZ_RES 10
+#define itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_SZ_IW 0
+#define itogen_phantom_omni_k_fwd1_closed_loop_step_fixed_SZ_W 360
+int itogen_phantom_omni_k_fwd1_control_step_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_k_fwd1_control_step_fixed_checkout(void);
+void itogen_phantom_omni_k_fwd1_control_step_fixed_release(int mem);
+void itogen_phantom_omni_k_fwd1_control_step_fixed_incref(void);
+void itogen_phantom_omni_k_fwd1_control_step_fixed_decref(void);
+casadi_int itogen_phantom_omni_k_fwd1_control_step_fixed_n_in(void);
+casadi_int itogen_phantom_omni_k_fwd1_control_step_fixed_n_out(void);
+casadi_real itogen_phantom_omni_k_fwd1_control_step_fixed_default_in(casadi_int i);
+const char* itogen_phantom_omni_k_fwd1_control_step_fixed_name_in(casadi_int i);
+const char* itogen_phantom_omni_k_fwd1_control_step_fixed_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_k_fwd1_control_step_fixed_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_k_fwd1_control_step_fixed_sparsity_out(casadi_int i);
+int itogen_phantom_omni_k_fwd1_control_step_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_k_fwd1_control_step_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_k_fwd1_control_step_fixed_SZ_ARG 28
+#define itogen_phantom_omni_k_fwd1_control_step_fixed_SZ_RES 8
+#define itogen_phantom_omni_k_fwd1_control_step_fixed_SZ_IW 0
+#define itogen_phantom_omni_k_fwd1_control_step_fixed_SZ_W 0
 void itogen_phantom_omni_k_kernels_casadi_version(int* major, int* minor, int* patch);
 int itogen_phantom_omni_k_kernels_casadi_int_size(void);
 int itogen_phantom_omni_k_kernels_casadi_real_size(void);

@@ -68,10 +68,10 @@ const casadi_int* itogen_phantom_omni_mse_horizon_fixed_sparsity_in(casadi_int i
 const casadi_int* itogen_phantom_omni_mse_horizon_fixed_sparsity_out(casadi_int i);
 int itogen_phantom_omni_mse_horizon_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int itogen_phantom_omni_mse_horizon_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define itogen_phantom_omni_mse_horizon_fixed_SZ_ARG 88
-#define itogen_phantom_omni_mse_horizon_fixed_SZ_RES 41
+#define itogen_phantom_omni_mse_horizon_fixed_SZ_ARG 82
+#define itogen_phantom_omni_mse_horizon_fixed_SZ_RES 38
 #define itogen_phantom_omni_mse_horizon_fixed_SZ_IW 0
-#define itogen_phantom_omni_mse_horizon_fixed_SZ_W 1751695
+#define itogen_phantom_omni_mse_horizon_fixed_SZ_W 1104695
 int itogen_phantom_omni_steady_state_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int itogen_phantom_omni_steady_state_fixed_checkout(void);
 void itogen_phantom_omni_steady_state_fixed_release(int mem);
@@ -90,42 +90,6 @@ int itogen_phantom_omni_steady_state_fixed_work_bytes(casadi_int *sz_arg, casadi
 #define itogen_phantom_omni_steady_state_fixed_SZ_RES 28
 #define itogen_phantom_omni_steady_state_fixed_SZ_IW 0
 #define itogen_phantom_omni_steady_state_fixed_SZ_W 13188
-int itogen_phantom_omni_mse_vjp_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int itogen_phantom_omni_mse_vjp_fixed_checkout(void);
-void itogen_phantom_omni_mse_vjp_fixed_release(int mem);
-void itogen_phantom_omni_mse_vjp_fixed_incref(void);
-void itogen_phantom_omni_mse_vjp_fixed_decref(void);
-casadi_int itogen_phantom_omni_mse_vjp_fixed_n_in(void);
-casadi_int itogen_phantom_omni_mse_vjp_fixed_n_out(void);
-casadi_real itogen_phantom_omni_mse_vjp_fixed_default_in(casadi_int i);
-const char* itogen_phantom_omni_mse_vjp_fixed_name_in(casadi_int i);
-const char* itogen_phantom_omni_mse_vjp_fixed_name_out(casadi_int i);
-const casadi_int* itogen_phantom_omni_mse_vjp_fixed_sparsity_in(casadi_int i);
-const casadi_int* itogen_phantom_omni_mse_vjp_fixed_sparsity_out(casadi_int i);
-int itogen_phantom_omni_mse_vjp_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int itogen_phantom_omni_mse_vjp_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define itogen_phantom_omni_mse_vjp_fixed_SZ_ARG 98
-#define itogen_phantom_omni_mse_vjp_fixed_SZ_RES 53
-#define itogen_phantom_omni_mse_vjp_fixed_SZ_IW 0
-#define itogen_phantom_omni_mse_vjp_fixed_SZ_W 5265
-int itogen_phantom_omni_mse_adjoint_fixed(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int itogen_phantom_omni_mse_adjoint_fixed_checkout(void);
-void itogen_phantom_omni_mse_adjoint_fixed_release(int mem);
-void itogen_phantom_omni_mse_adjoint_fixed_incref(void);
-void itogen_phantom_omni_mse_adjoint_fixed_decref(void);
-casadi_int itogen_phantom_omni_mse_adjoint_fixed_n_in(void);
-casadi_int itogen_phantom_omni_mse_adjoint_fixed_n_out(void);
-casadi_real itogen_phantom_omni_mse_adjoint_fixed_default_in(casadi_int i);
-const char* itogen_phantom_omni_mse_adjoint_fixed_name_in(casadi_int i);
-const char* itogen_phantom_omni_mse_adjoint_fixed_name_out(casadi_int i);
-const casadi_int* itogen_phantom_omni_mse_adjoint_fixed_sparsity_in(casadi_int i);
-const casadi_int* itogen_phantom_omni_mse_adjoint_fixed_sparsity_out(casadi_int i);
-int itogen_phantom_omni_mse_adjoint_fixed_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int itogen_phantom_omni_mse_adjoint_fixed_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define itogen_phantom_omni_mse_adjoint_fixed_SZ_ARG 138
-#define itogen_phantom_omni_mse_adjoint_fixed_SZ_RES 58
-#define itogen_phantom_omni_mse_adjoint_fixed_SZ_IW 0
-#define itogen_phantom_omni_mse_adjoint_fixed_SZ_W 2305108
 int itogen_phantom_omni_mse_step_lyapunov(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int itogen_phantom_omni_mse_step_lyapunov_checkout(void);
 void itogen_phantom_omni_mse_step_lyapunov_release(int mem);
@@ -158,10 +122,10 @@ const casadi_int* itogen_phantom_omni_mse_horizon_lyapunov_sparsity_in(casadi_in
 const casadi_int* itogen_phantom_omni_mse_horizon_lyapunov_sparsity_out(casadi_int i);
 int itogen_phantom_omni_mse_horizon_lyapunov_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int itogen_phantom_omni_mse_horizon_lyapunov_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define itogen_phantom_omni_mse_horizon_lyapunov_SZ_ARG 88
-#define itogen_phantom_omni_mse_horizon_lyapunov_SZ_RES 41
+#define itogen_phantom_omni_mse_horizon_lyapunov_SZ_ARG 82
+#define itogen_phantom_omni_mse_horizon_lyapunov_SZ_RES 38
 #define itogen_phantom_omni_mse_horizon_lyapunov_SZ_IW 0
-#define itogen_phantom_omni_mse_horizon_lyapunov_SZ_W 1751762
+#define itogen_phantom_omni_mse_horizon_lyapunov_SZ_W 1104762
 void itogen_phantom_omni_sensitivity_casadi_version(int* major, int* minor, int* patch);
 int itogen_phantom_omni_sensitivity_casadi_int_size(void);
 int itogen_phantom_omni_sensitivity_casadi_real_size(void);

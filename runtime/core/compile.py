@@ -30,6 +30,16 @@ COMPILE_FLAGS = ("-O3", "-fPIC", "-shared", "-std=c99")
 #: -march=native 605 k and 551 k).
 LARGE = 512_000
 LARGE_OPT = "-O1"
+#: A source larger than this is compiled at -Og: GCC's register allocation at -O1 on CasADi's
+#: straight-line functions grows faster than the file. Panda's 5.9 MB Chapter 5 adjoint,
+#: compile seconds / its 10⁴-sample sweep: -O1 157 / 15 (125 s of the compile allocating
+#: registers), -Og 52 / 12, -O0 13.5 / 36 (-O1 -fno-tree-ter: 148 s); two compiles at a time.
+HUGE = 3_000_000
+HUGE_OPT = "-Og"
+#: Added to LARGE_OPT: -O1 vectorizes no loop, and the few loops of a large file are its
+#: matrix products (the chained mse step's dense Φ Σ Φᵀ …: Panda's 10⁴-sample horizon 4.3 →
+#: 2.2 s); its straight-line kernels have no loops, so the compile takes as long.
+LARGE_EXTRA = "-ftree-loop-vectorize"
 #: Optimisation per group where -O1 would lose speed, measured on Panda (gcc 12, this
 #: machine's AMD EPYC, each file alone on a core, before kernels.c took the kernels out of the
 #: group files). Compile seconds at -O1 / -O3 and what they run:
@@ -52,19 +62,23 @@ NATIVE = "-march=native"
 
 def _source_flags(folder: Path, source: str) -> list[str]:
     """The compile flags of one generated source (COMPILE_FLAGS; GROUP_OPT's level, else
-    LARGE_OPT above LARGE bytes; NATIVE where the compiler takes it)."""
+    HUGE_OPT above HUGE bytes and LARGE_OPT above LARGE; NATIVE where the compiler takes
+    it)."""
+    size = (folder / source).stat().st_size
     opt = GROUP_OPT.get(source[:-2]) or (
-        LARGE_OPT if (folder / source).stat().st_size > LARGE else None)
+        HUGE_OPT if size > HUGE else LARGE_OPT if size > LARGE else None)
     flags = [opt if (opt and f.startswith("-O")) else f for f in COMPILE_FLAGS if f != "-shared"]
-    return flags + ([NATIVE] if _takes_native(compiler()) else [])
+    cc = compiler()
+    extra = [LARGE_EXTRA] if opt == LARGE_OPT and _takes(cc, LARGE_EXTRA) else []
+    return flags + extra + ([NATIVE] if _takes(cc, NATIVE) else [])
 
 
 @functools.cache
-def _takes_native(cc: str | None) -> bool:
-    """Whether ``cc`` compiles with :data:`NATIVE` (GCC and Clang do)."""
+def _takes(cc: str | None, flag: str) -> bool:
+    """Whether ``cc`` compiles with ``flag`` (GCC and Clang take :data:`NATIVE`)."""
     if cc is None:
         return False
-    probe = subprocess.run([cc, NATIVE, "-x", "c", "-c", "-o", os.devnull, "-"],
+    probe = subprocess.run([cc, flag, "-x", "c", "-c", "-o", os.devnull, "-"],
                            input="int main(void) { return 0; }\n", capture_output=True,
                            text=True)
     return probe.returncode == 0
@@ -80,7 +94,7 @@ def _required_compiler() -> str:
 
 def _key(parts: list, cc: str) -> str:
     """A cache key of what a build depends on, and of the CPU when it is built for it."""
-    return hashlib.sha256(json.dumps(parts + ([_cpu()] if _takes_native(cc) else []))
+    return hashlib.sha256(json.dumps(parts + ([_cpu()] if _takes(cc, NATIVE) else []))
                           .encode()).hexdigest()[:20]
 
 

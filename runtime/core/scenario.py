@@ -213,12 +213,13 @@ def load_scenario(name_or_path: str, *, kind: str = "control", model: str | None
 
 def scenario_and_model(scenario: str | None, urdf: str | None, *,
                        lock: Mapping[str, float | None] | None = None,
-                       fix_inertia: bool = False, groups=None):
+                       fix_inertia: bool = False, groups=None, sensitivity: bool = False):
     """The control scenario and model folder of ``--scenario``/``--urdf``: a scenario file for
     the URDF's model, the URDF's default scenario, or a scenario with its own model
     (``lock``, ``fix_inertia``: how the URDF's model is made). ``groups(manifest)``: the
     function groups the command will call, compiled in the background from the moment the
-    URDF's code is generated (with ``dynamics``, which its default scenario calls)."""
+    URDF's code is generated (with ``dynamics``, which its default scenario calls).
+    ``sensitivity``: the URDF's folder with the Chapter 5 group."""
     from runtime.core.loader import prefetch, read_manifest
     from runtime.core.urdf import generated_for_urdf
 
@@ -230,7 +231,8 @@ def scenario_and_model(scenario: str | None, urdf: str | None, *,
             raise ItogenError.naming("give {scenario} (test-a, test-b or a .toml file) or "
                                      "{urdf} PATH")
         return load_scenario(scenario), None
-    folder = generated_for_urdf(urdf, lock=lock, fix_inertia=fix_inertia)
+    folder = generated_for_urdf(urdf, lock=lock, fix_inertia=fix_inertia,
+                                sensitivity=sensitivity)
     if groups is not None:
         prefetch(folder, ("dynamics", *groups(read_manifest(folder))), eager=False)
     if scenario == "contact":

@@ -48,40 +48,47 @@ def generator_fingerprint() -> str:
 
 
 def cache_key(data: bytes, *, lock: Mapping[str, float | None] | None = None,
-              fix_inertia: bool = False) -> str:
+              fix_inertia: bool = False, sensitivity: bool = False) -> str:
     """The cache folder's name of a URDF's model: its bytes' sha256, and when the model is
-    made with options, theirs."""
+    made or generated with options, theirs."""
     key = hashlib.sha256(data).hexdigest()[:16]
-    if not lock and not fix_inertia:
+    if not lock and not fix_inertia and not sensitivity:
         return key
-    options = json.dumps({"lock": dict(sorted((lock or {}).items())),
-                          "fix_inertia": fix_inertia}, sort_keys=True)
+    chosen = {"lock": dict(sorted((lock or {}).items())), "fix_inertia": fix_inertia}
+    if sensitivity:             # absent otherwise: the folders made before it keep their names
+        chosen["sensitivity"] = True
+    options = json.dumps(chosen, sort_keys=True)
     return f"{key}-{hashlib.sha256(options.encode()).hexdigest()[:12]}"
 
 
 def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
-                       fix_inertia: bool = False, quiet: bool = False) -> Path:
+                       fix_inertia: bool = False, quiet: bool = False,
+                       sensitivity: bool = False) -> Path:
     """The generated folder of a URDF's model (``lock``, ``fix_inertia``: as
-    :func:`~symbolic.models.from_urdf` takes them), generated now if the cache has none."""
+    :func:`~symbolic.models.from_urdf` takes them), generated now if the cache has none.
+    ``sensitivity``: a folder that also holds the Chapter 5 group, its linearisation chained
+    through the blocks' Jacobians (``GenerateOptions.linearisation``)."""
     path = Path(path)
     check_urdf_path(path)
     root = cache_dir() / "urdf" / generator_fingerprint() / cache_key(
-        path.read_bytes(), lock=lock, fix_inertia=fix_inertia)
+        path.read_bytes(), lock=lock, fix_inertia=fix_inertia, sensitivity=sensitivity)
     existing = [p for p in root.glob(f"*/{MANIFEST}")] if root.is_dir() else []
     if existing:
         return existing[0].parent
     from symbolic.codegen import generate_model  # the one symbolic import: generating
     from symbolic.models import from_urdf
-    from symbolic.workspace import Workspace
+    from symbolic.workspace import GenerateOptions, Workspace
 
     model = from_urdf(path, lock=lock, fix_inertia=fix_inertia)
+    options = (GenerateOptions(sensitivity=True, linearisation="chained") if sensitivity
+               else GenerateOptions())
     if not quiet:
         print(f"itogen: generating code for {model.name} ({model.n} joints) from {path.name}, "
               f"once, into {root}", file=sys.stderr)
         for note in model.manifest_extra.get("notes", []):
             print(f"itogen: note: {note}", file=sys.stderr)
     with Progress(1, f"generating {model.name}", enabled=not quiet, min_seconds=1.0) as bar:
-        return generate_model(Workspace(model), root, steps=bar)
+        return generate_model(Workspace(model, options), root, steps=bar)
 
 
 def link_kinematics_for(path, link: str, *, lock: Mapping[str, float | None] | None = None,

@@ -202,7 +202,7 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
         info = generated.manifest["functions"]
         # Chapter 5 functions (10⁴-sample horizons) are checked by the sensitivity checks.
         compiled = [f for f in generated.function_names if info[f].get("compiled", True)
-                    and info[f]["group"] != "sensitivity"]
+                    and not info[f]["group"].startswith("sensitivity")]
         for fname in compiled:
             vm = references[fname]
             saved = load_serialized(generated.folder, fname, generated.manifest)

@@ -19,7 +19,7 @@ from runtime.estimation.report import section_estimation
 from runtime.force.report import section_force
 from runtime.report.document import Report, check_table
 from runtime.report.summary import section_inventory, section_summary
-from runtime.sensitivity.report import section_sensitivity
+from runtime.sensitivity.report import section_sensitivity, section_sensitivity_urdf
 
 Step = Callable[[Report, dict], None]
 
@@ -154,6 +154,7 @@ def steps() -> list[tuple[str, Step]]:
         ("m11 finding", section_m11_finding),
         ("chapter 4 control", section_control),
         ("chapter 5 sensitivity", section_sensitivity),
+        ("chapter 5 on a URDF arm", section_sensitivity_urdf),
         ("chapter 6 estimation", section_chapter6_joined),
         ("force at a link", section_force),
         ("performance", section_performance),
@@ -182,7 +183,7 @@ def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True
     # Compile what the checks and Chapter 5 will need while the first steps run (the compiler
     # is single-threaded per file; the Chapter 5 file alone takes ~10 s). A quick run skips
     # Chapter 5 and its checks: it needs none of that library.
-    prefetch("phantom_omni", () if quick else ("sensitivity",))
+    prefetch("phantom_omni", () if quick else ("sensitivity", "sensitivity_adjoint"))
     seconds = {}
     for label, step in todo:
         bar.running(label)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import copy
 import json
 
-import casadi as ca
 import numpy as np
 
 from runtime.control.simulate import CAUSES, chunk_divergence, divergence_text, initial_state
@@ -90,11 +89,35 @@ def _predict(gen, scenario, law, theta_plant) -> dict:
     return {"mse": c + m, "cov": c, "mean": m}
 
 
-def gradient(gen, scenario, law, theta_plant) -> dict:
+def gradient(gen, scenario, law, theta_plant, *, whole: bool = False) -> dict:
     """d Tr(TΣTᵀ)/d(ω0, ζ0, θ) by the adjoint: ``mse_horizon``'s forward sweep, then the
-    generated backward sweep ``mse_adjoint`` over the samples in reverse order."""
-    result = _memo(_gradient, gen, scenario, law, np.asarray(theta_plant, float))
+    generated backward sweep ``mse_adjoint`` over the samples in reverse order. ``whole``: of
+    the whole E‖ξ‖², the mean part ‖ξ̄‖² with it (under ``"cov"`` then)."""
+    compute = _gradient_whole if whole else _gradient
+    result = _memo(compute, gen, scenario, law, np.asarray(theta_plant, float))
     return {**result, "theta": result["theta"].copy()}
+
+
+def _gradient_whole(gen, scenario, law, theta_plant) -> dict:
+    """The noise part's gradient (:func:`gradient`, computed once) plus the mean part's, by
+    its own sweep over the loop states (``mse_mean_adjoint``)."""
+    noise = gradient(gen, scenario, law, theta_plant)
+    state0, x_d, qddot_d, weights, _ = horizon_inputs(gen, scenario, law)
+    ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
+    out = gen.fast(f"mse_horizon_{law}")(state0=state0, x_d=x_d, qddot_d=qddot_d, ctrl=ctrl,
+                                         theta_plant=theta_plant, theta=gen.theta_nominal)
+    n_loop = state0.size - (4 * gen.n) ** 2
+    entering = np.column_stack([state0, out["state"][:, :-1]])[:n_loop, ::-1]
+    carry = np.ravel(gen.fast(f"mse_mean_adjoint_{law}")(
+        carry0=np.zeros(n_loop + ctrl.size + theta_plant.size), state=entering,
+        x_d=x_d[:, ::-1], qddot_d=qddot_d[:, ::-1], weight=weights[::-1], ctrl=ctrl,
+        theta_plant=theta_plant, theta=gen.theta_nominal)["carry"])
+    g_ctrl, g_theta = carry[n_loop:n_loop + ctrl.size], carry[n_loop + ctrl.size:]
+    k = _ctrl_index(gen)
+    mean = float(weights @ np.ravel(out["mse_mean"]))
+    return {"cov": noise["cov"] + mean, "omega0": noise["omega0"] + float(g_ctrl[k["omega0"]]),
+            "zeta0": noise["zeta0"] + float(g_ctrl[k["zeta0"]]),
+            "theta": noise["theta"] + g_theta}
 
 
 def _gradient(gen, scenario, law, theta_plant) -> dict:
@@ -125,32 +148,40 @@ def _ctrl_index(gen):
     return index
 
 
-def gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> float:
-    """Max relative error of the AD gradient against central differences of the C: in ω0 and
-    ζ0 each, and in θ along two random directions."""
-    if f"mse_adjoint_{law}" not in gen.function_names:
-        raise ItogenError(f"no generated gradient for law {law!r}")
-    ad = gradient(gen, scenario, law, theta_plant)
-    errors = []
+def gradient_differences(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> list:
+    """Central differences of the compiled prediction's noise part: in ω0 and ζ0 each, and
+    in θ along two random directions; ``(key, fd)`` with key ``"omega0"``, ``"zeta0"`` or the
+    direction. They need no gradient, so they can run while its library compiles."""
+    differences = []
     for key, scale in (("omega0", scenario.data["gain"]["omega0"]),
                        ("zeta0", scenario.data["gain"]["zeta0"])):
         h = rel_step * scale
         up, down = copy.deepcopy(scenario), copy.deepcopy(scenario)
         up.data["gain"][key] += h
         down.data["gain"][key] -= h
-        fd = (predict(gen, up, law, theta_plant)["cov"]
-              - predict(gen, down, law, theta_plant)["cov"]) / (2 * h)
-        errors.append(abs(ad[key] - fd) / max(abs(fd), 1e-300))
-    # θ (8 entries) along two random directions (scaled per entry): each is 2 predictions of
-    # the 10⁴-sample horizon instead of 2 per entry; a wrong entry changes g·v almost surely.
+        differences.append((key, (predict(gen, up, law, theta_plant)["cov"]
+                                  - predict(gen, down, law, theta_plant)["cov"]) / (2 * h)))
+    # θ along two random directions (scaled per entry): each is 2 predictions of the
+    # 10⁴-sample horizon instead of 2 per entry; a wrong entry changes g·v almost surely.
     rng = np.random.default_rng(7)
     scale = np.maximum(np.abs(theta_plant), 1e-3)
     for _ in range(2):
         v = rng.standard_normal(theta_plant.size) * scale
         h = rel_step
-        fd = (predict(gen, scenario, law, theta_plant + h * v)["cov"]
-              - predict(gen, scenario, law, theta_plant - h * v)["cov"]) / (2 * h)
-        errors.append(abs(float(ad["theta"] @ v) - fd) / max(abs(fd), 1e-300))
+        differences.append((v, (predict(gen, scenario, law, theta_plant + h * v)["cov"]
+                                - predict(gen, scenario, law, theta_plant - h * v)["cov"])
+                            / (2 * h)))
+    return differences
+
+
+def gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> float:
+    """Max relative error of the AD gradient against :func:`gradient_differences`."""
+    if f"mse_adjoint_{law}" not in gen.function_names:
+        raise ItogenError(f"no generated gradient for law {law!r}")
+    differences = gradient_differences(gen, scenario, law, theta_plant, rel_step=rel_step)
+    ad = gradient(gen, scenario, law, theta_plant)
+    errors = [abs((ad[key] if isinstance(key, str) else float(ad["theta"] @ key)) - fd)
+              / max(abs(fd), 1e-300) for key, fd in differences]
     return float(max(errors))
 
 
@@ -261,54 +292,3 @@ def measured_mse(gen, scenario, law, theta_plant, seeds, *, base_seed=0,
             raise ItogenError(f"the Monte Carlo run of {scenario.name}, law {law}, seed {seed} "
                               f"{why}; E‖ξ‖² cannot be estimated")
     return np.array([r["mse"] for r in results])
-
-
-def worst_case(gen, scenario, law) -> dict:
-    """IPOPT: the θ in the ± box maximising the steady-state E‖ξ‖² at rest (the compiled
-    ``steady_state_<law>``, derivatives by finite differences of the C)."""
-    n, n2 = gen.n, 2 * gen.n
-    rest = copy.deepcopy(scenario)
-    rest.data["reference"]["amplitude"] = [0.0] * n
-    ctrl = rest.ctrl_vector(gen.manifest["layouts"]["ctrl"], n)
-    x_d = np.concatenate([np.asarray(rest.data["reference"]["offset"]), np.zeros(n)])
-    P_ss, z0 = _steady_observer(gen, rest, law, ctrl, x_d)
-    library = gen.library_for(f"steady_state_{law}")
-    if library is None:
-        raise ItogenError("the worst case needs the compiled steady_state function")
-    f = ca.external(gen.symbol(f"steady_state_{law}"), str(library),
-                    {"enable_fd": True, "fd_method": "central"})
-    x = ca.MX.sym("x", gen.theta_nominal.size + 2 * n2)
-    p = ca.MX.sym("p", P_ss.size + x_d.size + ctrl.size + gen.theta_nominal.size)
-    mse, g = f(x, p)
-    solver = ca.nlpsol("worst_case", "ipopt", {"x": x, "p": p, "f": -mse, "g": g},
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                        "ipopt.hessian_approximation": "limited-memory", "ipopt.tol": 1e-9,
-                        "ipopt.bound_relax_factor": 0.0})
-    hw, th0 = gen.theta_halfwidth, gen.theta_nominal
-    free = np.full(2 * n2, np.inf)
-    params = np.concatenate([P_ss, x_d, ctrl, th0])
-    sol = solver(x0=np.concatenate([th0, z0]), p=params,
-                 lbx=np.concatenate([th0 - hw, -free]), ubx=np.concatenate([th0 + hw, free]),
-                 lbg=0, ubg=0)
-    nominal = -float(solver(x0=np.concatenate([th0, z0]), p=params,
-                            lbx=np.concatenate([th0, -free]), ubx=np.concatenate([th0, free]),
-                            lbg=0, ubg=0)["f"])
-    theta = np.array(sol["x"]).ravel()[: th0.size]
-    return {"theta": theta, "mse_predicted": -float(sol["f"]), "mse_nominal": nominal,
-            "status": solver.stats()["return_status"], "scenario": rest,
-            "box_position": (theta - th0) / np.where(hw > 0, hw, 1)}
-
-
-def _steady_observer(gen, scenario, law, ctrl, x_d):
-    """Run the noise-free loop at rest for 2 s: the observer covariance P and state settle."""
-    lay = gen.manifest["layouts"]
-    sim = gen.fast(f"closed_loop_sim_{law}")
-    chunk, n = lay["chunk"], gen.n
-    s = initial_state(gen, scenario, x_d)
-    zeros = {k: np.zeros((size, chunk)) for k, size in
-             (("qddot_d", n), ("v", n), ("w", n * lay["n_sub"]))}
-    for _ in range(2):
-        s = sim(s0=s, x_d=np.tile(x_d[:, None], chunk), **zeros, ctrl=ctrl,
-                theta_plant=gen.theta_nominal, theta=gen.theta_nominal)["s"][:, -1]
-    n2 = 2 * n
-    return s[2 * n2:2 * n2 + n2 * n2], s[:2 * n2]

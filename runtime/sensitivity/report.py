@@ -167,3 +167,74 @@ stable (Monte Carlo E‖ξ‖² {r['mse_monte_carlo']['mean']:.4g}), but
 * the gradient check: {nd['grad_check_max_rel_error']}.
 * the worst case at rest: {nd['worst_case']}.
 """
+
+
+#: The URDF arm of the report's Chapter 5 section for a real robot (a source checkout has the
+#: fixtures), and its Monte Carlo runs.
+ARM = "ur5_robot"
+ARM_TRIALS = 20
+
+
+def section_sensitivity_urdf(report, ctx: dict) -> None:
+    """Chapter 5 for a URDF arm: prediction against Monte Carlo and the parameters that matter
+    most (``itogen sensitivity --urdf``), fixed gains."""
+    from runtime.force.report import FIXTURES
+
+    heading = f"Chapter 5 on a URDF arm: {ARM}"
+    urdf = FIXTURES / f"{ARM}.urdf"
+    if ctx["quick"] or not urdf.is_file():
+        report.add(heading, "Not run: " + (
+            "a quick run leaves it out (its first run generates and compiles the arm's "
+            "Chapter 5 functions, ≈ 3 min)." if ctx["quick"] else
+            "the URDF fixtures are in a source checkout."))
+        return
+    from runtime.sensitivity.run import run_sensitivity
+
+    r = run_sensitivity(law="fixed", trials=ARM_TRIALS, urdf=str(urdf),
+                        progress=ctx.get("progress", False), reuse=True)
+    ctx["sensitivity_urdf"] = r
+    report.add(heading, urdf_text(r))
+
+
+def urdf_text(r: dict) -> str:
+    """The section's text from a ``run_sensitivity(urdf=…)`` result."""
+    mc, t, wc, ranking = r["mse_monte_carlo"], r["terms"], r["worst_case"], r["parameters"]
+    z = abs(r["mse_predicted"] - mc["mean"]) / mc["std_of_mean"]
+    rows = ["| rank | parameter | dE‖ξ‖²/dθ | half-width | effect over the half-width |",
+            "|---|---|---|---|---|"]
+    for k, row in enumerate(ranking["top"], 1):
+        unit = row["gradient_unit"].removeprefix("E‖ξ‖² per ")
+        rows.append(f"| {k} | `{row['name']}` | {row['gradient']:+.3g} per {unit} | "
+                    f"{row['halfwidth']:.3g} | {row['effect_over_halfwidth']:.3g} |")
+    bodies = ", ".join(f"{name} {value:.2g}" for name, value in
+                       list(ranking["by_body"].items())[:3])
+    worst = ("not defined: " + r["not_defined"]["worst_case"] if wc is None else
+             f"predicted {wc['mse_predicted']:.4g} against {wc['mse_nominal_predicted']:.4g} at "
+             f"the nominal θ, simulated there {wc['mse_simulated']:.4g} ± "
+             f"{wc['mse_simulated_std_of_mean']:.2g} ({wc['ipopt_status']})")
+    checks = (f"{r['grad_check_max_rel_error']:.2g}; "
+              f"{ranking['grad_check_max_rel_error']:.2g}")
+    return f"""
+`itogen sensitivity --urdf {r['model']}` (its default scenario, fixed gains). θ is each link's
+mass, centre of mass and inertia and each joint's damping ({len(ranking['all'])} entries);
+the perturbed case has ω0 + 10 % and the robot's θ at the upper corner of its ± box (the
+controller keeps the nominal θ). The linearisation is chained through each block's Jacobian
+(the plant's rows exact; the EKF's prediction with psi_jac held at x̂⁺, which differs from the
+exact Jacobian by 1e-6–1e-4 relative on the Phantom).
+
+| quantity | value |
+|---|---|
+| predicted E‖ξ‖² | {r['mse_predicted']:.5g} |
+| X1, X2, X3, X4 | {t['X1']:.3g}, {t['X2']:.3g}, {t['X3']:.3g}, {t['X4']:.3g} |
+| Monte Carlo ({mc['trials']} runs) | {mc['mean']:.5g} ± {mc['std_of_mean']:.2g} |
+| prediction − Monte Carlo, in standard errors | {z:.2f} |
+| AD gradient vs central differences: noise part; whole | {checks} |
+| α0 of the exact A [s⁻¹] | {r['A_exact_alpha0']:.3g} |
+| printed A_t (5.9) vs exact, relative | {r['A_printed_vs_exact_rel']:.3g} |
+
+The five parameters whose error moves E‖ξ‖² the most over their half-width ({ranking['at']}):
+
+{chr(10).join(rows)}
+
+By link, the effects summed: {bodies}. Worst case over the box at rest: {worst}.
+"""

@@ -7,11 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.loader import load
+from runtime.control.simulate import loop_groups
+from runtime.core.loader import load, read_manifest
 from runtime.core.progress import Progress
-from runtime.core.scenario import load_scenario
+from runtime.core.scenario import load_scenario, scenario_and_model
 from runtime.sensitivity import analysis as sens
 from runtime.sensitivity import bounds as sb
+from runtime.sensitivity import parameters, worst_case
 
 D_MEANING = {"printed_d": "matrix size of A_t (as printed under 5.24)",
              "corrected_d": "eigenvector condition number κ(V) of the exact A, max along the "
@@ -23,20 +25,25 @@ D_MEANING = {"printed_d": "matrix size of A_t (as printed under 5.24)",
 _MEMO: dict = {}
 
 
-def run_sensitivity(scenario: str = "test-a", *, law: str = "fixed", trials: int = 20,
+def run_sensitivity(scenario: str | None = None, *, law: str = "fixed", trials: int = 20,
                     out: str | None = None, progress: bool = True,
-                    campaign: dict | None = None, reuse: bool = False) -> dict:
+                    campaign: dict | None = None, reuse: bool = False,
+                    urdf: str | None = None, urdf_options: dict | None = None) -> dict:
     """Predicted vs Monte Carlo E‖ξ‖² for the perturbed case, its terms, the bounds with d as
     printed and corrected, the assumption ‖Φ(t,τ)‖ ≤ e^{−α0(t−τ)} measured, X2's order in δA,
     gradient check, the printed A_t against the exact one, and the worst case over the ± box.
     Where a quantity is not defined for the law, its key is None and ``not_defined`` says why.
     ``reuse``: take the numbers of an earlier ``reuse`` call with the same scenario, law and
-    trials in this process (runs on the default campaign only)."""
-    key, memo = (scenario, law, trials), reuse and not campaign
+    trials in this process (runs on the default campaign only). ``urdf``: that robot's model
+    (``urdf_options``: ``lock``, ``fix_inertia``), its default scenario unless ``scenario``
+    names one; its Chapter 5 functions are generated on first use."""
+    key = (scenario, law, trials, urdf, repr(sorted((urdf_options or {}).items())))
+    memo = reuse and not campaign
     if memo and key in _MEMO:
         result, gen, sc, const = _MEMO[key]
     else:
-        result, gen, sc, const = _compute(scenario, law, trials, progress, campaign)
+        result, gen, sc, const = _compute(scenario, law, trials, progress, campaign, urdf,
+                                          urdf_options or {})
         if memo:
             _MEMO[key] = (result, gen, sc, const)
     result = {**result, "not_defined": dict(result["not_defined"])}   # the figure adds to it
@@ -48,25 +55,52 @@ def run_sensitivity(scenario: str = "test-a", *, law: str = "fixed", trials: int
     return result
 
 
-def _compute(scenario, law, trials, progress, campaign):
+def _model(scenario, law, urdf, urdf_options):
+    """The scenario and the loaded model: the Phantom's (or the scenario's), or a URDF's
+    folder with its Chapter 5 group, whose loop and sensitivity groups compile at once."""
+    if urdf is None:
+        sc = load_scenario(scenario or "test-a")
+        return sc, load(sc.data["model"])
+
+    def groups(manifest):     # the adjoint's (most of the C) compiles while predictions run
+        info = manifest["functions"]
+        return tuple(dict.fromkeys(
+            [*loop_groups(manifest, law, None)] + [info[f"{kind}_{law}"]["group"] for kind in
+                                                   ("mse_horizon", "mse_adjoint")
+                                                   if f"{kind}_{law}" in info]))
+
+    sc, folder = scenario_and_model(scenario, urdf, **urdf_options, groups=groups,
+                                    sensitivity=True)
+    manifest = read_manifest(Path(folder))
+    adjoint = manifest["functions"].get(f"mse_adjoint_{law}", {}).get("group")
+    return sc, load(folder, groups=[g for g in groups(manifest) if g != adjoint])
+
+
+def _compute(scenario, law, trials, progress, campaign, urdf=None, urdf_options=None):
     """The numbers of :func:`run_sensitivity` and what its figure needs."""
-    sc = load_scenario(scenario)
-    gen = load(sc.data["model"])
+    sc, gen = _model(scenario, law, urdf, urdf_options or {})
     sens._check_law(gen, law)
     bar = Progress(6, f"sensitivity {sc.name} {law}", enabled=progress, min_seconds=1.0)
     gain = 1 + sens.GAIN_PERTURBATION
     theta = gen.theta_nominal + sens.THETA_PERTURBATION * gen.theta_halfwidth
-    terms = sens.terms(gen, sc, law, theta, gain)
-    has_adjoint = f"mse_adjoint_{law}" in gen.function_names
-    grad_err = sens.gradient_check(gen, sc, law, theta) if has_adjoint else None
-    bar.step("terms, gradient check")
+    # What needs no gradient first: the adjoint's group may still be compiling. The
+    # prediction first of all: it refuses a case whose linearisation overflows.
+    sens.predict(gen, sc, law, theta)
     const = sb.trajectory_constants(gen, sens.with_gain(sc, gain), law, theta)
     phi_xi = const.pop("phi_xi")
     measured = sens.measured_mse(gen, sens.with_gain(sc, gain), law, theta, trials,
                                  campaign=campaign)
     bar.step("monte carlo")
+    has_adjoint = f"mse_adjoint_{law}" in gen.function_names
+    if has_adjoint:   # the checks' differences (kept) before anything waits for the adjoint
+        sens.gradient_differences(gen, sc, law, theta)
+        parameters.whole_gradient_differences(gen, sc, law, theta)
+    terms = sens.terms(gen, sc, law, theta, gain)
+    grad_err = sens.gradient_check(gen, sc, law, theta) if has_adjoint else None
+    ranking = parameters.parameter_ranking(gen, sc, law, theta) if has_adjoint else None
+    bar.step("terms, gradient check")
     result = {
-        "scenario": sc.name, "law": law,
+        "scenario": sc.name, "law": law, "model": gen.name, "model_folder": str(gen.folder),
         "perturbation": {"gain_scale": gain, "theta_box_position": sens.THETA_PERTURBATION},
         "mse_predicted": terms["total"],
         "terms": {k: terms[k] for k in ("X1", "X2", "X3", "X4")},
@@ -77,6 +111,7 @@ def _compute(scenario, law, trials, progress, campaign):
                             "trials": trials},
         "prediction_over_monte_carlo": terms["total"] / float(measured.mean()),
         "grad_check_max_rel_error": grad_err,
+        "parameters": ranking,
         "A_printed_vs_exact_rel": const["A_printed_vs_exact_rel"],
         "A_printed_max_real_eigenvalue": const["printed_max_real_eig"],
         "A_exact_alpha0": const["alpha0"],
@@ -89,6 +124,7 @@ def _compute(scenario, law, trials, progress, campaign):
         result["not_defined"]["grad_check_max_rel_error"] = (
             f"no generated adjoint for law {law!r} (symbolic/codegen.py generates it for "
             "'fixed' only); X2 is by central differences of the compiled prediction")
+        result["not_defined"]["parameters"] = result["not_defined"]["grad_check_max_rel_error"]
     _bounds_and_assumptions(result, gen, sc, law, theta, gain, const, phi_xi, terms)
     bar.step("bounds")
     _worst_case(result, gen, sc, law, trials)
@@ -148,7 +184,9 @@ def _worst_case(result, gen, sc, law, trials):
     """IPOPT's worst θ where the loop has a stable rest equilibrium; else why not."""
     rest = sens.rest_linearisation(gen, sc, law)
     result["rest_linearisation"] = rest
-    if f"steady_state_{law}" not in gen.function_names or rest["spectral_radius"] >= 1.0:
+    generated = f"steady_state_{law}" in gen.function_names
+    runtime = not generated and law == "fixed" and f"mse_step_{law}" in gen.function_names
+    if not (generated or runtime) or rest["spectral_radius"] >= 1.0:
         result["worst_case"] = None
         result["not_defined"]["worst_case"] = (
             f"no steady state at rest: after {rest['seconds']:g} s of the noise-free loop at "
@@ -158,7 +196,8 @@ def _worst_case(result, gen, sc, law, trials):
             "double integrator, Σ = ΦΣΦᵀ + ΓΓᵀ has no solution); no steady_state function "
             "is generated for this law")
         return
-    worst = sens.worst_case(gen, sc, law)
+    worst = (worst_case.worst_case(gen, sc, law) if generated
+             else worst_case.worst_case_runtime(gen, sc, law))
     simulated = sens.measured_mse(gen, worst["scenario"], law, worst["theta"], trials,
                                   base_seed=10_000)
     result["worst_case"] = {
@@ -238,6 +277,12 @@ def format_sensitivity(result: dict) -> str:
                  f"{num(r['grad_check_max_rel_error'], '.2g')}")
     lines.append(f"  printed A_t vs exact: {r['A_printed_vs_exact_rel']:.3g} relative; printed "
                  f"max Re λ {r['A_printed_max_real_eigenvalue']:.3g}")
+    if r.get("parameters"):
+        lines.append("  parameters by |dE‖ξ‖²/dθ| × half-width (gradient check "
+                     f"{r['parameters']['grad_check_max_rel_error']:.2g}):")
+        for row in r["parameters"]["top"]:
+            lines.append(f"    {row['name']:<24} {row['effect_over_halfwidth']:.3g}  (gradient "
+                         f"{row['gradient']:+.3g} {row['gradient_unit']})")
     if wc:
         lines.append(f"  worst case at rest: predicted {wc['mse_predicted']:.4g}, simulated "
                      f"{wc['mse_simulated']:.4g} (nominal {wc['mse_nominal_predicted']:.4g})")

@@ -25,6 +25,13 @@ RK4_VARIANT_MAX_N = 3
 PHI_SERIES_ORDER = 2
 
 
+def kalman_gain(P, H, r_var):
+    """The update's gain L = P Hᵀ (H P Hᵀ + R)⁻¹ with R = r I, by LDLᵀ (S ≻ 0, P
+    symmetric)."""
+    S = H @ P @ H.T + r_var * ca.SX.eye(H.shape[0])
+    return sde.spd_solve(S, H @ P).T
+
+
 def joseph_update(z, x_hat, P, H, r_var):
     """Discrete update with a linear measurement z = H x + v, R = r I, in Joseph form;
     skipped for non-finite z.
@@ -33,11 +40,9 @@ def joseph_update(z, x_hat, P, H, r_var):
 
     Returns ``(x_post, P_post, skipped)``.
     """
-    R = r_var * ca.SX.eye(H.shape[0])           # R = r I: L R Lᵀ = r L Lᵀ below
     ok = measurement_is_finite(z)
     z_safe = ca.if_else(ok, z, H @ x_hat)
-    S = H @ P @ H.T + R
-    L = sde.spd_solve(S, H @ P).T              # P Hᵀ S⁻¹ with S ≻ 0, P symmetric
+    L = kalman_gain(P, H, r_var)
     I_LH = ca.SX.eye(x_hat.shape[0]) - L @ H
     P_joseph = sym_product(I_LH @ P, I_LH) + r_var * sym_product(L, L)
     x_post = ca.if_else(ok, x_hat + L @ (z_safe - H @ x_hat), x_hat)
@@ -79,6 +84,18 @@ def rosenbrock_step(ws, x, tau, dt, theta):
     B = M(I − γΔF_v − γ²Δ²F_q) = M + γΔ ∂ID/∂q̇ + γ²Δ² ∂ID/∂q (n × n, near SPD: LU without
     pivoting), with J = [[0, I], [F_q, F_v]].
     """
+    J, solve_W, _ = _ros2_solver(ws, x, tau, dt, theta)
+    psi = ws.function("psi")
+    k1 = solve_W(psi(x, tau, theta))
+    k2 = solve_W(psi(x + dt * k1, tau, theta) - 2 * k1)
+    x_next = x + 1.5 * dt * k1 + 0.5 * dt * k2
+    return x_next, _ros2_transition(J, solve_W, dt)
+
+
+def _ros2_solver(ws, x, tau, dt, theta):
+    """J = psi_jac(x, τ), b ↦ W⁻¹b for W = I − γΔJ (by its Schur complement on the velocity
+    rows, see :func:`rosenbrock_step`), and W⁻¹∂psi/∂τ = W⁻¹[0; M⁻¹] = [γΔY; Y] with
+    Y = B⁻¹ (the M of b = [0; M⁻¹] cancels)."""
     n, g = ws.n, ROS2_GAMMA * dt
     J = sde.drift_jacobian(ws, x, tau, theta)
     Fq, Fv = J[n:, :n], J[n:, n:]
@@ -89,12 +106,33 @@ def rosenbrock_step(ws, x, tau, dt, theta):
         y2 = sde.lu_solve(factors, M @ (b[n:, :] + g * (Fq @ b[:n, :])))
         return ca.vertcat(b[:n, :] + g * y2, y2)
 
-    psi = ws.function("psi")
-    k1 = solve_W(psi(x, tau, theta))
-    k2 = solve_W(psi(x + dt * k1, tau, theta) - 2 * k1)
-    x_next = x + 1.5 * dt * k1 + 0.5 * dt * k2
-    Phi = solve_W(solve_W(ca.SX.eye(2 * n) + (1 - 2 * ROS2_GAMMA) * dt * J))
-    return x_next, Phi
+    def solve_W_torque():
+        Y = sde.lu_solve(factors, ca.SX.eye(n))
+        return ca.vertcat(g * Y, Y)
+
+    return J, solve_W, solve_W_torque
+
+
+def _ros2_transition(J, solve_W, dt):
+    """Φ = R(ΔJ) = W⁻²(I + (1 − 2γ)ΔJ), the ROS2 stability function at J."""
+    return solve_W(solve_W(ca.SX.eye(J.shape[0]) + (1 - 2 * ROS2_GAMMA) * dt * J))
+
+
+def rosenbrock_sensitivity(ws, x, tau, dt, theta):
+    r"""∂x⁺/∂x and ∂x⁺/∂τ of the ROS2 step (:func:`rosenbrock_step`) with psi_jac held at
+    (x, τ): the derivatives of the step of the linearised drift, exact for a linear one, and
+    differing from the step's own by the O(Δ²) terms of ∂J/∂x (the second derivatives of psi,
+    whose adjoint would need the third):
+
+    .. math:: \Phi = R(\Delta J),\quad \partial k_1 = W^{-1}B,\quad
+              \partial k_2 = W^{-1}(\Delta J\,\partial k_1 - 2\,\partial k_1) + \partial k_1,
+              \quad \Gamma_\tau = \Delta(\tfrac32\partial k_1 + \tfrac12\partial k_2)
+
+    with B = ∂psi/∂τ = [0; M⁻¹]."""
+    J, solve_W, solve_W_torque = _ros2_solver(ws, x, tau, dt, theta)
+    dk1 = solve_W_torque()
+    dk2 = solve_W(dt * (J @ dk1) - 2 * dk1) + dk1
+    return _ros2_transition(J, solve_W, dt), dt * (1.5 * dk1 + 0.5 * dk2)
 
 
 def _propagate_name(ws, *, scheme):
@@ -166,6 +204,23 @@ def rk4_step_exact(ws, x: STATE, tau: JOINTS, dt: SCALAR, theta: THETA):
     x_next = x + dt / 6 * (ks[0] + 2 * ks[1] + 2 * ks[2] + ks[3])
     Phi = I + dt / 6 * (dks[0] + 2 * dks[1] + 2 * dks[2] + dks[3])
     return x_next, Phi
+
+
+@kernel("L", "Phi", "Gamma_tau", name="ekf_linearisation")
+def ekf_linearisation(ws, x_post: STATE, P: STATE_MATRIX, tau: JOINTS, dt: SCALAR,
+                      r_var: SCALAR, theta: THETA):
+    """The EKF's sample as a map of its inputs, for the error dynamics: x̂⁺ = x̂ + L(z − Hx̂)
+    with the gain ``L`` of P (so ∂x̂⁺/∂z = L, ∂x̂⁺/∂x̂ = I − LH), and its default prediction's
+    ∂x̂_{k+1}/∂x̂⁺ = ``Phi`` and ∂x̂_{k+1}/∂τ = ``Gamma_tau`` with psi_jac held at x̂⁺
+    (:func:`rosenbrock_sensitivity`)."""
+    if ws.options.ekf_scheme != "rosenbrock":
+        from symbolic.lagrangian import ModelError
+
+        raise ModelError("linearisation='chained' is written for the EKF's rosenbrock "
+                         f"prediction, not ekf_scheme={ws.options.ekf_scheme!r}")
+    L = kalman_gain(P, measurement_matrix(ws.n), r_var)
+    Phi, Gamma_tau = rosenbrock_sensitivity(ws, x_post, tau, dt, theta)
+    return L, Phi, Gamma_tau
 
 
 def _correct(ws, step) -> Correction:

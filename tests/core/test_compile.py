@@ -59,7 +59,7 @@ def test_two_processes_on_a_cold_cache_compile_once(tmp_path, logging_cc):
     manifest = json.loads((FOLDER / "manifest.json").read_text())
     lazy = set(manifest.get("lazy_groups", []))
     sources = [f for f in manifest["files"] if f.endswith(".c") and f[:-2] not in lazy]
-    # Each process probes the compiler's -march=native once (from stdin: "-"), not a source.
+    # Each process probes the compiler's flags (-march=native …) once each, from stdin ("-").
     compiles = [line for line in log.read_text().splitlines()
                 if " -c " in f" {line} " and not line.endswith(" -")]
     assert len(compiles) == len(sources), compiles              # once, not twice

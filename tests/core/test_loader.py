@@ -223,7 +223,7 @@ def manifest_functions(name, *, compiled):
 
 def _sensitivity(name, fn_name):
     info = json.loads((GENERATED / name / "manifest.json").read_text())["functions"][fn_name]
-    return info["group"] == "sensitivity"
+    return info["group"].startswith("sensitivity")
 
 
 # The Chapter 5 functions run 10⁴-sample horizons and need plausible inputs (a random θ makes
@@ -416,6 +416,7 @@ def test_sensitivity_functions_agree(loaded):
     reference, nominal θ, the observer's steady covariance)."""
     from runtime.core.scenario import load_scenario
     from runtime.sensitivity import analysis as sensitivity
+    from runtime.sensitivity import worst_case
 
     names = {fn for _, fn in SENSITIVITY}
     if not names:
@@ -427,7 +428,7 @@ def test_sensitivity_functions_agree(loaded):
     th = generated.theta_nominal + 0.5 * generated.theta_halfwidth
     horizon = [state0, x_d, qddot_d, ctrl, th, generated.theta_nominal]
     x_rest = np.zeros(4)
-    P, z = sensitivity._steady_observer(generated, sc, "fixed", ctrl, x_rest)
+    P, z = worst_case._steady_observer(generated, sc, "fixed", ctrl, x_rest)
     steady = [np.concatenate([th, z]), np.concatenate([P, x_rest, ctrl, generated.theta_nominal])]
     cases = {"mse_horizon_fixed": horizon, "mse_horizon_lyapunov": horizon,
              "steady_state_fixed": steady,

@@ -15,6 +15,7 @@ from runtime.core.errors import ItogenError
 from runtime.core.scenario import load_scenario
 from runtime.sensitivity import analysis as sensitivity
 from runtime.sensitivity import bounds as sb
+from runtime.sensitivity import worst_case
 from tests.helpers import stderr_lines
 
 KEYS = {"mse_predicted", "terms", "bound_printed", "bound_terms", "bound_holds",
@@ -237,3 +238,75 @@ def test_a_non_finite_monte_carlo_run_names_its_seed():
                                           r"t = 0.001 s \(sample 1\): plant state not finite"):
         sensitivity.measured_mse(gen, sc, "fixed", gen.theta_nominal, 2, base_seed=2,
                                  campaign={"executor": "serial"})
+
+
+URDF_DIR = __import__("pathlib").Path(__file__).parents[1] / "fixtures" / "urdf"
+
+
+@pytest.fixture(scope="module")
+def urdf_result():
+    """Chapter 5 for a URDF robot (a damped double pendulum: its folder with the chained
+    linearisation is generated on first use)."""
+    from runtime.sensitivity.run import run_sensitivity
+
+    return run_sensitivity(law="fixed", trials=8, progress=False,
+                           campaign={"executor": "serial"},
+                           urdf=str(URDF_DIR / "double_pendulum.urdf"))
+
+
+def test_a_urdf_robot_gets_the_phantoms_outputs(urdf_result):
+    r = urdf_result
+    assert KEYS <= set(r)
+    json.dumps(r)
+    mc = r["mse_monte_carlo"]
+    assert abs(r["mse_predicted"] - mc["mean"]) <= 3 * mc["std_of_mean"]
+    assert r["grad_check_max_rel_error"] <= 1e-5
+    assert r["parameters"]["grad_check_max_rel_error"] <= 1e-5
+    assert r["worst_case"] is not None, r["not_defined"]
+
+
+def test_a_urdf_robots_parameters_are_ranked_with_units(urdf_result):
+    from runtime.core.loader import load
+
+    ranking = urdf_result["parameters"]
+    rows, top = ranking["all"], ranking["top"]
+    assert len(top) == 5 and len(rows) == len(load(urdf_result["model_folder"]).theta_nominal)
+    effects = [row["effect_over_halfwidth"] for row in rows]
+    assert effects == sorted(effects, reverse=True) and effects[0] > 0
+    units = {row["parameter"]: row["gradient_unit"] for row in rows}
+    assert units["mass"] == "E‖ξ‖² per kg" and units["ixx"] == "E‖ξ‖² per kg·m²"
+    assert units["damping"] == "E‖ξ‖² per N·m·s/rad"
+    assert sum(ranking["by_body"].values()) == pytest.approx(sum(effects))
+
+
+def test_a_urdf_robots_worst_case_is_in_the_box_and_worse_than_nominal(urdf_result):
+    from runtime.core.loader import load
+
+    gen = load(urdf_result["model_folder"])
+    wc = urdf_result["worst_case"]
+    theta = np.array(wc["theta"])
+    assert np.all(np.abs(theta - gen.theta_nominal) <= gen.theta_halfwidth * (1 + 1e-12))
+    assert wc["mse_predicted"] > wc["mse_nominal_predicted"]
+    assert abs(wc["mse_predicted"] - wc["mse_simulated"]) <= 4 * wc["mse_simulated_std_of_mean"]
+
+
+def test_steady_mse_at_runtime_equals_the_generated_steady_state():
+    """The runtime worst case's objective (Newton + discrete Lyapunov on mse_step's Φ, Γ) is
+    the generated steady_state's value on the Phantom, whose linearisation is exact."""
+    import copy
+
+    gen = runtime.load("phantom_omni")
+    rest = copy.deepcopy(load_scenario("test-a"))
+    n = gen.n
+    rest.data["reference"]["amplitude"] = [0.0] * n
+    ctrl = rest.ctrl_vector(gen.manifest["layouts"]["ctrl"], n)
+    x_d = np.concatenate([np.asarray(rest.data["reference"]["offset"]), np.zeros(n)])
+    P, z0 = worst_case._steady_observer(gen, rest, "fixed", ctrl, x_d)
+    s = worst_case._settled_state(gen, rest, "fixed", ctrl, x_d)
+    theta = gen.theta_nominal + 0.7 * gen.theta_halfwidth
+    value, z = worst_case.steady_mse(gen, "fixed", theta, state_rest=s, x_d=x_d, ctrl=ctrl,
+                                      P=P)
+    out = gen.fast("steady_state_fixed")(x=np.concatenate([theta, z]),
+                                         p=np.concatenate([P, x_d, ctrl, gen.theta_nominal]))
+    assert np.max(np.abs(np.ravel(out["g"]))) <= 1e-12          # z is its equilibrium
+    assert np.asarray(out["mse"]).item() == pytest.approx(value, rel=1e-9)
