@@ -193,11 +193,11 @@ def section_sensitivity_urdf(report, ctx: dict) -> None:
     r = run_sensitivity(law="fixed", trials=ARM_TRIALS, urdf=str(urdf),
                         progress=ctx.get("progress", False), reuse=True)
     ctx["sensitivity_urdf"] = r
-    report.add(heading, urdf_text(r))
+    report.add(heading, urdf_text(r, urdf.name))
 
 
-def urdf_text(r: dict) -> str:
-    """The section's text from a ``run_sensitivity(urdf=…)`` result."""
+def urdf_text(r: dict, urdf: str) -> str:
+    """The section's text from a ``run_sensitivity(urdf=…)`` result for the file ``urdf``."""
     mc, t, wc, ranking = r["mse_monte_carlo"], r["terms"], r["worst_case"], r["parameters"]
     z = abs(r["mse_predicted"] - mc["mean"]) / mc["std_of_mean"]
     rows = ["| rank | parameter | dE‖ξ‖²/dθ | half-width | effect over the half-width |",
@@ -215,12 +215,12 @@ def urdf_text(r: dict) -> str:
     checks = (f"{r['grad_check_max_rel_error']:.2g}; "
               f"{ranking['grad_check_max_rel_error']:.2g}")
     return f"""
-`itogen sensitivity --urdf {r['model']}` (its default scenario, fixed gains). θ is each link's
-mass, centre of mass and inertia and each joint's damping ({len(ranking['all'])} entries);
-the perturbed case has ω0 + 10 % and the robot's θ at the upper corner of its ± box (the
-controller keeps the nominal θ). The linearisation is chained through each block's Jacobian
-(the plant's rows exact; the EKF's prediction with psi_jac held at x̂⁺, which differs from the
-exact Jacobian by 1e-6–1e-4 relative on the Phantom).
+`itogen sensitivity --urdf {urdf}` ({r['model']}: its default scenario, fixed gains). θ is
+each link's mass, centre of mass and inertia and each joint's damping
+({len(ranking['all'])} entries); the perturbed case has ω0 + 10 % and the robot's θ at the
+upper corner of its ± box (the controller keeps the nominal θ). The linearisation is chained
+through each block's Jacobian (the plant's rows exact; the EKF's prediction with psi_jac held
+at x̂⁺, which differs from the exact Jacobian by 1e-6–1e-4 relative on the Phantom).
 
 | quantity | value |
 |---|---|

@@ -310,3 +310,22 @@ def test_steady_mse_at_runtime_equals_the_generated_steady_state():
                                          p=np.concatenate([P, x_d, ctrl, gen.theta_nominal]))
     assert np.max(np.abs(np.ravel(out["g"]))) <= 1e-12          # z is its equilibrium
     assert np.asarray(out["mse"]).item() == pytest.approx(value, rel=1e-9)
+
+
+def test_the_report_section_of_a_urdf_arm(urdf_result):
+    from runtime.sensitivity.report import section_sensitivity_urdf, urdf_text
+
+    text = urdf_text(urdf_result, "double_pendulum.urdf")
+    assert "`itogen sensitivity --urdf double_pendulum.urdf`" in text
+    assert f"| predicted E‖ξ‖² | {urdf_result['mse_predicted']:.5g} |" in text
+    top = [line for line in text.splitlines() if line.startswith("| ") and "`" in line]
+    assert [line.split("`")[1] for line in top] == [
+        row["name"] for row in urdf_result["parameters"]["top"]]
+
+    class Report:
+        def add(self, heading, body):
+            self.added = (heading, body)
+
+    quick = Report()
+    section_sensitivity_urdf(quick, {"quick": True})
+    assert quick.added[1].startswith("Not run: a quick run leaves it out")
