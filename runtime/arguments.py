@@ -236,13 +236,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "sensitivity", help="mean-square error, its terms, bounds and worst case (Ch. 5)",
-        description="Predicted E‖ξ‖² of the closed loop from its exact linearisation (gains "
-                    "+10 %, θ at the upper corner of Table 4.2's box), the split X1…X4 of "
+        description="Predicted E‖ξ‖² of the closed loop from the linearisation of one "
+                    "sample (CasADi's exact Jacobian for the Phantom; for a URDF arm the chain "
+                    "rule through its blocks' Jacobians) with gains +10 % and θ at the upper "
+                    "corner of the ± box (Table 4.2's for the Phantom), the split X1…X4 of "
                     "(5.23), the bounds (5.24–5.28), an AD gradient check, Monte Carlo, the "
                     "printed A_t (5.9) against the exact one, the worst θ in the box, and "
                     "the parameters ranked by their gradient. With --urdf, for that robot (its "
-                    "Chapter 5 functions are generated on first use, a few minutes for a "
-                    "7-joint arm, and cached).")
+                    "Chapter 5 functions are generated and compiled on first use, and cached: "
+                    "Panda took 2 min 44 s the first time here, 1 min 48 s after).")
     p.add_argument("--scenario", metavar="test-a|test-b|FILE.toml",
                    help="default: test-a, or with --urdf the robot's default scenario")
     p.add_argument("--urdf", metavar="PATH",
