@@ -93,51 +93,44 @@ def gradient(gen, scenario, law, theta_plant, *, whole: bool = False) -> dict:
     """d Tr(TΣTᵀ)/d(ω0, ζ0, θ) by the adjoint: ``mse_horizon``'s forward sweep, then the
     generated backward sweep ``mse_adjoint`` over the samples in reverse order. ``whole``: of
     the whole E‖ξ‖², the mean part ‖ξ̄‖² with it (under ``"cov"`` then)."""
-    compute = _gradient_whole if whole else _gradient
-    result = _memo(compute, gen, scenario, law, np.asarray(theta_plant, float))
+    result = _memo(_gradient, gen, scenario, law, np.asarray(theta_plant, float))
+    if whole:
+        result = dict(result["whole"])
+    result.pop("whole", None)
     return {**result, "theta": result["theta"].copy()}
 
 
-def _gradient_whole(gen, scenario, law, theta_plant) -> dict:
-    """The noise part's gradient (:func:`gradient`, computed once) plus the mean part's, by
-    its own sweep over the loop states (``mse_mean_adjoint``)."""
-    noise = gradient(gen, scenario, law, theta_plant)
-    state0, x_d, qddot_d, weights, _ = horizon_inputs(gen, scenario, law)
-    ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
-    out = gen.fast(f"mse_horizon_{law}")(state0=state0, x_d=x_d, qddot_d=qddot_d, ctrl=ctrl,
-                                         theta_plant=theta_plant, theta=gen.theta_nominal)
-    n_loop = state0.size - (4 * gen.n) ** 2
-    entering = np.column_stack([state0, out["state"][:, :-1]])[:n_loop, ::-1]
-    carry = np.ravel(gen.fast(f"mse_mean_adjoint_{law}")(
-        carry0=np.zeros(n_loop + ctrl.size + theta_plant.size), state=entering,
-        x_d=x_d[:, ::-1], qddot_d=qddot_d[:, ::-1], weight=weights[::-1], ctrl=ctrl,
-        theta_plant=theta_plant, theta=gen.theta_nominal)["carry"])
-    g_ctrl, g_theta = carry[n_loop:n_loop + ctrl.size], carry[n_loop + ctrl.size:]
-    k = _ctrl_index(gen)
-    mean = float(weights @ np.ravel(out["mse_mean"]))
-    return {"cov": noise["cov"] + mean, "omega0": noise["omega0"] + float(g_ctrl[k["omega0"]]),
-            "zeta0": noise["zeta0"] + float(g_ctrl[k["zeta0"]]),
-            "theta": noise["theta"] + g_theta}
-
-
 def _gradient(gen, scenario, law, theta_plant) -> dict:
+    """The noise part's gradient and, where ``mse_mean_adjoint`` is generated, the whole
+    E‖ξ‖²'s (``"whole"``): the mean part's own sweep goes over the loop states alone, on the
+    same forward sweep."""
     state0, x_d, qddot_d, weights, _ = horizon_inputs(gen, scenario, law)
     ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
     out = gen.fast(f"mse_horizon_{law}")(state0=state0, x_d=x_d, qddot_d=qddot_d, ctrl=ctrl,
                                          theta_plant=theta_plant, theta=gen.theta_nominal)
-    cov, states = out["mse_cov"], out["state"]
-    entering = np.column_stack([state0, states[:, :-1]])   # the state each sample starts in
+    entering = np.column_stack([state0, out["state"][:, :-1]])   # the state each sample starts in
     back = slice(None, None, -1)
-    ns, n_ctrl = state0.size, ctrl.size
-    carry0 = np.zeros(ns + n_ctrl + theta_plant.size)
-    carry = gen.fast(f"mse_adjoint_{law}")(
-        carry0=carry0, state=entering[:, back], x_d=x_d[:, back], qddot_d=qddot_d[:, back],
-        weight=weights[back], ctrl=ctrl, theta_plant=theta_plant,
-        theta=gen.theta_nominal)["carry"]
-    g_ctrl, g_theta = carry[ns:ns + n_ctrl], carry[ns + n_ctrl:]
-    k = _ctrl_index(gen)
-    return {"cov": float(weights @ np.ravel(cov)), "omega0": float(g_ctrl[k["omega0"]]),
-            "zeta0": float(g_ctrl[k["zeta0"]]), "theta": np.ravel(g_theta)}
+    sweep = {"x_d": x_d[:, back], "qddot_d": qddot_d[:, back], "weight": weights[back],
+             "ctrl": ctrl, "theta_plant": theta_plant, "theta": gen.theta_nominal}
+    noise = _read_carry(gen, gen.fast(f"mse_adjoint_{law}")(
+        carry0=np.zeros(state0.size + ctrl.size + theta_plant.size), state=entering[:, back],
+        **sweep)["carry"], state0.size, weights @ np.ravel(out["mse_cov"]))
+    if f"mse_mean_adjoint_{law}" not in gen.function_names:
+        return noise
+    n_loop = state0.size - (4 * gen.n) ** 2
+    mean = _read_carry(gen, gen.fast(f"mse_mean_adjoint_{law}")(
+        carry0=np.zeros(n_loop + ctrl.size + theta_plant.size), state=entering[:n_loop, back],
+        **sweep)["carry"], n_loop, weights @ np.ravel(out["mse_mean"]))
+    return {**noise, "whole": {key: noise[key] + mean[key] for key in noise}}
+
+
+def _read_carry(gen, carry, n_state, value) -> dict:
+    """A sweep's last carry [λ; g_ctrl; g_θ] as the value and its gradients by name."""
+    carry = np.ravel(carry)
+    k, n_ctrl = _ctrl_index(gen), sum(size for _, size in gen.manifest["layouts"]["ctrl"])
+    g_ctrl, g_theta = carry[n_state:n_state + n_ctrl], carry[n_state + n_ctrl:]
+    return {"cov": float(value), "omega0": float(g_ctrl[k["omega0"]]),
+            "zeta0": float(g_ctrl[k["zeta0"]]), "theta": g_theta.copy()}
 
 
 def _ctrl_index(gen):

@@ -89,8 +89,9 @@ def worst_case_runtime(gen, scenario, law) -> dict:
     rest.data["reference"]["amplitude"] = [0.0] * n
     ctrl = rest.ctrl_vector(gen.manifest["layouts"]["ctrl"], n)
     x_d = np.concatenate([np.asarray(rest.data["reference"]["offset"]), np.zeros(n)])
-    P_ss, _ = _steady_observer(gen, rest, law, ctrl, x_d)
     state_rest = _settled_state(gen, rest, law, ctrl, x_d)
+    n2 = 2 * n
+    P_ss = state_rest[2 * n2:2 * n2 + n2 * n2]            # as _steady_observer's, one run
     hw, th0 = gen.theta_halfwidth, gen.theta_nominal
     free = np.flatnonzero(hw > 0)
 
