@@ -6,6 +6,6 @@ declarations — the registry of observers and laws with their ``ctrl`` keys, er
 a few named constants (``tests/test_layout.py`` holds the list).
 """
 
-from runtime.core.loader import GeneratedModel, LoadError, load
+from itogen.runtime.core.loader import GeneratedModel, LoadError, load
 
 __all__ = ["GeneratedModel", "LoadError", "load"]

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import argparse
 
-from runtime.core.campaign_args import add_campaign_args
-from runtime.core.errors import ItogenError
+from itogen.runtime.core.campaign_args import add_campaign_args
+from itogen.runtime.core.errors import ItogenError
 
 DESCRIPTION = """\
 itogen — CasADi symbolic model-to-code toolchain for stochastic robot control and estimation.
@@ -59,7 +59,7 @@ def urdf_options(args) -> dict:
 
 
 def _add_model_args(p, *, required: bool):
-    from symbolic.models.registry import builtin_names
+    from itogen.symbolic.models.registry import builtin_names
 
     g = p.add_mutually_exclusive_group(required=required)
     g.add_argument("--model", metavar="NAME",
@@ -73,9 +73,9 @@ def _add_model_args(p, *, required: bool):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from runtime.estimation.estimate import METHODS
-    from symbolic.error_dynamics import LAWS as SENSITIVITY_LAWS
-    from symbolic.registry import REGISTRY
+    from itogen.runtime.estimation.estimate import METHODS
+    from itogen.symbolic.error_dynamics import LAWS as SENSITIVITY_LAWS
+    from itogen.symbolic.registry import REGISTRY
 
     parser = _Parser(prog="itogen", description=DESCRIPTION,
                      formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -5,16 +5,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 
-from runtime.core.checks import Check, run
+from itogen.runtime.core.checks import Check, run
 
 
 def check_groups(*, quick: bool = False) -> dict[str, list[Callable[[], Check]]]:
     """The checks by capability, in report order; ``quick`` leaves out the Monte Carlo and
     Chapter 5 ones (the latter compile ~6 MB of C on first use)."""
-    from runtime.control.checks import check_gain_nlp
-    from runtime.estimation.checks import estimation_checks
-    from runtime.model.checks import foundation_checks
-    from runtime.sensitivity.checks import sensitivity_checks
+    from itogen.runtime.control.checks import check_gain_nlp
+    from itogen.runtime.estimation.checks import estimation_checks
+    from itogen.runtime.model.checks import foundation_checks
+    from itogen.runtime.sensitivity.checks import sensitivity_checks
 
     return {"model": foundation_checks(quick=quick),
             "control": [check_gain_nlp("thesis"), check_gain_nlp("lyapunov")],
@@ -33,7 +33,7 @@ def run_checks(progress: Callable[[str], None] | None = None, *, quick: bool = F
     """Run every check (those of a URDF's model when ``urdf`` is given, built with
     ``urdf_options``: ``lock``, ``fix_inertia``); a check that raises is reported as failed,
     not propagated."""
-    from runtime.model.checks_urdf import urdf_checks
+    from itogen.runtime.model.checks_urdf import urdf_checks
 
     checks = urdf_checks(urdf, **(urdf_options or {})) if urdf else all_checks(quick=quick)
     return run(checks, progress, bar=bar)

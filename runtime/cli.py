@@ -10,13 +10,13 @@ import os
 import sys
 from pathlib import Path
 
-from runtime.arguments import build_parser, flag, urdf_options
-from runtime.core.campaign_args import campaign_given, campaign_options
-from runtime.core.errors import ItogenError
+from itogen.runtime.arguments import build_parser, flag, urdf_options
+from itogen.runtime.core.campaign_args import campaign_given, campaign_options
+from itogen.runtime.core.errors import ItogenError
 
 
 def _model(args):
-    from symbolic.models import from_urdf, load_model, load_model_file
+    from itogen.symbolic.models import from_urdf, load_model, load_model_file
 
     options = urdf_options(args)
     if getattr(args, "urdf", None):
@@ -29,8 +29,8 @@ def _model(args):
 
 def _workspace(args):
     """The model of ``--model``/``--model-file``/``--urdf`` with what to generate for it."""
-    from symbolic.models import generate_options
-    from symbolic.workspace import Workspace
+    from itogen.symbolic.models import generate_options
+    from itogen.symbolic.workspace import Workspace
 
     options = generate_options(args.model) if getattr(args, "model", None) else None
     return Workspace(_model(args), options) if options else Workspace(_model(args))
@@ -44,8 +44,8 @@ DERIVE_JOINTS = 3
 def cmd_derive(args) -> int:
     import sympy as sp
 
-    from runtime.core.progress import Progress
-    from symbolic.derive_print import DIGITS, DROP, estimated_seconds, printable
+    from itogen.runtime.core.progress import Progress
+    from itogen.symbolic.derive_print import DIGITS, DROP, estimated_seconds, printable
 
     model = _model(args)
     numeric = bool(args.urdf)          # a URDF's θ are its inertial values: print at them
@@ -79,7 +79,7 @@ def _numeric_summary(model) -> str:
     """M(q₀) and N(q₀, 0) at the middle of the joint limits, from the CasADi Functions."""
     import numpy as np
 
-    from symbolic.workspace import Workspace
+    from itogen.symbolic.workspace import Workspace
 
     ws = Workspace(model)
     q0 = np.where(np.isfinite(model.q_lower + model.q_upper),
@@ -96,9 +96,9 @@ def _numeric_summary(model) -> str:
 
 
 def cmd_generate(args) -> int:
-    from runtime.core.progress import Progress
-    from symbolic.codegen import check_model, generate_model
-    from symbolic.models.registry import COMMITTED_MODELS, load_workspace
+    from itogen.runtime.core.progress import Progress
+    from itogen.symbolic.codegen import check_model, generate_model
+    from itogen.symbolic.models.registry import COMMITTED_MODELS, load_workspace
 
     urdf_options(args)                                  # --lock without --urdf: refused
     given = args.model or args.model_file or args.urdf
@@ -134,7 +134,7 @@ def _urdf_flags(args) -> str:
 
 
 def cmd_check(args) -> int:
-    from runtime.checks import run_checks
+    from itogen.runtime.checks import run_checks
 
     checks = run_checks(None if args.json else print, quick=args.quick, urdf=args.urdf,
                         urdf_options=urdf_options(args))
@@ -148,8 +148,8 @@ def cmd_check(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from runtime.control.simulate import divergence_lines, loop_groups, simulate
-    from runtime.core.scenario import scenario_and_model
+    from itogen.runtime.control.simulate import divergence_lines, loop_groups, simulate
+    from itogen.runtime.core.scenario import scenario_and_model
 
     scenario, model = scenario_and_model(
         args.scenario, args.urdf, **urdf_options(args),
@@ -166,7 +166,7 @@ def cmd_simulate(args) -> int:
     for line in divergence_lines(summary):
         print(f"itogen: {line}", file=sys.stderr)
     if args.out:
-        from runtime.control.plots import plot_run
+        from itogen.runtime.control.plots import plot_run
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -177,15 +177,15 @@ def cmd_simulate(args) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        from runtime.control.simulate import format_summary
+        from itogen.runtime.control.simulate import format_summary
 
         print(format_summary(summary))
     return 0
 
 
 def _simulate_contact(args, scenario, model) -> int:
-    from runtime.control.contact import format_contact, run_contact, write_contact
-    from runtime.core.loader import read_manifest
+    from itogen.runtime.control.contact import format_contact, run_contact, write_contact
+    from itogen.runtime.core.loader import read_manifest
 
     if args.urdf is None:
         raise ItogenError.naming("the contact scenario needs {urdf} PATH: the link's "
@@ -201,8 +201,8 @@ def _simulate_contact(args, scenario, model) -> int:
 
 
 def cmd_c_example(args) -> int:
-    from runtime.control.c_example import write_c_example
-    from runtime.core.scenario import scenario_and_model
+    from itogen.runtime.control.c_example import write_c_example
+    from itogen.runtime.core.scenario import scenario_and_model
 
     if args.urdf is None and args.scenario is None:
         args.scenario = "test-a"
@@ -215,7 +215,7 @@ def cmd_c_example(args) -> int:
 
 
 def cmd_estimate(args) -> int:
-    from runtime.estimation.run import format_estimate, run_estimate
+    from itogen.runtime.estimation.run import format_estimate, run_estimate
 
     if args.data and args.trials:
         raise ItogenError("--trials needs --scenario (Monte Carlo simulates new records)")
@@ -227,9 +227,9 @@ def cmd_estimate(args) -> int:
                           "apply to --trials M")
     scenario, model, options = args.scenario, args.model, urdf_options(args)
     if args.urdf:
-        from runtime.core.loader import read_manifest
-        from runtime.core.scenario import default_ch6_scenario, load_scenario
-        from runtime.core.urdf import generated_for_urdf
+        from itogen.runtime.core.loader import read_manifest
+        from itogen.runtime.core.scenario import default_ch6_scenario, load_scenario
+        from itogen.runtime.core.urdf import generated_for_urdf
 
         model = str(generated_for_urdf(args.urdf, **options))
         if scenario is not None:
@@ -247,18 +247,18 @@ def cmd_estimate(args) -> int:
 
 
 def cmd_simulate_slave(args) -> int:
-    from runtime.estimation.run import run_simulate_slave
+    from itogen.runtime.estimation.run import run_simulate_slave
 
     print(f"wrote {run_simulate_slave(args.scenario, args.samples, args.out, args.seed)}")
     return 0
 
 
 def cmd_force(args) -> int:
-    from runtime.force.run import public, run_force, write_outputs
+    from itogen.runtime.force.run import public, run_force, write_outputs
 
     model, link = args.model, None
     if args.urdf:
-        from runtime.core.urdf import generated_for_urdf, link_kinematics_for
+        from itogen.runtime.core.urdf import generated_for_urdf, link_kinematics_for
 
         model = str(generated_for_urdf(args.urdf, **urdf_options(args)))
         if args.link:
@@ -318,7 +318,7 @@ def _force_text(summary: dict) -> str:
 
 
 def cmd_sensitivity(args) -> int:
-    from runtime.sensitivity.run import format_sensitivity, run_sensitivity
+    from itogen.runtime.sensitivity.run import format_sensitivity, run_sensitivity
 
     if args.trials < 2:
         raise ItogenError("--trials must be at least 2")
@@ -332,11 +332,11 @@ def cmd_sensitivity(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from runtime.bench.run import format_bench, run_bench
+    from itogen.runtime.bench.run import format_bench, run_bench
 
     result = run_bench(quick=args.quick, scaling=not args.no_scaling)
     if args.out:
-        from runtime.bench.scaling import plot_scaling
+        from itogen.runtime.bench.scaling import plot_scaling
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -348,7 +348,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from runtime.report.reproduce import reproduce
+    from itogen.runtime.report.reproduce import reproduce
 
     path = reproduce(Path(args.out), quick=args.quick)
     print(f"wrote {path}")

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import control, sde
-from symbolic.kernels import JOINT_MATRIX, JOINTS, SCALAR, STATE, THETA, Port, kernel
-from symbolic.specs import mapaccum_entry
+from itogen.symbolic import control, sde
+from itogen.symbolic.kernels import JOINT_MATRIX, JOINTS, SCALAR, STATE, THETA, Port, kernel
+from itogen.symbolic.specs import mapaccum_entry
 
 #: Euler–Maruyama substeps per control sample.
 N_SUB = 10

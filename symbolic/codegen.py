@@ -18,11 +18,11 @@ from pathlib import Path
 
 import casadi as ca
 
-from symbolic.codegen_kernels import KERNELS, call_shared, shared_kernels, write_kernels
-from symbolic.messages import NamesParameters
-from symbolic.specs import Entry
-from symbolic.steps import Silent, Steps
-from symbolic.workspace import Workspace
+from itogen.symbolic.codegen_kernels import KERNELS, call_shared, shared_kernels, write_kernels
+from itogen.symbolic.messages import NamesParameters
+from itogen.symbolic.specs import Entry
+from itogen.symbolic.steps import Silent, Steps
+from itogen.symbolic.workspace import Workspace
 
 MANIFEST = "manifest.json"
 #: 3: σ_w one per joint in ``ctrl``, friction taken implicitly, the L-stable EKF prediction;

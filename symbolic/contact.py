@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic.closed_loop import N_SUB, plant_substep
-from symbolic.kinematics import link_kinematics_function
-from symbolic.lagrangian import RobotModel
-from symbolic.workspace import Workspace
+from itogen.symbolic.closed_loop import N_SUB, plant_substep
+from itogen.symbolic.kinematics import link_kinematics_function
+from itogen.symbolic.lagrangian import RobotModel
+from itogen.symbolic.workspace import Workspace
 
 #: The surface's parameter vector, in order: unit normal [–] (3), offset d [m], stiffness k
 #: [N/m], damping b [N·s/m], friction coefficient μ [–], friction's velocity scale v_ε [m/s].

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import kernels
-from symbolic.observers.common import all_finite
-from symbolic.specs import CtrlKey, CtrlShape, StepSymbols
+from itogen.symbolic import kernels
+from itogen.symbolic.observers.common import all_finite
+from itogen.symbolic.specs import CtrlKey, CtrlShape, StepSymbols
 
 #: Status bits reported by a control step.
 STATUS_MEASUREMENT_SKIPPED = 1

@@ -9,8 +9,8 @@ coefficients rounded to :data:`DIGITS` significant digits, the same robot prints
 
 from __future__ import annotations
 
-from symbolic.lagrangian import RobotModel, SympyDerivation
-from symbolic.steps import Silent, Steps
+from itogen.symbolic.lagrangian import RobotModel, SympyDerivation
+from itogen.symbolic.steps import Silent, Steps
 
 #: Significant digits of a numeric coefficient.
 DIGITS = 6

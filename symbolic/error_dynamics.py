@@ -17,10 +17,10 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import closed_loop, kernels
-from symbolic.linearisation import chained_mse_step_function, xi_transform
-from symbolic.observers.common import G_tilde, measurement_matrix
-from symbolic.specs import Entry, Fallback, mapaccum_entry
+from itogen.symbolic import closed_loop, kernels
+from itogen.symbolic.linearisation import chained_mse_step_function, xi_transform
+from itogen.symbolic.observers.common import G_tilde, measurement_matrix
+from itogen.symbolic.specs import Entry, Fallback, mapaccum_entry
 
 #: The group of the adjoint sweep (the gradient), beside ``sensitivity``.
 ADJOINT_GROUP = "sensitivity_adjoint"

@@ -5,14 +5,14 @@ model and compiled on first use — the EKF over [q; q̇; τ_ext]
 
 from __future__ import annotations
 
-from symbolic.momentum import momentum, momentum_observer_step
-from symbolic.observers.force_ekf import (
+from itogen.symbolic.momentum import momentum, momentum_observer_step
+from itogen.symbolic.observers.force_ekf import (
     NLL_CHUNK,
     force_filter_nll_function,
     force_nll_step,
     force_observer_step,
 )
-from symbolic.specs import mapaccum_entry
+from itogen.symbolic.specs import mapaccum_entry
 
 
 def generated(ws, *, sx_only: bool = False) -> dict[str, list]:

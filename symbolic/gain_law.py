@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic.kernels import SCALAR, STATE, STATE_MATRIX, kernel
-from symbolic.sde import spd_solve
+from itogen.symbolic.kernels import SCALAR, STATE, STATE_MATRIX, kernel
+from itogen.symbolic.sde import spd_solve
 
 #: Default guard on the two quadratic forms of (3.30).
 EPS_GAIN = 1e-18
@@ -123,7 +123,7 @@ def gain_nlp(n: int, *, convex: bool = False) -> ca.Function:
 
 def generated(ws, *, sx_only: bool = False) -> dict[str, list]:
     """The gain problem's IPOPT solvers (serialized only, no C), in the ``solvers`` group."""
-    from symbolic.specs import Entry
+    from itogen.symbolic.specs import Entry
 
     if sx_only:
         return {}

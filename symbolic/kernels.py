@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 
 if TYPE_CHECKING:
-    from symbolic.workspace import Workspace
+    from itogen.symbolic.workspace import Workspace
 
 #: Kernels with at most this many flat SX instructions are inlined into their callers.
 INLINE_MAX = 700

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic.lagrangian import ModelError, RobotModel
-from symbolic.models.link_kinematics import frame_jacobian
+from itogen.symbolic.lagrangian import ModelError, RobotModel
+from itogen.symbolic.models.link_kinematics import frame_jacobian
 
 
 def link_functions(model: RobotModel, link: str) -> tuple[ca.Function, ca.Function]:

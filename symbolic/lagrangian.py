@@ -19,8 +19,8 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from symbolic.algebra import CASADI, MathNamespace, sympy_namespace
-from symbolic.messages import NamesParameters
+from itogen.symbolic.algebra import CASADI, MathNamespace, sympy_namespace
+from itogen.symbolic.messages import NamesParameters
 
 if TYPE_CHECKING:
     import sympy as sp
@@ -185,7 +185,7 @@ class RobotModel:
         kernels (:mod:`symbolic.kernels`): called on SX they make call nodes, unless the
         workspace is flat.
         """
-        from symbolic import sde  # sde builds on this module
+        from itogen.symbolic import sde  # sde builds on this module
 
         return {"M": self._function_M, "N": self._function_N,
                 "energy": lambda ws: self._function_energy(),
@@ -195,13 +195,13 @@ class RobotModel:
                 "psi_implicit": sde.psi_implicit_function}
 
     def _function_M(self, ws):
-        from symbolic import kernels
+        from itogen.symbolic import kernels
 
         s = self._sx
         return kernels.function(ws, "M", [s["q"], s["theta"]], [s["M"]], ["q", "theta"], ["M"])
 
     def _function_N(self, ws):
-        from symbolic import kernels
+        from itogen.symbolic import kernels
 
         s = self._sx
         return kernels.function(ws, "N", [s["q"], s["qdot"], s["theta"]], [s["N"]],
@@ -210,7 +210,7 @@ class RobotModel:
     def _function_friction_jac(self, ws):
         """``friction_jac(q, qdot, theta)``: ∂(friction)/∂q̇ [N·m·s/rad], the damping a step
         takes implicitly (structurally zero for a model without friction)."""
-        from symbolic import kernels
+        from itogen.symbolic import kernels
 
         s = self._sx
         return kernels.function(ws, "friction_jac", [s["q"], s["qdot"], s["theta"]],

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import gain_law, sde
-from symbolic.kernels import JOINT_MATRIX, JOINTS, SCALAR, STATE, THETA, kernel
-from symbolic.specs import IDENTITY, CtrlKey, CtrlShape, LawSpec
+from itogen.symbolic import gain_law, sde
+from itogen.symbolic.kernels import JOINT_MATRIX, JOINTS, SCALAR, STATE, THETA, kernel
+from itogen.symbolic.specs import IDENTITY, CtrlKey, CtrlShape, LawSpec
 
 ONE = CtrlShape.SCALAR
 OMEGA0 = CtrlKey("omega0", ONE, "rad/s", "natural frequency ω0 of the nominal error dynamics",

@@ -44,7 +44,7 @@ def mle_nlp(n: int, *, estimate_sigma: bool) -> ca.Function:
 
 def generated(ws, *, sx_only: bool = False) -> dict[str, list]:
     """The slave's MLE solvers (serialized only, no C), in the ``solvers`` group."""
-    from symbolic.specs import Entry
+    from itogen.symbolic.specs import Entry
 
     if sx_only:
         return {}

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import closed_loop, control, kernels, sde
-from symbolic.closed_loop import CTRL
-from symbolic.kernels import GAIN, JOINTS, STATE, THETA, kernel
-from symbolic.observers.cd_ekf import ekf_linearisation
-from symbolic.observers.common import measurement_matrix
-from symbolic.specs import StepSymbols
+from itogen.symbolic import closed_loop, control, kernels, sde
+from itogen.symbolic.closed_loop import CTRL
+from itogen.symbolic.kernels import GAIN, JOINTS, STATE, THETA, kernel
+from itogen.symbolic.observers.cd_ekf import ekf_linearisation
+from itogen.symbolic.observers.common import measurement_matrix
+from itogen.symbolic.specs import StepSymbols
 
 
 def xi_transform(n2):

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import sde
-from symbolic.specs import Entry, map_entry, mapaccum_entry
+from itogen.symbolic import sde
+from itogen.symbolic.specs import Entry, map_entry, mapaccum_entry
 
 #: Samples per generated ``slave_sim`` call and per normal-equation accumulation.
 CHUNK = 10000

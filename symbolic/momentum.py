@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic.kernels import JOINTS, SCALAR, THETA, kernel
-from symbolic.observers.force_ekf import coulomb_torque
+from itogen.symbolic.kernels import JOINTS, SCALAR, THETA, kernel
+from itogen.symbolic.observers.force_ekf import coulomb_torque
 
 
 def momentum_terms(ws, q, qdot, theta):

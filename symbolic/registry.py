@@ -8,7 +8,7 @@ joins with ``REGISTRY.register(spec)`` (or, for a block, ``with REGISTRY.registe
 
 from __future__ import annotations
 
-from symbolic import (
+from itogen.symbolic import (
     closed_loop,
     control,
     error_dynamics,
@@ -20,8 +20,8 @@ from symbolic import (
     observers,
     sde,
 )
-from symbolic.observers import cd_ekf, kalman_bucy, lowpass
-from symbolic.specs import Registry
+from itogen.symbolic.observers import cd_ekf, kalman_bucy, lowpass
+from itogen.symbolic.specs import Registry
 
 REGISTRY = Registry(
     loop_keys=control.LOOP_KEYS, ctrl_order=control.CTRL_ORDER,

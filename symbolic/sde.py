@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import kernels
+from itogen.symbolic import kernels
 
 
 def spd_solve(A, B):

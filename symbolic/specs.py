@@ -16,12 +16,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-from symbolic.messages import NamesParameters
+from itogen.symbolic.messages import NamesParameters
 
 if TYPE_CHECKING:
     import casadi as ca
 
-    from symbolic.workspace import Workspace
+    from itogen.symbolic.workspace import Workspace
 
 
 class CtrlShape(enum.Enum):

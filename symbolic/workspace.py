@@ -14,13 +14,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
-from symbolic.observers.cd_ekf import EKF_SCHEMES
+from itogen.symbolic.observers.cd_ekf import EKF_SCHEMES
 
 if TYPE_CHECKING:
     import casadi as ca
 
-    from symbolic.lagrangian import RobotModel
-    from symbolic.specs import Registry
+    from itogen.symbolic.lagrangian import RobotModel
+    from itogen.symbolic.specs import Registry
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class GenerateOptions:
     ekf_scheme: str = "rosenbrock"
 
     def __post_init__(self):
-        from symbolic.lagrangian import ModelError
+        from itogen.symbolic.lagrangian import ModelError
 
         object.__setattr__(self, "observers", tuple(self.observers))
         if self.linearisation not in ("exact", "chained"):
@@ -62,7 +62,7 @@ class GenerateOptions:
 
 
 def _default_registry() -> Registry:
-    from symbolic.registry import REGISTRY
+    from itogen.symbolic.registry import REGISTRY
 
     return REGISTRY
 
@@ -91,7 +91,7 @@ class Workspace:
     _cache: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self):
-        from symbolic.lagrangian import ModelError
+        from itogen.symbolic.lagrangian import ModelError
 
         for name in self.options.observers:
             spec = self.registry.observer(name)

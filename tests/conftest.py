@@ -12,10 +12,10 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # the suite runs from any directory, installed or not
     sys.path.insert(0, str(ROOT))
 
-from symbolic import codegen  # noqa: E402
-from symbolic.models import load_workspace, phantom_omni, planar_arm  # noqa: E402
-from symbolic.models.registry import COMMITTED_MODELS  # noqa: E402
-from symbolic.workspace import Workspace  # noqa: E402
+from itogen.symbolic import codegen  # noqa: E402
+from itogen.symbolic.models import load_workspace, phantom_omni, planar_arm  # noqa: E402
+from itogen.symbolic.models.registry import COMMITTED_MODELS  # noqa: E402
+from itogen.symbolic.workspace import Workspace  # noqa: E402
 
 # Deterministic, no example database written into the project (CI and local runs agree).
 settings.register_profile("itogen", deadline=None, derandomize=True, database=None,

@@ -3,10 +3,18 @@
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 import weakref
 
 import numpy as np
 from hypothesis import strategies as st
+
+
+def run_itogen(*args, cwd, timeout=600) -> subprocess.CompletedProcess:
+    """Run ``python -m itogen ARGS`` (the console script's module) in ``cwd``."""
+    return subprocess.run([sys.executable, "-m", "itogen", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=timeout)
 
 
 def assert_close(actual, expected, rtol: float, scale: float, what: str = "") -> None:
@@ -47,7 +55,7 @@ _WORKSPACES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 def workspace(model):
     """The tests' workspace of a model, made once per model object (its Functions built once)."""
-    from symbolic.workspace import Workspace
+    from itogen.symbolic.workspace import Workspace
 
     if model not in _WORKSPACES:
         _WORKSPACES[model] = Workspace(model)

@@ -6,12 +6,11 @@ import json
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from tests.helpers import stderr_lines
+from tests.helpers import run_itogen, stderr_lines
 
 ROOT = Path(__file__).resolve().parent.parent
 SUBCOMMANDS = ("derive", "generate", "check", "simulate", "c-example", "force", "reproduce")
@@ -21,12 +20,6 @@ SUMMARY_KEYS = {"scenario", "law", "seeds", "rms_position", "rms_position_after_
                 "rms_observer_velocity", "chatter_torque", "chatter_gain", "max_abs_torque",
                 "saturated_samples", "diverged", "diverged_runs", "scenario_data", "wall_time_s",
                 "samples_per_s"}
-
-
-def itogen(*args, cwd, timeout=600):
-    """Run ``python -m runtime.cli ARGS`` (the entry point's module) in ``cwd``."""
-    return subprocess.run([sys.executable, "-m", "runtime.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, timeout=timeout)
 
 
 def assert_user_error(proc, needle):
@@ -52,7 +45,7 @@ def test_entry_point_help(tmp_path):
 
 @pytest.mark.parametrize("command", SUBCOMMANDS)
 def test_subcommand_help(tmp_path, command):
-    proc = itogen(command, "--help", cwd=tmp_path)
+    proc = run_itogen(command, "--help", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith(f"usage: itogen {command}")
 
@@ -61,14 +54,14 @@ def test_subcommand_help(tmp_path, command):
                                   ["simulate", "--scenario", "test-a", "--law", "pid"]],
                          ids=["none", "unknown", "missing_scenario", "missing_model", "law"])
 def test_usage_errors_are_one_line(tmp_path, args):
-    assert_user_error(itogen(*args, cwd=tmp_path), "itogen")
+    assert_user_error(run_itogen(*args, cwd=tmp_path), "itogen")
 
 
 # -- derive ------------------------------------------------------------------------------------
 
 
 def test_derive_prints_M_and_N(tmp_path):
-    proc = itogen("derive", "--model", "phantom_omni", cwd=tmp_path)
+    proc = run_itogen("derive", "--model", "phantom_omni", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
     assert "M(q) =" in out and "N(q, qdot) =" in out
@@ -78,23 +71,23 @@ def test_derive_prints_M_and_N(tmp_path):
 
 
 def test_derive_latex(tmp_path):
-    proc = itogen("derive", "--model", "phantom_omni", "--latex", cwd=tmp_path)
+    proc = run_itogen("derive", "--model", "phantom_omni", "--latex", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "\\begin{matrix}" in proc.stdout and "\\alpha_{6}" in proc.stdout
     assert "\\dot{q}_{1}" in proc.stdout and "⎡" not in proc.stdout
 
 
 def test_derive_unknown_model(tmp_path):
-    assert_user_error(itogen("derive", "--model", "nope", cwd=tmp_path), "'nope'")
+    assert_user_error(run_itogen("derive", "--model", "nope", cwd=tmp_path), "'nope'")
 
 
 def test_derive_missing_model_file(tmp_path):
-    assert_user_error(itogen("derive", "--model-file", "missing.py", cwd=tmp_path),
+    assert_user_error(run_itogen("derive", "--model-file", "missing.py", cwd=tmp_path),
                       "missing.py")
 
 
 PENDULUM = """\
-from symbolic.lagrangian import RobotModel
+from itogen.symbolic.lagrangian import RobotModel
 
 def build():
     return RobotModel(name="pendulum", n=1, param_names=["l", "m"], param_nominal=[0.3, 0.5],
@@ -105,7 +98,7 @@ def build():
 
 def test_derive_header_of_a_model_without_description(tmp_path):
     (tmp_path / "pendulum.py").write_text(PENDULUM)
-    proc = itogen("derive", "--model-file", "pendulum.py", cwd=tmp_path)
+    proc = run_itogen("derive", "--model-file", "pendulum.py", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.splitlines()[0] == "# pendulum", proc.stdout.splitlines()[0]
 
@@ -135,8 +128,8 @@ def test_not_a_model_file_is_one_line(tmp_path, command, case):
         path.write_bytes(content)
     else:
         path.write_text(content)
-    proc = itogen(command, "--model-file", name, "--out", tmp_path / "gen", cwd=tmp_path) \
-        if command == "generate" else itogen(command, "--model-file", name, cwd=tmp_path)
+    proc = run_itogen(command, "--model-file", name, "--out", tmp_path / "gen", cwd=tmp_path) \
+        if command == "generate" else run_itogen(command, "--model-file", name, cwd=tmp_path)
     for needle in [name, *needles]:
         assert_user_error(proc, needle)
     assert not (tmp_path / "gen").exists()
@@ -144,7 +137,7 @@ def test_not_a_model_file_is_one_line(tmp_path, command, case):
 
 @pytest.mark.skipif(not Path("/dev/null").exists(), reason="no /dev/null")
 def test_device_as_model_file(tmp_path):
-    assert_user_error(itogen("derive", "--model-file", "/dev/null", cwd=tmp_path),
+    assert_user_error(run_itogen("derive", "--model-file", "/dev/null", cwd=tmp_path),
                       "not a regular file")
 
 
@@ -153,18 +146,18 @@ def test_device_as_model_file(tmp_path):
 
 def test_generate_check_outside_a_project_root(tmp_path):
     """Not a list of ~60 'missing' files: one line saying there is no generated/ and the fix."""
-    proc = itogen("generate", "--check", cwd=tmp_path)
+    proc = run_itogen("generate", "--check", cwd=tmp_path)
     assert_user_error(proc, "no generated/ folder")
     assert str(tmp_path) in proc.stderr and "--out" in proc.stderr
     assert "missing" not in proc.stdout + proc.stderr
 
 
 def test_generate_check_out_missing_or_a_file(tmp_path):
-    proc = itogen("generate", "--check", "--out", "nowhere", cwd=tmp_path)
+    proc = run_itogen("generate", "--check", "--out", "nowhere", cwd=tmp_path)
     assert_user_error(proc, "--out nowhere: no such folder")
     assert "phantom_omni/" in proc.stderr
     (tmp_path / "afile").write_text("")
-    assert_user_error(itogen("generate", "--check", "--out", "afile", cwd=tmp_path),
+    assert_user_error(run_itogen("generate", "--check", "--out", "afile", cwd=tmp_path),
                       "is a file")
     assert not (tmp_path / "nowhere").exists()
 
@@ -173,7 +166,7 @@ def test_generate_check_of_a_model_never_generated_there(tmp_path):
     """The root exists but holds no pendulum/: one line for it, not a list of its files."""
     (tmp_path / "pendulum.py").write_text(PENDULUM)
     (tmp_path / "gen").mkdir()
-    proc = itogen("generate", "--check", "--model-file", "pendulum.py", "--out", "gen",
+    proc = run_itogen("generate", "--check", "--model-file", "pendulum.py", "--out", "gen",
                   cwd=tmp_path)
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "gen/pendulum: no such folder" in proc.stdout, proc.stdout
@@ -183,28 +176,28 @@ def test_generate_check_of_a_model_never_generated_there(tmp_path):
 
 def test_os_errors_name_the_path_not_the_errno(tmp_path):
     (tmp_path / "afile").write_text("")
-    proc = itogen("generate", "--model", "planar_arm_2", "--out", "afile", cwd=tmp_path)
+    proc = run_itogen("generate", "--model", "planar_arm_2", "--out", "afile", cwd=tmp_path)
     assert_user_error(proc, "afile/planar_arm_2: a file is in the way")
     assert "Errno" not in proc.stderr
 
 
 
 def test_generate_check_passes_on_committed_tree():
-    proc = itogen("generate", "--check", cwd=ROOT)
+    proc = run_itogen("generate", "--check", cwd=ROOT)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
 def test_generate_check_names_changed_file_and_fix(tmp_path):
     out = tmp_path / "gen"
-    proc = itogen("generate", "--model", "phantom_omni", "--out", out, cwd=tmp_path)
+    proc = run_itogen("generate", "--model", "phantom_omni", "--out", out, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     folder = out / "phantom_omni"
     assert (folder / "manifest.json").is_file()
-    assert itogen("generate", "--model", "phantom_omni", "--out", out, "--check",
+    assert run_itogen("generate", "--model", "phantom_omni", "--out", out, "--check",
                   cwd=tmp_path).returncode == 0
     with (folder / "observer.c").open("a") as f:
         f.write("/* edited by hand */\n")
-    proc = itogen("generate", "--model", "phantom_omni", "--out", out, "--check", cwd=tmp_path)
+    proc = run_itogen("generate", "--model", "phantom_omni", "--out", out, "--check", cwd=tmp_path)
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "observer.c" in proc.stdout + proc.stderr
     assert f"itogen generate --out {out} --model phantom_omni" in proc.stderr
@@ -217,7 +210,7 @@ def test_generate_check_names_changed_file_and_fix(tmp_path):
 @pytest.mark.slow
 def test_check_json_every_check_passes(tmp_path):
     """~80 s: runs every machine-checkable claim (sympy, finite differences, IPOPT, ...)."""
-    proc = itogen("check", "--json", cwd=tmp_path, timeout=1200)
+    proc = run_itogen("check", "--json", cwd=tmp_path, timeout=1200)
     report = json.loads(proc.stdout)
     assert set(report) == {"checks"} and report["checks"]
     for check in report["checks"]:
@@ -228,7 +221,7 @@ def test_check_json_every_check_passes(tmp_path):
 
 
 def test_simulate_json_has_the_schema(tmp_path):
-    proc = itogen("simulate", "--scenario", "test-a", "--law", "fixed", "--seeds", 2, "--json",
+    proc = run_itogen("simulate", "--scenario", "test-a", "--law", "fixed", "--seeds", 2, "--json",
                   cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
@@ -245,7 +238,7 @@ def test_simulate_json_has_the_schema(tmp_path):
 
 
 def test_simulate_human_summary(tmp_path):
-    proc = itogen("simulate", "--scenario", "test-b", "--law", "lyapunov", "--seeds", 1,
+    proc = run_itogen("simulate", "--scenario", "test-b", "--law", "lyapunov", "--seeds", 1,
                   cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("test-b / lyapunov: 1 seeds, 0 diverged")
@@ -260,7 +253,7 @@ def test_simulate_reports_each_diverged_seed_in_one_line(tmp_path):
     scenario.write_text("duration = 2.5\nsigma_w = 1e200\n")
     args = ("simulate", "--scenario", scenario, "--law", "lyapunov", "--seeds", 3,
             "--executor", "serial")
-    proc = itogen(*args, "--json", cwd=tmp_path)
+    proc = run_itogen(*args, "--json", cwd=tmp_path)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     assert stderr_lines(proc.stderr) == [
         f"itogen: seed {seed} diverged at t = 0 s (sample 0): covariance or observer state "
@@ -270,7 +263,7 @@ def test_simulate_reports_each_diverged_seed_in_one_line(tmp_path):
     assert summary["diverged_runs"] == [{"seed": seed, "sample": 0, "t": 0.0,
                                          "cause": "covariance or observer state"}
                                         for seed in range(3)]
-    human = itogen(*args, cwd=tmp_path)
+    human = run_itogen(*args, cwd=tmp_path)
     assert human.stdout.startswith("overshoot / lyapunov: 3 seeds, 3 diverged")
     assert "diverged: seeds 0, 1, 2, first at t = 0 s" in human.stdout
 
@@ -280,15 +273,15 @@ def test_simulate_reports_each_diverged_seed_in_one_line(tmp_path):
 def test_only_a_full_reproduce_compiles_chapter_5_ahead(tmp_path, monkeypatch, quick, groups):
     """A quick run skips Chapter 5 (its report says so, to save that compile): it must not
     compile Chapter 5's library in the background either. The full run does, ahead of use."""
-    import runtime.core.loader
-    import runtime.core.plots
-    import runtime.report.reproduce as reproduce
+    import itogen.runtime.core.loader
+    import itogen.runtime.core.plots
+    import itogen.runtime.report.reproduce as reproduce
 
     asked = []
     monkeypatch.setattr(reproduce, "steps", list)       # no step runs: only what is set up
-    monkeypatch.setattr(runtime.core.loader, "prefetch",
+    monkeypatch.setattr(itogen.runtime.core.loader, "prefetch",
                         lambda model, extra=(): asked.append((model, tuple(extra))))
-    monkeypatch.setattr(runtime.core.plots, "Background",
+    monkeypatch.setattr(itogen.runtime.core.plots, "Background",
                         type("Idle", (), {"submit": lambda self, *a: None}))
     reproduce.reproduce(tmp_path, quick=quick, progress=False)
     assert asked == [("phantom_omni", groups)]
@@ -301,7 +294,7 @@ def test_reproduce_quick_writes_report(tmp_path, monkeypatch):
     cache = tmp_path / "cache"
     monkeypatch.setenv("ITOGEN_CACHE_DIR", str(cache))
     out = tmp_path / "results"
-    proc = itogen("reproduce", "--quick", "--out", out, cwd=tmp_path, timeout=1800)
+    proc = run_itogen("reproduce", "--quick", "--out", out, cwd=tmp_path, timeout=1800)
     assert proc.returncode == 0, proc.stderr
     compiled = sorted(p.name for p in cache.rglob("*.so"))
     assert "libphantom_omni.so" in compiled, compiled
@@ -322,7 +315,7 @@ def test_reproduce_quick_writes_report(tmp_path, monkeypatch):
                                             "itogen simulate", "ch6, ch6-thesis-noise"]),
 ], ids=["ch6_to_simulate", "test_b_to_estimate"])
 def test_a_scenario_of_the_other_kind_says_which_command_takes_it(tmp_path, args, needles):
-    proc = itogen(*args, cwd=tmp_path)
+    proc = run_itogen(*args, cwd=tmp_path)
     assert_user_error(proc, needles[0])
     for needle in needles[1:]:
         assert needle in proc.stderr, proc.stderr
@@ -331,7 +324,7 @@ def test_a_scenario_of_the_other_kind_says_which_command_takes_it(tmp_path, args
 
 def test_sensitivity_help_lists_only_what_it_accepts(tmp_path):
     """It runs two campaigns, so it has no --checkpoint or --resume; its text shows '+10 %'."""
-    text = itogen("sensitivity", "--help", cwd=tmp_path).stdout
+    text = run_itogen("sensitivity", "--help", cwd=tmp_path).stdout
     assert "--checkpoint" not in text and "--resume" not in text, text
     assert "%%" not in text and "+10 %" in " ".join(text.split()), text
     assert "--executor" in text                     # the campaign's other options stay
@@ -345,7 +338,7 @@ URDFS = ROOT / "tests" / "fixtures" / "urdf"
 def test_derive_urdf_prints_floats_at_six_digits(tmp_path):
     """It printed 60-digit fractions; a URDF's M and N now print at its inertial values with
     6 significant digits, and say so."""
-    proc = itogen("derive", "--urdf", URDFS / "double_pendulum.urdf", cwd=tmp_path)
+    proc = run_itogen("derive", "--urdf", URDFS / "double_pendulum.urdf", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
     assert "6 significant digits" in out.splitlines()[1], out
@@ -360,10 +353,10 @@ def test_derive_urdf_beyond_three_joints_prints_one_state_and_the_wait(tmp_path)
     take and how to ask for it."""
     import numpy as np
 
-    from symbolic.models import from_urdf
-    from symbolic.workspace import Workspace
+    from itogen.symbolic.models import from_urdf
+    from itogen.symbolic.workspace import Workspace
 
-    proc = itogen("derive", "--urdf", URDFS / "ur5_robot.urdf", cwd=tmp_path, timeout=300)
+    proc = run_itogen("derive", "--urdf", URDFS / "ur5_robot.urdf", cwd=tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr
     note = [line for line in proc.stderr.splitlines() if line.startswith("itogen: note:")]
     assert len(note) == 1 and "--symbolic" in note[0] and "would take roughly" in note[0], note

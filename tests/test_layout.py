@@ -15,14 +15,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 RUNTIME = ROOT / "runtime"
 PACKAGES = ("symbolic", "runtime")
+#: The import name the folders install under.
+PREFIX = "itogen."
 CAPABILITIES = ("model", "control", "sensitivity", "estimation", "bench", "report")
 #: The longest a module may grow (STYLE: modules under ~400 lines).
 MAX_LINES = 400
 
 
 def modules(packages=PACKAGES) -> dict[str, Path]:
-    return {".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__"): p
-            for package in packages for p in (ROOT / package).rglob("*.py")}
+    return {PREFIX + ".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__"):
+            p for package in packages for p in (ROOT / package).rglob("*.py")}
 
 
 def imports(path: Path, *, module_level: bool, type_hints: bool = True) -> set[str]:
@@ -33,11 +35,13 @@ def imports(path: Path, *, module_level: bool, type_hints: bool = True) -> set[s
     nodes = tree.body if module_level else list(_walk(tree, type_hints))
     found = set()
     for node in nodes:
-        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith(PACKAGES):
+        ours = tuple(PREFIX + p for p in PACKAGES)
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith(ours):
             found.add(node.module)
             found.update(f"{node.module}.{a.name}" for a in node.names)
         elif isinstance(node, ast.Import):
-            found.update(a.name for a in node.names if a.name.startswith(PACKAGES))
+            found.update(a.name for a in node.names
+                         if a.name.startswith(tuple(PREFIX + p for p in PACKAGES)))
     known = modules()
     return {m for m in found if m in known}
 
@@ -134,13 +138,14 @@ def test_imports_have_no_cycle_even_inside_functions():
 def test_symbolic_never_imports_runtime():
     """symbolic → generated → runtime, never backwards."""
     for name, path in modules(("symbolic",)).items():
-        bad = {m for m in imports(path, module_level=False) if m.startswith("runtime")}
+        bad = {m for m in imports(path, module_level=False) if m.startswith("itogen.runtime")}
         assert not bad, f"{name} imports {bad}"
 
 
 #: What runtime may import from symbolic at module level: declarations, no derivation.
-DECLARATIONS = {"symbolic.registry", "symbolic.specs", "symbolic.messages",
-                "symbolic.error_dynamics.LAWS", "symbolic.observers.lowpass.lowpass_coefficients"}
+DECLARATIONS = {"itogen.symbolic.registry", "itogen.symbolic.specs", "itogen.symbolic.messages",
+                "itogen.symbolic.error_dynamics.LAWS",
+                "itogen.symbolic.observers.lowpass.lowpass_coefficients"}
 
 
 def test_runtime_reads_only_declarations_from_symbolic_at_import():
@@ -149,12 +154,13 @@ def test_runtime_reads_only_declarations_from_symbolic_at_import():
     rest inside the functions that do it."""
     for name, path in modules(("runtime",)).items():
         for node in ast.parse(path.read_text()).body:
-            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("symbolic"):
+            module = node.module or "" if isinstance(node, ast.ImportFrom) else ""
+            if isinstance(node, ast.ImportFrom) and module.startswith("itogen.symbolic"):
                 names = {node.module} if node.module in DECLARATIONS else {
                     f"{node.module}.{a.name}" for a in node.names}
                 assert names <= DECLARATIONS, f"{name} imports {names - DECLARATIONS}"
             elif isinstance(node, ast.Import):
-                assert not any(a.name.startswith("symbolic") for a in node.names), name
+                assert not any(a.name.startswith("itogen.symbolic") for a in node.names), name
 
 
 def test_symbolic_has_no_module_global_mode():
@@ -166,9 +172,9 @@ def test_symbolic_has_no_module_global_mode():
 
 def test_core_imports_no_capability():
     for name, path in modules(("runtime",)).items():
-        if name.startswith("runtime.core"):
+        if name.startswith("itogen.runtime.core"):
             bad = {m for m in imports(path, module_level=False)
-                   if m.startswith("runtime.") and m.split(".")[1] in CAPABILITIES}
+                   if m.startswith("itogen.runtime.") and m.split(".")[2] in CAPABILITIES}
             assert not bad, f"{name} imports {bad}"
 
 
@@ -221,7 +227,7 @@ def test_library_errors_name_parameters_not_flags():
     the CLI: symbolic.messages); only the CLI writes flags."""
     bad = []
     for name, path in modules().items():
-        if name in ("runtime.cli", "runtime.core.campaign_args"):
+        if name in ("itogen.runtime.cli", "itogen.runtime.core.campaign_args"):
             continue
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Raise) and node.exc is not None:
@@ -233,6 +239,6 @@ def test_library_errors_name_parameters_not_flags():
 
 
 def test_readme_public_names_work():
-    import runtime
+    import itogen.runtime
 
-    assert callable(runtime.load) and runtime.GeneratedModel and runtime.LoadError
+    assert callable(itogen.load) and itogen.GeneratedModel and itogen.LoadError

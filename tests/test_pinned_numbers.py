@@ -61,7 +61,7 @@ def _stable(value):
 
 def run_cases(out: Path) -> dict:
     """Every case's stable JSON, and the sha256 of the files it writes."""
-    from runtime.cli import main
+    from itogen.runtime.cli import main
 
     results = {}
     for name, argv in CASES.items():

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.fastcall import FastFunction
-from runtime.core.loader import load
+from itogen.runtime.core.fastcall import FastFunction
+from itogen.runtime.core.loader import load
 
 #: The single-call pairs: (our function, Pinocchio's, the figure's name).
 PAIRS = (("psi", "aba", "psi_to_aba_python"), ("M", "crba", "M_to_crba_python"),

@@ -11,7 +11,7 @@ def _fmt(v, unit=""):
 
 
 def _scaling_table(sc: dict) -> str:
-    from runtime.bench.scaling import SCALING_COLUMNS
+    from itogen.runtime.bench.scaling import SCALING_COLUMNS
 
     cols = SCALING_COLUMNS
     rows = ["| model | " + " | ".join(label for _, label in cols) + " |",
@@ -25,8 +25,8 @@ def _scaling_table(sc: dict) -> str:
 
 
 def section_performance(report, ctx: dict) -> None:
-    from runtime.bench.run import run_bench
-    from runtime.bench.scaling import plot_scaling
+    from itogen.runtime.bench.run import run_bench
+    from itogen.runtime.bench.scaling import plot_scaling
 
     saved = ctx["out"] / "bench.json"
     if saved.is_file():

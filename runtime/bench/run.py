@@ -16,12 +16,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from runtime.control.c_example import CFLAGS, write_c_example
-from runtime.control.simulate import run_seed
-from runtime.core.compile import COMPILE_FLAGS, cache_dir, compiler
-from runtime.core.loader import load
-from runtime.core.progress import Progress
-from runtime.core.scenario import load_scenario
+from itogen.runtime.control.c_example import CFLAGS, write_c_example
+from itogen.runtime.control.simulate import run_seed
+from itogen.runtime.core.compile import COMPILE_FLAGS, cache_dir, compiler
+from itogen.runtime.core.loader import load
+from itogen.runtime.core.progress import Progress
+from itogen.runtime.core.scenario import load_scenario
 
 
 def _median(fn, repeats: int) -> float:
@@ -30,7 +30,7 @@ def _median(fn, repeats: int) -> float:
 
 def control_step_ns(steps: int, repeats: int) -> float:
     """ns per ``control_step_lyapunov`` in the hand-written C loop (strict flags, -O2)."""
-    from runtime.bench.scaling import c_loop_ns
+    from itogen.runtime.bench.scaling import c_loop_ns
 
     with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
         return c_loop_ns(write_c_example(Path(tmp) / "c", law="lyapunov", samples=2000),
@@ -39,7 +39,7 @@ def control_step_ns(steps: int, repeats: int) -> float:
 
 def _step_inputs(gen, scenario):
     run = run_seed(gen, scenario, "lyapunov", 0)
-    from runtime.control.simulate import initial_state
+    from itogen.runtime.control.simulate import initial_state
 
     s0 = initial_state(gen, scenario, run.x_d[:, 0])
     parts, k = {}, 0
@@ -69,7 +69,7 @@ def python_vm_call_us(gen, scenario, calls: int, repeats: int) -> float:
 def numpy_step_us(gen, scenario, calls: int, repeats: int) -> float | None:
     """µs per call of the plain-numpy reference step (runtime.control.reference_numpy)."""
     try:
-        from runtime.control import reference_numpy
+        from itogen.runtime.control import reference_numpy
     except ImportError:
         return None
     args = _step_inputs(gen, scenario)
@@ -114,7 +114,7 @@ def closed_loop_rates(gen, scenario, seeds: int, repeats: int) -> tuple[float, f
 def python_loop_rate(gen, scenario, samples: int) -> float | None:
     """Samples per second of a Python loop: compiled control step + numpy plant per sample."""
     try:
-        from runtime.control import reference_numpy
+        from itogen.runtime.control import reference_numpy
     except ImportError:
         return None
     sc = _short(scenario, samples)
@@ -133,8 +133,8 @@ def _short(scenario, samples):
 
 def mle_rates(gen, samples: int, repeats: int) -> tuple[float, float]:
     """``ls`` samples per second on an in-memory record, and IPOPT seconds on the same."""
-    from runtime.core.records import simulate_record
-    from runtime.estimation.estimate import estimate
+    from itogen.runtime.core.records import simulate_record
+    from itogen.runtime.estimation.estimate import estimate
 
     record = simulate_record(gen, load_scenario("ch6-long", kind="ch6"), samples=samples,
                              seed=0)
@@ -155,9 +155,9 @@ def mle_rates(gen, samples: int, repeats: int) -> tuple[float, float]:
 def generate_and_compile_seconds() -> tuple[float, float, float]:
     """Generate every function of the Phantom model, compile it cold on first load, then
     compile the lazily compiled groups (sensitivity, estimation) too."""
-    from runtime.bench.scaling import _cache
-    from symbolic.codegen import generate_model
-    from symbolic.models import load_workspace
+    from itogen.runtime.bench.scaling import _cache
+    from itogen.symbolic.codegen import generate_model
+    from itogen.symbolic.models import load_workspace
 
     with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
         t = time.perf_counter()
@@ -200,7 +200,7 @@ SLOWER_MACHINE_FACTOR = 3.0
 
 def committed_bytes(name: str) -> int:
     """Bytes of a committed generated folder."""
-    from runtime.core.loader import resolve_folder
+    from itogen.runtime.core.loader import resolve_folder
 
     return sum(p.stat().st_size for p in resolve_folder(name).iterdir() if p.is_file())
 
@@ -243,7 +243,7 @@ def run_bench(*, quick: bool = False, progress: bool = True, scaling: bool = Tru
     result["control_step_lyapunov_instructions"] = (
         gen.manifest["functions"]["control_step_lyapunov"]["n_instructions"])
     if scaling:
-        from runtime.bench.scaling import run_scaling
+        from itogen.runtime.bench.scaling import run_scaling
 
         result["scaling"] = run_scaling(quick=quick)
     bar.step("scaling")
@@ -319,7 +319,7 @@ def format_bench(result: dict) -> str:
     lines = []
     for key, value in result.items():
         if key == "scaling":
-            from runtime.bench.scaling import format_scaling
+            from itogen.runtime.bench.scaling import format_scaling
 
             lines.append(format_scaling(value))
         elif key not in ("machine", "goals"):

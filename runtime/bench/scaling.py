@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.control.c_example import write_c_example
-from runtime.control.simulate import run_seed
-from runtime.core.loader import load
-from runtime.core.scenario import default_scenario, load_scenario
+from itogen.runtime.control.c_example import write_c_example
+from itogen.runtime.control.simulate import run_seed
+from itogen.runtime.core.loader import load
+from itogen.runtime.core.scenario import default_scenario, load_scenario
 
 PLANAR_N = (2, 3, 4, 5, 6, 7)
 FIGURES = ("psi_instructions", "psi_jac_instructions", "control_step_fixed_instructions",
@@ -128,8 +128,8 @@ def ns_per_call(folder: Path, group: str, name: str, calls: int, repeats: int) -
 
 def measure_folder(model, tmp: Path, *, steps: int, repeats: int, samples: int) -> dict:
     """Generate ``model`` into ``tmp``, compile it cold and time it; one row of the table."""
-    from symbolic.codegen import generate_model
-    from symbolic.workspace import Workspace
+    from itogen.symbolic.codegen import generate_model
+    from itogen.symbolic.workspace import Workspace
 
     t = time.perf_counter()
     folder = generate_model(Workspace(model), tmp / "gen")
@@ -172,7 +172,7 @@ URDF_ROBOTS = ("ur5_robot", "panda_arm")
 def aba_comparison(folder: Path, urdf: Path, *, calls: int, repeats: int) -> dict:
     """psi (forward dynamics) of the generated C in a C loop, and the generated functions
     called from Python beside Pinocchio (:func:`runtime.bench.python_calls.python_calls`)."""
-    from runtime.bench.python_calls import python_calls
+    from itogen.runtime.bench.python_calls import python_calls
 
     return {"psi_c_ns": ns_per_call(folder, "dynamics", "psi", calls * 10, repeats),
             "psi_machine_instructions": instructions_per_call(folder, "dynamics", "psi"),
@@ -195,10 +195,10 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
     beside the structured form, compiled and timed in this run."""
     import casadi as ca
 
-    from symbolic import closed_loop, control
-    from symbolic.codegen import NOTICE, _mark_unused, _prefix_symbols
-    from symbolic.models import load_model
-    from symbolic.workspace import GenerateOptions, Workspace
+    from itogen.symbolic import closed_loop, control
+    from itogen.symbolic.codegen import NOTICE, _mark_unused, _prefix_symbols
+    from itogen.symbolic.models import load_model
+    from itogen.symbolic.workspace import GenerateOptions, Workspace
 
     ws = Workspace(load_model("phantom_omni"), GenerateOptions(ekf_scheme="rk4-exact"), flat=True)
     step = control.control_step_function(ws, "lyapunov")
@@ -257,7 +257,7 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
 def run_scaling(*, quick: bool = False, extra_models=(), progress=None) -> dict:
     """The scaling rows for planar arms (n = 2…7; 2…4 when ``quick``) and ``extra_models``
     (RobotModel objects), their exponents over the planar arms, and the flat baseline."""
-    from symbolic.models import from_urdf, planar_arm
+    from itogen.symbolic.models import from_urdf, planar_arm
 
     steps, repeats, samples = (20_000, 3, 2000) if quick else (100_000, 5, 5000)
     ns = PLANAR_N[:3] if quick else PLANAR_N

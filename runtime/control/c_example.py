@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.control.simulate import initial_state, loop_suffix, run_seed
-from runtime.core.errors import ItogenError
-from runtime.core.loader import load
-from runtime.core.scenario import Scenario, load_scenario
+from itogen.runtime.control.simulate import initial_state, loop_suffix, run_seed
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.loader import load
+from itogen.runtime.core.scenario import Scenario, load_scenario
 
 PROGRAM = Path(__file__).resolve().parents[1] / "c" / "control_loop.c"
 COMPARE = PROGRAM.with_name("compare_outputs.c")     # make run and ctest: outputs = expected?

@@ -6,8 +6,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from runtime.core.checks import Check
-from runtime.model.checks import SEED
+from itogen.runtime.core.checks import Check
+from itogen.runtime.model.checks import SEED
 
 
 def _feasible_start(n, E, Q, W, f, rng):
@@ -23,8 +23,8 @@ def check_gain_nlp(law: str) -> Callable[[], Check]:
     def run() -> Check:
         import casadi as ca
 
-        from runtime.core.loader import load
-        from symbolic.gain_law import gain_nlp, lyapunov_S
+        from itogen.runtime.core.loader import load
+        from itogen.symbolic.gain_law import gain_nlp, lyapunov_S
 
         gen = load("phantom_omni", require_compiled=False)
         n, rng = gen.n, np.random.default_rng(SEED + 3)

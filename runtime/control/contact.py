@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.control.simulate import _rows as rows
-from runtime.control.simulate import initial_state, loop_suffix
-from runtime.core.errors import ItogenError
-from runtime.core.loader import GeneratedModel
-from runtime.core.scenario import Scenario
-from runtime.core.scenario_schema import joint_matrix
+from itogen.runtime.control.simulate import _rows as rows
+from itogen.runtime.control.simulate import initial_state, loop_suffix
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.loader import GeneratedModel
+from itogen.runtime.core.scenario import Scenario
+from itogen.runtime.core.scenario_schema import joint_matrix
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -135,8 +135,8 @@ def run_contact(scenario: Scenario, model: str, urdf: str, link: str | None, law
     with the link's plant and kinematics made (once, cached) for ``link``."""
     import casadi as ca
 
-    from runtime.core.loader import load
-    from runtime.core.urdf import contact_plant_for, link_kinematics_for
+    from itogen.runtime.core.loader import load
+    from itogen.runtime.core.urdf import contact_plant_for, link_kinematics_for
 
     if link is None:
         raise ItogenError.naming("the contact scenario needs {link} NAME: the link that "
@@ -158,8 +158,8 @@ def write_contact(summary: dict, result: dict, out, joints: list[str]) -> list:
     import json
     from pathlib import Path
 
-    from runtime.control.plots import plot_contact
-    from runtime.force.record import ForceRecord, write_force_record
+    from itogen.runtime.control.plots import plot_contact
+    from itogen.runtime.force.record import ForceRecord, write_force_record
 
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.report.finders import (
+from itogen.runtime.report.finders import (
     CONTRADICTED,
     FINDERS,
     NOT_APPLICABLE,
@@ -317,7 +317,7 @@ def _table_4_4(ctx):
 
 @finds("claim-4.7-beats-earlier-works")
 def _earlier(ctx):
-    from runtime.control.report import EARLIER_WORKS
+    from itogen.runtime.control.report import EARLIER_WORKS
 
     best = min(v for pair in EARLIER_WORKS.values() for v in pair) * 1e-3
     rows = [(sc, lbl) for sc in TESTS for lbl in ("lyapunov (cd-ekf)", "fixed (cd-ekf)")]

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.control.simulate import DIVERGED_Q, TRANSIENT_S, divergence_text
-from runtime.control.velocity import SIGNALS
-from runtime.core.plots import joint_labels, plt, save
+from itogen.runtime.control.simulate import DIVERGED_Q, TRANSIENT_S, divergence_text
+from itogen.runtime.control.velocity import SIGNALS
+from itogen.runtime.core.plots import joint_labels, plt, save
 
 #: The zoomed windows of Figs. 4.6–4.13: (a) the transient, (b) one reference period later [s].
 WINDOWS = (("(a) transient", 0.0, TRANSIENT_S), ("(b) steady", 5.0, 5.0 + TRANSIENT_S))

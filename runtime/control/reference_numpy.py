@@ -281,7 +281,7 @@ def python_loop_run(gen, scenario, law="lyapunov", seed=0, samples=None):
     (n² × K, column-major) and ``status`` (K), nominal θ for plant and controller.
     """
     # Imported here: the reference functions above need numpy only.
-    from runtime.control.simulate import initial_state, loop_suffix
+    from itogen.runtime.control.simulate import initial_state, loop_suffix
 
     n, lay, d = gen.n, gen.manifest["layouts"], scenario.data
     if gen.name != "phantom_omni":

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import norm
 
-from runtime.control.plots import WINDOWS, plot_run, plot_velocity_signals, run_figure_paths
-from runtime.control.simulate import DIVERGED_Q, TRANSIENT_S, run_seed, simulate
-from runtime.control.velocity import SIGNALS, velocity_errors, velocity_signals
-from runtime.core.loader import load
-from runtime.core.plots import Background
-from runtime.core.scenario import load_scenario
+from itogen.runtime.control.plots import WINDOWS, plot_run, plot_velocity_signals, run_figure_paths
+from itogen.runtime.control.simulate import DIVERGED_Q, TRANSIENT_S, run_seed, simulate
+from itogen.runtime.control.velocity import SIGNALS, velocity_errors, velocity_signals
+from itogen.runtime.core.loader import load
+from itogen.runtime.core.plots import Background
+from itogen.runtime.core.scenario import load_scenario
 
 #: Thesis Table 4.4 (hardware), RMS position error ×1e-3 rad: joint 1, joint 3.
 THESIS_TABLE_4_4 = {"test-a": (6.09, 13.09), "test-b": (8.34, 15.76)}
@@ -235,7 +235,7 @@ def _kalman_bucy_rate(a: dict) -> dict:
     """The Kalman–Bucy Riccati term's contraction rate 2P/(R·dt) at the start of the scenario
     with data ``a`` and its product with one substep h (an RK4 substep of it would be stable
     on the real axis only for rate·h < 2.785)."""
-    from symbolic.observers.kalman_bucy import KB_SUBSTEPS
+    from itogen.symbolic.observers.kalman_bucy import KB_SUBSTEPS
 
     p, R, dt = a["initial"]["p_position"], a["r_var"], a["dt"]
     rate = 2 * p / (R * dt)

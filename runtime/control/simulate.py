@@ -17,11 +17,11 @@ from functools import partial
 
 import numpy as np
 
-from runtime.core.campaign import model_reference, run_campaign, worker_model
-from runtime.core.errors import ItogenError
-from runtime.core.loader import GeneratedModel, load, read_manifest, resolve_folder
-from runtime.core.scenario import Scenario
-from symbolic.registry import REGISTRY
+from itogen.runtime.core.campaign import model_reference, run_campaign, worker_model
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.loader import GeneratedModel, load, read_manifest, resolve_folder
+from itogen.runtime.core.scenario import Scenario
+from itogen.symbolic.registry import REGISTRY
 
 #: The laws a loop may run, as the registry holds them.
 LAWS = REGISTRY.law_names()

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import lfilter
 
-from runtime.control.simulate import TRANSIENT_S, Run
-from symbolic.observers.lowpass import lowpass_coefficients
+from itogen.runtime.control.simulate import TRANSIENT_S, Run
+from itogen.symbolic.observers.lowpass import lowpass_coefficients
 
 #: name → (short label, what the velocity signal is), in drawing order (largest error first).
 SIGNALS = {

@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.errors import ItogenError
-from runtime.core.loader import GeneratedModel, generated_root, load
-from runtime.core.progress import Progress
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.loader import GeneratedModel, generated_root, load
+from itogen.runtime.core.progress import Progress
 
 EXECUTORS = ("auto", "processes", "serial", "dask")
 #: "auto" starts local processes only for more serial work than this [s] (their start-up,

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 
-from runtime.core.errors import ItogenError
+from itogen.runtime.core.errors import ItogenError
 
 
 def _positive_int(text: str) -> int:

@@ -48,7 +48,7 @@ def run(checks: list[Callable[[], Check]], progress: Callable[[str], None] | Non
         bar: bool = False) -> list[Check]:
     """Run ``checks`` in order; a check that raises is reported as failed, not propagated.
     ``progress`` gets a line per finished check; ``bar`` shows a bar naming the running one."""
-    from runtime.core.progress import Progress
+    from itogen.runtime.core.progress import Progress
 
     results = []
     display = Progress(len(checks), "checks", enabled=bar, min_seconds=1.0)

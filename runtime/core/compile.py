@@ -16,7 +16,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-from runtime.core.errors import ItogenError
+from itogen.runtime.core.errors import ItogenError
 
 
 class LoadError(ItogenError):
@@ -205,7 +205,7 @@ def compile_groups(folder: Path, manifest: dict, groups, *, show: bool = True
     shares: a command that needs two groups and one that needs one of them compile it once."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from runtime.core.progress import Progress
+    from itogen.runtime.core.progress import Progress
 
     groups = list(dict.fromkeys(groups))       # in the order given: the first needed first
     _required_compiler()
@@ -266,7 +266,7 @@ def compile_extension() -> Path:
         raise LoadError(f"no Python.h in {include} (install Python's development headers)")
     import numpy
 
-    source = Path(str(importlib.resources.files("runtime") / "c" / "pycall.c"))
+    source = Path(str(importlib.resources.files("itogen.runtime") / "c" / "pycall.c"))
     flags = ["-O2", "-fPIC", "-shared", "-std=c99", f"-I{include}", f"-I{numpy.get_include()}"]
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
     key = hashlib.sha256(json.dumps([source.read_text(), cc, flags, suffix, numpy.__version__]
@@ -289,7 +289,7 @@ def _run(cmd: list[str], what: str) -> None:
 def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path, *,
                      show: bool = True) -> list[str]:
     """Compile each source to an object file, as many at once as there are cores."""
-    from runtime.core.progress import Progress
+    from itogen.runtime.core.progress import Progress
 
     pending = list(sources)
     running: list[tuple[subprocess.Popen, str]] = []

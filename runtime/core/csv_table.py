@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.errors import ItogenError
+from itogen.runtime.core.errors import ItogenError
 
 
 class DataError(ItogenError):

@@ -1,6 +1,6 @@
 """The error every user-facing failure raises: the CLI prints its message on one line, exit 2."""
 
-from symbolic.messages import NamesParameters
+from itogen.symbolic.messages import NamesParameters
 
 
 class ItogenError(NamesParameters, Exception):

@@ -20,11 +20,11 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from runtime.core.compile import EXTENSION, LoadError, compile_extension
-from runtime.core.ctypes_kernel import CtypesKernel
+from itogen.runtime.core.compile import EXTENSION, LoadError, compile_extension
+from itogen.runtime.core.ctypes_kernel import CtypesKernel
 
 if TYPE_CHECKING:   # only for the annotation: a GeneratedModel is passed in
-    from runtime.core.loader import GeneratedModel
+    from itogen.runtime.core.loader import GeneratedModel
 
 _INT = ctypes.c_longlong  # casadi_int of the generated code ("long long int")
 #: What a buffer the extension cannot take raises (wrong layout, type or size).

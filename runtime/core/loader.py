@@ -21,8 +21,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from runtime.core.compile import LoadError, compile_groups, compile_library, compiler
-from runtime.core.fastcall import FastFunction, VMFunction
+from itogen.runtime.core.compile import LoadError, compile_groups, compile_library, compiler
+from itogen.runtime.core.fastcall import FastFunction, VMFunction
 
 MANIFEST = "manifest.json"
 #: The manifest format this runtime reads (symbolic.codegen.MANIFEST_FORMAT writes it).
@@ -36,7 +36,7 @@ class FallbackWarning(UserWarning):
 
 def generated_root() -> Path:
     """The ``generated/`` folder shipped with the package."""
-    return Path(str(importlib.resources.files("generated")))
+    return Path(str(importlib.resources.files("itogen.generated")))
 
 
 def resolve_folder(name_or_dir: str | os.PathLike) -> Path:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.csv_table import (
+from itogen.runtime.core.csv_table import (
     DataError,
     check_data_path,
     header_problems,
@@ -17,10 +17,10 @@ from runtime.core.csv_table import (
     read_table,
     uniform_dt,
 )
-from runtime.core.errors import ItogenError
-from runtime.core.fastcall import chunked_call
-from runtime.core.loader import GeneratedModel
-from runtime.core.scenario import Scenario
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.fastcall import chunked_call
+from itogen.runtime.core.loader import GeneratedModel
+from itogen.runtime.core.scenario import Scenario
 
 
 @dataclass

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from runtime.core.loader import GeneratedModel
+from itogen.runtime.core.loader import GeneratedModel
 
 #: σ_a [rad·s^-1.5]: the default process noise, an acceleration noise σ_a dB on every joint
 #: whatever its inertia and coupling (the ``sigma_a`` scenario key). Torque noise scaled per

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.errors import ItogenError
-from runtime.core.scenario_schema import (
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.scenario_schema import (
     SCHEMA_CH6,
     ScenarioError,
     _check_value,
@@ -28,8 +28,8 @@ from runtime.core.scenario_schema import (
     merge,
     with_spec_defaults,
 )
-from symbolic.registry import REGISTRY
-from symbolic.specs import IDENTITY, CtrlKey, CtrlShape, Registry
+from itogen.symbolic.registry import REGISTRY
+from itogen.symbolic.specs import IDENTITY, CtrlKey, CtrlShape, Registry
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 BUILTIN = ("test-a", "test-b")
@@ -120,7 +120,7 @@ def _read_toml(path: Path) -> dict:
 def _model_defaults(model: str, kind: str, defaults: dict, source: str) -> dict:
     """``defaults`` (the Phantom's) for the Phantom, else the model's own default scenario's
     tree, for a scenario file to change."""
-    from runtime.core.loader import LoadError, read_manifest, resolve_folder
+    from itogen.runtime.core.loader import LoadError, read_manifest, resolve_folder
 
     try:
         folder = resolve_folder(model)
@@ -136,7 +136,7 @@ def _model_defaults(model: str, kind: str, defaults: dict, source: str) -> dict:
 
 
 def _model_dof(model: str, source: str) -> int:
-    from runtime.core.loader import LoadError, read_manifest, resolve_folder
+    from itogen.runtime.core.loader import LoadError, read_manifest, resolve_folder
 
     try:
         return int(read_manifest(resolve_folder(model))["n"])
@@ -195,7 +195,7 @@ def load_scenario(name_or_path: str, *, kind: str = "control", model: str | None
     if not isinstance(model, str):
         raise ScenarioError(f"{path}: key 'model' must be a string")
     if model.endswith(".urdf"):      # a URDF named by the scenario: its generated folder
-        from runtime.core.urdf import generated_for_urdf
+        from itogen.runtime.core.urdf import generated_for_urdf
 
         model = str(generated_for_urdf(path.parent / model if not Path(model).is_absolute()
                                        else model))
@@ -220,8 +220,8 @@ def scenario_and_model(scenario: str | None, urdf: str | None, *,
     function groups the command will call, compiled in the background from the moment the
     URDF's code is generated (with ``dynamics``, which its default scenario calls).
     ``sensitivity``: the URDF's folder with the Chapter 5 group."""
-    from runtime.core.loader import prefetch, read_manifest
-    from runtime.core.urdf import generated_for_urdf
+    from itogen.runtime.core.loader import prefetch, read_manifest
+    from itogen.runtime.core.urdf import generated_for_urdf
 
     if urdf is None:
         if scenario == "contact":
@@ -325,8 +325,8 @@ def default_scenario(manifest: dict, folder: str, *, duration: float | None = No
     ζ0 in torque units (× 1/(M⁻¹)_ii). What did not fit, or was moved to fit, is in the
     description and in :attr:`Scenario.notes`.
     """
-    from runtime.core import robot_defaults as fit
-    from runtime.core.loader import load
+    from itogen.runtime.core import robot_defaults as fit
+    from itogen.runtime.core.loader import load
 
     n = int(manifest["n"])
     data = with_spec_defaults(copy.deepcopy(_read_toml(SCENARIO_DIR / "test-a.toml")), REGISTRY)

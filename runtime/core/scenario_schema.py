@@ -11,9 +11,9 @@ import math
 
 import numpy as np
 
-from runtime.core.errors import ItogenError
-from symbolic.registry import REGISTRY
-from symbolic.specs import CtrlKey, CtrlShape, Registry
+from itogen.runtime.core.errors import ItogenError
+from itogen.symbolic.registry import REGISTRY
+from itogen.symbolic.specs import CtrlKey, CtrlShape, Registry
 
 
 class ScenarioError(ItogenError):

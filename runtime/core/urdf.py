@@ -18,10 +18,10 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-from runtime.core.compile import cache_dir
-from runtime.core.errors import ItogenError
-from runtime.core.loader import MANIFEST, MANIFEST_FORMAT
-from runtime.core.progress import Progress
+from itogen.runtime.core.compile import cache_dir
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.loader import MANIFEST, MANIFEST_FORMAT
+from itogen.runtime.core.progress import Progress
 
 
 def check_urdf_path(path: Path) -> None:
@@ -39,7 +39,7 @@ def check_urdf_path(path: Path) -> None:
 def generator_fingerprint() -> str:
     """``f3-1a2b3c4d``: the manifest format and a hash of the generator's sources (symbolic/),
     so that a URDF's cached code is made again when the code that generates it changes."""
-    import symbolic
+    from itogen import symbolic
 
     h = hashlib.sha256()
     for source in sorted(Path(symbolic.__file__).parent.rglob("*.py")):
@@ -75,9 +75,9 @@ def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
     existing = [p for p in root.glob(f"*/{MANIFEST}")] if root.is_dir() else []
     if existing:
         return existing[0].parent
-    from symbolic.codegen import generate_model  # the one symbolic import: generating
-    from symbolic.models import from_urdf
-    from symbolic.workspace import GenerateOptions, Workspace
+    from itogen.symbolic.codegen import generate_model  # the one symbolic import: generating
+    from itogen.symbolic.models import from_urdf
+    from itogen.symbolic.workspace import GenerateOptions, Workspace
 
     model = from_urdf(path, lock=lock, fix_inertia=fix_inertia)
     options = (GenerateOptions(sensitivity=True, linearisation="chained") if sensitivity
@@ -96,7 +96,7 @@ def link_kinematics_for(path, link: str, *, lock: Mapping[str, float | None] | N
     """The serialized ``link_kinematics(q) -> (R, p, J)`` of one link of a URDF's model, in
     that model's cache folder, made now if it is not there (a link not in the robot is
     refused naming its links)."""
-    from symbolic.kinematics import link_kinematics_function  # generating, as above
+    from itogen.symbolic.kinematics import link_kinematics_function  # generating, as above
 
     return _link_function(path, link, "link", link_kinematics_function, lock=lock,
                           fix_inertia=fix_inertia)
@@ -107,7 +107,7 @@ def contact_plant_for(path, link: str, *, lock: Mapping[str, float | None] | Non
     """The serialized ``contact_plant_step`` of a URDF's model with ``link`` touching a
     surface (:func:`symbolic.contact.contact_plant_function`), cached as
     :func:`link_kinematics_for` is."""
-    from symbolic.contact import contact_plant_function  # generating, as above
+    from itogen.symbolic.contact import contact_plant_function  # generating, as above
 
     return _link_function(path, link, "contact", contact_plant_function, lock=lock,
                           fix_inertia=fix_inertia)
@@ -120,7 +120,7 @@ def _link_function(path, link: str, kind: str, build, *, lock, fix_inertia) -> P
     digest = hashlib.sha256(link.encode()).hexdigest()[:12]
     target = folder / f"{kind}_{digest}.casadi"
     if not target.is_file():
-        from symbolic.models import from_urdf
+        from itogen.symbolic.models import from_urdf
 
         fn = build(from_urdf(path, lock=lock, fix_inertia=fix_inertia), link)
         tmp = target.with_suffix(f".{os.getpid()}.tmp")

@@ -9,11 +9,11 @@ from functools import partial
 import numpy as np
 import scipy.linalg
 
-from runtime.core.campaign import model_reference, run_campaign, worker_model
-from runtime.core.loader import GeneratedModel
-from runtime.core.records import refuse_non_finite, simulate_record
-from runtime.core.scenario import Scenario
-from runtime.estimation.estimate import EstimationError, estimate
+from itogen.runtime.core.campaign import model_reference, run_campaign, worker_model
+from itogen.runtime.core.loader import GeneratedModel
+from itogen.runtime.core.records import refuse_non_finite, simulate_record
+from itogen.runtime.core.scenario import Scenario
+from itogen.runtime.estimation.estimate import EstimationError, estimate
 
 
 def error_model(gen: GeneratedModel, scenario: Scenario, q0=None):

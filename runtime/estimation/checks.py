@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from runtime.core.checks import Check, rel_error
+from itogen.runtime.core.checks import Check, rel_error
 
 #: Monte Carlo of the efficiency check (thesis §6.7): thesis gains, records of 100 s.
 MC_TRIALS = 400
@@ -14,9 +14,9 @@ MC_SAMPLES = 100_002
 
 
 def _setup(name="ch6", samples=None, seed=0):
-    from runtime.core.loader import load
-    from runtime.core.records import simulate_record
-    from runtime.core.scenario import load_scenario
+    from itogen.runtime.core.loader import load
+    from itogen.runtime.core.records import simulate_record
+    from itogen.runtime.core.scenario import load_scenario
 
     gen = load("phantom_omni", require_compiled=False)
     scenario = load_scenario(name, kind="ch6")
@@ -44,7 +44,7 @@ def check_regression_printed() -> Check:
 
 
 def check_nlp_equals_ls() -> Check:
-    from runtime.estimation.estimate import estimate
+    from itogen.runtime.estimation.estimate import estimate
 
     gen, _, rec = _setup()
     ls = estimate(gen, rec, method="ls")
@@ -62,7 +62,7 @@ def check_nlp_equals_ls() -> Check:
 
 def check_within_crlb() -> Check:
     """On the thesis's gains (ch6, 20 s) every entry within 4 CRLB std; Ŵ tracks W."""
-    from runtime.estimation.estimate import estimate, force_accuracy, force_estimate
+    from itogen.runtime.estimation.estimate import estimate, force_accuracy, force_estimate
 
     gen, sc, rec = _setup()
     est = estimate(gen, rec, method="ls")
@@ -77,7 +77,7 @@ def check_within_crlb() -> Check:
 
 def check_thesis_gains_unstable() -> Check:
     """Finding: with Kd[3,3] = 0.01 the slave's discrete model (6.9) is unstable."""
-    from runtime.estimation.accuracy import analytic_crlb
+    from itogen.runtime.estimation.accuracy import analytic_crlb
 
     gen, sc, _ = _setup(samples=10)
     radius = analytic_crlb(gen, sc, 1)["spectral_radius"]
@@ -90,8 +90,8 @@ def check_thesis_gains_unstable() -> Check:
 
 def check_crlb_analytic() -> Check:
     """Observed CRLB (J₀⁻¹ of a record) vs the analytic (6.55) at a fixed master point."""
-    from runtime.estimation.accuracy import analytic_crlb
-    from runtime.estimation.estimate import estimate
+    from itogen.runtime.estimation.accuracy import analytic_crlb
+    from itogen.runtime.estimation.estimate import estimate
 
     gen, sc, rec = _setup("ch6-long", samples=200_002, seed=1)
     observed = np.diag(estimate(gen, rec, method="ls").crlb)
@@ -105,7 +105,7 @@ def check_crlb_analytic() -> Check:
 
 
 def check_monte_carlo() -> Check:
-    from runtime.estimation.accuracy import monte_carlo
+    from itogen.runtime.estimation.accuracy import monte_carlo
 
     gen, sc, _ = _setup(samples=10)
     mc = monte_carlo(gen, sc, trials=MC_TRIALS, samples=MC_SAMPLES, reuse=True)

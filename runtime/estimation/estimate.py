@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from runtime.core.errors import ItogenError, require_positive
-from runtime.core.fastcall import chunked_call
-from runtime.core.loader import GeneratedModel
-from runtime.core.records import Record, refuse_non_finite
+from itogen.runtime.core.errors import ItogenError, require_positive
+from itogen.runtime.core.fastcall import chunked_call
+from itogen.runtime.core.loader import GeneratedModel
+from itogen.runtime.core.records import Record, refuse_non_finite
 
 METHODS = ("ls", "linearized", "nlp")
 #: Condition number of the information matrix beyond which a record is refused.

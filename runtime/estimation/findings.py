@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.report.finders import (
+from itogen.runtime.report.finders import (
     CONTRADICTED,
     QUALITATIVE,
     REPRODUCED,
@@ -70,7 +70,7 @@ def _noise(ctx):
 
 @finds("eq-6.37")
 def _estimates(ctx):
-    from runtime.estimation.report import THESIS_ESTIMATE
+    from itogen.runtime.estimation.report import THESIS_ESTIMATE
 
     r = _est(ctx, "records")[-1]
     n = _est(ctx, "n")

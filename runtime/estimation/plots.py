@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.plots import joint_labels, plt, save
+from itogen.runtime.core.plots import joint_labels, plt, save
 
 #: Samples of W drawn sample by sample in the force figure (0.1 s at Δ = 1 ms).
 FORCE_WINDOW = 100

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.core.loader import load
-from runtime.core.records import simulate_record
-from runtime.core.scenario import load_scenario
-from runtime.estimation.accuracy import (
+from itogen.runtime.core.loader import load
+from itogen.runtime.core.records import simulate_record
+from itogen.runtime.core.scenario import load_scenario
+from itogen.runtime.estimation.accuracy import (
     error_model,
     loglog_slope,
     monte_carlo,
@@ -17,8 +17,8 @@ from runtime.estimation.accuracy import (
     stationary_covariance,
     transient_covariance,
 )
-from runtime.estimation.estimate import estimate, force_accuracy, force_estimate
-from runtime.estimation.plots import plot_crlb_scaling, plot_master_slave
+from itogen.runtime.estimation.estimate import estimate, force_accuracy, force_estimate
+from itogen.runtime.estimation.plots import plot_crlb_scaling, plot_master_slave
 
 #: Thesis §6.5 (6.36–6.37): true gains and the reported estimates (diagonals).
 THESIS_TRUE = {"Kp": (1.69, 0.6), "Kd": (0.3, 0.01)}
@@ -265,7 +265,7 @@ MC_MIN_RECORDS = 16
 def _trials(name: str, samples: int, quick: bool) -> int:
     """Records at one point. The thesis-gain point at the check's length takes the check's
     400 records (``mle_monte_carlo_efficiency``: the same campaign, computed once per run)."""
-    from runtime.estimation.checks import MC_SAMPLES, MC_TRIALS
+    from itogen.runtime.estimation.checks import MC_SAMPLES, MC_TRIALS
 
     if quick:
         return 30

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.errors import ItogenError
-from runtime.core.loader import load
-from runtime.core.records import read_record, refuse_non_finite, simulate_record, write_csv
-from runtime.core.scenario import Scenario, load_scenario
-from runtime.estimation.accuracy import monte_carlo
-from runtime.estimation.estimate import (
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.loader import load
+from itogen.runtime.core.records import read_record, refuse_non_finite, simulate_record, write_csv
+from itogen.runtime.core.scenario import Scenario, load_scenario
+from itogen.runtime.estimation.accuracy import monte_carlo
+from itogen.runtime.estimation.estimate import (
     Estimate,
     check_sigma_e,
     estimate,
@@ -63,7 +63,7 @@ def run_estimate(*, scenario: str | None = None, data: str | None = None,
         gen = load(model or "phantom_omni")
         record = read_record(data)
         if record.n != gen.n:
-            from runtime.core.records import DataError
+            from itogen.runtime.core.records import DataError
 
             raise DataError(f"{data}: {record.n} joints but model {gen.name} has {gen.n}")
     else:
@@ -82,7 +82,7 @@ def run_estimate(*, scenario: str | None = None, data: str | None = None,
                          sigma_e=sigma_e, progress=progress, **(campaign or {}))
     result = summary(est, record, force, mc)
     if out:
-        from runtime.estimation.plots import plot_master_slave
+        from itogen.runtime.estimation.plots import plot_master_slave
 
         folder = Path(out)
         folder.mkdir(parents=True, exist_ok=True)

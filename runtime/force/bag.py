@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.csv_table import DataError, increasing_steps
-from runtime.force.record import ForceRecord
+from itogen.runtime.core.csv_table import DataError, increasing_steps
+from itogen.runtime.force.record import ForceRecord
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 #: A bag's sample times may jitter by this fraction of a step; beyond, it is resampled onto a

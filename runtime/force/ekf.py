@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from runtime.force.smoother import rts
+from itogen.runtime.force.smoother import rts
 
 #: The record of a filter run that a smoother takes.
 KEPT = ("x_post", "P_post", "x_next", "P_next", "Phi")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.force.ekf import V_EPS, friction_inputs
+from itogen.runtime.force.ekf import V_EPS, friction_inputs
 
 
 def lowpass_difference(q, dt: float, cutoff: float):

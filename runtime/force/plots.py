@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from runtime.core.plots import plt, save
+from itogen.runtime.core.plots import plt, save
 
 
 def plot_force(summary: dict, path: Path) -> Path:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.csv_table import (
+from itogen.runtime.core.csv_table import (
     DataError,
     check_data_path,
     header_problems,
@@ -17,7 +17,7 @@ from runtime.core.csv_table import (
     read_table,
     uniform_dt,
 )
-from runtime.core.records import first_non_finite
+from itogen.runtime.core.records import first_non_finite
 
 FORMAT = ("a CSV with header t,q_1..q_n,tau_1..tau_n (or q_<joint>, tau_<joint>; optional "
           "tau_ext_…) and one row per sample")

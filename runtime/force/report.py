@@ -22,11 +22,11 @@ LABELS = {"ekf": "(a) EKF online", "smoother": "(b) RTS smoother",
 def force_on_arm(urdf: Path, link: str, *, law: str = "fixed") -> dict:
     """The contact scenario's record of ``urdf`` with ``link`` pressing, and ``itogen force
     --tune --link`` on it: ``{"contact": simulate's summary, "force": force's summary}``."""
-    from runtime.control.contact import run_contact, write_contact
-    from runtime.core.loader import read_manifest
-    from runtime.core.scenario import scenario_and_model
-    from runtime.core.urdf import link_kinematics_for
-    from runtime.force.run import public, run_force
+    from itogen.runtime.control.contact import run_contact, write_contact
+    from itogen.runtime.core.loader import read_manifest
+    from itogen.runtime.core.scenario import scenario_and_model
+    from itogen.runtime.core.urdf import link_kinematics_for
+    from itogen.runtime.force.run import public, run_force
 
     scenario, model = scenario_and_model("contact", str(urdf))
     contact, result = run_contact(scenario, model, str(urdf), link, law)

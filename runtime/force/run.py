@@ -11,24 +11,24 @@ from pathlib import Path
 import numpy as np
 import scipy.stats
 
-from runtime.core.errors import ItogenError, require_positive
-from runtime.core.loader import load
-from runtime.force.bag import is_bag, read_joint_state_bag
-from runtime.force.ekf import (
+from itogen.runtime.core.errors import ItogenError, require_positive
+from itogen.runtime.core.loader import load
+from itogen.runtime.force.bag import is_bag, read_joint_state_bag
+from itogen.runtime.force.ekf import (
     V_EPS,
     NoiseLevels,
     estimate_noise,
     run_filter,
     smooth_with_covariance,
 )
-from runtime.force.momentum import (
+from itogen.runtime.force.momentum import (
     lowpass_difference,
     momentum_inputs,
     momentum_residual,
     run_momentum_observer,
 )
-from runtime.force.plots import plot_force
-from runtime.force.record import read_force_record
+from itogen.runtime.force.plots import plot_force
+from itogen.runtime.force.record import read_force_record
 
 #: The estimators of force.csv, in column order.
 ESTIMATORS = ("ekf", "smoother", "mo_ekf", "mo_diff")

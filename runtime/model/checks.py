@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from runtime.core.checks import Check, rel_error
+from itogen.runtime.core.checks import Check, rel_error
 
 #: Random states per check.
 N_STATES = 64
@@ -55,7 +55,7 @@ def thesis_N(q, qdot, a):
 
 
 def _workspace(model):
-    from symbolic.workspace import Workspace
+    from itogen.symbolic.workspace import Workspace
 
     return Workspace(model)
 
@@ -66,7 +66,7 @@ def _model_N(model, q, qdot):
 
 
 def check_phantom_thesis_N() -> Check:
-    from symbolic.models import phantom_omni
+    from itogen.symbolic.models import phantom_omni
 
     model = phantom_omni("consistent")
     q, qdot = _states(model)
@@ -78,7 +78,7 @@ def check_phantom_thesis_N() -> Check:
 
 def check_phantom_printed_m11() -> Check:
     """The printed m11 (4.4) does not give the printed N (4.6–4.7); the gap has a closed form."""
-    from symbolic.models import phantom_omni
+    from itogen.symbolic.models import phantom_omni
 
     model = phantom_omni("printed")
     q, qdot = _states(model)
@@ -117,7 +117,7 @@ def planar2_closed_form(q, qdot, theta):
 
 
 def check_planar2_closed_form() -> Check:
-    from symbolic.models import planar_arm
+    from itogen.symbolic.models import planar_arm
 
     model = planar_arm(2)
     q, qdot = _states(model)
@@ -131,7 +131,7 @@ def check_planar2_closed_form() -> Check:
 
 def _model(source: str):
     """A built-in model by name, or a URDF's model for a path ending in .urdf."""
-    from symbolic.models import from_urdf, load_model
+    from itogen.symbolic.models import from_urdf, load_model
 
     return from_urdf(source) if str(source).endswith(".urdf") else load_model(source)
 
@@ -187,9 +187,9 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
     """Compiled C, the .casadi files and the in-memory Functions agree to 1e-12."""
 
     def run() -> Check:
-        from runtime.core.loader import load, load_serialized
-        from symbolic.codegen import all_functions
-        from symbolic.models import load_workspace
+        from itogen.runtime.core.loader import load, load_serialized
+        from itogen.symbolic.codegen import all_functions
+        from itogen.symbolic.models import load_workspace
 
         ws = load_workspace(name)
         model = ws.model
@@ -230,7 +230,7 @@ def _outputs(fn, args) -> list[np.ndarray]:
 
 @functools.cache
 def _test_a():
-    from runtime.core.scenario import load_scenario
+    from itogen.runtime.core.scenario import load_scenario
 
     return load_scenario("test-a")
 
@@ -238,7 +238,7 @@ def _test_a():
 def _plausible_inputs(fn, model, rng, gen):
     """Inputs by name: q-like in range, θ near nominal, covariances SPD, the loop state and
     scenario parameters of Test A with a random perturbation; anything else uniform in ±1."""
-    from runtime.control.simulate import initial_state
+    from itogen.runtime.control.simulate import initial_state
 
     n = model.n
     scenario = _test_a()

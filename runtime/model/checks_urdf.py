@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from runtime.model.checks import Check, check_casadi_vs_sympy, check_psi_jac_fd, rel_error
+from itogen.runtime.model.checks import Check, check_casadi_vs_sympy, check_psi_jac_fd, rel_error
 
 #: The sympy twin is run for URDF models up to this many joints (its Lagrangian grows fast).
 SYMPY_MAX_N = 3
@@ -38,7 +38,7 @@ def _repair(pm, path: str, repairs: Mapping[str, dict]) -> None:
     mass too)."""
     import pinocchio as pin
 
-    from symbolic.models.urdf import read_urdf
+    from itogen.symbolic.models.urdf import read_urdf
 
     links = {link.name: link for link in read_urdf(path).links}
     for name, record in repairs.items():
@@ -100,7 +100,7 @@ def check_pinocchio(path: str, build: Callable) -> Callable[[], Check]:
     """M, N (+ damping q̇) and forward dynamics against Pinocchio's crba, nonLinearEffects
     and aba at random states inside the limits, 1e-10 relative."""
     def run() -> Check:
-        from runtime.model.checks import _workspace
+        from itogen.runtime.model.checks import _workspace
 
         model = build()
         pm, D = pinocchio_reference(path, model.manifest_extra)
@@ -131,8 +131,8 @@ def urdf_checks(path: str, *, lock: Mapping[str, float | None] | None = None,
     model :func:`~symbolic.models.from_urdf` makes with ``lock`` and ``fix_inertia``."""
     from pathlib import Path
 
-    from runtime.core.urdf import check_urdf_path
-    from symbolic.models import from_urdf
+    from itogen.runtime.core.urdf import check_urdf_path
+    from itogen.symbolic.models import from_urdf
 
     check_urdf_path(Path(path))
     build = functools.cache(lambda: from_urdf(path, lock=lock, fix_inertia=fix_inertia))

@@ -14,17 +14,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 # The chapters' finders register themselves in FINDERS as they are imported.
-import runtime.control.findings  # noqa: F401
-import runtime.estimation.findings  # noqa: F401
-import runtime.sensitivity.findings  # noqa: F401
-from runtime.report.finders import (
+import itogen.runtime.control.findings  # noqa: F401
+import itogen.runtime.estimation.findings  # noqa: F401
+import itogen.runtime.sensitivity.findings  # noqa: F401
+from itogen.runtime.report.finders import (
     FINDERS,
     NOT_RUN,
     STATUSES,
     Finding,
     MissingDataError,
 )
-from runtime.report.thesis_results import THESIS_RESULTS, ThesisResult
+from itogen.runtime.report.thesis_results import THESIS_RESULTS, ThesisResult
 
 # -- the inventory ----------------------------------------------------------------------------
 

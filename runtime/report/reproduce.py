@@ -11,23 +11,23 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.bench.report import section_performance
-from runtime.control.report import section_control
-from runtime.core.errors import ItogenError
-from runtime.core.progress import Progress
-from runtime.estimation.report import section_estimation
-from runtime.force.report import section_force
-from runtime.report.document import Report, check_table
-from runtime.report.summary import section_inventory, section_summary
-from runtime.sensitivity.report import section_sensitivity, section_sensitivity_urdf
+from itogen.runtime.bench.report import section_performance
+from itogen.runtime.control.report import section_control
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.progress import Progress
+from itogen.runtime.estimation.report import section_estimation
+from itogen.runtime.force.report import section_force
+from itogen.runtime.report.document import Report, check_table
+from itogen.runtime.report.summary import section_inventory, section_summary
+from itogen.runtime.sensitivity.report import section_sensitivity, section_sensitivity_urdf
 
 Step = Callable[[Report, dict], None]
 
 
 def section_equations(report: Report, ctx: dict) -> None:
     """Derived M and N in LaTeX (sympy, independent of the generated code)."""
-    from symbolic.derive_print import printable
-    from symbolic.models import load_model
+    from itogen.symbolic.derive_print import printable
+    from itogen.symbolic.models import load_model
 
     body = []
     names = ("phantom_omni", "phantom_omni_printed", "planar_arm_2")
@@ -55,8 +55,8 @@ ELSEWHERE = ("generated_equals_vm",)
 def section_checks(report: Report, ctx: dict) -> None:
     """The checks that run here; :func:`section_chapter6_joined` adds the others and writes
     this section's table, in ``itogen check``'s order."""
-    from runtime.checks import all_checks
-    from runtime.core.checks import run
+    from itogen.runtime.checks import all_checks
+    from itogen.runtime.core.checks import run
 
     checks = all_checks(quick=ctx["quick"])
     here = [k for k, c in enumerate(checks) if not _elsewhere(c)]
@@ -68,7 +68,7 @@ def section_checks(report: Report, ctx: dict) -> None:
 
 def _elsewhere(check) -> bool:
     """Runs in the second process: an estimation check or one of :data:`ELSEWHERE`."""
-    return (check.__module__ == "runtime.estimation.checks"
+    return (check.__module__ == "itogen.runtime.estimation.checks"
             or getattr(check, "__name__", "").startswith(ELSEWHERE))
 
 
@@ -86,8 +86,8 @@ def chapter6_job(out: str, quick: bool):
     """In another process: the checks that :func:`_elsewhere` picks, then the Chapter 6
     section. Returns ({index in itogen check's list: Check}, the section's (heading, body)
     pairs, ``ctx["estimation"]``)."""
-    from runtime.checks import all_checks
-    from runtime.core.checks import run
+    from itogen.runtime.checks import all_checks
+    from itogen.runtime.core.checks import run
 
     checks = all_checks(quick=quick)
     away = [k for k, c in enumerate(checks) if _elsewhere(c)]
@@ -117,7 +117,7 @@ def figures_joined(report: Report, ctx: dict) -> None:
 
 def section_m11_finding(report: Report, ctx: dict) -> None:
     """The printed m11 (4.4) against N1, N3 (4.6–4.7), and where M(q) is indefinite."""
-    from runtime.core.loader import load
+    from itogen.runtime.core.loader import load
 
     gen = load("phantom_omni")
     q3 = np.linspace(-np.pi, np.pi, 20001)
@@ -166,8 +166,8 @@ def steps() -> list[tuple[str, Step]]:
 
 def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True) -> Path:
     """Run every step and write ``out_dir/report.md``; return its path."""
-    from runtime.core.loader import load, prefetch
-    from runtime.core.plots import Background
+    from itogen.runtime.core.loader import load, prefetch
+    from itogen.runtime.core.plots import Background
 
     report = Report("itogen — reproduction of the thesis's results (simulation)")
     ctx: dict = {"quick": quick, "out": Path(out_dir), "progress": progress}

@@ -7,9 +7,9 @@ rows, each with its number.
 
 from __future__ import annotations
 
-from runtime.report.document import anchor
-from runtime.report.finders import CONTRADICTED, NOT_RUN
-from runtime.report.inventory import counts, inventory, missing_status, table
+from itogen.runtime.report.document import anchor
+from itogen.runtime.report.finders import CONTRADICTED, NOT_RUN
+from itogen.runtime.report.inventory import counts, inventory, missing_status, table
 
 INVENTORY_HEADING = "Thesis results, one by one"
 

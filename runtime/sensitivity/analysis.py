@@ -14,11 +14,11 @@ import json
 
 import numpy as np
 
-from runtime.control.simulate import CAUSES, chunk_divergence, divergence_text, initial_state
-from runtime.core.errors import ItogenError
-from runtime.core.loader import GeneratedModel
-from runtime.core.scenario import Scenario
-from symbolic.error_dynamics import LAWS  # the laws whose Chapter 5 functions are generated
+from itogen.runtime.control.simulate import CAUSES, chunk_divergence, divergence_text, initial_state
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.loader import GeneratedModel
+from itogen.runtime.core.scenario import Scenario
+from itogen.symbolic.error_dynamics import LAWS  # the laws whose Chapter 5 functions are generated
 
 #: The perturbed case: relative change of ω0 and position in the ± box (1 = upper corner).
 GAIN_PERTURBATION = 0.1
@@ -226,7 +226,7 @@ def seed_mse(seed: int, *, data: dict, source: str, law: str, model, theta_plant
     time-averaged ‖ξ‖² over t ≥ 1 s; NaN, with the sample and cause (an index into
     :data:`runtime.control.simulate.CAUSES`), for a run that stopped where it turned
     non-finite."""
-    from runtime.core.campaign import worker_model
+    from itogen.runtime.core.campaign import worker_model
 
     gen = worker_model(model)
     scenario = Scenario(data=data, source=source)
@@ -264,7 +264,7 @@ def measured_mse(gen, scenario, law, theta_plant, seeds, *, base_seed=0,
     import json
     from functools import partial
 
-    from runtime.core.campaign import model_reference, run_campaign
+    from itogen.runtime.core.campaign import model_reference, run_campaign
 
     model = model_reference(gen)
     theta_plant = [float(v) for v in np.asarray(theta_plant, float)]

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.core.scenario import joint_matrix
-from runtime.sensitivity.analysis import AFTER, horizon_inputs, predict, with_gain
+from itogen.runtime.core.scenario import joint_matrix
+from itogen.runtime.sensitivity.analysis import AFTER, horizon_inputs, predict, with_gain
 
 
 def trajectory_constants(gen, scenario, law, theta_plant, *, every: int = 50) -> dict:

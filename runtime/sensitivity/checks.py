@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from runtime.core.checks import Check
+from itogen.runtime.core.checks import Check
 
 TRIALS = 40
 
 
 @lru_cache(maxsize=1)
 def _result() -> dict:
-    from runtime.sensitivity.run import run_sensitivity
+    from itogen.runtime.sensitivity.run import run_sensitivity
 
     return run_sensitivity("test-a", law="fixed", trials=TRIALS, reuse=True)
 

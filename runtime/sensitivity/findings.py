@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.report.finders import (
+from itogen.runtime.report.finders import (
     CONTRADICTED,
     QUALITATIVE,
     REPRODUCED,
@@ -111,7 +111,7 @@ def _b28(ctx):
 
 @finds("eq-5.29")
 def _b29(ctx):
-    from runtime.core.scenario import load_scenario
+    from itogen.runtime.core.scenario import load_scenario
 
     sc = load_scenario("test-a")
     g = _sens(ctx, "perturbation", "gain_scale")

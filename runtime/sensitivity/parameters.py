@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.sensitivity.analysis import gradient, predict
+from itogen.runtime.sensitivity.analysis import gradient, predict
 
 #: The units of a URDF's θ entries by their name's suffix (``<link>.mass``, ``<link>.com_x``,
 #: ``<link>.ixx`` …, ``<joint>.damping``); the Phantom's α_i, the thesis's lumped inertia

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.core.plots import plt, save
+from itogen.runtime.core.plots import plt, save
 
 MSE_UNITS = "E‖ξ‖², t ≥ 1 s [rad² + (rad/s)²: SI units of ξ, squared]"
 #: (reading of d, which bound, style): the hidden line is drawn on top, thinner and dashed.

@@ -3,8 +3,8 @@ gains and the lyapunov law; ``ctx["sensitivity"] = {law: run_sensitivity result}
 
 from __future__ import annotations
 
-from runtime.sensitivity.analysis import LAWS
-from runtime.sensitivity.checks import TRIALS
+from itogen.runtime.sensitivity.analysis import LAWS
+from itogen.runtime.sensitivity.checks import TRIALS
 
 
 def section_sensitivity(report, ctx: dict) -> None:
@@ -13,7 +13,7 @@ def section_sensitivity(report, ctx: dict) -> None:
         report.add(title, "Not run in a quick reproduce (it compiles ~6 MB of generated C on "
                           "first use); `itogen reproduce` or `itogen sensitivity` runs it.")
         return
-    from runtime.sensitivity.run import run_sensitivity
+    from itogen.runtime.sensitivity.run import run_sensitivity
 
     results = {law: run_sensitivity("test-a", law=law, trials=TRIALS,
                                     out=str(ctx["out"] / "figures"),
@@ -178,7 +178,7 @@ ARM_TRIALS = 20
 def section_sensitivity_urdf(report, ctx: dict) -> None:
     """Chapter 5 for a URDF arm: prediction against Monte Carlo and the parameters that matter
     most (``itogen sensitivity --urdf``), fixed gains."""
-    from runtime.force.report import FIXTURES
+    from itogen.runtime.force.report import FIXTURES
 
     heading = f"Chapter 5 on a URDF arm: {ARM}"
     urdf = FIXTURES / f"{ARM}.urdf"
@@ -188,7 +188,7 @@ def section_sensitivity_urdf(report, ctx: dict) -> None:
             "Chapter 5 functions, ≈ 3 min)." if ctx["quick"] else
             "the URDF fixtures are in a source checkout."))
         return
-    from runtime.sensitivity.run import run_sensitivity
+    from itogen.runtime.sensitivity.run import run_sensitivity
 
     r = run_sensitivity(law="fixed", trials=ARM_TRIALS, urdf=str(urdf),
                         progress=ctx.get("progress", False), reuse=True)

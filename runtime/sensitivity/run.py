@@ -7,13 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.control.simulate import loop_groups
-from runtime.core.loader import load, read_manifest
-from runtime.core.progress import Progress
-from runtime.core.scenario import load_scenario, scenario_and_model
-from runtime.sensitivity import analysis as sens
-from runtime.sensitivity import bounds as sb
-from runtime.sensitivity import parameters, worst_case
+from itogen.runtime.control.simulate import loop_groups
+from itogen.runtime.core.loader import load, read_manifest
+from itogen.runtime.core.progress import Progress
+from itogen.runtime.core.scenario import load_scenario, scenario_and_model
+from itogen.runtime.sensitivity import analysis as sens
+from itogen.runtime.sensitivity import bounds as sb
+from itogen.runtime.sensitivity import parameters, worst_case
 
 D_MEANING = {"printed_d": "matrix size of A_t (as printed under 5.24)",
              "corrected_d": "eigenvector condition number κ(V) of the exact A, max along the "
@@ -248,7 +248,7 @@ def theta_offset(gen, position: float) -> np.ndarray:
 
 def sensitivity_figure(gen, sc, law, out: Path, const, *, trials: int) -> Path:
     """The PNG of :func:`figure_data` (see :func:`runtime.sensitivity.plots.plot_sensitivity`)."""
-    from runtime.sensitivity.plots import plot_sensitivity
+    from itogen.runtime.sensitivity.plots import plot_sensitivity
 
     out.mkdir(parents=True, exist_ok=True)
     data = figure_data(gen, sc, law, const, trials=trials)

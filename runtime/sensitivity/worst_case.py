@@ -9,8 +9,8 @@ import copy
 import casadi as ca
 import numpy as np
 
-from runtime.control.simulate import initial_state
-from runtime.core.errors import ItogenError
+from itogen.runtime.control.simulate import initial_state
+from itogen.runtime.core.errors import ItogenError
 
 
 def worst_case(gen, scenario, law) -> dict:

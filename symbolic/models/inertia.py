@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from symbolic.models.robot_description import Link, RobotDescription, RobotDescriptionError
+from itogen.symbolic.models.robot_description import Link, RobotDescription, RobotDescriptionError
 
 #: How MuJoCo's repair is named in messages and notes.
 REPAIR = "MuJoCo's balanceinertia"

@@ -22,11 +22,11 @@ from types import MappingProxyType
 import casadi as ca
 import numpy as np
 
-from symbolic import spatial
-from symbolic.lagrangian import RobotModel
-from symbolic.models import link_kinematics, lock_mimic
-from symbolic.models.inertia import InertiaRepair, physical_inertias
-from symbolic.models.robot_description import (
+from itogen.symbolic import spatial
+from itogen.symbolic.lagrangian import RobotModel
+from itogen.symbolic.models import link_kinematics, lock_mimic
+from itogen.symbolic.models.inertia import InertiaRepair, physical_inertias
+from itogen.symbolic.models.robot_description import (
     INERTIA_KEYS,
     Joint,
     JointKind,
@@ -34,7 +34,7 @@ from symbolic.models.robot_description import (
     RobotDescription,
     RobotDescriptionError,
 )
-from symbolic.models.urdf_energy import energies
+from itogen.symbolic.models.urdf_energy import energies
 
 GRAVITY = (0.0, 0.0, -9.81)          # [m/s²] along −z of the root frame
 #: Default ± box of θ: this fraction of each value.

@@ -8,12 +8,12 @@ from typing import TYPE_CHECKING
 
 import casadi as ca
 
-from symbolic.algebra import CASADI
-from symbolic.lagrangian import ModelError
-from symbolic.models.urdf_energy import body_frames
+from itogen.symbolic.algebra import CASADI
+from itogen.symbolic.lagrangian import ModelError
+from itogen.symbolic.models.urdf_energy import body_frames
 
 if TYPE_CHECKING:
-    from symbolic.models.kinematic_tree import KinematicTree
+    from itogen.symbolic.models.kinematic_tree import KinematicTree
 
 
 def link_names(tree: KinematicTree) -> tuple[str, ...]:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from symbolic.models.robot_description import (
+from itogen.symbolic.models.robot_description import (
     Joint,
     JointKind,
     RobotDescription,

@@ -7,7 +7,7 @@ N1, N3 differ from the printed ones — kept so that the inconsistency can be sh
 
 from __future__ import annotations
 
-from symbolic.lagrangian import ModelError, RobotModel
+from itogen.symbolic.lagrangian import ModelError, RobotModel
 
 #: Table 4.2: name, nominal, ± half-width.
 TABLE_4_2 = (

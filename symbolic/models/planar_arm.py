@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from symbolic.lagrangian import ModelError, RobotModel
+from itogen.symbolic.lagrangian import ModelError, RobotModel
 
 #: Parameters of the committed ``planar_arm_2`` model: lengths [m], masses [kg].
 DEFAULT_LENGTHS = {2: (0.5, 0.4), 3: (0.5, 0.4, 0.3)}

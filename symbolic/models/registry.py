@@ -7,10 +7,10 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-from symbolic.lagrangian import ModelError, RobotModel
-from symbolic.models.phantom_omni import phantom_omni
-from symbolic.models.planar_arm import planar_arm
-from symbolic.workspace import GenerateOptions, Workspace
+from itogen.symbolic.lagrangian import ModelError, RobotModel
+from itogen.symbolic.models.phantom_omni import phantom_omni
+from itogen.symbolic.models.planar_arm import planar_arm
+from itogen.symbolic.workspace import GenerateOptions, Workspace
 
 #: Built-in models by name; the first two are generated and committed under generated/.
 BUILTIN_MODELS: dict[str, Callable[[], RobotModel]] = {

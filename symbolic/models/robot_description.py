@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from symbolic.lagrangian import ModelError
-from symbolic.spatial import JointKind
+from itogen.symbolic.lagrangian import ModelError
+from itogen.symbolic.spatial import JointKind
 
 __all__ = ["INERTIA_KEYS", "Inertial", "Joint", "JointKind", "Link", "Mimic",
            "RobotDescription", "RobotDescriptionError", "Source"]

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from symbolic.lagrangian import RobotModel
-from symbolic.models.kinematic_tree import BOX_FRACTION, GRAVITY, build_robot_model
-from symbolic.models.robot_description import (
+from itogen.symbolic.lagrangian import RobotModel
+from itogen.symbolic.models.kinematic_tree import BOX_FRACTION, GRAVITY, build_robot_model
+from itogen.symbolic.models.robot_description import (
     INERTIA_KEYS,
     Inertial,
     Joint,

@@ -13,10 +13,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from symbolic.spatial import JointKind
+from itogen.symbolic.spatial import JointKind
 
 if TYPE_CHECKING:
-    from symbolic.models.kinematic_tree import KinematicTree
+    from itogen.symbolic.models.kinematic_tree import KinematicTree
 
 
 def _mm(A, B):

@@ -7,11 +7,11 @@ import math
 
 import casadi as ca
 
-from symbolic import sde
-from symbolic.kernels import JOINT_MATRIX, JOINTS, SCALAR, STATE, STATE_MATRIX, THETA, kernel
-from symbolic.observers.common import measurement_is_finite, measurement_matrix, rk4
-from symbolic.observers.common import symmetric_product as sym_product
-from symbolic.specs import Correction, ObserverSpec
+from itogen.symbolic import sde
+from itogen.symbolic.kernels import JOINT_MATRIX, JOINTS, SCALAR, STATE, STATE_MATRIX, THETA, kernel
+from itogen.symbolic.observers.common import measurement_is_finite, measurement_matrix, rk4
+from itogen.symbolic.observers.common import symmetric_product as sym_product
+from itogen.symbolic.specs import Correction, ObserverSpec
 
 #: How the EKF may predict (:func:`ekf_propagate`'s ``scheme``; ``GenerateOptions.ekf_scheme``).
 EKF_SCHEMES = ("rosenbrock", "rk4", "rk4-exact")
@@ -214,7 +214,7 @@ def ekf_linearisation(ws, x_post: STATE, P: STATE_MATRIX, tau: JOINTS, dt: SCALA
     ∂x̂_{k+1}/∂x̂⁺ = ``Phi`` and ∂x̂_{k+1}/∂τ = ``Gamma_tau`` with psi_jac held at x̂⁺
     (:func:`rosenbrock_sensitivity`)."""
     if ws.options.ekf_scheme != "rosenbrock":
-        from symbolic.lagrangian import ModelError
+        from itogen.symbolic.lagrangian import ModelError
 
         raise ModelError("linearisation='chained' is written for the EKF's rosenbrock "
                          f"prediction, not ekf_scheme={ws.options.ekf_scheme!r}")

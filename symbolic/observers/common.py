@@ -42,7 +42,7 @@ def rk4(f, y, h, *, k1=None):
 
 def G_tilde(ws, q, sigma_w, sigma_a, theta):
     """G̃ = [0; M(q)⁻¹Σ_w + σ_a I] (2n × n), the noise map of the state (eq. 3.3)."""
-    from symbolic.sde import noise_map
+    from itogen.symbolic.sde import noise_map
 
     G = noise_map(ws, q, sigma_w, sigma_a, theta)
     return ca.vertcat(ca.SX.zeros(ws.n, ws.n), G)

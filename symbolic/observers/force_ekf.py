@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic import sde
-from symbolic.kernels import (
+from itogen.symbolic import sde
+from itogen.symbolic.kernels import (
     FORCE_MATRIX,
     FORCE_STATE,
     JOINT_MATRIX,
@@ -25,8 +25,8 @@ from symbolic.kernels import (
     THETA,
     kernel,
 )
-from symbolic.observers.cd_ekf import ROS2_GAMMA, joseph_update
-from symbolic.observers.common import symmetric_product as sym_product
+from itogen.symbolic.observers.cd_ekf import ROS2_GAMMA, joseph_update
+from itogen.symbolic.observers.common import symmetric_product as sym_product
 
 
 def coulomb_torque(qdot, coulomb, v_eps):

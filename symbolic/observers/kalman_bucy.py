@@ -3,10 +3,10 @@ its prediction from its measurement term, each solved stably."""
 
 from __future__ import annotations
 
-from symbolic.kernels import JOINT_MATRIX, JOINTS, SCALAR, STATE, STATE_MATRIX, THETA, kernel
-from symbolic.observers.cd_ekf import ekf_propagate, joseph_update
-from symbolic.observers.common import measurement_is_finite, measurement_matrix
-from symbolic.specs import Correction, ObserverSpec
+from itogen.symbolic.kernels import JOINT_MATRIX, JOINTS, SCALAR, STATE, STATE_MATRIX, THETA, kernel
+from itogen.symbolic.observers.cd_ekf import ekf_propagate, joseph_update
+from itogen.symbolic.observers.common import measurement_is_finite, measurement_matrix
+from itogen.symbolic.specs import Correction, ObserverSpec
 
 #: Substeps of the Kalman–Bucy observer per sample: the splitting's error is O(h), h = dt/10.
 KB_SUBSTEPS = 10

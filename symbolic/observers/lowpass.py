@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-from symbolic.kernels import JOINTS, SCALAR, STATE, kernel
-from symbolic.observers.common import measurement_is_finite
-from symbolic.specs import Correction, CtrlKey, CtrlShape, ObserverSpec
+from itogen.symbolic.kernels import JOINTS, SCALAR, STATE, kernel
+from itogen.symbolic.observers.common import measurement_is_finite
+from itogen.symbolic.specs import Correction, CtrlKey, CtrlShape, ObserverSpec
 
 
 def lowpass_coefficients(dt, omega_c, zeta_c):

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.bench import scaling as bench_scaling
+from itogen.runtime.bench import scaling as bench_scaling
 
 GENERATED = Path(__file__).resolve().parents[2] / "generated"
 
@@ -67,7 +67,7 @@ def test_python_call_goals_are_read_from_each_urdf_row():
     """Each URDF row's calls beside Pinocchio become goals (≤ 1.0× per call, the batch's
     states per second and its ratio to a Python loop over aba); a row Pinocchio did not time
     gives none."""
-    from runtime.bench.run import _goals
+    from itogen.runtime.bench.run import _goals
 
     row = {"model": "ur5", "psi_to_aba_python": 0.6, "M_to_crba_python": 1.1,
            "psi_jac_to_aba_derivatives_python": 0.9, "psi_batch_states_per_s": 1.2e6,

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.control.c_example import CFLAGS, write_c_example
-from runtime.core.loader import read_manifest
-from runtime.core.loader import resolve_folder as folder_of
+from itogen.runtime.control.c_example import CFLAGS, write_c_example
+from itogen.runtime.core.loader import read_manifest
+from itogen.runtime.core.loader import resolve_folder as folder_of
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
                                 reason="needs cc and make")
@@ -239,7 +239,7 @@ def test_cmake_builds_a_static_library_and_replays(example, tmp_path):
 def urdf_example(tmp_path_factory):
     """A folder for the double pendulum URDF's fixed law and the model's generated folder
     (generated in a private cache)."""
-    from runtime.core.scenario import scenario_and_model
+    from itogen.runtime.core.scenario import scenario_and_model
 
     old = os.environ.get("ITOGEN_CACHE_DIR")
     os.environ["ITOGEN_CACHE_DIR"] = str(tmp_path_factory.mktemp("urdf-cache"))
@@ -285,8 +285,8 @@ def test_two_robots_and_two_laws_in_one_program(urdf_example, tmp_path):
     the double pendulum URDF), each with two laws whose files have the same names — and calls
     every step through its itogen_<model>_ symbol: each equals the step in Python to 1e-12.
     Before the prefix, two robots' control_step_fixed could not link into one program."""
-    from runtime.core.loader import load, read_manifest
-    from runtime.core.scenario import default_scenario
+    from itogen.runtime.core.loader import load, read_manifest
+    from itogen.runtime.core.scenario import default_scenario
 
     urdf_example, urdf_model = urdf_example
     folders = {("phantom_omni", law): write_c_example(tmp_path / f"phantom_{law}", law=law,
@@ -368,7 +368,7 @@ def test_refuses_work_larger_than_law_h(urdf_example, tmp_path):
 def test_seven_joints_replay(tmp_path):
     """A 7-joint arm (the xArm7): its ctrl vector (an n×n σ_w among others) is longer than any
     fixed buffer the loop once had (256 values), and the loop still replays Python's outputs."""
-    from runtime.core.scenario import scenario_and_model
+    from itogen.runtime.core.scenario import scenario_and_model
 
     old = os.environ.get("ITOGEN_CACHE_DIR")
     os.environ["ITOGEN_CACHE_DIR"] = str(tmp_path / "cache")

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import runtime
-from runtime.control.simulate import (
+import itogen
+from itogen.runtime.control.simulate import (
     CAUSES,
     PER_JOINT,
     first_divergence,
@@ -31,8 +31,8 @@ from runtime.control.simulate import (
     run_seed,
     simulate,
 )
-from runtime.core import loader
-from runtime.core.scenario import load_scenario
+from itogen.runtime.core import loader
+from itogen.runtime.core.scenario import load_scenario
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "closed_loop_fixed_test_a.json"
 #: Short runs keep this file fast; 2 s covers the transient and one reference period.
@@ -59,7 +59,7 @@ def scenario(name="test-a", duration=DURATION):
 @pytest.fixture(scope="module")
 def gen():
     """The Phantom's generated Functions, compiled (or the VM when there is no compiler)."""
-    return runtime.load("phantom_omni")
+    return itogen.load("phantom_omni")
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +71,7 @@ def vm(tmp_path_factory):
         mp.setenv("ITOGEN_CACHE_DIR", str(tmp_path_factory.mktemp("vm-cache")))
         mp.delenv("ITOGEN_REQUIRE_COMPILED", raising=False)
         mp.setattr(loader, "_warned_fallback", set())
-        generated = runtime.load("phantom_omni")
+        generated = itogen.load("phantom_omni")
     assert not generated.compiled
     return generated
 

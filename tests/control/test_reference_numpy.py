@@ -16,11 +16,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import runtime
-from runtime.control import reference_numpy as ref
-from runtime.control.simulate import initial_state, run_seed
-from runtime.core.scenario import load_scenario
-from runtime.model.checks import thesis_N
+import itogen
+from itogen.runtime.control import reference_numpy as ref
+from itogen.runtime.control.simulate import initial_state, run_seed
+from itogen.runtime.core.scenario import load_scenario
+from itogen.runtime.model.checks import thesis_N
 from tests.helpers import assert_close
 
 OUTPUTS = ("x_post", "x_next", "P_next", "aux_next", "tau", "Kp", "Kd", "status")
@@ -30,7 +30,7 @@ SAMPLES = (0, 1, 2, 10, 100, 299)
 
 @pytest.fixture(scope="module")
 def gen():
-    return runtime.load("phantom_omni")
+    return itogen.load("phantom_omni")
 
 
 @pytest.fixture(scope="module")

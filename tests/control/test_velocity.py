@@ -7,23 +7,23 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-import runtime
-from runtime.control.plots import (
+import itogen
+from itogen.runtime.control.plots import (
     divergence_time,
     plot_run,
     plot_velocity_signals,
     run_figure_paths,
 )
-from runtime.control.report import _crossings, _table_4_3
-from runtime.control.simulate import DIVERGED_Q, TRANSIENT_S, Run, chatter, metrics, run_seed
-from runtime.control.velocity import (
+from itogen.runtime.control.report import _crossings, _table_4_3
+from itogen.runtime.control.simulate import DIVERGED_Q, TRANSIENT_S, Run, chatter, metrics, run_seed
+from itogen.runtime.control.velocity import (
     SIGNALS,
     backward_difference,
     lowpass_velocity,
     velocity_errors,
     velocity_signals,
 )
-from runtime.core.scenario import load_scenario
+from itogen.runtime.core.scenario import load_scenario
 
 DT = 1e-3
 WC, ZC = 2 * np.pi * 50, 0.9
@@ -99,7 +99,7 @@ def test_metrics_split_transient_and_steady_and_measure_gain_chatter():
 
 def test_fixed_gains_do_not_chatter_and_lyapunov_gains_do():
     """The fixed law's gains are constant; the rank-one Lyapunov gain follows f's direction."""
-    gen = runtime.load("phantom_omni")
+    gen = itogen.load("phantom_omni")
     sc = load_scenario("test-a")
     sc.data["duration"] = 1.0
     bit = gen.manifest["layouts"]["status_bits"]["saturated"]
@@ -136,7 +136,7 @@ def test_crossings_interpolate():
 
 
 def test_table_4_3_compares_the_model_at_the_printed_poses():
-    gen = runtime.load("phantom_omni")
+    gen = itogen.load("phantom_omni")
     data, text = _table_4_3()
     assert data["model"]["joint 3"] == pytest.approx(gen.theta_nominal[5])   # α6
     M = np.array(gen.M([0.0, np.pi], gen.theta_nominal))

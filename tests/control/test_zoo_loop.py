@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from runtime.control.simulate import simulate
-from runtime.core.loader import read_manifest
-from runtime.core.scenario import default_scenario
-from runtime.core.urdf import generated_for_urdf
+from itogen.runtime.control.simulate import simulate
+from itogen.runtime.core.loader import read_manifest
+from itogen.runtime.core.scenario import default_scenario
+from itogen.runtime.core.urdf import generated_for_urdf
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
 FAST = ("double_pendulum", "asr_twodof", "finger_edu", "mimic_chain")

@@ -21,15 +21,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import runtime
-from runtime.control.simulate import metrics, run_seed, seed_task, simulate
-from runtime.core import campaign
-from runtime.core.campaign import run_campaign
-from runtime.core.errors import ItogenError
-from runtime.core.records import simulate_record
-from runtime.core.scenario import load_scenario
-from runtime.estimation.accuracy import monte_carlo
-from runtime.estimation.estimate import estimate
+import itogen
+from itogen.runtime.control.simulate import metrics, run_seed, seed_task, simulate
+from itogen.runtime.core import campaign
+from itogen.runtime.core.campaign import run_campaign
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.records import simulate_record
+from itogen.runtime.core.scenario import load_scenario
+from itogen.runtime.estimation.accuracy import monte_carlo
+from itogen.runtime.estimation.estimate import estimate
+from tests.helpers import run_itogen
 
 ROOT = Path(__file__).resolve().parents[2]
 SEEDS = list(range(3, 9))
@@ -107,11 +108,6 @@ def numbers(summary: dict) -> dict:
     return {k: v for k, v in summary.items() if k not in TIMING_KEYS}
 
 
-def itogen(*args, cwd, timeout=300):
-    return subprocess.run([sys.executable, "-m", "runtime.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, timeout=timeout)
-
-
 def assert_user_error(proc, needle):
     assert proc.returncode == 2, (proc.returncode, proc.stderr)
     lines = proc.stderr.splitlines()
@@ -120,7 +116,7 @@ def assert_user_error(proc, needle):
 
 @pytest.fixture(scope="module")
 def gen():
-    return runtime.load("phantom_omni")
+    return itogen.load("phantom_omni")
 
 
 @pytest.fixture(scope="module")
@@ -377,7 +373,7 @@ def test_missing_dask_is_one_line(monkeypatch):
 def test_cli_on_a_local_dask_cluster_equals_serial(tmp_path):
     pytest.importorskip("distributed")
     args = ("simulate", "--scenario", "test-a", "--law", "fixed", "--seeds", 4, "--json")
-    procs = {name: itogen(*args, *extra, cwd=tmp_path)
+    procs = {name: run_itogen(*args, *extra, cwd=tmp_path)
              for name, extra in (("serial", ("--executor", "serial")),
                                  ("dask", ("--workers", 2)),
                                  ("processes", ("--executor", "processes")))}
@@ -391,8 +387,8 @@ def test_cli_on_a_local_dask_cluster_equals_serial(tmp_path):
 def test_cli_checkpointed_estimate_trials_resume(tmp_path):
     args = ("estimate", "--scenario", "ch6", "--samples", 2000, "--trials", 3, "--json",
             "--checkpoint", tmp_path / "ckpt")
-    first = itogen(*args, "--executor", "serial", cwd=tmp_path)
-    again = itogen(*args, "--resume", cwd=tmp_path)
+    first = run_itogen(*args, "--executor", "serial", cwd=tmp_path)
+    again = run_itogen(*args, "--resume", cwd=tmp_path)
     assert first.returncode == 0 and again.returncode == 0, first.stderr + again.stderr
     assert json.loads(first.stdout) == json.loads(again.stdout)
 
@@ -413,10 +409,10 @@ def test_cli_bad_campaign_options_are_one_line(tmp_path, extra, needle):
     if "tcp://127.0.0.1:PORT" in extra:
         pytest.importorskip("distributed")
         extra = ("--scheduler", f"tcp://127.0.0.1:{_closed_port()}")
-    proc = itogen("simulate", "--scenario", "test-a", "--seeds", 2, *extra, cwd=tmp_path)
+    proc = run_itogen("simulate", "--scenario", "test-a", "--seeds", 2, *extra, cwd=tmp_path)
     assert_user_error(proc, needle)
 
 
 def test_cli_estimate_campaign_options_need_trials(tmp_path):
-    proc = itogen("estimate", "--scenario", "ch6", "--checkpoint", tmp_path / "c", cwd=tmp_path)
+    proc = run_itogen("estimate", "--scenario", "ch6", "--checkpoint", tmp_path / "c", cwd=tmp_path)
     assert_user_error(proc, "apply to --trials")

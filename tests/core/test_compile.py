@@ -21,8 +21,8 @@ HAVE_CC = shutil.which(os.environ.get("CC", "cc")) is not None
 COMPILE = """
 import sys
 from pathlib import Path
-from runtime.core.compile import compile_library
-from runtime.core.loader import read_manifest
+from itogen.runtime.core.compile import compile_library
+from itogen.runtime.core.loader import read_manifest
 folder = Path(sys.argv[1])
 groups = sys.argv[2:] or None
 print(compile_library(folder, read_manifest(folder), groups, show=False))

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import runtime
-from runtime.core.compile import compiler
-from runtime.core.fastcall import FastFunction, VMFunction, extension
+import itogen
+from itogen.runtime.core.compile import compiler
+from itogen.runtime.core.fastcall import FastFunction, VMFunction, extension
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
 
@@ -21,7 +21,7 @@ BACKENDS = [True, False]
 
 @pytest.fixture(scope="module")
 def gen():
-    return runtime.load("phantom_omni", require_compiled=True)
+    return itogen.load("phantom_omni", require_compiled=True)
 
 
 def _states(fn, gen, count, rng):

@@ -18,11 +18,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import runtime
-from runtime.core import loader
-from runtime.core.compile import compiler
-from runtime.core.errors import ItogenError
-from symbolic.models.registry import COMMITTED_MODELS
+import itogen
+from itogen.runtime.core import loader
+from itogen.runtime.core.compile import compiler
+from itogen.runtime.core.errors import ItogenError
+from itogen.symbolic.models.registry import COMMITTED_MODELS
 
 ROOT = Path(__file__).resolve().parents[2]
 GENERATED = ROOT / "generated"
@@ -44,7 +44,7 @@ def loaded() -> dict:
         return {}
     with warnings.catch_warnings(), ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
         warnings.simplefilter("error", loader.FallbackWarning)  # a fallback here is a failure
-        return dict(zip(COMMITTED_MODELS, pool.map(runtime.load, COMMITTED_MODELS), strict=True))
+        return dict(zip(COMMITTED_MODELS, pool.map(itogen.load, COMMITTED_MODELS), strict=True))
 
 
 # -- random inputs -----------------------------------------------------------------------------
@@ -301,7 +301,7 @@ def folder_copy(tmp_path) -> Path:
 
 def assert_one_line_load_error(target, match):
     with pytest.raises(loader.LoadError, match=match) as info:
-        runtime.load(target)
+        itogen.load(target)
     message = str(info.value)
     assert "\n" not in message, f"not one line: {message!r}"
     assert isinstance(info.value, ItogenError)
@@ -365,7 +365,7 @@ def no_compiler(monkeypatch, tmp_path) -> Path:
 def test_without_compiler_falls_back_with_one_warning(no_compiler, committed_functions):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        generated = runtime.load("phantom_omni")
+        generated = itogen.load("phantom_omni")
     fallback = [w for w in caught if issubclass(w.category, loader.FallbackWarning)]
     assert len(fallback) == 1, [str(w.message) for w in caught]
     assert "/nonexistent/cc" in str(fallback[0].message)
@@ -391,7 +391,7 @@ def test_require_compiled_turns_fallback_into_error(no_compiler, monkeypatch, ho
     with warnings.catch_warnings():
         warnings.simplefilter("error", loader.FallbackWarning)
         with pytest.raises(loader.LoadError, match="no C compiler") as info:
-            runtime.load("phantom_omni", **kwargs)
+            itogen.load("phantom_omni", **kwargs)
     assert "\n" not in str(info.value)
 
 
@@ -404,7 +404,7 @@ def test_library_is_cached_outside_the_tree_and_reused(loaded, isolated_cache):
     assert not library.resolve().is_relative_to(ROOT)
     assert not list(GENERATED.rglob("*.so")) and not list(GENERATED.rglob("*.o"))
     stat = library.stat()
-    second = runtime.load("phantom_omni")
+    second = itogen.load("phantom_omni")
     assert second.library == library
     assert library.stat().st_mtime_ns == stat.st_mtime_ns and library.stat().st_ino == stat.st_ino
     assert len(list(library.parent.iterdir())) == 1, "a temp file was left in the cache"
@@ -414,9 +414,9 @@ def test_library_is_cached_outside_the_tree_and_reused(loaded, isolated_cache):
 def test_sensitivity_functions_agree(loaded):
     """Compiled Chapter 5 functions equal their serialized forms at plausible inputs (Test A
     reference, nominal θ, the observer's steady covariance)."""
-    from runtime.core.scenario import load_scenario
-    from runtime.sensitivity import analysis as sensitivity
-    from runtime.sensitivity import worst_case
+    from itogen.runtime.core.scenario import load_scenario
+    from itogen.runtime.sensitivity import analysis as sensitivity
+    from itogen.runtime.sensitivity import worst_case
 
     names = {fn for _, fn in SENSITIVITY}
     if not names:
@@ -451,7 +451,7 @@ def test_sensitivity_functions_agree(loaded):
 def test_reads_the_format_the_generator_writes():
     """The runtime keeps its own copy of the manifest format (it imports nothing from
     symbolic/); the copy and the generator's value, and the committed manifests, agree."""
-    from symbolic import codegen
+    from itogen.symbolic import codegen
 
     assert loader.MANIFEST_FORMAT == codegen.MANIFEST_FORMAT
     for name in COMMITTED_MODELS:
@@ -465,15 +465,15 @@ def test_groups_compiles_only_what_is_named(tmp_path, monkeypatch):
     function of another group compiles its group on first call, into a library of its own
     that a default load then reuses; an unknown group is refused naming the real ones."""
     monkeypatch.setenv("ITOGEN_CACHE_DIR", str(tmp_path))
-    gen = runtime.load("planar_arm_2", groups=("dynamics",))
+    gen = itogen.load("planar_arm_2", groups=("dynamics",))
     libraries = sorted(p.name for p in tmp_path.glob("planar_arm_2-*/*.so"))
     assert libraries == ["libplanar_arm_2_dynamics.so"]
     assert gen.compiled and gen.library_for("psi").name == "libplanar_arm_2_dynamics.so"
     assert gen.library_for("control_step_fixed").name == "libplanar_arm_2_control_fixed.so"
     assert len(list(tmp_path.glob("planar_arm_2-*/*.so"))) == 2
-    full = runtime.load("planar_arm_2")
+    full = itogen.load("planar_arm_2")
     eager = set(full.manifest["groups"]) - set(full.manifest["lazy_groups"])
     compiled = {v["group"] for v in full.manifest["functions"].values() if v.get("compiled", 1)}
     assert len(list(tmp_path.glob("planar_arm_2-*/*.so"))) == len(eager & compiled)
-    with pytest.raises(runtime.LoadError, match="no function group 'dynamic' .*dynamics"):
-        runtime.load("planar_arm_2", groups=("dynamic",))
+    with pytest.raises(itogen.LoadError, match="no function group 'dynamic' .*dynamics"):
+        itogen.load("planar_arm_2", groups=("dynamic",))

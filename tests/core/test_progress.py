@@ -5,8 +5,8 @@ from __future__ import annotations
 import io
 import time
 
-from runtime.core.checks import Check, run
-from runtime.core.progress import Progress
+from itogen.runtime.core.checks import Check, run
+from itogen.runtime.core.progress import Progress
 
 
 def test_disabled_progress_writes_nothing():

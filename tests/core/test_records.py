@@ -7,17 +7,16 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-import runtime
-from runtime.core.records import read_record, simulate_record
-from runtime.core.scenario import load_scenario
-from runtime.estimation.estimate import estimate
+import itogen
+from itogen.runtime.core.records import read_record, simulate_record
+from itogen.runtime.core.scenario import load_scenario
+from itogen.runtime.estimation.estimate import estimate
+from tests.helpers import run_itogen
 
 #: Full gains with off-diagonals (acceleration units), joint 3 damped enough to be stable.
 KP = [[1.69, 0.2], [0.1, 0.6]]
@@ -26,14 +25,8 @@ JSON_KEYS = {"method", "samples", "dt", "Kp", "Kd", "crlb_std", "sigma_e", "sigm
              "force", "truth", "monte_carlo"}
 
 
-def itogen(*args, cwd, timeout=600):
-    """Run ``python -m runtime.cli ARGS`` (the entry point's module) in ``cwd``."""
-    return subprocess.run([sys.executable, "-m", "runtime.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, timeout=timeout)
-
-
 def run_json(*args, cwd) -> dict:
-    proc = itogen(*args, "--json", cwd=cwd)
+    proc = run_itogen(*args, "--json", cwd=cwd)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
 
@@ -51,7 +44,7 @@ def assert_refused(proc, *needles):
 @pytest.fixture(scope="module")
 def gen():
     """Loaded (and compiled into the session cache) before any subprocess needs it."""
-    return runtime.load("phantom_omni")
+    return itogen.load("phantom_omni")
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +115,7 @@ def test_npz_input(gen, full_gains, tmp_path):
 def test_simulate_slave_then_estimate_round_trips(tmp_path):
     """``simulate-slave`` writes what ``estimate --data`` reads: the same estimate as
     ``estimate --scenario`` on the same simulated record (seed 0)."""
-    proc = itogen("simulate-slave", "--scenario", "ch6", "--samples", 5000, "--out", "f.csv",
+    proc = run_itogen("simulate-slave", "--scenario", "ch6", "--samples", 5000, "--out", "f.csv",
                   cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     lines = (tmp_path / "f.csv").read_text().splitlines()
@@ -161,7 +154,7 @@ def rows_of(record):
 def estimate_file(tmp_path, name, text):
     path = tmp_path / name
     path.write_text(text)
-    return itogen("estimate", "--data", path, cwd=tmp_path)
+    return run_itogen("estimate", "--data", path, cwd=tmp_path)
 
 
 def test_refuses_missing_column(small, tmp_path):
@@ -271,14 +264,14 @@ def test_refuses_header_without_rows(tmp_path):
 @pytest.mark.skipif(not Path("/dev/null").exists(), reason="no /dev/null")
 def test_refuses_a_device(tmp_path):
     """It exists: say it is not a regular file, not that it does not exist."""
-    proc = itogen("estimate", "--data", "/dev/null", cwd=tmp_path)
+    proc = run_itogen("estimate", "--data", "/dev/null", cwd=tmp_path)
     assert_refused(proc, "/dev/null", "not a regular file", ".csv or .npz")
     assert "does not exist" not in proc.stderr
 
 
 def test_refuses_a_folder(tmp_path):
     (tmp_path / "records").mkdir()
-    assert_refused(itogen("estimate", "--data", "records", cwd=tmp_path), "is a folder")
+    assert_refused(run_itogen("estimate", "--data", "records", cwd=tmp_path), "is a folder")
 
 
 @pytest.mark.parametrize(("content", "needles"), [
@@ -290,7 +283,7 @@ def test_refuses_a_folder(tmp_path):
 def test_refuses_a_file_that_is_not_a_csv(tmp_path, content, needles):
     path = tmp_path / "r.csv"
     path.write_bytes(content)
-    assert_refused(itogen("estimate", "--data", path, cwd=tmp_path), "r.csv", *needles)
+    assert_refused(run_itogen("estimate", "--data", path, cwd=tmp_path), "r.csv", *needles)
 
 
 def test_npz_named_csv_is_read_as_npz(small, tmp_path):
@@ -304,7 +297,7 @@ def test_npz_named_csv_is_read_as_npz(small, tmp_path):
 
 
 def test_refuses_missing_file(tmp_path):
-    assert_refused(itogen("estimate", "--data", tmp_path / "nope.csv", cwd=tmp_path),
+    assert_refused(run_itogen("estimate", "--data", tmp_path / "nope.csv", cwd=tmp_path),
                    "nope.csv", "does not exist")
 
 
@@ -326,13 +319,13 @@ def test_refuses_corrupt_npz(gen, small, tmp_path, damage):
         data[200:260] = bytes(60)
     path = tmp_path / "bad.npz"
     path.write_bytes(bytes(data))
-    assert_refused(itogen("estimate", "--data", path, cwd=tmp_path), "bad.npz")
+    assert_refused(run_itogen("estimate", "--data", path, cwd=tmp_path), "bad.npz")
 
 
 def test_refuses_npz_without_an_array(small, tmp_path):
     path = tmp_path / "partial.npz"
     np.savez(path, t=np.arange(small.samples) * small.dt, qm=small.qm.T, qs=small.qs.T)
-    assert_refused(itogen("estimate", "--data", path, cwd=tmp_path), "tau")
+    assert_refused(run_itogen("estimate", "--data", path, cwd=tmp_path), "tau")
 
 
 # -- the JSON document --------------------------------------------------------------------------
@@ -378,9 +371,9 @@ def test_json_monte_carlo(tmp_path):
 def test_records_of_one_scenario_share_the_master_but_not_its_arrays():
     """The master (q_m, τ_mo) is computed once per scenario and length; each record gets its
     own copy, so changing one record cannot change the next."""
-    from runtime.core import records
+    from itogen.runtime.core import records
 
-    gen = runtime.load("phantom_omni")
+    gen = itogen.load("phantom_omni")
     sc = load_scenario("ch6", kind="ch6")
     a = records.simulate_record(gen, sc, samples=500, seed=1)
     b = records.simulate_record(gen, sc, samples=500, seed=2)

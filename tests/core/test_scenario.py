@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from runtime.core.scenario import SCENARIO_DIR, ScenarioError, load_scenario
+from itogen.runtime.core.scenario import SCENARIO_DIR, ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -120,7 +120,7 @@ def test_cli_reports_a_bad_scenario_in_one_line(tmp_path, case):
         path, needle = tmp_path / "missing.toml", "does not exist"
     else:
         path, needle = write(tmp_path, BAD[case][0]), BAD[case][1]
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "simulate", "--scenario",
+    proc = subprocess.run([sys.executable, "-m", "itogen.runtime.cli", "simulate", "--scenario",
                            str(path), "--seeds", "1"], capture_output=True, text=True,
                           cwd=tmp_path, timeout=300)
     assert proc.returncode == 2, proc.stderr

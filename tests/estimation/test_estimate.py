@@ -9,12 +9,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import runtime
-from runtime.core.errors import ItogenError
-from runtime.core.fastcall import FastFunction, VMFunction, chunked_call
-from runtime.core.records import simulate_record
-from runtime.core.scenario import load_scenario
-from runtime.estimation.accuracy import (
+import itogen
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.fastcall import FastFunction, VMFunction, chunked_call
+from itogen.runtime.core.records import simulate_record
+from itogen.runtime.core.scenario import load_scenario
+from itogen.runtime.estimation.accuracy import (
     error_model,
     loglog_slope,
     monte_carlo,
@@ -24,21 +24,21 @@ from runtime.estimation.accuracy import (
     stationary_covariance,
     transient_covariance,
 )
-from runtime.estimation.estimate import (
+from itogen.runtime.estimation.estimate import (
     _regression_columns,
     estimate,
     force_accuracy,
     force_estimate,
     sufficient_statistics,
 )
-from symbolic import master_slave as ms
+from itogen.symbolic import master_slave as ms
 
 SEEDS = (0, 1, 2, 3, 4)
 
 
 @pytest.fixture(scope="module")
 def gen():
-    return runtime.load("phantom_omni")
+    return itogen.load("phantom_omni")
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +117,7 @@ def test_nlp_diagonal_is_the_constrained_mle(gen, record):
 
 def test_structure_needs_nlp(gen, record):
     """The library names its parameters; the CLI spells them as its flags."""
-    from runtime.arguments import flag
+    from itogen.runtime.arguments import flag
 
     with pytest.raises(ItogenError, match="structure diagonal needs method nlp") as info:
         estimate(gen, record, method="ls", structure="diagonal")
@@ -216,7 +216,7 @@ def test_off_diagonal_of_an_estimate(gen, record):
 def test_spectral_radius_thesis_gains_above_one_ch6_long_below():
     """The error model (6.44) with the thesis's Kd[3,3] = 0.01 is unstable; with ch6-long's
     0.2 it is stable, and then (and only then) a stationary covariance exists."""
-    gen = runtime.load("phantom_omni")
+    gen = itogen.load("phantom_omni")
     A, G = error_model(gen, load_scenario("ch6", kind="ch6"))
     assert spectral_radius(A) > 1
     assert stationary_covariance(A, G) is None
@@ -435,7 +435,7 @@ def test_joint_3_anti_damping_explains_the_spectral_radius(gen, name):
     """The report's reason for ρ(A) > 1 with the thesis's gains: the explicit step of (6.9)
     acts on joint 3 as a damping −ω²Δ. Read from A's stiffness entry, that number predicts
     ρ(A) (as Kd + 2 ln ρ / Δ) to 1e-3 relative; it exceeds the thesis's Kd, not ch6-long's."""
-    from runtime.estimation.report import _anti_damping
+    from itogen.runtime.estimation.report import _anti_damping
 
     sc = load_scenario(name, kind="ch6")
     A, _ = error_model(gen, sc)

@@ -8,25 +8,26 @@ import json
 
 import pytest
 
-import runtime
-from tests.core.test_records import assert_refused, itogen
+import itogen
+from tests.core.test_records import assert_refused
+from tests.helpers import run_itogen
 
 
 @pytest.fixture(scope="module", autouse=True)
 def compiled():
     """The Phantom's library compiled into the session cache before a subprocess needs it."""
-    return runtime.load("phantom_omni")
+    return itogen.load("phantom_omni")
 
 
 def test_monte_carlo_is_printed_in_text_mode(tmp_path):
     """``--trials M`` without ``--json`` used to print no Monte Carlo result at all."""
-    proc = itogen("estimate", "--scenario", "ch6", "--samples", 2000, "--trials", 3,
+    proc = run_itogen("estimate", "--scenario", "ch6", "--samples", 2000, "--trials", 3,
                   "--executor", "serial", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     text = proc.stdout
     assert "Monte Carlo over 3 records of 2000 samples" in text, text
     assert "Kp bias/std, var/CRLB =" in text and "Kd bias/std, var/CRLB =" in text, text
-    as_json = json.loads(itogen("estimate", "--scenario", "ch6", "--samples", 2000, "--trials",
+    as_json = json.loads(run_itogen("estimate", "--scenario", "ch6", "--samples", 2000, "--trials",
                                 3, "--executor", "serial", "--json", cwd=tmp_path).stdout)
     first = as_json["monte_carlo"]["bias_over_crlb_std"][0]
     assert f"[{first:+.2f}, " in text            # the same numbers as the JSON's
@@ -35,7 +36,7 @@ def test_monte_carlo_is_printed_in_text_mode(tmp_path):
 @pytest.mark.parametrize("value", ["-1", "0", "nan", "inf"])
 def test_a_known_sigma_e_must_be_positive(tmp_path, value):
     """σ_E = −1 gave negative correlations, 0 gave CRLB ±0, RMS inf and numpy warnings."""
-    proc = itogen("estimate", "--scenario", "ch6", "--samples", 2000, "--sigma-e", value,
+    proc = run_itogen("estimate", "--scenario", "ch6", "--samples", 2000, "--sigma-e", value,
                   cwd=tmp_path)
     assert_refused(proc, "--sigma-e must be a positive number")
 
@@ -47,7 +48,7 @@ def test_a_known_sigma_e_must_be_positive(tmp_path, value):
 @pytest.mark.parametrize("samples", ["0", "2", "-5"])
 def test_samples_below_three_are_refused(tmp_path, command, samples):
     """``--samples 0`` was silently replaced by the scenario's 20000."""
-    proc = itogen(*command, "--samples", samples, cwd=tmp_path)
+    proc = run_itogen(*command, "--samples", samples, cwd=tmp_path)
     assert_refused(proc, "--samples must be at least 3", f"not {samples}")
     assert not (tmp_path / "r.csv").exists()
 
@@ -58,19 +59,19 @@ def test_diagonal_structure_prints_fixed_gains_as_fixed(tmp_path):
     bound of the constrained problem."""
     args = ("estimate", "--scenario", "ch6", "--samples", 5000, "--method", "nlp",
             "--structure", "diagonal")
-    proc = itogen(*args, cwd=tmp_path)
+    proc = run_itogen(*args, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     rows = [line for line in proc.stdout.splitlines() if line.startswith("  [")]
     assert len(rows) == 4, proc.stdout                # Kp and Kd, 2 rows each
     for i, row in enumerate(rows):
         cells = row.strip(" []").split(", ")
         assert cells[1 - i % 2] == "0 (fixed)" and "±" in cells[i % 2], row
-    result = json.loads(itogen(*args, "--json", cwd=tmp_path).stdout)
+    result = json.loads(run_itogen(*args, "--json", cwd=tmp_path).stdout)
     for key in ("Kp", "Kd"):
         std = result["crlb_std"][key]
         assert std[0][1] is None and std[1][0] is None, std
         assert std[0][0] > 0 and std[1][1] > 0, std
-    full = json.loads(itogen("estimate", "--scenario", "ch6", "--samples", 5000, "--json",
+    full = json.loads(run_itogen("estimate", "--scenario", "ch6", "--samples", 5000, "--json",
                              cwd=tmp_path).stdout)
     # Fewer unknowns, less uncertainty: the constrained bound is at most the full one (per
     # unit σ̂_E, which each estimate takes from its own residual).

@@ -4,26 +4,18 @@ overflow, and a Monte Carlo record of either kind, named by its trial."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
-import runtime
-from runtime.core.records import DataError, Record, first_non_finite, refuse_non_finite
-from runtime.core.scenario import load_scenario
-from runtime.estimation.accuracy import monte_carlo
-from runtime.estimation.estimate import EstimationError
-from tests.helpers import stderr_lines
+import itogen
+from itogen.runtime.core.records import DataError, Record, first_non_finite, refuse_non_finite
+from itogen.runtime.core.scenario import load_scenario
+from itogen.runtime.estimation.accuracy import monte_carlo
+from itogen.runtime.estimation.estimate import EstimationError
+from tests.helpers import run_itogen, stderr_lines
 
 #: ch6-thesis-noise's slave (σ_E² = 0.01) is not finite from this sample on (seed 0, 5000).
 THESIS_NOISE_FIRST = 1356
-
-
-def itogen(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "runtime.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
 def assert_refused(proc, *needles):
@@ -39,7 +31,7 @@ def assert_refused(proc, *needles):
 @pytest.fixture(scope="module")
 def gen():
     """Loaded (and compiled into the session cache) before any subprocess needs it."""
-    return runtime.load("phantom_omni")
+    return itogen.load("phantom_omni")
 
 
 def test_first_non_finite_is_the_earliest_sample():
@@ -56,7 +48,7 @@ def test_first_non_finite_is_the_earliest_sample():
 
 
 def test_simulate_slave_refuses_a_diverged_slave_and_writes_nothing(gen, tmp_path):
-    proc = itogen("simulate-slave", "--scenario", "ch6-thesis-noise", "--out", "rec.csv",
+    proc = run_itogen("simulate-slave", "--scenario", "ch6-thesis-noise", "--out", "rec.csv",
                   cwd=tmp_path)
     assert_refused(proc, "scenario ch6-thesis-noise, seed 0", f"sample {THESIS_NOISE_FIRST} ",
                    "qs_1 (joint 1)", "the slave diverged", "rec.csv not written")
@@ -64,20 +56,20 @@ def test_simulate_slave_refuses_a_diverged_slave_and_writes_nothing(gen, tmp_pat
 
 
 def test_estimate_refuses_a_diverged_simulated_record(gen, tmp_path):
-    proc = itogen("estimate", "--scenario", "ch6-thesis-noise", cwd=tmp_path)
+    proc = run_itogen("estimate", "--scenario", "ch6-thesis-noise", cwd=tmp_path)
     assert_refused(proc, f"from sample {THESIS_NOISE_FIRST} ", "joint 1", "the slave diverged")
 
 
 def test_estimate_names_the_joint_and_sample_of_a_non_finite_file(gen, tmp_path):
     ok = tmp_path / "ok.csv"
-    assert itogen("simulate-slave", "--scenario", "ch6", "--samples", 400, "--out", ok,
+    assert run_itogen("simulate-slave", "--scenario", "ch6", "--samples", 400, "--out", ok,
                   cwd=tmp_path).returncode == 0
     lines = ok.read_text().splitlines()
     fields = lines[251].split(",")
     fields[4] = "-inf"                                 # qs_2 of sample 250, on line 252
     lines[251] = ",".join(fields)
     (tmp_path / "bad.csv").write_text("\n".join(lines) + "\n")
-    assert_refused(itogen("estimate", "--data", "bad.csv", cwd=tmp_path),
+    assert_refused(run_itogen("estimate", "--data", "bad.csv", cwd=tmp_path),
                    "non-finite value in qs_2 (joint 2) at row 252 (sample 250)")
 
 
@@ -85,19 +77,19 @@ def test_estimate_names_the_joint_and_sample_of_a_non_finite_file(gen, tmp_path)
 def test_estimate_refuses_normal_equations_that_overflow(gen, tmp_path, method):
     """A finite record whose sums overflow gave `LinAlgError: SVD did not converge`."""
     ok = tmp_path / "ok.csv"
-    itogen("simulate-slave", "--scenario", "ch6", "--samples", 400, "--out", ok, cwd=tmp_path)
+    run_itogen("simulate-slave", "--scenario", "ch6", "--samples", 400, "--out", ok, cwd=tmp_path)
     data = np.loadtxt(ok, delimiter=",", skiprows=1)
     data[200:, 3] = 1e200
     np.savetxt(tmp_path / "huge.csv", data, delimiter=",", comments="", fmt="%.17g",
                header=ok.read_text().splitlines()[0])
-    assert_refused(itogen("estimate", "--data", "huge.csv", "--method", method, cwd=tmp_path),
+    assert_refused(run_itogen("estimate", "--data", "huge.csv", "--method", method, cwd=tmp_path),
                    "normal equations are not finite")
 
 
 @pytest.mark.parametrize("executor", ["serial", "processes"])
 def test_monte_carlo_names_the_trial_whose_slave_diverged(gen, tmp_path, executor):
     """With 350 samples the record of seed 0 stays finite, trial 0's (seed 1000) does not."""
-    proc = itogen("estimate", "--scenario", "ch6-thesis-noise", "--samples", 350, "--trials", 3,
+    proc = run_itogen("estimate", "--scenario", "ch6-thesis-noise", "--samples", 350, "--trials", 3,
                   "--executor", executor, cwd=tmp_path)
     assert_refused(proc, "Monte Carlo trial 0 (seed 1000): qs_1 (joint 1)", "the slave diverged")
 

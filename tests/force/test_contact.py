@@ -11,13 +11,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from runtime.force.record import read_force_record
-from symbolic.contact import contact_force, contact_plant_function
-from symbolic.kinematics import link_kinematics_function
-from symbolic.models import from_urdf
-from symbolic.workspace import Workspace
-from tests.core.test_records import assert_refused, itogen
+from itogen.runtime.force.record import read_force_record
+from itogen.symbolic.contact import contact_force, contact_plant_function
+from itogen.symbolic.kinematics import link_kinematics_function
+from itogen.symbolic.models import from_urdf
+from itogen.symbolic.workspace import Workspace
+from tests.core.test_records import assert_refused
 from tests.force.test_force_cli import pendulum_generated  # noqa: F401 (autouse: generated first)
+from tests.helpers import run_itogen
 from tests.symbolic.force_records import (
     DT,
     URDFS,
@@ -68,7 +69,7 @@ def pendulum():
 
 
 def test_the_plant_applies_jv_transpose_f_and_is_the_closed_loop_plant_away_from_it(pendulum):
-    from symbolic.closed_loop import plant_step
+    from itogen.symbolic.closed_loop import plant_step
 
     model, plant, kinematics = pendulum
     n, theta = model.n, model.param_nominal
@@ -99,9 +100,9 @@ def test_the_plant_applies_jv_transpose_f_and_is_the_closed_loop_plant_away_from
 def test_the_chunked_likelihood_is_the_filter_loops(pendulum):
     """``force_filter_nll`` (generated in C for every model) sums what :func:`run_filter`
     sums sample by sample, over a record that is not a whole number of chunks."""
-    from runtime.core.fastcall import VMFunction
-    from runtime.force.ekf import NoiseLevels, filter_nll, run_filter
-    from symbolic.observers.force_ekf import force_filter_nll_function, force_observer_step
+    from itogen.runtime.core.fastcall import VMFunction
+    from itogen.runtime.force.ekf import NoiseLevels, filter_nll, run_filter
+    from itogen.symbolic.observers.force_ekf import force_filter_nll_function, force_observer_step
 
     ws, t, q, qd, tau, ext = stepped_record(duration=0.33)
     z = q + 1e-4 * np.random.default_rng(1).standard_normal(q.shape)
@@ -117,8 +118,8 @@ def test_the_chunked_likelihood_is_the_filter_loops(pendulum):
 def test_the_momentum_observers_fast_recursion_is_the_generated_steps():
     """The grid's recursion in numpy (every K_O at once) against the generated step called
     sample by sample with its own integral, over a record with τ_ext stepping at 0.5 s."""
-    from runtime.force.momentum import momentum_inputs, momentum_residual
-    from symbolic.momentum import momentum, momentum_observer_step
+    from itogen.runtime.force.momentum import momentum_inputs, momentum_residual
+    from itogen.symbolic.momentum import momentum, momentum_observer_step
 
     ws, t, q, qd, tau, ext = stepped_record(duration=0.8)
     step, p_of, theta = momentum_observer_step(ws), momentum(ws), ws.model.param_nominal
@@ -136,7 +137,7 @@ def test_the_momentum_observers_fast_recursion_is_the_generated_steps():
                              np.array([gains, [1.0, 1.0]]), dt=DT)
     assert np.abs(np.array(r)).max() > 0.2                        # it sees the step
     np.testing.assert_allclose(fast[0], np.array(r), rtol=1e-10, atol=1e-12)
-    from runtime.force.ekf import V_EPS
+    from itogen.runtime.force.ekf import V_EPS
 
     coulomb = np.array([0.3, 0.1])                # a dry friction comes off u, nothing else
     moved, u = momentum_inputs(step, p_of, q, qd, tau, theta=theta)
@@ -149,7 +150,7 @@ def test_the_momentum_observers_fast_recursion_is_the_generated_steps():
 @pytest.fixture(scope="module")
 def contact_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("contact")
-    proc = itogen("simulate", "--urdf", PENDULUM, "--scenario", "contact", "--link", "link2",
+    proc = run_itogen("simulate", "--urdf", PENDULUM, "--scenario", "contact", "--link", "link2",
                   "--law", "fixed", "--out", out, "--json", cwd=out, timeout=900)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout), out
@@ -180,12 +181,12 @@ def test_force_on_the_contact_record_of_ur5(tmp_path):
     false force, the smoother 0.16 and 0.12; the smoother's 2σ coverage 0.991; each press
     detected online within 6 ms; EKF false alarms 0 in free motion."""
     urdf = URDFS / "ur5_robot.urdf"
-    proc = itogen("simulate", "--urdf", urdf, "--scenario", "contact", "--link",
+    proc = run_itogen("simulate", "--urdf", urdf, "--scenario", "contact", "--link",
                   "wrist_3_link", "--law", "fixed", "--out", tmp_path, "--json", cwd=tmp_path,
                   timeout=1800)
     assert proc.returncode == 0, proc.stderr
     assert len(json.loads(proc.stdout)["contact_intervals_s"]) == 2
-    proc = itogen("force", "--urdf", urdf, "--data", tmp_path / "contact.csv", "--tune",
+    proc = run_itogen("force", "--urdf", urdf, "--data", tmp_path / "contact.csv", "--tune",
                   "--link", "wrist_3_link", "--json", cwd=tmp_path, timeout=1800)
     assert proc.returncode == 0, proc.stderr
     errors = json.loads(proc.stdout)["errors"]
@@ -198,7 +199,7 @@ def test_force_on_the_contact_record_of_ur5(tmp_path):
 def test_a_contact_table_in_a_scenario_file(tmp_path):
     path = tmp_path / "soft.toml"
     path.write_text("duration = 0.5\n[contact]\nstiffness = 2000.0\nfriction = 0.0\n")
-    proc = itogen("simulate", "--urdf", PENDULUM, "--scenario", path, "--link", "link2",
+    proc = run_itogen("simulate", "--urdf", PENDULUM, "--scenario", path, "--link", "link2",
                   "--law", "fixed", "--json", cwd=tmp_path, timeout=900)
     assert proc.returncode == 0, proc.stderr
     surface = json.loads(proc.stdout)["surface"]
@@ -220,7 +221,7 @@ def test_contact_refusals_are_one_line(tmp_path, args, toml, needles):
     if toml is not None:
         (tmp_path / "c.toml").write_text(toml)
         args = [*args, "--scenario", tmp_path / "c.toml"]
-    proc = itogen("simulate", "--urdf", PENDULUM, *args, cwd=tmp_path, timeout=900)
+    proc = run_itogen("simulate", "--urdf", PENDULUM, *args, cwd=tmp_path, timeout=900)
     assert_refused(proc, *needles)
 
 
@@ -239,7 +240,7 @@ def mujoco_friction_record(tmp_path_factory):
     """MuJoCo's record of the pendulum with 0.05 N·m of dry friction per joint (its
     ``frictionloss``, read from the URDF), link2 pushed by 2 N from 0.8 to 1.5 s."""
     pytest.importorskip("mujoco")
-    from runtime.force.record import ForceRecord, write_force_record
+    from itogen.runtime.force.record import ForceRecord, write_force_record
     from tests.force.mujoco_records import mujoco_record
 
     folder = tmp_path_factory.mktemp("mujoco")
@@ -262,7 +263,7 @@ def test_the_urdfs_friction_is_not_taken_for_a_force(mujoco_friction_record, tmp
     urdf, rec = mujoco_friction_record
     runs = {}
     for friction, flag in ((True, []), (False, ["--no-friction"])):
-        proc = itogen("force", "--urdf", urdf, "--data", rec, "--tune", "--json", *flag,
+        proc = run_itogen("force", "--urdf", urdf, "--data", rec, "--tune", "--json", *flag,
                       cwd=tmp_path, timeout=900)
         assert proc.returncode == 0, proc.stderr
         runs[friction] = json.loads(proc.stdout)
@@ -289,8 +290,8 @@ def test_xarm7_in_mujoco_with_its_friction(tmp_path):
     0.9, 0.7 and 0.5); 2σ coverage 0.92 / 0.90; false alarms 0.68 % / 0.58 %; detection
     5 ms / 0. Without the friction model the same record gives the smoother 0.15 in contact
     and 0.70 N·m free."""
-    from runtime.force.record import ForceRecord, write_force_record
-    from symbolic.models import from_urdf
+    from itogen.runtime.force.record import ForceRecord, write_force_record
+    from itogen.symbolic.models import from_urdf
     from tests.force.mujoco_records import mujoco_record
 
     pytest.importorskip("mujoco")
@@ -301,7 +302,7 @@ def test_xarm7_in_mujoco_with_its_friction(tmp_path):
                                    amplitude=0.2, duration=3.0, contact=(1.0, 2.0))
     rec = tmp_path / "xarm7.csv"
     write_force_record(rec, ForceRecord(t=t, q=z, tau=tau, dt=1e-3, tau_ext=ext), joints)
-    proc = itogen("force", "--urdf", urdf, "--data", rec, "--tune", "--json", cwd=tmp_path,
+    proc = run_itogen("force", "--urdf", urdf, "--data", rec, "--tune", "--json", cwd=tmp_path,
                   timeout=1800)
     assert proc.returncode == 0, proc.stderr
     errors = json.loads(proc.stdout)["errors"]
@@ -315,7 +316,7 @@ def test_xarm7_in_mujoco_with_its_friction(tmp_path):
 
 
 def test_the_reports_force_table_puts_each_estimator_over_the_tuned_observer():
-    from runtime.force.report import force_table
+    from itogen.runtime.force.report import force_table
 
     def entry(contact, free, **more):
         return {"relative_rms_contact": contact, "rms_false_force_free": free, **more}
@@ -334,7 +335,7 @@ def test_the_reports_force_table_puts_each_estimator_over_the_tuned_observer():
 def test_a_long_record_is_fitted_on_windows_spread_over_it():
     """Up to 4000 samples the noise fit reads the whole record; beyond, four windows of 1000
     from its start to its end, so that a contact late in a long record informs σ_f."""
-    from runtime.force.run import fit_windows
+    from itogen.runtime.force.run import fit_windows
 
     assert fit_windows(3000) == [slice(0, 3000)]
     windows = fit_windows(20_001)
@@ -344,5 +345,5 @@ def test_a_long_record_is_fitted_on_windows_spread_over_it():
 
 
 def test_the_contact_scenario_without_a_urdf_is_refused(tmp_path):
-    proc = itogen("simulate", "--scenario", "contact", "--link", "link2", cwd=tmp_path)
+    proc = run_itogen("simulate", "--scenario", "contact", "--link", "link2", cwd=tmp_path)
     assert_refused(proc, "--scenario contact needs --urdf PATH")

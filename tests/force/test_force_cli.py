@@ -10,9 +10,10 @@ import json
 import numpy as np
 import pytest
 
-from runtime.force.record import ForceRecord, write_force_record
-from runtime.force.run import TUNE_K_O
-from tests.core.test_records import assert_refused, itogen
+from itogen.runtime.force.record import ForceRecord, write_force_record
+from itogen.runtime.force.run import TUNE_K_O
+from tests.core.test_records import assert_refused
+from tests.helpers import run_itogen
 from tests.symbolic.force_records import URDFS, assert_beats_the_tuned_observer, stepped_record
 
 PENDULUM = URDFS / "double_pendulum.urdf"
@@ -23,11 +24,11 @@ SIGMA_Q = 1e-4
 def pendulum_generated():
     """The pendulum's code generated into the session cache before any command runs, so that
     a refusal is the command's one line, not the first use's progress."""
-    import runtime
-    from runtime.core.urdf import generated_for_urdf
+    import itogen
+    from itogen.runtime.core.urdf import generated_for_urdf
 
     folder = generated_for_urdf(PENDULUM, quiet=True)
-    runtime.load(str(folder))                 # and its core compiled
+    itogen.load(str(folder))                 # and its core compiled
     return folder
 
 
@@ -44,7 +45,7 @@ def record_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def result(record_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("force-out")
-    proc = itogen("force", "--urdf", PENDULUM, "--data", record_file, "--sigma-q", SIGMA_Q,
+    proc = run_itogen("force", "--urdf", PENDULUM, "--data", record_file, "--sigma-q", SIGMA_Q,
                   "--tune", "--out", out, "--json", cwd=out, timeout=900)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout), out
@@ -115,7 +116,7 @@ def test_sigma_f_is_fitted_per_joint_with_its_crlb(result):
 def test_tune_needs_the_truth(tmp_path):
     rows = [[k * 1e-3, 0, 0, 0, 0] for k in range(5)]
     path = _write(tmp_path / "plain.csv", ["t", "q_1", "q_2", "tau_1", "tau_2"], rows)
-    proc = itogen("force", "--urdf", PENDULUM, "--data", path, "--tune", cwd=tmp_path)
+    proc = run_itogen("force", "--urdf", PENDULUM, "--data", path, "--tune", cwd=tmp_path)
     assert_refused(proc, "--tune needs a record with its truth")
 
 
@@ -137,12 +138,12 @@ def _write(path, header, rows):
 ], ids=["missing_column", "unknown_joint", "time_back", "nan", "ragged"])
 def test_a_bad_record_is_refused_in_one_line(tmp_path, header, rows, needles):
     path = _write(tmp_path / "bad.csv", header, rows)
-    proc = itogen("force", "--urdf", PENDULUM, "--data", path, cwd=tmp_path, timeout=600)
+    proc = run_itogen("force", "--urdf", PENDULUM, "--data", path, cwd=tmp_path, timeout=600)
     assert_refused(proc, "bad.csv", *needles)
 
 
 def test_columns_by_joint_name_in_any_order_read_as_by_index(record_file, tmp_path):
-    from runtime.force.record import read_force_record
+    from itogen.runtime.force.record import read_force_record
 
     data = np.loadtxt(record_file, delimiter=",", skiprows=1)
     names = ["t", "q_joint1", "q_joint2", "tau_joint1", "tau_joint2", "tau_ext_joint1",
@@ -157,7 +158,7 @@ def test_columns_by_joint_name_in_any_order_read_as_by_index(record_file, tmp_pa
 
 
 def test_text_summary_names_levels_contact_and_errors(result):
-    from runtime.cli import _force_text
+    from itogen.runtime.cli import _force_text
 
     text = _force_text(result[0])
     assert "noise levels (estimated: sigma_w, sigma_f)" in text
@@ -184,7 +185,7 @@ def test_force_at_a_link_from_its_jacobian(tmp_path):
     rec = tmp_path / "pushed.csv"
     write_force_record(rec, ForceRecord(t=t, q=z, tau=tau, dt=1e-3, tau_ext=ext),
                        list(ws.model.joint_labels))
-    proc = itogen("force", "--urdf", urdf, "--data", rec, "--sigma-q", SIGMA_Q, "--link",
+    proc = run_itogen("force", "--urdf", urdf, "--data", rec, "--sigma-q", SIGMA_Q, "--link",
                   "Tip", "--out", tmp_path / "out", "--json", cwd=tmp_path, timeout=900)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["link"] == "Tip"
@@ -202,7 +203,7 @@ def test_force_at_a_link_from_its_jacobian(tmp_path):
     assert err < 0.1 * np.sqrt(np.mean(felt[contact] ** 2)), err
     assert np.all(np.isfinite(sigma)) and np.mean(
         np.abs(got[contact] - felt[contact]) <= 2 * sigma[contact] + 1e-9) >= 0.9
-    unknown = itogen("force", "--urdf", urdf, "--data", rec, "--link", "Hand", cwd=tmp_path)
+    unknown = run_itogen("force", "--urdf", urdf, "--data", rec, "--link", "Hand", cwd=tmp_path)
     assert_refused(unknown, "no link 'Hand'", "Tip")
 
 
@@ -221,7 +222,7 @@ def test_a_six_joint_arm_under_control(tmp_path):
     rec = tmp_path / "ur5.csv"
     write_force_record(rec, ForceRecord(t=t, q=z, tau=tau, dt=1e-3, tau_ext=ext),
                        list(ws.model.joint_labels))
-    proc = itogen("force", "--urdf", urdf, "--data", rec, "--sigma-q", SIGMA_Q, "--tune",
+    proc = run_itogen("force", "--urdf", urdf, "--data", rec, "--sigma-q", SIGMA_Q, "--tune",
                   "--json", cwd=tmp_path, timeout=1800)
     assert proc.returncode == 0, proc.stderr
     errors = json.loads(proc.stdout)["errors"]
@@ -262,8 +263,8 @@ def write_bag(folder, record: ForceRecord, joints, *, storage="sqlite3", jitter=
 def test_a_ros2_bag_of_joint_states_reads_as_the_csv(record_file, tmp_path, storage):
     """Joints matched by name (a driver's order, an extra gripper joint ignored); stamps with
     1 % jitter resampled onto the uniform grid, within the interpolation's error."""
-    from runtime.force.bag import read_joint_state_bag
-    from runtime.force.record import read_force_record
+    from itogen.runtime.force.bag import read_joint_state_bag
+    from itogen.runtime.force.record import read_force_record
 
     joints = ["joint1", "joint2"]
     rec = read_force_record(record_file, joints)
@@ -282,9 +283,9 @@ def test_a_ros2_bag_of_joint_states_reads_as_the_csv(record_file, tmp_path, stor
 
 
 def test_a_bag_without_the_robots_joints_is_refused(record_file, tmp_path):
-    from runtime.force.record import read_force_record
+    from itogen.runtime.force.record import read_force_record
 
     rec = read_force_record(record_file, ["joint1", "joint2"])
     bag = write_bag(tmp_path / "other", rec, ["shoulder", "elbow"], extra_joint=False)
-    proc = itogen("force", "--urdf", PENDULUM, "--data", bag, cwd=tmp_path)
+    proc = run_itogen("force", "--urdf", PENDULUM, "--data", bag, cwd=tmp_path)
     assert_refused(proc, "/joint_states has no joint joint1, joint2", "shoulder")

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.test_cli import assert_user_error, itogen
+from tests.helpers import run_itogen
+from tests.test_cli import assert_user_error
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
 PENDULUM = FIXTURES / "double_pendulum.urdf"
@@ -30,7 +31,7 @@ def cache(tmp_path_factory):
 def test_generate_writes_joint_names_and_the_urdf_hash(tmp_path):
     import hashlib
 
-    proc = itogen("generate", "--urdf", FIXTURES / "chain_prismatic.urdf", "--out", tmp_path,
+    proc = run_itogen("generate", "--urdf", FIXTURES / "chain_prismatic.urdf", "--out", tmp_path,
                   cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     manifest = json.loads((tmp_path / "itogen_test_chain" / "manifest.json").read_text())
@@ -39,13 +40,13 @@ def test_generate_writes_joint_names_and_the_urdf_hash(tmp_path):
         (FIXTURES / "chain_prismatic.urdf").read_bytes()).hexdigest()
     assert manifest["effort_limits"] == [20.0, 50.0, 10.0]
     assert manifest["q_lower"][1] == pytest.approx(-0.2)
-    check = itogen("generate", "--urdf", FIXTURES / "chain_prismatic.urdf", "--out", tmp_path,
+    check = run_itogen("generate", "--urdf", FIXTURES / "chain_prismatic.urdf", "--out", tmp_path,
                    "--check", cwd=tmp_path)
     assert check.returncode == 0, check.stdout + check.stderr
 
 
 def test_simulate_urdf_default_scenario_fixed_law(tmp_path, cache):
-    proc = itogen("simulate", "--urdf", PENDULUM, "--law", "fixed", "--seeds", "2", "--json",
+    proc = run_itogen("simulate", "--urdf", PENDULUM, "--law", "fixed", "--seeds", "2", "--json",
                   "--executor", "serial", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
@@ -53,7 +54,7 @@ def test_simulate_urdf_default_scenario_fixed_law(tmp_path, cache):
     # Within the zoo's 10 mrad on every joint (2.2 mrad measured: the default's acceleration
     # noise σ_a, not Test A's torque noise, which gave this light pendulum 11 mrad).
     assert max(summary["rms_position"]["mean"]) < 0.01
-    again = itogen("simulate", "--urdf", PENDULUM, "--law", "fixed", "--seeds", "1", "--json",
+    again = run_itogen("simulate", "--urdf", PENDULUM, "--law", "fixed", "--seeds", "1", "--json",
                    "--executor", "serial", cwd=tmp_path)
     assert "generating code" not in again.stderr            # generated once, then cached
 
@@ -71,9 +72,9 @@ def test_default_centre_moves_where_the_middle_needs_most_of_the_bound(tmp_path,
     default reference is centred where holding still takes less, and says so."""
     import numpy as np
 
-    from runtime.core import robot_defaults as fit
-    from runtime.core.loader import load
-    from runtime.core.scenario import scenario_and_model
+    from itogen.runtime.core import robot_defaults as fit
+    from itogen.runtime.core.loader import load
+    from itogen.runtime.core.scenario import scenario_and_model
 
     path = tmp_path / "heavy_arm.urdf"
     path.write_text(HEAVY_ARM)
@@ -89,7 +90,7 @@ def test_default_centre_moves_where_the_middle_needs_most_of_the_bound(tmp_path,
 
 
 def test_c_example_from_urdf(tmp_path, cache):
-    proc = itogen("c-example", "--urdf", PENDULUM, "--law", "fixed", "--out", tmp_path / "c",
+    proc = run_itogen("c-example", "--urdf", PENDULUM, "--law", "fixed", "--out", tmp_path / "c",
                   "--samples", "50", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "#define N 2" in (tmp_path / "c" / "law.h").read_text()
@@ -105,18 +106,18 @@ def test_bad_urdf_exits_2_in_one_line_and_writes_nothing(tmp_path, text, needle)
     bad = tmp_path / "bad.urdf"
     bad.write_text(text)
     out = tmp_path / "out"
-    proc = itogen("generate", "--urdf", bad, "--out", out, cwd=tmp_path)
+    proc = run_itogen("generate", "--urdf", bad, "--out", out, cwd=tmp_path)
     assert_user_error(proc, needle)
     assert not out.exists()
 
 
 def test_missing_urdf_is_one_line(tmp_path):
-    assert_user_error(itogen("simulate", "--urdf", tmp_path / "none.urdf", cwd=tmp_path),
+    assert_user_error(run_itogen("simulate", "--urdf", tmp_path / "none.urdf", cwd=tmp_path),
                       "does not exist")
 
 
 def test_check_urdf_runs_the_urdf_checks(tmp_path):
-    proc = itogen("check", "--urdf", FIXTURES / "chain_prismatic.urdf", "--json", cwd=tmp_path)
+    proc = run_itogen("check", "--urdf", FIXTURES / "chain_prismatic.urdf", "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     names = [c["name"] for c in json.loads(proc.stdout)["checks"]]
     assert any(n.startswith("urdf_equals_pinocchio") for n in names)
@@ -125,7 +126,7 @@ def test_check_urdf_runs_the_urdf_checks(tmp_path):
 
 def test_estimate_urdf_recovers_the_default_gains(tmp_path, cache):
     """The default master–slave scenario's Kp = 100 I, Kd = 14 I, within 4 CRLB std."""
-    proc = itogen("estimate", "--urdf", PENDULUM, "--samples", "20000", "--json", cwd=tmp_path)
+    proc = run_itogen("estimate", "--urdf", PENDULUM, "--samples", "20000", "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     r = json.loads(proc.stdout)
     import numpy as np
@@ -139,7 +140,7 @@ def test_scenario_file_may_name_a_urdf(tmp_path, cache):
     scenario = tmp_path / "pendulum.toml"
     scenario.write_text(f'model = "{PENDULUM}"\nduration = 0.5\ntau_max = [50.0, 20.0]\n'
                         "[workbook]\nkp = [1.0, 1.0]\nkd = [0.1, 0.1]\n")
-    proc = itogen("simulate", "--scenario", scenario, "--law", "fixed", "--seeds", "1",
+    proc = run_itogen("simulate", "--scenario", scenario, "--law", "fixed", "--seeds", "1",
                   "--json", "--executor", "serial", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["diverged"] == 0
@@ -155,7 +156,7 @@ def test_urdf_that_is_not_a_urdf_file_is_one_line(tmp_path, command, path, messa
         (tmp_path / "robot.txt").write_text("<robot/>")
         path = str(tmp_path / "robot.txt")
     path = str(tmp_path) if path == "FOLDER" else path
-    proc = itogen(command, "--urdf", path, cwd=tmp_path)
+    proc = run_itogen(command, "--urdf", path, cwd=tmp_path)
     assert_user_error(proc, message)
 
 
@@ -174,7 +175,7 @@ def _unbalanced(tmp_path) -> Path:
 
 
 def test_generate_panda_with_its_mimic_finger(tmp_path):
-    proc = itogen("generate", "--urdf", PANDA, "--out", tmp_path, cwd=tmp_path)
+    proc = run_itogen("generate", "--urdf", PANDA, "--out", tmp_path, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     manifest = json.loads((tmp_path / "panda" / "manifest.json").read_text())
     assert manifest["joint_names"][-1] == "panda_finger_joint1" and manifest["n"] == 8
@@ -183,7 +184,7 @@ def test_generate_panda_with_its_mimic_finger(tmp_path):
 
 
 def test_generate_with_lock_and_fix_inertia_reaches_the_model(tmp_path):
-    proc = itogen("generate", "--urdf", _unbalanced(tmp_path), "--fix-inertia", "--lock",
+    proc = run_itogen("generate", "--urdf", _unbalanced(tmp_path), "--fix-inertia", "--lock",
                   "j2=0.3", "--out", tmp_path / "out", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "itogen: note: link 'a': inertia repaired" in proc.stderr
@@ -194,10 +195,10 @@ def test_generate_with_lock_and_fix_inertia_reaches_the_model(tmp_path):
 
 def test_simulate_with_lock_and_fix_inertia_reaches_the_model(tmp_path, cache):
     path = _unbalanced(tmp_path)
-    assert_user_error(itogen("simulate", "--urdf", path, "--law", "fixed", cwd=tmp_path),
+    assert_user_error(run_itogen("simulate", "--urdf", path, "--law", "fixed", cwd=tmp_path),
                       "--fix-inertia repairs it as MuJoCo's balanceinertia does")
     for lock in ("j2", "j2=0.3"):
-        proc = itogen("simulate", "--urdf", path, "--fix-inertia", "--lock", lock, "--law",
+        proc = run_itogen("simulate", "--urdf", path, "--fix-inertia", "--lock", lock, "--law",
                       "fixed", "--seeds", "1", "--json", "--executor", "serial", cwd=tmp_path)
         assert proc.returncode == 0, proc.stderr
         assert json.loads(proc.stdout)["diverged"] == 0
@@ -207,7 +208,7 @@ def test_simulate_with_lock_and_fix_inertia_reaches_the_model(tmp_path, cache):
 
 
 def test_cache_key_holds_the_options():
-    from runtime.core.urdf import cache_key
+    from itogen.runtime.core.urdf import cache_key
 
     data = PENDULUM.read_bytes()
     plain = cache_key(data)
@@ -225,13 +226,13 @@ def test_cache_key_holds_the_options():
     (("generate", "--urdf", PANDA, "--lock", "panda_joint1=x"), "VALUE must be a number"),
 ])
 def test_lock_and_fix_inertia_misuse_is_one_line(tmp_path, args, needle):
-    assert_user_error(itogen(*args, "--out", tmp_path / "out", cwd=tmp_path)
-                      if args[0] == "generate" else itogen(*args, cwd=tmp_path), needle)
+    assert_user_error(run_itogen(*args, "--out", tmp_path / "out", cwd=tmp_path)
+                      if args[0] == "generate" else run_itogen(*args, cwd=tmp_path), needle)
     assert not (tmp_path / "out").exists()
 
 
 def test_check_urdf_with_lock_compares_pinocchios_reduced_model(tmp_path):
-    proc = itogen("check", "--urdf", PANDA, "--lock", "panda_joint4", "--json", cwd=tmp_path)
+    proc = run_itogen("check", "--urdf", PANDA, "--lock", "panda_joint4", "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     checks = {c["name"]: c for c in json.loads(proc.stdout)["checks"]}
     assert checks["urdf_equals_pinocchio[panda]"]["passed"]

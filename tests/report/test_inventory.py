@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from runtime.report.document import Report, anchor
-from runtime.report.finders import (
+from itogen.runtime.report.document import Report, anchor
+from itogen.runtime.report.finders import (
     CONTRADICTED,
     FINDERS,
     NOT_APPLICABLE,
@@ -16,9 +16,9 @@ from runtime.report.finders import (
     REPRODUCED,
     STATUSES,
 )
-from runtime.report.inventory import inventory, missing_status, table
-from runtime.report.summary import section_inventory
-from runtime.report.thesis_results import THESIS_RESULTS
+from itogen.runtime.report.inventory import inventory, missing_status, table
+from itogen.runtime.report.summary import section_inventory
+from itogen.runtime.report.thesis_results import THESIS_RESULTS
 
 
 def test_every_thesis_result_has_a_finder():

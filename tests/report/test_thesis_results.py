@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from runtime.report.thesis_results import KINDS, THESIS_RESULTS
+from itogen.runtime.report.thesis_results import KINDS, THESIS_RESULTS
 
 THESIS_DIR = Path(__file__).resolve().parents[3] / "shared" / "thesis"
 CAPTION = re.compile(r"^(Figure|Table) (\d+)\.(\d+):", re.MULTILINE)

@@ -9,13 +9,13 @@ import sys
 import numpy as np
 import pytest
 
-import runtime
-from runtime.core.campaign import model_reference
-from runtime.core.errors import ItogenError
-from runtime.core.scenario import load_scenario
-from runtime.sensitivity import analysis as sensitivity
-from runtime.sensitivity import bounds as sb
-from runtime.sensitivity import worst_case
+import itogen
+from itogen.runtime.core.campaign import model_reference
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.scenario import load_scenario
+from itogen.runtime.sensitivity import analysis as sensitivity
+from itogen.runtime.sensitivity import bounds as sb
+from itogen.runtime.sensitivity import worst_case
 from tests.helpers import stderr_lines
 
 KEYS = {"mse_predicted", "terms", "bound_printed", "bound_terms", "bound_holds",
@@ -26,7 +26,7 @@ KEYS = {"mse_predicted", "terms", "bound_printed", "bound_terms", "bound_holds",
 
 @pytest.fixture(scope="module")
 def result():
-    from runtime.sensitivity.run import run_sensitivity
+    from itogen.runtime.sensitivity.run import run_sensitivity
 
     return run_sensitivity("test-a", law="fixed", trials=8, progress=False,
                            campaign={"executor": "serial"})
@@ -53,7 +53,7 @@ def test_prediction_within_monte_carlo_error(result):
 
 
 def test_worst_case_is_in_the_box_and_worse_than_nominal(result):
-    gen = runtime.load("phantom_omni")
+    gen = itogen.load("phantom_omni")
     theta = np.array(result["worst_case"]["theta"])
     lo, hi = gen.theta_nominal - gen.theta_halfwidth, gen.theta_nominal + gen.theta_halfwidth
     assert np.all(theta >= lo) and np.all(theta <= hi)
@@ -63,7 +63,7 @@ def test_worst_case_is_in_the_box_and_worse_than_nominal(result):
 
 
 def test_monte_carlo_is_the_same_on_processes_and_serially():
-    gen = runtime.load("phantom_omni")
+    gen = itogen.load("phantom_omni")
     sc = load_scenario("test-a")
     theta = gen.theta_nominal + 0.5 * gen.theta_halfwidth
     serial = sensitivity.measured_mse(gen, sc, "fixed", theta, 4,
@@ -74,7 +74,7 @@ def test_monte_carlo_is_the_same_on_processes_and_serially():
 
 
 def test_cli_refuses_a_law_without_generated_error_dynamics():
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "sensitivity", "--law",
+    proc = subprocess.run([sys.executable, "-m", "itogen.runtime.cli", "sensitivity", "--law",
                            "thesis"], capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
@@ -82,14 +82,14 @@ def test_cli_refuses_a_law_without_generated_error_dynamics():
 
 @pytest.fixture(scope="module")
 def lyapunov_result():
-    from runtime.sensitivity.run import run_sensitivity
+    from itogen.runtime.sensitivity.run import run_sensitivity
 
     return run_sensitivity("test-a", law="lyapunov", trials=8, progress=False,
                            campaign={"executor": "serial"})
 
 
 def test_printed_d_is_the_matrix_size_and_corrected_d_the_condition_number(result):
-    gen = runtime.load("phantom_omni")
+    gen = itogen.load("phantom_omni")
     const = result["bound_constants"]
     printed, corrected = result["bounds_printed_d"], result["bounds_corrected_d"]
     assert printed["d"] == 4 * gen.n == const["m"]          # ξ = [e; k] has 4n entries
@@ -137,10 +137,10 @@ def test_X2_is_first_order_in_delta_A(result):
 
 
 def test_figure_bound_at_the_perturbed_point_is_the_tables(result, tmp_path):
-    from runtime.sensitivity.plots import plot_sensitivity
-    from runtime.sensitivity.run import figure_data
+    from itogen.runtime.sensitivity.plots import plot_sensitivity
+    from itogen.runtime.sensitivity.run import figure_data
 
-    gen, sc = runtime.load("phantom_omni"), load_scenario("test-a")
+    gen, sc = itogen.load("phantom_omni"), load_scenario("test-a")
     gain = 1 + sensitivity.GAIN_PERTURBATION
     theta = gen.theta_nominal + sensitivity.THETA_PERTURBATION * gen.theta_halfwidth
     const = sb.trajectory_constants(gen, sensitivity.with_gain(sc, gain), "fixed", theta)
@@ -174,7 +174,7 @@ def test_lyapunov_law_says_what_is_not_defined_and_why(result, lyapunov_result):
 
 
 def test_quick_reproduce_skips_chapter_5():
-    from runtime.sensitivity.report import section_sensitivity
+    from itogen.runtime.sensitivity.report import section_sensitivity
 
     added, ctx = [], {"quick": True}
     section_sensitivity(type("R", (), {"add": lambda self, t, b: added.append(b)})(), ctx)
@@ -205,7 +205,7 @@ def test_a_case_is_predicted_and_differentiated_once_per_process(monkeypatch):
 
 
 def test_table_says_when_a_prediction_comes_from_an_unstable_linearisation(result):
-    from runtime.sensitivity.report import _table
+    from itogen.runtime.sensitivity.report import _table
 
     unstable = {**result, "prediction_valid": False}
     line = next(row for row in _table({"fixed": result, "lyapunov": unstable}).splitlines()
@@ -218,7 +218,7 @@ def test_table_says_when_a_prediction_comes_from_an_unstable_linearisation(resul
 def test_a_non_finite_prediction_is_one_line(tmp_path):
     """σ_w = 1e200: the linearised covariance overflows in the first prediction."""
     (tmp_path / "loud.toml").write_text("sigma_w = 1e200\n")
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "sensitivity", "--scenario",
+    proc = subprocess.run([sys.executable, "-m", "itogen.runtime.cli", "sensitivity", "--scenario",
                            "loud.toml", "--trials", "2", "--executor", "serial"],
                           capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
@@ -228,7 +228,7 @@ def test_a_non_finite_prediction_is_one_line(tmp_path):
 
 def test_a_non_finite_monte_carlo_run_names_its_seed():
     """σ_w = 1e6: the plant state is not finite after one sample; the run stops there."""
-    gen = runtime.load("phantom_omni")
+    gen = itogen.load("phantom_omni")
     sc = load_scenario("test-a")
     sc.data["sigma_w"], sc.data["duration"] = 1e6, 3.0
     r = sensitivity.seed_mse(3, data=sc.data, source=sc.source, law="fixed",
@@ -247,7 +247,7 @@ URDF_DIR = __import__("pathlib").Path(__file__).parents[1] / "fixtures" / "urdf"
 def urdf_result():
     """Chapter 5 for a URDF robot (a damped double pendulum: its folder with the chained
     linearisation is generated on first use)."""
-    from runtime.sensitivity.run import run_sensitivity
+    from itogen.runtime.sensitivity.run import run_sensitivity
 
     return run_sensitivity(law="fixed", trials=8, progress=False,
                            campaign={"executor": "serial"},
@@ -266,7 +266,7 @@ def test_a_urdf_robot_gets_the_phantoms_outputs(urdf_result):
 
 
 def test_a_urdf_robots_parameters_are_ranked_with_units(urdf_result):
-    from runtime.core.loader import load
+    from itogen.runtime.core.loader import load
 
     ranking = urdf_result["parameters"]
     rows, top = ranking["all"], ranking["top"]
@@ -280,7 +280,7 @@ def test_a_urdf_robots_parameters_are_ranked_with_units(urdf_result):
 
 
 def test_a_urdf_robots_worst_case_is_in_the_box_and_worse_than_nominal(urdf_result):
-    from runtime.core.loader import load
+    from itogen.runtime.core.loader import load
 
     gen = load(urdf_result["model_folder"])
     wc = urdf_result["worst_case"]
@@ -295,7 +295,7 @@ def test_steady_mse_at_runtime_equals_the_generated_steady_state():
     the generated steady_state's value on the Phantom, whose linearisation is exact."""
     import copy
 
-    gen = runtime.load("phantom_omni")
+    gen = itogen.load("phantom_omni")
     rest = copy.deepcopy(load_scenario("test-a"))
     n = gen.n
     rest.data["reference"]["amplitude"] = [0.0] * n
@@ -313,7 +313,7 @@ def test_steady_mse_at_runtime_equals_the_generated_steady_state():
 
 
 def test_the_report_section_of_a_urdf_arm(urdf_result):
-    from runtime.sensitivity.report import section_sensitivity_urdf, urdf_text
+    from itogen.runtime.sensitivity.report import section_sensitivity_urdf, urdf_text
 
     text = urdf_text(urdf_result, "double_pendulum.urdf")
     assert "`itogen sensitivity --urdf double_pendulum.urdf`" in text

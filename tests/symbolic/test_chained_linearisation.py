@@ -10,11 +10,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from symbolic import closed_loop, control, error_dynamics, linearisation, sde
-from symbolic.models import from_urdf
-from symbolic.models.registry import load_model
-from symbolic.observers import cd_ekf
-from symbolic.workspace import GenerateOptions, Workspace
+from itogen.symbolic import closed_loop, control, error_dynamics, linearisation, sde
+from itogen.symbolic.models import from_urdf
+from itogen.symbolic.models.registry import load_model
+from itogen.symbolic.observers import cd_ekf
+from itogen.symbolic.workspace import GenerateOptions, Workspace
 
 URDF = Path(__file__).parents[1] / "fixtures" / "urdf"
 
@@ -65,7 +65,7 @@ def test_torque_lin_is_the_jacobian_of_the_saturated_torque(pendulum, law):
     ctrl, theta = ca.SX.sym("ctrl", control.ctrl_size(ws)), ca.SX.sym("theta", ws.n_theta)
     K_prev = ca.SX.sym("K_prev", n, 2 * n)
     p = control.unpack_ctrl(ws, ctrl)
-    from symbolic.specs import StepSymbols
+    from itogen.symbolic.specs import StepSymbols
 
     step = StepSymbols(z=ca.SX.zeros(n), x_hat=x_post, P=ca.SX.zeros(2 * n, 2 * n),
                        aux=ca.SX.zeros(2 * n), x_d=x_d, qddot_d=qdd, tau_prev=ca.SX.zeros(n),
@@ -149,14 +149,14 @@ def test_chained_phi_and_gamma_against_the_exact_ones_on_the_phantom(law):
     """The plant's rows of Φ and Γ equal CasADi's Jacobian of the whole sample; the observer's
     differ by the ∂psi_jac/∂x̂⁺ terms the chained form leaves out (measured: 1.3e-4 relative
     at the first sample, 3e-6 after 0.15 s, for the fixed law)."""
-    import runtime
-    from runtime.core.scenario import load_scenario
-    from runtime.sensitivity.analysis import horizon_inputs
+    import itogen
+    from itogen.runtime.core.scenario import load_scenario
+    from itogen.runtime.sensitivity.analysis import horizon_inputs
 
     ws = Workspace(load_model("phantom_omni"), GenerateOptions(sensitivity=True))
     exact = error_dynamics.exact_mse_step_function(ws, law)
     chained = linearisation.chained_mse_step_function(ws, law)
-    gen, sc = runtime.load("phantom_omni"), load_scenario("test-a")
+    gen, sc = itogen.load("phantom_omni"), load_scenario("test-a")
     state, x_d, qdd, _, _ = horizon_inputs(gen, sc, law)
     ctrl = sc.ctrl_vector(gen.manifest["layouts"]["ctrl"], gen.n)
     theta_plant = gen.theta_nominal * 1.05

@@ -20,9 +20,9 @@ from pathlib import Path
 import casadi as ca
 import pytest
 
-from symbolic import codegen
-from symbolic.models import load_workspace
-from symbolic.models.registry import COMMITTED_MODELS
+from itogen.symbolic import codegen
+from itogen.symbolic.models import load_workspace
+from itogen.symbolic.models.registry import COMMITTED_MODELS
 
 ROOT = Path(__file__).resolve().parents[2]
 GENERATED = ROOT / "generated"
@@ -248,8 +248,8 @@ def test_generation_reports_every_stage_and_ends_at_its_total(tmp_path):
     total, and the bytes are those of a silent run."""
     import io
 
-    from runtime.core.progress import Progress
-    from symbolic.workspace import Workspace
+    from itogen.runtime.core.progress import Progress
+    from itogen.symbolic.workspace import Workspace
     from tests.helpers import Recorder
 
     ws = load_workspace("planar_arm_2")

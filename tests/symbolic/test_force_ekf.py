@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from runtime.force.ekf import V_EPS
-from runtime.force.momentum import lowpass_difference
-from symbolic.observers.force_ekf import force_drift, force_observer_step
+from itogen.runtime.force.ekf import V_EPS
+from itogen.runtime.force.momentum import lowpass_difference
+from itogen.symbolic.observers.force_ekf import force_drift, force_observer_step
 from tests.symbolic.force_records import DT, run_force_ekf, run_momentum_observer, stepped_record
 
 SIGMA_Q = 1e-4          # encoder noise [rad]
@@ -33,7 +33,7 @@ def test_prediction_is_the_arms_rosenbrock_step_extended(record):
     step is second order: its error against DOP853 falls ~1000× for Δ/10."""
     import casadi as ca
 
-    from symbolic.observers.cd_ekf import ROS2_GAMMA, rosenbrock_step
+    from itogen.symbolic.observers.cd_ekf import ROS2_GAMMA, rosenbrock_step
 
     ws, t, q, qd, tau, ext = record
     n, theta = ws.n, ws.model.param_nominal
@@ -121,7 +121,7 @@ def test_the_smoother_halves_the_filters_error_and_covers_the_truth(record):
     in contact, and its own 2σ band still covers the truth. Measured (joint max, N·m): free
     0.0014 against the filter's 0.0046, contact 0.0021 against 0.0053 (and 0.0162 for the best
     tuned momentum observer on differences)."""
-    from runtime.force.smoother import rts
+    from itogen.runtime.force.smoother import rts
 
     ws, t, q, qd, tau, ext = record
     n = ws.n
@@ -151,8 +151,8 @@ def test_the_smoother_halves_the_filters_error_and_covers_the_truth(record):
 def test_encoder_noise_by_maximum_likelihood(record):
     """σ_q alone fitted to the first second's innovations: the encoders' true 1e-4 rad within
     3 of its CRLB std (the in-memory step runs at ~0.2 ms a sample: the full fit is slow)."""
-    from runtime.force.ekf import NoiseLevels, estimate_noise
-    from symbolic.observers.force_ekf import force_observer_step
+    from itogen.runtime.force.ekf import NoiseLevels, estimate_noise
+    from itogen.symbolic.observers.force_ekf import force_observer_step
 
     ws, t, q, qd, tau, ext = record
     z = q + SIGMA_Q * np.random.default_rng(7).standard_normal(q.shape)
@@ -172,8 +172,8 @@ def test_noise_levels_by_maximum_likelihood(record):
     the encoders' true 1e-4 rad within 3 of its CRLB std (1.2 % measured on this record), σ̂_f
     lands where the stepped τ_ext needs it, and the filter run at the estimate follows the
     truth with its band covering it (115 s: the in-memory step is the SX virtual machine)."""
-    from runtime.force.ekf import NoiseLevels, estimate_noise, run_filter, smooth
-    from symbolic.observers.force_ekf import force_observer_step
+    from itogen.runtime.force.ekf import NoiseLevels, estimate_noise, run_filter, smooth
+    from itogen.symbolic.observers.force_ekf import force_observer_step
 
     ws, t, q, qd, tau, ext = record
     n, theta = ws.n, ws.model.param_nominal

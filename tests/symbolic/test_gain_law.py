@@ -15,7 +15,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from symbolic.gain_law import (
+from itogen.symbolic.gain_law import (
     EPS_GAIN,
     energy_gain,
     gain_lyapunov,
@@ -23,8 +23,8 @@ from symbolic.gain_law import (
     gain_thesis,
     lyapunov_S,
 )
-from symbolic.models import phantom_omni
-from symbolic.workspace import Workspace
+from itogen.symbolic.models import phantom_omni
+from itogen.symbolic.workspace import Workspace
 from tests.helpers import assert_close
 
 #: Rounding tolerance for sums of a few dozen products, relative to their size.

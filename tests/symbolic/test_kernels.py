@@ -11,14 +11,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import runtime
-from runtime.core import loader
-from symbolic import control, kernels, master_slave
-from symbolic.codegen import pack_stream
-from symbolic.models import load_model, planar_arm
-from symbolic.observers import cd_ekf
-from symbolic.observers.common import rk4
-from symbolic.workspace import Workspace
+import itogen
+from itogen.runtime.core import loader
+from itogen.symbolic import control, kernels, master_slave
+from itogen.symbolic.codegen import pack_stream
+from itogen.symbolic.models import load_model, planar_arm
+from itogen.symbolic.observers import cd_ekf
+from itogen.symbolic.observers.common import rk4
+from itogen.symbolic.workspace import Workspace
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +33,7 @@ def arm6():
 
 def _step_inputs(fn, model, rng):
     """Plausible control-step inputs: a P near test-a's P(0), nominal θ, Test A's ctrl."""
-    from runtime.core.scenario import load_scenario
+    from itogen.runtime.core.scenario import load_scenario
 
     n = model.n
     args = {fn.name_in(i): rng.uniform(-0.3, 0.3, fn.sparsity_in(i).shape)
@@ -79,7 +79,7 @@ def test_structured_step_equals_its_flat_form(arm6, law):
 
 def test_manifest_counts_are_the_flat_rebuild(phantom):
     """n_instructions in the committed manifest = the flat SX form rebuilt now."""
-    gen = runtime.load("phantom_omni")
+    gen = itogen.load("phantom_omni")
     fns = gen.manifest["functions"]
     for law in ("lyapunov", "thesis"):
         flat = control.control_step_function(phantom.flat_view(), law)

@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import runtime
-from runtime.core.records import Record, simulate_record
-from runtime.core.scenario import load_scenario
-from runtime.estimation.estimate import estimate
+import itogen
+from itogen.runtime.core.records import Record, simulate_record
+from itogen.runtime.core.scenario import load_scenario
+from itogen.runtime.estimation.estimate import estimate
 from tests.helpers import workspace
 
 EPS = np.finfo(float).eps
@@ -29,13 +29,13 @@ KD_FULL = np.array([[0.3, 0.05], [0.0, 0.2]])
 @pytest.fixture(scope="module")
 def gen():
     """The Phantom's generated Functions (compiled; the VM without a compiler)."""
-    return runtime.load("phantom_omni")
+    return itogen.load("phantom_omni")
 
 
 @pytest.fixture(scope="module")
 def slave_step(gen):
     """The per-sample slave update (6.9), as serialized next to the generated C."""
-    from runtime.core.loader import load_serialized
+    from itogen.runtime.core.loader import load_serialized
 
     return load_serialized(gen.folder, "slave_step", gen.manifest)
 

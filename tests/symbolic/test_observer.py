@@ -13,10 +13,10 @@ import scipy.signal
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from symbolic import observers
-from symbolic.models import phantom_omni
-from symbolic.observers.lowpass import lowpass_coefficients
-from symbolic.workspace import GenerateOptions, Workspace
+from itogen.symbolic import observers
+from itogen.symbolic.models import phantom_omni
+from itogen.symbolic.observers.lowpass import lowpass_coefficients
+from itogen.symbolic.workspace import GenerateOptions, Workspace
 from tests.helpers import assert_close, joint_vectors, rates, vectors, workspace
 
 #: Servo sample time [s] and the test-a.toml values used as defaults below.
@@ -160,7 +160,7 @@ def test_ekf_correct_skips_non_finite_measurement(fns, z):
 def test_kalman_bucy_skips_non_finite_measurement(model, fns, z):
     """Without the measurement, the Kalman–Bucy step is pure prediction: 10 substeps of the
     EKF's prediction over Δ/10, here by the numpy twin (its ROS2 step, written by hand)."""
-    from runtime.control import reference_numpy as twin
+    from itogen.runtime.control import reference_numpy as twin
 
     x, P = np.array([0.1, 0.2, 0.5, -0.3]), np.diag([1e-6, 2e-6, 1e-4, 2e-4])
     tau, theta = np.array([0.01, -0.02]), model.param_nominal
@@ -220,12 +220,12 @@ def test_lowpass_correct_skips_non_finite_measurement(fns, z):
 @pytest.fixture(scope="module")
 def generated():
     """The compiled generated Phantom model (session cache); skipped without a C compiler."""
-    import runtime
-    from runtime.core.compile import compiler
+    import itogen
+    from itogen.runtime.core.compile import compiler
 
     if compiler() is None:
         pytest.skip("no C compiler")
-    return runtime.load("phantom_omni")
+    return itogen.load("phantom_omni")
 
 
 @pytest.mark.parametrize("z", BAD_Z)
@@ -272,7 +272,7 @@ def test_ekf_propagate_without_covariance_or_noise_is_rk4_of_psi(model, fns, dat
 def test_ekf_propagate_is_the_rosenbrock_step_of_the_twin(model, fns, data, tau):
     """The default prediction equals the numpy twin's ROS2 step and its Φ = R(ΔJ) congruence,
     written by hand with numpy's dense solves (W = I − γΔJ, no Schur complement)."""
-    from runtime.control import reference_numpy as twin
+    from itogen.runtime.control import reference_numpy as twin
 
     x = data.draw(states(model), label="x_hat")
     P = data.draw(covariances(), label="P")

@@ -14,10 +14,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from symbolic.kernels import JOINTS, SCALAR, STATE, THETA, kernel
-from symbolic.observers.common import measurement_is_finite, rk4
-from symbolic.registry import REGISTRY
-from symbolic.specs import Correction, CtrlKey, CtrlShape, ObserverSpec, SpecError
+from itogen.symbolic.kernels import JOINTS, SCALAR, STATE, THETA, kernel
+from itogen.symbolic.observers.common import measurement_is_finite, rk4
+from itogen.symbolic.registry import REGISTRY
+from itogen.symbolic.specs import Correction, CtrlKey, CtrlShape, ObserverSpec, SpecError
 
 # -- the toy observer: this block is all that adding it took -----------------------------------
 
@@ -67,9 +67,9 @@ def registered():
 @pytest.fixture(scope="module")
 def toy_folder(registered, tmp_path_factory):
     """planar_arm_2 generated with the toy registered and asked for."""
-    from symbolic.codegen import generate_model
-    from symbolic.models import planar_arm
-    from symbolic.workspace import GenerateOptions, Workspace
+    from itogen.symbolic.codegen import generate_model
+    from itogen.symbolic.models import planar_arm
+    from itogen.symbolic.workspace import GenerateOptions, Workspace
 
     ws = Workspace(planar_arm(2), GenerateOptions(observers=("alpha-beta",)))
     return generate_model(ws, tmp_path_factory.mktemp("toy"))
@@ -91,10 +91,10 @@ def test_registered_observer_is_generated_with_its_keys(toy_folder):
 
 
 def test_registered_observer_reaches_schema_cli_and_simulate(toy_folder):
-    from runtime.arguments import build_parser
-    from runtime.control.simulate import simulate
-    from runtime.core.loader import read_manifest
-    from runtime.core.scenario import control_schema, default_scenario
+    from itogen.runtime.arguments import build_parser
+    from itogen.runtime.control.simulate import simulate
+    from itogen.runtime.core.loader import read_manifest
+    from itogen.runtime.core.scenario import control_schema, default_scenario
 
     schema = control_schema()
     assert schema["alpha_beta"] == {"alpha": ("float", "positive"),
@@ -137,9 +137,9 @@ def test_registry_refuses_a_second_spec_of_a_name_and_a_key_declared_differently
 def test_workspaces_in_threads_keep_their_own_mode():
     """Flat and structured builds in two threads at once: each workspace gets its own form
     (there is no module-global mode to race on)."""
-    from symbolic import control
-    from symbolic.models import planar_arm
-    from symbolic.workspace import Workspace
+    from itogen.symbolic import control
+    from itogen.symbolic.models import planar_arm
+    from itogen.symbolic.workspace import Workspace
 
     model = planar_arm(5, lengths=[0.3] * 5, masses=[1.0] * 5)
     results = {}

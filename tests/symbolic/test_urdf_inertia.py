@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.arguments import flag
-from symbolic.models import UrdfError, from_urdf
-from symbolic.models.urdf import rpy_matrix
+from itogen.runtime.arguments import flag
+from itogen.symbolic.models import UrdfError, from_urdf
+from itogen.symbolic.models.urdf import rpy_matrix
 from tests.symbolic.pinocchio_oracle import worst_errors
 
 pin = pytest.importorskip("pinocchio")

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.arguments import flag
-from symbolic.models import UrdfError, from_urdf
+from itogen.runtime.arguments import flag
+from itogen.symbolic.models import UrdfError, from_urdf
 from tests.symbolic.pinocchio_oracle import worst_errors
 
 pin = pytest.importorskip("pinocchio")

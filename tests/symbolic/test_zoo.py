@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symbolic.models import UrdfError, from_urdf
+from itogen.symbolic.models import UrdfError, from_urdf
 from tests.helpers import workspace
 
 pin = pytest.importorskip("pinocchio")
@@ -38,7 +38,7 @@ N_STATES = 20
 def robot(request):
     """The model and Pinocchio's, built as the manifest says it was made (mimic joints, locks,
     repaired inertias), with its viscous matrix D."""
-    from runtime.model.checks_urdf import pinocchio_reference
+    from itogen.runtime.model.checks_urdf import pinocchio_reference
 
     path = FIXTURES / f"{request.param}.urdf"
     model = from_urdf(path, **ZOO[request.param])
@@ -74,7 +74,7 @@ def test_joint_order_is_pinocchios(robot):
 
 
 def test_crba_rnea_aba_equal_pinocchio(robot):
-    from runtime.model.checks_urdf import _reference
+    from itogen.runtime.model.checks_urdf import _reference
 
     model, pm, D = robot
     M_f, N_f = workspace(model).function("M"), workspace(model).function("N")
@@ -137,7 +137,7 @@ def test_every_link_placement_and_jacobian_equal_pinocchio(robot):
     random states, from the URDF in SX (symbolic/models/link_kinematics.py) against
     Pinocchio's framesForwardKinematics and getFrameJacobian — mimic joints followed, locked
     joints held, the links fixed to the root constant."""
-    from symbolic.kinematics import link_functions
+    from itogen.symbolic.kinematics import link_functions
 
     model, pm, _ = robot
     data = pm.createData()
@@ -165,8 +165,8 @@ def test_every_link_placement_and_jacobian_equal_pinocchio(robot):
 
 
 def test_an_unknown_link_is_refused_naming_the_links():
-    from symbolic.kinematics import link_functions
-    from symbolic.lagrangian import ModelError
+    from itogen.symbolic.kinematics import link_functions
+    from itogen.symbolic.lagrangian import ModelError
 
     model = from_urdf(FIXTURES / "double_pendulum.urdf")
     with pytest.raises(ModelError, match=r"no link 'hand' in '2dof_planar'; its links: .*link2"):
