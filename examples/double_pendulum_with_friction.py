@@ -5,7 +5,7 @@ Use it wherever a model name is accepted:
     itogen generate --model-file examples/double_pendulum_with_friction.py --out my_generated
 """
 
-from itogen.symbolic.lagrangian import RobotModel
+from itogen.symbolic.dynamics.lagrangian import RobotModel
 
 
 def kinetic(m, q, qdot, theta):

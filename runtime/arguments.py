@@ -46,7 +46,7 @@ def _add_urdf_options(p):
 
 
 def urdf_options(args) -> dict:
-    """``lock`` and ``fix_inertia`` for :func:`~symbolic.models.from_urdf` from the parsed
+    """``lock`` and ``fix_inertia`` for :func:`~symbolic.dynamics.models.from_urdf` from the parsed
     arguments; they need ``--urdf``, and a joint is locked once."""
     locks, fix = getattr(args, "lock", None) or [], getattr(args, "fix_inertia", False)
     if (locks or fix) and not getattr(args, "urdf", None):
@@ -59,13 +59,13 @@ def urdf_options(args) -> dict:
 
 
 def _add_model_args(p, *, required: bool):
-    from itogen.symbolic.models.registry import builtin_names
+    from itogen.symbolic.dynamics.models.catalogue import builtin_names
 
     g = p.add_mutually_exclusive_group(required=required)
     g.add_argument("--model", metavar="NAME",
                    help="built-in model: " + ", ".join(builtin_names()))
     g.add_argument("--model-file", metavar="PATH",
-                   help="a Python file defining build() -> symbolic.lagrangian.RobotModel")
+                   help="a Python file defining build() -> symbolic.dynamics.lagrangian.RobotModel")
     g.add_argument("--urdf", metavar="PATH",
                    help="a fixed-base robot's URDF (revolute, continuous, prismatic, fixed "
                         "and mimic joints; meshes are not read)")
@@ -74,8 +74,8 @@ def _add_model_args(p, *, required: bool):
 
 def build_parser() -> argparse.ArgumentParser:
     from itogen.runtime.estimation.estimate import METHODS
-    from itogen.symbolic.error_dynamics import LAWS as SENSITIVITY_LAWS
-    from itogen.symbolic.registry import REGISTRY
+    from itogen.symbolic.control.registry import REGISTRY
+    from itogen.symbolic.sensitivity.error_dynamics import LAWS as SENSITIVITY_LAWS
 
     parser = _Parser(prog="itogen", description=DESCRIPTION,
                      formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -16,7 +16,7 @@ from itogen.runtime.core.errors import ItogenError
 
 
 def _model(args):
-    from itogen.symbolic.models import from_urdf, load_model, load_model_file
+    from itogen.symbolic.dynamics.models import from_urdf, load_model, load_model_file
 
     options = urdf_options(args)
     if getattr(args, "urdf", None):
@@ -29,8 +29,8 @@ def _model(args):
 
 def _workspace(args):
     """The model of ``--model``/``--model-file``/``--urdf`` with what to generate for it."""
-    from itogen.symbolic.models import generate_options
-    from itogen.symbolic.workspace import Workspace
+    from itogen.symbolic.codegen.committed import generate_options
+    from itogen.symbolic.codegen.workspace import Workspace
 
     options = generate_options(args.model) if getattr(args, "model", None) else None
     return Workspace(_model(args), options) if options else Workspace(_model(args))
@@ -45,7 +45,7 @@ def cmd_derive(args) -> int:
     import sympy as sp
 
     from itogen.runtime.core.progress import Progress
-    from itogen.symbolic.derive_print import DIGITS, DROP, estimated_seconds, printable
+    from itogen.symbolic.dynamics.printing import DIGITS, DROP, estimated_seconds, printable
 
     model = _model(args)
     numeric = bool(args.urdf)          # a URDF's θ are its inertial values: print at them
@@ -79,7 +79,7 @@ def _numeric_summary(model) -> str:
     """M(q₀) and N(q₀, 0) at the middle of the joint limits, from the CasADi Functions."""
     import numpy as np
 
-    from itogen.symbolic.workspace import Workspace
+    from itogen.symbolic.codegen.workspace import Workspace
 
     ws = Workspace(model)
     q0 = np.where(np.isfinite(model.q_lower + model.q_upper),
@@ -97,8 +97,8 @@ def _numeric_summary(model) -> str:
 
 def cmd_generate(args) -> int:
     from itogen.runtime.core.progress import Progress
-    from itogen.symbolic.codegen import check_model, generate_model
-    from itogen.symbolic.models.registry import COMMITTED_MODELS, load_workspace
+    from itogen.symbolic.codegen.committed import COMMITTED_MODELS, load_workspace
+    from itogen.symbolic.codegen.writer import check_model, generate_model
 
     urdf_options(args)                                  # --lock without --urdf: refused
     given = args.model or args.model_file or args.urdf

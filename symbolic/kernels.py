@@ -5,7 +5,7 @@ A kernel (M, psi, psi_jac, the EKF's correct/propagate, a gain law, computed tor
 plant's Euler–Maruyama substep, a control step …) is a ``casadi.Function`` built with
 ``never_inline``: an SX expression that calls it holds one call node, and the code generator
 emits the kernel once per C file however often it is called. Each kernel is built once per
-:class:`~symbolic.workspace.Workspace`, because the code generator shares a dependency only
+:class:`~symbolic.codegen.workspace.Workspace`, because the code generator shares a dependency only
 when it is the same Function object.
 
 A workspace with ``flat=True`` builds the same Functions with every kernel inlined. It serves
@@ -30,12 +30,20 @@ import functools
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import casadi as ca
 
-if TYPE_CHECKING:
-    from itogen.symbolic.workspace import Workspace
+
+class Workspace(Protocol):
+    """What a kernel needs of the workspace it is built in
+    (:class:`symbolic.codegen.workspace.Workspace` is the one the layers are given)."""
+
+    n: int
+    n_theta: int
+    flat: bool
+
+    def cached(self, key: tuple, build: Callable[[], Any]) -> Any: ...
 
 #: Kernels with at most this many flat SX instructions are inlined into their callers.
 INLINE_MAX = 700

@@ -12,10 +12,10 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # the suite runs from any directory, installed or not
     sys.path.insert(0, str(ROOT))
 
-from itogen.symbolic import codegen  # noqa: E402
-from itogen.symbolic.models import load_workspace, phantom_omni, planar_arm  # noqa: E402
-from itogen.symbolic.models.registry import COMMITTED_MODELS  # noqa: E402
-from itogen.symbolic.workspace import Workspace  # noqa: E402
+from itogen.symbolic.codegen import groups  # noqa: E402
+from itogen.symbolic.codegen.committed import COMMITTED_MODELS, load_workspace  # noqa: E402
+from itogen.symbolic.codegen.workspace import Workspace  # noqa: E402
+from itogen.symbolic.dynamics.models import phantom_omni, planar_arm  # noqa: E402
 
 # Deterministic, no example database written into the project (CI and local runs agree).
 settings.register_profile("itogen", deadline=None, derandomize=True, database=None,
@@ -76,4 +76,4 @@ def committed_models(committed_workspaces) -> dict:
 def committed_functions(committed_workspaces) -> dict:
     """For each committed model, every generated Function in memory, by name (the references
     of the C and ``.casadi`` files; built once, ~1 s a model)."""
-    return {name: codegen.all_functions(ws) for name, ws in committed_workspaces.items()}
+    return {name: groups.all_functions(ws) for name, ws in committed_workspaces.items()}

@@ -55,7 +55,7 @@ _WORKSPACES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 def workspace(model):
     """The tests' workspace of a model, made once per model object (its Functions built once)."""
-    from itogen.symbolic.workspace import Workspace
+    from itogen.symbolic.codegen.workspace import Workspace
 
     if model not in _WORKSPACES:
         _WORKSPACES[model] = Workspace(model)
@@ -75,7 +75,7 @@ def stderr_lines(stderr: str) -> list[str]:
 
 
 class Recorder:
-    """A ``symbolic.steps.Steps`` that records what a job reports: the totals it planned,
+    """A ``symbolic.progress.Steps`` that records what a job reports: the totals it planned,
     the stages it named, the steps it finished."""
 
     def __init__(self):

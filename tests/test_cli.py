@@ -87,7 +87,7 @@ def test_derive_missing_model_file(tmp_path):
 
 
 PENDULUM = """\
-from itogen.symbolic.lagrangian import RobotModel
+from itogen.symbolic.dynamics.lagrangian import RobotModel
 
 def build():
     return RobotModel(name="pendulum", n=1, param_names=["l", "m"], param_nominal=[0.3, 0.5],
@@ -353,8 +353,8 @@ def test_derive_urdf_beyond_three_joints_prints_one_state_and_the_wait(tmp_path)
     take and how to ask for it."""
     import numpy as np
 
-    from itogen.symbolic.models import from_urdf
-    from itogen.symbolic.workspace import Workspace
+    from itogen.symbolic.codegen.workspace import Workspace
+    from itogen.symbolic.dynamics.models import from_urdf
 
     proc = run_itogen("derive", "--urdf", URDFS / "ur5_robot.urdf", cwd=tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -1,126 +1,62 @@
-"""The layout of ``symbolic/`` and ``runtime/``: no import cycles, ``symbolic`` never importing
-``runtime``, no module-global mode in ``symbolic``, a runtime core that no capability bypasses
-and that imports none of them, no module over ~400 lines, comments that cite what is in the
-repository, library errors that name parameters (not flags), and the README's public names."""
+"""The layout of the package: every import ``itogen``-qualified or relative, no import cycle,
+``symbolic/`` in layers that import only downward and never ``runtime/``, a runtime that reads
+only declarations from ``symbolic`` at import, and a runtime core that no capability bypasses
+and that imports none of them. Imports are read with the AST: absolute and relative ones, at
+module level and inside functions."""
 
 from __future__ import annotations
 
 import ast
-import json
-import re
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-RUNTIME = ROOT / "runtime"
-PACKAGES = ("symbolic", "runtime")
-#: The import name the folders install under.
-PREFIX = "itogen."
-CAPABILITIES = ("model", "control", "sensitivity", "estimation", "bench", "report")
-#: The longest a module may grow (STYLE: modules under ~400 lines).
-MAX_LINES = 400
+from tests.import_graph import ROOT, cycles, import_nodes, imported_names, imports, modules
+
+#: symbolic's layers, bottom to top: each imports only the ones before it and symbolic's own
+#: modules (kernels, entries, messages, progress), which import no layer.
+LAYERS = ("dynamics", "stochastic", "control", "sensitivity", "estimation", "force", "codegen")
+#: runtime's capability folders (the ones runtime/core must not import).
+CAPABILITIES = ("model", "control", "sensitivity", "estimation", "force", "bench", "report")
+#: The names the folders had before they installed under ``itogen``.
+BARE = ("symbolic", "runtime", "generated")
+#: Where the project's Python lives.
+PYTHON = ("symbolic", "runtime", "itogen", "tests", "examples")
 
 
-def modules(packages=PACKAGES) -> dict[str, Path]:
-    return {PREFIX + ".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__"):
-            p for package in packages for p in (ROOT / package).rglob("*.py")}
+def layer(module: str) -> int:
+    """0 for symbolic's own modules, 1 + the index in :data:`LAYERS` for a layer's."""
+    parts = module.split(".")
+    return LAYERS.index(parts[2]) + 1 if len(parts) > 2 and parts[2] in LAYERS else 0
 
 
-def imports(path: Path, *, module_level: bool, type_hints: bool = True) -> set[str]:
-    """The ``symbolic.*`` and ``runtime.*`` modules ``path`` imports (only at module level, or
-    anywhere; ``type_hints=False`` leaves out what an ``if TYPE_CHECKING:`` block imports, which
-    is read by type checkers and never imported at run time)."""
-    tree = ast.parse(path.read_text())
-    nodes = tree.body if module_level else list(_walk(tree, type_hints))
-    found = set()
-    for node in nodes:
-        ours = tuple(PREFIX + p for p in PACKAGES)
-        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith(ours):
-            found.add(node.module)
-            found.update(f"{node.module}.{a.name}" for a in node.names)
-        elif isinstance(node, ast.Import):
-            found.update(a.name for a in node.names
-                         if a.name.startswith(tuple(PREFIX + p for p in PACKAGES)))
-    known = modules()
-    return {m for m in found if m in known}
+def layer_name(module: str) -> str:
+    return LAYERS[layer(module) - 1] if layer(module) else "symbolic's base"
 
 
-def _walk(node: ast.AST, type_hints: bool):
-    """``ast.walk``, skipping the body of ``if TYPE_CHECKING:`` unless ``type_hints``."""
-    yield node
-    for child in ast.iter_child_nodes(node):
-        if not type_hints and isinstance(child, ast.If) and _is_type_checking(child.test):
-            for n in child.orelse:
-                yield from _walk(n, type_hints)
-        else:
-            yield from _walk(child, type_hints)
+def test_every_layer_is_a_folder():
+    assert sorted(p.name for p in (ROOT / "symbolic").iterdir()
+                  if (p / "__init__.py").is_file()) == sorted(LAYERS)
 
 
-def _is_type_checking(test: ast.expr) -> bool:
-    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING"
-            or isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
-
-
-def cycles(graph: dict[str, set[str]]) -> list[str]:
-    """Every strongly connected component of ``graph`` with more than one module, each as one
-    of its cycles (``a → b → … → a``) and, when there are more, the component's other modules.
-    A module importing a package it is in is no edge: Python imports the package first."""
-    edges = {m: sorted(d for d in deps if d != m and not m.startswith(d + "."))
-             for m, deps in graph.items()}
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    stack: list[str] = []
-    components = []
-
-    def connect(m):                                     # Tarjan's algorithm
-        index[m] = low[m] = len(index)
-        stack.append(m)
-        for d in edges.get(m, ()):
-            if d not in index:
-                connect(d)
-                low[m] = min(low[m], low[d])
-            elif d in stack:
-                low[m] = min(low[m], index[d])
-        if low[m] == index[m]:
-            component = []
-            while True:
-                component.append(stack.pop())
-                if component[-1] == m:
-                    break
-            components.append(set(component))
-
-    for m in sorted(edges):
-        if m not in index:
-            connect(m)
-    found = []
-    for c in sorted((c for c in components if len(c) > 1), key=min):
-        cycle = _cycle_in(min(c), c, edges)
-        others = sorted(c - set(cycle))
-        found.append(" → ".join(cycle) + (f" (and {', '.join(others)}, in one circle with them)"
-                                          if others else ""))
-    return found
-
-
-def _cycle_in(start: str, component: set[str], edges: dict[str, list[str]]) -> list[str]:
-    """The shortest cycle from ``start`` back to it inside ``component`` (breadth first)."""
-    came = {start: None}
-    queue = [start]
-    for m in queue:
-        for d in edges[m]:
-            if d == start:
-                path = [m]
-                while came[path[-1]] is not None:
-                    path.append(came[path[-1]])
-                return [*reversed(path), start]
-            if d in component and d not in came:
-                came[d] = m
-                queue.append(d)
-    raise AssertionError(f"no cycle through {start}")
+def test_imports_of_the_package_are_itogen_qualified():
+    """``import runtime`` or ``from symbolic.x import y`` would find the source folders only in
+    a checkout (and a generic ``runtime`` of another project when installed)."""
+    bad = []
+    for folder in PYTHON:
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            for node in import_nodes(path):
+                if isinstance(node, ast.ImportFrom) and node.level:
+                    continue
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else [
+                    node.module or ""]
+                bad += [f"{path.relative_to(ROOT)}:{node.lineno}: {name}" for name in names
+                        if name.split(".")[0] in BARE]
+    assert not bad, "\n".join(bad)
 
 
 def test_module_level_imports_have_no_cycle():
-    graph = {m: imports(p, module_level=True) for m, p in modules().items()}
+    known = modules()
+    graph = {m: imports(p, module_level=True, known=known) for m, p in known.items()}
     found = cycles(graph)
     assert not found, "import cycles:\n" + "\n".join(found)
 
@@ -130,37 +66,59 @@ def test_imports_have_no_cycle_even_inside_functions():
     an import deferred into a function still ties the modules into one (code in the wrong
     place). What ``if TYPE_CHECKING:`` imports is for type hints, never imported at run time,
     and is left out."""
-    graph = {m: imports(p, module_level=False, type_hints=False) for m, p in modules().items()}
+    known = modules()
+    graph = {m: imports(p, type_hints=False, known=known) for m, p in known.items()}
     found = cycles(graph)
     assert not found, "import cycles:\n" + "\n".join(found)
 
 
+def test_symbolic_layers_import_only_downward():
+    """Every import of a symbolic module, type hints included, goes to its own layer or a lower
+    one: dynamics ← stochastic ← control ← sensitivity ← estimation ← force ← codegen."""
+    known = modules()
+    bad = []
+    for name, path in modules(("symbolic",)).items():
+        for dep in sorted(imports(path, known=known)):
+            if dep.startswith("itogen.symbolic") and layer(dep) > layer(name):
+                bad.append(f"{name} ({layer_name(name)}) imports {dep} ({layer_name(dep)})")
+    assert not bad, "\n".join(bad)
+
+
 def test_symbolic_never_imports_runtime():
     """symbolic → generated → runtime, never backwards."""
+    known = modules()
     for name, path in modules(("symbolic",)).items():
-        bad = {m for m in imports(path, module_level=False) if m.startswith("itogen.runtime")}
+        bad = {m for m in imports(path, known=known) if m.startswith("itogen.runtime")}
         assert not bad, f"{name} imports {bad}"
 
 
 #: What runtime may import from symbolic at module level: declarations, no derivation.
-DECLARATIONS = {"itogen.symbolic.registry", "itogen.symbolic.specs", "itogen.symbolic.messages",
-                "itogen.symbolic.error_dynamics.LAWS",
-                "itogen.symbolic.observers.lowpass.lowpass_coefficients"}
+DECLARATIONS = {"itogen.symbolic.control.registry", "itogen.symbolic.control.loop_specs",
+                "itogen.symbolic.messages", "itogen.symbolic.sensitivity.error_dynamics.LAWS",
+                "itogen.symbolic.stochastic.observers.lowpass.lowpass_coefficients"}
 
 
 def test_runtime_reads_only_declarations_from_symbolic_at_import():
     """runtime's hot paths derive nothing: at module level they import the registry, specs,
     messages and named constants from symbolic; generating and cross-checking import the
     rest inside the functions that do it."""
+    for name, path in modules(("runtime", "itogen")).items():
+        for node in import_nodes(path, module_level=True):
+            found = imported_names(path, node)
+            if not found[0].startswith("itogen.symbolic"):
+                continue
+            names = {found[0]} if found[0] in DECLARATIONS or isinstance(node, ast.Import) \
+                else set(found[1:])
+            assert names <= DECLARATIONS, f"{name} imports {names - DECLARATIONS}"
+
+
+def test_core_imports_no_capability():
+    known = modules()
     for name, path in modules(("runtime",)).items():
-        for node in ast.parse(path.read_text()).body:
-            module = node.module or "" if isinstance(node, ast.ImportFrom) else ""
-            if isinstance(node, ast.ImportFrom) and module.startswith("itogen.symbolic"):
-                names = {node.module} if node.module in DECLARATIONS else {
-                    f"{node.module}.{a.name}" for a in node.names}
-                assert names <= DECLARATIONS, f"{name} imports {names - DECLARATIONS}"
-            elif isinstance(node, ast.Import):
-                assert not any(a.name.startswith("itogen.symbolic") for a in node.names), name
+        if name.startswith("itogen.runtime.core"):
+            bad = {m for m in imports(path, known=known)
+                   if m.startswith("itogen.runtime.") and m.split(".")[2] in CAPABILITIES}
+            assert not bad, f"{name} imports {bad}"
 
 
 def test_symbolic_has_no_module_global_mode():
@@ -170,75 +128,26 @@ def test_symbolic_has_no_module_global_mode():
         assert not any(isinstance(n, ast.Global) for n in ast.walk(tree)), name
 
 
-def test_core_imports_no_capability():
-    for name, path in modules(("runtime",)).items():
-        if name.startswith("itogen.runtime.core"):
-            bad = {m for m in imports(path, module_level=False)
-                   if m.startswith("itogen.runtime.") and m.split(".")[2] in CAPABILITIES}
-            assert not bad, f"{name} imports {bad}"
+@pytest.mark.parametrize("source, expected", [
+    ("from .loader import load", {"itogen.runtime.core.loader"}),
+    ("from ..force import run", {"itogen.runtime.force", "itogen.runtime.force.run"}),
+    ("from . import loader", {"itogen.runtime.core.loader"}),
+])
+def test_relative_imports_are_resolved(tmp_path, monkeypatch, source, expected):
+    """The graph above sees a relative import as the module it names (in runtime/core/)."""
+    import tests.import_graph as graph
+
+    folder = tmp_path / "runtime" / "core"
+    folder.mkdir(parents=True)
+    (folder / "x.py").write_text(source + "\n")
+    monkeypatch.setattr(graph, "ROOT", tmp_path)
+    node = graph.import_nodes(folder / "x.py")[0]
+    assert set(graph.imported_names(folder / "x.py", node)) & {
+        "itogen.runtime.core.loader", "itogen.runtime.force",
+        "itogen.runtime.force.run"} == expected
 
 
-@pytest.mark.parametrize("name", sorted(modules()))
-def test_module_is_not_over_400_lines(name):
-    lines = modules()[name].read_text().count("\n")
-    assert lines <= MAX_LINES, f"{name}: {lines} lines"
-
-
-#: A citation of a file or tracker outside the repository (the specification, an issue).
-#: "SPEC" alone, as in "SPEC §1.2" or "SPEC rule" (not an attribute or a name such as
-#: ``cd_ekf.SPEC`` or ``SPEC = ObserverSpec(…)``).
-OUTSIDE = re.compile(r"(?<![.\w])SPEC\b(?!\s*=|\.\w|,|\)|_)|SPEC\.md|\bissue \d|\(issue \d"
-                     r"|issue's")
-
-
-#: Lines that keep such a citation, and why.
-KEPT = {"tests/test_readme.py": '"issue 9"'}                 # the README check's list of them
-
-
-@pytest.mark.parametrize("package", [*PACKAGES, "tests"])
-def test_comments_cite_what_is_in_the_repository(package):
-    """Comments, docstrings and report texts cite the thesis's equations, papers or a README
-    section, never a file outside the repository or an issue number."""
-    bad = []
-    for path in sorted((ROOT / package).rglob("*.py")):
-        name = str(path.relative_to(ROOT))
-        if name == "tests/test_layout.py":                  # it spells the patterns
-            continue
-        for k, line in enumerate(path.read_text().splitlines(), 1):
-            if OUTSIDE.search(line) and KEPT.get(name, "\0") not in line:
-                bad.append(f"{name}:{k}: {line.strip()}")
-    assert not bad, "\n".join(bad)
-
-
-def test_generated_descriptions_cite_what_is_in_the_repository():
-    """What ``derive`` prints as its header and the report quotes: each committed model's
-    description (planar_arm's said "(SPEC §1.2)")."""
-    for manifest in sorted((ROOT / "generated").glob("*/manifest.json")):
-        description = json.loads(manifest.read_text())["description"]
-        assert not OUTSIDE.search(description), (manifest, description)
-
-
-#: A command-line flag written into a string.
-FLAG = re.compile(r"(^|[\s(])--[a-z][a-z-]+")
-
-
-def test_library_errors_name_parameters_not_flags():
-    """Library code raises errors that speak of parameters (``{seeds}``, spelt ``--seeds`` by
-    the CLI: symbolic.messages); only the CLI writes flags."""
-    bad = []
-    for name, path in modules().items():
-        if name in ("itogen.runtime.cli", "itogen.runtime.core.campaign_args"):
-            continue
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Raise) and node.exc is not None:
-                texts = [c.value for c in ast.walk(node.exc)
-                         if isinstance(c, ast.Constant) and isinstance(c.value, str)]
-                bad += [f"{name}:{node.lineno}: {t!r}" for t in texts if FLAG.search(t)
-                        and "`itogen" not in t]
-    assert not bad, "\n".join(bad)
-
-
-def test_readme_public_names_work():
-    import itogen.runtime
+def test_the_public_api_imports():
+    import itogen
 
     assert callable(itogen.load) and itogen.GeneratedModel and itogen.LoadError

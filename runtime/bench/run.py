@@ -156,8 +156,8 @@ def generate_and_compile_seconds() -> tuple[float, float, float]:
     """Generate every function of the Phantom model, compile it cold on first load, then
     compile the lazily compiled groups (sensitivity, estimation) too."""
     from itogen.runtime.bench.scaling import _cache
-    from itogen.symbolic.codegen import generate_model
-    from itogen.symbolic.models import load_workspace
+    from itogen.symbolic.codegen.committed import load_workspace
+    from itogen.symbolic.codegen.writer import generate_model
 
     with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
         t = time.perf_counter()

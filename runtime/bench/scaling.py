@@ -128,8 +128,8 @@ def ns_per_call(folder: Path, group: str, name: str, calls: int, repeats: int) -
 
 def measure_folder(model, tmp: Path, *, steps: int, repeats: int, samples: int) -> dict:
     """Generate ``model`` into ``tmp``, compile it cold and time it; one row of the table."""
-    from itogen.symbolic.codegen import generate_model
-    from itogen.symbolic.workspace import Workspace
+    from itogen.symbolic.codegen.workspace import Workspace
+    from itogen.symbolic.codegen.writer import generate_model
 
     t = time.perf_counter()
     folder = generate_model(Workspace(model), tmp / "gen")
@@ -195,13 +195,13 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
     beside the structured form, compiled and timed in this run."""
     import casadi as ca
 
-    from itogen.symbolic import closed_loop, control
-    from itogen.symbolic.codegen import NOTICE, _mark_unused, _prefix_symbols
-    from itogen.symbolic.models import load_model
-    from itogen.symbolic.workspace import GenerateOptions, Workspace
+    from itogen.symbolic.codegen.c_source import NOTICE, finish_source, prefix_symbols
+    from itogen.symbolic.codegen.workspace import GenerateOptions, Workspace
+    from itogen.symbolic.control import closed_loop, control_step
+    from itogen.symbolic.dynamics.models import load_model
 
     ws = Workspace(load_model("phantom_omni"), GenerateOptions(ekf_scheme="rk4-exact"), flat=True)
-    step = control.control_step_function(ws, "lyapunov")
+    step = control_step.control_step_function(ws, "lyapunov")
     sim = closed_loop.closed_loop_sim_function(ws, "lyapunov")
     gen = load("phantom_omni")
     sc = load_scenario("test-a")
@@ -221,7 +221,7 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
         cg.generate(str(flat) + "/")
         for suffix in (".c", ".h"):
             path = flat / f"control_lyapunov{suffix}"
-            path.write_text(NOTICE + _mark_unused(_prefix_symbols(
+            path.write_text(NOTICE + finish_source(prefix_symbols(
                 path.read_text(), [step.name(), sim.name()], prefix)))
         out["flat_c_bytes"] = (flat / "control_lyapunov.c").stat().st_size
         out["structured_c_bytes"] = (structured / "control_lyapunov.c").stat().st_size
@@ -257,7 +257,7 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
 def run_scaling(*, quick: bool = False, extra_models=(), progress=None) -> dict:
     """The scaling rows for planar arms (n = 2…7; 2…4 when ``quick``) and ``extra_models``
     (RobotModel objects), their exponents over the planar arms, and the flat baseline."""
-    from itogen.symbolic.models import from_urdf, planar_arm
+    from itogen.symbolic.dynamics.models import from_urdf, planar_arm
 
     steps, repeats, samples = (20_000, 3, 2000) if quick else (100_000, 5, 5000)
     ns = PLANAR_N[:3] if quick else PLANAR_N

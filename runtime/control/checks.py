@@ -24,7 +24,7 @@ def check_gain_nlp(law: str) -> Callable[[], Check]:
         import casadi as ca
 
         from itogen.runtime.core.loader import load
-        from itogen.symbolic.gain_law import gain_nlp, lyapunov_S
+        from itogen.symbolic.control.energy_gain import gain_nlp, lyapunov_S
 
         gen = load("phantom_omni", require_compiled=False)
         n, rng = gen.n, np.random.default_rng(SEED + 3)

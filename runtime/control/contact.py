@@ -3,8 +3,8 @@ surface, and the record it makes — encoders, commanded torques and the true τ
 format ``itogen force --data`` reads.
 
 Per sample: z = q + σ_v v, the generated control step (the scenario's law and observer), then
-the contact plant (:func:`symbolic.contact.contact_plant_function`, serialized per link) over
-the sample with that torque held. The surface, unless the scenario places it, is a plane
+the contact plant (:func:`symbolic.force.contact_plant.contact_plant_function`, serialized per link)
+over the sample with that torque held. The surface, unless the scenario places it, is a plane
 across the link's reference path: normal along the world axis on which the path ranges most,
 on the side away from where the path starts, at a ``press`` share of that range from the path's
 far end, so the reference dips into it and leaves it again once per period — the arm presses,

@@ -170,7 +170,7 @@ def rk4_step(x, tau, dt, theta):
 
 
 def transition_series(A, dt, order=2):
-    """Φ ≈ Σ_{k ≤ order} (AΔ)^k / k! (symbolic/observers/cd_ekf.py's RK4 form)."""
+    """Φ ≈ Σ_{k ≤ order} (AΔ)^k / k! (symbolic/stochastic/observers/cd_ekf.py's RK4 form)."""
     Phi = np.eye(A.shape[0])
     for k in range(order, 0, -1):
         Phi = np.eye(A.shape[0]) + (dt / k) * (A @ Phi)
@@ -203,16 +203,16 @@ def ekf_propagate(x_post, P_post, tau, dt, sigma_w, theta, scheme="rosenbrock", 
     series from psi_jac at RK4's midpoint stage (``"rk4"``) or the RK4 step's exact Jacobian
     (``"rk4-exact"``).
 
-    Departs from RK4 of the Riccati ODE as symbolic/observers/cd_ekf.py does (README "Where itogen
-    departs from its specification"): this form is positive semidefinite by construction and
-    agrees with it to O(Δ²).
+    Departs from RK4 of the Riccati ODE as symbolic/stochastic/observers/cd_ekf.py does (README
+    "Where itogen departs from its specification"): this form is positive semidefinite by
+    construction and agrees with it to O(Δ²).
 
     .. math:: P^- = \\Phi P \\Phi^T + \\tfrac{\\Delta}{2}(\\Phi \\tilde G_0 \\tilde G_0^T
               \\Phi^T + \\tilde G_1 \\tilde G_1^T)
     """
     if scheme == "rosenbrock":
         x_next, Phi = rosenbrock_step(x_post, tau, dt, theta)
-    elif scheme == "rk4":   # A at RK4's midpoint stage, as symbolic/observers/cd_ekf.py
+    elif scheme == "rk4":   # A at RK4's midpoint stage, as symbolic/stochastic/observers/cd_ekf.py
         k1 = phantom_psi(x_post, tau, theta)
         k2 = phantom_psi(x_post + dt / 2 * k1, tau, theta)
         k3 = phantom_psi(x_post + dt / 2 * k2, tau, theta)
@@ -241,7 +241,7 @@ def control_step_lyapunov(z, x_hat, P, aux, x_d, qddot_d, tau_prev, K_prev, ctrl
     K, guarded = lyapunov_gain(x_post, x_d, np.asarray(K_prev, float), p)
     tau_raw = ctc_torque(x_post, x_d, np.asarray(qddot_d, float), K, theta)
     tau_ok = bool(np.all(np.isfinite(tau_raw)))
-    # A non-finite torque is sent as zero, not clipped to ±τ_max (symbolic/control.py).
+    # A non-finite torque is sent as zero, not clipped to ±τ_max (symbolic/control/control_step.py).
     tau_in = tau_raw if tau_ok else np.zeros(N)
     saturated = int(np.any(np.abs(tau_in) > p["tau_max"]))
     tau = np.clip(tau_in, -p["tau_max"], p["tau_max"])

@@ -235,7 +235,7 @@ def _kalman_bucy_rate(a: dict) -> dict:
     """The Kalman–Bucy Riccati term's contraction rate 2P/(R·dt) at the start of the scenario
     with data ``a`` and its product with one substep h (an RK4 substep of it would be stable
     on the real axis only for rate·h < 2.785)."""
-    from itogen.symbolic.observers.kalman_bucy import KB_SUBSTEPS
+    from itogen.symbolic.stochastic.observers.kalman_bucy import KB_SUBSTEPS
 
     p, R, dt = a["initial"]["p_position"], a["r_var"], a["dt"]
     rate = 2 * p / (R * dt)

@@ -21,7 +21,7 @@ from itogen.runtime.core.campaign import model_reference, run_campaign, worker_m
 from itogen.runtime.core.errors import ItogenError
 from itogen.runtime.core.loader import GeneratedModel, load, read_manifest, resolve_folder
 from itogen.runtime.core.scenario import Scenario
-from itogen.symbolic.registry import REGISTRY
+from itogen.symbolic.control.registry import REGISTRY
 
 #: The laws a loop may run, as the registry holds them.
 LAWS = REGISTRY.law_names()

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from itogen.runtime.control.simulate import TRANSIENT_S, Run
-from itogen.symbolic.observers.lowpass import lowpass_coefficients
+from itogen.symbolic.stochastic.observers.lowpass import lowpass_coefficients
 
 #: name → (short label, what the velocity signal is), in drawing order (largest error first).
 SIGNALS = {

@@ -25,7 +25,7 @@ from itogen.runtime.core.compile import LoadError, compile_groups, compile_libra
 from itogen.runtime.core.fastcall import FastFunction, VMFunction
 
 MANIFEST = "manifest.json"
-#: The manifest format this runtime reads (symbolic.codegen.MANIFEST_FORMAT writes it).
+#: The manifest format this runtime reads (symbolic.codegen.writer.MANIFEST_FORMAT writes it).
 MANIFEST_FORMAT = 4
 _warned_fallback: set[str] = set()
 

@@ -3,8 +3,8 @@
 A scenario file has the keys of ``runtime/core/scenarios/test-a.toml``; anything it leaves out takes
 that file's value. Unknown keys, wrong shapes and negative variances are refused with one line
 naming the key. The keys that fill the generated loop's packed ``ctrl`` input are declared by
-the observers and laws of the registry (:mod:`symbolic.registry`); this module reads them and
-derives nothing.
+the observers and laws of the registry (:mod:`symbolic.control.registry`); this module reads them
+and derives nothing.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ from itogen.runtime.core.scenario_schema import (
     merge,
     with_spec_defaults,
 )
-from itogen.symbolic.registry import REGISTRY
-from itogen.symbolic.specs import IDENTITY, CtrlKey, CtrlShape, Registry
+from itogen.symbolic.control.loop_specs import IDENTITY, CtrlKey, CtrlShape, Registry
+from itogen.symbolic.control.registry import REGISTRY
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 BUILTIN = ("test-a", "test-b")

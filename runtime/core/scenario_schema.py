@@ -1,8 +1,8 @@
 """The schema of a scenario file and its validation: keys, kinds, rules, one line per error.
 
 The keys that fill a generated loop's packed ``ctrl`` come from the registry of observers and
-laws (:mod:`symbolic.registry`: each spec's :class:`~symbolic.specs.CtrlKey`); the others are
-the scenario's own (reference, initial covariance, the master–slave tables).
+laws (:mod:`symbolic.control.registry`: each spec's :class:`~symbolic.control.loop_specs.CtrlKey`);
+the others are the scenario's own (reference, initial covariance, the master–slave tables).
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import math
 import numpy as np
 
 from itogen.runtime.core.errors import ItogenError
-from itogen.symbolic.registry import REGISTRY
-from itogen.symbolic.specs import CtrlKey, CtrlShape, Registry
+from itogen.symbolic.control.loop_specs import CtrlKey, CtrlShape, Registry
+from itogen.symbolic.control.registry import REGISTRY
 
 
 class ScenarioError(ItogenError):
@@ -23,7 +23,8 @@ class ScenarioError(ItogenError):
 def control_schema(registry: Registry = REGISTRY) -> dict:
     """key → (kind, rule) of a control scenario; kind "n" is a list of n floats, "float",
     "str". The keys that fill the generated loop's ``ctrl`` come from the registry (each
-    observer's and law's :class:`~symbolic.specs.CtrlKey`), the rest are the scenario's own."""
+    observer's and law's :class:`~symbolic.control.loop_specs.CtrlKey`), the rest are the scenario's
+    own."""
     top, tables = {}, {}
     for key in registry.ctrl_keys():
         if key.scenario is None:

@@ -65,7 +65,7 @@ def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
                        fix_inertia: bool = False, quiet: bool = False,
                        sensitivity: bool = False) -> Path:
     """The generated folder of a URDF's model (``lock``, ``fix_inertia``: as
-    :func:`~symbolic.models.from_urdf` takes them), generated now if the cache has none.
+    :func:`~symbolic.dynamics.models.from_urdf` takes them), generated now if the cache has none.
     ``sensitivity``: a folder that also holds the Chapter 5 group, its linearisation chained
     through the blocks' Jacobians (``GenerateOptions.linearisation``)."""
     path = Path(path)
@@ -75,9 +75,9 @@ def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
     existing = [p for p in root.glob(f"*/{MANIFEST}")] if root.is_dir() else []
     if existing:
         return existing[0].parent
-    from itogen.symbolic.codegen import generate_model  # the one symbolic import: generating
-    from itogen.symbolic.models import from_urdf
-    from itogen.symbolic.workspace import GenerateOptions, Workspace
+    from itogen.symbolic.codegen.workspace import GenerateOptions, Workspace
+    from itogen.symbolic.codegen.writer import generate_model  # the one symbolic import: generating
+    from itogen.symbolic.dynamics.models import from_urdf
 
     model = from_urdf(path, lock=lock, fix_inertia=fix_inertia)
     options = (GenerateOptions(sensitivity=True, linearisation="chained") if sensitivity
@@ -96,7 +96,8 @@ def link_kinematics_for(path, link: str, *, lock: Mapping[str, float | None] | N
     """The serialized ``link_kinematics(q) -> (R, p, J)`` of one link of a URDF's model, in
     that model's cache folder, made now if it is not there (a link not in the robot is
     refused naming its links)."""
-    from itogen.symbolic.kinematics import link_kinematics_function  # generating, as above
+    # generating, as above
+    from itogen.symbolic.dynamics.models.link_kinematics import link_kinematics_function
 
     return _link_function(path, link, "link", link_kinematics_function, lock=lock,
                           fix_inertia=fix_inertia)
@@ -105,12 +106,15 @@ def link_kinematics_for(path, link: str, *, lock: Mapping[str, float | None] | N
 def contact_plant_for(path, link: str, *, lock: Mapping[str, float | None] | None = None,
                       fix_inertia: bool = False) -> Path:
     """The serialized ``contact_plant_step`` of a URDF's model with ``link`` touching a
-    surface (:func:`symbolic.contact.contact_plant_function`), cached as
+    surface (:func:`symbolic.force.contact_plant.contact_plant_function`), cached as
     :func:`link_kinematics_for` is."""
-    from itogen.symbolic.contact import contact_plant_function  # generating, as above
+    from itogen.symbolic.codegen.workspace import Workspace  # generating, as above
+    from itogen.symbolic.force.contact_plant import contact_plant_function
 
-    return _link_function(path, link, "contact", contact_plant_function, lock=lock,
-                          fix_inertia=fix_inertia)
+    def build(model, link):
+        return contact_plant_function(Workspace(model), link)
+
+    return _link_function(path, link, "contact", build, lock=lock, fix_inertia=fix_inertia)
 
 
 def _link_function(path, link: str, kind: str, build, *, lock, fix_inertia) -> Path:
@@ -120,7 +124,7 @@ def _link_function(path, link: str, kind: str, build, *, lock, fix_inertia) -> P
     digest = hashlib.sha256(link.encode()).hexdigest()[:12]
     target = folder / f"{kind}_{digest}.casadi"
     if not target.is_file():
-        from itogen.symbolic.models import from_urdf
+        from itogen.symbolic.dynamics.models import from_urdf
 
         fn = build(from_urdf(path, lock=lock, fix_inertia=fix_inertia), link)
         tmp = target.with_suffix(f".{os.getpid()}.tmp")

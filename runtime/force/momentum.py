@@ -48,7 +48,7 @@ def momentum_inputs(step, p_of, q, qdot, tau, *, theta, coulomb=None, v_eps: flo
 def momentum_residual(moved, u, K_O, *, dt: float):
     """r for each row of gains ``K_O`` (G × n, or G × 1) at once: the generated step's
     recursion, I_k = I_{k−1} + Δ(½(u_{k−1} + u_k) + r_{k−1}), r_k = K_O (p_k − p₀ − I_k), with
-    I₀ = 0 (:func:`symbolic.momentum.momentum_observer_step`). Returns G × N × n."""
+    I₀ = 0 (:func:`symbolic.force.momentum_observer.momentum_observer_step`). Returns G × N × n."""
     K = np.asarray(K_O, float)
     K = np.broadcast_to(K.reshape(K.shape[0], -1), (K.shape[0], u.shape[1]))
     r = np.empty((K.shape[0], *u.shape))

@@ -55,7 +55,7 @@ def thesis_N(q, qdot, a):
 
 
 def _workspace(model):
-    from itogen.symbolic.workspace import Workspace
+    from itogen.symbolic.codegen.workspace import Workspace
 
     return Workspace(model)
 
@@ -66,7 +66,7 @@ def _model_N(model, q, qdot):
 
 
 def check_phantom_thesis_N() -> Check:
-    from itogen.symbolic.models import phantom_omni
+    from itogen.symbolic.dynamics.models import phantom_omni
 
     model = phantom_omni("consistent")
     q, qdot = _states(model)
@@ -78,7 +78,7 @@ def check_phantom_thesis_N() -> Check:
 
 def check_phantom_printed_m11() -> Check:
     """The printed m11 (4.4) does not give the printed N (4.6–4.7); the gap has a closed form."""
-    from itogen.symbolic.models import phantom_omni
+    from itogen.symbolic.dynamics.models import phantom_omni
 
     model = phantom_omni("printed")
     q, qdot = _states(model)
@@ -117,7 +117,7 @@ def planar2_closed_form(q, qdot, theta):
 
 
 def check_planar2_closed_form() -> Check:
-    from itogen.symbolic.models import planar_arm
+    from itogen.symbolic.dynamics.models import planar_arm
 
     model = planar_arm(2)
     q, qdot = _states(model)
@@ -131,7 +131,7 @@ def check_planar2_closed_form() -> Check:
 
 def _model(source: str):
     """A built-in model by name, or a URDF's model for a path ending in .urdf."""
-    from itogen.symbolic.models import from_urdf, load_model
+    from itogen.symbolic.dynamics.models import from_urdf, load_model
 
     return from_urdf(source) if str(source).endswith(".urdf") else load_model(source)
 
@@ -188,8 +188,8 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
 
     def run() -> Check:
         from itogen.runtime.core.loader import load, load_serialized
-        from itogen.symbolic.codegen import all_functions
-        from itogen.symbolic.models import load_workspace
+        from itogen.symbolic.codegen.committed import load_workspace
+        from itogen.symbolic.codegen.groups import all_functions
 
         ws = load_workspace(name)
         model = ws.model

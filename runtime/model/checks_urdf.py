@@ -38,7 +38,7 @@ def _repair(pm, path: str, repairs: Mapping[str, dict]) -> None:
     mass too)."""
     import pinocchio as pin
 
-    from itogen.symbolic.models.urdf import read_urdf
+    from itogen.symbolic.dynamics.models.urdf import read_urdf
 
     links = {link.name: link for link in read_urdf(path).links}
     for name, record in repairs.items():
@@ -128,11 +128,11 @@ def check_pinocchio(path: str, build: Callable) -> Callable[[], Check]:
 def urdf_checks(path: str, *, lock: Mapping[str, float | None] | None = None,
                 fix_inertia: bool = False) -> list[Callable[[], Check]]:
     """Pinocchio (when installed), the sympy twin (n ≤ 3) and psi_jac by differences, of the
-    model :func:`~symbolic.models.from_urdf` makes with ``lock`` and ``fix_inertia``."""
+    model :func:`~symbolic.dynamics.models.from_urdf` makes with ``lock`` and ``fix_inertia``."""
     from pathlib import Path
 
     from itogen.runtime.core.urdf import check_urdf_path
-    from itogen.symbolic.models import from_urdf
+    from itogen.symbolic.dynamics.models import from_urdf
 
     check_urdf_path(Path(path))
     build = functools.cache(lambda: from_urdf(path, lock=lock, fix_inertia=fix_inertia))

@@ -26,8 +26,8 @@ Step = Callable[[Report, dict], None]
 
 def section_equations(report: Report, ctx: dict) -> None:
     """Derived M and N in LaTeX (sympy, independent of the generated code)."""
-    from itogen.symbolic.derive_print import printable
-    from itogen.symbolic.models import load_model
+    from itogen.symbolic.dynamics.models import load_model
+    from itogen.symbolic.dynamics.printing import printable
 
     body = []
     names = ("phantom_omni", "phantom_omni_printed", "planar_arm_2")

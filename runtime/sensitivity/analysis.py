@@ -18,7 +18,9 @@ from itogen.runtime.control.simulate import CAUSES, chunk_divergence, divergence
 from itogen.runtime.core.errors import ItogenError
 from itogen.runtime.core.loader import GeneratedModel
 from itogen.runtime.core.scenario import Scenario
-from itogen.symbolic.error_dynamics import LAWS  # the laws whose Chapter 5 functions are generated
+from itogen.symbolic.sensitivity.error_dynamics import (
+    LAWS,  # the laws whose Chapter 5 functions are generated
+)
 
 #: The perturbed case: relative change of ω0 and position in the ± box (1 = upper corner).
 GAIN_PERTURBATION = 0.1

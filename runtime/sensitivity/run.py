@@ -122,7 +122,7 @@ def _compute(scenario, law, trials, progress, campaign, urdf=None, urdf_options=
     }
     if not has_adjoint:
         result["not_defined"]["grad_check_max_rel_error"] = (
-            f"no generated adjoint for law {law!r} (symbolic/codegen.py generates it for "
+            f"no generated adjoint for law {law!r} (symbolic/codegen/writer.py generates it for "
             "'fixed' only); X2 is by central differences of the compiled prediction")
         result["not_defined"]["parameters"] = result["not_defined"]["grad_check_max_rel_error"]
     _bounds_and_assumptions(result, gen, sc, law, theta, gain, const, phi_xi, terms)

@@ -22,7 +22,7 @@ import itogen
 from itogen.runtime.core import loader
 from itogen.runtime.core.compile import compiler
 from itogen.runtime.core.errors import ItogenError
-from itogen.symbolic.models.registry import COMMITTED_MODELS
+from itogen.symbolic.codegen.committed import COMMITTED_MODELS
 
 ROOT = Path(__file__).resolve().parents[2]
 GENERATED = ROOT / "generated"
@@ -451,12 +451,12 @@ def test_sensitivity_functions_agree(loaded):
 def test_reads_the_format_the_generator_writes():
     """The runtime keeps its own copy of the manifest format (it imports nothing from
     symbolic/); the copy and the generator's value, and the committed manifests, agree."""
-    from itogen.symbolic import codegen
+    from itogen.symbolic.codegen import writer
 
-    assert loader.MANIFEST_FORMAT == codegen.MANIFEST_FORMAT
+    assert loader.MANIFEST_FORMAT == writer.MANIFEST_FORMAT
     for name in COMMITTED_MODELS:
         manifest = loader.resolve_folder(name) / loader.MANIFEST
-        assert json.loads(manifest.read_text())["format"] == codegen.MANIFEST_FORMAT
+        assert json.loads(manifest.read_text())["format"] == writer.MANIFEST_FORMAT
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler")

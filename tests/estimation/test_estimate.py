@@ -31,7 +31,7 @@ from itogen.runtime.estimation.estimate import (
     force_estimate,
     sufficient_statistics,
 )
-from itogen.symbolic import master_slave as ms
+from itogen.symbolic.estimation import master_slave as ms
 
 SEEDS = (0, 1, 2, 3, 4)
 

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from itogen.runtime.force.record import read_force_record
-from itogen.symbolic.contact import contact_force, contact_plant_function
-from itogen.symbolic.kinematics import link_kinematics_function
-from itogen.symbolic.models import from_urdf
-from itogen.symbolic.workspace import Workspace
+from itogen.symbolic.codegen.workspace import Workspace
+from itogen.symbolic.dynamics.models import from_urdf
+from itogen.symbolic.dynamics.models.link_kinematics import link_kinematics_function
+from itogen.symbolic.force.contact_plant import contact_force, contact_plant_function
 from tests.core.test_records import assert_refused
 from tests.force.test_force_cli import pendulum_generated  # noqa: F401 (autouse: generated first)
 from tests.helpers import run_itogen
@@ -64,12 +64,12 @@ def test_friction_opposes_the_sliding_and_is_bounded_by_mu_f_n():
 @pytest.fixture(scope="module")
 def pendulum():
     model = from_urdf(PENDULUM)
-    return model, contact_plant_function(model, "link2"), link_kinematics_function(model,
-                                                                                   "link2")
+    return (model, contact_plant_function(Workspace(model), "link2"),
+            link_kinematics_function(model, "link2"))
 
 
 def test_the_plant_applies_jv_transpose_f_and_is_the_closed_loop_plant_away_from_it(pendulum):
-    from itogen.symbolic.closed_loop import plant_step
+    from itogen.symbolic.control.closed_loop import plant_step
 
     model, plant, kinematics = pendulum
     n, theta = model.n, model.param_nominal
@@ -102,7 +102,7 @@ def test_the_chunked_likelihood_is_the_filter_loops(pendulum):
     sums sample by sample, over a record that is not a whole number of chunks."""
     from itogen.runtime.core.fastcall import VMFunction
     from itogen.runtime.force.ekf import NoiseLevels, filter_nll, run_filter
-    from itogen.symbolic.observers.force_ekf import force_filter_nll_function, force_observer_step
+    from itogen.symbolic.force.force_ekf import force_filter_nll_function, force_observer_step
 
     ws, t, q, qd, tau, ext = stepped_record(duration=0.33)
     z = q + 1e-4 * np.random.default_rng(1).standard_normal(q.shape)
@@ -119,7 +119,7 @@ def test_the_momentum_observers_fast_recursion_is_the_generated_steps():
     """The grid's recursion in numpy (every K_O at once) against the generated step called
     sample by sample with its own integral, over a record with τ_ext stepping at 0.5 s."""
     from itogen.runtime.force.momentum import momentum_inputs, momentum_residual
-    from itogen.symbolic.momentum import momentum, momentum_observer_step
+    from itogen.symbolic.force.momentum_observer import momentum, momentum_observer_step
 
     ws, t, q, qd, tau, ext = stepped_record(duration=0.8)
     step, p_of, theta = momentum_observer_step(ws), momentum(ws), ws.model.param_nominal
@@ -291,7 +291,7 @@ def test_xarm7_in_mujoco_with_its_friction(tmp_path):
     5 ms / 0. Without the friction model the same record gives the smoother 0.15 in contact
     and 0.70 N·m free."""
     from itogen.runtime.force.record import ForceRecord, write_force_record
-    from itogen.symbolic.models import from_urdf
+    from itogen.symbolic.dynamics.models import from_urdf
     from tests.force.mujoco_records import mujoco_record
 
     pytest.importorskip("mujoco")

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from itogen.symbolic.models import from_urdf
-from itogen.symbolic.workspace import Workspace
+from itogen.symbolic.codegen.workspace import Workspace
+from itogen.symbolic.dynamics.models import from_urdf
 
 URDFS = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
 DT = 1e-3
@@ -47,7 +47,7 @@ def run_momentum_observer(ws, q, qdot, tau, K_O):
     """The momentum observer's r over a record (rows: samples), by the runtime's loop on the
     in-memory step."""
     from itogen.runtime.force.momentum import run_momentum_observer as run
-    from itogen.symbolic.momentum import momentum, momentum_observer_step
+    from itogen.symbolic.force.momentum_observer import momentum, momentum_observer_step
 
     return run(momentum_observer_step(ws), momentum(ws), q, qdot, tau, K_O=K_O, dt=DT,
                theta=ws.model.param_nominal)
@@ -59,7 +59,7 @@ def run_force_ekf(ws, z, tau, *, sigma_q, sigma_f, sigma_w=1e-4, keep=False):
     :func:`~runtime.force.ekf.run_filter` on the in-memory step; ``keep``: also the
     record a smoother takes."""
     from itogen.runtime.force.ekf import NoiseLevels, run_filter
-    from itogen.symbolic.observers.force_ekf import force_observer_step
+    from itogen.symbolic.force.force_ekf import force_observer_step
 
     run = run_filter(force_observer_step(ws), z, tau, dt=DT, theta=ws.model.param_nominal,
                      levels=NoiseLevels(sigma_q=sigma_q, sigma_w=sigma_w, sigma_f=sigma_f),
@@ -72,7 +72,7 @@ def pushed_record(urdf: Path, link: str, force, *, duration: float, start: float
     """(ws, t, q, q̇, τ, τ_ext, J_v) of an arm whose ``link`` origin is pushed by the constant
     world ``force`` [N] from ``start`` on (τ_ext = J_vᵀ f), under small sinusoidal commanded
     torques, integrated by DOP853; J_v (N × 3 × n) along the true motion."""
-    from itogen.symbolic.kinematics import link_functions
+    from itogen.symbolic.dynamics.models.link_kinematics import link_functions
 
     ws = Workspace(from_urdf(urdf))
     psi, theta, n = ws.function("psi"), ws.model.param_nominal, ws.n
@@ -103,7 +103,7 @@ def controlled_pushed_record(urdf: Path, link: str, force, *, duration: float = 
     around the middle of the limits, commanded at 1 kHz and held (ZOH), the plant integrated
     by DOP853 within each sample, ``link`` pushed by the world ``force`` [N] during
     ``contact``; encoders with N(0, σ_q²) noise. Returns (ws, t, z, τ, τ_ext)."""
-    from itogen.symbolic.kinematics import link_functions
+    from itogen.symbolic.dynamics.models.link_kinematics import link_functions
 
     ws = Workspace(from_urdf(urdf))
     model = ws.model

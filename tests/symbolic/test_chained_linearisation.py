@@ -10,11 +10,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from itogen.symbolic import closed_loop, control, error_dynamics, linearisation, sde
-from itogen.symbolic.models import from_urdf
-from itogen.symbolic.models.registry import load_model
-from itogen.symbolic.observers import cd_ekf
-from itogen.symbolic.workspace import GenerateOptions, Workspace
+from itogen.symbolic.codegen.workspace import GenerateOptions, Workspace
+from itogen.symbolic.control import closed_loop, control_step
+from itogen.symbolic.dynamics.models import from_urdf
+from itogen.symbolic.dynamics.models.catalogue import load_model
+from itogen.symbolic.sensitivity import error_dynamics, linearisation
+from itogen.symbolic.stochastic import sde
+from itogen.symbolic.stochastic.observers import cd_ekf
 
 URDF = Path(__file__).parents[1] / "fixtures" / "urdf"
 
@@ -62,20 +64,20 @@ def test_torque_lin_is_the_jacobian_of_the_saturated_torque(pendulum, law):
     spec, _ = ws.registry.resolve(law, None)
     flat = ws.flat_view()
     x_post, x_d, qdd = ca.SX.sym("x_post", 2 * n), ca.SX.sym("x_d", 2 * n), ca.SX.sym("a", n)
-    ctrl, theta = ca.SX.sym("ctrl", control.ctrl_size(ws)), ca.SX.sym("theta", ws.n_theta)
+    ctrl, theta = ca.SX.sym("ctrl", control_step.ctrl_size(ws)), ca.SX.sym("theta", ws.n_theta)
     K_prev = ca.SX.sym("K_prev", n, 2 * n)
-    p = control.unpack_ctrl(ws, ctrl)
-    from itogen.symbolic.specs import StepSymbols
+    p = control_step.unpack_ctrl(ws, ctrl)
+    from itogen.symbolic.control.loop_specs import StepSymbols
 
     step = StepSymbols(z=ca.SX.zeros(n), x_hat=x_post, P=ca.SX.zeros(2 * n, 2 * n),
                        aux=ca.SX.zeros(2 * n), x_d=x_d, qddot_d=qdd, tau_prev=ca.SX.zeros(n),
                        K_prev=K_prev, theta=theta, p=p)
     K, _ = spec.gain(flat, step, x_post)
-    tau, _ = control.saturate(spec.torque(flat, step, x_post, K), p["tau_max"])
+    tau, _ = control_step.saturate(spec.torque(flat, step, x_post, K), p["tau_max"])
     ref = ca.Function("ref", [x_post, x_d, qdd, K_prev, ctrl, theta],
                       [ca.jacobian(tau, x_post), tau])
     lin = linearisation.torque_lin(ws, law=law)
-    layout = control.control_layout(ws)
+    layout = control_step.control_layout(ws)
     values = {"dt": 1e-3, "omega0": 20.0, "zeta0": 0.9, "E": 50.0, "eps_gain": 1e-18,
               "r_var": 1e-7, "sigma_a": 0.1}
     saturated = 0

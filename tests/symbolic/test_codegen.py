@@ -20,9 +20,8 @@ from pathlib import Path
 import casadi as ca
 import pytest
 
-from itogen.symbolic import codegen
-from itogen.symbolic.models import load_workspace
-from itogen.symbolic.models.registry import COMMITTED_MODELS
+from itogen.symbolic.codegen import c_source, writer
+from itogen.symbolic.codegen.committed import COMMITTED_MODELS, load_workspace
 
 ROOT = Path(__file__).resolve().parents[2]
 GENERATED = ROOT / "generated"
@@ -39,7 +38,7 @@ ALLOCATION = re.compile(r"\b(malloc|calloc|realloc|free)\s*\(")
 def regenerated(committed_workspaces, tmp_path_factory) -> dict:
     """Each committed model generated once into a temp folder (generation takes ~1 s)."""
     root = tmp_path_factory.mktemp("regenerated")
-    return {name: codegen.generate_model(ws, root) for name, ws in committed_workspaces.items()}
+    return {name: writer.generate_model(ws, root) for name, ws in committed_workspaces.items()}
 
 
 def tree_diff(fresh: Path, committed: Path) -> str:
@@ -80,7 +79,7 @@ def test_generation_is_deterministic(regenerated, tmp_path, name):
     stale = tmp_path / name / "stale.casadi"
     stale.parent.mkdir()
     stale.write_text("left over from a function that is not generated any more")
-    second = codegen.generate_model(load_workspace(name), tmp_path)
+    second = writer.generate_model(load_workspace(name), tmp_path)
     assert not stale.exists()
     diff = tree_diff(second, regenerated[name])
     assert not diff, f"two generations of {name} differ:\n{diff}"
@@ -95,13 +94,13 @@ def committed_copy(tmp_path) -> Path:
 
 def test_check_model_detects_a_changed_file(committed_workspaces, committed_copy):
     model = committed_workspaces["phantom_omni"]
-    result = codegen.check_model(model, committed_copy)
+    result = writer.check_model(model, committed_copy)
     assert result.ok and "up to date" in result.summary(), result.summary()
     path = committed_copy / "phantom_omni" / "dynamics.c"
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0x01
     path.write_bytes(bytes(data))
-    result = codegen.check_model(model, committed_copy)
+    result = writer.check_model(model, committed_copy)
     assert not result.ok
     assert result.changed == ["dynamics.c"] and not result.missing and not result.extra
     assert "dynamics.c" in result.summary()
@@ -112,7 +111,7 @@ def test_check_model_detects_missing_and_extra_files(committed_workspaces, commi
     (folder / "functions.casadi.bz2").unlink()
     (folder / "retired.c").write_text("/* a function that is no longer generated */\n")
     (folder / "NOTES.txt").write_text("not a generated file kind; ignored\n")
-    result = codegen.check_model(committed_workspaces["phantom_omni"], committed_copy)
+    result = writer.check_model(committed_workspaces["phantom_omni"], committed_copy)
     assert result.missing == ["functions.casadi.bz2"]
     assert result.extra == ["retired.c"]
     assert result.changed == []
@@ -120,7 +119,7 @@ def test_check_model_detects_missing_and_extra_files(committed_workspaces, commi
 
 def test_check_model_on_absent_folder_reports_everything_missing(committed_workspaces,
                                                                    tmp_path):
-    result = codegen.check_model(committed_workspaces["phantom_omni"], tmp_path)
+    result = writer.check_model(committed_workspaces["phantom_omni"], tmp_path)
     assert not result.ok and "manifest.json" in result.missing and "dynamics.c" in result.missing
 
 
@@ -175,7 +174,7 @@ def test_generated_c_allocates_nothing_and_says_generated(name):
         text = path.read_text()
         calls = ALLOCATION.findall(text)
         assert not calls, f"{path.name} calls {sorted(set(calls))}"
-        assert text.startswith(codegen.NOTICE) and "do not edit" in codegen.NOTICE
+        assert text.startswith(c_source.NOTICE) and "do not edit" in c_source.NOTICE
 
 
 @pytest.mark.parametrize("name", COMMITTED_MODELS)
@@ -249,13 +248,14 @@ def test_generation_reports_every_stage_and_ends_at_its_total(tmp_path):
     import io
 
     from itogen.runtime.core.progress import Progress
-    from itogen.symbolic.workspace import Workspace
+    from itogen.symbolic.codegen.groups import GENERATORS
+    from itogen.symbolic.codegen.workspace import Workspace
     from tests.helpers import Recorder
 
     ws = load_workspace("planar_arm_2")
     record = Recorder()
-    folder = codegen.generate_model(ws, tmp_path / "a", steps=record)
-    generators = [g.__module__.rsplit(".", 1)[-1] for g in ws.registry.generators]
+    folder = writer.generate_model(ws, tmp_path / "a", steps=record)
+    generators = [g.__module__.rsplit(".", 1)[-1] for g in GENERATORS]
     groups = json.loads((folder / "manifest.json").read_text())["groups"]
     assert record.plans[-1] == record.done == 2 * len(generators) + len(groups) + 1
     for name in generators:
@@ -266,7 +266,7 @@ def test_generation_reports_every_stage_and_ends_at_its_total(tmp_path):
     assert record.names[-1].startswith("serializing")
     stream = io.StringIO()
     with Progress(1, "generating planar_arm_2", stream=stream) as bar:
-        drawn = codegen.generate_model(Workspace(ws.model, ws.options), tmp_path / "b",
+        drawn = writer.generate_model(Workspace(ws.model, ws.options), tmp_path / "b",
                                        steps=bar)
     last = stream.getvalue().rstrip().rsplit("\r", 1)[-1]
     assert f"{record.done}/{record.done}" in last, last

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from itogen.symbolic.derive_print import DIGITS, DROP, estimated_seconds, printable
-from itogen.symbolic.models import from_urdf, load_model
-from itogen.symbolic.workspace import Workspace
+from itogen.symbolic.codegen.workspace import Workspace
+from itogen.symbolic.dynamics.models import from_urdf, load_model
+from itogen.symbolic.dynamics.printing import DIGITS, DROP, estimated_seconds, printable
 from tests.helpers import Recorder
 
 URDFS = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"

@@ -1,4 +1,4 @@
-"""The EKF over [q; q̇; τ_ext] (symbolic/observers/force_ekf.py): its prediction against a fine
+"""The EKF over [q; q̇; τ_ext] (symbolic/force/force_ekf.py): its prediction against a fine
 integration, and τ̂_ext from noisy encoders and the commanded torque on a record whose τ_ext is
 known."""
 
@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 
 from itogen.runtime.force.ekf import V_EPS
 from itogen.runtime.force.momentum import lowpass_difference
-from itogen.symbolic.observers.force_ekf import force_drift, force_observer_step
+from itogen.symbolic.force.force_ekf import force_drift, force_observer_step
 from tests.symbolic.force_records import DT, run_force_ekf, run_momentum_observer, stepped_record
 
 SIGMA_Q = 1e-4          # encoder noise [rad]
@@ -33,7 +33,7 @@ def test_prediction_is_the_arms_rosenbrock_step_extended(record):
     step is second order: its error against DOP853 falls ~1000× for Δ/10."""
     import casadi as ca
 
-    from itogen.symbolic.observers.cd_ekf import ROS2_GAMMA, rosenbrock_step
+    from itogen.symbolic.stochastic.observers.cd_ekf import ROS2_GAMMA, rosenbrock_step
 
     ws, t, q, qd, tau, ext = record
     n, theta = ws.n, ws.model.param_nominal
@@ -152,7 +152,7 @@ def test_encoder_noise_by_maximum_likelihood(record):
     """σ_q alone fitted to the first second's innovations: the encoders' true 1e-4 rad within
     3 of its CRLB std (the in-memory step runs at ~0.2 ms a sample: the full fit is slow)."""
     from itogen.runtime.force.ekf import NoiseLevels, estimate_noise
-    from itogen.symbolic.observers.force_ekf import force_observer_step
+    from itogen.symbolic.force.force_ekf import force_observer_step
 
     ws, t, q, qd, tau, ext = record
     z = q + SIGMA_Q * np.random.default_rng(7).standard_normal(q.shape)
@@ -173,7 +173,7 @@ def test_noise_levels_by_maximum_likelihood(record):
     lands where the stepped τ_ext needs it, and the filter run at the estimate follows the
     truth with its band covering it (115 s: the in-memory step is the SX virtual machine)."""
     from itogen.runtime.force.ekf import NoiseLevels, estimate_noise, run_filter, smooth
-    from itogen.symbolic.observers.force_ekf import force_observer_step
+    from itogen.symbolic.force.force_ekf import force_observer_step
 
     ws, t, q, qd, tau, ext = record
     n, theta = ws.n, ws.model.param_nominal

@@ -15,7 +15,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from itogen.symbolic.gain_law import (
+from itogen.symbolic.codegen.workspace import Workspace
+from itogen.symbolic.control.energy_gain import (
     EPS_GAIN,
     energy_gain,
     gain_lyapunov,
@@ -23,8 +24,7 @@ from itogen.symbolic.gain_law import (
     gain_thesis,
     lyapunov_S,
 )
-from itogen.symbolic.models import phantom_omni
-from itogen.symbolic.workspace import Workspace
+from itogen.symbolic.dynamics.models import phantom_omni
 from tests.helpers import assert_close
 
 #: Rounding tolerance for sums of a few dozen products, relative to their size.

@@ -13,12 +13,14 @@ import pytest
 
 import itogen
 from itogen.runtime.core import loader
-from itogen.symbolic import control, kernels, master_slave
-from itogen.symbolic.codegen import pack_stream
-from itogen.symbolic.models import load_model, planar_arm
-from itogen.symbolic.observers import cd_ekf
-from itogen.symbolic.observers.common import rk4
-from itogen.symbolic.workspace import Workspace
+from itogen.symbolic import kernels
+from itogen.symbolic.codegen.workspace import Workspace
+from itogen.symbolic.codegen.writer import pack_stream
+from itogen.symbolic.control import control_step
+from itogen.symbolic.dynamics.models import load_model, planar_arm
+from itogen.symbolic.estimation import master_slave
+from itogen.symbolic.stochastic.observers import cd_ekf
+from itogen.symbolic.stochastic.observers.common import rk4
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +42,7 @@ def _step_inputs(fn, model, rng):
             for i in range(fn.n_in())}
     args["P"] = np.diag([1e-6] * n + [1e-4] * n)
     args["theta"] = model.model.param_nominal
-    layout = control.control_layout(model)
+    layout = control_step.control_layout(model)
     sc = load_scenario("test-a")
     if n != 2:
         sc.data["workbook"].update(kp=[1.0] * n, kd=[0.1] * n)
@@ -52,14 +54,14 @@ def test_large_kernels_are_calls_small_ones_inlined(arm6, phantom):
     """With n = 6, psi and psi_jac exceed INLINE_MAX and are call nodes of the control step;
     the step's own code is a few percent of its flat form. The Phantom's kernels are all
     below INLINE_MAX, so its control step is flat."""
-    step = control.control_step_function(arm6, "fixed")
+    step = control_step.control_step_function(arm6, "fixed")
     called = {f.name() for f in step.find_functions()}
     assert {"psi", "psi_jac", "ekf_propagate"} <= called
     assert arm6.function("psi").n_instructions() > kernels.INLINE_MAX
-    flat = control.control_step_function(arm6.flat_view(), "fixed")
+    flat = control_step.control_step_function(arm6.flat_view(), "fixed")
     assert not flat.find_functions()
     assert step.n_instructions() < 0.1 * flat.n_instructions()
-    small = control.control_step_function(phantom, "lyapunov")
+    small = control_step.control_step_function(phantom, "lyapunov")
     assert not small.find_functions()
     assert phantom.function("psi_jac").n_instructions() <= kernels.INLINE_MAX
 
@@ -67,8 +69,8 @@ def test_large_kernels_are_calls_small_ones_inlined(arm6, phantom):
 @pytest.mark.parametrize("law", ["thesis", "lyapunov", "fixed", "workbook"])
 def test_structured_step_equals_its_flat_form(arm6, law):
     rng = np.random.default_rng(1)
-    step = control.control_step_function(arm6, law)
-    flat = control.control_step_function(arm6.flat_view(), law)
+    step = control_step.control_step_function(arm6, law)
+    flat = control_step.control_step_function(arm6.flat_view(), law)
     for _ in range(3):
         args = _step_inputs(step, arm6, rng)
         for a, b in zip(step.call(args), flat.call(args)):
@@ -82,7 +84,7 @@ def test_manifest_counts_are_the_flat_rebuild(phantom):
     gen = itogen.load("phantom_omni")
     fns = gen.manifest["functions"]
     for law in ("lyapunov", "thesis"):
-        flat = control.control_step_function(phantom.flat_view(), law)
+        flat = control_step.control_step_function(phantom.flat_view(), law)
         assert fns[f"control_step_{law}"]["n_instructions"] == flat.n_instructions()
     assert fns["control_step_lyapunov"]["n_instructions"] <= 1200     # the target of the kernels
 

@@ -11,9 +11,9 @@ import enum
 import numpy as np
 import pytest
 
-from itogen.symbolic import spatial
-from itogen.symbolic.models.kinematic_tree import build_robot_model, build_tree
-from itogen.symbolic.models.robot_description import (
+from itogen.symbolic.dynamics import spatial
+from itogen.symbolic.dynamics.models.kinematic_tree import build_robot_model, build_tree
+from itogen.symbolic.dynamics.models.robot_description import (
     Inertial,
     Joint,
     JointKind,

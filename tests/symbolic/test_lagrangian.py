@@ -13,8 +13,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from itogen.symbolic.lagrangian import ModelError, RobotModel
-from itogen.symbolic.models import load_model, load_model_file, phantom_omni, planar_arm
+from itogen.symbolic.dynamics.lagrangian import ModelError, RobotModel
+from itogen.symbolic.dynamics.models import load_model, load_model_file, phantom_omni, planar_arm
 from tests.helpers import assert_close, rates, vectors
 
 RTOL = 1e-12
@@ -309,7 +309,7 @@ def test_planar_arm_bad_arguments_raise(args):
 
 PENDULUM_FILE = '''
 """A user's model file: a point-mass pendulum, θ = [mass, length, g]."""
-from itogen.symbolic.lagrangian import RobotModel
+from itogen.symbolic.dynamics.lagrangian import RobotModel
 
 
 def build():

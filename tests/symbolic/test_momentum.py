@@ -1,5 +1,5 @@
-"""The discrete momentum observer (symbolic/momentum.py) on a record whose external torque is
-known: a URDF arm integrated finely under a commanded torque and a τ_ext that steps."""
+"""The discrete momentum observer (symbolic/force/momentum_observer.py) on a record whose external
+torque is known: a URDF arm integrated finely under a commanded torque and a τ_ext that steps."""
 
 from __future__ import annotations
 

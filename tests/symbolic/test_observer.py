@@ -13,10 +13,10 @@ import scipy.signal
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from itogen.symbolic import observers
-from itogen.symbolic.models import phantom_omni
-from itogen.symbolic.observers.lowpass import lowpass_coefficients
-from itogen.symbolic.workspace import GenerateOptions, Workspace
+from itogen.symbolic.codegen.workspace import GenerateOptions, Workspace
+from itogen.symbolic.control import observer_specs
+from itogen.symbolic.dynamics.models import phantom_omni
+from itogen.symbolic.stochastic.observers.lowpass import lowpass_coefficients
 from tests.helpers import assert_close, joint_vectors, rates, vectors, workspace
 
 #: Servo sample time [s] and the test-a.toml values used as defaults below.
@@ -45,7 +45,7 @@ def model():
 def fns(model) -> dict:
     """The observer Functions of the Phantom model by name."""
     ws = Workspace(model, GenerateOptions(observers=("kalman-bucy",)))
-    return {f.name(): f for f in observers.generated(ws)["observer"]}
+    return {f.name(): f for f in observer_specs.generated(ws)["observer"]}
 
 
 def call(fn, *args):

@@ -14,10 +14,16 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from itogen.symbolic.control.loop_specs import (
+    Correction,
+    CtrlKey,
+    CtrlShape,
+    ObserverSpec,
+    SpecError,
+)
+from itogen.symbolic.control.registry import REGISTRY
 from itogen.symbolic.kernels import JOINTS, SCALAR, STATE, THETA, kernel
-from itogen.symbolic.observers.common import measurement_is_finite, rk4
-from itogen.symbolic.registry import REGISTRY
-from itogen.symbolic.specs import Correction, CtrlKey, CtrlShape, ObserverSpec, SpecError
+from itogen.symbolic.stochastic.observers.common import measurement_is_finite, rk4
 
 # -- the toy observer: this block is all that adding it took -----------------------------------
 
@@ -67,9 +73,9 @@ def registered():
 @pytest.fixture(scope="module")
 def toy_folder(registered, tmp_path_factory):
     """planar_arm_2 generated with the toy registered and asked for."""
-    from itogen.symbolic.codegen import generate_model
-    from itogen.symbolic.models import planar_arm
-    from itogen.symbolic.workspace import GenerateOptions, Workspace
+    from itogen.symbolic.codegen.workspace import GenerateOptions, Workspace
+    from itogen.symbolic.codegen.writer import generate_model
+    from itogen.symbolic.dynamics.models import planar_arm
 
     ws = Workspace(planar_arm(2), GenerateOptions(observers=("alpha-beta",)))
     return generate_model(ws, tmp_path_factory.mktemp("toy"))
@@ -137,15 +143,15 @@ def test_registry_refuses_a_second_spec_of_a_name_and_a_key_declared_differently
 def test_workspaces_in_threads_keep_their_own_mode():
     """Flat and structured builds in two threads at once: each workspace gets its own form
     (there is no module-global mode to race on)."""
-    from itogen.symbolic import control
-    from itogen.symbolic.models import planar_arm
-    from itogen.symbolic.workspace import Workspace
+    from itogen.symbolic.codegen.workspace import Workspace
+    from itogen.symbolic.control import control_step
+    from itogen.symbolic.dynamics.models import planar_arm
 
     model = planar_arm(5, lengths=[0.3] * 5, masses=[1.0] * 5)
     results = {}
 
     def build(flat):
-        results[flat] = control.control_step_function(Workspace(model, flat=flat), "fixed")
+        results[flat] = control_step.control_step_function(Workspace(model, flat=flat), "fixed")
 
     threads = [threading.Thread(target=build, args=(flat,)) for flat in (False, True)]
     for t in threads:

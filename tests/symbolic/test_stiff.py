@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from itogen.symbolic import closed_loop, laws
-from itogen.symbolic.models import from_urdf
-from itogen.symbolic.observers import cd_ekf
-from itogen.symbolic.workspace import Workspace
+from itogen.symbolic.codegen.workspace import Workspace
+from itogen.symbolic.control import closed_loop, laws
+from itogen.symbolic.dynamics.models import from_urdf
+from itogen.symbolic.stochastic.observers import cd_ekf
 
 DT = 1e-3
 INERTIA = 1e-4           # [kg·m²]
@@ -108,7 +108,7 @@ def test_phantom_prediction_error_per_step_against_a_fine_reference():
     error is about (‖J‖Δ)³/6 ≈ 2e-4 at most (measured 1.0e-5 with |q̇| ≤ 2 rad/s; RK4's own
     step: 7e-14). In velocity that is 2e-5 rad/s a step, 1/800 of Test A's process noise over
     one step (σ_w/m11·√Δ ≈ 0.016 rad/s)."""
-    from itogen.symbolic.models import load_model
+    from itogen.symbolic.dynamics.models import load_model
 
     ws = Workspace(load_model("phantom_omni"))
     theta = ws.model.param_nominal

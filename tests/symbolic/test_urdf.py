@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from itogen.symbolic.models import UrdfError, from_urdf
-from itogen.symbolic.models.kinematic_tree import build_tree
-from itogen.symbolic.models.urdf import read_urdf
+from itogen.symbolic.dynamics.models import UrdfError, from_urdf
+from itogen.symbolic.dynamics.models.kinematic_tree import build_tree
+from itogen.symbolic.dynamics.models.urdf import read_urdf
 from tests.helpers import workspace
 
 pin = pytest.importorskip("pinocchio")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from itogen.runtime.arguments import flag
-from itogen.symbolic.models import UrdfError, from_urdf
+from itogen.symbolic.dynamics.models import UrdfError, from_urdf
 from tests.symbolic.pinocchio_oracle import worst_errors
 
 pin = pytest.importorskip("pinocchio")

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from itogen.symbolic.models import UrdfError, from_urdf
+from itogen.symbolic.dynamics.models import UrdfError, from_urdf
 from tests.helpers import workspace
 
 pin = pytest.importorskip("pinocchio")
@@ -134,10 +134,10 @@ KINEMATICS_TOL = 1e-12
 
 def test_every_link_placement_and_jacobian_equal_pinocchio(robot):
     """Each link's world placement and its frame Jacobian (LOCAL_WORLD_ALIGNED, [v; ω]), at 5
-    random states, from the URDF in SX (symbolic/models/link_kinematics.py) against
+    random states, from the URDF in SX (symbolic/dynamics/models/link_kinematics.py) against
     Pinocchio's framesForwardKinematics and getFrameJacobian — mimic joints followed, locked
     joints held, the links fixed to the root constant."""
-    from itogen.symbolic.kinematics import link_functions
+    from itogen.symbolic.dynamics.models.link_kinematics import link_functions
 
     model, pm, _ = robot
     data = pm.createData()
@@ -165,8 +165,8 @@ def test_every_link_placement_and_jacobian_equal_pinocchio(robot):
 
 
 def test_an_unknown_link_is_refused_naming_the_links():
-    from itogen.symbolic.kinematics import link_functions
-    from itogen.symbolic.lagrangian import ModelError
+    from itogen.symbolic.dynamics.lagrangian import ModelError
+    from itogen.symbolic.dynamics.models.link_kinematics import link_functions
 
     model = from_urdf(FIXTURES / "double_pendulum.urdf")
     with pytest.raises(ModelError, match=r"no link 'hand' in '2dof_planar'; its links: .*link2"):

@@ -1,0 +1,154 @@
+"""Spatial algebra and the recursive algorithms of a fixed-base kinematic tree, in SX.
+
+Featherstone, *Rigid Body Dynamics Algorithms* (2008): 6-vectors [ω; v] (angular first) in
+body coordinates, Plücker transforms ``X`` from a parent's to a child's coordinates, CRBA for
+M(q) (ch. 6), RNEA for the bias forces (ch. 5). The tree is a list of :class:`Joint` in
+depth-first order (a parent before its children), as :mod:`symbolic.dynamics.models.kinematic_tree`
+gives it.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+
+class JointKind(enum.Enum):
+    """How a joint moves its child: about its axis (revolute, continuous: the same motion,
+    unbounded), along it (prismatic), or not at all (fixed)."""
+
+    REVOLUTE = "revolute"
+    CONTINUOUS = "continuous"
+    PRISMATIC = "prismatic"
+    FIXED = "fixed"
+
+    @property
+    def movable(self) -> bool:
+        """Whether the joint has a coordinate in q."""
+        return self is not JointKind.FIXED
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A movable joint and the body it moves.
+
+    ``parent``: index of the parent joint's body (−1: the fixed root). ``rotation``,
+    ``translation``: the joint frame's pose in the parent body's frame (the URDF origin).
+    ``axis``: unit axis in the joint frame; ``kind``: a movable :class:`JointKind`
+    (prismatic: along the axis, revolute or continuous: about it).
+    """
+
+    name: str
+    parent: int
+    rotation: np.ndarray
+    translation: np.ndarray
+    axis: np.ndarray
+    kind: JointKind
+
+    def __post_init__(self):
+        if not self.kind.movable:
+            raise ValueError(f"joint {self.name!r}: a {self.kind.value} joint is not a body's "
+                             "joint (merge its child into the body above)")
+
+
+def skew(v):
+    """[v]× (3 × 3) of a 3-vector, so that skew(a) @ b = a × b."""
+    return ca.vertcat(ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]),
+                      ca.horzcat(-v[1], v[0], 0))
+
+
+def plucker(E, r):
+    """X = [[E, 0], [−E[r]×, E]]: motion coordinates from frame A to frame B, where E rotates
+    A-coordinates to B-coordinates and r is B's origin in A-coordinates."""
+    E = ca.SX(E)
+    return ca.vertcat(ca.horzcat(E, ca.SX.zeros(3, 3)), ca.horzcat(-E @ skew(r), E))
+
+
+def rotation_about(axis, angle):
+    """Rodrigues: the rotation by ``angle`` about the unit ``axis`` (numeric)."""
+    a = ca.SX(np.asarray(axis, float))
+    K = skew(a)
+    return ca.SX.eye(3) + ca.sin(angle) * K + (1 - ca.cos(angle)) * (K @ K)
+
+
+def joint_transform(joint: Joint, q):
+    """λX_i: parent-body to joint-body coordinates at joint position ``q``."""
+    X_tree = plucker(joint.rotation.T, ca.SX(joint.translation))
+    if joint.kind is JointKind.PRISMATIC:
+        X_joint = plucker(ca.SX.eye(3), ca.SX(joint.axis) * q)
+    else:
+        X_joint = plucker(rotation_about(joint.axis, q).T, ca.SX.zeros(3))
+    return X_joint @ X_tree
+
+
+def motion_subspace(joint: Joint):
+    """S: [axis; 0] for a revolute joint, [0; axis] for a prismatic one."""
+    a, z = ca.SX(joint.axis), ca.SX.zeros(3)
+    return ca.vertcat(z, a) if joint.kind is JointKind.PRISMATIC else ca.vertcat(a, z)
+
+
+def spatial_inertia(mass, com, inertia_com):
+    """I = [[I_c + m[c]×[c]×ᵀ, m[c]×], [m[c]×ᵀ, m 1]] about the body origin (Featherstone 2.63)."""
+    C = skew(com)
+    return ca.vertcat(ca.horzcat(inertia_com + mass * C @ C.T, mass * C),
+                      ca.horzcat(mass * C.T, mass * ca.SX.eye(3)))
+
+
+def cross_motion(v, m):
+    """v ×ₘ m for 6-vectors [ω; v]."""
+    w, u = v[:3], v[3:]
+    return ca.vertcat(ca.cross(w, m[:3]), ca.cross(w, m[3:]) + ca.cross(u, m[:3]))
+
+
+def cross_force(v, f):
+    """v ×f f = −(v ×ₘ)ᵀ f."""
+    w, u = v[:3], v[3:]
+    return ca.vertcat(ca.cross(w, f[:3]) + ca.cross(u, f[3:]), ca.cross(w, f[3:]))
+
+
+def rnea(joints, inertias, q, qdot, qddot, gravity):
+    """Inverse dynamics τ = M q̈ + C q̇ + g (RNEA, Featherstone Table 5.1), base acceleration
+    −gravity (gravity a 3-vector in the root frame)."""
+    n = len(joints)
+    X = [joint_transform(j, q[i]) for i, j in enumerate(joints)]
+    S = [motion_subspace(j) for j in joints]
+    a0 = ca.vertcat(ca.SX.zeros(3), -ca.SX(gravity))
+    v, a, f = [None] * n, [None] * n, [None] * n
+    for i, j in enumerate(joints):
+        vJ = S[i] * qdot[i]
+        v_parent = ca.SX.zeros(6) if j.parent < 0 else v[j.parent]
+        a_parent = a0 if j.parent < 0 else a[j.parent]
+        v[i] = X[i] @ v_parent + vJ
+        a[i] = X[i] @ a_parent + S[i] * qddot[i] + cross_motion(v[i], vJ)
+        f[i] = inertias[i] @ a[i] + cross_force(v[i], inertias[i] @ v[i])
+    tau = [None] * n
+    for i in reversed(range(n)):
+        tau[i] = ca.dot(S[i], f[i])
+        if joints[i].parent >= 0:
+            f[joints[i].parent] = f[joints[i].parent] + X[i].T @ f[i]
+    return ca.vertcat(*tau)
+
+
+def crba(joints, inertias, q):
+    """M(q) by the composite-rigid-body algorithm (Featherstone Table 6.2)."""
+    n = len(joints)
+    X = [joint_transform(j, q[i]) for i, j in enumerate(joints)]
+    S = [motion_subspace(j) for j in joints]
+    Ic = list(inertias)
+    for i in reversed(range(n)):
+        p = joints[i].parent
+        if p >= 0:
+            Ic[p] = Ic[p] + X[i].T @ Ic[i] @ X[i]
+    M = ca.SX.zeros(n, n)
+    for i in range(n):
+        F = Ic[i] @ S[i]
+        M[i, i] = ca.dot(S[i], F)
+        j = i
+        while joints[j].parent >= 0:
+            F = X[j].T @ F
+            j = joints[j].parent
+            M[i, j] = M[j, i] = ca.dot(F, S[j])
+    return M

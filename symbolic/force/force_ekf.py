@@ -1,0 +1,166 @@
+"""The external torque as a stochastic state: an EKF over [q; q̇; τ_ext] from encoders and the
+commanded torque, and the ``force`` group: the EKF's step, its likelihood, and the momentum
+observer that is its yardstick (:mod:`.momentum_observer`), generated for every model and
+compiled on first use.
+
+τ_ext is a mean-reverting (Ornstein–Uhlenbeck) torque, dτ_ext = −τ_ext/T_c dt + σ_f dW_f, a
+random walk for 1/T_c = 0; it enters the arm as the commanded τ does:
+
+.. math:: d\\dot q = M^{-1}(\\tau + \\tau_{ext} - N)\\,dt + (M^{-1}\\Sigma_w + \\sigma_a I)\\,dB
+
+The prediction is the control loop's L-stable ROS2 step
+(:func:`~symbolic.stochastic.observers.cd_ekf.rosenbrock_step`) extended by the τ_ext rows:
+W = I − γΔJ keeps its block structure, so the same n × n factorization serves, and the step
+stays stable for any damping a URDF gives.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from itogen.symbolic.dynamics import linalg
+from itogen.symbolic.dynamics.friction import coulomb_torque
+from itogen.symbolic.dynamics.linalg import gaussian_nll
+from itogen.symbolic.entries import mapaccum_entry
+from itogen.symbolic.force.momentum_observer import momentum, momentum_observer_step
+from itogen.symbolic.kernels import (
+    FORCE_MATRIX,
+    FORCE_STATE,
+    JOINT_MATRIX,
+    JOINTS,
+    SCALAR,
+    THETA,
+    kernel,
+)
+from itogen.symbolic.stochastic import sde
+from itogen.symbolic.stochastic.observers.cd_ekf import ROS2_GAMMA, joseph_update
+from itogen.symbolic.stochastic.observers.common import symmetric_product as sym_product
+
+
+def force_drift(ws, x, tau, rate, coulomb, v_eps, theta):
+    """[q̇; M⁻¹(τ + τ_ext − f_c tanh(q̇/v_ε) − N); −τ_ext/T_c] of the augmented state
+    x = [q; q̇; τ_ext]."""
+    n = ws.n
+    friction, _ = coulomb_torque(x[n:2 * n], coulomb, v_eps)
+    psi = ws.function("psi")(x[:2 * n], tau + x[2 * n:] - friction, theta)
+    return ca.vertcat(psi, -rate * x[2 * n:])
+
+
+def force_rosenbrock_step(ws, x, tau, dt, rate, coulomb, v_eps, theta):
+    r"""One ROS2 step of the augmented drift and its transition matrix Φ, with
+
+    .. math:: J = \begin{bmatrix} 0 & I & 0 \\ F_q & F_v & M^{-1} \\ 0 & 0 & -c \end{bmatrix},
+              \quad c = 1/T_c
+
+    W y = b is solved by rows: y_f = b_f/(1 + γΔc), then the velocity rows through the n × n
+    Schur complement M − γΔ M F_v − γ²Δ² M F_q with right side M(b_v + γΔ F_q b_q) + γΔ y_f
+    (M M⁻¹ y_f needs no inverse), then y_q = b_q + γΔ y_v. The dry friction's slope S enters
+    F_v as −M⁻¹S, so M F_v is M F_v(ψ) − S and a steep friction (small v_ε) is as stable as
+    a stiff damping.
+    """
+    n, g = ws.n, ROS2_GAMMA * dt
+    xs, f = x[:2 * n], x[2 * n:]
+    friction, slope = coulomb_torque(xs[n:], coulomb, v_eps)
+    A = sde.drift_jacobian(ws, xs, tau + f - friction, theta)
+    M = ws.function("M")(xs[:n], theta)
+    M_inv = linalg.spd_solve(M, ca.SX.eye(n))
+    Fq, Fv = A[n:, :n], A[n:, n:]
+    factors = linalg.lu_factor(M - g * (M @ Fv - ca.diag(slope)) - g ** 2 * (M @ Fq))
+    A = ca.vertcat(A[:n, :], ca.horzcat(Fq, Fv - M_inv @ ca.diag(slope)))
+    damp = 1 / (1 + g * rate)                              # per joint (rate: n-vector)
+
+    def solve_W(b):
+        y_f = ca.diag(damp) @ b[2 * n:, :]
+        y_v = linalg.lu_solve(factors, M @ (b[n:2 * n, :] + g * (Fq @ b[:n, :])) + g * y_f)
+        return ca.vertcat(b[:n, :] + g * y_v, y_v, y_f)
+
+    k1 = solve_W(force_drift(ws, x, tau, rate, coulomb, v_eps, theta))
+    k2 = solve_W(force_drift(ws, x + dt * k1, tau, rate, coulomb, v_eps, theta) - 2 * k1)
+    x_next = x + 1.5 * dt * k1 + 0.5 * dt * k2
+    J = ca.vertcat(ca.horzcat(A, ca.vertcat(ca.SX.zeros(n, n), M_inv)),
+                   ca.horzcat(ca.SX.zeros(n, 2 * n), -ca.diag(rate)))
+    Phi = solve_W(solve_W(ca.SX.eye(3 * n) + (1 - 2 * ROS2_GAMMA) * dt * J))
+    return x_next, Phi
+
+
+def _noise(ws, q, sigma_w, sigma_a, sigma_f, theta):
+    """G̃G̃ᵀ of the augmented state: the arm's velocity noise and σ_f² on τ_ext."""
+    n = ws.n
+    G = sde.noise_map(ws, q, sigma_w, sigma_a, theta)
+    return ca.diagcat(ca.SX.zeros(n, n), sym_product(G, G), ca.diag(sigma_f ** 2))
+
+
+@kernel("x_post", "P_post", "x_next", "P_next", "Phi", "nu", "S", "skipped")
+def force_observer_step(ws, z: JOINTS, tau: JOINTS, x_hat: FORCE_STATE, P: FORCE_MATRIX,
+                        dt: SCALAR, r_var: SCALAR, sigma_w: JOINT_MATRIX, sigma_a: SCALAR,
+                        sigma_f: JOINTS, rate: JOINTS, coulomb: JOINTS, v_eps: SCALAR,
+                        theta: THETA):
+    """Sample k: the update with the encoders z_k (H = [I 0 0], R = r I; skipped for a
+    non-finite z), then the prediction to t_{k+1} with the commanded τ_k held, P by the
+    congruence of the control loop's EKF (PSD by construction):
+    P⁻ = Φ(P + Δ/2 Q₀)Φᵀ + Δ/2 Q₁.
+
+    ``x_post`` (3n) holds τ̂_ext(t_k) in its last n entries and ``P_post`` its covariance;
+    ``sigma_f`` [N·m·s^-½] the per-joint intensity of τ_ext's noise, ``rate`` = 1/T_c [1/s]
+    (0: a random walk); ``coulomb`` [N·m] the joints' dry friction f_c and ``v_eps`` [rad/s]
+    its smoothing velocity (f_c tanh(q̇/v_ε) is taken off the torque, so that a URDF's
+    declared friction is not estimated as τ_ext). The other ports are the control loop's
+    EKF's. ``Phi`` is the step's
+    transition matrix, which a fixed-interval smoother needs (x_{k+1} − x̂⁻ ≈ Φ(x_k − x̂⁺));
+    ``nu`` = z − q̂⁻ and ``S`` = H P⁻ Hᵀ + R the innovation and its covariance, whose Gaussian
+    likelihood over a record (Schweppe's prediction-error form) is the noise levels' MLE, as
+    Chapter 6 estimates its gains."""
+    n = ws.n
+    H = ca.horzcat(ca.SX.eye(n), ca.SX.zeros(n, 2 * n))
+    x_post, P_post, skipped = joseph_update(z, x_hat, P, H, r_var)
+    nu, S = z - x_hat[:n], P[:n, :n] + r_var * ca.SX.eye(n)
+    x_next, Phi = force_rosenbrock_step(ws, x_post, tau, dt, rate, coulomb, v_eps, theta)
+    Q0 = _noise(ws, x_post[:n], sigma_w, sigma_a, sigma_f, theta)
+    Q1 = _noise(ws, x_next[:n], sigma_w, sigma_a, sigma_f, theta)
+    P_next = sym_product(Phi @ (P_post + dt / 2 * Q0), Phi) + dt / 2 * Q1
+    return x_post, P_post, x_next, P_next, Phi, nu, S, skipped
+
+
+@kernel("x_next", "P_next", "nll")
+def force_nll_step(ws, x_hat: FORCE_STATE, P: FORCE_MATRIX, z: JOINTS, tau: JOINTS,
+                   weight: SCALAR, dt: SCALAR, r_var: SCALAR, sigma_w: JOINT_MATRIX,
+                   sigma_a: SCALAR, sigma_f: JOINTS, rate: JOINTS, coulomb: JOINTS,
+                   v_eps: SCALAR, theta: THETA):
+    """:func:`force_observer_step`, with its innovation's negative log-likelihood
+    ``nll`` = −log N(ν; 0, S) × ``weight`` (0 or 1: the first sample, which has no prediction,
+    and the padding after a record's end count 0) in place of the per-sample outputs: what the
+    noise levels' MLE sums over a record."""
+    out = force_observer_step(ws)(z=z, tau=tau, x_hat=x_hat, P=P, dt=dt, r_var=r_var,
+                                  sigma_w=sigma_w, sigma_a=sigma_a, sigma_f=sigma_f, rate=rate,
+                                  coulomb=coulomb, v_eps=v_eps, theta=theta)
+    nll = ca.if_else(weight > 0, weight * gaussian_nll(out["nu"], out["S"]), 0)
+    return out["x_next"], out["P_next"], nll
+
+
+#: Samples per generated ``force_filter_nll`` call; a longer record chains calls.
+NLL_CHUNK = 500
+
+
+def force_filter_nll_function(ws, chunk: int = NLL_CHUNK) -> ca.Function:
+    """``force_filter_nll``: ``chunk`` samples of :func:`force_nll_step` by one ``mapaccum``
+    (x̂ and P carried; z, τ, weight one column per sample; the rest shared). Outputs
+    ``x_all``, ``P_all``, the state after each sample (the last column continues the record),
+    and each sample's ``nll`` (1 × chunk)."""
+    step = force_nll_step(ws)
+    accum = step.mapaccum("accum", chunk, 2)
+    per_sample = ("z", "tau", "weight")
+    args = {name: (ca.MX.sym(name, step.size1_in(name), chunk) if name in per_sample
+                   else ca.MX.sym(name, step.sparsity_in(name))) for name in step.name_in()}
+    x, P, nll = accum(*args.values())
+    return ca.Function("force_filter_nll", list(args.values()), [x, P, nll], list(args),
+                       ["x_all", "P_all", "nll"])
+
+
+def generated(ws, *, sx_only: bool = False) -> dict[str, list]:
+    """The force EKF's step, its likelihood over a chunk of samples (what the noise fit
+    calls; left out when ``sx_only``), and the momentum observer."""
+    entries = [force_observer_step(ws), momentum_observer_step(ws), momentum(ws)]
+    if not sx_only:
+        entries.append(mapaccum_entry(force_nll_step(ws), force_filter_nll_function(ws),
+                                      NLL_CHUNK, accumulated=2))
+    return {"force": entries}

@@ -1,0 +1,1 @@
+"""Chapter 5: the error dynamics of the closed loop, its linearisation and mean-square error."""
