@@ -10,10 +10,11 @@ from pathlib import Path
 
 import pytest
 
+from itogen.runtime.capabilities import CAPABILITIES
 from tests.helpers import run_itogen, stderr_lines
 
 ROOT = Path(__file__).resolve().parent.parent
-SUBCOMMANDS = ("derive", "generate", "check", "simulate", "c-example", "force", "reproduce")
+SUBCOMMANDS = tuple(c.subcommand for c in CAPABILITIES)
 SUMMARY_KEYS = {"scenario", "law", "seeds", "rms_position", "rms_position_after_1s",
                 "rms_position_transient", "rms_position_steady", "rms_velocity",
                 "rms_velocity_transient", "rms_velocity_steady", "rms_observer_position",

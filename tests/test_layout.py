@@ -10,13 +10,14 @@ import ast
 
 import pytest
 
+from itogen.runtime.capabilities import capability_names
 from tests.import_graph import ROOT, cycles, import_nodes, imported_names, imports, modules
 
 #: symbolic's layers, bottom to top: each imports only the ones before it and symbolic's own
 #: modules (kernels, entries, messages, progress), which import no layer.
 LAYERS = ("dynamics", "stochastic", "control", "sensitivity", "estimation", "force", "codegen")
-#: runtime's capability folders (the ones runtime/core must not import).
-CAPABILITIES = ("model", "control", "sensitivity", "estimation", "force", "bench", "report")
+#: runtime's capability folders (the ones runtime/core must not import), from the table.
+CAPABILITIES = capability_names()
 #: The names the folders had before they installed under ``itogen``.
 BARE = ("symbolic", "runtime", "generated")
 #: Where the project's Python lives.
@@ -110,6 +111,16 @@ def test_runtime_reads_only_declarations_from_symbolic_at_import():
             names = {found[0]} if found[0] in DECLARATIONS or isinstance(node, ast.Import) \
                 else set(found[1:])
             assert names <= DECLARATIONS, f"{name} imports {names - DECLARATIONS}"
+
+
+def test_runtime_is_its_capability_folders_and_core():
+    """runtime/ holds a folder per capability of the table, core/ for what they share, and the
+    hand-written C; its top-level modules are the table and the command line."""
+    folders = {p.name for p in (ROOT / "runtime").iterdir() if p.is_dir()
+               and p.name != "__pycache__"}
+    assert folders == {*CAPABILITIES, "core", "c", "robots"} - ({"robots"} - folders)
+    assert {p.stem for p in (ROOT / "runtime").glob("*.py")} == {
+        "__init__", "capabilities", "cli"}
 
 
 def test_core_imports_no_capability():

@@ -64,3 +64,8 @@ def check_gain_nlp(law: str) -> Callable[[], Check]:
 
     run.__name__ = f"gain_nlp_equals_closed_form[{law}]"
     return run
+
+
+def control_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
+    """The gain problem's IPOPT solution against its closed form, for both energy laws."""
+    return [check_gain_nlp("thesis"), check_gain_nlp("lyapunov")]

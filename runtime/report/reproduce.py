@@ -1,6 +1,9 @@
 """``itogen reproduce``: run every implemented experiment and write ``report.md``.
 
-Each step adds one section; later issues add theirs to :func:`steps`.
+The checks run first; then each capability's sections, in the capability table's order
+(:mod:`itogen.runtime.capabilities`); then the figures are joined and the inventory and the
+summary written. A capability of :data:`SECOND_PROCESS` runs its checks and sections in a
+second process beside the others.
 """
 
 from __future__ import annotations
@@ -9,54 +12,31 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
-from itogen.runtime.bench.report import section_performance
-from itogen.runtime.control.report import section_control
+from itogen.runtime.capabilities import CAPABILITIES, report_sections, resolve
 from itogen.runtime.core.errors import ItogenError
 from itogen.runtime.core.progress import Progress
-from itogen.runtime.estimation.report import section_estimation
-from itogen.runtime.force.report import section_force
 from itogen.runtime.report.document import Report, check_table
 from itogen.runtime.report.summary import section_inventory, section_summary
-from itogen.runtime.sensitivity.report import section_sensitivity, section_sensitivity_urdf
 
 Step = Callable[[Report, dict], None]
-
-
-def section_equations(report: Report, ctx: dict) -> None:
-    """Derived M and N in LaTeX (sympy, independent of the generated code)."""
-    from itogen.symbolic.dynamics.models import load_model
-    from itogen.symbolic.dynamics.printing import printable
-
-    body = []
-    names = ("phantom_omni", "phantom_omni_printed", "planar_arm_2")
-    bar = Progress(len(names), "derive (sympy)", enabled=ctx.get("progress", False),
-                   min_seconds=1.0)
-    for name in names:
-        bar.running(name)
-        model = load_model(name)
-        d = printable(model, numeric=False)
-        body.append(f"**{name}** — {model.description}\n\n"
-                    f"$$M(q) = {d.latex(d.M)}$$\n\n$$N(q, \\dot q) = {d.latex(d.N)}$$\n")
-        bar.step()
-    report.add("Derived equations (Euler–Lagrange, eq. 4.1)", "\n".join(body))
 
 
 CHECKS_HEADING = "Checks (`itogen check`)"
 
 
-#: Checks that run in the second process beside Chapter 6 (by name prefix): the estimation
-#: checks, which share Chapter 6's Monte Carlo, and the generated-code equivalence, which
-#: compiles and evaluates on its own. The rest run here.
+#: Capabilities whose checks and sections run in a second process, beside the rest: Chapter 6
+#: needs nothing of the other steps, and its checks share its Monte Carlo.
+SECOND_PROCESS = ("estimation",)
+#: Other checks that run there too (by name prefix): the generated-code equivalence, which
+#: compiles and evaluates on its own.
 ELSEWHERE = ("generated_equals_vm",)
 
 
 def section_checks(report: Report, ctx: dict) -> None:
-    """The checks that run here; :func:`section_chapter6_joined` adds the others and writes
+    """The checks that run here; :func:`section_second_process_joined` adds the others and writes
     this section's table, in ``itogen check``'s order."""
-    from itogen.runtime.checks import all_checks
     from itogen.runtime.core.checks import run
+    from itogen.runtime.report.all_checks import all_checks
 
     checks = all_checks(quick=ctx["quick"])
     here = [k for k, c in enumerate(checks) if not _elsewhere(c)]
@@ -67,8 +47,9 @@ def section_checks(report: Report, ctx: dict) -> None:
 
 
 def _elsewhere(check) -> bool:
-    """Runs in the second process: an estimation check or one of :data:`ELSEWHERE`."""
-    return (check.__module__ == "itogen.runtime.estimation.checks"
+    """Runs in the second process: a check of :data:`SECOND_PROCESS` or one of
+    :data:`ELSEWHERE`."""
+    return (check.__module__.split(".")[2] in SECOND_PROCESS
             or getattr(check, "__name__", "").startswith(ELSEWHERE))
 
 
@@ -82,30 +63,37 @@ def _checks_table(report: Report, ctx: dict, elsewhere: dict) -> None:
                f"{check_table(checks)}", at=ctx["checks_at"])
 
 
-def chapter6_job(out: str, quick: bool):
-    """In another process: the checks that :func:`_elsewhere` picks, then the Chapter 6
-    section. Returns ({index in itogen check's list: Check}, the section's (heading, body)
-    pairs, ``ctx["estimation"]``)."""
-    from itogen.runtime.checks import all_checks
+def second_process_job(out: str, quick: bool):
+    """In another process: the checks that :func:`_elsewhere` picks, then the sections of
+    :data:`SECOND_PROCESS`. Returns ({index in itogen check's list: Check}, the sections'
+    (heading, body) pairs, what they left in ``ctx`` by capability)."""
     from itogen.runtime.core.checks import run
+    from itogen.runtime.report.all_checks import all_checks
 
     checks = all_checks(quick=quick)
     away = [k for k, c in enumerate(checks) if _elsewhere(c)]
     results = dict(zip(away, run([checks[k] for k in away])))
-    part = Report("chapter 6")
+    part = Report("second process")
     ctx = {"quick": quick, "out": Path(out), "checks": list(results.values()),
            "progress": False}
-    section_estimation(part, ctx)
-    return results, part.sections, ctx["estimation"]
+    for _, step in _steps_of(SECOND_PROCESS):
+        step(part, ctx)
+    return results, part.sections, {name: ctx.get(name) for name in SECOND_PROCESS}
 
 
-def section_chapter6_joined(report: Report, ctx: dict) -> None:
-    """Wait for :func:`chapter6_job` and add its checks and section."""
-    checks, sections, estimation = ctx.pop("chapter6").results()[0]
+def _steps_of(names) -> list[tuple[str, Step]]:
+    """The report sections of the capabilities ``names``, in the table's order."""
+    return [(label, resolve(ref)) for c in CAPABILITIES if c.name in names
+            for label, ref in c.report]
+
+
+def section_second_process_joined(report: Report, ctx: dict) -> None:
+    """Wait for :func:`second_process_job` and add its checks and sections."""
+    checks, sections, results = ctx.pop("second_process").results()[0]
     _checks_table(report, ctx, checks)
     for heading, body in sections:
         report.add(heading, body)
-    ctx["estimation"] = estimation
+    ctx.update(results)
 
 
 def figures_joined(report: Report, ctx: dict) -> None:
@@ -115,53 +103,18 @@ def figures_joined(report: Report, ctx: dict) -> None:
         drawing.results()
 
 
-def section_m11_finding(report: Report, ctx: dict) -> None:
-    """The printed m11 (4.4) against N1, N3 (4.6–4.7), and where M(q) is indefinite."""
-    from itogen.runtime.core.loader import load
-
-    gen = load("phantom_omni")
-    q3 = np.linspace(-np.pi, np.pi, 20001)
-    m11 = np.array(gen.M.map(q3.size)(np.vstack([np.zeros_like(q3), q3]),
-                                      gen.theta_nominal))[0, 0::2]
-    negative = q3[m11 <= 0]
-    printed = next(c for c in ctx["checks"] if c.name == "phantom_printed_m11_inconsistent")
-    span = (f"m11(q3) ≤ 0 for q3 ∈ [{negative.min():.3f}, {negative.max():.3f}] rad "
-            f"(minimum {m11.min():.3g} kg·m²)" if negative.size else "m11 > 0 everywhere")
-    ctx["m11"] = {"negative": [float(negative.min()), float(negative.max())] if negative.size
-                  else None, "min": float(m11.min())}
-    heading = "Finding: the thesis's m11 (eq. 4.4) does not produce its N1, N3 (eqs. 4.6–4.7)"
-    report.add(heading, f"""
-The printed m11 = α1 + α2 cos 2q3 + α3 sin 2q3 + **α4 cos q3 + α5 sin q3** does not give the
-printed N: the Euler–Lagrange terms of that m11 differ from (4.6–4.7) by up to
-{printed.value:.3g} of their magnitude at random states. The thesis's N1, N3 are exactly the
-terms of m11 with **α4 sin q3 + α5 cos q3** (check `phantom_N_equals_thesis_4.6_4.7`), so that is
-the default model (`phantom_omni`); `phantom_omni_printed` keeps the printed form. The gap is
-
-- ΔN1 = √2 (α5 − α4) q̇1 q̇3 sin(q3 + π/4)
-- ΔN3 = −(√2/2) (α5 − α4) q̇1² sin(q3 + π/4)
-
-{printed.detail}.
-
-With Table 4.2's nominal values, {span}: the model is only valid on part of the circle, so
-itogen checks M(q) on q3 ∈ [−π/2, π/2] (q1 does not enter M).
-""")
-
-
 def steps() -> list[tuple[str, Step]]:
-    return [
-        ("derive", section_equations),
-        ("checks", section_checks),
-        ("m11 finding", section_m11_finding),
-        ("chapter 4 control", section_control),
-        ("chapter 5 sensitivity", section_sensitivity),
-        ("chapter 5 on a URDF arm", section_sensitivity_urdf),
-        ("chapter 6 estimation", section_chapter6_joined),
-        ("force at a link", section_force),
-        ("performance", section_performance),
-        ("figures", figures_joined),
-        ("inventory", section_inventory),
-        ("summary", section_summary),
-    ]
+    """The checks, every capability's sections (those of :data:`SECOND_PROCESS` joined where
+    the first of them would run), the figures, the inventory and the summary."""
+    here = [(label, step) for label, step in report_sections()
+            if step.__module__.split(".")[2] not in SECOND_PROCESS]
+    joined = _steps_of(SECOND_PROCESS)
+    if joined:
+        first = next(k for k, (label, _) in enumerate(report_sections())
+                     if label == joined[0][0])
+        here.insert(first, (joined[0][0], section_second_process_joined))
+    return [("checks", section_checks), *here, ("figures", figures_joined),
+            ("inventory", section_inventory), ("summary", section_summary)]
 
 
 def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True) -> Path:
@@ -173,12 +126,12 @@ def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True
     ctx: dict = {"quick": quick, "out": Path(out_dir), "progress": progress}
     todo = steps()
     start = time.perf_counter()
-    # Chapter 6 and its checks need nothing of the other steps: they run in a second process
+    # The capabilities of SECOND_PROCESS and their checks run in a second process
     # (forked before any thread starts, with the core library compiled) while the rest runs
     # here; the two cores share the work.
     load("phantom_omni")
-    ctx["chapter6"] = Background()
-    ctx["chapter6"].submit(chapter6_job, str(out_dir), quick)
+    ctx["second_process"] = Background()
+    ctx["second_process"].submit(second_process_job, str(out_dir), quick)
     bar = Progress(len(todo), "reproduce", enabled=progress)
     # Compile what the checks and Chapter 5 will need while the first steps run (the compiler
     # is single-threaded per file; the Chapter 5 file alone takes ~10 s). A quick run skips

@@ -117,7 +117,7 @@ def test_nlp_diagonal_is_the_constrained_mle(gen, record):
 
 def test_structure_needs_nlp(gen, record):
     """The library names its parameters; the CLI spells them as its flags."""
-    from itogen.runtime.arguments import flag
+    from itogen.runtime.core.arguments import flag
 
     with pytest.raises(ItogenError, match="structure diagonal needs method nlp") as info:
         estimate(gen, record, method="ls", structure="diagonal")

@@ -158,7 +158,7 @@ def test_columns_by_joint_name_in_any_order_read_as_by_index(record_file, tmp_pa
 
 
 def test_text_summary_names_levels_contact_and_errors(result):
-    from itogen.runtime.cli import _force_text
+    from itogen.runtime.force.command import force_text as _force_text
 
     text = _force_text(result[0])
     assert "noise levels (estimated: sigma_w, sigma_f)" in text

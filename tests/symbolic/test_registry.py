@@ -97,7 +97,7 @@ def test_registered_observer_is_generated_with_its_keys(toy_folder):
 
 
 def test_registered_observer_reaches_schema_cli_and_simulate(toy_folder):
-    from itogen.runtime.arguments import build_parser
+    from itogen.runtime.cli import build_parser
     from itogen.runtime.control.simulate import simulate
     from itogen.runtime.core.loader import read_manifest
     from itogen.runtime.core.scenario import control_schema, default_scenario

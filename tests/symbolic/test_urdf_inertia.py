@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from itogen.runtime.arguments import flag
+from itogen.runtime.core.arguments import flag
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
 from itogen.symbolic.dynamics.models.urdf import rpy_matrix
 from tests.symbolic.pinocchio_oracle import worst_errors

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from itogen.runtime.arguments import flag
+from itogen.runtime.core.arguments import flag
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
 from tests.symbolic.pinocchio_oracle import worst_errors
 

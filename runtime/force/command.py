@@ -1,0 +1,114 @@
+"""``itogen force``: one arm's external joint torque τ_ext(t) from a record of its encoders and
+commanded torques, each estimate with its σ, and contact found by a χ² test."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from itogen.runtime.core.arguments import URDF_HELP, add_urdf_options, urdf_options
+from itogen.runtime.core.errors import ItogenError
+
+
+def add_force(p) -> None:
+    p.description = (
+        "Estimate τ_ext(t) of one arm from a record of encoder positions and commanded torques: "
+        "the EKF over [q; q̇; τ_ext] (online), the RTS smoother over it (offline), each with its "
+        "σ, and the momentum observer on the EKF's velocity and on low-passed encoder "
+        "differences. The noise levels are estimated from the record by maximum likelihood "
+        "(σ_q too unless given); contact is a χ² test of τ̂_ext against its covariance. The "
+        "record is a CSV t,q_1..q_n,tau_1..tau_n (manifest order; or q_<joint>, tau_<joint>), "
+        "optionally with the truth tau_ext_1..n. (For the slave's gains and the random force "
+        "of a master–slave record, thesis Ch. 6, see `itogen estimate`.)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--urdf", metavar="PATH", help=URDF_HELP)
+    g.add_argument("--model", metavar="NAME", help="a generated model")
+    add_urdf_options(p)
+    p.add_argument("--data", required=True, metavar="FILE.csv|BAG",
+                   help="a CSV record, or a ROS 2 bag (folder, .db3 or .mcap) of "
+                        "sensor_msgs/JointState (position, effort; joints matched by name)")
+    p.add_argument("--link", metavar="NAME",
+                   help="with --urdf: also the force [N] at this link's origin that explains "
+                        "τ̂_ext, f = (J_vᵀ)⁺ τ̂_ext, with its σ (columns e_force_x…z)")
+    p.add_argument("--sigma-q", type=float, metavar="S",
+                   help="the encoders' noise [rad] (default: estimated from the record)")
+    p.add_argument("--k-o", type=float, default=25.0, metavar="K",
+                   help="the momentum observers' gain K_O [1/s] (default: 25)")
+    p.add_argument("--cutoff", type=float, default=20.0, metavar="HZ",
+                   help="the low-pass of the differenced encoders [Hz] (default: 20)")
+    p.add_argument("--tune", action="store_true",
+                   help="with a record that has its truth: the momentum observers at their "
+                        "best K_O and cutoff on it (a 7 × 6 grid), the yardstick of the others")
+    p.add_argument("--no-friction", action="store_true",
+                   help="leave the URDF's Coulomb friction (<dynamics friction>) in τ_ext "
+                        "instead of taking f_c tanh(q̇/v_ε) off the commanded torque")
+    p.add_argument("--alpha", type=float, default=1e-3,
+                   help="the χ² contact test's false-alarm probability per sample "
+                        "(default: 1e-3)")
+    p.add_argument("--out", metavar="DIR", help="write DIR/force.csv and DIR/force.png")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def run_force(args) -> int:
+    from itogen.runtime.force import run as job
+
+    model, link = args.model, None
+    if args.urdf:
+        from itogen.runtime.core.urdf import generated_for_urdf, link_kinematics_for
+
+        model = str(generated_for_urdf(args.urdf, **urdf_options(args)))
+        if args.link:
+            link = (args.link, str(link_kinematics_for(args.urdf, args.link,
+                                                       **urdf_options(args))))
+    else:
+        urdf_options(args)                              # --lock without --urdf: refused
+        if args.link:
+            raise ItogenError("--link needs --urdf PATH (the links are the URDF's)")
+    summary = job.run_force(model, args.data, sigma_q=args.sigma_q, K_O=args.k_o,
+                            cutoff=args.cutoff, alpha=args.alpha, link=link, tune=args.tune,
+                            friction=not args.no_friction)
+    if args.out:
+        for path in job.write_outputs(summary, args.out):
+            print(f"wrote {path}", file=sys.stderr)
+    print(json.dumps(job.public(summary), indent=2, allow_nan=False) if args.json
+          else force_text(summary))
+    return 0
+
+
+def _friction_text(friction: dict) -> str:
+    if not friction["declared"]:
+        return "friction: the robot declares no Coulomb friction"
+    values = ", ".join(f"{v:g}" for v in friction["declared"])
+    if not friction["modelled"]:
+        return f"friction: declared [{values}] N·m, left in τ_ext (--no-friction)"
+    return (f"friction: declared [{values}] N·m, taken off as f_c tanh(q̇/v_ε), v_ε = "
+            f"{friction['v_eps']:.3g} rad/s")
+
+
+def force_text(summary: dict) -> str:
+    """The terminal text of ``itogen force``."""
+    lv = summary["levels"]
+    f = lv["sigma_f"]
+    f = (f"{f:.3g}" if isinstance(f, float) else
+         "[" + ", ".join(f"{v:.3g}" for v in f) + "] (per joint)")
+    lines = [f"{summary['model']}: τ_ext from {summary['samples']} samples "
+             f"(dt = {summary['dt']:g} s)",
+             f"noise levels (estimated: {', '.join(lv['estimated'])}): σ_q = {lv['sigma_q']:.3g} "
+             f"rad, σ_w = {lv['sigma_w']:.3g} N·m·s^½, σ_f = {f} N·m·s^-½",
+             _friction_text(summary["friction"]),
+             "model error floor in free motion (in each σ band) [N·m]: " + "; ".join(
+                 f"{name} [" + ", ".join(f"{v:.2g}" for v in floor) + "]"
+                 for name, floor in summary["model_error_floor"].items()),
+             f"contact (χ², α = {summary['contact']['alpha']:g}): EKF "
+             f"{len(summary['contact']['ekf'])} intervals, smoother "
+             f"{len(summary['contact']['smoother'])}"]
+    errors = summary.get("errors")
+    if errors:
+        lines.append(f"against the record's truth, from t = {errors['from_t']:g} s:")
+    for name, entry in (errors or {}).items():
+        if isinstance(entry, dict) and name != "against_mo_diff":
+            parts = [f"{k} {v:.3g}" for k, v in entry.items() if isinstance(v, float)]
+            lines.append(f"  {name}: " + ", ".join(parts))
+    for name, entry in (errors or {}).get("against_mo_diff", {}).items():
+        lines.append(f"  {name} / mo_diff: " + ", ".join(f"{k} {v:.2f}" for k, v in entry.items()))
+    return "\n".join(lines)
