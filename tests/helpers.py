@@ -2,19 +2,28 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
 import weakref
+from pathlib import Path
 
 import numpy as np
 from hypothesis import strategies as st
 
 
-def run_itogen(*args, cwd, timeout=600) -> subprocess.CompletedProcess:
-    """Run ``python -m itogen ARGS`` (the console script's module) in ``cwd``."""
+def robot_urdf(name: str) -> Path:
+    """The URDF of a robot the tests use, by name (``double_pendulum``)."""
+    return Path(__file__).resolve().parent / "fixtures" / "urdf" / f"{name}.urdf"
+
+
+def run_itogen(*args, cwd, timeout=600, env=None) -> subprocess.CompletedProcess:
+    """Run ``python -m itogen ARGS`` (the console script's module) in ``cwd``; ``env``: the
+    variables to set beside the inherited ones."""
     return subprocess.run([sys.executable, "-m", "itogen", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, timeout=timeout)
+                          capture_output=True, text=True, cwd=cwd, timeout=timeout,
+                          env=None if env is None else {**os.environ, **env})
 
 
 def assert_close(actual, expected, rtol: float, scale: float, what: str = "") -> None:
@@ -62,8 +71,9 @@ def workspace(model):
     return _WORKSPACES[model]
 
 
-#: One redraw of a progress bar (tqdm): ``label:  42%|███   | 3/7 [00:01<00:02], chunk 3``.
-PROGRESS_BAR = re.compile(r"[^\r\n]*?\d+%\|[^|\r\n]*\| \d+/\d+ \[[^\]\r\n]*\]"
+#: One redraw of a progress bar (tqdm): ``label:  42%|███   | 3/7 [00:01<00:02], chunk 3``,
+#: or one line of it in a log: ``label:  42% 3/7 [00:01<00:02], chunk 3``.
+PROGRESS_BAR = re.compile(r"[^\r\n]*?\d+%(?:\|[^|\r\n]*\|)? \d+/\d+ \[[^\]\r\n]*\]"
                           r"(, [^\r\n]*?)?(?=itogen: |[\r\n]|$)")
 
 

@@ -37,6 +37,8 @@ class Record:
     tau: np.ndarray
     truth: dict | None = None
     t: np.ndarray | None = None
+    #: Where it was read from (a file's path), for the messages that refuse it.
+    source: str = "the record"
 
     @property
     def n(self) -> int:
@@ -154,7 +156,7 @@ def _from_columns(t, qm, qs, tau, source) -> Record:
     if t.size < 3:
         raise DataError(f"{source}: {t.size} samples; a record needs at least 3")
     return Record(dt=uniform_dt(t, source), qm=qm.T.copy(), qs=qs.T.copy(), tau=tau.T.copy(),
-                  t=t)
+                  t=t, source=source)
 
 
 #: What a CSV record looks like, for the messages that refuse one.
@@ -165,17 +167,27 @@ def read_csv(path: Path) -> Record:
     """Read a CSV record; every problem is a :class:`DataError` naming the column or row."""
     source = str(path)
     header, rows = read_table(path, f"{CSV_FORMAT}, or an .npz", example="t,qm_1,...")
-    n = len({h for h in header if h.startswith("qm_")})
+    # n from whichever quantity the header has, so that what is missing is named in full
+    n = max(len({h for h in header if h.startswith(f"{k}_") and not h.startswith("tau_ext")})
+            for k in ("qm", "qs", "tau"))
     expected = (["t"] + [f"qm_{j + 1}" for j in range(n)] + [f"qs_{j + 1}" for j in range(n)]
                 + [f"tau_{j + 1}" for j in range(n)])
     if n == 0 or sorted(header) != sorted(expected):   # columns are found by name, any order
         wanted = ",".join(expected) if n else "t,qm_1..qm_n,qs_1..qs_n,tau_1..tau_n"
-        what = header_problems(header, expected if n else ["qm_1"])
+        what = header_problems(header, expected if n else ["t", "qm_1", "qs_1", "tau_1"])
         raise DataError(f"{source}: header must be {wanted}, in any order; got "
-                        f"{','.join(header)} ({what})")
+                        f"{','.join(header)} ({what}){_force_hint(header)}")
     data = numbers(rows, len(header), source)[:, [header.index(h) for h in expected]]
     return _from_columns(data[:, 0], data[:, 1:1 + n], data[:, 1 + n:1 + 2 * n],
                          data[:, 1 + 2 * n:], source)
+
+
+def _force_hint(header: list[str]) -> str:
+    """A pointer to ``itogen force`` for a record of one arm (q_…, tau_…, no master)."""
+    one_arm = any(h.startswith("q_") for h in header) and not any(
+        h.startswith(("qm_", "qs_")) for h in header)
+    return ("; this looks like one arm's record (t, q_…, tau_…): its external torque is "
+            "`itogen force`'s, a master–slave record is `itogen estimate`'s" if one_arm else "")
 
 
 def read_npz(path: Path) -> Record:

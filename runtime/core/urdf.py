@@ -91,6 +91,23 @@ def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
         return generate_model(Workspace(model, options), root, steps=bar)
 
 
+def urdf_joint_names(path, *, lock: Mapping[str, float | None] | None = None,
+                     fix_inertia: bool = False) -> list[str]:
+    """The joints of a URDF's model, in q's order, before its code is generated: from its
+    cached manifest when there is one, else from the model itself (seconds, where generating
+    takes minutes), so that a record can be checked against them first."""
+    path = Path(path)
+    check_urdf_path(path)
+    root = cache_dir() / "urdf" / generator_fingerprint() / cache_key(
+        path.read_bytes(), lock=lock, fix_inertia=fix_inertia)
+    for manifest in sorted(root.glob(f"*/{MANIFEST}")) if root.is_dir() else []:
+        return list(json.loads(manifest.read_text())["joint_names"])
+    from itogen.symbolic.dynamics.models import from_urdf  # the model only: nothing generated
+
+    return list(from_urdf(path, lock=lock, fix_inertia=fix_inertia).manifest_extra[
+        "joint_names"])
+
+
 def link_kinematics_for(path, link: str, *, lock: Mapping[str, float | None] | None = None,
                         fix_inertia: bool = False) -> Path:
     """The serialized ``link_kinematics(q) -> (R, p, J)`` of one link of a URDF's model, in

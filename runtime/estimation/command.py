@@ -54,11 +54,21 @@ def run_estimate(args) -> int:
         raise ItogenError("--executor, --scheduler, --workers, --checkpoint and --resume "
                           "apply to --trials M")
     scenario, model, options = args.scenario, args.model, urdf_options(args)
+    data = None
+    if args.data:                       # every input checked before any code is generated
+        from itogen.runtime.core.records import read_record
+
+        data = read_record(args.data)
     if args.urdf:
         from itogen.runtime.core.loader import read_manifest
+        from itogen.runtime.core.records import DataError
         from itogen.runtime.core.scenario import default_ch6_scenario, load_scenario
-        from itogen.runtime.core.urdf import generated_for_urdf
+        from itogen.runtime.core.urdf import generated_for_urdf, urdf_joint_names
 
+        joints = urdf_joint_names(args.urdf, **options)
+        if data is not None and data.n != len(joints):
+            raise DataError(f"{args.data}: {data.n} joints but {args.urdf} has {len(joints)} "
+                            f"({', '.join(joints)})")
         model = str(generated_for_urdf(args.urdf, **options))
         if scenario is not None:
             scenario = load_scenario(scenario, kind="ch6", model=model)
@@ -66,7 +76,7 @@ def run_estimate(args) -> int:
             scenario = default_ch6_scenario(read_manifest(Path(model)), model)
     elif args.scenario is None and args.data is None:
         raise ItogenError("give --scenario (ch6 or a .toml file), --data FILE or --urdf PATH")
-    result = job.run_estimate(scenario=scenario, data=args.data, model=model,
+    result = job.run_estimate(scenario=scenario, data=data, model=model,
                               samples=args.samples, method=args.method, sigma_e=args.sigma_e,
                               structure=args.structure, trials=args.trials, out=args.out,
                               seed=args.seed, campaign=campaign)

@@ -8,7 +8,14 @@ import numpy as np
 
 from itogen.runtime.core.errors import ItogenError
 from itogen.runtime.core.loader import load
-from itogen.runtime.core.records import read_record, refuse_non_finite, simulate_record, write_csv
+from itogen.runtime.core.records import (
+    DataError,
+    Record,
+    read_record,
+    refuse_non_finite,
+    simulate_record,
+    write_csv,
+)
 from itogen.runtime.core.scenario import Scenario, load_scenario
 from itogen.runtime.estimation.accuracy import monte_carlo
 from itogen.runtime.estimation.estimate import (
@@ -46,12 +53,13 @@ def summary(est: Estimate, record, force: dict | None, mc: dict | None) -> dict:
     }
 
 
-def run_estimate(*, scenario: str | None = None, data: str | None = None,
+def run_estimate(*, scenario: str | None = None, data: str | Record | None = None,
                  model: str | None = None, samples: int | None = None, method: str = "ls",
                  sigma_e: float | None = None, structure: str = "full", trials: int = 0,
                  out: str | None = None, seed: int = 0, progress: bool = True,
                  campaign: dict | None = None) -> dict:
-    """Simulate (``scenario``) or read (``data``) a record, estimate, summarise.
+    """Simulate (``scenario``) or read (``data``: a file, or a record already read) a record,
+    estimate, summarise.
 
     ``campaign``: :func:`runtime.core.campaign.run_campaign` options of the ``trials`` Monte Carlo
     records (default: local processes)."""
@@ -60,12 +68,11 @@ def run_estimate(*, scenario: str | None = None, data: str | None = None,
         raise ItogenError.naming(f"{{samples}} must be at least 3 (a record's length), not "
                                  f"{samples}")
     if data is not None:
+        record = data if isinstance(data, Record) else read_record(data)   # before any load
         gen = load(model or "phantom_omni")
-        record = read_record(data)
         if record.n != gen.n:
-            from itogen.runtime.core.records import DataError
-
-            raise DataError(f"{data}: {record.n} joints but model {gen.name} has {gen.n}")
+            raise DataError(f"{record.source}: {record.n} joints but model {gen.name} has "
+                            f"{gen.n}")
     else:
         sc = (scenario if isinstance(scenario, Scenario)
               else load_scenario(scenario or "ch6", kind="ch6"))

@@ -52,10 +52,20 @@ def add_force(p) -> None:
 def run_force(args) -> int:
     from itogen.runtime.force import run as job
 
-    model, link = args.model, None
+    model, link, data = args.model, None, args.data
+    job.check_options(sigma_q=args.sigma_q, K_O=args.k_o, cutoff=args.cutoff, alpha=args.alpha)
     if args.urdf:
-        from itogen.runtime.core.urdf import generated_for_urdf, link_kinematics_for
+        from itogen.runtime.core.urdf import (
+            generated_for_urdf,
+            link_kinematics_for,
+            urdf_joint_names,
+        )
 
+        # every input is checked before the code is generated: the record, and --tune's need
+        data = job.read_input(args.data, urdf_joint_names(args.urdf, **urdf_options(args)))
+        if args.tune and data[0].tau_ext is None:
+            raise ItogenError.naming("{tune} needs a record with its truth (columns "
+                                     f"tau_ext_…); {args.data} has none")
         model = str(generated_for_urdf(args.urdf, **urdf_options(args)))
         if args.link:
             link = (args.link, str(link_kinematics_for(args.urdf, args.link,
@@ -64,7 +74,7 @@ def run_force(args) -> int:
         urdf_options(args)                              # --lock without --urdf: refused
         if args.link:
             raise ItogenError("--link needs --urdf PATH (the links are the URDF's)")
-    summary = job.run_force(model, args.data, sigma_q=args.sigma_q, K_O=args.k_o,
+    summary = job.run_force(model, data, sigma_q=args.sigma_q, K_O=args.k_o,
                             cutoff=args.cutoff, alpha=args.alpha, link=link, tune=args.tune,
                             friction=not args.no_friction)
     if args.out:

@@ -28,7 +28,7 @@ from itogen.runtime.force.momentum import (
     run_momentum_observer,
 )
 from itogen.runtime.force.plots import plot_force
-from itogen.runtime.force.record import read_force_record
+from itogen.runtime.force.record import ForceRecord, read_force_record
 
 #: The estimators of force.csv, in column order.
 ESTIMATORS = ("ekf", "smoother", "mo_ekf", "mo_diff")
@@ -138,10 +138,31 @@ def tune_momentum_observers(mo_step, p_of, rec, run, settled, *, theta, coulomb=
     return best
 
 
-def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float = 25.0,
+def check_options(*, sigma_q: float | None, K_O: float, cutoff: float, alpha: float) -> None:
+    """Refuse, in one line, an option no estimate can run with (before any work)."""
+    require_positive(sigma_q, "sigma_q", "rad")
+    require_positive(K_O, "k_o", "1/s")
+    require_positive(cutoff, "cutoff", "Hz")
+    if not 0 < alpha < 1:
+        raise ItogenError.naming(f"{{alpha}} is a false-alarm probability per sample, between 0 "
+                                 f"and 1 (exclusive), not {alpha:g}")
+
+
+def read_input(data, joints: list[str]) -> tuple[ForceRecord, dict | None]:
+    """The record of ``data`` (a CSV, or a ROS 2 bag) for a robot of ``joints`` (q's order),
+    and what was done to a bag's samples (None for a CSV)."""
+    if Path(data).exists() and is_bag(Path(data)):
+        return read_joint_state_bag(data, joints)
+    return read_force_record(data, joints), None
+
+
+def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25.0,
               cutoff: float = 20.0, alpha: float = 1e-3, link: tuple[str, str] | None = None,
               tune: bool = False, friction: bool = True) -> dict:
     """Estimate τ_ext from the record ``data`` with the generated model folder ``model``.
+
+    ``data``: a record's path, or ``(record, bag)`` as :func:`read_input` read it (a command
+    reads it before generating the model's code).
 
     ``link``: ``(name, path of its serialized link_kinematics)`` adds the force at that link.
     ``tune`` (a record with its truth): the momentum observers at their best K_O and cutoff on
@@ -151,17 +172,13 @@ def run_force(model: str, data: str, *, sigma_q: float | None = None, K_O: float
     part of τ_ext).
     Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
     ``timings``) and, under ``"_series"``, the arrays force.csv is written from."""
-    require_positive(sigma_q, "sigma_q", "rad")
+    check_options(sigma_q=sigma_q, K_O=K_O, cutoff=cutoff, alpha=alpha)
     gen = load(model)
     joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
-    bag = None
-    if Path(data).exists() and is_bag(Path(data)):
-        rec, bag = read_joint_state_bag(data, joints)
-    else:
-        rec = read_force_record(data, joints)
+    rec, bag = data if isinstance(data, tuple) else read_input(data, joints)
     if tune and rec.tau_ext is None:
-        raise ItogenError.naming(f"{{tune}} needs a record with its truth (columns "
-                                 f"tau_ext_…); {data} has none")
+        raise ItogenError.naming("{tune} needs a record with its truth (columns "
+                                 "tau_ext_…); the record has none")
     theta, n, clock = gen.theta_nominal, gen.n, {}
     declared = gen.manifest.get("coulomb_friction")
     coulomb = np.asarray(declared, float) if friction and declared else None

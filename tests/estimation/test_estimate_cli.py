@@ -79,3 +79,22 @@ def test_diagonal_structure_prints_fixed_gains_as_fixed(tmp_path):
         for j in range(2):
             assert (result["crlb_std"][key][j][j] / result["sigma_e"]
                     <= full["crlb_std"][key][j][j] / full["sigma_e"] * (1 + 1e-9))
+
+
+def test_a_record_is_checked_before_the_robots_code_is_generated(tmp_path):
+    """A new user gave ``estimate --urdf`` one arm's record (t, q_…, tau_…): it generated and
+    compiled the robot's code for 28 s, then refused the header saying that t and tau_1 were
+    "not a record's column" although it requires them. Now it refuses at once, generates
+    nothing, names only what is really missing or extra, and points to ``itogen force``."""
+    from tests.helpers import robot_urdf
+
+    record = tmp_path / "rec.csv"
+    record.write_text("t,q_1,q_2,tau_1,tau_2\n" + "".join(f"{k / 1000},0,0,0,0\n"
+                                                          for k in range(5)))
+    cache = tmp_path / "cache"
+    proc = run_itogen("estimate", "--urdf", robot_urdf("double_pendulum"), "--data", record,
+                      cwd=tmp_path, env={"ITOGEN_CACHE_DIR": str(cache)}, timeout=120)
+    assert_refused(proc, "missing or misnamed: qm_1, qm_2, qs_1, qs_2",
+                   "not a record's column: q_1, q_2)", "`itogen force`")
+    assert proc.stderr.split("not a record's column:")[1].startswith(" q_1, q_2)")
+    assert not cache.exists(), "code was generated before the record was read"

@@ -289,3 +289,21 @@ def test_a_bag_without_the_robots_joints_is_refused(record_file, tmp_path):
     bag = write_bag(tmp_path / "other", rec, ["shoulder", "elbow"], extra_joint=False)
     proc = run_itogen("force", "--urdf", PENDULUM, "--data", bag, cwd=tmp_path)
     assert_refused(proc, "/joint_states has no joint joint1, joint2", "shoulder")
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--alpha", "2"], "--alpha is a false-alarm probability per sample, between 0 and 1"),
+    (["--k-o", "0"], "--k-o must be a positive number [1/s]"),
+    (["--tune"], "--tune needs a record with its truth"),
+], ids=["alpha", "k_o", "tune_without_truth"])
+def test_options_and_record_are_checked_before_the_code_is_generated(tmp_path, args, needle):
+    """``--alpha 2`` ran (χ² quantile NaN: no contact ever found); ``--tune`` on a record
+    without its truth was refused only after the code was generated."""
+    record = tmp_path / "rec.csv"
+    record.write_text("t,q_1,q_2,tau_1,tau_2\n" + "".join(f"{k / 1000},0,0,0,0\n"
+                                                          for k in range(5)))
+    cache = tmp_path / "cache"
+    proc = run_itogen("force", "--urdf", PENDULUM, "--data", record, *args, cwd=tmp_path,
+                      env={"ITOGEN_CACHE_DIR": str(cache)}, timeout=120)
+    assert_refused(proc, needle)
+    assert not cache.exists(), "code was generated before the inputs were checked"
