@@ -304,6 +304,9 @@ def test_reproduce_quick_writes_report(tmp_path, monkeypatch):
     assert "Table 4.4" in report and "m11" in report
     assert report.index("## Summary") < report.index("## Derived equations")
     assert "## Thesis results, one by one" in report and "**missing**" not in report
+    # its log is lines a reader can read: no numpy warnings (a quick run's gains have no late
+    # window), no redrawn bars
+    assert "Warning" not in proc.stderr and "\r" not in proc.stderr, proc.stderr[-2000:]
 
 
 # -- what a new user trips on ------------------------------------------------------------------
@@ -368,3 +371,15 @@ def test_derive_urdf_beyond_three_joints_prints_one_state_and_the_wait(tmp_path)
                   (model.q_lower + model.q_upper) / 2, 0.0)
     M = np.array(Workspace(model).function("M")(q0, model.param_nominal))
     np.testing.assert_allclose(printed.reshape(6, 6), M, rtol=1e-5, atol=1e-6 * abs(M).max())
+
+
+def test_progress_in_a_log_is_plain_lines(tmp_path):
+    """stderr captured (a log, CI): the progress of a long command is a few plain lines, not
+    tqdm's redraws and cursor moves (reproduce filled its log with escape codes)."""
+    proc = run_itogen("generate", "--model", "planar_arm_2", "--out", tmp_path / "g",
+                      cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "\r" not in proc.stderr and "\x1b" not in proc.stderr, proc.stderr[:300]
+    lines = proc.stderr.splitlines()
+    assert lines and all(line.startswith("generating planar_arm_2: ") for line in lines), lines
+    assert lines[-1].startswith("generating planar_arm_2: 100% ")

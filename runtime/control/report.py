@@ -185,16 +185,18 @@ def _run_stats(run) -> dict:
     late, transient = run.t >= 5.0, run.t < TRANSIENT_S
     e = np.abs(run.x[:n] - run.x_d[:n])
     with np.errstate(all="ignore"):
+        stats = {"max_abs_velocity": float(np.nanmax(np.abs(run.x[n:]))),
+                 "peak_error_transient": np.nanmax(e[:, transient], axis=1).tolist(),
+                 "peak_error_steady": np.nanmax(e[:, ~transient], axis=1).tolist()}
+        if not late.any():       # a run shorter than 5 s (a quick reproduce): no late window
+            return stats
         Kp = run.Kp[:, late]
         mean = np.abs(Kp.mean(axis=1))
         cv = np.where(Kp.std(axis=1) == 0, 0.0, Kp.std(axis=1) / np.where(mean > 0, mean,
                                                                             np.inf))
-        return {"max_abs_velocity": float(np.nanmax(np.abs(run.x[n:]))),
-                "peak_error_transient": np.nanmax(e[:, transient], axis=1).tolist(),
-                "peak_error_steady": np.nanmax(e[:, ~transient], axis=1).tolist(),
-                "gain_cv_late": cv.tolist(),
-                "gain_norm_late": float(np.median(np.linalg.norm(
-                    np.vstack([run.Kp[:, late], run.Kd[:, late]]), axis=0)))}
+        return stats | {"gain_cv_late": cv.tolist(),
+                        "gain_norm_late": float(np.median(np.linalg.norm(
+                            np.vstack([run.Kp[:, late], run.Kd[:, late]]), axis=0)))}
 
 
 def _velocity(out, base_seed, drawing, figures):

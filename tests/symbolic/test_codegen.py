@@ -265,7 +265,7 @@ def test_generation_reports_every_stage_and_ends_at_its_total(tmp_path):
         assert f"writing {group}.c" in record.names
     assert record.names[-1].startswith("serializing")
     stream = io.StringIO()
-    with Progress(1, "generating planar_arm_2", stream=stream) as bar:
+    with Progress(1, "generating planar_arm_2", stream=stream, terminal=True) as bar:
         drawn = writer.generate_model(Workspace(ws.model, ws.options), tmp_path / "b",
                                        steps=bar)
     last = stream.getvalue().rstrip().rsplit("\r", 1)[-1]
