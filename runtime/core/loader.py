@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 from itogen.runtime.core.compile import LoadError, compile_groups, compile_library, compiler
+from itogen.runtime.core.dynamics_api import PUBLIC, Dynamics
 from itogen.runtime.core.fastcall import FastFunction, VMFunction
 
 MANIFEST = "manifest.json"
@@ -40,17 +41,59 @@ def generated_root() -> Path:
 
 
 def resolve_folder(name_or_dir: str | os.PathLike) -> Path:
-    """``generated/<name>`` of the package for a bare name, else the folder path as given."""
+    """The folder of a model: for a bare name ``generated/<name>`` of the package, else a
+    URDF's model of that name that an earlier command built in the cache
+    (:func:`cached_urdf_model`); anything else is the folder path as given."""
     text = str(name_or_dir)
+    bare = os.sep not in text and "/" not in text
     candidate = generated_root() / text
-    if os.sep not in text and "/" not in text and (candidate / MANIFEST).is_file():
+    if bare and (candidate / MANIFEST).is_file():
         return candidate
     path = Path(name_or_dir)
     if path.is_dir():
         return path
+    if bare:
+        cached = cached_urdf_model(text)
+        if cached is not None:
+            return cached
     known = sorted(p.name for p in generated_root().iterdir() if (p / MANIFEST).is_file())
-    raise LoadError(f"no generated model {str(name_or_dir)!r} (known: {', '.join(known)}; "
-                    "or give a folder written by `itogen generate`)")
+    built = sorted({p.parent.name for p in _urdf_manifests("*")})
+    raise LoadError(f"no generated model {text!r}: the package has {', '.join(known)}"
+                    + (f", the cache has {', '.join(built)} (URDF models built earlier)"
+                       if built else "")
+                    + "; a URDF's model loads by its name once a command has built it (e.g. "
+                    "`itogen simulate --urdf FILE`), or give a folder written by "
+                    "`itogen generate`")
+
+
+def _urdf_manifests(name: str) -> list[Path]:
+    """The manifests of the URDF models named ``name`` in the cache (every generator's)."""
+    from itogen.runtime.core.compile import cache_dir
+
+    return sorted((cache_dir() / "urdf").glob(f"*/*/{name}/{MANIFEST}"))
+
+
+def cached_urdf_model(name: str) -> Path | None:
+    """The cache folder of the URDF model ``name`` that ``simulate --urdf`` and the other
+    commands built, or None. Of several, the one made without options (no locked joints,
+    no repaired inertia, no Chapter 5 group) and then the newest; two different URDFs of the
+    same robot name are ambiguous and refused, naming their folders."""
+    found = [m.parent for m in _urdf_manifests(name)
+             if json.loads(m.read_text()).get("format") == MANIFEST_FORMAT]
+    if not found:
+        return None
+    plain = [f for f in found if "-" not in f.parent.name] or found
+    urdfs = sorted({f.parent.name.split("-")[0] for f in plain})
+    if len(urdfs) > 1:
+        raise LoadError(f"model {name!r} was built from {len(urdfs)} different URDFs in the "
+                        f"cache; load one by its folder: "
+                        + ", ".join(str(max((f for f in plain if f.parent.name.startswith(u)),
+                                            key=_mtime)) for u in urdfs))
+    return max(plain, key=_mtime)
+
+
+def _mtime(folder: Path) -> float:
+    return (folder / MANIFEST).stat().st_mtime
 
 
 #: Verified manifests by folder, with the (size, mtime) of every file they were verified at.
@@ -102,8 +145,11 @@ def read_manifest(folder: Path) -> dict:
     return manifest
 
 
-class GeneratedModel:
-    """A generated model's Functions as attributes (each θ last) plus ``theta_nominal``."""
+class GeneratedModel(Dynamics):
+    """A generated model's Functions as attributes (each θ last) plus ``theta_nominal``, and
+    its dynamics by the names a user looks for (:class:`~.dynamics_api.Dynamics`:
+    ``mass_matrix``, ``bias_forces``, ``gravity``, ``forward_dynamics``,
+    ``inverse_dynamics``)."""
 
     def __init__(self, folder: Path, manifest: dict, functions: dict, library: Path | None,
                  *, compiled: bool | None = None):
@@ -131,6 +177,8 @@ class GeneratedModel:
         """``name`` as a numpy-in, numpy-out callable: the compiled C through ctypes (no DM
         conversion), or the CasADi VM without a compiler. Not thread-safe: one per thread."""
         if name not in self._fast:
+            if name not in self.manifest["functions"]:
+                raise AttributeError(self._unknown(name))
             fn = getattr(self, name)
             compiled = self.manifest["functions"][name].get("compiled", True)
             library = self.library_for(name) if compiled else None
@@ -180,8 +228,17 @@ class GeneratedModel:
             return functions[name]
         if name in self.__dict__.get("_lazy", {}):
             return self._load_lazy(name)
-        raise AttributeError(f"generated model {self.__dict__.get('name')!r} has no "
-                             f"function {name!r}")
+        raise AttributeError(self._unknown(name))
+
+    def _unknown(self, name: str) -> str:
+        """What a name that is no generated function is, or which names there are."""
+        model = self.__dict__.get("name")
+        if name in PUBLIC:
+            return (f"{name!r} of model {model!r} is a method, gen.{name}(…), built on the "
+                    f"generated {PUBLIC[name]}; fast() takes a generated function's name")
+        return (f"generated model {model!r} has no function {name!r}; its dynamics by name: "
+                f"{', '.join(PUBLIC)}; its generated functions: "
+                f"{', '.join(sorted(self.__dict__.get('manifest', {}).get('functions', {})))}")
 
     def __dir__(self):
         return [*super().__dir__(), *self._functions]
