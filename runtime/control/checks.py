@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from itogen.runtime.core.checks import Check
+from itogen.runtime.core.checks import Check, claim
 from itogen.runtime.model.checks import SEED
 
 
@@ -57,7 +57,8 @@ def check_gain_nlp(law: str) -> Callable[[], Check]:
                 lam_ipopt = float(sol["lam_g"][-1])   # CasADi: ∇f + ∇gᵀλ = 0, so λ > 0
                 worst_lam = max(worst_lam, abs(lam_ipopt - lam) / lam)
         worst = max(worst_K, worst_lam)
-        return Check(f"gain_nlp_equals_closed_form[{law}]", worst <= 1e-6, worst, 1e-6,
+        return claim(f"gain_nlp_equals_closed_form[{law}]", "max relative error", worst, "≤",
+                     1e-6,
                      f"IPOPT on (3.26), = E and ≤ E forms, 8 problems (Q_t = I and random SPD): "
                      f"‖K̃−K̃_3.30‖/‖K̃‖ ≤ {worst_K:.1e}, |λ−λ_3.29|/λ ≤ {worst_lam:.1e}; "
                      f"IPOPT: {', '.join(sorted(statuses))}")

@@ -108,8 +108,13 @@ def _ekf(ctx):
         ok &= all(v is not None and v < sigma_v for v in obs)
         parts.append(f"{sc}: RMS(q̂ − q) {_mrad(obs)} mrad vs encoder noise σ_v = "
                      f"{1e3 * sigma_v:.3g} mrad")
-    return Finding("CD-EKF from positions only (RK4 prediction, Joseph update); "
-                   + "; ".join(parts), _verdict(ok))
+    from itogen.symbolic.stochastic.observers.cd_ekf import EKF_SCHEME_DESCRIPTIONS
+
+    default, rk4 = (EKF_SCHEME_DESCRIPTIONS[k] for k in ("rosenbrock", "rk4"))
+    return Finding(f"CD-EKF from positions only, Joseph update; its prediction is {default} "
+                   f"(itogen's default, where the thesis integrates by RK4; {rk4} is generated "
+                   "beside it as ekf_propagate_rk4 for comparison); " + "; ".join(parts),
+                   _verdict(ok))
 
 
 not_applicable("a derivation step (the observer-error linearisation); what it feeds, the "

@@ -1,19 +1,27 @@
-"""What every check is: one machine-checkable claim with its measured value and tolerance
-(:class:`Check`), the relative error they use, and running a list of them."""
+"""What every check is: one machine-checkable claim — what it measures, the value, the limit
+it is held to and how (:class:`Check`, made by :func:`claim`) — the relative error most of
+them use, and running a list of them."""
 
 from __future__ import annotations
 
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
+#: How a check's value must compare with its limit to pass.
+RELATIONS = {"≤": lambda v, lim: v <= lim, "<": lambda v, lim: v < lim,
+             "≥": lambda v, lim: v >= lim, ">": lambda v, lim: v > lim}
 
 
 @dataclass
 class Check:
-    """One claim: passed, the measured value, the tolerance it is held to, a sentence."""
+    """One claim: what was measured (``measures``), its ``value``, and the limit it is held to:
+    it passes when ``value <relation> tolerance`` and every condition of ``also`` holds (a
+    second requirement the claim makes, named: ``{"compiled": True}``). ``detail`` says the
+    rest in a sentence. Build one with :func:`claim`."""
 
     name: str
     passed: bool
@@ -21,13 +29,42 @@ class Check:
     tolerance: float
     detail: str
     seconds: float = math.nan      # how long the check took (set by :func:`run`)
+    relation: str = "≤"
+    measures: str = ""
+    also: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         d = asdict(self)
         d["passed"] = bool(d["passed"])
         for key in ("value", "tolerance", "seconds"):  # JSON has no NaN
             d[key] = float(d[key]) if math.isfinite(d[key]) else None
+        d["also"] = {k: bool(v) for k, v in self.also.items()}
         return d
+
+    @property
+    def required(self) -> str:
+        """``≤ 1e-12`` (and the side conditions): what the value must be to pass."""
+        if not math.isfinite(self.tolerance):
+            return "—"
+        return " and ".join([f"{self.relation} {self.tolerance:.3g}", *self.also])
+
+    @property
+    def measured(self) -> str:
+        """``max relative error 3.1e-16``: what was measured, and its value."""
+        failed = [k for k, ok in self.also.items() if not ok]
+        return (f"{self.measures} {self.value:.3g}".strip()
+                + (f" (not: {', '.join(failed)})" if failed else ""))
+
+
+def claim(name: str, measures: str, value: float, relation: str, limit: float, detail: str,
+          *, also: dict | None = None) -> Check:
+    """The :class:`Check` that ``value <relation> limit`` (and each condition of ``also``)."""
+    value = float(value)
+    also = {k: bool(v) for k, v in (also or {}).items()}
+    passed = bool(math.isfinite(value) and RELATIONS[relation](value, limit)) and all(
+        also.values())
+    return Check(name, passed, value, float(limit), detail, relation=relation,
+                 measures=measures, also=also)
 
 
 def rel_error(a, b) -> float:
@@ -59,7 +96,8 @@ def run(checks: list[Callable[[], Check]], progress: Callable[[str], None] | Non
         try:
             result = check()
         except Exception as exc:  # report, don't crash: `check` must print its table
-            result = Check(label, False, math.nan, math.nan, f"raised {type(exc).__name__}: {exc}")
+            result = Check(label, False, math.nan, math.nan, f"raised {type(exc).__name__}: {exc}",
+                           measures="raised")
         result.seconds = time.perf_counter() - start
         if progress:
             progress(f"[{k}/{len(checks)}] {result.name}: {'ok' if result.passed else 'FAILED'}")

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from itogen.runtime.core.checks import Check, rel_error
+from itogen.runtime.core.checks import Check, claim, rel_error
 
 #: Monte Carlo of the efficiency check (thesis §6.7): thesis gains, records of 100 s.
 MC_TRIALS = 400
@@ -38,9 +38,9 @@ def check_regression_printed() -> Check:
         Yi = np.linalg.inv(Y)
         worst = max(worst, rel_error(J0, (Yi @ X).T @ (Yi @ X)),
                     rel_error(b0.ravel(), ((Yi @ X).T @ (Yi @ xi)).ravel()))
-    return Check("regression_equals_printed_6.26", worst <= 1e-12, worst, 1e-12,
+    return claim("regression_equals_printed_6.26", "max relative error", worst, "≤", 1e-12,
                  "whitened normal-equation terms vs ξ, X, Y of (6.26) (sign of X fixed) "
-                 "inverted numerically, max relative error")
+                 "inverted numerically")
 
 
 def check_nlp_equals_ls() -> Check:
@@ -55,7 +55,7 @@ def check_nlp_equals_ls() -> Check:
         worst = max(worst, float(np.linalg.norm(nlp.kappa - ls.kappa) / np.linalg.norm(ls.kappa)))
         if sigma is None:
             worst = max(worst, abs(nlp.sigma_e - ls.sigma_e) / ls.sigma_e)
-    return Check("mle_nlp_equals_ls", worst <= 1e-6, worst, 1e-6,
+    return claim("mle_nlp_equals_ls", "max relative error", worst, "≤", 1e-6,
                  f"IPOPT on −log p vs the closed-form MLE (6.29), σ_E joint and given, "
                  f"{rec.samples} samples; IPOPT: {', '.join(statuses)}")
 
@@ -70,9 +70,9 @@ def check_within_crlb() -> Check:
     z = float(np.max(np.abs(est.kappa - truth) / np.sqrt(np.diag(est.crlb))))
     corr = min(force_accuracy(force_estimate(gen, rec, est)["W_hat"],
                               rec.truth["W"][:, 2:])["correlation"])
-    return Check("mle_within_4_crlb_std_and_force_correlation", z <= 4 and corr >= 0.999, z, 4.0,
-                 f"max |K̂ − K| / CRLB std = {z:.2f} (≤ 4) over the {truth.size} gains; "
-                 f"min correlation of Ŵ with W = {corr:.6f} (≥ 0.999); ch6, seed 0")
+    return claim("mle_within_4_crlb_std_and_force_correlation", "max |K̂ − K| / CRLB std", z,
+                 "≤", 4.0, f"over the {truth.size} gains; min correlation of Ŵ with W = "
+                 f"{corr:.6f}; ch6, seed 0", also={"corr(Ŵ, W) ≥ 0.999": corr >= 0.999})
 
 
 def check_thesis_gains_unstable() -> Check:
@@ -82,7 +82,8 @@ def check_thesis_gains_unstable() -> Check:
     gen, sc, _ = _setup(samples=10)
     radius = analytic_crlb(gen, sc, 1)["spectral_radius"]
     rate = math.log(radius) / sc.data["dt"]
-    return Check("ch6_thesis_gains_discrete_slave_unstable", radius > 1, radius, 1.0,
+    return claim("ch6_thesis_gains_discrete_slave_unstable", "spectral radius of A", radius,
+                 ">", 1.0,
                  f"spectral radius of A (6.44) at the master's rest point = {radius:.7f} > 1: "
                  f"δq grows e-fold every {1 / rate:.0f} s, so (6.55) has no stationary "
                  "covariance; passes when detected")
@@ -98,7 +99,8 @@ def check_crlb_analytic() -> Check:
     analytic = np.diag(analytic_crlb(gen, sc, rec.samples)["crlb"])
     ratio = analytic / observed
     worst = float(np.max(np.abs(np.log2(ratio))))
-    return Check("crlb_analytic_vs_observed", worst <= 1.0, float(2**worst), 2.0,
+    return claim("crlb_analytic_vs_observed", "worst factor between them", 2.0 ** worst, "≤",
+                 2.0,
                  "analytic CRLB (6.55, LTI model at the master's rest point) / observed "
                  f"σ_E² J₀⁻¹ per entry: {np.array2string(ratio, precision=2)} "
                  "(ch6-long, 200 s); within a factor 2 — the master moves, the model does not")
@@ -110,12 +112,13 @@ def check_monte_carlo() -> Check:
     gen, sc, _ = _setup(samples=10)
     mc = monte_carlo(gen, sc, trials=MC_TRIALS, samples=MC_SAMPLES, reuse=True)
     var, bias = mc["var_over_crlb"], mc["bias_over_crlb_std"]
-    ok = bool(np.all((var >= 0.8) & (var <= 1.25)) and np.all(np.abs(bias) < 0.2))
-    return Check("mle_monte_carlo_efficiency", ok, float(np.max(np.abs(var - 1))), 0.25,
+    return claim("mle_monte_carlo_efficiency", "smallest variance / CRLB", np.min(var), "≥", 0.8,
                  f"{MC_TRIALS} records of {MC_SAMPLES} samples, thesis gains: variance / CRLB "
                  f"per entry {np.array2string(var, precision=2)} (in [0.8, 1.25], sampling "
                  f"sd {mc['var_ratio_std']:.2f}); bias / CRLB std "
-                 f"{np.array2string(bias, precision=2)} (|·| < 0.2)")
+                 f"{np.array2string(bias, precision=2)}",
+                 also={"variance / CRLB ≤ 1.25": np.all(var <= 1.25),
+                       "|bias| / CRLB std < 0.2": np.all(np.abs(bias) < 0.2)})
 
 
 def estimation_checks(*, quick: bool = False):

@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from itogen.runtime.core.checks import Check, rel_error
+from itogen.runtime.core.checks import Check, claim, rel_error
 
 #: Random states per check.
 N_STATES = 64
@@ -71,9 +71,8 @@ def check_phantom_thesis_N() -> Check:
     model = phantom_omni("consistent")
     q, qdot = _states(model)
     err = rel_error(_model_N(model, q, qdot), thesis_N(q, qdot, model.param_nominal))
-    return Check("phantom_N_equals_thesis_4.6_4.7", err <= 1e-12, err, 1e-12,
-                 "derived N (consistent m11) vs printed N1, N3 at "
-                 f"{N_STATES} random states, max relative error")
+    return claim("phantom_N_equals_thesis_4.6_4.7", "max relative error", err, "≤", 1e-12,
+                 f"derived N (consistent m11) vs printed N1, N3 at {N_STATES} random states")
 
 
 def check_phantom_printed_m11() -> Check:
@@ -89,13 +88,12 @@ def check_phantom_printed_m11() -> Check:
     predicted = np.column_stack([shift * qdot[:, 0] * qdot[:, 1], -0.5 * shift * qdot[:, 0]**2])
     discrepancy = float(np.abs(gap).max() / np.abs(ref).max())
     residual = rel_error(gap, predicted)
-    detected = discrepancy > 1e-6 and residual <= 1e-10
-    return Check(
-        "phantom_printed_m11_inconsistent", detected, discrepancy, 1e-6,
+    return claim(
+        "phantom_printed_m11_inconsistent", "relative gap of N", discrepancy, ">", 1e-6,
         "printed m11 (4.4) gives N differing from (4.6–4.7) by up to "
         f"{discrepancy:.3g} (relative); the gap is ΔN1 = √2(α5−α4) q̇1q̇3 sin(q3+π/4), "
         f"ΔN3 = −(√2/2)(α5−α4) q̇1² sin(q3+π/4) to {residual:.1e}; passes when detected",
-    )
+        also={"the gap is the closed form's to 1e-10": residual <= 1e-10})
 
 
 def planar2_closed_form(q, qdot, theta):
@@ -125,8 +123,8 @@ def check_planar2_closed_form() -> Check:
     M_ref, N_ref = planar2_closed_form(q, qdot, model.param_nominal)
     M = _batch(_workspace(model).function("M"), q, theta)
     err = max(rel_error(M, M_ref), rel_error(_model_N(model, q, qdot), N_ref))
-    return Check("planar2_equals_closed_form", err <= 1e-12, err, 1e-12,
-                 "planar 2-link M, N vs the textbook closed form, max relative error")
+    return claim("planar2_equals_closed_form", "max relative error", err, "≤", 1e-12,
+                 "planar 2-link M, N vs the textbook closed form")
 
 
 def _model(source: str):
@@ -149,8 +147,8 @@ def check_casadi_vs_sympy(name: str, *, build: Callable | None = None) -> Callab
         M = np.array([model.M(qi) for qi in q])
         N = np.array([model.N(qi, vi) for qi, vi in zip(q, qdot)])
         err = max(rel_error(M, M_ref), rel_error(N, N_ref))
-        return Check(f"casadi_equals_sympy[{name}]", err <= 1e-12, err, 1e-12,
-                     "CasADi vs independent sympy derivation of M, N, max relative error")
+        return claim(f"casadi_equals_sympy[{name}]", "max relative error", err, "≤", 1e-12,
+                     "CasADi vs independent sympy derivation of M, N")
 
     run.__name__ = f"casadi_equals_sympy[{name}]"
     return run
@@ -176,8 +174,8 @@ def check_psi_jac_fd(name: str, *, build: Callable | None = None) -> Callable[[]
                  - np.array(psi(x - E[k], tau, model.param_nominal))).ravel() / (2 * h)
                 for k in range(n2)])
             worst = max(worst, rel_error(J_fd, J))
-        return Check(f"psi_jac_equals_central_differences[{name}]", worst <= 1e-6, worst, 1e-6,
-                     f"exact psi_jac vs central differences (h = {h:g}), max relative error")
+        return claim(f"psi_jac_equals_central_differences[{name}]", "max relative error", worst,
+                     "≤", 1e-6, f"exact psi_jac vs central differences (h = {h:g})")
 
     run.__name__ = f"psi_jac_equals_central_differences[{name}]"
     return run
@@ -214,10 +212,10 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
                 worst_file = max(worst_file, *map(rel_error, _outputs(saved, args), ref))
         worst = max(worst_c, worst_file)
         kind = "compiled C" if generated.compiled else "NO compiler: VM fallback"
-        return Check(f"generated_equals_vm[{name}]", generated.compiled and worst <= 1e-12,
-                     worst, 1e-12,
+        return claim(f"generated_equals_vm[{name}]", "max relative error", worst, "≤", 1e-12,
                      f"{kind} vs in-memory Function: {worst_c:.1e}; .casadi files: "
-                     f"{worst_file:.1e}; {len(compiled)} functions")
+                     f"{worst_file:.1e}; {len(compiled)} functions",
+                     also={"compiled": generated.compiled})
 
     run.__name__ = f"generated_equals_vm[{name}]"
     return run

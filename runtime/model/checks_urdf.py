@@ -13,7 +13,8 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from itogen.runtime.model.checks import Check, check_casadi_vs_sympy, check_psi_jac_fd, rel_error
+from itogen.runtime.core.checks import Check, claim, rel_error
+from itogen.runtime.model.checks import check_casadi_vs_sympy, check_psi_jac_fd
 
 #: The sympy twin is run for URDF models up to this many joints (its Lagrangian grows fast).
 SYMPY_MAX_N = 3
@@ -117,9 +118,9 @@ def check_pinocchio(path: str, build: Callable) -> Callable[[], Check]:
             worst = max(worst, rel_error(np.array(M_f(q, theta)), M_ref),
                         rel_error(np.array(N_f(q, v, theta)).ravel(), N_ref),
                         rel_error(a, a_ref))
-        return Check(f"urdf_equals_pinocchio[{model.name}]", worst <= 1e-10, worst, 1e-10,
-                     f"CRBA, RNEA + damping, forward dynamics vs Pinocchio at {N_STATES} "
-                     "random states, max relative error")
+        return claim(f"urdf_equals_pinocchio[{model.name}]", "max relative error", worst, "≤",
+                     1e-10, f"CRBA, RNEA + damping, forward dynamics vs Pinocchio at {N_STATES} "
+                     "random states")
 
     run.__name__ = "urdf_equals_pinocchio"
     return run

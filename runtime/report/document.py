@@ -43,8 +43,8 @@ def anchor(heading: str) -> str:
 
 def check_table(checks) -> str:
     """A Markdown table of :class:`runtime.model.checks.Check` results."""
-    rows = ["| check | passed | value | tolerance | detail |", "|---|---|---|---|---|"]
+    rows = ["| check | passed | measured | required to pass | detail |", "|---|---|---|---|---|"]
     for c in checks:
-        rows.append(f"| `{c.name}` | {'yes' if c.passed else '**NO**'} | {c.value:.3g} | "
-                    f"{c.tolerance:.0e} | {c.detail} |")
+        rows.append(f"| `{c.name}` | {'yes' if c.passed else '**NO**'} | {c.measured} | "
+                    f"{c.required} | {c.detail} |")
     return "\n".join(rows)

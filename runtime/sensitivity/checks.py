@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from itogen.runtime.core.checks import Check
+from itogen.runtime.core.checks import Check, claim
 
 TRIALS = 40
 
@@ -18,45 +18,49 @@ def _result() -> dict:
 
 def check_gradient() -> Check:
     err = _result()["grad_check_max_rel_error"]
-    return Check("sensitivity_gradient_ad_vs_central_differences", err <= 1e-5, err, 1e-5,
-                 "reverse-mode AD of the predicted noise MSE w.r.t. ω0, ζ0 and the robot's θ "
-                 "vs central differences of the compiled prediction, max relative error")
+    return claim("sensitivity_gradient_ad_vs_central_differences", "max relative error", err,
+                 "≤", 1e-5, "reverse-mode AD of the predicted noise MSE w.r.t. ω0, ζ0 and the "
+                 "robot's θ vs central differences of the compiled prediction")
 
 
 def check_monte_carlo() -> Check:
     r = _result()
     mc = r["mse_monte_carlo"]
     z = abs(r["mse_predicted"] - mc["mean"]) / mc["std_of_mean"]
-    return Check("sensitivity_prediction_vs_monte_carlo", z <= 3.0, z, 3.0,
+    return claim("sensitivity_prediction_vs_monte_carlo",
+                 "|prediction − Monte Carlo| in standard errors", z, "≤", 3.0,
                  f"gains +10 %, θ at the box's upper corner: predicted E‖ξ‖² "
                  f"{r['mse_predicted']:.5g} vs Monte Carlo {mc['mean']:.5g} ± "
-                 f"{mc['std_of_mean']:.2g} ({mc['trials']} runs); value = |difference| in "
-                 "standard errors of the Monte Carlo mean")
+                 f"{mc['std_of_mean']:.2g} ({mc['trials']} runs)")
 
 
 def check_bounds() -> Check:
     r = _result()
     printed, corrected = r["bounds_printed_d"], r["bounds_corrected_d"]
     ratio = corrected["ratio_terms"]
-    holds = all(b[k] for b in (printed, corrected) for k in ("holds_terms", "holds_5_28"))
-    return Check("sensitivity_bounds_5.24_5.28_hold", holds, ratio, 1.0,
+    return claim("sensitivity_bounds_5.24_5.28_hold", "corrected bound / MSE", ratio, "≥", 1.0,
                  f"term-wise bound and (5.28) as printed ≥ predicted {r['mse_predicted']:.3g}, "
                  f"with d = matrix size {printed['d']:.0f} (as printed: {printed['sum']:.3g}, "
                  f"{printed['printed_5_28']:.3g}) and d = κ(V) = {corrected['d']:.0f} "
                  f"(corrected: {corrected['sum']:.3g}, {corrected['printed_5_28']:.3g}); they "
                  f"hold, but {ratio:.1e}× the value with d = κ(V) "
-                 f"(α0 = {r['bound_constants']['alpha0']:.3g}); value = corrected bound / MSE")
+                 f"(α0 = {r['bound_constants']['alpha0']:.3g})",
+                 also={"the printed bounds hold": printed["holds_terms"] and printed["holds_5_28"],
+                       "the corrected ones hold": (corrected["holds_terms"]
+                                                   and corrected["holds_5_28"])})
 
 
 def check_worst_case() -> Check:
     wc = _result()["worst_case"]
     z = abs(wc["mse_predicted"] - wc["mse_simulated"]) / wc["mse_simulated_std_of_mean"]
     worse = wc["mse_predicted"] > wc["mse_nominal_predicted"]
-    return Check("sensitivity_worst_case_confirmed", z <= 3.0 and worse, z, 3.0,
+    return claim("sensitivity_worst_case_confirmed",
+                 "|predicted − simulated| in standard errors", z, "≤", 3.0,
                  f"IPOPT worst θ (box position {[round(p, 2) for p in wc['box_position']]}): "
                  f"predicted steady-state E‖ξ‖² {wc['mse_predicted']:.5g} (nominal "
                  f"{wc['mse_nominal_predicted']:.5g}), simulated {wc['mse_simulated']:.5g} ± "
-                 f"{wc['mse_simulated_std_of_mean']:.2g}; value in standard errors")
+                 f"{wc['mse_simulated_std_of_mean']:.2g}",
+                 also={"worse than the nominal θ": worse})
 
 
 def sensitivity_checks(*, quick: bool = False):

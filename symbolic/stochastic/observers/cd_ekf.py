@@ -17,8 +17,14 @@ from itogen.symbolic.stochastic.observers.common import (
 )
 from itogen.symbolic.stochastic.observers.common import symmetric_product as sym_product
 
-#: How the EKF may predict (:func:`ekf_propagate`'s ``scheme``; ``GenerateOptions.ekf_scheme``).
-EKF_SCHEMES = ("rosenbrock", "rk4", "rk4-exact")
+#: How the EKF may predict (:func:`ekf_propagate`'s ``scheme``; ``GenerateOptions.ekf_scheme``),
+#: the first the default, each as the report and the docs describe it.
+EKF_SCHEME_DESCRIPTIONS = {
+    "rosenbrock": "one L-stable Rosenbrock (ROS2) step, Φ its stability matrix",
+    "rk4": "the thesis's RK4 step (§4.5), Φ by a series in psi_jac",
+    "rk4-exact": "the thesis's RK4 step (§4.5), Φ its exact Jacobian",
+}
+EKF_SCHEMES = tuple(EKF_SCHEME_DESCRIPTIONS)
 
 #: ``ekf_propagate_rk4`` (the thesis's RK4 prediction) is generated beside the default for
 #: models up to this many joints, for comparison.
