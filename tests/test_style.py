@@ -58,6 +58,8 @@ def test_generated_descriptions_cite_what_is_in_the_repository():
         assert not OUTSIDE.search(description), (manifest, description)
 
 
+#: The modules that are the command line: they speak of flags (a capability's command.py too).
+CLI = ("itogen.runtime.cli", "itogen.runtime.core.campaign_args", "itogen.runtime.core.arguments")
 #: A command-line flag written into a string.
 FLAG = re.compile(r"(^|[\s(])--[a-z][a-z-]+")
 
@@ -67,7 +69,7 @@ def test_library_errors_name_parameters_not_flags():
     the CLI: symbolic.messages); only the CLI writes flags."""
     bad = []
     for name, path in modules().items():
-        if name in ("itogen.runtime.cli", "itogen.runtime.core.campaign_args"):
+        if name in CLI or name.endswith(".command"):
             continue
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Raise) and node.exc is not None:

@@ -200,7 +200,7 @@ SLOWER_MACHINE_FACTOR = 3.0
 
 def committed_bytes(name: str) -> int:
     """Bytes of a committed generated folder."""
-    from itogen.runtime.core.loader import resolve_folder
+    from itogen.runtime.core.folders import resolve_folder
 
     return sum(p.stat().st_size for p in resolve_folder(name).iterdir() if p.is_file())
 

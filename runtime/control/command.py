@@ -43,7 +43,8 @@ def add_simulate(p) -> None:
 
 
 def run_simulate(args) -> int:
-    from itogen.runtime.control.simulate import divergence_lines, loop_groups, simulate
+    from itogen.runtime.control.simulate import loop_groups, simulate
+    from itogen.runtime.control.summary_text import divergence_lines
     from itogen.runtime.core.scenario import scenario_and_model
 
     scenario, model = scenario_and_model(
@@ -72,7 +73,7 @@ def run_simulate(args) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        from itogen.runtime.control.simulate import format_summary
+        from itogen.runtime.control.summary_text import format_summary
 
         print(format_summary(summary))
     return 0

@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from itogen.runtime.core.errors import ItogenError
-from itogen.runtime.core.loader import GeneratedModel, generated_root, load
+from itogen.runtime.core.folders import generated_root
+from itogen.runtime.core.loader import GeneratedModel, load
 from itogen.runtime.core.progress import Progress
 
 EXECUTORS = ("auto", "processes", "serial", "dask")

@@ -120,7 +120,8 @@ def _read_toml(path: Path) -> dict:
 def _model_defaults(model: str, kind: str, defaults: dict, source: str) -> dict:
     """``defaults`` (the Phantom's) for the Phantom, else the model's own default scenario's
     tree, for a scenario file to change."""
-    from itogen.runtime.core.loader import LoadError, read_manifest, resolve_folder
+    from itogen.runtime.core.folders import resolve_folder
+    from itogen.runtime.core.loader import LoadError, read_manifest
 
     try:
         folder = resolve_folder(model)
@@ -136,7 +137,8 @@ def _model_defaults(model: str, kind: str, defaults: dict, source: str) -> dict:
 
 
 def _model_dof(model: str, source: str) -> int:
-    from itogen.runtime.core.loader import LoadError, read_manifest, resolve_folder
+    from itogen.runtime.core.folders import resolve_folder
+    from itogen.runtime.core.loader import LoadError, read_manifest
 
     try:
         return int(read_manifest(resolve_folder(model))["n"])

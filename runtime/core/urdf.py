@@ -20,7 +20,7 @@ from pathlib import Path
 
 from itogen.runtime.core.compile import cache_dir
 from itogen.runtime.core.errors import ItogenError
-from itogen.runtime.core.loader import MANIFEST, MANIFEST_FORMAT
+from itogen.runtime.core.folders import MANIFEST, MANIFEST_FORMAT
 from itogen.runtime.core.progress import Progress
 
 

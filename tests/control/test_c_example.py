@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from itogen.runtime.control.c_example import CFLAGS, write_c_example
+from itogen.runtime.core.folders import resolve_folder as folder_of
 from itogen.runtime.core.loader import read_manifest
-from itogen.runtime.core.loader import resolve_folder as folder_of
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
                                 reason="needs cc and make")
