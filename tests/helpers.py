@@ -1,4 +1,5 @@
-"""Helpers shared by the tests: scaled closeness, hypothesis strategies, stderr's lines."""
+"""Helpers shared by the tests: the robots' URDFs, scaled closeness, hypothesis strategies,
+stderr's lines."""
 
 from __future__ import annotations
 
@@ -6,9 +7,21 @@ import re
 import subprocess
 import sys
 import weakref
+from pathlib import Path
 
 import numpy as np
 from hypothesis import strategies as st
+
+#: The URDF files that are for the tests alone (tests/fixtures/urdf/README.md lists them).
+FIXTURES = Path(__file__).resolve().parent / "fixtures" / "urdf"
+
+
+def robot_urdf(name: str) -> Path:
+    """The URDF of the robot ``name`` (a file's stem): the installed package's own file where
+    itogen ships it (``itogen.runtime.robots``), else the test fixture."""
+    from itogen.runtime.robots import robot_names, robot_path
+
+    return robot_path(name) if name in robot_names() else FIXTURES / f"{name}.urdf"
 
 
 def run_itogen(*args, cwd, timeout=600) -> subprocess.CompletedProcess:

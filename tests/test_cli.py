@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers import run_itogen, stderr_lines
+from tests.helpers import robot_urdf, run_itogen, stderr_lines
 
 ROOT = Path(__file__).resolve().parent.parent
 SUBCOMMANDS = ("derive", "generate", "check", "simulate", "c-example", "force", "reproduce")
@@ -332,13 +332,11 @@ def test_sensitivity_help_lists_only_what_it_accepts(tmp_path):
 
 # -- derive of a URDF --------------------------------------------------------------------------
 
-URDFS = ROOT / "tests" / "fixtures" / "urdf"
-
 
 def test_derive_urdf_prints_floats_at_six_digits(tmp_path):
     """It printed 60-digit fractions; a URDF's M and N now print at its inertial values with
     6 significant digits, and say so."""
-    proc = run_itogen("derive", "--urdf", URDFS / "double_pendulum.urdf", cwd=tmp_path)
+    proc = run_itogen("derive", "--urdf", robot_urdf("double_pendulum"), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
     assert "6 significant digits" in out.splitlines()[1], out
@@ -356,13 +354,13 @@ def test_derive_urdf_beyond_three_joints_prints_one_state_and_the_wait(tmp_path)
     from itogen.symbolic.codegen.workspace import Workspace
     from itogen.symbolic.dynamics.models import from_urdf
 
-    proc = run_itogen("derive", "--urdf", URDFS / "ur5_robot.urdf", cwd=tmp_path, timeout=300)
+    proc = run_itogen("derive", "--urdf", robot_urdf("ur5_robot"), cwd=tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr
     note = [line for line in proc.stderr.splitlines() if line.startswith("itogen: note:")]
     assert len(note) == 1 and "--symbolic" in note[0] and "would take roughly" in note[0], note
     block = proc.stdout.split("M(q0) =\n", 1)[1].split("N(q0", 1)[0]
     printed = np.array([float(x) for x in re.findall(r"-?\d+\.?\d*(?:e[-+]?\d+)?", block)])
-    model = from_urdf(URDFS / "ur5_robot.urdf")
+    model = from_urdf(robot_urdf("ur5_robot"))
     q0 = np.where(np.isfinite(model.q_lower + model.q_upper),
                   (model.q_lower + model.q_upper) / 2, 0.0)
     M = np.array(Workspace(model).function("M")(q0, model.param_nominal))

@@ -23,9 +23,12 @@ from pathlib import Path
 
 import pytest
 
+from itogen.runtime.robots import robot_path
+
 ROOT = Path(__file__).resolve().parent
 GOLDEN = ROOT / "golden" / "pinned_2016b8e.json"
-ROBOTS = ROOT / "fixtures" / "urdf"
+#: The packaged robots' folder (panda_arm.urdf and double_pendulum.urdf ship with itogen).
+ROBOTS = robot_path("panda_arm").parent
 #: What a summary holds that measures the machine, not the result.
 VOLATILE = ("wall_time_s", "samples_per_s", "timings_s")
 

@@ -164,8 +164,7 @@ def measure_folder(model, tmp: Path, *, steps: int, repeats: int, samples: int) 
     }
 
 
-#: URDF robots of the scaling section, from the test fixtures (a source checkout has them).
-URDF_FIXTURES = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "urdf"
+#: URDF robots of the scaling section (packaged robots, :mod:`runtime.robots`).
 URDF_ROBOTS = ("ur5_robot", "panda_arm")
 
 
@@ -257,13 +256,13 @@ def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
 def run_scaling(*, quick: bool = False, extra_models=(), progress=None) -> dict:
     """The scaling rows for planar arms (n = 2…7; 2…4 when ``quick``) and ``extra_models``
     (RobotModel objects), their exponents over the planar arms, and the flat baseline."""
+    from itogen.runtime.robots import robot_path
     from itogen.symbolic.dynamics.models import from_urdf, planar_arm
 
     steps, repeats, samples = (20_000, 3, 2000) if quick else (100_000, 5, 5000)
     ns = PLANAR_N[:3] if quick else PLANAR_N
     models = [(planar_arm(n, lengths=[0.3] * n, masses=[1.0] * n), None) for n in ns]
-    urdfs = [] if quick else [URDF_FIXTURES / f"{name}.urdf" for name in URDF_ROBOTS
-                              if (URDF_FIXTURES / f"{name}.urdf").is_file()]
+    urdfs = [] if quick else [robot_path(name) for name in URDF_ROBOTS]
     models += [(from_urdf(path), path) for path in urdfs]
     models += [(m, None) for m in extra_models]
     rows = []

@@ -9,10 +9,9 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-#: The arms of the section, from the test fixtures (a source checkout has them), and the link
-#: that touches the surface.
+#: The arms of the section (packaged robots, :mod:`runtime.robots`), and the link that touches
+#: the surface.
 ARMS = (("ur5_robot", "wrist_3_link"), ("panda_arm", "panda_link7"))
-FIXTURES = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "urdf"
 #: The estimators' labels in the table.
 LABELS = {"ekf": "(a) EKF online", "smoother": "(b) RTS smoother",
           "mo_ekf": "(c) momentum observer on the EKF's q̇",
@@ -70,16 +69,16 @@ def force_table(runs: dict) -> str:
 
 
 def section_force(report, ctx: dict) -> None:
-    """UR5 and Panda in the contact scenario (a full run; a quick run and an installed copy
-    without the fixtures say why the section is empty)."""
+    """UR5 and Panda in the contact scenario (a full run; a quick run says why the section is
+    empty)."""
+    from itogen.runtime.robots import robot_path
+
     heading = "Environment force at a link: UR5 and Panda (contact scenario)"
-    arms = [(FIXTURES / f"{name}.urdf", link) for name, link in ARMS
-            if (FIXTURES / f"{name}.urdf").is_file()]
-    if ctx["quick"] or not arms:
-        report.add(heading, "Not run: " + ("a quick run leaves it out (a full run compiles "
-                                          "both arms, ≈ 5 min)." if ctx["quick"] else
-                                          "the URDF fixtures are in a source checkout."))
+    if ctx["quick"]:
+        report.add(heading, "Not run: a quick run leaves it out (a full run compiles both "
+                            "arms, ≈ 5 min).")
         return
+    arms = [(robot_path(name), link) for name, link in ARMS]
     runs = {urdf.stem: force_on_arm(urdf, link) for urdf, link in arms}
     ctx["force"] = runs
     lines = []

@@ -169,8 +169,8 @@ stable (Monte Carlo E‖ξ‖² {r['mse_monte_carlo']['mean']:.4g}), but
 """
 
 
-#: The URDF arm of the report's Chapter 5 section for a real robot (a source checkout has the
-#: fixtures), and its Monte Carlo runs.
+#: The URDF arm of the report's Chapter 5 section for a real robot (a packaged robot,
+#: :mod:`runtime.robots`), and its Monte Carlo runs.
 ARM = "ur5_robot"
 ARM_TRIALS = 20
 
@@ -178,16 +178,14 @@ ARM_TRIALS = 20
 def section_sensitivity_urdf(report, ctx: dict) -> None:
     """Chapter 5 for a URDF arm: prediction against Monte Carlo and the parameters that matter
     most (``itogen sensitivity --urdf``), fixed gains."""
-    from itogen.runtime.force.report import FIXTURES
+    from itogen.runtime.robots import robot_path
 
     heading = f"Chapter 5 on a URDF arm: {ARM}"
-    urdf = FIXTURES / f"{ARM}.urdf"
-    if ctx["quick"] or not urdf.is_file():
-        report.add(heading, "Not run: " + (
-            "a quick run leaves it out (its first run generates and compiles the arm's "
-            "Chapter 5 functions, ≈ 3 min)." if ctx["quick"] else
-            "the URDF fixtures are in a source checkout."))
+    if ctx["quick"]:
+        report.add(heading, "Not run: a quick run leaves it out (its first run generates and "
+                            "compiles the arm's Chapter 5 functions, ≈ 3 min).")
         return
+    urdf = robot_path(ARM)
     from itogen.runtime.sensitivity.run import run_sensitivity
 
     r = run_sensitivity(law="fixed", trials=ARM_TRIALS, urdf=str(urdf),

@@ -15,6 +15,7 @@ import pytest
 from itogen.runtime.control.c_example import CFLAGS, write_c_example
 from itogen.runtime.core.loader import read_manifest
 from itogen.runtime.core.loader import resolve_folder as folder_of
+from tests.helpers import robot_urdf
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
                                 reason="needs cc and make")
@@ -24,7 +25,6 @@ SAMPLES = 300
 CMAKE = shutil.which("cmake")      # the `test` extra installs it (pip's cmake) into CI's venv
 needs_cmake = pytest.mark.skipif(CMAKE is None, reason="needs cmake on PATH "
                                  "(pip install cmake, or the system's)")
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
 
 
 def clean_env():
@@ -244,7 +244,7 @@ def urdf_example(tmp_path_factory):
     old = os.environ.get("ITOGEN_CACHE_DIR")
     os.environ["ITOGEN_CACHE_DIR"] = str(tmp_path_factory.mktemp("urdf-cache"))
     try:
-        scenario, model = scenario_and_model(None, str(FIXTURES / "double_pendulum.urdf"))
+        scenario, model = scenario_and_model(None, str(robot_urdf("double_pendulum")))
         yield write_c_example(tmp_path_factory.mktemp("c-urdf") / "example", law="fixed",
                               scenario=scenario, model=model, samples=100), model
     finally:
@@ -373,7 +373,7 @@ def test_seven_joints_replay(tmp_path):
     old = os.environ.get("ITOGEN_CACHE_DIR")
     os.environ["ITOGEN_CACHE_DIR"] = str(tmp_path / "cache")
     try:
-        scenario, model = scenario_and_model(None, str(FIXTURES / "xarm7.urdf"))
+        scenario, model = scenario_and_model(None, str(robot_urdf("xarm7")))
         folder = write_c_example(tmp_path / "example", law="fixed", scenario=scenario,
                                  model=model, samples=50)
     finally:

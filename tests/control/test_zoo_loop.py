@@ -8,16 +8,14 @@ compiled cold, up to minutes each) are marked slow.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from itogen.runtime.control.simulate import simulate
 from itogen.runtime.core.loader import read_manifest
 from itogen.runtime.core.scenario import default_scenario
 from itogen.runtime.core.urdf import generated_for_urdf
+from tests.helpers import robot_urdf
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
 FAST = ("double_pendulum", "asr_twodof", "finger_edu", "mimic_chain")
 SLOW = ("chain_prismatic", "so100", "kinova", "z1", "ur5_robot", "panda_arm", "xarm7", "panda",
         "xarm7_gripper", "solo", "allegro_right_hand", "baxter_arms", "baxter")
@@ -30,7 +28,7 @@ MAX_RMS, MAX_SATURATED = 10e-3, 0.01
 @pytest.mark.parametrize("name", [*FAST, *(pytest.param(n, marks=pytest.mark.slow)
                                            for n in SLOW)])
 def test_default_loop_tracks_every_joint(name):
-    folder = generated_for_urdf(FIXTURES / f"{name}.urdf", quiet=True, **OPTIONS.get(name, {}))
+    folder = generated_for_urdf(robot_urdf(name), quiet=True, **OPTIONS.get(name, {}))
     sc = default_scenario(read_manifest(folder), str(folder))
     s = simulate(sc, "fixed", seeds=2, model=str(folder), executor="serial", progress=False)
     assert s["diverged"] == 0, s["diverged_runs"]

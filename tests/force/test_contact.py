@@ -18,17 +18,14 @@ from itogen.symbolic.dynamics.models.link_kinematics import link_kinematics_func
 from itogen.symbolic.force.contact_plant import contact_force, contact_plant_function
 from tests.core.test_records import assert_refused
 from tests.force.test_force_cli import pendulum_generated  # noqa: F401 (autouse: generated first)
-from tests.helpers import run_itogen
+from tests.helpers import robot_urdf, run_itogen
 from tests.symbolic.force_records import (
     DT,
-    URDFS,
     assert_beats_the_tuned_observer,
     stepped_record,
 )
 
-PENDULUM = URDFS / "double_pendulum.urdf"
-
-
+PENDULUM = robot_urdf("double_pendulum")
 
 
 def _surface(normal=(0, 0, 1), offset=0.0, k=5000.0, b=50.0, mu=0.3, v_eps=0.01):
@@ -180,7 +177,7 @@ def test_force_on_the_contact_record_of_ur5(tmp_path):
     best (K_O 200, 50 Hz), the EKF 0.93 in contact (goal 0.9: not met) and 0.18 of its free
     false force, the smoother 0.16 and 0.12; the smoother's 2σ coverage 0.991; each press
     detected online within 6 ms; EKF false alarms 0 in free motion."""
-    urdf = URDFS / "ur5_robot.urdf"
+    urdf = robot_urdf("ur5_robot")
     proc = run_itogen("simulate", "--urdf", urdf, "--scenario", "contact", "--link",
                   "wrist_3_link", "--law", "fixed", "--out", tmp_path, "--json", cwd=tmp_path,
                   timeout=1800)
@@ -295,7 +292,7 @@ def test_xarm7_in_mujoco_with_its_friction(tmp_path):
     from tests.force.mujoco_records import mujoco_record
 
     pytest.importorskip("mujoco")
-    urdf = URDFS / "xarm7.urdf"
+    urdf = robot_urdf("xarm7")
     joints = list(from_urdf(urdf).joint_labels)
     t, z, tau, ext = mujoco_record(urdf.read_text(), joints, body="link7",
                                    force=[0.0, 0.0, -20.0], q0=[0, 0.3, 0, 1.2, 0, 0.9, 0],

@@ -13,10 +13,10 @@ import pytest
 from itogen.runtime.force.record import ForceRecord, write_force_record
 from itogen.runtime.force.run import TUNE_K_O
 from tests.core.test_records import assert_refused
-from tests.helpers import run_itogen
-from tests.symbolic.force_records import URDFS, assert_beats_the_tuned_observer, stepped_record
+from tests.helpers import robot_urdf, run_itogen
+from tests.symbolic.force_records import assert_beats_the_tuned_observer, stepped_record
 
-PENDULUM = URDFS / "double_pendulum.urdf"
+PENDULUM = robot_urdf("double_pendulum")
 SIGMA_Q = 1e-4
 
 
@@ -178,7 +178,7 @@ def test_force_at_a_link_from_its_jacobian(tmp_path):
     0.5 N 79 % (τ̂ 5.6 %)."""
     from tests.symbolic.force_records import pushed_record
 
-    urdf = URDFS / "asr_twodof.urdf"
+    urdf = robot_urdf("asr_twodof")
     f_true = np.array([4.0, 0.0, -3.0])
     ws, t, q, qd, tau, ext, Jv = pushed_record(urdf, "Tip", f_true, duration=1.0)
     z = q + SIGMA_Q * np.random.default_rng(5).standard_normal(q.shape)
@@ -217,7 +217,7 @@ def test_a_six_joint_arm_under_control(tmp_path):
     (With one σ_f for every joint, before: EKF 0.99 of the observer.)"""
     from tests.symbolic.force_records import controlled_pushed_record
 
-    urdf = URDFS / "ur5_robot.urdf"
+    urdf = robot_urdf("ur5_robot")
     ws, t, z, tau, ext = controlled_pushed_record(urdf, "tool0", [0.0, 0.0, -20.0])
     rec = tmp_path / "ur5.csv"
     write_force_record(rec, ForceRecord(t=t, q=z, tau=tau, dt=1e-3, tau_ext=ext),

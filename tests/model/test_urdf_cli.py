@@ -8,11 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers import run_itogen
+from tests.helpers import robot_urdf, run_itogen
 from tests.test_cli import assert_user_error
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
-PENDULUM = FIXTURES / "double_pendulum.urdf"
+PENDULUM = robot_urdf("double_pendulum")
 
 
 @pytest.fixture(scope="module")
@@ -31,16 +30,16 @@ def cache(tmp_path_factory):
 def test_generate_writes_joint_names_and_the_urdf_hash(tmp_path):
     import hashlib
 
-    proc = run_itogen("generate", "--urdf", FIXTURES / "chain_prismatic.urdf", "--out", tmp_path,
+    proc = run_itogen("generate", "--urdf", robot_urdf("chain_prismatic"), "--out", tmp_path,
                   cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     manifest = json.loads((tmp_path / "itogen_test_chain" / "manifest.json").read_text())
     assert manifest["joint_names"] == ["j1", "j2", "j3"]
     assert manifest["urdf"]["sha256"] == hashlib.sha256(
-        (FIXTURES / "chain_prismatic.urdf").read_bytes()).hexdigest()
+        robot_urdf("chain_prismatic").read_bytes()).hexdigest()
     assert manifest["effort_limits"] == [20.0, 50.0, 10.0]
     assert manifest["q_lower"][1] == pytest.approx(-0.2)
-    check = run_itogen("generate", "--urdf", FIXTURES / "chain_prismatic.urdf", "--out", tmp_path,
+    check = run_itogen("generate", "--urdf", robot_urdf("chain_prismatic"), "--out", tmp_path,
                    "--check", cwd=tmp_path)
     assert check.returncode == 0, check.stdout + check.stderr
 
@@ -117,7 +116,7 @@ def test_missing_urdf_is_one_line(tmp_path):
 
 
 def test_check_urdf_runs_the_urdf_checks(tmp_path):
-    proc = run_itogen("check", "--urdf", FIXTURES / "chain_prismatic.urdf", "--json", cwd=tmp_path)
+    proc = run_itogen("check", "--urdf", robot_urdf("chain_prismatic"), "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     names = [c["name"] for c in json.loads(proc.stdout)["checks"]]
     assert any(n.startswith("urdf_equals_pinocchio") for n in names)
@@ -162,7 +161,7 @@ def test_urdf_that_is_not_a_urdf_file_is_one_line(tmp_path, command, path, messa
 
 # -- mimic joints, --lock and --fix-inertia ----------------------------------------------------
 
-PANDA = FIXTURES / "panda.urdf"
+PANDA = robot_urdf("panda")
 
 
 def _unbalanced(tmp_path) -> Path:

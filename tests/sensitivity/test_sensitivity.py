@@ -16,7 +16,7 @@ from itogen.runtime.core.scenario import load_scenario
 from itogen.runtime.sensitivity import analysis as sensitivity
 from itogen.runtime.sensitivity import bounds as sb
 from itogen.runtime.sensitivity import worst_case
-from tests.helpers import stderr_lines
+from tests.helpers import robot_urdf, stderr_lines
 
 KEYS = {"mse_predicted", "terms", "bound_printed", "bound_terms", "bound_holds",
         "mse_monte_carlo", "grad_check_max_rel_error", "worst_case", "A_printed_vs_exact_rel",
@@ -240,9 +240,6 @@ def test_a_non_finite_monte_carlo_run_names_its_seed():
                                  campaign={"executor": "serial"})
 
 
-URDF_DIR = __import__("pathlib").Path(__file__).parents[1] / "fixtures" / "urdf"
-
-
 @pytest.fixture(scope="module")
 def urdf_result():
     """Chapter 5 for a URDF robot (a damped double pendulum: its folder with the chained
@@ -251,7 +248,7 @@ def urdf_result():
 
     return run_sensitivity(law="fixed", trials=8, progress=False,
                            campaign={"executor": "serial"},
-                           urdf=str(URDF_DIR / "double_pendulum.urdf"))
+                           urdf=str(robot_urdf("double_pendulum")))
 
 
 def test_a_urdf_robot_gets_the_phantoms_outputs(urdf_result):

@@ -11,8 +11,8 @@ from scipy.integrate import solve_ivp
 
 from itogen.symbolic.codegen.workspace import Workspace
 from itogen.symbolic.dynamics.models import from_urdf
+from tests.helpers import robot_urdf
 
-URDFS = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
 DT = 1e-3
 
 
@@ -29,7 +29,7 @@ def tau_cmd(t):
 def stepped_record(duration: float = 2.0):
     """(t, q, q̇, τ, τ_ext) of the double pendulum (damping included) over ``duration`` at 1 kHz, by
     scipy's DOP853 at 1e-11 — an integration this repository's code does not do."""
-    ws = Workspace(from_urdf(URDFS / "double_pendulum.urdf"))
+    ws = Workspace(from_urdf(robot_urdf("double_pendulum")))
     psi, theta, n = ws.function("psi"), ws.model.param_nominal, ws.n
     t = np.arange(0, duration + DT / 2, DT)
 

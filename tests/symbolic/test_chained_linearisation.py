@@ -4,8 +4,6 @@ against the Phantom's exact ones."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -17,14 +15,13 @@ from itogen.symbolic.dynamics.models.catalogue import load_model
 from itogen.symbolic.sensitivity import error_dynamics, linearisation
 from itogen.symbolic.stochastic import sde
 from itogen.symbolic.stochastic.observers import cd_ekf
-
-URDF = Path(__file__).parents[1] / "fixtures" / "urdf"
+from tests.helpers import robot_urdf
 
 
 @pytest.fixture(scope="module")
 def pendulum():
     """A damped two-joint URDF (friction_jac ≠ 0), so that the damping terms are exercised."""
-    return Workspace(from_urdf(URDF / "double_pendulum.urdf"),
+    return Workspace(from_urdf(robot_urdf("double_pendulum")),
                      GenerateOptions(sensitivity=True, linearisation="chained"))
 
 

@@ -3,23 +3,19 @@ the generated model to the printed digits; every stage reported."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import sympy as sp
 
 from itogen.symbolic.codegen.workspace import Workspace
 from itogen.symbolic.dynamics.models import from_urdf, load_model
 from itogen.symbolic.dynamics.printing import DIGITS, DROP, estimated_seconds, printable
-from tests.helpers import Recorder
-
-URDFS = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
+from tests.helpers import Recorder, robot_urdf
 
 
 def test_numeric_form_equals_the_model_to_its_printed_digits():
     """At random states, the printed (rounded, small terms dropped) M and N equal the CasADi
     model's to what 6 digits and a 1e-7 drop allow."""
-    model = from_urdf(URDFS / "double_pendulum.urdf")
+    model = from_urdf(robot_urdf("double_pendulum"))
     steps = Recorder()
     d = printable(model, numeric=True, steps=steps)
     assert steps.done == steps.plans[-1] == 1 + 3 + 2        # derive, M's upper triangle, N

@@ -7,19 +7,16 @@ states inside the joint limits of each fixture, to 1e-10 relative.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
 from itogen.symbolic.dynamics.models.kinematic_tree import build_tree
 from itogen.symbolic.dynamics.models.urdf import read_urdf
-from tests.helpers import workspace
+from tests.helpers import robot_urdf, workspace
 
 pin = pytest.importorskip("pinocchio")
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
 ROBOTS = ["double_pendulum", "chain_prismatic", "ur5_robot", "panda_arm"]
 RTOL = 1e-10
 N_STATES = 100
@@ -27,7 +24,7 @@ N_STATES = 100
 
 @pytest.fixture(scope="module", params=ROBOTS)
 def robot(request):
-    path = FIXTURES / f"{request.param}.urdf"
+    path = robot_urdf(request.param)
     model = from_urdf(path)
     pm = pin.buildModelFromUrdf(str(path))
     return path, model, pm
@@ -92,7 +89,7 @@ def test_theta_changes_the_dynamics_without_regeneration(robot):
 @pytest.mark.parametrize("name", ["double_pendulum", "chain_prismatic"])
 def test_sympy_twin_equals_crba_rnea(name):
     """The Lagrangian of the same URDF energies, differentiated by sympy, equals CRBA/RNEA."""
-    model = from_urdf(FIXTURES / f"{name}.urdf")
+    model = from_urdf(robot_urdf(name))
     M_sym, N_sym = model.sympy_functions()
     rng = np.random.default_rng(2)
     theta = model.param_nominal
@@ -104,14 +101,14 @@ def test_sympy_twin_equals_crba_rnea(name):
 
 
 def test_theta_names_nominal_box_and_limits():
-    model = from_urdf(FIXTURES / "chain_prismatic.urdf")
+    model = from_urdf(robot_urdf("chain_prismatic"))
     names = list(model.param_names)
     assert "link1.mass" in names and "link2b.com_x" in names and "j3.damping" in names
     assert model.param_nominal[names.index("j3.damping")] == pytest.approx(0.05)
     assert np.allclose(model.param_halfwidth, 0.1 * np.abs(model.param_nominal))
     assert model.q_lower[1] == pytest.approx(-0.2) and model.q_upper[1] == pytest.approx(0.3)
     assert model.name == "itogen_test_chain"
-    pend = from_urdf(FIXTURES / "double_pendulum.urdf")     # limits all zero: ±π
+    pend = from_urdf(robot_urdf("double_pendulum"))     # limits all zero: ±π
     assert np.allclose(pend.q_lower, -np.pi) and np.allclose(pend.q_upper, np.pi)
 
 

@@ -3,18 +3,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from itogen.runtime.arguments import flag
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
+from tests.helpers import robot_urdf
 from tests.symbolic.pinocchio_oracle import worst_errors
 
 pin = pytest.importorskip("pinocchio")
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
 RTOL = 1e-12
 #: (file, lock as given, each locked joint's position [rad or m]; None: the middle of its range)
 CASES = {
@@ -42,7 +40,7 @@ def _reduced_pinocchio(path, positions):
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_locked_dynamics_equal_pinocchios_reduced_model(case):
     file, lock, positions = CASES[case]
-    path = FIXTURES / f"{file}.urdf"
+    path = robot_urdf(file)
     model = from_urdf(path, lock=lock)
     pm = _reduced_pinocchio(path, positions)
     assert model.manifest_extra["joint_names"] == [pm.names[i] for i in range(1, pm.njoints)]
@@ -52,7 +50,7 @@ def test_locked_dynamics_equal_pinocchios_reduced_model(case):
 
 
 def test_locking_the_joint_a_mimic_copies_locks_both():
-    model = from_urdf(FIXTURES / "panda.urdf", lock={"panda_finger_joint1": None})
+    model = from_urdf(robot_urdf("panda"), lock={"panda_finger_joint1": None})
     assert model.n == 7 and "mimic_joints" not in model.manifest_extra
     assert model.manifest_extra["locked_joints"] == {"panda_finger_joint1": 0.02,
                                                      "panda_finger_joint2": 0.02}
@@ -73,7 +71,7 @@ def test_locking_the_joint_a_mimic_copies_locks_both():
 ])
 def test_bad_locks_are_refused_in_one_line(lock, expected):
     with pytest.raises(UrdfError) as info:
-        from_urdf(FIXTURES / "panda.urdf", lock=lock)
+        from_urdf(robot_urdf("panda"), lock=lock)
     message = str(info.value)
     assert expected in message and "\n" not in message, message
     assert info.value.spelt(flag).startswith("--lock: ")
@@ -81,7 +79,7 @@ def test_bad_locks_are_refused_in_one_line(lock, expected):
 
 def test_an_unlimited_joint_locks_at_zero_by_default(tmp_path):
     path = tmp_path / "r.urdf"
-    path.write_text((FIXTURES / "chain_prismatic.urdf").read_text().replace(
+    path.write_text(robot_urdf("chain_prismatic").read_text().replace(
         'name="j1" type="revolute"', 'name="j1" type="continuous"'))
     model = from_urdf(path, lock={"j1": None, "j2": None})
     assert model.manifest_extra["locked_joints"] == pytest.approx({"j1": 0.0, "j2": 0.05})

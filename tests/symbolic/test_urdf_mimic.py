@@ -6,20 +6,17 @@ damping is taken from Pinocchio's model without mimic joints."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
 from itogen.symbolic.dynamics.models.kinematic_tree import build_tree
 from itogen.symbolic.dynamics.models.urdf import read_urdf
-from tests.helpers import workspace
+from tests.helpers import robot_urdf, workspace
 from tests.symbolic.pinocchio_oracle import rel, states, worst_errors
 
 pin = pytest.importorskip("pinocchio")
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
 RTOL = 1e-12
 
 
@@ -32,7 +29,7 @@ def _selection(path) -> np.ndarray:
     ("mimic_chain", ["j1", "j3"]),
 ])
 def test_reduced_dynamics_equal_pinocchio_with_mimic_joints(name, q_names):
-    path = str(FIXTURES / f"{name}.urdf")
+    path = str(robot_urdf(name))
     model = from_urdf(path)
     pm, full = pin.buildModelFromUrdf(path, mimic=True), pin.buildModelFromUrdf(path)
     assert model.manifest_extra["joint_names"] == q_names and model.n == pm.nv == len(q_names)
@@ -45,7 +42,7 @@ def test_reduced_dynamics_equal_pinocchio_with_mimic_joints(name, q_names):
 def test_multiplier_and_offset_reach_the_tree():
     """q_j2 = −1.5 q_j1 + 0.3 and q_j4 = 2 q_j3 − 0.1: the tree's M at those coordinates,
     projected by S, is the model's M (Pinocchio without mimic joints as the tree)."""
-    path = str(FIXTURES / "mimic_chain.urdf")
+    path = str(robot_urdf("mimic_chain"))
     model, full = from_urdf(path), pin.buildModelFromUrdf(path)
     S, offset = _selection(path), np.array([0.0, 0.3, 0.0, -0.1])
     assert np.array_equal(S, [[1, 0], [-1.5, 0], [0, 1], [0, 2]])
@@ -81,7 +78,7 @@ def test_sympy_twin_of_the_reduced_system(tmp_path):
 
 
 def test_manifest_records_the_mimic_joints_and_theta_keeps_every_link():
-    model = from_urdf(FIXTURES / "mimic_chain.urdf")
+    model = from_urdf(robot_urdf("mimic_chain"))
     assert model.manifest_extra["mimic_joints"] == {
         "j2": {"joint": "j1", "multiplier": -1.5, "offset": 0.3},
         "j4": {"joint": "j3", "multiplier": 2.0, "offset": -0.1}}
@@ -89,7 +86,7 @@ def test_manifest_records_the_mimic_joints_and_theta_keeps_every_link():
     assert [n for n in names if n.endswith(".mass")] == ["a.mass", "b.mass", "c.mass", "d.mass"]
     assert names[-4:] == ["j1.damping", "j2.damping", "j3.damping", "j4.damping"]
     assert list(model.q_lower) == [-1, -2] and "mimic_joints" not in from_urdf(
-        FIXTURES / "panda_arm.urdf").manifest_extra
+        robot_urdf("panda_arm")).manifest_extra
 
 
 def test_a_massless_mimic_subtree_is_accepted(tmp_path):

@@ -4,23 +4,26 @@ Every robot that loads today is checked as ``test_urdf.py`` checks its four (REA
 from a URDF"): crba for M, nonLinearEffects plus the damping term for N, aba for the forward
 dynamics, here at 20 random states inside the joint limits, to 1e-10 relative. The files
 refused today are refused in one line naming the element. tests/fixtures/urdf/README.md lists
-every file with its source, licence and structure; its table is checked against both lists.
+every file with its source, licence and structure, and runtime/robots/README.md the robots that
+ship in the package; their tables together are checked against both lists.
 """
 
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from itogen.runtime.robots import robot_path
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
-from tests.helpers import workspace
+from tests.helpers import FIXTURES, robot_urdf, workspace
 
 pin = pytest.importorskip("pinocchio")
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "urdf"
+#: The zoo's two folders: the tests' own files and the robots the package ships.
+FOLDERS = (FIXTURES, robot_path("ur5_robot").parent)
+URDFS = sorted((p for folder in FOLDERS for p in folder.glob("*.urdf")), key=lambda p: p.stem)
 #: The files that load, by stem, with the options they need (``from_urdf``'s keywords).
 ZOO = {name: {} for name in (
     "double_pendulum", "chain_prismatic", "ur5_robot", "panda_arm", "kinova", "z1", "xarm7",
@@ -40,7 +43,7 @@ def robot(request):
     repaired inertias), with its viscous matrix D."""
     from itogen.runtime.model.checks_urdf import pinocchio_reference
 
-    path = FIXTURES / f"{request.param}.urdf"
+    path = robot_urdf(request.param)
     model = from_urdf(path, **ZOO[request.param])
     return (model, *pinocchio_reference(str(path), model.manifest_extra))
 
@@ -93,29 +96,33 @@ def test_crba_rnea_aba_equal_pinocchio(robot):
 @pytest.mark.parametrize("name", sorted(REFUSED))
 def test_refused_without_its_options_in_one_line(name):
     with pytest.raises(UrdfError) as info:
-        from_urdf(FIXTURES / f"{name}.urdf")
+        from_urdf(robot_urdf(name))
     message = str(info.value)
     assert REFUSED[name] in message and "\n" not in message, message
     assert "fix_inertia" in message          # the CLI spells it --fix-inertia
 
 
 def _table():
-    """The fixtures README's table: one dict per row, keyed by the header's cells."""
-    rows = [[cell.strip() for cell in line.strip().strip("|").split("|")]
-            for line in (FIXTURES / "README.md").read_text().splitlines()
-            if line.startswith("|") and not line.startswith("|-")]
-    header, *body = rows
-    return [dict(zip(header, row, strict=True)) for row in body]
+    """Both READMEs' tables, one dict per row, keyed by the header's cells (the same in both)."""
+    found = []
+    for folder in FOLDERS:
+        rows = [[cell.strip() for cell in line.strip().strip("|").split("|")]
+                for line in (folder / "README.md").read_text().splitlines()
+                if line.startswith("|") and not line.startswith("|-")]
+        header, *body = rows
+        found += [dict(zip(header, row, strict=True)) for row in body]
+    return found
 
 
 def test_readme_table_lists_every_fixture_as_the_tests_load_it():
-    loads = {row["file"].strip("`").removesuffix(".urdf"): row["loads today"] for row in _table()}
-    assert sorted(loads) == sorted(p.stem for p in FIXTURES.glob("*.urdf"))
+    rows = [(row["file"].strip("`").removesuffix(".urdf"), row["loads today"]) for row in _table()]
+    assert sorted(name for name, _ in rows) == [p.stem for p in URDFS]    # each listed once
+    loads = dict(rows)
     assert {name for name, yes in loads.items() if yes == "yes"} == set(ZOO) - set(REFUSED)
     assert {name for name, yes in loads.items() if yes == "with --fix-inertia"} == set(REFUSED)
 
 
-@pytest.mark.parametrize("path", sorted(FIXTURES.glob("*.urdf")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", URDFS, ids=lambda p: p.stem)
 def test_fixture_names_its_source_and_a_licence_kept_beside_it(path):
     """Each file's opening comment gives its source and a LICENSE-*.txt that is in the folder,
     unless it was written for this project; no file keeps a mesh reference."""
@@ -124,7 +131,7 @@ def test_fixture_names_its_source_and_a_licence_kept_beside_it(path):
     if "written for this project" not in head:
         assert "Source :" in head and "Commit :" in head, head
         licences = re.findall(r"LICENSE-[\w.-]+\.txt", head)
-        assert licences and all((FIXTURES / name).is_file() for name in licences), licences
+        assert licences and all((path.parent / name).is_file() for name in licences), licences
     assert not re.search(r"<mesh|package://|<visual|<collision|<gazebo|<transmission", body)
 
 
@@ -168,6 +175,6 @@ def test_an_unknown_link_is_refused_naming_the_links():
     from itogen.symbolic.dynamics.lagrangian import ModelError
     from itogen.symbolic.dynamics.models.link_kinematics import link_functions
 
-    model = from_urdf(FIXTURES / "double_pendulum.urdf")
+    model = from_urdf(robot_urdf("double_pendulum"))
     with pytest.raises(ModelError, match=r"no link 'hand' in '2dof_planar'; its links: .*link2"):
         link_functions(model, "hand")
