@@ -2,7 +2,8 @@
 contact scenario (``simulate --scenario contact``) and ``itogen force --tune`` on its record,
 the four estimators side by side — (a) the EKF online, (b) the smoother, (c) the momentum
 observer on the EKF's velocity, (d) the momentum observer on low-passed differences with K_O and
-the cutoff tuned on the truth over a grid."""
+the cutoff tuned on the truth over a grid. A quick run does the same for the double pendulum on
+a shorter record."""
 
 from __future__ import annotations
 
@@ -12,15 +13,21 @@ from pathlib import Path
 #: The arms of the section (packaged robots, :mod:`runtime.robots`), and the link that touches
 #: the surface.
 ARMS = (("ur5_robot", "wrist_3_link"), ("panda_arm", "panda_link7"))
+#: A quick run's arm and record: the smallest packaged robot, whose code generates and compiles
+#: in seconds (the two arms take ≈ 5 min), and one period of the reference in place of two.
+QUICK_ARMS = (("double_pendulum", "link2"),)
+QUICK_DURATION = 2.0      # [s]: one period of the default 0.5 Hz reference
 #: The estimators' labels in the table.
 LABELS = {"ekf": "(a) EKF online", "smoother": "(b) RTS smoother",
           "mo_ekf": "(c) momentum observer on the EKF's q̇",
           "mo_diff": "(d) momentum observer on low-passed differences"}
 
 
-def force_on_arm(urdf: Path, link: str, *, law: str = "fixed") -> dict:
+def force_on_arm(urdf: Path, link: str, *, law: str = "fixed",
+                 duration: float | None = None) -> dict:
     """The contact scenario's record of ``urdf`` with ``link`` pressing, and ``itogen force
-    --tune --link`` on it: ``{"contact": simulate's summary, "force": force's summary}``."""
+    --tune --link`` on it: ``{"contact": simulate's summary, "force": force's summary}``.
+    ``duration`` [s]: the record's length in place of the scenario's."""
     from itogen.runtime.control.contact import run_contact, write_contact
     from itogen.runtime.core.loader import read_manifest
     from itogen.runtime.core.scenario import scenario_and_model
@@ -28,6 +35,8 @@ def force_on_arm(urdf: Path, link: str, *, law: str = "fixed") -> dict:
     from itogen.runtime.force.run import public, run_force
 
     scenario, model = scenario_and_model("contact", str(urdf))
+    if duration is not None:
+        scenario.data["duration"] = duration
     contact, result = run_contact(scenario, model, str(urdf), link, law)
     with tempfile.TemporaryDirectory(prefix="itogen-force-") as tmp:
         write_contact(contact, result, tmp, read_manifest(Path(model))["joint_names"])
@@ -69,18 +78,48 @@ def force_table(runs: dict) -> str:
 
 
 def section_force(report, ctx: dict) -> None:
-    """UR5 and Panda in the contact scenario (a full run; a quick run says why the section is
-    empty)."""
+    """UR5 and Panda in the contact scenario; a quick run takes the double pendulum on a shorter
+    record and says so."""
     from itogen.runtime.robots import robot_path
 
-    heading = "Environment force at a link: UR5 and Panda (contact scenario)"
-    if ctx["quick"]:
-        report.add(heading, "Not run: a quick run leaves it out (a full run compiles both "
-                            "arms, ≈ 5 min).")
+    quick = ctx["quick"]
+    duration = QUICK_DURATION if quick else None
+    ctx["force"] = runs = {name: force_on_arm(robot_path(name), link, duration=duration)
+                           for name, link in (QUICK_ARMS if quick else ARMS)}
+    heading = "Environment force at a link: " + (
+        "the double pendulum (contact scenario, quick run)" if quick
+        else "UR5 and Panda (contact scenario)")
+    if not quick:
+        report.add(heading, force_text(runs))
         return
-    arms = [(robot_path(name), link) for name, link in ARMS]
-    runs = {urdf.stem: force_on_arm(urdf, link) for urdf, link in arms}
-    ctx["force"] = runs
+    record = (f"the default scenario on a {QUICK_DURATION:g} s record, the link touching a "
+              f"compliant plane")
+    report.add(heading, _quick_note(runs) + force_text(runs, record=record))
+
+
+def _quick_note(runs: dict) -> str:
+    """What a quick run's section took instead of the full run's arms and record, and what its
+    contacts were (one period of the reference presses once; more contacts are bounces)."""
+    notes, bounced = [], False
+    for arm, run in runs.items():
+        c = run["contact"]
+        touches = len(c["contact_intervals_s"])
+        bounced |= touches > 1
+        notes.append(f"the packaged {arm}, whose `{c['link']}` touched the plane {touches} "
+                     f"times ({c['contact_share']:.0%} of the samples)")
+    return (f"*Quick run*: {'; '.join(notes)}, on a {QUICK_DURATION:g} s record, in place of "
+            f"UR5 and Panda on the scenario's own record; `itogen reproduce` runs those. The "
+            f"tuning grid and every other setting are the full run's."
+            + (" The link bounces on the plane rather than pressing it (the double pendulum's "
+               "`link2` frame is its elbow), so the table shows that the section runs end to "
+               "end; what the estimators achieve on an arm is the full run's." if bounced
+               else "") + "\n\n")
+
+
+def force_text(runs: dict, *, record: str = "the default scenario, the link pressing a "
+                                            "compliant plane twice") -> str:
+    """The section's text from :func:`force_on_arm`'s results by arm; ``record`` says what the
+    simulator recorded."""
     lines = []
     for arm, run in runs.items():
         c, f = run["contact"], run["force"]
@@ -94,11 +133,11 @@ def section_force(report, ctx: dict) -> None:
             f"{f['levels']['sigma_w']:.3g} N·m·s^½; (c) at K_O = {mo['mo_ekf']['K_O']:g}/s, "
             f"(d) at K_O = {mo['mo_diff']['K_O']:g}/s and {mo['mo_diff']['cutoff_hz']:g} Hz; "
             f"noise fit {f['timings_s']['noise_fit_s']:.0f} s.")
-    report.add(heading, (
+    return (
         "The simulator's contact record of each arm (`itogen simulate --urdf ARM --scenario "
-        "contact --link L`: the default scenario, the link pressing a compliant plane twice; "
+        f"contact --link L`: {record}; "
         "σ_v = 1e-5 rad, Σ_w = 0.01 I) and `itogen force --tune --link L` on it, every noise "
         "level estimated from the record. The goals: (a) ≤ 0.9 of (d) in contact, (b) ≤ 0.7 "
         "in contact and ≤ 0.5 in free motion, 2σ coverage 0.90–0.99, detection ≤ 20 ms, "
         "false alarms ≤ 1 %. Errors from t = 0.1 s.\n\n" + "\n".join(lines) + "\n\n"
-        + force_table(runs)))
+        + force_table(runs))

@@ -173,25 +173,37 @@ stable (Monte Carlo E‖ξ‖² {r['mse_monte_carlo']['mean']:.4g}), but
 #: :mod:`runtime.robots`), and its Monte Carlo runs.
 ARM = "ur5_robot"
 ARM_TRIALS = 20
+#: A quick run's arm and runs: the smallest packaged robot, so that its first run generates and
+#: compiles in seconds rather than UR5's ≈ 3 min.
+QUICK_ARM = "double_pendulum"
+QUICK_TRIALS = 10
 
 
 def section_sensitivity_urdf(report, ctx: dict) -> None:
     """Chapter 5 for a URDF arm: prediction against Monte Carlo and the parameters that matter
-    most (``itogen sensitivity --urdf``), fixed gains."""
+    most (``itogen sensitivity --urdf``), fixed gains; a quick run takes the double pendulum
+    with fewer runs and says so."""
     from itogen.runtime.robots import robot_path
-
-    heading = f"Chapter 5 on a URDF arm: {ARM}"
-    if ctx["quick"]:
-        report.add(heading, "Not run: a quick run leaves it out (its first run generates and "
-                            "compiles the arm's Chapter 5 functions, ≈ 3 min).")
-        return
-    urdf = robot_path(ARM)
     from itogen.runtime.sensitivity.run import run_sensitivity
 
-    r = run_sensitivity(law="fixed", trials=ARM_TRIALS, urdf=str(urdf),
+    arm, trials = (QUICK_ARM, QUICK_TRIALS) if ctx["quick"] else (ARM, ARM_TRIALS)
+    urdf = robot_path(arm)
+    r = run_sensitivity(law="fixed", trials=trials, urdf=str(urdf),
                         progress=ctx.get("progress", False), reuse=True)
     ctx["sensitivity_urdf"] = r
-    report.add(heading, urdf_text(r, urdf.name))
+    quick = _quick_note(r, arm, trials) if ctx["quick"] else ""
+    report.add(f"Chapter 5 on a URDF arm: {arm}", quick + urdf_text(r, urdf.name))
+
+
+def _quick_note(r: dict, arm: str, trials: int) -> str:
+    """What a quick run's section took instead of the full run's arm and runs."""
+    from pathlib import Path
+
+    from itogen.runtime.core.loader import read_manifest
+
+    joints = len(read_manifest(Path(r["model_folder"]))["joint_names"])
+    return (f"\n*Quick run*: the packaged {arm} ({joints} joints) with {trials} Monte Carlo "
+            f"runs, in place of {ARM} with {ARM_TRIALS}; `itogen reproduce` runs {ARM}.\n")
 
 
 def urdf_text(r: dict, urdf: str) -> str:

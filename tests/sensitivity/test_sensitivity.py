@@ -309,8 +309,14 @@ def test_steady_mse_at_runtime_equals_the_generated_steady_state():
     assert np.asarray(out["mse"]).item() == pytest.approx(value, rel=1e-9)
 
 
-def test_the_report_section_of_a_urdf_arm(urdf_result):
-    from itogen.runtime.sensitivity.report import section_sensitivity_urdf, urdf_text
+def test_the_report_section_of_a_urdf_arm(urdf_result, monkeypatch):
+    from itogen.runtime.sensitivity import run
+    from itogen.runtime.sensitivity.report import (
+        QUICK_ARM,
+        QUICK_TRIALS,
+        section_sensitivity_urdf,
+        urdf_text,
+    )
 
     text = urdf_text(urdf_result, "double_pendulum.urdf")
     assert "`itogen sensitivity --urdf double_pendulum.urdf`" in text
@@ -323,6 +329,19 @@ def test_the_report_section_of_a_urdf_arm(urdf_result):
         def add(self, heading, body):
             self.added = (heading, body)
 
+    asked = {}
+
+    def recorded(**kwargs):       # the pendulum's result above, in place of a second run
+        asked.update(kwargs)
+        return urdf_result
+
+    monkeypatch.setattr(run, "run_sensitivity", recorded)
     quick = Report()
     section_sensitivity_urdf(quick, {"quick": True})
-    assert quick.added[1].startswith("Not run: a quick run leaves it out")
+    assert (QUICK_ARM, asked["trials"]) == ("double_pendulum", QUICK_TRIALS)
+    assert asked["urdf"].endswith("double_pendulum.urdf")
+    heading, body = quick.added
+    assert heading == "Chapter 5 on a URDF arm: double_pendulum" and "Not run" not in body
+    assert body.startswith(f"\n*Quick run*: the packaged double_pendulum (2 joints) with "
+                           f"{QUICK_TRIALS} Monte Carlo runs, in place of ur5_robot with 20")
+    assert text in body
