@@ -60,7 +60,7 @@ def test_the_folders_are_the_capabilities():
 
 
 def test_an_unknown_option_points_to_the_subcommands_help_and_the_nearest_option(tmp_path):
-    proc = run_itogen("force", "--urdf", "x.urdf", "--data", "r.csv", "--sigma-z", "1",
+    proc = run_itogen("force", "--urdf", "double_pendulum", "--data", "r.csv", "--sigma-z", "1",
                       cwd=tmp_path)
     assert proc.returncode == 2
     assert proc.stderr.strip() == ("itogen force: error: unrecognized arguments: --sigma-z 1; "

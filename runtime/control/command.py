@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from itogen.runtime.core.arguments import URDF_HELP, add_urdf_options, urdf_options
+from itogen.runtime.core.arguments import add_urdf, add_urdf_options, urdf_options
 from itogen.runtime.core.campaign_args import add_campaign_args, campaign_options
 from itogen.runtime.core.errors import ItogenError
 
@@ -24,7 +24,7 @@ def add_simulate(p) -> None:
                         "can drive, acceleration noise σ_a on every joint, Test A's gains "
                         "scaled by each joint's apparent inertia; docs/control.md). A "
                         "FILE.toml for a URDF robot gives only what it changes")
-    p.add_argument("--urdf", metavar="PATH", help=URDF_HELP)
+    add_urdf(p)
     add_urdf_options(p)
     p.add_argument("--law", default="lyapunov", choices=REGISTRY.law_names())
     p.add_argument("--observer", choices=REGISTRY.observer_names(),
@@ -106,7 +106,7 @@ def add_c_example(p) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--scenario", metavar="test-a|test-b|FILE.toml",
                    help="(default: test-a, or the URDF's default scenario with --urdf)")
-    p.add_argument("--urdf", metavar="PATH", help=URDF_HELP)
+    add_urdf(p)
     add_urdf_options(p)
     p.add_argument("--samples", type=int, default=2000, metavar="N", help="(default: 2000)")
 

@@ -61,8 +61,24 @@ def _lock(text: str) -> tuple[str, float | None]:
 
 
 #: What ``--urdf`` takes, for the help texts.
-URDF_HELP = ("a robot's URDF file, or the name of a robot that ships with itogen; its code is "
-             "generated once, on first use, into the cache")
+URDF_HELP = ("a robot's URDF file, or the name of a robot that ships with itogen (double_pendulum, "
+             "panda_arm, ur5_robot); its code is generated once, on first use, into the cache")
+
+
+def urdf_path(text: str) -> str:
+    """``--urdf``'s value: a URDF file, or a packaged robot's name as its file
+    (:func:`~runtime.robots.resolve_urdf`); neither is a usage error."""
+    from itogen.runtime.robots import resolve_urdf
+
+    try:
+        return str(resolve_urdf(text))
+    except ItogenError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_urdf(p, help: str = URDF_HELP) -> None:
+    """``--urdf PATH`` on ``p`` (a parser or a group of exclusive options)."""
+    p.add_argument("--urdf", metavar="PATH", type=urdf_path, help=help)
 
 
 def add_urdf_options(p):
@@ -99,9 +115,8 @@ def add_model_args(p, *, required: bool):
     g.add_argument("--model-file", metavar="PATH",
                    help="a Python file defining build() -> "
                         "itogen.symbolic.dynamics.lagrangian.RobotModel")
-    g.add_argument("--urdf", metavar="PATH",
-                   help="a fixed-base robot's URDF (revolute, continuous, prismatic, fixed "
-                        "and mimic joints; meshes are not read)")
+    add_urdf(g, "a fixed-base robot's URDF (revolute, continuous, prismatic, fixed and mimic "
+                "joints; meshes are not read), or the name of one that ships with itogen")
     add_urdf_options(p)
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from itogen.runtime.core.arguments import URDF_HELP, add_urdf_options, urdf_options
+from itogen.runtime.core.arguments import add_urdf, add_urdf_options, urdf_options
 from itogen.runtime.core.campaign_args import add_campaign_args, campaign_given, campaign_options
 from itogen.runtime.core.errors import ItogenError
 
@@ -23,7 +23,7 @@ def add_estimate(p) -> None:
                      help="simulate a record (default with --urdf: a default master–slave "
                           "scenario for that robot, Kp = 100 I, Kd = 14 I in acceleration units)")
     src.add_argument("--data", metavar="FILE")
-    p.add_argument("--urdf", metavar="PATH", help=URDF_HELP)
+    add_urdf(p)
     add_urdf_options(p)
     p.add_argument("--model", metavar="NAME", help="generated model (default: the scenario's, "
                                                      "or phantom_omni for --data)")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import sys
 
-from itogen.runtime.core.arguments import URDF_HELP, add_urdf_options, urdf_options
+from itogen.runtime.core.arguments import add_urdf, add_urdf_options, urdf_options
 from itogen.runtime.core.errors import ItogenError
 
 
@@ -21,7 +21,7 @@ def add_force(p) -> None:
         "optionally with the truth tau_ext_1..n. (For the slave's gains and the random force "
         "of a master–slave record, thesis Ch. 6, see `itogen estimate`.)")
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--urdf", metavar="PATH", help=URDF_HELP)
+    add_urdf(g)
     g.add_argument("--model", metavar="NAME", help="a generated model")
     add_urdf_options(p)
     p.add_argument("--data", required=True, metavar="FILE.csv|BAG",

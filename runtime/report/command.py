@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from itogen.runtime.core.arguments import add_urdf_options, urdf_options
+from itogen.runtime.core.arguments import add_urdf, add_urdf_options, urdf_options
 
 
 def add_check(p) -> None:
@@ -15,8 +15,8 @@ def add_check(p) -> None:
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--quick", action="store_true",
                    help="leave out the Monte Carlo checks (about a minute of the run)")
-    p.add_argument("--urdf", metavar="PATH",
-                   help="check a URDF robot's model instead: against Pinocchio (if installed), "
+    add_urdf(p,
+                   "check a URDF robot's model instead: against Pinocchio (if installed), "
                         "psi_jac by central differences, the sympy twin (n ≤ 3)")
     add_urdf_options(p)
 

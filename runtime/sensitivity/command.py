@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from itogen.runtime.core.arguments import add_urdf_options, urdf_options
+from itogen.runtime.core.arguments import add_urdf, add_urdf_options, urdf_options
 from itogen.runtime.core.campaign_args import add_campaign_args, campaign_options
 from itogen.runtime.core.errors import ItogenError
 
@@ -25,8 +25,8 @@ def add_sensitivity(p) -> None:
         "2 min 44 s the first time here, 1 min 48 s after).")
     p.add_argument("--scenario", metavar="test-a|test-b|FILE.toml",
                    help="default: test-a, or with --urdf the robot's default scenario")
-    p.add_argument("--urdf", metavar="PATH",
-                   help="a robot's URDF (or the name of one that ships with itogen) instead of "
+    add_urdf(p,
+                   "a robot's URDF (or the name of one that ships with itogen) instead of "
                         "the Phantom: θ is each link's mass, centre of mass and inertia and "
                         "each joint's damping")
     add_urdf_options(p)

@@ -16,7 +16,7 @@ from itogen.runtime.core.scenario import load_scenario
 from itogen.runtime.sensitivity import analysis as sensitivity
 from itogen.runtime.sensitivity import bounds as sb
 from itogen.runtime.sensitivity import worst_case
-from tests.helpers import stderr_lines
+from tests.helpers import robot_urdf, stderr_lines
 
 KEYS = {"mse_predicted", "terms", "bound_printed", "bound_terms", "bound_holds",
         "mse_monte_carlo", "grad_check_max_rel_error", "worst_case", "A_printed_vs_exact_rel",
@@ -240,9 +240,6 @@ def test_a_non_finite_monte_carlo_run_names_its_seed():
                                  campaign={"executor": "serial"})
 
 
-URDF_DIR = __import__("pathlib").Path(__file__).parents[1] / "fixtures" / "urdf"
-
-
 @pytest.fixture(scope="module")
 def urdf_result():
     """Chapter 5 for a URDF robot (a damped double pendulum: its folder with the chained
@@ -251,7 +248,7 @@ def urdf_result():
 
     return run_sensitivity(law="fixed", trials=8, progress=False,
                            campaign={"executor": "serial"},
-                           urdf=str(URDF_DIR / "double_pendulum.urdf"))
+                           urdf=str(robot_urdf("double_pendulum")))
 
 
 def test_a_urdf_robot_gets_the_phantoms_outputs(urdf_result):
@@ -312,8 +309,14 @@ def test_steady_mse_at_runtime_equals_the_generated_steady_state():
     assert np.asarray(out["mse"]).item() == pytest.approx(value, rel=1e-9)
 
 
-def test_the_report_section_of_a_urdf_arm(urdf_result):
-    from itogen.runtime.sensitivity.report import section_sensitivity_urdf, urdf_text
+def test_the_report_section_of_a_urdf_arm(urdf_result, monkeypatch):
+    from itogen.runtime.sensitivity import run
+    from itogen.runtime.sensitivity.report import (
+        QUICK_ARM,
+        QUICK_TRIALS,
+        section_sensitivity_urdf,
+        urdf_text,
+    )
 
     text = urdf_text(urdf_result, "double_pendulum.urdf")
     assert "`itogen sensitivity --urdf double_pendulum.urdf`" in text
@@ -326,6 +329,19 @@ def test_the_report_section_of_a_urdf_arm(urdf_result):
         def add(self, heading, body):
             self.added = (heading, body)
 
+    asked = {}
+
+    def recorded(**kwargs):       # the pendulum's result above, in place of a second run
+        asked.update(kwargs)
+        return urdf_result
+
+    monkeypatch.setattr(run, "run_sensitivity", recorded)
     quick = Report()
     section_sensitivity_urdf(quick, {"quick": True})
-    assert quick.added[1].startswith("Not run: a quick run leaves it out")
+    assert (QUICK_ARM, asked["trials"]) == ("double_pendulum", QUICK_TRIALS)
+    assert asked["urdf"].endswith("double_pendulum.urdf")
+    heading, body = quick.added
+    assert heading == "Chapter 5 on a URDF arm: double_pendulum" and "Not run" not in body
+    assert body.startswith(f"\n*Quick run*: the packaged double_pendulum (2 joints) with "
+                           f"{QUICK_TRIALS} Monte Carlo runs, in place of ur5_robot with 20")
+    assert text in body
