@@ -17,7 +17,8 @@ def add_estimate(p) -> None:
     p.description = ("Maximum-likelihood estimate of the slave's Kp, Kd (and σ_E) with "
                      "Cramér–Rao bounds, from a simulated record (--scenario) or from your own "
                      "recorded data (--data FILE.csv|.npz with columns t,qm_1..qm_n,qs_1..qs_n,"
-                     "tau_1..tau_n, in any order; tau = master torque).")
+                     "tau_1..tau_n, in any order; tau = master torque). For one arm's external "
+                     "torque from its own encoders and commanded torques, see `itogen force`.")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--scenario", metavar="ch6|FILE.toml",
                      help="simulate a record (default with --urdf: a default master–slave "
