@@ -137,12 +137,15 @@ def _rows(*blocks) -> str:
 
 def write_c_example(out: str | Path, *, law: str = "lyapunov",
                     scenario: str | Scenario = "test-a", model: str | None = None,
-                    samples: int = 2000, seed: int = 0) -> Path:
+                    samples: int = 2000, seed: int = 0,
+                    cache_dir: str | Path | None = None) -> Path:
     """Write the example folder; return it. ``scenario``: a name, a TOML path or a
-    :class:`~runtime.core.scenario.Scenario` (a copy is taken)."""
+    :class:`~runtime.core.scenario.Scenario` (a copy is taken); ``cache_dir``: where the
+    model's C is compiled for the run that makes the expected outputs (as
+    :func:`~runtime.core.loader.load` takes it)."""
     sc = (copy.deepcopy(scenario) if isinstance(scenario, Scenario)
           else load_scenario(scenario))
-    gen = load(model or sc.data["model"])
+    gen = load(model or sc.data["model"], cache_dir=cache_dir)
     n, lay = gen.n, gen.manifest["layouts"]
     if samples < 1:
         raise ItogenError.naming("{samples} must be at least 1")

@@ -1,6 +1,11 @@
 """Compiling a generated folder's C sources into the cache, once per content: the flags, the
 cache location, one compile at a time per library (across threads and processes), and the
-call extension (runtime/c/pycall.c)."""
+call extension (runtime/c/pycall.c).
+
+Every function that compiles takes ``cache_dir=`` (keyword-only): the folder to compile into,
+for a caller that wants a cache of its own (``itogen bench`` times a cold compile in an empty
+one). Without it, :func:`cache_dir` says where: ``ITOGEN_CACHE_DIR``, else the user's cache.
+"""
 
 from __future__ import annotations
 
@@ -110,12 +115,20 @@ def _cpu() -> str:
     return hashlib.sha256(f"{platform.machine()}\n{text}".encode()).hexdigest()[:16]
 
 
-def cache_dir() -> Path:
-    """``ITOGEN_CACHE_DIR``, else ``$XDG_CACHE_HOME/itogen``, else ``~/.cache/itogen``."""
+def cache_dir(given: str | os.PathLike | None = None) -> Path:
+    """The compile cache: ``given``, else ``ITOGEN_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/itogen``, else ``~/.cache/itogen``."""
+    if given is not None:
+        return Path(given)
     if os.environ.get("ITOGEN_CACHE_DIR"):
         return Path(os.environ["ITOGEN_CACHE_DIR"])
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "itogen"
+
+
+#: :func:`cache_dir` under another name, for the functions whose ``cache_dir=`` keyword
+#: hides it.
+_cache_root = cache_dir
 
 
 def compiler() -> str | None:
@@ -157,9 +170,10 @@ def _build_prefix(target: Path) -> str:
 
 
 def compile_library(folder: Path, manifest: dict, groups: list[str] | None = None, *,
-                    show: bool = True) -> Path:
+                    show: bool = True, cache_dir: str | os.PathLike | None = None) -> Path:
     """Compile the C sources of ``groups`` (default: all groups not compiled lazily) once into
-    the cache; return the shared library. ``show``: a progress bar while compiling."""
+    the cache (``cache_dir``, default :func:`cache_dir`); return the shared library.
+    ``show``: a progress bar while compiling."""
     cc = _required_compiler()
     lazy = set(manifest.get("lazy_groups", []))
     wanted = set(groups) if groups is not None else set(manifest["groups"]) - lazy
@@ -170,51 +184,58 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
     key = _key([[s, manifest["files"][s], _source_flags(folder, s)] for s in linked]
                + [cc, *COMPILE_FLAGS], cc)
     stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
-    target = cache_dir() / f"{manifest['model']}-{key}" / f"lib{stem}.so"
+    root = _cache_root(cache_dir)
+    target = root / f"{manifest['model']}-{key}" / f"lib{stem}.so"
 
     def build(folder_: Path, tmp: Path) -> None:
         objects = _compile_objects(cc, folder, sources, folder_, show=show)
         if kernels:
-            objects.append(str(kernels_object(folder, manifest)))
+            objects.append(str(kernels_object(folder, manifest, cache_dir=root)))
         _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
 
-    return _build_once(target, build)
+    return _build_once(target, build, root)
 
 
-def kernels_object(folder: Path, manifest: dict) -> Path | None:
-    """The model's ``kernels.c`` compiled once into the cache (an object file every group's
-    library links); None when the model has no shared kernels."""
+def kernels_object(folder: Path, manifest: dict, *,
+                   cache_dir: str | os.PathLike | None = None) -> Path | None:
+    """The model's ``kernels.c`` compiled once into the cache (``cache_dir``, default
+    :func:`cache_dir`; an object file every group's library links); None when the model has
+    no shared kernels."""
     kernels = manifest.get("kernels")
     if not kernels:
         return None
     cc = _required_compiler()
     source, flags = kernels["file"], _source_flags(folder, kernels["file"])
     key = _key([source, manifest["files"][source], flags, cc], cc)
-    target = cache_dir() / f"{manifest['model']}-{key}" / "kernels.o"
+    root = _cache_root(cache_dir)
+    target = root / f"{manifest['model']}-{key}" / "kernels.o"
 
     def build(_folder: Path, tmp: Path) -> None:
         _run([cc, *flags, "-c", "-o", str(tmp), str(folder / source)], f"compiling {source}")
 
-    return _build_once(target, build)
+    return _build_once(target, build, root)
 
 
-def compile_groups(folder: Path, manifest: dict, groups, *, show: bool = True
-                   ) -> dict[str, Path]:
-    """Each of ``groups`` compiled into a library of its own (:func:`compile_library`), as many
-    at once as there are cores; their paths by group. A library is the unit the cache
-    shares: a command that needs two groups and one that needs one of them compile it once."""
+def compile_groups(folder: Path, manifest: dict, groups, *, show: bool = True,
+                   cache_dir: str | os.PathLike | None = None) -> dict[str, Path]:
+    """Each of ``groups`` compiled into a library of its own (:func:`compile_library`, into
+    ``cache_dir``), as many at once as there are cores; their paths by group. A library is
+    the unit the cache shares: a command that needs two groups and one that needs one of them
+    compile it once."""
     from concurrent.futures import ThreadPoolExecutor
 
     from itogen.runtime.core.progress import Progress
 
     groups = list(dict.fromkeys(groups))       # in the order given: the first needed first
     _required_compiler()
+    root = _cache_root(cache_dir)
     bar = Progress(len(groups), f"compiling {folder.name}", enabled=show, min_seconds=1.0)
     out = {}
     with ThreadPoolExecutor(max_workers=max(1, min(len(groups), os.cpu_count() or 1))) as pool:
         if groups and manifest.get("kernels"):      # first: every library links it
-            pool.submit(kernels_object, folder, manifest)
-        futures = {g: pool.submit(compile_library, folder, manifest, [g], show=False)
+            pool.submit(kernels_object, folder, manifest, cache_dir=root)
+        futures = {g: pool.submit(compile_library, folder, manifest, [g], show=False,
+                                  cache_dir=root)
                    for g in groups}
         try:
             for group, future in futures.items():
@@ -226,15 +247,16 @@ def compile_groups(folder: Path, manifest: dict, groups, *, show: bool = True
     return out
 
 
-def _build_once(target: Path, build) -> Path:
+def _build_once(target: Path, build, root: Path) -> Path:
     """``target``, built by ``build(folder, tmp)`` (which writes ``tmp`` in the temporary
-    ``folder``) unless it is in the cache already; once across threads and processes."""
+    ``folder``) unless it is in the cache ``root`` already; once across threads and
+    processes."""
     with _locks_lock:
         lock = _compile_locks.setdefault(target, threading.Lock())
     if target.is_file():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
-    locks = cache_dir() / "locks"            # kept apart: a library's folder holds only it
+    locks = root / "locks"                   # kept apart: a library's folder holds only it
     locks.mkdir(parents=True, exist_ok=True)
     with lock, _file_lock(locks / f"{target.parent.name}-{target.name}.lock"):
         if target.is_file():                  # another thread or process compiled it
@@ -253,10 +275,11 @@ def _build_once(target: Path, build) -> Path:
 EXTENSION = "_itogen_call"
 
 
-def compile_extension() -> Path:
-    """Build :data:`EXTENSION` against this Python's and numpy's headers into the cache (once
-    per source, compiler, Python and numpy); return the module file. LoadError where it
-    cannot be built (no compiler, no ``Python.h``): the caller falls back to ctypes."""
+def compile_extension(*, cache_dir: str | os.PathLike | None = None) -> Path:
+    """Build :data:`EXTENSION` against this Python's and numpy's headers into the cache
+    (``cache_dir``, default :func:`cache_dir`; once per source, compiler, Python and numpy);
+    return the module file. LoadError where it cannot be built (no compiler, no
+    ``Python.h``): the caller falls back to ctypes."""
     import importlib.resources
     import sysconfig
 
@@ -271,12 +294,13 @@ def compile_extension() -> Path:
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
     key = hashlib.sha256(json.dumps([source.read_text(), cc, flags, suffix, numpy.__version__]
                                     ).encode()).hexdigest()[:20]
-    target = cache_dir() / f"{EXTENSION}-{key}" / f"{EXTENSION}{suffix}"
+    root = _cache_root(cache_dir)
+    target = root / f"{EXTENSION}-{key}" / f"{EXTENSION}{suffix}"
 
     def build(_folder: Path, tmp: Path) -> None:
         _run([cc, *flags, "-o", str(tmp), str(source)], f"compiling {source.name}")
 
-    return _build_once(target, build)
+    return _build_once(target, build, root)
 
 
 def _run(cmd: list[str], what: str) -> None:

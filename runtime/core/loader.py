@@ -1,8 +1,8 @@
 """Load a generated model folder: verify its manifest, compile its C once, return its Functions.
 
 The C sources are compiled with the system compiler into a cache folder outside the source
-tree (``ITOGEN_CACHE_DIR``, default the user's cache dir), keyed by the sources' hash, and
-loaded with ``casadi.external``. Without a compiler the serialized bundle
+tree (``cache_dir=``, else ``ITOGEN_CACHE_DIR``, else the user's cache dir), keyed by the
+sources' hash, and loaded with ``casadi.external``. Without a compiler the serialized bundle
 ``functions.casadi.bz2`` is used, with one warning; ``ITOGEN_REQUIRE_COMPILED=1`` makes that
 an error.
 """
@@ -121,6 +121,7 @@ class GeneratedModel:
         self._lazy: dict = {}             # function → group compiled on first use
         self._libraries: dict = {}        # function → the library it was loaded from
         self._require = False
+        self._cache_dir = None            # where lazy groups compile (None: compile.cache_dir)
 
     @property
     def compiled(self) -> bool:
@@ -144,7 +145,8 @@ class GeneratedModel:
         try:
             if not self._compiled:
                 raise LoadError("no compiled library")
-            library = compile_library(self.folder, self.manifest, [group])
+            library = compile_library(self.folder, self.manifest, [group],
+                                      cache_dir=self._cache_dir)
             fn = ca.external(self.symbol(name), str(library))
             self._libraries[name] = library
         except LoadError as exc:
@@ -263,7 +265,7 @@ def _require_compiled() -> bool:
 
 
 def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None,
-         groups=None) -> GeneratedModel:
+         groups=None, cache_dir: str | os.PathLike | None = None) -> GeneratedModel:
     """Load a generated model by name (``generated/<name>``) or folder.
 
     Parameters
@@ -277,6 +279,9 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
         The function groups compiled now, each into a library of its own, as many at once as
         there are cores (default: every group the manifest does not mark lazy). A function of
         any other group compiles its group on first use.
+    cache_dir : path, optional
+        The folder the C is compiled into, now and for a lazy group on first use (default:
+        :func:`runtime.core.compile.cache_dir`, i.e. ``ITOGEN_CACHE_DIR`` or the user's cache).
     """
     folder = resolve_folder(name_or_dir)
     manifest = read_manifest(folder)
@@ -295,7 +300,7 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
                for k, v in manifest["functions"].items() if not v.get("compiled", True)}
     require = _require_compiled() if require_compiled is None else require_compiled
     try:
-        libraries = compile_groups(folder, manifest, now)
+        libraries = compile_groups(folder, manifest, now, cache_dir=cache_dir)
         functions = {name: ca.external(symbol(manifest, name), str(libraries[g]))
                      for g in now for name in by_group[g]}
         compiled = True
@@ -310,6 +315,7 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
     model._libraries = {name: libraries[g] for g in libraries for name in by_group[g]}
     model._lazy = {name: g for g, names in by_group.items() if g not in now for name in names}
     model._require = require
+    model._cache_dir = cache_dir
     return model
 
 
@@ -323,13 +329,13 @@ def _fallback_warning(exc: LoadError, require: bool) -> None:
                       FallbackWarning, stacklevel=3)
 
 
-def prefetch(name_or_dir: str | os.PathLike, groups=(), *, eager: bool = True
-             ) -> threading.Thread:
+def prefetch(name_or_dir: str | os.PathLike, groups=(), *, eager: bool = True,
+             cache_dir: str | os.PathLike | None = None) -> threading.Thread:
     """Compile a model's groups into the cache in a background thread — the compilers run in
     their own processes, as many at once as there are cores — so that a later :func:`load` or
     lazy call finds them ready (or waits for them). ``groups``: the lazy groups to compile too,
-    beside the eager ones (``eager=False``: only ``groups``). Failures are left for that later
-    call to report."""
+    beside the eager ones (``eager=False``: only ``groups``); ``cache_dir``: as :func:`load`
+    takes it. Failures are left for that later call to report."""
     def work():
         try:
             folder = resolve_folder(name_or_dir)
@@ -340,7 +346,8 @@ def prefetch(name_or_dir: str | os.PathLike, groups=(), *, eager: bool = True
                         if v.get("compiled", True)}
             if compiler() is None:
                 return
-            compile_groups(folder, manifest, wanted & compiled, show=False)
+            compile_groups(folder, manifest, wanted & compiled, show=False,
+                           cache_dir=cache_dir)
         except Exception:  # noqa: BLE001  (the foreground load reports it)
             pass
 

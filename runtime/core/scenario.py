@@ -10,6 +10,7 @@ and derives nothing.
 from __future__ import annotations
 
 import copy
+import os
 import sys
 import tomllib
 from collections.abc import Mapping
@@ -310,8 +311,8 @@ def default_ch6_scenario(manifest: dict, folder: str) -> Scenario:
     return Scenario(data=merge(SCHEMA_CH6, data, {}, n, data["description"]), source="default")
 
 
-def default_scenario(manifest: dict, folder: str, *, duration: float | None = None
-                     ) -> Scenario:
+def default_scenario(manifest: dict, folder: str, *, duration: float | None = None,
+                     cache_dir: str | os.PathLike | None = None) -> Scenario:
     """A control scenario fitted to any generated model (``manifest`` and its ``folder``).
 
     Test A's settings where they are not the Phantom's, and what the robot gives for the rest
@@ -323,7 +324,8 @@ def default_scenario(manifest: dict, folder: str, *, duration: float | None = No
     it would drive a light joint of a coupled arm by what its heavy neighbours' torque noise
     couples in); ω0 at most a tenth of the Nyquist frequency; the workbook PD as the same ω0,
     ζ0 in torque units (× 1/(M⁻¹)_ii). What did not fit, or was moved to fit, is in the
-    description and in :attr:`Scenario.notes`.
+    description and in :attr:`Scenario.notes`. ``cache_dir``: where the model's dynamics
+    group is compiled for that fit (as :func:`~runtime.core.loader.load` takes it).
     """
     from itogen.runtime.core import robot_defaults as fit
     from itogen.runtime.core.loader import load
@@ -342,7 +344,7 @@ def default_scenario(manifest: dict, folder: str, *, duration: float | None = No
     data["reference"].update(
         amplitude=np.minimum(DEFAULT_AMPLITUDE, (hi - lo) / 8).tolist(),
         phase=(np.arange(n) * np.pi / 2).tolist(), offset=centre.tolist())
-    gen = load(folder, groups=("dynamics",))           # the amplitudes' fit calls M and N
+    gen = load(folder, groups=("dynamics",), cache_dir=cache_dir)  # the fit calls M and N
     amplitude = data["reference"]["amplitude"]
     data["reference"]["amplitude"], notes = fit.fit_amplitudes(gen, data["reference"],
                                                                data["tau_max"])

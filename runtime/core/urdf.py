@@ -18,7 +18,7 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-from itogen.runtime.core.compile import cache_dir
+from itogen.runtime.core.compile import cache_dir as _cache_root  # cache_dir= is a keyword
 from itogen.runtime.core.errors import ItogenError
 from itogen.runtime.core.loader import MANIFEST, MANIFEST_FORMAT
 from itogen.runtime.core.progress import Progress
@@ -63,14 +63,16 @@ def cache_key(data: bytes, *, lock: Mapping[str, float | None] | None = None,
 
 def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
                        fix_inertia: bool = False, quiet: bool = False,
-                       sensitivity: bool = False) -> Path:
+                       sensitivity: bool = False,
+                       cache_dir: str | os.PathLike | None = None) -> Path:
     """The generated folder of a URDF's model (``lock``, ``fix_inertia``: as
-    :func:`~symbolic.dynamics.models.from_urdf` takes them), generated now if the cache has none.
+    :func:`~symbolic.dynamics.models.from_urdf` takes them), generated now if the cache
+    (``cache_dir``, default :func:`runtime.core.compile.cache_dir`) has none.
     ``sensitivity``: a folder that also holds the Chapter 5 group, its linearisation chained
     through the blocks' Jacobians (``GenerateOptions.linearisation``)."""
     path = Path(path)
     check_urdf_path(path)
-    root = cache_dir() / "urdf" / generator_fingerprint() / cache_key(
+    root = _cache_root(cache_dir) / "urdf" / generator_fingerprint() / cache_key(
         path.read_bytes(), lock=lock, fix_inertia=fix_inertia, sensitivity=sensitivity)
     existing = [p for p in root.glob(f"*/{MANIFEST}")] if root.is_dir() else []
     if existing:
@@ -92,19 +94,21 @@ def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
 
 
 def link_kinematics_for(path, link: str, *, lock: Mapping[str, float | None] | None = None,
-                        fix_inertia: bool = False) -> Path:
+                        fix_inertia: bool = False,
+                        cache_dir: str | os.PathLike | None = None) -> Path:
     """The serialized ``link_kinematics(q) -> (R, p, J)`` of one link of a URDF's model, in
     that model's cache folder, made now if it is not there (a link not in the robot is
-    refused naming its links)."""
+    refused naming its links; ``cache_dir``: as :func:`generated_for_urdf` takes it)."""
     # generating, as above
     from itogen.symbolic.dynamics.models.link_kinematics import link_kinematics_function
 
     return _link_function(path, link, "link", link_kinematics_function, lock=lock,
-                          fix_inertia=fix_inertia)
+                          fix_inertia=fix_inertia, cache_dir=cache_dir)
 
 
 def contact_plant_for(path, link: str, *, lock: Mapping[str, float | None] | None = None,
-                      fix_inertia: bool = False) -> Path:
+                      fix_inertia: bool = False,
+                      cache_dir: str | os.PathLike | None = None) -> Path:
     """The serialized ``contact_plant_step`` of a URDF's model with ``link`` touching a
     surface (:func:`symbolic.force.contact_plant.contact_plant_function`), cached as
     :func:`link_kinematics_for` is."""
@@ -114,13 +118,15 @@ def contact_plant_for(path, link: str, *, lock: Mapping[str, float | None] | Non
     def build(model, link):
         return contact_plant_function(Workspace(model), link)
 
-    return _link_function(path, link, "contact", build, lock=lock, fix_inertia=fix_inertia)
+    return _link_function(path, link, "contact", build, lock=lock, fix_inertia=fix_inertia,
+                          cache_dir=cache_dir)
 
 
-def _link_function(path, link: str, kind: str, build, *, lock, fix_inertia) -> Path:
+def _link_function(path, link: str, kind: str, build, *, lock, fix_inertia,
+                   cache_dir) -> Path:
     """``<model folder>/<kind>_<sha256(link)[:12]>.casadi``: ``build(model, link)`` saved
     there once (written aside and renamed, so that a reader never sees half a file)."""
-    folder = generated_for_urdf(path, lock=lock, fix_inertia=fix_inertia)
+    folder = generated_for_urdf(path, lock=lock, fix_inertia=fix_inertia, cache_dir=cache_dir)
     digest = hashlib.sha256(link.encode()).hexdigest()[:12]
     target = folder / f"{kind}_{digest}.casadi"
     if not target.is_file():
