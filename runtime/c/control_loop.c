@@ -8,7 +8,8 @@
  *
  * usage: control_loop params.txt inputs.txt outputs.txt [period_us]
  *        control_loop --bench STEPS params.txt inputs.txt   (time STEPS steps, cycling the
- *        inputs held in memory; prints {"steps": ..., "ns_per_step": ...} on stdout)
+ *        inputs and the initial observer state held in memory: no file is read while the
+ *        clock runs; prints {"steps": ..., "ns_per_step": ...} on stdout)
  *   params.txt   lines "key count v1 ... v_count" for ctrl, theta, x_hat, P, aux, tau_prev,
  *                K_prev (the initial observer state, column-major)
  *   inputs.txt   one sample per line: z (N), x_d (2N), qddot_d (N)
@@ -128,6 +129,25 @@ static int check_work(void) {
   return 0;
 }
 
+/* The initial observer state, kept to restart the replay from (the bench's timed loop). */
+static casadi_real x_hat0[N2], P0[N2 * N2], aux0[N2], tau_prev0[N], K_prev0[N * N2];
+
+static void keep_initial(void) {
+  memcpy(x_hat0, x_hat, sizeof x_hat);
+  memcpy(P0, P, sizeof P);
+  memcpy(aux0, aux, sizeof aux);
+  memcpy(tau_prev0, tau_prev, sizeof tau_prev);
+  memcpy(K_prev0, K_prev, sizeof K_prev);
+}
+
+static void restore_initial(void) {
+  memcpy(x_hat, x_hat0, sizeof x_hat);
+  memcpy(P, P0, sizeof P);
+  memcpy(aux, aux0, sizeof aux);
+  memcpy(tau_prev, tau_prev0, sizeof tau_prev);
+  memcpy(K_prev, K_prev0, sizeof K_prev);
+}
+
 static int bench(long steps, const char *params, const char *inputs) {
   const casadi_real *arg[CONTROL_SZ_ARG];
   casadi_real *res[CONTROL_SZ_RES];
@@ -145,6 +165,7 @@ static int bench(long steps, const char *params, const char *inputs) {
   fclose(fin);
   if (count == 0) { fprintf(stderr, "control_loop: no inputs\n"); return 2; }
   bind(arg, res);
+  keep_initial();
   t0 = now_ns();
   for (k = 0; k < steps; ++k) {
     const casadi_real *row = bench_in[k % count];
@@ -153,7 +174,8 @@ static int bench(long steps, const char *params, const char *inputs) {
     memcpy(qddot_d, row + 3 * N, sizeof qddot_d);
     if (CONTROL_STEP(arg, res, iw, w, 0)) return 1;
     feed_back();
-    if (k % count == count - 1 && read_params(params)) return 2;  /* restart the replay */
+    /* Restart the replay. Re-reading params.txt here cost ~1 µs a step at 200 samples. */
+    if (k % count == count - 1) restore_initial();
   }
   t1 = now_ns();
   printf("{\"steps\": %ld, \"ns_per_step\": %.3f}\n", steps, (t1 - t0) / (double)steps);
