@@ -35,10 +35,11 @@ def _per_call_us(loop, calls: int, repeats: int) -> float:
 
 
 def python_calls(folder: Path, urdf: Path, *, calls: int, repeats: int,
-                 batch: int = 100_000) -> dict:
+                 batch: int = 100_000, cache_dir: Path | None = None) -> dict:
     """The figures above for the generated ``folder`` of ``urdf`` (None where Pinocchio is not
-    installed: only ours are timed)."""
-    gen = load(folder, require_compiled=True)
+    installed: only ours are timed), its C compiled into or found in ``cache_dir`` (as
+    :func:`~runtime.core.loader.load` takes it)."""
+    gen = load(folder, require_compiled=True, cache_dir=cache_dir)
     rng = np.random.default_rng(0)
     q = rng.uniform(np.maximum(gen.manifest["q_lower"], -np.pi),
                     np.minimum(gen.manifest["q_upper"], np.pi), size=(calls, gen.n))

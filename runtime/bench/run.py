@@ -153,27 +153,19 @@ def mle_rates(gen, samples: int, repeats: int) -> tuple[float, float]:
 
 
 def generate_and_compile_seconds() -> tuple[float, float, float]:
-    """Generate every function of the Phantom model, compile it cold on first load, then
-    compile the lazily compiled groups (sensitivity, estimation) too."""
-    from itogen.runtime.bench.scaling import _cache
+    """Seconds to generate every function of the Phantom model, to compile it cold on first
+    load (into an empty cache folder of its own), then to compile its lazily compiled groups
+    (Chapter 5, estimation, force) too."""
+    from itogen.runtime.bench.scaling import cold_compile
     from itogen.symbolic.codegen.committed import load_workspace
     from itogen.symbolic.codegen.writer import generate_model
 
     with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
         t = time.perf_counter()
-        folder = generate_model(load_workspace("phantom_omni"), tmp)
+        folder = generate_model(load_workspace("phantom_omni"), Path(tmp) / "gen")
         generate = time.perf_counter() - t
-        with _cache(Path(tmp) / "cache"):
-            t = time.perf_counter()
-            gen = load(folder)
-            first_load = time.perf_counter() - t
-            t = time.perf_counter()
-            for name in gen.manifest.get("lazy_groups", []):
-                first = next(f for f, v in gen.manifest["functions"].items()
-                             if v["group"] == name)
-                getattr(gen, first)
-            compile_s = time.perf_counter() - t
-    return generate, first_load, compile_s
+        _, first_load, lazy = cold_compile(folder, Path(tmp) / "cache", lazy=True)
+    return generate, first_load, lazy
 
 
 def machine() -> dict:
