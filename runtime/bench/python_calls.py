@@ -36,9 +36,9 @@ def _per_call_us(loop, calls: int, repeats: int) -> float:
 
 def python_calls(folder: Path, urdf: Path, *, calls: int, repeats: int,
                  batch: int = 100_000, cache_dir: Path | None = None) -> dict:
-    """The figures above for the generated ``folder`` of ``urdf`` (None where Pinocchio is not
-    installed: only ours are timed), its C compiled into or found in ``cache_dir`` (as
-    :func:`~runtime.core.loader.load` takes it)."""
+    """The figures above for the generated ``folder`` of ``urdf`` (Pinocchio's and the ratios
+    None where it is not installed: only ours are timed), its C compiled into or found in
+    ``cache_dir`` (as :func:`~runtime.core.loader.load` takes it)."""
     gen = load(folder, require_compiled=True, cache_dir=cache_dir)
     rng = np.random.default_rng(0)
     q = rng.uniform(np.maximum(gen.manifest["q_lower"], -np.pi),
@@ -72,11 +72,12 @@ def python_calls(folder: Path, urdf: Path, *, calls: int, repeats: int,
     # machine weighs on ours and Pinocchio's alike; the median round of each.
     rounds = [{name: _per_call_us(loop, calls, 1) for name, loop in loops.items()}
               for _ in range(repeats)]
-    for name in loops:
-        out[f"{name}_python_us"] = statistics.median(r[name] for r in rounds)
+    for name in (*(mine for mine, _, _ in PAIRS), *(theirs for _, theirs, _ in PAIRS)):
+        out[f"{name}_python_us"] = (statistics.median(r[name] for r in rounds)
+                                    if name in loops else None)
     for mine, theirs, figure in PAIRS:
         out[figure] = (out[f"{mine}_python_us"] / out[f"{theirs}_python_us"]
-                       if f"{theirs}_python_us" in out else None)
+                       if pin is not None else None)
     X, T = np.tile(x, (batch // calls + 1, 1))[:batch], np.tile(tau, (batch // calls + 1, 1))[
         :batch]
     psi = ours["psi"]

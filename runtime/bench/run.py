@@ -16,6 +16,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from itogen.runtime.bench.c_calls import c_loop_ns
+from itogen.runtime.control import reference_numpy
 from itogen.runtime.control.c_example import CFLAGS, write_c_example
 from itogen.runtime.control.simulate import run_seed
 from itogen.runtime.core.compile import COMPILE_FLAGS, cache_dir, compiler
@@ -30,8 +32,6 @@ def _median(fn, repeats: int) -> float:
 
 def control_step_ns(steps: int, repeats: int) -> float:
     """ns per ``control_step_lyapunov`` in the hand-written C loop (strict flags, -O2)."""
-    from itogen.runtime.bench.scaling import c_loop_ns
-
     with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
         return c_loop_ns(write_c_example(Path(tmp) / "c", law="lyapunov", samples=2000),
                          steps, repeats)
@@ -66,12 +66,8 @@ def python_vm_call_us(gen, scenario, calls: int, repeats: int) -> float:
     return _median(once, repeats)
 
 
-def numpy_step_us(gen, scenario, calls: int, repeats: int) -> float | None:
+def numpy_step_us(gen, scenario, calls: int, repeats: int) -> float:
     """µs per call of the plain-numpy reference step (runtime.control.reference_numpy)."""
-    try:
-        from itogen.runtime.control import reference_numpy
-    except ImportError:
-        return None
     args = _step_inputs(gen, scenario)
 
     def once():
@@ -111,12 +107,8 @@ def closed_loop_rates(gen, scenario, seeds: int, repeats: int) -> tuple[float, f
     return _median(serial, repeats), _median(parallel, repeats)
 
 
-def python_loop_rate(gen, scenario, samples: int) -> float | None:
+def python_loop_rate(gen, scenario, samples: int) -> float:
     """Samples per second of a Python loop: compiled control step + numpy plant per sample."""
-    try:
-        from itogen.runtime.control import reference_numpy
-    except ImportError:
-        return None
     sc = _short(scenario, samples)
     t = time.perf_counter()
     reference_numpy.python_loop_run(gen, sc, seed=0)
@@ -216,8 +208,7 @@ def run_bench(*, quick: bool = False, progress: bool = True, scaling: bool = Tru
     result["closed_loop_samples_per_s_parallel"] = many
     result["python_loop_samples_per_s"] = python_loop_rate(gen, scenario,
                                                            1000 if quick else 3000)
-    if result["python_loop_samples_per_s"]:
-        result["closed_loop_vs_python_loop"] = one / result["python_loop_samples_per_s"]
+    result["closed_loop_vs_python_loop"] = one / result["python_loop_samples_per_s"]
     bar.step("closed loop")
     mle_n = 200_000 if quick else 1_000_000
     result["mle_samples"] = mle_n

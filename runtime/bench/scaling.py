@@ -6,110 +6,29 @@ generate and cold-compile seconds, control_step_fixed in the hand-written C loop
 closed-loop samples per second — each with its fitted exponent in n (log–log least squares).
 Times are from the machine in ``machine``; counts and bytes are the same everywhere. Each
 model compiles into a cache folder of its own, passed to the loader (:func:`cold_compile`).
-
-The flat baseline is the Phantom's control_step_lyapunov and closed loop as generated
-before the restructuring README "Regenerating" describes (every kernel inlined, Φ by AD
-through the RK4 step), compiled and timed in the same run as the structured form.
+The flat baseline beside it is :mod:`runtime.bench.baseline`'s.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import re
-import shutil
-import statistics
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from itogen.runtime.bench.baseline import flat_baseline
+from itogen.runtime.bench.c_calls import c_loop_ns, instructions_per_call, ns_per_call
 from itogen.runtime.control.c_example import write_c_example
 from itogen.runtime.control.simulate import run_seed
 from itogen.runtime.core.loader import GeneratedModel, load
-from itogen.runtime.core.scenario import default_scenario, load_scenario
+from itogen.runtime.core.scenario import default_scenario
 
 PLANAR_N = (2, 3, 4, 5, 6, 7)
 FIGURES = ("psi_instructions", "psi_jac_instructions", "control_step_fixed_instructions",
            "force_observer_step_instructions",
            "generated_bytes", "generate_seconds", "compile_seconds", "control_step_fixed_ns",
            "closed_loop_samples_per_s")
-
-
-def c_loop_ns(folder: Path, steps: int, repeats: int) -> float:
-    """Median ns per step of a c-example folder's program in its ``--bench`` mode."""
-    subprocess.run(["make", "-s", "-C", str(folder)], check=True, capture_output=True)
-
-    def once():
-        out = subprocess.run([str(folder / "control_loop"), "--bench", str(steps),
-                              str(folder / "params.txt"), str(folder / "inputs.txt")],
-                             check=True, capture_output=True, text=True).stdout
-        return json.loads(out)["ns_per_step"]
-
-    return statistics.median(once() for _ in range(repeats))
-
-
-COUNTER = Path(__file__).resolve().parents[1] / "c" / "call_count.c"
-
-
-def _callgrind_total(cmd: list[str], out: Path) -> int | None:
-    proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
-                           *cmd], capture_output=True, text=True)
-    if proc.returncode != 0:
-        return None
-    for line in out.read_text().splitlines():
-        if line.startswith("summary:") or line.startswith("totals:"):
-            return int(line.split()[1])
-    return None
-
-
-def _symbol(folder: Path, group: str, name: str) -> str:
-    """The C symbol of function ``name`` as ``<group>.h`` declares it (``itogen_<model>_`` and
-    the name; a folder of generated code or a C example's)."""
-    header = (folder / f"{group}.h").read_text()
-    found = re.findall(r"^int (\w+)\(const casadi_real\*\* arg", header, flags=re.M)
-    symbols = [s for s in found if s == name or s.endswith("_" + name)]
-    return min(symbols, key=len) if symbols else name
-
-
-def _counter(folder: Path, group: str, name: str, exe: Path) -> bool:
-    cc = os.environ.get("CC", "cc")
-    if shutil.which(cc) is None:
-        return False
-    kernels = [str(folder / "kernels.c")] if (folder / "kernels.c").is_file() else []
-    build = subprocess.run([cc, "-O2", "-std=c99", f"-DFN={_symbol(folder, group, name)}",
-                            "-include",
-                            str(folder / f"{group}.h"), "-o", str(exe), str(COUNTER),
-                            str(folder / f"{group}.c"), *kernels, "-lm"], capture_output=True)
-    return build.returncode == 0
-
-
-def instructions_per_call(folder: Path, group: str, name: str) -> float | None:
-    """Machine instructions one call of a generated function executes (valgrind's count,
-    repeatable on any machine and load: half the difference of 3 and 1 calls, -O2). None
-    without valgrind or a compiler."""
-    if shutil.which("valgrind") is None:
-        return None
-    with tempfile.TemporaryDirectory(prefix="itogen-count-") as tmp:
-        exe = Path(tmp) / "count"
-        if not _counter(folder, group, name, exe):
-            return None
-        one = _callgrind_total([str(exe), "1"], Path(tmp) / "one.out")
-        three = _callgrind_total([str(exe), "3"], Path(tmp) / "three.out")
-    return None if one is None or three is None else (three - one) / 2
-
-
-def ns_per_call(folder: Path, group: str, name: str, calls: int, repeats: int) -> float | None:
-    """Median ns per call of a generated function called in a C loop (-O2)."""
-    with tempfile.TemporaryDirectory(prefix="itogen-time-") as tmp:
-        exe = Path(tmp) / "count"
-        if not _counter(folder, group, name, exe):
-            return None
-        return statistics.median(float(subprocess.run(
-            [str(exe), str(calls), "time"], capture_output=True, text=True, check=True).stdout)
-            for _ in range(repeats))
 
 
 def cold_compile(folder: Path, cache: Path, *, lazy: bool = False
@@ -151,7 +70,7 @@ def measure_folder(model, tmp: Path, *, steps: int, repeats: int, samples: int) 
     run_seed(gen, sc, "fixed", 0)                    # warm the fast calls
     t = time.perf_counter()
     run = run_seed(gen, sc, "fixed", 1)
-    rate = samples / (time.perf_counter() - t)
+    rate = sc.n_samples / (time.perf_counter() - t)
     files = [p for p in folder.iterdir() if p.is_file()]
     return {
         "model": gen.name, "n": gen.n,
@@ -184,6 +103,9 @@ def aba_comparison(folder: Path, urdf: Path, *, calls: int, repeats: int,
 
     return {"psi_c_ns": ns_per_call(folder, "dynamics", "psi", calls * 10, repeats),
             "psi_machine_instructions": instructions_per_call(folder, "dynamics", "psi"),
+            # the force EKF's step in a C loop (-O2), for the arms people have
+            "force_observer_step_ns": ns_per_call(folder, "force", "force_observer_step",
+                                                  calls, repeats),
             **python_calls(folder, urdf, calls=calls, repeats=repeats, cache_dir=cache_dir)}
 
 
@@ -198,73 +120,10 @@ def exponents(rows: list[dict]) -> dict:
     return out
 
 
-def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
-    """The Phantom's control_step_lyapunov and closed loop in their pre-issue-9 flat form,
-    beside the structured form, compiled and timed in this run."""
-    import casadi as ca
-
-    from itogen.symbolic.codegen.c_source import NOTICE, finish_source, prefix_symbols
-    from itogen.symbolic.codegen.workspace import GenerateOptions, Workspace
-    from itogen.symbolic.control import closed_loop, control_step
-    from itogen.symbolic.dynamics.models import load_model
-
-    ws = Workspace(load_model("phantom_omni"), GenerateOptions(ekf_scheme="rk4-exact"), flat=True)
-    step = control_step.control_step_function(ws, "lyapunov")
-    sim = closed_loop.closed_loop_sim_function(ws, "lyapunov")
-    gen = load("phantom_omni")
-    sc = load_scenario("test-a")
-    sc.data["duration"] = samples * sc.data["dt"]
-    out = {"flat_instructions": int(step.n_instructions()),
-           "structured_flat_instructions":
-               gen.manifest["functions"]["control_step_lyapunov"]["n_instructions"]}
-    with tempfile.TemporaryDirectory(prefix="itogen-flat-") as tmp:
-        tmp = Path(tmp)
-        structured = write_c_example(tmp / "structured", law="lyapunov", samples=200)
-        flat = write_c_example(tmp / "flat", law="lyapunov", samples=200)
-        prefix = gen.manifest["symbol_prefix"]      # the structured code's, so law.h holds
-        cg = ca.CodeGenerator("control_lyapunov.c", {"with_header": True,
-                                                     "prefix": prefix + "control_lyapunov"})
-        cg.add(step)
-        cg.add(sim)
-        cg.generate(str(flat) + "/")
-        for suffix in (".c", ".h"):
-            path = flat / f"control_lyapunov{suffix}"
-            path.write_text(NOTICE + finish_source(prefix_symbols(
-                path.read_text(), [step.name(), sim.name()], prefix)))
-        out["flat_c_bytes"] = (flat / "control_lyapunov.c").stat().st_size
-        out["structured_c_bytes"] = (structured / "control_lyapunov.c").stat().st_size
-        out["flat_control_step_ns"] = c_loop_ns(flat, steps, repeats)
-        out["structured_control_step_ns"] = c_loop_ns(structured, steps, repeats)
-        lib = tmp / "flat.so"
-        subprocess.run(["cc", "-O3", "-fPIC", "-shared", "-o", str(lib),
-                        str(flat / "control_lyapunov.c"), "-lm"], check=True)
-        name = "closed_loop_sim_lyapunov"
-        flat_gen = load("phantom_omni")
-        flat_gen._functions[name] = ca.external(prefix + name, str(lib))
-        flat_gen._libraries[name] = lib
-        for key, g in (("flat", flat_gen), ("structured", gen)):
-            run_seed(g, sc, "lyapunov", 0)
-            t = time.perf_counter()
-            run_seed(g, sc, "lyapunov", 1)
-            out[f"{key}_closed_loop_samples_per_s"] = samples / (time.perf_counter() - t)
-        out["flat_control_step_machine_instructions"] = instructions_per_call(
-            flat, "control_lyapunov", "control_step_lyapunov")
-        out["structured_control_step_machine_instructions"] = instructions_per_call(
-            structured, "control_lyapunov", "control_step_lyapunov")
-        for key, folder in (("flat", flat), ("structured", gen.folder)):
-            per_chunk = instructions_per_call(folder, "control_lyapunov", name)
-            out[f"{key}_closed_loop_machine_instructions_per_sample"] = (
-                None if per_chunk is None else per_chunk / gen.manifest["layouts"]["chunk"])
-    out["control_step_ratio_structured_to_flat"] = (out["structured_control_step_ns"]
-                                                    / out["flat_control_step_ns"])
-    out["closed_loop_ratio_structured_to_flat"] = (out["structured_closed_loop_samples_per_s"]
-                                                   / out["flat_closed_loop_samples_per_s"])
-    return out
-
-
 def run_scaling(*, quick: bool = False, extra_models=(), progress=None) -> dict:
-    """The scaling rows for planar arms (n = 2…7; 2…4 when ``quick``) and ``extra_models``
-    (RobotModel objects), their exponents over the planar arms, and the flat baseline."""
+    """The scaling rows for planar arms (n = 2…7; 2…4 when ``quick``), a source checkout's
+    URDF robots (not when ``quick``) and ``extra_models`` (RobotModel objects), their
+    exponents over the planar arms, and the flat baseline."""
     from itogen.symbolic.dynamics.models import from_urdf, planar_arm
 
     steps, repeats, samples = (20_000, 3, 2000) if quick else (100_000, 5, 5000)
@@ -282,10 +141,6 @@ def run_scaling(*, quick: bool = False, extra_models=(), progress=None) -> dict:
             if urdf is not None:
                 row.update(aba_comparison(Path(tmp) / "gen" / model.name, urdf, calls=2000,
                                           repeats=repeats, cache_dir=Path(tmp) / "cache"))
-                # the force EKF's step in a C loop (-O2), for the arms people have
-                row["force_observer_step_ns"] = ns_per_call(
-                    Path(tmp) / "gen" / model.name, "force", "force_observer_step",
-                    calls=2000, repeats=repeats)
             rows.append(row)
         if progress is not None:
             progress(f"scaling {model.name}")

@@ -65,10 +65,10 @@ GROUP_OPT = {"force": "-O3", "gain": "-O3", "estimation": "-O3"}
 NATIVE = "-march=native"
 
 
-def _source_flags(folder: Path, source: str) -> list[str]:
-    """The compile flags of one generated source (COMPILE_FLAGS; GROUP_OPT's level, else
-    HUGE_OPT above HUGE bytes and LARGE_OPT above LARGE; NATIVE where the compiler takes
-    it)."""
+def source_flags(folder: Path, source: str) -> list[str]:
+    """The flags the loader compiles one generated source with, to an object file
+    (COMPILE_FLAGS but ``-shared``; GROUP_OPT's level, else HUGE_OPT above HUGE bytes and
+    LARGE_OPT above LARGE; NATIVE where the compiler takes it)."""
     size = (folder / source).stat().st_size
     opt = GROUP_OPT.get(source[:-2]) or (
         HUGE_OPT if size > HUGE else LARGE_OPT if size > LARGE else None)
@@ -181,7 +181,7 @@ def compile_library(folder: Path, manifest: dict, groups: list[str] | None = Non
                      if name.endswith(".c") and name[:-2] in wanted)
     kernels = manifest.get("kernels")                 # every library links them (kernels.c)
     linked = sources + ([kernels["file"]] if kernels else [])
-    key = _key([[s, manifest["files"][s], _source_flags(folder, s)] for s in linked]
+    key = _key([[s, manifest["files"][s], source_flags(folder, s)] for s in linked]
                + [cc, *COMPILE_FLAGS], cc)
     stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
     root = _cache_root(cache_dir)
@@ -205,7 +205,7 @@ def kernels_object(folder: Path, manifest: dict, *,
     if not kernels:
         return None
     cc = _required_compiler()
-    source, flags = kernels["file"], _source_flags(folder, kernels["file"])
+    source, flags = kernels["file"], source_flags(folder, kernels["file"])
     key = _key([source, manifest["files"][source], flags, cc], cc)
     root = _cache_root(cache_dir)
     target = root / f"{manifest['model']}-{key}" / "kernels.o"
@@ -323,7 +323,7 @@ def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path, *,
         while pending and len(running) < (os.cpu_count() or 1):
             src = pending.pop(0)
             obj = str(build / (Path(src).stem + ".o"))
-            cmd = [cc, *_source_flags(folder, src), "-c", "-o", obj, str(folder / src)]
+            cmd = [cc, *source_flags(folder, src), "-c", "-o", obj, str(folder / src)]
             running.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
                                              stderr=subprocess.PIPE, text=True), src))
             objects.append(obj)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from itogen.runtime.bench import c_calls
 from itogen.runtime.bench import scaling as bench_scaling
 
 GENERATED = Path(__file__).resolve().parents[2] / "generated"
@@ -27,9 +28,9 @@ def test_instruction_count_is_repeatable_and_grows_with_the_work():
     """Counts are machine instructions of one call: the same twice, and the closed loop's
     1000-sample chunk costs more than a thousand control steps of the same law."""
     folder = GENERATED / "phantom_omni"
-    step = bench_scaling.instructions_per_call(folder, "control_fixed", "control_step_fixed")
-    again = bench_scaling.instructions_per_call(folder, "control_fixed", "control_step_fixed")
-    chunk = bench_scaling.instructions_per_call(folder, "control_fixed", "closed_loop_sim_fixed")
+    step = c_calls.instructions_per_call(folder, "control_fixed", "control_step_fixed")
+    again = c_calls.instructions_per_call(folder, "control_fixed", "control_step_fixed")
+    chunk = c_calls.instructions_per_call(folder, "control_fixed", "closed_loop_sim_fixed")
     assert step is not None and step == again and step > 100
     assert chunk > 1000 * step
 
