@@ -5,12 +5,13 @@ form."""
 
 from __future__ import annotations
 
+import statistics
 import subprocess
 import tempfile
 import time
 from pathlib import Path
 
-from itogen.runtime.bench.c_calls import c_loop_ns, instructions_per_call
+from itogen.runtime.bench.c_calls import c_loop_ns, compile_objects, instructions_per_call
 from itogen.runtime.control.c_example import MAKEFILE, write_c_example
 from itogen.runtime.control.simulate import run_seed
 from itogen.runtime.core.compile import compiler, source_flags
@@ -19,6 +20,11 @@ from itogen.runtime.core.scenario import load_scenario
 
 #: The law and the C file of the compared step and loop.
 LAW, GROUP = "lyapunov", "control_lyapunov"
+#: The Phantom's groups the bench runs, compiled on load (any other on first use): a cold
+#: cache compiles 4 s of C for them instead of 13 s for every eager group.
+PHANTOM_GROUPS = ("control_lyapunov", "dynamics")
+#: Samples a c-example of the step replays in its ``--bench`` loop, cycling through them.
+EXAMPLE_SAMPLES = 2000
 
 
 def _write_flat(folder: Path, prefix: str) -> tuple[int, str]:
@@ -45,7 +51,7 @@ def _write_flat(folder: Path, prefix: str) -> tuple[int, str]:
         path.write_text(NOTICE + finish_source(prefix_symbols(
             path.read_text(), [step.name(), sim.name()], prefix)))
         (folder / f"kernels{suffix}").unlink(missing_ok=True)
-    (folder / "Makefile").write_text(MAKEFILE.format(source=f"{GROUP}.c"))
+    (folder / "Makefile").write_text(MAKEFILE.format(source=f"{GROUP}.c"))  # if no objects
     return int(step.n_instructions()), sim.name()
 
 
@@ -56,7 +62,7 @@ def _loop_rates(gen, flat_library: Path, name: str, samples: int) -> dict:
 
     sc = load_scenario("test-a")
     sc.data["duration"] = samples * sc.data["dt"]
-    flat_gen = load("phantom_omni")
+    flat_gen = load("phantom_omni", groups=PHANTOM_GROUPS)
     flat_gen._functions[name] = ca.external(gen.symbol(name), str(flat_library))
     flat_gen._libraries[name] = flat_library
     out = {}
@@ -68,17 +74,28 @@ def _loop_rates(gen, flat_library: Path, name: str, samples: int) -> dict:
     return out
 
 
-def _machine_instructions(gen, flat: Path, structured: Path, name: str) -> dict:
-    """Valgrind's instructions per control step and per closed-loop sample of both forms."""
+def _machine_instructions(gen, flat: Path, structured: Path, objects: dict, name: str
+                          ) -> dict:
+    """Valgrind's instructions per control step and per closed-loop sample of both forms
+    (``objects``: each form's, by key)."""
     out = {}
-    for key, step_folder, loop_folder in (("flat", flat, flat),
-                                          ("structured", structured, gen.folder)):
+    for key, folder in (("flat", flat), ("structured", structured)):
         out[f"{key}_control_step_machine_instructions"] = instructions_per_call(
-            step_folder, GROUP, f"control_step_{LAW}")
-        per_chunk = instructions_per_call(loop_folder, GROUP, name)
+            folder, GROUP, f"control_step_{LAW}", objects=objects[key])
+        per_chunk = instructions_per_call(folder, GROUP, name, objects=objects[key])
         out[f"{key}_closed_loop_machine_instructions_per_sample"] = (
             None if per_chunk is None else per_chunk / gen.manifest["layouts"]["chunk"])
     return out
+
+
+def _step_ns(folders: dict, objects: dict, steps: int, repeats: int) -> dict:
+    """ns per step of each form's c-example in the C loop, timed in turn (one run of each
+    per round, so that a load that comes and goes on a shared machine weighs on both
+    alike); the median round of each."""
+    rounds = [{key: c_loop_ns(folder, steps, 1, objects=objects[key])
+               for key, folder in folders.items()} for _ in range(repeats)]
+    return {f"{key}_control_step_ns": statistics.median(r[key] for r in rounds)
+            for key in folders}
 
 
 def _flat_library(flat: Path, out: Path) -> Path:
@@ -91,26 +108,32 @@ def _flat_library(flat: Path, out: Path) -> Path:
     return out
 
 
-def flat_baseline(steps: int, repeats: int, samples: int) -> dict:
+def flat_baseline(steps: int, repeats: int, samples: int, *,
+                  structured: Path | None = None) -> dict:
     """The Phantom's control_step_lyapunov and closed loop in their pre-issue-9 flat form,
     beside the structured form, compiled and timed in this run: SX and machine instructions,
-    C bytes, ns per step in the C loop and closed-loop samples per second."""
-    gen = load("phantom_omni")
+    C bytes, ns per step in the C loop and closed-loop samples per second. ``structured``:
+    the generated step's c-example folder if one is at hand (else one is written; the flat
+    one replays as many samples)."""
+    gen = load("phantom_omni", groups=PHANTOM_GROUPS)
     with tempfile.TemporaryDirectory(prefix="itogen-flat-") as tmp:
         tmp = Path(tmp)
-        structured = write_c_example(tmp / "structured", law=LAW, samples=200)
-        flat = write_c_example(tmp / "flat", law=LAW, samples=200)
+        if structured is None:
+            structured = write_c_example(tmp / "structured", law=LAW, samples=EXAMPLE_SAMPLES)
+        replayed = len((structured / "inputs.txt").read_text().splitlines())
+        flat = write_c_example(tmp / "flat", law=LAW, samples=replayed)
         flat_instructions, name = _write_flat(flat, gen.manifest["symbol_prefix"])
+        objects = {key: compile_objects(folder, (GROUP,), folder).get(GROUP)
+                   for key, folder in (("flat", flat), ("structured", structured))}
         out = {"flat_instructions": flat_instructions,
                "structured_flat_instructions":
                    gen.manifest["functions"][f"control_step_{LAW}"]["n_instructions"],
                "flat_c_bytes": (flat / f"{GROUP}.c").stat().st_size,
                "structured_c_bytes": (structured / f"{GROUP}.c").stat().st_size,
                "structured_kernels_c_bytes": (structured / "kernels.c").stat().st_size,
-               "flat_control_step_ns": c_loop_ns(flat, steps, repeats),
-               "structured_control_step_ns": c_loop_ns(structured, steps, repeats)}
+               **_step_ns({"flat": flat, "structured": structured}, objects, steps, repeats)}
         out |= _loop_rates(gen, _flat_library(flat, tmp / "flat.so"), name, samples)
-        out |= _machine_instructions(gen, flat, structured, name)
+        out |= _machine_instructions(gen, flat, structured, objects, name)
     out["control_step_ratio_structured_to_flat"] = (out["structured_control_step_ns"]
                                                     / out["flat_control_step_ns"])
     out["closed_loop_ratio_structured_to_flat"] = (out["structured_closed_loop_samples_per_s"]

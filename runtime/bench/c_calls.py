@@ -12,16 +12,26 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from itogen.runtime.control.c_example import CFLAGS
 from itogen.runtime.core.compile import compiler
 
 #: The hand-written caller of one generated function (runtime/c/call_count.c).
 COUNTER = Path(__file__).resolve().parents[1] / "c" / "call_count.c"
 
 
-def c_loop_ns(folder: Path, steps: int, repeats: int) -> float:
-    """Median ns per step of a c-example folder's program in its ``--bench`` mode."""
+def c_loop_ns(folder: Path, steps: int, repeats: int, *,
+              objects: list[str] | None = None) -> float:
+    """Median ns per step of a c-example folder's program in its ``--bench`` mode, built
+    once: by its Makefile, or from ``objects`` (:func:`compile_objects`'s of the step's group:
+    the same -O2 code, whose kernels.c the counters can then link too) with the Makefile's
+    CFLAGS."""
     program = folder / "control_loop"
-    subprocess.run(["make", "-s", "-C", str(folder)], check=True, capture_output=True)
+    if objects is None:
+        subprocess.run(["make", "-s", "-C", str(folder)], check=True, capture_output=True)
+    elif not program.is_file():
+        subprocess.run([compiler() or "cc", *CFLAGS.split(), "-o", str(program),
+                        str(folder / "control_loop.c"), *objects, "-lm"], check=True,
+                       capture_output=True)
 
     def once():
         out = subprocess.run([str(program), "--bench", str(steps),
@@ -52,41 +62,73 @@ def _symbol(folder: Path, group: str, name: str) -> str:
     return min(symbols, key=len) if symbols else name
 
 
-def _counter(folder: Path, group: str, name: str, exe: Path) -> bool:
-    """Build call_count.c around function ``name`` of ``<group>.c`` (and the folder's
-    kernels.c) into ``exe`` (-O2); False without a compiler or where it does not build."""
+def compile_objects(folder: Path, groups, out: Path) -> dict[str, list[str]]:
+    """Each of ``groups``' ``<group>.c`` compiled into the folder ``out`` (-O2, as
+    :func:`_counter` compiles them), each with the folder's ``kernels.c`` beside it: the
+    object files by group, for several programs of one group to link. An object already in
+    ``out`` is reused: the Phantom's kernels.c (335 kB) takes 4 s, more than the rest of a
+    counter's build. A group whose C does not build (or every group, without a compiler)
+    is left out."""
+    cc = compiler()
+    if cc is None:
+        return {}
+
+    def build(source: Path) -> str | None:
+        obj = out / f"{source.stem}.o"
+        if not obj.is_file():
+            proc = subprocess.run([cc, "-O2", "-std=c99", "-c", "-o", str(obj), str(source)],
+                                  capture_output=True)
+            if proc.returncode != 0:
+                return None
+        return str(obj)
+
+    kernels = [build(folder / "kernels.c")] if (folder / "kernels.c").is_file() else []
+    if None in kernels:
+        return {}
+    objects = {group: build(folder / f"{group}.c") for group in groups}
+    return {group: [obj, *kernels] for group, obj in objects.items() if obj is not None}
+
+
+def _counter(folder: Path, group: str, name: str, exe: Path,
+             objects: list[str] | None = None) -> bool:
+    """Build call_count.c around function ``name`` of ``<group>.c`` into ``exe`` (-O2),
+    linking ``objects`` (:func:`compile_objects`'s) or else compiling the group's C and the
+    folder's kernels.c with it; False without a compiler or where it does not build."""
     cc = compiler()
     if cc is None:
         return False
-    kernels = [str(folder / "kernels.c")] if (folder / "kernels.c").is_file() else []
-    objects = [str(folder / f"{group}.c"), *kernels]
+    if objects is None:
+        kernels = [str(folder / "kernels.c")] if (folder / "kernels.c").is_file() else []
+        objects = [str(folder / f"{group}.c"), *kernels]
     build = subprocess.run([cc, "-O2", "-std=c99", f"-DFN={_symbol(folder, group, name)}",
                             "-include", str(folder / f"{group}.h"), "-o", str(exe),
                             str(COUNTER), *objects, "-lm"], capture_output=True)
     return build.returncode == 0
 
 
-def instructions_per_call(folder: Path, group: str, name: str) -> float | None:
+def instructions_per_call(folder: Path, group: str, name: str, *,
+                          objects: list[str] | None = None) -> float | None:
     """Machine instructions one call of a generated function executes (valgrind's count,
     repeatable on any machine and load: half the difference of 3 and 1 calls, -O2). None
-    without valgrind or a compiler."""
+    without valgrind or a compiler. ``objects``: as :func:`_counter` takes them."""
     if shutil.which("valgrind") is None:
         return None
     with tempfile.TemporaryDirectory(prefix="itogen-count-") as tmp:
         exe = Path(tmp) / "count"
-        if not _counter(folder, group, name, exe):
+        if not _counter(folder, group, name, exe, objects):
             return None
         one = _callgrind_total([str(exe), "1"], Path(tmp) / "one.out")
         three = _callgrind_total([str(exe), "3"], Path(tmp) / "three.out")
     return None if one is None or three is None else (three - one) / 2
 
 
-def ns_per_call(folder: Path, group: str, name: str, calls: int, repeats: int) -> float | None:
+def ns_per_call(folder: Path, group: str, name: str, calls: int, repeats: int, *,
+                objects: list[str] | None = None) -> float | None:
     """Median ns per call of a generated function called in a C loop (-O2); None without a
-    compiler."""
+    compiler. ``objects``: as :func:`_counter` takes them."""
     with tempfile.TemporaryDirectory(prefix="itogen-time-") as tmp:
         exe = Path(tmp) / "count"
-        if not _counter(folder, group, name, exe):
+        if not _counter(folder, group, name, exe, objects):
             return None
         return statistics.median(float(subprocess.run(
             [str(exe), str(calls), "time"], capture_output=True, text=True, check=True).stdout)

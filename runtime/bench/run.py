@@ -11,12 +11,15 @@ import subprocess
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from itogen.runtime.bench.c_calls import c_loop_ns
+from itogen.runtime.bench.baseline import EXAMPLE_SAMPLES, PHANTOM_GROUPS
+from itogen.runtime.bench.c_calls import c_loop_ns, compile_objects
+from itogen.runtime.bench.scaling import cold_compile, run_scaling
 from itogen.runtime.control import reference_numpy
 from itogen.runtime.control.c_example import CFLAGS, write_c_example
 from itogen.runtime.control.simulate import run_seed
@@ -28,13 +31,6 @@ from itogen.runtime.core.scenario import load_scenario
 
 def _median(fn, repeats: int) -> float:
     return statistics.median(fn() for _ in range(repeats))
-
-
-def control_step_ns(steps: int, repeats: int) -> float:
-    """ns per ``control_step_lyapunov`` in the hand-written C loop (strict flags, -O2)."""
-    with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
-        return c_loop_ns(write_c_example(Path(tmp) / "c", law="lyapunov", samples=2000),
-                         steps, repeats)
 
 
 def _step_inputs(gen, scenario):
@@ -93,7 +89,8 @@ def closed_loop_rates(gen, scenario, seeds: int, repeats: int) -> tuple[float, f
     def parallel():
         cores = os.cpu_count() or 1
         per = max(1, seeds // cores) * 2
-        gens = [load(gen.name) for _ in range(cores)]   # separate ctypes work buffers
+        # separate ctypes work buffers
+        gens = [load(gen.name, groups=PHANTOM_GROUPS) for _ in range(cores)]
         threads = [threading.Thread(target=lambda g=g: [run_seed(g, scenario, "lyapunov", k)
                                                         for k in range(per)])
                    for g in gens]
@@ -148,7 +145,6 @@ def generate_and_compile_seconds() -> tuple[float, float, float]:
     """Seconds to generate every function of the Phantom model, to compile it cold on first
     load (into an empty cache folder of its own), then to compile its lazily compiled groups
     (Chapter 5, estimation, force) too."""
-    from itogen.runtime.bench.scaling import cold_compile
     from itogen.symbolic.codegen.committed import load_workspace
     from itogen.symbolic.codegen.writer import generate_model
 
@@ -189,47 +185,77 @@ def committed_bytes(name: str) -> int:
     return sum(p.stat().st_size for p in resolve_folder(name).iterdir() if p.is_file())
 
 
-def run_bench(*, quick: bool = False, progress: bool = True, scaling: bool = True) -> dict:
-    """Every figure of the benchmark as one JSON-ready dict."""
-    gen = load("phantom_omni")
-    scenario = load_scenario("test-a")
-    repeats = 3 if quick else 5
-    bar = Progress(7, "bench", enabled=progress)
-    result: dict = {"quick": quick}
-    steps = 200_000 if quick else 1_000_000
-    result["control_step_ns"] = control_step_ns(steps, repeats)
-    result["control_step_steps"] = steps
-    result["python_vm_call_us"] = python_vm_call_us(gen, scenario, 500 if quick else 2000,
-                                                    repeats)
-    result["numpy_step_us"] = numpy_step_us(gen, scenario, 200 if quick else 1000, repeats)
-    bar.step("control step")
-    one, many = closed_loop_rates(gen, scenario, 2 if quick else 4, repeats)
-    result["closed_loop_samples_per_s"] = one
-    result["closed_loop_samples_per_s_parallel"] = many
-    result["python_loop_samples_per_s"] = python_loop_rate(gen, scenario,
-                                                           1000 if quick else 3000)
-    result["closed_loop_vs_python_loop"] = one / result["python_loop_samples_per_s"]
-    bar.step("closed loop")
-    mle_n = 200_000 if quick else 1_000_000
-    result["mle_samples"] = mle_n
-    result["mle_samples_per_s"], result["nlp_seconds"] = mle_rates(gen, mle_n,
-                                                                   2 if quick else 3)
-    bar.step("estimation")
-    if quick:
-        result["generate_seconds"] = result["compile_seconds"] = None
-        result["lazy_compile_seconds"] = None
-    else:
-        (result["generate_seconds"], result["compile_seconds"],
-         result["lazy_compile_seconds"]) = generate_and_compile_seconds()
-    bar.step("generate + compile")
-    result["phantom_folder_bytes"] = committed_bytes("phantom_omni")
-    result["control_step_lyapunov_instructions"] = (
-        gen.manifest["functions"]["control_step_lyapunov"]["n_instructions"])
-    if scaling:
-        from itogen.runtime.bench.scaling import run_scaling
+@dataclass(frozen=True)
+class RunLengths:
+    """How long each section of :func:`run_bench` runs: repeats of each figure, C steps,
+    calls from Python, closed-loop seeds, Python-loop and MLE samples."""
 
-        result["scaling"] = run_scaling(quick=quick)
-    bar.step("scaling")
+    repeats: int
+    steps: int
+    vm_calls: int
+    numpy_calls: int
+    seeds: int
+    python_samples: int
+    mle_samples: int
+    mle_repeats: int
+
+
+FULL = RunLengths(repeats=5, steps=1_000_000, vm_calls=2000, numpy_calls=1000, seeds=4,
+                  python_samples=3000, mle_samples=1_000_000, mle_repeats=3)
+QUICK = RunLengths(repeats=3, steps=200_000, vm_calls=500, numpy_calls=200, seeds=2,
+                   python_samples=1000, mle_samples=200_000, mle_repeats=2)
+
+
+def _phantom_figures(lengths: RunLengths, example: Path, objects: list[str] | None,
+                     bar: Progress) -> dict:
+    """The Phantom's step (C loop of the c-example ``example``, built from ``objects``;
+    from Python; numpy), its closed loop (one core, all cores, a Python loop) and the MLE on
+    a simulated record."""
+    gen = load("phantom_omni", groups=PHANTOM_GROUPS)
+    scenario = load_scenario("test-a")
+    repeats = lengths.repeats
+    out = {"control_step_ns": c_loop_ns(example, lengths.steps, repeats, objects=objects),
+           "control_step_steps": lengths.steps,
+           "python_vm_call_us": python_vm_call_us(gen, scenario, lengths.vm_calls, repeats),
+           "numpy_step_us": numpy_step_us(gen, scenario, lengths.numpy_calls, repeats)}
+    bar.step("control step")
+    one, many = closed_loop_rates(gen, scenario, lengths.seeds, repeats)
+    python_loop = python_loop_rate(gen, scenario, lengths.python_samples)
+    out |= {"closed_loop_samples_per_s": one, "closed_loop_samples_per_s_parallel": many,
+            "python_loop_samples_per_s": python_loop,
+            "closed_loop_vs_python_loop": one / python_loop}
+    bar.step("closed loop")
+    out["mle_samples"] = lengths.mle_samples
+    out["mle_samples_per_s"], out["nlp_seconds"] = mle_rates(gen, lengths.mle_samples,
+                                                             lengths.mle_repeats)
+    bar.step("estimation")
+    out["phantom_folder_bytes"] = committed_bytes("phantom_omni")
+    out["control_step_lyapunov_instructions"] = (
+        gen.manifest["functions"]["control_step_lyapunov"]["n_instructions"])
+    return out
+
+
+def run_bench(*, quick: bool = False, progress: bool = True, scaling: bool = True) -> dict:
+    """Every figure of the benchmark as one JSON-ready dict. ``quick``: :data:`QUICK`'s
+    lengths, no cold compile of the Phantom (its three figures are left out), and the quick
+    scaling section (:func:`runtime.bench.scaling.run_scaling`)."""
+    lengths = QUICK if quick else FULL
+    bar = Progress(7, "bench", enabled=progress)
+    with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
+        # One c-example of the step, timed here and beside the flat form in the scaling
+        # section: its kernels.c alone takes 4 s to compile.
+        example = write_c_example(Path(tmp) / "c", law="lyapunov", samples=EXAMPLE_SAMPLES)
+        objects = compile_objects(example, ("control_lyapunov",), example)
+        result: dict = {"quick": quick,
+                        **_phantom_figures(lengths, example, objects.get("control_lyapunov"),
+                                           bar)}
+        if not quick:
+            (result["generate_seconds"], result["compile_seconds"],
+             result["lazy_compile_seconds"]) = generate_and_compile_seconds()
+        bar.step("generate + compile")
+        if scaling:
+            result["scaling"] = run_scaling(quick=quick, structured_example=example)
+        bar.step("scaling")
     result["machine"] = machine()
     bar.step("machine")
     result["goals"] = _goals(result)
@@ -244,7 +270,7 @@ def _goals(r: dict) -> dict:
     def met(value, ok):
         return None if value is None else bool(ok(value))
 
-    gc = (None if r["generate_seconds"] is None
+    gc = (None if r.get("generate_seconds") is None
           else r["generate_seconds"] + r["compile_seconds"])
     goals = {
         "control_step_ns <= 200": met(r["control_step_ns"], lambda v: v <= 200),

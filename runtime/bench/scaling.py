@@ -18,13 +18,20 @@ from pathlib import Path
 import numpy as np
 
 from itogen.runtime.bench.baseline import flat_baseline
-from itogen.runtime.bench.c_calls import c_loop_ns, instructions_per_call, ns_per_call
+from itogen.runtime.bench.c_calls import (
+    c_loop_ns,
+    compile_objects,
+    instructions_per_call,
+    ns_per_call,
+)
 from itogen.runtime.control.c_example import write_c_example
 from itogen.runtime.control.simulate import run_seed
 from itogen.runtime.core.loader import GeneratedModel, load
 from itogen.runtime.core.scenario import default_scenario
 
 PLANAR_N = (2, 3, 4, 5, 6, 7)
+#: ``--quick``'s: two points of each exponent (n = 4 would add 25 s of compiling here).
+QUICK_PLANAR_N = (2, 3)
 FIGURES = ("psi_instructions", "psi_jac_instructions", "control_step_fixed_instructions",
            "force_observer_step_instructions",
            "generated_bytes", "generate_seconds", "compile_seconds", "control_step_fixed_ns",
@@ -101,12 +108,18 @@ def aba_comparison(folder: Path, urdf: Path, *, calls: int, repeats: int,
     loading ``folder`` from ``cache_dir``)."""
     from itogen.runtime.bench.python_calls import python_calls
 
-    return {"psi_c_ns": ns_per_call(folder, "dynamics", "psi", calls * 10, repeats),
-            "psi_machine_instructions": instructions_per_call(folder, "dynamics", "psi"),
-            # the force EKF's step in a C loop (-O2), for the arms people have
-            "force_observer_step_ns": ns_per_call(folder, "force", "force_observer_step",
-                                                  calls, repeats),
-            **python_calls(folder, urdf, calls=calls, repeats=repeats, cache_dir=cache_dir)}
+    with tempfile.TemporaryDirectory(prefix="itogen-objects-") as tmp:
+        objects = compile_objects(folder, ("dynamics", "force"), Path(tmp))
+        return {"psi_c_ns": ns_per_call(folder, "dynamics", "psi", calls * 10, repeats,
+                                        objects=objects.get("dynamics")),
+                "psi_machine_instructions": instructions_per_call(
+                    folder, "dynamics", "psi", objects=objects.get("dynamics")),
+                # the force EKF's step in a C loop (-O2), for the arms people have
+                "force_observer_step_ns": ns_per_call(folder, "force", "force_observer_step",
+                                                      calls, repeats,
+                                                      objects=objects.get("force")),
+                **python_calls(folder, urdf, calls=calls, repeats=repeats,
+                               cache_dir=cache_dir)}
 
 
 def exponents(rows: list[dict]) -> dict:
@@ -120,14 +133,19 @@ def exponents(rows: list[dict]) -> dict:
     return out
 
 
-def run_scaling(*, quick: bool = False, extra_models=(), progress=None) -> dict:
-    """The scaling rows for planar arms (n = 2…7; 2…4 when ``quick``), a source checkout's
-    URDF robots (not when ``quick``) and ``extra_models`` (RobotModel objects), their
-    exponents over the planar arms, and the flat baseline."""
+def run_scaling(*, quick: bool = False, planar=None, extra_models=(), progress=None,
+                structured_example: Path | None = None) -> dict:
+    """The scaling rows for planar arms (``planar``: their n, default :data:`PLANAR_N`, or
+    :data:`QUICK_PLANAR_N` when ``quick``), a source checkout's URDF robots (not when
+    ``quick``) and ``extra_models`` (RobotModel objects), their exponents over the planar
+    arms, and the flat baseline (``structured_example``: as
+    :func:`~runtime.bench.baseline.flat_baseline` takes it)."""
     from itogen.symbolic.dynamics.models import from_urdf, planar_arm
 
-    steps, repeats, samples = (20_000, 3, 2000) if quick else (100_000, 5, 5000)
-    ns = PLANAR_N[:3] if quick else PLANAR_N
+    # 10⁵ steps even when quick: 20 ms of a 2-joint step was at the mercy of a shared
+    # machine's load, and n = 2, 3 take under a second at that length
+    steps, repeats, samples = (100_000, 3, 2000) if quick else (100_000, 5, 5000)
+    ns = planar if planar is not None else QUICK_PLANAR_N if quick else PLANAR_N
     models = [(planar_arm(n, lengths=[0.3] * n, masses=[1.0] * n), None) for n in ns]
     urdfs = [] if quick else [URDF_FIXTURES / f"{name}.urdf" for name in URDF_ROBOTS
                               if (URDF_FIXTURES / f"{name}.urdf").is_file()]
@@ -146,7 +164,7 @@ def run_scaling(*, quick: bool = False, extra_models=(), progress=None) -> dict:
             progress(f"scaling {model.name}")
     planar = [r for r in rows if r["model"].startswith("planar_arm")]
     return {"rows": rows, "exponents": exponents(planar),
-            "baseline": flat_baseline(steps, repeats, samples)}
+            "baseline": flat_baseline(steps, repeats, samples, structured=structured_example)}
 
 
 def plot_scaling(result: dict, path: Path) -> Path:

@@ -145,7 +145,9 @@ def write_c_example(out: str | Path, *, law: str = "lyapunov",
     :func:`~runtime.core.loader.load` takes it)."""
     sc = (copy.deepcopy(scenario) if isinstance(scenario, Scenario)
           else load_scenario(scenario))
-    gen = load(model or sc.data["model"], cache_dir=cache_dir)
+    # Every group compiles on first use: a cold cache compiles only what the example runs
+    # (the Phantom's law and kernels: 4 s of compiling instead of 13 s for every eager group).
+    gen = load(model or sc.data["model"], groups=(), cache_dir=cache_dir)
     n, lay = gen.n, gen.manifest["layouts"]
     if samples < 1:
         raise ItogenError.naming("{samples} must be at least 1")

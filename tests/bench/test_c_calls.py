@@ -1,4 +1,5 @@
-"""The C the bench times: the c-example program's ``--bench`` mode."""
+"""The C the bench times and counts: the c-example program's ``--bench`` mode and
+``call_count.c`` under valgrind, built from sources or from objects compiled once."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from itogen.runtime.bench import c_calls
 from itogen.runtime.control.c_example import write_c_example
 from itogen.runtime.core.loader import read_manifest
 from itogen.runtime.core.scenario import default_scenario
@@ -58,3 +60,20 @@ def _write_once(fifo: Path, text: str, reader: subprocess.Popen) -> None:
     os.set_blocking(fd, True)
     with os.fdopen(fd, "w") as writer:
         writer.write(text)
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="no valgrind")
+def test_instruction_count_is_repeatable_and_grows_with_the_work(tmp_path):
+    """Counts are machine instructions of one call: the same twice, the same from objects
+    compiled once as from one build of the sources, and the closed loop's 1000-sample chunk
+    costs more than a thousand control steps of the same law."""
+    folder = GENERATED / "phantom_omni"
+    objects = c_calls.compile_objects(folder, ("control_fixed",), tmp_path)["control_fixed"]
+    assert sorted(Path(o).name for o in objects) == ["control_fixed.o", "kernels.o"]
+    step = c_calls.instructions_per_call(folder, "control_fixed", "control_step_fixed",
+                                         objects=objects)
+    again = c_calls.instructions_per_call(folder, "control_fixed", "control_step_fixed")
+    chunk = c_calls.instructions_per_call(folder, "control_fixed", "closed_loop_sim_fixed",
+                                          objects=objects)
+    assert step is not None and step == again and step > 100
+    assert chunk > 1000 * step

@@ -1,17 +1,10 @@
-"""The bench's scaling section: exponents, valgrind instruction counts, the log–log plot."""
+"""The bench's scaling section: exponents, the goals read from its rows, the log–log plot."""
 
 from __future__ import annotations
 
-import shutil
-from pathlib import Path
-
 import numpy as np
-import pytest
 
-from itogen.runtime.bench import c_calls
 from itogen.runtime.bench import scaling as bench_scaling
-
-GENERATED = Path(__file__).resolve().parents[2] / "generated"
 
 
 def test_exponents_recover_known_powers():
@@ -21,18 +14,6 @@ def test_exponents_recover_known_powers():
     got = bench_scaling.exponents(rows)
     assert "closed_loop_samples_per_s" not in got
     assert all(abs(v - 2.5) < 1e-12 for v in got.values())
-
-
-@pytest.mark.skipif(shutil.which("valgrind") is None, reason="no valgrind")
-def test_instruction_count_is_repeatable_and_grows_with_the_work():
-    """Counts are machine instructions of one call: the same twice, and the closed loop's
-    1000-sample chunk costs more than a thousand control steps of the same law."""
-    folder = GENERATED / "phantom_omni"
-    step = c_calls.instructions_per_call(folder, "control_fixed", "control_step_fixed")
-    again = c_calls.instructions_per_call(folder, "control_fixed", "control_step_fixed")
-    chunk = c_calls.instructions_per_call(folder, "control_fixed", "closed_loop_sim_fixed")
-    assert step is not None and step == again and step > 100
-    assert chunk > 1000 * step
 
 
 def test_plot_has_every_figure(tmp_path):
