@@ -1,5 +1,6 @@
 """``itogen bench``: how fast the generated code runs, each figure the median of repeats and
-each beside its baseline measured in the same run (machines are shared: compare ratios)."""
+each beside its baseline measured in the same run (machines are shared: compare ratios).
+What each key of the result holds: :mod:`runtime.bench.figures`."""
 
 from __future__ import annotations
 
@@ -235,10 +236,12 @@ def _phantom_figures(lengths: RunLengths, example: Path, objects: list[str] | No
     return out
 
 
-def run_bench(*, quick: bool = False, progress: bool = True, scaling: bool = True) -> dict:
-    """Every figure of the benchmark as one JSON-ready dict. ``quick``: :data:`QUICK`'s
-    lengths, no cold compile of the Phantom (its three figures are left out), and the quick
-    scaling section (:func:`runtime.bench.scaling.run_scaling`)."""
+def run_bench(*, quick: bool = False, progress: bool = True, scaling: bool = True,
+              planar=None) -> dict:
+    """Every figure of the benchmark as one JSON-ready dict (its keys:
+    :mod:`runtime.bench.figures`). ``quick``: :data:`QUICK`'s lengths, no cold compile of the
+    Phantom (its three figures are left out), and the quick scaling section; ``planar``: the
+    scaling section's planar arms (:func:`runtime.bench.scaling.run_scaling` takes them)."""
     lengths = QUICK if quick else FULL
     bar = Progress(7, "bench", enabled=progress)
     with tempfile.TemporaryDirectory(prefix="itogen-bench-") as tmp:
@@ -254,7 +257,8 @@ def run_bench(*, quick: bool = False, progress: bool = True, scaling: bool = Tru
              result["lazy_compile_seconds"]) = generate_and_compile_seconds()
         bar.step("generate + compile")
         if scaling:
-            result["scaling"] = run_scaling(quick=quick, structured_example=example)
+            result["scaling"] = run_scaling(quick=quick, planar=planar,
+                                            structured_example=example)
         bar.step("scaling")
     result["machine"] = machine()
     bar.step("machine")
