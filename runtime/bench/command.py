@@ -19,10 +19,13 @@ def add_bench(p) -> None:
         "machine-independent; times are this machine's.")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quick", action="store_true",
-                   help="fewer and shorter runs; scaling over planar arms n = 2…4 only")
+                   help="fewer and shorter runs, no cold compile of the Phantom; scaling over "
+                        "planar arms n = 2, 3 only (about 40 s on 2 cores, under a minute from "
+                        "a cold cache)")
     p.add_argument("--no-scaling", action="store_true",
-                   help="leave out the scaling section (planar arms n = 2…7: generate, "
-                        "compile and time each; a few minutes)")
+                   help="leave out the scaling section (planar arms n = 2…7 and UR5 and "
+                        "Panda: generate, compile and time each; most of a full run, ~10 min "
+                        "on 2 cores)")
     p.add_argument("--out", metavar="DIR",
                    help="also write DIR/bench.json and DIR/scaling.png (the log–log plot)")
 
@@ -36,8 +39,9 @@ def run_bench(args) -> int:
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+        (out / "bench.json").write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
         if "scaling" in result:
             plot_scaling(result["scaling"], out / "scaling.png")
-    print(json.dumps(result, indent=2) if args.json else job.format_bench(result))
+    print(json.dumps(result, indent=2, allow_nan=False) if args.json
+          else job.format_bench(result))
     return 0
