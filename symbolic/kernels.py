@@ -12,9 +12,9 @@ A workspace with ``flat=True`` builds the same Functions with every kernel inlin
 one purpose: the manifest's ``n_instructions`` (the scalar operations of the flat SX form,
 comparable across versions and models) and the bench's flat baseline.
 
-Rule for inlining, measured (valgrind instruction counts of the compiled C, see the README's
-"Regenerating" section): a kernel is inlined into its callers when its own flat form has at
-most :data:`INLINE_MAX` SX instructions. A call copies the kernel's inputs and outputs
+Rule for inlining, measured (valgrind instruction counts of the compiled C, see docs/model.md,
+"How the generated code is shaped"): a kernel is inlined into its callers when its own flat
+form has at most :data:`INLINE_MAX` SX instructions. A call copies the kernel's inputs and outputs
 through the work vector; below ~700 instructions that costs more than the repeated code
 (Phantom closed loop: 15.4 k machine instructions a sample with every kernel called,
 8.5 k with this rule, 10.2 k for the flat code).

@@ -143,3 +143,34 @@ def test_dotted_name_resolves(page, name):
             obj = getattr(obj, attr)
         return
     pytest.fail(f"{page} names {name}, which does not import")
+
+
+# -- what the code cites of the docs -----------------------------------------------------------
+
+#: ``README "Section"``, ``README, "Section"`` or ``docs/page.md, "Section"`` in a comment.
+CITATION = re.compile(r'\b(README|docs/[\w-]+\.md),?\s+"([^"]+)"')
+#: Files whose README citations name sections that moved to docs/, left to the changes under
+#: way in them (the CLI's arguments, the bench, the URDF reader); remove an entry once done.
+PENDING = {"runtime/arguments.py", "runtime/bench/scaling.py", "symbolic/dynamics/models/urdf.py"}
+
+
+def _headings(page: str) -> set[str]:
+    text = re.sub(r"```.*?```", "", PAGES[page], flags=re.S)
+    return {h.replace("`", "").strip() for h in re.findall(r"^#+\s+(.*)$", text, flags=re.M)}
+
+
+def test_code_cites_sections_that_exist():
+    """A comment or docstring that sends the reader to a README or docs/ section names one that
+    is there (the manual moved from the README into docs/)."""
+    bad = []
+    for folder in ("symbolic", "runtime", "itogen", "tests", "examples"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            name = path.relative_to(ROOT).as_posix()
+            if name in PENDING or name == "tests/test_readme.py":
+                continue
+            text = re.sub(r"\s*\n\s*(?:#:?\s*)?", " ", path.read_text(encoding="utf-8"))
+            for page, section in CITATION.findall(text):
+                page = "README.md" if page == "README" else page
+                if page not in PAGES or section not in _headings(page):
+                    bad.append(f'{name}: {page}, "{section}"')
+    assert not bad, "\n".join(bad)

@@ -203,9 +203,9 @@ def ekf_propagate(x_post, P_post, tau, dt, sigma_w, theta, scheme="rosenbrock", 
     series from psi_jac at RK4's midpoint stage (``"rk4"``) or the RK4 step's exact Jacobian
     (``"rk4-exact"``).
 
-    Departs from RK4 of the Riccati ODE as symbolic/stochastic/observers/cd_ekf.py does (README
-    "Where itogen departs from its specification"): this form is positive semidefinite by
-    construction and agrees with it to O(Δ²).
+    Departs from RK4 of the Riccati ODE as symbolic/stochastic/observers/cd_ekf.py does
+    (docs/control.md, "Where itogen departs from its specification"): this form is positive
+    semidefinite by construction and agrees with it to O(Δ²).
 
     .. math:: P^- = \\Phi P \\Phi^T + \\tfrac{\\Delta}{2}(\\Phi \\tilde G_0 \\tilde G_0^T
               \\Phi^T + \\tilde G_1 \\tilde G_1^T)

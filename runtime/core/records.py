@@ -1,5 +1,5 @@
 """Master–slave records: simulate them with the generated slave model (6.9), read and write
-them as CSV or NPZ (README "Commands"), refusing bad data with one line that says what is wrong."""
+them as CSV or NPZ (docs/estimation.md), refusing bad data with one line that says what is wrong."""
 
 from __future__ import annotations
 

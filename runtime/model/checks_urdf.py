@@ -1,6 +1,6 @@
 """``itogen check --urdf PATH``: the checks of a URDF robot's model.
 
-Its conventions: README "Your robot from a URDF". Pinocchio's model of the same robot is built
+Its conventions: docs/urdf.md. Pinocchio's model of the same robot is built
 from the file and the manifest's record of what the model did to it: locked joints locked
 (``buildReducedModel``), mimic joints made mimics (``transformJointIntoMimic``), repaired
 inertias put into their bodies.

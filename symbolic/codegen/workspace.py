@@ -42,7 +42,8 @@ class GenerateOptions:
         ``symbolic.sensitivity.linearisation``).
     ekf_scheme : {"rosenbrock", "rk4", "rk4-exact"}
         How the EKF predicts: an L-stable Rosenbrock step (default), or the thesis's RK4 step
-        with Φ by a series or exactly (README, "Where itogen departs from its specification").
+        with Φ by a series or exactly (docs/control.md, "Where itogen departs from its
+        specification").
     """
 
     observers: tuple[str, ...] = ()

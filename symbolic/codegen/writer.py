@@ -1,4 +1,5 @@
-"""Write a model's CasADi Functions to ``generated/<model>/`` (README, "Regenerating").
+"""Write a model's CasADi Functions to ``generated/<model>/`` (docs/model.md, "Regenerating
+generated/").
 
 Per function group one C source and header (CasADi CodeGenerator), per function a serialized
 ``.casadi`` file, and ``manifest.json`` with the model hash, the casadi version, every

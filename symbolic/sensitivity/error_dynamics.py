@@ -213,7 +213,7 @@ def mse_adjoint_function(ws, law, horizon=HORIZON) -> ca.Function:
     K−1 … 0 (from ``mse_horizon``'s forward sweep), their references and weights in that
     order, and reads the gradient with respect to ``ctrl`` and ``theta_plant`` from the last
     carry. One forward and one backward sweep replace reverse AD through the 10⁴-sample
-    ``mapaccum`` (5.3 MB of C; README "Regenerating").
+    ``mapaccum`` (5.3 MB of C; docs/model.md, "How the generated code is shaped").
     """
     vjp = mse_vjp_function(ws, law)
     return _adjoint_sweep(vjp, f"mse_adjoint_{law}", horizon)

@@ -1,4 +1,4 @@
-"""Recorded master–slave data in and out of ``itogen estimate`` (README "Commands"), run as a
+"""Recorded master–slave data in and out of ``itogen estimate`` (docs/estimation.md), run as a
 user runs it: files written by another program, NPZ, the simulate-slave round trip, every kind
 of bad data refused in one line with exit 2, and the ``--json`` schema.
 """

@@ -1,4 +1,4 @@
-"""``itogen force`` as a user runs it: a record written as the README says (from a DOP853
+"""``itogen force`` as a user runs it: a record written as docs/force.md says (from a DOP853
 simulation of the double pendulum URDF with a stepped τ_ext and noisy encoders), force.csv's
 columns, the summary's errors against the truth, and bad records refused in one line."""
 

@@ -1,6 +1,6 @@
 """Generated code: golden regeneration, determinism, manifest and C hygiene.
 
-The rules are those of README "Regenerating".
+The rules are those of docs/model.md, "Regenerating generated/".
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[2]
 GENERATED = ROOT / "generated"
 FIX = "run `itogen generate` and commit generated/"
 CC = shutil.which("cc")
-#: The only external symbols generated C may need: libm (README "Regenerating": "needs only libm").
+#: The only external symbols generated C may need: libm (docs/model.md: "needs only libm").
 LIBM = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp",
         "log", "log10", "sqrt", "pow", "fabs", "floor", "ceil", "fmod", "fmin", "fmax",
         "erf", "copysign", "expm1", "log1p", "hypot", "cbrt"}

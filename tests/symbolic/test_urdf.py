@@ -1,6 +1,6 @@
 """URDF robots: dynamics against Pinocchio, the sympy twin, θ, and bad files.
 
-Pinocchio is the independent numeric oracle (README, "Your robot from a URDF"): crba for M,
+Pinocchio is the independent numeric oracle (docs/urdf.md): crba for M,
 nonLinearEffects plus the damping term for N, aba for the forward dynamics, at 100 random
 states inside the joint limits of each fixture, to 1e-10 relative.
 """

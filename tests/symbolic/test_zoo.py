@@ -1,11 +1,11 @@
 """The fixture zoo of public fixed-base robots: dynamics against Pinocchio, refusals, the table.
 
-Every robot that loads today is checked as ``test_urdf.py`` checks its four (README, "Your robot
-from a URDF"): crba for M, nonLinearEffects plus the damping term for N, aba for the forward
-dynamics, here at 20 random states inside the joint limits, to 1e-10 relative. The files
-refused today are refused in one line naming the element. tests/fixtures/urdf/README.md lists
-every file with its source, licence and structure, and runtime/robots/README.md the robots that
-ship in the package; their tables together are checked against both lists.
+Every robot that loads today is checked as ``test_urdf.py`` checks its four (docs/urdf.md, "How well
+it agrees with Pinocchio"): crba for M, nonLinearEffects plus the damping term for N, aba for the
+forward dynamics, here at 20 random states inside the joint limits, to 1e-10 relative. The files
+refused today are refused in one line naming the element. tests/fixtures/urdf/README.md lists every
+file with its source, licence and structure, and runtime/robots/README.md the robots that ship in
+the package; their tables together are checked against both lists.
 """
 
 from __future__ import annotations

@@ -314,7 +314,7 @@ def build_robot_model(robot: RobotDescription, *, gravity=GRAVITY, name: str | N
                       box_fraction: float = BOX_FRACTION,
                       lock: Mapping[str, float | None] | None = None,
                       fix_inertia: bool = False) -> RobotModel:
-    """The :class:`RobotModel` of a robot description (README, "Your robot from a URDF").
+    """The :class:`RobotModel` of a robot description (docs/urdf.md).
 
     Parameters
     ----------

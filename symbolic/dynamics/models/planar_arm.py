@@ -1,4 +1,5 @@
-"""Planar n-link arm with revolute joints in a vertical plane (README "Models").
+"""Planar n-link arm with revolute joints in a vertical plane (docs/model.md, "The built-in
+models").
 
 Link i has length l_i, mass m_i, its centre of mass at l_i/2 and inertia m_i l_i²/12 about it;
 q_i is measured from link i−1 (q_1 from the horizontal x axis) and gravity acts along −y.

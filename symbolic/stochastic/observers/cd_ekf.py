@@ -1,5 +1,6 @@
-"""The continuous–discrete EKF (eqs. 3.4–3.10, 4.13–4.18): a Joseph-form update at t_k and an
-RK4 prediction with a congruence for P to t_{k+1}."""
+"""The continuous–discrete EKF (eqs. 3.4–3.10, 4.13–4.18): a Joseph-form update at t_k and a
+prediction to t_{k+1} — by default one L-stable Rosenbrock (ROS2) step, or the thesis's RK4 —
+with a congruence for P."""
 
 from __future__ import annotations
 
@@ -167,9 +168,9 @@ def ekf_propagate(ws, x_post: STATE, P_post: STATE_MATRIX, tau: JOINTS, dt: SCAL
     RK4's midpoint stage x̂⁺ + Δ/2 psi(x̂⁺); stable only while |λΔ| < 2.79. ``"rk4-exact"``:
     RK4 and Φ = ∂x_{k+1}/∂x_k by the chain rule through its four stages.
 
-    Departs from the RK4 step of Ṗ = AP + PAᵀ + G̃G̃ᵀ (eq. 3.6 without its measurement term,
-    README "Where itogen departs from its specification"): that step is not a congruence and
-    lets P go indefinite (−1.6e-5 relative seen without process noise); this form is PSD by
+    Departs from the RK4 step of Ṗ = AP + PAᵀ + G̃G̃ᵀ (eq. 3.6 without its measurement term;
+    docs/control.md, "Where itogen departs from its specification"): that step is not a congruence
+    and lets P go indefinite (−1.6e-5 relative seen without process noise); this form is PSD by
     construction for any Φ and agrees with it to O(Δ²).
     """
     n = ws.n
