@@ -108,7 +108,7 @@ def commands(page: str) -> list[Command]:
     """The ``itogen …`` lines of the page's sh blocks, in order."""
     out = []
     for lang, body, first in blocks(PAGES[page].read_text(encoding="utf-8")):
-        if lang not in ("sh", "bash", "console"):
+        if lang not in ("sh", "bash"):
             continue
         for k, line in enumerate(body.splitlines()):
             if not line.startswith("itogen "):
