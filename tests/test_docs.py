@@ -1,9 +1,10 @@
 """The commands the docs show run as shown, and the README's table of commands matches the CLI.
 
 What runs: every line that starts with ``itogen `` inside a ```sh block of README.md and
-docs/*.md, as ``python -m itogen …``, in page order, in one fresh folder per page (so a command
-may read what an earlier one on its page wrote). Then the page's ```python blocks, joined in
-page order into one script, run in the same folder. Conventions, which the pages follow:
+docs/*.md, as ``python -m itogen …``, and every ```python block, in page order, in one fresh
+folder per page (so a command may read what an earlier one on its page wrote). Python blocks
+with no command between them run as one script, so a later block uses an earlier one's names.
+Conventions, which the pages follow:
 
 * **Example files.** A fenced block whose first line is ``# file: NAME`` (Python, TOML) or
   ``<!-- file: NAME -->`` (XML) is a file the page asks the reader to write: it is written into
@@ -55,7 +56,7 @@ SLOW = {
     "itogen check --urdf my_arm.urdf",
     "itogen simulate --urdf my_arm.urdf --law fixed",
     "itogen derive --urdf double_pendulum",
-    "itogen generate --urdf double_pendulum --out my_generated",
+    "itogen generate --urdf ur5_robot --out my_generated",
     "itogen simulate --urdf ur5_robot --scenario contact --link wrist_3_link --out contact",
     "itogen force --urdf ur5_robot --data contact/contact.csv --link wrist_3_link --out contact",
     "itogen simulate --scenario test-b --law thesis --seeds 2",
@@ -63,12 +64,13 @@ SLOW = {
     "itogen simulate --scenario test-a --seeds 20 --checkpoint runs",
     "itogen simulate --scenario test-a --seeds 20 --checkpoint runs --resume",
     "itogen simulate --urdf panda_arm --law fixed --lock panda_joint7=0.5",
-    "itogen c-example --urdf double_pendulum --law fixed --out pendulum_c",
+    "itogen c-example --urdf ur5_robot --out ur5_c",
     "itogen estimate --scenario ch6 --trials 20",
     "itogen estimate --urdf double_pendulum",
     "itogen force --urdf ur5_robot --data contact/contact.csv --link wrist_3_link --tune",
     "itogen sensitivity",
-    "itogen sensitivity --urdf double_pendulum",
+    "itogen sensitivity --urdf ur5_robot",
+    "itogen force --urdf ur5_robot --data rec.csv",
     "itogen bench --quick",
     "itogen bench",
     "itogen reproduce --quick",
@@ -104,10 +106,16 @@ def example_files(text: str) -> dict[str, str]:
     return files
 
 
-def commands(page: str) -> list[Command]:
-    """The ``itogen …`` lines of the page's sh blocks, in order."""
-    out = []
+def steps(page: str) -> list[Command | str]:
+    """The page's ``itogen …`` lines of sh blocks and its Python blocks (not example files),
+    in order; consecutive Python blocks joined into one script."""
+    out: list[Command | str] = []
     for lang, body, first in blocks(PAGES[page].read_text(encoding="utf-8")):
+        if lang == "python" and not FILE_MARK.match(body.split("\n", 1)[0]):
+            if out and isinstance(out[-1], str):
+                out[-1] += "\n" + body
+            else:
+                out.append(body)
         if lang not in ("sh", "bash"):
             continue
         for k, line in enumerate(body.splitlines()):
@@ -119,11 +127,9 @@ def commands(page: str) -> list[Command]:
     return out
 
 
-def python_script(page: str) -> str:
-    """The page's ```python blocks that are not example files, joined in order."""
-    parts = [body for lang, body, _ in blocks(PAGES[page].read_text(encoding="utf-8"))
-             if lang == "python" and not FILE_MARK.match(body.split("\n", 1)[0])]
-    return "\n".join(parts)
+def commands(page: str) -> list[Command]:
+    """The ``itogen …`` lines of the page's sh blocks, in order."""
+    return [s for s in steps(page) if isinstance(s, Command)]
 
 
 def run_command(command: Command, text: str, cwd: Path) -> None:
@@ -137,20 +143,21 @@ def run_command(command: Command, text: str, cwd: Path) -> None:
         f"{proc.stderr[-3000:]}")
 
 
+def run_script(page: str, script: str, cwd: Path) -> None:
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          cwd=cwd, timeout=1800)
+    assert proc.returncode == 0, f"{page}: a Python block failed\n{proc.stderr[-3000:]}"
+
+
 def run_page(page: str, folder: Path, *, quick: bool) -> None:
     text = PAGES[page].read_text(encoding="utf-8")
     for name, body in example_files(text).items():
         (folder / name).write_text(body, encoding="utf-8")
-    for command in commands(page):
-        if quick and command.text in SLOW:
-            continue
-        run_command(command, QUICK.get(command.text, command.text) if quick else command.text,
-                    folder)
-    script = python_script(page)
-    if script:
-        proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                              cwd=folder, timeout=1800)
-        assert proc.returncode == 0, f"{page}: its Python blocks failed\n{proc.stderr[-3000:]}"
+    for step in steps(page):
+        if isinstance(step, str):
+            run_script(page, step, folder)
+        elif not (quick and step.text in SLOW):
+            run_command(step, QUICK.get(step.text, step.text) if quick else step.text, folder)
 
 
 @pytest.mark.parametrize("page", sorted(PAGES))
@@ -175,54 +182,49 @@ def test_quick_and_slow_name_shown_commands():
 
 def test_every_page_shows_a_command():
     """Each page in docs/ shows a command a user can paste (STYLE, "Packaging and docs")."""
-    bare = [page for page in PAGES if not commands(page) and not python_script(page)]
+    bare = [page for page in PAGES if not steps(page)]
     assert not bare, bare
 
 
 # -- the README's table of commands ------------------------------------------------------------
-
-HEADER = "| command | what it does | example | read on |"
 
 
 def subcommands() -> dict:
     """The CLI's subcommands and their parsers."""
     import argparse
 
-    from itogen.runtime.arguments import build_parser
+    from itogen.runtime.cli import build_parser
 
     parser = build_parser()
     action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return dict(action.choices)
 
 
-def capability_rows() -> list[list[str]]:
+def readme_table() -> str:
     readme = PAGES["README.md"].read_text(encoding="utf-8")
-    table = readme.split("<!-- capabilities -->", 1)[1].split("<!-- /capabilities -->", 1)[0]
-    lines = [line.strip() for line in table.strip().splitlines()]
-    assert lines[0] == HEADER, lines[0]
-    assert re.fullmatch(r"\|(\s*-+\s*\|){4}", lines[1].replace(":", "")), lines[1]
-    cells = [re.split(r"(?<!\\)\|", line)[1:-1] for line in lines[2:]]
-    return [[c.strip().replace("\\|", "|") for c in row] for row in cells]
+    return readme.split("<!-- capabilities -->\n", 1)[1].split("<!-- /capabilities -->", 1)[0]
 
 
-def test_capability_table_has_one_row_per_subcommand():
-    rows = capability_rows()
-    assert all(len(row) == 4 for row in rows), rows
-    names = [row[0].strip("`") for row in rows]
-    assert names == list(subcommands()), (names, list(subcommands()))
+def test_readme_table_is_the_capability_tables():
+    """Between its markers the README holds exactly what the capability table makes of itself,
+    one row per subcommand with the columns command, what it does, example, read on."""
+    from itogen.runtime.capabilities import readme_table as generated
+
+    assert readme_table().strip() == generated(), (
+        "README.md's table differs from itogen.runtime.capabilities.readme_table(); paste its "
+        "output between <!-- capabilities --> and <!-- /capabilities -->")
+    assert readme_table().splitlines()[0] == "| command | what it does | example | read on |"
 
 
 def test_capability_examples_are_shown_on_their_page():
-    """Each row's example is a command of its name, shown in an sh block of the page it points
-    to (so it runs above), and the page exists."""
-    for name, _, example, read_on in capability_rows():
-        command = example.strip("`")
-        assert command.startswith(f"itogen {name.strip('`')}"), (name, command)
-        link = re.fullmatch(r"\[[^\]]+\]\(([^)#]+)(#[^)]*)?\)", read_on)
-        assert link, read_on
-        page = link.group(1)
-        assert page in PAGES, page
-        assert command in {c.text for c in commands(page)}, (command, page)
+    """Each row's example is shown in an sh block of the page it points to, so it runs above."""
+    from itogen.runtime.capabilities import CAPABILITIES
+
+    assert [c.subcommand for c in CAPABILITIES] == list(subcommands())
+    for c in CAPABILITIES:
+        assert c.example.startswith(f"itogen {c.subcommand}"), c
+        assert c.docs in PAGES, c.docs
+        assert c.example in {s.text for s in commands(c.docs)}, (c.example, c.docs)
 
 
 # -- flags -------------------------------------------------------------------------------------

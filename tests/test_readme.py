@@ -150,8 +150,8 @@ def test_dotted_name_resolves(page, name):
 #: ``README "Section"``, ``README, "Section"`` or ``docs/page.md, "Section"`` in a comment.
 CITATION = re.compile(r'\b(README|docs/[\w-]+\.md),?\s+"([^"]+)"')
 #: Files whose README citations name sections that moved to docs/, left to the changes under
-#: way in them (the CLI's arguments, the bench, the URDF reader); remove an entry once done.
-PENDING = {"runtime/arguments.py", "runtime/bench/scaling.py", "symbolic/dynamics/models/urdf.py"}
+#: way in them (the bench, the URDF reader); remove an entry once done.
+PENDING = {"runtime/bench/scaling.py", "symbolic/dynamics/models/urdf.py"}
 
 
 def _headings(page: str) -> set[str]:
