@@ -57,7 +57,8 @@ SLOW = {
     "itogen simulate --urdf my_arm.urdf --law fixed",
     "itogen derive --urdf double_pendulum",
     "itogen generate --urdf ur5_robot --out my_generated",
-    "itogen simulate --urdf ur5_robot --scenario contact --link wrist_3_link --out contact",
+    "itogen simulate --urdf ur5_robot --scenario contact --link wrist_3_link --law fixed "
+    "--out contact",
     "itogen force --urdf ur5_robot --data contact/contact.csv --link wrist_3_link --out contact",
     "itogen simulate --scenario test-b --law thesis --seeds 2",
     "itogen simulate --scenario test-a --observer kalman-bucy --seeds 2",
