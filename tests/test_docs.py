@@ -13,9 +13,10 @@ Conventions, which the pages follow:
   shows); every other command must exit 0. Any other ``# …`` on a line is a comment.
 * **Quick forms.** :data:`QUICK` maps a command exactly as a page shows it to the form the
   default run uses (fewer seeds, shorter records, a smaller robot); :data:`SLOW` lists the
-  commands the default run leaves out. Every command shown runs as shown in the ``slow`` test
-  of its page (``python -m pytest -m slow tests/test_docs.py``); the default run keeps to about
-  a minute here. A page's later command must not need what a left-out one writes.
+  commands the default run leaves out, and with them the page's later Python blocks. Every
+  command and block shown runs as shown in the ``slow`` test of its page
+  (``python -m pytest -m slow tests/test_docs.py``); the default run keeps to about a minute
+  here. A page's later command must not need what a left-out one writes.
 
 Robots are named as a user names a packaged one (``--urdf ur5_robot``): the pages are meant to
 be pasted from any folder.
@@ -60,13 +61,8 @@ SLOW = {
     "itogen simulate --urdf ur5_robot --scenario contact --link wrist_3_link --law fixed "
     "--out contact",
     "itogen force --urdf ur5_robot --data contact/contact.csv --link wrist_3_link --out contact",
-    "itogen simulate --scenario test-b --law thesis --seeds 2",
-    "itogen simulate --scenario test-a --observer kalman-bucy --seeds 2",
-    "itogen simulate --scenario test-a --seeds 20 --checkpoint runs",
-    "itogen simulate --scenario test-a --seeds 20 --checkpoint runs --resume",
     "itogen simulate --urdf panda_arm --law fixed --lock panda_joint7=0.5",
     "itogen c-example --urdf ur5_robot --out ur5_c",
-    "itogen estimate --scenario ch6 --trials 20",
     "itogen estimate --urdf double_pendulum",
     "itogen force --urdf ur5_robot --data contact/contact.csv --link wrist_3_link --tune",
     "itogen sensitivity",
@@ -154,10 +150,14 @@ def run_page(page: str, folder: Path, *, quick: bool) -> None:
     text = PAGES[page].read_text(encoding="utf-8")
     for name, body in example_files(text).items():
         (folder / name).write_text(body, encoding="utf-8")
-    for step in steps(page):
+    left_out = False                 # quick: a command was left out, so what follows may lack
+    for step in steps(page):         # its files: later Python blocks are left out too
         if isinstance(step, str):
-            run_script(page, step, folder)
-        elif not (quick and step.text in SLOW):
+            if not (quick and left_out):
+                run_script(page, step, folder)
+        elif quick and step.text in SLOW:
+            left_out = True
+        else:
             run_command(step, QUICK.get(step.text, step.text) if quick else step.text, folder)
 
 
