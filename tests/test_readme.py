@@ -151,7 +151,7 @@ def test_dotted_name_resolves(page, name):
 CITATION = re.compile(r'\b(README|docs/[\w-]+\.md),?\s+"([^"]+)"')
 #: Files whose README citations name sections that moved to docs/, left to the changes under
 #: way in them (the bench, the URDF reader); remove an entry once done.
-PENDING = {"runtime/bench/scaling.py", "symbolic/dynamics/models/urdf.py"}
+PENDING = {"runtime/bench/baseline.py", "symbolic/dynamics/models/urdf.py"}
 
 
 def _headings(page: str) -> set[str]:
