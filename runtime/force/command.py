@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import json
 import sys
+from typing import TYPE_CHECKING
 
 from itogen.runtime.core.arguments import add_urdf, add_urdf_options, urdf_options
 from itogen.runtime.core.errors import ItogenError
+
+if TYPE_CHECKING:
+    from itogen.runtime.force.result import ForceResult
 
 
 def add_force(p) -> None:
@@ -74,14 +78,14 @@ def run_force(args) -> int:
         urdf_options(args)                              # --lock without --urdf: refused
         if args.link:
             raise ItogenError("--link needs --urdf PATH (the links are the URDF's)")
-    summary = job.run_force(model, data, sigma_q=args.sigma_q, K_O=args.k_o,
-                            cutoff=args.cutoff, alpha=args.alpha, link=link, tune=args.tune,
-                            friction=not args.no_friction)
+    result = job.run_force(model, data, sigma_q=args.sigma_q, K_O=args.k_o,
+                           cutoff=args.cutoff, alpha=args.alpha, link=link, tune=args.tune,
+                           friction=not args.no_friction)
     if args.out:
-        for path in job.write_outputs(summary, args.out):
+        for path in job.write_outputs(result, args.out):
             print(f"wrote {path}", file=sys.stderr)
-    print(json.dumps(job.public(summary), indent=2, allow_nan=False) if args.json
-          else force_text(summary))
+    print(json.dumps(result.as_dict(), indent=2, allow_nan=False) if args.json
+          else force_text(result))
     return 0
 
 
@@ -95,24 +99,23 @@ def _friction_text(friction: dict) -> str:
             f"{friction['v_eps']:.3g} rad/s")
 
 
-def force_text(summary: dict) -> str:
+def force_text(result: ForceResult) -> str:
     """The terminal text of ``itogen force``."""
-    lv = summary["levels"]
+    lv = result.levels
     f = lv["sigma_f"]
     f = (f"{f:.3g}" if isinstance(f, float) else
          "[" + ", ".join(f"{v:.3g}" for v in f) + "] (per joint)")
-    lines = [f"{summary['model']}: τ_ext from {summary['samples']} samples "
-             f"(dt = {summary['dt']:g} s)",
+    lines = [f"{result.model}: τ_ext from {result.samples} samples (dt = {result.dt:g} s)",
              f"noise levels (estimated: {', '.join(lv['estimated'])}): σ_q = {lv['sigma_q']:.3g} "
              f"rad, σ_w = {lv['sigma_w']:.3g} N·m·s^½, σ_f = {f} N·m·s^-½",
-             _friction_text(summary["friction"]),
+             _friction_text(result.friction),
              "model error floor in free motion (in each σ band) [N·m]: " + "; ".join(
                  f"{name} [" + ", ".join(f"{v:.2g}" for v in floor) + "]"
-                 for name, floor in summary["model_error_floor"].items()),
-             f"contact (χ², α = {summary['contact']['alpha']:g}): EKF "
-             f"{len(summary['contact']['ekf'])} intervals, smoother "
-             f"{len(summary['contact']['smoother'])}"]
-    errors = summary.get("errors")
+                 for name, floor in result.model_error_floor.items()),
+             f"contact (χ², α = {result.contact['alpha']:g}): EKF "
+             f"{len(result.contact['ekf'])} intervals, smoother "
+             f"{len(result.contact['smoother'])}"]
+    errors = result.errors
     if errors:
         lines.append(f"against the record's truth, from t = {errors['from_t']:g} s:")
     for name, entry in (errors or {}).items():

@@ -6,10 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from itogen.runtime.core.plots import plt, save
+from itogen.runtime.force.result import ForceResult
 
 
-def plot_force(summary: dict, path: Path) -> Path:
-    series, joints = summary["_series"], summary["joints"]
+def plot_force(result: ForceResult, path: Path) -> Path:
+    series, joints = result.series, result.joints
     t = series["t"]
     fig, axes = plt.subplots(len(joints), 1, figsize=(9, 2.2 * len(joints) + 0.6), sharex=True,
                              squeeze=False)
@@ -26,5 +27,5 @@ def plot_force(summary: dict, path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, ncol=6, loc="upper left")
     axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(f"{summary['model']}: external joint torque")
+    fig.suptitle(f"{result.model}: external joint torque")
     return save(fig, path)

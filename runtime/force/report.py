@@ -3,12 +3,16 @@ contact scenario (``simulate --scenario contact``) and ``itogen force --tune`` o
 the four estimators side by side — (a) the EKF online, (b) the smoother, (c) the momentum
 observer on the EKF's velocity, (d) the momentum observer on low-passed differences with K_O and
 the cutoff tuned on the truth over a grid. A quick run does the same for the double pendulum on
-a shorter record."""
+a shorter record. What it finds is kept in ``ctx["force"]``: a :class:`ForceOnArm` by arm."""
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
+
+from itogen.runtime.force.result import ForceResult
 
 #: The arms of the section (packaged robots, :mod:`runtime.robots`), and the link that touches
 #: the surface.
@@ -23,16 +27,33 @@ LABELS = {"ekf": "(a) EKF online", "smoother": "(b) RTS smoother",
           "mo_diff": "(d) momentum observer on low-passed differences"}
 
 
+@dataclass(frozen=True)
+class ForceOnArm:
+    """One arm in the contact scenario.
+
+    Attributes
+    ----------
+    contact : dict
+        ``itogen simulate --scenario contact``'s summary: the link, the surface, the samples,
+        the share of them in contact and its intervals [s], the normal force [N].
+    force : ForceResult
+        ``itogen force --tune --link`` on that record (its summary: without the series).
+    """
+
+    contact: dict
+    force: ForceResult
+
+
 def force_on_arm(urdf: Path, link: str, *, law: str = "fixed",
-                 duration: float | None = None) -> dict:
+                 duration: float | None = None) -> ForceOnArm:
     """The contact scenario's record of ``urdf`` with ``link`` pressing, and ``itogen force
-    --tune --link`` on it: ``{"contact": simulate's summary, "force": force's summary}``.
-    ``duration`` [s]: the record's length in place of the scenario's."""
+    --tune --link`` on it. ``duration`` [s]: the record's length in place of the
+    scenario's."""
     from itogen.runtime.control.contact import run_contact, write_contact
     from itogen.runtime.core.loader import read_manifest
     from itogen.runtime.core.scenario import scenario_and_model
     from itogen.runtime.core.urdf import link_kinematics_for
-    from itogen.runtime.force.run import public, run_force
+    from itogen.runtime.force.run import run_force
 
     scenario, model = scenario_and_model("contact", str(urdf))
     if duration is not None:
@@ -42,7 +63,7 @@ def force_on_arm(urdf: Path, link: str, *, law: str = "fixed",
         write_contact(contact, result, tmp, read_manifest(Path(model))["joint_names"])
         force = run_force(model, str(Path(tmp) / "contact.csv"), tune=True,
                           link=(link, str(link_kinematics_for(str(urdf), link))))
-    return {"contact": contact, "force": public(force)}
+    return ForceOnArm(contact, dataclasses.replace(force, series=None))
 
 
 def _fmt(v, digits: str = ".3g") -> str:
@@ -53,14 +74,14 @@ def _over(a, b):
     return None if a is None or not b else a / b
 
 
-def force_table(runs: dict) -> str:
+def force_table(runs: dict[str, ForceOnArm]) -> str:
     """One row per arm and estimator: contact error, free-motion false force, their ratios to
     (d), detection delay, false alarms, 2σ coverage."""
     rows = ["| arm | estimator | rel. RMS error in contact | RMS false force, free [N·m] | "
             "÷ (d) contact / free | detection delay [ms] | false alarms, free | "
             "2σ coverage |", "|---" * 8 + "|"]
     for arm, run in runs.items():
-        errors = run["force"]["errors"]
+        errors = run.force.errors
         base = errors["mo_diff"]
         for name, label in LABELS.items():
             e = errors[name]
@@ -97,12 +118,12 @@ def section_force(report, ctx: dict) -> None:
     report.add(heading, _quick_note(runs) + force_text(runs, record=record))
 
 
-def _quick_note(runs: dict) -> str:
+def _quick_note(runs: dict[str, ForceOnArm]) -> str:
     """What a quick run's section took instead of the full run's arms and record, and what its
     contacts were (one period of the reference presses once; more contacts are bounces)."""
     notes, bounced = [], False
     for arm, run in runs.items():
-        c = run["contact"]
+        c = run.contact
         touches = len(c["contact_intervals_s"])
         bounced |= touches > 1
         notes.append(f"the packaged {arm}, whose `{c['link']}` touched the plane {touches} "
@@ -116,23 +137,24 @@ def _quick_note(runs: dict) -> str:
                else "") + "\n\n")
 
 
-def force_text(runs: dict, *, record: str = "the default scenario, the link pressing a "
-                                            "compliant plane twice") -> str:
+def force_text(runs: dict[str, ForceOnArm], *,
+               record: str = "the default scenario, the link pressing a compliant plane "
+                             "twice") -> str:
     """The section's text from :func:`force_on_arm`'s results by arm; ``record`` says what the
     simulator recorded."""
     lines = []
     for arm, run in runs.items():
-        c, f = run["contact"], run["force"]
-        mo = f["momentum_observer"]
+        c, f = run.contact, run.force
+        mo = f.momentum_observer
         lines.append(
             f"- **{arm}**: `{c['link']}` on the plane n = {c['surface']['normal']} "
             f"(k {c['surface']['stiffness']:g} N/m, b {c['surface']['damping']:g} N·s/m, "
             f"μ {c['surface']['friction']:g}), in contact {c['contact_share']:.0%} of "
             f"{c['samples']} samples, normal force up to {c['normal_force_N']['max']:.3g} N; "
-            f"noise levels estimated: σ_q = {f['levels']['sigma_q']:.3g} rad, σ_w = "
-            f"{f['levels']['sigma_w']:.3g} N·m·s^½; (c) at K_O = {mo['mo_ekf']['K_O']:g}/s, "
+            f"noise levels estimated: σ_q = {f.levels['sigma_q']:.3g} rad, σ_w = "
+            f"{f.levels['sigma_w']:.3g} N·m·s^½; (c) at K_O = {mo['mo_ekf']['K_O']:g}/s, "
             f"(d) at K_O = {mo['mo_diff']['K_O']:g}/s and {mo['mo_diff']['cutoff_hz']:g} Hz; "
-            f"noise fit {f['timings_s']['noise_fit_s']:.0f} s.")
+            f"noise fit {f.timings_s['noise_fit_s']:.0f} s.")
     return (
         "The simulator's contact record of each arm (`itogen simulate --urdf ARM --scenario "
         f"contact --link L`: {record}; "

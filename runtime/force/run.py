@@ -29,6 +29,7 @@ from itogen.runtime.force.momentum import (
 )
 from itogen.runtime.force.plots import plot_force
 from itogen.runtime.force.record import ForceRecord, read_force_record
+from itogen.runtime.force.result import ForceResult
 
 #: The estimators of force.csv, in column order.
 ESTIMATORS = ("ekf", "smoother", "mo_ekf", "mo_diff")
@@ -158,7 +159,7 @@ def read_input(data, joints: list[str]) -> tuple[ForceRecord, dict | None]:
 
 def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25.0,
               cutoff: float = 20.0, alpha: float = 1e-3, link: tuple[str, str] | None = None,
-              tune: bool = False, friction: bool = True) -> dict:
+              tune: bool = False, friction: bool = True) -> ForceResult:
     """Estimate τ_ext from the record ``data`` with the generated model folder ``model``.
 
     ``data``: a record's path, or ``(record, bag)`` as :func:`read_input` read it (a command
@@ -171,7 +172,7 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     ``coulomb_friction``) off the commanded torque in every estimate (False: leave it in, as
     part of τ_ext).
     Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
-    ``timings``) and, under ``"_series"``, the arrays force.csv is written from."""
+    ``timings_s``) and the arrays force.csv is written from (``series``)."""
     check_options(sigma_q=sigma_q, K_O=K_O, cutoff=cutoff, alpha=alpha)
     gen = load(model)
     joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
@@ -237,35 +238,32 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                                         "mo_diff": (mo_diff, None)})
     online, _ = chi2_contact(run["tau_ext"], e_cov, alpha=alpha)
     offline, _ = chi2_contact(s_tau, s_cov, alpha=alpha)
-    summary = {
-        "model": gen.name, "joints": joints, "samples": int(len(rec.t)), "dt": rec.dt,
-        "bag": bag,
-        "levels": {**levels.as_dict(), "estimated": list(fit),
-                   "crlb_relative_std": found["log_std"],
-                   "fit_samples": m, "fit_windows_s": [[float(rec.t[w.start]),
-                                                          float(rec.t[w.stop - 1])]
-                                                         for w in windows],
-                   "fit_evaluations": found["evaluations"]},
-        "momentum_observer": ({"K_O": K_O, "cutoff_hz": cutoff} if tuned is None else
-                              {"tuned_on_truth": True, "grid_K_O": list(TUNE_K_O),
-                               "grid_cutoff_hz": list(TUNE_CUTOFF),
-                               **{name: {"K_O": best["K_O"], "cutoff_hz": best["cutoff_hz"]}
-                                  for name, best in tuned.items()}}),
-        "link": None if link is None else link[0],
-        "model_error_floor": {name: floor.tolist() for name, floor in floors.items()},
-        "friction": {"declared": declared, "modelled": coulomb is not None,
-                     "v_eps": levels.v_eps if coulomb is not None else None},
-        "contact": {"alpha": alpha, "ekf": intervals(online, rec.t),
-                    "smoother": intervals(offline, rec.t)},
-        "timings_s": clock,
-    }
+    errors = None
     if rec.tau_ext is not None:
-        errors = _errors(_samples(series, settled), rec.tau_ext[settled], online[settled],
-                         offline[settled])
-        summary["errors"] = {"from_t": float(rec.t[0] + SETTLE_S), **errors,
-                             "against_mo_diff": _ratios(errors)}
-    summary["_series"] = series
-    return summary
+        found_errors = _errors(_samples(series, settled), rec.tau_ext[settled], online[settled],
+                               offline[settled])
+        errors = {"from_t": float(rec.t[0] + SETTLE_S), **found_errors,
+                  "against_mo_diff": _ratios(found_errors)}
+    return ForceResult(
+        model=gen.name, joints=joints, samples=int(len(rec.t)), dt=rec.dt, bag=bag,
+        levels={**levels.as_dict(), "estimated": list(fit),
+                "crlb_relative_std": found["log_std"],
+                "fit_samples": m, "fit_windows_s": [[float(rec.t[w.start]),
+                                                       float(rec.t[w.stop - 1])]
+                                                      for w in windows],
+                "fit_evaluations": found["evaluations"]},
+        momentum_observer=({"K_O": K_O, "cutoff_hz": cutoff} if tuned is None else
+                           {"tuned_on_truth": True, "grid_K_O": list(TUNE_K_O),
+                            "grid_cutoff_hz": list(TUNE_CUTOFF),
+                            **{name: {"K_O": best["K_O"], "cutoff_hz": best["cutoff_hz"]}
+                               for name, best in tuned.items()}}),
+        link=None if link is None else link[0],
+        model_error_floor={name: floor.tolist() for name, floor in floors.items()},
+        friction={"declared": declared, "modelled": coulomb is not None,
+                  "v_eps": levels.v_eps if coulomb is not None else None},
+        contact={"alpha": alpha, "ekf": intervals(online, rec.t),
+                 "smoother": intervals(offline, rec.t)},
+        timings_s=clock, errors=errors, series=series)
 
 
 def _ratios(errors: dict) -> dict:
@@ -322,12 +320,12 @@ def _errors(series, truth, online, offline) -> dict:
     return out
 
 
-def write_outputs(summary: dict, out: str | Path) -> list[Path]:
+def write_outputs(result: ForceResult, out: str | Path) -> list[Path]:
     """DIR/force.csv (t, then per estimator and joint ``e_tau_i`` and ``e_sigma_i`` where it
     has a σ) and DIR/force.png."""
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
-    series, n = summary["_series"], len(summary["joints"])
+    series, n = result.series, len(result.joints)
     names, blocks = ["t"], [series["t"][:, None]]
     for name in ESTIMATORS:
         est, sigma = series[name]
@@ -347,9 +345,4 @@ def write_outputs(summary: dict, out: str | Path) -> list[Path]:
     csv = folder / "force.csv"
     np.savetxt(csv, np.hstack(blocks), delimiter=",", header=",".join(names), comments="",
                fmt="%.10g")
-    return [csv, plot_force(summary, folder / "force.png")]
-
-
-def public(summary: dict) -> dict:
-    """The summary without its arrays (what ``--json`` prints)."""
-    return {k: v for k, v in summary.items() if not k.startswith("_")}
+    return [csv, plot_force(result, folder / "force.png")]

@@ -5,6 +5,7 @@ lists them)."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -48,11 +49,17 @@ def not_applicable(reason: str, *keys: str) -> None:
 
 
 def _get(ctx: dict, *path):
+    """``ctx`` along ``path``: a field of a dataclass by its name, an entry of a mapping or
+    sequence by its key. :class:`MissingDataError` naming the path if a step of it was not
+    produced."""
     value = ctx
     for key in path:
         try:
-            value = value[key]
-        except (KeyError, IndexError, TypeError):
+            if dataclasses.is_dataclass(value) and isinstance(key, str):
+                value = getattr(value, key)
+            else:
+                value = value[key]
+        except (AttributeError, KeyError, IndexError, TypeError):
             raise MissingDataError("/".join(map(str, path))) from None
     return value
 

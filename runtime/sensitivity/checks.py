@@ -5,19 +5,20 @@ from __future__ import annotations
 from functools import lru_cache
 
 from itogen.runtime.core.checks import Check, claim
+from itogen.runtime.sensitivity.result import SensitivityResult
 
 TRIALS = 40
 
 
 @lru_cache(maxsize=1)
-def _result() -> dict:
+def _result() -> SensitivityResult:
     from itogen.runtime.sensitivity.run import run_sensitivity
 
     return run_sensitivity("test-a", law="fixed", trials=TRIALS, reuse=True)
 
 
 def check_gradient() -> Check:
-    err = _result()["grad_check_max_rel_error"]
+    err = _result().grad_check_max_rel_error
     return claim("sensitivity_gradient_ad_vs_central_differences", "max relative error", err,
                  "≤", 1e-5, "reverse-mode AD of the predicted noise MSE w.r.t. ω0, ζ0 and the "
                  "robot's θ vs central differences of the compiled prediction")
@@ -25,33 +26,33 @@ def check_gradient() -> Check:
 
 def check_monte_carlo() -> Check:
     r = _result()
-    mc = r["mse_monte_carlo"]
-    z = abs(r["mse_predicted"] - mc["mean"]) / mc["std_of_mean"]
+    mc = r.mse_monte_carlo
+    z = abs(r.mse_predicted - mc["mean"]) / mc["std_of_mean"]
     return claim("sensitivity_prediction_vs_monte_carlo",
                  "|prediction − Monte Carlo| in standard errors", z, "≤", 3.0,
                  f"gains +10 %, θ at the box's upper corner: predicted E‖ξ‖² "
-                 f"{r['mse_predicted']:.5g} vs Monte Carlo {mc['mean']:.5g} ± "
+                 f"{r.mse_predicted:.5g} vs Monte Carlo {mc['mean']:.5g} ± "
                  f"{mc['std_of_mean']:.2g} ({mc['trials']} runs)")
 
 
 def check_bounds() -> Check:
     r = _result()
-    printed, corrected = r["bounds_printed_d"], r["bounds_corrected_d"]
+    printed, corrected = r.bounds_printed_d, r.bounds_corrected_d
     ratio = corrected["ratio_terms"]
     return claim("sensitivity_bounds_5.24_5.28_hold", "corrected bound / MSE", ratio, "≥", 1.0,
-                 f"term-wise bound and (5.28) as printed ≥ predicted {r['mse_predicted']:.3g}, "
+                 f"term-wise bound and (5.28) as printed ≥ predicted {r.mse_predicted:.3g}, "
                  f"with d = matrix size {printed['d']:.0f} (as printed: {printed['sum']:.3g}, "
                  f"{printed['printed_5_28']:.3g}) and d = κ(V) = {corrected['d']:.0f} "
                  f"(corrected: {corrected['sum']:.3g}, {corrected['printed_5_28']:.3g}); they "
                  f"hold, but {ratio:.1e}× the value with d = κ(V) "
-                 f"(α0 = {r['bound_constants']['alpha0']:.3g})",
+                 f"(α0 = {r.bound_constants['alpha0']:.3g})",
                  also={"the printed bounds hold": printed["holds_terms"] and printed["holds_5_28"],
                        "the corrected ones hold": (corrected["holds_terms"]
                                                    and corrected["holds_5_28"])})
 
 
 def check_worst_case() -> Check:
-    wc = _result()["worst_case"]
+    wc = _result().worst_case
     z = abs(wc["mse_predicted"] - wc["mse_simulated"]) / wc["mse_simulated_std_of_mean"]
     worse = wc["mse_predicted"] > wc["mse_nominal_predicted"]
     return claim("sensitivity_worst_case_confirmed",

@@ -47,7 +47,8 @@ def run_sensitivity(args) -> int:
     result = job.run_sensitivity(args.scenario, law=args.law, trials=args.trials, out=args.out,
                                  campaign=options, urdf=args.urdf,
                                  urdf_options=urdf_options(args))
+    document = json.dumps(result.as_dict(), indent=2)
     if args.out:
-        Path(args.out, "sensitivity.json").write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result, indent=2) if args.json else job.format_sensitivity(result))
+        Path(args.out, "sensitivity.json").write_text(document + "\n")
+    print(document if args.json else job.format_sensitivity(result))
     return 0

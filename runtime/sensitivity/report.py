@@ -1,10 +1,11 @@
 """The Chapter 5 section of ``report.md``: sensitivity, bounds and worst case, for the fixed
-gains and the lyapunov law; ``ctx["sensitivity"] = {law: run_sensitivity result}``."""
+gains and the lyapunov law; ``ctx["sensitivity"] = {law: SensitivityResult}``."""
 
 from __future__ import annotations
 
 from itogen.runtime.sensitivity.analysis import LAWS
 from itogen.runtime.sensitivity.checks import TRIALS
+from itogen.runtime.sensitivity.result import SensitivityResult
 
 
 def section_sensitivity(report, ctx: dict) -> None:
@@ -44,7 +45,7 @@ def _g(value, fmt=".4g"):
     return "not defined" if value is None else format(value, fmt)
 
 
-def _table(results) -> str:
+def _table(results: dict[str, SensitivityResult]) -> str:
     f, ly = results["fixed"], results["lyapunov"]
 
     def row(label, get, fmt=".4g"):
@@ -57,32 +58,32 @@ def _table(results) -> str:
         return f"| {label} | {cells[0]} | {cells[1]} |"
 
     def valid(get):
-        return lambda r: get(r) if r["prediction_valid"] else None
+        return lambda r: get(r) if r.prediction_valid else None
 
     def over_monte_carlo(r):
-        text = format(r["prediction_over_monte_carlo"], ".3g")
-        return text if r["prediction_valid"] else f"{text} (the linearisation is unstable)"
+        text = format(r.prediction_over_monte_carlo, ".3g")
+        return text if r.prediction_valid else f"{text} (the linearisation is unstable)"
 
-    def bound(key, field):
-        return lambda r: None if r[key] is None else r[key][field]
+    def bound(name, entry):
+        return lambda r: None if getattr(r, name) is None else getattr(r, name)[entry]
 
-    mc = "mse_monte_carlo"
+    fm, lm = f.mse_monte_carlo, ly.mse_monte_carlo
     rows = [
         "| quantity | fixed gains | lyapunov law |", "|---|---|---|",
-        row("predicted E‖ξ‖²", valid(lambda r: r["mse_predicted"]), ".5g"),
-        row("X1 (noise, nominal gains)", valid(lambda r: r["terms"]["X1"])),
-        row("X2 (first order in the gain change)", valid(lambda r: r["terms"]["X2"])),
-        row("X3 (higher order)", valid(lambda r: r["terms"]["X3"])),
-        row("X4 (mean error: δθ and tracking bias)", valid(lambda r: r["terms"]["X4"])),
-        f"| Monte Carlo ({f[mc]['trials']} runs) | {f[mc]['mean']:.5g} ± "
-        f"{f[mc]['std_of_mean']:.2g} | {ly[mc]['mean']:.5g} ± {ly[mc]['std_of_mean']:.2g} |",
+        row("predicted E‖ξ‖²", valid(lambda r: r.mse_predicted), ".5g"),
+        row("X1 (noise, nominal gains)", valid(lambda r: r.terms["X1"])),
+        row("X2 (first order in the gain change)", valid(lambda r: r.terms["X2"])),
+        row("X3 (higher order)", valid(lambda r: r.terms["X3"])),
+        row("X4 (mean error: δθ and tracking bias)", valid(lambda r: r.terms["X4"])),
+        f"| Monte Carlo ({fm['trials']} runs) | {fm['mean']:.5g} ± "
+        f"{fm['std_of_mean']:.2g} | {lm['mean']:.5g} ± {lm['std_of_mean']:.2g} |",
         row("linearised prediction / Monte Carlo", over_monte_carlo),
         row("AD gradient vs central differences (max rel. error)",
-            lambda r: r["grad_check_max_rel_error"], ".2g"),
+            lambda r: r.grad_check_max_rel_error, ".2g"),
         row("α0 [s⁻¹] (−max Re eig of the exact A; < 0: unstable)",
-            lambda r: r["A_exact_alpha0"], ".3g"),
+            lambda r: r.A_exact_alpha0, ".3g"),
         row("sup ‖Φ(t,τ)‖ e^(α0(t−τ)) (printed assumption: ≤ 1)",
-            lambda r: r["phi_norm_exceeds_exp"], ".3g"),
+            lambda r: r.phi_norm_exceeds_exp, ".3g"),
         row("term-wise bound, **d = matrix size (as printed)**",
             bound("bounds_printed_d", "sum"), ".3g"),
         row("(5.28) as printed, d = matrix size", bound("bounds_printed_d", "printed_5_28"),
@@ -97,16 +98,16 @@ def _table(results) -> str:
     return "\n".join(rows) + "\n"
 
 
-def _fixed_text(r) -> str:
-    c, wc, x2 = r["bound_constants"], r["worst_case"], r["X2_linearity"]
-    phi, p, k = r["phi_norm_check"], r["bounds_printed_d"], r["bounds_corrected_d"]
+def _fixed_text(r: SensitivityResult) -> str:
+    c, wc, x2 = r.bound_constants, r.worst_case, r.X2_linearity
+    phi, p, k = r.phi_norm_check, r.bounds_printed_d, r.bounds_corrected_d
     corner = ", ".join(f"{v:+.2f}" for v in wc["box_position"])
     fails = x2["bound_5_25_below_X2_for_dA_below"]
     return f"""
 **Fixed gains.** The prediction matches the Monte Carlo. Constants from the exact A along the
 trajectory: α0 = {c['alpha0']:.3g} s⁻¹, κ(V) = {c['d']:.0f}, matrix size {c['m']},
-g0 = {c['g0']:.3g}, ψ0 = {c['psi0']:.3g}; ‖δA‖ = {r['delta_A_norm']:.4g} (5.11, 5.29),
-‖δθ‖ = {r['delta_theta_norm']:.3g}.
+g0 = {c['g0']:.3g}, ψ0 = {c['psi0']:.3g}; ‖δA‖ = {r.delta_A_norm:.4g} (5.11, 5.29),
+‖δθ‖ = {r.delta_theta_norm:.3g}.
 
 * *The assumption ‖Φ(t,τ)‖ ≤ e^(−α0(t−τ)) under (5.24) is false here*: along the trajectory
   ‖Φ(t,τ)‖ e^(α0(t−τ)) reaches {phi['worst_ratio']:.3g} (at t − τ = {phi['at_lag_s'] * 1e3:.0f}
@@ -131,23 +132,23 @@ g0 = {c['g0']:.3g}, ψ0 = {c['psi0']:.3g}; ‖δA‖ = {r['delta_A_norm']:.4g} (
   only because its constant is huge.
 
 **The printed drift matrix A_t (5.9) is not the linearised closed loop.** Its Frobenius
-distance to the exact one is only {r['A_printed_vs_exact_rel']:.2%} (both are dominated by the
+distance to the exact one is only {r.A_printed_vs_exact_rel:.2%} (both are dominated by the
 same large entries), but its eigenvalues have real parts up to
-+{r['A_printed_max_real_eigenvalue']:.3g} s⁻¹ — unstable — while the exact closed loop has all
-real parts ≤ −{r['A_exact_alpha0']:.3g} s⁻¹. The unstable part is the block −psi_jac − K̃
++{r.A_printed_max_real_eigenvalue:.3g} s⁻¹ — unstable — while the exact closed loop has all
+real parts ≤ −{r.A_exact_alpha0:.3g} s⁻¹. The unstable part is the block −psi_jac − K̃
 acting on k: computed torque cancels the robot's dynamics, so the exact k-block is close to
 [[0, I], [−Kp, −Kd]].
 
 Worst case over the ± box (IPOPT on the steady-state E‖ξ‖² at rest; the rest linearisation
-has spectral radius {r['rest_linearisation']['spectral_radius']:.4f} < 1): θ at box positions
+has spectral radius {r.rest_linearisation['spectral_radius']:.4f} < 1): θ at box positions
 {corner} (−1 = lower bound); predicted {wc['mse_predicted']:.5g} vs nominal
 {wc['mse_nominal_predicted']:.5g}; confirmed by simulation at that θ:
 {wc['mse_simulated']:.5g} ± {wc['mse_simulated_std_of_mean']:.2g}.
 
 The figure's panels both pass through the perturbed case (★), so the bound it marks there is
-the table's {r['bound_terms']:.3g}.
+the table's {r.bound_terms:.3g}.
 
-![sensitivity](figures/sensitivity_{r['scenario']}_fixed.png)
+![sensitivity](figures/sensitivity_{r.scenario}_fixed.png)
 """
 
 
@@ -156,11 +157,11 @@ def _yes(flags: dict) -> str:
     return "all hold" if not failing else f"fails for {', '.join(failing)}"
 
 
-def _lyapunov_text(r) -> str:
-    nd = r["not_defined"]
+def _lyapunov_text(r: SensitivityResult) -> str:
+    nd = r.not_defined
     return f"""
 **Lyapunov law: most of Chapter 5 is not defined for it, measured.** The simulated loop is
-stable (Monte Carlo E‖ξ‖² {r['mse_monte_carlo']['mean']:.4g}), but
+stable (Monte Carlo E‖ξ‖² {r.mse_monte_carlo['mean']:.4g}), but
 
 * the prediction and the bounds: {nd['bound_terms']}. Table entries marked "not defined" are
   for this reason; the linearisation's X1…X4 are kept in `itogen sensitivity`'s JSON only.
@@ -195,21 +196,21 @@ def section_sensitivity_urdf(report, ctx: dict) -> None:
     report.add(f"Chapter 5 on a URDF arm: {arm}", quick + urdf_text(r, urdf.name))
 
 
-def _quick_note(r: dict, arm: str, trials: int) -> str:
+def _quick_note(r: SensitivityResult, arm: str, trials: int) -> str:
     """What a quick run's section took instead of the full run's arm and runs."""
     from pathlib import Path
 
     from itogen.runtime.core.loader import read_manifest
 
-    joints = len(read_manifest(Path(r["model_folder"]))["joint_names"])
+    joints = len(read_manifest(Path(r.model_folder))["joint_names"])
     return (f"\n*Quick run*: the packaged {arm} ({joints} joints) with {trials} Monte Carlo "
             f"runs, in place of {ARM} with {ARM_TRIALS}; `itogen reproduce` runs {ARM}.\n")
 
 
-def urdf_text(r: dict, urdf: str) -> str:
+def urdf_text(r: SensitivityResult, urdf: str) -> str:
     """The section's text from a ``run_sensitivity(urdf=…)`` result for the file ``urdf``."""
-    mc, t, wc, ranking = r["mse_monte_carlo"], r["terms"], r["worst_case"], r["parameters"]
-    z = abs(r["mse_predicted"] - mc["mean"]) / mc["std_of_mean"]
+    mc, t, wc, ranking = r.mse_monte_carlo, r.terms, r.worst_case, r.parameters
+    z = abs(r.mse_predicted - mc["mean"]) / mc["std_of_mean"]
     rows = ["| rank | parameter | dE‖ξ‖²/dθ | half-width | effect over the half-width |",
             "|---|---|---|---|---|"]
     for k, row in enumerate(ranking["top"], 1):
@@ -218,14 +219,14 @@ def urdf_text(r: dict, urdf: str) -> str:
                     f"{row['halfwidth']:.3g} | {row['effect_over_halfwidth']:.3g} |")
     bodies = ", ".join(f"{name} {value:.2g}" for name, value in
                        list(ranking["by_body"].items())[:3])
-    worst = ("not defined: " + r["not_defined"]["worst_case"] if wc is None else
+    worst = ("not defined: " + r.not_defined["worst_case"] if wc is None else
              f"predicted {wc['mse_predicted']:.4g} against {wc['mse_nominal_predicted']:.4g} at "
              f"the nominal θ, simulated there {wc['mse_simulated']:.4g} ± "
              f"{wc['mse_simulated_std_of_mean']:.2g} ({wc['ipopt_status']})")
-    checks = (f"{r['grad_check_max_rel_error']:.2g}; "
+    checks = (f"{r.grad_check_max_rel_error:.2g}; "
               f"{ranking['grad_check_max_rel_error']:.2g}")
     return f"""
-`itogen sensitivity --urdf {urdf}` ({r['model']}: its default scenario, fixed gains). θ is
+`itogen sensitivity --urdf {urdf}` ({r.model}: its default scenario, fixed gains). θ is
 each link's mass, centre of mass and inertia and each joint's damping
 ({len(ranking['all'])} entries); the perturbed case has ω0 + 10 % and the robot's θ at the
 upper corner of its ± box (the controller keeps the nominal θ). The linearisation is chained
@@ -234,13 +235,13 @@ at x̂⁺, which differs from the exact Jacobian by 1e-6–1e-4 relative on the 
 
 | quantity | value |
 |---|---|
-| predicted E‖ξ‖² | {r['mse_predicted']:.5g} |
+| predicted E‖ξ‖² | {r.mse_predicted:.5g} |
 | X1, X2, X3, X4 | {t['X1']:.3g}, {t['X2']:.3g}, {t['X3']:.3g}, {t['X4']:.3g} |
 | Monte Carlo ({mc['trials']} runs) | {mc['mean']:.5g} ± {mc['std_of_mean']:.2g} |
 | prediction − Monte Carlo, in standard errors | {z:.2f} |
 | AD gradient vs central differences: noise part; whole | {checks} |
-| α0 of the exact A [s⁻¹] | {r['A_exact_alpha0']:.3g} |
-| printed A_t (5.9) vs exact, relative | {r['A_printed_vs_exact_rel']:.3g} |
+| α0 of the exact A [s⁻¹] | {r.A_exact_alpha0:.3g} |
+| printed A_t (5.9) vs exact, relative | {r.A_printed_vs_exact_rel:.3g} |
 
 The five parameters whose error moves E‖ξ‖² the most over their half-width ({ranking['at']}):
 

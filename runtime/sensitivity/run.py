@@ -3,6 +3,7 @@ and the figure of E‖ξ‖² against gain and parameter perturbation."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from itogen.runtime.core.scenario import load_scenario, scenario_and_model
 from itogen.runtime.sensitivity import analysis as sens
 from itogen.runtime.sensitivity import bounds as sb
 from itogen.runtime.sensitivity import parameters, worst_case
+from itogen.runtime.sensitivity.result import UNDEFINED_BOUNDS, SensitivityResult
 
 D_MEANING = {"printed_d": "matrix size of A_t (as printed under 5.24)",
              "corrected_d": "eigenvector condition number κ(V) of the exact A, max along the "
@@ -28,11 +30,12 @@ _MEMO: dict = {}
 def run_sensitivity(scenario: str | None = None, *, law: str = "fixed", trials: int = 20,
                     out: str | None = None, progress: bool = True,
                     campaign: dict | None = None, reuse: bool = False,
-                    urdf: str | None = None, urdf_options: dict | None = None) -> dict:
+                    urdf: str | None = None,
+                    urdf_options: dict | None = None) -> SensitivityResult:
     """Predicted vs Monte Carlo E‖ξ‖² for the perturbed case, its terms, the bounds with d as
     printed and corrected, the assumption ‖Φ(t,τ)‖ ≤ e^{−α0(t−τ)} measured, X2's order in δA,
     gradient check, the printed A_t against the exact one, and the worst case over the ± box.
-    Where a quantity is not defined for the law, its key is None and ``not_defined`` says why.
+    Where a quantity is not defined for the law, it is None and ``not_defined`` says why.
     ``reuse``: take the numbers of an earlier ``reuse`` call with the same scenario, law and
     trials in this process (runs on the default campaign only). ``urdf``: that robot's model
     (``urdf_options``: ``lock``, ``fix_inertia``), its default scenario unless ``scenario``
@@ -46,13 +49,13 @@ def run_sensitivity(scenario: str | None = None, *, law: str = "fixed", trials: 
                                           urdf_options or {})
         if memo:
             _MEMO[key] = (result, gen, sc, const)
-    result = {**result, "not_defined": dict(result["not_defined"])}   # the figure adds to it
-    if out and result["bound_terms"] is not None:
-        result["figure"] = str(sensitivity_figure(gen, sc, law, Path(out), const, trials=4))
+    not_defined, figure = dict(result.not_defined), None
+    if out and result.bound_terms is not None:
+        figure = str(sensitivity_figure(gen, sc, law, Path(out), const, trials=4))
     elif out:
-        result["not_defined"]["figure"] = "no figure: the bounds and the linearised " \
-                                          "prediction are not defined for this law (above)"
-    return result
+        not_defined["figure"] = ("no figure: the bounds and the linearised prediction are not "
+                                 "defined for this law (above)")
+    return dataclasses.replace(result, not_defined=not_defined, figure=figure)
 
 
 def _model(scenario, law, urdf, urdf_options):
@@ -130,14 +133,12 @@ def _compute(scenario, law, trials, progress, campaign, urdf=None, urdf_options=
     _worst_case(result, gen, sc, law, trials)
     bar.step("worst case")
     bar.close()
-    return result, gen, sc, const
+    return SensitivityResult(**result), gen, sc, const
 
 
 def _bounds_and_assumptions(result, gen, sc, law, theta, gain, const, phi_xi, terms):
     """(5.24–5.28) with both readings of d, the Φ-norm assumption, X2's order in δA."""
-    keys = ("bound_printed", "bound_terms", "bound_terms_each", "bound_holds",
-            "bounds_printed_d", "bounds_corrected_d", "phi_norm_exceeds_exp",
-            "phi_norm_check", "X2_linearity")
+    keys = UNDEFINED_BOUNDS
     if const["alpha0"] <= 0:
         reason = (f"the exact linearisation along the noise-free perturbed trajectory is "
                   f"unstable: its largest eigenvalue real part is {-const['alpha0']:+.3g} s⁻¹ "
@@ -146,7 +147,7 @@ def _bounds_and_assumptions(result, gen, sc, law, theta, gain, const, phi_xi, te
                   f"{const['f_norm_median']:.2g}); "
                   f"the linearised prediction {terms['total']:.3g} is "
                   f"{result['prediction_over_monte_carlo']:.2g} × the Monte Carlo value")
-        result.update(dict.fromkeys(keys))
+        result.update(dict.fromkeys(keys + ("delta_A_norm", "delta_theta_norm")))
         for k in keys + ("mse_predicted", "terms"):
             result["not_defined"][k] = reason
         return
@@ -255,39 +256,38 @@ def sensitivity_figure(gen, sc, law, out: Path, const, *, trials: int) -> Path:
     return plot_sensitivity(data, out / f"sensitivity_{sc.name}_{law}.png")
 
 
-def format_sensitivity(result: dict) -> str:
+def format_sensitivity(result: SensitivityResult) -> str:
     """The terminal text of ``itogen sensitivity``; what is not defined for the law says why."""
     def num(value, fmt=".4g"):
         return "not defined" if value is None else format(value, fmt)
 
-    mc, wc, r = result["mse_monte_carlo"], result["worst_case"], result
-    undefined = r["not_defined"]
-    predicted = None if "mse_predicted" in undefined else r["mse_predicted"]
-    lines = [f"{r['scenario']} / {r['law']}: E‖ξ‖² predicted {num(predicted)}, "
+    mc, wc, r = result.mse_monte_carlo, result.worst_case, result
+    undefined = r.not_defined
+    predicted = None if "mse_predicted" in undefined else r.mse_predicted
+    lines = [f"{r.scenario} / {r.law}: E‖ξ‖² predicted {num(predicted)}, "
              f"Monte Carlo {mc['mean']:.4g} ± {mc['std_of_mean']:.2g} ({mc['trials']} runs)"]
-    if r["terms"] and "terms" not in undefined:
-        lines.append("  terms X1..X4: " + ", ".join(f"{v:.3g}" for v in r["terms"].values()))
-    for label, key in (("d = matrix size (as printed)", "bounds_printed_d"),
-                       ("d = κ(V) (corrected)", "bounds_corrected_d")):
-        b = r.get(key)
+    if r.terms and "terms" not in undefined:
+        lines.append("  terms X1..X4: " + ", ".join(f"{v:.3g}" for v in r.terms.values()))
+    for label, b in (("d = matrix size (as printed)", r.bounds_printed_d),
+                     ("d = κ(V) (corrected)", r.bounds_corrected_d)):
         if b:
             lines.append(f"  bounds, {label}: term-wise {b['sum']:.3g}, (5.28) "
                          f"{b['printed_5_28']:.3g}; hold: {b['holds_terms']}, {b['holds_5_28']}")
     lines.append(f"  gradient check (AD vs central differences): "
-                 f"{num(r['grad_check_max_rel_error'], '.2g')}")
-    lines.append(f"  printed A_t vs exact: {r['A_printed_vs_exact_rel']:.3g} relative; printed "
-                 f"max Re λ {r['A_printed_max_real_eigenvalue']:.3g}")
-    if r.get("parameters"):
+                 f"{num(r.grad_check_max_rel_error, '.2g')}")
+    lines.append(f"  printed A_t vs exact: {r.A_printed_vs_exact_rel:.3g} relative; printed "
+                 f"max Re λ {r.A_printed_max_real_eigenvalue:.3g}")
+    if r.parameters:
         lines.append("  parameters by |dE‖ξ‖²/dθ| × half-width (gradient check "
-                     f"{r['parameters']['grad_check_max_rel_error']:.2g}):")
-        for row in r["parameters"]["top"]:
+                     f"{r.parameters['grad_check_max_rel_error']:.2g}):")
+        for row in r.parameters["top"]:
             lines.append(f"    {row['name']:<24} {row['effect_over_halfwidth']:.3g}  (gradient "
                          f"{row['gradient']:+.3g} {row['gradient_unit']})")
     if wc:
         lines.append(f"  worst case at rest: predicted {wc['mse_predicted']:.4g}, simulated "
                      f"{wc['mse_simulated']:.4g} (nominal {wc['mse_nominal_predicted']:.4g})")
     by_reason: dict[str, list[str]] = {}
-    for key, reason in r["not_defined"].items():
+    for key, reason in r.not_defined.items():
         by_reason.setdefault(reason, []).append(key)
     for reason, keys in by_reason.items():
         lines.append(f"  not defined ({', '.join(keys)}): {reason}")

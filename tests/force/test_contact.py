@@ -313,7 +313,10 @@ def test_xarm7_in_mujoco_with_its_friction(tmp_path):
 
 
 def test_the_reports_force_table_puts_each_estimator_over_the_tuned_observer():
-    from itogen.runtime.force.report import force_table
+    import dataclasses
+
+    from itogen.runtime.force.report import ForceOnArm, force_table
+    from itogen.runtime.force.result import ForceResult
 
     def entry(contact, free, **more):
         return {"relative_rms_contact": contact, "rms_false_force_free": free, **more}
@@ -323,7 +326,9 @@ def test_the_reports_force_table_puts_each_estimator_over_the_tuned_observer():
               "smoother": entry(0.05, 0.1, detection_delay_s=[0.0],
                                 false_alarm_rate_free=0.0, coverage_2sigma=0.97),
               "mo_ekf": entry(0.25, 0.5), "mo_diff": entry(0.4, 1.0)}
-    table = force_table({"arm": {"force": {"errors": errors}}}).splitlines()
+    force = ForceResult(**{**dict.fromkeys(f.name for f in dataclasses.fields(ForceResult)),
+                           "errors": errors})
+    table = force_table({"arm": ForceOnArm(contact={}, force=force)}).splitlines()
     assert table[2] == ("| arm | (a) EKF online | 0.2 | 0.3 | 0.50 / 0.30 | 4, missed | 0.10% "
                         "| 0.95 |")
     assert "| 0.62 / 0.50 | — | — | — |" in table[4] and "| 1.00 / 1.00 |" in table[5]

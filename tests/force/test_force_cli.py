@@ -159,8 +159,9 @@ def test_columns_by_joint_name_in_any_order_read_as_by_index(record_file, tmp_pa
 
 def test_text_summary_names_levels_contact_and_errors(result):
     from itogen.runtime.force.command import force_text as _force_text
+    from itogen.runtime.force.result import ForceResult
 
-    text = _force_text(result[0])
+    text = _force_text(ForceResult(**result[0]))         # the object of the JSON it printed
     assert "noise levels (estimated: sigma_w, sigma_f)" in text
     assert "contact (χ², α = 0.001): EKF 1 intervals" in text
     assert "friction: the robot declares no Coulomb friction" in text

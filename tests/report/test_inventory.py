@@ -19,6 +19,7 @@ from itogen.runtime.report.finders import (
 from itogen.runtime.report.inventory import inventory, missing_status, table
 from itogen.runtime.report.summary import section_inventory
 from itogen.runtime.report.thesis_results import THESIS_RESULTS
+from tests.report.results import sensitivity_result
 
 
 def test_every_thesis_result_has_a_finder():
@@ -59,9 +60,9 @@ def test_thesis_law_status_follows_the_runs(diverged, status):
 
 @pytest.mark.parametrize(("ratio", "status"), [(109.0, CONTRADICTED), (0.9, REPRODUCED)])
 def test_phi_norm_assumption_status_follows_the_measured_ratio(ratio, status):
-    ctx = {"sensitivity": {"fixed": {
-        "phi_norm_check": {"worst_ratio": ratio, "at_lag_s": 0.005, "holds_printed": ratio <= 1},
-        "bound_constants": {"d": 433.0}, "A_exact_alpha0": 9.4}}}
+    ctx = {"sensitivity": {"fixed": sensitivity_result(
+        phi_norm_check={"worst_ratio": ratio, "at_lag_s": 0.005, "holds_printed": ratio <= 1},
+        bound_constants={"d": 433.0}, A_exact_alpha0=9.4)}}
     assert FINDERS["claim-5.5-alpha0"](ctx).status == status
 
 
@@ -84,7 +85,8 @@ def test_force_bound_is_two_n_squared():
 
 
 def test_eq_5_29_is_checked_on_the_perturbation():
-    finding = FINDERS["eq-5.29"]({"sensitivity": {"fixed": {"perturbation": {"gain_scale": 1.1}}}})
+    fixed = sensitivity_result(perturbation={"gain_scale": 1.1})
+    finding = FINDERS["eq-5.29"]({"sensitivity": {"fixed": fixed}})
     assert finding.status == REPRODUCED
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -17,6 +18,7 @@ from itogen.runtime.sensitivity import analysis as sensitivity
 from itogen.runtime.sensitivity import bounds as sb
 from itogen.runtime.sensitivity import worst_case
 from tests.helpers import robot_urdf, stderr_lines
+from tests.sensitivity.test_result import DEFINED, UNDEFINED
 
 KEYS = {"mse_predicted", "terms", "bound_printed", "bound_terms", "bound_holds",
         "mse_monte_carlo", "grad_check_max_rel_error", "worst_case", "A_printed_vs_exact_rel",
@@ -33,31 +35,32 @@ def result():
 
 
 def test_json_has_the_issue_schema(result):
-    assert KEYS <= set(result)
-    assert set(result["terms"]) == {"X1", "X2", "X3", "X4"}
-    assert set(result["bound_holds"]) == {"printed", "terms"}
-    assert {"mean", "std", "trials"} <= set(result["mse_monte_carlo"])
-    assert {"theta", "mse_predicted", "mse_simulated"} <= set(result["worst_case"])
-    json.dumps(result)   # plain data
+    assert KEYS <= set(result.as_dict())
+    assert list(result.as_dict()) == DEFINED         # the keys and their order, as they were
+    assert set(result.terms) == {"X1", "X2", "X3", "X4"}
+    assert set(result.bound_holds) == {"printed", "terms"}
+    assert {"mean", "std", "trials"} <= set(result.mse_monte_carlo)
+    assert {"theta", "mse_predicted", "mse_simulated"} <= set(result.worst_case)
+    json.dumps(result.as_dict())   # plain data
 
 
 def test_terms_add_up_and_gradient_matches_differences(result):
-    t = result["terms"]
-    assert abs(sum(t.values()) - result["mse_predicted"]) <= 1e-12 * result["mse_predicted"]
-    assert result["grad_check_max_rel_error"] <= 1e-5
+    t = result.terms
+    assert abs(sum(t.values()) - result.mse_predicted) <= 1e-12 * result.mse_predicted
+    assert result.grad_check_max_rel_error <= 1e-5
 
 
 def test_prediction_within_monte_carlo_error(result):
-    mc = result["mse_monte_carlo"]
-    assert abs(result["mse_predicted"] - mc["mean"]) <= 4 * mc["std_of_mean"]
+    mc = result.mse_monte_carlo
+    assert abs(result.mse_predicted - mc["mean"]) <= 4 * mc["std_of_mean"]
 
 
 def test_worst_case_is_in_the_box_and_worse_than_nominal(result):
     gen = itogen.load("phantom_omni")
-    theta = np.array(result["worst_case"]["theta"])
+    theta = np.array(result.worst_case["theta"])
     lo, hi = gen.theta_nominal - gen.theta_halfwidth, gen.theta_nominal + gen.theta_halfwidth
     assert np.all(theta >= lo) and np.all(theta <= hi)
-    wc = result["worst_case"]
+    wc = result.worst_case
     assert wc["mse_predicted"] > wc["mse_nominal_predicted"]
     assert abs(wc["mse_predicted"] - wc["mse_simulated"]) <= 4 * wc["mse_simulated_std_of_mean"]
 
@@ -90,19 +93,19 @@ def lyapunov_result():
 
 def test_printed_d_is_the_matrix_size_and_corrected_d_the_condition_number(result):
     gen = itogen.load("phantom_omni")
-    const = result["bound_constants"]
-    printed, corrected = result["bounds_printed_d"], result["bounds_corrected_d"]
+    const = result.bound_constants
+    printed, corrected = result.bounds_printed_d, result.bounds_corrected_d
     assert printed["d"] == 4 * gen.n == const["m"]          # ξ = [e; k] has 4n entries
     assert corrected["d"] == const["d"] > printed["d"]
     for b in (printed, corrected):
-        again = sb.bounds(const, dA=result["delta_A_norm"], dtheta=result["delta_theta_norm"],
+        again = sb.bounds(const, dA=result.delta_A_norm, dtheta=result.delta_theta_norm,
                           d=b["d"])
         assert again["sum"] == b["sum"] and again["printed"] == b["printed_5_28"]
-        assert b["holds_terms"] == (b["sum"] >= result["mse_predicted"])
+        assert b["holds_terms"] == (b["sum"] >= result.mse_predicted)
     # (5.24) scales as d², so the two readings' X1 bounds differ by (κ/m)²
     ratio = corrected["terms_5_24_to_5_27"][0] / printed["terms_5_24_to_5_27"][0]
     assert ratio == pytest.approx((corrected["d"] / printed["d"]) ** 2, rel=1e-12)
-    assert result["bound_terms"] == corrected["sum"]          # the first version's keys
+    assert result.bound_terms == corrected["sum"]          # the first version's keys
 
 
 def test_phi_norm_ratio_on_a_non_normal_2x2():
@@ -121,15 +124,15 @@ def test_phi_norm_ratio_on_a_non_normal_2x2():
 
 
 def test_phi_norm_flags_match_the_worst_ratio(result):
-    phi = result["phi_norm_check"]
-    assert result["phi_norm_exceeds_exp"] == phi["worst_ratio"]
+    phi = result.phi_norm_check
+    assert result.phi_norm_exceeds_exp == phi["worst_ratio"]
     assert phi["holds_printed"] == (phi["worst_ratio"] <= 1.0)
-    assert phi["holds_with_kappa"] == (phi["worst_ratio"] <= result["bound_constants"]["d"])
+    assert phi["holds_with_kappa"] == (phi["worst_ratio"] <= result.bound_constants["d"])
 
 
 def test_X2_is_first_order_in_delta_A(result):
-    x2 = result["X2_linearity"]
-    assert x2["X2_first_order"][0] == pytest.approx(result["terms"]["X2"], rel=1e-12)
+    x2 = result.X2_linearity
+    assert x2["X2_first_order"][0] == pytest.approx(result.terms["X2"], rel=1e-12)
     # the measured change of the noise part scales as ‖δA‖^p: p near 1 (first order), not 2
     p = np.log(abs(x2["ratio_cov_change"])) / np.log(x2["ratio_dA"])
     assert 0.75 < p < 1.25
@@ -148,29 +151,30 @@ def test_figure_bound_at_the_perturbed_point_is_the_tables(result, tmp_path):
     data = figure_data(gen, sc, "fixed", const, trials=2, scales=[1.0, gain],
                        positions=[0.0, sensitivity.THETA_PERTURBATION])
     point = data["perturbed"]
-    assert point["bounds"]["corrected_d"]["sum"] == result["bound_terms"]
-    assert point["bounds"]["corrected_d"]["printed"] == result["bound_printed"]
-    assert point["bounds"]["printed_d"]["sum"] == result["bounds_printed_d"]["sum"]
-    assert point["mse"] == result["mse_predicted"]
+    assert point["bounds"]["corrected_d"]["sum"] == result.bound_terms
+    assert point["bounds"]["corrected_d"]["printed"] == result.bound_printed
+    assert point["bounds"]["printed_d"]["sum"] == result.bounds_printed_d["sum"]
+    assert point["mse"] == result.mse_predicted
     for panel in (data["gain"], data["theta"]):      # both curves pass through the point
-        assert panel["bounds"]["corrected_d"]["sum"][1] == result["bound_terms"]
-        assert panel["predicted"][1] == result["mse_predicted"]
+        assert panel["bounds"]["corrected_d"]["sum"][1] == result.bound_terms
+        assert panel["predicted"][1] == result.mse_predicted
     assert plot_sensitivity(data, tmp_path / "s.png").stat().st_size > 0
 
 
 def test_lyapunov_law_says_what_is_not_defined_and_why(result, lyapunov_result):
     ly = lyapunov_result
-    assert ly["prediction_valid"] == (ly["A_exact_alpha0"] > 0)
-    if not ly["prediction_valid"]:
-        assert ly["bound_terms"] is None and ly["bounds_printed_d"] is None
-        assert f"{-ly['A_exact_alpha0']:+.3g}" in ly["not_defined"]["bound_terms"]
-    rest = ly["rest_linearisation"]
-    assert (ly["worst_case"] is None) == (rest["spectral_radius"] >= 1.0
-                                          or "worst_case" in ly["not_defined"])
-    if ly["worst_case"] is None:
-        assert f"{rest['spectral_radius']:.6f}" in ly["not_defined"]["worst_case"]
-    assert result["rest_linearisation"]["spectral_radius"] < 1.0   # fixed gains: it exists
-    json.dumps(ly)
+    assert ly.prediction_valid == (ly.A_exact_alpha0 > 0)
+    if not ly.prediction_valid:
+        assert ly.bound_terms is None and ly.bounds_printed_d is None
+        assert list(ly.as_dict()) == UNDEFINED
+        assert f"{-ly.A_exact_alpha0:+.3g}" in ly.not_defined["bound_terms"]
+    rest = ly.rest_linearisation
+    assert (ly.worst_case is None) == (rest["spectral_radius"] >= 1.0
+                                          or "worst_case" in ly.not_defined)
+    if ly.worst_case is None:
+        assert f"{rest['spectral_radius']:.6f}" in ly.not_defined["worst_case"]
+    assert result.rest_linearisation["spectral_radius"] < 1.0   # fixed gains: it exists
+    json.dumps(ly.as_dict())
 
 
 def test_quick_reproduce_skips_chapter_5():
@@ -207,11 +211,11 @@ def test_a_case_is_predicted_and_differentiated_once_per_process(monkeypatch):
 def test_table_says_when_a_prediction_comes_from_an_unstable_linearisation(result):
     from itogen.runtime.sensitivity.report import _table
 
-    unstable = {**result, "prediction_valid": False}
+    unstable = dataclasses.replace(result, prediction_valid=False)
     line = next(row for row in _table({"fixed": result, "lyapunov": unstable}).splitlines()
                 if row.startswith("| linearised prediction / Monte Carlo"))
     stable_cell, unstable_cell = (c.strip() for c in line.strip("|").split("|")[1:])
-    assert float(stable_cell) == pytest.approx(result["prediction_over_monte_carlo"], rel=5e-3)
+    assert float(stable_cell) == pytest.approx(result.prediction_over_monte_carlo, rel=5e-3)
     assert unstable_cell.startswith(stable_cell) and "unstable" in unstable_cell
 
 
@@ -253,21 +257,21 @@ def urdf_result():
 
 def test_a_urdf_robot_gets_the_phantoms_outputs(urdf_result):
     r = urdf_result
-    assert KEYS <= set(r)
-    json.dumps(r)
-    mc = r["mse_monte_carlo"]
-    assert abs(r["mse_predicted"] - mc["mean"]) <= 3 * mc["std_of_mean"]
-    assert r["grad_check_max_rel_error"] <= 1e-5
-    assert r["parameters"]["grad_check_max_rel_error"] <= 1e-5
-    assert r["worst_case"] is not None, r["not_defined"]
+    assert KEYS <= set(r.as_dict())
+    json.dumps(r.as_dict())
+    mc = r.mse_monte_carlo
+    assert abs(r.mse_predicted - mc["mean"]) <= 3 * mc["std_of_mean"]
+    assert r.grad_check_max_rel_error <= 1e-5
+    assert r.parameters["grad_check_max_rel_error"] <= 1e-5
+    assert r.worst_case is not None, r.not_defined
 
 
 def test_a_urdf_robots_parameters_are_ranked_with_units(urdf_result):
     from itogen.runtime.core.loader import load
 
-    ranking = urdf_result["parameters"]
+    ranking = urdf_result.parameters
     rows, top = ranking["all"], ranking["top"]
-    assert len(top) == 5 and len(rows) == len(load(urdf_result["model_folder"]).theta_nominal)
+    assert len(top) == 5 and len(rows) == len(load(urdf_result.model_folder).theta_nominal)
     effects = [row["effect_over_halfwidth"] for row in rows]
     assert effects == sorted(effects, reverse=True) and effects[0] > 0
     units = {row["parameter"]: row["gradient_unit"] for row in rows}
@@ -279,8 +283,8 @@ def test_a_urdf_robots_parameters_are_ranked_with_units(urdf_result):
 def test_a_urdf_robots_worst_case_is_in_the_box_and_worse_than_nominal(urdf_result):
     from itogen.runtime.core.loader import load
 
-    gen = load(urdf_result["model_folder"])
-    wc = urdf_result["worst_case"]
+    gen = load(urdf_result.model_folder)
+    wc = urdf_result.worst_case
     theta = np.array(wc["theta"])
     assert np.all(np.abs(theta - gen.theta_nominal) <= gen.theta_halfwidth * (1 + 1e-12))
     assert wc["mse_predicted"] > wc["mse_nominal_predicted"]
@@ -320,10 +324,10 @@ def test_the_report_section_of_a_urdf_arm(urdf_result, monkeypatch):
 
     text = urdf_text(urdf_result, "double_pendulum.urdf")
     assert "`itogen sensitivity --urdf double_pendulum.urdf`" in text
-    assert f"| predicted E‖ξ‖² | {urdf_result['mse_predicted']:.5g} |" in text
+    assert f"| predicted E‖ξ‖² | {urdf_result.mse_predicted:.5g} |" in text
     top = [line for line in text.splitlines() if line.startswith("| ") and "`" in line]
     assert [line.split("`")[1] for line in top] == [
-        row["name"] for row in urdf_result["parameters"]["top"]]
+        row["name"] for row in urdf_result.parameters["top"]]
 
     class Report:
         def add(self, heading, body):
