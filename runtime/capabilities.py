@@ -37,7 +37,9 @@ class Capability:
         ``itogen check`` and the report run of it, in this table's order.
     report : tuple of (str, str)
         ``(label, "module:function")`` of each section it adds to ``itogen reproduce``'s
-        report, ``function(report, ctx)``, in this table's order.
+        report, ``function(report, ctx)`` with ``ctx`` the run's
+        :class:`~runtime.report.context.ReportContext`, in this table's order. What the
+        sections find they keep in ``ctx`` under this row's ``name``.
     """
 
     name: str

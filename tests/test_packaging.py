@@ -168,6 +168,7 @@ import json, sys
 from pathlib import Path
 import itogen
 from itogen.runtime.force.report import section_force
+from itogen.runtime.report.context import ReportContext
 from itogen.runtime.sensitivity.report import section_sensitivity_urdf
 
 class Report:
@@ -175,7 +176,7 @@ class Report:
     def add(self, heading, body):
         self.sections.append([heading, body])
 
-report, ctx = Report(), {"quick": True, "out": Path("."), "progress": False}
+report, ctx = Report(), ReportContext(quick=True, out=Path("."))
 section_sensitivity_urdf(report, ctx)
 section_force(report, ctx)
 json.dump({"itogen": itogen.__file__, "sections": report.sections}, sys.stdout)

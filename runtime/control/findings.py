@@ -1,5 +1,7 @@
 """Inventory finders of the thesis's chapters 3 and 4: the model, the observer, the gain law, Table
-4.4 and its figures (data: ``ctx['control']``, ``ctx['m11']``, the checks).
+4.4 and its figures (data: the control capability's
+:class:`~runtime.control.report.ControlResults`, the model's
+:class:`~runtime.model.report.ModelResults`, the checks).
 """
 
 from __future__ import annotations
@@ -90,12 +92,12 @@ def _model_checks(ctx):
 
 @finds("claim-3.2-m-spd")
 def _m_spd(ctx):
-    m = _get(ctx, "m11")
-    if m["negative"] is None:
+    m = _get(ctx, "model")
+    if m.m11_negative is None:
         return Finding("m11 > 0 on the whole circle", REPRODUCED)
-    lo, hi = m["negative"]
+    lo, hi = m.m11_negative
     return Finding(f"with Table 4.2's nominal θ, m11(q3) ≤ 0 for q3 ∈ [{lo:.2f}, {hi:.2f}] rad "
-                   f"(min {m['min']:.2g} kg·m²): M is not positive definite there",
+                   f"(min {m.m11_min:.2g} kg·m²): M is not positive definite there",
                    CONTRADICTED, "holds on q3 ∈ [−π/2, π/2], where itogen checks it")
 
 
@@ -280,7 +282,7 @@ def _figure_finder(key):
     test, kind, panel = _FIGURES[key]
 
     def finder(ctx):
-        folder = _get(ctx, "out") / "figures"
+        folder = ctx.out / "figures"
         laws = ("lyapunov", "fixed", "thesis") if test == "test-a" else ("lyapunov", "fixed")
         stems = [f"{test}_{law}_{kind}.png" for law in laws]
         missing = [s for s in stems if not (folder / s).exists()]

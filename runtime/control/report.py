@@ -1,12 +1,15 @@
 """The Chapter 4 section of ``report.md``: Table 4.4 in simulation, the transient and the
 chatter of each law, the velocity signals of §4.4 (i), Table 4.3, the thesis law, figures.
 
-Every number is measured here and kept in ``ctx["control"]`` for the inventory and summary."""
+Every number is measured here and kept as the capability's :class:`ControlResults` for the
+inventory and summary."""
 
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.stats import norm
@@ -17,6 +20,9 @@ from itogen.runtime.control.velocity import SIGNALS, velocity_errors, velocity_s
 from itogen.runtime.core.loader import load
 from itogen.runtime.core.plots import Background
 from itogen.runtime.core.scenario import load_scenario
+
+if TYPE_CHECKING:
+    from itogen.runtime.report.context import ReportContext
 
 #: Thesis Table 4.4 (hardware), RMS position error ×1e-3 rad: joint 1, joint 3.
 THESIS_TABLE_4_4 = {"test-a": (6.09, 13.09), "test-b": (8.34, 15.76)}
@@ -34,6 +40,40 @@ E_SWEEP = (1e2, 1e3, 1e4, 1e5, 1e6)
 BASE_SEED = {"test-a": 0, "test-b": 1000}
 
 
+@dataclass(frozen=True)
+class ControlResults:
+    """What the Chapter 4 section measured, for the inventory and the summary.
+
+    Attributes
+    ----------
+    results : dict
+        ``simulate``'s summary by ``(test, "law (observer)")`` (RMS errors in rad).
+    best : dict
+        The best law in simulation (``text``).
+    sweep : list of (float, int, int)
+        The printed law (3.30) under Test A: (gain energy E, diverged seeds, seeds).
+    seeds : int
+        Seeds per row.
+    run_stats : dict
+        By ``(test, law)``, numbers of the first seed's run (:func:`_run_stats`).
+    r_var : dict of str to float
+        Each test's encoder noise variance [rad²].
+    velocity : dict
+        Velocity errors of each velocity signal by test [rad/s] (:func:`_velocity`).
+    table_4_3 : dict
+        The model's M at Table 4.3's poses and its ratio to the workbook's.
+    """
+
+    results: dict
+    best: dict
+    sweep: list
+    seeds: int
+    run_stats: dict
+    r_var: dict
+    velocity: dict
+    table_4_3: dict
+
+
 def _mrad(summary, key, j):
     """A cell ×1e-3 rad: mean ± std over seeds, or "diverged"."""
     if summary["diverged"] == summary["seeds"]:
@@ -49,15 +89,15 @@ def _plain(summary, key, j=None, fmt=".3g"):
     return "—" if value is None else format(value, fmt)
 
 
-def section_control(report, ctx: dict) -> None:
+def section_control(report, ctx: ReportContext) -> None:
     """Run every law under Test A and Test B and write the Table 4.4 equivalent."""
-    seeds = 3 if ctx["quick"] else 20
-    out = ctx["out"] / "figures"
+    seeds = 3 if ctx.quick else 20
+    out = ctx.out / "figures"
     results, run_stats = {}, {}
     # The figures render in another process while this section and the next ones compute;
-    # the caller waits for ctx["background"] (see runtime.report.reproduce) before it writes.
+    # the caller waits for ctx.background (see runtime.report.reproduce) before it writes.
     drawing = Background()
-    ctx.setdefault("background", []).append(drawing)
+    ctx.background.append(drawing)
     figures: list[Path] = []
     velocity, velocity_table = _velocity(out, BASE_SEED, drawing, figures)   # figures first
     table = ["| law (observer) | test | joint 1 sim. | joint 3 sim. | thesis hardware j1 / j3 "
@@ -74,7 +114,7 @@ def section_control(report, ctx: dict) -> None:
             keep = law in FIGURE_LAWS and observer is None and not (
                 law == "thesis" and scenario_name == "test-b")
             s = simulate(scenario, law, seeds=seeds, base_seed=base, observer=observer,
-                         progress=ctx.get("progress", False), keep_runs=keep)
+                         progress=ctx.progress, keep_runs=keep)
             runs = s.pop("_runs", None)
             label = f"{law} ({observer or scenario.data['observer']})"
             results[(scenario_name, label)] = s
@@ -95,14 +135,13 @@ def section_control(report, ctx: dict) -> None:
                 stem = f"{scenario_name}_{law}"
                 drawing.submit(plot_run, runs[0], out, stem, note, law=law)
                 figures += run_figure_paths(runs[0], out, stem)
-    progress = ctx.get("progress", False)
-    sweep = _thesis_energy_sweep(seeds=2 if ctx["quick"] else 5, progress=progress)
+    sweep = _thesis_energy_sweep(seeds=2 if ctx.quick else 5, progress=ctx.progress)
     best = _best_law(results)
     table_4_3, table_4_3_text = _table_4_3()
-    ctx["control"] = {"results": results, "best": best, "sweep": sweep, "seeds": seeds,
-                      "run_stats": run_stats,
-                      "r_var": {name: load_scenario(name).data["r_var"] for name in BASE_SEED},
-                      "velocity": velocity, "table_4_3": table_4_3}
+    ctx.put("control", ControlResults(
+        results=results, best=best, sweep=sweep, seeds=seeds, run_stats=run_stats,
+        r_var={name: load_scenario(name).data["r_var"] for name in BASE_SEED},
+        velocity=velocity, table_4_3=table_4_3))
     figure_lines = "\n".join(f"![{p.stem}](figures/{p.name})" for p in figures)
     sweep_text = "; ".join(f"E = {E:.0e}: {d}/{n} diverged" for E, d, n in sweep)
     test_a = load_scenario("test-a")

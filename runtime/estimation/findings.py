@@ -1,5 +1,6 @@
 """Inventory finders of the thesis's chapter 6: the master–slave estimates, the force, the CRLB and
-its scaling (data: ``ctx['estimation']``, the checks).
+its scaling (data: the estimation capability's
+:class:`~runtime.estimation.report.EstimationResults`, the checks).
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ def _estimates(ctx):
 
 @finds("fig-6.6", "fig-6.7", "fig-6.8", "claim-6.5-error-converges")
 def _figures_6(ctx):
-    folder = _get(ctx, "out") / "figures"
+    folder = ctx.out / "figures"
     names = ("ch6_trajectories.png", "ch6_force.png")
     if not all((folder / n).exists() for n in names):
         raise MissingDataError("ch6 figures")
@@ -124,11 +125,11 @@ def _second_order(ctx):
 
 @finds("claim-6.7.2-nsr")
 def _nsr(ctx):
-    nsr = _est(ctx, "noise_to_signal")
-    rho = _est(ctx, "spectral_radius")
+    nsr = _est(ctx, "stability", "noise_to_signal")
+    rho = _est(ctx, "stability", "spectral_radius")
     return Finding(f"thesis gains: does not exist (ρ(A) = {rho['ch6']:.7f} > 1, E‖δq_s‖² grows "
                    f"without limit); stable ch6-long: {nsr['ch6-long']:.2g} (measured "
-                   f"{_est(ctx, 'noise_to_signal_measured', 'ch6-long'):.2g})",
+                   f"{_est(ctx, 'stability', 'noise_to_signal_measured', 'ch6-long'):.2g})",
                    CONTRADICTED if nsr["ch6"] is None else REPRODUCED,
                    "about the thesis's own gains; the signal is the master's mean square")
 
@@ -146,9 +147,10 @@ def _rate(ctx):
 
 @finds("claim-6.7.3-stable")
 def _stable(ctx):
-    rho = _est(ctx, "spectral_radius")
+    rho = _est(ctx, "stability", "spectral_radius")
     return Finding(f"ρ(A) = {rho['ch6']:.7f} with the thesis's gains (e-fold growth every "
-                   f"{_est(ctx, 'e_fold_time_s'):.0f} s); ch6-long {rho['ch6-long']:.7f}",
+                   f"{_est(ctx, 'stability', 'e_fold_time_s'):.0f} s); ch6-long "
+                   f"{rho['ch6-long']:.7f}",
                    _verdict(rho["ch6"] < 1), "the statement is right; the thesis's own gains "
                    "violate its premise")
 

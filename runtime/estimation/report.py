@@ -1,6 +1,10 @@
-"""The Chapter 6 section of ``report.md``: the §6.5 experiment, Figs. 6.6–6.8, CRLB vs N."""
+"""The Chapter 6 section of ``report.md``: the §6.5 experiment, Figs. 6.6–6.8, CRLB vs N; what
+it finds is kept as the capability's :class:`EstimationResults`."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,10 +24,54 @@ from itogen.runtime.estimation.accuracy import (
 from itogen.runtime.estimation.estimate import estimate, force_accuracy, force_estimate
 from itogen.runtime.estimation.plots import plot_crlb_scaling, plot_master_slave
 
+if TYPE_CHECKING:
+    from itogen.runtime.report.context import ReportContext
+
 #: Thesis §6.5 (6.36–6.37): true gains and the reported estimates (diagonals).
 THESIS_TRUE = {"Kp": (1.69, 0.6), "Kd": (0.3, 0.01)}
 THESIS_ESTIMATE = {"Kp": (1.71, 0.59), "Kd": (0.31, 0.0091)}
 MC_NOT_RUN = "not run in a quick reproduce (`itogen check` runs it)"
+
+
+@dataclass(frozen=True)
+class EstimationResults:
+    """What the Chapter 6 section found, for the inventory and the summary.
+
+    Attributes
+    ----------
+    entries : list of str
+        The names of κ's entries (``Kp[1,1]`` …), in κ's order.
+    records : list of dict
+        The 20 s and 100 s records' estimates, CRLB std and off-diagonal gains
+        (:func:`_record_numbers`).
+    force_20s : dict
+        Ŵ against W on the 20 s record: ``rms_error`` (W of unit variance), ``correlation``
+        per joint.
+    linearized_shift_max_crlb_std : float
+        The linearised estimator's largest distance to the exact MLE [CRLB std].
+    stability : dict
+        The slave's discrete model (:func:`_stability`): ``spectral_radius``, ``e_fold_time_s``,
+        ``noise_to_signal`` (and ``…_measured``) by scenario, ``anti_damping_joint_3`` ….
+    scaling : dict
+        CRLB and Monte Carlo std against the record length, and their log–log slopes, by
+        scenario (:func:`_scaling`).
+    one_percent_samples : dict
+        Samples for a CRLB std of 1 % of each Kp, observed and by the rules of thumb.
+    thesis_noise : str
+        What the thesis's noise level σ_E² = 0.01 does to the slave.
+    n : int
+        The robot's joints.
+    """
+
+    entries: list
+    records: list
+    force_20s: dict
+    linearized_shift_max_crlb_std: float
+    stability: dict
+    scaling: dict
+    one_percent_samples: dict
+    thesis_noise: str
+    n: int
 
 
 def _entry_name(k: int, n: int = 2) -> str:
@@ -70,8 +118,8 @@ def _gain_table(records) -> list[str]:
     return rows
 
 
-def section_estimation(report, ctx: dict) -> None:
-    out = ctx["out"] / "figures"
+def section_estimation(report, ctx: ReportContext) -> None:
+    out = ctx.out / "figures"
     gen = load("phantom_omni")
     sc = load_scenario("ch6", kind="ch6")
     records, figures = [], []
@@ -88,19 +136,17 @@ def section_estimation(report, ctx: dict) -> None:
     long_record = simulate_record(gen, load_scenario("ch6-long", kind="ch6"), samples=200_002,
                                   seed=11)
     stable = _stability(gen, long_record)
-    slopes, panels = _scaling(gen, ctx["quick"], stable, ctx.get("progress", False))
+    slopes, panels = _scaling(gen, ctx.quick, stable, ctx.progress)
     figures.append(plot_crlb_scaling(panels, out, "ch6_crlb_vs_N",
                                      [_entry_name(k) for k in range(2 * gen.n**2)],
                                      _scaling_title(slopes)))
     needed, one_percent = _record_for_one_percent(gen, long_record)
     noisy = _thesis_noise(gen)
-    mc_check = next((c for c in ctx.get("checks", []) if c.name == "mle_monte_carlo_efficiency"),
-                    None)
-    ctx["estimation"] = {
-        "entries": [_entry_name(k) for k in range(2 * gen.n**2)], "records": records,
-        "force_20s": force, "linearized_shift_max_crlb_std": lin_shift,
-        **stable, "scaling": slopes, "one_percent_samples": one_percent,
-        "thesis_noise": noisy, "n": gen.n}
+    mc_check = next((c for c in ctx.checks if c.name == "mle_monte_carlo_efficiency"), None)
+    ctx.put("estimation", EstimationResults(
+        entries=[_entry_name(k) for k in range(2 * gen.n**2)], records=records,
+        force_20s=force, linearized_shift_max_crlb_std=lin_shift, stability=stable,
+        scaling=slopes, one_percent_samples=one_percent, thesis_noise=noisy, n=gen.n))
     report.add("Chapter 6: master–slave estimation of the PD gains and the environment force",
                _text(records, force, lin_shift, stable, slopes, needed, noisy, mc_check, figures))
 

@@ -3,7 +3,8 @@ contact scenario (``simulate --scenario contact``) and ``itogen force --tune`` o
 the four estimators side by side — (a) the EKF online, (b) the smoother, (c) the momentum
 observer on the EKF's velocity, (d) the momentum observer on low-passed differences with K_O and
 the cutoff tuned on the truth over a grid. A quick run does the same for the double pendulum on
-a shorter record. What it finds is kept in ``ctx["force"]``: a :class:`ForceOnArm` by arm."""
+a shorter record. What it finds is kept as the capability's results: a :class:`ForceOnArm` by
+arm."""
 
 from __future__ import annotations
 
@@ -11,8 +12,12 @@ import dataclasses
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from itogen.runtime.force.result import ForceResult
+
+if TYPE_CHECKING:
+    from itogen.runtime.report.context import ReportContext
 
 #: The arms of the section (packaged robots, :mod:`runtime.robots`), and the link that touches
 #: the surface.
@@ -98,15 +103,16 @@ def force_table(runs: dict[str, ForceOnArm]) -> str:
     return "\n".join(rows)
 
 
-def section_force(report, ctx: dict) -> None:
+def section_force(report, ctx: ReportContext) -> None:
     """UR5 and Panda in the contact scenario; a quick run takes the double pendulum on a shorter
     record and says so."""
     from itogen.runtime.robots import robot_path
 
-    quick = ctx["quick"]
+    quick = ctx.quick
     duration = QUICK_DURATION if quick else None
-    ctx["force"] = runs = {name: force_on_arm(robot_path(name), link, duration=duration)
-                           for name, link in (QUICK_ARMS if quick else ARMS)}
+    runs = {name: force_on_arm(robot_path(name), link, duration=duration)
+            for name, link in (QUICK_ARMS if quick else ARMS)}
+    ctx.put("force", runs)
     heading = "Environment force at a link: " + (
         "the double pendulum (contact scenario, quick run)" if quick
         else "UR5 and Panda (contact scenario)")

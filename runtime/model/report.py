@@ -4,19 +4,42 @@ N1, N3 (eqs. 4.6–4.7)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from itogen.runtime.core.progress import Progress
 
+if TYPE_CHECKING:
+    from itogen.runtime.report.context import ReportContext
 
-def section_equations(report, ctx: dict) -> None:
+
+@dataclass(frozen=True)
+class ModelResults:
+    """What the model's sections found, for the inventory: where the nominal model's M(q) is
+    not positive definite.
+
+    Attributes
+    ----------
+    m11_negative : tuple of (float, float) or None
+        The interval of q3 [rad] where m11(q3) ≤ 0 (None: m11 > 0 on the whole circle).
+    m11_min : float
+        The smallest m11 on the circle [kg·m²].
+    """
+
+    m11_negative: tuple[float, float] | None
+    m11_min: float
+
+
+def section_equations(report, ctx: ReportContext) -> None:
     """Derived M and N in LaTeX (sympy, independent of the generated code)."""
     from itogen.symbolic.dynamics.models import load_model
     from itogen.symbolic.dynamics.printing import printable
 
     body = []
     names = ("phantom_omni", "phantom_omni_printed", "planar_arm_2")
-    bar = Progress(len(names), "derive (sympy)", enabled=ctx.get("progress", False),
+    bar = Progress(len(names), "derive (sympy)", enabled=ctx.progress,
                    min_seconds=1.0)
     for name in names:
         bar.running(name)
@@ -28,7 +51,7 @@ def section_equations(report, ctx: dict) -> None:
     report.add("Derived equations (Euler–Lagrange, eq. 4.1)", "\n".join(body))
 
 
-def section_m11_finding(report, ctx: dict) -> None:
+def section_m11_finding(report, ctx: ReportContext) -> None:
     """The printed m11 (4.4) against N1, N3 (4.6–4.7), and where M(q) is indefinite."""
     from itogen.runtime.core.loader import load
 
@@ -37,11 +60,12 @@ def section_m11_finding(report, ctx: dict) -> None:
     m11 = np.array(gen.M.map(q3.size)(np.vstack([np.zeros_like(q3), q3]),
                                       gen.theta_nominal))[0, 0::2]
     negative = q3[m11 <= 0]
-    printed = next(c for c in ctx["checks"] if c.name == "phantom_printed_m11_inconsistent")
+    printed = next(c for c in ctx.checks if c.name == "phantom_printed_m11_inconsistent")
     span = (f"m11(q3) ≤ 0 for q3 ∈ [{negative.min():.3f}, {negative.max():.3f}] rad "
             f"(minimum {m11.min():.3g} kg·m²)" if negative.size else "m11 > 0 everywhere")
-    ctx["m11"] = {"negative": [float(negative.min()), float(negative.max())] if negative.size
-                  else None, "min": float(m11.min())}
+    ctx.put("model", ModelResults(
+        m11_negative=(float(negative.min()), float(negative.max())) if negative.size else None,
+        m11_min=float(m11.min())))
     heading = "Finding: the thesis's m11 (eq. 4.4) does not produce its N1, N3 (eqs. 4.6–4.7)"
     report.add(heading, f"""
 The printed m11 = α1 + α2 cos 2q3 + α3 sin 2q3 + **α4 cos q3 + α5 sin q3** does not give the

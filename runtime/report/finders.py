@@ -1,13 +1,17 @@
-"""The inventory's finders and what they find: a *finder* turns the run's data (the ``ctx`` the
-report sections fill) into a :class:`Finding` with a status, and registers itself for its thesis
-results with :func:`finds` (the chapters' ``findings`` modules; :mod:`runtime.report.inventory`
-lists them)."""
+"""The inventory's finders and what they find: a *finder* turns the run's data (the
+:class:`~runtime.report.context.ReportContext` the report sections fill) into a
+:class:`Finding` with a status, and registers itself for its thesis results with :func:`finds`
+(the chapters' ``findings`` modules; :mod:`runtime.report.inventory` lists them)."""
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+
+# MissingDataError is the finders' too: a finder raises it where its data was not produced.
+from itogen.runtime.report.context import MissingDataError as MissingDataError
+from itogen.runtime.report.context import ReportContext
 
 REPRODUCED, QUALITATIVE, CONTRADICTED, NOT_APPLICABLE = (
     "reproduced", "qualitative", "contradicted", "not applicable")
@@ -23,11 +27,7 @@ class Finding:
     reason: str = ""
 
 
-class MissingDataError(LookupError):
-    """The data a finder needs was not produced (a quick run skips that section)."""
-
-
-Finder = Callable[[dict], Finding]
+Finder = Callable[[ReportContext], Finding]
 FINDERS: dict[str, Finder] = {}
 
 
@@ -48,11 +48,11 @@ def not_applicable(reason: str, *keys: str) -> None:
 # -- data access ------------------------------------------------------------------------------
 
 
-def _get(ctx: dict, *path):
-    """``ctx`` along ``path``: a field of a dataclass by its name, an entry of a mapping or
-    sequence by its key. :class:`MissingDataError` naming the path if a step of it was not
-    produced."""
-    value = ctx
+def _get(ctx: ReportContext, capability: str, *path):
+    """What the sections of ``capability`` found, then along ``path``: a field of a dataclass
+    by its name, an entry of a mapping or sequence by its key. :class:`MissingDataError`
+    naming the path if a step of it was not produced."""
+    value = ctx.result(capability)
     for key in path:
         try:
             if dataclasses.is_dataclass(value) and isinstance(key, str):
@@ -60,12 +60,12 @@ def _get(ctx: dict, *path):
             else:
                 value = value[key]
         except (AttributeError, KeyError, IndexError, TypeError):
-            raise MissingDataError("/".join(map(str, path))) from None
+            raise MissingDataError("/".join(map(str, (capability, *path)))) from None
     return value
 
 
-def _check(ctx: dict, name: str):
-    for c in ctx.get("checks", ()):
+def _check(ctx: ReportContext, name: str):
+    for c in ctx.checks:
         if c.name == name:
             return c
     raise MissingDataError(f"check {name}")

@@ -1,9 +1,10 @@
 """The report's inventory: every thesis result of chapters 3–6 (``runtime.report.thesis_results``)
 beside what this run found, with a status.
 
-A *finder* (:mod:`runtime.report.finders`) turns the run's data (the ``ctx`` the report
-sections fill) into a :class:`~runtime.report.finders.Finding`; its status is computed from
-that data wherever the thesis makes a claim that a number can confirm or refute. Only block
+A *finder* (:mod:`runtime.report.finders`) turns the run's data (the
+:class:`~runtime.report.context.ReportContext` the report sections fill) into a
+:class:`~runtime.report.finders.Finding`; its status is computed from that data wherever the
+thesis makes a claim that a number can confirm or refute. Only block
 diagrams, photographs and the thesis's own inputs are *not applicable*, each with its reason. A
 row whose finder is missing or fails has no status, and :func:`missing_status` names it
 (``itogen reproduce`` fails on it).
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 import itogen.runtime.control.findings  # noqa: F401
 import itogen.runtime.estimation.findings  # noqa: F401
 import itogen.runtime.sensitivity.findings  # noqa: F401
+from itogen.runtime.report.context import ReportContext
 from itogen.runtime.report.finders import (
     FINDERS,
     NOT_RUN,
@@ -36,7 +38,7 @@ class Row:
     error: str = ""
 
 
-def inventory(ctx: dict) -> list[Row]:
+def inventory(ctx: ReportContext) -> list[Row]:
     """Every thesis result with its finding; a finder that needs data this run did not produce
     gives status ``NOT_RUN`` in a quick run and no status otherwise."""
     rows = []
@@ -48,7 +50,7 @@ def inventory(ctx: dict) -> list[Row]:
         try:
             finding = finder(ctx)
         except MissingDataError as exc:
-            if ctx.get("quick"):
+            if ctx.quick:
                 finding = Finding("—", NOT_RUN, f"quick run: {exc} not computed")
             else:
                 rows.append(Row(result, None, f"missing data: {exc}"))

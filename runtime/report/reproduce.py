@@ -3,7 +3,8 @@
 The checks run first; then each capability's sections, in the capability table's order
 (:mod:`itogen.runtime.capabilities`); then the figures are joined and the inventory and the
 summary written. A capability of :data:`SECOND_PROCESS` runs its checks and sections in a
-second process beside the others.
+second process beside the others. The steps share a
+:class:`~runtime.report.context.ReportContext`.
 """
 
 from __future__ import annotations
@@ -15,10 +16,11 @@ from pathlib import Path
 from itogen.runtime.capabilities import CAPABILITIES, report_sections, resolve
 from itogen.runtime.core.errors import ItogenError
 from itogen.runtime.core.progress import Progress
+from itogen.runtime.report.context import ReportContext
 from itogen.runtime.report.document import Report, check_table
 from itogen.runtime.report.summary import section_inventory, section_summary
 
-Step = Callable[[Report, dict], None]
+Step = Callable[[Report, ReportContext], None]
 
 
 CHECKS_HEADING = "Checks (`itogen check`)"
@@ -32,18 +34,18 @@ SECOND_PROCESS = ("estimation",)
 ELSEWHERE = ("generated_equals_vm",)
 
 
-def section_checks(report: Report, ctx: dict) -> None:
+def section_checks(report: Report, ctx: ReportContext) -> None:
     """The checks that run here; :func:`section_second_process_joined` adds the others and writes
     this section's table, in ``itogen check``'s order."""
     from itogen.runtime.core.checks import run
     from itogen.runtime.report.all_checks import all_checks
 
-    checks = all_checks(quick=ctx["quick"])
+    checks = all_checks(quick=ctx.quick)
     here = [k for k, c in enumerate(checks) if not _elsewhere(c)]
-    results = run([checks[k] for k in here], bar=ctx.get("progress", False))
-    ctx["check_slots"] = dict(zip(here, results))
-    ctx["checks"] = results
-    ctx["checks_at"] = len(report.sections)
+    results = run([checks[k] for k in here], bar=ctx.progress)
+    ctx.pending_checks = dict(zip(here, results))
+    ctx.checks = results
+    ctx.checks_at = len(report.sections)
 
 
 def _elsewhere(check) -> bool:
@@ -53,20 +55,21 @@ def _elsewhere(check) -> bool:
             or getattr(check, "__name__", "").startswith(ELSEWHERE))
 
 
-def _checks_table(report: Report, ctx: dict, elsewhere: dict) -> None:
-    slots = {**ctx.pop("check_slots"), **elsewhere}
+def _checks_table(report: Report, ctx: ReportContext, elsewhere: dict) -> None:
+    slots = {**ctx.pending_checks, **elsewhere}
+    ctx.pending_checks = {}
     checks = [slots[k] for k in sorted(slots)]
-    ctx["checks"] = checks
+    ctx.checks = checks
     passed = sum(c.passed for c in checks)
-    skipped = " (quick run: the Monte Carlo checks were left out)" if ctx["quick"] else ""
+    skipped = " (quick run: the Monte Carlo checks were left out)" if ctx.quick else ""
     report.add(CHECKS_HEADING, f"{passed} of {len(checks)} checks pass{skipped}.\n\n"
-               f"{check_table(checks)}", at=ctx["checks_at"])
+               f"{check_table(checks)}", at=ctx.checks_at)
 
 
 def second_process_job(out: str, quick: bool):
     """In another process: the checks that :func:`_elsewhere` picks, then the sections of
-    :data:`SECOND_PROCESS`. Returns ({index in itogen check's list: Check}, the sections'
-    (heading, body) pairs, what they left in ``ctx`` by capability)."""
+    :data:`SECOND_PROCESS`. Returns ({index in itogen check's
+    list: Check}, the sections' (heading, body) pairs, the results they kept by capability)."""
     from itogen.runtime.core.checks import run
     from itogen.runtime.report.all_checks import all_checks
 
@@ -74,11 +77,11 @@ def second_process_job(out: str, quick: bool):
     away = [k for k, c in enumerate(checks) if _elsewhere(c)]
     results = dict(zip(away, run([checks[k] for k in away])))
     part = Report("second process")
-    ctx = {"quick": quick, "out": Path(out), "checks": list(results.values()),
-           "progress": False}
+    ctx = ReportContext(quick=quick, out=Path(out), checks=list(results.values()))
     for _, step in _steps_of(SECOND_PROCESS):
         step(part, ctx)
-    return results, part.sections, {name: ctx.get(name) for name in SECOND_PROCESS}
+    return results, part.sections, {name: ctx.results[name] for name in SECOND_PROCESS
+                                     if name in ctx.results}
 
 
 def _steps_of(names) -> list[tuple[str, Step]]:
@@ -87,19 +90,22 @@ def _steps_of(names) -> list[tuple[str, Step]]:
             for label, ref in c.report]
 
 
-def section_second_process_joined(report: Report, ctx: dict) -> None:
-    """Wait for :func:`second_process_job` and add its checks and sections."""
-    checks, sections, results = ctx.pop("second_process").results()[0]
+def section_second_process_joined(report: Report, ctx: ReportContext) -> None:
+    """Wait for :func:`second_process_job` and add its checks, sections and results."""
+    checks, sections, results = ctx.second_process.results()[0]
+    ctx.second_process = None
     _checks_table(report, ctx, checks)
     for heading, body in sections:
         report.add(heading, body)
-    ctx.update(results)
+    for name, result in results.items():
+        ctx.put(name, result)
 
 
-def figures_joined(report: Report, ctx: dict) -> None:
-    """Wait for the figures that earlier steps left rendering in ``ctx["background"]``
+def figures_joined(report: Report, ctx: ReportContext) -> None:
+    """Wait for the figures that earlier steps left rendering in ``ctx.background``
     (Chapter 4's: they render while Chapters 5 and 6 compute); the inventory looks for them."""
-    for drawing in ctx.pop("background", []):
+    drawings, ctx.background = ctx.background, []
+    for drawing in drawings:
         drawing.results()
 
 
@@ -123,15 +129,15 @@ def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True
     from itogen.runtime.core.plots import Background
 
     report = Report("itogen — reproduction of the thesis's results (simulation)")
-    ctx: dict = {"quick": quick, "out": Path(out_dir), "progress": progress}
+    ctx = ReportContext(quick=quick, out=Path(out_dir), progress=progress)
     todo = steps()
     start = time.perf_counter()
     # The capabilities of SECOND_PROCESS and their checks run in a second process
     # (forked before any thread starts, with the core library compiled) while the rest runs
     # here; the two cores share the work.
     load("phantom_omni")
-    ctx["second_process"] = Background()
-    ctx["second_process"].submit(second_process_job, str(out_dir), quick)
+    ctx.second_process = Background()
+    ctx.second_process.submit(second_process_job, str(out_dir), quick)
     bar = Progress(len(todo), "reproduce", enabled=progress)
     # Compile what the checks and Chapter 5 will need while the first steps run (the compiler
     # is single-threaded per file; the Chapter 5 file alone takes ~10 s). A quick run skips
@@ -144,14 +150,14 @@ def reproduce(out_dir: str | Path, *, quick: bool = False, progress: bool = True
         step(report, ctx)
         seconds[label] = time.perf_counter() - begin
         bar.step()
-    slowest = sorted(ctx.get("checks", []), key=lambda c: -c.seconds)[:5]
+    slowest = sorted(ctx.checks, key=lambda c: -c.seconds)[:5]
     report.add("Run", f"{'quick' if quick else 'full'} run, {time.perf_counter() - start:.1f} s "
                f"on this machine: " + ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items())
                + ". Slowest checks: " + ", ".join(f"`{c.name}` {c.seconds:.1f} s"
                                                   for c in slowest) + ".")
-    ctx["seconds"] = seconds
+    ctx.seconds = seconds
     path = report.write(out_dir)
-    if ctx.get("inventory_missing"):
-        raise ItogenError(f"{path}: {len(ctx['inventory_missing'])} thesis results have no "
-                          f"status: {', '.join(ctx['inventory_missing'])}")
+    if ctx.inventory_missing:
+        raise ItogenError(f"{path}: {len(ctx.inventory_missing)} thesis results have no "
+                          f"status: {', '.join(ctx.inventory_missing)}")
     return path

@@ -1,12 +1,13 @@
 """The report's one-screen summary (first) and its inventory of thesis results (last).
 
-Both are written after every other section has run, from the data the sections left in
-``ctx``: the summary's list of what the thesis gets wrong is the inventory's *contradicted*
+Both are written after every other section has run, from the data the sections left in the
+report's context: the summary's list of what the thesis gets wrong is the inventory's *contradicted*
 rows, each with its number.
 """
 
 from __future__ import annotations
 
+from itogen.runtime.report.context import ReportContext
 from itogen.runtime.report.document import anchor
 from itogen.runtime.report.finders import CONTRADICTED, NOT_RUN
 from itogen.runtime.report.inventory import counts, inventory, missing_status, table
@@ -14,9 +15,9 @@ from itogen.runtime.report.inventory import counts, inventory, missing_status, t
 INVENTORY_HEADING = "Thesis results, one by one"
 
 
-def section_inventory(report, ctx: dict) -> None:
+def section_inventory(report, ctx: ReportContext) -> None:
     rows = inventory(ctx)
-    ctx["inventory"] = rows
+    ctx.inventory = rows
     c = counts(rows)
     quick = (f" {c[NOT_RUN]} rows need sections a quick run leaves out." if c[NOT_RUN] else "")
     report.add(INVENTORY_HEADING, f"""
@@ -32,28 +33,29 @@ applicable* (a diagram, a photograph, an input), each with its reason.{quick}
 {table(rows)}
 """)
     # `itogen reproduce` fails, after writing the report, when a row has no status.
-    ctx["inventory_missing"] = missing_status(rows)
+    ctx.inventory_missing = missing_status(rows)
 
 
 def _pair(values, scale=1.0) -> str:
     return " / ".join("—" if v is None else f"{scale * v:.3g}" for v in values)
 
 
-def section_summary(report, ctx: dict) -> None:
+def section_summary(report, ctx: ReportContext) -> None:
     """One screen at the top: what was reproduced, what the thesis gets wrong, which law wins,
     links to the sections."""
-    rows = ctx["inventory"]
+    rows = ctx.inventory
     c = counts(rows)
-    checks = ctx.get("checks", [])
+    checks = ctx.checks
     wrong: dict[str, list[str]] = {}     # one line per finding, with every location it answers
     for r in rows:
         if r.finding and r.finding.status == CONTRADICTED:
             wrong.setdefault(r.finding.finds, []).append(r.result.location)
-    control = ctx["control"]
-    best = control["best"]
-    lyap = control["results"][("test-a", "lyapunov (cd-ekf)")]
-    fixed = control["results"][("test-a", "fixed (cd-ekf)")]
-    velocity = control["velocity"]["test-a"]
+    control = ctx.result("control")
+    best = control.best
+    lyap = control.results[("test-a", "lyapunov (cd-ekf)")]
+    fixed = control.results[("test-a", "fixed (cd-ekf)")]
+    velocity = control.velocity["test-a"]
+    force = ctx.result("estimation").force_20s
     ratio = [lp / ekf for lp, ekf in zip(velocity["encoder_lowpass"]["rms_steady"],
                                          velocity["ekf"]["rms_steady"])]
     links = " · ".join(f"[{heading.split(':')[0]}]({anchor(heading)})"
@@ -69,7 +71,7 @@ applicable ([inventory]({anchor(INVENTORY_HEADING)})).
 (3.26) against IPOPT, and the exact MLE (6.29) agree with independent computations to round-off;
 the EKF's velocity error is {min(ratio):.1f}–{max(ratio):.1f}× smaller than the workbook's
 low-pass differentiator's (Test A); the environment force estimate correlates with the true
-force to {min(ctx['estimation']['force_20s']['correlation']):.4f}; simulated RMS tracking errors of
+force to {min(force['correlation']):.4f}; simulated RMS tracking errors of
 the stable laws are below the thesis's hardware Table 4.4.
 
 **What the thesis gets wrong** (each row of the inventory marked *contradicted*):

@@ -1,5 +1,6 @@
 """Inventory finders of the thesis's chapter 5: the sensitivity terms and the bounds (5.24–5.29)
-(data: ``ctx['sensitivity'][law]``, the checks).
+(data: the sensitivity capability's results by law,
+:class:`~runtime.sensitivity.report.SensitivityResults`, and the checks).
 """
 
 from __future__ import annotations
@@ -21,14 +22,14 @@ from itogen.runtime.report.finders import (
 
 
 def _sens(ctx, *path, law="fixed"):
-    return _get(ctx, "sensitivity", law, *path)
+    return _get(ctx, "sensitivity", "by_law", law, *path)
 
 
 @finds("eq-5.1", "eq-5.23")
 def _prediction(ctx):
     c = _check(ctx, "sensitivity_prediction_vs_monte_carlo")
     t = _sens(ctx, "terms")
-    lyap = _get(ctx, "sensitivity", "lyapunov", "not_defined").get("mse_predicted", "")
+    lyap = _sens(ctx, "not_defined", law="lyapunov").get("mse_predicted", "")
     return Finding(f"fixed gains, gains +10 % and θ at the box corner: X1…X4 = "
                    f"{', '.join(f'{t[k]:.3g}' for k in ('X1', 'X2', 'X3', 'X4'))}; "
                    f"{c.detail.split(':', 1)[-1].split(';')[0].strip()}"

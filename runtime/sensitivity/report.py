@@ -1,26 +1,50 @@
-"""The Chapter 5 section of ``report.md``: sensitivity, bounds and worst case, for the fixed
-gains and the lyapunov law; ``ctx["sensitivity"] = {law: SensitivityResult}``."""
+"""The Chapter 5 sections of ``report.md``: sensitivity, bounds and worst case, for the fixed
+gains and the lyapunov law, and for a URDF arm; what they find is kept in the report's context as
+the capability's :class:`SensitivityResults`."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from itogen.runtime.sensitivity.analysis import LAWS
 from itogen.runtime.sensitivity.checks import TRIALS
 from itogen.runtime.sensitivity.result import SensitivityResult
 
+if TYPE_CHECKING:
+    from itogen.runtime.report.context import ReportContext
 
-def section_sensitivity(report, ctx: dict) -> None:
+
+@dataclass
+class SensitivityResults:
+    """What the Chapter 5 sections found, for the inventory.
+
+    Attributes
+    ----------
+    by_law : dict of str to SensitivityResult
+        Test A with the checks' Monte Carlo runs, for each law of
+        :data:`~runtime.sensitivity.analysis.LAWS`; empty in a quick run.
+    urdf : SensitivityResult or None
+        The URDF arm's (:func:`section_sensitivity_urdf`), fixed gains.
+    """
+
+    by_law: dict[str, SensitivityResult] = field(default_factory=dict)
+    urdf: SensitivityResult | None = None
+
+
+def section_sensitivity(report, ctx: ReportContext) -> None:
     title = "Chapter 5: sensitivity and robustness of the mean-square error"
-    if ctx["quick"]:
+    if ctx.quick:
         report.add(title, "Not run in a quick reproduce (it compiles ~6 MB of generated C on "
                           "first use); `itogen reproduce` or `itogen sensitivity` runs it.")
         return
     from itogen.runtime.sensitivity.run import run_sensitivity
 
     results = {law: run_sensitivity("test-a", law=law, trials=TRIALS,
-                                    out=str(ctx["out"] / "figures"),
-                                    progress=ctx.get("progress", False), reuse=True)
+                                    out=str(ctx.out / "figures"), progress=ctx.progress,
+                                    reuse=True)
                for law in LAWS}
-    ctx["sensitivity"] = results
+    ctx.setdefault("sensitivity", SensitivityResults()).by_law = results
     parts = [_intro(), _table(results)]
     parts += [_fixed_text(results["fixed"]), _lyapunov_text(results["lyapunov"])]
     report.add(title, "\n".join(parts))
@@ -180,19 +204,19 @@ QUICK_ARM = "double_pendulum"
 QUICK_TRIALS = 10
 
 
-def section_sensitivity_urdf(report, ctx: dict) -> None:
+def section_sensitivity_urdf(report, ctx: ReportContext) -> None:
     """Chapter 5 for a URDF arm: prediction against Monte Carlo and the parameters that matter
     most (``itogen sensitivity --urdf``), fixed gains; a quick run takes the double pendulum
     with fewer runs and says so."""
     from itogen.runtime.robots import robot_path
     from itogen.runtime.sensitivity.run import run_sensitivity
 
-    arm, trials = (QUICK_ARM, QUICK_TRIALS) if ctx["quick"] else (ARM, ARM_TRIALS)
+    arm, trials = (QUICK_ARM, QUICK_TRIALS) if ctx.quick else (ARM, ARM_TRIALS)
     urdf = robot_path(arm)
-    r = run_sensitivity(law="fixed", trials=trials, urdf=str(urdf),
-                        progress=ctx.get("progress", False), reuse=True)
-    ctx["sensitivity_urdf"] = r
-    quick = _quick_note(r, arm, trials) if ctx["quick"] else ""
+    r = run_sensitivity(law="fixed", trials=trials, urdf=str(urdf), progress=ctx.progress,
+                        reuse=True)
+    ctx.setdefault("sensitivity", SensitivityResults()).urdf = r
+    quick = _quick_note(r, arm, trials) if ctx.quick else ""
     report.add(f"Chapter 5 on a URDF arm: {arm}", quick + urdf_text(r, urdf.name))
 
 

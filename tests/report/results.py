@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from itogen.runtime.estimation.report import EstimationResults
 from itogen.runtime.sensitivity.result import SensitivityResult
 
 
@@ -25,3 +26,7 @@ def _empty(kind: type, given: dict):
 
 def sensitivity_result(**given) -> SensitivityResult:
     return _empty(SensitivityResult, given)
+
+
+def estimation_results(**given) -> EstimationResults:
+    return _empty(EstimationResults, given)

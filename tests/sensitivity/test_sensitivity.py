@@ -6,6 +6,7 @@ import dataclasses
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ import itogen
 from itogen.runtime.core.campaign import model_reference
 from itogen.runtime.core.errors import ItogenError
 from itogen.runtime.core.scenario import load_scenario
+from itogen.runtime.report.context import ReportContext
 from itogen.runtime.sensitivity import analysis as sensitivity
 from itogen.runtime.sensitivity import bounds as sb
 from itogen.runtime.sensitivity import worst_case
@@ -180,9 +182,9 @@ def test_lyapunov_law_says_what_is_not_defined_and_why(result, lyapunov_result):
 def test_quick_reproduce_skips_chapter_5():
     from itogen.runtime.sensitivity.report import section_sensitivity
 
-    added, ctx = [], {"quick": True}
+    added, ctx = [], ReportContext(quick=True, out=Path("/nonexistent"))
     section_sensitivity(type("R", (), {"add": lambda self, t, b: added.append(b)})(), ctx)
-    assert "sensitivity" not in ctx and "Not run" in added[0]
+    assert "sensitivity" not in ctx.results and "Not run" in added[0]
 
 
 def test_a_case_is_predicted_and_differentiated_once_per_process(monkeypatch):
@@ -340,10 +342,11 @@ def test_the_report_section_of_a_urdf_arm(urdf_result, monkeypatch):
         return urdf_result
 
     monkeypatch.setattr(run, "run_sensitivity", recorded)
-    quick = Report()
-    section_sensitivity_urdf(quick, {"quick": True})
+    quick, ctx = Report(), ReportContext(quick=True, out=Path("/nonexistent"))
+    section_sensitivity_urdf(quick, ctx)
     assert (QUICK_ARM, asked["trials"]) == ("double_pendulum", QUICK_TRIALS)
     assert asked["urdf"].endswith("double_pendulum.urdf")
+    assert ctx.result("sensitivity").urdf is urdf_result
     heading, body = quick.added
     assert heading == "Chapter 5 on a URDF arm: double_pendulum" and "Not run" not in body
     assert body.startswith(f"\n*Quick run*: the packaged double_pendulum (2 joints) with "
