@@ -33,8 +33,12 @@ class Capability:
     docs : str
         Its page under ``docs/``.
     checks : str, optional
-        ``"module:function"``, ``function(*, quick) -> [check callables]``: what
-        ``itogen check`` and the report run of it, in this table's order.
+        ``"module:function"``, ``function(*, quick: bool, memo: Memo | None = None) -> [check
+        callables]``: what ``itogen check`` and the report run of it, in this table's order.
+        ``memo`` is the run's :class:`~runtime.core.memo.Memo`: a check that computes what a
+        report section also needs (a Monte Carlo) keeps it there, and the section takes it;
+        a function called without one makes its own. Checks that compute nothing shared
+        take the keyword and leave it.
     report : tuple of (str, str)
         ``(label, "module:function")`` of each section it adds to ``itogen reproduce``'s
         report, ``function(report, ctx)`` with ``ctx`` the run's
@@ -121,9 +125,11 @@ def capability_names() -> tuple[str, ...]:
     return tuple(dict.fromkeys(c.name for c in CAPABILITIES))
 
 
-def check_groups(*, quick: bool = False) -> dict[str, list]:
-    """Every capability's checks by subcommand, in the table's order."""
-    return {c.subcommand: resolve(c.checks)(quick=quick) for c in CAPABILITIES if c.checks}
+def check_groups(*, quick: bool = False, memo=None) -> dict[str, list]:
+    """Every capability's checks by subcommand, in the table's order, each function given
+    ``memo`` (a :class:`~runtime.core.memo.Memo`; None: each makes its own)."""
+    return {c.subcommand: resolve(c.checks)(quick=quick, memo=memo)
+            for c in CAPABILITIES if c.checks}
 
 
 def report_sections() -> list[tuple[str, Callable]]:

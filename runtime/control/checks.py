@@ -67,6 +67,7 @@ def check_gain_nlp(law: str) -> Callable[[], Check]:
     return run
 
 
-def control_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
-    """The gain problem's IPOPT solution against its closed form, for both energy laws."""
+def control_checks(*, quick: bool = False, memo=None) -> list[Callable[[], Check]]:
+    """The gain problem's IPOPT solution against its closed form, for both energy laws (they
+    share nothing with the report: ``memo`` is left)."""
     return [check_gain_nlp("thesis"), check_gain_nlp("lyapunov")]

@@ -4,12 +4,15 @@ them use, and running a list of them."""
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
+from itogen.runtime.core.memo import Memo
 
 #: How a check's value must compare with its limit to pass.
 RELATIONS = {"≤": lambda v, lim: v <= lim, "<": lambda v, lim: v < lim,
@@ -79,6 +82,17 @@ def rel_error(a, b) -> float:
         return 0.0
     scale = max(float(np.abs(b[finite]).max()), np.finfo(float).tiny)
     return float(np.abs(a[finite] - b[finite]).max() / scale)
+
+
+def with_memo(check: Callable[[Memo], Check], memo: Memo) -> Callable[[], Check]:
+    """``check(memo)`` as the callable :func:`run` takes, under ``check``'s name and module: a
+    check that shares what it computes with the run's other steps (a report section, the
+    checks beside it) is given the run's memo when it is listed."""
+    @functools.wraps(check)
+    def bound() -> Check:
+        return check(memo)
+
+    return bound
 
 
 def run(checks: list[Callable[[], Check]], progress: Callable[[str], None] | None = None, *,

@@ -11,6 +11,7 @@ import scipy.linalg
 
 from itogen.runtime.core.campaign import model_reference, run_campaign, worker_model
 from itogen.runtime.core.loader import GeneratedModel
+from itogen.runtime.core.memo import Memo
 from itogen.runtime.core.records import refuse_non_finite, simulate_record
 from itogen.runtime.core.scenario import Scenario
 from itogen.runtime.estimation.estimate import EstimationError, estimate
@@ -123,17 +124,12 @@ def trial_result(seed: int, *, model: tuple[str, str], data: dict, source: str, 
     return {"kappa": est.kappa, "crlb": np.diag(est.crlb).copy()}
 
 
-#: Monte Carlo results of this process by (campaign key, seeds): a report section that needs
-#: the records a check already estimated takes them (the result is deterministic in the key).
-_MEMO: dict = {}
-
-
 def monte_carlo(gen: GeneratedModel, scenario: Scenario, *, trials: int, samples: int,
                 method: str = "ls", base_seed: int = 1000, sigma_e: float | None = None,
                 progress: bool = True, executor: str = "auto",
                 chunk_size: int | None = None, scheduler: str | None = None,
                 workers: int | None = None, checkpoint=None, resume: bool = False,
-                reuse: bool = False) -> dict:
+                memo: Memo | None = None) -> dict:
     """Estimate from ``trials`` independent records; compare the spread with the CRLB.
 
     Each record's error is measured in its own CRLB standard deviation (the observed
@@ -143,31 +139,43 @@ def monte_carlo(gen: GeneratedModel, scenario: Scenario, *, trials: int, samples
     slave varies strongly from record to record (the mean of J₀⁻¹ is then not the variance);
     ``var_over_mean_crlb`` gives the other ratio too. Record k has seed ``base_seed + k``; the
     records run as a campaign (:func:`runtime.core.campaign.run_campaign`, whose options the last
-    keywords are), bit-identical whatever its executor. ``reuse``: take the result of the
-    same records from an earlier ``reuse`` call in this process (a report section and a check).
+    keywords are), bit-identical whatever its executor. ``memo``: the run's
+    :class:`~runtime.core.memo.Memo`, where the same records estimated earlier in the run
+    are taken from (a report section takes its check's; the result is deterministic in them)
+    and these are kept, unless a ``checkpoint`` is asked for.
     """
     d = scenario.data
     truth = np.concatenate([np.array(d["gains"]["Kp"]).ravel(order="F"),
                             np.array(d["gains"]["Kd"]).ravel(order="F")])
     model = model_reference(gen)
     samples = int(samples)
-    task = partial(trial_result, model=model, data=d, source=scenario.source, samples=samples,
-                   method=method, sigma_e=sigma_e, base_seed=int(base_seed))
     key = json.dumps({"job": "monte_carlo", "scenario": d, "model": model, "samples": samples,
                       "method": method, "sigma_e": sigma_e}, sort_keys=True)
     seeds = [int(base_seed) + k for k in range(trials)]
-    memo = (key, tuple(seeds)) if reuse and checkpoint is None else None
-    if memo in _MEMO:            # the same records already estimated in this process
-        return _MEMO[memo]
-    per_trial = run_campaign(task, seeds, task_key=key,
-                             chunk_size=chunk_size, executor=executor, scheduler=scheduler,
-                             workers=workers, checkpoint=checkpoint, resume=resume,
-                             progress=progress, label=f"monte carlo ({samples} samples)")
+
+    def compute() -> dict:
+        task = partial(trial_result, model=model, data=d, source=scenario.source,
+                       samples=samples, method=method, sigma_e=sigma_e,
+                       base_seed=int(base_seed))
+        per_trial = run_campaign(task, seeds, task_key=key,
+                                 chunk_size=chunk_size, executor=executor, scheduler=scheduler,
+                                 workers=workers, checkpoint=checkpoint, resume=resume,
+                                 progress=progress, label=f"monte carlo ({samples} samples)")
+        return _summary(per_trial, truth, samples)
+
+    if memo is None or checkpoint is not None:
+        return compute()
+    return memo.get(("monte_carlo", key, tuple(seeds)), compute)
+
+
+def _summary(per_trial: list[dict], truth: np.ndarray, samples: int) -> dict:
+    """:func:`monte_carlo`'s result from its records' estimates and CRLBs."""
+    trials = len(per_trial)
     kappas = np.array([r["kappa"] for r in per_trial])
     crlbs = np.array([r["crlb"] for r in per_trial])
     z = (kappas - truth) / np.sqrt(crlbs)     # each record's error in its own CRLB std
     crlb = crlbs.mean(axis=0)
-    result = {
+    return {
         "trials": trials, "samples": samples, "kappa": kappas, "truth": truth,
         "crlb_var": crlb,
         "bias_over_crlb_std": z.mean(axis=0),
@@ -176,6 +184,3 @@ def monte_carlo(gen: GeneratedModel, scenario: Scenario, *, trials: int, samples
         # Sampling spread of var/CRLB for Gaussian estimates: √(2/(M−1)).
         "var_ratio_std": float(np.sqrt(2 / (trials - 1))),
     }
-    if memo is not None:
-        _MEMO[memo] = result
-    return result

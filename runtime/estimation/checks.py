@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from itogen.runtime.core.checks import Check, claim, rel_error
+from itogen.runtime.core.checks import Check, claim, rel_error, with_memo
+from itogen.runtime.core.memo import Memo
 
 #: Monte Carlo of the efficiency check (thesis §6.7): thesis gains, records of 100 s.
 MC_TRIALS = 400
@@ -106,11 +107,13 @@ def check_crlb_analytic() -> Check:
                  "(ch6-long, 200 s); within a factor 2 — the master moves, the model does not")
 
 
-def check_monte_carlo() -> Check:
+def check_monte_carlo(memo: Memo) -> Check:
+    """The MLE's efficiency over :data:`MC_TRIALS` records, kept in ``memo`` (the report's
+    Chapter 6 section takes them for its thesis-gain point at :data:`MC_SAMPLES`)."""
     from itogen.runtime.estimation.accuracy import monte_carlo
 
     gen, sc, _ = _setup(samples=10)
-    mc = monte_carlo(gen, sc, trials=MC_TRIALS, samples=MC_SAMPLES, reuse=True)
+    mc = monte_carlo(gen, sc, trials=MC_TRIALS, samples=MC_SAMPLES, memo=memo)
     var, bias = mc["var_over_crlb"], mc["bias_over_crlb_std"]
     return claim("mle_monte_carlo_efficiency", "smallest variance / CRLB", np.min(var), "≥", 0.8,
                  f"{MC_TRIALS} records of {MC_SAMPLES} samples, thesis gains: variance / CRLB "
@@ -121,7 +124,10 @@ def check_monte_carlo() -> Check:
                        "|bias| / CRLB std < 0.2": np.all(np.abs(bias) < 0.2)})
 
 
-def estimation_checks(*, quick: bool = False):
+def estimation_checks(*, quick: bool = False, memo: Memo | None = None):
+    """The Chapter 6 checks; the Monte Carlo one (not in a quick run) keeps its records in
+    ``memo`` (the run's; without one, a memo of these checks')."""
     checks = [check_regression_printed, check_nlp_equals_ls, check_within_crlb,
               check_thesis_gains_unstable, check_crlb_analytic]
-    return checks if quick else [*checks, check_monte_carlo]
+    memo = Memo() if memo is None else memo
+    return checks if quick else [*checks, with_memo(check_monte_carlo, memo)]

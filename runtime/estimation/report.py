@@ -25,6 +25,7 @@ from itogen.runtime.estimation.estimate import estimate, force_accuracy, force_e
 from itogen.runtime.estimation.plots import plot_crlb_scaling, plot_master_slave
 
 if TYPE_CHECKING:
+    from itogen.runtime.core.memo import Memo
     from itogen.runtime.report.context import ReportContext
 
 #: Thesis §6.5 (6.36–6.37): true gains and the reported estimates (diagonals).
@@ -136,7 +137,7 @@ def section_estimation(report, ctx: ReportContext) -> None:
     long_record = simulate_record(gen, load_scenario("ch6-long", kind="ch6"), samples=200_002,
                                   seed=11)
     stable = _stability(gen, long_record)
-    slopes, panels = _scaling(gen, ctx.quick, stable, ctx.progress)
+    slopes, panels = _scaling(gen, ctx.quick, stable, ctx.progress, ctx.memo)
     figures.append(plot_crlb_scaling(panels, out, "ch6_crlb_vs_N",
                                      [_entry_name(k) for k in range(2 * gen.n**2)],
                                      _scaling_title(slopes)))
@@ -325,9 +326,10 @@ def _records(trials: list[int]) -> str:
     return f"{lo} records" if lo == hi else f"{lo}–{hi} records"
 
 
-def _scaling(gen, quick: bool, stable: dict, progress: bool = False):
+def _scaling(gen, quick: bool, stable: dict, progress: bool, memo: Memo):
     """CRLB std and Monte Carlo std of every entry for several record lengths, their log–log
-    slopes, and the figure's panels: thesis gains (N ≤ 10⁵) and ``ch6-long`` (N ≤ 10⁶)."""
+    slopes, and the figure's panels: thesis gains (N ≤ 10⁵) and ``ch6-long`` (N ≤ 10⁶). The
+    Monte Carlo points are kept in ``memo``, where the one the check ran is taken from."""
     runs = {"ch6": np.array([10_002, 30_002, 100_002]),
             "ch6-long": np.array([10_002, 30_002, 100_002, 300_002, 1_000_002])}
     slopes, panels = {}, []
@@ -336,7 +338,7 @@ def _scaling(gen, quick: bool, stable: dict, progress: bool = False):
         crlb_std, mc_std = [], []
         trials = [_trials(name, int(N), quick) for N in lengths]
         for N, M in zip(lengths, trials):
-            mc = monte_carlo(gen, sc, trials=M, samples=int(N), progress=progress, reuse=True)
+            mc = monte_carlo(gen, sc, trials=M, samples=int(N), progress=progress, memo=memo)
             crlb_std.append(np.sqrt(mc["crlb_var"]))
             mc_std.append(mc["kappa"].std(axis=0, ddof=1))
         crlb_std, mc_std = np.array(crlb_std), np.array(mc_std)

@@ -274,9 +274,10 @@ def _plausible_inputs(fn, model, rng, gen):
     return args
 
 
-def foundation_checks(*, quick: bool = False) -> list[Callable[[], Check]]:
+def foundation_checks(*, quick: bool = False, memo=None) -> list[Callable[[], Check]]:
     """The checks of the foundation, in report order (``quick``: the generated-code
-    equivalence on the Phantom only, which spares compiling the planar arm)."""
+    equivalence on the Phantom only, which spares compiling the planar arm; they share nothing
+    with the report: ``memo`` is left)."""
     return [
         check_phantom_thesis_N,
         check_phantom_printed_m11,

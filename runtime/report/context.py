@@ -1,5 +1,5 @@
-"""What the steps of ``itogen reproduce`` share (:class:`ReportContext`): the run's settings, the
-checks and their results, the state :mod:`runtime.report.reproduce` schedules with,
+"""What the steps of ``itogen reproduce`` share (:class:`ReportContext`): the run's settings, its
+memo, the checks and their results, the state :mod:`runtime.report.reproduce` schedules with,
 and each capability's results under its name.
 
 Every report section is ``function(report, ctx)`` with ``ctx`` a :class:`ReportContext`; the
@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from itogen.runtime.capabilities import capability_names
+from itogen.runtime.core.memo import Memo
 
 if TYPE_CHECKING:
     from itogen.runtime.core.checks import Check
@@ -41,6 +42,9 @@ class ReportContext:
         The output folder (``report.md``; the figures in ``out / "figures"``).
     progress : bool
         Show progress bars.
+    memo : Memo
+        What the run computes once: the checks and the sections that ask for the same results
+        (Chapter 5's and Chapter 6's Monte Carlo) take them from it.
     checks : list of Check
         The checks' results, in ``itogen check``'s order once
         :func:`~runtime.report.reproduce.section_second_process_joined` has added the second
@@ -67,6 +71,7 @@ class ReportContext:
     quick: bool
     out: Path
     progress: bool = False
+    memo: Memo = field(default_factory=Memo)
     checks: list[Check] = field(default_factory=list)
     checks_at: int = 0
     pending_checks: dict[int, Check] = field(default_factory=dict)

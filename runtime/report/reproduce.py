@@ -4,7 +4,8 @@ The checks run first; then each capability's sections, in the capability table's
 (:mod:`itogen.runtime.capabilities`); then the figures are joined and the inventory and the
 summary written. A capability of :data:`SECOND_PROCESS` runs its checks and sections in a
 second process beside the others. The steps share a
-:class:`~runtime.report.context.ReportContext`.
+:class:`~runtime.report.context.ReportContext`, whose memo the checks are given too: a section
+takes the Monte Carlo its checks ran.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from pathlib import Path
 
 from itogen.runtime.capabilities import CAPABILITIES, report_sections, resolve
 from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.memo import Memo
 from itogen.runtime.core.progress import Progress
 from itogen.runtime.report.context import ReportContext
 from itogen.runtime.report.document import Report, check_table
@@ -40,7 +42,7 @@ def section_checks(report: Report, ctx: ReportContext) -> None:
     from itogen.runtime.core.checks import run
     from itogen.runtime.report.all_checks import all_checks
 
-    checks = all_checks(quick=ctx.quick)
+    checks = all_checks(quick=ctx.quick, memo=ctx.memo)
     here = [k for k, c in enumerate(checks) if not _elsewhere(c)]
     results = run([checks[k] for k in here], bar=ctx.progress)
     ctx.pending_checks = dict(zip(here, results))
@@ -68,16 +70,17 @@ def _checks_table(report: Report, ctx: ReportContext, elsewhere: dict) -> None:
 
 def second_process_job(out: str, quick: bool):
     """In another process: the checks that :func:`_elsewhere` picks, then the sections of
-    :data:`SECOND_PROCESS`. Returns ({index in itogen check's
+    :data:`SECOND_PROCESS`, sharing a memo of their own. Returns ({index in itogen check's
     list: Check}, the sections' (heading, body) pairs, the results they kept by capability)."""
     from itogen.runtime.core.checks import run
     from itogen.runtime.report.all_checks import all_checks
 
-    checks = all_checks(quick=quick)
+    memo = Memo()
+    checks = all_checks(quick=quick, memo=memo)
     away = [k for k, c in enumerate(checks) if _elsewhere(c)]
     results = dict(zip(away, run([checks[k] for k in away])))
     part = Report("second process")
-    ctx = ReportContext(quick=quick, out=Path(out), checks=list(results.values()))
+    ctx = ReportContext(quick=quick, out=Path(out), memo=memo, checks=list(results.values()))
     for _, step in _steps_of(SECOND_PROCESS):
         step(part, ctx)
     return results, part.sections, {name: ctx.results[name] for name in SECOND_PROCESS

@@ -17,6 +17,7 @@ import numpy as np
 from itogen.runtime.control.simulate import CAUSES, chunk_divergence, divergence_text, initial_state
 from itogen.runtime.core.errors import ItogenError
 from itogen.runtime.core.loader import GeneratedModel
+from itogen.runtime.core.memo import Memo
 from itogen.runtime.core.scenario import Scenario
 from itogen.symbolic.sensitivity.error_dynamics import (
     LAWS,  # the laws whose Chapter 5 functions are generated
@@ -55,27 +56,22 @@ def horizon_inputs(gen: GeneratedModel, scenario: Scenario, law: str):
     return np.concatenate([s0, np.zeros(n_sigma)]), x_d, qddot_d, weights / weights.sum(), t
 
 
-#: Predictions and gradients of this process (a horizon of 10⁴ samples, 0.25 s; an adjoint
-#: sweep, ~3 s): the terms, the gradient check, the bounds' linearity test and the figure ask
-#: for some of the same cases.
-_computed: dict[tuple, dict] = {}
-
-
-def _memo(compute, gen, scenario, law, theta_plant) -> dict:
-    """``compute(gen, scenario, law, theta_plant)``, once per case in this process."""
-    key = (compute.__name__, str(gen.folder), gen.compiled,
+def _memo(compute, gen, scenario, law, theta_plant, memo: Memo | None) -> dict:
+    """``compute(gen, scenario, law, theta_plant)``, once per case in ``memo`` (a horizon of
+    10⁴ samples, 0.25 s; an adjoint sweep, ~3 s: the terms, the gradient check, the bounds'
+    linearity test and the figure ask for some of the same cases); afresh without one."""
+    if memo is None:
+        return compute(gen, scenario, law, theta_plant)
+    key = (f"sensitivity.{compute.__name__}", str(gen.folder), gen.compiled,
            json.dumps(scenario.data, sort_keys=True), law, theta_plant.tobytes())
-    if key not in _computed:
-        if len(_computed) > 1000:
-            _computed.clear()
-        _computed[key] = compute(gen, scenario, law, theta_plant)
-    return dict(_computed[key])
+    return dict(memo.get(key, lambda: compute(gen, scenario, law, theta_plant)))
 
 
-def predict(gen, scenario, law, theta_plant=None) -> dict:
-    """Predicted time-averaged E‖ξ‖² (t ≥ 1 s): noise (covariance) and mean parts."""
+def predict(gen, scenario, law, theta_plant=None, *, memo: Memo | None = None) -> dict:
+    """Predicted time-averaged E‖ξ‖² (t ≥ 1 s): noise (covariance) and mean parts; once per
+    case in ``memo``."""
     theta_plant = gen.theta_nominal if theta_plant is None else np.asarray(theta_plant, float)
-    return _memo(_predict, gen, scenario, law, theta_plant)
+    return _memo(_predict, gen, scenario, law, theta_plant, memo)
 
 
 def _predict(gen, scenario, law, theta_plant) -> dict:
@@ -91,11 +87,13 @@ def _predict(gen, scenario, law, theta_plant) -> dict:
     return {"mse": c + m, "cov": c, "mean": m}
 
 
-def gradient(gen, scenario, law, theta_plant, *, whole: bool = False) -> dict:
+def gradient(gen, scenario, law, theta_plant, *, whole: bool = False,
+             memo: Memo | None = None) -> dict:
     """d Tr(TΣTᵀ)/d(ω0, ζ0, θ) by the adjoint: ``mse_horizon``'s forward sweep, then the
     generated backward sweep ``mse_adjoint`` over the samples in reverse order. ``whole``: of
-    the whole E‖ξ‖², the mean part ‖ξ̄‖² with it (under ``"cov"`` then)."""
-    result = _memo(_gradient, gen, scenario, law, np.asarray(theta_plant, float))
+    the whole E‖ξ‖², the mean part ‖ξ̄‖² with it (under ``"cov"`` then). Once per case in
+    ``memo``."""
+    result = _memo(_gradient, gen, scenario, law, np.asarray(theta_plant, float), memo)
     if whole:
         result = dict(result["whole"])
     result.pop("whole", None)
@@ -143,7 +141,8 @@ def _ctrl_index(gen):
     return index
 
 
-def gradient_differences(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> list:
+def gradient_differences(gen, scenario, law, theta_plant, *, rel_step=1e-4,
+                         memo: Memo | None = None) -> list:
     """Central differences of the compiled prediction's noise part: in ω0 and ζ0 each, and
     in θ along two random directions; ``(key, fd)`` with key ``"omega0"``, ``"zeta0"`` or the
     direction. They need no gradient, so they can run while its library compiles."""
@@ -154,8 +153,9 @@ def gradient_differences(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> l
         up, down = copy.deepcopy(scenario), copy.deepcopy(scenario)
         up.data["gain"][key] += h
         down.data["gain"][key] -= h
-        differences.append((key, (predict(gen, up, law, theta_plant)["cov"]
-                                  - predict(gen, down, law, theta_plant)["cov"]) / (2 * h)))
+        differences.append((key, (predict(gen, up, law, theta_plant, memo=memo)["cov"]
+                                  - predict(gen, down, law, theta_plant, memo=memo)["cov"])
+                                 / (2 * h)))
     # θ along two random directions (scaled per entry): each is 2 predictions of the
     # 10⁴-sample horizon instead of 2 per entry; a wrong entry changes g·v almost surely.
     rng = np.random.default_rng(7)
@@ -163,43 +163,48 @@ def gradient_differences(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> l
     for _ in range(2):
         v = rng.standard_normal(theta_plant.size) * scale
         h = rel_step
-        differences.append((v, (predict(gen, scenario, law, theta_plant + h * v)["cov"]
-                                - predict(gen, scenario, law, theta_plant - h * v)["cov"])
+        plus, minus = theta_plant + h * v, theta_plant - h * v
+        differences.append((v, (predict(gen, scenario, law, plus, memo=memo)["cov"]
+                                - predict(gen, scenario, law, minus, memo=memo)["cov"])
                             / (2 * h)))
     return differences
 
 
-def gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> float:
+def gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4,
+                   memo: Memo | None = None) -> float:
     """Max relative error of the AD gradient against :func:`gradient_differences`."""
     if f"mse_adjoint_{law}" not in gen.function_names:
         raise ItogenError(f"no generated gradient for law {law!r}")
-    differences = gradient_differences(gen, scenario, law, theta_plant, rel_step=rel_step)
-    ad = gradient(gen, scenario, law, theta_plant)
+    differences = gradient_differences(gen, scenario, law, theta_plant, rel_step=rel_step,
+                                       memo=memo)
+    ad = gradient(gen, scenario, law, theta_plant, memo=memo)
     errors = [abs((ad[key] if isinstance(key, str) else float(ad["theta"] @ key)) - fd)
               / max(abs(fd), 1e-300) for key, fd in differences]
     return float(max(errors))
 
 
-def terms(gen, scenario, law, theta_plant, gain_scale) -> dict:
+def terms(gen, scenario, law, theta_plant, gain_scale, *, memo: Memo | None = None) -> dict:
     """X1…X4 of (5.23) for the perturbed case. X2 is the first-order term in the gain change,
     d Tr(TΣTᵀ)/dω0 · δω0: by the generated adjoint where there is one, else by central
     differences of the compiled prediction (``X2_method`` says which)."""
-    X1 = predict(gen, scenario, law, theta_plant)["cov"]
-    total = predict(gen, with_gain(scenario, gain_scale), law, theta_plant)
+    X1 = predict(gen, scenario, law, theta_plant, memo=memo)["cov"]
+    total = predict(gen, with_gain(scenario, gain_scale), law, theta_plant, memo=memo)
     d_omega = (gain_scale - 1) * scenario.data["gain"]["omega0"]
-    slope, method = cov_slope_omega0(gen, scenario, law, theta_plant)
+    slope, method = cov_slope_omega0(gen, scenario, law, theta_plant, memo=memo)
     X2 = slope * d_omega
     return {"X1": X1, "X2": X2, "X3": total["cov"] - X1 - X2, "X4": total["mean"],
             "total": total["mse"], "X2_method": method}
 
 
-def cov_slope_omega0(gen, scenario, law, theta_plant, *, rel_step=1e-4):
+def cov_slope_omega0(gen, scenario, law, theta_plant, *, rel_step=1e-4,
+                     memo: Memo | None = None):
     """d Tr(TΣTᵀ)/dω0 and how it was computed (adjoint AD, or central differences)."""
     if f"mse_adjoint_{law}" in gen.function_names:
-        return gradient(gen, scenario, law, theta_plant)["omega0"], "AD (generated adjoint)"
+        return (gradient(gen, scenario, law, theta_plant, memo=memo)["omega0"],
+                "AD (generated adjoint)")
     h = rel_step
-    up = predict(gen, with_gain(scenario, 1 + h), law, theta_plant)["cov"]
-    down = predict(gen, with_gain(scenario, 1 - h), law, theta_plant)["cov"]
+    up = predict(gen, with_gain(scenario, 1 + h), law, theta_plant, memo=memo)["cov"]
+    down = predict(gen, with_gain(scenario, 1 - h), law, theta_plant, memo=memo)["cov"]
     return (up - down) / (2 * h * scenario.data["gain"]["omega0"]), "central differences"
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from itogen.runtime.core.memo import Memo
 from itogen.runtime.core.scenario import joint_matrix
 from itogen.runtime.sensitivity.analysis import AFTER, horizon_inputs, predict, with_gain
 
@@ -127,15 +128,15 @@ def gain_delta_A(scenario, scale: float) -> float:
 
 
 def x2_linearity(gen, scenario, law, theta_plant, slope: float, const: dict,
-                 *, scales=(1.1, 1.01)) -> dict:
+                 *, scales=(1.1, 1.01), memo: Memo | None = None) -> dict:
     """X2 is first order in δA, the thesis bounds it by a term in ‖δA‖² (5.25): at two gain
     changes, the first-order X2 = slope · δω0 and the measured change of the noise part of the
     prediction, X2 + X3, against ‖δA‖; and the ‖δA‖ below which (5.25) is < |X2|."""
-    X1 = predict(gen, scenario, law, theta_plant)["cov"]
+    X1 = predict(gen, scenario, law, theta_plant, memo=memo)["cov"]
     w0 = scenario.data["gain"]["omega0"]
     dA = [gain_delta_A(scenario, s) for s in scales]
     X2 = [slope * (s - 1) * w0 for s in scales]
-    change = [predict(gen, with_gain(scenario, s), law, theta_plant)["cov"] - X1
+    change = [predict(gen, with_gain(scenario, s), law, theta_plant, memo=memo)["cov"] - X1
               for s in scales]
     a, g = const["alpha0"], const["g0"]
     per_dA = abs(X2[0]) / dA[0]                      # |X2| = per_dA · ‖δA‖ to first order

@@ -2,30 +2,30 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
-
-from itogen.runtime.core.checks import Check, claim
+from itogen.runtime.core.checks import Check, claim, with_memo
+from itogen.runtime.core.memo import Memo
 from itogen.runtime.sensitivity.result import SensitivityResult
 
+#: Monte Carlo runs of the checks' case (Test A, fixed gains), which the report's section shares.
 TRIALS = 40
 
 
-@lru_cache(maxsize=1)
-def _result() -> SensitivityResult:
+def _result(memo: Memo) -> SensitivityResult:
+    """The checks' case, computed once in ``memo``."""
     from itogen.runtime.sensitivity.run import run_sensitivity
 
-    return run_sensitivity("test-a", law="fixed", trials=TRIALS, reuse=True)
+    return run_sensitivity("test-a", law="fixed", trials=TRIALS, memo=memo)
 
 
-def check_gradient() -> Check:
-    err = _result().grad_check_max_rel_error
+def check_gradient(memo: Memo) -> Check:
+    err = _result(memo).grad_check_max_rel_error
     return claim("sensitivity_gradient_ad_vs_central_differences", "max relative error", err,
                  "≤", 1e-5, "reverse-mode AD of the predicted noise MSE w.r.t. ω0, ζ0 and the "
                  "robot's θ vs central differences of the compiled prediction")
 
 
-def check_monte_carlo() -> Check:
-    r = _result()
+def check_monte_carlo(memo: Memo) -> Check:
+    r = _result(memo)
     mc = r.mse_monte_carlo
     z = abs(r.mse_predicted - mc["mean"]) / mc["std_of_mean"]
     return claim("sensitivity_prediction_vs_monte_carlo",
@@ -35,8 +35,8 @@ def check_monte_carlo() -> Check:
                  f"{mc['std_of_mean']:.2g} ({mc['trials']} runs)")
 
 
-def check_bounds() -> Check:
-    r = _result()
+def check_bounds(memo: Memo) -> Check:
+    r = _result(memo)
     printed, corrected = r.bounds_printed_d, r.bounds_corrected_d
     ratio = corrected["ratio_terms"]
     return claim("sensitivity_bounds_5.24_5.28_hold", "corrected bound / MSE", ratio, "≥", 1.0,
@@ -51,8 +51,8 @@ def check_bounds() -> Check:
                                                    and corrected["holds_5_28"])})
 
 
-def check_worst_case() -> Check:
-    wc = _result().worst_case
+def check_worst_case(memo: Memo) -> Check:
+    wc = _result(memo).worst_case
     z = abs(wc["mse_predicted"] - wc["mse_simulated"]) / wc["mse_simulated_std_of_mean"]
     worse = wc["mse_predicted"] > wc["mse_nominal_predicted"]
     return claim("sensitivity_worst_case_confirmed",
@@ -64,5 +64,9 @@ def check_worst_case() -> Check:
                  also={"worse than the nominal θ": worse})
 
 
-def sensitivity_checks(*, quick: bool = False):
-    return [] if quick else [check_gradient, check_monte_carlo, check_bounds, check_worst_case]
+def sensitivity_checks(*, quick: bool = False, memo: Memo | None = None):
+    """The Chapter 5 checks, one computation shared through ``memo`` (the run's; without one,
+    a memo of these checks'); none in a quick run (they compile ~6 MB of C on first use)."""
+    memo = Memo() if memo is None else memo
+    checks = (check_gradient, check_monte_carlo, check_bounds, check_worst_case)
+    return [] if quick else [with_memo(check, memo) for check in checks]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from itogen.runtime.core.memo import Memo
 from itogen.runtime.sensitivity.analysis import gradient, predict
 
 #: The units of a URDF's θ entries by their name's suffix (``<link>.mass``, ``<link>.com_x``,
@@ -15,11 +16,13 @@ THETA_UNITS = {"mass": "kg", "com_x": "m", "com_y": "m", "com_z": "m", "ixx": "k
                "izz": "kg·m²", "damping": "N·m·s/rad"}
 
 
-def parameter_ranking(gen, scenario, law, theta_plant, *, top: int = 5) -> dict:
+def parameter_ranking(gen, scenario, law, theta_plant, *, top: int = 5,
+                      memo: Memo | None = None) -> dict:
     """Which of the robot's parameters matter: dE‖ξ‖²/dθ_i (noise and mean parts) by the
     adjoint, with its unit, and its effect over the ± box's half-width, |g_i| hw_i (the unit
-    of E‖ξ‖²), ranked; and that effect summed per link (or joint)."""
-    grad = gradient(gen, scenario, law, theta_plant, whole=True)["theta"]
+    of E‖ξ‖²), ranked; and that effect summed per link (or joint). ``memo``: as for
+    :func:`~runtime.sensitivity.analysis.predict`."""
+    grad = gradient(gen, scenario, law, theta_plant, whole=True, memo=memo)["theta"]
     hw = gen.theta_halfwidth
     rows = []
     for name, g, h in zip(gen.manifest["theta_names"], grad, hw, strict=True):
@@ -34,12 +37,14 @@ def parameter_ranking(gen, scenario, law, theta_plant, *, top: int = 5) -> dict:
     for r in rows:
         bodies[r["body"]] = bodies.get(r["body"], 0.0) + r["effect_over_halfwidth"]
     return {"at": "robot θ at the perturbed case's box position, the scenario's gains",
-            "grad_check_max_rel_error": whole_gradient_check(gen, scenario, law, theta_plant),
+            "grad_check_max_rel_error": whole_gradient_check(gen, scenario, law, theta_plant,
+                                                             memo=memo),
             "top": rows[:top], "by_body": dict(sorted(bodies.items(), key=lambda kv: -kv[1])),
             "all": rows}
 
 
-def whole_gradient_differences(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> list:
+def whole_gradient_differences(gen, scenario, law, theta_plant, *, rel_step=1e-4,
+                               memo: Memo | None = None) -> list:
     """Central differences of the compiled prediction's E‖ξ‖² along two random directions of
     θ: ``(direction, fd)``."""
     rng = np.random.default_rng(11)
@@ -47,15 +52,18 @@ def whole_gradient_differences(gen, scenario, law, theta_plant, *, rel_step=1e-4
     differences = []
     for _ in range(2):
         v = rng.standard_normal(theta_plant.size) * scale
-        differences.append((v, (predict(gen, scenario, law, theta_plant + rel_step * v)["mse"]
-                                - predict(gen, scenario, law, theta_plant - rel_step * v)["mse"])
+        plus, minus = theta_plant + rel_step * v, theta_plant - rel_step * v
+        differences.append((v, (predict(gen, scenario, law, plus, memo=memo)["mse"]
+                                - predict(gen, scenario, law, minus, memo=memo)["mse"])
                             / (2 * rel_step)))
     return differences
 
 
-def whole_gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4) -> float:
+def whole_gradient_check(gen, scenario, law, theta_plant, *, rel_step=1e-4,
+                         memo: Memo | None = None) -> float:
     """Max relative error of dE‖ξ‖²/dθ (noise and mean parts, :func:`gradient` ``whole``)
     against :func:`whole_gradient_differences`."""
-    differences = whole_gradient_differences(gen, scenario, law, theta_plant, rel_step=rel_step)
-    ad = gradient(gen, scenario, law, theta_plant, whole=True)["theta"]
+    differences = whole_gradient_differences(gen, scenario, law, theta_plant, rel_step=rel_step,
+                                             memo=memo)
+    ad = gradient(gen, scenario, law, theta_plant, whole=True, memo=memo)["theta"]
     return float(max(abs(float(ad @ v) - fd) / max(abs(fd), 1e-300) for v, fd in differences))

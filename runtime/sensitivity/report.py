@@ -40,9 +40,10 @@ def section_sensitivity(report, ctx: ReportContext) -> None:
         return
     from itogen.runtime.sensitivity.run import run_sensitivity
 
+    # The fixed law's numbers are the checks' (the same memo); only its figure is new.
     results = {law: run_sensitivity("test-a", law=law, trials=TRIALS,
                                     out=str(ctx.out / "figures"), progress=ctx.progress,
-                                    reuse=True)
+                                    memo=ctx.memo)
                for law in LAWS}
     ctx.setdefault("sensitivity", SensitivityResults()).by_law = results
     parts = [_intro(), _table(results)]
@@ -214,7 +215,7 @@ def section_sensitivity_urdf(report, ctx: ReportContext) -> None:
     arm, trials = (QUICK_ARM, QUICK_TRIALS) if ctx.quick else (ARM, ARM_TRIALS)
     urdf = robot_path(arm)
     r = run_sensitivity(law="fixed", trials=trials, urdf=str(urdf), progress=ctx.progress,
-                        reuse=True)
+                        memo=ctx.memo)
     ctx.setdefault("sensitivity", SensitivityResults()).urdf = r
     quick = _quick_note(r, arm, trials) if ctx.quick else ""
     report.add(f"Chapter 5 on a URDF arm: {arm}", quick + urdf_text(r, urdf.name))

@@ -10,6 +10,7 @@ import numpy as np
 
 from itogen.runtime.control.simulate import loop_groups
 from itogen.runtime.core.loader import load, read_manifest
+from itogen.runtime.core.memo import Memo
 from itogen.runtime.core.progress import Progress
 from itogen.runtime.core.scenario import load_scenario, scenario_and_model
 from itogen.runtime.sensitivity import analysis as sens
@@ -22,36 +23,33 @@ D_MEANING = {"printed_d": "matrix size of A_t (as printed under 5.24)",
                             "trajectory (substituted: ‖e^{As}‖ ≤ κ(V) e^{−α0 s})"}
 
 
-#: Results of this process by (scenario, law, trials), for ``reuse`` (the report section takes
-#: the numbers the Chapter 5 checks computed; only its figure is new).
-_MEMO: dict = {}
-
-
 def run_sensitivity(scenario: str | None = None, *, law: str = "fixed", trials: int = 20,
                     out: str | None = None, progress: bool = True,
-                    campaign: dict | None = None, reuse: bool = False,
-                    urdf: str | None = None,
-                    urdf_options: dict | None = None) -> SensitivityResult:
+                    campaign: dict | None = None, urdf: str | None = None,
+                    urdf_options: dict | None = None,
+                    memo: Memo | None = None) -> SensitivityResult:
     """Predicted vs Monte Carlo E‖ξ‖² for the perturbed case, its terms, the bounds with d as
     printed and corrected, the assumption ‖Φ(t,τ)‖ ≤ e^{−α0(t−τ)} measured, X2's order in δA,
     gradient check, the printed A_t against the exact one, and the worst case over the ± box.
     Where a quantity is not defined for the law, it is None and ``not_defined`` says why.
-    ``reuse``: take the numbers of an earlier ``reuse`` call with the same scenario, law and
-    trials in this process (runs on the default campaign only). ``urdf``: that robot's model
-    (``urdf_options``: ``lock``, ``fix_inertia``), its default scenario unless ``scenario``
-    names one; its Chapter 5 functions are generated on first use."""
-    key = (scenario, law, trials, urdf, repr(sorted((urdf_options or {}).items())))
-    memo = reuse and not campaign
-    if memo and key in _MEMO:
-        result, gen, sc, const = _MEMO[key]
-    else:
-        result, gen, sc, const = _compute(scenario, law, trials, progress, campaign, urdf,
-                                          urdf_options or {})
-        if memo:
-            _MEMO[key] = (result, gen, sc, const)
+    ``out``: a folder for the figure. ``urdf``: that robot's model (``urdf_options``: ``lock``,
+    ``fix_inertia``), its default scenario unless ``scenario`` names one; its Chapter 5
+    functions are generated on first use. ``memo``: the run's
+    :class:`~runtime.core.memo.Memo`, which keeps the predictions and, on the default campaign,
+    the numbers: a second call with the same scenario, law, trials and robot takes them (the
+    report's section takes those its checks computed; only its figure is new). Without one,
+    this call's own."""
+    memo = Memo() if memo is None else memo
+    options = urdf_options or {}
+
+    def compute():
+        return _compute(scenario, law, trials, progress, campaign, urdf, options, memo)
+
+    key = ("run_sensitivity", scenario, law, trials, urdf, repr(sorted(options.items())))
+    result, gen, sc, const = compute() if campaign else memo.get(key, compute)
     not_defined, figure = dict(result.not_defined), None
     if out and result.bound_terms is not None:
-        figure = str(sensitivity_figure(gen, sc, law, Path(out), const, trials=4))
+        figure = str(sensitivity_figure(gen, sc, law, Path(out), const, trials=4, memo=memo))
     elif out:
         not_defined["figure"] = ("no figure: the bounds and the linearised prediction are not "
                                  "defined for this law (above)")
@@ -79,16 +77,16 @@ def _model(scenario, law, urdf, urdf_options):
     return sc, load(folder, groups=[g for g in groups(manifest) if g != adjoint])
 
 
-def _compute(scenario, law, trials, progress, campaign, urdf=None, urdf_options=None):
+def _compute(scenario, law, trials, progress, campaign, urdf, urdf_options, memo):
     """The numbers of :func:`run_sensitivity` and what its figure needs."""
-    sc, gen = _model(scenario, law, urdf, urdf_options or {})
+    sc, gen = _model(scenario, law, urdf, urdf_options)
     sens._check_law(gen, law)
     bar = Progress(6, f"sensitivity {sc.name} {law}", enabled=progress, min_seconds=1.0)
     gain = 1 + sens.GAIN_PERTURBATION
     theta = gen.theta_nominal + sens.THETA_PERTURBATION * gen.theta_halfwidth
     # What needs no gradient first: the adjoint's group may still be compiling. The
     # prediction first of all: it refuses a case whose linearisation overflows.
-    sens.predict(gen, sc, law, theta)
+    sens.predict(gen, sc, law, theta, memo=memo)
     const = sb.trajectory_constants(gen, sens.with_gain(sc, gain), law, theta)
     phi_xi = const.pop("phi_xi")
     measured = sens.measured_mse(gen, sens.with_gain(sc, gain), law, theta, trials,
@@ -96,11 +94,12 @@ def _compute(scenario, law, trials, progress, campaign, urdf=None, urdf_options=
     bar.step("monte carlo")
     has_adjoint = f"mse_adjoint_{law}" in gen.function_names
     if has_adjoint:   # the checks' differences (kept) before anything waits for the adjoint
-        sens.gradient_differences(gen, sc, law, theta)
-        parameters.whole_gradient_differences(gen, sc, law, theta)
-    terms = sens.terms(gen, sc, law, theta, gain)
-    grad_err = sens.gradient_check(gen, sc, law, theta) if has_adjoint else None
-    ranking = parameters.parameter_ranking(gen, sc, law, theta) if has_adjoint else None
+        sens.gradient_differences(gen, sc, law, theta, memo=memo)
+        parameters.whole_gradient_differences(gen, sc, law, theta, memo=memo)
+    terms = sens.terms(gen, sc, law, theta, gain, memo=memo)
+    grad_err = sens.gradient_check(gen, sc, law, theta, memo=memo) if has_adjoint else None
+    ranking = (parameters.parameter_ranking(gen, sc, law, theta, memo=memo) if has_adjoint
+               else None)
     bar.step("terms, gradient check")
     result = {
         "scenario": sc.name, "law": law, "model": gen.name, "model_folder": str(gen.folder),
@@ -128,7 +127,7 @@ def _compute(scenario, law, trials, progress, campaign, urdf=None, urdf_options=
             f"no generated adjoint for law {law!r} (symbolic/codegen/writer.py generates it for "
             "'fixed' only); X2 is by central differences of the compiled prediction")
         result["not_defined"]["parameters"] = result["not_defined"]["grad_check_max_rel_error"]
-    _bounds_and_assumptions(result, gen, sc, law, theta, gain, const, phi_xi, terms)
+    _bounds_and_assumptions(result, gen, sc, law, theta, gain, const, phi_xi, terms, memo)
     bar.step("bounds")
     _worst_case(result, gen, sc, law, trials)
     bar.step("worst case")
@@ -136,7 +135,7 @@ def _compute(scenario, law, trials, progress, campaign, urdf=None, urdf_options=
     return SensitivityResult(**result), gen, sc, const
 
 
-def _bounds_and_assumptions(result, gen, sc, law, theta, gain, const, phi_xi, terms):
+def _bounds_and_assumptions(result, gen, sc, law, theta, gain, const, phi_xi, terms, memo):
     """(5.24–5.28) with both readings of d, the Φ-norm assumption, X2's order in δA."""
     keys = UNDEFINED_BOUNDS
     if const["alpha0"] <= 0:
@@ -172,8 +171,8 @@ def _bounds_and_assumptions(result, gen, sc, law, theta, gain, const, phi_xi, te
     result["phi_norm_exceeds_exp"] = phi["worst_ratio"]
     result["phi_norm_check"] = {**phi, "holds_printed": bool(phi["worst_ratio"] <= 1.0),
                                 "holds_with_kappa": bool(phi["worst_ratio"] <= const["d"])}
-    slope, _ = sens.cov_slope_omega0(gen, sc, law, theta)
-    result["X2_linearity"] = sb.x2_linearity(gen, sc, law, theta, slope, const)
+    slope, _ = sens.cov_slope_omega0(gen, sc, law, theta, memo=memo)
+    result["X2_linearity"] = sb.x2_linearity(gen, sc, law, theta, slope, const, memo=memo)
 
 
 def _each_term_holds(bound_terms, terms):
@@ -208,10 +207,12 @@ def _worst_case(result, gen, sc, law, trials):
         "mse_nominal_predicted": worst["mse_nominal"], "ipopt_status": worst["status"]}
 
 
-def figure_data(gen, sc, law, const, *, trials: int, scales=None, positions=None) -> dict:
+def figure_data(gen, sc, law, const, *, trials: int, scales=None, positions=None,
+                memo: Memo | None = None) -> dict:
     """The figure's numbers: E‖ξ‖² and both bounds against the gain scale (θ at the perturbed
     box position) and against θ's box position (gains at the perturbed scale), so both panels
-    pass through the perturbed case, whose bounds are the table's (same δA, δθ, constants)."""
+    pass through the perturbed case, whose bounds are the table's (same δA, δθ, constants).
+    ``memo``: the predictions' (:func:`runtime.sensitivity.analysis.predict`)."""
     gain, pos = 1 + sens.GAIN_PERTURBATION, sens.THETA_PERTURBATION
     scales = np.linspace(0.7, 1.3, 13) if scales is None else np.asarray(scales)
     positions = np.linspace(-1, 1, 11) if positions is None else np.asarray(positions)
@@ -227,7 +228,8 @@ def figure_data(gen, sc, law, const, *, trials: int, scales=None, positions=None
               for xm, (k, s) in zip(x[::every], cases[::every], strict=True)]
         return {"title": title, "x": x, "mc": mc,
                 "predicted": [sens.predict(gen, sens.with_gain(sc, k), law,
-                                           th0 + theta_offset(gen, s))["mse"] for k, s in cases],
+                                           th0 + theta_offset(gen, s), memo=memo)["mse"]
+                              for k, s in cases],
                 "bounds": {d: {w: [b[d][w] for b in bounds] for w in ("sum", "printed")}
                            for d in ("printed_d", "corrected_d")}}
 
@@ -239,7 +241,7 @@ def figure_data(gen, sc, law, const, *, trials: int, scales=None, positions=None
     return {"gain": g, "theta": t, "label": f"{sc.name}, law {law}",
             "perturbed": {"gain": gain, "position": pos, "bounds": point,
                           "mse": sens.predict(gen, sens.with_gain(sc, gain), law,
-                                              th0 + theta_offset(gen, pos))["mse"]}}
+                                              th0 + theta_offset(gen, pos), memo=memo)["mse"]}}
 
 
 def theta_offset(gen, position: float) -> np.ndarray:
@@ -247,12 +249,13 @@ def theta_offset(gen, position: float) -> np.ndarray:
     return position * gen.theta_halfwidth
 
 
-def sensitivity_figure(gen, sc, law, out: Path, const, *, trials: int) -> Path:
+def sensitivity_figure(gen, sc, law, out: Path, const, *, trials: int,
+                       memo: Memo | None = None) -> Path:
     """The PNG of :func:`figure_data` (see :func:`runtime.sensitivity.plots.plot_sensitivity`)."""
     from itogen.runtime.sensitivity.plots import plot_sensitivity
 
     out.mkdir(parents=True, exist_ok=True)
-    data = figure_data(gen, sc, law, const, trials=trials)
+    data = figure_data(gen, sc, law, const, trials=trials, memo=memo)
     return plot_sensitivity(data, out / f"sensitivity_{sc.name}_{law}.png")
 
 

@@ -1,4 +1,5 @@
-"""The report's context: typed results under each capability's name, which the finders read."""
+"""The report's context: typed results under each capability's name, which the finders read; the
+checks that the report runs are given its memo."""
 
 from __future__ import annotations
 
@@ -7,8 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from itogen.runtime.capabilities import report_sections
+from itogen.runtime.capabilities import check_groups, report_sections
 from itogen.runtime.core.checks import claim
+from itogen.runtime.core.memo import Memo
 from itogen.runtime.model.report import ModelResults
 from itogen.runtime.report.context import MissingDataError, ReportContext
 from itogen.runtime.report.finders import CONTRADICTED, FINDERS, REPRODUCED, _check, _get
@@ -30,6 +32,7 @@ def test_a_capability_keeps_its_results_under_its_name():
     assert ctx.setdefault("sensitivity", SensitivityResults()) is parts
     with pytest.raises(ValueError, match="not a capability of the table"):
         ctx.put("m11", {})
+    assert _ctx().memo is not ctx.memo            # each run its own
 
 
 def test_the_finders_read_fields_and_entries_and_say_what_is_missing():
@@ -61,3 +64,28 @@ def test_the_finders_read_the_checks_of_the_context():
 def test_every_section_takes_the_report_and_its_context():
     for label, section in report_sections():
         assert list(inspect.signature(section).parameters) == ["report", "ctx"], label
+
+
+def test_the_checks_the_report_lists_are_given_its_memo(monkeypatch):
+    from itogen.runtime.sensitivity import run
+
+    asked = []
+
+    def run_sensitivity(*args, memo, **kwargs):
+        asked.append(memo)
+        return sensitivity_result(
+            grad_check_max_rel_error=1e-9, mse_predicted=1.0,
+            mse_monte_carlo={"mean": 1.0, "std_of_mean": 0.1, "trials": 40},
+            bounds_printed_d={"d": 8, "sum": 2.0, "printed_5_28": 3.0, "holds_terms": True,
+                              "holds_5_28": True},
+            bounds_corrected_d={"d": 400, "sum": 2.0, "printed_5_28": 3.0, "ratio_terms": 2.0,
+                                "holds_terms": True, "holds_5_28": True},
+            bound_constants={"alpha0": 9.4},
+            worst_case={"mse_predicted": 1.2, "mse_simulated": 1.2, "box_position": [1.0],
+                        "mse_simulated_std_of_mean": 0.1, "mse_nominal_predicted": 1.0})
+
+    monkeypatch.setattr(run, "run_sensitivity", run_sensitivity)
+    memo = Memo()
+    checks = check_groups(memo=memo)["sensitivity"]
+    assert [c().passed for c in checks] == [True] * 4
+    assert asked == [memo] * 4

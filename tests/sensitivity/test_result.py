@@ -1,5 +1,5 @@
 """``itogen sensitivity``'s result object: the JSON document it gives is the one the command
-printed before it was an object (keys, their order, values)."""
+printed before it was an object (keys, their order, values), and a memo computes a case once."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import json
 
 import pytest
 
+from itogen.runtime.core.memo import Memo
+from itogen.runtime.sensitivity import run
 from itogen.runtime.sensitivity.result import SensitivityResult
 from tests.report.results import sensitivity_result
 
@@ -41,6 +43,42 @@ def test_the_document_is_the_fields_values():
     document = r.as_dict()
     assert all(document[k] is getattr(r, k) for k in document)
     assert json.loads(json.dumps(document)) == document
+
+
+@pytest.fixture
+def computed(monkeypatch):
+    """run._compute counted, returning a result with bounds (so a figure would be drawn)."""
+    calls = []
+
+    def compute(scenario, law, trials, progress, campaign, urdf, urdf_options, memo):
+        calls.append((scenario, law, trials, memo))
+        return (sensitivity_result(scenario=scenario, law=law, delta_A_norm=0.5,
+                                   not_defined={}), None, None, None)
+
+    monkeypatch.setattr(run, "_compute", compute)
+    return calls
+
+
+def test_one_memo_computes_a_case_once_and_two_memos_share_nothing(computed):
+    memo, other = Memo(), Memo()
+    first = run.run_sensitivity("test-a", law="fixed", trials=4, memo=memo)
+    again = run.run_sensitivity("test-a", law="fixed", trials=4, memo=memo)
+    run.run_sensitivity("test-a", law="fixed", trials=5, memo=memo)      # another case
+    assert len(computed) == 2 and again == first and computed[0][3] is memo
+    run.run_sensitivity("test-a", law="fixed", trials=4, memo=other)
+    run.run_sensitivity("test-a", law="fixed", trials=4)                  # a memo of its own
+    run.run_sensitivity("test-a", law="fixed", trials=4)
+    assert len(computed) == 5 and computed[2][3] is other
+
+
+def test_a_campaign_computes_anew_and_a_caller_cannot_change_the_memo(computed):
+    memo = Memo()
+    first = run.run_sensitivity("test-a", law="fixed", trials=4, memo=memo)
+    first.not_defined["figure"] = "changed by a caller"
+    assert run.run_sensitivity("test-a", law="fixed", trials=4, memo=memo).not_defined == {}
+    run.run_sensitivity("test-a", law="fixed", trials=4, memo=memo,
+                        campaign={"executor": "serial"})
+    assert len(computed) == 2
 
 
 def test_the_result_is_frozen():

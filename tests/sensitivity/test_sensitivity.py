@@ -14,6 +14,7 @@ import pytest
 import itogen
 from itogen.runtime.core.campaign import model_reference
 from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.memo import Memo
 from itogen.runtime.core.scenario import load_scenario
 from itogen.runtime.report.context import ReportContext
 from itogen.runtime.sensitivity import analysis as sensitivity
@@ -187,9 +188,10 @@ def test_quick_reproduce_skips_chapter_5():
     assert "sensitivity" not in ctx.results and "Not run" in added[0]
 
 
-def test_a_case_is_predicted_and_differentiated_once_per_process(monkeypatch):
-    """The terms and the gradient check ask for the same adjoint sweep (~3 s): the second ask is
-    answered from memory, and a caller that changes its answer does not change the memory."""
+def test_a_case_is_predicted_and_differentiated_once_per_memo(monkeypatch):
+    """The terms and the gradient check ask for the same adjoint sweep (~3 s): the second ask of
+    one memo is answered from it, a caller that changes its answer does not change the memo,
+    another memo (or none) computes afresh."""
     from types import SimpleNamespace
 
     calls = []
@@ -199,15 +201,18 @@ def test_a_case_is_predicted_and_differentiated_once_per_process(monkeypatch):
         return {"cov": 1.0, "omega0": 2.0, "zeta0": 3.0, "theta": np.zeros(theta_plant.size)}
 
     monkeypatch.setattr(sensitivity, "_gradient", _gradient)
-    monkeypatch.setattr(sensitivity, "_computed", {})
     gen = SimpleNamespace(folder="model", compiled=True)
     scenario = SimpleNamespace(data={"gain": {"omega0": 40.0}})
-    first = sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.0])
+    memo = Memo()
+    first = sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.0], memo=memo)
     first["theta"][0] = 9.0
-    again = sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.0])
-    other = sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.5])
+    again = sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.0], memo=memo)
+    other = sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.5], memo=memo)
     assert len(calls) == 2 and again["theta"][0] == 0.0
     assert other["omega0"] == 2.0 and calls[1][1] == 2.5
+    sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.0], memo=Memo())
+    sensitivity.gradient(gen, scenario, "fixed", [1.0, 2.0])
+    assert len(calls) == 4
 
 
 def test_table_says_when_a_prediction_comes_from_an_unstable_linearisation(result):
@@ -345,7 +350,7 @@ def test_the_report_section_of_a_urdf_arm(urdf_result, monkeypatch):
     quick, ctx = Report(), ReportContext(quick=True, out=Path("/nonexistent"))
     section_sensitivity_urdf(quick, ctx)
     assert (QUICK_ARM, asked["trials"]) == ("double_pendulum", QUICK_TRIALS)
-    assert asked["urdf"].endswith("double_pendulum.urdf")
+    assert asked["urdf"].endswith("double_pendulum.urdf") and asked["memo"] is ctx.memo
     assert ctx.result("sensitivity").urdf is urdf_result
     heading, body = quick.added
     assert heading == "Chapter 5 on a URDF arm: double_pendulum" and "Not run" not in body
