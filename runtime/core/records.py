@@ -3,7 +3,6 @@ them as CSV or NPZ (README "Commands"), refusing bad data with one line that say
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,33 +48,38 @@ class Record:
         return self.qm.shape[1]
 
 
-#: The last few masters (t, q_m, τ_mo): the records of a Monte Carlo share them, only W differs.
-_masters: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-MASTERS_KEPT = 4
+@dataclass(frozen=True)
+class Master:
+    """The prescribed master of a record: time ``t`` [s] (N), positions ``qm`` [rad] and its
+    torque ``tau`` [N·m] (n × N). The records of a Monte Carlo share it: only W differs."""
+
+    t: np.ndarray
+    qm: np.ndarray
+    tau: np.ndarray
 
 
-def _master(gen: GeneratedModel, scenario: Scenario, N: int, theta: np.ndarray):
-    """The prescribed master over N samples and its torque τ_mo (inverse dynamics, 6.6)."""
+def master_motion(gen: GeneratedModel, scenario: Scenario, N: int, theta=None) -> Master:
+    """The prescribed master over N samples and its torque τ_mo (inverse dynamics, 6.6), with
+    the model's θ (default its nominal); as long to compute as a record's slave, so a caller
+    that simulates many records computes it once and passes it to :func:`simulate_record`."""
     d = scenario.data
-    key = json.dumps([str(gen.folder), d["master"], d["dt"], N, theta.tolist()])
-    if key not in _masters:
-        n, dt = gen.n, d["dt"]
-        t = np.arange(N) * dt
-        qm = scenario.reference(t, "master")[0][:n]
-        tau = np.empty((n, N))
-        tau[:, 2:] = chunked_call(gen, "master_torque",
-                                  {"qm0": qm[:, :-2], "qm1": qm[:, 1:-1], "qm2": qm[:, 2:]},
-                                  {"dt": dt, "theta": theta}, reduce=False)["tau_mo2"]
-        tau[:, :2] = tau[:, 2:3]            # τ_mo[0], τ_mo[1] drive nothing in (6.9)
-        if len(_masters) >= MASTERS_KEPT:
-            _masters.pop(next(iter(_masters)))
-        _masters[key] = (t, qm, tau)
-    return _masters[key]
+    n, dt = gen.n, d["dt"]
+    theta = gen.theta_nominal if theta is None else np.asarray(theta, float)
+    t = np.arange(N) * dt
+    qm = scenario.reference(t, "master")[0][:n]
+    tau = np.empty((n, N))
+    tau[:, 2:] = chunked_call(gen, "master_torque",
+                              {"qm0": qm[:, :-2], "qm1": qm[:, 1:-1], "qm2": qm[:, 2:]},
+                              {"dt": dt, "theta": theta}, reduce=False)["tau_mo2"]
+    tau[:, :2] = tau[:, 2:3]            # τ_mo[0], τ_mo[1] drive nothing in (6.9)
+    return Master(t, qm, tau)
 
 
 def simulate_record(gen: GeneratedModel, scenario: Scenario, *, samples: int | None = None,
-                    seed: int = 0, theta=None) -> Record:
-    """A master–slave record: prescribed master, slave by (6.9) with W ~ N(0, I) from ``seed``."""
+                    seed: int = 0, theta=None, master: Master | None = None) -> Record:
+    """A master–slave record: prescribed master, slave by (6.9) with W ~ N(0, I) from ``seed``.
+    ``master``: :func:`master_motion` of the same model, scenario, samples and θ, computed
+    once for many records (default: computed here)."""
     d = scenario.data
     N = int(d["samples"] if samples is None else samples)
     if N < 3:
@@ -83,7 +87,11 @@ def simulate_record(gen: GeneratedModel, scenario: Scenario, *, samples: int | N
         raise ItogenError.naming(f"{given} must be at least 3 (a record's length), not {N}")
     n, dt = gen.n, d["dt"]
     theta = gen.theta_nominal if theta is None else np.asarray(theta, float)
-    t, qm, tau = (a.copy() for a in _master(gen, scenario, N, theta))
+    if master is None:
+        master = master_motion(gen, scenario, N, theta)
+    elif master.t.size != N:
+        raise ValueError(f"a master of {master.t.size} samples for a record of {N}")
+    t, qm, tau = (a.copy() for a in (master.t, master.qm, master.tau))
     rng = np.random.default_rng(seed)
     W = np.zeros((n, N))
     W[:, 2:] = rng.standard_normal((n, N - 2))

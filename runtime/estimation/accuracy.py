@@ -12,7 +12,7 @@ import scipy.linalg
 from itogen.runtime.core.campaign import model_reference, run_campaign, worker_model
 from itogen.runtime.core.loader import GeneratedModel
 from itogen.runtime.core.memo import Memo
-from itogen.runtime.core.records import refuse_non_finite, simulate_record
+from itogen.runtime.core.records import Master, master_motion, refuse_non_finite, simulate_record
 from itogen.runtime.core.scenario import Scenario
 from itogen.runtime.estimation.estimate import EstimationError, estimate
 
@@ -108,13 +108,15 @@ def analytic_crlb(gen: GeneratedModel, scenario: Scenario, samples: int) -> dict
 
 
 def trial_result(seed: int, *, model: tuple[str, str], data: dict, source: str, samples: int,
-                 method: str, sigma_e: float | None, base_seed: int = 0) -> dict:
+                 method: str, sigma_e: float | None, base_seed: int = 0,
+                 master: Master | None = None) -> dict:
     """One Monte Carlo record (plain-data arguments, so it runs on any worker): its estimate
     κ̂ and the diagonal of its CRLB. A record that cannot be estimated from (its slave
-    diverged, its information matrix is singular) raises, naming the trial."""
+    diverged, its information matrix is singular) raises, naming the trial. ``master``: the
+    records' :func:`~runtime.core.records.master_motion`, which the client computes once."""
     gen = worker_model(model)
     record = simulate_record(gen, Scenario(data=data, source=source), samples=samples,
-                             seed=seed)
+                             seed=seed, master=master)
     trial = f"Monte Carlo trial {seed - base_seed} (seed {seed})"
     refuse_non_finite(record, trial)
     try:
@@ -154,9 +156,10 @@ def monte_carlo(gen: GeneratedModel, scenario: Scenario, *, trials: int, samples
     seeds = [int(base_seed) + k for k in range(trials)]
 
     def compute() -> dict:
+        # The records share their master: computed here once, carried by the task.
         task = partial(trial_result, model=model, data=d, source=scenario.source,
                        samples=samples, method=method, sigma_e=sigma_e,
-                       base_seed=int(base_seed))
+                       base_seed=int(base_seed), master=master_motion(gen, scenario, samples))
         per_trial = run_campaign(task, seeds, task_key=key,
                                  chunk_size=chunk_size, executor=executor, scheduler=scheduler,
                                  workers=workers, checkpoint=checkpoint, resume=resume,
