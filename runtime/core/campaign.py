@@ -58,7 +58,9 @@ def model_reference(gen: GeneratedModel) -> tuple[str, str]:
 
 def worker_model(reference: tuple[str, str]) -> GeneratedModel:
     """``runtime.load`` once per worker thread; refuses generated code that differs from the
-    client's (its numbers would too)."""
+    client's (its numbers would too). The worker owns these models: a task is plain data so
+    that it runs on any worker (another process, another machine), and no caller's object
+    reaches it there."""
     models = _worker.__dict__.setdefault("models", {})
     if tuple(reference) not in models:
         gen = load(reference[0], groups=())   # each group compiled (or found) as it is used

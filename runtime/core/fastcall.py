@@ -31,6 +31,10 @@ _INT = ctypes.c_longlong  # casadi_int of the generated code ("long long int")
 _REFUSED = (TypeError, ValueError, BufferError)
 
 
+# The caches below hold process-wide handles, not results: the dynamic loader maps a library
+# once per process whatever Python does (dlopen of the same path gives the same handle, and ctypes
+# never closes it), and every kernel keeps raw pointers into it. Each cache keeps the one Python
+# object over such a handle; no caller could own a second one.
 @cache
 def _library(path: str) -> ctypes.CDLL:
     return ctypes.CDLL(path)
@@ -38,7 +42,10 @@ def _library(path: str) -> ctypes.CDLL:
 
 @cache
 def extension():
-    """The compiled call extension's module, or None where it cannot be built."""
+    """The compiled call extension's module, or None where it cannot be built: one per process,
+    since its file is mapped once (a second load would be a second module object over the same
+    C code and statics). The file depends only on its source, the compiler, Python and numpy,
+    not on which cache folder holds it."""
     try:
         path = compile_extension()
     except LoadError:
@@ -234,7 +241,8 @@ class _Kernel:
 @cache
 def _extension_class(ext) -> type:
     """FastFunction over the extension's Kernel: the Kernel first, so that its C
-    ``__call__`` is the instance's; FastFunction's ``__init__``."""
+    ``__call__`` is the instance's; FastFunction's ``__init__``. One class per extension
+    module (kept, as the module is), so that every FastFunction over it is of one type."""
     return type("FastFunction", (ext.Kernel, FastFunction, _Kernel),
                 {"__module__": __name__, "__init__": FastFunction.__init__})
 

@@ -8,7 +8,6 @@ the in-memory Functions. They import ``symbolic`` because they cross-check it.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Callable
 
@@ -186,6 +185,7 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
 
     def run() -> Check:
         from itogen.runtime.core.loader import load, load_serialized
+        from itogen.runtime.core.scenario import load_scenario
         from itogen.symbolic.codegen.committed import load_workspace
         from itogen.symbolic.codegen.groups import all_functions
 
@@ -196,6 +196,7 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
             ws, options=dataclasses.replace(ws.options, sensitivity=False)))
         generated = load(name, require_compiled=False)
         rng = np.random.default_rng(SEED + 2)
+        scenario = load_scenario("test-a")
         worst_c = worst_file = 0.0
         info = generated.manifest["functions"]
         # Chapter 5 functions (10⁴-sample horizons) are checked by the sensitivity checks.
@@ -205,7 +206,7 @@ def check_generated_equivalence(name: str) -> Callable[[], Check]:
             vm = references[fname]
             saved = load_serialized(generated.folder, fname, generated.manifest)
             for _ in range(1 if vm.name().startswith("closed_loop") else 8):
-                args = _plausible_inputs(vm, model, rng, generated)
+                args = _plausible_inputs(vm, model, rng, generated, scenario)
                 ref = _outputs(vm, args)
                 worst_c = max(worst_c, *map(rel_error, _outputs(getattr(generated, fname),
                                                                 args), ref))
@@ -226,20 +227,13 @@ def _outputs(fn, args) -> list[np.ndarray]:
     return [np.array(o) for o in fn.call(list(args))]
 
 
-@functools.cache
-def _test_a():
-    from itogen.runtime.core.scenario import load_scenario
-
-    return load_scenario("test-a")
-
-
-def _plausible_inputs(fn, model, rng, gen):
+def _plausible_inputs(fn, model, rng, gen, scenario):
     """Inputs by name: q-like in range, θ near nominal, covariances SPD, the loop state and
-    scenario parameters of Test A with a random perturbation; anything else uniform in ±1."""
+    parameters of ``scenario`` (Test A) with a random perturbation; anything else uniform in
+    ±1."""
     from itogen.runtime.control.simulate import initial_state
 
     n = model.n
-    scenario = _test_a()
     x_d0 = np.concatenate([rng.uniform(-0.3, 0.3, n), rng.uniform(-1, 1, n)])
     B = rng.standard_normal((2 * n, 2 * n))
     ctrl = scenario.ctrl_vector(gen.manifest["layouts"]["ctrl"], n)

@@ -8,7 +8,6 @@ sympy expressions that are differentiated independently for cross-checks and LaT
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,10 +36,10 @@ CASADI = MathNamespace(
     log=ca.log, atan2=ca.atan2, pi=math.pi,
 )
 
-@functools.cache
 def sympy_namespace() -> MathNamespace:
     """The sympy namespace (sympy is imported on first use: a command that derives nothing
-    never pays its 0.3 s import)."""
+    never pays its 0.3 s import; Python keeps the module, so a second namespace costs
+    nothing)."""
     import sympy as sp
 
     return MathNamespace(name="sympy", sin=sp.sin, cos=sp.cos, tan=sp.tan, sqrt=sp.sqrt,
