@@ -10,7 +10,6 @@ one). Without it, :func:`cache_dir` says where: ``ITOGEN_CACHE_DIR``, else the u
 from __future__ import annotations
 
 import contextlib
-import functools
 import hashlib
 import json
 import os
@@ -19,6 +18,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 
 from itogen.runtime.core.errors import ItogenError
@@ -65,24 +65,59 @@ GROUP_OPT = {"force": "-O3", "gain": "-O3", "estimation": "-O3"}
 NATIVE = "-march=native"
 
 
-def source_flags(folder: Path, source: str) -> list[str]:
+def source_flags(folder: Path, source: str, toolchain: Toolchain | None = None) -> list[str]:
     """The flags the loader compiles one generated source with, to an object file
     (COMPILE_FLAGS but ``-shared``; GROUP_OPT's level, else HUGE_OPT above HUGE bytes and
-    LARGE_OPT above LARGE; NATIVE where the compiler takes it)."""
+    LARGE_OPT above LARGE; NATIVE where the compiler takes it). ``toolchain``: the compiler's,
+    found in the default cache when not given."""
+    toolchain = toolchain or Toolchain.find()
     size = (folder / source).stat().st_size
     opt = GROUP_OPT.get(source[:-2]) or (
         HUGE_OPT if size > HUGE else LARGE_OPT if size > LARGE else None)
     flags = [opt if (opt and f.startswith("-O")) else f for f in COMPILE_FLAGS if f != "-shared"]
-    cc = compiler()
-    extra = [LARGE_EXTRA] if opt == LARGE_OPT and _takes(cc, LARGE_EXTRA) else []
-    return flags + extra + ([NATIVE] if _takes(cc, NATIVE) else [])
+    extra = [LARGE_EXTRA] if opt == LARGE_OPT and toolchain.takes(LARGE_EXTRA) else []
+    return flags + extra + ([NATIVE] if toolchain.takes(NATIVE) else [])
 
 
-@functools.cache
-def _takes(cc: str | None, flag: str) -> bool:
+@dataclass(frozen=True)
+class Toolchain:
+    """The C compiler a build uses, which of the optional flags (:data:`NATIVE`,
+    :data:`LARGE_EXTRA`) it takes, and the CPU it builds for. Probing a flag runs the compiler
+    (tens of ms), so the answer is kept in the compile cache beside the libraries
+    (``toolchain/<key>.json``, keyed by the compiler's path, size and time, and the CPU) and a
+    caller that compiles several things finds it once and passes it on."""
+
+    cc: str | None
+    taken: tuple[str, ...] = ()
+    cpu: str = ""
+
+    def takes(self, flag: str) -> bool:
+        return flag in self.taken
+
+    @classmethod
+    def find(cls, cache: str | os.PathLike | None = None) -> Toolchain:
+        """The toolchain of ``$CC`` (or ``cc``), read from ``cache`` (default
+        :func:`cache_dir`) or probed and written there."""
+        cc, cpu = compiler(), _cpu()
+        if cc is None:
+            return cls(None, (), cpu)
+        st = Path(cc).stat()
+        key = hashlib.sha256(json.dumps([os.path.realpath(cc), st.st_size, st.st_mtime_ns,
+                                         cpu]).encode()).hexdigest()[:16]
+        path = cache_dir(cache) / "toolchain" / f"{key}.json"
+        with contextlib.suppress(OSError, ValueError, KeyError):
+            return cls(cc, tuple(json.loads(path.read_text())["taken"]), cpu)
+        found = cls(cc, tuple(f for f in (NATIVE, LARGE_EXTRA) if _probe(cc, f)), cpu)
+        with contextlib.suppress(OSError):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps({"cc": cc, "taken": list(found.taken)}))
+            os.replace(tmp, path)
+        return found
+
+
+def _probe(cc: str, flag: str) -> bool:
     """Whether ``cc`` compiles with ``flag`` (GCC and Clang take :data:`NATIVE`)."""
-    if cc is None:
-        return False
     probe = subprocess.run([cc, flag, "-x", "c", "-c", "-o", os.devnull, "-"],
                            input="int main(void) { return 0; }\n", capture_output=True,
                            text=True)
@@ -97,15 +132,14 @@ def _required_compiler() -> str:
     return cc
 
 
-def _key(parts: list, cc: str) -> str:
+def _key(parts: list, toolchain: Toolchain) -> str:
     """A cache key of what a build depends on, and of the CPU when it is built for it."""
-    return hashlib.sha256(json.dumps(parts + ([_cpu()] if _takes(cc, NATIVE) else []))
-                          .encode()).hexdigest()[:20]
+    cpu = [toolchain.cpu] if toolchain.takes(NATIVE) else []
+    return hashlib.sha256(json.dumps(parts + cpu).encode()).hexdigest()[:20]
 
 
-@functools.cache
 def _cpu() -> str:
-    """What a library built with :data:`NATIVE` was built for: the machine and the CPU's
+    """What a library built with :data:`NATIVE` is built for: the machine and the CPU's
     model and feature flags (Linux), so that a cache shared by two machines keeps both."""
     text = ""
     with contextlib.suppress(OSError):
@@ -170,34 +204,39 @@ def _build_prefix(target: Path) -> str:
 
 
 def compile_library(folder: Path, manifest: dict, groups: list[str] | None = None, *,
-                    show: bool = True, cache_dir: str | os.PathLike | None = None) -> Path:
+                    show: bool = True, cache_dir: str | os.PathLike | None = None,
+                    toolchain: Toolchain | None = None) -> Path:
     """Compile the C sources of ``groups`` (default: all groups not compiled lazily) once into
     the cache (``cache_dir``, default :func:`cache_dir`); return the shared library.
-    ``show``: a progress bar while compiling."""
+    ``show``: a progress bar while compiling; ``toolchain``: found in the cache if not given."""
     cc = _required_compiler()
+    toolchain = toolchain or Toolchain.find(cache_dir)
     lazy = set(manifest.get("lazy_groups", []))
     wanted = set(groups) if groups is not None else set(manifest["groups"]) - lazy
     sources = sorted(name for name in manifest["files"]
                      if name.endswith(".c") and name[:-2] in wanted)
     kernels = manifest.get("kernels")                 # every library links them (kernels.c)
     linked = sources + ([kernels["file"]] if kernels else [])
-    key = _key([[s, manifest["files"][s], source_flags(folder, s)] for s in linked]
-               + [cc, *COMPILE_FLAGS], cc)
+    key = _key([[s, manifest["files"][s], source_flags(folder, s, toolchain)] for s in linked]
+               + [cc, *COMPILE_FLAGS], toolchain)
     stem = manifest["model"] + ("" if groups is None else "_" + "_".join(sorted(wanted)))
     root = _cache_root(cache_dir)
     target = root / f"{manifest['model']}-{key}" / f"lib{stem}.so"
 
     def build(folder_: Path, tmp: Path) -> None:
-        objects = _compile_objects(cc, folder, sources, folder_, show=show)
+        objects = _compile_objects(cc, folder, sources, folder_, show=show,
+                                   toolchain=toolchain)
         if kernels:
-            objects.append(str(kernels_object(folder, manifest, cache_dir=root)))
+            objects.append(str(kernels_object(folder, manifest, cache_dir=root,
+                                              toolchain=toolchain)))
         _run([cc, *COMPILE_FLAGS, "-o", str(tmp), *objects, "-lm"], f"linking {folder}")
 
     return _build_once(target, build, root)
 
 
 def kernels_object(folder: Path, manifest: dict, *,
-                   cache_dir: str | os.PathLike | None = None) -> Path | None:
+                   cache_dir: str | os.PathLike | None = None,
+                   toolchain: Toolchain | None = None) -> Path | None:
     """The model's ``kernels.c`` compiled once into the cache (``cache_dir``, default
     :func:`cache_dir`; an object file every group's library links); None when the model has
     no shared kernels."""
@@ -205,8 +244,9 @@ def kernels_object(folder: Path, manifest: dict, *,
     if not kernels:
         return None
     cc = _required_compiler()
-    source, flags = kernels["file"], source_flags(folder, kernels["file"])
-    key = _key([source, manifest["files"][source], flags, cc], cc)
+    toolchain = toolchain or Toolchain.find(cache_dir)
+    source, flags = kernels["file"], source_flags(folder, kernels["file"], toolchain)
+    key = _key([source, manifest["files"][source], flags, cc], toolchain)
     root = _cache_root(cache_dir)
     target = root / f"{manifest['model']}-{key}" / "kernels.o"
 
@@ -229,13 +269,14 @@ def compile_groups(folder: Path, manifest: dict, groups, *, show: bool = True,
     groups = list(dict.fromkeys(groups))       # in the order given: the first needed first
     _required_compiler()
     root = _cache_root(cache_dir)
+    toolchain = Toolchain.find(root)
     bar = Progress(len(groups), f"compiling {folder.name}", enabled=show, min_seconds=1.0)
     out = {}
     with ThreadPoolExecutor(max_workers=max(1, min(len(groups), os.cpu_count() or 1))) as pool:
         if groups and manifest.get("kernels"):      # first: every library links it
-            pool.submit(kernels_object, folder, manifest, cache_dir=root)
+            pool.submit(kernels_object, folder, manifest, cache_dir=root, toolchain=toolchain)
         futures = {g: pool.submit(compile_library, folder, manifest, [g], show=False,
-                                  cache_dir=root)
+                                  cache_dir=root, toolchain=toolchain)
                    for g in groups}
         try:
             for group, future in futures.items():
@@ -311,7 +352,7 @@ def _run(cmd: list[str], what: str) -> None:
 
 
 def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path, *,
-                     show: bool = True) -> list[str]:
+                     show: bool = True, toolchain: Toolchain | None = None) -> list[str]:
     """Compile each source to an object file, as many at once as there are cores."""
     from itogen.runtime.core.progress import Progress
 
@@ -323,7 +364,8 @@ def _compile_objects(cc: str, folder: Path, sources: list[str], build: Path, *,
         while pending and len(running) < (os.cpu_count() or 1):
             src = pending.pop(0)
             obj = str(build / (Path(src).stem + ".o"))
-            cmd = [cc, *source_flags(folder, src), "-c", "-o", obj, str(folder / src)]
+            cmd = [cc, *source_flags(folder, src, toolchain), "-c", "-o", obj,
+                   str(folder / src)]
             running.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL,
                                              stderr=subprocess.PIPE, text=True), src))
             objects.append(obj)

@@ -9,7 +9,6 @@ an error.
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import os
@@ -25,36 +24,15 @@ from itogen.runtime.core.dynamics_api import PUBLIC, Dynamics
 from itogen.runtime.core.fastcall import FastFunction, VMFunction
 from itogen.runtime.core.folders import MANIFEST, MANIFEST_FORMAT, resolve_folder
 
-_warned_fallback: set[str] = set()
-
 
 class FallbackWarning(UserWarning):
     """No compiled library: the serialized CasADi Functions run in the virtual machine."""
 
 
-#: Verified manifests by folder, with the (size, mtime) of every file they were verified at.
-_verified: dict[Path, tuple[tuple, dict]] = {}
-
-
-def _signature(folder: Path, names) -> tuple:
-    out = []
-    for name in sorted(names):
-        try:
-            st = (folder / name).stat()
-        except OSError:
-            return ()
-        out.append((name, st.st_size, st.st_mtime_ns))
-    return tuple(out)
-
-
 def read_manifest(folder: Path) -> dict:
-    """Read and verify ``manifest.json``: casadi version and the sha256 of every file. A folder
-    whose files have not changed (size, mtime) since they were verified is not hashed again."""
+    """Read and verify ``manifest.json``: its format, the casadi version and the sha256 of
+    every file (a few ms a MB: a loaded model holds its manifest, and is verified once)."""
     path = folder / MANIFEST
-    known = _verified.get(folder)
-    if known is not None and known[0] and known[0] == _signature(
-            folder, [MANIFEST, *known[1]["files"]]):
-        return copy.deepcopy(known[1])
     if not path.is_file():
         raise LoadError(f"{folder}: no {MANIFEST}; not a folder written by `itogen generate`")
     try:
@@ -77,7 +55,6 @@ def read_manifest(folder: Path) -> dict:
         if hashlib.sha256(file.read_bytes()).hexdigest() != digest:
             raise LoadError(f"{folder}: {name} does not match its sha256 in {MANIFEST} "
                             "(corrupted or edited by hand); run `itogen generate`")
-    _verified[folder] = (_signature(folder, [MANIFEST, *files]), copy.deepcopy(manifest))
     return manifest
 
 
@@ -136,7 +113,7 @@ class GeneratedModel(Dynamics):
         except LoadError as exc:
             if self._compiled:
                 _fallback_warning(exc, self._require)
-            fn = load_serialized(self.folder, name, self.manifest)
+            fn = load_serialized(self.folder, name, self.manifest, bundle=self.bundle())
         self._functions[name] = fn
         return fn
 
@@ -147,7 +124,13 @@ class GeneratedModel(Dynamics):
     def serialized(self, name: str) -> ca.Function:
         """``name`` from the serialized bundle, run in CasADi's VM: for a function called once,
         where compiling its group would cost more than the call saves."""
-        return load_serialized(self.folder, name, self.manifest)
+        return load_serialized(self.folder, name, self.manifest, bundle=self.bundle())
+
+    def bundle(self) -> dict[str, ca.Function]:
+        """The serialized bundle's Functions by name, read on first use and kept."""
+        if self.__dict__.get("_bundle") is None:
+            self._bundle = serialized_functions(self.folder, self.manifest)
+        return self._bundle
 
     def library_for(self, name: str) -> Path | None:
         """The shared library a function runs from (None when it runs in the CasADi VM)."""
@@ -191,9 +174,6 @@ def symbol(manifest: dict, name: str) -> str:
     return manifest["symbol_prefix"] + name
 
 
-_bundles: dict[tuple[str, str], dict[str, ca.Function]] = {}
-
-
 def unpack_stream(data: bytes) -> str:
     """The bundle's bytes (bzip2 of the serialized stream) → CasADi's text stream."""
     import bz2
@@ -205,26 +185,26 @@ def unpack_stream(data: bytes) -> str:
 
 
 def serialized_functions(folder: Path, manifest: dict) -> dict[str, ca.Function]:
-    """The Functions of the folder's serialized bundle by name (read once per content)."""
+    """The Functions of the folder's serialized bundle by name (a :class:`GeneratedModel`
+    reads its bundle once and keeps it)."""
     info = manifest.get("serialized")
     if info is None:
         raise LoadError(f"{folder}: manifest has no serialized bundle (written by an older "
                         "itogen); run `itogen generate`")
-    key = (str(folder.resolve()), manifest["files"][info["file"]])
-    if key not in _bundles:
-        fns = ca.StringDeserializer(unpack_stream((folder / info["file"]).read_bytes())).unpack()
-        _bundles[key] = dict(zip(info["functions"], fns))
-    return _bundles[key]
+    fns = ca.StringDeserializer(unpack_stream((folder / info["file"]).read_bytes())).unpack()
+    return dict(zip(info["functions"], fns))
 
 
-def load_serialized(folder: Path, name: str, manifest: dict) -> ca.Function:
-    """A Function from the serialized bundle; a ``mapaccum`` or ``map`` of a per-sample
-    Function is rebuilt from that Function as the manifest says."""
+def load_serialized(folder: Path, name: str, manifest: dict, *,
+                    bundle: dict[str, ca.Function] | None = None) -> ca.Function:
+    """A Function from the serialized bundle (``bundle``: the bundle already read, else it is
+    read now); a ``mapaccum`` or ``map`` of a per-sample Function is rebuilt from that
+    Function as the manifest says."""
     fallback = manifest["functions"][name].get("fallback")
     if fallback is not None and fallback["kind"] == "none":
         raise LoadError(f"{name} is only available compiled (its serialized form would be "
                         "tens of MB): install a C compiler")
-    bundle = serialized_functions(folder, manifest)
+    bundle = serialized_functions(folder, manifest) if bundle is None else bundle
     if fallback is None:
         return bundle[name]
     base = bundle[fallback["base"]]
@@ -289,7 +269,14 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
         if info.get("compiled", True):
             by_group.setdefault(info["group"], []).append(name)
     now = sorted(g for g in eager if g in by_group)
-    solvers = {k: load_serialized(folder, k, manifest)
+    bundle: dict = {}                      # read once, if any function needs it
+
+    def serialized(name):
+        if not bundle:
+            bundle.update(serialized_functions(folder, manifest))
+        return load_serialized(folder, name, manifest, bundle=bundle)
+
+    solvers = {k: serialized(k)
                for k, v in manifest["functions"].items() if not v.get("compiled", True)}
     require = _require_compiled() if require_compiled is None else require_compiled
     try:
@@ -300,7 +287,7 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
     except LoadError as exc:
         _fallback_warning(exc, require)
         libraries, compiled = {}, False
-        functions = {name: load_serialized(folder, name, manifest) for g in now
+        functions = {name: serialized(name) for g in now
                      for name in by_group[g]}
     library = next(iter(libraries.values()), None)
     model = GeneratedModel(folder, manifest, {**functions, **solvers}, library,
@@ -309,17 +296,17 @@ def load(name_or_dir: str | os.PathLike, *, require_compiled: bool | None = None
     model._lazy = {name: g for g, names in by_group.items() if g not in now for name in names}
     model._require = require
     model._cache_dir = cache_dir
+    model._bundle = bundle or None
     return model
 
 
 def _fallback_warning(exc: LoadError, require: bool) -> None:
-    """Raise when compiled code is required; else warn once per reason."""
+    """Raise when compiled code is required; else warn (Python shows a warning once per place
+    and message, so a session that loads many models is told once)."""
     if require:
         raise LoadError(f"{exc} (ITOGEN_REQUIRE_COMPILED is set)") from exc
-    if str(exc) not in _warned_fallback:
-        _warned_fallback.add(str(exc))
-        warnings.warn(f"itogen: {exc}; using the serialized CasADi Functions (slower)",
-                      FallbackWarning, stacklevel=3)
+    warnings.warn(f"itogen: {exc}; using the serialized CasADi Functions (slower)",
+                  FallbackWarning, stacklevel=3)
 
 
 def prefetch(name_or_dir: str | os.PathLike, groups=(), *, eager: bool = True,

@@ -1,16 +1,16 @@
 """Generated code for a URDF, made on first use and kept in the cache (``--urdf PATH``).
 
 ``itogen simulate --urdf panda.urdf`` needs the robot's generated functions; they are
-generated once into ``<cache>/urdf/<sha256[:16]>/<robot>/`` (the same cache as the compiled
-libraries, :func:`runtime.core.compile.cache_dir`) and reused while the file's content is the same.
-A model made with locked joints or repaired inertias has a folder of its own,
+generated once into ``<cache>/urdf/<fingerprint>/<sha256[:16]>/<robot>/`` (the same cache as
+the compiled libraries, :func:`runtime.core.compile.cache_dir`; the fingerprint names the
+generator that wrote them, :func:`generator_fingerprint`) and reused while the file's content
+is the same. A model made with locked joints or repaired inertias has a folder of its own,
 ``<sha256[:16]>-<options' sha256[:12]>``. ``itogen generate --urdf PATH --out DIR`` writes them
 where you choose instead.
 """
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import os
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from itogen.runtime.core.compile import cache_dir as _cache_root  # cache_dir= is a keyword
 from itogen.runtime.core.errors import ItogenError
-from itogen.runtime.core.folders import MANIFEST, MANIFEST_FORMAT
+from itogen.runtime.core.folders import MANIFEST, generator_fingerprint
 from itogen.runtime.core.progress import Progress
 
 
@@ -33,18 +33,6 @@ def check_urdf_path(path: Path) -> None:
         raise ItogenError.naming(f"{path}: {what}; {{urdf}} takes a robot's .urdf file")
     if path.suffix.lower() != ".urdf":
         raise ItogenError.naming(f"{path}: not a .urdf file; {{urdf}} takes a robot's URDF (XML)")
-
-
-@functools.cache
-def generator_fingerprint() -> str:
-    """``f3-1a2b3c4d``: the manifest format and a hash of the generator's sources (symbolic/),
-    so that a URDF's cached code is made again when the code that generates it changes."""
-    from itogen import symbolic
-
-    h = hashlib.sha256()
-    for source in sorted(Path(symbolic.__file__).parent.rglob("*.py")):
-        h.update(source.read_bytes())
-    return f"f{MANIFEST_FORMAT}-{h.hexdigest()[:8]}"
 
 
 def cache_key(data: bytes, *, lock: Mapping[str, float | None] | None = None,

@@ -70,7 +70,6 @@ def vm(tmp_path_factory):
         mp.setenv("CC", "/nonexistent/cc")
         mp.setenv("ITOGEN_CACHE_DIR", str(tmp_path_factory.mktemp("vm-cache")))
         mp.delenv("ITOGEN_REQUIRE_COMPILED", raising=False)
-        mp.setattr(loader, "_warned_fallback", set())
         generated = itogen.load("phantom_omni")
     assert not generated.compiled
     return generated

@@ -180,12 +180,11 @@ def test_unknown_name_is_refused():
 
 @pytest.fixture
 def no_compiler(monkeypatch, tmp_path) -> Path:
-    """CC points nowhere, a fresh empty cache, and the once-per-message warning memory reset."""
+    """CC points nowhere, and a fresh empty cache."""
     cache = tmp_path / "cache"
     monkeypatch.setenv("CC", "/nonexistent/cc")
     monkeypatch.setenv("ITOGEN_CACHE_DIR", str(cache))
     monkeypatch.delenv("ITOGEN_REQUIRE_COMPILED", raising=False)
-    monkeypatch.setattr(loader, "_warned_fallback", set())
     return cache
 
 

@@ -45,3 +45,20 @@ def test_two_urdfs_of_one_robot_name_are_refused_naming_their_folders(cache):
     with pytest.raises(itogen.LoadError, match="built from 2 different URDFs") as refused:
         itogen.load("2dof_planar")
     assert str(folder) in str(refused.value) and str(other) in str(refused.value)
+
+
+def test_a_packaged_robot_loads_by_its_file_name_too(cache):
+    """``--urdf double_pendulum`` builds the model its URDF names ``2dof_planar``: a user then
+    tries ``itogen.load("double_pendulum")``."""
+    folder = generated_for_urdf(robot_urdf("double_pendulum"), quiet=True)
+    assert itogen.load("double_pendulum", groups=()).folder == folder
+
+
+def test_a_folder_another_generator_wrote_is_not_loaded_by_name(cache):
+    """The cache keeps each generator's folders apart (its fingerprint); one written by an
+    older itogen may lack functions this one calls, so a name does not find it."""
+    folder = generated_for_urdf(robot_urdf("double_pendulum"), quiet=True)
+    older = cache / "urdf" / "f4-00000000" / folder.parent.name
+    shutil.move(folder.parent, older)
+    with pytest.raises(itogen.LoadError, match="no generated model '2dof_planar'"):
+        itogen.load("2dof_planar")
