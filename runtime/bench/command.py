@@ -17,7 +17,7 @@ def add_bench(p) -> None:
         "computeABADerivatives, and psi's batch in states/s; and the flat (all-inlined) form "
         "of the Phantom's loop as baseline. Instruction counts (SX and valgrind) are "
         "machine-independent; times are this machine's.")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.add_argument("--quick", action="store_true",
                    help="fewer and shorter runs, no cold compile of the Phantom; scaling over "
                         "planar arms n = 2, 3 only (about 40 s on 2 cores, under a minute from "

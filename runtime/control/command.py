@@ -21,12 +21,15 @@ def add_simulate(p) -> None:
                    help="required unless --urdf is given (contact: with --urdf and --link, "
                         "see --link; otherwise the robot's default — a "
                         "reference around the middle of the joint limits that the effort limits "
-                        "can drive, acceleration noise σ_a on every joint, Test A's gains "
-                        "scaled by each joint's apparent inertia; docs/control.md). A "
+                        "can drive, acceleration noise σ_a on every joint, the computed-torque "
+                        "gains of Test A in acceleration units and the workbook PD scaled by "
+                        "each joint's apparent inertia; docs/control.md). A "
                         "FILE.toml for a URDF robot gives only what it changes")
     add_urdf(p)
     add_urdf_options(p)
-    p.add_argument("--law", default="lyapunov", choices=REGISTRY.law_names())
+    p.add_argument("--law", default="lyapunov", choices=REGISTRY.law_names(),
+                   help="the gain law (default: lyapunov; thesis is the law as printed, "
+                        "fixed has Kp = ω0² I, Kd = 2ζ0ω0 I)")
     p.add_argument("--observer", choices=REGISTRY.observer_names(),
                    help="override the scenario's observer (workbook uses its low-pass filter)")
     p.add_argument("--link", metavar="NAME",
@@ -102,13 +105,16 @@ def add_c_example(p) -> None:
     p.description = ("Write DIR with the generated sources of one law, a hand-written C loop, "
                      "a Makefile (-std=c99 -Wall -Wextra -Werror -O2), the inputs of a "
                      "simulated run and the outputs Python computed for them.")
-    p.add_argument("--law", default="lyapunov", choices=REGISTRY.law_names())
+    p.add_argument("--law", default="lyapunov", choices=REGISTRY.law_names(),
+                   help="the gain law (default: lyapunov; thesis is the law as printed, "
+                        "fixed has Kp = ω0² I, Kd = 2ζ0ω0 I)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--scenario", metavar="test-a|test-b|FILE.toml",
                    help="(default: test-a, or the URDF's default scenario with --urdf)")
     add_urdf(p)
     add_urdf_options(p)
-    p.add_argument("--samples", type=int, default=2000, metavar="N", help="(default: 2000)")
+    p.add_argument("--samples", type=int, default=2000, metavar="N",
+                   help="samples of the recorded run the program replays (default: 2000)")
 
 
 def run_c_example(args) -> int:

@@ -146,7 +146,11 @@ def loop_suffix(gen: GeneratedModel, law: str, observer: str | None) -> str:
     ``closed_loop_sim_``."""
     suffix = _suffix(law, observer)
     if not suffix or f"closed_loop_sim_{suffix}" not in gen.manifest["functions"]:
-        raise ItogenError(f"no generated loop for law {law!r} with observer {observer!r}")
+        loops = ", ".join(f"{a} with {b}" for a, b, _ in gen.manifest["layouts"]["loops"])
+        raise ItogenError(f"no generated loop for law {law!r} with observer {observer!r} in "
+                          f"model {gen.name!r}; it has {loops} (an observer generated on "
+                          "request, as kalman-bucy for the Phantom, runs with the laws its "
+                          "spec names)")
     return suffix
 
 

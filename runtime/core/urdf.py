@@ -73,7 +73,8 @@ def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
     options = (GenerateOptions(sensitivity=True, linearisation="chained") if sensitivity
                else GenerateOptions())
     if not quiet:
-        print(f"itogen: generating code for {model.name} ({model.n} joints) from {path.name}, "
+        joints = f"{model.n} joint" + ("s" if model.n != 1 else "")
+        print(f"itogen: generating code for {model.name} ({joints}) from {path.name}, "
               f"once, into {root}", file=sys.stderr)
         for note in model.manifest_extra.get("notes", []):
             print(f"itogen: note: {note}", file=sys.stderr)

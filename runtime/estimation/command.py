@@ -23,23 +23,31 @@ def add_estimate(p) -> None:
     src.add_argument("--scenario", metavar="ch6|FILE.toml",
                      help="simulate a record (default with --urdf: a default master–slave "
                           "scenario for that robot, Kp = 100 I, Kd = 14 I in acceleration units)")
-    src.add_argument("--data", metavar="FILE")
+    src.add_argument("--data", metavar="FILE",
+                     help="your own record: a CSV t,qm_1..qm_n,qs_1..qs_n,tau_1..tau_n or an "
+                          ".npz of t, qm, qs, tau (model: phantom_omni unless --urdf or "
+                          "--model)")
     add_urdf(p)
     add_urdf_options(p)
     p.add_argument("--model", metavar="NAME", help="generated model (default: the scenario's, "
                                                      "or phantom_omni for --data)")
     p.add_argument("--samples", type=int, metavar="N",
                    help="record length, at least 3 (default: the scenario's)")
-    p.add_argument("--method", default="ls", choices=METHODS)
+    p.add_argument("--method", default="ls", choices=METHODS,
+                   help="ls: the exact conditional Gaussian MLE, weighted least squares of "
+                        "(6.27) (default); nlp: IPOPT on the same likelihood (6.16/6.28); "
+                        "linearized: the thesis's AR(2) form (6.13–6.24) about q_s = q_m, "
+                        "biased by O(δq)")
     p.add_argument("--sigma-e", type=float, metavar="S",
                    help="known σ_E > 0 [N·m·s^½]; estimated jointly when omitted")
     p.add_argument("--structure", default="full", choices=("full", "diagonal"),
                    help="diagonal: off-diagonal gains fixed at 0 (with --method nlp)")
     p.add_argument("--trials", type=int, default=0, metavar="M",
                    help="Monte Carlo over M independent simulated records")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0,
+                   help="the simulated record's noise seed (default: 0)")
     p.add_argument("--out", metavar="DIR", help="write figures and force_estimate.csv")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the estimate as JSON")
     add_campaign_args(p)
 
 
@@ -88,9 +96,11 @@ def run_estimate(args) -> int:
 def add_simulate_slave(p) -> None:
     p.description = ("Simulate the master–slave system and write the record that "
                      "`itogen estimate --data` reads.")
-    p.add_argument("--scenario", default="ch6", metavar="ch6|FILE.toml")
-    p.add_argument("--samples", type=int, metavar="N")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenario", default="ch6", metavar="ch6|FILE.toml",
+                   help="the master–slave scenario (default: ch6, the thesis's §6.5)")
+    p.add_argument("--samples", type=int, metavar="N",
+                   help="record length (default: the scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="the noise seed (default: 0)")
     p.add_argument("--out", required=True, metavar="FILE.csv")
 
 

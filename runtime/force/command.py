@@ -33,7 +33,8 @@ def add_force(p) -> None:
                         "sensor_msgs/JointState (position, effort; joints matched by name)")
     p.add_argument("--link", metavar="NAME",
                    help="with --urdf: also the force [N] at this link's origin that explains "
-                        "τ̂_ext, f = (J_vᵀ)⁺ τ̂_ext, with its σ (columns e_force_x…z)")
+                        "τ̂_ext, f = (J_vᵀ)⁺ τ̂_ext, with its σ (force.csv's columns "
+                        "<estimator>_force_x…z and <estimator>_force_sigma_x…z)")
     p.add_argument("--sigma-q", type=float, metavar="S",
                    help="the encoders' noise [rad] (default: estimated from the record)")
     p.add_argument("--k-o", type=float, default=25.0, metavar="K",

@@ -163,7 +163,7 @@ def force_text(runs: dict[str, ForceOnArm], *,
             f"noise fit {f.timings_s['noise_fit_s']:.0f} s.")
     return (
         "The simulator's contact record of each arm (`itogen simulate --urdf ARM --scenario "
-        f"contact --link L`: {record}; "
+        f"contact --link L --law fixed`: {record}; "
         "σ_v = 1e-5 rad, Σ_w = 0.01 I) and `itogen force --tune --link L` on it, every noise "
         "level estimated from the record. The goals: (a) ≤ 0.9 of (d) in contact, (b) ≤ 0.7 "
         "in contact and ≤ 0.5 in free motion, 2σ coverage 0.90–0.99, detection ≤ 20 ms, "

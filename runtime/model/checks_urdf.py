@@ -137,12 +137,13 @@ def urdf_checks(path: str, *, lock: Mapping[str, float | None] | None = None,
 
     check_urdf_path(Path(path))
     build = functools.cache(lambda: from_urdf(path, lock=lock, fix_inertia=fix_inertia))
-    checks = [check_psi_jac_fd(str(path), build=build)]
+    name = build().name                 # each check names the robot, as Pinocchio's does
+    checks = [check_psi_jac_fd(name, build=build)]
     try:
         import pinocchio  # noqa: F401
         checks.insert(0, check_pinocchio(str(path), build))
     except ImportError:
         pass
     if build().n <= SYMPY_MAX_N:
-        checks.append(check_casadi_vs_sympy(str(path), build=build))
+        checks.append(check_casadi_vs_sympy(name, build=build))
     return checks

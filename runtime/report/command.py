@@ -14,7 +14,9 @@ def add_check(p) -> None:
                      "differences, generated-code equivalence).")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--quick", action="store_true",
-                   help="leave out the Monte Carlo checks (about a minute of the run)")
+                   help="leave out the Monte Carlo checks, the Chapter 5 checks (they compile "
+                        "its ~6 MB of C first) and the second committed model's generated-code "
+                        "check")
     add_urdf(p,
                    "check a URDF robot's model instead: against Pinocchio (if installed), "
                         "psi_jac by central differences, the sympy twin (n ≤ 3)")
@@ -38,7 +40,9 @@ def run_check(args) -> int:
 def add_reproduce(p) -> None:
     p.description = "Run everything implemented and write OUT/report.md."
     p.add_argument("--out", metavar="DIR", default="results", help="(default: ./results)")
-    p.add_argument("--quick", action="store_true", help="shorter runs (under a minute)")
+    p.add_argument("--quick", action="store_true",
+                   help="shorter runs, the URDF sections on the double pendulum, Chapter 5 "
+                        "left out (about 2 minutes on 2 cores from a cold cache)")
 
 
 def run_reproduce(args) -> int:

@@ -30,11 +30,12 @@ def add_sensitivity(p) -> None:
                         "the Phantom: θ is each link's mass, centre of mass and inertia and "
                         "each joint's damping")
     add_urdf_options(p)
-    p.add_argument("--law", default="fixed", choices=LAWS)
+    p.add_argument("--law", default="fixed", choices=LAWS,
+                   help="the gain law whose loop is analysed (default: fixed)")
     p.add_argument("--trials", type=int, default=20, metavar="M",
                    help="Monte Carlo runs (default: 20)")
     p.add_argument("--out", metavar="DIR", help="write the figure and sensitivity.json")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
     add_campaign_args(p, checkpoint=False)    # two campaigns: perturbed case and worst case
 
 
