@@ -255,3 +255,13 @@ def test_flags_exist(page):
         elif re.fullmatch(r"--[a-z][a-z-]*(\s.*)?", span):
             bad += [f"`{span}`: {f}" for f in flags - anywhere]
     assert not bad, "\n".join(bad)
+
+
+def test_the_ekf_prediction_is_described_as_the_code_declares_it():
+    """The report said 'RK4 prediction' where the README said ROS2: both now read the
+    schemes' descriptions declared beside EKF_SCHEMES, and the docs give each of them."""
+    from itogen.symbolic.stochastic.observers.cd_ekf import EKF_SCHEME_DESCRIPTIONS
+
+    text = " ".join((ROOT / "docs" / "control.md").read_text().split())
+    for description in EKF_SCHEME_DESCRIPTIONS.values():
+        assert description in text, description
