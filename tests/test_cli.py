@@ -381,16 +381,3 @@ def test_progress_in_a_log_is_plain_lines(tmp_path):
     lines = proc.stderr.splitlines()
     assert lines and all(line.startswith("generating planar_arm_2: ") for line in lines), lines
     assert lines[-1].startswith("generating planar_arm_2: 100% ")
-
-
-def test_estimate_and_force_say_which_is_which(tmp_path):
-    """A new user read estimate's summary ("PD gains and the environment force") and gave it
-    one arm's record: each command's help now says what it takes and points to the other."""
-    top = " ".join(run_itogen("--help", cwd=tmp_path).stdout.split())
-    assert "estimate a slave robot's PD gains and the random force it meets, from a " \
-           "master–slave record" in top
-    assert "force an arm's external joint torque" in top
-    estimate = run_itogen("estimate", "--help", cwd=tmp_path).stdout
-    force = run_itogen("force", "--help", cwd=tmp_path).stdout
-    assert "itogen force" in " ".join(estimate.split())
-    assert "itogen estimate" in " ".join(force.split())

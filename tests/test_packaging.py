@@ -203,3 +203,19 @@ def test_an_installed_copy_runs_the_reports_urdf_sections(tmp_path):
                         "quick run)"]
     for heading, body in out["sections"]:
         assert "Not run" not in body and "*Quick run*" in body, (heading, body)
+
+
+def test_an_installed_copy_has_the_robots_of_the_benchs_scaling_rows(tmp_path):
+    """``itogen bench``'s scaling rows read UR5 and the Panda arm through the package (they
+    needed a source checkout): from outside the checkout, each is there and is a URDF."""
+    script = ("import json; from itogen.runtime.bench.scaling import URDF_ROBOTS; "
+              "from itogen.runtime.robots import robot_path; from itogen.symbolic.dynamics.models."
+              "urdf import read_urdf; print(json.dumps({n: [str(robot_path(n)), "
+              "len(read_urdf(robot_path(n)).joints)] for n in URDF_ROBOTS}))")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    proc = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    found = json.loads(proc.stdout)
+    assert set(found) == {"ur5_robot", "panda_arm"}
+    assert all(joints >= 6 for _, joints in found.values())

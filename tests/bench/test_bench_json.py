@@ -84,7 +84,8 @@ def _check_run(stdout: str, added_to_cache: set[str]) -> None:
               if met not in (True, False, None)]
     assert isinstance(result["machine"]["cores"], int) and result["machine"]["cpu"]
     assert not wrong, "\n".join(wrong)
-    assert all(name == "locks" or name.startswith(("phantom_omni-", "_itogen_call-"))
+    assert all(name in ("locks", "toolchain") or name.startswith(("phantom_omni-",
+                                                                   "_itogen_call-"))
                for name in added_to_cache), sorted(added_to_cache)
 
 
