@@ -34,7 +34,9 @@ MODEL_BUILDERS = {
 
 @pytest.fixture(scope="session", autouse=True)
 def isolated_cache(tmp_path_factory) -> Path:
-    """Point ``ITOGEN_CACHE_DIR`` at a session temp folder: tests never touch the user's cache."""
+    """Point ``ITOGEN_CACHE_DIR`` at a session temp folder: tests never touch the user's cache.
+    Under pytest-xdist the folder is the worker's own (its ``tmp_path_factory`` is), so a test
+    that looks at what a command added to the cache sees no other worker's compiles."""
     cache = tmp_path_factory.mktemp("itogen-cache")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("ITOGEN_CACHE_DIR", str(cache))
