@@ -25,6 +25,17 @@ def robot_urdf(name: str) -> Path:
     return robot_path(name) if name in robot_names() else FIXTURES / f"{name}.urdf"
 
 
+def pinocchio_q(pm, q) -> np.ndarray:
+    """Pinocchio's configuration of joint angles ``q`` for its model ``pm``: a continuous joint
+    is (cos q, sin q)."""
+    out = np.empty(pm.nq)
+    for joint in pm.joints[1:]:
+        angle = q[joint.idx_v]
+        out[joint.idx_q:joint.idx_q + joint.nq] = (
+            (np.cos(angle), np.sin(angle)) if joint.nq == 2 else angle)
+    return out
+
+
 def run_itogen(*args, cwd, timeout=600, env=None) -> subprocess.CompletedProcess:
     """Run ``python -m itogen ARGS`` (the console script's module) in ``cwd``; ``env``: the
     variables to set beside the inherited ones."""

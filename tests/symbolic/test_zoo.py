@@ -17,7 +17,7 @@ import pytest
 
 from itogen.runtime.robots import robot_path
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
-from tests.helpers import FIXTURES, robot_urdf, workspace
+from tests.helpers import FIXTURES, pinocchio_q, robot_urdf, workspace
 
 pin = pytest.importorskip("pinocchio")
 
@@ -54,16 +54,6 @@ def _states(model, rng):
         yield (rng.uniform(lo, hi), rng.uniform(-2, 2, model.n), rng.uniform(-5, 5, model.n))
 
 
-def _pin_q(pm, q):
-    """Pinocchio's configuration of joint angles q: a continuous joint is (cos q, sin q)."""
-    out = np.empty(pm.nq)
-    for joint in pm.joints[1:]:
-        angle = q[joint.idx_v]
-        out[joint.idx_q:joint.idx_q + joint.nq] = (
-            (np.cos(angle), np.sin(angle)) if joint.nq == 2 else angle)
-    return out
-
-
 def _rel(a, b):
     return np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300)
 
@@ -85,7 +75,7 @@ def test_crba_rnea_aba_equal_pinocchio(robot):
     theta = model.param_nominal
     worst = {"M": 0.0, "N": 0.0, "aba": 0.0}
     for q, v, tau in _states(model, np.random.default_rng(0)):
-        M_ref, N_ref, a_ref = _reference(pm, D, _pin_q(pm, q), v, tau)
+        M_ref, N_ref, a_ref = _reference(pm, D, pinocchio_q(pm, q), v, tau)
         worst["M"] = max(worst["M"], _rel(np.array(M_f(q, theta)), M_ref))
         worst["N"] = max(worst["N"], _rel(np.array(N_f(q, v, theta)).ravel(), N_ref))
         a = np.array(psi(np.r_[q, v], tau, theta)).ravel()[model.n:]
@@ -158,7 +148,7 @@ def test_every_link_placement_and_jacobian_equal_pinocchio(robot):
         pose, jac = link_functions(model, link)
         fid = pm.getFrameId(link, pin.BODY)
         for q in qs:
-            q_pin = _pin_q(pm, q)
+            q_pin = pinocchio_q(pm, q)
             pin.computeJointJacobians(pm, data, q_pin)
             pin.framesForwardKinematics(pm, data, q_pin)
             ref = data.oMf[fid]
