@@ -15,7 +15,8 @@ from tests.import_graph import ROOT, cycles, import_nodes, imported_names, impor
 
 #: symbolic's layers, bottom to top: each imports only the ones before it and symbolic's own
 #: modules (kernels, entries, messages, progress), which import no layer.
-LAYERS = ("dynamics", "stochastic", "control", "sensitivity", "estimation", "force", "codegen")
+LAYERS = ("dynamics", "stochastic", "control", "sensitivity", "estimation", "identification",
+          "force", "codegen")
 #: runtime's capability folders (the ones runtime/core must not import), from the table.
 CAPABILITIES = capability_names()
 #: The names the folders had before they installed under ``itogen``.
