@@ -112,6 +112,15 @@ def test_theta_names_nominal_box_and_limits():
     assert np.allclose(pend.q_lower, -np.pi) and np.allclose(pend.q_upper, np.pi)
 
 
+def test_speed_and_effort_limits_are_read():
+    """UR5's <limit velocity="3.15" effort="150"> (the first joint's) reach the description."""
+    from itogen.symbolic.dynamics.models.urdf import read_urdf
+
+    joints = {j.name: j for j in read_urdf(robot_urdf("ur5_robot")).joints}
+    assert joints["shoulder_pan_joint"].velocity == pytest.approx(3.15)
+    assert joints["shoulder_pan_joint"].effort == pytest.approx(150.0)
+
+
 # -- bad URDFs: one line naming the element ---------------------------------------------------
 
 GOOD_LINK = ('<link name="{n}"><inertial><mass value="1"/><origin xyz="0 0 0.1"/>'

@@ -110,6 +110,8 @@ class Joint:
         continuous joint has none.
     effort : float or None
         Effort limit [N·m or N]; None or ≤ 0: none.
+    velocity : float or None
+        Speed limit [rad/s or m/s]; None or ≤ 0: none (an exciting trajectory keeps within it).
     damping : float
         Viscous friction [N·m·s/rad or N·s/m]; θ holds it.
     friction : float
@@ -128,6 +130,7 @@ class Joint:
     lower: float | None = None
     upper: float | None = None
     effort: float | None = None
+    velocity: float | None = None
     damping: float = 0.0
     friction: float = 0.0
     mimic: Mimic | None = None

@@ -141,6 +141,7 @@ def _parse_joint(el) -> Joint:
     return Joint(name=name, kind=kind, parent=parent.get("link"), child=child.get("link"),
                  rotation=R, translation=p, axis=axis, lower=lower, upper=upper,
                  effort=_scalar(limit, "effort", f"{where} <limit>"),
+                 velocity=_scalar(limit, "velocity", f"{where} <limit>"),
                  damping=_scalar(dyn, "damping", f"{where} <dynamics>", 0.0),
                  friction=_scalar(dyn, "friction", f"{where} <dynamics>", 0.0),
                  mimic=_mimic(el, where))
