@@ -36,6 +36,25 @@ def pinocchio_q(pm, q) -> np.ndarray:
     return out
 
 
+def tree_states(tree, count: int, seed: int):
+    """``count`` random states (q, q̇, q̈) of a kinematic tree, each K × n: q within its joints'
+    limits clipped to ±π, q̇ in ±2 and q̈ in ±5 per joint."""
+    rng = np.random.default_rng(seed)
+    lo = np.array([-np.pi if j.lower is None else max(j.lower, -np.pi) for j in tree.q_joints])
+    hi = np.array([np.pi if j.upper is None else min(j.upper, np.pi) for j in tree.q_joints])
+    return (rng.uniform(lo, hi, (count, tree.n)), rng.uniform(-2, 2, (count, tree.n)),
+            rng.uniform(-5, 5, (count, tree.n)))
+
+
+def pi_of_theta(theta) -> np.ndarray:
+    """A body's ten standard parameters of its log-Cholesky coordinates ``theta`` (numeric)."""
+    import casadi as ca
+
+    from itogen.symbolic.identification.consistency import parameters_of_log_cholesky
+
+    return np.array(ca.evalf(parameters_of_log_cholesky(ca.DM(np.asarray(theta, float))))).ravel()
+
+
 def run_itogen(*args, cwd, timeout=600, env=None) -> subprocess.CompletedProcess:
     """Run ``python -m itogen ARGS`` (the console script's module) in ``cwd``; ``env``: the
     variables to set beside the inherited ones."""

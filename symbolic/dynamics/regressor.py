@@ -31,13 +31,17 @@ FRICTION_FIELDS = ("f_v", "f_c", "f_o")
 V_EPS = 0.01
 
 
+def inertia_matrix(pi):
+    """I_o (3 × 3, symmetric) of the ten parameters ``pi`` (SX or DM)."""
+    xx, xy, yy, xz, yz, zz = (pi[k] for k in range(4, 10))
+    return ca.vertcat(ca.horzcat(xx, xy, xz), ca.horzcat(xy, yy, yz), ca.horzcat(xz, yz, zz))
+
+
 def spatial_inertia_of(pi):
     """The body-frame spatial inertia [[I_o, [h]×], [[h]×ᵀ, m 1]] (Featherstone 2.63 with
     h = m c and I_o = I_c + m [c]×[c]×ᵀ) of the ten parameters ``pi``: linear in them."""
-    m, hx, hy, hz, xx, xy, yy, xz, yz, zz = (pi[k] for k in range(10))
-    inertia = ca.vertcat(ca.horzcat(xx, xy, xz), ca.horzcat(xy, yy, yz), ca.horzcat(xz, yz, zz))
-    H = spatial.skew(ca.vertcat(hx, hy, hz))
-    return ca.vertcat(ca.horzcat(inertia, H), ca.horzcat(H.T, m * ca.SX.eye(3)))
+    H = spatial.skew(ca.vertcat(pi[1], pi[2], pi[3]))
+    return ca.vertcat(ca.horzcat(inertia_matrix(pi), H), ca.horzcat(H.T, pi[0] * ca.SX.eye(3)))
 
 
 def _parameters_of(inertia):

@@ -24,18 +24,15 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from itogen.symbolic.dynamics.regressor import inertia_matrix
+
 #: θ's entries per body, after ``<link name>.``.
 LOG_CHOLESKY_FIELDS = ("alpha", "d1", "d2", "d3", "s12", "s23", "s13", "t1", "t2", "t3")
 
 
-def _inertia_matrix(pi):
-    xx, xy, yy, xz, yz, zz = (pi[k] for k in range(4, 10))
-    return ca.vertcat(ca.horzcat(xx, xy, xz), ca.horzcat(xy, yy, yz), ca.horzcat(xz, yz, zz))
-
-
 def pseudo_inertia(pi):
     """J (4 × 4) of a body's ten standard parameters ``pi`` (SX or DM): linear in them."""
-    I_o = _inertia_matrix(pi)
+    I_o = inertia_matrix(pi)
     sigma = 0.5 * ca.trace(I_o) * ca.DM.eye(3) - I_o
     h = ca.vertcat(pi[1], pi[2], pi[3])
     return ca.vertcat(ca.horzcat(sigma, h), ca.horzcat(h.T, pi[0]))
@@ -101,6 +98,6 @@ def urdf_inertial_of(pi) -> tuple[float, np.ndarray, np.ndarray]:
     if not m > 0:
         raise ValueError(f"pi has mass {m!r}: a URDF inertial needs mass > 0")
     c = pi[1:4] / m
-    I_o = np.array(ca.evalf(_inertia_matrix(ca.DM(pi))))
+    I_o = np.array(ca.evalf(inertia_matrix(ca.DM(pi))))
     C = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
     return float(m), c, I_o - m * C @ C.T

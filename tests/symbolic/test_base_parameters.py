@@ -17,22 +17,14 @@ from itogen.symbolic.dynamics.regressor import (
     standard_parameters_function,
 )
 from itogen.symbolic.identification.base_parameters import base_parameters, stacked
-from tests.helpers import robot_urdf
+from tests.helpers import robot_urdf, tree_states
 
 STATES = 60
 
 
-def _states(tree, count, seed):
-    rng = np.random.default_rng(seed)
-    lo = np.array([max(-np.pi, j.lower if j.lower is not None else -np.pi) for j in tree.q_joints])
-    hi = np.array([min(np.pi, j.upper if j.upper is not None else np.pi) for j in tree.q_joints])
-    return (rng.uniform(lo, hi, (count, tree.n)), rng.uniform(-2, 2, (count, tree.n)),
-            rng.uniform(-5, 5, (count, tree.n)))
-
-
 def _base(name, seed=0, friction=True):
     tree = build_tree(read_urdf(robot_urdf(name)))
-    q, v, a = _states(tree, STATES, seed)
+    q, v, a = tree_states(tree, STATES, seed)
     W, names = stacked(regressor_function(tree), q, v, a), standard_names(tree)
     if friction:
         W = np.hstack([W, stacked(friction_regressor_function(tree.n), v)])
@@ -62,7 +54,7 @@ def test_base_parameters_reproduce_the_torques_on_states_not_stacked(name):
     _, other = _base(name, seed=7, friction=False)
     assert base.count == other.count < len(base.standard_names)
     pi = np.array(standard_parameters_function(tree)(tree.layout.nominal)).ravel()
-    q, v, a = _states(tree, 20, seed=99)
+    q, v, a = tree_states(tree, 20, seed=99)
     W = stacked(regressor_function(tree), q, v, a)
     tau = W @ pi
     np.testing.assert_allclose(W[:, list(base.independent)] @ base.base_of(pi), tau, rtol=0,

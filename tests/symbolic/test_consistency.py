@@ -20,10 +20,7 @@ from itogen.symbolic.identification.consistency import (
     pseudo_inertia,
     urdf_inertial_of,
 )
-from tests.helpers import robot_urdf
-
-THETA = ca.SX.sym("theta", 10)
-PI_OF_THETA = ca.Function("pi", [THETA], [parameters_of_log_cholesky(THETA)])
+from tests.helpers import pi_of_theta, robot_urdf
 
 
 def _bodies(name):
@@ -41,7 +38,7 @@ def _inertia_about_com(pi):
 def test_every_theta_is_a_real_body(theta):
     """Mass > 0, and the inertia about the centre of mass positive definite and within the
     triangle inequality (I_xx + I_yy ≥ I_zz for its principal moments)."""
-    pi = np.array(PI_OF_THETA(theta)).ravel()
+    pi = pi_of_theta(theta)
     assert pi[0] > 0
     moments = np.linalg.eigvalsh(_inertia_about_com(pi))
     scale = max(moments.max(), 1e-300)
@@ -53,7 +50,7 @@ def test_every_theta_is_a_real_body(theta):
 def test_every_urdf_body_is_one_theta(name):
     """π → θ → π is the identity to 1e-12 on each body of the URDF."""
     for pi in _bodies(name):
-        back = np.array(PI_OF_THETA(log_cholesky_of(pi))).ravel()
+        back = pi_of_theta(log_cholesky_of(pi))
         np.testing.assert_allclose(back, pi, rtol=0, atol=1e-12 * np.max(np.abs(pi)))
 
 
@@ -67,6 +64,7 @@ def test_a_body_outside_the_triangle_inequality_is_refused():
 def test_the_divergence_is_zero_at_its_prior_only_and_flat_there():
     pi0 = _bodies("ur5_robot")[2]
     J0 = np.array(ca.evalf(pseudo_inertia(ca.DM(pi0))))
+    THETA = ca.SX.sym("theta", 10)
     D = ca.Function("D", [THETA], [log_det_divergence(pseudo_inertia(
         parameters_of_log_cholesky(THETA)), J0)])
     grad = ca.Function("g", [THETA], [ca.gradient(D(THETA), THETA)])

@@ -20,9 +20,9 @@ from itogen.symbolic.dynamics.regressor import (
 from itogen.symbolic.identification.base_parameters import base_parameters, stacked
 from itogen.symbolic.identification.consistency import (
     log_cholesky_of,
-    parameters_of_log_cholesky,
 )
 from itogen.symbolic.identification.consistent_fit import consistent_fit
+from tests.helpers import pi_of_theta, robot_urdf
 
 SIGMA = 1e-3                                              # [N·m]
 OPTIONS = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
@@ -31,7 +31,7 @@ OPTIONS = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
 
 @pytest.fixture(scope="module")
 def pendulum():
-    tree = build_tree(read_urdf(_urdf()))
+    tree = build_tree(read_urdf(robot_urdf("double_pendulum")))
     Y, Yf = regressor_function(tree), friction_regressor_function(tree.n)
 
     def W_of(seed, count):
@@ -40,19 +40,12 @@ def pendulum():
         return np.hstack([stacked(Y, q, v, a), stacked(Yf, v)])
 
     prior = np.array(standard_parameters_function(tree)(tree.layout.nominal)).ravel()
-    theta = ca.SX.sym("t", 10)
-    pi_of = ca.Function("pi", [theta], [parameters_of_log_cholesky(theta)])
     rng = np.random.default_rng(11)
-    truth = np.concatenate([np.array(pi_of(log_cholesky_of(b) + rng.normal(0, 0.3, 10))).ravel()
+    truth = np.concatenate([pi_of_theta(log_cholesky_of(b) + rng.normal(0, 0.3, 10))
                             for b in prior.reshape(-1, 10)])
     friction = np.array([0.02, 0.01, 0.005, 0.015, 0.008, -0.004])
     base = base_parameters(W_of(0, 60), standard_names(tree) + friction_names(tree))
     return W_of, prior, np.concatenate([truth, friction]), base
-
-
-def _urdf():
-    from tests.helpers import robot_urdf
-    return robot_urdf("double_pendulum")
 
 
 def _solve(W, tau, prior, weight):

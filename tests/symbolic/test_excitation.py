@@ -46,11 +46,7 @@ def test_the_series_derivatives_are_the_time_derivatives_and_it_is_periodic():
 
 
 def test_rest_constraints_mean_rest_at_the_start():
-    x = np.random.default_rng(1).normal(size=SERIES.size)
-    a, b = SERIES.split(x)
-    a[:, 0] -= a.sum(axis=1)                          # Σ_l a_jl = 0
-    b[:, 0] -= b @ np.arange(1, SERIES.harmonics + 1)  # Σ_l l b_jl = 0
-    x = np.concatenate([a.ravel(), b.ravel()])
+    x = _rest_projection(np.random.default_rng(1).normal(size=SERIES.size))
     np.testing.assert_allclose(np.array(ca.evalf(SERIES.rest(ca.DM(x)))).ravel(), 0, atol=1e-12)
     _, qd, qdd = SERIES.function()(x, np.zeros(2), 0.0)
     assert np.max(np.abs(np.array(qd))) < 1e-12 and np.max(np.abs(np.array(qdd))) < 1e-12
@@ -75,6 +71,7 @@ def pendulum():
 
 
 def _rest_projection(x):
+    """x moved to rest at both ends: Σ_l a_jl = 0 and Σ_l l b_jl = 0 through the first harmonic."""
     a, b = SERIES.split(np.array(x, float))
     a[:, 0] -= a.sum(axis=1)
     b[:, 0] -= b @ np.arange(1, SERIES.harmonics + 1)

@@ -25,7 +25,7 @@ from itogen.symbolic.dynamics.regressor import (
     standard_names,
     standard_parameters_function,
 )
-from tests.helpers import pinocchio_q, robot_urdf
+from tests.helpers import pinocchio_q, robot_urdf, tree_states
 
 pin = pytest.importorskip("pinocchio")
 
@@ -37,13 +37,6 @@ PINOCCHIO = ("double_pendulum", "ur5_robot", "panda_arm", "chain_prismatic", "ki
 OWN = (*PINOCCHIO, "mimic_chain")
 N_STATES = 10
 TOL = 1e-12
-
-
-def _states(tree, rng):
-    lo = np.array([-np.pi if j.lower is None else max(j.lower, -np.pi) for j in tree.q_joints])
-    hi = np.array([np.pi if j.upper is None else min(j.upper, np.pi) for j in tree.q_joints])
-    for _ in range(N_STATES):
-        yield (rng.uniform(lo, hi), rng.uniform(-2, 2, tree.n), rng.uniform(-5, 5, tree.n))
 
 
 @pytest.fixture(scope="module", params=PINOCCHIO)
@@ -60,7 +53,7 @@ def test_regressor_equals_pinocchios(pinocchio_pair):
     assert pm.nv == tree.n
     assert [pm.names[i] for i in range(1, pm.njoints)] == [j.name for j in tree.joints]
     Y_fun, data = regressor_function(tree), pm.createData()
-    for q, v, a in _states(tree, np.random.default_rng(0)):
+    for q, v, a in zip(*tree_states(tree, N_STATES, seed=0), strict=True):
         ours = np.array(Y_fun(q, v, a))
         theirs = pin.computeJointTorqueRegressor(pm, data, pinocchio_q(pm, q), v, a)
         assert ours.shape == theirs.shape
@@ -85,7 +78,7 @@ def test_regressor_times_parameters_is_m_qdd_plus_n(name):
     phi = nominal_friction(tree)
     phi[1::3] = 0.0
     Y_fun, Yf_fun = regressor_function(tree), friction_regressor_function(tree.n)
-    for q, v, a in _states(tree, np.random.default_rng(1)):
+    for q, v, a in zip(*tree_states(tree, N_STATES, seed=1), strict=True):
         M, N = model.M(q), np.asarray(model.N(q, v)).ravel()
         expected = M @ a + N
         got = np.array(Y_fun(q, v, a)) @ pi + np.array(Yf_fun(v)) @ phi

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-import casadi as ca
 import numpy as np
 import pytest
 
@@ -14,19 +13,16 @@ from itogen.symbolic.dynamics.models.urdf import read_urdf
 from itogen.symbolic.dynamics.regressor import standard_parameters_function
 from itogen.symbolic.identification.consistency import (
     log_cholesky_of,
-    parameters_of_log_cholesky,
 )
 from itogen.symbolic.identification.urdf_out import (
     body_inertials,
     identified_urdf,
     link_parameters,
 )
-from tests.helpers import robot_urdf
+from tests.helpers import pi_of_theta, robot_urdf
 
 pin = pytest.importorskip("pinocchio")
 
-THETA = ca.SX.sym("theta", 10)
-PI_OF_THETA = ca.Function("pi", [THETA], [parameters_of_log_cholesky(THETA)])
 
 
 def _pi(tree):
@@ -38,7 +34,7 @@ def _perturbed(pi, seed):
     rng, out = np.random.default_rng(seed), pi.copy().reshape(-1, 10)
     for k, body in enumerate(out):
         theta = log_cholesky_of(body) + rng.normal(0, 0.1, 10)
-        out[k] = np.array(PI_OF_THETA(theta)).ravel()
+        out[k] = pi_of_theta(theta)
     return out.ravel()
 
 
@@ -97,7 +93,7 @@ def test_a_merged_link_keeps_its_values_when_the_rest_is_a_real_body(tmp_path):
 
     theta = log_cholesky_of(links["panda_hand"])
     theta[0] -= 0.001
-    pi[b] = np.array(PI_OF_THETA(theta)).ravel()
+    pi[b] = pi_of_theta(theta)
     text, notes = _write_and_check(path, tree, pi.ravel(), tmp_path)
     assert notes == ["panda_hand: folded into panda_link7 (the rest of the body was not a "
                      "real body alone)"]
