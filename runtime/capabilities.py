@@ -110,6 +110,15 @@ CAPABILITIES: tuple[Capability, ...] = (
                "encoders and commanded torques", "itogen force --urdf ur5_robot --data rec.csv",
                "docs/force.md",
                report=(("force at a link", "itogen.runtime.force.report:section_force"),)),
+    Capability("identification", "identify", "an arm's inertial and friction parameters from "
+               "its own record, with σ, written back as a URDF",
+               "itogen identify --urdf cad.urdf --data rec.csv --validate val.csv --out ident_ml",
+               "docs/identification.md",
+               report=(("identification", "itogen.runtime.identification.report:"
+                        "section_identification"),)),
+    Capability("identification", "excite", "a periodic trajectory that excites every base "
+               "parameter, within the URDF's limits", "itogen excite --urdf ur5_robot "
+               "--seconds 10 --out ur5_excite", "docs/identification.md"),
     Capability("bench", "bench", "how fast the generated code runs, beside its baselines",
                "itogen bench --quick", "docs/bench.md",
                report=(("performance", "itogen.runtime.bench.report:section_performance"),)),

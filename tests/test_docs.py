@@ -72,6 +72,9 @@ SLOW = {
     "itogen bench",
     "itogen reproduce --quick",
     "itogen reproduce",
+    "itogen identify --urdf cad.urdf --data rec.csv --validate val.csv --out ident_ml",
+    "itogen force --urdf ident/identified.urdf --data val.csv",
+    "itogen excite --urdf ur5_robot --seconds 10 --out ur5_excite",
 }
 
 FENCE = re.compile(r"^```([^\n]*)\n(.*?)^```[ \t]*$", re.M | re.S)

@@ -1,0 +1,189 @@
+"""The ``itogen identify`` job: a robot's base parameters from its own record, by IDIM-WLS, by
+the physically consistent fit, or by maximum likelihood through the force EKF, each with its σ,
+and the torque they predict on a validation record beside the URDF's."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.identification.least_squares import (
+    WEIGHTS,
+    filtered,
+    scaled_condition,
+    solve_consistent,
+    wls,
+)
+from itogen.runtime.identification.model import IdentificationModel
+from itogen.runtime.identification.result import (
+    Identified,
+    prediction_error,
+    validation_series,
+)
+
+METHODS = ("ml", "consistent", "wls")
+#: Without ``--validate``, this share of the record's end is held out to validate on.
+HOLD_OUT = 0.25
+#: A base parameter whose column of the record's (column-scaled) W_b lies within this
+#: relative distance of the others' span is not excited by the record.
+EXCITED_TOL = 1e-6
+#: A record whose every joint moves less than this [rad or m] is still.
+STILL = 1e-3
+
+
+def unexcited(model: IdentificationModel, W_b: np.ndarray) -> list[int]:
+    """The base parameters (indices) the record's W_b does not excite: pivoted by column
+    norm, a column within :data:`EXCITED_TOL` of the span of those kept before it."""
+    from itogen.symbolic.identification.base_parameters import base_parameters
+
+    names = [f"b{k}" for k in range(W_b.shape[1])]
+    norms = np.linalg.norm(W_b, axis=0)
+    A = W_b / np.where(norms > 0, norms, 1.0)
+    if A.shape[0] < A.shape[1]:
+        return list(range(W_b.shape[1]))
+    found = base_parameters(A, names, tol=EXCITED_TOL)
+    return sorted(set(found.dependent) | set(found.unidentifiable))
+
+
+def split(rec, validation):
+    """(fit record, validation record, how the validation was chosen)."""
+    if validation is not None:
+        return rec, validation, "the --validate record"
+    from itogen.runtime.force.record import ForceRecord
+
+    cut = int(round(len(rec.t) * (1 - HOLD_OUT)))
+
+    def part(s):
+        return ForceRecord(t=rec.t[s], q=rec.q[s], tau=rec.tau[s], dt=rec.dt,
+                           tau_ext=None if rec.tau_ext is None else rec.tau_ext[s])
+
+    return (part(slice(0, cut)), part(slice(cut, None)),
+            f"the record's last {HOLD_OUT:.0%} (held out: t ≥ {rec.t[cut]:g} s)")
+
+
+def _full_base(model, beta_fit, fitted, prior_base):
+    beta = prior_base.copy()
+    beta[fitted] = beta_fit
+    return beta
+
+
+def identify(model: IdentificationModel, rec, validation=None, *, method: str = "ml",
+             filter_model=None, payload: str | None = None, progress=None) -> Identified:
+    """Identify ``model``'s parameters from the force record ``rec`` (t, q, τ); the module's
+    docstring names the methods. ``filter_model`` (a
+    :class:`~runtime.identification.likelihood.FilterModel`) is needed by ``ml``."""
+    if method not in METHODS:
+        raise ItogenError.naming(f"{{method}} must be one of {', '.join(METHODS)}, not "
+                                 f"{method!r}")
+    clock = time.perf_counter()
+    fit_rec, val_rec, how = split(rec, validation)
+    F, V = (filtered(r.t, r.q, r.tau, r.dt) for r in (fit_rec, val_rec))
+    n, base = model.n, model.base
+    W = model.stacked(F.q, F.qd, F.qdd)
+    columns = list(base.independent)
+    prior_base = base.base_of(model.prior)
+    if payload is not None:
+        from itogen.runtime.identification.payload import identify_payload
+
+        return identify_payload(model, payload, F, V, W, method=method, how=how,
+                                filter_model=filter_model, fit_rec=fit_rec, clock=clock)
+    W_b = W[:, columns]
+    hidden = unexcited(model, W_b)
+    fitted = [k for k in range(base.count) if k not in hidden]
+    y = F.tau.reshape(-1) - W_b[:, hidden] @ prior_base[hidden]
+    ls = wls(W_b[:, fitted], y, n)
+    notes = []
+    if hidden:
+        notes.append("not excited by the record, kept at the URDF's values: "
+                     + "; ".join(base.names[k] for k in hidden))
+    sigma = [None] * base.count
+    if method == "wls":
+        beta = _full_base(model, ls.beta, fitted, prior_base)
+        p = base.standard_of(beta, model.prior)
+        for k, s in zip(fitted, np.sqrt(np.diag(ls.cov))):
+            sigma[k] = float(s)
+        extra = {"residual_sigma_Nm": ls.sigma_joint.tolist()}
+    else:
+        weights = np.tile(1 / ls.sigma_joint, len(F.t))
+        Ww, yw = W * weights[:, None], F.tau.reshape(-1) * weights
+        tried, best, start = [], None, None
+        for lam in WEIGHTS:
+            p_lam, start = solve_consistent(Ww, yw, model.prior, model.inertial,
+                                            weight=lam * len(F.t), start=start)
+            err = prediction_error(model, V, p_lam)["relative_overall"]
+            tried.append({"weight": lam, "validation_relative_error": err})
+            if best is None or err < best[0]:
+                best = (err, lam, p_lam, start)
+        _, lam, p, x_best = best
+        extra = {"prior_weight": lam, "prior_weights_tried": tried,
+                 "residual_sigma_Nm": ls.sigma_joint.tolist()}
+        if method == "consistent":
+            for k, s in zip(fitted, np.sqrt(np.diag(ls.cov))):
+                sigma[k] = float(s)
+            notes.append("σ: the data term's CRLB (W_bᵀ Σ⁻¹ W_b)⁻¹ at the fit; the prior "
+                         "narrows it further")
+        else:
+            p, extra_ml, sigma = _maximum_likelihood(model, filter_model, fit_rec, p, lam,
+                                                     fitted, progress)
+            extra.update(extra_ml)
+            notes.append("friction offsets f_o: the consistent fit's (the filter's τ_ext "
+                         "states carry a constant torque alike; no CRLB)")
+    beta = base.base_of(p)
+    summary = {"method": method, "validation": how, "samples_fit": int(len(fit_rec.t)),
+               "samples_validation": int(len(val_rec.t)),
+               "condition_number": ls.condition,
+               "condition_number_unweighted": scaled_condition(W_b[:, fitted]),
+               "unexcited": [base.names[k] for k in hidden], "notes": notes, **extra}
+    result = Identified(method=method, p=p, base=beta, base_sigma=sigma, summary=summary)
+    result.validation = {"input_urdf": prediction_error(model, V, model.prior),
+                         "identified": prediction_error(model, V, p)}
+    result.summary["time_s"] = time.perf_counter() - clock
+    result.series = validation_series(model, V, p, sigma)
+    return result
+
+
+def _maximum_likelihood(model, fm, rec, p_start, lam, fitted, progress):
+    """``ml``: the likelihood's Gauss–Newton from the consistent fit, each step a consistent
+    least squares with the same prior weight; σ from the CRLB."""
+    from itogen.runtime.force.run import fit_windows
+    from itogen.runtime.identification.likelihood import crlb, maximum_likelihood
+
+    if fm is None:
+        raise ValueError("the ml method needs the arm's filter model")
+    n, P, inertial = model.n, len(model.prior), model.inertial
+    offsets = [inertial + 3 * j + 2 for j in range(n)]
+    free = np.array([k for k in range(P) if k not in offsets])
+
+    def solve(A, b, p):
+        Wfull = np.zeros((A.shape[0], P))
+        Wfull[:, free] = A
+        return solve_consistent(Wfull, b, model.prior, inertial, weight=lam * len(rec.t),
+                                fixed={k: p[k] for k in offsets})[0]
+
+    def valid(p):
+        from itogen.runtime.identification.urdf_parameters import real_bodies
+
+        return not np.any(p[inertial:].reshape(-1, 3)[:, :2] < 0) and all(
+            real_bodies(model, p))
+
+    out = maximum_likelihood(fm, model.stacked, p_start, rec.q, rec.tau, rec.dt, free=free,
+                             solve=solve, valid=valid, windows=fit_windows(len(rec.t)),
+                             progress=progress)
+    columns = list(model.base.independent)
+    position = {k: i for i, k in enumerate(free)}
+    seen = [c for c in (columns[k] for k in fitted) if c in position]
+    cov = crlb(out["A"], [position[c] for c in seen])
+    sigma = [None] * model.base.count
+    std = dict(zip(seen, np.sqrt(np.clip(np.diag(cov), 0, None))))
+    for k, c in enumerate(columns):
+        if c in std:
+            sigma[k] = float(std[c])
+    lv = out["levels"]
+    extra = {"noise_levels": lv.as_dict(), "noise_levels_log_std": {
+        k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in out["log_std"].items()},
+        "negative_log_likelihood": out["history"], "iterations": out["iterations"],
+        "step_lengths": out["steps"],
+        "scoring_steps": out["scoring_steps"]}
+    return out["p"], extra, sigma

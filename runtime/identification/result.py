@@ -1,0 +1,42 @@
+"""What ``itogen identify`` finds, and how well it predicts the validation record's torque."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from itogen.runtime.identification.least_squares import Filtered
+
+
+@dataclass
+class Identified:
+    """What ``identify`` found: the standard parameters ``p`` (π then φ), the base values and
+    their σ (None where the method gives none), and the figures of the JSON."""
+
+    method: str
+    p: np.ndarray
+    base: np.ndarray
+    base_sigma: list
+    summary: dict = field(default_factory=dict)
+    validation: dict = field(default_factory=dict)
+
+
+def prediction_error(model, F: Filtered, p) -> dict:
+    """RMS of the measured (low-passed) τ less W p on a filtered record, per joint [N·m],
+    and relative to the measured torque's RMS."""
+    e = F.tau - model.torque(F.q, F.qd, F.qdd, p)
+    rms = np.sqrt(np.mean(e ** 2, axis=0))
+    scale = np.sqrt(np.mean(F.tau ** 2, axis=0))
+    return {"rms_Nm": rms.tolist(), "relative": (rms / np.maximum(scale, 1e-12)).tolist(),
+            "relative_overall": float(np.linalg.norm(e) / max(np.linalg.norm(F.tau), 1e-300))}
+
+
+def validation_series(model, V: Filtered, p, sigma) -> dict:
+    """Measured and predicted τ on the validation record, and the prediction's 1σ from the
+    base parameters' σ (taken independent)."""
+    W_b = model.stacked(V.q, V.qd, V.qdd)[:, list(model.base.independent)]
+    s = np.array([0.0 if v is None else v for v in sigma])
+    band = np.sqrt((W_b ** 2) @ (s ** 2)).reshape(-1, model.n)
+    return {"t": V.t, "measured": V.tau, "predicted": model.torque(V.q, V.qd, V.qdd, p),
+            "input": model.torque(V.q, V.qd, V.qdd), "band": band}

@@ -1,0 +1,239 @@
+"""``itogen identify`` as a user runs it, on the double pendulum: a CAD guess (masses ±20 %,
+centres ±1.5 cm, inertias ±30 %, no friction) identified back from records of the true arm (with
+viscous friction) driven by the guess in closed loop; what DIR holds; the identified URDF read by
+itogen and by Pinocchio and used by other commands; bad records refused in one line."""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from itogen.runtime.force.record import ForceRecord, write_force_record
+from itogen.runtime.identification.identify import identify
+from itogen.runtime.identification.model import identification_model
+from itogen.runtime.identification.payload import moved
+from itogen.runtime.identification.report import mass_matrix_error
+from itogen.runtime.identification.urdf_parameters import theta_of
+from itogen.symbolic.dynamics.regressor import standard_parameters_function
+from tests.core.test_records import assert_refused
+from tests.helpers import robot_urdf, run_itogen
+
+PENDULUM = robot_urdf("double_pendulum")
+
+
+@pytest.fixture(scope="module")
+def case(tmp_path_factory):
+    from itogen.runtime.identification.simulate import identification_case
+
+    return identification_case(PENDULUM, tmp_path_factory.mktemp("identify"), seconds=6.0)
+
+
+@pytest.mark.parametrize("robot", ["double_pendulum", "ur5_robot", "panda_arm"])
+def test_theta_of_the_urdfs_own_parameters_is_its_theta(robot):
+    model = identification_model(robot_urdf(robot))
+    theta, f_c, f_o = theta_of(model, model.prior)
+    np.testing.assert_allclose(theta, model.tree.layout.nominal, atol=1e-15)
+    pi = np.array(standard_parameters_function(model.tree)(theta)).ravel()
+    np.testing.assert_allclose(pi, model.prior[:model.inertial], atol=1e-15)
+    assert not np.any(f_o)
+
+
+def test_a_payload_moved_to_the_body_frame_is_the_parallel_axis_theorem():
+    rng = np.random.default_rng(0)
+    R, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    R *= np.sign(np.linalg.det(R))
+    p, r, m = rng.normal(size=3), rng.normal(size=3), 1.7       # a point mass m at r
+    pi = np.r_[m, m * r, 0, 0, 0, 0, 0, 0]
+    I = m * (r @ r * np.eye(3) - np.outer(r, r))
+    pi[4:] = I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2]
+    s = R @ r + p
+    J = m * (s @ s * np.eye(3) - np.outer(s, s))
+    expected = np.r_[m, m * s, J[0, 0], J[0, 1], J[1, 1], J[0, 2], J[1, 2], J[2, 2]]
+    np.testing.assert_allclose(moved(pi, R, p), expected, atol=1e-12)
+
+
+def test_open_loop_torques_without_noise_give_the_true_base_parameters(case):
+    """A smooth trajectory and its exact torques τ = W(q, q̇, q̈) p: the low-pass leaves it (its
+    frequencies are far below the cut-off) and the central differences are exact to
+    O((ω Δ)²), so WLS gets the truth's base parameters back."""
+    from itogen.runtime.identification.simulate import multisine
+
+    truth, cad = case["truth"], case["cad"]
+    t, q, qd, qdd = multisine(truth.limits, 6.0, seed=3)
+    exact = ForceRecord(t=t, q=q, tau=truth.torque(q, qd, qdd), dt=1e-3)
+    result = identify(cad, exact, method="wls")
+    expected = cad.base.base_of(truth.prior)
+    assert np.abs(result.base - expected).max() < 1e-4 * np.abs(expected).max()
+
+
+@pytest.fixture(scope="module")
+def identified(case):
+    """``identify --method consistent`` and ``--method wls`` on the records, as a user runs it."""
+    out = {}
+    for method in ("consistent", "wls"):
+        proc = run_itogen("identify", "--urdf", "cad.urdf", "--data", "rec.csv", "--validate",
+                          "val.csv", "--method", method, "--out", f"out_{method}", "--json",
+                          cwd=case["folder"])
+        assert proc.returncode == 0, proc.stderr
+        out[method] = (json.loads(proc.stdout), case["folder"] / f"out_{method}")
+    return out
+
+
+def test_the_outputs_are_written_and_the_summary_names_what_it_found(identified, case):
+    summary, folder = identified["consistent"]
+    assert sorted(p.name for p in folder.iterdir()) == ["identified.urdf", "identify.json",
+                                                        "identify.png"]
+    assert json.loads((folder / "identify.json").read_text()) == summary
+    base = summary["base_parameters"]
+    assert base["count"] == 12 == len(base["names"]) == len(base["values"]) == len(base["sigma"])
+    assert all(s is not None and s > 0 for s in base["sigma"])
+    assert set(summary["friction"]) == {"joint1", "joint2"}
+    assert summary["real_bodies"] == {"link1": True, "link2": True}
+    assert summary["condition_number"] > 1
+    assert summary["time_s"] > 0
+    for method in ("consistent", "wls"):
+        errors = identified[method][0]["validation_error"]
+        assert (errors["identified"]["relative_overall"]
+                < errors["input_urdf"]["relative_overall"]), method
+
+
+@pytest.fixture(scope="module")
+def by_likelihood(case):
+    """``--method ml`` in-process, its filter the packaged URDF's generated code (the same
+    tree as cad.urdf, θ an input)."""
+    from itogen.runtime.identification.likelihood import FilterModel
+
+    gen, cad = case["gen"], case["cad"]
+    fm = FilterModel(step=gen.fast("force_observer_step"), chunked=gen.fast("force_filter_nll"),
+                     theta_of=lambda p: theta_of(cad, p))
+    return identify(cad, case["rec_record"], case["val_record"], method="ml", filter_model=fm)
+
+
+def test_maximum_likelihood_recovers_the_arm_with_an_honest_sigma(by_likelihood, case):
+    """Closed loop with torque noise: ML through the filter halves the guess's M(q) error at
+    least, its base parameters lie within their CRLB σ of the truth as often as a Gaussian
+    would say (median |z| near 0.67), and σ_q is the record's."""
+    truth, cad = case["truth"], case["cad"]
+    result = by_likelihood
+    assert (mass_matrix_error(cad, result.p, truth)
+            < 0.5 * mass_matrix_error(cad, cad.prior, truth))
+    expected = cad.base.base_of(truth.prior)
+    z = [(b - e) / s for b, e, s in zip(result.base, expected, result.base_sigma, strict=True)
+         if s is not None]
+    assert len(z) >= 10
+    assert np.median(np.abs(z)) < 1.5, z
+    assert result.summary["noise_levels"]["sigma_q"] == pytest.approx(1e-4, rel=0.2)
+    history = result.summary["negative_log_likelihood"]
+    assert history[-1] < history[0]
+
+
+def test_least_squares_on_closed_loop_torques_is_biased_beside_the_likelihood(
+        by_likelihood, identified, case):
+    """IDIM-WLS sees the commanded τ, not the noise the plant felt: its M(q) is worse than
+    maximum likelihood's on the same record, and its σ far too small (median |z| above 3)."""
+    truth, cad = case["truth"], case["cad"]
+    summary = identified["wls"][0]
+    values = np.array(summary["base_parameters"]["values"])
+    sigma = np.array(summary["base_parameters"]["sigma"], float)
+    p = np.array([summary["standard_parameters"][name] for name in cad.names])
+    assert (mass_matrix_error(cad, p, truth)
+            > mass_matrix_error(cad, by_likelihood.p, truth))
+    z = (values - cad.base.base_of(truth.prior)) / sigma
+    assert np.median(np.abs(z)) > 3
+
+
+def test_the_identified_urdf_changes_only_inertials_and_dynamics(identified, case):
+    import pinocchio as pin
+
+    path = identified["consistent"][1] / "identified.urdf"
+    before, after = (ET.parse(p).getroot() for p in (case["folder"] / "cad.urdf", path))
+    for tag in ("joint", "link"):
+        assert ([e.get("name") for e in before.iter(tag)]
+                == [e.get("name") for e in after.iter(tag)])
+    for a, b in zip(before.iter("joint"), after.iter("joint"), strict=True):
+        for child in ("origin", "axis", "limit", "parent", "child"):
+            ea, eb = a.find(child), b.find(child)
+            assert (ea is None) == (eb is None) and (ea is None or ea.attrib == eb.attrib)
+    summary = identified["consistent"][0]
+    model = pin.buildModelFromUrdf(str(path))
+    for name, link in summary["links"].items():
+        inertia = model.inertias[model.getJointId(
+            next(j.get("name") for j in after.iter("joint")
+                 if j.find("child").get("link") == name))]
+        assert abs(inertia.mass - link["mass"]) < 1e-12 * link["mass"]
+        np.testing.assert_allclose(inertia.lever, link["com"], atol=1e-12)
+    assert "f_o" in path.read_text()
+
+
+def test_wls_reports_links_that_are_not_real_bodies_and_keeps_their_inertials(identified):
+    summary, folder = identified["wls"]
+    fake = [link for link, real in summary["real_bodies"].items() if not real]
+    for link in fake:
+        assert any(note.startswith(f"{link}:") for note in summary["notes"])
+
+
+def test_the_identified_urdf_works_in_other_commands(identified, case):
+    path = identified["consistent"][1] / "identified.urdf"
+    proc = run_itogen("force", "--urdf", path, "--data", "val.csv", "--sigma-q", "1e-4",
+                      cwd=case["folder"])
+    assert proc.returncode == 0, proc.stderr
+    proc = run_itogen("simulate", "--urdf", path, "--law", "fixed", "--seeds", "1",
+                      cwd=case["folder"])
+    assert proc.returncode == 0, proc.stderr
+
+
+def _write(folder, name, record, joints=("joint1", "joint2")):
+    return write_force_record(folder / name, record, list(joints))
+
+
+@pytest.mark.parametrize("problem", ["nan", "joints", "short", "backwards", "contact",
+                                     "still"])
+def test_bad_records_are_refused_in_one_line_and_nothing_is_written(problem, case, tmp_path):
+    rec = case["rec_record"]
+    t, q, tau = rec.t.copy(), rec.q.copy(), rec.tau.copy()
+    path, needle = tmp_path / "bad.csv", {"nan": "non-finite", "joints": "not among",
+                                          "short": "too few", "backwards": "does not increase",
+                                          "contact": "contact", "still": "still"}[problem]
+    if problem == "nan":
+        q[100, 1] = np.nan
+    if problem in ("short",):
+        t, q, tau = t[:40], q[:40], tau[:40]
+    if problem == "backwards":
+        t[50] = t[48]
+    if problem == "still":
+        q[:] = q[0]
+    ext = None
+    if problem == "contact":
+        ext = np.zeros_like(q)
+        ext[200:300, 0] = 1.0
+    record = ForceRecord(t=t, q=q, tau=tau, dt=rec.dt, tau_ext=ext)
+    if problem == "joints":
+        text = _write(tmp_path, "ok.csv", record).read_text().replace("q_1", "q_elbow", 1)
+        path.write_text(text)
+    else:
+        _write(tmp_path, "bad.csv", record)
+    out = tmp_path / "out"
+    proc = run_itogen("identify", "--urdf", case["folder"] / "cad.urdf", "--data", path,
+                      "--method", "wls", "--out", out, cwd=tmp_path)
+    assert_refused(proc, needle)
+    assert not out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+
+
+def test_a_joint_held_still_is_named_and_keeps_the_urdfs_values(case):
+    rec = case["rec_record"]
+    q = rec.q.copy()
+    q[:, 1] = q[0, 1]                      # joint 2 never moves
+    still = ForceRecord(t=rec.t, q=q, tau=rec.tau, dt=rec.dt)
+    cad = case["cad"]
+    result = identify(cad, still, method="wls")
+    hidden = result.summary["unexcited"]
+    # link 2 still moves with joint 1, as one rigid body: only joint 2's velocity terms hide
+    assert hidden == ["joint2.f_v", "joint2.f_c"]
+    prior = cad.base.base_of(cad.prior)
+    for name in hidden:
+        k = cad.base.names.index(name)
+        assert result.base[k] == pytest.approx(prior[k], rel=1e-9, abs=1e-12)
