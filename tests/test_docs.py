@@ -39,6 +39,8 @@ PAGES = {p.relative_to(ROOT).as_posix(): p
 
 #: A shown command → the form the default run uses instead (the shown form runs in the slow test).
 QUICK = {
+    "itogen excite --urdf ur5_robot --seconds 10 --out ur5_excite":
+        "itogen excite --urdf double_pendulum --seconds 2 --out ur5_excite",
     "itogen simulate --urdf ur5_robot --law fixed":
         "itogen simulate --urdf double_pendulum --law fixed --seeds 2",
     "itogen simulate --scenario test-a":
@@ -74,7 +76,6 @@ SLOW = {
     "itogen reproduce",
     "itogen identify --urdf cad.urdf --data rec.csv --validate val.csv --out ident_ml",
     "itogen force --urdf ident/identified.urdf --data val.csv",
-    "itogen excite --urdf ur5_robot --seconds 10 --out ur5_excite",
 }
 
 FENCE = re.compile(r"^```([^\n]*)\n(.*?)^```[ \t]*$", re.M | re.S)
