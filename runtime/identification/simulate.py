@@ -13,8 +13,9 @@ import numpy as np
 
 from itogen.runtime.force.record import ForceRecord
 
-#: The PD's bandwidth [rad/s] (Kp = ω² M_jj, Kd = 2ω M_jj at the start posture) and the
-#: encoders' low-passed difference for its velocity [Hz].
+#: The PD's bandwidth [rad/s] (through the guess's M(q): τ_PD = M(z)(ω² e + 2ω ė), which
+#: decouples the joints as a computed-torque law does) and the encoders' low-passed
+#: difference for its velocity [Hz].
 OMEGA = 20.0
 VELOCITY_CUTOFF = 30.0
 SUBSTEPS = 8
@@ -48,18 +49,17 @@ def multisine(limits, seconds: float, *, dt: float = 1e-3, seed: int = 0, share:
     return t, q, qd, qdd
 
 
-def simulate_record(plant, theta, coulomb, feedforward, M0, reference, *, sigma_q: float,
+def simulate_record(plant, theta, coulomb, feedforward, mass, reference, *, sigma_q: float,
                     sigma_w: float, seed: int = 0, v_eps: float = 1e-2) -> ForceRecord:
     """The record (t, z, τ) of the true arm (``plant``: its generated ``psi`` as a fast
     callable, ``theta`` its θ, ``coulomb`` its f_c per joint) tracking ``reference`` (t, q_d,
     q̇_d, q̈_d) by τ = ``feedforward`` (K × n, the CAD model's inverse dynamics of the
-    reference) + PD on the encoders (gains from ``M0``, the CAD model's M at the start).
+    reference) + PD on the encoders through ``mass(q)``, the CAD model's M.
     RK4 over :data:`SUBSTEPS` substeps a sample; the torque noise (intensity σ_w, per joint)
     is held over each sample."""
     t, q_d, qd_d, _ = reference
     dt, (K, n) = float(t[1] - t[0]), q_d.shape
     rng = np.random.default_rng(seed)
-    Kp, Kd = OMEGA ** 2 * np.diag(M0), 2 * OMEGA * np.diag(M0)
     x = np.r_[q_d[0], qd_d[0]]
     z, tau = np.empty((K, n)), np.empty((K, n))
     v_hat, a = np.zeros(n), 1 - np.exp(-2 * np.pi * VELOCITY_CUTOFF * dt)
@@ -73,7 +73,8 @@ def simulate_record(plant, theta, coulomb, feedforward, M0, reference, *, sigma_
         z[k] = x[:n] + sigma_q * rng.standard_normal(n)
         if k:
             v_hat += a * ((z[k] - z[k - 1]) / dt - v_hat)
-        tau[k] = feedforward[k] + Kp * (q_d[k] - z[k]) + Kd * (qd_d[k] - v_hat)
+        tau[k] = feedforward[k] + np.asarray(mass(z[k])) @ (
+            OMEGA ** 2 * (q_d[k] - z[k]) + 2 * OMEGA * (qd_d[k] - v_hat))
         applied = tau[k] + sigma_w / np.sqrt(dt) * rng.standard_normal(n)
         for _ in range(SUBSTEPS):
             k1 = f(x, applied)
@@ -138,8 +139,9 @@ def identification_case(urdf, folder, *, seconds: float = 10.0, seed: int = 0,
     paths = {}
     for name, k in (("rec", 0), ("val", 1)):
         reference = multisine(truth.limits, seconds, seed=seed + 10 * k)
-        M0 = np.asarray(gen.M(reference[1][0], cad_theta))
-        record = simulate_record(gen.fast("psi"), theta, f_c, cad.torque(*reference[1:]), M0,
+        mass = gen.fast("M")
+        record = simulate_record(gen.fast("psi"), theta, f_c, cad.torque(*reference[1:]),
+                                 lambda q, mass=mass: mass(q, cad_theta),
                                  reference, sigma_q=sigma_q, sigma_w=sigma_w,
                                  seed=seed + 100 + k)
         paths[name] = write_force_record(folder / f"{name}.csv", record, joints)

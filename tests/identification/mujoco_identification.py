@@ -11,11 +11,11 @@ import numpy as np
 from tests.force.mujoco_records import strip_geometry
 
 
-def mujoco_identification_record(urdf_text: str, joints, reference, feedforward, M0, *,
+def mujoco_identification_record(urdf_text: str, joints, reference, feedforward, mass, *,
                                  sigma_q: float = 1e-4, sigma_w: float = 0.02, seed: int = 0,
                                  substeps: int = 10, omega: float = 20.0):
     """(t, z, τ) of MuJoCo's arm tracking ``reference`` = (t, q_d, q̇_d, q̈_d) by
-    τ = ``feedforward`` + PD (gains ω², 2ω times diag ``M0``), encoders with σ_q noise, the
+    τ = ``feedforward`` + ``mass(z)``(ω² e + 2ω ė) (the guess's M), encoders with σ_q noise, the
     applied torque τ + σ_w/√Δ N(0, 1) held over each sample."""
     import mujoco
 
@@ -29,7 +29,6 @@ def mujoco_identification_record(urdf_text: str, joints, reference, feedforward,
     data.qpos[qpos], data.qvel[dof] = q_d[0], qd_d[0]
     mujoco.mj_forward(model, data)
     rng = np.random.default_rng(seed)
-    Kp, Kd = omega ** 2 * np.diag(M0), 2 * omega * np.diag(M0)
     n = len(joints)
     z, tau = np.empty((len(t), n)), np.empty((len(t), n))
     v_hat, a = np.zeros(n), 1 - np.exp(-2 * np.pi * 30.0 * dt)
@@ -37,7 +36,8 @@ def mujoco_identification_record(urdf_text: str, joints, reference, feedforward,
         z[k] = data.qpos[qpos] + sigma_q * rng.standard_normal(n)
         if k:
             v_hat += a * ((z[k] - z[k - 1]) / dt - v_hat)
-        tau[k] = feedforward[k] + Kp * (q_d[k] - z[k]) + Kd * (qd_d[k] - v_hat)
+        tau[k] = feedforward[k] + np.asarray(mass(z[k])) @ (
+            omega ** 2 * (q_d[k] - z[k]) + 2 * omega * (qd_d[k] - v_hat))
         data.qfrc_applied[:] = 0.0
         data.qfrc_applied[dof] = tau[k] + sigma_w / np.sqrt(dt) * rng.standard_normal(n)
         for _ in range(substeps):
