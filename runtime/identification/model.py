@@ -82,11 +82,8 @@ def identification_model(urdf, *, lock=None, fix_inertia: bool = False) -> Ident
     """The identification model of a URDF file (the same tree as every other command's)."""
     from itogen.symbolic.dynamics.models.kinematic_tree import build_tree
     from itogen.symbolic.dynamics.models.urdf import read_urdf
-    from itogen.symbolic.identification.model import (
-        full_regressor_function,
-        parameter_names,
-        prior_parameters,
-    )
+    from itogen.symbolic.dynamics.regressor import full_regressor_function
+    from itogen.symbolic.identification.model import parameter_names, prior_parameters
 
     tree = build_tree(read_urdf(urdf), lock=lock, fix_inertia=fix_inertia)
     regressor = full_regressor_function(tree)

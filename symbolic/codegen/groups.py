@@ -11,6 +11,7 @@ from itogen.symbolic.control import closed_loop, energy_gain, laws, observer_spe
 from itogen.symbolic.entries import Entry
 from itogen.symbolic.estimation import likelihood, master_slave
 from itogen.symbolic.force import force_ekf
+from itogen.symbolic.identification import model as identification
 from itogen.symbolic.progress import Silent, Steps
 from itogen.symbolic.sensitivity import error_dynamics
 from itogen.symbolic.stochastic import sde
@@ -19,7 +20,7 @@ from itogen.symbolic.stochastic import sde
 #: generated files' contents).
 GENERATORS = (sde.generated, observer_specs.generated, laws.generated, closed_loop.generated,
               master_slave.generated, energy_gain.generated, likelihood.generated,
-              error_dynamics.generated, force_ekf.generated)
+              error_dynamics.generated, force_ekf.generated, identification.generated)
 #: The manifest's ``layouts(ws) -> dict``: what runtime needs to pack the loops' inputs and
 #: read their outputs.
 layouts = closed_loop.layouts
@@ -72,8 +73,9 @@ def _build_groups(ws: Workspace, *, sx_only: bool, steps: Steps | None = None,
 
 #: Groups the loader compiles only when one of their functions is first used (their C is
 #: large and a session that simulates never needs them: Panda's estimation.c alone takes
-#: 47 s of its 88 s cold compile; ``force`` serves only the force estimates).
-LAZY_GROUPS = ("sensitivity", "sensitivity_adjoint", "estimation", "force")
+#: 47 s of its 88 s cold compile; ``force`` serves only the force estimates, and
+#: ``identification`` only the regressor's callers).
+LAZY_GROUPS = ("sensitivity", "sensitivity_adjoint", "estimation", "force", "identification")
 
 
 def all_functions(ws: Workspace) -> dict[str, ca.Function]:

@@ -119,6 +119,9 @@ class RobotModel:
     #: origin (a URDF's forward kinematics); ``link_names`` are the links it knows.
     link_pose: Callable | None = None
     link_names: Sequence[str] = ()
+    #: ``regressor() -> ca.Function`` (q, q̇, q̈) → W, built when called: a URDF's full
+    #: joint-torque regressor [Y | Y_f], τ = W p (:mod:`symbolic.dynamics.regressor`).
+    regressor: Callable | None = None
 
     def __post_init__(self):
         normalise = functools.partial(object.__setattr__, self)   # frozen: set once, here

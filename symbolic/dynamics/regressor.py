@@ -112,3 +112,15 @@ def nominal_friction(tree: KinematicTree) -> np.ndarray:
     viscous = np.diag(S.T @ np.diag(damping) @ S)
     return np.array([value for j, f_v in zip(tree.q_joints, viscous, strict=True)
                      for value in (f_v, j.friction or 0.0, 0.0)], float)
+
+
+def full_regressor_function(tree: KinematicTree, gravity=GRAVITY,
+                            v_eps: float = V_EPS) -> ca.Function:
+    """``full_regressor(q, q̇, q̈) → W``, n × (10·bodies + 3n): τ = W p with p = (π, φ), the
+    rigid bodies' regressor beside the joints' friction regressor."""
+    n = tree.n
+    q, qdot, qddot = (ca.SX.sym(name, n) for name in ("q", "qdot", "qddot"))
+    Y = regressor_function(tree, gravity)(q, qdot, qddot)
+    Y_f = friction_regressor_function(n, v_eps)(qdot)
+    return ca.Function("full_regressor", [q, qdot, qddot], [ca.horzcat(Y, Y_f)],
+                       ["q", "qdot", "qddot"], ["W"])

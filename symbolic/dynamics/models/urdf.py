@@ -11,6 +11,8 @@ format can feed the same way (README, "Your robot from a URDF").
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
@@ -19,7 +21,12 @@ from pathlib import Path
 import numpy as np
 
 from itogen.symbolic.dynamics.lagrangian import RobotModel
-from itogen.symbolic.dynamics.models.kinematic_tree import BOX_FRACTION, GRAVITY, build_robot_model
+from itogen.symbolic.dynamics.models.kinematic_tree import (
+    BOX_FRACTION,
+    GRAVITY,
+    build_robot_model,
+    build_tree,
+)
 from itogen.symbolic.dynamics.models.robot_description import (
     INERTIA_KEYS,
     Inertial,
@@ -210,9 +217,20 @@ def from_urdf(path, *, gravity=GRAVITY, name: str | None = None,
     """
     robot = read_urdf(path)
     try:
-        return build_robot_model(robot, gravity=gravity, name=name, box_fraction=box_fraction,
-                                 lock=lock, fix_inertia=fix_inertia)
+        model = build_robot_model(robot, gravity=gravity, name=name, box_fraction=box_fraction,
+                                  lock=lock, fix_inertia=fix_inertia)
     except RobotDescriptionError as exc:        # the tree's refusals, as a URDF's
         if exc.template is not None:
             raise UrdfError.naming(exc.template) from None
         raise UrdfError(str(exc)) from None
+    regressor = functools.partial(_full_regressor, robot, gravity, lock, fix_inertia)
+    return dataclasses.replace(model, regressor=regressor)
+
+
+def _full_regressor(robot, gravity, lock, fix_inertia):
+    """The URDF's full joint-torque regressor (the model's ``regressor``), built when the
+    identification group is generated."""
+    from itogen.symbolic.dynamics.regressor import full_regressor_function
+
+    return full_regressor_function(build_tree(robot, lock=lock, fix_inertia=fix_inertia),
+                                   gravity)
