@@ -65,6 +65,11 @@ URDF_ROW = {
     "M_to_crba_python": "M_python_us / crba_python_us [1]",
     "psi_jac_to_aba_derivatives_python": "psi_jac_python_us / "
                                          "computeABADerivatives_python_us [1]",
+    "full_regressor_python_us": "the joint-torque regressor [Y | Y_f] from Python [µs]",
+    "computeJointTorqueRegressor_python_us": "Pinocchio's computeJointTorqueRegressor from "
+                                             "Python [µs]",
+    "regressor_to_pin_regressor_python": "full_regressor_python_us / "
+                                         "computeJointTorqueRegressor_python_us [1]",
     "psi_batch_states_per_s": "psi.batch over 10⁵ states [states/s]",
     "psi_batch_to_aba_python_loop": "psi_batch_states_per_s × aba_python_us / 10⁶: the batch "
                                     "against a Python loop over aba [1]",
@@ -111,4 +116,6 @@ NEEDS = {
     "M_to_crba_python": "pinocchio",
     "psi_jac_to_aba_derivatives_python": "pinocchio",
     "psi_batch_to_aba_python_loop": "pinocchio",
+    "computeJointTorqueRegressor_python_us": "pinocchio",
+    "regressor_to_pin_regressor_python": "pinocchio",
 }

@@ -1,7 +1,8 @@
 """Generated functions called from Python beside Pinocchio on the same URDF, in one run.
 
 Single calls: ``psi`` against ``aba``, ``M`` against ``crba``, ``psi_jac`` against
-``computeABADerivatives``, each from a Python loop over the same random states, as a user
+``computeABADerivatives``, the joint-torque regressor (friction columns included) against
+``computeJointTorqueRegressor``, each from a Python loop over the same random states, as a user
 would call them. Pinocchio is given its best case: the joint damping our ``psi`` includes is
 taken off τ before its timed loop, its CRBA fills only M's upper triangle, and its
 derivatives leave the damping out. The batch: ``psi.batch`` over N states against the rate of
@@ -21,7 +22,8 @@ from itogen.runtime.core.loader import load
 
 #: The single-call pairs: (our function, Pinocchio's, the figure's name).
 PAIRS = (("psi", "aba", "psi_to_aba_python"), ("M", "crba", "M_to_crba_python"),
-         ("psi_jac", "computeABADerivatives", "psi_jac_to_aba_derivatives_python"))
+         ("psi_jac", "computeABADerivatives", "psi_jac_to_aba_derivatives_python"),
+         ("full_regressor", "computeJointTorqueRegressor", "regressor_to_pin_regressor_python"))
 
 
 def _per_call_us(loop, calls: int, repeats: int) -> float:
@@ -44,11 +46,14 @@ def python_calls(folder: Path, urdf: Path, *, calls: int, repeats: int,
     q = rng.uniform(np.maximum(gen.manifest["q_lower"], -np.pi),
                     np.minimum(gen.manifest["q_upper"], np.pi), size=(calls, gen.n))
     v, tau = rng.uniform(-1, 1, (calls, gen.n)), rng.uniform(-1, 1, (calls, gen.n))
+    a = rng.uniform(-1, 1, (calls, gen.n))
     x, theta = np.hstack([q, v]), gen.theta_nominal
     ours = {name: gen.fast(name) for name, _, _ in PAIRS}
     loops = {"psi": lambda: [ours["psi"](x[k], tau[k], theta) for k in range(calls)],
              "M": lambda: [ours["M"](q[k], theta) for k in range(calls)],
-             "psi_jac": lambda: [ours["psi_jac"](x[k], tau[k], theta) for k in range(calls)]}
+             "psi_jac": lambda: [ours["psi_jac"](x[k], tau[k], theta) for k in range(calls)],
+             "full_regressor": lambda: [ours["full_regressor"](q[k], v[k], a[k])
+                                        for k in range(calls)]}
     ctypes_psi = FastFunction(gen.library_for("psi"), gen.psi, use_extension=False)
     out = {"python_call_backend": ours["psi"].backend,
            "psi_ctypes_python_us": _per_call_us(
@@ -67,6 +72,9 @@ def python_calls(folder: Path, urdf: Path, *, calls: int, repeats: int,
             "crba": lambda: [pin.crba(pm, data, q[k]) for k in range(calls)],
             "computeABADerivatives": lambda: [
                 pin.computeABADerivatives(pm, data, q[k], v[k], undamped[k])
+                for k in range(calls)],
+            "computeJointTorqueRegressor": lambda: [
+                pin.computeJointTorqueRegressor(pm, data, q[k], v[k], a[k])
                 for k in range(calls)]}
     # Interleaved: each round times every loop once, so a load that comes and goes on a shared
     # machine weighs on ours and Pinocchio's alike; the median round of each.

@@ -67,6 +67,10 @@ def figure_rows(r: dict) -> list[str]:
                         f"{_fmt(row['psi_jac_to_aba_derivatives_python'])}× Pinocchio's time "
                         "| below 1: faster than Pinocchio | Pinocchio's aba, crba, "
                         "computeABADerivatives |")
+            rows.append(f"| {row['model']}: the joint-torque regressor from Python | "
+                        f"{_fmt(row.get('regressor_to_pin_regressor_python'))}× Pinocchio's "
+                        "time (ours with the friction columns) | below 1: faster than "
+                        "Pinocchio | Pinocchio's computeJointTorqueRegressor |")
     return rows
 
 

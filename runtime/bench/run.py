@@ -313,7 +313,8 @@ def _goals(r: dict) -> dict:
             if row.get("psi_to_aba_python") is None:
                 continue
             for figure in ("psi_to_aba_python", "M_to_crba_python",
-                           "psi_jac_to_aba_derivatives_python"):
+                           "psi_jac_to_aba_derivatives_python",
+                           "regressor_to_pin_regressor_python"):
                 goals[f"{row['model']} {figure} <= 1.0"] = met(row[figure], lambda v: v <= 1.0)
             goals[f"{row['model']} psi batch >= 1e6 states/s"] = met(
                 row["psi_batch_states_per_s"], lambda v: v >= 1e6)

@@ -52,7 +52,8 @@ def test_python_call_goals_are_read_from_each_urdf_row():
     from itogen.runtime.bench.run import _goals
 
     row = {"model": "ur5", "psi_to_aba_python": 0.6, "M_to_crba_python": 1.1,
-           "psi_jac_to_aba_derivatives_python": 0.9, "psi_batch_states_per_s": 1.2e6,
+           "psi_jac_to_aba_derivatives_python": 0.9, "regressor_to_pin_regressor_python": 0.8,
+           "psi_batch_states_per_s": 1.2e6,
            "psi_batch_to_aba_python_loop": 4.0}
     untimed = {"model": "planar_arm_2", "psi_to_aba_python": None}
     r = dict.fromkeys(["generate_seconds", "compile_seconds", "control_step_ns",
@@ -64,6 +65,7 @@ def test_python_call_goals_are_read_from_each_urdf_row():
     goals = _goals(r)
     assert goals["ur5 psi_to_aba_python <= 1.0"] is True
     assert goals["ur5 M_to_crba_python <= 1.0"] is False
+    assert goals["ur5 regressor_to_pin_regressor_python <= 1.0"] is True
     assert goals["ur5 psi batch >= 1e6 states/s"] is True
     assert goals["ur5 psi batch >= 10x a python loop over aba"] is False
     assert not any(k.startswith("planar_arm_2 psi") for k in goals)
