@@ -254,3 +254,50 @@ def test_the_generated_regressor_is_the_models():
     for q, v, a in zip(*random_states(model.limits, 5, seed=2), strict=True):
         np.testing.assert_allclose(np.asarray(fast(q, v, a)).reshape(model.n, -1),
                                    model.stacked(q[None], v[None], a[None]), atol=1e-12)
+
+
+def test_a_payload_is_identified_alone(tmp_path):
+    """The exact pendulum URDF, the arm carrying 0.1 kg more at (0.05, 0.01, 0) m of link2's
+    frame (joint 2 turns about x: m, m c_y, m c_z and I_xx are the payload's base
+    parameters): ``identify --payload link2`` finds its mass within 5 % and m c_y within 10 %
+    (the closed loop biases least squares by a few per cent: measured 2.8 % on m), a real body
+    with the consistent fit."""
+    from itogen.runtime.core.loader import load
+    from itogen.runtime.core.urdf import generated_for_urdf
+    from itogen.runtime.identification.simulate import multisine, simulate_record
+    from itogen.symbolic.identification.consistency import urdf_inertial_of
+    from itogen.symbolic.identification.urdf_out import body_inertials, identified_urdf
+
+    model = identification_model(PENDULUM)
+    mass, r = 0.1, np.array([0.05, 0.01, 0.0])
+    payload = np.r_[mass, mass * r, mass * (r @ r - r[0] ** 2), -mass * r[0] * r[1],
+                    mass * (r @ r - r[1] ** 2), 0.0, 0.0, mass * (r @ r - r[2] ** 2)]
+    b = [body[0].link.name for body in model.tree.bodies].index("link2")
+    pi = model.prior[:model.inertial].copy()
+    pi[10 * b:10 * b + 10] += payload
+    inertials, _ = body_inertials(model.tree, pi)
+    (tmp_path / "carrying.urdf").write_text(identified_urdf(
+        PENDULUM, {"link2": urdf_inertial_of(pi[10 * b:10 * b + 10])}, {}, "with a payload"))
+    carrying = identification_model(tmp_path / "carrying.urdf")
+    gen = load(str(generated_for_urdf(PENDULUM, quiet=True)))
+    theta = theta_of(carrying, carrying.prior)[0]
+    reference = multisine(model.limits, 6.0, seed=4)
+    M = gen.fast("M")
+    record = simulate_record(gen.fast("psi"), theta, np.zeros(2), model.torque(*reference[1:]),
+                             lambda q: M(q, gen.theta_nominal), reference, sigma_q=1e-5,
+                             sigma_w=1e-3, seed=5)
+    for method in ("wls", "consistent"):
+        result = identify(model, record, method=method, payload="link2")
+        found = result.payload
+        names = found["names"]
+        assert names[:3] == ["payload.m", "payload.mc_y", "payload.mc_z"], names
+        for k, true, share in ((0, mass, 0.05), (1, mass * r[1], 0.10)):
+            assert abs(found["values"][k] - true) < share * abs(true), (method, names[k])
+            assert found["sigma"][k] > 0
+        assert result.summary["payload_is_real_body"] or method == "wls"
+
+
+def test_an_unknown_payload_link_is_refused_naming_the_links(case):
+    proc = run_itogen("identify", "--urdf", "cad.urdf", "--data", "rec.csv", "--method", "wls",
+                      "--payload", "gripper", "--out", "out_payload", cwd=case["folder"])
+    assert_refused(proc, "gripper", "link1", "link2")
