@@ -61,12 +61,18 @@ def identification_runs(seconds: float) -> dict:
     return {"case": case, "results": results}
 
 
+def _number(value: float, scale: float) -> str:
+    """``value`` to 4 digits, 0 where it is rounding beside the column's ``scale``."""
+    return "0" if abs(value) < 1e-12 * scale else f"{value:.4g}"
+
+
 def _table(case, results) -> str:
     truth, cad = case["truth"], case["cad"]
     exact, guess = cad.base.base_of(truth.prior), cad.base.base_of(cad.prior)
     head = ("| base parameter | truth | URDF (guess) | "
             + " | ".join(f"{m} ± σ (z)" for m in METHODS) + " |")
     rows = [head, "|" + "---|" * (3 + len(METHODS))]
+    scale = float(np.abs(exact).max())
     for k, name in enumerate(cad.base.names):
         cells = []
         for m in METHODS:
@@ -74,8 +80,8 @@ def _table(case, results) -> str:
             s = r.base_sigma[k]
             cells.append(f"{r.base[k]:.4g}" + ("" if s is None else
                                                 f" ± {s:.2g} ({(r.base[k] - exact[k]) / s:+.1f})"))
-        rows.append(f"| `{name}` | {exact[k]:.4g} | {guess[k]:.4g} | " + " | ".join(cells)
-                    + " |")
+        rows.append(f"| `{name}` | {_number(exact[k], scale)} | {_number(guess[k], scale)} | "
+                    + " | ".join(cells) + " |")
     return "\n".join(rows)
 
 
