@@ -98,12 +98,11 @@ def identify(model: IdentificationModel, rec, validation=None, *, method: str = 
     if hidden:
         notes.append("not excited by the record, kept at the URDF's values: "
                      + "; ".join(base.names[k] for k in hidden))
-    sigma = [None] * base.count
+    cov = np.zeros((base.count, base.count))       # 0 where a method gives no σ
     if method == "wls":
         beta = _full_base(model, ls.beta, fitted, prior_base)
         p = base.standard_of(beta, model.prior)
-        for k, s in zip(fitted, np.sqrt(np.diag(ls.cov))):
-            sigma[k] = float(s)
+        cov[np.ix_(fitted, fitted)] = ls.cov
         extra = {"residual_sigma_Nm": ls.sigma_joint.tolist()}
     else:
         weights = np.tile(1 / ls.sigma_joint, len(F.t))
@@ -120,17 +119,19 @@ def identify(model: IdentificationModel, rec, validation=None, *, method: str = 
         extra = {"prior_weight": lam, "prior_weights_tried": tried,
                  "residual_sigma_Nm": ls.sigma_joint.tolist()}
         if method == "consistent":
-            for k, s in zip(fitted, np.sqrt(np.diag(ls.cov))):
-                sigma[k] = float(s)
+            cov[np.ix_(fitted, fitted)] = ls.cov
             notes.append("σ: the data term's CRLB (W_bᵀ Σ⁻¹ W_b)⁻¹ at the fit; the prior "
                          "narrows it further")
         else:
-            p, extra_ml, sigma = _maximum_likelihood(model, filter_model, fit_rec, p, lam,
-                                                     fitted, progress)
+            p, extra_ml, cov = _maximum_likelihood(model, filter_model, fit_rec, p, lam,
+                                                   fitted, progress)
             extra.update(extra_ml)
             notes.append("friction offsets f_o: the consistent fit's (the filter's τ_ext "
                          "states carry a constant torque alike; no CRLB)")
     beta = base.base_of(p)
+    estimated = np.diag(cov) > 0
+    sigma = [float(np.sqrt(v)) if e else None for v, e in zip(np.diag(cov), estimated,
+                                                                strict=True)]
     summary = {"method": method, "validation": how, "samples_fit": int(len(fit_rec.t)),
                "samples_validation": int(len(val_rec.t)),
                "condition_number": ls.condition,
@@ -140,13 +141,14 @@ def identify(model: IdentificationModel, rec, validation=None, *, method: str = 
     result.validation = {"input_urdf": prediction_error(model, V, model.prior),
                          "identified": prediction_error(model, V, p)}
     result.summary["time_s"] = time.perf_counter() - clock
-    result.series = validation_series(model, V, p, sigma)
+    result.series = validation_series(model, V, p, cov)
     return result
 
 
 def _maximum_likelihood(model, fm, rec, p_start, lam, fitted, progress):
     """``ml``: the likelihood's Gauss–Newton from the consistent fit, each step a consistent
-    least squares with the same prior weight; σ from the CRLB."""
+    least squares with the same prior weight; the base parameters' covariance from the CRLB
+    (0 where it gives none: the friction offsets)."""
     from itogen.runtime.force.run import fit_windows
     from itogen.runtime.identification.likelihood import crlb, maximum_likelihood
 
@@ -174,16 +176,14 @@ def _maximum_likelihood(model, fm, rec, p_start, lam, fitted, progress):
     columns = list(model.base.independent)
     position = {k: i for i, k in enumerate(free)}
     seen = [c for c in (columns[k] for k in fitted) if c in position]
-    cov = crlb(out["A"], [position[c] for c in seen])
-    sigma = [None] * model.base.count
-    std = dict(zip(seen, np.sqrt(np.clip(np.diag(cov), 0, None))))
-    for k, c in enumerate(columns):
-        if c in std:
-            sigma[k] = float(std[c])
+    fisher = crlb(out["A"], [position[c] for c in seen])
+    index = [columns.index(c) for c in seen]              # base parameter of each seen column
+    cov = np.zeros((model.base.count, model.base.count))
+    cov[np.ix_(index, index)] = fisher
     lv = out["levels"]
     extra = {"noise_levels": lv.as_dict(), "noise_levels_log_std": {
         k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in out["log_std"].items()},
         "negative_log_likelihood": out["history"], "iterations": out["iterations"],
         "step_lengths": out["steps"],
         "scoring_steps": out["scoring_steps"]}
-    return out["p"], extra, sigma
+    return out["p"], extra, cov

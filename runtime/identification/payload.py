@@ -98,7 +98,7 @@ def identify_payload(model, link: str, F, V, W, *, method: str, how: str, filter
     result.validation = {"input_urdf": prediction_error(model, V, model.prior),
                          "identified": prediction_error(model, V, p)}
     summary["time_s"] = time.perf_counter() - clock
-    result.series = validation_series(model, V, p, [None] * model.base.count)
+    result.series = validation_series(model, V, p, np.zeros((model.base.count,) * 2))
     return result
 
 

@@ -32,11 +32,11 @@ def prediction_error(model, F: Filtered, p) -> dict:
             "relative_overall": float(np.linalg.norm(e) / max(np.linalg.norm(F.tau), 1e-300))}
 
 
-def validation_series(model, V: Filtered, p, sigma) -> dict:
+def validation_series(model, V: Filtered, p, cov) -> dict:
     """Measured and predicted τ on the validation record, and the prediction's 1σ from the
-    base parameters' σ (taken independent)."""
+    base parameters' covariance ``cov``: √diag(W_b Cov W_bᵀ) sample by sample."""
     W_b = model.stacked(V.q, V.qd, V.qdd)[:, list(model.base.independent)]
-    s = np.array([0.0 if v is None else v for v in sigma])
-    band = np.sqrt((W_b ** 2) @ (s ** 2)).reshape(-1, model.n)
+    band = np.sqrt(np.clip(np.einsum("ki,ij,kj->k", W_b, cov, W_b), 0, None)).reshape(
+        -1, model.n)
     return {"t": V.t, "measured": V.tau, "predicted": model.torque(V.q, V.qd, V.qdd, p),
             "input": model.torque(V.q, V.qd, V.qdd), "band": band}
