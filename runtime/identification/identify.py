@@ -63,6 +63,22 @@ def split(rec, validation):
             f"the record's last {HOLD_OUT:.0%} (held out: t ≥ {rec.t[cut]:g} s)")
 
 
+#: The share of a joint's samples near rest above which ``identify`` says it may stick.
+NEAR_REST = 0.01
+
+
+def _sticking(model, F) -> list[str]:
+    """A note per joint that spends more than :data:`NEAR_REST` of the record within v_ε of
+    rest: there dry friction may hold it (stick), which f_c tanh(q̇/v_ε), a function of q̇
+    alone, does not fit."""
+    from itogen.symbolic.dynamics.regressor import V_EPS
+
+    share = np.mean(np.abs(F.qd) < V_EPS, axis=0)
+    return [f"{joint}: {s:.1%} of the samples within v_ε = {V_EPS:g} of rest; where the joint "
+            "sticks, no function of q̇ alone (f_c tanh(q̇/v_ε)) fits its friction"
+            for joint, s in zip(model.joints, share, strict=True) if s > NEAR_REST]
+
+
 def _full_base(model, beta_fit, fitted, prior_base):
     beta = prior_base.copy()
     beta[fitted] = beta_fit
@@ -94,7 +110,7 @@ def identify(model: IdentificationModel, rec, validation=None, *, method: str = 
     fitted = [k for k in range(base.count) if k not in hidden]
     y = F.tau.reshape(-1) - W_b[:, hidden] @ prior_base[hidden]
     ls = wls(W_b[:, fitted], y, n)
-    notes = []
+    notes = _sticking(model, F)
     if hidden:
         notes.append("not excited by the record, kept at the URDF's values: "
                      + "; ".join(base.names[k] for k in hidden))

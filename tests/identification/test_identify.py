@@ -235,6 +235,9 @@ def test_a_joint_held_still_is_named_and_keeps_the_urdfs_values(case):
     hidden = result.summary["unexcited"]
     # link 2 still moves with joint 1, as one rigid body: only joint 2's velocity terms hide
     assert hidden == ["joint2.f_v", "joint2.f_c"]
+    # and it is said to be at rest, where dry friction may hold it
+    assert any(note.startswith("joint2:") and "sticks" in note
+               for note in result.summary["notes"])
     prior = cad.base.base_of(cad.prior)
     for name in hidden:
         k = cad.base.names.index(name)
