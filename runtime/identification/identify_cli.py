@@ -23,7 +23,7 @@ def add_arguments(p) -> None:
         "consistent — every link a real body (log-Cholesky), a log-det prior toward the URDF "
         "weighted on the validation record; wls — the classic IDIM-WLS on low-passed "
         "derivatives. Without --validate the record's last quarter is held out to validate on.")
-    add_urdf(p)
+    add_urdf(p.add_mutually_exclusive_group(required=True))
     add_urdf_options(p)
     p.add_argument("--data", required=True, metavar="REC.csv",
                    help="the record to identify from (free motion, no contact)")

@@ -304,3 +304,8 @@ def test_an_unknown_payload_link_is_refused_naming_the_links(case):
     proc = run_itogen("identify", "--urdf", "cad.urdf", "--data", "rec.csv", "--method", "wls",
                       "--payload", "gripper", "--out", "out_payload", cwd=case["folder"])
     assert_refused(proc, "gripper", "link1", "link2")
+
+
+def test_identify_without_a_urdf_is_refused_in_one_line(tmp_path):
+    proc = run_itogen("identify", "--data", "rec.csv", "--out", "out", cwd=tmp_path)
+    assert_refused(proc, "--urdf")
