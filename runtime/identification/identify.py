@@ -47,6 +47,34 @@ def unexcited(model: IdentificationModel, W_b: np.ndarray) -> list[int]:
     return sorted(set(found.dependent) | set(found.unidentifiable))
 
 
+#: Contact seen in the residual: the WLS residual of each joint averaged over
+#: :data:`CONTACT_WINDOW_S`, in units of that average's own robust spread (1.4826 MAD over the
+#: record, so that the residual's correlation in time counts), beyond :data:`CONTACT_LEVEL`
+#: on some joint for at least the window.
+CONTACT_WINDOW_S, CONTACT_LEVEL = 0.05, 6.0
+
+
+def residual_spans(model: IdentificationModel, rec) -> list[list[float]]:
+    """[start, end] times [s] where the record's torques leave the model's fit by far more
+    than its noise, for longer than :data:`CONTACT_WINDOW_S`: contact, or a torque the model
+    does not know of."""
+    from itogen.runtime.force.run import intervals
+
+    F = filtered(rec.t, rec.q, rec.tau, rec.dt)
+    W_b = model.stacked(F.q, F.qd, F.qdd)[:, list(model.base.independent)]
+    beta = np.linalg.lstsq(W_b, F.tau.reshape(-1), rcond=None)[0]
+    e = (F.tau.reshape(-1) - W_b @ beta).reshape(-1, model.n)
+    width = max(1, int(round(CONTACT_WINDOW_S / rec.dt)))
+    kernel = np.ones(width) / width
+    mean = np.column_stack([np.convolve(e[:, j], kernel, mode="same")
+                            for j in range(model.n)])
+    spread = 1.4826 * np.median(np.abs(mean - np.median(mean, axis=0)), axis=0)
+    far = np.abs(mean - np.median(mean, axis=0)) > CONTACT_LEVEL * np.maximum(
+        spread, 1e-12 * max(spread.max(), 1e-300))
+    spans = intervals(np.any(far, axis=1), F.t)
+    return [s for s in spans if s[1] - s[0] >= CONTACT_WINDOW_S - rec.dt / 2]
+
+
 def split(rec, validation):
     """(fit record, validation record, how the validation was chosen)."""
     if validation is not None:
@@ -61,6 +89,22 @@ def split(rec, validation):
 
     return (part(slice(0, cut)), part(slice(cut, None)),
             f"the record's last {HOLD_OUT:.0%} (held out: t ≥ {rec.t[cut]:g} s)")
+
+
+#: The samples ``ml``'s likelihood reads at most, in :data:`ML_WINDOWS` windows spread evenly
+#: over a longer record (each filtered from its own start): its cost is linear in them, and a
+#: 30 s record of a 7-joint arm would take ~10 minutes whole (measured: 200–270 s for 10 s).
+ML_SAMPLES, ML_WINDOWS = 12_000, 4
+
+
+def likelihood_windows(samples: int) -> list[slice] | None:
+    """The slices ``ml`` sums its likelihood over: None (the whole record) up to
+    :data:`ML_SAMPLES`, else :data:`ML_WINDOWS` windows from the start to the end."""
+    if samples <= ML_SAMPLES:
+        return None
+    length = ML_SAMPLES // ML_WINDOWS
+    starts = np.linspace(0, samples - length, ML_WINDOWS).round().astype(int)
+    return [slice(int(a), int(a) + length) for a in starts]
 
 
 #: The share of a joint's samples near rest above which ``identify`` says it may stick.
@@ -188,6 +232,7 @@ def _maximum_likelihood(model, fm, rec, p_start, lam, fitted, progress):
 
     out = maximum_likelihood(fm, model.stacked, p_start, rec.q, rec.tau, rec.dt, free=free,
                              solve=solve, valid=valid, windows=fit_windows(len(rec.t)),
+                             likelihood_windows=likelihood_windows(len(rec.t)),
                              progress=progress)
     columns = list(model.base.independent)
     position = {k: i for i, k in enumerate(free)}

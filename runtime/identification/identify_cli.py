@@ -63,6 +63,20 @@ def check_record(rec, source: str, count: int, n: int) -> None:
                           "(`itogen excite`)")
 
 
+def check_residual(model, rec, source: str) -> None:
+    """Refuse a record whose torques leave the model's by far more than their noise over
+    spans (:func:`~runtime.identification.identify.residual_spans`), naming the spans."""
+    from itogen.runtime.identification.identify import residual_spans
+
+    spans = residual_spans(model, rec)
+    if spans:
+        text = ", ".join(f"{a:.3g}–{b:.3g} s" for a, b in spans[:4]) + (
+            " …" if len(spans) > 4 else "")
+        raise ItogenError(f"{source}: the torque leaves the model's fit by over 3× its noise at "
+                          f"{text} (contact, or a torque the model lacks); identification "
+                          "needs free motion: cut those spans out")
+
+
 def filter_model(urdf, options: dict, model):
     """The force EKF of the URDF's generated code, with θ taken from standard parameters."""
     from itogen.runtime.core.loader import load
@@ -98,6 +112,9 @@ def run(args) -> int:
     check_record(rec, args.data, count, model.n)
     if validation is not None:
         check_record(validation, args.validate, 1, model.n)
+    for record, source in ((rec, args.data), (validation, args.validate)):
+        if record is not None:
+            check_residual(model, record, source)
     fm = filter_model(args.urdf, options, model) if args.method == "ml" and not args.payload \
         else None
     result = identify(model, rec, validation, method=args.method, filter_model=fm,

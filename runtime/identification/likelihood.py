@@ -78,7 +78,17 @@ def negative_log_likelihood(fm: FilterModel, p, z, tau, dt: float, levels: Noise
 
 
 def innovation_rows(fm: FilterModel, regressor, p, z, tau, dt: float, levels: NoiseLevels,
-                    free) -> tuple[np.ndarray, np.ndarray, float]:
+                    free, windows=None) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`window_rows` of each of ``windows`` (slices of the record, each filtered from
+    its own start; None: the whole record), stacked, and their −log L summed."""
+    parts = [window_rows(fm, regressor, p, z[w], tau[w], dt, levels, free)
+             for w in ([slice(None)] if windows is None else windows)]
+    return (np.vstack([a for a, _, _ in parts]), np.concatenate([b for _, b, _ in parts]),
+            sum(nll for _, _, nll in parts))
+
+
+def window_rows(fm: FilterModel, regressor, p, z, tau, dt: float, levels: NoiseLevels,
+                free) -> tuple[np.ndarray, np.ndarray, float]:
     """(A, b, −log L): the whitened innovations' Jacobian A = S^{-½} J over the ``free``
     columns of p and b = S^{-½}(J p_free − ν), rows sample by sample (the first sample, which
     has no prediction, left out). ``regressor(q, q̇, q̈) → (K·n) × P`` stacks W."""
@@ -122,7 +132,8 @@ def fit_levels(fm: FilterModel, p, z, tau, dt: float, start: NoiseLevels, window
 
 
 def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, free,
-                       solve, valid, windows=None, progress=None) -> dict:
+                       solve, valid, windows=None, likelihood_windows=None,
+                       progress=None) -> dict:
     """Gauss–Newton on p (the module's docstring), the levels refitted after each step.
 
     ``free``: the columns of p that move; ``solve(A, b, p) → p'``: the consistent least
@@ -130,7 +141,9 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
     real arm (a step longer than Gauss–Newton's, tried because its steps fall short where the
     filter's gains move with p, is taken only then). Returns ``p``, ``levels``, ``log_std``
     (the levels' CRLB), ``A`` (the final whitened Jacobian, for the CRLB of p), ``history``
-    (−log L before each step) and ``steps`` (the step length taken, per step)."""
+    (−log L before each step) and ``steps`` (the step length taken, per step). ``windows``:
+    the slices the levels are fitted on; ``likelihood_windows``: those the parameters' −log L
+    sums (None: the whole record)."""
     free = np.asarray(free, int)
     p = np.asarray(p0, float).copy()
     found = fit_levels(fm, p, z, tau, dt, START, windows)
@@ -138,13 +151,15 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
 
     def nll_at(candidate):
         try:
-            value = negative_log_likelihood(fm, candidate, z, tau, dt, levels)
+            value = negative_log_likelihood(fm, candidate, z, tau, dt, levels,
+                                            likelihood_windows)
         except ValueError:                      # a body that is no longer real
             return np.inf
         return value if np.isfinite(value) else np.inf
 
     for it in range(ITERATIONS):
-        A, b, nll = innovation_rows(fm, regressor, p, z, tau, dt, levels, free)
+        A, b, nll = innovation_rows(fm, regressor, p, z, tau, dt, levels, free,
+                                    likelihood_windows)
         history.append(nll)
         if progress is not None:
             progress(it, nll)
@@ -164,7 +179,8 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
         levels = found["levels"]
         if settled:
             break
-    A, b, nll = innovation_rows(fm, regressor, p, z, tau, dt, levels, free)
+    A, b, nll = innovation_rows(fm, regressor, p, z, tau, dt, levels, free,
+                                    likelihood_windows)
     scoring = 0
     for _ in range(SCORING):
         gradient = gradient_of(nll_at, p, nll, A, free)
@@ -181,7 +197,8 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
         if not best < nll:
             break
         p, scoring = p + length * direction, scoring + 1
-        A, b, nll = innovation_rows(fm, regressor, p, z, tau, dt, levels, free)
+        A, b, nll = innovation_rows(fm, regressor, p, z, tau, dt, levels, free,
+                                    likelihood_windows)
     history.append(nll)
     return {"p": p, "levels": levels, "log_std": found["log_std"], "A": A,
             "history": history, "steps": steps, "iterations": len(steps),

@@ -309,3 +309,25 @@ def test_an_unknown_payload_link_is_refused_naming_the_links(case):
 def test_identify_without_a_urdf_is_refused_in_one_line(tmp_path):
     proc = run_itogen("identify", "--data", "rec.csv", "--out", "out", cwd=tmp_path)
     assert_refused(proc, "--urdf")
+
+
+def test_a_push_the_record_does_not_name_is_refused_naming_its_time(case, tmp_path):
+    """1 N·m on joint 1 from 2.0 to 2.5 s that the recorded torque does not show (as a contact
+    would): the residual of the fit names a span inside it, and nothing is written."""
+    rec = case["rec_record"]
+    tau = rec.tau.copy()
+    tau[2000:2500, 0] += 1.0
+    _write(tmp_path, "pushed.csv", ForceRecord(t=rec.t, q=rec.q, tau=tau, dt=rec.dt))
+    proc = run_itogen("identify", "--urdf", case["folder"] / "cad.urdf", "--data", "pushed.csv",
+                      "--method", "wls", "--out", "out", cwd=tmp_path)
+    assert_refused(proc, "leaves the model's fit", "cut those spans out")
+    start = float(proc.stderr.split(" at ", 1)[1].split("–")[0])
+    assert 1.95 <= start <= 2.5
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_records_of_free_motion_show_no_residual_span(case):
+    from itogen.runtime.identification.identify import residual_spans
+
+    for name in ("rec_record", "val_record"):
+        assert residual_spans(case["cad"], case[name]) == []
