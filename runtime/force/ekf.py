@@ -54,7 +54,7 @@ def friction_inputs(coulomb, n: int, v_eps: float = V_EPS) -> dict:
             "v_eps": v_eps}
 
 
-def _start(z, levels: NoiseLevels, n: int):
+def start_state(z, levels: NoiseLevels, n: int):
     """x̂ and P at the first sample: q from the encoders, q̇ and τ_ext unknown (variance 1)."""
     return np.r_[z[0], np.zeros(2 * n)], np.diag([levels.sigma_q ** 2] * n + [1.0] * (2 * n))
 
@@ -75,7 +75,7 @@ def filter_nll(chunked, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=N
     z, tau = np.asarray(z, float), np.asarray(tau, float)
     samples, n = z.shape
     chunk = int(dict(zip(chunked.in_names, chunked.in_shapes))["weight"][1])
-    x, P = _start(z, levels, n)
+    x, P = start_state(z, levels, n)
     shared, total = _shared(levels, n, dt, theta, rate, coulomb), 0.0
     for begin in range(0, samples, chunk):
         k = np.arange(begin, begin + chunk)
@@ -95,7 +95,7 @@ def run_filter(step, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None
     negative log-likelihood ``nll``; and, with ``keep``, the arrays of :data:`KEPT`."""
     z, tau = np.asarray(z, float), np.asarray(tau, float)
     samples, n = z.shape
-    x, P = _start(z, levels, n)
+    x, P = start_state(z, levels, n)
     fixed = _shared(levels, n, dt, theta, rate, coulomb)
     kept = {key: np.empty((samples, 3 * n) if key.startswith("x") else (samples, 3 * n, 3 * n))
             for key in KEPT} if keep else None

@@ -42,13 +42,15 @@ FIT_SAMPLES = 4000
 FIT_WINDOWS = 4
 
 
-def fit_windows(samples: int) -> list[slice]:
+def fit_windows(samples: int, *, total: int = FIT_SAMPLES,
+                count: int = FIT_WINDOWS) -> list[slice]:
     """The slices of a record of ``samples`` that the noise fit reads: all of it up to
-    FIT_SAMPLES, else FIT_WINDOWS windows spread evenly from its start to its end."""
-    if samples <= FIT_SAMPLES:
+    ``total``, else ``count`` windows of ``total / count`` samples spread evenly from its start
+    to its end."""
+    if samples <= total:
         return [slice(0, samples)]
-    length = FIT_SAMPLES // FIT_WINDOWS
-    starts = np.linspace(0, samples - length, FIT_WINDOWS).round().astype(int)
+    length = total // count
+    starts = np.linspace(0, samples - length, count).round().astype(int)
     return [slice(int(a), int(a) + length) for a in starts]
 #: Errors against a record's truth are taken from this long after its start: the filters begin
 #: knowing nothing of q̇ and τ_ext (measured on the double pendulum: the EKF's false force is

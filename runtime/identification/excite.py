@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 
 from itogen.runtime.core.arguments import add_urdf, add_urdf_options, urdf_options
 from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.core.writing import write_all
 
 #: The record's sample rate [Hz]: the period and the record are whole milliseconds.
 RATE = 1000
@@ -332,28 +332,6 @@ def write_png(path: Path, t, q, design: Design, joints) -> None:
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle("itogen excite: q(t), its limits (solid) and margins (dotted)", fontsize=9)
     save(fig, path)
-
-
-def write_all(out, writers: dict) -> list[Path]:
-    """Each ``name → write(path)`` written to a temporary file in ``out``, then all renamed:
-    on any failure nothing is left (nor ``out``, if it was made for them)."""
-    out = Path(out)
-    made = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
-    temps = {name: out / f".{Path(name).stem}.{os.getpid()}.tmp{Path(name).suffix}"
-             for name in writers}
-    try:
-        for name, write in writers.items():
-            write(temps[name])
-        for name, tmp in temps.items():
-            os.replace(tmp, out / name)
-    except BaseException:
-        for tmp in temps.values():
-            tmp.unlink(missing_ok=True)
-        if made and not any(out.iterdir()):
-            out.rmdir()
-        raise
-    return [out / name for name in writers]
 
 
 def run(args) -> int:

@@ -97,14 +97,12 @@ def split(rec, validation):
 ML_SAMPLES, ML_WINDOWS = 12_000, 4
 
 
-def likelihood_windows(samples: int) -> list[slice] | None:
-    """The slices ``ml`` sums its likelihood over: None (the whole record) up to
+def likelihood_windows(samples: int) -> list[slice]:
+    """The slices ``ml`` sums its likelihood over: the whole record up to
     :data:`ML_SAMPLES`, else :data:`ML_WINDOWS` windows from the start to the end."""
-    if samples <= ML_SAMPLES:
-        return None
-    length = ML_SAMPLES // ML_WINDOWS
-    starts = np.linspace(0, samples - length, ML_WINDOWS).round().astype(int)
-    return [slice(int(a), int(a) + length) for a in starts]
+    from itogen.runtime.force.run import fit_windows
+
+    return fit_windows(samples, total=ML_SAMPLES, count=ML_WINDOWS)
 
 
 #: The share of a joint's samples near rest above which ``identify`` says it may stick.

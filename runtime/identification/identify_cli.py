@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -93,17 +94,15 @@ def filter_model(urdf, options: dict, model):
 
 
 def run(args) -> int:
+    from itogen.runtime.core.writing import write_all
     from itogen.runtime.force.record import read_force_record
     from itogen.runtime.identification.identify import identify
     from itogen.runtime.identification.model import identification_model
-    from itogen.runtime.identification.outputs import (
-        staged_folder,
-        summary_of,
-        text_of,
-        write_outputs,
-    )
+    from itogen.runtime.identification.outputs import output_writers, summary_of, text_of
 
     options = urdf_options(args)
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ItogenError.naming(f"{{out}} {args.out} is a file, not a folder")
     model = identification_model(args.urdf, **options)
     rec = read_force_record(args.data, model.joints)
     validation = None if args.validate is None else read_force_record(args.validate,
@@ -121,8 +120,7 @@ def run(args) -> int:
                       payload=args.payload)
     summary = summary_of(model, result, urdf=args.urdf, data=args.data,
                          validate=args.validate)
-    with staged_folder(args.out) as folder:
-        for path in write_outputs(model, result, summary, folder, final=args.out):
-            print(f"wrote {path}", file=sys.stderr)
+    for path in write_all(args.out, output_writers(model, result, summary)):
+        print(f"wrote {path}", file=sys.stderr)
     print(json.dumps(summary, indent=2, allow_nan=False) if args.json else text_of(summary))
     return 0

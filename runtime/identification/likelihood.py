@@ -32,7 +32,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from itogen.runtime.force.ekf import NoiseLevels, estimate_noise, filter_nll, run_filter
+from itogen.runtime.force.ekf import (
+    NoiseLevels,
+    estimate_noise,
+    filter_nll,
+    run_filter,
+    start_state,
+)
 
 #: Gauss–Newton iterations at most, and the relative fall of −log L below which it stops.
 ITERATIONS = 10
@@ -101,10 +107,9 @@ def window_rows(fm: FilterModel, regressor, p, z, tau, dt: float, levels: NoiseL
     qdd = (x_next[:, n:2 * n] - x_post[:, n:2 * n]) / dt
     W = regressor(x_post[:, :n], x_post[:, n:2 * n], qdd).reshape(K, n, -1)[:, :, free]
     r = levels.sigma_q ** 2
-    P_prior = np.diag([r] * n + [1.0] * (2 * n))        # the filter's start (runtime.force)
+    x_prior, P_prior = start_state(z, levels, n)           # where the filter starts
     s = np.zeros((3 * n, len(free)))
     A, b = np.empty((K - 1, n, len(free))), np.empty((K - 1, n))
-    x_prior = np.r_[z[0], np.zeros(2 * n)]
     for k in range(K):
         S = P_prior[:n, :n] + r * np.eye(n)
         gain = np.linalg.solve(S, P_prior[:, :n].T).T

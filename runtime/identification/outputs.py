@@ -4,8 +4,6 @@ identified URDF and the figure, written into DIR all or nothing."""
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +44,7 @@ def summary_of(model, result, *, urdf, data, validate) -> dict:
            "friction": {j: {"f_v": v, "f_c": c, "f_o": o, "v_eps": V_EPS}
                         for j, (v, c, o) in friction_of(model, result.p).items()},
            "validation_error": result.validation}
-    if hasattr(result, "payload"):
+    if result.payload is not None:
         pay = result.payload
         out["payload"] = {"link": pay["link"], "base_names": pay["names"],
                           "values": pay["values"], "sigma": pay["sigma"],
@@ -114,44 +112,16 @@ def plot(result, path: Path, joints) -> None:
     plt.close(fig)
 
 
-def write_outputs(model, result, summary: dict, folder: Path, *, final) -> list[Path]:
-    """identified.urdf, identify.json and identify.png into ``folder``; the names they will
-    have in ``final`` are returned."""
+def output_writers(model, result, summary: dict) -> dict:
+    """``name → write(path)`` of identified.urdf, identify.json and identify.png, for
+    :func:`~runtime.core.writing.write_all`."""
     from itogen.symbolic.identification.urdf_out import identified_urdf
 
     inertials, _ = inertials_of(model, result.p)
     friction = {j: (max(f["f_v"], 0.0), max(f["f_c"], 0.0))
                 for j, f in summary["friction"].items()}
-    (folder / "identified.urdf").write_text(
-        identified_urdf(model.urdf, inertials, friction, _comment(summary)), encoding="utf-8")
-    (folder / "identify.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n",
-                                          encoding="utf-8")
-    plot(result, folder / "identify.png", model.joints)
-    return [Path(final) / name for name in ("identified.urdf", "identify.json", "identify.png")]
-
-
-class staged_folder:                                      # noqa: N801 - used as a context
-    """A scratch folder beside DIR whose files move into DIR when the block ends without an
-    error (each by an atomic rename); on an error DIR gets nothing."""
-
-    def __init__(self, out):
-        self.out = Path(out)
-
-    def __enter__(self) -> Path:
-        if self.out.exists() and not self.out.is_dir():
-            from itogen.runtime.core.errors import ItogenError
-
-            raise ItogenError.naming(f"{{out}} {self.out} is a file, not a folder")
-        self.tmp = self.out.parent / f".{self.out.name}.{os.getpid()}.partial"
-        self.tmp.mkdir(parents=True, exist_ok=True)
-        return self.tmp
-
-    def __exit__(self, kind, value, tb):
-        try:
-            if kind is None:
-                self.out.mkdir(parents=True, exist_ok=True)
-                for path in sorted(self.tmp.iterdir()):
-                    os.replace(path, self.out / path.name)
-        finally:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-        return False
+    urdf = identified_urdf(model.urdf, inertials, friction, _comment(summary))
+    text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
+    return {"identified.urdf": lambda path: path.write_text(urdf, encoding="utf-8"),
+            "identify.json": lambda path: path.write_text(text, encoding="utf-8"),
+            "identify.png": lambda path: plot(result, path, model.joints)}

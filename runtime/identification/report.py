@@ -97,6 +97,8 @@ def _figures(results, out: Path, joints) -> list[Path]:
 
 def section_identification(report, ctx: ReportContext) -> None:
     """The section's text, table and figure."""
+    from itogen.runtime.identification.urdf_parameters import real_bodies
+
     seconds = QUICK_SECONDS if ctx.quick else SECONDS
     runs = identification_runs(seconds)
     ctx.put("identification", runs)
@@ -112,7 +114,7 @@ def section_identification(report, ctx: ReportContext) -> None:
         lines.append(
             f"| {m} | {mass_matrix_error(cad, r.p, truth):.3f} | "
             f"{np.median(z):.2f} | {v['identified']['relative_overall']:.3f} | "
-            f"{sum(not real for real in _real(cad, r.p))} | {r.summary['time_s']:.1f} |")
+            f"{sum(not real for real in real_bodies(cad, r.p))} | {r.summary['time_s']:.1f} |")
     t = case["rec_record"].t
     text = (
         f"The packaged {ROBOT} with viscous friction 0.05 N·m·s/rad on each joint is the arm; "
@@ -133,9 +135,3 @@ def section_identification(report, ctx: ReportContext) -> None:
         + _table(case, results) + "\n\n"
         + "\n".join(f"![{p.stem}](figures/{p.name})" for p in figures))
     report.add("Identifying the arm: the double pendulum from its own records", text)
-
-
-def _real(model, p):
-    from itogen.runtime.identification.urdf_parameters import real_bodies
-
-    return real_bodies(model, p)

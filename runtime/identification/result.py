@@ -12,7 +12,9 @@ from itogen.runtime.identification.least_squares import Filtered
 @dataclass
 class Identified:
     """What ``identify`` found: the standard parameters ``p`` (π then φ), the base values and
-    their σ (None where the method gives none), and the figures of the JSON."""
+    their σ (None where the method gives none), the figures of the JSON, the validation
+    record's ``series`` (:func:`validation_series`) and, with ``--payload``, the payload's
+    own base parameters."""
 
     method: str
     p: np.ndarray
@@ -20,6 +22,8 @@ class Identified:
     base_sigma: list
     summary: dict = field(default_factory=dict)
     validation: dict = field(default_factory=dict)
+    series: dict = field(default_factory=dict)
+    payload: dict | None = None
 
 
 def prediction_error(model, F: Filtered, p) -> dict:
