@@ -87,17 +87,20 @@ class GeneratedModel(Dynamics):
         """True when the Functions run compiled C, False when they run the CasADi VM."""
         return self._compiled
 
-    def fast(self, name: str):
+    def fast(self, name: str, *, fresh: bool = False):
         """``name`` as a numpy-in, numpy-out callable: the compiled C through ctypes (no DM
-        conversion), or the CasADi VM without a compiler. Not thread-safe: one per thread."""
-        if name not in self._fast:
+        conversion), or the CasADi VM without a compiler. Not thread-safe: one per thread
+        (``fresh``: a new one, with its own buffers, for another thread)."""
+        if fresh or name not in self._fast:
             if name not in self.manifest["functions"]:
                 raise AttributeError(self._unknown(name))
             fn = getattr(self, name)
             compiled = self.manifest["functions"][name].get("compiled", True)
             library = self.library_for(name) if compiled else None
-            self._fast[name] = (FastFunction(library, fn, name=name) if library
-                                else VMFunction(fn))
+            made = FastFunction(library, fn, name=name) if library else VMFunction(fn)
+            if fresh:
+                return made
+            self._fast[name] = made
         return self._fast[name]
 
     def _load_lazy(self, name: str) -> ca.Function:

@@ -229,7 +229,8 @@ def _maximum_likelihood(model, fm, rec, p_start, lam, fitted, progress):
             real_bodies(model, p))
 
     out = maximum_likelihood(fm, model.stacked, p_start, rec.q, rec.tau, rec.dt, free=free,
-                             solve=solve, valid=valid, windows=fit_windows(len(rec.t)),
+                             solve=solve, valid=valid, base=model.base,
+                             windows=fit_windows(len(rec.t)),
                              likelihood_windows=likelihood_windows(len(rec.t)),
                              progress=progress)
     columns = list(model.base.independent)

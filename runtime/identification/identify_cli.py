@@ -83,14 +83,11 @@ def filter_model(urdf, options: dict, model):
     from itogen.runtime.core.loader import load
     from itogen.runtime.core.urdf import generated_for_urdf
     from itogen.runtime.identification.likelihood import FilterModel
-    from itogen.runtime.identification.urdf_parameters import theta_of
 
     gen = load(str(generated_for_urdf(urdf, **options)))
     if gen.theta_nominal.size != len(model.tree.layout.names):
         raise AssertionError("the generated model's θ is not the tree's")
-    return FilterModel(step=gen.fast("force_observer_step"),
-                       chunked=gen.fast("force_filter_nll"),
-                       theta_of=lambda p: theta_of(model, p))
+    return FilterModel.of(gen, model)
 
 
 def run(args) -> int:

@@ -27,8 +27,11 @@ likelihood cannot tell them apart, so they stay at the start fit's values and ge
 
 from __future__ import annotations
 
+import os
+import queue
 from collections.abc import Callable
-from dataclasses import dataclass
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -56,17 +59,57 @@ SCORING_TOLERANCE = 0.05
 #: up the model's error that the parameters are to explain; σ_w and σ_f are then all but
 #: interchangeable and the fit wanders between them).
 START = NoiseLevels(sigma_q=1e-4, sigma_w=1e-2, sigma_f=1e-6)
+#: Threads at most over which the likelihood's independent evaluations (the gradient's
+#: differences, the step lengths tried) run.
+THREADS = 4
 
 
 @dataclass(frozen=True)
 class FilterModel:
     """What the likelihood needs of the arm's generated code: the force observer's ``step``
     and ``chunked`` likelihood (``gen.fast`` callables), and ``theta_of(p)`` → (θ, f_c, f_o)
-    of standard parameters p."""
+    of standard parameters p. ``spares``: more chunked likelihoods, each with its own buffers,
+    on which other threads evaluate −log L at other points at the same time (the compiled
+    call releases the GIL)."""
 
     step: Callable
     chunked: Callable
     theta_of: Callable
+    spares: tuple = ()
+
+    @classmethod
+    def of(cls, gen, model, threads: int | None = None) -> FilterModel:
+        """The filter of ``gen`` (loaded generated code whose θ is ``model``'s tree's), with a
+        spare likelihood per core beyond the first (``threads``: how many in all)."""
+        from itogen.runtime.identification.urdf_parameters import theta_of
+
+        if threads is None:
+            threads = min(len(os.sched_getaffinity(0)), THREADS) if gen.compiled else 1
+        return cls(step=gen.fast("force_observer_step"), chunked=gen.fast("force_filter_nll"),
+                   theta_of=lambda p: theta_of(model, p),
+                   spares=tuple(gen.fast("force_filter_nll", fresh=True)
+                                for _ in range(threads - 1)))
+
+
+def likelihoods(fm: FilterModel, value: Callable, points) -> list[float]:
+    """``value(fm, x)`` at each of ``points``, spread over ``fm``'s likelihoods (one thread
+    each); the same numbers as one at a time, in the points' order."""
+    kernels = (fm.chunked, *fm.spares)
+    if len(kernels) == 1 or len(points) < 2:
+        return [value(fm, x) for x in points]
+    idle = queue.SimpleQueue()
+    for kernel in kernels:
+        idle.put(kernel)
+
+    def one(x):
+        kernel = idle.get()
+        try:
+            return value(replace(fm, chunked=kernel), x)
+        finally:
+            idle.put(kernel)
+
+    with ThreadPoolExecutor(len(kernels)) as pool:
+        return list(pool.map(one, points))
 
 
 def _inputs(fm: FilterModel, p, tau):
@@ -106,24 +149,25 @@ def window_rows(fm: FilterModel, regressor, p, z, tau, dt: float, levels: NoiseL
     x_post, x_next = kept["x_post"], kept["x_next"]
     qdd = (x_next[:, n:2 * n] - x_post[:, n:2 * n]) / dt
     W = regressor(x_post[:, :n], x_post[:, n:2 * n], qdd).reshape(K, n, -1)[:, :, free]
-    r = levels.sigma_q ** 2
-    x_prior, P_prior = start_state(z, levels, n)           # where the filter starts
-    s = np.zeros((3 * n, len(free)))
-    A, b = np.empty((K - 1, n, len(free))), np.empty((K - 1, n))
+    x_start, P_start = start_state(z, levels, n)          # where the filter starts
+    x_prior = np.vstack([x_start[None], x_next[:-1]])
+    P_prior = np.concatenate([P_start[None], kept["P_next"][:-1]])
+    S = P_prior[:, :n, :n] + levels.sigma_q ** 2 * np.eye(n)
+    gain = np.linalg.solve(S, P_prior[:, :, :n].transpose(0, 2, 1)).transpose(0, 2, 1)
+    Phi = kept["Phi"]
+    # s_{k+1} = Φ_k (s_k − K_k s_k[:n]) + G_k = T_k s_k + G_k
+    T = Phi.copy()
+    T[:, :, :n] -= Phi @ gain
+    G = -Phi[:, :, 2 * n:] @ W
+    G[:, 2 * n:] = 0.0
+    s, J = np.zeros((3 * n, len(free))), np.empty((K, n, len(free)))
     for k in range(K):
-        S = P_prior[:n, :n] + r * np.eye(n)
-        gain = np.linalg.solve(S, P_prior[:, :n].T).T
-        if k:
-            L = np.linalg.cholesky(S)
-            J = -s[:n]
-            A[k - 1] = np.linalg.solve(L, J)
-            b[k - 1] = np.linalg.solve(L, J @ p[free] - (z[k] - x_prior[:n]))
-        s = s - gain @ s[:n]
-        Phi = kept["Phi"][k]
-        G = -Phi[:, 2 * n:] @ W[k]
-        G[2 * n:] = 0.0
-        s = Phi @ s + G
-        P_prior, x_prior = kept["P_next"][k], x_next[k]
+        J[k] = -s[:n]
+        s = T[k] @ s + G[k]
+    L = np.linalg.cholesky(S[1:])
+    A = np.linalg.solve(L, J[1:])
+    nu = z[1:] - x_prior[1:, :n]
+    b = np.linalg.solve(L, (J[1:] @ p[free] - nu)[..., None])[..., 0]
     return A.reshape(-1, len(free)), b.reshape(-1), run["nll"]
 
 
@@ -137,14 +181,16 @@ def fit_levels(fm: FilterModel, p, z, tau, dt: float, start: NoiseLevels, window
 
 
 def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, free,
-                       solve, valid, windows=None, likelihood_windows=None,
+                       solve, valid, base, windows=None, likelihood_windows=None,
                        progress=None) -> dict:
     """Gauss–Newton on p (the module's docstring), the levels refitted after each step.
 
     ``free``: the columns of p that move; ``solve(A, b, p) → p'``: the consistent least
     squares of one step over those columns (the others kept); ``valid(p)``: whether p is a
     real arm (a step longer than Gauss–Newton's, tried because its steps fall short where the
-    filter's gains move with p, is taken only then). Returns ``p``, ``levels``, ``log_std``
+    filter's gains move with p, is taken only then); ``base``: the base parameters'
+    :class:`~symbolic.identification.base_parameters.BaseParameters`, through which alone p
+    acts on the arm (the gradient is differenced along them). Returns ``p``, ``levels``, ``log_std``
     (the levels' CRLB), ``A`` (the final whitened Jacobian, for the CRLB of p), ``history``
     (−log L before each step) and ``steps`` (the step length taken, per step). ``windows``:
     the slices the levels are fitted on; ``likelihood_windows``: those the parameters' −log L
@@ -154,13 +200,29 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
     found = fit_levels(fm, p, z, tau, dt, START, windows)
     levels, history, steps = found["levels"], [], []
 
-    def nll_at(candidate):
+    def nll_of(model, candidate):
         try:
-            value = negative_log_likelihood(fm, candidate, z, tau, dt, levels,
+            value = negative_log_likelihood(model, candidate, z, tau, dt, levels,
                                             likelihood_windows)
         except ValueError:                      # a body that is no longer real
             return np.inf
         return value if np.isfinite(value) else np.inf
+
+    def nll_all(candidates):
+        return likelihoods(fm, nll_of, list(candidates))
+
+    def falls(direction, lengths):
+        """The first of ``lengths`` along ``direction`` at which −log L falls below nll, and
+        its value ((inf, 0) if none): as many tried at once as there are threads."""
+        batch = 1 + len(fm.spares)
+        for i in range(0, len(lengths), batch):
+            tried = lengths[i:i + batch]
+            for a, value in zip(tried, nll_all(p + a * direction for a in tried)):
+                if value < nll:
+                    return value, a
+        return np.inf, 0.0
+
+    halved = [2.0 ** -k for k in range(1, HALVINGS + 1)]
 
     for it in range(ITERATIONS):
         A, b, nll = innovation_rows(fm, regressor, p, z, tau, dt, levels, free,
@@ -169,12 +231,10 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
         if progress is not None:
             progress(it, nll)
         direction = solve(A, b, p) - p
-        trials = [(nll_at(p + a * direction), a) for a in LENGTHS
-                  if a == 1.0 or valid(p + a * direction)]
-        best, length = min(trials)
-        while not best < nll and length > 2.0 ** -HALVINGS:
-            length /= 2
-            best = nll_at(p + length * direction)        # convex: still a real arm
+        lengths = [a for a in LENGTHS if a == 1.0 or valid(p + a * direction)]
+        best, length = min(zip(nll_all(p + a * direction for a in lengths), lengths))
+        if not best < nll:
+            best, length = falls(direction, halved)      # convex: still a real arm
         if not best < nll:
             steps.append(0.0)
             break
@@ -188,17 +248,14 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
                                     likelihood_windows)
     scoring = 0
     for _ in range(SCORING):
-        gradient = gradient_of(nll_at, p, nll, A, free)
+        gradient = gradient_of(nll_all, p, nll, A, free, base)
         F = A.T @ A
         step = np.linalg.lstsq(F, gradient, rcond=1e-12)[0]
         if 0.5 * gradient @ step < SCORING_TOLERANCE:   # the predicted fall of −log L
             break
         # the same quadratic model, ‖A dp + c‖²/2 with Aᵀc = g, in the consistent solve
         direction = solve(A, A @ p[free] - A @ step, p) - p
-        length, best = 1.0, nll_at(p + direction)
-        while not best < nll and length > 2.0 ** -HALVINGS:
-            length /= 2
-            best = nll_at(p + length * direction)
+        best, length = falls(direction, [1.0, *halved])
         if not best < nll:
             break
         p, scoring = p + length * direction, scoring + 1
@@ -210,21 +267,36 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
             "scoring_steps": scoring}
 
 
-def gradient_of(nll_at, p, nll, A, free) -> np.ndarray:
-    """∂(−log L)/∂p over the free columns by forward differences of the exact likelihood,
-    a step of a tenth of each column's CRLB σ (from the Fisher information AᵀA), along the
-    columns the information sees (the rest have no gradient)."""
-    F = A.T @ A
+def gradient_of(nll_all, p, nll, A, free, base) -> np.ndarray:
+    """∂(−log L)/∂p over the free columns. The arm's M and N depend on p only through the
+    base parameters β = K p, so −log L does too, and ∂/∂p = Kᵀ ∂/∂β. Each ∂/∂β_i is a
+    forward difference of the exact likelihood along β_i's own standard column (K has a 1
+    there and 0 in the others' rows), a step of a tenth of its CRLB σ (from the Fisher
+    information of the β the record sees); the β it does not see have no gradient."""
+    free = np.asarray(free)
+    position = {k: i for i, k in enumerate(free)}
+    rows = [i for i, k in enumerate(base.independent) if k in position]
+    K = base.matrix()[np.ix_(rows, free)]
+    columns = [position[base.independent[i]] for i in rows]
+    F = A[:, columns].T @ A[:, columns]                    # = the information of those β
     sigma = np.sqrt(np.clip(np.diag(np.linalg.pinv(F, rcond=1e-12)), 0, None))
-    gradient = np.zeros(A.shape[1])
-    for j in np.flatnonzero(np.diag(F) > 1e-12 * np.diag(F).max()):
-        h = 0.1 * sigma[j] if sigma[j] > 0 else 1e-6
+    seen = np.flatnonzero(np.diag(F) > 1e-12 * np.diag(F).max())
+    steps = [0.1 * sigma[j] if sigma[j] > 0 else 1e-6 for j in seen]
+
+    def moved(j, h):
         e = np.zeros_like(p)
-        e[free[j]] = h
-        ahead = nll_at(p + e)
-        gradient[j] = ((ahead - nll) / h if np.isfinite(ahead)
-                       else (nll - nll_at(p - e)) / h)        # at the edge of real bodies
-    return gradient
+        e[free[columns[j]]] = h
+        return p + e
+
+    ahead = nll_all(moved(j, h) for j, h in zip(seen, steps))
+    behind = [k for k, value in enumerate(ahead) if not np.isfinite(value)]
+    back = nll_all(moved(seen[k], -steps[k]) for k in behind)
+    g = np.zeros(len(rows))
+    for k, (j, h) in enumerate(zip(seen, steps)):
+        g[j] = (ahead[k] - nll) / h
+    for k, value in zip(behind, back):                     # at the edge of real bodies
+        g[seen[k]] = (nll - value) / steps[k]
+    return K.T @ g
 
 
 def crlb(A: np.ndarray, columns) -> np.ndarray:

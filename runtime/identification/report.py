@@ -44,14 +44,12 @@ def identification_runs(seconds: float) -> dict:
     from itogen.runtime.identification.identify import identify
     from itogen.runtime.identification.likelihood import FilterModel
     from itogen.runtime.identification.simulate import identification_case
-    from itogen.runtime.identification.urdf_parameters import theta_of
     from itogen.runtime.robots import robot_path
 
     folder = Path(tempfile.mkdtemp(prefix="itogen-identify-"))
     case = identification_case(robot_path(ROBOT), folder, seconds=seconds)
     cad, gen = case["cad"], case["gen"]
-    fm = FilterModel(step=gen.fast("force_observer_step"), chunked=gen.fast("force_filter_nll"),
-                     theta_of=lambda p: theta_of(cad, p))
+    fm = FilterModel.of(gen, cad)
     results = {}
     for method in METHODS:
         begin = time.perf_counter()

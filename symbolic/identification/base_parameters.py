@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 #: Relative tolerance of the rank decisions (column norms and residuals, columns at norm 1).
@@ -100,11 +101,20 @@ class BaseParameters:
 def stacked(regressor, *states) -> np.ndarray:
     """W: a regressor (a CasADi Function, e.g. ``(q, q̇, q̈) → Y`` or ``q̇ → Y_f``, n × p) at
     each row of its inputs' K × n arrays ``states``, stacked state by state: (K·n) × p, from
-    one mapped call."""
-    states = [np.atleast_2d(np.asarray(x, float)) for x in states]
-    K, n = states[0].shape
-    Y = np.asarray(regressor.map(K)(*(x.T for x in states)))          # n × (K·p)
-    return Y.reshape(n, K, -1).transpose(1, 0, 2).reshape(K * n, -1)
+    one mapped call that writes into numpy's memory (a K × n row-major array is the map's
+    n × K column-major input; converting a DM would cost twice the evaluation)."""
+    states = [np.ascontiguousarray(np.atleast_2d(np.asarray(x, float))) for x in states]
+    K = states[0].shape[0]
+    rows, cols = regressor.size_out(0)
+    symbols = regressor.sx_in() if regressor.is_a("SXFunction") else regressor.mx_in()
+    dense = ca.Function("dense", symbols, [ca.densify(regressor(*symbols))])
+    buffer, evaluate = dense.map(K).buffer()
+    for i, x in enumerate(states):
+        buffer.set_arg(i, memoryview(x))
+    out = np.empty((K, cols, rows))                     # n × (K·p), column-major
+    buffer.set_res(0, memoryview(out))
+    evaluate()
+    return out.transpose(0, 2, 1).reshape(K * rows, cols)
 
 
 def base_parameters(W: np.ndarray, names: Sequence[str], *, tol: float = TOL) -> BaseParameters:

@@ -107,8 +107,7 @@ def by_likelihood(case):
     from itogen.runtime.identification.likelihood import FilterModel
 
     gen, cad = case["gen"], case["cad"]
-    fm = FilterModel(step=gen.fast("force_observer_step"), chunked=gen.fast("force_filter_nll"),
-                     theta_of=lambda p: theta_of(cad, p))
+    fm = FilterModel.of(gen, cad)
     return identify(cad, case["rec_record"], case["val_record"], method="ml", filter_model=fm)
 
 
@@ -257,6 +256,42 @@ def test_the_generated_regressor_is_the_models():
     for q, v, a in zip(*random_states(model.limits, 5, seed=2), strict=True):
         np.testing.assert_allclose(np.asarray(fast(q, v, a)).reshape(model.n, -1),
                                    model.stacked(q[None], v[None], a[None]), atol=1e-12)
+
+
+def test_the_likelihood_sees_the_parameters_only_through_the_base_parameters(case):
+    """What ml's gradient rests on: −log L does not move along the null space of the base
+    parameters (a dependent column and the independent ones it folds into), while the same
+    step along a base parameter moves it; and −log L spread over threads, each with its own
+    compiled likelihood, is −log L one point at a time, in order."""
+    from itogen.runtime.identification.likelihood import (
+        START,
+        FilterModel,
+        likelihoods,
+        negative_log_likelihood,
+    )
+
+    cad, rec = case["cad"], case["rec_record"]
+    base = cad.base
+    assert base.dependent
+    j = 0
+    null = np.zeros(len(cad.prior))
+    null[base.dependent[j]] = 1.0
+    null[list(base.independent)] = -base.beta[:, j]
+    along = np.zeros(len(cad.prior))
+    along[base.independent[int(np.argmax(np.abs(base.beta[:, j])))]] = np.linalg.norm(null)
+    h = 1e-3 * cad.prior[0]
+    serial = FilterModel.of(case["gen"], cad, threads=1)
+    threaded = FilterModel.of(case["gen"], cad, threads=2)
+    assert not serial.spares and len(threaded.spares) == 1
+
+    def nll(fm, p):
+        return negative_log_likelihood(fm, p, rec.q, rec.tau, rec.dt, START)
+
+    points = [cad.prior, cad.prior + h * null, cad.prior + h * along]
+    one_by_one = [nll(serial, p) for p in points]
+    assert likelihoods(threaded, nll, points) == one_by_one
+    at, off_null, off_base = one_by_one
+    assert abs(off_null - at) < 1e-6 * abs(off_base - at)
 
 
 def test_a_payload_is_identified_alone(tmp_path):

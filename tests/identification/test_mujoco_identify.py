@@ -34,8 +34,7 @@ def fits(tmp_path_factory):
             (folder / "truth.urdf").read_text(), truth.joints, reference,
             cad.torque(*reference[1:]), lambda q: mass(q, cad_theta), seed=k)
         records.append(ForceRecord(t=t, q=z, tau=tau, dt=1e-3))
-    fm = FilterModel(step=gen.fast("force_observer_step"), chunked=gen.fast("force_filter_nll"),
-                     theta_of=lambda p: theta_of(cad, p))
+    fm = FilterModel.of(gen, cad)
     return case, {m: identify(cad, records[0], records[1], method=m, filter_model=fm)
                   for m in ("wls", "consistent", "ml")}
 
