@@ -108,11 +108,11 @@ def solve_consistent(W: np.ndarray, y: np.ndarray, prior: np.ndarray, inertial: 
     already weighted (σ = 1). Viscous and dry friction are kept ≥ 0 (``friction_positive``).
     ``start``: a warm start in the fit's own coordinates x (the previous λ's solution);
     ``fixed``: friction entries of p (index → value) held. Returns (p, x)."""
-    import casadi as ca
+    from itogen.symbolic.identification.consistent_fit import fit_parameters
 
-    from itogen.symbolic.identification.consistent_fit import consistent_fit
-
-    fit = consistent_fit(W, y, prior[:inertial], prior[inertial:], sigma=1.0, weight=weight)
+    fit, solver = _consistent_solver(prior, inertial)
+    if W.shape != (len(y), len(prior)):
+        raise ValueError(f"W must be {len(y)} × {len(prior)}, got {W.shape}")
     size = fit.x0.size
     lbx, ubx = np.full(size, -np.inf), np.full(size, np.inf)
     if friction_positive:
@@ -126,9 +126,27 @@ def solve_consistent(W: np.ndarray, y: np.ndarray, prior: np.ndarray, inertial: 
             raise ValueError("only friction entries of p can be held")
         lbx[k + offset] = ubx[k + offset] = value
     x0 = np.clip(fit.x0 if start is None else start, lbx, ubx)
-    solver = ca.nlpsol("consistent", "ipopt", fit.problem,
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                        "show_eval_warnings": False,
-                        "ipopt.max_iter": 500, "ipopt.tol": 1e-10})
-    x = np.array(solver(x0=x0, lbx=lbx, ubx=ubx)["x"]).ravel()
+    x = np.array(solver(x0=x0, lbx=lbx, ubx=ubx,
+                        p=fit_parameters(W, y, sigma=1.0, weight=weight))["x"]).ravel()
     return np.array(fit.standard(x)).ravel(), x
+
+
+def _consistent_solver(prior: np.ndarray, inertial: int):
+    """The consistent fit's NLP for a URDF's ``prior`` and its IPOPT solver, built once per
+    URDF (the record and the weight are the NLP's parameters)."""
+    import casadi as ca
+
+    from itogen.symbolic.identification.consistent_fit import consistent_problem
+
+    key = (np.asarray(prior, float).tobytes(), inertial)
+    if key not in _SOLVERS:
+        fit = consistent_problem(prior[:inertial], prior[inertial:])
+        _SOLVERS.clear()                               # one URDF at a time
+        _SOLVERS[key] = fit, ca.nlpsol(
+            "consistent", "ipopt", fit.problem,
+            {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+             "show_eval_warnings": False, "ipopt.max_iter": 500, "ipopt.tol": 1e-10})
+    return _SOLVERS[key]
+
+
+_SOLVERS: dict = {}

@@ -116,5 +116,5 @@ def _consistent_payload(Wp, y, ls, pi_wls, samples: int) -> np.ndarray:
                          weight=1e-6 * samples)
     solver = ca.nlpsol("payload", "ipopt", fit.problem,
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
-    x = np.array(solver(x0=fit.x0)["x"]).ravel()
+    x = np.array(solver(x0=fit.x0, p=fit.parameters)["x"]).ravel()
     return np.array(fit.standard(x)).ravel()

@@ -52,7 +52,7 @@ def _solve(W, tau, prior, weight):
     """The fit's standard parameters and friction, and its prior divergence Σ D."""
     fit = consistent_fit(W, tau, prior, np.zeros(6), sigma=SIGMA, weight=weight)
     solver = ca.nlpsol("fit", "ipopt", fit.problem, OPTIONS)
-    result = solver(x0=fit.x0)
+    result = solver(x0=fit.x0, p=fit.parameters)
     assert solver.stats()["success"], solver.stats()["return_status"]
     return np.array(fit.standard(result["x"])).ravel(), float(fit.divergence(result["x"]))
 
