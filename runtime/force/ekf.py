@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
+from itogen.runtime.core.threads import spread
 from itogen.runtime.force.smoother import rts
 
 #: The record of a filter run that a smoother takes.
@@ -148,7 +149,7 @@ NOT_FINITE = 1e300
 
 def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
                    fit=("sigma_w", "sigma_f"), rate=None, coulomb=None, chunked=None,
-                   windows=None) -> dict:
+                   windows=None, spares=()) -> dict:
     """The maximum-likelihood noise levels of a record: the innovations' negative
     log-likelihood minimised over log σ of the ``fit`` levels (L-BFGS-B from ``start``, the
     gradient by differences), and their CRLB from its curvature there (a central-difference
@@ -156,7 +157,8 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
     a shoulder by tens of N·m where a wrist sees a fraction of one. ``chunked``: the generated
     ``force_filter_nll``, which sums the likelihood in C a chunk of samples per call (else
     ``step`` is called sample by sample from Python). ``windows``: slices of the record whose
-    likelihoods (each filter started afresh) are summed, in place of the whole record.
+    likelihoods (each filter started afresh) are summed, in place of the whole record;
+    ``spares``: more ``chunked`` callables, on which the windows run on threads at once.
 
     Returns ``levels`` (a NoiseLevels), ``log_std`` (the CRLB std of each fitted log σ, i.e.
     its relative std; a list for σ_f), ``nll`` and ``evaluations``."""
@@ -181,18 +183,20 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
     evaluations = 0
     parts = [slice(None)] if windows is None else list(windows)
 
-    def one(window, lv):
+    def one(kernel, window, lv):
         if chunked is not None:
-            return filter_nll(chunked, z[window], tau[window], dt=dt, theta=theta, levels=lv,
+            return filter_nll(kernel, z[window], tau[window], dt=dt, theta=theta, levels=lv,
                               rate=rate, coulomb=coulomb)
         return run_filter(step, z[window], tau[window], dt=dt, theta=theta, levels=lv,
                           rate=rate, coulomb=coulomb)["nll"]
+
+    kernels = (chunked, *spares) if chunked is not None else (None,)
 
     def nll(logs):
         nonlocal evaluations
         evaluations += 1
         lv = levels(logs)
-        value = sum(one(window, lv) for window in parts)
+        value = sum(spread(kernels, lambda kernel, window: one(kernel, window, lv), parts))
         # Levels so far off that the filter breaks down (an innovation covariance that is no
         # longer positive in floating point, e.g. σ_q → 0): as unlikely as can be, so that
         # the line search steps back.

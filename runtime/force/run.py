@@ -42,6 +42,15 @@ FIT_SAMPLES = 4000
 FIT_WINDOWS = 4
 
 
+def spare_likelihoods(gen) -> tuple:
+    """A ``force_filter_nll`` per core beyond the first, each with its own buffers, for the
+    likelihood's windows on threads (none without compiled code)."""
+    from itogen.runtime.core.threads import threads_available
+
+    count = threads_available() - 1 if gen.compiled else 0
+    return tuple(gen.fast("force_filter_nll", fresh=True) for _ in range(count))
+
+
 def fit_windows(samples: int, *, total: int = FIT_SAMPLES,
                 count: int = FIT_WINDOWS) -> list[slice]:
     """The slices of a record of ``samples`` that the noise fit reads: all of it up to
@@ -195,7 +204,7 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     m = sum(w.stop - w.start for w in windows)
     found = estimate_noise(step, rec.q, rec.tau, dt=rec.dt, theta=theta, start=start, fit=fit,
                            coulomb=coulomb, chunked=gen.fast("force_filter_nll"),
-                           windows=windows)
+                           windows=windows, spares=spare_likelihoods(gen))
     levels, clock["noise_fit_s"] = found["levels"], time.perf_counter() - begin
     begin = time.perf_counter()
     run = run_filter(step, rec.q, rec.tau, dt=rec.dt, theta=theta, levels=levels,

@@ -27,14 +27,12 @@ likelihood cannot tell them apart, so they stay at the start fit's values and ge
 
 from __future__ import annotations
 
-import os
-import queue
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from itogen.runtime.core.threads import spread
 from itogen.runtime.force.ekf import (
     NoiseLevels,
     estimate_noise,
@@ -59,9 +57,6 @@ SCORING_TOLERANCE = 0.05
 #: up the model's error that the parameters are to explain; σ_w and σ_f are then all but
 #: interchangeable and the fit wanders between them).
 START = NoiseLevels(sigma_q=1e-4, sigma_w=1e-2, sigma_f=1e-6)
-#: Threads at most over which the likelihood's independent evaluations (the gradient's
-#: differences, the step lengths tried) run.
-THREADS = 4
 
 
 @dataclass(frozen=True)
@@ -81,35 +76,21 @@ class FilterModel:
     def of(cls, gen, model, threads: int | None = None) -> FilterModel:
         """The filter of ``gen`` (loaded generated code whose θ is ``model``'s tree's), with a
         spare likelihood per core beyond the first (``threads``: how many in all)."""
+        from itogen.runtime.force.run import spare_likelihoods
         from itogen.runtime.identification.urdf_parameters import theta_of
 
-        if threads is None:
-            threads = min(len(os.sched_getaffinity(0)), THREADS) if gen.compiled else 1
+        spares = (spare_likelihoods(gen) if threads is None
+                  else tuple(gen.fast("force_filter_nll", fresh=True)
+                             for _ in range(threads - 1)))
         return cls(step=gen.fast("force_observer_step"), chunked=gen.fast("force_filter_nll"),
-                   theta_of=lambda p: theta_of(model, p),
-                   spares=tuple(gen.fast("force_filter_nll", fresh=True)
-                                for _ in range(threads - 1)))
+                   theta_of=lambda p: theta_of(model, p), spares=spares)
 
 
 def likelihoods(fm: FilterModel, value: Callable, points) -> list[float]:
     """``value(fm, x)`` at each of ``points``, spread over ``fm``'s likelihoods (one thread
     each); the same numbers as one at a time, in the points' order."""
-    kernels = (fm.chunked, *fm.spares)
-    if len(kernels) == 1 or len(points) < 2:
-        return [value(fm, x) for x in points]
-    idle = queue.SimpleQueue()
-    for kernel in kernels:
-        idle.put(kernel)
-
-    def one(x):
-        kernel = idle.get()
-        try:
-            return value(replace(fm, chunked=kernel), x)
-        finally:
-            idle.put(kernel)
-
-    with ThreadPoolExecutor(len(kernels)) as pool:
-        return list(pool.map(one, points))
+    return spread((fm.chunked, *fm.spares),
+                  lambda kernel, x: value(replace(fm, chunked=kernel), x), points)
 
 
 def _inputs(fm: FilterModel, p, tau):
@@ -177,7 +158,7 @@ def fit_levels(fm: FilterModel, p, z, tau, dt: float, start: NoiseLevels, window
     theta, coulomb, tau_eff = _inputs(fm, p, tau)
     return estimate_noise(fm.step, z, tau_eff, dt=dt, theta=theta, start=start,
                           fit=("sigma_q", "sigma_w"), coulomb=coulomb,
-                          chunked=fm.chunked, windows=windows)
+                          chunked=fm.chunked, windows=windows, spares=fm.spares)
 
 
 def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, free,
