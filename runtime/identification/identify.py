@@ -245,5 +245,5 @@ def _maximum_likelihood(model, fm, rec, p_start, lam, fitted, progress):
         k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in out["log_std"].items()},
         "negative_log_likelihood": out["history"], "iterations": out["iterations"],
         "step_lengths": out["steps"],
-        "scoring_steps": out["scoring_steps"]}
+        "scoring_steps": out["scoring_steps"], "cost": out["cost"]}
     return out["p"], extra, cov

@@ -180,6 +180,11 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
     p = np.asarray(p0, float).copy()
     found = fit_levels(fm, p, z, tau, dt, START, windows)
     levels, history, steps = found["levels"], [], []
+    # what it cost, in filter runs over the record's likelihood windows (machine-independent)
+    cost = {"likelihoods": 0, "sensitivity_runs": 0, "noise_fit_likelihoods": found["evaluations"],
+            "likelihood_samples": sum(len(range(len(z))[w]) for w in
+                                      (likelihood_windows or [slice(None)])),
+            "noise_fit_samples": sum(len(range(len(z))[w]) for w in (windows or [slice(None)]))}
 
     def nll_of(model, candidate):
         try:
@@ -190,7 +195,9 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
         return value if np.isfinite(value) else np.inf
 
     def nll_all(candidates):
-        return likelihoods(fm, nll_of, list(candidates))
+        candidates = list(candidates)
+        cost["likelihoods"] += len(candidates)
+        return likelihoods(fm, nll_of, candidates)
 
     def falls(direction, lengths):
         """The first of ``lengths`` along ``direction`` at which −log L falls below nll, and
@@ -203,11 +210,14 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
                     return value, a
         return np.inf, 0.0
 
+    def rows():
+        cost["sensitivity_runs"] += 1
+        return innovation_rows(fm, regressor, p, z, tau, dt, levels, free, likelihood_windows)
+
     halved = [2.0 ** -k for k in range(1, HALVINGS + 1)]
 
     for it in range(ITERATIONS):
-        A, b, nll = innovation_rows(fm, regressor, p, z, tau, dt, levels, free,
-                                    likelihood_windows)
+        A, b, nll = rows()
         history.append(nll)
         if progress is not None:
             progress(it, nll)
@@ -223,10 +233,10 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
         steps.append(length)
         found = fit_levels(fm, p, z, tau, dt, levels, windows)
         levels = found["levels"]
+        cost["noise_fit_likelihoods"] += found["evaluations"]
         if settled:
             break
-    A, b, nll = innovation_rows(fm, regressor, p, z, tau, dt, levels, free,
-                                    likelihood_windows)
+    A, b, nll = rows()
     scoring = 0
     for _ in range(SCORING):
         gradient = gradient_of(nll_all, p, nll, A, free, base)
@@ -240,12 +250,11 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
         if not best < nll:
             break
         p, scoring = p + length * direction, scoring + 1
-        A, b, nll = innovation_rows(fm, regressor, p, z, tau, dt, levels, free,
-                                    likelihood_windows)
+        A, b, nll = rows()
     history.append(nll)
     return {"p": p, "levels": levels, "log_std": found["log_std"], "A": A,
             "history": history, "steps": steps, "iterations": len(steps),
-            "scoring_steps": scoring}
+            "scoring_steps": scoring, "cost": cost}
 
 
 def gradient_of(nll_all, p, nll, A, free, base) -> np.ndarray:

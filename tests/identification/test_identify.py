@@ -127,6 +127,11 @@ def test_maximum_likelihood_recovers_the_arm_with_an_honest_sigma(by_likelihood,
     assert result.summary["noise_levels"]["sigma_q"] == pytest.approx(1e-4, rel=0.2)
     history = result.summary["negative_log_likelihood"]
     assert history[-1] < history[0]
+    cost = result.summary["cost"]                          # what it cost, in filter runs
+    assert cost["sensitivity_runs"] == result.summary["iterations"] + 1 + result.summary[
+        "scoring_steps"]
+    assert cost["likelihoods"] >= result.summary["iterations"]
+    assert cost["likelihood_samples"] == len(case["rec_record"].t)
 
 
 def test_least_squares_on_closed_loop_torques_is_biased_beside_the_likelihood(
