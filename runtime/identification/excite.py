@@ -2,8 +2,9 @@
 
 A periodic finite Fourier series per joint (Swevers et al. 1997, the form of
 :mod:`symbolic.identification.excitation`) is chosen by IPOPT for the information it gives
-about the base parameters (D-optimal), within the URDF's position, speed and effort limits with
-margins, at rest at both ends; a random multisine of the same amplitude is its yardstick. Both
+about the base parameters (by default log det of it scaled to unit diagonal, or D-optimal),
+within the URDF's position, speed and effort limits with margins, at rest at both ends; a
+random multisine of the same amplitude is its yardstick. Both
 are evaluated at 1 kHz over the record; the optimised one is written as ``excite.csv``, with
 its summary ``excite.json`` and its figure ``excite.png``.
 """
@@ -26,14 +27,17 @@ from itogen.runtime.core.writing import write_all
 RATE = 1000
 #: The longest default period [s]; a longer record repeats the period.
 LONGEST_PERIOD = 10.0
-HARMONICS, MARGIN = 5, 0.1
-#: The design's samples over a period (UR5 takes ~20 s, panda ~35 s; docs/identification.md).
+HARMONICS, MARGIN = 8, 0.1
+#: The design's samples over a period (UR5 takes ~35 s, panda ~50 s; docs/identification.md).
 SAMPLES = 40
-#: IPOPT's iterations at most (limited-memory Hessian): what bounds the time.
-MAX_ITER = 300
+#: IPOPT's iterations at most (limited-memory Hessian): what bounds the time. Its last iterate
+#: is used when it stops there or its step fails (then checked against the limits as any).
+MAX_ITER, LAST_ITERATE = 300, ("Maximum_Iterations_Exceeded", "Error_In_Step_Computation")
 #: Samples of the stacked regressor factorised at once.
 CHUNK = 4000
 KINDS = ("position", "velocity", "effort")
+#: The design criteria (symbolic.identification.excitation.CRITERIA) and the default.
+CRITERIA, CRITERION = ("scaled-d", "d"), "scaled-d"
 
 
 def add_arguments(p) -> None:
@@ -43,11 +47,12 @@ def add_arguments(p) -> None:
         "follows the periodic Fourier series q_j(t) = q_j0 + Σ_l (a_jl sin(ω_f l t) + b_jl "
         "cos(ω_f l t))/(ω_f l) of Swevers et al. (1997), q_j0 the middle of its range, with "
         "the coefficients IPOPT finds to maximise log det of the base parameters' information "
-        "(D-optimal) within the URDF's position, speed and effort limits less the margins, at "
-        "rest at both ends. A random multisine of the same amplitude is the yardstick of its "
-        "condition number. Writes DIR/excite.csv (t,q_1..q_n,qd_1..qd_n,qdd_1..qdd_n at 1 kHz, "
-        "the period repeated over the record), DIR/excite.json (coefficients, condition "
-        "numbers, limits used, IPOPT's status) and DIR/excite.png.")
+        "scaled to unit diagonal (--criterion) within the URDF's position, speed and effort "
+        "limits less the margins, at rest at both ends. A random multisine of the same "
+        "amplitude is the yardstick of its condition number. Writes DIR/excite.csv (t,q_1..q_n,"
+        "qd_1..qd_n,qdd_1..qdd_n at 1 kHz, the period repeated over the record), "
+        "DIR/excite.json (coefficients, condition numbers, limits used, IPOPT's status) and "
+        "DIR/excite.png.")
     add_urdf(p.add_mutually_exclusive_group(required=True))
     add_urdf_options(p)
     p.add_argument("--seconds", type=float, required=True, metavar="S",
@@ -64,6 +69,12 @@ def add_arguments(p) -> None:
     p.add_argument("--samples", type=int, default=SAMPLES, metavar="K",
                    help="the design's samples over a period, where the limits are imposed "
                         f"and the information summed (default: {SAMPLES})")
+    p.add_argument("--criterion", choices=CRITERIA, default=CRITERION,
+                   help="what IPOPT maximises: scaled-d, log det of the information with its "
+                        "columns scaled to unit diagonal (the log det of the regressor's "
+                        "columns' correlation matrix: 0 for orthogonal columns, condition "
+                        "number 1), or d, log det of the information itself (D-optimal, which "
+                        f"also rewards large columns) (default: {CRITERION})")
     p.add_argument("--max-iter", type=int, default=MAX_ITER, metavar="N",
                    help=f"IPOPT's iterations at most (default: {MAX_ITER})")
     p.add_argument("--seed", type=int, default=0,
@@ -219,9 +230,10 @@ class Design:
         return np.linalg.qr(np.vstack([math.sqrt(periods) * R, end]), mode="r"), periods * K + 1
 
 
-def optimise(design: Design, samples: int, rng, max_iter: int) -> tuple[np.ndarray, dict]:
-    """IPOPT's coefficients, from a random start at rest well within the limits, and its
-    stats."""
+def optimise(design: Design, samples: int, rng, max_iter: int,
+             criterion: str = CRITERION) -> tuple[np.ndarray, dict]:
+    """IPOPT's coefficients for ``criterion``, from a random start at rest well within the
+    limits, and its stats."""
     import casadi as ca
 
     from itogen.symbolic.identification.excitation import excitation_nlp
@@ -231,14 +243,14 @@ def optimise(design: Design, samples: int, rng, max_iter: int) -> tuple[np.ndarr
         raise ItogenError(f"{design.model.urdf}: no motion about the middle of the joints' "
                           "ranges keeps within the effort limits less the margins")
     problem, bounds = excitation_nlp(design.series, design.q0, design.base_regressor,
-                                     design.torque, design.limits, samples)
+                                     design.torque, design.limits, samples, criterion)
     solver = ca.nlpsol("excite", "ipopt", problem, {
         "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
         "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": max_iter})
     x, stats = np.array(solver(x0=start, **bounds)["x"]).ravel(), solver.stats()
     # IPOPT's rest and limits hold to its tolerances and at the samples only: rest is made
     # exact, then the 1 kHz trajectory brought within the margins (a few % at most)
-    usable = stats["success"] or stats["return_status"] == "Maximum_Iterations_Exceeded"
+    usable = stats["success"] or stats["return_status"] in LAST_ITERATE
     found = design.inside(rest(design.series, x)) if usable and np.all(np.isfinite(x)) else None
     if found is None:
         raise ItogenError(f"IPOPT found no trajectory within the limits less the margins "
@@ -257,7 +269,8 @@ def multisine(design: Design, x, rng) -> np.ndarray:
 
 def excite(urdf, *, seconds: float, period: float | None = None, harmonics: int = HARMONICS,
            margin: float = MARGIN, samples: int = SAMPLES, seed: int = 0,
-           max_iter: int = MAX_ITER, lock=None, fix_inertia: bool = False):
+           max_iter: int = MAX_ITER, criterion: str = CRITERION, lock=None,
+           fix_inertia: bool = False):
     """A URDF's exciting trajectory: (summary, (t, q, q̇, q̈) of the record, the design)."""
     from itogen.runtime.identification.model import identification_model
     from itogen.symbolic.identification.excitation import condition_number
@@ -276,20 +289,24 @@ def excite(urdf, *, seconds: float, period: float | None = None, harmonics: int 
         if missing := [j.name for j in joints if not (getattr(j, kind) or 0) > 0]:
             notes.append(f"no {kind} limit declared: {', '.join(missing)}")
     design, rng = Design(model, period_ms, harmonics, margin), np.random.default_rng(seed)
-    x, stats = optimise(design, samples, rng, max_iter)
+    x, stats = optimise(design, samples, rng, max_iter, criterion)
     xr, periods = multisine(design, x, rng), total_ms // period_ms
     summary = {"urdf": str(urdf), "joints": model.joints, "seconds": total_ms / RATE,
                "period": period_ms / RATE, "periods": periods, "harmonics": harmonics,
-               "samples": samples, "margin": margin, "seed": seed, "q0": design.q0.tolist(),
-               "base_parameters": r}
+               "samples": samples, "margin": margin, "seed": seed, "criterion": criterion,
+               "q0": design.q0.tolist(), "base_parameters": r}
     # the yardsticks: the multisine as it is (faster than the limits allow, as a rule), and
     # scaled down as a whole until it keeps within them
     for key, v in {"": x, "_random": xr, "_random_within_limits": design.inside(xr)}.items():
         R, count = design.information(v, periods) if v is not None else (None, 1)
         summary["condition_number" + key] = None if R is None else condition_number(R)
         # log det of the information per 1 kHz sample, Σ Y_bᵀ Y_b / N (unscaled columns)
+        log_r = None if R is None else 2 * np.sum(np.log(np.abs(np.diag(R))))
         summary["log_det_information" + key] = None if R is None else float(
-            2 * np.sum(np.log(np.abs(np.diag(R)))) - r * math.log(count))
+            log_r - r * math.log(count))
+        # scaled to unit diagonal: what --criterion scaled-d maximises (≤ 0, 0: orthogonal)
+        summary["log_det_scaled_information" + key] = None if R is None else float(
+            log_r - np.sum(np.log(np.sum(R ** 2, axis=0))))
         used = design.use(v) if v is not None else {k: [] for k in KINDS}
         summary["limits_use" + key] = {k: max((u for u in used[k] if u is not None),
                                               default=None) for k in KINDS}
@@ -342,7 +359,7 @@ def run(args) -> int:
     summary, (t, q, qd, qdd), design = excite(
         args.urdf, seconds=args.seconds, period=args.period, harmonics=args.harmonics,
         margin=args.margin, samples=args.samples, seed=args.seed, max_iter=args.max_iter,
-        **options)
+        criterion=args.criterion, **options)
     text = json.dumps(summary, indent=2, allow_nan=False)
     paths = write_all(args.out, {
         "excite.csv": lambda p: write_csv(p, t, q, qd, qdd),
@@ -365,11 +382,14 @@ def summary_text(s: dict) -> str:
              f"amplitude: {s['condition_number_random']:.4g} (ratio "
              f"{s['condition_number_ratio']:.3g}), scaled within the limits: "
              + ("none" if within is None else f"{within:.4g}"),
-             f"log det information per sample {s['log_det_information']:.4g} (the multisine: "
-             f"{s['log_det_information_random']:.4g})",
+             f"log det information per sample {s['log_det_information']:.4g}, scaled to unit "
+             f"diagonal {s['log_det_scaled_information']:.4g} (the multisine: "
+             f"{s['log_det_information_random']:.4g}, "
+             f"{s['log_det_scaled_information_random']:.4g})",
              f"limits used (margin {s['margin']:g}; position from the middle, 1 at a limit): "
              + ", ".join(f"{k} (no limit)" if used[k] is None else f"{k} {used[k]:.2f}"
                          for k in KINDS),
-             f"IPOPT: {s['ipopt']['status']} after {s['ipopt']['iterations']} iterations; "
+             f"IPOPT ({s['criterion']}): {s['ipopt']['status']} after "
+             f"{s['ipopt']['iterations']} iterations; "
              f"{s['time_taken_s']:.1f} s"]
     return "\n".join(lines + [f"note: {note}" for note in s["notes"]])

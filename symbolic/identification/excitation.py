@@ -9,10 +9,17 @@ periodic in T, so q̇_j = Σ_l (a_jl cos(ω_f l t) − b_jl sin(ω_f l t)) and
 q̈_j = −Σ_l ω_f l (a_jl sin(ω_f l t) + b_jl cos(ω_f l t)). At rest at t = 0 (and t = T) means
 Σ_l a_jl = 0 and Σ_l l b_jl = 0; it starts at q_j(0) = q_j0 + Σ_l b_jl/(ω_f l).
 
-:func:`excitation_nlp` states the design as an NLP for IPOPT: maximise log det of the base
-parameters' information Σ_k Y_b(t_k)ᵀ Y_b(t_k) over the samples t_k of one period (D-optimal:
-its optimum does not depend on the parameters' units), within the position, velocity and effort
-limits with margins, at rest at both ends.
+:func:`excitation_nlp` states the design as an NLP for IPOPT, within the position, velocity and
+effort limits with margins, at rest at both ends, for one of two criteria on the base
+parameters' information F = Σ_k Y_b(t_k)ᵀ Y_b(t_k) over the samples t_k of one period:
+
+- ``scaled-d`` (the default): maximise log det of F with its columns scaled to unit diagonal,
+  log det F − Σ_i log F_ii, the log det of the regressor's columns' correlation matrix. It is
+  ≤ 0, and 0 only for orthogonal columns: the condition number the design is judged by (of the
+  stacked regressor with its columns scaled to norm 1) is 1 there. Unlike cond itself it is
+  smooth, and it does not depend on the parameters' units.
+- ``d``: maximise log det F (D-optimal; its optimum does not depend on the units either). It
+  also rewards large columns, so that its scaled condition number is not always the lower.
 """
 
 from __future__ import annotations
@@ -86,23 +93,35 @@ class Limits:
     margin: float = 0.1
 
 
-def information_log_det(Y_b_samples) -> ca.SX:
-    """log det Σ_k Y_kᵀ Y_k of SX blocks Y_k (n × r), by LDLᵀ (positive definite when the
-    samples excite every base parameter)."""
-    F = sum((Y.T @ Y for Y in Y_b_samples), ca.SX.zeros(Y_b_samples[0].shape[1],
-                                                        Y_b_samples[0].shape[1]))
+#: The design criteria :func:`excitation_nlp` knows (the module's docstring says what they are).
+CRITERIA = ("scaled-d", "d")
+
+
+def information_log_det(Y_b_samples, criterion: str = "d") -> ca.SX:
+    """log det F of F = Σ_k Y_kᵀ Y_k of SX blocks Y_k (n × r), by LDLᵀ (positive definite when
+    the samples excite every base parameter); ``scaled-d``: less Σ_i log F_ii, the log det of
+    F scaled to unit diagonal."""
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    r = Y_b_samples[0].shape[1]
+    F = sum((Y.T @ Y for Y in Y_b_samples), ca.SX.zeros(r, r))
     _, D = ldl_factor(F)
-    return sum((ca.log(d) for d in D), ca.SX(0))
+    log_det = sum((ca.log(d) for d in D), ca.SX(0))
+    if criterion == "d":
+        return log_det
+    return log_det - sum((ca.log(F[i, i]) for i in range(r)), ca.SX(0))
 
 
 def excitation_nlp(series: FourierSeries, q0: Sequence[float], base_regressor: ca.Function,
-                   torque: ca.Function, limits: Limits, samples: int) -> tuple[dict, dict]:
-    """The NLP ``({"x", "f", "g"}, bounds)`` of the D-optimal design.
+                   torque: ca.Function, limits: Limits, samples: int,
+                   criterion: str = "scaled-d") -> tuple[dict, dict]:
+    """The NLP ``({"x", "f", "g"}, bounds)`` of the design for ``criterion`` (:data:`CRITERIA`).
 
     ``base_regressor(q, q̇, q̈) → Y_b`` (n × r) and ``torque(q, q̇, q̈) → τ`` (the model's, for
     the effort limits) are CasADi Functions; ``samples`` times t_k = kT/K (k < K) cover one
     period. The bounds are ``lbg``, ``ubg`` (positions, speeds, efforts at each sample with the
-    margins, then the rest constraints = 0); ``f`` is −log det of the information.
+    margins, then the rest constraints = 0); ``f`` is −log det of the information, scaled to
+    unit diagonal for ``scaled-d`` (:func:`information_log_det`).
     """
     n, fourier = series.n, series.function()
     x = ca.SX.sym("x", series.size)
@@ -124,7 +143,7 @@ def excitation_nlp(series: FourierSeries, q0: Sequence[float], base_regressor: c
     g.append(series.rest(x))
     lbg += [0.0] * 2 * n
     ubg += [0.0] * 2 * n
-    problem = {"x": x, "f": -information_log_det(blocks), "g": ca.vertcat(*g)}
+    problem = {"x": x, "f": -information_log_det(blocks, criterion), "g": ca.vertcat(*g)}
     return problem, {"lbg": np.array(lbg), "ubg": np.array(ubg)}
 
 

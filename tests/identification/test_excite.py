@@ -1,7 +1,8 @@
 """``itogen excite`` as a user runs it (in-process, on the double pendulum): the 1 kHz record's
 columns, that q̇ and q̈ are q's derivatives, rest at both ends, the limits less the margins at
-every sample, a condition number below the random multisine's, the summary's keys, and bad
-input refused in one line with nothing written."""
+every sample, a condition number below the random multisine's (and below the D-optimal
+design's), the summary's keys, and bad input refused in one line with nothing written; on the
+arms (UR5 here, UR5 and panda at the defaults in the slow run), the same at a record's end."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import pytest
 from itogen.runtime.cli import main
 from itogen.runtime.identification import excite as excite_module
 from itogen.runtime.identification.model import identification_model
+from itogen.symbolic.identification import excitation
 from tests.helpers import robot_urdf
 
 PENDULUM = robot_urdf("double_pendulum")
@@ -25,11 +27,12 @@ PENDULUM = robot_urdf("double_pendulum")
 LIMIT = '<limit lower="{lower}" upper="{upper}" effort="{effort}" velocity="4.0" />'
 SECONDS, HARMONICS, MARGIN = 4.0, 4, 0.1
 KEYS = {"urdf", "joints", "seconds", "period", "periods", "harmonics", "samples", "margin",
-        "seed", "q0", "base_parameters", "coefficients", "condition_number",
+        "seed", "criterion", "q0", "base_parameters", "coefficients", "condition_number",
         "condition_number_random", "condition_number_random_within_limits",
         "condition_number_ratio", "log_det_information", "log_det_information_random",
-        "limits_use", "limits_use_random", "limits_use_per_joint", "limits_allowed", "ipopt",
-        "notes", "time_taken_s"}
+        "log_det_scaled_information", "log_det_scaled_information_random", "limits_use",
+        "limits_use_random", "limits_use_per_joint", "limits_allowed", "ipopt", "notes",
+        "time_taken_s"}
 
 
 def run_excite(*args) -> tuple[int, str, str]:
@@ -59,17 +62,40 @@ def read_record(path):
     return header, np.loadtxt(path, delimiter=",", skiprows=1)
 
 
-@pytest.fixture(scope="module")
-def limited(tmp_path_factory):
-    """The limited pendulum's design: (summary, header, rows, its model, the out folder)."""
-    folder = tmp_path_factory.mktemp("excite")
-    urdf = limited_urdf(folder)
-    code, out, err = run_excite("--urdf", urdf, "--seconds", SECONDS, "--harmonics", HARMONICS,
-                                "--margin", MARGIN, "--out", folder / "out", "--json")
+def design(folder, urdf, *args):
+    """``itogen excite`` of ``urdf`` into folder/out: (summary, header, rows, model, out)."""
+    code, out, err = run_excite("--urdf", urdf, *args, "--out", folder / "out", "--json")
     assert code == 0, err
     assert [line.split()[0] for line in err.splitlines()] == ["wrote"] * 3, err
     header, rows = read_record(folder / "out" / "excite.csv")
     return json.loads(out), header, rows, identification_model(urdf), folder / "out"
+
+
+@pytest.fixture(scope="module")
+def limited(tmp_path_factory):
+    """The limited pendulum's design: (summary, header, rows, its model, the out folder)."""
+    folder = tmp_path_factory.mktemp("excite")
+    return design(folder, limited_urdf(folder), "--seconds", SECONDS, "--harmonics",
+                  HARMONICS, "--margin", MARGIN)
+
+
+def check_record(summary, rows, model, margin):
+    """Rest at both ends, and positions, speeds and the model's torques W p⁰ within the limits
+    less the margins at each 1 kHz row, as the summary's use of them says."""
+    n = model.n
+    q, qd, qdd = rows[:, 1:1 + n], rows[:, 1 + n:1 + 2 * n], rows[:, 1 + 2 * n:]
+    for row in (rows[0], rows[-1]):
+        assert np.max(np.abs(row[1 + n:])) < 1e-9, row
+    lo, hi = np.array(model.limits.lower), np.array(model.limits.upper)
+    span = hi - lo
+    assert np.all(q >= lo + margin * span - 1e-12) and np.all(q <= hi - margin * span + 1e-12)
+    for values, limit in ((qd, model.limits.velocity), (model.torque(q, qd, qdd),
+                                                        model.limits.effort)):
+        for j, lim in enumerate(limit):
+            assert lim is None or np.max(np.abs(values[:, j])) <= (1 - margin) * lim + 1e-12
+    used = summary["limits_use"]
+    assert used["position"] <= 1 - 2 * margin + 1e-9
+    assert all(used[k] is None or used[k] <= 1 - margin + 1e-9 for k in ("velocity", "effort"))
 
 
 def test_the_record_has_its_columns_at_1_khz(limited):
@@ -92,10 +118,9 @@ def test_velocity_and_acceleration_are_the_derivatives_of_the_position(limited):
 
 
 def test_the_record_starts_and_ends_at_rest(limited):
-    _, _, rows, _, _ = limited
+    summary, _, rows, model, _ = limited
     assert rows[-1, 0] == SECONDS
-    for row in (rows[0], rows[-1]):
-        assert np.max(np.abs(row[3:7])) < 1e-9, row
+    check_record(summary, rows, model, MARGIN)
 
 
 def test_the_limits_less_the_margins_hold_at_every_sample(limited):
@@ -119,10 +144,54 @@ def test_the_limits_less_the_margins_hold_at_every_sample(limited):
 
 def test_the_design_is_better_conditioned_than_a_random_multisine(limited):
     summary = limited[0]
+    assert summary["criterion"] == "scaled-d"
     assert summary["condition_number"] < summary["condition_number_random"]
     assert summary["condition_number"] < summary["condition_number_random_within_limits"]
-    assert summary["log_det_information"] > summary["log_det_information_random"]
+    assert summary["log_det_scaled_information"] > summary["log_det_scaled_information_random"]
+    assert summary["log_det_scaled_information"] < 0          # 0 only for orthogonal columns
     assert summary["ipopt"]["iterations"] > 0
+
+
+def test_the_scaled_criterion_is_better_conditioned_than_the_d_optimal_one(limited, tmp_path):
+    """--criterion d maximises log det of the information itself: more of it, a larger
+    condition number than the default's, within the same limits."""
+    summary = limited[0]
+    d, _, rows, model, _ = design(tmp_path, summary["urdf"], "--seconds", SECONDS,
+                                  "--harmonics", HARMONICS, "--margin", MARGIN,
+                                  "--criterion", "d")
+    assert d["criterion"] == "d"
+    check_record(d, rows, model, MARGIN)
+    assert summary["condition_number"] < d["condition_number"]
+    assert d["log_det_information"] > summary["log_det_information"]
+    assert excite_module.CRITERIA == excitation.CRITERIA
+
+
+@pytest.fixture(scope="module")
+def ur5(tmp_path_factory):
+    """UR5's design over a short record, few harmonics and samples (its limits all bind)."""
+    folder = tmp_path_factory.mktemp("excite_ur5")
+    return design(folder, robot_urdf("ur5_robot"), "--seconds", 4, "--harmonics", 3,
+                  "--samples", 16, "--max-iter", 100)
+
+
+def test_on_an_arm_the_design_keeps_its_limits_and_beats_the_multisine(ur5):
+    summary, _, rows, model, _ = ur5
+    assert summary["base_parameters"] == model.base.count and rows.shape[1] == 1 + 3 * model.n
+    check_record(summary, rows, model, excite_module.MARGIN)
+    assert summary["condition_number"] < summary["condition_number_random"]
+    assert summary["condition_number"] < summary["condition_number_random_within_limits"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["ur5_robot", "panda_arm"])
+def test_at_the_defaults_the_arms_design_beats_the_multisine(robot, tmp_path):
+    """10 s at the defaults (docs/identification.md's table): within the limits, at rest at
+    both ends, better conditioned than the multisine of the same amplitude and than it scaled
+    within the limits."""
+    summary, _, rows, model, _ = design(tmp_path, robot_urdf(robot), "--seconds", 10)
+    check_record(summary, rows, model, excite_module.MARGIN)
+    assert summary["condition_number_ratio"] < 1
+    assert summary["condition_number"] < summary["condition_number_random_within_limits"]
 
 
 def test_the_summary_has_its_keys(limited):
@@ -247,3 +316,29 @@ def test_an_ipopt_failure_is_refused_in_one_line_naming_it(tmp_path, monkeypatch
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert "IPOPT" in err and "Infeasible_Problem_Detected" in err, err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_failed_step_keeps_ipopt_s_last_iterate_within_the_limits(tmp_path, monkeypatch):
+    """Error_In_Step_Computation (L-BFGS's step, now and then): the last iterate is the design,
+    checked against the limits as any, and the summary says the status."""
+    import casadi as ca
+
+    nlpsol = ca.nlpsol
+
+    class StepFailed:
+        def __init__(self, *args, **kwargs):
+            self.solver = nlpsol(*args, **kwargs)
+
+        def __call__(self, **kwargs):
+            return self.solver(**kwargs)
+
+        def stats(self):
+            return {**self.solver.stats(), "success": False,
+                    "return_status": "Error_In_Step_Computation"}
+
+    monkeypatch.setattr(ca, "nlpsol", StepFailed)
+    summary, _, rows, model, _ = design(tmp_path, limited_urdf(tmp_path), "--seconds", 1,
+                                        "--harmonics", 2, "--max-iter", 20)
+    assert summary["ipopt"]["status"] == "Error_In_Step_Computation"
+    assert not summary["ipopt"]["success"]
+    check_record(summary, rows, model, excite_module.MARGIN)
