@@ -292,14 +292,13 @@ def test_a_failure_while_writing_leaves_nothing(tmp_path, monkeypatch):
     assert not out.exists()
 
 
-def test_an_ipopt_failure_is_refused_in_one_line_naming_it(tmp_path, monkeypatch):
+def failing_ipopt(monkeypatch, status: str) -> None:
+    """ca.nlpsol replaced by IPOPT that solves as usual but reports ``status`` and no success."""
     import casadi as ca
 
     nlpsol = ca.nlpsol
 
-    class Infeasible:
-        """IPOPT as it reports a problem it finds infeasible."""
-
+    class Failing:
         def __init__(self, *args, **kwargs):
             self.solver = nlpsol(*args, **kwargs)
 
@@ -307,10 +306,13 @@ def test_an_ipopt_failure_is_refused_in_one_line_naming_it(tmp_path, monkeypatch
             return self.solver(**kwargs)
 
         def stats(self):
-            return {**self.solver.stats(), "success": False,
-                    "return_status": "Infeasible_Problem_Detected"}
+            return {**self.solver.stats(), "success": False, "return_status": status}
 
-    monkeypatch.setattr(ca, "nlpsol", Infeasible)
+    monkeypatch.setattr(ca, "nlpsol", Failing)
+
+
+def test_an_ipopt_failure_is_refused_in_one_line_naming_it(tmp_path, monkeypatch):
+    failing_ipopt(monkeypatch, "Infeasible_Problem_Detected")
     code, _, err = run_excite("--urdf", "double_pendulum", "--seconds", 1, "--harmonics", 2,
                               "--max-iter", 3, "--out", tmp_path / "out")
     assert code == 2 and len(err.strip().splitlines()) == 1, err
@@ -321,22 +323,7 @@ def test_an_ipopt_failure_is_refused_in_one_line_naming_it(tmp_path, monkeypatch
 def test_a_failed_step_keeps_ipopt_s_last_iterate_within_the_limits(tmp_path, monkeypatch):
     """Error_In_Step_Computation (L-BFGS's step, now and then): the last iterate is the design,
     checked against the limits as any, and the summary says the status."""
-    import casadi as ca
-
-    nlpsol = ca.nlpsol
-
-    class StepFailed:
-        def __init__(self, *args, **kwargs):
-            self.solver = nlpsol(*args, **kwargs)
-
-        def __call__(self, **kwargs):
-            return self.solver(**kwargs)
-
-        def stats(self):
-            return {**self.solver.stats(), "success": False,
-                    "return_status": "Error_In_Step_Computation"}
-
-    monkeypatch.setattr(ca, "nlpsol", StepFailed)
+    failing_ipopt(monkeypatch, "Error_In_Step_Computation")
     summary, _, rows, model, _ = design(tmp_path, limited_urdf(tmp_path), "--seconds", 1,
                                         "--harmonics", 2, "--max-iter", 20)
     assert summary["ipopt"]["status"] == "Error_In_Step_Computation"
