@@ -32,20 +32,23 @@ V_EPS = 1e-2
 class NoiseLevels:
     """σ_q [rad] (encoders), σ_w [N·m·s^½] (torque noise, the same on every joint), σ_f
     [N·m·s^-½] (τ_ext's random walk: one number for every joint, or one per joint), σ_a
-    [rad·s^-1.5]; and v_ε [rad/s], the smoothing velocity of the joints' dry friction (the
-    model's, fitted with the noise where the robot declares a friction)."""
+    [rad·s^-1.5]; v_ε [rad/s], the smoothing velocity of the joints' dry friction (the
+    model's, fitted with the noise where the robot declares a friction); and σ_f0 [N·m],
+    τ_ext's σ at the first sample (0 with σ_f = 0: the model without an external torque, as
+    the likelihood of a free-motion record uses it)."""
 
     sigma_q: float
     sigma_w: float
     sigma_f: float | tuple[float, ...]
     sigma_a: float = 0.0
     v_eps: float = V_EPS
+    sigma_f0: float = 1.0
 
     def as_dict(self) -> dict:
         f = self.sigma_f
         return {"sigma_q": self.sigma_q, "sigma_w": self.sigma_w,
                 "sigma_f": list(f) if isinstance(f, tuple) else f, "sigma_a": self.sigma_a,
-                "v_eps": self.v_eps}
+                "v_eps": self.v_eps, "sigma_f0": self.sigma_f0}
 
 
 def friction_inputs(coulomb, n: int, v_eps: float = V_EPS) -> dict:
@@ -56,8 +59,10 @@ def friction_inputs(coulomb, n: int, v_eps: float = V_EPS) -> dict:
 
 
 def start_state(z, levels: NoiseLevels, n: int):
-    """x̂ and P at the first sample: q from the encoders, q̇ and τ_ext unknown (variance 1)."""
-    return np.r_[z[0], np.zeros(2 * n)], np.diag([levels.sigma_q ** 2] * n + [1.0] * (2 * n))
+    """x̂ and P at the first sample: q from the encoders, q̇ unknown (variance 1), τ_ext 0 with
+    variance σ_f0²."""
+    return np.r_[z[0], np.zeros(2 * n)], np.diag([levels.sigma_q ** 2] * n + [1.0] * n
+                                                 + [levels.sigma_f0 ** 2] * n)
 
 
 def _shared(levels: NoiseLevels, n: int, dt: float, theta, rate, coulomb) -> dict:
@@ -168,7 +173,7 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
     z, tau = np.asarray(z, float), np.asarray(tau, float)
     n = z.shape[1]
     base = {name: getattr(start, name) for name in ("sigma_q", "sigma_w", "sigma_f",
-                                                     "sigma_a", "v_eps")}
+                                                     "sigma_a", "v_eps", "sigma_f0")}
     sizes = {name: n if name == "sigma_f" else 1 for name in fit}
     x0 = np.log(np.concatenate([np.broadcast_to(base[name], (sizes[name],)) for name in fit]))
 

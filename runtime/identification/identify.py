@@ -127,11 +127,23 @@ def _full_base(model, beta_fit, fitted, prior_base):
     return beta
 
 
+def offset_columns(model: IdentificationModel) -> list[int]:
+    """The friction offsets f_o's columns of the standard parameters p, one per joint."""
+    return [model.inertial + 3 * j + 2 for j in range(model.n)]
+
+
 def identify(model: IdentificationModel, rec, validation=None, *, method: str = "ml",
-             filter_model=None, payload: str | None = None, progress=None) -> Identified:
+             filter_model=None, payload: str | None = None, offsets: bool = False,
+             progress=None) -> Identified:
     """Identify ``model``'s parameters from the force record ``rec`` (t, q, τ); the module's
     docstring names the methods. ``filter_model`` (a
-    :class:`~runtime.identification.likelihood.FilterModel`) is needed by ``ml``."""
+    :class:`~runtime.identification.likelihood.FilterModel`) is needed by ``ml``.
+
+    ``offsets``: fit the friction offsets f_o as well. By default they are held at the URDF's
+    values (0: a URDF cannot hold them). Over a record's postures a constant torque is nearly
+    collinear with the slowly varying part of g(q), and a fitted f_o takes up some of g's: the
+    identified URDF, which carries g but not f_o, then predicts a torque the fit did not
+    (measured on UR5: f_o 0.23 N·m on the shoulder, with g off by −0.22 N·m there)."""
     if method not in METHODS:
         raise ItogenError.naming(f"{{method}} must be one of {', '.join(METHODS)}, not "
                                  f"{method!r}")
@@ -149,13 +161,18 @@ def identify(model: IdentificationModel, rec, validation=None, *, method: str = 
                                 filter_model=filter_model, fit_rec=fit_rec, clock=clock)
     W_b = W[:, columns]
     hidden = unexcited(model, W_b)
-    fitted = [k for k in range(base.count) if k not in hidden]
-    y = F.tau.reshape(-1) - W_b[:, hidden] @ prior_base[hidden]
+    fixed = [] if offsets else offset_columns(model)      # standard columns held
+    held = sorted(set(hidden) | {k for k, c in enumerate(columns) if c in fixed})
+    fitted = [k for k in range(base.count) if k not in held]
+    y = F.tau.reshape(-1) - W_b[:, held] @ prior_base[held]
     ls = wls(W_b[:, fitted], y, n)
     notes = _sticking(model, F)
     if hidden:
         notes.append("not excited by the record, kept at the URDF's values: "
                      + "; ".join(base.names[k] for k in hidden))
+    if fixed:
+        notes.append("friction offsets f_o held at the URDF's (0; a URDF cannot hold them; "
+                     "--fit-offsets fits them, into identify.json only)")
     cov = np.zeros((base.count, base.count))       # 0 where a method gives no σ
     if method == "wls":
         beta = _full_base(model, ls.beta, fitted, prior_base)
@@ -168,7 +185,8 @@ def identify(model: IdentificationModel, rec, validation=None, *, method: str = 
         tried, best, start = [], None, None
         for lam in WEIGHTS:
             p_lam, start = solve_consistent(Ww, yw, model.prior, model.inertial,
-                                            weight=lam * len(F.t), start=start)
+                                            weight=lam * len(F.t), start=start,
+                                            fixed={k: model.prior[k] for k in fixed})
             err = prediction_error(model, V, p_lam)["relative_overall"]
             tried.append({"weight": lam, "validation_relative_error": err})
             if best is None or err < best[0]:
@@ -182,10 +200,8 @@ def identify(model: IdentificationModel, rec, validation=None, *, method: str = 
                          "narrows it further")
         else:
             p, extra_ml, cov = _maximum_likelihood(model, filter_model, fit_rec, p, lam,
-                                                   fitted, progress)
+                                                   fitted, fixed, progress)
             extra.update(extra_ml)
-            notes.append("friction offsets f_o: the consistent fit's (the filter's τ_ext "
-                         "states carry a constant torque alike; no CRLB)")
     beta = base.base_of(p)
     estimated = np.diag(cov) > 0
     sigma = [float(np.sqrt(v)) if e else None for v, e in zip(np.diag(cov), estimated,
@@ -203,24 +219,23 @@ def identify(model: IdentificationModel, rec, validation=None, *, method: str = 
     return result
 
 
-def _maximum_likelihood(model, fm, rec, p_start, lam, fitted, progress):
+def _maximum_likelihood(model, fm, rec, p_start, lam, fitted, fixed, progress):
     """``ml``: the likelihood's Gauss–Newton from the consistent fit, each step a consistent
-    least squares with the same prior weight; the base parameters' covariance from the CRLB
-    (0 where it gives none: the friction offsets)."""
+    least squares with the same prior weight, the standard columns ``fixed`` held; the base
+    parameters' covariance from the CRLB."""
     from itogen.runtime.force.run import fit_windows
     from itogen.runtime.identification.likelihood import crlb, maximum_likelihood
 
     if fm is None:
         raise ValueError("the ml method needs the arm's filter model")
-    n, P, inertial = model.n, len(model.prior), model.inertial
-    offsets = [inertial + 3 * j + 2 for j in range(n)]
-    free = np.array([k for k in range(P) if k not in offsets])
+    P, inertial = len(model.prior), model.inertial
+    free = np.array([k for k in range(P) if k not in fixed])
 
     def solve(A, b, p):
         Wfull = np.zeros((A.shape[0], P))
         Wfull[:, free] = A
         return solve_consistent(Wfull, b, model.prior, inertial, weight=lam * len(rec.t),
-                                fixed={k: p[k] for k in offsets})[0]
+                                fixed={k: p[k] for k in fixed})[0]
 
     def valid(p):
         from itogen.runtime.identification.urdf_parameters import real_bodies

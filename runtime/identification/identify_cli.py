@@ -36,6 +36,10 @@ def add_arguments(p) -> None:
     p.add_argument("--payload", metavar="LINK",
                    help="identify only a payload rigidly attached to LINK (10 parameters in "
                         "LINK's frame), the rest of the arm held at the URDF's values")
+    p.add_argument("--fit-offsets", action="store_true",
+                   help="fit the joints' friction offsets f_o too (a URDF cannot hold them: "
+                        "they go to identify.json only, and a fitted offset takes up part of "
+                        "g(q) that the URDF then lacks; default: held at 0)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="write DIR/identified.urdf, DIR/identify.json and DIR/identify.png")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -114,7 +118,7 @@ def run(args) -> int:
     fm = filter_model(args.urdf, options, model) if args.method == "ml" and not args.payload \
         else None
     result = identify(model, rec, validation, method=args.method, filter_model=fm,
-                      payload=args.payload)
+                      payload=args.payload, offsets=args.fit_offsets)
     summary = summary_of(model, result, urdf=args.urdf, data=args.data,
                          validate=args.validate)
     for path in write_all(args.out, output_writers(model, result, summary)):

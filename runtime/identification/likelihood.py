@@ -1,11 +1,13 @@
 """Maximum likelihood through the force EKF's innovations: ``itogen identify --method ml``.
 
-The record is the raw encoders z and the commanded τ. The model is the one ``itogen force``
-filters with: dq̇ = M⁻¹(τ + τ_ext − f − N) dt + noise, z = q + noise, τ_ext a random walk. Its
-innovations ν_k = z_k − q̂⁻_k with covariances S_k give the exact Gaussian likelihood of the
-record (Schweppe 1965), −log L(p, σ) = Σ_k ½ (νᵀS⁻¹ν + log det 2πS), as Chapter 6 uses it for
-the slave's gains. It is maximised over the standard parameters p (through the same
-consistent parametrisation as ``--method consistent``) and the noise levels σ_q and σ_w:
+The record is the raw encoders z and the commanded τ, in free motion (``identify`` refuses a
+record with contact). The model is the one ``itogen force`` filters with, dq̇ = M⁻¹(τ + τ_ext
+− f − N) dt + noise, z = q + noise, with no external torque: τ_ext starts at 0 with σ_f0 = σ_f
+= 0 and stays there. Its innovations ν_k = z_k − q̂⁻_k with covariances S_k give the exact
+Gaussian likelihood of the record (Schweppe 1965), −log L(p, σ) = Σ_k ½ (νᵀS⁻¹ν + log det
+2πS), as Chapter 6 uses it for the slave's gains. It is maximised over the standard
+parameters p (through the same consistent parametrisation as ``--method consistent``) and the
+noise levels σ_q and σ_w:
 
 * **p by Gauss–Newton on the innovations** (the prediction-error method: Ljung 1999, §7 and
   §10.2; Åström 1980). With the filter's gains held at the current p, ν(p') ≈ ν + J (p' − p),
@@ -21,14 +23,19 @@ consistent parametrisation as ``--method consistent``) and the noise levels σ_q
 * **The CRLB**: the Fisher information of the base parameters, Σ_k J_βᵀ S_k⁻¹ J_β (the
   innovations' mean part; the part through S is second order at 1 kHz), inverted.
 
-The friction offsets f_o are constant torques that the filter's τ_ext states also carry; the
-likelihood cannot tell them apart, so they stay at the start fit's values and get no CRLB.
+Why no τ_ext: a filter that estimates τ_ext (even as a constant, σ_f ≈ 0 with a prior) takes up
+every torque that is nearly constant over the record — the offsets f_o, and the near-constant
+part of g(q) about the record's posture — and the likelihood no longer sees it. Measured, with
+τ_ext states (σ_f = 1e-6, σ_f0 = 1): the ml URDF's gravity on UR5's joint 2 was off by a
+near-constant −0.36 N·m, all of the gap between its force estimate and the exact URDF's, and
+f_o could not be fitted at all. Without them, a constant torque is the parameters' to explain
+(f_o's, when ``identify`` fits them).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -52,11 +59,11 @@ LENGTHS = (1.0, 2.0, 4.0)
 #: [nats] below which the optimum is reached.
 SCORING = 4
 SCORING_TOLERANCE = 0.05
-#: Where the noise fit starts on the first iteration. σ_f is held at a level that leaves
-#: τ_ext a constant (the record is free motion: no force acts, and a random walk would take
-#: up the model's error that the parameters are to explain; σ_w and σ_f are then all but
-#: interchangeable and the fit wanders between them).
-START = NoiseLevels(sigma_q=1e-4, sigma_w=1e-2, sigma_f=1e-6)
+#: Where the noise fit starts on the first iteration. No τ_ext (σ_f = σ_f0 = 0; the module's
+#: docstring): the record is free motion, and a random walk would take up the model's error
+#: that the parameters are to explain (σ_w and σ_f are then all but interchangeable, and the
+#: fit wanders between them).
+START = NoiseLevels(sigma_q=1e-4, sigma_w=1e-2, sigma_f=0.0, sigma_f0=0.0)
 
 
 @dataclass(frozen=True)
@@ -86,11 +93,27 @@ class FilterModel:
                    theta_of=lambda p: theta_of(model, p), spares=spares)
 
 
-def likelihoods(fm: FilterModel, value: Callable, points) -> list[float]:
-    """``value(fm, x)`` at each of ``points``, spread over ``fm``'s likelihoods (one thread
-    each); the same numbers as one at a time, in the points' order."""
-    return spread((fm.chunked, *fm.spares),
-                  lambda kernel, x: value(replace(fm, chunked=kernel), x), points)
+def likelihoods(fm: FilterModel, points, z, tau, dt: float, levels: NoiseLevels,
+                windows=None) -> list[float]:
+    """−log L at each of ``points`` (inf where a point is not a real arm or the filter breaks
+    down), spread over ``fm``'s likelihoods, one thread each: the same numbers as one at a
+    time, in the points' order. Each point's θ is found here, on the calling thread: only the
+    compiled calls run on the others, because CasADi releases the GIL and its DM and symbolic
+    operations are not thread-safe (a DM built on two threads at once corrupted the heap)."""
+    prepared = []
+    for p in points:
+        try:
+            prepared.append(_inputs(fm, p, tau))
+        except ValueError:                      # a body that is no longer real
+            prepared.append(None)
+
+    def one(kernel, inputs):
+        if inputs is None:
+            return np.inf
+        value = _summed(kernel, inputs, z, dt, levels, windows)
+        return value if np.isfinite(value) else np.inf
+
+    return spread((fm.chunked, *fm.spares), one, prepared)
 
 
 def _inputs(fm: FilterModel, p, tau):
@@ -98,13 +121,18 @@ def _inputs(fm: FilterModel, p, tau):
     return theta, coulomb, tau - offset
 
 
+def _summed(chunked, inputs, z, dt: float, levels: NoiseLevels, windows) -> float:
+    """−log L summed over ``windows`` by the compiled ``chunked``, at :func:`_inputs`."""
+    theta, coulomb, tau_eff = inputs
+    parts = [slice(None)] if windows is None else windows
+    return sum(filter_nll(chunked, z[w], tau_eff[w], dt=dt, theta=theta, levels=levels,
+                          coulomb=coulomb) for w in parts)
+
+
 def negative_log_likelihood(fm: FilterModel, p, z, tau, dt: float, levels: NoiseLevels,
                             windows=None) -> float:
     """−log L of the record at p and the levels (the generated chunked sum)."""
-    theta, coulomb, tau_eff = _inputs(fm, p, tau)
-    parts = [slice(None)] if windows is None else windows
-    return sum(filter_nll(fm.chunked, z[w], tau_eff[w], dt=dt, theta=theta, levels=levels,
-                          coulomb=coulomb) for w in parts)
+    return _summed(fm.chunked, _inputs(fm, p, tau), z, dt, levels, windows)
 
 
 def innovation_rows(fm: FilterModel, regressor, p, z, tau, dt: float, levels: NoiseLevels,
@@ -186,18 +214,10 @@ def maximum_likelihood(fm: FilterModel, regressor, p0, z, tau, dt: float, *, fre
                                       (likelihood_windows or [slice(None)])),
             "noise_fit_samples": sum(len(range(len(z))[w]) for w in (windows or [slice(None)]))}
 
-    def nll_of(model, candidate):
-        try:
-            value = negative_log_likelihood(model, candidate, z, tau, dt, levels,
-                                            likelihood_windows)
-        except ValueError:                      # a body that is no longer real
-            return np.inf
-        return value if np.isfinite(value) else np.inf
-
     def nll_all(candidates):
         candidates = list(candidates)
         cost["likelihoods"] += len(candidates)
-        return likelihoods(fm, nll_of, candidates)
+        return likelihoods(fm, candidates, z, tau, dt, levels, likelihood_windows)
 
     def falls(direction, lengths):
         """The first of ``lengths`` along ``direction`` at which −log L falls below nll, and

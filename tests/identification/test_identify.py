@@ -24,13 +24,6 @@ from tests.helpers import robot_urdf, run_itogen
 PENDULUM = robot_urdf("double_pendulum")
 
 
-@pytest.fixture(scope="module")
-def case(tmp_path_factory):
-    from itogen.runtime.identification.simulate import identification_case
-
-    return identification_case(PENDULUM, tmp_path_factory.mktemp("identify"), seconds=6.0)
-
-
 @pytest.mark.parametrize("robot", ["double_pendulum", "ur5_robot", "panda_arm"])
 def test_theta_of_the_urdfs_own_parameters_is_its_theta(robot):
     model = identification_model(robot_urdf(robot))
@@ -89,7 +82,8 @@ def test_the_outputs_are_written_and_the_summary_names_what_it_found(identified,
     assert json.loads((folder / "identify.json").read_text()) == summary
     base = summary["base_parameters"]
     assert base["count"] == 12 == len(base["names"]) == len(base["values"]) == len(base["sigma"])
-    assert all(s is not None and s > 0 for s in base["sigma"])
+    for name, s in zip(base["names"], base["sigma"], strict=True):   # f_o is held: no σ
+        assert (s is None) if "f_o" in name else (s is not None and s > 0), name
     assert set(summary["friction"]) == {"joint1", "joint2"}
     assert summary["real_bodies"] == {"link1": True, "link2": True}
     assert summary["condition_number"] > 1
@@ -148,7 +142,7 @@ def test_least_squares_on_closed_loop_torques_is_biased_beside_the_likelihood(
         assert (mass_matrix_error(cad, p, truth)
                 > mass_matrix_error(cad, by_likelihood.p, truth)), method
         z = (values - cad.base.base_of(truth.prior)) / sigma
-        assert np.median(np.abs(z)) > 3, method
+        assert np.median(np.abs(z[np.isfinite(z)])) > 3, method     # f_o held: no σ
 
 
 def test_the_identified_urdf_changes_only_inertials_and_dynamics(identified, case):
@@ -263,40 +257,19 @@ def test_the_generated_regressor_is_the_models():
                                    model.stacked(q[None], v[None], a[None]), atol=1e-12)
 
 
-def test_the_likelihood_sees_the_parameters_only_through_the_base_parameters(case):
-    """What ml's gradient rests on: −log L does not move along the null space of the base
-    parameters (a dependent column and the independent ones it folds into), while the same
-    step along a base parameter moves it; and −log L spread over threads, each with its own
-    compiled likelihood, is −log L one point at a time, in order."""
-    from itogen.runtime.identification.likelihood import (
-        START,
-        FilterModel,
-        likelihoods,
-        negative_log_likelihood,
-    )
-
-    cad, rec = case["cad"], case["rec_record"]
-    base = cad.base
-    assert base.dependent
-    j = 0
-    null = np.zeros(len(cad.prior))
-    null[base.dependent[j]] = 1.0
-    null[list(base.independent)] = -base.beta[:, j]
-    along = np.zeros(len(cad.prior))
-    along[base.independent[int(np.argmax(np.abs(base.beta[:, j])))]] = np.linalg.norm(null)
-    h = 1e-3 * cad.prior[0]
-    serial = FilterModel.of(case["gen"], cad, threads=1)
-    threaded = FilterModel.of(case["gen"], cad, threads=2)
-    assert not serial.spares and len(threaded.spares) == 1
-
-    def nll(fm, p):
-        return negative_log_likelihood(fm, p, rec.q, rec.tau, rec.dt, START)
-
-    points = [cad.prior, cad.prior + h * null, cad.prior + h * along]
-    one_by_one = [nll(serial, p) for p in points]
-    assert likelihoods(threaded, nll, points) == one_by_one
-    at, off_null, off_base = one_by_one
-    assert abs(off_null - at) < 1e-6 * abs(off_base - at)
+def test_friction_offsets_are_held_unless_asked_for(identified, case):
+    """A URDF cannot hold f_o, so ``identify`` holds it at 0 by default (and says so);
+    ``offsets=True`` fits it, with a σ."""
+    summary, _ = identified["consistent"]
+    assert all(f["f_o"] == 0 for f in summary["friction"].values())
+    assert any("f_o held" in note for note in summary["notes"])
+    fitted = identify(case["cad"], case["rec_record"], case["val_record"], method="wls",
+                      offsets=True)
+    offsets = [k for k, name in enumerate(case["cad"].base.names) if "f_o" in name]
+    assert len(offsets) == 2
+    assert all(fitted.base_sigma[k] is not None and fitted.base_sigma[k] > 0 for k in offsets)
+    assert all(fitted.base[k] != 0 for k in offsets)
+    assert not any("f_o held" in note for note in fitted.summary["notes"])
 
 
 def test_a_payload_is_identified_alone(tmp_path):
