@@ -50,15 +50,24 @@ def add_force(p) -> None:
     p.add_argument("--alpha", type=float, default=1e-3,
                    help="the χ² contact test's false-alarm probability per sample "
                         "(default: 1e-3)")
-    p.add_argument("--out", metavar="DIR", help="write DIR/force.csv and DIR/force.png")
+    p.add_argument("--lag", default="20ms", metavar="DURATION",
+                   help="the online estimate's lag: at each t, τ_ext from the data up to t + "
+                        "lag (a fixed-lag smoother; 0 is the EKF), force.csv's online_tau_* "
+                        "and online_sigma_*, and its χ² test the contact column (default: "
+                        "20ms; e.g. 5ms, 0.05s, 0)")
+    p.add_argument("--out", metavar="DIR",
+                   help="write DIR/force.csv and DIR/force.png (and, with the truth, "
+                        "DIR/force_lag.png: the error against the lag)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
 def run_force(args) -> int:
     from itogen.runtime.force import run as job
+    from itogen.runtime.force.online import parse_lag
 
-    model, link, data = args.model, None, args.data
-    job.check_options(sigma_q=args.sigma_q, K_O=args.k_o, cutoff=args.cutoff, alpha=args.alpha)
+    model, link, data, lag = args.model, None, args.data, parse_lag(args.lag)
+    job.check_options(sigma_q=args.sigma_q, K_O=args.k_o, cutoff=args.cutoff, alpha=args.alpha,
+                      lag=lag)
     if args.urdf:
         from itogen.runtime.core.urdf import (
             generated_for_urdf,
@@ -81,7 +90,7 @@ def run_force(args) -> int:
             raise ItogenError("--link needs --urdf PATH (the links are the URDF's)")
     result = job.run_force(model, data, sigma_q=args.sigma_q, K_O=args.k_o,
                            cutoff=args.cutoff, alpha=args.alpha, link=link, tune=args.tune,
-                           friction=not args.no_friction)
+                           friction=not args.no_friction, lag=lag)
     if args.out:
         for path in job.write_outputs(result, args.out):
             print(f"wrote {path}", file=sys.stderr)
@@ -100,6 +109,18 @@ def _friction_text(friction: dict) -> str:
             f"{friction['v_eps']:.3g} rad/s")
 
 
+def _lag_name(lag_s: float | None) -> str:
+    return "full smoother" if lag_s is None else f"{1e3 * lag_s:g} ms"
+
+
+def _times(spans: list, shown: int = 4) -> str:
+    """The first ``shown`` intervals' times, ``: 1.2–2.4 s, …``."""
+    if not spans:
+        return ""
+    text = ", ".join(f"{a:.3g}–{b:.3g} s" for a, b in spans[:shown])
+    return ": " + text + (f", … ({len(spans) - shown} more)" if len(spans) > shown else "")
+
+
 def force_text(result: ForceResult) -> str:
     """The terminal text of ``itogen force``."""
     lv = result.levels
@@ -115,7 +136,9 @@ def force_text(result: ForceResult) -> str:
                  for name, floor in result.model_error_floor.items()),
              f"contact (χ², α = {result.contact['alpha']:g}): EKF "
              f"{len(result.contact['ekf'])} intervals, smoother "
-             f"{len(result.contact['smoother'])}"]
+             f"{len(result.contact['smoother'])}, online (lag "
+             f"{1e3 * result.contact['lag_s']:g} ms) {len(result.contact['online'])}"
+             + _times(result.contact["online"])]
     errors = result.errors
     if errors:
         lines.append(f"against the record's truth, from t = {errors['from_t']:g} s:")
@@ -125,4 +148,9 @@ def force_text(result: ForceResult) -> str:
             lines.append(f"  {name}: " + ", ".join(parts))
     for name, entry in (errors or {}).get("against_mo_diff", {}).items():
         lines.append(f"  {name} / mo_diff: " + ", ".join(f"{k} {v:.2f}" for k, v in entry.items()))
+    for key in ("relative_rms_contact", "rms_false_force_free"):
+        rows = [r for r in (errors or {}).get("by_lag", []) if r.get(key) is not None]
+        if rows:
+            lines.append(f"  online {key} by lag: " + ", ".join(
+                f"{_lag_name(r['lag_s'])} {r[key]:.3g}" for r in rows))
     return "\n".join(lines)

@@ -29,3 +29,31 @@ def plot_force(result: ForceResult, path: Path) -> Path:
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(f"{result.model}: external joint torque")
     return save(fig, path)
+
+
+def plot_lag(result: ForceResult, path: Path) -> Path:
+    """Against the record's truth: the contact error and the free-motion false torque of the
+    online estimate at each lag, the full smoother at the right, the momentum observer on
+    differenced encoders as a line."""
+    rows = result.errors["by_lag"]
+    lags = [r["lag_s"] for r in rows if r["lag_s"] is not None]
+    full = next(r for r in rows if r["lag_s"] is None)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    x = [1e3 * lag for lag in lags]
+    for ax, key, label in ((axes[0], "relative_rms_contact", "contact error (relative RMS)"),
+                           (axes[1], "rms_false_force_free", "false torque in free motion [N·m]")):
+        values = [r.get(key) for r in rows if r["lag_s"] is not None]
+        if any(v is None for v in values):
+            ax.set_axis_off()
+            continue
+        ax.plot(x, values, "o-", color="C0", label="online (fixed lag)")
+        ax.axhline(full[key], color="C1", ls="--", label="full smoother")
+        mo = result.errors["mo_diff"].get(key)
+        if mo is not None:
+            ax.axhline(mo, color="C2", ls=":", label="momentum observer (differenced)")
+        ax.set_xlabel("lag [ms]")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{result.model}: the online estimate against its lag")
+    return save(fig, path)

@@ -27,12 +27,14 @@ from itogen.runtime.force.momentum import (
     momentum_residual,
     run_momentum_observer,
 )
-from itogen.runtime.force.plots import plot_force
+from itogen.runtime.force.online import LAG_S, lag_errors, lag_samples, online_estimate
+from itogen.runtime.force.plots import plot_force, plot_lag
 from itogen.runtime.force.record import ForceRecord, read_force_record
 from itogen.runtime.force.result import ForceResult
 
-#: The estimators of force.csv, in column order.
-ESTIMATORS = ("ekf", "smoother", "mo_ekf", "mo_diff")
+#: The estimators of force.csv, in column order: the EKF (lag 0), the smoother, the momentum
+#: observers, and the online estimate at ``--lag`` (:mod:`runtime.force.online`).
+ESTIMATORS = ("ekf", "smoother", "mo_ekf", "mo_diff", "online")
 #: Where the noise fit starts, and how many samples it reads (the whole record beyond that
 #: costs time and adds little: each evaluation runs the filter over them).
 START = NoiseLevels(sigma_q=1e-4, sigma_w=1e-3, sigma_f=1.0)
@@ -150,8 +152,11 @@ def tune_momentum_observers(mo_step, p_of, rec, run, settled, *, theta, coulomb=
     return best
 
 
-def check_options(*, sigma_q: float | None, K_O: float, cutoff: float, alpha: float) -> None:
+def check_options(*, sigma_q: float | None, K_O: float, cutoff: float, alpha: float,
+                  lag: float = LAG_S) -> None:
     """Refuse, in one line, an option no estimate can run with (before any work)."""
+    if not lag >= 0:
+        raise ItogenError.naming(f"{{lag}} is a duration ≥ 0, not {lag:g} s")
     require_positive(sigma_q, "sigma_q", "rad")
     require_positive(K_O, "k_o", "1/s")
     require_positive(cutoff, "cutoff", "Hz")
@@ -170,7 +175,7 @@ def read_input(data, joints: list[str]) -> tuple[ForceRecord, dict | None]:
 
 def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25.0,
               cutoff: float = 20.0, alpha: float = 1e-3, link: tuple[str, str] | None = None,
-              tune: bool = False, friction: bool = True) -> ForceResult:
+              tune: bool = False, friction: bool = True, lag: float = LAG_S) -> ForceResult:
     """Estimate τ_ext from the record ``data`` with the generated model folder ``model``.
 
     ``data``: a record's path, or ``(record, bag)`` as :func:`read_input` read it (a command
@@ -181,10 +186,11 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     that truth (:func:`tune_momentum_observers`) instead of ``K_O`` and ``cutoff``.
     ``friction``: take the joints' dry friction that the URDF declares (the manifest's
     ``coulomb_friction``) off the commanded torque in every estimate (False: leave it in, as
-    part of τ_ext).
+    part of τ_ext). ``lag`` [s]: the online estimate's, from the data up to t + lag (0: the
+    EKF's), whose χ² test gives the ``contact`` column.
     Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
     ``timings_s``) and the arrays force.csv is written from (``series``)."""
-    check_options(sigma_q=sigma_q, K_O=K_O, cutoff=cutoff, alpha=alpha)
+    check_options(sigma_q=sigma_q, K_O=K_O, cutoff=cutoff, alpha=alpha, lag=lag)
     gen = load(model)
     joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
     rec, bag = data if isinstance(data, tuple) else read_input(data, joints)
@@ -220,6 +226,12 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     s_cov = s_cov + np.diag(floors["smoother"] ** 2)
     e_sigma, s_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2)) for c in (e_cov, s_cov))
     clock["smoother_s"] = time.perf_counter() - begin
+    begin = time.perf_counter()
+    o_tau, o_cov = online_estimate(run, n, lag_samples(lag, rec.dt))
+    floors["online"] = model_error_floor(o_tau, o_cov)
+    o_cov = o_cov + np.diag(floors["online"] ** 2)
+    o_sigma = np.sqrt(np.diagonal(o_cov, axis1=1, axis2=2))
+    clock["online_s"] = time.perf_counter() - begin
     mo_step, p_of = gen.fast("momentum_observer_step"), gen.fast("momentum")
     begin = time.perf_counter()
     settled = rec.t >= rec.t[0] + SETTLE_S
@@ -238,7 +250,8 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                                        v_eps=levels.v_eps)
     clock["momentum_observers_s"] = time.perf_counter() - begin
     series = {"t": rec.t, "ekf": (run["tau_ext"], e_sigma), "smoother": (s_tau, s_sigma),
-              "mo_ekf": (mo_ekf, None), "mo_diff": (mo_diff, None), "truth": rec.tau_ext}
+              "mo_ekf": (mo_ekf, None), "mo_diff": (mo_diff, None), "online": (o_tau, o_sigma),
+              "truth": rec.tau_ext}
     if link is not None:
         import casadi as ca
 
@@ -246,15 +259,18 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
         series["forces"] = link_forces(ca.Function.load(link[1]), run["q"],
                                        {"ekf": (run["tau_ext"], e_cov),
                                         "smoother": (s_tau, s_cov), "mo_ekf": (mo_ekf, None),
-                                        "mo_diff": (mo_diff, None)})
-    online, _ = chi2_contact(run["tau_ext"], e_cov, alpha=alpha)
-    offline, _ = chi2_contact(s_tau, s_cov, alpha=alpha)
+                                        "mo_diff": (mo_diff, None), "online": (o_tau, o_cov)})
+    flags = {name: chi2_contact(tau, cov, alpha=alpha)[0] for name, tau, cov in (
+        ("ekf", run["tau_ext"], e_cov), ("smoother", s_tau, s_cov), ("online", o_tau, o_cov))}
+    series["contact"] = flags["online"]
     errors = None
     if rec.tau_ext is not None:
-        found_errors = _errors(_samples(series, settled), rec.tau_ext[settled], online[settled],
-                               offline[settled])
+        found_errors = _errors(_samples(series, settled), rec.tau_ext[settled],
+                               {name: f[settled] for name, f in flags.items()})
         errors = {"from_t": float(rec.t[0] + SETTLE_S), **found_errors,
-                  "against_mo_diff": _ratios(found_errors)}
+                  "against_mo_diff": _ratios(found_errors),
+                  "by_lag": lag_errors(run, n, rec.dt, rec.tau_ext, settled, model_error_floor,
+                                       (s_tau, s_sigma))}
     return ForceResult(
         model=gen.name, joints=joints, samples=int(len(rec.t)), dt=rec.dt, bag=bag,
         levels={**levels.as_dict(), "estimated": list(fit),
@@ -272,8 +288,9 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
         model_error_floor={name: floor.tolist() for name, floor in floors.items()},
         friction={"declared": declared, "modelled": coulomb is not None,
                   "v_eps": levels.v_eps if coulomb is not None else None},
-        contact={"alpha": alpha, "ekf": intervals(online, rec.t),
-                 "smoother": intervals(offline, rec.t)},
+        contact={"alpha": alpha, "ekf": intervals(flags["ekf"], rec.t),
+                 "smoother": intervals(flags["smoother"], rec.t),
+                 "online": intervals(flags["online"], rec.t), "lag_s": lag},
         timings_s=clock, errors=errors, series=series)
 
 
@@ -282,7 +299,7 @@ def _ratios(errors: dict) -> dict:
     observer's on differenced encoders (the field's practice): below 1 is better."""
     base = errors["mo_diff"]
     out = {}
-    for name in ("ekf", "smoother"):
+    for name in ("ekf", "smoother", "online"):
         entry = {}
         for key in ("relative_rms_contact", "rms_false_force_free"):
             if errors[name].get(key) is not None and base.get(key):
@@ -300,10 +317,11 @@ def _samples(series: dict, mask) -> dict:
     return out
 
 
-def _errors(series, truth, online, offline) -> dict:
+def _errors(series, truth, flags) -> dict:
     """Against the record's truth: RMS error in contact (relative to the truth's RMS there) and
-    the RMS false force in free motion, per estimator; the smoother's 2σ coverage; the χ²
-    detector's false alarms in free motion and detection delay."""
+    the RMS false force in free motion, per estimator; the 2σ coverage where it has a σ; the
+    χ² detector's (``flags``: per estimator, contact or not per sample) false alarms in free
+    motion and detection delay."""
     t = series["t"]
     contact = np.linalg.norm(truth, axis=1) > 1e-9
     out = {}
@@ -318,14 +336,14 @@ def _errors(series, truth, online, offline) -> dict:
         if sigma is not None:
             entry["coverage_2sigma"] = float(np.mean(np.abs(err) <= 2 * sigma))
         out[name] = entry
-    for name, flags in (("ekf", online), ("smoother", offline)):
+    for name, found in flags.items():
         entry = out[name]
-        entry["false_alarm_rate_free"] = (float(np.mean(flags[~contact])) if (~contact).any()
+        entry["false_alarm_rate_free"] = (float(np.mean(found[~contact])) if (~contact).any()
                                           else None)
         starts = np.flatnonzero(np.diff(np.r_[0, contact.astype(int)]) == 1)
         delays = []
         for a in starts:
-            hit = np.flatnonzero(flags[a:])
+            hit = np.flatnonzero(found[a:])
             delays.append(float(t[a + hit[0]] - t[a]) if hit.size else None)
         entry["detection_delay_s"] = delays
     return out
@@ -333,7 +351,8 @@ def _errors(series, truth, online, offline) -> dict:
 
 def write_outputs(result: ForceResult, out: str | Path) -> list[Path]:
     """DIR/force.csv (t, then per estimator and joint ``e_tau_i`` and ``e_sigma_i`` where it
-    has a σ) and DIR/force.png."""
+    has a σ, the link's forces, and ``contact``: the online estimate's χ² test, 0 or 1),
+    DIR/force.png, and with the truth DIR/force_lag.png."""
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     series, n = result.series, len(result.joints)
@@ -353,7 +372,12 @@ def write_outputs(result: ForceResult, out: str | Path) -> list[Path]:
         for axis, column in zip("xyz", [] if sigma is None else sigma.T):
             names.append(f"{name}_force_sigma_{axis}")
             blocks.append(column[:, None])
+    names.append("contact")
+    blocks.append(series["contact"][:, None].astype(float))
     csv = folder / "force.csv"
     np.savetxt(csv, np.hstack(blocks), delimiter=",", header=",".join(names), comments="",
                fmt="%.10g")
-    return [csv, plot_force(result, folder / "force.png")]
+    written = [csv, plot_force(result, folder / "force.png")]
+    if result.errors is not None:
+        written.append(plot_lag(result, folder / "force_lag.png"))
+    return written

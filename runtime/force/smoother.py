@@ -40,3 +40,34 @@ def rts(x_post, P_post, x_prior, P_prior, Phi):
         P = P_post[k] + C @ (P_s[k + 1] - P_prior[k]) @ C.T
         P_s[k] = (P + P.T) / 2
     return x_s, P_s
+
+
+def fixed_lag(x_post, P_post, x_prior, P_prior, Phi, lag: int):
+    """The fixed-lag smoother: the estimate of each sample k from the samples up to k + ``lag``
+    (to the record's end where it comes first), with its covariance. The same arrays as
+    :func:`rts`; ``lag`` 0 gives the filter's estimate back, and ``lag`` ≥ N − 1 the full
+    smoother.
+
+    Each sample's estimate is the RTS recursion run back from x⁺_{k+lag}: the gains C_k are
+    the fixed-interval smoother's, once for the whole record (the estimate of k from the data
+    up to j is the RTS smoother of the record cut at j, whose gains below j do not depend on
+    j), and the ``lag`` backward steps run for every sample at once.
+    """
+    if lag < 0:
+        raise ValueError(f"lag must be ≥ 0 samples, not {lag}")
+    x_post, P_post = np.asarray(x_post, float), np.asarray(P_post, float)
+    N = len(x_post)
+    if lag == 0 or N < 2:
+        return x_post.copy(), P_post.copy()
+    k = np.arange(N)
+    end = np.minimum(k + lag, N - 1)                  # the last sample each estimate sees
+    # C_k = P⁺_k Φ_kᵀ (P⁻_{k+1})⁻¹ for k < N − 1 (P⁻ symmetric: solve and transpose)
+    C = np.linalg.solve(P_prior[:-1], Phi[:-1] @ P_post[:-1]).transpose(0, 2, 1)
+    x_s, P_s = x_post[end].copy(), P_post[end].copy()
+    for i in range(min(lag, N - 1) - 1, -1, -1):      # step back to k + i, for every k at once
+        active = np.flatnonzero(k + i < end)
+        j = active + i
+        x_s[active] = x_post[j] + np.einsum("kab,kb->ka", C[j], x_s[active] - x_prior[j])
+        P = P_post[j] + C[j] @ (P_s[active] - P_prior[j]) @ C[j].transpose(0, 2, 1)
+        P_s[active] = (P + P.transpose(0, 2, 1)) / 2
+    return x_s, P_s

@@ -56,15 +56,17 @@ def test_force_csv_has_every_estimator_and_its_sigma(result):
     with open(out / "force.csv") as f:
         header = next(csv.reader(f))
     expected = ["t"]
-    for name in ("ekf", "smoother", "mo_ekf", "mo_diff"):
+    for name in ("ekf", "smoother", "mo_ekf", "mo_diff", "online"):
         for j in (1, 2):
             expected.append(f"{name}_tau_{j}")
-            if name in ("ekf", "smoother"):
+            if name in ("ekf", "smoother", "online"):
                 expected.append(f"{name}_sigma_{j}")
-    assert header == expected
+    assert header == [*expected, "contact"]
     data = np.loadtxt(out / "force.csv", delimiter=",", skiprows=1)
-    assert data.shape == (summary["samples"], len(expected)) and np.all(np.isfinite(data))
+    assert data.shape == (summary["samples"], len(expected) + 1) and np.all(np.isfinite(data))
+    assert set(np.unique(data[:, -1])) <= {0.0, 1.0}
     assert (out / "force.png").stat().st_size > 10_000
+    assert (out / "force_lag.png").stat().st_size > 10_000       # the record has its truth
 
 
 def test_the_stochastic_estimates_beat_the_momentum_observers(result):
@@ -296,7 +298,9 @@ def test_a_bag_without_the_robots_joints_is_refused(record_file, tmp_path):
     (["--alpha", "2"], "--alpha is a false-alarm probability per sample, between 0 and 1"),
     (["--k-o", "0"], "--k-o must be a positive number [1/s]"),
     (["--tune"], "--tune needs a record with its truth"),
-], ids=["alpha", "k_o", "tune_without_truth"])
+    (["--lag=-20ms"], "--lag is a duration ≥ 0 such as 20ms, 0.02s or 0, not '-20ms'"),
+    (["--lag", "soon"], "--lag is a duration ≥ 0 such as 20ms, 0.02s or 0, not 'soon'"),
+], ids=["alpha", "k_o", "tune_without_truth", "negative_lag", "lag_not_a_duration"])
 def test_options_and_record_are_checked_before_the_code_is_generated(tmp_path, args, needle):
     """``--alpha 2`` ran (χ² quantile NaN: no contact ever found); ``--tune`` on a record
     without its truth was refused only after the code was generated."""
@@ -308,3 +312,25 @@ def test_options_and_record_are_checked_before_the_code_is_generated(tmp_path, a
                       env={"ITOGEN_CACHE_DIR": str(cache)}, timeout=120)
     assert_refused(proc, needle)
     assert not cache.exists(), "code was generated before the inputs were checked"
+
+
+def test_the_online_estimate_sits_between_the_filter_and_the_smoother(result):
+    """By lag: 0 is the EKF and the full smoother is the smoother, exactly; the contact error
+    falls from the one to the other as the lag grows (a lag sees more of the record); at the
+    default 20 ms the online columns are that row's, and the contact column is its χ² test."""
+    summary, out = result
+    errors = summary["errors"]
+    rows = {row["lag_s"]: row for row in errors["by_lag"]}
+    assert list(rows) == [0.0, 0.005, 0.01, 0.02, 0.05, None]
+    for key in ("relative_rms_contact", "rms_false_force_free", "coverage_2sigma"):
+        assert rows[0.0][key] == errors["ekf"][key]
+        assert rows[None][key] == errors["smoother"][key]
+        assert rows[0.02][key] == errors["online"][key]
+    contact = [rows[lag]["relative_rms_contact"] for lag in rows]
+    assert contact[-1] <= min(contact[1:-1]) and max(contact[1:-1]) <= contact[0]
+    assert summary["contact"]["lag_s"] == 0.02
+    data = np.loadtxt(out / "force.csv", delimiter=",", skiprows=1)
+    t, flags = data[:, 0], data[:, -1].astype(bool)
+    edges = np.flatnonzero(np.diff(np.r_[0, flags.astype(int), 0]))
+    spans = [[t[a], t[b - 1]] for a, b in zip(edges[::2], edges[1::2])]
+    assert np.allclose(spans, summary["contact"]["online"], atol=1e-9)

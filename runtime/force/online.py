@@ -1,0 +1,75 @@
+"""τ_ext online: at each t, the estimate from the data up to t + lag (a fixed-lag smoother over
+the force EKF's run; lag 0 is the filter), its σ, and contact from its χ² test. What a 1 kHz
+controller can have: a lag of a few samples buys most of what the full smoother knows.
+
+Numerics only: the filter's run comes in as arrays (:func:`runtime.force.ekf.run_filter` with
+``keep``).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.force.smoother import fixed_lag
+
+#: The lag ``itogen force`` reports online [s] unless ``--lag`` says otherwise.
+LAG_S = 0.02
+#: The lags [s] whose errors against a record's truth the JSON and the figure give (beside the
+#: full smoother).
+LAGS_S = (0.0, 0.005, 0.01, 0.02, 0.05)
+
+_DURATION = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(ms|s)?\s*$")
+
+
+def parse_lag(text: str) -> float:
+    """A lag [s] from ``20ms``, ``0.02s``, ``0.02`` (seconds) or ``0``; anything else, or a
+    negative lag, is refused in one line."""
+    match = _DURATION.match(str(text))
+    if match is None:
+        raise ItogenError.naming(f"{{lag}} is a duration ≥ 0 such as 20ms, 0.02s or 0, not "
+                                 f"{text!r}")
+    value = float(match.group(1))
+    return value / 1000 if match.group(2) == "ms" else value
+
+
+def lag_samples(lag_s: float, dt: float) -> int:
+    """The lag in whole samples (rounded: 20 ms at 1 kHz is 20)."""
+    return int(round(lag_s / dt + 1e-9))
+
+
+def online_estimate(run: dict, n: int, lag: int):
+    """(τ̂_ext, its covariance) at each sample from the data up to ``lag`` samples later."""
+    kept = run["kept"]
+    if lag == 0:
+        return run["tau_ext"], run["cov"]
+    x, P = fixed_lag(kept["x_post"], kept["P_post"], kept["x_next"], kept["P_next"],
+                     kept["Phi"], lag)
+    return x[:, 2 * n:], P[:, 2 * n:, 2 * n:]
+
+
+def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, smoothed) -> list[dict]:
+    """Against the record's truth, at each of :data:`LAGS_S` and the full smoother
+    (``smoothed``: its τ̂ and σ, lag ``None``): the RMS error in contact relative to the
+    truth's RMS there, the RMS false torque in free motion and the 2σ cover. ``floor_of(τ̂,
+    cov)``: the model-error floor added to the σ band, as for the other estimates."""
+    contact = np.linalg.norm(truth[settled], axis=1) > 1e-9
+    rows = []
+    for lag_s in (*LAGS_S, None):
+        if lag_s is None:
+            tau, sigma = smoothed
+        else:
+            tau, cov = online_estimate(run, n, lag_samples(lag_s, dt))
+            sigma = np.sqrt(np.diagonal(cov, axis1=1, axis2=2) + floor_of(tau, cov) ** 2)
+        err = tau[settled] - truth[settled]
+        row = {"lag_s": lag_s,
+               "rms_false_force_free": (float(np.sqrt(np.mean(err[~contact] ** 2)))
+                                        if (~contact).any() else None),
+               "coverage_2sigma": float(np.mean(np.abs(err) <= 2 * sigma[settled]))}
+        if contact.any():
+            row["relative_rms_contact"] = float(np.sqrt(np.mean(err[contact] ** 2))
+                                                / np.sqrt(np.mean(truth[settled][contact] ** 2)))
+        rows.append(row)
+    return rows
