@@ -1,10 +1,10 @@
 """The report's section on the environment force at a real arm's link: for UR5 and Panda, the
 contact scenario (``simulate --scenario contact``) and ``itogen force --tune`` on its record,
-the four estimators side by side — (a) the EKF online, (b) the smoother, (c) the momentum
+the five estimators side by side — (a) the EKF online, (b) the smoother, (c) the momentum
 observer on the EKF's velocity, (d) the momentum observer on low-passed differences with K_O and
-the cutoff tuned on the truth over a grid. A quick run does the same for the double pendulum on
-a shorter record. What it finds is kept as the capability's results: a :class:`ForceOnArm` by
-arm."""
+the cutoff tuned on the truth over a grid, (e) the online estimate 20 ms late. A quick run
+does the same for the double pendulum on a shorter record. What it finds is kept as the
+capability's results: a :class:`ForceOnArm` by arm."""
 
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ QUICK_DURATION = 2.0      # [s]: one period of the default 0.5 Hz reference
 #: The estimators' labels in the table.
 LABELS = {"ekf": "(a) EKF online", "smoother": "(b) RTS smoother",
           "mo_ekf": "(c) momentum observer on the EKF's q̇",
-          "mo_diff": "(d) momentum observer on low-passed differences"}
+          "mo_diff": "(d) momentum observer on low-passed differences",
+          "online": "(e) online at a 20 ms lag (fixed-lag smoother)"}
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,8 @@ def force_table(runs: dict[str, ForceOnArm]) -> str:
         errors = run.force.errors
         base = errors["mo_diff"]
         for name, label in LABELS.items():
+            if name not in errors:                # a result from before the online estimate
+                continue
             e = errors[name]
             ratio = " / ".join(_fmt(_over(e.get(k), base.get(k)), ".2f")
                                for k in ("relative_rms_contact", "rms_false_force_free"))

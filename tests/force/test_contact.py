@@ -332,6 +332,12 @@ def test_the_reports_force_table_puts_each_estimator_over_the_tuned_observer():
     assert table[2] == ("| arm | (a) EKF online | 0.2 | 0.3 | 0.50 / 0.30 | 4, missed | 0.10% "
                         "| 0.95 |")
     assert "| 0.62 / 0.50 | — | — | — |" in table[4] and "| 1.00 / 1.00 |" in table[5]
+    assert len(table) == 6                                      # no online entry: no row
+    errors["online"] = entry(0.1, 0.2, detection_delay_s=[0.0], false_alarm_rate_free=0.002,
+                             coverage_2sigma=0.93)
+    table = force_table({"arm": ForceOnArm(contact={}, force=force)}).splitlines()
+    assert table[6] == ("| arm | (e) online at a 20 ms lag (fixed-lag smoother) | 0.1 | 0.2 "
+                        "| 0.25 / 0.20 | 0 | 0.20% | 0.93 |")
 
 
 def test_a_long_record_is_fitted_on_windows_spread_over_it():
