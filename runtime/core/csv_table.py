@@ -100,11 +100,15 @@ def uniform_dt(t: np.ndarray, source: str) -> float:
     """The sample spacing of a time column that increases uniformly (to 1e-6 of a step)."""
     # Rows are numbered as in the file: the header is row 1, sample k is row k + 2.
     steps, dt = increasing_steps(t, source, lambda k: f"row {k + 3}")
-    bad = np.flatnonzero(np.abs(steps - dt) > 1e-6 * dt)
+    off = np.abs(steps - dt)
+    bad = np.flatnonzero(off > 1e-6 * dt)
     if bad.size:
         k = int(bad[0])
         raise DataError(f"{source}: sampling is not uniform: step {steps[k]!r} into row {k + 3} "
-                        f"differs from dt = {dt!r} (resample the record first)")
+                        f"differs from dt = {dt!r}; {bad.size} of {steps.size} steps jitter, "
+                        f"by up to {off.max():.3g} s ({off.max() / dt:.1%} of a step, RMS "
+                        f"{np.sqrt(np.mean(off ** 2)) / dt:.1%}) (resample the record onto a "
+                        "uniform grid first)")
     return dt
 
 

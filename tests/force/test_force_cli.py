@@ -137,7 +137,11 @@ def _write(path, header, rows):
     (["t", "q_1", "q_2", "tau_1", "tau_2"], [[k * 1e-3, 0, "nan", 0, 0] for k in range(5)],
      ["non-finite value in q_2", "row 2"]),
     (["t", "q_1", "q_2", "tau_1", "tau_2"], [[0, 0, 0, 0]] * 5, ["row 2 has 4 fields"]),
-], ids=["missing_column", "unknown_joint", "time_back", "nan", "ragged"])
+    (["t", "q_1", "q_2", "tau_1", "tau_2"],
+     [[k * 1e-3 + (2e-4 if k == 3 else 0.0), 0, 0, 0, 0] for k in range(8)],
+     ["sampling is not uniform", "2 of 7 steps jitter", "by up to 0.0002 s (20.0% of a step",
+      "resample"]),
+], ids=["missing_column", "unknown_joint", "time_back", "nan", "ragged", "jitter"])
 def test_a_bad_record_is_refused_in_one_line(tmp_path, header, rows, needles):
     path = _write(tmp_path / "bad.csv", header, rows)
     proc = run_itogen("force", "--urdf", PENDULUM, "--data", path, cwd=tmp_path, timeout=600)
