@@ -9,6 +9,8 @@ theta=…)``.
 
 from __future__ import annotations
 
+import itertools
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -150,6 +152,9 @@ LOG_RANGE = 18.0
 HESSIAN_STEP = 0.05
 #: The likelihood's stand-in where the filter gives no finite value.
 NOT_FINITE = 1e300
+#: Whether this SciPy's L-BFGS-B takes ``workers`` (1.16 on), to difference its gradient on
+#: every core.
+WORKERS_OPTION = tuple(int(v) for v in scipy.__version__.split(".")[:2]) >= (1, 16)
 
 
 def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
@@ -185,7 +190,7 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
             k += sizes[name]
         return NoiseLevels(**(base | values))
 
-    evaluations = 0
+    evaluations = itertools.count()
     parts = [slice(None)] if windows is None else list(windows)
 
     def one(kernel, window, lv):
@@ -196,50 +201,72 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
                           rate=rate, coulomb=coulomb)["nll"]
 
     kernels = (chunked, *spares) if chunked is not None else (None,)
+    own = threading.local()          # the kernel of a thread that evaluates a point of many
 
     def nll(logs):
-        nonlocal evaluations
-        evaluations += 1
+        next(evaluations)
         lv = levels(logs)
-        value = sum(spread(kernels, lambda kernel, window: one(kernel, window, lv), parts))
+        mine = getattr(own, "kernel", None)
+        value = (sum(one(mine, window, lv) for window in parts) if mine is not None else
+                 sum(spread(kernels, lambda kernel, window: one(kernel, window, lv), parts)))
         # Levels so far off that the filter breaks down (an innovation covariance that is no
         # longer positive in floating point, e.g. σ_q → 0): as unlikely as can be, so that
         # the line search steps back.
         return value if np.isfinite(value) else NOT_FINITE
 
+    def many(fun, points):
+        """``map(fun, points)``, a point per kernel at a time on its own thread (the
+        differences of the gradient and of the CRLB's Hessian): the same numbers, in order."""
+        def at(kernel, x):
+            own.kernel = kernel
+            try:
+                return fun(x)
+            finally:
+                own.kernel = None
+        return spread(kernels, at, points)
+
     bounds = [(v - LOG_RANGE, v + LOG_RANGE) for v in x0]
     samples = sum(len(range(len(z))[window]) for window in parts)
     # per sample, the likelihood's first step is of a size L-BFGS-B's line search starts from
+    options = {"eps": 1e-5, "ftol": 1e-12, "gtol": 1e-7}
+    if len(kernels) > 1 and WORKERS_OPTION:
+        options["workers"] = many
     best = scipy.optimize.minimize(lambda logs: nll(logs) / samples, x0, method="L-BFGS-B",
-                                   bounds=bounds, options={"eps": 1e-5, "ftol": 1e-12,
-                                                           "gtol": 1e-7})
+                                   bounds=bounds, options=options)
     best.fun *= samples
-    stds = _crlb(nll, best.x, best.fun, bounds)
+    stds = _crlb(lambda points: many(nll, points), best.x, best.fun, bounds)
     log_std, k = {}, 0
     for name in fit:
         part = stds[k:k + sizes[name]]
         log_std[name] = part if name == "sigma_f" else part[0]
         k += sizes[name]
     return {"levels": levels(best.x), "log_std": log_std, "nll": float(best.fun),
-            "evaluations": evaluations}
+            "evaluations": next(evaluations)}
 
 
-def _crlb(nll, x, f0, bounds) -> list:
+def _crlb(nll_at, x, f0, bounds) -> list:
     """The CRLB std of each log σ at the optimum x: √diag of the inverse of the likelihood's
-    central-difference Hessian. A level the record does not inform — its likelihood flat, e.g.
-    σ_w of a record without process noise, driven to its bound — has none (None), as has every
-    level where the Hessian of the others is not positive definite."""
+    central-difference Hessian (``nll_at(points)``: −log L at each point, all at once). A level
+    the record does not inform — its likelihood flat, e.g. σ_w of a record without process
+    noise, driven to its bound — has none (None), as has every level where the Hessian of the
+    others is not positive definite."""
     h, m = HESSIAN_STEP, len(x)
     free = [i for i in range(m) if bounds[i][0] + h < x[i] < bounds[i][1] - h]
     H = np.empty((len(free), len(free)))
-    for a, i in enumerate(free):
-        for b, j in enumerate(free[a:], a):
-            ei, ej = np.eye(m)[i] * h, np.eye(m)[j] * h
-            if i == j:
-                H[a, a] = (nll(x + ei) - 2 * f0 + nll(x - ei)) / h ** 2
-            else:
-                H[a, b] = H[b, a] = (nll(x + ei + ej) - nll(x + ei - ej) - nll(x - ei + ej)
-                                     + nll(x - ei - ej)) / (4 * h * h)
+    pairs = [(a, b, i, j) for a, i in enumerate(free) for b, j in enumerate(free[a:], a)]
+    points = []
+    for _, _, i, j in pairs:
+        ei, ej = np.eye(m)[i] * h, np.eye(m)[j] * h
+        points += ([x + ei, x - ei] if i == j else
+                   [x + ei + ej, x + ei - ej, x - ei + ej, x - ei - ej])
+    values = iter(nll_at(points))
+    for a, b, i, j in pairs:
+        if i == j:
+            plus, minus = next(values), next(values)
+            H[a, a] = (plus - 2 * f0 + minus) / h ** 2
+        else:
+            pp, pm, mp, mm = (next(values) for _ in range(4))
+            H[a, b] = H[b, a] = (pp - pm - mp + mm) / (4 * h * h)
     stds: list = [None] * m
     if free and np.all(np.abs(H) < NOT_FINITE / 10) and np.all(np.linalg.eigvalsh(H) > 0):
         for a, v in zip(free, np.sqrt(np.diag(np.linalg.inv(H)))):
