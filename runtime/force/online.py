@@ -13,6 +13,7 @@ import re
 import numpy as np
 
 from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.force.scores import scores
 from itogen.runtime.force.smoother import fixed_lag
 
 #: The lag ``itogen force`` reports online [s] unless ``--lag`` says otherwise.
@@ -55,7 +56,6 @@ def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, smoothed)
     (``smoothed``: its τ̂ and σ, lag ``None``): the RMS error in contact relative to the
     truth's RMS there, the RMS false torque in free motion and the 2σ cover. ``floor_of(τ̂,
     cov)``: the model-error floor added to the σ band, as for the other estimates."""
-    contact = np.linalg.norm(truth[settled], axis=1) > 1e-9
     rows = []
     for lag_s in (*LAGS_S, None):
         if lag_s is None:
@@ -63,13 +63,5 @@ def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, smoothed)
         else:
             tau, cov = online_estimate(run, n, lag_samples(lag_s, dt))
             sigma = np.sqrt(np.diagonal(cov, axis1=1, axis2=2) + floor_of(tau, cov) ** 2)
-        err = tau[settled] - truth[settled]
-        row = {"lag_s": lag_s,
-               "rms_false_force_free": (float(np.sqrt(np.mean(err[~contact] ** 2)))
-                                        if (~contact).any() else None),
-               "coverage_2sigma": float(np.mean(np.abs(err) <= 2 * sigma[settled]))}
-        if contact.any():
-            row["relative_rms_contact"] = float(np.sqrt(np.mean(err[contact] ** 2))
-                                                / np.sqrt(np.mean(truth[settled][contact] ** 2)))
-        rows.append(row)
+        rows.append({"lag_s": lag_s, **scores(tau[settled], sigma[settled], truth[settled])})
     return rows

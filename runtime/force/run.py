@@ -31,6 +31,7 @@ from itogen.runtime.force.online import LAG_S, lag_errors, lag_samples, online_e
 from itogen.runtime.force.plots import plot_force, plot_lag
 from itogen.runtime.force.record import ForceRecord, read_force_record
 from itogen.runtime.force.result import ForceResult
+from itogen.runtime.force.scores import scores
 
 #: The estimators of force.csv, in column order: the EKF (lag 0), the smoother, the momentum
 #: observers, and the online estimate at ``--lag`` (:mod:`runtime.force.online`).
@@ -324,18 +325,7 @@ def _errors(series, truth, flags) -> dict:
     motion and detection delay."""
     t = series["t"]
     contact = np.linalg.norm(truth, axis=1) > 1e-9
-    out = {}
-    for name in ESTIMATORS:
-        est, sigma = series[name]
-        err = est - truth
-        entry = {"rms_false_force_free": (float(np.sqrt(np.mean(err[~contact] ** 2)))
-                                          if (~contact).any() else None)}
-        if contact.any():
-            entry["relative_rms_contact"] = float(np.sqrt(np.mean(err[contact] ** 2))
-                                                  / np.sqrt(np.mean(truth[contact] ** 2)))
-        if sigma is not None:
-            entry["coverage_2sigma"] = float(np.mean(np.abs(err) <= 2 * sigma))
-        out[name] = entry
+    out = {name: scores(*series[name], truth) for name in ESTIMATORS}
     for name, found in flags.items():
         entry = out[name]
         entry["false_alarm_rate_free"] = (float(np.mean(found[~contact])) if (~contact).any()
