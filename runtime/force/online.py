@@ -51,15 +51,16 @@ def online_estimate(run: dict, n: int, lag: int):
     return x[:, 2 * n:], P[:, 2 * n:, 2 * n:]
 
 
-def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, smoothed) -> list[dict]:
-    """Against the record's truth, at each of :data:`LAGS_S` and the full smoother
-    (``smoothed``: its τ̂ and σ, lag ``None``): the RMS error in contact relative to the
-    truth's RMS there, the RMS false torque in free motion and the 2σ cover. ``floor_of(τ̂,
-    cov)``: the model-error floor added to the σ band, as for the other estimates."""
+def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, known) -> list[dict]:
+    """Against the record's truth, at each of :data:`LAGS_S` and the full smoother: the RMS
+    error in contact relative to the truth's RMS there, the RMS false torque in free motion and
+    the 2σ cover. ``known``: the estimates already made, lag [s] (None: the full smoother) →
+    (τ̂, σ), not made again; ``floor_of(τ̂, cov)``: the model-error floor added to the σ band
+    of the others, as for those."""
     rows = []
     for lag_s in (*LAGS_S, None):
-        if lag_s is None:
-            tau, sigma = smoothed
+        if lag_s in known:
+            tau, sigma = known[lag_s]
         else:
             tau, cov = online_estimate(run, n, lag_samples(lag_s, dt))
             sigma = np.sqrt(np.diagonal(cov, axis1=1, axis2=2) + floor_of(tau, cov) ** 2)

@@ -271,7 +271,8 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
         errors = {"from_t": float(rec.t[0] + SETTLE_S), **found_errors,
                   "against_mo_diff": _ratios(found_errors),
                   "by_lag": lag_errors(run, n, rec.dt, rec.tau_ext, settled, model_error_floor,
-                                       (s_tau, s_sigma))}
+                                       {None: (s_tau, s_sigma), 0.0: (run["tau_ext"], e_sigma),
+                                        lag: (o_tau, o_sigma)})}
     return ForceResult(
         model=gen.name, joints=joints, samples=int(len(rec.t)), dt=rec.dt, bag=bag,
         levels={**levels.as_dict(), "estimated": list(fit),
