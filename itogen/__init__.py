@@ -19,4 +19,14 @@ if not (_here / "runtime").is_dir() and (_here.parent / "runtime" / "__init__.py
 from itogen.runtime.core.errors import ItogenError  # noqa: E402
 from itogen.runtime.core.loader import GeneratedModel, LoadError, load  # noqa: E402
 
-__all__ = ["GeneratedModel", "ItogenError", "LoadError", "load"]
+
+def force_observer(urdf, *, levels, lag=None, alpha=None, **options):
+    """The force observer of an arm, fed one sample at a time (docs/force_online.md):
+    ``obs.step(t, q, tau)`` returns τ_ext ``lag`` samples late, with its σ and contact, as
+    ``itogen force`` writes them online. See :func:`runtime.force.streaming.force_observer`."""
+    from itogen.runtime.force.streaming import force_observer as make
+
+    return make(urdf, levels=levels, lag=lag, alpha=alpha, **options)
+
+
+__all__ = ["GeneratedModel", "ItogenError", "LoadError", "force_observer", "load"]

@@ -50,6 +50,19 @@ clean:
 """
 
 
+#: The CMake lines of both examples' compiler flags: the Makefile's -Wall -Wextra -Werror for
+#: GCC and Clang in _itogen_warnings, the maths library in _itogen_libm.
+CMAKE_TOOLCHAIN = """\
+set(_itogen_warnings "")
+if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
+  set(_itogen_warnings -Wall -Wextra -Werror)
+endif()
+set(_itogen_libm "")
+if(UNIX)
+  set(_itogen_libm m)
+endif()
+"""
+
 # {lib}: the library target, {source}/{header}: the generated step; doubled braces are
 # CMake's own. The loop program, `run` and the CTest test exist only when the folder is the
 # top-level project (or ITOGEN_EXAMPLE_LOOP=ON), so add_subdirectory() of two folders is fine.
@@ -77,15 +90,7 @@ option(ITOGEN_EXAMPLE_LOOP "build control_loop and its run target" ${{_itogen_to
 
 # The Makefile's -std=c99 -Wall -Wextra -Werror, for GCC and Clang (PRIVATE: a consumer's
 # own flags are left alone).
-set(_itogen_warnings "")
-if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
-  set(_itogen_warnings -Wall -Wextra -Werror)
-endif()
-set(_itogen_libm "")
-if(UNIX)
-  set(_itogen_libm m)
-endif()
-
+{toolchain}
 add_library({lib} STATIC {source} {header})
 target_include_directories({lib} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})
 target_link_libraries({lib} PUBLIC ${{_itogen_libm}})
@@ -177,7 +182,8 @@ def write_c_example(out: str | Path, *, law: str = "lyapunov",
     (out / "Makefile").write_text(MAKEFILE.format(source=" ".join(sources)))
     lib = _target(gen.name, suffix)
     (out / "CMakeLists.txt").write_text(CMAKELISTS.format(
-        lib=lib, source=" ".join(sources), header=" ".join(s[:-2] + ".h" for s in sources)))
+        lib=lib, source=" ".join(sources), header=" ".join(s[:-2] + ".h" for s in sources),
+        toolchain=CMAKE_TOOLCHAIN))
     s0 = initial_state(gen, sc, run.x_d[:, 0])
     parts, k = {}, 0
     for name, size in lay["loop_state"]:

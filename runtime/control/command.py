@@ -104,7 +104,10 @@ def add_c_example(p) -> None:
 
     p.description = ("Write DIR with the generated sources of one law, a hand-written C loop, "
                      "a Makefile (-std=c99 -Wall -Wextra -Werror -O2), the inputs of a "
-                     "simulated run and the outputs Python computed for them.")
+                     "simulated run and the outputs Python computed for them. With --force: "
+                     "the force observer instead (the EKF's step and the fixed lag in C, "
+                     "DIR/force_observer RECORD.csv > out.csv), at the levels `itogen force "
+                     "--json` estimated, with a record and Python's online columns for it.")
     p.add_argument("--law", default="lyapunov", choices=REGISTRY.law_names(),
                    help="the gain law (default: lyapunov; thesis is the law as printed, "
                         "fixed has Kp = ω0² I, Kd = 2ζ0ω0 I)")
@@ -113,19 +116,64 @@ def add_c_example(p) -> None:
                    help="(default: test-a, or the URDF's default scenario with --urdf)")
     add_urdf(p)
     add_urdf_options(p)
-    p.add_argument("--samples", type=int, default=2000, metavar="N",
-                   help="samples of the recorded run the program replays (default: 2000)")
+    p.add_argument("--samples", type=int, metavar="N",
+                   help="samples of the recorded run the program replays (default: 2000; "
+                        "with --force, all of --data's)")
+    force = p.add_argument_group("the force observer (--force)")
+    force.add_argument("--force", action="store_true",
+                       help="write the force observer's program (needs --urdf, --levels and "
+                            "--data)")
+    force.add_argument("--levels", metavar="FORCE_JSON",
+                       help="what `itogen force --json` printed for a record of this arm: "
+                            "the noise levels, the lag, the floor and α the program runs at")
+    force.add_argument("--data", metavar="FILE.csv",
+                       help="a force record: the folder's record.csv, and Python's online "
+                            "columns for it its expected.csv")
+    force.add_argument("--lag", metavar="DURATION",
+                       help="the online estimate's lag (default: the one in --levels)")
 
 
 def run_c_example(args) -> int:
     from itogen.runtime.control.c_example import write_c_example
     from itogen.runtime.core.scenario import scenario_and_model
 
+    if args.force:
+        return _run_force_example(args)
+    for flag in ("levels", "data", "lag"):
+        if getattr(args, flag) is not None:
+            raise ItogenError(f"--{flag} is the force observer's: add --force")
     if args.urdf is None and args.scenario is None:
         args.scenario = "test-a"
     scenario, model = scenario_and_model(args.scenario, args.urdf, **urdf_options(args))
     out = write_c_example(args.out, law=args.law, scenario=scenario, model=model,
-                          samples=args.samples)
+                          samples=2000 if args.samples is None else args.samples)
     print(f"wrote {out}; build and run with `make -C {out} run` or "
           f"`cmake -S {out} -B {out}/build && cmake --build {out}/build --target run`")
+    return 0
+
+
+def _run_force_example(args) -> int:
+    from itogen.runtime.core.urdf import generated_for_urdf
+    from itogen.runtime.force.c_example import write_force_example
+
+    missing = [f"--{flag}" for flag in ("urdf", "levels", "data")
+               if getattr(args, flag) is None]
+    if missing:
+        raise ItogenError(f"--force needs {', '.join(missing)} (the arm, what `itogen force "
+                          "--json` printed for a record of it, and a record to check against)")
+    if args.scenario is not None:
+        raise ItogenError("--scenario is the control example's; --force runs a record")
+    from itogen.runtime.core.loader import read_manifest
+    from itogen.runtime.force.record import read_force_record
+    from itogen.runtime.force.streaming import read_levels
+
+    read_levels(args.levels)                            # refused before any code is generated
+    model = generated_for_urdf(args.urdf, **urdf_options(args))
+    joints = read_manifest(Path(model))["joint_names"]
+    read_force_record(args.data, joints)
+    out = write_force_example(args.out, model=model, levels=args.levels, data=args.data,
+                              samples=args.samples, lag=args.lag)
+    print(f"wrote {out}; build and check with `make -C {out} check`, or "
+          f"`cmake -S {out} -B {out}/build && cmake --build {out}/build && "
+          f"(cd {out}/build && ctest)`; run it with `{out}/force_observer RECORD.csv > out.csv`")
     return 0

@@ -321,27 +321,42 @@ def compile_extension(*, cache_dir: str | os.PathLike | None = None) -> Path:
     (``cache_dir``, default :func:`cache_dir`; once per source, compiler, Python and numpy);
     return the module file. LoadError where it cannot be built (no compiler, no
     ``Python.h``): the caller falls back to ctypes."""
-    import importlib.resources
     import sysconfig
 
-    cc = _required_compiler()
+    import numpy
+
     include = sysconfig.get_paths()["include"]
     if not (Path(include) / "Python.h").is_file():
         raise LoadError(f"no Python.h in {include} (install Python's development headers)")
-    import numpy
-
-    source = Path(str(importlib.resources.files("itogen.runtime") / "c" / "pycall.c"))
     flags = ["-O2", "-fPIC", "-shared", "-std=c99", f"-I{include}", f"-I{numpy.get_include()}"]
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
-    key = hashlib.sha256(json.dumps([source.read_text(), cc, flags, suffix, numpy.__version__]
-                                    ).encode()).hexdigest()[:20]
+    return _build_source("pycall", f"{EXTENSION}{suffix}", flags, [suffix, numpy.__version__],
+                         cache_dir, folder=EXTENSION)
+
+
+def compile_helper(name: str, *, cache_dir: str | os.PathLike | None = None) -> Path:
+    """The hand-written ``runtime/c/<name>.c`` (C99; its ``.h`` beside it) as a shared library
+    in the cache (once per source, compiler and CPU). LoadError without a compiler."""
+    toolchain = Toolchain.find(cache_dir)
+    flags = ["-O3", "-fPIC", "-shared", "-std=c99"] + (
+        [NATIVE] if toolchain.takes(NATIVE) else [])
+    return _build_source(name, f"lib{name}.so", flags, [toolchain.cpu], cache_dir,
+                         header=True)
+
+
+def _build_source(name: str, file: str, flags: list[str], extra: list, cache_dir, *,
+                  folder: str | None = None, header: bool = False) -> Path:
+    """runtime/c/<name>.c compiled into <cache>/<folder>-<key>/<file>, keyed by its source
+    (and header), the compiler, ``flags`` and ``extra``."""
+    import importlib.resources
+
+    cc = _required_compiler()
+    source = Path(str(importlib.resources.files("itogen.runtime") / "c" / f"{name}.c"))
+    texts = [source.read_text()] + ([source.with_suffix(".h").read_text()] if header else [])
+    key = hashlib.sha256(json.dumps([*texts, cc, flags, *extra]).encode()).hexdigest()[:20]
     root = _cache_root(cache_dir)
-    target = root / f"{EXTENSION}-{key}" / f"{EXTENSION}{suffix}"
-
-    def build(_folder: Path, tmp: Path) -> None:
-        _run([cc, *flags, "-o", str(tmp), str(source)], f"compiling {source.name}")
-
-    return _build_once(target, build, root)
+    return _build_once(root / f"{folder or name}-{key}" / file, lambda _folder, tmp: _run(
+        [cc, *flags, "-o", str(tmp), str(source), "-lm"], f"compiling {source.name}"), root)
 
 
 def _run(cmd: list[str], what: str) -> None:

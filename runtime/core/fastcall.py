@@ -161,6 +161,9 @@ class FastFunction(_Ports):
         spec = (ctypes.cast(symbol, ctypes.c_void_p).value,
                 tuple(r * c for r, c in self.in_shapes), tuple(outputs),
                 *(s.value for s in sizes))
+        # for C that calls the function itself (runtime/c/force_stream.c): its address, and
+        # its work sizes sz_arg, sz_res, sz_iw, sz_w
+        self.address, self.work_sizes = spec[0], tuple(s.value for s in sizes)
         if isinstance(self, _Kernel):
             extension().Kernel.__init__(self, *spec)
             self.backend, self._kernel = "extension", self

@@ -11,6 +11,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
+import scipy.stats
 
 from itogen.runtime.core.errors import ItogenError
 from itogen.runtime.force.scores import scores
@@ -34,6 +35,13 @@ def parse_lag(text: str) -> float:
                                  f"{text!r}")
     value = float(match.group(1))
     return value / 1000 if match.group(2) == "ms" else value
+
+
+def chi2_contact(tau_ext, cov, *, alpha: float):
+    """Per sample: d = τ̂ᵀ Σ⁻¹ τ̂ above the χ²_n quantile 1 − α (contact), and d."""
+    n = tau_ext.shape[1]
+    d = np.einsum("ki,ki->k", tau_ext, np.linalg.solve(cov, tau_ext[..., None])[..., 0])
+    return d > scipy.stats.chi2.ppf(1 - alpha, n), d
 
 
 def lag_samples(lag_s: float, dt: float) -> int:
@@ -66,3 +74,19 @@ def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, known) ->
             sigma = np.sqrt(np.diagonal(cov, axis1=1, axis2=2) + floor_of(tau, cov) ** 2)
         rows.append({"lag_s": lag_s, **scores(tau[settled], sigma[settled], truth[settled])})
     return rows
+
+
+def online_columns(gen, rec, settings: dict):
+    """force.csv's online columns (τ̂, σ, contact) of the record ``rec`` at fixed ``settings``
+    (:func:`runtime.force.streaming.observer_settings`: the levels, lag, floor and α of a force
+    JSON), by the filter's run and the backward recursion over the lag: what the streaming
+    observer and the C program are checked against."""
+    from itogen.runtime.force.ekf import run_filter
+
+    run = run_filter(gen.fast("force_observer_step"), rec.q, rec.tau, dt=settings["dt"],
+                     theta=gen.theta_nominal, levels=settings["levels"],
+                     coulomb=settings["coulomb"], keep=True)
+    tau, cov = online_estimate(run, gen.n, settings["lag"])
+    cov = cov + np.diag(np.asarray(settings["floor"], float) ** 2)
+    contact = chi2_contact(tau, cov, alpha=settings["alpha"])[0]
+    return tau, np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), contact

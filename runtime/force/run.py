@@ -5,11 +5,11 @@ the noise levels given or estimated from the record, and contact found by a χ²
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
 import numpy as np
-import scipy.stats
 
 from itogen.runtime.core.errors import ItogenError, require_positive
 from itogen.runtime.core.loader import load
@@ -27,7 +27,13 @@ from itogen.runtime.force.momentum import (
     momentum_residual,
     run_momentum_observer,
 )
-from itogen.runtime.force.online import LAG_S, lag_errors, lag_samples, online_estimate
+from itogen.runtime.force.online import (
+    LAG_S,
+    chi2_contact,
+    lag_errors,
+    lag_samples,
+    online_estimate,
+)
 from itogen.runtime.force.plots import plot_force, plot_lag
 from itogen.runtime.force.record import ForceRecord, read_force_record
 from itogen.runtime.force.result import ForceResult
@@ -68,13 +74,6 @@ def fit_windows(samples: int, *, total: int = FIT_SAMPLES,
 #: knowing nothing of q̇ and τ_ext (measured on the double pendulum: the EKF's false force is
 #: 0.037 N·m RMS over its first 0.5 s, 0.011 from 0.05 s on).
 SETTLE_S = 0.1
-
-
-def chi2_contact(tau_ext, cov, *, alpha: float):
-    """Per sample: d = τ̂ᵀ Σ⁻¹ τ̂ above the χ²_n quantile 1 − α (contact), and d."""
-    n = tau_ext.shape[1]
-    d = np.einsum("ki,ki->k", tau_ext, np.linalg.solve(cov, tau_ext[..., None])[..., 0])
-    return d > scipy.stats.chi2.ppf(1 - alpha, n), d
 
 
 def model_error_floor(tau_ext, cov) -> np.ndarray:
@@ -341,9 +340,10 @@ def _errors(series, truth, flags) -> dict:
 
 
 def write_outputs(result: ForceResult, out: str | Path) -> list[Path]:
-    """DIR/force.csv (t, then per estimator and joint ``e_tau_i`` and ``e_sigma_i`` where it
-    has a σ, the link's forces, and ``contact``: the online estimate's χ² test, 0 or 1),
-    DIR/force.png, and with the truth DIR/force_lag.png."""
+    """DIR/force.json (the summary ``--json`` prints), DIR/force.csv (t, then per estimator
+    and joint ``e_tau_i`` and ``e_sigma_i`` where it has a σ, the link's forces, and
+    ``contact``: the online estimate's χ² test, 0 or 1), DIR/force.png, and with the truth
+    DIR/force_lag.png."""
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     series, n = result.series, len(result.joints)
@@ -365,10 +365,12 @@ def write_outputs(result: ForceResult, out: str | Path) -> list[Path]:
             blocks.append(column[:, None])
     names.append("contact")
     blocks.append(series["contact"][:, None].astype(float))
+    summary = folder / "force.json"          # what --json prints: the levels a C loop runs at
+    summary.write_text(json.dumps(result.as_dict(), indent=2, allow_nan=False) + "\n")
     csv = folder / "force.csv"
     np.savetxt(csv, np.hstack(blocks), delimiter=",", header=",".join(names), comments="",
                fmt="%.10g")
-    written = [csv, plot_force(result, folder / "force.png")]
+    written = [csv, summary, plot_force(result, folder / "force.png")]
     if result.errors is not None:
         written.append(plot_lag(result, folder / "force_lag.png"))
     return written

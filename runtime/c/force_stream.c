@@ -1,0 +1,301 @@
+/* itogen's force observer, one sample at a time (force_stream.h). Hand-written: the generated
+ * EKF step is called through its pointer; the lag's recursion is dense loops over the lagged
+ * samples, written so that the compiler vectorises their inner loops. */
+#include "force_stream.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+enum { IN_Z, IN_TAU, IN_X, IN_P, OUT_X_POST, OUT_P_POST, OUT_X_NEXT, OUT_P_NEXT, OUT_PHI,
+       OUT_NU, OUT_S, OUT_SKIPPED };
+
+struct itogen_force_stream {
+  int n, m, lag;
+  itogen_casadi_fn step;
+  int ports[ITOGEN_FORCE_PORTS];
+  const double** arg;
+  double** res;
+  long long* iw;
+  double* w;
+  double threshold, sigma_q, sigma_f0;
+  double* floor2;             /* n: the floor's squares */
+  double *x[2], *P[2];        /* the prior of the next sample, and the step's next one */
+  double* Phi[2];             /* the last prediction's transition, and the step's next one */
+  int cur, phi;
+  double *x_post, *P_post, *nu, *S, *skipped;
+  long long count;            /* samples fed */
+  /* The lag's slots, slot-minor so that every loop runs over all of them at once: row
+   * r = i * lag + slot of a (n * lag), of Pa ((i * n + j) * lag + slot) and of each of X's m
+   * columns (column c at X + c * n * lag: cov(a_i, x_c)). */
+  double *a, *Pa, *X;
+  long long* index;           /* each slot's sample, -1 where empty */
+  double *Y, *G, *Sinv, *chol, *cov, *y;   /* scratch: Y m x (n lag), G n x (n lag) */
+  double *held_a, *held_Pa;                /* a slot's estimate, gathered */
+};
+
+/* L with L L^T = A (n x n, column-major; L's lower triangle, column-major); 0 where A is not
+ * positive definite. */
+static int cholesky(int n, const double* A, double* L) {
+  for (int j = 0; j < n; ++j) {
+    double d = A[j + j * n];
+    for (int k = 0; k < j; ++k) d -= L[j + k * n] * L[j + k * n];
+    if (!(d > 0)) return 0;
+    L[j + j * n] = sqrt(d);
+    for (int i = j + 1; i < n; ++i) {
+      double v = A[i + j * n];
+      for (int k = 0; k < j; ++k) v -= L[i + k * n] * L[j + k * n];
+      L[i + j * n] = v / L[j + j * n];
+    }
+    for (int i = 0; i < j; ++i) L[i + j * n] = 0;
+  }
+  return 1;
+}
+
+/* y = L^-1 b, in place. */
+static void forward(int n, const double* L, double* y) {
+  for (int i = 0; i < n; ++i) {
+    double v = y[i];
+    for (int k = 0; k < i; ++k) v -= L[i + k * n] * y[k];
+    y[i] = v / L[i + i * n];
+  }
+}
+
+/* y = L^-T y, in place. */
+static void backward(int n, const double* L, double* y) {
+  for (int i = n - 1; i >= 0; --i) {
+    double v = y[i];
+    for (int k = i + 1; k < n; ++k) v -= L[k + i * n] * y[k];
+    y[i] = v / L[i + i * n];
+  }
+}
+
+itogen_force_stream* itogen_force_stream_new(int n, int lag, itogen_casadi_fn step,
+                                             const int ports[ITOGEN_FORCE_PORTS],
+                                             long long sz_arg, long long sz_res,
+                                             long long sz_iw, long long sz_w,
+                                             const double* const* fixed, const double* floor,
+                                             double threshold, double sigma_q,
+                                             double sigma_f0) {
+  if (n < 1 || lag < 0 || !step || sz_arg < 4 || sz_res < 8) return NULL;
+  int m = 3 * n, slots = lag > 0 ? lag : 1;
+  size_t doubles = (size_t)n + 2u * m + 2u * m * m + 2u * m * m + m + m * m + n + n * n + 1
+                   + (size_t)slots * (n + n * n + n * m) + (size_t)slots * n * (m + n)
+                   + 3u * n * n + n + n + n * n + (size_t)sz_w + m + n * n;
+  itogen_force_stream* s = calloc(1, sizeof *s);
+  double* d = s ? calloc(doubles, sizeof(double)) : NULL;
+  const double** arg = s ? calloc((size_t)sz_arg, sizeof *arg) : NULL;
+  double** res = s ? calloc((size_t)sz_res, sizeof *res) : NULL;
+  long long* iw = s ? calloc((size_t)(sz_iw > 0 ? sz_iw : 1), sizeof *iw) : NULL;
+  long long* index = s ? calloc((size_t)slots, sizeof *index) : NULL;
+  if (!s || !d || !arg || !res || !iw || !index) {
+    free(d); free(arg); free(res); free(iw); free(index); free(s);
+    return NULL;
+  }
+  s->n = n; s->m = m; s->lag = lag; s->step = step;
+  memcpy(s->ports, ports, sizeof s->ports);
+  s->arg = arg; s->res = res; s->iw = iw; s->index = index;
+  for (long long i = 0; i < sz_arg; ++i) arg[i] = fixed[i];
+  s->threshold = threshold; s->sigma_q = sigma_q; s->sigma_f0 = sigma_f0;
+  s->floor2 = d; d += n;
+  for (int i = 0; i < n; ++i) s->floor2[i] = floor[i] * floor[i];
+  s->x[0] = d; d += m; s->x[1] = d; d += m;
+  s->P[0] = d; d += m * m; s->P[1] = d; d += m * m;
+  s->Phi[0] = d; d += m * m; s->Phi[1] = d; d += m * m;
+  s->x_post = d; d += m; s->P_post = d; d += m * m;
+  s->nu = d; d += n; s->S = d; d += n * n; s->skipped = d; d += 1;
+  s->a = d; d += (size_t)slots * n;
+  s->Pa = d; d += (size_t)slots * n * n;
+  s->X = d; d += (size_t)slots * n * m;
+  s->Y = d; d += (size_t)slots * n * m + m; s->G = d; d += (size_t)slots * n * n + n * n;
+  s->Sinv = d; d += n * n; s->chol = d; d += n * n; s->cov = d; d += n * n; s->y = d; d += n;
+  s->held_a = d; d += n; s->held_Pa = d; d += n * n;
+  s->w = d;
+  itogen_force_stream_reset(s);
+  return s;
+}
+
+void itogen_force_stream_reset(itogen_force_stream* s) {
+  s->count = 0; s->cur = 0; s->phi = 0;
+  for (int k = 0; k < (s->lag > 0 ? s->lag : 1); ++k) s->index[k] = -1;
+}
+
+void itogen_force_stream_free(itogen_force_stream* s) {
+  if (!s) return;
+  free(s->floor2);            /* the start of the one block of doubles */
+  free(s->arg); free(s->res); free(s->iw); free(s->index); free(s);
+}
+
+/* The estimate of tau_ext with covariance Pa (n x n) + diag(floor^2): sigma, chi2, contact. */
+static void estimate(itogen_force_stream* s, const double* a, const double* Pa,
+                     double* tau_ext, double* sigma, double* chi2, int* contact) {
+  int n = s->n;
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < n; ++i) s->cov[i + j * n] = Pa[i * n + j] + (i == j ? s->floor2[i] : 0);
+  double d = NAN;
+  for (int i = 0; i < n; ++i) {
+    tau_ext[i] = a[i];
+    sigma[i] = sqrt(s->cov[i + i * n]);
+    s->y[i] = a[i];
+  }
+  if (cholesky(n, s->cov, s->chol)) {
+    forward(n, s->chol, s->y);
+    d = 0;
+    for (int i = 0; i < n; ++i) d += s->y[i] * s->y[i];
+  }
+  *chi2 = d;
+  *contact = d > s->threshold;
+}
+
+/* Every slot, by the update of the new sample: Y = X Phi^T; unless skipped, G = Y H^T S^-1,
+ * a += G nu, Pa -= G (Y H^T)^T, X = Y - G H P-. Phi's and P-'s exact zeros are skipped (Phi's
+ * tau_ext rows are diagonal). */
+static void lag_update(itogen_force_stream* s, const double* Phi, const double* P_prior,
+                       int skipped) {
+  int n = s->n, m = s->m, L = s->lag, R = n * L;
+  if (!skipped) {             /* S^-1, column by column from S's Cholesky factor */
+    if (!cholesky(n, s->S, s->chol)) skipped = 1;
+    else
+      for (int j = 0; j < n; ++j) {
+        double* col = s->Sinv + j * n;
+        for (int i = 0; i < n; ++i) col[i] = i == j;
+        forward(n, s->chol, col);
+        backward(n, s->chol, col);
+      }
+  }
+  double *X = s->X, *Y = s->Y, *G = s->G;
+  for (int c = 0; c < m; ++c) {            /* Y(:, c) = sum_d Phi(c, d) X(:, d) */
+    double* y = Y + (size_t)c * R;
+    for (int r = 0; r < R; ++r) y[r] = 0;
+    for (int d = 0; d < m; ++d) {
+      double phi = Phi[c + d * m];
+      if (phi == 0) continue;
+      const double* x = X + (size_t)d * R;
+      for (int r = 0; r < R; ++r) y[r] += phi * x[r];
+    }
+  }
+  if (skipped) {
+    memcpy(X, Y, sizeof(double) * (size_t)m * R);
+    return;
+  }
+  for (int j = 0; j < n; ++j) {            /* G(:, j) = sum_k Y(:, k) Sinv(k, j) */
+    double* g = G + (size_t)j * R;
+    for (int r = 0; r < R; ++r) g[r] = 0;
+    for (int k = 0; k < n; ++k) {
+      double v = s->Sinv[k + j * n];
+      const double* y = Y + (size_t)k * R;
+      for (int r = 0; r < R; ++r) g[r] += v * y[r];
+    }
+  }
+  for (int j = 0; j < n; ++j) {            /* a += G nu */
+    const double* g = G + (size_t)j * R;
+    for (int r = 0; r < R; ++r) s->a[r] += s->nu[j] * g[r];
+  }
+  for (int i = 0; i < n; ++i)              /* Pa(i, j) -= sum_k G(i, k) Y(j, k), every slot */
+    for (int j = 0; j < n; ++j) {
+      double* p = s->Pa + (size_t)(i * n + j) * L;
+      for (int k = 0; k < n; ++k) {
+        const double* g = G + (size_t)k * R + i * L;
+        const double* y = Y + (size_t)k * R + j * L;
+        for (int t = 0; t < L; ++t) p[t] -= g[t] * y[t];
+      }
+    }
+  for (int i = 0; i < n; ++i)
+    for (int j = i + 1; j < n; ++j) {
+      double *p = s->Pa + (size_t)(i * n + j) * L, *q = s->Pa + (size_t)(j * n + i) * L;
+      for (int t = 0; t < L; ++t) p[t] = q[t] = 0.5 * (p[t] + q[t]);
+    }
+  for (int c = 0; c < m; ++c) {            /* X(:, c) = Y(:, c) - sum_k G(:, k) P-(k, c) */
+    double* x = X + (size_t)c * R;
+    memcpy(x, Y + (size_t)c * R, sizeof(double) * (size_t)R);
+    for (int k = 0; k < n; ++k) {
+      double v = P_prior[k + c * m];
+      if (v == 0) continue;
+      const double* g = G + (size_t)k * R;
+      for (int r = 0; r < R; ++r) x[r] -= v * g[r];
+    }
+  }
+}
+
+/* Slot `slot`'s a and Pa (row-major) into out_a, out_Pa. */
+static void slot_of(const itogen_force_stream* s, int slot, double* out_a, double* out_Pa) {
+  int n = s->n, L = s->lag;
+  for (int i = 0; i < n; ++i) {
+    out_a[i] = s->a[i * L + slot];
+    for (int j = 0; j < n; ++j) out_Pa[i * n + j] = s->Pa[(size_t)(i * n + j) * L + slot];
+  }
+}
+
+int itogen_force_stream_step(itogen_force_stream* s, const double* z, const double* tau,
+                             long long* sample, double* tau_ext, double* sigma, double* chi2,
+                             int* contact) {
+  int n = s->n, m = s->m, cur = s->cur, next = 1 - cur;
+  const int* p = s->ports;
+  if (s->count == 0) {        /* q from the encoders, qdot unknown, tau_ext 0 */
+    double* x = s->x[cur];
+    double* P = s->P[cur];
+    memset(x, 0, sizeof(double) * (size_t)m);
+    memset(P, 0, sizeof(double) * (size_t)(m * m));
+    for (int i = 0; i < n; ++i) {
+      x[i] = z[i];
+      P[i + i * m] = s->sigma_q * s->sigma_q;
+      P[(n + i) + (n + i) * m] = 1.0;
+      P[(2 * n + i) + (2 * n + i) * m] = s->sigma_f0 * s->sigma_f0;
+    }
+  }
+  s->arg[p[IN_Z]] = z; s->arg[p[IN_TAU]] = tau;
+  s->arg[p[IN_X]] = s->x[cur]; s->arg[p[IN_P]] = s->P[cur];
+  s->res[p[OUT_X_POST]] = s->x_post; s->res[p[OUT_P_POST]] = s->P_post;
+  s->res[p[OUT_X_NEXT]] = s->x[next]; s->res[p[OUT_P_NEXT]] = s->P[next];
+  s->res[p[OUT_PHI]] = s->Phi[1 - s->phi]; s->res[p[OUT_NU]] = s->nu;
+  s->res[p[OUT_S]] = s->S; s->res[p[OUT_SKIPPED]] = s->skipped;
+  int status = s->step(s->arg, s->res, s->iw, s->w, 0);
+  if (status) return status > 0 ? -status : status;
+  int found = 0;
+  if (s->lag == 0) {          /* the filter's own: the posterior's tau_ext block */
+    for (int i = 0; i < n; ++i) {
+      s->Y[i] = s->x_post[2 * n + i];
+      for (int j = 0; j < n; ++j) s->G[i * n + j] = s->P_post[(2 * n + i) + (2 * n + j) * m];
+    }
+    *sample = s->count;
+    estimate(s, s->Y, s->G, tau_ext, sigma, chi2, contact);
+    found = 1;
+  } else {
+    if (s->count > 0) lag_update(s, s->Phi[s->phi], s->P[cur], s->skipped[0] != 0);
+    int slot = (int)(s->count % s->lag), L = s->lag;
+    if (s->index[slot] >= 0) {
+      *sample = s->index[slot];
+      slot_of(s, slot, s->held_a, s->held_Pa);
+      estimate(s, s->held_a, s->held_Pa, tau_ext, sigma, chi2, contact);
+      found = 1;
+    }
+    for (int i = 0; i < n; ++i) {
+      int r = 2 * n + i;
+      s->a[i * L + slot] = s->x_post[r];
+      for (int j = 0; j < n; ++j)
+        s->Pa[(size_t)(i * n + j) * L + slot] = s->P_post[r + (2 * n + j) * m];
+      for (int c = 0; c < m; ++c) s->X[(size_t)c * n * L + i * L + slot] = s->P_post[r + c * m];
+    }
+    s->index[slot] = s->count;
+  }
+  s->cur = next;
+  s->phi = 1 - s->phi;
+  s->count += 1;
+  return found;
+}
+
+int itogen_force_stream_drain(itogen_force_stream* s, long long* sample, double* tau_ext,
+                              double* sigma, double* chi2, int* contact) {
+  int best = -1;
+  for (int k = 0; k < s->lag; ++k)
+    if (s->index[k] >= 0 && (best < 0 || s->index[k] < s->index[best])) best = k;
+  if (best < 0) {
+    itogen_force_stream_reset(s);
+    return 0;
+  }
+  *sample = s->index[best];
+  slot_of(s, best, s->held_a, s->held_Pa);
+  estimate(s, s->held_a, s->held_Pa, tau_ext, sigma, chi2, contact);
+  s->index[best] = -1;
+  return 1;
+}

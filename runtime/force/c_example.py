@@ -1,0 +1,200 @@
+"""``itogen c-example --force``: a self-contained folder that builds the force observer in C and
+runs it over a record, to force.csv's online columns.
+
+The folder holds the model's generated ``force`` group (the EKF's step) and its kernels, the
+hand-written stream (``runtime/c/force_stream.c``: the lag's recursion, the σ and the χ² test)
+and loop program (``runtime/c/force_observer.c``), ``force_levels.h`` with what ``itogen force
+--json`` estimated, a record and the online columns Python computed for it
+(``expected.csv``), a Makefile and a CMakeLists.txt whose CTest compares the two.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from itogen.runtime.control.c_example import CMAKE_TOOLCHAIN
+from itogen.runtime.core.errors import ItogenError
+
+SOURCES = Path(__file__).resolve().parents[1] / "c"
+#: What the folder builds with: C99, every warning an error, the compiler's full optimisation.
+CFLAGS = "-std=c99 -Wall -Wextra -Werror -O3"
+#: |C − Python| the comparison allows [N·m] (they agree to ~1e-12).
+TOLERANCE = 1e-6
+
+MAKEFILE = f"""\
+# Written by `itogen c-example --force`. `make` builds force_observer; `make check` runs it
+# over record.csv and fails unless its output equals expected.csv to {TOLERANCE:g} N·m.
+CC ?= cc
+CFLAGS ?= {CFLAGS}
+SOURCES = force_stream.c {{sources}}
+
+force_observer: force_observer.c force_levels.h force_stream.h $(SOURCES)
+\t$(CC) $(CFLAGS) -o $@ force_observer.c $(SOURCES) -lm
+
+compare_force: compare_force.c
+\t$(CC) $(CFLAGS) -o $@ compare_force.c -lm
+
+check: force_observer compare_force
+\t./force_observer record.csv out.csv
+\t./compare_force out.csv expected.csv {TOLERANCE:g}
+
+clean:
+\trm -f force_observer compare_force out.csv
+
+.PHONY: check clean
+"""
+
+CMAKELISTS = """\
+# Written by `itogen c-example --force`.
+#   cmake -S . -B build && cmake --build build && (cd build && ctest)
+# builds the static library {lib} (the generated step and the stream), force_observer linked
+# to it, and a test that runs it over record.csv and compares with expected.csv.
+cmake_minimum_required(VERSION 3.13)
+project({lib} LANGUAGES C)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+{toolchain}add_library({lib} STATIC force_stream.c {sources})
+target_include_directories({lib} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})
+target_link_libraries({lib} PUBLIC ${{_itogen_libm}})
+target_compile_options({lib} PRIVATE ${{_itogen_warnings}})
+set_target_properties({lib} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+foreach(_program force_observer compare_force)
+  add_executable(${{_program}} ${{_program}}.c)
+  target_link_libraries(${{_program}} PRIVATE {lib} ${{_itogen_libm}})
+  target_compile_options(${{_program}} PRIVATE ${{_itogen_warnings}})
+  set_target_properties(${{_program}} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON
+                        C_EXTENSIONS OFF)
+endforeach()
+enable_testing()
+add_test(NAME replay COMMAND force_observer ${{CMAKE_CURRENT_SOURCE_DIR}}/record.csv
+         ${{CMAKE_CURRENT_BINARY_DIR}}/out.csv)
+add_test(NAME compare COMMAND compare_force ${{CMAKE_CURRENT_BINARY_DIR}}/out.csv
+         ${{CMAKE_CURRENT_SOURCE_DIR}}/expected.csv {tolerance})
+set_tests_properties(replay PROPERTIES FIXTURES_SETUP out)
+set_tests_properties(compare PROPERTIES FIXTURES_REQUIRED out)
+"""
+
+
+def _array(values) -> str:
+    return "{" + ", ".join(f"{float(v):.17g}" for v in np.ravel(values, order="F")) + "}"
+
+
+def levels_header(gen, settings: dict, *, source: str) -> str:
+    """force_levels.h: the step's symbol, sizes and ports, the shared inputs, lag, floor and
+    threshold of ``settings`` (:func:`runtime.force.streaming.observer_settings`)."""
+    import scipy.stats
+
+    from itogen.runtime.force.ekf import _shared
+    from itogen.runtime.force.streaming import STREAM_INPUTS, STREAM_OUTPUTS
+
+    n, step = gen.n, gen.force_observer_step
+    symbol = gen.symbol("force_observer_step")
+    names_in, names_out = step.name_in(), step.name_out()
+    shared = _shared(settings["levels"], n, settings["dt"], gen.theta_nominal, None,
+                     settings["coulomb"])
+    ports = [names_in.index(k) for k in STREAM_INPUTS] + [names_out.index(k)
+                                                          for k in STREAM_OUTPUTS]
+    threshold = scipy.stats.chi2.ppf(1 - settings["alpha"], n)
+    joints = gen.manifest.get("joint_names") or [str(j + 1) for j in range(n)]
+    lines = [f"/* Written by `itogen c-example --force` from {source}: the generated step "
+             "force_observer.c runs, and the levels it runs at. */",
+             "#ifndef FORCE_LEVELS_H", "#define FORCE_LEVELS_H",
+             f'#include "{Path(group_file(gen)).stem}.h"', f"#define N {n}",
+             f"#define FORCE_LAG {settings['lag']}", f"#define FORCE_DT {settings['dt']:.17g}",
+             f"#define FORCE_STEP {symbol}", f"#define FORCE_STEP_work {symbol}_work",
+             f"#define FORCE_N_IN {step.n_in()}", f"#define FORCE_SZ_ARG {step.sz_arg()}",
+             "#define FORCE_PORTS {" + ", ".join(map(str, ports)) + "}",
+             f"#define FORCE_THRESHOLD {threshold:.17g} /* chi2_{n} quantile, 1 - alpha = "
+             f"1 - {settings['alpha']:g} */",
+             f"#define FORCE_SIGMA_Q {settings['levels'].sigma_q:.17g}",
+             f"#define FORCE_SIGMA_F0 {settings['levels'].sigma_f0:.17g}",
+             f"static const double FORCE_FLOOR[N] = {_array(settings['floor'])};",
+             "static const char* const FORCE_JOINTS[N] = {"
+             + ", ".join(f'"{j}"' for j in joints) + "};"]
+    fill = []
+    for k, name in enumerate(names_in):
+        if name in STREAM_INPUTS:
+            continue
+        lines.append(f"static const double force_in_{name}[] = {_array(shared[name])};")
+        fill.append(f"  fixed[{k}] = force_in_{name};")
+    lines += ["/* The step's inputs that every sample shares, by port. */",
+              "static void force_fixed_inputs(const double** fixed) {", *fill, "}", "#endif", ""]
+    return "\n".join(lines)
+
+
+def group_file(gen) -> str:
+    """The generated source that holds ``force_observer_step``."""
+    return f"{gen.manifest['functions']['force_observer_step']['group']}.c"
+
+
+def _target(model: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_]", "_", f"itogen_{model}_force_observer")
+
+
+def write_force_example(out, *, model, levels, data, samples: int | None = None,
+                        lag=None, alpha=None) -> Path:
+    """Write the folder for the generated ``model`` (a folder or name) at ``levels`` (what
+    ``itogen force --json`` printed: a path or its dict), with the record ``data`` (its
+    first ``samples``; all by default) and Python's online columns for it; return it."""
+    from itogen.runtime.core.loader import load
+    from itogen.runtime.force.online import online_columns
+    from itogen.runtime.force.record import ForceRecord, read_force_record, write_force_record
+    from itogen.runtime.force.streaming import observer_settings, read_levels
+
+    document = read_levels(levels)
+    gen = load(str(model))
+    joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
+    settings = observer_settings(document, joints, lag=lag, alpha=alpha)
+    rec = read_force_record(data, joints)
+    if samples is not None:
+        if samples < 1:
+            raise ItogenError.naming("{samples} must be at least 1")
+        rec = ForceRecord(t=rec.t[:samples], q=rec.q[:samples], tau=rec.tau[:samples],
+                          dt=rec.dt)
+    if abs(rec.dt - settings["dt"]) > 1e-6 * settings["dt"]:
+        raise ItogenError.naming(f"{{data}} is sampled every {rec.dt:.6g} s, its {{levels}} "
+                                 f"every {settings['dt']:.6g} s: estimate the levels on a "
+                                 "record of the same rate")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    sources = [group_file(gen)] + ([gen.manifest["kernels"]["file"]]
+                                   if gen.manifest.get("kernels") else [])
+    for name in sources:
+        for file in (name, name[:-2] + ".h"):
+            shutil.copyfile(gen.folder / file, out / file)
+    for name in ("force_stream.c", "force_stream.h", "force_observer.c", "compare_force.c"):
+        shutil.copyfile(SOURCES / name, out / name)
+    (out / "force_levels.h").write_text(levels_header(
+        gen, settings, source=levels if isinstance(levels, str | Path) else "its levels"))
+    write_force_record(out / "record.csv", ForceRecord(t=rec.t, q=rec.q, tau=rec.tau,
+                                                       dt=rec.dt), joints)
+    tau, sigma, contact = online_columns(gen, rec, settings)
+    names = ["t"] + [f"online_{kind}_{j + 1}" for j in range(gen.n)
+                     for kind in ("tau", "sigma")] + ["contact"]
+    blocks = [rec.t[:, None]] + [np.stack([tau[:, j], sigma[:, j]], 1)
+                                 for j in range(gen.n)] + [contact[:, None].astype(float)]
+    with open(out / "expected.csv", "w") as f:
+        f.write(",".join(names) + "\n")
+        for row, flag in zip(np.hstack(blocks[:-1]), contact):
+            f.write(",".join(f"{v:.17g}" for v in row) + f",{int(flag)}\n")
+    (out / "Makefile").write_text(MAKEFILE.format(sources=" ".join(sources)))
+    lib = _target(gen.name)
+    (out / "CMakeLists.txt").write_text(CMAKELISTS.format(
+        lib=lib, sources=" ".join(sources), tolerance=f"{TOLERANCE:g}", toolchain=CMAKE_TOOLCHAIN))
+    (out / "README.md").write_text(
+        f"# itogen C example: the force observer of {gen.name}\n\n"
+        f"`make` builds `force_observer` with `{CFLAGS}` (add `-march=native` for this "
+        "CPU's vector units). `./force_observer RECORD.csv > out.csv` writes, for each "
+        "sample, τ_ext from the data up to t + lag "
+        f"({settings['lag']} samples), its 1σ and the χ² contact test, with force.csv's "
+        "online column names; on stderr the µs per step and the overruns of a 1 kHz period. "
+        "`make check` runs it over `record.csv` and fails unless `out.csv` equals "
+        f"`expected.csv` (itogen's online columns, computed in Python by the backward "
+        f"recursion) to {TOLERANCE:g} N·m.\n\n"
+        "With CMake: `cmake -S . -B build && cmake --build build && (cd build && ctest)`.\n")
+    return out

@@ -1,0 +1,392 @@
+"""τ_ext online, one sample at a time: the force EKF's step, then the fixed-lag smoother as the
+filter of the state augmented by the lagged samples (Moore 1973; Särkkä 2013, §12.2), for a
+controller's loop or a ROS 2 callback. It gives what ``itogen force`` writes in force.csv's
+online columns, sample for sample, ``lag`` samples after each one arrives.
+
+Numerics only: the step is the generated ``force_observer_step`` (by position, its outputs
+into buffers kept between calls); the lag's recursion is a few dense products per sample over
+all the lagged samples at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.stats
+
+from itogen.runtime.force.ekf import NoiseLevels, _shared, start_state
+
+
+class LagBuffer:
+    """The estimates of the last ``lag`` samples' ``kept`` states from the data so far,
+    updated by each new sample of a filter that observes its state's first ``observed``
+    entries (H = [I 0], the force EKF's encoders). Slot s holds a lagged sample's estimate
+    a_s, its covariance P_s and its covariance X_s with the filter's state x_k.
+
+    A new sample k + 1 (prediction x⁻, P⁻ by Φ_k; innovation ν, S) updates every slot as a
+    Kalman update of the augmented state [x_k; a_s]:
+
+    - Y_s = X_s Φ_kᵀ, the covariance of a_s with x_{k+1} before the update;
+    - G_s = Y_s Hᵀ S⁻¹;  a_s += G_s ν;  P_s −= G_s (Y_s Hᵀ)ᵀ;  X_s = Y_s − G_s H P⁻.
+
+    This is the RTS smoother of the record cut at k + 1 (:func:`runtime.force.smoother.
+    fixed_lag` computes the same estimates backwards), at a cost that does not grow with the
+    record."""
+
+    def __init__(self, m: int, observed: int, kept: slice, lag: int):
+        if lag < 1:
+            raise ValueError(f"a LagBuffer holds at least 1 sample, not {lag}")
+        self.m, self.observed, self.kept, self.lag = m, observed, kept, lag
+        r = len(range(m)[kept])
+        self.a = np.zeros((lag, r))
+        self.P = np.zeros((lag, r, r))
+        self.X = np.zeros((lag * r, m))           # the slots' X_s stacked
+        self.index = np.full(lag, -1)             # each slot's sample (−1: empty)
+        self.count = 0                            # samples pushed
+
+    def push(self, x_post, P_post, Phi=None, P_prior=None, nu=None, S=None,
+             skipped: bool = False):
+        """Sample ``count``'s filter estimate (x⁺, P⁺) and, from the second sample on, what
+        its update used: Φ of the prediction into it, P⁻, ν and S (``skipped``: no update,
+        a missing measurement). Returns (sample, a, P) of the sample ``lag`` earlier, now
+        estimated from the data up to this one, or None while fewer have come."""
+        if self.count:
+            self._update(Phi, P_prior, nu, S, skipped)
+        slot = self.count % self.lag
+        out = None
+        if self.index[slot] >= 0:
+            out = (int(self.index[slot]), self.a[slot].copy(), self.P[slot].copy())
+        r, kept = len(self.a[0]), self.kept
+        self.a[slot] = x_post[kept]
+        self.P[slot] = P_post[kept, kept]
+        self.X[slot * r:(slot + 1) * r] = P_post[kept, :]
+        self.index[slot] = self.count
+        self.count += 1
+        return out
+
+    def _update(self, Phi, P_prior, nu, S, skipped: bool) -> None:
+        n, r, lag = self.observed, len(self.a[0]), self.lag
+        Y = self.X @ Phi.T
+        if skipped:
+            self.X = Y
+            return
+        Yh = Y[:, :n]
+        G = Yh @ np.linalg.inv(S)                                         # Y Hᵀ S⁻¹
+        self.a += (G @ nu).reshape(lag, r)
+        Gs, Ys = G.reshape(lag, r, n), Yh.reshape(lag, r, n)
+        P = self.P - Gs @ Ys.transpose(0, 2, 1)
+        self.P = (P + P.transpose(0, 2, 1)) / 2
+        self.X = Y - G @ P_prior[:n, :]
+
+    def drain(self) -> list:
+        """(sample, a, P) of every sample not yet returned, oldest first: the last ``lag``
+        samples, each estimated from the data up to the last one (a record's end)."""
+        held = [s for s in np.argsort(self.index) if self.index[s] >= 0]
+        out = [(int(self.index[s]), self.a[s].copy(), self.P[s].copy()) for s in held]
+        self.index[:] = -1
+        return out
+
+
+@dataclass(frozen=True)
+class ForceEstimate:
+    """τ̂_ext at time ``t`` [s] of sample ``sample`` (counted from 0), from the data up to
+    t + lag: ``tau_ext`` [N·m] and its 1σ ``sigma`` (the model-error floor included, as in
+    force.csv), the χ² statistic ``chi2`` of τ̂ against that covariance and ``contact``, the
+    test at the false-alarm probability α."""
+
+    sample: int
+    t: float
+    tau_ext: np.ndarray
+    sigma: np.ndarray
+    chi2: float
+    contact: bool
+
+
+#: The step's ports that runtime/c/force_stream.c addresses, in its order (force_stream.h).
+STREAM_INPUTS = ("z", "tau", "x_hat", "P")
+STREAM_OUTPUTS = ("x_post", "P_post", "x_next", "P_next", "Phi", "nu", "S", "skipped")
+
+
+class _PythonEngine:
+    """A sample's work from Python: the step through its fast call, the lag by
+    :class:`LagBuffer` (where no C compiler is found)."""
+
+    def __init__(self, step, shared: dict, n: int, levels: NoiseLevels, lag: int):
+        self.n, self.levels, self.lag, self._step = n, levels, lag, step
+        self._args = [np.asfortranarray(np.asarray(shared[k], float)) if k in shared else None
+                      for k in step.in_names]
+        self._at = {k: i for i, k in enumerate(step.in_names)}
+        self._o = {k: i for i, k in enumerate(step.out_names)}
+        self._outs = None                       # the step's outputs, written again each call
+        self.reset()
+
+    def reset(self) -> None:
+        self._count, self._x = 0, None
+        self._buffer = (LagBuffer(3 * self.n, self.n, slice(2 * self.n, None), self.lag)
+                        if self.lag else None)
+
+    def step(self, q, tau):
+        n, args, at, o = self.n, self._args, self._at, self._o
+        if self._x is None:
+            self._x, P = start_state(q[None], self.levels, n)
+            self._P, self._Phi = np.asfortranarray(P), None
+        P_prior, Phi = self._P, self._Phi
+        args[at["z"]], args[at["tau"]], args[at["x_hat"]], args[at["P"]] = q, tau, self._x, P_prior
+        outs = self._outs = self._step.call(tuple(args), out=self._outs)
+        x_post, P_post = outs[o["x_post"]], outs[o["P_post"]]
+        self._count += 1
+        if self._buffer is None:
+            found = (self._count - 1, x_post[2 * n:].copy(), P_post[2 * n:, 2 * n:].copy())
+        elif Phi is None:
+            found = self._buffer.push(x_post, P_post)
+        else:
+            found = self._buffer.push(x_post, P_post, Phi, P_prior, outs[o["nu"]],
+                                      outs[o["S"]], bool(outs[o["skipped"]][0]))
+        # the next step's inputs: copies, since the outputs' buffers are written again
+        self._x, self._P = outs[o["x_next"]].copy(), outs[o["P_next"]].copy(order="F")
+        self._Phi = outs[o["Phi"]].copy()
+        return found
+
+    def drain(self) -> list:
+        held = [] if self._buffer is None else self._buffer.drain()
+        self.reset()
+        return held
+
+
+class _CEngine:
+    """A sample's work in C: runtime/c/force_stream.c, which calls the compiled step itself
+    (one ctypes call a sample) and returns the estimate with its σ and χ²."""
+
+    def __init__(self, step, shared: dict, n: int, levels: NoiseLevels, lag: int, floor,
+                 threshold: float):
+        import ctypes
+        import weakref
+
+        from itogen.runtime.core.compile import compile_helper
+
+        lib = _stream_library(str(compile_helper("force_stream")))
+        sz_arg, sz_res, sz_iw, sz_w = step.work_sizes
+        self._keep = [np.asfortranarray(np.asarray(shared[k], float)) if k in shared else None
+                      for k in step.in_names]
+        fixed = (ctypes.c_void_p * max(sz_arg, 1))(*[
+            None if a is None else a.ctypes.data for a in self._keep])
+        ports = (ctypes.c_int * 12)(*[step.in_names.index(k) for k in STREAM_INPUTS],
+                                    *[step.out_names.index(k) for k in STREAM_OUTPUTS])
+        self._floor = np.asarray(floor, float).copy()
+        handle = lib.itogen_force_stream_new(
+            n, lag, ctypes.c_void_p(step.address), ports, sz_arg, sz_res, sz_iw, sz_w, fixed,
+            self._floor.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), threshold,
+            levels.sigma_q, levels.sigma_f0)
+        if not handle:
+            raise MemoryError("itogen_force_stream_new: out of memory")
+        self._finalizer = weakref.finalize(self, lib.itogen_force_stream_free, handle)
+        self._lib, self._handle, self.n = lib, handle, n
+        self._z, self._tau, self._est, self._sig = (np.empty(n) for _ in range(4))
+        self._sample, self._chi2, self._contact = (ctypes.c_longlong(), ctypes.c_double(),
+                                                   ctypes.c_int())
+        pointer = ctypes.POINTER(ctypes.c_double)
+        self._args = (ctypes.c_void_p(handle), self._z.ctypes.data_as(pointer),
+                      self._tau.ctypes.data_as(pointer), ctypes.byref(self._sample),
+                      self._est.ctypes.data_as(pointer), self._sig.ctypes.data_as(pointer),
+                      ctypes.byref(self._chi2), ctypes.byref(self._contact))
+
+    def reset(self) -> None:
+        self._lib.itogen_force_stream_reset(self._args[0])
+
+    def step(self, q, tau):
+        self._z[:], self._tau[:] = q, tau
+        status = self._lib.itogen_force_stream_step(*self._args)
+        if status < 0:
+            raise RuntimeError(f"force_observer_step returned {-status}")
+        return self._found() if status else None
+
+    def drain(self) -> list:
+        held = []
+        while self._lib.itogen_force_stream_drain(self._args[0], *self._args[3:]):
+            held.append(self._found())
+        return held
+
+    def _found(self):
+        return (self._sample.value, self._est.copy(), self._sig.copy(), self._chi2.value,
+                bool(self._contact.value))
+
+
+def _stream_library(path: str):
+    """runtime/c/force_stream.c's library, its functions typed."""
+    import ctypes
+
+    lib = ctypes.CDLL(path)
+    p, i, ll, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_longlong, ctypes.c_double
+    lib.itogen_force_stream_new.restype = p
+    lib.itogen_force_stream_new.argtypes = [i, i, p, ctypes.POINTER(i), ll, ll, ll, ll,
+                                            ctypes.POINTER(p), ctypes.POINTER(d), d, d, d]
+    lib.itogen_force_stream_step.restype = i
+    lib.itogen_force_stream_drain.restype = i
+    lib.itogen_force_stream_reset.restype = None
+    lib.itogen_force_stream_free.restype = None
+    lib.itogen_force_stream_free.argtypes = [p]
+    return lib
+
+
+class ForceObserver:
+    """The force observer fed one sample at a time (:func:`force_observer` builds one).
+
+    ``step(t, q, tau)`` takes the encoders q [rad] and the commanded τ [N·m] at t and returns
+    the :class:`ForceEstimate` of the sample ``lag`` samples earlier (None for the first
+    ``lag`` samples); ``finish()`` returns those of the last ``lag``. The filter's step is the
+    one ``itogen force`` runs, at the levels, the time step, the model-error floor and the α
+    given, so the estimates are force.csv's online columns for the same record.
+
+    ``engine``: ``"c"`` (runtime/c/force_stream.c: the step and the lag's recursion in one C
+    call a sample, which the compiled step allows), ``"python"`` (the step's fast call and
+    :class:`LagBuffer`), or ``"auto"``, C where it can be built. One observer per thread."""
+
+    def __init__(self, step, *, n: int, dt: float, theta, levels: NoiseLevels, lag: int,
+                 floor, alpha: float, coulomb=None, rate=None, engine: str = "auto"):
+        self.n, self.dt, self.lag = n, float(dt), int(lag)
+        self.levels, self.alpha = levels, float(alpha)
+        self.floor = np.asarray(floor, float)
+        self.threshold = float(scipy.stats.chi2.ppf(1 - alpha, n))
+        shared = _shared(levels, n, dt, theta, rate, coulomb)
+        if engine not in ("auto", "c", "python"):
+            raise ValueError(f"engine is auto, c or python, not {engine!r}")
+        self.engine = None
+        if engine != "python" and hasattr(step, "address"):
+            from itogen.runtime.core.compile import LoadError
+            try:
+                self._engine = _CEngine(step, shared, n, levels, self.lag, self.floor,
+                                        self.threshold)
+                self.engine = "c"
+            except LoadError:
+                if engine == "c":
+                    raise
+        elif engine == "c":
+            raise ValueError("engine c needs the compiled step (a C compiler)")
+        if self.engine is None:
+            self._engine, self.engine = _PythonEngine(step, shared, n, levels, self.lag), "python"
+        self._floor2 = np.diag(self.floor ** 2)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the samples so far: the next ``step`` is a record's first."""
+        self._times: dict[int, float] = {}     # the held samples' times
+        self._count = 0
+        self._engine.reset()
+
+    def step(self, t: float, q, tau) -> ForceEstimate | None:
+        n = self.n
+        self._times[self._count] = float(t)
+        self._count += 1
+        found = self._engine.step(np.asarray(q, float).reshape(n),
+                                  np.asarray(tau, float).reshape(n))
+        return None if found is None else self._estimate(found)
+
+    def finish(self) -> list[ForceEstimate]:
+        """The estimates of the samples not yet returned (the last ``lag``), from the data up
+        to the last sample; the observer is then ready for a new record."""
+        out = [self._estimate(found) for found in self._engine.drain()]
+        self.reset()
+        return out
+
+    def _estimate(self, found) -> ForceEstimate:
+        if len(found) == 5:                     # the C engine's: σ and χ² done
+            sample, tau_ext, sigma, d, contact = found
+        else:
+            sample, tau_ext, cov = found
+            cov = cov + self._floor2
+            d = float(tau_ext @ np.linalg.inv(cov) @ tau_ext)
+            sigma, contact = np.sqrt(np.diag(cov)), d > self.threshold
+        return ForceEstimate(sample=sample, t=self._times.pop(sample), tau_ext=tau_ext,
+                             sigma=sigma, chi2=d, contact=bool(contact))
+
+
+def read_levels(levels) -> dict:
+    """What ``itogen force --json`` printed (a path to it, its text parsed as a dict, or a
+    :class:`~runtime.force.result.ForceResult`), checked for what an observer needs."""
+    import json
+    from pathlib import Path
+
+    from itogen.runtime.core.errors import ItogenError
+
+    if hasattr(levels, "as_dict"):
+        levels = levels.as_dict()
+    if isinstance(levels, str | Path):
+        path = Path(levels)
+        if not path.is_file():
+            raise ItogenError.naming(f"{{levels}} is the JSON `itogen force --json` printed; "
+                                     f"{path} is not a file")
+        try:
+            levels = json.loads(path.read_text())
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise ItogenError.naming(f"{{levels}} {path} is not JSON ({exc})") from None
+    needed = ("joints", "dt", "levels", "model_error_floor", "friction", "contact")
+    missing = [key for key in needed if not isinstance(levels, dict) or key not in levels]
+    if missing:
+        raise ItogenError.naming("{levels} is not what `itogen force --json` prints: it has no "
+                                 + ", ".join(missing))
+    return levels
+
+
+def noise_levels(document: dict) -> NoiseLevels:
+    """The :class:`NoiseLevels` of a force JSON's ``levels``."""
+    lv = document["levels"]
+    f = lv["sigma_f"]
+    return NoiseLevels(sigma_q=lv["sigma_q"], sigma_w=lv["sigma_w"],
+                       sigma_f=tuple(f) if isinstance(f, list) else f,
+                       sigma_a=lv.get("sigma_a", 0.0), v_eps=lv["v_eps"],
+                       sigma_f0=lv.get("sigma_f0", 1.0))
+
+
+def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None) -> dict:
+    """The :class:`ForceObserver`'s settings from a force JSON, for a model of ``joints``:
+    its levels, time step, α, the joints' dry friction where it was taken off, and the
+    model-error floor of its online estimate (its EKF's at lag 0, where the JSON's lag was
+    another). ``lag``: seconds, or a duration such as ``"20ms"`` (None: the JSON's)."""
+    from itogen.runtime.core.errors import ItogenError
+    from itogen.runtime.force.online import lag_samples, parse_lag
+
+    if list(document["joints"]) != list(joints):
+        raise ItogenError.naming(f"{{levels}} are for the joints {', '.join(document['joints'])}"
+                                 f", not this model's {', '.join(joints)}")
+    dt = float(document["dt"])
+    lag_s = document["contact"]["lag_s"] if lag is None else (
+        parse_lag(lag) if isinstance(lag, str) else float(lag))
+    if not lag_s >= 0:
+        raise ItogenError.naming(f"{{lag}} is a duration ≥ 0, not {lag_s:g} s")
+    samples = lag_samples(lag_s, dt)
+    floors = document["model_error_floor"]
+    same = samples == lag_samples(document["contact"]["lag_s"], dt)
+    floor = floors["online"] if same or samples else floors["ekf"]
+    friction = document["friction"]
+    return {"dt": dt, "levels": noise_levels(document), "lag": samples, "floor": floor,
+            "alpha": document["contact"]["alpha"] if alpha is None else float(alpha),
+            "coulomb": (np.asarray(friction["declared"], float) if friction.get("modelled")
+                        else None)}
+
+
+def force_observer(urdf, *, levels, lag=None, alpha=None, lock=None,
+                   fix_inertia: bool = False, engine: str = "auto") -> ForceObserver:
+    """A :class:`ForceObserver` of the arm ``urdf`` (a URDF file or a packaged robot's name, its
+    code generated now if the cache has none; or a generated model's folder) at the ``levels``
+    that ``itogen force --json`` printed for a record of it (a path, such as the force.json
+    that ``--out`` writes, or the parsed dict): its estimates are force.csv's online columns of
+    that record. ``lag`` (seconds, or ``"20ms"``) and ``alpha`` replace the JSON's; ``lock``,
+    ``fix_inertia``: as ``--urdf`` takes them; ``engine``: as :class:`ForceObserver`."""
+    from pathlib import Path
+
+    from itogen.runtime.core.loader import MANIFEST, load
+
+    document = read_levels(levels)
+    folder = Path(urdf)
+    if not (folder / MANIFEST).is_file():
+        from itogen.runtime.core.urdf import generated_for_urdf
+        from itogen.runtime.robots import resolve_urdf
+
+        folder = generated_for_urdf(resolve_urdf(str(urdf)), lock=lock,
+                                    fix_inertia=fix_inertia)
+    gen = load(str(folder))
+    joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
+    settings = observer_settings(document, joints, lag=lag, alpha=alpha)
+    return ForceObserver(gen.fast("force_observer_step"), n=gen.n, theta=gen.theta_nominal,
+                         engine=engine, **settings)
