@@ -77,7 +77,8 @@ itogen_force_stream* itogen_force_stream_new(int n, int lag, itogen_casadi_fn st
                                              const double* const* fixed, const double* floor,
                                              double threshold, double sigma_q,
                                              double sigma_f0) {
-  if (n < 1 || lag < 0 || !step || sz_arg < 4 || sz_res < 8) return NULL;
+  if (n < 1 || n > ITOGEN_FORCE_MAX_JOINTS || lag < 0 || !step || sz_arg < 4 || sz_res < 8)
+    return NULL;
   int m = 3 * n, slots = lag > 0 ? lag : 1;
   size_t doubles = (size_t)n + 2u * m + 2u * m * m + 2u * m * m + m + m * m + n + n * n + 1
                    + (size_t)slots * (n + n * n + n * m) + (size_t)slots * n * (m + n)
@@ -147,6 +148,32 @@ static void estimate(itogen_force_stream* s, const double* a, const double* Pa,
   *contact = d > s->threshold;
 }
 
+/* y[r] += sum_k coef[k] * col[k][r] over r < rows, four columns a pass (a quarter of the loads
+ * and stores of one at a time). */
+static void accumulate(double* y, int rows, const double* coef, const double* const* col,
+                       int count) {
+  int k = 0;
+  for (; k + 4 <= count; k += 4) {
+    double p0 = coef[k], p1 = coef[k + 1], p2 = coef[k + 2], p3 = coef[k + 3];
+    const double *x0 = col[k], *x1 = col[k + 1], *x2 = col[k + 2], *x3 = col[k + 3];
+    for (int r = 0; r < rows; ++r)
+      y[r] += ((p0 * x0[r] + p1 * x1[r]) + p2 * x2[r]) + p3 * x3[r];
+  }
+  if (count - k == 3) {
+    double p0 = coef[k], p1 = coef[k + 1], p2 = coef[k + 2];
+    const double *x0 = col[k], *x1 = col[k + 1], *x2 = col[k + 2];
+    for (int r = 0; r < rows; ++r) y[r] += (p0 * x0[r] + p1 * x1[r]) + p2 * x2[r];
+  } else if (count - k == 2) {
+    double p0 = coef[k], p1 = coef[k + 1];
+    const double *x0 = col[k], *x1 = col[k + 1];
+    for (int r = 0; r < rows; ++r) y[r] += p0 * x0[r] + p1 * x1[r];
+  } else if (count - k == 1) {
+    double p0 = coef[k];
+    const double* x0 = col[k];
+    for (int r = 0; r < rows; ++r) y[r] += p0 * x0[r];
+  }
+}
+
 /* Every slot, by the update of the new sample: Y = X Phi^T; unless skipped, G = Y H^T S^-1,
  * a += G nu, Pa -= G (Y H^T)^T, X = Y - G H P-. Phi's and P-'s exact zeros are skipped (Phi's
  * tau_ext rows are diagonal). */
@@ -164,56 +191,54 @@ static void lag_update(itogen_force_stream* s, const double* Phi, const double* 
       }
   }
   double *X = s->X, *Y = s->Y, *G = s->G;
+  double coef[3 * ITOGEN_FORCE_MAX_JOINTS];
+  const double* col[3 * ITOGEN_FORCE_MAX_JOINTS];
   for (int c = 0; c < m; ++c) {            /* Y(:, c) = sum_d Phi(c, d) X(:, d) */
+    int count = 0;                          /* over Phi's nonzeros in row c */
+    for (int d = 0; d < m; ++d)
+      if (Phi[c + d * m] != 0) {
+        coef[count] = Phi[c + d * m];
+        col[count++] = X + (size_t)d * R;
+      }
     double* y = Y + (size_t)c * R;
     for (int r = 0; r < R; ++r) y[r] = 0;
-    for (int d = 0; d < m; ++d) {
-      double phi = Phi[c + d * m];
-      if (phi == 0) continue;
-      const double* x = X + (size_t)d * R;
-      for (int r = 0; r < R; ++r) y[r] += phi * x[r];
-    }
+    accumulate(y, R, coef, col, count);
   }
   if (skipped) {
     memcpy(X, Y, sizeof(double) * (size_t)m * R);
     return;
   }
+  for (int k = 0; k < n; ++k) col[k] = Y + (size_t)k * R;
   for (int j = 0; j < n; ++j) {            /* G(:, j) = sum_k Y(:, k) Sinv(k, j) */
     double* g = G + (size_t)j * R;
     for (int r = 0; r < R; ++r) g[r] = 0;
-    for (int k = 0; k < n; ++k) {
-      double v = s->Sinv[k + j * n];
-      const double* y = Y + (size_t)k * R;
-      for (int r = 0; r < R; ++r) g[r] += v * y[r];
-    }
+    accumulate(g, R, s->Sinv + j * n, col, n);
   }
   for (int j = 0; j < n; ++j) {            /* a += G nu */
     const double* g = G + (size_t)j * R;
     for (int r = 0; r < R; ++r) s->a[r] += s->nu[j] * g[r];
   }
   for (int i = 0; i < n; ++i)              /* Pa(i, j) -= sum_k G(i, k) Y(j, k), every slot */
-    for (int j = 0; j < n; ++j) {
+    for (int j = i; j < n; ++j) {           /* (its upper triangle, then mirrored) */
       double* p = s->Pa + (size_t)(i * n + j) * L;
-      for (int k = 0; k < n; ++k) {
-        const double* g = G + (size_t)k * R + i * L;
-        const double* y = Y + (size_t)k * R + j * L;
-        for (int t = 0; t < L; ++t) p[t] -= g[t] * y[t];
+      int k = 0;
+      for (; k + 2 <= n; k += 2) {
+        const double *g0 = G + (size_t)k * R + i * L, *g1 = g0 + R;
+        const double *y0 = Y + (size_t)k * R + j * L, *y1 = y0 + R;
+        for (int t = 0; t < L; ++t) p[t] -= g0[t] * y0[t] + g1[t] * y1[t];
       }
+      for (; k < n; ++k) {
+        const double *g0 = G + (size_t)k * R + i * L, *y0 = Y + (size_t)k * R + j * L;
+        for (int t = 0; t < L; ++t) p[t] -= g0[t] * y0[t];
+      }
+      if (j > i) memcpy(s->Pa + (size_t)(j * n + i) * L, p, sizeof(double) * (size_t)L);
     }
-  for (int i = 0; i < n; ++i)
-    for (int j = i + 1; j < n; ++j) {
-      double *p = s->Pa + (size_t)(i * n + j) * L, *q = s->Pa + (size_t)(j * n + i) * L;
-      for (int t = 0; t < L; ++t) p[t] = q[t] = 0.5 * (p[t] + q[t]);
-    }
+  for (int k = 0; k < n; ++k) col[k] = G + (size_t)k * R;
   for (int c = 0; c < m; ++c) {            /* X(:, c) = Y(:, c) - sum_k G(:, k) P-(k, c) */
     double* x = X + (size_t)c * R;
     memcpy(x, Y + (size_t)c * R, sizeof(double) * (size_t)R);
-    for (int k = 0; k < n; ++k) {
-      double v = P_prior[k + c * m];
-      if (v == 0) continue;
-      const double* g = G + (size_t)k * R;
-      for (int r = 0; r < R; ++r) x[r] -= v * g[r];
-    }
+    for (int k = 0; k < n; ++k) coef[k] = -P_prior[k + c * m];
+    accumulate(x, R, coef, col, n);
   }
 }
 

@@ -21,6 +21,9 @@ typedef int (*itogen_casadi_fn)(const double** arg, double** res, long long* iw,
  * x_next, P_next, Phi, nu, S, skipped. */
 enum { ITOGEN_FORCE_PORTS = 12 };
 
+/* The most joints a stream takes. */
+enum { ITOGEN_FORCE_MAX_JOINTS = 64 };
+
 typedef struct itogen_force_stream itogen_force_stream;
 
 /* A stream of n joints at `lag` samples (>= 0) over the generated `step`, whose work sizes
@@ -29,7 +32,7 @@ typedef struct itogen_force_stream itogen_force_stream;
  * arrays must outlive the stream). `floor`: the model-error floor [N m] added to each
  * estimate's variance, n values; `threshold`: the chi-square test's (chi2_n quantile
  * 1 - alpha); sigma_q and sigma_f0: the start's sigmas of q and tau_ext. NULL where memory
- * runs out or an argument is out of range. */
+ * runs out or an argument is out of range (n from 1 to ITOGEN_FORCE_MAX_JOINTS). */
 itogen_force_stream* itogen_force_stream_new(int n, int lag, itogen_casadi_fn step,
                                              const int ports[ITOGEN_FORCE_PORTS],
                                              long long sz_arg, long long sz_res,
