@@ -334,24 +334,27 @@ def compile_extension(*, cache_dir: str | os.PathLike | None = None) -> Path:
                          cache_dir, folder=EXTENSION)
 
 
-def compile_helper(name: str, *, cache_dir: str | os.PathLike | None = None) -> Path:
-    """The hand-written ``runtime/c/<name>.c`` (C99; its ``.h`` beside it) as a shared library
-    in the cache (once per source, compiler and CPU). LoadError without a compiler."""
+def compile_helper(name: str | Path, *, cache_dir: str | os.PathLike | None = None) -> Path:
+    """The hand-written ``runtime/c/<name>.c`` (C99; its ``.h`` beside it), or the C file
+    ``name``, as a shared library in the cache (once per source, compiler and CPU)."""
     toolchain = Toolchain.find(cache_dir)
     flags = ["-O3", "-fPIC", "-shared", "-std=c99"] + (
         [NATIVE] if toolchain.takes(NATIVE) else [])
-    return _build_source(name, f"lib{name}.so", flags, [toolchain.cpu], cache_dir,
-                         header=True)
+    file = f"lib{name if isinstance(name, str) else name.stem}.so"
+    return _build_source(name, file, flags, [toolchain.cpu], cache_dir,
+                         header=isinstance(name, str))
 
 
-def _build_source(name: str, file: str, flags: list[str], extra: list, cache_dir, *,
+def _build_source(name: str | Path, file: str, flags: list[str], extra: list, cache_dir, *,
                   folder: str | None = None, header: bool = False) -> Path:
     """runtime/c/<name>.c compiled into <cache>/<folder>-<key>/<file>, keyed by its source
     (and header), the compiler, ``flags`` and ``extra``."""
     import importlib.resources
 
     cc = _required_compiler()
-    source = Path(str(importlib.resources.files("itogen.runtime") / "c" / f"{name}.c"))
+    source = name if isinstance(name, Path) else Path(
+        str(importlib.resources.files("itogen.runtime") / "c" / f"{name}.c"))
+    name = source.stem
     texts = [source.read_text()] + ([source.with_suffix(".h").read_text()] if header else [])
     key = hashlib.sha256(json.dumps([*texts, cc, flags, *extra]).encode()).hexdigest()[:20]
     root = _cache_root(cache_dir)

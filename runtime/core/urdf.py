@@ -143,3 +143,39 @@ def _link_function(path, link: str, kind: str, build, *, lock, fix_inertia,
         fn.save(str(tmp))
         os.replace(tmp, target)
     return target
+
+
+def contact_link_library(path, link: str, *, lock: Mapping[str, float | None] | None = None,
+                         fix_inertia: bool = False,
+                         cache_dir: str | os.PathLike | None = None) -> Path:
+    """The compiled ``force_link_step`` and ``force_link_nll`` of a URDF's model whose unknown
+    is the force at a point of ``link`` (:func:`symbolic.force.contact_link.
+    contact_link_functions`): their C generated into the model's cache folder once, compiled
+    into the cache by content. A link not in the robot is refused in one line naming its
+    links."""
+    from itogen.runtime.core.compile import compile_helper
+
+    folder = generated_for_urdf(path, lock=lock, fix_inertia=fix_inertia, cache_dir=cache_dir)
+    source = folder / f"forcelink_{hashlib.sha256(link.encode()).hexdigest()[:12]}.c"
+    if not source.is_file():
+        import casadi as ca
+
+        from itogen.symbolic.codegen.workspace import Workspace  # generating, as above
+        from itogen.symbolic.dynamics.lagrangian import ModelError
+        from itogen.symbolic.dynamics.models import from_urdf
+        from itogen.symbolic.force.contact_link import contact_link_functions
+
+        model = from_urdf(path, lock=lock, fix_inertia=fix_inertia)
+        try:
+            functions = contact_link_functions(Workspace(model), link)
+        except ModelError as exc:
+            raise ItogenError.naming(f"{{contact_link}}: {exc}") from None
+        gen = ca.CodeGenerator(f"{source.stem}.c")
+        for fn in functions:
+            gen.add(fn)
+        tmp = folder / f".{source.stem}.{os.getpid()}"
+        tmp.mkdir(exist_ok=True)
+        gen.generate(f"{tmp}/")
+        os.replace(tmp / source.name, source)
+        tmp.rmdir()
+    return compile_helper(source, cache_dir=cache_dir)

@@ -35,6 +35,14 @@ def add_force(p) -> None:
                    help="with --urdf: also the force [N] at this link's origin that explains "
                         "τ̂_ext, f = (J_vᵀ)⁺ τ̂_ext, with its σ (force.csv's columns "
                         "<estimator>_force_x…z and <estimator>_force_sigma_x…z)")
+    p.add_argument("--contact-link", metavar="LINK",
+                   help="with --urdf: the unknown is the force [N, world axes] at a point of "
+                        "this link, τ_ext = J_cᵀ f (3 unknowns, not one per joint); force.csv "
+                        "gains contact_force_x…z and contact_force_sigma_x…z (online), its τ "
+                        "columns are J_cᵀ f")
+    p.add_argument("--contact-point", metavar="X,Y,Z",
+                   help="with --contact-link: the point in the link's frame [m] (default: "
+                        "its origin)")
     p.add_argument("--sigma-q", type=float, metavar="S",
                    help="the encoders' noise [rad] (default: estimated from the record)")
     p.add_argument("--k-o", type=float, default=25.0, metavar="K",
@@ -65,7 +73,7 @@ def run_force(args) -> int:
     from itogen.runtime.force import run as job
     from itogen.runtime.force.online import parse_lag
 
-    model, link, data, lag = args.model, None, args.data, parse_lag(args.lag)
+    model, link, data, lag, contact = args.model, None, args.data, parse_lag(args.lag), None
     job.check_options(sigma_q=args.sigma_q, K_O=args.k_o, cutoff=args.cutoff, alpha=args.alpha,
                       lag=lag)
     if args.urdf:
@@ -80,23 +88,55 @@ def run_force(args) -> int:
         if args.tune and data[0].tau_ext is None:
             raise ItogenError.naming("{tune} needs a record with its truth (columns "
                                      f"tau_ext_…); {args.data} has none")
+        point = _contact_point(args) if args.contact_link else None
         model = str(generated_for_urdf(args.urdf, **urdf_options(args)))
+        if args.contact_link:
+            contact = _contact_link(args, point)
         if args.link:
             link = (args.link, str(link_kinematics_for(args.urdf, args.link,
                                                        **urdf_options(args))))
     else:
         urdf_options(args)                              # --lock without --urdf: refused
-        if args.link:
-            raise ItogenError("--link needs --urdf PATH (the links are the URDF's)")
+        for flag in ("link", "contact_link"):
+            if getattr(args, flag):
+                raise ItogenError(f"--{flag.replace('_', '-')} needs --urdf PATH (the links "
+                                  "are the URDF's)")
+    if args.contact_point is not None and not args.contact_link:
+        raise ItogenError("--contact-point needs --contact-link LINK")
     result = job.run_force(model, data, sigma_q=args.sigma_q, K_O=args.k_o,
                            cutoff=args.cutoff, alpha=args.alpha, link=link, tune=args.tune,
-                           friction=not args.no_friction, lag=lag)
+                           friction=not args.no_friction, lag=lag, contact=contact)
     if args.out:
         for path in job.write_outputs(result, args.out):
             print(f"wrote {path}", file=sys.stderr)
     print(json.dumps(result.as_dict(), indent=2, allow_nan=False) if args.json
           else force_text(result))
     return 0
+
+
+def _contact_point(args) -> tuple[float, float, float]:
+    """``--contact-point``, and ``--contact-link`` checked against the URDF's links (before any
+    code is generated)."""
+    import xml.etree.ElementTree as ET
+
+    from itogen.runtime.force.contact_link import parse_point
+
+    links = [e.get("name") for e in ET.parse(args.urdf).getroot().iter("link")]
+    if args.contact_link not in links:
+        raise ItogenError(f"--contact-link {args.contact_link}: no such link in {args.urdf}; "
+                          f"its links: {', '.join(links)}")
+    return parse_point(args.contact_point)
+
+
+def _contact_link(args, point):
+    """The contact link at ``point``, with its compiled step and kinematics."""
+    from itogen.runtime.core.urdf import contact_link_library, link_kinematics_for
+    from itogen.runtime.force.contact_link import ContactLink
+
+    options = urdf_options(args)
+    return ContactLink(args.contact_link, point,
+                       str(contact_link_library(args.urdf, args.contact_link, **options)),
+                       str(link_kinematics_for(args.urdf, args.contact_link, **options)))
 
 
 def _friction_text(friction: dict) -> str:

@@ -13,6 +13,7 @@ import itertools
 import threading
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 import scipy.optimize
 
@@ -60,54 +61,72 @@ def friction_inputs(coulomb, n: int, v_eps: float = V_EPS) -> dict:
             "v_eps": v_eps}
 
 
-def start_state(z, levels: NoiseLevels, n: int):
-    """x̂ and P at the first sample: q from the encoders, q̇ unknown (variance 1), τ_ext 0 with
+def start_state(z, levels: NoiseLevels, n: int, m: int | None = None):
+    """x̂ and P at the first sample: q from the encoders, q̇ unknown (variance 1), the unknown
+    force (τ_ext, or the force at a point: the last m − 2n entries; m = 3n by default) 0 with
     variance σ_f0²."""
-    return np.r_[z[0], np.zeros(2 * n)], np.diag([levels.sigma_q ** 2] * n + [1.0] * n
-                                                 + [levels.sigma_f0 ** 2] * n)
+    m = 3 * n if m is None else m
+    return np.r_[z[0], np.zeros(m - n)], np.diag([levels.sigma_q ** 2] * n + [1.0] * n
+                                                 + [levels.sigma_f0 ** 2] * (m - 2 * n))
 
 
-def _shared(levels: NoiseLevels, n: int, dt: float, theta, rate, coulomb) -> dict:
-    """The step's inputs that every sample shares."""
+def state_size(step) -> int:
+    """The size of the filter's state x̂ (a step's, or its likelihood's, port ``x_hat``; the
+    fast call's or a CasADi Function's)."""
+    if isinstance(step, ca.Function):
+        return int(step.size1_in("x_hat"))
+    return int(dict(zip(step.in_names, step.in_shapes))["x_hat"][0])
+
+
+def _shared(levels: NoiseLevels, n: int, dt: float, theta, rate, coulomb, *,
+            k: int | None = None, extra: dict | None = None) -> dict:
+    """The step's inputs that every sample shares (``k``: the unknown force's size, n by
+    default; ``extra``: more ports, such as the contact point)."""
+    k = n if k is None else k
     return {**friction_inputs(coulomb, n, levels.v_eps), "dt": dt,
             "r_var": levels.sigma_q ** 2, "sigma_w": levels.sigma_w * np.eye(n),
-            "sigma_a": levels.sigma_a, "sigma_f": np.full(n, levels.sigma_f),
-            "rate": np.zeros(n) if rate is None else np.asarray(rate, float), "theta": theta}
+            "sigma_a": levels.sigma_a, "sigma_f": np.full(k, levels.sigma_f),
+            "rate": np.zeros(k) if rate is None else np.asarray(rate, float), "theta": theta,
+            **(extra or {})}
 
 
 def filter_nll(chunked, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None,
-               coulomb=None) -> float:
+               coulomb=None, extra=None) -> float:
     """The innovations' negative log-likelihood of a record, as :func:`run_filter` sums it, by
     the generated ``force_filter_nll`` (``chunked``: a chunk of samples per call; the last
     chunk padded with the last sample at weight 0)."""
     z, tau = np.asarray(z, float), np.asarray(tau, float)
     samples, n = z.shape
     chunk = int(dict(zip(chunked.in_names, chunked.in_shapes))["weight"][1])
-    x, P = start_state(z, levels, n)
-    shared, total = _shared(levels, n, dt, theta, rate, coulomb), 0.0
+    m = state_size(chunked)
+    x, P = start_state(z, levels, n, m)
+    shared, total = _shared(levels, n, dt, theta, rate, coulomb, k=m - 2 * n, extra=extra), 0.0
     for begin in range(0, samples, chunk):
         k = np.arange(begin, begin + chunk)
         weight = ((k > 0) & (k < samples)).astype(float)   # the first has no prediction
         k = np.minimum(k, samples - 1)
         out = chunked(x_hat=x, P=P, z=z[k].T, tau=tau[k].T, weight=weight, **shared)
         total += float(np.sum(out["nll"]))
-        x, P = out["x_all"][:, -1], out["P_all"][:, -3 * n:]
+        x, P = out["x_all"][:, -1], out["P_all"][:, -m:]
     return total
 
 
 def run_filter(step, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None,
-               coulomb=None, keep: bool = False) -> dict:
+               coulomb=None, keep: bool = False, extra=None) -> dict:
     """The force observer over a record (rows: samples; z the encoder positions, τ the
-    commanded torques). Returns, after each sample's update, ``tau_ext``, its covariance
-    ``cov`` (N × n × n) and ``sigma``, the estimates ``q`` and ``qdot``; the innovations'
-    negative log-likelihood ``nll``; and, with ``keep``, the arrays of :data:`KEPT`."""
+    commanded torques). Returns, after each sample's update, ``tau_ext`` (the unknown force:
+    τ_ext, or the force at a point with a contact link's step), its covariance ``cov``
+    (N × k × k) and ``sigma``, the estimates ``q`` and ``qdot``; the innovations' negative
+    log-likelihood ``nll``; and, with ``keep``, the arrays of :data:`KEPT`. ``extra``: the
+    step's ports beyond the joint force EKF's (a contact link's ``point``)."""
     z, tau = np.asarray(z, float), np.asarray(tau, float)
     samples, n = z.shape
-    x, P = start_state(z, levels, n)
-    fixed = _shared(levels, n, dt, theta, rate, coulomb)
-    kept = {key: np.empty((samples, 3 * n) if key.startswith("x") else (samples, 3 * n, 3 * n))
+    m = state_size(step)
+    x, P = start_state(z, levels, n, m)
+    fixed = _shared(levels, n, dt, theta, rate, coulomb, k=m - 2 * n, extra=extra)
+    kept = {key: np.empty((samples, m) if key.startswith("x") else (samples, m, m))
             for key in KEPT} if keep else None
-    state, cov, nll = np.empty((samples, 3 * n)), np.empty((samples, n, n)), 0.0
+    state, cov, nll = np.empty((samples, m)), np.empty((samples, m - 2 * n, m - 2 * n)), 0.0
     for k in range(samples):
         out = step(z=z[k], tau=tau[k], x_hat=x, P=P, **fixed)
         post, P_post = np.asarray(out["x_post"]).ravel(), np.asarray(out["P_post"])
@@ -159,7 +178,7 @@ WORKERS_OPTION = tuple(int(v) for v in scipy.__version__.split(".")[:2]) >= (1, 
 
 def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
                    fit=("sigma_w", "sigma_f"), rate=None, coulomb=None, chunked=None,
-                   windows=None, spares=()) -> dict:
+                   windows=None, spares=(), extra=None) -> dict:
     """The maximum-likelihood noise levels of a record: the innovations' negative
     log-likelihood minimised over log σ of the ``fit`` levels (L-BFGS-B from ``start``, the
     gradient by differences), and their CRLB from its curvature there (a central-difference
@@ -179,7 +198,8 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
     n = z.shape[1]
     base = {name: getattr(start, name) for name in ("sigma_q", "sigma_w", "sigma_f",
                                                      "sigma_a", "v_eps", "sigma_f0")}
-    sizes = {name: n if name == "sigma_f" else 1 for name in fit}
+    k = state_size(step) - 2 * n                      # the unknown force's size
+    sizes = {name: k if name == "sigma_f" else 1 for name in fit}
     x0 = np.log(np.concatenate([np.broadcast_to(base[name], (sizes[name],)) for name in fit]))
 
     def levels(logs):
@@ -196,9 +216,9 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
     def one(kernel, window, lv):
         if chunked is not None:
             return filter_nll(kernel, z[window], tau[window], dt=dt, theta=theta, levels=lv,
-                              rate=rate, coulomb=coulomb)
+                              rate=rate, coulomb=coulomb, extra=extra)
         return run_filter(step, z[window], tau[window], dt=dt, theta=theta, levels=lv,
-                          rate=rate, coulomb=coulomb)["nll"]
+                          rate=rate, coulomb=coulomb, extra=extra)["nll"]
 
     kernels = (chunked, *spares) if chunked is not None else (None,)
     own = threading.local()          # the kernel of a thread that evaluates a point of many
@@ -249,7 +269,7 @@ def _crlb(nll_at, x, f0, bounds) -> list:
     central-difference Hessian (``nll_at(points)``: −log L at each point, all at once). A level
     the record does not inform — its likelihood flat, e.g. σ_w of a record without process
     noise, driven to its bound — has none (None), as has every level where the Hessian of the
-    others is not positive definite."""
+    others is not positive definite (or is singular in floating point)."""
     h, m = HESSIAN_STEP, len(x)
     free = [i for i in range(m) if bounds[i][0] + h < x[i] < bounds[i][1] - h]
     H = np.empty((len(free), len(free)))
@@ -268,7 +288,15 @@ def _crlb(nll_at, x, f0, bounds) -> list:
             pp, pm, mp, mm = (next(values) for _ in range(4))
             H[a, b] = H[b, a] = (pp - pm - mp + mm) / (4 * h * h)
     stds: list = [None] * m
-    if free and np.all(np.abs(H) < NOT_FINITE / 10) and np.all(np.linalg.eigvalsh(H) > 0):
-        for a, v in zip(free, np.sqrt(np.diag(np.linalg.inv(H)))):
-            stds[a] = float(v)
+    if not free or not np.all(np.abs(H) < NOT_FINITE / 10):
+        return stds
+    # a level the record does not inform at all (a contact force's component that no joint
+    # feels) leaves H's row 0: it has none, the others theirs
+    diag = np.abs(np.diag(H))
+    informed = np.flatnonzero(diag > 1e-12 * diag.max())
+    H = H[np.ix_(informed, informed)]
+    eig = np.linalg.eigvalsh(H)
+    if informed.size and eig.min() > 1e-12 * np.abs(eig).max():
+        for a, v in zip(np.asarray(free)[informed], np.sqrt(np.diag(np.linalg.inv(H)))):
+            stds[int(a)] = float(v)
     return stds

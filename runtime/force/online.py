@@ -59,19 +59,24 @@ def online_estimate(run: dict, n: int, lag: int):
     return x[:, 2 * n:], P[:, 2 * n:, 2 * n:]
 
 
-def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, known) -> list[dict]:
+def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, known, *,
+               convert=None) -> list[dict]:
     """Against the record's truth, at each of :data:`LAGS_S` and the full smoother: the RMS
     error in contact relative to the truth's RMS there, the RMS false torque in free motion and
     the 2σ cover. ``known``: the estimates already made, lag [s] (None: the full smoother) →
     (τ̂, σ), not made again; ``floor_of(τ̂, cov)``: the model-error floor added to the σ band
-    of the others, as for those."""
+    of the others, as for those; ``convert(f, cov)``: the estimate as joint torques, where the
+    unknown is a contact link's force."""
     rows = []
     for lag_s in (*LAGS_S, None):
         if lag_s in known:
             tau, sigma = known[lag_s]
         else:
             tau, cov = online_estimate(run, n, lag_samples(lag_s, dt))
-            sigma = np.sqrt(np.diagonal(cov, axis1=1, axis2=2) + floor_of(tau, cov) ** 2)
+            cov = cov + np.diag(floor_of(tau, cov) ** 2)
+            if convert is not None:
+                tau, cov = convert(tau, cov)
+            sigma = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
         rows.append({"lag_s": lag_s, **scores(tau[settled], sigma[settled], truth[settled])})
     return rows
 

@@ -46,7 +46,12 @@ class ForceResult:
         differenced encoders (None, and absent from the JSON, without a truth).
     series : dict
         The arrays: ``t`` [s]; per estimator ``(τ̂_ext, σ or None)`` [N·m], n columns;
-        ``truth``; with a link, its ``forces`` [N]. Not in the JSON.
+        ``truth``; with a link, its ``forces`` [N]; with a contact link, ``contact_force``,
+        the online force and its σ [N]. Not in the JSON.
+    contact_link : dict or None
+        The link and point whose force was the unknown (``--contact-link``): then σ_f, its
+        CRLB and the model-error floor are per force component [N·s^-½, N], not per joint,
+        and the χ² test is on the force. Absent from the JSON without one.
     """
 
     model: str
@@ -63,11 +68,13 @@ class ForceResult:
     timings_s: dict
     errors: dict | None = None
     series: dict | None = None
+    contact_link: dict | None = None
 
     def as_dict(self) -> dict:
         """The JSON document ``itogen force --json`` prints: every field but ``series``, in this
         order, ``errors`` only where the record has its truth."""
         document = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "series"}
-        if self.errors is None:
-            del document["errors"]
+        for key in ("errors", "contact_link"):
+            if document[key] is None:
+                del document[key]
         return document

@@ -14,6 +14,7 @@ import numpy as np
 from itogen.runtime.core.errors import ItogenError, require_positive
 from itogen.runtime.core.loader import load
 from itogen.runtime.force.bag import is_bag, read_joint_state_bag
+from itogen.runtime.force.contact_link import ContactLink, joint_torques, link_forces
 from itogen.runtime.force.ekf import (
     V_EPS,
     NoiseLevels,
@@ -37,11 +38,8 @@ from itogen.runtime.force.online import (
 from itogen.runtime.force.plots import plot_force, plot_lag
 from itogen.runtime.force.record import ForceRecord, read_force_record
 from itogen.runtime.force.result import ForceResult
-from itogen.runtime.force.scores import scores
+from itogen.runtime.force.scores import ESTIMATORS, estimator_errors, ratios_to_mo
 
-#: The estimators of force.csv, in column order: the EKF (lag 0), the smoother, the momentum
-#: observers, and the online estimate at ``--lag`` (:mod:`runtime.force.online`).
-ESTIMATORS = ("ekf", "smoother", "mo_ekf", "mo_diff", "online")
 #: Where the noise fit starts, and how many samples it reads (the whole record beyond that
 #: costs time and adds little: each evaluation runs the filter over them).
 START = NoiseLevels(sigma_q=1e-4, sigma_w=1e-3, sigma_f=1.0)
@@ -96,26 +94,6 @@ def intervals(flags, t) -> list[list[float]]:
     """[start, end] times of each run of True."""
     edges = np.flatnonzero(np.diff(np.r_[0, flags.astype(int), 0]))
     return [[float(t[a]), float(t[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
-
-
-def link_forces(kinematics, q, estimates: dict) -> dict:
-    """The force at a link's origin [N] (world axes) that explains each τ̂_ext, f = (J_vᵀ)⁺ τ̂,
-    with its σ from the estimator's covariance, Cov f = A Σ Aᵀ, A = (J_vᵀ)⁺ — the least-norm
-    force where J_v has rank below 3 (an arm of fewer joints, or at a singularity).
-
-    ``kinematics``: the link's ``link_kinematics(q) -> (R, p, J)``; ``q`` (N × n) the
-    configurations; ``estimates``: name → (τ̂ (N × n), covariance (N × n × n) or None)."""
-    samples, n = q.shape
-    J = np.asarray(kinematics.map(samples)(q.T)[2])               # 6 × (n·N), blocks per sample
-    Jv = J[:3].reshape(3, samples, n).transpose(1, 0, 2)          # N × 3 × n
-    A = np.linalg.pinv(np.transpose(Jv, (0, 2, 1)))               # N × 3 × n
-    out = {}
-    for name, (tau, cov) in estimates.items():
-        force = np.einsum("kij,kj->ki", A, tau)
-        sigma = (None if cov is None else
-                 np.sqrt(np.einsum("kij,kjl,kil->ki", A, cov, A).clip(min=0)))
-        out[name] = (force, sigma)
-    return out
 
 
 #: The grid over which ``tune`` picks the momentum observers' K_O [1/s] and cutoff [Hz]: up to
@@ -175,7 +153,8 @@ def read_input(data, joints: list[str]) -> tuple[ForceRecord, dict | None]:
 
 def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25.0,
               cutoff: float = 20.0, alpha: float = 1e-3, link: tuple[str, str] | None = None,
-              tune: bool = False, friction: bool = True, lag: float = LAG_S) -> ForceResult:
+              tune: bool = False, friction: bool = True, lag: float = LAG_S,
+              contact: ContactLink | None = None) -> ForceResult:
     """Estimate τ_ext from the record ``data`` with the generated model folder ``model``.
 
     ``data``: a record's path, or ``(record, bag)`` as :func:`read_input` read it (a command
@@ -187,7 +166,9 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     ``friction``: take the joints' dry friction that the URDF declares (the manifest's
     ``coulomb_friction``) off the commanded torque in every estimate (False: leave it in, as
     part of τ_ext). ``lag`` [s]: the online estimate's, from the data up to t + lag (0: the
-    EKF's), whose χ² test gives the ``contact`` column.
+    EKF's), whose χ² test gives the ``contact`` column. ``contact``: the unknown is the force
+    at that link's point (:mod:`runtime.force.contact_link`), its estimates turned into joint
+    torques, its χ² test on the force.
     Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
     ``timings_s``) and the arrays force.csv is written from (``series``)."""
     check_options(sigma_q=sigma_q, K_O=K_O, cutoff=cutoff, alpha=alpha, lag=lag)
@@ -200,7 +181,14 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     theta, n, clock = gen.theta_nominal, gen.n, {}
     declared = gen.manifest.get("coulomb_friction")
     coulomb = np.asarray(declared, float) if friction and declared else None
-    step = gen.fast("force_observer_step")
+    if contact is None:
+        step, chunked, spares, extra = (gen.fast("force_observer_step"),
+                                        gen.fast("force_filter_nll"), spare_likelihoods(gen), None)
+    else:
+        from itogen.runtime.core.threads import threads_available
+
+        step, (chunked, *spares) = contact.steps(threads_available())
+        extra = {"point": np.asarray(contact.point, float)}
     begin = time.perf_counter()
     fit = (("sigma_w", "sigma_f") if sigma_q is not None else ("sigma_q", "sigma_w", "sigma_f")
            ) + (("v_eps",) if coulomb is not None else ())
@@ -209,12 +197,12 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     windows = fit_windows(len(rec.t))
     m = sum(w.stop - w.start for w in windows)
     found = estimate_noise(step, rec.q, rec.tau, dt=rec.dt, theta=theta, start=start, fit=fit,
-                           coulomb=coulomb, chunked=gen.fast("force_filter_nll"),
-                           windows=windows, spares=spare_likelihoods(gen))
+                           coulomb=coulomb, chunked=chunked, windows=windows, spares=spares,
+                           extra=extra)
     levels, clock["noise_fit_s"] = found["levels"], time.perf_counter() - begin
     begin = time.perf_counter()
     run = run_filter(step, rec.q, rec.tau, dt=rec.dt, theta=theta, levels=levels,
-                     coulomb=coulomb, keep=True)
+                     coulomb=coulomb, keep=True, extra=extra)
     clock["ekf_s"] = time.perf_counter() - begin
     begin = time.perf_counter()
     s_tau, _, s_cov = smooth_with_covariance(run, n)   # σ: from s_cov with its floor
@@ -232,6 +220,21 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     o_cov = o_cov + np.diag(floors["online"] ** 2)
     o_sigma = np.sqrt(np.diagonal(o_cov, axis1=1, axis2=2))
     clock["online_s"] = time.perf_counter() - begin
+    e_tau = run["tau_ext"]
+    flags = {name: chi2_contact(tau, cov, alpha=alpha)[0] for name, tau, cov in (
+        ("ekf", e_tau, e_cov), ("smoother", s_tau, s_cov), ("online", o_tau, o_cov))}
+    convert = force = None
+    if contact is not None:          # the estimates of f as joint torques, Cov τ = J_cᵀ Σ J_c
+        jacobians = contact.jacobians(run["q"])
+
+        def convert(f, cov):
+            return joint_torques(f, cov, jacobians)
+
+        force = (o_tau, o_sigma)
+        (e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov) = (
+            convert(f, c) for f, c in ((e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov)))
+        e_sigma, s_sigma, o_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2))
+                                     for c in (e_cov, s_cov, o_cov))
     mo_step, p_of = gen.fast("momentum_observer_step"), gen.fast("momentum")
     begin = time.perf_counter()
     settled = rec.t >= rec.t[0] + SETTLE_S
@@ -249,7 +252,7 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                                         K_O=K_O, dt=rec.dt, theta=theta, coulomb=coulomb,
                                        v_eps=levels.v_eps)
     clock["momentum_observers_s"] = time.perf_counter() - begin
-    series = {"t": rec.t, "ekf": (run["tau_ext"], e_sigma), "smoother": (s_tau, s_sigma),
+    series = {"t": rec.t, "ekf": (e_tau, e_sigma), "smoother": (s_tau, s_sigma),
               "mo_ekf": (mo_ekf, None), "mo_diff": (mo_diff, None), "online": (o_tau, o_sigma),
               "truth": rec.tau_ext}
     if link is not None:
@@ -257,21 +260,21 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
 
         series["link"] = link[0]
         series["forces"] = link_forces(ca.Function.load(link[1]), run["q"],
-                                       {"ekf": (run["tau_ext"], e_cov),
+                                       {"ekf": (e_tau, e_cov),
                                         "smoother": (s_tau, s_cov), "mo_ekf": (mo_ekf, None),
                                         "mo_diff": (mo_diff, None), "online": (o_tau, o_cov)})
-    flags = {name: chi2_contact(tau, cov, alpha=alpha)[0] for name, tau, cov in (
-        ("ekf", run["tau_ext"], e_cov), ("smoother", s_tau, s_cov), ("online", o_tau, o_cov))}
+    if force is not None:
+        series["contact_force"] = force
     series["contact"] = flags["online"]
     errors = None
     if rec.tau_ext is not None:
-        found_errors = _errors(_samples(series, settled), rec.tau_ext[settled],
+        found_errors = estimator_errors(_samples(series, settled), rec.tau_ext[settled],
                                {name: f[settled] for name, f in flags.items()})
         errors = {"from_t": float(rec.t[0] + SETTLE_S), **found_errors,
-                  "against_mo_diff": _ratios(found_errors),
+                  "against_mo_diff": ratios_to_mo(found_errors),
                   "by_lag": lag_errors(run, n, rec.dt, rec.tau_ext, settled, model_error_floor,
-                                       {None: (s_tau, s_sigma), 0.0: (run["tau_ext"], e_sigma),
-                                        lag: (o_tau, o_sigma)})}
+                                       {None: (s_tau, s_sigma), 0.0: (e_tau, e_sigma),
+                                        lag: (o_tau, o_sigma)}, convert=convert)}
     return ForceResult(
         model=gen.name, joints=joints, samples=int(len(rec.t)), dt=rec.dt, bag=bag,
         levels={**levels.as_dict(), "estimated": list(fit),
@@ -292,21 +295,8 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
         contact={"alpha": alpha, "ekf": intervals(flags["ekf"], rec.t),
                  "smoother": intervals(flags["smoother"], rec.t),
                  "online": intervals(flags["online"], rec.t), "lag_s": lag},
-        timings_s=clock, errors=errors, series=series)
-
-
-def _ratios(errors: dict) -> dict:
-    """Each stochastic estimate's contact error and free-motion false force over the momentum
-    observer's on differenced encoders (the field's practice): below 1 is better."""
-    base = errors["mo_diff"]
-    out = {}
-    for name in ("ekf", "smoother", "online"):
-        entry = {}
-        for key in ("relative_rms_contact", "rms_false_force_free"):
-            if errors[name].get(key) is not None and base.get(key):
-                entry[key] = errors[name][key] / base[key]
-        out[name] = entry
-    return out
+        timings_s=clock, errors=errors, series=series,
+        contact_link=None if contact is None else contact.as_dict())
 
 
 def _samples(series: dict, mask) -> dict:
@@ -315,27 +305,6 @@ def _samples(series: dict, mask) -> dict:
     for name in ESTIMATORS:
         est, sigma = series[name]
         out[name] = (est[mask], None if sigma is None else sigma[mask])
-    return out
-
-
-def _errors(series, truth, flags) -> dict:
-    """Against the record's truth: RMS error in contact (relative to the truth's RMS there) and
-    the RMS false force in free motion, per estimator; the 2σ coverage where it has a σ; the
-    χ² detector's (``flags``: per estimator, contact or not per sample) false alarms in free
-    motion and detection delay."""
-    t = series["t"]
-    contact = np.linalg.norm(truth, axis=1) > 1e-9
-    out = {name: scores(*series[name], truth) for name in ESTIMATORS}
-    for name, found in flags.items():
-        entry = out[name]
-        entry["false_alarm_rate_free"] = (float(np.mean(found[~contact])) if (~contact).any()
-                                          else None)
-        starts = np.flatnonzero(np.diff(np.r_[0, contact.astype(int)]) == 1)
-        delays = []
-        for a in starts:
-            hit = np.flatnonzero(found[a:])
-            delays.append(float(t[a + hit[0]] - t[a]) if hit.size else None)
-        entry["detection_delay_s"] = delays
     return out
 
 
@@ -363,6 +332,11 @@ def write_outputs(result: ForceResult, out: str | Path) -> list[Path]:
         for axis, column in zip("xyz", [] if sigma is None else sigma.T):
             names.append(f"{name}_force_sigma_{axis}")
             blocks.append(column[:, None])
+    if "contact_force" in series:           # the force at the contact link's point, online
+        force, sigma = series["contact_force"]
+        names += [f"contact_force_{axis}" for axis in "xyz"]
+        names += [f"contact_force_sigma_{axis}" for axis in "xyz"]
+        blocks += [force, sigma]
     names.append("contact")
     blocks.append(series["contact"][:, None].astype(float))
     summary = folder / "force.json"          # what --json prints: the levels a C loop runs at

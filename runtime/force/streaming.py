@@ -346,6 +346,10 @@ def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None
     from itogen.runtime.core.errors import ItogenError
     from itogen.runtime.force.online import lag_samples, parse_lag
 
+    if document.get("contact_link"):
+        raise ItogenError.naming("{levels} are of an `itogen force --contact-link` run, whose "
+                                 "online observer is not built yet: take the levels of a run "
+                                 "without --contact-link")
     if list(document["joints"]) != list(joints):
         raise ItogenError.naming(f"{{levels}} are for the joints {', '.join(document['joints'])}"
                                  f", not this model's {', '.join(joints)}")

@@ -37,16 +37,20 @@ from itogen.symbolic.stochastic.observers.cd_ekf import ROS2_GAMMA, joseph_updat
 from itogen.symbolic.stochastic.observers.common import symmetric_product as sym_product
 
 
-def force_drift(ws, x, tau, rate, coulomb, v_eps, theta):
+def force_drift(ws, x, tau, rate, coulomb, v_eps, theta, load=None):
     """[q̇; M⁻¹(τ + τ_ext − f_c tanh(q̇/v_ε) − N); −τ_ext/T_c] of the augmented state
-    x = [q; q̇; τ_ext]."""
+    x = [q; q̇; τ_ext]. ``load``: where the unknown is a force f at a point (x = [q; q̇; f]),
+    ``load(q, f) -> (τ_ext, B, D)`` with τ_ext = B(q) f and D = ∂τ_ext/∂q
+    (:func:`contact_load`)."""
     n = ws.n
     friction, _ = coulomb_torque(x[n:2 * n], coulomb, v_eps)
-    psi = ws.function("psi")(x[:2 * n], tau + x[2 * n:] - friction, theta)
-    return ca.vertcat(psi, -rate * x[2 * n:])
+    f = x[2 * n:]
+    external = f if load is None else load(x[:n], f)[0]
+    psi = ws.function("psi")(x[:2 * n], tau + external - friction, theta)
+    return ca.vertcat(psi, -rate * f)
 
 
-def force_rosenbrock_step(ws, x, tau, dt, rate, coulomb, v_eps, theta):
+def force_rosenbrock_step(ws, x, tau, dt, rate, coulomb, v_eps, theta, load=None):
     r"""One ROS2 step of the augmented drift and its transition matrix Φ, with
 
     .. math:: J = \begin{bmatrix} 0 & I & 0 \\ F_q & F_v & M^{-1} \\ 0 & 0 & -c \end{bmatrix},
@@ -57,29 +61,40 @@ def force_rosenbrock_step(ws, x, tau, dt, rate, coulomb, v_eps, theta):
     (M M⁻¹ y_f needs no inverse), then y_q = b_q + γΔ y_v. The dry friction's slope S enters
     F_v as −M⁻¹S, so M F_v is M F_v(ψ) − S and a steep friction (small v_ε) is as stable as
     a stiff damping.
+
+    With a ``load`` (:func:`force_drift`), τ_ext = B(q) f: J's τ_ext column is M⁻¹B, F_q
+    gains M⁻¹D, so M F_q gains D, and the right side is M(b_v + γΔ F_q b_q) + γΔ D b_q +
+    γΔ B y_f.
     """
     n, g = ws.n, ROS2_GAMMA * dt
     xs, f = x[:2 * n], x[2 * n:]
+    k = f.shape[0]
     friction, slope = coulomb_torque(xs[n:], coulomb, v_eps)
-    A = sde.drift_jacobian(ws, xs, tau + f - friction, theta)
+    external, B, D = (f, None, None) if load is None else load(xs[:n], f)
+    A = sde.drift_jacobian(ws, xs, tau + external - friction, theta)
     M = ws.function("M")(xs[:n], theta)
     M_inv = linalg.spd_solve(M, ca.SX.eye(n))
     Fq, Fv = A[n:, :n], A[n:, n:]
-    factors = linalg.lu_factor(M - g * (M @ Fv - ca.diag(slope)) - g ** 2 * (M @ Fq))
-    A = ca.vertcat(A[:n, :], ca.horzcat(Fq, Fv - M_inv @ ca.diag(slope)))
-    damp = 1 / (1 + g * rate)                              # per joint (rate: n-vector)
+    MFq = M @ Fq if D is None else M @ Fq + D
+    factors = linalg.lu_factor(M - g * (M @ Fv - ca.diag(slope)) - g ** 2 * MFq)
+    A = ca.vertcat(A[:n, :], ca.horzcat(Fq if D is None else Fq + M_inv @ D,
+                                        Fv - M_inv @ ca.diag(slope)))
+    damp = 1 / (1 + g * rate)                              # per component (rate: k-vector)
 
     def solve_W(b):
         y_f = ca.diag(damp) @ b[2 * n:, :]
-        y_v = linalg.lu_solve(factors, M @ (b[n:2 * n, :] + g * (Fq @ b[:n, :])) + g * y_f)
+        right = M @ (b[n:2 * n, :] + g * (Fq @ b[:n, :]))
+        right += g * y_f if B is None else g * (D @ b[:n, :]) + g * (B @ y_f)
+        y_v = linalg.lu_solve(factors, right)
         return ca.vertcat(b[:n, :] + g * y_v, y_v, y_f)
 
-    k1 = solve_W(force_drift(ws, x, tau, rate, coulomb, v_eps, theta))
-    k2 = solve_W(force_drift(ws, x + dt * k1, tau, rate, coulomb, v_eps, theta) - 2 * k1)
+    k1 = solve_W(force_drift(ws, x, tau, rate, coulomb, v_eps, theta, load))
+    k2 = solve_W(force_drift(ws, x + dt * k1, tau, rate, coulomb, v_eps, theta, load) - 2 * k1)
     x_next = x + 1.5 * dt * k1 + 0.5 * dt * k2
-    J = ca.vertcat(ca.horzcat(A, ca.vertcat(ca.SX.zeros(n, n), M_inv)),
-                   ca.horzcat(ca.SX.zeros(n, 2 * n), -ca.diag(rate)))
-    Phi = solve_W(solve_W(ca.SX.eye(3 * n) + (1 - 2 * ROS2_GAMMA) * dt * J))
+    J = ca.vertcat(ca.horzcat(A, ca.vertcat(ca.SX.zeros(n, k), M_inv if B is None
+                                            else M_inv @ B)),
+                   ca.horzcat(ca.SX.zeros(k, 2 * n), -ca.diag(rate)))
+    Phi = solve_W(solve_W(ca.SX.eye(2 * n + k) + (1 - 2 * ROS2_GAMMA) * dt * J))
     return x_next, Phi
 
 
@@ -110,11 +125,19 @@ def force_observer_step(ws, z: JOINTS, tau: JOINTS, x_hat: FORCE_STATE, P: FORCE
     ``nu`` = z − q̂⁻ and ``S`` = H P⁻ Hᵀ + R the innovation and its covariance, whose Gaussian
     likelihood over a record (Schweppe's prediction-error form) is the noise levels' MLE, as
     Chapter 6 estimates its gains."""
-    n = ws.n
-    H = ca.horzcat(ca.SX.eye(n), ca.SX.zeros(n, 2 * n))
+    return observer_step(ws, z, tau, x_hat, P, dt, r_var, sigma_w, sigma_a, sigma_f, rate,
+                         coulomb, v_eps, theta)
+
+
+def observer_step(ws, z, tau, x_hat, P, dt, r_var, sigma_w, sigma_a, sigma_f, rate, coulomb,
+                  v_eps, theta, load=None):
+    """:func:`force_observer_step`'s outputs, for any unknown: τ_ext (``load`` None) or a force
+    f at a point (x = [q; q̇; f], ``load`` as :func:`force_drift` takes it)."""
+    n, m = ws.n, x_hat.shape[0]
+    H = ca.horzcat(ca.SX.eye(n), ca.SX.zeros(n, m - n))
     x_post, P_post, skipped = joseph_update(z, x_hat, P, H, r_var)
     nu, S = z - x_hat[:n], P[:n, :n] + r_var * ca.SX.eye(n)
-    x_next, Phi = force_rosenbrock_step(ws, x_post, tau, dt, rate, coulomb, v_eps, theta)
+    x_next, Phi = force_rosenbrock_step(ws, x_post, tau, dt, rate, coulomb, v_eps, theta, load)
     Q0 = _noise(ws, x_post[:n], sigma_w, sigma_a, sigma_f, theta)
     Q1 = _noise(ws, x_next[:n], sigma_w, sigma_a, sigma_f, theta)
     P_next = sym_product(Phi @ (P_post + dt / 2 * Q0), Phi) + dt / 2 * Q1

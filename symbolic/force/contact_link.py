@@ -1,0 +1,76 @@
+"""The force EKF whose unknown is the force at one point of one link: x = [q; q̇; f], f the
+world-frame force [N] at the point c (link frame [m]) as a random walk, acting on the arm as
+τ_ext = J_c(q)ᵀ f, J_c the point's linear-velocity Jacobian. Three unknowns where the joint
+torques have n: a tool touching the world pushes with a force, not with n free torques.
+
+Built per (model, link), outside the generated model's groups (its C is compiled into the
+model's cache folder on first use: :func:`runtime.core.urdf.contact_link_library`).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from itogen.symbolic.dynamics.linalg import gaussian_nll
+from itogen.symbolic.dynamics.models.link_kinematics import link_kinematics_function
+from itogen.symbolic.force.force_ekf import NLL_CHUNK, observer_step
+
+#: The unknown's size: a force (a wrench would be 6).
+FORCE = 3
+#: The step's ports, in order: the joint force EKF's, then the contact point.
+PORTS = ("z", "tau", "x_hat", "P", "dt", "r_var", "sigma_w", "sigma_a", "sigma_f", "rate",
+         "coulomb", "v_eps", "theta", "point")
+
+
+def contact_load_function(model, link: str) -> ca.Function:
+    """``contact_load(q, f, point) -> (tau_ext, B, D)``: τ_ext = B f with B = J_cᵀ (n × 3) at
+    the point c = ``point`` of ``link`` (p_c = p + R c), and D = ∂τ_ext/∂q (n × n), which the
+    EKF's linearisation needs (the lever arms turn with q)."""
+    n = model.n
+    q, f, c = ca.SX.sym("q", n), ca.SX.sym("f", FORCE), ca.SX.sym("point", 3)
+    R, p, _ = link_kinematics_function(model, link)(q)
+    B = ca.jacobian(p + R @ c, q).T
+    tau_ext = B @ f
+    return ca.Function("contact_load", [q, f, c], [tau_ext, B, ca.jacobian(tau_ext, q)],
+                       ["q", "f", "point"], ["tau_ext", "B", "D"])
+
+
+def _symbols(ws):
+    n, m = ws.n, 2 * ws.n + FORCE
+    shapes = {"z": (n, 1), "tau": (n, 1), "x_hat": (m, 1), "P": (m, m), "dt": (1, 1),
+              "r_var": (1, 1), "sigma_w": (n, n), "sigma_a": (1, 1), "sigma_f": (FORCE, 1),
+              "rate": (FORCE, 1), "coulomb": (n, 1), "v_eps": (1, 1),
+              "theta": (ws.n_theta, 1), "point": (3, 1)}
+    return {name: ca.SX.sym(name, *shapes[name]) for name in PORTS}
+
+
+def contact_link_functions(ws, link: str, *, chunk: int = NLL_CHUNK) -> list[ca.Function]:
+    """``force_link_step`` (the ports of :data:`PORTS`; the outputs of the joint force EKF's
+    step, x and P of size 2n + 3) and ``force_link_nll`` (``chunk`` samples of it by one
+    ``mapaccum``, as ``force_filter_nll``: ``x_all``, ``P_all``, ``nll``)."""
+    load_fn = contact_load_function(ws.model, link)
+    sym = _symbols(ws)
+
+    def load(q, f):
+        return load_fn(q, f, sym["point"])
+
+    args = [sym[name] for name in PORTS]
+    outs = observer_step(ws, *args[:-1], load=load)
+    step = ca.Function("force_link_step", args, list(outs), list(PORTS),
+                       ["x_post", "P_post", "x_next", "P_next", "Phi", "nu", "S", "skipped"])
+    weight = ca.SX.sym("weight")
+    inner = [sym["x_hat"], sym["P"], sym["z"], sym["tau"], weight] + [
+        sym[name] for name in PORTS if name not in ("x_hat", "P", "z", "tau")]
+    inner_names = ["x_hat", "P", "z", "tau", "weight"] + [
+        name for name in PORTS if name not in ("x_hat", "P", "z", "tau")]
+    nll = ca.if_else(weight > 0, weight * gaussian_nll(outs[5], outs[6]), 0)
+    nll_step = ca.Function("force_link_nll_step", inner, [outs[2], outs[3], nll], inner_names,
+                           ["x_next", "P_next", "nll"])
+    accum = nll_step.mapaccum("accum", chunk, 2)
+    per_sample = ("z", "tau", "weight")
+    margs = {name: (ca.MX.sym(name, nll_step.size1_in(name), chunk) if name in per_sample
+                    else ca.MX.sym(name, nll_step.sparsity_in(name))) for name in inner_names}
+    x, P, total = accum(*margs.values())
+    chunked = ca.Function("force_link_nll", list(margs.values()), [x, P, total], list(margs),
+                          ["x_all", "P_all", "nll"])
+    return [step, chunked]

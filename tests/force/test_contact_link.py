@@ -1,0 +1,106 @@
+"""``itogen force --contact-link``: the unknown is the force at a point of one link. Its lever
+arms (the symbolic J_cᵀ and ∂(J_cᵀ f)/∂q the EKF linearises with) against differences and the
+link's kinematics; on a MuJoCo record of a push at a link's centre of mass, the estimate."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from itogen.runtime.force.record import ForceRecord, write_force_record
+from tests.helpers import robot_urdf, run_itogen
+
+PENDULUM = robot_urdf("double_pendulum")
+JOINTS = ["joint1", "joint2"]
+#: link2's centre of mass in its frame (the URDF's <inertial>): where MuJoCo pushes it
+COM = "-0.0050107,0,0.10088"
+
+
+def test_the_lever_arms_are_the_points_jacobian_and_its_derivative(tmp_path):
+    """B = J_cᵀ and D = ∂(B f)/∂q of the symbolic load, against central differences of the
+    point's position, and against the runtime's J_c = J_v − [R c]× J_ω from the link's
+    kinematics (R, p, J)."""
+    import casadi as ca
+
+    from itogen.runtime.core.urdf import link_kinematics_for
+    from itogen.runtime.force.contact_link import ContactLink
+    from itogen.symbolic.dynamics.models import from_urdf
+    from itogen.symbolic.force.contact_link import contact_load_function
+
+    model = from_urdf(PENDULUM)
+    load = contact_load_function(model, "link2")
+    kin = ca.Function.load(str(link_kinematics_for(PENDULUM, "link2")))
+    rng = np.random.default_rng(0)
+    c, f = np.array([0.03, -0.02, 0.1]), rng.standard_normal(3)
+    link = ContactLink("link2", tuple(c), "", str(link_kinematics_for(PENDULUM, "link2")))
+    for q in rng.uniform(-2, 2, (4, 2)):
+        tau, B, D = (np.asarray(v) for v in load(q, f, c))
+
+        def point(q):
+            R, p, _ = kin(q)
+            return np.asarray(p).ravel() + np.asarray(R) @ c
+
+        h = 1e-6
+        J = np.stack([(point(q + h * e) - point(q - h * e)) / (2 * h) for e in np.eye(2)], 1)
+        np.testing.assert_allclose(B, J.T, atol=1e-8)
+        np.testing.assert_allclose(tau.ravel(), J.T @ f, atol=1e-8)
+        np.testing.assert_allclose(link.jacobians(q[None])[0], J, atol=1e-8)
+        dtau = np.stack([(np.asarray(load(q + h * e, f, c)[0]).ravel()
+                          - np.asarray(load(q - h * e, f, c)[0]).ravel()) / (2 * h)
+                         for e in np.eye(2)], 1)
+        np.testing.assert_allclose(D, dtau, atol=1e-7)
+
+
+@pytest.fixture(scope="module")
+def record(tmp_path_factory):
+    """MuJoCo's double pendulum, link2 pushed at its centre of mass from 0.8 to 1.5 s."""
+    from pathlib import Path
+
+    from tests.force.mujoco_records import mujoco_record
+
+    t, z, tau, ext = mujoco_record(Path(PENDULUM).read_text(), JOINTS, body="link2",
+                                   force=[1.5, 1.5, 1.5], duration=2.0, contact=(0.8, 1.5))
+    return write_force_record(tmp_path_factory.mktemp("contact-link") / "rec.csv",
+                              ForceRecord(t=t, q=z, tau=tau, dt=1e-3, tau_ext=ext), JOINTS)
+
+
+def test_the_force_at_the_contact_point_estimates_the_push(record, tmp_path):
+    out = tmp_path / "out"
+    proc = run_itogen("force", "--urdf", PENDULUM, "--data", record, "--tune",
+                      "--contact-link", "link2", f"--contact-point={COM}", "--out", out,
+                      "--json", cwd=tmp_path, timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["contact_link"] == {"link": "link2", "point": [-0.0050107, 0.0, 0.10088]}
+    assert len(summary["levels"]["sigma_f"]) == 3                 # one per force component
+    ratios = summary["errors"]["against_mo_diff"]["online"]
+    assert ratios["relative_rms_contact"] < 0.6 and ratios["rms_false_force_free"] < 0.6
+    assert 0.9 <= summary["errors"]["online"]["coverage_2sigma"] <= 0.999
+    table = np.genfromtxt(out / "force.csv", delimiter=",", names=True)
+    force = np.stack([table[f"contact_force_{a}"] for a in "xyz"], 1)
+    assert np.all(np.stack([table[f"contact_force_sigma_{a}"] for a in "xyz"], 1) > 0)
+    # the planar arm feels the push in its plane: the force's projection there is the push's
+    pushing = (table["t"] >= 0.9) & (table["t"] < 1.5)
+    free = (table["t"] >= 0.2) & (table["t"] < 0.8)
+    tau = np.stack([table[f"online_tau_{j}"] for j in (1, 2)], 1)
+    assert np.linalg.norm(tau[pushing].mean(0)) > 5 * np.linalg.norm(tau[free].mean(0))
+    assert np.abs(force[free]).mean() < 0.2 * np.abs(force[pushing]).mean()
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--contact-link", "link9"], "no such link in"),
+    (["--contact-link", "link2", "--contact-point", "1,2"], "x,y,z in metres"),
+    (["--contact-point", "0,0,0"], "--contact-point needs --contact-link"),
+])
+def test_contact_link_refusals_are_one_line(record, tmp_path, args, needle):
+    proc = run_itogen("force", "--urdf", PENDULUM, "--data", record, *args, cwd=tmp_path)
+    assert proc.returncode != 0
+    assert needle in proc.stderr and proc.stderr.strip().count("\n") == 0, proc.stderr
+
+
+def test_a_contact_link_needs_the_urdf(record, tmp_path):
+    proc = run_itogen("force", "--model", "planar_arm_2", "--data", record, "--contact-link",
+                      "link2", cwd=tmp_path)
+    assert proc.returncode != 0 and "--contact-link needs --urdf" in proc.stderr, proc.stderr
