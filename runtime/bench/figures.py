@@ -54,6 +54,12 @@ URDF_ROW = {
     "psi_c_ns": "psi in a C loop (-O2) [ns]",
     "psi_machine_instructions": "one call of psi (valgrind) [1]",
     "force_observer_step_ns": "force_observer_step in a C loop (-O2) [ns]",
+    "force_stream_ns": "the force observer's online sample (the step and a 20-sample lag, "
+                       "runtime/c/force_stream.c) in a C loop, as c-example --force builds "
+                       "it (-O3 -march=native) [ns]",
+    "force_stream_machine_instructions": "one such sample (valgrind) [1]",
+    "force_observer_python_khz": "itogen.force_observer's step from Python, lag 20 [kHz]",
+    "force_observer_python_engine": "its engine (c: the stream above, in one call) [-]",
     "psi_ctypes_python_us": "psi from Python through ctypes [µs]",
     "psi_python_us": "psi from Python (the call extension) [µs]",
     "M_python_us": "M from Python [µs]",

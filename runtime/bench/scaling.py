@@ -105,6 +105,7 @@ def aba_comparison(folder: Path, urdf: Path, *, calls: int, repeats: int,
     """psi (forward dynamics) of the generated C in a C loop, and the generated functions
     called from Python beside Pinocchio (:func:`runtime.bench.python_calls.python_calls`,
     loading ``folder`` from ``cache_dir``)."""
+    from itogen.runtime.bench.force_stream import force_stream_figures
     from itogen.runtime.bench.python_calls import python_calls
 
     with tempfile.TemporaryDirectory(prefix="itogen-objects-") as tmp:
@@ -117,6 +118,7 @@ def aba_comparison(folder: Path, urdf: Path, *, calls: int, repeats: int,
                 "force_observer_step_ns": ns_per_call(folder, "force", "force_observer_step",
                                                       calls, repeats,
                                                       objects=objects.get("force")),
+                **force_stream_figures(folder, samples=calls, repeats=repeats),
                 **python_calls(folder, urdf, calls=calls, repeats=repeats,
                                cache_dir=cache_dir)}
 

@@ -29,7 +29,10 @@ MAKEFILE = f"""\
 # Written by `itogen c-example --force`. `make` builds force_observer; `make check` runs it
 # over record.csv and fails unless its output equals expected.csv to {TOLERANCE:g} N·m.
 CC ?= cc
-CFLAGS ?= {CFLAGS}
+# -march=native where the compiler takes it: the program is built where it runs, for its CPU's
+# vector units (the lag's loops take a third fewer instructions with AVX2)
+NATIVE := $(shell $(CC) -march=native -E -x c /dev/null >/dev/null 2>&1 && echo -march=native)
+CFLAGS ?= {CFLAGS} $(NATIVE)
 SOURCES = force_stream.c {{sources}}
 
 force_observer: force_observer.c force_levels.h force_stream.h $(SOURCES)
@@ -58,7 +61,13 @@ project({lib} LANGUAGES C)
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
-{toolchain}add_library({lib} STATIC force_stream.c {sources})
+{toolchain}# -march=native where the compiler takes it: built where it runs, for its CPU
+include(CheckCCompilerFlag)
+check_c_compiler_flag(-march=native _itogen_native)
+if(_itogen_native)
+  list(APPEND _itogen_warnings -march=native)
+endif()
+add_library({lib} STATIC force_stream.c {sources})
 target_include_directories({lib} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})
 target_link_libraries({lib} PUBLIC ${{_itogen_libm}})
 target_compile_options({lib} PRIVATE ${{_itogen_warnings}})
@@ -188,9 +197,10 @@ def write_force_example(out, *, model, levels, data, samples: int | None = None,
         lib=lib, sources=" ".join(sources), tolerance=f"{TOLERANCE:g}", toolchain=CMAKE_TOOLCHAIN))
     (out / "README.md").write_text(
         f"# itogen C example: the force observer of {gen.name}\n\n"
-        f"`make` builds `force_observer` with `{CFLAGS}` (add `-march=native` for this "
-        "CPU's vector units). `./force_observer RECORD.csv > out.csv` writes, for each "
-        "sample, τ_ext from the data up to t + lag "
+        f"`make` builds `force_observer` with `{CFLAGS}`, and `-march=native` where the "
+        "compiler takes it (the program is built for the CPU it runs on). "
+        "`./force_observer RECORD.csv > out.csv` writes, for each sample, τ_ext from the "
+        "data up to t + lag "
         f"({settings['lag']} samples), its 1σ and the χ² contact test, with force.csv's "
         "online column names; on stderr the µs per step and the overruns of a 1 kHz period. "
         "`make check` runs it over `record.csv` and fails unless `out.csv` equals "

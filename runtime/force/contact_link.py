@@ -1,8 +1,8 @@
 """``itogen force --contact-link LINK [--contact-point x,y,z]``: the unknown is the world-frame
-force f [N] at a point of one link, τ_ext = J_c(q)ᵀ f, three unknowns instead of n joint
-torques. The force EKF is the joint one's with this load (:mod:`symbolic.force.contact_link`),
-compiled per link; its estimates of f are turned into joint torques for force.csv's τ columns,
-Cov τ = J_cᵀ Σ_f J_c.
+force f [N] at a point of one link, τ_ext = J_c(q)ᵀ f, beside the model's error torque τ_m at
+each joint. The force EKF is the joint one's with this load (:mod:`symbolic.force.
+contact_link`), compiled per link; its estimates of f are turned into external torques for
+force.csv's τ columns, Cov τ = J_cᵀ Σ_f J_c, and its χ² test is on f.
 
 Numerics only, beside loading the compiled step.
 """
@@ -73,10 +73,12 @@ def parse_point(text: str | None) -> tuple[float, float, float]:
     return values
 
 
-def joint_torques(force, cov, jacobians):
-    """τ = J_cᵀ f and Cov τ = J_cᵀ Σ J_c at each sample, from f (N × 3) and Σ (N × 3 × 3)."""
+def joint_torques(u, cov, jacobians):
+    """The external torque τ = J_cᵀ f and Cov τ = J_cᵀ Σ_f J_c at each sample, from the
+    estimates of u = [f; τ_m] (N × (3 + n)) and their covariances: the model's error torques
+    τ_m are not external."""
     Jt = jacobians.transpose(0, 2, 1)                                      # N × n × 3
-    return np.einsum("kij,kj->ki", Jt, force), Jt @ cov @ jacobians
+    return np.einsum("kij,kj->ki", Jt, u[:, :3]), Jt @ cov[:, :3, :3] @ jacobians
 
 
 def link_forces(kinematics, q, estimates: dict) -> dict:

@@ -38,20 +38,23 @@ class NoiseLevels:
     [rad·s^-1.5]; v_ε [rad/s], the smoothing velocity of the joints' dry friction (the
     model's, fitted with the noise where the robot declares a friction); and σ_f0 [N·m],
     τ_ext's σ at the first sample (0 with σ_f = 0: the model without an external torque, as
-    the likelihood of a free-motion record uses it)."""
+    the likelihood of a free-motion record uses it; one per unknown, where a contact link's
+    model error torques start at 0)."""
 
     sigma_q: float
     sigma_w: float
     sigma_f: float | tuple[float, ...]
     sigma_a: float = 0.0
     v_eps: float = V_EPS
-    sigma_f0: float = 1.0
+    sigma_f0: float | tuple[float, ...] = 1.0
 
     def as_dict(self) -> dict:
         f = self.sigma_f
         return {"sigma_q": self.sigma_q, "sigma_w": self.sigma_w,
                 "sigma_f": list(f) if isinstance(f, tuple) else f, "sigma_a": self.sigma_a,
-                "v_eps": self.v_eps, "sigma_f0": self.sigma_f0}
+                "v_eps": self.v_eps, "sigma_f0": (list(self.sigma_f0)
+                                                   if isinstance(self.sigma_f0, tuple)
+                                                   else self.sigma_f0)}
 
 
 def friction_inputs(coulomb, n: int, v_eps: float = V_EPS) -> dict:
@@ -66,8 +69,9 @@ def start_state(z, levels: NoiseLevels, n: int, m: int | None = None):
     force (τ_ext, or the force at a point: the last m − 2n entries; m = 3n by default) 0 with
     variance σ_f0²."""
     m = 3 * n if m is None else m
-    return np.r_[z[0], np.zeros(m - n)], np.diag([levels.sigma_q ** 2] * n + [1.0] * n
-                                                 + [levels.sigma_f0 ** 2] * (m - 2 * n))
+    start = np.broadcast_to(np.asarray(levels.sigma_f0, float), (m - 2 * n,)) ** 2
+    return np.r_[z[0], np.zeros(m - n)], np.diag(np.r_[[levels.sigma_q ** 2] * n, [1.0] * n,
+                                                       start])
 
 
 def state_size(step) -> int:

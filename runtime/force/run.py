@@ -193,7 +193,10 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     fit = (("sigma_w", "sigma_f") if sigma_q is not None else ("sigma_q", "sigma_w", "sigma_f")
            ) + (("v_eps",) if coulomb is not None else ())
     start = NoiseLevels(sigma_q=sigma_q or START.sigma_q, sigma_w=START.sigma_w,
-                        sigma_f=START.sigma_f)
+                        sigma_f=START.sigma_f,
+                        # a contact link's f as τ_ext's; its model error torques from 0
+                        sigma_f0=START.sigma_f0 if contact is None else
+                        (START.sigma_f0,) * 3 + (0.0,) * n)
     windows = fit_windows(len(rec.t))
     m = sum(w.stop - w.start for w in windows)
     found = estimate_noise(step, rec.q, rec.tau, dt=rec.dt, theta=theta, start=start, fit=fit,
@@ -221,16 +224,18 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     o_sigma = np.sqrt(np.diagonal(o_cov, axis1=1, axis2=2))
     clock["online_s"] = time.perf_counter() - begin
     e_tau = run["tau_ext"]
-    flags = {name: chi2_contact(tau, cov, alpha=alpha)[0] for name, tau, cov in (
-        ("ekf", e_tau, e_cov), ("smoother", s_tau, s_cov), ("online", o_tau, o_cov))}
+    part = slice(None) if contact is None else slice(0, 3)     # a contact link's test: on f
+    flags = {name: chi2_contact(tau[:, part], cov[:, part, part], alpha=alpha)[0]
+             for name, tau, cov in (("ekf", e_tau, e_cov), ("smoother", s_tau, s_cov),
+                                    ("online", o_tau, o_cov))}
     convert = force = None
-    if contact is not None:          # the estimates of f as joint torques, Cov τ = J_cᵀ Σ J_c
+    if contact is not None:    # the estimates of f as external torques, Cov τ = J_cᵀ Σ_f J_c
         jacobians = contact.jacobians(run["q"])
 
         def convert(f, cov):
             return joint_torques(f, cov, jacobians)
 
-        force = (o_tau, o_sigma)
+        force = (o_tau[:, :3], o_sigma[:, :3])
         (e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov) = (
             convert(f, c) for f, c in ((e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov)))
         e_sigma, s_sigma, o_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2))

@@ -1,7 +1,9 @@
-"""The force EKF whose unknown is the force at one point of one link: x = [q; q̇; f], f the
-world-frame force [N] at the point c (link frame [m]) as a random walk, acting on the arm as
-τ_ext = J_c(q)ᵀ f, J_c the point's linear-velocity Jacobian. Three unknowns where the joint
-torques have n: a tool touching the world pushes with a force, not with n free torques.
+"""The force EKF whose unknown is the force at one point of one link: x = [q; q̇; f; τ_m], f the
+world-frame force [N] at the point c (link frame [m]), acting on the arm as τ_ext = J_c(q)ᵀ f
+(J_c the point's linear-velocity Jacobian), and τ_m [N·m] the model's error torque at each
+joint (the dry friction that sticks where the model's tanh lets go, an inertia's error), each
+a random walk. The external torque is J_cᵀ f alone: a tool touching the world pushes with a
+force, not with n free torques, and what the model gets wrong at a joint stays there.
 
 Built per (model, link), outside the generated model's groups (its C is compiled into the
 model's cache folder on first use: :func:`runtime.core.urdf.contact_link_library`).
@@ -15,7 +17,7 @@ from itogen.symbolic.dynamics.linalg import gaussian_nll
 from itogen.symbolic.dynamics.models.link_kinematics import link_kinematics_function
 from itogen.symbolic.force.force_ekf import NLL_CHUNK, observer_step
 
-#: The unknown's size: a force (a wrench would be 6).
+#: The contact's unknown: a force (a wrench would be 6); the model's error torques follow it.
 FORCE = 3
 #: The step's ports, in order: the joint force EKF's, then the contact point.
 PORTS = ("z", "tau", "x_hat", "P", "dt", "r_var", "sigma_w", "sigma_a", "sigma_f", "rate",
@@ -23,31 +25,35 @@ PORTS = ("z", "tau", "x_hat", "P", "dt", "r_var", "sigma_w", "sigma_a", "sigma_f
 
 
 def contact_load_function(model, link: str) -> ca.Function:
-    """``contact_load(q, f, point) -> (tau_ext, B, D)``: τ_ext = B f with B = J_cᵀ (n × 3) at
-    the point c = ``point`` of ``link`` (p_c = p + R c), and D = ∂τ_ext/∂q (n × n), which the
-    EKF's linearisation needs (the lever arms turn with q)."""
+    """``contact_load(q, u, point) -> (tau, B, D)`` with u = [f; τ_m]: the torque on the arm
+    τ = B u, B = [J_cᵀ  I] (n × (3 + n)) at the point c = ``point`` of ``link``
+    (p_c = p + R c, J_c = ∂p_c/∂q), and D = ∂τ/∂q (n × n), which the EKF's linearisation
+    needs (the lever arms turn with q)."""
     n = model.n
-    q, f, c = ca.SX.sym("q", n), ca.SX.sym("f", FORCE), ca.SX.sym("point", 3)
+    q, u, c = ca.SX.sym("q", n), ca.SX.sym("u", FORCE + n), ca.SX.sym("point", 3)
     R, p, _ = link_kinematics_function(model, link)(q)
-    B = ca.jacobian(p + R @ c, q).T
-    tau_ext = B @ f
-    return ca.Function("contact_load", [q, f, c], [tau_ext, B, ca.jacobian(tau_ext, q)],
-                       ["q", "f", "point"], ["tau_ext", "B", "D"])
+    B = ca.horzcat(ca.jacobian(p + R @ c, q).T, ca.SX.eye(n))
+    tau = B @ u
+    return ca.Function("contact_load", [q, u, c], [tau, B, ca.jacobian(tau, q)],
+                       ["q", "u", "point"], ["tau", "B", "D"])
 
 
 def _symbols(ws):
-    n, m = ws.n, 2 * ws.n + FORCE
+    n = ws.n
+    k = FORCE + n
+    m = 2 * n + k
     shapes = {"z": (n, 1), "tau": (n, 1), "x_hat": (m, 1), "P": (m, m), "dt": (1, 1),
-              "r_var": (1, 1), "sigma_w": (n, n), "sigma_a": (1, 1), "sigma_f": (FORCE, 1),
-              "rate": (FORCE, 1), "coulomb": (n, 1), "v_eps": (1, 1),
+              "r_var": (1, 1), "sigma_w": (n, n), "sigma_a": (1, 1), "sigma_f": (k, 1),
+              "rate": (k, 1), "coulomb": (n, 1), "v_eps": (1, 1),
               "theta": (ws.n_theta, 1), "point": (3, 1)}
     return {name: ca.SX.sym(name, *shapes[name]) for name in PORTS}
 
 
 def contact_link_functions(ws, link: str, *, chunk: int = NLL_CHUNK) -> list[ca.Function]:
     """``force_link_step`` (the ports of :data:`PORTS`; the outputs of the joint force EKF's
-    step, x and P of size 2n + 3) and ``force_link_nll`` (``chunk`` samples of it by one
-    ``mapaccum``, as ``force_filter_nll``: ``x_all``, ``P_all``, ``nll``)."""
+    step, x and P of size 2n + 3 + n; σ_f and the rates per entry of u = [f; τ_m]) and
+    ``force_link_nll`` (``chunk`` samples of it by one ``mapaccum``, as ``force_filter_nll``:
+    ``x_all``, ``P_all``, ``nll``)."""
     load_fn = contact_load_function(ws.model, link)
     sym = _symbols(ws)
 

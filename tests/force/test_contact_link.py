@@ -19,9 +19,9 @@ COM = "-0.0050107,0,0.10088"
 
 
 def test_the_lever_arms_are_the_points_jacobian_and_its_derivative(tmp_path):
-    """B = J_cᵀ and D = ∂(B f)/∂q of the symbolic load, against central differences of the
-    point's position, and against the runtime's J_c = J_v − [R c]× J_ω from the link's
-    kinematics (R, p, J)."""
+    """B = [J_cᵀ I] and D = ∂(B u)/∂q of the symbolic load (u = [f; τ_m]), against central
+    differences of the point's position, and against the runtime's J_c = J_v − [R c]× J_ω
+    from the link's kinematics (R, p, J)."""
     import casadi as ca
 
     from itogen.runtime.core.urdf import link_kinematics_for
@@ -33,10 +33,11 @@ def test_the_lever_arms_are_the_points_jacobian_and_its_derivative(tmp_path):
     load = contact_load_function(model, "link2")
     kin = ca.Function.load(str(link_kinematics_for(PENDULUM, "link2")))
     rng = np.random.default_rng(0)
-    c, f = np.array([0.03, -0.02, 0.1]), rng.standard_normal(3)
+    c, f, model_error = np.array([0.03, -0.02, 0.1]), rng.standard_normal(3), np.array([0.2, -0.1])
+    u = np.r_[f, model_error]
     link = ContactLink("link2", tuple(c), "", str(link_kinematics_for(PENDULUM, "link2")))
     for q in rng.uniform(-2, 2, (4, 2)):
-        tau, B, D = (np.asarray(v) for v in load(q, f, c))
+        tau, B, D = (np.asarray(v) for v in load(q, u, c))
 
         def point(q):
             R, p, _ = kin(q)
@@ -44,11 +45,11 @@ def test_the_lever_arms_are_the_points_jacobian_and_its_derivative(tmp_path):
 
         h = 1e-6
         J = np.stack([(point(q + h * e) - point(q - h * e)) / (2 * h) for e in np.eye(2)], 1)
-        np.testing.assert_allclose(B, J.T, atol=1e-8)
-        np.testing.assert_allclose(tau.ravel(), J.T @ f, atol=1e-8)
+        np.testing.assert_allclose(B, np.hstack([J.T, np.eye(2)]), atol=1e-8)
+        np.testing.assert_allclose(tau.ravel(), J.T @ f + model_error, atol=1e-8)
         np.testing.assert_allclose(link.jacobians(q[None])[0], J, atol=1e-8)
-        dtau = np.stack([(np.asarray(load(q + h * e, f, c)[0]).ravel()
-                          - np.asarray(load(q - h * e, f, c)[0]).ravel()) / (2 * h)
+        dtau = np.stack([(np.asarray(load(q + h * e, u, c)[0]).ravel()
+                          - np.asarray(load(q - h * e, u, c)[0]).ravel()) / (2 * h)
                          for e in np.eye(2)], 1)
         np.testing.assert_allclose(D, dtau, atol=1e-7)
 
@@ -74,7 +75,7 @@ def test_the_force_at_the_contact_point_estimates_the_push(record, tmp_path):
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert summary["contact_link"] == {"link": "link2", "point": [-0.0050107, 0.0, 0.10088]}
-    assert len(summary["levels"]["sigma_f"]) == 3                 # one per force component
+    assert len(summary["levels"]["sigma_f"]) == 3 + 2     # per force component, then joint
     ratios = summary["errors"]["against_mo_diff"]["online"]
     assert ratios["relative_rms_contact"] < 0.6 and ratios["rms_false_force_free"] < 0.6
     assert 0.9 <= summary["errors"]["online"]["coverage_2sigma"] <= 0.999
