@@ -100,15 +100,7 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  const int ports[ITOGEN_FORCE_PORTS] = FORCE_PORTS;
-  long long sz_arg, sz_res, sz_iw, sz_w;
-  FORCE_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  const double* fixed[FORCE_SZ_ARG] = {0};
-  force_fixed_inputs(fixed);
-  itogen_force_stream* s = itogen_force_stream_new(N, FORCE_LAG, FORCE_STEP, ports, sz_arg,
-                                                   sz_res, sz_iw, sz_w, fixed, FORCE_FLOOR,
-                                                   FORCE_THRESHOLD, FORCE_SIGMA_Q,
-                                                   FORCE_SIGMA_F0);
+  itogen_force_stream* s = force_stream_new();
   if (!s) {
     fprintf(stderr, "force_observer: out of memory\n");
     return 2;

@@ -17,15 +17,7 @@
 
 int main(int argc, char** argv) {
   long long samples = argc > 1 ? atoll(argv[1]) : 1000;
-  const int ports[ITOGEN_FORCE_PORTS] = FORCE_PORTS;
-  long long sz_arg, sz_res, sz_iw, sz_w;
-  FORCE_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  const double* fixed[FORCE_SZ_ARG] = {0};
-  force_fixed_inputs(fixed);
-  itogen_force_stream* s = itogen_force_stream_new(N, FORCE_LAG, FORCE_STEP, ports, sz_arg,
-                                                   sz_res, sz_iw, sz_w, fixed, FORCE_FLOOR,
-                                                   FORCE_THRESHOLD, FORCE_SIGMA_Q,
-                                                   FORCE_SIGMA_F0);
+  itogen_force_stream* s = force_stream_new();
   if (!s) return 2;
   double z[N], tau[N] = {0}, est[N], sigma[N], chi2, sum = 0;
   long long sample;

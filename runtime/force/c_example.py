@@ -113,7 +113,8 @@ def levels_header(gen, settings: dict, *, source: str) -> str:
     lines = [f"/* Written by `itogen c-example --force` from {source}: the generated step "
              "force_observer.c runs, and the levels it runs at. */",
              "#ifndef FORCE_LEVELS_H", "#define FORCE_LEVELS_H",
-             f'#include "{Path(group_file(gen)).stem}.h"', f"#define N {n}",
+             f'#include "{Path(group_file(gen)).stem}.h"', '#include "force_stream.h"',
+             f"#define N {n}",
              f"#define FORCE_LAG {settings['lag']}", f"#define FORCE_DT {settings['dt']:.17g}",
              f"#define FORCE_STEP {symbol}", f"#define FORCE_STEP_work {symbol}_work",
              f"#define FORCE_N_IN {step.n_in()}", f"#define FORCE_SZ_ARG {step.sz_arg()}",
@@ -132,7 +133,18 @@ def levels_header(gen, settings: dict, *, source: str) -> str:
         lines.append(f"static const double force_in_{name}[] = {_array(shared[name])};")
         fill.append(f"  fixed[{k}] = force_in_{name};")
     lines += ["/* The step's inputs that every sample shares, by port. */",
-              "static void force_fixed_inputs(const double** fixed) {", *fill, "}", "#endif", ""]
+              "static void force_fixed_inputs(const double** fixed) {", *fill, "}",
+              "/* The stream at these levels (NULL where memory runs out). */",
+              "static itogen_force_stream* force_stream_new(void) {",
+              "  const int ports[ITOGEN_FORCE_PORTS] = FORCE_PORTS;",
+              "  long long sz_arg, sz_res, sz_iw, sz_w;",
+              "  const double* fixed[FORCE_SZ_ARG] = {0};",
+              "  FORCE_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);",
+              "  force_fixed_inputs(fixed);",
+              "  return itogen_force_stream_new(N, FORCE_LAG, FORCE_STEP, ports, sz_arg, sz_res, "
+              "sz_iw, sz_w,",
+              "                                 fixed, FORCE_FLOOR, FORCE_THRESHOLD, "
+              "FORCE_SIGMA_Q, FORCE_SIGMA_F0);", "}", "#endif", ""]
     return "\n".join(lines)
 
 
