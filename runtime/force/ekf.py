@@ -39,7 +39,8 @@ class NoiseLevels:
     model's, fitted with the noise where the robot declares a friction); and σ_f0 [N·m],
     τ_ext's σ at the first sample (0 with σ_f = 0: the model without an external torque, as
     the likelihood of a free-motion record uses it; one per unknown, where a contact link's
-    model error torques start at 0)."""
+    model error torques start at 0); σ_m [N·m·s^-½], the random walk of a contact link's
+    model error torque at each joint (None: the unknown has none)."""
 
     sigma_q: float
     sigma_w: float
@@ -47,6 +48,7 @@ class NoiseLevels:
     sigma_a: float = 0.0
     v_eps: float = V_EPS
     sigma_f0: float | tuple[float, ...] = 1.0
+    sigma_m: float | None = None
 
     def as_dict(self) -> dict:
         f = self.sigma_f
@@ -54,7 +56,8 @@ class NoiseLevels:
                 "sigma_f": list(f) if isinstance(f, tuple) else f, "sigma_a": self.sigma_a,
                 "v_eps": self.v_eps, "sigma_f0": (list(self.sigma_f0)
                                                    if isinstance(self.sigma_f0, tuple)
-                                                   else self.sigma_f0)}
+                                                   else self.sigma_f0)} | (
+            {} if self.sigma_m is None else {"sigma_m": self.sigma_m})
 
 
 def friction_inputs(coulomb, n: int, v_eps: float = V_EPS) -> dict:
@@ -89,9 +92,18 @@ def _shared(levels: NoiseLevels, n: int, dt: float, theta, rate, coulomb, *,
     k = n if k is None else k
     return {**friction_inputs(coulomb, n, levels.v_eps), "dt": dt,
             "r_var": levels.sigma_q ** 2, "sigma_w": levels.sigma_w * np.eye(n),
-            "sigma_a": levels.sigma_a, "sigma_f": np.full(k, levels.sigma_f),
+            "sigma_a": levels.sigma_a, "sigma_f": _intensities(levels, n, k),
             "rate": np.zeros(k) if rate is None else np.asarray(rate, float), "theta": theta,
             **(extra or {})}
+
+
+def _intensities(levels: NoiseLevels, n: int, k: int) -> np.ndarray:
+    """The step's ``sigma_f`` port: σ_f of each of the k unknowns, or, with σ_m, σ_f of the
+    force's k − n and σ_m of the n model error torques after them."""
+    if levels.sigma_m is None:
+        return np.full(k, levels.sigma_f)
+    return np.r_[np.broadcast_to(np.asarray(levels.sigma_f, float), (k - n,)),
+                 np.full(n, levels.sigma_m)]
 
 
 def filter_nll(chunked, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None,
@@ -167,7 +179,7 @@ def smooth_with_covariance(run: dict, n: int):
 
 
 #: The noise levels :func:`estimate_noise` can fit, by their NoiseLevels field.
-FITTABLE = ("sigma_q", "sigma_w", "sigma_f", "v_eps")
+FITTABLE = ("sigma_q", "sigma_w", "sigma_f", "v_eps", "sigma_m")
 #: How far (in log σ) the fit may move a level from its start: e^±18 ≈ 10^±8, beyond which a
 #: level is taken as not informed by the record (driven to 0 or ∞) and gets no CRLB.
 LOG_RANGE = 18.0
@@ -201,8 +213,9 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
     z, tau = np.asarray(z, float), np.asarray(tau, float)
     n = z.shape[1]
     base = {name: getattr(start, name) for name in ("sigma_q", "sigma_w", "sigma_f",
-                                                     "sigma_a", "v_eps", "sigma_f0")}
-    k = state_size(step) - 2 * n                      # the unknown force's size
+                                                     "sigma_a", "v_eps", "sigma_f0", "sigma_m")}
+    k = state_size(step) - 2 * n                      # the unknown's size
+    k -= 0 if start.sigma_m is None else n            # less the model error torques
     sizes = {name: k if name == "sigma_f" else 1 for name in fit}
     x0 = np.log(np.concatenate([np.broadcast_to(base[name], (sizes[name],)) for name in fit]))
 

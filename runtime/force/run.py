@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,8 @@ from itogen.runtime.force.scores import ESTIMATORS, estimator_errors, ratios_to_
 #: Where the noise fit starts, and how many samples it reads (the whole record beyond that
 #: costs time and adds little: each evaluation runs the filter over them).
 START = NoiseLevels(sigma_q=1e-4, sigma_w=1e-3, sigma_f=1.0)
+#: Where a contact link's σ_m starts [N·m·s^-½]: a tenth of σ_f's start.
+START_SIGMA_M = 0.1
 FIT_SAMPLES = 4000
 #: A longer record is fitted on this many windows of FIT_SAMPLES / FIT_WINDOWS samples, spread
 #: evenly over it: a contact late in a long record still informs σ_f.
@@ -193,10 +196,11 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     fit = (("sigma_w", "sigma_f") if sigma_q is not None else ("sigma_q", "sigma_w", "sigma_f")
            ) + (("v_eps",) if coulomb is not None else ())
     start = NoiseLevels(sigma_q=sigma_q or START.sigma_q, sigma_w=START.sigma_w,
-                        sigma_f=START.sigma_f,
-                        # a contact link's f as τ_ext's; its model error torques from 0
-                        sigma_f0=START.sigma_f0 if contact is None else
-                        (START.sigma_f0,) * 3 + (0.0,) * n)
+                        sigma_f=START.sigma_f)
+    if contact is not None:      # f starts as τ_ext does; the model error torques from 0
+        start = replace(start, sigma_f0=(START.sigma_f0,) * 3 + (0.0,) * n,
+                        sigma_m=START_SIGMA_M)
+        fit += ("sigma_m",)
     windows = fit_windows(len(rec.t))
     m = sum(w.stop - w.start for w in windows)
     found = estimate_noise(step, rec.q, rec.tau, dt=rec.dt, theta=theta, start=start, fit=fit,

@@ -75,7 +75,9 @@ def test_the_force_at_the_contact_point_estimates_the_push(record, tmp_path):
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert summary["contact_link"] == {"link": "link2", "point": [-0.0050107, 0.0, 0.10088]}
-    assert len(summary["levels"]["sigma_f"]) == 3 + 2     # per force component, then joint
+    levels = summary["levels"]
+    assert len(levels["sigma_f"]) == 3 and "sigma_m" in levels["estimated"]   # f's, and one
+    assert levels["sigma_f0"] == [1.0, 1.0, 1.0, 0.0, 0.0]   # the model error torques from 0
     ratios = summary["errors"]["against_mo_diff"]["online"]
     assert ratios["relative_rms_contact"] < 0.6 and ratios["rms_false_force_free"] < 0.6
     assert 0.9 <= summary["errors"]["online"]["coverage_2sigma"] <= 0.999
