@@ -70,6 +70,8 @@ SLOW = {
     "itogen sensitivity",
     "itogen sensitivity --urdf ur5_robot",
     "itogen force --urdf ur5_robot --data rec.csv",
+    "itogen force --urdf ur5_robot --data contact/contact.csv --contact-link wrist_3_link "
+    "--tune",
     "itogen bench --quick",
     "itogen bench",
     "itogen reproduce --quick",
