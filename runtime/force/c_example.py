@@ -168,6 +168,10 @@ def write_force_example(out, *, model, levels, data, samples: int | None = None,
     from itogen.runtime.force.streaming import observer_settings, read_levels
 
     document = read_levels(levels)
+    if document.get("contact_link"):
+        raise ItogenError.naming("{levels} are of an `itogen force --contact-link` run; the C "
+                                 "program takes the joint torques' observer only: take the "
+                                 "levels of a run without --contact-link")
     gen = load(str(model))
     joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
     settings = observer_settings(document, joints, lag=lag, alpha=alpha)

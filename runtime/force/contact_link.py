@@ -9,6 +9,7 @@ Numerics only, beside loading the compiled step.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,10 +43,9 @@ class ContactLink:
     def jacobians(self, q) -> np.ndarray:
         """J_c at each configuration (N × 3 × n): the point's velocity per q̇, world axes,
         v_c = v + ω × (R c)."""
-        import casadi as ca
-
         samples, n = q.shape
-        R, _, J = ca.Function.load(self.kinematics).map(samples)(q.T)
+        fn = self._kinematics if samples == 1 else self._kinematics.map(samples)
+        R, _, J = fn(q.T)
         R = np.asarray(R).reshape(3, samples, 3).transpose(1, 0, 2)        # N × 3 × 3
         J = np.asarray(J).reshape(6, samples, n).transpose(1, 0, 2)        # N × 6 × n
         arm = R @ np.asarray(self.point, float)                            # N × 3: R c
@@ -57,6 +57,12 @@ class ContactLink:
 
     def as_dict(self) -> dict:
         return {"link": self.link, "point": list(self.point)}
+
+    @functools.cached_property
+    def _kinematics(self):
+        import casadi as ca
+
+        return ca.Function.load(self.kinematics)
 
 
 def parse_point(text: str | None) -> tuple[float, float, float]:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.stats
 
-from itogen.runtime.force.ekf import NoiseLevels, _shared, start_state
+from itogen.runtime.force.ekf import NoiseLevels, _shared, start_state, state_size
 
 
 class LagBuffer:
@@ -93,7 +93,8 @@ class ForceEstimate:
     """τ̂_ext at time ``t`` [s] of sample ``sample`` (counted from 0), from the data up to
     t + lag: ``tau_ext`` [N·m] and its 1σ ``sigma`` (the model-error floor included, as in
     force.csv), the χ² statistic ``chi2`` of τ̂ against that covariance and ``contact``, the
-    test at the false-alarm probability α."""
+    test at the false-alarm probability α. With a contact link: ``force`` [N] and its 1σ
+    ``force_sigma``, the world-frame force at its point (τ_ext = J_cᵀ f; χ² on f)."""
 
     sample: int
     t: float
@@ -101,6 +102,8 @@ class ForceEstimate:
     sigma: np.ndarray
     chi2: float
     contact: bool
+    force: np.ndarray | None = None
+    force_sigma: np.ndarray | None = None
 
 
 #: The step's ports that runtime/c/force_stream.c addresses, in its order (force_stream.h).
@@ -112,8 +115,12 @@ class _PythonEngine:
     """A sample's work from Python: the step through its fast call, the lag by
     :class:`LagBuffer` (where no C compiler is found)."""
 
-    def __init__(self, step, shared: dict, n: int, levels: NoiseLevels, lag: int):
+    def __init__(self, step, shared: dict, n: int, levels: NoiseLevels, lag: int,
+                 kept: slice | None = None):
         self.n, self.levels, self.lag, self._step = n, levels, lag, step
+        self.m = state_size(step)
+        self.kept = slice(2 * n, None) if kept is None else kept   # the unknown's estimate
+        self.last_q = None                      # the filter's q̂ of the latest sample
         self._args = [np.asfortranarray(np.asarray(shared[k], float)) if k in shared else None
                       for k in step.in_names]
         self._at = {k: i for i, k in enumerate(step.in_names)}
@@ -123,21 +130,23 @@ class _PythonEngine:
 
     def reset(self) -> None:
         self._count, self._x = 0, None
-        self._buffer = (LagBuffer(3 * self.n, self.n, slice(2 * self.n, None), self.lag)
+        self._buffer = (LagBuffer(self.m, self.n, self.kept, self.lag)
                         if self.lag else None)
 
     def step(self, q, tau):
         n, args, at, o = self.n, self._args, self._at, self._o
         if self._x is None:
-            self._x, P = start_state(q[None], self.levels, n)
+            self._x, P = start_state(q[None], self.levels, n, self.m)
             self._P, self._Phi = np.asfortranarray(P), None
         P_prior, Phi = self._P, self._Phi
         args[at["z"]], args[at["tau"]], args[at["x_hat"]], args[at["P"]] = q, tau, self._x, P_prior
         outs = self._outs = self._step.call(tuple(args), out=self._outs)
         x_post, P_post = outs[o["x_post"]], outs[o["P_post"]]
         self._count += 1
+        self.last_q = x_post[:n].copy()
         if self._buffer is None:
-            found = (self._count - 1, x_post[2 * n:].copy(), P_post[2 * n:, 2 * n:].copy())
+            kept = self.kept
+            found = (self._count - 1, x_post[kept].copy(), P_post[kept, kept].copy())
         elif Phi is None:
             found = self._buffer.push(x_post, P_post)
         else:
@@ -243,16 +252,27 @@ class ForceObserver:
     :class:`LagBuffer`), or ``"auto"``, C where it can be built. One observer per thread."""
 
     def __init__(self, step, *, n: int, dt: float, theta, levels: NoiseLevels, lag: int,
-                 floor, alpha: float, coulomb=None, rate=None, engine: str = "auto"):
+                 floor, alpha: float, coulomb=None, rate=None, engine: str = "auto",
+                 contact=None):
         self.n, self.dt, self.lag = n, float(dt), int(lag)
-        self.levels, self.alpha = levels, float(alpha)
-        self.floor = np.asarray(floor, float)
-        self.threshold = float(scipy.stats.chi2.ppf(1 - alpha, n))
-        shared = _shared(levels, n, dt, theta, rate, coulomb)
+        self.levels, self.alpha, self.contact = levels, float(alpha), contact
+        k = 3 if contact is not None else n            # what the χ² test is on: f, or τ_ext
+        self.floor = np.asarray(floor, float)[:k]
+        self.threshold = float(scipy.stats.chi2.ppf(1 - alpha, k))
+        m = state_size(step)
+        shared = _shared(levels, n, dt, theta, rate, coulomb, k=m - 2 * n,
+                         extra=None if contact is None else {
+                             "point": np.asarray(contact.point, float)})
         if engine not in ("auto", "c", "python"):
             raise ValueError(f"engine is auto, c or python, not {engine!r}")
+        if contact is not None and engine == "c":
+            raise ValueError("engine c takes the joint torques' observer, not a contact link's")
         self.engine = None
-        if engine != "python" and hasattr(step, "address"):
+        if contact is not None:                       # the step from Python, f's rows kept
+            self._engine = _PythonEngine(step, shared, n, levels, self.lag,
+                                         kept=slice(2 * n, 2 * n + 3))
+            self.engine = "python"
+        elif engine != "python" and hasattr(step, "address"):
             from itogen.runtime.core.compile import LoadError
             try:
                 self._engine = _CEngine(step, shared, n, levels, self.lag, self.floor,
@@ -271,6 +291,7 @@ class ForceObserver:
     def reset(self) -> None:
         """Forget the samples so far: the next ``step`` is a record's first."""
         self._times: dict[int, float] = {}     # the held samples' times
+        self._qs: dict[int, np.ndarray] = {}   # and, with a contact link, the filter's q̂
         self._count = 0
         self._engine.reset()
 
@@ -280,6 +301,8 @@ class ForceObserver:
         self._count += 1
         found = self._engine.step(np.asarray(q, float).reshape(n),
                                   np.asarray(tau, float).reshape(n))
+        if self.contact is not None:
+            self._qs[self._count - 1] = self._engine.last_q
         return None if found is None else self._estimate(found)
 
     def finish(self) -> list[ForceEstimate]:
@@ -290,6 +313,7 @@ class ForceObserver:
         return out
 
     def _estimate(self, found) -> ForceEstimate:
+        force = force_sigma = None
         if len(found) == 5:                     # the C engine's: σ and χ² done
             sample, tau_ext, sigma, d, contact = found
         else:
@@ -297,8 +321,13 @@ class ForceObserver:
             cov = cov + self._floor2
             d = float(tau_ext @ np.linalg.inv(cov) @ tau_ext)
             sigma, contact = np.sqrt(np.diag(cov)), d > self.threshold
+            if self.contact is not None:        # f at the point: τ_ext = J_cᵀ f
+                J = self.contact.jacobians(self._qs.pop(sample)[None])[0]
+                force, force_sigma = tau_ext, sigma
+                tau_ext, sigma = J.T @ force, np.sqrt(np.diag(J.T @ cov @ J))
         return ForceEstimate(sample=sample, t=self._times.pop(sample), tau_ext=tau_ext,
-                             sigma=sigma, chi2=d, contact=bool(contact))
+                             sigma=sigma, chi2=d, contact=bool(contact), force=force,
+                             force_sigma=force_sigma)
 
 
 def read_levels(levels) -> dict:
@@ -335,7 +364,8 @@ def noise_levels(document: dict) -> NoiseLevels:
     return NoiseLevels(sigma_q=lv["sigma_q"], sigma_w=lv["sigma_w"],
                        sigma_f=tuple(f) if isinstance(f, list) else f,
                        sigma_a=lv.get("sigma_a", 0.0), v_eps=lv["v_eps"],
-                       sigma_f0=lv.get("sigma_f0", 1.0))
+                       sigma_f0=(tuple(lv["sigma_f0"]) if isinstance(lv.get("sigma_f0"), list)
+                                 else lv.get("sigma_f0", 1.0)), sigma_m=lv.get("sigma_m"))
 
 
 def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None) -> dict:
@@ -346,10 +376,6 @@ def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None
     from itogen.runtime.core.errors import ItogenError
     from itogen.runtime.force.online import lag_samples, parse_lag
 
-    if document.get("contact_link"):
-        raise ItogenError.naming("{levels} are of an `itogen force --contact-link` run, whose "
-                                 "online observer is not built yet: take the levels of a run "
-                                 "without --contact-link")
     if list(document["joints"]) != list(joints):
         raise ItogenError.naming(f"{{levels}} are for the joints {', '.join(document['joints'])}"
                                  f", not this model's {', '.join(joints)}")
@@ -376,7 +402,9 @@ def force_observer(urdf, *, levels, lag=None, alpha=None, lock=None,
     that ``itogen force --json`` printed for a record of it (a path, such as the force.json
     that ``--out`` writes, or the parsed dict): its estimates are force.csv's online columns of
     that record. ``lag`` (seconds, or ``"20ms"``) and ``alpha`` replace the JSON's; ``lock``,
-    ``fix_inertia``: as ``--urdf`` takes them; ``engine``: as :class:`ForceObserver`."""
+    ``fix_inertia``: as ``--urdf`` takes them; ``engine``: as :class:`ForceObserver`. The
+    levels of an ``itogen force --contact-link`` run give that link's observer (its step from
+    Python; each estimate's ``force`` and ``force_sigma``, the force at its point)."""
     from pathlib import Path
 
     from itogen.runtime.core.loader import MANIFEST, load
@@ -392,5 +420,24 @@ def force_observer(urdf, *, levels, lag=None, alpha=None, lock=None,
     gen = load(str(folder))
     joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
     settings = observer_settings(document, joints, lag=lag, alpha=alpha)
-    return ForceObserver(gen.fast("force_observer_step"), n=gen.n, theta=gen.theta_nominal,
-                         engine=engine, **settings)
+    link = document.get("contact_link")
+    if link is None:
+        return ForceObserver(gen.fast("force_observer_step"), n=gen.n,
+                             theta=gen.theta_nominal, engine=engine, **settings)
+    # the levels of a --contact-link run: its link's step, from Python
+    from itogen.runtime.core.errors import ItogenError
+    from itogen.runtime.core.urdf import contact_link_library, link_kinematics_for
+    from itogen.runtime.force.contact_link import ContactLink
+    from itogen.runtime.robots import resolve_urdf
+
+    if folder == Path(urdf):
+        raise ItogenError.naming("{levels} are of a --contact-link run: give the arm as its "
+                                 "URDF (its link's kinematics are made from it), not a "
+                                 "generated folder")
+    source, options = resolve_urdf(str(urdf)), {"lock": lock, "fix_inertia": fix_inertia}
+    contact = ContactLink(link["link"], tuple(link["point"]),
+                          str(contact_link_library(source, link["link"], **options)),
+                          str(link_kinematics_for(source, link["link"], **options)))
+    step, _ = contact.steps(0)
+    return ForceObserver(step, n=gen.n, theta=gen.theta_nominal, engine=engine,
+                         contact=contact, **settings)

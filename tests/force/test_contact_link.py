@@ -67,13 +67,19 @@ def record(tmp_path_factory):
                               ForceRecord(t=t, q=z, tau=tau, dt=1e-3, tau_ext=ext), JOINTS)
 
 
-def test_the_force_at_the_contact_point_estimates_the_push(record, tmp_path):
-    out = tmp_path / "out"
+@pytest.fixture(scope="module")
+def estimated(record, tmp_path_factory):
+    """``itogen force --contact-link link2`` at its centre of mass: (summary, --out folder)."""
+    out = tmp_path_factory.mktemp("contact-link-out")
     proc = run_itogen("force", "--urdf", PENDULUM, "--data", record, "--tune",
                       "--contact-link", "link2", f"--contact-point={COM}", "--out", out,
-                      "--json", cwd=tmp_path, timeout=900)
+                      "--json", cwd=out, timeout=900)
     assert proc.returncode == 0, proc.stderr
-    summary = json.loads(proc.stdout)
+    return json.loads(proc.stdout), out
+
+
+def test_the_force_at_the_contact_point_estimates_the_push(estimated):
+    summary, out = estimated
     assert summary["contact_link"] == {"link": "link2", "point": [-0.0050107, 0.0, 0.10088]}
     levels = summary["levels"]
     assert len(levels["sigma_f"]) == 3 and "sigma_m" in levels["estimated"]   # f's, and one
@@ -90,6 +96,35 @@ def test_the_force_at_the_contact_point_estimates_the_push(record, tmp_path):
     tau = np.stack([table[f"online_tau_{j}"] for j in (1, 2)], 1)
     assert np.linalg.norm(tau[pushing].mean(0)) > 5 * np.linalg.norm(tau[free].mean(0))
     assert np.abs(force[free]).mean() < 0.2 * np.abs(force[pushing]).mean()
+
+
+def test_the_stream_of_a_contact_link_is_its_online_columns(record, estimated):
+    """``itogen.force_observer`` at a --contact-link run's levels: that link's observer, whose
+    estimates (τ_ext = J_cᵀ f, and f) are force.csv's online and contact_force columns."""
+    import itogen
+    from itogen.runtime.force.record import read_force_record
+
+    _, out = estimated
+    obs = itogen.force_observer(PENDULUM, levels=out / "force.json")
+    assert obs.engine == "python" and obs.contact.link == "link2"
+    rec = read_force_record(record, JOINTS)
+    found = [obs.step(t, q, u) for t, q, u in zip(rec.t, rec.q, rec.tau)]
+    found = [e for e in found if e is not None] + obs.finish()
+    table = np.genfromtxt(out / "force.csv", delimiter=",", names=True)
+    for name, values in (("online_tau_{}", [e.tau_ext for e in found]),
+                         ("online_sigma_{}", [e.sigma for e in found])):
+        expected = np.stack([table[name.format(j)] for j in (1, 2)], 1)
+        np.testing.assert_allclose(values, expected, rtol=1e-8, atol=1e-9)
+    for name, values in (("contact_force_{}", [e.force for e in found]),
+                         ("contact_force_sigma_{}", [e.force_sigma for e in found])):
+        expected = np.stack([table[name.format(a)] for a in "xyz"], 1)
+        np.testing.assert_allclose(values, expected, rtol=1e-8, atol=1e-9)
+    assert [e.contact for e in found] == list(table["contact"].astype(bool))
+    with pytest.raises(ValueError, match="engine c"):
+        itogen.force_observer(PENDULUM, levels=out / "force.json", engine="c")
+    proc = run_itogen("c-example", "--force", "--urdf", PENDULUM, "--levels",
+                      out / "force.json", "--data", record, "--out", out / "c", cwd=out)
+    assert proc.returncode != 0 and "takes the joint torques' observer only" in proc.stderr
 
 
 @pytest.mark.parametrize(("args", "needle"), [
