@@ -164,8 +164,8 @@ def _run_force_example(args) -> int:
     if args.scenario is not None:
         raise ItogenError("--scenario is the control example's; --force runs a record")
     from itogen.runtime.core.loader import read_manifest
+    from itogen.runtime.force.levels import read_levels
     from itogen.runtime.force.record import read_force_record
-    from itogen.runtime.force.streaming import read_levels
 
     read_levels(args.levels)                            # refused before any code is generated
     model = generated_for_urdf(args.urdf, **urdf_options(args))

@@ -163,9 +163,9 @@ def write_force_example(out, *, model, levels, data, samples: int | None = None,
     ``itogen force --json`` printed: a path or its dict), with the record ``data`` (its
     first ``samples``; all by default) and Python's online columns for it; return it."""
     from itogen.runtime.core.loader import load
+    from itogen.runtime.force.levels import observer_settings, read_levels
     from itogen.runtime.force.online import online_columns
     from itogen.runtime.force.record import ForceRecord, read_force_record, write_force_record
-    from itogen.runtime.force.streaming import observer_settings, read_levels
 
     document = read_levels(levels)
     if document.get("contact_link"):

@@ -129,14 +129,12 @@ def _contact_point(args) -> tuple[float, float, float]:
 
 
 def _contact_link(args, point):
-    """The contact link at ``point``, with its compiled step and kinematics."""
-    from itogen.runtime.core.urdf import contact_link_library, link_kinematics_for
+    """The contact link at ``point``, with its compiled step, likelihood and J_c."""
+    from itogen.runtime.core.urdf import contact_link_library
     from itogen.runtime.force.contact_link import ContactLink
 
-    options = urdf_options(args)
-    return ContactLink(args.contact_link, point,
-                       str(contact_link_library(args.urdf, args.contact_link, **options)),
-                       str(link_kinematics_for(args.urdf, args.contact_link, **options)))
+    return ContactLink(args.contact_link, point, str(contact_link_library(
+        args.urdf, args.contact_link, **urdf_options(args))))
 
 
 def _friction_text(friction: dict) -> str:

@@ -19,50 +19,40 @@ from itogen.runtime.core.errors import ItogenError
 
 @dataclass(frozen=True)
 class ContactLink:
-    """The link, the point on it (its frame [m]), the compiled step's library and the link's
-    serialized kinematics (R, p, J of its frame)."""
+    """The link, the point on it (its frame [m]) and the library of its compiled step,
+    likelihood and J_c (:func:`runtime.core.urdf.contact_link_library`)."""
 
     link: str
     point: tuple[float, float, float]
     library: str
-    kinematics: str
 
     def steps(self, count: int = 1):
         """The compiled ``force_link_step`` and ``count`` ``force_link_nll`` (one per thread),
         through the fast call."""
-        import casadi as ca
-
-        from itogen.runtime.core.fastcall import FastFunction
-
-        step = FastFunction(self.library, ca.external("force_link_step", self.library),
-                            name="force_link_step")
-        nll = [FastFunction(self.library, ca.external("force_link_nll", self.library),
-                            name="force_link_nll") for _ in range(count)]
-        return step, nll
+        return self._fast("force_link_step"), [self._fast("force_link_nll")
+                                                for _ in range(count)]
 
     def jacobians(self, q) -> np.ndarray:
-        """J_c at each configuration (N × 3 × n): the point's velocity per q̇, world axes,
-        v_c = v + ω × (R c)."""
-        samples, n = q.shape
-        fn = self._kinematics if samples == 1 else self._kinematics.map(samples)
-        R, _, J = fn(q.T)
-        R = np.asarray(R).reshape(3, samples, 3).transpose(1, 0, 2)        # N × 3 × 3
-        J = np.asarray(J).reshape(6, samples, n).transpose(1, 0, 2)        # N × 6 × n
-        arm = R @ np.asarray(self.point, float)                            # N × 3: R c
-        cross = np.zeros((samples, 3, 3))                                  # [R c]×
-        cross[:, 0, 1], cross[:, 0, 2] = -arm[:, 2], arm[:, 1]
-        cross[:, 1, 0], cross[:, 1, 2] = arm[:, 2], -arm[:, 0]
-        cross[:, 2, 0], cross[:, 2, 1] = -arm[:, 1], arm[:, 0]
-        return J[:, :3] - cross @ J[:, 3:]
+        """J_c at each configuration (N × 3 × n): the point's velocity per q̇, world axes."""
+        q = np.asarray(q, float)
+        point = np.asarray(self.point, float)
+        if len(q) == 1:
+            return self._jacobian(q[0], point)[0][None]
+        return self._jacobian.batch(q, point)[0]
 
     def as_dict(self) -> dict:
         return {"link": self.link, "point": list(self.point)}
 
-    @functools.cached_property
-    def _kinematics(self):
+    def _fast(self, name: str):
         import casadi as ca
 
-        return ca.Function.load(self.kinematics)
+        from itogen.runtime.core.fastcall import FastFunction
+
+        return FastFunction(self.library, ca.external(name, self.library), name=name)
+
+    @functools.cached_property
+    def _jacobian(self):
+        return self._fast("force_link_jacobian")
 
 
 def parse_point(text: str | None) -> tuple[float, float, float]:

@@ -330,71 +330,6 @@ class ForceObserver:
                              force_sigma=force_sigma)
 
 
-def read_levels(levels) -> dict:
-    """What ``itogen force --json`` printed (a path to it, its text parsed as a dict, or a
-    :class:`~runtime.force.result.ForceResult`), checked for what an observer needs."""
-    import json
-    from pathlib import Path
-
-    from itogen.runtime.core.errors import ItogenError
-
-    if hasattr(levels, "as_dict"):
-        levels = levels.as_dict()
-    if isinstance(levels, str | Path):
-        path = Path(levels)
-        if not path.is_file():
-            raise ItogenError.naming(f"{{levels}} is the JSON `itogen force --json` printed; "
-                                     f"{path} is not a file")
-        try:
-            levels = json.loads(path.read_text())
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise ItogenError.naming(f"{{levels}} {path} is not JSON ({exc})") from None
-    needed = ("joints", "dt", "levels", "model_error_floor", "friction", "contact")
-    missing = [key for key in needed if not isinstance(levels, dict) or key not in levels]
-    if missing:
-        raise ItogenError.naming("{levels} is not what `itogen force --json` prints: it has no "
-                                 + ", ".join(missing))
-    return levels
-
-
-def noise_levels(document: dict) -> NoiseLevels:
-    """The :class:`NoiseLevels` of a force JSON's ``levels``."""
-    lv = document["levels"]
-    f = lv["sigma_f"]
-    return NoiseLevels(sigma_q=lv["sigma_q"], sigma_w=lv["sigma_w"],
-                       sigma_f=tuple(f) if isinstance(f, list) else f,
-                       sigma_a=lv.get("sigma_a", 0.0), v_eps=lv["v_eps"],
-                       sigma_f0=(tuple(lv["sigma_f0"]) if isinstance(lv.get("sigma_f0"), list)
-                                 else lv.get("sigma_f0", 1.0)), sigma_m=lv.get("sigma_m"))
-
-
-def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None) -> dict:
-    """The :class:`ForceObserver`'s settings from a force JSON, for a model of ``joints``:
-    its levels, time step, α, the joints' dry friction where it was taken off, and the
-    model-error floor of its online estimate (its EKF's at lag 0, where the JSON's lag was
-    another). ``lag``: seconds, or a duration such as ``"20ms"`` (None: the JSON's)."""
-    from itogen.runtime.core.errors import ItogenError
-    from itogen.runtime.force.online import lag_samples, parse_lag
-
-    if list(document["joints"]) != list(joints):
-        raise ItogenError.naming(f"{{levels}} are for the joints {', '.join(document['joints'])}"
-                                 f", not this model's {', '.join(joints)}")
-    dt = float(document["dt"])
-    lag_s = document["contact"]["lag_s"] if lag is None else (
-        parse_lag(lag) if isinstance(lag, str) else float(lag))
-    if not lag_s >= 0:
-        raise ItogenError.naming(f"{{lag}} is a duration ≥ 0, not {lag_s:g} s")
-    samples = lag_samples(lag_s, dt)
-    floors = document["model_error_floor"]
-    same = samples == lag_samples(document["contact"]["lag_s"], dt)
-    floor = floors["online"] if same or samples else floors["ekf"]
-    friction = document["friction"]
-    return {"dt": dt, "levels": noise_levels(document), "lag": samples, "floor": floor,
-            "alpha": document["contact"]["alpha"] if alpha is None else float(alpha),
-            "coulomb": (np.asarray(friction["declared"], float) if friction.get("modelled")
-                        else None)}
-
-
 def force_observer(urdf, *, levels, lag=None, alpha=None, lock=None,
                    fix_inertia: bool = False, engine: str = "auto") -> ForceObserver:
     """A :class:`ForceObserver` of the arm ``urdf`` (a URDF file or a packaged robot's name, its
@@ -408,6 +343,7 @@ def force_observer(urdf, *, levels, lag=None, alpha=None, lock=None,
     from pathlib import Path
 
     from itogen.runtime.core.loader import MANIFEST, load
+    from itogen.runtime.force.levels import observer_settings, read_levels
 
     document = read_levels(levels)
     folder = Path(urdf)
@@ -426,18 +362,17 @@ def force_observer(urdf, *, levels, lag=None, alpha=None, lock=None,
                              theta=gen.theta_nominal, engine=engine, **settings)
     # the levels of a --contact-link run: its link's step, from Python
     from itogen.runtime.core.errors import ItogenError
-    from itogen.runtime.core.urdf import contact_link_library, link_kinematics_for
+    from itogen.runtime.core.urdf import contact_link_library
     from itogen.runtime.force.contact_link import ContactLink
     from itogen.runtime.robots import resolve_urdf
 
     if folder == Path(urdf):
-        raise ItogenError.naming("{levels} are of a --contact-link run: give the arm as its "
-                                 "URDF (its link's kinematics are made from it), not a "
-                                 "generated folder")
+        raise ItogenError.naming("{levels} are of an `itogen force --contact-link` run: give "
+                                 "the arm as its URDF (its link's step is made from it), not "
+                                 "a generated folder")
     source, options = resolve_urdf(str(urdf)), {"lock": lock, "fix_inertia": fix_inertia}
     contact = ContactLink(link["link"], tuple(link["point"]),
-                          str(contact_link_library(source, link["link"], **options)),
-                          str(link_kinematics_for(source, link["link"], **options)))
+                          str(contact_link_library(source, link["link"], **options)))
     step, _ = contact.steps(0)
     return ForceObserver(step, n=gen.n, theta=gen.theta_nominal, engine=engine,
                          contact=contact, **settings)

@@ -51,9 +51,10 @@ def _symbols(ws):
 
 def contact_link_functions(ws, link: str, *, chunk: int = NLL_CHUNK) -> list[ca.Function]:
     """``force_link_step`` (the ports of :data:`PORTS`; the outputs of the joint force EKF's
-    step, x and P of size 2n + 3 + n; σ_f and the rates per entry of u = [f; τ_m]) and
+    step, x and P of size 2n + 3 + n; σ_f and the rates per entry of u = [f; τ_m]),
     ``force_link_nll`` (``chunk`` samples of it by one ``mapaccum``, as ``force_filter_nll``:
-    ``x_all``, ``P_all``, ``nll``)."""
+    ``x_all``, ``P_all``, ``nll``) and ``force_link_jacobian(q, point) -> J``, the point's J_c
+    (3 × n), which turns the estimates of f into external torques."""
     load_fn = contact_load_function(ws.model, link)
     sym = _symbols(ws)
 
@@ -79,4 +80,8 @@ def contact_link_functions(ws, link: str, *, chunk: int = NLL_CHUNK) -> list[ca.
     x, P, total = accum(*margs.values())
     chunked = ca.Function("force_link_nll", list(margs.values()), [x, P, total], list(margs),
                           ["x_all", "P_all", "nll"])
-    return [step, chunked]
+    q, c = ca.SX.sym("q", ws.n), sym["point"]
+    B = load_fn(q, ca.SX.zeros(FORCE + ws.n), c)[1]
+    jacobian = ca.Function("force_link_jacobian", [q, c], [B[:, :FORCE].T], ["q", "point"],
+                           ["J"])
+    return [step, chunked, jacobian]

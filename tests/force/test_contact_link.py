@@ -20,11 +20,11 @@ COM = "-0.0050107,0,0.10088"
 
 def test_the_lever_arms_are_the_points_jacobian_and_its_derivative(tmp_path):
     """B = [J_cᵀ I] and D = ∂(B u)/∂q of the symbolic load (u = [f; τ_m]), against central
-    differences of the point's position, and against the runtime's J_c = J_v − [R c]× J_ω
-    from the link's kinematics (R, p, J)."""
+    differences of the point's position (from the link's kinematics R, p); and the compiled
+    J_c the runtime turns f into external torques with, one sample and a batch."""
     import casadi as ca
 
-    from itogen.runtime.core.urdf import link_kinematics_for
+    from itogen.runtime.core.urdf import contact_link_library, link_kinematics_for
     from itogen.runtime.force.contact_link import ContactLink
     from itogen.symbolic.dynamics.models import from_urdf
     from itogen.symbolic.force.contact_link import contact_load_function
@@ -35,7 +35,7 @@ def test_the_lever_arms_are_the_points_jacobian_and_its_derivative(tmp_path):
     rng = np.random.default_rng(0)
     c, f, model_error = np.array([0.03, -0.02, 0.1]), rng.standard_normal(3), np.array([0.2, -0.1])
     u = np.r_[f, model_error]
-    link = ContactLink("link2", tuple(c), "", str(link_kinematics_for(PENDULUM, "link2")))
+    link = ContactLink("link2", tuple(c), str(contact_link_library(PENDULUM, "link2")))
     for q in rng.uniform(-2, 2, (4, 2)):
         tau, B, D = (np.asarray(v) for v in load(q, u, c))
 
@@ -48,6 +48,7 @@ def test_the_lever_arms_are_the_points_jacobian_and_its_derivative(tmp_path):
         np.testing.assert_allclose(B, np.hstack([J.T, np.eye(2)]), atol=1e-8)
         np.testing.assert_allclose(tau.ravel(), J.T @ f + model_error, atol=1e-8)
         np.testing.assert_allclose(link.jacobians(q[None])[0], J, atol=1e-8)
+        np.testing.assert_allclose(link.jacobians(np.stack([q, q]))[1], J, atol=1e-8)
         dtau = np.stack([(np.asarray(load(q + h * e, u, c)[0]).ravel()
                           - np.asarray(load(q - h * e, u, c)[0]).ravel()) / (2 * h)
                          for e in np.eye(2)], 1)

@@ -86,9 +86,9 @@ def test_a_lost_encoder_reading_only_propagates(forced, engine):
     """A NaN encoder sample (a reading lost on the bus; a record file refuses it): the EKF skips
     its update, and the lagged estimates are the backward recursion's over the same run."""
     from itogen.runtime.core.loader import load
+    from itogen.runtime.force.levels import observer_settings
     from itogen.runtime.force.online import online_columns
     from itogen.runtime.force.record import read_force_record
-    from itogen.runtime.force.streaming import observer_settings
 
     path, result, _, model = forced
     rec = read_force_record(path, JOINTS)
