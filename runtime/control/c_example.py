@@ -130,7 +130,7 @@ endif()
 """
 
 
-def _target(model: str, suffix: str) -> str:
+def cmake_target(model: str, suffix: str) -> str:
     """The library's CMake target: ``itogen_<model>_<step suffix>`` in the letters CMake allows."""
     return re.sub(r"[^A-Za-z0-9_]", "_", f"itogen_{model}_{suffix}")
 
@@ -180,7 +180,7 @@ def write_c_example(out: str | Path, *, law: str = "lyapunov",
         f"#define CONTROL_SZ_ARG {step.sz_arg()}\n#define CONTROL_SZ_RES {step.sz_res()}\n"
         f"#define CONTROL_SZ_IW {step.sz_iw()}\n#define CONTROL_SZ_W {step.sz_w()}\n")
     (out / "Makefile").write_text(MAKEFILE.format(source=" ".join(sources)))
-    lib = _target(gen.name, suffix)
+    lib = cmake_target(gen.name, suffix)
     (out / "CMakeLists.txt").write_text(CMAKELISTS.format(
         lib=lib, source=" ".join(sources), header=" ".join(s[:-2] + ".h" for s in sources),
         toolchain=CMAKE_TOOLCHAIN))

@@ -10,13 +10,12 @@ and loop program (``runtime/c/force_observer.c``), ``force_levels.h`` with what 
 
 from __future__ import annotations
 
-import re
 import shutil
 from pathlib import Path
 
 import numpy as np
 
-from itogen.runtime.control.c_example import CMAKE_TOOLCHAIN
+from itogen.runtime.control.c_example import CMAKE_TOOLCHAIN, cmake_target
 from itogen.runtime.core.errors import ItogenError
 
 SOURCES = Path(__file__).resolve().parents[1] / "c"
@@ -95,7 +94,7 @@ def _array(values) -> str:
 
 def levels_header(gen, settings: dict, *, source: str) -> str:
     """force_levels.h: the step's symbol, sizes and ports, the shared inputs, lag, floor and
-    threshold of ``settings`` (:func:`runtime.force.streaming.observer_settings`)."""
+    threshold of ``settings`` (:func:`runtime.force.levels.observer_settings`)."""
     import scipy.stats
 
     from itogen.runtime.force.ekf import _shared
@@ -153,10 +152,6 @@ def group_file(gen) -> str:
     return f"{gen.manifest['functions']['force_observer_step']['group']}.c"
 
 
-def _target(model: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_]", "_", f"itogen_{model}_force_observer")
-
-
 def write_force_example(out, *, model, levels, data, samples: int | None = None,
                         lag=None, alpha=None) -> Path:
     """Write the folder for the generated ``model`` (a folder or name) at ``levels`` (what
@@ -208,7 +203,7 @@ def write_force_example(out, *, model, levels, data, samples: int | None = None,
         for row, flag in zip(np.hstack(blocks[:-1]), contact):
             f.write(",".join(f"{v:.17g}" for v in row) + f",{int(flag)}\n")
     (out / "Makefile").write_text(MAKEFILE.format(sources=" ".join(sources)))
-    lib = _target(gen.name)
+    lib = cmake_target(gen.name, "force_observer")
     (out / "CMakeLists.txt").write_text(CMAKELISTS.format(
         lib=lib, sources=" ".join(sources), tolerance=f"{TOLERANCE:g}", toolchain=CMAKE_TOOLCHAIN))
     (out / "README.md").write_text(

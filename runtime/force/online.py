@@ -83,7 +83,7 @@ def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, known, *,
 
 def online_columns(gen, rec, settings: dict):
     """force.csv's online columns (τ̂, σ, contact) of the record ``rec`` at fixed ``settings``
-    (:func:`runtime.force.streaming.observer_settings`: the levels, lag, floor and α of a force
+    (:func:`runtime.force.levels.observer_settings`: the levels, lag, floor and α of a force
     JSON), by the filter's run and the backward recursion over the lag: what the streaming
     observer and the C program are checked against."""
     from itogen.runtime.force.ekf import run_filter
