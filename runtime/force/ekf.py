@@ -227,10 +227,10 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
             k += sizes[name]
         return NoiseLevels(**(base | values))
 
-    evaluations = itertools.count()
     parts = [slice(None)] if windows is None else list(windows)
 
-    def one(kernel, window, lv):
+    def one(kernel, window, logs):
+        lv = levels(logs)
         if chunked is not None:
             return filter_nll(kernel, z[window], tau[window], dt=dt, theta=theta, levels=lv,
                               rate=rate, coulomb=coulomb, extra=extra)
@@ -238,14 +238,37 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
                           rate=rate, coulomb=coulomb, extra=extra)["nll"]
 
     kernels = (chunked, *spares) if chunked is not None else (None,)
+    samples = sum(len(range(len(z))[window]) for window in parts)
+    best, stds, evaluations = maximum_likelihood(one, x0, kernels, parts, samples)
+    log_std, k = {}, 0
+    for name in fit:
+        part = stds[k:k + sizes[name]]
+        log_std[name] = part if name == "sigma_f" else part[0]
+        k += sizes[name]
+    return {"levels": levels(best.x), "log_std": log_std, "nll": float(best.fun),
+            "evaluations": evaluations}
+
+
+def maximum_likelihood(nll_on, x0, kernels, parts, samples: int, *, bounds=None,
+                       ftol: float = 1e-12):
+    """The minimum of −log L over log-levels from ``x0`` (L-BFGS-B, the gradient by
+    differences), and the CRLB std of each log-level there (:func:`_crlb`).
+    ``nll_on(kernel, window, logs)``: −log L of the record's slice ``window`` at ``logs``;
+    the windows ``parts`` are summed, on threads, one per kernel of ``kernels`` at a time
+    (the differences of the gradient and of the Hessian, a point per kernel, likewise).
+    ``samples``: the windows' samples, which the objective is divided by (a first step the
+    line search starts from well). ``bounds``: per log-level, by default ±:data:`LOG_RANGE`
+    about its start; ``ftol``: L-BFGS-B's, on −log L per sample. Returns (the optimum, as
+    SciPy's result; the stds; the evaluations)."""
+    evaluations = itertools.count()
     own = threading.local()          # the kernel of a thread that evaluates a point of many
 
     def nll(logs):
         next(evaluations)
-        lv = levels(logs)
         mine = getattr(own, "kernel", None)
-        value = (sum(one(mine, window, lv) for window in parts) if mine is not None else
-                 sum(spread(kernels, lambda kernel, window: one(kernel, window, lv), parts)))
+        value = (sum(nll_on(mine, window, logs) for window in parts) if mine is not None else
+                 sum(spread(kernels, lambda kernel, window: nll_on(kernel, window, logs),
+                            parts)))
         # Levels so far off that the filter breaks down (an innovation covariance that is no
         # longer positive in floating point, e.g. σ_q → 0): as unlikely as can be, so that
         # the line search steps back.
@@ -262,23 +285,16 @@ def estimate_noise(step, z, tau, *, dt: float, theta, start: NoiseLevels,
                 own.kernel = None
         return spread(kernels, at, points)
 
-    bounds = [(v - LOG_RANGE, v + LOG_RANGE) for v in x0]
-    samples = sum(len(range(len(z))[window]) for window in parts)
+    bounds = [(v - LOG_RANGE, v + LOG_RANGE) for v in x0] if bounds is None else bounds
     # per sample, the likelihood's first step is of a size L-BFGS-B's line search starts from
-    options = {"eps": 1e-5, "ftol": 1e-12, "gtol": 1e-7}
+    options = {"eps": 1e-5, "ftol": ftol, "gtol": 1e-7}
     if len(kernels) > 1 and WORKERS_OPTION:
         options["workers"] = many
     best = scipy.optimize.minimize(lambda logs: nll(logs) / samples, x0, method="L-BFGS-B",
                                    bounds=bounds, options=options)
     best.fun *= samples
     stds = _crlb(lambda points: many(nll, points), best.x, best.fun, bounds)
-    log_std, k = {}, 0
-    for name in fit:
-        part = stds[k:k + sizes[name]]
-        log_std[name] = part if name == "sigma_f" else part[0]
-        k += sizes[name]
-    return {"levels": levels(best.x), "log_std": log_std, "nll": float(best.fun),
-            "evaluations": next(evaluations)}
+    return best, stds, next(evaluations)
 
 
 def _crlb(nll_at, x, f0, bounds) -> list:
