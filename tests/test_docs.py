@@ -72,6 +72,7 @@ SLOW = {
     "itogen force --urdf ur5_robot --data rec.csv",
     "itogen force --urdf ur5_robot --data contact/contact.csv --contact-link wrist_3_link "
     "--tune",
+    "itogen force --urdf ur5_robot --data contact/contact.csv --imm --tune",
     "itogen bench --quick",
     "itogen bench",
     "itogen reproduce --quick",

@@ -167,6 +167,10 @@ def write_force_example(out, *, model, levels, data, samples: int | None = None,
         raise ItogenError.naming("{levels} are of an `itogen force --contact-link` run; the C "
                                  "program takes the joint torques' observer only: take the "
                                  "levels of a run without --contact-link")
+    if document["levels"].get("modes"):
+        raise ItogenError.naming("{levels} are of a two-mode run (`itogen force --imm`); the C "
+                                 "program runs one mode only: take the levels of a run "
+                                 "without --imm")
     gen = load(str(model))
     joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
     settings = observer_settings(document, joints, lag=lag, alpha=alpha)

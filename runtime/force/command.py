@@ -63,6 +63,12 @@ def add_force(p) -> None:
                         "lag (a fixed-lag smoother; 0 is the EKF), force.csv's online_tau_* "
                         "and online_sigma_*, and its χ² test the contact column (default: "
                         "20ms; e.g. 5ms, 0.05s, 0)")
+    p.add_argument("--imm", action="store_true",
+                   help="the filter of two modes, free motion and contact (an interacting "
+                        "multiple model): τ_ext drifts slowly in one and fast in the other, "
+                        "the modes' levels and dwell times fitted by maximum likelihood after "
+                        "the noise levels (the fit runs from Python: minutes for 7 joints); "
+                        "force.csv gains contact_probability")
     p.add_argument("--out", metavar="DIR",
                    help="write DIR/force.csv and DIR/force.png (and, with the truth, "
                         "DIR/force_lag.png: the error against the lag)")
@@ -105,7 +111,8 @@ def run_force(args) -> int:
         raise ItogenError("--contact-point needs --contact-link LINK")
     result = job.run_force(model, data, sigma_q=args.sigma_q, K_O=args.k_o,
                            cutoff=args.cutoff, alpha=args.alpha, link=link, tune=args.tune,
-                           friction=not args.no_friction, lag=lag, contact=contact)
+                           friction=not args.no_friction, lag=lag, contact=contact,
+                           imm=args.imm)
     if args.out:
         for path in job.write_outputs(result, args.out):
             print(f"wrote {path}", file=sys.stderr)
@@ -159,6 +166,16 @@ def _times(spans: list, shown: int = 4) -> str:
     return ": " + text + (f", … ({len(spans) - shown} more)" if len(spans) > shown else "")
 
 
+def _modes_text(modes: dict | None) -> list[str]:
+    """The IMM's fitted modes, in a line (none without ``--imm``)."""
+    if modes is None:
+        return []
+    return [f"modes (fitted, log-likelihood +{modes['log_likelihood_gain']:.4g} over one): σ_f × "
+            f"{modes['free_scale']:.3g} free, × {modes['contact_scale']:.3g} in contact; mean "
+            f"dwell {modes['free_dwell_s']:.3g} s free, {1e3 * modes['contact_dwell_s']:.3g} ms "
+            "in contact"]
+
+
 def force_text(result: ForceResult) -> str:
     """The terminal text of ``itogen force``."""
     lv = result.levels
@@ -169,6 +186,7 @@ def force_text(result: ForceResult) -> str:
              f"noise levels (estimated: {', '.join(lv['estimated'])}): σ_q = {lv['sigma_q']:.3g} "
              f"rad, σ_w = {lv['sigma_w']:.3g} N·m·s^½, σ_f = {f} N·m·s^-½",
              _friction_text(result.friction),
+             *_modes_text(lv.get("modes")),
              "model error floor in free motion (in each σ band) [N·m]: " + "; ".join(
                  f"{name} [" + ", ".join(f"{v:.2g}" for v in floor) + "]"
                  for name, floor in result.model_error_floor.items()),

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from itogen.runtime.force.ekf import NoiseLevels
+from itogen.runtime.force.imm import Modes
 
 
 def read_levels(levels) -> dict:
@@ -51,7 +52,8 @@ def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None
     """The :class:`ForceObserver`'s settings from a force JSON, for a model of ``joints``:
     its levels, time step, α, the joints' dry friction where it was taken off, and the
     model-error floor of its online estimate (its EKF's at lag 0, where the JSON's lag was
-    another). ``lag``: seconds, or a duration such as ``"20ms"`` (None: the JSON's)."""
+    another), and the two-mode filter's ``modes`` (None: one mode). ``lag``: seconds, or a
+    duration such as ``"20ms"`` (None: the JSON's)."""
     from itogen.runtime.core.errors import ItogenError
     from itogen.runtime.force.online import lag_samples, parse_lag
 
@@ -68,7 +70,11 @@ def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None
     same = samples == lag_samples(document["contact"]["lag_s"], dt)
     floor = floors["online"] if same or samples else floors["ekf"]
     friction = document["friction"]
-    return {"dt": dt, "levels": noise_levels(document), "lag": samples, "floor": floor,
+    modes = document["levels"].get("modes")
+    if modes is not None:
+        modes = Modes(**{key: float(modes[key]) for key in Modes.__dataclass_fields__})
+    return {"modes": modes, "dt": dt, "levels": noise_levels(document), "lag": samples,
+            "floor": floor,
             "alpha": document["contact"]["alpha"] if alpha is None else float(alpha),
             "coulomb": (np.asarray(friction["declared"], float) if friction.get("modelled")
                         else None)}

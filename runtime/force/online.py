@@ -88,9 +88,15 @@ def online_columns(gen, rec, settings: dict):
     observer and the C program are checked against."""
     from itogen.runtime.force.ekf import run_filter
 
-    run = run_filter(gen.fast("force_observer_step"), rec.q, rec.tau, dt=settings["dt"],
-                     theta=gen.theta_nominal, levels=settings["levels"],
-                     coulomb=settings["coulomb"], keep=True)
+    step, options = gen.fast("force_observer_step"), {
+        "dt": settings["dt"], "theta": gen.theta_nominal, "levels": settings["levels"],
+        "coulomb": settings["coulomb"], "keep": True}
+    if settings.get("modes") is None:
+        run = run_filter(step, rec.q, rec.tau, **options)
+    else:
+        from itogen.runtime.force.imm import run_imm
+
+        run = run_imm(step, rec.q, rec.tau, modes=settings["modes"], **options)
     tau, cov = online_estimate(run, gen.n, settings["lag"])
     cov = cov + np.diag(np.asarray(settings["floor"], float) ** 2)
     contact = chi2_contact(tau, cov, alpha=settings["alpha"])[0]

@@ -23,6 +23,7 @@ from itogen.runtime.force.ekf import (
     run_filter,
     smooth_with_covariance,
 )
+from itogen.runtime.force.imm import estimate_modes, run_imm
 from itogen.runtime.force.momentum import (
     lowpass_difference,
     momentum_inputs,
@@ -157,7 +158,7 @@ def read_input(data, joints: list[str]) -> tuple[ForceRecord, dict | None]:
 def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25.0,
               cutoff: float = 20.0, alpha: float = 1e-3, link: tuple[str, str] | None = None,
               tune: bool = False, friction: bool = True, lag: float = LAG_S,
-              contact: ContactLink | None = None) -> ForceResult:
+              contact: ContactLink | None = None, imm: bool = False) -> ForceResult:
     """Estimate τ_ext from the record ``data`` with the generated model folder ``model``.
 
     ``data``: a record's path, or ``(record, bag)`` as :func:`read_input` read it (a command
@@ -171,7 +172,9 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     part of τ_ext). ``lag`` [s]: the online estimate's, from the data up to t + lag (0: the
     EKF's), whose χ² test gives the ``contact`` column. ``contact``: the unknown is the force
     at that link's point (:mod:`runtime.force.contact_link`), its estimates turned into joint
-    torques, its χ² test on the force.
+    torques, its χ² test on the force. ``imm``: the filter of two modes, free and contact
+    (:mod:`runtime.force.imm`), their levels fitted after the noise levels; the smoother and the
+    online estimate run on its record.
     Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
     ``timings_s``) and the arrays force.csv is written from (``series``)."""
     check_options(sigma_q=sigma_q, K_O=K_O, cutoff=cutoff, alpha=alpha, lag=lag)
@@ -207,9 +210,19 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                            coulomb=coulomb, chunked=chunked, windows=windows, spares=spares,
                            extra=extra)
     levels, clock["noise_fit_s"] = found["levels"], time.perf_counter() - begin
+    modes = None
+    if imm:
+        begin = time.perf_counter()
+        modes = fit_modes(step, gen, contact, rec, windows, theta=theta, levels=levels,
+                          coulomb=coulomb, extra=extra)
+        clock["modes_fit_s"] = time.perf_counter() - begin
     begin = time.perf_counter()
-    run = run_filter(step, rec.q, rec.tau, dt=rec.dt, theta=theta, levels=levels,
-                     coulomb=coulomb, keep=True, extra=extra)
+    if modes is None:
+        run = run_filter(step, rec.q, rec.tau, dt=rec.dt, theta=theta, levels=levels,
+                         coulomb=coulomb, keep=True, extra=extra)
+    else:
+        run = run_imm(step, rec.q, rec.tau, dt=rec.dt, theta=theta, levels=levels,
+                      modes=modes["modes"], coulomb=coulomb, keep=True, extra=extra)
     clock["ekf_s"] = time.perf_counter() - begin
     begin = time.perf_counter()
     s_tau, _, s_cov = smooth_with_covariance(run, n)   # σ: from s_cov with its floor
@@ -274,6 +287,8 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                                         "mo_diff": (mo_diff, None), "online": (o_tau, o_cov)})
     if force is not None:
         series["contact_force"] = force
+    if modes is not None:
+        series["contact_probability"] = run["contact_probability"]
     series["contact"] = flags["online"]
     errors = None
     if rec.tau_ext is not None:
@@ -291,7 +306,8 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                 "fit_samples": m, "fit_windows_s": [[float(rec.t[w.start]),
                                                        float(rec.t[w.stop - 1])]
                                                       for w in windows],
-                "fit_evaluations": found["evaluations"]},
+                "fit_evaluations": found["evaluations"]} | (
+                    {} if modes is None else {"modes": modes_summary(modes, found)}),
         momentum_observer=({"K_O": K_O, "cutoff_hz": cutoff} if tuned is None else
                            {"tuned_on_truth": True, "grid_K_O": list(TUNE_K_O),
                             "grid_cutoff_hz": list(TUNE_CUTOFF),
@@ -306,6 +322,26 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                  "online": intervals(flags["online"], rec.t), "lag_s": lag},
         timings_s=clock, errors=errors, series=series,
         contact_link=None if contact is None else contact.as_dict())
+
+
+def fit_modes(step, gen, contact, rec, windows, **levels) -> dict:
+    """:func:`runtime.force.imm.estimate_modes` over the noise fit's windows, a step per core
+    (the model's, or the contact link's), the noise levels held."""
+    from itogen.runtime.core.threads import threads_available
+
+    spares = [contact.steps(1)[0] if contact is not None
+              else gen.fast("force_observer_step", fresh=True)
+              for _ in range(threads_available() - 1 if gen.compiled else 0)]
+    return estimate_modes([step, *spares], rec.q, rec.tau, dt=rec.dt, windows=windows,
+                          **levels)
+
+
+def modes_summary(modes: dict, found: dict) -> dict:
+    """The JSON's ``levels.modes``: the fitted levels, their CRLB and the likelihood they
+    gain over one mode on the fit's windows."""
+    return {**modes["modes"].as_dict(), "crlb_relative_std": modes["log_std"],
+            "log_likelihood_gain": found["nll"] - modes["nll"],
+            "fit_evaluations": modes["evaluations"]}
 
 
 def _samples(series: dict, mask) -> dict:
@@ -346,6 +382,9 @@ def write_outputs(result: ForceResult, out: str | Path) -> list[Path]:
         names += [f"contact_force_{axis}" for axis in "xyz"]
         names += [f"contact_force_sigma_{axis}" for axis in "xyz"]
         blocks += [force, sigma]
+    if "contact_probability" in series:       # the IMM's contact mode, per sample
+        names.append("contact_probability")
+        blocks.append(series["contact_probability"][:, None])
     names.append("contact")
     blocks.append(series["contact"][:, None].astype(float))
     summary = folder / "force.json"          # what --json prints: the levels a C loop runs at

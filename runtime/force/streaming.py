@@ -253,7 +253,7 @@ class ForceObserver:
 
     def __init__(self, step, *, n: int, dt: float, theta, levels: NoiseLevels, lag: int,
                  floor, alpha: float, coulomb=None, rate=None, engine: str = "auto",
-                 contact=None):
+                 contact=None, modes=None):
         self.n, self.dt, self.lag = n, float(dt), int(lag)
         self.levels, self.alpha, self.contact = levels, float(alpha), contact
         k = 3 if contact is not None else n            # what the χ² test is on: f, or τ_ext
@@ -265,12 +265,20 @@ class ForceObserver:
                              "point": np.asarray(contact.point, float)})
         if engine not in ("auto", "c", "python"):
             raise ValueError(f"engine is auto, c or python, not {engine!r}")
-        if contact is not None and engine == "c":
-            raise ValueError("engine c takes the joint torques' observer, not a contact link's")
+        if (contact is not None or modes is not None) and engine == "c":
+            raise ValueError("engine c takes the one-mode joint torques' observer only")
         self.engine = None
-        if contact is not None:                       # the step from Python, f's rows kept
-            self._engine = _PythonEngine(step, shared, n, levels, self.lag,
-                                         kept=slice(2 * n, 2 * n + 3))
+        kept = None if contact is None else slice(2 * n, 2 * n + 3)   # f's rows, of a link
+        if modes is not None:                         # two modes: from Python
+            from itogen.runtime.force.imm_stream import ImmEngine
+
+            self._engine = ImmEngine(step, n=n, lag=self.lag, kept=kept, dt=dt, theta=theta,
+                                     levels=levels, modes=modes, rate=rate, coulomb=coulomb,
+                                     extra=None if contact is None else {
+                                         "point": np.asarray(contact.point, float)})
+            self.engine = "python"
+        elif contact is not None:                       # the step from Python, f's rows kept
+            self._engine = _PythonEngine(step, shared, n, levels, self.lag, kept=kept)
             self.engine = "python"
         elif engine != "python" and hasattr(step, "address"):
             from itogen.runtime.core.compile import LoadError

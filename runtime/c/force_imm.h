@@ -1,0 +1,44 @@
+/* itogen's two-mode force filter (an interacting multiple model of a free and a contact mode)
+ * over a record, in C: what runtime/force/imm.py's ImmFilter computes sample by sample, for the
+ * modes' likelihood fit, whose every evaluation runs the record. C99. */
+#ifndef ITOGEN_FORCE_IMM_H
+#define ITOGEN_FORCE_IMM_H
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* A generated CasADi function: int f(const double** arg, double** res, long long* iw,
+ * double* w, int mem). */
+typedef int (*itogen_casadi_fn)(const double** arg, double** res, long long* iw, double* w,
+                                int mem);
+
+/* The step's port indices, in this order: inputs z, tau, x_hat, P, sigma_f; outputs x_post,
+ * P_post, x_next, P_next, Phi, nu, S. */
+enum { ITOGEN_IMM_PORTS = 12 };
+
+/* The two-mode filter of state size m over `samples` samples of n joints. `step`: the
+ * generated force step, with work sizes sz_arg, sz_res, sz_iw, sz_w; `fixed`: sz_arg
+ * pointers to its inputs that every sample shares (those of the ports above are not read).
+ * sigma[j]: the step's sigma_f in mode j (0 free, 1 contact); p: the 2 x 2 transition
+ * matrix (column-major; p[i + 2 j], mode i to mode j), c0 the modes' probabilities at the
+ * first sample; x0, P0: the start (m, m x m). z and tau: samples x n, sample-major.
+ *
+ * Writes *nll, -log of the encoders' likelihood; mu (samples, or NULL), the contact mode's
+ * probability; and, where not NULL, the mixture's record, sample-major with each matrix
+ * row-major: x_post and x_next (samples x m), P_post, P_next and Phi (samples x m x m; Phi
+ * the modes' mean, weighted as the prediction). Returns 0, -1 where memory runs out, or the
+ * step's nonzero status negated. */
+int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
+                         const int ports[ITOGEN_IMM_PORTS], long long sz_arg, long long sz_res,
+                         long long sz_iw, long long sz_w, const double* const* fixed,
+                         const double* const sigma[2], const double p[4], const double c0[2],
+                         const double* x0, const double* P0, long long samples,
+                         const double* z, const double* tau, double* nll, double* mu,
+                         double* x_post, double* P_post, double* x_next, double* P_next,
+                         double* Phi);
+
+#ifdef __cplusplus
+}
+#endif
+#endif

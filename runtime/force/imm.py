@@ -1,0 +1,310 @@
+"""The force EKF as an interacting multiple model (IMM; Blom & Bar-Shalom 1988) of two modes:
+*free*, where the unknown force drifts slowly (σ_f × ``free_scale``), and *contact*, where it
+changes fast (σ_f × ``contact_scale``: a touch, a release, a push that grows). A random walk of
+one σ_f cannot be both quiet in free motion and quick at a touch; the IMM weighs the two modes'
+filters by how well each predicted the encoders, sample by sample.
+
+The modes switch as a Markov chain of mean dwell times ``free_dwell_s`` and
+``contact_dwell_s``. Each sample:
+
+1. each mode's filter takes the encoders (the generated step's update), and its innovation's
+   likelihood Λ_j gives the mode probabilities μ_j ∝ Λ_j c_j (c: the predicted ones);
+2. the estimate is the mixture Σ μ_j x̂_j, its covariance the mixture's;
+3. each mode's filter restarts from the mixture of the posteriors weighted by the
+   probabilities of switching into it, and predicts with its own σ_f (the step with its update
+   skipped).
+
+The record's likelihood, Σ_k log Σ_j c_j Λ_j, is what the four levels are fitted by (the noise
+levels σ_q, σ_w, σ_f and v_ε come from the one-mode fit before). The smoother and the fixed
+lag run on the mixture's record (its posteriors, predictions and the modes' mean Φ): an
+approximation of the IMM smoother that the record's truth scores.
+
+Numerics only: ``step`` is the force observer's step (joints, or a contact link's), called by
+position through its fast call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from itogen.runtime.force.ekf import (
+    KEPT,
+    NoiseLevels,
+    _shared,
+    maximum_likelihood,
+    start_state,
+    state_size,
+)
+
+
+@dataclass(frozen=True)
+class Modes:
+    """The IMM's two modes: σ_f × ``free_scale`` in free motion, × ``contact_scale`` in
+    contact (σ_f: the one-mode fit's, per unknown; a contact link's model error torques keep
+    σ_m in both), and the mean time [s] the arm stays in each before switching."""
+
+    free_scale: float
+    contact_scale: float
+    free_dwell_s: float
+    contact_dwell_s: float
+
+    def as_dict(self) -> dict:
+        return {"free_scale": self.free_scale, "contact_scale": self.contact_scale,
+                "free_dwell_s": self.free_dwell_s, "contact_dwell_s": self.contact_dwell_s}
+
+    def transitions(self, dt: float) -> np.ndarray:
+        """p[i, j], the probability of mode j at the next sample from mode i now."""
+        leave = np.array([dt / self.free_dwell_s, dt / self.contact_dwell_s])
+        return np.array([[1 - leave[0], leave[0]], [leave[1], 1 - leave[1]]])
+
+    def stationary(self) -> np.ndarray:
+        """The modes' long-run probabilities: each one's share of the time."""
+        dwell = np.array([self.free_dwell_s, self.contact_dwell_s])
+        return dwell / dwell.sum()
+
+
+#: Where the modes' fit starts: a free mode a third as lively as the one-mode σ_f, a contact
+#: mode three times livelier, a contact lasting 50 ms on average, a second between them.
+START_MODES = Modes(free_scale=1 / 3, contact_scale=3.0, free_dwell_s=1.0,
+                    contact_dwell_s=0.05)
+
+
+#: L-BFGS-B's tolerance on −log L per sample in the modes' fit: 10⁻⁹ of a per-sample value of
+#: tens (a change of 10⁻⁴ over a record of 4 000 samples), where each evaluation runs the two
+#: filters from Python.
+FTOL = 1e-9
+
+
+def bounds(dt: float) -> list[tuple[float, float]]:
+    """The fit's bounds in log: the free mode at most as lively as the one-mode σ_f and the
+    contact mode at least, each by up to 10³; a dwell from two samples to 100 s."""
+    spread = np.log(1e3)
+    return [(-spread, 0.0), (0.0, spread), (np.log(2 * dt), np.log(100.0)),
+            (np.log(2 * dt), np.log(100.0))]
+
+
+def mode_intensities(shared: dict, levels: NoiseLevels, n: int, modes: Modes) -> list:
+    """The step's ``sigma_f`` port in each mode: the unknown force's σ_f scaled, a contact
+    link's σ_m (the last n) kept."""
+    base = np.asarray(shared["sigma_f"], float)
+    scaled = slice(None) if levels.sigma_m is None else slice(0, len(base) - n)
+    out = []
+    for scale in (modes.free_scale, modes.contact_scale):
+        sigma = base.copy()
+        sigma[scaled] *= scale
+        out.append(sigma)
+    return out
+
+
+class ImmFilter:
+    """The two-mode filter over a record or a stream, a sample per :meth:`sample`."""
+
+    def __init__(self, step, *, dt: float, theta, levels: NoiseLevels, modes: Modes,
+                 rate=None, coulomb=None, extra=None):
+        self._step, self.levels = step, levels
+        self.m = state_size(step)
+        n = self.n = int(dict(zip(step.in_names, step.in_shapes))["z"][0])
+        shared = _shared(levels, n, dt, theta, rate, coulomb, k=self.m - 2 * n, extra=extra)
+        self.p, self.c0 = modes.transitions(dt), modes.stationary()
+        at = {k: i for i, k in enumerate(step.in_names)}
+        self._at, self._o = at, {k: i for i, k in enumerate(step.out_names)}
+        base = [np.asfortranarray(np.asarray(shared[k], float)) if k in shared else None
+                for k in step.in_names]
+        self._args = []
+        for sigma in mode_intensities(shared, levels, n, modes):
+            args = list(base)
+            args[at["sigma_f"]] = sigma
+            self._args.append(args)
+        self._skip = np.full(n, np.nan)           # the encoders of a prediction alone
+        self._x = None
+
+    def sample(self, z, tau) -> dict:
+        """The update with the encoders ``z`` and the prediction with the torque ``tau``.
+        Returns the mixture's ``x_post`` and ``P_post``; its prediction as the smoother takes
+        it: ``x_next`` the modes' predictions weighted by their probabilities c, ``Phi`` their
+        transitions likewise, and ``P_next`` = Φ P⁺ Φᵀ + Σ_j c_j Q_j, Q_j the noise that mode
+        j's prediction added (its P⁻ − Φ_j P₀ⱼ Φ_jᵀ): the covariance of a one-mode model
+        whose noise is the modes' mean, which is ≥ Φ P⁺ Φᵀ, so that the smoother's
+        covariances stay positive (the mixture's own predicted covariance need not be);
+        the contact mode's probability ``mu``; and ``nll``, −log of the encoders' likelihood
+        (0 at the first sample, and where ``z`` is not finite)."""
+        n, at, o = self.n, self._at, self._o
+        first = self._x is None
+        if first:
+            x, P = start_state(np.asarray(z, float)[None], self.levels, n, self.m)
+            self._x, self.c = [x, x.copy()], self.c0
+            self._P = [np.asfortranarray(P), np.asfortranarray(P)]
+        post, P_post, nu, S = [], [], [], []
+        for j, args in enumerate(self._args):
+            args[at["z"]], args[at["tau"]] = z, tau
+            args[at["x_hat"]], args[at["P"]] = self._x[j], self._P[j]
+            out = self._step.call(tuple(args))
+            post.append(out[o["x_post"]])
+            P_post.append(out[o["P_post"]])
+            nu.append(out[o["nu"]])
+            S.append(out[o["S"]])
+        log_l = _log_gaussians(np.array(nu), np.array(S))
+        nll = 0.0
+        if first or not np.all(np.isfinite(log_l)):
+            mu = self.c
+        else:
+            top = log_l.max()
+            weights = self.c * np.exp(log_l - top)
+            nll = -(top + np.log(weights.sum()))
+            mu = weights / weights.sum()
+        x_post, Pm = _mixture(mu, post, P_post)
+        self.c = mu @ self.p
+        x_next, Phi, noise = [], [], 0.0
+        for j, args in enumerate(self._args):
+            x0, P0 = _mixture(self.p[:, j] * mu / self.c[j], post, P_post)
+            args[at["z"]], args[at["tau"]] = self._skip, tau
+            args[at["x_hat"]], args[at["P"]] = x0, np.asfortranarray(P0)
+            out = self._step.call(tuple(args))
+            x_next.append(out[o["x_next"]])
+            self._P[j] = np.asfortranarray(out[o["P_next"]])
+            Phi.append(out[o["Phi"]])
+            # the process noise this mode's prediction added: P⁻ − Φ P₀ Φᵀ
+            noise = noise + self.c[j] * (self._P[j] - Phi[j] @ P0 @ Phi[j].T)
+        self._x = x_next
+        Phi_mix = self.c[0] * Phi[0] + self.c[1] * Phi[1]
+        x_mix = self.c[0] * x_next[0] + self.c[1] * x_next[1]
+        P_mix = Phi_mix @ Pm @ Phi_mix.T + noise
+        return {"x_post": x_post, "P_post": Pm, "x_next": x_mix, "P_next": P_mix,
+                "Phi": Phi_mix, "mu": float(mu[1]), "nll": nll}
+
+    def run_in_c(self, lib, z, tau, mu, kept) -> float:
+        """A record from its first sample by runtime/c/force_imm.c: ``mu`` and ``kept``'s
+        arrays (as :func:`run_imm` makes them) written; returns −log L."""
+        import ctypes
+
+        step, n, m = self._step, self.n, self.m
+        x0, P0 = start_state(z[:1], self.levels, n, m)
+        fixed = [a for a in self._args[0]]
+        sigmas = [np.ascontiguousarray(args[self._at["sigma_f"]]) for args in self._args]
+        arrays = [np.ascontiguousarray(a, float) for a in (
+            z, tau, x0, np.asfortranarray(P0), self.p.T.ravel(), self.c0)]
+        ports = (ctypes.c_int * 12)(*[step.in_names.index(k) for k in IMM_INPUTS],
+                                    *[step.out_names.index(k) for k in IMM_OUTPUTS])
+        nll = ctypes.c_double()
+        pointer = ctypes.c_void_p
+        status = lib.itogen_force_imm_run(
+            n, m, pointer(step.address), ports, *(ctypes.c_longlong(v) for v in
+                                                   step.work_sizes),
+            _pointers(fixed), _pointers(sigmas), pointer(arrays[4].ctypes.data),
+            pointer(arrays[5].ctypes.data), pointer(arrays[2].ctypes.data),
+            pointer(arrays[3].ctypes.data), ctypes.c_longlong(len(z)),
+            pointer(arrays[0].ctypes.data), pointer(arrays[1].ctypes.data), ctypes.byref(nll),
+            pointer(mu.ctypes.data), *(pointer(kept[key].ctypes.data) for key in KEPT))
+        if status:
+            raise RuntimeError(f"itogen_force_imm_run returned {status}")
+        return float(nll.value)
+
+
+def _pointers(arrays):
+    import ctypes
+
+    return (ctypes.c_void_p * max(len(arrays), 1))(*[
+        None if a is None else a.ctypes.data for a in arrays])
+
+
+def _log_gaussians(nu, S) -> np.ndarray:
+    """log N(ν_j; 0, S_j) of each row j (−∞ for a non-finite ν: an encoder reading lost)."""
+    if not np.all(np.isfinite(nu)):
+        return np.full(len(nu), -np.inf)
+    c = np.linalg.cholesky(S)
+    w = np.linalg.solve(c, nu[..., None])[..., 0]
+    return -(np.log(np.diagonal(c, axis1=1, axis2=2)).sum(axis=1) + 0.5 * (w * w).sum(axis=1)
+             + 0.5 * nu.shape[1] * np.log(2 * np.pi))
+
+
+def _mixture(weights, means, covs):
+    """The mean and covariance of the two-Gaussian mixture Σ w_j N(mean_j, cov_j): the
+    spread of the means adds w₀ w₁ d dᵀ, d = mean₀ − mean₁."""
+    w0, w1 = weights
+    d = means[0] - means[1]
+    return w0 * means[0] + w1 * means[1], w0 * covs[0] + w1 * covs[1] + (w0 * w1) * np.outer(d, d)
+
+
+def run_imm(step, z, tau, *, dt: float, theta, levels: NoiseLevels, modes: Modes, rate=None,
+            coulomb=None, keep: bool = False, extra=None, engine: str = "auto") -> dict:
+    """:func:`runtime.force.ekf.run_filter`'s record, from the two-mode filter: ``tau_ext``,
+    ``cov``, ``sigma``, ``q``, ``qdot``, ``nll`` (and ``kept`` with ``keep``) of the
+    mixture, and ``contact_probability``, the contact mode's at each sample. ``engine``:
+    ``"c"`` (runtime/c/force_imm.c, the record's loop in C over the compiled step),
+    ``"python"`` (:class:`ImmFilter`, sample by sample), or ``"auto"``: C where the step is
+    compiled and a compiler is found."""
+    if engine not in ("auto", "c", "python"):
+        raise ValueError(f"engine is auto, c or python, not {engine!r}")
+    z, tau = np.asarray(z, float), np.asarray(tau, float)
+    imm = ImmFilter(step, dt=dt, theta=theta, levels=levels, modes=modes, rate=rate,
+                    coulomb=coulomb, extra=extra)
+    samples, n, m = len(z), imm.n, imm.m
+    kept = {key: np.empty((samples, m) if key.startswith("x") else (samples, m, m))
+            for key in KEPT}
+    mu = np.empty(samples)
+    library = _imm_library() if engine != "python" and hasattr(step, "address") else None
+    if library is None and engine == "c":
+        raise ValueError("engine c needs the compiled step and a C compiler")
+    if library is not None:
+        nll = imm.run_in_c(library, z, tau, mu, kept)
+    else:
+        nll = 0.0
+        for k in range(samples):
+            out = imm.sample(z[k], tau[k])
+            for key in KEPT:
+                kept[key][k] = out[key]
+            mu[k], nll = out["mu"], nll + out["nll"]
+    cov = kept["P_post"][:, 2 * n:, 2 * n:]
+    result = {"tau_ext": kept["x_post"][:, 2 * n:], "cov": cov,
+              "sigma": np.sqrt(np.diagonal(cov, axis1=1, axis2=2)),
+              "q": kept["x_post"][:, :n], "qdot": kept["x_post"][:, n:2 * n], "nll": nll,
+              "contact_probability": mu}
+    if keep:
+        result["kept"] = kept
+    return result
+
+
+#: The step's ports that runtime/c/force_imm.c addresses, in its order (force_imm.h).
+IMM_INPUTS = ("z", "tau", "x_hat", "P", "sigma_f")
+IMM_OUTPUTS = ("x_post", "P_post", "x_next", "P_next", "Phi", "nu", "S")
+
+
+def _imm_library():
+    """runtime/c/force_imm.c's library, typed (None where no compiler is found)."""
+    import ctypes
+
+    from itogen.runtime.core.compile import LoadError, compile_helper
+
+    try:
+        lib = ctypes.CDLL(str(compile_helper("force_imm")))
+    except (LoadError, OSError):
+        return None
+    lib.itogen_force_imm_run.restype = ctypes.c_int
+    return lib
+
+
+def estimate_modes(steps, z, tau, *, dt: float, theta, levels: NoiseLevels, coulomb=None,
+                   windows=None, start: Modes = START_MODES, extra=None) -> dict:
+    """The modes' maximum-likelihood levels (:class:`Modes`) over the record's ``windows``
+    (each filter started afresh), the noise levels held at ``levels``. ``steps``: a step per
+    thread. Returns ``modes``, ``log_std`` (the CRLB std of each fitted log-level, by name),
+    ``nll`` and ``evaluations``."""
+    z, tau = np.asarray(z, float), np.asarray(tau, float)
+    parts = [slice(None)] if windows is None else list(windows)
+    names = list(start.as_dict())
+
+    def modes_at(logs) -> Modes:
+        return Modes(*(float(v) for v in np.exp(logs)))
+
+    def one(step, window, logs):
+        return run_imm(step, z[window], tau[window], dt=dt, theta=theta, levels=levels,
+                       modes=modes_at(logs), coulomb=coulomb, extra=extra)["nll"]
+
+    x0 = np.log([getattr(start, name) for name in names])
+    samples = sum(len(range(len(z))[window]) for window in parts)
+    best, stds, evaluations = maximum_likelihood(one, x0, tuple(steps), parts, samples,
+                                                 bounds=bounds(dt), ftol=FTOL)
+    return {"modes": modes_at(best.x), "log_std": dict(zip(names, stds)),
+            "nll": float(best.fun), "evaluations": evaluations}
