@@ -20,6 +20,7 @@ struct itogen_force_stream {
   double* w;
   double threshold, sigma_q, sigma_f0;
   double* floor2;             /* n: the floor's squares */
+  double* dead;               /* n: the chi-square test's dead zone (0: none) */
   double *x[2], *P[2];        /* the prior of the next sample, and the step's next one */
   double* Phi[2];             /* the last prediction's transition, and the step's next one */
   int cur, phi;
@@ -80,7 +81,7 @@ itogen_force_stream* itogen_force_stream_new(int n, int lag, itogen_casadi_fn st
   if (n < 1 || n > ITOGEN_FORCE_MAX_JOINTS || lag < 0 || !step || sz_arg < 4 || sz_res < 8)
     return NULL;
   int m = 3 * n, slots = lag > 0 ? lag : 1;
-  size_t doubles = (size_t)n + 2u * m + 2u * m * m + 2u * m * m + m + m * m + n + n * n + 1
+  size_t doubles = 2u * n + 2u * m + 2u * m * m + 2u * m * m + m + m * m + n + n * n + 1
                    + (size_t)slots * (n + n * n + n * m) + (size_t)slots * n * (m + n)
                    + 3u * n * n + n + n + n * n + (size_t)sz_w + m + n * n;
   itogen_force_stream* s = calloc(1, sizeof *s);
@@ -100,6 +101,7 @@ itogen_force_stream* itogen_force_stream_new(int n, int lag, itogen_casadi_fn st
   s->threshold = threshold; s->sigma_q = sigma_q; s->sigma_f0 = sigma_f0;
   s->floor2 = d; d += n;
   for (int i = 0; i < n; ++i) s->floor2[i] = floor[i] * floor[i];
+  s->dead = d; d += n;                                  /* zeros: calloc'd */
   s->x[0] = d; d += m; s->x[1] = d; d += m;
   s->P[0] = d; d += m * m; s->P[1] = d; d += m * m;
   s->Phi[0] = d; d += m * m; s->Phi[1] = d; d += m * m;
@@ -121,13 +123,18 @@ void itogen_force_stream_reset(itogen_force_stream* s) {
   for (int k = 0; k < (s->lag > 0 ? s->lag : 1); ++k) s->index[k] = -1;
 }
 
+void itogen_force_stream_dead_zone(itogen_force_stream* s, const double* dead_zone) {
+  for (int i = 0; i < s->n; ++i) s->dead[i] = dead_zone ? dead_zone[i] : 0;
+}
+
 void itogen_force_stream_free(itogen_force_stream* s) {
   if (!s) return;
   free(s->floor2);            /* the start of the one block of doubles */
   free(s->arg); free(s->res); free(s->iw); free(s->index); free(s);
 }
 
-/* The estimate of tau_ext with covariance Pa (n x n) + diag(floor^2): sigma, chi2, contact. */
+/* The estimate of tau_ext with covariance Pa (n x n) + diag(floor^2): sigma, and the
+ * chi-square test of tau_ext beyond the dead zone (each entry moved towards 0 by it). */
 static void estimate(itogen_force_stream* s, const double* a, const double* Pa,
                      double* tau_ext, double* sigma, double* chi2, int* contact) {
   int n = s->n;
@@ -137,7 +144,8 @@ static void estimate(itogen_force_stream* s, const double* a, const double* Pa,
   for (int i = 0; i < n; ++i) {
     tau_ext[i] = a[i];
     sigma[i] = sqrt(s->cov[i + i * n]);
-    s->y[i] = a[i];
+    double z = s->dead[i];
+    s->y[i] = a[i] > z ? a[i] - z : (a[i] < -z ? a[i] + z : 0);
   }
   if (cholesky(n, s->cov, s->chol)) {
     forward(n, s->chol, s->y);

@@ -53,6 +53,11 @@ int itogen_force_stream_step(itogen_force_stream* s, const double* z, const doub
 int itogen_force_stream_drain(itogen_force_stream* s, long long* sample, double* tau_ext,
                               double* sigma, double* chi2, int* contact);
 
+/* The chi-square test on tau_ext beyond `dead_zone` (n values [N m]; NULL: none, as a new
+ * stream starts): each entry moved towards 0 by its dead zone, 0 within it. The dry friction a
+ * joint can hold when it sticks is not a contact. */
+void itogen_force_stream_dead_zone(itogen_force_stream* s, const double* dead_zone);
+
 /* Forget every sample: the next step is a record's first. */
 void itogen_force_stream_reset(itogen_force_stream* s);
 

@@ -123,6 +123,9 @@ def levels_header(gen, settings: dict, *, source: str) -> str:
              f"#define FORCE_SIGMA_Q {settings['levels'].sigma_q:.17g}",
              f"#define FORCE_SIGMA_F0 {settings['levels'].sigma_f0:.17g}",
              f"static const double FORCE_FLOOR[N] = {_array(settings['floor'])};",
+             "/* The chi-square test's dead zone: the declared dry friction [N m] (0: none). */",
+             f"static const double FORCE_DEAD_ZONE[N] = "
+             f"{_array(settings.get('dead_zone') or [0.0] * n)};",
              "static const char* const FORCE_JOINTS[N] = {"
              + ", ".join(f'"{j}"' for j in joints) + "};"]
     fill = []
@@ -140,10 +143,12 @@ def levels_header(gen, settings: dict, *, source: str) -> str:
               "  const double* fixed[FORCE_SZ_ARG] = {0};",
               "  FORCE_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);",
               "  force_fixed_inputs(fixed);",
-              "  return itogen_force_stream_new(N, FORCE_LAG, FORCE_STEP, ports, sz_arg, sz_res, "
-              "sz_iw, sz_w,",
-              "                                 fixed, FORCE_FLOOR, FORCE_THRESHOLD, "
-              "FORCE_SIGMA_Q, FORCE_SIGMA_F0);", "}", "#endif", ""]
+              "  itogen_force_stream* s = itogen_force_stream_new(",
+              "      N, FORCE_LAG, FORCE_STEP, ports, sz_arg, sz_res, sz_iw, sz_w, fixed, "
+              "FORCE_FLOOR,",
+              "      FORCE_THRESHOLD, FORCE_SIGMA_Q, FORCE_SIGMA_F0);",
+              "  if (s) itogen_force_stream_dead_zone(s, FORCE_DEAD_ZONE);",
+              "  return s;", "}", "#endif", ""]
     return "\n".join(lines)
 
 

@@ -52,7 +52,8 @@ def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None
     """The :class:`ForceObserver`'s settings from a force JSON, for a model of ``joints``:
     its levels, time step, α, the joints' dry friction where it was taken off, and the
     model-error floor of its online estimate (its EKF's at lag 0, where the JSON's lag was
-    another), and the two-mode filter's ``modes`` (None: one mode). ``lag``: seconds, or a
+    another), the χ² test's friction ``dead_zone`` (None: none), and the two-mode filter's
+    ``modes`` (None: one mode). ``lag``: seconds, or a
     duration such as ``"20ms"`` (None: the JSON's)."""
     from itogen.runtime.core.errors import ItogenError
     from itogen.runtime.force.online import lag_samples, parse_lag
@@ -74,7 +75,7 @@ def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None
     if modes is not None:
         modes = Modes(**{key: float(modes[key]) for key in Modes.__dataclass_fields__})
     return {"modes": modes, "dt": dt, "levels": noise_levels(document), "lag": samples,
-            "floor": floor,
+            "floor": floor, "dead_zone": document["contact"].get("dead_zone"),
             "alpha": document["contact"]["alpha"] if alpha is None else float(alpha),
             "coulomb": (np.asarray(friction["declared"], float) if friction.get("modelled")
                         else None)}

@@ -58,3 +58,37 @@ def momentum_residual(moved, u, K_O, *, dt: float):
         integral = integral + dt * (0.5 * (u[k - 1] + u[k]) + r[:, k - 1])
         r[:, k] = K * (moved[k] - integral)
     return r
+
+
+#: The grid over which ``tune`` picks the momentum observers' K_O [1/s] and cutoff [Hz]: up to
+#: K_O Δ = 0.5 and a cutoff of a fifth of the sampling rate at 1 kHz.
+TUNE_K_O = (5.0, 10.0, 25.0, 50.0, 100.0, 200.0, 500.0)
+TUNE_CUTOFF = (5.0, 10.0, 20.0, 50.0, 100.0, 200.0)
+
+
+def tune_momentum_observers(mo_step, p_of, rec, run, settled, *, theta, coulomb=None,
+                            v_eps: float = V_EPS) -> dict:
+    """The momentum observers at their best on this record's truth: K_O (and, on differenced
+    encoders, the cutoff) over :data:`TUNE_K_O` × :data:`TUNE_CUTOFF`, scored by the RMS error
+    in contact, from the settled samples. What the field would reach by hand-tuning, given
+    the truth — the yardstick the stochastic estimates are measured against."""
+    truth = rec.tau_ext[settled]
+    contact = np.linalg.norm(truth, axis=1) > 1e-9
+    gains = np.array(TUNE_K_O)[:, None]
+
+    def score(r):
+        err = r[settled] - truth
+        return float(np.sqrt(np.mean(err[contact] ** 2))) if contact.any() else float(
+            np.sqrt(np.mean(err ** 2)))
+
+    best = {}
+    for cutoff in (None, *TUNE_CUTOFF):
+        q, v = ((run["q"], run["qdot"]) if cutoff is None
+                else (rec.q, lowpass_difference(rec.q, rec.dt, cutoff)))
+        name = "mo_ekf" if cutoff is None else "mo_diff"
+        inputs = momentum_inputs(mo_step, p_of, q, v, rec.tau, theta=theta, coulomb=coulomb,
+                                 v_eps=v_eps)
+        for K_O, r in zip(TUNE_K_O, momentum_residual(*inputs, gains, dt=rec.dt)):
+            if name not in best or score(r) < best[name]["score"]:
+                best[name] = {"score": score(r), "K_O": K_O, "cutoff_hz": cutoff, "r": r}
+    return best

@@ -37,10 +37,21 @@ def parse_lag(text: str) -> float:
     return value / 1000 if match.group(2) == "ms" else value
 
 
-def chi2_contact(tau_ext, cov, *, alpha: float):
-    """Per sample: d = τ̂ᵀ Σ⁻¹ τ̂ above the χ²_n quantile 1 − α (contact), and d."""
+def beyond(tau_ext, dead_zone):
+    """τ̂ less what a dry friction of ``dead_zone`` (per component; None: 0) could hold: each
+    component moved towards 0 by its dead zone, 0 within it."""
+    if dead_zone is None:
+        return tau_ext
+    dead_zone = np.asarray(dead_zone, float)
+    return np.sign(tau_ext) * np.maximum(np.abs(tau_ext) - dead_zone, 0)
+
+
+def chi2_contact(tau_ext, cov, *, alpha: float, dead_zone=None):
+    """Per sample: d = eᵀ Σ⁻¹ e above the χ²_n quantile 1 − α (contact), and d; e is τ̂
+    beyond the ``dead_zone`` (:func:`beyond`)."""
     n = tau_ext.shape[1]
-    d = np.einsum("ki,ki->k", tau_ext, np.linalg.solve(cov, tau_ext[..., None])[..., 0])
+    e = beyond(tau_ext, dead_zone)
+    d = np.einsum("ki,ki->k", e, np.linalg.solve(cov, e[..., None])[..., 0])
     return d > scipy.stats.chi2.ppf(1 - alpha, n), d
 
 
@@ -99,5 +110,6 @@ def online_columns(gen, rec, settings: dict):
         run = run_imm(step, rec.q, rec.tau, modes=settings["modes"], **options)
     tau, cov = online_estimate(run, gen.n, settings["lag"])
     cov = cov + np.diag(np.asarray(settings["floor"], float) ** 2)
-    contact = chi2_contact(tau, cov, alpha=settings["alpha"])[0]
+    contact = chi2_contact(tau, cov, alpha=settings["alpha"],
+                           dead_zone=settings.get("dead_zone"))[0]
     return tau, np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), contact

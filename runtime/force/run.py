@@ -17,7 +17,6 @@ from itogen.runtime.core.loader import load
 from itogen.runtime.force.bag import is_bag, read_joint_state_bag
 from itogen.runtime.force.contact_link import ContactLink, joint_torques, link_forces
 from itogen.runtime.force.ekf import (
-    V_EPS,
     NoiseLevels,
     estimate_noise,
     run_filter,
@@ -25,10 +24,11 @@ from itogen.runtime.force.ekf import (
 )
 from itogen.runtime.force.imm import estimate_modes, run_imm
 from itogen.runtime.force.momentum import (
+    TUNE_CUTOFF,
+    TUNE_K_O,
     lowpass_difference,
-    momentum_inputs,
-    momentum_residual,
     run_momentum_observer,
+    tune_momentum_observers,
 )
 from itogen.runtime.force.online import (
     LAG_S,
@@ -98,40 +98,6 @@ def intervals(flags, t) -> list[list[float]]:
     """[start, end] times of each run of True."""
     edges = np.flatnonzero(np.diff(np.r_[0, flags.astype(int), 0]))
     return [[float(t[a]), float(t[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
-
-
-#: The grid over which ``tune`` picks the momentum observers' K_O [1/s] and cutoff [Hz]: up to
-#: K_O Δ = 0.5 and a cutoff of a fifth of the sampling rate at 1 kHz.
-TUNE_K_O = (5.0, 10.0, 25.0, 50.0, 100.0, 200.0, 500.0)
-TUNE_CUTOFF = (5.0, 10.0, 20.0, 50.0, 100.0, 200.0)
-
-
-def tune_momentum_observers(mo_step, p_of, rec, run, settled, *, theta, coulomb=None,
-                            v_eps: float = V_EPS) -> dict:
-    """The momentum observers at their best on this record's truth: K_O (and, on differenced
-    encoders, the cutoff) over :data:`TUNE_K_O` × :data:`TUNE_CUTOFF`, scored by the RMS error
-    in contact, from the settled samples. What the field would reach by hand-tuning, given
-    the truth — the yardstick the stochastic estimates are measured against."""
-    truth = rec.tau_ext[settled]
-    contact = np.linalg.norm(truth, axis=1) > 1e-9
-    gains = np.array(TUNE_K_O)[:, None]
-
-    def score(r):
-        err = r[settled] - truth
-        return float(np.sqrt(np.mean(err[contact] ** 2))) if contact.any() else float(
-            np.sqrt(np.mean(err ** 2)))
-
-    best = {}
-    for cutoff in (None, *TUNE_CUTOFF):
-        q, v = ((run["q"], run["qdot"]) if cutoff is None
-                else (rec.q, lowpass_difference(rec.q, rec.dt, cutoff)))
-        name = "mo_ekf" if cutoff is None else "mo_diff"
-        inputs = momentum_inputs(mo_step, p_of, q, v, rec.tau, theta=theta, coulomb=coulomb,
-                                 v_eps=v_eps)
-        for K_O, r in zip(TUNE_K_O, momentum_residual(*inputs, gains, dt=rec.dt)):
-            if name not in best or score(r) < best[name]["score"]:
-                best[name] = {"score": score(r), "K_O": K_O, "cutoff_hz": cutoff, "r": r}
-    return best
 
 
 def check_options(*, sigma_q: float | None, K_O: float, cutoff: float, alpha: float,
@@ -242,7 +208,11 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     clock["online_s"] = time.perf_counter() - begin
     e_tau = run["tau_ext"]
     part = slice(None) if contact is None else slice(0, 3)     # a contact link's test: on f
-    flags = {name: chi2_contact(tau[:, part], cov[:, part, part], alpha=alpha)[0]
+    # the joint torques' test is on the torque beyond what the declared dry friction can
+    # hold: a joint that sticks holds up to f_c, which the model's smooth tanh does not know
+    dead = coulomb if contact is None else None
+    flags = {name: chi2_contact(tau[:, part], cov[:, part, part], alpha=alpha,
+                                dead_zone=dead)[0]
              for name, tau, cov in (("ekf", e_tau, e_cov), ("smoother", s_tau, s_cov),
                                     ("online", o_tau, o_cov))}
     convert = force = None
@@ -319,7 +289,8 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                   "v_eps": levels.v_eps if coulomb is not None else None},
         contact={"alpha": alpha, "ekf": intervals(flags["ekf"], rec.t),
                  "smoother": intervals(flags["smoother"], rec.t),
-                 "online": intervals(flags["online"], rec.t), "lag_s": lag},
+                 "online": intervals(flags["online"], rec.t), "lag_s": lag,
+                 "dead_zone": None if dead is None else dead.tolist()},
         timings_s=clock, errors=errors, series=series,
         contact_link=None if contact is None else contact.as_dict())
 

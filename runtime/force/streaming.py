@@ -16,6 +16,7 @@ import numpy as np
 import scipy.stats
 
 from itogen.runtime.force.ekf import NoiseLevels, _shared, start_state, state_size
+from itogen.runtime.force.online import beyond
 
 
 class LagBuffer:
@@ -168,7 +169,7 @@ class _CEngine:
     (one ctypes call a sample) and returns the estimate with its σ and χ²."""
 
     def __init__(self, step, shared: dict, n: int, levels: NoiseLevels, lag: int, floor,
-                 threshold: float):
+                 threshold: float, dead_zone=None):
         import ctypes
         import weakref
 
@@ -189,6 +190,10 @@ class _CEngine:
             levels.sigma_q, levels.sigma_f0)
         if not handle:
             raise MemoryError("itogen_force_stream_new: out of memory")
+        if dead_zone is not None:
+            self._dead = np.ascontiguousarray(dead_zone, float)
+            lib.itogen_force_stream_dead_zone(ctypes.c_void_p(handle), self._dead.ctypes.data_as(
+                ctypes.POINTER(ctypes.c_double)))
         self._finalizer = weakref.finalize(self, lib.itogen_force_stream_free, handle)
         self._lib, self._handle, self.n = lib, handle, n
         self._z, self._tau, self._est, self._sig = (np.empty(n) for _ in range(4))
@@ -233,6 +238,7 @@ def _stream_library(path: str):
     lib.itogen_force_stream_step.restype = i
     lib.itogen_force_stream_drain.restype = i
     lib.itogen_force_stream_reset.restype = None
+    lib.itogen_force_stream_dead_zone.restype = None
     lib.itogen_force_stream_free.restype = None
     lib.itogen_force_stream_free.argtypes = [p]
     return lib
@@ -253,11 +259,12 @@ class ForceObserver:
 
     def __init__(self, step, *, n: int, dt: float, theta, levels: NoiseLevels, lag: int,
                  floor, alpha: float, coulomb=None, rate=None, engine: str = "auto",
-                 contact=None, modes=None):
+                 contact=None, modes=None, dead_zone=None):
         self.n, self.dt, self.lag = n, float(dt), int(lag)
         self.levels, self.alpha, self.contact = levels, float(alpha), contact
         k = 3 if contact is not None else n            # what the χ² test is on: f, or τ_ext
         self.floor = np.asarray(floor, float)[:k]
+        self.dead_zone = None if dead_zone is None else np.asarray(dead_zone, float)
         self.threshold = float(scipy.stats.chi2.ppf(1 - alpha, k))
         m = state_size(step)
         shared = _shared(levels, n, dt, theta, rate, coulomb, k=m - 2 * n,
@@ -284,7 +291,7 @@ class ForceObserver:
             from itogen.runtime.core.compile import LoadError
             try:
                 self._engine = _CEngine(step, shared, n, levels, self.lag, self.floor,
-                                        self.threshold)
+                                        self.threshold, self.dead_zone)
                 self.engine = "c"
             except LoadError:
                 if engine == "c":
@@ -327,7 +334,8 @@ class ForceObserver:
         else:
             sample, tau_ext, cov = found
             cov = cov + self._floor2
-            d = float(tau_ext @ np.linalg.inv(cov) @ tau_ext)
+            e = beyond(tau_ext, self.dead_zone)
+            d = float(e @ np.linalg.inv(cov) @ e)
             sigma, contact = np.sqrt(np.diag(cov)), d > self.threshold
             if self.contact is not None:        # f at the point: τ_ext = J_cᵀ f
                 J = self.contact.jacobians(self._qs.pop(sample)[None])[0]

@@ -201,3 +201,27 @@ def test_ctest_compares_the_c_program_with_python(example, tmp_path):
                            timeout=300)
     assert ctest.returncode == 0, ctest.stdout + ctest.stderr
     assert "100% tests passed" in ctest.stdout
+
+
+def test_the_dead_zone_is_the_batch_tests_in_both_engines(forced):
+    """A friction dead zone in the levels: both engines test τ̂ beyond it, as the batch does
+    (online_columns), and fewer samples are contact than without it."""
+    from itogen.runtime.core.loader import load
+    from itogen.runtime.force.levels import observer_settings
+    from itogen.runtime.force.online import beyond, online_columns
+    from itogen.runtime.force.record import read_force_record
+
+    path, result, _, model = forced
+    document = result.as_dict()
+    document["contact"]["dead_zone"] = [0.25, 0.1]
+    gen = load(str(model))
+    settings = observer_settings(document, JOINTS)
+    tau, sigma, contact = online_columns(gen, read_force_record(path, JOINTS), settings)
+    assert 0 < contact.sum() < result.series["contact"].sum()
+    np.testing.assert_array_equal(beyond(np.array([[0.3, -0.05], [-0.1, -0.4]]), [0.25, 0.1]),
+                                  [[0.3 - 0.25, 0.0], [0.0, -0.4 + 0.1]])
+    for engine in ("c", "python"):
+        obs = itogen.force_observer(PENDULUM, levels=document, engine=engine)
+        _, found = _stream(obs, path)
+        assert [e.contact for e in found] == list(contact), engine
+        np.testing.assert_allclose([e.tau_ext for e in found], tau, rtol=0, atol=1e-10)
