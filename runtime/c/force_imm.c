@@ -72,14 +72,51 @@ static void congruence(int m, const double* F, const double* A, double* out, dou
   }
 }
 
+/* out = (A + A^T) / 2 (m x m). */
+static void symmetric(int m, const double* A, double* out) {
+  for (int j = 0; j < m; ++j)
+    for (int i = 0; i < m; ++i) out[i + j * m] = (A[i + j * m] + A[j + i * m]) / 2;
+}
+
 /* A column-major m x m matrix into a row-major one. */
 static void store(int m, const double* from, double* to) {
   for (int i = 0; i < m; ++i)
     for (int j = 0; j < m; ++j) to[i * m + j] = from[i + j * m];
 }
 
+/* The step's outputs x_post ... S (OUT_X_POST + o, o < 7) into the dense column-major
+ * target[o] (NULL: not wanted) of size[o] entries; an output stored sparse (nonzeros[o] its
+ * nonzeros' dense positions, counts[o] of them) through raw, then scattered. */
+static int call(itogen_casadi_fn step, const double** arg, double** res, long long* iw,
+                double* w, const int* ports, long long sz_res, double* const target[7],
+                const long long size[7], const long long* const nonzeros[7],
+                const long long counts[7], double* raw) {
+  for (long long i = 0; i < sz_res; ++i) res[i] = NULL;
+  double* r = raw;
+  for (int o = 0; o < 7; ++o) {
+    if (!target[o]) continue;
+    if (nonzeros[o]) {
+      res[ports[OUT_X_POST + o]] = r;
+      r += counts[o];
+    } else {
+      res[ports[OUT_X_POST + o]] = target[o];
+    }
+  }
+  int status = step(arg, res, iw, w, 0);
+  r = raw;
+  for (int o = 0; o < 7; ++o) {
+    if (!target[o] || !nonzeros[o]) continue;
+    for (long long i = 0; i < size[o]; ++i) target[o][i] = 0;
+    for (long long i = 0; i < counts[o]; ++i) target[o][nonzeros[o][i]] = r[i];
+    r += counts[o];
+  }
+  return status;
+}
+
 int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
-                         const int ports[ITOGEN_IMM_PORTS], long long sz_arg, long long sz_res,
+                         const int ports[ITOGEN_IMM_PORTS],
+                         const long long* const nonzeros[7], const long long counts[7],
+                         long long sz_arg, long long sz_res,
                          long long sz_iw, long long sz_w, const double* const* fixed,
                          const double* const sigma[2], const double p[4], const double c0[2],
                          const double* x0, const double* P0, long long samples,
@@ -90,7 +127,7 @@ int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
   /* per mode: prior x, P; posterior x, P; next x, P; Phi; nu, S. Then the mixtures and
    * scratch. */
   size_t doubles = 2 * (3 * m + 4 * mm + n + (size_t)n * n) + 3 * m + 2 * mm + n + n * n + n
-                   + 4 * mm + (size_t)(sz_w > 0 ? sz_w : 1);
+                   + 6 * mm + 7 * mm + (size_t)(sz_w > 0 ? sz_w : 1);
   double* d = calloc(doubles, sizeof(double));
   const double** arg = calloc((size_t)(sz_arg > 0 ? sz_arg : 1), sizeof *arg);
   double** res = calloc((size_t)(sz_res > 0 ? sz_res : 1), sizeof *res);
@@ -100,16 +137,21 @@ int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
     return -1;
   }
   double* block = d;
-  double *x[2], *P[2], *xp[2], *Pp[2], *xn[2], *Pn[2], *F[2], *nu[2], *S[2];
+  double *x[2], *P[2], *xp[2], *Pp[2], *F[2], *nu[2], *S[2];
   for (int j = 0; j < 2; ++j) {
     x[j] = d; d += m; P[j] = d; d += mm; xp[j] = d; d += m; Pp[j] = d; d += mm;
-    xn[j] = d; d += m; Pn[j] = d; d += mm; F[j] = d; d += mm; nu[j] = d; d += n;
+    d += m + mm;                                        /* (unused) */
+    F[j] = d; d += mm; nu[j] = d; d += n;
     S[j] = d; d += (size_t)n * n;
   }
   double *xm = d, *Pm = d + m, *diff = d + m + mm, *xs = d + 2 * m + mm;
   double *Ps = d + 3 * m + mm, *L = d + 3 * m + 2 * mm, *y = L + n * n, *nan_z = y + n;
-  double *T = nan_z + n, *Q = T + mm, *Fm = Q + mm, *Pn_mix = Fm + mm;
-  double* w = Pn_mix + mm;
+  double *T = nan_z + n, *Q = T + mm, *Fm = Q + mm, *Pn_mix = Fm + mm, *Qj = Pn_mix + mm;
+  double* zero = Qj + mm;                               /* m x m zeros: calloc'd */
+  double* raw = zero + mm;                              /* the sparse outputs, 7 m x m */
+  double* w = raw + 7 * mm;
+  const long long size[7] = {m, (long long)mm, m, (long long)mm, (long long)mm, n,
+                             (long long)n * n};
   for (int i = 0; i < n; ++i) nan_z[i] = NAN;
   for (long long i = 0; i < sz_arg; ++i) arg[i] = fixed[i];
   for (int j = 0; j < 2; ++j) {
@@ -121,14 +163,10 @@ int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
   for (long long k = 0; k < samples && !status; ++k) {
     double log_l[2];
     for (int j = 0; j < 2 && !status; ++j) {           /* each mode's update with z_k */
-      for (long long i = 0; i < sz_res; ++i) res[i] = NULL;
       arg[ports[IN_Z]] = z + k * n; arg[ports[IN_TAU]] = tau + k * n;
       arg[ports[IN_X]] = x[j]; arg[ports[IN_P]] = P[j]; arg[ports[IN_SIGMA]] = sigma[j];
-      res[ports[OUT_X_POST]] = xp[j]; res[ports[OUT_P_POST]] = Pp[j];
-      res[ports[OUT_NU]] = nu[j]; res[ports[OUT_S]] = S[j];
-      res[ports[OUT_X_NEXT]] = xn[j]; res[ports[OUT_P_NEXT]] = Pn[j];
-      res[ports[OUT_PHI]] = F[j];
-      status = step(arg, res, iw, w, 0);
+      double* const update[7] = {xp[j], Pp[j], NULL, NULL, NULL, nu[j], S[j]};
+      status = call(step, arg, res, iw, w, ports, sz_res, update, size, nonzeros, counts, raw);
       log_l[j] = log_gaussian(n, nu[j], S[j], L, y);
     }
     if (status) break;
@@ -149,20 +187,24 @@ int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
     for (int j = 0; j < 2 && !status; ++j) {           /* each mode's prediction */
       double w0 = p[0 + 2 * j] * u[0] / c[j], w1 = p[1 + 2 * j] * u[1] / c[j];
       mixture(m, w0, w1, xp[0], Pp[0], xp[1], Pp[1], xs, Ps, diff);
-      for (long long i = 0; i < sz_res; ++i) res[i] = NULL;
+      /* from P = 0: the mean, Phi and the noise Qj the prediction adds */
       arg[ports[IN_Z]] = nan_z; arg[ports[IN_TAU]] = tau + k * n;
-      arg[ports[IN_X]] = xs; arg[ports[IN_P]] = Ps; arg[ports[IN_SIGMA]] = sigma[j];
-      res[ports[OUT_X_NEXT]] = x[j]; res[ports[OUT_P_NEXT]] = P[j];
-      res[ports[OUT_PHI]] = F[j];
-      status = step(arg, res, iw, w, 0);
+      arg[ports[IN_X]] = xs; arg[ports[IN_P]] = zero; arg[ports[IN_SIGMA]] = sigma[j];
+      double* const predict[7] = {NULL, NULL, x[j], Qj, F[j], NULL, NULL};
+      status = call(step, arg, res, iw, w, ports, sz_res, predict, size, nonzeros, counts, raw);
       if (status) break;
-      congruence(m, F[j], Ps, T, diff);              /* the noise it added: P- - F Ps F^T */
-      for (size_t i = 0; i < mm; ++i) Q[i] += c[j] * (P[j][i] - T[i]);
+      congruence(m, F[j], Ps, T, diff);              /* P- = F Ps F^T + Qj */
+      for (size_t i = 0; i < mm; ++i) {
+        T[i] += Qj[i];
+        Q[i] += c[j] * Qj[i];
+      }
+      symmetric(m, T, P[j]);
     }
     if (status) break;
     for (size_t i = 0; i < mm; ++i) Fm[i] = c[0] * F[0][i] + c[1] * F[1][i];
-    congruence(m, Fm, Pm, Pn_mix, diff);
-    for (size_t i = 0; i < mm; ++i) Pn_mix[i] += Q[i];
+    congruence(m, Fm, Pm, T, diff);
+    for (size_t i = 0; i < mm; ++i) T[i] += Q[i];
+    symmetric(m, T, Pn_mix);
     if (x_next)
       for (int i = 0; i < m; ++i) x_next[k * m + i] = c[0] * x[0][i] + c[1] * x[1][i];
     if (P_next) store(m, Pn_mix, P_next + k * mm);

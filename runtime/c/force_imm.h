@@ -18,7 +18,9 @@ typedef int (*itogen_casadi_fn)(const double** arg, double** res, long long* iw,
 enum { ITOGEN_IMM_PORTS = 12 };
 
 /* The two-mode filter of state size m over `samples` samples of n joints. `step`: the
- * generated force step, with work sizes sz_arg, sz_res, sz_iw, sz_w; `fixed`: sz_arg
+ * generated force step, with work sizes sz_arg, sz_res, sz_iw, sz_w; nonzeros[o] and
+ * counts[o]: where its output o (x_post ... S, in the ports' order) is stored sparse, the
+ * dense column-major positions of its nonzeros and their number (NULL: dense); `fixed`: sz_arg
  * pointers to its inputs that every sample shares (those of the ports above are not read).
  * sigma[j]: the step's sigma_f in mode j (0 free, 1 contact); p: the 2 x 2 transition
  * matrix (column-major; p[i + 2 j], mode i to mode j), c0 the modes' probabilities at the
@@ -30,7 +32,9 @@ enum { ITOGEN_IMM_PORTS = 12 };
  * the modes' mean, weighted as the prediction). Returns 0, -1 where memory runs out, or the
  * step's nonzero status negated. */
 int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
-                         const int ports[ITOGEN_IMM_PORTS], long long sz_arg, long long sz_res,
+                         const int ports[ITOGEN_IMM_PORTS],
+                         const long long* const nonzeros[7], const long long counts[7],
+                         long long sz_arg, long long sz_res,
                          long long sz_iw, long long sz_w, const double* const* fixed,
                          const double* const sigma[2], const double p[4], const double c0[2],
                          const double* x0, const double* P0, long long samples,

@@ -161,9 +161,11 @@ class FastFunction(_Ports):
         spec = (ctypes.cast(symbol, ctypes.c_void_p).value,
                 tuple(r * c for r, c in self.in_shapes), tuple(outputs),
                 *(s.value for s in sizes))
-        # for C that calls the function itself (runtime/c/force_stream.c): its address, and
-        # its work sizes sz_arg, sz_res, sz_iw, sz_w
+        # for C that calls the function itself (runtime/c/force_stream.c): its address, its
+        # work sizes sz_arg, sz_res, sz_iw, sz_w, and where each output is stored sparse, the
+        # dense column-major positions of its nonzeros (None: dense)
         self.address, self.work_sizes = spec[0], tuple(s.value for s in sizes)
+        self.out_nonzeros = tuple(o[2] for o in outputs)
         if isinstance(self, _Kernel):
             extension().Kernel.__init__(self, *spec)
             self.backend, self._kernel = "extension", self

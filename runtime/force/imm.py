@@ -11,8 +11,8 @@ The modes switch as a Markov chain of mean dwell times ``free_dwell_s`` and
    likelihood Λ_j gives the mode probabilities μ_j ∝ Λ_j c_j (c: the predicted ones);
 2. the estimate is the mixture Σ μ_j x̂_j, its covariance the mixture's;
 3. each mode's filter restarts from the mixture of the posteriors weighted by the
-   probabilities of switching into it, and predicts with its own σ_f (the step with its update
-   skipped).
+   probabilities of switching into it, and predicts with its own σ_f: the step, its update
+   skipped, from P = 0 gives the mean, Φ and the noise Q_j, and P⁻ = Φ P₀ Φᵀ + Q_j.
 
 The record's likelihood, Σ_k log Σ_j c_j Λ_j, is what the four levels are fitted by (the noise
 levels σ_q, σ_w, σ_f and v_ε come from the one-mode fit before). The smoother and the fixed
@@ -118,6 +118,7 @@ class ImmFilter:
             args[at["sigma_f"]] = sigma
             self._args.append(args)
         self._skip = np.full(n, np.nan)           # the encoders of a prediction alone
+        self._zero = np.zeros((self.m, self.m), order="F")
         self._x = None
 
     def sample(self, z, tau) -> dict:
@@ -125,7 +126,7 @@ class ImmFilter:
         Returns the mixture's ``x_post`` and ``P_post``; its prediction as the smoother takes
         it: ``x_next`` the modes' predictions weighted by their probabilities c, ``Phi`` their
         transitions likewise, and ``P_next`` = Φ P⁺ Φᵀ + Σ_j c_j Q_j, Q_j the noise that mode
-        j's prediction added (its P⁻ − Φ_j P₀ⱼ Φ_jᵀ): the covariance of a one-mode model
+        j's prediction adds (the step's P⁻ from P = 0): the covariance of a one-mode model
         whose noise is the modes' mean, which is ≥ Φ P⁺ Φᵀ, so that the smoother's
         covariances stay positive (the mixture's own predicted covariance need not be);
         the contact mode's probability ``mu``; and ``nll``, −log of the encoders' likelihood
@@ -159,18 +160,19 @@ class ImmFilter:
         x_next, Phi, noise = [], [], 0.0
         for j, args in enumerate(self._args):
             x0, P0 = _mixture(self.p[:, j] * mu / self.c[j], post, P_post)
+            # the step from P = 0 gives the prediction's mean, Φ and the noise Q it adds
             args[at["z"]], args[at["tau"]] = self._skip, tau
-            args[at["x_hat"]], args[at["P"]] = x0, np.asfortranarray(P0)
+            args[at["x_hat"]], args[at["P"]] = x0, self._zero
             out = self._step.call(tuple(args))
             x_next.append(out[o["x_next"]])
-            self._P[j] = np.asfortranarray(out[o["P_next"]])
             Phi.append(out[o["Phi"]])
-            # the process noise this mode's prediction added: P⁻ − Φ P₀ Φᵀ
-            noise = noise + self.c[j] * (self._P[j] - Phi[j] @ P0 @ Phi[j].T)
+            Q = out[o["P_next"]]
+            self._P[j] = np.asfortranarray(_symmetric(Phi[j] @ P0 @ Phi[j].T + Q))
+            noise = noise + self.c[j] * Q
         self._x = x_next
         Phi_mix = self.c[0] * Phi[0] + self.c[1] * Phi[1]
         x_mix = self.c[0] * x_next[0] + self.c[1] * x_next[1]
-        P_mix = Phi_mix @ Pm @ Phi_mix.T + noise
+        P_mix = _symmetric(Phi_mix @ Pm @ Phi_mix.T + noise)
         return {"x_post": x_post, "P_post": Pm, "x_next": x_mix, "P_next": P_mix,
                 "Phi": Phi_mix, "mu": float(mu[1]), "nll": nll}
 
@@ -187,11 +189,14 @@ class ImmFilter:
             z, tau, x0, np.asfortranarray(P0), self.p.T.ravel(), self.c0)]
         ports = (ctypes.c_int * 12)(*[step.in_names.index(k) for k in IMM_INPUTS],
                                     *[step.out_names.index(k) for k in IMM_OUTPUTS])
+        sparse = [step.out_nonzeros[step.out_names.index(k)] for k in IMM_OUTPUTS]
+        nonzeros = [None if s is None else np.asarray(s, np.int64) for s in sparse]
+        counts = (ctypes.c_longlong * 7)(*[0 if s is None else len(s) for s in sparse])
         nll = ctypes.c_double()
         pointer = ctypes.c_void_p
         status = lib.itogen_force_imm_run(
-            n, m, pointer(step.address), ports, *(ctypes.c_longlong(v) for v in
-                                                   step.work_sizes),
+            n, m, pointer(step.address), ports, _pointers(nonzeros), counts,
+            *(ctypes.c_longlong(v) for v in step.work_sizes),
             _pointers(fixed), _pointers(sigmas), pointer(arrays[4].ctypes.data),
             pointer(arrays[5].ctypes.data), pointer(arrays[2].ctypes.data),
             pointer(arrays[3].ctypes.data), ctypes.c_longlong(len(z)),
@@ -207,6 +212,10 @@ def _pointers(arrays):
 
     return (ctypes.c_void_p * max(len(arrays), 1))(*[
         None if a is None else a.ctypes.data for a in arrays])
+
+
+def _symmetric(A):
+    return (A + A.T) / 2
 
 
 def _log_gaussians(nu, S) -> np.ndarray:

@@ -177,3 +177,24 @@ def test_the_c_example_refuses_the_modes_levels_in_one_line(imm_result, record_f
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "--imm" in lines[0], proc.stderr
     assert not (tmp_path / "example").exists()
+
+
+def test_a_contact_links_two_modes_in_c_are_the_python_filter(pendulum):
+    """The contact link's step stores Φ sparse: the C loop scatters it as the fast call does."""
+    from itogen.runtime.core.urdf import contact_link_library
+    from itogen.runtime.force.contact_link import ContactLink
+
+    gen, z, tau, _ = pendulum
+    link = ContactLink("link2", (0.1, 0.0, 0.0), str(contact_link_library(PENDULUM, "link2")))
+    step, _ = link.steps(0)
+    assert any(nz is not None for nz in step.out_nonzeros)
+    levels = NoiseLevels(sigma_q=SIGMA_Q, sigma_w=1e-4, sigma_f=(0.5, 0.5, 0.5),
+                         sigma_f0=(1.0, 1.0, 1.0, 0.0, 0.0), sigma_m=0.05)
+    kw = {"dt": 1e-3, "theta": gen.theta_nominal, "levels": levels, "keep": True,
+          "modes": Modes(0.1, 8.0, 0.3, 0.01), "extra": {"point": np.array([0.1, 0.0, 0.0])}}
+    python = run_imm(step, z[:400], tau[:400], engine="python", **kw)
+    c = run_imm(step, z[:400], tau[:400], engine="c", **kw)
+    assert c["nll"] == pytest.approx(python["nll"], rel=1e-12)
+    for key, value in python["kept"].items():
+        np.testing.assert_allclose(c["kept"][key], value, rtol=0,
+                                   atol=1e-11 * np.abs(value).max(), err_msg=key)
