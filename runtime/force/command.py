@@ -82,6 +82,12 @@ def run_force(args) -> int:
     model, link, data, lag, contact = args.model, None, args.data, parse_lag(args.lag), None
     job.check_options(sigma_q=args.sigma_q, K_O=args.k_o, cutoff=args.cutoff, alpha=args.alpha,
                       lag=lag)
+    if args.imm and args.contact_link:
+        # measured on 11 MuJoCo records: with a contact link the two modes' σ band and χ²
+        # test went wrong (docs/force.md)
+        raise ItogenError("--imm takes the joint torques' observer, not --contact-link: with a "
+                          "contact link the two modes' σ band and contact test came out wrong "
+                          "(docs/force.md, 'Two modes')")
     if args.urdf:
         from itogen.runtime.core.urdf import (
             generated_for_urdf,

@@ -140,7 +140,8 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     at that link's point (:mod:`runtime.force.contact_link`), its estimates turned into joint
     torques, its χ² test on the force. ``imm``: the filter of two modes, free and contact
     (:mod:`runtime.force.imm`), their levels fitted after the noise levels; the smoother and the
-    online estimate run on its record.
+    online estimate run on its record (with a ``contact`` link too, its σ band and χ² test
+    measured wrong: `itogen force` refuses the two together).
     Returns the summary (``levels``, ``contact``, ``errors`` when the record has the truth,
     ``timings_s``) and the arrays force.csv is written from (``series``)."""
     check_options(sigma_q=sigma_q, K_O=K_O, cutoff=cutoff, alpha=alpha, lag=lag)

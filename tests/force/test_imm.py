@@ -198,3 +198,11 @@ def test_a_contact_links_two_modes_in_c_are_the_python_filter(pendulum):
     for key, value in python["kept"].items():
         np.testing.assert_allclose(c["kept"][key], value, rtol=0,
                                    atol=1e-11 * np.abs(value).max(), err_msg=key)
+
+
+def test_two_modes_with_a_contact_link_are_refused_in_one_line(record_file, tmp_path):  # noqa: F811
+    proc = run_itogen("force", "--urdf", PENDULUM, "--data", record_file, "--imm",
+                      "--contact-link", "link2", cwd=tmp_path)
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--contact-link" in lines[0], proc.stderr
