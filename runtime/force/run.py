@@ -15,6 +15,7 @@ import numpy as np
 from itogen.runtime.core.errors import ItogenError, require_positive
 from itogen.runtime.core.loader import load
 from itogen.runtime.force.bag import is_bag, read_joint_state_bag
+from itogen.runtime.force.bands import calibrated_bands, model_error_floor
 from itogen.runtime.force.contact_link import ContactLink, joint_torques, link_forces
 from itogen.runtime.force.ekf import (
     NoiseLevels,
@@ -32,7 +33,6 @@ from itogen.runtime.force.momentum import (
 )
 from itogen.runtime.force.online import (
     LAG_S,
-    chi2_contact,
     lag_errors,
     lag_samples,
     online_estimate,
@@ -76,22 +76,6 @@ def fit_windows(samples: int, *, total: int = FIT_SAMPLES,
 #: knowing nothing of q̇ and τ_ext (measured on the double pendulum: the EKF's false force is
 #: 0.037 N·m RMS over its first 0.5 s, 0.011 from 0.05 s on).
 SETTLE_S = 0.1
-
-
-def model_error_floor(tau_ext, cov) -> np.ndarray:
-    """σ_m per joint [N·m]: the torque the model does not explain in free motion — dry friction
-    that holds a joint at a reversal where the smooth tanh lets go, an integrator's or an
-    inertia's error — which the filter follows as τ_ext and its covariance does not know of.
-
-    In free motion τ̂_i = ε + m, the filter's error ε ~ N(0, Σ_ii) and the model's m: σ_m² is
-    the robust variance of τ̂_i over the record, (1.4826 · median |τ̂_i − median τ̂_i|)², less
-    the median Σ_ii (0 where that is larger). The median ignores the contact as long as the
-    arm is free for most of the record; the record calibrates the band as one would calibrate
-    a detector's threshold on a free-motion run before using it online."""
-    centred = tau_ext - np.median(tau_ext, axis=0)
-    spread = (1.4826 * np.median(np.abs(centred), axis=0)) ** 2
-    variance = np.median(np.diagonal(cov, axis1=1, axis2=2), axis=0)
-    return np.sqrt(np.clip(spread - variance, 0, None))
 
 
 def intervals(flags, t) -> list[list[float]]:
@@ -193,29 +177,24 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
     clock["ekf_s"] = time.perf_counter() - begin
     begin = time.perf_counter()
     s_tau, _, s_cov = smooth_with_covariance(run, n)   # σ: from s_cov with its floor
-    # the model's error in free motion, added to each band (the filter's own covariance
-    # knows only the noise): what the χ² test, the σ columns and the link's force use
-    floors = {"ekf": model_error_floor(run["tau_ext"], run["cov"]),
-              "smoother": model_error_floor(s_tau, s_cov)}
-    e_cov = run["cov"] + np.diag(floors["ekf"] ** 2)
-    s_cov = s_cov + np.diag(floors["smoother"] ** 2)
-    e_sigma, s_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2)) for c in (e_cov, s_cov))
     clock["smoother_s"] = time.perf_counter() - begin
     begin = time.perf_counter()
     o_tau, o_cov = online_estimate(run, n, lag_samples(lag, rec.dt))
-    floors["online"] = model_error_floor(o_tau, o_cov)
-    o_cov = o_cov + np.diag(floors["online"] ** 2)
-    o_sigma = np.sqrt(np.diagonal(o_cov, axis1=1, axis2=2))
     clock["online_s"] = time.perf_counter() - begin
     e_tau = run["tau_ext"]
-    part = slice(None) if contact is None else slice(0, 3)     # a contact link's test: on f
-    # the joint torques' test is on the torque beyond what the declared dry friction can
-    # hold: a joint that sticks holds up to f_c, which the model's smooth tanh does not know
+    # the model's error in free motion, added to each band (the filter's own covariance
+    # knows only the noise): what the χ² test, the σ columns and the link's force use. The
+    # test of the joint torques is on the torque beyond what the declared dry friction can
+    # hold: a joint that sticks holds up to f_c, which the model's smooth tanh does not know;
+    # a contact link's test is on f
     dead = coulomb if contact is None else None
-    flags = {name: chi2_contact(tau[:, part], cov[:, part, part], alpha=alpha,
-                                dead_zone=dead)[0]
-             for name, tau, cov in (("ekf", e_tau, e_cov), ("smoother", s_tau, s_cov),
-                                    ("online", o_tau, o_cov))}
+    floors, covs, flags, free = calibrated_bands(
+        {"ekf": (e_tau, run["cov"]), "smoother": (s_tau, s_cov), "online": (o_tau, o_cov)},
+        dt=rec.dt, alpha=alpha, part=slice(None) if contact is None else slice(0, 3),
+        dead_zone=dead)
+    e_cov, s_cov, o_cov = covs["ekf"], covs["smoother"], covs["online"]
+    e_sigma, s_sigma, o_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2))
+                                 for c in (e_cov, s_cov, o_cov))
     convert = force = None
     if contact is not None:    # the estimates of f as external torques, Cov τ = J_cᵀ Σ_f J_c
         jacobians = contact.jacobians(run["q"])
@@ -267,7 +246,8 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                                {name: f[settled] for name, f in flags.items()})
         errors = {"from_t": float(rec.t[0] + SETTLE_S), **found_errors,
                   "against_mo_diff": ratios_to_mo(found_errors),
-                  "by_lag": lag_errors(run, n, rec.dt, rec.tau_ext, settled, model_error_floor,
+                  "by_lag": lag_errors(run, n, rec.dt, rec.tau_ext, settled,
+                                     lambda tau, cov: model_error_floor(tau, cov, free),
                                        {None: (s_tau, s_sigma), 0.0: (e_tau, e_sigma),
                                         lag: (o_tau, o_sigma)}, convert=convert)}
     return ForceResult(
