@@ -124,9 +124,8 @@ int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
                          double* x_post, double* P_post, double* x_next, double* P_next,
                          double* Phi) {
   size_t mm = (size_t)m * m;
-  /* per mode: prior x, P; posterior x, P; next x, P; Phi; nu, S. Then the mixtures and
-   * scratch. */
-  size_t doubles = 2 * (3 * m + 4 * mm + n + (size_t)n * n) + 3 * m + 2 * mm + n + n * n + n
+  /* per mode: prior x, P; posterior x, P; Phi; nu, S. Then the mixtures and scratch. */
+  size_t doubles = 2 * (2 * m + 3 * mm + n + (size_t)n * n) + 3 * m + 2 * mm + n + n * n + n
                    + 6 * mm + 7 * mm + (size_t)(sz_w > 0 ? sz_w : 1);
   double* d = calloc(doubles, sizeof(double));
   const double** arg = calloc((size_t)(sz_arg > 0 ? sz_arg : 1), sizeof *arg);
@@ -140,7 +139,6 @@ int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
   double *x[2], *P[2], *xp[2], *Pp[2], *F[2], *nu[2], *S[2];
   for (int j = 0; j < 2; ++j) {
     x[j] = d; d += m; P[j] = d; d += mm; xp[j] = d; d += m; Pp[j] = d; d += mm;
-    d += m + mm;                                        /* (unused) */
     F[j] = d; d += mm; nu[j] = d; d += n;
     S[j] = d; d += (size_t)n * n;
   }

@@ -127,6 +127,13 @@ def filter_nll(chunked, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=N
     return total
 
 
+def innovation_nll(nu, S) -> float:
+    """−log N(ν; 0, S) of one innovation."""
+    c = np.linalg.cholesky(S)
+    w = np.linalg.solve(c, nu)
+    return np.log(np.diag(c)).sum() + 0.5 * w @ w + 0.5 * len(nu) * np.log(2 * np.pi)
+
+
 def run_filter(step, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None,
                coulomb=None, keep: bool = False, extra=None) -> dict:
     """The force observer over a record (rows: samples; z the encoder positions, τ the
@@ -149,9 +156,7 @@ def run_filter(step, z, tau, *, dt: float, theta, levels: NoiseLevels, rate=None
         state[k], cov[k] = post, P_post[2 * n:, 2 * n:]
         if k:                                    # the first sample has no prediction
             nu, S = np.asarray(out["nu"]).ravel(), np.asarray(out["S"])
-            c = np.linalg.cholesky(S)
-            w = np.linalg.solve(c, nu)
-            nll += np.log(np.diag(c)).sum() + 0.5 * w @ w + 0.5 * n * np.log(2 * np.pi)
+            nll += innovation_nll(nu, S)
         x, P = np.asarray(out["x_next"]).ravel(), np.asarray(out["P_next"])
         if keep:
             for key in KEPT:

@@ -33,6 +33,7 @@ from itogen.runtime.force.ekf import (
     KEPT,
     NoiseLevels,
     _shared,
+    innovation_nll,
     maximum_likelihood,
     start_state,
     state_size,
@@ -137,16 +138,15 @@ class ImmFilter:
             x, P = start_state(np.asarray(z, float)[None], self.levels, n, self.m)
             self._x, self.c = [x, x.copy()], self.c0
             self._P = [np.asfortranarray(P), np.asfortranarray(P)]
-        post, P_post, nu, S = [], [], [], []
+        post, P_post, log_l = [], [], np.empty(2)
         for j, args in enumerate(self._args):
             args[at["z"]], args[at["tau"]] = z, tau
             args[at["x_hat"]], args[at["P"]] = self._x[j], self._P[j]
             out = self._step.call(tuple(args))
             post.append(out[o["x_post"]])
             P_post.append(out[o["P_post"]])
-            nu.append(out[o["nu"]])
-            S.append(out[o["S"]])
-        log_l = _log_gaussians(np.array(nu), np.array(S))
+            nu = out[o["nu"]]                   # not finite: an encoder reading lost
+            log_l[j] = -innovation_nll(nu, out[o["S"]]) if np.all(np.isfinite(nu)) else -np.inf
         nll = 0.0
         if first or not np.all(np.isfinite(log_l)):
             mu = self.c
@@ -216,16 +216,6 @@ def _pointers(arrays):
 
 def _symmetric(A):
     return (A + A.T) / 2
-
-
-def _log_gaussians(nu, S) -> np.ndarray:
-    """log N(ν_j; 0, S_j) of each row j (−∞ for a non-finite ν: an encoder reading lost)."""
-    if not np.all(np.isfinite(nu)):
-        return np.full(len(nu), -np.inf)
-    c = np.linalg.cholesky(S)
-    w = np.linalg.solve(c, nu[..., None])[..., 0]
-    return -(np.log(np.diagonal(c, axis1=1, axis2=2)).sum(axis=1) + 0.5 * (w * w).sum(axis=1)
-             + 0.5 * nu.shape[1] * np.log(2 * np.pi))
 
 
 def _mixture(weights, means, covs):

@@ -17,6 +17,7 @@ from collections import deque
 import numpy as np
 
 from itogen.runtime.force.imm import ImmFilter
+from itogen.runtime.force.smoother import rts_step
 
 
 class ImmEngine:
@@ -33,7 +34,8 @@ class ImmEngine:
 
     def reset(self) -> None:
         self._filter = ImmFilter(self._step, **self._options)
-        # (x⁺, P⁺, x⁻, P⁻, C) of the last lag + 1 samples, C = P⁺ Φᵀ (P⁻)⁻¹ the smoother's gain
+        # (x⁺, P⁺, x⁻, P⁻, C) of the last lag + 1 samples, C = P⁺ Φᵀ (P⁻)⁻¹ the smoother's gain,
+        # in rts_step's order
         self._window: deque = deque(maxlen=self.lag + 1)
         self._count = 0
 
@@ -59,9 +61,6 @@ class ImmEngine:
         window = self._window
         x_s, P_s = window[-1][0].copy(), window[-1][1].copy()
         for j in range(len(window) - 2, i - 1, -1):
-            x_post, P_post, x_next, P_next, C = window[j]
-            x_s = x_post + C @ (x_s - x_next)
-            P = P_post + C @ (P_s - P_next) @ C.T
-            P_s = (P + P.T) / 2
+            x_s, P_s = rts_step(*window[j], x_s, P_s)
         kept = self.kept
         return self._count - len(window) + i, x_s[kept], P_s[kept, kept]

@@ -281,7 +281,7 @@ def fit_modes(step, gen, contact, rec, windows, **levels) -> dict:
     (the model's, or the contact link's), the noise levels held."""
     from itogen.runtime.core.threads import threads_available
 
-    spares = [contact.steps(1)[0] if contact is not None
+    spares = [contact.steps(0)[0] if contact is not None
               else gen.fast("force_observer_step", fresh=True)
               for _ in range(threads_available() - 1 if gen.compiled else 0)]
     return estimate_modes([step, *spares], rec.q, rec.tau, dt=rec.dt, windows=windows,

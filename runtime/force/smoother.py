@@ -36,10 +36,17 @@ def rts(x_post, P_post, x_prior, P_prior, Phi):
     for k in range(len(x_post) - 2, -1, -1):
         factor = scipy.linalg.cho_factor(P_prior[k])
         C = scipy.linalg.cho_solve(factor, Phi[k] @ P_post[k]).T       # P⁺Φᵀ(P⁻)⁻¹
-        x_s[k] = x_post[k] + C @ (x_s[k + 1] - x_prior[k])
-        P = P_post[k] + C @ (P_s[k + 1] - P_prior[k]) @ C.T
-        P_s[k] = (P + P.T) / 2
+        x_s[k], P_s[k] = rts_step(x_post[k], P_post[k], x_prior[k], P_prior[k], C, x_s[k + 1],
+                                  P_s[k + 1])
     return x_s, P_s
+
+
+def rts_step(x_post, P_post, x_prior, P_prior, C, x_next, P_next):
+    """One step back of the RTS recursion: sample k's smoothed mean and covariance from
+    k + 1's (``x_next``, ``P_next``), with the gain C = P⁺_k Φ_kᵀ (P⁻_{k+1})⁻¹ (symmetrised)."""
+    x = x_post + C @ (x_next - x_prior)
+    P = P_post + C @ (P_next - P_prior) @ C.T
+    return x, (P + P.T) / 2
 
 
 def fixed_lag(x_post, P_post, x_prior, P_prior, Phi, lag: int):
