@@ -48,7 +48,8 @@ def force_stream_figures(folder: Path, *, samples: int, repeats: int) -> dict:
         with tempfile.TemporaryDirectory(prefix="itogen-stream-") as tmp:
             tmp = Path(tmp)
             (tmp / "force_levels.h").write_text(levels_header(gen, settings, source="the bench"))
-            for name in ("force_stream.c", "force_stream.h", "stream_count.c"):
+            for name in ("force_stream.c", "force_stream.h", "force_imm.c", "force_imm.h",
+                         "stream_count.c"):
                 shutil.copyfile(SOURCES / name, tmp / name)
             for header in {group_file(gen)[:-2] + ".h", "kernels.h"}:
                 if (folder / header).is_file():
@@ -59,7 +60,8 @@ def force_stream_figures(folder: Path, *, samples: int, repeats: int) -> dict:
             native = [NATIVE] if Toolchain.find().takes(NATIVE) else []   # as its Makefile
             subprocess.run([cc, *CFLAGS.split(), *native, "-o", str(exe),
                             str(tmp / "stream_count.c"),
-                            str(tmp / "force_stream.c"), *map(str, sources), "-lm"],
+                            str(tmp / "force_stream.c"), str(tmp / "force_imm.c"),
+                            *map(str, sources), "-lm"],
                            check=True, capture_output=True)
             out["force_stream_ns"] = statistics.median(float(subprocess.run(
                 [str(exe), str(samples)], capture_output=True, text=True, check=True).stdout)

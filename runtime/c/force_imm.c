@@ -56,18 +56,27 @@ static void mixture(int m, double w0, double w1, const double* a, const double* 
       cov[i + j * m] = w0 * A[i + j * m] + w1 * B[i + j * m] + w * d[i] * d[j];
 }
 
-/* out = F A F^T (m x m, column-major; A symmetric), by rows of F A; row: m scratch. */
-static void congruence(int m, const double* F, const double* A, double* out, double* row) {
-  for (int i = 0; i < m; ++i) {
-    for (int c = 0; c < m; ++c) {                      /* row = (F A)(i, :) */
-      double v = 0;
-      for (int k = 0; k < m; ++k) v += F[i + k * m] * A[k + c * m];
-      row[c] = v;
+/* out = F A F^T (m x m, column-major): FA = F A column by column (FA(:, c) = sum_k A(k, c)
+ * F(:, k)), then out(:, j) = sum_k F(j, k) FA(:, k) over F's nonzeros (Phi's tau_ext rows are
+ * diagonal): inner loops down columns, which the compiler vectorises. FA: m x m scratch. */
+static void congruence(int m, const double* F, const double* A, double* out, double* FA) {
+  for (int c = 0; c < m; ++c) {
+    double* t = FA + (size_t)c * m;
+    for (int i = 0; i < m; ++i) t[i] = 0;
+    for (int k = 0; k < m; ++k) {
+      double a = A[k + (size_t)c * m];
+      const double* f = F + (size_t)k * m;
+      for (int i = 0; i < m; ++i) t[i] += a * f[i];
     }
-    for (int j = 0; j < m; ++j) {                      /* out(i, j) = row . F(j, :) */
-      double v = 0;
-      for (int c = 0; c < m; ++c) v += row[c] * F[j + c * m];
-      out[i + j * m] = v;
+  }
+  for (int j = 0; j < m; ++j) {
+    double* o = out + (size_t)j * m;
+    for (int i = 0; i < m; ++i) o[i] = 0;
+    for (int k = 0; k < m; ++k) {
+      double v = F[j + (size_t)k * m];
+      if (v == 0) continue;
+      const double* t = FA + (size_t)k * m;
+      for (int i = 0; i < m; ++i) o[i] += v * t[i];
     }
   }
 }
@@ -113,6 +122,147 @@ static int call(itogen_casadi_fn step, const double** arg, double** res, long lo
   return status;
 }
 
+struct itogen_imm {
+  int n, m;
+  itogen_casadi_fn step;
+  int ports[ITOGEN_IMM_PORTS];
+  const long long* nonzeros[7];
+  long long counts[7], size[7], sz_res;
+  const double** arg;
+  double** res;
+  long long* iw;
+  double* block;              /* the one allocation of doubles, below */
+  const double* sigma[2];
+  double p[4], c0[2], c[2];
+  double *x[2], *P[2], *xp[2], *Pp[2], *F[2], *nu[2], *S[2];
+  double *xm, *Pm, *diff, *xs, *Ps, *L, *y, *nan_z, *T, *Q, *Fm, *Pn, *xn, *Qj, *zero, *FA;
+  double *raw, *w;
+  long long count;
+};
+
+itogen_imm* itogen_imm_new(int n, int m, itogen_casadi_fn step,
+                           const int ports[ITOGEN_IMM_PORTS],
+                           const long long* const nonzeros[7], const long long counts[7],
+                           long long sz_arg, long long sz_res, long long sz_iw, long long sz_w,
+                           const double* const* fixed, const double* const sigma[2],
+                           const double p[4], const double c0[2]) {
+  size_t mm = (size_t)m * m;
+  /* per mode: prior x, P; posterior x, P; Phi; nu, S. Then the mixtures and scratch. */
+  size_t doubles = 2 * (2 * m + 3 * mm + n + (size_t)n * n) + 4 * m + 2 * mm + n + n * n + n
+                   + 7 * mm + 7 * mm + (size_t)(sz_w > 0 ? sz_w : 1);
+  itogen_imm* f = calloc(1, sizeof *f);
+  double* d = f ? calloc(doubles, sizeof(double)) : NULL;
+  const double** arg = f ? calloc((size_t)(sz_arg > 0 ? sz_arg : 1), sizeof *arg) : NULL;
+  double** res = f ? calloc((size_t)(sz_res > 0 ? sz_res : 1), sizeof *res) : NULL;
+  long long* iw = f ? calloc((size_t)(sz_iw > 0 ? sz_iw : 1), sizeof *iw) : NULL;
+  if (!f || !d || !arg || !res || !iw) {
+    free(d); free(arg); free(res); free(iw); free(f);
+    return NULL;
+  }
+  f->n = n; f->m = m; f->step = step; f->sz_res = sz_res;
+  memcpy(f->ports, ports, sizeof f->ports);
+  for (int o = 0; o < 7; ++o) {
+    f->nonzeros[o] = nonzeros ? nonzeros[o] : NULL;
+    f->counts[o] = counts ? counts[o] : 0;
+  }
+  f->size[0] = m; f->size[1] = (long long)mm; f->size[2] = m; f->size[3] = (long long)mm;
+  f->size[4] = (long long)mm; f->size[5] = n; f->size[6] = (long long)n * n;
+  f->arg = arg; f->res = res; f->iw = iw; f->block = d;
+  for (long long i = 0; i < sz_arg; ++i) arg[i] = fixed[i];
+  f->sigma[0] = sigma[0]; f->sigma[1] = sigma[1];
+  memcpy(f->p, p, sizeof f->p);
+  f->c0[0] = c0[0]; f->c0[1] = c0[1];
+  for (int j = 0; j < 2; ++j) {
+    f->x[j] = d; d += m; f->P[j] = d; d += mm; f->xp[j] = d; d += m; f->Pp[j] = d; d += mm;
+    f->F[j] = d; d += mm; f->nu[j] = d; d += n;
+    f->S[j] = d; d += (size_t)n * n;
+  }
+  f->xm = d; d += m; f->Pm = d; d += mm; f->diff = d; d += m; f->xs = d; d += m;
+  f->xn = d; d += m; f->Ps = d; d += mm;
+  f->L = d; d += (size_t)n * n; f->y = d; d += n; f->nan_z = d; d += n;
+  f->T = d; d += mm; f->Q = d; d += mm; f->Fm = d; d += mm; f->Pn = d; d += mm;
+  f->Qj = d; d += mm; f->zero = d; d += mm;           /* m x m zeros: calloc'd */
+  f->FA = d; d += mm;
+  f->raw = d; d += 7 * mm;                            /* the sparse outputs */
+  f->w = d;
+  for (int i = 0; i < n; ++i) f->nan_z[i] = NAN;
+  return f;
+}
+
+void itogen_imm_start(itogen_imm* f, const double* x0, const double* P0) {
+  for (int j = 0; j < 2; ++j) {
+    memcpy(f->x[j], x0, (size_t)f->m * sizeof(double));
+    memcpy(f->P[j], P0, (size_t)f->m * f->m * sizeof(double));
+  }
+  f->c[0] = f->c0[0]; f->c[1] = f->c0[1];
+  f->count = 0;
+}
+
+int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double* nll,
+                      double* mu, itogen_imm_mixture* out) {
+  int n = f->n, m = f->m, status = 0;
+  size_t mm = (size_t)m * m;
+  const int* ports = f->ports;
+  const double** arg = f->arg;
+  double log_l[2];
+  for (int j = 0; j < 2 && !status; ++j) {           /* each mode's update with z */
+    arg[ports[IN_Z]] = z; arg[ports[IN_TAU]] = tau;
+    arg[ports[IN_X]] = f->x[j]; arg[ports[IN_P]] = f->P[j]; arg[ports[IN_SIGMA]] = f->sigma[j];
+    double* const update[7] = {f->xp[j], f->Pp[j], NULL, NULL, NULL, f->nu[j], f->S[j]};
+    status = call(f->step, arg, f->res, f->iw, f->w, ports, f->sz_res, update, f->size,
+                  f->nonzeros, f->counts, f->raw);
+    log_l[j] = log_gaussian(n, f->nu[j], f->S[j], f->L, f->y);
+  }
+  if (status) return -abs(status);
+  double *c = f->c, u[2] = {c[0], c[1]};
+  *nll = 0;
+  if (f->count > 0 && isfinite(log_l[0]) && isfinite(log_l[1])) {
+    double top = log_l[0] > log_l[1] ? log_l[0] : log_l[1];
+    double a = c[0] * exp(log_l[0] - top), b = c[1] * exp(log_l[1] - top);
+    *nll = -(top + log(a + b));
+    u[0] = a / (a + b); u[1] = b / (a + b);
+  }
+  *mu = u[1];
+  mixture(m, u[0], u[1], f->xp[0], f->Pp[0], f->xp[1], f->Pp[1], f->xm, f->Pm, f->diff);
+  const double* p = f->p;                             /* column-major: p[i + 2 j], i -> j */
+  c[0] = u[0] * p[0] + u[1] * p[1];
+  c[1] = u[0] * p[2] + u[1] * p[3];
+  for (size_t i = 0; i < mm; ++i) f->Q[i] = 0;
+  for (int j = 0; j < 2 && !status; ++j) {           /* each mode's prediction */
+    double w0 = p[0 + 2 * j] * u[0] / c[j], w1 = p[1 + 2 * j] * u[1] / c[j];
+    mixture(m, w0, w1, f->xp[0], f->Pp[0], f->xp[1], f->Pp[1], f->xs, f->Ps, f->diff);
+    /* from P = 0: the mean, Phi and the noise Qj the prediction adds */
+    arg[ports[IN_Z]] = f->nan_z; arg[ports[IN_TAU]] = tau;
+    arg[ports[IN_X]] = f->xs; arg[ports[IN_P]] = f->zero; arg[ports[IN_SIGMA]] = f->sigma[j];
+    double* const predict[7] = {NULL, NULL, f->x[j], f->Qj, f->F[j], NULL, NULL};
+    status = call(f->step, arg, f->res, f->iw, f->w, ports, f->sz_res, predict, f->size,
+                  f->nonzeros, f->counts, f->raw);
+    if (status) break;
+    congruence(m, f->F[j], f->Ps, f->T, f->FA);       /* P- = F Ps F^T + Qj */
+    for (size_t i = 0; i < mm; ++i) {
+      f->T[i] += f->Qj[i];
+      f->Q[i] += c[j] * f->Qj[i];
+    }
+    symmetric(m, f->T, f->P[j]);
+  }
+  if (status) return -abs(status);
+  f->count += 1;
+  if (!out) return 0;
+  for (size_t i = 0; i < mm; ++i) f->Fm[i] = c[0] * f->F[0][i] + c[1] * f->F[1][i];
+  congruence(m, f->Fm, f->Pm, f->T, f->FA);
+  for (size_t i = 0; i < mm; ++i) f->T[i] += f->Q[i];
+  symmetric(m, f->T, f->Pn);
+  for (int i = 0; i < m; ++i) f->xn[i] = c[0] * f->x[0][i] + c[1] * f->x[1][i];
+  out->x_post = f->xm; out->P_post = f->Pm; out->x_next = f->xn; out->P_next = f->Pn;
+  out->Phi = f->Fm;
+  return 0;
+}
+
+void itogen_imm_free(itogen_imm* f) {
+  if (!f) return;
+  free(f->block); free(f->arg); free(f->res); free(f->iw); free(f);
+}
+
 int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
                          const int ports[ITOGEN_IMM_PORTS],
                          const long long* const nonzeros[7], const long long counts[7],
@@ -123,92 +273,26 @@ int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
                          const double* z, const double* tau, double* nll, double* mu,
                          double* x_post, double* P_post, double* x_next, double* P_next,
                          double* Phi) {
+  itogen_imm* f = itogen_imm_new(n, m, step, ports, nonzeros, counts, sz_arg, sz_res, sz_iw,
+                                 sz_w, fixed, sigma, p, c0);
+  if (!f) return -1;
+  itogen_imm_start(f, x0, P0);
   size_t mm = (size_t)m * m;
-  /* per mode: prior x, P; posterior x, P; Phi; nu, S. Then the mixtures and scratch. */
-  size_t doubles = 2 * (2 * m + 3 * mm + n + (size_t)n * n) + 3 * m + 2 * mm + n + n * n + n
-                   + 6 * mm + 7 * mm + (size_t)(sz_w > 0 ? sz_w : 1);
-  double* d = calloc(doubles, sizeof(double));
-  const double** arg = calloc((size_t)(sz_arg > 0 ? sz_arg : 1), sizeof *arg);
-  double** res = calloc((size_t)(sz_res > 0 ? sz_res : 1), sizeof *res);
-  long long* iw = calloc((size_t)(sz_iw > 0 ? sz_iw : 1), sizeof *iw);
-  if (!d || !arg || !res || !iw) {
-    free(d); free(arg); free(res); free(iw);
-    return -1;
-  }
-  double* block = d;
-  double *x[2], *P[2], *xp[2], *Pp[2], *F[2], *nu[2], *S[2];
-  for (int j = 0; j < 2; ++j) {
-    x[j] = d; d += m; P[j] = d; d += mm; xp[j] = d; d += m; Pp[j] = d; d += mm;
-    F[j] = d; d += mm; nu[j] = d; d += n;
-    S[j] = d; d += (size_t)n * n;
-  }
-  double *xm = d, *Pm = d + m, *diff = d + m + mm, *xs = d + 2 * m + mm;
-  double *Ps = d + 3 * m + mm, *L = d + 3 * m + 2 * mm, *y = L + n * n, *nan_z = y + n;
-  double *T = nan_z + n, *Q = T + mm, *Fm = Q + mm, *Pn_mix = Fm + mm, *Qj = Pn_mix + mm;
-  double* zero = Qj + mm;                               /* m x m zeros: calloc'd */
-  double* raw = zero + mm;                              /* the sparse outputs, 7 m x m */
-  double* w = raw + 7 * mm;
-  const long long size[7] = {m, (long long)mm, m, (long long)mm, (long long)mm, n,
-                             (long long)n * n};
-  for (int i = 0; i < n; ++i) nan_z[i] = NAN;
-  for (long long i = 0; i < sz_arg; ++i) arg[i] = fixed[i];
-  for (int j = 0; j < 2; ++j) {
-    memcpy(x[j], x0, (size_t)m * sizeof(double));
-    memcpy(P[j], P0, mm * sizeof(double));
-  }
-  double c[2] = {c0[0], c0[1]}, total = 0;
-  int status = 0;
+  int wanted = x_post || P_post || x_next || P_next || Phi, status = 0;
+  double total = 0, one, prob;
+  itogen_imm_mixture out;
   for (long long k = 0; k < samples && !status; ++k) {
-    double log_l[2];
-    for (int j = 0; j < 2 && !status; ++j) {           /* each mode's update with z_k */
-      arg[ports[IN_Z]] = z + k * n; arg[ports[IN_TAU]] = tau + k * n;
-      arg[ports[IN_X]] = x[j]; arg[ports[IN_P]] = P[j]; arg[ports[IN_SIGMA]] = sigma[j];
-      double* const update[7] = {xp[j], Pp[j], NULL, NULL, NULL, nu[j], S[j]};
-      status = call(step, arg, res, iw, w, ports, sz_res, update, size, nonzeros, counts, raw);
-      log_l[j] = log_gaussian(n, nu[j], S[j], L, y);
-    }
+    status = itogen_imm_sample(f, z + k * n, tau + k * n, &one, &prob, wanted ? &out : NULL);
     if (status) break;
-    double u[2] = {c[0], c[1]};
-    if (k > 0 && isfinite(log_l[0]) && isfinite(log_l[1])) {
-      double top = log_l[0] > log_l[1] ? log_l[0] : log_l[1];
-      double a = c[0] * exp(log_l[0] - top), b = c[1] * exp(log_l[1] - top);
-      total -= top + log(a + b);
-      u[0] = a / (a + b); u[1] = b / (a + b);
-    }
-    if (mu) mu[k] = u[1];
-    mixture(m, u[0], u[1], xp[0], Pp[0], xp[1], Pp[1], xm, Pm, diff);
-    if (x_post) memcpy(x_post + k * m, xm, (size_t)m * sizeof(double));
-    if (P_post) store(m, Pm, P_post + k * mm);
-    c[0] = u[0] * p[0] + u[1] * p[1];        /* p column-major: p[i + 2 j], i -> j */
-    c[1] = u[0] * p[2] + u[1] * p[3];
-    for (size_t i = 0; i < mm; ++i) Q[i] = 0;
-    for (int j = 0; j < 2 && !status; ++j) {           /* each mode's prediction */
-      double w0 = p[0 + 2 * j] * u[0] / c[j], w1 = p[1 + 2 * j] * u[1] / c[j];
-      mixture(m, w0, w1, xp[0], Pp[0], xp[1], Pp[1], xs, Ps, diff);
-      /* from P = 0: the mean, Phi and the noise Qj the prediction adds */
-      arg[ports[IN_Z]] = nan_z; arg[ports[IN_TAU]] = tau + k * n;
-      arg[ports[IN_X]] = xs; arg[ports[IN_P]] = zero; arg[ports[IN_SIGMA]] = sigma[j];
-      double* const predict[7] = {NULL, NULL, x[j], Qj, F[j], NULL, NULL};
-      status = call(step, arg, res, iw, w, ports, sz_res, predict, size, nonzeros, counts, raw);
-      if (status) break;
-      congruence(m, F[j], Ps, T, diff);              /* P- = F Ps F^T + Qj */
-      for (size_t i = 0; i < mm; ++i) {
-        T[i] += Qj[i];
-        Q[i] += c[j] * Qj[i];
-      }
-      symmetric(m, T, P[j]);
-    }
-    if (status) break;
-    for (size_t i = 0; i < mm; ++i) Fm[i] = c[0] * F[0][i] + c[1] * F[1][i];
-    congruence(m, Fm, Pm, T, diff);
-    for (size_t i = 0; i < mm; ++i) T[i] += Q[i];
-    symmetric(m, T, Pn_mix);
-    if (x_next)
-      for (int i = 0; i < m; ++i) x_next[k * m + i] = c[0] * x[0][i] + c[1] * x[1][i];
-    if (P_next) store(m, Pn_mix, P_next + k * mm);
-    if (Phi) store(m, Fm, Phi + k * mm);
+    total += one;
+    if (mu) mu[k] = prob;
+    if (x_post) memcpy(x_post + k * m, out.x_post, (size_t)m * sizeof(double));
+    if (P_post) store(m, out.P_post, P_post + k * mm);
+    if (x_next) memcpy(x_next + k * m, out.x_next, (size_t)m * sizeof(double));
+    if (P_next) store(m, out.P_next, P_next + k * mm);
+    if (Phi) store(m, out.Phi, Phi + k * mm);
   }
   *nll = total;
-  free(block); free(arg); free(res); free(iw);
-  return status ? -abs(status) : 0;
+  itogen_imm_free(f);
+  return status;
 }

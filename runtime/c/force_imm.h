@@ -17,6 +17,35 @@ typedef int (*itogen_casadi_fn)(const double** arg, double** res, long long* iw,
  * P_post, x_next, P_next, Phi, nu, S. */
 enum { ITOGEN_IMM_PORTS = 12 };
 
+typedef struct itogen_imm itogen_imm;
+
+/* The mixture after a sample (column-major, valid until the next sample): its posterior, and
+ * its prediction as the smoother takes it (x_next and Phi the modes' weighted by the predicted
+ * probabilities, P_next = Phi P_post Phi^T + the modes' mean noise). */
+typedef struct {
+  const double *x_post, *P_post, *x_next, *P_next, *Phi;
+} itogen_imm_mixture;
+
+/* The two-mode filter, a sample at a time: the arguments as itogen_force_imm_run's. NULL where
+ * memory runs out. */
+itogen_imm* itogen_imm_new(int n, int m, itogen_casadi_fn step,
+                           const int ports[ITOGEN_IMM_PORTS],
+                           const long long* const nonzeros[7], const long long counts[7],
+                           long long sz_arg, long long sz_res, long long sz_iw, long long sz_w,
+                           const double* const* fixed, const double* const sigma[2],
+                           const double p[4], const double c0[2]);
+
+/* Both modes at x0, P0 (m, m x m column-major), their probabilities c0: a record's start. */
+void itogen_imm_start(itogen_imm* f, const double* x0, const double* P0);
+
+/* The sample's encoders z and torque tau (n each): writes *nll (-log of z's likelihood; 0 at
+ * the first sample and where it is not finite), *mu (the contact mode's probability) and, where
+ * `out` is not NULL, the mixture. Returns 0, or the step's nonzero status negated. */
+int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double* nll,
+                      double* mu, itogen_imm_mixture* out);
+
+void itogen_imm_free(itogen_imm* f);
+
 /* The two-mode filter of state size m over `samples` samples of n joints. `step`: the
  * generated force step, with work sizes sz_arg, sz_res, sz_iw, sz_w; nonzeros[o] and
  * counts[o]: where its output o (x_post ... S, in the ports' order) is stored sparse, the

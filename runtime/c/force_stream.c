@@ -3,6 +3,8 @@
  * samples, written so that the compiler vectorises their inner loops. */
 #include "force_stream.h"
 
+#include "force_imm.h"
+
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -13,6 +15,7 @@ enum { IN_Z, IN_TAU, IN_X, IN_P, OUT_X_POST, OUT_P_POST, OUT_X_NEXT, OUT_P_NEXT,
 struct itogen_force_stream {
   int n, m, lag;
   itogen_casadi_fn step;
+  long long sz_arg, sz_res, sz_iw, sz_w;     /* the step's work sizes */
   int ports[ITOGEN_FORCE_PORTS];
   const double** arg;
   double** res;
@@ -21,6 +24,7 @@ struct itogen_force_stream {
   double threshold, sigma_q, sigma_f0;
   double* floor2;             /* n: the floor's squares */
   double* dead;               /* n: the chi-square test's dead zone (0: none) */
+  double* scale;              /* n: each sigma's scale in the band (1: the filter's) */
   double *x[2], *P[2];        /* the prior of the next sample, and the step's next one */
   double* Phi[2];             /* the last prediction's transition, and the step's next one */
   int cur, phi;
@@ -33,6 +37,14 @@ struct itogen_force_stream {
   long long* index;           /* each slot's sample, -1 where empty */
   double *Y, *G, *Sinv, *chol, *cov, *y;   /* scratch: Y m x (n lag), G n x (n lag) */
   double *held_a, *held_Pa;                /* a slot's estimate, gathered */
+  /* Two modes (itogen_force_stream_modes): the filter, and the lag in the RTS smoother's
+   * terms, each slot's estimate alpha + R x+ with covariance Pi + R P+ R^T, x+ and P+ the
+   * newest sample's (R: n x m column-major, slot after slot; alpha n; Pi n x n). */
+  itogen_imm* imm;
+  double* imm_block;          /* the two modes' one allocation of doubles */
+  double *R, *alpha, *Pi;
+  double *last_x, *last_P, *last_xn, *last_Pn, *last_Phi;   /* the newest sample's mixture */
+  double *C, *Gm, *D, *cholm, *b, *RD, *Rn;                  /* scratch */
 };
 
 /* L with L L^T = A (n x n, column-major; L's lower triangle, column-major); 0 where A is not
@@ -81,7 +93,7 @@ itogen_force_stream* itogen_force_stream_new(int n, int lag, itogen_casadi_fn st
   if (n < 1 || n > ITOGEN_FORCE_MAX_JOINTS || lag < 0 || !step || sz_arg < 4 || sz_res < 8)
     return NULL;
   int m = 3 * n, slots = lag > 0 ? lag : 1;
-  size_t doubles = 2u * n + 2u * m + 2u * m * m + 2u * m * m + m + m * m + n + n * n + 1
+  size_t doubles = 3u * n + 2u * m + 2u * m * m + 2u * m * m + m + m * m + n + n * n + 1
                    + (size_t)slots * (n + n * n + n * m) + (size_t)slots * n * (m + n)
                    + 3u * n * n + n + n + n * n + (size_t)sz_w + m + n * n;
   itogen_force_stream* s = calloc(1, sizeof *s);
@@ -95,6 +107,7 @@ itogen_force_stream* itogen_force_stream_new(int n, int lag, itogen_casadi_fn st
     return NULL;
   }
   s->n = n; s->m = m; s->lag = lag; s->step = step;
+  s->sz_arg = sz_arg; s->sz_res = sz_res; s->sz_iw = sz_iw; s->sz_w = sz_w;
   memcpy(s->ports, ports, sizeof s->ports);
   s->arg = arg; s->res = res; s->iw = iw; s->index = index;
   for (long long i = 0; i < sz_arg; ++i) arg[i] = fixed[i];
@@ -102,6 +115,8 @@ itogen_force_stream* itogen_force_stream_new(int n, int lag, itogen_casadi_fn st
   s->floor2 = d; d += n;
   for (int i = 0; i < n; ++i) s->floor2[i] = floor[i] * floor[i];
   s->dead = d; d += n;                                  /* zeros: calloc'd */
+  s->scale = d; d += n;
+  for (int i = 0; i < n; ++i) s->scale[i] = 1;
   s->x[0] = d; d += m; s->x[1] = d; d += m;
   s->P[0] = d; d += m * m; s->P[1] = d; d += m * m;
   s->Phi[0] = d; d += m * m; s->Phi[1] = d; d += m * m;
@@ -127,14 +142,21 @@ void itogen_force_stream_dead_zone(itogen_force_stream* s, const double* dead_zo
   for (int i = 0; i < s->n; ++i) s->dead[i] = dead_zone ? dead_zone[i] : 0;
 }
 
+void itogen_force_stream_band_scale(itogen_force_stream* s, const double* scale) {
+  for (int i = 0; i < s->n; ++i) s->scale[i] = scale ? scale[i] : 1;
+}
+
 void itogen_force_stream_free(itogen_force_stream* s) {
   if (!s) return;
   free(s->floor2);            /* the start of the one block of doubles */
+  free(s->imm_block);
+  itogen_imm_free(s->imm);
   free(s->arg); free(s->res); free(s->iw); free(s->index); free(s);
 }
 
-/* The estimate of tau_ext with covariance Pa (n x n) + diag(floor^2): sigma, and the
- * chi-square test of tau_ext beyond the dead zone (each entry moved towards 0 by it). */
+/* The estimate of tau_ext with covariance Pa (n x n) + diag(floor^2): sigma (scaled by the
+ * band's scale), and the chi-square test of tau_ext beyond the dead zone (each entry moved
+ * towards 0 by it) on that covariance. */
 static void estimate(itogen_force_stream* s, const double* a, const double* Pa,
                      double* tau_ext, double* sigma, double* chi2, int* contact) {
   int n = s->n;
@@ -143,7 +165,7 @@ static void estimate(itogen_force_stream* s, const double* a, const double* Pa,
   double d = NAN;
   for (int i = 0; i < n; ++i) {
     tau_ext[i] = a[i];
-    sigma[i] = sqrt(s->cov[i + i * n]);
+    sigma[i] = s->scale[i] * sqrt(s->cov[i + i * n]);
     double z = s->dead[i];
     s->y[i] = a[i] > z ? a[i] - z : (a[i] < -z ? a[i] + z : 0);
   }
@@ -259,23 +281,196 @@ static void slot_of(const itogen_force_stream* s, int slot, double* out_a, doubl
   }
 }
 
+/* The first sample's x and P (m, m x m): q from the encoders, qdot unknown, tau_ext 0. */
+static void start(const itogen_force_stream* s, const double* z, double* x, double* P) {
+  int n = s->n, m = s->m;
+  memset(x, 0, sizeof(double) * (size_t)m);
+  memset(P, 0, sizeof(double) * (size_t)(m * m));
+  for (int i = 0; i < n; ++i) {
+    x[i] = z[i];
+    P[i + i * m] = s->sigma_q * s->sigma_q;
+    P[(n + i) + (n + i) * m] = 1.0;
+    P[(2 * n + i) + (2 * n + i) * m] = s->sigma_f0 * s->sigma_f0;
+  }
+}
+
+int itogen_force_stream_modes(itogen_force_stream* s, int sigma_port,
+                              const double* sigma_free, const double* sigma_contact,
+                              const double p[4], const double c0[2]) {
+  int n = s->n, m = s->m, slots = s->lag > 0 ? s->lag : 1;
+  size_t mm = (size_t)m * m;
+  const int* q = s->ports;
+  const int ports[ITOGEN_IMM_PORTS] = {q[0], q[1], q[2], q[3], sigma_port, q[4], q[5], q[6],
+                                       q[7], q[8], q[9], q[10]};
+  const double* sigma[2] = {sigma_free, sigma_contact};
+  itogen_imm* imm = itogen_imm_new(n, m, s->step, ports, NULL, NULL, s->sz_arg, s->sz_res,
+                                   s->sz_iw, s->sz_w, s->arg, sigma, p, c0);
+  size_t doubles = (size_t)slots * (3u * n * m + n + (size_t)n * n) + 2u * m + 3 * mm
+                   + 4 * mm + m;
+  double* d = imm ? calloc(doubles, sizeof(double)) : NULL;
+  if (!d) {
+    itogen_imm_free(imm);
+    return -1;
+  }
+  itogen_imm_free(s->imm);
+  free(s->imm_block);
+  s->imm = imm;
+  s->imm_block = d;
+  s->R = d; d += (size_t)slots * n * m;
+  s->alpha = d; d += (size_t)slots * n; s->Pi = d; d += (size_t)slots * n * n;
+  s->last_x = d; d += m; s->last_P = d; d += mm; s->last_xn = d; d += m;
+  s->last_Pn = d; d += mm; s->last_Phi = d; d += mm;
+  s->C = d; d += mm; s->Gm = d; d += mm; s->D = d; d += mm; s->cholm = d; d += mm;
+  s->b = d; d += m; s->RD = d; d += (size_t)slots * n * m; s->Rn = d;
+  itogen_force_stream_reset(s);
+  return 0;
+}
+
+/* The two modes' lag, by the newest sample's mixture (last_*: its posterior and its
+ * prediction of this one): with the RTS gain C = P+ Phi^T (P-)^-1, b = x+ - C x- and
+ * D = P+ - C P- C^T, each slot's alpha += R b, Pi += R D R^T, R = R C: the backward recursion
+ * of runtime/force/smoother.py's fixed_lag, unrolled forwards. Every slot at once, slot-minor
+ * (row i * lag + slot of R's m columns, of alpha; (i * n + j) * lag + slot of Pi), so that the
+ * inner loops run over all of them. 0 where P- is not positive. */
+static int imm_lag_update(itogen_force_stream* s) {
+  int n = s->n, m = s->m, L = s->lag, rows = n * L;
+  const double *Pp = s->last_P, *Pn = s->last_Pn, *F = s->last_Phi;
+  double *G = s->Gm, *C = s->C, *D = s->D;
+  double coef[3 * ITOGEN_FORCE_MAX_JOINTS];
+  const double* col[3 * ITOGEN_FORCE_MAX_JOINTS] = {0};
+  for (int j = 0; j < m; ++j) {                /* G(:, j) = sum_c Phi(j, c) P+(:, c) */
+    int count = 0;
+    for (int c = 0; c < m; ++c)
+      if (F[j + c * m] != 0) {
+        coef[count] = F[j + c * m];
+        col[count++] = Pp + (size_t)c * m;
+      }
+    double* g = G + (size_t)j * m;
+    for (int i = 0; i < m; ++i) g[i] = 0;
+    accumulate(g, m, coef, col, count);
+  }
+  if (!cholesky(m, Pn, s->cholm)) return 0;
+  for (int i = 0; i < m; ++i) {                /* row i of C: P- c = G(i, :)^T */
+    for (int c = 0; c < m; ++c) s->b[c] = G[i + c * m];
+    forward(m, s->cholm, s->b);
+    backward(m, s->cholm, s->b);
+    for (int c = 0; c < m; ++c) C[i + c * m] = s->b[c];
+  }
+  for (int i = 0; i < m; ++i) {                /* b = x+ - C x- */
+    double v = s->last_x[i];
+    for (int c = 0; c < m; ++c) v -= C[i + c * m] * s->last_xn[c];
+    s->b[i] = v;
+  }
+  for (int c = 0; c < m; ++c) col[c] = G + (size_t)c * m;
+  for (int j = 0; j < m; ++j) {                /* D(:, j) = P+(:, j) - sum_c C(j, c) G(:, c) */
+    double* dj = D + (size_t)j * m;
+    for (int i = 0; i < m; ++i) dj[i] = Pp[i + j * m];
+    for (int c = 0; c < m; ++c) coef[c] = -C[j + c * m];
+    accumulate(dj, m, coef, col, m);
+  }
+  for (int j = 0; j < m; ++j)                  /* symmetrised */
+    for (int i = 0; i < j; ++i) D[i + j * m] = D[j + i * m] = (D[i + j * m] + D[j + i * m]) / 2;
+  double *R = s->R, *RD = s->RD, *Rn = s->Rn;
+  for (int c = 0; c < m; ++c) col[c] = R + (size_t)c * rows;
+  accumulate(s->alpha, rows, s->b, col, m);    /* alpha += R b */
+  for (int c = 0; c < m; ++c) {                /* RD = R D, Rn = R C, column by column */
+    double *rd = RD + (size_t)c * rows, *rn = Rn + (size_t)c * rows;
+    for (int r = 0; r < rows; ++r) rd[r] = rn[r] = 0;
+    accumulate(rd, rows, D + (size_t)c * m, col, m);
+    accumulate(rn, rows, C + (size_t)c * m, col, m);
+  }
+  for (int i = 0; i < n; ++i)                  /* Pi(i, j) += sum_c RD(i, c) R(j, c) */
+    for (int j = i; j < n; ++j) {
+      double* p = s->Pi + (size_t)(i * n + j) * L;
+      for (int c = 0; c < m; ++c) {
+        const double *x = RD + (size_t)c * rows + i * L, *y = R + (size_t)c * rows + j * L;
+        for (int t = 0; t < L; ++t) p[t] += x[t] * y[t];
+      }
+      if (j > i) memcpy(s->Pi + (size_t)(j * n + i) * L, p, sizeof(double) * (size_t)L);
+    }
+  s->R = Rn;                                   /* R = R C */
+  s->Rn = R;
+  return 1;
+}
+
+/* Slot `slot`'s estimate from the newest sample: alpha + R x+, Pi + R P+ R^T (row-major). */
+static void imm_slot(itogen_force_stream* s, int slot, double* out_a, double* out_Pa) {
+  int n = s->n, m = s->m, L = s->lag, rows = n * L;
+  const double* R = s->R;
+  double* RP = s->RD;                          /* scratch: R P+ of this slot, n x m */
+  for (int i = 0; i < n; ++i) {
+    double v = s->alpha[i * L + slot];
+    for (int c = 0; c < m; ++c) v += R[(size_t)c * rows + i * L + slot] * s->last_x[c];
+    out_a[i] = v;
+    for (int c = 0; c < m; ++c) {
+      double u = 0;
+      for (int k = 0; k < m; ++k) u += R[(size_t)k * rows + i * L + slot] * s->last_P[k + c * m];
+      RP[i + c * n] = u;
+    }
+  }
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) {
+      double v = s->Pi[(size_t)(i * n + j) * L + slot];
+      for (int c = 0; c < m; ++c) v += RP[i + c * n] * R[(size_t)c * rows + j * L + slot];
+      out_Pa[i * n + j] = v;
+    }
+}
+
+/* A sample of the two-mode stream (itogen_force_stream_step's contract). */
+static int imm_step(itogen_force_stream* s, const double* z, const double* tau,
+                    long long* sample, double* tau_ext, double* sigma, double* chi2,
+                    int* contact) {
+  int n = s->n, m = s->m, L = s->lag, found = 0;
+  size_t mm = (size_t)m * m;
+  if (s->count == 0) {
+    start(s, z, s->x[0], s->P[0]);
+    itogen_imm_start(s->imm, s->x[0], s->P[0]);
+  }
+  double nll, mu;
+  itogen_imm_mixture out;
+  int status = itogen_imm_sample(s->imm, z, tau, &nll, &mu, &out);
+  if (status) return status;
+  if (L > 0 && s->count > 0 && !imm_lag_update(s)) return -1;
+  memcpy(s->last_x, out.x_post, sizeof(double) * (size_t)m);
+  memcpy(s->last_P, out.P_post, sizeof(double) * mm);
+  memcpy(s->last_xn, out.x_next, sizeof(double) * (size_t)m);
+  memcpy(s->last_Pn, out.P_next, sizeof(double) * mm);
+  memcpy(s->last_Phi, out.Phi, sizeof(double) * mm);
+  if (L == 0) {               /* the filter's own: the posterior's tau_ext block */
+    for (int i = 0; i < n; ++i) {
+      s->held_a[i] = out.x_post[2 * n + i];
+      for (int j = 0; j < n; ++j)
+        s->held_Pa[i * n + j] = out.P_post[(2 * n + i) + (2 * n + j) * m];
+    }
+    *sample = s->count;
+    estimate(s, s->held_a, s->held_Pa, tau_ext, sigma, chi2, contact);
+    found = 1;
+  } else {
+    int slot = (int)(s->count % L);
+    if (s->index[slot] >= 0) {
+      *sample = s->index[slot];
+      imm_slot(s, slot, s->held_a, s->held_Pa);
+      estimate(s, s->held_a, s->held_Pa, tau_ext, sigma, chi2, contact);
+      found = 1;
+    }
+    for (int i = 0; i < n; ++i) {              /* R = E, the tau_ext rows; alpha, Pi 0 */
+      for (int c = 0; c < m; ++c) s->R[(size_t)c * n * L + i * L + slot] = c == 2 * n + i;
+      s->alpha[i * L + slot] = 0;
+      for (int j = 0; j < n; ++j) s->Pi[(size_t)(i * n + j) * L + slot] = 0;
+    }
+    s->index[slot] = s->count;
+  }
+  s->count += 1;
+  return found;
+}
+
 int itogen_force_stream_step(itogen_force_stream* s, const double* z, const double* tau,
                              long long* sample, double* tau_ext, double* sigma, double* chi2,
                              int* contact) {
   int n = s->n, m = s->m, cur = s->cur, next = 1 - cur;
   const int* p = s->ports;
-  if (s->count == 0) {        /* q from the encoders, qdot unknown, tau_ext 0 */
-    double* x = s->x[cur];
-    double* P = s->P[cur];
-    memset(x, 0, sizeof(double) * (size_t)m);
-    memset(P, 0, sizeof(double) * (size_t)(m * m));
-    for (int i = 0; i < n; ++i) {
-      x[i] = z[i];
-      P[i + i * m] = s->sigma_q * s->sigma_q;
-      P[(n + i) + (n + i) * m] = 1.0;
-      P[(2 * n + i) + (2 * n + i) * m] = s->sigma_f0 * s->sigma_f0;
-    }
-  }
+  if (s->imm) return imm_step(s, z, tau, sample, tau_ext, sigma, chi2, contact);
+  if (s->count == 0) start(s, z, s->x[cur], s->P[cur]);
   s->arg[p[IN_Z]] = z; s->arg[p[IN_TAU]] = tau;
   s->arg[p[IN_X]] = s->x[cur]; s->arg[p[IN_P]] = s->P[cur];
   s->res[p[OUT_X_POST]] = s->x_post; s->res[p[OUT_P_POST]] = s->P_post;
@@ -327,7 +522,10 @@ int itogen_force_stream_drain(itogen_force_stream* s, long long* sample, double*
     return 0;
   }
   *sample = s->index[best];
-  slot_of(s, best, s->held_a, s->held_Pa);
+  if (s->imm)
+    imm_slot(s, best, s->held_a, s->held_Pa);
+  else
+    slot_of(s, best, s->held_a, s->held_Pa);
   estimate(s, s->held_a, s->held_Pa, tau_ext, sigma, chi2, contact);
   s->index[best] = -1;
   return 1;

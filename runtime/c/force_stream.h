@@ -58,6 +58,21 @@ int itogen_force_stream_drain(itogen_force_stream* s, long long* sample, double*
  * joint can hold when it sticks is not a contact. */
 void itogen_force_stream_dead_zone(itogen_force_stream* s, const double* dead_zone);
 
+/* Each sigma given scaled by `scale` (n values; NULL: 1, as a new stream starts): below 1
+ * where the record showed the band to be wider than the error in free motion. The
+ * chi-square test keeps the covariance with the floor. */
+void itogen_force_stream_band_scale(itogen_force_stream* s, const double* scale);
+
+/* Two modes from here on (a new record's first sample): the step's sigma_f input (port
+ * sigma_port) is sigma_free (free mode) or sigma_contact (contact mode), p the 2 x 2 transition
+ * matrix (column-major, p[i + 2 j]: mode i to mode j), c0 the modes' probabilities at the
+ * first sample: the interacting multiple model of runtime/c/force_imm.h, and the lag as the
+ * RTS smoother over its mixture (the arrays must outlive the stream). 0, or -1 where memory
+ * runs out (the stream is then as it was). */
+int itogen_force_stream_modes(itogen_force_stream* s, int sigma_port,
+                              const double* sigma_free, const double* sigma_contact,
+                              const double p[4], const double c0[2]);
+
 /* Forget every sample: the next step is a record's first. */
 void itogen_force_stream_reset(itogen_force_stream* s);
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.resources
 import json
 import os
 import platform
@@ -334,32 +335,31 @@ def compile_extension(*, cache_dir: str | os.PathLike | None = None) -> Path:
                          cache_dir, folder=EXTENSION)
 
 
-def compile_helper(name: str | Path, *, cache_dir: str | os.PathLike | None = None) -> Path:
-    """The hand-written ``runtime/c/<name>.c`` (C99; its ``.h`` beside it), or the C file
-    ``name``, as a shared library in the cache (once per source, compiler and CPU)."""
+def compile_helper(name: str | Path, *, cache_dir: str | os.PathLike | None = None,
+                   also: tuple[str, ...] = ()) -> Path:
+    """The hand-written ``runtime/c/<name>.c`` and those ``also`` names (C99; each ``.h``
+    beside it), or the C file ``name``, as a shared library in the cache (once per source,
+    compiler and CPU)."""
     toolchain = Toolchain.find(cache_dir)
-    flags = ["-O3", "-fPIC", "-shared", "-std=c99"] + (
-        [NATIVE] if toolchain.takes(NATIVE) else [])
+    flags = ["-O3", "-fPIC", "-shared", "-std=c99"] + ([NATIVE] * toolchain.takes(NATIVE))
     file = f"lib{name if isinstance(name, str) else name.stem}.so"
     return _build_source(name, file, flags, [toolchain.cpu], cache_dir,
-                         header=isinstance(name, str))
+                         header=isinstance(name, str), also=also)
 
 
 def _build_source(name: str | Path, file: str, flags: list[str], extra: list, cache_dir, *,
-                  folder: str | None = None, header: bool = False) -> Path:
-    """runtime/c/<name>.c compiled into <cache>/<folder>-<key>/<file>, keyed by its source
-    (and header), the compiler, ``flags`` and ``extra``."""
-    import importlib.resources
-
-    cc = _required_compiler()
-    source = name if isinstance(name, Path) else Path(
-        str(importlib.resources.files("itogen.runtime") / "c" / f"{name}.c"))
-    name = source.stem
-    texts = [source.read_text()] + ([source.with_suffix(".h").read_text()] if header else [])
+                  folder: str | None = None, header: bool = False, also: tuple = ()) -> Path:
+    """runtime/c/<name>.c and those ``also`` compiled into <cache>/<folder>-<key>/<file>,
+    keyed by the sources (and headers), the compiler, ``flags`` and ``extra``."""
+    cc, here = _required_compiler(), Path(str(importlib.resources.files("itogen.runtime") / "c"))
+    sources = [name if isinstance(name, Path) else here / f"{name}.c"] + [
+        here / f"{other}.c" for other in also]
+    texts = [t for i, c in enumerate(sources) for t in (
+        [c.read_text()] + ([c.with_suffix(".h").read_text()] if header or i else []))]
     key = hashlib.sha256(json.dumps([*texts, cc, flags, *extra]).encode()).hexdigest()[:20]
-    root = _cache_root(cache_dir)
-    return _build_once(root / f"{folder or name}-{key}" / file, lambda _folder, tmp: _run(
-        [cc, *flags, "-o", str(tmp), str(source), "-lm"], f"compiling {source.name}"), root)
+    root, what = _cache_root(cache_dir), f"compiling {sources[0].name}"
+    return _build_once(root / f"{folder or sources[0].stem}-{key}" / file, lambda _folder, tmp:
+                       _run([cc, *flags, "-o", str(tmp), *map(str, sources), "-lm"], what), root)
 
 
 def _run(cmd: list[str], what: str) -> None:

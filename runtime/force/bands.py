@@ -1,12 +1,30 @@
-"""The σ bands of the force estimates: the model's error in free motion, which the filter's
-covariance does not know of, estimated from the record and added to each band, and the χ²
-contact test with those bands."""
+"""The σ bands of the force estimates, calibrated on the record's free motion: the model's
+error there, which the filter's covariance does not know of, added to each band; the χ²
+contact test with those bands; and the σ columns narrowed where the band is wider than the
+error there."""
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.stats
 
-from itogen.runtime.force.online import chi2_contact
+
+def beyond(tau_ext, dead_zone):
+    """τ̂ less what a dry friction of ``dead_zone`` (per component; None: 0) could hold: each
+    component moved towards 0 by its dead zone, 0 within it."""
+    if dead_zone is None:
+        return tau_ext
+    dead_zone = np.asarray(dead_zone, float)
+    return np.sign(tau_ext) * np.maximum(np.abs(tau_ext) - dead_zone, 0)
+
+
+def chi2_contact(tau_ext, cov, *, alpha: float, dead_zone=None):
+    """Per sample: d = eᵀ Σ⁻¹ e above the χ²_n quantile 1 − α (contact), and d; e is τ̂
+    beyond the ``dead_zone`` (:func:`beyond`)."""
+    n = tau_ext.shape[1]
+    e = beyond(tau_ext, dead_zone)
+    d = np.einsum("ki,ki->k", e, np.linalg.solve(cov, e[..., None])[..., 0])
+    return d > scipy.stats.chi2.ppf(1 - alpha, n), d
 
 
 def model_error_floor(tau_ext, cov, free=None) -> np.ndarray:
@@ -42,13 +60,40 @@ FREE_MARGIN_S = 0.05
 FREE_SAMPLES = 200
 
 
+def narrowing(tau_ext, cov, free, *, floor=None) -> np.ndarray:
+    """The scale s_i ≤ 1 of each σ column that puts :data:`FREE_COVER` of the free samples
+    (a mask; None: 1 throughout) within 2 s_i √Σ_ii: q/2, q the quantile of |τ̂_i| / √Σ_ii
+    there, where that is below 2; 1 elsewhere, and where the model-error ``floor`` (per
+    component) was added. Never below :data:`NARROWEST`.
+
+    A filter whose unknown's random walk stands still in free motion, and one whose unknowns
+    share what the encoders see (a contact link's force and the model's error torques), keeps
+    a covariance wider than its error there; a floor only widens. The χ² test keeps the
+    filter's covariance (with the floor): a band that holds 95 % within 2σ says nothing of
+    the tail the test's α is in."""
+    k = tau_ext.shape[1]
+    if free is None:
+        return np.ones(k)
+    sd = np.sqrt(np.diagonal(cov[free], axis1=1, axis2=2))
+    ratio = np.divide(np.abs(tau_ext[free]), sd, out=np.full(sd.shape, np.inf), where=sd > 0)
+    scale = np.clip(np.quantile(ratio, FREE_COVER, axis=0) / 2, NARROWEST, 1.0)
+    return scale if floor is None else np.where(np.asarray(floor) > 0, 1.0, scale)
+
+
+#: The narrowest scale :func:`narrowing` gives: a component the encoders do not inform (a
+#: force along a planar arm's axis of rotation) keeps an estimate that does not move, from
+#: which no band of 0 follows.
+NARROWEST = 0.1
+
+
 def calibrated_bands(estimates: dict, *, dt: float, alpha: float, part, dead_zone):
     """The model-error floor, covariance (floor included) and contact flags of each estimate
     (name → (τ̂, cov)), in two passes: the floors by the median's rule and the χ² test with
     them; then the floors again from the samples that test finds free, at least
     :data:`FREE_MARGIN_S` from a contact (:func:`model_error_floor`), and the test again.
     ``part``: the components the test is on; ``dead_zone``: its friction dead zone. Returns
-    (floors, covariances, flags, the free mask of the second pass or None)."""
+    (floors, covariances, flags, the free mask of the second pass or None: what
+    :func:`narrowing` calibrates the σ columns on)."""
     free, margin = None, int(round(FREE_MARGIN_S / dt))
     for _ in range(2):
         floors = {name: model_error_floor(tau, cov, free) for name, (tau, cov) in

@@ -2,8 +2,9 @@
 runs it over a record, to force.csv's online columns.
 
 The folder holds the model's generated ``force`` group (the EKF's step) and its kernels, the
-hand-written stream (``runtime/c/force_stream.c``: the lag's recursion, the σ and the χ² test)
-and loop program (``runtime/c/force_observer.c``), ``force_levels.h`` with what ``itogen force
+hand-written stream (``runtime/c/force_stream.c``: the lag's recursion, the σ and the χ² test;
+``runtime/c/force_imm.c``, the two modes' filter, for the levels of an ``--imm`` run) and loop
+program (``runtime/c/force_observer.c``), ``force_levels.h`` with what ``itogen force
 --json`` estimated, a record and the online columns Python computed for it
 (``expected.csv``), a Makefile and a CMakeLists.txt whose CTest compares the two.
 """
@@ -32,9 +33,9 @@ CC ?= cc
 # vector units (the lag's loops take a third fewer instructions with AVX2)
 NATIVE := $(shell $(CC) -march=native -E -x c /dev/null >/dev/null 2>&1 && echo -march=native)
 CFLAGS ?= {CFLAGS} $(NATIVE)
-SOURCES = force_stream.c {{sources}}
+SOURCES = force_stream.c force_imm.c {{sources}}
 
-force_observer: force_observer.c force_levels.h force_stream.h $(SOURCES)
+force_observer: force_observer.c force_levels.h force_stream.h force_imm.h $(SOURCES)
 \t$(CC) $(CFLAGS) -o $@ force_observer.c $(SOURCES) -lm
 
 compare_force: compare_force.c
@@ -66,7 +67,7 @@ check_c_compiler_flag(-march=native _itogen_native)
 if(_itogen_native)
   list(APPEND _itogen_warnings -march=native)
 endif()
-add_library({lib} STATIC force_stream.c {sources})
+add_library({lib} STATIC force_stream.c force_imm.c {sources})
 target_include_directories({lib} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})
 target_link_libraries({lib} PUBLIC ${{_itogen_libm}})
 target_compile_options({lib} PRIVATE ${{_itogen_warnings}})
@@ -93,12 +94,13 @@ def _array(values) -> str:
 
 
 def levels_header(gen, settings: dict, *, source: str) -> str:
-    """force_levels.h: the step's symbol, sizes and ports, the shared inputs, lag, floor and
-    threshold of ``settings`` (:func:`runtime.force.levels.observer_settings`)."""
+    """force_levels.h: the step's symbol, sizes and ports, the shared inputs, lag, band (floor
+    and scale), dead zone, threshold and two modes (where it has them) of ``settings``
+    (:func:`runtime.force.levels.observer_settings`)."""
     import scipy.stats
 
     from itogen.runtime.force.ekf import _shared
-    from itogen.runtime.force.streaming import STREAM_INPUTS, STREAM_OUTPUTS
+    from itogen.runtime.force.stream_c import STREAM_INPUTS, STREAM_OUTPUTS
 
     n, step = gen.n, gen.force_observer_step
     symbol = gen.symbol("force_observer_step")
@@ -123,11 +125,28 @@ def levels_header(gen, settings: dict, *, source: str) -> str:
              f"#define FORCE_SIGMA_Q {settings['levels'].sigma_q:.17g}",
              f"#define FORCE_SIGMA_F0 {settings['levels'].sigma_f0:.17g}",
              f"static const double FORCE_FLOOR[N] = {_array(settings['floor'])};",
+             "/* Each sigma's scale in the band (1: the filter's own). */",
+             f"static const double FORCE_SCALE[N] = "
+             f"{_array(np.ones(n) if settings.get('scale') is None else settings['scale'])};",
              "/* The chi-square test's dead zone: the declared dry friction [N m] (0: none). */",
              f"static const double FORCE_DEAD_ZONE[N] = "
              f"{_array(settings.get('dead_zone') or [0.0] * n)};",
              "static const char* const FORCE_JOINTS[N] = {"
              + ", ".join(f'"{j}"' for j in joints) + "};"]
+    modes = []
+    if settings.get("modes") is not None:       # two modes: their σ_f, the switching
+        from itogen.runtime.force.stream_c import mode_arrays
+
+        arrays = mode_arrays(shared, settings["levels"], n, settings["modes"], settings["dt"])
+        lines += ["/* Two modes (`itogen force --imm`): the step's sigma_f in the free and the "
+                  "contact mode, the transition matrix (column-major), the modes' start. */",
+                  *(f"static const double {name}[] = {_array(a)};" for name, a in zip(
+                      ("FORCE_SIGMA_FREE", "FORCE_SIGMA_CONTACT", "FORCE_TRANSITIONS",
+                       "FORCE_MODE_START"), arrays))]
+        modes = [f"  if (s && itogen_force_stream_modes(s, {names_in.index('sigma_f')}, "
+                 "FORCE_SIGMA_FREE, FORCE_SIGMA_CONTACT,",
+                 "                                   FORCE_TRANSITIONS, FORCE_MODE_START)) {",
+                 "    itogen_force_stream_free(s);", "    return NULL;", "  }"]
     fill = []
     for k, name in enumerate(names_in):
         if name in STREAM_INPUTS:
@@ -147,7 +166,10 @@ def levels_header(gen, settings: dict, *, source: str) -> str:
               "      N, FORCE_LAG, FORCE_STEP, ports, sz_arg, sz_res, sz_iw, sz_w, fixed, "
               "FORCE_FLOOR,",
               "      FORCE_THRESHOLD, FORCE_SIGMA_Q, FORCE_SIGMA_F0);",
-              "  if (s) itogen_force_stream_dead_zone(s, FORCE_DEAD_ZONE);",
+              "  if (s) {",
+              "    itogen_force_stream_dead_zone(s, FORCE_DEAD_ZONE);",
+              "    itogen_force_stream_band_scale(s, FORCE_SCALE);",
+              "  }", *modes,
               "  return s;", "}", "#endif", ""]
     return "\n".join(lines)
 
@@ -172,10 +194,6 @@ def write_force_example(out, *, model, levels, data, samples: int | None = None,
         raise ItogenError.naming("{levels} are of an `itogen force --contact-link` run; the C "
                                  "program takes the joint torques' observer only: take the "
                                  "levels of a run without --contact-link")
-    if document["levels"].get("modes"):
-        raise ItogenError.naming("{levels} are of a two-mode run (`itogen force --imm`); the C "
-                                 "program runs one mode only: take the levels of a run "
-                                 "without --imm")
     gen = load(str(model))
     joints = list(gen.manifest.get("joint_names") or [str(j + 1) for j in range(gen.n)])
     settings = observer_settings(document, joints, lag=lag, alpha=alpha)
@@ -196,7 +214,8 @@ def write_force_example(out, *, model, levels, data, samples: int | None = None,
     for name in sources:
         for file in (name, name[:-2] + ".h"):
             shutil.copyfile(gen.folder / file, out / file)
-    for name in ("force_stream.c", "force_stream.h", "force_observer.c", "compare_force.c"):
+    for name in ("force_stream.c", "force_stream.h", "force_imm.c", "force_imm.h",
+                 "force_observer.c", "compare_force.c"):
         shutil.copyfile(SOURCES / name, out / name)
     (out / "force_levels.h").write_text(levels_header(
         gen, settings, source=levels if isinstance(levels, str | Path) else "its levels"))

@@ -67,8 +67,9 @@ def add_force(p) -> None:
                    help="the filter of two modes, free motion and contact (an interacting "
                         "multiple model): τ_ext drifts slowly in one and fast in the other, "
                         "the modes' levels and dwell times fitted by maximum likelihood after "
-                        "the noise levels (the fit runs from Python: minutes for 7 joints); "
-                        "force.csv gains contact_probability")
+                        "the noise levels (35-164 s more for a 7-joint arm's 4000 samples on "
+                        "2 cores); force.csv gains contact_probability; c-example --force and "
+                        "itogen.force_observer take its levels")
     p.add_argument("--out", metavar="DIR",
                    help="write DIR/force.csv and DIR/force.png (and, with the truth, "
                         "DIR/force_lag.png: the error against the lag)")
@@ -182,6 +183,15 @@ def _modes_text(modes: dict | None) -> list[str]:
             "in contact"]
 
 
+def _scale_text(scales: dict | None) -> list[str]:
+    """The σ scales of the bands, where one narrows (1 everywhere: no line)."""
+    if not scales or all(v == 1 for scale in scales.values() for v in scale):
+        return []
+    return ["σ scale where the filter's band was wider than its error in free motion: "
+            + "; ".join(f"{name} [" + ", ".join(f"{v:.2g}" for v in scale) + "]"
+                        for name, scale in scales.items())]
+
+
 def force_text(result: ForceResult) -> str:
     """The terminal text of ``itogen force``."""
     lv = result.levels
@@ -196,6 +206,7 @@ def force_text(result: ForceResult) -> str:
              "model error floor in free motion (in each σ band) [N·m]: " + "; ".join(
                  f"{name} [" + ", ".join(f"{v:.2g}" for v in floor) + "]"
                  for name, floor in result.model_error_floor.items()),
+             *_scale_text(result.band_scale),
              f"contact (χ², α = {result.contact['alpha']:g}): EKF "
              f"{len(result.contact['ekf'])} intervals, smoother "
              f"{len(result.contact['smoother'])}, online (lag "

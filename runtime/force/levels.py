@@ -50,11 +50,11 @@ def noise_levels(document: dict) -> NoiseLevels:
 
 def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None) -> dict:
     """The :class:`ForceObserver`'s settings from a force JSON, for a model of ``joints``:
-    its levels, time step, α, the joints' dry friction where it was taken off, and the
-    model-error floor of its online estimate (its EKF's at lag 0, where the JSON's lag was
-    another), the χ² test's friction ``dead_zone`` (None: none), and the two-mode filter's
-    ``modes`` (None: one mode). ``lag``: seconds, or a
-    duration such as ``"20ms"`` (None: the JSON's)."""
+    its levels, time step, α, the joints' dry friction where it was taken off, the σ band of
+    its online estimate (its EKF's at lag 0, where the JSON's lag was another: the model-error
+    ``floor`` and the σ ``scale``, None where the JSON has none), the χ² test's friction
+    ``dead_zone`` (None: none), and the two-mode filter's ``modes`` (None: one mode).
+    ``lag``: seconds, or a duration such as ``"20ms"`` (None: the JSON's)."""
     from itogen.runtime.core.errors import ItogenError
     from itogen.runtime.force.online import lag_samples, parse_lag
 
@@ -69,13 +69,16 @@ def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None
     samples = lag_samples(lag_s, dt)
     floors = document["model_error_floor"]
     same = samples == lag_samples(document["contact"]["lag_s"], dt)
-    floor = floors["online"] if same or samples else floors["ekf"]
+    estimate = "online" if same or samples else "ekf"
+    scale = (document.get("band_scale") or {}).get(estimate)     # an older JSON: none
     friction = document["friction"]
     modes = document["levels"].get("modes")
     if modes is not None:
         modes = Modes(**{key: float(modes[key]) for key in Modes.__dataclass_fields__})
     return {"modes": modes, "dt": dt, "levels": noise_levels(document), "lag": samples,
-            "floor": floor, "dead_zone": document["contact"].get("dead_zone"),
+            "floor": floors[estimate],
+            "scale": None if scale is None else np.asarray(scale, float),
+            "dead_zone": document["contact"].get("dead_zone"),
             "alpha": document["contact"]["alpha"] if alpha is None else float(alpha),
             "coulomb": (np.asarray(friction["declared"], float) if friction.get("modelled")
                         else None)}

@@ -11,9 +11,9 @@ from __future__ import annotations
 import re
 
 import numpy as np
-import scipy.stats
 
 from itogen.runtime.core.errors import ItogenError
+from itogen.runtime.force.bands import chi2_contact
 from itogen.runtime.force.scores import scores
 from itogen.runtime.force.smoother import fixed_lag
 
@@ -37,24 +37,6 @@ def parse_lag(text: str) -> float:
     return value / 1000 if match.group(2) == "ms" else value
 
 
-def beyond(tau_ext, dead_zone):
-    """τ̂ less what a dry friction of ``dead_zone`` (per component; None: 0) could hold: each
-    component moved towards 0 by its dead zone, 0 within it."""
-    if dead_zone is None:
-        return tau_ext
-    dead_zone = np.asarray(dead_zone, float)
-    return np.sign(tau_ext) * np.maximum(np.abs(tau_ext) - dead_zone, 0)
-
-
-def chi2_contact(tau_ext, cov, *, alpha: float, dead_zone=None):
-    """Per sample: d = eᵀ Σ⁻¹ e above the χ²_n quantile 1 − α (contact), and d; e is τ̂
-    beyond the ``dead_zone`` (:func:`beyond`)."""
-    n = tau_ext.shape[1]
-    e = beyond(tau_ext, dead_zone)
-    d = np.einsum("ki,ki->k", e, np.linalg.solve(cov, e[..., None])[..., 0])
-    return d > scipy.stats.chi2.ppf(1 - alpha, n), d
-
-
 def lag_samples(lag_s: float, dt: float) -> int:
     """The lag in whole samples (rounded: 20 ms at 1 kHz is 20)."""
     return int(round(lag_s / dt + 1e-9))
@@ -70,23 +52,19 @@ def online_estimate(run: dict, n: int, lag: int):
     return x[:, 2 * n:], P[:, 2 * n:, 2 * n:]
 
 
-def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, known, *,
-               convert=None) -> list[dict]:
+def lag_errors(run: dict, n: int, dt: float, truth, settled, columns, known) -> list[dict]:
     """Against the record's truth, at each of :data:`LAGS_S` and the full smoother: the RMS
     error in contact relative to the truth's RMS there, the RMS false torque in free motion and
     the 2σ cover. ``known``: the estimates already made, lag [s] (None: the full smoother) →
-    (τ̂, σ), not made again; ``floor_of(τ̂, cov)``: the model-error floor added to the σ band
-    of the others, as for those; ``convert(f, cov)``: the estimate as joint torques, where the
-    unknown is a contact link's force."""
+    (τ̂, σ), not made again; ``columns(τ̂, cov)``: the others' (τ̂, cov) as force.csv's columns
+    would show them (the floor added, a contact link's force as joint torques, the σ
+    narrowed), as for those."""
     rows = []
     for lag_s in (*LAGS_S, None):
         if lag_s in known:
             tau, sigma = known[lag_s]
         else:
-            tau, cov = online_estimate(run, n, lag_samples(lag_s, dt))
-            cov = cov + np.diag(floor_of(tau, cov) ** 2)
-            if convert is not None:
-                tau, cov = convert(tau, cov)
+            tau, cov = columns(*online_estimate(run, n, lag_samples(lag_s, dt)))
             sigma = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
         rows.append({"lag_s": lag_s, **scores(tau[settled], sigma[settled], truth[settled])})
     return rows
@@ -94,8 +72,8 @@ def lag_errors(run: dict, n: int, dt: float, truth, settled, floor_of, known, *,
 
 def online_columns(gen, rec, settings: dict):
     """force.csv's online columns (τ̂, σ, contact) of the record ``rec`` at fixed ``settings``
-    (:func:`runtime.force.levels.observer_settings`: the levels, lag, floor and α of a force
-    JSON), by the filter's run and the backward recursion over the lag: what the streaming
+    (:func:`runtime.force.levels.observer_settings`: the levels, lag, floor, σ scale and α of a
+    force JSON), by the filter's run and the backward recursion over the lag: what the streaming
     observer and the C program are checked against."""
     from itogen.runtime.force.ekf import run_filter
 
@@ -112,4 +90,5 @@ def online_columns(gen, rec, settings: dict):
     cov = cov + np.diag(np.asarray(settings["floor"], float) ** 2)
     contact = chi2_contact(tau, cov, alpha=settings["alpha"],
                            dead_zone=settings.get("dead_zone"))[0]
-    return tau, np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), contact
+    scale = 1.0 if settings.get("scale") is None else settings["scale"]
+    return tau, scale * np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), contact

@@ -52,6 +52,10 @@ class ForceResult:
         The link and point whose force was the unknown (``--contact-link``): then σ_f, its
         CRLB and the model-error floor are per force component [N·s^-½, N], not per joint,
         and the χ² test is on the force. Absent from the JSON without one.
+    band_scale : dict of str to list of float or None
+        Each estimator's σ scale, 1 but where its covariance was wider than its error in free
+        motion (:func:`runtime.force.bands.narrowing`); each band is that scale times the
+        filter's σ, with the floor added (an older JSON without it: 1).
     """
 
     model: str
@@ -69,12 +73,13 @@ class ForceResult:
     errors: dict | None = None
     series: dict | None = None
     contact_link: dict | None = None
+    band_scale: dict | None = None
 
     def as_dict(self) -> dict:
         """The JSON document ``itogen force --json`` prints: every field but ``series``, in this
         order, ``errors`` only where the record has its truth."""
         document = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "series"}
-        for key in ("errors", "contact_link"):
+        for key in ("errors", "contact_link", "band_scale"):
             if document[key] is None:
                 del document[key]
         return document

@@ -15,7 +15,7 @@ import numpy as np
 from itogen.runtime.core.errors import ItogenError, require_positive
 from itogen.runtime.core.loader import load
 from itogen.runtime.force.bag import is_bag, read_joint_state_bag
-from itogen.runtime.force.bands import calibrated_bands, model_error_floor
+from itogen.runtime.force.bands import calibrated_bands, model_error_floor, narrowing
 from itogen.runtime.force.contact_link import ContactLink, joint_torques, link_forces
 from itogen.runtime.force.ekf import (
     NoiseLevels,
@@ -192,7 +192,12 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
         {"ekf": (e_tau, run["cov"]), "smoother": (s_tau, s_cov), "online": (o_tau, o_cov)},
         dt=rec.dt, alpha=alpha, part=slice(None) if contact is None else slice(0, 3),
         dead_zone=dead)
-    e_cov, s_cov, o_cov = covs["ekf"], covs["smoother"], covs["online"]
+    # each estimate's σ narrowed where its band is wider than its error in free motion (the
+    # samples the test finds free), after the test: S Σ S
+    scales = {name: narrowing(tau, covs[name], free, floor=floors[name])
+              for name, tau in (("ekf", e_tau), ("smoother", s_tau), ("online", o_tau))}
+    e_cov, s_cov, o_cov = (covs[name] * np.outer(scales[name], scales[name])
+                           for name in ("ekf", "smoother", "online"))
     e_sigma, s_sigma, o_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2))
                                  for c in (e_cov, s_cov, o_cov))
     convert = force = None
@@ -207,6 +212,14 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
             convert(f, c) for f, c in ((e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov)))
         e_sigma, s_sigma, o_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2))
                                      for c in (e_cov, s_cov, o_cov))
+
+    def columns(tau, cov):            # another lag's estimate, banded as these were
+        floor = model_error_floor(tau, cov, free)
+        cov = cov + np.diag(floor ** 2)
+        scale = narrowing(tau, cov, free, floor=floor)
+        cov = cov * np.outer(scale, scale)
+        return (tau, cov) if convert is None else convert(tau, cov)
+
     mo_step, p_of = gen.fast("momentum_observer_step"), gen.fast("momentum")
     begin = time.perf_counter()
     settled = rec.t >= rec.t[0] + SETTLE_S
@@ -246,10 +259,9 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                                {name: f[settled] for name, f in flags.items()})
         errors = {"from_t": float(rec.t[0] + SETTLE_S), **found_errors,
                   "against_mo_diff": ratios_to_mo(found_errors),
-                  "by_lag": lag_errors(run, n, rec.dt, rec.tau_ext, settled,
-                                     lambda tau, cov: model_error_floor(tau, cov, free),
+                  "by_lag": lag_errors(run, n, rec.dt, rec.tau_ext, settled, columns,
                                        {None: (s_tau, s_sigma), 0.0: (e_tau, e_sigma),
-                                        lag: (o_tau, o_sigma)}, convert=convert)}
+                                        lag: (o_tau, o_sigma)})}
     return ForceResult(
         model=gen.name, joints=joints, samples=int(len(rec.t)), dt=rec.dt, bag=bag,
         levels={**levels.as_dict(), "estimated": list(fit),
@@ -273,7 +285,8 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                  "online": intervals(flags["online"], rec.t), "lag_s": lag,
                  "dead_zone": None if dead is None else dead.tolist()},
         timings_s=clock, errors=errors, series=series,
-        contact_link=None if contact is None else contact.as_dict())
+        contact_link=None if contact is None else contact.as_dict(),
+        band_scale={name: scale.tolist() for name, scale in scales.items()})
 
 
 def fit_modes(step, gen, contact, rec, windows, **levels) -> dict:

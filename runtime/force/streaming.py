@@ -4,8 +4,7 @@ controller's loop or a ROS 2 callback. It gives what ``itogen force`` writes in 
 online columns, sample for sample, ``lag`` samples after each one arrives.
 
 Numerics only: the step is the generated ``force_observer_step`` (by position, its outputs
-into buffers kept between calls); the lag's recursion is a few dense products per sample over
-all the lagged samples at once.
+into buffers kept between calls); the lag's recursion is a few dense products a sample.
 """
 
 from __future__ import annotations
@@ -15,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.stats
 
+from itogen.runtime.force.bands import beyond
 from itogen.runtime.force.ekf import NoiseLevels, _shared, start_state, state_size
-from itogen.runtime.force.online import beyond
 
 
 class LagBuffer:
@@ -31,9 +30,8 @@ class LagBuffer:
     - Y_s = X_s Φ_kᵀ, the covariance of a_s with x_{k+1} before the update;
     - G_s = Y_s Hᵀ S⁻¹;  a_s += G_s ν;  P_s −= G_s (Y_s Hᵀ)ᵀ;  X_s = Y_s − G_s H P⁻.
 
-    This is the RTS smoother of the record cut at k + 1 (:func:`runtime.force.smoother.
-    fixed_lag` computes the same estimates backwards), at a cost that does not grow with the
-    record."""
+    This is the RTS smoother of the record cut at k + 1 (:func:`~runtime.force.smoother.
+    fixed_lag` computes them backwards), at a cost that does not grow with the record."""
 
     def __init__(self, m: int, observed: int, kept: slice, lag: int):
         if lag < 1:
@@ -92,10 +90,10 @@ class LagBuffer:
 @dataclass(frozen=True)
 class ForceEstimate:
     """τ̂_ext at time ``t`` [s] of sample ``sample`` (counted from 0), from the data up to
-    t + lag: ``tau_ext`` [N·m] and its 1σ ``sigma`` (the model-error floor included, as in
-    force.csv), the χ² statistic ``chi2`` of τ̂ against that covariance and ``contact``, the
-    test at the false-alarm probability α. With a contact link: ``force`` [N] and its 1σ
-    ``force_sigma``, the world-frame force at its point (τ_ext = J_cᵀ f; χ² on f)."""
+    t + lag: ``tau_ext`` [N·m] and its 1σ ``sigma`` (the σ band's, as in force.csv), the χ²
+    statistic ``chi2`` of τ̂ against that covariance and ``contact``, the test at α. With a
+    contact link: ``force`` [N] and its 1σ ``force_sigma``, the world-frame force at its
+    point (τ_ext = J_cᵀ f; χ² on f)."""
 
     sample: int
     t: float
@@ -105,11 +103,6 @@ class ForceEstimate:
     contact: bool
     force: np.ndarray | None = None
     force_sigma: np.ndarray | None = None
-
-
-#: The step's ports that runtime/c/force_stream.c addresses, in its order (force_stream.h).
-STREAM_INPUTS = ("z", "tau", "x_hat", "P")
-STREAM_OUTPUTS = ("x_post", "P_post", "x_next", "P_next", "Phi", "nu", "S", "skipped")
 
 
 class _PythonEngine:
@@ -164,106 +157,29 @@ class _PythonEngine:
         return held
 
 
-class _CEngine:
-    """A sample's work in C: runtime/c/force_stream.c, which calls the compiled step itself
-    (one ctypes call a sample) and returns the estimate with its σ and χ²."""
-
-    def __init__(self, step, shared: dict, n: int, levels: NoiseLevels, lag: int, floor,
-                 threshold: float, dead_zone=None):
-        import ctypes
-        import weakref
-
-        from itogen.runtime.core.compile import compile_helper
-
-        lib = _stream_library(str(compile_helper("force_stream")))
-        sz_arg, sz_res, sz_iw, sz_w = step.work_sizes
-        self._keep = [np.asfortranarray(np.asarray(shared[k], float)) if k in shared else None
-                      for k in step.in_names]
-        fixed = (ctypes.c_void_p * max(sz_arg, 1))(*[
-            None if a is None else a.ctypes.data for a in self._keep])
-        ports = (ctypes.c_int * 12)(*[step.in_names.index(k) for k in STREAM_INPUTS],
-                                    *[step.out_names.index(k) for k in STREAM_OUTPUTS])
-        self._floor = np.asarray(floor, float).copy()
-        handle = lib.itogen_force_stream_new(
-            n, lag, ctypes.c_void_p(step.address), ports, sz_arg, sz_res, sz_iw, sz_w, fixed,
-            self._floor.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), threshold,
-            levels.sigma_q, levels.sigma_f0)
-        if not handle:
-            raise MemoryError("itogen_force_stream_new: out of memory")
-        if dead_zone is not None:
-            self._dead = np.ascontiguousarray(dead_zone, float)
-            lib.itogen_force_stream_dead_zone(ctypes.c_void_p(handle), self._dead.ctypes.data_as(
-                ctypes.POINTER(ctypes.c_double)))
-        self._finalizer = weakref.finalize(self, lib.itogen_force_stream_free, handle)
-        self._lib, self._handle, self.n = lib, handle, n
-        self._z, self._tau, self._est, self._sig = (np.empty(n) for _ in range(4))
-        self._sample, self._chi2, self._contact = (ctypes.c_longlong(), ctypes.c_double(),
-                                                   ctypes.c_int())
-        pointer = ctypes.POINTER(ctypes.c_double)
-        self._args = (ctypes.c_void_p(handle), self._z.ctypes.data_as(pointer),
-                      self._tau.ctypes.data_as(pointer), ctypes.byref(self._sample),
-                      self._est.ctypes.data_as(pointer), self._sig.ctypes.data_as(pointer),
-                      ctypes.byref(self._chi2), ctypes.byref(self._contact))
-
-    def reset(self) -> None:
-        self._lib.itogen_force_stream_reset(self._args[0])
-
-    def step(self, q, tau):
-        self._z[:], self._tau[:] = q, tau
-        status = self._lib.itogen_force_stream_step(*self._args)
-        if status < 0:
-            raise RuntimeError(f"force_observer_step returned {-status}")
-        return self._found() if status else None
-
-    def drain(self) -> list:
-        held = []
-        while self._lib.itogen_force_stream_drain(self._args[0], *self._args[3:]):
-            held.append(self._found())
-        return held
-
-    def _found(self):
-        return (self._sample.value, self._est.copy(), self._sig.copy(), self._chi2.value,
-                bool(self._contact.value))
-
-
-def _stream_library(path: str):
-    """runtime/c/force_stream.c's library, its functions typed."""
-    import ctypes
-
-    lib = ctypes.CDLL(path)
-    p, i, ll, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_longlong, ctypes.c_double
-    lib.itogen_force_stream_new.restype = p
-    lib.itogen_force_stream_new.argtypes = [i, i, p, ctypes.POINTER(i), ll, ll, ll, ll,
-                                            ctypes.POINTER(p), ctypes.POINTER(d), d, d, d]
-    lib.itogen_force_stream_step.restype = i
-    lib.itogen_force_stream_drain.restype = i
-    lib.itogen_force_stream_reset.restype = None
-    lib.itogen_force_stream_dead_zone.restype = None
-    lib.itogen_force_stream_free.restype = None
-    lib.itogen_force_stream_free.argtypes = [p]
-    return lib
-
-
 class ForceObserver:
     """The force observer fed one sample at a time (:func:`force_observer` builds one).
 
     ``step(t, q, tau)`` takes the encoders q [rad] and the commanded τ [N·m] at t and returns
     the :class:`ForceEstimate` of the sample ``lag`` samples earlier (None for the first
     ``lag`` samples); ``finish()`` returns those of the last ``lag``. The filter's step is the
-    one ``itogen force`` runs, at the levels, the time step, the model-error floor and the α
-    given, so the estimates are force.csv's online columns for the same record.
+    one ``itogen force`` runs, at the levels, the time step, the σ band (the model-error
+    ``floor`` and the σ ``scale``, None: 1) and the α given, so the estimates are force.csv's
+    online columns for the same record.
 
-    ``engine``: ``"c"`` (runtime/c/force_stream.c: the step and the lag's recursion in one C
-    call a sample, which the compiled step allows), ``"python"`` (the step's fast call and
-    :class:`LagBuffer`), or ``"auto"``, C where it can be built. One observer per thread."""
+    ``engine``: ``"c"`` (runtime/c/force_stream.c: the step, or the two modes', and the lag's
+    recursion in one C call a sample, which the compiled step allows; joint torques only),
+    ``"python"`` (the step's fast call and :class:`LagBuffer`, or the two modes' filter), or
+    ``"auto"``, C where it can be built. One observer per thread."""
 
     def __init__(self, step, *, n: int, dt: float, theta, levels: NoiseLevels, lag: int,
                  floor, alpha: float, coulomb=None, rate=None, engine: str = "auto",
-                 contact=None, modes=None, dead_zone=None):
+                 contact=None, modes=None, dead_zone=None, scale=None):
         self.n, self.dt, self.lag = n, float(dt), int(lag)
         self.levels, self.alpha, self.contact = levels, float(alpha), contact
         k = 3 if contact is not None else n            # what the χ² test is on: f, or τ_ext
         self.floor = np.asarray(floor, float)[:k]
+        self.scale = np.ones(k) if scale is None else np.asarray(scale, float)[:k]
         self.dead_zone = None if dead_zone is None else np.asarray(dead_zone, float)
         self.threshold = float(scipy.stats.chi2.ppf(1 - alpha, k))
         m = state_size(step)
@@ -272,11 +188,23 @@ class ForceObserver:
                              "point": np.asarray(contact.point, float)})
         if engine not in ("auto", "c", "python"):
             raise ValueError(f"engine is auto, c or python, not {engine!r}")
-        if (contact is not None or modes is not None) and engine == "c":
-            raise ValueError("engine c takes the one-mode joint torques' observer only")
+        if contact is not None and engine == "c":
+            raise ValueError("engine c takes the joint torques' observer only")
         self.engine = None
         kept = None if contact is None else slice(2 * n, 2 * n + 3)   # f's rows, of a link
-        if modes is not None:                         # two modes: from Python
+        if contact is None and engine != "python" and hasattr(step, "address"):
+            from itogen.runtime.core.compile import LoadError
+            from itogen.runtime.force.stream_c import CEngine
+            try:
+                self._engine = CEngine(step, shared, n, levels, self.lag, self.floor,
+                                       self.threshold, self.dead_zone, self.scale, modes, dt)
+                self.engine = "c"
+            except LoadError:
+                if engine == "c":
+                    raise
+        elif engine == "c":
+            raise ValueError("engine c needs the compiled step (a C compiler)")
+        if self.engine is None and modes is not None:   # two modes, from Python
             from itogen.runtime.force.imm_stream import ImmEngine
 
             self._engine = ImmEngine(step, n=n, lag=self.lag, kept=kept, dt=dt, theta=theta,
@@ -284,23 +212,11 @@ class ForceObserver:
                                      extra=None if contact is None else {
                                          "point": np.asarray(contact.point, float)})
             self.engine = "python"
-        elif contact is not None:                       # the step from Python, f's rows kept
+        if self.engine is None:          # the step from Python (a contact link's: f's rows)
             self._engine = _PythonEngine(step, shared, n, levels, self.lag, kept=kept)
             self.engine = "python"
-        elif engine != "python" and hasattr(step, "address"):
-            from itogen.runtime.core.compile import LoadError
-            try:
-                self._engine = _CEngine(step, shared, n, levels, self.lag, self.floor,
-                                        self.threshold, self.dead_zone)
-                self.engine = "c"
-            except LoadError:
-                if engine == "c":
-                    raise
-        elif engine == "c":
-            raise ValueError("engine c needs the compiled step (a C compiler)")
-        if self.engine is None:
-            self._engine, self.engine = _PythonEngine(step, shared, n, levels, self.lag), "python"
         self._floor2 = np.diag(self.floor ** 2)
+        self._scale2 = np.outer(self.scale, self.scale)
         self.reset()
 
     def reset(self) -> None:
@@ -336,7 +252,8 @@ class ForceObserver:
             cov = cov + self._floor2
             e = beyond(tau_ext, self.dead_zone)
             d = float(e @ np.linalg.inv(cov) @ e)
-            sigma, contact = np.sqrt(np.diag(cov)), d > self.threshold
+            cov, contact = cov * self._scale2, d > self.threshold     # the σ: narrowed
+            sigma = np.sqrt(np.diag(cov))
             if self.contact is not None:        # f at the point: τ_ext = J_cᵀ f
                 J = self.contact.jacobians(self._qs.pop(sample)[None])[0]
                 force, force_sigma = tau_ext, sigma

@@ -169,9 +169,11 @@ def test_text_summary_names_levels_contact_and_errors(result):
 
     text = _force_text(ForceResult(**result[0]))         # the object of the JSON it printed
     assert "noise levels (estimated: sigma_w, sigma_f)" in text
-    assert "contact (χ², α = 0.001): EKF 1 intervals" in text
+    assert f"contact (χ², α = 0.001): EKF {len(result[0]['contact']['ekf'])} intervals" in text
     assert "friction: the robot declares no Coulomb friction" in text
     assert "model error floor in free motion (in each σ band) [N·m]: ekf [" in text
+    narrowed = any(v < 1 for scale in result[0]["band_scale"].values() for v in scale)
+    assert ("σ scale where the filter's band was wider" in text) == narrowed
     assert "against the record's truth, from t = 0.1 s:" in text
     assert all(f"  {name}: rms_false_force_free" in text
                for name in ("ekf", "smoother", "mo_ekf", "mo_diff"))

@@ -1,12 +1,14 @@
 """The two-mode force filter (``itogen force --imm``): with equal modes it is the one-mode EKF;
 its mixture and Markov chain are what they say; on the pendulum's stepped record its fitted modes
-raise the likelihood and lower the filter's error at the step; the streaming observer gives
-its online columns; the C program refuses its levels in one line."""
+raise the likelihood and lower the filter's error at the step; the streaming observer (in C and
+from Python) and the C program give its online columns."""
 
 from __future__ import annotations
 
 import csv
 import json
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -144,13 +146,15 @@ def _columns(out, prefix):
             for kind in ("tau", "sigma")], [float(r["contact"]) for r in rows]
 
 
-def test_the_stream_is_the_batch_online_columns(imm_result, record_file):  # noqa: F811
+@pytest.mark.parametrize("engine", ["c", "python"])
+def test_the_stream_is_the_batch_online_columns(imm_result, record_file, engine):  # noqa: F811
     """``itogen.force_observer`` at the levels of an ``--imm`` run: the same two-mode filter
-    and fixed lag, sample by sample (force.csv's 10 significant digits)."""
+    and fixed lag, sample by sample (force.csv's 10 significant digits). In C the lag is the
+    RTS recursion unrolled forwards, from Python run back over the window: the same numbers."""
     import itogen
 
-    obs = itogen.force_observer(PENDULUM, levels=imm_result[1] / "force.json")
-    assert obs.engine == "python"
+    obs = itogen.force_observer(PENDULUM, levels=imm_result[1] / "force.json", engine=engine)
+    assert obs.engine == engine
     held, found = _stream(obs, record_file)
     (tau, sigma), contact = _columns(imm_result[1], "online")
     assert held == obs.lag == 20
@@ -158,25 +162,36 @@ def test_the_stream_is_the_batch_online_columns(imm_result, record_file):  # noq
     np.testing.assert_allclose([e.tau_ext for e in found], tau, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose([e.sigma for e in found], sigma, rtol=1e-9, atol=0)
     assert [float(e.contact) for e in found] == contact
-    obs = itogen.force_observer(PENDULUM, levels=imm_result[1] / "force.json", lag=0)
+    obs = itogen.force_observer(PENDULUM, levels=imm_result[1] / "force.json", lag=0,
+                                engine=engine)
     (tau, sigma), _ = _columns(imm_result[1], "ekf")
     held, found = _stream(obs, record_file)
     assert held == 0
     np.testing.assert_allclose([e.tau_ext for e in found], tau, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose([e.sigma for e in found], sigma, rtol=1e-9, atol=0)
-    with pytest.raises(ValueError, match="one-mode"):
-        itogen.force_observer(PENDULUM, levels=imm_result[1] / "force.json", engine="c")
 
 
-def test_the_c_example_refuses_the_modes_levels_in_one_line(imm_result, record_file,  # noqa: F811
-                                                             tmp_path):
+@pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
+                    reason="needs cc and make")
+def test_the_c_example_of_two_modes_writes_the_online_columns(imm_result, record_file,  # noqa: F811
+                                                              tmp_path):
+    """``itogen c-example --force`` at the levels of an ``--imm`` run: its program runs the
+    two modes, and ``make check`` passes against Python's online columns."""
+    from tests.control.test_c_example import make
+
     proc = run_itogen("c-example", "--force", "--urdf", PENDULUM, "--levels",
                       imm_result[1] / "force.json", "--data", record_file, "--out",
                       tmp_path / "example", cwd=tmp_path)
-    assert proc.returncode != 0
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--imm" in lines[0], proc.stderr
-    assert not (tmp_path / "example").exists()
+    assert proc.returncode == 0, proc.stderr
+    assert "itogen_force_stream_modes" in (tmp_path / "example" / "force_levels.h").read_text()
+    check = make(tmp_path / "example", "check")
+    assert check.returncode == 0, check.stdout + check.stderr
+    run = subprocess.run([str(tmp_path / "example" / "force_observer"), str(record_file)],
+                         capture_output=True, text=True, timeout=120)
+    rows = np.array(list(csv.reader(run.stdout.splitlines()))[1:], float)
+    (tau, _), contact = _columns(imm_result[1], "online")
+    np.testing.assert_allclose(rows[:, 1:-1:2], tau, rtol=1e-9, atol=1e-9)
+    assert rows[:, -1].tolist() == contact
 
 
 def test_a_contact_links_two_modes_in_c_are_the_python_filter(pendulum):

@@ -207,8 +207,9 @@ def test_the_dead_zone_is_the_batch_tests_in_both_engines(forced):
     """A friction dead zone in the levels: both engines test τ̂ beyond it, as the batch does
     (online_columns), and fewer samples are contact than without it."""
     from itogen.runtime.core.loader import load
+    from itogen.runtime.force.bands import beyond
     from itogen.runtime.force.levels import observer_settings
-    from itogen.runtime.force.online import beyond, online_columns
+    from itogen.runtime.force.online import online_columns
     from itogen.runtime.force.record import read_force_record
 
     path, result, _, model = forced
