@@ -39,6 +39,8 @@ extern "C" {
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
+#define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
@@ -1783,8 +1785,1565 @@ CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_step_work_bytes(casa
   return 0;
 }
 
-/* momentum_observer_step:(q[2],qdot[2],tau[2],integral[2],u_prev[2],r_prev[2],p0[2],K_O[2],dt,coulomb[2],v_eps,theta[8])->(r[2],integral_next[2],u[2]) */
+/* force_observer_update:(z[2],x_hat[6],P[6x6],r_var)->(x_post[6],P_post[6x6],nu[2],S[2x2]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48;
+  a00=1.;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=casadi_fabs(a01);
+  a03=1.7976931348623157e+308;
+  a02=(a02<=a03);
+  a02=(a00&&a02);
+  a04=arg[0]? arg[0][1] : 0;
+  a05=casadi_fabs(a04);
+  a05=(a05<=a03);
+  a02=(a02&&a05);
+  a05=arg[1]? arg[1][0] : 0;
+  a03=arg[2]? arg[2][0] : 0;
+  a06=arg[3]? arg[3][0] : 0;
+  a07=(a03+a06);
+  a08=(a03/a07);
+  a09=arg[2]? arg[2][1] : 0;
+  a10=(a09/a07);
+  a11=(a10*a03);
+  a11=(a09-a11);
+  a12=arg[2]? arg[2][7] : 0;
+  a13=(a12+a06);
+  a14=casadi_sq(a10);
+  a14=(a14*a07);
+  a14=(a13-a14);
+  a11=(a11/a14);
+  a15=(a10*a11);
+  a08=(a08-a15);
+  a15=(a02?a01:0);
+  a16=(!a02);
+  a17=(a16?a05:0);
+  a15=(a15+a17);
+  a15=(a15-a05);
+  a18=(a08*a15);
+  a19=(a02?a04:0);
+  a20=arg[1]? arg[1][1] : 0;
+  a21=(a16?a20:0);
+  a19=(a19+a21);
+  a19=(a19-a20);
+  a22=(a11*a19);
+  a18=(a18+a22);
+  a18=(a05+a18);
+  a18=(a02?a18:0);
+  a18=(a18+a17);
+  if (res[0]!=0) res[0][0]=a18;
+  a18=arg[2]? arg[2][6] : 0;
+  a17=(a18/a07);
+  a22=(a10*a18);
+  a22=(a12-a22);
+  a22=(a22/a14);
+  a23=(a10*a22);
+  a17=(a17-a23);
+  a23=(a17*a15);
+  a24=(a22*a19);
+  a23=(a23+a24);
+  a23=(a20+a23);
+  a23=(a02?a23:0);
+  a23=(a23+a21);
+  if (res[0]!=0) res[0][1]=a23;
+  a23=arg[1]? arg[1][2] : 0;
+  a21=arg[2]? arg[2][12] : 0;
+  a24=(a21/a07);
+  a25=arg[2]? arg[2][13] : 0;
+  a26=(a10*a21);
+  a26=(a25-a26);
+  a26=(a26/a14);
+  a27=(a10*a26);
+  a24=(a24-a27);
+  a27=(a24*a15);
+  a28=(a26*a19);
+  a27=(a27+a28);
+  a27=(a23+a27);
+  a27=(a02?a27:0);
+  a23=(a16?a23:0);
+  a27=(a27+a23);
+  if (res[0]!=0) res[0][2]=a27;
+  a27=arg[1]? arg[1][3] : 0;
+  a23=arg[2]? arg[2][18] : 0;
+  a28=(a23/a07);
+  a29=arg[2]? arg[2][19] : 0;
+  a30=(a10*a23);
+  a30=(a29-a30);
+  a30=(a30/a14);
+  a31=(a10*a30);
+  a28=(a28-a31);
+  a31=(a28*a15);
+  a32=(a30*a19);
+  a31=(a31+a32);
+  a31=(a27+a31);
+  a31=(a02?a31:0);
+  a27=(a16?a27:0);
+  a31=(a31+a27);
+  if (res[0]!=0) res[0][3]=a31;
+  a31=arg[1]? arg[1][4] : 0;
+  a27=arg[2]? arg[2][24] : 0;
+  a32=(a27/a07);
+  a33=arg[2]? arg[2][25] : 0;
+  a34=(a10*a27);
+  a34=(a33-a34);
+  a34=(a34/a14);
+  a35=(a10*a34);
+  a32=(a32-a35);
+  a35=(a32*a15);
+  a36=(a34*a19);
+  a35=(a35+a36);
+  a35=(a31+a35);
+  a35=(a02?a35:0);
+  a31=(a16?a31:0);
+  a35=(a35+a31);
+  if (res[0]!=0) res[0][4]=a35;
+  a35=arg[1]? arg[1][5] : 0;
+  a31=arg[2]? arg[2][30] : 0;
+  a36=(a31/a07);
+  a37=arg[2]? arg[2][31] : 0;
+  a38=(a10*a31);
+  a38=(a37-a38);
+  a38=(a38/a14);
+  a10=(a10*a38);
+  a36=(a36-a10);
+  a15=(a36*a15);
+  a19=(a38*a19);
+  a15=(a15+a19);
+  a15=(a35+a15);
+  a15=(a02?a15:0);
+  a35=(a16?a35:0);
+  a15=(a15+a35);
+  if (res[0]!=0) res[0][5]=a15;
+  a15=(a00-a08);
+  a35=(a15*a03);
+  a19=(a11*a09);
+  a35=(a35-a19);
+  a19=(a35*a15);
+  a10=(a15*a18);
+  a14=(a11*a12);
+  a10=(a10-a14);
+  a14=(a10*a11);
+  a19=(a19-a14);
+  a14=casadi_sq(a08);
+  a39=casadi_sq(a11);
+  a14=(a14+a39);
+  a14=(a06*a14);
+  a19=(a19+a14);
+  a19=(a02?a19:0);
+  a14=(a16?a03:0);
+  a19=(a19+a14);
+  if (res[1]!=0) res[1][0]=a19;
+  a00=(a00-a22);
+  a19=(a10*a00);
+  a14=(a35*a17);
+  a19=(a19-a14);
+  a14=(a08*a17);
+  a39=(a11*a22);
+  a14=(a14+a39);
+  a14=(a06*a14);
+  a19=(a19+a14);
+  a19=(a02?a19:0);
+  a14=(a16?a09:0);
+  a14=(a19+a14);
+  if (res[1]!=0) res[1][1]=a14;
+  a14=(a15*a21);
+  a39=(a11*a25);
+  a14=(a14-a39);
+  a39=(a35*a24);
+  a40=(a10*a26);
+  a39=(a39+a40);
+  a14=(a14-a39);
+  a39=(a08*a24);
+  a40=(a11*a26);
+  a39=(a39+a40);
+  a39=(a06*a39);
+  a14=(a14+a39);
+  a14=(a02?a14:0);
+  a39=arg[2]? arg[2][2] : 0;
+  a40=(a16?a39:0);
+  a40=(a14+a40);
+  if (res[1]!=0) res[1][2]=a40;
+  a40=(a15*a23);
+  a41=(a11*a29);
+  a40=(a40-a41);
+  a41=(a35*a28);
+  a42=(a10*a30);
+  a41=(a41+a42);
+  a40=(a40-a41);
+  a41=(a08*a28);
+  a42=(a11*a30);
+  a41=(a41+a42);
+  a41=(a06*a41);
+  a40=(a40+a41);
+  a40=(a02?a40:0);
+  a41=arg[2]? arg[2][3] : 0;
+  a42=(a16?a41:0);
+  a42=(a40+a42);
+  if (res[1]!=0) res[1][3]=a42;
+  a42=(a15*a27);
+  a43=(a11*a33);
+  a42=(a42-a43);
+  a43=(a35*a32);
+  a44=(a10*a34);
+  a43=(a43+a44);
+  a42=(a42-a43);
+  a43=(a08*a32);
+  a44=(a11*a34);
+  a43=(a43+a44);
+  a43=(a06*a43);
+  a42=(a42+a43);
+  a42=(a02?a42:0);
+  a43=arg[2]? arg[2][4] : 0;
+  a44=(a16?a43:0);
+  a44=(a42+a44);
+  if (res[1]!=0) res[1][4]=a44;
+  a15=(a15*a31);
+  a44=(a11*a37);
+  a15=(a15-a44);
+  a35=(a35*a36);
+  a10=(a10*a38);
+  a35=(a35+a10);
+  a15=(a15-a35);
+  a08=(a08*a36);
+  a11=(a11*a38);
+  a08=(a08+a11);
+  a08=(a06*a08);
+  a15=(a15+a08);
+  a15=(a02?a15:0);
+  a08=arg[2]? arg[2][5] : 0;
+  a11=(a16?a08:0);
+  a11=(a15+a11);
+  if (res[1]!=0) res[1][5]=a11;
+  a11=(a16?a18:0);
+  a19=(a19+a11);
+  if (res[1]!=0) res[1][6]=a19;
+  a19=(a00*a12);
+  a11=(a17*a18);
+  a19=(a19-a11);
+  a11=(a19*a00);
+  a35=(a00*a09);
+  a10=(a17*a03);
+  a35=(a35-a10);
+  a10=(a35*a17);
+  a11=(a11-a10);
+  a10=casadi_sq(a17);
+  a44=casadi_sq(a22);
+  a10=(a10+a44);
+  a10=(a06*a10);
+  a11=(a11+a10);
+  a11=(a02?a11:0);
+  a10=(a16?a12:0);
+  a11=(a11+a10);
+  if (res[1]!=0) res[1][7]=a11;
+  a11=(a00*a25);
+  a10=(a17*a21);
+  a11=(a11-a10);
+  a10=(a35*a24);
+  a44=(a19*a26);
+  a10=(a10+a44);
+  a11=(a11-a10);
+  a10=(a17*a24);
+  a44=(a22*a26);
+  a10=(a10+a44);
+  a10=(a06*a10);
+  a11=(a11+a10);
+  a11=(a02?a11:0);
+  a10=arg[2]? arg[2][8] : 0;
+  a44=(a16?a10:0);
+  a44=(a11+a44);
+  if (res[1]!=0) res[1][8]=a44;
+  a44=(a00*a29);
+  a45=(a17*a23);
+  a44=(a44-a45);
+  a45=(a35*a28);
+  a46=(a19*a30);
+  a45=(a45+a46);
+  a44=(a44-a45);
+  a45=(a17*a28);
+  a46=(a22*a30);
+  a45=(a45+a46);
+  a45=(a06*a45);
+  a44=(a44+a45);
+  a44=(a02?a44:0);
+  a45=arg[2]? arg[2][9] : 0;
+  a46=(a16?a45:0);
+  a46=(a44+a46);
+  if (res[1]!=0) res[1][9]=a46;
+  a46=(a00*a33);
+  a47=(a17*a27);
+  a46=(a46-a47);
+  a47=(a35*a32);
+  a48=(a19*a34);
+  a47=(a47+a48);
+  a46=(a46-a47);
+  a47=(a17*a32);
+  a48=(a22*a34);
+  a47=(a47+a48);
+  a47=(a06*a47);
+  a46=(a46+a47);
+  a46=(a02?a46:0);
+  a47=arg[2]? arg[2][10] : 0;
+  a48=(a16?a47:0);
+  a48=(a46+a48);
+  if (res[1]!=0) res[1][10]=a48;
+  a00=(a00*a37);
+  a48=(a17*a31);
+  a00=(a00-a48);
+  a35=(a35*a36);
+  a19=(a19*a38);
+  a35=(a35+a19);
+  a00=(a00-a35);
+  a17=(a17*a36);
+  a22=(a22*a38);
+  a17=(a17+a22);
+  a17=(a06*a17);
+  a00=(a00+a17);
+  a00=(a02?a00:0);
+  a17=arg[2]? arg[2][11] : 0;
+  a22=(a16?a17:0);
+  a22=(a00+a22);
+  if (res[1]!=0) res[1][11]=a22;
+  a22=(a16?a21:0);
+  a14=(a14+a22);
+  if (res[1]!=0) res[1][12]=a14;
+  a14=(a16?a25:0);
+  a11=(a11+a14);
+  if (res[1]!=0) res[1][13]=a11;
+  a11=arg[2]? arg[2][14] : 0;
+  a21=(a24*a21);
+  a25=(a26*a25);
+  a21=(a21+a25);
+  a21=(a11-a21);
+  a25=(a24*a03);
+  a14=(a26*a09);
+  a25=(a25+a14);
+  a39=(a39-a25);
+  a25=(a39*a24);
+  a14=(a24*a18);
+  a22=(a26*a12);
+  a14=(a14+a22);
+  a10=(a10-a14);
+  a14=(a10*a26);
+  a25=(a25+a14);
+  a21=(a21-a25);
+  a25=casadi_sq(a24);
+  a14=casadi_sq(a26);
+  a25=(a25+a14);
+  a25=(a06*a25);
+  a21=(a21+a25);
+  a21=(a02?a21:0);
+  a11=(a16?a11:0);
+  a21=(a21+a11);
+  if (res[1]!=0) res[1][14]=a21;
+  a21=arg[2]? arg[2][20] : 0;
+  a11=(a24*a23);
+  a25=(a26*a29);
+  a11=(a11+a25);
+  a11=(a21-a11);
+  a25=(a39*a28);
+  a14=(a10*a30);
+  a25=(a25+a14);
+  a11=(a11-a25);
+  a25=(a24*a28);
+  a14=(a26*a30);
+  a25=(a25+a14);
+  a25=(a06*a25);
+  a11=(a11+a25);
+  a11=(a02?a11:0);
+  a25=arg[2]? arg[2][15] : 0;
+  a25=(a16?a25:0);
+  a25=(a11+a25);
+  if (res[1]!=0) res[1][15]=a25;
+  a25=arg[2]? arg[2][26] : 0;
+  a14=(a24*a27);
+  a22=(a26*a33);
+  a14=(a14+a22);
+  a14=(a25-a14);
+  a22=(a39*a32);
+  a35=(a10*a34);
+  a22=(a22+a35);
+  a14=(a14-a22);
+  a22=(a24*a32);
+  a35=(a26*a34);
+  a22=(a22+a35);
+  a22=(a06*a22);
+  a14=(a14+a22);
+  a14=(a02?a14:0);
+  a22=arg[2]? arg[2][16] : 0;
+  a22=(a16?a22:0);
+  a22=(a14+a22);
+  if (res[1]!=0) res[1][16]=a22;
+  a22=arg[2]? arg[2][32] : 0;
+  a35=(a24*a31);
+  a19=(a26*a37);
+  a35=(a35+a19);
+  a35=(a22-a35);
+  a39=(a39*a36);
+  a10=(a10*a38);
+  a39=(a39+a10);
+  a35=(a35-a39);
+  a24=(a24*a36);
+  a26=(a26*a38);
+  a24=(a24+a26);
+  a24=(a06*a24);
+  a35=(a35+a24);
+  a35=(a02?a35:0);
+  a24=arg[2]? arg[2][17] : 0;
+  a24=(a16?a24:0);
+  a24=(a35+a24);
+  if (res[1]!=0) res[1][17]=a24;
+  a24=(a16?a23:0);
+  a40=(a40+a24);
+  if (res[1]!=0) res[1][18]=a40;
+  a40=(a16?a29:0);
+  a44=(a44+a40);
+  if (res[1]!=0) res[1][19]=a44;
+  a21=(a16?a21:0);
+  a11=(a11+a21);
+  if (res[1]!=0) res[1][20]=a11;
+  a11=arg[2]? arg[2][21] : 0;
+  a23=(a28*a23);
+  a29=(a30*a29);
+  a23=(a23+a29);
+  a23=(a11-a23);
+  a29=(a28*a03);
+  a21=(a30*a09);
+  a29=(a29+a21);
+  a41=(a41-a29);
+  a29=(a41*a28);
+  a21=(a28*a18);
+  a44=(a30*a12);
+  a21=(a21+a44);
+  a45=(a45-a21);
+  a21=(a45*a30);
+  a29=(a29+a21);
+  a23=(a23-a29);
+  a29=casadi_sq(a28);
+  a21=casadi_sq(a30);
+  a29=(a29+a21);
+  a29=(a06*a29);
+  a23=(a23+a29);
+  a23=(a02?a23:0);
+  a11=(a16?a11:0);
+  a23=(a23+a11);
+  if (res[1]!=0) res[1][21]=a23;
+  a23=arg[2]? arg[2][27] : 0;
+  a11=(a28*a27);
+  a29=(a30*a33);
+  a11=(a11+a29);
+  a11=(a23-a11);
+  a29=(a41*a32);
+  a21=(a45*a34);
+  a29=(a29+a21);
+  a11=(a11-a29);
+  a29=(a28*a32);
+  a21=(a30*a34);
+  a29=(a29+a21);
+  a29=(a06*a29);
+  a11=(a11+a29);
+  a11=(a02?a11:0);
+  a29=arg[2]? arg[2][22] : 0;
+  a29=(a16?a29:0);
+  a29=(a11+a29);
+  if (res[1]!=0) res[1][22]=a29;
+  a29=arg[2]? arg[2][33] : 0;
+  a21=(a28*a31);
+  a44=(a30*a37);
+  a21=(a21+a44);
+  a21=(a29-a21);
+  a41=(a41*a36);
+  a45=(a45*a38);
+  a41=(a41+a45);
+  a21=(a21-a41);
+  a28=(a28*a36);
+  a30=(a30*a38);
+  a28=(a28+a30);
+  a28=(a06*a28);
+  a21=(a21+a28);
+  a21=(a02?a21:0);
+  a28=arg[2]? arg[2][23] : 0;
+  a28=(a16?a28:0);
+  a28=(a21+a28);
+  if (res[1]!=0) res[1][23]=a28;
+  a28=(a16?a27:0);
+  a42=(a42+a28);
+  if (res[1]!=0) res[1][24]=a42;
+  a42=(a16?a33:0);
+  a46=(a46+a42);
+  if (res[1]!=0) res[1][25]=a46;
+  a25=(a16?a25:0);
+  a14=(a14+a25);
+  if (res[1]!=0) res[1][26]=a14;
+  a23=(a16?a23:0);
+  a11=(a11+a23);
+  if (res[1]!=0) res[1][27]=a11;
+  a11=arg[2]? arg[2][28] : 0;
+  a27=(a32*a27);
+  a33=(a34*a33);
+  a27=(a27+a33);
+  a27=(a11-a27);
+  a33=(a32*a03);
+  a23=(a34*a09);
+  a33=(a33+a23);
+  a43=(a43-a33);
+  a33=(a43*a32);
+  a23=(a32*a18);
+  a14=(a34*a12);
+  a23=(a23+a14);
+  a47=(a47-a23);
+  a23=(a47*a34);
+  a33=(a33+a23);
+  a27=(a27-a33);
+  a33=casadi_sq(a32);
+  a23=casadi_sq(a34);
+  a33=(a33+a23);
+  a33=(a06*a33);
+  a27=(a27+a33);
+  a27=(a02?a27:0);
+  a11=(a16?a11:0);
+  a27=(a27+a11);
+  if (res[1]!=0) res[1][28]=a27;
+  a27=arg[2]? arg[2][34] : 0;
+  a11=(a32*a31);
+  a33=(a34*a37);
+  a11=(a11+a33);
+  a11=(a27-a11);
+  a43=(a43*a36);
+  a47=(a47*a38);
+  a43=(a43+a47);
+  a11=(a11-a43);
+  a32=(a32*a36);
+  a34=(a34*a38);
+  a32=(a32+a34);
+  a32=(a06*a32);
+  a11=(a11+a32);
+  a11=(a02?a11:0);
+  a32=arg[2]? arg[2][29] : 0;
+  a32=(a16?a32:0);
+  a32=(a11+a32);
+  if (res[1]!=0) res[1][29]=a32;
+  a32=(a16?a31:0);
+  a15=(a15+a32);
+  if (res[1]!=0) res[1][30]=a15;
+  a15=(a16?a37:0);
+  a00=(a00+a15);
+  if (res[1]!=0) res[1][31]=a00;
+  a22=(a16?a22:0);
+  a35=(a35+a22);
+  if (res[1]!=0) res[1][32]=a35;
+  a29=(a16?a29:0);
+  a21=(a21+a29);
+  if (res[1]!=0) res[1][33]=a21;
+  a27=(a16?a27:0);
+  a11=(a11+a27);
+  if (res[1]!=0) res[1][34]=a11;
+  a11=arg[2]? arg[2][35] : 0;
+  a31=(a36*a31);
+  a37=(a38*a37);
+  a31=(a31+a37);
+  a31=(a11-a31);
+  a03=(a36*a03);
+  a37=(a38*a09);
+  a03=(a03+a37);
+  a08=(a08-a03);
+  a08=(a08*a36);
+  a03=(a36*a18);
+  a12=(a38*a12);
+  a03=(a03+a12);
+  a17=(a17-a03);
+  a17=(a17*a38);
+  a08=(a08+a17);
+  a31=(a31-a08);
+  a36=casadi_sq(a36);
+  a38=casadi_sq(a38);
+  a36=(a36+a38);
+  a06=(a06*a36);
+  a31=(a31+a06);
+  a02=(a02?a31:0);
+  a16=(a16?a11:0);
+  a02=(a02+a16);
+  if (res[1]!=0) res[1][35]=a02;
+  a01=(a01-a05);
+  if (res[2]!=0) res[2][0]=a01;
+  a04=(a04-a20);
+  if (res[2]!=0) res[2][1]=a04;
+  if (res[3]!=0) res[3][0]=a07;
+  if (res[3]!=0) res[3][1]=a09;
+  if (res[3]!=0) res[3][2]=a18;
+  if (res[3]!=0) res[3][3]=a13;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_update(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f1(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_update_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_observer_update_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_observer_update_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_observer_update_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_force_observer_update_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_force_observer_update_n_out(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_force_observer_update_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_force_observer_update_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "z";
+    case 1: return "x_hat";
+    case 2: return "P";
+    case 3: return "r_var";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_force_observer_update_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_post";
+    case 1: return "P_post";
+    case 2: return "nu";
+    case 3: return "S";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_force_observer_update_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_force_observer_update_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s2;
+    case 2: return casadi_s0;
+    case 3: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_update_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_update_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* force_observer_predict:(x_post[6],tau[2],dt,sigma_w[2x2],sigma_a,sigma_f[2],rate[2],coulomb[2],v_eps,theta[8])->(x_next[6],Phi[6x6],Q[6x6]) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=1.5000000000000000e+00;
+  a02=arg[2]? arg[2][0] : 0;
+  a01=(a01*a02);
+  a03=arg[0]? arg[0][2] : 0;
+  a04=1.7071067811865475e+00;
+  a04=(a04*a02);
+  a05=arg[9]? arg[9][0] : 0;
+  a06=arg[9]? arg[9][1] : 0;
+  a07=arg[0]? arg[0][1] : 0;
+  a08=(2.*a07);
+  a09=cos(a08);
+  a10=(a06*a09);
+  a10=(a05+a10);
+  a11=arg[9]? arg[9][2] : 0;
+  a08=sin(a08);
+  a12=(a11*a08);
+  a10=(a10+a12);
+  a12=arg[9]? arg[9][3] : 0;
+  a13=sin(a07);
+  a14=(a12*a13);
+  a10=(a10+a14);
+  a14=arg[9]? arg[9][4] : 0;
+  a15=cos(a07);
+  a16=(a14*a15);
+  a10=(a10+a16);
+  a16=arg[1]? arg[1][0] : 0;
+  a17=arg[0]? arg[0][4] : 0;
+  a18=(a16+a17);
+  a19=arg[7]? arg[7][0] : 0;
+  a20=arg[8]? arg[8][0] : 0;
+  a21=(a03/a20);
+  a21=tanh(a21);
+  a22=(a19*a21);
+  a18=(a18-a22);
+  a22=arg[0]? arg[0][3] : 0;
+  a23=(2.*a22);
+  a24=(a09*a23);
+  a24=(a11*a24);
+  a25=(a08*a23);
+  a25=(a06*a25);
+  a24=(a24-a25);
+  a25=(a15*a22);
+  a25=(a12*a25);
+  a24=(a24+a25);
+  a25=(a13*a22);
+  a25=(a14*a25);
+  a24=(a24-a25);
+  a25=(a03*a24);
+  a18=(a18-a25);
+  a18=(a18/a10);
+  a25=(-a08);
+  a25=(2.*a25);
+  a26=(a23*a25);
+  a26=(a11*a26);
+  a27=(2.*a09);
+  a23=(a23*a27);
+  a23=(a06*a23);
+  a26=(a26-a23);
+  a23=(a22*a13);
+  a23=(a12*a23);
+  a26=(a26-a23);
+  a23=(a22*a15);
+  a23=(a14*a23);
+  a26=(a26-a23);
+  a26=(a03*a26);
+  a26=(a26/a10);
+  a23=(a18/a10);
+  a28=(a06*a25);
+  a29=(a11*a27);
+  a28=(a28+a29);
+  a30=(a12*a15);
+  a28=(a28+a30);
+  a31=(a14*a13);
+  a28=(a28-a31);
+  a23=(a23*a28);
+  a26=(a26+a23);
+  a23=(a26*a22);
+  a23=(a04*a23);
+  a18=(a18-a23);
+  a18=(a10*a18);
+  a23=arg[6]? arg[6][0] : 0;
+  a28=(a23*a17);
+  a32=1.;
+  a33=(a04*a23);
+  a33=(a32+a33);
+  a28=(a28/a33);
+  a34=(a04*a28);
+  a18=(a18-a34);
+  a34=(2.*a08);
+  a34=(a06*a34);
+  a29=(a29-a34);
+  a29=(a29+a30);
+  a29=(a29-a31);
+  a29=(a03*a29);
+  a31=(a04*a29);
+  a30=casadi_sq(a04);
+  a34=(a10*a26);
+  a34=(a30*a34);
+  a31=(a31+a34);
+  a34=arg[9]? arg[9][5] : 0;
+  a35=arg[1]? arg[1][1] : 0;
+  a36=arg[0]? arg[0][5] : 0;
+  a37=(a35+a36);
+  a38=arg[7]? arg[7][1] : 0;
+  a39=(a22/a20);
+  a39=tanh(a39);
+  a40=(a38*a39);
+  a37=(a37-a40);
+  a40=arg[9]? arg[9][6] : 0;
+  a41=(a13*a40);
+  a42=arg[9]? arg[9][7] : 0;
+  a43=(a15*a42);
+  a41=(a41+a43);
+  a43=5.0000000000000000e-01;
+  a44=casadi_sq(a03);
+  a44=(a43*a44);
+  a45=(a12*a44);
+  a46=(a15*a45);
+  a47=(a14*a44);
+  a48=(a13*a47);
+  a46=(a46-a48);
+  a48=(a11*a44);
+  a49=(a09*a48);
+  a49=(2.*a49);
+  a46=(a46+a49);
+  a44=(a06*a44);
+  a49=(a08*a44);
+  a49=(-a49);
+  a49=(2.*a49);
+  a46=(a46+a49);
+  a41=(a41-a46);
+  a37=(a37-a41);
+  a37=(a37/a34);
+  a41=(a40*a15);
+  a46=(a42*a13);
+  a41=(a41-a46);
+  a48=(a48*a25);
+  a48=(2.*a48);
+  a45=(a45*a13);
+  a47=(a47*a15);
+  a45=(a45+a47);
+  a48=(a48-a45);
+  a44=(a44*a27);
+  a44=(-a44);
+  a44=(2.*a44);
+  a48=(a48+a44);
+  a41=(a41-a48);
+  a48=(a41/a34);
+  a44=(a48*a22);
+  a44=(a04*a44);
+  a37=(a37-a44);
+  a37=(a34*a37);
+  a44=arg[6]? arg[6][1] : 0;
+  a27=(a44*a36);
+  a45=(a04*a44);
+  a45=(a32+a45);
+  a27=(a27/a45);
+  a47=(a04*a27);
+  a37=(a37-a47);
+  a47=(a12*a03);
+  a15=(a15*a47);
+  a47=(a14*a03);
+  a13=(a13*a47);
+  a15=(a15-a13);
+  a13=(a11*a03);
+  a09=(a09*a13);
+  a09=(2.*a09);
+  a15=(a15+a09);
+  a09=(a06*a03);
+  a08=(a08*a09);
+  a08=(-a08);
+  a08=(2.*a08);
+  a15=(a15+a08);
+  a08=(a04*a15);
+  a21=casadi_sq(a21);
+  a21=(a32-a21);
+  a21=(a19*a21);
+  a21=(a21/a20);
+  a09=(a24+a21);
+  a09=(a04*a09);
+  a09=(a10+a09);
+  a08=(a08/a09);
+  a13=(a08*a18);
+  a37=(a37+a13);
+  a39=casadi_sq(a39);
+  a39=(a32-a39);
+  a39=(a38*a39);
+  a39=(a39/a20);
+  a13=(a04*a39);
+  a13=(a34+a13);
+  a30=(a30*a41);
+  a13=(a13+a30);
+  a30=(a08*a31);
+  a13=(a13+a30);
+  a37=(a37/a13);
+  a30=(a31*a37);
+  a18=(a18-a30);
+  a18=(a18/a09);
+  a30=(a04*a18);
+  a30=(a03+a30);
+  a41=(a01*a30);
+  a00=(a00+a41);
+  a41=(a43*a02);
+  a47=(a02*a18);
+  a47=(a03+a47);
+  a30=(2.*a30);
+  a30=(a47-a30);
+  a25=(a02*a28);
+  a25=(a17-a25);
+  a16=(a16+a25);
+  a46=(a47/a20);
+  a46=tanh(a46);
+  a19=(a19*a46);
+  a16=(a16-a19);
+  a19=(a04*a37);
+  a19=(a22+a19);
+  a46=(a02*a19);
+  a46=(a07+a46);
+  a49=(2.*a46);
+  a50=cos(a49);
+  a51=(a02*a37);
+  a51=(a22+a51);
+  a52=(2.*a51);
+  a53=(a50*a52);
+  a53=(a11*a53);
+  a49=sin(a49);
+  a52=(a49*a52);
+  a52=(a06*a52);
+  a53=(a53-a52);
+  a52=cos(a46);
+  a54=(a52*a51);
+  a54=(a12*a54);
+  a53=(a53+a54);
+  a46=sin(a46);
+  a54=(a46*a51);
+  a54=(a14*a54);
+  a53=(a53-a54);
+  a53=(a47*a53);
+  a16=(a16-a53);
+  a53=(a06*a50);
+  a53=(a05+a53);
+  a54=(a11*a49);
+  a53=(a53+a54);
+  a54=(a12*a46);
+  a53=(a53+a54);
+  a54=(a14*a52);
+  a53=(a53+a54);
+  a16=(a16/a53);
+  a53=(2.*a18);
+  a16=(a16-a53);
+  a53=(2.*a19);
+  a53=(a51-a53);
+  a54=(a26*a53);
+  a54=(a04*a54);
+  a16=(a16-a54);
+  a16=(a10*a16);
+  a25=(a23*a25);
+  a54=(-a28);
+  a54=(2.*a54);
+  a25=(a25+a54);
+  a25=(a25/a33);
+  a54=(a04*a25);
+  a16=(a16-a54);
+  a54=(a02*a27);
+  a54=(a36-a54);
+  a35=(a35+a54);
+  a51=(a51/a20);
+  a51=tanh(a51);
+  a38=(a38*a51);
+  a35=(a35-a38);
+  a40=(a46*a40);
+  a42=(a52*a42);
+  a40=(a40+a42);
+  a47=casadi_sq(a47);
+  a43=(a43*a47);
+  a47=(a12*a43);
+  a52=(a52*a47);
+  a47=(a14*a43);
+  a46=(a46*a47);
+  a52=(a52-a46);
+  a46=(a11*a43);
+  a50=(a50*a46);
+  a50=(2.*a50);
+  a52=(a52+a50);
+  a43=(a06*a43);
+  a49=(a49*a43);
+  a49=(-a49);
+  a49=(2.*a49);
+  a52=(a52+a49);
+  a40=(a40-a52);
+  a35=(a35-a40);
+  a35=(a35/a34);
+  a40=(2.*a37);
+  a35=(a35-a40);
+  a40=(a48*a53);
+  a40=(a04*a40);
+  a35=(a35-a40);
+  a35=(a34*a35);
+  a54=(a44*a54);
+  a40=(-a27);
+  a40=(2.*a40);
+  a54=(a54+a40);
+  a54=(a54/a45);
+  a40=(a04*a54);
+  a35=(a35-a40);
+  a40=(a08*a16);
+  a35=(a35+a40);
+  a35=(a35/a13);
+  a40=(a31*a35);
+  a16=(a16-a40);
+  a16=(a16/a09);
+  a40=(a04*a16);
+  a30=(a30+a40);
+  a30=(a41*a30);
+  a00=(a00+a30);
+  if (res[0]!=0) res[0][0]=a00;
+  a19=(a01*a19);
+  a07=(a07+a19);
+  a19=(a04*a35);
+  a53=(a53+a19);
+  a53=(a41*a53);
+  a07=(a07+a53);
+  if (res[0]!=0) res[0][1]=a07;
+  a18=(a01*a18);
+  a03=(a03+a18);
+  a16=(a41*a16);
+  a03=(a03+a16);
+  if (res[0]!=0) res[0][2]=a03;
+  a37=(a01*a37);
+  a22=(a22+a37);
+  a35=(a41*a35);
+  a22=(a22+a35);
+  if (res[0]!=0) res[0][3]=a22;
+  a28=(a01*a28);
+  a17=(a17-a28);
+  a25=(a41*a25);
+  a17=(a17-a25);
+  if (res[0]!=0) res[0][4]=a17;
+  a01=(a01*a27);
+  a36=(a36-a01);
+  a41=(a41*a54);
+  a36=(a36-a41);
+  if (res[0]!=0) res[0][5]=a36;
+  if (res[1]!=0) res[1][0]=a32;
+  a36=0.;
+  if (res[1]!=0) res[1][1]=a36;
+  if (res[1]!=0) res[1][2]=a36;
+  if (res[1]!=0) res[1][3]=a36;
+  if (res[1]!=0) res[1][4]=a36;
+  if (res[1]!=0) res[1][5]=a36;
+  a41=-2.4142135623730949e+00;
+  a41=(a41*a02);
+  a54=(a41*a48);
+  a01=(a04*a48);
+  a54=(a54+a01);
+  a54=(a34*a54);
+  a01=(a41*a26);
+  a27=(a04*a26);
+  a01=(a01+a27);
+  a01=(a10*a01);
+  a27=(a08*a01);
+  a54=(a54+a27);
+  a54=(a54/a13);
+  a27=(a31*a54);
+  a27=(a27-a01);
+  a27=(a27/a09);
+  a01=(a04*a27);
+  a17=(a04*a54);
+  a17=(a32-a17);
+  a25=(a26*a17);
+  a25=(a04*a25);
+  a27=(a27-a25);
+  a27=(a10*a27);
+  a25=(a08*a27);
+  a28=(a48*a17);
+  a28=(a04*a28);
+  a54=(a54+a28);
+  a54=(a34*a54);
+  a25=(a25-a54);
+  a25=(a25/a13);
+  a54=(a31*a25);
+  a27=(a27-a54);
+  a27=(a27/a09);
+  a54=(a04*a27);
+  a01=(a01+a54);
+  if (res[1]!=0) res[1][6]=a01;
+  a01=(a04*a25);
+  a17=(a17+a01);
+  if (res[1]!=0) res[1][7]=a17;
+  if (res[1]!=0) res[1][8]=a27;
+  if (res[1]!=0) res[1][9]=a25;
+  if (res[1]!=0) res[1][10]=a36;
+  if (res[1]!=0) res[1][11]=a36;
+  a24=(a24/a10);
+  a21=(a21/a10);
+  a24=(a24+a21);
+  a24=(a41*a24);
+  a24=(a32-a24);
+  a24=(a10*a24);
+  a15=(a15/a34);
+  a15=(a41*a15);
+  a15=(a34*a15);
+  a21=(a08*a24);
+  a15=(a15+a21);
+  a15=(a15/a13);
+  a21=(a31*a15);
+  a24=(a24-a21);
+  a24=(a24/a09);
+  a21=(a04*a24);
+  a21=(a41+a21);
+  a25=(a04*a15);
+  a27=(a26*a25);
+  a27=(a04*a27);
+  a24=(a24-a27);
+  a24=(a10*a24);
+  a27=(a48*a25);
+  a27=(a04*a27);
+  a15=(a15-a27);
+  a15=(a34*a15);
+  a27=(a08*a24);
+  a15=(a15+a27);
+  a15=(a15/a13);
+  a27=(a31*a15);
+  a24=(a24-a27);
+  a24=(a24/a09);
+  a27=(a04*a24);
+  a21=(a21+a27);
+  if (res[1]!=0) res[1][12]=a21;
+  a27=(a04*a15);
+  a25=(a25+a27);
+  if (res[1]!=0) res[1][13]=a25;
+  if (res[1]!=0) res[1][14]=a24;
+  if (res[1]!=0) res[1][15]=a15;
+  if (res[1]!=0) res[1][16]=a36;
+  if (res[1]!=0) res[1][17]=a36;
+  a29=(a29/a10);
+  a29=(a41*a29);
+  a27=(a26*a41);
+  a27=(a04*a27);
+  a29=(a29+a27);
+  a29=(a10*a29);
+  a39=(a39/a34);
+  a39=(a41*a39);
+  a39=(a32-a39);
+  a27=(a48*a41);
+  a27=(a04*a27);
+  a39=(a39-a27);
+  a39=(a34*a39);
+  a27=(a08*a29);
+  a39=(a39-a27);
+  a39=(a39/a13);
+  a27=(a31*a39);
+  a29=(a29+a27);
+  a29=(a29/a09);
+  a27=(a04*a29);
+  a17=(a04*a39);
+  a17=(a41+a17);
+  a01=(a26*a17);
+  a01=(a04*a01);
+  a29=(a29+a01);
+  a29=(a10*a29);
+  a01=(a48*a17);
+  a01=(a04*a01);
+  a39=(a39-a01);
+  a39=(a34*a39);
+  a01=(a08*a29);
+  a39=(a39-a01);
+  a39=(a39/a13);
+  a01=(a31*a39);
+  a29=(a29+a01);
+  a29=(a29/a09);
+  a01=(a04*a29);
+  a27=(a27+a01);
+  a01=(-a27);
+  if (res[1]!=0) res[1][18]=a01;
+  a01=(a04*a39);
+  a17=(a17+a01);
+  if (res[1]!=0) res[1][19]=a17;
+  a01=(-a29);
+  if (res[1]!=0) res[1][20]=a01;
+  if (res[1]!=0) res[1][21]=a39;
+  if (res[1]!=0) res[1][22]=a36;
+  if (res[1]!=0) res[1][23]=a36;
+  a23=(a41*a23);
+  a23=(a32-a23);
+  a23=(a23/a33);
+  a01=(a04*a23);
+  a01=(a41+a01);
+  a54=(a08*a01);
+  a54=(a54/a13);
+  a28=(a31*a54);
+  a01=(a01-a28);
+  a01=(a01/a09);
+  a28=(a04*a01);
+  a22=(a04*a54);
+  a35=(a26*a22);
+  a35=(a04*a35);
+  a01=(a01-a35);
+  a01=(a10*a01);
+  a23=(a23/a33);
+  a33=(a04*a23);
+  a01=(a01+a33);
+  a33=(a48*a22);
+  a33=(a04*a33);
+  a54=(a54-a33);
+  a54=(a34*a54);
+  a33=(a08*a01);
+  a54=(a54+a33);
+  a54=(a54/a13);
+  a33=(a31*a54);
+  a01=(a01-a33);
+  a01=(a01/a09);
+  a33=(a04*a01);
+  a28=(a28+a33);
+  if (res[1]!=0) res[1][24]=a28;
+  a33=(a04*a54);
+  a22=(a22+a33);
+  if (res[1]!=0) res[1][25]=a22;
+  if (res[1]!=0) res[1][26]=a01;
+  if (res[1]!=0) res[1][27]=a54;
+  if (res[1]!=0) res[1][28]=a23;
+  if (res[1]!=0) res[1][29]=a36;
+  a44=(a41*a44);
+  a32=(a32-a44);
+  a32=(a32/a45);
+  a44=(a04*a32);
+  a41=(a41+a44);
+  a41=(a41/a13);
+  a44=(a31*a41);
+  a44=(a44/a09);
+  a33=(a04*a44);
+  a35=(a04*a41);
+  a26=(a26*a35);
+  a26=(a04*a26);
+  a44=(a44+a26);
+  a44=(a10*a44);
+  a48=(a48*a35);
+  a48=(a04*a48);
+  a41=(a41-a48);
+  a41=(a34*a41);
+  a32=(a32/a45);
+  a45=(a04*a32);
+  a41=(a41+a45);
+  a08=(a08*a44);
+  a41=(a41-a08);
+  a41=(a41/a13);
+  a31=(a31*a41);
+  a44=(a44+a31);
+  a44=(a44/a09);
+  a09=(a04*a44);
+  a33=(a33+a09);
+  a09=(-a33);
+  if (res[1]!=0) res[1][30]=a09;
+  a04=(a04*a41);
+  a35=(a35+a04);
+  if (res[1]!=0) res[1][31]=a35;
+  a04=(-a44);
+  if (res[1]!=0) res[1][32]=a04;
+  if (res[1]!=0) res[1][33]=a41;
+  if (res[1]!=0) res[1][34]=a36;
+  if (res[1]!=0) res[1][35]=a32;
+  a04=2.;
+  a02=(a02/a04);
+  a04=arg[3]? arg[3][0] : 0;
+  a09=(a04/a10);
+  a31=arg[4]? arg[4][0] : 0;
+  a09=(a09+a31);
+  a13=casadi_sq(a09);
+  a08=arg[3]? arg[3][2] : 0;
+  a10=(a08/a10);
+  a45=casadi_sq(a10);
+  a13=(a13+a45);
+  a13=(a02*a13);
+  a45=(a21*a13);
+  a48=arg[3]? arg[3][1] : 0;
+  a48=(a48/a34);
+  a09=(a09*a48);
+  a26=arg[3]? arg[3][3] : 0;
+  a26=(a26/a34);
+  a26=(a26+a31);
+  a10=(a10*a26);
+  a09=(a09+a10);
+  a09=(a02*a09);
+  a10=(a27*a09);
+  a45=(a45-a10);
+  a10=(a45*a21);
+  a21=(a21*a09);
+  a34=casadi_sq(a48);
+  a37=casadi_sq(a26);
+  a34=(a34+a37);
+  a34=(a02*a34);
+  a37=(a27*a34);
+  a21=(a21-a37);
+  a27=(a21*a27);
+  a10=(a10-a27);
+  a27=arg[5]? arg[5][0] : 0;
+  a27=casadi_sq(a27);
+  a27=(a02*a27);
+  a37=(a28*a27);
+  a28=(a37*a28);
+  a10=(a10+a28);
+  a28=arg[5]? arg[5][1] : 0;
+  a28=casadi_sq(a28);
+  a28=(a02*a28);
+  a03=(a33*a28);
+  a33=(a03*a33);
+  a10=(a10+a33);
+  if (res[2]!=0) res[2][0]=a10;
+  a10=(a45*a25);
+  a33=(a21*a17);
+  a10=(a10+a33);
+  a33=(a37*a22);
+  a10=(a10+a33);
+  a33=(a03*a35);
+  a10=(a10-a33);
+  if (res[2]!=0) res[2][1]=a10;
+  a33=(a45*a24);
+  a16=(a21*a29);
+  a33=(a33-a16);
+  a16=(a37*a01);
+  a33=(a33+a16);
+  a16=(a03*a44);
+  a33=(a33+a16);
+  if (res[2]!=0) res[2][2]=a33;
+  a45=(a45*a15);
+  a21=(a21*a39);
+  a45=(a45+a21);
+  a21=(a37*a54);
+  a45=(a45+a21);
+  a21=(a03*a41);
+  a45=(a45-a21);
+  if (res[2]!=0) res[2][3]=a45;
+  a37=(a37*a23);
+  if (res[2]!=0) res[2][4]=a37;
+  a03=(a03*a32);
+  a03=(-a03);
+  if (res[2]!=0) res[2][5]=a03;
+  if (res[2]!=0) res[2][6]=a10;
+  a10=(a25*a13);
+  a21=(a17*a09);
+  a10=(a10+a21);
+  a21=(a10*a25);
+  a25=(a25*a09);
+  a16=(a17*a34);
+  a25=(a25+a16);
+  a17=(a25*a17);
+  a21=(a21+a17);
+  a17=(a22*a27);
+  a22=(a17*a22);
+  a21=(a21+a22);
+  a22=(a35*a28);
+  a35=(a22*a35);
+  a21=(a21+a35);
+  if (res[2]!=0) res[2][7]=a21;
+  a21=(a10*a24);
+  a35=(a25*a29);
+  a21=(a21-a35);
+  a35=(a17*a01);
+  a21=(a21+a35);
+  a35=(a22*a44);
+  a21=(a21-a35);
+  if (res[2]!=0) res[2][8]=a21;
+  a10=(a10*a15);
+  a25=(a25*a39);
+  a10=(a10+a25);
+  a25=(a17*a54);
+  a10=(a10+a25);
+  a25=(a22*a41);
+  a10=(a10+a25);
+  if (res[2]!=0) res[2][9]=a10;
+  a17=(a17*a23);
+  if (res[2]!=0) res[2][10]=a17;
+  a22=(a22*a32);
+  if (res[2]!=0) res[2][11]=a22;
+  if (res[2]!=0) res[2][12]=a33;
+  if (res[2]!=0) res[2][13]=a21;
+  a21=(a24*a13);
+  a33=(a29*a09);
+  a21=(a21-a33);
+  a33=(a21*a24);
+  a24=(a24*a09);
+  a25=(a29*a34);
+  a24=(a24-a25);
+  a29=(a24*a29);
+  a33=(a33-a29);
+  a29=(a01*a27);
+  a01=(a29*a01);
+  a33=(a33+a01);
+  a01=(a44*a28);
+  a44=(a01*a44);
+  a33=(a33+a44);
+  a44=(2.*a07);
+  a25=cos(a44);
+  a06=(a06*a25);
+  a05=(a05+a06);
+  a44=sin(a44);
+  a11=(a11*a44);
+  a05=(a05+a11);
+  a11=sin(a07);
+  a12=(a12*a11);
+  a05=(a05+a12);
+  a07=cos(a07);
+  a14=(a14*a07);
+  a05=(a05+a14);
+  a04=(a04/a05);
+  a04=(a04+a31);
+  a31=casadi_sq(a04);
+  a08=(a08/a05);
+  a05=casadi_sq(a08);
+  a31=(a31+a05);
+  a31=(a02*a31);
+  a33=(a33+a31);
+  if (res[2]!=0) res[2][14]=a33;
+  a21=(a21*a15);
+  a24=(a24*a39);
+  a21=(a21+a24);
+  a24=(a29*a54);
+  a21=(a21+a24);
+  a24=(a01*a41);
+  a21=(a21-a24);
+  a04=(a04*a48);
+  a08=(a08*a26);
+  a04=(a04+a08);
+  a02=(a02*a04);
+  a21=(a21+a02);
+  if (res[2]!=0) res[2][15]=a21;
+  a29=(a29*a23);
+  if (res[2]!=0) res[2][16]=a29;
+  a01=(a01*a32);
+  a01=(-a01);
+  if (res[2]!=0) res[2][17]=a01;
+  if (res[2]!=0) res[2][18]=a45;
+  if (res[2]!=0) res[2][19]=a10;
+  if (res[2]!=0) res[2][20]=a21;
+  a13=(a15*a13);
+  a21=(a39*a09);
+  a13=(a13+a21);
+  a13=(a13*a15);
+  a15=(a15*a09);
+  a09=(a39*a34);
+  a15=(a15+a09);
+  a15=(a15*a39);
+  a13=(a13+a15);
+  a15=(a54*a27);
+  a54=(a15*a54);
+  a13=(a13+a54);
+  a54=(a41*a28);
+  a41=(a54*a41);
+  a13=(a13+a41);
+  a13=(a13+a34);
+  if (res[2]!=0) res[2][21]=a13;
+  a15=(a15*a23);
+  if (res[2]!=0) res[2][22]=a15;
+  a54=(a54*a32);
+  if (res[2]!=0) res[2][23]=a54;
+  if (res[2]!=0) res[2][24]=a37;
+  if (res[2]!=0) res[2][25]=a17;
+  if (res[2]!=0) res[2][26]=a29;
+  if (res[2]!=0) res[2][27]=a15;
+  a15=(a23*a27);
+  a15=(a15*a23);
+  a15=(a15+a27);
+  if (res[2]!=0) res[2][28]=a15;
+  if (res[2]!=0) res[2][29]=a36;
+  if (res[2]!=0) res[2][30]=a03;
+  if (res[2]!=0) res[2][31]=a22;
+  if (res[2]!=0) res[2][32]=a01;
+  if (res[2]!=0) res[2][33]=a54;
+  if (res[2]!=0) res[2][34]=a36;
+  a36=(a32*a28);
+  a36=(a36*a32);
+  a36=(a36+a28);
+  if (res[2]!=0) res[2][35]=a36;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f2(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_predict_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_observer_predict_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_observer_predict_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void itogen_phantom_omni_force_observer_predict_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_force_observer_predict_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int itogen_phantom_omni_force_observer_predict_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real itogen_phantom_omni_force_observer_predict_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_force_observer_predict_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x_post";
+    case 1: return "tau";
+    case 2: return "dt";
+    case 3: return "sigma_w";
+    case 4: return "sigma_a";
+    case 5: return "sigma_f";
+    case 6: return "rate";
+    case 7: return "coulomb";
+    case 8: return "v_eps";
+    case 9: return "theta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* itogen_phantom_omni_force_observer_predict_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "Phi";
+    case 2: return "Q";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_force_observer_predict_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s0;
+    case 2: return casadi_s3;
+    case 3: return casadi_s4;
+    case 4: return casadi_s3;
+    case 5: return casadi_s0;
+    case 6: return casadi_s0;
+    case 7: return casadi_s0;
+    case 8: return casadi_s3;
+    case 9: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_phantom_omni_force_observer_predict_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 10;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_observer_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* momentum_observer_step:(q[2],qdot[2],tau[2],integral[2],u_prev[2],r_prev[2],p0[2],K_O[2],dt,coulomb[2],v_eps,theta[8])->(r[2],integral_next[2],u[2]) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
@@ -1886,7 +3445,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f1(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_observer_step_checkout(void) {
@@ -1984,7 +3543,7 @@ CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_observer_step_work_bytes(c
 }
 
 /* momentum:(q[2],qdot[2],theta[8])->(p[2]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4;
   a0=arg[2]? arg[2][0] : 0;
@@ -2017,7 +3576,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f2(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_checkout(void) {
@@ -2093,7 +3652,7 @@ CASADI_SYMBOL_EXPORT int itogen_phantom_omni_momentum_work_bytes(casadi_int *sz_
 }
 
 /* force_nll_step:(x_hat[6],P[6x6],z[2],tau[2],weight,dt,r_var,sigma_w[2x2],sigma_a,sigma_f[2],rate[2],coulomb[2],v_eps,theta[8])->(x_next[6],P_next[6x6],nll) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11, a12;
   casadi_real a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23, a24;
@@ -2242,7 +3801,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* force_nll_step_acc10:(x_hat[6],P[6x6],z[2x10],tau[2x10],weight[1x10],dt[1x10],r_var[1x10],sigma_w[2x20],sigma_a[1x10],sigma_f[2x10],rate[2x10],coulomb[2x10],v_eps[1x10],theta[8x10])->(x_next[6x10],P_next[6x60],nll[1x10]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real **res1=res+3, *w00=w+363, *w01=w+369, *w02=w+405, *w03=w+407, w04, w05, w06, *w07=w+409, w08, *w09=w+413, *w10=w+415;
   casadi_real *w11=w+417, w12, *w14=w+419, *w15=w+425, w16, w17, *w18=w+461, w19, *w20=w+497, w21, *w22=w+533, w23;
@@ -2294,7 +3853,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w15;
   res1[2]=(&w16);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][0] = @14 */
   casadi_copy(w14, 6, res[0]);
   /* #16: @2 = input[2][1] */
@@ -2339,7 +3898,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w00;
   res1[1]=w01;
   res1[2]=(&w17);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #29: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #30: @2 = input[2][2] */
@@ -2384,7 +3943,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w18;
   res1[2]=(&w19);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #43: output[0][2] = @14 */
   if (res[0]) casadi_copy(w14, 6, res[0]+12);
   /* #44: @2 = input[2][3] */
@@ -2429,7 +3988,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w00;
   res1[1]=w20;
   res1[2]=(&w21);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #57: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #58: @2 = input[2][4] */
@@ -2474,7 +4033,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w22;
   res1[2]=(&w23);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][4] = @14 */
   if (res[0]) casadi_copy(w14, 6, res[0]+24);
   /* #72: @2 = input[2][5] */
@@ -2519,7 +4078,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w00;
   res1[1]=w24;
   res1[2]=(&w25);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #85: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #86: @2 = input[2][6] */
@@ -2564,7 +4123,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w26;
   res1[2]=(&w27);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #99: output[0][6] = @14 */
   if (res[0]) casadi_copy(w14, 6, res[0]+36);
   /* #100: @2 = input[2][7] */
@@ -2609,7 +4168,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w00;
   res1[1]=w28;
   res1[2]=(&w29);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #113: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #114: @2 = input[2][8] */
@@ -2654,7 +4213,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w30;
   res1[2]=(&w31);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #127: output[0][8] = @14 */
   if (res[0]) casadi_copy(w14, 6, res[0]+48);
   /* #128: @2 = input[2][9] */
@@ -2699,7 +4258,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w00;
   res1[1]=w32;
   res1[2]=(&w33);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #141: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #142: output[1][0] = @15 */
@@ -2746,7 +4305,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* force_nll_step_acc10_acc10:(x_hat[6],P[6x6],z[2x100],tau[2x100],weight[1x100],dt[1x100],r_var[1x100],sigma_w[2x200],sigma_a[1x100],sigma_f[2x100],rate[2x100],coulomb[2x100],v_eps[1x100],theta[8x100])->(x_next[6x100],P_next[6x600],nll[1x100]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real **res1=res+3, *w00=w+772, *w01=w+778, *w14=w+814, *w15=w+874, *w16=w+1234, *w17=w+1244, *w18=w+1604, *w19=w+1614, *w20=w+1974, *w21=w+1984, *w22=w+2344;
   casadi_real *w23=w+2354, *w24=w+2714, *w25=w+2724, *w26=w+3084, *w27=w+3094, *w28=w+3454, *w29=w+3464, *w30=w+3824, *w31=w+3834, *w32=w+4194, *w33=w+4204, *w34=w+4564;
@@ -2798,7 +4357,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w15;
   res1[2]=w16;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][0] = @14 */
   casadi_copy(w14, 60, res[0]);
   /* #16: {NULL, @0} = horzsplit(@14) */
@@ -2847,7 +4406,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w17;
   res1[2]=w18;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][1] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+60);
   /* #32: {NULL, @0} = horzsplit(@14) */
@@ -2896,7 +4455,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w19;
   res1[2]=w20;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][2] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+120);
   /* #48: {NULL, @0} = horzsplit(@14) */
@@ -2945,7 +4504,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w21;
   res1[2]=w22;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][3] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+180);
   /* #64: {NULL, @0} = horzsplit(@14) */
@@ -2994,7 +4553,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w23;
   res1[2]=w24;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][4] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+240);
   /* #80: {NULL, @0} = horzsplit(@14) */
@@ -3043,7 +4602,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w25;
   res1[2]=w26;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #95: output[0][5] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+300);
   /* #96: {NULL, @0} = horzsplit(@14) */
@@ -3092,7 +4651,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w27;
   res1[2]=w28;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #111: output[0][6] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+360);
   /* #112: {NULL, @0} = horzsplit(@14) */
@@ -3141,7 +4700,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w29;
   res1[2]=w30;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #127: output[0][7] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+420);
   /* #128: {NULL, @0} = horzsplit(@14) */
@@ -3190,7 +4749,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w31;
   res1[2]=w32;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #143: output[0][8] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+480);
   /* #144: {NULL, @0} = horzsplit(@14) */
@@ -3239,7 +4798,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w33;
   res1[2]=w34;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #159: output[0][9] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+540);
   /* #160: output[1][0] = @15 */
@@ -3286,7 +4845,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* accum:(x_hat[6],P[6x6],z[2x500],tau[2x500],weight[1x500],dt[1x500],r_var[1x500],sigma_w[2x1000],sigma_a[1x500],sigma_f[2x500],rate[2x500],coulomb[2x500],v_eps[1x500],theta[8x500])->(x_next[6x500],P_next[6x3000],nll[1x500]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real **res1=res+3, *w00=w+4844, *w01=w+4850, *w14=w+4886, *w15=w+5486, *w16=w+9086, *w17=w+9186, *w18=w+12786, *w19=w+12886, *w20=w+16486, *w21=w+16586, *w22=w+20186;
   casadi_real *w23=w+20286, *w24=w+23886;
@@ -3338,7 +4897,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w15;
   res1[2]=w16;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][0] = @14 */
   casadi_copy(w14, 600, res[0]);
   /* #16: {NULL, @0} = horzsplit(@14) */
@@ -3387,7 +4946,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w17;
   res1[2]=w18;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][1] = @14 */
   if (res[0]) casadi_copy(w14, 600, res[0]+600);
   /* #32: {NULL, @0} = horzsplit(@14) */
@@ -3436,7 +4995,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w19;
   res1[2]=w20;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][2] = @14 */
   if (res[0]) casadi_copy(w14, 600, res[0]+1200);
   /* #48: {NULL, @0} = horzsplit(@14) */
@@ -3485,7 +5044,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w21;
   res1[2]=w22;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][3] = @14 */
   if (res[0]) casadi_copy(w14, 600, res[0]+1800);
   /* #64: {NULL, @0} = horzsplit(@14) */
@@ -3534,7 +5093,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w23;
   res1[2]=w24;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][4] = @14 */
   if (res[0]) casadi_copy(w14, 600, res[0]+2400);
   /* #80: output[1][0] = @15 */
@@ -3561,7 +5120,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* force_filter_nll:(x_hat[6],P[6x6],z[2x500],tau[2x500],weight[1x500],dt,r_var,sigma_w[2x2],sigma_a,sigma_f[2],rate[2],coulomb[2],v_eps,theta[8])->(x_all[6x500],P_all[6x3000],nll[1x500]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_int i;
   casadi_real **res1=res+3, *rr, *w00=w+26686, w05, *w06=w+26692, *w07=w+27192, *w08=w+27692, *w09=w+27696, *w10=w+29696, *w11=w+30196, *w12=w+30198, *w13=w+31198;
@@ -3642,7 +5201,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w18;
   res1[1]=w19;
   res1[2]=w20;
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   /* #24: output[0][0] = @18 */
   casadi_copy(w18, 3000, res[0]);
   /* #25: output[1][0] = @19 */
@@ -3653,7 +5212,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_filter_nll(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f3(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int itogen_phantom_omni_force_filter_nll_checkout(void) {

@@ -36,6 +36,42 @@ int itogen_planar_arm_2_force_observer_step_work_bytes(casadi_int *sz_arg, casad
 #define itogen_planar_arm_2_force_observer_step_SZ_RES 8
 #define itogen_planar_arm_2_force_observer_step_SZ_IW 0
 #define itogen_planar_arm_2_force_observer_step_SZ_W 0
+int itogen_planar_arm_2_force_observer_update(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_force_observer_update_checkout(void);
+void itogen_planar_arm_2_force_observer_update_release(int mem);
+void itogen_planar_arm_2_force_observer_update_incref(void);
+void itogen_planar_arm_2_force_observer_update_decref(void);
+casadi_int itogen_planar_arm_2_force_observer_update_n_in(void);
+casadi_int itogen_planar_arm_2_force_observer_update_n_out(void);
+casadi_real itogen_planar_arm_2_force_observer_update_default_in(casadi_int i);
+const char* itogen_planar_arm_2_force_observer_update_name_in(casadi_int i);
+const char* itogen_planar_arm_2_force_observer_update_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_force_observer_update_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_force_observer_update_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_force_observer_update_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_force_observer_update_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_force_observer_update_SZ_ARG 4
+#define itogen_planar_arm_2_force_observer_update_SZ_RES 4
+#define itogen_planar_arm_2_force_observer_update_SZ_IW 0
+#define itogen_planar_arm_2_force_observer_update_SZ_W 0
+int itogen_planar_arm_2_force_observer_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_planar_arm_2_force_observer_predict_checkout(void);
+void itogen_planar_arm_2_force_observer_predict_release(int mem);
+void itogen_planar_arm_2_force_observer_predict_incref(void);
+void itogen_planar_arm_2_force_observer_predict_decref(void);
+casadi_int itogen_planar_arm_2_force_observer_predict_n_in(void);
+casadi_int itogen_planar_arm_2_force_observer_predict_n_out(void);
+casadi_real itogen_planar_arm_2_force_observer_predict_default_in(casadi_int i);
+const char* itogen_planar_arm_2_force_observer_predict_name_in(casadi_int i);
+const char* itogen_planar_arm_2_force_observer_predict_name_out(casadi_int i);
+const casadi_int* itogen_planar_arm_2_force_observer_predict_sparsity_in(casadi_int i);
+const casadi_int* itogen_planar_arm_2_force_observer_predict_sparsity_out(casadi_int i);
+int itogen_planar_arm_2_force_observer_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_planar_arm_2_force_observer_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_planar_arm_2_force_observer_predict_SZ_ARG 10
+#define itogen_planar_arm_2_force_observer_predict_SZ_RES 3
+#define itogen_planar_arm_2_force_observer_predict_SZ_IW 0
+#define itogen_planar_arm_2_force_observer_predict_SZ_W 0
 int itogen_planar_arm_2_momentum_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int itogen_planar_arm_2_momentum_observer_step_checkout(void);
 void itogen_planar_arm_2_momentum_observer_step_release(int mem);

@@ -58,6 +58,9 @@ URDF_ROW = {
                        "runtime/c/force_stream.c) in a C loop, as c-example --force builds "
                        "it (-O3 -march=native) [ns]",
     "force_stream_machine_instructions": "one such sample (valgrind) [1]",
+    "force_stream_imm_ns": "the same with two modes (--imm levels: runtime/c/force_imm.c over "
+                           "the step's update and prediction generated apart) [ns]",
+    "force_stream_imm_machine_instructions": "one such sample (valgrind) [1]",
     "force_observer_python_khz": "itogen.force_observer's step from Python, lag 20 [kHz]",
     "force_observer_python_engine": "its engine (c: the stream above, in one call) [-]",
     "psi_ctypes_python_us": "psi from Python through ctypes [µs]",

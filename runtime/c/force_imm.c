@@ -1,7 +1,9 @@
-/* itogen's two-mode force filter over a record (runtime/force/imm.py says what it computes;
- * this is its loop in C, for the modes' likelihood fit). Hand-written: the generated force
- * step is called through its pointer, four times a sample (each mode's update, then each
- * mode's prediction from its mixed start, the update skipped by non-finite encoders).
+/* itogen's two-mode force filter (runtime/force/imm.py says what it computes; this is its
+ * sample in C, for the modes' likelihood fit and the stream). Hand-written: the generated
+ * force step is called through its pointer, four times a sample (each mode's update, then
+ * each mode's prediction from its mixed start, the update skipped by non-finite encoders), or
+ * its update and prediction generated apart (itogen_imm_halves), which do the same without
+ * the step's products with a covariance of 0.
  *
  * Matrices of the step are column-major; the record's arrays are sample-major, each sample's
  * matrix row-major (numpy's C order). */
@@ -56,9 +58,10 @@ static void mixture(int m, double w0, double w1, const double* a, const double* 
       cov[i + j * m] = w0 * A[i + j * m] + w1 * B[i + j * m] + w * d[i] * d[j];
 }
 
-/* out = F A F^T (m x m, column-major): FA = F A column by column (FA(:, c) = sum_k A(k, c)
- * F(:, k)), then out(:, j) = sum_k F(j, k) FA(:, k) over F's nonzeros (Phi's tau_ext rows are
- * diagonal): inner loops down columns, which the compiler vectorises. FA: m x m scratch. */
+/* out = F A F^T (m x m, column-major; A symmetric): FA = F A column by column (FA(:, c) =
+ * sum_k A(k, c) F(:, k)), then out(:, j) = sum_k F(j, k) FA(:, k) over F's nonzeros (Phi's
+ * tau_ext rows are diagonal), its upper triangle: inner loops down columns, which the
+ * compiler vectorises. FA: m x m scratch. */
 static void congruence(int m, const double* F, const double* A, double* out, double* FA) {
   for (int c = 0; c < m; ++c) {
     double* t = FA + (size_t)c * m;
@@ -69,15 +72,16 @@ static void congruence(int m, const double* F, const double* A, double* out, dou
       for (int i = 0; i < m; ++i) t[i] += a * f[i];
     }
   }
-  for (int j = 0; j < m; ++j) {
+  for (int j = 0; j < m; ++j) {                       /* the upper triangle, then mirrored */
     double* o = out + (size_t)j * m;
-    for (int i = 0; i < m; ++i) o[i] = 0;
+    for (int i = 0; i <= j; ++i) o[i] = 0;
     for (int k = 0; k < m; ++k) {
       double v = F[j + (size_t)k * m];
       if (v == 0) continue;
       const double* t = FA + (size_t)k * m;
-      for (int i = 0; i < m; ++i) o[i] += v * t[i];
+      for (int i = 0; i <= j; ++i) o[i] += v * t[i];
     }
+    for (int i = 0; i < j; ++i) out[j + (size_t)i * m] = o[i];
   }
 }
 
@@ -138,6 +142,13 @@ struct itogen_imm {
   double *xm, *Pm, *diff, *xs, *Ps, *L, *y, *nan_z, *T, *Q, *Fm, *Pn, *xn, *Qj, *zero, *FA;
   double *raw, *w;
   long long count;
+  /* the halves (itogen_imm_halves), or NULL */
+  itogen_casadi_fn update, predict;
+  int uports[7], pports[6];
+  const double **uarg, **parg;
+  double **ures, **pres;
+  long long* hiw;
+  double* hw;
 };
 
 itogen_imm* itogen_imm_new(int n, int m, itogen_casadi_fn step,
@@ -198,6 +209,57 @@ void itogen_imm_start(itogen_imm* f, const double* x0, const double* P0) {
   f->count = 0;
 }
 
+void itogen_imm_free(itogen_imm* f) {
+  if (!f) return;
+  free(f->uarg); free(f->parg); free(f->ures); free(f->pres); free(f->hiw); free(f->hw);
+  free(f->block); free(f->arg); free(f->res); free(f->iw); free(f);
+}
+
+int itogen_imm_halves(itogen_imm* f, itogen_casadi_fn update, const int update_ports[7],
+                      const long long update_sizes[4], const double* const* update_fixed,
+                      itogen_casadi_fn predict, const int predict_ports[6],
+                      const long long predict_sizes[4], const double* const* predict_fixed) {
+  long long u_arg = update_sizes[0], p_arg = predict_sizes[0];
+  long long u_res = update_sizes[1], p_res = predict_sizes[1];
+  long long iw = update_sizes[2] > predict_sizes[2] ? update_sizes[2] : predict_sizes[2];
+  long long w = update_sizes[3] > predict_sizes[3] ? update_sizes[3] : predict_sizes[3];
+  const double** uarg = calloc((size_t)(u_arg > 0 ? u_arg : 1), sizeof *uarg);
+  const double** parg = calloc((size_t)(p_arg > 0 ? p_arg : 1), sizeof *parg);
+  double** ures = calloc((size_t)(u_res > 0 ? u_res : 1), sizeof *ures);
+  double** pres = calloc((size_t)(p_res > 0 ? p_res : 1), sizeof *pres);
+  long long* hiw = calloc((size_t)(iw > 0 ? iw : 1), sizeof *hiw);
+  double* hw = calloc((size_t)(w > 0 ? w : 1), sizeof *hw);
+  if (!uarg || !parg || !ures || !pres || !hiw || !hw) {
+    free(uarg); free(parg); free(ures); free(pres); free(hiw); free(hw);
+    return -1;
+  }
+  free(f->uarg); free(f->parg); free(f->ures); free(f->pres); free(f->hiw); free(f->hw);
+  for (long long i = 0; i < u_arg; ++i) uarg[i] = update_fixed[i];
+  for (long long i = 0; i < p_arg; ++i) parg[i] = predict_fixed[i];
+  f->uarg = uarg; f->parg = parg; f->ures = ures; f->pres = pres; f->hiw = hiw; f->hw = hw;
+  f->update = update; f->predict = predict;
+  memcpy(f->uports, update_ports, sizeof f->uports);
+  memcpy(f->pports, predict_ports, sizeof f->pports);
+  return 0;
+}
+
+/* Mode j's update with z by the update half: xp, Pp, nu, S. */
+static int half_update(itogen_imm* f, int j, const double* z) {
+  const int* q = f->uports;
+  f->uarg[q[0]] = z; f->uarg[q[1]] = f->x[j]; f->uarg[q[2]] = f->P[j];
+  f->ures[q[3]] = f->xp[j]; f->ures[q[4]] = f->Pp[j];
+  f->ures[q[5]] = f->nu[j]; f->ures[q[6]] = f->S[j];
+  return f->update(f->uarg, f->ures, f->hiw, f->hw, 0);
+}
+
+/* Mode j's prediction from xs by the prediction half: x, F, Qj. */
+static int half_predict(itogen_imm* f, int j, const double* tau) {
+  const int* q = f->pports;
+  f->parg[q[0]] = f->xs; f->parg[q[1]] = tau; f->parg[q[2]] = f->sigma[j];
+  f->pres[q[3]] = f->x[j]; f->pres[q[4]] = f->F[j]; f->pres[q[5]] = f->Qj;
+  return f->predict(f->parg, f->pres, f->hiw, f->hw, 0);
+}
+
 int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double* nll,
                       double* mu, itogen_imm_mixture* out) {
   int n = f->n, m = f->m, status = 0;
@@ -206,6 +268,11 @@ int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double*
   const double** arg = f->arg;
   double log_l[2];
   for (int j = 0; j < 2 && !status; ++j) {           /* each mode's update with z */
+    if (f->update) {
+      status = half_update(f, j, z);
+      log_l[j] = log_gaussian(n, f->nu[j], f->S[j], f->L, f->y);
+      continue;
+    }
     arg[ports[IN_Z]] = z; arg[ports[IN_TAU]] = tau;
     arg[ports[IN_X]] = f->x[j]; arg[ports[IN_P]] = f->P[j]; arg[ports[IN_SIGMA]] = f->sigma[j];
     double* const update[7] = {f->xp[j], f->Pp[j], NULL, NULL, NULL, f->nu[j], f->S[j]};
@@ -231,12 +298,15 @@ int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double*
   for (int j = 0; j < 2 && !status; ++j) {           /* each mode's prediction */
     double w0 = p[0 + 2 * j] * u[0] / c[j], w1 = p[1 + 2 * j] * u[1] / c[j];
     mixture(m, w0, w1, f->xp[0], f->Pp[0], f->xp[1], f->Pp[1], f->xs, f->Ps, f->diff);
-    /* from P = 0: the mean, Phi and the noise Qj the prediction adds */
-    arg[ports[IN_Z]] = f->nan_z; arg[ports[IN_TAU]] = tau;
-    arg[ports[IN_X]] = f->xs; arg[ports[IN_P]] = f->zero; arg[ports[IN_SIGMA]] = f->sigma[j];
-    double* const predict[7] = {NULL, NULL, f->x[j], f->Qj, f->F[j], NULL, NULL};
-    status = call(f->step, arg, f->res, f->iw, f->w, ports, f->sz_res, predict, f->size,
-                  f->nonzeros, f->counts, f->raw);
+    if (f->predict) {
+      status = half_predict(f, j, tau);
+    } else {  /* the step from P = 0: the mean, Phi and the noise Qj the prediction adds */
+      arg[ports[IN_Z]] = f->nan_z; arg[ports[IN_TAU]] = tau;
+      arg[ports[IN_X]] = f->xs; arg[ports[IN_P]] = f->zero; arg[ports[IN_SIGMA]] = f->sigma[j];
+      double* const predict[7] = {NULL, NULL, f->x[j], f->Qj, f->F[j], NULL, NULL};
+      status = call(f->step, arg, f->res, f->iw, f->w, ports, f->sz_res, predict, f->size,
+                    f->nonzeros, f->counts, f->raw);
+    }
     if (status) break;
     congruence(m, f->F[j], f->Ps, f->T, f->FA);       /* P- = F Ps F^T + Qj */
     for (size_t i = 0; i < mm; ++i) {
@@ -258,29 +328,15 @@ int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double*
   return 0;
 }
 
-void itogen_imm_free(itogen_imm* f) {
-  if (!f) return;
-  free(f->block); free(f->arg); free(f->res); free(f->iw); free(f);
-}
-
-int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
-                         const int ports[ITOGEN_IMM_PORTS],
-                         const long long* const nonzeros[7], const long long counts[7],
-                         long long sz_arg, long long sz_res,
-                         long long sz_iw, long long sz_w, const double* const* fixed,
-                         const double* const sigma[2], const double p[4], const double c0[2],
-                         const double* x0, const double* P0, long long samples,
-                         const double* z, const double* tau, double* nll, double* mu,
-                         double* x_post, double* P_post, double* x_next, double* P_next,
-                         double* Phi) {
-  itogen_imm* f = itogen_imm_new(n, m, step, ports, nonzeros, counts, sz_arg, sz_res, sz_iw,
-                                 sz_w, fixed, sigma, p, c0);
-  if (!f) return -1;
-  itogen_imm_start(f, x0, P0);
+int itogen_imm_run(itogen_imm* f, const double* x0, const double* P0, long long samples,
+                   const double* z, const double* tau, double* nll, double* mu, double* x_post,
+                   double* P_post, double* x_next, double* P_next, double* Phi) {
+  int n = f->n, m = f->m, status = 0;
   size_t mm = (size_t)m * m;
-  int wanted = x_post || P_post || x_next || P_next || Phi, status = 0;
+  int wanted = x_post || P_post || x_next || P_next || Phi;
   double total = 0, one, prob;
   itogen_imm_mixture out;
+  itogen_imm_start(f, x0, P0);
   for (long long k = 0; k < samples && !status; ++k) {
     status = itogen_imm_sample(f, z + k * n, tau + k * n, &one, &prob, wanted ? &out : NULL);
     if (status) break;
@@ -293,6 +349,5 @@ int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
     if (Phi) store(m, out.Phi, Phi + k * mm);
   }
   *nll = total;
-  itogen_imm_free(f);
   return status;
 }

@@ -26,8 +26,14 @@ typedef struct {
   const double *x_post, *P_post, *x_next, *P_next, *Phi;
 } itogen_imm_mixture;
 
-/* The two-mode filter, a sample at a time: the arguments as itogen_force_imm_run's. NULL where
- * memory runs out. */
+/* The two-mode filter of state size m and n joints. `step`: the generated force step, with
+ * work sizes sz_arg, sz_res, sz_iw, sz_w; nonzeros[o] and counts[o]: where its output o
+ * (x_post ... S, in the ports' order) is stored sparse, the dense column-major positions of
+ * its nonzeros and their number (NULL: dense); `fixed`: sz_arg pointers to its inputs that
+ * every sample shares (those of the ports above are not read). sigma[j]: the step's sigma_f
+ * in mode j (0 free, 1 contact); p: the 2 x 2 transition matrix (column-major; p[i + 2 j],
+ * mode i to mode j), c0 the modes' probabilities at the first sample. NULL where memory runs
+ * out. */
 itogen_imm* itogen_imm_new(int n, int m, itogen_casadi_fn step,
                            const int ports[ITOGEN_IMM_PORTS],
                            const long long* const nonzeros[7], const long long counts[7],
@@ -46,30 +52,25 @@ int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double*
 
 void itogen_imm_free(itogen_imm* f);
 
-/* The two-mode filter of state size m over `samples` samples of n joints. `step`: the
- * generated force step, with work sizes sz_arg, sz_res, sz_iw, sz_w; nonzeros[o] and
- * counts[o]: where its output o (x_post ... S, in the ports' order) is stored sparse, the
- * dense column-major positions of its nonzeros and their number (NULL: dense); `fixed`: sz_arg
- * pointers to its inputs that every sample shares (those of the ports above are not read).
- * sigma[j]: the step's sigma_f in mode j (0 free, 1 contact); p: the 2 x 2 transition
- * matrix (column-major; p[i + 2 j], mode i to mode j), c0 the modes' probabilities at the
- * first sample; x0, P0: the start (m, m x m). z and tau: samples x n, sample-major.
- *
- * Writes *nll, -log of the encoders' likelihood; mu (samples, or NULL), the contact mode's
- * probability; and, where not NULL, the mixture's record, sample-major with each matrix
- * row-major: x_post and x_next (samples x m), P_post, P_next and Phi (samples x m x m; Phi
- * the modes' mean, weighted as the prediction). Returns 0, -1 where memory runs out, or the
- * step's nonzero status negated. */
-int itogen_force_imm_run(int n, int m, itogen_casadi_fn step,
-                         const int ports[ITOGEN_IMM_PORTS],
-                         const long long* const nonzeros[7], const long long counts[7],
-                         long long sz_arg, long long sz_res,
-                         long long sz_iw, long long sz_w, const double* const* fixed,
-                         const double* const sigma[2], const double p[4], const double c0[2],
-                         const double* x0, const double* P0, long long samples,
-                         const double* z, const double* tau, double* nll, double* mu,
-                         double* x_post, double* P_post, double* x_next, double* P_next,
-                         double* Phi);
+/* The step's update and prediction generated apart, in its place (force_observer_update:
+ * ports z, x_hat, P, then outputs x_post, P_post, nu, S; force_observer_predict: x_post, tau,
+ * sigma_f, then x_next, Phi, Q, the noise the prediction adds, P- = Phi P+ Phi^T + Q), each
+ * with its work sizes (sz_arg, sz_res, sz_iw, sz_w) and its inputs that every sample shares
+ * (sz_arg pointers; those of the ports above not read): the same numbers without the step's
+ * products with a covariance of 0. 0, or -1 where memory runs out. */
+int itogen_imm_halves(itogen_imm* f, itogen_casadi_fn update, const int update_ports[7],
+                      const long long update_sizes[4], const double* const* update_fixed,
+                      itogen_casadi_fn predict, const int predict_ports[6],
+                      const long long predict_sizes[4], const double* const* predict_fixed);
+
+/* A record of `samples` samples from x0, P0 (m, m x m column-major): z and tau samples x n,
+ * sample-major. Writes *nll, -log of the encoders' likelihood; mu (samples, or NULL), the
+ * contact mode's probability; and, where not NULL, the mixture's record, sample-major with
+ * each matrix row-major: x_post and x_next (samples x m), P_post, P_next and Phi (samples x m x
+ * m). Returns 0, or the step's nonzero status negated. */
+int itogen_imm_run(itogen_imm* f, const double* x0, const double* P0, long long samples,
+                   const double* z, const double* tau, double* nll, double* mu, double* x_post,
+                   double* P_post, double* x_next, double* P_next, double* Phi);
 
 #ifdef __cplusplus
 }

@@ -326,6 +326,8 @@ int itogen_force_stream_modes(itogen_force_stream* s, int sigma_port,
   return 0;
 }
 
+itogen_imm* itogen_force_stream_imm(itogen_force_stream* s) { return s->imm; }
+
 /* The two modes' lag, by the newest sample's mixture (last_*: its posterior and its
  * prediction of this one): with the RTS gain C = P+ Phi^T (P-)^-1, b = x+ - C x- and
  * D = P+ - C P- C^T, each slot's alpha += R b, Pi += R D R^T, R = R C: the backward recursion

@@ -73,6 +73,10 @@ int itogen_force_stream_modes(itogen_force_stream* s, int sigma_port,
                               const double* sigma_free, const double* sigma_contact,
                               const double p[4], const double c0[2]);
 
+/* The two-mode filter the stream runs (itogen_force_stream_modes; NULL with one mode), for
+ * itogen_imm_halves. */
+struct itogen_imm* itogen_force_stream_imm(itogen_force_stream* s);
+
 /* Forget every sample: the next step is a record's first. */
 void itogen_force_stream_reset(itogen_force_stream* s);
 

@@ -115,6 +115,7 @@ def levels_header(gen, settings: dict, *, source: str) -> str:
              "force_observer.c runs, and the levels it runs at. */",
              "#ifndef FORCE_LEVELS_H", "#define FORCE_LEVELS_H",
              f'#include "{Path(group_file(gen)).stem}.h"', '#include "force_stream.h"',
+             '#include "force_imm.h"',
              f"#define N {n}",
              f"#define FORCE_LAG {settings['lag']}", f"#define FORCE_DT {settings['dt']:.17g}",
              f"#define FORCE_STEP {symbol}", f"#define FORCE_STEP_work {symbol}_work",
@@ -146,7 +147,8 @@ def levels_header(gen, settings: dict, *, source: str) -> str:
         modes = [f"  if (s && itogen_force_stream_modes(s, {names_in.index('sigma_f')}, "
                  "FORCE_SIGMA_FREE, FORCE_SIGMA_CONTACT,",
                  "                                   FORCE_TRANSITIONS, FORCE_MODE_START)) {",
-                 "    itogen_force_stream_free(s);", "    return NULL;", "  }"]
+                 "    itogen_force_stream_free(s);", "    return NULL;", "  }",
+                 *_halves_lines(gen, set(shared) - set(STREAM_INPUTS))]
     fill = []
     for k, name in enumerate(names_in):
         if name in STREAM_INPUTS:
@@ -172,6 +174,34 @@ def levels_header(gen, settings: dict, *, source: str) -> str:
               "  }", *modes,
               "  return s;", "}", "#endif", ""]
     return "\n".join(lines)
+
+
+def _halves_lines(gen, shared: set) -> list[str]:
+    """force_stream_new's lines that give the two-mode filter the step's update and
+    prediction generated apart (none where the model has none)."""
+    from itogen.runtime.force.imm import PREDICT_PORTS, UPDATE_PORTS
+
+    names = ("force_observer_update", "force_observer_predict")
+    if not all(name in gen.manifest["functions"] for name in names):
+        return []
+    lines = ["  if (s) {  /* the step's update and prediction generated apart */",
+             "    long long sizes[2][4];", "    int ports[2][7];"]
+    for k, (name, (inputs, outputs)) in enumerate(zip(names, (UPDATE_PORTS, PREDICT_PORTS))):
+        fn, symbol = getattr(gen, name), gen.symbol(name)
+        ports = [fn.name_in().index(i) for i in inputs] + [fn.name_out().index(o)
+                                                           for o in outputs]
+        lines += [f"    const double* fixed_{k}[{fn.sz_arg()}] = {{0}};",
+                  f"    {symbol}_work(&sizes[{k}][0], &sizes[{k}][1], &sizes[{k}][2], "
+                  f"&sizes[{k}][3]);",
+                  *(f"    ports[{k}][{i}] = {v};" for i, v in enumerate(ports)),
+                  *(f"    fixed_{k}[{i}] = force_in_{port};"
+                    for i, port in enumerate(fn.name_in()) if port in shared)]
+    lines += [f"    if (itogen_imm_halves(itogen_force_stream_imm(s), {gen.symbol(names[0])}, "
+              "ports[0], sizes[0], fixed_0,",
+              f"                          {gen.symbol(names[1])}, ports[1], sizes[1], "
+              "fixed_1)) {",
+              "      itogen_force_stream_free(s);", "      return NULL;", "    }", "  }"]
+    return lines
 
 
 def group_file(gen) -> str:

@@ -67,9 +67,9 @@ def add_force(p) -> None:
                    help="the filter of two modes, free motion and contact (an interacting "
                         "multiple model): τ_ext drifts slowly in one and fast in the other, "
                         "the modes' levels and dwell times fitted by maximum likelihood after "
-                        "the noise levels (35-164 s more for a 7-joint arm's 4000 samples on "
-                        "2 cores); force.csv gains contact_probability; c-example --force and "
-                        "itogen.force_observer take its levels")
+                        "the noise levels (about 30 s more for a 7-joint arm's 4000 samples "
+                        "on 2 cores); force.csv gains contact_probability; c-example --force "
+                        "and itogen.force_observer take its levels")
     p.add_argument("--out", metavar="DIR",
                    help="write DIR/force.csv and DIR/force.png (and, with the truth, "
                         "DIR/force_lag.png: the error against the lag)")

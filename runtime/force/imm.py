@@ -108,6 +108,7 @@ class ImmFilter:
         self.m = state_size(step)
         n = self.n = int(dict(zip(step.in_names, step.in_shapes))["z"][0])
         shared = _shared(levels, n, dt, theta, rate, coulomb, k=self.m - 2 * n, extra=extra)
+        self.shared = shared
         self.p, self.c0 = modes.transitions(dt), modes.stationary()
         at = {k: i for i, k in enumerate(step.in_names)}
         self._at, self._o = at, {k: i for i, k in enumerate(step.out_names)}
@@ -176,35 +177,100 @@ class ImmFilter:
         return {"x_post": x_post, "P_post": Pm, "x_next": x_mix, "P_next": P_mix,
                 "Phi": Phi_mix, "mu": float(mu[1]), "nll": nll}
 
-    def run_in_c(self, lib, z, tau, mu, kept) -> float:
+    def run_in_c(self, lib, z, tau, mu, kept, halves=None) -> float:
         """A record from its first sample by runtime/c/force_imm.c: ``mu`` and ``kept``'s
-        arrays (as :func:`run_imm` makes them) written; returns −log L."""
+        arrays (as :func:`run_imm` makes them) written; returns −log L. ``halves``: the
+        step's update and prediction generated apart, which it then calls instead."""
         import ctypes
 
-        step, n, m = self._step, self.n, self.m
+        n, m = self.n, self.m
         x0, P0 = start_state(z[:1], self.levels, n, m)
-        fixed = [a for a in self._args[0]]
-        sigmas = [np.ascontiguousarray(args[self._at["sigma_f"]]) for args in self._args]
-        arrays = [np.ascontiguousarray(a, float) for a in (
-            z, tau, x0, np.asfortranarray(P0), self.p.T.ravel(), self.c0)]
-        ports = (ctypes.c_int * 12)(*[step.in_names.index(k) for k in IMM_INPUTS],
-                                    *[step.out_names.index(k) for k in IMM_OUTPUTS])
-        sparse = [step.out_nonzeros[step.out_names.index(k)] for k in IMM_OUTPUTS]
-        nonzeros = [None if s is None else np.asarray(s, np.int64) for s in sparse]
-        counts = (ctypes.c_longlong * 7)(*[0 if s is None else len(s) for s in sparse])
-        nll = ctypes.c_double()
-        pointer = ctypes.c_void_p
-        status = lib.itogen_force_imm_run(
-            n, m, pointer(step.address), ports, _pointers(nonzeros), counts,
-            *(ctypes.c_longlong(v) for v in step.work_sizes),
-            _pointers(fixed), _pointers(sigmas), pointer(arrays[4].ctypes.data),
-            pointer(arrays[5].ctypes.data), pointer(arrays[2].ctypes.data),
-            pointer(arrays[3].ctypes.data), ctypes.c_longlong(len(z)),
-            pointer(arrays[0].ctypes.data), pointer(arrays[1].ctypes.data), ctypes.byref(nll),
-            pointer(mu.ctypes.data), *(pointer(kept[key].ctypes.data) for key in KEPT))
+        arrays = [np.ascontiguousarray(a, float) for a in (z, tau, x0, np.asfortranarray(P0))]
+        keep = []
+        imm = new_filter(lib, self._step, self.shared, [args[self._at["sigma_f"]]
+                                                        for args in self._args],
+                         self.p, self.c0, keep)
+        try:
+            if halves is not None:
+                set_halves(lib, imm, halves, self.shared, keep)
+            nll = ctypes.c_double()
+            pointer = ctypes.c_void_p
+            status = lib.itogen_imm_run(
+                pointer(imm), *(pointer(a.ctypes.data) for a in arrays[2:]),
+                ctypes.c_longlong(len(z)), pointer(arrays[0].ctypes.data),
+                pointer(arrays[1].ctypes.data),
+                ctypes.byref(nll), pointer(mu.ctypes.data),
+                *(pointer(kept[key].ctypes.data) for key in KEPT))
+        finally:
+            lib.itogen_imm_free(imm)
         if status:
-            raise RuntimeError(f"itogen_force_imm_run returned {status}")
+            raise RuntimeError(f"itogen_imm_run returned {status}")
         return float(nll.value)
+
+
+def _fixed(fn, shared: dict, keep: list):
+    """The pointers to ``fn``'s inputs that every sample shares (the others NULL)."""
+    arrays = [np.asfortranarray(np.asarray(shared[k], float)) if k in shared else None
+              for k in fn.in_names]
+    keep.append(arrays)
+    return _pointers(arrays)
+
+
+def _ports(fn, inputs, outputs, size: int):
+    import ctypes
+
+    return (ctypes.c_int * size)(*[fn.in_names.index(k) for k in inputs],
+                                 *[fn.out_names.index(k) for k in outputs])
+
+
+def new_filter(lib, step, shared: dict, sigmas, p, c0, keep: list):
+    """runtime/c/force_imm.c's filter (its handle) over the compiled ``step``: each mode's σ_f
+    ``sigmas``, the transitions ``p`` (p[i, j], i to j) and the start ``c0``; the arrays it
+    points to go into ``keep``, which must outlive it. MemoryError where it runs out."""
+    import ctypes
+
+    n = int(dict(zip(step.in_names, step.in_shapes))["z"][0])
+    sparse = [step.out_nonzeros[step.out_names.index(k)] for k in IMM_OUTPUTS]
+    nonzeros = [None if s is None else np.asarray(s, np.int64) for s in sparse]
+    arrays = [np.ascontiguousarray(a, float) for a in (*sigmas, np.asarray(p).T.ravel(), c0)]
+    keep += [nonzeros, arrays]
+    counts = (ctypes.c_longlong * 7)(*[0 if s is None else len(s) for s in sparse])
+    imm = lib.itogen_imm_new(
+        n, state_size(step), ctypes.c_void_p(step.address),
+        _ports(step, IMM_INPUTS, IMM_OUTPUTS, 12), _pointers(nonzeros), counts,
+        *(ctypes.c_longlong(v) for v in step.work_sizes), _fixed(step, shared, keep),
+        _pointers(arrays[:2]), ctypes.c_void_p(arrays[2].ctypes.data),
+        ctypes.c_void_p(arrays[3].ctypes.data))
+    if not imm:
+        raise MemoryError("itogen_imm_new: out of memory")
+    return imm
+
+
+def set_halves(lib, imm, halves, shared: dict, keep: list) -> None:
+    """The filter ``imm`` (runtime/c/force_imm.c's) calls ``halves``, the step's update and
+    prediction generated apart (``force_observer_update``, ``force_observer_predict``), in
+    place of the step."""
+    import ctypes
+
+    update, predict = halves
+    sizes = [(ctypes.c_longlong * 4)(*fn.work_sizes) for fn in halves]
+    if lib.itogen_imm_halves(
+            ctypes.c_void_p(imm), ctypes.c_void_p(update.address),
+            _ports(update, UPDATE_PORTS[0], UPDATE_PORTS[1], 7), sizes[0],
+            _fixed(update, shared, keep), ctypes.c_void_p(predict.address),
+            _ports(predict, PREDICT_PORTS[0], PREDICT_PORTS[1], 6), sizes[1],
+            _fixed(predict, shared, keep)):
+        raise MemoryError("itogen_imm_halves: out of memory")
+
+
+def step_halves(gen, fresh: bool = False):
+    """The generated model's ``force_observer_update`` and ``force_observer_predict``, the
+    step's halves (None where it has none, or they are not compiled)."""
+    names = ("force_observer_update", "force_observer_predict")
+    if not all(name in gen.manifest["functions"] for name in names):
+        return None
+    halves = tuple(gen.fast(name, fresh=fresh) for name in names)
+    return halves if all(hasattr(fn, "address") for fn in halves) else None
 
 
 def _pointers(arrays):
@@ -227,13 +293,15 @@ def _mixture(weights, means, covs):
 
 
 def run_imm(step, z, tau, *, dt: float, theta, levels: NoiseLevels, modes: Modes, rate=None,
-            coulomb=None, keep: bool = False, extra=None, engine: str = "auto") -> dict:
+            coulomb=None, keep: bool = False, extra=None, engine: str = "auto",
+            halves=None) -> dict:
     """:func:`runtime.force.ekf.run_filter`'s record, from the two-mode filter: ``tau_ext``,
     ``cov``, ``sigma``, ``q``, ``qdot``, ``nll`` (and ``kept`` with ``keep``) of the
     mixture, and ``contact_probability``, the contact mode's at each sample. ``engine``:
     ``"c"`` (runtime/c/force_imm.c, the record's loop in C over the compiled step),
     ``"python"`` (:class:`ImmFilter`, sample by sample), or ``"auto"``: C where the step is
-    compiled and a compiler is found."""
+    compiled and a compiler is found. ``halves``: the step's update and prediction generated
+    apart (:func:`step_halves`), which the C loop calls instead of the step."""
     if engine not in ("auto", "c", "python"):
         raise ValueError(f"engine is auto, c or python, not {engine!r}")
     z, tau = np.asarray(z, float), np.asarray(tau, float)
@@ -247,7 +315,7 @@ def run_imm(step, z, tau, *, dt: float, theta, levels: NoiseLevels, modes: Modes
     if library is None and engine == "c":
         raise ValueError("engine c needs the compiled step and a C compiler")
     if library is not None:
-        nll = imm.run_in_c(library, z, tau, mu, kept)
+        nll = imm.run_in_c(library, z, tau, mu, kept, halves)
     else:
         nll = 0.0
         for k in range(samples):
@@ -268,6 +336,9 @@ def run_imm(step, z, tau, *, dt: float, theta, levels: NoiseLevels, modes: Modes
 #: The step's ports that runtime/c/force_imm.c addresses, in its order (force_imm.h).
 IMM_INPUTS = ("z", "tau", "x_hat", "P", "sigma_f")
 IMM_OUTPUTS = ("x_post", "P_post", "x_next", "P_next", "Phi", "nu", "S")
+#: The ports of the step's halves that it addresses (inputs, outputs), in its order.
+UPDATE_PORTS = (("z", "x_hat", "P"), ("x_post", "P_post", "nu", "S"))
+PREDICT_PORTS = (("x_post", "tau", "sigma_f"), ("x_next", "Phi", "Q"))
 
 
 def _imm_library():
@@ -280,16 +351,29 @@ def _imm_library():
         lib = ctypes.CDLL(str(compile_helper("force_imm")))
     except (LoadError, OSError):
         return None
-    lib.itogen_force_imm_run.restype = ctypes.c_int
+    return typed(lib)
+
+
+def typed(lib):
+    """``lib``'s force_imm.c functions typed (its own library, or the stream's)."""
+    import ctypes
+
+    p = ctypes.c_void_p
+    lib.itogen_imm_new.restype = p
+    lib.itogen_imm_halves.restype = ctypes.c_int
+    lib.itogen_imm_run.restype = ctypes.c_int
+    lib.itogen_imm_free.restype = None
+    lib.itogen_imm_free.argtypes = [p]
     return lib
 
 
 def estimate_modes(steps, z, tau, *, dt: float, theta, levels: NoiseLevels, coulomb=None,
-                   windows=None, start: Modes = START_MODES, extra=None) -> dict:
+                   windows=None, start: Modes = START_MODES, extra=None, halves=None) -> dict:
     """The modes' maximum-likelihood levels (:class:`Modes`) over the record's ``windows``
     (each filter started afresh), the noise levels held at ``levels``. ``steps``: a step per
-    thread. Returns ``modes``, ``log_std`` (the CRLB std of each fitted log-level, by name),
-    ``nll`` and ``evaluations``."""
+    thread; ``halves``: as :func:`run_imm` takes them (the C loop's, shared by the threads).
+    Returns ``modes``, ``log_std`` (the CRLB std of each fitted log-level, by name), ``nll``
+    and ``evaluations``."""
     z, tau = np.asarray(z, float), np.asarray(tau, float)
     parts = [slice(None)] if windows is None else list(windows)
     names = list(start.as_dict())
@@ -299,7 +383,8 @@ def estimate_modes(steps, z, tau, *, dt: float, theta, levels: NoiseLevels, coul
 
     def one(step, window, logs):
         return run_imm(step, z[window], tau[window], dt=dt, theta=theta, levels=levels,
-                       modes=modes_at(logs), coulomb=coulomb, extra=extra)["nll"]
+                       modes=modes_at(logs), coulomb=coulomb, extra=extra,
+                       halves=halves)["nll"]
 
     x0 = np.log([getattr(start, name) for name in names])
     samples = sum(len(range(len(z))[window]) for window in parts)

@@ -83,9 +83,10 @@ def online_columns(gen, rec, settings: dict):
     if settings.get("modes") is None:
         run = run_filter(step, rec.q, rec.tau, **options)
     else:
-        from itogen.runtime.force.imm import run_imm
+        from itogen.runtime.force.imm import run_imm, step_halves
 
-        run = run_imm(step, rec.q, rec.tau, modes=settings["modes"], **options)
+        run = run_imm(step, rec.q, rec.tau, modes=settings["modes"], halves=step_halves(gen),
+                      **options)
     tau, cov = online_estimate(run, gen.n, settings["lag"])
     cov = cov + np.diag(np.asarray(settings["floor"], float) ** 2)
     contact = chi2_contact(tau, cov, alpha=settings["alpha"],

@@ -23,7 +23,7 @@ from itogen.runtime.force.ekf import (
     run_filter,
     smooth_with_covariance,
 )
-from itogen.runtime.force.imm import estimate_modes, run_imm
+from itogen.runtime.force.imm import estimate_modes, run_imm, step_halves
 from itogen.runtime.force.momentum import (
     TUNE_CUTOFF,
     TUNE_K_O,
@@ -173,7 +173,8 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                          coulomb=coulomb, keep=True, extra=extra)
     else:
         run = run_imm(step, rec.q, rec.tau, dt=rec.dt, theta=theta, levels=levels,
-                      modes=modes["modes"], coulomb=coulomb, keep=True, extra=extra)
+                      modes=modes["modes"], coulomb=coulomb, keep=True, extra=extra,
+                      halves=None if contact is not None else step_halves(gen))
     clock["ekf_s"] = time.perf_counter() - begin
     begin = time.perf_counter()
     s_tau, _, s_cov = smooth_with_covariance(run, n)   # σ: from s_cov with its floor
@@ -298,7 +299,8 @@ def fit_modes(step, gen, contact, rec, windows, **levels) -> dict:
               else gen.fast("force_observer_step", fresh=True)
               for _ in range(threads_available() - 1 if gen.compiled else 0)]
     return estimate_modes([step, *spares], rec.q, rec.tau, dt=rec.dt, windows=windows,
-                          **levels)
+                          **levels,
+                          halves=None if contact is not None else step_halves(gen))
 
 
 def modes_summary(modes: dict, found: dict) -> dict:

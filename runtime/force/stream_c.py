@@ -27,10 +27,12 @@ def mode_arrays(shared: dict, levels: NoiseLevels, n: int, modes, dt: float) -> 
 class CEngine:
     """A sample's work in C: runtime/c/force_stream.c, which calls the compiled step itself
     (one ctypes call a sample) and returns the estimate with its σ and χ²; with ``modes``
-    (and the time step ``dt``), the two-mode filter."""
+    (and the time step ``dt``), the two-mode filter, over the step's ``halves`` where given
+    (:func:`~runtime.force.imm.step_halves`)."""
 
     def __init__(self, step, shared: dict, n: int, levels: NoiseLevels, lag: int, floor,
-                 threshold: float, dead_zone=None, scale=None, modes=None, dt=None):
+                 threshold: float, dead_zone=None, scale=None, modes=None, dt=None,
+                 halves=None):
         import ctypes
         import weakref
 
@@ -59,12 +61,19 @@ class CEngine:
                 setter(ctypes.c_void_p(handle), values.ctypes.data_as(
                     ctypes.POINTER(ctypes.c_double)))
         self._finalizer = weakref.finalize(self, lib.itogen_force_stream_free, handle)
+        self._keep_halves: list = []      # what the halves' inputs point to
         if modes is not None:             # two modes: each one's σ_f, the switching
             self._modes = mode_arrays(shared, levels, n, modes, dt)
             if lib.itogen_force_stream_modes(
                     ctypes.c_void_p(handle), step.in_names.index("sigma_f"),
                     *(ctypes.c_void_p(a.ctypes.data) for a in self._modes)):
                 raise MemoryError("itogen_force_stream_modes: out of memory")
+            if halves is not None:        # the step's update and prediction apart
+                from itogen.runtime.force.imm import set_halves, typed
+
+                typed(lib)
+                imm = lib.itogen_force_stream_imm(ctypes.c_void_p(handle))
+                set_halves(lib, imm, halves, shared, self._keep_halves)
         self._lib, self._handle, self.n = lib, handle, n
         self._z, self._tau, self._est, self._sig = (np.empty(n) for _ in range(4))
         self._sample, self._chi2, self._contact = (ctypes.c_longlong(), ctypes.c_double(),
@@ -112,6 +121,8 @@ def _stream_library(path: str):
     lib.itogen_force_stream_band_scale.restype = None
     lib.itogen_force_stream_modes.restype = i
     lib.itogen_force_stream_modes.argtypes = [p, i, p, p, p, p]
+    lib.itogen_force_stream_imm.restype = p
+    lib.itogen_force_stream_imm.argtypes = [p]
     lib.itogen_force_stream_free.restype = None
     lib.itogen_force_stream_free.argtypes = [p]
     return lib

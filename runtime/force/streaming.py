@@ -170,11 +170,13 @@ class ForceObserver:
     ``engine``: ``"c"`` (runtime/c/force_stream.c: the step, or the two modes', and the lag's
     recursion in one C call a sample, which the compiled step allows; joint torques only),
     ``"python"`` (the step's fast call and :class:`LagBuffer`, or the two modes' filter), or
-    ``"auto"``, C where it can be built. One observer per thread."""
+    ``"auto"``, C where it can be built; ``halves``: the step's update and prediction
+    generated apart, which the two modes' C engine calls in its place
+    (:func:`~runtime.force.imm.step_halves`). One observer per thread."""
 
     def __init__(self, step, *, n: int, dt: float, theta, levels: NoiseLevels, lag: int,
                  floor, alpha: float, coulomb=None, rate=None, engine: str = "auto",
-                 contact=None, modes=None, dead_zone=None, scale=None):
+                 contact=None, modes=None, dead_zone=None, scale=None, halves=None):
         self.n, self.dt, self.lag = n, float(dt), int(lag)
         self.levels, self.alpha, self.contact = levels, float(alpha), contact
         k = 3 if contact is not None else n            # what the χ² test is on: f, or τ_ext
@@ -197,7 +199,8 @@ class ForceObserver:
             from itogen.runtime.force.stream_c import CEngine
             try:
                 self._engine = CEngine(step, shared, n, levels, self.lag, self.floor,
-                                       self.threshold, self.dead_zone, self.scale, modes, dt)
+                                       self.threshold, self.dead_zone, self.scale, modes, dt,
+                                       halves)
                 self.engine = "c"
             except LoadError:
                 if engine == "c":
@@ -291,7 +294,10 @@ def force_observer(urdf, *, levels, lag=None, alpha=None, lock=None,
     settings = observer_settings(document, joints, lag=lag, alpha=alpha)
     link = document.get("contact_link")
     if link is None:
-        return ForceObserver(gen.fast("force_observer_step"), n=gen.n,
+        from itogen.runtime.force.imm import step_halves
+
+        halves = step_halves(gen, fresh=True) if settings["modes"] is not None else None
+        return ForceObserver(gen.fast("force_observer_step"), n=gen.n, halves=halves,
                              theta=gen.theta_nominal, engine=engine, **settings)
     # the levels of a --contact-link run: its link's step, from Python
     from itogen.runtime.core.errors import ItogenError

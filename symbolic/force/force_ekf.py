@@ -133,15 +133,42 @@ def observer_step(ws, z, tau, x_hat, P, dt, r_var, sigma_w, sigma_a, sigma_f, ra
                   v_eps, theta, load=None):
     """:func:`force_observer_step`'s outputs, for any unknown: τ_ext (``load`` None) or a force
     f at a point (x = [q; q̇; f], ``load`` as :func:`force_drift` takes it)."""
+    x_post, P_post, nu, S, skipped = _update(ws, z, x_hat, P, r_var)
+    x_next, Phi = force_rosenbrock_step(ws, x_post, tau, dt, rate, coulomb, v_eps, theta, load)
+    Q0 = _noise(ws, x_post[:ws.n], sigma_w, sigma_a, sigma_f, theta)
+    Q1 = _noise(ws, x_next[:ws.n], sigma_w, sigma_a, sigma_f, theta)
+    P_next = sym_product(Phi @ (P_post + dt / 2 * Q0), Phi) + dt / 2 * Q1
+    return x_post, P_post, x_next, P_next, Phi, nu, S, skipped
+
+
+def _update(ws, z, x_hat, P, r_var):
+    """The encoders' update (H = [I 0 0], :func:`joseph_update`), its innovation and S."""
     n, m = ws.n, x_hat.shape[0]
     H = ca.horzcat(ca.SX.eye(n), ca.SX.zeros(n, m - n))
     x_post, P_post, skipped = joseph_update(z, x_hat, P, H, r_var)
-    nu, S = z - x_hat[:n], P[:n, :n] + r_var * ca.SX.eye(n)
-    x_next, Phi = force_rosenbrock_step(ws, x_post, tau, dt, rate, coulomb, v_eps, theta, load)
+    return x_post, P_post, z - x_hat[:n], P[:n, :n] + r_var * ca.SX.eye(n), skipped
+
+
+@kernel("x_post", "P_post", "nu", "S")
+def force_observer_update(ws, z: JOINTS, x_hat: FORCE_STATE, P: FORCE_MATRIX, r_var: SCALAR):
+    """:func:`force_observer_step`'s update alone (the same outputs): what the two-mode filter
+    (runtime/c/force_imm.c) runs for each mode before it mixes them."""
+    return _update(ws, z, x_hat, P, r_var)[:4]
+
+
+@kernel("x_next", "Phi", "Q")
+def force_observer_predict(ws, x_post: FORCE_STATE, tau: JOINTS, dt: SCALAR,
+                           sigma_w: JOINT_MATRIX, sigma_a: SCALAR, sigma_f: JOINTS,
+                           rate: JOINTS, coulomb: JOINTS, v_eps: SCALAR, theta: THETA):
+    """:func:`force_observer_step`'s prediction alone, from x⁺ with no covariance: x⁻, Φ and
+    the noise it adds, Q = Φ (Δ/2 Q₀) Φᵀ + Δ/2 Q₁, so that P⁻ = Φ P⁺ Φᵀ + Q for any P⁺ — what
+    the two-mode filter needs from each mode's mixed start, without the step's products with
+    P (a quarter of its instructions for the xArm7)."""
+    n = ws.n
+    x_next, Phi = force_rosenbrock_step(ws, x_post, tau, dt, rate, coulomb, v_eps, theta)
     Q0 = _noise(ws, x_post[:n], sigma_w, sigma_a, sigma_f, theta)
     Q1 = _noise(ws, x_next[:n], sigma_w, sigma_a, sigma_f, theta)
-    P_next = sym_product(Phi @ (P_post + dt / 2 * Q0), Phi) + dt / 2 * Q1
-    return x_post, P_post, x_next, P_next, Phi, nu, S, skipped
+    return x_next, Phi, sym_product(Phi @ (dt / 2 * Q0), Phi) + dt / 2 * Q1
 
 
 @kernel("x_next", "P_next", "nll")
@@ -180,9 +207,11 @@ def force_filter_nll_function(ws, chunk: int = NLL_CHUNK) -> ca.Function:
 
 
 def generated(ws, *, sx_only: bool = False) -> dict[str, list]:
-    """The force EKF's step, its likelihood over a chunk of samples (what the noise fit
-    calls; left out when ``sx_only``), and the momentum observer."""
-    entries = [force_observer_step(ws), momentum_observer_step(ws), momentum(ws)]
+    """The force EKF's step, its update and its prediction apart (the two-mode filter's), its
+    likelihood over a chunk of samples (what the noise fit calls; left out when
+    ``sx_only``), and the momentum observer."""
+    entries = [force_observer_step(ws), force_observer_update(ws), force_observer_predict(ws),
+               momentum_observer_step(ws), momentum(ws)]
     if not sx_only:
         entries.append(mapaccum_entry(force_nll_step(ws), force_filter_nll_function(ws),
                                       NLL_CHUNK, accumulated=2))

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from itogen.runtime.force.ekf import NoiseLevels, run_filter
-from itogen.runtime.force.imm import Modes, _mixture, run_imm
+from itogen.runtime.force.imm import Modes, _mixture, run_imm, step_halves
 from tests.force.test_force_cli import (  # noqa: F401 (fixtures)
     PENDULUM,
     SIGMA_Q,
@@ -52,7 +52,10 @@ def test_equal_modes_are_the_one_mode_filter(pendulum):
     np.testing.assert_allclose(two["contact_probability"], 0.02 / 0.52, rtol=1e-9)
 
 
-def test_the_record_loop_in_c_is_the_python_filter(pendulum):
+@pytest.mark.parametrize("halves", [False, True], ids=["step", "halves"])
+def test_the_record_loop_in_c_is_the_python_filter(pendulum, halves):
+    """The C loop over the step, and over its update and prediction generated apart
+    (force_observer_update, force_observer_predict), is the Python filter over the step."""
     gen, z, tau, _ = pendulum
     z = z.copy()
     z[400] = np.nan                                       # a lost reading, in both
@@ -60,7 +63,8 @@ def test_the_record_loop_in_c_is_the_python_filter(pendulum):
     kw = {"dt": 1e-3, "theta": gen.theta_nominal, "levels": LEVELS,
           "modes": Modes(0.1, 8.0, 0.3, 0.01), "keep": True}
     python = run_imm(step, z, tau, engine="python", **kw)
-    c = run_imm(step, z, tau, engine="c", **kw)
+    assert (step_halves(gen) is not None) == gen.compiled
+    c = run_imm(step, z, tau, engine="c", halves=step_halves(gen) if halves else None, **kw)
     assert c["nll"] == pytest.approx(python["nll"], rel=1e-12)
     # a probability is a logistic of the modes' log-likelihood difference, which reaches
     # hundreds at the step: the two sums' rounding (LAPACK's against the C loop's), 1e-16 of
