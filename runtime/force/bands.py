@@ -77,6 +77,7 @@ def narrowing(tau_ext, cov, free, *, floor=None) -> np.ndarray:
     sd = np.sqrt(np.diagonal(cov[free], axis1=1, axis2=2))
     ratio = np.divide(np.abs(tau_ext[free]), sd, out=np.full(sd.shape, np.inf), where=sd > 0)
     scale = np.clip(np.quantile(ratio, FREE_COVER, axis=0) / 2, NARROWEST, 1.0)
+    scale = np.where(np.isfinite(scale), scale, 1.0)          # a component without a number
     return scale if floor is None else np.where(np.asarray(floor) > 0, 1.0, scale)
 
 

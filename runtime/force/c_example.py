@@ -272,6 +272,9 @@ def write_force_example(out, *, model, levels, data, samples: int | None = None,
         "data up to t + lag "
         f"({settings['lag']} samples), its 1σ and the χ² contact test, with force.csv's "
         "online column names; on stderr the µs per step and the overruns of a 1 kHz period. "
+        + ("The levels are an `--imm` run's: the program runs the two modes (force_imm.c, "
+           "over the step's update and prediction generated apart). "
+           if settings.get("modes") is not None else "") +
         "`make check` runs it over `record.csv` and fails unless `out.csv` equals "
         f"`expected.csv` (itogen's online columns, computed in Python by the backward "
         f"recursion) to {TOLERANCE:g} N·m.\n\n"

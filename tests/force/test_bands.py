@@ -82,3 +82,13 @@ def test_an_estimate_that_does_not_move_is_not_narrowed_to_nothing():
     scale, not 0."""
     scale = narrowing(np.zeros((1000, 1)), np.full((1000, 1, 1), 4.0), np.ones(1000, bool))
     assert scale.tolist() == [NARROWEST]
+
+
+def test_a_component_without_a_number_keeps_its_band():
+    """A free sample whose estimate is not a number (a filter that diverged there) leaves the
+    band of its component as it is, not NaN."""
+    tau = 0.01 * np.random.default_rng(6).standard_normal((1000, 2))
+    tau[500, 1] = np.nan
+    scale = narrowing(tau, np.tile(np.diag([0.03 ** 2, 0.03 ** 2]), (1000, 1, 1)),
+                      np.ones(1000, bool))
+    assert scale[0] < 0.5 and scale[1] == 1.0
