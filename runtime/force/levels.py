@@ -52,7 +52,8 @@ def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None
     """The :class:`ForceObserver`'s settings from a force JSON, for a model of ``joints``:
     its levels, time step, α, the joints' dry friction where it was taken off, the σ band of
     its online estimate (its EKF's at lag 0, where the JSON's lag was another: the model-error
-    ``floor`` and the σ ``scale``, None where the JSON has none), the χ² test's friction
+    ``floor`` and the σ ``scale``, None where the JSON has none; a contact link's
+    ``torque_floor`` on the joint torques, None without one), the χ² test's friction
     ``dead_zone`` (None: none), and the two-mode filter's ``modes`` (None: one mode).
     ``lag``: seconds, or a duration such as ``"20ms"`` (None: the JSON's)."""
     from itogen.runtime.core.errors import ItogenError
@@ -78,6 +79,8 @@ def observer_settings(document: dict, joints: list[str], *, lag=None, alpha=None
     return {"modes": modes, "dt": dt, "levels": noise_levels(document), "lag": samples,
             "floor": floors[estimate],
             "scale": None if scale is None else np.asarray(scale, float),
+            "torque_floor": (document.get("contact_link") or {}).get("torque_floor",
+                                                                    {}).get(estimate),
             "dead_zone": document["contact"].get("dead_zone"),
             "alpha": document["contact"]["alpha"] if alpha is None else float(alpha),
             "coulomb": (np.asarray(friction["declared"], float) if friction.get("modelled")

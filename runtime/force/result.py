@@ -51,7 +51,8 @@ class ForceResult:
     contact_link : dict or None
         The link and point whose force was the unknown (``--contact-link``): then σ_f, its
         CRLB and the model-error floor are per force component [N·s^-½, N], not per joint,
-        and the χ² test is on the force. Absent from the JSON without one.
+        and the χ² test is on the force; ``torque_floor``, the joint torques' own floor
+        added to their bands (per estimator, [N·m]). Absent from the JSON without one.
     band_scale : dict of str to list of float or None
         Each estimator's σ scale, 1 but where its covariance was wider than its error in free
         motion (:func:`runtime.force.bands.narrowing`); each band is that scale times the

@@ -201,7 +201,7 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                            for name in ("ekf", "smoother", "online"))
     e_sigma, s_sigma, o_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2))
                                  for c in (e_cov, s_cov, o_cov))
-    convert = force = None
+    convert = force = torque_floors = None
     if contact is not None:    # the estimates of f as external torques, Cov τ = J_cᵀ Σ_f J_c
         jacobians = contact.jacobians(run["q"])
 
@@ -211,6 +211,15 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
         force = (o_tau[:, :3], o_sigma[:, :3])
         (e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov) = (
             convert(f, c) for f, c in ((e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov)))
+        # and the joint torques' own floor: what J_cᵀ f̂ shows in free motion beyond its band
+        # (Σ_f's shape, not only its size, can be off: f̂'s free error along one joint's J_c)
+        torque_floors = {name: model_error_floor(t, c, free) if free is not None
+                         else np.zeros(n) for name, (t, c) in
+                         (("ekf", (e_tau, e_cov)), ("smoother", (s_tau, s_cov)),
+                          ("online", (o_tau, o_cov)))}
+        (e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov) = (
+            (t, c + np.diag(torque_floors[name] ** 2)) for name, (t, c) in
+            (("ekf", (e_tau, e_cov)), ("smoother", (s_tau, s_cov)), ("online", (o_tau, o_cov))))
         e_sigma, s_sigma, o_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2))
                                      for c in (e_cov, s_cov, o_cov))
 
@@ -219,7 +228,11 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
         cov = cov + np.diag(floor ** 2)
         scale = narrowing(tau, cov, free, floor=floor)
         cov = cov * np.outer(scale, scale)
-        return (tau, cov) if convert is None else convert(tau, cov)
+        if convert is None:
+            return tau, cov
+        tau, cov = convert(tau, cov)
+        return tau, cov + np.diag(model_error_floor(tau, cov, free) ** 2 if free is not None
+                                  else np.zeros(n))
 
     mo_step, p_of = gen.fast("momentum_observer_step"), gen.fast("momentum")
     begin = time.perf_counter()
@@ -286,7 +299,9 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
                  "online": intervals(flags["online"], rec.t), "lag_s": lag,
                  "dead_zone": None if dead is None else dead.tolist()},
         timings_s=clock, errors=errors, series=series,
-        contact_link=None if contact is None else contact.as_dict(),
+        contact_link=None if contact is None else {
+            **contact.as_dict(),
+            "torque_floor": {name: floor.tolist() for name, floor in torque_floors.items()}},
         band_scale={name: scale.tolist() for name, scale in scales.items()})
 
 

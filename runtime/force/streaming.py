@@ -164,8 +164,8 @@ class ForceObserver:
     the :class:`ForceEstimate` of the sample ``lag`` samples earlier (None for the first
     ``lag`` samples); ``finish()`` returns those of the last ``lag``. The filter's step is the
     one ``itogen force`` runs, at the levels, the time step, the σ band (the model-error
-    ``floor`` and the σ ``scale``, None: 1) and the α given, so the estimates are force.csv's
-    online columns for the same record.
+    ``floor``, the σ ``scale``, None: 1, and a contact link's ``torque_floor`` on τ_ext) and
+    the α given, so the estimates are force.csv's online columns for the same record.
 
     ``engine``: ``"c"`` (runtime/c/force_stream.c: the step, or the two modes', and the lag's
     recursion in one C call a sample, which the compiled step allows; joint torques only),
@@ -176,12 +176,15 @@ class ForceObserver:
 
     def __init__(self, step, *, n: int, dt: float, theta, levels: NoiseLevels, lag: int,
                  floor, alpha: float, coulomb=None, rate=None, engine: str = "auto",
-                 contact=None, modes=None, dead_zone=None, scale=None, halves=None):
+                 contact=None, modes=None, dead_zone=None, scale=None, halves=None,
+                 torque_floor=None):
         self.n, self.dt, self.lag = n, float(dt), int(lag)
         self.levels, self.alpha, self.contact = levels, float(alpha), contact
         k = 3 if contact is not None else n            # what the χ² test is on: f, or τ_ext
         self.floor = np.asarray(floor, float)[:k]
         self.scale = np.ones(k) if scale is None else np.asarray(scale, float)[:k]
+        self._torque_floor2 = (np.zeros(n) if torque_floor is None
+                               else np.asarray(torque_floor, float) ** 2)
         self.dead_zone = None if dead_zone is None else np.asarray(dead_zone, float)
         self.threshold = float(scipy.stats.chi2.ppf(1 - alpha, k))
         m = state_size(step)
@@ -260,7 +263,8 @@ class ForceObserver:
             if self.contact is not None:        # f at the point: τ_ext = J_cᵀ f
                 J = self.contact.jacobians(self._qs.pop(sample)[None])[0]
                 force, force_sigma = tau_ext, sigma
-                tau_ext, sigma = J.T @ force, np.sqrt(np.diag(J.T @ cov @ J))
+                tau_ext = J.T @ force
+                sigma = np.sqrt(np.diag(J.T @ cov @ J) + self._torque_floor2)
         return ForceEstimate(sample=sample, t=self._times.pop(sample), tau_ext=tau_ext,
                              sigma=sigma, chi2=d, contact=bool(contact), force=force,
                              force_sigma=force_sigma)

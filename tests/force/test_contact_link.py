@@ -81,7 +81,11 @@ def estimated(record, tmp_path_factory):
 
 def test_the_force_at_the_contact_point_estimates_the_push(estimated):
     summary, out = estimated
-    assert summary["contact_link"] == {"link": "link2", "point": [-0.0050107, 0.0, 0.10088]}
+    link = dict(summary["contact_link"])
+    floors = link.pop("torque_floor")                  # the joint torques' own, per estimator
+    assert link == {"link": "link2", "point": [-0.0050107, 0.0, 0.10088]}
+    assert set(floors) == {"ekf", "smoother", "online"}
+    assert all(len(f) == 2 and min(f) >= 0 for f in floors.values())
     levels = summary["levels"]
     assert len(levels["sigma_f"]) == 3 and "sigma_m" in levels["estimated"]   # f's, and one
     assert levels["sigma_f0"] == [1.0, 1.0, 1.0, 0.0, 0.0]   # the model error torques from 0
