@@ -125,7 +125,8 @@ def add_c_example(p) -> None:
                             "--data)")
     force.add_argument("--levels", metavar="FORCE_JSON",
                        help="what `itogen force --json` printed for a record of this arm: "
-                            "the noise levels, the lag, the floor and α the program runs at")
+                            "the noise levels (and an --imm run's two modes), the lag, the σ band "
+                            "and α the program runs at")
     force.add_argument("--data", metavar="FILE.csv",
                        help="a force record: the folder's record.csv, and Python's online "
                             "columns for it its expected.csv")
