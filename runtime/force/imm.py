@@ -208,12 +208,13 @@ class ImmFilter:
         return float(nll.value)
 
 
-def _fixed(fn, shared: dict, keep: list):
-    """The pointers to ``fn``'s inputs that every sample shares (the others NULL)."""
+def fixed_inputs(fn, shared: dict, keep: list):
+    """The pointers to the compiled ``fn``'s inputs that every sample shares (the others
+    NULL), ``sz_arg`` of them as the C side copies them; the arrays go into ``keep``."""
     arrays = [np.asfortranarray(np.asarray(shared[k], float)) if k in shared else None
               for k in fn.in_names]
     keep.append(arrays)
-    return _pointers(arrays)
+    return _pointers(arrays + [None] * (fn.work_sizes[0] - len(arrays)))
 
 
 def _ports(fn, inputs, outputs, size: int):
@@ -238,7 +239,7 @@ def new_filter(lib, step, shared: dict, sigmas, p, c0, keep: list):
     imm = lib.itogen_imm_new(
         n, state_size(step), ctypes.c_void_p(step.address),
         _ports(step, IMM_INPUTS, IMM_OUTPUTS, 12), _pointers(nonzeros), counts,
-        *(ctypes.c_longlong(v) for v in step.work_sizes), _fixed(step, shared, keep),
+        *(ctypes.c_longlong(v) for v in step.work_sizes), fixed_inputs(step, shared, keep),
         _pointers(arrays[:2]), ctypes.c_void_p(arrays[2].ctypes.data),
         ctypes.c_void_p(arrays[3].ctypes.data))
     if not imm:
@@ -257,9 +258,9 @@ def set_halves(lib, imm, halves, shared: dict, keep: list) -> None:
     if lib.itogen_imm_halves(
             ctypes.c_void_p(imm), ctypes.c_void_p(update.address),
             _ports(update, UPDATE_PORTS[0], UPDATE_PORTS[1], 7), sizes[0],
-            _fixed(update, shared, keep), ctypes.c_void_p(predict.address),
+            fixed_inputs(update, shared, keep), ctypes.c_void_p(predict.address),
             _ports(predict, PREDICT_PORTS[0], PREDICT_PORTS[1], 6), sizes[1],
-            _fixed(predict, shared, keep)):
+            fixed_inputs(predict, shared, keep)):
         raise MemoryError("itogen_imm_halves: out of memory")
 
 

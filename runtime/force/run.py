@@ -193,46 +193,41 @@ def run_force(model: str, data, *, sigma_q: float | None = None, K_O: float = 25
         {"ekf": (e_tau, run["cov"]), "smoother": (s_tau, s_cov), "online": (o_tau, o_cov)},
         dt=rec.dt, alpha=alpha, part=slice(None) if contact is None else slice(0, 3),
         dead_zone=dead)
-    # each estimate's σ narrowed where its band is wider than its error in free motion (the
-    # samples the test finds free), after the test: S Σ S
-    scales = {name: narrowing(tau, covs[name], free, floor=floors[name])
-              for name, tau in (("ekf", e_tau), ("smoother", s_tau), ("online", o_tau))}
-    e_cov, s_cov, o_cov = (covs[name] * np.outer(scales[name], scales[name])
-                           for name in ("ekf", "smoother", "online"))
-    e_sigma, s_sigma, o_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2))
-                                 for c in (e_cov, s_cov, o_cov))
-    convert = force = torque_floors = None
+    convert = None
     if contact is not None:    # the estimates of f as external torques, Cov τ = J_cᵀ Σ_f J_c
         jacobians = contact.jacobians(run["q"])
 
         def convert(f, cov):
             return joint_torques(f, cov, jacobians)
 
-        force = (o_tau[:, :3], o_sigma[:, :3])
-        (e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov) = (
-            convert(f, c) for f, c in ((e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov)))
-        # and the joint torques' own floor: what J_cᵀ f̂ shows in free motion beyond its band
-        # (Σ_f's shape, not only its size, can be off: f̂'s free error along one joint's J_c)
-        torque_floors = {name: model_error_floor(t, c, free) if free is not None
-                         else np.zeros(n) for name, (t, c) in
-                         (("ekf", (e_tau, e_cov)), ("smoother", (s_tau, s_cov)),
-                          ("online", (o_tau, o_cov)))}
-        (e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov) = (
-            (t, c + np.diag(torque_floors[name] ** 2)) for name, (t, c) in
-            (("ekf", (e_tau, e_cov)), ("smoother", (s_tau, s_cov)), ("online", (o_tau, o_cov))))
-        e_sigma, s_sigma, o_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2))
-                                     for c in (e_cov, s_cov, o_cov))
-
-    def columns(tau, cov):            # another lag's estimate, banded as these were
-        floor = model_error_floor(tau, cov, free)
-        cov = cov + np.diag(floor ** 2)
+    def banded(tau, cov, floor):      # an estimate (floor added) as the σ columns show it
+        # its σ narrowed where its band is wider than its error in free motion (the samples
+        # the test found free), S Σ S; a contact link's as joint torques, with their own floor:
+        # what J_cᵀ f̂ shows in free motion beyond its band (Σ_f's shape, not only its size,
+        # can be off)
         scale = narrowing(tau, cov, free, floor=floor)
         cov = cov * np.outer(scale, scale)
         if convert is None:
-            return tau, cov
+            return tau, cov, scale, None
         tau, cov = convert(tau, cov)
-        return tau, cov + np.diag(model_error_floor(tau, cov, free) ** 2 if free is not None
-                                  else np.zeros(n))
+        own = model_error_floor(tau, cov, free) if free is not None else np.zeros(n)
+        return tau, cov + np.diag(own ** 2), scale, own
+
+    def columns(tau, cov):            # another lag's estimate, banded as these were
+        floor = model_error_floor(tau, cov, free)
+        return banded(tau, cov + np.diag(floor ** 2), floor)[:2]
+
+    names = ("ekf", "smoother", "online")
+    bands = {name: banded(tau, covs[name], floors[name])
+             for name, tau in zip(names, (e_tau, s_tau, o_tau))}
+    force = None if contact is None else (      # f at the point, its σ narrowed
+        o_tau[:, :3], (bands["online"][2] * np.sqrt(np.diagonal(
+            covs["online"], axis1=1, axis2=2)))[:, :3])
+    (e_tau, e_cov), (s_tau, s_cov), (o_tau, o_cov) = (bands[name][:2] for name in names)
+    scales = {name: bands[name][2] for name in names}
+    torque_floors = {name: bands[name][3] for name in names}
+    e_sigma, s_sigma, o_sigma = (np.sqrt(np.diagonal(c, axis1=1, axis2=2))
+                                 for c in (e_cov, s_cov, o_cov))
 
     mo_step, p_of = gen.fast("momentum_observer_step"), gen.fast("momentum")
     begin = time.perf_counter()

@@ -37,13 +37,12 @@ class CEngine:
         import weakref
 
         from itogen.runtime.core.compile import compile_helper
+        from itogen.runtime.force.imm import fixed_inputs
 
         lib = _stream_library(str(compile_helper("force_stream", also=("force_imm",))))
         sz_arg, sz_res, sz_iw, sz_w = step.work_sizes
-        self._keep = [np.asfortranarray(np.asarray(shared[k], float)) if k in shared else None
-                      for k in step.in_names]
-        fixed = (ctypes.c_void_p * max(sz_arg, 1))(*[
-            None if a is None else a.ctypes.data for a in self._keep])
+        self._keep: list = []             # what the step's shared inputs point to
+        fixed = fixed_inputs(step, shared, self._keep)
         ports = (ctypes.c_int * 12)(*[step.in_names.index(k) for k in STREAM_INPUTS],
                                     *[step.out_names.index(k) for k in STREAM_OUTPUTS])
         self._floor = np.asarray(floor, float).copy()
@@ -61,7 +60,6 @@ class CEngine:
                 setter(ctypes.c_void_p(handle), values.ctypes.data_as(
                     ctypes.POINTER(ctypes.c_double)))
         self._finalizer = weakref.finalize(self, lib.itogen_force_stream_free, handle)
-        self._keep_halves: list = []      # what the halves' inputs point to
         if modes is not None:             # two modes: each one's σ_f, the switching
             self._modes = mode_arrays(shared, levels, n, modes, dt)
             if lib.itogen_force_stream_modes(
@@ -73,7 +71,7 @@ class CEngine:
 
                 typed(lib)
                 imm = lib.itogen_force_stream_imm(ctypes.c_void_p(handle))
-                set_halves(lib, imm, halves, shared, self._keep_halves)
+                set_halves(lib, imm, halves, shared, self._keep)
         self._lib, self._handle, self.n = lib, handle, n
         self._z, self._tau, self._est, self._sig = (np.empty(n) for _ in range(4))
         self._sample, self._chi2, self._contact = (ctypes.c_longlong(), ctypes.c_double(),
