@@ -1,7 +1,8 @@
 """The force observer's whole online sample timed and counted for a URDF robot's row: the
 stream of runtime/c/force_stream.c (the generated EKF step and a 20-sample lag's recursion) in
 a C loop (runtime/c/stream_count.c), built as ``itogen c-example --force``'s Makefile builds
-it (-O3, -march=native where the compiler takes it), its machine instructions a sample
+it (-O3, -march=native -ffp-contract=fast where the compiler takes them), its machine
+instructions a sample
 (valgrind), the same with two modes, and the Python observer's rate through it."""
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from itogen.runtime.bench.c_calls import _callgrind_total
-from itogen.runtime.core.compile import NATIVE, Toolchain, compiler
+from itogen.runtime.core.compile import compiler
 from itogen.runtime.force.imm import Modes
 
 SOURCES = Path(__file__).resolve().parents[1] / "c"
@@ -31,7 +32,7 @@ BENCH_MODES = Modes(free_scale=0.06, contact_scale=11.0, free_dwell_s=0.2,
 def _stream_c(gen, folder: Path, settings: dict, samples: int, repeats: int, key: str) -> dict:
     """``{key}_ns`` and ``{key}_machine_instructions`` of the stream at ``settings``, built
     as its Makefile builds it (None where no compiler or valgrind is found)."""
-    from itogen.runtime.force.c_example import CFLAGS, group_file, levels_header
+    from itogen.runtime.force.c_example import CFLAGS, fast_flags, group_file, levels_header
 
     out = dict.fromkeys((f"{key}_ns", f"{key}_machine_instructions"))
     cc = compiler()
@@ -49,7 +50,7 @@ def _stream_c(gen, folder: Path, settings: dict, samples: int, repeats: int, key
         exe = tmp / "stream_count"
         sources = [folder / group_file(gen)] + (
             [folder / "kernels.c"] if (folder / "kernels.c").is_file() else [])
-        native = [NATIVE] if Toolchain.find().takes(NATIVE) else []   # as its Makefile
+        native = fast_flags(cc)                                        # as its Makefile
         subprocess.run([cc, *CFLAGS.split(), *native, "-o", str(exe),
                         *(str(tmp / f) for f in ("stream_count.c", "force_stream.c",
                                                   "force_imm.c")),

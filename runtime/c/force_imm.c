@@ -1,9 +1,10 @@
 /* itogen's two-mode force filter (runtime/force/imm.py says what it computes; this is its
  * sample in C, for the modes' likelihood fit and the stream). Hand-written: the generated
  * force step is called through its pointer, four times a sample (each mode's update, then
- * each mode's prediction from its mixed start, the update skipped by non-finite encoders), or
- * its update and prediction generated apart (itogen_imm_halves), which do the same without
- * the step's products with a covariance of 0.
+ * the prediction from the mixture's mean with each mode's sigma_f, the update skipped by
+ * non-finite encoders), or its update and prediction generated apart (itogen_imm_halves),
+ * which do the same without the step's products with a covariance of 0, the contact mode's
+ * noise then from the free mode's (itogen_imm_mode_noise) in place of a second prediction.
  *
  * Matrices of the step are column-major; the record's arrays are sample-major, each sample's
  * matrix row-major (numpy's C order). */
@@ -58,30 +59,86 @@ static void mixture(int m, double w0, double w1, const double* a, const double* 
       cov[i + j * m] = w0 * A[i + j * m] + w1 * B[i + j * m] + w * d[i] * d[j];
 }
 
-/* out = F A F^T (m x m, column-major; A symmetric): FA = F A column by column (FA(:, c) =
- * sum_k A(k, c) F(:, k)), then out(:, j) = sum_k F(j, k) FA(:, k) over F's nonzeros (Phi's
- * tau_ext rows are diagonal), its upper triangle: inner loops down columns, which the
- * compiler vectorises. FA: m x m scratch. */
-static void congruence(int m, const double* F, const double* A, double* out, double* FA) {
-  for (int c = 0; c < m; ++c) {
-    double* t = FA + (size_t)c * m;
-    for (int i = 0; i < m; ++i) t[i] = 0;
-    for (int k = 0; k < m; ++k) {
-      double a = A[k + (size_t)c * m];
-      const double* f = F + (size_t)k * m;
-      for (int i = 0; i < m; ++i) t[i] += a * f[i];
-    }
+/* A tile of itogen_gemm, R rows by K columns (constants): K x R sums held in registers
+ * (R = 8: two vectors of four a column). */
+#define ITOGEN_TILE(R, K)                                                                  \
+  static void tile_##R##x##K(int inner, const double* restrict A, int lda,                 \
+                             const double* restrict B, int rs, int cs, double* restrict C, \
+                             int ldc, int sign) {                                          \
+    double acc[K][R];                                                                      \
+    for (int c = 0; c < K; ++c)                                                            \
+      for (int r = 0; r < R; ++r) acc[c][r] = 0;                                           \
+    for (int l = 0; l < inner; ++l) {                                                      \
+      const double* a = A + (size_t)l * lda;                                               \
+      const double* b = B + (size_t)l * rs;                                                \
+      for (int c = 0; c < K; ++c) {                                                        \
+        double v = b[(size_t)c * cs];                                                      \
+        for (int r = 0; r < R; ++r) acc[c][r] += v * a[r];                                 \
+      }                                                                                    \
+    }                                                                                      \
+    for (int c = 0; c < K; ++c) {                                                          \
+      double* o = C + (size_t)c * ldc;                                                     \
+      for (int r = 0; r < R; ++r) o[r] = sign == 0 ? acc[c][r] : o[r] + sign * acc[c][r];  \
+    }                                                                                      \
   }
-  for (int j = 0; j < m; ++j) {                       /* the upper triangle, then mirrored */
+ITOGEN_TILE(8, 4)
+ITOGEN_TILE(8, 1)
+ITOGEN_TILE(4, 4)
+ITOGEN_TILE(4, 1)
+ITOGEN_TILE(2, 4)
+ITOGEN_TILE(2, 1)
+ITOGEN_TILE(1, 4)
+ITOGEN_TILE(1, 1)
+
+typedef void (*tile_fn)(int, const double*, int, const double*, int, int, double*, int, int);
+
+void itogen_gemm(int rows, int cols, int inner, const double* A, int lda, const double* B,
+                 int rs, int cs, double* C, int ldc, int sign) {
+  int c = 0;
+  for (; c < cols; c += 4) {                 /* four columns a pass, then one */
+    int K = cols - c >= 4 ? 4 : 1;
+    tile_fn big = K == 4 ? tile_8x4 : tile_8x1, mid = K == 4 ? tile_4x4 : tile_4x1;
+    tile_fn two = K == 4 ? tile_2x4 : tile_2x1, one = K == 4 ? tile_1x4 : tile_1x1;
+    const double* b = B + (size_t)c * cs;
+    double* o = C + (size_t)c * ldc;
+    int r = 0;
+    for (; r + 8 <= rows; r += 8) big(inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
+    for (; r + 4 <= rows; r += 4) mid(inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
+    for (; r + 2 <= rows; r += 2) two(inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
+    for (; r < rows; ++r) one(inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
+    if (K == 1) c -= 3;
+  }
+}
+
+/* The first row of F (m x m, column-major) from which each row holds its diagonal entry alone
+ * (Phi's tau_ext rows: the unknown's random walk, damped), m where none does. */
+static int diagonal_tail(int m, const double* F) {
+  int k = m;
+  for (; k > 0; --k) {
+    int r = k - 1;
+    for (int c = 0; c < m; ++c)
+      if (c != r && F[r + (size_t)c * m] != 0) return k;
+  }
+  return 0;
+}
+
+/* out = F A F^T (m x m, column-major; A symmetric), F's rows from k = diagonal_tail(F) on
+ * diagonal: FA = F(0:k, :) A (k x m), out's top-left block FA F(0:k, :)^T, its top-right
+ * FA(:, j) F(j, j), its bottom-right F(i, i) A(i, j) F(j, j); the upper triangle mirrored. FA:
+ * m x m scratch. */
+static void congruence(int m, const double* F, const double* A, double* out, double* FA) {
+  int k = diagonal_tail(m, F);
+  itogen_gemm(k, m, m, F, m, A, 1, m, FA, k, 0);                  /* FA = F(0:k, :) A */
+  itogen_gemm(k, k, m, FA, k, F, m, 1, out, m, 0);                /* FA F(0:k, :)^T */
+  for (int j = 0; j < m; ++j) {
     double* o = out + (size_t)j * m;
-    for (int i = 0; i <= j; ++i) o[i] = 0;
-    for (int k = 0; k < m; ++k) {
-      double v = F[j + (size_t)k * m];
-      if (v == 0) continue;
-      const double* t = FA + (size_t)k * m;
-      for (int i = 0; i <= j; ++i) o[i] += v * t[i];
+    if (j >= k) {
+      double v = F[j + (size_t)j * m];
+      const double* t = FA + (size_t)j * k;
+      for (int i = 0; i < k; ++i) o[i] = v * t[i];
+      for (int i = k; i <= j; ++i) o[i] = v * (A[i + (size_t)j * m] * F[i + (size_t)i * m]);
     }
-    for (int i = 0; i < j; ++i) out[j + (size_t)i * m] = o[i];
+    for (int i = 0; i < j; ++i) out[j + (size_t)i * m] = o[i];   /* the upper triangle's */
   }
 }
 
@@ -138,8 +195,9 @@ struct itogen_imm {
   double* block;              /* the one allocation of doubles, below */
   const double* sigma[2];
   double p[4], c0[2], c[2];
-  double *x[2], *P[2], *xp[2], *Pp[2], *F[2], *nu[2], *S[2];
-  double *xm, *Pm, *diff, *xs, *Ps, *L, *y, *nan_z, *T, *Q, *Fm, *Pn, *xn, *Qj, *zero, *FA;
+  double *x[2], *P[2], *xp[2], *Pp[2], *Qmode[2], *nu[2], *S[2];
+  double *xm, *Pm, *diff, *xs, *g, *var, *L, *y, *nan_z, *T, *Q, *Fm, *Pn, *xn, *T1, *zero;
+  double *FA, *scratch;
   double *raw, *w;
   long long count;
   /* the halves (itogen_imm_halves), or NULL */
@@ -149,6 +207,13 @@ struct itogen_imm {
   double **ures, **pres;
   long long* hiw;
   double* hw;
+  /* the noise of a change of sigma_f (itogen_imm_mode_noise), or NULL */
+  itogen_casadi_fn noise;
+  int nports[3];
+  const double** narg;
+  double** nres;
+  long long* niw;
+  double* nw;
 };
 
 itogen_imm* itogen_imm_new(int n, int m, itogen_casadi_fn step,
@@ -159,8 +224,8 @@ itogen_imm* itogen_imm_new(int n, int m, itogen_casadi_fn step,
                            const double p[4], const double c0[2]) {
   size_t mm = (size_t)m * m;
   /* per mode: prior x, P; posterior x, P; Phi; nu, S. Then the mixtures and scratch. */
-  size_t doubles = 2 * (2 * m + 3 * mm + n + (size_t)n * n) + 4 * m + 2 * mm + n + n * n + n
-                   + 7 * mm + 7 * mm + (size_t)(sz_w > 0 ? sz_w : 1);
+  size_t doubles = 2 * (2 * m + 3 * mm + n + (size_t)n * n) + 7 * m + mm + n + n * n + n
+                   + 8 * mm + 7 * mm + (size_t)(sz_w > 0 ? sz_w : 1);
   itogen_imm* f = calloc(1, sizeof *f);
   double* d = f ? calloc(doubles, sizeof(double)) : NULL;
   const double** arg = f ? calloc((size_t)(sz_arg > 0 ? sz_arg : 1), sizeof *arg) : NULL;
@@ -185,15 +250,15 @@ itogen_imm* itogen_imm_new(int n, int m, itogen_casadi_fn step,
   f->c0[0] = c0[0]; f->c0[1] = c0[1];
   for (int j = 0; j < 2; ++j) {
     f->x[j] = d; d += m; f->P[j] = d; d += mm; f->xp[j] = d; d += m; f->Pp[j] = d; d += mm;
-    f->F[j] = d; d += mm; f->nu[j] = d; d += n;
+    f->Qmode[j] = d; d += mm; f->nu[j] = d; d += n;
     f->S[j] = d; d += (size_t)n * n;
   }
   f->xm = d; d += m; f->Pm = d; d += mm; f->diff = d; d += m; f->xs = d; d += m;
-  f->xn = d; d += m; f->Ps = d; d += mm;
+  f->xn = d; d += m; f->g = d; d += m; f->var = d; d += m; f->scratch = d; d += m;
   f->L = d; d += (size_t)n * n; f->y = d; d += n; f->nan_z = d; d += n;
   f->T = d; d += mm; f->Q = d; d += mm; f->Fm = d; d += mm; f->Pn = d; d += mm;
-  f->Qj = d; d += mm; f->zero = d; d += mm;           /* m x m zeros: calloc'd */
-  f->FA = d; d += mm;
+  f->T1 = d; d += mm; f->zero = d; d += mm;           /* m x m zeros: calloc'd */
+  f->FA = d; d += mm; d += mm;                        /* and one m x m spare */
   f->raw = d; d += 7 * mm;                            /* the sparse outputs */
   f->w = d;
   for (int i = 0; i < n; ++i) f->nan_z[i] = NAN;
@@ -212,6 +277,7 @@ void itogen_imm_start(itogen_imm* f, const double* x0, const double* P0) {
 void itogen_imm_free(itogen_imm* f) {
   if (!f) return;
   free(f->uarg); free(f->parg); free(f->ures); free(f->pres); free(f->hiw); free(f->hw);
+  free(f->narg); free(f->nres); free(f->niw); free(f->nw);
   free(f->block); free(f->arg); free(f->res); free(f->iw); free(f);
 }
 
@@ -252,12 +318,56 @@ static int half_update(itogen_imm* f, int j, const double* z) {
   return f->update(f->uarg, f->ures, f->hiw, f->hw, 0);
 }
 
-/* Mode j's prediction from xs by the prediction half: x, F, Qj. */
-static int half_predict(itogen_imm* f, int j, const double* tau) {
-  const int* q = f->pports;
-  f->parg[q[0]] = f->xs; f->parg[q[1]] = tau; f->parg[q[2]] = f->sigma[j];
-  f->pres[q[3]] = f->x[j]; f->pres[q[4]] = f->F[j]; f->pres[q[5]] = f->Qj;
-  return f->predict(f->parg, f->pres, f->hiw, f->hw, 0);
+int itogen_imm_mode_noise(itogen_imm* f, itogen_casadi_fn noise, const int ports[3],
+                          const long long sizes[4], const double* const* fixed) {
+  const double** arg = calloc((size_t)(sizes[0] > 0 ? sizes[0] : 1), sizeof *arg);
+  double** res = calloc((size_t)(sizes[1] > 0 ? sizes[1] : 1), sizeof *res);
+  long long* iw = calloc((size_t)(sizes[2] > 0 ? sizes[2] : 1), sizeof *iw);
+  double* w = calloc((size_t)(sizes[3] > 0 ? sizes[3] : 1), sizeof *w);
+  if (!arg || !res || !iw || !w) {
+    free(arg); free(res); free(iw); free(w);
+    return -1;
+  }
+  free(f->narg); free(f->nres); free(f->niw); free(f->nw);
+  for (long long i = 0; i < sizes[0]; ++i) arg[i] = fixed[i];
+  f->narg = arg; f->nres = res; f->niw = iw; f->nw = w;
+  f->noise = noise;
+  memcpy(f->nports, ports, sizeof f->nports);
+  return 0;
+}
+
+/* The prediction from the mixture's mean xm with mode j's sigma_f: x_next, Phi and the noise
+ * Q it adds (by the prediction half, or by the step from P = 0, its update skipped). */
+static int predict_at(itogen_imm* f, int j, const double* tau, double* x_next, double* Phi,
+                      double* Q) {
+  if (f->predict) {
+    const int* q = f->pports;
+    f->parg[q[0]] = f->xm; f->parg[q[1]] = tau; f->parg[q[2]] = f->sigma[j];
+    f->pres[q[3]] = x_next; f->pres[q[4]] = Phi; f->pres[q[5]] = Q;
+    return f->predict(f->parg, f->pres, f->hiw, f->hw, 0);
+  }
+  const int* ports = f->ports;
+  const double** arg = f->arg;
+  arg[ports[IN_Z]] = f->nan_z; arg[ports[IN_TAU]] = tau;
+  arg[ports[IN_X]] = f->xm; arg[ports[IN_P]] = f->zero; arg[ports[IN_SIGMA]] = f->sigma[j];
+  double* const predict[7] = {NULL, NULL, x_next, Q, Phi, NULL, NULL};
+  return call(f->step, arg, f->res, f->iw, f->w, ports, f->sz_res, predict, f->size,
+              f->nonzeros, f->counts, f->raw);
+}
+
+/* The contact mode's Q: the free mode's plus the noise of the change of sigma_f^2
+ * (itogen_imm_mode_noise), or its own prediction's. */
+static int contact_noise(itogen_imm* f, const double* tau) {
+  int m = f->m, k = m - 2 * f->n;
+  size_t mm = (size_t)m * m;
+  if (!f->noise) return predict_at(f, 1, tau, f->scratch, f->T, f->Qmode[1]);
+  for (int i = 0; i < k; ++i)
+    f->var[i] = f->sigma[1][i] * f->sigma[1][i] - f->sigma[0][i] * f->sigma[0][i];
+  const int* q = f->nports;
+  f->narg[q[0]] = f->Fm; f->narg[q[1]] = f->var; f->nres[q[2]] = f->T;
+  int status = f->noise(f->narg, f->nres, f->niw, f->nw, 0);
+  for (size_t i = 0; i < mm; ++i) f->Qmode[1][i] = f->Qmode[0][i] + f->T[i];
+  return status;
 }
 
 int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double* nll,
@@ -294,35 +404,46 @@ int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double*
   const double* p = f->p;                             /* column-major: p[i + 2 j], i -> j */
   c[0] = u[0] * p[0] + u[1] * p[1];
   c[1] = u[0] * p[2] + u[1] * p[3];
-  for (size_t i = 0; i < mm; ++i) f->Q[i] = 0;
-  for (int j = 0; j < 2 && !status; ++j) {           /* each mode's prediction */
-    double w0 = p[0 + 2 * j] * u[0] / c[j], w1 = p[1 + 2 * j] * u[1] / c[j];
-    mixture(m, w0, w1, f->xp[0], f->Pp[0], f->xp[1], f->Pp[1], f->xs, f->Ps, f->diff);
-    if (f->predict) {
-      status = half_predict(f, j, tau);
-    } else {  /* the step from P = 0: the mean, Phi and the noise Qj the prediction adds */
-      arg[ports[IN_Z]] = f->nan_z; arg[ports[IN_TAU]] = tau;
-      arg[ports[IN_X]] = f->xs; arg[ports[IN_P]] = f->zero; arg[ports[IN_SIGMA]] = f->sigma[j];
-      double* const predict[7] = {NULL, NULL, f->x[j], f->Qj, f->F[j], NULL, NULL};
-      status = call(f->step, arg, f->res, f->iw, f->w, ports, f->sz_res, predict, f->size,
-                    f->nonzeros, f->counts, f->raw);
-    }
-    if (status) break;
-    congruence(m, f->F[j], f->Ps, f->T, f->FA);       /* P- = F Ps F^T + Qj */
-    for (size_t i = 0; i < mm; ++i) {
-      f->T[i] += f->Qj[i];
-      f->Q[i] += c[j] * f->Qj[i];
-    }
-    symmetric(m, f->T, f->P[j]);
-  }
+  /* Both modes predict from one linearisation, at the mixture's mean xm (their dynamics are
+   * one; their sigma_f differs): x-, Phi and the free mode's Q there, then the contact
+   * mode's Q. */
+  status = predict_at(f, 0, tau, f->xn, f->Fm, f->Qmode[0]);
+  if (!status) status = contact_noise(f, tau);
   if (status) return -abs(status);
+  /* Each mode's mixed start is w0 Pp0 + w1 Pp1 + w0 w1 d d^T (d = xp0 - xp1), as is the
+   * posterior mixture: so Phi Pp0 Phi^T, Phi Pp1 Phi^T and g = Phi d give all three
+   * predictions. */
+  const double* F = f->Fm;
+  congruence(m, F, f->Pp[0], f->T, f->FA);
+  congruence(m, F, f->Pp[1], f->T1, f->FA);
+  for (int i = 0; i < m; ++i) {
+    double v = 0;
+    for (int l = 0; l < m; ++l) v += F[i + (size_t)l * m] * f->diff[l];
+    f->g[i] = v;
+  }
+  for (size_t i = 0; i < mm; ++i) f->Q[i] = c[0] * f->Qmode[0][i] + c[1] * f->Qmode[1][i];
+  for (int j = 0; j < 3; ++j) {        /* mode 0, mode 1, then the mixture's own prediction */
+    double w0 = j < 2 ? p[0 + 2 * j] * u[0] / c[j] : u[0];
+    double w1 = j < 2 ? p[1 + 2 * j] * u[1] / c[j] : u[1], w = w0 * w1;
+    const double* Qj = j < 2 ? f->Qmode[j] : f->Q;
+    double* out_P = j < 2 ? f->P[j] : f->Pn;
+    for (int col = 0; col < m; ++col)
+      for (int i = 0; i < m; ++i) {
+        size_t at = i + (size_t)col * m;
+        f->FA[at] = w0 * f->T[at] + w1 * f->T1[at] + w * f->g[i] * f->g[col] + Qj[at];
+      }
+    symmetric(m, f->FA, out_P);
+    if (j == 2) break;
+    for (int i = 0; i < m; ++i) f->xs[i] = w0 * f->xp[0][i] + w1 * f->xp[1][i] - f->xm[i];
+    for (int i = 0; i < m; ++i) {       /* x_j = x- + Phi (xs_j - xm) */
+      double v = f->xn[i];
+      for (int l = 0; l < m; ++l) v += F[i + (size_t)l * m] * f->xs[l];
+      f->x[j][i] = v;
+    }
+  }
+  for (int i = 0; i < m; ++i) f->xn[i] = c[0] * f->x[0][i] + c[1] * f->x[1][i];
   f->count += 1;
   if (!out) return 0;
-  for (size_t i = 0; i < mm; ++i) f->Fm[i] = c[0] * f->F[0][i] + c[1] * f->F[1][i];
-  congruence(m, f->Fm, f->Pm, f->T, f->FA);
-  for (size_t i = 0; i < mm; ++i) f->T[i] += f->Q[i];
-  symmetric(m, f->T, f->Pn);
-  for (int i = 0; i < m; ++i) f->xn[i] = c[0] * f->x[0][i] + c[1] * f->x[1][i];
   out->x_post = f->xm; out->P_post = f->Pm; out->x_next = f->xn; out->P_next = f->Pn;
   out->Phi = f->Fm;
   return 0;

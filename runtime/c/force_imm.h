@@ -63,6 +63,13 @@ int itogen_imm_halves(itogen_imm* f, itogen_casadi_fn update, const int update_p
                       itogen_casadi_fn predict, const int predict_ports[6],
                       const long long predict_sizes[4], const double* const* predict_fixed);
 
+/* The generated noise of a change of sigma_f^2 at a given Phi (force_observer_mode_noise:
+ * ports Phi, variance, then the output Q_delta), with its work sizes and its inputs that every
+ * sample shares: the contact mode's Q from the free mode's, with no second prediction.
+ * 0, or -1 where memory runs out. */
+int itogen_imm_mode_noise(itogen_imm* f, itogen_casadi_fn noise, const int ports[3],
+                          const long long sizes[4], const double* const* fixed);
+
 /* A record of `samples` samples from x0, P0 (m, m x m column-major): z and tau samples x n,
  * sample-major. Writes *nll, -log of the encoders' likelihood; mu (samples, or NULL), the
  * contact mode's probability; and, where not NULL, the mixture's record, sample-major with
@@ -71,6 +78,14 @@ int itogen_imm_halves(itogen_imm* f, itogen_casadi_fn update, const int update_p
 int itogen_imm_run(itogen_imm* f, const double* x0, const double* P0, long long samples,
                    const double* z, const double* tau, double* nll, double* mu, double* x_post,
                    double* P_post, double* x_next, double* P_next, double* Phi);
+
+/* C (rows x cols, column-major, leading dimension ldc) = A B (sign 0), C + A B (sign 1) or
+ * C - A B (sign -1): A rows x inner, column-major with leading dimension lda; B(l, c) at
+ * B[l * rs + c * cs] (B^T of a column-major matrix: rs = its leading dimension, cs = 1). C must
+ * not overlap A or B. In tiles of 8 rows and 4 columns held in registers, which the compiler
+ * vectorises down the rows: what the lag's recursion and the covariances' congruences run on. */
+void itogen_gemm(int rows, int cols, int inner, const double* A, int lda, const double* B,
+                 int rs, int cs, double* C, int ldc, int sign);
 
 #ifdef __cplusplus
 }

@@ -50,17 +50,19 @@ struct itogen_force_stream {
 /* L with L L^T = A (n x n, column-major; L's lower triangle, column-major); 0 where A is not
  * positive definite. */
 static int cholesky(int n, const double* A, double* L) {
-  for (int j = 0; j < n; ++j) {
-    double d = A[j + j * n];
-    for (int k = 0; k < j; ++k) d -= L[j + k * n] * L[j + k * n];
-    if (!(d > 0)) return 0;
-    L[j + j * n] = sqrt(d);
-    for (int i = j + 1; i < n; ++i) {
-      double v = A[i + j * n];
-      for (int k = 0; k < j; ++k) v -= L[i + k * n] * L[j + k * n];
-      L[i + j * n] = v / L[j + j * n];
+  for (int j = 0; j < n; ++j) {           /* column j from the columns before it */
+    double* l = L + (size_t)j * n;
+    for (int i = 0; i < j; ++i) l[i] = 0;
+    for (int i = j; i < n; ++i) l[i] = A[i + (size_t)j * n];
+    for (int k = 0; k < j; ++k) {
+      double v = L[j + (size_t)k * n];
+      const double* lk = L + (size_t)k * n;
+      for (int i = j; i < n; ++i) l[i] -= v * lk[i];
     }
-    for (int i = 0; i < j; ++i) L[i + j * n] = 0;
+    if (!(l[j] > 0)) return 0;
+    double d = sqrt(l[j]);
+    l[j] = d;
+    for (int i = j + 1; i < n; ++i) l[i] /= d;
   }
   return 1;
 }
@@ -306,7 +308,7 @@ int itogen_force_stream_modes(itogen_force_stream* s, int sigma_port,
   itogen_imm* imm = itogen_imm_new(n, m, s->step, ports, NULL, NULL, s->sz_arg, s->sz_res,
                                    s->sz_iw, s->sz_w, s->arg, sigma, p, c0);
   size_t doubles = (size_t)slots * (3u * n * m + n + (size_t)n * n) + 2u * m + 3 * mm
-                   + 4 * mm + m;
+                   + 4 * mm + m + (size_t)n * m;    /* RD: 2 n x m at least (imm_slot's) */
   double* d = imm ? calloc(doubles, sizeof(double)) : NULL;
   if (!d) {
     itogen_imm_free(imm);
@@ -321,7 +323,7 @@ int itogen_force_stream_modes(itogen_force_stream* s, int sigma_port,
   s->last_x = d; d += m; s->last_P = d; d += mm; s->last_xn = d; d += m;
   s->last_Pn = d; d += mm; s->last_Phi = d; d += mm;
   s->C = d; d += mm; s->Gm = d; d += mm; s->D = d; d += mm; s->cholm = d; d += mm;
-  s->b = d; d += m; s->RD = d; d += (size_t)slots * n * m; s->Rn = d;
+  s->b = d; d += m; s->RD = d; d += (size_t)(slots > 1 ? slots : 2) * n * m; s->Rn = d;
   itogen_force_stream_reset(s);
   return 0;
 }
@@ -337,56 +339,59 @@ itogen_imm* itogen_force_stream_imm(itogen_force_stream* s) { return s->imm; }
 static int imm_lag_update(itogen_force_stream* s) {
   int n = s->n, m = s->m, L = s->lag, rows = n * L;
   const double *Pp = s->last_P, *Pn = s->last_Pn, *F = s->last_Phi;
-  double *G = s->Gm, *C = s->C, *D = s->D;
-  double coef[3 * ITOGEN_FORCE_MAX_JOINTS];
-  const double* col[3 * ITOGEN_FORCE_MAX_JOINTS] = {0};
-  for (int j = 0; j < m; ++j) {                /* G(:, j) = sum_c Phi(j, c) P+(:, c) */
-    int count = 0;
-    for (int c = 0; c < m; ++c)
-      if (F[j + c * m] != 0) {
-        coef[count] = F[j + c * m];
-        col[count++] = Pp + (size_t)c * m;
-      }
-    double* g = G + (size_t)j * m;
-    for (int i = 0; i < m; ++i) g[i] = 0;
-    accumulate(g, m, coef, col, count);
+  double *H = s->Gm, *C = s->C, *D = s->D, *Lc = s->cholm;
+  itogen_gemm(m, m, m, Pp, m, F, m, 1, H, m, 0);          /* H = P+ Phi^T */
+  if (!cholesky(m, Pn, Lc)) return 0;
+  /* C = H (P-)^-1: C^T = (P-)^-1 H^T, whose rows are C's columns, solved a row at a time
+   * (row i of C^T is column i of C: contiguous) by L, then by L^T. */
+  memcpy(C, H, sizeof(double) * (size_t)m * m);
+  for (int i = 0; i < m; ++i) {
+    double* ci = C + (size_t)i * m;
+    for (int k = 0; k < i; ++k) {
+      double v = Lc[i + (size_t)k * m];
+      const double* ck = C + (size_t)k * m;
+      for (int c = 0; c < m; ++c) ci[c] -= v * ck[c];
+    }
+    double d = 1 / Lc[i + (size_t)i * m];
+    for (int c = 0; c < m; ++c) ci[c] *= d;
   }
-  if (!cholesky(m, Pn, s->cholm)) return 0;
-  for (int i = 0; i < m; ++i) {                /* row i of C: P- c = G(i, :)^T */
-    for (int c = 0; c < m; ++c) s->b[c] = G[i + c * m];
-    forward(m, s->cholm, s->b);
-    backward(m, s->cholm, s->b);
-    for (int c = 0; c < m; ++c) C[i + c * m] = s->b[c];
+  for (int i = m - 1; i >= 0; --i) {
+    double* ci = C + (size_t)i * m;
+    for (int k = i + 1; k < m; ++k) {
+      double v = Lc[k + (size_t)i * m];
+      const double* ck = C + (size_t)k * m;
+      for (int c = 0; c < m; ++c) ci[c] -= v * ck[c];
+    }
+    double d = 1 / Lc[i + (size_t)i * m];
+    for (int c = 0; c < m; ++c) ci[c] *= d;
   }
   for (int i = 0; i < m; ++i) {                /* b = x+ - C x- */
     double v = s->last_x[i];
-    for (int c = 0; c < m; ++c) v -= C[i + c * m] * s->last_xn[c];
+    for (int c = 0; c < m; ++c) v -= C[i + (size_t)c * m] * s->last_xn[c];
     s->b[i] = v;
   }
-  for (int c = 0; c < m; ++c) col[c] = G + (size_t)c * m;
-  for (int j = 0; j < m; ++j) {                /* D(:, j) = P+(:, j) - sum_c C(j, c) G(:, c) */
-    double* dj = D + (size_t)j * m;
-    for (int i = 0; i < m; ++i) dj[i] = Pp[i + j * m];
-    for (int c = 0; c < m; ++c) coef[c] = -C[j + c * m];
-    accumulate(dj, m, coef, col, m);
-  }
+  memcpy(D, Pp, sizeof(double) * (size_t)m * m);  /* D = P+ - C P- C^T = P+ - H C^T */
+  itogen_gemm(m, m, m, H, m, C, m, 1, D, m, -1);
   for (int j = 0; j < m; ++j)                  /* symmetrised */
     for (int i = 0; i < j; ++i) D[i + j * m] = D[j + i * m] = (D[i + j * m] + D[j + i * m]) / 2;
   double *R = s->R, *RD = s->RD, *Rn = s->Rn;
-  for (int c = 0; c < m; ++c) col[c] = R + (size_t)c * rows;
-  accumulate(s->alpha, rows, s->b, col, m);    /* alpha += R b */
-  for (int c = 0; c < m; ++c) {                /* RD = R D, Rn = R C, column by column */
-    double *rd = RD + (size_t)c * rows, *rn = Rn + (size_t)c * rows;
-    for (int r = 0; r < rows; ++r) rd[r] = rn[r] = 0;
-    accumulate(rd, rows, D + (size_t)c * m, col, m);
-    accumulate(rn, rows, C + (size_t)c * m, col, m);
-  }
+  itogen_gemm(rows, 1, m, R, rows, s->b, 1, m, s->alpha, rows, 1);   /* alpha += R b */
+  itogen_gemm(rows, m, m, R, rows, D, 1, m, RD, rows, 0);           /* RD = R D */
+  itogen_gemm(rows, m, m, R, rows, C, 1, m, Rn, rows, 0);           /* Rn = R C */
   for (int i = 0; i < n; ++i)                  /* Pi(i, j) += sum_c RD(i, c) R(j, c) */
     for (int j = i; j < n; ++j) {
       double* p = s->Pi + (size_t)(i * n + j) * L;
-      for (int c = 0; c < m; ++c) {
-        const double *x = RD + (size_t)c * rows + i * L, *y = R + (size_t)c * rows + j * L;
-        for (int t = 0; t < L; ++t) p[t] += x[t] * y[t];
+      for (int t0 = 0; t0 < L; t0 += 8) {      /* eight slots a pass, their sums in registers */
+        int T = L - t0 < 8 ? L - t0 : 8;
+        double acc[8] = {0};
+        const double *x = RD + i * L + t0, *y = R + j * L + t0;
+        if (T == 8)
+          for (int c = 0; c < m; ++c, x += rows, y += rows)
+            for (int t = 0; t < 8; ++t) acc[t] += x[t] * y[t];
+        else
+          for (int c = 0; c < m; ++c, x += rows, y += rows)
+            for (int t = 0; t < T; ++t) acc[t] += x[t] * y[t];
+        for (int t = 0; t < T; ++t) p[t0 + t] += acc[t];
       }
       if (j > i) memcpy(s->Pi + (size_t)(j * n + i) * L, p, sizeof(double) * (size_t)L);
     }
@@ -395,26 +400,35 @@ static int imm_lag_update(itogen_force_stream* s) {
   return 1;
 }
 
-/* Slot `slot`'s estimate from the newest sample: alpha + R x+, Pi + R P+ R^T (row-major). */
+/* Slot `slot`'s estimate from the newest sample: alpha + R x+, Pi + R P+ R^T (row-major),
+ * the slot's R gathered first (Rs, n x m row-major: its rows contiguous). */
 static void imm_slot(itogen_force_stream* s, int slot, double* out_a, double* out_Pa) {
   int n = s->n, m = s->m, L = s->lag, rows = n * L;
-  const double* R = s->R;
-  double* RP = s->RD;                          /* scratch: R P+ of this slot, n x m */
+  const double *R = s->R, *P = s->last_P;
+  double *Rs = s->RD, *RP = s->RD + (size_t)n * m;   /* scratch: n x m each, row-major */
+  for (int i = 0; i < n; ++i)
+    for (int c = 0; c < m; ++c) Rs[i * m + c] = R[(size_t)c * rows + i * L + slot];
   for (int i = 0; i < n; ++i) {
+    const double* r = Rs + (size_t)i * m;
+    double* rp = RP + (size_t)i * m;
     double v = s->alpha[i * L + slot];
-    for (int c = 0; c < m; ++c) v += R[(size_t)c * rows + i * L + slot] * s->last_x[c];
-    out_a[i] = v;
     for (int c = 0; c < m; ++c) {
-      double u = 0;
-      for (int k = 0; k < m; ++k) u += R[(size_t)k * rows + i * L + slot] * s->last_P[k + c * m];
-      RP[i + c * n] = u;
+      v += r[c] * s->last_x[c];
+      rp[c] = 0;
+    }
+    out_a[i] = v;
+    for (int k = 0; k < m; ++k) {               /* RP(i, :) = sum_k R(i, k) P+(k, :) */
+      double w = r[k];
+      const double* pk = P + (size_t)k * m;     /* P+ symmetric: its column k is its row k */
+      for (int c = 0; c < m; ++c) rp[c] += w * pk[c];
     }
   }
   for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j) {
+    for (int j = i; j < n; ++j) {
+      const double *x = RP + (size_t)i * m, *y = Rs + (size_t)j * m;
       double v = s->Pi[(size_t)(i * n + j) * L + slot];
-      for (int c = 0; c < m; ++c) v += RP[i + c * n] * R[(size_t)c * rows + j * L + slot];
-      out_Pa[i * n + j] = v;
+      for (int c = 0; c < m; ++c) v += x[c] * y[c];
+      out_Pa[i * n + j] = out_Pa[j * n + i] = v;
     }
 }
 

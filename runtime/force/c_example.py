@@ -11,7 +11,9 @@ program (``runtime/c/force_observer.c``), ``force_levels.h`` with what ``itogen 
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -24,14 +26,24 @@ SOURCES = Path(__file__).resolve().parents[1] / "c"
 CFLAGS = "-std=c99 -Wall -Wextra -Werror -O3"
 #: |C − Python| the comparison allows [N·m] (they agree to ~1e-12).
 TOLERANCE = 1e-6
+#: Added where the compiler takes them: the program is built where it runs, for its CPU's
+#: vector units, and a·b + c is one fused multiply-add (a fifth fewer instructions a sample of
+#: two modes, each product rounded once).
+FAST = ("-march=native", "-ffp-contract=fast")
+
+
+def fast_flags(cc: str) -> list[str]:
+    """:data:`FAST`, where ``cc`` takes them (as the Makefile asks it), else none."""
+    probe = subprocess.run([cc, *FAST, "-E", "-x", "c", os.devnull], capture_output=True)
+    return list(FAST) if probe.returncode == 0 else []
 
 MAKEFILE = f"""\
 # Written by `itogen c-example --force`. `make` builds force_observer; `make check` runs it
 # over record.csv and fails unless its output equals expected.csv to {TOLERANCE:g} N·m.
 CC ?= cc
-# -march=native where the compiler takes it: the program is built where it runs, for its CPU's
-# vector units (the lag's loops take a third fewer instructions with AVX2)
-NATIVE := $(shell $(CC) -march=native -E -x c /dev/null >/dev/null 2>&1 && echo -march=native)
+# -march=native -ffp-contract=fast where the compiler takes them: the program is built where
+# it runs, for its CPU's vector units, and a*b + c is one fused multiply-add
+NATIVE := $(shell $(CC) {{fast}} -E -x c /dev/null >/dev/null 2>&1 && echo {{fast}})
 CFLAGS ?= {CFLAGS} $(NATIVE)
 SOURCES = force_stream.c force_imm.c {{sources}}
 
@@ -61,11 +73,16 @@ project({lib} LANGUAGES C)
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
-{toolchain}# -march=native where the compiler takes it: built where it runs, for its CPU
+{toolchain}# -march=native where the compiler takes it: built where it runs, for its CPU; and
+# -ffp-contract=fast: a*b + c as one fused multiply-add
 include(CheckCCompilerFlag)
 check_c_compiler_flag(-march=native _itogen_native)
 if(_itogen_native)
   list(APPEND _itogen_warnings -march=native)
+endif()
+check_c_compiler_flag(-ffp-contract=fast _itogen_contract)
+if(_itogen_contract)
+  list(APPEND _itogen_warnings -ffp-contract=fast)
 endif()
 add_library({lib} STATIC force_stream.c force_imm.c {sources})
 target_include_directories({lib} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})
@@ -178,15 +195,17 @@ def levels_header(gen, settings: dict, *, source: str) -> str:
 
 def _halves_lines(gen, shared: set) -> list[str]:
     """force_stream_new's lines that give the two-mode filter the step's update and
-    prediction generated apart (none where the model has none)."""
-    from itogen.runtime.force.imm import PREDICT_PORTS, UPDATE_PORTS
+    prediction generated apart, and the noise of a change of σ_f where the model has it (none
+    where the model has no halves)."""
+    from itogen.runtime.force.imm_c import HALVES, NOISE_PORTS, PREDICT_PORTS, UPDATE_PORTS
 
-    names = ("force_observer_update", "force_observer_predict")
-    if not all(name in gen.manifest["functions"] for name in names):
+    names = [name for name in HALVES if name in gen.manifest["functions"]]
+    if names[:2] != list(HALVES[:2]):
         return []
     lines = ["  if (s) {  /* the step's update and prediction generated apart */",
-             "    long long sizes[2][4];", "    int ports[2][7];"]
-    for k, (name, (inputs, outputs)) in enumerate(zip(names, (UPDATE_PORTS, PREDICT_PORTS))):
+             f"    long long sizes[{len(names)}][4];", f"    int ports[{len(names)}][7];"]
+    for k, (name, (inputs, outputs)) in enumerate(zip(names, (UPDATE_PORTS, PREDICT_PORTS,
+                                                              NOISE_PORTS))):
         fn, symbol = getattr(gen, name), gen.symbol(name)
         ports = [fn.name_in().index(i) for i in inputs] + [fn.name_out().index(o)
                                                            for o in outputs]
@@ -196,10 +215,15 @@ def _halves_lines(gen, shared: set) -> list[str]:
                   *(f"    ports[{k}][{i}] = {v};" for i, v in enumerate(ports)),
                   *(f"    fixed_{k}[{i}] = force_in_{port};"
                     for i, port in enumerate(fn.name_in()) if port in shared)]
-    lines += [f"    if (itogen_imm_halves(itogen_force_stream_imm(s), {gen.symbol(names[0])}, "
-              "ports[0], sizes[0], fixed_0,",
-              f"                          {gen.symbol(names[1])}, ports[1], sizes[1], "
-              "fixed_1)) {",
+    calls = [f"itogen_imm_halves(itogen_force_stream_imm(s), {gen.symbol(names[0])}, ports[0], "
+             f"sizes[0], fixed_0,\n                          {gen.symbol(names[1])}, ports[1], "
+             "sizes[1], fixed_1)"]
+    if len(names) > 2:
+        calls.append(f"itogen_imm_mode_noise(itogen_force_stream_imm(s), "
+                     f"{gen.symbol(names[2])}, ports[2], sizes[2],\n"
+                     "                              fixed_2)")
+    either = " ||\n        ".join(calls)
+    lines += [f"    if ({either}) {{",
               "      itogen_force_stream_free(s);", "      return NULL;", "    }", "  }"]
     return lines
 
@@ -260,14 +284,15 @@ def write_force_example(out, *, model, levels, data, samples: int | None = None,
         f.write(",".join(names) + "\n")
         for row, flag in zip(np.hstack(blocks[:-1]), contact):
             f.write(",".join(f"{v:.17g}" for v in row) + f",{int(flag)}\n")
-    (out / "Makefile").write_text(MAKEFILE.format(sources=" ".join(sources)))
+    (out / "Makefile").write_text(MAKEFILE.format(sources=" ".join(sources), fast=" ".join(FAST)))
     lib = cmake_target(gen.name, "force_observer")
     (out / "CMakeLists.txt").write_text(CMAKELISTS.format(
         lib=lib, sources=" ".join(sources), tolerance=f"{TOLERANCE:g}", toolchain=CMAKE_TOOLCHAIN))
     (out / "README.md").write_text(
         f"# itogen C example: the force observer of {gen.name}\n\n"
-        f"`make` builds `force_observer` with `{CFLAGS}`, and `-march=native` where the "
-        "compiler takes it (the program is built for the CPU it runs on). "
+        f"`make` builds `force_observer` with `{CFLAGS}`, and `{' '.join(FAST)}` where the "
+        "compiler takes them (the program is built for the CPU it runs on, with fused "
+        "multiply-adds). "
         "`./force_observer RECORD.csv > out.csv` writes, for each sample, τ_ext from the "
         "data up to t + lag "
         f"({settings['lag']} samples), its 1σ and the χ² contact test, with force.csv's "

@@ -11,8 +11,9 @@ The modes switch as a Markov chain of mean dwell times ``free_dwell_s`` and
    likelihood Λ_j gives the mode probabilities μ_j ∝ Λ_j c_j (c: the predicted ones);
 2. the estimate is the mixture Σ μ_j x̂_j, its covariance the mixture's;
 3. each mode's filter restarts from the mixture of the posteriors weighted by the
-   probabilities of switching into it, and predicts with its own σ_f: the step, its update
-   skipped, from P = 0 gives the mean, Φ and the noise Q_j, and P⁻ = Φ P₀ Φᵀ + Q_j.
+   probabilities of switching into it, and predicts with its own σ_f, both modes from one
+   linearisation at the mixture's mean: the step, its update skipped, from P = 0 there gives
+   the mean, Φ and the noise Q_j, and x⁻ = f(x̂⁺) + Φ (x₀ − x̂⁺), P⁻ = Φ P₀ Φᵀ + Q_j.
 
 The record's likelihood, Σ_k log Σ_j c_j Λ_j, is what the four levels are fitted by (the noise
 levels σ_q, σ_w, σ_f and v_ε come from the one-mode fit before). The smoother and the fixed
@@ -38,6 +39,7 @@ from itogen.runtime.force.ekf import (
     start_state,
     state_size,
 )
+from itogen.runtime.force.imm_c import imm_library, new_filter, set_halves
 
 
 @dataclass(frozen=True)
@@ -125,12 +127,17 @@ class ImmFilter:
 
     def sample(self, z, tau) -> dict:
         """The update with the encoders ``z`` and the prediction with the torque ``tau``.
+        Both modes predict from one linearisation, at the mixture's mean x̂⁺ (their dynamics
+        are one, only σ_f differs): x̂_j⁻ = f(x̂⁺) + Φ (x̂_j⁰ − x̂⁺) from mode j's mixed start
+        x̂_j⁰, P_j⁻ = Φ P_j⁰ Φᵀ + Q_j, where a prediction of each mode from its own start would
+        cost a second linearisation and change x̂_j⁻ only by the curvature of the dynamics over
+        x̂_j⁰ − x̂⁺ (docs/force.md gives what it changed on the records).
         Returns the mixture's ``x_post`` and ``P_post``; its prediction as the smoother takes
-        it: ``x_next`` the modes' predictions weighted by their probabilities c, ``Phi`` their
-        transitions likewise, and ``P_next`` = Φ P⁺ Φᵀ + Σ_j c_j Q_j, Q_j the noise that mode
-        j's prediction adds (the step's P⁻ from P = 0): the covariance of a one-mode model
-        whose noise is the modes' mean, which is ≥ Φ P⁺ Φᵀ, so that the smoother's
-        covariances stay positive (the mixture's own predicted covariance need not be);
+        it: ``x_next`` the modes' predictions weighted by their probabilities c, ``Phi``, and
+        ``P_next`` = Φ P⁺ Φᵀ + Σ_j c_j Q_j, Q_j the noise that mode j's prediction adds (the
+        step's P⁻ from P = 0): the covariance of a one-mode model whose noise is the modes'
+        mean, which is ≥ Φ P⁺ Φᵀ, so that the smoother's covariances stay positive (the
+        mixture's own predicted covariance need not be);
         the contact mode's probability ``mu``; and ``nll``, −log of the encoders' likelihood
         (0 at the first sample, and where ``z`` is not finite)."""
         n, at, o = self.n, self._at, self._o
@@ -158,24 +165,25 @@ class ImmFilter:
             mu = weights / weights.sum()
         x_post, Pm = _mixture(mu, post, P_post)
         self.c = mu @ self.p
-        x_next, Phi, noise = [], [], 0.0
-        for j, args in enumerate(self._args):
-            x0, P0 = _mixture(self.p[:, j] * mu / self.c[j], post, P_post)
-            # the step from P = 0 gives the prediction's mean, Φ and the noise Q it adds
+        # one linearisation for both modes, at the mixture's mean: the step from P = 0 gives
+        # the prediction's mean, Φ and the noise Q_j it adds with mode j's σ_f
+        Q = []
+        for args in self._args:
             args[at["z"]], args[at["tau"]] = self._skip, tau
-            args[at["x_hat"]], args[at["P"]] = x0, self._zero
+            args[at["x_hat"]], args[at["P"]] = x_post, self._zero
             out = self._step.call(tuple(args))
-            x_next.append(out[o["x_next"]])
-            Phi.append(out[o["Phi"]])
-            Q = out[o["P_next"]]
-            self._P[j] = np.asfortranarray(_symmetric(Phi[j] @ P0 @ Phi[j].T + Q))
-            noise = noise + self.c[j] * Q
+            Q.append(out[o["P_next"]])
+        mean, Phi = out[o["x_next"]], out[o["Phi"]]
+        x_next = []
+        for j in range(2):
+            x0, P0 = _mixture(self.p[:, j] * mu / self.c[j], post, P_post)
+            x_next.append(mean + Phi @ (x0 - x_post))
+            self._P[j] = np.asfortranarray(_symmetric(Phi @ P0 @ Phi.T + Q[j]))
         self._x = x_next
-        Phi_mix = self.c[0] * Phi[0] + self.c[1] * Phi[1]
         x_mix = self.c[0] * x_next[0] + self.c[1] * x_next[1]
-        P_mix = _symmetric(Phi_mix @ Pm @ Phi_mix.T + noise)
+        P_mix = _symmetric(Phi @ Pm @ Phi.T + self.c[0] * Q[0] + self.c[1] * Q[1])
         return {"x_post": x_post, "P_post": Pm, "x_next": x_mix, "P_next": P_mix,
-                "Phi": Phi_mix, "mu": float(mu[1]), "nll": nll}
+                "Phi": Phi, "mu": float(mu[1]), "nll": nll}
 
     def run_in_c(self, lib, z, tau, mu, kept, halves=None) -> float:
         """A record from its first sample by runtime/c/force_imm.c: ``mu`` and ``kept``'s
@@ -206,79 +214,6 @@ class ImmFilter:
         if status:
             raise RuntimeError(f"itogen_imm_run returned {status}")
         return float(nll.value)
-
-
-def fixed_inputs(fn, shared: dict, keep: list):
-    """The pointers to the compiled ``fn``'s inputs that every sample shares (the others
-    NULL), ``sz_arg`` of them as the C side copies them; the arrays go into ``keep``."""
-    arrays = [np.asfortranarray(np.asarray(shared[k], float)) if k in shared else None
-              for k in fn.in_names]
-    keep.append(arrays)
-    return _pointers(arrays + [None] * (fn.work_sizes[0] - len(arrays)))
-
-
-def _ports(fn, inputs, outputs, size: int):
-    import ctypes
-
-    return (ctypes.c_int * size)(*[fn.in_names.index(k) for k in inputs],
-                                 *[fn.out_names.index(k) for k in outputs])
-
-
-def new_filter(lib, step, shared: dict, sigmas, p, c0, keep: list):
-    """runtime/c/force_imm.c's filter (its handle) over the compiled ``step``: each mode's σ_f
-    ``sigmas``, the transitions ``p`` (p[i, j], i to j) and the start ``c0``; the arrays it
-    points to go into ``keep``, which must outlive it. MemoryError where it runs out."""
-    import ctypes
-
-    n = int(dict(zip(step.in_names, step.in_shapes))["z"][0])
-    sparse = [step.out_nonzeros[step.out_names.index(k)] for k in IMM_OUTPUTS]
-    nonzeros = [None if s is None else np.asarray(s, np.int64) for s in sparse]
-    arrays = [np.ascontiguousarray(a, float) for a in (*sigmas, np.asarray(p).T.ravel(), c0)]
-    keep += [nonzeros, arrays]
-    counts = (ctypes.c_longlong * 7)(*[0 if s is None else len(s) for s in sparse])
-    imm = lib.itogen_imm_new(
-        n, state_size(step), ctypes.c_void_p(step.address),
-        _ports(step, IMM_INPUTS, IMM_OUTPUTS, 12), _pointers(nonzeros), counts,
-        *(ctypes.c_longlong(v) for v in step.work_sizes), fixed_inputs(step, shared, keep),
-        _pointers(arrays[:2]), ctypes.c_void_p(arrays[2].ctypes.data),
-        ctypes.c_void_p(arrays[3].ctypes.data))
-    if not imm:
-        raise MemoryError("itogen_imm_new: out of memory")
-    return imm
-
-
-def set_halves(lib, imm, halves, shared: dict, keep: list) -> None:
-    """The filter ``imm`` (runtime/c/force_imm.c's) calls ``halves``, the step's update and
-    prediction generated apart (``force_observer_update``, ``force_observer_predict``), in
-    place of the step."""
-    import ctypes
-
-    update, predict = halves
-    sizes = [(ctypes.c_longlong * 4)(*fn.work_sizes) for fn in halves]
-    if lib.itogen_imm_halves(
-            ctypes.c_void_p(imm), ctypes.c_void_p(update.address),
-            _ports(update, UPDATE_PORTS[0], UPDATE_PORTS[1], 7), sizes[0],
-            fixed_inputs(update, shared, keep), ctypes.c_void_p(predict.address),
-            _ports(predict, PREDICT_PORTS[0], PREDICT_PORTS[1], 6), sizes[1],
-            fixed_inputs(predict, shared, keep)):
-        raise MemoryError("itogen_imm_halves: out of memory")
-
-
-def step_halves(gen, fresh: bool = False):
-    """The generated model's ``force_observer_update`` and ``force_observer_predict``, the
-    step's halves (None where it has none, or they are not compiled)."""
-    names = ("force_observer_update", "force_observer_predict")
-    if not all(name in gen.manifest["functions"] for name in names):
-        return None
-    halves = tuple(gen.fast(name, fresh=fresh) for name in names)
-    return halves if all(hasattr(fn, "address") for fn in halves) else None
-
-
-def _pointers(arrays):
-    import ctypes
-
-    return (ctypes.c_void_p * max(len(arrays), 1))(*[
-        None if a is None else a.ctypes.data for a in arrays])
 
 
 def _symmetric(A):
@@ -312,7 +247,7 @@ def run_imm(step, z, tau, *, dt: float, theta, levels: NoiseLevels, modes: Modes
     kept = {key: np.empty((samples, m) if key.startswith("x") else (samples, m, m))
             for key in KEPT}
     mu = np.empty(samples)
-    library = _imm_library() if engine != "python" and hasattr(step, "address") else None
+    library = imm_library() if engine != "python" and hasattr(step, "address") else None
     if library is None and engine == "c":
         raise ValueError("engine c needs the compiled step and a C compiler")
     if library is not None:
@@ -332,40 +267,6 @@ def run_imm(step, z, tau, *, dt: float, theta, levels: NoiseLevels, modes: Modes
     if keep:
         result["kept"] = kept
     return result
-
-
-#: The step's ports that runtime/c/force_imm.c addresses, in its order (force_imm.h).
-IMM_INPUTS = ("z", "tau", "x_hat", "P", "sigma_f")
-IMM_OUTPUTS = ("x_post", "P_post", "x_next", "P_next", "Phi", "nu", "S")
-#: The ports of the step's halves that it addresses (inputs, outputs), in its order.
-UPDATE_PORTS = (("z", "x_hat", "P"), ("x_post", "P_post", "nu", "S"))
-PREDICT_PORTS = (("x_post", "tau", "sigma_f"), ("x_next", "Phi", "Q"))
-
-
-def _imm_library():
-    """runtime/c/force_imm.c's library, typed (None where no compiler is found)."""
-    import ctypes
-
-    from itogen.runtime.core.compile import LoadError, compile_helper
-
-    try:
-        lib = ctypes.CDLL(str(compile_helper("force_imm")))
-    except (LoadError, OSError):
-        return None
-    return typed(lib)
-
-
-def typed(lib):
-    """``lib``'s force_imm.c functions typed (its own library, or the stream's)."""
-    import ctypes
-
-    p = ctypes.c_void_p
-    lib.itogen_imm_new.restype = p
-    lib.itogen_imm_halves.restype = ctypes.c_int
-    lib.itogen_imm_run.restype = ctypes.c_int
-    lib.itogen_imm_free.restype = None
-    lib.itogen_imm_free.argtypes = [p]
-    return lib
 
 
 def estimate_modes(steps, z, tau, *, dt: float, theta, levels: NoiseLevels, coulomb=None,

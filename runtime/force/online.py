@@ -83,7 +83,8 @@ def online_columns(gen, rec, settings: dict):
     if settings.get("modes") is None:
         run = run_filter(step, rec.q, rec.tau, **options)
     else:
-        from itogen.runtime.force.imm import run_imm, step_halves
+        from itogen.runtime.force.imm import run_imm
+        from itogen.runtime.force.imm_c import step_halves
 
         run = run_imm(step, rec.q, rec.tau, modes=settings["modes"], halves=step_halves(gen),
                       **options)

@@ -23,7 +23,8 @@ from itogen.runtime.force.ekf import (
     run_filter,
     smooth_with_covariance,
 )
-from itogen.runtime.force.imm import estimate_modes, run_imm, step_halves
+from itogen.runtime.force.imm import estimate_modes, run_imm
+from itogen.runtime.force.imm_c import step_halves
 from itogen.runtime.force.momentum import (
     TUNE_CUTOFF,
     TUNE_K_O,

@@ -37,7 +37,7 @@ class CEngine:
         import weakref
 
         from itogen.runtime.core.compile import compile_helper
-        from itogen.runtime.force.imm import fixed_inputs
+        from itogen.runtime.force.imm_c import fixed_inputs
 
         lib = _stream_library(str(compile_helper("force_stream", also=("force_imm",))))
         sz_arg, sz_res, sz_iw, sz_w = step.work_sizes
@@ -67,7 +67,7 @@ class CEngine:
                     *(ctypes.c_void_p(a.ctypes.data) for a in self._modes)):
                 raise MemoryError("itogen_force_stream_modes: out of memory")
             if halves is not None:        # the step's update and prediction apart
-                from itogen.runtime.force.imm import set_halves, typed
+                from itogen.runtime.force.imm_c import set_halves, typed
 
                 typed(lib)
                 imm = lib.itogen_force_stream_imm(ctypes.c_void_p(handle))

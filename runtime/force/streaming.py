@@ -298,7 +298,7 @@ def force_observer(urdf, *, levels, lag=None, alpha=None, lock=None,
     settings = observer_settings(document, joints, lag=lag, alpha=alpha)
     link = document.get("contact_link")
     if link is None:
-        from itogen.runtime.force.imm import step_halves
+        from itogen.runtime.force.imm_c import step_halves
 
         halves = step_halves(gen, fresh=True) if settings["modes"] is not None else None
         return ForceObserver(gen.fast("force_observer_step"), n=gen.n, halves=halves,

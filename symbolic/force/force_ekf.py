@@ -171,6 +171,18 @@ def force_observer_predict(ws, x_post: FORCE_STATE, tau: JOINTS, dt: SCALAR,
     return x_next, Phi, sym_product(Phi @ (dt / 2 * Q0), Phi) + dt / 2 * Q1
 
 
+@kernel("Q_delta")
+def force_observer_mode_noise(ws, Phi: FORCE_MATRIX, dt: SCALAR, variance: JOINTS):
+    """What a change ``variance`` of σ_f² (per joint, either sign) adds to
+    :func:`force_observer_predict`'s Q at the same Φ: Φ (Δ/2 D) Φᵀ + Δ/2 D, D = diag(0, 0,
+    ``variance``), Q being linear in σ_f² (:func:`_noise`). The two-mode filter predicts both
+    modes from one linearisation, and takes the contact mode's Q as the free mode's plus
+    this, for the price of a rank-n product, not of a second prediction."""
+    n = ws.n
+    D = ca.diagcat(ca.SX.zeros(2 * n, 2 * n), ca.diag(variance))
+    return sym_product(Phi @ (dt / 2 * D), Phi) + dt / 2 * D
+
+
 @kernel("x_next", "P_next", "nll")
 def force_nll_step(ws, x_hat: FORCE_STATE, P: FORCE_MATRIX, z: JOINTS, tau: JOINTS,
                    weight: SCALAR, dt: SCALAR, r_var: SCALAR, sigma_w: JOINT_MATRIX,
@@ -207,11 +219,11 @@ def force_filter_nll_function(ws, chunk: int = NLL_CHUNK) -> ca.Function:
 
 
 def generated(ws, *, sx_only: bool = False) -> dict[str, list]:
-    """The force EKF's step, its update and its prediction apart (the two-mode filter's), its
-    likelihood over a chunk of samples (what the noise fit calls; left out when
-    ``sx_only``), and the momentum observer."""
+    """The force EKF's step, its update and its prediction apart and the noise a change of σ_f
+    adds (the two-mode filter's), its likelihood over a chunk of samples (what the noise fit
+    calls; left out when ``sx_only``), and the momentum observer."""
     entries = [force_observer_step(ws), force_observer_update(ws), force_observer_predict(ws),
-               momentum_observer_step(ws), momentum(ws)]
+               force_observer_mode_noise(ws), momentum_observer_step(ws), momentum(ws)]
     if not sx_only:
         entries.append(mapaccum_entry(force_nll_step(ws), force_filter_nll_function(ws),
                                       NLL_CHUNK, accumulated=2))

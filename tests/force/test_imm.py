@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from itogen.runtime.force.ekf import NoiseLevels, run_filter
-from itogen.runtime.force.imm import Modes, _mixture, run_imm, step_halves
+from itogen.runtime.force.imm import Modes, _mixture, run_imm
+from itogen.runtime.force.imm_c import step_halves
 from tests.force.test_force_cli import (  # noqa: F401 (fixtures)
     PENDULUM,
     SIGMA_Q,
@@ -52,10 +53,11 @@ def test_equal_modes_are_the_one_mode_filter(pendulum):
     np.testing.assert_allclose(two["contact_probability"], 0.02 / 0.52, rtol=1e-9)
 
 
-@pytest.mark.parametrize("halves", [False, True], ids=["step", "halves"])
+@pytest.mark.parametrize("halves", [0, 2, 3], ids=["step", "halves", "halves and noise"])
 def test_the_record_loop_in_c_is_the_python_filter(pendulum, halves):
-    """The C loop over the step, and over its update and prediction generated apart
-    (force_observer_update, force_observer_predict), is the Python filter over the step."""
+    """The C loop over the step, over its update and prediction generated apart
+    (force_observer_update, force_observer_predict), and with the contact mode's noise from
+    the free mode's (force_observer_mode_noise), is the Python filter over the step."""
     gen, z, tau, _ = pendulum
     z = z.copy()
     z[400] = np.nan                                       # a lost reading, in both
@@ -64,7 +66,8 @@ def test_the_record_loop_in_c_is_the_python_filter(pendulum, halves):
           "modes": Modes(0.1, 8.0, 0.3, 0.01), "keep": True}
     python = run_imm(step, z, tau, engine="python", **kw)
     assert (step_halves(gen) is not None) == gen.compiled
-    c = run_imm(step, z, tau, engine="c", halves=step_halves(gen) if halves else None, **kw)
+    assert gen.compiled and len(step_halves(gen)) == 3
+    c = run_imm(step, z, tau, engine="c", halves=step_halves(gen)[:halves] or None, **kw)
     assert c["nll"] == pytest.approx(python["nll"], rel=1e-12)
     # a probability is a logistic of the modes' log-likelihood difference, which reaches
     # hundreds at the step: the two sums' rounding (LAPACK's against the C loop's), 1e-16 of
@@ -75,6 +78,26 @@ def test_the_record_loop_in_c_is_the_python_filter(pendulum, halves):
         scale = np.abs(value).max()
         np.testing.assert_allclose(c["kept"][key], value, rtol=0, atol=1e-11 * scale,
                                    err_msg=key)
+
+
+def test_the_noise_of_a_change_of_sigma_f_is_the_predictions_difference(pendulum):
+    """Q is linear in σ_f²: the contact mode's Q is the free mode's plus the generated noise
+    of the change, at the same Φ, whichever sign the change has."""
+    gen, z, tau, _ = pendulum
+    predict, noise = gen.force_observer_predict, gen.force_observer_mode_noise
+    x = np.array([0.3, -0.2, 0.5, 1.0, 2.0, -1.0])
+    fixed = {"tau": np.array([0.1, -0.3]), "dt": 1e-3, "sigma_w": 1e-2 * np.eye(2),
+             "sigma_a": 1e-3, "rate": np.zeros(2), "coulomb": np.zeros(2), "v_eps": 0.01,
+             "theta": gen.theta_nominal}
+    low, high = np.array([0.05, 0.2]), np.array([3.0, 0.1])
+    out = [{k: np.asarray(v) for k, v in predict(x_post=x, sigma_f=s, **fixed).items()}
+           for s in (low, high)]
+    np.testing.assert_array_equal(out[0]["Phi"], out[1]["Phi"])
+    delta = np.asarray(noise(Phi=out[0]["Phi"], dt=1e-3,
+                             variance=high ** 2 - low ** 2)["Q_delta"])
+    np.testing.assert_allclose(out[0]["Q"] + delta, out[1]["Q"], rtol=0,
+                               atol=1e-14 * np.abs(out[1]["Q"]).max())
+    assert np.abs(out[1]["Q"] - out[0]["Q"]).max() > 1e3 * 1e-14 * np.abs(out[1]["Q"]).max()
 
 
 def test_a_lost_reading_leaves_the_mode_probabilities_to_the_chain(pendulum):
