@@ -82,31 +82,36 @@ static void mixture(int m, double w0, double w1, const double* a, const double* 
     }                                                                                      \
   }
 ITOGEN_TILE(8, 4)
+ITOGEN_TILE(8, 2)
 ITOGEN_TILE(8, 1)
 ITOGEN_TILE(4, 4)
+ITOGEN_TILE(4, 2)
 ITOGEN_TILE(4, 1)
 ITOGEN_TILE(2, 4)
+ITOGEN_TILE(2, 2)
 ITOGEN_TILE(2, 1)
 ITOGEN_TILE(1, 4)
+ITOGEN_TILE(1, 2)
 ITOGEN_TILE(1, 1)
 
 typedef void (*tile_fn)(int, const double*, int, const double*, int, int, double*, int, int);
 
+/* The tiles by their rows (8, 4, 2, 1) and columns (4, 2, 1). */
+static const tile_fn TILES[4][3] = {{tile_8x4, tile_8x2, tile_8x1}, {tile_4x4, tile_4x2, tile_4x1},
+                                    {tile_2x4, tile_2x2, tile_2x1}, {tile_1x4, tile_1x2, tile_1x1}};
+
 void itogen_gemm(int rows, int cols, int inner, const double* A, int lda, const double* B,
                  int rs, int cs, double* C, int ldc, int sign) {
-  int c = 0;
-  for (; c < cols; c += 4) {                 /* four columns a pass, then one */
-    int K = cols - c >= 4 ? 4 : 1;
-    tile_fn big = K == 4 ? tile_8x4 : tile_8x1, mid = K == 4 ? tile_4x4 : tile_4x1;
-    tile_fn two = K == 4 ? tile_2x4 : tile_2x1, one = K == 4 ? tile_1x4 : tile_1x1;
+  for (int c = 0; c < cols;) {               /* four columns a pass, then two, then one */
+    int K = cols - c >= 4 ? 4 : cols - c >= 2 ? 2 : 1, col = K == 4 ? 0 : K == 2 ? 1 : 2;
     const double* b = B + (size_t)c * cs;
     double* o = C + (size_t)c * ldc;
     int r = 0;
-    for (; r + 8 <= rows; r += 8) big(inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
-    for (; r + 4 <= rows; r += 4) mid(inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
-    for (; r + 2 <= rows; r += 2) two(inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
-    for (; r < rows; ++r) one(inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
-    if (K == 1) c -= 3;
+    for (; r + 8 <= rows; r += 8) TILES[0][col](inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
+    for (; r + 4 <= rows; r += 4) TILES[1][col](inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
+    for (; r + 2 <= rows; r += 2) TILES[2][col](inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
+    for (; r < rows; ++r) TILES[3][col](inner, A + r, lda, b, rs, cs, o + r, ldc, sign);
+    c += K;
   }
 }
 
