@@ -72,6 +72,24 @@ int itogen_phantom_omni_force_observer_predict_work_bytes(casadi_int *sz_arg, ca
 #define itogen_phantom_omni_force_observer_predict_SZ_RES 3
 #define itogen_phantom_omni_force_observer_predict_SZ_IW 0
 #define itogen_phantom_omni_force_observer_predict_SZ_W 0
+int itogen_phantom_omni_force_observer_mode_noise(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int itogen_phantom_omni_force_observer_mode_noise_checkout(void);
+void itogen_phantom_omni_force_observer_mode_noise_release(int mem);
+void itogen_phantom_omni_force_observer_mode_noise_incref(void);
+void itogen_phantom_omni_force_observer_mode_noise_decref(void);
+casadi_int itogen_phantom_omni_force_observer_mode_noise_n_in(void);
+casadi_int itogen_phantom_omni_force_observer_mode_noise_n_out(void);
+casadi_real itogen_phantom_omni_force_observer_mode_noise_default_in(casadi_int i);
+const char* itogen_phantom_omni_force_observer_mode_noise_name_in(casadi_int i);
+const char* itogen_phantom_omni_force_observer_mode_noise_name_out(casadi_int i);
+const casadi_int* itogen_phantom_omni_force_observer_mode_noise_sparsity_in(casadi_int i);
+const casadi_int* itogen_phantom_omni_force_observer_mode_noise_sparsity_out(casadi_int i);
+int itogen_phantom_omni_force_observer_mode_noise_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int itogen_phantom_omni_force_observer_mode_noise_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define itogen_phantom_omni_force_observer_mode_noise_SZ_ARG 3
+#define itogen_phantom_omni_force_observer_mode_noise_SZ_RES 1
+#define itogen_phantom_omni_force_observer_mode_noise_SZ_IW 0
+#define itogen_phantom_omni_force_observer_mode_noise_SZ_W 0
 int itogen_phantom_omni_momentum_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int itogen_phantom_omni_momentum_observer_step_checkout(void);
 void itogen_phantom_omni_momentum_observer_step_release(int mem);

@@ -33,6 +33,7 @@ extern "C" {
 #define casadi_copy CASADI_PREFIX(copy)
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -5080,8 +5081,224 @@ CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_observer_predict_work_bytes(c
   return 0;
 }
 
-/* momentum_observer_step:(q[2],qdot[2],tau[2],integral[2],u_prev[2],r_prev[2],p0[2],K_O[2],dt,coulomb[2],v_eps,theta[5])->(r[2],integral_next[2],u[2]) */
+/* force_observer_mode_noise:(Phi[6x6],dt,variance[2])->(Q_delta[6x6]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19;
+  a00=arg[0]? arg[0][24] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=2.;
+  a01=(a01/a02);
+  a02=arg[2]? arg[2][0] : 0;
+  a02=(a01*a02);
+  a03=(a00*a02);
+  a00=(a03*a00);
+  a04=arg[0]? arg[0][30] : 0;
+  a05=arg[2]? arg[2][1] : 0;
+  a01=(a01*a05);
+  a05=(a04*a01);
+  a04=(a05*a04);
+  a00=(a00+a04);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[0]? arg[0][25] : 0;
+  a04=(a03*a00);
+  a06=arg[0]? arg[0][31] : 0;
+  a07=(a05*a06);
+  a04=(a04+a07);
+  if (res[0]!=0) res[0][1]=a04;
+  a07=arg[0]? arg[0][26] : 0;
+  a08=(a03*a07);
+  a09=arg[0]? arg[0][32] : 0;
+  a10=(a05*a09);
+  a08=(a08+a10);
+  if (res[0]!=0) res[0][2]=a08;
+  a10=arg[0]? arg[0][27] : 0;
+  a11=(a03*a10);
+  a12=arg[0]? arg[0][33] : 0;
+  a13=(a05*a12);
+  a11=(a11+a13);
+  if (res[0]!=0) res[0][3]=a11;
+  a13=arg[0]? arg[0][28] : 0;
+  a14=(a03*a13);
+  a15=arg[0]? arg[0][34] : 0;
+  a16=(a05*a15);
+  a14=(a14+a16);
+  if (res[0]!=0) res[0][4]=a14;
+  a16=arg[0]? arg[0][29] : 0;
+  a03=(a03*a16);
+  a17=arg[0]? arg[0][35] : 0;
+  a05=(a05*a17);
+  a03=(a03+a05);
+  if (res[0]!=0) res[0][5]=a03;
+  if (res[0]!=0) res[0][6]=a04;
+  a04=(a00*a02);
+  a00=(a04*a00);
+  a05=(a06*a01);
+  a06=(a05*a06);
+  a00=(a00+a06);
+  if (res[0]!=0) res[0][7]=a00;
+  a00=(a04*a07);
+  a06=(a05*a09);
+  a00=(a00+a06);
+  if (res[0]!=0) res[0][8]=a00;
+  a06=(a04*a10);
+  a18=(a05*a12);
+  a06=(a06+a18);
+  if (res[0]!=0) res[0][9]=a06;
+  a18=(a04*a13);
+  a19=(a05*a15);
+  a18=(a18+a19);
+  if (res[0]!=0) res[0][10]=a18;
+  a04=(a04*a16);
+  a05=(a05*a17);
+  a04=(a04+a05);
+  if (res[0]!=0) res[0][11]=a04;
+  if (res[0]!=0) res[0][12]=a08;
+  if (res[0]!=0) res[0][13]=a00;
+  a00=(a07*a02);
+  a07=(a00*a07);
+  a08=(a09*a01);
+  a09=(a08*a09);
+  a07=(a07+a09);
+  if (res[0]!=0) res[0][14]=a07;
+  a07=(a00*a10);
+  a09=(a08*a12);
+  a07=(a07+a09);
+  if (res[0]!=0) res[0][15]=a07;
+  a09=(a00*a13);
+  a05=(a08*a15);
+  a09=(a09+a05);
+  if (res[0]!=0) res[0][16]=a09;
+  a00=(a00*a16);
+  a08=(a08*a17);
+  a00=(a00+a08);
+  if (res[0]!=0) res[0][17]=a00;
+  if (res[0]!=0) res[0][18]=a11;
+  if (res[0]!=0) res[0][19]=a06;
+  if (res[0]!=0) res[0][20]=a07;
+  a07=(a10*a02);
+  a10=(a07*a10);
+  a06=(a12*a01);
+  a12=(a06*a12);
+  a10=(a10+a12);
+  if (res[0]!=0) res[0][21]=a10;
+  a10=(a07*a13);
+  a12=(a06*a15);
+  a10=(a10+a12);
+  if (res[0]!=0) res[0][22]=a10;
+  a07=(a07*a16);
+  a06=(a06*a17);
+  a07=(a07+a06);
+  if (res[0]!=0) res[0][23]=a07;
+  if (res[0]!=0) res[0][24]=a14;
+  if (res[0]!=0) res[0][25]=a18;
+  if (res[0]!=0) res[0][26]=a09;
+  if (res[0]!=0) res[0][27]=a10;
+  a10=(a13*a02);
+  a13=(a10*a13);
+  a09=(a15*a01);
+  a15=(a09*a15);
+  a13=(a13+a15);
+  a13=(a13+a02);
+  if (res[0]!=0) res[0][28]=a13;
+  a10=(a10*a16);
+  a09=(a09*a17);
+  a10=(a10+a09);
+  if (res[0]!=0) res[0][29]=a10;
+  if (res[0]!=0) res[0][30]=a03;
+  if (res[0]!=0) res[0][31]=a04;
+  if (res[0]!=0) res[0][32]=a00;
+  if (res[0]!=0) res[0][33]=a07;
+  if (res[0]!=0) res[0][34]=a10;
+  a02=(a16*a02);
+  a02=(a02*a16);
+  a16=(a17*a01);
+  a16=(a16*a17);
+  a02=(a02+a16);
+  a02=(a02+a01);
+  if (res[0]!=0) res[0][35]=a02;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_observer_mode_noise(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f3(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_observer_mode_noise_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_force_observer_mode_noise_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_force_observer_mode_noise_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void itogen_planar_arm_2_force_observer_mode_noise_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_force_observer_mode_noise_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int itogen_planar_arm_2_force_observer_mode_noise_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real itogen_planar_arm_2_force_observer_mode_noise_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_force_observer_mode_noise_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "Phi";
+    case 1: return "dt";
+    case 2: return "variance";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* itogen_planar_arm_2_force_observer_mode_noise_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Q_delta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_force_observer_mode_noise_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s3;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* itogen_planar_arm_2_force_observer_mode_noise_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_observer_mode_noise_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_observer_mode_noise_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* momentum_observer_step:(q[2],qdot[2],tau[2],integral[2],u_prev[2],r_prev[2],p0[2],K_O[2],dt,coulomb[2],v_eps,theta[5])->(r[2],integral_next[2],u[2]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5337,7 +5554,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_observer_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f3(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_observer_step_checkout(void) {
@@ -5435,7 +5652,7 @@ CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_observer_step_work_bytes(c
 }
 
 /* momentum:(q[2],qdot[2],theta[5])->(p[2]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
@@ -5518,7 +5735,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_checkout(void) {
@@ -5594,7 +5811,7 @@ CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_momentum_work_bytes(casadi_int *sz_
 }
 
 /* force_nll_step:(x_hat[6],P[6x6],z[2],tau[2],weight,dt,r_var,sigma_w[2x2],sigma_a,sigma_f[2],rate[2],coulomb[2],v_eps,theta[5])->(x_next[6],P_next[6x6],nll) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11, a12;
   casadi_real a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23, a24;
@@ -5743,7 +5960,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* force_nll_step_acc10:(x_hat[6],P[6x6],z[2x10],tau[2x10],weight[1x10],dt[1x10],r_var[1x10],sigma_w[2x20],sigma_a[1x10],sigma_f[2x10],rate[2x10],coulomb[2x10],v_eps[1x10],theta[5x10])->(x_next[6x10],P_next[6x60],nll[1x10]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real **res1=res+3, *w00=w+395, *w01=w+401, *w02=w+437, *w03=w+439, w04, w05, w06, *w07=w+441, w08, *w09=w+445, *w10=w+447;
   casadi_real *w11=w+449, w12, *w13=w+451, *w14=w+456, *w15=w+462, w16, w17, *w18=w+498, w19, *w20=w+534, w21, *w22=w+570;
@@ -5795,7 +6012,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w15;
   res1[2]=(&w16);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][0] = @14 */
   casadi_copy(w14, 6, res[0]);
   /* #16: @2 = input[2][1] */
@@ -5840,7 +6057,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w00;
   res1[1]=w01;
   res1[2]=(&w17);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #29: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #30: @2 = input[2][2] */
@@ -5885,7 +6102,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w18;
   res1[2]=(&w19);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #43: output[0][2] = @14 */
   if (res[0]) casadi_copy(w14, 6, res[0]+12);
   /* #44: @2 = input[2][3] */
@@ -5930,7 +6147,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w00;
   res1[1]=w20;
   res1[2]=(&w21);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #57: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #58: @2 = input[2][4] */
@@ -5975,7 +6192,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w22;
   res1[2]=(&w23);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][4] = @14 */
   if (res[0]) casadi_copy(w14, 6, res[0]+24);
   /* #72: @2 = input[2][5] */
@@ -6020,7 +6237,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w00;
   res1[1]=w24;
   res1[2]=(&w25);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #85: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #86: @2 = input[2][6] */
@@ -6065,7 +6282,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w26;
   res1[2]=(&w27);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #99: output[0][6] = @14 */
   if (res[0]) casadi_copy(w14, 6, res[0]+36);
   /* #100: @2 = input[2][7] */
@@ -6110,7 +6327,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w00;
   res1[1]=w28;
   res1[2]=(&w29);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #113: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #114: @2 = input[2][8] */
@@ -6155,7 +6372,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w30;
   res1[2]=(&w31);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #127: output[0][8] = @14 */
   if (res[0]) casadi_copy(w14, 6, res[0]+48);
   /* #128: @2 = input[2][9] */
@@ -6200,7 +6417,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w00;
   res1[1]=w32;
   res1[2]=(&w33);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #141: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #142: output[1][0] = @15 */
@@ -6247,7 +6464,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* force_nll_step_acc10_acc10:(x_hat[6],P[6x6],z[2x100],tau[2x100],weight[1x100],dt[1x100],r_var[1x100],sigma_w[2x200],sigma_a[1x100],sigma_f[2x100],rate[2x100],coulomb[2x100],v_eps[1x100],theta[5x100])->(x_next[6x100],P_next[6x600],nll[1x100]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real **res1=res+3, *w00=w+801, *w01=w+807, *w14=w+843, *w15=w+903, *w16=w+1263, *w17=w+1273, *w18=w+1633, *w19=w+1643, *w20=w+2003, *w21=w+2013, *w22=w+2373;
   casadi_real *w23=w+2383, *w24=w+2743, *w25=w+2753, *w26=w+3113, *w27=w+3123, *w28=w+3483, *w29=w+3493, *w30=w+3853, *w31=w+3863, *w32=w+4223, *w33=w+4233, *w34=w+4593;
@@ -6299,7 +6516,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w15;
   res1[2]=w16;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][0] = @14 */
   casadi_copy(w14, 60, res[0]);
   /* #16: {NULL, @0} = horzsplit(@14) */
@@ -6348,7 +6565,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w17;
   res1[2]=w18;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][1] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+60);
   /* #32: {NULL, @0} = horzsplit(@14) */
@@ -6397,7 +6614,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w19;
   res1[2]=w20;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][2] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+120);
   /* #48: {NULL, @0} = horzsplit(@14) */
@@ -6446,7 +6663,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w21;
   res1[2]=w22;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][3] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+180);
   /* #64: {NULL, @0} = horzsplit(@14) */
@@ -6495,7 +6712,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w23;
   res1[2]=w24;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][4] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+240);
   /* #80: {NULL, @0} = horzsplit(@14) */
@@ -6544,7 +6761,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w25;
   res1[2]=w26;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #95: output[0][5] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+300);
   /* #96: {NULL, @0} = horzsplit(@14) */
@@ -6593,7 +6810,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w27;
   res1[2]=w28;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #111: output[0][6] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+360);
   /* #112: {NULL, @0} = horzsplit(@14) */
@@ -6642,7 +6859,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w29;
   res1[2]=w30;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #127: output[0][7] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+420);
   /* #128: {NULL, @0} = horzsplit(@14) */
@@ -6691,7 +6908,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w31;
   res1[2]=w32;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #143: output[0][8] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+480);
   /* #144: {NULL, @0} = horzsplit(@14) */
@@ -6740,7 +6957,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w33;
   res1[2]=w34;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   /* #159: output[0][9] = @14 */
   if (res[0]) casadi_copy(w14, 60, res[0]+540);
   /* #160: output[1][0] = @15 */
@@ -6787,7 +7004,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* accum:(x_hat[6],P[6x6],z[2x500],tau[2x500],weight[1x500],dt[1x500],r_var[1x500],sigma_w[2x1000],sigma_a[1x500],sigma_f[2x500],rate[2x500],coulomb[2x500],v_eps[1x500],theta[5x500])->(x_next[6x500],P_next[6x3000],nll[1x500]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real **res1=res+3, *w00=w+4843, *w01=w+4849, *w14=w+4885, *w15=w+5485, *w16=w+9085, *w17=w+9185, *w18=w+12785, *w19=w+12885, *w20=w+16485, *w21=w+16585, *w22=w+20185;
   casadi_real *w23=w+20285, *w24=w+23885;
@@ -6839,7 +7056,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w15;
   res1[2]=w16;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][0] = @14 */
   casadi_copy(w14, 600, res[0]);
   /* #16: {NULL, @0} = horzsplit(@14) */
@@ -6888,7 +7105,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w17;
   res1[2]=w18;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][1] = @14 */
   if (res[0]) casadi_copy(w14, 600, res[0]+600);
   /* #32: {NULL, @0} = horzsplit(@14) */
@@ -6937,7 +7154,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w19;
   res1[2]=w20;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][2] = @14 */
   if (res[0]) casadi_copy(w14, 600, res[0]+1200);
   /* #48: {NULL, @0} = horzsplit(@14) */
@@ -6986,7 +7203,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w21;
   res1[2]=w22;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][3] = @14 */
   if (res[0]) casadi_copy(w14, 600, res[0]+1800);
   /* #64: {NULL, @0} = horzsplit(@14) */
@@ -7035,7 +7252,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w14;
   res1[1]=w23;
   res1[2]=w24;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][4] = @14 */
   if (res[0]) casadi_copy(w14, 600, res[0]+2400);
   /* #80: output[1][0] = @15 */
@@ -7062,7 +7279,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* force_filter_nll:(x_hat[6],P[6x6],z[2x500],tau[2x500],weight[1x500],dt,r_var,sigma_w[2x2],sigma_a,sigma_f[2],rate[2],coulomb[2],v_eps,theta[5])->(x_all[6x500],P_all[6x3000],nll[1x500]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_int i;
   casadi_real **res1=res+3, *rr, *w00=w+26385, w05, *w06=w+26391, *w07=w+26891, *w08=w+27391, *w09=w+27395, *w10=w+29395, *w11=w+29895, *w12=w+29897, *w13=w+30897;
@@ -7143,7 +7360,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[0]=w18;
   res1[1]=w19;
   res1[2]=w20;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   /* #24: output[0][0] = @18 */
   casadi_copy(w18, 3000, res[0]);
   /* #25: output[1][0] = @19 */
@@ -7154,7 +7371,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_filter_nll(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int itogen_planar_arm_2_force_filter_nll_checkout(void) {
