@@ -236,10 +236,9 @@ static void lag_update(itogen_force_stream* s, const double* Phi, const double* 
     for (int r = 0; r < R; ++r) y[r] = 0;
     accumulate(y, R, coef, col, count);
   }
-  if (skipped) {
-    memcpy(X, Y, sizeof(double) * (size_t)m * R);
-    return;
-  }
+  s->X = Y;                                /* X = Y (less G H P- below, unless skipped): */
+  s->Y = X;                                /* the two swap, Y's old block the next scratch */
+  if (skipped) return;
   for (int k = 0; k < n; ++k) col[k] = Y + (size_t)k * R;
   for (int j = 0; j < n; ++j) {            /* G(:, j) = sum_k Y(:, k) Sinv(k, j) */
     double* g = G + (size_t)j * R;
@@ -267,10 +266,8 @@ static void lag_update(itogen_force_stream* s, const double* Phi, const double* 
     }
   for (int k = 0; k < n; ++k) col[k] = G + (size_t)k * R;
   for (int c = 0; c < m; ++c) {            /* X(:, c) = Y(:, c) - sum_k G(:, k) P-(k, c) */
-    double* x = X + (size_t)c * R;
-    memcpy(x, Y + (size_t)c * R, sizeof(double) * (size_t)R);
     for (int k = 0; k < n; ++k) coef[k] = -P_prior[k + c * m];
-    accumulate(x, R, coef, col, n);
+    accumulate(Y + (size_t)c * R, R, coef, col, n);
   }
 }
 
