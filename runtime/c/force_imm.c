@@ -421,11 +421,7 @@ int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double*
   const double* F = f->Fm;
   congruence(m, F, f->Pp[0], f->T, f->FA);
   congruence(m, F, f->Pp[1], f->T1, f->FA);
-  for (int i = 0; i < m; ++i) {
-    double v = 0;
-    for (int l = 0; l < m; ++l) v += F[i + (size_t)l * m] * f->diff[l];
-    f->g[i] = v;
-  }
+  itogen_gemm(m, 1, m, F, m, f->diff, 1, m, f->g, m, 0);         /* g = Phi d */
   for (size_t i = 0; i < mm; ++i) f->Q[i] = c[0] * f->Qmode[0][i] + c[1] * f->Qmode[1][i];
   for (int j = 0; j < 3; ++j) {        /* mode 0, mode 1, then the mixture's own prediction */
     double w0 = j < 2 ? p[0 + 2 * j] * u[0] / c[j] : u[0];
@@ -440,11 +436,8 @@ int itogen_imm_sample(itogen_imm* f, const double* z, const double* tau, double*
     symmetric(m, f->FA, out_P);
     if (j == 2) break;
     for (int i = 0; i < m; ++i) f->xs[i] = w0 * f->xp[0][i] + w1 * f->xp[1][i] - f->xm[i];
-    for (int i = 0; i < m; ++i) {       /* x_j = x- + Phi (xs_j - xm) */
-      double v = f->xn[i];
-      for (int l = 0; l < m; ++l) v += F[i + (size_t)l * m] * f->xs[l];
-      f->x[j][i] = v;
-    }
+    memcpy(f->x[j], f->xn, sizeof(double) * (size_t)m);        /* x_j = x- + Phi (xs_j - xm) */
+    itogen_gemm(m, 1, m, F, m, f->xs, 1, m, f->x[j], m, 1);
   }
   for (int i = 0; i < m; ++i) f->xn[i] = c[0] * f->x[0][i] + c[1] * f->x[1][i];
   f->count += 1;
