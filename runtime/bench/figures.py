@@ -57,7 +57,8 @@ URDF_ROW = {
     "force_stream_ns": "the force observer's online sample (the step and a 20-sample lag, "
                        "runtime/c/force_stream.c) in a C loop, as c-example --force builds "
                        "it (-O3 -march=native) [ns]",
-    "force_stream_machine_instructions": "one such sample (valgrind) [1]",
+    "force_stream_machine_instructions": "one such sample (valgrind; built for x86-64-v3, "
+                                         "AVX2 and FMA, on x86-64) [1]",
     "force_stream_imm_ns": "the same with two modes (--imm levels: runtime/c/force_imm.c over "
                            "the step's update and prediction generated apart) [ns]",
     "force_stream_imm_machine_instructions": "one such sample (valgrind) [1]",

@@ -2,11 +2,12 @@
 stream of runtime/c/force_stream.c (the generated EKF step and a 20-sample lag's recursion) in
 a C loop (runtime/c/stream_count.c), built as ``itogen c-example --force``'s Makefile builds
 it (-O3, -march=native -ffp-contract=fast where the compiler takes them), its machine
-instructions a sample
-(valgrind), the same with two modes, and the Python observer's rate through it."""
+instructions a sample (valgrind, of a build for :data:`COUNT_ARCH`), the same with two modes,
+and the Python observer's rate through it."""
 
 from __future__ import annotations
 
+import platform
 import shutil
 import statistics
 import subprocess
@@ -27,6 +28,22 @@ LAG = 20
 #: Two modes of the order the xArm7's records gave (the timing does not depend on them).
 BENCH_MODES = Modes(free_scale=0.06, contact_scale=11.0, free_dwell_s=0.2,
                     contact_dwell_s=0.01)
+
+
+#: The instruction set the instructions are counted for on x86-64 (AVX2 and FMA): a count
+#: that does not depend on the machine's own vector units, and one valgrind runs (it stops
+#: at AVX-512's instructions, which -march=native emits where the CPU has them).
+COUNT_ARCH = "x86-64-v3"
+
+
+def _count_flags(cc: str, native: list[str]) -> list[str]:
+    """The flags of the build whose instructions are counted: ``native``'s with -march=
+    :data:`COUNT_ARCH` on an x86-64 machine whose compiler takes it, else ``native``."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return native
+    flags = [f"-march={COUNT_ARCH}", "-ffp-contract=fast"]
+    probe = subprocess.run([cc, *flags, "-E", "-x", "c", "-"], input=b"", capture_output=True)
+    return flags if probe.returncode == 0 else native
 
 
 def _stream_c(gen, folder: Path, settings: dict, samples: int, repeats: int, key: str) -> dict:
@@ -51,15 +68,18 @@ def _stream_c(gen, folder: Path, settings: dict, samples: int, repeats: int, key
         sources = [folder / group_file(gen)] + (
             [folder / "kernels.c"] if (folder / "kernels.c").is_file() else [])
         native = fast_flags(cc)                                        # as its Makefile
-        subprocess.run([cc, *CFLAGS.split(), *native, "-o", str(exe),
-                        *(str(tmp / f) for f in ("stream_count.c", "force_stream.c",
-                                                  "force_imm.c")),
-                        *map(str, sources), "-lm"], check=True, capture_output=True)
+        files = [*(str(tmp / f) for f in ("stream_count.c", "force_stream.c", "force_imm.c")),
+                 *map(str, sources), "-lm"]
+        subprocess.run([cc, *CFLAGS.split(), *native, "-o", str(exe), *files], check=True,
+                       capture_output=True)
         out[f"{key}_ns"] = statistics.median(float(subprocess.run(
             [str(exe), str(samples)], capture_output=True, text=True, check=True).stdout)
             for _ in range(repeats))
         if shutil.which("valgrind"):
-            counts = [_callgrind_total([str(exe), str(k)], tmp / f"{k}.out")
+            counted = tmp / "stream_count_counted"
+            subprocess.run([cc, *CFLAGS.split(), *_count_flags(cc, native), "-o", str(counted),
+                            *files], check=True, capture_output=True)
+            counts = [_callgrind_total([str(counted), str(k)], tmp / f"{k}.out")
                       for k in (200, 400)]
             if None not in counts:
                 out[f"{key}_machine_instructions"] = (counts[1] - counts[0]) / 200

@@ -59,8 +59,7 @@ static void mixture(int m, double w0, double w1, const double* a, const double* 
       cov[i + j * m] = w0 * A[i + j * m] + w1 * B[i + j * m] + w * d[i] * d[j];
 }
 
-/* A tile of itogen_gemm, R rows by K columns (constants): K x R sums held in registers
- * (R = 8: two vectors of four a column). */
+/* A tile of itogen_gemm, R rows by K columns (constants): K x R sums held in registers. */
 #define ITOGEN_TILE(R, K)                                                                  \
   static void tile_##R##x##K(int inner, const double* restrict A, int lda,                 \
                              const double* restrict B, int rs, int cs, double* restrict C, \
@@ -81,12 +80,59 @@ static void mixture(int m, double w0, double w1, const double* a, const double* 
       for (int r = 0; r < R; ++r) o[r] = sign == 0 ? acc[c][r] : o[r] + sign * acc[c][r];  \
     }                                                                                      \
   }
+
+#if defined(__GNUC__) || defined(__clang__)
+/* Where the compiler has GNU C's vector types, the tiles of 8 and 4 rows hold their sums in
+ * vectors of four doubles (two AVX registers a column of 8, or four SSE ones): left to itself,
+ * GCC vectorises the plain loops above along `inner` instead, and spills the sums to memory
+ * (3x the instructions). Each sum still adds its products in the order of `inner`. */
+typedef double itogen_v4 __attribute__((vector_size(32)));
+
+static inline itogen_v4 load4(const double* p) {
+  itogen_v4 v;
+  memcpy(&v, p, sizeof v);
+  return v;
+}
+
+static inline void store4(double* p, itogen_v4 v) { memcpy(p, &v, sizeof v); }
+
+#define ITOGEN_VTILE(V, K)                                                                 \
+  static void tile_##V##x##K(int inner, const double* restrict A, int lda,                 \
+                             const double* restrict B, int rs, int cs, double* restrict C, \
+                             int ldc, int sign) {                                          \
+    itogen_v4 acc[K][V / 4];                                                               \
+    for (int c = 0; c < K; ++c)                                                            \
+      for (int r = 0; r < V / 4; ++r) acc[c][r] = (itogen_v4){0, 0, 0, 0};                 \
+    for (int l = 0; l < inner; ++l) {                                                      \
+      const double* a = A + (size_t)l * lda;                                               \
+      const double* b = B + (size_t)l * rs;                                                \
+      itogen_v4 x[V / 4];                                                                  \
+      for (int r = 0; r < V / 4; ++r) x[r] = load4(a + 4 * r);                             \
+      for (int c = 0; c < K; ++c) {                                                        \
+        double v = b[(size_t)c * cs];                                                      \
+        for (int r = 0; r < V / 4; ++r) acc[c][r] += v * x[r];                             \
+      }                                                                                    \
+    }                                                                                      \
+    for (int c = 0; c < K; ++c) {                                                          \
+      double* o = C + (size_t)c * ldc;                                                     \
+      for (int r = 0; r < V / 4; ++r)                                                      \
+        store4(o + 4 * r, sign == 0 ? acc[c][r] : load4(o + 4 * r) + sign * acc[c][r]);    \
+    }                                                                                      \
+  }
+ITOGEN_VTILE(8, 4)
+ITOGEN_VTILE(8, 2)
+ITOGEN_VTILE(8, 1)
+ITOGEN_VTILE(4, 4)
+ITOGEN_VTILE(4, 2)
+ITOGEN_VTILE(4, 1)
+#else
 ITOGEN_TILE(8, 4)
 ITOGEN_TILE(8, 2)
 ITOGEN_TILE(8, 1)
 ITOGEN_TILE(4, 4)
 ITOGEN_TILE(4, 2)
 ITOGEN_TILE(4, 1)
+#endif
 ITOGEN_TILE(2, 4)
 ITOGEN_TILE(2, 2)
 ITOGEN_TILE(2, 1)
