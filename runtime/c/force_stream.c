@@ -38,11 +38,12 @@ struct itogen_force_stream {
   double *Y, *G, *Sinv, *chol, *cov, *y;   /* scratch: Y m x (n lag), G n x (n lag) */
   double *held_a, *held_Pa;                /* a slot's estimate, gathered */
   /* Two modes (itogen_force_stream_modes): the filter, and the lag in the RTS smoother's
-   * terms, each slot's estimate alpha + R x+ with covariance Pi + R P+ R^T, x+ and P+ the
-   * newest sample's (R: n x m column-major, slot after slot; alpha n; Pi n x n). */
+   * terms: each slot's estimate a and covariance Pa (as above) from the data up to the newest
+   * sample, and R, the product of the RTS gains since the slot's sample (its tau_ext rows:
+   * n x m, column-major, slot-minor as X). */
   itogen_imm* imm;
   double* imm_block;          /* the two modes' one allocation of doubles */
-  double *R, *alpha, *Pi;
+  double* R;
   double *last_x, *last_P, *last_xn, *last_Pn, *last_Phi;   /* the newest sample's mixture */
   double *C, *Gm, *D, *cholm, *b, *RD, *Rn;                  /* scratch */
 };
@@ -304,8 +305,7 @@ int itogen_force_stream_modes(itogen_force_stream* s, int sigma_port,
   const double* sigma[2] = {sigma_free, sigma_contact};
   itogen_imm* imm = itogen_imm_new(n, m, s->step, ports, NULL, NULL, s->sz_arg, s->sz_res,
                                    s->sz_iw, s->sz_w, s->arg, sigma, p, c0);
-  size_t doubles = (size_t)slots * (3u * n * m + n + (size_t)n * n) + 2u * m + 3 * mm
-                   + 4 * mm + m + (size_t)n * m;    /* RD: 2 n x m at least (imm_slot's) */
+  size_t doubles = (size_t)slots * 3u * n * m + 2u * m + 3 * mm + 4 * mm + m;
   double* d = imm ? calloc(doubles, sizeof(double)) : NULL;
   if (!d) {
     itogen_imm_free(imm);
@@ -316,68 +316,69 @@ int itogen_force_stream_modes(itogen_force_stream* s, int sigma_port,
   s->imm = imm;
   s->imm_block = d;
   s->R = d; d += (size_t)slots * n * m;
-  s->alpha = d; d += (size_t)slots * n; s->Pi = d; d += (size_t)slots * n * n;
   s->last_x = d; d += m; s->last_P = d; d += mm; s->last_xn = d; d += m;
   s->last_Pn = d; d += mm; s->last_Phi = d; d += mm;
   s->C = d; d += mm; s->Gm = d; d += mm; s->D = d; d += mm; s->cholm = d; d += mm;
-  s->b = d; d += m; s->RD = d; d += (size_t)(slots > 1 ? slots : 2) * n * m; s->Rn = d;
+  s->b = d; d += m; s->RD = d; d += (size_t)slots * n * m; s->Rn = d;
   itogen_force_stream_reset(s);
   return 0;
 }
 
 itogen_imm* itogen_force_stream_imm(itogen_force_stream* s) { return s->imm; }
 
-/* The two modes' lag, by the newest sample's mixture (last_*: its posterior and its
- * prediction of this one): with the RTS gain C = P+ Phi^T (P-)^-1, b = x+ - C x- and
- * D = P+ - C P- C^T, each slot's alpha += R b, Pi += R D R^T, R = R C: the backward recursion
- * of runtime/force/smoother.py's fixed_lag, unrolled forwards. Every slot at once, slot-minor
- * (row i * lag + slot of R's m columns, of alpha; (i * n + j) * lag + slot of Pi), so that the
- * inner loops run over all of them. 0 where P- is not positive. */
-static int imm_lag_update(itogen_force_stream* s) {
+/* The two modes' lag at a new sample: with the RTS gain C = P+ Phi^T (P-)^-1 of the sample
+ * before it (last_*: that sample's posterior, and its prediction of this one), each slot's
+ * R = R C, then a += R (x+ - x-) and Pa += R (P+ - P-) R^T with this sample's posterior
+ * (x_post, P_post) and prediction (last_xn, last_Pn). The backward recursion of
+ * runtime/force/smoother.py's fixed_lag, unrolled forwards: a slot's estimate is its
+ * sample's posterior plus, for each sample since, the RTS product of the gains to it times
+ * that sample's update. Every slot at once, slot-minor, so that the inner loops run over all
+ * of them. 0 where P- is not positive. */
+static int imm_lag_update(itogen_force_stream* s, const double* x_post, const double* P_post) {
   int n = s->n, m = s->m, L = s->lag, rows = n * L;
   const double *Pp = s->last_P, *Pn = s->last_Pn, *F = s->last_Phi;
   double *H = s->Gm, *C = s->C, *D = s->D, *Lc = s->cholm;
   itogen_gemm(m, m, m, Pp, m, F, m, 1, H, m, 0);          /* H = P+ Phi^T */
   if (!cholesky(m, Pn, Lc)) return 0;
   /* C = H (P-)^-1: C^T = (P-)^-1 H^T, whose rows are C's columns, solved a row at a time
-   * (row i of C^T is column i of C: contiguous) by L, then by L^T. */
+   * (row i of C^T is column i of C: contiguous) by L, then by L^T, four rows a pass. */
+  double coef[3 * ITOGEN_FORCE_MAX_JOINTS] = {0};
+  const double* col[3 * ITOGEN_FORCE_MAX_JOINTS] = {NULL};
   memcpy(C, H, sizeof(double) * (size_t)m * m);
   for (int i = 0; i < m; ++i) {
     double* ci = C + (size_t)i * m;
     for (int k = 0; k < i; ++k) {
-      double v = Lc[i + (size_t)k * m];
-      const double* ck = C + (size_t)k * m;
-      for (int c = 0; c < m; ++c) ci[c] -= v * ck[c];
+      coef[k] = -Lc[i + (size_t)k * m];
+      col[k] = C + (size_t)k * m;
     }
+    accumulate(ci, m, coef, col, i);
     double d = 1 / Lc[i + (size_t)i * m];
     for (int c = 0; c < m; ++c) ci[c] *= d;
   }
   for (int i = m - 1; i >= 0; --i) {
     double* ci = C + (size_t)i * m;
     for (int k = i + 1; k < m; ++k) {
-      double v = Lc[k + (size_t)i * m];
-      const double* ck = C + (size_t)k * m;
-      for (int c = 0; c < m; ++c) ci[c] -= v * ck[c];
+      coef[k - i - 1] = -Lc[k + (size_t)i * m];
+      col[k - i - 1] = C + (size_t)k * m;
     }
+    accumulate(ci, m, coef, col, m - 1 - i);
     double d = 1 / Lc[i + (size_t)i * m];
     for (int c = 0; c < m; ++c) ci[c] *= d;
   }
-  for (int i = 0; i < m; ++i) {                /* b = x+ - C x- */
-    double v = s->last_x[i];
-    for (int c = 0; c < m; ++c) v -= C[i + (size_t)c * m] * s->last_xn[c];
-    s->b[i] = v;
-  }
-  memcpy(D, Pp, sizeof(double) * (size_t)m * m);  /* D = P+ - C P- C^T = P+ - H C^T */
-  itogen_gemm(m, m, m, H, m, C, m, 1, D, m, -1);
-  for (int j = 0; j < m; ++j)                  /* symmetrised */
-    for (int i = 0; i < j; ++i) D[i + j * m] = D[j + i * m] = (D[i + j * m] + D[j + i * m]) / 2;
-  double *R = s->R, *RD = s->RD, *Rn = s->Rn;
-  itogen_gemm(rows, 1, m, R, rows, s->b, 1, m, s->alpha, rows, 1);   /* alpha += R b */
-  itogen_gemm(rows, m, m, R, rows, D, 1, m, RD, rows, 0);           /* RD = R D */
-  itogen_gemm(rows, m, m, R, rows, C, 1, m, Rn, rows, 0);           /* Rn = R C */
-  for (int i = 0; i < n; ++i)                  /* Pi(i, j) += sum_c RD(i, c) R(j, c) */
+  for (int i = 0; i < m; ++i) s->b[i] = x_post[i] - s->last_xn[i];   /* b = x+ - x- */
+  for (int j = 0; j < m; ++j)                  /* D = P+ - P-, symmetrised */
+    for (int i = 0; i <= j; ++i)
+      D[i + j * m] = D[j + i * m] = ((P_post[i + j * m] + P_post[j + i * m])
+                                     - (Pn[i + j * m] + Pn[j + i * m])) / 2;
+  double *R = s->Rn, *RD = s->RD;
+  itogen_gemm(rows, m, m, s->R, rows, C, 1, m, R, rows, 0);        /* R = R C */
+  s->Rn = s->R;
+  s->R = R;
+  itogen_gemm(rows, 1, m, R, rows, s->b, 1, m, s->a, rows, 1);     /* a += R b */
+  itogen_gemm(rows, m, m, R, rows, D, 1, m, RD, rows, 0);          /* RD = R D */
+  for (int i = 0; i < n; ++i)                  /* Pa(i, j) += sum_c RD(i, c) R(j, c) */
     for (int j = i; j < n; ++j) {
-      double* p = s->Pi + (size_t)(i * n + j) * L;
+      double* p = s->Pa + (size_t)(i * n + j) * L;
       for (int t0 = 0; t0 < L; t0 += 8) {      /* eight slots a pass, their sums in registers */
         int T = L - t0 < 8 ? L - t0 : 8;
         double acc[8] = {0};
@@ -390,43 +391,9 @@ static int imm_lag_update(itogen_force_stream* s) {
             for (int t = 0; t < T; ++t) acc[t] += x[t] * y[t];
         for (int t = 0; t < T; ++t) p[t0 + t] += acc[t];
       }
-      if (j > i) memcpy(s->Pi + (size_t)(j * n + i) * L, p, sizeof(double) * (size_t)L);
+      if (j > i) memcpy(s->Pa + (size_t)(j * n + i) * L, p, sizeof(double) * (size_t)L);
     }
-  s->R = Rn;                                   /* R = R C */
-  s->Rn = R;
   return 1;
-}
-
-/* Slot `slot`'s estimate from the newest sample: alpha + R x+, Pi + R P+ R^T (row-major),
- * the slot's R gathered first (Rs, n x m row-major: its rows contiguous). */
-static void imm_slot(itogen_force_stream* s, int slot, double* out_a, double* out_Pa) {
-  int n = s->n, m = s->m, L = s->lag, rows = n * L;
-  const double *R = s->R, *P = s->last_P;
-  double *Rs = s->RD, *RP = s->RD + (size_t)n * m;   /* scratch: n x m each, row-major */
-  for (int i = 0; i < n; ++i)
-    for (int c = 0; c < m; ++c) Rs[i * m + c] = R[(size_t)c * rows + i * L + slot];
-  for (int i = 0; i < n; ++i) {
-    const double* r = Rs + (size_t)i * m;
-    double* rp = RP + (size_t)i * m;
-    double v = s->alpha[i * L + slot];
-    for (int c = 0; c < m; ++c) {
-      v += r[c] * s->last_x[c];
-      rp[c] = 0;
-    }
-    out_a[i] = v;
-    for (int k = 0; k < m; ++k) {               /* RP(i, :) = sum_k R(i, k) P+(k, :) */
-      double w = r[k];
-      const double* pk = P + (size_t)k * m;     /* P+ symmetric: its column k is its row k */
-      for (int c = 0; c < m; ++c) rp[c] += w * pk[c];
-    }
-  }
-  for (int i = 0; i < n; ++i)
-    for (int j = i; j < n; ++j) {
-      const double *x = RP + (size_t)i * m, *y = Rs + (size_t)j * m;
-      double v = s->Pi[(size_t)(i * n + j) * L + slot];
-      for (int c = 0; c < m; ++c) v += x[c] * y[c];
-      out_Pa[i * n + j] = out_Pa[j * n + i] = v;
-    }
 }
 
 /* A sample of the two-mode stream (itogen_force_stream_step's contract). */
@@ -443,7 +410,7 @@ static int imm_step(itogen_force_stream* s, const double* z, const double* tau,
   itogen_imm_mixture out;
   int status = itogen_imm_sample(s->imm, z, tau, &nll, &mu, &out);
   if (status) return status;
-  if (L > 0 && s->count > 0 && !imm_lag_update(s)) return -1;
+  if (L > 0 && s->count > 0 && !imm_lag_update(s, out.x_post, out.P_post)) return -1;
   memcpy(s->last_x, out.x_post, sizeof(double) * (size_t)m);
   memcpy(s->last_P, out.P_post, sizeof(double) * mm);
   memcpy(s->last_xn, out.x_next, sizeof(double) * (size_t)m);
@@ -462,14 +429,16 @@ static int imm_step(itogen_force_stream* s, const double* z, const double* tau,
     int slot = (int)(s->count % L);
     if (s->index[slot] >= 0) {
       *sample = s->index[slot];
-      imm_slot(s, slot, s->held_a, s->held_Pa);
+      slot_of(s, slot, s->held_a, s->held_Pa);
       estimate(s, s->held_a, s->held_Pa, tau_ext, sigma, chi2, contact);
       found = 1;
     }
-    for (int i = 0; i < n; ++i) {              /* R = E, the tau_ext rows; alpha, Pi 0 */
-      for (int c = 0; c < m; ++c) s->R[(size_t)c * n * L + i * L + slot] = c == 2 * n + i;
-      s->alpha[i * L + slot] = 0;
-      for (int j = 0; j < n; ++j) s->Pi[(size_t)(i * n + j) * L + slot] = 0;
+    for (int i = 0; i < n; ++i) {              /* the posterior's tau_ext block; R = E */
+      int r = 2 * n + i;
+      s->a[i * L + slot] = out.x_post[r];
+      for (int j = 0; j < n; ++j)
+        s->Pa[(size_t)(i * n + j) * L + slot] = out.P_post[r + (2 * n + j) * m];
+      for (int c = 0; c < m; ++c) s->R[(size_t)c * n * L + i * L + slot] = c == r;
     }
     s->index[slot] = s->count;
   }
@@ -535,10 +504,7 @@ int itogen_force_stream_drain(itogen_force_stream* s, long long* sample, double*
     return 0;
   }
   *sample = s->index[best];
-  if (s->imm)
-    imm_slot(s, best, s->held_a, s->held_Pa);
-  else
-    slot_of(s, best, s->held_a, s->held_Pa);
+  slot_of(s, best, s->held_a, s->held_Pa);
   estimate(s, s->held_a, s->held_Pa, tau_ext, sigma, chi2, contact);
   s->index[best] = -1;
   return 1;
