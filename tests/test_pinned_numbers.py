@@ -7,7 +7,11 @@ measures this machine (wall time, samples/s, timings) and the cache folder's pat
 records a case writes (the contact scenario's, and force.csv) are compared by their sha256.
 
 The generated C is compiled with ``-std=c99``, which keeps ``a*b + c`` unfused whatever the
-CPU, so the numbers are the same on another x86-64 machine with the same numpy and scipy.
+CPU, so the numbers are the same on another x86-64 machine with the same numpy and scipy, once
+numpy's AVX-512 kernels are off: on a CPU that has them (this project's CI machine since
+2026-12-25) numpy's sums round differently, and the force case's noise fit ended 1e-5 away
+from its AVX2 numbers (σ_q 9.866110e-06 against 9.865980e-06). So the cases run in a process of
+their own with ``NPY_DISABLE_CPU_FEATURES`` naming numpy's AVX-512 targets (:func:`pinned_env`).
 To pin anew after a change that is meant to change results, run
 ``python -m tests.test_pinned_numbers`` and say in the commit why they changed.
 """
@@ -18,6 +22,8 @@ import contextlib
 import hashlib
 import io
 import json
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -80,9 +86,29 @@ def run_cases(out: Path) -> dict:
     return results
 
 
+def pinned_env() -> dict:
+    """The environment the numbers are measured in: this one, with numpy's dispatched targets
+    beyond AVX2 (AVX-512's, ``X86_V4`` and on: as numpy names them) disabled."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__
+    except ImportError:                                   # numpy 1.x
+        from numpy.core._multiarray_umath import __cpu_dispatch__
+    wide = [f for f in __cpu_dispatch__ if "AVX512" in f or f == "X86_V4"]
+    return {**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(wide)}
+
+
+def measure_apart(out: Path) -> dict:
+    """:func:`run_cases` in a process of its own, in :func:`pinned_env`."""
+    proc = subprocess.run([sys.executable, "-m", "tests.test_pinned_numbers", "--measure",
+                           str(out)], env=pinned_env(), cwd=ROOT.parent, capture_output=True,
+                          text=True, timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return json.loads(proc.stdout)
+
+
 @pytest.fixture(scope="module")
 def measured(tmp_path_factory):
-    return run_cases(tmp_path_factory.mktemp("pinned"))
+    return measure_apart(tmp_path_factory.mktemp("pinned"))
 
 
 @pytest.fixture(scope="module")
@@ -113,6 +139,9 @@ def _first_difference(a, b, where="") -> str:
 if __name__ == "__main__":
     import tempfile
 
+    if sys.argv[1:2] == ["--measure"]:                  # measure_apart's process
+        print(json.dumps(run_cases(Path(sys.argv[2]))))
+        sys.exit(0)
     with tempfile.TemporaryDirectory() as folder:
-        GOLDEN.write_text(json.dumps(run_cases(Path(folder)), indent=1) + "\n")
+        GOLDEN.write_text(json.dumps(measure_apart(Path(folder)), indent=1) + "\n")
     print(f"wrote {GOLDEN}", file=sys.stderr)
