@@ -64,6 +64,7 @@ URDF_ROW = {
     "force_stream_imm_machine_instructions": "one such sample (valgrind) [1]",
     "force_observer_python_khz": "itogen.force_observer's step from Python, lag 20 [kHz]",
     "force_observer_python_engine": "its engine (c: the stream above, in one call) [-]",
+    "force_observer_imm_python_khz": "the same of two modes (over the step's halves) [kHz]",
     "psi_ctypes_python_us": "psi from Python through ctypes [µs]",
     "psi_python_us": "psi from Python (the call extension) [µs]",
     "M_python_us": "M from Python [µs]",

@@ -94,30 +94,39 @@ def bench_settings(n: int, lag: int = LAG) -> dict:
             "lag": lag, "floor": np.zeros(n), "alpha": 1e-3, "coulomb": None}
 
 
+def _python_khz(obs, n: int, samples: int, repeats: int) -> float:
+    """The median rate [kHz] of ``obs.step`` over ``samples`` synthetic samples."""
+    rates = []
+    for _ in range(repeats):
+        begin = time.perf_counter()
+        for k in range(samples):
+            obs.step(k * 1e-3, 0.3 + 0.2 * np.sin(1e-3 * k * np.arange(1, n + 1)), np.zeros(n))
+        obs.finish()
+        rates.append(samples / (time.perf_counter() - begin) / 1e3)
+    return statistics.median(rates)
+
+
 def force_stream_figures(folder: Path, *, samples: int, repeats: int) -> dict:
     """``force_stream_ns`` (median over ``repeats`` of ``samples``), ``force_stream_machine_
     instructions`` (a sample's, valgrind), the same of two modes (``force_stream_imm_…``:
-    :data:`BENCH_MODES`) and ``force_observer_python_khz`` (the Python observer, engine c) of
-    the generated model ``folder``; None where no compiler or valgrind is found."""
+    :data:`BENCH_MODES`), and ``force_observer_python_khz`` and ``force_observer_imm_python_
+    khz`` (the Python observer of one and of two modes, as ``itogen.force_observer`` builds
+    them: engine c where a compiler is found, two modes over the step's halves) of the
+    generated model ``folder``; None where no compiler or valgrind is found."""
     from itogen.runtime.core.loader import load
+    from itogen.runtime.force.imm_c import step_halves
     from itogen.runtime.force.streaming import ForceObserver
 
     gen = load(str(folder))
     settings = bench_settings(gen.n)
     out = {**_stream_c(gen, folder, settings, samples, repeats, "force_stream"),
            **_stream_c(gen, folder, {**settings, "modes": BENCH_MODES}, samples, repeats,
-                       "force_stream_imm"),
-           "force_observer_python_khz": None}
+                       "force_stream_imm")}
     obs = ForceObserver(gen.fast("force_observer_step"), n=gen.n, theta=gen.theta_nominal,
                         **settings)
-    rates = []
-    for _ in range(repeats):
-        begin = time.perf_counter()
-        for k in range(samples):
-            obs.step(k * 1e-3, 0.3 + 0.2 * np.sin(1e-3 * k * np.arange(1, gen.n + 1)),
-                     np.zeros(gen.n))
-        obs.finish()
-        rates.append(samples / (time.perf_counter() - begin) / 1e3)
-    out["force_observer_python_khz"] = statistics.median(rates)
+    out["force_observer_python_khz"] = _python_khz(obs, gen.n, samples, repeats)
     out["force_observer_python_engine"] = obs.engine
+    obs = ForceObserver(gen.fast("force_observer_step"), n=gen.n, theta=gen.theta_nominal,
+                        modes=BENCH_MODES, halves=step_halves(gen, fresh=True), **settings)
+    out["force_observer_imm_python_khz"] = _python_khz(obs, gen.n, samples, repeats)
     return out
