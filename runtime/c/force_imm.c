@@ -88,13 +88,10 @@ static void mixture(int m, double w0, double w1, const double* a, const double* 
  * (3x the instructions). Each sum still adds its products in the order of `inner`. */
 typedef double itogen_v4 __attribute__((vector_size(32)));
 
-static inline itogen_v4 load4(const double* p) {
-  itogen_v4 v;
-  memcpy(&v, p, sizeof v);
-  return v;
-}
-
-static inline void store4(double* p, itogen_v4 v) { memcpy(p, &v, sizeof v); }
+/* A vector from four doubles at p, and back (unaligned; macros, not functions, so that no
+ * vector crosses a call: without AVX that would change the ABI, which GCC warns of). */
+#define LOAD4(v, p) memcpy(&(v), (p), sizeof(itogen_v4))
+#define STORE4(p, v) memcpy((p), &(v), sizeof(itogen_v4))
 
 #define ITOGEN_VTILE(V, K)                                                                 \
   static void tile_##V##x##K(int inner, const double* restrict A, int lda,                 \
@@ -107,7 +104,7 @@ static inline void store4(double* p, itogen_v4 v) { memcpy(p, &v, sizeof v); }
       const double* a = A + (size_t)l * lda;                                               \
       const double* b = B + (size_t)l * rs;                                                \
       itogen_v4 x[V / 4];                                                                  \
-      for (int r = 0; r < V / 4; ++r) x[r] = load4(a + 4 * r);                             \
+      for (int r = 0; r < V / 4; ++r) LOAD4(x[r], a + 4 * r);                              \
       for (int c = 0; c < K; ++c) {                                                        \
         double v = b[(size_t)c * cs];                                                      \
         for (int r = 0; r < V / 4; ++r) acc[c][r] += v * x[r];                             \
@@ -115,8 +112,15 @@ static inline void store4(double* p, itogen_v4 v) { memcpy(p, &v, sizeof v); }
     }                                                                                      \
     for (int c = 0; c < K; ++c) {                                                          \
       double* o = C + (size_t)c * ldc;                                                     \
-      for (int r = 0; r < V / 4; ++r)                                                      \
-        store4(o + 4 * r, sign == 0 ? acc[c][r] : load4(o + 4 * r) + sign * acc[c][r]);    \
+      for (int r = 0; r < V / 4; ++r) {                                                    \
+        itogen_v4 t = acc[c][r];                                                           \
+        if (sign != 0) {                                                                   \
+          itogen_v4 old;                                                                   \
+          LOAD4(old, o + 4 * r);                                                           \
+          t = old + sign * t;                                                              \
+        }                                                                                  \
+        STORE4(o + 4 * r, t);                                                              \
+      }                                                                                    \
     }                                                                                      \
   }
 ITOGEN_VTILE(8, 4)

@@ -179,6 +179,27 @@ def test_make_check_passes_and_fails_on_a_tampered_value(example, tmp_path):
 
 
 @needs_cc
+@pytest.mark.skipif(shutil.which("cc") is None, reason="needs cc")
+@pytest.mark.parametrize("arch", [[], ["-march=x86-64"]], ids=["no-march", "sse2"])
+def test_the_hand_written_c_compiles_strictly_without_the_native_flags(arch, tmp_path):
+    """The Makefile drops -march=native where the compiler refuses it: force_imm.c's vector
+    tiles must then still build under -Werror (a vector passed to a function without AVX
+    is an ABI warning, which once broke exactly that build)."""
+    from pathlib import Path
+
+    import itogen.runtime
+    from itogen.runtime.force.c_example import CFLAGS
+
+    if arch and subprocess.run(["cc", *arch, "-E", "-x", "c", "-"], input=b"",
+                               capture_output=True).returncode != 0:
+        pytest.skip("cc takes no -march=x86-64 here")
+    sources = Path(itogen.runtime.__file__).resolve().parent / "c"
+    for name in ("force_imm.c", "force_stream.c"):
+        proc = subprocess.run(["cc", *CFLAGS.split(), *arch, "-c", str(sources / name), "-o",
+                               str(tmp_path / f"{name}.o")], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+
+
 def test_the_c_program_refuses_a_record_without_its_columns(example, tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("t,q_1,tau_1,tau_2\n0,0,0,0\n")
