@@ -41,9 +41,10 @@ def _count_flags(cc: str, native: list[str]) -> list[str]:
     :data:`COUNT_ARCH` on an x86-64 machine whose compiler takes it, else ``native``."""
     if platform.machine().lower() not in ("x86_64", "amd64"):
         return native
+    from itogen.runtime.force.c_example import takes
+
     flags = [f"-march={COUNT_ARCH}", "-ffp-contract=fast"]
-    probe = subprocess.run([cc, *flags, "-E", "-x", "c", "-"], input=b"", capture_output=True)
-    return flags if probe.returncode == 0 else native
+    return flags if takes(cc, flags) else native
 
 
 def _stream_c(gen, folder: Path, settings: dict, samples: int, repeats: int, key: str) -> dict:

@@ -32,10 +32,16 @@ TOLERANCE = 1e-6
 FAST = ("-march=native", "-ffp-contract=fast")
 
 
+def takes(cc: str, flags) -> bool:
+    """Whether ``cc`` takes ``flags`` (preprocessing an empty file with them, as the Makefile
+    asks it)."""
+    return subprocess.run([cc, *flags, "-E", "-x", "c", os.devnull],
+                          capture_output=True).returncode == 0
+
+
 def fast_flags(cc: str) -> list[str]:
-    """:data:`FAST`, where ``cc`` takes them (as the Makefile asks it), else none."""
-    probe = subprocess.run([cc, *FAST, "-E", "-x", "c", os.devnull], capture_output=True)
-    return list(FAST) if probe.returncode == 0 else []
+    """:data:`FAST`, where ``cc`` takes them, else none."""
+    return list(FAST) if takes(cc, FAST) else []
 
 MAKEFILE = f"""\
 # Written by `itogen c-example --force`. `make` builds force_observer; `make check` runs it

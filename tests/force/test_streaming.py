@@ -178,7 +178,6 @@ def test_make_check_passes_and_fails_on_a_tampered_value(example, tmp_path):
     assert "online_tau_2 differs by 2e-06 at row 400" in failed.stderr, failed.stderr
 
 
-@needs_cc
 @pytest.mark.skipif(shutil.which("cc") is None, reason="needs cc")
 @pytest.mark.parametrize("arch", [[], ["-march=x86-64"]], ids=["no-march", "sse2"])
 def test_the_hand_written_c_compiles_strictly_without_the_native_flags(arch, tmp_path):
@@ -188,10 +187,9 @@ def test_the_hand_written_c_compiles_strictly_without_the_native_flags(arch, tmp
     from pathlib import Path
 
     import itogen.runtime
-    from itogen.runtime.force.c_example import CFLAGS
+    from itogen.runtime.force.c_example import CFLAGS, takes
 
-    if arch and subprocess.run(["cc", *arch, "-E", "-x", "c", "-"], input=b"",
-                               capture_output=True).returncode != 0:
+    if arch and not takes("cc", arch):
         pytest.skip("cc takes no -march=x86-64 here")
     sources = Path(itogen.runtime.__file__).resolve().parent / "c"
     for name in ("force_imm.c", "force_stream.c"):
@@ -200,6 +198,7 @@ def test_the_hand_written_c_compiles_strictly_without_the_native_flags(arch, tmp
         assert proc.returncode == 0, proc.stderr
 
 
+@needs_cc
 def test_the_c_program_refuses_a_record_without_its_columns(example, tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("t,q_1,tau_1,tau_2\n0,0,0,0\n")
