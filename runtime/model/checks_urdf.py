@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Mapping
+from pathlib import Path
 
 import numpy as np
 
@@ -72,12 +73,22 @@ def _mimic(pm, extra: Mapping):
     return pm, D
 
 
+def pinocchio_model(path, *, mimic: bool = False):
+    """Pinocchio's model of a URDF file, read with each rpy angle that itogen's reader takes
+    as a multiple of π/6 written as it (:func:`~symbolic.dynamics.models.urdf.
+    snapped_urdf_text`): the oracle of the rotations itogen builds, not of the file's rounding
+    of π/2 (docs/urdf.md, "Rotations snapped")."""
+    import pinocchio as pin
+
+    from itogen.symbolic.dynamics.models.urdf import snapped_urdf_text
+
+    return pin.buildModelFromXML(snapped_urdf_text(Path(path).read_text()), mimic=mimic)
+
+
 def pinocchio_reference(path: str, extra: Mapping):
     """``(model, D)``: Pinocchio's model of the robot a manifest's ``extra`` describes, and
     its viscous matrix D [N·m·s/rad]."""
-    import pinocchio as pin
-
-    pm = _lock(pin.buildModelFromUrdf(str(path)), extra.get("locked_joints", {}))
+    pm = _lock(pinocchio_model(path), extra.get("locked_joints", {}))
     _repair(pm, path, extra.get("inertia_repairs", {}))
     return _mimic(pm, extra)
 

@@ -17,6 +17,7 @@ from itogen.runtime.identification.model import identification_model
 from itogen.runtime.identification.payload import moved
 from itogen.runtime.identification.report import mass_matrix_error
 from itogen.runtime.identification.urdf_parameters import theta_of
+from itogen.runtime.model.checks_urdf import pinocchio_model
 from itogen.symbolic.dynamics.regressor import standard_parameters_function
 from tests.core.test_records import assert_refused
 from tests.helpers import robot_urdf, run_itogen
@@ -146,8 +147,6 @@ def test_least_squares_on_closed_loop_torques_is_biased_beside_the_likelihood(
 
 
 def test_the_identified_urdf_changes_only_inertials_and_dynamics(identified, case):
-    import pinocchio as pin
-
     path = identified["consistent"][1] / "identified.urdf"
     before, after = (ET.parse(p).getroot() for p in (case["folder"] / "cad.urdf", path))
     for tag in ("joint", "link"):
@@ -158,7 +157,7 @@ def test_the_identified_urdf_changes_only_inertials_and_dynamics(identified, cas
             ea, eb = a.find(child), b.find(child)
             assert (ea is None) == (eb is None) and (ea is None or ea.attrib == eb.attrib)
     summary = identified["consistent"][0]
-    model = pin.buildModelFromUrdf(str(path))
+    model = pinocchio_model(str(path))
     for name, link in summary["links"].items():
         inertia = model.inertias[model.getJointId(
             next(j.get("name") for j in after.iter("joint")

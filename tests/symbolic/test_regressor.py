@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from itogen.runtime.model.checks_urdf import pinocchio_model
 from itogen.symbolic.dynamics.models.kinematic_tree import build_tree
 from itogen.symbolic.dynamics.models.urdf import from_urdf, read_urdf
 from itogen.symbolic.dynamics.regressor import (
@@ -43,7 +44,7 @@ TOL = 1e-12
 def pinocchio_pair(request):
     path = str(robot_urdf(request.param))
     tree = build_tree(read_urdf(path))
-    return tree, pin.buildModelFromUrdf(path)
+    return tree, pinocchio_model(path)
 
 
 def test_regressor_equals_pinocchios(pinocchio_pair):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from itogen.runtime.model.checks_urdf import pinocchio_model
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
 from itogen.symbolic.dynamics.models.kinematic_tree import build_tree
 from itogen.symbolic.dynamics.models.urdf import read_urdf
@@ -26,7 +27,7 @@ N_STATES = 100
 def robot(request):
     path = robot_urdf(request.param)
     model = from_urdf(path)
-    pm = pin.buildModelFromUrdf(str(path))
+    pm = pinocchio_model(str(path))
     return path, model, pm
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from itogen.runtime.core.arguments import flag
+from itogen.runtime.model.checks_urdf import pinocchio_model
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
 from itogen.symbolic.dynamics.models.urdf import rpy_matrix
 from tests.symbolic.pinocchio_oracle import worst_errors
@@ -83,7 +84,7 @@ def test_dynamics_with_the_repaired_inertia_equal_pinocchio(path):
     """Pinocchio from the same file, then a's and b's inertias replaced by the repaired
     ones (b's body also carries c, placed by the fixed joint)."""
     model = from_urdf(path, fix_inertia=True)
-    pm = pin.buildModelFromUrdf(str(path))
+    pm = pinocchio_model(str(path))
     c = pin.SE3(rpy_matrix([0, 0, 0.7]), np.array([0, 0.1, 0.3])).act(_inertia(
         0.3, [0.02, 0, 0], [0, 0.4, 0], [[0.002, 0, 0.0001], [0, 0.003, 0], [0.0001, 0, 0.004]]))
     pm.inertias[1] = _inertia(1.5, [0.1, 0, 0.05], [0.3, 0.2, 0.1], MEAN["a"] * np.eye(3))

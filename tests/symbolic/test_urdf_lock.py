@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from itogen.runtime.core.arguments import flag
+from itogen.runtime.model.checks_urdf import pinocchio_model
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
 from tests.helpers import robot_urdf
 from tests.symbolic.pinocchio_oracle import worst_errors
@@ -28,7 +29,7 @@ CASES = {
 def _reduced_pinocchio(path, positions):
     """Pinocchio's model with the joints of ``positions`` locked there (the rest of q_ref
     arbitrary: it places nothing)."""
-    full = pin.buildModelFromUrdf(str(path))
+    full = pinocchio_model(str(path))
     q_ref = np.random.default_rng(5).uniform(-0.5, 0.5, full.nq)
     ids = []
     for name, value in positions.items():

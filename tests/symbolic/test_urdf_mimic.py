@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from itogen.runtime.model.checks_urdf import pinocchio_model
 from itogen.symbolic.dynamics.models import UrdfError, from_urdf
 from itogen.symbolic.dynamics.models.kinematic_tree import build_tree
 from itogen.symbolic.dynamics.models.urdf import read_urdf
@@ -31,7 +32,7 @@ def _selection(path) -> np.ndarray:
 def test_reduced_dynamics_equal_pinocchio_with_mimic_joints(name, q_names):
     path = str(robot_urdf(name))
     model = from_urdf(path)
-    pm, full = pin.buildModelFromUrdf(path, mimic=True), pin.buildModelFromUrdf(path)
+    pm, full = pinocchio_model(path, mimic=True), pinocchio_model(path)
     assert model.manifest_extra["joint_names"] == q_names and model.n == pm.nv == len(q_names)
     S = _selection(path)
     D = S.T @ np.diag(full.damping) @ S
@@ -43,7 +44,7 @@ def test_multiplier_and_offset_reach_the_tree():
     """q_j2 = −1.5 q_j1 + 0.3 and q_j4 = 2 q_j3 − 0.1: the tree's M at those coordinates,
     projected by S, is the model's M (Pinocchio without mimic joints as the tree)."""
     path = str(robot_urdf("mimic_chain"))
-    model, full = from_urdf(path), pin.buildModelFromUrdf(path)
+    model, full = from_urdf(path), pinocchio_model(path)
     S, offset = _selection(path), np.array([0.0, 0.3, 0.0, -0.1])
     assert np.array_equal(S, [[1, 0], [-1.5, 0], [0, 1], [0, 2]])
     data = full.createData()
@@ -153,7 +154,7 @@ def test_a_fixed_joints_mimic_is_ignored_with_a_note(tmp_path):
     assert list(model.manifest_extra["joint_names"]) == ["j1", "j3"]
     assert "joint 'j2': a fixed joint; its <mimic> of 'j1' is ignored" in (
         model.manifest_extra["notes"])
-    pm = pin.buildModelFromUrdf(str(path), mimic=True)
+    pm = pinocchio_model(str(path), mimic=True)
     assert pm.nv == 2
     data, q = pm.createData(), np.array([0.3, -0.7])
     M = pin.crba(pm, data, q)

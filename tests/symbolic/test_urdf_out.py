@@ -8,6 +8,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from itogen.runtime.model.checks_urdf import pinocchio_model
 from itogen.symbolic.dynamics.models.kinematic_tree import build_tree
 from itogen.symbolic.dynamics.models.urdf import read_urdf
 from itogen.symbolic.dynamics.regressor import standard_parameters_function
@@ -72,7 +73,7 @@ def _write_and_check(path, tree, pi, tmp_path):
     back = build_tree(read_urdf(out))
     np.testing.assert_allclose(_pi(back), pi, rtol=0, atol=1e-12 * np.max(np.abs(pi)))
     assert [(j.damping, j.friction) for j in back.q_joints] == list(friction.values())
-    pm = pin.buildModelFromUrdf(str(out))
+    pm = pinocchio_model(str(out))
     theirs = np.concatenate([pm.inertias[i].toDynamicParameters() for i in range(1, pm.njoints)])
     np.testing.assert_allclose(theirs, pi, rtol=0, atol=1e-12 * np.max(np.abs(pi)))
     return text, notes

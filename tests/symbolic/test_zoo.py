@@ -168,3 +168,51 @@ def test_an_unknown_link_is_refused_naming_the_links():
     model = from_urdf(robot_urdf("double_pendulum"))
     with pytest.raises(ModelError, match=r"no link 'hand' in '2dof_planar'; its links: .*link2"):
         link_functions(model, "hand")
+
+
+def test_rotations_snap_to_exact_entries_and_keep_orthogonal():
+    """Angles within 1e-9 of k·π/6 give cos and sin of exactly 0, ±½, ±1; others are as
+    computed; a rotation with one angle snapped and one not stays orthogonal to rounding."""
+    from itogen.symbolic.dynamics.models.urdf import ROTATION_SNAP, rpy_matrix
+
+    half_pi = float("1.5707963267948966")
+    assert set(np.unique(rpy_matrix([half_pi, 0, -half_pi]))) <= {-1.0, 0.0, 1.0}
+    assert rpy_matrix([0, 0, np.pi / 3 + 0.5 * ROTATION_SNAP])[0, 0] == 0.5
+    off = np.pi / 2 + 2 * ROTATION_SNAP                     # beyond the tolerance: as it is
+    assert np.array_equal(rpy_matrix([off, 0, 0]), rpy_matrix([off, 0, 0], None))
+    assert np.array_equal(rpy_matrix([1.5708, 0, 0]), rpy_matrix([1.5708, 0, 0], None))
+    R = rpy_matrix([0, -1.65806278845, -1.5707963259])     # the Allegro hand's, snapped yaw
+    assert R[0, 0] == 0 and R[1, 1] == 0
+    assert np.abs(R @ R.T - np.eye(3)).max() < 1e-15
+
+
+@pytest.mark.parametrize("name", sorted(ZOO))
+def test_snapping_moves_the_kinematics_by_no_more_than_it_states(name):
+    """Against Pinocchio reading the file as written (its π/2 as rounded, not as snapped), each
+    link's placement differs by at most the manifest's ``largest_change`` of a rotation entry
+    times the snapped angles and the arm's reach (1 + Σ‖origin‖ [m]), plus the kinematics'
+    own 1e-12; a file with nothing snapped, by 1e-12 alone."""
+    from itogen.symbolic.dynamics.models.link_kinematics import link_functions
+    from itogen.symbolic.dynamics.models.urdf import ROTATION_SNAP, read_urdf
+
+    path = robot_urdf(name)
+    model = from_urdf(path, **ZOO[name])
+    snaps = model.manifest_extra.get("rotation_snaps") or {"angles": 0, "largest_change": 0.0}
+    assert snaps["largest_change"] <= ROTATION_SNAP
+    reach = 1 + sum(np.linalg.norm(j.translation) for j in read_urdf(path).joints)
+    bound = KINEMATICS_TOL + snaps["angles"] * snaps["largest_change"] * reach
+    pm = pin.buildModelFromUrdf(str(path), mimic=bool(model.manifest_extra.get("mimic_joints")))
+    if model.manifest_extra.get("locked_joints") or pm.nv != model.n:
+        pytest.skip("the raw file's model is not the reduced one this compares")
+    data, rng = pm.createData(), np.random.default_rng(5)
+    lo, hi = np.maximum(model.q_lower, -np.pi), np.minimum(model.q_upper, np.pi)
+    worst = 0.0
+    for link in model.link_names:
+        pose, _ = link_functions(model, link)
+        fid = pm.getFrameId(link, pin.BODY)
+        for q in (rng.uniform(lo, hi) for _ in range(2)):
+            pin.framesForwardKinematics(pm, data, pinocchio_q(pm, q))
+            R, p = (np.array(x) for x in pose(q))
+            worst = max(worst, np.abs(R - data.oMf[fid].rotation).max(),
+                        np.abs(p.ravel() - data.oMf[fid].translation).max())
+    assert worst <= bound, (worst, bound, snaps)

@@ -359,8 +359,8 @@ def build_robot_model(robot: RobotDescription, *, gravity=GRAVITY, name: str | N
 def _manifest_extra(tree: KinematicTree) -> dict:
     """The manifest's record of the robot: q's joint names, the file and its hash, effort
     limits, notes, and (only when there are some) the dry friction of q's joints (a mimic
-    joint's own is not carried over), the mimic joints, the joints locked and the inertias
-    repaired."""
+    joint's own is not carried over), the mimic joints, the joints locked, the inertias
+    repaired and the rotations snapped."""
     source = tree.description.source
     extra = {"joint_names": [j.name for j in tree.q_joints],
              source.format.lower(): {"file": Path(source.path).name, "sha256": source.sha256},
@@ -371,7 +371,9 @@ def _manifest_extra(tree: KinematicTree) -> dict:
                                      if any(j.friction for j in tree.q_joints) else None),
                 "mimic_joints": lock_mimic.mimic_record(tree.movable),
                 "locked_joints": dict(tree.locked),
-                "inertia_repairs": {r.link: r.record() for r in tree.repairs}}
+                "inertia_repairs": {r.link: r.record() for r in tree.repairs},
+                "rotation_snaps": (tree.description.rotation_snaps
+                                   if tree.description.rotation_snaps.get("angles") else None)}
     return extra | {key: value for key, value in optional.items() if value}
 
 

@@ -153,9 +153,12 @@ class Source:
 
 @dataclass(frozen=True, eq=False)
 class RobotDescription:
-    """A robot as read from a file: its links and joints in the file's order."""
+    """A robot as read from a file: its links and joints in the file's order, and what its
+    reader changed in the file's rotations (``rotation_snaps``: :func:`~symbolic.dynamics.
+    models.urdf.rotation_snaps`; empty: nothing)."""
 
     name: str
     links: tuple[Link, ...]
     joints: tuple[Joint, ...]
     source: Source
+    rotation_snaps: dict = field(default_factory=dict)

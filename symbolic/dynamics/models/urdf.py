@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import re
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
@@ -47,13 +48,72 @@ class UrdfError(RobotDescriptionError):
     """A URDF the toolchain cannot take (one line naming the element)."""
 
 
-def rpy_matrix(rpy) -> np.ndarray:
-    """URDF's fixed-axis roll–pitch–yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = rpy
-    cr, sr, cp, s_p, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+#: rpy angles within this of a multiple of π/6 [rad] are taken as that multiple, their cosine
+#: and sine exact (0, ±½, ±1; ±√3/2 rounded once): a file's π/2 written as 1.5707963267948966
+#: then gives rotation entries of exactly 0 and ±1, which the generated code multiplies by
+#: nothing (docs/urdf.md, "Rotations snapped").
+ROTATION_SNAP = 1e-9
+#: cos and sin of k·π/6, k = 0…11.
+_HALF, _ROOT = 0.5, float(np.sqrt(3.0) / 2)
+_EXACT = ((1.0, 0.0), (_ROOT, _HALF), (_HALF, _ROOT), (0.0, 1.0), (-_HALF, _ROOT),
+          (-_ROOT, _HALF), (-1.0, 0.0), (-_ROOT, -_HALF), (-_HALF, -_ROOT), (0.0, -1.0),
+          (_HALF, -_ROOT), (_ROOT, -_HALF))
+
+
+def snapped_angle(angle: float, tolerance: float = ROTATION_SNAP) -> int | None:
+    """k where ``angle`` is within ``tolerance`` of k·π/6, else None."""
+    k = round(angle / (np.pi / 6))
+    return k if abs(angle - k * np.pi / 6) <= tolerance else None
+
+
+def _cos_sin(angle: float, tolerance: float | None) -> tuple[float, float]:
+    k = None if tolerance is None else snapped_angle(angle, tolerance)
+    return (np.cos(angle), np.sin(angle)) if k is None else _EXACT[k % 12]
+
+
+def rpy_matrix(rpy, tolerance: float | None = ROTATION_SNAP) -> np.ndarray:
+    """URDF's fixed-axis roll–pitch–yaw: R = Rz(yaw) Ry(pitch) Rx(roll), each angle within
+    ``tolerance`` of a multiple of π/6 taken as it (:data:`ROTATION_SNAP`; None: the angles'
+    cos and sin as they are)."""
+    (cr, sr), (cp, s_p), (cy, sy) = (_cos_sin(a, tolerance) for a in rpy)
     return np.array([[cy * cp, cy * s_p * sr - sy * cr, cy * s_p * cr + sy * sr],
                      [sy * cp, sy * s_p * sr + cy * cr, sy * s_p * cr - cy * sr],
                      [-s_p, cp * sr, cp * cr]])
+
+
+def rotation_snaps(root: ET.Element) -> dict:
+    """What snapping changed in a URDF's rotations: ``angles``, how many of its rpy angles
+    were taken as a multiple of π/6 (0 excluded), and ``largest_change``, the largest
+    difference of a rotation entry from the file's angles computed as they are."""
+    angles, largest = 0, 0.0
+    for origin in root.iter("origin"):
+        text = origin.get("rpy")
+        try:
+            rpy = [float(v) for v in text.split()] if text else []
+        except ValueError:
+            continue                             # refused where the origin is read
+        if len(rpy) != 3 or not np.all(np.isfinite(rpy)):
+            continue
+        angles += sum(a != 0 and snapped_angle(a) is not None for a in rpy)
+        largest = max(largest, float(np.abs(rpy_matrix(rpy) - rpy_matrix(rpy, None)).max()))
+    return {"angles": angles, "largest_change": largest}
+
+
+def snapped_urdf_text(text: str) -> str:
+    """The URDF ``text`` with each rpy angle that snapping takes as k·π/6 written as the
+    double nearest k·π/6: the file another reader (Pinocchio) turns into the rotations this
+    one builds, to rounding (≈ 1e-16)."""
+    def one(match):
+        values = match.group(2).split()
+        try:
+            angles = [float(v) for v in values]
+        except ValueError:
+            return match.group(0)
+        out = [repr(k * np.pi / 6) if (k := snapped_angle(a)) is not None else v
+               for a, v in zip(angles, values)]
+        return f'{match.group(1)}{" ".join(out)}{match.group(3)}'
+
+    return re.sub(r'(\brpy\s*=\s*")([^"]*)(")', one, text)
 
 
 def _floats(element, attr, default, count, where):
@@ -184,7 +244,7 @@ def read_urdf(path) -> RobotDescription:
     source = Source(format="URDF", path=str(path),
                     sha256=hashlib.sha256(path.read_bytes()).hexdigest())
     return RobotDescription(name=root.get("name") or path.stem, links=tuple(links),
-                            joints=joints, source=source)
+                            joints=joints, source=source, rotation_snaps=rotation_snaps(root))
 
 
 def from_urdf(path, *, gravity=GRAVITY, name: str | None = None,
