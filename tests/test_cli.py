@@ -373,11 +373,13 @@ def test_derive_urdf_beyond_three_joints_prints_one_state_and_the_wait(tmp_path)
 
 def test_progress_in_a_log_is_plain_lines(tmp_path):
     """stderr captured (a log, CI): the progress of a long command is a few plain lines, not
-    tqdm's redraws and cursor moves (reproduce filled its log with escape codes)."""
-    proc = run_itogen("generate", "--model", "planar_arm_2", "--out", tmp_path / "g",
+    tqdm's redraws and cursor moves (reproduce filled its log with escape codes). The
+    Phantom: the planar arm's generate can end within the bar's first second, and print
+    nothing."""
+    proc = run_itogen("generate", "--model", "phantom_omni", "--out", tmp_path / "g",
                       cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "\r" not in proc.stderr and "\x1b" not in proc.stderr, proc.stderr[:300]
     lines = proc.stderr.splitlines()
-    assert lines and all(line.startswith("generating planar_arm_2: ") for line in lines), lines
-    assert lines[-1].startswith("generating planar_arm_2: 100% ")
+    assert lines and all(line.startswith("generating phantom_omni: ") for line in lines), lines
+    assert lines[-1].startswith("generating phantom_omni: 100% ")

@@ -37,6 +37,7 @@ FULL_ONLY = ("generate_seconds", "compile_seconds", "lazy_compile_seconds")
 ROW = {
     "psi_instructions": "psi's flat SX instructions [1]",
     "psi_jac_instructions": "psi_jac's [1]",
+    "M_instructions": "M's [1]",
     "control_step_fixed_instructions": "control_step_fixed's [1]",
     "control_step_fixed_instructions_structured": "control_step_fixed's own code, its kernels "
                                                   "called [1]",

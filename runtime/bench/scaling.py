@@ -83,6 +83,7 @@ def measure_folder(model, tmp: Path, *, steps: int, repeats: int, samples: int) 
         "model": gen.name, "n": gen.n,
         "psi_instructions": fns["psi"]["n_instructions"],
         "psi_jac_instructions": fns["psi_jac"]["n_instructions"],
+        "M_instructions": fns["M"]["n_instructions"],
         "control_step_fixed_instructions": fns["control_step_fixed"]["n_instructions"],
         "control_step_fixed_instructions_structured":
             fns["control_step_fixed"]["n_instructions_structured"],
