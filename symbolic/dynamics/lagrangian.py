@@ -113,6 +113,9 @@ class RobotModel:
     #: damping), when cheaper to differentiate than M q̈ + N: psi_jac then comes from
     #: ∂F/∂x = −M⁻¹ ∂ID(q, q̇, q̈ = F)/∂x (see :func:`symbolic.stochastic.sde.psi_jac_function`).
     inverse_dynamics: Callable | None = None
+    #: ``forward_dynamics(q, qdot, tau, theta) -> qddot`` in SX, M⁻¹(τ − N) without M (the
+    #: URDF path's articulated-body algorithm); None: psi solves with M by LDLᵀ.
+    forward_dynamics: Callable | None = None
     #: Extra manifest entries (a URDF's joint names, file hash, effort limits).
     manifest_extra: dict = field(default_factory=dict)
     #: ``link_pose(link, q) -> (R, p)`` in SX: a named link frame's world orientation and

@@ -19,22 +19,36 @@ def _flat(ws, name):
     return ws.flat_view().function(name)
 
 
-def forward_dynamics(ws, q, qdot, tau, theta):
-    """F = M⁻¹(τ − N) [rad/s²] as a flat SX expression (eq. 3.1), by LDLᵀ, not an inverse."""
+def forward_dynamics(ws, q, qdot, tau, theta, *, articulated: bool = True):
+    """F = M⁻¹(τ − N) [rad/s²] as a flat SX expression (eq. 3.1): the model's own forward
+    dynamics where it has one (a URDF's articulated-body algorithm: Panda 2 067 SX instructions
+    against 2 380 by LDLᵀ with CRBA's M), else (or without ``articulated``) by LDLᵀ with M,
+    not an inverse."""
+    if articulated and ws.model.forward_dynamics is not None:
+        return ws.model.forward_dynamics(q, qdot, tau, theta)
     M = _flat(ws, "M")(q, theta)
     N = _flat(ws, "N")(q, qdot, theta)
     return spd_solve(M, tau - N)
 
 
-def psi_expression(ws):
-    """Symbols ``(x, tau, theta)`` and ``psi = [qdot; F]`` (eq. 3.3)."""
+def psi_expression(ws, *, articulated: bool | None = None):
+    """Symbols ``(x, tau, theta)`` and ``psi = [qdot; F]`` (eq. 3.3); ``articulated``: as
+    :func:`forward_dynamics` takes it, or None: whichever of the two has fewer SX instructions
+    (psi of the Panda: 2 067 by the articulated-body algorithm, 2 380 by LDLᵀ; of the Allegro
+    hand, four short chains whose M is block-diagonal: 3 960 and 3 794)."""
     n = ws.n
     x = ca.SX.sym("x", 2 * n)
     tau = ca.SX.sym("tau", n)
     theta = ca.SX.sym("theta", ws.n_theta)
     q, qdot = x[:n], x[n:]
-    psi = ca.vertcat(qdot, forward_dynamics(ws, q, qdot, tau, theta))
-    return x, tau, theta, psi
+    if articulated is None and ws.model.forward_dynamics is not None:
+        options = [forward_dynamics(ws, q, qdot, tau, theta, articulated=art)
+                   for art in (True, False)]
+        F = min(options, key=lambda F: ca.Function(
+            "F", [x, tau, theta], [F], {"cse": True}).n_instructions())
+    else:
+        F = forward_dynamics(ws, q, qdot, tau, theta, articulated=articulated is not False)
+    return x, tau, theta, ca.vertcat(qdot, F)
 
 
 def psi_function(ws) -> ca.Function:
@@ -52,9 +66,11 @@ def psi_jac_function(ws) -> ca.Function:
     .. math:: \frac{\partial F}{\partial x} = -M^{-1}
               \frac{\partial\, ID(q, \dot q, \ddot q)}{\partial x}\Big|_{\ddot q = F}
 
-    (Panda: 17.3 k instead of 26.5 k SX instructions, equal to 1.4e-15.)
+    (Panda, before the block transforms: 17.3 k instead of 26.5 k SX instructions, equal to
+    1.4e-15.) F here is the LDLᵀ solve with M, whose factor the −M⁻¹ solve shares (with F by
+    the articulated-body algorithm the Panda's psi_jac takes 13 563 instructions, not 12 958).
     """
-    x, tau, theta, psi = psi_expression(ws)
+    x, tau, theta, psi = psi_expression(ws, articulated=False)
     model = ws.model
     if model.inverse_dynamics is None:
         jac = ca.jacobian(psi, x)
@@ -64,9 +80,12 @@ def psi_jac_function(ws) -> ca.Function:
         ID = model.inverse_dynamics(x[:n], x[n:], a, theta)
         J = ca.Function("id_jac", [x, a, theta], [ca.jacobian(ID, x)])(x, psi[n:], theta)
         M = _flat(ws, "M")(x[:n], theta)
-        jac = ca.vertcat(ca.horzcat(ca.SX.zeros(n, n), ca.SX.eye(n)), -spd_solve(M, J))
-    return kernels.function(ws, "psi_jac", [x, tau, theta], [jac], ["x", "tau", "theta"],
-                            ["psi_jac"], dense=False)
+        jac = ca.vertcat(ca.horzcat(ca.SX(n, n), ca.SX.eye(n)), -spd_solve(M, J))
+    # The solve's entries that are 0 by the tree's structure (a finger's torques do not move
+    # another finger) are constants 0, not computed: drop them from the sparsity (Panda: 98
+    # stored entries, not 154).
+    return kernels.function(ws, "psi_jac", [x, tau, theta], [ca.sparsify(jac)],
+                            ["x", "tau", "theta"], ["psi_jac"], dense=False)
 
 
 #: The Functions of the generated ``dynamics`` group, in order: the robot's own

@@ -286,10 +286,15 @@ def body_inertias(tree: KinematicTree, theta: Sequence) -> list:
 
 
 def _dynamics(tree: KinematicTree, gravity):
-    """``dynamics(q, q̇, θ) → (M, bias)`` and ``inverse_dynamics(q, q̇, q̈, θ) → τ`` in SX: the
-    whole tree's at q_full = S q + o, projected on q (:class:`~symbolic.dynamics.models.lock_mimic.
-    Coordinates`; without mimic joints, the tree's own)."""
+    """``dynamics(q, q̇, θ) → (M, bias)``, ``inverse_dynamics(q, q̇, q̈, θ) → τ`` and
+    ``forward_dynamics(q, q̇, τ, θ) → q̈`` in SX: the whole tree's at q_full = S q + o, projected
+    on q (:class:`~symbolic.dynamics.models.lock_mimic.Coordinates`; without mimic joints, the
+    tree's own). forward_dynamics is the articulated-body algorithm with τ less the damping
+    torque, and None with mimic joints (a reduced system's, which it does not solve)."""
     coords, n_tree = tree.coordinates, len(tree.joints)
+
+    def damping_of(th):
+        return ca.vertcat(*(th[k] for k in tree.layout.damping))
 
     def dynamics(q, qdot, theta):
         inertias = body_inertias(tree, ca.vertsplit(theta))
@@ -301,13 +306,17 @@ def _dynamics(tree: KinematicTree, gravity):
 
     def inverse_dynamics(q, qdot, qddot, theta):
         th = ca.vertsplit(theta)
-        damping = ca.vertcat(*(th[k] for k in tree.layout.damping))
         q_full, v_full = coords.lift(q), coords.lift(qdot, offset=False)
         tau = (spatial.rnea(tree.joints, body_inertias(tree, th), q_full, v_full,
-                            coords.lift(qddot, offset=False), gravity) + damping * v_full)
+                            coords.lift(qddot, offset=False), gravity) + damping_of(th) * v_full)
         return coords.project(tau)
 
-    return dynamics, inverse_dynamics
+    def forward_dynamics(q, qdot, tau, theta):
+        th = ca.vertsplit(theta)
+        return spatial.aba(tree.joints, body_inertias(tree, th), q, qdot,
+                           tau - damping_of(th) * qdot, gravity)      # Featherstone 7.1
+
+    return dynamics, inverse_dynamics, (forward_dynamics if coords.identity else None)
 
 
 def build_robot_model(robot: RobotDescription, *, gravity=GRAVITY, name: str | None = None,
@@ -341,13 +350,13 @@ def build_robot_model(robot: RobotDescription, *, gravity=GRAVITY, name: str | N
     tree = build_tree(robot, lock=lock, fix_inertia=fix_inertia)
     layout, source = tree.layout, robot.source
     kinetic, potential, friction = energies(tree, gravity)
-    dynamics, inverse_dynamics = _dynamics(tree, gravity)
+    dynamics, inverse_dynamics, forward_dynamics = _dynamics(tree, gravity)
     limits = [_limits(j) for j in tree.q_joints]
     file = Path(source.path).name
     return RobotModel(
         name=name or robot.name, n=tree.n, param_names=list(layout.names),
         param_nominal=layout.nominal, kinetic=kinetic, potential=potential, friction=friction,
-        dynamics=dynamics, inverse_dynamics=inverse_dynamics,
+        dynamics=dynamics, inverse_dynamics=inverse_dynamics, forward_dynamics=forward_dynamics,
         param_halfwidth=box_fraction * np.abs(layout.nominal),
         q_lower=[-np.pi if lo is None else lo for lo, _ in limits],
         q_upper=[np.pi if hi is None else hi for _, hi in limits],
