@@ -83,6 +83,10 @@ URDF_ROW = {
     "regressor_to_pin_regressor_python": "full_regressor_python_us / "
                                          "computeJointTorqueRegressor_python_us [1]",
     "psi_batch_states_per_s": "psi.batch over 10⁵ states [states/s]",
+    "batch_threads": "the threads of gen.batch: the cores this process may use, at most 4",
+    "psi_batch_all_cores_states_per_s": "gen.batch('psi', …) over 10⁵ states on batch_threads "
+                                        "threads [states/s]",
+    "psi_batch_all_cores_to_one": "psi_batch_all_cores_states_per_s / psi_batch_states_per_s",
     "psi_batch_to_aba_python_loop": "psi_batch_states_per_s × aba_python_us / 10⁶: the batch "
                                     "against a Python loop over aba [1]",
 }

@@ -6,7 +6,8 @@ Single calls: ``psi`` against ``aba``, ``M`` against ``crba``, ``psi_jac`` again
 would call them. Pinocchio is given its best case: the joint damping our ``psi`` includes is
 taken off τ before its timed loop, its CRBA fills only M's upper triangle, and its
 derivatives leave the damping out. The batch: ``psi.batch`` over N states against the rate of
-that Python loop over ``aba``. ``psi`` through the ctypes fallback is timed too.
+that Python loop over ``aba``, on one thread and on every core (``gen.batch``: runs of the
+states on threads, the GIL released). ``psi`` through the ctypes fallback is timed too.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 
 from itogen.runtime.core.fastcall import FastFunction
 from itogen.runtime.core.loader import load
+from itogen.runtime.core.threads import threads_available
 
 #: The single-call pairs: (our function, Pinocchio's, the figure's name).
 PAIRS = (("psi", "aba", "psi_to_aba_python"), ("M", "crba", "M_to_crba_python"),
@@ -92,6 +94,14 @@ def python_calls(folder: Path, urdf: Path, *, calls: int, repeats: int,
     psi.batch(X[:calls], T[:calls], theta)                       # warm
     seconds = statistics.median(_timed(lambda: psi.batch(X, T, theta)) for _ in range(repeats))
     out["psi_batch_states_per_s"] = batch / seconds
+    threads = threads_available()
+    gen.batch("psi", X[:calls], T[:calls], theta, threads=threads)     # the threads' kernels
+    seconds = statistics.median(_timed(lambda: gen.batch("psi", X, T, theta, threads=threads))
+                                for _ in range(repeats))
+    out["batch_threads"] = threads
+    out["psi_batch_all_cores_states_per_s"] = batch / seconds
+    out["psi_batch_all_cores_to_one"] = out["psi_batch_all_cores_states_per_s"] / out[
+        "psi_batch_states_per_s"]
     out["psi_batch_to_aba_python_loop"] = (
         out["psi_batch_states_per_s"] * out["aba_python_us"] * 1e-6 if pin is not None else None)
     return out

@@ -177,6 +177,10 @@ def machine() -> dict:
 
 #: The machine where goals stated "here" are re-measured runs about this much slower.
 SLOWER_MACHINE_FACTOR = 3.0
+#: Our call from Python against Pinocchio's, as a ratio of times in one run: the goals.
+PINOCCHIO_RATIO_GOALS = {"psi_to_aba_python": 0.4, "M_to_crba_python": 0.6,
+                         "psi_jac_to_aba_derivatives_python": 0.5,
+                         "regressor_to_pin_regressor_python": 1.0}
 
 
 def committed_bytes(name: str) -> int:
@@ -312,12 +316,15 @@ def _goals(r: dict) -> dict:
         for row in sc["rows"]:
             if row.get("psi_to_aba_python") is None:
                 continue
-            for figure in ("psi_to_aba_python", "M_to_crba_python",
-                           "psi_jac_to_aba_derivatives_python",
-                           "regressor_to_pin_regressor_python"):
-                goals[f"{row['model']} {figure} <= 1.0"] = met(row[figure], lambda v: v <= 1.0)
+            for figure, bound in PINOCCHIO_RATIO_GOALS.items():
+                goals[f"{row['model']} {figure} <= {bound}"] = met(
+                    row[figure], lambda v, bound=bound: v <= bound)
             goals[f"{row['model']} psi batch >= 1e6 states/s"] = met(
                 row["psi_batch_states_per_s"], lambda v: v >= 1e6)
+            if row.get("batch_threads", 1) >= 2:
+                goals[f"{row['model']} psi batch on {row['batch_threads']} cores >= 1.8e6 "
+                      "states/s"] = met(row["psi_batch_all_cores_states_per_s"],
+                                        lambda v: v >= 1.8e6)
             goals[f"{row['model']} psi batch >= 10x a python loop over aba"] = met(
                 row["psi_batch_to_aba_python_loop"], lambda v: v >= 10)
         b = sc["baseline"]

@@ -95,11 +95,14 @@ class _Ports:
         if len(args) != len(self.in_shapes):
             raise TypeError(f"{self.name} takes {len(self.in_shapes)} inputs, got {len(args)}")
 
-    def _count(self, args) -> int:
+    def batched(self, args) -> list[bool]:
+        """Which of a batch's inputs hold N states (one axis more than their port)."""
+        return [np.ndim(a) == _port_ndim(shape) + 1 for a, shape in zip(args, self.in_shapes)]
+
+    def batch_count(self, args) -> int:
         """N of a batch: the length of the inputs given one axis more than their port."""
         self._check_count(args)
-        counts = {np.shape(a)[0] for a, shape in zip(args, self.in_shapes)
-                  if np.ndim(a) == _port_ndim(shape) + 1}
+        counts = {np.shape(a)[0] for a, batched in zip(args, self.batched(args)) if batched}
         if len(counts) != 1:
             raise ValueError(f"{self.name}.batch: " + (
                 "no input has a leading axis of states" if not counts else
@@ -193,9 +196,15 @@ class FastFunction(_Ports):
             raise RuntimeError(f"{self.name} returned {status}")
         return outs
 
+    def batch_outputs(self, count: int) -> list[np.ndarray]:
+        """New arrays for a batch's outputs, each in the layout the C writes (a matrix output's
+        state-major transpose), so that a run of states (``o[a:b]``) is written in place."""
+        return [np.empty(s) if len(s) < 3 else np.empty(s).swapaxes(1, 2)
+                for s in (_batch_shape(shape, count) for shape in self.out_shapes)]
+
     def call_batch(self, args, *, out=None) -> list[np.ndarray]:
         """:meth:`batch` by position."""
-        count = self._count(args)
+        count = self.batch_count(args)
         inputs = tuple(_batch_input(a, shape, count) for a, shape in zip(args, self.in_shapes))
         shapes = [_batch_shape(shape, count) for shape in self.out_shapes]
         given = None if out is None else self._given(out)
@@ -301,7 +310,7 @@ class VMFunction(_Ports):
 
     def call_batch(self, args, *, out=None) -> list[np.ndarray]:
         """:meth:`batch` by position: a CasADi map over the states."""
-        count = self._count(args)
+        count = self.batch_count(args)
         columns = []
         for a, shape in zip(args, self.in_shapes):
             if np.ndim(a) != _port_ndim(shape) + 1:

@@ -23,6 +23,8 @@ from itogen.runtime.core.compile import LoadError, compile_groups, compile_libra
 from itogen.runtime.core.dynamics_api import PUBLIC, Dynamics
 from itogen.runtime.core.fastcall import FastFunction, VMFunction
 from itogen.runtime.core.folders import MANIFEST, MANIFEST_FORMAT, resolve_folder
+from itogen.runtime.core.threads import batch as spread_batch
+from itogen.runtime.core.threads import threads_available
 
 
 class FallbackWarning(UserWarning):
@@ -77,6 +79,7 @@ class GeneratedModel(Dynamics):
         self._compiled = library is not None if compiled is None else compiled
         self._functions = functions
         self._fast: dict = {}
+        self._spares: dict = {}           # function → more fast callables, for batch's threads
         self._lazy: dict = {}             # function → group compiled on first use
         self._libraries: dict = {}        # function → the library it was loaded from
         self._require = False
@@ -102,6 +105,19 @@ class GeneratedModel(Dynamics):
                 return made
             self._fast[name] = made
         return self._fast[name]
+
+    def batch(self, name: str, *args, threads: int | None = None) -> list[np.ndarray]:
+        """``name`` over N states (as ``fast(name).batch`` takes them, inputs by position) on
+        ``threads`` threads (default: every core this process may use, at most
+        :data:`~runtime.core.threads.THREADS`): the compiled C's loop over runs of the states,
+        the GIL released. The same numbers as one thread's, in the same order."""
+        count = threads_available() if threads is None else int(threads)
+        if count < 1:
+            raise ValueError(f"threads={threads}: give 1 or more")
+        spares = self._spares.setdefault(name, [])
+        while len(spares) < count - 1:
+            spares.append(self.fast(name, fresh=True))
+        return spread_batch([self.fast(name), *spares[:count - 1]], args)
 
     def _load_lazy(self, name: str) -> ca.Function:
         """Compile the function's group now (once, cached on disk) and load it."""

@@ -11,8 +11,13 @@ import queue
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 
+import numpy as np
+
 #: Threads at most (beyond this, two cores' worth of C is what the machines have).
 THREADS = 4
+#: States a thread takes at least in :func:`batch` (a thread's start and join cost what ~100
+#: of the Panda's psi evaluations do).
+MIN_STATES = 1000
 
 
 def threads_available() -> int:
@@ -39,3 +44,27 @@ def spread(kernels: Sequence, value: Callable, items) -> list:
 
     with ThreadPoolExecutor(min(len(kernels), len(items))) as pool:
         return list(pool.map(one, items))
+
+
+def batch(kernels: Sequence, args) -> list[np.ndarray]:
+    """``kernels[0].call_batch(args)`` on as many threads as ``kernels`` (compiled
+    :class:`~runtime.core.fastcall.FastFunction` s of one function, each with its buffers):
+    the N states cut into runs of at least :data:`MIN_STATES`, each run written by one kernel
+    into its rows of the outputs. The same numbers as one kernel's batch, in the same order."""
+    first = kernels[0]
+    count = first.batch_count(args)
+    runs = min(len(kernels), count // MIN_STATES)
+    if runs < 2 or not hasattr(first, "batch_outputs"):
+        return first.call_batch(args)
+    outs, batched = first.batch_outputs(count), first.batched(args)
+    edges = np.linspace(0, count, runs + 1).astype(int)
+
+    def one(kernel, lo, hi):
+        kernel.call_batch(tuple(np.asarray(a)[lo:hi] if b else a for a, b in zip(args, batched)),
+                          out=[o[lo:hi] for o in outs])
+
+    with ThreadPoolExecutor(runs) as pool:
+        for done in [pool.submit(one, k, lo, hi)
+                     for k, lo, hi in zip(kernels, edges[:-1], edges[1:])]:
+            done.result()
+    return outs

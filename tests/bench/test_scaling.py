@@ -46,15 +46,15 @@ def test_terminal_table_shows_every_header_whole():
 
 
 def test_python_call_goals_are_read_from_each_urdf_row():
-    """Each URDF row's calls beside Pinocchio become goals (≤ 1.0× per call, the batch's
-    states per second and its ratio to a Python loop over aba); a row Pinocchio did not time
-    gives none."""
-    from itogen.runtime.bench.run import _goals
+    """Each URDF row's calls beside Pinocchio become goals (each ratio at its own bound, the
+    batch's states per second on one core and on all, its ratio to a Python loop over aba); a
+    row Pinocchio did not time gives none."""
+    from itogen.runtime.bench.run import PINOCCHIO_RATIO_GOALS, _goals
 
-    row = {"model": "ur5", "psi_to_aba_python": 0.6, "M_to_crba_python": 1.1,
+    row = {"model": "ur5", "psi_to_aba_python": 0.39, "M_to_crba_python": 0.61,
            "psi_jac_to_aba_derivatives_python": 0.9, "regressor_to_pin_regressor_python": 0.8,
-           "psi_batch_states_per_s": 1.2e6,
-           "psi_batch_to_aba_python_loop": 4.0}
+           "psi_batch_states_per_s": 1.2e6, "batch_threads": 2,
+           "psi_batch_all_cores_states_per_s": 1.7e6, "psi_batch_to_aba_python_loop": 4.0}
     untimed = {"model": "planar_arm_2", "psi_to_aba_python": None}
     r = dict.fromkeys(["generate_seconds", "compile_seconds", "control_step_ns",
                        "closed_loop_samples_per_s", "mle_samples_per_s", "phantom_folder_bytes",
@@ -63,9 +63,12 @@ def test_python_call_goals_are_read_from_each_urdf_row():
                     "baseline": {"control_step_ratio_structured_to_flat": None,
                                  "closed_loop_ratio_structured_to_flat": None}}
     goals = _goals(r)
-    assert goals["ur5 psi_to_aba_python <= 1.0"] is True
-    assert goals["ur5 M_to_crba_python <= 1.0"] is False
+    assert PINOCCHIO_RATIO_GOALS["psi_to_aba_python"] == 0.4
+    assert goals["ur5 psi_to_aba_python <= 0.4"] is True
+    assert goals["ur5 M_to_crba_python <= 0.6"] is False
+    assert goals["ur5 psi_jac_to_aba_derivatives_python <= 0.5"] is False
     assert goals["ur5 regressor_to_pin_regressor_python <= 1.0"] is True
     assert goals["ur5 psi batch >= 1e6 states/s"] is True
+    assert goals["ur5 psi batch on 2 cores >= 1.8e6 states/s"] is False
     assert goals["ur5 psi batch >= 10x a python loop over aba"] is False
     assert not any(k.startswith("planar_arm_2 psi") for k in goals)

@@ -149,3 +149,22 @@ def test_a_batch_refuses_unequal_or_missing_state_axes(gen):
         fast.batch(np.zeros(4), np.zeros(2), gen.theta_nominal)
     with pytest.raises(ValueError, match="psi: output 0"):
         fast.batch(x, np.zeros((4, 2)), gen.theta_nominal, out=[np.zeros((4, 3))])
+
+
+@pytest.mark.parametrize("name", ["psi", "psi_jac", "ekf_propagate"])
+def test_a_batch_on_threads_is_the_batch_on_one(gen, name, monkeypatch):
+    """``gen.batch`` on 1–3 threads: the same numbers in the same order as one kernel's batch
+    (each run of states on its own kernel, written in place into its rows), vector and matrix
+    outputs alike; and a refusal of 0 threads."""
+    from itogen.runtime.core import threads
+
+    monkeypatch.setattr(threads, "MIN_STATES", 4)        # runs of a few states, not thousands
+    fn = getattr(gen, name)
+    count = 23
+    args = _states(fn, gen, count, np.random.default_rng(20))
+    one = gen.fast(name).batch(*args)
+    for n_threads in (1, 2, 3):
+        spread = gen.batch(name, *args, threads=n_threads)
+        assert all(np.array_equal(a, b) for a, b in zip(spread, one)), n_threads
+    with pytest.raises(ValueError, match="threads=0"):
+        gen.batch(name, *args, threads=0)
