@@ -173,13 +173,17 @@ def _unbalanced(tmp_path) -> Path:
     return path
 
 
-def test_generate_panda_with_its_mimic_finger(tmp_path):
-    proc = run_itogen("generate", "--urdf", PANDA, "--out", tmp_path, cwd=tmp_path)
+def test_generate_records_the_mimic_joints(tmp_path):
+    """The manifest names each mimic joint's leader, multiplier and offset (the fixture's
+    two, other than 1 and 0; Pinocchio checks the Panda's finger in ``test_zoo``)."""
+    proc = run_itogen("generate", "--urdf", robot_urdf("mimic_chain"), "--out", tmp_path,
+                      cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    manifest = json.loads((tmp_path / "panda" / "manifest.json").read_text())
-    assert manifest["joint_names"][-1] == "panda_finger_joint1" and manifest["n"] == 8
-    assert manifest["mimic_joints"] == {"panda_finger_joint2": {
-        "joint": "panda_finger_joint1", "multiplier": 1.0, "offset": 0.0}}
+    manifest = json.loads((tmp_path / "mimic_chain" / "manifest.json").read_text())
+    assert manifest["joint_names"] == ["j1", "j3"] and manifest["n"] == 2
+    assert manifest["mimic_joints"] == {
+        "j2": {"joint": "j1", "multiplier": -1.5, "offset": 0.3},
+        "j4": {"joint": "j3", "multiplier": 2.0, "offset": -0.1}}
 
 
 def test_generate_with_lock_and_fix_inertia_reaches_the_model(tmp_path):
