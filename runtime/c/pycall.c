@@ -165,13 +165,23 @@ static int is_double(const Py_buffer *view) {
     return f[0] == 'd' && f[1] == '\0';
 }
 
+/* Whether a numpy array's data can be used as it is: native doubles, contiguous in the order
+ * asked for (C for a batch, F for one call), writable for an output. Anything else goes
+ * through the buffer protocol, which gives the same refusals as for any other object. */
+static int numpy_takes(PyArrayObject *a, int batch, int is_out) {
+    return PyArray_TYPE(a) == NPY_DOUBLE && PyArray_ISNOTSWAPPED(a)
+           && (batch ? PyArray_IS_C_CONTIGUOUS(a) : PyArray_IS_F_CONTIGUOUS(a))
+           && (!is_out || PyArray_ISWRITEABLE(a));
+}
+
 static void release(Kernel *self, Py_ssize_t taken) {
     for (Py_ssize_t k = 0; k < taken; ++k) PyBuffer_Release(&self->views[k]);
 }
 
 /* Point arg at the inputs and targets at the outputs' buffers (NULL: not computed): each
  * input `size` or `count * size` doubles (its stride 0 or size), each output count × its
- * dense size. Returns the number of views taken, or -1 with an exception set. */
+ * dense size. Returns the number of buffer views taken (numpy arrays need none), or -1 with
+ * an exception set. */
 static Py_ssize_t take(Kernel *self, PyObject *const *ins, PyObject *const *outs,
                        Py_ssize_t count, int batch) {
     Py_ssize_t taken = 0;
@@ -191,21 +201,33 @@ static Py_ssize_t take(Kernel *self, PyObject *const *ins, PyObject *const *outs
             self->strides[i] = 0;
             continue;
         }
-        int flags = (batch ? PyBUF_C_CONTIGUOUS : PyBUF_F_CONTIGUOUS) | PyBUF_FORMAT
-                    | (is_out ? PyBUF_WRITABLE : 0);
-        Py_buffer *view = &self->views[taken];
-        if (PyObject_GetBuffer(obj, view, flags) != 0) goto fail;
-        ++taken;
-        Py_ssize_t n = view->len / (Py_ssize_t)sizeof(double);
-        if (!is_double(view) || !(n == count * size || (!is_out && n == size))) {
+        void *buf;
+        Py_ssize_t n;
+        int doubles;
+        if (PyArray_CheckExact(obj) && numpy_takes((PyArrayObject *)obj, batch, is_out)) {
+            /* a numpy array of the layout wanted: its data, no buffer view (~0.1 µs each) */
+            buf = PyArray_DATA((PyArrayObject *)obj);
+            n = PyArray_SIZE((PyArrayObject *)obj);
+            doubles = 1;
+        } else {
+            int flags = (batch ? PyBUF_C_CONTIGUOUS : PyBUF_F_CONTIGUOUS) | PyBUF_FORMAT
+                        | (is_out ? PyBUF_WRITABLE : 0);
+            Py_buffer *view = &self->views[taken];
+            if (PyObject_GetBuffer(obj, view, flags) != 0) goto fail;
+            ++taken;
+            buf = view->buf;
+            n = view->len / (Py_ssize_t)sizeof(double);
+            doubles = is_double(view);
+        }
+        if (!doubles || !(n == count * size || (!is_out && n == size))) {
             PyErr_Format(PyExc_ValueError, "%s %zd: %zd doubles, expected %zd%s",
-                         is_out ? "output" : "input", j, is_double(view) ? n : -1,
+                         is_out ? "output" : "input", j, doubles ? n : -1,
                          count * size, (!is_out && count > 1) ? " (or one state's)" : "");
             goto fail;
         }
         self->strides[i] = (!is_out && n == size && count > 1) ? 0 : size;
-        if (is_out) self->targets[j] = (double *)view->buf;
-        else self->arg[j] = (const double *)view->buf;
+        if (is_out) self->targets[j] = (double *)buf;
+        else self->arg[j] = (const double *)buf;
     }
     return taken;
 fail:
