@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -35,9 +36,14 @@ MODEL_BUILDERS = {
 @pytest.fixture(scope="session", autouse=True)
 def isolated_cache(tmp_path_factory) -> Path:
     """Point ``ITOGEN_CACHE_DIR`` at a session temp folder: tests never touch the user's cache.
-    Under pytest-xdist the folder is the worker's own (its ``tmp_path_factory`` is), so a test
-    that looks at what a command added to the cache sees no other worker's compiles."""
-    cache = tmp_path_factory.mktemp("itogen-cache")
+    Under pytest-xdist the workers share it (the folder above each worker's own temp folder
+    is the session's), so a URDF's model is generated and compiled once a run, not once a
+    worker: the cache's file locks make that safe across processes. A test that looks at what
+    a command added to the cache gives the command a cache of its own."""
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    cache = shared / "itogen-cache"
+    cache.mkdir(exist_ok=True)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("ITOGEN_CACHE_DIR", str(cache))
         mp.delenv("ITOGEN_REQUIRE_COMPILED", raising=False)

@@ -174,13 +174,13 @@ def compiler() -> str | None:
 #: One lock per library being compiled in this process: a second caller (e.g. a background
 #: prefetch and the job that needs the library) waits for the first instead of compiling too.
 #: Across processes, a file lock in the cache's ``locks`` folder does the same
-#: (:func:`_file_lock`).
+#: (:func:`file_lock`).
 _compile_locks: dict[Path, threading.Lock] = {}
 _locks_lock = threading.Lock()
 
 
 @contextlib.contextmanager
-def _file_lock(path: Path):
+def file_lock(path: Path):
     """An exclusive lock on ``path`` (created if need be) held for the block, across
     processes: ``flock``, which the system releases when its holder dies, so a process killed
     while compiling blocks no one. Where there is no ``fcntl`` (Windows) the block runs
@@ -300,7 +300,7 @@ def _build_once(target: Path, build, root: Path) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     locks = root / "locks"                   # kept apart: a library's folder holds only it
     locks.mkdir(parents=True, exist_ok=True)
-    with lock, _file_lock(locks / f"{target.parent.name}-{target.name}.lock"):
+    with lock, file_lock(locks / f"{target.parent.name}-{target.name}.lock"):
         if target.is_file():                  # another thread or process compiled it
             return target
         for stale in target.parent.glob(_build_prefix(target) + "*"):

@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from itogen.runtime.core.compile import cache_dir as _cache_root  # cache_dir= is a keyword
+from itogen.runtime.core.compile import file_lock
 from itogen.runtime.core.errors import ItogenError
 from itogen.runtime.core.folders import MANIFEST, generator_fingerprint
 from itogen.runtime.core.progress import Progress
@@ -62,9 +63,19 @@ def generated_for_urdf(path, *, lock: Mapping[str, float | None] | None = None,
     check_urdf_path(path)
     root = _cache_root(cache_dir) / "urdf" / generator_fingerprint() / cache_key(
         path.read_bytes(), lock=lock, fix_inertia=fix_inertia, sensitivity=sensitivity)
-    existing = [p for p in root.glob(f"*/{MANIFEST}")] if root.is_dir() else []
-    if existing:
-        return existing[0].parent
+    root.parent.mkdir(parents=True, exist_ok=True)
+    # Looked for and generated under one lock across processes: two commands (or two test
+    # workers) that want the same model generate it once, and none reads a half-written one.
+    with file_lock(root.parent / f"{root.name}.lock"):
+        existing = [p for p in root.glob(f"*/{MANIFEST}")] if root.is_dir() else []
+        if existing:
+            return existing[0].parent
+        return _generate(path, root, lock=lock, fix_inertia=fix_inertia, quiet=quiet,
+                         sensitivity=sensitivity)
+
+
+def _generate(path: Path, root: Path, *, lock, fix_inertia, quiet, sensitivity) -> Path:
+    """Generate the URDF's model into ``root`` (:func:`generated_for_urdf`'s, its lock held)."""
     from itogen.symbolic.codegen.workspace import GenerateOptions, Workspace
     from itogen.symbolic.codegen.writer import generate_model  # the one symbolic import: generating
     from itogen.symbolic.dynamics.models import from_urdf

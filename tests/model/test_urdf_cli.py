@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -239,3 +241,23 @@ def test_check_urdf_with_lock_compares_pinocchios_reduced_model(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     checks = {c["name"]: c for c in json.loads(proc.stdout)["checks"]}
     assert checks["urdf_equals_pinocchio[panda]"]["passed"]
+
+
+GENERATE = """
+import sys
+from itogen.runtime.core.urdf import generated_for_urdf
+print(generated_for_urdf(sys.argv[1]))
+"""
+
+
+def test_two_processes_generate_a_urdfs_model_once(tmp_path):
+    """Two commands that want the same URDF's model on a cold cache: one generates it, the
+    other waits for it under the cache's lock and reads the whole folder."""
+    env = {**os.environ, "ITOGEN_CACHE_DIR": str(tmp_path / "cache")}
+    procs = [subprocess.Popen([sys.executable, "-c", GENERATE, str(PENDULUM)], cwd=tmp_path,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              env=env) for _ in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [err for _, err in outs]
+    assert len({out.strip() for out, _ in outs}) == 1
+    assert sum(err.count("itogen: generating code for") for _, err in outs) == 1, outs
