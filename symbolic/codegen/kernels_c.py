@@ -12,6 +12,7 @@ work a kernel needs is the same Function's either way, so the callers' work arra
 from __future__ import annotations
 
 import re
+from collections import Counter
 
 import casadi as ca
 
@@ -71,10 +72,12 @@ def call_shared(source: str, names, prefix: str) -> str:
     if changed == source:
         return source
     while True:                                  # what only a replaced body called
-        unused = [m for m in _ANY_STATIC.finditer(changed)
-                  if len(re.findall(rf"\b{m['c']}\(", changed)) == 1]
-        unused += [m for m in _SPARSITY.finditer(changed)
-                   if len(re.findall(rf"\b{m['c']}\b", changed)) == 1]
+        # Each identifier's calls and mentions, counted in one pass over the text (a search
+        # per static took 4.3 s of the Panda's 21 s generate).
+        calls = Counter(re.findall(r"\b(\w+)\(", changed))
+        words = Counter(re.findall(r"\w+", changed))
+        unused = [m for m in _ANY_STATIC.finditer(changed) if calls[m["c"]] == 1]
+        unused += [m for m in _SPARSITY.finditer(changed) if words[m["c"]] == 1]
         if not unused:
             break
         for m in sorted(unused, key=lambda m: m.start(), reverse=True):
