@@ -113,8 +113,11 @@ def gain_nlp(n: int, *, convex: bool = False) -> ca.Function:
     E = ca.MX.sym("E")
     Q_t = ca.MX.sym("Q_t", n2, n2)
     T = ca.horzcat(ca.DM.eye(n), ca.DM.zeros(n, n))
-    objective = -ca.trace(W @ f @ f.T @ K.T)                 # Eq. (3.24), maximised
-    g = ca.vertcat(ca.vec(T @ K), ca.trace(K @ Q_t @ K.T))    # Eq. (3.24) constraints
+    # Eq. (3.24) as inner products: Tr(W f fᵀ K̃ᵀ) = (K̃ f)·(W f), Tr(K̃ Q_t K̃ᵀ) = ⟨K̃ Q_t, K̃⟩.
+    # The traces of matrix products made IPOPT's MX Hessian cost ~n⁸ to build (n = 10: 7.2 s
+    # and 5.3 MB serialized; the 16-joint hand: ~10 min); these: 0.01 s and 0.6 MB.
+    objective = -ca.dot(K @ f, W @ f)                        # Eq. (3.24), maximised
+    g = ca.vertcat(ca.vec(T @ K), ca.dot(K @ Q_t, K))        # Eq. (3.24) constraints
     p = ca.vertcat(f, ca.vec(W), E, ca.vec(Q_t))
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-12,
             "ipopt.sb": "yes"}
