@@ -14,7 +14,8 @@ def add_bench(p) -> None:
         "and compilation; then the scaling section — planar arms n = 2…7 and the UR5 and Panda "
         "URDFs, each generated, compiled cold and timed, exponents in n; for UR5 and Panda psi, "
         "M and psi_jac called from Python beside Pinocchio's aba, crba and "
-        "computeABADerivatives, and psi's batch in states/s; and the flat (all-inlined) form "
+        "computeABADerivatives, and psi's batch in states/s on one core and on all; and the "
+        "flat (all-inlined) form "
         "of the Phantom's loop as baseline. Instruction counts (SX and valgrind) are "
         "machine-independent; times are this machine's.")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
