@@ -1,10 +1,11 @@
 """Spatial algebra and the recursive algorithms of a fixed-base kinematic tree, in SX.
 
 Featherstone, *Rigid Body Dynamics Algorithms* (2008): 6-vectors [ω; v] (angular first) in
-body coordinates, Plücker transforms ``X`` from a parent's to a child's coordinates, CRBA for
-M(q) (ch. 6), RNEA for the bias forces (ch. 5). The tree is a list of :class:`Joint` in
-depth-first order (a parent before its children), as :mod:`symbolic.dynamics.models.kinematic_tree`
-gives it.
+body coordinates, Plücker transforms ``X`` from a parent's to a child's coordinates (applied
+by their 3 × 3 blocks, :class:`Transform`), CRBA for M(q) (ch. 6), RNEA for the bias forces
+(ch. 5), the articulated-body algorithm for forward dynamics (ch. 7). The tree is a list of
+:class:`Joint` in depth-first order (a parent before its children), as
+:mod:`symbolic.dynamics.models.kinematic_tree` gives it.
 """
 
 from __future__ import annotations
@@ -60,28 +61,11 @@ def skew(v):
                       ca.horzcat(-v[1], v[0], 0))
 
 
-def plucker(E, r):
-    """X = [[E, 0], [−E[r]×, E]]: motion coordinates from frame A to frame B, where E rotates
-    A-coordinates to B-coordinates and r is B's origin in A-coordinates."""
-    E = ca.SX(E)
-    return ca.vertcat(ca.horzcat(E, ca.SX.zeros(3, 3)), ca.horzcat(-E @ skew(r), E))
-
-
 def rotation_about(axis, angle):
     """Rodrigues: the rotation by ``angle`` about the unit ``axis`` (numeric)."""
     a = ca.SX(np.asarray(axis, float))
     K = skew(a)
     return ca.SX.eye(3) + ca.sin(angle) * K + (1 - ca.cos(angle)) * (K @ K)
-
-
-def joint_transform(joint: Joint, q):
-    """λX_i: parent-body to joint-body coordinates at joint position ``q``."""
-    X_tree = plucker(joint.rotation.T, ca.SX(joint.translation))
-    if joint.kind is JointKind.PRISMATIC:
-        X_joint = plucker(ca.SX.eye(3), ca.SX(joint.axis) * q)
-    else:
-        X_joint = plucker(rotation_about(joint.axis, q).T, ca.SX.zeros(3))
-    return X_joint @ X_tree
 
 
 def motion_subspace(joint: Joint):
@@ -207,7 +191,8 @@ def _symmetric_congruence(E, A):
 
 
 def transform(joint: Joint, q) -> Transform:
-    """λX_i at joint position ``q`` as a :class:`Transform` (:func:`joint_transform`'s)."""
+    """λX_i, parent-body to joint-body coordinates at joint position ``q``: the joint's
+    motion (a rotation about its axis, or a slide along it) after the tree's fixed placement."""
     E_tree, t = ca.SX(joint.rotation.T), ca.SX(joint.translation)
     if joint.kind is JointKind.PRISMATIC:
         return Transform(E_tree, t + ca.SX(joint.rotation @ joint.axis) * q)

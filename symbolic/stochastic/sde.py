@@ -47,7 +47,7 @@ def psi_expression(ws, *, articulated: bool | None = None):
         F = min(options, key=lambda F: ca.Function(
             "F", [x, tau, theta], [F], {"cse": True}).n_instructions())
     else:
-        F = forward_dynamics(ws, q, qdot, tau, theta, articulated=articulated is not False)
+        F = forward_dynamics(ws, q, qdot, tau, theta, articulated=bool(articulated))
     return x, tau, theta, ca.vertcat(qdot, F)
 
 

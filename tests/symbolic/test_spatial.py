@@ -18,11 +18,28 @@ from itogen.symbolic.dynamics.models.urdf import read_urdf
 from itogen.symbolic.stochastic import sde
 from tests.helpers import robot_urdf, workspace
 
-#: 30° about z, then a snapped URDF's 90° turn about x: E with exact zeros and irrational entries.
+#: A rotation with no zero entry, and a snapped URDF's 90° turn about x (exact zeros and ones).
 ROTATIONS = {
     "general": np.array([[0.36, 0.48, -0.8], [-0.8, 0.6, 0.0], [0.48, 0.64, 0.6]]),
     "snapped": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
 }
+
+
+def _plucker(E, r):
+    """X = [[E, 0], [−E[r]×, E]] as a dense 6 × 6 (Featherstone 2.24)."""
+    E = ca.SX(E)
+    return ca.vertcat(ca.horzcat(E, ca.SX.zeros(3, 3)), ca.horzcat(-E @ spatial.skew(r), E))
+
+
+def _dense_transform(joint, q):
+    """λX_i as the product of two dense Plücker matrices: the joint's motion after the tree's
+    placement."""
+    X_tree = _plucker(joint.rotation.T, ca.SX(joint.translation))
+    if joint.kind is spatial.JointKind.PRISMATIC:
+        X_joint = _plucker(ca.SX.eye(3), ca.SX(joint.axis) * q)
+    else:
+        X_joint = _plucker(spatial.rotation_about(joint.axis, q).T, ca.SX.zeros(3))
+    return X_joint @ X_tree
 
 
 def _joint(kind, rotation):
@@ -38,7 +55,7 @@ def _dm(expr, q, value):
 @pytest.mark.parametrize("kind", [spatial.JointKind.REVOLUTE, spatial.JointKind.PRISMATIC])
 def test_block_transform_equals_the_dense_plucker_product(kind, rotation):
     joint, q = _joint(kind, ROTATIONS[rotation]), ca.SX.sym("q")
-    X, dense = spatial.transform(joint, q), spatial.joint_transform(joint, q)
+    X, dense = spatial.transform(joint, q), _dense_transform(joint, q)
     rng = np.random.default_rng(3)
     m, f = rng.normal(size=6), rng.normal(size=6)
     L = rng.normal(size=(6, 6))
